@@ -1,0 +1,80 @@
+"""Q-function adapters: the recorder only needs `obs -> Q-values`, so any Q-learning agent fits."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from smarla_logs.errors import RecordingError
+
+
+class QAgent(Protocol):
+    name: str
+    sha256: str
+    n_actions: int
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass
+class CallableAgent:
+    """Wraps a plain `obs -> q-values` function (for agents outside stable-baselines3)."""
+
+    function: Callable[[np.ndarray], np.ndarray]
+    n_actions: int
+    name: str = "callable"
+    sha256: str = ""
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.function(obs), dtype=np.float64).reshape(-1)
+
+
+class SB3DQNAgent:
+    """A stable-baselines3 DQN loaded from its zip; Q-values straight from its q_net."""
+
+    def __init__(self, model, name: str, sha256: str = ""):
+        import torch
+
+        self._torch = torch
+        self.model = model
+        self.name = name
+        self.sha256 = sha256
+        self.n_actions = int(model.action_space.n)
+        self._q_net = model.q_net
+        self._q_net.eval()
+
+    @classmethod
+    def load(cls, path: str | Path) -> SB3DQNAgent:
+        path = Path(path)
+        if not path.is_file():
+            raise RecordingError(f"{path}: agent file not found")
+        from stable_baselines3 import DQN
+
+        try:
+            model = DQN.load(str(path), device="cpu")
+        except Exception as exc:  # SB3 raises many kinds for a bad zip
+            raise RecordingError(f"{path}: not a stable-baselines3 DQN zip ({exc})") from None
+        return cls(model, name=path.name, sha256=file_sha256(path))
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        torch = self._torch
+        with torch.inference_mode():
+            batch = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None])
+            return self._q_net(batch)[0].numpy().astype(np.float64)
+
+
+def load_agent(path: str | Path) -> SB3DQNAgent:
+    return SB3DQNAgent.load(path)

@@ -1,0 +1,49 @@
+"""Cart-Pole: episodes cut at 200 steps; unsafe iff the cart leaves the track (|x| > 2.4)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+from .base import CaseStudy, StepOutcome, TrainingRecipe
+
+X_LIMIT = 2.4
+MAX_STEPS = 200
+
+
+def make_env(for_recording: bool) -> gym.Env:
+    # The same env trains and records: the safety rule only labels how an episode ended.
+    return gym.make("CartPole-v1", max_episode_steps=MAX_STEPS)
+
+
+def classify(env, obs, terminated, truncated, info) -> StepOutcome:
+    if terminated:
+        if abs(float(obs[0])) > X_LIMIT:
+            return StepOutcome(True, True, "cart_out_of_bounds")
+        return StepOutcome(True, False, "pole_fell")
+    if truncated:
+        return StepOutcome(True, False, "time_limit")
+    return StepOutcome(False, False, "")
+
+
+CASE = CaseStudy(
+    name="cartpole",
+    env_id="CartPole-v1",
+    env_config={"max_episode_steps": MAX_STEPS},
+    state_fields=("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"),
+    action_names=("push_left", "push_right"),
+    safety_rule="unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is safe",
+    recipe=TrainingRecipe(
+        # RL-Zoo CartPole-v1 DQN hyperparameters (learn the task in ~20k steps).
+        dqn_kwargs=dict(
+            learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000,
+            gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
+            exploration_fraction=0.16, exploration_final_eps=0.04,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        total_steps=60_000,
+        checkpoint_every=2_000,
+        target_unsafe_rate=0.10,
+    ),
+    make_env=make_env,
+    classify=classify,
+    step_seconds=0.02,
+)

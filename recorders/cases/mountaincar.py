@@ -1,0 +1,66 @@
+"""Mountain-Car with a left-border violation: reaching position -1.2 ends the episode, unsafe.
+
+The agent trains on plain MountainCar-v0 (where the wall is harmless); only recording adds the
+rule. Training on the border-terminating env without a penalty teaches agents to drive into the
+wall, because it ends the episode as quickly as the goal does.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .base import CaseStudy, StepOutcome, TrainingRecipe
+
+LEFT_BORDER = -1.2
+GOAL = 0.5
+MAX_STEPS = 200
+
+
+class LeftBorderViolation(gym.Wrapper):
+    """Ends the episode when the car reaches the left border (an irrecoverable violation)."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        hit = bool(obs[0] <= LEFT_BORDER + 1e-6)
+        info["left_border_violation"] = hit
+        return obs, reward, terminated or hit, truncated, info
+
+
+def make_env(for_recording: bool) -> gym.Env:
+    env = gym.make("MountainCar-v0", max_episode_steps=MAX_STEPS)
+    return LeftBorderViolation(env) if for_recording else env
+
+
+def classify(env, obs, terminated, truncated, info) -> StepOutcome:
+    if info.get("left_border_violation"):
+        return StepOutcome(True, True, "left_border")
+    if terminated:
+        return StepOutcome(True, False, "goal")
+    if truncated:
+        return StepOutcome(True, False, "time_limit")
+    return StepOutcome(False, False, "")
+
+
+CASE = CaseStudy(
+    name="mountaincar",
+    env_id="MountainCar-v0",
+    env_config={"max_episode_steps": MAX_STEPS, "left_border_violation": LEFT_BORDER},
+    state_fields=("position", "velocity"),
+    action_names=("accelerate_left", "no_push", "accelerate_right"),
+    safety_rule="unsafe iff the car reaches the left border (position <= -1.2), which ends the episode",
+    recipe=TrainingRecipe(
+        # RL-Zoo MountainCar-v0 DQN hyperparameters, on the unmodified env.
+        dqn_kwargs=dict(
+            learning_rate=4e-3, batch_size=128, buffer_size=10_000, learning_starts=1000,
+            gamma=0.98, target_update_interval=600, train_freq=16, gradient_steps=8,
+            exploration_fraction=0.2, exploration_final_eps=0.07,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        total_steps=120_000,
+        checkpoint_every=5_000,
+        target_unsafe_rate=0.13,
+    ),
+    make_env=make_env,
+    classify=classify,
+    step_seconds=0.1,
+)

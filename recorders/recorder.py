@@ -1,0 +1,188 @@
+"""record(): greedy runs of an agent from seeded random initial states, written as smarla logs.
+
+Episode i of a recording with base seed S resets the env with seed S + i and gets episode id
+S + i, so an episode id says how to regenerate it and recordings with disjoint seed ranges can
+share a corpus. Shards (files of at most `shard_size` episodes) can run in parallel processes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import platform
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+
+from smarla_logs.errors import RecordingError
+from smarla_logs.logformat import LogWriter, RecordingMetadata
+
+from .agents import QAgent, load_agent
+from .cases import get_case
+from .cases.base import CaseStudy
+from .rollout import EpisodeSummary, greedy_episode
+
+
+@dataclass(frozen=True)
+class Shard:
+    path: Path
+    first_seed: int
+    n_episodes: int
+
+
+def library_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in ("smarla-logs", "gymnasium", "stable-baselines3", "torch", "highway-env", "mcap",
+                 "protobuf"):
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def recording_metadata(case: CaseStudy, agent: QAgent) -> RecordingMetadata:
+    return RecordingMetadata(
+        case=case.name, env_id=case.env_id, env_config=case.env_config,
+        agent_name=agent.name, agent_sha256=agent.sha256, action_names=case.action_names,
+        state_fields=case.state_fields, safety_rule=case.safety_rule,
+        step_seconds=case.step_seconds, library_versions=library_versions(),
+    )
+
+
+def check_agent_fits(case: CaseStudy, agent: QAgent, env) -> None:
+    n_env = int(env.action_space.n)
+    if agent.n_actions != n_env or agent.n_actions != case.n_actions:
+        raise RecordingError(f"agent {agent.name!r} has {agent.n_actions} actions but "
+                             f"{case.name} has {n_env}")
+    model = getattr(agent, "model", None)
+    if model is not None and model.observation_space.shape != env.observation_space.shape:
+        raise RecordingError(f"agent {agent.name!r} expects observations of shape "
+                             f"{model.observation_space.shape}, {case.name} gives "
+                             f"{env.observation_space.shape}")
+
+
+def plan_shards(case: CaseStudy, n_episodes: int, seed: int, out_dir: Path, shard_size: int
+                ) -> list[Shard]:
+    shards = []
+    for index, first in enumerate(range(0, n_episodes, shard_size)):
+        count = min(shard_size, n_episodes - first)
+        name = f"{case.name}-seed{seed}-{index:03d}.mcap"
+        shards.append(Shard(out_dir / name, seed + first, count))
+    return shards
+
+
+def prepare_output(out_dir: Path, shards: list[Shard], overwrite: bool) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"{out_dir}: cannot create output folder ({exc.strerror})") from None
+    if not out_dir.is_dir():
+        raise RecordingError(f"{out_dir}: not a folder")
+    existing = [s.path.name for s in shards if s.path.exists()]
+    if existing and not overwrite:
+        raise RecordingError(f"{out_dir}: {existing[0]} already exists (use --overwrite)")
+    probe = out_dir / ".smarla-write-test"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RecordingError(f"{out_dir}: folder is not writable ({exc.strerror})") from None
+
+
+def record_shard(case: CaseStudy, agent: QAgent, shard: Shard,
+                 on_episode: Callable[[EpisodeSummary], None] | None = None) -> Path:
+    env = case.make_env(True)
+    check_agent_fits(case, agent, env)
+    with_scene = case.scene is not None
+    try:
+        with LogWriter(shard.path, recording_metadata(case, agent), with_vehicles=with_scene) as log:
+            for seed in range(shard.first_seed, shard.first_seed + shard.n_episodes):
+                log.begin_episode(episode_id=seed, seed=seed)
+                for item in greedy_episode(env, case, agent, seed, with_scene=with_scene):
+                    if isinstance(item, EpisodeSummary):
+                        log.end_episode(item.unsafe, item.termination, item.episode_return,
+                                        item.final_state)
+                        if on_episode:
+                            on_episode(item)
+                    else:
+                        if item.scene is not None:
+                            log.write_vehicles(item.t, item.scene)
+                        log.write_step(item.t, item.state, item.action, item.q_values,
+                                       item.reward)
+    except OSError as exc:
+        raise RecordingError(f"{shard.path}: write failed ({exc.strerror or exc}); finished "
+                             "episodes in it stay readable") from None
+    except ValueError as exc:  # non-finite Q-values and other agent faults
+        raise RecordingError(f"{shard.path}: {exc}; finished episodes in it stay readable"
+                             ) from None
+    finally:
+        env.close()
+    return shard.path
+
+
+def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard, queue) -> Path:
+    import torch
+
+    torch.set_num_threads(1)
+    case = get_case(case_name)
+    return record_shard(case, load_agent(agent_path), shard,
+                        on_episode=lambda summary: queue.put(summary.unsafe))
+
+
+def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, seed: int,
+           out_dir: str | Path, shard_size: int = 500, jobs: int = 1, overwrite: bool = False,
+           on_episode: Callable[[bool], None] | None = None) -> list[Path]:
+    """Records `n_episodes` greedy episodes; returns the files written. `agent` may be a path
+    (needed for jobs > 1: each worker process loads its own copy) or a loaded QAgent."""
+    case = get_case(case) if isinstance(case, str) else case
+    if n_episodes < 1:
+        raise RecordingError("--episodes must be at least 1")
+    out_dir = Path(out_dir)
+    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size)
+    prepare_output(out_dir, shards, overwrite)
+    agent_path = agent if isinstance(agent, str | Path) else None
+    loaded = load_agent(agent) if agent_path is not None else agent
+    env = case.make_env(True)
+    check_agent_fits(case, loaded, env)  # fail before any worker starts
+    env.close()
+    jobs = max(1, min(jobs, len(shards)))
+    if jobs == 1 or agent_path is None:
+        return [record_shard(case, loaded, shard,
+                             on_episode=(lambda s: on_episode(s.unsafe)) if on_episode else None)
+                for shard in shards]
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager:
+        queue = manager.Queue()
+        with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+            futures = [pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard,
+                                   queue) for shard in shards]
+            remaining = set(futures)
+            while remaining:
+                while not queue.empty():
+                    unsafe = queue.get()
+                    if on_episode:
+                        on_episode(unsafe)
+                remaining = {f for f in remaining if not f.done()}
+                if remaining:
+                    queue_wait(queue, on_episode)
+            for future in as_completed(futures):
+                future.result()
+            while not queue.empty():
+                unsafe = queue.get()
+                if on_episode:
+                    on_episode(unsafe)
+    return [shard.path for shard in shards]
+
+
+def queue_wait(queue, on_episode) -> None:
+    """Blocks briefly for the next finished episode so the progress loop does not spin."""
+    import queue as queue_module
+
+    try:
+        unsafe = queue.get(timeout=0.2)
+    except queue_module.Empty:
+        return
+    if on_episode:
+        on_episode(unsafe)

@@ -1,0 +1,227 @@
+"""Corpus: many logs as one set of columns (concatenated steps + episode offsets), cached.
+
+Reading MCAP costs protobuf decoding per step; re-reads come from a columnar .npz cache keyed by
+the log's path, size and modification time, so an edited or re-recorded log is read afresh.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CorpusError, LogFormatError
+from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
+
+CACHE_VERSION = "1"
+_COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
+
+
+@dataclass
+class Corpus:
+    """Episodes from one or more logs of one case and action count."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    q_values: np.ndarray
+    rewards: np.ndarray
+    offsets: np.ndarray
+    episode_id: np.ndarray
+    seed: np.ndarray
+    unsafe: np.ndarray
+    termination: np.ndarray
+    episode_return: np.ndarray
+    final_state: np.ndarray
+    file_index: np.ndarray  # (episodes,) which of `files` each episode came from
+    files: list[str] = field(default_factory=list)
+    metadata: list[RecordingMetadata] = field(default_factory=list)
+    reports: list[FileReport] = field(default_factory=list)
+
+    # -- shape ----------------------------------------------------------------------------
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episode_id)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.offsets[-1])
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.diff(self.offsets)
+
+    @property
+    def case(self) -> str:
+        return self.metadata[0].case
+
+    @property
+    def n_actions(self) -> int:
+        return self.metadata[0].n_actions
+
+    @property
+    def step_episode(self) -> np.ndarray:
+        """Episode index of every step."""
+        return np.repeat(np.arange(self.n_episodes), self.lengths)
+
+    def episode_slice(self, i: int) -> slice:
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+    def subset(self, episodes: Sequence[int] | np.ndarray) -> Corpus:
+        """A corpus of the given episode indices (in that order)."""
+        episodes = np.asarray(episodes, dtype=np.int64)
+        lengths = self.lengths[episodes]
+        steps = (np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1])
+                                 for i in episodes]) if len(episodes) else
+                 np.empty(0, dtype=np.int64))
+        return Corpus(
+            states=self.states[steps], actions=self.actions[steps],
+            q_values=self.q_values[steps], rewards=self.rewards[steps],
+            offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            episode_id=self.episode_id[episodes], seed=self.seed[episodes],
+            unsafe=self.unsafe[episodes], termination=self.termination[episodes],
+            episode_return=self.episode_return[episodes],
+            final_state=self.final_state[episodes], file_index=self.file_index[episodes],
+            files=self.files, metadata=self.metadata, reports=self.reports,
+        )
+
+    def fingerprint(self) -> str:
+        """sha256 over the Q-values, offsets, ids and labels: what a monitor was trained on."""
+        digest = hashlib.sha256()
+        for array in (self.q_values, self.offsets, self.episode_id, self.unsafe):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        return digest.hexdigest()
+
+    def lost(self) -> list[tuple[str, LostEpisode]]:
+        return [(report.path, lost) for report in self.reports for lost in report.lost]
+
+
+# -- cache ---------------------------------------------------------------------------------
+def cache_dir() -> Path:
+    base = os.environ.get("SMARLA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "smarla-logs")
+    return Path(base) / "columns"
+
+
+def _cache_path(path: Path) -> Path:
+    key = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:32]
+    return cache_dir() / f"{key}.npz"
+
+
+def _stamp(path: Path) -> str:
+    stat = path.stat()
+    return json.dumps([CACHE_VERSION, str(path.resolve()), stat.st_size, stat.st_mtime_ns])
+
+
+def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileReport] | None:
+    cached = _cache_path(path)
+    try:
+        with np.load(cached, allow_pickle=False) as data:
+            if str(data["stamp"]) != _stamp(path):
+                return None
+            columns = EpisodeColumns(**{name: data[name] for name in _COLUMN_NAMES})
+            metadata = RecordingMetadata.from_record(json.loads(str(data["metadata"])), str(path))
+            report_dict = json.loads(str(data["report"]))
+    except (OSError, KeyError, ValueError, LogFormatError):
+        return None
+    report = FileReport(str(path), footer_found=report_dict["footer_found"],
+                        problems=report_dict["problems"],
+                        lost=[LostEpisode(**lost) for lost in report_dict["lost"]],
+                        episodes=report_dict["episodes"], steps=report_dict["steps"])
+    return metadata, columns, report
+
+
+def _store_cached(path: Path, metadata: RecordingMetadata, columns: EpisodeColumns,
+                  report: FileReport) -> None:
+    cached = _cache_path(path)
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        temporary = cached.with_suffix(f".tmp{os.getpid()}.npz")
+        np.savez(temporary, stamp=np.array(_stamp(path)),
+                 metadata=np.array(json.dumps(metadata.to_record())),
+                 report=np.array(json.dumps(report.to_dict())),
+                 **{name: getattr(columns, name) for name in _COLUMN_NAMES})
+        os.replace(temporary, cached)  # atomic: a concurrent reader never sees half a file
+    except OSError:
+        pass  # the cache is an optimisation; a read-only home must not break reading
+
+
+def read_columns(path: str | Path, use_cache: bool = True
+                 ) -> tuple[RecordingMetadata, EpisodeColumns, FileReport]:
+    path = Path(path)
+    if use_cache and path.is_file():
+        hit = _load_cached(path)
+        if hit is not None:
+            return hit
+    result = read_log(path)
+    if use_cache:
+        _store_cached(path, *result)
+    return result
+
+
+# -- assembling ----------------------------------------------------------------------------
+def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
+    """Files as given; folders contribute their *.mcap files (sorted)."""
+    found: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            found.extend(sorted(path.glob("*.mcap")))
+        elif path.exists():
+            found.append(path)
+        else:
+            raise LogFormatError(f"{path}: no such file or folder")
+    return found
+
+
+def load_corpus(paths: Iterable[str | Path], use_cache: bool = True,
+                allow_mixed_agents: bool = False) -> Corpus:
+    files = expand_paths(paths)
+    if not files:
+        raise CorpusError("no .mcap logs found in the given paths")
+    parts = [read_columns(path, use_cache) for path in files]
+    return combine(files, parts, allow_mixed_agents)
+
+
+def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:
+    first_meta = parts[0][0]
+    seen: dict[int, str] = {}
+    for path, (meta, columns, _) in zip(files, parts, strict=True):
+        if meta.case != first_meta.case:
+            raise CorpusError(f"{path}: case {meta.case!r} differs from {first_meta.case!r} "
+                              f"in {files[0]}")
+        if meta.n_actions != first_meta.n_actions or meta.state_dim != first_meta.state_dim:
+            raise CorpusError(f"{path}: action count or state size differs from {files[0]}")
+        if meta.agent_sha256 != first_meta.agent_sha256 and not allow_mixed_agents:
+            raise CorpusError(f"{path}: recorded with agent {meta.agent_name} "
+                              f"({meta.agent_sha256[:12]}), {files[0]} with "
+                              f"{first_meta.agent_name} ({first_meta.agent_sha256[:12]}); "
+                              "a monitor is specific to one agent")
+        for eid in columns.episode_id.tolist():
+            if eid in seen:
+                raise CorpusError(f"{path}: episode {eid} also appears in {seen[eid]}")
+            seen[eid] = str(path)
+    columns_list = [columns for _, columns, _ in parts]
+    lengths = np.concatenate([np.diff(c.offsets) for c in columns_list])
+    return Corpus(
+        states=np.concatenate([c.states for c in columns_list]),
+        actions=np.concatenate([c.actions for c in columns_list]),
+        q_values=np.concatenate([c.q_values for c in columns_list]),
+        rewards=np.concatenate([c.rewards for c in columns_list]),
+        offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        episode_id=np.concatenate([c.episode_id for c in columns_list]),
+        seed=np.concatenate([c.seed for c in columns_list]),
+        unsafe=np.concatenate([c.unsafe for c in columns_list]),
+        termination=np.concatenate([c.termination.astype(str) for c in columns_list]),
+        episode_return=np.concatenate([c.episode_return for c in columns_list]),
+        final_state=np.concatenate([c.final_state for c in columns_list]),
+        file_index=np.concatenate([np.full(len(c.episode_id), i, dtype=np.int32)
+                                   for i, c in enumerate(columns_list)]),
+        files=[str(f) for f in files],
+        metadata=[meta for meta, _, _ in parts],
+        reports=[report for _, _, report in parts],
+    )

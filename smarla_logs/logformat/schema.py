@@ -1,0 +1,110 @@
+"""Protobuf schemas of the log format v1, built in code so no protoc step is needed.
+
+The same descriptors are embedded in every MCAP file (as a FileDescriptorSet), which is what
+lets Foxglove, `rerun mcap convert` and mcap-protobuf-support decode the logs without our code.
+docs/log-format.md shows them as .proto text; a test keeps the two in step.
+"""
+
+from __future__ import annotations
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+FORMAT_VERSION = "1"
+PACKAGE = "smarla.v1"
+PROFILE = "smarla"
+METADATA_NAME = "smarla.recording"
+
+TOPIC_EPISODE_START = "/smarla/episode_start"
+TOPIC_STEP = "/smarla/step"
+TOPIC_EPISODE_END = "/smarla/episode_end"
+TOPIC_VEHICLES = "/smarla/scene/vehicles"
+
+_F = descriptor_pb2.FieldDescriptorProto
+_SCALARS = {
+    "uint64": _F.TYPE_UINT64, "uint32": _F.TYPE_UINT32, "double": _F.TYPE_DOUBLE,
+    "bool": _F.TYPE_BOOL, "string": _F.TYPE_STRING,
+}
+
+# message name -> [(field name, type, repeated)], field numbers in order from 1.
+MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
+    "EpisodeStart": [("episode_id", "uint64", False), ("seed", "uint64", False)],
+    "Step": [
+        ("episode_id", "uint64", False), ("t", "uint32", False), ("state", "double", True),
+        ("action", "uint32", False), ("q_values", "double", True), ("reward", "double", False),
+    ],
+    "EpisodeEnd": [
+        ("episode_id", "uint64", False), ("length", "uint32", False), ("unsafe", "bool", False),
+        ("termination", "string", False), ("episode_return", "double", False),
+        ("seed", "uint64", False), ("final_state", "double", True),
+    ],
+    "Vehicles": [
+        ("episode_id", "uint64", False), ("t", "uint32", False), ("x", "double", True),
+        ("y", "double", True), ("heading", "double", True), ("speed", "double", True),
+        ("length", "double", True), ("width", "double", True), ("crashed", "bool", True),
+    ],
+}
+
+
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    proto = descriptor_pb2.FileDescriptorProto(
+        name="smarla/v1/smarla.proto", package=PACKAGE, syntax="proto3"
+    )
+    for message_name, fields in MESSAGES.items():
+        message = proto.message_type.add(name=message_name)
+        for number, (field_name, kind, repeated) in enumerate(fields, start=1):
+            message.field.add(
+                name=field_name, number=number, type=_SCALARS[kind],
+                label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
+            )
+    return proto
+
+
+FILE_DESCRIPTOR_PROTO = _file_descriptor()
+_POOL = descriptor_pool.DescriptorPool()
+_POOL.Add(FILE_DESCRIPTOR_PROTO)
+
+
+def _batch_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """Reader-only wrapper `repeated Step steps = 1`: lets one protobuf parse decode a whole
+    chunk's steps (its wire form is just the step messages, each length-prefixed)."""
+    proto = descriptor_pb2.FileDescriptorProto(
+        name="smarla/v1/reader_batch.proto", package=PACKAGE, syntax="proto3",
+        dependency=[FILE_DESCRIPTOR_PROTO.name],
+    )
+    message = proto.message_type.add(name="StepBatch")
+    message.field.add(name="steps", number=1, type=_F.TYPE_MESSAGE, label=_F.LABEL_REPEATED,
+                      type_name=f".{PACKAGE}.Step")
+    return proto
+
+
+_POOL.Add(_batch_descriptor())
+
+
+def message_class(name: str):
+    return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"{PACKAGE}.{name}"))
+
+
+EpisodeStart = message_class("EpisodeStart")
+Step = message_class("Step")
+EpisodeEnd = message_class("EpisodeEnd")
+Vehicles = message_class("Vehicles")
+StepBatch = message_class("StepBatch")
+
+
+def schema_data() -> bytes:
+    """The FileDescriptorSet stored as each schema's data (the MCAP protobuf convention)."""
+    descriptor_set = descriptor_pb2.FileDescriptorSet()
+    descriptor_set.file.append(FILE_DESCRIPTOR_PROTO)
+    return descriptor_set.SerializeToString()
+
+
+def proto_text() -> str:
+    """The schemas as .proto source, for docs and for readers in other languages."""
+    lines = ['syntax = "proto3";', f"package {PACKAGE};", ""]
+    for message_name, fields in MESSAGES.items():
+        lines.append(f"message {message_name} {{")
+        for number, (field_name, kind, repeated) in enumerate(fields, start=1):
+            prefix = "repeated " if repeated else ""
+            lines.append(f"  {prefix}{kind} {field_name} = {number};")
+        lines.append("}")
+    return "\n".join(lines) + "\n"
