@@ -58,16 +58,22 @@ def record(
 
     agent_path = agent or shipped_agent(case)
     unsafe_count = [0, 0]
-    with progress_bar() as progress:
-        task = progress.add_task(f"recording {case}", total=episodes, note="")
+    # Started on the first finished episode, so set-up errors print alone, without a bar.
+    progress = progress_bar()
+    task = progress.add_task(f"recording {case}", total=episodes, note="")
 
-        def on_episode(unsafe: bool) -> None:
-            unsafe_count[0] += 1
-            unsafe_count[1] += int(unsafe)
-            progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
+    def on_episode(unsafe: bool) -> None:
+        if unsafe_count[0] == 0:
+            progress.start()
+        unsafe_count[0] += 1
+        unsafe_count[1] += int(unsafe)
+        progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
 
+    try:
         files = record_episodes(case, agent_path, episodes, seed, out, shard_size=shard_size,
                                 jobs=jobs, overwrite=overwrite, on_episode=on_episode)
+    finally:
+        progress.stop()
     rate = unsafe_count[1] / max(1, unsafe_count[0])
     console.print(f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
                   f"{unsafe_count[1]} unsafe ({rate:.1%})")
@@ -183,7 +189,9 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
 
 def main() -> None:
     try:
-        app(standalone_mode=False)
+        # Without standalone mode click returns Exit codes instead of raising them.
+        code = app(standalone_mode=False)
+        sys.exit(code if isinstance(code, int) else 0)
     except SmarlaError as exc:
         err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
         sys.exit(1)

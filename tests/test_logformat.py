@@ -1,0 +1,85 @@
+"""The log format: round trip, decoding without project code, recovery, the documented schema."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from synthetic import episode_arrays, write_log
+
+from smarla_logs.errors import LogFormatError
+from smarla_logs.logformat import read_log
+from smarla_logs.logformat.schema import proto_text
+
+EPISODES = [(10, 5, False), (11, 7, True), (12, 3, False)]
+
+
+def test_round_trip_returns_every_episode_exactly(tmp_path: Path) -> None:
+    path = write_log(tmp_path / "a.mcap", EPISODES)
+    meta, columns, report = read_log(path)
+    assert report.intact and report.episodes == 3 and report.steps == 15
+    assert meta.case == "synthetic" and meta.n_actions == 2 and meta.state_dim == 3
+    assert columns.episode_id.tolist() == [10, 11, 12]
+    assert columns.unsafe.tolist() == [False, True, False]
+    assert columns.offsets.tolist() == [0, 5, 12, 15]
+    for i, (episode_id, length, _) in enumerate(EPISODES):
+        states, q_values = episode_arrays(episode_id, length, 2, 3)
+        part = slice(columns.offsets[i], columns.offsets[i + 1])
+        np.testing.assert_array_equal(columns.q_values[part], q_values)
+        np.testing.assert_array_equal(columns.states[part], states)
+        np.testing.assert_array_equal(columns.final_state[i], states[-1])
+
+
+def test_plain_mcap_protobuf_decodes_without_project_code(tmp_path: Path) -> None:
+    path = write_log(tmp_path / "a.mcap", EPISODES)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        topics: dict[str, int] = {}
+        for _, channel, _, decoded in reader.iter_decoded_messages():
+            topics[channel.topic] = topics.get(channel.topic, 0) + 1
+            if channel.topic == "/smarla/step":
+                assert len(decoded.q_values) == 2
+    assert topics == {"/smarla/episode_start": 3, "/smarla/step": 15, "/smarla/episode_end": 3}
+
+
+@pytest.mark.parametrize("steps_in_file", [0, 4])
+def test_unfinished_episode_is_reported_not_returned(tmp_path: Path, steps_in_file: int) -> None:
+    path = write_log(tmp_path / "a.mcap", EPISODES, finish=False,
+                     open_episode=(13, steps_in_file))
+    _, columns, report = read_log(path)
+    assert columns.episode_id.tolist() == [10, 11, 12]
+    assert [(lost.episode_id, lost.steps_found) for lost in report.lost] == [(13, steps_in_file)]
+    assert not report.footer_found and not report.intact
+
+
+def test_truncated_file_keeps_every_complete_episode(tmp_path: Path) -> None:
+    full = write_log(tmp_path / "full.mcap", EPISODES)
+    data = full.read_bytes()
+    _, whole, _ = read_log(full)
+    for cut in range(200, len(data), 97):
+        part = tmp_path / "cut.mcap"
+        part.write_bytes(data[:cut])
+        try:
+            _, columns, report = read_log(part)
+        except LogFormatError:
+            continue  # cut before the metadata record: nothing to recover, clear error
+        kept = columns.episode_id.tolist()
+        assert kept == whole.episode_id.tolist()[:len(kept)]
+        np.testing.assert_array_equal(columns.q_values, whole.q_values[:columns.offsets[-1]])
+
+
+def test_not_mcap_is_a_clear_error(tmp_path: Path) -> None:
+    bogus = tmp_path / "bogus.mcap"
+    bogus.write_text("hello, not a log")
+    with pytest.raises(LogFormatError, match="bogus.mcap: not an MCAP file"):
+        read_log(bogus)
+
+
+def test_docs_show_the_embedded_schema() -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "log-format.md").read_text()
+    block = re.search(r"```proto\n(.*?)```", doc, re.S)
+    assert block and block.group(1) == proto_text()

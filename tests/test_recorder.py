@@ -1,0 +1,186 @@
+"""Recording real episodes: labels agree with states, reproducibility, crash safety, bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from smarla_logs.corpus import load_corpus
+from smarla_logs.logformat import read_log
+
+
+def smarla(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "smarla_logs.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def decode_plain(path: Path) -> tuple[list, list]:
+    """Steps and episode ends decoded with mcap + mcap-protobuf-support only."""
+    steps, ends = [], []
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, _, message in reader.iter_decoded_messages():
+            if channel.topic == "/smarla/step":
+                steps.append(message)
+            elif channel.topic == "/smarla/episode_end":
+                ends.append(message)
+    return steps, ends
+
+
+def test_cartpole_recording_decodes_with_plain_mcap_and_labels_match(tmp_path: Path) -> None:
+    result = smarla("record", "cartpole", "--episodes", "50", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    (path,) = sorted(tmp_path.glob("*.mcap"))
+    steps, ends = decode_plain(path)
+    assert len(ends) == 50
+    assert all(len(step.q_values) == 2 for step in steps)
+    steps_per_episode: dict[int, int] = {}
+    for step in steps:
+        steps_per_episode[step.episode_id] = steps_per_episode.get(step.episode_id, 0) + 1
+    for end in ends:
+        assert steps_per_episode[end.episode_id] == end.length
+        assert end.unsafe == (abs(end.final_state[0]) > 2.4)
+    labels = {end.unsafe for end in ends}
+    assert labels == {True, False}, "the shipped agent should fail in some of 50 episodes"
+
+
+def test_mountaincar_label_iff_left_border(tmp_path: Path, mountaincar_agent: Path) -> None:
+    from recorders.recorder import record
+
+    (path,) = record("mountaincar", mountaincar_agent, 40, 0, tmp_path)
+    _, ends = decode_plain(path)
+    assert all(end.unsafe == (end.final_state[0] <= -1.2) for end in ends)
+    assert any(end.unsafe for end in ends) and not all(end.unsafe for end in ends)
+    assert {end.termination for end in ends if end.unsafe} == {"left_border"}
+
+
+def test_same_seed_and_agent_give_identical_files(tmp_path: Path, cartpole_agent: Path) -> None:
+    from recorders.recorder import record
+
+    (first,) = record("cartpole", cartpole_agent, 6, 123, tmp_path / "a")
+    (second,) = record("cartpole", cartpole_agent, 6, 123, tmp_path / "b")
+    assert first.read_bytes() == second.read_bytes()
+    (other,) = record("cartpole", cartpole_agent, 6, 124, tmp_path / "c")
+    assert read_log(other)[1].episode_id.tolist() == list(range(124, 130))
+
+
+def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: Path) -> None:
+    from recorders.recorder import record
+
+    serial = record("cartpole", cartpole_agent, 6, 5, tmp_path / "s", shard_size=3)
+    parallel = record("cartpole", cartpole_agent, 6, 5, tmp_path / "p", shard_size=3, jobs=2)
+    assert [p.read_bytes() for p in serial] == [p.read_bytes() for p in parallel]
+    assert load_corpus([tmp_path / "p"]).episode_id.tolist() == list(range(5, 11))
+
+
+KILL_SCRIPT = textwrap.dedent("""
+    import sys, time
+    from pathlib import Path
+    from recorders.agents import CallableAgent, load_agent
+    from recorders.recorder import record
+    inner = load_agent(sys.argv[1])
+    calls = {"n": 0}
+    def q(obs):
+        # Hang inside episode 3 (ids 0..2 finish), after signalling the test to kill us.
+        calls["n"] += 1
+        if calls["episode"] == 3 and calls["t"] == 50:
+            Path(sys.argv[3]).write_text("ready")
+            time.sleep(600)
+        calls["t"] += 1
+        return inner.q_values(obs)
+    agent = CallableAgent(q, inner.n_actions, name="hanging")
+    def on_episode(unsafe):
+        calls["episode"] += 1
+        calls["t"] = 0
+    calls["episode"], calls["t"] = 0, 0
+    record("cartpole", agent, 10, 0, sys.argv[2], on_episode=on_episode)
+""")
+
+
+def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path: Path, cartpole_agent: Path
+                                                       ) -> None:
+    from recorders.recorder import record
+
+    marker = tmp_path / "ready"
+    script = tmp_path / "hang.py"
+    script.write_text(KILL_SCRIPT)
+    process = subprocess.Popen([sys.executable, str(script), str(cartpole_agent),
+                                str(tmp_path / "killed"), str(marker)],
+                               env={**os.environ, "PYTHONPATH": str(Path.cwd())})
+    deadline = time.time() + 120
+    while not marker.exists():
+        assert process.poll() is None, "recording exited before reaching the kill point"
+        assert time.time() < deadline
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    (killed,) = (tmp_path / "killed").glob("*.mcap")
+    _, columns, report = read_log(killed)
+    (clean,) = record("cartpole", cartpole_agent, 3, 0, tmp_path / "clean")
+    _, expected, _ = read_log(clean)
+    assert columns.episode_id.tolist() == [0, 1, 2]
+    np.testing.assert_array_equal(columns.q_values, expected.q_values)
+    assert [lost.episode_id for lost in report.lost] == [3]
+    assert not report.footer_found
+
+
+@pytest.mark.parametrize("args, message", [
+    (["record", "pong", "--out", "{tmp}/x"], "unknown case study 'pong'"),
+    (["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
+     "has 2 actions but mountaincar has 3"),
+    (["record", "cartpole", "--out", "{tmp}/afile/sub"], "cannot create output folder"),
+    (["inspect", "{tmp}/afile"], "afile: not an MCAP file"),
+    (["inspect", "{tmp}/missing.mcap"], "missing.mcap: no such file"),
+])
+def test_bad_input_gives_one_clear_line(tmp_path: Path, args: list[str], message: str) -> None:
+    (tmp_path / "afile").write_text("not a log")
+    agents = Path(__file__).resolve().parents[1] / "sample_logs" / "agents"
+    result = smarla(*[a.format(tmp=tmp_path, agents=agents) for a in args])
+    assert result.returncode == 1
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -> None:
+    from recorders.recorder import record
+
+    (path,) = record("cartpole", cartpole_agent, 4, 0, tmp_path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 3 // 4])
+    result = smarla("inspect", "--check", str(path))
+    assert result.returncode == 3
+    assert "lost" in result.stdout
+    result = smarla("inspect", "--json", str(path))
+    assert result.returncode == 0
+    import json
+
+    summary = json.loads(result.stdout)
+    assert summary["total"]["episodes"] < 4 and not summary["files"][0]["footer_found"]
+
+
+def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: Path) -> None:
+    from recorders.recorder import record
+    from rerun.chunk import RrdReader
+
+    (path,) = record("cartpole", cartpole_agent, 2, 0, tmp_path)
+    rrd = tmp_path / "log.rrd"
+    subprocess.run([sys.executable, "-m", "rerun", "mcap", "convert", str(path), "-o", str(rrd)],
+                   check=True, capture_output=True, timeout=120)
+    q_values = []
+    for chunk in RrdReader(rrd).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/smarla/step" and "smarla.v1.Step:message" in batch.schema.names:
+            for row in batch.column("smarla.v1.Step:message").to_pylist():
+                q_values.extend(message["q_values"] for message in row)
+    _, columns, _ = read_log(path)
+    np.testing.assert_array_equal(np.array(q_values), columns.q_values)
