@@ -187,6 +187,106 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
                               f"({lost['steps_found']} steps found): {lost['reason']}")
 
 
+# -- monitoring --------------------------------------------------------------------------------
+@app.command()
+def train(
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
+    d: Annotated[float | None, typer.Option("--d", help="abstraction level (default: chosen "
+                                                      "by hold-out F1)")] = None,
+    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
+    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
+    seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
+) -> None:
+    """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
+    from .corpus import load_corpus
+    from .levels import choose_level
+    from .monitor import SafetyMonitor
+
+    corpus = load_corpus(logs)
+    _warn_lost(corpus)
+    if d is None:
+        with progress_bar() as progress:
+            task = progress.add_task("choosing level d", total=4, note="")
+
+            def on_trial(trial) -> None:
+                progress.update(task, advance=1, note=f"d={trial.d:.4g}: {trial.n_states} "
+                                f"states, F1 {trial.holdout_macro_f1:.3f}")
+
+            d, trials = choose_level(corpus, features, n_trees=trees, seed=seed,
+                                     on_trial=on_trial)
+        for trial in trials:
+            console.print(f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
+                          f"F1 {trial.holdout_macro_f1:.3f}")
+        console.print(f"chose d={d:.4g}")
+    monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed)
+    monitor.save(out)
+    info = monitor.info
+    report = info.holdout_report
+    table = Table(title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
+                        f"{info.train_episodes}-episode corpus")
+    for column in ("class", "precision", "recall", "F1", "support"):
+        table.add_column(column, justify="right")
+    for name in ("safe", "unsafe", "macro avg", "weighted avg"):
+        if name in report:
+            row = report[name]
+            table.add_row(name, f"{row['precision']:.3f}", f"{row['recall']:.3f}",
+                          f"{row['f1-score']:.3f}", str(int(row["support"])))
+    console.print(table)
+    console.print(f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
+                  f"{info.features} features, {info.n_trees} trees, trained on "
+                  f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}")
+
+
+@app.command()
+def replay(
+    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+    lag: Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")] = False,
+    alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
+) -> None:
+    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
+    from .corpus import load_corpus
+    from .monitor import SafetyMonitor
+    from .replay import confusion_summary
+    from .replay import replay as run_replay
+
+    monitor = SafetyMonitor.load(monitor_file)
+    corpus = load_corpus(logs, allow_mixed_agents=True)
+    _warn_lost(corpus)
+    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
+        err_console.print("warning: these logs were recorded with another agent than the "
+                          "monitor's training logs")
+    risk, decisions = run_replay(monitor, corpus, threshold, lag=lag,
+                                 alarm_on_unseen=alarm_on_unseen)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        risk.to_parquet(out / "risk.parquet", index=False)
+        risk.to_csv(out / "risk.csv", index=False)
+        decisions.to_csv(out / "decisions.csv", index=False)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+    summary = confusion_summary(decisions)
+    table = Table(title=f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe), "
+                        f"T={threshold}")
+    for column in summary.columns:
+        table.add_column(column, justify="right")
+    for row in summary.itertuples(index=False):
+        table.add_row(row.criterion, str(row.TP), str(row.FP), str(row.FN), str(row.TN),
+                      f"{row.recall:.3f}", f"{row.fp_rate:.3f}", f"{row.mean_alarm_step:.1f}")
+    console.print(table)
+    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
+
+
+def _warn_lost(corpus) -> None:
+    lost = corpus.lost()
+    if lost:
+        err_console.print(f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
+                          f"{lost[0][0]}: episode {lost[0][1].episode_id} ({lost[0][1].reason})")
+
+
 def main() -> None:
     try:
         # Without standalone mode click returns Exit codes instead of raising them.

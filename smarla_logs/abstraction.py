@@ -1,0 +1,80 @@
+"""Q*-irrelevance abstraction: a step's abstract state is the tuple over actions of ceil(Q/d).
+
+The vocabulary is the set of abstract states seen in training. Rows are matched to it by a
+single sort over packed row bytes (no Python loop over steps); unseen rows map to -1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import MonitorError
+
+UNSEEN = -1
+
+
+def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
+    """(steps, actions) int64 keys ceil(Q/d)."""
+    if not d > 0:
+        raise MonitorError(f"abstraction level d must be positive, got {d}")
+    return np.ceil(np.asarray(q_values, dtype=np.float64) / d).astype(np.int64)
+
+
+def _row_bytes(keys: np.ndarray) -> np.ndarray:
+    keys = np.ascontiguousarray(keys, dtype=np.int64)
+    return keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1]))).ravel()
+
+
+class QIrrelevanceAbstraction:
+    def __init__(self, d: float, vocabulary: np.ndarray):
+        self.d = float(d)
+        self.vocabulary = np.asarray(vocabulary, dtype=np.int64)  # (states, actions), sorted
+        self._sorted_bytes = _row_bytes(self.vocabulary)
+        self._index = {tuple(row): i for i, row in enumerate(self.vocabulary.tolist())}
+
+    @classmethod
+    def fit(cls, q_values: np.ndarray, d: float) -> QIrrelevanceAbstraction:
+        keys = abstract_keys(q_values, d)
+        rows = _row_bytes(keys)
+        _, first = np.unique(rows, return_index=True)
+        return cls(d, keys[first])  # np.unique sorts by row bytes: the order we search in
+
+    @property
+    def n_states(self) -> int:
+        return len(self.vocabulary)
+
+    @property
+    def n_actions(self) -> int:
+        return self.vocabulary.shape[1]
+
+    def transform(self, q_values: np.ndarray) -> np.ndarray:
+        """Vocabulary index of every step, UNSEEN (-1) where the abstract state is new."""
+        rows = _row_bytes(abstract_keys(q_values, self.d))
+        position = np.searchsorted(self._sorted_bytes, rows)
+        position = np.minimum(position, max(self.n_states - 1, 0))
+        found = self._sorted_bytes[position] == rows if self.n_states else np.zeros(len(rows), bool)
+        return np.where(found, position, UNSEEN).astype(np.int64)
+
+    def state_of(self, q_values: np.ndarray) -> int:
+        """One step's index (the online path: a dict lookup, no array search)."""
+        key = tuple(np.ceil(np.asarray(q_values, dtype=np.float64) / self.d).astype(np.int64)
+                    .tolist())
+        return self._index.get(key, UNSEEN)
+
+
+def count_states(q_values: np.ndarray, d: float) -> int:
+    return len(np.unique(_row_bytes(abstract_keys(q_values, d))))
+
+
+def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 40) -> float:
+    """The d whose vocabulary on these Q-values has about `target` abstract states (bisection on
+    log d; the count falls as d grows)."""
+    spread = float(np.ptp(q_values)) or 1.0
+    low, high = np.log(spread * 1e-7), np.log(spread * 10)
+    for _ in range(iterations):
+        middle = (low + high) / 2
+        if count_states(q_values, float(np.exp(middle))) > target:
+            low = middle
+        else:
+            high = middle
+    return float(np.exp(high))

@@ -1,0 +1,109 @@
+"""Exact per-tree unsafe probabilities of a random forest, fast, and stored without pickle.
+
+A fitted RandomForestClassifier is reduced to its trees' node arrays. Batch evaluation rebuilds
+sklearn's own Cython `Tree` objects from those arrays and calls `Tree.apply` once per tree on a
+whole matrix, so leaves (and so probabilities) are exactly sklearn's; the step-by-step online
+path walks the same arrays in Python and only re-walks trees whose path tests the feature that
+just changed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from sklearn.tree._tree import Tree
+
+_NODE_FIELDS = ("left_child", "right_child", "feature", "threshold", "impurity",
+                "n_node_samples", "weighted_n_node_samples", "missing_go_to_left")
+
+
+@dataclass
+class TreeArrays:
+    nodes: np.ndarray  # sklearn's structured node array
+    values: np.ndarray  # (nodes, 1, classes) as sklearn stores them
+    max_depth: int
+
+    @property
+    def unsafe_probability(self) -> np.ndarray:
+        """Per node: the tree's predict_proba for the unsafe class (column 1) at that leaf."""
+        v = self.values[:, 0, :]
+        return v[:, 1] / v.sum(axis=1)
+
+
+class TreeEnsemble:
+    def __init__(self, trees: list[TreeArrays], n_features: int):
+        self.trees = trees
+        self.n_features = n_features
+        self._sk_trees = [self._as_sklearn(t) for t in trees]
+        self.leaf_p = [t.unsafe_probability for t in trees]
+        self.left = [t.nodes["left_child"] for t in trees]
+        self.right = [t.nodes["right_child"] for t in trees]
+        self.feature = [t.nodes["feature"] for t in trees]
+        self.threshold = [t.nodes["threshold"] for t in trees]
+
+    @property
+    def n_trees(self) -> int:
+        return len(self.trees)
+
+    @classmethod
+    def from_sklearn(cls, forest) -> TreeEnsemble:
+        if list(forest.classes_) != [False, True]:
+            raise ValueError(f"forest classes must be [False, True], got {forest.classes_}")
+        trees = []
+        for estimator in forest.estimators_:
+            state = estimator.tree_.__getstate__()
+            trees.append(TreeArrays(state["nodes"].copy(), state["values"].copy(),
+                                    int(state["max_depth"])))
+        return cls(trees, forest.n_features_in_)
+
+    def _as_sklearn(self, arrays: TreeArrays) -> Tree:
+        tree = Tree(self.n_features, np.array([2], dtype=np.intp), 1)
+        tree.__setstate__({"max_depth": arrays.max_depth, "node_count": len(arrays.nodes),
+                           "nodes": arrays.nodes, "values": arrays.values})
+        return tree
+
+    def tree_probabilities(self, matrix: sparse.csr_matrix | np.ndarray) -> np.ndarray:
+        """(rows, trees) unsafe probability of every tree for every row."""
+        if sparse.issparse(matrix):
+            matrix = sparse.csr_matrix(matrix, dtype=np.float32)
+            matrix.sort_indices()
+        else:
+            matrix = np.ascontiguousarray(matrix, dtype=np.float32)
+        out = np.empty((matrix.shape[0], self.n_trees))
+        for i, tree in enumerate(self._sk_trees):
+            out[:, i] = self.leaf_p[i][tree.apply(matrix)]
+        return out
+
+    # -- online ---------------------------------------------------------------------------
+    def leaf_from(self, tree: int, node: int, features: dict[int, float]) -> tuple[int, list]:
+        """Walks tree `tree` from `node` with sparse features; returns the leaf and the path
+        (node, feature) pairs it tested."""
+        left, right = self.left[tree], self.right[tree]
+        feature, threshold = self.feature[tree], self.threshold[tree]
+        path = []
+        while left[node] != -1:
+            f = int(feature[node])
+            path.append((node, f))
+            node = int(left[node] if features.get(f, 0.0) <= threshold[node] else right[node])
+        return node, path
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        arrays = {}
+        for i, tree in enumerate(self.trees):
+            arrays[f"tree{i}_nodes"] = tree.nodes
+            arrays[f"tree{i}_values"] = tree.values
+        arrays["tree_max_depth"] = np.array([t.max_depth for t in self.trees], dtype=np.int64)
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays, n_trees: int, n_features: int) -> TreeEnsemble:
+        depths = arrays["tree_max_depth"]
+        trees = []
+        for i in range(n_trees):
+            nodes = arrays[f"tree{i}_nodes"]
+            if nodes.dtype.names is None or set(_NODE_FIELDS) - set(nodes.dtype.names):
+                raise ValueError(f"tree {i} has no sklearn node layout")
+            trees.append(TreeArrays(nodes, arrays[f"tree{i}_values"], int(depths[i])))
+        return cls(trees, n_features)

@@ -1,0 +1,242 @@
+"""SafetyMonitor: the fitted SMARLA monitor (abstraction + forest), replay, save/load, online.
+
+Replay semantics (SMARLA.md section 4): at step t the monitor scores the prefix 0..t (or 0..t-1
+with `lag=True`, the authors' code). P = mean of the trees' unsafe probabilities, sigma their
+standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from sklearn.ensemble import RandomForestClassifier
+from sklearn.metrics import classification_report
+from sklearn.model_selection import train_test_split
+
+from . import __version__
+from .abstraction import UNSEEN, QIrrelevanceAbstraction
+from .corpus import Corpus
+from .errors import MonitorError
+from .features import FREQUENCY, KINDS, PRESENCE, episode_matrix, prefix_rows
+from .forest import TreeEnsemble
+
+MONITOR_FORMAT = "smarla-monitor/1"
+Z = 1.96
+CRITERIA = ("upper", "probability", "lower")
+
+
+@dataclass
+class MonitorInfo:
+    case: str
+    n_actions: int
+    action_names: list[str]
+    d: float
+    features: str
+    n_trees: int
+    seed: int
+    agent_sha256: str
+    corpus_fingerprint: str
+    train_episodes: int
+    train_unsafe: int
+    holdout_report: dict = field(default_factory=dict)
+    library_version: str = __version__
+
+
+@dataclass
+class RiskCurves:
+    """One row per episode step, episodes in corpus order."""
+
+    episode_index: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    sigma: np.ndarray
+    low: np.ndarray
+    up: np.ndarray
+    unseen: np.ndarray  # unseen abstract states so far in the episode
+
+    def value(self, criterion: str) -> np.ndarray:
+        return {"upper": self.up, "probability": self.p, "lower": self.low}[criterion]
+
+
+def check_corpus_fits(corpus: Corpus, case: str | None = None, n_actions: int | None = None
+                      ) -> None:
+    if corpus.n_episodes == 0:
+        raise MonitorError("the corpus holds no complete episodes")
+    if case is not None and corpus.case != case:
+        raise MonitorError(f"{corpus.files[0]}: logs of case {corpus.case!r}, monitor was "
+                           f"trained on {case!r}")
+    if n_actions is not None and corpus.n_actions != n_actions:
+        raise MonitorError(f"{corpus.files[0]}: logs have {corpus.n_actions} actions, monitor "
+                           f"expects {n_actions}")
+    bad = ~np.isfinite(corpus.q_values).all(axis=1)
+    if bad.any():
+        step = int(np.flatnonzero(bad)[0])
+        episode = int(np.searchsorted(corpus.offsets, step, side="right") - 1)
+        file = corpus.files[corpus.file_index[episode]]
+        raise MonitorError(f"{file}: episode {corpus.episode_id[episode]} has non-finite "
+                           f"Q-values at step {step - corpus.offsets[episode]}")
+
+
+def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
+    forest = RandomForestClassifier(n_estimators=n_trees, class_weight="balanced",
+                                    random_state=seed, n_jobs=1)
+    return forest.fit(matrix, labels)
+
+
+class SafetyMonitor:
+    def __init__(self, abstraction: QIrrelevanceAbstraction, ensemble: TreeEnsemble,
+                 info: MonitorInfo):
+        self.abstraction = abstraction
+        self.ensemble = ensemble
+        self.info = info
+
+    # -- training -------------------------------------------------------------------------
+    @classmethod
+    def fit(cls, corpus: Corpus, d: float, features: str = PRESENCE, n_trees: int = 100,
+            seed: int = 0, holdout: float = 0.3) -> SafetyMonitor:
+        """Reports macro/per-class metrics on a stratified hold-out split of the episodes, then
+        fits the monitor on all of them (vocabulary included)."""
+        if features not in KINDS:
+            raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
+        check_corpus_fits(corpus)
+        labels = corpus.unsafe
+        if labels.all() or not labels.any():
+            raise MonitorError(f"{corpus.files[0]}: training corpus needs both safe and unsafe "
+                               f"episodes ({int(labels.sum())} of {len(labels)} unsafe)")
+        report = {}
+        if holdout > 0 and min(labels.sum(), (~labels).sum()) >= 2:
+            train, test = train_test_split(np.arange(corpus.n_episodes), test_size=holdout,
+                                           stratify=labels, random_state=seed)
+            part = corpus.subset(train)
+            model = cls._fit_on(part, d, features, n_trees, seed)
+            predicted = model.episode_probability(corpus.subset(test)) >= 0.5
+            report = classification_report(labels[test], predicted, output_dict=True,
+                                           zero_division=0, target_names=["safe", "unsafe"])
+            report["n_train"], report["n_test"] = len(train), len(test)
+        monitor = cls._fit_on(corpus, d, features, n_trees, seed)
+        monitor.info.holdout_report = report
+        return monitor
+
+    @classmethod
+    def _fit_on(cls, corpus: Corpus, d: float, features: str, n_trees: int, seed: int
+                ) -> SafetyMonitor:
+        abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
+        states = abstraction.transform(corpus.q_values)
+        matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
+        forest = _fit_forest(matrix, corpus.unsafe, n_trees, seed)
+        meta = corpus.metadata[0]
+        info = MonitorInfo(
+            case=corpus.case, n_actions=corpus.n_actions, action_names=list(meta.action_names),
+            d=float(d), features=features, n_trees=n_trees, seed=seed,
+            agent_sha256=meta.agent_sha256, corpus_fingerprint=corpus.fingerprint(),
+            train_episodes=corpus.n_episodes, train_unsafe=int(corpus.unsafe.sum()))
+        return cls(abstraction, TreeEnsemble.from_sklearn(forest), info)
+
+    # -- scoring --------------------------------------------------------------------------
+    def episode_probability(self, corpus: Corpus) -> np.ndarray:
+        """P(unsafe) of each whole episode."""
+        states = self.abstraction.transform(corpus.q_values)
+        matrix = episode_matrix(states, corpus.offsets, self.abstraction.n_states,
+                                self.info.features)
+        return self.ensemble.tree_probabilities(matrix).mean(axis=1)
+
+    def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
+        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        states = self.abstraction.transform(corpus.q_values)
+        rows = prefix_rows(states, corpus.offsets, self.abstraction.n_states, self.info.features)
+        per_tree = self.ensemble.tree_probabilities(rows.matrix)  # (distinct prefixes, trees)
+        empty = self.ensemble.tree_probabilities(np.zeros((1, self.abstraction.n_states)))[0]
+        row_of_step = rows.row_of_step
+        if lag:  # step t scores steps 0..t-1: shift by one inside each episode
+            shifted = np.empty_like(row_of_step)
+            shifted[1:] = row_of_step[:-1]
+            shifted[corpus.offsets[:-1]] = -1
+            row_of_step = shifted
+        table = np.vstack([per_tree, empty[None, :]])  # index -1 -> the empty prefix
+        values = table[row_of_step]
+        p = values.mean(axis=1)
+        sigma = values.std(axis=1)
+        half = Z * sigma / np.sqrt(self.ensemble.n_trees)
+        episode_index = corpus.step_episode
+        t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
+        unseen_step = (states == UNSEEN).astype(np.int64)
+        unseen = _cumsum_within(unseen_step, corpus.offsets)
+        if lag:
+            unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
+        return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
+
+    # -- online ---------------------------------------------------------------------------
+    def online(self, threshold: float = 0.5, alarm_on_unseen: bool = False):
+        from .online import OnlineMonitor
+
+        return OnlineMonitor(self, threshold, alarm_on_unseen)
+
+    # -- files ----------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        arrays = {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
+        header = {"format": MONITOR_FORMAT, "info": asdict(self.info),
+                  "n_features": self.abstraction.n_states}
+        header["checksum"] = _checksum(header, arrays)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as stream:
+            np.savez_compressed(stream, header=np.array(json.dumps(header, sort_keys=True)),
+                                **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> SafetyMonitor:
+        path = Path(path)
+        if not path.is_file():
+            raise MonitorError(f"{path}: no such monitor file")
+        try:
+            # allow_pickle=False: an object array (the only way npz can carry code) is refused.
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {name: data[name] for name in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise MonitorError(f"{path}: not a smarla monitor file ({exc})") from None
+        try:
+            header = json.loads(str(arrays.pop("header")))
+            if header.get("format") != MONITOR_FORMAT:
+                raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
+            expected = header.pop("checksum")
+            if _checksum(header, arrays) != expected:
+                raise MonitorError(f"{path}: checksum mismatch: the monitor file was modified")
+            info = MonitorInfo(**header["info"])
+            abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
+            ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
+        except MonitorError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+        return cls(abstraction, ensemble, info)
+
+
+def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Running sum restarted at every episode start."""
+    total = np.cumsum(values)
+    before = np.concatenate([[0], total])[offsets[:-1]]
+    return total - np.repeat(before, np.diff(offsets))
+
+
+def _checksum(header: dict, arrays: dict[str, np.ndarray]) -> str:
+    digest = hashlib.sha256(json.dumps(header, sort_keys=True).encode())
+    for name in sorted(arrays):
+        array = arrays[name]
+        # Structured arrays (tree nodes) are hashed field by field: their padding bytes are
+        # not data and need not survive a save/load round trip.
+        for part in ([array[field] for field in array.dtype.names] if array.dtype.names
+                     else [array]):
+            part = np.ascontiguousarray(part)
+            digest.update(name.encode())
+            digest.update(part.dtype.str.encode())
+            digest.update(str(part.shape).encode())
+            digest.update(part.tobytes())
+    return digest.hexdigest()
+
+
+__all__ = ["CRITERIA", "FREQUENCY", "PRESENCE", "MonitorInfo", "RiskCurves", "SafetyMonitor"]
