@@ -10,7 +10,7 @@ from __future__ import annotations
 import multiprocessing
 import platform
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -97,7 +97,8 @@ def record_shard(case: CaseStudy, agent: QAgent, shard: Shard,
     check_agent_fits(case, agent, env)
     with_scene = case.scene is not None
     try:
-        with LogWriter(shard.path, recording_metadata(case, agent), with_vehicles=with_scene) as log:
+        metadata = recording_metadata(case, agent)
+        with LogWriter(shard.path, metadata, with_vehicles=with_scene) as log:
             for seed in range(shard.first_seed, shard.first_seed + shard.n_episodes):
                 log.begin_episode(episode_id=seed, seed=seed)
                 for item in greedy_episode(env, case, agent, seed, with_scene=with_scene):
@@ -155,34 +156,21 @@ def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, s
     context = multiprocessing.get_context("spawn")
     with context.Manager() as manager:
         queue = manager.Queue()
-        with ProcessPoolExecutor(jobs, mp_context=context) as pool:
-            futures = [pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard,
-                                   queue) for shard in shards]
-            remaining = set(futures)
-            while remaining:
-                while not queue.empty():
-                    unsafe = queue.get()
-                    if on_episode:
-                        on_episode(unsafe)
-                remaining = {f for f in remaining if not f.done()}
-                if remaining:
-                    queue_wait(queue, on_episode)
-            for future in as_completed(futures):
-                future.result()
+
+        def drain() -> None:  # finished-episode notices from the workers -> progress
             while not queue.empty():
                 unsafe = queue.get()
                 if on_episode:
                     on_episode(unsafe)
+
+        with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+            futures = [pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard,
+                                   queue) for shard in shards]
+            pending = set(futures)
+            while pending:
+                _, pending = wait(pending, timeout=0.2)
+                drain()
+            for future in futures:
+                future.result()  # re-raises a worker's RecordingError here
+        drain()
     return [shard.path for shard in shards]
-
-
-def queue_wait(queue, on_episode) -> None:
-    """Blocks briefly for the next finished episode so the progress loop does not spin."""
-    import queue as queue_module
-
-    try:
-        unsafe = queue.get(timeout=0.2)
-    except queue_module.Empty:
-        return
-    if on_episode:
-        on_episode(unsafe)

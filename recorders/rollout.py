@@ -1,4 +1,4 @@
-"""One greedy episode of an agent in an environment, step by step (shared by recording and screening)."""
+"""One greedy episode of an agent in an env, step by step (for recording and screening)."""
 
 from __future__ import annotations
 

@@ -188,26 +188,15 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
 
 
 # -- monitoring --------------------------------------------------------------------------------
-@app.command()
-def train(
-    logs: LogPaths,
-    out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
-    d: Annotated[float | None, typer.Option("--d", help="abstraction level (default: chosen "
-                                                      "by hold-out F1)")] = None,
-    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
-    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
-    seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
-) -> None:
-    """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
-    from .corpus import load_corpus
-    from .levels import choose_level
+def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path):
+    """Chooses d when none is given, fits, saves, and prints the hold-out report."""
+    from .levels import DEFAULT_STATE_TARGETS, choose_level
     from .monitor import SafetyMonitor
 
-    corpus = load_corpus(logs)
-    _warn_lost(corpus)
     if d is None:
         with progress_bar() as progress:
-            task = progress.add_task("choosing level d", total=4, note="")
+            task = progress.add_task("choosing level d", total=len(DEFAULT_STATE_TARGETS),
+                                     note="")
 
             def on_trial(trial) -> None:
                 progress.update(task, advance=1, note=f"d={trial.d:.4g}: {trial.n_states} "
@@ -218,9 +207,12 @@ def train(
         for trial in trials:
             console.print(f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
                           f"F1 {trial.holdout_macro_f1:.3f}")
-        console.print(f"chose d={d:.4g}")
+        console.print(f"chose d={d:.4g} (best hold-out macro F1; ties go to the finer level)")
     monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed)
-    monitor.save(out)
+    try:
+        monitor.save(out)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     info = monitor.info
     report = info.holdout_report
     table = Table(title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
@@ -236,6 +228,58 @@ def train(
     console.print(f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
                   f"{info.features} features, {info.n_trees} trees, trained on "
                   f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}")
+    return monitor
+
+
+def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
+                     alarm_on_unseen: bool):
+    """Writes risk.parquet, risk.csv, decisions.csv and prints the per-criterion summary."""
+    from .monitor import check_corpus_fits
+    from .replay import confusion_summary
+    from .replay import replay as run_replay
+
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
+        err_console.print("warning: these logs were recorded with another agent than the "
+                          "monitor's training logs")
+    risk, decisions = run_replay(monitor, corpus, threshold, lag=lag,
+                                 alarm_on_unseen=alarm_on_unseen)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        risk.to_parquet(out / "risk.parquet", index=False)
+        risk.to_csv(out / "risk.csv", index=False)
+        decisions.to_csv(out / "decisions.csv", index=False)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+    summary = confusion_summary(decisions)
+    table = Table(title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
+                        f"({int(corpus.unsafe.sum())} unsafe), T={threshold}")
+    for column in summary.columns:
+        table.add_column(column, justify="right")
+    for row in summary.itertuples(index=False):
+        table.add_row(row.criterion, str(row.TP), str(row.FP), str(row.FN), str(row.TN),
+                      f"{row.recall:.3f}", f"{row.fp_rate:.3f}", f"{row.mean_alarm_step:.1f}")
+    console.print(table)
+    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
+    return summary
+
+
+@app.command()
+def train(
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
+    d: Annotated[float | None, typer.Option("--d", help="abstraction level (default: chosen "
+                                                      "by hold-out F1)")] = None,
+    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
+    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
+    seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
+) -> None:
+    """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
+    from .corpus import load_corpus
+
+    corpus = load_corpus(logs)
+    _warn_lost(corpus)
+    fit_monitor(corpus, d, features, trees, seed, out)
 
 
 @app.command()
@@ -250,34 +294,41 @@ def replay(
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
     from .corpus import load_corpus
     from .monitor import SafetyMonitor
-    from .replay import confusion_summary
-    from .replay import replay as run_replay
 
     monitor = SafetyMonitor.load(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     _warn_lost(corpus)
-    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
-        err_console.print("warning: these logs were recorded with another agent than the "
-                          "monitor's training logs")
-    risk, decisions = run_replay(monitor, corpus, threshold, lag=lag,
-                                 alarm_on_unseen=alarm_on_unseen)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        risk.to_parquet(out / "risk.parquet", index=False)
-        risk.to_csv(out / "risk.csv", index=False)
-        decisions.to_csv(out / "decisions.csv", index=False)
-    except OSError as exc:
-        raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
-    summary = confusion_summary(decisions)
-    table = Table(title=f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe), "
-                        f"T={threshold}")
-    for column in summary.columns:
-        table.add_column(column, justify="right")
-    for row in summary.itertuples(index=False):
-        table.add_row(row.criterion, str(row.TP), str(row.FP), str(row.FN), str(row.TN),
-                      f"{row.recall:.3f}", f"{row.fp_rate:.3f}", f"{row.mean_alarm_step:.1f}")
-    console.print(table)
-    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
+    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+
+
+@app.command()
+def analyse(
+    samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+) -> None:
+    """Train on each CASE/train corpus (level chosen automatically) and replay CASE/test."""
+    import pandas as pd
+
+    from .corpus import load_corpus
+
+    cases = sorted(p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir())
+    if not cases:
+        raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
+    summaries = []
+    for case_dir in cases:
+        console.rule(case_dir.name)
+        monitor = fit_monitor(load_corpus([case_dir / "train"]), None, "presence", 100, 0,
+                              out / case_dir.name / "monitor.npz")
+        test = load_corpus([case_dir / "test"])
+        summary = replay_to_folder(monitor, test, out / case_dir.name / "replay", threshold,
+                                   False, False)
+        summary.insert(0, "case", case_dir.name)
+        summary.insert(1, "d", monitor.info.d)
+        summaries.append(summary)
+    table = pd.concat(summaries, ignore_index=True)
+    table.to_csv(out / "summary.csv", index=False)
+    console.print(f"wrote {out}/summary.csv")
 
 
 def _warn_lost(corpus) -> None:

@@ -1,4 +1,4 @@
-"""One exception hierarchy: the CLI turns any SmarlaError into one clear line and a non-zero exit."""
+"""One exception hierarchy: the CLI turns a SmarlaError into one clear line and exit 1."""
 
 
 class SmarlaError(Exception):

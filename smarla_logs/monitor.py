@@ -229,7 +229,7 @@ def _checksum(header: dict, arrays: dict[str, np.ndarray]) -> str:
         array = arrays[name]
         # Structured arrays (tree nodes) are hashed field by field: their padding bytes are
         # not data and need not survive a save/load round trip.
-        for part in ([array[field] for field in array.dtype.names] if array.dtype.names
+        for part in ([array[name_] for name_ in array.dtype.names] if array.dtype.names
                      else [array]):
             part = np.ascontiguousarray(part)
             digest.update(name.encode())

@@ -13,7 +13,7 @@ import numpy as np
 
 from .abstraction import UNSEEN
 from .features import PRESENCE
-from .monitor import CRITERIA, Z, SafetyMonitor
+from .monitor import CRITERIA, SafetyMonitor, Z
 
 
 @dataclass(frozen=True)

@@ -169,8 +169,9 @@ def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -
 
 
 def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: Path) -> None:
-    from recorders.recorder import record
     from rerun.chunk import RrdReader
+
+    from recorders.recorder import record
 
     (path,) = record("cartpole", cartpole_agent, 2, 0, tmp_path)
     rrd = tmp_path / "log.rrd"

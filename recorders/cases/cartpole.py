@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+
 from .base import CaseStudy, StepOutcome, TrainingRecipe
 
 X_LIMIT = 2.4
@@ -30,7 +31,8 @@ CASE = CaseStudy(
     env_config={"max_episode_steps": MAX_STEPS},
     state_fields=("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"),
     action_names=("push_left", "push_right"),
-    safety_rule="unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is safe",
+    safety_rule=("unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is "
+                 "safe"),
     recipe=TrainingRecipe(
         # RL-Zoo CartPole-v1 DQN hyperparameters (learn the task in ~20k steps).
         dqn_kwargs=dict(

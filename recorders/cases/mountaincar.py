@@ -47,7 +47,8 @@ CASE = CaseStudy(
     env_config={"max_episode_steps": MAX_STEPS, "left_border_violation": LEFT_BORDER},
     state_fields=("position", "velocity"),
     action_names=("accelerate_left", "no_push", "accelerate_right"),
-    safety_rule="unsafe iff the car reaches the left border (position <= -1.2), which ends the episode",
+    safety_rule=("unsafe iff the car reaches the left border (position <= -1.2), which ends the "
+                 "episode"),
     recipe=TrainingRecipe(
         # RL-Zoo MountainCar-v0 DQN hyperparameters, on the unmodified env.
         dqn_kwargs=dict(

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import zstandard
-from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from ..errors import LogFormatError

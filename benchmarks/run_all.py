@@ -1,0 +1,135 @@
+"""Speed ratios against in-run baselines (this machine is shared and noisy: compare ratios).
+
+    python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-bench-cache-"))
+
+from smarla_logs.abstraction import QIrrelevanceAbstraction  # noqa: E402
+from smarla_logs.corpus import load_corpus, read_columns  # noqa: E402
+from smarla_logs.features import episode_matrix  # noqa: E402
+from smarla_logs.logformat import read_log  # noqa: E402
+from smarla_logs.monitor import SafetyMonitor, _fit_forest  # noqa: E402
+
+SAMPLES = REPO / "sample_logs"
+ROWS: list[tuple[str, str, str, str]] = []
+
+
+def best_of(function, repeat: int = 3) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def bench_recording(episodes: int = 40) -> None:
+    import torch
+
+    from recorders.agents import load_agent
+    from recorders.cases import get_case
+    from recorders.recorder import Shard, record_shard
+    from recorders.rollout import EpisodeSummary, greedy_episode
+
+    torch.set_num_threads(1)
+    case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
+    env = case.make_env(True)
+
+    def bare() -> None:  # the agent+env loop with no logging at all
+        for seed in range(episodes):
+            for item in greedy_episode(env, case, agent, seed):
+                if isinstance(item, EpisodeSummary):
+                    break
+
+    folder = Path(tempfile.mkdtemp())
+    logged = best_of(lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)))
+    plain = best_of(bare)
+    ROWS.append(("recording overhead (Cart-Pole, 40 episodes)", f"{plain:.2f} s bare loop",
+                 f"{logged:.2f} s recorded", f"+{(logged / plain - 1) * 100:.1f}% (target <= 15%)"))
+
+
+def bench_reader() -> None:
+    files = sorted((SAMPLES / "cartpole" / "train").glob("*.mcap"))
+    steps = sum(read_log(path)[1].offsets[-1] for path in files)
+    mcap_time = best_of(lambda: [read_log(path) for path in files])
+    for path in files:
+        read_columns(path)  # fill the cache
+    cached_time = best_of(lambda: [read_columns(path) for path in files])
+    ROWS.append(("read MCAP -> columns", f"{steps} steps", f"{steps / mcap_time:,.0f} steps/s",
+                 "target >= 100k steps/s"))
+    ROWS.append(("re-read via columnar cache", f"{steps} steps",
+                 f"{steps / cached_time:,.0f} steps/s",
+                 f"{mcap_time / cached_time:.0f}x MCAP (target >= 2M steps/s)"))
+
+
+def bench_abstraction(train) -> None:
+    repeats = int(np.ceil(425_000 / train.n_steps))
+    q = np.tile(train.q_values, (repeats, 1))[:425_000]
+    elapsed = best_of(lambda: QIrrelevanceAbstraction.fit(q, 0.11).transform(q))
+    ROWS.append(("abstraction fit + transform", "425,000 Cart-Pole steps, d=0.11",
+                 f"{elapsed:.3f} s", "target < 1 s"))
+
+
+def bench_replay(train, test) -> None:
+    monitor = SafetyMonitor.fit(train, d=0.34, n_trees=100, holdout=0)
+    fast = best_of(lambda: monitor.risk_curves(test), repeat=2)
+    # The original SMARLA loop: per step, per tree, sklearn predict_proba on the prefix vector.
+    states = monitor.abstraction.transform(train.q_values)
+    forest = _fit_forest(episode_matrix(states, train.offsets, monitor.abstraction.n_states,
+                                        "presence"), train.unsafe, 100, 0)
+    test_states = monitor.abstraction.transform(test.q_values)
+    sample_steps = 60
+    vector = np.zeros((1, monitor.abstraction.n_states), dtype=np.float32)
+    start = time.perf_counter()
+    for step in range(sample_steps):
+        if test_states[step] >= 0:
+            vector[0, test_states[step]] = 1
+        [tree.predict_proba(vector) for tree in forest.estimators_]
+    per_step = (time.perf_counter() - start) / sample_steps
+    naive = per_step * test.n_steps
+    ROWS.append((f"replay {test.n_episodes} episodes with per-tree bounds",
+                 f"naive loop {naive:.0f} s (timed on {sample_steps} steps, extrapolated to "
+                 f"{test.n_steps})", f"{fast:.2f} s", f"{naive / fast:,.0f}x (target >= 500x)"))
+    online = monitor.online()
+    latencies = []
+    for episode in range(min(50, test.n_episodes)):
+        online.start_episode()
+        for q in test.q_values[test.episode_slice(episode)]:
+            begin = time.perf_counter()
+            online.step(q)
+            latencies.append(time.perf_counter() - begin)
+    median = float(np.median(latencies))
+    ROWS.append(("online monitor step (presence, 100 trees)",
+                 f"naive per-tree sklearn call {per_step * 1e3:.1f} ms",
+                 f"median {median * 1e6:.1f} us, p99 {np.percentile(latencies, 99) * 1e6:.0f} us",
+                 f"{per_step / median:,.0f}x (target <= 50 us)"))
+
+
+def main() -> None:
+    train = load_corpus([SAMPLES / "cartpole" / "train"])
+    test = load_corpus([SAMPLES / "cartpole" / "test"])
+    bench_reader()
+    bench_abstraction(train)
+    bench_replay(train, test)
+    bench_recording()
+    print("| measure | baseline / size | result | ratio / target |")
+    print("|---|---|---|---|")
+    for row in ROWS:
+        print("| " + " | ".join(row) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,195 @@
+"""The monitor: abstraction, exact forest, replay == online == naive sklearn, files, bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from synthetic import write_log
+
+from smarla_logs.abstraction import UNSEEN, QIrrelevanceAbstraction, abstract_keys
+from smarla_logs.corpus import load_corpus
+from smarla_logs.errors import MonitorError
+from smarla_logs.features import episode_matrix
+from smarla_logs.monitor import SafetyMonitor, _fit_forest
+from smarla_logs.replay import replay
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def cartpole_train():
+    return load_corpus([SAMPLES / "cartpole" / "train"])
+
+
+@pytest.fixture(scope="module")
+def cartpole_test():
+    return load_corpus([SAMPLES / "cartpole" / "test"])
+
+
+def test_abstraction_matches_a_dictionary_of_tuples() -> None:
+    rng = np.random.default_rng(1)
+    q = rng.normal(0, 3, size=(5000, 3))
+    abstraction = QIrrelevanceAbstraction.fit(q[:4000], 0.7)
+    keys = abstract_keys(q, 0.7)
+    vocabulary = {tuple(row) for row in keys[:4000].tolist()}
+    assert abstraction.n_states == len(vocabulary)
+    indices = abstraction.transform(q)
+    for row, index in zip(keys.tolist(), indices.tolist(), strict=True):
+        if tuple(row) in vocabulary:
+            assert tuple(abstraction.vocabulary[index].tolist()) == tuple(row)
+        else:
+            assert index == UNSEEN
+    assert all(abstraction.state_of(q[i]) == indices[i] for i in range(0, 5000, 7))
+
+
+def test_ceil_semantics_on_hand_values() -> None:
+    q = np.array([[0.1, -0.1], [0.2, 0.0], [1.0, -1.0]])
+    assert abstract_keys(q, 0.5).tolist() == [[1, 0], [1, 0], [2, -2]]
+    assert QIrrelevanceAbstraction.fit(q, 0.5).n_states == 2
+
+
+@pytest.mark.parametrize("features", ["presence", "frequency"])
+def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, features) -> None:
+    train, test = cartpole_train.subset(range(300)), cartpole_test.subset(range(12))
+    monitor = SafetyMonitor.fit(train, d=0.5, features=features, n_trees=20, seed=3, holdout=0)
+    curves = monitor.risk_curves(test)
+    # The same forest through sklearn's public API, step by step (the original SMARLA loop).
+    states = monitor.abstraction.transform(train.q_values)
+    forest = _fit_forest(episode_matrix(states, train.offsets, monitor.abstraction.n_states,
+                                        features), train.unsafe, 20, 3)
+    test_states = monitor.abstraction.transform(test.q_values)
+    online = monitor.online()
+    for episode in range(test.n_episodes):
+        part = test.episode_slice(episode)
+        vector = np.zeros((1, monitor.abstraction.n_states), dtype=np.float32)
+        online.start_episode()
+        for step in range(part.start, part.stop):
+            if test_states[step] != UNSEEN:
+                vector[0, test_states[step]] = (1.0 if features == "presence"
+                                                else vector[0, test_states[step]] + 1)
+            per_tree = np.array([tree.predict_proba(vector)[0, 1] for tree in forest.estimators_])
+            np.testing.assert_allclose(curves.p[step], per_tree.mean(), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(curves.sigma[step], per_tree.std(), rtol=0, atol=1e-12)
+            risk = online.step(test.q_values[step])
+            assert abs(risk.p - curves.p[step]) < 1e-12 and abs(risk.up - curves.up[step]) < 1e-12
+            assert risk.unseen == curves.unseen[step]
+
+
+def test_lag_scores_the_previous_prefix(cartpole_train, cartpole_test) -> None:
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=10, holdout=0)
+    test = cartpole_test.subset(range(3))
+    plain, lagged = monitor.risk_curves(test), monitor.risk_curves(test, lag=True)
+    for episode in range(3):
+        part = test.episode_slice(episode)
+        np.testing.assert_array_equal(lagged.p[part][1:], plain.p[part][:-1])
+    empty = monitor.ensemble.tree_probabilities(np.zeros((1, monitor.abstraction.n_states)))
+    assert lagged.p[0] == pytest.approx(empty.mean())
+
+
+def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) -> None:
+    """Upper bound at T=0.5: recall >= 0.9, false-positive rate <= 10% (d as `smarla train`
+    chooses it on this corpus: the 100-state level)."""
+    from smarla_logs.abstraction import level_for_state_count
+
+    monitor = SafetyMonitor.fit(cartpole_train, level_for_state_count(cartpole_train.q_values, 100))
+    _, decisions = replay(monitor, cartpole_test)
+    alarm = decisions["alarm_upper"].notna().to_numpy()
+    unsafe = decisions["unsafe"].to_numpy(bool)
+    assert (alarm & unsafe).sum() / unsafe.sum() >= 0.9
+    assert (alarm & ~unsafe).sum() / (~unsafe).sum() <= 0.10
+
+
+def test_monitor_file_round_trip_and_tamper_detection(tmp_path, cartpole_train,
+                                                      cartpole_test) -> None:
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=8)
+    path = tmp_path / "m.npz"
+    monitor.save(path)
+    loaded = SafetyMonitor.load(path)
+    test = cartpole_test.subset(range(5))
+    np.testing.assert_array_equal(loaded.risk_curves(test).up, monitor.risk_curves(test).up)
+    assert loaded.info.holdout_report == monitor.info.holdout_report
+    # Edit the vocabulary by hand: the checksum must catch it.
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["vocabulary"][0, 0] += 1
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(MonitorError, match="checksum mismatch"):
+        SafetyMonitor.load(tmp_path / "edited.npz")
+
+
+def test_pickle_payload_in_monitor_file_is_refused(tmp_path) -> None:
+    import pickle
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (Path.write_text, (marker, "code ran"))
+
+    path = tmp_path / "evil.npz"
+    with zipfile.ZipFile(path, "w") as archive:  # an object array: npz's pickle route
+        import io
+
+        buffer = io.BytesIO()
+        np.save(buffer, np.array([Payload()], dtype=object), allow_pickle=True)
+        archive.writestr("header.npy", buffer.getvalue())
+        archive.writestr("vocabulary.npy", pickle.dumps(Payload()))
+    with pytest.raises(MonitorError):
+        SafetyMonitor.load(path)
+    assert not marker.exists()
+
+
+def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=4, holdout=0)
+    other = load_corpus([write_log(tmp_path / "three.mcap", [(1, 5, False)], n_actions=3,
+                                   case="cartpole")])
+    with pytest.raises(MonitorError, match="3 actions, monitor expects 2"):
+        monitor.risk_curves(other)
+    wrong_case = load_corpus([write_log(tmp_path / "s.mcap", [(1, 5, False)])])
+    with pytest.raises(MonitorError, match="case 'synthetic'"):
+        monitor.risk_curves(wrong_case)
+    nan = cartpole_train.subset([0])
+    nan.q_values = nan.q_values.copy()
+    nan.q_values[3, 1] = np.nan
+    with pytest.raises(MonitorError, match="non-finite Q-values at step 3"):
+        monitor.risk_curves(nan)
+    with pytest.raises(MonitorError, match="no complete episodes"):
+        monitor.risk_curves(cartpole_train.subset([]))
+    with pytest.raises(MonitorError, match="both safe and unsafe"):
+        SafetyMonitor.fit(cartpole_train.subset(np.flatnonzero(~cartpole_train.unsafe)[:20]), 1.0)
+
+
+def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
+    def smarla(*args):
+        return subprocess.run([sys.executable, "-m", "smarla_logs.cli", *args],
+                              capture_output=True, text=True, timeout=600)
+
+    monitor = tmp_path / "m.npz"
+    result = smarla("train", str(SAMPLES / "mountaincar" / "train"), "--d", "0.5", "--trees",
+                    "10", "--out", str(monitor))
+    assert result.returncode == 0, result.stderr
+    result = smarla("replay", str(monitor), str(SAMPLES / "mountaincar" / "test"), "--out",
+                    str(tmp_path / "r"))
+    assert result.returncode == 0, result.stderr
+    import pandas as pd
+
+    risk = pd.read_parquet(tmp_path / "r" / "risk.parquet")
+    assert {"episode_id", "t", "p", "sigma", "low", "up", "unseen", "unsafe"} <= set(risk.columns)
+    decisions = pd.read_csv(tmp_path / "r" / "decisions.csv")
+    assert {"episode_id", "length", "unsafe", "alarm_upper", "alarm_probability",
+            "alarm_lower"} <= set(decisions.columns)
+    assert len(risk) == decisions["length"].sum()
+    # Bad monitor files and a monitor for another case: one line, exit 1.
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    for bad in (["replay", str(tmp_path / "junk.npz"), str(SAMPLES / "mountaincar" / "test"),
+                 "--out", str(tmp_path / "x")],
+                ["replay", str(monitor), str(SAMPLES / "cartpole" / "test"), "--out",
+                 str(tmp_path / "y")]):
+        result = smarla(*bad)
+        assert result.returncode == 1 and "Traceback" not in result.stderr
+        assert result.stderr.strip().startswith("error:")
