@@ -102,6 +102,9 @@ def train_agent(
                                  f"mean length {screen.mean_length:.1f}")
 
         report = train(study, total, out, seed=seed, on_screen=on_screen)
+    import dataclasses
+
+    out.with_suffix(".json").write_text(json.dumps(dataclasses.asdict(report), indent=1))
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
@@ -113,7 +116,7 @@ def train_agent(
     verdict = "inside" if report.in_band else "OUTSIDE (nearest kept; try another --seed)"
     console.print(f"kept the {report.chosen.steps}-step checkpoint: "
                   f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
-                  f"{low:.0%}-{high:.0%} -> {out}")
+                  f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})")
 
 
 # -- inspection --------------------------------------------------------------------------------

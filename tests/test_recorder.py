@@ -185,3 +185,23 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
                 q_values.extend(message["q_values"] for message in row)
     _, columns, _ = read_log(path)
     np.testing.assert_array_equal(np.array(q_values), columns.q_values)
+
+
+def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
+    from recorders.recorder import record
+
+    from smarla_logs.logformat.reader import read_vehicles
+
+    agent = Path(__file__).resolve().parents[1] / "sample_logs" / "agents" / "highway.zip"
+    (path,) = record("highway", agent, 3, 0, tmp_path)
+    _, columns, report = read_log(path)
+    assert report.intact and columns.q_values.shape[1] == 5 and columns.states.shape[1] == 25
+    scenes = read_vehicles(path)
+    for i, episode_id in enumerate(columns.episode_id.tolist()):
+        steps = scenes[episode_id]
+        assert len(steps) == columns.offsets[i + 1] - columns.offsets[i]
+        first = steps[0]
+        assert len(first["x"]) > 1 and len(set(map(len, first.values()))) == 1
+        # The logged observation's ego row (presence, x, y, ...) is the scene's first vehicle.
+        assert columns.states[columns.offsets[i], 0] == 1.0
+        assert columns.unsafe[i] == (columns.termination[i] == "collision")
