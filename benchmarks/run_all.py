@@ -36,7 +36,7 @@ def best_of(function, repeat: int = 3) -> float:
     return min(times)
 
 
-def bench_recording(episodes: int = 40) -> None:
+def bench_recording(episodes: int = 100) -> None:
     import torch
 
     from recorders.agents import load_agent
@@ -46,18 +46,22 @@ def bench_recording(episodes: int = 40) -> None:
 
     torch.set_num_threads(1)
     case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
-    env = case.make_env(True)
 
     def bare() -> None:  # the agent+env loop with no logging at all
+        env = case.make_env(True)
         for seed in range(episodes):
             for item in greedy_episode(env, case, agent, seed):
                 if isinstance(item, EpisodeSummary):
                     break
 
     folder = Path(tempfile.mkdtemp())
-    logged = best_of(lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)))
-    plain = best_of(bare)
-    ROWS.append(("recording overhead (Cart-Pole, 40 episodes)", f"{plain:.2f} s bare loop",
+    record_shard(case, agent, Shard(folder / "warm.mcap", 0, 1))  # one-off imports, metadata
+    logged, plain = float("inf"), float("inf")
+    for _ in range(4):  # interleaved, so drifting machine load hits both alike
+        logged = min(logged, best_of(
+            lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)), 1))
+        plain = min(plain, best_of(bare, 1))
+    ROWS.append((f"recording overhead (Cart-Pole, {episodes} episodes)", f"{plain:.2f} s bare loop",
                  f"{logged:.2f} s recorded", f"+{(logged / plain - 1) * 100:.1f}% (target <= 15%)"))
 
 

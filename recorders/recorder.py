@@ -7,6 +7,7 @@ share a corpus. Shards (files of at most `shard_size` episodes) can run in paral
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import platform
 from collections.abc import Callable
@@ -31,7 +32,9 @@ class Shard:
     n_episodes: int
 
 
+@functools.cache
 def library_versions() -> dict[str, str]:
+    """Looked up once per process: importlib.metadata scans site-packages (~0.1 s)."""
     versions = {"python": platform.python_version()}
     for name in ("smarla-logs", "gymnasium", "stable-baselines3", "torch", "highway-env", "mcap",
                  "protobuf"):

@@ -98,9 +98,10 @@ class SafetyMonitor:
     # -- training -------------------------------------------------------------------------
     @classmethod
     def fit(cls, corpus: Corpus, d: float, features: str = PRESENCE, n_trees: int = 100,
-            seed: int = 0, holdout: float = 0.3) -> SafetyMonitor:
+            seed: int = 0, holdout: float = 0.3, refit: bool = True) -> SafetyMonitor:
         """Reports macro/per-class metrics on a stratified hold-out split of the episodes, then
-        fits the monitor on all of them (vocabulary included)."""
+        fits the monitor on all of them (vocabulary included); with refit=False the monitor is
+        the one fitted on the training part of the split (the level search needs only that)."""
         if features not in KINDS:
             raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
         check_corpus_fits(corpus)
@@ -118,6 +119,10 @@ class SafetyMonitor:
             report = classification_report(labels[test], predicted, output_dict=True,
                                            zero_division=0, target_names=["safe", "unsafe"])
             report["n_train"], report["n_test"] = len(train), len(test)
+            report["test_episodes"] = [int(i) for i in test]
+            if not refit:
+                model.info.holdout_report = report
+                return model
         monitor = cls._fit_on(corpus, d, features, n_trees, seed)
         monitor.info.holdout_report = report
         return monitor

@@ -44,7 +44,7 @@ def write_log(path: Path, episodes: list[tuple[int, int, bool]], n_actions: int 
         writer.begin_episode(episode_id, seed=episode_id)
         for t in range(steps):
             writer.write_step(t, states[t], 0, q_values[t], 1.0)
-        writer._mcap.flush()  # as if a chunk boundary fell inside the episode
+        writer.flush_open_episode()  # as if a chunk boundary fell inside the episode
     if finish:
         writer.close()
     else:

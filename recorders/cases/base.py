@@ -55,4 +55,5 @@ class CaseStudy:
         return len(self.action_names)
 
     def flatten_obs(self, obs: np.ndarray) -> np.ndarray:
-        return np.asarray(obs, dtype=np.float64).reshape(-1)
+        # A copy: envs may reuse their observation buffer, and the writer holds steps a while.
+        return np.array(obs, dtype=np.float64).reshape(-1)

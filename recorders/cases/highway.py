@@ -68,7 +68,7 @@ CASE = CaseStudy(
             gamma=0.8, target_update_interval=50, train_freq=1, gradient_steps=1,
             exploration_fraction=0.7, policy_kwargs=dict(net_arch=[256, 256]),
         ),
-        total_steps=50_000,
+        total_steps=30_000,  # in-band from 10k on (8.3% at 10-15k, 5% at 25-30k here)
         checkpoint_every=5_000,
         target_unsafe_rate=0.055,
         screen_episodes=60,

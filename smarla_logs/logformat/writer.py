@@ -1,8 +1,9 @@
 """LogWriter: the one way episodes get into a smarla MCAP log.
 
-Crash safety: the MCAP writer keeps the open chunk in memory, so we flush (finish the chunk)
-right after each episode starts and ends. A process killed mid-run therefore leaves on disk every
-finished episode plus the start record of the one in flight, which lets readers name what was lost.
+Crash safety: steps are held in memory until their episode ends, then written and the chunk is
+finished (flushed) at once; the start record of each episode is flushed as it begins. A process
+killed mid-run therefore leaves on disk every finished episode plus the start record of the one
+in flight, which lets readers name what was lost.
 """
 
 from __future__ import annotations
@@ -60,36 +61,55 @@ class LogWriter:
         self._clock_ns = 0
         self._episode_id: int | None = None
         self._seed = 0
-        self._steps = 0
+        self._n_actions = metadata.n_actions
+        self._pending: list[tuple] = []  # the open episode's steps and scenes
         self._closed = False
 
     # -- episodes -------------------------------------------------------------------------
     def begin_episode(self, episode_id: int, seed: int) -> None:
         if self._episode_id is not None:
             raise RuntimeError("begin_episode while an episode is open")
-        self._episode_id, self._seed, self._steps = int(episode_id), int(seed), 0
+        self._episode_id, self._seed = int(episode_id), int(seed)
         self._add(TOPIC_EPISODE_START, EpisodeStart(episode_id=episode_id, seed=seed))
         self._mcap.flush()
 
     def write_step(self, t: int, state: np.ndarray, action: int, q_values: np.ndarray,
                    reward: float) -> None:
-        if len(q_values) != self.metadata.n_actions:
-            raise ValueError(f"Q-vector of length {len(q_values)}, expected "
-                             f"{self.metadata.n_actions}")
-        message = Step(episode_id=self._episode_id, t=t, state=state.tolist(), action=action,
-                       q_values=q_values.tolist(), reward=reward)
-        self._add(TOPIC_STEP, message)
-        self._steps += 1
+        """Buffers the step; the episode's steps are serialised together at its end, which
+        keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""
+        if len(q_values) != self._n_actions:
+            raise ValueError(f"Q-vector of length {len(q_values)}, expected {self._n_actions}")
+        self._pending.append((TOPIC_STEP, t, state, action, q_values, reward))
 
     def write_vehicles(self, t: int, vehicles: dict[str, np.ndarray]) -> None:
-        message = Vehicles(episode_id=self._episode_id, t=t,
-                           **{key: value.tolist() for key, value in vehicles.items()})
-        self._add(TOPIC_VEHICLES, message)
+        self._pending.append((TOPIC_VEHICLES, t, vehicles))
+
+    def _write_pending(self) -> None:
+        episode_id = self._episode_id
+        add_message = self._mcap.add_message  # bound once: this loop is the writer's hot path
+        step_channel = self._channels[TOPIC_STEP]
+        clock, step_ns = self._clock_ns, self._step_ns
+        for item in self._pending:
+            if item[0] == TOPIC_STEP:
+                _, t, state, action, q_values, reward = item
+                data = Step(episode_id=episode_id, t=t, state=state.tolist(), action=action,
+                            q_values=q_values.tolist(), reward=reward).SerializeToString()
+                add_message(step_channel, clock, data, clock)
+                clock += step_ns
+            else:  # a scene shares the log time of the step that follows it
+                _, t, vehicles = item
+                data = Vehicles(episode_id=episode_id, t=t, **{
+                    key: value.tolist() for key, value in vehicles.items()}).SerializeToString()
+                add_message(self._channels[TOPIC_VEHICLES], clock, data, clock)
+        self._clock_ns = clock
+        self._pending.clear()
 
     def end_episode(self, unsafe: bool, termination: str, episode_return: float,
                     final_state: np.ndarray) -> None:
+        steps = sum(1 for item in self._pending if item[0] == TOPIC_STEP)
+        self._write_pending()
         message = EpisodeEnd(
-            episode_id=self._episode_id, length=self._steps, unsafe=unsafe,
+            episode_id=self._episode_id, length=steps, unsafe=unsafe,
             termination=termination, episode_return=episode_return, seed=self._seed,
             final_state=final_state.tolist(),
         )
@@ -101,10 +121,14 @@ class LogWriter:
     def _add(self, topic: str, message) -> None:
         self._mcap.add_message(self._channels[topic], self._clock_ns,
                                message.SerializeToString(), self._clock_ns)
-        if topic == TOPIC_STEP:
-            self._clock_ns += self._step_ns
 
     # -- file -----------------------------------------------------------------------------
+    def flush_open_episode(self) -> None:
+        """Writes the open episode's steps so far (no end record): what a crash mid-episode
+        would leave if a chunk boundary fell inside the episode. For tests and tools."""
+        self._write_pending()
+        self._mcap.flush()
+
     def close(self) -> None:
         """Finishes the file (summary and footer). An open episode is left without its end."""
         if self._closed:

@@ -1,0 +1,94 @@
+"""Abstraction-level selection (RQ4), steered by the number of abstract states.
+
+Step 1: coarse-to-fine over d. Coarse: the levels giving geometrically spaced vocabulary sizes
+from a few hundred to ~100,000 abstract states; fine: geometric midpoints around the best. Each
+level is scored by macro F1 on the 70/30 hold-out split. The "best range" is every level within
+`tolerance` of the best F1.
+Step 2: within the best range, the level whose per-step macro F1 curve (upper bound, in
+operation on the test episodes) reaches its plateau earliest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..abstraction import level_for_state_count
+from ..corpus import Corpus
+from ..monitor import SafetyMonitor
+from .curves import per_step_curves, plateau_step
+
+
+@dataclass
+class LevelTrial:
+    d: float
+    n_states: int
+    holdout_macro_f1: float
+    stage: str  # "coarse" or "fine"
+    plateau_t: int | None = None  # step 2 only
+    final_macro_f1: float | None = None
+
+
+@dataclass
+class LevelSearch:
+    chosen_d: float
+    trials: list[LevelTrial] = field(default_factory=list)
+    best_range: list[float] = field(default_factory=list)
+    operation_set: str = ""
+
+    def to_dict(self) -> dict:
+        return {"chosen_d": self.chosen_d, "best_range": self.best_range,
+                "operation_set": self.operation_set, "trials": [asdict(t) for t in self.trials]}
+
+
+def _score(train: Corpus, d: float, features: str, n_trees: int, seed: int, stage: str
+           ) -> LevelTrial:
+    monitor = SafetyMonitor.fit(train, d, features, n_trees=n_trees, seed=seed, refit=False)
+    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
+    return LevelTrial(float(d), monitor.abstraction.n_states, float(f1), stage)
+
+
+def search_levels(train: Corpus, test: Corpus | None = None, features: str = "presence",
+                  n_trees: int = 100, seed: int = 0, min_states: int = 300,
+                  max_states: int = 100_000, coarse_points: int = 7, tolerance: float = 0.01,
+                  on_trial: Callable[[LevelTrial], None] | None = None) -> LevelSearch:
+    report = on_trial or (lambda trial: None)
+    distinct = len(np.unique(train.q_values, axis=0))
+    max_states = min(max_states, distinct)
+    targets = np.unique(np.geomspace(min(min_states, max_states), max_states, coarse_points)
+                        .astype(int))
+    trials = []
+    for target in targets:
+        trials.append(_score(train, level_for_state_count(train.q_values, int(target)), features,
+                             n_trees, seed, "coarse"))
+        report(trials[-1])
+    # Fine: geometric midpoints between the best coarse level and its neighbours.
+    ordered = sorted(trials, key=lambda t: t.d)
+    best = max(range(len(ordered)), key=lambda i: ordered[i].holdout_macro_f1)
+    for neighbour in (best - 1, best + 1):
+        if 0 <= neighbour < len(ordered):
+            d = float(np.sqrt(ordered[best].d * ordered[neighbour].d))
+            trials.append(_score(train, d, features, n_trees, seed, "fine"))
+            report(trials[-1])
+    top = max(t.holdout_macro_f1 for t in trials)
+    in_range = sorted((t for t in trials if t.holdout_macro_f1 >= top - tolerance),
+                      key=lambda t: t.d)
+    # Step 2, in operation: the test corpus, or else the hold-out episodes.
+    operation = test
+    label = "test corpus"
+    if operation is None:
+        probe = SafetyMonitor.fit(train, in_range[0].d, features, n_trees=n_trees, seed=seed,
+                                  refit=False)
+        operation = train.subset(probe.info.holdout_report["test_episodes"])
+        label = "hold-out episodes"
+    for trial in in_range:
+        monitor = SafetyMonitor.fit(train, trial.d, features, n_trees=n_trees, seed=seed,
+                                    holdout=0)
+        curves = per_step_curves(monitor.risk_curves(operation), operation)
+        f1 = curves.loc[curves.criterion == "upper", "f1_macro"].to_numpy()
+        trial.plateau_t, trial.final_macro_f1 = plateau_step(f1), float(f1[-1])
+        report(trial)
+    chosen = min(in_range, key=lambda t: (t.plateau_t, -(t.final_macro_f1 or 0.0)))
+    return LevelSearch(chosen.d, trials, [t.d for t in in_range], label)

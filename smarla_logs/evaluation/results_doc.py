@@ -1,0 +1,80 @@
+"""docs/results.md: our reproduction beside the paper's numbers, from `smarla reproduce` output."""
+
+from __future__ import annotations
+
+import math
+
+from . import paper
+
+
+def _num(value, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def render(results: dict, command: str, timings: list[dict], total_seconds: float) -> str:
+    lines = ["# SMARLA reproduction: our numbers beside the paper's", "",
+             f"Produced by `{command}` (total wall time {total_seconds / 60:.1f} min on this "
+             "2-core machine; the paper's experiments took about four weeks). Every number "
+             "below is in the run folder's reports (`CASE/report-*/summary.json`).", ""]
+    lines += ["## Agents and corpora", "",
+              "| case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
+              "paper's budget |", "|---|---|---|---|---|---|"]
+    for case, result in results.items():
+        logs = result["logs"]
+        agent = result["agent"]
+        training = agent.get("training") or {}
+        source = (f"trained here, kept {training.get('chosen_steps')} steps"
+                  if agent.get("source") == "trained" else f"shipped ({agent['source']})")
+        lines.append(
+            f"| {case} | {source} | {logs['train']['unsafe'] / logs['train']['episodes']:.1%} / "
+            f"{logs['test']['unsafe'] / logs['test']['episodes']:.1%} | "
+            f"{logs['train']['episodes']} train ({logs['train']['unsafe']} unsafe), "
+            f"{logs['test']['episodes']} test ({logs['test']['unsafe']} unsafe), mean length "
+            f"{logs['test']['mean_length']:.1f} | {paper.CORPORA.get(case, '-')} | "
+            f"{paper.BUDGETS.get(case, '-')} |")
+    lines += ["", "## Decision table (Table 1), threshold 0.5", "",
+              "Decision step min / avg / max over true positives, remaining % = (n-j-1)/n "
+              "averaged, FP = false alarms. Ours first, the paper's in brackets.", "",
+              "| case | variant | criterion | d (states) | decision min / avg / max | "
+              "remaining % | FP | TP/unsafe |", "|---|---|---|---|---|---|---|---|"]
+    for case, result in results.items():
+        for variant, summary in result["variants"].items():
+            key = f"{case}-frequency" if summary["features"] == "frequency" else case
+            for row in summary["decision_table"]:
+                if row["threshold"] != 0.5:
+                    continue
+                criterion = row["criterion"]
+                ref = paper.DECISIONS.get(key, {}).get(criterion) if not summary["lag"] else None
+                ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
+                ref_pct = f" ({ref[3]})" if ref else ""
+                ref_fp = f" ({ref[4]})" if ref else ""
+                ref_tp = (f" ({paper.TP_OF_UNSAFE.get(case)})"
+                          if ref and criterion == "upper" and case in paper.TP_OF_UNSAFE else "")
+                lines.append(
+                    f"| {case} | {variant} | {criterion} | {summary['d']:.4g} "
+                    f"({summary['n_states']}) | {_num(row['decision_min'], 0)} / "
+                    f"{_num(row['decision_avg'])} / {_num(row['decision_max'], 0)}{ref_steps} | "
+                    f"{_num(row['remaining_pct_avg'])}{ref_pct} | {row['FP']}{ref_fp} | "
+                    f"{row['TP']}/{row['unsafe']}{ref_tp} |")
+    lines += ["", "## Per-step macro F1 (upper bound), carry-forward", "",
+              "| case | variant | ours: F1 >= 0.95 from t | >= 0.99 from t | plateau t | peak F1 "
+              "| paper |", "|---|---|---|---|---|---|---|"]
+    for case, result in results.items():
+        for variant, summary in result["variants"].items():
+            key = f"{case}-frequency" if summary["features"] == "frequency" else case
+            upper = next(m for m in summary["f1_milestones"] if m["criterion"] == "upper")
+            lines.append(
+                f"| {case} | {variant} | {_num(upper['t_f1_above_0.95'])} | "
+                f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
+                f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
+                f"{paper.F1_MILESTONES.get(key, '-') if not summary['lag'] else '-'} |")
+    lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]
+    for timing in timings:
+        note = " (cached)" if timing.get("cached") else ""
+        lines.append(f"| {timing['case']} | {timing['stage']} | {timing['seconds']:.1f}{note} |")
+    lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,146 @@
+"""`smarla reproduce`: the paper's whole pipeline per case, with cached stages and a run log.
+
+Stages per case: agent -> record train/test -> level search -> fit -> evaluate (the project's
+default prefix 0..t, the paper's one-step lag, and for Highway the frequency-feature variant).
+Each stage stores a key of its inputs; a rerun skips every stage whose key did not change.
+The recording side is injected (`record`, `train_agent`) so this module never imports it:
+only the CLI may.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import __version__
+from .corpus import load_corpus
+from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
+from .evaluation.report import write_report
+from .monitor import SafetyMonitor
+
+# (train episodes, test episodes) per scale; "paper" are the paper's corpus sizes.
+SCALES = {
+    "paper": {"cartpole": (2200, 1000), "mountaincar": (2200, 1000), "highway": (4000, 1000)},
+    "small": {"cartpole": (400, 200), "mountaincar": (400, 200), "highway": (400, 200)},
+    "tiny": {"cartpole": (120, 60), "mountaincar": (120, 60), "highway": (60, 30)},  # tests
+}
+TRAIN_SEED, TEST_SEED = 0, 1_000_000
+
+
+@dataclass
+class StageRunner:
+    """Runs named stages once per input key and logs their wall time."""
+
+    root: Path
+    log: Callable[[str], None]
+    timings: list[dict] = field(default_factory=list)
+
+    def run(self, case: str, name: str, key: dict, outputs: list[Path], work: Callable[[], object]
+            ) -> dict:
+        stamp_path = self.root / case / ".stages" / f"{name}.json"
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
+        if stamp_path.is_file() and all(p.exists() for p in outputs):
+            stamp = json.loads(stamp_path.read_text())
+            if stamp["key"] == digest:
+                self.log(f"{case}/{name}: cached ({stamp['seconds']:.1f} s when run)")
+                self.timings.append({"case": case, "stage": name, "seconds": 0.0,
+                                     "cached": True, "first_run_seconds": stamp["seconds"]})
+                return stamp.get("result", {})
+        self.log(f"{case}/{name}: running")
+        start = time.perf_counter()
+        result = work() or {}
+        seconds = time.perf_counter() - start
+        stamp_path.parent.mkdir(parents=True, exist_ok=True)
+        stamp_path.write_text(json.dumps({"key": digest, "seconds": seconds, "result": result},
+                                         default=str))
+        self.timings.append({"case": case, "stage": name, "seconds": seconds, "cached": False})
+        self.log(f"{case}/{name}: done in {seconds:.1f} s")
+        return result
+
+
+def _search_from_dict(data: dict) -> LevelSearch:
+    return LevelSearch(data["chosen_d"], [LevelTrial(**t) for t in data["trials"]],
+                       data["best_range"], data["operation_set"])
+
+
+def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent: Path,
+                   record: Callable, train_agent: Callable | None, jobs: int,
+                   variants: list[tuple[str, str, bool]]) -> dict:
+    """variants: (name, features, lag). Returns everything results.md needs for this case."""
+    root = runner.root / case
+    agent_path = root / "agent.zip"
+    agent_info = runner.run(case, "agent", {"agent": str(agent), "trained": train_agent is not None},
+                            [agent_path], lambda: _agent_stage(agent, agent_path, train_agent))
+    n_train, n_test = sizes
+    logs = {}
+    for split, n, seed in (("train", n_train, TRAIN_SEED), ("test", n_test, TEST_SEED)):
+        folder = root / "logs" / split
+        key = {"agent": agent_info.get("sha256"), "n": n, "seed": seed, "version": __version__}
+
+        def work(folder=folder, n=n, seed=seed):
+            record(case, agent_path, n, seed, folder)
+            corpus = load_corpus([folder])
+            return {"episodes": corpus.n_episodes, "unsafe": int(corpus.unsafe.sum()),
+                    "mean_length": float(corpus.lengths.mean())}
+
+        logs[split] = runner.run(case, f"record-{split}", key, [folder], work)
+        logs[split]["folder"] = str(folder)
+    train, test = load_corpus([root / "logs" / "train"]), load_corpus([root / "logs" / "test"])
+    results = {"agent": agent_info, "logs": logs, "variants": {}}
+    searches: dict[str, dict] = {}
+    fitted: set[str] = set()
+    for name, features, lag in variants:
+        if features not in searches:
+            key = {"train": train.fingerprint(), "test": test.fingerprint(), "features": features}
+            searches[features] = runner.run(
+                case, f"level-search-{features}", key, [],
+                lambda features=features: search_levels(train, test, features).to_dict())
+        search = _search_from_dict(searches[features])
+        monitor_path = root / f"monitor-{features}.npz"
+        if features not in fitted:
+            runner.run(case, f"fit-{features}", {"train": train.fingerprint(),
+                                                  "d": search.chosen_d, "features": features},
+                       [monitor_path],
+                       lambda d=search.chosen_d, features=features, path=monitor_path:
+                       SafetyMonitor.fit(train, d, features).save(path))
+            fitted.add(features)
+        report_dir = root / f"report-{name}"
+        summary = runner.run(
+            case, f"evaluate-{name}", {"monitor": _file_digest(monitor_path),
+                                       "test": test.fingerprint(), "lag": lag},
+            [report_dir / "summary.json"],
+            lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search:
+            _summary_digest(write_report(SafetyMonitor.load(path), test, report_dir, lag=lag,
+                                         search=search)))
+        results["variants"][name] = summary | {"features": features, "lag": lag,
+                                               "report": str(report_dir)}
+    return results
+
+
+def _agent_stage(agent: Path, target: Path, train_agent: Callable | None) -> dict:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    report = None
+    if train_agent is not None:
+        report = train_agent(target)
+    else:
+        target.write_bytes(Path(agent).read_bytes())
+    return {"sha256": _file_digest(target),
+            "source": "trained" if train_agent else f"sample_logs/agents/{Path(agent).name}",
+            "training": report}
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _summary_digest(summary: dict) -> dict:
+    """The parts of an evaluation summary that results.md quotes."""
+    return {"decision_table": summary["decision_table"],
+            "f1_milestones": summary["f1_milestones"], "d": summary["monitor"]["d"],
+            "n_states": summary["monitor"]["n_states"],
+            "holdout": summary["monitor"]["holdout_report"].get("macro avg", {}),
+            "corpus": summary["corpus"]}

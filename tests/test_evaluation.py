@@ -1,0 +1,133 @@
+"""Evaluation semantics on tiny hand-made episodes whose answers are known."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.metrics import accuracy_score, f1_score, precision_score, recall_score
+
+from smarla_logs.corpus import Corpus
+from smarla_logs.evaluation.curves import (
+    carried_values,
+    classification_metrics,
+    per_step_curves,
+    plateau_step,
+)
+from smarla_logs.evaluation.decisions import decision_table
+from smarla_logs.monitor import RiskCurves
+
+
+def hand_corpus(lengths: list[int], unsafe: list[bool]) -> Corpus:
+    n = sum(lengths)
+    e = len(lengths)
+    return Corpus(
+        states=np.zeros((n, 1)), actions=np.zeros(n, np.int32), q_values=np.zeros((n, 2)),
+        rewards=np.zeros(n), offsets=np.concatenate([[0], np.cumsum(lengths)]),
+        episode_id=np.arange(e), seed=np.arange(e), unsafe=np.array(unsafe),
+        termination=np.array(["x"] * e), episode_return=np.zeros(e),
+        final_state=np.zeros((e, 1)), file_index=np.zeros(e, np.int32), files=["hand"])
+
+
+def hand_curves(corpus: Corpus, p: list[float], sigma: float = 0.0) -> RiskCurves:
+    p = np.array(p, dtype=float)
+    episode = corpus.step_episode
+    t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
+    half = 1.96 * sigma / 10
+    return RiskCurves(episode, t, p, np.full_like(p, sigma), p - half, p + half,
+                      np.zeros(len(p), np.int64))
+
+
+def test_carry_forward_keeps_the_last_value() -> None:
+    values = np.array([0.1, 0.9, 0.2, 0.3, 0.4, 0.7])
+    carried = carried_values(values, np.array([0, 2, 6]))
+    assert carried.tolist() == [[0.1, 0.9, 0.9, 0.9], [0.2, 0.3, 0.4, 0.7]]
+
+
+def test_per_step_metrics_equal_sklearn() -> None:
+    rng = np.random.default_rng(0)
+    labels = rng.random(40) < 0.3
+    predicted = rng.random((40, 25)) < 0.4
+    metrics = classification_metrics(predicted, labels)
+    for t in range(25):
+        y_pred = predicted[:, t]
+        assert metrics["accuracy"][t] == pytest.approx(accuracy_score(labels, y_pred))
+        for name, function in (("precision_weighted", precision_score),
+                               ("recall_weighted", recall_score), ("f1_weighted", f1_score)):
+            expected = function(labels, y_pred, average="weighted", zero_division=0)
+            assert metrics[name][t] == pytest.approx(expected, abs=1e-12)
+        assert metrics["f1_macro"][t] == pytest.approx(
+            f1_score(labels, y_pred, average="macro", zero_division=0), abs=1e-12)
+
+
+def test_not_sticky_per_step_but_sticky_decisions() -> None:
+    # Episode 0 (unsafe, 4 steps): crosses 0.5 at t=1, falls back at t=2, ends above at t=3.
+    # Episode 1 (safe, 2 steps): above at t=0 only (a false alarm for the decision table).
+    # Episode 2 (unsafe, 3 steps): never above.
+    corpus = hand_corpus([4, 2, 3], [True, False, True])
+    curves = hand_curves(corpus, [0.1, 0.6, 0.2, 0.8, 0.7, 0.1, 0.0, 0.1, 0.2])
+    per_step = per_step_curves(curves, corpus, 0.5)
+    probability = per_step[per_step.criterion == "probability"]
+    # t=2: episode 0 fell back below T, so it counts as a miss there (re-thresholded each t).
+    accuracy = probability.accuracy.to_numpy()
+    assert accuracy.tolist() == pytest.approx([0 / 3, 2 / 3, 1 / 3, 2 / 3])
+    table = decision_table(curves, corpus, thresholds=(0.5,))
+    row = table[table.criterion == "probability"].iloc[0]
+    assert (row.TP, row.FP, row.FN, row.TN) == (1, 1, 1, 0)
+    # Remaining steps n - j - 1 = 4 - 1 - 1 = 2, share 2/4.
+    assert row.decision_min == row.decision_max == 1
+    assert row.remaining_avg == 2 and row.remaining_pct_avg == pytest.approx(50.0)
+
+
+def test_bounds_change_the_decision() -> None:
+    corpus = hand_corpus([3], [True])
+    curves = hand_curves(corpus, [0.45, 0.48, 0.52], sigma=0.2)  # half-width 0.0392
+    table = decision_table(curves, corpus, thresholds=(0.5,)).set_index("criterion")
+    assert table.loc["upper", "decision_min"] == 1  # 0.48 + 0.039 >= 0.5
+    assert table.loc["probability", "decision_min"] == 2
+    assert np.isnan(table.loc["lower", "decision_min"])  # 0.52 - 0.039 < 0.5
+
+
+def test_plateau_step() -> None:
+    assert plateau_step(np.array([0.2, 0.5, 0.9, 0.95, 0.951, 0.95])) == 3
+    assert plateau_step(np.array([1.0, 1.0])) == 0
+
+
+def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    samples = Path(__file__).resolve().parents[1] / "sample_logs" / "mountaincar"
+    monitor = tmp_path / "m.npz"
+    run = [sys.executable, "-m", "smarla_logs.cli"]
+    subprocess.run([*run, "train", str(samples / "train"), "--d", "0.5", "--trees", "20",
+                    "--out", str(monitor)], check=True, capture_output=True, timeout=300)
+    result = subprocess.run([*run, "evaluate", str(monitor), str(samples / "test"), "--out",
+                             str(tmp_path / "report")], capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    report = tmp_path / "report"
+    for name in ("index.md", "summary.json", "decision_table.csv", "per_step_metrics.csv",
+                 "f1_curves.png", "risk_examples.png", "thresholds.png"):
+        assert (report / name).stat().st_size > 0, name
+    summary = json.loads((report / "summary.json").read_text())
+    assert {row["threshold"] for row in summary["decision_table"]} == {0.25, 0.5, 0.75}
+    index = (report / "index.md").read_text()
+    assert "![f1_curves.png](f1_curves.png)" in index
+
+
+def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "smarla_logs.cli", "reproduce", "--case", "cartpole",
+               "--scale", "tiny", "--out", str(tmp_path)]
+    first = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    text = (tmp_path / "results.md").read_text()
+    assert "| cartpole | default | upper |" in text and "(22 / 41.36 / 105)" in text
+    second = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0
+    assert second.stdout.count("cached") >= 6
