@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import os
 import platform
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -126,6 +129,20 @@ def record_shard(case: CaseStudy, agent: QAgent, shard: Shard,
     return shard.path
 
 
+def _exit_with_parent() -> None:
+    """Worker initializer: a worker whose parent died (killed recording) stops at once instead
+    of writing on, orphaned."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard, queue) -> Path:
     import torch
 
@@ -166,7 +183,7 @@ def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, s
                 if on_episode:
                     on_episode(unsafe)
 
-        with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_exit_with_parent) as pool:
             futures = [pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard,
                                    queue) for shard in shards]
             pending = set(futures)

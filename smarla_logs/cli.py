@@ -138,7 +138,8 @@ def file_summary(path: str, meta, columns, report) -> dict:
 def inspect(
     logs: LogPaths,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
-    check: Annotated[bool, typer.Option(help="exit 3 when any file lost episodes or data")] = False,
+    check: Annotated[bool, typer.Option(help="list damage; exit 2 if files are damaged but no "
+                                             "episode was lost, 3 if episodes were lost")] = False,
 ) -> None:
     """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
     from .corpus import expand_paths, read_columns
@@ -151,8 +152,10 @@ def inspect(
         print(json.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
     else:
         _print_inspect_table(summaries, check)
-    if check and not all(s["intact"] for s in summaries):
+    if check and any(s["lost"] for s in summaries):
         raise typer.Exit(3)
+    if check and not all(s["intact"] for s in summaries):
+        raise typer.Exit(2)
 
 
 def _totals(summaries: list[dict]) -> dict:
@@ -171,8 +174,12 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
         table.add_column(column, justify="left" if column in ("file", "case", "agent") else
                          "right")
     for s in summaries:
-        state = "intact" if s["intact"] else (
-            f"{len(s['lost'])} lost" + ("" if s["footer_found"] else ", no footer"))
+        if s["intact"]:
+            state = "intact"
+        elif s["lost"]:
+            state = f"{len(s['lost'])} lost" + ("" if s["footer_found"] else ", no footer")
+        else:
+            state = "recovered" + ("" if s["footer_found"] else " (no footer)")
         table.add_row(Path(s["file"]).name, s["case"], s["agent"], str(s["episodes"]),
                       str(s["unsafe"]), str(s["steps"]),
                       f"{s['length_mean']:.1f} / {s['length_min']} / {s['length_max']}", state)
@@ -183,6 +190,12 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
     console.print(table)
     if check:
         for s in summaries:
+            if s["intact"]:
+                console.print(f"{s['file']}: intact ({s['episodes']} episodes)")
+            elif not s["lost"]:
+                console.print(f"{s['file']}: recovered, all {s['episodes']} episodes intact")
+            if not s["footer_found"]:
+                console.print(f"{s['file']}: no footer (recording did not finish)")
             for problem in s["problems"]:
                 console.print(f"{s['file']}: {problem}")
             for lost in s["lost"]:
@@ -310,10 +323,12 @@ def analyse(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
 ) -> None:
-    """Train on each CASE/train corpus (level chosen automatically) and replay CASE/test."""
+    """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
+    Rerun recording of a safe, an unsafe and a false-positive test episode."""
     import pandas as pd
 
     from .corpus import load_corpus
+    from .evaluation.report import markdown_table, write_report
 
     cases = sorted(p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir())
     if not cases:
@@ -321,17 +336,28 @@ def analyse(
     summaries = []
     for case_dir in cases:
         console.rule(case_dir.name)
+        case_out = out / case_dir.name
+        monitor_file = case_out / "monitor.npz"
         monitor = fit_monitor(load_corpus([case_dir / "train"]), None, "presence", 100, 0,
-                              out / case_dir.name / "monitor.npz")
+                              monitor_file)
         test = load_corpus([case_dir / "test"])
-        summary = replay_to_folder(monitor, test, out / case_dir.name / "replay", threshold,
-                                   False, False)
+        summary = replay_to_folder(monitor, test, case_out / "replay", threshold, False, False)
+        write_report(monitor, test, case_out / "report", threshold)
+        viz(monitor_file, [case_dir / "test"], case_out / f"{case_dir.name}.rrd", None,
+            threshold, case_out / "pictures", None)
         summary.insert(0, "case", case_dir.name)
         summary.insert(1, "d", monitor.info.d)
+        summary.insert(2, "abstract_states", monitor.abstraction.n_states)
         summaries.append(summary)
     table = pd.concat(summaries, ignore_index=True)
     table.to_csv(out / "summary.csv", index=False)
-    console.print(f"wrote {out}/summary.csv")
+    lines = ["# smarla analysis", "", f"`smarla analyse {samples} --out {out}`, threshold "
+             f"{threshold}. Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
+             "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.", "",
+             markdown_table(table), ""]
+    lines += [f"- [{c.name} report]({c.name}/report/index.md)" for c in cases]
+    (out / "index.md").write_text("\n".join(lines) + "\n")
+    console.print(f"wrote {out}/index.md and summary.csv")
 
 
 # -- evaluation --------------------------------------------------------------------------------
@@ -405,7 +431,8 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="run folder (stages are cached in it)")],
     case: Annotated[list[str] | None, typer.Option(help="case(s); default: all three")] = None,
-    scale: Annotated[str, typer.Option(help="paper (2200/1000, 4000/1000), small or tiny")] = "paper",
+    scale: Annotated[str, typer.Option(help="paper (2200/1000, 4000/1000), small or "
+                                            "tiny")] = "paper",
     train_agents: Annotated[bool, typer.Option(help="train fresh agents (default: the "
                                                      "shipped ones)")] = False,
     jobs: Annotated[int, typer.Option(help="parallel recording processes")] = 2,
@@ -472,6 +499,80 @@ def reproduce(
         docs.write_text(text)
     log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
     log_file.close()
+
+
+# -- visualisation -----------------------------------------------------------------------------
+@app.command()
+def viz(
+    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="the .rrd file to write")],
+    episodes: Annotated[list[int] | None, typer.Option("--episode", help="episode id(s); "
+                        "default: a safe, an unsafe and a false-positive one")] = None,
+    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+    pictures: Annotated[Path | None, typer.Option(help="also render PNGs of each episode "
+                                                      "(scene at the first alarm) here")] = None,
+    screenshot: Annotated[Path | None, typer.Option(help="also save a screenshot of the Rerun "
+                          "viewer (headless) at the first episode's first alarm")] = None,
+) -> None:
+    """A Rerun recording of the monitor on chosen episodes: scene, risk band, decision lane."""
+    from .corpus import load_corpus
+    from .logformat.reader import read_vehicles
+    from .monitor import SafetyMonitor, check_corpus_fits
+    from .viz.episodes import episode_views, pick_examples
+    from .viz.recording import write_recording
+    from .viz.render import render_episode
+
+    monitor = SafetyMonitor.load(monitor_file)
+    corpus = load_corpus(logs, allow_mixed_agents=True)
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if episodes:
+        position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
+        missing = [e for e in episodes if e not in position]
+        if missing:
+            raise SmarlaError(f"episode {missing[0]} is not in the given logs")
+        indices = [position[e] for e in episodes]
+        roles = ["chosen"] * len(indices)
+        chosen = corpus.subset(indices)
+    else:
+        indices, roles = None, None
+        chosen = corpus
+    curves = monitor.risk_curves(chosen)
+    if indices is None:
+        indices, roles = pick_examples(chosen, curves, threshold)
+    else:
+        indices = list(range(len(indices)))
+    views = episode_views(chosen, curves, indices, roles, threshold)
+    vehicles = None
+    if monitor.info.case == "highway":
+        vehicles = {}
+        for view in views:
+            vehicles.update(read_vehicles(view.file, {view.episode_id}))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_recording(out, monitor.info.case, views, threshold, corpus, str(monitor_file),
+                    vehicles)
+    for view in views:
+        console.print(f"episode {view.episode_id} ({view.role}): {view.length} steps, "
+                      f"{'unsafe' if view.unsafe else 'safe'}, first alarm (upper) "
+                      f"{view.first_alarm['upper']}")
+    if pictures is not None:
+        pictures.mkdir(parents=True, exist_ok=True)
+        for view in views:
+            step = view.first_alarm["upper"] if view.first_alarm["upper"] is not None else (
+                view.length - 1)
+            render_episode(pictures / f"{monitor.info.case}-episode{view.episode_id}.png",
+                           monitor.info.case, view, step, threshold,
+                           (vehicles or {}).get(view.episode_id))
+        console.print(f"pictures in {pictures}")
+    if screenshot is not None:
+        from .viz.recording import TIMELINE
+        from .viz.screenshot import viewer_screenshot
+
+        first = views[0]
+        step = first.first_alarm["upper"]
+        viewer_screenshot(out, screenshot, TIMELINE, first.length - 1 if step is None else step)
+        console.print(f"screenshot: {screenshot}")
+    console.print(f"wrote {out} (open with: rerun {out})")
 
 
 def _print_decisions(summary: dict, threshold: float) -> None:

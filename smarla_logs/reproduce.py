@@ -73,8 +73,9 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
     """variants: (name, features, lag). Returns everything results.md needs for this case."""
     root = runner.root / case
     agent_path = root / "agent.zip"
-    agent_info = runner.run(case, "agent", {"agent": str(agent), "trained": train_agent is not None},
-                            [agent_path], lambda: _agent_stage(agent, agent_path, train_agent))
+    agent_key = {"agent": str(agent), "trained": train_agent is not None}
+    agent_info = runner.run(case, "agent", agent_key, [agent_path],
+                            lambda: _agent_stage(agent, agent_path, train_agent))
     n_train, n_test = sizes
     logs = {}
     for split, n, seed in (("train", n_train, TRAIN_SEED), ("test", n_test, TEST_SEED)):

@@ -50,3 +50,29 @@ def write_log(path: Path, episodes: list[tuple[int, int, bool]], n_actions: int 
     else:
         writer.abort()
     return path
+
+
+def write_messages(path: Path, messages: list[tuple[str, object]], n_actions: int = 2,
+                   state_dim: int = 3, **meta) -> Path:
+    """A log of exactly these (topic, protobuf message) pairs, for malformed-content cases."""
+    writer = LogWriter(path, metadata(n_actions, state_dim, **meta))
+    for topic, message in messages:
+        writer._add(topic, message)
+        writer._mcap.flush()
+    writer.close()
+    return path
+
+
+def record_spans(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, start, end) of every top-level MCAP record after the magic."""
+    import struct
+
+    spans, position = [], 8
+    while position + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, position)
+        end = position + 9 + length
+        spans.append((opcode, position, end))
+        if opcode == 0x02:  # footer
+            break
+        position = end
+    return spans

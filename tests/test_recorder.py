@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
-import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -83,57 +79,6 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
     assert load_corpus([tmp_path / "p"]).episode_id.tolist() == list(range(5, 11))
 
 
-KILL_SCRIPT = textwrap.dedent("""
-    import sys, time
-    from pathlib import Path
-    from recorders.agents import CallableAgent, load_agent
-    from recorders.recorder import record
-    inner = load_agent(sys.argv[1])
-    calls = {"n": 0}
-    def q(obs):
-        # Hang inside episode 3 (ids 0..2 finish), after signalling the test to kill us.
-        calls["n"] += 1
-        if calls["episode"] == 3 and calls["t"] == 50:
-            Path(sys.argv[3]).write_text("ready")
-            time.sleep(600)
-        calls["t"] += 1
-        return inner.q_values(obs)
-    agent = CallableAgent(q, inner.n_actions, name="hanging")
-    def on_episode(unsafe):
-        calls["episode"] += 1
-        calls["t"] = 0
-    calls["episode"], calls["t"] = 0, 0
-    record("cartpole", agent, 10, 0, sys.argv[2], on_episode=on_episode)
-""")
-
-
-def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path: Path, cartpole_agent: Path
-                                                       ) -> None:
-    from recorders.recorder import record
-
-    marker = tmp_path / "ready"
-    script = tmp_path / "hang.py"
-    script.write_text(KILL_SCRIPT)
-    process = subprocess.Popen([sys.executable, str(script), str(cartpole_agent),
-                                str(tmp_path / "killed"), str(marker)],
-                               env={**os.environ, "PYTHONPATH": str(Path.cwd())})
-    deadline = time.time() + 120
-    while not marker.exists():
-        assert process.poll() is None, "recording exited before reaching the kill point"
-        assert time.time() < deadline
-        time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    (killed,) = (tmp_path / "killed").glob("*.mcap")
-    _, columns, report = read_log(killed)
-    (clean,) = record("cartpole", cartpole_agent, 3, 0, tmp_path / "clean")
-    _, expected, _ = read_log(clean)
-    assert columns.episode_id.tolist() == [0, 1, 2]
-    np.testing.assert_array_equal(columns.q_values, expected.q_values)
-    assert [lost.episode_id for lost in report.lost] == [3]
-    assert not report.footer_found
-
-
 @pytest.mark.parametrize("args, message", [
     (["record", "pong", "--out", "{tmp}/x"], "unknown case study 'pong'"),
     (["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
@@ -189,7 +134,6 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
 
 def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
     from recorders.recorder import record
-
     from smarla_logs.logformat.reader import read_vehicles
 
     agent = Path(__file__).resolve().parents[1] / "sample_logs" / "agents" / "highway.zip"

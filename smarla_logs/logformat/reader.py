@@ -28,7 +28,6 @@ from ..errors import LogFormatError
 from .metadata import RecordingMetadata
 from .schema import (
     METADATA_NAME,
-    PACKAGE,
     TOPIC_EPISODE_END,
     TOPIC_EPISODE_START,
     TOPIC_STEP,
@@ -43,7 +42,7 @@ _U16 = struct.Struct("<H")
 
 # What a damaged record or chunk can raise from mcap, zstd or struct; all mean "data is bad here".
 _DAMAGE = (McapError, struct.error, zstandard.ZstdError, zlib.error, ValueError, EOFError,
-           KeyError, UnicodeDecodeError, IndexError, OverflowError)
+           KeyError, UnicodeDecodeError, IndexError, OverflowError, MemoryError)
 
 
 @dataclass(frozen=True)
@@ -108,6 +107,7 @@ class _RawFile:
         self.q: list[float] = []
         self.q_len: list[int] = []
         self.undecodable = 0
+        self.unrouted: list[tuple[int, bytes]] = []
 
     def add_steps(self, payloads: list[bytes]) -> None:
         """Decodes many Step payloads with one protobuf parse (the hot path of reading)."""
@@ -172,14 +172,34 @@ class _RawFile:
                 topic = self.topics.get(channel_id)
                 if topic == TOPIC_STEP:
                     steps.append(payload)
+                elif topic is None:  # its channel record may come later (reordered chunks)
+                    self.unrouted.append((channel_id, payload))
                 else:
                     self.add_message(topic, payload)
             elif opcode == Opcode.CHANNEL:
                 self.add_record(Channel.read(ReadDataStream(BytesIO(data[body:position]))))
         self.add_steps(steps)
 
+    def route_late_messages(self) -> None:
+        """Messages that arrived before their channel record, now that all channels are known;
+        those whose channel never appears are counted as undecodable."""
+        late_steps = []
+        for channel_id, payload in self.unrouted:
+            topic = self.topics.get(channel_id)
+            if topic == TOPIC_STEP:
+                late_steps.append(payload)
+            elif topic is None:
+                self.undecodable += 1
+            else:
+                self.add_message(topic, payload)
+        self.add_steps(late_steps)
+        self.unrouted.clear()
+
     def add_record(self, record) -> None:
         if isinstance(record, Message):
+            if record.channel_id not in self.topics:
+                self.unrouted.append((record.channel_id, record.data))
+                return
             self.add_message(self.topics.get(record.channel_id), record.data)
         elif isinstance(record, Channel):
             self.topics[record.id] = record.topic
@@ -189,6 +209,7 @@ class _RawFile:
 
 def _scan(path: Path, raw: _RawFile, report: FileReport) -> None:
     size = path.stat().st_size
+    seen_chunks: set[tuple] = set()
     with open(path, "rb") as stream:
         reader = StreamReader(stream, emit_chunks=True, record_size_limit=max(size, 1))
         records = reader.records
@@ -202,6 +223,12 @@ def _scan(path: Path, raw: _RawFile, report: FileReport) -> None:
                 report.problems.append(f"unreadable from byte ~{where}: {_describe(exc)}")
                 return
             if isinstance(record, Chunk):
+                identity = (record.uncompressed_crc, record.uncompressed_size,
+                            record.message_start_time, record.message_end_time, record.data)
+                if identity in seen_chunks:  # a byte-identical copy adds nothing
+                    report.problems.append("duplicate chunk skipped")
+                    continue
+                seen_chunks.add(identity)
                 try:
                     raw.add_chunk_data(_chunk_data(record))
                 except (*_DAMAGE, LogFormatError) as exc:
@@ -217,8 +244,8 @@ def _scan(path: Path, raw: _RawFile, report: FileReport) -> None:
 
 def _chunk_data(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(chunk.data,
-                                                       max_output_size=chunk.uncompressed_size)
+        # Streamed, so memory follows the real output, not a (possibly corrupt) declared size.
+        data = zstandard.ZstdDecompressor().decompressobj().decompress(chunk.data)
     elif chunk.compression == "":
         data = chunk.data
     else:
@@ -257,6 +284,7 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
         raise LogFormatError(f"{path}: not an MCAP file (bad magic bytes)")
     raw, report = _RawFile(), FileReport(str(path))
     _scan(path, raw, report)
+    raw.route_late_messages()
     if raw.metadata is None:
         raise LogFormatError(f"{path}: no smarla recording metadata (not a smarla log, or "
                              "damaged before its metadata)")

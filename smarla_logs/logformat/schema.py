@@ -22,6 +22,7 @@ TOPIC_VEHICLES = "/smarla/scene/vehicles"
 _F = descriptor_pb2.FieldDescriptorProto
 _SCALARS = {
     "uint64": _F.TYPE_UINT64, "uint32": _F.TYPE_UINT32, "double": _F.TYPE_DOUBLE,
+    "float": _F.TYPE_FLOAT,
     "bool": _F.TYPE_BOOL, "string": _F.TYPE_STRING,
 }
 
@@ -37,10 +38,11 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("termination", "string", False), ("episode_return", "double", False),
         ("seed", "uint64", False), ("final_state", "double", True),
     ],
+    # Scene data for viewing only: 32-bit floats halve its size (it is most of a Highway log).
     "Vehicles": [
-        ("episode_id", "uint64", False), ("t", "uint32", False), ("x", "double", True),
-        ("y", "double", True), ("heading", "double", True), ("speed", "double", True),
-        ("length", "double", True), ("width", "double", True), ("crashed", "bool", True),
+        ("episode_id", "uint64", False), ("t", "uint32", False), ("x", "float", True),
+        ("y", "float", True), ("heading", "float", True), ("speed", "float", True),
+        ("length", "float", True), ("width", "float", True), ("crashed", "bool", True),
     ],
 }
 

@@ -1,0 +1,81 @@
+"""What one recorded episode looks like to the visualisation: its steps, risk and decisions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..corpus import Corpus
+from ..monitor import CRITERIA, RiskCurves
+from ..replay import alarm_flags, first_alarm_steps
+
+SAFE, WARNING, ALARM = "safe", "warning", "alarm"
+LANE_COLORS = {SAFE: (46, 160, 67), WARNING: (230, 160, 20), ALARM: (214, 39, 40)}
+
+
+@dataclass
+class EpisodeView:
+    index: int  # in the corpus
+    episode_id: int
+    role: str  # "safe", "unsafe", "false positive", or "chosen"
+    unsafe: bool
+    termination: str
+    file: str
+    states: np.ndarray
+    q_values: np.ndarray
+    final_state: np.ndarray
+    p: np.ndarray
+    low: np.ndarray
+    up: np.ndarray
+    unseen: np.ndarray
+    first_alarm: dict[str, int | None]
+
+    @property
+    def length(self) -> int:
+        return len(self.p)
+
+    def lane(self, threshold: float) -> list[str]:
+        """safe: no criterion fires; warning: the upper bound does, the lower does not (the band
+        straddles T); alarm: even the lower bound is above T."""
+        return [ALARM if low >= threshold else WARNING if up >= threshold else SAFE
+                for low, up in zip(self.low.tolist(), self.up.tolist(), strict=True)]
+
+
+def episode_views(corpus: Corpus, curves: RiskCurves, indices: list[int], roles: list[str],
+                  threshold: float) -> list[EpisodeView]:
+    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, threshold))
+             for c in CRITERIA}
+    views = []
+    for index, role in zip(indices, roles, strict=True):
+        part = corpus.episode_slice(index)
+        views.append(EpisodeView(
+            index=index, episode_id=int(corpus.episode_id[index]), role=role,
+            unsafe=bool(corpus.unsafe[index]), termination=str(corpus.termination[index]),
+            file=corpus.files[corpus.file_index[index]], states=corpus.states[part],
+            q_values=corpus.q_values[part], final_state=corpus.final_state[index],
+            p=curves.p[part], low=curves.low[part], up=curves.up[part],
+            unseen=curves.unseen[part],
+            first_alarm={c: (int(first[c][index]) if first[c][index] >= 0 else None)
+                         for c in CRITERIA}))
+    return views
+
+
+def pick_examples(corpus: Corpus, curves: RiskCurves, threshold: float
+                  ) -> tuple[list[int], list[str]]:
+    """An unsafe (caught, else any), a false-positive and a safe episode, as in the paper; the
+    unsafe one first, since the recording opens on the first."""
+    first = first_alarm_steps(curves, corpus, alarm_flags(curves, "upper", threshold))
+    options = [
+        ("unsafe", np.flatnonzero(corpus.unsafe & (first >= 0))),
+        ("unsafe", np.flatnonzero(corpus.unsafe)),
+        ("false positive", np.flatnonzero(~corpus.unsafe & (first >= 0))),
+        ("safe", np.flatnonzero(~corpus.unsafe & (first < 0))),
+    ]
+    indices, roles = [], []
+    for role, candidates in options:
+        if role in roles or not len(candidates):
+            continue
+        indices.append(int(candidates[0]))
+        roles.append(role)
+    return indices, roles

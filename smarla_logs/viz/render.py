@@ -1,0 +1,54 @@
+"""PNG renders of the same scene data the .rrd holds (for docs, where no viewer can run)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..evaluation.report import _pyplot
+from .episodes import LANE_COLORS, EpisodeView
+from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
+
+
+def _draw(axis, shape: Shape) -> None:
+    from matplotlib.patches import Rectangle
+
+    for strip, color in zip(shape.strips, shape.strip_colors, strict=True):
+        xs, ys = zip(*strip, strict=True)
+        axis.plot(xs, ys, color=[c / 255 for c in color], linewidth=2)
+    for center, half, color, label in zip(shape.box_centers, shape.box_half_sizes,
+                                          shape.box_colors, shape.box_labels, strict=True):
+        axis.add_patch(Rectangle((center[0] - half[0], center[1] - half[1]), 2 * half[0],
+                                 2 * half[1], color=[c / 255 for c in color]))
+        if label:
+            axis.annotate(label, (center[0], center[1] + half[1]), ha="center", va="bottom",
+                          fontsize=8)
+
+
+def render_episode(path: Path, case: str, view: EpisodeView, step: int, threshold: float,
+                   vehicles: list[dict] | None = None) -> None:
+    plt = _pyplot()
+    figure, (scene, risk) = plt.subplots(1, 2, figsize=(11, 3.6),
+                                         gridspec_kw={"width_ratios": [1.3, 1]})
+    _draw(scene, static_shapes(case))
+    _draw(scene, step_shapes(case, view.states[step], float(view.p[step]),
+                             vehicles[step] if vehicles else None))
+    (x0, x1), (y0, y1) = SCENE_BOUNDS[case]
+    scene.set(xlim=(x0, x1), ylim=(y0, y1), title=f"{case} scene at t={step}")
+    if case != "highway":
+        scene.set_aspect("equal")
+    t = range(view.length)
+    risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
+    risk.plot(t, view.p, color="tab:orange", label="P(t)")
+    risk.axhline(threshold, color="black", linestyle="--", linewidth=1, label="threshold")
+    risk.axvline(step, color="tab:gray", linewidth=1)
+    lane = view.lane(threshold)
+    for i, state in enumerate(lane):
+        risk.axvspan(i - 0.5, i + 0.5, ymin=0, ymax=0.04,
+                     color=[c / 255 for c in LANE_COLORS[state]], linewidth=0)
+    label = "unsafe" if view.unsafe else "safe"
+    risk.set(ylim=(-0.02, 1.02), xlabel="t", ylabel="violation probability",
+             title=f"episode {view.episode_id} ({view.role}; {label}, {view.termination})")
+    risk.legend(loc="upper left", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
