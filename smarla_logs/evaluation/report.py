@@ -32,8 +32,10 @@ def _pyplot():
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
     def cell(value) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
         if isinstance(value, float):
-            return "" if math.isnan(value) else f"{value:.{digits}f}".rstrip("0").rstrip(".")
+            return f"{value:.{digits}f}".rstrip("0").rstrip(".")
         return str(value)
 
     lines = ["| " + " | ".join(frame.columns) + " |",
