@@ -1,0 +1,169 @@
+"""Monitors: train, replay, and the whole analysis of a samples folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from ..errors import SmarlaError
+from . import LogPaths, app, console, err_console, progress_bar, warn_lost
+
+
+def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path):
+    """Chooses d when none is given, fits, saves, and prints the hold-out report."""
+    from ..levels import DEFAULT_STATE_TARGETS, choose_level
+    from ..monitor import SafetyMonitor
+
+    if d is None:
+        with progress_bar() as progress:
+            task = progress.add_task("choosing level d", total=len(DEFAULT_STATE_TARGETS),
+                                     note="")
+
+            def on_trial(trial) -> None:
+                progress.update(task, advance=1, note=f"d={trial.d:.4g}: {trial.n_states} "
+                                f"states, F1 {trial.holdout_macro_f1:.3f}")
+
+            d, trials = choose_level(corpus, features, n_trees=trees, seed=seed,
+                                     on_trial=on_trial)
+        for trial in trials:
+            console.print(f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
+                          f"F1 {trial.holdout_macro_f1:.3f}")
+        console.print(f"chose d={d:.4g} (best hold-out macro F1; ties go to the finer level)")
+    monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed)
+    try:
+        monitor.save(out)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+    info = monitor.info
+    report = info.holdout_report
+    table = Table(title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
+                        f"{info.train_episodes}-episode corpus")
+    for column in ("class", "precision", "recall", "F1", "support"):
+        table.add_column(column, justify="right")
+    for name in ("safe", "unsafe", "macro avg", "weighted avg"):
+        if name in report:
+            row = report[name]
+            table.add_row(name, f"{row['precision']:.3f}", f"{row['recall']:.3f}",
+                          f"{row['f1-score']:.3f}", str(int(row["support"])))
+    console.print(table)
+    console.print(f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
+                  f"{info.features} features, {info.n_trees} trees, trained on "
+                  f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}")
+    return monitor
+
+
+def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
+                     alarm_on_unseen: bool):
+    """Writes risk.parquet, risk.csv, decisions.csv and prints the per-criterion summary."""
+    from ..monitor import check_corpus_fits
+    from ..replay import confusion_summary
+    from ..replay import replay as run_replay
+
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
+        err_console.print("warning: these logs were recorded with another agent than the "
+                          "monitor's training logs")
+    risk, decisions = run_replay(monitor, corpus, threshold, lag=lag,
+                                 alarm_on_unseen=alarm_on_unseen)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        risk.to_parquet(out / "risk.parquet", index=False)
+        risk.to_csv(out / "risk.csv", index=False)
+        decisions.to_csv(out / "decisions.csv", index=False)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+    summary = confusion_summary(decisions)
+    table = Table(title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
+                        f"({int(corpus.unsafe.sum())} unsafe), T={threshold}")
+    for column in summary.columns:
+        table.add_column(column, justify="right")
+    for row in summary.itertuples(index=False):
+        table.add_row(row.criterion, str(row.TP), str(row.FP), str(row.FN), str(row.TN),
+                      f"{row.recall:.3f}", f"{row.fp_rate:.3f}", f"{row.mean_alarm_step:.1f}")
+    console.print(table)
+    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
+    return summary
+
+
+@app.command()
+def train(
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
+    d: Annotated[float | None, typer.Option("--d", help="abstraction level (default: chosen "
+                                                      "by hold-out F1)")] = None,
+    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
+    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
+    seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
+) -> None:
+    """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
+    from ..corpus import load_corpus
+
+    corpus = load_corpus(logs)
+    warn_lost(corpus)
+    fit_monitor(corpus, d, features, trees, seed, out)
+
+
+@app.command()
+def replay(
+    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    logs: LogPaths,
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+    lag: Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")] = False,
+    alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
+) -> None:
+    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
+    from ..corpus import load_corpus
+    from ..monitor import SafetyMonitor
+
+    monitor = SafetyMonitor.load(monitor_file)
+    corpus = load_corpus(logs, allow_mixed_agents=True)
+    warn_lost(corpus)
+    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+
+
+@app.command()
+def analyse(
+    samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+) -> None:
+    """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
+    Rerun recording of a safe, an unsafe and a false-positive test episode."""
+    import pandas as pd
+
+    from ..corpus import load_corpus
+    from ..evaluation.report import markdown_table, write_report
+    from .viz_command import viz
+
+    cases = sorted(p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir())
+    if not cases:
+        raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
+    summaries = []
+    for case_dir in cases:
+        console.rule(case_dir.name)
+        case_out = out / case_dir.name
+        monitor_file = case_out / "monitor.npz"
+        monitor = fit_monitor(load_corpus([case_dir / "train"]), None, "presence", 100, 0,
+                              monitor_file)
+        test = load_corpus([case_dir / "test"])
+        summary = replay_to_folder(monitor, test, case_out / "replay", threshold, False, False)
+        write_report(monitor, test, case_out / "report", threshold)
+        viz(monitor_file, [case_dir / "test"], case_out / f"{case_dir.name}.rrd", None,
+            threshold, case_out / "pictures", None)
+        summary.insert(0, "case", case_dir.name)
+        summary.insert(1, "d", monitor.info.d)
+        summary.insert(2, "abstract_states", monitor.abstraction.n_states)
+        summaries.append(summary)
+    table = pd.concat(summaries, ignore_index=True)
+    table.to_csv(out / "summary.csv", index=False)
+    lines = ["# smarla analysis", "", f"`smarla analyse {samples} --out {out}`, threshold "
+             f"{threshold}. Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
+             "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.", "",
+             markdown_table(table), ""]
+    lines += [f"- [{c.name} report]({c.name}/report/index.md)" for c in cases]
+    (out / "index.md").write_text("\n".join(lines) + "\n")
+    console.print(f"wrote {out}/index.md and summary.csv")

@@ -1,0 +1,175 @@
+"""Recording and inspecting logs: record, train-agent, inspect."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from ..errors import SmarlaError
+from . import LogPaths, app, console, progress_bar, shipped_agent
+
+
+@app.command()
+def record(
+    case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    episodes: Annotated[int, typer.Option(help="number of episodes")] = 100,
+    seed: Annotated[int, typer.Option(help="base seed: episode i uses seed + i")] = 0,
+    agent: Annotated[Path | None, typer.Option(help="SB3 DQN zip (default: shipped)")] = None,
+    shard_size: Annotated[int, typer.Option(help="episodes per file")] = 500,
+    jobs: Annotated[int, typer.Option(help="parallel recording processes")] = 1,
+    overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
+) -> None:
+    """Record greedy episodes of a trained agent to MCAP logs."""
+    from recorders.recorder import record as record_episodes
+
+    agent_path = agent or shipped_agent(case)
+    unsafe_count = [0, 0]
+    # Started on the first finished episode, so set-up errors print alone, without a bar.
+    progress = progress_bar()
+    task = progress.add_task(f"recording {case}", total=episodes, note="")
+
+    def on_episode(unsafe: bool) -> None:
+        if unsafe_count[0] == 0:
+            progress.start()
+        unsafe_count[0] += 1
+        unsafe_count[1] += int(unsafe)
+        progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
+
+    try:
+        files = record_episodes(case, agent_path, episodes, seed, out, shard_size=shard_size,
+                                jobs=jobs, overwrite=overwrite, on_episode=on_episode)
+    finally:
+        progress.stop()
+    rate = unsafe_count[1] / max(1, unsafe_count[0])
+    console.print(f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
+                  f"{unsafe_count[1]} unsafe ({rate:.1%})")
+
+
+@app.command("train-agent")
+def train_agent(
+    case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
+    out: Annotated[Path, typer.Option("--out", help="where to write the agent zip")],
+    steps: Annotated[int | None, typer.Option(help="training budget (default: recipe)")] = None,
+    seed: Annotated[int, typer.Option(help="training seed")] = 0,
+) -> None:
+    """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
+    from recorders.cases import get_case
+    from recorders.training import train_agent as train
+
+    study = get_case(case)
+    recipe = study.recipe
+    total = steps or recipe.total_steps
+    with progress_bar() as progress:
+        task = progress.add_task(f"training {study.name}", total=total, note="")
+
+        def on_screen(screen) -> None:
+            progress.update(task, completed=screen.steps,
+                            note=f"checkpoint {screen.steps}: {screen.unsafe_rate:.1%} unsafe, "
+                                 f"mean length {screen.mean_length:.1f}")
+
+        report = train(study, total, out, seed=seed, on_screen=on_screen)
+    import dataclasses
+
+    out.with_suffix(".json").write_text(json.dumps(dataclasses.asdict(report), indent=1))
+    table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
+    for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
+        table.add_column(column, justify="right")
+    for screen in report.screens:
+        table.add_row(str(screen.steps), f"{screen.unsafe_rate:.1%}", f"{screen.mean_length:.1f}",
+                      f"{screen.mean_return:.2f}", "<-" if screen is report.chosen else "")
+    console.print(table)
+    low, high = recipe.band
+    verdict = "inside" if report.in_band else "OUTSIDE (nearest kept; try another --seed)"
+    console.print(f"kept the {report.chosen.steps}-step checkpoint: "
+                  f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
+                  f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})")
+
+
+# -- inspection --------------------------------------------------------------------------------
+def file_summary(path: str, meta, columns, report) -> dict:
+    lengths = np.diff(columns.offsets)
+    return {
+        "file": path, "case": meta.case, "agent": meta.agent_name,
+        "agent_sha256": meta.agent_sha256, "episodes": int(len(lengths)),
+        "unsafe": int(columns.unsafe.sum()), "steps": int(lengths.sum()),
+        "length_mean": float(lengths.mean()) if len(lengths) else 0.0,
+        "length_min": int(lengths.min()) if len(lengths) else 0,
+        "length_max": int(lengths.max()) if len(lengths) else 0,
+        "intact": report.intact, "footer_found": report.footer_found,
+        "problems": report.problems, "lost": [vars(lost) for lost in report.lost],
+    }
+
+
+@app.command()
+def inspect(
+    logs: LogPaths,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+    check: Annotated[bool, typer.Option(help="list damage; exit 2 if files are damaged but no "
+                                             "episode was lost, 3 if episodes were lost")] = False,
+) -> None:
+    """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
+    from ..corpus import expand_paths, read_columns
+
+    files = expand_paths(logs)
+    if not files:
+        raise SmarlaError("no .mcap logs found in the given paths")
+    summaries = [file_summary(str(path), *read_columns(path)) for path in files]
+    if as_json:
+        print(json.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
+    else:
+        _print_inspect_table(summaries, check)
+    if check and any(s["lost"] for s in summaries):
+        raise typer.Exit(3)
+    if check and not all(s["intact"] for s in summaries):
+        raise typer.Exit(2)
+
+
+def _totals(summaries: list[dict]) -> dict:
+    episodes = sum(s["episodes"] for s in summaries)
+    steps = sum(s["steps"] for s in summaries)
+    return {"files": len(summaries), "episodes": episodes,
+            "unsafe": sum(s["unsafe"] for s in summaries), "steps": steps,
+            "length_mean": steps / episodes if episodes else 0.0,
+            "lost": sum(len(s["lost"]) for s in summaries)}
+
+
+def _print_inspect_table(summaries: list[dict], check: bool) -> None:
+    table = Table(title="smarla logs")
+    for column in ("file", "case", "agent", "episodes", "unsafe", "steps", "length mean/min/max",
+                   "state"):
+        table.add_column(column, justify="left" if column in ("file", "case", "agent") else
+                         "right")
+    for s in summaries:
+        if s["intact"]:
+            state = "intact"
+        elif s["lost"]:
+            state = f"{len(s['lost'])} lost" + ("" if s["footer_found"] else ", no footer")
+        else:
+            state = "recovered" + ("" if s["footer_found"] else " (no footer)")
+        table.add_row(Path(s["file"]).name, s["case"], s["agent"], str(s["episodes"]),
+                      str(s["unsafe"]), str(s["steps"]),
+                      f"{s['length_mean']:.1f} / {s['length_min']} / {s['length_max']}", state)
+    totals = _totals(summaries)
+    table.add_row("total", "", "", str(totals["episodes"]), str(totals["unsafe"]),
+                  str(totals["steps"]), f"{totals['length_mean']:.1f}", f"{totals['lost']} lost",
+                  style="bold")
+    console.print(table)
+    if check:
+        for s in summaries:
+            if s["intact"]:
+                console.print(f"{s['file']}: intact ({s['episodes']} episodes)")
+            elif not s["lost"]:
+                console.print(f"{s['file']}: recovered, all {s['episodes']} episodes intact")
+            if not s["footer_found"]:
+                console.print(f"{s['file']}: no footer (recording did not finish)")
+            for problem in s["problems"]:
+                console.print(f"{s['file']}: {problem}")
+            for lost in s["lost"]:
+                console.print(f"{s['file']}: lost episode {lost['episode_id']} "
+                              f"({lost['steps_found']} steps found): {lost['reason']}")
