@@ -120,6 +120,20 @@ class _RawFile:
             for data in payloads:
                 self.add_message(TOPIC_STEP, data)
             return
+        self._append_steps(steps)
+
+    def add_message(self, topic: str | None, data: bytes) -> None:
+        try:
+            if topic == TOPIC_STEP:
+                self._append_steps([Step.FromString(data)])
+            elif topic == TOPIC_EPISODE_END:
+                self.ends.append(EpisodeEnd.FromString(data))
+            elif topic == TOPIC_EPISODE_START:
+                self.starts.append(EpisodeStart.FromString(data).episode_id)
+        except DecodeError:
+            self.undecodable += 1
+
+    def _append_steps(self, steps) -> None:
         self.step_ids.extend([s.episode_id for s in steps])
         self.step_t.extend([s.t for s in steps])
         self.actions.extend([s.action for s in steps])
@@ -132,27 +146,6 @@ class _RawFile:
             self.states.extend(values)
         for values in q_values:
             self.q.extend(values)
-
-    def add_message(self, topic: str | None, data: bytes) -> None:
-        try:
-            if topic == TOPIC_STEP:
-                self.add_steps_one(Step.FromString(data))
-            elif topic == TOPIC_EPISODE_END:
-                self.ends.append(EpisodeEnd.FromString(data))
-            elif topic == TOPIC_EPISODE_START:
-                self.starts.append(EpisodeStart.FromString(data).episode_id)
-        except DecodeError:
-            self.undecodable += 1
-
-    def add_steps_one(self, step) -> None:
-        self.step_ids.append(step.episode_id)
-        self.step_t.append(step.t)
-        self.actions.append(step.action)
-        self.rewards.append(step.reward)
-        self.states.extend(step.state)
-        self.state_len.append(len(step.state))
-        self.q.extend(step.q_values)
-        self.q_len.append(len(step.q_values))
 
     def add_chunk_data(self, data: bytes) -> None:
         """Walks a decompressed chunk: messages by offset arithmetic (MCAP's Message record is
