@@ -111,6 +111,14 @@ def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -
 
     summary = json.loads(result.stdout)
     assert summary["total"]["episodes"] < 4 and not summary["files"][0]["footer_found"]
+    # No footer but every episode whole: recovered, exit 2; an intact file: exit 0.
+    from synthetic import write_log
+
+    unfinished = write_log(tmp_path / "unfinished.mcap", [(1, 3, False)], finish=False)
+    result = smarla("inspect", "--check", str(unfinished))
+    assert result.returncode == 2 and "recovered, all 1 episodes intact" in result.stdout
+    whole = write_log(tmp_path / "whole.mcap", [(1, 3, False)])
+    assert smarla("inspect", "--check", str(whole)).returncode == 0
 
 
 def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: Path) -> None:

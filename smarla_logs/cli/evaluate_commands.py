@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from ..errors import SmarlaError
-from . import LogPaths, app, console, progress_bar, shipped_agent, warn_lost
+from . import REPO_ROOT, LogPaths, app, console, progress_bar, shipped_agent, warn_lost
 
 
 @app.command()
@@ -146,7 +146,9 @@ def reproduce(
     command = ("smarla reproduce" + "".join(f" --case {c}" for c in cases) +
                f" --scale {scale}" + (" --train-agents" if train_agents else "") +
                f" --out {out}")
-    text = render(results, command, runner.timings, total)
+    discussion_file = REPO_ROOT / "docs" / "results-discussion.md"
+    discussion = discussion_file.read_text() if discussion_file.is_file() else ""
+    text = render(results, command, runner.timings, total, discussion)
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps({"results": results, "timings": runner.timings,
                                                   "total_seconds": total}, indent=1,

@@ -15,11 +15,17 @@ def _num(value, digits: int = 2) -> str:
     return str(value)
 
 
-def render(results: dict, command: str, timings: list[dict], total_seconds: float) -> str:
+def render(results: dict, command: str, timings: list[dict], total_seconds: float,
+           discussion: str = "") -> str:
+    """The document; `discussion` (hand-written reading of the numbers) goes after the tables,
+    so a rerun regenerates every number and keeps the prose."""
+    stage_seconds = sum(t.get("first_run_seconds", t["seconds"]) for t in timings)
     lines = ["# SMARLA reproduction: our numbers beside the paper's", "",
-             f"Produced by `{command}` (total wall time {total_seconds / 60:.1f} min on this "
-             "2-core machine; the paper's experiments took about four weeks). Every number "
-             "below is in the run folder's reports (`CASE/report-*/summary.json`).", ""]
+             f"Produced by `{command}`. The stages took {stage_seconds / 60:.1f} min in all on "
+             "this 2-core machine, agent training and recording included (this invocation: "
+             f"{total_seconds / 60:.1f} min; cached stages are reused); the paper's "
+             "experiments took about four weeks. Every number below is in the run folder's "
+             "reports (`CASE/report-*/summary.json`).", ""]
     lines += ["## Agents and corpora", "",
               "| case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
               "paper's budget |", "|---|---|---|---|---|---|"]
@@ -72,9 +78,14 @@ def render(results: dict, command: str, timings: list[dict], total_seconds: floa
                 f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
                 f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
                 f"{paper.F1_MILESTONES.get(key, '-') if not summary['lag'] else '-'} |")
+    if discussion:
+        lines += ["", discussion.strip()]
     lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]
     for timing in timings:
-        note = " (cached)" if timing.get("cached") else ""
-        lines.append(f"| {timing['case']} | {timing['stage']} | {timing['seconds']:.1f}{note} |")
+        if timing.get("cached"):
+            cell = f"{timing['first_run_seconds']:.1f} (when it ran; reused from cache here)"
+        else:
+            cell = f"{timing['seconds']:.1f}"
+        lines.append(f"| {timing['case']} | {timing['stage']} | {cell} |")
     lines.append("")
     return "\n".join(lines)
