@@ -1,5 +1,9 @@
 """Episode features over the abstract-state vocabulary: presence (0/1) or frequency (visit counts).
 
+Training rows are whole episodes (the paper) or, optionally, every distinct prefix labelled with
+its episode's label: frequency features learnt on whole episodes see counts that prefixes never
+reach, which inflates early risk.
+
 Whole-episode matrices train the forest. For replay, a prefix's presence vector changes only at
 steps that visit an abstract state for the first time in the episode ("novel" steps), so we
 build one row per novel step and carry it forward; frequency rows change at every seen step.
@@ -17,6 +21,7 @@ from .abstraction import UNSEEN
 PRESENCE = "presence"
 FREQUENCY = "frequency"
 KINDS = (PRESENCE, FREQUENCY)
+TRAIN_ON = ("episodes", "prefixes")
 
 
 def episode_matrix(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
@@ -41,6 +46,7 @@ class PrefixRows:
 
     matrix: sparse.csr_matrix
     row_of_step: np.ndarray
+    row_step: np.ndarray  # the step each row's prefix ends at
 
 
 def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str) -> PrefixRows:
@@ -67,7 +73,7 @@ def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: st
     first_row_step = np.where(row_of_step >= 0, change_steps[np.maximum(row_of_step, 0)], -1)
     row_of_step = np.where(first_row_step >= first_step_of_episode, row_of_step, -1)
     matrix = _prefix_matrix(states, episode_of_step, offsets, change_steps, novel, n_states, kind)
-    return PrefixRows(matrix, row_of_step.astype(np.int64))
+    return PrefixRows(matrix, row_of_step.astype(np.int64), change_steps)
 
 
 def _prefix_matrix(states, episode_of_step, offsets, change_steps, novel, n_states, kind):

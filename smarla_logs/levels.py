@@ -27,12 +27,13 @@ class LevelTrial:
 
 
 def choose_level(corpus: Corpus, features: str, targets=DEFAULT_STATE_TARGETS, n_trees: int = 100,
-                 seed: int = 0, on_trial: Callable[[LevelTrial], None] | None = None
-                 ) -> tuple[float, list[LevelTrial]]:
+                 seed: int = 0, on_trial: Callable[[LevelTrial], None] | None = None,
+                 train_on: str = "episodes") -> tuple[float, list[LevelTrial]]:
     trials = []
     for target in targets:
         d = level_for_state_count(corpus.q_values, target)
-        monitor = SafetyMonitor.fit(corpus, d, features, n_trees=n_trees, seed=seed)
+        monitor = SafetyMonitor.fit(corpus, d, features, n_trees=n_trees, seed=seed, refit=False,
+                                    train_on=train_on)
         f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
         trial = LevelTrial(target, d, monitor.abstraction.n_states, float(f1))
         trials.append(trial)

@@ -22,7 +22,7 @@ from . import __version__
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
 from .corpus import Corpus
 from .errors import MonitorError
-from .features import FREQUENCY, KINDS, PRESENCE, episode_matrix, prefix_rows
+from .features import FREQUENCY, KINDS, PRESENCE, TRAIN_ON, episode_matrix, prefix_rows
 from .forest import TreeEnsemble
 
 MONITOR_FORMAT = "smarla-monitor/1"
@@ -44,6 +44,7 @@ class MonitorInfo:
     train_episodes: int
     train_unsafe: int
     holdout_report: dict = field(default_factory=dict)
+    train_on: str = "episodes"  # or "prefixes": the forest's training rows
     library_version: str = __version__
 
 
@@ -98,12 +99,15 @@ class SafetyMonitor:
     # -- training -------------------------------------------------------------------------
     @classmethod
     def fit(cls, corpus: Corpus, d: float, features: str = PRESENCE, n_trees: int = 100,
-            seed: int = 0, holdout: float = 0.3, refit: bool = True) -> SafetyMonitor:
+            seed: int = 0, holdout: float = 0.3, refit: bool = True,
+            train_on: str = "episodes") -> SafetyMonitor:
         """Reports macro/per-class metrics on a stratified hold-out split of the episodes, then
         fits the monitor on all of them (vocabulary included); with refit=False the monitor is
         the one fitted on the training part of the split (the level search needs only that)."""
         if features not in KINDS:
             raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
+        if train_on not in TRAIN_ON:
+            raise MonitorError(f"train_on must be one of {TRAIN_ON}, got {train_on!r}")
         check_corpus_fits(corpus)
         labels = corpus.unsafe
         if labels.all() or not labels.any():
@@ -114,7 +118,7 @@ class SafetyMonitor:
             train, test = train_test_split(np.arange(corpus.n_episodes), test_size=holdout,
                                            stratify=labels, random_state=seed)
             part = corpus.subset(train)
-            model = cls._fit_on(part, d, features, n_trees, seed)
+            model = cls._fit_on(part, d, features, n_trees, seed, train_on)
             predicted = model.episode_probability(corpus.subset(test)) >= 0.5
             report = classification_report(labels[test], predicted, output_dict=True,
                                            zero_division=0, target_names=["safe", "unsafe"])
@@ -123,23 +127,30 @@ class SafetyMonitor:
             if not refit:
                 model.info.holdout_report = report
                 return model
-        monitor = cls._fit_on(corpus, d, features, n_trees, seed)
+        monitor = cls._fit_on(corpus, d, features, n_trees, seed, train_on)
         monitor.info.holdout_report = report
         return monitor
 
     @classmethod
-    def _fit_on(cls, corpus: Corpus, d: float, features: str, n_trees: int, seed: int
-                ) -> SafetyMonitor:
+    def _fit_on(cls, corpus: Corpus, d: float, features: str, n_trees: int, seed: int,
+                train_on: str = "episodes") -> SafetyMonitor:
         abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
         states = abstraction.transform(corpus.q_values)
-        matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
-        forest = _fit_forest(matrix, corpus.unsafe, n_trees, seed)
+        if train_on == "prefixes":
+            rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
+            matrix = rows.matrix
+            labels = corpus.unsafe[corpus.step_episode[rows.row_step]]
+        else:
+            matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
+            labels = corpus.unsafe
+        forest = _fit_forest(matrix, labels, n_trees, seed)
         meta = corpus.metadata[0]
         info = MonitorInfo(
             case=corpus.case, n_actions=corpus.n_actions, action_names=list(meta.action_names),
             d=float(d), features=features, n_trees=n_trees, seed=seed,
             agent_sha256=meta.agent_sha256, corpus_fingerprint=corpus.fingerprint(),
-            train_episodes=corpus.n_episodes, train_unsafe=int(corpus.unsafe.sum()))
+            train_episodes=corpus.n_episodes, train_unsafe=int(corpus.unsafe.sum()),
+            train_on=train_on)
         return cls(abstraction, TreeEnsemble.from_sklearn(forest), info)
 
     # -- scoring --------------------------------------------------------------------------

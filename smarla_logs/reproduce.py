@@ -70,7 +70,7 @@ def _search_from_dict(data: dict) -> LevelSearch:
 def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent: Path,
                    record: Callable, train_agent: Callable | None, jobs: int,
                    variants: list[tuple[str, str, bool]]) -> dict:
-    """variants: (name, features, lag). Returns everything results.md needs for this case."""
+    """variants: (name, features, lag, train_on). Returns everything results.md needs."""
     root = runner.root / case
     agent_path = root / "agent.zip"
     agent_key = {"agent": str(agent), "trained": train_agent is not None}
@@ -94,21 +94,27 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
     results = {"agent": agent_info, "logs": logs, "variants": {}}
     searches: dict[str, dict] = {}
     fitted: set[str] = set()
-    for name, features, lag in variants:
-        if features not in searches:
-            key = {"train": train.fingerprint(), "test": test.fingerprint(), "features": features}
-            searches[features] = runner.run(
-                case, f"level-search-{features}", key, [],
-                lambda features=features: search_levels(train, test, features).to_dict())
-        search = _search_from_dict(searches[features])
-        monitor_path = root / f"monitor-{features}.npz"
-        if features not in fitted:
-            runner.run(case, f"fit-{features}", {"train": train.fingerprint(),
-                                                  "d": search.chosen_d, "features": features},
-                       [monitor_path],
-                       lambda d=search.chosen_d, features=features, path=monitor_path:
-                       SafetyMonitor.fit(train, d, features).save(path))
-            fitted.add(features)
+    for name, features, lag, train_on in variants:
+        # Stage names and keys of the paper's whole-episode training stay as they were, so
+        # adding the prefix variant reuses every cached stage.
+        tag = features if train_on == "episodes" else f"{features}-prefixes"
+        extra = {} if train_on == "episodes" else {"train_on": train_on}
+        if tag not in searches:
+            key = {"train": train.fingerprint(), "test": test.fingerprint(), "features": features,
+                   **extra}
+            searches[tag] = runner.run(
+                case, f"level-search-{tag}", key, [],
+                lambda features=features, train_on=train_on:
+                search_levels(train, test, features, train_on=train_on).to_dict())
+        search = _search_from_dict(searches[tag])
+        monitor_path = root / f"monitor-{tag}.npz"
+        if tag not in fitted:
+            runner.run(case, f"fit-{tag}", {"train": train.fingerprint(), "d": search.chosen_d,
+                                             "features": features, **extra}, [monitor_path],
+                       lambda d=search.chosen_d, features=features, path=monitor_path,
+                       train_on=train_on:
+                       SafetyMonitor.fit(train, d, features, train_on=train_on).save(path))
+            fitted.add(tag)
         report_dir = root / f"report-{name}"
         summary = runner.run(
             case, f"evaluate-{name}", {"monitor": _file_digest(monitor_path),
@@ -118,6 +124,7 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
             _summary_digest(write_report(SafetyMonitor.load(path), test, report_dir, lag=lag,
                                          search=search)))
         results["variants"][name] = summary | {"features": features, "lag": lag,
+                                               "train_on": train_on,
                                                "report": str(report_dir)}
     return results
 

@@ -193,3 +193,26 @@ def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
         result = smarla(*bad)
         assert result.returncode == 1 and "Traceback" not in result.stderr
         assert result.stderr.strip().startswith("error:")
+
+
+def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, cartpole_test
+                                                   ) -> None:
+    from smarla_logs.features import prefix_rows
+
+    train, test = cartpole_train.subset(range(150)), cartpole_test.subset(range(5))
+    monitor = SafetyMonitor.fit(train, d=1.0, features="frequency", n_trees=10, holdout=0,
+                                train_on="prefixes")
+    states = monitor.abstraction.transform(train.q_values)
+    rows = prefix_rows(states, train.offsets, monitor.abstraction.n_states, "frequency")
+    # Every seen step of every training episode is a training row (frequency changes each step).
+    assert rows.matrix.shape[0] == int((states >= 0).sum())
+    monitor.save(tmp_path / "m.npz")
+    loaded = SafetyMonitor.load(tmp_path / "m.npz")
+    assert loaded.info.train_on == "prefixes"
+    curves = loaded.risk_curves(test)
+    online = loaded.online()
+    for episode in range(test.n_episodes):
+        online.start_episode()
+        part = test.episode_slice(episode)
+        live = [online.step(q).p for q in test.q_values[part]]
+        np.testing.assert_allclose(live, curves.p[part], atol=1e-12)

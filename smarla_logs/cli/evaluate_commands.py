@@ -136,9 +136,11 @@ def reproduce(
             return {"chosen_steps": report.chosen.steps, "unsafe_rate": report.chosen.unsafe_rate,
                     "in_band": report.in_band, "total_steps": study.recipe.total_steps}
 
-        variants = [("default", "presence", False), ("lag", "presence", True)]
+        variants = [("default", "presence", False, "episodes"),
+                    ("lag", "presence", True, "episodes")]
         if name == "highway":
-            variants.append(("frequency", "frequency", False))
+            variants += [("frequency", "frequency", False, "episodes"),
+                         ("frequency-prefixes", "frequency", False, "prefixes")]
         results[name] = reproduce_case(name, runner, SCALES[scale][name], shipped_agent(name),
                                        record_with_bar, train_fresh if train_agents else None,
                                        jobs, variants)

@@ -12,7 +12,8 @@ from ..errors import SmarlaError
 from . import LogPaths, app, console, err_console, progress_bar, warn_lost
 
 
-def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path):
+def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path,
+                train_on: str = "episodes"):
     """Chooses d when none is given, fits, saves, and prints the hold-out report."""
     from ..levels import DEFAULT_STATE_TARGETS, choose_level
     from ..monitor import SafetyMonitor
@@ -27,12 +28,12 @@ def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, o
                                 f"states, F1 {trial.holdout_macro_f1:.3f}")
 
             d, trials = choose_level(corpus, features, n_trees=trees, seed=seed,
-                                     on_trial=on_trial)
+                                     on_trial=on_trial, train_on=train_on)
         for trial in trials:
             console.print(f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
                           f"F1 {trial.holdout_macro_f1:.3f}")
         console.print(f"chose d={d:.4g} (best hold-out macro F1; ties go to the finer level)")
-    monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed)
+    monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed, train_on=train_on)
     try:
         monitor.save(out)
     except OSError as exc:
@@ -97,13 +98,15 @@ def train(
     features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
     trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
     seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
+    train_on: Annotated[str, typer.Option(help="episodes (the paper) or prefixes (every "
+                                               "prefix a training row)")] = "episodes",
 ) -> None:
     """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
     from ..corpus import load_corpus
 
     corpus = load_corpus(logs)
     warn_lost(corpus)
-    fit_monitor(corpus, d, features, trees, seed, out)
+    fit_monitor(corpus, d, features, trees, seed, out, train_on)
 
 
 @app.command()

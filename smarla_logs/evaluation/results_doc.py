@@ -15,6 +15,11 @@ def _num(value, digits: int = 2) -> str:
     return str(value)
 
 
+def _paper_setup(summary: dict) -> bool:
+    """Whether the paper reported this variant (no lag, whole-episode training)."""
+    return not summary["lag"] and summary.get("train_on", "episodes") == "episodes"
+
+
 def render(results: dict, command: str, timings: list[dict], total_seconds: float,
            discussion: str = "") -> str:
     """The document; `discussion` (hand-written reading of the numbers) goes after the tables,
@@ -54,7 +59,8 @@ def render(results: dict, command: str, timings: list[dict], total_seconds: floa
                 if row["threshold"] != 0.5:
                     continue
                 criterion = row["criterion"]
-                ref = paper.DECISIONS.get(key, {}).get(criterion) if not summary["lag"] else None
+                ref = (paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary)
+                       else None)
                 ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
                 ref_pct = f" ({ref[3]})" if ref else ""
                 ref_fp = f" ({ref[4]})" if ref else ""
@@ -77,7 +83,7 @@ def render(results: dict, command: str, timings: list[dict], total_seconds: floa
                 f"| {case} | {variant} | {_num(upper['t_f1_above_0.95'])} | "
                 f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
                 f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
-                f"{paper.F1_MILESTONES.get(key, '-') if not summary['lag'] else '-'} |")
+                f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |")
     if discussion:
         lines += ["", discussion.strip()]
     lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]
