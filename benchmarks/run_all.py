@@ -124,10 +124,12 @@ def bench_replay(train, test) -> None:
 
 def main() -> None:
     train = load_corpus([SAMPLES / "cartpole" / "train"])
-    test = load_corpus([SAMPLES / "cartpole" / "test"])
+    # 1000 episodes to replay: the 300 test episodes and 700 training ones (the cost of a
+    # replay does not depend on whether the monitor saw the episode).
+    both = load_corpus([SAMPLES / "cartpole" / "test", SAMPLES / "cartpole" / "train"])
     bench_reader()
     bench_abstraction(train)
-    bench_replay(train, test)
+    bench_replay(train, both.subset(range(1000)))
     bench_recording()
     print("| measure | baseline / size | result | ratio / target |")
     print("|---|---|---|---|")
