@@ -72,18 +72,20 @@ def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: st
     first_step_of_episode = offsets[:-1][episode_of_step]
     first_row_step = np.where(row_of_step >= 0, change_steps[np.maximum(row_of_step, 0)], -1)
     row_of_step = np.where(first_row_step >= first_step_of_episode, row_of_step, -1)
-    matrix = _prefix_matrix(states, episode_of_step, offsets, change_steps, novel, n_states, kind)
+    matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states, kind)
     return PrefixRows(matrix, row_of_step.astype(np.int64), change_steps)
 
 
-def _prefix_matrix(states, episode_of_step, offsets, change_steps, novel, n_states, kind):
+def _prefix_matrix(states, offsets, change_steps, novel, n_states, kind):
     """CSR rows: for change step c in episode e, the features of steps offsets[e]..c."""
     indptr = [0]
     indices: list[np.ndarray] = []
     data: list[np.ndarray] = []
+    # change_steps is sorted: each episode's changes are one slice of it.
+    bounds = np.searchsorted(change_steps, offsets)
     for episode in range(len(offsets) - 1):
         start, stop = offsets[episode], offsets[episode + 1]
-        steps_here = change_steps[(change_steps >= start) & (change_steps < stop)]
+        steps_here = change_steps[bounds[episode]:bounds[episode + 1]]
         if len(steps_here) == 0:
             continue
         novel_here = np.flatnonzero(novel[start:stop]) + start
@@ -95,7 +97,6 @@ def _prefix_matrix(states, episode_of_step, offsets, change_steps, novel, n_stat
             row_data = [np.ones(k, dtype=np.float32) for k in distinct]
         else:
             rank = {s: r for r, s in enumerate(order_states.tolist())}
-            counts = np.zeros((len(steps_here), len(order_states)), dtype=np.float32)
             local = states[start:stop]
             step_rank = np.array([rank.get(s, -1) for s in local.tolist()])
             one_hot = np.zeros((stop - start, len(order_states)), dtype=np.float32)
