@@ -69,7 +69,7 @@ def _search_from_dict(data: dict) -> LevelSearch:
 
 def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent: Path,
                    record: Callable, train_agent: Callable | None, jobs: int,
-                   variants: list[tuple[str, str, bool]]) -> dict:
+                   variants: list[tuple[str, str, bool, str]]) -> dict:
     """variants: (name, features, lag, train_on). Returns everything results.md needs."""
     root = runner.root / case
     agent_path = root / "agent.zip"
@@ -104,8 +104,10 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
                    **extra}
             searches[tag] = runner.run(
                 case, f"level-search-{tag}", key, [],
-                lambda features=features, train_on=train_on:
-                search_levels(train, test, features, train_on=train_on).to_dict())
+                lambda features=features, train_on=train_on, tag=tag:
+                search_levels(train, test, features, train_on=train_on,
+                              on_trial=lambda trial: runner.log(_trial_line(case, tag, trial))
+                              ).to_dict())
         search = _search_from_dict(searches[tag])
         monitor_path = root / f"monitor-{tag}.npz"
         if tag not in fitted:
@@ -127,6 +129,14 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
                                                "train_on": train_on,
                                                "report": str(report_dir)}
     return results
+
+
+def _trial_line(case: str, tag: str, trial: LevelTrial) -> str:
+    line = (f"{case}/level-search-{tag}: {trial.stage} d={trial.d:.4g} ({trial.n_states} "
+            f"states), hold-out macro F1 {trial.holdout_macro_f1:.3f}")
+    if trial.plateau_t is not None:
+        line += f", plateau at t={trial.plateau_t}"
+    return line
 
 
 def _agent_stage(agent: Path, target: Path, train_agent: Callable | None) -> dict:
