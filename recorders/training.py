@@ -67,7 +67,7 @@ def choose_checkpoint(screens: list[CheckpointScreen], band: tuple[float, float]
     return best, bool(inside)
 
 
-def train_agent(case: CaseStudy, total_steps: int | None, out: Path, seed: int = 0,
+def train_agent(case: CaseStudy, total_steps: int | None, out: Path, seed: int | None = None,
                 on_screen: Callable[[CheckpointScreen], None] | None = None) -> TrainingReport:
     import torch
     from stable_baselines3 import DQN
@@ -75,6 +75,7 @@ def train_agent(case: CaseStudy, total_steps: int | None, out: Path, seed: int =
     torch.set_num_threads(1)  # small MLPs: threads cost more than they give
     recipe = case.recipe
     total_steps = total_steps or recipe.total_steps
+    seed = recipe.seed if seed is None else seed
     env = case.make_env(False)
     model = DQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **recipe.dqn_kwargs)
     screens: list[CheckpointScreen] = []

@@ -93,10 +93,11 @@ def test_lag_scores_the_previous_prefix(cartpole_train, cartpole_test) -> None:
 
 def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) -> None:
     """Upper bound at T=0.5: recall >= 0.9, false-positive rate <= 10% (d as `smarla train`
-    chooses it on this corpus: the 100-state level)."""
+    chooses it on this corpus: the 3000-state level)."""
     from smarla_logs.abstraction import level_for_state_count
 
-    monitor = SafetyMonitor.fit(cartpole_train, level_for_state_count(cartpole_train.q_values, 100))
+    monitor = SafetyMonitor.fit(cartpole_train,
+                                level_for_state_count(cartpole_train.q_values, 3000))
     _, decisions = replay(monitor, cartpole_test)
     alarm = decisions["alarm_upper"].notna().to_numpy()
     unsafe = decisions["unsafe"].to_numpy(bool)

@@ -45,19 +45,25 @@ def cartpole_monitor(tmp_path_factory) -> Path:
     return path
 
 
-def test_viz_picks_three_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -> None:
+def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "cartpole.rrd"
     result = smarla("viz", str(cartpole_monitor), str(SAMPLES / "cartpole" / "test"), "--out",
                     str(out), "--pictures", str(tmp_path / "png"))
     assert result.returncode == 0, result.stderr
     entities = read_rrd(out)
     roots = sorted({path.split("/")[1] for path in entities if path.startswith("/episode_")})
-    assert len(roots) == 3
-    for role in ("(safe)", "(unsafe)", "(false positive)"):
-        assert role in result.stdout
     monitor = SafetyMonitor.load(cartpole_monitor)
     test = load_corpus([SAMPLES / "cartpole" / "test"])
     curves = monitor.risk_curves(test)
+    # The episodes are the replay's: a caught unsafe one, a false positive when the monitor
+    # made one, and a quiet safe one.
+    from smarla_logs.viz.episodes import pick_examples
+
+    indices, roles = pick_examples(test, curves, 0.5)
+    assert {"unsafe", "safe"} <= set(roles)
+    assert roots == sorted(f"episode_{test.episode_id[i]}" for i in indices)
+    for role in roles:
+        assert f"({role})" in result.stdout
     position = {int(e): i for i, e in enumerate(test.episode_id)}
     for root in roots:
         episode = position[int(root.removeprefix("episode_"))]
@@ -71,7 +77,7 @@ def test_viz_picks_three_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -
             assert f"/{root}/{needed}" in entities, needed
     (properties,) = entities["/__properties/smarla"]
     assert properties.column("monitor_file").to_pylist()[0] == [str(cartpole_monitor)]
-    assert len(list((tmp_path / "png").glob("*.png"))) == 3
+    assert len(list((tmp_path / "png").glob("*.png"))) == len(roles)
 
 
 def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:

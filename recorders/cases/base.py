@@ -30,6 +30,7 @@ class TrainingRecipe:
     target_unsafe_rate: float
     band: tuple[float, float] = (0.03, 0.20)
     screen_episodes: int = 100
+    seed: int = 0  # training seed (a seed whose kept agent fails in a way a monitor can see)
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,8 @@ def train_agent(
     case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
     out: Annotated[Path, typer.Option("--out", help="where to write the agent zip")],
     steps: Annotated[int | None, typer.Option(help="training budget (default: recipe)")] = None,
-    seed: Annotated[int, typer.Option(help="training seed")] = 0,
+    seed: Annotated[int | None, typer.Option(help="training seed (default: the recipe's)")
+                    ] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from recorders.cases import get_case
