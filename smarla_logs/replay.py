@@ -28,6 +28,27 @@ def first_alarm_steps(curves: RiskCurves, corpus: Corpus, flags: np.ndarray) -> 
     return first
 
 
+def pick_examples(corpus: Corpus, curves: RiskCurves, threshold: float,
+                  missed_unsafe_if_none_caught: bool = True) -> tuple[list[int], list[str]]:
+    """The paper's example episodes (upper criterion): an unsafe one the monitor caught (else,
+    if allowed, any unsafe one), a false positive and a quiet safe one, each as available."""
+    first = first_alarm_steps(curves, corpus, alarm_flags(curves, "upper", threshold))
+    caught = np.flatnonzero(corpus.unsafe & (first >= 0))
+    options = [
+        ("unsafe", caught),
+        ("unsafe", np.flatnonzero(corpus.unsafe) if missed_unsafe_if_none_caught else caught),
+        ("false positive", np.flatnonzero(~corpus.unsafe & (first >= 0))),
+        ("safe", np.flatnonzero(~corpus.unsafe & (first < 0))),
+    ]
+    indices, roles = [], []
+    for role, candidates in options:
+        if role in roles or not len(candidates):
+            continue
+        indices.append(int(candidates[0]))
+        roles.append(role)
+    return indices, roles
+
+
 def risk_frame(curves: RiskCurves, corpus: Corpus, threshold: float,
                alarm_on_unseen: bool = False) -> pd.DataFrame:
     frame = pd.DataFrame({

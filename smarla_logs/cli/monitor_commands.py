@@ -15,12 +15,12 @@ from . import LogPaths, app, console, err_console, progress_bar, warn_lost
 def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path,
                 train_on: str = "episodes"):
     """Chooses d when none is given, fits, saves, and prints the hold-out report."""
-    from ..levels import DEFAULT_STATE_TARGETS, choose_level
+    from ..evaluation.level_search import QUICK_STATE_TARGETS, choose_level
     from ..monitor import SafetyMonitor
 
     if d is None:
         with progress_bar() as progress:
-            task = progress.add_task("choosing level d", total=len(DEFAULT_STATE_TARGETS),
+            task = progress.add_task("choosing level d", total=len(QUICK_STATE_TARGETS),
                                      note="")
 
             def on_trial(trial) -> None:

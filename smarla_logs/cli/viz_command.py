@@ -28,7 +28,8 @@ def viz(
     from ..corpus import load_corpus
     from ..logformat.reader import read_vehicles
     from ..monitor import SafetyMonitor, check_corpus_fits
-    from ..viz.episodes import episode_views, pick_examples
+    from ..replay import pick_examples
+    from ..viz.episodes import episode_views
     from ..viz.recording import write_recording
     from ..viz.render import render_episode
 

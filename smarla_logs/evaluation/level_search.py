@@ -1,11 +1,17 @@
 """Abstraction-level selection (RQ4), steered by the number of abstract states.
 
+Q-value ranges differ a lot between agents (Mountain-Car Q in [-45, -1] here against the
+paper's far wider range), so a fixed d means little; a vocabulary size does.
+
 Step 1: coarse-to-fine over d. Coarse: the levels giving geometrically spaced vocabulary sizes
 from a few hundred to ~100,000 abstract states; fine: geometric midpoints around the best. Each
 level is scored by macro F1 on the 70/30 hold-out split. The "best range" is every level within
 `tolerance` of the best F1.
 Step 2: within the best range, the level whose per-step macro F1 curve (upper bound, in
 operation on the test episodes) reaches its plateau earliest.
+
+`choose_level` is the quick form `smarla train` uses when no d is given: step 1 only, over a few
+vocabulary sizes.
 """
 
 from __future__ import annotations
@@ -20,13 +26,15 @@ from ..corpus import Corpus
 from ..monitor import SafetyMonitor
 from .curves import per_step_curves, plateau_step
 
+QUICK_STATE_TARGETS = (100, 300, 1000, 3000)
+
 
 @dataclass
 class LevelTrial:
     d: float
     n_states: int
     holdout_macro_f1: float
-    stage: str  # "coarse" or "fine"
+    stage: str  # "coarse" or "fine" (search_levels), "quick" (choose_level)
     plateau_t: int | None = None  # step 2 only
     final_macro_f1: float | None = None
 
@@ -49,6 +57,21 @@ def _score(train: Corpus, d: float, features: str, n_trees: int, seed: int, stag
                                 train_on=train_on)
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
     return LevelTrial(float(d), monitor.abstraction.n_states, float(f1), stage)
+
+
+def choose_level(corpus: Corpus, features: str, targets=QUICK_STATE_TARGETS, n_trees: int = 100,
+                 seed: int = 0, on_trial: Callable[[LevelTrial], None] | None = None,
+                 train_on: str = "episodes") -> tuple[float, list[LevelTrial]]:
+    """The d of best hold-out macro F1 among the levels giving `targets` abstract states (ties:
+    the finer level, which tends to alarm earlier)."""
+    trials = []
+    for target in targets:
+        d = level_for_state_count(corpus.q_values, target)
+        trials.append(_score(corpus, d, features, n_trees, seed, "quick", train_on))
+        if on_trial:
+            on_trial(trials[-1])
+    best = max(trials, key=lambda trial: (round(trial.holdout_macro_f1, 6), trial.n_states))
+    return best.d, trials
 
 
 def search_levels(train: Corpus, test: Corpus | None = None, features: str = "presence",

@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..corpus import Corpus
 from ..monitor import CRITERIA, RiskCurves, SafetyMonitor
-from ..replay import alarm_flags, first_alarm_steps
+from ..replay import pick_examples
 from .curves import first_step_above, per_step_curves, plateau_step
 from .decisions import THRESHOLDS, decision_table
 from .level_search import LevelSearch
@@ -58,16 +58,11 @@ def milestones(curves: pd.DataFrame) -> pd.DataFrame:
 
 
 def example_episodes(curves: RiskCurves, corpus: Corpus, threshold: float) -> dict[str, int]:
-    """A safe episode, an unsafe one the monitor caught and a false positive (as available)."""
-    first = first_alarm_steps(curves, corpus, alarm_flags(curves, "upper", threshold))
-    picks = {}
-    caught = np.flatnonzero(corpus.unsafe & (first >= 0))
-    quiet = np.flatnonzero(~corpus.unsafe & (first < 0))
-    false_alarm = np.flatnonzero(~corpus.unsafe & (first >= 0))
-    for name, candidates in (("safe", quiet), ("unsafe", caught), ("false positive", false_alarm)):
-        if len(candidates):
-            picks[name] = int(candidates[0])
-    return picks
+    """Role -> episode index, in the order the risk plot shows them: safe, unsafe, false
+    positive (only an unsafe episode the monitor caught is shown)."""
+    indices, roles = pick_examples(corpus, curves, threshold, missed_unsafe_if_none_caught=False)
+    picked = dict(zip(roles, indices, strict=True))
+    return {role: picked[role] for role in ("safe", "unsafe", "false positive") if role in picked}
 
 
 def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:

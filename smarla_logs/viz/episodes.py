@@ -59,23 +59,3 @@ def episode_views(corpus: Corpus, curves: RiskCurves, indices: list[int], roles:
             first_alarm={c: (int(first[c][index]) if first[c][index] >= 0 else None)
                          for c in CRITERIA}))
     return views
-
-
-def pick_examples(corpus: Corpus, curves: RiskCurves, threshold: float
-                  ) -> tuple[list[int], list[str]]:
-    """An unsafe (caught, else any), a false-positive and a safe episode, as in the paper; the
-    unsafe one first, since the recording opens on the first."""
-    first = first_alarm_steps(curves, corpus, alarm_flags(curves, "upper", threshold))
-    options = [
-        ("unsafe", np.flatnonzero(corpus.unsafe & (first >= 0))),
-        ("unsafe", np.flatnonzero(corpus.unsafe)),
-        ("false positive", np.flatnonzero(~corpus.unsafe & (first >= 0))),
-        ("safe", np.flatnonzero(~corpus.unsafe & (first < 0))),
-    ]
-    indices, roles = [], []
-    for role, candidates in options:
-        if role in roles or not len(candidates):
-            continue
-        indices.append(int(candidates[0]))
-        roles.append(role)
-    return indices, roles
