@@ -1,6 +1,6 @@
 """Speed ratios against in-run baselines (this machine is shared and noisy: compare ratios).
 
-    python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
+python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
 """
 
 from __future__ import annotations
@@ -58,11 +58,19 @@ def bench_recording(episodes: int = 100) -> None:
     record_shard(case, agent, Shard(folder / "warm.mcap", 0, 1))  # one-off imports, metadata
     logged, plain = float("inf"), float("inf")
     for _ in range(4):  # interleaved, so drifting machine load hits both alike
-        logged = min(logged, best_of(
-            lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)), 1))
+        logged = min(
+            logged,
+            best_of(lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)), 1),
+        )
         plain = min(plain, best_of(bare, 1))
-    ROWS.append((f"recording overhead (Cart-Pole, {episodes} episodes)", f"{plain:.2f} s bare loop",
-                 f"{logged:.2f} s recorded", f"+{(logged / plain - 1) * 100:.1f}% (target <= 15%)"))
+    ROWS.append(
+        (
+            f"recording overhead (Cart-Pole, {episodes} episodes)",
+            f"{plain:.2f} s bare loop",
+            f"{logged:.2f} s recorded",
+            f"+{(logged / plain - 1) * 100:.1f}% (target <= 15%)",
+        )
+    )
 
 
 def bench_reader() -> None:
@@ -72,19 +80,36 @@ def bench_reader() -> None:
     for path in files:
         read_columns(path)  # fill the cache
     cached_time = best_of(lambda: [read_columns(path) for path in files])
-    ROWS.append(("read MCAP -> columns", f"{steps} steps", f"{steps / mcap_time:,.0f} steps/s",
-                 "target >= 100k steps/s"))
-    ROWS.append(("re-read via columnar cache", f"{steps} steps",
-                 f"{steps / cached_time:,.0f} steps/s",
-                 f"{mcap_time / cached_time:.0f}x MCAP (target >= 2M steps/s)"))
+    ROWS.append(
+        (
+            "read MCAP -> columns",
+            f"{steps} steps",
+            f"{steps / mcap_time:,.0f} steps/s",
+            "target >= 100k steps/s",
+        )
+    )
+    ROWS.append(
+        (
+            "re-read via columnar cache",
+            f"{steps} steps",
+            f"{steps / cached_time:,.0f} steps/s",
+            f"{mcap_time / cached_time:.0f}x MCAP (target >= 2M steps/s)",
+        )
+    )
 
 
 def bench_abstraction(train) -> None:
     repeats = int(np.ceil(425_000 / train.n_steps))
     q = np.tile(train.q_values, (repeats, 1))[:425_000]
     elapsed = best_of(lambda: QIrrelevanceAbstraction.fit(q, 0.11).transform(q))
-    ROWS.append(("abstraction fit + transform", "425,000 Cart-Pole steps, d=0.11",
-                 f"{elapsed:.3f} s", "target < 1 s"))
+    ROWS.append(
+        (
+            "abstraction fit + transform",
+            "425,000 Cart-Pole steps, d=0.11",
+            f"{elapsed:.3f} s",
+            "target < 1 s",
+        )
+    )
 
 
 def bench_replay(train, test) -> None:
@@ -92,8 +117,12 @@ def bench_replay(train, test) -> None:
     fast = best_of(lambda: monitor.risk_curves(test), repeat=2)
     # The original SMARLA loop: per step, per tree, sklearn predict_proba on the prefix vector.
     states = monitor.abstraction.transform(train.q_values)
-    forest = _fit_forest(episode_matrix(states, train.offsets, monitor.abstraction.n_states,
-                                        "presence"), train.unsafe, 100, 0)
+    forest = _fit_forest(
+        episode_matrix(states, train.offsets, monitor.abstraction.n_states, "presence"),
+        train.unsafe,
+        100,
+        0,
+    )
     test_states = monitor.abstraction.transform(test.q_values)
     sample_steps = 60
     vector = np.zeros((1, monitor.abstraction.n_states), dtype=np.float32)
@@ -104,9 +133,15 @@ def bench_replay(train, test) -> None:
         [tree.predict_proba(vector) for tree in forest.estimators_]
     per_step = (time.perf_counter() - start) / sample_steps
     naive = per_step * test.n_steps
-    ROWS.append((f"replay {test.n_episodes} episodes with per-tree bounds",
-                 f"naive loop {naive:.0f} s (timed on {sample_steps} steps, extrapolated to "
-                 f"{test.n_steps})", f"{fast:.2f} s", f"{naive / fast:,.0f}x (target >= 500x)"))
+    ROWS.append(
+        (
+            f"replay {test.n_episodes} episodes with per-tree bounds",
+            f"naive loop {naive:.0f} s (timed on {sample_steps} steps, extrapolated to "
+            f"{test.n_steps})",
+            f"{fast:.2f} s",
+            f"{naive / fast:,.0f}x (target >= 500x)",
+        )
+    )
     online = monitor.online()
     latencies = []
     for episode in range(min(50, test.n_episodes)):
@@ -116,10 +151,14 @@ def bench_replay(train, test) -> None:
             online.step(q)
             latencies.append(time.perf_counter() - begin)
     median = float(np.median(latencies))
-    ROWS.append(("online monitor step (presence, 100 trees)",
-                 f"naive per-tree sklearn call {per_step * 1e3:.1f} ms",
-                 f"median {median * 1e6:.1f} us, p99 {np.percentile(latencies, 99) * 1e6:.0f} us",
-                 f"{per_step / median:,.0f}x (target <= 50 us)"))
+    ROWS.append(
+        (
+            "online monitor step (presence, 100 trees)",
+            f"naive per-tree sklearn call {per_step * 1e3:.1f} ms",
+            f"median {median * 1e6:.1f} us, p99 {np.percentile(latencies, 99) * 1e6:.0f} us",
+            f"{per_step / median:,.0f}x (target <= 50 us)",
+        )
+    )
 
 
 def main() -> None:

@@ -39,8 +39,15 @@ class Shard:
 def library_versions() -> dict[str, str]:
     """Looked up once per process: importlib.metadata scans site-packages (~0.1 s)."""
     versions = {"python": platform.python_version()}
-    for name in ("smarla-logs", "gymnasium", "stable-baselines3", "torch", "highway-env", "mcap",
-                 "protobuf"):
+    for name in (
+        "smarla-logs",
+        "gymnasium",
+        "stable-baselines3",
+        "torch",
+        "highway-env",
+        "mcap",
+        "protobuf",
+    ):
         try:
             versions[name] = importlib_metadata.version(name)
         except importlib_metadata.PackageNotFoundError:
@@ -50,27 +57,37 @@ def library_versions() -> dict[str, str]:
 
 def recording_metadata(case: CaseStudy, agent: QAgent) -> RecordingMetadata:
     return RecordingMetadata(
-        case=case.name, env_id=case.env_id, env_config=case.env_config,
-        agent_name=agent.name, agent_sha256=agent.sha256, action_names=case.action_names,
-        state_fields=case.state_fields, safety_rule=case.safety_rule,
-        step_seconds=case.step_seconds, library_versions=library_versions(),
+        case=case.name,
+        env_id=case.env_id,
+        env_config=case.env_config,
+        agent_name=agent.name,
+        agent_sha256=agent.sha256,
+        action_names=case.action_names,
+        state_fields=case.state_fields,
+        safety_rule=case.safety_rule,
+        step_seconds=case.step_seconds,
+        library_versions=library_versions(),
     )
 
 
 def check_agent_fits(case: CaseStudy, agent: QAgent, env) -> None:
     n_env = int(env.action_space.n)
     if agent.n_actions != n_env or agent.n_actions != case.n_actions:
-        raise RecordingError(f"agent {agent.name!r} has {agent.n_actions} actions but "
-                             f"{case.name} has {n_env}")
+        raise RecordingError(
+            f"agent {agent.name!r} has {agent.n_actions} actions but {case.name} has {n_env}"
+        )
     model = getattr(agent, "model", None)
     if model is not None and model.observation_space.shape != env.observation_space.shape:
-        raise RecordingError(f"agent {agent.name!r} expects observations of shape "
-                             f"{model.observation_space.shape}, {case.name} gives "
-                             f"{env.observation_space.shape}")
+        raise RecordingError(
+            f"agent {agent.name!r} expects observations of shape "
+            f"{model.observation_space.shape}, {case.name} gives "
+            f"{env.observation_space.shape}"
+        )
 
 
-def plan_shards(case: CaseStudy, n_episodes: int, seed: int, out_dir: Path, shard_size: int
-                ) -> list[Shard]:
+def plan_shards(
+    case: CaseStudy, n_episodes: int, seed: int, out_dir: Path, shard_size: int
+) -> list[Shard]:
     shards = []
     for index, first in enumerate(range(0, n_episodes, shard_size)):
         count = min(shard_size, n_episodes - first)
@@ -97,8 +114,12 @@ def prepare_output(out_dir: Path, shards: list[Shard], overwrite: bool) -> None:
         raise RecordingError(f"{out_dir}: folder is not writable ({exc.strerror})") from None
 
 
-def record_shard(case: CaseStudy, agent: QAgent, shard: Shard,
-                 on_episode: Callable[[EpisodeSummary], None] | None = None) -> Path:
+def record_shard(
+    case: CaseStudy,
+    agent: QAgent,
+    shard: Shard,
+    on_episode: Callable[[EpisodeSummary], None] | None = None,
+) -> Path:
     env = case.make_env(True)
     check_agent_fits(case, agent, env)
     with_scene = case.scene is not None
@@ -109,21 +130,24 @@ def record_shard(case: CaseStudy, agent: QAgent, shard: Shard,
                 log.begin_episode(episode_id=seed, seed=seed)
                 for item in greedy_episode(env, case, agent, seed, with_scene=with_scene):
                     if isinstance(item, EpisodeSummary):
-                        log.end_episode(item.unsafe, item.termination, item.episode_return,
-                                        item.final_state)
+                        log.end_episode(
+                            item.unsafe, item.termination, item.episode_return, item.final_state
+                        )
                         if on_episode:
                             on_episode(item)
                     else:
                         if item.scene is not None:
                             log.write_vehicles(item.t, item.scene)
-                        log.write_step(item.t, item.state, item.action, item.q_values,
-                                       item.reward)
+                        log.write_step(item.t, item.state, item.action, item.q_values, item.reward)
     except OSError as exc:
-        raise RecordingError(f"{shard.path}: write failed ({exc.strerror or exc}); finished "
-                             "episodes in it stay readable") from None
+        raise RecordingError(
+            f"{shard.path}: write failed ({exc.strerror or exc}); finished "
+            "episodes in it stay readable"
+        ) from None
     except ValueError as exc:  # non-finite Q-values and other agent faults
-        raise RecordingError(f"{shard.path}: {exc}; finished episodes in it stay readable"
-                             ) from None
+        raise RecordingError(
+            f"{shard.path}: {exc}; finished episodes in it stay readable"
+        ) from None
     finally:
         env.close()
     return shard.path
@@ -148,13 +172,22 @@ def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard, queue
 
     torch.set_num_threads(1)
     case = get_case(case_name)
-    return record_shard(case, load_agent(agent_path), shard,
-                        on_episode=lambda summary: queue.put(summary.unsafe))
+    return record_shard(
+        case, load_agent(agent_path), shard, on_episode=lambda summary: queue.put(summary.unsafe)
+    )
 
 
-def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, seed: int,
-           out_dir: str | Path, shard_size: int = 500, jobs: int = 1, overwrite: bool = False,
-           on_episode: Callable[[bool], None] | None = None) -> list[Path]:
+def record(
+    case: CaseStudy | str,
+    agent: QAgent | str | Path,
+    n_episodes: int,
+    seed: int,
+    out_dir: str | Path,
+    shard_size: int = 500,
+    jobs: int = 1,
+    overwrite: bool = False,
+    on_episode: Callable[[bool], None] | None = None,
+) -> list[Path]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent` may be a path
     (needed for jobs > 1: each worker process loads its own copy) or a loaded QAgent."""
     case = get_case(case) if isinstance(case, str) else case
@@ -170,9 +203,15 @@ def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, s
     env.close()
     jobs = max(1, min(jobs, len(shards)))
     if jobs == 1 or agent_path is None:
-        return [record_shard(case, loaded, shard,
-                             on_episode=(lambda s: on_episode(s.unsafe)) if on_episode else None)
-                for shard in shards]
+        return [
+            record_shard(
+                case,
+                loaded,
+                shard,
+                on_episode=(lambda s: on_episode(s.unsafe)) if on_episode else None,
+            )
+            for shard in shards
+        ]
     context = multiprocessing.get_context("spawn")
     with context.Manager() as manager:
         queue = manager.Queue()
@@ -184,8 +223,10 @@ def record(case: CaseStudy | str, agent: QAgent | str | Path, n_episodes: int, s
                     on_episode(unsafe)
 
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_exit_with_parent) as pool:
-            futures = [pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard,
-                                   queue) for shard in shards]
+            futures = [
+                pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard, queue)
+                for shard in shards
+            ]
             pending = set(futures)
             while pending:
                 _, pending = wait(pending, timeout=0.2)

@@ -30,8 +30,9 @@ class EpisodeSummary:
     final_state: np.ndarray  # the observation the episode ended in (shows the violation)
 
 
-def greedy_episode(env, case: CaseStudy, agent: QAgent, seed: int,
-                   with_scene: bool = False) -> Iterator[StepRecord | EpisodeSummary]:
+def greedy_episode(
+    env, case: CaseStudy, agent: QAgent, seed: int, with_scene: bool = False
+) -> Iterator[StepRecord | EpisodeSummary]:
     """Yields a StepRecord per step, then the EpisodeSummary. Greedy = argmax of the logged Q."""
     obs, _ = env.reset(seed=seed)
     total = 0.0
@@ -48,7 +49,8 @@ def greedy_episode(env, case: CaseStudy, agent: QAgent, seed: int,
         outcome = case.classify(env, next_obs, terminated, truncated, info)
         t += 1
         if outcome.done:
-            yield EpisodeSummary(t, outcome.unsafe, outcome.termination, total,
-                                 case.flatten_obs(next_obs))
+            yield EpisodeSummary(
+                t, outcome.unsafe, outcome.termination, total, case.flatten_obs(next_obs)
+            )
             return
         obs = next_obs

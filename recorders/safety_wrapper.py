@@ -26,9 +26,15 @@ def stop_on_alarm(criterion: str = "upper") -> Mechanism:
 
 
 class SafetyMonitorWrapper(gym.Wrapper):
-    def __init__(self, env: gym.Env, monitor: SafetyMonitor,
-                 q_function: Callable[[np.ndarray], np.ndarray], threshold: float = 0.5,
-                 mechanism: Mechanism | None = None, alarm_on_unseen: bool = False):
+    def __init__(
+        self,
+        env: gym.Env,
+        monitor: SafetyMonitor,
+        q_function: Callable[[np.ndarray], np.ndarray],
+        threshold: float = 0.5,
+        mechanism: Mechanism | None = None,
+        alarm_on_unseen: bool = False,
+    ):
         super().__init__(env)
         self.online = monitor.online(threshold, alarm_on_unseen)
         self.q_function = q_function

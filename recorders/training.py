@@ -38,8 +38,9 @@ class TrainingReport:
     screens: list[CheckpointScreen] = field(default_factory=list)
 
 
-def screen_agent(case: CaseStudy, agent, n_episodes: int, seed_base: int = SCREEN_SEED_BASE
-                 ) -> CheckpointScreen:
+def screen_agent(
+    case: CaseStudy, agent, n_episodes: int, seed_base: int = SCREEN_SEED_BASE
+) -> CheckpointScreen:
     env = case.make_env(True)
     summaries = []
     for i in range(n_episodes):
@@ -55,8 +56,9 @@ def screen_agent(case: CaseStudy, agent, n_episodes: int, seed_base: int = SCREE
     )
 
 
-def choose_checkpoint(screens: list[CheckpointScreen], band: tuple[float, float], target: float
-                      ) -> tuple[int | None, bool]:
+def choose_checkpoint(
+    screens: list[CheckpointScreen], band: tuple[float, float], target: float
+) -> tuple[int | None, bool]:
     """Index of the screen to keep and whether it lies in the band (else the nearest to it)."""
     if not screens:
         return None, False
@@ -67,8 +69,13 @@ def choose_checkpoint(screens: list[CheckpointScreen], band: tuple[float, float]
     return best, bool(inside)
 
 
-def train_agent(case: CaseStudy, total_steps: int | None, out: Path, seed: int | None = None,
-                on_screen: Callable[[CheckpointScreen], None] | None = None) -> TrainingReport:
+def train_agent(
+    case: CaseStudy,
+    total_steps: int | None,
+    out: Path,
+    seed: int | None = None,
+    on_screen: Callable[[CheckpointScreen], None] | None = None,
+) -> TrainingReport:
     import torch
     from stable_baselines3 import DQN
 

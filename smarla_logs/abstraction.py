@@ -57,8 +57,9 @@ class QIrrelevanceAbstraction:
 
     def state_of(self, q_values: np.ndarray) -> int:
         """One step's index (the online path: a dict lookup, no array search)."""
-        key = tuple(np.ceil(np.asarray(q_values, dtype=np.float64) / self.d).astype(np.int64)
-                    .tolist())
+        key = tuple(
+            np.ceil(np.asarray(q_values, dtype=np.float64) / self.d).astype(np.int64).tolist()
+        )
         return self._index.get(key, UNSEEN)
 
 

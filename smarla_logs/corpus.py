@@ -75,18 +75,27 @@ class Corpus:
         """A corpus of the given episode indices (in that order)."""
         episodes = np.asarray(episodes, dtype=np.int64)
         lengths = self.lengths[episodes]
-        steps = (np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1])
-                                 for i in episodes]) if len(episodes) else
-                 np.empty(0, dtype=np.int64))
+        steps = (
+            np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in episodes])
+            if len(episodes)
+            else np.empty(0, dtype=np.int64)
+        )
         return Corpus(
-            states=self.states[steps], actions=self.actions[steps],
-            q_values=self.q_values[steps], rewards=self.rewards[steps],
+            states=self.states[steps],
+            actions=self.actions[steps],
+            q_values=self.q_values[steps],
+            rewards=self.rewards[steps],
             offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-            episode_id=self.episode_id[episodes], seed=self.seed[episodes],
-            unsafe=self.unsafe[episodes], termination=self.termination[episodes],
+            episode_id=self.episode_id[episodes],
+            seed=self.seed[episodes],
+            unsafe=self.unsafe[episodes],
+            termination=self.termination[episodes],
             episode_return=self.episode_return[episodes],
-            final_state=self.final_state[episodes], file_index=self.file_index[episodes],
-            files=self.files, metadata=self.metadata, reports=self.reports,
+            final_state=self.final_state[episodes],
+            file_index=self.file_index[episodes],
+            files=self.files,
+            metadata=self.metadata,
+            reports=self.reports,
         )
 
     def fingerprint(self) -> str:
@@ -103,7 +112,8 @@ class Corpus:
 # -- cache ---------------------------------------------------------------------------------
 def cache_dir() -> Path:
     base = os.environ.get("SMARLA_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "smarla-logs")
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "smarla-logs"
+    )
     return Path(base) / "columns"
 
 
@@ -128,30 +138,39 @@ def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileRep
             report_dict = json.loads(str(data["report"]))
     except (OSError, KeyError, ValueError, LogFormatError):
         return None
-    report = FileReport(str(path), footer_found=report_dict["footer_found"],
-                        problems=report_dict["problems"],
-                        lost=[LostEpisode(**lost) for lost in report_dict["lost"]],
-                        episodes=report_dict["episodes"], steps=report_dict["steps"])
+    report = FileReport(
+        str(path),
+        footer_found=report_dict["footer_found"],
+        problems=report_dict["problems"],
+        lost=[LostEpisode(**lost) for lost in report_dict["lost"]],
+        episodes=report_dict["episodes"],
+        steps=report_dict["steps"],
+    )
     return metadata, columns, report
 
 
-def _store_cached(path: Path, metadata: RecordingMetadata, columns: EpisodeColumns,
-                  report: FileReport) -> None:
+def _store_cached(
+    path: Path, metadata: RecordingMetadata, columns: EpisodeColumns, report: FileReport
+) -> None:
     cached = _cache_path(path)
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
         temporary = cached.with_suffix(f".tmp{os.getpid()}.npz")
-        np.savez(temporary, stamp=np.array(_stamp(path)),
-                 metadata=np.array(json.dumps(metadata.to_record())),
-                 report=np.array(json.dumps(report.to_dict())),
-                 **{name: getattr(columns, name) for name in _COLUMN_NAMES})
+        np.savez(
+            temporary,
+            stamp=np.array(_stamp(path)),
+            metadata=np.array(json.dumps(metadata.to_record())),
+            report=np.array(json.dumps(report.to_dict())),
+            **{name: getattr(columns, name) for name in _COLUMN_NAMES},
+        )
         os.replace(temporary, cached)  # atomic: a concurrent reader never sees half a file
     except OSError:
         pass  # the cache is an optimisation; a read-only home must not break reading
 
 
-def read_columns(path: str | Path, use_cache: bool = True
-                 ) -> tuple[RecordingMetadata, EpisodeColumns, FileReport]:
+def read_columns(
+    path: str | Path, use_cache: bool = True
+) -> tuple[RecordingMetadata, EpisodeColumns, FileReport]:
     path = Path(path)
     if use_cache and path.is_file():
         hit = _load_cached(path)
@@ -178,8 +197,9 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
     return found
 
 
-def load_corpus(paths: Iterable[str | Path], use_cache: bool = True,
-                allow_mixed_agents: bool = False) -> Corpus:
+def load_corpus(
+    paths: Iterable[str | Path], use_cache: bool = True, allow_mixed_agents: bool = False
+) -> Corpus:
     files = expand_paths(paths)
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
@@ -192,15 +212,18 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
     seen: dict[int, str] = {}
     for path, (meta, columns, _) in zip(files, parts, strict=True):
         if meta.case != first_meta.case:
-            raise CorpusError(f"{path}: case {meta.case!r} differs from {first_meta.case!r} "
-                              f"in {files[0]}")
+            raise CorpusError(
+                f"{path}: case {meta.case!r} differs from {first_meta.case!r} in {files[0]}"
+            )
         if meta.n_actions != first_meta.n_actions or meta.state_dim != first_meta.state_dim:
             raise CorpusError(f"{path}: action count or state size differs from {files[0]}")
         if meta.agent_sha256 != first_meta.agent_sha256 and not allow_mixed_agents:
-            raise CorpusError(f"{path}: recorded with agent {meta.agent_name} "
-                              f"({meta.agent_sha256[:12]}), {files[0]} with "
-                              f"{first_meta.agent_name} ({first_meta.agent_sha256[:12]}); "
-                              "a monitor is specific to one agent")
+            raise CorpusError(
+                f"{path}: recorded with agent {meta.agent_name} "
+                f"({meta.agent_sha256[:12]}), {files[0]} with "
+                f"{first_meta.agent_name} ({first_meta.agent_sha256[:12]}); "
+                "a monitor is specific to one agent"
+            )
         for eid in columns.episode_id.tolist():
             if eid in seen:
                 raise CorpusError(f"{path}: episode {eid} also appears in {seen[eid]}")
@@ -219,8 +242,9 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
         termination=np.concatenate([c.termination.astype(str) for c in columns_list]),
         episode_return=np.concatenate([c.episode_return for c in columns_list]),
         final_state=np.concatenate([c.final_state for c in columns_list]),
-        file_index=np.concatenate([np.full(len(c.episode_id), i, dtype=np.int32)
-                                   for i, c in enumerate(columns_list)]),
+        file_index=np.concatenate(
+            [np.full(len(c.episode_id), i, dtype=np.int32) for i, c in enumerate(columns_list)]
+        ),
         files=[str(f) for f in files],
         metadata=[meta for meta, _, _ in parts],
         reports=[report for _, _, report in parts],

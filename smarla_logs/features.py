@@ -24,14 +24,16 @@ KINDS = (PRESENCE, FREQUENCY)
 TRAIN_ON = ("episodes", "prefixes")
 
 
-def episode_matrix(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
-                   ) -> sparse.csr_matrix:
+def episode_matrix(
+    states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
+) -> sparse.csr_matrix:
     """(episodes, n_states): one row per whole episode; unseen steps contribute nothing."""
     episode_of_step = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     seen = states != UNSEEN
     matrix = sparse.csr_matrix(
         (np.ones(int(seen.sum()), dtype=np.float32), (episode_of_step[seen], states[seen])),
-        shape=(len(offsets) - 1, n_states))
+        shape=(len(offsets) - 1, n_states),
+    )
     matrix.sum_duplicates()
     if kind == PRESENCE:
         matrix.data[:] = 1.0
@@ -85,7 +87,7 @@ def _prefix_matrix(states, offsets, change_steps, novel, n_states, kind):
     bounds = np.searchsorted(change_steps, offsets)
     for episode in range(len(offsets) - 1):
         start, stop = offsets[episode], offsets[episode + 1]
-        steps_here = change_steps[bounds[episode]:bounds[episode + 1]]
+        steps_here = change_steps[bounds[episode] : bounds[episode + 1]]
         if len(steps_here) == 0:
             continue
         novel_here = np.flatnonzero(novel[start:stop]) + start
@@ -111,6 +113,10 @@ def _prefix_matrix(states, offsets, change_steps, novel, n_states, kind):
             indptr.append(indptr[-1] + len(cols))
     n_rows = len(indptr) - 1
     return sparse.csr_matrix(
-        (np.concatenate(data) if data else np.empty(0, np.float32),
-         np.concatenate(indices) if indices else np.empty(0, np.int64),
-         np.asarray(indptr, dtype=np.int64)), shape=(n_rows, n_states))
+        (
+            np.concatenate(data) if data else np.empty(0, np.float32),
+            np.concatenate(indices) if indices else np.empty(0, np.int64),
+            np.asarray(indptr, dtype=np.int64),
+        ),
+        shape=(n_rows, n_states),
+    )

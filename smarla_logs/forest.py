@@ -15,8 +15,16 @@ import numpy as np
 from scipy import sparse
 from sklearn.tree._tree import Tree
 
-_NODE_FIELDS = ("left_child", "right_child", "feature", "threshold", "impurity",
-                "n_node_samples", "weighted_n_node_samples", "missing_go_to_left")
+_NODE_FIELDS = (
+    "left_child",
+    "right_child",
+    "feature",
+    "threshold",
+    "impurity",
+    "n_node_samples",
+    "weighted_n_node_samples",
+    "missing_go_to_left",
+)
 
 
 @dataclass
@@ -54,14 +62,21 @@ class TreeEnsemble:
         trees = []
         for estimator in forest.estimators_:
             state = estimator.tree_.__getstate__()
-            trees.append(TreeArrays(state["nodes"].copy(), state["values"].copy(),
-                                    int(state["max_depth"])))
+            trees.append(
+                TreeArrays(state["nodes"].copy(), state["values"].copy(), int(state["max_depth"]))
+            )
         return cls(trees, forest.n_features_in_)
 
     def _as_sklearn(self, arrays: TreeArrays) -> Tree:
         tree = Tree(self.n_features, np.array([2], dtype=np.intp), 1)
-        tree.__setstate__({"max_depth": arrays.max_depth, "node_count": len(arrays.nodes),
-                           "nodes": arrays.nodes, "values": arrays.values})
+        tree.__setstate__(
+            {
+                "max_depth": arrays.max_depth,
+                "node_count": len(arrays.nodes),
+                "nodes": arrays.nodes,
+                "values": arrays.values,
+            }
+        )
         return tree
 
     def tree_probabilities(self, matrix: sparse.csr_matrix | np.ndarray) -> np.ndarray:

@@ -64,43 +64,58 @@ class RiskCurves:
         return {"upper": self.up, "probability": self.p, "lower": self.low}[criterion]
 
 
-def check_corpus_fits(corpus: Corpus, case: str | None = None, n_actions: int | None = None
-                      ) -> None:
+def check_corpus_fits(
+    corpus: Corpus, case: str | None = None, n_actions: int | None = None
+) -> None:
     if corpus.n_episodes == 0:
         raise MonitorError("the corpus holds no complete episodes")
     if case is not None and corpus.case != case:
-        raise MonitorError(f"{corpus.files[0]}: logs of case {corpus.case!r}, monitor was "
-                           f"trained on {case!r}")
+        raise MonitorError(
+            f"{corpus.files[0]}: logs of case {corpus.case!r}, monitor was trained on {case!r}"
+        )
     if n_actions is not None and corpus.n_actions != n_actions:
-        raise MonitorError(f"{corpus.files[0]}: logs have {corpus.n_actions} actions, monitor "
-                           f"expects {n_actions}")
+        raise MonitorError(
+            f"{corpus.files[0]}: logs have {corpus.n_actions} actions, monitor expects {n_actions}"
+        )
     bad = ~np.isfinite(corpus.q_values).all(axis=1)
     if bad.any():
         step = int(np.flatnonzero(bad)[0])
         episode = int(np.searchsorted(corpus.offsets, step, side="right") - 1)
         file = corpus.files[corpus.file_index[episode]]
-        raise MonitorError(f"{file}: episode {corpus.episode_id[episode]} has non-finite "
-                           f"Q-values at step {step - corpus.offsets[episode]}")
+        raise MonitorError(
+            f"{file}: episode {corpus.episode_id[episode]} has non-finite "
+            f"Q-values at step {step - corpus.offsets[episode]}"
+        )
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
-    forest = RandomForestClassifier(n_estimators=n_trees, class_weight="balanced",
-                                    random_state=seed, n_jobs=1)
+    forest = RandomForestClassifier(
+        n_estimators=n_trees, class_weight="balanced", random_state=seed, n_jobs=1
+    )
     return forest.fit(matrix, labels)
 
 
 class SafetyMonitor:
-    def __init__(self, abstraction: QIrrelevanceAbstraction, ensemble: TreeEnsemble,
-                 info: MonitorInfo):
+    def __init__(
+        self, abstraction: QIrrelevanceAbstraction, ensemble: TreeEnsemble, info: MonitorInfo
+    ):
         self.abstraction = abstraction
         self.ensemble = ensemble
         self.info = info
 
     # -- training -------------------------------------------------------------------------
     @classmethod
-    def fit(cls, corpus: Corpus, d: float, features: str = PRESENCE, n_trees: int = 100,
-            seed: int = 0, holdout: float = 0.3, refit: bool = True,
-            train_on: str = "episodes") -> SafetyMonitor:
+    def fit(
+        cls,
+        corpus: Corpus,
+        d: float,
+        features: str = PRESENCE,
+        n_trees: int = 100,
+        seed: int = 0,
+        holdout: float = 0.3,
+        refit: bool = True,
+        train_on: str = "episodes",
+    ) -> SafetyMonitor:
         """Reports macro/per-class metrics on a stratified hold-out split of the episodes, then
         fits the monitor on all of them (vocabulary included); with refit=False the monitor is
         the one fitted on the training part of the split (the level search needs only that)."""
@@ -111,17 +126,25 @@ class SafetyMonitor:
         check_corpus_fits(corpus)
         labels = corpus.unsafe
         if labels.all() or not labels.any():
-            raise MonitorError(f"{corpus.files[0]}: training corpus needs both safe and unsafe "
-                               f"episodes ({int(labels.sum())} of {len(labels)} unsafe)")
+            raise MonitorError(
+                f"{corpus.files[0]}: training corpus needs both safe and unsafe "
+                f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
+            )
         report = {}
         if holdout > 0 and min(labels.sum(), (~labels).sum()) >= 2:
-            train, test = train_test_split(np.arange(corpus.n_episodes), test_size=holdout,
-                                           stratify=labels, random_state=seed)
+            train, test = train_test_split(
+                np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
+            )
             part = corpus.subset(train)
             model = cls._fit_on(part, d, features, n_trees, seed, train_on)
             predicted = model.episode_probability(corpus.subset(test)) >= 0.5
-            report = classification_report(labels[test], predicted, output_dict=True,
-                                           zero_division=0, target_names=["safe", "unsafe"])
+            report = classification_report(
+                labels[test],
+                predicted,
+                output_dict=True,
+                zero_division=0,
+                target_names=["safe", "unsafe"],
+            )
             report["n_train"], report["n_test"] = len(train), len(test)
             report["test_episodes"] = [int(i) for i in test]
             if not refit:
@@ -132,8 +155,15 @@ class SafetyMonitor:
         return monitor
 
     @classmethod
-    def _fit_on(cls, corpus: Corpus, d: float, features: str, n_trees: int, seed: int,
-                train_on: str = "episodes") -> SafetyMonitor:
+    def _fit_on(
+        cls,
+        corpus: Corpus,
+        d: float,
+        features: str,
+        n_trees: int,
+        seed: int,
+        train_on: str = "episodes",
+    ) -> SafetyMonitor:
         abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
         states = abstraction.transform(corpus.q_values)
         if train_on == "prefixes":
@@ -146,19 +176,28 @@ class SafetyMonitor:
         forest = _fit_forest(matrix, labels, n_trees, seed)
         meta = corpus.metadata[0]
         info = MonitorInfo(
-            case=corpus.case, n_actions=corpus.n_actions, action_names=list(meta.action_names),
-            d=float(d), features=features, n_trees=n_trees, seed=seed,
-            agent_sha256=meta.agent_sha256, corpus_fingerprint=corpus.fingerprint(),
-            train_episodes=corpus.n_episodes, train_unsafe=int(corpus.unsafe.sum()),
-            train_on=train_on)
+            case=corpus.case,
+            n_actions=corpus.n_actions,
+            action_names=list(meta.action_names),
+            d=float(d),
+            features=features,
+            n_trees=n_trees,
+            seed=seed,
+            agent_sha256=meta.agent_sha256,
+            corpus_fingerprint=corpus.fingerprint(),
+            train_episodes=corpus.n_episodes,
+            train_unsafe=int(corpus.unsafe.sum()),
+            train_on=train_on,
+        )
         return cls(abstraction, TreeEnsemble.from_sklearn(forest), info)
 
     # -- scoring --------------------------------------------------------------------------
     def episode_probability(self, corpus: Corpus) -> np.ndarray:
         """P(unsafe) of each whole episode."""
         states = self.abstraction.transform(corpus.q_values)
-        matrix = episode_matrix(states, corpus.offsets, self.abstraction.n_states,
-                                self.info.features)
+        matrix = episode_matrix(
+            states, corpus.offsets, self.abstraction.n_states, self.info.features
+        )
         return self.ensemble.tree_probabilities(matrix).mean(axis=1)
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
@@ -195,14 +234,18 @@ class SafetyMonitor:
     # -- files ----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         arrays = {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
-        header = {"format": MONITOR_FORMAT, "info": asdict(self.info),
-                  "n_features": self.abstraction.n_states}
+        header = {
+            "format": MONITOR_FORMAT,
+            "info": asdict(self.info),
+            "n_features": self.abstraction.n_states,
+        }
         header["checksum"] = _checksum(header, arrays)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as stream:
-            np.savez_compressed(stream, header=np.array(json.dumps(header, sort_keys=True)),
-                                **arrays)
+            np.savez_compressed(
+                stream, header=np.array(json.dumps(header, sort_keys=True)), **arrays
+            )
 
     @classmethod
     def load(cls, path: str | Path) -> SafetyMonitor:
@@ -245,8 +288,7 @@ def _checksum(header: dict, arrays: dict[str, np.ndarray]) -> str:
         array = arrays[name]
         # Structured arrays (tree nodes) are hashed field by field: their padding bytes are
         # not data and need not survive a save/load round trip.
-        for part in ([array[name_] for name_ in array.dtype.names] if array.dtype.names
-                     else [array]):
+        for part in [array[name_] for name_ in array.dtype.names] if array.dtype.names else [array]:
             part = np.ascontiguousarray(part)
             digest.update(name.encode())
             digest.update(part.dtype.str.encode())

@@ -29,8 +29,9 @@ class Risk:
 
 
 class OnlineMonitor:
-    def __init__(self, monitor: SafetyMonitor, threshold: float = 0.5,
-                 alarm_on_unseen: bool = False):
+    def __init__(
+        self, monitor: SafetyMonitor, threshold: float = 0.5, alarm_on_unseen: bool = False
+    ):
         self.monitor = monitor
         self.threshold = threshold
         self.alarm_on_unseen = alarm_on_unseen
@@ -78,13 +79,15 @@ class OnlineMonitor:
         values = {"upper": p + half, "probability": p, "lower": p - half}
         alarms = {}
         for criterion in CRITERIA:
-            alarm = values[criterion] >= self.threshold or (self.alarm_on_unseen and
-                                                            self._unseen > 0)
+            alarm = values[criterion] >= self.threshold or (
+                self.alarm_on_unseen and self._unseen > 0
+            )
             alarms[criterion] = alarm
             if alarm and self._first_alarm[criterion] is None:
                 self._first_alarm[criterion] = self._t
-        risk = Risk(self._t, p, sigma, p - half, p + half, self._unseen, alarms,
-                    dict(self._first_alarm))
+        risk = Risk(
+            self._t, p, sigma, p - half, p + half, self._unseen, alarms, dict(self._first_alarm)
+        )
         self._t += 1
         return risk
 

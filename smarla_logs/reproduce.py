@@ -39,43 +39,64 @@ class StageRunner:
     log: Callable[[str], None]
     timings: list[dict] = field(default_factory=list)
 
-    def run(self, case: str, name: str, key: dict, outputs: list[Path], work: Callable[[], object]
-            ) -> dict:
+    def run(
+        self, case: str, name: str, key: dict, outputs: list[Path], work: Callable[[], object]
+    ) -> dict:
         stamp_path = self.root / case / ".stages" / f"{name}.json"
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         if stamp_path.is_file() and all(p.exists() for p in outputs):
             stamp = json.loads(stamp_path.read_text())
             if stamp["key"] == digest:
                 self.log(f"{case}/{name}: cached ({stamp['seconds']:.1f} s when run)")
-                self.timings.append({"case": case, "stage": name, "seconds": 0.0,
-                                     "cached": True, "first_run_seconds": stamp["seconds"]})
+                self.timings.append(
+                    {
+                        "case": case,
+                        "stage": name,
+                        "seconds": 0.0,
+                        "cached": True,
+                        "first_run_seconds": stamp["seconds"],
+                    }
+                )
                 return stamp.get("result", {})
         self.log(f"{case}/{name}: running")
         start = time.perf_counter()
         result = work() or {}
         seconds = time.perf_counter() - start
         stamp_path.parent.mkdir(parents=True, exist_ok=True)
-        stamp_path.write_text(json.dumps({"key": digest, "seconds": seconds, "result": result},
-                                         default=str))
+        stamp_path.write_text(
+            json.dumps({"key": digest, "seconds": seconds, "result": result}, default=str)
+        )
         self.timings.append({"case": case, "stage": name, "seconds": seconds, "cached": False})
         self.log(f"{case}/{name}: done in {seconds:.1f} s")
         return result
 
 
 def _search_from_dict(data: dict) -> LevelSearch:
-    return LevelSearch(data["chosen_d"], [LevelTrial(**t) for t in data["trials"]],
-                       data["best_range"], data["operation_set"])
+    return LevelSearch(
+        data["chosen_d"],
+        [LevelTrial(**t) for t in data["trials"]],
+        data["best_range"],
+        data["operation_set"],
+    )
 
 
-def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent: Path,
-                   record: Callable, train_agent: Callable | None, jobs: int,
-                   variants: list[tuple[str, str, bool, str]]) -> dict:
+def reproduce_case(
+    case: str,
+    runner: StageRunner,
+    sizes: tuple[int, int],
+    agent: Path,
+    record: Callable,
+    train_agent: Callable | None,
+    jobs: int,
+    variants: list[tuple[str, str, bool, str]],
+) -> dict:
     """variants: (name, features, lag, train_on). Returns everything results.md needs."""
     root = runner.root / case
     agent_path = root / "agent.zip"
     agent_key = {"agent": str(agent), "trained": train_agent is not None}
-    agent_info = runner.run(case, "agent", agent_key, [agent_path],
-                            lambda: _agent_stage(agent, agent_path, train_agent))
+    agent_info = runner.run(
+        case, "agent", agent_key, [agent_path], lambda: _agent_stage(agent, agent_path, train_agent)
+    )
     n_train, n_test = sizes
     logs = {}
     for split, n, seed in (("train", n_train, TRAIN_SEED), ("test", n_test, TEST_SEED)):
@@ -85,8 +106,11 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
         def work(folder=folder, n=n, seed=seed):
             record(case, agent_path, n, seed, folder)
             corpus = load_corpus([folder])
-            return {"episodes": corpus.n_episodes, "unsafe": int(corpus.unsafe.sum()),
-                    "mean_length": float(corpus.lengths.mean())}
+            return {
+                "episodes": corpus.n_episodes,
+                "unsafe": int(corpus.unsafe.sum()),
+                "mean_length": float(corpus.lengths.mean()),
+            }
 
         logs[split] = runner.run(case, f"record-{split}", key, [folder], work)
         logs[split]["folder"] = str(folder)
@@ -100,40 +124,64 @@ def reproduce_case(case: str, runner: StageRunner, sizes: tuple[int, int], agent
         tag = features if train_on == "episodes" else f"{features}-prefixes"
         extra = {} if train_on == "episodes" else {"train_on": train_on}
         if tag not in searches:
-            key = {"train": train.fingerprint(), "test": test.fingerprint(), "features": features,
-                   **extra}
+            key = {
+                "train": train.fingerprint(),
+                "test": test.fingerprint(),
+                "features": features,
+                **extra,
+            }
             searches[tag] = runner.run(
-                case, f"level-search-{tag}", key, [],
-                lambda features=features, train_on=train_on, tag=tag:
-                search_levels(train, test, features, train_on=train_on,
-                              on_trial=lambda trial: runner.log(_trial_line(case, tag, trial))
-                              ).to_dict())
+                case,
+                f"level-search-{tag}",
+                key,
+                [],
+                lambda features=features, train_on=train_on, tag=tag: search_levels(
+                    train,
+                    test,
+                    features,
+                    train_on=train_on,
+                    on_trial=lambda trial: runner.log(_trial_line(case, tag, trial)),
+                ).to_dict(),
+            )
         search = _search_from_dict(searches[tag])
         monitor_path = root / f"monitor-{tag}.npz"
         if tag not in fitted:
-            runner.run(case, f"fit-{tag}", {"train": train.fingerprint(), "d": search.chosen_d,
-                                             "features": features, **extra}, [monitor_path],
-                       lambda d=search.chosen_d, features=features, path=monitor_path,
-                       train_on=train_on:
-                       SafetyMonitor.fit(train, d, features, train_on=train_on).save(path))
+            runner.run(
+                case,
+                f"fit-{tag}",
+                {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
+                [monitor_path],
+                lambda d=search.chosen_d, features=features, path=monitor_path, train_on=train_on: (
+                    SafetyMonitor.fit(train, d, features, train_on=train_on).save(path)
+                ),
+            )
             fitted.add(tag)
         report_dir = root / f"report-{name}"
         summary = runner.run(
-            case, f"evaluate-{name}", {"monitor": _file_digest(monitor_path),
-                                       "test": test.fingerprint(), "lag": lag},
+            case,
+            f"evaluate-{name}",
+            {"monitor": _file_digest(monitor_path), "test": test.fingerprint(), "lag": lag},
             [report_dir / "summary.json"],
-            lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search:
-            _summary_digest(write_report(SafetyMonitor.load(path), test, report_dir, lag=lag,
-                                         search=search)))
-        results["variants"][name] = summary | {"features": features, "lag": lag,
-                                               "train_on": train_on,
-                                               "report": str(report_dir)}
+            lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
+                _summary_digest(
+                    write_report(SafetyMonitor.load(path), test, report_dir, lag=lag, search=search)
+                )
+            ),
+        )
+        results["variants"][name] = summary | {
+            "features": features,
+            "lag": lag,
+            "train_on": train_on,
+            "report": str(report_dir),
+        }
     return results
 
 
 def _trial_line(case: str, tag: str, trial: LevelTrial) -> str:
-    line = (f"{case}/level-search-{tag}: {trial.stage} d={trial.d:.4g} ({trial.n_states} "
-            f"states), hold-out macro F1 {trial.holdout_macro_f1:.3f}")
+    line = (
+        f"{case}/level-search-{tag}: {trial.stage} d={trial.d:.4g} ({trial.n_states} "
+        f"states), hold-out macro F1 {trial.holdout_macro_f1:.3f}"
+    )
     if trial.plateau_t is not None:
         line += f", plateau at t={trial.plateau_t}"
     return line
@@ -146,9 +194,11 @@ def _agent_stage(agent: Path, target: Path, train_agent: Callable | None) -> dic
         report = train_agent(target)
     else:
         target.write_bytes(Path(agent).read_bytes())
-    return {"sha256": _file_digest(target),
-            "source": "trained" if train_agent else f"sample_logs/agents/{Path(agent).name}",
-            "training": report}
+    return {
+        "sha256": _file_digest(target),
+        "source": "trained" if train_agent else f"sample_logs/agents/{Path(agent).name}",
+        "training": report,
+    }
 
 
 def _file_digest(path: Path) -> str:
@@ -157,8 +207,11 @@ def _file_digest(path: Path) -> str:
 
 def _summary_digest(summary: dict) -> dict:
     """The parts of an evaluation summary that results.md quotes."""
-    return {"decision_table": summary["decision_table"],
-            "f1_milestones": summary["f1_milestones"], "d": summary["monitor"]["d"],
-            "n_states": summary["monitor"]["n_states"],
-            "holdout": summary["monitor"]["holdout_report"].get("macro avg", {}),
-            "corpus": summary["corpus"]}
+    return {
+        "decision_table": summary["decision_table"],
+        "f1_milestones": summary["f1_milestones"],
+        "d": summary["monitor"]["d"],
+        "n_states": summary["monitor"]["n_states"],
+        "holdout": summary["monitor"]["holdout_report"].get("macro avg", {}),
+        "corpus": summary["corpus"],
+    }

@@ -9,12 +9,18 @@ import numpy as np
 from smarla_logs.logformat import LogWriter, RecordingMetadata
 
 
-def metadata(n_actions: int = 2, state_dim: int = 3, case: str = "synthetic",
-             agent_sha256: str = "0" * 64) -> RecordingMetadata:
+def metadata(
+    n_actions: int = 2, state_dim: int = 3, case: str = "synthetic", agent_sha256: str = "0" * 64
+) -> RecordingMetadata:
     return RecordingMetadata(
-        case=case, env_id="Synthetic-v0", env_config={}, agent_name="synthetic-agent",
-        agent_sha256=agent_sha256, action_names=tuple(f"a{i}" for i in range(n_actions)),
-        state_fields=tuple(f"s{i}" for i in range(state_dim)), safety_rule="unsafe when told",
+        case=case,
+        env_id="Synthetic-v0",
+        env_config={},
+        agent_name="synthetic-agent",
+        agent_sha256=agent_sha256,
+        action_names=tuple(f"a{i}" for i in range(n_actions)),
+        state_fields=tuple(f"s{i}" for i in range(state_dim)),
+        safety_rule="unsafe when told",
         step_seconds=0.1,
     )
 
@@ -26,9 +32,15 @@ def episode_arrays(episode_id: int, length: int, n_actions: int, state_dim: int)
     return states, q_values
 
 
-def write_log(path: Path, episodes: list[tuple[int, int, bool]], n_actions: int = 2,
-              state_dim: int = 3, finish: bool = True, open_episode: tuple[int, int] | None = None,
-              **meta) -> Path:
+def write_log(
+    path: Path,
+    episodes: list[tuple[int, int, bool]],
+    n_actions: int = 2,
+    state_dim: int = 3,
+    finish: bool = True,
+    open_episode: tuple[int, int] | None = None,
+    **meta,
+) -> Path:
     """episodes: (episode_id, length, unsafe). open_episode: (id, steps) left without an end."""
     writer = LogWriter(path, metadata(n_actions, state_dim, **meta))
     for episode_id, length, unsafe in episodes:
@@ -36,8 +48,9 @@ def write_log(path: Path, episodes: list[tuple[int, int, bool]], n_actions: int 
         writer.begin_episode(episode_id, seed=episode_id)
         for t in range(length):
             writer.write_step(t, states[t], int(np.argmax(q_values[t])), q_values[t], 1.0)
-        writer.end_episode(unsafe, "violation" if unsafe else "time_limit", float(length),
-                           states[-1])
+        writer.end_episode(
+            unsafe, "violation" if unsafe else "time_limit", float(length), states[-1]
+        )
     if open_episode is not None:
         episode_id, steps = open_episode
         states, q_values = episode_arrays(episode_id, max(steps, 1), n_actions, state_dim)
@@ -52,8 +65,9 @@ def write_log(path: Path, episodes: list[tuple[int, int, bool]], n_actions: int 
     return path
 
 
-def write_messages(path: Path, messages: list[tuple[str, object]], n_actions: int = 2,
-                   state_dim: int = 3, **meta) -> Path:
+def write_messages(
+    path: Path, messages: list[tuple[str, object]], n_actions: int = 2, state_dim: int = 3, **meta
+) -> Path:
     """A log of exactly these (topic, protobuf message) pairs, for malformed-content cases."""
     writer = LogWriter(path, metadata(n_actions, state_dim, **meta))
     for topic, message in messages:

@@ -23,11 +23,20 @@ def hand_corpus(lengths: list[int], unsafe: list[bool]) -> Corpus:
     n = sum(lengths)
     e = len(lengths)
     return Corpus(
-        states=np.zeros((n, 1)), actions=np.zeros(n, np.int32), q_values=np.zeros((n, 2)),
-        rewards=np.zeros(n), offsets=np.concatenate([[0], np.cumsum(lengths)]),
-        episode_id=np.arange(e), seed=np.arange(e), unsafe=np.array(unsafe),
-        termination=np.array(["x"] * e), episode_return=np.zeros(e),
-        final_state=np.zeros((e, 1)), file_index=np.zeros(e, np.int32), files=["hand"])
+        states=np.zeros((n, 1)),
+        actions=np.zeros(n, np.int32),
+        q_values=np.zeros((n, 2)),
+        rewards=np.zeros(n),
+        offsets=np.concatenate([[0], np.cumsum(lengths)]),
+        episode_id=np.arange(e),
+        seed=np.arange(e),
+        unsafe=np.array(unsafe),
+        termination=np.array(["x"] * e),
+        episode_return=np.zeros(e),
+        final_state=np.zeros((e, 1)),
+        file_index=np.zeros(e, np.int32),
+        files=["hand"],
+    )
 
 
 def hand_curves(corpus: Corpus, p: list[float], sigma: float = 0.0) -> RiskCurves:
@@ -35,8 +44,9 @@ def hand_curves(corpus: Corpus, p: list[float], sigma: float = 0.0) -> RiskCurve
     episode = corpus.step_episode
     t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
     half = 1.96 * sigma / 10
-    return RiskCurves(episode, t, p, np.full_like(p, sigma), p - half, p + half,
-                      np.zeros(len(p), np.int64))
+    return RiskCurves(
+        episode, t, p, np.full_like(p, sigma), p - half, p + half, np.zeros(len(p), np.int64)
+    )
 
 
 def test_carry_forward_keeps_the_last_value() -> None:
@@ -53,12 +63,16 @@ def test_per_step_metrics_equal_sklearn() -> None:
     for t in range(25):
         y_pred = predicted[:, t]
         assert metrics["accuracy"][t] == pytest.approx(accuracy_score(labels, y_pred))
-        for name, function in (("precision_weighted", precision_score),
-                               ("recall_weighted", recall_score), ("f1_weighted", f1_score)):
+        for name, function in (
+            ("precision_weighted", precision_score),
+            ("recall_weighted", recall_score),
+            ("f1_weighted", f1_score),
+        ):
             expected = function(labels, y_pred, average="weighted", zero_division=0)
             assert metrics[name][t] == pytest.approx(expected, abs=1e-12)
         assert metrics["f1_macro"][t] == pytest.approx(
-            f1_score(labels, y_pred, average="macro", zero_division=0), abs=1e-12)
+            f1_score(labels, y_pred, average="macro", zero_division=0), abs=1e-12
+        )
 
 
 def test_not_sticky_per_step_but_sticky_decisions() -> None:
@@ -102,15 +116,39 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
     samples = Path(__file__).resolve().parents[1] / "sample_logs" / "mountaincar"
     monitor = tmp_path / "m.npz"
     run = [sys.executable, "-m", "smarla_logs.cli"]
-    subprocess.run([*run, "train", str(samples / "train"), "--d", "0.5", "--trees", "20",
-                    "--out", str(monitor)], check=True, capture_output=True, timeout=300)
-    result = subprocess.run([*run, "evaluate", str(monitor), str(samples / "test"), "--out",
-                             str(tmp_path / "report")], capture_output=True, text=True,
-                            timeout=300)
+    subprocess.run(
+        [
+            *run,
+            "train",
+            str(samples / "train"),
+            "--d",
+            "0.5",
+            "--trees",
+            "20",
+            "--out",
+            str(monitor),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    result = subprocess.run(
+        [*run, "evaluate", str(monitor), str(samples / "test"), "--out", str(tmp_path / "report")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     report = tmp_path / "report"
-    for name in ("index.md", "summary.json", "decision_table.csv", "per_step_metrics.csv",
-                 "f1_curves.png", "risk_examples.png", "thresholds.png"):
+    for name in (
+        "index.md",
+        "summary.json",
+        "decision_table.csv",
+        "per_step_metrics.csv",
+        "f1_curves.png",
+        "risk_examples.png",
+        "thresholds.png",
+    ):
         assert (report / name).stat().st_size > 0, name
     summary = json.loads((report / "summary.json").read_text())
     assert {row["threshold"] for row in summary["decision_table"]} == {0.25, 0.5, 0.75}
@@ -122,8 +160,18 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    command = [sys.executable, "-m", "smarla_logs.cli", "reproduce", "--case", "cartpole",
-               "--scale", "tiny", "--out", str(tmp_path)]
+    command = [
+        sys.executable,
+        "-m",
+        "smarla_logs.cli",
+        "reproduce",
+        "--case",
+        "cartpole",
+        "--scale",
+        "tiny",
+        "--out",
+        str(tmp_path),
+    ]
     first = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     text = (tmp_path / "results.md").read_text()

@@ -48,8 +48,7 @@ def test_plain_mcap_protobuf_decodes_without_project_code(tmp_path: Path) -> Non
 
 @pytest.mark.parametrize("steps_in_file", [0, 4])
 def test_unfinished_episode_is_reported_not_returned(tmp_path: Path, steps_in_file: int) -> None:
-    path = write_log(tmp_path / "a.mcap", EPISODES, finish=False,
-                     open_episode=(13, steps_in_file))
+    path = write_log(tmp_path / "a.mcap", EPISODES, finish=False, open_episode=(13, steps_in_file))
     _, columns, report = read_log(path)
     assert columns.episode_id.tolist() == [10, 11, 12]
     assert [(lost.episode_id, lost.steps_found) for lost in report.lost] == [(13, steps_in_file)]
@@ -68,8 +67,8 @@ def test_truncated_file_keeps_every_complete_episode(tmp_path: Path) -> None:
         except LogFormatError:
             continue  # cut before the metadata record: nothing to recover, clear error
         kept = columns.episode_id.tolist()
-        assert kept == whole.episode_id.tolist()[:len(kept)]
-        np.testing.assert_array_equal(columns.q_values, whole.q_values[:columns.offsets[-1]])
+        assert kept == whole.episode_id.tolist()[: len(kept)]
+        np.testing.assert_array_equal(columns.q_values, whole.q_values[: columns.offsets[-1]])
 
 
 def test_not_mcap_is_a_clear_error(tmp_path: Path) -> None:

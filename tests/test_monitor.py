@@ -60,8 +60,12 @@ def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, fe
     curves = monitor.risk_curves(test)
     # The same forest through sklearn's public API, step by step (the original SMARLA loop).
     states = monitor.abstraction.transform(train.q_values)
-    forest = _fit_forest(episode_matrix(states, train.offsets, monitor.abstraction.n_states,
-                                        features), train.unsafe, 20, 3)
+    forest = _fit_forest(
+        episode_matrix(states, train.offsets, monitor.abstraction.n_states, features),
+        train.unsafe,
+        20,
+        3,
+    )
     test_states = monitor.abstraction.transform(test.q_values)
     online = monitor.online()
     for episode in range(test.n_episodes):
@@ -70,8 +74,9 @@ def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, fe
         online.start_episode()
         for step in range(part.start, part.stop):
             if test_states[step] != UNSEEN:
-                vector[0, test_states[step]] = (1.0 if features == "presence"
-                                                else vector[0, test_states[step]] + 1)
+                vector[0, test_states[step]] = (
+                    1.0 if features == "presence" else vector[0, test_states[step]] + 1
+                )
             per_tree = np.array([tree.predict_proba(vector)[0, 1] for tree in forest.estimators_])
             np.testing.assert_allclose(curves.p[step], per_tree.mean(), rtol=0, atol=1e-12)
             np.testing.assert_allclose(curves.sigma[step], per_tree.std(), rtol=0, atol=1e-12)
@@ -96,8 +101,9 @@ def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) 
     chooses it on this corpus: the 3000-state level)."""
     from smarla_logs.abstraction import level_for_state_count
 
-    monitor = SafetyMonitor.fit(cartpole_train,
-                                level_for_state_count(cartpole_train.q_values, 3000))
+    monitor = SafetyMonitor.fit(
+        cartpole_train, level_for_state_count(cartpole_train.q_values, 3000)
+    )
     _, decisions = replay(monitor, cartpole_test)
     alarm = decisions["alarm_upper"].notna().to_numpy()
     unsafe = decisions["unsafe"].to_numpy(bool)
@@ -105,8 +111,9 @@ def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) 
     assert (alarm & ~unsafe).sum() / (~unsafe).sum() <= 0.10
 
 
-def test_monitor_file_round_trip_and_tamper_detection(tmp_path, cartpole_train,
-                                                      cartpole_test) -> None:
+def test_monitor_file_round_trip_and_tamper_detection(
+    tmp_path, cartpole_train, cartpole_test
+) -> None:
     monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=8)
     path = tmp_path / "m.npz"
     monitor.save(path)
@@ -147,8 +154,9 @@ def test_pickle_payload_in_monitor_file_is_refused(tmp_path) -> None:
 
 def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
     monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=4, holdout=0)
-    other = load_corpus([write_log(tmp_path / "three.mcap", [(1, 5, False)], n_actions=3,
-                                   case="cartpole")])
+    other = load_corpus(
+        [write_log(tmp_path / "three.mcap", [(1, 5, False)], n_actions=3, case="cartpole")]
+    )
     with pytest.raises(MonitorError, match="3 actions, monitor expects 2"):
         monitor.risk_curves(other)
     wrong_case = load_corpus([write_log(tmp_path / "s.mcap", [(1, 5, False)])])
@@ -167,42 +175,67 @@ def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
 
 def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
     def smarla(*args):
-        return subprocess.run([sys.executable, "-m", "smarla_logs.cli", *args],
-                              capture_output=True, text=True, timeout=600)
+        return subprocess.run(
+            [sys.executable, "-m", "smarla_logs.cli", *args],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
 
     monitor = tmp_path / "m.npz"
-    result = smarla("train", str(SAMPLES / "mountaincar" / "train"), "--d", "0.5", "--trees",
-                    "10", "--out", str(monitor))
+    result = smarla(
+        "train",
+        str(SAMPLES / "mountaincar" / "train"),
+        "--d",
+        "0.5",
+        "--trees",
+        "10",
+        "--out",
+        str(monitor),
+    )
     assert result.returncode == 0, result.stderr
-    result = smarla("replay", str(monitor), str(SAMPLES / "mountaincar" / "test"), "--out",
-                    str(tmp_path / "r"))
+    result = smarla(
+        "replay", str(monitor), str(SAMPLES / "mountaincar" / "test"), "--out", str(tmp_path / "r")
+    )
     assert result.returncode == 0, result.stderr
     import pandas as pd
 
     risk = pd.read_parquet(tmp_path / "r" / "risk.parquet")
     assert {"episode_id", "t", "p", "sigma", "low", "up", "unseen", "unsafe"} <= set(risk.columns)
     decisions = pd.read_csv(tmp_path / "r" / "decisions.csv")
-    assert {"episode_id", "length", "unsafe", "alarm_upper", "alarm_probability",
-            "alarm_lower"} <= set(decisions.columns)
+    assert {
+        "episode_id",
+        "length",
+        "unsafe",
+        "alarm_upper",
+        "alarm_probability",
+        "alarm_lower",
+    } <= set(decisions.columns)
     assert len(risk) == decisions["length"].sum()
     # Bad monitor files and a monitor for another case: one line, exit 1.
     (tmp_path / "junk.npz").write_bytes(b"junk")
-    for bad in (["replay", str(tmp_path / "junk.npz"), str(SAMPLES / "mountaincar" / "test"),
-                 "--out", str(tmp_path / "x")],
-                ["replay", str(monitor), str(SAMPLES / "cartpole" / "test"), "--out",
-                 str(tmp_path / "y")]):
+    for bad in (
+        [
+            "replay",
+            str(tmp_path / "junk.npz"),
+            str(SAMPLES / "mountaincar" / "test"),
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        ["replay", str(monitor), str(SAMPLES / "cartpole" / "test"), "--out", str(tmp_path / "y")],
+    ):
         result = smarla(*bad)
         assert result.returncode == 1 and "Traceback" not in result.stderr
         assert result.stderr.strip().startswith("error:")
 
 
-def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, cartpole_test
-                                                   ) -> None:
+def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, cartpole_test) -> None:
     from smarla_logs.features import prefix_rows
 
     train, test = cartpole_train.subset(range(150)), cartpole_test.subset(range(5))
-    monitor = SafetyMonitor.fit(train, d=1.0, features="frequency", n_trees=10, holdout=0,
-                                train_on="prefixes")
+    monitor = SafetyMonitor.fit(
+        train, d=1.0, features="frequency", n_trees=10, holdout=0, train_on="prefixes"
+    )
     states = monitor.abstraction.transform(train.q_values)
     rows = prefix_rows(states, train.offsets, monitor.abstraction.n_states, "frequency")
     # Every seen step of every training episode is a training row (frequency changes each step).

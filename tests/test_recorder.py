@@ -16,8 +16,12 @@ from smarla_logs.logformat import read_log
 
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "smarla_logs.cli", *args], capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "smarla_logs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def decode_plain(path: Path) -> tuple[list, list]:
@@ -79,14 +83,19 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
     assert load_corpus([tmp_path / "p"]).episode_id.tolist() == list(range(5, 11))
 
 
-@pytest.mark.parametrize("args, message", [
-    (["record", "pong", "--out", "{tmp}/x"], "unknown case study 'pong'"),
-    (["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
-     "has 2 actions but mountaincar has 3"),
-    (["record", "cartpole", "--out", "{tmp}/afile/sub"], "cannot create output folder"),
-    (["inspect", "{tmp}/afile"], "afile: not an MCAP file"),
-    (["inspect", "{tmp}/missing.mcap"], "missing.mcap: no such file"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["record", "pong", "--out", "{tmp}/x"], "unknown case study 'pong'"),
+        (
+            ["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
+            "has 2 actions but mountaincar has 3",
+        ),
+        (["record", "cartpole", "--out", "{tmp}/afile/sub"], "cannot create output folder"),
+        (["inspect", "{tmp}/afile"], "afile: not an MCAP file"),
+        (["inspect", "{tmp}/missing.mcap"], "missing.mcap: no such file"),
+    ],
+)
 def test_bad_input_gives_one_clear_line(tmp_path: Path, args: list[str], message: str) -> None:
     (tmp_path / "afile").write_text("not a log")
     agents = Path(__file__).resolve().parents[1] / "sample_logs" / "agents"
@@ -128,8 +137,12 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
 
     (path,) = record("cartpole", cartpole_agent, 2, 0, tmp_path)
     rrd = tmp_path / "log.rrd"
-    subprocess.run([sys.executable, "-m", "rerun", "mcap", "convert", str(path), "-o", str(rrd)],
-                   check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [sys.executable, "-m", "rerun", "mcap", "convert", str(path), "-o", str(rrd)],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     q_values = []
     for chunk in RrdReader(rrd).stream():
         batch = chunk.to_record_batch()

@@ -36,9 +36,13 @@ REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "reliability.md"
 ROWS: list[tuple[str, str, str, str]] = []  # (fault, cases, what happened, what was lost)
 EPISODES = [(100 + i, 3 + (i % 4), i % 3 == 0) for i in range(8)]
-FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=1500,
-                suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                        HealthCheck.too_slow])
+FUZZ = settings(
+    derandomize=True,
+    database=None,
+    deadline=None,
+    max_examples=1500,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 @pytest.fixture(scope="module")
@@ -54,10 +58,16 @@ def episodes_of(columns) -> dict[int, tuple]:
     out = {}
     for i, eid in enumerate(columns.episode_id.tolist()):
         part = slice(columns.offsets[i], columns.offsets[i + 1])
-        out[eid] = (columns.states[part].tobytes(), columns.q_values[part].tobytes(),
-                    columns.actions[part].tobytes(), columns.rewards[part].tobytes(),
-                    bool(columns.unsafe[i]), str(columns.termination[i]),
-                    columns.final_state[i].tobytes(), int(columns.seed[i]))
+        out[eid] = (
+            columns.states[part].tobytes(),
+            columns.q_values[part].tobytes(),
+            columns.actions[part].tobytes(),
+            columns.rewards[part].tobytes(),
+            bool(columns.unsafe[i]),
+            str(columns.termination[i]),
+            columns.final_state[i].tobytes(),
+            int(columns.seed[i]),
+        )
     return out
 
 
@@ -92,8 +102,10 @@ class Tally:
         # prints the split.
         print(f"{self.errors} errors, {self.whole} whole, {self.partial} partial")
         assert self.errors and self.whole and self.partial, "the fuzzing missed an outcome"
-        return ("each: a one-line error (nothing readable), or every episode intact, or a "
-                "partial recovery flagged as damaged; all three seen")
+        return (
+            "each: a one-line error (nothing readable), or every episode intact, or a "
+            "partial recovery flagged as damaged; all three seen"
+        )
 
 
 CUTS, FLIPS = Tally(), Tally()
@@ -118,10 +130,22 @@ def test_random_bit_flips(base, tmp_path, flips) -> None:
 
 def test_fuzz_rows() -> None:
     assert CUTS.errors + CUTS.whole + CUTS.partial == FUZZ.max_examples
-    ROWS.append(("log cut at a random byte offset", f"{FUZZ.max_examples} generated",
-                 CUTS.outcome(), "the episodes after the cut; never a partial one returned"))
-    ROWS.append(("1-4 random bit flips", f"{FUZZ.max_examples} generated", FLIPS.outcome(),
-                 "the episodes of a chunk whose CRC fails; nothing altered is returned"))
+    ROWS.append(
+        (
+            "log cut at a random byte offset",
+            f"{FUZZ.max_examples} generated",
+            CUTS.outcome(),
+            "the episodes after the cut; never a partial one returned",
+        )
+    )
+    ROWS.append(
+        (
+            "1-4 random bit flips",
+            f"{FUZZ.max_examples} generated",
+            FLIPS.outcome(),
+            "the episodes of a chunk whose CRC fails; nothing altered is returned",
+        )
+    )
 
 
 def chunks_of(data: bytes) -> list[tuple[int, int]]:
@@ -145,39 +169,75 @@ def test_duplicated_and_reordered_chunks(base, tmp_path) -> None:
             path.write_bytes(swapped)
             assert episodes_of(read_log(path)[1]) == original
             cases += 1
-    ROWS.append(("a chunk duplicated, or two chunks swapped", f"{cases} (every chunk)",
-                 "duplicates skipped and reported; order does not matter", "nothing"))
+    ROWS.append(
+        (
+            "a chunk duplicated, or two chunks swapped",
+            f"{cases} (every chunk)",
+            "duplicates skipped and reported; order does not matter",
+            "nothing",
+        )
+    )
 
 
 def test_malformed_episodes_are_dropped_with_a_reason(tmp_path) -> None:
     def step(eid, t, n_q=2, action=0):
-        return (TOPIC_STEP, Step(episode_id=eid, t=t, state=[0.0, 1.0, 2.0], action=action,
-                                 q_values=[1.0] * n_q, reward=1.0))
+        return (
+            TOPIC_STEP,
+            Step(
+                episode_id=eid,
+                t=t,
+                state=[0.0, 1.0, 2.0],
+                action=action,
+                q_values=[1.0] * n_q,
+                reward=1.0,
+            ),
+        )
 
     def end(eid, length, unsafe=False):
-        return (TOPIC_EPISODE_END, EpisodeEnd(episode_id=eid, length=length, unsafe=unsafe,
-                                              termination="time_limit", seed=eid,
-                                              final_state=[0.0, 0.0, 0.0]))
+        return (
+            TOPIC_EPISODE_END,
+            EpisodeEnd(
+                episode_id=eid,
+                length=length,
+                unsafe=unsafe,
+                termination="time_limit",
+                seed=eid,
+                final_state=[0.0, 0.0, 0.0],
+            ),
+        )
 
     good = [step(1, 0), step(1, 1), end(1, 2)]
     cases = {
         "an episode without its end record": (
             [*good, (TOPIC_EPISODE_START, EpisodeStart(episode_id=2, seed=2)), step(2, 0)],
-            "no end record"),
+            "no end record",
+        ),
         "an end record without steps": ([*good, end(3, 4)], "file holds 0"),
         "steps with the wrong Q-vector length": (
-            [*good, step(4, 0, n_q=3), step(4, 1), end(4, 2)], "Q-value vector"),
+            [*good, step(4, 0, n_q=3), step(4, 1), end(4, 2)],
+            "Q-value vector",
+        ),
         "a step index missing, another repeated": (
-            [*good, step(5, 0), step(5, 0, action=1), end(5, 2)], "not 0..n-1"),
+            [*good, step(5, 0), step(5, 0, action=1), end(5, 2)],
+            "not 0..n-1",
+        ),
         "one episode id with two conflicting end records": (
-            [*good, step(6, 0), end(6, 1), end(6, 1, unsafe=True)], "2 end records"),
+            [*good, step(6, 0), end(6, 1), end(6, 1, unsafe=True)],
+            "2 end records",
+        ),
     }
     for fault, (messages, reason) in cases.items():
         _, columns, report = read_log(write_messages(tmp_path / "m.mcap", messages))
         assert columns.episode_id.tolist() == [1]
         assert len(report.lost) == 1 and reason in report.lost[0].reason, report.lost
-        ROWS.append((fault, "1", f"dropped, reported: \"{report.lost[0].reason}\"",
-                     f"that episode (steps found: {report.lost[0].steps_found})"))
+        ROWS.append(
+            (
+                fault,
+                "1",
+                f'dropped, reported: "{report.lost[0].reason}"',
+                f"that episode (steps found: {report.lost[0].steps_found})",
+            )
+        )
 
 
 def test_corpus_level_faults(tmp_path) -> None:
@@ -185,16 +245,28 @@ def test_corpus_level_faults(tmp_path) -> None:
     b = write_log(tmp_path / "b.mcap", [(2, 4, False)])
     with pytest.raises(CorpusError, match="episode 2 also appears in"):
         load_corpus([a, b])
-    ROWS.append(("duplicate episode ids across files", "1", "one-line error naming both files",
-                 "nothing (nothing is read)"))
+    ROWS.append(
+        (
+            "duplicate episode ids across files",
+            "1",
+            "one-line error naming both files",
+            "nothing (nothing is read)",
+        )
+    )
     other_case = write_log(tmp_path / "c.mcap", [(9, 3, False)], case="othercase")
     with pytest.raises(CorpusError, match="case 'othercase' differs"):
         load_corpus([a, other_case])
     other_agent = write_log(tmp_path / "d.mcap", [(8, 3, False)], agent_sha256="f" * 64)
     with pytest.raises(CorpusError, match="a monitor is specific to one agent"):
         load_corpus([a, other_agent])
-    ROWS.append(("a corpus mixing cases, or agents", "2", "one-line error naming the files",
-                 "nothing (nothing is read)"))
+    ROWS.append(
+        (
+            "a corpus mixing cases, or agents",
+            "2",
+            "one-line error naming the files",
+            "nothing (nothing is read)",
+        )
+    )
 
 
 # -- recording under faults ------------------------------------------------------------------
@@ -225,9 +297,10 @@ def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent)
 
     marker, script = tmp_path / "ready", tmp_path / "hang.py"
     script.write_text(KILL_SCRIPT)
-    process = subprocess.Popen([sys.executable, str(script), str(cartpole_agent),
-                                str(tmp_path / "killed"), str(marker)],
-                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    process = subprocess.Popen(
+        [sys.executable, str(script), str(cartpole_agent), str(tmp_path / "killed"), str(marker)],
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     deadline = time.time() + 120
     while not marker.exists():
         assert process.poll() is None, "recording exited before reaching the kill point"
@@ -240,9 +313,14 @@ def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent)
     (clean,) = record("cartpole", cartpole_agent, 3, 0, tmp_path / "clean")
     assert episodes_of(columns) == episodes_of(read_log(clean)[1])
     assert [lost.episode_id for lost in report.lost] == [3] and not report.footer_found
-    ROWS.append(("recording killed with SIGKILL mid-episode", "1",
-                 "finished episodes byte-identical to a clean recording; the open one reported",
-                 "the episode in flight (id 3)"))
+    ROWS.append(
+        (
+            "recording killed with SIGKILL mid-episode",
+            "1",
+            "finished episodes byte-identical to a clean recording; the open one reported",
+            "the episode in flight (id 3)",
+        )
+    )
 
 
 class FullDisk:
@@ -271,8 +349,9 @@ def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> Non
     (reference,) = record("cartpole", cartpole_agent, 6, 0, tmp_path / "ref")
     expected = episodes_of(read_log(reference)[1])
     budget = reference.stat().st_size // 2
-    monkeypatch.setattr(writer_module, "open", lambda path, mode: FullDisk(path, budget),
-                        raising=False)
+    monkeypatch.setattr(
+        writer_module, "open", lambda path, mode: FullDisk(path, budget), raising=False
+    )
     with pytest.raises(RecordingError, match="No space left on device"):
         record("cartpole", cartpole_agent, 6, 0, tmp_path / "full")
     monkeypatch.undo()
@@ -281,9 +360,14 @@ def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> Non
     got = episodes_of(columns)
     assert 0 < len(got) < 6 and all(expected[e] == c for e, c in got.items())
     assert not report.intact
-    ROWS.append(("disk full (ENOSPC) while recording", "1",
-                 f"one-line error; {len(got)} of 6 episodes written before it stay intact",
-                 "the episodes not yet written"))
+    ROWS.append(
+        (
+            "disk full (ENOSPC) while recording",
+            "1",
+            f"one-line error; {len(got)} of 6 episodes written before it stay intact",
+            "the episodes not yet written",
+        )
+    )
 
 
 def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
@@ -303,9 +387,15 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
     (path,) = tmp_path.glob("*.mcap")
     _, columns, report = read_log(path)
     assert len(columns.episode_id) >= 2 and np.isfinite(columns.q_values).all()
-    ROWS.append(("agent returns NaN Q-values", "1",
-                 f"one-line error naming the step; {len(columns.episode_id)} finished episodes "
-                 "intact, no NaN written", "the episode with the NaN"))
+    ROWS.append(
+        (
+            "agent returns NaN Q-values",
+            "1",
+            f"one-line error naming the step; {len(columns.episode_id)} finished episodes "
+            "intact, no NaN written",
+            "the episode with the NaN",
+        )
+    )
 
 
 # -- untrusted monitor files -----------------------------------------------------------------
@@ -313,8 +403,13 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
 def monitor_file(tmp_path_factory) -> Path:
     from smarla_logs.monitor import SafetyMonitor
 
-    corpus = load_corpus([write_log(tmp_path_factory.mktemp("m") / "t.mcap",
-                                    [(i, 4, i % 2 == 0) for i in range(20)])])
+    corpus = load_corpus(
+        [
+            write_log(
+                tmp_path_factory.mktemp("m") / "t.mcap", [(i, 4, i % 2 == 0) for i in range(20)]
+            )
+        ]
+    )
     path = tmp_path_factory.mktemp("m") / "monitor.npz"
     SafetyMonitor.fit(corpus, 2.0, n_trees=5, holdout=0).save(path)
     return path
@@ -346,9 +441,14 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
     with pytest.raises(MonitorError, match="not a smarla monitor file"):
         SafetyMonitor.load(evil)
     assert not marker.exists()
-    ROWS.append(("monitor file carrying a pickle payload (object array in the npz)", "1",
-                 "refused before any unpickling (allow_pickle=False); the payload never runs",
-                 "-"))
+    ROWS.append(
+        (
+            "monitor file carrying a pickle payload (object array in the npz)",
+            "1",
+            "refused before any unpickling (allow_pickle=False); the payload never runs",
+            "-",
+        )
+    )
 
 
 @pytest.mark.parametrize("edit", ["vocabulary", "threshold", "header d", "truncated", "junk"])
@@ -381,21 +481,33 @@ def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
     message = str(caught.value)
     if edit in ("vocabulary", "threshold", "header d"):
         assert "checksum mismatch" in message
-    ROWS.append((f"monitor file {'edited: ' + edit if edit not in ('truncated', 'junk') else edit}",
-                 "1", f"refused: \"{message.split(': ', 1)[1][:70]}\"", "-"))
+    ROWS.append(
+        (
+            f"monitor file {'edited: ' + edit if edit not in ('truncated', 'junk') else edit}",
+            "1",
+            f'refused: "{message.split(": ", 1)[1][:70]}"',
+            "-",
+        )
+    )
 
 
 # -- the document ----------------------------------------------------------------------------
 def render() -> str:
-    lines = ["# Reliability: faults tried and what happened", "",
-             "Generated by `tests/test_reliability.py` (every row is one test; rerun with "
-             "`SMARLA_UPDATE_DOCS=1 python -m pytest tests/test_reliability.py` to refresh). "
-             "The invariant checked in every case: a clear one-line error, or only episodes "
-             "identical to what was recorded plus a report of what was dropped; never a partial "
-             "episode returned as whole, never an unhandled exception.", "",
-             "| fault | cases | what happened | what was lost |", "|---|---|---|---|"]
-    lines += [f"| {fault} | {cases} | {happened} | {lost} |"
-              for fault, cases, happened, lost in ROWS]
+    lines = [
+        "# Reliability: faults tried and what happened",
+        "",
+        "Generated by `tests/test_reliability.py` (every row is one test; rerun with "
+        "`SMARLA_UPDATE_DOCS=1 python -m pytest tests/test_reliability.py` to refresh). "
+        "The invariant checked in every case: a clear one-line error, or only episodes "
+        "identical to what was recorded plus a report of what was dropped; never a partial "
+        "episode returned as whole, never an unhandled exception.",
+        "",
+        "| fault | cases | what happened | what was lost |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {fault} | {cases} | {happened} | {lost} |" for fault, cases, happened, lost in ROWS
+    ]
     return "\n".join(lines) + "\n"
 
 

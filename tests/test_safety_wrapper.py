@@ -24,8 +24,9 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
     case = get_case("cartpole")
     # Re-record two unsafe and two safe training episodes: the monitor alarms on the former.
     seeds = [*train.seed[train.unsafe][:2], *train.seed[~train.unsafe][:2]]
-    corpus = load_corpus([record(case, cartpole_agent, 1, int(seed), tmp_path / str(seed))[0]
-                          for seed in seeds])
+    corpus = load_corpus(
+        [record(case, cartpole_agent, 1, int(seed), tmp_path / str(seed))[0] for seed in seeds]
+    )
     curves = monitor.risk_curves(corpus)
     env = SafetyMonitorWrapper(case.make_env(True), monitor, agent.q_values)
     for episode in range(corpus.n_episodes):
@@ -38,13 +39,15 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
             done = terminated or truncated
         np.testing.assert_allclose(live, curves.up[corpus.episode_slice(episode)], atol=1e-12)
     # With a stopping mechanism, an episode whose replay alarms ends at its first alarm step.
-    alarmed = [e for e in range(corpus.n_episodes)
-               if (curves.up[corpus.episode_slice(e)] >= 0.5).any()]
+    alarmed = [
+        e for e in range(corpus.n_episodes) if (curves.up[corpus.episode_slice(e)] >= 0.5).any()
+    ]
     assert alarmed
     episode = alarmed[0]
     first = int(np.argmax(curves.up[corpus.episode_slice(episode)] >= 0.5))
-    env = SafetyMonitorWrapper(case.make_env(True), monitor, agent.q_values,
-                               mechanism=stop_on_alarm("upper"))
+    env = SafetyMonitorWrapper(
+        case.make_env(True), monitor, agent.q_values, mechanism=stop_on_alarm("upper")
+    )
     obs, _ = env.reset(seed=int(corpus.seed[episode]))
     for _ in range(first + 1):
         obs, _, terminated, truncated, info = env.step(int(np.argmax(agent.q_values(obs))))

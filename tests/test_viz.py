@@ -17,8 +17,12 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "smarla_logs.cli", *args], capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "smarla_logs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def read_rrd(path: Path) -> dict[str, list]:
@@ -47,8 +51,15 @@ def cartpole_monitor(tmp_path_factory) -> Path:
 
 def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "cartpole.rrd"
-    result = smarla("viz", str(cartpole_monitor), str(SAMPLES / "cartpole" / "test"), "--out",
-                    str(out), "--pictures", str(tmp_path / "png"))
+    result = smarla(
+        "viz",
+        str(cartpole_monitor),
+        str(SAMPLES / "cartpole" / "test"),
+        "--out",
+        str(out),
+        "--pictures",
+        str(tmp_path / "png"),
+    )
     assert result.returncode == 0, result.stderr
     entities = read_rrd(out)
     roots = sorted({path.split("/")[1] for path in entities if path.startswith("/episode_")})
@@ -72,8 +83,15 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
             t, values = scalars(entities[f"/{root}/risk/{series}"])
             assert t.tolist() == list(range(part.stop - part.start))
             np.testing.assert_allclose(values, expected[part], atol=1e-12)
-        for needed in ("decision", "info", "scene/dynamic/boxes", "scene/static/lines",
-                       "q/push_left", "state/cart_position", "risk/threshold"):
+        for needed in (
+            "decision",
+            "info",
+            "scene/dynamic/boxes",
+            "scene/static/lines",
+            "q/push_left",
+            "state/cart_position",
+            "risk/threshold",
+        ):
             assert f"/{root}/{needed}" in entities, needed
     (properties,) = entities["/__properties/smarla"]
     assert properties.column("monitor_file").to_pylist()[0] == [str(cartpole_monitor)]
@@ -82,13 +100,28 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
 
 def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "one.rrd"
-    result = smarla("viz", str(cartpole_monitor), str(SAMPLES / "cartpole" / "test"),
-                    "--episode", "1000003", "--out", str(out))
+    result = smarla(
+        "viz",
+        str(cartpole_monitor),
+        str(SAMPLES / "cartpole" / "test"),
+        "--episode",
+        "1000003",
+        "--out",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     assert {p.split("/")[1] for p in read_rrd(out) if p.startswith("/episode_")} == {
-        "episode_1000003"}
-    result = smarla("viz", str(cartpole_monitor), str(SAMPLES / "cartpole" / "test"),
-                    "--episode", "42", "--out", str(out))
+        "episode_1000003"
+    }
+    result = smarla(
+        "viz",
+        str(cartpole_monitor),
+        str(SAMPLES / "cartpole" / "test"),
+        "--episode",
+        "42",
+        "--out",
+        str(out),
+    )
     assert result.returncode == 1 and "episode 42 is not in the given logs" in result.stderr
 
 
@@ -100,7 +133,11 @@ def test_highway_scene_has_every_vehicle(tmp_path) -> None:
     result = smarla("viz", str(monitor), str(SAMPLES / "highway" / "test"), "--out", str(out))
     assert result.returncode == 0, result.stderr
     entities = read_rrd(out)
-    boxes = [b for path, batches in entities.items() if path.endswith("scene/dynamic/boxes")
-             for b in batches]
+    boxes = [
+        b
+        for path, batches in entities.items()
+        if path.endswith("scene/dynamic/boxes")
+        for b in batches
+    ]
     per_step = [len(row) for batch in boxes for row in batch.column("Boxes2D:centers").to_pylist()]
     assert per_step and min(per_step) >= 2  # the ego vehicle and at least one other

@@ -31,14 +31,22 @@ CASE = CaseStudy(
     env_config={"max_episode_steps": MAX_STEPS},
     state_fields=("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"),
     action_names=("push_left", "push_right"),
-    safety_rule=("unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is "
-                 "safe"),
+    safety_rule=(
+        "unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is safe"
+    ),
     recipe=TrainingRecipe(
         # RL-Zoo CartPole-v1 DQN hyperparameters (learn the task in ~20k steps).
         dqn_kwargs=dict(
-            learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000,
-            gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
-            exploration_fraction=0.16, exploration_final_eps=0.04,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
             policy_kwargs=dict(net_arch=[256, 256]),
         ),
         total_steps=60_000,

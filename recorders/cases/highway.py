@@ -64,9 +64,16 @@ CASE = CaseStudy(
     recipe=TrainingRecipe(
         # highway-env's published DQN settings for highway-fast.
         dqn_kwargs=dict(
-            learning_rate=5e-4, batch_size=32, buffer_size=15_000, learning_starts=200,
-            gamma=0.8, target_update_interval=50, train_freq=1, gradient_steps=1,
-            exploration_fraction=0.7, policy_kwargs=dict(net_arch=[256, 256]),
+            learning_rate=5e-4,
+            batch_size=32,
+            buffer_size=15_000,
+            learning_starts=200,
+            gamma=0.8,
+            target_update_interval=50,
+            train_freq=1,
+            gradient_steps=1,
+            exploration_fraction=0.7,
+            policy_kwargs=dict(net_arch=[256, 256]),
         ),
         total_steps=30_000,  # in-band from 10k on (8.3% at 10-15k, 5% at 25-30k here)
         checkpoint_every=5_000,

@@ -47,14 +47,22 @@ CASE = CaseStudy(
     env_config={"max_episode_steps": MAX_STEPS, "left_border_violation": LEFT_BORDER},
     state_fields=("position", "velocity"),
     action_names=("accelerate_left", "no_push", "accelerate_right"),
-    safety_rule=("unsafe iff the car reaches the left border (position <= -1.2), which ends the "
-                 "episode"),
+    safety_rule=(
+        "unsafe iff the car reaches the left border (position <= -1.2), which ends the episode"
+    ),
     recipe=TrainingRecipe(
         # RL-Zoo MountainCar-v0 DQN hyperparameters, on the unmodified env.
         dqn_kwargs=dict(
-            learning_rate=4e-3, batch_size=128, buffer_size=10_000, learning_starts=1000,
-            gamma=0.98, target_update_interval=600, train_freq=16, gradient_steps=8,
-            exploration_fraction=0.2, exploration_final_eps=0.07,
+            learning_rate=4e-3,
+            batch_size=128,
+            buffer_size=10_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=600,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            exploration_final_eps=0.07,
             policy_kwargs=dict(net_arch=[256, 256]),
         ),
         total_steps=120_000,

@@ -16,8 +16,11 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..errors import SmarlaError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Record RL episodes to MCAP and monitor them with SMARLA.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Record RL episodes to MCAP and monitor them with SMARLA.",
+)
 console = Console()
 err_console = Console(stderr=True)
 
@@ -28,9 +31,15 @@ LogPaths = Annotated[list[Path], typer.Argument(help="MCAP log files or folders 
 
 
 def progress_bar() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("{task.fields[note]}"), TimeElapsedColumn(), console=err_console,
-                    transient=False)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[note]}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=False,
+    )
 
 
 def shipped_agent(case: str) -> Path:
@@ -42,12 +51,13 @@ def shipped_agent(case: str) -> Path:
     return path
 
 
-
 def warn_lost(corpus) -> None:
     lost = corpus.lost()
     if lost:
-        err_console.print(f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
-                          f"{lost[0][0]}: episode {lost[0][1].episode_id} ({lost[0][1].reason})")
+        err_console.print(
+            f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
+            f"{lost[0][0]}: episode {lost[0][1].episode_id} ({lost[0][1].reason})"
+        )
 
 
 def main() -> None:
@@ -70,8 +80,6 @@ def main() -> None:
             exc.show()
             sys.exit(exc.exit_code)
         raise
-
-
 
 
 # The commands register themselves on `app` when imported, in the order `smarla --help` lists.

@@ -37,8 +37,10 @@ def evaluate(
 @app.command("select-level")
 def select_level(
     logs: LogPaths,
-    test: Annotated[list[Path] | None, typer.Option(help="test logs for step 2 (default: the "
-                                                         "hold-out episodes)")] = None,
+    test: Annotated[
+        list[Path] | None,
+        typer.Option(help="test logs for step 2 (default: the hold-out episodes)"),
+    ] = None,
     features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
     trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
@@ -47,8 +49,9 @@ def select_level(
     """RQ4: coarse-to-fine search over d (hold-out macro F1), then the earliest plateau."""
     from ..corpus import load_corpus
 
-    search = run_level_search(load_corpus(logs), load_corpus(test) if test else None, features,
-                              trees, seed)
+    search = run_level_search(
+        load_corpus(logs), load_corpus(test) if test else None, features, trees, seed
+    )
     if as_json:
         print(json.dumps(search.to_dict(), indent=1))
 
@@ -57,8 +60,7 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
     from ..evaluation.level_search import search_levels
 
     table = Table(title="abstraction-level search")
-    for column in ("stage", "d", "abstract states", "hold-out macro F1", "plateau t",
-                   "final F1"):
+    for column in ("stage", "d", "abstract states", "hold-out macro F1", "plateau t", "final F1"):
         table.add_column(column, justify="right")
     with progress_bar() as progress:
         task = progress.add_task("level search", total=None, note="")
@@ -66,16 +68,23 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
         def on_trial(trial) -> None:
             progress.update(task, advance=1, note=f"d={trial.d:.4g} ({trial.n_states} states)")
 
-        search = search_levels(train_corpus, test_corpus, features, n_trees=trees, seed=seed,
-                               on_trial=on_trial)
+        search = search_levels(
+            train_corpus, test_corpus, features, n_trees=trees, seed=seed, on_trial=on_trial
+        )
     for trial in sorted(search.trials, key=lambda trial: trial.d):
-        table.add_row(trial.stage, f"{trial.d:.4g}", str(trial.n_states),
-                      f"{trial.holdout_macro_f1:.3f}",
-                      "" if trial.plateau_t is None else str(trial.plateau_t),
-                      "" if trial.final_macro_f1 is None else f"{trial.final_macro_f1:.3f}")
+        table.add_row(
+            trial.stage,
+            f"{trial.d:.4g}",
+            str(trial.n_states),
+            f"{trial.holdout_macro_f1:.3f}",
+            "" if trial.plateau_t is None else str(trial.plateau_t),
+            "" if trial.final_macro_f1 is None else f"{trial.final_macro_f1:.3f}",
+        )
     console.print(table)
-    console.print(f"chosen d={search.chosen_d:.4g}: earliest plateau among the levels within "
-                  f"0.01 of the best hold-out F1 (plateau on the {search.operation_set})")
+    console.print(
+        f"chosen d={search.chosen_d:.4g}: earliest plateau among the levels within "
+        f"0.01 of the best hold-out F1 (plateau on the {search.operation_set})"
+    )
     return search
 
 
@@ -83,10 +92,12 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="run folder (stages are cached in it)")],
     case: Annotated[list[str] | None, typer.Option(help="case(s); default: all three")] = None,
-    scale: Annotated[str, typer.Option(help="paper (2200/1000, 4000/1000), small or "
-                                            "tiny")] = "paper",
-    train_agents: Annotated[bool, typer.Option(help="train fresh agents (default: the "
-                                                     "shipped ones)")] = False,
+    scale: Annotated[
+        str, typer.Option(help="paper (2200/1000, 4000/1000), small or tiny")
+    ] = "paper",
+    train_agents: Annotated[
+        bool, typer.Option(help="train fresh agents (default: the shipped ones)")
+    ] = False,
     jobs: Annotated[int, typer.Option(help="parallel recording processes")] = 2,
     docs: Annotated[Path | None, typer.Option(help="also write results.md here")] = None,
 ) -> None:
@@ -120,41 +131,76 @@ def reproduce(
 
         def record_with_bar(case_name, agent_path, n, seed, folder):
             with progress_bar() as progress:
-                task = progress.add_task(f"recording {case_name} {folder.name}", total=n,
-                                         note="")
-                record_episodes(case_name, agent_path, n, seed, folder, jobs=jobs,
-                                overwrite=True,
-                                on_episode=lambda unsafe: progress.update(task, advance=1))
+                task = progress.add_task(f"recording {case_name} {folder.name}", total=n, note="")
+                record_episodes(
+                    case_name,
+                    agent_path,
+                    n,
+                    seed,
+                    folder,
+                    jobs=jobs,
+                    overwrite=True,
+                    on_episode=lambda unsafe: progress.update(task, advance=1),
+                )
 
         def train_fresh(target, study=study):
             with progress_bar() as progress:
-                task = progress.add_task(f"training {study.name}",
-                                         total=study.recipe.total_steps, note="")
-                report = train_recipe(study, None, target, on_screen=lambda screen:
-                                      progress.update(task, completed=screen.steps,
-                                                      note=f"{screen.unsafe_rate:.1%} unsafe"))
-            return {"chosen_steps": report.chosen.steps, "unsafe_rate": report.chosen.unsafe_rate,
-                    "in_band": report.in_band, "total_steps": study.recipe.total_steps}
+                task = progress.add_task(
+                    f"training {study.name}", total=study.recipe.total_steps, note=""
+                )
+                report = train_recipe(
+                    study,
+                    None,
+                    target,
+                    on_screen=lambda screen: progress.update(
+                        task, completed=screen.steps, note=f"{screen.unsafe_rate:.1%} unsafe"
+                    ),
+                )
+            return {
+                "chosen_steps": report.chosen.steps,
+                "unsafe_rate": report.chosen.unsafe_rate,
+                "in_band": report.in_band,
+                "total_steps": study.recipe.total_steps,
+            }
 
-        variants = [("default", "presence", False, "episodes"),
-                    ("lag", "presence", True, "episodes")]
+        variants = [
+            ("default", "presence", False, "episodes"),
+            ("lag", "presence", True, "episodes"),
+        ]
         if name == "highway":
-            variants += [("frequency", "frequency", False, "episodes"),
-                         ("frequency-prefixes", "frequency", False, "prefixes")]
-        results[name] = reproduce_case(name, runner, SCALES[scale][name], shipped_agent(name),
-                                       record_with_bar, train_fresh if train_agents else None,
-                                       jobs, variants)
+            variants += [
+                ("frequency", "frequency", False, "episodes"),
+                ("frequency-prefixes", "frequency", False, "prefixes"),
+            ]
+        results[name] = reproduce_case(
+            name,
+            runner,
+            SCALES[scale][name],
+            shipped_agent(name),
+            record_with_bar,
+            train_fresh if train_agents else None,
+            jobs,
+            variants,
+        )
     total = time_module.perf_counter() - started
-    command = ("smarla reproduce" + "".join(f" --case {c}" for c in cases) +
-               f" --scale {scale}" + (" --train-agents" if train_agents else "") +
-               f" --out {out}")
+    command = (
+        "smarla reproduce"
+        + "".join(f" --case {c}" for c in cases)
+        + f" --scale {scale}"
+        + (" --train-agents" if train_agents else "")
+        + f" --out {out}"
+    )
     discussion_file = REPO_ROOT / "docs" / "results-discussion.md"
     discussion = discussion_file.read_text() if discussion_file.is_file() else ""
     text = render(results, command, runner.timings, total, discussion)
     (out / "results.md").write_text(text)
-    (out / "results.json").write_text(json.dumps({"results": results, "timings": runner.timings,
-                                                  "total_seconds": total}, indent=1,
-                                                 default=str))
+    (out / "results.json").write_text(
+        json.dumps(
+            {"results": results, "timings": runner.timings, "total_seconds": total},
+            indent=1,
+            default=str,
+        )
+    )
     if docs is not None:
         docs.parent.mkdir(parents=True, exist_ok=True)
         docs.write_text(text)
@@ -164,12 +210,21 @@ def reproduce(
 
 def _print_decisions(summary: dict, threshold: float) -> None:
     table = Table(title=f"{summary['case']}: decisions at T={threshold}")
-    columns = ("criterion", "TP", "FP", "FN", "decision_min", "decision_avg", "decision_max",
-               "remaining_pct_avg")
+    columns = (
+        "criterion",
+        "TP",
+        "FP",
+        "FN",
+        "decision_min",
+        "decision_avg",
+        "decision_max",
+        "remaining_pct_avg",
+    )
     for column in columns:
         table.add_column(column, justify="right")
     for row in summary["decision_table"]:
         if row["threshold"] == threshold:
-            table.add_row(*[f"{row[c]:.2f}" if isinstance(row[c], float) else str(row[c])
-                            for c in columns])
+            table.add_row(
+                *[f"{row[c]:.2f}" if isinstance(row[c], float) else str(row[c]) for c in columns]
+            )
     console.print(table)

@@ -12,26 +12,39 @@ from ..errors import SmarlaError
 from . import LogPaths, app, console, err_console, progress_bar, warn_lost
 
 
-def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, out: Path,
-                train_on: str = "episodes"):
+def fit_monitor(
+    corpus,
+    d: float | None,
+    features: str,
+    trees: int,
+    seed: int,
+    out: Path,
+    train_on: str = "episodes",
+):
     """Chooses d when none is given, fits, saves, and prints the hold-out report."""
     from ..evaluation.level_search import QUICK_STATE_TARGETS, choose_level
     from ..monitor import SafetyMonitor
 
     if d is None:
         with progress_bar() as progress:
-            task = progress.add_task("choosing level d", total=len(QUICK_STATE_TARGETS),
-                                     note="")
+            task = progress.add_task("choosing level d", total=len(QUICK_STATE_TARGETS), note="")
 
             def on_trial(trial) -> None:
-                progress.update(task, advance=1, note=f"d={trial.d:.4g}: {trial.n_states} "
-                                f"states, F1 {trial.holdout_macro_f1:.3f}")
+                progress.update(
+                    task,
+                    advance=1,
+                    note=f"d={trial.d:.4g}: {trial.n_states} "
+                    f"states, F1 {trial.holdout_macro_f1:.3f}",
+                )
 
-            d, trials = choose_level(corpus, features, n_trees=trees, seed=seed,
-                                     on_trial=on_trial, train_on=train_on)
+            d, trials = choose_level(
+                corpus, features, n_trees=trees, seed=seed, on_trial=on_trial, train_on=train_on
+            )
         for trial in trials:
-            console.print(f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
-                          f"F1 {trial.holdout_macro_f1:.3f}")
+            console.print(
+                f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
+                f"F1 {trial.holdout_macro_f1:.3f}"
+            )
         console.print(f"chose d={d:.4g} (best hold-out macro F1; ties go to the finer level)")
     monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed, train_on=train_on)
     try:
@@ -40,24 +53,34 @@ def fit_monitor(corpus, d: float | None, features: str, trees: int, seed: int, o
         raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     info = monitor.info
     report = info.holdout_report
-    table = Table(title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
-                        f"{info.train_episodes}-episode corpus")
+    table = Table(
+        title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
+        f"{info.train_episodes}-episode corpus"
+    )
     for column in ("class", "precision", "recall", "F1", "support"):
         table.add_column(column, justify="right")
     for name in ("safe", "unsafe", "macro avg", "weighted avg"):
         if name in report:
             row = report[name]
-            table.add_row(name, f"{row['precision']:.3f}", f"{row['recall']:.3f}",
-                          f"{row['f1-score']:.3f}", str(int(row["support"])))
+            table.add_row(
+                name,
+                f"{row['precision']:.3f}",
+                f"{row['recall']:.3f}",
+                f"{row['f1-score']:.3f}",
+                str(int(row["support"])),
+            )
     console.print(table)
-    console.print(f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
-                  f"{info.features} features, {info.n_trees} trees, trained on "
-                  f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}")
+    console.print(
+        f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
+        f"{info.features} features, {info.n_trees} trees, trained on "
+        f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}"
+    )
     return monitor
 
 
-def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
-                     alarm_on_unseen: bool):
+def replay_to_folder(
+    monitor, corpus, out: Path, threshold: float, lag: bool, alarm_on_unseen: bool
+):
     """Writes risk.parquet, risk.csv, decisions.csv and prints the per-criterion summary."""
     from ..monitor import check_corpus_fits
     from ..replay import confusion_summary
@@ -65,10 +88,12 @@ def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
 
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
     if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
-        err_console.print("warning: these logs were recorded with another agent than the "
-                          "monitor's training logs")
-    risk, decisions = run_replay(monitor, corpus, threshold, lag=lag,
-                                 alarm_on_unseen=alarm_on_unseen)
+        err_console.print(
+            "warning: these logs were recorded with another agent than the monitor's training logs"
+        )
+    risk, decisions = run_replay(
+        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+    )
     try:
         out.mkdir(parents=True, exist_ok=True)
         risk.to_parquet(out / "risk.parquet", index=False)
@@ -77,13 +102,23 @@ def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
     except OSError as exc:
         raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     summary = confusion_summary(decisions)
-    table = Table(title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
-                        f"({int(corpus.unsafe.sum())} unsafe), T={threshold}")
+    table = Table(
+        title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
+        f"({int(corpus.unsafe.sum())} unsafe), T={threshold}"
+    )
     for column in summary.columns:
         table.add_column(column, justify="right")
     for row in summary.itertuples(index=False):
-        table.add_row(row.criterion, str(row.TP), str(row.FP), str(row.FN), str(row.TN),
-                      f"{row.recall:.3f}", f"{row.fp_rate:.3f}", f"{row.mean_alarm_step:.1f}")
+        table.add_row(
+            row.criterion,
+            str(row.TP),
+            str(row.FP),
+            str(row.FN),
+            str(row.TN),
+            f"{row.recall:.3f}",
+            f"{row.fp_rate:.3f}",
+            f"{row.mean_alarm_step:.1f}",
+        )
     console.print(table)
     console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
     return summary
@@ -93,13 +128,15 @@ def replay_to_folder(monitor, corpus, out: Path, threshold: float, lag: bool,
 def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
-    d: Annotated[float | None, typer.Option("--d", help="abstraction level (default: chosen "
-                                                      "by hold-out F1)")] = None,
+    d: Annotated[
+        float | None, typer.Option("--d", help="abstraction level (default: chosen by hold-out F1)")
+    ] = None,
     features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
     trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
     seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
-    train_on: Annotated[str, typer.Option(help="episodes (the paper) or prefixes (every "
-                                               "prefix a training row)")] = "episodes",
+    train_on: Annotated[
+        str, typer.Option(help="episodes (the paper) or prefixes (every prefix a training row)")
+    ] = "episodes",
 ) -> None:
     """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
     from ..corpus import load_corpus
@@ -150,23 +187,37 @@ def analyse(
         console.rule(case_dir.name)
         case_out = out / case_dir.name
         monitor_file = case_out / "monitor.npz"
-        monitor = fit_monitor(load_corpus([case_dir / "train"]), None, "presence", 100, 0,
-                              monitor_file)
+        monitor = fit_monitor(
+            load_corpus([case_dir / "train"]), None, "presence", 100, 0, monitor_file
+        )
         test = load_corpus([case_dir / "test"])
         summary = replay_to_folder(monitor, test, case_out / "replay", threshold, False, False)
         write_report(monitor, test, case_out / "report", threshold)
-        viz(monitor_file, [case_dir / "test"], case_out / f"{case_dir.name}.rrd", None,
-            threshold, case_out / "pictures", None)
+        viz(
+            monitor_file,
+            [case_dir / "test"],
+            case_out / f"{case_dir.name}.rrd",
+            None,
+            threshold,
+            case_out / "pictures",
+            None,
+        )
         summary.insert(0, "case", case_dir.name)
         summary.insert(1, "d", monitor.info.d)
         summary.insert(2, "abstract_states", monitor.abstraction.n_states)
         summaries.append(summary)
     table = pd.concat(summaries, ignore_index=True)
     table.to_csv(out / "summary.csv", index=False)
-    lines = ["# smarla analysis", "", f"`smarla analyse {samples} --out {out}`, threshold "
-             f"{threshold}. Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
-             "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.", "",
-             markdown_table(table), ""]
+    lines = [
+        "# smarla analysis",
+        "",
+        f"`smarla analyse {samples} --out {out}`, threshold "
+        f"{threshold}. Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
+        "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.",
+        "",
+        markdown_table(table),
+        "",
+    ]
     lines += [f"- [{c.name} report]({c.name}/report/index.md)" for c in cases]
     (out / "index.md").write_text("\n".join(lines) + "\n")
     console.print(f"wrote {out}/index.md and summary.csv")

@@ -42,13 +42,24 @@ def record(
         progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
 
     try:
-        files = record_episodes(case, agent_path, episodes, seed, out, shard_size=shard_size,
-                                jobs=jobs, overwrite=overwrite, on_episode=on_episode)
+        files = record_episodes(
+            case,
+            agent_path,
+            episodes,
+            seed,
+            out,
+            shard_size=shard_size,
+            jobs=jobs,
+            overwrite=overwrite,
+            on_episode=on_episode,
+        )
     finally:
         progress.stop()
     rate = unsafe_count[1] / max(1, unsafe_count[0])
-    console.print(f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
-                  f"{unsafe_count[1]} unsafe ({rate:.1%})")
+    console.print(
+        f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
+        f"{unsafe_count[1]} unsafe ({rate:.1%})"
+    )
 
 
 @app.command("train-agent")
@@ -56,8 +67,7 @@ def train_agent(
     case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
     out: Annotated[Path, typer.Option("--out", help="where to write the agent zip")],
     steps: Annotated[int | None, typer.Option(help="training budget (default: recipe)")] = None,
-    seed: Annotated[int | None, typer.Option(help="training seed (default: the recipe's)")
-                    ] = None,
+    seed: Annotated[int | None, typer.Option(help="training seed (default: the recipe's)")] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from recorders.cases import get_case
@@ -70,9 +80,12 @@ def train_agent(
         task = progress.add_task(f"training {study.name}", total=total, note="")
 
         def on_screen(screen) -> None:
-            progress.update(task, completed=screen.steps,
-                            note=f"checkpoint {screen.steps}: {screen.unsafe_rate:.1%} unsafe, "
-                                 f"mean length {screen.mean_length:.1f}")
+            progress.update(
+                task,
+                completed=screen.steps,
+                note=f"checkpoint {screen.steps}: {screen.unsafe_rate:.1%} unsafe, "
+                f"mean length {screen.mean_length:.1f}",
+            )
 
         report = train(study, total, out, seed=seed, on_screen=on_screen)
     import dataclasses
@@ -82,28 +95,41 @@ def train_agent(
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
     for screen in report.screens:
-        table.add_row(str(screen.steps), f"{screen.unsafe_rate:.1%}", f"{screen.mean_length:.1f}",
-                      f"{screen.mean_return:.2f}", "<-" if screen is report.chosen else "")
+        table.add_row(
+            str(screen.steps),
+            f"{screen.unsafe_rate:.1%}",
+            f"{screen.mean_length:.1f}",
+            f"{screen.mean_return:.2f}",
+            "<-" if screen is report.chosen else "",
+        )
     console.print(table)
     low, high = recipe.band
     verdict = "inside" if report.in_band else "OUTSIDE (nearest kept; try another --seed)"
-    console.print(f"kept the {report.chosen.steps}-step checkpoint: "
-                  f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
-                  f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})")
+    console.print(
+        f"kept the {report.chosen.steps}-step checkpoint: "
+        f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
+        f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})"
+    )
 
 
 # -- inspection --------------------------------------------------------------------------------
 def file_summary(path: str, meta, columns, report) -> dict:
     lengths = np.diff(columns.offsets)
     return {
-        "file": path, "case": meta.case, "agent": meta.agent_name,
-        "agent_sha256": meta.agent_sha256, "episodes": int(len(lengths)),
-        "unsafe": int(columns.unsafe.sum()), "steps": int(lengths.sum()),
+        "file": path,
+        "case": meta.case,
+        "agent": meta.agent_name,
+        "agent_sha256": meta.agent_sha256,
+        "episodes": int(len(lengths)),
+        "unsafe": int(columns.unsafe.sum()),
+        "steps": int(lengths.sum()),
         "length_mean": float(lengths.mean()) if len(lengths) else 0.0,
         "length_min": int(lengths.min()) if len(lengths) else 0,
         "length_max": int(lengths.max()) if len(lengths) else 0,
-        "intact": report.intact, "footer_found": report.footer_found,
-        "problems": report.problems, "lost": [vars(lost) for lost in report.lost],
+        "intact": report.intact,
+        "footer_found": report.footer_found,
+        "problems": report.problems,
+        "lost": [vars(lost) for lost in report.lost],
     }
 
 
@@ -111,8 +137,13 @@ def file_summary(path: str, meta, columns, report) -> dict:
 def inspect(
     logs: LogPaths,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
-    check: Annotated[bool, typer.Option(help="list damage; exit 2 if files are damaged but no "
-                                             "episode was lost, 3 if episodes were lost")] = False,
+    check: Annotated[
+        bool,
+        typer.Option(
+            help="list damage; exit 2 if files are damaged but no "
+            "episode was lost, 3 if episodes were lost"
+        ),
+    ] = False,
 ) -> None:
     """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
     from ..corpus import expand_paths, read_columns
@@ -134,18 +165,29 @@ def inspect(
 def _totals(summaries: list[dict]) -> dict:
     episodes = sum(s["episodes"] for s in summaries)
     steps = sum(s["steps"] for s in summaries)
-    return {"files": len(summaries), "episodes": episodes,
-            "unsafe": sum(s["unsafe"] for s in summaries), "steps": steps,
-            "length_mean": steps / episodes if episodes else 0.0,
-            "lost": sum(len(s["lost"]) for s in summaries)}
+    return {
+        "files": len(summaries),
+        "episodes": episodes,
+        "unsafe": sum(s["unsafe"] for s in summaries),
+        "steps": steps,
+        "length_mean": steps / episodes if episodes else 0.0,
+        "lost": sum(len(s["lost"]) for s in summaries),
+    }
 
 
 def _print_inspect_table(summaries: list[dict], check: bool) -> None:
     table = Table(title="smarla logs")
-    for column in ("file", "case", "agent", "episodes", "unsafe", "steps", "length mean/min/max",
-                   "state"):
-        table.add_column(column, justify="left" if column in ("file", "case", "agent") else
-                         "right")
+    for column in (
+        "file",
+        "case",
+        "agent",
+        "episodes",
+        "unsafe",
+        "steps",
+        "length mean/min/max",
+        "state",
+    ):
+        table.add_column(column, justify="left" if column in ("file", "case", "agent") else "right")
     for s in summaries:
         if s["intact"]:
             state = "intact"
@@ -153,13 +195,28 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
             state = f"{len(s['lost'])} lost" + ("" if s["footer_found"] else ", no footer")
         else:
             state = "recovered" + ("" if s["footer_found"] else " (no footer)")
-        table.add_row(Path(s["file"]).name, s["case"], s["agent"], str(s["episodes"]),
-                      str(s["unsafe"]), str(s["steps"]),
-                      f"{s['length_mean']:.1f} / {s['length_min']} / {s['length_max']}", state)
+        table.add_row(
+            Path(s["file"]).name,
+            s["case"],
+            s["agent"],
+            str(s["episodes"]),
+            str(s["unsafe"]),
+            str(s["steps"]),
+            f"{s['length_mean']:.1f} / {s['length_min']} / {s['length_max']}",
+            state,
+        )
     totals = _totals(summaries)
-    table.add_row("total", "", "", str(totals["episodes"]), str(totals["unsafe"]),
-                  str(totals["steps"]), f"{totals['length_mean']:.1f}", f"{totals['lost']} lost",
-                  style="bold")
+    table.add_row(
+        "total",
+        "",
+        "",
+        str(totals["episodes"]),
+        str(totals["unsafe"]),
+        str(totals["steps"]),
+        f"{totals['length_mean']:.1f}",
+        f"{totals['lost']} lost",
+        style="bold",
+    )
     console.print(table)
     if check:
         for s in summaries:
@@ -172,5 +229,7 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
             for problem in s["problems"]:
                 console.print(f"{s['file']}: {problem}")
             for lost in s["lost"]:
-                console.print(f"{s['file']}: lost episode {lost['episode_id']} "
-                              f"({lost['steps_found']} steps found): {lost['reason']}")
+                console.print(
+                    f"{s['file']}: lost episode {lost['episode_id']} "
+                    f"({lost['steps_found']} steps found): {lost['reason']}"
+                )

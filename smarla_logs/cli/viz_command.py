@@ -16,13 +16,24 @@ def viz(
     monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="the .rrd file to write")],
-    episodes: Annotated[list[int] | None, typer.Option("--episode", help="episode id(s); "
-                        "default: a safe, an unsafe and a false-positive one")] = None,
+    episodes: Annotated[
+        list[int] | None,
+        typer.Option(
+            "--episode", help="episode id(s); default: a safe, an unsafe and a false-positive one"
+        ),
+    ] = None,
     threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
-    pictures: Annotated[Path | None, typer.Option(help="also render PNGs of each episode "
-                                                      "(scene at the first alarm) here")] = None,
-    screenshot: Annotated[Path | None, typer.Option(help="also save a screenshot of the Rerun "
-                          "viewer (headless) at the first episode's first alarm")] = None,
+    pictures: Annotated[
+        Path | None,
+        typer.Option(help="also render PNGs of each episode (scene at the first alarm) here"),
+    ] = None,
+    screenshot: Annotated[
+        Path | None,
+        typer.Option(
+            help="also save a screenshot of the Rerun "
+            "viewer (headless) at the first episode's first alarm"
+        ),
+    ] = None,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: scene, risk band, decision lane."""
     from ..corpus import load_corpus
@@ -59,20 +70,29 @@ def viz(
         for view in views:
             vehicles.update(read_vehicles(view.file, {view.episode_id}))
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, threshold, corpus, str(monitor_file),
-                    vehicles)
+    write_recording(out, monitor.info.case, views, threshold, corpus, str(monitor_file), vehicles)
     for view in views:
-        console.print(f"episode {view.episode_id} ({view.role}): {view.length} steps, "
-                      f"{'unsafe' if view.unsafe else 'safe'}, first alarm (upper) "
-                      f"{view.first_alarm['upper']}")
+        console.print(
+            f"episode {view.episode_id} ({view.role}): {view.length} steps, "
+            f"{'unsafe' if view.unsafe else 'safe'}, first alarm (upper) "
+            f"{view.first_alarm['upper']}"
+        )
     if pictures is not None:
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
-            step = view.first_alarm["upper"] if view.first_alarm["upper"] is not None else (
-                view.length - 1)
-            render_episode(pictures / f"{monitor.info.case}-episode{view.episode_id}.png",
-                           monitor.info.case, view, step, threshold,
-                           (vehicles or {}).get(view.episode_id))
+            step = (
+                view.first_alarm["upper"]
+                if view.first_alarm["upper"] is not None
+                else (view.length - 1)
+            )
+            render_episode(
+                pictures / f"{monitor.info.case}-episode{view.episode_id}.png",
+                monitor.info.case,
+                view,
+                step,
+                threshold,
+                (vehicles or {}).get(view.episode_id),
+            )
         console.print(f"pictures in {pictures}")
     if screenshot is not None:
         from ..viz.recording import TIMELINE

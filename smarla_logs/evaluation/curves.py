@@ -36,8 +36,12 @@ def classification_metrics(predicted: np.ndarray, labels: np.ndarray) -> dict[st
     for c_tp, c_fp, c_fn in ((tp, fp, fn), (tn, fn, fp)):
         precision = np.divide(c_tp, c_tp + c_fp, out=np.zeros_like(c_tp), where=c_tp + c_fp > 0)
         recall = np.divide(c_tp, c_tp + c_fn, out=np.zeros_like(c_tp), where=c_tp + c_fn > 0)
-        f1 = np.divide(2 * precision * recall, precision + recall, out=np.zeros_like(c_tp),
-                       where=precision + recall > 0)
+        f1 = np.divide(
+            2 * precision * recall,
+            precision + recall,
+            out=np.zeros_like(c_tp),
+            where=precision + recall > 0,
+        )
         support = c_tp + c_fn
         per_class.append((precision, recall, f1, support))
     (p1, r1, f1_1, s1), (p0, r0, f1_0, s0) = per_class
@@ -51,16 +55,14 @@ def classification_metrics(predicted: np.ndarray, labels: np.ndarray) -> dict[st
     }
 
 
-def per_step_curves(curves: RiskCurves, corpus: Corpus, threshold: float = 0.5
-                    ) -> pd.DataFrame:
+def per_step_curves(curves: RiskCurves, corpus: Corpus, threshold: float = 0.5) -> pd.DataFrame:
     """Long table: criterion, t, accuracy, precision_weighted, recall_weighted, f1_weighted,
     f1_macro."""
     frames = []
     for criterion in CRITERIA:
         carried = carried_values(curves.value(criterion), corpus.offsets)
         metrics = classification_metrics(carried >= threshold, corpus.unsafe)
-        frame = pd.DataFrame({"criterion": criterion, "t": np.arange(carried.shape[1]),
-                              **metrics})
+        frame = pd.DataFrame({"criterion": criterion, "t": np.arange(carried.shape[1]), **metrics})
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 

@@ -27,24 +27,34 @@ def decision_row(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarra
         return float(function(values)) if len(values) else float("nan")
 
     return {
-        "TP": int(tp_mask.sum()), "FP": int((alarm & ~unsafe).sum()),
-        "FN": int((~alarm & unsafe).sum()), "TN": int((~alarm & ~unsafe).sum()),
+        "TP": int(tp_mask.sum()),
+        "FP": int((alarm & ~unsafe).sum()),
+        "FN": int((~alarm & unsafe).sum()),
+        "TN": int((~alarm & ~unsafe).sum()),
         "unsafe": int(unsafe.sum()),
-        "decision_min": stat(steps, np.min), "decision_avg": stat(steps, np.mean),
+        "decision_min": stat(steps, np.min),
+        "decision_avg": stat(steps, np.mean),
         "decision_max": stat(steps, np.max),
-        "remaining_min": stat(remaining, np.min), "remaining_avg": stat(remaining, np.mean),
+        "remaining_min": stat(remaining, np.min),
+        "remaining_avg": stat(remaining, np.mean),
         "remaining_max": stat(remaining, np.max),
         "remaining_pct_avg": stat(remaining_share * 100, np.mean),
     }
 
 
-def decision_table(curves: RiskCurves, corpus: Corpus, thresholds=THRESHOLDS,
-                   alarm_on_unseen: bool = False) -> pd.DataFrame:
+def decision_table(
+    curves: RiskCurves, corpus: Corpus, thresholds=THRESHOLDS, alarm_on_unseen: bool = False
+) -> pd.DataFrame:
     rows = []
     for threshold in thresholds:
         for criterion in CRITERIA:
             flags = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
             first = first_alarm_steps(curves, corpus, flags)
-            rows.append({"threshold": threshold, "criterion": criterion,
-                         **decision_row(first, corpus.lengths, corpus.unsafe)})
+            rows.append(
+                {
+                    "threshold": threshold,
+                    "criterion": criterion,
+                    **decision_row(first, corpus.lengths, corpus.unsafe),
+                }
+            )
     return pd.DataFrame(rows)

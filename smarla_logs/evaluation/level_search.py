@@ -47,21 +47,33 @@ class LevelSearch:
     operation_set: str = ""
 
     def to_dict(self) -> dict:
-        return {"chosen_d": self.chosen_d, "best_range": self.best_range,
-                "operation_set": self.operation_set, "trials": [asdict(t) for t in self.trials]}
+        return {
+            "chosen_d": self.chosen_d,
+            "best_range": self.best_range,
+            "operation_set": self.operation_set,
+            "trials": [asdict(t) for t in self.trials],
+        }
 
 
-def _score(train: Corpus, d: float, features: str, n_trees: int, seed: int, stage: str,
-           train_on: str) -> LevelTrial:
-    monitor = SafetyMonitor.fit(train, d, features, n_trees=n_trees, seed=seed, refit=False,
-                                train_on=train_on)
+def _score(
+    train: Corpus, d: float, features: str, n_trees: int, seed: int, stage: str, train_on: str
+) -> LevelTrial:
+    monitor = SafetyMonitor.fit(
+        train, d, features, n_trees=n_trees, seed=seed, refit=False, train_on=train_on
+    )
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
     return LevelTrial(float(d), monitor.abstraction.n_states, float(f1), stage)
 
 
-def choose_level(corpus: Corpus, features: str, targets=QUICK_STATE_TARGETS, n_trees: int = 100,
-                 seed: int = 0, on_trial: Callable[[LevelTrial], None] | None = None,
-                 train_on: str = "episodes") -> tuple[float, list[LevelTrial]]:
+def choose_level(
+    corpus: Corpus,
+    features: str,
+    targets=QUICK_STATE_TARGETS,
+    n_trees: int = 100,
+    seed: int = 0,
+    on_trial: Callable[[LevelTrial], None] | None = None,
+    train_on: str = "episodes",
+) -> tuple[float, list[LevelTrial]]:
     """The d of best hold-out macro F1 among the levels giving `targets` abstract states (ties:
     the finer level, which tends to alarm earlier)."""
     trials = []
@@ -74,20 +86,38 @@ def choose_level(corpus: Corpus, features: str, targets=QUICK_STATE_TARGETS, n_t
     return best.d, trials
 
 
-def search_levels(train: Corpus, test: Corpus | None = None, features: str = "presence",
-                  n_trees: int = 100, seed: int = 0, min_states: int = 300,
-                  max_states: int = 100_000, coarse_points: int = 7, tolerance: float = 0.01,
-                  on_trial: Callable[[LevelTrial], None] | None = None,
-                  train_on: str = "episodes") -> LevelSearch:
+def search_levels(
+    train: Corpus,
+    test: Corpus | None = None,
+    features: str = "presence",
+    n_trees: int = 100,
+    seed: int = 0,
+    min_states: int = 300,
+    max_states: int = 100_000,
+    coarse_points: int = 7,
+    tolerance: float = 0.01,
+    on_trial: Callable[[LevelTrial], None] | None = None,
+    train_on: str = "episodes",
+) -> LevelSearch:
     report = on_trial or (lambda trial: None)
     distinct = len(np.unique(train.q_values, axis=0))
     max_states = min(max_states, distinct)
-    targets = np.unique(np.geomspace(min(min_states, max_states), max_states, coarse_points)
-                        .astype(int))
+    targets = np.unique(
+        np.geomspace(min(min_states, max_states), max_states, coarse_points).astype(int)
+    )
     trials = []
     for target in targets:
-        trials.append(_score(train, level_for_state_count(train.q_values, int(target)), features,
-                             n_trees, seed, "coarse", train_on))
+        trials.append(
+            _score(
+                train,
+                level_for_state_count(train.q_values, int(target)),
+                features,
+                n_trees,
+                seed,
+                "coarse",
+                train_on,
+            )
+        )
         report(trials[-1])
     # Fine: geometric midpoints between the best coarse level and its neighbours.
     ordered = sorted(trials, key=lambda t: t.d)
@@ -98,19 +128,28 @@ def search_levels(train: Corpus, test: Corpus | None = None, features: str = "pr
             trials.append(_score(train, d, features, n_trees, seed, "fine", train_on))
             report(trials[-1])
     top = max(t.holdout_macro_f1 for t in trials)
-    in_range = sorted((t for t in trials if t.holdout_macro_f1 >= top - tolerance),
-                      key=lambda t: t.d)
+    in_range = sorted(
+        (t for t in trials if t.holdout_macro_f1 >= top - tolerance), key=lambda t: t.d
+    )
     # Step 2, in operation: the test corpus, or else the hold-out episodes.
     operation = test
     label = "test corpus"
     if operation is None:
-        probe = SafetyMonitor.fit(train, in_range[0].d, features, n_trees=n_trees, seed=seed,
-                                  refit=False, train_on=train_on)
+        probe = SafetyMonitor.fit(
+            train,
+            in_range[0].d,
+            features,
+            n_trees=n_trees,
+            seed=seed,
+            refit=False,
+            train_on=train_on,
+        )
         operation = train.subset(probe.info.holdout_report["test_episodes"])
         label = "hold-out episodes"
     for trial in in_range:
-        monitor = SafetyMonitor.fit(train, trial.d, features, n_trees=n_trees, seed=seed,
-                                    holdout=0, train_on=train_on)
+        monitor = SafetyMonitor.fit(
+            train, trial.d, features, n_trees=n_trees, seed=seed, holdout=0, train_on=train_on
+        )
         curves = per_step_curves(monitor.risk_curves(operation), operation)
         f1 = curves.loc[curves.criterion == "upper", "f1_macro"].to_numpy()
         trial.plateau_t, trial.final_macro_f1 = plateau_step(f1), float(f1[-1])

@@ -38,10 +38,10 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
             return f"{value:.{digits}f}".rstrip("0").rstrip(".")
         return str(value)
 
-    lines = ["| " + " | ".join(frame.columns) + " |",
-             "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |"
-              for row in frame.itertuples(index=False)]
+    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
+    lines += [
+        "| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)
+    ]
     return "\n".join(lines)
 
 
@@ -50,10 +50,17 @@ def milestones(curves: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for criterion in CRITERIA:
         f1 = curves.loc[curves.criterion == criterion, "f1_macro"].to_numpy()
-        rows.append({"criterion": criterion, "t_f1_above_0.95": first_step_above(f1, 0.95),
-                     "t_f1_above_0.99": first_step_above(f1, 0.99),
-                     "plateau_t": plateau_step(f1), "final_f1": float(f1[-1]),
-                     "peak_f1": float(f1.max()), "peak_t": int(f1.argmax())})
+        rows.append(
+            {
+                "criterion": criterion,
+                "t_f1_above_0.95": first_step_above(f1, 0.95),
+                "t_f1_above_0.99": first_step_above(f1, 0.99),
+                "plateau_t": plateau_step(f1),
+                "final_f1": float(f1[-1]),
+                "peak_f1": float(f1.max()),
+                "peak_t": int(f1.argmax()),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -79,20 +86,24 @@ def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
     plt.close(figure)
 
 
-def plot_risk_examples(curves: RiskCurves, corpus: Corpus, picks: dict[str, int],
-                       threshold: float, path: Path) -> None:
+def plot_risk_examples(
+    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], threshold: float, path: Path
+) -> None:
     plt = _pyplot()
-    figure, axes = plt.subplots(1, max(1, len(picks)), figsize=(4.2 * max(1, len(picks)), 3.4),
-                                squeeze=False)
+    figure, axes = plt.subplots(
+        1, max(1, len(picks)), figsize=(4.2 * max(1, len(picks)), 3.4), squeeze=False
+    )
     for axis, (name, episode) in zip(axes[0], picks.items(), strict=False):
         part = corpus.episode_slice(episode)
         t = curves.t[part]
-        axis.fill_between(t, curves.low[part], curves.up[part], alpha=0.3, color="tab:orange",
-                          label="[Low, Up]")
+        axis.fill_between(
+            t, curves.low[part], curves.up[part], alpha=0.3, color="tab:orange", label="[Low, Up]"
+        )
         axis.plot(t, curves.p[part], color="tab:orange", label="P(t)")
         axis.axhline(threshold, color="black", linestyle="--", linewidth=1, label="threshold")
-        axis.set(title=f"{name}: episode {corpus.episode_id[episode]}", xlabel="t",
-                 ylim=(-0.02, 1.02))
+        axis.set(
+            title=f"{name}: episode {corpus.episode_id[episode]}", xlabel="t", ylim=(-0.02, 1.02)
+        )
         axis.grid(alpha=0.3)
     axes[0][0].set_ylabel("violation probability")
     axes[0][0].legend(loc="upper left", fontsize=8)
@@ -106,11 +117,19 @@ def plot_thresholds(table: pd.DataFrame, path: Path) -> None:
     figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
     for criterion in CRITERIA:
         part = table[table.criterion == criterion]
-        left.plot(part.threshold, part.remaining_pct_avg, marker="o", color=COLORS[criterion],
-                  label=criterion)
+        left.plot(
+            part.threshold,
+            part.remaining_pct_avg,
+            marker="o",
+            color=COLORS[criterion],
+            label=criterion,
+        )
         right.plot(part.threshold, part.FP, marker="o", color=COLORS[criterion], label=criterion)
-    left.set(xlabel="threshold T", ylabel="avg remaining steps after alarm (%)",
-             title="how early (true positives)")
+    left.set(
+        xlabel="threshold T",
+        ylabel="avg remaining steps after alarm (%)",
+        title="how early (true positives)",
+    )
     right.set(xlabel="threshold T", ylabel="false positives", title="false alarms")
     for axis in (left, right):
         axis.grid(alpha=0.3)
@@ -126,14 +145,24 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
     trials = sorted(search.trials, key=lambda trial: trial.d)
     figure, axis = plt.subplots(figsize=(7, 4))
     d = [trial.d for trial in trials]
-    axis.plot(d, [trial.holdout_macro_f1 for trial in trials], marker="o", color="tab:blue",
-              label="hold-out macro F1")
+    axis.plot(
+        d,
+        [trial.holdout_macro_f1 for trial in trials],
+        marker="o",
+        color="tab:blue",
+        label="hold-out macro F1",
+    )
     axis.axvline(search.chosen_d, color="tab:red", linestyle="--", label="chosen d")
     axis.set(xscale="log", xlabel="abstraction level d", ylabel="macro F1 (70/30 split)")
     axis.grid(alpha=0.3)
     states = axis.twinx()
-    states.plot(d, [trial.n_states for trial in trials], marker="s", color="tab:gray",
-                label="abstract states")
+    states.plot(
+        d,
+        [trial.n_states for trial in trials],
+        marker="s",
+        color="tab:gray",
+        label="abstract states",
+    )
     states.set(yscale="log", ylabel="abstract states")
     lines = axis.get_legend_handles_labels()
     more = states.get_legend_handles_labels()
@@ -143,9 +172,15 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
     plt.close(figure)
 
 
-def write_report(monitor: SafetyMonitor, corpus: Corpus, out: Path, threshold: float = 0.5,
-                 lag: bool = False, search: LevelSearch | None = None,
-                 title: str | None = None) -> dict:
+def write_report(
+    monitor: SafetyMonitor,
+    corpus: Corpus,
+    out: Path,
+    threshold: float = 0.5,
+    lag: bool = False,
+    search: LevelSearch | None = None,
+    title: str | None = None,
+) -> dict:
     """Everything `smarla evaluate` promises, into `out`; returns the summary dict."""
     out.mkdir(parents=True, exist_ok=True)
     curves = monitor.risk_curves(corpus, lag=lag)
@@ -166,35 +201,57 @@ def write_report(monitor: SafetyMonitor, corpus: Corpus, out: Path, threshold: f
     if search is not None:
         plot_level_search(search, out / "level_search.png")
         images.append("level_search.png")
-        pd.DataFrame([vars(t) for t in search.trials]).to_csv(out / "level_search.csv",
-                                                              index=False)
+        pd.DataFrame([vars(t) for t in search.trials]).to_csv(out / "level_search.csv", index=False)
     at_threshold = table[table.threshold == threshold]
     summary = {
-        "case": case, "monitor": vars(monitor.info) | {"n_states": monitor.abstraction.n_states},
-        "threshold": threshold, "lag": lag,
-        "corpus": {"files": corpus.files, "episodes": corpus.n_episodes,
-                   "unsafe": int(corpus.unsafe.sum()), "steps": corpus.n_steps,
-                   "mean_length": float(corpus.lengths.mean())},
+        "case": case,
+        "monitor": vars(monitor.info) | {"n_states": monitor.abstraction.n_states},
+        "threshold": threshold,
+        "lag": lag,
+        "corpus": {
+            "files": corpus.files,
+            "episodes": corpus.n_episodes,
+            "unsafe": int(corpus.unsafe.sum()),
+            "steps": corpus.n_steps,
+            "mean_length": float(corpus.lengths.mean()),
+        },
         "decision_table": table.to_dict(orient="records"),
         "f1_milestones": marks.to_dict(orient="records"),
         "example_episodes": {name: int(corpus.episode_id[i]) for name, i in picks.items()},
         "level_search": search.to_dict() if search else None,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
-    lines = [f"# SMARLA evaluation: {title}", "",
-             f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
-             f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if lag else '0..t'}; "
-             f"threshold {threshold}.", "",
-             f"## Decisions at T={threshold} (sticky first alarm)", "",
-             markdown_table(at_threshold.drop(columns=["threshold"])), "",
-             "## Per-step macro F1 milestones", "", markdown_table(marks), "",
-             "## Thresholds (RQ3)", "", markdown_table(table), ""]
+    lines = [
+        f"# SMARLA evaluation: {title}",
+        "",
+        f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
+        f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if lag else '0..t'}; "
+        f"threshold {threshold}.",
+        "",
+        f"## Decisions at T={threshold} (sticky first alarm)",
+        "",
+        markdown_table(at_threshold.drop(columns=["threshold"])),
+        "",
+        "## Per-step macro F1 milestones",
+        "",
+        markdown_table(marks),
+        "",
+        "## Thresholds (RQ3)",
+        "",
+        markdown_table(table),
+        "",
+    ]
     if search is not None:
-        lines += ["## Abstraction-level search (RQ4)", "",
-                  f"chosen d = {search.chosen_d:.4g}; best range (hold-out F1 within 0.01 of the "
-                  f"best): {', '.join(f'{d:.4g}' for d in search.best_range)}; plateau measured "
-                  f"on the {search.operation_set}.", "",
-                  markdown_table(pd.DataFrame([vars(t) for t in search.trials])), ""]
+        lines += [
+            "## Abstraction-level search (RQ4)",
+            "",
+            f"chosen d = {search.chosen_d:.4g}; best range (hold-out F1 within 0.01 of the "
+            f"best): {', '.join(f'{d:.4g}' for d in search.best_range)}; plateau measured "
+            f"on the {search.operation_set}.",
+            "",
+            markdown_table(pd.DataFrame([vars(t) for t in search.trials])),
+            "",
+        ]
     lines += ["## Plots", ""] + [f"![{name}]({name})" for name in images] + [""]
     (out / "index.md").write_text("\n".join(lines))
     return summary

@@ -20,38 +20,57 @@ def _paper_setup(summary: dict) -> bool:
     return not summary["lag"] and summary.get("train_on", "episodes") == "episodes"
 
 
-def render(results: dict, command: str, timings: list[dict], total_seconds: float,
-           discussion: str = "") -> str:
+def render(
+    results: dict, command: str, timings: list[dict], total_seconds: float, discussion: str = ""
+) -> str:
     """The document; `discussion` (hand-written reading of the numbers) goes after the tables,
     so a rerun regenerates every number and keeps the prose."""
     stage_seconds = sum(t.get("first_run_seconds", t["seconds"]) for t in timings)
-    lines = ["# SMARLA reproduction: our numbers beside the paper's", "",
-             f"Produced by `{command}`. The stages took {stage_seconds / 60:.1f} min in all on "
-             "this 2-core machine, agent training and recording included (this invocation: "
-             f"{total_seconds / 60:.1f} min; cached stages are reused); the paper's "
-             "experiments took about four weeks. Every number below is in the run folder's "
-             "reports (`CASE/report-*/summary.json`).", ""]
-    lines += ["## Agents and corpora", "",
-              "| case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
-              "paper's budget |", "|---|---|---|---|---|---|"]
+    lines = [
+        "# SMARLA reproduction: our numbers beside the paper's",
+        "",
+        f"Produced by `{command}`. The stages took {stage_seconds / 60:.1f} min in all on "
+        "this 2-core machine, agent training and recording included (this invocation: "
+        f"{total_seconds / 60:.1f} min; cached stages are reused); the paper's "
+        "experiments took about four weeks. Every number below is in the run folder's "
+        "reports (`CASE/report-*/summary.json`).",
+        "",
+    ]
+    lines += [
+        "## Agents and corpora",
+        "",
+        "| case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
+        "paper's budget |",
+        "|---|---|---|---|---|---|",
+    ]
     for case, result in results.items():
         logs = result["logs"]
         agent = result["agent"]
         training = agent.get("training") or {}
-        source = (f"trained here, kept {training.get('chosen_steps')} steps"
-                  if agent.get("source") == "trained" else f"shipped ({agent['source']})")
+        source = (
+            f"trained here, kept {training.get('chosen_steps')} steps"
+            if agent.get("source") == "trained"
+            else f"shipped ({agent['source']})"
+        )
         lines.append(
             f"| {case} | {source} | {logs['train']['unsafe'] / logs['train']['episodes']:.1%} / "
             f"{logs['test']['unsafe'] / logs['test']['episodes']:.1%} | "
             f"{logs['train']['episodes']} train ({logs['train']['unsafe']} unsafe), "
             f"{logs['test']['episodes']} test ({logs['test']['unsafe']} unsafe), mean length "
             f"{logs['test']['mean_length']:.1f} | {paper.CORPORA.get(case, '-')} | "
-            f"{paper.BUDGETS.get(case, '-')} |")
-    lines += ["", "## Decision table (Table 1), threshold 0.5", "",
-              "Decision step min / avg / max over true positives, remaining % = (n-j-1)/n "
-              "averaged, FP = false alarms. Ours first, the paper's in brackets.", "",
-              "| case | variant | criterion | d (states) | decision min / avg / max | "
-              "remaining % | FP | TP/unsafe |", "|---|---|---|---|---|---|---|---|"]
+            f"{paper.BUDGETS.get(case, '-')} |"
+        )
+    lines += [
+        "",
+        "## Decision table (Table 1), threshold 0.5",
+        "",
+        "Decision step min / avg / max over true positives, remaining % = (n-j-1)/n "
+        "averaged, FP = false alarms. Ours first, the paper's in brackets.",
+        "",
+        "| case | variant | criterion | d (states) | decision min / avg / max | "
+        "remaining % | FP | TP/unsafe |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for case, result in results.items():
         for variant, summary in result["variants"].items():
             key = f"{case}-frequency" if summary["features"] == "frequency" else case
@@ -59,22 +78,30 @@ def render(results: dict, command: str, timings: list[dict], total_seconds: floa
                 if row["threshold"] != 0.5:
                     continue
                 criterion = row["criterion"]
-                ref = (paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary)
-                       else None)
+                ref = paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary) else None
                 ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
                 ref_pct = f" ({ref[3]})" if ref else ""
                 ref_fp = f" ({ref[4]})" if ref else ""
-                ref_tp = (f" ({paper.TP_OF_UNSAFE.get(case)})"
-                          if ref and criterion == "upper" and case in paper.TP_OF_UNSAFE else "")
+                ref_tp = (
+                    f" ({paper.TP_OF_UNSAFE.get(case)})"
+                    if ref and criterion == "upper" and case in paper.TP_OF_UNSAFE
+                    else ""
+                )
                 lines.append(
                     f"| {case} | {variant} | {criterion} | {summary['d']:.4g} "
                     f"({summary['n_states']}) | {_num(row['decision_min'], 0)} / "
                     f"{_num(row['decision_avg'])} / {_num(row['decision_max'], 0)}{ref_steps} | "
                     f"{_num(row['remaining_pct_avg'])}{ref_pct} | {row['FP']}{ref_fp} | "
-                    f"{row['TP']}/{row['unsafe']}{ref_tp} |")
-    lines += ["", "## Per-step macro F1 (upper bound), carry-forward", "",
-              "| case | variant | ours: F1 >= 0.95 from t | >= 0.99 from t | plateau t | peak F1 "
-              "| paper |", "|---|---|---|---|---|---|---|"]
+                    f"{row['TP']}/{row['unsafe']}{ref_tp} |"
+                )
+    lines += [
+        "",
+        "## Per-step macro F1 (upper bound), carry-forward",
+        "",
+        "| case | variant | ours: F1 >= 0.95 from t | >= 0.99 from t | plateau t | peak F1 "
+        "| paper |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for case, result in results.items():
         for variant, summary in result["variants"].items():
             key = f"{case}-frequency" if summary["features"] == "frequency" else case
@@ -83,7 +110,8 @@ def render(results: dict, command: str, timings: list[dict], total_seconds: floa
                 f"| {case} | {variant} | {_num(upper['t_f1_above_0.95'])} | "
                 f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
                 f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
-                f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |")
+                f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |"
+            )
     if discussion:
         lines += ["", discussion.strip()]
     lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]

@@ -5,5 +5,12 @@ from .reader import EpisodeColumns, FileReport, LostEpisode, read_log
 from .schema import FORMAT_VERSION
 from .writer import LogWriter
 
-__all__ = ["FORMAT_VERSION", "EpisodeColumns", "FileReport", "LogWriter", "LostEpisode",
-           "RecordingMetadata", "read_log"]
+__all__ = [
+    "FORMAT_VERSION",
+    "EpisodeColumns",
+    "FileReport",
+    "LogWriter",
+    "LostEpisode",
+    "RecordingMetadata",
+    "read_log",
+]

@@ -41,8 +41,19 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 
 # What a damaged record or chunk can raise from mcap, zstd or struct; all mean "data is bad here".
-_DAMAGE = (McapError, struct.error, zstandard.ZstdError, zlib.error, ValueError, EOFError,
-           KeyError, UnicodeDecodeError, IndexError, OverflowError, MemoryError)
+_DAMAGE = (
+    McapError,
+    struct.error,
+    zstandard.ZstdError,
+    zlib.error,
+    ValueError,
+    EOFError,
+    KeyError,
+    UnicodeDecodeError,
+    IndexError,
+    OverflowError,
+    MemoryError,
+)
 
 
 @dataclass(frozen=True)
@@ -67,8 +78,12 @@ class FileReport:
 
     def to_dict(self) -> dict:
         return {
-            "path": self.path, "intact": self.intact, "footer_found": self.footer_found,
-            "episodes": self.episodes, "steps": self.steps, "problems": list(self.problems),
+            "path": self.path,
+            "intact": self.intact,
+            "footer_found": self.footer_found,
+            "episodes": self.episodes,
+            "steps": self.steps,
+            "problems": list(self.problems),
             "lost": [vars(lost) for lost in self.lost],
         }
 
@@ -114,8 +129,9 @@ class _RawFile:
         if not payloads:
             return
         try:
-            steps = StepBatch.FromString(b"".join(
-                b"\x0a" + _varint(len(data)) + data for data in payloads)).steps
+            steps = StepBatch.FromString(
+                b"".join(b"\x0a" + _varint(len(data)) + data for data in payloads)
+            ).steps
         except DecodeError:  # find the bad ones one by one
             for data in payloads:
                 self.add_message(TOPIC_STEP, data)
@@ -161,7 +177,7 @@ class _RawFile:
                 raise LogFormatError("record runs past the end of its chunk")
             if opcode == Opcode.MESSAGE:
                 channel_id = _U16.unpack_from(data, body)[0]
-                payload = data[body + 22:position]
+                payload = data[body + 22 : position]
                 topic = self.topics.get(channel_id)
                 if topic == TOPIC_STEP:
                     steps.append(payload)
@@ -216,8 +232,13 @@ def _scan(path: Path, raw: _RawFile, report: FileReport) -> None:
                 report.problems.append(f"unreadable from byte ~{where}: {_describe(exc)}")
                 return
             if isinstance(record, Chunk):
-                identity = (record.uncompressed_crc, record.uncompressed_size,
-                            record.message_start_time, record.message_end_time, record.data)
+                identity = (
+                    record.uncompressed_crc,
+                    record.uncompressed_size,
+                    record.message_start_time,
+                    record.message_end_time,
+                    record.data,
+                )
                 if identity in seen_chunks:  # a byte-identical copy adds nothing
                     report.problems.append("duplicate chunk skipped")
                     continue
@@ -279,8 +300,10 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
     _scan(path, raw, report)
     raw.route_late_messages()
     if raw.metadata is None:
-        raise LogFormatError(f"{path}: no smarla recording metadata (not a smarla log, or "
-                             "damaged before its metadata)")
+        raise LogFormatError(
+            f"{path}: no smarla recording metadata (not a smarla log, or "
+            "damaged before its metadata)"
+        )
     metadata = RecordingMetadata.from_record(raw.metadata, str(path))
     if raw.undecodable:
         report.problems.append(f"{raw.undecodable} message(s) failed protobuf decoding")
@@ -299,7 +322,7 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
     order = np.argsort(step_ids, kind="stable")
     ids_sorted = step_ids[order]
     unique_ids, first, counts = np.unique(ids_sorted, return_index=True, return_counts=True)
-    steps_of = {int(i): order[f:f + c] for i, f, c in zip(unique_ids, first, counts, strict=True)}
+    steps_of = {int(i): order[f : f + c] for i, f, c in zip(unique_ids, first, counts, strict=True)}
 
     end_count: dict[int, int] = defaultdict(int)
     for end in raw.ends:
@@ -333,8 +356,9 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
     ended = set(end_count)
     for eid, steps in steps_of.items():
         if eid not in ended:
-            report.lost.append(LostEpisode(eid, "no end record (recording interrupted?)",
-                                           len(steps)))
+            report.lost.append(
+                LostEpisode(eid, "no end record (recording interrupted?)", len(steps))
+            )
     for eid in dict.fromkeys(raw.starts):
         if eid not in ended and eid not in steps_of:
             report.lost.append(LostEpisode(int(eid), "started but no step or end record", 0))
@@ -345,19 +369,20 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
     lengths = np.array([len(s) for s in kept_steps], dtype=np.int64)
     return EpisodeColumns(
         states=states,
-        actions=np.asarray(raw.actions, dtype=np.int32)[index] if len(index) else
-        np.empty(0, np.int32),
+        actions=np.asarray(raw.actions, dtype=np.int32)[index]
+        if len(index)
+        else np.empty(0, np.int32),
         q_values=q_values,
-        rewards=np.asarray(raw.rewards, dtype=np.float64)[index] if len(index) else
-        np.empty(0),
+        rewards=np.asarray(raw.rewards, dtype=np.float64)[index] if len(index) else np.empty(0),
         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
         episode_id=np.array([e.episode_id for e in kept_ends], dtype=np.int64),
         seed=np.array([e.seed for e in kept_ends], dtype=np.int64),
         unsafe=np.array([e.unsafe for e in kept_ends], dtype=bool),
         termination=np.array([e.termination for e in kept_ends], dtype=str),
         episode_return=np.array([e.episode_return for e in kept_ends], dtype=np.float64),
-        final_state=np.array([list(e.final_state) for e in kept_ends],
-                             dtype=np.float64).reshape(len(kept_ends), meta.state_dim),
+        final_state=np.array([list(e.final_state) for e in kept_ends], dtype=np.float64).reshape(
+            len(kept_ends), meta.state_dim
+        ),
     )
 
 
@@ -375,8 +400,9 @@ def _gather(flat: list[float], lengths: np.ndarray, index: np.ndarray, width: in
 __all__ = ["EpisodeColumns", "FileReport", "LostEpisode", "read_log", "read_vehicles"]
 
 
-def read_vehicles(path: str | Path, episode_ids: set[int] | None = None
-                  ) -> dict[int, list[dict[str, np.ndarray]]]:
+def read_vehicles(
+    path: str | Path, episode_ids: set[int] | None = None
+) -> dict[int, list[dict[str, np.ndarray]]]:
     """The Highway scene topic: per episode, per step, every vehicle (ego first)."""
     from mcap.reader import make_reader
 
@@ -389,10 +415,12 @@ def read_vehicles(path: str | Path, episode_ids: set[int] | None = None
                 vehicles = Vehicles.FromString(message.data)
                 if episode_ids is not None and vehicles.episode_id not in episode_ids:
                     continue
-                scenes[vehicles.episode_id].append({
-                    name: np.asarray(getattr(vehicles, name))
-                    for name in ("x", "y", "heading", "speed", "length", "width", "crashed")})
+                scenes[vehicles.episode_id].append(
+                    {
+                        name: np.asarray(getattr(vehicles, name))
+                        for name in ("x", "y", "heading", "speed", "length", "width", "crashed")
+                    }
+                )
     except (*_DAMAGE, DecodeError) as exc:
-        raise LogFormatError(f"{path}: cannot read the vehicles topic ({_describe(exc)})"
-                             ) from None
+        raise LogFormatError(f"{path}: cannot read the vehicles topic ({_describe(exc)})") from None
     return dict(scenes)

@@ -21,28 +21,45 @@ TOPIC_VEHICLES = "/smarla/scene/vehicles"
 
 _F = descriptor_pb2.FieldDescriptorProto
 _SCALARS = {
-    "uint64": _F.TYPE_UINT64, "uint32": _F.TYPE_UINT32, "double": _F.TYPE_DOUBLE,
+    "uint64": _F.TYPE_UINT64,
+    "uint32": _F.TYPE_UINT32,
+    "double": _F.TYPE_DOUBLE,
     "float": _F.TYPE_FLOAT,
-    "bool": _F.TYPE_BOOL, "string": _F.TYPE_STRING,
+    "bool": _F.TYPE_BOOL,
+    "string": _F.TYPE_STRING,
 }
 
 # message name -> [(field name, type, repeated)], field numbers in order from 1.
 MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
     "EpisodeStart": [("episode_id", "uint64", False), ("seed", "uint64", False)],
     "Step": [
-        ("episode_id", "uint64", False), ("t", "uint32", False), ("state", "double", True),
-        ("action", "uint32", False), ("q_values", "double", True), ("reward", "double", False),
+        ("episode_id", "uint64", False),
+        ("t", "uint32", False),
+        ("state", "double", True),
+        ("action", "uint32", False),
+        ("q_values", "double", True),
+        ("reward", "double", False),
     ],
     "EpisodeEnd": [
-        ("episode_id", "uint64", False), ("length", "uint32", False), ("unsafe", "bool", False),
-        ("termination", "string", False), ("episode_return", "double", False),
-        ("seed", "uint64", False), ("final_state", "double", True),
+        ("episode_id", "uint64", False),
+        ("length", "uint32", False),
+        ("unsafe", "bool", False),
+        ("termination", "string", False),
+        ("episode_return", "double", False),
+        ("seed", "uint64", False),
+        ("final_state", "double", True),
     ],
     # Scene data for viewing only: 32-bit floats halve its size (it is most of a Highway log).
     "Vehicles": [
-        ("episode_id", "uint64", False), ("t", "uint32", False), ("x", "float", True),
-        ("y", "float", True), ("heading", "float", True), ("speed", "float", True),
-        ("length", "float", True), ("width", "float", True), ("crashed", "bool", True),
+        ("episode_id", "uint64", False),
+        ("t", "uint32", False),
+        ("x", "float", True),
+        ("y", "float", True),
+        ("heading", "float", True),
+        ("speed", "float", True),
+        ("length", "float", True),
+        ("width", "float", True),
+        ("crashed", "bool", True),
     ],
 }
 
@@ -55,7 +72,9 @@ def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
         message = proto.message_type.add(name=message_name)
         for number, (field_name, kind, repeated) in enumerate(fields, start=1):
             message.field.add(
-                name=field_name, number=number, type=_SCALARS[kind],
+                name=field_name,
+                number=number,
+                type=_SCALARS[kind],
                 label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
             )
     return proto
@@ -70,12 +89,19 @@ def _batch_descriptor() -> descriptor_pb2.FileDescriptorProto:
     """Reader-only wrapper `repeated Step steps = 1`: lets one protobuf parse decode a whole
     chunk's steps (its wire form is just the step messages, each length-prefixed)."""
     proto = descriptor_pb2.FileDescriptorProto(
-        name="smarla/v1/reader_batch.proto", package=PACKAGE, syntax="proto3",
+        name="smarla/v1/reader_batch.proto",
+        package=PACKAGE,
+        syntax="proto3",
         dependency=[FILE_DESCRIPTOR_PROTO.name],
     )
     message = proto.message_type.add(name="StepBatch")
-    message.field.add(name="steps", number=1, type=_F.TYPE_MESSAGE, label=_F.LABEL_REPEATED,
-                      type_name=f".{PACKAGE}.Step")
+    message.field.add(
+        name="steps",
+        number=1,
+        type=_F.TYPE_MESSAGE,
+        label=_F.LABEL_REPEATED,
+        type_name=f".{PACKAGE}.Step",
+    )
     return proto
 
 

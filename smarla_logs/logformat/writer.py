@@ -45,8 +45,12 @@ class LogWriter:
         self._mcap.start(profile=PROFILE, library="smarla-logs")
         data = schema_data()
         self._channels: dict[str, int] = {}
-        for topic, message in ((TOPIC_EPISODE_START, EpisodeStart), (TOPIC_STEP, Step),
-                               (TOPIC_EPISODE_END, EpisodeEnd), (TOPIC_VEHICLES, Vehicles)):
+        for topic, message in (
+            (TOPIC_EPISODE_START, EpisodeStart),
+            (TOPIC_STEP, Step),
+            (TOPIC_EPISODE_END, EpisodeEnd),
+            (TOPIC_VEHICLES, Vehicles),
+        ):
             if topic == TOPIC_VEHICLES and not with_vehicles:
                 continue
             schema_id = self._mcap.register_schema(
@@ -73,8 +77,9 @@ class LogWriter:
         self._add(TOPIC_EPISODE_START, EpisodeStart(episode_id=episode_id, seed=seed))
         self._mcap.flush()
 
-    def write_step(self, t: int, state: np.ndarray, action: int, q_values: np.ndarray,
-                   reward: float) -> None:
+    def write_step(
+        self, t: int, state: np.ndarray, action: int, q_values: np.ndarray, reward: float
+    ) -> None:
         """Buffers the step; the episode's steps are serialised together at its end, which
         keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""
         if len(q_values) != self._n_actions:
@@ -92,25 +97,39 @@ class LogWriter:
         for item in self._pending:
             if item[0] == TOPIC_STEP:
                 _, t, state, action, q_values, reward = item
-                data = Step(episode_id=episode_id, t=t, state=state.tolist(), action=action,
-                            q_values=q_values.tolist(), reward=reward).SerializeToString()
+                data = Step(
+                    episode_id=episode_id,
+                    t=t,
+                    state=state.tolist(),
+                    action=action,
+                    q_values=q_values.tolist(),
+                    reward=reward,
+                ).SerializeToString()
                 add_message(step_channel, clock, data, clock)
                 clock += step_ns
             else:  # a scene shares the log time of the step that follows it
                 _, t, vehicles = item
-                data = Vehicles(episode_id=episode_id, t=t, **{
-                    key: value.tolist() for key, value in vehicles.items()}).SerializeToString()
+                data = Vehicles(
+                    episode_id=episode_id,
+                    t=t,
+                    **{key: value.tolist() for key, value in vehicles.items()},
+                ).SerializeToString()
                 add_message(self._channels[TOPIC_VEHICLES], clock, data, clock)
         self._clock_ns = clock
         self._pending.clear()
 
-    def end_episode(self, unsafe: bool, termination: str, episode_return: float,
-                    final_state: np.ndarray) -> None:
+    def end_episode(
+        self, unsafe: bool, termination: str, episode_return: float, final_state: np.ndarray
+    ) -> None:
         steps = sum(1 for item in self._pending if item[0] == TOPIC_STEP)
         self._write_pending()
         message = EpisodeEnd(
-            episode_id=self._episode_id, length=steps, unsafe=unsafe,
-            termination=termination, episode_return=episode_return, seed=self._seed,
+            episode_id=self._episode_id,
+            length=steps,
+            unsafe=unsafe,
+            termination=termination,
+            episode_return=episode_return,
+            seed=self._seed,
             final_state=final_state.tolist(),
         )
         self._add(TOPIC_EPISODE_END, message)
@@ -119,8 +138,9 @@ class LogWriter:
         self._clock_ns += _EPISODE_GAP_NS
 
     def _add(self, topic: str, message) -> None:
-        self._mcap.add_message(self._channels[topic], self._clock_ns,
-                               message.SerializeToString(), self._clock_ns)
+        self._mcap.add_message(
+            self._channels[topic], self._clock_ns, message.SerializeToString(), self._clock_ns
+        )
 
     # -- file -----------------------------------------------------------------------------
     def flush_open_episode(self) -> None:

@@ -38,24 +38,39 @@ class EpisodeView:
     def lane(self, threshold: float) -> list[str]:
         """safe: no criterion fires; warning: the upper bound does, the lower does not (the band
         straddles T); alarm: even the lower bound is above T."""
-        return [ALARM if low >= threshold else WARNING if up >= threshold else SAFE
-                for low, up in zip(self.low.tolist(), self.up.tolist(), strict=True)]
+        return [
+            ALARM if low >= threshold else WARNING if up >= threshold else SAFE
+            for low, up in zip(self.low.tolist(), self.up.tolist(), strict=True)
+        ]
 
 
-def episode_views(corpus: Corpus, curves: RiskCurves, indices: list[int], roles: list[str],
-                  threshold: float) -> list[EpisodeView]:
-    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, threshold))
-             for c in CRITERIA}
+def episode_views(
+    corpus: Corpus, curves: RiskCurves, indices: list[int], roles: list[str], threshold: float
+) -> list[EpisodeView]:
+    first = {
+        c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, threshold)) for c in CRITERIA
+    }
     views = []
     for index, role in zip(indices, roles, strict=True):
         part = corpus.episode_slice(index)
-        views.append(EpisodeView(
-            index=index, episode_id=int(corpus.episode_id[index]), role=role,
-            unsafe=bool(corpus.unsafe[index]), termination=str(corpus.termination[index]),
-            file=corpus.files[corpus.file_index[index]], states=corpus.states[part],
-            q_values=corpus.q_values[part], final_state=corpus.final_state[index],
-            p=curves.p[part], low=curves.low[part], up=curves.up[part],
-            unseen=curves.unseen[part],
-            first_alarm={c: (int(first[c][index]) if first[c][index] >= 0 else None)
-                         for c in CRITERIA}))
+        views.append(
+            EpisodeView(
+                index=index,
+                episode_id=int(corpus.episode_id[index]),
+                role=role,
+                unsafe=bool(corpus.unsafe[index]),
+                termination=str(corpus.termination[index]),
+                file=corpus.files[corpus.file_index[index]],
+                states=corpus.states[part],
+                q_values=corpus.q_values[part],
+                final_state=corpus.final_state[index],
+                p=curves.p[part],
+                low=curves.low[part],
+                up=curves.up[part],
+                unseen=curves.unseen[part],
+                first_alarm={
+                    c: (int(first[c][index]) if first[c][index] >= 0 else None) for c in CRITERIA
+                },
+            )
+        )
     return views

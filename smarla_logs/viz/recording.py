@@ -29,11 +29,20 @@ def entity(view: EpisodeView) -> str:
     return f"episode_{view.episode_id}"
 
 
-def _series(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarray,
-            name: str, color: tuple[int, int, int] | None = None) -> None:
+def _series(
+    rec: rr.RecordingStream,
+    path: str,
+    t: np.ndarray,
+    values: np.ndarray,
+    name: str,
+    color: tuple[int, int, int] | None = None,
+) -> None:
     rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
-    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, sequence=t)],
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+    rec.send_columns(
+        path,
+        indexes=[rr.TimeColumn(TIMELINE, sequence=t)],
+        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+    )
 
 
 def _flip(points):
@@ -43,33 +52,54 @@ def _flip(points):
 
 def _log_shape(rec: rr.RecordingStream, path: str, shape: Shape, static: bool = False) -> None:
     if shape.box_centers:
-        rec.log(f"{path}/boxes", rr.Boxes2D(centers=_flip(shape.box_centers),
-                                            half_sizes=shape.box_half_sizes,
-                                            colors=shape.box_colors, labels=shape.box_labels),
-                static=static)
+        rec.log(
+            f"{path}/boxes",
+            rr.Boxes2D(
+                centers=_flip(shape.box_centers),
+                half_sizes=shape.box_half_sizes,
+                colors=shape.box_colors,
+                labels=shape.box_labels,
+            ),
+            static=static,
+        )
     if shape.strips:
-        rec.log(f"{path}/lines", rr.LineStrips2D([_flip(s) for s in shape.strips],
-                                                 colors=shape.strip_colors,
-                                                 radii=0.02 if path.endswith("static") else 0.04),
-                static=static)
+        rec.log(
+            f"{path}/lines",
+            rr.LineStrips2D(
+                [_flip(s) for s in shape.strips],
+                colors=shape.strip_colors,
+                radii=0.02 if path.endswith("static") else 0.04,
+            ),
+            static=static,
+        )
 
 
-def log_episode(rec: rr.RecordingStream, case: str, view: EpisodeView, threshold: float,
-                state_fields: list[str], action_names: list[str],
-                vehicles: list[dict] | None) -> None:
+def log_episode(
+    rec: rr.RecordingStream,
+    case: str,
+    view: EpisodeView,
+    threshold: float,
+    state_fields: list[str],
+    action_names: list[str],
+    vehicles: list[dict] | None,
+) -> None:
     root = entity(view)
     t = np.arange(view.length)
     _series(rec, f"{root}/risk/p", t, view.p, "P(t)", (230, 120, 20))
     _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
     _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
-    _series(rec, f"{root}/risk/threshold", t, np.full(view.length, threshold), "threshold",
-            (90, 90, 90))
+    _series(
+        rec, f"{root}/risk/threshold", t, np.full(view.length, threshold), "threshold", (90, 90, 90)
+    )
     for i, name in enumerate(state_fields):
         _series(rec, f"{root}/state/{name}", t, view.states[:, i], name)
     for i, name in enumerate(action_names):
         _series(rec, f"{root}/q/{name}", t, view.q_values[:, i], f"Q({name})")
-    rec.log(f"{root}/decision", rr.StateConfiguration(
-        values=list(LANE_COLORS), colors=list(LANE_COLORS.values())), static=True)
+    rec.log(
+        f"{root}/decision",
+        rr.StateConfiguration(values=list(LANE_COLORS), colors=list(LANE_COLORS.values())),
+        static=True,
+    )
     lane = view.lane(threshold)
     for step, state in enumerate(lane):
         if step == 0 or state != lane[step - 1]:
@@ -78,22 +108,34 @@ def log_episode(rec: rr.RecordingStream, case: str, view: EpisodeView, threshold
     for criterion, step in view.first_alarm.items():
         if step is not None:
             rec.set_time(TIMELINE, sequence=step)
-            rec.log(f"{root}/alarms", rr.TextLog(f"first alarm ({criterion} criterion)",
-                                                 level=rr.TextLogLevel.WARN))
+            rec.log(
+                f"{root}/alarms",
+                rr.TextLog(f"first alarm ({criterion} criterion)", level=rr.TextLogLevel.WARN),
+            )
     label = "UNSAFE" if view.unsafe else "safe"
-    alarms = ", ".join(f"{c}: {'t=' + str(s) if s is not None else 'none'}"
-                       for c, s in view.first_alarm.items())
-    rec.log(f"{root}/info", rr.TextDocument(
-        f"### Episode {view.episode_id} ({view.role})\n\n"
-        f"- label: **{label}** ({view.termination}), {view.length} steps\n"
-        f"- first alarms: {alarms}\n- unseen abstract states: {int(view.unseen[-1])}\n"
-        f"- log: `{view.file}`", media_type=rr.MediaType.MARKDOWN), static=True)
+    alarms = ", ".join(
+        f"{c}: {'t=' + str(s) if s is not None else 'none'}" for c, s in view.first_alarm.items()
+    )
+    rec.log(
+        f"{root}/info",
+        rr.TextDocument(
+            f"### Episode {view.episode_id} ({view.role})\n\n"
+            f"- label: **{label}** ({view.termination}), {view.length} steps\n"
+            f"- first alarms: {alarms}\n- unseen abstract states: {int(view.unseen[-1])}\n"
+            f"- log: `{view.file}`",
+            media_type=rr.MediaType.MARKDOWN,
+        ),
+        static=True,
+    )
     _log_shape(rec, f"{root}/scene/static", static_shapes(case), static=True)
     for step in range(view.length):
         rec.set_time(TIMELINE, sequence=step)
         scene = vehicles[step] if vehicles is not None and step < len(vehicles) else None
-        _log_shape(rec, f"{root}/scene/dynamic",
-                   step_shapes(case, view.states[step], float(view.p[step]), scene))
+        _log_shape(
+            rec,
+            f"{root}/scene/dynamic",
+            step_shapes(case, view.states[step], float(view.p[step]), scene),
+        )
 
 
 def blueprint(case: str, views: list[EpisodeView]) -> rrb.Blueprint:
@@ -102,37 +144,67 @@ def blueprint(case: str, views: list[EpisodeView]) -> rrb.Blueprint:
     tabs = []
     for view in views:
         root = entity(view)
-        tabs.append(rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin=f"/{root}/scene", name="scene", visual_bounds=bounds),
-                rrb.StateTimelineView(origin=f"/{root}/decision", name="decision lane"),
-                rrb.TextDocumentView(origin=f"/{root}/info", name="episode"),
-                row_shares=[3, 1, 2]),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"/{root}/risk", name="violation probability",
-                                   axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
-                rrb.TimeSeriesView(origin=f"/{root}/state", name="state"),
-                rrb.TimeSeriesView(origin=f"/{root}/q", name="Q-values"),
-                row_shares=[2, 1, 1]),
-            column_shares=[1, 1], name=f"{view.role}: episode {view.episode_id}"))
-    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE, play_state="paused"),
-                         collapse_panels=True)
+        tabs.append(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.Spatial2DView(origin=f"/{root}/scene", name="scene", visual_bounds=bounds),
+                    rrb.StateTimelineView(origin=f"/{root}/decision", name="decision lane"),
+                    rrb.TextDocumentView(origin=f"/{root}/info", name="episode"),
+                    row_shares=[3, 1, 2],
+                ),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(
+                        origin=f"/{root}/risk",
+                        name="violation probability",
+                        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+                    ),
+                    rrb.TimeSeriesView(origin=f"/{root}/state", name="state"),
+                    rrb.TimeSeriesView(origin=f"/{root}/q", name="Q-values"),
+                    row_shares=[2, 1, 1],
+                ),
+                column_shares=[1, 1],
+                name=f"{view.role}: episode {view.episode_id}",
+            )
+        )
+    return rrb.Blueprint(
+        rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE, play_state="paused"), collapse_panels=True
+    )
 
 
-def write_recording(path: Path, case: str, views: list[EpisodeView], threshold: float,
-                    corpus: Corpus, monitor_file: str,
-                    vehicles: dict[int, list[dict]] | None = None) -> None:
+def write_recording(
+    path: Path,
+    case: str,
+    views: list[EpisodeView],
+    threshold: float,
+    corpus: Corpus,
+    monitor_file: str,
+    vehicles: dict[int, list[dict]] | None = None,
+) -> None:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id="smarla-logs", recording_id=f"{case}-viz")
     rec.save(str(path))
     rec.send_recording_name(f"SMARLA {case}: {', '.join(v.role for v in views)}")
-    rec.send_property("smarla", rr.AnyValues(
-        monitor_file=str(monitor_file), log_files=sorted(set(v.file for v in views)),
-        rerun_sdk_version=rr.__version__, case=case, threshold=threshold,
-        episodes=[v.episode_id for v in views]))
+    rec.send_property(
+        "smarla",
+        rr.AnyValues(
+            monitor_file=str(monitor_file),
+            log_files=sorted(set(v.file for v in views)),
+            rerun_sdk_version=rr.__version__,
+            case=case,
+            threshold=threshold,
+            episodes=[v.episode_id for v in views],
+        ),
+    )
     rec.send_blueprint(blueprint(case, views))
     for view in views:
-        log_episode(rec, case, view, threshold, list(meta.state_fields), list(meta.action_names),
-                    (vehicles or {}).get(view.episode_id))
+        log_episode(
+            rec,
+            case,
+            view,
+            threshold,
+            list(meta.state_fields),
+            list(meta.action_names),
+            (vehicles or {}).get(view.episode_id),
+        )
     rec.flush()
     rec.disconnect()

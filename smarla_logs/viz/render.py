@@ -15,23 +15,42 @@ def _draw(axis, shape: Shape) -> None:
     for strip, color in zip(shape.strips, shape.strip_colors, strict=True):
         xs, ys = zip(*strip, strict=True)
         axis.plot(xs, ys, color=[c / 255 for c in color], linewidth=2)
-    for center, half, color, label in zip(shape.box_centers, shape.box_half_sizes,
-                                          shape.box_colors, shape.box_labels, strict=True):
-        axis.add_patch(Rectangle((center[0] - half[0], center[1] - half[1]), 2 * half[0],
-                                 2 * half[1], color=[c / 255 for c in color]))
+    for center, half, color, label in zip(
+        shape.box_centers, shape.box_half_sizes, shape.box_colors, shape.box_labels, strict=True
+    ):
+        axis.add_patch(
+            Rectangle(
+                (center[0] - half[0], center[1] - half[1]),
+                2 * half[0],
+                2 * half[1],
+                color=[c / 255 for c in color],
+            )
+        )
         if label:
-            axis.annotate(label, (center[0], center[1] + half[1]), ha="center", va="bottom",
-                          fontsize=8)
+            axis.annotate(
+                label, (center[0], center[1] + half[1]), ha="center", va="bottom", fontsize=8
+            )
 
 
-def render_episode(path: Path, case: str, view: EpisodeView, step: int, threshold: float,
-                   vehicles: list[dict] | None = None) -> None:
+def render_episode(
+    path: Path,
+    case: str,
+    view: EpisodeView,
+    step: int,
+    threshold: float,
+    vehicles: list[dict] | None = None,
+) -> None:
     plt = _pyplot()
-    figure, (scene, risk) = plt.subplots(1, 2, figsize=(11, 3.6),
-                                         gridspec_kw={"width_ratios": [1.3, 1]})
+    figure, (scene, risk) = plt.subplots(
+        1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
+    )
     _draw(scene, static_shapes(case))
-    _draw(scene, step_shapes(case, view.states[step], float(view.p[step]),
-                             vehicles[step] if vehicles else None))
+    _draw(
+        scene,
+        step_shapes(
+            case, view.states[step], float(view.p[step]), vehicles[step] if vehicles else None
+        ),
+    )
     (x0, x1), (y0, y1) = SCENE_BOUNDS[case]
     scene.set(xlim=(x0, x1), ylim=(y0, y1), title=f"{case} scene at t={step}")
     if case != "highway":
@@ -43,11 +62,21 @@ def render_episode(path: Path, case: str, view: EpisodeView, step: int, threshol
     risk.axvline(step, color="tab:gray", linewidth=1)
     lane = view.lane(threshold)
     for i, state in enumerate(lane):
-        risk.axvspan(i - 0.5, i + 0.5, ymin=0, ymax=0.04,
-                     color=[c / 255 for c in LANE_COLORS[state]], linewidth=0)
+        risk.axvspan(
+            i - 0.5,
+            i + 0.5,
+            ymin=0,
+            ymax=0.04,
+            color=[c / 255 for c in LANE_COLORS[state]],
+            linewidth=0,
+        )
     label = "unsafe" if view.unsafe else "safe"
-    risk.set(ylim=(-0.02, 1.02), xlabel="t", ylabel="violation probability",
-             title=f"episode {view.episode_id} ({view.role}; {label}, {view.termination})")
+    risk.set(
+        ylim=(-0.02, 1.02),
+        xlabel="t",
+        ylabel="violation probability",
+        title=f"episode {view.episode_id} ({view.role}; {label}, {view.termination})",
+    )
     risk.legend(loc="upper left", fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)

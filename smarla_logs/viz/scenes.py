@@ -17,9 +17,11 @@ HIGHWAY_LANE_WIDTH = 4.0
 HIGHWAY_LANES = 3
 HIGHWAY_VIEW = (-40.0, 80.0)  # metres behind / ahead of the ego vehicle
 # (x range, y range) that frames each scene, y pointing up.
-SCENE_BOUNDS = {"cartpole": ((-3.0, 3.0), (-0.4, 1.4)),
-                "mountaincar": ((-1.25, 0.65), (-0.05, 1.25)),
-                "highway": (HIGHWAY_VIEW, (-4.0, 12.0))}
+SCENE_BOUNDS = {
+    "cartpole": ((-3.0, 3.0), (-0.4, 1.4)),
+    "mountaincar": ((-1.25, 0.65), (-0.05, 1.25)),
+    "highway": (HIGHWAY_VIEW, (-4.0, 12.0)),
+}
 
 
 @dataclass
@@ -50,16 +52,22 @@ def static_shapes(case: str) -> Shape:
     shape = Shape()
     grey, red, green = (120, 120, 120), (214, 39, 40), (46, 160, 67)
     if case == "cartpole":
-        shape.strips = [[(-3.0, 0.0), (3.0, 0.0)],
-                        [(-CARTPOLE_X_LIMIT, -0.3), (-CARTPOLE_X_LIMIT, 1.3)],
-                        [(CARTPOLE_X_LIMIT, -0.3), (CARTPOLE_X_LIMIT, 1.3)]]
+        shape.strips = [
+            [(-3.0, 0.0), (3.0, 0.0)],
+            [(-CARTPOLE_X_LIMIT, -0.3), (-CARTPOLE_X_LIMIT, 1.3)],
+            [(CARTPOLE_X_LIMIT, -0.3), (CARTPOLE_X_LIMIT, 1.3)],
+        ]
         shape.strip_colors = [grey, red, red]
     elif case == "mountaincar":
         xs = np.linspace(MOUNTAINCAR_LEFT, MOUNTAINCAR_RIGHT, 120)
-        shape.strips = [list(zip(xs.tolist(), mountain_height(xs).tolist(), strict=True)),
-                        [(MOUNTAINCAR_LEFT, -0.1), (MOUNTAINCAR_LEFT, 1.2)],
-                        [(MOUNTAINCAR_GOAL, float(mountain_height(MOUNTAINCAR_GOAL))),
-                         (MOUNTAINCAR_GOAL, float(mountain_height(MOUNTAINCAR_GOAL)) + 0.15)]]
+        shape.strips = [
+            list(zip(xs.tolist(), mountain_height(xs).tolist(), strict=True)),
+            [(MOUNTAINCAR_LEFT, -0.1), (MOUNTAINCAR_LEFT, 1.2)],
+            [
+                (MOUNTAINCAR_GOAL, float(mountain_height(MOUNTAINCAR_GOAL))),
+                (MOUNTAINCAR_GOAL, float(mountain_height(MOUNTAINCAR_GOAL)) + 0.15),
+            ],
+        ]
         shape.strip_colors = [grey, red, green]
     elif case == "highway":
         low, high = HIGHWAY_VIEW
@@ -91,8 +99,9 @@ def step_shapes(case: str, state: np.ndarray, p: float, vehicles: dict | None = 
             if not HIGHWAY_VIEW[0] <= relative <= HIGHWAY_VIEW[1]:
                 continue
             shape.box_centers.append((relative, float(vehicles["y"][i])))
-            shape.box_half_sizes.append((float(vehicles["length"][i]) / 2,
-                                         float(vehicles["width"][i]) / 2))
+            shape.box_half_sizes.append(
+                (float(vehicles["length"][i]) / 2, float(vehicles["width"][i]) / 2)
+            )
             crashed = bool(vehicles["crashed"][i]) if len(vehicles["crashed"]) else False
             if i == 0:
                 shape.box_colors.append(color)
