@@ -15,9 +15,16 @@ UNSEEN = -1
 
 def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
     """(steps, actions) int64 keys ceil(Q/d)."""
-    if not d > 0:
-        raise MonitorError(f"abstraction level d must be positive, got {d}")
-    return np.ceil(np.asarray(q_values, dtype=np.float64) / d).astype(np.int64)
+    if not (np.isfinite(d) and d > 0):
+        raise MonitorError(f"abstraction level d must be a finite number > 0, got {d}")
+    scaled = np.ceil(np.asarray(q_values, dtype=np.float64) / d)
+    # Past 2**62 the cast to int64 wraps or saturates and distinct states collapse into one.
+    if scaled.size and not np.abs(scaled).max() < 2**62:
+        raise MonitorError(
+            f"abstraction level d={d:g} is too fine for these Q-values (Q/d overflows the "
+            "64-bit abstract-state keys); choose a larger d"
+        )
+    return scaled.astype(np.int64)
 
 
 def _row_bytes(keys: np.ndarray) -> np.ndarray:

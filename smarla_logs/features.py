@@ -72,7 +72,10 @@ def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: st
     row_of_step = np.cumsum(changes) - 1
     # Rows never leak across episodes: before an episode's first change, use the zero row.
     first_step_of_episode = offsets[:-1][episode_of_step]
-    first_row_step = np.where(row_of_step >= 0, change_steps[np.maximum(row_of_step, 0)], -1)
+    if len(change_steps):
+        first_row_step = np.where(row_of_step >= 0, change_steps[np.maximum(row_of_step, 0)], -1)
+    else:  # no step visits a known abstract state: every prefix is the empty one
+        first_row_step = np.full(n_steps, -1)
     row_of_step = np.where(first_row_step >= first_step_of_episode, row_of_step, -1)
     matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states, kind)
     return PrefixRows(matrix, row_of_step.astype(np.int64), change_steps)

@@ -19,7 +19,7 @@ from sklearn.metrics import classification_report
 from sklearn.model_selection import train_test_split
 
 from . import __version__
-from .abstraction import UNSEEN, QIrrelevanceAbstraction
+from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
 from .corpus import Corpus
 from .errors import MonitorError
 from .features import FREQUENCY, KINDS, PRESENCE, TRAIN_ON, episode_matrix, prefix_rows
@@ -124,6 +124,12 @@ class SafetyMonitor:
         if train_on not in TRAIN_ON:
             raise MonitorError(f"train_on must be one of {TRAIN_ON}, got {train_on!r}")
         check_corpus_fits(corpus)
+        n_states = count_states(corpus.q_values, d)
+        if n_states < 2:
+            raise MonitorError(
+                f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
+                "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
+            )
         labels = corpus.unsafe
         if labels.all() or not labels.any():
             raise MonitorError(
@@ -252,6 +258,8 @@ class SafetyMonitor:
         path = Path(path)
         if not path.is_file():
             raise MonitorError(f"{path}: no such monitor file")
+        if not zipfile.is_zipfile(path):
+            raise MonitorError(f"{path}: not a smarla monitor file (not an .npz archive)")
         try:
             # allow_pickle=False: an object array (the only way npz can carry code) is refused.
             with np.load(path, allow_pickle=False) as data:

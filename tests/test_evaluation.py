@@ -108,6 +108,7 @@ def test_plateau_step() -> None:
     assert plateau_step(np.array([1.0, 1.0])) == 0
 
 
+@pytest.mark.slow
 def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
     import json
     import subprocess
@@ -156,6 +157,7 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
     assert "![f1_curves.png](f1_curves.png)" in index
 
 
+@pytest.mark.slow
 def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -173,6 +173,7 @@ def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
         SafetyMonitor.fit(cartpole_train.subset(np.flatnonzero(~cartpole_train.unsafe)[:20]), 1.0)
 
 
+@pytest.mark.slow
 def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
     def smarla(*args):
         return subprocess.run(

@@ -14,6 +14,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from smarla_logs.corpus import load_corpus
 from smarla_logs.logformat import read_log
 
+pytestmark = pytest.mark.slow  # records episodes with real agents
+
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
@@ -86,7 +88,6 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["record", "pong", "--out", "{tmp}/x"], "unknown case study 'pong'"),
         (
             ["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
             "has 2 actions but mountaincar has 3",

@@ -1,8 +1,8 @@
 """The fault suite: damaged logs, faulty recordings, untrusted monitor files.
 
-Every test adds rows to ROWS; the last test renders them as docs/reliability.md and checks the
-committed file is current (SMARLA_UPDATE_DOCS=1 rewrites it). Hypothesis runs derandomised so
-the counts in the document are the same on every run.
+Every test states its row of docs/reliability.md (tests/fault_doc.py) and fails when the
+document's row is stale; `python tools/reliability_doc.py` rewrites the document. Hypothesis runs
+derandomised, so the cases are the same on every run.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fault_doc import document_row
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from synthetic import record_spans, write_log, write_messages
@@ -34,7 +35,6 @@ from smarla_logs.logformat.schema import (
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "reliability.md"
-ROWS: list[tuple[str, str, str, str]] = []  # (fault, cases, what happened, what was lost)
 EPISODES = [(100 + i, 3 + (i % 4), i % 3 == 0) for i in range(8)]
 FUZZ = settings(
     derandomize=True,
@@ -108,43 +108,47 @@ class Tally:
         )
 
 
-CUTS, FLIPS = Tally(), Tally()
-
-
-@FUZZ
-@given(fraction=st.floats(0, 1))
-def test_cut_at_random_offsets(base, tmp_path, fraction) -> None:
+def fuzz(base, folder: Path, strategy, damage) -> Tally:
+    """Runs FUZZ.max_examples generated damages of the base log through the invariant."""
     data, original = base
-    CUTS.check(data[: int(len(data) * fraction)], original, tmp_path)
+    tally = Tally()
+
+    @FUZZ
+    @given(strategy)
+    def one(argument) -> None:
+        tally.check(damage(data, argument), original, folder)
+
+    one()
+    assert tally.errors + tally.whole + tally.partial == FUZZ.max_examples
+    return tally
 
 
-@FUZZ
-@given(flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 7)), min_size=1, max_size=4))
-def test_random_bit_flips(base, tmp_path, flips) -> None:
-    data, original = base
+def cut(data: bytes, fraction: float) -> bytes:
+    return data[: int(len(data) * fraction)]
+
+
+def flip(data: bytes, flips: list[tuple[float, int]]) -> bytes:
     damaged = bytearray(data)
     for where, bit in flips:
         damaged[min(int(where * len(data)), len(data) - 1)] ^= 1 << bit
-    FLIPS.check(bytes(damaged), original, tmp_path)
+    return bytes(damaged)
 
 
-def test_fuzz_rows() -> None:
-    assert CUTS.errors + CUTS.whole + CUTS.partial == FUZZ.max_examples
-    ROWS.append(
-        (
-            "log cut at a random byte offset",
-            f"{FUZZ.max_examples} generated",
-            CUTS.outcome(),
-            "the episodes after the cut; never a partial one returned",
-        )
+def test_fuzz_rows(base, tmp_path) -> None:
+    cuts = fuzz(base, tmp_path, st.floats(0, 1), cut)
+    flips = st.lists(st.tuples(st.floats(0, 1), st.integers(0, 7)), min_size=1, max_size=4)
+    flipped = fuzz(base, tmp_path, flips, flip)
+    document_row(
+        "log cut at a random byte offset",
+        f"{FUZZ.max_examples} generated",
+        cuts.outcome(),
+        "the episodes after the cut; never a partial one returned",
     )
-    ROWS.append(
-        (
-            "1-4 random bit flips",
-            f"{FUZZ.max_examples} generated",
-            FLIPS.outcome(),
-            "the episodes of a chunk whose CRC fails; nothing altered is returned",
-        )
+    document_row(
+        "1-4 random bit flips",
+        f"{FUZZ.max_examples} generated",
+        flipped.outcome(),
+        "the episodes of a chunk whose CRC fails; nothing altered is returned",
     )
 
 
@@ -169,13 +173,11 @@ def test_duplicated_and_reordered_chunks(base, tmp_path) -> None:
             path.write_bytes(swapped)
             assert episodes_of(read_log(path)[1]) == original
             cases += 1
-    ROWS.append(
-        (
-            "a chunk duplicated, or two chunks swapped",
-            f"{cases} (every chunk)",
-            "duplicates skipped and reported; order does not matter",
-            "nothing",
-        )
+    document_row(
+        "a chunk duplicated, or two chunks swapped",
+        f"{cases} (every chunk)",
+        "duplicates skipped and reported; order does not matter",
+        "nothing",
     )
 
 
@@ -230,13 +232,11 @@ def test_malformed_episodes_are_dropped_with_a_reason(tmp_path) -> None:
         _, columns, report = read_log(write_messages(tmp_path / "m.mcap", messages))
         assert columns.episode_id.tolist() == [1]
         assert len(report.lost) == 1 and reason in report.lost[0].reason, report.lost
-        ROWS.append(
-            (
-                fault,
-                "1",
-                f'dropped, reported: "{report.lost[0].reason}"',
-                f"that episode (steps found: {report.lost[0].steps_found})",
-            )
+        document_row(
+            fault,
+            "1",
+            f'dropped, reported: "{report.lost[0].reason}"',
+            f"that episode (steps found: {report.lost[0].steps_found})",
         )
 
 
@@ -245,13 +245,11 @@ def test_corpus_level_faults(tmp_path) -> None:
     b = write_log(tmp_path / "b.mcap", [(2, 4, False)])
     with pytest.raises(CorpusError, match="episode 2 also appears in"):
         load_corpus([a, b])
-    ROWS.append(
-        (
-            "duplicate episode ids across files",
-            "1",
-            "one-line error naming both files",
-            "nothing (nothing is read)",
-        )
+    document_row(
+        "duplicate episode ids across files",
+        "1",
+        "one-line error naming both files",
+        "nothing (nothing is read)",
     )
     other_case = write_log(tmp_path / "c.mcap", [(9, 3, False)], case="othercase")
     with pytest.raises(CorpusError, match="case 'othercase' differs"):
@@ -259,13 +257,11 @@ def test_corpus_level_faults(tmp_path) -> None:
     other_agent = write_log(tmp_path / "d.mcap", [(8, 3, False)], agent_sha256="f" * 64)
     with pytest.raises(CorpusError, match="a monitor is specific to one agent"):
         load_corpus([a, other_agent])
-    ROWS.append(
-        (
-            "a corpus mixing cases, or agents",
-            "2",
-            "one-line error naming the files",
-            "nothing (nothing is read)",
-        )
+    document_row(
+        "a corpus mixing cases, or agents",
+        "2",
+        "one-line error naming the files",
+        "nothing (nothing is read)",
     )
 
 
@@ -292,6 +288,7 @@ record("cartpole", CallableAgent(q, inner.n_actions, name="hanging"), 10, 0, sys
 """
 
 
+@pytest.mark.slow
 def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent) -> None:
     from recorders.recorder import record
 
@@ -313,13 +310,11 @@ def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent)
     (clean,) = record("cartpole", cartpole_agent, 3, 0, tmp_path / "clean")
     assert episodes_of(columns) == episodes_of(read_log(clean)[1])
     assert [lost.episode_id for lost in report.lost] == [3] and not report.footer_found
-    ROWS.append(
-        (
-            "recording killed with SIGKILL mid-episode",
-            "1",
-            "finished episodes byte-identical to a clean recording; the open one reported",
-            "the episode in flight (id 3)",
-        )
+    document_row(
+        "recording killed with SIGKILL mid-episode",
+        "1",
+        "finished episodes byte-identical to a clean recording; the open one reported",
+        "the episode in flight (id 3)",
     )
 
 
@@ -342,6 +337,7 @@ class FullDisk:
         return getattr(self._file, name)
 
 
+@pytest.mark.slow
 def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> None:
     import smarla_logs.logformat.writer as writer_module
     from recorders.recorder import record
@@ -360,16 +356,15 @@ def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> Non
     got = episodes_of(columns)
     assert 0 < len(got) < 6 and all(expected[e] == c for e, c in got.items())
     assert not report.intact
-    ROWS.append(
-        (
-            "disk full (ENOSPC) while recording",
-            "1",
-            f"one-line error; {len(got)} of 6 episodes written before it stay intact",
-            "the episodes not yet written",
-        )
+    document_row(
+        "disk full (ENOSPC) while recording",
+        "1",
+        f"one-line error; {len(got)} of 6 episodes written before it stay intact",
+        "the episodes not yet written",
     )
 
 
+@pytest.mark.slow
 def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
     from recorders.agents import CallableAgent, load_agent
     from recorders.recorder import record
@@ -387,14 +382,12 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
     (path,) = tmp_path.glob("*.mcap")
     _, columns, report = read_log(path)
     assert len(columns.episode_id) >= 2 and np.isfinite(columns.q_values).all()
-    ROWS.append(
-        (
-            "agent returns NaN Q-values",
-            "1",
-            f"one-line error naming the step; {len(columns.episode_id)} finished episodes "
-            "intact, no NaN written",
-            "the episode with the NaN",
-        )
+    document_row(
+        "agent returns NaN Q-values",
+        "1",
+        f"one-line error naming the step; {len(columns.episode_id)} finished episodes "
+        "intact, no NaN written",
+        "the episode with the NaN",
     )
 
 
@@ -441,13 +434,11 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
     with pytest.raises(MonitorError, match="not a smarla monitor file"):
         SafetyMonitor.load(evil)
     assert not marker.exists()
-    ROWS.append(
-        (
-            "monitor file carrying a pickle payload (object array in the npz)",
-            "1",
-            "refused before any unpickling (allow_pickle=False); the payload never runs",
-            "-",
-        )
+    document_row(
+        "monitor file carrying a pickle payload (object array in the npz)",
+        "1",
+        "refused before any unpickling (allow_pickle=False); the payload never runs",
+        "-",
     )
 
 
@@ -481,40 +472,9 @@ def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
     message = str(caught.value)
     if edit in ("vocabulary", "threshold", "header d"):
         assert "checksum mismatch" in message
-    ROWS.append(
-        (
-            f"monitor file {'edited: ' + edit if edit not in ('truncated', 'junk') else edit}",
-            "1",
-            f'refused: "{message.split(": ", 1)[1][:70]}"',
-            "-",
-        )
+    document_row(
+        f"monitor file {'edited: ' + edit if edit not in ('truncated', 'junk') else edit}",
+        "1",
+        f'refused: "{message.split(": ", 1)[1][:70]}"',
+        "-",
     )
-
-
-# -- the document ----------------------------------------------------------------------------
-def render() -> str:
-    lines = [
-        "# Reliability: faults tried and what happened",
-        "",
-        "Generated by `tests/test_reliability.py` (every row is one test; rerun with "
-        "`SMARLA_UPDATE_DOCS=1 python -m pytest tests/test_reliability.py` to refresh). "
-        "The invariant checked in every case: a clear one-line error, or only episodes "
-        "identical to what was recorded plus a report of what was dropped; never a partial "
-        "episode returned as whole, never an unhandled exception.",
-        "",
-        "| fault | cases | what happened | what was lost |",
-        "|---|---|---|---|",
-    ]
-    lines += [
-        f"| {fault} | {cases} | {happened} | {lost} |" for fault, cases, happened, lost in ROWS
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def test_reliability_doc_is_current() -> None:
-    if len(ROWS) < 19:
-        pytest.skip("only part of the fault suite ran; the document needs every row")
-    text = render()
-    if os.environ.get("SMARLA_UPDATE_DOCS") == "1":
-        DOC.write_text(text)
-    assert DOC.read_text() == text, "docs/reliability.md is stale: rerun with SMARLA_UPDATE_DOCS=1"

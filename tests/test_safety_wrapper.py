@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitor import SafetyMonitor
+
+pytestmark = pytest.mark.slow  # records episodes with real agents
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 

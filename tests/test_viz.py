@@ -49,6 +49,7 @@ def cartpole_monitor(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "cartpole.rrd"
     result = smarla(
@@ -98,6 +99,7 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
     assert len(list((tmp_path / "png").glob("*.png"))) == len(roles)
 
 
+@pytest.mark.slow
 def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "one.rrd"
     result = smarla(
@@ -125,6 +127,7 @@ def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
     assert result.returncode == 1 and "episode 42 is not in the given logs" in result.stderr
 
 
+@pytest.mark.slow
 def test_highway_scene_has_every_vehicle(tmp_path) -> None:
     train = load_corpus([SAMPLES / "highway" / "train"])
     monitor = tmp_path / "highway.npz"

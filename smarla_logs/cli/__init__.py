@@ -1,4 +1,9 @@
-"""The `smarla` command. Any SmarlaError becomes one line on stderr and exit code 1.
+"""The `smarla` command.
+
+Exit codes: 0 done; 1 a project error (SmarlaError: bad file, misuse the parser cannot see), one
+line on stderr; 2 a usage error, with typer's usage message; 70 a bug (an exception nobody
+raised on purpose), one line naming where to report it and how to get the traceback; 130
+interrupted. `inspect --check` adds 2 and 3 for damaged logs.
 
 This package is the only part of smarla_logs that may import `recorders` (lazily, inside the
 recording commands), so the analyser installs and runs without torch or gymnasium.
@@ -6,6 +11,7 @@ recording commands), so the analyser installs and runs without torch or gymnasiu
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -14,28 +20,57 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from .. import __version__
 from ..errors import SmarlaError
+
+EXIT_PROJECT_ERROR = 1
+EXIT_BUG = 70
+EXIT_INTERRUPTED = 130
+BUG_REPORT = "the smarla-logs issue tracker"
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    pretty_exceptions_enable=False,
     help="Record RL episodes to MCAP and monitor them with SMARLA.",
 )
-console = Console()
-err_console = Console(stderr=True)
+# markup=False: paths and messages are printed literally ("[bold]" in a folder name stays).
+console = Console(markup=False, highlight=False)
+err_console = Console(stderr=True, markup=False, highlight=False)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_AGENTS = REPO_ROOT / "sample_logs" / "agents"
 
 LogPaths = Annotated[list[Path], typer.Argument(help="MCAP log files or folders of them")]
+_debug = {"on": False}  # set per run by main() and --debug
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        print(f"smarla {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _global_options(
+    debug: Annotated[
+        bool, typer.Option("--debug", help="show the traceback of an unexpected error")
+    ] = False,
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_show_version, is_eager=True, help="print the version"),
+    ] = False,
+) -> None:
+    if debug:
+        _debug["on"] = True
 
 
 def progress_bar() -> Progress:
     return Progress(
-        TextColumn("{task.description}"),
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("{task.fields[note]}"),
+        TextColumn("{task.fields[note]}", markup=False),
         TimeElapsedColumn(),
         console=err_console,
         transient=False,
@@ -60,26 +95,47 @@ def warn_lost(corpus) -> None:
         )
 
 
-def main() -> None:
+def fresh_output_folder(out: Path) -> Path:
+    """An output folder that may exist (its files are replaced) but must not be a file."""
+    if out.exists() and not out.is_dir():
+        raise SmarlaError(f"{out}: exists and is not a folder; give a folder for --out")
+    return out
+
+
+def output_file(out: Path) -> Path:
+    """A file to (re)write: not a folder, and its folder can be made."""
+    if out.is_dir():
+        raise SmarlaError(f"{out}: is a folder; give a file name for --out")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SmarlaError(f"{out}: {parent} exists and is not a folder")
+            break
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     try:
-        # Without standalone mode click returns Exit codes instead of raising them.
-        code = app(standalone_mode=False)
-        sys.exit(code if isinstance(code, int) else 0)
+        # Standalone mode: typer prints usage errors with the usage line and exits 2, and
+        # turns Ctrl-C into exit 130; every other exception reaches us.
+        app(args=argv, prog_name="smarla", standalone_mode=True)
     except SmarlaError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-        sys.exit(1)
+        err_console.print(f"error: {exc}", soft_wrap=True)
+        sys.exit(EXIT_PROJECT_ERROR)
     except KeyboardInterrupt:
         err_console.print("interrupted")
-        sys.exit(130)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except Exception as exc:  # click usage errors arrive here with standalone_mode=False
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+        sys.exit(EXIT_INTERRUPTED)
+    except Exception as exc:
+        if _debug["on"]:
+            raise
+        err_console.print(
+            f"internal error: {type(exc).__name__}: {exc}. This is a bug in smarla: please "
+            f"report it to {BUG_REPORT} with the traceback that `smarla --debug ...` (or "
+            "SMARLA_DEBUG=1) prints.",
+            soft_wrap=True,
+        )
+        sys.exit(EXIT_BUG)
 
 
 # The commands register themselves on `app` when imported, in the order `smarla --help` lists.

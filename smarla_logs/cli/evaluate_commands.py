@@ -2,15 +2,33 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
-from ..errors import SmarlaError
-from . import REPO_ROOT, LogPaths, app, console, progress_bar, shipped_agent, warn_lost
+from .. import jsonout
+from . import (
+    REPO_ROOT,
+    LogPaths,
+    app,
+    console,
+    fresh_output_folder,
+    progress_bar,
+    shipped_agent,
+    warn_lost,
+)
+from .options import (
+    Case,
+    Features,
+    FeaturesOption,
+    ForestSeedOption,
+    LagOption,
+    Scale,
+    ThresholdOption,
+    TreesOption,
+)
 
 
 @app.command()
@@ -18,8 +36,8 @@ def evaluate(
     monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="report folder")],
-    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
-    lag: Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")] = False,
+    threshold: ThresholdOption = 0.5,
+    lag: LagOption = False,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json."""
     from ..corpus import load_corpus
@@ -29,7 +47,7 @@ def evaluate(
     monitor = SafetyMonitor.load(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    summary = write_report(monitor, corpus, out, threshold, lag)
+    summary = write_report(monitor, corpus, fresh_output_folder(out), threshold, lag)
     _print_decisions(summary, threshold)
     console.print(f"report: {out / 'index.md'}")
 
@@ -41,22 +59,29 @@ def select_level(
         list[Path] | None,
         typer.Option(help="test logs for step 2 (default: the hold-out episodes)"),
     ] = None,
-    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
-    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
-    seed: Annotated[int, typer.Option(help="random seed")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="print the search as JSON")] = False,
+    features: FeaturesOption = Features.presence,
+    trees: TreesOption = 100,
+    seed: ForestSeedOption = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
 ) -> None:
     """RQ4: coarse-to-fine search over d (hold-out macro F1), then the earliest plateau."""
     from ..corpus import load_corpus
 
     search = run_level_search(
-        load_corpus(logs), load_corpus(test) if test else None, features, trees, seed
+        load_corpus(logs),
+        load_corpus(test) if test else None,
+        features.value,
+        trees,
+        seed,
+        show_table=not as_json,
     )
     if as_json:
-        print(json.dumps(search.to_dict(), indent=1))
+        print(jsonout.dumps(search.to_dict()))
 
 
-def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed: int):
+def run_level_search(
+    train_corpus, test_corpus, features: str, trees: int, seed: int, show_table: bool = True
+):
     from ..evaluation.level_search import search_levels
 
     table = Table(title="abstraction-level search")
@@ -80,6 +105,8 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
             "" if trial.plateau_t is None else str(trial.plateau_t),
             "" if trial.final_macro_f1 is None else f"{trial.final_macro_f1:.3f}",
         )
+    if not show_table:
+        return search
     console.print(table)
     console.print(
         f"chosen d={search.chosen_d:.4g}: earliest plateau among the levels within "
@@ -91,14 +118,14 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
 @app.command()
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="run folder (stages are cached in it)")],
-    case: Annotated[list[str] | None, typer.Option(help="case(s); default: all three")] = None,
+    case: Annotated[list[Case] | None, typer.Option(help="case(s); default: all three")] = None,
     scale: Annotated[
-        str, typer.Option(help="paper (2200/1000, 4000/1000), small or tiny")
-    ] = "paper",
+        Scale, typer.Option(help="paper (2200/1000, 4000/1000), small (400/200) or tiny")
+    ] = Scale.paper,
     train_agents: Annotated[
         bool, typer.Option(help="train fresh agents (default: the shipped ones)")
     ] = False,
-    jobs: Annotated[int, typer.Option(help="parallel recording processes")] = 2,
+    jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 2,
     docs: Annotated[Path | None, typer.Option(help="also write results.md here")] = None,
 ) -> None:
     """The paper's pipeline end to end per case; writes OUT/results.md beside the paper."""
@@ -111,9 +138,8 @@ def reproduce(
     from ..evaluation.results_doc import render
     from ..reproduce import SCALES, StageRunner, reproduce_case
 
-    if scale not in SCALES:
-        raise SmarlaError(f"--scale must be one of {', '.join(SCALES)}")
-    cases = [get_case(name).name for name in (case or ["cartpole", "mountaincar", "highway"])]
+    scale = scale.value
+    cases = [get_case(c.value).name for c in (case or list(Case))]
     out.mkdir(parents=True, exist_ok=True)
     log_file = open(out / "run.log", "a")
 
@@ -195,11 +221,7 @@ def reproduce(
     text = render(results, command, runner.timings, total, discussion)
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(
-        json.dumps(
-            {"results": results, "timings": runner.timings, "total_seconds": total},
-            indent=1,
-            default=str,
-        )
+        jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total})
     )
     if docs is not None:
         docs.parent.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,18 @@ import typer
 from rich.table import Table
 
 from ..errors import SmarlaError
-from . import LogPaths, app, console, err_console, progress_bar, warn_lost
+from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar, warn_lost
+from .options import (
+    Features,
+    FeaturesOption,
+    ForestSeedOption,
+    LagOption,
+    LevelOption,
+    ThresholdOption,
+    TrainOn,
+    TrainOnOption,
+    TreesOption,
+)
 
 
 def fit_monitor(
@@ -91,6 +102,13 @@ def replay_to_folder(
         err_console.print(
             "warning: these logs were recorded with another agent than the monitor's training logs"
         )
+    unseen = monitor.abstraction.transform(corpus.q_values) < 0
+    if unseen.mean() > 0.5:
+        err_console.print(
+            f"warning: {unseen.mean():.0%} of the steps are in abstract states the monitor "
+            "never saw in training (another agent's logs, or a d too fine for this corpus?); "
+            "their risk comes from the states it knows, or the empty prefix"
+        )
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
     )
@@ -128,22 +146,18 @@ def replay_to_folder(
 def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
-    d: Annotated[
-        float | None, typer.Option("--d", help="abstraction level (default: chosen by hold-out F1)")
-    ] = None,
-    features: Annotated[str, typer.Option(help="presence or frequency")] = "presence",
-    trees: Annotated[int, typer.Option(help="trees in the random forest")] = 100,
-    seed: Annotated[int, typer.Option(help="random seed of split and forest")] = 0,
-    train_on: Annotated[
-        str, typer.Option(help="episodes (the paper) or prefixes (every prefix a training row)")
-    ] = "episodes",
+    d: LevelOption = None,
+    features: FeaturesOption = Features.presence,
+    trees: TreesOption = 100,
+    seed: ForestSeedOption = 0,
+    train_on: TrainOnOption = TrainOn.episodes,
 ) -> None:
     """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
     from ..corpus import load_corpus
 
     corpus = load_corpus(logs)
     warn_lost(corpus)
-    fit_monitor(corpus, d, features, trees, seed, out, train_on)
+    fit_monitor(corpus, d, features.value, trees, seed, out, train_on.value)
 
 
 @app.command()
@@ -151,8 +165,8 @@ def replay(
     monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
-    lag: Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")] = False,
+    threshold: ThresholdOption = 0.5,
+    lag: LagOption = False,
     alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
@@ -162,14 +176,18 @@ def replay(
     monitor = SafetyMonitor.load(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replay_to_folder(monitor, corpus, fresh_output_folder(out), threshold, lag, alarm_on_unseen)
 
 
 @app.command()
 def analyse(
     samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+    threshold: ThresholdOption = 0.5,
+    features: FeaturesOption = Features.presence,
+    trees: TreesOption = 100,
+    seed: ForestSeedOption = 0,
+    train_on: TrainOnOption = TrainOn.episodes,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode."""
@@ -179,6 +197,9 @@ def analyse(
     from ..evaluation.report import markdown_table, write_report
     from .viz_command import viz
 
+    if not samples.is_dir():
+        raise SmarlaError(f"{samples}: no such folder")
+    fresh_output_folder(out)
     cases = sorted(p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir())
     if not cases:
         raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
@@ -188,7 +209,13 @@ def analyse(
         case_out = out / case_dir.name
         monitor_file = case_out / "monitor.npz"
         monitor = fit_monitor(
-            load_corpus([case_dir / "train"]), None, "presence", 100, 0, monitor_file
+            load_corpus([case_dir / "train"]),
+            None,
+            features.value,
+            trees,
+            seed,
+            monitor_file,
+            train_on.value,
         )
         test = load_corpus([case_dir / "test"])
         summary = replay_to_folder(monitor, test, case_out / "replay", threshold, False, False)

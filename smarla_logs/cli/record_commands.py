@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -10,22 +9,33 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from .. import jsonout
 from ..errors import SmarlaError
 from . import LogPaths, app, console, progress_bar, shipped_agent
+from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, Case
 
 
 @app.command()
 def record(
-    case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
+    case: Annotated[Case, typer.Argument(help="the case study")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    episodes: Annotated[int, typer.Option(help="number of episodes")] = 100,
-    seed: Annotated[int, typer.Option(help="base seed: episode i uses seed + i")] = 0,
+    episodes: Annotated[int, typer.Option(min=1, help="number of episodes")] = 100,
+    seed: Annotated[
+        int, typer.Option(min=0, max=MAX_RECORD_SEED, help="base seed: episode i uses seed + i")
+    ] = 0,
     agent: Annotated[Path | None, typer.Option(help="SB3 DQN zip (default: shipped)")] = None,
-    shard_size: Annotated[int, typer.Option(help="episodes per file")] = 500,
-    jobs: Annotated[int, typer.Option(help="parallel recording processes")] = 1,
+    shard_size: Annotated[int, typer.Option(min=1, help="episodes per file")] = 500,
+    jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs."""
+    if seed + episodes - 1 > MAX_RECORD_SEED:
+        raise typer.BadParameter(
+            f"the last episode's seed {seed + episodes - 1} exceeds {MAX_RECORD_SEED}, the "
+            "largest episode id the logs can hold",
+            param_hint="'--seed'",
+        )
+    case = case.value
     from recorders.recorder import record as record_episodes
 
     agent_path = agent or shipped_agent(case)
@@ -64,12 +74,18 @@ def record(
 
 @app.command("train-agent")
 def train_agent(
-    case: Annotated[str, typer.Argument(help="cartpole, mountaincar or highway")],
+    case: Annotated[Case, typer.Argument(help="the case study")],
     out: Annotated[Path, typer.Option("--out", help="where to write the agent zip")],
-    steps: Annotated[int | None, typer.Option(help="training budget (default: recipe)")] = None,
-    seed: Annotated[int | None, typer.Option(help="training seed (default: the recipe's)")] = None,
+    steps: Annotated[
+        int | None, typer.Option(min=1, help="training budget (default: recipe)")
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(min=0, max=MAX_FOREST_SEED, help="training seed (default: the recipe's)"),
+    ] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
+    case = case.value
     from recorders.cases import get_case
     from recorders.training import train_agent as train
 
@@ -90,7 +106,7 @@ def train_agent(
         report = train(study, total, out, seed=seed, on_screen=on_screen)
     import dataclasses
 
-    out.with_suffix(".json").write_text(json.dumps(dataclasses.asdict(report), indent=1))
+    out.with_suffix(".json").write_text(jsonout.dumps(dataclasses.asdict(report)))
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
@@ -153,7 +169,7 @@ def inspect(
         raise SmarlaError("no .mcap logs found in the given paths")
     summaries = [file_summary(str(path), *read_columns(path)) for path in files]
     if as_json:
-        print(json.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
+        print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
     else:
         _print_inspect_table(summaries, check)
     if check and any(s["lost"] for s in summaries):

@@ -8,7 +8,8 @@ from typing import Annotated
 import typer
 
 from ..errors import SmarlaError
-from . import LogPaths, app, console
+from . import LogPaths, app, console, fresh_output_folder, output_file
+from .options import ThresholdOption
 
 
 @app.command()
@@ -22,7 +23,7 @@ def viz(
             "--episode", help="episode id(s); default: a safe, an unsafe and a false-positive one"
         ),
     ] = None,
-    threshold: Annotated[float, typer.Option(help="decision threshold T")] = 0.5,
+    threshold: ThresholdOption = 0.5,
     pictures: Annotated[
         Path | None,
         typer.Option(help="also render PNGs of each episode (scene at the first alarm) here"),
@@ -44,6 +45,11 @@ def viz(
     from ..viz.recording import write_recording
     from ..viz.render import render_episode
 
+    output_file(out)
+    if pictures is not None:
+        fresh_output_folder(pictures)
+    if screenshot is not None:
+        output_file(screenshot)
     monitor = SafetyMonitor.load(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)

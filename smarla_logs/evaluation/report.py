@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
+from .. import jsonout
 from ..corpus import Corpus
 from ..monitor import CRITERIA, RiskCurves, SafetyMonitor
 from ..replay import pick_examples
@@ -220,7 +219,7 @@ def write_report(
         "example_episodes": {name: int(corpus.episode_id[i]) for name, i in picks.items()},
         "level_search": search.to_dict() if search else None,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    (out / "summary.json").write_text(jsonout.dumps(summary))
     lines = [
         f"# SMARLA evaluation: {title}",
         "",
@@ -255,13 +254,3 @@ def write_report(
     lines += ["## Plots", ""] + [f"![{name}]({name})" for name in images] + [""]
     (out / "index.md").write_text("\n".join(lines))
     return summary
-
-
-def _json_default(value):
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value)}")

@@ -1,0 +1,72 @@
+"""Options shared by several commands: choices as enums (so `--help` lists them and the parser
+checks them) and numbers checked at parse time (a bad value is a usage error, exit 2)."""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import Annotated
+
+import typer
+
+# The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
+# format but read as int64 columns, so record seeds stay below 2**63.
+MAX_FOREST_SEED = 2**32 - 1
+MAX_RECORD_SEED = 2**63 - 1
+
+
+class Features(StrEnum):
+    presence = "presence"
+    frequency = "frequency"
+
+
+class TrainOn(StrEnum):
+    episodes = "episodes"
+    prefixes = "prefixes"
+
+
+class Scale(StrEnum):
+    paper = "paper"
+    small = "small"
+    tiny = "tiny"
+
+
+class Case(StrEnum):
+    cartpole = "cartpole"
+    mountaincar = "mountaincar"
+    highway = "highway"
+
+
+def _unit_interval(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise typer.BadParameter(f"must be a number in [0, 1], got {value}")
+    return value
+
+
+def _positive_finite(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"must be a finite number > 0, got {value}")
+    return value
+
+
+FeaturesOption = Annotated[Features, typer.Option(help="abstract-state features")]
+TrainOnOption = Annotated[
+    TrainOn,
+    typer.Option(help="training rows: whole episodes (the paper) or every prefix"),
+]
+TreesOption = Annotated[int, typer.Option(min=1, help="trees in the random forest")]
+ForestSeedOption = Annotated[
+    int, typer.Option(min=0, max=MAX_FOREST_SEED, help="random seed of split and forest")
+]
+ThresholdOption = Annotated[
+    float, typer.Option(callback=_unit_interval, help="decision threshold T, in [0, 1]")
+]
+LevelOption = Annotated[
+    float | None,
+    typer.Option(
+        "--d",
+        callback=_positive_finite,
+        help="abstraction level d > 0 (default: chosen automatically)",
+    ),
+]
+LagOption = Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")]

@@ -1,0 +1,117 @@
+"""Misuses of the `smarla` command and what each must give: the source of docs/cli.md's table
+(written by `python tools/cli_doc.py`) and of tests/test_cli.py."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "cli.md"
+SAMPLE = "sample_logs/cartpole/train"
+
+
+@dataclass(frozen=True)
+class Misuse:
+    args: str  # {tmp} is a scratch folder holding afile, logs.mcap, monitor.npz
+    exit_code: int
+    says: str  # must appear in what it prints
+
+
+MISUSES = [
+    Misuse("", 2, "Usage: smarla"),
+    Misuse("nosuch", 2, "No such command 'nosuch'"),
+    Misuse("--bogus", 2, "No such option: --bogus"),
+    Misuse(f"train {SAMPLE}", 2, "Missing option '--out'"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --trees notanint", 2, "'--trees'"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --trees 0", 2, "greater than or equal to 1"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --trees -3", 2, "greater than or equal to 1"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --seed -1", 2, "greater than or equal to 0"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --seed 4294967296", 2, "less than or equal"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --d inf", 2, "finite number > 0"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --d 0", 2, "finite number > 0"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --d 1e-300", 1, "too fine"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --d 1e9", 1, "gives 1 abstract state"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --features bogus", 2, "'bogus' is not one of"),
+    Misuse(f"train {SAMPLE} --out {{tmp}}/m.npz --train-on steps", 2, "'steps' is not one of"),
+    Misuse("train {tmp}/afile --out {tmp}/m.npz", 1, "not an MCAP file"),
+    Misuse("train {tmp}/no[/]such --out {tmp}/m.npz", 1, "no[/]such: no such file or folder"),
+    Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/r --threshold 2", 2, "[0, 1]"),
+    Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/r --threshold -1", 2, "[0, 1]"),
+    Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/r --threshold nan", 2, "[0, 1]"),
+    Misuse("replay {tmp}/nosuch.npz {tmp}/logs.mcap --out {tmp}/r", 1, "no such monitor file"),
+    Misuse("replay {tmp}/afile {tmp}/logs.mcap --out {tmp}/r", 1, "not a smarla monitor file"),
+    Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile", 1, "not a folder"),
+    Misuse("evaluate {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile", 1, "not a folder"),
+    Misuse("viz {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile/x.rrd", 1, "not a folder"),
+    Misuse("viz {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}", 1, "is a folder"),
+    Misuse(
+        "viz {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/x.rrd --episode 999",
+        1,
+        "episode 999 is not in the given logs",
+    ),
+    Misuse("select-level {tmp}/logs.mcap --trees 0", 2, "greater than or equal to 1"),
+    Misuse("record pong --out {tmp}/x", 2, "'pong' is not one of"),
+    Misuse("record cartpole --out {tmp}/x --episodes 0", 2, "greater than or equal to 1"),
+    Misuse("record cartpole --out {tmp}/x --shard-size 0", 2, "greater than or equal to 1"),
+    Misuse("record cartpole --out {tmp}/x --seed -1", 2, "greater than or equal to 0"),
+    Misuse("record cartpole --out {tmp}/x --seed 9223372036854775808", 2, "less than or equal"),
+    Misuse(
+        "record cartpole --out {tmp}/x --seed 9223372036854775800 --episodes 10",
+        2,
+        "largest episode id",
+    ),
+    Misuse("record cartpole --out {tmp}/x --jobs 0", 2, "greater than or equal to 1"),
+    Misuse("reproduce --out {tmp}/run --scale huge", 2, "'huge' is not one of"),
+    Misuse("reproduce --out {tmp}/run --case pong", 2, "'pong' is not one of"),
+    Misuse("inspect {tmp}/missing.mcap", 1, "missing.mcap: no such file"),
+]
+
+
+def smarla_command() -> list[str]:
+    """The installed console script beside this Python (the real entry point)."""
+    script = Path(sys.executable).parent / "smarla"
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "smarla_logs.cli"]
+
+
+def prepare(folder: Path) -> None:
+    """afile (not a log), logs.mcap (a small synthetic corpus) and monitor.npz."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from synthetic import write_log
+
+    from smarla_logs.corpus import load_corpus
+    from smarla_logs.monitor import SafetyMonitor
+
+    (folder / "afile").write_text("not a log")
+    logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
+    SafetyMonitor.fit(load_corpus([logs]), 5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
+
+
+def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:
+    args = misuse.args.format(tmp=folder).split()
+    env = {**os.environ, "COLUMNS": "400", "NO_COLOR": "1"}
+    return subprocess.run(
+        smarla_command() + args, capture_output=True, text=True, cwd=REPO, env=env, timeout=300
+    )
+
+
+def message(result: subprocess.CompletedProcess, folder: Path) -> str:
+    """The line a user reads: the error box's text for a usage error, else the first line."""
+    lines = (result.stderr or result.stdout).replace(str(folder), "TMP").splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("╭─ Error")), None)
+    if start is not None:
+        box = []
+        for line in lines[start + 1 :]:
+            if line.startswith("╰"):
+                break
+            box.append(line.strip("│ "))
+        return " ".join(part for part in box if part)
+    return next((line.strip() for line in lines if line.strip()), "")
+
+
+def row_line(misuse: Misuse, said: str) -> str:
+    command = f"smarla {misuse.args.replace('{tmp}', 'TMP')}".strip()
+    return f"| `{command}` | {said.replace('|', '/')} | {misuse.exit_code} |"

@@ -1,0 +1,138 @@
+"""The command line through the real `smarla` entry point: every misuse of docs/cli.md gives its
+exit code and message, never a traceback; bugs give one line; outputs are strict."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+from cli_misuses import DOC, MISUSES, message, prepare, row_line, run
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli")
+    prepare(folder)
+    with ThreadPoolExecutor(4) as pool:  # each run is mostly interpreter start-up
+        outcomes = list(pool.map(lambda misuse: run(misuse, folder), MISUSES))
+    return folder, dict(zip(MISUSES, outcomes, strict=True))
+
+
+@pytest.mark.parametrize("misuse", MISUSES, ids=[m.args or "(nothing)" for m in MISUSES])
+def test_misuse(results, misuse) -> None:
+    folder, outcomes = results
+    result = outcomes[misuse]
+    printed = result.stdout + result.stderr
+    assert result.returncode == misuse.exit_code, printed
+    assert "Traceback" not in printed
+    said = message(result, folder)
+    assert misuse.says in said.replace("TMP", str(folder)) or misuse.says in said, printed
+    if misuse.exit_code == 1:  # a project error is one line on stderr
+        assert len(result.stderr.strip().splitlines()) == 1 and not result.stdout, printed
+    else:
+        assert "Usage: smarla" in printed
+    assert row_line(misuse, said) in DOC.read_text().splitlines(), (
+        "docs/cli.md is stale: run `python tools/cli_doc.py`"
+    )
+
+
+def smarla(*args, folder=None):
+    from cli_misuses import REPO, smarla_command
+
+    env = {**os.environ, "COLUMNS": "400"}
+    return subprocess.run(
+        smarla_command() + [str(a) for a in args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=env,
+        timeout=600,
+    )
+
+
+def strict_json(text: str):
+    def refuse(constant):
+        raise AssertionError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.fixture(scope="module")
+def synthetic_logs(tmp_path_factory):
+    from synthetic import write_log
+
+    folder = tmp_path_factory.mktemp("logs")
+    write_log(folder / "train.mcap", [(i, 6 + i % 5, i % 4 == 0) for i in range(60)])
+    write_log(folder / "test.mcap", [(1000 + i, 6 + i % 5, i % 4 == 0) for i in range(20)])
+    return folder
+
+
+def test_version() -> None:
+    from smarla_logs import __version__
+
+    result = smarla("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"smarla {__version__}"
+
+
+def test_select_level_json_prints_only_json(synthetic_logs) -> None:
+    result = smarla("select-level", synthetic_logs / "train.mcap", "--trees", "3", "--json")
+    assert result.returncode == 0, result.stderr
+    search = strict_json(result.stdout)
+    assert search["chosen_d"] > 0 and len(search["trials"]) >= 2
+
+
+def test_train_without_d_chooses_a_level_and_replay_alarms_on_unseen(
+    synthetic_logs, tmp_path
+) -> None:
+    import numpy as np
+    import pandas as pd
+
+    monitor = tmp_path / "m.npz"
+    result = smarla("train", synthetic_logs / "train.mcap", "--out", monitor, "--trees", "5")
+    assert result.returncode == 0, result.stderr
+    assert "chose d=" in result.stdout
+    out = tmp_path / "r"
+    result = smarla(
+        "replay", monitor, synthetic_logs / "test.mcap", "--out", out, "--alarm-on-unseen"
+    )
+    assert result.returncode == 0, result.stderr
+    risk = pd.read_parquet(out / "risk.parquet")
+    # Random synthetic Q-values: the test logs visit abstract states training never saw.
+    assert (risk.unseen > 0).any()
+    assert np.all(risk.loc[risk.unseen > 0, "alarm_upper"])
+
+
+def test_evaluate_summary_json_is_strict(synthetic_logs, tmp_path) -> None:
+    monitor = tmp_path / "m.npz"
+    assert (
+        smarla(
+            "train", synthetic_logs / "train.mcap", "--out", monitor, "--d", "5", "--trees", "3"
+        ).returncode
+        == 0
+    )
+    result = smarla("evaluate", monitor, synthetic_logs / "test.mcap", "--out", tmp_path / "e")
+    assert result.returncode == 0, result.stderr
+    summary = strict_json((tmp_path / "e" / "summary.json").read_text())
+    rows = summary["decision_table"]
+    # A criterion with no true positive has no decision step: null, never NaN.
+    assert all(row["decision_avg"] is None for row in rows if row["TP"] == 0)
+
+
+def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
+    """The README's main job: `smarla analyse sample_logs --out DIR`."""
+    import pandas as pd
+
+    out = tmp_path / "analysis"
+    result = smarla("analyse", "sample_logs", "--out", out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = pd.read_csv(out / "summary.csv")
+    assert set(summary.case) == {"cartpole", "mountaincar", "highway"}
+    for case in ("cartpole", "mountaincar", "highway"):
+        assert (out / case / "monitor.npz").is_file() and (out / case / f"{case}.rrd").is_file()
+        assert (out / case / "report" / "index.md").is_file()
+    assert (out / "index.md").read_text().startswith("# smarla analysis")

@@ -1,0 +1,44 @@
+"""Writes docs/cli.md's table of misuses from real runs of the `smarla` command.
+
+python tools/cli_doc.py
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+
+from cli_misuses import DOC, MISUSES, message, prepare, row_line, run  # noqa: E402
+
+BEGIN, END = "<!-- misuses: begin -->", "<!-- misuses: end -->"
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory() as name:
+        folder = Path(name)
+        prepare(folder)
+        with ThreadPoolExecutor(4) as pool:
+            results = list(pool.map(lambda misuse: run(misuse, folder), MISUSES))
+        rows = [row_line(m, message(r, folder)) for m, r in zip(MISUSES, results, strict=True)]
+        wrong = [
+            m.args for m, r in zip(MISUSES, results, strict=True) if r.returncode != m.exit_code
+        ]
+    if wrong:
+        print(f"exit codes differ from the table for: {wrong}", file=sys.stderr)
+        return 1
+    table = "\n".join(["| command | what it prints | exit code |", "|---|---|---|", *rows])
+    text = DOC.read_text()
+    head, rest = text.split(BEGIN)
+    _, tail = rest.split(END)
+    DOC.write_text(f"{head}{BEGIN}\n{table}\n{END}{tail}")
+    print(f"wrote {DOC.relative_to(REPO)}: {len(rows)} misuses")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
