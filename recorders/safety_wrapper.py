@@ -18,8 +18,11 @@ from smarla_logs.online import Risk
 Mechanism = Callable[[Risk, gym.Env], bool]
 
 
-def stop_on_alarm(criterion: str = "upper") -> Mechanism:
-    """The simplest mechanism: end the episode at the first alarm of `criterion`."""
+def stop_on_alarm(criterion: str | None = None) -> Mechanism:
+    """The simplest mechanism: end the episode at the first alarm of the monitor's rule (or of
+    `criterion` at the rule's threshold)."""
+    if criterion is None:
+        return lambda risk, env: risk.alarm
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}")
     return lambda risk, env: risk.alarms[criterion]
@@ -31,7 +34,7 @@ class SafetyMonitorWrapper(gym.Wrapper):
         env: gym.Env,
         monitor: SafetyMonitor,
         q_function: Callable[[np.ndarray], np.ndarray],
-        threshold: float = 0.5,
+        threshold: float | None = None,  # None: the monitor's own rule
         mechanism: Mechanism | None = None,
         alarm_on_unseen: bool = False,
     ):

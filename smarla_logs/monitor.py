@@ -20,6 +20,7 @@ from sklearn.model_selection import train_test_split
 
 from . import __version__
 from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
+from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
 from .corpus import Corpus
 from .errors import MonitorError
 from .features import FREQUENCY, KINDS, PRESENCE, TRAIN_ON, episode_matrix, prefix_rows
@@ -45,6 +46,9 @@ class MonitorInfo:
     train_unsafe: int
     holdout_report: dict = field(default_factory=dict)
     train_on: str = "episodes"  # or "prefixes": the forest's training rows
+    # The rule that decides an alarm (calibration.py); monitor files written before the rule
+    # existed load with the paper's fixed one.
+    alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
     library_version: str = __version__
 
 
@@ -115,14 +119,25 @@ class SafetyMonitor:
         holdout: float = 0.3,
         refit: bool = True,
         train_on: str = "episodes",
+        false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
+        statistic: str = "upper",
     ) -> SafetyMonitor:
-        """Reports macro/per-class metrics on a stratified hold-out split of the episodes, then
-        fits the monitor on all of them (vocabulary included); with refit=False the monitor is
-        the one fitted on the training part of the split (the level search needs only that)."""
+        """Splits the episodes (stratified, `holdout` of them held out) and reports macro and
+        per-class metrics of whole-episode predictions on the held-out part.
+
+        With a false-alarm rate A (the default): the held-out part is the calibration set, the
+        monitor is the one fitted on the rest (vocabulary included), and its rule alarms when
+        `statistic` exceeds the split-conformal threshold (calibration.py). It is not refitted
+        on all episodes: the guarantee needs calibration episodes the forest never saw.
+        With false_alarm_rate=None (the paper): the monitor is refitted on all episodes
+        (refit=False keeps the split's, which the level search needs) and alarms at the fixed
+        `statistic` >= 0.5. holdout=0 fits on everything, with the fixed rule."""
         if features not in KINDS:
             raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
         if train_on not in TRAIN_ON:
             raise MonitorError(f"train_on must be one of {TRAIN_ON}, got {train_on!r}")
+        if statistic not in CRITERIA:
+            raise MonitorError(f"statistic must be one of {CRITERIA}, got {statistic!r}")
         check_corpus_fits(corpus)
         n_states = count_states(corpus.q_values, d)
         if n_states < 2:
@@ -136,14 +151,22 @@ class SafetyMonitor:
                 f"{corpus.files[0]}: training corpus needs both safe and unsafe "
                 f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
             )
+        calibrating = false_alarm_rate is not None and holdout > 0
+        can_split = min(labels.sum(), (~labels).sum()) >= 2
+        if calibrating and not can_split:
+            raise MonitorError(
+                f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
+                f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
+            )
         report = {}
-        if holdout > 0 and min(labels.sum(), (~labels).sum()) >= 2:
+        if holdout > 0 and can_split:
             train, test = train_test_split(
                 np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
             )
             part = corpus.subset(train)
             model = cls._fit_on(part, d, features, n_trees, seed, train_on)
-            predicted = model.episode_probability(corpus.subset(test)) >= 0.5
+            held_out = corpus.subset(test)
+            predicted = model.episode_probability(held_out) >= 0.5
             report = classification_report(
                 labels[test],
                 predicted,
@@ -153,12 +176,27 @@ class SafetyMonitor:
             )
             report["n_train"], report["n_test"] = len(train), len(test)
             report["test_episodes"] = [int(i) for i in test]
+            model.info.holdout_report = report
+            if calibrating:
+                curves = model.risk_curves(held_out)
+                rule = calibrate(
+                    curves.value(statistic),
+                    held_out.offsets,
+                    held_out.unsafe,
+                    false_alarm_rate,
+                    statistic,
+                )
+                model.info.alarm_rule = rule.to_dict()
+                return model
             if not refit:
-                model.info.holdout_report = report
                 return model
         monitor = cls._fit_on(corpus, d, features, n_trees, seed, train_on)
         monitor.info.holdout_report = report
         return monitor
+
+    @property
+    def rule(self) -> AlarmRule:
+        return AlarmRule.from_dict(self.info.alarm_rule)
 
     @classmethod
     def _fit_on(
@@ -232,7 +270,8 @@ class SafetyMonitor:
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
 
     # -- online ---------------------------------------------------------------------------
-    def online(self, threshold: float = 0.5, alarm_on_unseen: bool = False):
+    def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
+        """The step-by-step monitor; threshold=None uses the monitor's own rule."""
         from .online import OnlineMonitor
 
         return OnlineMonitor(self, threshold, alarm_on_unseen)

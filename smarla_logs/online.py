@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .abstraction import UNSEEN
+from .calibration import AlarmRule
 from .features import PRESENCE
 from .monitor import CRITERIA, SafetyMonitor, Z
 
@@ -24,16 +25,22 @@ class Risk:
     low: float
     up: float
     unseen: int  # unseen abstract states so far in this episode
-    alarms: dict[str, bool]  # criterion -> value(t) >= threshold (or unseen, if so configured)
-    first_alarm: dict[str, int | None]  # criterion -> first alarm step so far
+    alarm: bool  # the monitor's rule fires at t (or unseen, if so configured)
+    first_alarm_step: int | None  # the rule's first alarm so far (sticky decision)
+    alarms: dict[str, bool]  # criterion -> its value crosses the rule's threshold at t
+    first_alarm: dict[str, int | None]  # criterion -> first such step so far
 
 
 class OnlineMonitor:
     def __init__(
-        self, monitor: SafetyMonitor, threshold: float = 0.5, alarm_on_unseen: bool = False
+        self,
+        monitor: SafetyMonitor,
+        threshold: float | None = None,
+        alarm_on_unseen: bool = False,
     ):
+        """threshold=None: the monitor's own rule; a number: the paper's fixed threshold."""
         self.monitor = monitor
-        self.threshold = threshold
+        self.rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
         self.alarm_on_unseen = alarm_on_unseen
         self._ensemble = monitor.ensemble
         self._presence = monitor.info.features == PRESENCE
@@ -79,14 +86,24 @@ class OnlineMonitor:
         values = {"upper": p + half, "probability": p, "lower": p - half}
         alarms = {}
         for criterion in CRITERIA:
-            alarm = values[criterion] >= self.threshold or (
+            alarm = bool(self.rule.fires(values[criterion])) or (
                 self.alarm_on_unseen and self._unseen > 0
             )
             alarms[criterion] = alarm
             if alarm and self._first_alarm[criterion] is None:
                 self._first_alarm[criterion] = self._t
+        statistic = self.rule.statistic
         risk = Risk(
-            self._t, p, sigma, p - half, p + half, self._unseen, alarms, dict(self._first_alarm)
+            self._t,
+            p,
+            sigma,
+            p - half,
+            p + half,
+            self._unseen,
+            alarms[statistic],
+            self._first_alarm[statistic],
+            alarms,
+            dict(self._first_alarm),
         )
         self._t += 1
         return risk

@@ -5,17 +5,32 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from .calibration import AlarmRule
 from .corpus import Corpus
 from .monitor import CRITERIA, RiskCurves, SafetyMonitor
 
 
+def as_rule(rule: AlarmRule | float) -> AlarmRule:
+    """A bare number is the paper's fixed threshold."""
+    return rule if isinstance(rule, AlarmRule) else AlarmRule.fixed(float(rule))
+
+
 def alarm_flags(
-    curves: RiskCurves, criterion: str, threshold: float, alarm_on_unseen: bool = False
+    curves: RiskCurves,
+    criterion: str,
+    rule: AlarmRule | float,
+    alarm_on_unseen: bool = False,
 ) -> np.ndarray:
-    flags = curves.value(criterion) >= threshold
+    """Per step: does `criterion`'s value cross the rule's threshold (the rule's strictness)."""
+    flags = as_rule(rule).fires(curves.value(criterion))
     if alarm_on_unseen:
         flags |= curves.unseen > 0
     return flags
+
+
+def rule_flags(curves: RiskCurves, rule: AlarmRule, alarm_on_unseen: bool = False) -> np.ndarray:
+    """Per step: does the monitor's own rule fire."""
+    return alarm_flags(curves, rule.statistic, rule, alarm_on_unseen)
 
 
 def first_alarm_steps(curves: RiskCurves, corpus: Corpus, flags: np.ndarray) -> np.ndarray:
@@ -30,11 +45,16 @@ def first_alarm_steps(curves: RiskCurves, corpus: Corpus, flags: np.ndarray) -> 
 
 
 def pick_examples(
-    corpus: Corpus, curves: RiskCurves, threshold: float, missed_unsafe_if_none_caught: bool = True
+    corpus: Corpus,
+    curves: RiskCurves,
+    rule: AlarmRule | float,
+    missed_unsafe_if_none_caught: bool = True,
 ) -> tuple[list[int], list[str]]:
-    """The paper's example episodes (upper criterion): an unsafe one the monitor caught (else,
-    if allowed, any unsafe one), a false positive and a quiet safe one, each as available."""
-    first = first_alarm_steps(curves, corpus, alarm_flags(curves, "upper", threshold))
+    """The paper's example episodes (by the rule, or the upper criterion at a fixed threshold):
+    an unsafe one the monitor caught (else, if allowed, any unsafe one), a false positive and a
+    quiet safe one, each as available."""
+    rule = as_rule(rule)
+    first = first_alarm_steps(curves, corpus, rule_flags(curves, rule))
     caught = np.flatnonzero(corpus.unsafe & (first >= 0))
     options = [
         ("unsafe", caught),
@@ -52,8 +72,14 @@ def pick_examples(
 
 
 def risk_frame(
-    curves: RiskCurves, corpus: Corpus, threshold: float, alarm_on_unseen: bool = False
+    curves: RiskCurves,
+    corpus: Corpus,
+    rule: AlarmRule,
+    threshold: float = 0.5,
+    alarm_on_unseen: bool = False,
 ) -> pd.DataFrame:
+    """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
+    threshold T on each criterion."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id[curves.episode_index],
@@ -66,14 +92,20 @@ def risk_frame(
             "unsafe": corpus.unsafe[curves.episode_index],
         }
     )
+    frame["alarm"] = rule_flags(curves, rule, alarm_on_unseen)
     for criterion in CRITERIA:
         frame[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
     return frame
 
 
 def decision_frame(
-    curves: RiskCurves, corpus: Corpus, threshold: float, alarm_on_unseen: bool = False
+    curves: RiskCurves,
+    corpus: Corpus,
+    rule: AlarmRule,
+    threshold: float = 0.5,
+    alarm_on_unseen: bool = False,
 ) -> pd.DataFrame:
+    """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id,
@@ -83,26 +115,28 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
+    columns = {"alarm": rule_flags(curves, rule, alarm_on_unseen)}
     for criterion in CRITERIA:
-        first = first_alarm_steps(
-            curves, corpus, alarm_flags(curves, criterion, threshold, alarm_on_unseen)
-        )
-        frame[f"alarm_{criterion}"] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
+        columns[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
+    for name, flags in columns.items():
+        first = first_alarm_steps(curves, corpus, flags)
+        frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 
 
 def confusion_summary(decisions: pd.DataFrame) -> pd.DataFrame:
-    """Per criterion TP/FP/FN/TN, recall, false-positive rate and mean alarm step of TPs."""
+    """Per decision (the monitor's rule, then each criterion at the fixed threshold):
+    TP/FP/FN/TN, recall, false-positive rate and mean alarm step of TPs."""
     rows = []
     unsafe = decisions["unsafe"].to_numpy(bool)
-    for criterion in CRITERIA:
-        alarm = decisions[f"alarm_{criterion}"].notna().to_numpy()
+    for name, column in [("rule", "alarm")] + [(c, f"alarm_{c}") for c in CRITERIA]:
+        alarm = decisions[column].notna().to_numpy()
         tp, fp = int((alarm & unsafe).sum()), int((alarm & ~unsafe).sum())
         fn, tn = int((~alarm & unsafe).sum()), int((~alarm & ~unsafe).sum())
-        steps = decisions.loc[alarm & unsafe, f"alarm_{criterion}"].astype(float)
+        steps = decisions.loc[alarm & unsafe, column].astype(float)
         rows.append(
             {
-                "criterion": criterion,
+                "criterion": name,
                 "TP": tp,
                 "FP": fp,
                 "FN": fn,
@@ -123,7 +157,8 @@ def replay(
     alarm_on_unseen: bool = False,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     curves = monitor.risk_curves(corpus, lag=lag)
+    rule = monitor.rule
     return (
-        risk_frame(curves, corpus, threshold, alarm_on_unseen),
-        decision_frame(curves, corpus, threshold, alarm_on_unseen),
+        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen),
+        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen),
     )

@@ -152,7 +152,9 @@ def reproduce_case(
                 {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
                 [monitor_path],
                 lambda d=search.chosen_d, features=features, path=monitor_path, train_on=train_on: (
-                    SafetyMonitor.fit(train, d, features, train_on=train_on).save(path)
+                    SafetyMonitor.fit(
+                        train, d, features, train_on=train_on, false_alarm_rate=None
+                    ).save(path)
                 ),
             )
             fitted.add(tag)

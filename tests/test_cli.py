@@ -96,15 +96,20 @@ def test_train_without_d_chooses_a_level_and_replay_alarms_on_unseen(
     result = smarla("train", synthetic_logs / "train.mcap", "--out", monitor, "--trees", "5")
     assert result.returncode == 0, result.stderr
     assert "chose d=" in result.stdout
-    out = tmp_path / "r"
+    fine = tmp_path / "fine.npz"  # a fine level: the test logs visit states training never saw
     result = smarla(
-        "replay", monitor, synthetic_logs / "test.mcap", "--out", out, "--alarm-on-unseen"
+        "train", synthetic_logs / "train.mcap", "--out", fine, "--trees", "5", "--d", "0.5"
     )
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "r"
+    result = smarla("replay", fine, synthetic_logs / "test.mcap", "--out", out, "--alarm-on-unseen")
     assert result.returncode == 0, result.stderr
     risk = pd.read_parquet(out / "risk.parquet")
     # Random synthetic Q-values: the test logs visit abstract states training never saw.
     assert (risk.unseen > 0).any()
-    assert np.all(risk.loc[risk.unseen > 0, "alarm_upper"])
+    assert np.all(risk.loc[risk.unseen > 0, "alarm_upper"]) and np.all(
+        risk.loc[risk.unseen > 0, "alarm"]
+    )
 
 
 def test_evaluate_summary_json_is_strict(synthetic_logs, tmp_path) -> None:

@@ -71,7 +71,7 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
     # made one, and a quiet safe one.
     from smarla_logs.replay import pick_examples
 
-    indices, roles = pick_examples(test, curves, 0.5)
+    indices, roles = pick_examples(test, curves, monitor.rule)
     assert {"unsafe", "safe"} <= set(roles)
     assert roots == sorted(f"episode_{test.episode_id[i]}" for i in indices)
     for role in roles:

@@ -14,6 +14,7 @@ from . import (
     LogPaths,
     app,
     console,
+    err_console,
     fresh_output_folder,
     progress_bar,
     shipped_agent,
@@ -23,10 +24,10 @@ from .options import (
     Case,
     Features,
     FeaturesOption,
+    FixedThresholdOption,
     ForestSeedOption,
     LagOption,
     Scale,
-    ThresholdOption,
     TreesOption,
 )
 
@@ -36,7 +37,7 @@ def evaluate(
     monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="report folder")],
-    threshold: ThresholdOption = 0.5,
+    threshold: FixedThresholdOption = None,
     lag: LagOption = False,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json."""
@@ -48,7 +49,9 @@ def evaluate(
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     summary = write_report(monitor, corpus, fresh_output_folder(out), threshold, lag)
-    _print_decisions(summary, threshold)
+    _print_decisions(summary, summary["threshold"])
+    for warning in summary["warnings"]:
+        err_console.print(f"warning: {warning}")
     console.print(f"report: {out / 'index.md'}")
 
 
@@ -231,7 +234,14 @@ def reproduce(
 
 
 def _print_decisions(summary: dict, threshold: float) -> None:
-    table = Table(title=f"{summary['case']}: decisions at T={threshold}")
+    rule = summary["rule_decisions"]
+    console.print(
+        f"{summary['case']}: the monitor's rule ({summary['alarm_rule']['description']}): "
+        f"TP {rule['TP']}, FP {rule['FP']} ({rule['fp_rate']:.1%} of safe), FN {rule['FN']}, "
+        f"decision step avg {_number(rule['decision_avg'])}, "
+        f"remaining avg {_number(rule['remaining_pct_avg'])}%"
+    )
+    table = Table(title=f"{summary['case']}: the paper's decisions at T={threshold}")
     columns = (
         "criterion",
         "TP",
@@ -246,7 +256,11 @@ def _print_decisions(summary: dict, threshold: float) -> None:
         table.add_column(column, justify="right")
     for row in summary["decision_table"]:
         if row["threshold"] == threshold:
-            table.add_row(
-                *[f"{row[c]:.2f}" if isinstance(row[c], float) else str(row[c]) for c in columns]
-            )
+            table.add_row(*[_number(row[c]) for c in columns])
     console.print(table)
+
+
+def _number(value) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return "-"
+    return f"{value:.2f}" if isinstance(value, float) else str(value)

@@ -8,11 +8,14 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..errors import SmarlaError
 from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar, warn_lost
 from .options import (
+    FalseAlarmRateOption,
     Features,
     FeaturesOption,
+    FixedThresholdOption,
     ForestSeedOption,
     LagOption,
     LevelOption,
@@ -31,33 +34,49 @@ def fit_monitor(
     seed: int,
     out: Path,
     train_on: str = "episodes",
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
 ):
-    """Chooses d when none is given, fits, saves, and prints the hold-out report."""
-    from ..evaluation.level_search import QUICK_STATE_TARGETS, choose_level
+    """Chooses d when none is given, fits, calibrates, saves, prints the report and warnings."""
+    from ..evaluation.rule_checks import rule_warnings
+    from ..evaluation.warning_level_search import search_warning_levels
     from ..monitor import SafetyMonitor
 
     if d is None:
         with progress_bar() as progress:
-            task = progress.add_task("choosing level d", total=len(QUICK_STATE_TARGETS), note="")
+            task = progress.add_task("choosing level d", total=None, note="")
 
             def on_trial(trial) -> None:
                 progress.update(
                     task,
                     advance=1,
-                    note=f"d={trial.d:.4g}: {trial.n_states} "
-                    f"states, F1 {trial.holdout_macro_f1:.3f}",
+                    note=f"d={trial.d:.4g}: {trial.n_states} states, recall {trial.recall:.3f}",
                 )
 
-            d, trials = choose_level(
-                corpus, features, n_trees=trees, seed=seed, on_trial=on_trial, train_on=train_on
+            search = search_warning_levels(
+                corpus,
+                features,
+                n_trees=trees,
+                seed=seed,
+                false_alarm_rate=false_alarm_rate,
+                train_on=train_on,
+                on_trial=on_trial,
             )
-        for trial in trials:
-            console.print(
-                f"  d={trial.d:.4g}: {trial.n_states} abstract states, hold-out macro "
-                f"F1 {trial.holdout_macro_f1:.3f}"
+        print_warning_search(search)
+        d = search.chosen_d
+        if search.at_edge:
+            err_console.print(
+                f"warning: the chosen level d={d:.4g} ({search.chosen.n_states} abstract states) "
+                "is at the edge of the searched range; a level outside it may warn better"
             )
-        console.print(f"chose d={d:.4g} (best hold-out macro F1; ties go to the finer level)")
-    monitor = SafetyMonitor.fit(corpus, d, features, n_trees=trees, seed=seed, train_on=train_on)
+    monitor = SafetyMonitor.fit(
+        corpus,
+        d,
+        features,
+        n_trees=trees,
+        seed=seed,
+        train_on=train_on,
+        false_alarm_rate=false_alarm_rate,
+    )
     try:
         monitor.save(out)
     except OSError as exc:
@@ -66,7 +85,7 @@ def fit_monitor(
     report = info.holdout_report
     table = Table(
         title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
-        f"{info.train_episodes}-episode corpus"
+        f"{corpus.n_episodes}-episode corpus"
     )
     for column in ("class", "precision", "recall", "F1", "support"):
         table.add_column(column, justify="right")
@@ -86,7 +105,54 @@ def fit_monitor(
         f"{info.features} features, {info.n_trees} trees, trained on "
         f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}"
     )
+    rule = monitor.rule
+    console.print(f"alarm rule: {rule.describe()}")
+    if rule.calibration_recall is not None:
+        left = rule.calibration_remaining_pct
+        console.print(
+            f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
+            + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
+        )
+    if "test_episodes" in report:
+        held_out = corpus.subset(report["test_episodes"])
+        curves = monitor.risk_curves(held_out)
+        for warning in rule_warnings(rule, curves, held_out, "hold-out episodes"):
+            err_console.print(f"warning: {warning}")
     return monitor
+
+
+def print_warning_search(search) -> None:
+    table = Table(
+        title=f"abstraction level by early warning at a {search.false_alarm_rate:.0%} "
+        "false-alarm budget (calibration episodes)"
+    )
+    for column in (
+        "stage",
+        "d",
+        "abstract states",
+        "recall",
+        "episode left %",
+        "threshold",
+        "hold-out macro F1",
+        "",
+    ):
+        table.add_column(column, justify="right")
+    for trial in search.trials:
+        table.add_row(
+            trial.stage,
+            f"{trial.d:.4g}",
+            str(trial.n_states),
+            f"{trial.recall:.3f}",
+            f"{trial.remaining_pct:.1f}",
+            "never" if trial.threshold is None else f"{trial.threshold:.4f}",
+            f"{trial.holdout_macro_f1:.3f}",
+            "<-" if trial.d == search.chosen_d else "",
+        )
+    console.print(table)
+    console.print(
+        f"chose d={search.chosen_d:.4g}: best recall at the budget, then the most of the "
+        "episode left at the alarm (ties within 1 point go to the coarser level)"
+    )
 
 
 def replay_to_folder(
@@ -120,6 +186,10 @@ def replay_to_folder(
     except OSError as exc:
         raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     summary = confusion_summary(decisions)
+    console.print(
+        f"alarm (the monitor's rule): {monitor.rule.describe()}; "
+        f"alarm_CRITERION: fixed T={threshold}"
+    )
     table = Table(
         title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
         f"({int(corpus.unsafe.sum())} unsafe), T={threshold}"
@@ -151,13 +221,15 @@ def train(
     trees: TreesOption = 100,
     seed: ForestSeedOption = 0,
     train_on: TrainOnOption = TrainOn.episodes,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
 ) -> None:
-    """Train a SMARLA monitor on a log corpus (70/30 hold-out report, then fit on all)."""
+    """Train a SMARLA monitor: fit on 70% of the episodes, calibrate its alarm rule to the
+    false-alarm budget on the other 30%; without --d, choose the level by early warning."""
     from ..corpus import load_corpus
 
     corpus = load_corpus(logs)
     warn_lost(corpus)
-    fit_monitor(corpus, d, features.value, trees, seed, out, train_on.value)
+    fit_monitor(corpus, d, features.value, trees, seed, out, train_on.value, false_alarm_rate)
 
 
 @app.command()
@@ -183,11 +255,12 @@ def replay(
 def analyse(
     samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    threshold: ThresholdOption = 0.5,
+    threshold: FixedThresholdOption = None,
     features: FeaturesOption = Features.presence,
     trees: TreesOption = 100,
     seed: ForestSeedOption = 0,
     train_on: TrainOnOption = TrainOn.episodes,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode."""
@@ -216,9 +289,12 @@ def analyse(
             seed,
             monitor_file,
             train_on.value,
+            false_alarm_rate,
         )
         test = load_corpus([case_dir / "test"])
-        summary = replay_to_folder(monitor, test, case_out / "replay", threshold, False, False)
+        summary = replay_to_folder(
+            monitor, test, case_out / "replay", threshold or 0.5, False, False
+        )
         write_report(monitor, test, case_out / "report", threshold)
         viz(
             monitor_file,
@@ -238,8 +314,9 @@ def analyse(
     lines = [
         "# smarla analysis",
         "",
-        f"`smarla analyse {samples} --out {out}`, threshold "
-        f"{threshold}. Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
+        f"`smarla analyse {samples} --out {out}`; alarms by "
+        + ("each monitor's calibrated rule" if threshold is None else f"threshold {threshold}")
+        + ". Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
         "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.",
         "",
         markdown_table(table),

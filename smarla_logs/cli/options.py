@@ -70,3 +70,19 @@ LevelOption = Annotated[
     ),
 ]
 LagOption = Annotated[bool, typer.Option(help="score steps 0..t-1 at t (the authors' code)")]
+FixedThresholdOption = Annotated[
+    float | None,
+    typer.Option(
+        "--threshold",
+        callback=_unit_interval,
+        help="alarm at the paper's fixed threshold T on the upper bound instead of the "
+        "monitor's own (calibrated) rule",
+    ),
+]
+FalseAlarmRateOption = Annotated[
+    float,
+    typer.Option(
+        callback=_unit_interval,
+        help="false-alarm budget A: at most this share of safe episodes may ever alarm",
+    ),
+]

@@ -9,7 +9,7 @@ import typer
 
 from ..errors import SmarlaError
 from . import LogPaths, app, console, fresh_output_folder, output_file
-from .options import ThresholdOption
+from .options import FixedThresholdOption
 
 
 @app.command()
@@ -23,7 +23,7 @@ def viz(
             "--episode", help="episode id(s); default: a safe, an unsafe and a false-positive one"
         ),
     ] = None,
-    threshold: ThresholdOption = 0.5,
+    threshold: FixedThresholdOption = None,
     pictures: Annotated[
         Path | None,
         typer.Option(help="also render PNGs of each episode (scene at the first alarm) here"),
@@ -37,6 +37,7 @@ def viz(
     ] = None,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: scene, risk band, decision lane."""
+    from ..calibration import AlarmRule
     from ..corpus import load_corpus
     from ..logformat.reader import read_vehicles
     from ..monitor import SafetyMonitor, check_corpus_fits
@@ -51,6 +52,7 @@ def viz(
     if screenshot is not None:
         output_file(screenshot)
     monitor = SafetyMonitor.load(monitor_file)
+    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
     if episodes:
@@ -66,29 +68,30 @@ def viz(
         chosen = corpus
     curves = monitor.risk_curves(chosen)
     if indices is None:
-        indices, roles = pick_examples(chosen, curves, threshold)
+        indices, roles = pick_examples(chosen, curves, rule)
     else:
         indices = list(range(len(indices)))
-    views = episode_views(chosen, curves, indices, roles, threshold)
+    views = episode_views(chosen, curves, indices, roles, rule)
     vehicles = None
     if monitor.info.case == "highway":
         vehicles = {}
         for view in views:
             vehicles.update(read_vehicles(view.file, {view.episode_id}))
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, threshold, corpus, str(monitor_file), vehicles)
+    write_recording(out, monitor.info.case, views, rule, corpus, str(monitor_file), vehicles)
+    console.print(f"alarm rule: {rule.describe()}")
     for view in views:
         console.print(
             f"episode {view.episode_id} ({view.role}): {view.length} steps, "
-            f"{'unsafe' if view.unsafe else 'safe'}, first alarm (upper) "
-            f"{view.first_alarm['upper']}"
+            f"{'unsafe' if view.unsafe else 'safe'}, first alarm "
+            f"{view.first_alarm[rule.statistic]}"
         )
     if pictures is not None:
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
             step = (
-                view.first_alarm["upper"]
-                if view.first_alarm["upper"] is not None
+                view.first_alarm[rule.statistic]
+                if view.first_alarm[rule.statistic] is not None
                 else (view.length - 1)
             )
             render_episode(
@@ -96,7 +99,7 @@ def viz(
                 monitor.info.case,
                 view,
                 step,
-                threshold,
+                rule,
                 (vehicles or {}).get(view.episode_id),
             )
         console.print(f"pictures in {pictures}")
@@ -105,7 +108,7 @@ def viz(
         from ..viz.screenshot import viewer_screenshot
 
         first = views[0]
-        step = first.first_alarm["upper"]
+        step = first.first_alarm[rule.statistic]
         viewer_screenshot(out, screenshot, TIMELINE, first.length - 1 if step is None else step)
         console.print(f"screenshot: {screenshot}")
     console.print(f"wrote {out} (open with: rerun {out})")

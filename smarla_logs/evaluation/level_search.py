@@ -10,8 +10,8 @@ level is scored by macro F1 on the 70/30 hold-out split. The "best range" is eve
 Step 2: within the best range, the level whose per-step macro F1 curve (upper bound, in
 operation on the test episodes) reaches its plateau earliest.
 
-`choose_level` is the quick form `smarla train` uses when no d is given: step 1 only, over a few
-vocabulary sizes.
+This is the paper's procedure, which `smarla reproduce` and `select-level --method paper` run;
+`smarla train` and `select-level` choose by calibrated early warning (warning_level_search.py).
 """
 
 from __future__ import annotations
@@ -25,8 +25,6 @@ from ..abstraction import level_for_state_count
 from ..corpus import Corpus
 from ..monitor import SafetyMonitor
 from .curves import per_step_curves, plateau_step
-
-QUICK_STATE_TARGETS = (100, 300, 1000, 3000)
 
 
 @dataclass
@@ -59,31 +57,17 @@ def _score(
     train: Corpus, d: float, features: str, n_trees: int, seed: int, stage: str, train_on: str
 ) -> LevelTrial:
     monitor = SafetyMonitor.fit(
-        train, d, features, n_trees=n_trees, seed=seed, refit=False, train_on=train_on
+        train,
+        d,
+        features,
+        n_trees=n_trees,
+        seed=seed,
+        refit=False,
+        train_on=train_on,
+        false_alarm_rate=None,
     )
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
     return LevelTrial(float(d), monitor.abstraction.n_states, float(f1), stage)
-
-
-def choose_level(
-    corpus: Corpus,
-    features: str,
-    targets=QUICK_STATE_TARGETS,
-    n_trees: int = 100,
-    seed: int = 0,
-    on_trial: Callable[[LevelTrial], None] | None = None,
-    train_on: str = "episodes",
-) -> tuple[float, list[LevelTrial]]:
-    """The d of best hold-out macro F1 among the levels giving `targets` abstract states (ties:
-    the finer level, which tends to alarm earlier)."""
-    trials = []
-    for target in targets:
-        d = level_for_state_count(corpus.q_values, target)
-        trials.append(_score(corpus, d, features, n_trees, seed, "quick", train_on))
-        if on_trial:
-            on_trial(trials[-1])
-    best = max(trials, key=lambda trial: (round(trial.holdout_macro_f1, 6), trial.n_states))
-    return best.d, trials
 
 
 def search_levels(
@@ -143,6 +127,7 @@ def search_levels(
             seed=seed,
             refit=False,
             train_on=train_on,
+            false_alarm_rate=None,
         )
         operation = train.subset(probe.info.holdout_report["test_episodes"])
         label = "hold-out episodes"

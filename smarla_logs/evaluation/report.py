@@ -6,15 +6,18 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .. import jsonout
+from ..calibration import AlarmRule
 from ..corpus import Corpus
 from ..monitor import CRITERIA, RiskCurves, SafetyMonitor
-from ..replay import pick_examples
+from ..replay import first_alarm_steps, pick_examples, rule_flags
 from .curves import first_step_above, per_step_curves, plateau_step
-from .decisions import THRESHOLDS, decision_table
+from .decisions import THRESHOLDS, decision_row, decision_table
 from .level_search import LevelSearch
+from .rule_checks import rule_warnings
 
 COLORS = {"upper": "tab:red", "probability": "tab:blue", "lower": "tab:green"}
 
@@ -63,10 +66,10 @@ def milestones(curves: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def example_episodes(curves: RiskCurves, corpus: Corpus, threshold: float) -> dict[str, int]:
+def example_episodes(curves: RiskCurves, corpus: Corpus, rule: AlarmRule | float) -> dict[str, int]:
     """Role -> episode index, in the order the risk plot shows them: safe, unsafe, false
     positive (only an unsafe episode the monitor caught is shown)."""
-    indices, roles = pick_examples(corpus, curves, threshold, missed_unsafe_if_none_caught=False)
+    indices, roles = pick_examples(corpus, curves, rule, missed_unsafe_if_none_caught=False)
     picked = dict(zip(roles, indices, strict=True))
     return {role: picked[role] for role in ("safe", "unsafe", "false positive") if role in picked}
 
@@ -86,7 +89,7 @@ def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
 
 
 def plot_risk_examples(
-    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], threshold: float, path: Path
+    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], rule: AlarmRule, path: Path
 ) -> None:
     plt = _pyplot()
     figure, axes = plt.subplots(
@@ -99,7 +102,10 @@ def plot_risk_examples(
             t, curves.low[part], curves.up[part], alpha=0.3, color="tab:orange", label="[Low, Up]"
         )
         axis.plot(t, curves.p[part], color="tab:orange", label="P(t)")
-        axis.axhline(threshold, color="black", linestyle="--", linewidth=1, label="threshold")
+        if np.isfinite(rule.threshold):
+            axis.axhline(
+                rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold"
+            )
         axis.set(
             title=f"{name}: episode {corpus.episode_id[episode]}", xlabel="t", ylim=(-0.02, 1.02)
         )
@@ -175,18 +181,28 @@ def write_report(
     monitor: SafetyMonitor,
     corpus: Corpus,
     out: Path,
-    threshold: float = 0.5,
+    threshold: float | None = None,
     lag: bool = False,
     search: LevelSearch | None = None,
     title: str | None = None,
 ) -> dict:
-    """Everything `smarla evaluate` promises, into `out`; returns the summary dict."""
+    """Everything `smarla evaluate` promises, into `out`; returns the summary dict.
+
+    threshold=None: alarms by the monitor's own rule, and the paper's tables at T=0.5; a number
+    T: the paper's fixed rule (upper bound >= T) and its tables at T."""
     out.mkdir(parents=True, exist_ok=True)
+    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
+    threshold = 0.5 if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     per_step = per_step_curves(curves, corpus, threshold)
     table = decision_table(curves, corpus)
+    rule_first = first_alarm_steps(curves, corpus, rule_flags(curves, rule))
+    rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
+    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
+    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    warnings = rule_warnings(rule, curves, corpus, "test episodes")
     marks = milestones(per_step)
-    picks = example_episodes(curves, corpus, threshold)
+    picks = example_episodes(curves, corpus, rule)
     case = monitor.info.case
     title = title or f"{case}: d={monitor.info.d:.4g}, {monitor.info.features} features"
 
@@ -194,7 +210,7 @@ def write_report(
     table.to_csv(out / "decision_table.csv", index=False)
     marks.to_csv(out / "f1_milestones.csv", index=False)
     plot_f1_curves(per_step, out / "f1_curves.png", title)
-    plot_risk_examples(curves, corpus, picks, threshold, out / "risk_examples.png")
+    plot_risk_examples(curves, corpus, picks, rule, out / "risk_examples.png")
     plot_thresholds(table, out / "thresholds.png")
     images = ["f1_curves.png", "risk_examples.png", "thresholds.png"]
     if search is not None:
@@ -206,6 +222,9 @@ def write_report(
         "case": case,
         "monitor": vars(monitor.info) | {"n_states": monitor.abstraction.n_states},
         "threshold": threshold,
+        "alarm_rule": rule.to_dict() | {"description": rule.describe()},
+        "rule_decisions": rule_row,
+        "warnings": warnings,
         "lag": lag,
         "corpus": {
             "files": corpus.files,
@@ -227,7 +246,14 @@ def write_report(
         f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if lag else '0..t'}; "
         f"threshold {threshold}.",
         "",
-        f"## Decisions at T={threshold} (sticky first alarm)",
+        "## Decisions by the monitor's rule (sticky first alarm)",
+        "",
+        f"Rule: {rule.describe()}.",
+        "",
+        markdown_table(pd.DataFrame([rule_row])),
+        "",
+        *[f"**Warning:** {warning}" + "\n" for warning in warnings],
+        f"## The paper's decisions at T={threshold} (sticky first alarm)",
         "",
         markdown_table(at_threshold.drop(columns=["threshold"])),
         "",

@@ -6,9 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..calibration import AlarmRule
 from ..corpus import Corpus
 from ..monitor import CRITERIA, RiskCurves
-from ..replay import alarm_flags, first_alarm_steps
+from ..replay import alarm_flags, as_rule, first_alarm_steps
 
 SAFE, WARNING, ALARM = "safe", "warning", "alarm"
 LANE_COLORS = {SAFE: (46, 160, 67), WARNING: (230, 160, 20), ALARM: (214, 39, 40)}
@@ -35,21 +36,23 @@ class EpisodeView:
     def length(self) -> int:
         return len(self.p)
 
-    def lane(self, threshold: float) -> list[str]:
-        """safe: no criterion fires; warning: the upper bound does, the lower does not (the band
-        straddles T); alarm: even the lower bound is above T."""
-        return [
-            ALARM if low >= threshold else WARNING if up >= threshold else SAFE
-            for low, up in zip(self.low.tolist(), self.up.tolist(), strict=True)
-        ]
+    def lane(self, rule: AlarmRule | float) -> list[str]:
+        """safe: the upper bound does not cross the rule's threshold; warning: it does, the
+        lower bound does not (the band straddles it); alarm: even the lower bound crosses it."""
+        rule = as_rule(rule)
+        low, up = rule.fires(self.low), rule.fires(self.up)
+        return [ALARM if lo else WARNING if u else SAFE for lo, u in zip(low, up, strict=True)]
 
 
 def episode_views(
-    corpus: Corpus, curves: RiskCurves, indices: list[int], roles: list[str], threshold: float
+    corpus: Corpus,
+    curves: RiskCurves,
+    indices: list[int],
+    roles: list[str],
+    rule: AlarmRule | float,
 ) -> list[EpisodeView]:
-    first = {
-        c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, threshold)) for c in CRITERIA
-    }
+    """first_alarm: per criterion, its first crossing of the rule's threshold."""
+    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, rule)) for c in CRITERIA}
     views = []
     for index, role in zip(indices, roles, strict=True):
         part = corpus.episode_slice(index)

@@ -18,6 +18,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..calibration import AlarmRule
 from ..corpus import Corpus
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
@@ -78,7 +79,7 @@ def log_episode(
     rec: rr.RecordingStream,
     case: str,
     view: EpisodeView,
-    threshold: float,
+    rule: AlarmRule,
     state_fields: list[str],
     action_names: list[str],
     vehicles: list[dict] | None,
@@ -88,9 +89,9 @@ def log_episode(
     _series(rec, f"{root}/risk/p", t, view.p, "P(t)", (230, 120, 20))
     _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
     _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
-    _series(
-        rec, f"{root}/risk/threshold", t, np.full(view.length, threshold), "threshold", (90, 90, 90)
-    )
+    if np.isfinite(rule.threshold):  # a rule that never alarms has no line to draw
+        line = np.full(view.length, rule.threshold)
+        _series(rec, f"{root}/risk/threshold", t, line, "threshold", (90, 90, 90))
     for i, name in enumerate(state_fields):
         _series(rec, f"{root}/state/{name}", t, view.states[:, i], name)
     for i, name in enumerate(action_names):
@@ -100,7 +101,7 @@ def log_episode(
         rr.StateConfiguration(values=list(LANE_COLORS), colors=list(LANE_COLORS.values())),
         static=True,
     )
-    lane = view.lane(threshold)
+    lane = view.lane(rule)
     for step, state in enumerate(lane):
         if step == 0 or state != lane[step - 1]:
             rec.set_time(TIMELINE, sequence=step)
@@ -175,7 +176,7 @@ def write_recording(
     path: Path,
     case: str,
     views: list[EpisodeView],
-    threshold: float,
+    rule: AlarmRule,
     corpus: Corpus,
     monitor_file: str,
     vehicles: dict[int, list[dict]] | None = None,
@@ -191,7 +192,7 @@ def write_recording(
             log_files=sorted(set(v.file for v in views)),
             rerun_sdk_version=rr.__version__,
             case=case,
-            threshold=threshold,
+            alarm_rule=rule.describe(),
             episodes=[v.episode_id for v in views],
         ),
     )
@@ -201,7 +202,7 @@ def write_recording(
             rec,
             case,
             view,
-            threshold,
+            rule,
             list(meta.state_fields),
             list(meta.action_names),
             (vehicles or {}).get(view.episode_id),

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
@@ -37,7 +40,7 @@ def render_episode(
     case: str,
     view: EpisodeView,
     step: int,
-    threshold: float,
+    rule: AlarmRule,
     vehicles: list[dict] | None = None,
 ) -> None:
     plt = _pyplot()
@@ -58,9 +61,10 @@ def render_episode(
     t = range(view.length)
     risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
     risk.plot(t, view.p, color="tab:orange", label="P(t)")
-    risk.axhline(threshold, color="black", linestyle="--", linewidth=1, label="threshold")
+    if np.isfinite(rule.threshold):
+        risk.axhline(rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold")
     risk.axvline(step, color="tab:gray", linewidth=1)
-    lane = view.lane(threshold)
+    lane = view.lane(rule)
     for i, state in enumerate(lane):
         risk.axvspan(
             i - 0.5,

@@ -1,0 +1,121 @@
+"""The monitor's alarm rule: the paper's fixed threshold, or one calibrated to a false-alarm budget.
+
+Calibrated (split conformal, SMARLA.md section 8): the forest is fitted on part of the training
+episodes; on the other part (the calibration episodes, which the forest never saw) each safe
+episode's maximum statistic over its steps is taken, and the threshold tau is the
+ceil((n+1)(1-A))-th smallest of those n maxima. A new episode alarms at its first step whose
+statistic exceeds tau (strictly). For a safe episode exchangeable with the calibration episodes,
+P(its maximum > tau) <= A: at most a share A of safe episodes ever alarms. With fewer than
+1/A - 1 safe calibration episodes that rank does not exist and the rule never alarms (tau = inf).
+
+Strict `>` matters: forest scores are discrete, and a prefix that every episode shares has one
+score for all of them; `>=` would let that one value alarm on every episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+CALIBRATED, FIXED = "calibrated", "fixed"
+DEFAULT_FALSE_ALARM_RATE = 0.05
+
+
+@dataclass(frozen=True)
+class AlarmRule:
+    kind: str  # CALIBRATED (statistic > threshold) or FIXED (statistic >= threshold)
+    statistic: str  # the criterion it reads: "upper", "probability" or "lower"
+    threshold: float
+    false_alarm_rate: float | None = None  # the budget A (calibrated only)
+    calibration_episodes: int = 0
+    calibration_safe: int = 0
+    calibration_recall: float | None = None  # share of unsafe calibration episodes caught
+    calibration_remaining_pct: float | None = None  # mean % of a caught episode left at alarm
+
+    @classmethod
+    def fixed(cls, threshold: float = 0.5, statistic: str = "upper") -> AlarmRule:
+        return cls(FIXED, statistic, float(threshold))
+
+    def fires(self, values: np.ndarray) -> np.ndarray:
+        values = np.asarray(values)
+        return values > self.threshold if self.kind == CALIBRATED else values >= self.threshold
+
+    def describe(self) -> str:
+        if self.kind == FIXED:
+            return f"{self.statistic} >= {self.threshold:g} (fixed threshold)"
+        tau = (
+            "never (calibration set too small)"
+            if math.isinf(self.threshold)
+            else (f"{self.statistic} > {self.threshold:.4f}")
+        )
+        return (
+            f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget on "
+            f"{self.calibration_safe} safe of {self.calibration_episodes} calibration episodes"
+        )
+
+    def to_dict(self) -> dict:
+        record = asdict(self)
+        record["threshold"] = None if math.isinf(self.threshold) else self.threshold  # JSON
+        return record
+
+    @classmethod
+    def from_dict(cls, record: dict) -> AlarmRule:
+        record = dict(record)
+        record["threshold"] = math.inf if record["threshold"] is None else record["threshold"]
+        return cls(**record)
+
+
+def too_few_for_budget(n_safe: int, rate: float) -> bool:
+    """True when the conformal rank ceil((n+1)(1-A)) exceeds n: no finite threshold exists."""
+    return math.ceil((n_safe + 1) * (1 - rate)) > n_safe
+
+
+def conformal_threshold(safe_maxima: np.ndarray, rate: float) -> float:
+    """The ceil((n+1)(1-A))-th smallest safe maximum, or inf when n is too small for A."""
+    n = len(safe_maxima)
+    rank = math.ceil((n + 1) * (1 - rate))
+    if rank > n:
+        return math.inf
+    return float(np.sort(safe_maxima)[max(rank, 1) - 1])
+
+
+def episode_maxima(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Each episode's maximum of a per-step statistic (episodes have at least one step)."""
+    return np.maximum.reduceat(values, offsets[:-1])
+
+
+def calibrate(
+    values: np.ndarray,
+    offsets: np.ndarray,
+    unsafe: np.ndarray,
+    rate: float,
+    statistic: str,
+) -> AlarmRule:
+    """The calibrated rule from per-step statistics of the calibration episodes."""
+    if not 0 < rate < 1:
+        raise ValueError(f"false-alarm rate must be in (0, 1), got {rate}")
+    maxima = episode_maxima(values, offsets)
+    tau = conformal_threshold(maxima[~unsafe], rate)
+    caught = unsafe & (maxima > tau)
+    recall = float(caught.mean() / unsafe.mean()) if unsafe.any() else None
+    remaining = None
+    if caught.any():
+        lengths = np.diff(offsets)
+        fires = values > tau
+        # First crossing per caught episode: argmax of the boolean within its slice.
+        first = np.array(
+            [np.argmax(fires[offsets[i] : offsets[i + 1]]) for i in np.flatnonzero(caught)]
+        )
+        remaining = float(np.mean((lengths[caught] - first - 1) / lengths[caught]) * 100)
+    return AlarmRule(
+        CALIBRATED,
+        statistic,
+        tau,
+        false_alarm_rate=float(rate),
+        calibration_episodes=int(len(maxima)),
+        calibration_safe=int((~unsafe).sum()),
+        calibration_recall=recall,
+        calibration_remaining_pct=remaining,
+    )

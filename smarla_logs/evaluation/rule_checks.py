@@ -1,0 +1,42 @@
+"""Warnings about an alarm rule that cannot mean what it says, instead of silent failure."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..calibration import DEFAULT_FALSE_ALARM_RATE, FIXED, AlarmRule, too_few_for_budget
+from ..corpus import Corpus
+from ..monitor import RiskCurves
+
+
+def t0_alarm_share(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> float:
+    """Share of the safe episodes whose rule already fires at t=0."""
+    first_steps = corpus.offsets[:-1]
+    fires = rule.fires(curves.value(rule.statistic)[first_steps])
+    safe = ~corpus.unsafe
+    return float(fires[safe].mean()) if safe.any() else 0.0
+
+
+def rule_warnings(rule: AlarmRule, curves: RiskCurves, corpus: Corpus, where: str) -> list[str]:
+    """Plain-language warnings for this rule on these episodes (`where` names them)."""
+    budget = rule.false_alarm_rate if rule.kind != FIXED else DEFAULT_FALSE_ALARM_RATE
+    warnings = []
+    share = t0_alarm_share(curves, corpus, rule)
+    if share > budget:
+        warnings.append(
+            f"the rule ({rule.describe()}) alarms at t=0 on {share:.0%} of the safe {where}, "
+            f"more than the {budget:.0%} budget: its first alarms say nothing about the episode"
+            + (
+                " (the paper's fixed threshold; drop --threshold for a calibrated one)"
+                if rule.kind == FIXED
+                else ""
+            )
+        )
+    if rule.kind != FIXED and too_few_for_budget(rule.calibration_safe, budget):
+        needed = int(np.ceil(1 / budget - 1))
+        warnings.append(
+            f"only {rule.calibration_safe} safe calibration episodes: a {budget:.0%} budget "
+            f"needs at least {needed}, so the rule never alarms; record more episodes or raise "
+            "--false-alarm-rate"
+        )
+    return warnings

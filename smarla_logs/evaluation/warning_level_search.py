@@ -1,0 +1,146 @@
+"""Choosing the abstraction level by calibrated early warning, not by whole-episode F1.
+
+Hold-out F1 over whole episodes cannot see what the monitor does early in an episode (it ties at
+1.000 across levels on some agents, or prefers a level whose every prefix alarms). Here each
+level is fitted on the fit part of the training split and calibrated to the false-alarm budget
+on the calibration part (SafetyMonitor.fit); its score is what that rule does on the unsafe
+calibration episodes, which set nothing in it: recall at the budget first, then the mean share
+of the episode left at the alarm (within one percentage point counts as a tie), then the
+coarser level. The test set is never looked at.
+
+Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
+the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
+of the range, then refined by geometric midpoints around the best.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..abstraction import level_for_state_count
+from ..calibration import DEFAULT_FALSE_ALARM_RATE
+from ..corpus import Corpus
+from ..monitor import SafetyMonitor
+
+MIN_STATES, MAX_STATES, COARSE_POINTS = 100, 100_000, 7
+WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
+LEAD_TOLERANCE_PCT = 1.0
+
+
+@dataclass
+class WarningTrial:
+    d: float
+    n_states: int
+    recall: float  # unsafe calibration episodes caught by the calibrated rule
+    remaining_pct: float  # mean % of a caught episode left at its alarm (0 when none caught)
+    threshold: float | None  # the calibrated threshold (None: never alarms)
+    holdout_macro_f1: float  # the paper's score, for comparison
+    stage: str  # "coarse", "widened" or "fine"
+
+
+@dataclass
+class WarningLevelSearch:
+    chosen_d: float
+    false_alarm_rate: float
+    trials: list[WarningTrial] = field(default_factory=list)
+    at_edge: bool = False  # the chosen level is the coarsest or finest one tried
+
+    @property
+    def chosen(self) -> WarningTrial:
+        return next(t for t in self.trials if t.d == self.chosen_d)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": "calibrated",
+            "chosen_d": self.chosen_d,
+            "false_alarm_rate": self.false_alarm_rate,
+            "at_edge": self.at_edge,
+            "trials": [asdict(t) for t in self.trials],
+        }
+
+
+def score_level(
+    corpus: Corpus,
+    d: float,
+    features: str,
+    n_trees: int,
+    seed: int,
+    rate: float,
+    train_on: str,
+    stage: str,
+) -> WarningTrial:
+    monitor = SafetyMonitor.fit(
+        corpus, d, features, n_trees=n_trees, seed=seed, train_on=train_on, false_alarm_rate=rate
+    )
+    rule = monitor.rule
+    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
+    return WarningTrial(
+        float(d),
+        monitor.abstraction.n_states,
+        float(rule.calibration_recall or 0.0),
+        float(rule.calibration_remaining_pct or 0.0),
+        rule.to_dict()["threshold"],
+        float(f1),
+        stage,
+    )
+
+
+def best_trial(trials: list[WarningTrial]) -> WarningTrial:
+    """Recall first, then lead time (ties within LEAD_TOLERANCE_PCT), then the coarser level."""
+    top_recall = max(t.recall for t in trials)
+    recalled = [t for t in trials if t.recall == top_recall]
+    top_lead = max(t.remaining_pct for t in recalled)
+    early = [t for t in recalled if t.remaining_pct >= top_lead - LEAD_TOLERANCE_PCT]
+    return min(early, key=lambda t: t.n_states)
+
+
+def search_warning_levels(
+    corpus: Corpus,
+    features: str = "presence",
+    n_trees: int = 100,
+    seed: int = 0,
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    train_on: str = "episodes",
+    on_trial: Callable[[WarningTrial], None] | None = None,
+) -> WarningLevelSearch:
+    report = on_trial or (lambda trial: None)
+    distinct = len(np.unique(corpus.q_values, axis=0))
+    ceiling = max(2, distinct)
+    tried: dict[int, WarningTrial] = {}  # by target vocabulary size
+
+    def trial_at(target: int, stage: str) -> WarningTrial:
+        if target not in tried:
+            d = level_for_state_count(corpus.q_values, target)
+            tried[target] = score_level(
+                corpus, d, features, n_trees, seed, false_alarm_rate, train_on, stage
+            )
+            report(tried[target])
+        return tried[target]
+
+    top = min(MAX_STATES, ceiling)
+    for target in np.unique(np.geomspace(min(MIN_STATES, top), top, COARSE_POINTS).astype(int)):
+        trial_at(int(target), "coarse")
+    for _ in range(MAX_WIDENINGS):
+        best = best_trial(list(tried.values()))
+        targets = sorted(tried)
+        best_target = next(k for k in targets if tried[k] is best)
+        if best_target == targets[-1] and targets[-1] < ceiling:
+            trial_at(min(ceiling, targets[-1] * WIDEN_FACTOR), "widened")
+        elif best_target == targets[0] and targets[0] > 2:
+            trial_at(max(2, targets[0] // WIDEN_FACTOR), "widened")
+        else:
+            break
+    targets = sorted(tried)
+    best = best_trial(list(tried.values()))
+    position = next(i for i, k in enumerate(targets) if tried[k] is best)
+    for neighbour in (position - 1, position + 1):
+        if 0 <= neighbour < len(targets):
+            middle = int(round(np.sqrt(targets[position] * targets[neighbour])))
+            trial_at(middle, "fine")
+    trials = sorted(tried.values(), key=lambda t: t.n_states)
+    best = best_trial(trials)
+    at_edge = best is trials[0] or best is trials[-1]
+    return WarningLevelSearch(best.d, false_alarm_rate, trials, at_edge)
