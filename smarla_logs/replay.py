@@ -71,6 +71,16 @@ def pick_examples(
     return indices, roles
 
 
+def decision_flags(
+    curves: RiskCurves, rule: AlarmRule, threshold: float, alarm_on_unseen: bool
+) -> dict[str, np.ndarray]:
+    """Column name -> per-step flags: `alarm` (the monitor's rule), `alarm_CRITERION` (fixed T)."""
+    flags = {"alarm": rule_flags(curves, rule, alarm_on_unseen)}
+    for criterion in CRITERIA:
+        flags[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
+    return flags
+
+
 def risk_frame(
     curves: RiskCurves,
     corpus: Corpus,
@@ -92,9 +102,8 @@ def risk_frame(
             "unsafe": corpus.unsafe[curves.episode_index],
         }
     )
-    frame["alarm"] = rule_flags(curves, rule, alarm_on_unseen)
-    for criterion in CRITERIA:
-        frame[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
+    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
+        frame[name] = flags
     return frame
 
 
@@ -115,10 +124,7 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    columns = {"alarm": rule_flags(curves, rule, alarm_on_unseen)}
-    for criterion in CRITERIA:
-        columns[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
-    for name, flags in columns.items():
+    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
         first = first_alarm_steps(curves, corpus, flags)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
