@@ -112,6 +112,19 @@ def bench_abstraction(train) -> None:
     )
 
 
+def online_latencies(monitor, test, episodes: int = 50) -> np.ndarray:
+    """Seconds per `online.step` over the first test episodes."""
+    online = monitor.online()
+    latencies = []
+    for episode in range(min(episodes, test.n_episodes)):
+        online.start_episode()
+        for q in test.q_values[test.episode_slice(episode)]:
+            begin = time.perf_counter()
+            online.step(q)
+            latencies.append(time.perf_counter() - begin)
+    return np.array(latencies)
+
+
 def bench_replay(train, test) -> None:
     monitor = SafetyMonitor.fit(train, d=0.34, n_trees=100, holdout=0)
     fast = best_of(lambda: monitor.risk_curves(test), repeat=2)
@@ -142,14 +155,7 @@ def bench_replay(train, test) -> None:
             f"{naive / fast:,.0f}x (target >= 500x)",
         )
     )
-    online = monitor.online()
-    latencies = []
-    for episode in range(min(50, test.n_episodes)):
-        online.start_episode()
-        for q in test.q_values[test.episode_slice(episode)]:
-            begin = time.perf_counter()
-            online.step(q)
-            latencies.append(time.perf_counter() - begin)
+    latencies = online_latencies(monitor, test)
     median = float(np.median(latencies))
     ROWS.append(
         (
@@ -161,7 +167,86 @@ def bench_replay(train, test) -> None:
     )
 
 
+def level_search_corpus(episodes: int = 2200) -> Path:
+    """A paper-size Cart-Pole training corpus: SMARLA_BENCH_CORPUS, or recorded once (~1 min)."""
+    given = os.environ.get("SMARLA_BENCH_CORPUS")
+    if given:
+        return Path(given)
+    folder = Path(os.environ["SMARLA_CACHE_DIR"]) / f"cartpole-{episodes}"
+    if not folder.is_dir():
+        from recorders.recorder import record
+
+        record("cartpole", SAMPLES / "agents" / "cartpole.zip", episodes, 0, folder, jobs=2)
+    return folder
+
+
+def bench_level_search() -> None:
+    """The calibrated level search (issue 9: <= 3 min on 2,200 Cart-Pole episodes), against
+    the paper's RQ4 search on the same corpus as the in-run baseline."""
+    from smarla_logs.evaluation.level_search import search_levels
+    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+
+    corpus = load_corpus([level_search_corpus()])
+    start = time.perf_counter()
+    search = search_warning_levels(corpus)
+    calibrated = time.perf_counter() - start
+    start = time.perf_counter()
+    search_levels(corpus)
+    paper = time.perf_counter() - start
+    sizes = [t.n_states for t in search.trials]
+    ROWS.append(
+        (
+            f"calibrated level search ({corpus.n_episodes} Cart-Pole episodes, "
+            f"{len(sizes)} levels, {min(sizes)}-{max(sizes)} states)",
+            f"paper RQ4 search {paper:.0f} s",
+            f"{calibrated:.0f} s",
+            f"{calibrated / paper:.2f}x RQ4 (target <= 180 s)",
+        )
+    )
+
+
+def bench_hybrid(train, test) -> None:
+    """The hybrid's online step (issue 14: median <= 100 us) against the SMARLA online step
+    in the same run, and its replay against per-step sklearn predict_proba calls."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    from smarla_logs.hybrid import BoostedMonitor
+
+    hybrid = BoostedMonitor.fit(train, 0.34)
+    smarla = SafetyMonitor.fit(train, d=0.34, n_trees=100)
+    medians = {}
+    for name, monitor in (("hybrid", hybrid), ("smarla", smarla)):
+        latencies = online_latencies(monitor, test)
+        medians[name] = (float(np.median(latencies)), float(np.percentile(latencies, 99)))
+    ROWS.append(
+        (
+            f"hybrid online step ({hybrid.trees.n_trees} boosted trees)",
+            f"SMARLA online step median {medians['smarla'][0] * 1e6:.1f} us",
+            f"median {medians['hybrid'][0] * 1e6:.1f} us, p99 {medians['hybrid'][1] * 1e6:.0f} us",
+            f"{medians['hybrid'][0] / medians['smarla'][0]:.1f}x SMARLA (target <= 100 us)",
+        )
+    )
+    rows = hybrid.step_rows(test)
+    fast = best_of(lambda: hybrid.risk_curves(test), repeat=2)
+    model = HistGradientBoostingClassifier(max_iter=hybrid.trees.n_trees, max_depth=5)
+    model.fit(rows[:5000], np.arange(5000) % 2 == 0)
+    sample = 200
+    start = time.perf_counter()
+    for row in rows[:sample]:
+        model.predict_proba(row[None, :])
+    naive = (time.perf_counter() - start) / sample * len(rows)
+    ROWS.append(
+        (
+            f"hybrid replay {test.n_episodes} episodes",
+            f"per-step sklearn predict_proba {naive:.0f} s (timed on {sample} steps)",
+            f"{fast:.2f} s",
+            f"{naive / fast:,.0f}x",
+        )
+    )
+
+
 def main() -> None:
+    bench_level_search()
     train = load_corpus([SAMPLES / "cartpole" / "train"])
     # 1000 episodes to replay: the 300 test episodes and 700 training ones (the cost of a
     # replay does not depend on whether the monitor saw the episode).
@@ -169,6 +254,7 @@ def main() -> None:
     bench_reader()
     bench_abstraction(train)
     bench_replay(train, both.subset(range(1000)))
+    bench_hybrid(train, both.subset(range(1000)))
     bench_recording()
     print("| measure | baseline / size | result | ratio / target |")
     print("|---|---|---|---|")

@@ -45,11 +45,12 @@ class AlarmRule:
     def describe(self) -> str:
         if self.kind == FIXED:
             return f"{self.statistic} >= {self.threshold:g} (fixed threshold)"
-        tau = (
-            "never (calibration set too small)"
-            if math.isinf(self.threshold)
-            else (f"{self.statistic} > {self.threshold:.4f}")
-        )
+        if math.isinf(self.threshold):
+            tau = "never (calibration set too small)"
+        elif self.statistic.startswith("-"):  # a negated Q statistic: say it the natural way
+            tau = f"{self.statistic[1:]} < {-self.threshold:.4f}"
+        else:
+            tau = f"{self.statistic} > {self.threshold:.4f}"
         return (
             f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget on "
             f"{self.calibration_safe} safe of {self.calibration_episodes} calibration episodes"

@@ -50,6 +50,8 @@ class MonitorInfo:
     # existed load with the paper's fixed one.
     alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
     library_version: str = __version__
+    model: str = "smarla"  # "smarla" (this class), "hybrid" or "step" (hybrid.py)
+    feature_importance: dict = field(default_factory=dict)  # hybrid/step: share of split gain
 
 
 @dataclass
@@ -63,9 +65,12 @@ class RiskCurves:
     low: np.ndarray
     up: np.ndarray
     unseen: np.ndarray  # unseen abstract states so far in the episode
+    # Other per-step statistics a rule may read (the hybrid's Q statistics), by name.
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     def value(self, criterion: str) -> np.ndarray:
-        return {"upper": self.up, "probability": self.p, "lower": self.low}[criterion]
+        named = {"upper": self.up, "probability": self.p, "lower": self.low}
+        return named[criterion] if criterion in named else self.extra[criterion]
 
 
 def check_corpus_fits(
@@ -89,6 +94,16 @@ def check_corpus_fits(
         raise MonitorError(
             f"{file}: episode {corpus.episode_id[episode]} has non-finite "
             f"Q-values at step {step - corpus.offsets[episode]}"
+        )
+
+
+def check_level(corpus: Corpus, d: float) -> None:
+    """A level must tell at least two abstract states apart on the training logs."""
+    n_states = count_states(corpus.q_values, d)
+    if n_states < 2:
+        raise MonitorError(
+            f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
+            "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
         )
 
 
@@ -121,6 +136,7 @@ class SafetyMonitor:
         train_on: str = "episodes",
         false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
         statistic: str = "upper",
+        prefixes_per_episode: int | None = None,
     ) -> SafetyMonitor:
         """Splits the episodes (stratified, `holdout` of them held out) and reports macro and
         per-class metrics of whole-episode predictions on the held-out part.
@@ -131,7 +147,9 @@ class SafetyMonitor:
         on all episodes: the guarantee needs calibration episodes the forest never saw.
         With false_alarm_rate=None (the paper): the monitor is refitted on all episodes
         (refit=False keeps the split's, which the level search needs) and alarms at the fixed
-        `statistic` >= 0.5. holdout=0 fits on everything, with the fixed rule."""
+        `statistic` >= 0.5. holdout=0 fits on everything, with the fixed rule.
+        prefixes_per_episode (train_on="prefixes"): train on at most this many of each
+        episode's distinct prefixes, drawn uniformly (all of them when None)."""
         if features not in KINDS:
             raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
         if train_on not in TRAIN_ON:
@@ -139,12 +157,7 @@ class SafetyMonitor:
         if statistic not in CRITERIA:
             raise MonitorError(f"statistic must be one of {CRITERIA}, got {statistic!r}")
         check_corpus_fits(corpus)
-        n_states = count_states(corpus.q_values, d)
-        if n_states < 2:
-            raise MonitorError(
-                f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
-                "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
-            )
+        check_level(corpus, d)
         labels = corpus.unsafe
         if labels.all() or not labels.any():
             raise MonitorError(
@@ -164,7 +177,7 @@ class SafetyMonitor:
                 np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
             )
             part = corpus.subset(train)
-            model = cls._fit_on(part, d, features, n_trees, seed, train_on)
+            model = cls._fit_on(part, d, features, n_trees, seed, train_on, prefixes_per_episode)
             held_out = corpus.subset(test)
             predicted = model.episode_probability(held_out) >= 0.5
             report = classification_report(
@@ -190,13 +203,17 @@ class SafetyMonitor:
                 return model
             if not refit:
                 return model
-        monitor = cls._fit_on(corpus, d, features, n_trees, seed, train_on)
+        monitor = cls._fit_on(corpus, d, features, n_trees, seed, train_on, prefixes_per_episode)
         monitor.info.holdout_report = report
         return monitor
 
     @property
     def rule(self) -> AlarmRule:
         return AlarmRule.from_dict(self.info.alarm_rule)
+
+    @property
+    def n_states(self) -> int:
+        return self.abstraction.n_states
 
     @classmethod
     def _fit_on(
@@ -207,13 +224,19 @@ class SafetyMonitor:
         n_trees: int,
         seed: int,
         train_on: str = "episodes",
+        prefixes_per_episode: int | None = None,
     ) -> SafetyMonitor:
         abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
         states = abstraction.transform(corpus.q_values)
         if train_on == "prefixes":
             rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
-            matrix = rows.matrix
-            labels = corpus.unsafe[corpus.step_episode[rows.row_step]]
+            keep = np.arange(rows.matrix.shape[0])
+            if prefixes_per_episode is not None:
+                keep = _sample_per_group(
+                    corpus.step_episode[rows.row_step], prefixes_per_episode, seed
+                )
+            matrix = rows.matrix[keep]
+            labels = corpus.unsafe[corpus.step_episode[rows.row_step[keep]]]
         else:
             matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
             labels = corpus.unsafe
@@ -284,42 +307,74 @@ class SafetyMonitor:
             "info": asdict(self.info),
             "n_features": self.abstraction.n_states,
         }
-        header["checksum"] = _checksum(header, arrays)
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as stream:
-            np.savez_compressed(
-                stream, header=np.array(json.dumps(header, sort_keys=True)), **arrays
-            )
+        write_monitor(path, header, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> SafetyMonitor:
-        path = Path(path)
-        if not path.is_file():
-            raise MonitorError(f"{path}: no such monitor file")
-        if not zipfile.is_zipfile(path):
-            raise MonitorError(f"{path}: not a smarla monitor file (not an .npz archive)")
-        try:
-            # allow_pickle=False: an object array (the only way npz can carry code) is refused.
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {name: data[name] for name in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise MonitorError(f"{path}: not a smarla monitor file ({exc})") from None
-        try:
-            header = json.loads(str(arrays.pop("header")))
-            if header.get("format") != MONITOR_FORMAT:
-                raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
-            expected = header.pop("checksum")
-            if _checksum(header, arrays) != expected:
-                raise MonitorError(f"{path}: checksum mismatch: the monitor file was modified")
-            info = MonitorInfo(**header["info"])
-            abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
-            ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
-        except MonitorError:
-            raise
-        except (KeyError, TypeError, ValueError) as exc:
-            raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+        """A SMARLA monitor file; `load_monitor` opens any kind."""
+        monitor = load_monitor(path)
+        if not isinstance(monitor, cls):
+            raise MonitorError(f"{path}: a {monitor.info.model} monitor, not a SMARLA one")
+        return monitor
+
+    @classmethod
+    def from_file(cls, path: Path, header: dict, arrays: dict) -> SafetyMonitor:
+        info = MonitorInfo(**header["info"])
+        abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
+        ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
         return cls(abstraction, ensemble, info)
+
+
+def write_monitor(path: str | Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
+    header = dict(header, checksum=_checksum(header, arrays))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as stream:
+        np.savez_compressed(stream, header=np.array(json.dumps(header, sort_keys=True)), **arrays)
+
+
+def load_monitor(path: str | Path):
+    """A monitor file of any kind: SafetyMonitor (SMARLA) or BoostedMonitor (hybrid/step)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MonitorError(f"{path}: no such monitor file")
+    if not zipfile.is_zipfile(path):
+        raise MonitorError(f"{path}: not a smarla monitor file (not an .npz archive)")
+    try:
+        # allow_pickle=False: an object array (the only way npz can carry code) is refused.
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise MonitorError(f"{path}: not a smarla monitor file ({exc})") from None
+    try:
+        header = json.loads(str(arrays.pop("header")))
+        if header.get("format") != MONITOR_FORMAT:
+            raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
+        expected = header.pop("checksum")
+        if _checksum(header, arrays) != expected:
+            raise MonitorError(f"{path}: checksum mismatch: the monitor file was modified")
+        model = header["info"].get("model", "smarla")
+        if model == "smarla":
+            return SafetyMonitor.from_file(path, header, arrays)
+        if model in ("hybrid", "step"):
+            from .hybrid import BoostedMonitor
+
+            return BoostedMonitor.from_file(path, header, arrays)
+        raise MonitorError(f"{path}: unknown monitor model {model!r}")
+    except MonitorError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+
+
+def _sample_per_group(groups: np.ndarray, k: int, seed: int) -> np.ndarray:
+    """Indices of at most k members of each group (groups sorted), drawn uniformly."""
+    rng = np.random.default_rng(seed)
+    keys = rng.random(len(groups))
+    order = np.lexsort((keys, groups))  # random order within each group
+    starts = np.searchsorted(groups[order], groups[order], side="left")
+    rank = np.arange(len(groups)) - starts
+    return np.sort(order[rank < k])
 
 
 def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -344,4 +399,12 @@ def _checksum(header: dict, arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-__all__ = ["CRITERIA", "FREQUENCY", "PRESENCE", "MonitorInfo", "RiskCurves", "SafetyMonitor"]
+__all__ = [
+    "CRITERIA",
+    "FREQUENCY",
+    "PRESENCE",
+    "MonitorInfo",
+    "RiskCurves",
+    "SafetyMonitor",
+    "load_monitor",
+]

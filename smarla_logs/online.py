@@ -2,7 +2,9 @@
 
 Each tree keeps its current root-to-leaf path. When a step changes one feature (a new abstract
 state for presence features, any seen state for frequency), only trees whose path tests that
-feature can move, and they are re-walked from the first node that tests it.
+feature can move, and they are re-walked from the first node that tests it (SMARLA).
+The hybrid's features change every step, so OnlineBoostedMonitor builds the step's row and walks
+every tree with the routine replay uses. StickyAlarms is the rule's bookkeeping for both.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from .abstraction import UNSEEN
 from .calibration import AlarmRule
 from .features import PRESENCE
 from .monitor import CRITERIA, SafetyMonitor, Z
+from .step_features import q_statistics
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,41 @@ class Risk:
     first_alarm_step: int | None  # the rule's first alarm so far (sticky decision)
     alarms: dict[str, bool]  # criterion -> its value crosses the rule's threshold at t
     first_alarm: dict[str, int | None]  # criterion -> first such step so far
+
+
+class StickyAlarms:
+    """Per episode: whether the rule fires at each step, and the first step it fired."""
+
+    def __init__(self, rule: AlarmRule, alarm_on_unseen: bool):
+        self.rule, self.alarm_on_unseen = rule, alarm_on_unseen
+        self.t = 0
+        self.first_alarm: dict[str, int | None] = dict.fromkeys(CRITERIA)
+
+    def risk(self, p: float, sigma: float, low: float, up: float, unseen: int, extra=None) -> Risk:
+        values = {"upper": up, "probability": p, "lower": low} | (extra or {})
+        alarms = {}
+        for criterion in dict.fromkeys([*CRITERIA, self.rule.statistic]):
+            alarm = bool(self.rule.fires(values[criterion])) or (
+                self.alarm_on_unseen and unseen > 0
+            )
+            alarms[criterion] = alarm
+            if alarm and self.first_alarm.get(criterion) is None:
+                self.first_alarm[criterion] = self.t
+        statistic = self.rule.statistic
+        risk = Risk(
+            self.t,
+            p,
+            sigma,
+            low,
+            up,
+            unseen,
+            alarms[statistic],
+            self.first_alarm.get(statistic),
+            alarms,
+            dict(self.first_alarm),
+        )
+        self.t += 1
+        return risk
 
 
 class OnlineMonitor:
@@ -56,9 +94,8 @@ class OnlineMonitor:
         for tree in range(ensemble.n_trees):
             leaf, path = ensemble.leaf_from(tree, 0, self._features)
             self._set_path(tree, path, leaf)
-        self._t = 0
         self._unseen = 0
-        self._first_alarm: dict[str, int | None] = dict.fromkeys(CRITERIA)
+        self._alarms = StickyAlarms(self.rule, self.alarm_on_unseen)
 
     def _set_path(self, tree: int, path: list[tuple[int, int]], leaf: int) -> None:
         first: dict[int, int] = {}
@@ -83,30 +120,7 @@ class OnlineMonitor:
         p = float(self._probs.mean())
         sigma = float(self._probs.std())
         half = self._half_scale * sigma
-        values = {"upper": p + half, "probability": p, "lower": p - half}
-        alarms = {}
-        for criterion in CRITERIA:
-            alarm = bool(self.rule.fires(values[criterion])) or (
-                self.alarm_on_unseen and self._unseen > 0
-            )
-            alarms[criterion] = alarm
-            if alarm and self._first_alarm[criterion] is None:
-                self._first_alarm[criterion] = self._t
-        statistic = self.rule.statistic
-        risk = Risk(
-            self._t,
-            p,
-            sigma,
-            p - half,
-            p + half,
-            self._unseen,
-            alarms[statistic],
-            self._first_alarm[statistic],
-            alarms,
-            dict(self._first_alarm),
-        )
-        self._t += 1
-        return risk
+        return self._alarms.risk(p, sigma, p - half, p + half, self._unseen)
 
     def _rewalk(self, feature: int) -> None:
         for tree, first in enumerate(self._first_test):
@@ -116,3 +130,33 @@ class OnlineMonitor:
             path = self._paths[tree]
             leaf, tail = self._ensemble.leaf_from(tree, path[position][0], self._features)
             self._set_path(tree, path[:position] + tail, leaf)
+
+
+class OnlineBoostedMonitor:
+    """The hybrid (or step) monitor step by step: the features row of this step, one call to
+    the same tree evaluation replay uses (bit-identical P)."""
+
+    def __init__(self, monitor, threshold: float | None = None, alarm_on_unseen: bool = False):
+        self.monitor = monitor
+        self.rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
+        self.alarm_on_unseen = alarm_on_unseen
+        self._features = monitor.online_features()
+        self.start_episode()
+
+    def start_episode(self) -> None:
+        self._features.start_episode()
+        self._unseen = 0
+        self._alarms = StickyAlarms(self.rule, self.alarm_on_unseen)
+
+    def step(self, q_values: np.ndarray) -> Risk:
+        abstraction = self.monitor.abstraction
+        state = UNSEEN if abstraction is None else abstraction.state_of(q_values)
+        if abstraction is not None and state == UNSEEN:
+            self._unseen += 1
+        row = self._features.row(q_values, state)
+        p = float(self.monitor.trees.probability(row[None, :])[0])
+        extra = {
+            name: float(value[0])
+            for name, value in q_statistics(np.asarray(q_values)[None, :]).items()
+        }
+        return self._alarms.risk(p, 0.0, p, p, self._unseen, extra)

@@ -98,6 +98,7 @@ def risk_frame(
             "sigma": curves.sigma,
             "low": curves.low,
             "up": curves.up,
+            "score": curves.value(rule.statistic),
             "unseen": curves.unseen,
             "unsafe": corpus.unsafe[curves.episode_index],
         }

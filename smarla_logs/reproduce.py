@@ -16,10 +16,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
+
 from . import __version__
 from .corpus import load_corpus
+from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
 from .evaluation.report import write_report
+from .evaluation.warning_level_search import search_warning_levels
 from .monitor import SafetyMonitor
 
 # (train episodes, test episodes) per scale; "paper" are the paper's corpus sizes.
@@ -29,6 +33,8 @@ SCALES = {
     "tiny": {"cartpole": (120, 60), "mountaincar": (120, 60), "highway": (60, 30)},  # tests
 }
 TRAIN_SEED, TEST_SEED = 0, 1_000_000
+DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluations rerun
+COMPARISON_SEEDS = (0, 1, 2, 3, 4)
 
 
 @dataclass
@@ -162,7 +168,12 @@ def reproduce_case(
         summary = runner.run(
             case,
             f"evaluate-{name}",
-            {"monitor": _file_digest(monitor_path), "test": test.fingerprint(), "lag": lag},
+            {
+                "monitor": _file_digest(monitor_path),
+                "test": test.fingerprint(),
+                "lag": lag,
+                "digest": DIGEST_VERSION,
+            },
             [report_dir / "summary.json"],
             lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
                 _summary_digest(
@@ -176,7 +187,77 @@ def reproduce_case(
             "train_on": train_on,
             "report": str(report_dir),
         }
+    results["calibrated"] = reproduce_calibrated(case, runner, train, test)
     return results
+
+
+def reproduce_calibrated(case: str, runner: StageRunner, train, test) -> dict:
+    """Beyond the paper: the project's default monitor (level by calibrated early warning,
+    rule calibrated to the 5% budget) and the side-by-side comparison at its level."""
+    root = runner.root / case
+    data = {"train": train.fingerprint(), "test": test.fingerprint(), "version": __version__}
+    search = runner.run(
+        case,
+        "level-search-calibrated",
+        {"train": train.fingerprint(), "version": __version__},
+        [],
+        lambda: search_warning_levels(
+            train,
+            on_trial=lambda t: runner.log(
+                f"{case}/level-search-calibrated: {t.stage} d={t.d:.4g} ({t.n_states} "
+                f"states), recall {t.recall:.3f}, {t.remaining_pct:.1f}% left"
+            ),
+        ).to_dict(),
+    )
+    d = search["chosen_d"]
+    monitor_path = root / "monitor-calibrated.npz"
+    runner.run(
+        case,
+        "fit-calibrated",
+        {"train": train.fingerprint(), "d": d, "version": __version__},
+        [monitor_path],
+        lambda: SafetyMonitor.fit(train, d).save(monitor_path),
+    )
+    report_dir = root / "report-calibrated"
+    summary = runner.run(
+        case,
+        "evaluate-calibrated",
+        {"monitor": _file_digest(monitor_path), **data, "digest": DIGEST_VERSION},
+        [report_dir / "summary.json"],
+        lambda: _summary_digest(write_report(SafetyMonitor.load(monitor_path), test, report_dir)),
+    )
+    comparison_dir = root / "comparison"
+
+    def compare_stage() -> dict:
+        comparison_dir.mkdir(parents=True, exist_ok=True)
+        return write_comparison(
+            train,
+            test,
+            d,
+            "presence",
+            comparison_dir,
+            COMPARISON_SEEDS,
+            on_fit=lambda name, seed: runner.log(f"{case}/compare: {name}, seed {seed}"),
+        )
+
+    runner.run(
+        case,
+        "compare",
+        {**data, "d": d, "seeds": list(COMPARISON_SEEDS), "outputs": 4},
+        [comparison_dir / "comparison.csv"],
+        compare_stage,
+    )
+    return {
+        "search": {k: search[k] for k in ("chosen_d", "at_edge", "false_alarm_rate")},
+        "summary": summary,
+        # From the per-seed files, so a change in how they are summarised needs no rerun.
+        "comparison": summarise(pd.read_csv(comparison_dir / "comparison.csv")).to_dict(
+            orient="records"
+        ),
+        "signals": top_signals(pd.read_csv(comparison_dir / "comparison_gain.csv")).to_dict(
+            orient="records"
+        ),
+    }
 
 
 def _trial_line(case: str, tag: str, trial: LevelTrial) -> str:
@@ -216,4 +297,6 @@ def _summary_digest(summary: dict) -> dict:
         "n_states": summary["monitor"]["n_states"],
         "holdout": summary["monitor"]["holdout_report"].get("macro avg", {}),
         "corpus": summary["corpus"],
+        "rule": summary["alarm_rule"],
+        "rule_decisions": summary["rule_decisions"],
     }

@@ -98,3 +98,28 @@ def test_shipped_cases_keep_the_budget(case) -> None:
     safe = ~test.unsafe
     assert (first[safe] >= 0).mean() <= noise_bound(RATE, int(safe.sum()))
     assert (first[safe] == 0).mean() <= RATE  # no t=0 alarm storm
+
+
+def test_t0_storm_warning_allows_noise_only_for_a_calibrated_rule() -> None:
+    from types import SimpleNamespace
+
+    from smarla_logs.evaluation.rule_checks import rule_warnings
+    from smarla_logs.monitor import RiskCurves
+
+    n, length = 300, 4
+    offsets = np.arange(n + 1) * length
+    values = np.full(n * length, 0.1)
+
+    def warnings_for(rule, t0_alarming: int) -> list[str]:
+        v = values.copy()
+        v[offsets[:t0_alarming]] = 0.9  # these safe episodes alarm at t=0
+        curves = RiskCurves(
+            np.repeat(np.arange(n), length), np.tile(np.arange(length), n), v, 0 * v, v, v, 0 * v
+        )
+        corpus = SimpleNamespace(offsets=offsets, unsafe=np.zeros(n, dtype=bool))
+        return rule_warnings(rule, curves, corpus, "test episodes")
+
+    calibrated = AlarmRule("calibrated", "upper", 0.5, RATE, 100, 100)
+    assert not warnings_for(calibrated, 18)  # 6%: within 5% + 2 sd (7.5%) on 300 episodes
+    assert "alarms at t=0 on 10%" in warnings_for(calibrated, 30)[0]  # beyond the noise
+    assert warnings_for(AlarmRule.fixed(0.5), 18)  # a fixed rule promises nothing: 6% > 5%

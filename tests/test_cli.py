@@ -97,8 +97,17 @@ def test_train_without_d_chooses_a_level_and_replay_alarms_on_unseen(
     assert result.returncode == 0, result.stderr
     assert "chose d=" in result.stdout
     fine = tmp_path / "fine.npz"  # a fine level: the test logs visit states training never saw
-    result = smarla(
-        "train", synthetic_logs / "train.mcap", "--out", fine, "--trees", "5", "--d", "0.5"
+    result = smarla(  # SMARLA: its vocabulary is what --alarm-on-unseen reads
+        "train",
+        synthetic_logs / "train.mcap",
+        "--out",
+        fine,
+        "--trees",
+        "5",
+        "--d",
+        "0.5",
+        "--model",
+        "smarla",
     )
     assert result.returncode == 0, result.stderr
     out = tmp_path / "r"
@@ -141,3 +150,44 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
         assert (out / case / "monitor.npz").is_file() and (out / case / f"{case}.rrd").is_file()
         assert (out / case / "report" / "index.md").is_file()
     assert (out / "index.md").read_text().startswith("# smarla analysis")
+
+
+def test_select_level_paper_method_json(synthetic_logs) -> None:
+    result = smarla(
+        "select-level", synthetic_logs / "train.mcap", "--method", "paper", "--trees", "3", "--json"
+    )
+    assert result.returncode == 0, result.stderr
+    search = strict_json(result.stdout)
+    assert search["method"] == "paper" and search["chosen_d"] > 0
+
+
+def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
+    """`train --model hybrid` writes a hybrid monitor; replay, online-equal columns and the
+    side-by-side comparison of `evaluate --train` all run on it."""
+    import pandas as pd
+    from test_calibration import write_shared_prefix_corpus
+
+    train = write_shared_prefix_corpus(tmp_path / "train.mcap", 160, 1)
+    test = write_shared_prefix_corpus(tmp_path / "test.mcap", 60, 2)
+    monitor = tmp_path / "hybrid.npz"
+    result = smarla("train", train, "--out", monitor, "--model", "hybrid", "--d", "0.5")
+    assert result.returncode == 0, result.stderr
+    assert "hybrid model" in result.stdout and "alarm rule:" in result.stdout
+    out = tmp_path / "r"
+    result = smarla("replay", monitor, test, "--out", out)
+    assert result.returncode == 0, result.stderr
+    risk = pd.read_parquet(out / "risk.parquet")
+    assert (risk.sigma == 0).all() and "score" in risk.columns
+    report = tmp_path / "e"
+    result = smarla("evaluate", monitor, test, "--out", report, "--train", train, "--seeds", "1")
+    assert result.returncode == 0, result.stderr
+    summary = strict_json((report / "summary.json").read_text())
+    assert [row["monitor"] for row in summary["comparison"]] == [
+        "smarla",
+        "smarla-prefixes",
+        "hybrid",
+        "step-classifier",
+        "q-threshold",
+    ]
+    assert (report / "roc_auc_by_step.png").is_file()
+    assert "Monitors side by side" in (report / "index.md").read_text()

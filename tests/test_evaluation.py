@@ -178,6 +178,8 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     assert first.returncode == 0, first.stderr
     text = (tmp_path / "results.md").read_text()
     assert "| cartpole | default | upper |" in text and "(22 / 41.36 / 105)" in text
+    assert "| cartpole | paper |" in text and "| cartpole | calibrated |" in text
+    assert "Monitors side by side" in text and "| hybrid |" in text
     second = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert second.returncode == 0
-    assert second.stdout.count("cached") >= 6
+    assert second.stdout.count("cached") >= 10

@@ -9,6 +9,7 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
+from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from . import (
     REPO_ROOT,
     LogPaths,
@@ -20,14 +21,19 @@ from . import (
     shipped_agent,
     warn_lost,
 )
+from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
 from .options import (
     Case,
+    FalseAlarmRateOption,
     Features,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
     LagOption,
+    LevelMethod,
     Scale,
+    TrainOn,
+    TrainOnOption,
     TreesOption,
 )
 
@@ -39,45 +45,122 @@ def evaluate(
     out: Annotated[Path, typer.Option("--out", help="report folder")],
     threshold: FixedThresholdOption = None,
     lag: LagOption = False,
+    train: Annotated[
+        list[Path] | None,
+        typer.Option(
+            help="the monitor's training logs: also compare SMARLA, prefix training, the "
+            "hybrid and two Q-value baselines at the monitor's budget (see --seeds)"
+        ),
+    ] = None,
+    seeds: Annotated[
+        int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
+    ] = 5,
 ) -> None:
-    """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json."""
+    """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
+    with --train, monitors side by side at one false-alarm budget."""
+    from ..calibration import DEFAULT_FALSE_ALARM_RATE
     from ..corpus import load_corpus
     from ..evaluation.report import write_report
-    from ..monitor import SafetyMonitor
+    from ..monitor import check_corpus_fits, load_monitor
 
-    monitor = SafetyMonitor.load(monitor_file)
+    monitor = load_monitor(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
+    train_corpus = None
+    if train:
+        train_corpus = load_corpus(train)
+        check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     summary = write_report(monitor, corpus, fresh_output_folder(out), threshold, lag)
     _print_decisions(summary, summary["threshold"])
     for warning in summary["warnings"]:
         err_console.print(f"warning: {warning}")
+    if train_corpus is not None:
+        from ..evaluation.comparison import CANDIDATES, write_comparison
+
+        rate = monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
+        features = monitor.info.features if monitor.info.model == "smarla" else "presence"
+        with progress_bar() as progress:
+            task = progress.add_task("comparing monitors", total=seeds * len(CANDIDATES), note="")
+            comparison = write_comparison(
+                train_corpus,
+                corpus,
+                monitor.info.d,
+                features,
+                out,
+                tuple(range(seeds)),
+                rate,
+                on_fit=lambda name, seed: progress.update(
+                    task, advance=1, note=f"{name}, seed {seed}"
+                ),
+            )
+        with open(out / "index.md", "a") as index:
+            index.write("\n" + comparison["markdown"])
+        summary["comparison"] = comparison["table"]
+        (out / "summary.json").write_text(jsonout.dumps(summary))
+        _print_comparison(comparison["table"], rate)
     console.print(f"report: {out / 'index.md'}")
+
+
+def _print_comparison(rows: list[dict], rate: float) -> None:
+    table = Table(title=f"monitors at a {rate:.0%} false-alarm budget (mean [min-max] over seeds)")
+    columns = ("monitor", "caught", "false alarms %", "decision step", "episode left %", "mean AUC")
+    for column in columns:
+        table.add_column(column, justify="right")
+    for row in rows:
+        table.add_row(*(str(row[c]) for c in columns))
+    console.print(table)
 
 
 @app.command("select-level")
 def select_level(
     logs: LogPaths,
+    method: Annotated[
+        LevelMethod,
+        typer.Option(
+            help="calibrated: early warning at the false-alarm budget on the calibration "
+            "episodes (what `smarla train` uses); paper: RQ4, hold-out F1 then the plateau"
+        ),
+    ] = LevelMethod.calibrated,
     test: Annotated[
         list[Path] | None,
-        typer.Option(help="test logs for step 2 (default: the hold-out episodes)"),
+        typer.Option(help="paper method only: test logs for step 2 (default: the hold-out)"),
     ] = None,
     features: FeaturesOption = Features.presence,
+    train_on: TrainOnOption = TrainOn.episodes,
     trees: TreesOption = 100,
     seed: ForestSeedOption = 0,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
 ) -> None:
-    """RQ4: coarse-to-fine search over d (hold-out macro F1), then the earliest plateau."""
+    """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
     from ..corpus import load_corpus
 
-    search = run_level_search(
-        load_corpus(logs),
-        load_corpus(test) if test else None,
-        features.value,
-        trees,
-        seed,
-        show_table=not as_json,
-    )
+    if method is LevelMethod.calibrated:
+        if test:
+            raise typer.BadParameter(
+                "the calibrated method never looks at test logs; --test is for --method paper",
+                param_hint="'--test'",
+            )
+        search = run_warning_level_search(
+            load_corpus(logs), features.value, trees, seed, false_alarm_rate, train_on.value
+        )
+        if not as_json:
+            print_warning_search(search)
+            if search.at_edge:
+                err_console.print(edge_warning(search))
+    else:
+        if train_on is not TrainOn.episodes:
+            raise typer.BadParameter(
+                "the paper's RQ4 search trains on whole episodes", param_hint="'--train-on'"
+            )
+        search = run_level_search(
+            load_corpus(logs),
+            load_corpus(test) if test else None,
+            features.value,
+            trees,
+            seed,
+            show_table=not as_json,
+        )
     if as_json:
         print(jsonout.dumps(search.to_dict()))
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -19,6 +20,8 @@ from .options import (
     ForestSeedOption,
     LagOption,
     LevelOption,
+    Model,
+    ModelOption,
     ThresholdOption,
     TrainOn,
     TrainOnOption,
@@ -35,48 +38,21 @@ def fit_monitor(
     out: Path,
     train_on: str = "episodes",
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    model: str = "smarla",
 ):
     """Chooses d when none is given, fits, calibrates, saves, prints the report and warnings."""
     from ..evaluation.rule_checks import rule_warnings
-    from ..evaluation.warning_level_search import search_warning_levels
-    from ..monitor import SafetyMonitor
+    from ..evaluation.warning_level_search import fit_calibrated
 
     if d is None:
-        with progress_bar() as progress:
-            task = progress.add_task("choosing level d", total=None, note="")
-
-            def on_trial(trial) -> None:
-                progress.update(
-                    task,
-                    advance=1,
-                    note=f"d={trial.d:.4g}: {trial.n_states} states, recall {trial.recall:.3f}",
-                )
-
-            search = search_warning_levels(
-                corpus,
-                features,
-                n_trees=trees,
-                seed=seed,
-                false_alarm_rate=false_alarm_rate,
-                train_on=train_on,
-                on_trial=on_trial,
-            )
+        search = run_warning_level_search(
+            corpus, features, trees, seed, false_alarm_rate, train_on, model
+        )
         print_warning_search(search)
         d = search.chosen_d
         if search.at_edge:
-            err_console.print(
-                f"warning: the chosen level d={d:.4g} ({search.chosen.n_states} abstract states) "
-                "is at the edge of the searched range; a level outside it may warn better"
-            )
-    monitor = SafetyMonitor.fit(
-        corpus,
-        d,
-        features,
-        n_trees=trees,
-        seed=seed,
-        train_on=train_on,
-        false_alarm_rate=false_alarm_rate,
-    )
+            err_console.print(edge_warning(search))
+    monitor = fit_calibrated(corpus, d, model, features, trees, seed, false_alarm_rate, train_on)
     try:
         monitor.save(out)
     except OSError as exc:
@@ -99,12 +75,25 @@ def fit_monitor(
                 f"{row['f1-score']:.3f}",
                 str(int(row["support"])),
             )
-    console.print(table)
-    console.print(
-        f"monitor: d={info.d:.4g}, {monitor.abstraction.n_states} abstract states, "
-        f"{info.features} features, {info.n_trees} trees, trained on "
-        f"{info.train_episodes} episodes ({info.train_unsafe} unsafe) -> {out}"
+    if "macro avg" in report:
+        console.print(table)
+    kind = (
+        f"{info.features} features, {info.n_trees} trees"
+        if info.model == "smarla"
+        else f"hybrid model on its {info.features} features, {info.n_trees} boosted trees"
     )
+    level = (
+        f"d={info.d:.4g}, {monitor.n_states} abstract states"
+        if monitor.n_states
+        else "no abstract states (its fit episodes chose the step features)"
+    )
+    console.print(
+        f"monitor: {level}, {kind}, trained on {info.train_episodes} episodes "
+        f"({info.train_unsafe} unsafe) -> {out}"
+    )
+    if info.feature_importance:
+        top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
+        console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
     rule = monitor.rule
     console.print(f"alarm rule: {rule.describe()}")
     if rule.calibration_recall is not None:
@@ -119,6 +108,47 @@ def fit_monitor(
         for warning in rule_warnings(rule, curves, held_out, "hold-out episodes"):
             err_console.print(f"warning: {warning}")
     return monitor
+
+
+def run_warning_level_search(
+    corpus,
+    features: str,
+    trees: int,
+    seed: int,
+    false_alarm_rate: float,
+    train_on: str,
+    model: str = "smarla",
+):
+    """The calibrated level search behind a progress bar."""
+    from ..evaluation.warning_level_search import search_warning_levels
+
+    with progress_bar() as progress:
+        task = progress.add_task("choosing level d", total=None, note="")
+
+        def on_trial(trial) -> None:
+            progress.update(
+                task,
+                advance=1,
+                note=f"d={trial.d:.4g}: {trial.n_states} states, recall {trial.recall:.3f}",
+            )
+
+        return search_warning_levels(
+            corpus,
+            features,
+            n_trees=trees,
+            seed=seed,
+            false_alarm_rate=false_alarm_rate,
+            train_on=train_on,
+            on_trial=on_trial,
+            model=model,
+        )
+
+
+def edge_warning(search) -> str:
+    return (
+        f"warning: the chosen level d={search.chosen_d:.4g} ({search.chosen.n_states} abstract "
+        "states) is at the edge of the searched range; a level outside it may warn better"
+    )
 
 
 def print_warning_search(search) -> None:
@@ -145,7 +175,7 @@ def print_warning_search(search) -> None:
             f"{trial.recall:.3f}",
             f"{trial.remaining_pct:.1f}",
             "never" if trial.threshold is None else f"{trial.threshold:.4f}",
-            f"{trial.holdout_macro_f1:.3f}",
+            "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
     console.print(table)
@@ -168,8 +198,9 @@ def replay_to_folder(
         err_console.print(
             "warning: these logs were recorded with another agent than the monitor's training logs"
         )
-    unseen = monitor.abstraction.transform(corpus.q_values) < 0
-    if unseen.mean() > 0.5:
+    states = monitor.abstraction.transform(corpus.q_values) if monitor.abstraction else None
+    if states is not None and (states < 0).mean() > 0.5:
+        unseen = states < 0
         err_console.print(
             f"warning: {unseen.mean():.0%} of the steps are in abstract states the monitor "
             "never saw in training (another agent's logs, or a d too fine for this corpus?); "
@@ -212,6 +243,15 @@ def replay_to_folder(
     return summary
 
 
+def check_model_options(model: Model, features: Features, train_on: TrainOn) -> None:
+    if model is Model.hybrid and features is not Features.presence:
+        raise typer.BadParameter("the hybrid model has its own features", param_hint="'--features'")
+    if model is Model.hybrid and train_on is not TrainOn.episodes:
+        raise typer.BadParameter(
+            "the hybrid model always trains on prefixes", param_hint="'--train-on'"
+        )
+
+
 @app.command()
 def train(
     logs: LogPaths,
@@ -222,14 +262,18 @@ def train(
     seed: ForestSeedOption = 0,
     train_on: TrainOnOption = TrainOn.episodes,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    model: ModelOption = Model.hybrid,
 ) -> None:
-    """Train a SMARLA monitor: fit on 70% of the episodes, calibrate its alarm rule to the
+    """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30%; without --d, choose the level by early warning."""
     from ..corpus import load_corpus
 
+    check_model_options(model, features, train_on)
     corpus = load_corpus(logs)
     warn_lost(corpus)
-    fit_monitor(corpus, d, features.value, trees, seed, out, train_on.value, false_alarm_rate)
+    fit_monitor(
+        corpus, d, features.value, trees, seed, out, train_on.value, false_alarm_rate, model.value
+    )
 
 
 @app.command()
@@ -243,9 +287,14 @@ def replay(
 ) -> None:
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
     from ..corpus import load_corpus
-    from ..monitor import SafetyMonitor
+    from ..monitor import load_monitor
 
-    monitor = SafetyMonitor.load(monitor_file)
+    monitor = load_monitor(monitor_file)
+    if alarm_on_unseen and monitor.n_states == 0:
+        err_console.print(
+            "warning: this monitor uses no abstract states (its design chose the step "
+            "features), so --alarm-on-unseen never fires"
+        )
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     replay_to_folder(monitor, corpus, fresh_output_folder(out), threshold, lag, alarm_on_unseen)
@@ -261,6 +310,7 @@ def analyse(
     seed: ForestSeedOption = 0,
     train_on: TrainOnOption = TrainOn.episodes,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    model: ModelOption = Model.hybrid,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode."""
@@ -270,6 +320,7 @@ def analyse(
     from ..evaluation.report import markdown_table, write_report
     from .viz_command import viz
 
+    check_model_options(model, features, train_on)
     if not samples.is_dir():
         raise SmarlaError(f"{samples}: no such folder")
     fresh_output_folder(out)
@@ -290,6 +341,7 @@ def analyse(
             monitor_file,
             train_on.value,
             false_alarm_rate,
+            model.value,
         )
         test = load_corpus([case_dir / "test"])
         summary = replay_to_folder(
@@ -307,7 +359,7 @@ def analyse(
         )
         summary.insert(0, "case", case_dir.name)
         summary.insert(1, "d", monitor.info.d)
-        summary.insert(2, "abstract_states", monitor.abstraction.n_states)
+        summary.insert(2, "abstract_states", monitor.n_states)
         summaries.append(summary)
     table = pd.concat(summaries, ignore_index=True)
     table.to_csv(out / "summary.csv", index=False)

@@ -25,6 +25,16 @@ class TrainOn(StrEnum):
     prefixes = "prefixes"
 
 
+class Model(StrEnum):
+    smarla = "smarla"
+    hybrid = "hybrid"
+
+
+class LevelMethod(StrEnum):
+    calibrated = "calibrated"
+    paper = "paper"
+
+
 class Scale(StrEnum):
     paper = "paper"
     small = "small"
@@ -43,6 +53,12 @@ def _unit_interval(value: float | None) -> float | None:
     return value
 
 
+def _open_unit_interval(value: float) -> float:
+    if not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise typer.BadParameter(f"must be a number strictly between 0 and 1, got {value}")
+    return value
+
+
 def _positive_finite(value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise typer.BadParameter(f"must be a finite number > 0, got {value}")
@@ -53,6 +69,14 @@ FeaturesOption = Annotated[Features, typer.Option(help="abstract-state features"
 TrainOnOption = Annotated[
     TrainOn,
     typer.Option(help="training rows: whole episodes (the paper) or every prefix"),
+]
+ModelOption = Annotated[
+    Model,
+    typer.Option(
+        help="hybrid (default): one boosted model over abstract-state risk and the Q-values' "
+        "own signals, or a simpler design where its fit episodes say it warns better; smarla: "
+        "the paper's forest over abstract states (README: Results compares them)"
+    ),
 ]
 TreesOption = Annotated[int, typer.Option(min=1, help="trees in the random forest")]
 ForestSeedOption = Annotated[
@@ -82,7 +106,7 @@ FixedThresholdOption = Annotated[
 FalseAlarmRateOption = Annotated[
     float,
     typer.Option(
-        callback=_unit_interval,
+        callback=_open_unit_interval,
         help="false-alarm budget A: at most this share of safe episodes may ever alarm",
     ),
 ]

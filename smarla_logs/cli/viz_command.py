@@ -40,7 +40,7 @@ def viz(
     from ..calibration import AlarmRule
     from ..corpus import load_corpus
     from ..logformat.reader import read_vehicles
-    from ..monitor import SafetyMonitor, check_corpus_fits
+    from ..monitor import check_corpus_fits, load_monitor
     from ..replay import pick_examples
     from ..viz.episodes import episode_views
     from ..viz.recording import write_recording
@@ -51,7 +51,7 @@ def viz(
         fresh_output_folder(pictures)
     if screenshot is not None:
         output_file(screenshot)
-    monitor = SafetyMonitor.load(monitor_file)
+    monitor = load_monitor(monitor_file)
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)

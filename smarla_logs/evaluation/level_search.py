@@ -46,6 +46,7 @@ class LevelSearch:
 
     def to_dict(self) -> dict:
         return {
+            "method": "paper",
             "chosen_d": self.chosen_d,
             "best_range": self.best_range,
             "operation_set": self.operation_set,

@@ -220,7 +220,7 @@ def write_report(
     at_threshold = table[table.threshold == threshold]
     summary = {
         "case": case,
-        "monitor": vars(monitor.info) | {"n_states": monitor.abstraction.n_states},
+        "monitor": vars(monitor.info) | {"n_states": monitor.n_states},
         "threshold": threshold,
         "alarm_rule": rule.to_dict() | {"description": rule.describe()},
         "rule_decisions": rule_row,
@@ -266,6 +266,20 @@ def write_report(
         markdown_table(table),
         "",
     ]
+    if monitor.info.feature_importance:
+        shares = sorted(monitor.info.feature_importance.items(), key=lambda item: -item[1])
+        lines += [
+            "## Which signals carry the warning",
+            "",
+            "The boosted model's share of split gain per feature (top 8).",
+            "",
+            markdown_table(
+                pd.DataFrame(
+                    [{"feature": n, "gain share %": round(g * 100, 1)} for n, g in shares[:8]]
+                )
+            ),
+            "",
+        ]
     if search is not None:
         lines += [
             "## Abstraction-level search (RQ4)",

@@ -112,6 +112,7 @@ def render(
                 f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
                 f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |"
             )
+    lines += _calibrated_section(results)
     if discussion:
         lines += ["", discussion.strip()]
     lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]
@@ -123,3 +124,78 @@ def render(
         lines.append(f"| {timing['case']} | {timing['stage']} | {cell} |")
     lines.append("")
     return "\n".join(lines)
+
+
+def _calibrated_section(results: dict) -> list[str]:
+    """Beyond the paper: the paper's rule against the calibrated default, and the monitors side
+    by side at the 5% budget with their seed spread."""
+    cases = {case: r["calibrated"] for case, r in results.items() if "calibrated" in r}
+    if not cases:
+        return []
+    lines = [
+        "",
+        "## SMARLA: the paper's rule and the calibrated rule",
+        "",
+        "Paper: level by RQ4, forest refitted on all training episodes, alarm when the upper "
+        "bound >= 0.5. Calibrated: level by early warning at the budget, forest fitted on 70% "
+        "of the training episodes, alarm when the upper bound exceeds the split-conformal "
+        "threshold set on the other 30% (5% false-alarm budget). Both on the same test logs; "
+        "decision step and remaining % over caught unsafe episodes.",
+        "",
+        "| case | rule | d (states) | threshold | caught | false alarms | decision step avg "
+        "| remaining % |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for case, calibrated in cases.items():
+        paper_summary = results[case]["variants"].get("default", {})
+        for name, summary in (("paper", paper_summary), ("calibrated", calibrated["summary"])):
+            rule = summary.get("rule_decisions")
+            if rule is None:
+                continue
+            threshold = summary["rule"]["threshold"]
+            safe = rule["FP"] + rule["TN"]
+            lines.append(
+                f"| {case} | {name} | {summary['d']:.4g} ({summary['n_states']}) | "
+                f"{'never' if threshold is None else f'{threshold:.3f}'} | "
+                f"{rule['TP']}/{rule['unsafe']} | {rule['FP']} ({rule['FP'] / max(1, safe):.1%}) "
+                f"| {_num(rule['decision_avg'])} | {_num(rule['remaining_pct_avg'])} |"
+            )
+    lines += [
+        "",
+        "## Monitors side by side at the 5% budget (5 seeds)",
+        "",
+        "Each seed draws the fit/calibration split and the models; all at the calibrated "
+        "level d above; mean [min-max] over seeds. smarla: the paper's forest on whole "
+        "episodes; smarla-prefixes: trained on up to 32 prefixes per episode; hybrid: "
+        "`--model hybrid`, the project's default (detail: the design its fit episodes chose, "
+        "docs/monitors.md); "
+        "step-classifier: boosted trees on (Q-vector, t, Q-gap); q-threshold: the best single "
+        "Q statistic (Q-gap or max Q, either sign), chosen on the fit part. Per-step ROC AUC "
+        "plots: `CASE/comparison/roc_auc_by_step.png` in the run folder.",
+        "",
+    ]
+    columns = (
+        "monitor",
+        "caught",
+        "recall %",
+        "false alarms %",
+        "decision step",
+        "episode left %",
+        "mean AUC",
+        "detail",
+    )
+    for case, calibrated in cases.items():
+        lines += [f"**{case}**", "", "| " + " | ".join(columns) + " |"]
+        lines.append("|" + "---|" * len(columns))
+        for row in calibrated["comparison"]:
+            lines.append("| " + " | ".join(str(row[c]) for c in columns) + " |")
+        signals = calibrated.get("signals") or []
+        if signals:
+            lines += [
+                "",
+                "Hybrid signals (share of split gain, mean over seeds): "
+                + ", ".join(f"{s['feature']} {s['gain share %']}%" for s in signals[:5])
+                + ".",
+            ]
+        lines.append("")
+    return lines

@@ -22,10 +22,19 @@ def rule_warnings(rule: AlarmRule, curves: RiskCurves, corpus: Corpus, where: st
     budget = rule.false_alarm_rate if rule.kind != FIXED else DEFAULT_FALSE_ALARM_RATE
     warnings = []
     share = t0_alarm_share(curves, corpus, rule)
-    if share > budget:
+    # A calibrated rule keeps the budget in expectation; on n safe episodes its share moves by
+    # about sqrt(A(1-A)/n), so only a share beyond two of those says its first alarms are
+    # a storm rather than noise (a fixed rule promises nothing: the budget itself is the line).
+    allowed = budget
+    n_safe = int((~corpus.unsafe).sum())
+    if rule.kind != FIXED and n_safe:
+        allowed = budget + 2 * np.sqrt(budget * (1 - budget) / n_safe)
+    if share > allowed:
         warnings.append(
             f"the rule ({rule.describe()}) alarms at t=0 on {share:.0%} of the safe {where}, "
-            f"more than the {budget:.0%} budget: its first alarms say nothing about the episode"
+            f"more than the {budget:.0%} budget"
+            + ("" if allowed == budget else f" plus noise ({allowed:.1%})")
+            + ": its first alarms say nothing about the episode"
             + (
                 " (the paper's fixed threshold; drop --threshold for a calibrated one)"
                 if rule.kind == FIXED

@@ -10,7 +10,8 @@ coarser level. The test set is never looked at.
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
-of the range, then refined by geometric midpoints around the best.
+of the range and beats the level next to it (a tie says the level does not matter there), then
+refined by geometric midpoints around the best.
 """
 
 from __future__ import annotations
@@ -23,7 +24,13 @@ import numpy as np
 from ..abstraction import level_for_state_count
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..corpus import Corpus
+from ..errors import MonitorError
+from ..hybrid import BoostedMonitor
 from ..monitor import SafetyMonitor
+from ..step_features import HYBRID
+
+SMARLA = "smarla"
+MODELS = (SMARLA, HYBRID)
 
 MIN_STATES, MAX_STATES, COARSE_POINTS = 100, 100_000, 7
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
@@ -37,7 +44,7 @@ class WarningTrial:
     recall: float  # unsafe calibration episodes caught by the calibrated rule
     remaining_pct: float  # mean % of a caught episode left at its alarm (0 when none caught)
     threshold: float | None  # the calibrated threshold (None: never alarms)
-    holdout_macro_f1: float  # the paper's score, for comparison
+    holdout_macro_f1: float  # the paper's score, for comparison (NaN for the hybrid)
     stage: str  # "coarse", "widened" or "fine"
 
 
@@ -62,6 +69,36 @@ class WarningLevelSearch:
         }
 
 
+def fit_calibrated(
+    corpus: Corpus,
+    d: float,
+    model: str = SMARLA,
+    features: str = "presence",
+    n_trees: int = 100,
+    seed: int = 0,
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    train_on: str = "episodes",
+    choose: bool = True,
+):
+    """A monitor of either model, fitted and calibrated on the same split (choose: see
+    BoostedMonitor.fit)."""
+    if model == SMARLA:
+        return SafetyMonitor.fit(
+            corpus,
+            d,
+            features,
+            n_trees=n_trees,
+            seed=seed,
+            train_on=train_on,
+            false_alarm_rate=false_alarm_rate,
+        )
+    if model == HYBRID:
+        return BoostedMonitor.fit(
+            corpus, d, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate, choose=choose
+        )
+    raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
+
+
 def score_level(
     corpus: Corpus,
     d: float,
@@ -71,15 +108,16 @@ def score_level(
     rate: float,
     train_on: str,
     stage: str,
+    model: str = SMARLA,
 ) -> WarningTrial:
-    monitor = SafetyMonitor.fit(
-        corpus, d, features, n_trees=n_trees, seed=seed, train_on=train_on, false_alarm_rate=rate
+    monitor = fit_calibrated(
+        corpus, d, model, features, n_trees, seed, rate, train_on, choose=False
     )
     rule = monitor.rule
-    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
+    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", float("nan"))
     return WarningTrial(
         float(d),
-        monitor.abstraction.n_states,
+        monitor.n_states,
         float(rule.calibration_recall or 0.0),
         float(rule.calibration_remaining_pct or 0.0),
         rule.to_dict()["threshold"],
@@ -105,6 +143,7 @@ def search_warning_levels(
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     train_on: str = "episodes",
     on_trial: Callable[[WarningTrial], None] | None = None,
+    model: str = SMARLA,
 ) -> WarningLevelSearch:
     report = on_trial or (lambda trial: None)
     distinct = len(np.unique(corpus.q_values, axis=0))
@@ -115,7 +154,7 @@ def search_warning_levels(
         if target not in tried:
             d = level_for_state_count(corpus.q_values, target)
             tried[target] = score_level(
-                corpus, d, features, n_trees, seed, false_alarm_rate, train_on, stage
+                corpus, d, features, n_trees, seed, false_alarm_rate, train_on, stage, model
             )
             report(tried[target])
         return tried[target]
@@ -127,9 +166,15 @@ def search_warning_levels(
         best = best_trial(list(tried.values()))
         targets = sorted(tried)
         best_target = next(k for k in targets if tried[k] is best)
+        if len(targets) < 2:
+            break
         if best_target == targets[-1] and targets[-1] < ceiling:
+            if _tied(best, tried[targets[-2]]):
+                break
             trial_at(min(ceiling, targets[-1] * WIDEN_FACTOR), "widened")
         elif best_target == targets[0] and targets[0] > 2:
+            if _tied(best, tried[targets[1]]):
+                break
             trial_at(max(2, targets[0] // WIDEN_FACTOR), "widened")
         else:
             break
@@ -142,5 +187,14 @@ def search_warning_levels(
             trial_at(middle, "fine")
     trials = sorted(tried.values(), key=lambda t: t.n_states)
     best = best_trial(trials)
-    at_edge = best is trials[0] or best is trials[-1]
+    # At an edge, and better than the next level inward: a level beyond might be better still.
+    # (Tied with it, as when no level matters, nothing points outward.)
+    at_edge = False
+    for edge, inward in ((0, 1), (-1, -2)):
+        if best is trials[edge] and len(trials) > 1:
+            at_edge = not _tied(best, trials[inward])
     return WarningLevelSearch(best.d, false_alarm_rate, trials, at_edge)
+
+
+def _tied(a: WarningTrial, b: WarningTrial) -> bool:
+    return a.recall == b.recall and abs(a.remaining_pct - b.remaining_pct) <= LEAD_TOLERANCE_PCT

@@ -31,6 +31,7 @@ class EpisodeView:
     up: np.ndarray
     unseen: np.ndarray
     first_alarm: dict[str, int | None]
+    score: np.ndarray  # what the rule reads (up for SMARLA; a hybrid may read a Q statistic)
 
     @property
     def length(self) -> int:
@@ -40,6 +41,8 @@ class EpisodeView:
         """safe: the upper bound does not cross the rule's threshold; warning: it does, the
         lower bound does not (the band straddles it); alarm: even the lower bound crosses it."""
         rule = as_rule(rule)
+        if rule.statistic not in CRITERIA:  # a rule on a Q statistic: no band to straddle
+            return [ALARM if fires else SAFE for fires in rule.fires(self.score)]
         low, up = rule.fires(self.low), rule.fires(self.up)
         return [ALARM if lo else WARNING if u else SAFE for lo, u in zip(low, up, strict=True)]
 
@@ -51,8 +54,12 @@ def episode_views(
     roles: list[str],
     rule: AlarmRule | float,
 ) -> list[EpisodeView]:
-    """first_alarm: per criterion, its first crossing of the rule's threshold."""
-    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, rule)) for c in CRITERIA}
+    """first_alarm: per criterion (or the rule's own statistic, when it reads none of them),
+    its first crossing of the rule's threshold."""
+    rule = as_rule(rule)
+    criteria = CRITERIA if rule.statistic in CRITERIA else (rule.statistic,)
+    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, rule)) for c in criteria}
+    score = curves.value(rule.statistic)
     views = []
     for index, role in zip(indices, roles, strict=True):
         part = corpus.episode_slice(index)
@@ -72,8 +79,9 @@ def episode_views(
                 up=curves.up[part],
                 unseen=curves.unseen[part],
                 first_alarm={
-                    c: (int(first[c][index]) if first[c][index] >= 0 else None) for c in CRITERIA
+                    c: (int(first[c][index]) if first[c][index] >= 0 else None) for c in criteria
                 },
+                score=score[part],
             )
         )
     return views

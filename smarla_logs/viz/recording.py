@@ -20,6 +20,7 @@ import rerun.blueprint as rrb
 
 from ..calibration import AlarmRule
 from ..corpus import Corpus
+from ..monitor import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
 
@@ -89,9 +90,13 @@ def log_episode(
     _series(rec, f"{root}/risk/p", t, view.p, "P(t)", (230, 120, 20))
     _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
     _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
+    # The threshold goes beside what the rule reads: P's plot, or the rule's own statistic.
+    plot = "risk" if rule.statistic in CRITERIA else "rule"
+    if plot == "rule":
+        _series(rec, f"{root}/rule/{rule.statistic}", t, view.score, rule.statistic, (20, 120, 60))
     if np.isfinite(rule.threshold):  # a rule that never alarms has no line to draw
         line = np.full(view.length, rule.threshold)
-        _series(rec, f"{root}/risk/threshold", t, line, "threshold", (90, 90, 90))
+        _series(rec, f"{root}/{plot}/threshold", t, line, "threshold", (90, 90, 90))
     for i, name in enumerate(state_fields):
         _series(rec, f"{root}/state/{name}", t, view.states[:, i], name)
     for i, name in enumerate(action_names):
@@ -145,6 +150,9 @@ def blueprint(case: str, views: list[EpisodeView]) -> rrb.Blueprint:
     tabs = []
     for view in views:
         root = entity(view)
+        # A rule on a Q statistic (the hybrid may choose one) gets its own plot.
+        own = [c for c in view.first_alarm if c not in CRITERIA]
+        rule_view = [rrb.TimeSeriesView(origin=f"/{root}/rule", name=f"rule: {c}") for c in own]
         tabs.append(
             rrb.Horizontal(
                 rrb.Vertical(
@@ -159,9 +167,10 @@ def blueprint(case: str, views: list[EpisodeView]) -> rrb.Blueprint:
                         name="violation probability",
                         axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
                     ),
+                    *rule_view,
                     rrb.TimeSeriesView(origin=f"/{root}/state", name="state"),
                     rrb.TimeSeriesView(origin=f"/{root}/q", name="Q-values"),
-                    row_shares=[2, 1, 1],
+                    row_shares=[2, *[1] * len(rule_view), 1, 1],
                 ),
                 column_shares=[1, 1],
                 name=f"{view.role}: episode {view.episode_id}",

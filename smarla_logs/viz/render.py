@@ -8,6 +8,7 @@ import numpy as np
 
 from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
+from ..monitor import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
 
@@ -61,7 +62,7 @@ def render_episode(
     t = range(view.length)
     risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
     risk.plot(t, view.p, color="tab:orange", label="P(t)")
-    if np.isfinite(rule.threshold):
+    if np.isfinite(rule.threshold) and rule.statistic in CRITERIA:
         risk.axhline(rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold")
     risk.axvline(step, color="tab:gray", linewidth=1)
     lane = view.lane(rule)

@@ -1,0 +1,131 @@
+"""Gradient-boosted trees stored as flat arrays and evaluated by one numpy routine.
+
+A fitted HistGradientBoostingClassifier (binary) is reduced to its trees' numeric splits: per
+tree, per node, the feature, the threshold (`x <= threshold` goes left, as in sklearn), the two
+children and the leaf value. Trees are padded to one node count and stacked; a leaf points to
+itself, so walking every tree `max_depth` levels lands each on its leaf. The raw score is the
+baseline plus the leaf values added tree by tree (sklearn's order), and P(unsafe) its logistic.
+
+Replay (many rows) and the online monitor (one row) call the same `probability`, so they give
+bit-identical numbers; they agree with sklearn's predict_proba to rounding (tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import expit
+
+_CHUNK_ROWS = 8192
+
+
+class BoostedTrees:
+    def __init__(
+        self,
+        feature: np.ndarray,
+        threshold: np.ndarray,
+        left: np.ndarray,
+        right: np.ndarray,
+        value: np.ndarray,
+        baseline: float,
+        max_depth: int,
+    ):
+        self.feature = feature  # (trees, nodes) int64
+        self.threshold = threshold  # (trees, nodes) float64
+        self.left, self.right = left, right  # (trees, nodes) int64; a leaf points to itself
+        self.value = value  # (trees, nodes) float64, the leaf values
+        self.baseline = float(baseline)
+        self.max_depth = int(max_depth)
+        n_trees, n_nodes = feature.shape
+        # Flat views: node j of tree i is entry i * n_nodes + j.
+        self._base = np.arange(n_trees, dtype=np.int64) * n_nodes
+        self._feature = feature.ravel()
+        self._threshold = threshold.ravel()
+        self._left = (left + self._base[:, None]).ravel()
+        self._right = (right + self._base[:, None]).ravel()
+        self._value = value.ravel()
+
+    @property
+    def n_trees(self) -> int:
+        return self.feature.shape[0]
+
+    @classmethod
+    def from_sklearn(cls, model) -> BoostedTrees:
+        if list(model.classes_) != [False, True]:
+            raise ValueError(f"classes must be [False, True], got {model.classes_}")
+        trees = [predictors[0].nodes for predictors in model._predictors]
+        if any(tree["is_categorical"].any() for tree in trees):
+            raise ValueError("categorical splits are not supported")
+        n_nodes = max(len(tree) for tree in trees)
+        shape = (len(trees), n_nodes)
+        feature = np.zeros(shape, dtype=np.int64)
+        threshold = np.zeros(shape)
+        own = np.broadcast_to(np.arange(n_nodes), shape)
+        left, right = own.copy(), own.copy()
+        value = np.zeros(shape)
+        depth = 0
+        for i, tree in enumerate(trees):
+            n = len(tree)
+            inner = tree["is_leaf"] == 0
+            feature[i, :n] = np.where(inner, tree["feature_idx"], 0)
+            threshold[i, :n] = np.where(inner, tree["num_threshold"], 0.0)
+            left[i, :n] = np.where(inner, tree["left"], np.arange(n))
+            right[i, :n] = np.where(inner, tree["right"], np.arange(n))
+            value[i, :n] = np.where(inner, 0.0, tree["value"])
+            depth = max(depth, int(tree["depth"].max()))
+        baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
+        return cls(feature, threshold, left, right, value, baseline, depth)
+
+    def raw_scores(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.float64)
+        out = np.empty(len(rows))
+        for start in range(0, len(rows), _CHUNK_ROWS):
+            out[start : start + _CHUNK_ROWS] = self._raw_chunk(rows[start : start + _CHUNK_ROWS])
+        return out
+
+    def _raw_chunk(self, rows: np.ndarray) -> np.ndarray:
+        n_rows, n_features = rows.shape
+        node = np.broadcast_to(self._base, (n_rows, self.n_trees))
+        row_base = (np.arange(n_rows, dtype=np.int64) * n_features)[:, None]
+        flat_rows = rows.ravel()
+        for _ in range(self.max_depth):
+            x = flat_rows[row_base + self._feature[node]]
+            node = np.where(x <= self._threshold[node], self._left[node], self._right[node])
+        leaves = self._value[node]
+        # The baseline first, then each tree in order: the same additions for every caller.
+        scores = np.concatenate([np.full((n_rows, 1), self.baseline), leaves], axis=1)
+        return np.cumsum(scores, axis=1)[:, -1]
+
+    def probability(self, rows: np.ndarray) -> np.ndarray:
+        """P(unsafe) per row (rows: (n, features))."""
+        return expit(self.raw_scores(rows))
+
+    def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        return {
+            f"{prefix}feature": self.feature,
+            f"{prefix}threshold": self.threshold,
+            f"{prefix}left": self.left,
+            f"{prefix}right": self.right,
+            f"{prefix}value": self.value,
+            f"{prefix}scalars": np.array([self.baseline, self.max_depth], dtype=np.float64),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, prefix: str) -> BoostedTrees:
+        baseline, depth = arrays[f"{prefix}scalars"]
+        parts = [arrays[f"{prefix}{name}"] for name in ("feature", "threshold", "left", "right")]
+        value = arrays[f"{prefix}value"]
+        if len({part.shape for part in [*parts, value]}) != 1:
+            raise ValueError("boosted tree arrays disagree in shape")
+        n_nodes = value.shape[1]
+        for name, part in zip(("left", "right"), parts[2:], strict=True):
+            if part.size and (part.min() < 0 or part.max() >= n_nodes):
+                raise ValueError(f"boosted tree {name} children out of range")
+        return cls(
+            parts[0].astype(np.int64),
+            parts[1].astype(np.float64),
+            parts[2].astype(np.int64),
+            parts[3].astype(np.int64),
+            value.astype(np.float64),
+            float(baseline),
+            int(depth),
+        )

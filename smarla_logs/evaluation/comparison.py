@@ -1,0 +1,306 @@
+"""Monitors side by side at one false-alarm budget, on the same split, over several seeds.
+
+Every candidate scores each step from the Q-values of steps 0..t and is fitted on the fit part
+of the training logs; its alarm rule is calibrated on the calibration part with the same split
+conformal rule (calibration.py: the running maximum of the score, strict >); the test logs
+only measure. Per seed s the split and the models use seed s, so the spread covers both.
+
+Candidates:
+- smarla: the paper's forest over abstract-state presence, trained on whole episodes, at the
+  monitor's level d; its score is the upper bound.
+- smarla-prefixes: the same forest trained on prefixes (labels from the episode): up to 32
+  distinct prefixes per episode, drawn uniformly, as the hybrid's rows (every prefix of a
+  paper-size Cart-Pole corpus is ~10^5 rows and minutes per forest).
+- hybrid: hybrid.py at the same d.
+- step-classifier: boosted trees on the current Q-vector, t and the Q-gap only.
+- q-threshold: one Q statistic (the Q-gap or max Q, in either direction), the pair chosen by
+  recall at the budget on the fit part itself, then calibrated like the others.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from sklearn.metrics import roc_auc_score  # noqa: E402
+from sklearn.model_selection import train_test_split  # noqa: E402
+
+from ..calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate  # noqa: E402
+from ..corpus import Corpus  # noqa: E402
+from ..hybrid import BoostedMonitor  # noqa: E402
+from ..monitor import SafetyMonitor  # noqa: E402
+from ..step_features import HYBRID, STEP, q_statistics  # noqa: E402
+from .decisions import decision_row  # noqa: E402
+
+CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+AUC_POINTS = 40  # steps t at which the per-step ROC AUC is measured
+PREFIXES_PER_EPISODE = 32  # smarla-prefixes' training rows per episode, as the hybrid's
+
+
+@dataclass
+class Scorer:
+    """A fitted candidate: per-step scores of any corpus, and what it is."""
+
+    score: Callable[[Corpus], np.ndarray]
+    detail: str
+    importance: dict[str, float] | None = None  # the boosted models' share of split gain
+
+
+def split_episodes(corpus: Corpus, holdout: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The stratified fit/calibration split SafetyMonitor.fit makes with this seed."""
+    return train_test_split(
+        np.arange(corpus.n_episodes), test_size=holdout, stratify=corpus.unsafe, random_state=seed
+    )
+
+
+def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, rate: float):
+    if name in ("smarla", "smarla-prefixes"):
+        train_on = "episodes" if name == "smarla" else "prefixes"
+        monitor = SafetyMonitor.fit(
+            fit,
+            d,
+            features,
+            seed=seed,
+            holdout=0,
+            train_on=train_on,
+            false_alarm_rate=None,
+            prefixes_per_episode=PREFIXES_PER_EPISODE,
+        )
+        return Scorer(lambda c: monitor.risk_curves(c).up, f"d={d:.4g}, {features}")
+    if name == "hybrid":  # its design, chosen on the same fit episodes, and its model
+        monitor, statistic = BoostedMonitor.fit_design(fit, d, HYBRID, seed, rate)
+        return Scorer(
+            lambda c: monitor.risk_curves(c).value(statistic),
+            f"{monitor.feature_set} features, rule on {statistic}",
+            monitor.info.feature_importance,
+        )
+    if name == "step-classifier":
+        monitor = BoostedMonitor.fit(fit, None, STEP, seed=seed, false_alarm_rate=None)
+        return Scorer(
+            lambda c: monitor.risk_curves(c).p,
+            "Q-vector, t, Q-gap",
+            monitor.info.feature_importance,
+        )
+    if name == "q-threshold":
+        return _fit_q_threshold(fit, rate)
+    raise ValueError(f"unknown candidate {name!r}")
+
+
+def _fit_q_threshold(fit: Corpus, rate: float) -> Scorer:
+    def quality(values: np.ndarray) -> tuple[float, float]:
+        rule = calibrate(values, fit.offsets, fit.unsafe, rate, "probability")
+        return (rule.calibration_recall or 0.0, rule.calibration_remaining_pct or 0.0)
+
+    statistics = q_statistics(fit.q_values)
+    best = max(statistics, key=lambda name: quality(statistics[name]))
+    return Scorer(lambda c: q_statistics(c.q_values)[best], f"score {best}")
+
+
+def running_max(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    out = np.empty_like(values, dtype=np.float64)
+    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+        out[start:stop] = np.maximum.accumulate(values[start:stop])
+    return out
+
+
+def auc_by_step(running: np.ndarray, corpus: Corpus, steps: np.ndarray) -> np.ndarray:
+    """Per step t: ROC AUC of the running-maximum score between the unsafe and the safe
+    episodes still running at t (NaN when one class has none)."""
+    lengths = corpus.lengths
+    out = np.full(len(steps), np.nan)
+    for i, t in enumerate(steps):
+        alive = np.flatnonzero(lengths > t)
+        labels = corpus.unsafe[alive]
+        if labels.all() or not labels.any():
+            continue
+        out[i] = roc_auc_score(labels, running[corpus.offsets[alive] + t])
+    return out
+
+
+def compare(
+    train: Corpus,
+    test: Corpus,
+    d: float,
+    features: str = "presence",
+    seeds=DEFAULT_SEEDS,
+    rate: float = DEFAULT_FALSE_ALARM_RATE,
+    holdout: float = 0.3,
+    candidates=CANDIDATES,
+    on_fit: Callable[[str, int], None] | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(one row per candidate and seed, per-step AUC per candidate and seed, split-gain shares
+    of the boosted candidates per seed)."""
+    steps = np.unique(np.linspace(0, np.percentile(test.lengths, 90) - 1, AUC_POINTS).astype(int))
+    rows, aucs, gains = [], [], []
+    for seed in seeds:
+        fit_ids, calibration_ids = split_episodes(train, holdout, seed)
+        fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
+        for name in candidates:
+            if on_fit:
+                on_fit(name, seed)
+            scorer = fit_candidate(name, fit, d, features, seed, rate)
+            for feature, share in (scorer.importance or {}).items():
+                gains.append({"candidate": name, "seed": seed, "feature": feature, "gain": share})
+            rule = calibrate(
+                scorer.score(calibration), calibration.offsets, calibration.unsafe, rate, "score"
+            )
+            scores = scorer.score(test)
+            first = _first_alarms(rule, scores, test)
+            row = decision_row(first, test.lengths, test.unsafe)
+            running = running_max(scores, test.offsets)
+            auc = auc_by_step(running, test, steps)
+            safe = int((~test.unsafe).sum())
+            rows.append(
+                {
+                    "candidate": name,
+                    "seed": seed,
+                    "detail": scorer.detail,
+                    "threshold": rule.to_dict()["threshold"],
+                    "recall": row["TP"] / max(1, row["unsafe"]),
+                    "fp_rate": row["FP"] / max(1, safe),
+                    **row,
+                    "mean_auc": float(np.nanmean(auc)) if np.isfinite(auc).any() else np.nan,
+                }
+            )
+            aucs += [
+                {"candidate": name, "seed": seed, "t": int(t), "auc": a}
+                for t, a in zip(steps, auc, strict=True)
+            ]
+    return pd.DataFrame(rows), pd.DataFrame(aucs), pd.DataFrame(gains)
+
+
+def top_signals(gains: pd.DataFrame, candidate: str = "hybrid", top: int = 8) -> pd.DataFrame:
+    """The candidate's features by mean share of split gain over seeds, largest first."""
+    if gains.empty or candidate not in set(gains.candidate):
+        return pd.DataFrame(columns=["feature", "gain share %"])
+    part = gains[gains.candidate == candidate]
+    # A feature its design did not have in some seed counts 0 there (designs may differ).
+    mean = part.groupby("feature").gain.sum() / part.seed.nunique()
+    mean = mean.sort_values(ascending=False).head(top)
+    return pd.DataFrame({"feature": mean.index, "gain share %": (mean.values * 100).round(1)})
+
+
+def _first_alarms(rule: AlarmRule, scores: np.ndarray, corpus: Corpus) -> np.ndarray:
+    fires = rule.fires(scores)
+    first = np.full(corpus.n_episodes, -1, dtype=np.int64)
+    for e in range(corpus.n_episodes):
+        hits = np.flatnonzero(fires[corpus.episode_slice(e)])
+        if len(hits):
+            first[e] = hits[0]
+    return first
+
+
+def summarise(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per candidate: mean and range over seeds of recall, false alarms, decision and lead."""
+    out = []
+    for name in [c for c in CANDIDATES if c in set(rows.candidate)]:
+        part = rows[rows.candidate == name]
+
+        def spread(column: str, scale: float = 1.0, digits: int = 1, part=part) -> str:
+            values = part[column].astype(float) * scale
+            if values.isna().all():
+                return ""
+            text = f"{values.mean():.{digits}f}"
+            if len(values) > 1:
+                text += f" [{values.min():.{digits}f}-{values.max():.{digits}f}]"
+            return text
+
+        out.append(
+            {
+                "monitor": name,
+                "seeds": len(part),
+                "caught": f"{part.TP.mean():.1f}/{int(part.unsafe.iloc[0])}",
+                "recall %": spread("recall", 100),
+                "false alarms %": spread("fp_rate", 100),
+                "decision step": spread("decision_avg"),
+                "episode left %": spread("remaining_pct_avg"),
+                "mean AUC": spread("mean_auc", digits=3),
+                "detail": _details(part.detail),
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def _details(details: pd.Series) -> str:
+    """The seeds' details, each once, with how many seeds had it when they differ."""
+    counts = details.value_counts(sort=False)
+    if len(counts) == 1:
+        return str(counts.index[0])
+    return "; ".join(f"{text} ({n} seed{'s' * (n > 1)})" for text, n in counts.items())
+
+
+def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
+    figure, axis = plt.subplots(figsize=(7, 4))
+    for name in [c for c in CANDIDATES if c in set(aucs.candidate)]:
+        part = aucs[aucs.candidate == name].groupby("t").auc
+        mean = part.mean()
+        axis.plot(mean.index, mean.values, label=name)
+        axis.fill_between(mean.index, part.min().values, part.max().values, alpha=0.15)
+    axis.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
+    axis.set_xlabel("step t")
+    axis.set_ylabel("ROC AUC of the running-max score")
+    axis.set_ylim(0.3, 1.02)
+    axis.set_title(title)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def write_comparison(
+    train: Corpus,
+    test: Corpus,
+    d: float,
+    features: str,
+    out,
+    seeds=DEFAULT_SEEDS,
+    rate: float = DEFAULT_FALSE_ALARM_RATE,
+    on_fit: Callable[[str, int], None] | None = None,
+) -> dict:
+    """comparison.csv (per candidate and seed), comparison_auc.csv, comparison_gain.csv,
+    roc_auc_by_step.png and the Markdown section; returns {"table", "signals", "markdown"}."""
+    from .report import markdown_table
+
+    rows, aucs, gains = compare(train, test, d, features, seeds, rate, on_fit=on_fit)
+    rows.to_csv(out / "comparison.csv", index=False)
+    aucs.to_csv(out / "comparison_auc.csv", index=False)
+    gains.to_csv(out / "comparison_gain.csv", index=False)
+    signals = top_signals(gains)
+    plot_auc(aucs, out / "roc_auc_by_step.png", f"{test.case}: per-step ROC AUC, test episodes")
+    table = summarise(rows)
+    text = "\n".join(
+        [
+            f"## Monitors side by side at a {rate:.0%} false-alarm budget",
+            "",
+            f"Fitted on the fit part and calibrated on the calibration part of the "
+            f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
+            f"episodes ({int(test.unsafe.sum())} unsafe); seeds {', '.join(map(str, seeds))} "
+            "(split and model); mean [min-max] over seeds. Decision step and episode left are "
+            "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
+            "score averaged over steps (plot below).",
+            "",
+            markdown_table(table),
+            "",
+            "![roc_auc_by_step.png](roc_auc_by_step.png)",
+            "",
+            "### Which signals carry the hybrid's warning",
+            "",
+            "Share of the boosted model's split gain per feature, mean over seeds (whatever "
+            "statistic its rule ended up reading; `detail` above says which).",
+            "",
+            markdown_table(signals),
+            "",
+        ]
+    )
+    return {
+        "table": table.to_dict(orient="records"),
+        "signals": signals.to_dict(orient="records"),
+        "markdown": text,
+    }

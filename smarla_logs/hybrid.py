@@ -1,0 +1,402 @@
+"""The hybrid monitor: SMARLA's abstract states and the Q-values' own signals, one boosted model.
+
+Still black-box (Q-values only). Each step's row (step_features.py) holds the current Q-vector,
+t, the Q-gap, the prefix's history of the Q-values, and SMARLA's prefix of abstract states
+summarised by per-state risk (StateRisk). One gradient-boosted model is trained on prefixes
+(labels from their episode), and its P(unsafe) at each step is the score the alarm rule reads.
+Where the fit episodes say it warns better (`choose_design`, out-of-fold), the hybrid becomes
+the same model on the step features alone, or a single Q statistic: so it is never much worse
+than the simple baselines it is compared with.
+
+Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
+and the state risks come from the fit part, the alarm rule is calibrated on the other part
+(calibration.py, running maximum of P, split conformal). State risks of the training rows are
+cross-fitted (each fold's rows see risks estimated on the other folds): risks estimated on an
+episode's own label would make the model trust them more than it should on new episodes, and
+states only the other folds know count as unknown, as new states will in use.
+
+The same class with feature set "step" (Q-vector, t, Q-gap; no abstraction) is the per-step
+classifier baseline of the comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.metrics import log_loss
+from sklearn.model_selection import StratifiedKFold, train_test_split
+
+from .abstraction import UNSEEN, QIrrelevanceAbstraction
+from .boosting import BoostedTrees
+from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
+from .corpus import Corpus
+from .errors import MonitorError
+from .monitor import (
+    MONITOR_FORMAT,
+    MonitorInfo,
+    RiskCurves,
+    check_corpus_fits,
+    check_level,
+    write_monitor,
+)
+from .step_features import (
+    FEATURE_SETS,
+    HYBRID,
+    STEP,
+    OnlineStepFeatures,
+    StateRisk,
+    feature_names,
+    q_statistics,
+    step_features,
+)
+
+ROWS_PER_EPISODE = 32  # prefixes sampled per training episode (all of a shorter one)
+RISK_FOLDS = 5
+BOOSTING = {
+    "max_iter": 200,  # at most: _boost keeps the rounds that help on held-out episodes
+    "max_depth": 5,
+    "learning_rate": 0.1,
+    "min_samples_leaf": 40,
+    "l2_regularization": 1.0,
+    "early_stopping": False,
+}
+MIN_ROUNDS = 10
+SELECTION_FOLDS = 3
+LEAD_TOLERANCE_PCT = 1.0
+STATISTIC = "probability"  # no tree spread here: the bounds equal P
+
+
+class BoostedMonitor:
+    def __init__(
+        self,
+        trees: BoostedTrees,
+        info: MonitorInfo,
+        abstraction: QIrrelevanceAbstraction | None = None,
+        risk: StateRisk | None = None,
+    ):
+        self.trees = trees
+        self.info = info
+        self.abstraction = abstraction
+        self.risk = risk
+
+    @property
+    def feature_set(self) -> str:
+        return self.info.features
+
+    @property
+    def n_states(self) -> int:
+        """Abstract states of its vocabulary (0 when its design uses none)."""
+        return self.abstraction.n_states if self.abstraction is not None else 0
+
+    @property
+    def rule(self) -> AlarmRule:
+        return AlarmRule.from_dict(self.info.alarm_rule)
+
+    # -- training -------------------------------------------------------------------------
+    @classmethod
+    def fit(
+        cls,
+        corpus: Corpus,
+        d: float | None,
+        feature_set: str = HYBRID,
+        seed: int = 0,
+        holdout: float = 0.3,
+        false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
+        choose: bool = True,
+    ) -> BoostedMonitor:
+        """Fit on the split's fit part and calibrate on the rest (as SafetyMonitor.fit);
+        false_alarm_rate=None or holdout=0 fits on every episode with the fixed P >= 0.5.
+        choose=False keeps the rule on the model's P (no `choose_statistic`: the level
+        search compares levels by the model alone, at a third of the cost)."""
+        if feature_set not in FEATURE_SETS:
+            raise MonitorError(f"feature set must be one of {FEATURE_SETS}, got {feature_set!r}")
+        check_corpus_fits(corpus)
+        labels = corpus.unsafe
+        if labels.all() or not labels.any():
+            raise MonitorError(
+                f"{corpus.files[0]}: training corpus needs both safe and unsafe "
+                f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
+            )
+        if feature_set == HYBRID:
+            if d is None:
+                raise MonitorError("the hybrid monitor needs an abstraction level d")
+            check_level(corpus, d)
+        calibrating = false_alarm_rate is not None and holdout > 0
+        if not calibrating:
+            return cls._fit_on(corpus, d, feature_set, seed)
+        if min(labels.sum(), (~labels).sum()) < 2:
+            raise MonitorError(
+                f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
+                f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
+            )
+        fit_part, calibration = train_test_split(
+            np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
+        )
+        fitting = corpus.subset(fit_part)
+        model, statistic = cls.fit_design(fitting, d, feature_set, seed, false_alarm_rate, choose)
+        held_out = corpus.subset(calibration)
+        curves = model.risk_curves(held_out)
+        rule = calibrate(
+            curves.value(statistic), held_out.offsets, held_out.unsafe, false_alarm_rate, statistic
+        )
+        model.info.alarm_rule = rule.to_dict()
+        model.info.holdout_report = {
+            "n_train": len(fit_part),
+            "n_test": len(calibration),
+            "test_episodes": [int(i) for i in calibration],
+        }
+        return model
+
+    @classmethod
+    def fit_design(
+        cls,
+        fitting: Corpus,
+        d: float | None,
+        feature_set: str,
+        seed: int,
+        rate: float,
+        choose: bool = True,
+    ) -> tuple[BoostedMonitor, str]:
+        """The model fitted on `fitting` and the statistic its rule will read: for the hybrid
+        (with choose) the design `choose_design` picks, else the model's own P."""
+        if feature_set != HYBRID or not choose:
+            return cls._fit_on(fitting, d, feature_set, seed), STATISTIC
+        design = choose_design(fitting, d, seed, rate)
+        model = cls._fit_on(fitting, d, design.feature_set, seed)
+        model.info.model = "hybrid"  # what was asked for, whatever it became
+        return model, design.statistic
+
+    @classmethod
+    def _fit_on(
+        cls, corpus: Corpus, d: float | None, feature_set: str, seed: int
+    ) -> BoostedMonitor:
+        rng = np.random.default_rng(seed)
+        abstraction = risk = None
+        if feature_set == HYBRID:
+            abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
+            states = abstraction.transform(corpus.q_values)
+            risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
+            rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)
+        else:
+            rows = step_features(corpus.q_values, corpus.offsets, feature_set)
+        picked = _sample_prefixes(corpus.offsets, rng)
+        episode = corpus.step_episode[picked]
+        labels = corpus.unsafe[episode]
+        # Every step of every episode counts once (a sampled row stands for length/k steps),
+        # so at each t the classes weigh what the episodes still running at t weigh. Giving
+        # each episode one unit instead would overweight the early steps of short (unsafe)
+        # episodes, and every episode's start would look risky. Classes are balanced overall.
+        lengths = corpus.lengths[episode]
+        sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
+        steps = lengths / sampled
+        unsafe_steps = steps[labels].sum() / steps.sum()
+        weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
+        model = _boost(rows[picked], labels, weights, episode, corpus, seed)
+        trees = BoostedTrees.from_sklearn(model)
+        names = feature_names(corpus.n_actions, feature_set)
+        meta = corpus.metadata[0]
+        info = MonitorInfo(
+            case=corpus.case,
+            n_actions=corpus.n_actions,
+            action_names=list(meta.action_names),
+            d=float(d) if d is not None else 0.0,
+            features=feature_set,
+            n_trees=trees.n_trees,
+            seed=seed,
+            agent_sha256=meta.agent_sha256,
+            corpus_fingerprint=corpus.fingerprint(),
+            train_episodes=corpus.n_episodes,
+            train_unsafe=int(corpus.unsafe.sum()),
+            train_on="prefixes",
+            model="hybrid" if feature_set == HYBRID else "step",
+            feature_importance=_gain_shares(model, names),
+        )
+        return cls(trees, info, abstraction, risk)
+
+    # -- scoring --------------------------------------------------------------------------
+    def _states(self, q_values: np.ndarray) -> np.ndarray:
+        if self.abstraction is None:
+            return np.full(len(q_values), UNSEEN, dtype=np.int64)
+        return self.abstraction.transform(q_values)
+
+    def step_rows(self, corpus: Corpus) -> np.ndarray:
+        states = self._states(corpus.q_values) if self.feature_set == HYBRID else None
+        return step_features(corpus.q_values, corpus.offsets, self.feature_set, states, self.risk)
+
+    def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
+        if lag:
+            raise MonitorError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
+        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        p = self.trees.probability(self.step_rows(corpus))
+        episode = corpus.step_episode
+        t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
+        unseen = np.zeros(corpus.n_steps, dtype=np.int64)
+        if self.abstraction is not None:
+            new = (self._states(corpus.q_values) == UNSEEN).astype(np.int64)
+            for e in range(corpus.n_episodes):
+                part = corpus.episode_slice(e)
+                unseen[part] = np.cumsum(new[part])
+        extra = q_statistics(corpus.q_values)
+        return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
+
+    def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
+        from .online import OnlineBoostedMonitor
+
+        return OnlineBoostedMonitor(self, threshold, alarm_on_unseen)
+
+    def online_features(self) -> OnlineStepFeatures:
+        return OnlineStepFeatures(self.feature_set, self.risk)
+
+    # -- files ----------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        arrays = self.trees.to_arrays("boost_")
+        if self.abstraction is not None:
+            arrays["vocabulary"] = self.abstraction.vocabulary
+            arrays |= self.risk.to_arrays()
+        n_features = len(feature_names(self.info.n_actions, self.feature_set))
+        write_monitor(path, {"format": MONITOR_FORMAT, "info": asdict(self.info),
+                             "n_features": n_features}, arrays)  # fmt: skip
+
+    @classmethod
+    def from_file(cls, path: Path, header: dict, arrays: dict) -> BoostedMonitor:
+        info = MonitorInfo(**header["info"])
+        if info.features not in FEATURE_SETS:
+            raise ValueError(f"unknown feature set {info.features!r}")
+        trees = BoostedTrees.from_arrays(arrays, "boost_")
+        n_features = len(feature_names(info.n_actions, info.features))
+        if header["n_features"] != n_features or trees.feature.max(initial=0) >= n_features:
+            raise ValueError("boosted trees test features the monitor does not have")
+        abstraction = risk = None
+        if info.features == HYBRID:
+            abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
+            risk = StateRisk.from_arrays(arrays)
+            if len(risk.rate) != abstraction.n_states:
+                raise ValueError("state risks do not match the vocabulary")
+        return cls(trees, info, abstraction, risk)
+
+
+@dataclass(frozen=True)
+class Design:
+    """What the hybrid becomes on a corpus: which feature set its model uses, and which
+    per-step statistic its rule thresholds ("probability": the model's P)."""
+
+    feature_set: str
+    statistic: str
+
+
+def choose_design(fitting: Corpus, d: float | None, seed: int, rate: float) -> Design:
+    """The hybrid's model on all its features, the same model on the step features alone
+    (Q-vector, t, Q-gap), or a single Q statistic (the Q-gap or max Q, either sign): whichever
+    warns best at the budget on the fit episodes. Models are judged on out-of-fold scores
+    (each fold scored by a model fitted on the other folds), statistics as they are, each
+    calibrated to the budget on those episodes. The measure is the expected lead: the mean
+    share of an unsafe episode left at its alarm, a missed one counting 0 (recall and
+    earliness trade off); within LEAD_TOLERANCE_PCT points the richer candidate wins (hybrid,
+    then step). With few unsafe episodes a learnt score is noisy at the top, where a
+    false-alarm budget bites, and fewer features or a plain statistic can warn better. The
+    calibration episodes, which set the threshold, take no part in this choice."""
+    preferred = Design(HYBRID, STATISTIC)
+    if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
+        return preferred
+    options = {
+        Design(feature_set, STATISTIC): _out_of_fold(fitting, d, feature_set, seed)
+        for feature_set in (HYBRID, STEP)
+    }
+    for name, values in q_statistics(fitting.q_values).items():
+        options[Design(STEP, name)] = values
+
+    def expected_lead(design: Design) -> float:
+        rule = calibrate(options[design], fitting.offsets, fitting.unsafe, rate, design.statistic)
+        return (rule.calibration_recall or 0.0) * (rule.calibration_remaining_pct or 0.0)
+
+    leads = {design: expected_lead(design) for design in options}
+    best = max(leads.values())
+    # dicts keep insertion order: hybrid model, step model, then the statistics.
+    return next(d_ for d_, lead in leads.items() if lead >= best - LEAD_TOLERANCE_PCT)
+
+
+def _out_of_fold(fitting: Corpus, d: float | None, feature_set: str, seed: int) -> np.ndarray:
+    """Per step of `fitting`: P from a model fitted on the other folds."""
+    folds = StratifiedKFold(SELECTION_FOLDS, shuffle=True, random_state=seed)
+    out = np.empty(fitting.n_steps)
+    for inside, outside in folds.split(np.zeros(fitting.n_episodes), fitting.unsafe):
+        model = BoostedMonitor._fit_on(fitting.subset(inside), d, feature_set, seed)
+        steps = np.concatenate(
+            [np.arange(fitting.offsets[e], fitting.offsets[e + 1]) for e in outside]
+        )
+        out[steps] = model.risk_curves(fitting.subset(outside)).p
+    return out
+
+
+def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int):
+    """Boosting with as many trees as help on held-out episodes: a stratified fifth of the
+    episodes is set aside, the round count with the lowest weighted log-loss on it is kept,
+    and the model is refitted on all rows with that count. (sklearn's own early stopping holds
+    out rows, not episodes, and an episode's rows are alike: it would stop too late.)"""
+    rounds = BOOSTING["max_iter"]
+    unsafe = corpus.unsafe
+    if min(unsafe.sum(), (~unsafe).sum()) >= 5:
+        inner, outer = train_test_split(
+            np.arange(corpus.n_episodes), test_size=0.2, stratify=unsafe, random_state=seed
+        )
+        fit_rows, valid_rows = np.isin(episode, inner), np.isin(episode, outer)
+        probe = HistGradientBoostingClassifier(**BOOSTING, random_state=seed)
+        probe.fit(rows[fit_rows], labels[fit_rows], sample_weight=weights[fit_rows])
+        losses = [
+            log_loss(labels[valid_rows], p[:, 1], sample_weight=weights[valid_rows], labels=[0, 1])
+            for p in probe.staged_predict_proba(rows[valid_rows])
+        ]
+        rounds = max(MIN_ROUNDS, int(np.argmin(losses)) + 1)
+    model = HistGradientBoostingClassifier(**(BOOSTING | {"max_iter": rounds}), random_state=seed)
+    return model.fit(rows, labels, sample_weight=weights)
+
+
+def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray:
+    """Hybrid rows of every step, each fold's state risks estimated on the other folds."""
+    fold = rng.permutation(corpus.n_episodes) % RISK_FOLDS
+    rows = None
+    for k in range(RISK_FOLDS):
+        inside, outside = np.flatnonzero(fold == k), np.flatnonzero(fold != k)
+        if not len(inside):
+            continue
+        others = corpus.subset(outside)
+        risk = StateRisk.fit(
+            np.concatenate([states[corpus.episode_slice(e)] for e in outside]),
+            others.offsets,
+            others.unsafe,
+            n_states,
+        )
+        part = corpus.subset(inside)
+        part_states = np.concatenate([states[corpus.episode_slice(e)] for e in inside])
+        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk)
+        if rows is None:
+            rows = np.empty((corpus.n_steps, part_rows.shape[1]))
+        steps = np.concatenate(
+            [np.arange(corpus.offsets[e], corpus.offsets[e + 1]) for e in inside]
+        )
+        rows[steps] = part_rows
+    return rows
+
+
+def _sample_prefixes(offsets: np.ndarray, rng) -> np.ndarray:
+    """Step indices: up to ROWS_PER_EPISODE distinct steps of each episode, uniformly."""
+    picked = []
+    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+        n = stop - start
+        k = min(n, ROWS_PER_EPISODE)
+        picked.append(start + np.sort(rng.choice(n, size=k, replace=False)))
+    return np.concatenate(picked)
+
+
+def _gain_shares(model, names: list[str]) -> dict[str, float]:
+    """Each feature's share of the total split gain over all trees."""
+    gain = np.zeros(len(names))
+    for predictors in model._predictors:
+        nodes = predictors[0].nodes
+        inner = nodes["is_leaf"] == 0
+        np.add.at(gain, nodes["feature_idx"][inner], nodes["gain"][inner])
+    total = gain.sum() or 1.0
+    return {name: float(g / total) for name, g in zip(names, gain, strict=True)}

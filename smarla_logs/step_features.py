@@ -1,0 +1,216 @@
+"""Black-box features of each step from the Q-values of steps 0..t only (nothing from the env).
+
+Two sets:
+- "step": the current Q-vector, t and the Q-gap (max Q minus the second largest): the per-step
+  classifier baseline.
+- "hybrid": those, the prefix's history of the Q-values (running extremes of max Q and of the
+  gap, the change of max Q over the last 1 and 5 steps) and SMARLA's abstract states summarised
+  (`StateRisk`): the risk of the current abstract state, the highest and the mean risk of the
+  states visited so far, how many distinct known states so far, and how many steps fell in
+  states the monitor does not know.
+
+`step_features` (a corpus at once) and `OnlineStepFeatures` (one step at a time) perform the
+same float64 operations in the same order, so their rows are bit-identical: the online monitor
+and replay agree exactly.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .abstraction import UNSEEN
+
+STEP, HYBRID = "step", "hybrid"
+FEATURE_SETS = (STEP, HYBRID)
+CHANGE_LAGS = (1, 5)
+HISTORY_NAMES = [
+    "q_max",
+    "q_max_lowest",
+    "q_max_highest",
+    "q_gap_lowest",
+    *(f"q_max_change_{lag}" for lag in CHANGE_LAGS),
+]
+STATE_NAMES = ["state_risk", "state_risk_highest", "state_risk_mean", "known_states", "unknown"]
+
+
+def feature_names(n_actions: int, feature_set: str) -> list[str]:
+    names = [f"q_{a}" for a in range(n_actions)] + ["t", "q_gap"]
+    if feature_set == HYBRID:
+        names += HISTORY_NAMES + STATE_NAMES
+    return names
+
+
+@dataclass
+class StateRisk:
+    """Per abstract state: the smoothed share of unsafe episodes among those that visit it.
+
+    `known[s]` is False for states no fitting episode visited; they get the prior rate."""
+
+    rate: np.ndarray  # (n_states,) float64
+    known: np.ndarray  # (n_states,) bool
+    prior: float
+
+    SMOOTHING = 2.0  # pseudo-episodes at the prior rate: a state seen once is not certain
+
+    @classmethod
+    def fit(
+        cls, states: np.ndarray, offsets: np.ndarray, unsafe: np.ndarray, n_states: int
+    ) -> StateRisk:
+        episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+        seen = states != UNSEEN
+        visits = np.unique(np.stack([episode[seen], states[seen]], axis=1), axis=0)
+        visiting = np.bincount(visits[:, 1], minlength=n_states).astype(np.float64)
+        unsafe_visiting = np.bincount(
+            visits[:, 1], weights=unsafe[visits[:, 0]].astype(np.float64), minlength=n_states
+        )
+        prior = float(unsafe.mean())
+        rate = (unsafe_visiting + cls.SMOOTHING * prior) / (visiting + cls.SMOOTHING)
+        return cls(rate, visiting > 0, prior)
+
+    def of(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(risk, known) per step; UNSEEN and never-visited states are unknown, at the prior."""
+        inside = states != UNSEEN
+        index = np.where(inside, states, 0)
+        known = inside & self.known[index]
+        return np.where(known, self.rate[index], self.prior), known
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "state_risk_rate": self.rate,
+            "state_risk_known": self.known,
+            "state_risk_prior": np.array(self.prior),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict) -> StateRisk:
+        return cls(
+            arrays["state_risk_rate"].astype(np.float64),
+            arrays["state_risk_known"].astype(bool),
+            float(arrays["state_risk_prior"]),
+        )
+
+
+def q_summary(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(max Q, Q-gap) per row; the gap is 0 with a single action."""
+    if q.shape[1] < 2:
+        top = q[:, 0]
+        return top, np.zeros_like(top)
+    top_two = np.sort(q, axis=1)[:, -2:]
+    return top_two[:, 1], top_two[:, 1] - top_two[:, 0]
+
+
+def q_statistics(q_values: np.ndarray) -> dict[str, np.ndarray]:
+    """The single Q statistics a rule may read, by name (a leading '-' is the negation)."""
+    q_max, gap = q_summary(np.asarray(q_values, dtype=np.float64))
+    return {"q_gap": gap, "-q_gap": -gap, "q_max": q_max, "-q_max": -q_max}
+
+
+def step_features(
+    q_values: np.ndarray,
+    offsets: np.ndarray,
+    feature_set: str,
+    states: np.ndarray | None = None,
+    risk: StateRisk | None = None,
+) -> np.ndarray:
+    """(steps, features) float64 rows; `states` and `risk` are needed by the hybrid set."""
+    q = np.asarray(q_values, dtype=np.float64)
+    n_steps = len(q)
+    episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    t = (np.arange(n_steps) - offsets[:-1][episode]).astype(np.float64)
+    q_max, gap = q_summary(q)
+    columns = [q, t[:, None], gap[:, None]]
+    if feature_set == HYBRID:
+        state_risk, known = risk.of(states)
+        history = np.empty((n_steps, len(HISTORY_NAMES) + len(STATE_NAMES)))
+        for e in range(len(offsets) - 1):
+            start, stop = offsets[e], offsets[e + 1]
+            history[start:stop] = _episode_history(
+                q_max[start:stop], gap[start:stop], state_risk[start:stop],
+                known[start:stop], states[start:stop],
+            )  # fmt: skip
+        columns.append(history)
+    return np.concatenate(columns, axis=1)
+
+
+def _episode_history(q_max, gap, state_risk, known, states) -> np.ndarray:
+    n = len(q_max)
+    t = np.arange(n)
+    changes = [q_max - q_max[np.maximum(t - lag, 0)] for lag in CHANGE_LAGS]
+    first_visit = np.zeros(n, dtype=bool)
+    if known.any():
+        _, first = np.unique(states[known], return_index=True)
+        first_visit[np.flatnonzero(known)[first]] = True
+    return np.column_stack(
+        [
+            q_max,
+            np.minimum.accumulate(q_max),
+            np.maximum.accumulate(q_max),
+            np.minimum.accumulate(gap),
+            *changes,
+            state_risk,
+            np.maximum.accumulate(state_risk),
+            np.cumsum(state_risk) / (t + 1.0),
+            np.cumsum(first_visit).astype(np.float64),
+            np.cumsum(~known).astype(np.float64),
+        ]
+    )
+
+
+class OnlineStepFeatures:
+    """The same rows as `step_features`, one step at a time."""
+
+    def __init__(self, feature_set: str, risk: StateRisk | None = None):
+        self.feature_set = feature_set
+        self.risk = risk
+        self.start_episode()
+
+    def start_episode(self) -> None:
+        self._t = 0
+        self._q_max_history: deque[float] = deque(maxlen=max(CHANGE_LAGS) + 1)
+        self._lowest = self._highest = self._gap_lowest = None
+        self._risk_highest = None
+        self._risk_sum = 0.0
+        self._visited: set[int] = set()
+        self._unknown = 0
+
+    def row(self, q_values: np.ndarray, state: int = UNSEEN) -> np.ndarray:
+        q = np.asarray(q_values, dtype=np.float64)[None, :]
+        q_max_array, gap_array = q_summary(q)
+        q_max, gap = float(q_max_array[0]), float(gap_array[0])
+        t = self._t
+        self._t += 1
+        parts = [q[0], [float(t), gap]]
+        if self.feature_set == HYBRID:
+            parts.append(self._history(q_max, gap, state, t))
+        return np.concatenate(parts)
+
+    def _history(self, q_max: float, gap: float, state: int, t: int) -> list[float]:
+        history = self._q_max_history
+        history.append(q_max)
+        self._lowest = q_max if self._lowest is None else min(self._lowest, q_max)
+        self._highest = q_max if self._highest is None else max(self._highest, q_max)
+        self._gap_lowest = gap if self._gap_lowest is None else min(self._gap_lowest, gap)
+        changes = [q_max - history[max(len(history) - 1 - lag, 0)] for lag in CHANGE_LAGS]
+        risk_now, known_now = self.risk.of(np.array([state]))
+        risk, known = float(risk_now[0]), bool(known_now[0])
+        self._risk_highest = risk if self._risk_highest is None else max(self._risk_highest, risk)
+        self._risk_sum += risk
+        if known:
+            self._visited.add(state)
+        else:
+            self._unknown += 1
+        return [
+            q_max,
+            self._lowest,
+            self._highest,
+            self._gap_lowest,
+            *changes,
+            risk,
+            self._risk_highest,
+            self._risk_sum / (t + 1.0),
+            float(len(self._visited)),
+            float(self._unknown),
+        ]

@@ -1,0 +1,144 @@
+"""The hybrid monitor: exact boosted trees, replay == online bit for bit, files, the budget on
+the shipped cases and on a shared-prefix synthetic case, and the side-by-side comparison."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.ensemble import HistGradientBoostingClassifier
+from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
+
+from smarla_logs.boosting import BoostedTrees
+from smarla_logs.corpus import load_corpus
+from smarla_logs.errors import MonitorError
+from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
+from smarla_logs.evaluation.rule_checks import rule_warnings
+from smarla_logs.hybrid import BoostedMonitor
+from smarla_logs.monitor import SafetyMonitor, load_monitor
+from smarla_logs.replay import first_alarm_steps, rule_flags
+from smarla_logs.step_features import HYBRID, STEP, OnlineStepFeatures, StateRisk, step_features
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def cartpole_small():
+    train = load_corpus([SAMPLES / "cartpole" / "train"])
+    return train.subset(range(240))
+
+
+def test_boosted_trees_equal_sklearn_and_one_row_equals_many() -> None:
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(3000, 6))
+    labels = rows[:, 0] + 0.5 * rows[:, 3] ** 2 + rng.normal(0, 0.5, 3000) > 1.0
+    model = HistGradientBoostingClassifier(max_iter=40, max_depth=4, random_state=0)
+    model.fit(rows, labels)
+    trees = BoostedTrees.from_sklearn(model)
+    fresh = rng.normal(size=(500, 6))
+    together = trees.probability(fresh)
+    np.testing.assert_allclose(together, model.predict_proba(fresh)[:, 1], rtol=0, atol=1e-12)
+    one_by_one = np.array([trees.probability(row[None, :])[0] for row in fresh[:50]])
+    assert (one_by_one == together[:50]).all()  # bit-identical, not close
+    restored = BoostedTrees.from_arrays(trees.to_arrays("x_"), "x_")
+    assert (restored.probability(fresh) == together).all()
+
+
+def test_online_features_equal_batch_rows(cartpole_small) -> None:
+    corpus = cartpole_small.subset(range(20))
+    states = np.arange(corpus.n_steps) % 7  # some states repeat, some are unknown below
+    states[::11] = -1
+    risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, n_states=9)
+    for feature_set in (STEP, HYBRID):
+        batch = step_features(corpus.q_values, corpus.offsets, feature_set, states, risk)
+        online = OnlineStepFeatures(feature_set, risk)
+        rows = []
+        for e in range(corpus.n_episodes):
+            online.start_episode()
+            part = corpus.episode_slice(e)
+            pairs = zip(corpus.q_values[part], states[part], strict=True)
+            rows += [online.row(q, s) for q, s in pairs]
+        assert (np.array(rows) == batch).all(), feature_set
+
+
+def test_replay_equals_online_and_survives_a_file(cartpole_small, tmp_path) -> None:
+    monitor = BoostedMonitor.fit(cartpole_small, 1.0, HYBRID, seed=1)
+    path = tmp_path / "hybrid.npz"
+    monitor.save(path)
+    loaded = load_monitor(path)
+    assert isinstance(loaded, BoostedMonitor) and loaded.info.model == "hybrid"
+    test = load_corpus([SAMPLES / "cartpole" / "test"]).subset(range(15))
+    curves = loaded.risk_curves(test)
+    assert (curves.p == monitor.risk_curves(test).p).all()
+    rule = loaded.rule
+    first = first_alarm_steps(curves, test, rule_flags(curves, rule))
+    online = loaded.online()
+    for e in range(test.n_episodes):
+        online.start_episode()
+        part = test.episode_slice(e)
+        risks = [online.step(q) for q in test.q_values[part]]
+        assert [r.p for r in risks] == curves.p[part].tolist()
+        assert risks[-1].first_alarm_step == (None if first[e] < 0 else first[e])
+    with pytest.raises(MonitorError, match="not a SMARLA one"):
+        SafetyMonitor.load(path)
+    assert sum(monitor.info.feature_importance.values()) == pytest.approx(1.0)
+
+
+def test_tampered_hybrid_file_is_refused(cartpole_small, tmp_path) -> None:
+    monitor = BoostedMonitor.fit(cartpole_small, None, STEP, false_alarm_rate=None)
+    path = tmp_path / "step.npz"
+    monitor.save(path)
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["boost_left"] = arrays["boost_left"] + 10_000
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(MonitorError, match="checksum mismatch"):
+        load_monitor(tmp_path / "edited.npz")
+
+
+def test_hybrid_keeps_the_budget_on_a_shared_prefix(tmp_path) -> None:
+    train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 400, 1)])
+    test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 300, 2)])
+    monitor = BoostedMonitor.fit(train, 0.5, HYBRID, false_alarm_rate=RATE)
+    curves = monitor.risk_curves(test)
+    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    safe, unsafe = ~test.unsafe, test.unsafe
+    assert (first[safe] >= 0).mean() <= noise_bound(RATE, int(safe.sum()))
+    assert not ((first >= 0) & (first < 5)).any()  # the shared prefix never alarms
+    assert (first[unsafe] >= 0).mean() >= 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["cartpole", "mountaincar", "highway"])
+def test_hybrid_keeps_the_budget_on_shipped_cases(case) -> None:
+    train = load_corpus([SAMPLES / case / "train"])
+    test = load_corpus([SAMPLES / case / "test"])
+    d = {"cartpole": 0.35, "mountaincar": 0.3, "highway": 0.4}[case]  # as test_calibration
+    monitor = BoostedMonitor.fit(train, d, HYBRID, false_alarm_rate=RATE)
+    curves = monitor.risk_curves(test)
+    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    safe = ~test.unsafe
+    bound = noise_bound(RATE, int(safe.sum()))
+    assert (first[safe] >= 0).mean() <= bound
+    # t=0 alarms are a share of those, so the same bound; on Cart-Pole the hybrid's first
+    # Q-values carry the warning, and its false alarms fall at t=0 too (17 of 281 there).
+    assert (first[safe] == 0).mean() <= bound
+    assert not rule_warnings(monitor.rule, curves, test, "test episodes")
+
+
+def test_comparison_runs_every_candidate_on_one_split(tmp_path) -> None:
+    train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 200, 3)])
+    test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 100, 4)])
+    rows, aucs, gains = compare(train, test, 0.5, seeds=(0, 1))
+    assert list(rows.candidate.unique()) == list(CANDIDATES) and len(rows) == 2 * len(CANDIDATES)
+    assert rows.fp_rate.between(0, 1).all() and rows.recall.between(0, 1).all()
+    assert set(aucs.candidate) == set(CANDIDATES)
+    assert set(gains.candidate) == {"hybrid", "step-classifier"}
+    signals = top_signals(gains)
+    assert signals["gain share %"].is_monotonic_decreasing and len(signals) >= 1
+    table = summarise(rows)
+    assert list(table.monitor) == list(CANDIDATES)
+    # The signal is a Q-gap from t=5: the Q-gap baseline must find it, and so must the hybrid.
+    by_name = rows.groupby("candidate").recall.mean()
+    assert by_name["q-threshold"] >= 0.9 and by_name["hybrid"] >= 0.9

@@ -1,0 +1,61 @@
+"""The calibrated level search's steering: widen while the edge level beats its neighbour,
+stop on a tie (the level does not matter there), refine around the best, flag a real edge."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smarla_logs.evaluation import warning_level_search as search_module
+from smarla_logs.evaluation.warning_level_search import WarningTrial, search_warning_levels
+
+
+class FakeCorpus:
+    def __init__(self, distinct: int):
+        self.q_values = np.arange(distinct, dtype=float)[:, None]
+
+
+@pytest.fixture
+def scored(monkeypatch):
+    """Install a made-up score per vocabulary size; returns the sizes tried, in order."""
+    tried: list[int] = []
+
+    def install(score):
+        monkeypatch.setattr(search_module, "level_for_state_count", lambda q, n: 1.0 / n)
+
+        def score_level(corpus, d, *args, **kwargs):
+            n = int(round(1.0 / d))
+            tried.append(n)
+            recall, lead = score(n)
+            return WarningTrial(d, n, recall, lead, 0.5, float("nan"), args[-2])
+
+        monkeypatch.setattr(search_module, "score_level", score_level)
+        return tried
+
+    return install
+
+
+def test_widens_towards_finer_levels_while_they_win(scored) -> None:
+    tried = scored(lambda n: (1.0, min(90.0, 10 * np.log10(n))))  # finer is earlier, to 1e9
+    search = search_warning_levels(FakeCorpus(10**7))
+    assert max(tried) > 100_000  # widened past the default range
+    assert search.chosen.n_states == max(t.n_states for t in search.trials)
+    assert search.at_edge  # still improving at the last level tried
+
+
+def test_a_tie_at_the_edge_stops_widening_and_is_no_edge(scored) -> None:
+    tried = scored(lambda n: (0.9, 50.0))  # no level matters
+    search = search_warning_levels(FakeCorpus(10**6))
+    assert min(tried) >= 100 and max(tried) <= 100_000  # nothing widened
+    assert search.chosen.n_states == min(tried)  # ties go to the coarser level
+    assert not search.at_edge
+
+
+def test_an_interior_best_is_refined_and_chosen(scored) -> None:
+    best = 3000
+    tried = scored(lambda n: (1.0, 90.0 - 10 * abs(np.log10(n / best))))
+    search = search_warning_levels(FakeCorpus(10**6))
+    stages = {t.stage for t in search.trials}
+    assert "fine" in stages and "widened" not in stages
+    assert 1000 <= search.chosen.n_states <= 10_000 and not search.at_edge
+    assert len(tried) == len(set(tried))  # no level is fitted twice
