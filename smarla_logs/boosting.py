@@ -116,7 +116,11 @@ class BoostedTrees:
         value = arrays[f"{prefix}value"]
         if len({part.shape for part in [*parts, value]}) != 1:
             raise ValueError("boosted tree arrays disagree in shape")
+        if value.ndim != 2:
+            raise ValueError("boosted tree arrays must be (trees, nodes)")
         n_nodes = value.shape[1]
+        if not 0 <= depth <= n_nodes:  # the walk runs `depth` levels: bound it by the nodes
+            raise ValueError(f"boosted tree depth {depth} impossible with {n_nodes} nodes")
         for name, part in zip(("left", "right"), parts[2:], strict=True):
             if part.size and (part.min() < 0 or part.max() >= n_nodes):
                 raise ValueError(f"boosted tree {name} children out of range")

@@ -261,7 +261,7 @@ class BoostedMonitor:
                              "n_features": n_features}, arrays)  # fmt: skip
 
     @classmethod
-    def from_file(cls, path: Path, header: dict, arrays: dict) -> BoostedMonitor:
+    def from_file(cls, header: dict, arrays: dict) -> BoostedMonitor:
         info = MonitorInfo(**header["info"])
         if info.features not in FEATURE_SETS:
             raise ValueError(f"unknown feature set {info.features!r}")

@@ -318,7 +318,7 @@ class SafetyMonitor:
         return monitor
 
     @classmethod
-    def from_file(cls, path: Path, header: dict, arrays: dict) -> SafetyMonitor:
+    def from_file(cls, header: dict, arrays: dict) -> SafetyMonitor:
         info = MonitorInfo(**header["info"])
         abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
         ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
@@ -355,11 +355,11 @@ def load_monitor(path: str | Path):
             raise MonitorError(f"{path}: checksum mismatch: the monitor file was modified")
         model = header["info"].get("model", "smarla")
         if model == "smarla":
-            return SafetyMonitor.from_file(path, header, arrays)
+            return SafetyMonitor.from_file(header, arrays)
         if model in ("hybrid", "step"):
             from .hybrid import BoostedMonitor
 
-            return BoostedMonitor.from_file(path, header, arrays)
+            return BoostedMonitor.from_file(header, arrays)
         raise MonitorError(f"{path}: unknown monitor model {model!r}")
     except MonitorError:
         raise

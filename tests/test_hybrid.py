@@ -43,6 +43,12 @@ def test_boosted_trees_equal_sklearn_and_one_row_equals_many() -> None:
     assert (one_by_one == together[:50]).all()  # bit-identical, not close
     restored = BoostedTrees.from_arrays(trees.to_arrays("x_"), "x_")
     assert (restored.probability(fresh) == together).all()
+    forged = trees.to_arrays("x_") | {"x_scalars": np.array([0.0, 1e12])}  # an endless walk
+    with pytest.raises(ValueError, match="depth"):
+        BoostedTrees.from_arrays(forged, "x_")
+    forged = trees.to_arrays("x_") | {"x_left": trees.left + 10_000}  # children out of range
+    with pytest.raises(ValueError, match="out of range"):
+        BoostedTrees.from_arrays(forged, "x_")
 
 
 def test_online_features_equal_batch_rows(cartpole_small) -> None:

@@ -58,7 +58,6 @@ def evaluate(
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
-    from ..calibration import DEFAULT_FALSE_ALARM_RATE
     from ..corpus import load_corpus
     from ..evaluation.report import write_report
     from ..monitor import check_corpus_fits, load_monitor

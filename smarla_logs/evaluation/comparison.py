@@ -22,21 +22,17 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from sklearn.metrics import roc_auc_score
+from sklearn.model_selection import train_test_split
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from sklearn.metrics import roc_auc_score  # noqa: E402
-from sklearn.model_selection import train_test_split  # noqa: E402
-
-from ..calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate  # noqa: E402
-from ..corpus import Corpus  # noqa: E402
-from ..hybrid import BoostedMonitor  # noqa: E402
-from ..monitor import SafetyMonitor  # noqa: E402
-from ..step_features import HYBRID, STEP, q_statistics  # noqa: E402
-from .decisions import decision_row  # noqa: E402
+from ..calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
+from ..corpus import Corpus
+from ..hybrid import BoostedMonitor
+from ..monitor import SafetyMonitor
+from ..step_features import HYBRID, STEP, q_statistics
+from .decisions import decision_row
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
@@ -237,6 +233,9 @@ def _details(details: pd.Series) -> str:
 
 
 def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
+    from .report import _pyplot
+
+    plt = _pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
     for name in [c for c in CANDIDATES if c in set(aucs.candidate)]:
         part = aucs[aucs.candidate == name].groupby("t").auc
@@ -281,7 +280,8 @@ def write_comparison(
             "",
             f"Fitted on the fit part and calibrated on the calibration part of the "
             f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
-            f"episodes ({int(test.unsafe.sum())} unsafe); seeds {', '.join(map(str, seeds))} "
+            f"episodes ({int(test.unsafe.sum())} unsafe), at the monitor's level d={d:.4g}; "
+            f"seeds {', '.join(map(str, seeds))} "
             "(split and model); mean [min-max] over seeds. Decision step and episode left are "
             "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
             "score averaged over steps (plot below).",

@@ -3,10 +3,11 @@
 Hold-out F1 over whole episodes cannot see what the monitor does early in an episode (it ties at
 1.000 across levels on some agents, or prefers a level whose every prefix alarms). Here each
 level is fitted on the fit part of the training split and calibrated to the false-alarm budget
-on the calibration part (SafetyMonitor.fit); its score is what that rule does on the unsafe
-calibration episodes, which set nothing in it: recall at the budget first, then the mean share
-of the episode left at the alarm (within one percentage point counts as a tie), then the
-coarser level. The test set is never looked at.
+on the calibration part (SafetyMonitor.fit, or BoostedMonitor.fit with the hybrid's model
+alone); its score is what that rule does on the unsafe calibration episodes, which set nothing
+in it: recall at the budget first, then the mean share of the episode left at the alarm
+(within one percentage point counts as a tie), then the coarser level. The test set is never
+looked at.
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
