@@ -155,8 +155,8 @@ class OnlineBoostedMonitor:
             self._unseen += 1
         row = self._features.row(q_values, state)
         p = float(self.monitor.trees.probability(row[None, :])[0])
-        extra = {
-            name: float(value[0])
-            for name, value in q_statistics(np.asarray(q_values)[None, :]).items()
-        }
+        extra = None  # the Q statistics, only when the rule reads one (a sort per step)
+        if self.rule.statistic not in CRITERIA:
+            statistics = q_statistics(np.asarray(q_values)[None, :])
+            extra = {self.rule.statistic: float(statistics[self.rule.statistic][0])}
         return self._alarms.risk(p, 0.0, p, p, self._unseen, extra)
