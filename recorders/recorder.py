@@ -153,9 +153,16 @@ def record_shard(
     return shard.path
 
 
-def _exit_with_parent() -> None:
-    """Worker initializer: a worker whose parent died (killed recording) stops at once instead
-    of writing on, orphaned."""
+_progress_queue = None  # a worker's end of the parent's progress queue (set at start-up)
+
+
+def _start_worker(queue) -> None:
+    """Worker initializer: keeps the progress queue, and a worker whose parent died (killed
+    recording) stops at once instead of writing on, orphaned. The queue is a plain
+    multiprocessing queue handed over at start-up, not a Manager's: a Manager is a process of
+    its own that outlives a killed parent."""
+    global _progress_queue
+    _progress_queue = queue
     parent = os.getppid()
 
     def watch() -> None:
@@ -167,11 +174,12 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard, queue) -> Path:
+def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard) -> Path:
     import torch
 
     torch.set_num_threads(1)
     case = get_case(case_name)
+    queue = _progress_queue
     return record_shard(
         case, load_agent(agent_path), shard, on_episode=lambda summary: queue.put(summary.unsafe)
     )
@@ -213,25 +221,27 @@ def record(
             for shard in shards
         ]
     context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager:
-        queue = manager.Queue()
+    queue = context.SimpleQueue()
 
-        def drain() -> None:  # finished-episode notices from the workers -> progress
-            while not queue.empty():
-                unsafe = queue.get()
-                if on_episode:
-                    on_episode(unsafe)
+    def drain() -> None:  # finished-episode notices from the workers -> progress
+        while not queue.empty():
+            unsafe = queue.get()
+            if on_episode:
+                on_episode(unsafe)
 
-        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_exit_with_parent) as pool:
-            futures = [
-                pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard, queue)
-                for shard in shards
-            ]
-            pending = set(futures)
-            while pending:
-                _, pending = wait(pending, timeout=0.2)
-                drain()
-            for future in futures:
-                future.result()  # re-raises a worker's RecordingError here
-        drain()
+    with ProcessPoolExecutor(
+        jobs, mp_context=context, initializer=_start_worker, initargs=(queue,)
+    ) as pool:
+        futures = [
+            pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard)
+            for shard in shards
+        ]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=0.2)
+            drain()
+        for future in futures:
+            future.result()  # re-raises a worker's RecordingError here
+    drain()
+    queue.close()
     return [shard.path for shard in shards]

@@ -35,6 +35,10 @@ def _row_bytes(keys: np.ndarray) -> np.ndarray:
 class QIrrelevanceAbstraction:
     def __init__(self, d: float, vocabulary: np.ndarray):
         self.d = float(d)
+        if not (np.isfinite(self.d) and self.d > 0):
+            raise ValueError(f"abstraction level d must be a positive number, got {d!r}")
+        if np.ndim(vocabulary) != 2 or not np.issubdtype(np.asarray(vocabulary).dtype, np.integer):
+            raise ValueError("the vocabulary must be a 2-D integer array (states, actions)")
         self.vocabulary = np.asarray(vocabulary, dtype=np.int64)  # (states, actions), sorted
         self._sorted_bytes = _row_bytes(self.vocabulary)
         self._index = {tuple(row): i for i, row in enumerate(self.vocabulary.tolist())}

@@ -124,6 +124,12 @@ class BoostedTrees:
         for name, part in zip(("left", "right"), parts[2:], strict=True):
             if part.size and (part.min() < 0 or part.max() >= n_nodes):
                 raise ValueError(f"boosted tree {name} children out of range")
+        if parts[0].size and parts[0].min() < 0:
+            raise ValueError("boosted trees test a negative feature index")
+        if not (np.isfinite(parts[1]).all() and np.isfinite(value).all()):
+            raise ValueError("boosted tree thresholds and values must be finite")
+        if not np.isfinite(baseline):
+            raise ValueError("boosted tree baseline must be finite")
         return cls(
             parts[0].astype(np.int64),
             parts[1].astype(np.float64),

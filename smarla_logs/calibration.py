@@ -64,7 +64,12 @@ class AlarmRule:
     @classmethod
     def from_dict(cls, record: dict) -> AlarmRule:
         record = dict(record)
-        record["threshold"] = math.inf if record["threshold"] is None else record["threshold"]
+        threshold = math.inf if record["threshold"] is None else record["threshold"]
+        if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+            raise ValueError(f"alarm threshold must be a number, got {threshold!r}")
+        if math.isnan(threshold):
+            raise ValueError("alarm threshold is NaN: the rule would never fire")
+        record["threshold"] = float(threshold)
         return cls(**record)
 
 
@@ -87,6 +92,19 @@ def episode_maxima(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.maximum.reduceat(values, offsets[:-1])
 
 
+def share_left(values: np.ndarray, offsets: np.ndarray, tau: float) -> np.ndarray:
+    """Per episode: the % of its steps left after the first step whose value exceeds tau
+    (0 when none does): the lead time an alarm at that step would give."""
+    lengths = np.diff(offsets)
+    fires = values > tau
+    out = np.zeros(len(lengths))
+    for i in np.flatnonzero(episode_maxima(values, offsets) > tau):
+        # First crossing: argmax of the boolean within the episode's slice.
+        first = np.argmax(fires[offsets[i] : offsets[i + 1]])
+        out[i] = (lengths[i] - first - 1) / lengths[i] * 100
+    return out
+
+
 def calibrate(
     values: np.ndarray,
     offsets: np.ndarray,
@@ -103,13 +121,7 @@ def calibrate(
     recall = float(caught.mean() / unsafe.mean()) if unsafe.any() else None
     remaining = None
     if caught.any():
-        lengths = np.diff(offsets)
-        fires = values > tau
-        # First crossing per caught episode: argmax of the boolean within its slice.
-        first = np.array(
-            [np.argmax(fires[offsets[i] : offsets[i + 1]]) for i in np.flatnonzero(caught)]
-        )
-        remaining = float(np.mean((lengths[caught] - first - 1) / lengths[caught]) * 100)
+        remaining = float(np.mean(share_left(values, offsets, tau)[caught]))
     return AlarmRule(
         CALIBRATED,
         statistic,

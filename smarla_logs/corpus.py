@@ -6,6 +6,7 @@ the log's path, size and modification time, so an edited or re-recorded log is r
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -18,7 +19,7 @@ import numpy as np
 from .errors import CorpusError, LogFormatError
 from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 
-CACHE_VERSION = "1"
+CACHE_VERSION = "2"
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
 
 
@@ -123,8 +124,12 @@ def _cache_path(path: Path) -> Path:
 
 
 def _stamp(path: Path) -> str:
+    """What the cached columns stand for. The content digest catches a file changed in place
+    with its size and mtime kept (hashing runs at disk speed, far below decoding)."""
     stat = path.stat()
-    return json.dumps([CACHE_VERSION, str(path.resolve()), stat.st_size, stat.st_mtime_ns])
+    with open(path, "rb") as stream:
+        digest = hashlib.file_digest(stream, "sha256").hexdigest()
+    return json.dumps([CACHE_VERSION, str(path.resolve()), stat.st_size, stat.st_mtime_ns, digest])
 
 
 def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileReport] | None:
@@ -145,6 +150,8 @@ def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileRep
         lost=[LostEpisode(**lost) for lost in report_dict["lost"]],
         episodes=report_dict["episodes"],
         steps=report_dict["steps"],
+        unverified_chunks=report_dict["unverified_chunks"],
+        counted=report_dict["counted"],
     )
     return metadata, columns, report
 
@@ -153,9 +160,9 @@ def _store_cached(
     path: Path, metadata: RecordingMetadata, columns: EpisodeColumns, report: FileReport
 ) -> None:
     cached = _cache_path(path)
+    temporary = cached.with_suffix(f".tmp{os.getpid()}.npz")
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
-        temporary = cached.with_suffix(f".tmp{os.getpid()}.npz")
         np.savez(
             temporary,
             stamp=np.array(_stamp(path)),
@@ -164,8 +171,9 @@ def _store_cached(
             **{name: getattr(columns, name) for name in _COLUMN_NAMES},
         )
         os.replace(temporary, cached)  # atomic: a concurrent reader never sees half a file
-    except OSError:
-        pass  # the cache is an optimisation; a read-only home must not break reading
+    except OSError:  # the cache is an optimisation; a read-only home must not break reading
+        with contextlib.suppress(OSError):
+            temporary.unlink(missing_ok=True)  # a full disk must not leave half a file behind
 
 
 def read_columns(

@@ -27,6 +27,55 @@ _NODE_FIELDS = (
 )
 
 
+class LayoutError(ValueError):
+    """Tree arrays stored in another library version's layout."""
+
+
+def _sklearn_node_dtype() -> np.dtype:
+    return Tree(1, np.array([2], dtype=np.intp), 1).__getstate__()["nodes"].dtype
+
+
+def validate_tree(
+    nodes: np.ndarray, values: np.ndarray, max_depth: int, n_features: int, name: str
+) -> None:
+    """Raises ValueError unless the arrays are a tree sklearn could have built: children
+    after their parent (so no cycle) and in range, both or neither, features in range, finite
+    thresholds, (nodes, 1, 2) finite non-negative class weights, the stated depth true."""
+    n = len(nodes)
+    if nodes.ndim != 1 or n == 0:
+        raise ValueError(f"{name}: no nodes")
+    if values.shape != (n, 1, 2) or not np.isfinite(values).all() or (values < 0).any():
+        raise ValueError(f"{name}: values must be finite, non-negative, shape ({n}, 1, 2)")
+    left, right = nodes["left_child"], nodes["right_child"]
+    inner = left != -1
+    index = np.arange(n)
+    if not np.array_equal(inner, right != -1):
+        raise ValueError(f"{name}: a node has one child")
+    for children in (left[inner], right[inner]):
+        if (children <= index[inner]).any() or (children >= n).any():
+            raise ValueError(f"{name}: a child points backwards or out of range")
+    if (nodes["feature"][inner] < 0).any() or (nodes["feature"][inner] >= n_features).any():
+        raise ValueError(f"{name}: a split tests a feature the monitor does not have")
+    if not np.isfinite(nodes["threshold"][inner]).all():
+        raise ValueError(f"{name}: a split threshold is not finite")
+    if (values[~inner].sum(axis=2) <= 0).any():
+        raise ValueError(f"{name}: a leaf holds no samples")
+    parents = np.bincount(np.concatenate([left[inner], right[inner]]), minlength=n)
+    if parents[0] or (parents[1:] != 1).any():
+        raise ValueError(f"{name}: a node is not reached exactly once from the root")
+    depth = np.zeros(n, dtype=np.int64)
+    level = np.array([0])
+    while True:  # level by level from the root: as many rounds as the tree is deep
+        level = level[inner[level]]
+        if not len(level):
+            break
+        children = np.concatenate([left[level], right[level]])
+        depth[children] = np.concatenate([depth[level], depth[level]]) + 1
+        level = children
+    if depth.max() != max_depth:
+        raise ValueError(f"{name}: stated depth {max_depth}, true depth {depth.max()}")
+
+
 @dataclass
 class TreeArrays:
     nodes: np.ndarray  # sklearn's structured node array
@@ -114,11 +163,20 @@ class TreeEnsemble:
 
     @classmethod
     def from_arrays(cls, arrays, n_trees: int, n_features: int) -> TreeEnsemble:
-        depths = arrays["tree_max_depth"]
+        """Trees from a file, each validated first: sklearn's Cython walk trusts its arrays,
+        and a child out of range crashes the process, a cycle never ends."""
+        if not isinstance(n_trees, int) or not 0 < n_trees <= 100_000:
+            raise ValueError(f"impossible tree count {n_trees!r}")
+        if not isinstance(n_features, int) or n_features < 1:
+            raise ValueError(f"impossible feature count {n_features!r}")
+        depths = np.asarray(arrays["tree_max_depth"])
+        if depths.shape != (n_trees,):
+            raise ValueError("tree_max_depth does not hold one depth per tree")
         trees = []
         for i in range(n_trees):
-            nodes = arrays[f"tree{i}_nodes"]
-            if nodes.dtype.names is None or set(_NODE_FIELDS) - set(nodes.dtype.names):
-                raise ValueError(f"tree {i} has no sklearn node layout")
-            trees.append(TreeArrays(nodes, arrays[f"tree{i}_values"], int(depths[i])))
+            nodes, values = arrays[f"tree{i}_nodes"], arrays[f"tree{i}_values"]
+            if nodes.dtype != _sklearn_node_dtype():
+                raise LayoutError(f"tree {i} is not in this scikit-learn's node layout")
+            validate_tree(nodes, values, int(depths[i]), n_features, f"tree {i}")
+            trees.append(TreeArrays(nodes, values, int(depths[i])))
         return cls(trees, n_features)

@@ -4,9 +4,10 @@ Still black-box (Q-values only). Each step's row (step_features.py) holds the cu
 t, the Q-gap, the prefix's history of the Q-values, and SMARLA's prefix of abstract states
 summarised by per-state risk (StateRisk). One gradient-boosted model is trained on prefixes
 (labels from their episode), and its P(unsafe) at each step is the score the alarm rule reads.
-Where the fit episodes say it warns better (`choose_design`, out-of-fold), the hybrid becomes
-the same model on the step features alone, or a single Q statistic: so it is never much worse
-than the simple baselines it is compared with.
+Which design it becomes is up to the fit episodes (`choose_design`, out-of-fold): the simplest
+of a single Q statistic, the model on the step features alone and the model on all features
+that comes within the noise (one standard error) of the best: so it is never much worse than
+the simple baselines it is compared with, and richer only where that pays beyond the noise.
 
 Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
 and the state risks come from the fit part, the alarm rule is calibrated on the other part
@@ -31,7 +32,14 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
 from .boosting import BoostedTrees
-from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
+from .calibration import (
+    DEFAULT_FALSE_ALARM_RATE,
+    AlarmRule,
+    calibrate,
+    conformal_threshold,
+    episode_maxima,
+    share_left,
+)
 from .corpus import Corpus
 from .errors import MonitorError
 from .monitor import (
@@ -65,7 +73,6 @@ BOOSTING = {
 }
 MIN_ROUNDS = 10
 SELECTION_FOLDS = 3
-LEAD_TOLERANCE_PCT = 1.0
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
 
 
@@ -272,6 +279,8 @@ class BoostedMonitor:
         abstraction = risk = None
         if info.features == HYBRID:
             abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
+            if abstraction.n_actions != info.n_actions:
+                raise ValueError("the vocabulary does not match the header's actions")
             risk = StateRisk.from_arrays(arrays)
             if len(risk.rate) != abstraction.n_states:
                 raise ValueError("state risks do not match the vocabulary")
@@ -288,34 +297,47 @@ class Design:
 
 
 def choose_design(fitting: Corpus, d: float | None, seed: int, rate: float) -> Design:
-    """The hybrid's model on all its features, the same model on the step features alone
-    (Q-vector, t, Q-gap), or a single Q statistic (the Q-gap or max Q, either sign): whichever
-    warns best at the budget on the fit episodes. Models are judged on out-of-fold scores
-    (each fold scored by a model fitted on the other folds), statistics as they are, each
-    calibrated to the budget on those episodes. The measure is the expected lead: the mean
-    share of an unsafe episode left at its alarm, a missed one counting 0 (recall and
-    earliness trade off); within LEAD_TOLERANCE_PCT points the richer candidate wins (hybrid,
-    then step). With few unsafe episodes a learnt score is noisy at the top, where a
-    false-alarm budget bites, and fewer features or a plain statistic can warn better. The
-    calibration episodes, which set the threshold, take no part in this choice."""
-    preferred = Design(HYBRID, STATISTIC)
+    """The design the fit episodes support: a single Q statistic (the Q-gap or max Q, either
+    sign), the model on the step features (Q-vector, t, Q-gap), or the same model on all the
+    hybrid's features. Models are judged on out-of-fold scores (each fold scored by a model
+    fitted on the other folds), statistics as they are, each calibrated to the budget on those
+    episodes. The measure is the expected lead: the share of an unsafe episode left at its
+    alarm, a missed one counting 0, averaged over the unsafe episodes (recall and earliness
+    trade off). The best design is taken unless a simpler one (a statistic, then the step
+    model, then the full model) is within one standard error of it: the paired difference of
+    the two designs' leads over the unsafe episodes. A richer design must beat the noise of
+    its own estimate (the one-standard-error rule); with few unsafe episodes a learnt score is
+    noisy at the top, where a false-alarm budget bites. The calibration episodes take no part
+    in this choice."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
-        return preferred
-    options = {
-        Design(feature_set, STATISTIC): _out_of_fold(fitting, d, feature_set, seed)
-        for feature_set in (HYBRID, STEP)
-    }
-    for name, values in q_statistics(fitting.q_values).items():
-        options[Design(STEP, name)] = values
+        return Design(STEP, STATISTIC)
+    # In order of simplicity: a statistic has one threshold, the step model a few features.
+    statistics = q_statistics(fitting.q_values)
+    options = {Design(STEP, name): values for name, values in statistics.items()}
+    for feature_set in (STEP, HYBRID):
+        options[Design(feature_set, STATISTIC)] = _out_of_fold(fitting, d, feature_set, seed)
+    leads = {design: episode_leads(values, fitting, rate) for design, values in options.items()}
+    return one_standard_error_choice(leads)
 
-    def expected_lead(design: Design) -> float:
-        rule = calibrate(options[design], fitting.offsets, fitting.unsafe, rate, design.statistic)
-        return (rule.calibration_recall or 0.0) * (rule.calibration_remaining_pct or 0.0)
 
-    leads = {design: expected_lead(design) for design in options}
-    best = max(leads.values())
-    # dicts keep insertion order: hybrid model, step model, then the statistics.
-    return next(d_ for d_, lead in leads.items() if lead >= best - LEAD_TOLERANCE_PCT)
+def episode_leads(values: np.ndarray, fitting: Corpus, rate: float) -> np.ndarray:
+    """Per unsafe episode: the % of it left at the alarm of the rule calibrated on `fitting`
+    (0 when missed)."""
+    maxima = episode_maxima(values, fitting.offsets)
+    tau = conformal_threshold(maxima[~fitting.unsafe], rate)
+    return share_left(values, fitting.offsets, tau)[fitting.unsafe]
+
+
+def one_standard_error_choice(leads: dict[Design, np.ndarray]) -> Design:
+    """The first key (in order of preference) whose mean lead is within one standard error of
+    the best's, the error of their paired difference over the same episodes."""
+    best = max(leads, key=lambda key: leads[key].mean())
+    for key, lead in leads.items():
+        difference = leads[best] - lead
+        error = difference.std(ddof=1) / np.sqrt(len(difference)) if len(difference) > 1 else 0.0
+        if difference.mean() <= error:
+            return key
+    return best
 
 
 def _out_of_fold(fitting: Corpus, d: float | None, feature_set: str, seed: int) -> np.ndarray:

@@ -7,9 +7,6 @@ standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees).
 
 from __future__ import annotations
 
-import hashlib
-import json
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -24,9 +21,9 @@ from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
 from .corpus import Corpus
 from .errors import MonitorError
 from .features import FREQUENCY, KINDS, PRESENCE, TRAIN_ON, episode_matrix, prefix_rows
-from .forest import TreeEnsemble
+from .forest import LayoutError, TreeEnsemble
+from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 
-MONITOR_FORMAT = "smarla-monitor/1"
 Z = 1.96
 CRITERIA = ("upper", "probability", "lower")
 
@@ -321,49 +318,33 @@ class SafetyMonitor:
     def from_file(cls, header: dict, arrays: dict) -> SafetyMonitor:
         info = MonitorInfo(**header["info"])
         abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
+        if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
+            raise ValueError("the vocabulary does not match the header's actions and states")
         ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
         return cls(abstraction, ensemble, info)
-
-
-def write_monitor(path: str | Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
-    header = dict(header, checksum=_checksum(header, arrays))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as stream:
-        np.savez_compressed(stream, header=np.array(json.dumps(header, sort_keys=True)), **arrays)
 
 
 def load_monitor(path: str | Path):
     """A monitor file of any kind: SafetyMonitor (SMARLA) or BoostedMonitor (hybrid/step)."""
     path = Path(path)
-    if not path.is_file():
-        raise MonitorError(f"{path}: no such monitor file")
-    if not zipfile.is_zipfile(path):
-        raise MonitorError(f"{path}: not a smarla monitor file (not an .npz archive)")
+    header, arrays = read_monitor_file(path)
     try:
-        # allow_pickle=False: an object array (the only way npz can carry code) is refused.
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise MonitorError(f"{path}: not a smarla monitor file ({exc})") from None
-    try:
-        header = json.loads(str(arrays.pop("header")))
-        if header.get("format") != MONITOR_FORMAT:
-            raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
-        expected = header.pop("checksum")
-        if _checksum(header, arrays) != expected:
-            raise MonitorError(f"{path}: checksum mismatch: the monitor file was modified")
         model = header["info"].get("model", "smarla")
         if model == "smarla":
-            return SafetyMonitor.from_file(header, arrays)
-        if model in ("hybrid", "step"):
+            monitor = SafetyMonitor.from_file(header, arrays)
+        elif model in ("hybrid", "step"):
             from .hybrid import BoostedMonitor
 
-            return BoostedMonitor.from_file(header, arrays)
-        raise MonitorError(f"{path}: unknown monitor model {model!r}")
+            monitor = BoostedMonitor.from_file(header, arrays)
+        else:
+            raise MonitorError(f"{path}: unknown monitor model {model!r}")
+        monitor.rule  # noqa: B018 - validates the alarm rule now, not at its first use
+        return monitor
     except MonitorError:
         raise
-    except (KeyError, TypeError, ValueError) as exc:
+    except LayoutError as exc:
+        raise MonitorError(f"{path}: {exc} ({version_note(header)})") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
 
 
@@ -382,21 +363,6 @@ def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     total = np.cumsum(values)
     before = np.concatenate([[0], total])[offsets[:-1]]
     return total - np.repeat(before, np.diff(offsets))
-
-
-def _checksum(header: dict, arrays: dict[str, np.ndarray]) -> str:
-    digest = hashlib.sha256(json.dumps(header, sort_keys=True).encode())
-    for name in sorted(arrays):
-        array = arrays[name]
-        # Structured arrays (tree nodes) are hashed field by field: their padding bytes are
-        # not data and need not survive a save/load round trip.
-        for part in [array[name_] for name_ in array.dtype.names] if array.dtype.names else [array]:
-            part = np.ascontiguousarray(part)
-            digest.update(name.encode())
-            digest.update(part.dtype.str.encode())
-            digest.update(str(part.shape).encode())
-            digest.update(part.tobytes())
-    return digest.hexdigest()
 
 
 __all__ = [

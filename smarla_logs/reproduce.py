@@ -19,6 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
+from .atomic import atomic_write_text
 from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
@@ -68,9 +69,9 @@ class StageRunner:
         start = time.perf_counter()
         result = work() or {}
         seconds = time.perf_counter() - start
-        stamp_path.parent.mkdir(parents=True, exist_ok=True)
-        stamp_path.write_text(
-            json.dumps({"key": digest, "seconds": seconds, "result": result}, default=str)
+        atomic_write_text(  # a stamp half-written by a killed run must not read as done
+            stamp_path,
+            json.dumps({"key": digest, "seconds": seconds, "result": result}, default=str),
         )
         self.timings.append({"case": case, "stage": name, "seconds": seconds, "cached": False})
         self.log(f"{case}/{name}: done in {seconds:.1f} s")
@@ -243,7 +244,7 @@ def reproduce_calibrated(case: str, runner: StageRunner, train, test) -> dict:
     runner.run(
         case,
         "compare",
-        {**data, "d": d, "seeds": list(COMPARISON_SEEDS), "outputs": 4},
+        {**data, "d": d, "seeds": list(COMPARISON_SEEDS), "outputs": 5},
         [comparison_dir / "comparison.csv"],
         compare_stage,
     )

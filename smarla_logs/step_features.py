@@ -86,11 +86,13 @@ class StateRisk:
 
     @classmethod
     def from_arrays(cls, arrays: dict) -> StateRisk:
-        return cls(
-            arrays["state_risk_rate"].astype(np.float64),
-            arrays["state_risk_known"].astype(bool),
-            float(arrays["state_risk_prior"]),
-        )
+        rate, known = arrays["state_risk_rate"], arrays["state_risk_known"]
+        prior = float(arrays["state_risk_prior"])
+        if rate.ndim != 1 or known.shape != rate.shape:
+            raise ValueError("state risks must be two arrays of one value per state")
+        if not (np.all((rate >= 0) & (rate <= 1)) and 0 <= prior <= 1):
+            raise ValueError("state risks must be rates in [0, 1]")
+        return cls(rate.astype(np.float64), known.astype(bool), prior)
 
 
 def q_summary(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

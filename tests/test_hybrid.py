@@ -11,11 +11,12 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 
 from smarla_logs.boosting import BoostedTrees
+from smarla_logs.calibration import share_left
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.evaluation.rule_checks import rule_warnings
-from smarla_logs.hybrid import BoostedMonitor
+from smarla_logs.hybrid import BoostedMonitor, one_standard_error_choice
 from smarla_logs.monitor import SafetyMonitor, load_monitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 from smarla_logs.step_features import HYBRID, STEP, OnlineStepFeatures, StateRisk, step_features
@@ -49,6 +50,26 @@ def test_boosted_trees_equal_sklearn_and_one_row_equals_many() -> None:
     forged = trees.to_arrays("x_") | {"x_left": trees.left + 10_000}  # children out of range
     with pytest.raises(ValueError, match="out of range"):
         BoostedTrees.from_arrays(forged, "x_")
+
+
+def test_share_left_is_the_lead_of_the_first_crossing() -> None:
+    values = np.array([0.1, 0.7, 0.9, 0.2, 0.1, 0.3, 0.1, 0.8])
+    offsets = np.array([0, 4, 6, 8])
+    # Episode 0 crosses 0.5 at step 1 of 4 (2 steps left), episode 1 never, episode 2 at its
+    # last step (none left).
+    assert share_left(values, offsets, 0.5).tolist() == [50.0, 0.0, 0.0]
+
+
+def test_one_standard_error_rule_prefers_the_simpler_within_noise() -> None:
+    rng = np.random.default_rng(0)
+    simple = rng.uniform(0, 100, 200)
+    noisy_gain = simple + rng.normal(0.5, 10, 200)  # better by less than its noise
+    clear_gain = simple + 20  # better by far more than its noise (the difference is constant)
+    assert one_standard_error_choice({"simple": simple, "rich": noisy_gain}) == "simple"
+    assert one_standard_error_choice({"simple": simple, "rich": clear_gain}) == "rich"
+    # A worse later option never wins, and the order decides among equals.
+    assert one_standard_error_choice({"simple": simple, "worse": simple - 5}) == "simple"
+    assert one_standard_error_choice({"a": simple, "b": simple.copy()}) == "a"
 
 
 def test_online_features_equal_batch_rows(cartpole_small) -> None:

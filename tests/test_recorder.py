@@ -126,7 +126,8 @@ def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -
 
     unfinished = write_log(tmp_path / "unfinished.mcap", [(1, 3, False)], finish=False)
     result = smarla("inspect", "--check", str(unfinished))
-    assert result.returncode == 2 and "recovered, all 1 episodes intact" in result.stdout
+    assert result.returncode == 2 and "recovered 1 episode(s); no readable summary" in result.stdout
+    assert "no footer: the file ends at byte" in result.stdout
     whole = write_log(tmp_path / "whole.mcap", [(1, 3, False)])
     assert smarla("inspect", "--check", str(whole)).returncode == 0
 

@@ -7,14 +7,17 @@ derandomised, so the cases are the same on every run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from fault_doc import document_row
 from hypothesis import HealthCheck, given, settings
@@ -74,7 +77,7 @@ def episodes_of(columns) -> dict[int, tuple]:
 class Tally:
     def __init__(self) -> None:
         self.errors = self.whole = self.partial = 0
-        self.lost_reported = 0
+        self.lost_reported = self.uncounted = self.unlisted = 0
 
     def check(self, data: bytes, original: dict, folder: Path) -> None:
         """The invariant: a clear error, or only exact original episodes, and a report that says
@@ -91,20 +94,35 @@ class Tally:
             assert eid in original and content == original[eid], f"episode {eid} altered"
         if len(got) == len(original):
             self.whole += 1
-        else:
-            assert not report.intact, "episodes missing but the report says intact"
-            self.partial += 1
-            self.lost_reported += len(report.lost)
+            return
+        assert not report.intact, "episodes missing but the report says intact"
+        self.partial += 1
+        self.lost_reported += len(report.lost)
+        missing = set(original) - set(got)
+        named = {lost.episode_id for lost in report.lost}
+        unnamed = sum(lost.episode_id is None for lost in report.lost)
+        if report.counted:  # the summary's counts vouch for the list: nothing may be silent
+            assert len(missing - named) <= unnamed, (
+                f"episodes {sorted(missing - named)} lost without being listed"
+            )
+        else:  # no counts survive (a cut file): an unlisted loss must come with the reason
+            self.uncounted += 1
+            self.unlisted += len(missing - named)
+            assert not missing - named or report.problems, "episodes lost without a word"
 
     def outcome(self) -> str:
         # The split between the three outcomes depends on hypothesis' example order, which
         # varies with the tests run before; the document states the invariant, the test log
         # prints the split.
-        print(f"{self.errors} errors, {self.whole} whole, {self.partial} partial")
+        print(
+            f"{self.errors} errors, {self.whole} whole, {self.partial} partial "
+            f"({self.uncounted} without summary counts, {self.unlisted} episodes unlisted there)"
+        )
         assert self.errors and self.whole and self.partial, "the fuzzing missed an outcome"
         return (
             "each: a one-line error (nothing readable), or every episode intact, or a "
-            "partial recovery flagged as damaged; all three seen"
+            "partial recovery flagged as damaged; all three seen; whenever the file's summary "
+            "survives, every missing episode is listed as lost"
         )
 
 
@@ -142,7 +160,8 @@ def test_fuzz_rows(base, tmp_path) -> None:
         "log cut at a random byte offset",
         f"{FUZZ.max_examples} generated",
         cuts.outcome(),
-        "the episodes after the cut; never a partial one returned",
+        "the episodes after the cut: nothing left in the file counts them, and the report "
+        "says where it ends; never a partial one returned",
     )
     document_row(
         "1-4 random bit flips",
@@ -177,6 +196,251 @@ def test_duplicated_and_reordered_chunks(base, tmp_path) -> None:
         "a chunk duplicated, or two chunks swapped",
         f"{cases} (every chunk)",
         "duplicates skipped and reported; order does not matter",
+        "nothing",
+    )
+
+
+def reencode(source: Path, target: Path, **writer_options) -> Path:
+    """The same schemas, channels, messages and metadata through the plain mcap writer."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(source, "rb") as stream, open(target, "wb") as out:
+        reader = make_reader(stream)
+        writer = Writer(out, **writer_options)
+        writer.start(profile="", library="another writer")
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(
+                    schema.name, schema.encoding, schema.data
+                )
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id]
+                )
+            writer.add_message(
+                channels[channel.id], message.log_time, message.data, message.publish_time
+            )
+        writer.finish()
+    return target
+
+
+def base_log(tmp_path: Path, base) -> Path:
+    path = tmp_path / "base.mcap"
+    path.write_bytes(base[0])
+    return path
+
+
+def test_files_from_another_writer(base, tmp_path) -> None:
+    from mcap.writer import CompressionType
+
+    data, original = base
+    source = base_log(tmp_path, base)
+    variants = {
+        "lz4": {"compression": CompressionType.LZ4},
+        "uncompressed": {"compression": CompressionType.NONE},
+        "unchunked": {"use_chunking": False},
+    }
+    for name, options in variants.items():
+        _, columns, report = read_log(reencode(source, tmp_path / f"{name}.mcap", **options))
+        assert episodes_of(columns) == original and report.intact, (name, report)
+    document_row(
+        "a log re-encoded by the plain `mcap` writer: lz4, uncompressed, unchunked",
+        "3",
+        "every episode read, intact",
+        "nothing",
+    )
+    crcless = reencode(source, tmp_path / "nocrc.mcap", enable_crcs=False)
+    _, columns, report = read_log(crcless)
+    assert episodes_of(columns) == original
+    assert report.unverified_chunks and not report.intact, report
+    document_row(
+        "chunks without a CRC (CRC 0, allowed by the spec)",
+        "1",
+        f"every episode read; reported as {report.unverified_chunks} unverified chunks, "
+        "not intact (a flipped bit there cannot be detected)",
+        "nothing",
+    )
+
+
+def chunk_record(body_fields: tuple, compression: str, payload: bytes) -> bytes:
+    start, end, size, crc = body_fields
+    name = compression.encode()
+    body = (
+        struct.pack("<QQQII", start, end, size, crc, len(name))
+        + name
+        + struct.pack("<Q", len(payload))
+        + payload
+    )
+    return struct.pack("<BQ", 0x06, len(body)) + body
+
+
+def test_damage_the_summary_or_a_resync_recovers(base, tmp_path) -> None:
+    data, original = base
+    chunks = chunks_of(data)
+    episode_chunk = chunks[3]  # steps and end of episode 101 (chunk 2 holds its start)
+    # A bit flipped high in the chunk's length field: the walk cannot step over it.
+    damaged = bytearray(data)
+    damaged[episode_chunk[0] + 8] ^= 0x40
+    path = tmp_path / "length.mcap"
+    path.write_bytes(bytes(damaged))
+    _, columns, report = read_log(path)
+    assert set(episodes_of(columns)) == set(original) - {101}
+    assert [lost.episode_id for lost in report.lost] == [101] and report.counted
+    document_row(
+        "a bit flipped in a chunk's length field",
+        "1",
+        "reading resumes at the next chunk; the rest read through the summary",
+        f'the episode in that chunk (id 101), listed: "{report.lost[0].reason}"',
+    )
+    # Both chunks of episode 101 zeroed: no record names it, the summary still counts it.
+    zeroed = bytearray(data)
+    for start, end in chunks[2:4]:
+        zeroed[start:end] = bytes(end - start)
+    path.write_bytes(bytes(zeroed))
+    _, columns, report = read_log(path)
+    assert set(episodes_of(columns)) == set(original) - {101}
+    assert [lost.episode_id for lost in report.lost] == [None]
+    document_row(
+        "every record of an episode zeroed",
+        "1",
+        "the summary's message counts show it: listed as lost without an id",
+        f'one episode, listed: "{report.lost[0].reason}"',
+    )
+
+
+def test_killed_recording_with_its_first_chunk_damaged(tmp_path) -> None:
+    path = write_log(tmp_path / "killed.mcap", EPISODES, finish=False)
+    data = bytearray(path.read_bytes())
+    start, end = chunks_of(bytes(data))[1]  # episode 100's steps and end
+    data[start + 20 : end - 4] = bytes(end - start - 24)
+    path.write_bytes(bytes(data))
+    _, columns, report = read_log(path)
+    assert sorted(columns.episode_id.tolist()) == [eid for eid, _, _ in EPISODES[1:]]
+    assert [lost.episode_id for lost in report.lost] == [100]
+    document_row(
+        "a killed recording (no summary) whose first episode's chunk is damaged",
+        "1",
+        f"the other {len(EPISODES) - 1} of {len(EPISODES)} episodes read",
+        "episode 100, listed (its start record survives)",
+    )
+
+
+BOMB_SCRIPT = """
+import sys
+from forge_monitors import peak_memory_mib
+from smarla_logs.logformat import read_log
+_, columns, report = read_log(sys.argv[1])
+print(len(columns.episode_id), peak_memory_mib(), *[lost.episode_id for lost in report.lost])
+print(report.problems[0])
+"""
+
+
+def test_decompression_bombs_stay_small(base, tmp_path) -> None:
+    import zstandard
+
+    data, _ = base
+    start, end = chunks_of(data)[1]
+    zeros = zstandard.ZstdCompressor().compress(bytes(1 << 30))  # 1 GiB of zeros, ~32 KiB
+    outcomes = []
+    for declared in (1024, 100 << 30):  # 1 KiB: a lie below the truth; 100 GiB: over the limit
+        bomb = data[:start] + chunk_record((0, 0, declared, 0), "zstd", zeros) + data[end:]
+        path = tmp_path / "bomb.mcap"
+        path.write_bytes(bomb)
+        run = subprocess.run(
+            [sys.executable, "-c", BOMB_SCRIPT, str(path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "PYTHONPATH": str(REPO / "tests")},
+        )
+        assert run.returncode == 0, run.stderr
+        episodes, peak_mib, *lost = map(int, run.stdout.split("\n")[0].split())
+        assert episodes == len(EPISODES) - 1 and peak_mib < 400 and lost == [100], run.stdout
+        outcomes.append(run.stdout.split("\n")[1])
+    assert "does not match" in outcomes[0] and "over the" in outcomes[1], outcomes
+    document_row(
+        "a zstd bomb chunk (1 GiB of zeros in 32 KiB)",
+        "2 (declared 1 KiB; declared 100 GiB)",
+        "skipped: decompression stops one byte past the declared size; a declared size over "
+        "256 MiB is refused before decompressing; peak memory of the reading process < 400 MiB",
+        "the episode in that chunk, listed",
+    )
+
+
+def test_every_bit_flip_in_the_metadata_record(base, tmp_path) -> None:
+    data, original = base
+    path = base_log(tmp_path, base)
+    reference = read_log(path)[0]
+    (start, end) = next((s, e) for opcode, s, e in record_spans(data) if opcode == 0x0C)
+    refused = same = 0
+    for at in range(start, end):
+        for bit in range(8):
+            damaged = bytearray(data)
+            damaged[at] ^= 1 << bit
+            path.write_bytes(bytes(damaged))
+            try:
+                metadata, columns, _ = read_log(path)
+            except LogFormatError:
+                refused += 1
+                continue
+            assert metadata == reference, f"flip at byte {at} bit {bit} altered the metadata"
+            assert episodes_of(columns) == original
+            same += 1
+    assert refused
+    document_row(
+        "a bit flipped in the metadata record (no CRC covers it)",
+        f"{refused + same} (every bit)",
+        f"{refused} refused with a one-line error (digest mismatch, or no metadata), "
+        f"{same} read with the metadata unchanged (length fields that mcap's parser reads "
+        "leniently); none altered",
+        "nothing altered is read",
+    )
+
+
+def test_cache_never_answers_for_a_changed_file(base, tmp_path, monkeypatch) -> None:
+    from smarla_logs.corpus import read_columns
+
+    monkeypatch.setenv("SMARLA_CACHE_DIR", str(tmp_path / "cache"))
+    data, original = base
+    path = base_log(tmp_path, base)
+    assert read_columns(path)[2].intact  # now cached
+    stat = path.stat()
+    start, end = chunks_of(data)[3]
+    damaged = bytearray(data)
+    damaged[end - 3] ^= 0x01  # inside the chunk's compressed data: same size
+    path.write_bytes(bytes(damaged))
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))  # and the same mtime
+    _, columns, report = read_columns(path)
+    assert not report.intact and 101 not in episodes_of(columns)
+    command = [sys.executable, "-m", "smarla_logs.cli", "inspect", str(path), "--check"]
+    check = subprocess.run(command, capture_output=True, text=True)
+    assert check.returncode == 3, check.stdout
+    document_row(
+        "a bit flipped in a cached log, its size and mtime kept",
+        "1",
+        "the cache misses (its key holds the file's sha256); the damage is reported, and "
+        "`inspect --check` never reads the cache (exit 3)",
+        "the episode in the damaged chunk, listed",
+    )
+
+
+def test_replay_of_logs_the_monitor_knows_nothing_of(monitor_file, tmp_path) -> None:
+    from smarla_logs.monitor import load_monitor
+
+    monitor = load_monitor(monitor_file)
+    corpus = load_corpus([write_log(tmp_path / "t.mcap", [(i, 4, False) for i in range(5)])])
+    corpus.q_values[:] += 1e6  # every step in an abstract state the monitor never saw
+    curves = monitor.risk_curves(corpus)
+    assert (curves.unseen == curves.t + 1).all() and np.ptp(curves.p) == 0
+    document_row(
+        "replay of logs none of whose abstract states the monitor knows",
+        "1",
+        "P from the empty prefix at every step, every step counted unseen; `smarla replay` "
+        "warns with the share of unseen steps",
         "nothing",
     )
 
@@ -238,6 +502,28 @@ def test_malformed_episodes_are_dropped_with_a_reason(tmp_path) -> None:
             f'dropped, reported: "{report.lost[0].reason}"',
             f"that episode (steps found: {report.lost[0].steps_found})",
         )
+
+
+def test_episode_id_above_int64(tmp_path) -> None:
+    huge = 2**64 - 5  # a valid uint64 in the schema; no smarla recorder writes one
+    messages = []
+    for eid in (1, huge):
+        messages.append((TOPIC_EPISODE_START, EpisodeStart(episode_id=eid, seed=3)))
+        messages += [
+            (TOPIC_STEP, Step(episode_id=eid, t=t, state=[0.0] * 3, q_values=[1.0, 2.0]))
+            for t in range(2)
+        ]
+        end = EpisodeEnd(episode_id=eid, length=2, termination="x", seed=3, final_state=[0.0] * 3)
+        messages.append((TOPIC_EPISODE_END, end))
+    _, columns, report = read_log(write_messages(tmp_path / "ids.mcap", messages))
+    assert columns.episode_id.tolist() == [1]
+    assert [lost.episode_id for lost in report.lost] == [huge]
+    document_row(
+        "an episode id above 2^63-1 (another writer; `record --seed` refuses one)",
+        "1",
+        f'the other episodes read; that one listed: "{report.lost[0].reason}"',
+        "that episode",
+    )
 
 
 def test_corpus_level_faults(tmp_path) -> None:
@@ -315,6 +601,40 @@ def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent)
         "1",
         "finished episodes byte-identical to a clean recording; the open one reported",
         "the episode in flight (id 3)",
+    )
+
+
+def session_processes(session: int) -> list[str]:
+    listing = subprocess.run(
+        ["ps", "-e", "-o", "sid=,pid=,args="], capture_output=True, text=True, check=True
+    ).stdout
+    return [line for line in listing.splitlines() if line.split()[0] == str(session)]
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_parallel_recording_leaves_no_process(tmp_path, cartpole_agent) -> None:
+    out = tmp_path / "parallel"
+    command = [sys.executable, "-m", "smarla_logs.cli", "record", "cartpole", "--agent",
+               str(cartpole_agent), "--episodes", "4000", "--shard-size", "500", "--jobs", "2",
+               "--out", str(out)]  # fmt: skip
+    process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL)
+    deadline = time.time() + 180
+    while len(session_processes(process.pid)) < 3:  # the parent and both workers are up
+        assert process.poll() is None and time.time() < deadline, "recording did not start"
+        time.sleep(0.2)
+    time.sleep(2)  # the workers are recording
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    deadline = time.time() + 15
+    while session_processes(process.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    left = session_processes(process.pid)
+    assert not left, left
+    document_row(
+        "`smarla record --jobs 2` killed with SIGKILL",
+        "1",
+        "workers and every helper process exit within seconds (no Manager, no orphan)",
+        "the episodes in flight; finished ones stay intact in their shards",
     )
 
 
@@ -478,3 +798,157 @@ def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
         f'refused: "{message.split(": ", 1)[1][:70]}"',
         "-",
     )
+
+
+def test_forged_and_damaged_monitor_files_in_a_subprocess(tmp_path, monitor_file) -> None:
+    import json
+
+    damaged_cases = 300
+    run = subprocess.run(
+        [sys.executable, str(REPO / "tests" / "forge_monitors.py"), str(monitor_file),
+         str(tmp_path), str(damaged_cases)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    # A crash (SIGSEGV: rc -11), a hang (the timeout) or any other exception fails here.
+    assert run.returncode == 0, run.stderr[-2000:]
+    results = [json.loads(line) for line in run.stdout.splitlines()]
+    peak_mib = results.pop()["outcome"]
+    assert peak_mib < 400, peak_mib
+    damaged = [r["outcome"] for r in results if r["case"] == "cut or flipped"]
+    assert len(damaged) == damaged_cases
+    for result in results:
+        if result["case"] == "cut or flipped":
+            continue
+        assert result["outcome"].startswith("refused"), result
+        if "layout" in result["case"]:
+            assert "scikit-learn" in result["outcome"] and "retrain" in result["outcome"]
+        said = result["outcome"].removeprefix("refused: ")[:90]
+        if "layout" in result["case"]:  # the message names this installation's versions
+            said = "not in this scikit-learn's node layout (written with ... read with ...; retrain"
+        document_row(
+            f"monitor file forged (checksum recomputed): {result['case']}",
+            "1",
+            f'refused: "{said}"',
+            "-",
+        )
+    refused = sum(outcome.startswith("refused") for outcome in damaged)
+    assert refused + damaged.count("loaded") == damaged_cases and refused
+    print(f"{refused} refused, {damaged_cases - refused} loaded")  # varies with the zip's dates
+    document_row(
+        "monitor file cut or with 1-4 bits flipped, loaded in a subprocess",
+        f"{damaged_cases} generated",
+        "each refused with a one-line error, or loaded unchanged (the checksum holds: bytes "
+        "the archive does not use); no crash, hang or other exception; peak memory < 400 MiB",
+        "-",
+    )
+
+
+def test_signed_monitor_files(tmp_path, monitor_file, monkeypatch) -> None:
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs.monitor import load_monitor
+
+    unsigned = monitor_file
+    monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
+    with pytest.raises(MonitorError, match="not signed with the key"):
+        load_monitor(unsigned)
+    signed = tmp_path / "signed.npz"
+    monkeypatch.delenv("SMARLA_MONITOR_KEY")
+    monitor = load_monitor(unsigned)
+    monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
+    monitor.save(signed)
+    assert load_monitor(signed).info == monitor.info
+    header, arrays = arrays_of(signed)
+    header["info"]["alarm_rule"]["threshold"] = 1e9  # disarmed, checksum recomputed
+    forged = tmp_path / "forged.npz"
+    rewrite(forged, header, arrays)
+    with pytest.raises(MonitorError, match="not signed with the key"):
+        load_monitor(forged)
+    document_row(
+        "SMARLA_MONITOR_KEY set: a file without its HMAC, or edited with the checksum redone",
+        "2",
+        'both refused: "not signed with the key in SMARLA_MONITOR_KEY"; a file signed with the '
+        "key loads",
+        "-",
+    )
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 4 MiB tmpfs, where the machine lets tests mount one (root in a container here)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)],
+                          capture_output=True, text=True)  # fmt: skip
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", str(mount)], check=False)
+
+
+def fill(disk: Path) -> None:
+    with contextlib.suppress(OSError), open(disk / "filler", "wb", buffering=0) as stream:
+        while True:
+            stream.write(bytes(512))
+
+
+def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
+    from smarla_logs.monitor import load_monitor
+
+    logs = write_log(tmp_path / "logs.mcap", [(i, 4, i % 2 == 0) for i in range(20)])
+    monitor_path = small_disk / "monitor.npz"
+    monitor = load_monitor(monitor_file)
+    monitor.save(monitor_path)
+    replay = small_disk / "replay"
+    smarla = [sys.executable, "-m", "smarla_logs.cli"]
+    first = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay)],
+                           capture_output=True, text=True)  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    before = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    fill(small_disk)
+    with pytest.raises(OSError):
+        monitor.save(monitor_path)
+    second = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay)],
+                            capture_output=True, text=True)  # fmt: skip
+    message = second.stderr.strip()
+    assert second.returncode == 1 and len(message.splitlines()) == 1, message
+    assert "cannot write results" in message and "No space left" in message, message
+    after = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    assert after == before  # every previous file whole, no temporary left behind
+    assert not [p for p in small_disk.rglob(".*tmp*")]
+    document_row(
+        "a real full disk (4 MiB tmpfs) under `SafetyMonitor.save` and `smarla replay`",
+        "2",
+        'one-line error ("FOLDER: cannot write results (... No space left on device)"), exit 1; '
+        "the previous monitor and replay files byte-identical, no temporary file left",
+        "nothing",
+    )
+
+
+def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
+    logs = write_log(tmp_path / "logs.mcap", [(i, 40, i % 2 == 0) for i in range(300)])
+    smarla = [sys.executable, "-m", "smarla_logs.cli", "replay", str(monitor_file), str(logs)]
+    outcomes = []
+    for trial in range(5):
+        out = tmp_path / f"replay{trial}"
+        runs = [subprocess.Popen([*smarla, "--out", str(out)], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True) for _ in range(2)]  # fmt: skip
+        results = [(run.wait(), run.stderr.read()) for run in runs]
+        assert any(code == 0 for code, _ in results), results
+        for code, err in results:
+            assert code == 0 or (code == 1 and "another smarla run" in err), (code, err)
+        outcomes += [code for code, _ in results]
+        risk = pd.read_parquet(out / "risk.parquet")
+        assert len(risk) == 300 * 40 and len(pd.read_csv(out / "risk.csv")) == 300 * 40
+    refused = outcomes.count(1)
+    document_row(
+        "two `smarla replay` runs into one folder at once",
+        "5 trials",
+        "the second is refused while the first holds the folder's lock (\"another smarla run "
+        'is writing into this folder"), or both finish one after the other; outputs complete '
+        "every time",
+        "nothing",
+    )
+    print(f"{refused} of 10 runs refused")

@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from .. import __version__
+from ..atomic import lock_output_folder
 from ..errors import SmarlaError
 
 EXIT_PROJECT_ERROR = 1
@@ -89,16 +90,20 @@ def shipped_agent(case: str) -> Path:
 def warn_lost(corpus) -> None:
     lost = corpus.lost()
     if lost:
+        path, first = lost[0]
+        which = "(id unknown)" if first.episode_id is None else first.episode_id
         err_console.print(
             f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
-            f"{lost[0][0]}: episode {lost[0][1].episode_id} ({lost[0][1].reason})"
+            f"{path}: episode {which} ({first.reason})"
         )
 
 
 def fresh_output_folder(out: Path) -> Path:
-    """An output folder that may exist (its files are replaced) but must not be a file."""
+    """An output folder that may exist (its files are replaced) but must not be a file; it is
+    locked for this run, so a second run into it is refused rather than mixed in."""
     if out.exists() and not out.is_dir():
         raise SmarlaError(f"{out}: exists and is not a folder; give a folder for --out")
+    lock_output_folder(out)
     return out
 
 
@@ -126,6 +131,10 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         err_console.print("interrupted")
         sys.exit(EXIT_INTERRUPTED)
+    except OSError as exc:  # the machine's doing (a full disk, a permission), not a bug
+        where = f"{exc.filename}: " if exc.filename else ""
+        err_console.print(f"error: {where}{exc.strerror or exc}", soft_wrap=True)
+        sys.exit(EXIT_PROJECT_ERROR)
     except Exception as exc:
         if _debug["on"]:
             raise

@@ -9,6 +9,7 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
+from ..atomic import atomic_write_text
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from . import (
     REPO_ROOT,
@@ -95,7 +96,7 @@ def evaluate(
         with open(out / "index.md", "a") as index:
             index.write("\n" + comparison["markdown"])
         summary["comparison"] = comparison["table"]
-        (out / "summary.json").write_text(jsonout.dumps(summary))
+        atomic_write_text(out / "summary.json", jsonout.dumps(summary))
         _print_comparison(comparison["table"], rate)
     console.print(f"report: {out / 'index.md'}")
 
@@ -304,13 +305,13 @@ def reproduce(
     discussion_file = REPO_ROOT / "docs" / "results-discussion.md"
     discussion = discussion_file.read_text() if discussion_file.is_file() else ""
     text = render(results, command, runner.timings, total, discussion)
-    (out / "results.md").write_text(text)
-    (out / "results.json").write_text(
-        jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total})
+    atomic_write_text(out / "results.md", text)
+    atomic_write_text(
+        out / "results.json",
+        jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total}),
     )
     if docs is not None:
-        docs.parent.mkdir(parents=True, exist_ok=True)
-        docs.write_text(text)
+        atomic_write_text(docs, text)
     log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
     log_file.close()
 

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from ..atomic import atomic_write_text, save_with
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..errors import SmarlaError
 from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar, warn_lost
@@ -211,9 +212,9 @@ def replay_to_folder(
     )
     try:
         out.mkdir(parents=True, exist_ok=True)
-        risk.to_parquet(out / "risk.parquet", index=False)
-        risk.to_csv(out / "risk.csv", index=False)
-        decisions.to_csv(out / "decisions.csv", index=False)
+        save_with(out / "risk.parquet", lambda path: risk.to_parquet(path, index=False))
+        save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
+        save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
     except OSError as exc:
         raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     summary = confusion_summary(decisions)
@@ -362,7 +363,7 @@ def analyse(
         summary.insert(2, "abstract_states", monitor.n_states)
         summaries.append(summary)
     table = pd.concat(summaries, ignore_index=True)
-    table.to_csv(out / "summary.csv", index=False)
+    save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
     lines = [
         "# smarla analysis",
         "",
@@ -375,5 +376,5 @@ def analyse(
         "",
     ]
     lines += [f"- [{c.name} report]({c.name}/report/index.md)" for c in cases]
-    (out / "index.md").write_text("\n".join(lines) + "\n")
+    atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     console.print(f"wrote {out}/index.md and summary.csv")

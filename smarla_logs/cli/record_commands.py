@@ -10,6 +10,7 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
+from ..atomic import atomic_write_text
 from ..errors import SmarlaError
 from . import LogPaths, app, console, progress_bar, shipped_agent
 from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, Case
@@ -106,7 +107,7 @@ def train_agent(
         report = train(study, total, out, seed=seed, on_screen=on_screen)
     import dataclasses
 
-    out.with_suffix(".json").write_text(jsonout.dumps(dataclasses.asdict(report)))
+    atomic_write_text(out.with_suffix(".json"), jsonout.dumps(dataclasses.asdict(report)))
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
@@ -144,6 +145,8 @@ def file_summary(path: str, meta, columns, report) -> dict:
         "length_max": int(lengths.max()) if len(lengths) else 0,
         "intact": report.intact,
         "footer_found": report.footer_found,
+        "counted": report.counted,
+        "unverified_chunks": report.unverified_chunks,
         "problems": report.problems,
         "lost": [vars(lost) for lost in report.lost],
     }
@@ -167,7 +170,10 @@ def inspect(
     files = expand_paths(logs)
     if not files:
         raise SmarlaError("no .mcap logs found in the given paths")
-    summaries = [file_summary(str(path), *read_columns(path)) for path in files]
+    # --check reads each file itself: the cache would answer for what the file was.
+    summaries = [
+        file_summary(str(path), *read_columns(path, use_cache=not check)) for path in files
+    ]
     if as_json:
         print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
     else:
@@ -238,14 +244,20 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
         for s in summaries:
             if s["intact"]:
                 console.print(f"{s['file']}: intact ({s['episodes']} episodes)")
+            elif not s["lost"] and s["counted"]:
+                console.print(
+                    f"{s['file']}: recovered, all {s['episodes']} episodes the summary counts"
+                )
             elif not s["lost"]:
-                console.print(f"{s['file']}: recovered, all {s['episodes']} episodes intact")
-            if not s["footer_found"]:
-                console.print(f"{s['file']}: no footer (recording did not finish)")
+                console.print(
+                    f"{s['file']}: recovered {s['episodes']} episode(s); no readable summary, so "
+                    "episodes in the unreadable part cannot be counted"
+                )
             for problem in s["problems"]:
                 console.print(f"{s['file']}: {problem}")
             for lost in s["lost"]:
+                which = "id unknown" if lost["episode_id"] is None else lost["episode_id"]
                 console.print(
-                    f"{s['file']}: lost episode {lost['episode_id']} "
+                    f"{s['file']}: lost episode {which} "
                     f"({lost['steps_found']} steps found): {lost['reason']}"
                 )

@@ -27,6 +27,7 @@ import pandas as pd
 from sklearn.metrics import roc_auc_score
 from sklearn.model_selection import train_test_split
 
+from ..atomic import save_with
 from ..calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
 from ..corpus import Corpus
 from ..hybrid import BoostedMonitor
@@ -249,7 +250,7 @@ def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
     axis.set_title(title)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -268,9 +269,9 @@ def write_comparison(
     from .report import markdown_table
 
     rows, aucs, gains = compare(train, test, d, features, seeds, rate, on_fit=on_fit)
-    rows.to_csv(out / "comparison.csv", index=False)
-    aucs.to_csv(out / "comparison_auc.csv", index=False)
-    gains.to_csv(out / "comparison_gain.csv", index=False)
+    save_with(out / "comparison.csv", lambda path: rows.to_csv(path, index=False))
+    save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
+    save_with(out / "comparison_gain.csv", lambda path: gains.to_csv(path, index=False))
     signals = top_signals(gains)
     plot_auc(aucs, out / "roc_auc_by_step.png", f"{test.case}: per-step ROC AUC, test episodes")
     table = summarise(rows)

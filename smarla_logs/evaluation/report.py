@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .. import jsonout
+from ..atomic import atomic_write_text, save_with
 from ..calibration import AlarmRule
 from ..corpus import Corpus
 from ..monitor import CRITERIA, RiskCurves, SafetyMonitor
@@ -84,7 +85,7 @@ def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
     axis.grid(alpha=0.3)
     axis.legend()
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -113,7 +114,7 @@ def plot_risk_examples(
     axes[0][0].set_ylabel("violation probability")
     axes[0][0].legend(loc="upper left", fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -141,7 +142,7 @@ def plot_thresholds(table: pd.DataFrame, path: Path) -> None:
         axis.set_xticks(list(THRESHOLDS))
     left.legend()
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -173,7 +174,7 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
     more = states.get_legend_handles_labels()
     axis.legend(lines[0] + more[0], lines[1] + more[1], loc="lower left", fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -206,9 +207,9 @@ def write_report(
     case = monitor.info.case
     title = title or f"{case}: d={monitor.info.d:.4g}, {monitor.info.features} features"
 
-    per_step.to_csv(out / "per_step_metrics.csv", index=False)
-    table.to_csv(out / "decision_table.csv", index=False)
-    marks.to_csv(out / "f1_milestones.csv", index=False)
+    save_with(out / "per_step_metrics.csv", lambda path: per_step.to_csv(path, index=False))
+    save_with(out / "decision_table.csv", lambda path: table.to_csv(path, index=False))
+    save_with(out / "f1_milestones.csv", lambda path: marks.to_csv(path, index=False))
     plot_f1_curves(per_step, out / "f1_curves.png", title)
     plot_risk_examples(curves, corpus, picks, rule, out / "risk_examples.png")
     plot_thresholds(table, out / "thresholds.png")
@@ -238,7 +239,7 @@ def write_report(
         "example_episodes": {name: int(corpus.episode_id[i]) for name, i in picks.items()},
         "level_search": search.to_dict() if search else None,
     }
-    (out / "summary.json").write_text(jsonout.dumps(summary))
+    atomic_write_text(out / "summary.json", jsonout.dumps(summary))
     lines = [
         f"# SMARLA evaluation: {title}",
         "",
@@ -292,5 +293,5 @@ def write_report(
             "",
         ]
     lines += ["## Plots", ""] + [f"![{name}]({name})" for name in images] + [""]
-    (out / "index.md").write_text("\n".join(lines))
+    atomic_write_text(out / "index.md", "\n".join(lines))
     return summary

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -11,6 +12,15 @@ from .schema import FORMAT_VERSION
 
 # Fields whose values are JSON inside the MCAP string map.
 _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions", "extra")
+# No CRC covers a record outside a chunk: the writer adds this digest of all the other entries,
+# so one flipped bit (a case name, a step length) is refused instead of read. Logs written
+# before it existed have none and read as before.
+DIGEST_KEY = "metadata_sha256"
+
+
+def _digest(record: dict[str, str]) -> str:
+    entries = {key: value for key, value in record.items() if key != DIGEST_KEY}
+    return hashlib.sha256(json.dumps(entries, sort_keys=True).encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -41,10 +51,21 @@ class RecordingMetadata:
         record = {}
         for key, value in values.items():
             record[key] = json.dumps(value, sort_keys=True) if key in _JSON_FIELDS else str(value)
+        record[DIGEST_KEY] = _digest(record)
         return record
 
     @classmethod
     def from_record(cls, record: dict[str, str], source: str) -> RecordingMetadata:
+        if DIGEST_KEY in record and record[DIGEST_KEY] != _digest(record):
+            raise LogFormatError(
+                f"{source}: metadata digest mismatch (the recording's metadata record was altered)"
+            )
+        version = str(record.get("format_version", ""))
+        if version.split(".")[0] != FORMAT_VERSION.split(".")[0]:
+            raise LogFormatError(
+                f"{source}: log format version {version!r}; this smarla-logs reads version "
+                f"{FORMAT_VERSION} (upgrade smarla-logs to read it)"
+            )
         try:
             values: dict[str, Any] = {}
             for key in cls.__dataclass_fields__:

@@ -1,31 +1,30 @@
 """Reads smarla MCAP logs into columns, recovering every complete episode from damaged files.
 
-We read with mcap's non-seeking StreamReader (the seeking reader needs the footer, which a killed
-recording never wrote) and take chunks apart ourselves, so one corrupt chunk costs only the
-episodes inside it. An episode counts only when its end record is present and its steps are all
-there (t = 0..n-1, vectors of the right length); everything else is reported, never returned.
+recovery.py walks the file's records itself (a killed recording has no footer, and one damaged
+record must not hide the rest) and falls back on the file's summary for chunks the walk could
+not reach. An episode counts only when its end record is present and its steps are all there
+(t = 0..n-1, vectors of the right length); everything else is reported, never returned, and
+episodes the summary counts but no record names are listed as lost without an id.
 """
 
 from __future__ import annotations
 
+import mmap
 import struct
-import zlib
 from collections import defaultdict
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
 import numpy as np
-import zstandard
 from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata
 
 from ..errors import LogFormatError
 from .metadata import RecordingMetadata
+from .recovery import DAMAGE, MAGIC, ScanResult, Walker
 from .schema import (
     METADATA_NAME,
     TOPIC_EPISODE_END,
@@ -40,25 +39,10 @@ from .schema import (
 _RECORD_HEAD = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 
-# What a damaged record or chunk can raise from mcap, zstd or struct; all mean "data is bad here".
-_DAMAGE = (
-    McapError,
-    struct.error,
-    zstandard.ZstdError,
-    zlib.error,
-    ValueError,
-    EOFError,
-    KeyError,
-    UnicodeDecodeError,
-    IndexError,
-    OverflowError,
-    MemoryError,
-)
-
 
 @dataclass(frozen=True)
 class LostEpisode:
-    episode_id: int
+    episode_id: int | None  # None: the file's summary counts it, but none of its records survive
     reason: str
     steps_found: int
 
@@ -71,16 +55,25 @@ class FileReport:
     lost: list[LostEpisode] = field(default_factory=list)
     episodes: int = 0
     steps: int = 0
+    unverified_chunks: int = 0  # chunks with CRC 0: read, but nothing vouches for their bytes
+    # True when the file's summary gave message counts to check the lost list against; False
+    # (a file cut short or killed before its summary) means episodes after unreadable bytes
+    # could exist that nothing names.
+    counted: bool = False
 
     @property
     def intact(self) -> bool:
-        return self.footer_found and not self.problems and not self.lost
+        return (
+            self.footer_found and not self.problems and not self.lost and not self.unverified_chunks
+        )
 
     def to_dict(self) -> dict:
         return {
             "path": self.path,
             "intact": self.intact,
             "footer_found": self.footer_found,
+            "counted": self.counted,
+            "unverified_chunks": self.unverified_chunks,
             "episodes": self.episodes,
             "steps": self.steps,
             "problems": list(self.problems),
@@ -216,61 +209,6 @@ class _RawFile:
             self.metadata = dict(record.metadata)
 
 
-def _scan(path: Path, raw: _RawFile, report: FileReport) -> None:
-    size = path.stat().st_size
-    seen_chunks: set[tuple] = set()
-    with open(path, "rb") as stream:
-        reader = StreamReader(stream, emit_chunks=True, record_size_limit=max(size, 1))
-        records = reader.records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                return
-            except _DAMAGE as exc:
-                where = stream.tell()
-                report.problems.append(f"unreadable from byte ~{where}: {_describe(exc)}")
-                return
-            if isinstance(record, Chunk):
-                identity = (
-                    record.uncompressed_crc,
-                    record.uncompressed_size,
-                    record.message_start_time,
-                    record.message_end_time,
-                    record.data,
-                )
-                if identity in seen_chunks:  # a byte-identical copy adds nothing
-                    report.problems.append("duplicate chunk skipped")
-                    continue
-                seen_chunks.add(identity)
-                try:
-                    raw.add_chunk_data(_chunk_data(record))
-                except (*_DAMAGE, LogFormatError) as exc:
-                    report.problems.append(f"corrupt chunk skipped: {_describe(exc)}")
-                    continue
-            elif isinstance(record, Footer):
-                report.footer_found = True
-            elif isinstance(record, (Schema, DataEnd)):
-                continue
-            else:
-                raw.add_record(record)
-
-
-def _chunk_data(chunk: Chunk) -> bytes:
-    if chunk.compression == "zstd":
-        # Streamed, so memory follows the real output, not a (possibly corrupt) declared size.
-        data = zstandard.ZstdDecompressor().decompressobj().decompress(chunk.data)
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise LogFormatError(f"unsupported chunk compression {chunk.compression!r}")
-    if len(data) != chunk.uncompressed_size:
-        raise LogFormatError("chunk size does not match its header")
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise LogFormatError("chunk CRC mismatch")
-    return data
-
-
 def _varint(value: int) -> bytes:
     out = bytearray()
     while value > 0x7F:
@@ -292,12 +230,19 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
     path = Path(path)
     if not path.is_file():
         raise LogFormatError(f"{path}: no such file")
-    with open(path, "rb") as stream:
-        magic = stream.read(8)
-    if magic != b"\x89MCAP0\r\n":
-        raise LogFormatError(f"{path}: not an MCAP file (bad magic bytes)")
     raw, report = _RawFile(), FileReport(str(path))
-    _scan(path, raw, report)
+    with open(path, "rb") as stream:
+        if stream.read(len(MAGIC)) != MAGIC:
+            raise LogFormatError(f"{path}: not an MCAP file (bad magic bytes)")
+        # Mapped, not read: only the records being decoded are copied into memory.
+        with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            scan = Walker(data, raw, report.problems).run()
+    report.footer_found = scan.footer_found
+    report.unverified_chunks = scan.unverified_chunks
+    if scan.unverified_chunks:
+        report.problems.append(
+            f"{scan.unverified_chunks} chunk(s) carry no CRC: their episodes are unverified"
+        )
     raw.route_late_messages()
     if raw.metadata is None:
         raise LogFormatError(
@@ -307,13 +252,34 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
     metadata = RecordingMetadata.from_record(raw.metadata, str(path))
     if raw.undecodable:
         report.problems.append(f"{raw.undecodable} message(s) failed protobuf decoding")
+    _count_unnamed_losses(raw, scan, report)  # before _assemble, which drops oversized ids
     columns = _assemble(raw, metadata, report)
     report.episodes = len(columns.episode_id)
     report.steps = int(columns.offsets[-1])
     return metadata, columns, report
 
 
+INT64_MAX = 2**63 - 1
+
+
+def _drop_oversized_ids(raw: _RawFile, report: FileReport) -> None:
+    """Episodes whose id or seed does not fit int64 (uint64 in the schema; no smarla recorder
+    writes them) are listed as lost rather than overflowing every array they would enter."""
+    ids = set(raw.step_ids) | set(raw.starts) | {end.episode_id for end in raw.ends}
+    oversized = {i for i in ids if i > INT64_MAX}
+    oversized |= {end.episode_id for end in raw.ends if end.seed > INT64_MAX}
+    if not oversized:
+        return
+    for eid in sorted(oversized):
+        steps = sum(1 for i in raw.step_ids if i == eid)
+        report.lost.append(LostEpisode(eid, "episode id or seed above 2^63-1", steps))
+    raw.step_ids = [-1 if i in oversized else i for i in raw.step_ids]
+    raw.starts = [i for i in raw.starts if i not in oversized]
+    raw.ends = [end for end in raw.ends if end.episode_id not in oversized]
+
+
 def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> EpisodeColumns:
+    _drop_oversized_ids(raw, report)
     step_ids = np.asarray(raw.step_ids, dtype=np.int64)
     step_t = np.asarray(raw.step_t, dtype=np.int64)
     state_len = np.asarray(raw.state_len, dtype=np.int64)
@@ -355,7 +321,7 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
         kept_steps.append(steps[np.argsort(step_t[steps], kind="stable")])
     ended = set(end_count)
     for eid, steps in steps_of.items():
-        if eid not in ended:
+        if eid not in ended and eid >= 0:  # -1: steps of an oversized id, listed already
             report.lost.append(
                 LostEpisode(eid, "no end record (recording interrupted?)", len(steps))
             )
@@ -384,6 +350,32 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
             len(kept_ends), meta.state_dim
         ),
     )
+
+
+def _count_unnamed_losses(raw: _RawFile, scan: ScanResult, report: FileReport) -> None:
+    """Episodes the summary's message counts show but no surviving record names: listed as
+    lost without an id. Without counts, damage that stopped the reading leaves a problem
+    saying what was not read, and `counted` stays False."""
+    if scan.summary is None:
+        return
+    starts = scan.summary.count_of(TOPIC_EPISODE_START)
+    ends = scan.summary.count_of(TOPIC_EPISODE_END)
+    if starts is None or ends is None:
+        return
+    report.counted = True
+    with_end = {int(e.episode_id) for e in raw.ends}
+    with_start = set(raw.starts)
+    named = with_end | with_start | set(raw.step_ids)
+    # A missing end (start) record whose episode another record names is listed already.
+    unnamed = max(
+        ends - len(raw.ends) - len(named - with_end),
+        starts - len(raw.starts) - len(named - with_start),
+        0,
+    )
+    for _ in range(unnamed):
+        report.lost.append(
+            LostEpisode(None, "counted by the file's summary, but its records are unreadable", 0)
+        )
 
 
 def _gather(flat: list[float], lengths: np.ndarray, index: np.ndarray, width: int) -> np.ndarray:
@@ -421,6 +413,6 @@ def read_vehicles(
                         for name in ("x", "y", "heading", "speed", "length", "width", "crashed")
                     }
                 )
-    except (*_DAMAGE, DecodeError) as exc:
+    except (*DAMAGE, DecodeError) as exc:
         raise LogFormatError(f"{path}: cannot read the vehicles topic ({_describe(exc)})") from None
     return dict(scenes)

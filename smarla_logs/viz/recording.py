@@ -18,6 +18,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..atomic import replacing
 from ..calibration import AlarmRule
 from ..corpus import Corpus
 from ..monitor import CRITERIA
@@ -190,6 +191,13 @@ def write_recording(
     monitor_file: str,
     vehicles: dict[int, list[dict]] | None = None,
 ) -> None:
+    # Under a temporary name until complete: a failed run leaves the previous .rrd, not a
+    # truncated one.
+    with replacing(Path(path)) as temporary:
+        _write(temporary, case, views, rule, corpus, monitor_file, vehicles)
+
+
+def _write(path: Path, case, views, rule, corpus, monitor_file, vehicles) -> None:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id="smarla-logs", recording_id=f"{case}-viz")
     rec.save(str(path))

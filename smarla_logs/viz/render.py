@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import save_with
 from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
 from ..monitor import CRITERIA
@@ -84,5 +85,5 @@ def render_episode(
     )
     risk.legend(loc="upper left", fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
