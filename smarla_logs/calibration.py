@@ -92,17 +92,24 @@ def episode_maxima(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.maximum.reduceat(values, offsets[:-1])
 
 
+def first_flagged(flags: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per episode (steps concatenated, split at `offsets`): the step within it of its first
+    set flag, -1 where none is (a sticky alarm's decision step)."""
+    first = np.full(len(offsets) - 1, -1, dtype=np.int64)
+    hits = np.flatnonzero(flags)
+    if len(hits):
+        episode = np.searchsorted(offsets, hits, side="right") - 1
+        unique, index = np.unique(episode, return_index=True)  # hits are in step order
+        first[unique] = hits[index] - offsets[unique]
+    return first
+
+
 def share_left(values: np.ndarray, offsets: np.ndarray, tau: float) -> np.ndarray:
     """Per episode: the % of its steps left after the first step whose value exceeds tau
     (0 when none does): the lead time an alarm at that step would give."""
     lengths = np.diff(offsets)
-    fires = values > tau
-    out = np.zeros(len(lengths))
-    for i in np.flatnonzero(episode_maxima(values, offsets) > tau):
-        # First crossing: argmax of the boolean within the episode's slice.
-        first = np.argmax(fires[offsets[i] : offsets[i + 1]])
-        out[i] = (lengths[i] - first - 1) / lengths[i] * 100
-    return out
+    first = first_flagged(values > tau, offsets)
+    return np.where(first >= 0, (lengths - first - 1) / lengths * 100, 0.0)
 
 
 def calibrate(

@@ -132,11 +132,13 @@ def _stamp(path: Path) -> str:
     return json.dumps([CACHE_VERSION, str(path.resolve()), stat.st_size, stat.st_mtime_ns, digest])
 
 
-def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileReport] | None:
+def _load_cached(
+    path: Path, stamp: str
+) -> tuple[RecordingMetadata, EpisodeColumns, FileReport] | None:
     cached = _cache_path(path)
     try:
         with np.load(cached, allow_pickle=False) as data:
-            if str(data["stamp"]) != _stamp(path):
+            if str(data["stamp"]) != stamp:
                 return None
             columns = EpisodeColumns(**{name: data[name] for name in _COLUMN_NAMES})
             metadata = RecordingMetadata.from_record(json.loads(str(data["metadata"])), str(path))
@@ -157,7 +159,11 @@ def _load_cached(path: Path) -> tuple[RecordingMetadata, EpisodeColumns, FileRep
 
 
 def _store_cached(
-    path: Path, metadata: RecordingMetadata, columns: EpisodeColumns, report: FileReport
+    path: Path,
+    stamp: str,
+    metadata: RecordingMetadata,
+    columns: EpisodeColumns,
+    report: FileReport,
 ) -> None:
     cached = _cache_path(path)
     temporary = cached.with_suffix(f".tmp{os.getpid()}.npz")
@@ -165,7 +171,7 @@ def _store_cached(
         cached.parent.mkdir(parents=True, exist_ok=True)
         np.savez(
             temporary,
-            stamp=np.array(_stamp(path)),
+            stamp=np.array(stamp),
             metadata=np.array(json.dumps(metadata.to_record())),
             report=np.array(json.dumps(report.to_dict())),
             **{name: getattr(columns, name) for name in _COLUMN_NAMES},
@@ -180,13 +186,14 @@ def read_columns(
     path: str | Path, use_cache: bool = True
 ) -> tuple[RecordingMetadata, EpisodeColumns, FileReport]:
     path = Path(path)
-    if use_cache and path.is_file():
-        hit = _load_cached(path)
-        if hit is not None:
-            return hit
+    if not (use_cache and path.is_file()):
+        return read_log(path)
+    stamp = _stamp(path)  # hashes the file: once per read, for the lookup and the store
+    hit = _load_cached(path, stamp)
+    if hit is not None:
+        return hit
     result = read_log(path)
-    if use_cache:
-        _store_cached(path, *result)
+    _store_cached(path, stamp, *result)
     return result
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .calibration import AlarmRule
+from .calibration import AlarmRule, first_flagged
 from .corpus import Corpus
 from .monitor import CRITERIA, RiskCurves, SafetyMonitor
 
@@ -33,15 +33,10 @@ def rule_flags(curves: RiskCurves, rule: AlarmRule, alarm_on_unseen: bool = Fals
     return alarm_flags(curves, rule.statistic, rule, alarm_on_unseen)
 
 
-def first_alarm_steps(curves: RiskCurves, corpus: Corpus, flags: np.ndarray) -> np.ndarray:
-    """Per episode the first step whose flag is set, -1 where none is (sticky decision)."""
-    first = np.full(corpus.n_episodes, -1, dtype=np.int64)
-    hits = np.flatnonzero(flags)
-    if len(hits):
-        episodes = curves.episode_index[hits]
-        unique, index = np.unique(episodes, return_index=True)  # hits are in step order
-        first[unique] = curves.t[hits[index]]
-    return first
+def first_alarm_steps(corpus: Corpus, flags: np.ndarray) -> np.ndarray:
+    """Per episode the first step whose flag is set, -1 where none is (sticky decision);
+    flags are per step of `corpus`, in its order, as every monitor's risk curves are."""
+    return first_flagged(flags, corpus.offsets)
 
 
 def pick_examples(
@@ -54,7 +49,7 @@ def pick_examples(
     an unsafe one the monitor caught (else, if allowed, any unsafe one), a false positive and a
     quiet safe one, each as available."""
     rule = as_rule(rule)
-    first = first_alarm_steps(curves, corpus, rule_flags(curves, rule))
+    first = first_alarm_steps(corpus, rule_flags(curves, rule))
     caught = np.flatnonzero(corpus.unsafe & (first >= 0))
     options = [
         ("unsafe", caught),
@@ -126,7 +121,7 @@ def decision_frame(
         }
     )
     for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
-        first = first_alarm_steps(curves, corpus, flags)
+        first = first_alarm_steps(corpus, flags)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 

@@ -79,7 +79,7 @@ def test_shared_prefix_never_alarms_and_the_signal_does(tmp_path) -> None:
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 300, 2)])
     monitor = SafetyMonitor.fit(train, 0.5, n_trees=30, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
-    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe, unsafe = ~test.unsafe, test.unsafe
     assert (first[safe] >= 0).mean() <= noise_bound(RATE, int(safe.sum()))
     assert not (first[safe] == 0).any() and not ((first >= 0) & (first < 5)).any()
@@ -94,7 +94,7 @@ def test_shipped_cases_keep_the_budget(case) -> None:
     d = {"cartpole": 0.35, "mountaincar": 0.3, "highway": 0.4}[case]  # the sample run's levels
     monitor = SafetyMonitor.fit(train, d, n_trees=50, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
-    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe = ~test.unsafe
     assert (first[safe] >= 0).mean() <= noise_bound(RATE, int(safe.sum()))
     assert (first[safe] == 0).mean() <= RATE  # no t=0 alarm storm

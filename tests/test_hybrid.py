@@ -99,7 +99,7 @@ def test_replay_equals_online_and_survives_a_file(cartpole_small, tmp_path) -> N
     curves = loaded.risk_curves(test)
     assert (curves.p == monitor.risk_curves(test).p).all()
     rule = loaded.rule
-    first = first_alarm_steps(curves, test, rule_flags(curves, rule))
+    first = first_alarm_steps(test, rule_flags(curves, rule))
     online = loaded.online()
     for e in range(test.n_episodes):
         online.start_episode()
@@ -129,7 +129,7 @@ def test_hybrid_keeps_the_budget_on_a_shared_prefix(tmp_path) -> None:
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 300, 2)])
     monitor = BoostedMonitor.fit(train, 0.5, HYBRID, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
-    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe, unsafe = ~test.unsafe, test.unsafe
     assert (first[safe] >= 0).mean() <= noise_bound(RATE, int(safe.sum()))
     assert not ((first >= 0) & (first < 5)).any()  # the shared prefix never alarms
@@ -144,7 +144,7 @@ def test_hybrid_keeps_the_budget_on_shipped_cases(case) -> None:
     d = {"cartpole": 0.35, "mountaincar": 0.3, "highway": 0.4}[case]  # as test_calibration
     monitor = BoostedMonitor.fit(train, d, HYBRID, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
-    first = first_alarm_steps(curves, test, rule_flags(curves, monitor.rule))
+    first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe = ~test.unsafe
     bound = noise_bound(RATE, int(safe.sum()))
     assert (first[safe] >= 0).mean() <= bound

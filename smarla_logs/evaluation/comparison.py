@@ -28,7 +28,7 @@ from sklearn.metrics import roc_auc_score
 from sklearn.model_selection import train_test_split
 
 from ..atomic import save_with
-from ..calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
+from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
 from ..corpus import Corpus
 from ..hybrid import BoostedMonitor
 from ..monitor import SafetyMonitor
@@ -149,7 +149,7 @@ def compare(
                 scorer.score(calibration), calibration.offsets, calibration.unsafe, rate, "score"
             )
             scores = scorer.score(test)
-            first = _first_alarms(rule, scores, test)
+            first = first_flagged(rule.fires(scores), test.offsets)
             row = decision_row(first, test.lengths, test.unsafe)
             running = running_max(scores, test.offsets)
             auc = auc_by_step(running, test, steps)
@@ -182,16 +182,6 @@ def top_signals(gains: pd.DataFrame, candidate: str = "hybrid", top: int = 8) ->
     mean = part.groupby("feature").gain.sum() / part.seed.nunique()
     mean = mean.sort_values(ascending=False).head(top)
     return pd.DataFrame({"feature": mean.index, "gain share %": (mean.values * 100).round(1)})
-
-
-def _first_alarms(rule: AlarmRule, scores: np.ndarray, corpus: Corpus) -> np.ndarray:
-    fires = rule.fires(scores)
-    first = np.full(corpus.n_episodes, -1, dtype=np.int64)
-    for e in range(corpus.n_episodes):
-        hits = np.flatnonzero(fires[corpus.episode_slice(e)])
-        if len(hits):
-            first[e] = hits[0]
-    return first
 
 
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:

@@ -49,7 +49,7 @@ def decision_table(
     for threshold in thresholds:
         for criterion in CRITERIA:
             flags = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
-            first = first_alarm_steps(curves, corpus, flags)
+            first = first_alarm_steps(corpus, flags)
             rows.append(
                 {
                     "threshold": threshold,

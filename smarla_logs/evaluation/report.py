@@ -197,7 +197,7 @@ def write_report(
     curves = monitor.risk_curves(corpus, lag=lag)
     per_step = per_step_curves(curves, corpus, threshold)
     table = decision_table(curves, corpus)
-    rule_first = first_alarm_steps(curves, corpus, rule_flags(curves, rule))
+    rule_first = first_alarm_steps(corpus, rule_flags(curves, rule))
     rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
     rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
     rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])

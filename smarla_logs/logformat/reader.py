@@ -24,7 +24,7 @@ from mcap.records import Channel, Message, Metadata
 
 from ..errors import LogFormatError
 from .metadata import RecordingMetadata
-from .recovery import DAMAGE, MAGIC, ScanResult, Walker
+from .recovery import DAMAGE, MAGIC, RECORD_HEAD, ScanResult, Walker
 from .schema import (
     METADATA_NAME,
     TOPIC_EPISODE_END,
@@ -36,7 +36,6 @@ from .schema import (
     StepBatch,
 )
 
-_RECORD_HEAD = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 
 
@@ -163,7 +162,7 @@ class _RawFile:
         steps: list[bytes] = []
         position, end = 0, len(data)
         while position < end:
-            opcode, length = _RECORD_HEAD.unpack_from(data, position)
+            opcode, length = RECORD_HEAD.unpack_from(data, position)
             body = position + 9
             position = body + length
             if position > end:
@@ -363,6 +362,8 @@ def _count_unnamed_losses(raw: _RawFile, scan: ScanResult, report: FileReport) -
     if starts is None or ends is None:
         return
     report.counted = True
+    if ends <= len(raw.ends) and starts <= len(raw.starts):
+        return  # every counted record was read (the normal file): no id sets to build
     with_end = {int(e.episode_id) for e in raw.ends}
     with_start = set(raw.starts)
     named = with_end | with_start | set(raw.step_ids)

@@ -34,7 +34,7 @@ from ..errors import LogFormatError
 
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 << 20  # the writer closes a chunk per episode; 4 MiB is a long one
-_HEAD = struct.Struct("<BQ")
+RECORD_HEAD = struct.Struct("<BQ")  # every MCAP record: opcode, u64 body length
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length 20, summary start, summary offset start, crc
 _COMPRESSIONS = ("", "zstd", "lz4")
@@ -189,11 +189,11 @@ class Walker:
         """True when the walk reached the footer record."""
         data = self.data
         while position < end:
-            if end - position < _HEAD.size:
+            if end - position < RECORD_HEAD.size:
                 self.problems.append(f"file ends inside a record at byte {position}")
                 return False
-            opcode, length = _HEAD.unpack_from(data, position)
-            body_start = position + _HEAD.size
+            opcode, length = RECORD_HEAD.unpack_from(data, position)
+            body_start = position + RECORD_HEAD.size
             body_end = body_start + length
             if body_end > end:
                 position = self._resync(position, end, "a record runs past the end")
@@ -247,9 +247,9 @@ class Walker:
             if candidate < 0:
                 self.problems.append(f"{why} at byte {position}; nothing readable after it")
                 return end
-            if end - candidate >= _HEAD.size + _MIN_CHUNK_BODY:
-                _, length = _HEAD.unpack_from(data, candidate)
-                body_start = candidate + _HEAD.size
+            if end - candidate >= RECORD_HEAD.size + _MIN_CHUNK_BODY:
+                _, length = RECORD_HEAD.unpack_from(data, candidate)
+                body_start = candidate + RECORD_HEAD.size
                 if body_start + length <= end:
                     try:
                         chunk = parse_chunk(data[body_start : body_start + length])
@@ -270,7 +270,7 @@ class Walker:
         if at < len(MAGIC) or data[len(data) - len(MAGIC) :] != MAGIC:
             return None
         opcode, length, summary_start, offset_start, crc = _FOOTER.unpack_from(data, at)
-        if opcode != Opcode.FOOTER or length != _FOOTER.size - _HEAD.size:
+        if opcode != Opcode.FOOTER or length != _FOOTER.size - RECORD_HEAD.size:
             return None
         if summary_start > at or offset_start > at:
             return None
@@ -284,7 +284,7 @@ class Walker:
         data = self.data
         footer_at = len(data) - len(MAGIC) - _FOOTER.size
         # The CRC covers the summary through the footer's summary_offset_start field.
-        covered = data[footer.summary_start : footer_at + _HEAD.size + 16]
+        covered = data[footer.summary_start : footer_at + RECORD_HEAD.size + 16]
         if footer.summary_crc and zlib.crc32(covered) != footer.summary_crc:
             self.problems.append("the file's summary is damaged (CRC mismatch); not used")
             return None
@@ -292,8 +292,8 @@ class Walker:
         position = footer.summary_start
         try:
             while position < footer_at:
-                opcode, length = _HEAD.unpack_from(data, position)
-                body = data[position + _HEAD.size : position + _HEAD.size + length]
+                opcode, length = RECORD_HEAD.unpack_from(data, position)
+                body = data[position + RECORD_HEAD.size : position + RECORD_HEAD.size + length]
                 if len(body) != length:
                     raise LogFormatError("summary record runs past the footer")
                 if opcode == Opcode.CHUNK_INDEX:
@@ -305,7 +305,7 @@ class Walker:
                     summary.message_counts = dict(_read(Statistics, body).channel_message_counts)
                 elif opcode == Opcode.METADATA_INDEX:
                     summary.metadata_offsets.append(_read(MetadataIndex, body).offset)
-                position += _HEAD.size + length
+                position += RECORD_HEAD.size + length
         except DAMAGE as exc:
             self.problems.append(f"the file's summary is unreadable ({exc}); not used")
             return None
@@ -342,12 +342,12 @@ class Walker:
                     continue
 
     def _body_at(self, offset: int, opcode: int) -> bytes:
-        if offset + _HEAD.size > len(self.data):
+        if offset + RECORD_HEAD.size > len(self.data):
             raise LogFormatError("offset past the end of the file")
-        found, length = _HEAD.unpack_from(self.data, offset)
+        found, length = RECORD_HEAD.unpack_from(self.data, offset)
         if found != opcode:
             raise LogFormatError(f"no record of the expected kind at byte {offset}")
-        body = self.data[offset + _HEAD.size : offset + _HEAD.size + length]
+        body = self.data[offset + RECORD_HEAD.size : offset + RECORD_HEAD.size + length]
         if len(body) != length:
             raise LogFormatError("record runs past the end of the file")
         return body

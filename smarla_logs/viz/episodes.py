@@ -58,7 +58,7 @@ def episode_views(
     its first crossing of the rule's threshold."""
     rule = as_rule(rule)
     criteria = CRITERIA if rule.statistic in CRITERIA else (rule.statistic,)
-    first = {c: first_alarm_steps(curves, corpus, alarm_flags(curves, c, rule)) for c in criteria}
+    first = {c: first_alarm_steps(corpus, alarm_flags(curves, c, rule)) for c in criteria}
     score = curves.value(rule.statistic)
     views = []
     for index, role in zip(indices, roles, strict=True):
