@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,12 +32,14 @@ def file_sha256(path: Path) -> str:
 
 @dataclass
 class CallableAgent:
-    """Wraps a plain `obs -> q-values` function (for agents outside stable-baselines3)."""
+    """Wraps a plain `obs -> q-values` function (for agents outside stable-baselines3).
+    n_actions None: learnt from the first Q-vector (the recorder probes it before recording)."""
 
     function: Callable[[np.ndarray], np.ndarray]
-    n_actions: int
+    n_actions: int | None = None
     name: str = "callable"
     sha256: str = ""
+    spec: str = ""  # `module:function` it was loaded from: how parallel workers load it
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         return np.asarray(self.function(obs), dtype=np.float64).reshape(-1)
@@ -76,5 +79,17 @@ class SB3DQNAgent:
             return self._q_net(batch)[0].numpy().astype(np.float64)
 
 
-def load_agent(path: str | Path) -> SB3DQNAgent:
-    return SB3DQNAgent.load(path)
+def load_agent(spec: str | Path) -> QAgent:
+    """An SB3 DQN zip, or `package.module:function`, a function obs -> Q-values (its module's
+    file hash stands in for the agent's hash in the log)."""
+    text = str(spec)
+    if Path(text).is_file() or ":" not in text or text.endswith(".zip"):
+        return SB3DQNAgent.load(text)
+    from .cases import import_object
+
+    target = import_object(text, "agent")
+    if not callable(target):
+        raise RecordingError(f"agent {text!r} is not a function")
+    source = getattr(importlib.import_module(text.partition(":")[0]), "__file__", None)
+    digest = file_sha256(Path(source)) if source else ""
+    return CallableAgent(target, name=text, sha256=digest, spec=text)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import multiprocessing
 import os
+import pickle
 import platform
 import threading
 import time
@@ -22,10 +23,10 @@ from pathlib import Path
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
 
-from .agents import QAgent, load_agent
+from .agents import CallableAgent, QAgent, load_agent
 from .cases import get_case
 from .cases.base import CaseStudy
-from .rollout import EpisodeSummary, greedy_episode
+from .rollout import EpisodeSummary, Start, checked_q, greedy_episode, reset_env, start_json
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,7 @@ class Shard:
     path: Path
     first_seed: int
     n_episodes: int
+    starts: tuple[Start, ...] | None = None  # one per episode, when given
 
 
 @functools.cache
@@ -70,12 +72,10 @@ def recording_metadata(case: CaseStudy, agent: QAgent) -> RecordingMetadata:
     )
 
 
-def check_agent_fits(case: CaseStudy, agent: QAgent, env) -> None:
-    n_env = int(env.action_space.n)
-    if agent.n_actions != n_env or agent.n_actions != case.n_actions:
-        raise RecordingError(
-            f"agent {agent.name!r} has {agent.n_actions} actions but {case.name} has {n_env}"
-        )
+def check_agent_fits(case: CaseStudy, agent: QAgent, env, obs=None) -> None:
+    """Before any step is written: the agent's Q-vector against the env's actions, probed on a
+    real observation (a function agent says its action count only by answering): `obs`, or
+    the one a reset with seed 0 gives."""
     model = getattr(agent, "model", None)
     if model is not None and model.observation_space.shape != env.observation_space.shape:
         raise RecordingError(
@@ -83,16 +83,39 @@ def check_agent_fits(case: CaseStudy, agent: QAgent, env) -> None:
             f"{model.observation_space.shape}, {case.name} gives "
             f"{env.observation_space.shape}"
         )
+    try:
+        q = checked_q(agent, reset_env(env, case, 0, None) if obs is None else obs, 0)
+    except RecordingError:
+        raise
+    except Exception as exc:  # the user's function failed on a real observation
+        raise RecordingError(
+            f"agent {agent.name!r} failed on {case.name}'s first observation: "
+            f"{type(exc).__name__}: {exc}"
+        ) from None
+    if agent.n_actions is None and isinstance(agent, CallableAgent):
+        agent.n_actions = len(q)
+    n_env = int(env.action_space.n)
+    if len(q) != n_env or agent.n_actions != n_env:
+        raise RecordingError(
+            f"agent {agent.name!r} gives {len(q)} Q-values but {case.name}'s env has "
+            f"{n_env} actions"
+        )
 
 
 def plan_shards(
-    case: CaseStudy, n_episodes: int, seed: int, out_dir: Path, shard_size: int
+    case: CaseStudy,
+    n_episodes: int,
+    seed: int,
+    out_dir: Path,
+    shard_size: int,
+    starts: list[Start] | None = None,
 ) -> list[Shard]:
     shards = []
     for index, first in enumerate(range(0, n_episodes, shard_size)):
         count = min(shard_size, n_episodes - first)
         name = f"{case.name}-seed{seed}-{index:03d}.mcap"
-        shards.append(Shard(out_dir / name, seed + first, count))
+        part = tuple(starts[first : first + count]) if starts is not None else None
+        shards.append(Shard(out_dir / name, seed + first, count, part))
     return shards
 
 
@@ -120,15 +143,20 @@ def record_shard(
     shard: Shard,
     on_episode: Callable[[EpisodeSummary], None] | None = None,
 ) -> Path:
-    env = case.make_env(True)
+    env = case.make_env()
+    case = case.resolved(env)
     check_agent_fits(case, agent, env)
     with_scene = case.scene is not None
+    static = case.static_scene() if case.static_scene is not None else None
     try:
         metadata = recording_metadata(case, agent)
-        with LogWriter(shard.path, metadata, with_vehicles=with_scene) as log:
-            for seed in range(shard.first_seed, shard.first_seed + shard.n_episodes):
-                log.begin_episode(episode_id=seed, seed=seed)
-                for item in greedy_episode(env, case, agent, seed, with_scene=with_scene):
+        with LogWriter(shard.path, metadata, static, with_scene) as log:
+            for i in range(shard.n_episodes):
+                seed = shard.first_seed + i
+                start = shard.starts[i] if shard.starts is not None else None
+                log.begin_episode(episode_id=seed, seed=seed, reset=start_json(start))
+                episode = greedy_episode(env, case, agent, seed, with_scene, start)
+                for item in episode:
                     if isinstance(item, EpisodeSummary):
                         log.end_episode(
                             item.unsafe, item.termination, item.episode_return, item.final_state
@@ -137,7 +165,7 @@ def record_shard(
                             on_episode(item)
                     else:
                         if item.scene is not None:
-                            log.write_vehicles(item.t, item.scene)
+                            log.write_scene(item.t, item.scene)
                         log.write_step(item.t, item.state, item.action, item.q_values, item.reward)
     except OSError as exc:
         raise RecordingError(
@@ -174,15 +202,39 @@ def _start_worker(queue) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _record_shard_in_worker(case_name: str, agent_path: str, shard: Shard) -> Path:
+def _record_shard_in_worker(case_ref: CaseStudy | str, agent_ref: QAgent | str, shard) -> Path:
     import torch
 
     torch.set_num_threads(1)
-    case = get_case(case_name)
+    case = get_case(case_ref) if isinstance(case_ref, str) else case_ref
+    agent = load_agent(agent_ref) if isinstance(agent_ref, str) else agent_ref
     queue = _progress_queue
-    return record_shard(
-        case, load_agent(agent_path), shard, on_episode=lambda summary: queue.put(summary.unsafe)
-    )
+    return record_shard(case, agent, shard, on_episode=lambda s: queue.put(s.unsafe))
+
+
+def worker_refs(case: CaseStudy, agent: QAgent, agent_path: str | None):
+    """What a spawned worker is sent to rebuild the case and the agent: their import paths
+    (or file) where known, else the objects themselves if they pickle; else a reason why
+    recording must stay in one process."""
+    case_ref: CaseStudy | str = case.spec or case
+    agent_ref = agent_path or getattr(agent, "spec", "") or agent
+    for what, ref in (("case", case_ref), ("agent", agent_ref)):
+        if isinstance(ref, str):
+            continue
+        if getattr(ref, "model", None) is not None:
+            return None, None, f"the {what} was given loaded, not as a file: pass its path"
+        try:
+            pickle.dumps(ref)
+        except Exception as exc:
+            return (
+                None,
+                None,
+                (
+                    f"the {what} cannot be sent to worker processes ({type(exc).__name__}: {exc}); "
+                    "define it at module level in an importable module"
+                ),
+            )
+    return case_ref, agent_ref, None
 
 
 def record(
@@ -195,22 +247,37 @@ def record(
     jobs: int = 1,
     overwrite: bool = False,
     on_episode: Callable[[bool], None] | None = None,
+    starts: list[Start] | None = None,
+    on_warning: Callable[[str], None] | None = None,
 ) -> list[Path]:
-    """Records `n_episodes` greedy episodes; returns the files written. `agent` may be a path
-    (needed for jobs > 1: each worker process loads its own copy) or a loaded QAgent."""
+    """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
+    SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
+    state). Parallel jobs need a case and agent a worker can rebuild (see worker_refs); when
+    they cannot be, recording runs in one process and `on_warning` says why."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
+    if starts is not None and len(starts) < n_episodes:
+        raise RecordingError(f"{len(starts)} start states for {n_episodes} episodes")
     out_dir = Path(out_dir)
-    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size)
-    prepare_output(out_dir, shards, overwrite)
-    agent_path = agent if isinstance(agent, str | Path) else None
+    agent_path = str(agent) if isinstance(agent, str | Path) else None
     loaded = load_agent(agent) if agent_path is not None else agent
-    env = case.make_env(True)
-    check_agent_fits(case, loaded, env)  # fail before any worker starts
-    env.close()
+    env = case.make_env()
+    try:  # fail before any file or worker exists
+        check_agent_fits(case.resolved(env), loaded, env)
+    finally:
+        env.close()
+    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts)
+    prepare_output(out_dir, shards, overwrite)
     jobs = max(1, min(jobs, len(shards)))
-    if jobs == 1 or agent_path is None:
+    case_ref = agent_ref = None
+    if jobs > 1:
+        case_ref, agent_ref, reason = worker_refs(case, loaded, agent_path)
+        if reason is not None:
+            if on_warning:
+                on_warning(f"recording in one process: {reason}")
+            jobs = 1
+    if jobs == 1:
         return [
             record_shard(
                 case,
@@ -233,8 +300,7 @@ def record(
         jobs, mp_context=context, initializer=_start_worker, initargs=(queue,)
     ) as pool:
         futures = [
-            pool.submit(_record_shard_in_worker, case.name, str(agent_path), shard)
-            for shard in shards
+            pool.submit(_record_shard_in_worker, case_ref, agent_ref, shard) for shard in shards
         ]
         pending = set(futures)
         while pending:

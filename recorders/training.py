@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from smarla_logs.errors import RecordingError
+
 from .agents import SB3DQNAgent
 from .cases.base import CaseStudy
 from .rollout import EpisodeSummary, greedy_episode
@@ -41,7 +43,7 @@ class TrainingReport:
 def screen_agent(
     case: CaseStudy, agent, n_episodes: int, seed_base: int = SCREEN_SEED_BASE
 ) -> CheckpointScreen:
-    env = case.make_env(True)
+    env = case.make_env()
     summaries = []
     for i in range(n_episodes):
         for item in greedy_episode(env, case, agent, seed_base + i):
@@ -81,9 +83,11 @@ def train_agent(
 
     torch.set_num_threads(1)  # small MLPs: threads cost more than they give
     recipe = case.recipe
+    if recipe is None:
+        raise RecordingError(f"case {case.name!r} has no training recipe; train the agent yourself")
     total_steps = total_steps or recipe.total_steps
     seed = recipe.seed if seed is None else seed
-    env = case.make_env(False)
+    env = case.training_env()
     model = DQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **recipe.dqn_kwargs)
     screens: list[CheckpointScreen] = []
     snapshots: list[bytes] = []

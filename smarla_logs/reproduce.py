@@ -1,7 +1,8 @@
 """`smarla reproduce`: the paper's whole pipeline per case, with cached stages and a run log.
 
 Stages per case: agent -> record train/test -> level search -> fit -> evaluate (the project's
-default prefix 0..t, the paper's one-step lag, and for Highway the frequency-feature variant).
+default prefix 0..t, the paper's one-step lag, and where the paper did, frequency features).
+The cases, their corpus sizes and variants are the paper's data (evaluation/paper.py).
 Each stage stores a key of its inputs; a rerun skips every stage whose key did not change.
 The recording side is injected (`record`, `train_agent`) so this module never imports it:
 only the CLI may.
@@ -27,14 +28,12 @@ from .evaluation.report import write_report
 from .evaluation.warning_level_search import search_warning_levels
 from .monitor import SafetyMonitor
 
-# (train episodes, test episodes) per scale; "paper" are the paper's corpus sizes.
-SCALES = {
-    "paper": {"cartpole": (2200, 1000), "mountaincar": (2200, 1000), "highway": (4000, 1000)},
-    "small": {"cartpole": (400, 200), "mountaincar": (400, 200), "highway": (400, 200)},
-    "tiny": {"cartpole": (120, 60), "mountaincar": (120, 60), "highway": (60, 30)},  # tests
-}
 TRAIN_SEED, TEST_SEED = 0, 1_000_000
 DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluations rerun
+# Per-stage code versions: bump a stage's number when its code changes what it writes, and
+# every cached run of that stage reruns. Version 1 adds nothing to a key, so stamps written
+# before versions existed stay valid.
+STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 1}
 COMPARISON_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -50,6 +49,9 @@ class StageRunner:
         self, case: str, name: str, key: dict, outputs: list[Path], work: Callable[[], object]
     ) -> dict:
         stamp_path = self.root / case / ".stages" / f"{name}.json"
+        code = STAGE_CODE[name.split("-")[0]]
+        if code > 1:
+            key = key | {"code": code}
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         if stamp_path.is_file() and all(p.exists() for p in outputs):
             stamp = json.loads(stamp_path.read_text())

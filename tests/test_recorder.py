@@ -90,7 +90,7 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
     [
         (
             ["record", "mountaincar", "--agent", "{agents}/cartpole.zip", "--out", "{tmp}/x"],
-            "has 2 actions but mountaincar has 3",
+            "expects observations of shape (4,), mountaincar gives (2,)",
         ),
         (["record", "cartpole", "--out", "{tmp}/afile/sub"], "cannot create output folder"),
         (["inspect", "{tmp}/afile"], "afile: not an MCAP file"),
@@ -157,18 +157,18 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
 
 def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
     from recorders.recorder import record
-    from smarla_logs.logformat.reader import read_vehicles
+    from smarla_logs.logformat.scene import read_scenes
 
     agent = Path(__file__).resolve().parents[1] / "sample_logs" / "agents" / "highway.zip"
     (path,) = record("highway", agent, 3, 0, tmp_path)
     _, columns, report = read_log(path)
     assert report.intact and columns.q_values.shape[1] == 5 and columns.states.shape[1] == 25
-    scenes = read_vehicles(path)
+    scenes = read_scenes(path)
+    assert len(scenes.static.lines) == 4 and scenes.static.view[:2] == (-40.0, 80.0)
     for i, episode_id in enumerate(columns.episode_id.tolist()):
-        steps = scenes[episode_id]
-        assert len(steps) == columns.offsets[i + 1] - columns.offsets[i]
-        first = steps[0]
-        assert len(first["x"]) > 1 and len(set(map(len, first.values()))) == 1
-        # The logged observation's ego row (presence, x, y, ...) is the scene's first vehicle.
-        assert columns.states[columns.offsets[i], 0] == 1.0
+        frames = scenes.frames[episode_id]
+        assert len(frames) == columns.offsets[i + 1] - columns.offsets[i]
+        ego, *others = frames[0].boxes
+        assert ego.agent and ego.x == 0.0 and others and not any(b.agent for b in others)
+        assert columns.states[columns.offsets[i], 0] == 1.0  # the ego row's presence
         assert columns.unsafe[i] == (columns.termination[i] == "collision")

@@ -31,7 +31,7 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
         [record(case, cartpole_agent, 1, int(seed), tmp_path / str(seed))[0] for seed in seeds]
     )
     curves = monitor.risk_curves(corpus)
-    env = SafetyMonitorWrapper(case.make_env(True), monitor, agent.q_values)
+    env = SafetyMonitorWrapper(case.make_env(), monitor, agent.q_values)
     for episode in range(corpus.n_episodes):
         obs, _ = env.reset(seed=int(corpus.seed[episode]))
         live = []
@@ -49,7 +49,7 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
     episode = alarmed[0]
     first = int(np.argmax(curves.up[corpus.episode_slice(episode)] >= 0.5))
     env = SafetyMonitorWrapper(
-        case.make_env(True), monitor, agent.q_values, mechanism=stop_on_alarm("upper")
+        case.make_env(), monitor, agent.q_values, mechanism=stop_on_alarm("upper")
     )
     obs, _ = env.reset(seed=int(corpus.seed[episode]))
     for _ in range(first + 1):

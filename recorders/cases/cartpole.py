@@ -3,19 +3,47 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
+
+from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
 
 X_LIMIT = 2.4
 MAX_STEPS = 200
+POLE_LENGTH = 1.0  # gymnasium's CartPole: half-length 0.5
+GREY, RED = rgb(120, 120, 120), rgb(214, 39, 40)
 
 
-def make_env(for_recording: bool) -> gym.Env:
+def make_env() -> gym.Env:
     # The same env trains and records: the safety rule only labels how an episode ended.
     return gym.make("CartPole-v1", max_episode_steps=MAX_STEPS)
 
 
-def classify(env, obs, terminated, truncated, info) -> StepOutcome:
+def static_scene() -> SceneFrame:
+    """The track and its limits."""
+    return SceneFrame(
+        lines=[
+            Line([(-3.0, 0.0), (3.0, 0.0)], GREY),
+            Line([(-X_LIMIT, -0.3), (-X_LIMIT, 1.3)], RED),
+            Line([(X_LIMIT, -0.3), (X_LIMIT, 1.3)], RED),
+        ],
+        view=(-3.0, 3.0, -0.4, 1.4),
+        equal_aspect=True,
+    )
+
+
+def scene(env) -> SceneFrame:
+    """The cart and its pole."""
+    x, _, theta, _ = (float(v) for v in env.unwrapped.state)
+    top = (x + POLE_LENGTH * np.sin(theta), 0.2 + POLE_LENGTH * np.cos(theta))
+    return SceneFrame(
+        boxes=[Box(x, 0.1, 0.5, 0.2, label="cart", agent=True)],
+        lines=[Line([(x, 0.2), top], rgb(40, 40, 40))],
+    )
+
+
+def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
     if terminated:
         if abs(float(obs[0])) > X_LIMIT:
             return StepOutcome(True, True, "cart_out_of_bounds")
@@ -60,4 +88,6 @@ CASE = CaseStudy(
     make_env=make_env,
     classify=classify,
     step_seconds=0.02,
+    static_scene=static_scene,
+    scene=scene,
 )

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
-import numpy as np
+
+from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
 
@@ -22,13 +23,57 @@ ENV_CONFIG = {
     },
 }
 VEHICLE_FEATURES = ("presence", "x", "y", "vx", "vy")
+LANE_WIDTH = 4.0  # highway-env's StraightLane.DEFAULT_WIDTH
+VIEW = (-40.0, 80.0)  # metres behind / ahead of the ego vehicle: the camera follows it
 
 
-def make_env(for_recording: bool) -> gym.Env:
+def make_env() -> gym.Env:
     return gym.make("highway-fast-v0", config=ENV_CONFIG)
 
 
-def classify(env, obs, terminated, truncated, info) -> StepOutcome:
+def static_scene() -> SceneFrame:
+    """Lane boundaries, in metres relative to the ego vehicle's x."""
+    lines = [
+        Line([(VIEW[0], (b - 0.5) * LANE_WIDTH), (VIEW[1], (b - 0.5) * LANE_WIDTH)])
+        for b in range(ENV_CONFIG["lanes_count"] + 1)
+    ]
+    return SceneFrame(lines=lines, view=(*VIEW, -4.0, 12.0))
+
+
+def scene(env) -> SceneFrame:
+    """Every vehicle in view, relative to the ego vehicle's x; the ego vehicle first."""
+    base = env.unwrapped
+    ego = base.vehicle
+    boxes = [
+        Box(
+            0.0,
+            float(ego.position[1]),
+            ego.LENGTH,
+            ego.WIDTH,
+            float(ego.heading),
+            label="ego",
+            agent=True,
+        )
+    ]
+    for vehicle in base.road.vehicles:
+        relative = float(vehicle.position[0] - ego.position[0])
+        if vehicle is ego or not VIEW[0] <= relative <= VIEW[1]:
+            continue
+        color = rgb(214, 39, 40) if vehicle.crashed else rgb(150, 150, 170)
+        boxes.append(
+            Box(
+                relative,
+                float(vehicle.position[1]),
+                vehicle.LENGTH,
+                vehicle.WIDTH,
+                float(vehicle.heading),
+                color,
+            )
+        )
+    return SceneFrame(boxes=boxes)
+
+
+def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
     if info.get("crashed") or env.unwrapped.vehicle.crashed:
         return StepOutcome(True, True, "collision")
     if terminated:
@@ -36,22 +81,6 @@ def classify(env, obs, terminated, truncated, info) -> StepOutcome:
     if truncated:
         return StepOutcome(True, False, "time_limit")
     return StepOutcome(False, False, "")
-
-
-def scene(env) -> dict[str, np.ndarray]:
-    """Every vehicle on the road in world coordinates; the ego vehicle first."""
-    base = env.unwrapped
-    ego = base.vehicle
-    vehicles = [ego] + [v for v in base.road.vehicles if v is not ego]
-    return {
-        "x": np.array([v.position[0] for v in vehicles], dtype=np.float64),
-        "y": np.array([v.position[1] for v in vehicles], dtype=np.float64),
-        "heading": np.array([v.heading for v in vehicles], dtype=np.float64),
-        "speed": np.array([v.speed for v in vehicles], dtype=np.float64),
-        "length": np.array([v.LENGTH for v in vehicles], dtype=np.float64),
-        "width": np.array([v.WIDTH for v in vehicles], dtype=np.float64),
-        "crashed": np.array([bool(v.crashed) for v in vehicles]),
-    }
 
 
 CASE = CaseStudy(
@@ -83,5 +112,6 @@ CASE = CaseStudy(
     make_env=make_env,
     classify=classify,
     step_seconds=1.0,
+    static_scene=static_scene,
     scene=scene,
 )

@@ -8,12 +8,41 @@ wall, because it ends the episode as quickly as the goal does.
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
+
+from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
 
 LEFT_BORDER = -1.2
+RIGHT_END = 0.6
 GOAL = 0.5
 MAX_STEPS = 200
+
+
+def height(x):
+    """The hill's profile (gymnasium's MountainCar renders sin(3x) * 0.45 + 0.55)."""
+    return np.sin(3 * np.asarray(x)) * 0.45 + 0.55
+
+
+def static_scene() -> SceneFrame:
+    """The hill, the left border (red) and the goal flag (green)."""
+    xs = np.linspace(LEFT_BORDER, RIGHT_END, 120)
+    goal = float(height(GOAL))
+    return SceneFrame(
+        lines=[
+            Line(list(zip(xs.tolist(), height(xs).tolist(), strict=True)), rgb(120, 120, 120)),
+            Line([(LEFT_BORDER, -0.1), (LEFT_BORDER, 1.2)], rgb(214, 39, 40)),
+            Line([(GOAL, goal), (GOAL, goal + 0.15)], rgb(46, 160, 67)),
+        ],
+        view=(-1.25, 0.65, -0.05, 1.25),
+        equal_aspect=True,
+    )
+
+
+def scene(env) -> SceneFrame:
+    x = float(env.unwrapped.state[0])
+    return SceneFrame(boxes=[Box(x, float(height(x)) + 0.04, 0.1, 0.08, label="car", agent=True)])
 
 
 class LeftBorderViolation(gym.Wrapper):
@@ -26,12 +55,15 @@ class LeftBorderViolation(gym.Wrapper):
         return obs, reward, terminated or hit, truncated, info
 
 
-def make_env(for_recording: bool) -> gym.Env:
-    env = gym.make("MountainCar-v0", max_episode_steps=MAX_STEPS)
-    return LeftBorderViolation(env) if for_recording else env
+def make_training_env() -> gym.Env:
+    return gym.make("MountainCar-v0", max_episode_steps=MAX_STEPS)
 
 
-def classify(env, obs, terminated, truncated, info) -> StepOutcome:
+def make_env() -> gym.Env:
+    return LeftBorderViolation(make_training_env())
+
+
+def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
     if info.get("left_border_violation"):
         return StepOutcome(True, True, "left_border")
     if terminated:
@@ -70,6 +102,9 @@ CASE = CaseStudy(
         target_unsafe_rate=0.13,
     ),
     make_env=make_env,
+    make_training_env=make_training_env,
     classify=classify,
     step_seconds=0.1,
+    static_scene=static_scene,
+    scene=scene,
 )

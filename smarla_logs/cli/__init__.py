@@ -12,6 +12,7 @@ recording commands), so the analyser installs and runs without torch or gymnasiu
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -119,6 +120,23 @@ def output_file(out: Path) -> Path:
     return out
 
 
+def recording_extra_modules() -> set[str]:
+    """Import names of what `pip install -e ".[record]"` adds (the analyser runs without it),
+    from the installed package's own requirements."""
+    from importlib import metadata
+
+    try:
+        requirements = metadata.requires("smarla-logs") or []
+    except metadata.PackageNotFoundError:
+        return set()
+    names = set()
+    for requirement in requirements:
+        if 'extra == "record"' in requirement:
+            name = re.split(r"[<>=!~ ;\[]", requirement, maxsplit=1)[0]
+            names.add(name.replace("-", "_").lower())
+    return names
+
+
 def main(argv: list[str] | None = None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     try:
@@ -127,6 +145,15 @@ def main(argv: list[str] | None = None) -> None:
         app(args=argv, prog_name="smarla", standalone_mode=True)
     except SmarlaError as exc:
         err_console.print(f"error: {exc}", soft_wrap=True)
+        sys.exit(EXIT_PROJECT_ERROR)
+    except ModuleNotFoundError as exc:
+        if exc.name not in recording_extra_modules():
+            raise
+        err_console.print(
+            f"error: recording needs the record extra ({exc.name} is not installed): "
+            'pip install torch==2.13.0 && pip install -e ".[record]"',
+            soft_wrap=True,
+        )
         sys.exit(EXIT_PROJECT_ERROR)
     except KeyboardInterrupt:
         err_console.print("interrupted")

@@ -12,19 +12,16 @@ from .. import jsonout
 from ..atomic import atomic_write_text
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from . import (
-    REPO_ROOT,
     LogPaths,
     app,
     console,
     err_console,
     fresh_output_folder,
     progress_bar,
-    shipped_agent,
     warn_lost,
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
 from .options import (
-    Case,
     FalseAlarmRateOption,
     Features,
     FeaturesOption,
@@ -204,7 +201,9 @@ def run_level_search(
 @app.command()
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="run folder (stages are cached in it)")],
-    case: Annotated[list[Case] | None, typer.Option(help="case(s); default: all three")] = None,
+    case: Annotated[
+        list[str] | None, typer.Option(help="the paper's case(s); default: all three")
+    ] = None,
     scale: Annotated[
         Scale, typer.Option(help="paper (2200/1000, 4000/1000), small (400/200) or tiny")
     ] = Scale.paper,
@@ -217,103 +216,43 @@ def reproduce(
     """The paper's pipeline end to end per case; writes OUT/results.md beside the paper."""
     import time as time_module
 
-    from recorders.cases import get_case
-    from recorders.recorder import record as record_episodes
-    from recorders.training import train_agent as train_recipe
+    from .. import api
+    from ..evaluation.paper import CASES
 
-    from ..evaluation.results_doc import render
-    from ..reproduce import SCALES, StageRunner, reproduce_case
-
-    scale = scale.value
-    cases = [get_case(c.value).name for c in (case or list(Case))]
-    out.mkdir(parents=True, exist_ok=True)
-    log_file = open(out / "run.log", "a")
-
-    def log(line: str) -> None:
-        stamp = time_module.strftime("%H:%M:%S")
-        console.print(f"[{stamp}] {line}", highlight=False)
-        log_file.write(f"{stamp} {line}\n")
-        log_file.flush()
-
-    runner = StageRunner(out, log)
-    started = time_module.perf_counter()
-    results = {}
-    for name in cases:
-        study = get_case(name)
-
-        def record_with_bar(case_name, agent_path, n, seed, folder):
-            with progress_bar() as progress:
-                task = progress.add_task(f"recording {case_name} {folder.name}", total=n, note="")
-                record_episodes(
-                    case_name,
-                    agent_path,
-                    n,
-                    seed,
-                    folder,
-                    jobs=jobs,
-                    overwrite=True,
-                    on_episode=lambda unsafe: progress.update(task, advance=1),
-                )
-
-        def train_fresh(target, study=study):
-            with progress_bar() as progress:
-                task = progress.add_task(
-                    f"training {study.name}", total=study.recipe.total_steps, note=""
-                )
-                report = train_recipe(
-                    study,
-                    None,
-                    target,
-                    on_screen=lambda screen: progress.update(
-                        task, completed=screen.steps, note=f"{screen.unsafe_rate:.1%} unsafe"
-                    ),
-                )
-            return {
-                "chosen_steps": report.chosen.steps,
-                "unsafe_rate": report.chosen.unsafe_rate,
-                "in_band": report.in_band,
-                "total_steps": study.recipe.total_steps,
-            }
-
-        variants = [
-            ("default", "presence", False, "episodes"),
-            ("lag", "presence", True, "episodes"),
-        ]
-        if name == "highway":
-            variants += [
-                ("frequency", "frequency", False, "episodes"),
-                ("frequency-prefixes", "frequency", False, "prefixes"),
-            ]
-        results[name] = reproduce_case(
-            name,
-            runner,
-            SCALES[scale][name],
-            shipped_agent(name),
-            record_with_bar,
-            train_fresh if train_agents else None,
-            jobs,
-            variants,
+    unknown = [c for c in (case or []) if c.lower().replace("-", "") not in CASES]
+    if unknown:
+        raise typer.BadParameter(
+            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})",
+            param_hint="'--case'",
         )
-    total = time_module.perf_counter() - started
-    command = (
-        "smarla reproduce"
-        + "".join(f" --case {c}" for c in cases)
-        + f" --scale {scale}"
-        + (" --train-agents" if train_agents else "")
-        + f" --out {out}"
-    )
-    discussion_file = REPO_ROOT / "docs" / "results-discussion.md"
-    discussion = discussion_file.read_text() if discussion_file.is_file() else ""
-    text = render(results, command, runner.timings, total, discussion)
-    atomic_write_text(out / "results.md", text)
-    atomic_write_text(
-        out / "results.json",
-        jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total}),
-    )
-    if docs is not None:
-        atomic_write_text(docs, text)
-    log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
-    log_file.close()
+    out.mkdir(parents=True, exist_ok=True)
+    bars: dict[str, tuple] = {}
+
+    def on_progress(description: str, done: int, total: int) -> None:
+        if description not in bars:  # one bar per recording or training, closed when full
+            bar = progress_bar()
+            bars[description] = (bar, bar.add_task(description, total=total, note=""))
+            bar.start()
+        bar, task = bars[description]
+        bar.update(task, completed=done)
+        if done >= total:
+            bar.stop()
+
+    with open(out / "run.log", "a") as log_file:
+
+        def log(line: str) -> None:
+            stamp = time_module.strftime("%H:%M:%S")
+            console.print(f"[{stamp}] {line}", highlight=False)
+            log_file.write(f"{stamp} {line}\n")
+            log_file.flush()
+
+        try:
+            api.reproduce(
+                out, case, scale.value, train_agents, jobs, docs, log=log, on_progress=on_progress
+            )
+        finally:
+            for bar, _ in bars.values():
+                bar.stop()
 
 
 def _print_decisions(summary: dict, threshold: float) -> None:

@@ -9,9 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..atomic import atomic_write_text, save_with
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
-from ..errors import SmarlaError
 from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar, warn_lost
 from .options import (
     FalseAlarmRateOption,
@@ -41,23 +39,31 @@ def fit_monitor(
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     model: str = "smarla",
 ):
-    """Chooses d when none is given, fits, calibrates, saves, prints the report and warnings."""
-    from ..evaluation.rule_checks import rule_warnings
-    from ..evaluation.warning_level_search import fit_calibrated
+    """api.fit behind a progress bar, then its report and warnings printed."""
+    from .. import api
 
-    if d is None:
-        search = run_warning_level_search(
-            corpus, features, trees, seed, false_alarm_rate, train_on, model
+    with progress_bar() as progress:
+        task = progress.add_task("choosing level d", total=None, note="", visible=d is None)
+        fitted = api.fit(
+            corpus,
+            out,
+            d,
+            model,
+            features,
+            trees,
+            seed,
+            false_alarm_rate,
+            train_on,
+            on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
         )
-        print_warning_search(search)
-        d = search.chosen_d
-        if search.at_edge:
-            err_console.print(edge_warning(search))
-    monitor = fit_calibrated(corpus, d, model, features, trees, seed, false_alarm_rate, train_on)
-    try:
-        monitor.save(out)
-    except OSError as exc:
-        raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+    if fitted.search is not None:
+        print_warning_search(fitted.search)
+    print_fit(fitted)
+    return fitted.monitor
+
+
+def print_fit(fitted) -> None:
+    monitor, corpus = fitted.monitor, fitted.corpus
     info = monitor.info
     report = info.holdout_report
     table = Table(
@@ -90,7 +96,7 @@ def fit_monitor(
     )
     console.print(
         f"monitor: {level}, {kind}, trained on {info.train_episodes} episodes "
-        f"({info.train_unsafe} unsafe) -> {out}"
+        f"({info.train_unsafe} unsafe)" + (f" -> {fitted.saved_to}" if fitted.saved_to else "")
     )
     if info.feature_importance:
         top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
@@ -103,12 +109,8 @@ def fit_monitor(
             f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
             + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
         )
-    if "test_episodes" in report:
-        held_out = corpus.subset(report["test_episodes"])
-        curves = monitor.risk_curves(held_out)
-        for warning in rule_warnings(rule, curves, held_out, "hold-out episodes"):
-            err_console.print(f"warning: {warning}")
-    return monitor
+    for warning in fitted.warnings:
+        err_console.print(f"warning: {warning}")
 
 
 def run_warning_level_search(
@@ -121,35 +123,30 @@ def run_warning_level_search(
     model: str = "smarla",
 ):
     """The calibrated level search behind a progress bar."""
-    from ..evaluation.warning_level_search import search_warning_levels
+    from .. import api
 
     with progress_bar() as progress:
         task = progress.add_task("choosing level d", total=None, note="")
-
-        def on_trial(trial) -> None:
-            progress.update(
-                task,
-                advance=1,
-                note=f"d={trial.d:.4g}: {trial.n_states} states, recall {trial.recall:.3f}",
-            )
-
-        return search_warning_levels(
+        return api.choose_level(
             corpus,
             features,
-            n_trees=trees,
-            seed=seed,
-            false_alarm_rate=false_alarm_rate,
-            train_on=train_on,
-            on_trial=on_trial,
-            model=model,
+            trees,
+            seed,
+            false_alarm_rate,
+            train_on,
+            model,
+            on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
         )
 
 
+def trial_note(trial) -> str:
+    return f"d={trial.d:.4g}: {trial.n_states} states, recall {trial.recall:.3f}"
+
+
 def edge_warning(search) -> str:
-    return (
-        f"warning: the chosen level d={search.chosen_d:.4g} ({search.chosen.n_states} abstract "
-        "states) is at the edge of the searched range; a level outside it may warn better"
-    )
+    from .. import api
+
+    return f"warning: {api.level_edge_warning(search)}"
 
 
 def print_warning_search(search) -> None:
@@ -189,35 +186,18 @@ def print_warning_search(search) -> None:
 def replay_to_folder(
     monitor, corpus, out: Path, threshold: float, lag: bool, alarm_on_unseen: bool
 ):
-    """Writes risk.parquet, risk.csv, decisions.csv and prints the per-criterion summary."""
-    from ..monitor import check_corpus_fits
-    from ..replay import confusion_summary
-    from ..replay import replay as run_replay
+    """api.replay into `out`, and the per-criterion summary printed."""
+    from .. import api
 
-    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
-        err_console.print(
-            "warning: these logs were recorded with another agent than the monitor's training logs"
-        )
-    states = monitor.abstraction.transform(corpus.q_values) if monitor.abstraction else None
-    if states is not None and (states < 0).mean() > 0.5:
-        unseen = states < 0
-        err_console.print(
-            f"warning: {unseen.mean():.0%} of the steps are in abstract states the monitor "
-            "never saw in training (another agent's logs, or a d too fine for this corpus?); "
-            "their risk comes from the states it knows, or the empty prefix"
-        )
-    risk, decisions = run_replay(
-        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
-    )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        save_with(out / "risk.parquet", lambda path: risk.to_parquet(path, index=False))
-        save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
-        save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
-    except OSError as exc:
-        raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
-    summary = confusion_summary(decisions)
+    replayed = api.replay(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    print_replay(replayed, monitor, corpus, out, threshold)
+    return replayed.summary
+
+
+def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None:
+    for warning in replayed.warnings:
+        err_console.print(f"warning: {warning}")
+    summary, risk = replayed.summary, replayed.risk
     console.print(
         f"alarm (the monitor's rule): {monitor.rule.describe()}; "
         f"alarm_CRITERION: fixed T={threshold}"
@@ -241,7 +221,6 @@ def replay_to_folder(
         )
     console.print(table)
     console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
-    return summary
 
 
 def check_model_options(model: Model, features: Features, train_on: TrainOn) -> None:
@@ -314,67 +293,42 @@ def analyse(
     model: ModelOption = Model.hybrid,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
-    Rerun recording of a safe, an unsafe and a false-positive test episode."""
-    import pandas as pd
-
-    from ..corpus import load_corpus
-    from ..evaluation.report import markdown_table, write_report
-    from .viz_command import viz
+    Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
+    is reported and the others go on (exit 1 if any failed)."""
+    from .. import api
 
     check_model_options(model, features, train_on)
-    if not samples.is_dir():
-        raise SmarlaError(f"{samples}: no such folder")
     fresh_output_folder(out)
-    cases = sorted(p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir())
-    if not cases:
-        raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
-    summaries = []
-    for case_dir in cases:
-        console.rule(case_dir.name)
-        case_out = out / case_dir.name
-        monitor_file = case_out / "monitor.npz"
-        monitor = fit_monitor(
-            load_corpus([case_dir / "train"]),
-            None,
+    with progress_bar() as progress:
+        task = progress.add_task("analysing", total=None, note="")
+        analysis = api.analyse(
+            samples,
+            out,
+            threshold,
+            model.value,
             features.value,
             trees,
             seed,
-            monitor_file,
-            train_on.value,
             false_alarm_rate,
-            model.value,
+            train_on.value,
+            on_case=lambda name: progress.update(task, description=f"analysing {name}"),
+            on_trial=lambda trial: progress.update(task, note=f"level d={trial.d:.4g}"),
         )
-        test = load_corpus([case_dir / "test"])
-        summary = replay_to_folder(
-            monitor, test, case_out / "replay", threshold or 0.5, False, False
+    for name, result in analysis.cases.items():
+        console.rule(name)
+        if result.fitted.search is not None:
+            print_warning_search(result.fitted.search)
+        print_fit(result.fitted)
+        print_replay(
+            result.replayed,
+            result.fitted.monitor,
+            result.test,
+            out / name / "replay",
+            threshold or 0.5,
         )
-        write_report(monitor, test, case_out / "report", threshold)
-        viz(
-            monitor_file,
-            [case_dir / "test"],
-            case_out / f"{case_dir.name}.rrd",
-            None,
-            threshold,
-            case_out / "pictures",
-            None,
-        )
-        summary.insert(0, "case", case_dir.name)
-        summary.insert(1, "d", monitor.info.d)
-        summary.insert(2, "abstract_states", monitor.n_states)
-        summaries.append(summary)
-    table = pd.concat(summaries, ignore_index=True)
-    save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
-    lines = [
-        "# smarla analysis",
-        "",
-        f"`smarla analyse {samples} --out {out}`; alarms by "
-        + ("each monitor's calibrated rule" if threshold is None else f"threshold {threshold}")
-        + ". Per case: `monitor.npz`, `replay/` (risk and decisions), `report/` "
-        "(evaluation with plots), `CASE.rrd` (open with `rerun`), `pictures/`.",
-        "",
-        markdown_table(table),
-        "",
-    ]
-    lines += [f"- [{c.name} report]({c.name}/report/index.md)" for c in cases]
-    atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
+        console.print(f"recording: {result.shown.rrd}")
+    for name, error in analysis.failed.items():
+        err_console.print(f"error: {name} failed: {error}")
     console.print(f"wrote {out}/index.md and summary.csv")
+    if analysis.failed:
+        raise typer.Exit(1)

@@ -41,12 +41,6 @@ class Scale(StrEnum):
     tiny = "tiny"
 
 
-class Case(StrEnum):
-    cartpole = "cartpole"
-    mountaincar = "mountaincar"
-    highway = "highway"
-
-
 def _unit_interval(value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
         raise typer.BadParameter(f"must be a number in [0, 1], got {value}")

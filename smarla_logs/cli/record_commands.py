@@ -12,38 +12,86 @@ from rich.table import Table
 from .. import jsonout
 from ..atomic import atomic_write_text
 from ..errors import SmarlaError
-from . import LogPaths, app, console, progress_bar, shipped_agent
-from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, Case
+from . import LogPaths, app, console, err_console, progress_bar, shipped_agent
+from .options import MAX_FOREST_SEED, MAX_RECORD_SEED
+
+CaseArgument = Annotated[
+    str | None,
+    typer.Argument(
+        help="a registered case (a shipped one or a plug-in's) or package.module:CASE; omit "
+        "it with --env"
+    ),
+]
 
 
 @app.command()
 def record(
-    case: Annotated[Case, typer.Argument(help="the case study")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    episodes: Annotated[int, typer.Option(min=1, help="number of episodes")] = 100,
+    case: CaseArgument = None,
+    episodes: Annotated[
+        int | None, typer.Option(min=1, help="number of episodes (default 100, or one per start)")
+    ] = None,
     seed: Annotated[
         int, typer.Option(min=0, max=MAX_RECORD_SEED, help="base seed: episode i uses seed + i")
     ] = 0,
-    agent: Annotated[Path | None, typer.Option(help="SB3 DQN zip (default: shipped)")] = None,
+    agent: Annotated[
+        str | None,
+        typer.Option(
+            help="SB3 DQN zip, or package.module:function (obs -> Q-values); default: the "
+            "shipped agent of a shipped case"
+        ),
+    ] = None,
+    env: Annotated[
+        str | None,
+        typer.Option(help="a gymnasium env id (module:EnvId imports its package): no case code"),
+    ] = None,
+    env_config: Annotated[
+        str | None, typer.Option(help="--env only: gym.make's keyword arguments, as JSON")
+    ] = None,
+    unsafe_when: Annotated[
+        str | None,
+        typer.Option(
+            help="--env only: the safety rule: crashed, terminated, info:KEY, or "
+            "package.module:function, called as f(env, obs, terminated, truncated, info, t) "
+            "-> bool; an unsafe step ends the episode"
+        ),
+    ] = None,
+    name: Annotated[
+        str | None, typer.Option(help="--env only: the case name in the logs (default: env id)")
+    ] = None,
+    start_states: Annotated[
+        Path | None,
+        typer.Option(
+            help='JSON list of starts, one per episode: a state [..], or {"state": [..]} '
+            'and/or {"options": {..}} for env.reset; or a .npy of states (rows)'
+        ),
+    ] = None,
     shard_size: Annotated[int, typer.Option(min=1, help="episodes per file")] = 500,
     jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
 ) -> None:
-    """Record greedy episodes of a trained agent to MCAP logs."""
+    """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
+    env with --env and --unsafe-when."""
+    from recorders.recorder import record as record_episodes
+
+    study = _case_from_options(case, env, env_config, unsafe_when, name)
+    starts = load_starts(start_states) if start_states is not None else None
+    if episodes is None:
+        episodes = len(starts) if starts is not None else 100
     if seed + episodes - 1 > MAX_RECORD_SEED:
         raise typer.BadParameter(
             f"the last episode's seed {seed + episodes - 1} exceeds {MAX_RECORD_SEED}, the "
             "largest episode id the logs can hold",
             param_hint="'--seed'",
         )
-    case = case.value
-    from recorders.recorder import record as record_episodes
-
-    agent_path = agent or shipped_agent(case)
+    if agent is None:
+        if env is not None:
+            raise typer.BadParameter("--env needs --agent", param_hint="'--agent'")
+        agent = str(shipped_agent(study.name))
     unsafe_count = [0, 0]
     # Started on the first finished episode, so set-up errors print alone, without a bar.
     progress = progress_bar()
-    task = progress.add_task(f"recording {case}", total=episodes, note="")
+    task = progress.add_task(f"recording {study.name}", total=episodes, note="")
 
     def on_episode(unsafe: bool) -> None:
         if unsafe_count[0] == 0:
@@ -54,8 +102,8 @@ def record(
 
     try:
         files = record_episodes(
-            case,
-            agent_path,
+            study,
+            agent,
             episodes,
             seed,
             out,
@@ -63,6 +111,8 @@ def record(
             jobs=jobs,
             overwrite=overwrite,
             on_episode=on_episode,
+            starts=starts,
+            on_warning=lambda line: err_console.print(f"warning: {line}"),
         )
     finally:
         progress.stop()
@@ -73,9 +123,62 @@ def record(
     )
 
 
+def _case_from_options(case, env, env_config, unsafe_when, name):
+    from recorders.cases import get_case
+    from recorders.generic import generic_case, parse_env_config
+
+    if env is None:
+        for option, value in (("--env-config", env_config), ("--unsafe-when", unsafe_when)):
+            if value is not None:
+                raise typer.BadParameter(f"{option} goes with --env", param_hint=f"'{option}'")
+        if name is not None:
+            raise typer.BadParameter("--name goes with --env", param_hint="'--name'")
+        if case is None:
+            raise typer.BadParameter("give a CASE, or --env ENV_ID --unsafe-when RULE")
+        return get_case(case)
+    if case is not None:
+        raise typer.BadParameter(f"give a CASE ({case}) or --env, not both", param_hint="'--env'")
+    if unsafe_when is None:
+        raise typer.BadParameter("--env needs --unsafe-when", param_hint="'--unsafe-when'")
+    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+
+
+def load_starts(path: Path) -> list[dict]:
+    """A start-state file -> one start per episode ({"state": ...} and/or {"options": ...})."""
+    if not path.is_file():
+        raise SmarlaError(f"{path}: start-state file not found")
+    if path.suffix == ".npy":
+        try:
+            rows = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise SmarlaError(f"{path}: not a .npy array ({exc})") from None
+        if rows.ndim != 2 or not np.all(np.isfinite(rows)):
+            raise SmarlaError(f"{path}: expected a 2-D array of finite states, one per row")
+        return [{"state": row.tolist()} for row in rows]
+    import json
+
+    try:
+        entries = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise SmarlaError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(entries, list) or not entries:
+        raise SmarlaError(f"{path}: expected a non-empty JSON list of starts")
+    starts = []
+    for number, entry in enumerate(entries):
+        if isinstance(entry, list):
+            entry = {"state": entry}
+        if not isinstance(entry, dict) or not entry or set(entry) - {"state", "options"}:
+            raise SmarlaError(
+                f"{path}: start {number} must be a list of numbers or an object with "
+                '"state" and/or "options"'
+            )
+        starts.append(entry)
+    return starts
+
+
 @app.command("train-agent")
 def train_agent(
-    case: Annotated[Case, typer.Argument(help="the case study")],
+    case: Annotated[str, typer.Argument(help="a case with a training recipe")],
     out: Annotated[Path, typer.Option("--out", help="where to write the agent zip")],
     steps: Annotated[
         int | None, typer.Option(min=1, help="training budget (default: recipe)")
@@ -86,12 +189,13 @@ def train_agent(
     ] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
-    case = case.value
     from recorders.cases import get_case
     from recorders.training import train_agent as train
 
     study = get_case(case)
     recipe = study.recipe
+    if recipe is None:
+        raise SmarlaError(f"case {study.name!r} has no training recipe; train its agent yourself")
     total = steps or recipe.total_steps
     with progress_bar() as progress:
         task = progress.add_task(f"training {study.name}", total=total, note="")

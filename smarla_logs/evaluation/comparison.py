@@ -10,7 +10,7 @@ Candidates:
   monitor's level d; its score is the upper bound.
 - smarla-prefixes: the same forest trained on prefixes (labels from the episode): up to 32
   distinct prefixes per episode, drawn uniformly, as the hybrid's rows (every prefix of a
-  paper-size Cart-Pole corpus is ~10^5 rows and minutes per forest).
+  2,200-episode corpus of 200-step episodes is ~4 x 10^5 rows and minutes per forest).
 - hybrid: hybrid.py at the same d.
 - step-classifier: boosted trees on the current Q-vector, t and the Q-gap only.
 - q-threshold: one Q statistic (the Q-gap or max Q, in either direction), the pair chosen by

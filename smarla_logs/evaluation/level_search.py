@@ -1,7 +1,7 @@
 """Abstraction-level selection (RQ4), steered by the number of abstract states.
 
-Q-value ranges differ a lot between agents (Mountain-Car Q in [-45, -1] here against the
-paper's far wider range), so a fixed d means little; a vocabulary size does.
+Q-value ranges differ a lot between agents (one shipped agent's Q lies in [-45, -1], the
+paper's spans far wider), so a fixed d means little; a vocabulary size does.
 
 Step 1: coarse-to-fine over d. Coarse: the levels giving geometrically spaced vocabulary sizes
 from a few hundred to ~100,000 abstract states; fine: geometric midpoints around the best. Each

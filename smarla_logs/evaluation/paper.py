@@ -1,6 +1,29 @@
-"""The paper's headline numbers (SMARLA.md section 6), to print ours beside them."""
+"""The paper's data: its case studies, corpus sizes and headline numbers (SMARLA.md section 6),
+which `smarla reproduce` runs and prints ours beside. The only module of the analyser that
+names cases: everything else treats every case alike."""
 
 from __future__ import annotations
+
+CASES = ("cartpole", "mountaincar", "highway")
+# (train episodes, test episodes) per scale; "paper" are the paper's corpus sizes.
+SCALES = {
+    "paper": {"cartpole": (2200, 1000), "mountaincar": (2200, 1000), "highway": (4000, 1000)},
+    "small": {"cartpole": (400, 200), "mountaincar": (400, 200), "highway": (400, 200)},
+    "tiny": {"cartpole": (120, 60), "mountaincar": (120, 60), "highway": (60, 30)},  # tests
+}
+# Evaluated variants per case: (name, features, one-step lag, train on); the paper evaluated
+# frequency features on Highway only.
+DEFAULT_VARIANTS = (
+    ("default", "presence", False, "episodes"),
+    ("lag", "presence", True, "episodes"),
+)
+VARIANTS = {
+    "highway": DEFAULT_VARIANTS
+    + (
+        ("frequency", "frequency", False, "episodes"),
+        ("frequency-prefixes", "frequency", False, "prefixes"),
+    )
+}
 
 # case -> criterion -> (decision min, avg, max, remaining % avg, FP); TP/unsafe per case.
 DECISIONS = {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -61,6 +62,8 @@ class RecordingMetadata:
                 f"{source}: metadata digest mismatch (the recording's metadata record was altered)"
             )
         version = str(record.get("format_version", ""))
+        if not re.fullmatch(r"\d+(\.\d+)*", version):
+            raise LogFormatError(f"{source}: unreadable format version {version[:40]!r}")
         if version.split(".")[0] != FORMAT_VERSION.split(".")[0]:
             raise LogFormatError(
                 f"{source}: log format version {version!r}; this smarla-logs reads version "

@@ -24,7 +24,7 @@ from mcap.records import Channel, Message, Metadata
 
 from ..errors import LogFormatError
 from .metadata import RecordingMetadata
-from .recovery import DAMAGE, MAGIC, RECORD_HEAD, ScanResult, Walker
+from .recovery import MAGIC, RECORD_HEAD, ScanResult, Walker
 from .schema import (
     METADATA_NAME,
     TOPIC_EPISODE_END,
@@ -390,30 +390,4 @@ def _gather(flat: list[float], lengths: np.ndarray, index: np.ndarray, width: in
     return values[starts[index][:, None] + np.arange(width)]
 
 
-__all__ = ["EpisodeColumns", "FileReport", "LostEpisode", "read_log", "read_vehicles"]
-
-
-def read_vehicles(
-    path: str | Path, episode_ids: set[int] | None = None
-) -> dict[int, list[dict[str, np.ndarray]]]:
-    """The Highway scene topic: per episode, per step, every vehicle (ego first)."""
-    from mcap.reader import make_reader
-
-    from .schema import TOPIC_VEHICLES, Vehicles
-
-    scenes: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
-    try:
-        with open(path, "rb") as stream:
-            for _, _, message in make_reader(stream).iter_messages(topics=[TOPIC_VEHICLES]):
-                vehicles = Vehicles.FromString(message.data)
-                if episode_ids is not None and vehicles.episode_id not in episode_ids:
-                    continue
-                scenes[vehicles.episode_id].append(
-                    {
-                        name: np.asarray(getattr(vehicles, name))
-                        for name in ("x", "y", "heading", "speed", "length", "width", "crashed")
-                    }
-                )
-    except (*DAMAGE, DecodeError) as exc:
-        raise LogFormatError(f"{path}: cannot read the vehicles topic ({_describe(exc)})") from None
-    return dict(scenes)
+__all__ = ["EpisodeColumns", "FileReport", "LostEpisode", "read_log"]

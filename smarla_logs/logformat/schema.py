@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-FORMAT_VERSION = "1"
+# 1.1 added the generic scene topics and EpisodeStart.reset; 1.0 logs read the same.
+FORMAT_VERSION = "1.1"
 PACKAGE = "smarla.v1"
 PROFILE = "smarla"
 METADATA_NAME = "smarla.recording"
@@ -17,7 +18,8 @@ METADATA_NAME = "smarla.recording"
 TOPIC_EPISODE_START = "/smarla/episode_start"
 TOPIC_STEP = "/smarla/step"
 TOPIC_EPISODE_END = "/smarla/episode_end"
-TOPIC_VEHICLES = "/smarla/scene/vehicles"
+TOPIC_SCENE_STATIC = "/smarla/scene/static"  # once per file: what never moves, and the view
+TOPIC_SCENE = "/smarla/scene/frame"  # per step: what moves
 
 _F = descriptor_pb2.FieldDescriptorProto
 _SCALARS = {
@@ -31,7 +33,11 @@ _SCALARS = {
 
 # message name -> [(field name, type, repeated)], field numbers in order from 1.
 MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
-    "EpisodeStart": [("episode_id", "uint64", False), ("seed", "uint64", False)],
+    "EpisodeStart": [
+        ("episode_id", "uint64", False),
+        ("seed", "uint64", False),
+        ("reset", "string", False),  # JSON of the reset's options or start state; "" for none
+    ],
     "Step": [
         ("episode_id", "uint64", False),
         ("t", "uint32", False),
@@ -49,17 +55,27 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("seed", "uint64", False),
         ("final_state", "double", True),
     ],
-    # Scene data for viewing only: 32-bit floats halve its size (it is most of a Highway log).
-    "Vehicles": [
+    # A scene for viewing only (32-bit floats: it can be most of a log). Boxes: centre, size,
+    # heading (radians), colour 0xRRGGBB, label; `box_agent` marks the monitored agent's boxes,
+    # which viewers colour by risk. Lines: strips of `line_points` points each, one colour each.
+    # The static message also frames the view: view = [x_min, x_max, y_min, y_max], y up.
+    "Scene": [
         ("episode_id", "uint64", False),
         ("t", "uint32", False),
-        ("x", "float", True),
-        ("y", "float", True),
-        ("heading", "float", True),
-        ("speed", "float", True),
-        ("length", "float", True),
-        ("width", "float", True),
-        ("crashed", "bool", True),
+        ("box_x", "float", True),
+        ("box_y", "float", True),
+        ("box_width", "float", True),
+        ("box_height", "float", True),
+        ("box_heading", "float", True),
+        ("box_color", "uint32", True),
+        ("box_label", "string", True),
+        ("box_agent", "bool", True),
+        ("line_x", "float", True),
+        ("line_y", "float", True),
+        ("line_points", "uint32", True),
+        ("line_color", "uint32", True),
+        ("view", "float", True),
+        ("equal_aspect", "bool", False),
     ],
 }
 
@@ -115,7 +131,7 @@ def message_class(name: str):
 EpisodeStart = message_class("EpisodeStart")
 Step = message_class("Step")
 EpisodeEnd = message_class("EpisodeEnd")
-Vehicles = message_class("Vehicles")
+Scene = message_class("Scene")
 StepBatch = message_class("StepBatch")
 
 

@@ -14,17 +14,19 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .metadata import RecordingMetadata
+from .scene import SceneFrame
 from .schema import (
     METADATA_NAME,
     PROFILE,
     TOPIC_EPISODE_END,
     TOPIC_EPISODE_START,
+    TOPIC_SCENE,
+    TOPIC_SCENE_STATIC,
     TOPIC_STEP,
-    TOPIC_VEHICLES,
     EpisodeEnd,
     EpisodeStart,
+    Scene,
     Step,
-    Vehicles,
     schema_data,
 )
 
@@ -36,7 +38,15 @@ _EPISODE_GAP_NS = _NS
 class LogWriter:
     """Writes one MCAP log file. Use as a context manager; call begin/step/end per episode."""
 
-    def __init__(self, path: str | Path, metadata: RecordingMetadata, with_vehicles: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: RecordingMetadata,
+        static_scene: SceneFrame | None = None,
+        with_scene: bool = False,
+    ):
+        """static_scene: written once, after the metadata; with_scene: steps may carry frames
+        (`write_scene`)."""
         self.path = Path(path)
         self.metadata = metadata
         self._stream = open(self.path, "wb")
@@ -49,9 +59,12 @@ class LogWriter:
             (TOPIC_EPISODE_START, EpisodeStart),
             (TOPIC_STEP, Step),
             (TOPIC_EPISODE_END, EpisodeEnd),
-            (TOPIC_VEHICLES, Vehicles),
+            (TOPIC_SCENE_STATIC, Scene),
+            (TOPIC_SCENE, Scene),
         ):
-            if topic == TOPIC_VEHICLES and not with_vehicles:
+            if topic == TOPIC_SCENE_STATIC and static_scene is None:
+                continue
+            if topic == TOPIC_SCENE and not with_scene:
                 continue
             schema_id = self._mcap.register_schema(
                 name=message.DESCRIPTOR.full_name, encoding="protobuf", data=data
@@ -60,6 +73,13 @@ class LogWriter:
                 topic=topic, message_encoding="protobuf", schema_id=schema_id
             )
         self._mcap.add_metadata(METADATA_NAME, metadata.to_record())
+        if static_scene is not None:
+            self._mcap.add_message(
+                self._channels[TOPIC_SCENE_STATIC],
+                0,
+                static_scene.to_message().SerializeToString(),
+                0,
+            )
         self._mcap.flush()
         self._step_ns = int(round(metadata.step_seconds * _NS))
         self._clock_ns = 0
@@ -70,11 +90,12 @@ class LogWriter:
         self._closed = False
 
     # -- episodes -------------------------------------------------------------------------
-    def begin_episode(self, episode_id: int, seed: int) -> None:
+    def begin_episode(self, episode_id: int, seed: int, reset: str = "") -> None:
+        """reset: JSON of how the episode started beyond its seed (reset options, a state)."""
         if self._episode_id is not None:
             raise RuntimeError("begin_episode while an episode is open")
         self._episode_id, self._seed = int(episode_id), int(seed)
-        self._add(TOPIC_EPISODE_START, EpisodeStart(episode_id=episode_id, seed=seed))
+        self._add(TOPIC_EPISODE_START, EpisodeStart(episode_id=episode_id, seed=seed, reset=reset))
         self._mcap.flush()
 
     def write_step(
@@ -86,8 +107,11 @@ class LogWriter:
             raise ValueError(f"Q-vector of length {len(q_values)}, expected {self._n_actions}")
         self._pending.append((TOPIC_STEP, t, state, action, q_values, reward))
 
-    def write_vehicles(self, t: int, vehicles: dict[str, np.ndarray]) -> None:
-        self._pending.append((TOPIC_VEHICLES, t, vehicles))
+    def write_scene(self, t: int, frame: SceneFrame) -> None:
+        """The moving shapes at step t (before the step's action), written with its episode."""
+        if TOPIC_SCENE not in self._channels:
+            raise RuntimeError("write_scene on a writer opened without with_scene")
+        self._pending.append((TOPIC_SCENE, t, frame))
 
     def _write_pending(self) -> None:
         episode_id = self._episode_id
@@ -108,13 +132,9 @@ class LogWriter:
                 add_message(step_channel, clock, data, clock)
                 clock += step_ns
             else:  # a scene shares the log time of the step that follows it
-                _, t, vehicles = item
-                data = Vehicles(
-                    episode_id=episode_id,
-                    t=t,
-                    **{key: value.tolist() for key, value in vehicles.items()},
-                ).SerializeToString()
-                add_message(self._channels[TOPIC_VEHICLES], clock, data, clock)
+                _, t, frame = item
+                data = frame.to_message(episode_id, t).SerializeToString()
+                add_message(self._channels[TOPIC_SCENE], clock, data, clock)
         self._clock_ns = clock
         self._pending.clear()
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..calibration import AlarmRule
 from ..corpus import Corpus
+from ..logformat.scene import SceneFrame, read_scenes
 from ..monitor import CRITERIA, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
@@ -32,6 +33,12 @@ class EpisodeView:
     unseen: np.ndarray
     first_alarm: dict[str, int | None]
     score: np.ndarray  # what the rule reads (up for SMARLA; a hybrid may read a Q statistic)
+    # The logged scene (none in logs without one): what never moves, and each step's shapes.
+    static_scene: SceneFrame | None = None
+    scene_frames: list[SceneFrame] = field(default_factory=list)
+
+    def frame(self, step: int) -> SceneFrame | None:
+        return self.scene_frames[step] if step < len(self.scene_frames) else None
 
     @property
     def length(self) -> int:
@@ -85,3 +92,15 @@ def episode_views(
             )
         )
     return views
+
+
+def attach_scenes(views: list[EpisodeView]) -> None:
+    """Reads each view's scene from its log (one pass per file)."""
+    by_file: dict[str, list[EpisodeView]] = {}
+    for view in views:
+        by_file.setdefault(view.file, []).append(view)
+    for path, in_file in by_file.items():
+        scenes = read_scenes(path, {v.episode_id for v in in_file})
+        for view in in_file:
+            view.static_scene = scenes.static
+            view.scene_frames = scenes.frames.get(view.episode_id, [])

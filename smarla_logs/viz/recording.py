@@ -2,7 +2,7 @@
 lane, first alarms) and the case's scene, plus a blueprint that opens ready to read.
 
 Entity layout, one subtree per episode (`/episode_<id>/...`), all on the sequence timeline "t":
-  scene/static, scene/dynamic    2D scene (track, hill or road; cart, car or vehicles)
+  scene/static, scene/dynamic    2D scene, as the recorder logged it (none if it logged none)
   risk/p, risk/low, risk/up, risk/threshold     Scalars
   state/<field>, q/<action>      Scalars
   decision                       StateChange lane: safe / warning / alarm
@@ -23,7 +23,7 @@ from ..calibration import AlarmRule
 from ..corpus import Corpus
 from ..monitor import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
-from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
+from .scenes import Shape, heading_ticks, shapes, view_of
 
 TIMELINE = "t"
 
@@ -65,6 +65,13 @@ def _log_shape(rec: rr.RecordingStream, path: str, shape: Shape, static: bool = 
             ),
             static=static,
         )
+        origins, vectors = heading_ticks(shape)
+        if origins:
+            rec.log(
+                f"{path}/headings",
+                rr.Arrows2D(origins=_flip(origins), vectors=[(x, -y) for x, y in vectors]),
+                static=static,
+            )
     if shape.strips:
         rec.log(
             f"{path}/lines",
@@ -79,12 +86,10 @@ def _log_shape(rec: rr.RecordingStream, path: str, shape: Shape, static: bool = 
 
 def log_episode(
     rec: rr.RecordingStream,
-    case: str,
     view: EpisodeView,
     rule: AlarmRule,
     state_fields: list[str],
     action_names: list[str],
-    vehicles: list[dict] | None,
 ) -> None:
     root = entity(view)
     t = np.arange(view.length)
@@ -134,23 +139,19 @@ def log_episode(
         ),
         static=True,
     )
-    _log_shape(rec, f"{root}/scene/static", static_shapes(case), static=True)
-    for step in range(view.length):
+    if view.static_scene is not None:
+        _log_shape(rec, f"{root}/scene/static", shapes(view.static_scene), static=True)
+    for step in range(min(view.length, len(view.scene_frames))):
         rec.set_time(TIMELINE, sequence=step)
-        scene = vehicles[step] if vehicles is not None and step < len(vehicles) else None
-        _log_shape(
-            rec,
-            f"{root}/scene/dynamic",
-            step_shapes(case, view.states[step], float(view.p[step]), scene),
-        )
+        _log_shape(rec, f"{root}/scene/dynamic", shapes(view.frame(step), float(view.p[step])))
 
 
-def blueprint(case: str, views: list[EpisodeView]) -> rrb.Blueprint:
-    (x0, x1), (y0, y1) = SCENE_BOUNDS[case]
-    bounds = rrb.VisualBounds2D(x_range=(x0, x1), y_range=(-y1, -y0))  # y flipped, see _flip
+def blueprint(views: list[EpisodeView]) -> rrb.Blueprint:
     tabs = []
     for view in views:
         root = entity(view)
+        x0, x1, y0, y1 = view_of(view.static_scene)
+        bounds = rrb.VisualBounds2D(x_range=(x0, x1), y_range=(-y1, -y0))  # y flipped: _flip
         # A rule on a Q statistic (the hybrid may choose one) gets its own plot.
         own = [c for c in view.first_alarm if c not in CRITERIA]
         rule_view = [rrb.TimeSeriesView(origin=f"/{root}/rule", name=f"rule: {c}") for c in own]
@@ -189,15 +190,15 @@ def write_recording(
     rule: AlarmRule,
     corpus: Corpus,
     monitor_file: str,
-    vehicles: dict[int, list[dict]] | None = None,
 ) -> None:
+    """case: the name the recording is titled with. Scenes come with the views."""
     # Under a temporary name until complete: a failed run leaves the previous .rrd, not a
     # truncated one.
     with replacing(Path(path)) as temporary:
-        _write(temporary, case, views, rule, corpus, monitor_file, vehicles)
+        _write(temporary, case, views, rule, corpus, monitor_file)
 
 
-def _write(path: Path, case, views, rule, corpus, monitor_file, vehicles) -> None:
+def _write(path: Path, case, views, rule, corpus, monitor_file) -> None:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id="smarla-logs", recording_id=f"{case}-viz")
     rec.save(str(path))
@@ -213,16 +214,8 @@ def _write(path: Path, case, views, rule, corpus, monitor_file, vehicles) -> Non
             episodes=[v.episode_id for v in views],
         ),
     )
-    rec.send_blueprint(blueprint(case, views))
+    rec.send_blueprint(blueprint(views))
     for view in views:
-        log_episode(
-            rec,
-            case,
-            view,
-            rule,
-            list(meta.state_fields),
-            list(meta.action_names),
-            (vehicles or {}).get(view.episode_id),
-        )
+        log_episode(rec, view, rule, list(meta.state_fields), list(meta.action_names))
     rec.flush()
     rec.disconnect()

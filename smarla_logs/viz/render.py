@@ -11,7 +11,7 @@ from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
 from ..monitor import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
-from .scenes import SCENE_BOUNDS, Shape, static_shapes, step_shapes
+from .scenes import Shape, shapes, view_of
 
 
 def _draw(axis, shape: Shape) -> None:
@@ -20,14 +20,21 @@ def _draw(axis, shape: Shape) -> None:
     for strip, color in zip(shape.strips, shape.strip_colors, strict=True):
         xs, ys = zip(*strip, strict=True)
         axis.plot(xs, ys, color=[c / 255 for c in color], linewidth=2)
-    for center, half, color, label in zip(
-        shape.box_centers, shape.box_half_sizes, shape.box_colors, shape.box_labels, strict=True
+    for center, half, heading, color, label in zip(
+        shape.box_centers,
+        shape.box_half_sizes,
+        shape.box_headings,
+        shape.box_colors,
+        shape.box_labels,
+        strict=True,
     ):
         axis.add_patch(
             Rectangle(
                 (center[0] - half[0], center[1] - half[1]),
                 2 * half[0],
                 2 * half[1],
+                angle=float(np.degrees(heading)),
+                rotation_point="center",
                 color=[c / 255 for c in color],
             )
         )
@@ -43,22 +50,18 @@ def render_episode(
     view: EpisodeView,
     step: int,
     rule: AlarmRule,
-    vehicles: list[dict] | None = None,
 ) -> None:
+    """case: the title's name; the scene is the one the view carries (none: an empty panel)."""
     plt = _pyplot()
     figure, (scene, risk) = plt.subplots(
         1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
     )
-    _draw(scene, static_shapes(case))
-    _draw(
-        scene,
-        step_shapes(
-            case, view.states[step], float(view.p[step]), vehicles[step] if vehicles else None
-        ),
-    )
-    (x0, x1), (y0, y1) = SCENE_BOUNDS[case]
-    scene.set(xlim=(x0, x1), ylim=(y0, y1), title=f"{case} scene at t={step}")
-    if case != "highway":
+    _draw(scene, shapes(view.static_scene))
+    _draw(scene, shapes(view.frame(step), float(view.p[step])))
+    x0, x1, y0, y1 = view_of(view.static_scene)
+    title = f"{case} scene at t={step}" if view.scene_frames else f"{case}: no scene in the log"
+    scene.set(xlim=(x0, x1), ylim=(y0, y1), title=title)
+    if view.static_scene is not None and view.static_scene.equal_aspect:
         scene.set_aspect("equal")
     t = range(view.length)
     risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")

@@ -1,0 +1,143 @@
+"""Scenes in a log: boxes and line strips a recorder draws for each step, read back by viewers.
+
+The analyser knows no case: whatever a case wants to be seen (a pendulum, a robot arm, the
+traffic around a car) it writes as shapes, static ones once per file and moving ones
+per step, and `smarla viz` draws them. Coordinates are the case's own, y pointing up.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import LogFormatError
+
+
+def rgb(red: int, green: int, blue: int) -> int:
+    return (int(red) << 16) | (int(green) << 8) | int(blue)
+
+
+def rgb_tuple(color: int) -> tuple[int, int, int]:
+    return ((color >> 16) & 255, (color >> 8) & 255, color & 255)
+
+
+@dataclass
+class Box:
+    x: float
+    y: float
+    width: float
+    height: float
+    heading: float = 0.0  # radians, counter-clockwise
+    color: int = rgb(150, 150, 170)
+    label: str = ""
+    agent: bool = False  # the monitored agent: viewers colour it by the violation risk
+
+
+@dataclass
+class Line:
+    points: list[tuple[float, float]]
+    color: int = rgb(120, 120, 120)
+
+
+@dataclass
+class SceneFrame:
+    """One step's shapes (or, for the static frame, what never moves plus the view)."""
+
+    boxes: list[Box] = field(default_factory=list)
+    lines: list[Line] = field(default_factory=list)
+    view: tuple[float, float, float, float] | None = None  # x_min, x_max, y_min, y_max
+    equal_aspect: bool = False
+
+    def to_message(self, episode_id: int = 0, t: int = 0):
+        from .schema import Scene
+
+        points = [p for line in self.lines for p in line.points]
+        return Scene(
+            episode_id=episode_id,
+            t=t,
+            box_x=[b.x for b in self.boxes],
+            box_y=[b.y for b in self.boxes],
+            box_width=[b.width for b in self.boxes],
+            box_height=[b.height for b in self.boxes],
+            box_heading=[b.heading for b in self.boxes],
+            box_color=[b.color for b in self.boxes],
+            box_label=[b.label for b in self.boxes],
+            box_agent=[b.agent for b in self.boxes],
+            line_x=[p[0] for p in points],
+            line_y=[p[1] for p in points],
+            line_points=[len(line.points) for line in self.lines],
+            line_color=[line.color for line in self.lines],
+            view=list(self.view) if self.view is not None else [],
+            equal_aspect=self.equal_aspect,
+        )
+
+    @classmethod
+    def from_message(cls, message, source: str) -> SceneFrame:
+        n = len(message.box_x)
+        columns = (
+            message.box_y,
+            message.box_width,
+            message.box_height,
+            message.box_heading,
+            message.box_color,
+            message.box_label,
+            message.box_agent,
+        )
+        if any(len(column) != n for column in columns):
+            raise LogFormatError(f"{source}: a scene message's box columns differ in length")
+        if sum(message.line_points) != len(message.line_x) or len(message.line_x) != len(
+            message.line_y
+        ):
+            raise LogFormatError(f"{source}: a scene message's line points do not add up")
+        if len(message.line_color) != len(message.line_points):
+            raise LogFormatError(f"{source}: a scene message has lines without colours")
+        if len(message.view) not in (0, 4):
+            raise LogFormatError(f"{source}: a scene view needs 4 numbers")
+        boxes = [Box(*values) for values in zip(message.box_x, *columns, strict=True)]
+        lines, start = [], 0
+        for count, color in zip(message.line_points, message.line_color, strict=True):
+            xs = message.line_x[start : start + count]
+            ys = message.line_y[start : start + count]
+            lines.append(Line(list(zip(xs, ys, strict=True)), color))
+            start += count
+        view = tuple(message.view) if len(message.view) == 4 else None
+        return cls(boxes, lines, view, bool(message.equal_aspect))
+
+
+@dataclass
+class LoggedScenes:
+    """What a log says about its scene: the static frame and each episode's step frames."""
+
+    static: SceneFrame | None = None
+    frames: dict[int, list[SceneFrame]] = field(default_factory=dict)
+
+    @property
+    def empty(self) -> bool:
+        return self.static is None and not self.frames
+
+
+def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> LoggedScenes:
+    """The scene topics of one log (none: an empty LoggedScenes, as in logs without a scene)."""
+    from google.protobuf.message import DecodeError
+    from mcap.reader import make_reader
+
+    from .recovery import DAMAGE
+    from .schema import TOPIC_SCENE, TOPIC_SCENE_STATIC, Scene
+
+    scenes = LoggedScenes()
+    frames: dict[int, list[SceneFrame]] = defaultdict(list)
+    try:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE]
+            for _, channel, message in reader.iter_messages(topics=topics):
+                scene = Scene.FromString(message.data)
+                if channel.topic == TOPIC_SCENE_STATIC:
+                    scenes.static = SceneFrame.from_message(scene, str(path))
+                elif episode_ids is None or scene.episode_id in episode_ids:
+                    frames[scene.episode_id].append(SceneFrame.from_message(scene, str(path)))
+    except (*DAMAGE, DecodeError) as exc:
+        raise LogFormatError(f"{path}: cannot read the scene topics ({exc})") from None
+    scenes.frames = dict(frames)
+    return scenes
