@@ -48,7 +48,7 @@ def bench_recording(episodes: int = 100) -> None:
     case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
 
     def bare() -> None:  # the agent+env loop with no logging at all
-        env = case.make_env(True)
+        env = case.make_env()
         for seed in range(episodes):
             for item in greedy_episode(env, case, agent, seed):
                 if isinstance(item, EpisodeSummary):
@@ -56,21 +56,31 @@ def bench_recording(episodes: int = 100) -> None:
 
     folder = Path(tempfile.mkdtemp())
     record_shard(case, agent, Shard(folder / "warm.mcap", 0, 1))  # one-off imports, metadata
-    logged, plain = float("inf"), float("inf")
-    for _ in range(4):  # interleaved, so drifting machine load hits both alike
+    logged, scened, plain = float("inf"), float("inf"), float("inf")
+    for _ in range(4):  # interleaved, so drifting machine load hits all alike
         logged = min(
             logged,
-            best_of(lambda: record_shard(case, agent, Shard(folder / "b.mcap", 0, episodes)), 1),
+            best_of(
+                lambda: record_shard(
+                    case, agent, Shard(folder / "b.mcap", 0, episodes, with_scene=False)
+                ),
+                1,
+            ),
+        )
+        scened = min(
+            scened,
+            best_of(lambda: record_shard(case, agent, Shard(folder / "s.mcap", 0, episodes)), 1),
         )
         plain = min(plain, best_of(bare, 1))
-    ROWS.append(
-        (
-            f"recording overhead (Cart-Pole, {episodes} episodes)",
-            f"{plain:.2f} s bare loop",
-            f"{logged:.2f} s recorded",
-            f"+{(logged / plain - 1) * 100:.1f}% (target <= 15%)",
+    for what, seconds in (("--no-scene", logged), ("with the case's scene (default)", scened)):
+        ROWS.append(
+            (
+                f"recording overhead (Cart-Pole, {episodes} episodes, {what})",
+                f"{plain:.2f} s bare loop",
+                f"{seconds:.2f} s recorded",
+                f"+{(seconds / plain - 1) * 100:.1f}% (target <= 15%)",
+            )
         )
-    )
 
 
 def bench_reader() -> None:
@@ -155,6 +165,15 @@ def bench_replay(train, test) -> None:
             f"{naive / fast:,.0f}x (target >= 500x)",
         )
     )
+    batched = best_of(lambda: batched_sklearn_replay(forest, test_states, test.offsets), 2)
+    ROWS.append(
+        (
+            f"replay {test.n_episodes} episodes ({test.n_steps} steps) against batched sklearn",
+            f"every step's prefix as a sparse row, predict_proba per tree: {batched:.2f} s",
+            f"{fast:.2f} s",
+            f"{batched / fast:,.1f}x (target >= 10x)",
+        )
+    )
     latencies = online_latencies(monitor, test)
     median = float(np.median(latencies))
     ROWS.append(
@@ -165,6 +184,30 @@ def bench_replay(train, test) -> None:
             f"{per_step / median:,.0f}x (target <= 50 us)",
         )
     )
+
+
+def batched_sklearn_replay(forest, states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The plain batched way: one sparse row per step holding its prefix's abstract states,
+    then predict_proba of every tree on all rows at once; returns P and sigma per step."""
+    from scipy import sparse
+
+    indptr, indices = [0], []
+    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+        visited: list[int] = []
+        known: set[int] = set()
+        for state in states[start:stop].tolist():
+            if state >= 0 and state not in known:
+                known.add(state)
+                visited.append(state)
+            indices.append(np.array(visited, dtype=np.int64))
+            indptr.append(indptr[-1] + len(visited))
+    columns = np.concatenate(indices)
+    rows = sparse.csr_matrix(
+        (np.ones(len(columns), dtype=np.float32), columns, np.array(indptr)),
+        shape=(len(states), forest.n_features_in_),
+    )
+    per_tree = np.stack([tree.predict_proba(rows)[:, 1] for tree in forest.estimators_], axis=1)
+    return per_tree.mean(axis=1), per_tree.std(axis=1)
 
 
 def level_search_corpus(episodes: int = 2200) -> Path:

@@ -35,6 +35,7 @@ class Shard:
     first_seed: int
     n_episodes: int
     starts: tuple[Start, ...] | None = None  # one per episode, when given
+    with_scene: bool = True  # log the case's scene, if it has one (for viewing only)
 
 
 @functools.cache
@@ -109,13 +110,14 @@ def plan_shards(
     out_dir: Path,
     shard_size: int,
     starts: list[Start] | None = None,
+    scenes: bool = True,
 ) -> list[Shard]:
     shards = []
     for index, first in enumerate(range(0, n_episodes, shard_size)):
         count = min(shard_size, n_episodes - first)
         name = f"{case.name}-seed{seed}-{index:03d}.mcap"
         part = tuple(starts[first : first + count]) if starts is not None else None
-        shards.append(Shard(out_dir / name, seed + first, count, part))
+        shards.append(Shard(out_dir / name, seed + first, count, part, scenes))
     return shards
 
 
@@ -146,8 +148,8 @@ def record_shard(
     env = case.make_env()
     case = case.resolved(env)
     check_agent_fits(case, agent, env)
-    with_scene = case.scene is not None
-    static = case.static_scene() if case.static_scene is not None else None
+    with_scene = shard.with_scene and case.scene is not None
+    static = case.static_scene() if shard.with_scene and case.static_scene is not None else None
     try:
         metadata = recording_metadata(case, agent)
         with LogWriter(shard.path, metadata, static, with_scene) as log:
@@ -249,11 +251,14 @@ def record(
     on_episode: Callable[[bool], None] | None = None,
     starts: list[Start] | None = None,
     on_warning: Callable[[str], None] | None = None,
+    scenes: bool = True,
 ) -> list[Path]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
-    state). Parallel jobs need a case and agent a worker can rebuild (see worker_refs); when
-    they cannot be, recording runs in one process and `on_warning` says why."""
+    state). scenes=False leaves the case's scene out (it costs time per step and most of a
+    log's size; the monitor never reads it). Parallel jobs need a case and agent a worker can
+    rebuild (see worker_refs); when they cannot be, recording runs in one process and
+    `on_warning` says why."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
@@ -267,7 +272,7 @@ def record(
         check_agent_fits(case.resolved(env), loaded, env)
     finally:
         env.close()
-    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts)
+    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts, scenes)
     prepare_output(out_dir, shards, overwrite)
     jobs = max(1, min(jobs, len(shards)))
     case_ref = agent_ref = None

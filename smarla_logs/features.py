@@ -52,6 +52,16 @@ class PrefixRows:
 
 
 def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str) -> PrefixRows:
+    change_steps, row_of_step, novel = prefix_changes(states, offsets, n_states, kind)
+    matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states, kind)
+    return PrefixRows(matrix, row_of_step, change_steps)
+
+
+def prefix_changes(
+    states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The steps at which a prefix's row changes (sorted), each step's row (-1: the empty
+    prefix) and the novel steps (first visits of a seen state), without building the rows."""
     n_steps = len(states)
     episode_of_step = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     seen = states != UNSEEN
@@ -63,10 +73,7 @@ def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: st
     novel = np.zeros(n_steps, dtype=bool)
     novel[order[first_in_group]] = True
     novel &= seen
-    if kind == PRESENCE:
-        changes = novel
-    else:
-        changes = seen
+    changes = novel if kind == PRESENCE else seen
     # Row r belongs to change step c_r and holds the features of the prefix ending at c_r.
     change_steps = np.flatnonzero(changes)
     row_of_step = np.cumsum(changes) - 1
@@ -77,8 +84,7 @@ def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: st
     else:  # no step visits a known abstract state: every prefix is the empty one
         first_row_step = np.full(n_steps, -1)
     row_of_step = np.where(first_row_step >= first_step_of_episode, row_of_step, -1)
-    matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states, kind)
-    return PrefixRows(matrix, row_of_step.astype(np.int64), change_steps)
+    return change_steps, row_of_step.astype(np.int64), novel
 
 
 def _prefix_matrix(states, offsets, change_steps, novel, n_states, kind):

@@ -20,8 +20,17 @@ from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
 from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
 from .corpus import Corpus
 from .errors import MonitorError
-from .features import FREQUENCY, KINDS, PRESENCE, TRAIN_ON, episode_matrix, prefix_rows
+from .features import (
+    FREQUENCY,
+    KINDS,
+    PRESENCE,
+    TRAIN_ON,
+    episode_matrix,
+    prefix_changes,
+    prefix_rows,
+)
 from .forest import LayoutError, TreeEnsemble
+from .incremental import FlatForest, presence_tree_probabilities
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 
 Z = 1.96
@@ -267,19 +276,15 @@ class SafetyMonitor:
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         check_corpus_fits(corpus, self.info.case, self.info.n_actions)
         states = self.abstraction.transform(corpus.q_values)
-        rows = prefix_rows(states, corpus.offsets, self.abstraction.n_states, self.info.features)
-        per_tree = self.ensemble.tree_probabilities(rows.matrix)  # (distinct prefixes, trees)
-        empty = self.ensemble.tree_probabilities(np.zeros((1, self.abstraction.n_states)))[0]
-        row_of_step = rows.row_of_step
+        table, row_of_step = self._prefix_probabilities(states, corpus.offsets)
         if lag:  # step t scores steps 0..t-1: shift by one inside each episode
             shifted = np.empty_like(row_of_step)
             shifted[1:] = row_of_step[:-1]
             shifted[corpus.offsets[:-1]] = -1
             row_of_step = shifted
-        table = np.vstack([per_tree, empty[None, :]])  # index -1 -> the empty prefix
-        values = table[row_of_step]
-        p = values.mean(axis=1)
-        sigma = values.std(axis=1)
+        # Per distinct prefix, then per step: the same rows reduced once, not once per step.
+        p = table.mean(axis=1)[row_of_step]
+        sigma = table.std(axis=1)[row_of_step]
         half = Z * sigma / np.sqrt(self.ensemble.n_trees)
         episode_index = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
@@ -288,6 +293,25 @@ class SafetyMonitor:
         if lag:
             unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
+
+    def _prefix_probabilities(
+        self, states: np.ndarray, offsets: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(distinct prefixes + 1, trees) unsafe probability per tree, the last row the empty
+        prefix's, and each step's row. Presence prefixes go through the incremental walk
+        (incremental.py, exact); frequency rows through sklearn's own `apply`."""
+        n_states = self.abstraction.n_states
+        flat = FlatForest.of(self.ensemble) if self.info.features == PRESENCE else None
+        if flat is not None:
+            change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, PRESENCE)
+            episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))[change_steps]
+            rank = np.arange(len(change_steps)) - np.searchsorted(episode, episode)
+            table = presence_tree_probabilities(flat, states[change_steps], episode, rank)
+            return table, row_of_step
+        rows = prefix_rows(states, offsets, n_states, self.info.features)
+        per_tree = self.ensemble.tree_probabilities(rows.matrix)
+        empty = self.ensemble.tree_probabilities(np.zeros((1, n_states)))
+        return np.vstack([per_tree, empty]), rows.row_of_step  # row -1: the empty prefix
 
     # -- online ---------------------------------------------------------------------------
     def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):

@@ -251,3 +251,33 @@ def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, car
         part = test.episode_slice(episode)
         live = [online.step(q).p for q in test.q_values[part]]
         np.testing.assert_allclose(live, curves.p[part], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
+    """The incremental walk (incremental.py) against sklearn's own `apply` on every distinct
+    prefix: random corpora with revisits, unseen steps and deep trees, equal bit for bit."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    from smarla_logs.features import prefix_changes, prefix_rows
+    from smarla_logs.forest import TreeEnsemble
+    from smarla_logs.incremental import FlatForest, presence_tree_probabilities
+
+    rng = np.random.default_rng(seed)
+    n_states, lengths = 40 + 30 * seed, rng.integers(1, 60, size=80)
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    states = rng.integers(-1, n_states, size=offsets[-1])  # -1: unseen
+    train = episode_matrix(np.abs(states), offsets, n_states, "presence")
+    labels = rng.random(len(lengths)) < 0.3
+    forest = RandomForestClassifier(n_estimators=15, max_features=0.5, random_state=seed)
+    ensemble = TreeEnsemble.from_sklearn(forest.fit(train, labels))
+    rows = prefix_rows(states, offsets, n_states, "presence")
+    expected = ensemble.tree_probabilities(rows.matrix)
+    change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, "presence")
+    np.testing.assert_array_equal(change_steps, rows.row_step)
+    np.testing.assert_array_equal(row_of_step, rows.row_of_step)
+    episode = np.repeat(np.arange(len(lengths)), lengths)[change_steps]
+    rank = np.arange(len(change_steps)) - np.searchsorted(episode, episode)
+    got = presence_tree_probabilities(FlatForest.of(ensemble), states[change_steps], episode, rank)
+    np.testing.assert_array_equal(got[:-1], expected)
+    np.testing.assert_array_equal(got[-1], ensemble.tree_probabilities(np.zeros((1, n_states)))[0])

@@ -340,3 +340,15 @@ def test_the_wrapper_keeps_an_abandoned_episode_and_starts_from_a_state(tmp_path
     assert corpus.lengths.tolist() == [5, 1]
     assert corpus.termination.tolist() == ["abandoned", "abandoned"]
     assert not corpus.unsafe.any() and corpus.seed.tolist() == [3, 4]
+
+
+def test_scenes_can_be_left_out(tmp_path) -> None:
+    from recorders.agents import CallableAgent
+    from recorders.recorder import record
+    from smarla_logs.logformat.scene import read_scenes
+
+    case, plugin = acrobot_case()
+    (with_scene,) = record(case, CallableAgent(plugin.q_values), 2, 0, tmp_path / "a")
+    (without,) = record(case, CallableAgent(plugin.q_values), 2, 0, tmp_path / "b", scenes=False)
+    assert not read_scenes(with_scene).empty and read_scenes(without).empty
+    assert load_corpus([tmp_path / "b"], use_cache=False).n_episodes == 2

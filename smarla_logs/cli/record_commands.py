@@ -69,6 +69,13 @@ def record(
     shard_size: Annotated[int, typer.Option(min=1, help="episodes per file")] = 500,
     jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
+    scene: Annotated[
+        bool,
+        typer.Option(
+            help="log the case's scene for `smarla viz` (costs time per step and most of a "
+            "log's size; the monitor never reads it)"
+        ),
+    ] = True,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when."""
@@ -113,6 +120,7 @@ def record(
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
+            scenes=scene,
         )
     finally:
         progress.stop()
