@@ -57,7 +57,8 @@ class RecordEpisodes(gym.Wrapper):
         self.log = LogWriter(
             path, recording_metadata(self.case, self.agent), static, self.case.scene is not None
         )
-        self.first_episode_id = self.next_episode_id = int(first_episode_id)
+        self.next_episode_id = int(first_episode_id)
+        self._agent_checked = False
         self.episodes_written = 0
         self._obs = None
         self._t = 0
@@ -73,9 +74,10 @@ class RecordEpisodes(gym.Wrapper):
         start = {key: value for key, value in (("options", options), ("state", state)) if value}
         if state is not None:
             obs = self.case.set_start(self.env, state)
-        if self.next_episode_id == self.first_episode_id:
+        if not self._agent_checked:
             # Checked on the loop's own first observation: a reset of ours would move its RNG.
             check_agent_fits(self.case, self.agent, self.env, obs)
+            self._agent_checked = True
         episode_id = self.next_episode_id
         self.next_episode_id += 1
         self.log.begin_episode(episode_id, seed if seed is not None else 0, start_json(start))
