@@ -1,6 +1,7 @@
 """Speed ratios against in-run baselines (this machine is shared and noisy: compare ratios).
 
 python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
+python benchmarks/run_all.py ray        # only the Ray backend's rows
 """
 
 from __future__ import annotations
@@ -36,7 +37,21 @@ def best_of(function, repeat: int = 3) -> float:
     return min(times)
 
 
-def bench_recording(episodes: int = 100) -> None:
+def cpu_seconds(function) -> float:
+    """This process's CPU time for one call: unlike wall time, not inflated by the time a
+    shared machine gives the core to someone else."""
+    start = time.process_time()
+    function()
+    return time.process_time() - start
+
+
+def bench_recording(episodes: int = 40, rounds: int = 15) -> None:
+    """Recording against the bare agent+env loop. The bare loop is so cheap (~80 us a step)
+    that load drifting between runs moves a single ratio by +-20 points: each round times the
+    three variants back to back in a shuffled order, in CPU time, and the row gives the median
+    of the per-round ratios with their quartiles."""
+    import random
+
     import torch
 
     from recorders.agents import load_agent
@@ -55,32 +70,100 @@ def bench_recording(episodes: int = 100) -> None:
                     break
 
     folder = Path(tempfile.mkdtemp())
-    record_shard(case, agent, Shard(folder / "warm.mcap", 0, 1))  # one-off imports, metadata
-    logged, scened, plain = float("inf"), float("inf"), float("inf")
-    for _ in range(4):  # interleaved, so drifting machine load hits all alike
-        logged = min(
-            logged,
-            best_of(
-                lambda: record_shard(
-                    case, agent, Shard(folder / "b.mcap", 0, episodes, with_scene=False)
-                ),
-                1,
-            ),
-        )
-        scened = min(
-            scened,
-            best_of(lambda: record_shard(case, agent, Shard(folder / "s.mcap", 0, episodes)), 1),
-        )
-        plain = min(plain, best_of(bare, 1))
-    for what, seconds in (("--no-scene", logged), ("with the case's scene (default)", scened)):
+    variants = {
+        "bare": bare,
+        "--no-scene": lambda: record_shard(
+            case, agent, Shard(folder / "b.mcap", 0, episodes, with_scene=False)
+        ),
+        "with the case's scene (default)": lambda: record_shard(
+            case, agent, Shard(folder / "s.mcap", 0, episodes)
+        ),
+    }
+    for variant in variants.values():  # one-off imports, metadata, caches
+        variant()
+    ratios: dict[str, list[float]] = {name: [] for name in variants if name != "bare"}
+    bare_times = []
+    order = list(variants)
+    for _ in range(rounds):
+        random.shuffle(order)
+        times = {name: cpu_seconds(variants[name]) for name in order}
+        bare_times.append(times["bare"])
+        for name in ratios:
+            ratios[name].append(times[name] / times["bare"])
+    for name, values in ratios.items():
+        low, median, high = np.percentile(values, [25, 50, 75])
         ROWS.append(
             (
-                f"recording overhead (Cart-Pole, {episodes} episodes, {what})",
-                f"{plain:.2f} s bare loop",
-                f"{seconds:.2f} s recorded",
-                f"+{(seconds / plain - 1) * 100:.1f}% (target <= 15%)",
+                f"recording overhead (Cart-Pole, {episodes} episodes x {rounds} rounds, {name})",
+                f"bare loop median {np.median(bare_times):.2f} s",
+                f"median of per-round ratios, quartiles {(low - 1) * 100:+.1f}% to "
+                f"{(high - 1) * 100:+.1f}%",
+                f"{(median - 1) * 100:+.1f}% (target <= 15%)",
             )
         )
+
+
+def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
+    """The Ray backend on a local 2-CPU instance against local processes (--jobs 2): recording
+    shards, and replaying by file. The instance is up before timing, as a cluster would be;
+    its start-up is a row of its own. The process pool starts inside each timed call."""
+    import ray
+
+    from recorders.recorder import record
+    from smarla_logs import api, backends
+
+    agent = SAMPLES / "agents" / "cartpole.zip"
+    folder = Path(tempfile.mkdtemp())
+    start = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    startup = time.perf_counter() - start
+
+    def recording(name: str, **options):
+        return lambda: record(
+            "cartpole",
+            agent,
+            episodes,
+            0,
+            folder / name,
+            shard_size,
+            overwrite=True,
+            scenes=False,
+            **options,
+        )
+
+    try:
+        record("cartpole", agent, 4, 0, folder / "warm", 2, backend="ray")  # workers import torch
+        local, remote = float("inf"), float("inf")
+        for _ in range(3):  # interleaved against drifting load
+            local = min(local, best_of(recording("mp", jobs=2), 1))
+            remote = min(remote, best_of(recording("ray", backend="ray"), 1))
+        ROWS.append(
+            (
+                f"record {episodes} Cart-Pole episodes ({episodes // shard_size} shards) on a "
+                "local 2-CPU Ray instance",
+                f"--jobs 2 (local processes) {local:.2f} s",
+                f"{remote:.2f} s on a running instance; {remote + startup:.2f} s with its "
+                f"start-up ({startup:.1f} s)",
+                f"{remote / local:.2f}x / {(remote + startup) / local:.2f}x processes "
+                "(target <= 1.3x)",
+            )
+        )
+        monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "cartpole" / "train"]), d=0.5)
+        logs = [folder / "mp"]
+        with backends.opened("processes", 2):
+            local = best_of(lambda: api.replay_partitioned(monitor, logs, folder / "r1"), 2)
+        with backends.opened("ray"):
+            remote = best_of(lambda: api.replay_partitioned(monitor, logs, folder / "r2"), 2)
+        ROWS.append(
+            (
+                f"replay by file ({episodes // shard_size} logs, risk/ partitions) on local Ray",
+                f"--jobs 2 (local processes) {local:.2f} s",
+                f"{remote:.2f} s",
+                f"{remote / local:.2f}x processes",
+            )
+        )
+    finally:
+        ray.shutdown()
 
 
 def bench_reader() -> None:
@@ -289,6 +372,10 @@ def bench_hybrid(train, test) -> None:
 
 
 def main() -> None:
+    if sys.argv[1:] == ["ray"]:  # python benchmarks/run_all.py ray: only the Ray rows
+        bench_ray()
+        print_rows()
+        return
     bench_level_search()
     train = load_corpus([SAMPLES / "cartpole" / "train"])
     # 1000 episodes to replay: the 300 test episodes and 700 training ones (the cost of a
@@ -299,6 +386,11 @@ def main() -> None:
     bench_replay(train, both.subset(range(1000)))
     bench_hybrid(train, both.subset(range(1000)))
     bench_recording()
+    bench_ray()
+    print_rows()
+
+
+def print_rows() -> None:
     print("| measure | baseline / size | result | ratio / target |")
     print("|---|---|---|---|")
     for row in ROWS:

@@ -7,13 +7,16 @@ share a corpus. Shards (files of at most `shard_size` episodes) can run in paral
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing
 import os
 import pickle
 import platform
+import tempfile
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -22,6 +25,7 @@ from pathlib import Path
 
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.storage import filesystem, is_url, upload
 
 from .agents import CallableAgent, QAgent, load_agent
 from .cases import get_case
@@ -36,6 +40,7 @@ class Shard:
     n_episodes: int
     starts: tuple[Start, ...] | None = None  # one per episode, when given
     with_scene: bool = True  # log the case's scene, if it has one (for viewing only)
+    upload_to: str | None = None  # a URL: `path` is a local staging file, copied there after
 
 
 @functools.cache
@@ -107,21 +112,32 @@ def plan_shards(
     case: CaseStudy,
     n_episodes: int,
     seed: int,
-    out_dir: Path,
+    out_dir: Path | str,
     shard_size: int,
     starts: list[Start] | None = None,
     scenes: bool = True,
 ) -> list[Shard]:
+    """Shards of `out_dir`, a folder or a URL (then each shard is staged in a local temporary
+    folder of the process that records it, and copied up when whole)."""
     shards = []
+    staging = Path(tempfile.gettempdir()) / f"smarla-staging-{uuid.uuid4().hex}"
     for index, first in enumerate(range(0, n_episodes, shard_size)):
         count = min(shard_size, n_episodes - first)
         name = f"{case.name}-seed{seed}-{index:03d}.mcap"
         part = tuple(starts[first : first + count]) if starts is not None else None
-        shards.append(Shard(out_dir / name, seed + first, count, part, scenes))
+        if is_url(out_dir):
+            where, url = staging / name, f"{str(out_dir).rstrip('/')}/{name}"
+        else:
+            where, url = Path(out_dir) / name, None
+        shards.append(Shard(where, seed + first, count, part, scenes, url))
     return shards
 
 
-def prepare_output(out_dir: Path, shards: list[Shard], overwrite: bool) -> None:
+def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) -> None:
+    if is_url(out_dir):
+        _prepare_url_output(str(out_dir), shards, overwrite)
+        return
+    out_dir = Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -139,6 +155,23 @@ def prepare_output(out_dir: Path, shards: list[Shard], overwrite: bool) -> None:
         raise RecordingError(f"{out_dir}: folder is not writable ({exc.strerror})") from None
 
 
+def _prepare_url_output(url: str, shards: list[Shard], overwrite: bool) -> None:
+    import pyarrow.fs as pafs
+
+    fs, base = filesystem(url)
+    try:
+        fs.create_dir(base, recursive=True)
+        existing = [
+            s.upload_to
+            for s in shards
+            if fs.get_file_info(filesystem(s.upload_to)[1]).type != pafs.FileType.NotFound
+        ]
+    except OSError as exc:
+        raise RecordingError(f"{url}: cannot reach it ({exc})") from None
+    if existing and not overwrite:
+        raise RecordingError(f"{existing[0]} already exists (use --overwrite)")
+
+
 def record_shard(
     case: CaseStudy,
     agent: QAgent,
@@ -152,6 +185,8 @@ def record_shard(
     static = case.static_scene() if shard.with_scene and case.static_scene is not None else None
     try:
         metadata = recording_metadata(case, agent)
+        if shard.upload_to:
+            shard.path.parent.mkdir(parents=True, exist_ok=True)
         with LogWriter(shard.path, metadata, static, with_scene) as log:
             for i in range(shard.n_episodes):
                 seed = shard.first_seed + i
@@ -180,6 +215,12 @@ def record_shard(
         ) from None
     finally:
         env.close()
+    if shard.upload_to:
+        upload(shard.path, shard.upload_to)
+        shard.path.unlink()
+        with contextlib.suppress(OSError):  # the staging folder, once its last shard is up
+            shard.path.parent.rmdir()
+        return shard.upload_to
     return shard.path
 
 
@@ -214,6 +255,21 @@ def _record_shard_in_worker(case_ref: CaseStudy | str, agent_ref: QAgent | str, 
     return record_shard(case, agent, shard, on_episode=lambda s: queue.put(s.unsafe))
 
 
+def _record_shard_task(refs: tuple, shard: Shard) -> tuple[Path | str, list[bool]]:
+    """A shard as a backend task (Ray): the file and its episodes' unsafe flags, which the
+    caller turns into progress when the task is done. A retried task rewrites its file from
+    the start, so an attempt killed mid-way leaves no episode twice."""
+    import torch
+
+    torch.set_num_threads(1)
+    case_ref, agent_ref = refs
+    case = get_case(case_ref) if isinstance(case_ref, str) else case_ref
+    agent = load_agent(agent_ref) if isinstance(agent_ref, str) else agent_ref
+    flags: list[bool] = []
+    path = record_shard(case, agent, shard, on_episode=lambda s: flags.append(s.unsafe))
+    return path, flags
+
+
 def worker_refs(case: CaseStudy, agent: QAgent, agent_path: str | None):
     """What a spawned worker is sent to rebuild the case and the agent: their import paths
     (or file) where known, else the objects themselves if they pickle; else a reason why
@@ -239,6 +295,26 @@ def worker_refs(case: CaseStudy, agent: QAgent, agent_path: str | None):
     return case_ref, agent_ref, None
 
 
+def _record_on_backend(case, agent, agent_path, shards, backend, jobs, address, on_episode):
+    from smarla_logs.backends import make_backend
+
+    case_ref, agent_ref, reason = worker_refs(case, agent, agent_path)
+    if reason is not None:
+        raise RecordingError(f"cannot record on {backend}: {reason}")
+
+    def done(result) -> None:
+        for unsafe in result[1]:
+            if on_episode:
+                on_episode(unsafe)
+
+    runner = make_backend(backend, jobs, address)
+    try:
+        results = runner.map(_record_shard_task, shards, done, shared=(case_ref, agent_ref))
+    finally:
+        runner.close()
+    return [path for path, _ in results]
+
+
 def record(
     case: CaseStudy | str,
     agent: QAgent | str | Path,
@@ -252,19 +328,22 @@ def record(
     starts: list[Start] | None = None,
     on_warning: Callable[[str], None] | None = None,
     scenes: bool = True,
-) -> list[Path]:
+    backend: str | None = None,
+    address: str | None = None,
+) -> list[Path | str]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
     state). scenes=False leaves the case's scene out (it costs time per step and most of a
     log's size; the monitor never reads it). Parallel jobs need a case and agent a worker can
     rebuild (see worker_refs); when they cannot be, recording runs in one process and
-    `on_warning` says why."""
+    `on_warning` says why. backend="ray" runs the shards as Ray tasks (on the cluster at
+    `address`, or a local instance of `jobs` CPUs); `out_dir` may be a URL."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
     if starts is not None and len(starts) < n_episodes:
         raise RecordingError(f"{len(starts)} start states for {n_episodes} episodes")
-    out_dir = Path(out_dir)
+    out_dir = out_dir if is_url(out_dir) else Path(out_dir)
     agent_path = str(agent) if isinstance(agent, str | Path) else None
     loaded = load_agent(agent) if agent_path is not None else agent
     env = case.make_env()
@@ -274,6 +353,10 @@ def record(
         env.close()
     shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts, scenes)
     prepare_output(out_dir, shards, overwrite)
+    if backend is not None and backend != "processes":
+        return _record_on_backend(
+            case, loaded, agent_path, shards, backend, jobs, address, on_episode
+        )
     jobs = max(1, min(jobs, len(shards)))
     case_ref = agent_ref = None
     if jobs > 1:
@@ -315,4 +398,4 @@ def record(
             future.result()  # re-raises a worker's RecordingError here
     drain()
     queue.close()
-    return [shard.path for shard in shards]
+    return [shard.upload_to or shard.path for shard in shards]

@@ -45,10 +45,14 @@ class QIrrelevanceAbstraction:
 
     @classmethod
     def fit(cls, q_values: np.ndarray, d: float) -> QIrrelevanceAbstraction:
-        keys = abstract_keys(q_values, d)
-        rows = _row_bytes(keys)
-        _, first = np.unique(rows, return_index=True)
-        return cls(d, keys[first])  # np.unique sorts by row bytes: the order we search in
+        return cls(d, unique_keys(q_values, d))
+
+    @classmethod
+    def fit_parts(cls, parts: list[np.ndarray], d: float, backend) -> QIrrelevanceAbstraction:
+        """The same vocabulary as fit() on the parts' rows together: each part's unique keys
+        on the backend (one task per part, e.g. per log file), then the unique of those."""
+        uniques = backend.map(_unique_keys_task, [(part, d) for part in parts])
+        return cls(d, unique_keys_of(np.concatenate(uniques)))
 
     @property
     def n_states(self) -> int:
@@ -72,6 +76,21 @@ class QIrrelevanceAbstraction:
             np.ceil(np.asarray(q_values, dtype=np.float64) / self.d).astype(np.int64).tolist()
         )
         return self._index.get(key, UNSEEN)
+
+
+def unique_keys(q_values: np.ndarray, d: float) -> np.ndarray:
+    """The distinct abstract states of these steps, sorted by row bytes (the order transform
+    searches in)."""
+    return unique_keys_of(abstract_keys(q_values, d))
+
+
+def unique_keys_of(keys: np.ndarray) -> np.ndarray:
+    _, first = np.unique(_row_bytes(keys), return_index=True)
+    return keys[first]
+
+
+def _unique_keys_task(part: tuple[np.ndarray, float]) -> np.ndarray:
+    return unique_keys(*part)
 
 
 def count_states(q_values: np.ndarray, d: float) -> int:

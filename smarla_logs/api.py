@@ -31,12 +31,12 @@ Warn = Callable[[str], None]
 def _corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
     if isinstance(logs, Corpus):
         return logs
-    return load_corpus([Path(p) for p in logs], allow_mixed_agents=allow_mixed_agents)
+    return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
 
 
 def _monitor(monitor: SafetyMonitor | str | Path) -> SafetyMonitor:
     """A monitor (SMARLA's or the hybrid) or the path of its file."""
-    return load_monitor(Path(monitor)) if isinstance(monitor, str | Path) else monitor
+    return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
 
 
 def _ignore(_: str) -> None:
@@ -178,6 +178,57 @@ def replay(
         except OSError as exc:
             raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     return ReplayResult(risk, decisions, confusion_summary(decisions), warnings)
+
+
+@dataclass
+class PartitionedReplay:
+    decisions: pd.DataFrame  # one row per episode, in file order
+    summary: pd.DataFrame  # one row per criterion
+    partitions: list[str]  # risk/NNNNN-LOG.parquet under `out`, one per log, in file order
+    steps: int
+    warnings: list[str] = field(default_factory=list)
+    lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
+
+
+def replay_partitioned(
+    monitor: SafetyMonitor | str | Path,
+    logs: Sequence[str | Path],
+    out: str | Path,
+    backend=None,
+    threshold: float = 0.5,
+    lag: bool = False,
+    alarm_on_unseen: bool = False,
+) -> PartitionedReplay:
+    """replay() one task per log on `backend` (see smarla_logs.backends; the one opened around
+    the call by default): each writes out/risk/NNNNN-LOG.parquet with replay()'s risk columns;
+    decisions.csv as replay() writes it. `out` may be a URL (s3://, gs://, file://...)."""
+    from . import backends
+    from .partitioned import replay_files
+    from .replay import confusion_summary
+
+    monitor = _monitor(monitor)
+    backend = backend or backends.current()
+    decisions, parts = replay_files(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+    warnings = []
+    if any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts):
+        warnings.append(
+            "these logs were recorded with another agent than the monitor's training logs"
+        )
+    steps = sum(part.steps for part in parts)
+    unseen = sum(part.unseen_steps for part in parts) / max(1, steps)
+    if unseen > 0.5:
+        warnings.append(
+            f"{unseen:.0%} of the steps are in abstract states the monitor never saw in "
+            "training (another agent's logs, or a d too fine for this corpus?)"
+        )
+    return PartitionedReplay(
+        decisions,
+        confusion_summary(decisions),
+        [part.partition for part in parts],
+        steps,
+        warnings,
+        [lost for part in parts for lost in part.lost],
+    )
 
 
 # -- viz --------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import backends, storage
 from .errors import CorpusError, LogFormatError
 from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 
@@ -185,6 +186,8 @@ def _store_cached(
 def read_columns(
     path: str | Path, use_cache: bool = True
 ) -> tuple[RecordingMetadata, EpisodeColumns, FileReport]:
+    if storage.is_url(path):
+        return _read_url(str(path), use_cache)
     path = Path(path)
     if not (use_cache and path.is_file()):
         return read_log(path)
@@ -198,10 +201,31 @@ def read_columns(
 
 
 # -- assembling ----------------------------------------------------------------------------
-def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
-    """Files as given; folders contribute their *.mcap files (sorted)."""
-    found: list[Path] = []
+def local_copy(path: str | Path) -> str | Path:
+    """A path as is; a URL's file fetched into the cache (once per URL, size and mtime)."""
+    return (
+        storage.fetch(str(path), cache_dir().parent / "fetched") if storage.is_url(path) else path
+    )
+
+
+def _read_url(url: str, use_cache: bool):
+    """A log by URL: fetched into the cache, read there; errors and reports name the URL."""
+    local = local_copy(url)
+    try:
+        metadata, columns, report = read_columns(local, use_cache)
+    except LogFormatError as exc:
+        raise LogFormatError(str(exc).replace(str(local), url)) from None
+    report.path = url
+    return metadata, columns, report
+
+
+def expand_paths(paths: Iterable[str | Path]) -> list[Path | str]:
+    """Files as given; folders contribute their *.mcap files (sorted); URLs stay URLs."""
+    found: list[Path | str] = []
     for raw in paths:
+        if storage.is_url(raw):
+            found.extend(storage.list_logs(str(raw)))
+            continue
         path = Path(raw)
         if path.is_dir():
             found.extend(sorted(path.glob("*.mcap")))
@@ -213,13 +237,23 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def load_corpus(
-    paths: Iterable[str | Path], use_cache: bool = True, allow_mixed_agents: bool = False
+    paths: Iterable[str | Path],
+    use_cache: bool = True,
+    allow_mixed_agents: bool = False,
+    backend=None,
 ) -> Corpus:
+    """The logs under `paths` as one corpus; with a backend, each file is read by a task of its
+    own (the backend opened around this call, by default)."""
     files = expand_paths(paths)
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
-    parts = [read_columns(path, use_cache) for path in files]
+    backend = backend or backends.current()
+    parts = backend.map(_read_task, [(path, use_cache) for path in files])
     return combine(files, parts, allow_mixed_agents)
+
+
+def _read_task(item: tuple[Path | str, bool]):
+    return read_columns(*item)
 
 
 def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:

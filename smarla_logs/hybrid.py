@@ -48,6 +48,7 @@ from .monitor import (
     RiskCurves,
     check_corpus_fits,
     check_level,
+    fit_abstraction,
     write_monitor,
 )
 from .step_features import (
@@ -183,7 +184,7 @@ class BoostedMonitor:
         rng = np.random.default_rng(seed)
         abstraction = risk = None
         if feature_set == HYBRID:
-            abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
+            abstraction = fit_abstraction(corpus, d)
             states = abstraction.transform(corpus.q_values)
             risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
             rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)

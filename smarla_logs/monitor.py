@@ -17,8 +17,9 @@ from sklearn.model_selection import train_test_split
 
 from . import __version__
 from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
+from .backends import current, forest_jobs, joblib_backend
 from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
-from .corpus import Corpus
+from .corpus import Corpus, local_copy
 from .errors import MonitorError
 from .features import (
     FREQUENCY,
@@ -114,10 +115,26 @@ def check_level(corpus: Corpus, d: float) -> None:
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
+    # n_jobs only spreads the trees: each tree's seed is drawn before dispatch, so the forest
+    # is the same for any n_jobs (backends.tree_parallelism sets it for the open backend).
     forest = RandomForestClassifier(
-        n_estimators=n_trees, class_weight="balanced", random_state=seed, n_jobs=1
+        n_estimators=n_trees, class_weight="balanced", random_state=seed, n_jobs=forest_jobs()
     )
-    return forest.fit(matrix, labels)
+    with joblib_backend():
+        forest.fit(matrix, labels)
+    forest.n_jobs = 1  # predicting (tests, evaluation) stays in this process
+    return forest
+
+
+def fit_abstraction(corpus: Corpus, d: float) -> QIrrelevanceAbstraction:
+    """The vocabulary of the corpus; on the Ray backend, a distributed unique over its files
+    (local processes would spend longer starting than the unique takes)."""
+    backend = current()
+    if backend.name != "ray" or len(corpus.files) < 2:
+        return QIrrelevanceAbstraction.fit(corpus.q_values, d)
+    step_file = corpus.file_index[corpus.step_episode]
+    parts = [corpus.q_values[step_file == i] for i in np.unique(step_file)]
+    return QIrrelevanceAbstraction.fit_parts(parts, d, backend)
 
 
 class SafetyMonitor:
@@ -232,7 +249,7 @@ class SafetyMonitor:
         train_on: str = "episodes",
         prefixes_per_episode: int | None = None,
     ) -> SafetyMonitor:
-        abstraction = QIrrelevanceAbstraction.fit(corpus.q_values, d)
+        abstraction = fit_abstraction(corpus, d)
         states = abstraction.transform(corpus.q_values)
         if train_on == "prefixes":
             rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
@@ -349,8 +366,9 @@ class SafetyMonitor:
 
 
 def load_monitor(path: str | Path):
-    """A monitor file of any kind: SafetyMonitor (SMARLA) or BoostedMonitor (hybrid/step)."""
-    path = Path(path)
+    """A monitor file of any kind: SafetyMonitor (SMARLA) or BoostedMonitor (hybrid/step);
+    `path` may be a URL."""
+    path = Path(local_copy(path))
     header, arrays = read_monitor_file(path)
     try:
         model = header["info"].get("model", "smarla")

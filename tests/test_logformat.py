@@ -82,3 +82,57 @@ def test_docs_show_the_embedded_schema() -> None:
     doc = (Path(__file__).resolve().parents[1] / "docs" / "log-format.md").read_text()
     block = re.search(r"```proto\n(.*?)```", doc, re.S)
     assert block and block.group(1) == proto_text()
+
+
+def _frame(t: int):
+    from smarla_logs.logformat.scene import Box, Line, SceneFrame
+
+    # Values a 32-bit float holds exactly (the scene's columns are floats); 0, 1 or 2 boxes.
+    boxes = [
+        Box(0.5 * i + t, -1.0, 1.5, 0.25, 0.125 * i, 0x102030 + i, f"b{i}", i == 0)
+        for i in range(t % 3)
+    ]
+    lines = [Line([(t, 0.0), (t + 1.0, 2.5), (t, 3.0)], 0xFF0000)] if t % 2 else []
+    return SceneFrame(boxes, lines)
+
+
+def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) -> None:
+    from synthetic import metadata
+
+    from smarla_logs.logformat import LogWriter
+    from smarla_logs.logformat.scene import SceneFrame, read_scenes
+    from smarla_logs.logformat.schema import TOPIC_SCENE_FRAMES
+
+    static = SceneFrame(view=(-1.0, 1.0, 0.0, 2.0), equal_aspect=True)
+    path = tmp_path / "scene.mcap"
+    writer = LogWriter(path, metadata(2, 3), static, with_scene=True)
+    for episode_id, length in ((4, 7), (5, 3)):
+        states, q_values = episode_arrays(episode_id, length, 2, 3)
+        writer.begin_episode(episode_id, seed=episode_id)
+        for t in range(length):
+            writer.write_scene(t, _frame(t))
+            writer.write_step(t, states[t], 0, q_values[t], 0.0)
+            if episode_id == 4 and t == 2:
+                writer.flush_open_episode()  # the episode's frames then span two messages
+        writer.end_episode(False, "time_limit", 0.0, states[-1])
+    writer.close()
+    scenes = read_scenes(path)
+    assert scenes.static == static
+    for episode_id, length in ((4, 7), (5, 3)):
+        assert scenes.frames[episode_id] == [_frame(t) for t in range(length)]
+    assert read_scenes(path, {5}).frames.keys() == {5}
+    with open(path, "rb") as stream:  # one message per episode (two for the flushed one)
+        topics = [c.topic for _, c, _ in make_reader(stream).iter_messages()]
+    assert topics.count(TOPIC_SCENE_FRAMES) == 3
+    assert read_log(path)[2].intact
+
+
+def test_format_1_1_scene_messages_per_step_still_read() -> None:
+    from smarla_logs.logformat.scene import read_scenes
+
+    shipped = sorted((Path(__file__).parents[1] / "sample_logs" / "highway" / "test").glob("*"))
+    meta, columns, _ = read_log(shipped[0])
+    assert meta.format_version == "1.1"
+    scenes = read_scenes(shipped[0], {int(columns.episode_id[0])})
+    frames = scenes.frames[int(columns.episode_id[0])]
+    assert len(frames) == columns.offsets[1] and all(frame.boxes for frame in frames)

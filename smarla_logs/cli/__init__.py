@@ -11,6 +11,7 @@ recording commands), so the analyser installs and runs without torch or gymnasiu
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import sys
@@ -43,7 +44,10 @@ err_console = Console(stderr=True, markup=False, highlight=False)
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_AGENTS = REPO_ROOT / "sample_logs" / "agents"
 
-LogPaths = Annotated[list[Path], typer.Argument(help="MCAP log files or folders of them")]
+LogPaths = Annotated[
+    list[str],
+    typer.Argument(help="MCAP log files or folders of them, or URLs (s3://, gs://, file://)"),
+]
 _debug = {"on": False}  # set per run by main() and --debug
 
 
@@ -89,7 +93,11 @@ def shipped_agent(case: str) -> Path:
 
 
 def warn_lost(corpus) -> None:
-    lost = corpus.lost()
+    warn_lost_episodes(corpus.lost())
+
+
+def warn_lost_episodes(lost: list) -> None:
+    """One line for the incomplete episodes skipped, (file, LostEpisode) each."""
     if lost:
         path, first = lost[0]
         which = "(id unknown)" if first.episode_id is None else first.episode_id
@@ -97,6 +105,21 @@ def warn_lost(corpus) -> None:
             f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
             f"{path}: episode {which} ({first.reason})"
         )
+
+
+def check_address(backend, address: str | None) -> None:
+    if address is not None and (backend is None or backend.value != "ray"):
+        raise typer.BadParameter("--address needs --backend ray", param_hint="'--address'")
+
+
+@contextlib.contextmanager
+def backend_opened(backend, jobs: int, address: str | None):
+    """The --backend/--jobs/--address of a command, open while it runs."""
+    from ..backends import opened
+
+    check_address(backend, address)
+    with opened(None if backend is None else backend.value, jobs, address) as opened_backend:
+        yield opened_backend
 
 
 def fresh_output_folder(out: Path) -> Path:

@@ -14,6 +14,7 @@ from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from . import (
     LogPaths,
     app,
+    backend_opened,
     console,
     err_console,
     fresh_output_folder,
@@ -22,11 +23,14 @@ from . import (
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
 from .options import (
+    AddressOption,
+    BackendOption,
     FalseAlarmRateOption,
     Features,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
+    JobsOption,
     LagOption,
     LevelMethod,
     Scale,
@@ -44,7 +48,7 @@ def evaluate(
     threshold: FixedThresholdOption = None,
     lag: LagOption = False,
     train: Annotated[
-        list[Path] | None,
+        list[str] | None,
         typer.Option(
             help="the monitor's training logs: also compare SMARLA, prefix training, the "
             "hybrid and two Q-value baselines at the monitor's budget (see --seeds)"
@@ -53,9 +57,17 @@ def evaluate(
     seeds: Annotated[
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
+    backend: BackendOption = None,
+    jobs: JobsOption = 1,
+    address: AddressOption = None,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
+    with backend_opened(backend, jobs, address):
+        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds)
+
+
+def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     from ..corpus import load_corpus
     from ..evaluation.report import write_report
     from ..monitor import check_corpus_fits, load_monitor
@@ -119,7 +131,7 @@ def select_level(
         ),
     ] = LevelMethod.calibrated,
     test: Annotated[
-        list[Path] | None,
+        list[str] | None,
         typer.Option(help="paper method only: test logs for step 2 (default: the hold-out)"),
     ] = None,
     features: FeaturesOption = Features.presence,
@@ -128,8 +140,20 @@ def select_level(
     seed: ForestSeedOption = 0,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
+    backend: BackendOption = None,
+    jobs: JobsOption = 1,
+    address: AddressOption = None,
 ) -> None:
     """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
+    with backend_opened(backend, jobs, address):
+        _select_level(
+            logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
+        )
+
+
+def _select_level(
+    logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
+) -> None:
     from ..corpus import load_corpus
 
     if method is LevelMethod.calibrated:

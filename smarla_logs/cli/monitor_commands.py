@@ -10,13 +10,27 @@ import typer
 from rich.table import Table
 
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
-from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar, warn_lost
+from . import (
+    LogPaths,
+    app,
+    backend_opened,
+    check_address,
+    console,
+    err_console,
+    fresh_output_folder,
+    progress_bar,
+    warn_lost,
+    warn_lost_episodes,
+)
 from .options import (
+    AddressOption,
+    BackendOption,
     FalseAlarmRateOption,
     Features,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
+    JobsOption,
     LagOption,
     LevelOption,
     Model,
@@ -195,17 +209,20 @@ def replay_to_folder(
 
 
 def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None:
+    episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
+    print_summary(replayed, monitor, episodes, threshold)
+    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(replayed.risk)} steps), decisions.csv")
+
+
+def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
     for warning in replayed.warnings:
         err_console.print(f"warning: {warning}")
-    summary, risk = replayed.summary, replayed.risk
+    summary = replayed.summary
     console.print(
         f"alarm (the monitor's rule): {monitor.rule.describe()}; "
         f"alarm_CRITERION: fixed T={threshold}"
     )
-    table = Table(
-        title=f"{monitor.info.case}: {corpus.n_episodes} episodes "
-        f"({int(corpus.unsafe.sum())} unsafe), T={threshold}"
-    )
+    table = Table(title=f"{monitor.info.case}: {episodes}, T={threshold}")
     for column in summary.columns:
         table.add_column(column, justify="right")
     for row in summary.itertuples(index=False):
@@ -220,7 +237,6 @@ def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None
             f"{row.mean_alarm_step:.1f}",
         )
     console.print(table)
-    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(risk)} steps), decisions.csv")
 
 
 def check_model_options(model: Model, features: Features, train_on: TrainOn) -> None:
@@ -243,41 +259,90 @@ def train(
     train_on: TrainOnOption = TrainOn.episodes,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     model: ModelOption = Model.hybrid,
+    backend: BackendOption = None,
+    jobs: JobsOption = 1,
+    address: AddressOption = None,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30%; without --d, choose the level by early warning."""
     from ..corpus import load_corpus
 
     check_model_options(model, features, train_on)
-    corpus = load_corpus(logs)
-    warn_lost(corpus)
-    fit_monitor(
-        corpus, d, features.value, trees, seed, out, train_on.value, false_alarm_rate, model.value
-    )
+    with backend_opened(backend, jobs, address):
+        corpus = load_corpus(logs)
+        warn_lost(corpus)
+        fit_monitor(
+            corpus,
+            d,
+            features.value,
+            trees,
+            seed,
+            out,
+            train_on.value,
+            false_alarm_rate,
+            model.value,
+        )
 
 
 @app.command()
 def replay(
-    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    monitor_file: Annotated[
+        str, typer.Argument(metavar="MONITOR", help="monitor file (or its URL)")
+    ],
     logs: LogPaths,
-    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    out: Annotated[
+        str, typer.Option("--out", help="output folder, or URL (then by file, as --jobs)")
+    ],
     threshold: ThresholdOption = 0.5,
     lag: LagOption = False,
     alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
+    backend: BackendOption = None,
+    jobs: JobsOption = 1,
+    address: AddressOption = None,
 ) -> None:
-    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table."""
+    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
+    --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
     from ..corpus import load_corpus
     from ..monitor import load_monitor
+    from ..storage import is_url
 
+    check_address(backend, address)
     monitor = load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
+    if backend is not None or jobs > 1 or is_url(out):
+        if not is_url(out):
+            fresh_output_folder(Path(out))
+        with backend_opened(backend, jobs, address):
+            replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+        return
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    replay_to_folder(monitor, corpus, fresh_output_folder(out), threshold, lag, alarm_on_unseen)
+    out = fresh_output_folder(Path(out))
+    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+
+
+def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
+    from .. import api
+
+    replayed = api.replay_partitioned(
+        monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+    )
+    warn_lost_episodes(replayed.lost)
+    decisions = replayed.decisions
+    print_summary(
+        replayed,
+        monitor,
+        f"{len(decisions)} episodes ({int(decisions['unsafe'].sum())} unsafe)",
+        threshold,
+    )
+    console.print(
+        f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
+        "decisions.csv"
+    )
 
 
 @app.command()

@@ -104,3 +104,28 @@ FalseAlarmRateOption = Annotated[
         help="false-alarm budget A: at most this share of safe episodes may ever alarm",
     ),
 ]
+
+
+class Backend(StrEnum):
+    processes = "processes"
+    ray = "ray"
+
+
+BackendOption = Annotated[
+    Backend | None,
+    typer.Option(
+        help="run the per-file work (reading, replaying, recording shards) and the tree fits "
+        'as tasks: local processes, or Ray (pip install -e ".[ray]"; see docs/scale.md)'
+    ),
+]
+JobsOption = Annotated[
+    int,
+    typer.Option(min=1, help="parallel tasks: local processes, or a local Ray instance's CPUs"),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(
+        help="--backend ray: the address of a running cluster (auto: the one `ray start` "
+        "began on this machine); default: a local instance started for this run"
+    ),
+]

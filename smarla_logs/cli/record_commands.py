@@ -12,8 +12,8 @@ from rich.table import Table
 from .. import jsonout
 from ..atomic import atomic_write_text
 from ..errors import SmarlaError
-from . import LogPaths, app, console, err_console, progress_bar, shipped_agent
-from .options import MAX_FOREST_SEED, MAX_RECORD_SEED
+from . import LogPaths, app, check_address, console, err_console, progress_bar, shipped_agent
+from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, AddressOption, Backend
 
 CaseArgument = Annotated[
     str | None,
@@ -26,7 +26,7 @@ CaseArgument = Annotated[
 
 @app.command()
 def record(
-    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    out: Annotated[str, typer.Option("--out", help="output folder or URL")],
     case: CaseArgument = None,
     episodes: Annotated[
         int | None, typer.Option(min=1, help="number of episodes (default 100, or one per start)")
@@ -67,7 +67,9 @@ def record(
         ),
     ] = None,
     shard_size: Annotated[int, typer.Option(min=1, help="episodes per file")] = 500,
-    jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 1,
+    jobs: Annotated[
+        int, typer.Option(min=1, help="parallel recording processes (or local Ray CPUs)")
+    ] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
     scene: Annotated[
         bool,
@@ -76,11 +78,17 @@ def record(
             "log's size; the monitor never reads it)"
         ),
     ] = True,
+    backend: Annotated[
+        Backend | None,
+        typer.Option(help='ray: the shards as Ray tasks (pip install -e ".[ray]")'),
+    ] = None,
+    address: AddressOption = None,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
-    env with --env and --unsafe-when."""
+    env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
     from recorders.recorder import record as record_episodes
 
+    check_address(backend, address)
     study = _case_from_options(case, env, env_config, unsafe_when, name)
     starts = load_starts(start_states) if start_states is not None else None
     if episodes is None:
@@ -121,6 +129,8 @@ def record(
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
             scenes=scene,
+            backend=None if backend is None else backend.value,
+            address=address,
         )
     finally:
         progress.stop()

@@ -74,35 +74,106 @@ class SceneFrame:
 
     @classmethod
     def from_message(cls, message, source: str) -> SceneFrame:
-        n = len(message.box_x)
-        columns = (
-            message.box_y,
-            message.box_width,
-            message.box_height,
-            message.box_heading,
-            message.box_color,
-            message.box_label,
-            message.box_agent,
-        )
-        if any(len(column) != n for column in columns):
-            raise LogFormatError(f"{source}: a scene message's box columns differ in length")
-        if sum(message.line_points) != len(message.line_x) or len(message.line_x) != len(
-            message.line_y
-        ):
-            raise LogFormatError(f"{source}: a scene message's line points do not add up")
-        if len(message.line_color) != len(message.line_points):
-            raise LogFormatError(f"{source}: a scene message has lines without colours")
+        _check_columns(message, source)
         if len(message.view) not in (0, 4):
             raise LogFormatError(f"{source}: a scene view needs 4 numbers")
-        boxes = [Box(*values) for values in zip(message.box_x, *columns, strict=True)]
-        lines, start = [], 0
-        for count, color in zip(message.line_points, message.line_color, strict=True):
-            xs = message.line_x[start : start + count]
-            ys = message.line_y[start : start + count]
-            lines.append(Line(list(zip(xs, ys, strict=True)), color))
-            start += count
-        view = tuple(message.view) if len(message.view) == 4 else None
-        return cls(boxes, lines, view, bool(message.equal_aspect))
+        frame = _frames_of(message, [len(message.box_x)], [len(message.line_points)])[0]
+        frame.view = tuple(message.view) if len(message.view) == 4 else None
+        frame.equal_aspect = bool(message.equal_aspect)
+        return frame
+
+
+def episode_message(episode_id: int, steps: list[int], frames: list[SceneFrame]):
+    """An episode's frames as one Scene message (one protobuf build and one MCAP message per
+    episode instead of per step: what kept the scene's recording cost down)."""
+    from .schema import Scene
+
+    boxes = [box for frame in frames for box in frame.boxes]
+    lines = [line for frame in frames for line in frame.lines]
+    points = [point for line in lines for point in line.points]
+    return Scene(
+        episode_id=episode_id,
+        t=steps[0] if steps else 0,
+        box_x=[b.x for b in boxes],
+        box_y=[b.y for b in boxes],
+        box_width=[b.width for b in boxes],
+        box_height=[b.height for b in boxes],
+        box_heading=[b.heading for b in boxes],
+        box_color=[b.color for b in boxes],
+        box_label=[b.label for b in boxes],
+        box_agent=[b.agent for b in boxes],
+        line_x=[p[0] for p in points],
+        line_y=[p[1] for p in points],
+        line_points=[len(line.points) for line in lines],
+        line_color=[line.color for line in lines],
+        frame_t=steps,
+        frame_boxes=[len(frame.boxes) for frame in frames],
+        frame_lines=[len(frame.lines) for frame in frames],
+    )
+
+
+def frames_from_message(message, source: str) -> list[SceneFrame]:
+    """The frames of an episode message (/smarla/scene/frames), in step order."""
+    _check_columns(message, source)
+    counts = (message.frame_t, message.frame_boxes, message.frame_lines)
+    if len({len(column) for column in counts}) != 1:
+        raise LogFormatError(f"{source}: a scene message's frame columns differ in length")
+    if sum(message.frame_boxes) != len(message.box_x) or sum(message.frame_lines) != len(
+        message.line_points
+    ):
+        raise LogFormatError(f"{source}: a scene message's frames do not add up to its shapes")
+    return _frames_of(message, message.frame_boxes, message.frame_lines)
+
+
+def _check_columns(message, source: str) -> None:
+    n = len(message.box_x)
+    columns = (
+        message.box_y,
+        message.box_width,
+        message.box_height,
+        message.box_heading,
+        message.box_color,
+        message.box_label,
+        message.box_agent,
+    )
+    if any(len(column) != n for column in columns):
+        raise LogFormatError(f"{source}: a scene message's box columns differ in length")
+    if sum(message.line_points) != len(message.line_x) or len(message.line_x) != len(
+        message.line_y
+    ):
+        raise LogFormatError(f"{source}: a scene message's line points do not add up")
+    if len(message.line_color) != len(message.line_points):
+        raise LogFormatError(f"{source}: a scene message has lines without colours")
+
+
+def _frames_of(message, box_counts, line_counts) -> list[SceneFrame]:
+    columns = (
+        message.box_x,
+        message.box_y,
+        message.box_width,
+        message.box_height,
+        message.box_heading,
+        message.box_color,
+        message.box_label,
+        message.box_agent,
+    )
+    boxes = [Box(*values) for values in zip(*columns, strict=True)]
+    lines, start = [], 0
+    for count, color in zip(message.line_points, message.line_color, strict=True):
+        xs = message.line_x[start : start + count]
+        ys = message.line_y[start : start + count]
+        lines.append(Line(list(zip(xs, ys, strict=True)), color))
+        start += count
+    frames, box_start, line_start = [], 0, 0
+    for n_boxes, n_lines in zip(box_counts, line_counts, strict=True):
+        frames.append(
+            SceneFrame(
+                boxes[box_start : box_start + n_boxes], lines[line_start : line_start + n_lines]
+            )
+        )
+        box_start += n_boxes
+        line_start += n_lines
+    return frames
 
 
 @dataclass
@@ -123,19 +194,23 @@ def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> Logged
     from mcap.reader import make_reader
 
     from .recovery import DAMAGE
-    from .schema import TOPIC_SCENE, TOPIC_SCENE_STATIC, Scene
+    from .schema import TOPIC_SCENE, TOPIC_SCENE_FRAMES, TOPIC_SCENE_STATIC, Scene
 
     scenes = LoggedScenes()
     frames: dict[int, list[SceneFrame]] = defaultdict(list)
     try:
         with open(path, "rb") as stream:
             reader = make_reader(stream)
-            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE]
+            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE, TOPIC_SCENE_FRAMES]
             for _, channel, message in reader.iter_messages(topics=topics):
                 scene = Scene.FromString(message.data)
                 if channel.topic == TOPIC_SCENE_STATIC:
                     scenes.static = SceneFrame.from_message(scene, str(path))
-                elif episode_ids is None or scene.episode_id in episode_ids:
+                elif episode_ids is not None and scene.episode_id not in episode_ids:
+                    continue
+                elif channel.topic == TOPIC_SCENE_FRAMES:
+                    frames[scene.episode_id].extend(frames_from_message(scene, str(path)))
+                else:  # format 1.1: a message per step
                     frames[scene.episode_id].append(SceneFrame.from_message(scene, str(path)))
     except (*DAMAGE, DecodeError) as exc:
         raise LogFormatError(f"{path}: cannot read the scene topics ({exc})") from None

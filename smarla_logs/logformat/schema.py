@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-# 1.1 added the generic scene topics and EpisodeStart.reset; 1.0 logs read the same.
-FORMAT_VERSION = "1.1"
+# 1.1 added the generic scene topics and EpisodeStart.reset; 1.2 writes an episode's scene
+# frames as one message (/smarla/scene/frames); 1.0 and 1.1 logs read the same.
+FORMAT_VERSION = "1.2"
 PACKAGE = "smarla.v1"
 PROFILE = "smarla"
 METADATA_NAME = "smarla.recording"
@@ -19,7 +20,8 @@ TOPIC_EPISODE_START = "/smarla/episode_start"
 TOPIC_STEP = "/smarla/step"
 TOPIC_EPISODE_END = "/smarla/episode_end"
 TOPIC_SCENE_STATIC = "/smarla/scene/static"  # once per file: what never moves, and the view
-TOPIC_SCENE = "/smarla/scene/frame"  # per step: what moves
+TOPIC_SCENE = "/smarla/scene/frame"  # per step: what moves (1.1; read, no longer written)
+TOPIC_SCENE_FRAMES = "/smarla/scene/frames"  # per episode: what moves at each of its steps
 
 _F = descriptor_pb2.FieldDescriptorProto
 _SCALARS = {
@@ -76,6 +78,11 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("line_color", "uint32", True),
         ("view", "float", True),
         ("equal_aspect", "bool", False),
+        # Several frames in one message (/smarla/scene/frames): frame i is at step frame_t[i]
+        # and owns the next frame_boxes[i] boxes and frame_lines[i] lines of the columns above.
+        ("frame_t", "uint32", True),
+        ("frame_boxes", "uint32", True),
+        ("frame_lines", "uint32", True),
     ],
 }
 

@@ -14,13 +14,13 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .metadata import RecordingMetadata
-from .scene import SceneFrame
+from .scene import SceneFrame, episode_message
 from .schema import (
     METADATA_NAME,
     PROFILE,
     TOPIC_EPISODE_END,
     TOPIC_EPISODE_START,
-    TOPIC_SCENE,
+    TOPIC_SCENE_FRAMES,
     TOPIC_SCENE_STATIC,
     TOPIC_STEP,
     EpisodeEnd,
@@ -60,11 +60,11 @@ class LogWriter:
             (TOPIC_STEP, Step),
             (TOPIC_EPISODE_END, EpisodeEnd),
             (TOPIC_SCENE_STATIC, Scene),
-            (TOPIC_SCENE, Scene),
+            (TOPIC_SCENE_FRAMES, Scene),
         ):
             if topic == TOPIC_SCENE_STATIC and static_scene is None:
                 continue
-            if topic == TOPIC_SCENE and not with_scene:
+            if topic == TOPIC_SCENE_FRAMES and not with_scene:
                 continue
             schema_id = self._mcap.register_schema(
                 name=message.DESCRIPTOR.full_name, encoding="protobuf", data=data
@@ -86,7 +86,10 @@ class LogWriter:
         self._episode_id: int | None = None
         self._seed = 0
         self._n_actions = metadata.n_actions
-        self._pending: list[tuple] = []  # the open episode's steps and scenes
+        self._pending: list[tuple] = []  # the open episode's steps
+        self._scene_steps: list[int] = []  # and its scene frames, with their steps
+        self._scene_frames: list[SceneFrame] = []
+        self._episode_steps = 0
         self._closed = False
 
     # -- episodes -------------------------------------------------------------------------
@@ -95,6 +98,7 @@ class LogWriter:
         if self._episode_id is not None:
             raise RuntimeError("begin_episode while an episode is open")
         self._episode_id, self._seed = int(episode_id), int(seed)
+        self._episode_steps = 0
         self._add(TOPIC_EPISODE_START, EpisodeStart(episode_id=episode_id, seed=seed, reset=reset))
         self._mcap.flush()
 
@@ -105,43 +109,43 @@ class LogWriter:
         keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""
         if len(q_values) != self._n_actions:
             raise ValueError(f"Q-vector of length {len(q_values)}, expected {self._n_actions}")
-        self._pending.append((TOPIC_STEP, t, state, action, q_values, reward))
+        self._pending.append((t, state, action, q_values, reward))
+        self._episode_steps += 1
 
     def write_scene(self, t: int, frame: SceneFrame) -> None:
         """The moving shapes at step t (before the step's action), written with its episode."""
-        if TOPIC_SCENE not in self._channels:
+        if TOPIC_SCENE_FRAMES not in self._channels:
             raise RuntimeError("write_scene on a writer opened without with_scene")
-        self._pending.append((TOPIC_SCENE, t, frame))
+        self._scene_steps.append(t)
+        self._scene_frames.append(frame)
 
     def _write_pending(self) -> None:
         episode_id = self._episode_id
         add_message = self._mcap.add_message  # bound once: this loop is the writer's hot path
         step_channel = self._channels[TOPIC_STEP]
         clock, step_ns = self._clock_ns, self._step_ns
-        for item in self._pending:
-            if item[0] == TOPIC_STEP:
-                _, t, state, action, q_values, reward = item
-                data = Step(
-                    episode_id=episode_id,
-                    t=t,
-                    state=state.tolist(),
-                    action=action,
-                    q_values=q_values.tolist(),
-                    reward=reward,
-                ).SerializeToString()
-                add_message(step_channel, clock, data, clock)
-                clock += step_ns
-            else:  # a scene shares the log time of the step that follows it
-                _, t, frame = item
-                data = frame.to_message(episode_id, t).SerializeToString()
-                add_message(self._channels[TOPIC_SCENE], clock, data, clock)
+        if self._scene_frames:  # the whole episode's scene, at the log time of its first step
+            data = episode_message(episode_id, self._scene_steps, self._scene_frames)
+            add_message(self._channels[TOPIC_SCENE_FRAMES], clock, data.SerializeToString(), clock)
+            self._scene_steps, self._scene_frames = [], []
+        for t, state, action, q_values, reward in self._pending:
+            data = Step(
+                episode_id=episode_id,
+                t=t,
+                state=state.tolist(),
+                action=action,
+                q_values=q_values.tolist(),
+                reward=reward,
+            ).SerializeToString()
+            add_message(step_channel, clock, data, clock)
+            clock += step_ns
         self._clock_ns = clock
         self._pending.clear()
 
     def end_episode(
         self, unsafe: bool, termination: str, episode_return: float, final_state: np.ndarray
     ) -> None:
-        steps = sum(1 for item in self._pending if item[0] == TOPIC_STEP)
+        steps = self._episode_steps  # pending ones and any flush_open_episode wrote
         self._write_pending()
         message = EpisodeEnd(
             episode_id=self._episode_id,

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..calibration import AlarmRule
-from ..corpus import Corpus
+from ..corpus import Corpus, local_copy
 from ..logformat.scene import SceneFrame, read_scenes
 from ..monitor import CRITERIA, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
@@ -100,7 +100,7 @@ def attach_scenes(views: list[EpisodeView]) -> None:
     for view in views:
         by_file.setdefault(view.file, []).append(view)
     for path, in_file in by_file.items():
-        scenes = read_scenes(path, {v.episode_id for v in in_file})
+        scenes = read_scenes(local_copy(path), {v.episode_id for v in in_file})
         for view in in_file:
             view.static_scene = scenes.static
             view.scene_frames = scenes.frames.get(view.episode_id, [])

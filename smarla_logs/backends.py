@@ -1,0 +1,225 @@
+"""Where independent tasks run: here, in local processes, or on a Ray cluster.
+
+A backend maps a module-level function over items and returns the results in the items'
+order; `shared` (a monitor, say) is passed before each item (Ray stores it once). The commands
+hand a backend the work that splits by file (reading logs, replaying them, recording shards);
+forests fit their trees through `tree_parallelism`, which joblib spreads the same way. Nothing
+imports Ray unless the Ray backend is asked for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+from .errors import SmarlaError
+
+BACKENDS = ("processes", "ray")
+RAY_RETRIES = 3  # a task whose worker dies (a killed process, a lost node) runs again
+
+
+class BackendError(SmarlaError):
+    pass
+
+
+class InProcess:
+    """No backend: everything in this process, one item after another."""
+
+    name = "in-process"
+    cpus = 1
+
+    def map(
+        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+    ) -> list:
+        results = []
+        for item in items:
+            results.append(fn(item) if shared is None else fn(shared, item))
+            if on_result:
+                on_result(results[-1])
+        return results
+
+    def close(self) -> None:
+        pass
+
+
+class Processes:
+    """`jobs` local worker processes (spawned: no state forked from the parent)."""
+
+    name = "processes"
+
+    def __init__(self, jobs: int):
+        self.cpus = max(1, jobs)
+
+    def map(
+        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+    ) -> list:
+        if self.cpus == 1 or len(items) <= 1:
+            return InProcess().map(fn, items, on_result, shared)
+        context = multiprocessing.get_context("spawn")
+        results: list[Any] = [None] * len(items)
+        arguments = [(item,) if shared is None else (shared, item) for item in items]
+        with ProcessPoolExecutor(min(self.cpus, len(items)), mp_context=context) as pool:
+            futures = {pool.submit(fn, *args): i for i, args in enumerate(arguments)}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                if on_result:
+                    on_result(results[futures[future]])
+        return results
+
+    def close(self) -> None:
+        pass
+
+
+class RayBackend:
+    """Tasks on a Ray cluster: `address` of a running one ("auto": the one `ray start` left
+    on this machine), or None for a local instance of `num_cpus` started here and stopped by
+    close(). A task whose worker dies is retried (RAY_RETRIES); an exception raised by the
+    task itself is not retried and reaches the caller as itself."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+        try:
+            import ray
+        except ImportError:
+            raise BackendError(
+                'the Ray backend needs Ray: pip install -e ".[ray]" (or pip install ray)'
+            ) from None
+        self._ray = ray
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            if address is None:
+                options["num_cpus"] = num_cpus or os.cpu_count()
+            try:
+                with _sigint_ignored_by_children():
+                    ray.init(address=address, **options)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise BackendError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+        self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def map(
+        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+    ) -> list:
+        ray = self._ray
+        task = ray.remote(max_retries=RAY_RETRIES, retry_exceptions=False)(fn)
+        if shared is None:
+            refs = [task.remote(item) for item in items]
+        else:  # stored once in the object store, not once per task
+            shared_ref = ray.put(shared)
+            refs = [task.remote(shared_ref, item) for item in items]
+        index = {ref: i for i, ref in enumerate(refs)}
+        results: list[Any] = [None] * len(refs)
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    results[index[ref]] = self._get(ref)
+                    if on_result:
+                        on_result(results[index[ref]])
+        except BaseException:  # Ctrl-C or a failed task: nothing of this map keeps running
+            if not self._owned:  # an instance of our own stops whole in close()
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+            raise
+        return results
+
+    def _get(self, ref):
+        try:
+            return self._ray.get(ref)
+        except self._ray.exceptions.RayTaskError as exc:
+            cause = exc.cause if isinstance(exc.cause, BaseException) else None
+            if cause is not None:
+                raise cause from None  # the task's own error (a bad file, ...), as raised there
+            raise BackendError(f"a Ray task failed: {exc}") from None
+
+    def close(self) -> None:
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()
+
+
+@contextlib.contextmanager
+def _sigint_ignored_by_children() -> Iterator[None]:
+    """Ctrl-C in a terminal reaches the whole process group, the Ray processes a local
+    instance starts included; killed under the driver, they take it down with a crash. Started
+    with SIGINT ignored (kept across exec), they leave Ctrl-C to the driver, which cancels its
+    tasks and shuts them down."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def make_backend(name: str | None, jobs: int = 1, address: str | None = None):
+    """The backend a command's --backend/--jobs/--address ask for."""
+    if address is not None and name != "ray":
+        raise BackendError("--address needs --backend ray")
+    if name is None:
+        return InProcess() if jobs <= 1 else Processes(jobs)
+    if name == "processes":
+        return Processes(jobs)
+    if name == "ray":
+        return RayBackend(address, num_cpus=jobs if jobs > 1 else None)
+    raise BackendError(f"unknown backend {name!r} (one of {', '.join(BACKENDS)})")
+
+
+@contextlib.contextmanager
+def opened(name: str | None, jobs: int = 1, address: str | None = None) -> Iterator:
+    backend = make_backend(name, jobs, address)
+    try:
+        with tree_parallelism(backend):
+            yield backend
+    finally:
+        backend.close()
+
+
+# -- forests ----------------------------------------------------------------------------------
+_tree_jobs = {"n_jobs": 1, "joblib_backend": None, "backend": None}
+
+
+@contextlib.contextmanager
+def tree_parallelism(backend) -> Iterator[None]:
+    """Inside: random forests fit their trees on the backend's CPUs. The trees are the same as
+    a one-process fit with the same seed (sklearn draws every tree's seed before dispatch)."""
+    saved = dict(_tree_jobs)
+    _tree_jobs["n_jobs"] = backend.cpus
+    _tree_jobs["joblib_backend"] = "ray" if backend.name == "ray" else None
+    _tree_jobs["backend"] = backend
+    try:
+        yield
+    finally:
+        _tree_jobs.update(saved)
+
+
+def current():
+    """The backend opened around this work (InProcess when none is)."""
+    return _tree_jobs["backend"] or InProcess()
+
+
+def forest_jobs() -> int:
+    return _tree_jobs["n_jobs"]
+
+
+@contextlib.contextmanager
+def joblib_backend() -> Iterator[None]:
+    """joblib's Ray backend while a forest fits, when the Ray backend is open."""
+    if _tree_jobs["joblib_backend"] != "ray":
+        yield
+        return
+    import joblib
+    from ray.util.joblib import register_ray
+
+    register_ray()
+    with joblib.parallel_backend("ray"):
+        yield

@@ -1,0 +1,126 @@
+"""Replay by file: one task per log, each writing its own risk partition.
+
+What `smarla replay` does on a backend. Episodes are independent under a monitor, so a log
+replayed alone gives the rows it gives inside the whole corpus; the decisions come back to the
+caller, which checks what spans files (duplicate episode ids, mixed agents) and sums up.
+`out` may be a folder or a URL; the partitions are written by the tasks themselves, so on a
+cluster `out` must be reachable from every node (a shared folder or a URL).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from . import storage
+from .corpus import combine, expand_paths, read_columns
+from .errors import CorpusError, SmarlaError
+from .logformat import LostEpisode
+from .monitor import check_corpus_fits
+
+RISK_FOLDER = "risk"
+
+
+@dataclass
+class FileReplay:
+    """What one task sends back (the risk rows stay in their partition)."""
+
+    decisions: pd.DataFrame
+    partition: str
+    steps: int
+    unseen_steps: int
+    agent_sha256: str
+    lost: list[tuple[str, LostEpisode]] = field(default_factory=list)
+
+
+def partition_name(index: int, log: str | Path) -> str:
+    stem = Path(str(log).rstrip("/").rsplit("/", 1)[-1]).stem
+    return f"{index:05d}-{stem}.parquet"
+
+
+def _location(out: str | Path, name: str) -> tuple[object, str]:
+    """(pyarrow filesystem, path) of `name` under `out`, a folder or a URL."""
+    import pyarrow.fs as pafs
+
+    if storage.is_url(out):
+        fs, base = storage.filesystem(str(out))
+        return fs, base.rstrip("/") + "/" + name
+    return pafs.LocalFileSystem(), str(Path(out) / name)
+
+
+def write_bytes(out: str | Path, name: str, data: bytes) -> None:
+    """`name` under `out`, whole or not at all (written beside, then moved into place)."""
+    fs, path = _location(out, name)
+    temporary = path + ".partial"
+    try:
+        fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
+        with fs.open_output_stream(temporary) as stream:
+            stream.write(data)
+        fs.move(temporary, path)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot write {name} ({exc})") from None
+
+
+def clear_partitions(out: str | Path) -> None:
+    fs, path = _location(out, RISK_FOLDER)
+    try:
+        fs.delete_dir_contents(path, missing_dir_ok=True)
+    except OSError as exc:
+        raise SmarlaError(f"{out}: cannot clear {RISK_FOLDER}/ ({exc})") from None
+
+
+def _replay_file_task(monitor, item: tuple[int, str, str, float, bool, bool]) -> FileReplay:
+    from .replay import replay as run_replay
+
+    index, log, out, threshold, lag, alarm_on_unseen = item
+    corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen)
+    unseen = 0
+    if monitor.abstraction is not None:
+        unseen = int((monitor.abstraction.transform(corpus.q_values) < 0).sum())
+    buffer = io.BytesIO()
+    risk.to_parquet(buffer, index=False)
+    name = f"{RISK_FOLDER}/{partition_name(index, log)}"
+    write_bytes(out, name, buffer.getvalue())
+    return FileReplay(
+        decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost()
+    )
+
+
+def replay_files(
+    monitor, logs, out: str | Path, backend, threshold=0.5, lag=False, alarm_on_unseen=False
+):
+    """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions and
+    decisions.csv under `out`; returns (decisions, parts) in file order."""
+    files = [str(f) for f in expand_paths(logs)]
+    if not files:
+        raise CorpusError("no .mcap logs found in the given paths")
+    clear_partitions(out)  # an earlier run's files would read as part of this one
+    items = [(i, f, str(out), threshold, lag, alarm_on_unseen) for i, f in enumerate(files)]
+    parts = backend.map(_replay_file_task, items, shared=monitor)
+    seen: dict[int, str] = {}
+    for log, part in zip(files, parts, strict=True):
+        for eid in part.decisions["episode_id"].tolist():
+            if eid in seen:
+                raise CorpusError(f"{log}: episode {eid} also appears in {seen[eid]}")
+            seen[eid] = log
+    decisions = pd.concat([part.decisions for part in parts], ignore_index=True)
+    write_bytes(out, "decisions.csv", decisions.to_csv(index=False).encode())
+    return decisions, parts
+
+
+def read_risk(out: str | Path) -> pd.DataFrame:
+    """The risk partitions under `out`, in file order, as one frame."""
+    import pyarrow.dataset as ds
+
+    fs, path = _location(out, RISK_FOLDER)
+    dataset = ds.dataset(path, filesystem=fs, format="parquet")
+    pieces = sorted(dataset.files)
+    return pd.concat(
+        [ds.dataset(p, filesystem=fs, format="parquet").to_table().to_pandas() for p in pieces],
+        ignore_index=True,
+    )
