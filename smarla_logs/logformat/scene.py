@@ -125,9 +125,10 @@ def frames_from_message(message, source: str) -> list[SceneFrame]:
     return _frames_of(message, message.frame_boxes, message.frame_lines)
 
 
-def _check_columns(message, source: str) -> None:
-    n = len(message.box_x)
-    columns = (
+def _box_columns(message) -> tuple:
+    """The box columns in Box's field order."""
+    return (
+        message.box_x,
         message.box_y,
         message.box_width,
         message.box_height,
@@ -136,7 +137,10 @@ def _check_columns(message, source: str) -> None:
         message.box_label,
         message.box_agent,
     )
-    if any(len(column) != n for column in columns):
+
+
+def _check_columns(message, source: str) -> None:
+    if len({len(column) for column in _box_columns(message)}) != 1:
         raise LogFormatError(f"{source}: a scene message's box columns differ in length")
     if sum(message.line_points) != len(message.line_x) or len(message.line_x) != len(
         message.line_y
@@ -147,17 +151,7 @@ def _check_columns(message, source: str) -> None:
 
 
 def _frames_of(message, box_counts, line_counts) -> list[SceneFrame]:
-    columns = (
-        message.box_x,
-        message.box_y,
-        message.box_width,
-        message.box_height,
-        message.box_heading,
-        message.box_color,
-        message.box_label,
-        message.box_agent,
-    )
-    boxes = [Box(*values) for values in zip(*columns, strict=True)]
+    boxes = [Box(*values) for values in zip(*_box_columns(message), strict=True)]
     lines, start = [], 0
     for count, color in zip(message.line_points, message.line_color, strict=True):
         xs = message.line_x[start : start + count]
