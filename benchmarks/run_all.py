@@ -162,8 +162,29 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
                 f"{remote / local:.2f}x processes",
             )
         )
+        bench_ray_level_search()
     finally:
         ray.shutdown()
+
+
+def bench_ray_level_search() -> None:
+    """The calibrated level search (train without --d) with its coarse and fine levels as
+    tasks, against one process; the same trials either way (tests/test_ray_backend.py)."""
+    from smarla_logs import backends
+    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+
+    corpus = load_corpus([SAMPLES / "cartpole" / "train", SAMPLES / "cartpole" / "test"])
+    here = best_of(lambda: search_warning_levels(corpus), 1)
+    with backends.opened("ray"):
+        there = best_of(lambda: search_warning_levels(corpus), 1)
+    ROWS.append(
+        (
+            f"calibrated level search on local Ray ({corpus.n_episodes} Cart-Pole episodes)",
+            f"one process {here:.1f} s",
+            f"{there:.1f} s",
+            f"{here / there:.2f}x faster",
+        )
+    )
 
 
 def bench_reader() -> None:

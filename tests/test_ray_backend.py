@@ -204,3 +204,18 @@ def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
     assert sorted(load_corpus([url]).episode_id.tolist()) == list(range(7, 13))
     with pytest.raises(RecordingError, match="already exists"):
         record("cartpole", agent, 6, 7, url, shard_size=4, scenes=False)
+
+
+@pytest.mark.parametrize("backend", ["ray", "processes"])
+def test_level_search_trials_as_tasks_choose_as_one_process(local_ray, backend):
+    from dataclasses import asdict
+
+    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+
+    corpus = load_corpus([SAMPLES / "train"])
+    here = search_warning_levels(corpus, n_trees=10)
+    with backends.opened(backend, jobs=2):
+        there = search_warning_levels(corpus, n_trees=10)
+    assert len(there.trials) == len(here.trials) >= 7
+    assert [asdict(t) for t in there.trials] == [asdict(t) for t in here.trials]
+    assert there.chosen_d == here.chosen_d

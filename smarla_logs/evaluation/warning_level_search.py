@@ -12,7 +12,8 @@ looked at.
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
 of the range and beats the level next to it (a tie says the level does not matter there), then
-refined by geometric midpoints around the best.
+refined by geometric midpoints around the best. The levels of the coarse and the fine stage
+run as tasks of the open backend (smarla_logs.backends), with the same results.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..abstraction import level_for_state_count
+from ..backends import current
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..corpus import Corpus
 from ..errors import MonitorError
@@ -127,6 +129,11 @@ def score_level(
     )
 
 
+def _score_task(corpus: Corpus, level: tuple) -> WarningTrial:
+    d, stage, (features, n_trees, seed, rate, train_on, model) = level
+    return score_level(corpus, d, features, n_trees, seed, rate, train_on, stage, model)
+
+
 def best_trial(trials: list[WarningTrial]) -> WarningTrial:
     """Recall first, then lead time (ties within LEAD_TOLERANCE_PCT), then the coarser level."""
     top_recall = max(t.recall for t in trials)
@@ -151,18 +158,24 @@ def search_warning_levels(
     ceiling = max(2, distinct)
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size
 
+    options = (features, n_trees, seed, false_alarm_rate, train_on, model)
+
+    def trials_at(targets: list[int], stage: str) -> None:
+        """The levels of one stage, independent of each other: one backend task each."""
+        todo = [target for target in dict.fromkeys(targets) if target not in tried]
+        levels = [(level_for_state_count(corpus.q_values, t), stage, options) for t in todo]
+        trials = current().map(_score_task, levels, shared=corpus)
+        for target, trial in zip(todo, trials, strict=True):
+            tried[target] = trial
+            report(trial)
+
     def trial_at(target: int, stage: str) -> WarningTrial:
-        if target not in tried:
-            d = level_for_state_count(corpus.q_values, target)
-            tried[target] = score_level(
-                corpus, d, features, n_trees, seed, false_alarm_rate, train_on, stage, model
-            )
-            report(tried[target])
+        trials_at([target], stage)
         return tried[target]
 
     top = min(MAX_STATES, ceiling)
-    for target in np.unique(np.geomspace(min(MIN_STATES, top), top, COARSE_POINTS).astype(int)):
-        trial_at(int(target), "coarse")
+    coarse = np.unique(np.geomspace(min(MIN_STATES, top), top, COARSE_POINTS).astype(int))
+    trials_at([int(target) for target in coarse], "coarse")
     for _ in range(MAX_WIDENINGS):
         best = best_trial(list(tried.values()))
         targets = sorted(tried)
@@ -182,10 +195,12 @@ def search_warning_levels(
     targets = sorted(tried)
     best = best_trial(list(tried.values()))
     position = next(i for i, k in enumerate(targets) if tried[k] is best)
-    for neighbour in (position - 1, position + 1):
-        if 0 <= neighbour < len(targets):
-            middle = int(round(np.sqrt(targets[position] * targets[neighbour])))
-            trial_at(middle, "fine")
+    middles = [
+        int(round(np.sqrt(targets[position] * targets[neighbour])))
+        for neighbour in (position - 1, position + 1)
+        if 0 <= neighbour < len(targets)
+    ]
+    trials_at(middles, "fine")
     trials = sorted(tried.values(), key=lambda t: t.n_states)
     best = best_trial(trials)
     # At an edge, and better than the next level inward: a level beyond might be better still.
