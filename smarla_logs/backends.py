@@ -92,7 +92,8 @@ class RayBackend:
                 'the Ray backend needs Ray: pip install -e ".[ray]" (or pip install ray)'
             ) from None
         self._ray = ray
-        self._owned = not ray.is_initialized()
+        self._owned = not ray.is_initialized()  # connected (or started) here: close() ends it
+        self._local = self._owned and address is None  # an instance of our own, stopped whole
         if self._owned:
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if address is None:
@@ -125,7 +126,7 @@ class RayBackend:
                     if on_result:
                         on_result(results[index[ref]])
         except BaseException:  # Ctrl-C or a failed task: nothing of this map keeps running
-            if not self._owned:  # an instance of our own stops whole in close()
+            if not self._local:  # on a cluster, disconnecting would leave the tasks running
                 for ref in pending:
                     ray.cancel(ref, force=True)
             raise
