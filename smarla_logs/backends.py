@@ -64,12 +64,17 @@ class Processes:
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
         arguments = [(item,) if shared is None else (shared, item) for item in items]
-        with ProcessPoolExecutor(min(self.cpus, len(items)), mp_context=context) as pool:
+        pool = ProcessPoolExecutor(min(self.cpus, len(items)), mp_context=context)
+        try:
             futures = {pool.submit(fn, *args): i for i, args in enumerate(arguments)}
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 if on_result:
                     on_result(results[futures[future]])
+        except BaseException:  # a failed item or Ctrl-C: the items not started never start
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
         return results
 
     def close(self) -> None:

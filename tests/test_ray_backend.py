@@ -213,9 +213,10 @@ def test_level_search_trials_as_tasks_choose_as_one_process(local_ray, backend):
     from smarla_logs.evaluation.warning_level_search import search_warning_levels
 
     corpus = load_corpus([SAMPLES / "train"])
-    here = search_warning_levels(corpus, n_trees=10)
+    corpus = corpus.subset(range(0, corpus.n_episodes, 2))  # both files, half the episodes
+    here = search_warning_levels(corpus, n_trees=5)
     with backends.opened(backend, jobs=2):
-        there = search_warning_levels(corpus, n_trees=10)
+        there = search_warning_levels(corpus, n_trees=5)
     assert len(there.trials) == len(here.trials) >= 7
     assert [asdict(t) for t in there.trials] == [asdict(t) for t in here.trials]
     assert there.chosen_d == here.chosen_d

@@ -1,0 +1,55 @@
+"""Replay by file on local processes (--jobs): the same rows as one process, and a damaged log
+among many stops the run with one line naming it."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from smarla_logs import api, backends
+from smarla_logs.corpus import load_corpus
+from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.partitioned import read_risk
+
+pytestmark = pytest.mark.slow  # spawns worker processes
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs" / "cartpole"
+
+
+@pytest.fixture(scope="module")
+def monitor_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("monitor") / "m.npz"
+    SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=10).save(path)
+    return path
+
+
+def test_replay_on_local_processes_equals_one_process(monitor_file, tmp_path):
+    logs = [SAMPLES / "test", SAMPLES / "train"]
+    here = api.replay(monitor_file, logs)
+    with backends.opened("processes", jobs=2):
+        there = api.replay_partitioned(monitor_file, logs, tmp_path / "out")
+    pd.testing.assert_frame_equal(
+        read_risk(tmp_path / "out"), here.risk, check_exact=False, rtol=0, atol=1e-12
+    )
+    pd.testing.assert_frame_equal(there.decisions, here.decisions)
+
+
+def test_a_damaged_log_among_many_stops_the_replay_with_one_line(monitor_file, tmp_path):
+    logs = tmp_path / "logs"
+    shutil.copytree(SAMPLES / "train", logs)
+    (logs / "zz-broken.mcap").write_bytes(b"not a log at all")
+    run = subprocess.run(
+        [sys.executable, "-m", "smarla_logs.cli", "replay", str(monitor_file), str(logs)]
+        + ["--out", str(tmp_path / "out"), "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 1, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert lines == [f"error: {logs / 'zz-broken.mcap'}: not an MCAP file (bad magic bytes)"]
