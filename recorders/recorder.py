@@ -245,12 +245,18 @@ def _start_worker(queue) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _record_shard_in_worker(case_ref: CaseStudy | str, agent_ref: QAgent | str, shard) -> Path:
+def _rebuilt(case_ref: CaseStudy | str, agent_ref: QAgent | str) -> tuple[CaseStudy, QAgent]:
+    """A worker's case and agent from what worker_refs sent; one torch thread per worker."""
     import torch
 
     torch.set_num_threads(1)
     case = get_case(case_ref) if isinstance(case_ref, str) else case_ref
     agent = load_agent(agent_ref) if isinstance(agent_ref, str) else agent_ref
+    return case, agent
+
+
+def _record_shard_in_worker(case_ref: CaseStudy | str, agent_ref: QAgent | str, shard) -> Path:
+    case, agent = _rebuilt(case_ref, agent_ref)
     queue = _progress_queue
     return record_shard(case, agent, shard, on_episode=lambda s: queue.put(s.unsafe))
 
@@ -259,12 +265,7 @@ def _record_shard_task(refs: tuple, shard: Shard) -> tuple[Path | str, list[bool
     """A shard as a backend task (Ray): the file and its episodes' unsafe flags, which the
     caller turns into progress when the task is done. A retried task rewrites its file from
     the start, so an attempt killed mid-way leaves no episode twice."""
-    import torch
-
-    torch.set_num_threads(1)
-    case_ref, agent_ref = refs
-    case = get_case(case_ref) if isinstance(case_ref, str) else case_ref
-    agent = load_agent(agent_ref) if isinstance(agent_ref, str) else agent_ref
+    case, agent = _rebuilt(*refs)
     flags: list[bool] = []
     path = record_shard(case, agent, shard, on_episode=lambda s: flags.append(s.unsafe))
     return path, flags

@@ -136,6 +136,22 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
 
 
+def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
+    """What a replay warns of: logs of another agent, most steps in unseen abstract states."""
+    warnings = []
+    if other_agent:
+        warnings.append(
+            "these logs were recorded with another agent than the monitor's training logs"
+        )
+    if unseen_share > 0.5:
+        warnings.append(
+            f"{unseen_share:.0%} of the steps are in abstract states the monitor never "
+            "saw in training (another agent's logs, or a d too fine for this corpus?); "
+            "their risk comes from the states it knows, or the empty prefix"
+        )
+    return warnings
+
+
 def replay(
     monitor: SafetyMonitor | str | Path,
     logs: Logs,
@@ -152,19 +168,11 @@ def replay(
     monitor = _monitor(monitor)
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    warnings = []
-    if corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256:
-        warnings.append(
-            "these logs were recorded with another agent than the monitor's training logs"
-        )
+    unseen = 0.0
     if monitor.abstraction is not None:
-        unseen = monitor.abstraction.transform(corpus.q_values) < 0
-        if unseen.mean() > 0.5:
-            warnings.append(
-                f"{unseen.mean():.0%} of the steps are in abstract states the monitor never "
-                "saw in training (another agent's logs, or a d too fine for this corpus?); "
-                "their risk comes from the states it knows, or the empty prefix"
-            )
+        unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
+    other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
+    warnings = replay_warnings(other_agent, unseen)
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
     )
@@ -209,18 +217,9 @@ def replay_partitioned(
     monitor = _monitor(monitor)
     backend = backend or backends.current()
     decisions, parts = replay_files(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
-    warnings = []
-    if any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts):
-        warnings.append(
-            "these logs were recorded with another agent than the monitor's training logs"
-        )
     steps = sum(part.steps for part in parts)
-    unseen = sum(part.unseen_steps for part in parts) / max(1, steps)
-    if unseen > 0.5:
-        warnings.append(
-            f"{unseen:.0%} of the steps are in abstract states the monitor never saw in "
-            "training (another agent's logs, or a d too fine for this corpus?)"
-        )
+    other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
+    warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
     return PartitionedReplay(
         decisions,
         confusion_summary(decisions),
