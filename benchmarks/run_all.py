@@ -2,6 +2,7 @@
 
 python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
 python benchmarks/run_all.py ray        # only the Ray backend's rows
+python benchmarks/run_all.py recording  # only the recording overhead's rows
 """
 
 from __future__ import annotations
@@ -37,68 +38,74 @@ def best_of(function, repeat: int = 3) -> float:
     return min(times)
 
 
-def cpu_seconds(function) -> float:
-    """This process's CPU time for one call: unlike wall time, not inflated by the time a
-    shared machine gives the core to someone else."""
-    start = time.process_time()
-    function()
-    return time.process_time() - start
-
-
-def bench_recording(episodes: int = 40, rounds: int = 15) -> None:
-    """Recording against the bare agent+env loop. The bare loop is so cheap (~80 us a step)
-    that load drifting between runs moves a single ratio by +-20 points: each round times the
-    three variants back to back in a shuffled order, in CPU time, and the row gives the median
-    of the per-round ratios with their quartiles."""
+def bench_recording(episodes: int = 300, blocks: int = 5) -> None:
+    """Recording against the bare agent+env loop, episode by episode: each seed runs bare,
+    recorded without the scene and recorded as by default (with the case's scene) in a
+    shuffled order, in this thread's CPU time, through the recorder's own `record_episode`.
+    The bare loop is so cheap (~80 us a step) that load drifting between whole runs moved a
+    ratio by +-20 points; pairing per episode cancels the drift. The row gives the ratio of
+    the summed times and its range over `blocks` consecutive blocks of episodes."""
     import random
 
     import torch
 
     from recorders.agents import load_agent
     from recorders.cases import get_case
-    from recorders.recorder import Shard, record_shard
+    from recorders.recorder import record_episode, recording_metadata
     from recorders.rollout import EpisodeSummary, greedy_episode
+    from smarla_logs.logformat import LogWriter
 
     torch.set_num_threads(1)
     case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
-
-    def bare() -> None:  # the agent+env loop with no logging at all
-        env = case.make_env()
-        for seed in range(episodes):
-            for item in greedy_episode(env, case, agent, seed):
-                if isinstance(item, EpisodeSummary):
-                    break
-
+    env = case.make_env()
+    case = case.resolved(env)
     folder = Path(tempfile.mkdtemp())
+    metadata = recording_metadata(case, agent)
+    per_step = case.scene_per_step is not None
+    plain = LogWriter(folder / "plain.mcap", metadata)
+    drawn = LogWriter(
+        folder / "scene.mcap", metadata, case.static_scene(), per_step, case.scene_of_states
+    )
+
+    def bare(seed: int) -> None:  # the agent+env loop with no logging at all
+        for item in greedy_episode(env, case, agent, seed):
+            if isinstance(item, EpisodeSummary):
+                break
+
     variants = {
         "bare": bare,
-        "--no-scene": lambda: record_shard(
-            case, agent, Shard(folder / "b.mcap", 0, episodes, with_scene=False)
-        ),
-        "with the case's scene (default)": lambda: record_shard(
-            case, agent, Shard(folder / "s.mcap", 0, episodes)
+        "--no-scene": lambda seed: record_episode(plain, env, case, agent, seed),
+        "with the case's scene (default)": lambda seed: record_episode(
+            drawn, env, case, agent, seed, per_step_scene=per_step
         ),
     }
-    for variant in variants.values():  # one-off imports, metadata, caches
-        variant()
-    ratios: dict[str, list[float]] = {name: [] for name in variants if name != "bare"}
-    bare_times = []
+    for seed in range(episodes, episodes + 10):  # warm-up: one-off imports and caches
+        for variant in variants.values():
+            variant(seed)
+    times = {name: np.zeros(episodes) for name in variants}
     order = list(variants)
-    for _ in range(rounds):
+    for seed in range(episodes):
         random.shuffle(order)
-        times = {name: cpu_seconds(variants[name]) for name in order}
-        bare_times.append(times["bare"])
-        for name in ratios:
-            ratios[name].append(times[name] / times["bare"])
-    for name, values in ratios.items():
-        low, median, high = np.percentile(values, [25, 50, 75])
+        for name in order:
+            start = time.thread_time()
+            variants[name](seed)
+            times[name][seed] = time.thread_time() - start
+    plain.close()
+    drawn.close()
+    bare_blocks = [block.sum() for block in np.array_split(times["bare"], blocks)]
+    for name in list(variants)[1:]:
+        ratio = times[name].sum() / times["bare"].sum()
+        per_block = [
+            block.sum() / base
+            for block, base in zip(np.array_split(times[name], blocks), bare_blocks, strict=True)
+        ]
         ROWS.append(
             (
-                f"recording overhead (Cart-Pole, {episodes} episodes x {rounds} rounds, {name})",
-                f"bare loop median {np.median(bare_times):.2f} s",
-                f"median of per-round ratios, quartiles {(low - 1) * 100:+.1f}% to "
-                f"{(high - 1) * 100:+.1f}%",
-                f"{(median - 1) * 100:+.1f}% (target <= 15%)",
+                f"recording overhead (Cart-Pole, {episodes} episodes interleaved, {name})",
+                f"bare loop {times['bare'].sum():.2f} s CPU",
+                f"ratio of sums; blocks of {episodes // blocks} episodes "
+                f"{(min(per_block) - 1) * 100:+.1f}% to {(max(per_block) - 1) * 100:+.1f}%",
+                f"{(ratio - 1) * 100:+.1f}% (target <= 15%)",
             )
         )
 
@@ -393,8 +400,9 @@ def bench_hybrid(train, test) -> None:
 
 
 def main() -> None:
-    if sys.argv[1:] == ["ray"]:  # python benchmarks/run_all.py ray: only the Ray rows
-        bench_ray()
+    only = {"ray": bench_ray, "recording": bench_recording}
+    if sys.argv[1:] and sys.argv[1] in only:  # python benchmarks/run_all.py ray|recording
+        only[sys.argv[1]]()
         print_rows()
         return
     bench_level_search()

@@ -172,6 +172,28 @@ def _prepare_url_output(url: str, shards: list[Shard], overwrite: bool) -> None:
         raise RecordingError(f"{existing[0]} already exists (use --overwrite)")
 
 
+def record_episode(
+    log: LogWriter,
+    env,
+    case: CaseStudy,
+    agent: QAgent,
+    seed: int,
+    start: Start | None = None,
+    per_step_scene: bool = False,
+) -> EpisodeSummary:
+    """One greedy episode into an open log (episode id = seed); per_step_scene: draw the
+    case's `scene(env)` at every step (a `scene_of_states` is the writer's to draw)."""
+    log.begin_episode(episode_id=seed, seed=seed, reset=start_json(start))
+    for item in greedy_episode(env, case, agent, seed, per_step_scene, start):
+        if isinstance(item, EpisodeSummary):
+            log.end_episode(item.unsafe, item.termination, item.episode_return, item.final_state)
+            return item
+        if item.scene is not None:
+            log.write_scene(item.t, item.scene)
+        log.write_step(item.t, item.state, item.action, item.q_values, item.reward)
+    raise AssertionError("greedy_episode ends with its summary")
+
+
 def record_shard(
     case: CaseStudy,
     agent: QAgent,
@@ -181,29 +203,20 @@ def record_shard(
     env = case.make_env()
     case = case.resolved(env)
     check_agent_fits(case, agent, env)
-    with_scene = shard.with_scene and case.scene is not None
+    per_step_scene = shard.with_scene and case.scene_per_step is not None
+    of_states = case.scene_of_states if shard.with_scene else None
     static = case.static_scene() if shard.with_scene and case.static_scene is not None else None
     try:
         metadata = recording_metadata(case, agent)
         if shard.upload_to:
             shard.path.parent.mkdir(parents=True, exist_ok=True)
-        with LogWriter(shard.path, metadata, static, with_scene) as log:
+        with LogWriter(shard.path, metadata, static, per_step_scene, of_states) as log:
             for i in range(shard.n_episodes):
                 seed = shard.first_seed + i
                 start = shard.starts[i] if shard.starts is not None else None
-                log.begin_episode(episode_id=seed, seed=seed, reset=start_json(start))
-                episode = greedy_episode(env, case, agent, seed, with_scene, start)
-                for item in episode:
-                    if isinstance(item, EpisodeSummary):
-                        log.end_episode(
-                            item.unsafe, item.termination, item.episode_return, item.final_state
-                        )
-                        if on_episode:
-                            on_episode(item)
-                    else:
-                        if item.scene is not None:
-                            log.write_scene(item.t, item.scene)
-                        log.write_step(item.t, item.state, item.action, item.q_values, item.reward)
+                summary = record_episode(log, env, case, agent, seed, start, per_step_scene)
+                if on_episode:
+                    on_episode(summary)
     except OSError as exc:
         raise RecordingError(
             f"{shard.path}: write failed ({exc.strerror or exc}); finished "

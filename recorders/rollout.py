@@ -70,7 +70,7 @@ def greedy_episode(
     while True:
         q = checked_q(agent, obs, t)
         action = int(np.argmax(q))
-        scene = case.scene(env) if (with_scene and case.scene) else None
+        scene = case.scene_per_step(env) if (with_scene and case.scene_per_step) else None
         next_obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         yield StepRecord(t, case.flatten_obs(obs), action, q, float(reward), scene)

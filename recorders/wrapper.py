@@ -55,7 +55,11 @@ class RecordEpisodes(gym.Wrapper):
             self.agent = CallableAgent(q_function, name=name)
         static = self.case.static_scene() if self.case.static_scene is not None else None
         self.log = LogWriter(
-            path, recording_metadata(self.case, self.agent), static, self.case.scene is not None
+            path,
+            recording_metadata(self.case, self.agent),
+            static,
+            self.case.scene_per_step is not None,
+            self.case.scene_of_states,
         )
         self.next_episode_id = int(first_episode_id)
         self._agent_checked = False
@@ -88,8 +92,8 @@ class RecordEpisodes(gym.Wrapper):
         if not self._open:
             raise RecordingError("RecordEpisodes.step before reset")
         q = checked_q(self.agent, self._obs, self._t)
-        if self.case.scene is not None:
-            self.log.write_scene(self._t, self.case.scene(self.env))
+        if self.case.scene_per_step is not None:
+            self.log.write_scene(self._t, self.case.scene_per_step(self.env))
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.log.write_step(
             self._t, self.case.flatten_obs(self._obs), int(action), q, float(reward)

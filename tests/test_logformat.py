@@ -13,6 +13,7 @@ from synthetic import episode_arrays, write_log
 
 from smarla_logs.errors import LogFormatError
 from smarla_logs.logformat import read_log
+from smarla_logs.logformat.scene import Box, Line, SceneFrame
 from smarla_logs.logformat.schema import proto_text
 
 EPISODES = [(10, 5, False), (11, 7, True), (12, 3, False)]
@@ -85,8 +86,6 @@ def test_docs_show_the_embedded_schema() -> None:
 
 
 def _frame(t: int):
-    from smarla_logs.logformat.scene import Box, Line, SceneFrame
-
     # Values a 32-bit float holds exactly (the scene's columns are floats); 0, 1 or 2 boxes.
     boxes = [
         Box(0.5 * i + t, -1.0, 1.5, 0.25, 0.125 * i, 0x102030 + i, f"b{i}", i == 0)
@@ -100,7 +99,7 @@ def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) ->
     from synthetic import metadata
 
     from smarla_logs.logformat import LogWriter
-    from smarla_logs.logformat.scene import SceneFrame, read_scenes
+    from smarla_logs.logformat.scene import read_scenes
     from smarla_logs.logformat.schema import TOPIC_SCENE_FRAMES
 
     static = SceneFrame(view=(-1.0, 1.0, 0.0, 2.0), equal_aspect=True)
@@ -136,3 +135,101 @@ def test_format_1_1_scene_messages_per_step_still_read() -> None:
     scenes = read_scenes(shipped[0], {int(columns.episode_id[0])})
     frames = scenes.frames[int(columns.episode_id[0])]
     assert len(frames) == columns.offsets[1] and all(frame.boxes for frame in frames)
+
+
+@pytest.mark.parametrize("chunk_size", [4 << 20, 700])  # one chunk; chunks split mid-batch
+def test_batched_messages_write_the_bytes_add_message_writes(chunk_size: int) -> None:
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from smarla_logs.logformat.batch import add_messages
+
+    rng = np.random.default_rng(5)
+    batches = [
+        (channel, [int(t) for t in np.sort(rng.integers(0, 10**12, n))],
+         [rng.bytes(int(k)) for k in rng.integers(0, 90, n)])
+        for channel, n in ((0, 40), (1, 1), (0, 25), (1, 0), (1, 33))
+    ]  # fmt: skip
+    files = []
+    for batched in (False, True):
+        stream = io.BytesIO()
+        writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        writer.start(profile="p", library="l")
+        schema = writer.register_schema(name="s", encoding="protobuf", data=b"")
+        ids = [
+            writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schema)
+            for topic in ("/a", "/b")
+        ]
+        for channel, log_times, payloads in batches:
+            if batched:
+                add_messages(writer, ids[channel], log_times, payloads)
+            else:
+                for log_time, data in zip(log_times, payloads, strict=True):
+                    writer.add_message(ids[channel], log_time, data, log_time)
+            if channel == 1:  # a chunk finished between batches, as at an episode's end
+                writer.flush()
+        writer.finish()
+        files.append(stream.getvalue())
+    assert files[1] == files[0]
+    chunks = list(make_reader(io.BytesIO(files[1])).get_summary().chunk_indexes)
+    assert (len(chunks) > 5) == (chunk_size == 700)
+
+
+def _frame_of_state(state: np.ndarray) -> SceneFrame:
+    x, y = float(state[0]), float(state[1])
+    return SceneFrame(
+        [Box(x, y, 0.5, 0.2, heading=y, label="agent", agent=True), Box(1.0, x, 2.0, 1.0)],
+        [Line([(x, 0.0), (x + 1.0, y)], 0x00FF00), Line([(0.0, 0.0), (0.0, 1.0), (y, 1.0)])],
+    )
+
+
+def _frames_of_states(states: np.ndarray) -> SceneFrame:
+    """_frame_of_state for every step at once, as a case's scene_of_states draws them."""
+    x, y = states[:, 0], states[:, 1]
+    return SceneFrame(
+        [Box(x, y, 0.5, 0.2, heading=y, label="agent", agent=True), Box(1.0, x, 2.0, 1.0)],
+        [Line([(x, 0.0), (x + 1.0, y)], 0x00FF00), Line([(0.0, 0.0), (0.0, 1.0), (y, 1.0)])],
+    )
+
+
+def test_scenes_drawn_from_states_equal_scenes_drawn_step_by_step(tmp_path: Path) -> None:
+    from synthetic import metadata
+
+    from smarla_logs.logformat import LogWriter
+    from smarla_logs.logformat.scene import read_scenes
+
+    paths = {route: tmp_path / f"{route}.mcap" for route in ("steps", "states")}
+    for route, path in paths.items():
+        of_states = _frames_of_states if route == "states" else None
+        writer = LogWriter(path, metadata(2, 3), with_scene=True, scene_of_states=of_states)
+        for episode_id, length in ((4, 7), (5, 1)):
+            states, q_values = episode_arrays(episode_id, length, 2, 3)
+            writer.begin_episode(episode_id, seed=episode_id)
+            for t in range(length):
+                if of_states is None:
+                    writer.write_scene(t, _frame_of_state(states[t]))
+                writer.write_step(t, states[t], 0, q_values[t], 0.0)
+                if episode_id == 4 and t == 2:
+                    writer.flush_open_episode()
+            writer.end_episode(False, "time_limit", 0.0, states[-1])
+        writer.close()
+    by_steps, by_states = (read_scenes(path).frames for path in paths.values())
+    assert by_states == by_steps and [len(by_states[e]) for e in (4, 5)] == [7, 1]
+
+
+def test_scene_of_states_with_a_wrong_length_names_the_shape(tmp_path: Path) -> None:
+    from synthetic import metadata
+
+    from smarla_logs.logformat import LogWriter
+
+    def too_short(states: np.ndarray) -> SceneFrame:
+        return SceneFrame([Box(states[1:, 0], 0.0, 1.0, 1.0)])
+
+    writer = LogWriter(tmp_path / "a.mcap", metadata(2, 3), scene_of_states=too_short)
+    states, q_values = episode_arrays(1, 4, 2, 3)
+    writer.begin_episode(1, seed=1)
+    for t in range(4):
+        writer.write_step(t, states[t], 0, q_values[t], 0.0)
+    with pytest.raises(ValueError, match=r"box 0's x has shape \(3,\), not one value per step"):
+        writer.end_episode(False, "time_limit", 0.0, states[-1])

@@ -121,7 +121,9 @@ def test_ray_training_fits_the_same_monitor(local_ray, tmp_path):
 def test_ctrl_c_stops_a_ray_recording_and_every_ray_process(tmp_path):
     out = tmp_path / "logs"
     command = [sys.executable, "-m", "smarla_logs.cli", "record", "cartpole", "--episodes"]
-    command += ["400", "--shard-size", "20", "--no-scene", "--backend", "ray", "--jobs", "2"]
+    # Far more than runs before the interrupt (400 episodes once finished within the second
+    # the test waits, on a loaded machine): it is stopped, never finished.
+    command += ["20000", "--shard-size", "100", "--no-scene", "--backend", "ray", "--jobs", "2"]
     run = subprocess.Popen(
         [*command, "--out", str(out)],
         start_new_session=True,

@@ -97,6 +97,11 @@ class CaseStudy:
     # step's action), in the case's coordinates with y up. Either may be absent.
     static_scene: Callable[[], SceneFrame] | None = None
     scene: Callable[[gym.Env], SceneFrame] | None = None
+    # Or, where the moving shapes follow from the logged states alone: the frames of a whole
+    # episode from its states (steps x state fields), as one SceneFrame whose numbers are
+    # arrays with a value per step (or scalars). Drawn when the episode is written, with no
+    # per-step cost; used instead of `scene` when both are given.
+    scene_of_states: Callable[[np.ndarray], SceneFrame] | None = None
     # Puts a reset env in a given start state and returns the observation there.
     set_start: Callable[[gym.Env, Any], np.ndarray] = set_unwrapped_state
     recipe: TrainingRecipe | None = None  # for train-agent only
@@ -110,6 +115,11 @@ class CaseStudy:
         if self.action_names is None:
             raise RecordingError(f"case {self.name!r}: action names not resolved yet")
         return len(self.action_names)
+
+    @property
+    def scene_per_step(self) -> Callable[[gym.Env], SceneFrame] | None:
+        """`scene`, where the frames must be drawn step by step from the env."""
+        return self.scene if self.scene_of_states is None else None
 
     def training_env(self) -> gym.Env:
         return (self.make_training_env or self.make_env)()

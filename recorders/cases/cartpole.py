@@ -12,7 +12,7 @@ from .base import CaseStudy, StepOutcome, TrainingRecipe
 X_LIMIT = 2.4
 MAX_STEPS = 200
 POLE_LENGTH = 1.0  # gymnasium's CartPole: half-length 0.5
-GREY, RED = rgb(120, 120, 120), rgb(214, 39, 40)
+GREY, RED, POLE = rgb(120, 120, 120), rgb(214, 39, 40), rgb(40, 40, 40)
 
 
 def make_env() -> gym.Env:
@@ -33,13 +33,13 @@ def static_scene() -> SceneFrame:
     )
 
 
-def scene(env) -> SceneFrame:
-    """The cart and its pole."""
-    x, _, theta, _ = (float(v) for v in env.unwrapped.state)
+def scene_of_states(states: np.ndarray) -> SceneFrame:
+    """The cart and its pole at every step of an episode (states: steps x the 4 fields)."""
+    x, theta = states[:, 0], states[:, 2]
     top = (x + POLE_LENGTH * np.sin(theta), 0.2 + POLE_LENGTH * np.cos(theta))
     return SceneFrame(
         boxes=[Box(x, 0.1, 0.5, 0.2, label="cart", agent=True)],
-        lines=[Line([(x, 0.2), top], rgb(40, 40, 40))],
+        lines=[Line([(x, 0.2), top], POLE)],
     )
 
 
@@ -89,5 +89,5 @@ CASE = CaseStudy(
     classify=classify,
     step_seconds=0.02,
     static_scene=static_scene,
-    scene=scene,
+    scene_of_states=scene_of_states,
 )

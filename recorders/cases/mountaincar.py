@@ -40,9 +40,10 @@ def static_scene() -> SceneFrame:
     )
 
 
-def scene(env) -> SceneFrame:
-    x = float(env.unwrapped.state[0])
-    return SceneFrame(boxes=[Box(x, float(height(x)) + 0.04, 0.1, 0.08, label="car", agent=True)])
+def scene_of_states(states: np.ndarray) -> SceneFrame:
+    """The car on the hill at every step of an episode (states: steps x position, velocity)."""
+    x = states[:, 0]
+    return SceneFrame(boxes=[Box(x, height(x) + 0.04, 0.1, 0.08, label="car", agent=True)])
 
 
 class LeftBorderViolation(gym.Wrapper):
@@ -106,5 +107,5 @@ CASE = CaseStudy(
     classify=classify,
     step_seconds=0.1,
     static_scene=static_scene,
-    scene=scene,
+    scene_of_states=scene_of_states,
 )

@@ -11,6 +11,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import LogFormatError
 
 
@@ -83,33 +85,121 @@ class SceneFrame:
         return frame
 
 
-def episode_message(episode_id: int, steps: list[int], frames: list[SceneFrame]):
-    """An episode's frames as one Scene message (one protobuf build and one MCAP message per
-    episode instead of per step: what kept the scene's recording cost down)."""
-    from .schema import Scene
+class EpisodeScene:
+    """An episode's frames gathered straight into the columns of one Scene message (one
+    protobuf build and one MCAP message per episode instead of per step). `add` runs on every
+    recorded step: plain appends, no per-field getattr (that alone cost ~5 us a step)."""
 
-    boxes = [box for frame in frames for box in frame.boxes]
-    lines = [line for frame in frames for line in frame.lines]
-    points = [point for line in lines for point in line.points]
-    return Scene(
-        episode_id=episode_id,
-        t=steps[0] if steps else 0,
-        box_x=[b.x for b in boxes],
-        box_y=[b.y for b in boxes],
-        box_width=[b.width for b in boxes],
-        box_height=[b.height for b in boxes],
-        box_heading=[b.heading for b in boxes],
-        box_color=[b.color for b in boxes],
-        box_label=[b.label for b in boxes],
-        box_agent=[b.agent for b in boxes],
-        line_x=[p[0] for p in points],
-        line_y=[p[1] for p in points],
-        line_points=[len(line.points) for line in lines],
-        line_color=[line.color for line in lines],
-        frame_t=steps,
-        frame_boxes=[len(frame.boxes) for frame in frames],
-        frame_lines=[len(frame.lines) for frame in frames],
-    )
+    def __init__(self) -> None:
+        self.steps: list[int] = []
+        self.frame_boxes: list[int] = []
+        self.frame_lines: list[int] = []
+        self.box_x: list[float] = []
+        self.box_y: list[float] = []
+        self.box_width: list[float] = []
+        self.box_height: list[float] = []
+        self.box_heading: list[float] = []
+        self.box_color: list[int] = []
+        self.box_label: list[str] = []
+        self.box_agent: list[bool] = []
+        self.line_x: list[float] = []
+        self.line_y: list[float] = []
+        self.line_points: list[int] = []
+        self.line_color: list[int] = []
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def add(self, t: int, frame: SceneFrame) -> None:
+        boxes, lines = frame.boxes, frame.lines
+        self.steps.append(t)
+        self.frame_boxes.append(len(boxes))
+        self.frame_lines.append(len(lines))
+        for box in boxes:
+            self.box_x.append(box.x)
+            self.box_y.append(box.y)
+            self.box_width.append(box.width)
+            self.box_height.append(box.height)
+            self.box_heading.append(box.heading)
+            self.box_color.append(box.color)
+            self.box_label.append(box.label)
+            self.box_agent.append(box.agent)
+        for line in lines:
+            points = line.points
+            self.line_points.append(len(points))
+            self.line_color.append(line.color)
+            for x, y in points:
+                self.line_x.append(x)
+                self.line_y.append(y)
+
+    def add_frames(self, steps: list[int], frames: SceneFrame) -> None:
+        """Many frames with the same shapes at once: `frames` is one frame whose numbers
+        (and labels, colours) may each be a scalar or an array with one value per step, as a
+        case's scene_of_states returns for an episode. Whole columns at a time: no per-step
+        Python."""
+        n = len(steps)
+        if not n:
+            return
+
+        def per_step(value, what: str) -> np.ndarray:
+            try:
+                return np.broadcast_to(np.asarray(value), (n,))
+            except ValueError:
+                shape = np.shape(value)
+                raise ValueError(
+                    f"scene_of_states: {what} has shape {shape}, not one value "
+                    f"per step ({n},) or a scalar"
+                ) from None
+
+        def frame_major(columns: list[np.ndarray]) -> list:
+            return np.stack(columns, axis=1).ravel().tolist() if columns else []
+
+        boxes, lines = frames.boxes, frames.lines
+        self.steps.extend(int(t) for t in steps)
+        self.frame_boxes.extend([len(boxes)] * n)
+        self.frame_lines.extend([len(lines)] * n)
+        for name in ("x", "y", "width", "height", "heading", "color", "label", "agent"):
+            column = [
+                per_step(getattr(box, name), f"box {i}'s {name}") for i, box in enumerate(boxes)
+            ]
+            getattr(self, f"box_{name}").extend(frame_major(column))
+        self.line_points.extend([len(line.points) for line in lines] * n)
+        self.line_color.extend(
+            frame_major([per_step(line.color, f"line {i}'s color") for i, line in enumerate(lines)])
+        )
+        for axis, target in ((0, self.line_x), (1, self.line_y)):
+            target.extend(
+                frame_major(
+                    [
+                        per_step(point[axis], f"line {i}'s point {j}")
+                        for i, line in enumerate(lines)
+                        for j, point in enumerate(line.points)
+                    ]
+                )
+            )
+
+    def message(self, episode_id: int):
+        from .schema import Scene
+
+        return Scene(
+            episode_id=episode_id,
+            t=self.steps[0] if self.steps else 0,
+            box_x=self.box_x,
+            box_y=self.box_y,
+            box_width=self.box_width,
+            box_height=self.box_height,
+            box_heading=self.box_heading,
+            box_color=self.box_color,
+            box_label=self.box_label,
+            box_agent=self.box_agent,
+            line_x=self.line_x,
+            line_y=self.line_y,
+            line_points=self.line_points,
+            line_color=self.line_color,
+            frame_t=self.steps,
+            frame_boxes=self.frame_boxes,
+            frame_lines=self.frame_lines,
+        )
 
 
 def frames_from_message(message, source: str) -> list[SceneFrame]:

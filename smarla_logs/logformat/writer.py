@@ -8,13 +8,15 @@ in flight, which lets readers name what was lost.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from .batch import add_messages
 from .metadata import RecordingMetadata
-from .scene import SceneFrame, episode_message
+from .scene import EpisodeScene, SceneFrame
 from .schema import (
     METADATA_NAME,
     PROFILE,
@@ -44,11 +46,15 @@ class LogWriter:
         metadata: RecordingMetadata,
         static_scene: SceneFrame | None = None,
         with_scene: bool = False,
+        scene_of_states: Callable[[np.ndarray], SceneFrame] | None = None,
     ):
         """static_scene: written once, after the metadata; with_scene: steps may carry frames
-        (`write_scene`)."""
+        (`write_scene`); scene_of_states: draws each episode's frames from its logged states
+        when the episode is written (a case's `scene_of_states`; implies with_scene)."""
         self.path = Path(path)
         self.metadata = metadata
+        self._scene_of_states = scene_of_states
+        with_scene = with_scene or scene_of_states is not None
         self._stream = open(self.path, "wb")
         # Chunks are finished per episode anyway; the size bound only splits very long episodes.
         self._mcap = Writer(self._stream, chunk_size=4 << 20, compression=CompressionType.ZSTD)
@@ -86,9 +92,12 @@ class LogWriter:
         self._episode_id: int | None = None
         self._seed = 0
         self._n_actions = metadata.n_actions
-        self._pending: list[tuple] = []  # the open episode's steps
-        self._scene_steps: list[int] = []  # and its scene frames, with their steps
-        self._scene_frames: list[SceneFrame] = []
+        # The open episode's steps, a list per field, and its scene frames (EpisodeScene):
+        # columns of numbers and arrays, which Python's garbage collector does not track. A
+        # list of per-step tuples made the collector's young-generation passes walk the whole
+        # open episode again and again (+15-25% on Cart-Pole's ~100 us steps).
+        self._pending = _StepColumns()
+        self._scene = EpisodeScene()
         self._episode_steps = 0
         self._closed = False
 
@@ -109,38 +118,49 @@ class LogWriter:
         keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""
         if len(q_values) != self._n_actions:
             raise ValueError(f"Q-vector of length {len(q_values)}, expected {self._n_actions}")
-        self._pending.append((t, state, action, q_values, reward))
+        pending = self._pending
+        pending.t.append(t)
+        pending.state.append(state)
+        pending.action.append(action)
+        pending.q_values.append(q_values)
+        pending.reward.append(reward)
         self._episode_steps += 1
 
     def write_scene(self, t: int, frame: SceneFrame) -> None:
         """The moving shapes at step t (before the step's action), written with its episode."""
         if TOPIC_SCENE_FRAMES not in self._channels:
             raise RuntimeError("write_scene on a writer opened without with_scene")
-        self._scene_steps.append(t)
-        self._scene_frames.append(frame)
+        self._scene.add(t, frame)
 
     def _write_pending(self) -> None:
         episode_id = self._episode_id
-        add_message = self._mcap.add_message  # bound once: this loop is the writer's hot path
-        step_channel = self._channels[TOPIC_STEP]
         clock, step_ns = self._clock_ns, self._step_ns
-        if self._scene_frames:  # the whole episode's scene, at the log time of its first step
-            data = episode_message(episode_id, self._scene_steps, self._scene_frames)
-            add_message(self._channels[TOPIC_SCENE_FRAMES], clock, data.SerializeToString(), clock)
-            self._scene_steps, self._scene_frames = [], []
-        for t, state, action, q_values, reward in self._pending:
-            data = Step(
-                episode_id=episode_id,
-                t=t,
-                state=state.tolist(),
-                action=action,
-                q_values=q_values.tolist(),
-                reward=reward,
-            ).SerializeToString()
-            add_message(step_channel, clock, data, clock)
-            clock += step_ns
-        self._clock_ns = clock
-        self._pending.clear()
+        pending = self._pending
+        if self._scene_of_states is not None and pending.t:
+            self._scene.add_frames(pending.t, self._scene_of_states(np.array(pending.state)))
+        if self._scene:  # the whole episode's scene, at the log time of its first step
+            data = self._scene.message(episode_id).SerializeToString()
+            self._mcap.add_message(self._channels[TOPIC_SCENE_FRAMES], clock, data, clock)
+            self._scene = EpisodeScene()
+        # One message refilled per step: a third cheaper than building one each time, and
+        # the same bytes (every field is set each time; proto3 leaves zeros out either way).
+        step, payloads = Step(episode_id=episode_id), []
+        for t, state, action, q_values, reward in zip(
+            pending.t,
+            pending.state,
+            pending.action,
+            pending.q_values,
+            pending.reward,
+            strict=True,
+        ):
+            step.t, step.action, step.reward = t, action, reward
+            step.state[:] = state.tolist()
+            step.q_values[:] = q_values.tolist()
+            payloads.append(step.SerializeToString())
+        log_times = [clock + i * step_ns for i in range(len(payloads))]
+        add_messages(self._mcap, self._channels[TOPIC_STEP], log_times, payloads)
+        self._clock_ns = clock + step_ns * len(payloads)
+        self._pending = _StepColumns()
 
     def end_episode(
         self, unsafe: bool, termination: str, episode_return: float, final_state: np.ndarray
@@ -199,3 +219,16 @@ class LogWriter:
             self.close()
         else:
             self.abort() if issubclass(exc_type, OSError) else self.close()
+
+
+class _StepColumns:
+    """An open episode's buffered steps, one list per field."""
+
+    __slots__ = ("t", "state", "action", "q_values", "reward")
+
+    def __init__(self) -> None:
+        self.t: list[int] = []
+        self.state: list[np.ndarray] = []
+        self.action: list[int] = []
+        self.q_values: list[np.ndarray] = []
+        self.reward: list[float] = []
