@@ -122,8 +122,9 @@ def test_ctrl_c_stops_a_ray_recording_and_every_ray_process(tmp_path):
     out = tmp_path / "logs"
     command = [sys.executable, "-m", "smarla_logs.cli", "record", "cartpole", "--episodes"]
     # Far more than runs before the interrupt (400 episodes once finished within the second
-    # the test waits, on a loaded machine): it is stopped, never finished.
-    command += ["20000", "--shard-size", "100", "--no-scene", "--backend", "ray", "--jobs", "2"]
+    # the test waits, on a loaded machine): it is stopped, never finished. 20 tasks, as when
+    # this test passed under load (with 200, a loaded machine once took over 60 s to stop).
+    command += ["20000", "--shard-size", "1000", "--no-scene", "--backend", "ray", "--jobs", "2"]
     run = subprocess.Popen(
         [*command, "--out", str(out)],
         start_new_session=True,

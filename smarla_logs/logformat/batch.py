@@ -1,13 +1,13 @@
 """Many messages of one channel into an mcap Writer's open chunk at once.
 
 `Writer.add_message` is pure Python and costs ~3-6 us a message (a dataclass, six struct packs,
-a seek, statistics), about as much as a Cart-Pole agent's whole env step. `add_messages` adds
+a seek, statistics), about as much as a classic-control env's whole step. `add_messages` adds
 an episode's messages with one struct pack and one buffer write each, updating the chunk's
 message index (written at the chunk's end with one pack) and the file's statistics as
-`add_message` would: the file is byte for byte what
-calling `add_message` per message writes (tests/test_logformat.py checks it). It reaches into
-the Writer's private state (mcap 1.5-1.6, pinned in pyproject.toml); if that state is not
-there, it falls back to `add_message` per message.
+`add_message` would: the file is byte for byte what calling `add_message` per message writes
+(tests/test_logformat.py checks it). It reaches into the Writer's private state (mcap 1.5 and
+1.6, the range pyproject.toml allows); where that state is missing, it calls `add_message`
+per message.
 """
 
 from __future__ import annotations

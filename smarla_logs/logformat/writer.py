@@ -92,10 +92,8 @@ class LogWriter:
         self._episode_id: int | None = None
         self._seed = 0
         self._n_actions = metadata.n_actions
-        # The open episode's steps, a list per field, and its scene frames (EpisodeScene):
-        # columns of numbers and arrays, which Python's garbage collector does not track. A
-        # list of per-step tuples made the collector's young-generation passes walk the whole
-        # open episode again and again (+15-25% on Cart-Pole's ~100 us steps).
+        # The open episode's steps, a list per field (scene_of_states takes the states as
+        # one array), and its scene frames gathered as columns (EpisodeScene).
         self._pending = _StepColumns()
         self._scene = EpisodeScene()
         self._episode_steps = 0
