@@ -121,13 +121,14 @@ def test_ray_training_fits_the_same_monitor(local_ray, tmp_path):
 def test_ctrl_c_stops_a_ray_recording_and_every_ray_process(tmp_path):
     out = tmp_path / "logs"
     command = [sys.executable, "-m", "smarla_logs.cli", "record", "cartpole", "--episodes"]
-    # 20 short tasks, interrupted 0.2 s after the first shard's file appears. (With shards of
-    # 1,000 episodes the driver twice took over 60 s to exit after SIGINT in CI runs, never by
-    # hand: an open problem, noted on issue 13.)
-    command += ["400", "--shard-size", "20", "--no-scene", "--backend", "ray", "--jobs", "2"]
+    # Far more than can run before the interrupt: it is stopped, never finished.
+    command += ["20000", "--shard-size", "1000", "--no-scene", "--backend", "ray", "--jobs", "2"]
     run = subprocess.Popen(
         [*command, "--out", str(out)],
         start_new_session=True,
+        # As a terminal's foreground command: a test run started in the background (`cmd &`
+        # in a script) passes SIGINT down ignored, and the recording would never see Ctrl-C.
+        preexec_fn=_sigint_default,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -147,6 +148,10 @@ def test_ctrl_c_stops_a_ray_recording_and_every_ray_process(tmp_path):
     while time.monotonic() < deadline and _session_processes(run.pid):
         time.sleep(0.5)
     assert not _session_processes(run.pid)
+
+
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _session_processes(session: int) -> list[str]:
