@@ -176,8 +176,9 @@ def test_batched_messages_write_the_bytes_add_message_writes(chunk_size: int) ->
     assert (len(chunks) > 5) == (chunk_size == 700)
 
 
-def _frame_of_state(state: np.ndarray) -> SceneFrame:
-    x, y = float(state[0]), float(state[1])
+def _shapes(x, y) -> SceneFrame:
+    """One step's frame from floats x, y, or every step's at once from arrays of them (as a
+    case's scene_of_states draws an episode)."""
     return SceneFrame(
         [Box(x, y, 0.5, 0.2, heading=y, label="agent", agent=True), Box(1.0, x, 2.0, 1.0)],
         [Line([(x, 0.0), (x + 1.0, y)], 0x00FF00), Line([(0.0, 0.0), (0.0, 1.0), (y, 1.0)])],
@@ -185,12 +186,7 @@ def _frame_of_state(state: np.ndarray) -> SceneFrame:
 
 
 def _frames_of_states(states: np.ndarray) -> SceneFrame:
-    """_frame_of_state for every step at once, as a case's scene_of_states draws them."""
-    x, y = states[:, 0], states[:, 1]
-    return SceneFrame(
-        [Box(x, y, 0.5, 0.2, heading=y, label="agent", agent=True), Box(1.0, x, 2.0, 1.0)],
-        [Line([(x, 0.0), (x + 1.0, y)], 0x00FF00), Line([(0.0, 0.0), (0.0, 1.0), (y, 1.0)])],
-    )
+    return _shapes(states[:, 0], states[:, 1])
 
 
 def test_scenes_drawn_from_states_equal_scenes_drawn_step_by_step(tmp_path: Path) -> None:
@@ -208,7 +204,7 @@ def test_scenes_drawn_from_states_equal_scenes_drawn_step_by_step(tmp_path: Path
             writer.begin_episode(episode_id, seed=episode_id)
             for t in range(length):
                 if of_states is None:
-                    writer.write_scene(t, _frame_of_state(states[t]))
+                    writer.write_scene(t, _shapes(float(states[t, 0]), float(states[t, 1])))
                 writer.write_step(t, states[t], 0, q_values[t], 0.0)
                 if episode_id == 4 and t == 2:
                     writer.flush_open_episode()
