@@ -4,10 +4,12 @@ Still black-box (Q-values only). Each step's row (step_features.py) holds the cu
 t, the Q-gap, the prefix's history of the Q-values, and SMARLA's prefix of abstract states
 summarised by per-state risk (StateRisk). One gradient-boosted model is trained on prefixes
 (labels from their episode), and its P(unsafe) at each step is the score the alarm rule reads.
-Which design it becomes is up to the fit episodes (`choose_design`, out-of-fold): the simplest
-of a single Q statistic, the model on the step features alone and the model on all features
-that comes within the noise (one standard error) of the best: so it is never much worse than
-the simple baselines it is compared with, and richer only where that pays beyond the noise.
+Which design it becomes is up to the fit episodes (`choose_design`, out-of-fold). The default
+is the combination: the model on the step features and the best single Q statistic, each put
+on the scale of the safe episodes' maxima, averaged (`Combination`); it keeps most of what either
+signal alone catches, so it stays near the better of the two simple baselines whichever that is.
+A single statistic, the step model alone or the model on all features replaces it only where
+the fit episodes show it warns earlier beyond the noise (one standard error).
 
 Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
 and the state risks come from the fit part, the alarm rule is calibrated on the other part
@@ -75,6 +77,7 @@ BOOSTING = {
 MIN_ROUNDS = 10
 SELECTION_FOLDS = 3
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
+COMBINED = "combined"  # the rule's statistic when it reads a Combination
 
 
 class BoostedMonitor:
@@ -84,11 +87,13 @@ class BoostedMonitor:
         info: MonitorInfo,
         abstraction: QIrrelevanceAbstraction | None = None,
         risk: StateRisk | None = None,
+        combination: Combination | None = None,
     ):
         self.trees = trees
         self.info = info
         self.abstraction = abstraction
         self.risk = risk
+        self.combination = combination
 
     @property
     def feature_set(self) -> str:
@@ -102,6 +107,12 @@ class BoostedMonitor:
     @property
     def rule(self) -> AlarmRule:
         return AlarmRule.from_dict(self.info.alarm_rule)
+
+    @property
+    def design(self) -> str:
+        """What it became, in words (its feature set, and the statistic it is combined with)."""
+        text = f"{self.feature_set} features"
+        return text + (f" + {self.combination.statistic}" if self.combination else "")
 
     # -- training -------------------------------------------------------------------------
     @classmethod
@@ -172,9 +183,10 @@ class BoostedMonitor:
         (with choose) the design `choose_design` picks, else the model's own P."""
         if feature_set != HYBRID or not choose:
             return cls._fit_on(fitting, d, feature_set, seed), STATISTIC
-        design = choose_design(fitting, d, seed, rate)
+        design, combination = choose_design(fitting, d, seed, rate)
         model = cls._fit_on(fitting, d, design.feature_set, seed)
         model.info.model = "hybrid"  # what was asked for, whatever it became
+        model.combination = combination
         return model, design.statistic
 
     @classmethod
@@ -247,8 +259,17 @@ class BoostedMonitor:
             for e in range(corpus.n_episodes):
                 part = corpus.episode_slice(e)
                 unseen[part] = np.cumsum(new[part])
-        extra = q_statistics(corpus.q_values)
+        extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
+
+    def rule_statistics(self, p: np.ndarray, q_values: np.ndarray) -> dict[str, np.ndarray]:
+        """The per-step statistics a rule may read besides P: the Q statistics, and the
+        combination's value where the monitor has one (replay and online call this alike)."""
+        statistics = q_statistics(q_values)
+        if self.combination is not None:
+            partner = statistics[self.combination.statistic]
+            statistics[COMBINED] = self.combination.value(p, partner)
+        return statistics
 
     def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
         from .online import OnlineBoostedMonitor
@@ -264,9 +285,12 @@ class BoostedMonitor:
         if self.abstraction is not None:
             arrays["vocabulary"] = self.abstraction.vocabulary
             arrays |= self.risk.to_arrays()
-        n_features = len(feature_names(self.info.n_actions, self.feature_set))
-        write_monitor(path, {"format": MONITOR_FORMAT, "info": asdict(self.info),
-                             "n_features": n_features}, arrays)  # fmt: skip
+        header = {"format": MONITOR_FORMAT, "info": asdict(self.info),
+                  "n_features": len(feature_names(self.info.n_actions, self.feature_set))}  # fmt: skip
+        if self.combination is not None:
+            header["combined_with"] = self.combination.statistic
+            arrays |= self.combination.to_arrays()
+        write_monitor(path, header, arrays)
 
     @classmethod
     def from_file(cls, header: dict, arrays: dict) -> BoostedMonitor:
@@ -285,40 +309,112 @@ class BoostedMonitor:
             risk = StateRisk.from_arrays(arrays)
             if len(risk.rate) != abstraction.n_states:
                 raise ValueError("state risks do not match the vocabulary")
-        return cls(trees, info, abstraction, risk)
+        combination = None
+        if "combined_with" in header:
+            combination = Combination.from_arrays(header["combined_with"], arrays)
+        if AlarmRule.from_dict(info.alarm_rule).statistic == COMBINED and combination is None:
+            raise ValueError("its alarm rule reads a combination the file does not hold")
+        return cls(trees, info, abstraction, risk, combination)
 
 
 @dataclass(frozen=True)
 class Design:
     """What the hybrid becomes on a corpus: which feature set its model uses, and which
-    per-step statistic its rule thresholds ("probability": the model's P)."""
+    per-step statistic its rule thresholds ("probability": the model's P; COMBINED: P and a
+    Q statistic together)."""
 
     feature_set: str
     statistic: str
 
 
-def choose_design(fitting: Corpus, d: float | None, seed: int, rate: float) -> Design:
-    """The design the fit episodes support: a single Q statistic (the Q-gap or max Q, either
-    sign), the model on the step features (Q-vector, t, Q-gap), or the same model on all the
-    hybrid's features. Models are judged on out-of-fold scores (each fold scored by a model
-    fitted on the other folds), statistics as they are, each calibrated to the budget on those
-    episodes. The measure is the expected lead: the share of an unsafe episode left at its
-    alarm, a missed one counting 0, averaged over the unsafe episodes (recall and earliness
-    trade off). The best design is taken unless a simpler one (a statistic, then the step
-    model, then the full model) is within one standard error of it: the paired difference of
-    the two designs' leads over the unsafe episodes. A richer design must beat the noise of
-    its own estimate (the one-standard-error rule); with few unsafe episodes a learnt score is
-    noisy at the top, where a false-alarm budget bites. The calibration episodes take no part
-    in this choice."""
+@dataclass
+class Combination:
+    """The model's P and one Q statistic on one scale, averaged: each value becomes the share
+    of the fit episodes' safe-episode maxima of its own signal at or below it (how far into a
+    safe episode's range it is; 1 beyond every safe episode's maximum). High when either signal
+    is unusual for a safe episode, higher when both are. The model's maxima are of out-of-fold
+    P, as a new episode's P will be; the rule's threshold on the result is calibrated after."""
+
+    statistic: str  # the Q statistic's name (q_statistics)
+    model_maxima: np.ndarray  # sorted, one per safe fit episode
+    statistic_maxima: np.ndarray  # likewise
+
+    @classmethod
+    def fit(cls, p: np.ndarray, values: np.ndarray, statistic: str, fitting: Corpus):
+        safe = ~fitting.unsafe
+        return cls(
+            statistic,
+            np.sort(episode_maxima(p, fitting.offsets)[safe]),
+            np.sort(episode_maxima(values, fitting.offsets)[safe]),
+        )
+
+    def value(self, p: np.ndarray, values: np.ndarray) -> np.ndarray:
+        model = np.searchsorted(self.model_maxima, p, side="right") / len(self.model_maxima)
+        own = np.searchsorted(self.statistic_maxima, values, side="right")
+        return (model + own / len(self.statistic_maxima)) / 2
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"combined_model_maxima": self.model_maxima,
+                "combined_statistic_maxima": self.statistic_maxima}  # fmt: skip
+
+    @classmethod
+    def from_arrays(cls, statistic, arrays: dict) -> Combination:
+        if statistic not in q_statistics(np.zeros((1, 2))):
+            raise ValueError(f"unknown statistic {statistic!r} to combine with")
+        maxima = [arrays.get("combined_model_maxima"), arrays.get("combined_statistic_maxima")]
+        for values in maxima:
+            if values is None or values.ndim != 1 or not len(values):
+                raise ValueError("the combination needs two arrays of safe-episode maxima")
+            if not (np.isfinite(values).all() and (np.diff(values) >= 0).all()):
+                raise ValueError("the combination's maxima must be finite and sorted")
+        return cls(statistic, *(values.astype(np.float64) for values in maxima))
+
+
+def choose_design(
+    fitting: Corpus, d: float | None, seed: int, rate: float
+) -> tuple[Design, Combination | None]:
+    """The design the fit episodes support, and its Combination when it is the default one.
+
+    Candidates: a single Q statistic (the Q-gap or max Q, either sign), the model on the step
+    features (Q-vector, t, Q-gap), the same model on all the hybrid's features, and the
+    default: the step model combined with the statistic that warns best alone. Models are
+    judged on out-of-fold scores (each fold scored by a model fitted on the other folds),
+    statistics as they are, each calibrated to the budget on those episodes. The measure is
+    the expected lead: the share of an unsafe episode left at its alarm, a missed one counting
+    0, averaged over the unsafe episodes (recall and earliness trade off). Another design
+    replaces the default only when its lead beats the default's by more than one standard error
+    (of their paired difference over the unsafe episodes), and among those the simplest within
+    one standard error of the best is taken. Why the combination is the default: with few
+    unsafe episodes the fit episodes often cannot tell a statistic from the step model, and
+    picking either on noise loses what the other catches (a learnt score is noisy at the top,
+    where a false-alarm budget bites; a statistic tends to fire late); the combination keeps
+    most of both. The calibration episodes take no part in this choice."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
-        return Design(STEP, STATISTIC)
+        return Design(STEP, STATISTIC), None
     # In order of simplicity: a statistic has one threshold, the step model a few features.
     statistics = q_statistics(fitting.q_values)
     options = {Design(STEP, name): values for name, values in statistics.items()}
     for feature_set in (STEP, HYBRID):
         options[Design(feature_set, STATISTIC)] = _out_of_fold(fitting, d, feature_set, seed)
     leads = {design: episode_leads(values, fitting, rate) for design, values in options.items()}
-    return one_standard_error_choice(leads)
+    partner = max(statistics, key=lambda name: leads[Design(STEP, name)].mean())
+    step_p = options[Design(STEP, STATISTIC)]
+    combination = Combination.fit(step_p, statistics[partner], partner, fitting)
+    default = Design(STEP, COMBINED)
+    leads[default] = episode_leads(combination.value(step_p, statistics[partner]), fitting, rate)
+    design = hedged_choice(default, leads)
+    return design, combination if design == default else None
+
+
+def hedged_choice(default, leads: dict[Design, np.ndarray]) -> Design:
+    """`default` unless other keys' leads beat its lead by more than one standard error; then
+    the simplest of those (`one_standard_error_choice`)."""
+    better = {
+        key: lead
+        for key, lead in leads.items()
+        if key != default and not _within_one_error(lead, leads[default])
+    }
+    return one_standard_error_choice(better) if better else default
 
 
 def episode_leads(values: np.ndarray, fitting: Corpus, rate: float) -> np.ndarray:
@@ -334,11 +430,17 @@ def one_standard_error_choice(leads: dict[Design, np.ndarray]) -> Design:
     the best's, the error of their paired difference over the same episodes."""
     best = max(leads, key=lambda key: leads[key].mean())
     for key, lead in leads.items():
-        difference = leads[best] - lead
-        error = difference.std(ddof=1) / np.sqrt(len(difference)) if len(difference) > 1 else 0.0
-        if difference.mean() <= error:
+        if _within_one_error(leads[best], lead):
             return key
     return best
+
+
+def _within_one_error(lead: np.ndarray, other: np.ndarray) -> bool:
+    """Whether `lead` beats `other` by at most one standard error of their paired difference
+    (or not at all)."""
+    difference = lead - other
+    error = difference.std(ddof=1) / np.sqrt(len(difference)) if len(difference) > 1 else 0.0
+    return difference.mean() <= error
 
 
 def _out_of_fold(fitting: Corpus, d: float | None, feature_set: str, seed: int) -> np.ndarray:

@@ -17,7 +17,6 @@ from .abstraction import UNSEEN
 from .calibration import AlarmRule
 from .features import PRESENCE
 from .monitor import CRITERIA, SafetyMonitor, Z
-from .step_features import q_statistics
 
 
 @dataclass(frozen=True)
@@ -155,8 +154,8 @@ class OnlineBoostedMonitor:
             self._unseen += 1
         row = self._features.row(q_values, state)
         p = float(self.monitor.trees.probability(row[None, :])[0])
-        extra = None  # the Q statistics, only when the rule reads one (a sort per step)
+        extra = None  # the rule's own statistic, only when it reads one (a sort per step)
         if self.rule.statistic not in CRITERIA:
-            statistics = q_statistics(np.asarray(q_values)[None, :])
+            statistics = self.monitor.rule_statistics(np.array([p]), np.asarray(q_values)[None, :])
             extra = {self.rule.statistic: float(statistics[self.rule.statistic][0])}
         return self._alarms.risk(p, 0.0, p, p, self._unseen, extra)

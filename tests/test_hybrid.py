@@ -11,15 +11,28 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 
 from smarla_logs.boosting import BoostedTrees
-from smarla_logs.calibration import share_left
+from smarla_logs.calibration import calibrate, share_left
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.evaluation.rule_checks import rule_warnings
-from smarla_logs.hybrid import BoostedMonitor, one_standard_error_choice
+from smarla_logs.hybrid import (
+    COMBINED,
+    BoostedMonitor,
+    Combination,
+    hedged_choice,
+    one_standard_error_choice,
+)
 from smarla_logs.monitor import SafetyMonitor, load_monitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
-from smarla_logs.step_features import HYBRID, STEP, OnlineStepFeatures, StateRisk, step_features
+from smarla_logs.step_features import (
+    HYBRID,
+    STEP,
+    OnlineStepFeatures,
+    StateRisk,
+    q_statistics,
+    step_features,
+)
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
@@ -70,6 +83,59 @@ def test_one_standard_error_rule_prefers_the_simpler_within_noise() -> None:
     # A worse later option never wins, and the order decides among equals.
     assert one_standard_error_choice({"simple": simple, "worse": simple - 5}) == "simple"
     assert one_standard_error_choice({"a": simple, "b": simple.copy()}) == "a"
+
+
+def test_hedged_choice_keeps_the_default_unless_others_beat_it_beyond_noise() -> None:
+    rng = np.random.default_rng(1)
+    default = rng.uniform(0, 100, 200)
+    noisy_gain = default + rng.normal(0.5, 10, 200)
+    # A simpler design first in order, better only within noise: the default stays.
+    assert hedged_choice("combined", {"statistic": noisy_gain, "combined": default}) == "combined"
+    assert hedged_choice("combined", {"statistic": default - 30, "combined": default}) == (
+        "combined"
+    )
+    # Two beat it clearly: the simpler of them, as they are within noise of each other.
+    noise = rng.normal(0, 10, 200)
+    slightly = default + 20 + noise - noise.mean() + 0.3  # 0.3 better, its error ~0.7
+    clear = {"statistic": default + 20, "model": slightly}
+    assert hedged_choice("combined", clear | {"combined": default}) == "statistic"
+
+
+def test_combination_is_high_when_either_signal_is_unusual_for_a_safe_episode() -> None:
+    # Eleven safe episodes' maxima of each signal; a value's place among them, averaged.
+    combination = Combination("-q_max", np.linspace(0, 1, 11), np.linspace(-5, 5, 11))
+    values = combination.value(np.array([0.0, 1.0, 0.0, 1.0]), np.array([-5.0, -5.0, 5.0, 5.0]))
+    assert values[0] == pytest.approx(1 / 11)
+    assert values[1] == values[2] == pytest.approx((1 + 1 / 11) / 2)
+    assert values[3] == 1.0
+
+
+def test_combined_rule_replays_as_online_and_survives_a_file(cartpole_small, tmp_path) -> None:
+    fit, calibration = cartpole_small.subset(range(160)), cartpole_small.subset(range(160, 240))
+    monitor = BoostedMonitor.fit(fit, None, STEP, false_alarm_rate=None)
+    p = monitor.risk_curves(fit).p
+    monitor.combination = Combination.fit(p, q_statistics(fit.q_values)["-q_gap"], "-q_gap", fit)
+    values = monitor.risk_curves(calibration).value(COMBINED)
+    rule = calibrate(values, calibration.offsets, calibration.unsafe, 0.2, COMBINED)
+    monitor.info.alarm_rule = rule.to_dict()
+    path = tmp_path / "combined.npz"
+    monitor.save(path)
+    loaded = load_monitor(path)
+    assert loaded.combination.statistic == "-q_gap" and loaded.design == "step features + -q_gap"
+    test = load_corpus([SAMPLES / "cartpole" / "test"]).subset(range(60))
+    curves = loaded.risk_curves(test)
+    assert (curves.value(COMBINED) == monitor.risk_curves(test).value(COMBINED)).all()
+    first = first_alarm_steps(test, rule_flags(curves, loaded.rule))
+    assert (first >= 0).any()  # the rule fires somewhere, so the comparison below means something
+    online = loaded.online()
+    for e in range(test.n_episodes):
+        online.start_episode()
+        risks = [online.step(q) for q in test.q_values[test.episode_slice(e)]]
+        assert risks[-1].first_alarm_step == (None if first[e] < 0 else first[e])
+    monitor.combination = None  # a rule on the combination without one in the file
+    monitor.save(tmp_path / "lacking.npz")
+    with pytest.raises(MonitorError, match="combination the file does not hold"):
+        load_monitor(tmp_path / "lacking.npz")
 
 
 def test_online_features_equal_batch_rows(cartpole_small) -> None:

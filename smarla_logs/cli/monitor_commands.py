@@ -101,7 +101,7 @@ def print_fit(fitted) -> None:
     kind = (
         f"{info.features} features, {info.n_trees} trees"
         if info.model == "smarla"
-        else f"hybrid model on its {info.features} features, {info.n_trees} boosted trees"
+        else f"hybrid model on its {monitor.design}, {info.n_trees} boosted trees"
     )
     level = (
         f"d={info.d:.4g}, {monitor.n_states} abstract states"

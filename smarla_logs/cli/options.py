@@ -67,8 +67,9 @@ TrainOnOption = Annotated[
 ModelOption = Annotated[
     Model,
     typer.Option(
-        help="hybrid (default): one boosted model over abstract-state risk and the Q-values' "
-        "own signals, or a simpler design where its fit episodes say it warns better; smarla: "
+        help="hybrid (default): a boosted model on the Q-values combined with the best single "
+        "Q statistic, or the design its fit episodes say warns earlier (the model alone, the "
+        "model with abstract-state risk, the statistic alone); smarla: "
         "the paper's forest over abstract states (README: Results compares them)"
     ),
 ]

@@ -75,7 +75,7 @@ def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, ra
         monitor, statistic = BoostedMonitor.fit_design(fit, d, HYBRID, seed, rate)
         return Scorer(
             lambda c: monitor.risk_curves(c).value(statistic),
-            f"{monitor.feature_set} features, rule on {statistic}",
+            f"{monitor.design}, rule on {statistic}",
             monitor.info.feature_importance,
         )
     if name == "step-classifier":
