@@ -285,8 +285,8 @@ class BoostedMonitor:
         if self.abstraction is not None:
             arrays["vocabulary"] = self.abstraction.vocabulary
             arrays |= self.risk.to_arrays()
-        header = {"format": MONITOR_FORMAT, "info": asdict(self.info),
-                  "n_features": len(feature_names(self.info.n_actions, self.feature_set))}  # fmt: skip
+        n_features = len(feature_names(self.info.n_actions, self.feature_set))
+        header = {"format": MONITOR_FORMAT, "info": asdict(self.info), "n_features": n_features}
         if self.combination is not None:
             header["combined_with"] = self.combination.statistic
             arrays |= self.combination.to_arrays()
@@ -354,8 +354,10 @@ class Combination:
         return (model + own / len(self.statistic_maxima)) / 2
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"combined_model_maxima": self.model_maxima,
-                "combined_statistic_maxima": self.statistic_maxima}  # fmt: skip
+        return {
+            "combined_model_maxima": self.model_maxima,
+            "combined_statistic_maxima": self.statistic_maxima,
+        }
 
     @classmethod
     def from_arrays(cls, statistic, arrays: dict) -> Combination:
