@@ -350,8 +350,10 @@ class Combination:
 
     def value(self, p: np.ndarray, values: np.ndarray) -> np.ndarray:
         model = np.searchsorted(self.model_maxima, p, side="right") / len(self.model_maxima)
-        own = np.searchsorted(self.statistic_maxima, values, side="right")
-        return (model + own / len(self.statistic_maxima)) / 2
+        own = np.searchsorted(self.statistic_maxima, values, side="right") / len(
+            self.statistic_maxima
+        )
+        return (model + own) / 2
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {
