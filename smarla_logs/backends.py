@@ -64,7 +64,11 @@ class Processes:
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
         arguments = [(item,) if shared is None else (shared, item) for item in items]
-        pool = ProcessPoolExecutor(min(self.cpus, len(items)), mp_context=context)
+        workers = min(self.cpus, len(items))
+        threads = max(1, usable_cpus() // workers)
+        pool = ProcessPoolExecutor(
+            workers, mp_context=context, initializer=limit_native_threads, initargs=(threads,)
+        )
         try:
             futures = {pool.submit(fn, *args): i for i, args in enumerate(arguments)}
             for future in as_completed(futures):
@@ -79,6 +83,24 @@ class Processes:
 
     def close(self) -> None:
         pass
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (a container's affinity can be fewer than the machine's)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def limit_native_threads(threads: int) -> None:
+    """A worker's share of the CPUs for native thread pools (OpenMP in gradient boosting,
+    BLAS): each would otherwise start one thread per CPU, and several workers' spinning
+    threads on the same cores slow everything down several times over."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # libraries loaded later
+    import sklearn.ensemble  # noqa: F401  (loads the OpenMP runtime, so the limit reaches it)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(threads)
 
 
 class RayBackend:

@@ -9,7 +9,8 @@ is the combination: the model on the step features and the best single Q statist
 on the scale of the safe episodes' maxima, averaged (`Combination`); it keeps most of what either
 signal alone catches, so it stays near the better of the two simple baselines whichever that is.
 A single statistic, the step model alone or the model on all features replaces it only where
-the fit episodes show it warns earlier beyond the noise (one standard error).
+the fit episodes show it warns earlier beyond the noise of so many comparisons
+(`replacement_margin`).
 
 Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
 and the state risks come from the fit part, the alarm rule is calibrated on the other part
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from statistics import NormalDist
 
 import numpy as np
 from sklearn.ensemble import HistGradientBoostingClassifier
@@ -386,13 +388,14 @@ def choose_design(
     statistics as they are, each calibrated to the budget on those episodes. The measure is
     the expected lead: the share of an unsafe episode left at its alarm, a missed one counting
     0, averaged over the unsafe episodes (recall and earliness trade off). Another design
-    replaces the default only when its lead beats the default's by more than one standard error
-    (of their paired difference over the unsafe episodes), and among those the simplest within
-    one standard error of the best is taken. Why the combination is the default: with few
-    unsafe episodes the fit episodes often cannot tell a statistic from the step model, and
-    picking either on noise loses what the other catches (a learnt score is noisy at the top,
-    where a false-alarm budget bites; a statistic tends to fire late); the combination keeps
-    most of both. The calibration episodes take no part in this choice."""
+    replaces the default only when its lead beats the default's by more than
+    `replacement_margin` standard errors (of their paired difference over the unsafe
+    episodes), and among those the simplest within one standard error of the best is taken.
+    Why the combination is the default: with few unsafe episodes the fit episodes often cannot
+    tell a statistic from the step model, and picking either on noise loses what the other
+    catches (a learnt score is noisy at the top, where a false-alarm budget bites; a statistic
+    tends to fire late); the combination keeps most of both. The calibration episodes take no
+    part in this choice."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
         return Design(STEP, STATISTIC), None
     # In order of simplicity: a statistic has one threshold, the step model a few features.
@@ -411,14 +414,25 @@ def choose_design(
 
 
 def hedged_choice(default, leads: dict[Design, np.ndarray]) -> Design:
-    """`default` unless other keys' leads beat its lead by more than one standard error; then
-    the simplest of those (`one_standard_error_choice`)."""
+    """`default` unless other keys' leads beat its lead by more than `replacement_margin`
+    standard errors; then the simplest of those (`one_standard_error_choice`)."""
+    margin = replacement_margin(len(leads) - 1)
     better = {
         key: lead
         for key, lead in leads.items()
-        if key != default and not _within_one_error(lead, leads[default])
+        if key != default and not _beats_by_at_most(lead, leads[default], margin)
     }
     return one_standard_error_choice(better) if better else default
+
+
+def replacement_margin(alternatives: int) -> float:
+    """Standard errors by which one of `alternatives` designs must beat the default to replace
+    it. One alternative: one error (a design no better than the default passes by noise about
+    16% of the time). Against several, the best of them passes by noise far more often (six
+    independent ones: about 65%), so the margin grows until the chance that any of them does
+    is that same 16% (Sidak's correction)."""
+    normal = NormalDist()
+    return normal.inv_cdf(normal.cdf(1.0) ** (1 / max(alternatives, 1)))
 
 
 def episode_leads(values: np.ndarray, fitting: Corpus, rate: float) -> np.ndarray:
@@ -434,17 +448,17 @@ def one_standard_error_choice(leads: dict[Design, np.ndarray]) -> Design:
     the best's, the error of their paired difference over the same episodes."""
     best = max(leads, key=lambda key: leads[key].mean())
     for key, lead in leads.items():
-        if _within_one_error(leads[best], lead):
+        if _beats_by_at_most(leads[best], lead):
             return key
     return best
 
 
-def _within_one_error(lead: np.ndarray, other: np.ndarray) -> bool:
-    """Whether `lead` beats `other` by at most one standard error of their paired difference
-    (or not at all)."""
+def _beats_by_at_most(lead: np.ndarray, other: np.ndarray, errors: float = 1.0) -> bool:
+    """Whether `lead` beats `other` by at most `errors` standard errors of their paired
+    difference (or not at all)."""
     difference = lead - other
     error = difference.std(ddof=1) / np.sqrt(len(difference)) if len(difference) > 1 else 0.0
-    return difference.mean() <= error
+    return difference.mean() <= errors * error
 
 
 def _out_of_fold(fitting: Corpus, d: float | None, feature_set: str, seed: int) -> np.ndarray:

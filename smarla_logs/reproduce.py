@@ -33,7 +33,7 @@ DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluatio
 # Per-stage code versions: bump a stage's number when its code changes what it writes, and
 # every cached run of that stage reruns. Version 1 adds nothing to a key, so stamps written
 # before versions existed stay valid. compare 2: the hybrid's combined design.
-STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 2}
+STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 3}
 COMPARISON_SEEDS = (0, 1, 2, 3, 4)
 
 

@@ -53,3 +53,19 @@ def test_a_damaged_log_among_many_stops_the_replay_with_one_line(monitor_file, t
     assert run.returncode == 1, run.stderr
     lines = run.stderr.strip().splitlines()
     assert lines == [f"error: {logs / 'zz-broken.mcap'}: not an MCAP file (bad magic bytes)"]
+
+
+def openmp_threads(_item) -> list[int]:
+    """In a worker: the OpenMP thread pools' sizes (gradient boosting's trees use them)."""
+    import sklearn.ensemble  # noqa: F401
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "openmp"]
+
+
+def test_local_workers_share_the_cpus_among_their_native_threads():
+    """Two workers on N CPUs start N/2 OpenMP threads each, not N each (oversubscribed
+    spinning threads made two hybrid fits side by side several times slower)."""
+    sizes = backends.Processes(jobs=2).map(openmp_threads, [0, 1])
+    expected = max(1, backends.usable_cpus() // 2)
+    assert all(size and set(size) == {expected} for size in sizes), sizes

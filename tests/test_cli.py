@@ -41,7 +41,8 @@ def test_misuse(results, misuse) -> None:
     )
 
 
-def smarla(*args, folder=None):
+def smarla(*args, timeout=600):
+    """`smarla ARGS` in a subprocess; `timeout` only guards against a hang."""
     from cli_misuses import REPO, smarla_command
 
     env = {**os.environ, "COLUMNS": "400"}
@@ -51,7 +52,7 @@ def smarla(*args, folder=None):
         text=True,
         cwd=REPO,
         env=env,
-        timeout=600,
+        timeout=timeout,
     )
 
 
@@ -142,7 +143,8 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
     import pandas as pd
 
     out = tmp_path / "analysis"
-    result = smarla("analyse", "sample_logs", "--out", out)
+    # Five minutes on an idle machine, several times that on a loaded one: a generous hang guard.
+    result = smarla("analyse", "sample_logs", "--out", out, timeout=2400)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.case) == {"cartpole", "mountaincar", "highway"}

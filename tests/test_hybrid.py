@@ -22,6 +22,7 @@ from smarla_logs.hybrid import (
     Combination,
     hedged_choice,
     one_standard_error_choice,
+    replacement_margin,
 )
 from smarla_logs.monitor import SafetyMonitor, load_monitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
@@ -99,6 +100,21 @@ def test_hedged_choice_keeps_the_default_unless_others_beat_it_beyond_noise() ->
     slightly = default + 20 + noise - noise.mean() + 0.3  # 0.3 better, its error ~0.7
     clear = {"statistic": default + 20, "model": slightly}
     assert hedged_choice("combined", clear | {"combined": default}) == "statistic"
+
+
+def test_replacing_the_default_needs_more_evidence_against_more_alternatives() -> None:
+    assert replacement_margin(1) == pytest.approx(1.0)
+    margins = [replacement_margin(k) for k in range(1, 8)]
+    assert margins == sorted(margins) and margins[-1] < 2.5
+    # A gain of 1.5 standard errors: enough against one alternative, noise among six.
+    rng = np.random.default_rng(2)
+    default = rng.uniform(0, 100, 200)
+    noise = rng.normal(0, 10, 200)
+    noise -= noise.mean()
+    gain = default + noise + 1.5 * noise.std(ddof=1) / np.sqrt(200)
+    assert hedged_choice("combined", {"model": gain, "combined": default}) == "model"
+    others = {f"statistic {k}": default - 10 for k in range(5)}
+    assert hedged_choice("combined", others | {"model": gain, "combined": default}) == "combined"
 
 
 def test_combination_is_high_when_either_signal_is_unusual_for_a_safe_episode() -> None:
