@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,11 +19,13 @@ pytestmark = pytest.mark.slow  # records episodes with real agents
 
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
+    # Wide: rich wraps messages at 80 columns, where a long tmp path splits a phrase in two.
     return subprocess.run(
         [sys.executable, "-m", "smarla_logs.cli", *args],
         capture_output=True,
         text=True,
         timeout=600,
+        env={**os.environ, "COLUMNS": "400"},
     )
 
 
