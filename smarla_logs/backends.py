@@ -96,11 +96,10 @@ def limit_native_threads(threads: int) -> None:
     """A worker's share of the CPUs for native thread pools (OpenMP in gradient boosting,
     BLAS): each would otherwise start one thread per CPU, and several workers' spinning
     threads on the same cores slow everything down several times over."""
-    os.environ["OMP_NUM_THREADS"] = str(threads)  # libraries loaded later
-    import sklearn.ensemble  # noqa: F401  (loads the OpenMP runtime, so the limit reaches it)
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # read by OpenMP when a task first loads it
     from threadpoolctl import threadpool_limits
 
-    threadpool_limits(threads)
+    threadpool_limits(threads)  # those already loaded (numpy's BLAS)
 
 
 class RayBackend:
