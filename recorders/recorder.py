@@ -30,6 +30,7 @@ from smarla_logs.storage import filesystem, is_url, upload
 from .agents import CallableAgent, QAgent, load_agent
 from .cases import get_case
 from .cases.base import CaseStudy
+from .resume import complete_shard
 from .rollout import EpisodeSummary, Start, checked_q, greedy_episode, reset_env, start_json
 
 
@@ -146,7 +147,10 @@ def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) ->
         raise RecordingError(f"{out_dir}: not a folder")
     existing = [s.path.name for s in shards if s.path.exists()]
     if existing and not overwrite:
-        raise RecordingError(f"{out_dir}: {existing[0]} already exists (use --overwrite)")
+        raise RecordingError(
+            f"{out_dir}: {existing[0]} already exists (--overwrite replaces, --resume keeps "
+            "complete files)"
+        )
     probe = out_dir / ".smarla-write-test"
     try:
         probe.write_bytes(b"")
@@ -344,6 +348,8 @@ def record(
     scenes: bool = True,
     backend: str | None = None,
     address: str | None = None,
+    resume: bool = False,
+    on_note: Callable[[str], None] | None = None,
 ) -> list[Path | str]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
@@ -351,26 +357,65 @@ def record(
     log's size; the monitor never reads it). Parallel jobs need a case and agent a worker can
     rebuild (see worker_refs); when they cannot be, recording runs in one process and
     `on_warning` says why. backend="ray" runs the shards as Ray tasks (on the cluster at
-    `address`, or a local instance of `jobs` CPUs); `out_dir` may be a URL."""
+    `address`, or a local instance of `jobs` CPUs); `out_dir` may be a URL. resume=True keeps
+    the files an earlier run of this same recording left complete (resume.py), records the
+    rest, and reports the kept episodes to `on_episode` too and the kept files to `on_note`."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
     if starts is not None and len(starts) < n_episodes:
         raise RecordingError(f"{len(starts)} start states for {n_episodes} episodes")
+    if resume and (is_url(out_dir) or starts is not None):
+        raise RecordingError(
+            "--resume needs a local --out folder and no --start-states (a log does not say "
+            "which start an episode used, so kept files could not be checked)"
+        )
     out_dir = out_dir if is_url(out_dir) else Path(out_dir)
     agent_path = str(agent) if isinstance(agent, str | Path) else None
     loaded = load_agent(agent) if agent_path is not None else agent
     env = case.make_env()
     try:  # fail before any file or worker exists
-        check_agent_fits(case.resolved(env), loaded, env)
+        resolved = case.resolved(env)
+        check_agent_fits(resolved, loaded, env)
     finally:
         env.close()
     shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts, scenes)
-    prepare_output(out_dir, shards, overwrite)
-    if backend is not None and backend != "processes":
-        return _record_on_backend(
-            case, loaded, agent_path, shards, backend, jobs, address, on_episode
+    kept = _complete_shards(resolved, loaded, shards) if resume else {}
+    todo = [shard for index, shard in enumerate(shards) if index not in kept]
+    prepare_output(out_dir, todo, overwrite or resume)
+    if kept and on_note:
+        episodes = sum(len(flags) for flags in kept.values())
+        on_note(f"kept {len(kept)} complete file(s) of an earlier run ({episodes} episodes)")
+    for flags in kept.values():
+        for unsafe in flags:
+            if on_episode:
+                on_episode(bool(unsafe))
+    if todo:
+        _record_shards(
+            case, loaded, agent_path, todo, jobs, on_episode, on_warning, backend, address
         )
+    return [shard.upload_to or shard.path for shard in shards]
+
+
+def _complete_shards(case: CaseStudy, agent: QAgent, shards: list[Shard]) -> dict:
+    """shard index -> unsafe flags, for the shards whose files can be kept as they are."""
+    expected = recording_metadata(case, agent)
+    has_scene = case.scene_per_step is not None or case.scene_of_states is not None
+    kept = {}
+    for index, shard in enumerate(shards):
+        flags = complete_shard(shard, expected, shard.with_scene and has_scene)
+        if flags is not None:
+            kept[index] = flags
+    return kept
+
+
+def _record_shards(
+    case, loaded, agent_path, shards, jobs, on_episode, on_warning, backend, address
+):
+    """Records the shards here, in local worker processes or on a backend."""
+    if backend is not None and backend != "processes":
+        _record_on_backend(case, loaded, agent_path, shards, backend, jobs, address, on_episode)
+        return
     jobs = max(1, min(jobs, len(shards)))
     case_ref = agent_ref = None
     if jobs > 1:
@@ -380,15 +425,14 @@ def record(
                 on_warning(f"recording in one process: {reason}")
             jobs = 1
     if jobs == 1:
-        return [
+        for shard in shards:
             record_shard(
                 case,
                 loaded,
                 shard,
                 on_episode=(lambda s: on_episode(s.unsafe)) if on_episode else None,
             )
-            for shard in shards
-        ]
+        return
     context = multiprocessing.get_context("spawn")
     queue = context.SimpleQueue()
 
@@ -412,4 +456,3 @@ def record(
             future.result()  # re-raises a worker's RecordingError here
     drain()
     queue.close()
-    return [shard.upload_to or shard.path for shard in shards]

@@ -442,10 +442,14 @@ def reproduce(
                 done[0] += 1
                 progress(description, done[0], n)
 
-            record_episodes(
-                case_name, agent_path, n, seed, folder, jobs=jobs, overwrite=True,
-                on_episode=on_episode,
+            # Resumed, in files of 100 episodes: a run killed during a long recording (a case
+            # at the paper's scale can take hours on 2 cores) keeps what it had finished.
+            files = record_episodes(
+                case_name, agent_path, n, seed, folder, shard_size=100, jobs=jobs, resume=True,
+                on_episode=on_episode, on_note=lambda line: log(f"{description}: {line}"),
             )  # fmt: skip
+            for stale in set(folder.glob("*.mcap")) - set(files):  # of another size or layout
+                stale.unlink()
 
         def train_fresh(target, study=study):
             total = study.recipe.total_steps

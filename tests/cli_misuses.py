@@ -16,7 +16,7 @@ SAMPLE = "sample_logs/cartpole/train"
 
 @dataclass(frozen=True)
 class Misuse:
-    args: str  # {tmp} is a scratch folder holding afile, logs.mcap, monitor.npz
+    args: str  # {tmp}: a scratch folder holding afile, starts.json, logs.mcap, monitor.npz
     exit_code: int
     says: str  # must appear in what it prints
 
@@ -85,6 +85,12 @@ MISUSES = [
         "largest episode id",
     ),
     Misuse("record cartpole --out {tmp}/x --jobs 0", 2, "greater than or equal to 1"),
+    Misuse("record cartpole --out {tmp}/x --resume --overwrite", 2, "give one"),
+    Misuse(
+        "record cartpole --out {tmp}/x --resume --start-states {tmp}/starts.json",
+        1,
+        "--resume needs a local --out folder and no --start-states",
+    ),
     Misuse("reproduce --out {tmp}/run --scale huge", 2, "'huge' is not one of"),
     Misuse("reproduce --out {tmp}/run --case pong", 2, "'pong' is not one of"),
     Misuse("inspect {tmp}/missing.mcap", 1, "missing.mcap: no such file"),
@@ -98,7 +104,8 @@ def smarla_command() -> list[str]:
 
 
 def prepare(folder: Path) -> None:
-    """afile (not a log), logs.mcap (a small synthetic corpus) and monitor.npz."""
+    """afile (not a log), starts.json (one Cart-Pole start), logs.mcap (a small synthetic
+    corpus) and monitor.npz."""
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic import write_log
 
@@ -106,6 +113,7 @@ def prepare(folder: Path) -> None:
     from smarla_logs.monitor import SafetyMonitor
 
     (folder / "afile").write_text("not a log")
+    (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
     SafetyMonitor.fit(load_corpus([logs]), 5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
 

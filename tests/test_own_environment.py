@@ -1,10 +1,10 @@
 """A case the project does not ship (tests/acrobot_plugin.py: Acrobot-v1, a numpy agent, a speed
 limit), through each way in: the generic CLI route, a plug-in case, and the recording wrapper in
-a user's own loop; then trained, replayed, evaluated and visualised with no package change."""
+a user's own loop. Trained, replayed, evaluated and visualised with no package change: the run of
+docs/your-own-environment.md (tests/test_your_own_environment_doc.py) does that on Acrobot."""
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import subprocess
@@ -114,34 +114,6 @@ def test_the_three_routes_log_the_same_episodes(three_routes) -> None:
     )
     assert from_plugin.frames[0][5] == from_wrapper.frames[0][5]
     assert read_scenes(sorted(three_routes["generic"].glob("*.mcap"))[0]).empty
-
-
-@pytest.mark.slow
-def test_an_unshipped_case_is_trained_replayed_evaluated_and_drawn(tmp_path) -> None:
-    """No line of the package knows Acrobot: the analyser works from the logs alone."""
-    common = ("--agent", "acrobot_plugin:q_values", "--jobs", "2", "--shard-size", "100")
-    smarla("record", "acrobot_plugin:CASE", "--episodes", "200", "--out", str(tmp_path / "train"),
-           *common)  # fmt: skip
-    smarla("record", "acrobot_plugin:CASE", "--episodes", "60", "--seed", "1000000",
-           "--out", str(tmp_path / "test"), *common)  # fmt: skip
-    monitor = tmp_path / "acrobot.npz"
-    smarla("train", str(tmp_path / "train"), "--out", str(monitor))
-    smarla("replay", str(monitor), str(tmp_path / "test"), "--out", str(tmp_path / "replay"))
-    assert (tmp_path / "replay" / "risk.parquet").is_file()
-    smarla("evaluate", str(monitor), str(tmp_path / "test"), "--out", str(tmp_path / "report"))
-    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
-    assert summary["case"] == "acrobot"
-    shown = smarla("viz", str(monitor), str(tmp_path / "test"), "--out", str(tmp_path / "a.rrd"),
-                   "--pictures", str(tmp_path / "pictures"))  # fmt: skip
-    assert "no scene" not in shown.stdout
-    assert len(list((tmp_path / "pictures").glob("acrobot-episode*.png"))) >= 2
-    printed = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "print", str(tmp_path / "a.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert printed.returncode == 0 and "scene/dynamic/lines" in printed.stdout
 
 
 # -- checks before the first step -------------------------------------------------------------

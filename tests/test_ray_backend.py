@@ -22,7 +22,8 @@ from smarla_logs.monitor import SafetyMonitor, load_monitor
 from smarla_logs.partitioned import read_risk
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
-pytestmark = pytest.mark.slow
+# One worker under pytest -n: one local Ray instance for the module.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 TESTS = Path(__file__).parent
 REPO = TESTS.parent

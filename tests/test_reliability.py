@@ -638,6 +638,57 @@ def test_sigkill_of_a_parallel_recording_leaves_no_process(tmp_path, cartpole_ag
     )
 
 
+@pytest.mark.slow
+def test_resume_keeps_complete_files_and_records_the_rest(
+    tmp_path: Path, cartpole_agent: Path
+) -> None:
+    import dataclasses
+
+    from recorders.recorder import record, recording_metadata
+    from recorders.resume import complete_shard
+
+    whole = record("cartpole", cartpole_agent, 8, 5, tmp_path / "whole", shard_size=2)
+    out = tmp_path / "resumed"
+    first = record("cartpole", cartpole_agent, 8, 5, out, shard_size=2)
+    # What a killed run and stray edits leave: file 1 without its scene, file 2 of other
+    # seeds, file 3 cut short. Only file 0 is what this recording would write.
+    (no_scene,) = record("cartpole", cartpole_agent, 2, 7, tmp_path / "n", scenes=False)
+    no_scene.replace(first[1])
+    (other_seeds,) = record("cartpole", cartpole_agent, 2, 40, tmp_path / "o")
+    other_seeds.replace(first[2])
+    first[3].write_bytes(first[3].read_bytes()[: first[3].stat().st_size // 2])
+    kept_stamp = first[0].stat().st_mtime_ns
+    seen, notes = [], []
+    files = record(
+        "cartpole", cartpole_agent, 8, 5, out, shard_size=2, resume=True,
+        on_episode=seen.append, on_note=notes.append,
+    )  # fmt: skip
+    assert [p.read_bytes() for p in files] == [p.read_bytes() for p in whole]
+    assert first[0].stat().st_mtime_ns == kept_stamp, "a complete file is kept, not rewritten"
+    assert notes == ["kept 1 complete file(s) of an earlier run (2 episodes)"]
+    assert len(seen) == 8 and sum(seen) == int(load_corpus([out]).unsafe.sum())
+    # Another agent's file at the same seeds is not kept either.
+    from recorders.agents import load_agent
+    from recorders.cases import get_case
+    from recorders.recorder import plan_shards
+
+    case = get_case("cartpole")
+    shard = plan_shards(case, 2, 5, out, 2)[0]
+    expected = recording_metadata(case, load_agent(cartpole_agent))
+    assert complete_shard(shard, expected, logs_scene=True) is not None
+    other_agent = dataclasses.replace(expected, agent_sha256="0" * 64)
+    assert complete_shard(shard, other_agent, logs_scene=True) is None
+    document_row(
+        "a killed recording rerun with `--resume` (files: one complete, one cut short, one of "
+        "other seeds, one without its scene)",
+        "1",
+        "the complete file kept as it was (not rewritten), the three others recorded again; "
+        "the folder byte-identical to an uninterrupted recording; another agent's file is "
+        "never kept",
+        "nothing",
+    )
+
+
 class FullDisk:
     """A file that accepts `budget` bytes, then fails like a full disk."""
 

@@ -4,6 +4,7 @@ ship. A step that fails fails the test, so the doc cannot drift from the tool.""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -56,9 +57,18 @@ def test_the_doc_runs_from_zero_to_a_report_and_a_recording(tmp_path) -> None:
             )
             shown = command if isinstance(command, str) else body[:80]
             assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
-    assert (tmp_path / "report" / "index.md").is_file()
+    # No line of the package knows Acrobot: the analyser worked from the logs alone.
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert summary["case"] == "acrobot"
     assert (tmp_path / "replay" / "risk.parquet").is_file()
     for rrd in ("acrobot.rrd", "acrobot-scene.rrd", "my-loop.rrd"):
         assert (tmp_path / rrd).stat().st_size > 0
-    assert list((tmp_path / "pictures-scene").glob("acrobot-episode*.png"))
+    assert len(list((tmp_path / "pictures-scene").glob("acrobot-episode*.png"))) >= 2
+    printed = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "print", str(tmp_path / "acrobot-scene.rrd")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert printed.returncode == 0 and "scene/dynamic/lines" in printed.stdout
     assert (tmp_path / "my-loop.mcap").is_file()

@@ -71,6 +71,13 @@ def record(
         int, typer.Option(min=1, help="parallel recording processes (or local Ray CPUs)")
     ] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            help="keep the files an earlier, interrupted run of this same recording left "
+            "complete (same case, agent, library versions and seeds) and record the rest"
+        ),
+    ] = False,
     scene: Annotated[
         bool,
         typer.Option(
@@ -89,6 +96,11 @@ def record(
     from recorders.recorder import record as record_episodes
 
     check_address(backend, address)
+    if resume and overwrite:
+        raise typer.BadParameter(
+            "--resume keeps complete files, --overwrite replaces them: give one",
+            param_hint="'--resume'",
+        )
     study = _case_from_options(case, env, env_config, unsafe_when, name)
     starts = load_starts(start_states) if start_states is not None else None
     if episodes is None:
@@ -125,6 +137,8 @@ def record(
             shard_size=shard_size,
             jobs=jobs,
             overwrite=overwrite,
+            resume=resume,
+            on_note=lambda line: console.print(line),
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
