@@ -23,7 +23,6 @@ def results(tmp_path_factory):
     return folder, dict(zip(MISUSES, outcomes, strict=True))
 
 
-@pytest.mark.xdist_group("cli-misuses")  # one worker runs them all from one `results`
 @pytest.mark.parametrize("misuse", MISUSES, ids=[m.args or "(nothing)" for m in MISUSES])
 def test_misuse(results, misuse) -> None:
     folder, outcomes = results

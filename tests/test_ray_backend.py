@@ -22,8 +22,7 @@ from smarla_logs.monitor import SafetyMonitor, load_monitor
 from smarla_logs.partitioned import read_risk
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
-# One worker under pytest -n: one local Ray instance for the module.
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
+pytestmark = pytest.mark.slow
 
 TESTS = Path(__file__).parent
 REPO = TESTS.parent
