@@ -59,7 +59,7 @@ def test_the_doc_runs_from_zero_to_a_report_and_a_recording(tmp_path) -> None:
             assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
     # No line of the package knows Acrobot: the analyser worked from the logs alone.
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
-    assert summary["case"] == "acrobot"
+    assert summary["case"] == "acrobot" and (tmp_path / "report" / "index.md").is_file()
     assert (tmp_path / "replay" / "risk.parquet").is_file()
     for rrd in ("acrobot.rrd", "acrobot-scene.rrd", "my-loop.rrd"):
         assert (tmp_path / rrd).stat().st_size > 0
