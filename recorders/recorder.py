@@ -386,9 +386,9 @@ def record(
     if kept and on_note:
         episodes = sum(len(flags) for flags in kept.values())
         on_note(f"kept {len(kept)} complete file(s) of an earlier run ({episodes} episodes)")
-    for flags in kept.values():
-        for unsafe in flags:
-            if on_episode:
+    if on_episode:
+        for flags in kept.values():
+            for unsafe in flags:
                 on_episode(bool(unsafe))
     if todo:
         _record_shards(

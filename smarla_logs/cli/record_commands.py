@@ -138,7 +138,7 @@ def record(
             jobs=jobs,
             overwrite=overwrite,
             resume=resume,
-            on_note=lambda line: console.print(line),
+            on_note=console.print,
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
