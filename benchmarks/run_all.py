@@ -3,6 +3,7 @@
 python benchmarks/run_all.py            # prints a Markdown table for benchmarks/README.md
 python benchmarks/run_all.py ray        # only the Ray backend's rows
 python benchmarks/run_all.py recording  # only the recording overhead's rows
+python benchmarks/run_all.py train      # only the default train against its floor
 """
 
 from __future__ import annotations
@@ -322,9 +323,10 @@ def batched_sklearn_replay(forest, states: np.ndarray, offsets: np.ndarray) -> n
 
 
 def level_search_corpus(episodes: int = 2200) -> Path:
-    """A paper-size Cart-Pole training corpus: SMARLA_BENCH_CORPUS, or recorded once (~1 min)."""
+    """A Cart-Pole training corpus of the shipped agent's seeds 0..N-1: SMARLA_BENCH_CORPUS
+    (for 2,200 episodes), or recorded once (~1 min per 2,000 episodes)."""
     given = os.environ.get("SMARLA_BENCH_CORPUS")
-    if given:
+    if given and episodes == 2200:
         return Path(given)
     folder = Path(os.environ["SMARLA_CACHE_DIR"]) / f"cartpole-{episodes}"
     if not folder.is_dir():
@@ -355,6 +357,55 @@ def bench_level_search() -> None:
             f"paper RQ4 search {paper:.0f} s",
             f"{calibrated:.0f} s",
             f"{calibrated / paper:.2f}x RQ4 (target <= 180 s)",
+        )
+    )
+
+
+def floor_fit(corpus) -> None:
+    """The floor of any hybrid design (issue 26): one HistGradientBoostingClassifier with
+    scikit-learn's defaults on every step's (Q-vector, t, Q-gap) of the same episodes."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    from smarla_logs.step_features import STEP, step_features
+
+    rows = step_features(corpus.q_values, corpus.offsets, STEP)
+    HistGradientBoostingClassifier(random_state=0).fit(rows, corpus.unsafe[corpus.step_episode])
+
+
+def bench_train(sizes=(60, 800, 5000), repeat: int = 3) -> None:
+    """The default `smarla train` (api.fit: design, level where needed, calibration) against
+    the floor fit on the same episodes, alternated `repeat` times (best of each), on the first
+    N episodes of a 5,000-episode Cart-Pole corpus; and its cost per episode, to see it grow
+    no faster than linearly."""
+    from smarla_logs import api
+
+    corpus = load_corpus([level_search_corpus(max(sizes))])
+    per_episode = {}
+    for size in sizes:
+        part = corpus.subset(range(size))
+        fits, floors = [], []
+        for _ in range(repeat):
+            floors.append(best_of(lambda part=part: floor_fit(part), 1))
+            fits.append(best_of(lambda part=part: api.fit(part), 1))
+        fit, floor = min(fits), min(floors)
+        per_episode[size] = fit / size
+        design = api.fit(part).monitor
+        what = getattr(design, "design", "smarla")
+        ROWS.append(
+            (
+                f"default train, {size} Cart-Pole episodes ({part.n_steps} steps; chose {what})",
+                f"floor fit {floor:.2f} s",
+                f"{fit:.2f} s ({fit / size * 1000:.1f} ms per episode)",
+                f"{fit / floor:.1f}x floor (target <= 15x)",
+            )
+        )
+    growth = per_episode[max(sizes)] / per_episode[min(sizes)]
+    ROWS.append(
+        (
+            "default train, growth with episodes",
+            f"time per episode at {min(sizes)} episodes",
+            f"at {max(sizes)}: {growth:.2f}x",
+            "target <= 1x (no faster than linear)",
         )
     )
 
@@ -400,11 +451,12 @@ def bench_hybrid(train, test) -> None:
 
 
 def main() -> None:
-    only = {"ray": bench_ray, "recording": bench_recording}
+    only = {"ray": bench_ray, "recording": bench_recording, "train": bench_train}
     if sys.argv[1:] and sys.argv[1] in only:  # python benchmarks/run_all.py ray|recording
         only[sys.argv[1]]()
         print_rows()
         return
+    bench_train()
     bench_level_search()
     train = load_corpus([SAMPLES / "cartpole" / "train"])
     # 1000 episodes to replay: the 300 test episodes and 700 training ones (the cost of a

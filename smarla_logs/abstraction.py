@@ -94,7 +94,19 @@ def _unique_keys_task(part: tuple[np.ndarray, float]) -> np.ndarray:
 
 
 def count_states(q_values: np.ndarray, d: float) -> int:
-    return len(np.unique(_row_bytes(abstract_keys(q_values, d))))
+    keys = abstract_keys(q_values, d)
+    if not len(keys):
+        return 0
+    # One integer per row (mixed radix) where the keys' ranges allow it, counted by a sort:
+    # several times faster than a unique over row bytes (the level search's bisection counts
+    # 40 times per level), and the same count.
+    low = np.array([column.min() for column in keys.T])  # per column: strided reductions
+    spans = np.array([column.max() for column in keys.T]) - low + 1  # along axis 0 are slow
+    if float(np.prod(spans.astype(np.float64))) >= 2**62:
+        return len(np.unique(_row_bytes(keys)))
+    radix = np.concatenate([np.cumprod(spans[::-1])[::-1][1:], [1]])
+    packed = np.sort((keys - low) @ radix)
+    return int(np.count_nonzero(packed[1:] != packed[:-1])) + 1
 
 
 def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 40) -> float:
@@ -109,3 +121,25 @@ def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 4
         else:
             high = middle
     return float(np.exp(high))
+
+
+# The calibrated level search's range, by vocabulary size (evaluation/warning_level_search.py).
+MIN_STATES, MAX_STATES, COARSE_POINTS = 100, 100_000, 7
+
+
+def distinct_rows(q_values: np.ndarray) -> int:
+    return len(np.unique(q_values, axis=0))
+
+
+def coarse_state_counts(distinct: int) -> list[int]:
+    """The search's first vocabulary sizes: geometric from MIN_STATES to MAX_STATES, capped
+    by the number of distinct Q-vectors (`distinct`)."""
+    top = min(MAX_STATES, max(2, distinct))
+    sizes = np.geomspace(min(MIN_STATES, top), top, COARSE_POINTS).astype(int)
+    return [int(n) for n in np.unique(sizes)]
+
+
+def middle_state_count(distinct: int) -> int:
+    """The middle of the coarse sizes: the level a design is judged at before any search."""
+    counts = coarse_state_counts(distinct)
+    return counts[len(counts) // 2]

@@ -97,23 +97,23 @@ def fit(
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     train_on: str = "episodes",
     on_trial: Callable[[object], None] | None = None,
+    on_progress: Callable[[str, int, int, str], None] | None = None,
 ) -> FitResult:
-    """Chooses d by calibrated early warning when none is given, fits on 70% of the episodes,
-    calibrates the alarm rule on the rest; saves to `out` when given."""
+    """Fits on 70% of the episodes and calibrates the alarm rule on the rest; without d, the
+    level is chosen by calibrated early warning where the monitor's design reads abstract
+    states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
+    (phases "design" and "level")."""
     from .evaluation.rule_checks import rule_warnings
-    from .evaluation.warning_level_search import fit_calibrated
+    from .evaluation.warning_level_search import fit_default
 
     corpus = _corpus(logs)
-    search = None
     warnings = []
-    if d is None:
-        search = choose_level(
-            corpus, features, trees, seed, false_alarm_rate, train_on, model, on_trial
-        )
-        d = search.chosen_d
-        if search.at_edge:
-            warnings.append(level_edge_warning(search))
-    monitor = fit_calibrated(corpus, d, model, features, trees, seed, false_alarm_rate, train_on)
+    monitor, search = fit_default(
+        corpus, d, model, features, trees, seed, false_alarm_rate, train_on,
+        on_trial=on_trial, on_progress=on_progress,
+    )  # fmt: skip
+    if search is not None and search.at_edge:
+        warnings.append(level_edge_warning(search))
     if out is not None:
         try:
             monitor.save(Path(out))
@@ -122,7 +122,7 @@ def fit(
     report = monitor.info.holdout_report
     if "test_episodes" in report:
         held_out = corpus.subset(report["test_episodes"])
-        curves = monitor.risk_curves(held_out)
+        curves = monitor.calibration_curves or monitor.risk_curves(held_out)
         warnings += rule_warnings(monitor.rule, curves, held_out, "hold-out episodes")
     return FitResult(monitor, corpus, search, warnings, Path(out) if out is not None else None)
 
@@ -321,6 +321,7 @@ def analyse(
     train_on: str = "episodes",
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
+    on_progress: Callable[[str, int, int, str], None] | None = None,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
     visualise. A case that fails is reported in `failed` and the others go on."""
@@ -352,6 +353,7 @@ def analyse(
                 false_alarm_rate,
                 train_on,
                 on_trial,
+                on_progress,
             )
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             replayed = replay(fitted.monitor, test, case_out / "replay", threshold or 0.5)
@@ -371,8 +373,9 @@ def analyse(
     for name, result in results.items():
         summary = result.replayed.summary.copy()
         summary.insert(0, "case", name)
-        summary.insert(1, "d", result.fitted.monitor.info.d)
-        summary.insert(2, "abstract_states", result.fitted.monitor.n_states)
+        monitor = result.fitted.monitor
+        summary.insert(1, "d", monitor.info.d if monitor.n_states else float("nan"))
+        summary.insert(2, "abstract_states", monitor.n_states)
         rows.append(summary)
     table = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
     out.mkdir(parents=True, exist_ok=True)

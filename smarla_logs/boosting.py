@@ -49,7 +49,10 @@ class BoostedTrees:
         return self.feature.shape[0]
 
     @classmethod
-    def from_sklearn(cls, model) -> BoostedTrees:
+    def from_sklearn(cls, model, raw_thresholds=None) -> BoostedTrees:
+        """The trees of a fitted binary model; `raw_thresholds(features, thresholds)` maps
+        splits fitted on transformed rows back to the features' own values
+        (boost_fit.QuantileBins)."""
         if list(model.classes_) != [False, True]:
             raise ValueError(f"classes must be [False, True], got {model.classes_}")
         trees = [predictors[0].nodes for predictors in model._predictors]
@@ -67,7 +70,11 @@ class BoostedTrees:
             n = len(tree)
             inner = tree["is_leaf"] == 0
             feature[i, :n] = np.where(inner, tree["feature_idx"], 0)
-            threshold[i, :n] = np.where(inner, tree["num_threshold"], 0.0)
+            splits = tree["num_threshold"]
+            if raw_thresholds is not None:
+                splits = splits.copy()
+                splits[inner] = raw_thresholds(tree["feature_idx"][inner], splits[inner])
+            threshold[i, :n] = np.where(inner, splits, 0.0)
             left[i, :n] = np.where(inner, tree["left"], np.arange(n))
             right[i, :n] = np.where(inner, tree["right"], np.arange(n))
             value[i, :n] = np.where(inner, 0.0, tree["value"])

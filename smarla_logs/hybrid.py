@@ -8,9 +8,12 @@ Which design it becomes is up to the fit episodes (`choose_design`, out-of-fold)
 is the combination: the model on the step features and the best single Q statistic, each put
 on the scale of the safe episodes' maxima, averaged (`Combination`); it keeps most of what either
 signal alone catches, so it stays near the better of the two simple baselines whichever that is.
-A single statistic, the step model alone or the model on all features replaces it only where
-the fit episodes show it warns earlier beyond the noise of so many comparisons
-(`replacement_margin`).
+A single statistic, the step model alone (on sampled rows, or on every step with
+scikit-learn's defaults) or the model on all features replaces it only where the fit episodes
+show it warns earlier beyond the noise of so many comparisons (`replacement_margin`). Only the
+model on all features reads abstract states, so only it needs a level (`provisional_level`
+until a search, warning_level_search.fit_default, says otherwise). Fits are made cheap in
+boost_fit.py.
 
 Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
 and the state risks come from the fit part, the alarm rule is calibrated on the other part
@@ -25,16 +28,22 @@ classifier baseline of the comparison.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from statistics import NormalDist
 
 import numpy as np
-from sklearn.ensemble import HistGradientBoostingClassifier
-from sklearn.metrics import log_loss
 from sklearn.model_selection import StratifiedKFold, train_test_split
 
-from .abstraction import UNSEEN, QIrrelevanceAbstraction
+from .abstraction import (
+    UNSEEN,
+    QIrrelevanceAbstraction,
+    distinct_rows,
+    level_for_state_count,
+    middle_state_count,
+)
+from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosting import BoostedTrees
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
@@ -80,6 +89,15 @@ MIN_ROUNDS = 10
 SELECTION_FOLDS = 3
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
+EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
+# Progress of a fit: (phase, units of it done, units in all, what it is doing now); the
+# phases are "design" and "level".
+Progress = Callable[[str, int, int, str], None]
+DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
+
+
+def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
+    pass
 
 
 class BoostedMonitor:
@@ -96,6 +114,7 @@ class BoostedMonitor:
         self.abstraction = abstraction
         self.risk = risk
         self.combination = combination
+        self.calibration_curves: RiskCurves | None = None  # set by fit; not saved
 
     @property
     def feature_set(self) -> str:
@@ -114,6 +133,8 @@ class BoostedMonitor:
     def design(self) -> str:
         """What it became, in words (its feature set, and the statistic it is combined with)."""
         text = f"{self.feature_set} features"
+        if self.info.train_on == EVERY_STEP:
+            text += " on every step"
         return text + (f" + {self.combination.statistic}" if self.combination else "")
 
     # -- training -------------------------------------------------------------------------
@@ -127,11 +148,14 @@ class BoostedMonitor:
         holdout: float = 0.3,
         false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
         choose: bool = True,
+        on_progress: Progress | None = None,
     ) -> BoostedMonitor:
         """Fit on the split's fit part and calibrate on the rest (as SafetyMonitor.fit);
         false_alarm_rate=None or holdout=0 fits on every episode with the fixed P >= 0.5.
-        choose=False keeps the rule on the model's P (no `choose_statistic`: the level
-        search compares levels by the model alone, at a third of the cost)."""
+        choose=False keeps the rule on the model's P (no `choose_design`: the level search
+        compares levels by the model alone). With choose and no d, the designs are judged
+        with abstract states at `provisional_level`; a monitor that then uses abstract
+        states is at that level, for the caller's level search to start from."""
         if feature_set not in FEATURE_SETS:
             raise MonitorError(f"feature set must be one of {FEATURE_SETS}, got {feature_set!r}")
         check_corpus_fits(corpus)
@@ -142,11 +166,13 @@ class BoostedMonitor:
                 f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
             )
         if feature_set == HYBRID:
-            if d is None:
+            if d is None and not choose:
                 raise MonitorError("the hybrid monitor needs an abstraction level d")
-            check_level(corpus, d)
+            if d is not None:
+                check_level(corpus, d)
         calibrating = false_alarm_rate is not None and holdout > 0
         if not calibrating:
+            d = provisional_level(corpus) if d is None and feature_set == HYBRID else d
             return cls._fit_on(corpus, d, feature_set, seed)
         if min(labels.sum(), (~labels).sum()) < 2:
             raise MonitorError(
@@ -157,9 +183,14 @@ class BoostedMonitor:
             np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
         )
         fitting = corpus.subset(fit_part)
-        model, statistic = cls.fit_design(fitting, d, feature_set, seed, false_alarm_rate, choose)
+        if d is None and feature_set == HYBRID:
+            d = provisional_level(corpus)
+        model, statistic = cls.fit_design(
+            fitting, d, feature_set, seed, false_alarm_rate, choose, on_progress
+        )
         held_out = corpus.subset(calibration)
         curves = model.risk_curves(held_out)
+        model.calibration_curves = curves
         rule = calibrate(
             curves.value(statistic), held_out.offsets, held_out.unsafe, false_alarm_rate, statistic
         )
@@ -180,21 +211,52 @@ class BoostedMonitor:
         seed: int,
         rate: float,
         choose: bool = True,
+        on_progress: Progress | None = None,
     ) -> tuple[BoostedMonitor, str]:
         """The model fitted on `fitting` and the statistic its rule will read: for the hybrid
         (with choose) the design `choose_design` picks, else the model's own P."""
+        report = on_progress or _no_progress
         if feature_set != HYBRID or not choose:
+            report("design", 0, 1, "fitting the model")
             return cls._fit_on(fitting, d, feature_set, seed), STATISTIC
-        design, combination = choose_design(fitting, d, seed, rate)
-        model = cls._fit_on(fitting, d, design.feature_set, seed)
+        step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
+        design, combination = choose_design(fitting, d, seed, rate, report, step_rows)
+        doing = f"fitting the chosen design: {describe(design)}"
+        report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
+        rows = step_rows if design.feature_set == STEP else None
+        model = cls._fit_model(fitting, d, design, seed, rows=rows)[0]
         model.info.model = "hybrid"  # what was asked for, whatever it became
+        if design.every_step:
+            model.info.train_on = EVERY_STEP
         model.combination = combination
         return model, design.statistic
 
     @classmethod
     def _fit_on(
-        cls, corpus: Corpus, d: float | None, feature_set: str, seed: int
+        cls,
+        corpus: Corpus,
+        d: float | None,
+        feature_set: str,
+        seed: int,
+        rows: np.ndarray | None = None,
     ) -> BoostedMonitor:
+        """The model on `corpus` (step rows may be given, computed once for many fits)."""
+        return cls._fit_model(corpus, d, Design(feature_set, STATISTIC), seed, rows)[0]
+
+    @classmethod
+    def _fit_model(
+        cls,
+        corpus: Corpus,
+        d: float | None,
+        design: Design,
+        seed: int,
+        rows: np.ndarray | None = None,
+        refit: bool = True,
+    ) -> tuple[BoostedMonitor, BoostedFit]:
+        """The monitor of a design's model and the fit behind it; refit=False keeps the model
+        of the early-stopping probe, fitted without a fifth of the episodes (enough to
+        compare designs, at half the cost)."""
+        feature_set = design.feature_set
         rng = np.random.default_rng(seed)
         abstraction = risk = None
         if feature_set == HYBRID:
@@ -202,8 +264,18 @@ class BoostedMonitor:
             states = abstraction.transform(corpus.q_values)
             risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
             rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)
-        else:
+        elif rows is None:
             rows = step_features(corpus.q_values, corpus.offsets, feature_set)
+        if design.every_step:
+            fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
+        else:
+            fitted = cls._fit_sampled(corpus, rows, rng, seed, refit)
+        info = cls._info(corpus, d, feature_set, seed, fitted)
+        return cls(fitted.trees, info, abstraction, risk), fitted
+
+    @staticmethod
+    def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
+        """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
         picked = _sample_prefixes(corpus.offsets, rng)
         episode = corpus.step_episode[picked]
         labels = corpus.unsafe[episode]
@@ -216,17 +288,19 @@ class BoostedMonitor:
         steps = lengths / sampled
         unsafe_steps = steps[labels].sum() / steps.sum()
         weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
-        model = _boost(rows[picked], labels, weights, episode, corpus, seed)
-        trees = BoostedTrees.from_sklearn(model)
+        return _boost(rows[picked], labels, weights, episode, corpus, seed, refit)
+
+    @staticmethod
+    def _info(corpus: Corpus, d: float | None, feature_set: str, seed: int, fitted) -> MonitorInfo:
         names = feature_names(corpus.n_actions, feature_set)
         meta = corpus.metadata[0]
-        info = MonitorInfo(
+        return MonitorInfo(
             case=corpus.case,
             n_actions=corpus.n_actions,
             action_names=list(meta.action_names),
-            d=float(d) if d is not None else 0.0,
+            d=float(d) if feature_set == HYBRID else 0.0,  # a step model has no level
             features=feature_set,
-            n_trees=trees.n_trees,
+            n_trees=fitted.trees.n_trees,
             seed=seed,
             agent_sha256=meta.agent_sha256,
             corpus_fingerprint=corpus.fingerprint(),
@@ -234,9 +308,8 @@ class BoostedMonitor:
             train_unsafe=int(corpus.unsafe.sum()),
             train_on="prefixes",
             model="hybrid" if feature_set == HYBRID else "step",
-            feature_importance=_gain_shares(model, names),
+            feature_importance=_gain_shares(fitted.gain, names),
         )
-        return cls(trees, info, abstraction, risk)
 
     # -- scoring --------------------------------------------------------------------------
     def _states(self, q_values: np.ndarray) -> np.ndarray:
@@ -327,6 +400,9 @@ class Design:
 
     feature_set: str
     statistic: str
+    # The model on every step with scikit-learn's defaults (unweighted, 100 rounds, its own
+    # early stopping) rather than this module's settings on sampled, weighted rows.
+    every_step: bool = False
 
 
 @dataclass
@@ -377,32 +453,40 @@ class Combination:
 
 
 def choose_design(
-    fitting: Corpus, d: float | None, seed: int, rate: float
+    fitting: Corpus,
+    d: float,
+    seed: int,
+    rate: float,
+    on_progress: Progress | None = None,
+    step_rows: np.ndarray | None = None,
 ) -> tuple[Design, Combination | None]:
     """The design the fit episodes support, and its Combination when it is the default one.
 
-    Candidates: a single Q statistic (the Q-gap or max Q, either sign), the model on the step
-    features (Q-vector, t, Q-gap), the same model on all the hybrid's features, and the
-    default: the step model combined with the statistic that warns best alone. Models are
-    judged on out-of-fold scores (each fold scored by a model fitted on the other folds),
-    statistics as they are, each calibrated to the budget on those episodes. The measure is
-    the expected lead: the share of an unsafe episode left at its alarm, a missed one counting
-    0, averaged over the unsafe episodes (recall and earliness trade off). Another design
-    replaces the default only when its lead beats the default's by more than
-    `replacement_margin` standard errors (of their paired difference over the unsafe
-    episodes), and among those the simplest within one standard error of the best is taken.
-    Why the combination is the default: with few unsafe episodes the fit episodes often cannot
-    tell a statistic from the step model, and picking either on noise loses what the other
-    catches (a learnt score is noisy at the top, where a false-alarm budget bites; a statistic
-    tends to fire late); the combination keeps most of both. The calibration episodes take no
-    part in this choice."""
+    Candidates, in order of simplicity: a single Q statistic (the Q-gap or max Q, either
+    sign), the model on the step features, one HistGradientBoostingClassifier with
+    scikit-learn's defaults on every step's step features, the model on all the hybrid's
+    features (at level d), and the default: the step model combined with the statistic that
+    warns best alone. Models are judged on out-of-fold scores, each design by its expected
+    lead at the budget (`episode_leads`); another design replaces the default only beyond
+    `replacement_margin` (docs/monitors.md says why). The calibration episodes take no part."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
         return Design(STEP, STATISTIC), None
-    # In order of simplicity: a statistic has one threshold, the step model a few features.
+    report = on_progress or _no_progress
+    if step_rows is None:
+        step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
     statistics = q_statistics(fitting.q_values)
     options = {Design(STEP, name): values for name, values in statistics.items()}
-    for feature_set in (STEP, HYBRID):
-        options[Design(feature_set, STATISTIC)] = _out_of_fold(fitting, d, feature_set, seed)
+    models = (Design(STEP, STATISTIC), Design(STEP, STATISTIC, every_step=True))
+    for position, design in enumerate((*models, Design(HYBRID, STATISTIC))):
+        label = describe(design)
+        before = position * SELECTION_FOLDS
+
+        def fold_starts(k: int, label=label, before=before) -> None:
+            doing = f"judging the {label}, fold {k + 1} of {SELECTION_FOLDS}"
+            report("design", before + k, DESIGN_UNITS, doing)
+
+        rows = step_rows if design.feature_set == STEP else None
+        options[design] = _out_of_fold(fitting, d, design, seed, rows, fold_starts)
     leads = {design: episode_leads(values, fitting, rate) for design, values in options.items()}
     partner = max(statistics, key=lambda name: leads[Design(STEP, name)].mean())
     step_p = options[Design(STEP, STATISTIC)]
@@ -411,6 +495,26 @@ def choose_design(
     leads[default] = episode_leads(combination.value(step_p, statistics[partner]), fitting, rate)
     design = hedged_choice(default, leads)
     return design, combination if design == default else None
+
+
+def describe(design: Design) -> str:
+    """A design in words, for progress lines."""
+    model = "step model" if design.feature_set == STEP else "model on all features"
+    if design.every_step:
+        model += " on every step (scikit-learn's defaults)"
+    if design.statistic == STATISTIC:
+        return model
+    if design.statistic == COMBINED:
+        return f"{model} combined with a Q statistic"
+    return f"threshold on {design.statistic}"
+
+
+def provisional_level(corpus: Corpus) -> float:
+    """The level the design with abstract states is judged at when none is given: the middle
+    of the level search's range, so a search that follows starts from this fit."""
+    return level_for_state_count(
+        corpus.q_values, middle_state_count(distinct_rows(corpus.q_values))
+    )
 
 
 def hedged_choice(default, leads: dict[Design, np.ndarray]) -> Design:
@@ -461,40 +565,59 @@ def _beats_by_at_most(lead: np.ndarray, other: np.ndarray, errors: float = 1.0) 
     return difference.mean() <= errors * error
 
 
-def _out_of_fold(fitting: Corpus, d: float | None, feature_set: str, seed: int) -> np.ndarray:
-    """Per step of `fitting`: P from a model fitted on the other folds."""
+def _out_of_fold(
+    fitting: Corpus,
+    d: float | None,
+    design: Design,
+    seed: int,
+    step_rows: np.ndarray | None = None,
+    on_fold_start: Callable[[int], None] | None = None,
+) -> np.ndarray:
+    """Per step of `fitting`: P from a model fitted on the other folds (its early-stopping
+    probe: the designs are compared, not kept). Step rows, when given, are shared."""
     folds = StratifiedKFold(SELECTION_FOLDS, shuffle=True, random_state=seed)
     out = np.empty(fitting.n_steps)
-    for inside, outside in folds.split(np.zeros(fitting.n_episodes), fitting.unsafe):
-        model = BoostedMonitor._fit_on(fitting.subset(inside), d, feature_set, seed)
-        steps = np.concatenate(
-            [np.arange(fitting.offsets[e], fitting.offsets[e + 1]) for e in outside]
+    for k, (inside, outside) in enumerate(
+        folds.split(np.zeros(fitting.n_episodes), fitting.unsafe)
+    ):
+        if on_fold_start is not None:
+            on_fold_start(k)
+        rows = None if step_rows is None else step_rows[_episode_steps(fitting.offsets, inside)]
+        model, fitted = BoostedMonitor._fit_model(
+            fitting.subset(inside), d, design, seed, rows=rows, refit=False
         )
-        out[steps] = model.risk_curves(fitting.subset(outside)).p
+        steps = _episode_steps(fitting.offsets, outside)
+        if step_rows is not None and design.feature_set == STEP:
+            scored = step_rows[steps]
+        else:
+            scored = model.step_rows(fitting.subset(outside))
+        out[steps] = fitted.probability(scored)
     return out
 
 
-def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int):
+def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """The step indices of these episodes, in their order."""
+    starts, lengths = offsets[:-1][episodes], np.diff(offsets)[episodes]
+    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    return np.repeat(starts, lengths) + within
+
+
+def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: bool = True):
     """Boosting with as many trees as help on held-out episodes: a stratified fifth of the
-    episodes is set aside, the round count with the lowest weighted log-loss on it is kept,
-    and the model is refitted on all rows with that count. (sklearn's own early stopping holds
-    out rows, not episodes, and an episode's rows are alike: it would stop too late.)"""
-    rounds = BOOSTING["max_iter"]
+    episodes is set aside, the round count with the lowest weighted log-loss on them is kept,
+    and (refit) the model is fitted again on all rows with that count. (sklearn's own early
+    stopping holds out rows, not episodes, and an episode's rows are alike: it would stop
+    too late.)"""
     unsafe = corpus.unsafe
+    validation = None
     if min(unsafe.sum(), (~unsafe).sum()) >= 5:
-        inner, outer = train_test_split(
+        _, outer = train_test_split(
             np.arange(corpus.n_episodes), test_size=0.2, stratify=unsafe, random_state=seed
         )
-        fit_rows, valid_rows = np.isin(episode, inner), np.isin(episode, outer)
-        probe = HistGradientBoostingClassifier(**BOOSTING, random_state=seed)
-        probe.fit(rows[fit_rows], labels[fit_rows], sample_weight=weights[fit_rows])
-        losses = [
-            log_loss(labels[valid_rows], p[:, 1], sample_weight=weights[valid_rows], labels=[0, 1])
-            for p in probe.staged_predict_proba(rows[valid_rows])
-        ]
-        rounds = max(MIN_ROUNDS, int(np.argmin(losses)) + 1)
-    model = HistGradientBoostingClassifier(**(BOOSTING | {"max_iter": rounds}), random_state=seed)
-    return model.fit(rows, labels, sample_weight=weights)
+        validation = np.isin(episode, outer)
+    return fit_boosted(
+        rows, labels, weights, BOOSTING, seed, validation, min_rounds=MIN_ROUNDS, refit=refit
+    )
 
 
 def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray:
@@ -534,12 +657,7 @@ def _sample_prefixes(offsets: np.ndarray, rng) -> np.ndarray:
     return np.concatenate(picked)
 
 
-def _gain_shares(model, names: list[str]) -> dict[str, float]:
+def _gain_shares(gain: np.ndarray, names: list[str]) -> dict[str, float]:
     """Each feature's share of the total split gain over all trees."""
-    gain = np.zeros(len(names))
-    for predictors in model._predictors:
-        nodes = predictors[0].nodes
-        inner = nodes["is_leaf"] == 0
-        np.add.at(gain, nodes["feature_idx"][inner], nodes["gain"][inner])
     total = gain.sum() or 1.0
     return {name: float(g / total) for name, g in zip(names, gain, strict=True)}

@@ -144,6 +144,7 @@ class SafetyMonitor:
         self.abstraction = abstraction
         self.ensemble = ensemble
         self.info = info
+        self.calibration_curves: RiskCurves | None = None  # set by fit; not saved
 
     # -- training -------------------------------------------------------------------------
     @classmethod
@@ -215,6 +216,7 @@ class SafetyMonitor:
             model.info.holdout_report = report
             if calibrating:
                 curves = model.risk_curves(held_out)
+                model.calibration_curves = curves
                 rule = calibrate(
                     curves.value(statistic),
                     held_out.offsets,

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -119,11 +118,11 @@ def prepare(folder: Path) -> None:
 
 
 def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:
-    args = misuse.args.format(tmp=folder).split()
-    env = {**os.environ, "COLUMNS": "400", "NO_COLOR": "1"}
-    return subprocess.run(
-        smarla_command() + args, capture_output=True, text=True, cwd=REPO, env=env, timeout=300
-    )
+    """The misuse through the `smarla` entry point in this process (cli_run.py), from the
+    repository's folder."""
+    from cli_run import run_cli
+
+    return run_cli(misuse.args.format(tmp=folder).split(), REPO)
 
 
 def message(result: subprocess.CompletedProcess, folder: Path) -> str:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from cli_misuses import DOC, MISUSES, message, prepare, row_line, run
@@ -18,8 +18,7 @@ pytestmark = pytest.mark.slow
 def results(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cli")
     prepare(folder)
-    with ThreadPoolExecutor(4) as pool:  # each run is mostly interpreter start-up
-        outcomes = list(pool.map(lambda misuse: run(misuse, folder), MISUSES))
+    outcomes = [run(misuse, folder) for misuse in MISUSES]  # in this process, one by one
     return folder, dict(zip(MISUSES, outcomes, strict=True))
 
 
@@ -41,8 +40,9 @@ def test_misuse(results, misuse) -> None:
     )
 
 
-def smarla(*args, timeout=600):
-    """`smarla ARGS` in a subprocess; `timeout` only guards against a hang."""
+def installed(*args, timeout=600):
+    """`smarla ARGS` by the installed command in a subprocess; `timeout` only guards against
+    a hang."""
     from cli_misuses import REPO, smarla_command
 
     env = {**os.environ, "COLUMNS": "400"}
@@ -54,6 +54,14 @@ def smarla(*args, timeout=600):
         env=env,
         timeout=timeout,
     )
+
+
+def smarla(*args):
+    """`smarla ARGS` through the entry point in this process (cli_run.py)."""
+    from cli_misuses import REPO
+    from cli_run import run_cli
+
+    return run_cli(args, REPO)
 
 
 def strict_json(text: str):
@@ -76,7 +84,7 @@ def synthetic_logs(tmp_path_factory):
 def test_version() -> None:
     from smarla_logs import __version__
 
-    result = smarla("--version")
+    result = installed("--version")
     assert result.returncode == 0 and result.stdout.strip() == f"smarla {__version__}"
 
 
@@ -94,7 +102,16 @@ def test_train_without_d_chooses_a_level_and_replay_alarms_on_unseen(
     import pandas as pd
 
     monitor = tmp_path / "m.npz"
-    result = smarla("train", synthetic_logs / "train.mcap", "--out", monitor, "--trees", "5")
+    result = smarla(
+        "train",
+        synthetic_logs / "train.mcap",
+        "--out",
+        monitor,
+        "--trees",
+        "5",
+        "--model",
+        "smarla",
+    )
     assert result.returncode == 0, result.stderr
     assert "chose d=" in result.stdout
     fine = tmp_path / "fine.npz"  # a fine level: the test logs visit states training never saw
@@ -139,12 +156,19 @@ def test_evaluate_summary_json_is_strict(synthetic_logs, tmp_path) -> None:
 
 
 def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
-    """The README's main job: `smarla analyse sample_logs --out DIR`."""
+    """The README's main job, `smarla analyse SAMPLES --out DIR`, by the installed command, on
+    a samples folder of the same layout holding one file of each shipped split."""
     import pandas as pd
+    from cli_misuses import REPO
 
+    samples = tmp_path / "samples"
+    for split in sorted((REPO / "sample_logs").glob("*/t*")):
+        folder = samples / split.parent.name / split.name
+        folder.mkdir(parents=True)
+        first = sorted(split.glob("*.mcap"))[0]
+        (folder / first.name).symlink_to(first)
     out = tmp_path / "analysis"
-    # Five minutes on an idle machine, several times that on a loaded one: a generous hang guard.
-    result = smarla("analyse", "sample_logs", "--out", out, timeout=2400)
+    result = installed("analyse", samples, "--out", out)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.case) == {"cartpole", "mountaincar", "highway"}
@@ -152,6 +176,7 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
         assert (out / case / "monitor.npz").is_file() and (out / case / f"{case}.rrd").is_file()
         assert (out / case / "report" / "index.md").is_file()
     assert (out / "index.md").read_text().startswith("# smarla analysis")
+    assert re.search(r"(design|level) \d+ of \d+", result.stderr)  # what the fit was doing
 
 
 def test_select_level_paper_method_json(synthetic_logs) -> None:
@@ -193,3 +218,17 @@ def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
     ]
     assert (report / "roc_auc_by_step.png").is_file()
     assert "Monitors side by side" in (report / "index.md").read_text()
+
+
+def test_train_shows_its_stage_and_quiet_keeps_the_result_lines(synthetic_logs, tmp_path) -> None:
+    train = synthetic_logs / "train.mcap"
+    shown = smarla("train", train, "--out", tmp_path / "a.npz", "--d", "5", "--model", "smarla")
+    assert shown.returncode == 0, shown.stderr
+    assert re.search(r"design 1 of 1 .*fitting the forest", shown.stderr)
+    assert "elapsed" in shown.stderr and "left" in shown.stderr
+    assert "hold-out" in shown.stdout  # the hold-out table
+    quiet = smarla("train", train, "--out", tmp_path / "b.npz", "--d", "5", "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    lines = quiet.stdout.strip().splitlines()
+    assert lines[0].startswith("monitor: ") and any(x.startswith("alarm rule: ") for x in lines)
+    assert "design" not in quiet.stderr and "hold-out" not in quiet.stdout

@@ -126,6 +126,8 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
             "0.5",
             "--trees",
             "20",
+            "--model",
+            "smarla",
             "--out",
             str(monitor),
         ],
@@ -171,6 +173,8 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
         "cartpole",
         "--scale",
         "tiny",
+        "--jobs",
+        "1",  # 180 episodes record faster here than two workers start
         "--out",
         str(tmp_path),
     ]

@@ -70,16 +70,20 @@ def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, fe
     online = monitor.online()
     for episode in range(test.n_episodes):
         part = test.episode_slice(episode)
-        vector = np.zeros((1, monitor.abstraction.n_states), dtype=np.float32)
+        # Every prefix of the episode as its own row, each tree asked once for all of them.
+        prefixes = np.zeros((part.stop - part.start, monitor.abstraction.n_states), np.float32)
+        vector = np.zeros(monitor.abstraction.n_states, dtype=np.float32)
+        for row, step in enumerate(range(part.start, part.stop)):
+            if test_states[step] != UNSEEN:
+                vector[test_states[step]] = (
+                    1.0 if features == "presence" else vector[test_states[step]] + 1
+                )
+            prefixes[row] = vector
+        per_tree = np.stack([tree.predict_proba(prefixes)[:, 1] for tree in forest.estimators_])
+        np.testing.assert_allclose(curves.p[part], per_tree.mean(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(curves.sigma[part], per_tree.std(axis=0), rtol=0, atol=1e-12)
         online.start_episode()
         for step in range(part.start, part.stop):
-            if test_states[step] != UNSEEN:
-                vector[0, test_states[step]] = (
-                    1.0 if features == "presence" else vector[0, test_states[step]] + 1
-                )
-            per_tree = np.array([tree.predict_proba(vector)[0, 1] for tree in forest.estimators_])
-            np.testing.assert_allclose(curves.p[step], per_tree.mean(), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(curves.sigma[step], per_tree.std(), rtol=0, atol=1e-12)
             risk = online.step(test.q_values[step])
             assert abs(risk.p - curves.p[step]) < 1e-12 and abs(risk.up - curves.up[step]) < 1e-12
             assert risk.unseen == curves.unseen[step]
@@ -191,6 +195,8 @@ def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
         "0.5",
         "--trees",
         "10",
+        "--model",
+        "smarla",
         "--out",
         str(monitor),
     )

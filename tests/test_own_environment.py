@@ -5,7 +5,6 @@ docs/your-own-environment.md (tests/test_your_own_environment_doc.py) does that 
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -22,14 +21,10 @@ N_EPISODES = 24
 
 
 def smarla(*args: str, cwd: Path = TESTS, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        [sys.executable, "-m", "smarla_logs.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=os.environ | {"COLUMNS": "200"},
-    )
+    """`smarla ARGS` in this process (cli_run.py)."""
+    from cli_run import run_cli
+
+    result = run_cli(args, cwd, columns=200)
     if check:
         assert result.returncode == 0, result.stderr + result.stdout
     return result

@@ -851,6 +851,7 @@ def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
     )
 
 
+@pytest.mark.slow  # subprocesses
 def test_forged_and_damaged_monitor_files_in_a_subprocess(tmp_path, monitor_file) -> None:
     import json
 
@@ -978,6 +979,7 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     )
 
 
+@pytest.mark.slow  # subprocesses
 def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
     logs = write_log(tmp_path / "logs.mcap", [(i, 40, i % 2 == 0) for i in range(300)])
     smarla = [sys.executable, "-m", "smarla_logs.cli", "replay", str(monitor_file), str(logs)]

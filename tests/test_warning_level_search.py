@@ -11,8 +11,10 @@ from smarla_logs.evaluation.warning_level_search import WarningTrial, search_war
 
 
 class FakeCorpus:
+    """Stands for a corpus with `distinct` distinct Q-vectors (distinct_rows is patched)."""
+
     def __init__(self, distinct: int):
-        self.q_values = np.arange(distinct, dtype=float)[:, None]
+        self.q_values = np.array([[float(distinct)]])
 
 
 @pytest.fixture
@@ -22,12 +24,14 @@ def scored(monkeypatch):
 
     def install(score):
         monkeypatch.setattr(search_module, "level_for_state_count", lambda q, n: 1.0 / n)
+        monkeypatch.setattr(search_module, "distinct_rows", lambda q: int(q[0, 0]))
 
         def score_level(corpus, d, *args, **kwargs):
             n = int(round(1.0 / d))
             tried.append(n)
             recall, lead = score(n)
-            return WarningTrial(d, n, recall, lead, 0.5, float("nan"), args[-2])
+            monitor = object()  # what the search hands back for the level it chooses
+            return WarningTrial(d, n, recall, lead, 0.5, float("nan"), args[-2]), monitor
 
         monkeypatch.setattr(search_module, "score_level", score_level)
         return tried

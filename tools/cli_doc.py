@@ -1,4 +1,4 @@
-"""Writes docs/cli.md's table of misuses from real runs of the `smarla` command.
+"""Writes docs/cli.md's table of misuses from runs of the `smarla` entry point.
 
 python tools/cli_doc.py
 """
@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -22,8 +21,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
         prepare(folder)
-        with ThreadPoolExecutor(4) as pool:
-            results = list(pool.map(lambda misuse: run(misuse, folder), MISUSES))
+        results = [run(misuse, folder) for misuse in MISUSES]
         rows = [row_line(m, message(r, folder)) for m, r in zip(MISUSES, results, strict=True)]
         wrong = [
             m.args for m, r in zip(MISUSES, results, strict=True) if r.returncode != m.exit_code

@@ -20,7 +20,15 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Column
 
 from .. import __version__
 from ..atomic import lock_output_folder
@@ -81,6 +89,58 @@ def progress_bar() -> Progress:
         console=err_console,
         transient=False,
     )
+
+
+def fit_progress_bar(quiet: bool = False) -> Progress:
+    """A fit's progress: its phase and step ("design 3 of 10", "level 4 of 9"), the time so
+    far and an estimate of the time left, then what it is doing (cut short first on a
+    narrow terminal); nothing with `quiet`."""
+    fixed = {"no_wrap": True}
+    return Progress(
+        TextColumn("{task.description}", markup=False, table_column=Column(**fixed)),
+        BarColumn(bar_width=12),
+        TimeElapsedColumn(table_column=Column(**fixed)),
+        TextColumn("elapsed, about", table_column=Column(**fixed)),
+        TimeRemainingColumn(table_column=Column(**fixed)),
+        TextColumn(
+            "left: {task.fields[note]}",
+            markup=False,
+            table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1),
+        ),
+        console=err_console,
+        transient=False,
+        disable=quiet,
+        expand=True,
+    )
+
+
+def fit_progress_updater(progress: Progress):
+    """The on_progress callback of a fit (api.fit) drawing on `progress`: one bar per phase."""
+    bars: dict[str, int] = {}
+
+    def update(phase: str, done: int, total: int, doing: str) -> None:
+        if phase not in bars:
+            for bar in bars.values():  # the phase before is over
+                progress.update(bar, completed=progress.tasks[bar].total)
+            bars[phase] = progress.add_task("", total=total, note="")
+        step = min(done + 1, total)
+        progress.update(
+            bars[phase],
+            completed=done,
+            total=total,
+            description=f"{phase} {step} of {total}",
+            note=doing,
+        )
+
+    return update
+
+
+def complete_bars(progress: Progress) -> None:
+    """Every bar full: the work they followed is done (the last report came before its
+    last unit)."""
+    for task in progress.tasks:
+        if task.total is not None:
+            progress.update(task.id, completed=task.total)
 
 
 def shipped_agent(case: str) -> Path:

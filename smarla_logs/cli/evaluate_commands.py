@@ -93,7 +93,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
             comparison = write_comparison(
                 train_corpus,
                 corpus,
-                monitor.info.d,
+                monitor.info.d if monitor.n_states else None,
                 features,
                 out,
                 tuple(range(seeds)),

@@ -15,8 +15,11 @@ from . import (
     app,
     backend_opened,
     check_address,
+    complete_bars,
     console,
     err_console,
+    fit_progress_bar,
+    fit_progress_updater,
     fresh_output_folder,
     progress_bar,
     warn_lost,
@@ -35,6 +38,7 @@ from .options import (
     LevelOption,
     Model,
     ModelOption,
+    QuietOption,
     ThresholdOption,
     TrainOn,
     TrainOnOption,
@@ -52,12 +56,13 @@ def fit_monitor(
     train_on: str = "episodes",
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     model: str = "smarla",
+    quiet: bool = False,
 ):
-    """api.fit behind a progress bar, then its report and warnings printed."""
+    """api.fit behind a progress bar, then its report and warnings printed (with `quiet`,
+    only the result lines and the warnings)."""
     from .. import api
 
-    with progress_bar() as progress:
-        task = progress.add_task("choosing level d", total=None, note="", visible=d is None)
+    with fit_progress_bar(quiet) as progress:
         fitted = api.fit(
             corpus,
             out,
@@ -68,15 +73,16 @@ def fit_monitor(
             seed,
             false_alarm_rate,
             train_on,
-            on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
+            on_progress=fit_progress_updater(progress),
         )
-    if fitted.search is not None:
+        complete_bars(progress)
+    if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
-    print_fit(fitted)
+    print_fit(fitted, quiet)
     return fitted.monitor
 
 
-def print_fit(fitted) -> None:
+def print_fit(fitted, quiet: bool = False) -> None:
     monitor, corpus = fitted.monitor, fitted.corpus
     info = monitor.info
     report = info.holdout_report
@@ -96,7 +102,7 @@ def print_fit(fitted) -> None:
                 f"{row['f1-score']:.3f}",
                 str(int(row["support"])),
             )
-    if "macro avg" in report:
+    if "macro avg" in report and not quiet:
         console.print(table)
     kind = (
         f"{info.features} features, {info.n_trees} trees"
@@ -112,7 +118,7 @@ def print_fit(fitted) -> None:
         f"monitor: {level}, {kind}, trained on {info.train_episodes} episodes "
         f"({info.train_unsafe} unsafe)" + (f" -> {fitted.saved_to}" if fitted.saved_to else "")
     )
-    if info.feature_importance:
+    if info.feature_importance and not quiet:
         top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
         console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
     rule = monitor.rule
@@ -262,9 +268,11 @@ def train(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
-    false-alarm budget on the other 30%; without --d, choose the level by early warning."""
+    false-alarm budget on the other 30%; without --d, choose the level by early warning
+    where the monitor's design reads abstract states."""
     from ..corpus import load_corpus
 
     check_model_options(model, features, train_on)
@@ -281,6 +289,7 @@ def train(
             train_on.value,
             false_alarm_rate,
             model.value,
+            quiet,
         )
 
 
@@ -356,6 +365,7 @@ def analyse(
     train_on: TrainOnOption = TrainOn.episodes,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     model: ModelOption = Model.hybrid,
+    quiet: QuietOption = False,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
@@ -364,8 +374,13 @@ def analyse(
 
     check_model_options(model, features, train_on)
     fresh_output_folder(out)
-    with progress_bar() as progress:
+    with fit_progress_bar(quiet) as progress:
         task = progress.add_task("analysing", total=None, note="")
+
+        def fit_note(phase: str, done: int, total: int, doing: str) -> None:
+            step = min(done + 1, total)
+            progress.update(task, note=f"{phase} {step} of {total}: {doing}")
+
         analysis = api.analyse(
             samples,
             out,
@@ -377,13 +392,13 @@ def analyse(
             false_alarm_rate,
             train_on.value,
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
-            on_trial=lambda trial: progress.update(task, note=f"level d={trial.d:.4g}"),
+            on_progress=fit_note,
         )
     for name, result in analysis.cases.items():
         console.rule(name)
-        if result.fitted.search is not None:
+        if result.fitted.search is not None and not quiet:
             print_warning_search(result.fitted.search)
-        print_fit(result.fitted)
+        print_fit(result.fitted, quiet)
         print_replay(
             result.replayed,
             result.fitted.monitor,

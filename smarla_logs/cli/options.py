@@ -73,6 +73,9 @@ ModelOption = Annotated[
         "the paper's forest over abstract states (README: Results compares them)"
     ),
 ]
+QuietOption = Annotated[
+    bool, typer.Option("--quiet", "-q", help="print only the result lines (no progress, no tables)")
+]
 TreesOption = Annotated[int, typer.Option(min=1, help="trees in the random forest")]
 ForestSeedOption = Annotated[
     int, typer.Option(min=0, max=MAX_FOREST_SEED, help="random seed of split and forest")

@@ -30,7 +30,7 @@ from sklearn.model_selection import train_test_split
 from ..atomic import save_with
 from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
 from ..corpus import Corpus
-from ..hybrid import BoostedMonitor
+from ..hybrid import BoostedMonitor, provisional_level
 from ..monitor import SafetyMonitor
 from ..step_features import HYBRID, STEP, q_statistics
 from .decisions import decision_row
@@ -247,7 +247,7 @@ def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
 def write_comparison(
     train: Corpus,
     test: Corpus,
-    d: float,
+    d: float | None,
     features: str,
     out,
     seeds=DEFAULT_SEEDS,
@@ -255,9 +255,16 @@ def write_comparison(
     on_fit: Callable[[str, int], None] | None = None,
 ) -> dict:
     """comparison.csv (per candidate and seed), comparison_auc.csv, comparison_gain.csv,
-    roc_auc_by_step.png and the Markdown section; returns {"table", "signals", "markdown"}."""
+    roc_auc_by_step.png and the Markdown section; returns {"table", "signals", "markdown"}.
+    d None (a monitor that reads no abstract states): the middle of the level search's range
+    for the candidates that need a level."""
     from .report import markdown_table
 
+    if d is None:
+        d = provisional_level(train)
+        level = f"at d={d:.4g}, the middle of the level search's range (the monitor has no level)"
+    else:
+        level = f"at the monitor's level d={d:.4g}"
     rows, aucs, gains = compare(train, test, d, features, seeds, rate, on_fit=on_fit)
     save_with(out / "comparison.csv", lambda path: rows.to_csv(path, index=False))
     save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
@@ -271,7 +278,7 @@ def write_comparison(
             "",
             f"Fitted on the fit part and calibrated on the calibration part of the "
             f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
-            f"episodes ({int(test.unsafe.sum())} unsafe), at the monitor's level d={d:.4g}; "
+            f"episodes ({int(test.unsafe.sum())} unsafe), {level}; "
             f"seeds {', '.join(map(str, seeds))} "
             "(split and model); mean [min-max] over seeds. Decision step and episode left are "
             "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "

@@ -205,7 +205,8 @@ def write_report(
     marks = milestones(per_step)
     picks = example_episodes(curves, corpus, rule)
     case = monitor.info.case
-    title = title or f"{case}: d={monitor.info.d:.4g}, {monitor.info.features} features"
+    level = f"d={monitor.info.d:.4g}, " if monitor.n_states else ""
+    title = title or f"{case}: {level}{monitor.info.features} features"
 
     save_with(out / "per_step_metrics.csv", lambda path: per_step.to_csv(path, index=False))
     save_with(out / "decision_table.csv", lambda path: table.to_csv(path, index=False))

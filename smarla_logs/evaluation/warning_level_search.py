@@ -23,19 +23,18 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..abstraction import level_for_state_count
+from ..abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from ..backends import current
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..corpus import Corpus
 from ..errors import MonitorError
-from ..hybrid import BoostedMonitor
+from ..hybrid import BoostedMonitor, Progress
 from ..monitor import SafetyMonitor
 from ..step_features import HYBRID
 
 SMARLA = "smarla"
 MODELS = (SMARLA, HYBRID)
 
-MIN_STATES, MAX_STATES, COARSE_POINTS = 100, 100_000, 7
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0
 
@@ -57,6 +56,7 @@ class WarningLevelSearch:
     false_alarm_rate: float
     trials: list[WarningTrial] = field(default_factory=list)
     at_edge: bool = False  # the chosen level is the coarsest or finest one tried
+    monitor: object | None = field(default=None, repr=False)  # the chosen level's, fitted
 
     @property
     def chosen(self) -> WarningTrial:
@@ -72,7 +72,49 @@ class WarningLevelSearch:
         }
 
 
-def fit_calibrated(
+def fit_default(
+    corpus: Corpus,
+    d: float | None = None,
+    model: str = HYBRID,
+    features: str = "presence",
+    n_trees: int = 100,
+    seed: int = 0,
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    train_on: str = "episodes",
+    on_trial: Callable[[WarningTrial], None] | None = None,
+    on_progress: Progress | None = None,
+) -> tuple[SafetyMonitor | BoostedMonitor, WarningLevelSearch | None]:
+    """A calibrated monitor and the level search it took (None when it took none).
+
+    The design comes first: the hybrid chooses among its designs on the fit episodes, and
+    only a design that reads abstract states, with no d given, searches the level (starting
+    from the level it was judged at, fitted once). SMARLA always reads abstract states: its
+    level is searched when not given. The search's chosen monitor is the one returned."""
+    if model not in MODELS:
+        raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
+    if d is not None:
+        monitor = fit_at_level(
+            corpus, d, model, features, n_trees, seed, false_alarm_rate, train_on,
+            choose=True, on_progress=on_progress,
+        )  # fmt: skip
+        return monitor, None
+    known = {}
+    if model == HYBRID:
+        monitor = BoostedMonitor.fit(
+            corpus, None, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate,
+            on_progress=on_progress,
+        )  # fmt: skip
+        if monitor.abstraction is None:
+            return monitor, None
+        known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
+    search = search_warning_levels(
+        corpus, features, n_trees, seed, false_alarm_rate, train_on, on_trial, model,
+        known=known, on_progress=on_progress,
+    )  # fmt: skip
+    return search.monitor, search
+
+
+def fit_at_level(
     corpus: Corpus,
     d: float,
     model: str = SMARLA,
@@ -82,10 +124,13 @@ def fit_calibrated(
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     train_on: str = "episodes",
     choose: bool = True,
+    on_progress: Progress | None = None,
 ):
-    """A monitor of either model, fitted and calibrated on the same split (choose: see
-    BoostedMonitor.fit)."""
+    """A monitor of either model at level d, fitted and calibrated on the same split
+    (choose: see BoostedMonitor.fit)."""
     if model == SMARLA:
+        if on_progress is not None:
+            on_progress("design", 0, 1, "fitting the forest")
         return SafetyMonitor.fit(
             corpus,
             d,
@@ -97,25 +142,14 @@ def fit_calibrated(
         )
     if model == HYBRID:
         return BoostedMonitor.fit(
-            corpus, d, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate, choose=choose
-        )
+            corpus, d, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate, choose=choose,
+            on_progress=on_progress,
+        )  # fmt: skip
     raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
 
 
-def score_level(
-    corpus: Corpus,
-    d: float,
-    features: str,
-    n_trees: int,
-    seed: int,
-    rate: float,
-    train_on: str,
-    stage: str,
-    model: str = SMARLA,
-) -> WarningTrial:
-    monitor = fit_calibrated(
-        corpus, d, model, features, n_trees, seed, rate, train_on, choose=False
-    )
+def trial_of(monitor, d: float, stage: str) -> WarningTrial:
+    """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
     rule = monitor.rule
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", float("nan"))
     return WarningTrial(
@@ -129,7 +163,23 @@ def score_level(
     )
 
 
-def _score_task(corpus: Corpus, level: tuple) -> WarningTrial:
+def score_level(
+    corpus: Corpus,
+    d: float,
+    features: str,
+    n_trees: int,
+    seed: int,
+    rate: float,
+    train_on: str,
+    stage: str,
+    model: str = SMARLA,
+):
+    """(the trial at level d, its fitted monitor): the model alone, no design choice."""
+    monitor = fit_at_level(corpus, d, model, features, n_trees, seed, rate, train_on, choose=False)
+    return trial_of(monitor, d, stage), monitor
+
+
+def _score_task(corpus: Corpus, level: tuple):
     d, stage, (features, n_trees, seed, rate, train_on, model) = level
     return score_level(corpus, d, features, n_trees, seed, rate, train_on, stage, model)
 
@@ -152,30 +202,54 @@ def search_warning_levels(
     train_on: str = "episodes",
     on_trial: Callable[[WarningTrial], None] | None = None,
     model: str = SMARLA,
+    known: dict | None = None,
+    on_progress: Progress | None = None,
 ) -> WarningLevelSearch:
+    """`known`: monitors already fitted at some levels (by d), used as those levels' trials."""
     report = on_trial or (lambda trial: None)
-    distinct = len(np.unique(corpus.q_values, axis=0))
+    progress = on_progress or (lambda *_: None)
+    distinct = distinct_rows(corpus.q_values)
     ceiling = max(2, distinct)
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size
-
+    monitors: dict[float, object] = {}  # by d
+    known = dict(known or {})
     options = (features, n_trees, seed, false_alarm_rate, train_on, model)
+    coarse = coarse_state_counts(distinct)
+    expected = [len(coarse) + 2]  # levels in all, as far as is known: coarse, then two fine
+
+    def record(target: int, trial: WarningTrial, monitor) -> None:
+        tried[target] = trial
+        monitors[trial.d] = monitor
+        report(trial)
+        doing = f"{trial.stage} levels, last d={trial.d:.4g} ({trial.n_states} states)"
+        progress("level", len(tried), max(expected[0], len(tried)), doing)
 
     def trials_at(targets: list[int], stage: str) -> None:
         """The levels of one stage, independent of each other: one backend task each."""
         todo = [target for target in dict.fromkeys(targets) if target not in tried]
-        levels = [(level_for_state_count(corpus.q_values, t), stage, options) for t in todo]
-        trials = current().map(_score_task, levels, shared=corpus)
-        for target, trial in zip(todo, trials, strict=True):
-            tried[target] = trial
-            report(trial)
+        levels = {t: level_for_state_count(corpus.q_values, t) for t in todo}
+        for target in [t for t in todo if levels[t] in known]:
+            monitor = known.pop(levels[target])
+            record(target, trial_of(monitor, levels[target], stage), monitor)
+            todo.remove(target)
+        progress("level", len(tried), expected[0], f"{stage} levels")
+        finished = [len(tried)]
+
+        def one_more(_result) -> None:  # results may arrive in any order: only count them
+            finished[0] += 1
+            progress("level", finished[0], expected[0], f"{stage} levels")
+
+        tasks = [(levels[t], stage, options) for t in todo]
+        results = current().map(_score_task, tasks, on_result=one_more, shared=corpus)
+        for target, (trial, monitor) in zip(todo, results, strict=True):
+            record(target, trial, monitor)
 
     def trial_at(target: int, stage: str) -> WarningTrial:
+        expected[0] += 1
         trials_at([target], stage)
         return tried[target]
 
-    top = min(MAX_STATES, ceiling)
-    coarse = np.unique(np.geomspace(min(MIN_STATES, top), top, COARSE_POINTS).astype(int))
-    trials_at([int(target) for target in coarse], "coarse")
+    trials_at(coarse, "coarse")
     for _ in range(MAX_WIDENINGS):
         best = best_trial(list(tried.values()))
         targets = sorted(tried)
@@ -209,7 +283,7 @@ def search_warning_levels(
     for edge, inward in ((0, 1), (-1, -2)):
         if best is trials[edge] and len(trials) > 1:
             at_edge = not _tied(best, trials[inward])
-    return WarningLevelSearch(best.d, false_alarm_rate, trials, at_edge)
+    return WarningLevelSearch(best.d, false_alarm_rate, trials, at_edge, monitors[best.d])
 
 
 def _tied(a: WarningTrial, b: WarningTrial) -> bool:

@@ -1,0 +1,165 @@
+"""Fitting the hybrid's boosted trees as cheaply as the rows allow.
+
+Two costs dominated a fit with scikit-learn as it comes (profiled on the sample logs):
+- Binning. With sample weights, HistGradientBoosting finds each feature's 255 bin edges by one
+  weighted percentile each, every one a full sort of the column: most of a fit's time. Here the
+  edges come from one sort per feature (`QuantileBins`), the rows are replaced by their bin
+  index, and the fitted thresholds are mapped back to feature values, so the stored trees read
+  raw features and predict exactly what the model predicts on the binned rows.
+- Rounds. The number of boosting rounds is chosen on held-out episodes; the held-out loss is
+  followed during the fit (sklearn's early stopping on a validation set we give it) instead of
+  fitting every round and scoring each afterwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.ensemble import HistGradientBoostingClassifier
+from threadpoolctl import threadpool_limits
+
+from .boosting import BoostedTrees
+
+MAX_BINS = 255  # sklearn's most for non-missing values
+# Below this many rows a boosting round is mostly fixed cost, and a second OpenMP thread only
+# adds waiting: on 2 cores one thread is as fast as two up to ~100,000 rows, and beside a busy
+# core 2-3x faster (a spinning thread descheduled stalls every round); two win from ~400,000
+# rows on an idle machine (benchmarks/README.md).
+ONE_THREAD_BELOW_ROWS = 100_000
+
+
+@dataclass
+class QuantileBins:
+    """Per feature, increasing edges: a value's bin is the number of edges below it, so
+    `bin <= k` holds exactly when `value <= edges[k]`."""
+
+    edges: list[np.ndarray]
+
+    @classmethod
+    def fit(cls, rows: np.ndarray, weights: np.ndarray, max_bins: int = MAX_BINS) -> QuantileBins:
+        """Midpoints of the distinct values where a feature has at most `max_bins`, else its
+        weighted quantiles at 1/max_bins, 2/max_bins, ... (duplicates dropped)."""
+        edges = []
+        for column in np.asarray(rows, dtype=np.float64).T:
+            order = np.argsort(column, kind="stable")
+            values = column[order]
+            distinct = np.unique(values)
+            if len(distinct) <= max_bins:
+                edges.append((distinct[:-1] + distinct[1:]) / 2)
+                continue
+            cumulative = np.cumsum(weights[order])
+            targets = cumulative[-1] * np.arange(1, max_bins) / max_bins
+            positions = np.minimum(np.searchsorted(cumulative, targets), len(values) - 1)
+            edges.append(np.unique(values[positions]))
+        return cls(edges)
+
+    def transform(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.float64)
+        binned = np.empty_like(rows)
+        for j, edges in enumerate(self.edges):
+            binned[:, j] = np.searchsorted(edges, rows[:, j], side="left")
+        return binned
+
+    def raw_thresholds(self, features: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+        """The feature values equivalent to splits `bin <= threshold` on binned rows (sklearn
+        splits integer bins at midpoints, so the floor is the last bin that goes left)."""
+        last_left = np.floor(thresholds).astype(np.int64)
+        out = np.empty(len(thresholds))
+        for feature in np.unique(features):
+            at = features == feature
+            out[at] = self.edges[feature][last_left[at]]
+        return out
+
+
+@dataclass
+class BoostedFit:
+    trees: BoostedTrees
+    rounds: int
+    gain: np.ndarray  # per feature, the split gain summed over all trees
+    model: HistGradientBoostingClassifier  # fitted on binned rows, its first `rounds` trees
+    bins: QuantileBins | None  # None: fitted on the rows as they are
+
+    def probability(self, rows: np.ndarray) -> np.ndarray:
+        """P(unsafe) by sklearn's compiled predictor: the same values as `trees.probability`
+        up to rounding, several times faster on many rows. For scores nothing stores (the
+        design choice's); a monitor's rule and replay read `trees`, bit for bit."""
+        binned = rows if self.bins is None else self.bins.transform(rows)
+        return self.model.predict_proba(binned)[:, 1]
+
+
+def fit_boosted(
+    rows: np.ndarray,
+    labels: np.ndarray,
+    weights: np.ndarray,
+    params: dict,
+    seed: int,
+    validation: np.ndarray | None = None,
+    min_rounds: int = 1,
+    patience: int = 20,
+    refit: bool = True,
+) -> BoostedFit:
+    """Boosted trees on `rows`. With `validation` (a boolean mask of rows set aside, whole
+    episodes), the round count is the one with the lowest weighted log-loss on them, found by
+    stopping `patience` rounds after the last improvement; with `refit` the model is then
+    fitted again on every row with that many rounds, else the model fitted without the
+    validation rows is kept."""
+    with _threads_for(rows):
+        return _fit_boosted(
+            rows, labels, weights, params, seed, validation, min_rounds, patience, refit
+        )
+
+
+def _fit_boosted(rows, labels, weights, params, seed, validation, min_rounds, patience, refit):
+    bins = QuantileBins.fit(rows, weights)
+    binned = bins.transform(rows)
+    model = HistGradientBoostingClassifier(**params, random_state=seed)
+    rounds = params["max_iter"]
+    if validation is not None:
+        inside = ~validation
+        probe = HistGradientBoostingClassifier(
+            **(params | {"early_stopping": True, "n_iter_no_change": patience, "tol": 0.0}),
+            random_state=seed,
+        )
+        probe.fit(
+            binned[inside],
+            labels[inside],
+            sample_weight=weights[inside],
+            X_val=binned[validation],
+            y_val=labels[validation],
+            sample_weight_val=weights[validation],
+        )
+        # validation_score_[k]: minus the held-out loss after k rounds (k = 0: none yet).
+        rounds = max(min_rounds, int(np.argmax(probe.validation_score_[1:])) + 1)
+        if not refit:
+            return _result(probe, bins, rounds)
+        model.set_params(max_iter=rounds)
+    model.fit(binned, labels, sample_weight=weights)
+    return _result(model, bins, rounds)
+
+
+def fit_with_defaults(rows: np.ndarray, labels: np.ndarray, seed: int) -> BoostedFit:
+    """One HistGradientBoostingClassifier with scikit-learn's defaults on these rows, unweighted
+    (sklearn's binning is fast without weights; its early stopping holds out random rows)."""
+    model = HistGradientBoostingClassifier(random_state=seed)
+    with _threads_for(rows):
+        model.fit(rows, labels)
+    return _result(model, None, len(model._predictors))
+
+
+def _threads_for(rows: np.ndarray):
+    """OpenMP's threads for a fit on these rows: one below ONE_THREAD_BELOW_ROWS, else all."""
+    return threadpool_limits(
+        limits=1 if len(rows) < ONE_THREAD_BELOW_ROWS else None, user_api="openmp"
+    )
+
+
+def _result(model, bins: QuantileBins | None, rounds: int) -> BoostedFit:
+    del model._predictors[rounds:]  # the rounds past the best (early stopping's patience)
+    trees = BoostedTrees.from_sklearn(model, None if bins is None else bins.raw_thresholds)
+    gain = np.zeros(model.n_features_in_)
+    for predictors in model._predictors:
+        nodes = predictors[0].nodes
+        inner = nodes["is_leaf"] == 0
+        np.add.at(gain, nodes["feature_idx"][inner], nodes["gain"][inner])
+    return BoostedFit(trees, rounds, gain, model, bins)

@@ -1,0 +1,123 @@
+"""The default fit: the design before the level (a level is searched only for a design that
+reads abstract states, starting from the fit it was judged with), and boosted fits on binned
+rows that predict what the model predicts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.metrics import log_loss
+
+from smarla_logs import api, hybrid
+from smarla_logs.boost_fit import QuantileBins, fit_boosted
+from smarla_logs.corpus import load_corpus
+from smarla_logs.evaluation import warning_level_search
+from smarla_logs.step_features import HYBRID, STEP
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def highway_small():
+    return load_corpus([SAMPLES / "highway" / "train"]).subset(range(300))
+
+
+def test_a_design_without_abstract_states_searches_no_level(highway_small, monkeypatch) -> None:
+    def no_search(*args, **kwargs):
+        raise AssertionError("searched a level that nothing reads")
+
+    monkeypatch.setattr(warning_level_search, "search_warning_levels", no_search)
+    monkeypatch.setattr(
+        hybrid, "hedged_choice", lambda default, leads: hybrid.Design(STEP, "q_gap")
+    )
+    fitted = api.fit(highway_small)
+    assert fitted.search is None and fitted.monitor.abstraction is None
+    assert fitted.monitor.rule.statistic == "q_gap"
+
+
+def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
+    highway_small, monkeypatch
+) -> None:
+    design = hybrid.Design(HYBRID, hybrid.STATISTIC)
+    monkeypatch.setattr(hybrid, "hedged_choice", lambda default, leads: design)
+    fitted_levels = []
+    score_level = warning_level_search.score_level
+
+    def counted(corpus, d, *args, **kwargs):
+        fitted_levels.append(d)
+        return score_level(corpus, d, *args, **kwargs)
+
+    monkeypatch.setattr(warning_level_search, "score_level", counted)
+    phases = []
+    fitted = api.fit(highway_small, on_progress=lambda phase, *_: phases.append(phase))
+    provisional = hybrid.provisional_level(highway_small)
+    tried = [trial.d for trial in fitted.search.trials]
+    assert provisional in tried and provisional not in fitted_levels  # fitted once, not twice
+    assert len(fitted_levels) == len(tried) - 1
+    assert fitted.monitor is fitted.search.monitor  # the search's fit, not a refit
+    assert fitted.monitor.info.d == fitted.search.chosen_d and fitted.monitor.n_states > 0
+    assert phases.index("level") > phases.index("design")
+
+
+def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
+    search = warning_level_search.search_warning_levels(highway_small, n_trees=5)
+    chosen = search.chosen
+    monitor = search.monitor
+    assert monitor.info.d == chosen.d and monitor.n_states == chosen.n_states
+    assert monitor.rule.calibration_recall == pytest.approx(chosen.recall)
+    again = warning_level_search.fit_at_level(highway_small, chosen.d, n_trees=5)
+    assert again.rule == monitor.rule  # what fitting the chosen level again would give
+
+
+def test_the_packed_state_count_is_the_count_of_distinct_rows() -> None:
+    from smarla_logs.abstraction import _row_bytes, abstract_keys, count_states
+
+    rng = np.random.default_rng(3)
+    q = np.round(rng.normal(size=(5000, 3)) * 4, 1)  # repeated rows, negative keys
+    for d in (100.0, 1.0, 0.3, 0.01, 1e-9):  # 1e-9: keys too wide to pack, the bytes path
+        expected = len(np.unique(_row_bytes(abstract_keys(q, d))))
+        assert count_states(q, d) == expected
+    assert count_states(q[:1], 0.5) == 1 and count_states(q[:0], 0.5) == 0
+
+
+def test_binned_rows_give_the_models_own_predictions() -> None:
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(4000, 5)) * [1, 10, 100, 0.01, 1]
+    rows[:, 4] = rng.integers(0, 7, 4000)  # few distinct values: midpoints
+    labels = rows[:, 0] + rows[:, 1] / 10 + rng.normal(0, 1, 4000) > 0.5
+    weights = rng.uniform(0.2, 3, 4000)
+    bins = QuantileBins.fit(rows, weights)
+    assert max(len(e) for e in bins.edges) <= 254 and len(bins.edges[4]) == 6
+    binned = bins.transform(rows)
+    params = {"max_iter": 30, "max_depth": 4, "early_stopping": False}
+    model = HistGradientBoostingClassifier(**params, random_state=0)
+    model.fit(binned, labels, sample_weight=weights)
+    fresh = rng.normal(size=(2000, 5)) * [1, 10, 100, 0.01, 1] * 1.5  # also outside the range
+    expected = model.predict_proba(bins.transform(fresh))[:, 1]
+    fitted = fit_boosted(rows, labels, weights, params, seed=0)
+    np.testing.assert_allclose(fitted.trees.probability(fresh), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fitted.probability(fresh), expected, rtol=0, atol=1e-12)
+
+
+def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
+    rng = np.random.default_rng(1)
+    rows = rng.normal(size=(3000, 4))
+    labels = rows[:, 0] + rng.normal(0, 2, 3000) > 0  # mostly noise: it overfits soon
+    weights = np.ones(3000)
+    validation = np.arange(3000) % 5 == 0
+    params = {"max_iter": 200, "max_depth": 6, "learning_rate": 0.3, "early_stopping": False}
+    fitted = fit_boosted(rows, labels, weights, params, 0, validation, patience=200, refit=False)
+    every_round = HistGradientBoostingClassifier(**params, random_state=0)
+    binned = QuantileBins.fit(rows, weights).transform(rows)
+    every_round.fit(binned[~validation], labels[~validation])
+    losses = [
+        log_loss(labels[validation], p[:, 1])
+        for p in every_round.staged_predict_proba(binned[validation])
+    ]
+    best = int(np.argmin(losses)) + 1
+    assert fitted.rounds == best < 200 and fitted.trees.n_trees == best
+    patient = fit_boosted(rows, labels, weights, params, 0, validation, refit=False)
+    assert patient.rounds == best  # stopping 20 rounds after the best found the same
