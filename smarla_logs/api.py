@@ -23,6 +23,7 @@ from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule
 from .corpus import Corpus, load_corpus
 from .errors import SmarlaError
 from .monitor import SafetyMonitor, check_corpus_fits, load_monitor
+from .settings import DEFAULT_MODEL, DEFAULT_SEED, forest_settings
 
 Logs = Sequence[str | Path] | Corpus
 Warn = Callable[[str], None]
@@ -46,25 +47,28 @@ def _ignore(_: str) -> None:
 # -- fit --------------------------------------------------------------------------------------
 def choose_level(
     logs: Logs,
-    features: str = "presence",
-    trees: int = 100,
-    seed: int = 0,
+    *,
+    model: str = DEFAULT_MODEL,
+    features: str | None = None,
+    trees: int | None = None,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
-    model: str = "hybrid",
+    train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
 ):
     """The abstraction level by early warning at the budget on the calibration episodes
-    (a WarningLevelSearch: its trials, chosen_d, at_edge)."""
+    (a WarningLevelSearch: its trials, chosen_d, at_edge), with the model alone. features,
+    trees and train_on are SMARLA's: given with the hybrid, an error."""
     from .evaluation.warning_level_search import search_warning_levels
 
+    forest = forest_settings(model, features, trees, train_on)
     return search_warning_levels(
         _corpus(logs),
-        features,
-        n_trees=trees,
+        forest.features,
+        n_trees=forest.trees,
         seed=seed,
         false_alarm_rate=false_alarm_rate,
-        train_on=train_on,
+        train_on=forest.train_on,
         on_trial=on_trial,
         model=model,
     )
@@ -89,28 +93,31 @@ class FitResult:
 def fit(
     logs: Logs,
     out: str | Path | None = None,
+    *,
     d: float | None = None,
-    model: str = "hybrid",
-    features: str = "presence",
-    trees: int = 100,
-    seed: int = 0,
+    model: str = DEFAULT_MODEL,
+    features: str | None = None,
+    trees: int | None = None,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
+    train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
 ) -> FitResult:
     """Fits on 70% of the episodes and calibrates the alarm rule on the rest; without d, the
     level is chosen by calibrated early warning where the monitor's design reads abstract
     states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
-    (phases "design" and "level")."""
+    (phases "design" and "level"). features, trees and train_on are SMARLA's settings: given
+    with the hybrid, they are an error, not ignored."""
     from .evaluation.rule_checks import rule_warnings
     from .evaluation.warning_level_search import fit_default
 
+    forest = forest_settings(model, features, trees, train_on)
     corpus = _corpus(logs)
     warnings = []
     monitor, search = fit_default(
-        corpus, d, model, features, trees, seed, false_alarm_rate, train_on,
-        on_trial=on_trial, on_progress=on_progress,
+        corpus, d, model, forest.features, forest.trees, seed, false_alarm_rate,
+        forest.train_on, on_trial=on_trial, on_progress=on_progress,
     )  # fmt: skip
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))
@@ -312,13 +319,14 @@ class Analysis:
 def analyse(
     samples: str | Path,
     out: str | Path,
+    *,
     threshold: float | None = None,
-    model: str = "hybrid",
-    features: str = "presence",
-    trees: int = 100,
-    seed: int = 0,
+    model: str = DEFAULT_MODEL,
+    features: str | None = None,
+    trees: int | None = None,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
+    train_on: str | None = None,
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
@@ -345,15 +353,14 @@ def analyse(
             fitted = fit(
                 [case_dir / "train"],
                 case_out / "monitor.npz",
-                None,
-                model,
-                features,
-                trees,
-                seed,
-                false_alarm_rate,
-                train_on,
-                on_trial,
-                on_progress,
+                model=model,
+                features=features,
+                trees=trees,
+                seed=seed,
+                false_alarm_rate=false_alarm_rate,
+                train_on=train_on,
+                on_trial=on_trial,
+                on_progress=on_progress,
             )
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             replayed = replay(fitted.monitor, test, case_out / "replay", threshold or 0.5)
@@ -418,7 +425,7 @@ def reproduce(
     from recorders.training import train_agent as train_recipe
 
     from . import jsonout
-    from .evaluation.paper import CASES, DEFAULT_VARIANTS, SCALES, VARIANTS
+    from .evaluation.paper import CASES, COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
     from .evaluation.results_doc import render
     from .reproduce import StageRunner, reproduce_case
 
@@ -481,6 +488,7 @@ def reproduce(
             train_fresh if train_agents else None,
             jobs,
             list(VARIANTS.get(name, DEFAULT_VARIANTS)),
+            COMPARISON_SEEDS[scale],
         )
     total = time.perf_counter() - started
     command = (

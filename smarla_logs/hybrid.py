@@ -64,6 +64,7 @@ from .monitor import (
     fit_abstraction,
     write_monitor,
 )
+from .settings import DEFAULT_HOLDOUT, DEFAULT_SEED
 from .step_features import (
     FEATURE_SETS,
     HYBRID,
@@ -144,8 +145,8 @@ class BoostedMonitor:
         corpus: Corpus,
         d: float | None,
         feature_set: str = HYBRID,
-        seed: int = 0,
-        holdout: float = 0.3,
+        seed: int = DEFAULT_SEED,
+        holdout: float = DEFAULT_HOLDOUT,
         false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
         choose: bool = True,
         on_progress: Progress | None = None,

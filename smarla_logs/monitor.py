@@ -33,6 +33,13 @@ from .features import (
 from .forest import LayoutError, TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
+from .settings import (
+    DEFAULT_FEATURES,
+    DEFAULT_HOLDOUT,
+    DEFAULT_SEED,
+    DEFAULT_TRAIN_ON,
+    DEFAULT_TREES,
+)
 
 Z = 1.96
 CRITERIA = ("upper", "probability", "lower")
@@ -52,7 +59,7 @@ class MonitorInfo:
     train_episodes: int
     train_unsafe: int
     holdout_report: dict = field(default_factory=dict)
-    train_on: str = "episodes"  # or "prefixes": the forest's training rows
+    train_on: str = DEFAULT_TRAIN_ON  # or "prefixes": the forest's training rows
     # The rule that decides an alarm (calibration.py); monitor files written before the rule
     # existed load with the paper's fixed one.
     alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
@@ -152,12 +159,12 @@ class SafetyMonitor:
         cls,
         corpus: Corpus,
         d: float,
-        features: str = PRESENCE,
-        n_trees: int = 100,
-        seed: int = 0,
-        holdout: float = 0.3,
+        features: str = DEFAULT_FEATURES,
+        n_trees: int = DEFAULT_TREES,
+        seed: int = DEFAULT_SEED,
+        holdout: float = DEFAULT_HOLDOUT,
         refit: bool = True,
-        train_on: str = "episodes",
+        train_on: str = DEFAULT_TRAIN_ON,
         false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
         statistic: str = "upper",
         prefixes_per_episode: int | None = None,
@@ -248,7 +255,7 @@ class SafetyMonitor:
         features: str,
         n_trees: int,
         seed: int,
-        train_on: str = "episodes",
+        train_on: str = DEFAULT_TRAIN_ON,
         prefixes_per_episode: int | None = None,
     ) -> SafetyMonitor:
         abstraction = fit_abstraction(corpus, d)

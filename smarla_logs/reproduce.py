@@ -34,7 +34,6 @@ DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluatio
 # every cached run of that stage reruns. Version 1 adds nothing to a key, so stamps written
 # before versions existed stay valid. compare 2: the hybrid's combined design.
 STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 3}
-COMPARISON_SEEDS = (0, 1, 2, 3, 4)
 
 
 @dataclass
@@ -98,6 +97,7 @@ def reproduce_case(
     train_agent: Callable | None,
     jobs: int,
     variants: list[tuple[str, str, bool, str]],
+    comparison_seeds: tuple[int, ...],
 ) -> dict:
     """variants: (name, features, lag, train_on). Returns everything results.md needs."""
     root = runner.root / case
@@ -190,11 +190,13 @@ def reproduce_case(
             "train_on": train_on,
             "report": str(report_dir),
         }
-    results["calibrated"] = reproduce_calibrated(case, runner, train, test)
+    results["calibrated"] = reproduce_calibrated(case, runner, train, test, comparison_seeds)
     return results
 
 
-def reproduce_calibrated(case: str, runner: StageRunner, train, test) -> dict:
+def reproduce_calibrated(
+    case: str, runner: StageRunner, train, test, seeds: tuple[int, ...]
+) -> dict:
     """Beyond the paper: the project's default monitor (level by calibrated early warning,
     rule calibrated to the 5% budget) and the side-by-side comparison at its level."""
     root = runner.root / case
@@ -239,14 +241,14 @@ def reproduce_calibrated(case: str, runner: StageRunner, train, test) -> dict:
             d,
             "presence",
             comparison_dir,
-            COMPARISON_SEEDS,
+            seeds,
             on_fit=lambda name, seed: runner.log(f"{case}/compare: {name}, seed {seed}"),
         )
 
     runner.run(
         case,
         "compare",
-        {**data, "d": d, "seeds": list(COMPARISON_SEEDS), "outputs": 5},
+        {**data, "d": d, "seeds": list(seeds), "outputs": 5},
         [comparison_dir / "comparison.csv"],
         compare_stage,
     )

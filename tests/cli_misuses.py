@@ -62,6 +62,8 @@ MISUSES = [
         2,
         "own features",
     ),
+    Misuse("train {tmp}/logs.mcap --out {tmp}/m.npz --trees 50", 2, "chooses its own trees"),
+    Misuse("analyse sample_logs --out {tmp}/a --train-on prefixes", 2, "own training rows"),
     Misuse("evaluate {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/e --seeds 0", 2, "--seeds"),
     Misuse(
         "evaluate {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/e --train {tmp}/afile",

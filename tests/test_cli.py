@@ -143,7 +143,16 @@ def test_evaluate_summary_json_is_strict(synthetic_logs, tmp_path) -> None:
     monitor = tmp_path / "m.npz"
     assert (
         smarla(
-            "train", synthetic_logs / "train.mcap", "--out", monitor, "--d", "5", "--trees", "3"
+            "train",
+            synthetic_logs / "train.mcap",
+            "--out",
+            monitor,
+            "--d",
+            "5",
+            "--model",
+            "smarla",
+            "--trees",
+            "3",
         ).returncode
         == 0
     )

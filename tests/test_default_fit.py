@@ -121,3 +121,26 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     assert fitted.rounds == best < 200 and fitted.trees.n_trees == best
     patient = fit_boosted(rows, labels, weights, params, 0, validation, refit=False)
     assert patient.rounds == best  # stopping 20 rounds after the best found the same
+
+
+@pytest.mark.parametrize(
+    ("setting", "value"), [("trees", 500), ("features", "frequency"), ("train_on", "prefixes")]
+)
+def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_small, setting, value):
+    from smarla_logs.errors import MonitorError
+
+    with pytest.raises(MonitorError, match=f"{setting}={value!r} is a setting of the smarla"):
+        api.fit(highway_small, model="hybrid", **{setting: value})
+    with pytest.raises(MonitorError, match=f"{setting}="):
+        api.choose_level(highway_small, model="hybrid", **{setting: value})
+    with pytest.raises(MonitorError, match="model must be one of"):
+        api.fit(highway_small, model="forest")
+
+
+def test_api_settings_are_keywords() -> None:
+    import inspect
+
+    for function in (api.fit, api.choose_level, api.analyse):
+        parameters = inspect.signature(function).parameters.values()
+        positional = [p.name for p in parameters if p.kind is p.POSITIONAL_OR_KEYWORD]
+        assert positional in (["logs"], ["logs", "out"], ["samples", "out"]), function.__name__

@@ -111,38 +111,17 @@ def test_plateau_step() -> None:
 @pytest.mark.slow
 def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
     import json
-    import subprocess
-    import sys
+
+    from cli_run import run_cli
 
     samples = Path(__file__).resolve().parents[1] / "sample_logs" / "mountaincar"
     monitor = tmp_path / "m.npz"
-    run = [sys.executable, "-m", "smarla_logs.cli"]
-    subprocess.run(
-        [
-            *run,
-            "train",
-            str(samples / "train"),
-            "--d",
-            "0.5",
-            "--trees",
-            "20",
-            "--model",
-            "smarla",
-            "--out",
-            str(monitor),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=300,
-    )
-    result = subprocess.run(
-        [*run, "evaluate", str(monitor), str(samples / "test"), "--out", str(tmp_path / "report")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    train = ["train", samples / "train", "--d", "0.5", "--trees", "20", "--model", "smarla"]
+    result = run_cli([*train, "--out", monitor], tmp_path)
     assert result.returncode == 0, result.stderr
     report = tmp_path / "report"
+    result = run_cli(["evaluate", monitor, samples / "test", "--out", report], tmp_path)
+    assert result.returncode == 0, result.stderr
     for name in (
         "index.md",
         "summary.json",

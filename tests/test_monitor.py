@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -179,13 +177,10 @@ def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
 
 @pytest.mark.slow
 def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
+    from cli_run import run_cli
+
     def smarla(*args):
-        return subprocess.run(
-            [sys.executable, "-m", "smarla_logs.cli", *args],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
+        return run_cli(args, tmp_path)
 
     monitor = tmp_path / "m.npz"
     result = smarla(

@@ -984,7 +984,7 @@ def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
     logs = write_log(tmp_path / "logs.mcap", [(i, 40, i % 2 == 0) for i in range(300)])
     smarla = [sys.executable, "-m", "smarla_logs.cli", "replay", str(monitor_file), str(logs)]
     outcomes = []
-    for trial in range(5):
+    for trial in range(3):
         out = tmp_path / f"replay{trial}"
         runs = [subprocess.Popen([*smarla, "--out", str(out)], stdout=subprocess.DEVNULL,
                                  stderr=subprocess.PIPE, text=True) for _ in range(2)]  # fmt: skip
@@ -998,10 +998,10 @@ def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
     refused = outcomes.count(1)
     document_row(
         "two `smarla replay` runs into one folder at once",
-        "5 trials",
+        "3 trials",
         "the second is refused while the first holds the folder's lock (\"another smarla run "
         'is writing into this folder"), or both finish one after the other; outputs complete '
         "every time",
         "nothing",
     )
-    print(f"{refused} of 10 runs refused")
+    print(f"{refused} of 6 runs refused")

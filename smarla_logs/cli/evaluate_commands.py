@@ -11,6 +11,7 @@ from rich.table import Table
 from .. import jsonout
 from ..atomic import atomic_write_text
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
+from ..settings import DEFAULT_FEATURES, DEFAULT_SEED, DEFAULT_TREES, SMARLA
 from . import (
     LogPaths,
     app,
@@ -23,10 +24,11 @@ from . import (
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
 from .options import (
+    DEFAULT_FEATURES_OPTION,
+    DEFAULT_TRAIN_ON_OPTION,
     AddressOption,
     BackendOption,
     FalseAlarmRateOption,
-    Features,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
@@ -87,7 +89,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
         from ..evaluation.comparison import CANDIDATES, write_comparison
 
         rate = monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
-        features = monitor.info.features if monitor.info.model == "smarla" else "presence"
+        features = monitor.info.features if monitor.info.model == SMARLA else DEFAULT_FEATURES
         with progress_bar() as progress:
             task = progress.add_task("comparing monitors", total=seeds * len(CANDIDATES), note="")
             comparison = write_comparison(
@@ -134,10 +136,10 @@ def select_level(
         list[str] | None,
         typer.Option(help="paper method only: test logs for step 2 (default: the hold-out)"),
     ] = None,
-    features: FeaturesOption = Features.presence,
-    train_on: TrainOnOption = TrainOn.episodes,
-    trees: TreesOption = 100,
-    seed: ForestSeedOption = 0,
+    features: FeaturesOption = DEFAULT_FEATURES_OPTION,
+    train_on: TrainOnOption = DEFAULT_TRAIN_ON_OPTION,
+    trees: TreesOption = DEFAULT_TREES,
+    seed: ForestSeedOption = DEFAULT_SEED,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
     backend: BackendOption = None,
@@ -163,7 +165,12 @@ def _select_level(
                 param_hint="'--test'",
             )
         search = run_warning_level_search(
-            load_corpus(logs), features.value, trees, seed, false_alarm_rate, train_on.value
+            load_corpus(logs),
+            features=features.value,
+            trees=trees,
+            seed=seed,
+            false_alarm_rate=false_alarm_rate,
+            train_on=train_on.value,
         )
         if not as_json:
             print_warning_search(search)

@@ -10,6 +10,7 @@ import typer
 from rich.table import Table
 
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
+from ..settings import DEFAULT_SEED, SMARLA
 from . import (
     LogPaths,
     app,
@@ -26,13 +27,15 @@ from . import (
     warn_lost_episodes,
 )
 from .options import (
+    DEFAULT_MODEL_OPTION,
     AddressOption,
     BackendOption,
     FalseAlarmRateOption,
-    Features,
-    FeaturesOption,
     FixedThresholdOption,
+    ForestFeaturesOption,
     ForestSeedOption,
+    ForestTrainOnOption,
+    ForestTreesOption,
     JobsOption,
     LagOption,
     LevelOption,
@@ -40,22 +43,20 @@ from .options import (
     ModelOption,
     QuietOption,
     ThresholdOption,
-    TrainOn,
-    TrainOnOption,
-    TreesOption,
 )
 
 
 def fit_monitor(
     corpus,
-    d: float | None,
-    features: str,
-    trees: int,
-    seed: int,
     out: Path,
-    train_on: str = "episodes",
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    model: str = "smarla",
+    *,
+    d: float | None,
+    model: str,
+    features: str | None,
+    trees: int | None,
+    seed: int,
+    train_on: str | None,
+    false_alarm_rate: float,
     quiet: bool = False,
 ):
     """api.fit behind a progress bar, then its report and warnings printed (with `quiet`,
@@ -66,13 +67,13 @@ def fit_monitor(
         fitted = api.fit(
             corpus,
             out,
-            d,
-            model,
-            features,
-            trees,
-            seed,
-            false_alarm_rate,
-            train_on,
+            d=d,
+            model=model,
+            features=features,
+            trees=trees,
+            seed=seed,
+            false_alarm_rate=false_alarm_rate,
+            train_on=train_on,
             on_progress=fit_progress_updater(progress),
         )
         complete_bars(progress)
@@ -135,26 +136,26 @@ def print_fit(fitted, quiet: bool = False) -> None:
 
 def run_warning_level_search(
     corpus,
+    *,
     features: str,
     trees: int,
     seed: int,
     false_alarm_rate: float,
     train_on: str,
-    model: str = "smarla",
 ):
-    """The calibrated level search behind a progress bar."""
+    """SMARLA's calibrated level search behind a progress bar."""
     from .. import api
 
     with progress_bar() as progress:
         task = progress.add_task("choosing level d", total=None, note="")
         return api.choose_level(
             corpus,
-            features,
-            trees,
-            seed,
-            false_alarm_rate,
-            train_on,
-            model,
+            model=SMARLA,
+            features=features,
+            trees=trees,
+            seed=seed,
+            false_alarm_rate=false_alarm_rate,
+            train_on=train_on,
             on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
         )
 
@@ -245,13 +246,26 @@ def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
     console.print(table)
 
 
-def check_model_options(model: Model, features: Features, train_on: TrainOn) -> None:
-    if model is Model.hybrid and features is not Features.presence:
+def check_model_options(model: Model, features, trees, train_on) -> None:
+    """SMARLA's settings (None: not given) are refused with the hybrid, naming the option."""
+    if model is not Model.hybrid:
+        return
+    if features is not None:
         raise typer.BadParameter("the hybrid model has its own features", param_hint="'--features'")
-    if model is Model.hybrid and train_on is not TrainOn.episodes:
+    if trees is not None:
         raise typer.BadParameter(
-            "the hybrid model always trains on prefixes", param_hint="'--train-on'"
+            "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
+            param_hint="'--trees'",
         )
+    if train_on is not None:
+        raise typer.BadParameter(
+            "the hybrid model chooses its own training rows", param_hint="'--train-on'"
+        )
+
+
+def _value(option):
+    """An enum option's value, None when not given."""
+    return None if option is None else option.value
 
 
 @app.command()
@@ -259,12 +273,12 @@ def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     d: LevelOption = None,
-    features: FeaturesOption = Features.presence,
-    trees: TreesOption = 100,
-    seed: ForestSeedOption = 0,
-    train_on: TrainOnOption = TrainOn.episodes,
+    features: ForestFeaturesOption = None,
+    trees: ForestTreesOption = None,
+    seed: ForestSeedOption = DEFAULT_SEED,
+    train_on: ForestTrainOnOption = None,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
-    model: ModelOption = Model.hybrid,
+    model: ModelOption = DEFAULT_MODEL_OPTION,
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
@@ -275,21 +289,21 @@ def train(
     where the monitor's design reads abstract states."""
     from ..corpus import load_corpus
 
-    check_model_options(model, features, train_on)
+    check_model_options(model, features, trees, train_on)
     with backend_opened(backend, jobs, address):
         corpus = load_corpus(logs)
         warn_lost(corpus)
         fit_monitor(
             corpus,
-            d,
-            features.value,
-            trees,
-            seed,
             out,
-            train_on.value,
-            false_alarm_rate,
-            model.value,
-            quiet,
+            d=d,
+            model=model.value,
+            features=_value(features),
+            trees=trees,
+            seed=seed,
+            train_on=_value(train_on),
+            false_alarm_rate=false_alarm_rate,
+            quiet=quiet,
         )
 
 
@@ -359,12 +373,12 @@ def analyse(
     samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     threshold: FixedThresholdOption = None,
-    features: FeaturesOption = Features.presence,
-    trees: TreesOption = 100,
-    seed: ForestSeedOption = 0,
-    train_on: TrainOnOption = TrainOn.episodes,
+    features: ForestFeaturesOption = None,
+    trees: ForestTreesOption = None,
+    seed: ForestSeedOption = DEFAULT_SEED,
+    train_on: ForestTrainOnOption = None,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
-    model: ModelOption = Model.hybrid,
+    model: ModelOption = DEFAULT_MODEL_OPTION,
     quiet: QuietOption = False,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
@@ -372,7 +386,7 @@ def analyse(
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
 
-    check_model_options(model, features, train_on)
+    check_model_options(model, features, trees, train_on)
     fresh_output_folder(out)
     with fit_progress_bar(quiet) as progress:
         task = progress.add_task("analysing", total=None, note="")
@@ -384,13 +398,13 @@ def analyse(
         analysis = api.analyse(
             samples,
             out,
-            threshold,
-            model.value,
-            features.value,
-            trees,
-            seed,
-            false_alarm_rate,
-            train_on.value,
+            threshold=threshold,
+            model=model.value,
+            features=_value(features),
+            trees=trees,
+            seed=seed,
+            false_alarm_rate=false_alarm_rate,
+            train_on=_value(train_on),
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
         )

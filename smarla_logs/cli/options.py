@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from ..settings import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_TRAIN_ON, HYBRID, SMARLA
+
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
 # format but read as int64 columns, so record seeds stay below 2**63.
 MAX_FOREST_SEED = 2**32 - 1
@@ -26,8 +28,13 @@ class TrainOn(StrEnum):
 
 
 class Model(StrEnum):
-    smarla = "smarla"
-    hybrid = "hybrid"
+    smarla = SMARLA
+    hybrid = HYBRID
+
+
+DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
+DEFAULT_FEATURES_OPTION = Features(DEFAULT_FEATURES)
+DEFAULT_TRAIN_ON_OPTION = TrainOn(DEFAULT_TRAIN_ON)
 
 
 class LevelMethod(StrEnum):
@@ -72,6 +79,20 @@ ModelOption = Annotated[
         "model with abstract-state risk, the statistic alone); smarla: "
         "the paper's forest over abstract states (README: Results compares them)"
     ),
+]
+# SMARLA's settings, None when not given: the hybrid chooses its own, and refuses them.
+ForestFeaturesOption = Annotated[
+    Features | None, typer.Option(help="smarla model: abstract-state features [default: presence]")
+]
+ForestTrainOnOption = Annotated[
+    TrainOn | None,
+    typer.Option(
+        help="smarla model: training rows, whole episodes (the paper) or every prefix "
+        "[default: episodes]"
+    ),
+]
+ForestTreesOption = Annotated[
+    int | None, typer.Option(min=1, help="smarla model: trees in the random forest [default: 100]")
 ]
 QuietOption = Annotated[
     bool, typer.Option("--quiet", "-q", help="print only the result lines (no progress, no tables)")

@@ -32,6 +32,7 @@ from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
 from ..corpus import Corpus
 from ..hybrid import BoostedMonitor, provisional_level
 from ..monitor import SafetyMonitor
+from ..settings import DEFAULT_FEATURES, DEFAULT_HOLDOUT
 from ..step_features import HYBRID, STEP, q_statistics
 from .decisions import decision_row
 
@@ -125,10 +126,10 @@ def compare(
     train: Corpus,
     test: Corpus,
     d: float,
-    features: str = "presence",
+    features: str = DEFAULT_FEATURES,
     seeds=DEFAULT_SEEDS,
     rate: float = DEFAULT_FALSE_ALARM_RATE,
-    holdout: float = 0.3,
+    holdout: float = DEFAULT_HOLDOUT,
     candidates=CANDIDATES,
     on_fit: Callable[[str, int], None] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:

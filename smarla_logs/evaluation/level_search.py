@@ -24,6 +24,7 @@ import numpy as np
 from ..abstraction import level_for_state_count
 from ..corpus import Corpus
 from ..monitor import SafetyMonitor
+from ..settings import DEFAULT_FEATURES, DEFAULT_TRAIN_ON, DEFAULT_TREES
 from .curves import per_step_curves, plateau_step
 
 
@@ -32,7 +33,7 @@ class LevelTrial:
     d: float
     n_states: int
     holdout_macro_f1: float
-    stage: str  # "coarse" or "fine" (search_levels), "quick" (choose_level)
+    stage: str  # "coarse" or "fine"
     plateau_t: int | None = None  # step 2 only
     final_macro_f1: float | None = None
 
@@ -74,15 +75,15 @@ def _score(
 def search_levels(
     train: Corpus,
     test: Corpus | None = None,
-    features: str = "presence",
-    n_trees: int = 100,
+    features: str = DEFAULT_FEATURES,
+    n_trees: int = DEFAULT_TREES,
     seed: int = 0,
     min_states: int = 300,
     max_states: int = 100_000,
     coarse_points: int = 7,
     tolerance: float = 0.01,
     on_trial: Callable[[LevelTrial], None] | None = None,
-    train_on: str = "episodes",
+    train_on: str = DEFAULT_TRAIN_ON,
 ) -> LevelSearch:
     report = on_trial or (lambda trial: None)
     distinct = len(np.unique(train.q_values, axis=0))

@@ -11,6 +11,9 @@ SCALES = {
     "small": {"cartpole": (400, 200), "mountaincar": (400, 200), "highway": (400, 200)},
     "tiny": {"cartpole": (120, 60), "mountaincar": (120, 60), "highway": (60, 30)},  # tests
 }
+# Seeds of the side-by-side comparison per scale (each seed draws the split and the models);
+# the tests' tiny scale takes two, which exercises the summary over seeds at less cost.
+COMPARISON_SEEDS = {"paper": (0, 1, 2, 3, 4), "small": (0, 1, 2, 3, 4), "tiny": (0, 1)}
 # Evaluated variants per case: (name, features, one-step lag, train on); the paper evaluated
 # frequency features on Highway only.
 DEFAULT_VARIANTS = (

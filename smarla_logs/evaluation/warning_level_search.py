@@ -30,10 +30,16 @@ from ..corpus import Corpus
 from ..errors import MonitorError
 from ..hybrid import BoostedMonitor, Progress
 from ..monitor import SafetyMonitor
-from ..step_features import HYBRID
-
-SMARLA = "smarla"
-MODELS = (SMARLA, HYBRID)
+from ..settings import (
+    DEFAULT_FEATURES,
+    DEFAULT_MODEL,
+    DEFAULT_SEED,
+    DEFAULT_TRAIN_ON,
+    DEFAULT_TREES,
+    HYBRID,
+    MODELS,
+    SMARLA,
+)
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0
@@ -75,12 +81,12 @@ class WarningLevelSearch:
 def fit_default(
     corpus: Corpus,
     d: float | None = None,
-    model: str = HYBRID,
-    features: str = "presence",
-    n_trees: int = 100,
-    seed: int = 0,
+    model: str = DEFAULT_MODEL,
+    features: str = DEFAULT_FEATURES,
+    n_trees: int = DEFAULT_TREES,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
+    train_on: str = DEFAULT_TRAIN_ON,
     on_trial: Callable[[WarningTrial], None] | None = None,
     on_progress: Progress | None = None,
 ) -> tuple[SafetyMonitor | BoostedMonitor, WarningLevelSearch | None]:
@@ -118,11 +124,11 @@ def fit_at_level(
     corpus: Corpus,
     d: float,
     model: str = SMARLA,
-    features: str = "presence",
-    n_trees: int = 100,
-    seed: int = 0,
+    features: str = DEFAULT_FEATURES,
+    n_trees: int = DEFAULT_TREES,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
+    train_on: str = DEFAULT_TRAIN_ON,
     choose: bool = True,
     on_progress: Progress | None = None,
 ):
@@ -195,11 +201,11 @@ def best_trial(trials: list[WarningTrial]) -> WarningTrial:
 
 def search_warning_levels(
     corpus: Corpus,
-    features: str = "presence",
-    n_trees: int = 100,
-    seed: int = 0,
+    features: str = DEFAULT_FEATURES,
+    n_trees: int = DEFAULT_TREES,
+    seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = "episodes",
+    train_on: str = DEFAULT_TRAIN_ON,
     on_trial: Callable[[WarningTrial], None] | None = None,
     model: str = SMARLA,
     known: dict | None = None,
