@@ -7,7 +7,8 @@ itself, so walking every tree `max_depth` levels lands each on its leaf. The raw
 baseline plus the leaf values added tree by tree (sklearn's order), and P(unsafe) its logistic.
 
 Replay (many rows) and the online monitor (one row) call the same `probability`, so they give
-bit-identical numbers; they agree with sklearn's predict_proba to rounding (tests).
+bit-identical numbers (the leaves are the same whichever way they are found, and the sums the
+same additions); they agree with sklearn's predict_proba to rounding (tests).
 """
 
 from __future__ import annotations
@@ -16,6 +17,10 @@ import numpy as np
 from scipy.special import expit
 
 _CHUNK_ROWS = 8192
+# Up to this many rows of trees at least this deep (the online step), leaves by pointer
+# doubling: one row of 85 trees 24 levels deep 55 us against the walk's 137 (a tree 5 levels
+# deep costs either about the same, 37 us).
+_DOUBLING_ROWS, _DOUBLING_DEPTH = 4, 8
 
 
 class BoostedTrees:
@@ -90,6 +95,16 @@ class BoostedTrees:
         return out
 
     def _raw_chunk(self, rows: np.ndarray) -> np.ndarray:
+        n_rows = len(rows)
+        few_deep = n_rows <= _DOUBLING_ROWS and self.max_depth >= _DOUBLING_DEPTH
+        leaf = self._leaves_by_doubling(rows) if few_deep else self._walk(rows)
+        leaves = self._value[leaf]
+        # The baseline first, then each tree in order: the same additions for every caller.
+        scores = np.concatenate([np.full((n_rows, 1), self.baseline), leaves], axis=1)
+        return np.cumsum(scores, axis=1)[:, -1]
+
+    def _walk(self, rows: np.ndarray) -> np.ndarray:
+        """(rows, trees) leaf of each tree: every tree walked one level at a time."""
         n_rows, n_features = rows.shape
         node = np.broadcast_to(self._base, (n_rows, self.n_trees))
         row_base = (np.arange(n_rows, dtype=np.int64) * n_features)[:, None]
@@ -97,10 +112,21 @@ class BoostedTrees:
         for _ in range(self.max_depth):
             x = flat_rows[row_base + self._feature[node]]
             node = np.where(x <= self._threshold[node], self._left[node], self._right[node])
-        leaves = self._value[node]
-        # The baseline first, then each tree in order: the same additions for every caller.
-        scores = np.concatenate([np.full((n_rows, 1), self.baseline), leaves], axis=1)
-        return np.cumsum(scores, axis=1)[:, -1]
+        return node
+
+    def _leaves_by_doubling(self, rows: np.ndarray) -> np.ndarray:
+        """The same leaves for a few rows (the online step): every node's next node for the
+        row at once, then the next-node map composed with itself until it spans the deepest
+        path (a leaf is its own next node), so the cost grows with log(depth), not depth:
+        deep trees (scikit-learn's defaults grow them 15-25 levels deep) stay cheap online."""
+        doublings = max(self.max_depth - 1, 0).bit_length()  # 2**doublings >= max_depth
+        leaves = np.empty((len(rows), self.n_trees), dtype=np.int64)
+        for i, row in enumerate(rows):
+            successor = np.where(row[self._feature] <= self._threshold, self._left, self._right)
+            for _ in range(doublings):
+                successor = successor[successor]
+            leaves[i] = successor[self._base]
+        return leaves
 
     def probability(self, rows: np.ndarray) -> np.ndarray:
         """P(unsafe) per row (rows: (n, features))."""

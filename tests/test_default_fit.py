@@ -12,7 +12,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import log_loss
 
 from smarla_logs import api, hybrid
-from smarla_logs.boost_fit import QuantileBins, fit_boosted
+from smarla_logs.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
 from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation import warning_level_search
 from smarla_logs.step_features import HYBRID, STEP
@@ -144,3 +144,18 @@ def test_api_settings_are_keywords() -> None:
         parameters = inspect.signature(function).parameters.values()
         positional = [p.name for p in parameters if p.kind is p.POSITIONAL_OR_KEYWORD]
         assert positional in (["logs"], ["logs", "out"], ["samples", "out"]), function.__name__
+
+
+def test_deep_trees_give_the_same_leaves_online_as_in_replay() -> None:
+    rng = np.random.default_rng(4)
+    rows = rng.normal(size=(6000, 4))
+    labels = rows[:, 0] * rows[:, 1] + rng.normal(0, 0.5, 6000) > 0.3
+    deep = fit_with_defaults(rows, labels, seed=0)  # sklearn's defaults: unbounded depth
+    assert deep.trees.max_depth >= 8  # deep enough that a row's leaves come by doubling
+    fresh = rng.normal(size=(300, 4))
+    walked = deep.trees._walk(fresh)
+    assert (deep.trees._leaves_by_doubling(fresh[:7]) == walked[:7]).all()
+    together = deep.trees.probability(fresh)
+    one_by_one = np.array([deep.trees.probability(row[None, :])[0] for row in fresh])
+    assert (one_by_one == together).all()  # bit-identical, not close
+    np.testing.assert_allclose(together, deep.probability(fresh), rtol=0, atol=1e-12)
