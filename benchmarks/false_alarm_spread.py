@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from sklearn.model_selection import train_test_split
 
 from smarla_logs.calibration import calibrate, first_flagged, share_left
 from smarla_logs.corpus import load_corpus
@@ -39,9 +38,7 @@ def main() -> None:
     print(f"{train.n_episodes} training episodes; {test.n_episodes} test ({safe} safe)")
     results: dict[str, list[tuple[float, float, float]]] = {name: [] for name in MODELS}
     for seed in range(args.seeds):
-        fit_ids, calibration_ids = train_test_split(
-            np.arange(train.n_episodes), test_size=0.3, stratify=train.unsafe, random_state=seed
-        )
+        fit_ids, calibration_ids = train.split(0.3, seed)
         fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
         for name, design in MODELS.items():
             monitor = BoostedMonitor._fit_model(fit, None, design, seed)[0]

@@ -73,6 +73,16 @@ class Corpus:
     def episode_slice(self, i: int) -> slice:
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
 
+    def split(self, share: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """Episode indices (kept, set aside): `share` of the episodes set aside, safe and
+        unsafe in proportion. The one split of the project (scikit-learn's train_test_split):
+        with the same seed, every monitor and the comparison split alike."""
+        from sklearn.model_selection import train_test_split
+
+        return train_test_split(
+            np.arange(self.n_episodes), test_size=share, stratify=self.unsafe, random_state=seed
+        )
+
     def subset(self, episodes: Sequence[int] | np.ndarray) -> Corpus:
         """A corpus of the given episode indices (in that order)."""
         episodes = np.asarray(episodes, dtype=np.int64)

@@ -156,7 +156,7 @@ class TreeEnsemble:
     def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = {}
         for i, tree in enumerate(self.trees):
-            arrays[f"tree{i}_nodes"] = tree.nodes
+            arrays[f"tree{i}_nodes"] = _zero_padded(tree.nodes)
             arrays[f"tree{i}_values"] = tree.values
         arrays["tree_max_depth"] = np.array([t.max_depth for t in self.trees], dtype=np.int64)
         return arrays
@@ -180,3 +180,12 @@ class TreeEnsemble:
             validate_tree(nodes, values, int(depths[i]), n_features, f"tree {i}")
             trees.append(TreeArrays(nodes, values, int(depths[i])))
         return cls(trees, n_features)
+
+
+def _zero_padded(nodes: np.ndarray) -> np.ndarray:
+    """The node records with their padding bytes zeroed: sklearn leaves the bytes between a
+    record's fields uninitialised, so the same forest would be written as different files."""
+    clean = np.zeros(nodes.shape, dtype=nodes.dtype)
+    for name in nodes.dtype.names:
+        clean[name] = nodes[name]
+    return clean

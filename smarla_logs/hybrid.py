@@ -34,7 +34,7 @@ from pathlib import Path
 from statistics import NormalDist
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold, train_test_split
+from sklearn.model_selection import StratifiedKFold
 
 from .abstraction import (
     UNSEEN,
@@ -180,9 +180,7 @@ class BoostedMonitor:
                 f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
                 f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
             )
-        fit_part, calibration = train_test_split(
-            np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
-        )
+        fit_part, calibration = corpus.split(holdout, seed)
         fitting = corpus.subset(fit_part)
         if d is None and feature_set == HYBRID:
             d = provisional_level(corpus)
@@ -612,9 +610,7 @@ def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: boo
     unsafe = corpus.unsafe
     validation = None
     if min(unsafe.sum(), (~unsafe).sum()) >= 5:
-        _, outer = train_test_split(
-            np.arange(corpus.n_episodes), test_size=0.2, stratify=unsafe, random_state=seed
-        )
+        _, outer = corpus.split(0.2, seed)
         validation = np.isin(episode, outer)
     return fit_boosted(
         rows, labels, weights, BOOSTING, seed, validation, min_rounds=MIN_ROUNDS, refit=refit

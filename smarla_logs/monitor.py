@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
-from sklearn.model_selection import train_test_split
 
 from . import __version__
 from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
@@ -204,9 +203,7 @@ class SafetyMonitor:
             )
         report = {}
         if holdout > 0 and can_split:
-            train, test = train_test_split(
-                np.arange(corpus.n_episodes), test_size=holdout, stratify=labels, random_state=seed
-            )
+            train, test = corpus.split(holdout, seed)
             part = corpus.subset(train)
             model = cls._fit_on(part, d, features, n_trees, seed, train_on, prefixes_per_episode)
             held_out = corpus.subset(test)

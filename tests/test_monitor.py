@@ -282,3 +282,17 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
     got = presence_tree_probabilities(FlatForest.of(ensemble), states[change_steps], episode, rank)
     np.testing.assert_array_equal(got[:-1], expected)
     np.testing.assert_array_equal(got[-1], ensemble.tree_probabilities(np.zeros((1, n_states)))[0])
+
+
+def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
+    from smarla_logs.hybrid import BoostedMonitor
+
+    corpus = cartpole_train.subset(range(200))
+    for name, fit in (
+        ("smarla", lambda: SafetyMonitor.fit(corpus, 0.5, n_trees=10, seed=2)),
+        ("hybrid", lambda: BoostedMonitor.fit(corpus, 0.5, seed=2)),
+    ):
+        first, second = tmp_path / f"{name}-1.npz", tmp_path / f"{name}-2.npz"
+        fit().save(first)
+        fit().save(second)
+        assert first.read_bytes() == second.read_bytes(), name  # padding bytes included

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from sklearn.metrics import roc_auc_score
-from sklearn.model_selection import train_test_split
 
 from ..atomic import save_with
 from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
@@ -49,13 +48,6 @@ class Scorer:
     score: Callable[[Corpus], np.ndarray]
     detail: str
     importance: dict[str, float] | None = None  # the boosted models' share of split gain
-
-
-def split_episodes(corpus: Corpus, holdout: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """The stratified fit/calibration split SafetyMonitor.fit makes with this seed."""
-    return train_test_split(
-        np.arange(corpus.n_episodes), test_size=holdout, stratify=corpus.unsafe, random_state=seed
-    )
 
 
 def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, rate: float):
@@ -138,7 +130,7 @@ def compare(
     steps = np.unique(np.linspace(0, np.percentile(test.lengths, 90) - 1, AUC_POINTS).astype(int))
     rows, aucs, gains = [], [], []
     for seed in seeds:
-        fit_ids, calibration_ids = split_episodes(train, holdout, seed)
+        fit_ids, calibration_ids = train.split(holdout, seed)
         fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
         for name in candidates:
             if on_fit:
