@@ -20,7 +20,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
-from .atomic import atomic_write_text
+from .atomic import atomic_write, atomic_write_text
 from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
@@ -282,7 +282,8 @@ def _agent_stage(agent: Path, target: Path, train_agent: Callable | None) -> dic
     if train_agent is not None:
         report = train_agent(target)
     else:
-        target.write_bytes(Path(agent).read_bytes())
+        data = Path(agent).read_bytes()
+        atomic_write(target, lambda stream: stream.write(data))
     return {
         "sha256": _file_digest(target),
         "source": "trained" if train_agent else f"sample_logs/agents/{Path(agent).name}",

@@ -104,8 +104,8 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
                     task, advance=1, note=f"{name}, seed {seed}"
                 ),
             )
-        with open(out / "index.md", "a") as index:
-            index.write("\n" + comparison["markdown"])
+        index = out / "index.md"
+        atomic_write_text(index, index.read_text() + "\n" + comparison["markdown"])
         summary["comparison"] = comparison["table"]
         atomic_write_text(out / "summary.json", jsonout.dumps(summary))
         _print_comparison(comparison["table"], rate)

@@ -218,7 +218,8 @@ def write_report(
     if search is not None:
         plot_level_search(search, out / "level_search.png")
         images.append("level_search.png")
-        pd.DataFrame([vars(t) for t in search.trials]).to_csv(out / "level_search.csv", index=False)
+        trials = pd.DataFrame([vars(t) for t in search.trials])
+        save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
     at_threshold = table[table.threshold == threshold]
     summary = {
         "case": case,
