@@ -1,6 +1,6 @@
 """The monitor's alarm rule: the paper's fixed threshold, or one calibrated to a false-alarm budget.
 
-Calibrated (split conformal, SMARLA.md section 8): the forest is fitted on part of the training
+Calibrated (split conformal; docs/monitors.md): the forest is fitted on part of the training
 episodes; on the other part (the calibration episodes, which the forest never saw) each safe
 episode's maximum statistic over its steps is taken, and the threshold tau is the
 ceil((n+1)(1-A))-th smallest of those n maxima. A new episode alarms at its first step whose

@@ -1,8 +1,8 @@
 """SafetyMonitor: the fitted SMARLA monitor (abstraction + forest), replay, save/load, online.
 
-Replay semantics (SMARLA.md section 4): at step t the monitor scores the prefix 0..t (or 0..t-1
-with `lag=True`, the authors' code). P = mean of the trees' unsafe probabilities, sigma their
-standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees).
+Replay semantics (the paper's; docs/monitors.md): at step t the monitor scores the prefix 0..t
+(or 0..t-1 with `lag=True`, the authors' code). P = mean of the trees' unsafe probabilities,
+sigma their standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees).
 """
 
 from __future__ import annotations

@@ -1,1 +1,2 @@
-"""The paper's evaluation (SMARLA.md section 5): per-step curves, decision tables, level search."""
+"""The paper's evaluation (its research questions): per-step curves, decision tables, level
+searches."""

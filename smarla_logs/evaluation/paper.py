@@ -1,4 +1,4 @@
-"""The paper's data: its case studies, corpus sizes and headline numbers (SMARLA.md section 6),
+"""The paper's data: its case studies, corpus sizes and headline numbers (its Table 1 and RQs),
 which `smarla reproduce` runs and prints ours beside. The only module of the analyser that
 names cases: everything else treats every case alike."""
 
