@@ -30,6 +30,7 @@ from smarla_logs.hybrid import BoostedMonitor  # noqa: E402
 from smarla_logs.monitor import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
+AGENTS = REPO / "recorders" / "shipped_agents"
 
 
 def timed(function) -> float:
@@ -46,7 +47,7 @@ def recording_per_step(episodes: int = 100) -> float:
     from recorders.recorder import Shard, record_shard
 
     torch.set_num_threads(1)
-    case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
+    case, agent = get_case("cartpole"), load_agent(AGENTS / "cartpole.zip")
     path = Path(tempfile.mkdtemp()) / "r.mcap"
     record_shard(case, agent, Shard(path, 0, 2, with_scene=False))  # imports, first calls
     seconds = timed(lambda: record_shard(case, agent, Shard(path, 0, episodes, with_scene=False)))
@@ -99,7 +100,7 @@ def main() -> None:
         replay = timed(lambda c=corpus, m=monitor: m.risk_curves(c))
         rows.append((f"replay, SMARLA 100 trees ({case})", f"{replay / steps * 1e6:.2f} us/step"))
         fitted = {}
-        fit = timed(lambda c=corpus, d=d, f=fitted: f.update(m=BoostedMonitor.fit(c, d, seed=0)))
+        fit = timed(lambda c=corpus, d=d, f=fitted: f.update(m=BoostedMonitor.fit(c, d=d, seed=0)))
         replay = timed(lambda c=corpus, f=fitted: f["m"].risk_curves(c))
         rows.append(
             (

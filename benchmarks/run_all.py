@@ -27,6 +27,7 @@ from smarla_logs.logformat import read_log  # noqa: E402
 from smarla_logs.monitor import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
+AGENTS = REPO / "recorders" / "shipped_agents"
 ROWS: list[tuple[str, str, str, str]] = []
 
 
@@ -57,7 +58,7 @@ def bench_recording(episodes: int = 300, blocks: int = 5) -> None:
     from smarla_logs.logformat import LogWriter
 
     torch.set_num_threads(1)
-    case, agent = get_case("cartpole"), load_agent(SAMPLES / "agents" / "cartpole.zip")
+    case, agent = get_case("cartpole"), load_agent(AGENTS / "cartpole.zip")
     env = case.make_env()
     case = case.resolved(env)
     folder = Path(tempfile.mkdtemp())
@@ -120,7 +121,7 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
     from recorders.recorder import record
     from smarla_logs import api, backends
 
-    agent = SAMPLES / "agents" / "cartpole.zip"
+    agent = AGENTS / "cartpole.zip"
     folder = Path(tempfile.mkdtemp())
     start = time.perf_counter()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -159,9 +160,9 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
         monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "cartpole" / "train"]), d=0.5)
         logs = [folder / "mp"]
         with backends.opened("processes", 2):
-            local = best_of(lambda: api.replay_partitioned(monitor, logs, folder / "r1"), 2)
+            local = best_of(lambda: api.replay(monitor, logs, folder / "r1", partitioned=True), 2)
         with backends.opened("ray"):
-            remote = best_of(lambda: api.replay_partitioned(monitor, logs, folder / "r2"), 2)
+            remote = best_of(lambda: api.replay(monitor, logs, folder / "r2", partitioned=True), 2)
         ROWS.append(
             (
                 f"replay by file ({episodes // shard_size} logs, risk/ partitions) on local Ray",
@@ -332,7 +333,7 @@ def level_search_corpus(episodes: int = 2200) -> Path:
     if not folder.is_dir():
         from recorders.recorder import record
 
-        record("cartpole", SAMPLES / "agents" / "cartpole.zip", episodes, 0, folder, jobs=2)
+        record("cartpole", AGENTS / "cartpole.zip", episodes, 0, folder, jobs=2)
     return folder
 
 
@@ -417,7 +418,7 @@ def bench_hybrid(train, test) -> None:
 
     from smarla_logs.hybrid import BoostedMonitor
 
-    hybrid = BoostedMonitor.fit(train, 0.34)
+    hybrid = BoostedMonitor.fit(train, d=0.34)
     smarla = SafetyMonitor.fit(train, d=0.34, n_trees=100)
     medians = {}
     for name, monitor in (("hybrid", hybrid), ("smarla", smarla)):

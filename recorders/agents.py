@@ -6,6 +6,7 @@ import hashlib
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Protocol
 
@@ -20,6 +21,14 @@ class QAgent(Protocol):
     n_actions: int
 
     def q_values(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def shipped_agent(case_name: str) -> Path | None:
+    """The trained agent shipped for a case (package data, so a non-editable install has it
+    too), or None where the package ships none."""
+    found = resources.files("recorders") / "shipped_agents" / f"{case_name}.zip"
+    # Installed packages live on the file system (no zip imports here): a real path.
+    return Path(str(found)) if found.is_file() else None
 
 
 def file_sha256(path: Path) -> str:

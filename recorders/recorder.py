@@ -9,16 +9,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import multiprocessing
-import os
 import pickle
 import platform
 import tempfile
-import threading
-import time
 import uuid
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -241,27 +236,6 @@ def record_shard(
     return shard.path
 
 
-_progress_queue = None  # a worker's end of the parent's progress queue (set at start-up)
-
-
-def _start_worker(queue) -> None:
-    """Worker initializer: keeps the progress queue, and a worker whose parent died (killed
-    recording) stops at once instead of writing on, orphaned. The queue is a plain
-    multiprocessing queue handed over at start-up, not a Manager's: a Manager is a process of
-    its own that outlives a killed parent."""
-    global _progress_queue
-    _progress_queue = queue
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
 def _rebuilt(case_ref: CaseStudy | str, agent_ref: QAgent | str) -> tuple[CaseStudy, QAgent]:
     """A worker's case and agent from what worker_refs sent; one torch thread per worker."""
     import torch
@@ -272,20 +246,21 @@ def _rebuilt(case_ref: CaseStudy | str, agent_ref: QAgent | str) -> tuple[CaseSt
     return case, agent
 
 
-def _record_shard_in_worker(case_ref: CaseStudy | str, agent_ref: QAgent | str, shard) -> Path:
-    case, agent = _rebuilt(case_ref, agent_ref)
-    queue = _progress_queue
-    return record_shard(case, agent, shard, on_episode=lambda s: queue.put(s.unsafe))
-
-
 def _record_shard_task(refs: tuple, shard: Shard) -> tuple[Path | str, list[bool]]:
-    """A shard as a backend task (Ray): the file and its episodes' unsafe flags, which the
-    caller turns into progress when the task is done. A retried task rewrites its file from
-    the start, so an attempt killed mid-way leaves no episode twice."""
+    """A shard as a backend task: the file, and the unsafe flags of its episodes that could
+    not be told to the caller as they finished (backends.notify; on Ray, all of them, turned
+    into progress when the task is done). A retried task rewrites its file from the start,
+    so an attempt killed mid-way leaves no episode twice."""
+    from smarla_logs.backends import notify
+
     case, agent = _rebuilt(*refs)
-    flags: list[bool] = []
-    path = record_shard(case, agent, shard, on_episode=lambda s: flags.append(s.unsafe))
-    return path, flags
+    untold: list[bool] = []
+
+    def finished(summary) -> None:
+        if not notify(summary.unsafe):
+            untold.append(summary.unsafe)
+
+    return record_shard(case, agent, shard, on_episode=finished), untold
 
 
 def worker_refs(case: CaseStudy, agent: QAgent, agent_path: str | None):
@@ -311,26 +286,6 @@ def worker_refs(case: CaseStudy, agent: QAgent, agent_path: str | None):
                 ),
             )
     return case_ref, agent_ref, None
-
-
-def _record_on_backend(case, agent, agent_path, shards, backend, jobs, address, on_episode):
-    from smarla_logs.backends import make_backend
-
-    case_ref, agent_ref, reason = worker_refs(case, agent, agent_path)
-    if reason is not None:
-        raise RecordingError(f"cannot record on {backend}: {reason}")
-
-    def done(result) -> None:
-        for unsafe in result[1]:
-            if on_episode:
-                on_episode(unsafe)
-
-    runner = make_backend(backend, jobs, address)
-    try:
-        results = runner.map(_record_shard_task, shards, done, shared=(case_ref, agent_ref))
-    finally:
-        runner.close()
-    return [path for path, _ in results]
 
 
 def record(
@@ -412,19 +367,20 @@ def _complete_shards(case: CaseStudy, agent: QAgent, shards: list[Shard]) -> dic
 def _record_shards(
     case, loaded, agent_path, shards, jobs, on_episode, on_warning, backend, address
 ):
-    """Records the shards here, in local worker processes or on a backend."""
-    if backend is not None and backend != "processes":
-        _record_on_backend(case, loaded, agent_path, shards, backend, jobs, address, on_episode)
-        return
+    """Records the shards here, or as tasks of a backend (local processes, Ray)."""
+    from smarla_logs.backends import make_backend
+
     jobs = max(1, min(jobs, len(shards)))
-    case_ref = agent_ref = None
-    if jobs > 1:
+    elsewhere = backend not in (None, "processes") or jobs > 1
+    if elsewhere:
         case_ref, agent_ref, reason = worker_refs(case, loaded, agent_path)
+        if reason is not None and backend not in (None, "processes"):
+            raise RecordingError(f"cannot record on {backend}: {reason}")
         if reason is not None:
             if on_warning:
                 on_warning(f"recording in one process: {reason}")
-            jobs = 1
-    if jobs == 1:
+            elsewhere = False
+    if not elsewhere:
         for shard in shards:
             record_shard(
                 case,
@@ -433,26 +389,19 @@ def _record_shards(
                 on_episode=(lambda s: on_episode(s.unsafe)) if on_episode else None,
             )
         return
-    context = multiprocessing.get_context("spawn")
-    queue = context.SimpleQueue()
 
-    def drain() -> None:  # finished-episode notices from the workers -> progress
-        while not queue.empty():
-            unsafe = queue.get()
-            if on_episode:
-                on_episode(unsafe)
+    def told_at_the_end(result) -> None:
+        for unsafe in result[1]:
+            on_episode(unsafe)
 
-    with ProcessPoolExecutor(
-        jobs, mp_context=context, initializer=_start_worker, initargs=(queue,)
-    ) as pool:
-        futures = [
-            pool.submit(_record_shard_in_worker, case_ref, agent_ref, shard) for shard in shards
-        ]
-        pending = set(futures)
-        while pending:
-            _, pending = wait(pending, timeout=0.2)
-            drain()
-        for future in futures:
-            future.result()  # re-raises a worker's RecordingError here
-    drain()
-    queue.close()
+    runner = make_backend(backend, jobs, address)
+    try:
+        runner.map(
+            _record_shard_task,
+            shards,
+            on_result=told_at_the_end if on_episode else None,
+            shared=(case_ref, agent_ref),
+            on_notice=on_episode,
+        )
+    finally:
+        runner.close()

@@ -12,7 +12,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from smarla_logs.monitor import CRITERIA, SafetyMonitor
+from smarla_logs.monitor_base import CRITERIA, Monitor
 from smarla_logs.online import Risk
 
 Mechanism = Callable[[Risk, gym.Env], bool]
@@ -32,7 +32,7 @@ class SafetyMonitorWrapper(gym.Wrapper):
     def __init__(
         self,
         env: gym.Env,
-        monitor: SafetyMonitor,
+        monitor: Monitor,
         q_function: Callable[[np.ndarray], np.ndarray],
         threshold: float | None = None,  # None: the monitor's own rule
         mechanism: Mechanism | None = None,

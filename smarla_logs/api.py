@@ -1,5 +1,5 @@
-"""The pipeline as plain functions: fit, replay, viz, analyse, and reproduce (the one that
-records, so the one that needs the `record` extra).
+"""The pipeline as plain functions: fit, select_level, replay, evaluate, compare, viz, analyse,
+and reproduce (the one that records, so the one that needs the `record` extra).
 
 Each returns its results and prints nothing; progress and warnings go to optional callbacks.
 The `smarla` commands are these functions plus argument parsing and printing.
@@ -18,12 +18,15 @@ from pathlib import Path
 
 import pandas as pd
 
+from . import jsonout
 from .atomic import atomic_write_text, save_with
 from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule
 from .corpus import Corpus, load_corpus
 from .errors import SmarlaError
-from .monitor import SafetyMonitor, check_corpus_fits, load_monitor
-from .settings import DEFAULT_MODEL, DEFAULT_SEED, forest_settings
+from .monitor_base import Monitor, check_corpus_fits, load_monitor
+from .settings import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_SEED, SMARLA, params_for
+
+LEVEL_METHODS = ("calibrated", "paper")
 
 Logs = Sequence[str | Path] | Corpus
 Warn = Callable[[str], None]
@@ -35,7 +38,7 @@ def _corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
     return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
 
 
-def _monitor(monitor: SafetyMonitor | str | Path) -> SafetyMonitor:
+def _monitor(monitor: Monitor | str | Path) -> Monitor:
     """A monitor (SMARLA's or the hybrid) or the path of its file."""
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
 
@@ -45,9 +48,11 @@ def _ignore(_: str) -> None:
 
 
 # -- fit --------------------------------------------------------------------------------------
-def choose_level(
+def select_level(
     logs: Logs,
     *,
+    method: str = "calibrated",
+    test: Logs | None = None,
     model: str = DEFAULT_MODEL,
     features: str | None = None,
     trees: int | None = None,
@@ -56,22 +61,30 @@ def choose_level(
     train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
 ):
-    """The abstraction level by early warning at the budget on the calibration episodes
-    (a WarningLevelSearch: its trials, chosen_d, at_edge), with the model alone. features,
+    """The abstraction level d. method "calibrated": by early warning at the budget on the
+    calibration episodes, with the model alone (a WarningLevelSearch: trials, chosen_d,
+    at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest plateau on
+    `test` (or the hold-out episodes), training on whole episodes (a LevelSearch). features,
     trees and train_on are SMARLA's: given with the hybrid, an error."""
+    from .evaluation.level_search import search_levels
     from .evaluation.warning_level_search import search_warning_levels
 
-    forest = forest_settings(model, features, trees, train_on)
-    return search_warning_levels(
-        _corpus(logs),
-        forest.features,
-        n_trees=forest.trees,
-        seed=seed,
+    if method not in LEVEL_METHODS:
+        raise SmarlaError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
+    params = params_for(
+        model, features=features, trees=trees, train_on=train_on, seed=seed,
         false_alarm_rate=false_alarm_rate,
-        train_on=forest.train_on,
-        on_trial=on_trial,
-        model=model,
-    )
+    )  # fmt: skip
+    if method == "calibrated":
+        if test is not None:
+            raise SmarlaError("the calibrated method never looks at test logs; test is for paper")
+        return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
+    if model != SMARLA:
+        raise SmarlaError("the paper's level search is SMARLA's: use model='smarla'")
+    if params.train_on != "episodes":
+        raise SmarlaError("the paper's RQ4 search trains on whole episodes")
+    test_corpus = _corpus(test) if test is not None else None
+    return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 
 
 def level_edge_warning(search) -> str:
@@ -83,7 +96,7 @@ def level_edge_warning(search) -> str:
 
 @dataclass
 class FitResult:
-    monitor: SafetyMonitor
+    monitor: Monitor
     corpus: Corpus
     search: object | None  # the level search, when the level was chosen here
     warnings: list[str] = field(default_factory=list)
@@ -112,13 +125,13 @@ def fit(
     from .evaluation.rule_checks import rule_warnings
     from .evaluation.warning_level_search import fit_default
 
-    forest = forest_settings(model, features, trees, train_on)
+    params = params_for(
+        model, features=features, trees=trees, train_on=train_on, d=d, seed=seed,
+        false_alarm_rate=false_alarm_rate,
+    )  # fmt: skip
     corpus = _corpus(logs)
     warnings = []
-    monitor, search = fit_default(
-        corpus, d, model, forest.features, forest.trees, seed, false_alarm_rate,
-        forest.train_on, on_trial=on_trial, on_progress=on_progress,
-    )  # fmt: skip
+    monitor, search = fit_default(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))
     if out is not None:
@@ -137,10 +150,15 @@ def fit(
 # -- replay -----------------------------------------------------------------------------------
 @dataclass
 class ReplayResult:
-    risk: pd.DataFrame  # one row per step
-    decisions: pd.DataFrame  # one row per episode
+    """What a replay gives, in memory or partitioned to a folder alike."""
+
+    decisions: pd.DataFrame  # one row per episode, in corpus (file) order
     summary: pd.DataFrame  # one row per criterion
+    steps: int
     warnings: list[str] = field(default_factory=list)
+    risk: pd.DataFrame | None = None  # one row per step; None when partitioned to files
+    partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
+    lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
 
 
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
@@ -160,19 +178,30 @@ def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
 
 
 def replay(
-    monitor: SafetyMonitor | str | Path,
+    monitor: Monitor | str | Path,
     logs: Logs,
     out: str | Path | None = None,
+    *,
     threshold: float = 0.5,
     lag: bool = False,
     alarm_on_unseen: bool = False,
+    partitioned: bool = False,
+    backend=None,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
-    decisions.csv) when given."""
+    decisions.csv) when given. partitioned: one task per log on `backend` (see
+    smarla_logs.backends; the one opened around the call by default), each writing
+    out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory; `out`
+    is then needed and may be a URL (s3://, gs://, file://...)."""
     from .replay import confusion_summary
-    from .replay import replay as run_replay
 
     monitor = _monitor(monitor)
+    if partitioned:
+        if out is None or isinstance(logs, Corpus):
+            raise SmarlaError("a partitioned replay needs log paths and an output folder")
+        return _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+    from .replay import replay as run_replay
+
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
     unseen = 0.0
@@ -192,48 +221,107 @@ def replay(
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
-    return ReplayResult(risk, decisions, confusion_summary(decisions), warnings)
+    return ReplayResult(
+        decisions, confusion_summary(decisions), corpus.n_steps, warnings, risk, [], corpus.lost()
+    )
 
 
-@dataclass
-class PartitionedReplay:
-    decisions: pd.DataFrame  # one row per episode, in file order
-    summary: pd.DataFrame  # one row per criterion
-    partitions: list[str]  # risk/NNNNN-LOG.parquet under `out`, one per log, in file order
-    steps: int
-    warnings: list[str] = field(default_factory=list)
-    lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
-
-
-def replay_partitioned(
-    monitor: SafetyMonitor | str | Path,
-    logs: Sequence[str | Path],
-    out: str | Path,
-    backend=None,
-    threshold: float = 0.5,
-    lag: bool = False,
-    alarm_on_unseen: bool = False,
-) -> PartitionedReplay:
-    """replay() one task per log on `backend` (see smarla_logs.backends; the one opened around
-    the call by default): each writes out/risk/NNNNN-LOG.parquet with replay()'s risk columns;
-    decisions.csv as replay() writes it. `out` may be a URL (s3://, gs://, file://...)."""
+def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen):
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
-    monitor = _monitor(monitor)
     backend = backend or backends.current()
     decisions, parts = replay_files(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
-    return PartitionedReplay(
+    return ReplayResult(
         decisions,
         confusion_summary(decisions),
-        [part.partition for part in parts],
         steps,
         warnings,
+        None,
+        [part.partition for part in parts],
         [lost for part in parts for lost in part.lost],
+    )
+
+
+# -- evaluate and compare ---------------------------------------------------------------------
+@dataclass
+class EvaluationResult:
+    summary: dict  # what out/summary.json holds
+    index: Path  # out/index.md, the report
+    comparison: dict | None = None  # compare()'s result, when training logs were given
+
+
+def evaluate(
+    monitor: Monitor | str | Path,
+    logs: Logs,
+    out: str | Path,
+    *,
+    threshold: float | None = None,
+    lag: bool = False,
+    train: Logs | None = None,
+    seeds: Sequence[int] = tuple(range(5)),
+    on_fit: Callable[[str, int], None] | None = None,
+) -> EvaluationResult:
+    """The paper's evaluation of a monitor on test logs into `out` (tables, plots, index.md,
+    summary.json). threshold=None: alarms by the monitor's own rule; a number: the paper's
+    fixed rule. With `train` (the monitor's training logs): the comparison of monitors at the
+    monitor's budget and level too, its section in index.md and summary.json."""
+    from .evaluation.report import write_report
+
+    monitor = _monitor(monitor)
+    corpus = _corpus(logs, allow_mixed_agents=True)
+    train_corpus = None
+    if train is not None:
+        train_corpus = _corpus(train)
+        check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
+    out = Path(out)
+    summary = write_report(monitor, corpus, out, threshold, lag)
+    if train_corpus is None:
+        return EvaluationResult(summary, out / "index.md")
+    comparison = compare(
+        train_corpus,
+        corpus,
+        out,
+        d=monitor.info.d if monitor.n_states else None,
+        features=monitor.info.features if monitor.info.model == SMARLA else DEFAULT_FEATURES,
+        seeds=seeds,
+        false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
+        on_fit=on_fit,
+    )
+    index = out / "index.md"
+    atomic_write_text(index, index.read_text() + "\n" + comparison["markdown"])
+    summary["comparison"] = comparison["table"]
+    atomic_write_text(out / "summary.json", jsonout.dumps(summary))
+    return EvaluationResult(summary, index, comparison)
+
+
+def compare(
+    train: Logs,
+    test: Logs,
+    out: str | Path,
+    *,
+    d: float | None = None,
+    features: str = DEFAULT_FEATURES,
+    seeds: Sequence[int] = tuple(range(5)),
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    on_fit: Callable[[str, int], None] | None = None,
+) -> dict:
+    """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
+    false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
+    `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
+    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted."""
+    from .evaluation.comparison import write_comparison
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
+    check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    return write_comparison(
+        train_corpus, test_corpus, d, features, out, tuple(seeds), false_alarm_rate, on_fit=on_fit
     )
 
 
@@ -247,7 +335,7 @@ class VizResult:
 
 
 def viz(
-    monitor: SafetyMonitor | str | Path,
+    monitor: Monitor | str | Path,
     logs: Logs,
     out: str | Path,
     episodes: Sequence[int] | None = None,
@@ -363,7 +451,7 @@ def analyse(
                 on_progress=on_progress,
             )
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
-            replayed = replay(fitted.monitor, test, case_out / "replay", threshold or 0.5)
+            replayed = replay(fitted.monitor, test, case_out / "replay", threshold=threshold or 0.5)
             report = write_report(fitted.monitor, test, case_out / "report", threshold)
             shown = viz(
                 case_out / "monitor.npz",
@@ -417,14 +505,15 @@ def reproduce(
 ) -> dict:
     """The paper's pipeline per case (recording, level search, fit, evaluate, the calibrated
     monitor and the comparison), each stage cached in `out`; writes out/results.md and .json
-    (and `docs`). on_progress(description, done, total) follows recordings and trainings."""
+    (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
+    done, total) follows recordings and trainings."""
     import time
 
+    from recorders.agents import shipped_agent
     from recorders.cases import get_case
     from recorders.recorder import record as record_episodes
     from recorders.training import train_agent as train_recipe
 
-    from . import jsonout
     from .evaluation.paper import CASES, COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
     from .evaluation.results_doc import render
     from .reproduce import StageRunner, reproduce_case
@@ -439,7 +528,6 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(out, log)
     started = time.perf_counter()
-    shipped = Path(__file__).resolve().parents[1] / "sample_logs" / "agents"
     results = {}
     for name in names:
         study = get_case(name)
@@ -476,9 +564,9 @@ def reproduce(
                 "total_steps": total,
             }
 
-        agent = shipped / f"{name}.zip"
-        if not agent.is_file():
-            raise SmarlaError(f"{agent}: no shipped agent for {name}")
+        agent = shipped_agent(name)
+        if agent is None:
+            raise SmarlaError(f"{name}: no shipped agent for this case")
         results[name] = reproduce_case(
             name,
             runner,
@@ -498,8 +586,9 @@ def reproduce(
         + (" --train-agents" if train_agents else "")
         + f" --out {out}"
     )
-    discussion_file = Path(__file__).resolve().parents[1] / "docs" / "results-discussion.md"
-    discussion = discussion_file.read_text() if discussion_file.is_file() else ""
+    # The hand-written discussion kept beside the results page it is appended to.
+    beside = Path(docs).with_name("results-discussion.md") if docs else None
+    discussion = beside.read_text() if beside and beside.is_file() else ""
     text = render(results, command, runner.timings, total, discussion)
     atomic_write_text(out / "results.md", text)
     atomic_write_text(

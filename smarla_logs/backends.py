@@ -1,7 +1,9 @@
 """Where independent tasks run: here, in local processes, or on a Ray cluster.
 
 A backend maps a module-level function over items and returns the results in the items'
-order; `shared` (a monitor, say) is passed before each item (Ray stores it once). The commands
+order; `shared` (a monitor, say) is passed before each item (Ray stores it once). A task may
+hand its caller live notices with `notify` (a recording's finished episodes), which reach the
+map's `on_notice` as they happen, here and in local processes. The commands
 hand a backend the work that splits by file (reading logs, replaying them, recording shards);
 forests fit their trees through `tree_parallelism`, which joblib spreads the same way. Nothing
 imports Ray unless the Ray backend is asked for.
@@ -14,8 +16,9 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from .errors import SmarlaError
@@ -28,6 +31,20 @@ class BackendError(SmarlaError):
     pass
 
 
+# Where `notify` delivers: the running map's on_notice (here), or the queue to the parent (in
+# a worker process); None where notices are not carried (a Ray task, or no on_notice).
+_notice_sink: Callable[[Any], None] | None = None
+
+
+def notify(value) -> bool:
+    """Hands `value` to the on_notice of the map running this task, now. False where the
+    backend carries no notices (Ray): the task should then return what it had to say."""
+    if _notice_sink is None:
+        return False
+    _notice_sink(value)
+    return True
+
+
 class InProcess:
     """No backend: everything in this process, one item after another."""
 
@@ -35,13 +52,23 @@ class InProcess:
     cpus = 1
 
     def map(
-        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+        self,
+        fn: Callable,
+        items: Sequence,
+        on_result: Callable | None = None,
+        shared=None,
+        on_notice: Callable | None = None,
     ) -> list:
-        results = []
-        for item in items:
-            results.append(fn(item) if shared is None else fn(shared, item))
-            if on_result:
-                on_result(results[-1])
+        global _notice_sink
+        results, outer = [], _notice_sink
+        _notice_sink = on_notice
+        try:
+            for item in items:
+                results.append(fn(item) if shared is None else fn(shared, item))
+                if on_result:
+                    on_result(results[-1])
+        finally:
+            _notice_sink = outer
         return results
 
     def close(self) -> None:
@@ -57,28 +84,48 @@ class Processes:
         self.cpus = max(1, jobs)
 
     def map(
-        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+        self,
+        fn: Callable,
+        items: Sequence,
+        on_result: Callable | None = None,
+        shared=None,
+        on_notice: Callable | None = None,
     ) -> list:
         if self.cpus == 1 or len(items) <= 1:
-            return InProcess().map(fn, items, on_result, shared)
+            return InProcess().map(fn, items, on_result, shared, on_notice)
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
         arguments = [(item,) if shared is None else (shared, item) for item in items]
         workers = min(self.cpus, len(items))
         threads = max(1, usable_cpus() // workers)
+        # A plain queue handed over at start-up, not a Manager's: a Manager is a process of
+        # its own that outlives a killed parent.
+        notices = context.SimpleQueue() if on_notice is not None else None
+
+        def drain() -> None:
+            while notices is not None and not notices.empty():
+                on_notice(notices.get())
+
         pool = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=limit_native_threads, initargs=(threads,)
+            workers, mp_context=context, initializer=_start_worker, initargs=(threads, notices)
         )
         try:
             futures = {pool.submit(fn, *args): i for i, args in enumerate(arguments)}
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                if on_result:
-                    on_result(results[futures[future]])
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                drain()
+                for future in done:
+                    results[futures[future]] = future.result()
+                    if on_result:
+                        on_result(results[futures[future]])
         except BaseException:  # a failed item or Ctrl-C: the items not started never start
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown()
+        drain()
+        if notices is not None:
+            notices.close()
         return results
 
     def close(self) -> None:
@@ -90,6 +137,24 @@ def usable_cpus() -> int:
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
+
+
+def _start_worker(threads: int, notices) -> None:
+    """A local worker's set-up: its share of native threads, its notices to the parent, and a
+    watch that stops it at once when its parent dies (a killed command), instead of running
+    on orphaned (writing files nobody waits for)."""
+    global _notice_sink
+    limit_native_threads(threads)
+    _notice_sink = notices.put if notices is not None else None
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def limit_native_threads(threads: int) -> None:
@@ -132,7 +197,12 @@ class RayBackend:
         self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def map(
-        self, fn: Callable, items: Sequence, on_result: Callable | None = None, shared=None
+        self,
+        fn: Callable,
+        items: Sequence,
+        on_result: Callable | None = None,
+        shared=None,
+        on_notice: Callable | None = None,  # not carried: a Ray task's notify says False
     ) -> list:
         ray = self._ray
         task = ray.remote(max_retries=RAY_RETRIES, retry_exceptions=False)(fn)

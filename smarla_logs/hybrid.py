@@ -29,8 +29,7 @@ classifier baseline of the comparison.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass, replace
 from statistics import NormalDist
 
 import numpy as np
@@ -46,25 +45,25 @@ from .abstraction import (
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosting import BoostedTrees
 from .calibration import (
-    DEFAULT_FALSE_ALARM_RATE,
     AlarmRule,
-    calibrate,
     conformal_threshold,
     episode_maxima,
     share_left,
 )
 from .corpus import Corpus
 from .errors import MonitorError
-from .monitor import (
-    MONITOR_FORMAT,
+from .monitor_base import (
+    Monitor,
     MonitorInfo,
+    Progress,
     RiskCurves,
     check_corpus_fits,
     check_level,
+    check_trainable,
     fit_abstraction,
-    write_monitor,
+    register,
 )
-from .settings import DEFAULT_HOLDOUT, DEFAULT_SEED
+from .settings import HybridParams
 from .step_features import (
     FEATURE_SETS,
     HYBRID,
@@ -91,9 +90,6 @@ SELECTION_FOLDS = 3
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
 EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
-# Progress of a fit: (phase, units of it done, units in all, what it is doing now); the
-# phases are "design" and "level".
-Progress = Callable[[str, int, int, str], None]
 DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
 
 
@@ -101,7 +97,14 @@ def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
     pass
 
 
-class BoostedMonitor:
+@register("hybrid", "step")
+class BoostedMonitor(Monitor):
+    """One boosted model on each step's features (and a rule that may combine it with a Q
+    statistic): the hybrid, or with feature set "step" the per-step classifier."""
+
+    Params = HybridParams
+    label = "boosted (hybrid or step)"
+
     def __init__(
         self,
         trees: BoostedTrees,
@@ -109,13 +112,13 @@ class BoostedMonitor:
         abstraction: QIrrelevanceAbstraction | None = None,
         risk: StateRisk | None = None,
         combination: Combination | None = None,
+        params: HybridParams | None = None,
     ):
+        super().__init__(info, params)
         self.trees = trees
-        self.info = info
         self.abstraction = abstraction
         self.risk = risk
         self.combination = combination
-        self.calibration_curves: RiskCurves | None = None  # set by fit; not saved
 
     @property
     def feature_set(self) -> str:
@@ -123,12 +126,7 @@ class BoostedMonitor:
 
     @property
     def n_states(self) -> int:
-        """Abstract states of its vocabulary (0 when its design uses none)."""
         return self.abstraction.n_states if self.abstraction is not None else 0
-
-    @property
-    def rule(self) -> AlarmRule:
-        return AlarmRule.from_dict(self.info.alarm_rule)
 
     @property
     def design(self) -> str:
@@ -138,95 +136,80 @@ class BoostedMonitor:
             text += " on every step"
         return text + (f" + {self.combination.statistic}" if self.combination else "")
 
+    def _params_of_file(self) -> HybridParams:
+        """As far as the file's record tells (whether the design was chosen it does not)."""
+        return HybridParams(
+            d=self.info.d if self.abstraction is not None else None,
+            feature_set=HYBRID if self.info.model == "hybrid" else STEP,
+            seed=self.info.seed,
+            false_alarm_rate=self.rule.false_alarm_rate,
+        )
+
     # -- training -------------------------------------------------------------------------
     @classmethod
-    def fit(
-        cls,
-        corpus: Corpus,
-        d: float | None,
-        feature_set: str = HYBRID,
-        seed: int = DEFAULT_SEED,
-        holdout: float = DEFAULT_HOLDOUT,
-        false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
-        choose: bool = True,
-        on_progress: Progress | None = None,
+    def _fit(
+        cls, corpus: Corpus, params: HybridParams, on_progress: Progress | None = None
     ) -> BoostedMonitor:
-        """Fit on the split's fit part and calibrate on the rest (as SafetyMonitor.fit);
+        """Fit on the split's fit part and calibrate on the rest (as SafetyMonitor's fit);
         false_alarm_rate=None or holdout=0 fits on every episode with the fixed P >= 0.5.
-        choose=False keeps the rule on the model's P (no `choose_design`: the level search
-        compares levels by the model alone). With choose and no d, the designs are judged
-        with abstract states at `provisional_level`; a monitor that then uses abstract
-        states is at that level, for the caller's level search to start from."""
-        if feature_set not in FEATURE_SETS:
-            raise MonitorError(f"feature set must be one of {FEATURE_SETS}, got {feature_set!r}")
-        check_corpus_fits(corpus)
-        labels = corpus.unsafe
-        if labels.all() or not labels.any():
-            raise MonitorError(
-                f"{corpus.files[0]}: training corpus needs both safe and unsafe "
-                f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
-            )
+        With choose and no d, the designs are judged with abstract states at
+        `provisional_level`; a monitor that then uses abstract states is at that level, for
+        the caller's level search to start from."""
+        feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
+        calibrating = rate is not None and params.holdout > 0
+        check_trainable(corpus, calibrating)
         if feature_set == HYBRID:
-            if d is None and not choose:
+            if d is None and not params.choose:
                 raise MonitorError("the hybrid monitor needs an abstraction level d")
             if d is not None:
                 check_level(corpus, d)
-        calibrating = false_alarm_rate is not None and holdout > 0
+            else:  # judged at the middle level of the whole corpus, calibrated or not
+                d = provisional_level(corpus)
         if not calibrating:
-            d = provisional_level(corpus) if d is None and feature_set == HYBRID else d
-            return cls._fit_on(corpus, d, feature_set, seed)
-        if min(labels.sum(), (~labels).sum()) < 2:
-            raise MonitorError(
-                f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
-                f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
-            )
-        fit_part, calibration = corpus.split(holdout, seed)
-        fitting = corpus.subset(fit_part)
-        if d is None and feature_set == HYBRID:
-            d = provisional_level(corpus)
+            model = cls._fit_on(corpus, d, feature_set, params.seed)
+            model._params = params
+            return model
+        fit_part, calibration = corpus.split(params.holdout, params.seed)
         model, statistic = cls.fit_design(
-            fitting, d, feature_set, seed, false_alarm_rate, choose, on_progress
+            corpus.subset(fit_part), replace(params, d=d), on_progress=on_progress
         )
-        held_out = corpus.subset(calibration)
-        curves = model.risk_curves(held_out)
-        model.calibration_curves = curves
-        rule = calibrate(
-            curves.value(statistic), held_out.offsets, held_out.unsafe, false_alarm_rate, statistic
+        model._params = params
+        model._calibrated(corpus.subset(calibration), statistic, rate)
+        model.info = replace(
+            model.info,
+            holdout_report={
+                "n_train": len(fit_part),
+                "n_test": len(calibration),
+                "test_episodes": [int(i) for i in calibration],
+            },
         )
-        model.info.alarm_rule = rule.to_dict()
-        model.info.holdout_report = {
-            "n_train": len(fit_part),
-            "n_test": len(calibration),
-            "test_episodes": [int(i) for i in calibration],
-        }
         return model
 
     @classmethod
     def fit_design(
-        cls,
-        fitting: Corpus,
-        d: float | None,
-        feature_set: str,
-        seed: int,
-        rate: float,
-        choose: bool = True,
-        on_progress: Progress | None = None,
+        cls, fitting: Corpus, params: HybridParams, *, on_progress: Progress | None = None
     ) -> tuple[BoostedMonitor, str]:
-        """The model fitted on `fitting` and the statistic its rule will read: for the hybrid
-        (with choose) the design `choose_design` picks, else the model's own P."""
+        """The model fitted on `fitting` (every episode of it) and the statistic its rule will
+        read: for the hybrid (with choose) the design `choose_design` picks, else the model's
+        own P. No rule is calibrated."""
         report = on_progress or _no_progress
-        if feature_set != HYBRID or not choose:
+        d, seed = params.d, params.seed
+        if params.feature_set != HYBRID or not params.choose:
             report("design", 0, 1, "fitting the model")
-            return cls._fit_on(fitting, d, feature_set, seed), STATISTIC
+            return cls._fit_on(fitting, d, params.feature_set, seed), STATISTIC
+        rate = params.false_alarm_rate
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
         design, combination = choose_design(fitting, d, seed, rate, report, step_rows)
         doing = f"fitting the chosen design: {describe(design)}"
         report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
         rows = step_rows if design.feature_set == STEP else None
         model = cls._fit_model(fitting, d, design, seed, rows=rows)[0]
-        model.info.model = "hybrid"  # what was asked for, whatever it became
-        if design.every_step:
-            model.info.train_on = EVERY_STEP
+        # "hybrid" is what was asked for, whatever it became
+        model.info = replace(
+            model.info,
+            model="hybrid",
+            train_on=EVERY_STEP if design.every_step else model.info.train_on,
+        )
         model.combination = combination
         return model, design.statistic
 
@@ -270,7 +253,8 @@ class BoostedMonitor:
         else:
             fitted = cls._fit_sampled(corpus, rows, rng, seed, refit)
         info = cls._info(corpus, d, feature_set, seed, fitted)
-        return cls(fitted.trees, info, abstraction, risk), fitted
+        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=False)
+        return cls(fitted.trees, info, abstraction, risk, params=params), fitted
 
     @staticmethod
     def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
@@ -292,19 +276,12 @@ class BoostedMonitor:
     @staticmethod
     def _info(corpus: Corpus, d: float | None, feature_set: str, seed: int, fitted) -> MonitorInfo:
         names = feature_names(corpus.n_actions, feature_set)
-        meta = corpus.metadata[0]
-        return MonitorInfo(
-            case=corpus.case,
-            n_actions=corpus.n_actions,
-            action_names=list(meta.action_names),
+        return MonitorInfo.of(
+            corpus,
             d=float(d) if feature_set == HYBRID else 0.0,  # a step model has no level
             features=feature_set,
             n_trees=fitted.trees.n_trees,
             seed=seed,
-            agent_sha256=meta.agent_sha256,
-            corpus_fingerprint=corpus.fingerprint(),
-            train_episodes=corpus.n_episodes,
-            train_unsafe=int(corpus.unsafe.sum()),
             train_on="prefixes",
             model="hybrid" if feature_set == HYBRID else "step",
             feature_importance=_gain_shares(fitted.gain, names),
@@ -354,17 +331,16 @@ class BoostedMonitor:
         return OnlineStepFeatures(self.feature_set, self.risk)
 
     # -- files ----------------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
+    def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
         arrays = self.trees.to_arrays("boost_")
         if self.abstraction is not None:
             arrays["vocabulary"] = self.abstraction.vocabulary
             arrays |= self.risk.to_arrays()
-        n_features = len(feature_names(self.info.n_actions, self.feature_set))
-        header = {"format": MONITOR_FORMAT, "info": asdict(self.info), "n_features": n_features}
+        extra = {}
         if self.combination is not None:
-            header["combined_with"] = self.combination.statistic
+            extra["combined_with"] = self.combination.statistic
             arrays |= self.combination.to_arrays()
-        write_monitor(path, header, arrays)
+        return len(feature_names(self.info.n_actions, self.feature_set)), extra, arrays
 
     @classmethod
     def from_file(cls, header: dict, arrays: dict) -> BoostedMonitor:

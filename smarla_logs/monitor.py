@@ -7,117 +7,32 @@ sigma their standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
-from . import __version__
-from .abstraction import UNSEEN, QIrrelevanceAbstraction, count_states
-from .backends import current, forest_jobs, joblib_backend
-from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule, calibrate
-from .corpus import Corpus, local_copy
+from .abstraction import UNSEEN, QIrrelevanceAbstraction
+from .backends import forest_jobs, joblib_backend
+from .corpus import Corpus
 from .errors import MonitorError
-from .features import (
-    FREQUENCY,
-    KINDS,
-    PRESENCE,
-    TRAIN_ON,
-    episode_matrix,
-    prefix_changes,
-    prefix_rows,
-)
-from .forest import LayoutError, TreeEnsemble
+from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
+from .forest import TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
-from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
-from .settings import (
-    DEFAULT_FEATURES,
-    DEFAULT_HOLDOUT,
-    DEFAULT_SEED,
-    DEFAULT_TRAIN_ON,
-    DEFAULT_TREES,
+from .monitor_base import (
+    Monitor,
+    MonitorInfo,
+    Progress,
+    RiskCurves,
+    Z,
+    check_corpus_fits,
+    check_level,
+    check_trainable,
+    fit_abstraction,
+    register,
 )
-
-Z = 1.96
-CRITERIA = ("upper", "probability", "lower")
-
-
-@dataclass
-class MonitorInfo:
-    case: str
-    n_actions: int
-    action_names: list[str]
-    d: float
-    features: str
-    n_trees: int
-    seed: int
-    agent_sha256: str
-    corpus_fingerprint: str
-    train_episodes: int
-    train_unsafe: int
-    holdout_report: dict = field(default_factory=dict)
-    train_on: str = DEFAULT_TRAIN_ON  # or "prefixes": the forest's training rows
-    # The rule that decides an alarm (calibration.py); monitor files written before the rule
-    # existed load with the paper's fixed one.
-    alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
-    library_version: str = __version__
-    model: str = "smarla"  # "smarla" (this class), "hybrid" or "step" (hybrid.py)
-    feature_importance: dict = field(default_factory=dict)  # hybrid/step: share of split gain
-
-
-@dataclass
-class RiskCurves:
-    """One row per episode step, episodes in corpus order."""
-
-    episode_index: np.ndarray
-    t: np.ndarray
-    p: np.ndarray
-    sigma: np.ndarray
-    low: np.ndarray
-    up: np.ndarray
-    unseen: np.ndarray  # unseen abstract states so far in the episode
-    # Other per-step statistics a rule may read (the hybrid's Q statistics), by name.
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def value(self, criterion: str) -> np.ndarray:
-        named = {"upper": self.up, "probability": self.p, "lower": self.low}
-        return named[criterion] if criterion in named else self.extra[criterion]
-
-
-def check_corpus_fits(
-    corpus: Corpus, case: str | None = None, n_actions: int | None = None
-) -> None:
-    if corpus.n_episodes == 0:
-        raise MonitorError("the corpus holds no complete episodes")
-    if case is not None and corpus.case != case:
-        raise MonitorError(
-            f"{corpus.files[0]}: logs of case {corpus.case!r}, monitor was trained on {case!r}"
-        )
-    if n_actions is not None and corpus.n_actions != n_actions:
-        raise MonitorError(
-            f"{corpus.files[0]}: logs have {corpus.n_actions} actions, monitor expects {n_actions}"
-        )
-    bad = ~np.isfinite(corpus.q_values).all(axis=1)
-    if bad.any():
-        step = int(np.flatnonzero(bad)[0])
-        episode = int(np.searchsorted(corpus.offsets, step, side="right") - 1)
-        file = corpus.files[corpus.file_index[episode]]
-        raise MonitorError(
-            f"{file}: episode {corpus.episode_id[episode]} has non-finite "
-            f"Q-values at step {step - corpus.offsets[episode]}"
-        )
-
-
-def check_level(corpus: Corpus, d: float) -> None:
-    """A level must tell at least two abstract states apart on the training logs."""
-    n_states = count_states(corpus.q_values, d)
-    if n_states < 2:
-        raise MonitorError(
-            f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
-            "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
-        )
+from .settings import SmarlaParams
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
@@ -132,160 +47,117 @@ def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifi
     return forest
 
 
-def fit_abstraction(corpus: Corpus, d: float) -> QIrrelevanceAbstraction:
-    """The vocabulary of the corpus; on the Ray backend, a distributed unique over its files
-    (local processes would spend longer starting than the unique takes)."""
-    backend = current()
-    if backend.name != "ray" or len(corpus.files) < 2:
-        return QIrrelevanceAbstraction.fit(corpus.q_values, d)
-    step_file = corpus.file_index[corpus.step_episode]
-    parts = [corpus.q_values[step_file == i] for i in np.unique(step_file)]
-    return QIrrelevanceAbstraction.fit_parts(parts, d, backend)
+@register("smarla")
+class SafetyMonitor(Monitor):
+    """SMARLA: the abstract states seen so far, one random forest."""
 
+    Params = SmarlaParams
+    label = "SMARLA"
 
-class SafetyMonitor:
     def __init__(
-        self, abstraction: QIrrelevanceAbstraction, ensemble: TreeEnsemble, info: MonitorInfo
+        self,
+        abstraction: QIrrelevanceAbstraction,
+        ensemble: TreeEnsemble,
+        info: MonitorInfo,
+        params: SmarlaParams | None = None,
     ):
+        super().__init__(info, params)
         self.abstraction = abstraction
         self.ensemble = ensemble
-        self.info = info
-        self.calibration_curves: RiskCurves | None = None  # set by fit; not saved
 
     # -- training -------------------------------------------------------------------------
     @classmethod
-    def fit(
-        cls,
-        corpus: Corpus,
-        d: float,
-        features: str = DEFAULT_FEATURES,
-        n_trees: int = DEFAULT_TREES,
-        seed: int = DEFAULT_SEED,
-        holdout: float = DEFAULT_HOLDOUT,
-        refit: bool = True,
-        train_on: str = DEFAULT_TRAIN_ON,
-        false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE,
-        statistic: str = "upper",
-        prefixes_per_episode: int | None = None,
+    def _fit(
+        cls, corpus: Corpus, params: SmarlaParams, on_progress: Progress | None = None
     ) -> SafetyMonitor:
         """Splits the episodes (stratified, `holdout` of them held out) and reports macro and
         per-class metrics of whole-episode predictions on the held-out part.
 
-        With a false-alarm rate A (the default): the held-out part is the calibration set, the
-        monitor is the one fitted on the rest (vocabulary included), and its rule alarms when
-        `statistic` exceeds the split-conformal threshold (calibration.py). It is not refitted
-        on all episodes: the guarantee needs calibration episodes the forest never saw.
-        With false_alarm_rate=None (the paper): the monitor is refitted on all episodes
-        (refit=False keeps the split's, which the level search needs) and alarms at the fixed
-        `statistic` >= 0.5. holdout=0 fits on everything, with the fixed rule.
-        prefixes_per_episode (train_on="prefixes"): train on at most this many of each
-        episode's distinct prefixes, drawn uniformly (all of them when None)."""
-        if features not in KINDS:
-            raise MonitorError(f"features must be one of {KINDS}, got {features!r}")
-        if train_on not in TRAIN_ON:
-            raise MonitorError(f"train_on must be one of {TRAIN_ON}, got {train_on!r}")
-        if statistic not in CRITERIA:
-            raise MonitorError(f"statistic must be one of {CRITERIA}, got {statistic!r}")
-        check_corpus_fits(corpus)
-        check_level(corpus, d)
-        labels = corpus.unsafe
-        if labels.all() or not labels.any():
-            raise MonitorError(
-                f"{corpus.files[0]}: training corpus needs both safe and unsafe "
-                f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
-            )
-        calibrating = false_alarm_rate is not None and holdout > 0
-        can_split = min(labels.sum(), (~labels).sum()) >= 2
-        if calibrating and not can_split:
-            raise MonitorError(
-                f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
-                f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
-            )
-        report = {}
-        if holdout > 0 and can_split:
-            train, test = corpus.split(holdout, seed)
-            part = corpus.subset(train)
-            model = cls._fit_on(part, d, features, n_trees, seed, train_on, prefixes_per_episode)
-            held_out = corpus.subset(test)
-            predicted = model.episode_probability(held_out) >= 0.5
-            report = classification_report(
-                labels[test],
-                predicted,
-                output_dict=True,
-                zero_division=0,
-                target_names=["safe", "unsafe"],
-            )
-            report["n_train"], report["n_test"] = len(train), len(test)
-            report["test_episodes"] = [int(i) for i in test]
-            model.info.holdout_report = report
+        With a false-alarm rate A: the held-out part is the calibration set, the monitor is the
+        one fitted on the rest (vocabulary included), and its rule alarms when `statistic`
+        exceeds the split-conformal threshold (calibration.py). It is not refitted on all
+        episodes: the guarantee needs calibration episodes the forest never saw."""
+        if params.d is None:
+            raise MonitorError("the smarla monitor needs an abstraction level d")
+        if on_progress is not None:
+            on_progress("design", 0, 1, "fitting the forest")
+        calibrating = params.false_alarm_rate is not None and params.holdout > 0
+        can_split = check_trainable(corpus, calibrating)
+        check_level(corpus, params.d)
+        if not (params.holdout > 0 and can_split):
+            return cls._fit_on(corpus, params)
+        train, test = corpus.split(params.holdout, params.seed)
+        model = cls._fit_on(corpus.subset(train), params)
+        held_out = corpus.subset(test)
+        predicted = model.episode_probability(held_out) >= 0.5
+        report = classification_report(
+            corpus.unsafe[test],
+            predicted,
+            output_dict=True,
+            zero_division=0,
+            target_names=["safe", "unsafe"],
+        )
+        report["n_train"], report["n_test"] = len(train), len(test)
+        report["test_episodes"] = [int(i) for i in test]
+        if calibrating or not params.refit:
+            model.info = replace(model.info, holdout_report=report)
             if calibrating:
-                curves = model.risk_curves(held_out)
-                model.calibration_curves = curves
-                rule = calibrate(
-                    curves.value(statistic),
-                    held_out.offsets,
-                    held_out.unsafe,
-                    false_alarm_rate,
-                    statistic,
-                )
-                model.info.alarm_rule = rule.to_dict()
-                return model
-            if not refit:
-                return model
-        monitor = cls._fit_on(corpus, d, features, n_trees, seed, train_on, prefixes_per_episode)
-        monitor.info.holdout_report = report
+                model._calibrated(held_out, params.statistic, params.false_alarm_rate)
+            return model
+        monitor = cls._fit_on(corpus, params)
+        monitor.info = replace(monitor.info, holdout_report=report)
         return monitor
-
-    @property
-    def rule(self) -> AlarmRule:
-        return AlarmRule.from_dict(self.info.alarm_rule)
 
     @property
     def n_states(self) -> int:
         return self.abstraction.n_states
 
+    @property
+    def design(self) -> str:
+        return (
+            f"SMARLA forest of {self.ensemble.n_trees} trees on {self.info.features} of "
+            f"{self.n_states} abstract states (d={self.info.d:.4g})"
+        )
+
+    def _params_of_file(self) -> SmarlaParams:
+        rule = self.rule
+        return SmarlaParams(
+            d=self.info.d,
+            features=self.info.features,
+            n_trees=self.info.n_trees,
+            train_on=self.info.train_on,
+            seed=self.info.seed,
+            false_alarm_rate=rule.false_alarm_rate,
+            statistic=rule.statistic,
+        )
+
     @classmethod
-    def _fit_on(
-        cls,
-        corpus: Corpus,
-        d: float,
-        features: str,
-        n_trees: int,
-        seed: int,
-        train_on: str = DEFAULT_TRAIN_ON,
-        prefixes_per_episode: int | None = None,
-    ) -> SafetyMonitor:
-        abstraction = fit_abstraction(corpus, d)
+    def _fit_on(cls, corpus: Corpus, params: SmarlaParams) -> SafetyMonitor:
+        abstraction = fit_abstraction(corpus, params.d)
         states = abstraction.transform(corpus.q_values)
-        if train_on == "prefixes":
+        features = params.features
+        if params.train_on == "prefixes":
             rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
             keep = np.arange(rows.matrix.shape[0])
-            if prefixes_per_episode is not None:
+            if params.prefixes_per_episode is not None:
                 keep = _sample_per_group(
-                    corpus.step_episode[rows.row_step], prefixes_per_episode, seed
+                    corpus.step_episode[rows.row_step], params.prefixes_per_episode, params.seed
                 )
             matrix = rows.matrix[keep]
             labels = corpus.unsafe[corpus.step_episode[rows.row_step[keep]]]
         else:
             matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
             labels = corpus.unsafe
-        forest = _fit_forest(matrix, labels, n_trees, seed)
-        meta = corpus.metadata[0]
-        info = MonitorInfo(
-            case=corpus.case,
-            n_actions=corpus.n_actions,
-            action_names=list(meta.action_names),
-            d=float(d),
+        forest = _fit_forest(matrix, labels, params.n_trees, params.seed)
+        info = MonitorInfo.of(
+            corpus,
+            d=float(params.d),
             features=features,
-            n_trees=n_trees,
-            seed=seed,
-            agent_sha256=meta.agent_sha256,
-            corpus_fingerprint=corpus.fingerprint(),
-            train_episodes=corpus.n_episodes,
-            train_unsafe=int(corpus.unsafe.sum()),
-            train_on=train_on,
+            n_trees=params.n_trees,
+            seed=params.seed,
+            train_on=params.train_on,
         )
-        return cls(abstraction, TreeEnsemble.from_sklearn(forest), info)
+        return cls(abstraction, TreeEnsemble.from_sklearn(forest), info, params)
 
     # -- scoring --------------------------------------------------------------------------
     def episode_probability(self, corpus: Corpus) -> np.ndarray:
@@ -338,28 +210,14 @@ class SafetyMonitor:
 
     # -- online ---------------------------------------------------------------------------
     def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
-        """The step-by-step monitor; threshold=None uses the monitor's own rule."""
         from .online import OnlineMonitor
 
         return OnlineMonitor(self, threshold, alarm_on_unseen)
 
     # -- files ----------------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
+    def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
         arrays = {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
-        header = {
-            "format": MONITOR_FORMAT,
-            "info": asdict(self.info),
-            "n_features": self.abstraction.n_states,
-        }
-        write_monitor(path, header, arrays)
-
-    @classmethod
-    def load(cls, path: str | Path) -> SafetyMonitor:
-        """A SMARLA monitor file; `load_monitor` opens any kind."""
-        monitor = load_monitor(path)
-        if not isinstance(monitor, cls):
-            raise MonitorError(f"{path}: a {monitor.info.model} monitor, not a SMARLA one")
-        return monitor
+        return self.abstraction.n_states, {}, arrays
 
     @classmethod
     def from_file(cls, header: dict, arrays: dict) -> SafetyMonitor:
@@ -369,31 +227,6 @@ class SafetyMonitor:
             raise ValueError("the vocabulary does not match the header's actions and states")
         ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
         return cls(abstraction, ensemble, info)
-
-
-def load_monitor(path: str | Path):
-    """A monitor file of any kind: SafetyMonitor (SMARLA) or BoostedMonitor (hybrid/step);
-    `path` may be a URL."""
-    path = Path(local_copy(path))
-    header, arrays = read_monitor_file(path)
-    try:
-        model = header["info"].get("model", "smarla")
-        if model == "smarla":
-            monitor = SafetyMonitor.from_file(header, arrays)
-        elif model in ("hybrid", "step"):
-            from .hybrid import BoostedMonitor
-
-            monitor = BoostedMonitor.from_file(header, arrays)
-        else:
-            raise MonitorError(f"{path}: unknown monitor model {model!r}")
-        monitor.rule  # noqa: B018 - validates the alarm rule now, not at its first use
-        return monitor
-    except MonitorError:
-        raise
-    except LayoutError as exc:
-        raise MonitorError(f"{path}: {exc} ({version_note(header)})") from None
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-        raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
 
 
 def _sample_per_group(groups: np.ndarray, k: int, seed: int) -> np.ndarray:
@@ -413,12 +246,4 @@ def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return total - np.repeat(before, np.diff(offsets))
 
 
-__all__ = [
-    "CRITERIA",
-    "FREQUENCY",
-    "PRESENCE",
-    "MonitorInfo",
-    "RiskCurves",
-    "SafetyMonitor",
-    "load_monitor",
-]
+__all__ = ["SafetyMonitor"]

@@ -10,13 +10,18 @@ every tree with the routine replay uses. StickyAlarms is the rule's bookkeeping 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .abstraction import UNSEEN
 from .calibration import AlarmRule
 from .features import PRESENCE
-from .monitor import CRITERIA, SafetyMonitor, Z
+from .monitor_base import CRITERIA, Z
+
+if TYPE_CHECKING:
+    from .hybrid import BoostedMonitor
+    from .monitor import SafetyMonitor
 
 
 @dataclass(frozen=True)
@@ -135,7 +140,9 @@ class OnlineBoostedMonitor:
     """The hybrid (or step) monitor step by step: the features row of this step, one call to
     the same tree evaluation replay uses (bit-identical P)."""
 
-    def __init__(self, monitor, threshold: float | None = None, alarm_on_unseen: bool = False):
+    def __init__(
+        self, monitor: BoostedMonitor, threshold: float | None = None, alarm_on_unseen: bool = False
+    ):
         self.monitor = monitor
         self.rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
         self.alarm_on_unseen = alarm_on_unseen

@@ -7,7 +7,7 @@ import pandas as pd
 
 from .calibration import AlarmRule, first_flagged
 from .corpus import Corpus
-from .monitor import CRITERIA, RiskCurves, SafetyMonitor
+from .monitor_base import CRITERIA, Monitor, RiskCurves
 
 
 def as_rule(rule: AlarmRule | float) -> AlarmRule:
@@ -152,7 +152,7 @@ def confusion_summary(decisions: pd.DataFrame) -> pd.DataFrame:
 
 
 def replay(
-    monitor: SafetyMonitor,
+    monitor: Monitor,
     corpus: Corpus,
     threshold: float = 0.5,
     lag: bool = False,

@@ -27,6 +27,7 @@ from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
 from .evaluation.report import write_report
 from .evaluation.warning_level_search import search_warning_levels
 from .monitor import SafetyMonitor
+from .settings import SmarlaParams
 
 TRAIN_SEED, TEST_SEED = 0, 1_000_000
 DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluations rerun
@@ -148,8 +149,7 @@ def reproduce_case(
                 lambda features=features, train_on=train_on, tag=tag: search_levels(
                     train,
                     test,
-                    features,
-                    train_on=train_on,
+                    SmarlaParams(features=features, train_on=train_on),
                     on_trial=lambda trial: runner.log(_trial_line(case, tag, trial)),
                 ).to_dict(),
             )
@@ -163,7 +163,7 @@ def reproduce_case(
                 [monitor_path],
                 lambda d=search.chosen_d, features=features, path=monitor_path, train_on=train_on: (
                     SafetyMonitor.fit(
-                        train, d, features, train_on=train_on, false_alarm_rate=None
+                        train, d=d, features=features, train_on=train_on, false_alarm_rate=None
                     ).save(path)
                 ),
             )
@@ -209,6 +209,7 @@ def reproduce_calibrated(
         [],
         lambda: search_warning_levels(
             train,
+            SmarlaParams(),
             on_trial=lambda t: runner.log(
                 f"{case}/level-search-calibrated: {t.stage} d={t.d:.4g} ({t.n_states} "
                 f"states), recall {t.recall:.3f}, {t.remaining_pct:.1f}% left"
@@ -222,7 +223,7 @@ def reproduce_calibrated(
         "fit-calibrated",
         {"train": train.fingerprint(), "d": d, "version": __version__},
         [monitor_path],
-        lambda: SafetyMonitor.fit(train, d).save(monitor_path),
+        lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
     )
     report_dir = root / "report-calibrated"
     summary = runner.run(
@@ -286,7 +287,7 @@ def _agent_stage(agent: Path, target: Path, train_agent: Callable | None) -> dic
         atomic_write(target, lambda stream: stream.write(data))
     return {
         "sha256": _file_digest(target),
-        "source": "trained" if train_agent else f"sample_logs/agents/{Path(agent).name}",
+        "source": "trained" if train_agent else Path(agent).name,
         "training": report,
     }
 

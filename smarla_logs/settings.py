@@ -1,16 +1,22 @@
-"""The fit's settings: one default each, and which model reads which.
+"""The fit's settings: one default each, one frozen parameter record per model.
 
-SMARLA's forest reads the abstract-state features, its number of trees and its training rows;
-the hybrid chooses its own features, trees and rows, so any of those given to it is an error
-that names the setting (never silently ignored).
+Settings are what a fit is asked for (apart from what it learns: MonitorInfo). SMARLA's forest
+reads the abstract-state features, its number of trees and its training rows; the hybrid
+chooses its own features, trees and rows, so any of those given to it is an error that names
+the setting (never silently ignored). Each record checks its values when made.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import numbers
+from dataclasses import dataclass, fields, replace
 
+from .calibration import DEFAULT_FALSE_ALARM_RATE
 from .errors import MonitorError
 from .features import KINDS, PRESENCE, TRAIN_ON
+from .step_features import FEATURE_SETS
+from .step_features import HYBRID as HYBRID_FEATURES
 
 SMARLA, HYBRID = "smarla", "hybrid"
 MODELS = (SMARLA, HYBRID)
@@ -20,23 +26,101 @@ DEFAULT_TREES = 100
 DEFAULT_TRAIN_ON = "episodes"
 DEFAULT_SEED = 0
 DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alarm rule
-SMARLA_ONLY = ("features", "trees", "train_on")
+SMARLA_CRITERIA = ("upper", "probability", "lower")  # the forest's per-step statistics
+# The API's and the CLI's names of SMARLA's own settings, and their names here.
+SMARLA_ONLY = {"features": "features", "trees": "n_trees", "train_on": "train_on"}
 
 
 @dataclass(frozen=True)
-class ForestSettings:
-    """SMARLA's settings, resolved (the hybrid has none of these)."""
+class SmarlaParams:
+    """SMARLA's fit: the abstraction level d, the forest, the split and the rule.
 
+    With a false-alarm rate (the default) the `holdout` share of episodes calibrates the rule on
+    `statistic`; with false_alarm_rate=None (the paper) the forest is refitted on every episode
+    (refit=False keeps the split's, as the paper's level search needs) and alarms at the fixed
+    `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule.
+    prefixes_per_episode (train_on="prefixes"): at most this many of each episode's distinct
+    prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
+    fills it in; a fit needs one)."""
+
+    d: float | None = None
     features: str = DEFAULT_FEATURES
-    trees: int = DEFAULT_TREES
+    n_trees: int = DEFAULT_TREES
     train_on: str = DEFAULT_TRAIN_ON
+    seed: int = DEFAULT_SEED
+    holdout: float = DEFAULT_HOLDOUT
+    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    statistic: str = "upper"
+    prefixes_per_episode: int | None = None
+    refit: bool = True
+
+    model = SMARLA
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        _one_of("features", self.features, KINDS)
+        _one_of("train_on", self.train_on, TRAIN_ON)
+        _one_of("statistic", self.statistic, SMARLA_CRITERIA)
+        _whole("trees", self.n_trees, minimum=1)
+        if self.prefixes_per_episode is not None:
+            _whole("prefixes_per_episode", self.prefixes_per_episode, minimum=1)
 
 
-def forest_settings(
-    model: str, features: str | None = None, trees: int | None = None, train_on: str | None = None
-) -> ForestSettings:
-    """The forest's settings for `model`; None is "not given". A setting given to the hybrid,
-    or a model, feature kind or row kind that does not exist, is a MonitorError naming it."""
+@dataclass(frozen=True)
+class HybridParams:
+    """The boosted monitor's fit. feature_set "hybrid" (the default) chooses its design on the
+    fit episodes (choose=False keeps the model's own P, as the level search compares levels
+    by); "step" is the per-step classifier baseline. d=None: a design that reads abstract
+    states is judged at the provisional level. Split and rule as SmarlaParams."""
+
+    d: float | None = None
+    feature_set: str = HYBRID_FEATURES
+    seed: int = DEFAULT_SEED
+    holdout: float = DEFAULT_HOLDOUT
+    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    choose: bool = True
+
+    model = HYBRID
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        _one_of("feature set", self.feature_set, FEATURE_SETS)
+
+
+Params = SmarlaParams | HybridParams
+PARAMS = {SMARLA: SmarlaParams, HYBRID: HybridParams}
+
+
+def with_settings(kind: type, params: Params | None, settings: dict) -> Params:
+    """`params` (or the defaults of `kind`) with `settings` replacing some of them; a setting
+    `kind` does not have is a MonitorError naming it."""
+    known = {f.name for f in fields(kind)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise MonitorError(
+            f"{unknown[0]!r} is not a setting of the {kind.model} model "
+            f"(its settings: {', '.join(sorted(known))})"
+        )
+    if params is None:
+        return kind(**settings)
+    if not isinstance(params, kind):
+        raise MonitorError(
+            f"{params!r} is not a {kind.__name__}: the {kind.model} model's settings are "
+            "keywords (fit(corpus, d=0.5, ...)) or a settings record"
+        )
+    return replace(params, **settings)
+
+
+def params_for(
+    model: str,
+    *,
+    features: str | None = None,
+    trees: int | None = None,
+    train_on: str | None = None,
+    **common,
+) -> Params:
+    """The settings record of `model` from the API's and the CLI's names; None is "not given".
+    SMARLA's own settings given to the hybrid are a MonitorError naming the first."""
     if model not in MODELS:
         raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
     given = {"features": features, "trees": trees, "train_on": train_on}
@@ -47,17 +131,31 @@ def forest_settings(
                 f"{named[0]} is a setting of the smarla model; the hybrid chooses its own "
                 "features, trees and training rows (leave it out, or use model='smarla')"
             )
-        return ForestSettings()
-    settings = ForestSettings(
-        features if features is not None else DEFAULT_FEATURES,
-        trees if trees is not None else DEFAULT_TREES,
-        train_on if train_on is not None else DEFAULT_TRAIN_ON,
-    )
-    if settings.features not in KINDS:
-        raise MonitorError(f"features must be one of {KINDS}, got {settings.features!r}")
-    if settings.train_on not in TRAIN_ON:
-        raise MonitorError(f"train_on must be one of {TRAIN_ON}, got {settings.train_on!r}")
-    trees = settings.trees
-    if isinstance(trees, bool) or not isinstance(trees, int) or trees < 1:
-        raise MonitorError(f"trees must be a whole number >= 1, got {settings.trees!r}")
-    return settings
+        return HybridParams(**common)
+    forest = {SMARLA_ONLY[name]: value for name, value in given.items() if value is not None}
+    return SmarlaParams(**forest, **common)
+
+
+def _check_common(params: Params) -> None:
+    if params.d is not None and not (_is_number(params.d) and params.d > 0):
+        raise MonitorError(f"abstraction level d must be a finite number > 0, got {params.d}")
+    _whole("seed", params.seed, minimum=0)
+    if not (_is_number(params.holdout) and 0 <= params.holdout < 1):
+        raise MonitorError(f"holdout must be a share in [0, 1), got {params.holdout!r}")
+    rate = params.false_alarm_rate
+    if rate is not None and not (_is_number(rate) and 0 < rate < 1):
+        raise MonitorError(f"false-alarm rate must be in (0, 1), got {rate}")
+
+
+def _one_of(name: str, value, allowed) -> None:
+    if value not in allowed:
+        raise MonitorError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
+
+
+def _whole(name: str, value, *, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise MonitorError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+
+
+def _is_number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(value)

@@ -116,7 +116,7 @@ def prepare(folder: Path) -> None:
     (folder / "afile").write_text("not a log")
     (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
-    SafetyMonitor.fit(load_corpus([logs]), 5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
+    SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
 
 
 def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:

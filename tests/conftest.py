@@ -18,7 +18,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 sys.path.insert(0, str(Path(__file__).parent))
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLE_AGENTS = REPO / "sample_logs" / "agents"
+SAMPLE_AGENTS = REPO / "recorders" / "shipped_agents"
 
 
 @pytest.fixture(scope="session")

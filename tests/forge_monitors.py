@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from smarla_logs.errors import MonitorError
-from smarla_logs.monitor import load_monitor
+from smarla_logs.monitor_base import load_monitor
 from smarla_logs.monitor_file import checksum_of
 
 

@@ -32,7 +32,7 @@ def test_replay_on_local_processes_equals_one_process(monitor_file, tmp_path):
     logs = [SAMPLES / "test", SAMPLES / "train"]
     here = api.replay(monitor_file, logs)
     with backends.opened("processes", jobs=2):
-        there = api.replay_partitioned(monitor_file, logs, tmp_path / "out")
+        there = api.replay(monitor_file, logs, tmp_path / "out", partitioned=True)
     pd.testing.assert_frame_equal(
         read_risk(tmp_path / "out"), here.risk, check_exact=False, rtol=0, atol=1e-12
     )
@@ -69,3 +69,15 @@ def test_local_workers_share_the_cpus_among_their_native_threads():
     sizes = backends.Processes(jobs=2).map(openmp_threads, [0, 1])
     expected = max(1, backends.usable_cpus() // 2)
     assert all(size and set(size) == {expected} for size in sizes), sizes
+
+
+def _told(value: int) -> tuple[int, bool]:
+    return value, backends.notify(value * 10)
+
+
+@pytest.mark.parametrize("make", [backends.InProcess, lambda: backends.Processes(2)])
+def test_a_tasks_notices_reach_the_caller_as_they_happen(make) -> None:
+    heard = []
+    results = make().map(_told, [1, 2, 3], on_notice=heard.append)
+    assert results == [(1, True), (2, True), (3, True)] and sorted(heard) == [10, 20, 30]
+    assert make().map(_told, [4]) == [(4, False)]  # no one listening: the task is told so

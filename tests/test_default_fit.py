@@ -15,6 +15,7 @@ from smarla_logs import api, hybrid
 from smarla_logs.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
 from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation import warning_level_search
+from smarla_logs.settings import SmarlaParams
 from smarla_logs.step_features import HYBRID, STEP
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
@@ -46,9 +47,9 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
     fitted_levels = []
     score_level = warning_level_search.score_level
 
-    def counted(corpus, d, *args, **kwargs):
-        fitted_levels.append(d)
-        return score_level(corpus, d, *args, **kwargs)
+    def counted(corpus, params, stage):
+        fitted_levels.append(params.d)
+        return score_level(corpus, params, stage)
 
     monkeypatch.setattr(warning_level_search, "score_level", counted)
     phases = []
@@ -63,12 +64,12 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
 
 
 def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
-    search = warning_level_search.search_warning_levels(highway_small, n_trees=5)
+    search = warning_level_search.search_warning_levels(highway_small, SmarlaParams(n_trees=5))
     chosen = search.chosen
     monitor = search.monitor
     assert monitor.info.d == chosen.d and monitor.n_states == chosen.n_states
     assert monitor.rule.calibration_recall == pytest.approx(chosen.recall)
-    again = warning_level_search.fit_at_level(highway_small, chosen.d, n_trees=5)
+    again = warning_level_search.fit_at_level(highway_small, SmarlaParams(d=chosen.d, n_trees=5))
     assert again.rule == monitor.rule  # what fitting the chosen level again would give
 
 
@@ -132,7 +133,7 @@ def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_smal
     with pytest.raises(MonitorError, match=f"{setting}={value!r} is a setting of the smarla"):
         api.fit(highway_small, model="hybrid", **{setting: value})
     with pytest.raises(MonitorError, match=f"{setting}="):
-        api.choose_level(highway_small, model="hybrid", **{setting: value})
+        api.select_level(highway_small, model="hybrid", **{setting: value})
     with pytest.raises(MonitorError, match="model must be one of"):
         api.fit(highway_small, model="forest")
 
@@ -140,7 +141,7 @@ def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_smal
 def test_api_settings_are_keywords() -> None:
     import inspect
 
-    for function in (api.fit, api.choose_level, api.analyse):
+    for function in (api.fit, api.select_level, api.analyse):
         parameters = inspect.signature(function).parameters.values()
         positional = [p.name for p in parameters if p.kind is p.POSITIONAL_OR_KEYWORD]
         assert positional in (["logs"], ["logs", "out"], ["samples", "out"]), function.__name__

@@ -16,7 +16,7 @@ from smarla_logs.evaluation.curves import (
     plateau_step,
 )
 from smarla_logs.evaluation.decisions import decision_table
-from smarla_logs.monitor import RiskCurves
+from smarla_logs.monitor_base import RiskCurves
 
 
 def hand_corpus(lengths: list[int], unsafe: list[bool]) -> Corpus:

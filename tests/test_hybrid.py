@@ -3,6 +3,7 @@ the shipped cases and on a shared-prefix synthetic case, and the side-by-side co
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ from smarla_logs.hybrid import (
     one_standard_error_choice,
     replacement_margin,
 )
-from smarla_logs.monitor import SafetyMonitor, load_monitor
+from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitor_base import load_monitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 from smarla_logs.step_features import (
     HYBRID,
@@ -128,12 +130,12 @@ def test_combination_is_high_when_either_signal_is_unusual_for_a_safe_episode() 
 
 def test_combined_rule_replays_as_online_and_survives_a_file(cartpole_small, tmp_path) -> None:
     fit, calibration = cartpole_small.subset(range(160)), cartpole_small.subset(range(160, 240))
-    monitor = BoostedMonitor.fit(fit, None, STEP, false_alarm_rate=None)
+    monitor = BoostedMonitor.fit(fit, feature_set=STEP, false_alarm_rate=None)
     p = monitor.risk_curves(fit).p
     monitor.combination = Combination.fit(p, q_statistics(fit.q_values)["-q_gap"], "-q_gap", fit)
     values = monitor.risk_curves(calibration).value(COMBINED)
     rule = calibrate(values, calibration.offsets, calibration.unsafe, 0.2, COMBINED)
-    monitor.info.alarm_rule = rule.to_dict()
+    monitor.info = replace(monitor.info, alarm_rule=rule.to_dict())
     path = tmp_path / "combined.npz"
     monitor.save(path)
     loaded = load_monitor(path)
@@ -172,7 +174,7 @@ def test_online_features_equal_batch_rows(cartpole_small) -> None:
 
 
 def test_replay_equals_online_and_survives_a_file(cartpole_small, tmp_path) -> None:
-    monitor = BoostedMonitor.fit(cartpole_small, 1.0, HYBRID, seed=1)
+    monitor = BoostedMonitor.fit(cartpole_small, d=1.0, feature_set=HYBRID, seed=1)
     path = tmp_path / "hybrid.npz"
     monitor.save(path)
     loaded = load_monitor(path)
@@ -195,7 +197,7 @@ def test_replay_equals_online_and_survives_a_file(cartpole_small, tmp_path) -> N
 
 
 def test_tampered_hybrid_file_is_refused(cartpole_small, tmp_path) -> None:
-    monitor = BoostedMonitor.fit(cartpole_small, None, STEP, false_alarm_rate=None)
+    monitor = BoostedMonitor.fit(cartpole_small, feature_set=STEP, false_alarm_rate=None)
     path = tmp_path / "step.npz"
     monitor.save(path)
     with np.load(path) as data:
@@ -209,7 +211,7 @@ def test_tampered_hybrid_file_is_refused(cartpole_small, tmp_path) -> None:
 def test_hybrid_keeps_the_budget_on_a_shared_prefix(tmp_path) -> None:
     train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 400, 1)])
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 300, 2)])
-    monitor = BoostedMonitor.fit(train, 0.5, HYBRID, false_alarm_rate=RATE)
+    monitor = BoostedMonitor.fit(train, d=0.5, feature_set=HYBRID, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
     first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe, unsafe = ~test.unsafe, test.unsafe
@@ -224,7 +226,7 @@ def test_hybrid_keeps_the_budget_on_shipped_cases(case) -> None:
     train = load_corpus([SAMPLES / case / "train"])
     test = load_corpus([SAMPLES / case / "test"])
     d = {"cartpole": 0.35, "mountaincar": 0.3, "highway": 0.4}[case]  # as test_calibration
-    monitor = BoostedMonitor.fit(train, d, HYBRID, false_alarm_rate=RATE)
+    monitor = BoostedMonitor.fit(train, d=d, feature_set=HYBRID, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
     first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe = ~test.unsafe

@@ -104,7 +104,7 @@ def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) 
     from smarla_logs.abstraction import level_for_state_count
 
     monitor = SafetyMonitor.fit(
-        cartpole_train, level_for_state_count(cartpole_train.q_values, 3000)
+        cartpole_train, d=level_for_state_count(cartpole_train.q_values, 3000)
     )
     _, decisions = replay(monitor, cartpole_test)
     alarm = decisions["alarm_upper"].notna().to_numpy()
@@ -172,7 +172,7 @@ def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
     with pytest.raises(MonitorError, match="no complete episodes"):
         monitor.risk_curves(cartpole_train.subset([]))
     with pytest.raises(MonitorError, match="both safe and unsafe"):
-        SafetyMonitor.fit(cartpole_train.subset(np.flatnonzero(~cartpole_train.unsafe)[:20]), 1.0)
+        SafetyMonitor.fit(cartpole_train.subset(np.flatnonzero(~cartpole_train.unsafe)[:20]), d=1.0)
 
 
 @pytest.mark.slow
@@ -289,8 +289,8 @@ def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
 
     corpus = cartpole_train.subset(range(200))
     for name, fit in (
-        ("smarla", lambda: SafetyMonitor.fit(corpus, 0.5, n_trees=10, seed=2)),
-        ("hybrid", lambda: BoostedMonitor.fit(corpus, 0.5, seed=2)),
+        ("smarla", lambda: SafetyMonitor.fit(corpus, d=0.5, n_trees=10, seed=2)),
+        ("hybrid", lambda: BoostedMonitor.fit(corpus, d=0.5, seed=2)),
     ):
         first, second = tmp_path / f"{name}-1.npz", tmp_path / f"{name}-2.npz"
         fit().save(first)

@@ -34,7 +34,7 @@ def documented() -> dict[str, list[str]]:
 def test_outputs_have_the_documented_columns(tmp_path) -> None:
     logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])
     corpus = load_corpus([logs])
-    monitor = SafetyMonitor.fit(corpus, 5.0, n_trees=5)
+    monitor = SafetyMonitor.fit(corpus, d=5.0, n_trees=5)
     risk, decisions = replay(monitor, corpus)
     search = LevelSearch(5.0, [LevelTrial(5.0, 10, 0.9, "coarse", 3, 0.9)], [5.0], "test")
     write_report(monitor, corpus, tmp_path / "report", search=search)

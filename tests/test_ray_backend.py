@@ -18,8 +18,10 @@ import pytest
 
 from smarla_logs import api, backends
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitor import SafetyMonitor, load_monitor
+from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitor_base import load_monitor
 from smarla_logs.partitioned import read_risk
+from smarla_logs.settings import SmarlaParams
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
 pytestmark = pytest.mark.slow
@@ -48,7 +50,7 @@ def _record(tmp_path, name, case="cartpole", **options):
 
     return record(
         case,
-        SAMPLES.parent / "agents" / "cartpole.zip",
+        REPO / "recorders" / "shipped_agents" / "cartpole.zip",
         12,
         seed=40,
         out_dir=tmp_path / name,
@@ -90,7 +92,7 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
         assert backend.name == "ray" and backend.cpus == 2
         # Inputs and outputs through pyarrow's filesystem, as s3:// or gs:// would go.
         urls = [f"file://{path}" for path in logs]
-        there = api.replay_partitioned(monitor, urls, f"file://{tmp_path}/out")
+        there = api.replay(monitor, urls, f"file://{tmp_path}/out", partitioned=True)
     assert len(there.partitions) == 3 and there.steps == len(here.risk)
     assert not stale.exists()
     risk = read_risk(tmp_path / "out")
@@ -170,14 +172,18 @@ def test_urls_through_fsspec_fetch_and_write(tmp_path):
         memory.pipe(f"/smarla-test/logs/{log.name}", log.read_bytes())
     monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=10)
     here = api.replay(monitor, [SAMPLES / "test"])
-    there = api.replay_partitioned(
-        monitor, ["memory://smarla-test/logs"], "memory://smarla-test/out", backends.InProcess()
+    there = api.replay(
+        monitor,
+        ["memory://smarla-test/logs"],
+        "memory://smarla-test/out",
+        partitioned=True,
+        backend=backends.InProcess(),
     )
     assert there.decisions["file"].str.startswith("memory://").all()
     risk = pd.read_parquet(memory.open(f"/smarla-test/out/{there.partitions[0]}"))
     pd.testing.assert_frame_equal(risk, here.risk, check_exact=False, rtol=0, atol=1e-12)
     with pytest.raises(Exception, match="no such file or folder"):
-        api.replay_partitioned(monitor, ["memory://smarla-test/nothing"], tmp_path)
+        api.replay(monitor, ["memory://smarla-test/nothing"], tmp_path, partitioned=True)
 
 
 def test_without_a_backend_nothing_imports_ray(tmp_path):
@@ -203,7 +209,7 @@ def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
 
     fsspec = pytest.importorskip("fsspec")
     url = "memory://smarla-test/recorded"
-    agent = SAMPLES.parent / "agents" / "cartpole.zip"
+    agent = REPO / "recorders" / "shipped_agents" / "cartpole.zip"
     written = record("cartpole", agent, 6, 7, url, shard_size=4, scenes=False)
     assert written == [f"{url}/cartpole-seed7-000.mcap", f"{url}/cartpole-seed7-001.mcap"]
     here = record("cartpole", agent, 6, 7, tmp_path / "here", shard_size=4, scenes=False)
@@ -223,9 +229,9 @@ def test_level_search_trials_as_tasks_choose_as_one_process(local_ray, backend):
 
     corpus = load_corpus([SAMPLES / "train"])
     corpus = corpus.subset(range(0, corpus.n_episodes, 2))  # both files, half the episodes
-    here = search_warning_levels(corpus, n_trees=5)
+    here = search_warning_levels(corpus, SmarlaParams(n_trees=5))
     with backends.opened(backend, jobs=2):
-        there = search_warning_levels(corpus, n_trees=5)
+        there = search_warning_levels(corpus, SmarlaParams(n_trees=5))
     assert len(there.trials) == len(here.trials) >= 7
     assert [asdict(t) for t in there.trials] == [asdict(t) for t in here.trials]
     assert there.chosen_d == here.chosen_d

@@ -83,8 +83,13 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
     from recorders.recorder import record
 
     serial = record("cartpole", cartpole_agent, 6, 5, tmp_path / "s", shard_size=3)
-    parallel = record("cartpole", cartpole_agent, 6, 5, tmp_path / "p", shard_size=3, jobs=2)
+    told = []  # each finished episode, as the workers finish it (backends.notify)
+    parallel = record(
+        "cartpole", cartpole_agent, 6, 5, tmp_path / "p", shard_size=3, jobs=2,
+        on_episode=told.append,
+    )  # fmt: skip
     assert [p.read_bytes() for p in serial] == [p.read_bytes() for p in parallel]
+    assert len(told) == 6 and sum(told) == load_corpus([tmp_path / "p"]).unsafe.sum()
     assert load_corpus([tmp_path / "p"]).episode_id.tolist() == list(range(5, 11))
 
 
@@ -102,7 +107,7 @@ def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: 
 )
 def test_bad_input_gives_one_clear_line(tmp_path: Path, args: list[str], message: str) -> None:
     (tmp_path / "afile").write_text("not a log")
-    agents = Path(__file__).resolve().parents[1] / "sample_logs" / "agents"
+    agents = Path(__file__).resolve().parents[1] / "recorders" / "shipped_agents"
     result = smarla(*[a.format(tmp=tmp_path, agents=agents) for a in args])
     assert result.returncode == 1
     assert message in result.stderr
@@ -162,7 +167,7 @@ def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
     from recorders.recorder import record
     from smarla_logs.logformat.scene import read_scenes
 
-    agent = Path(__file__).resolve().parents[1] / "sample_logs" / "agents" / "highway.zip"
+    agent = Path(__file__).resolve().parents[1] / "recorders" / "shipped_agents" / "highway.zip"
     (path,) = record("highway", agent, 3, 0, tmp_path)
     _, columns, report = read_log(path)
     assert report.intact and columns.q_values.shape[1] == 5 and columns.states.shape[1] == 25

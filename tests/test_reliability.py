@@ -429,7 +429,7 @@ def test_cache_never_answers_for_a_changed_file(base, tmp_path, monkeypatch) -> 
 
 
 def test_replay_of_logs_the_monitor_knows_nothing_of(monitor_file, tmp_path) -> None:
-    from smarla_logs.monitor import load_monitor
+    from smarla_logs.monitor_base import load_monitor
 
     monitor = load_monitor(monitor_file)
     corpus = load_corpus([write_log(tmp_path / "t.mcap", [(i, 4, False) for i in range(5)])])
@@ -775,7 +775,7 @@ def monitor_file(tmp_path_factory) -> Path:
         ]
     )
     path = tmp_path_factory.mktemp("m") / "monitor.npz"
-    SafetyMonitor.fit(corpus, 2.0, n_trees=5, holdout=0).save(path)
+    SafetyMonitor.fit(corpus, d=2.0, n_trees=5, holdout=0).save(path)
     return path
 
 
@@ -898,7 +898,7 @@ def test_forged_and_damaged_monitor_files_in_a_subprocess(tmp_path, monitor_file
 def test_signed_monitor_files(tmp_path, monitor_file, monkeypatch) -> None:
     from forge_monitors import arrays_of, rewrite
 
-    from smarla_logs.monitor import load_monitor
+    from smarla_logs.monitor_base import load_monitor
 
     unsigned = monitor_file
     monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
@@ -947,7 +947,7 @@ def fill(disk: Path) -> None:
 
 
 def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
-    from smarla_logs.monitor import load_monitor
+    from smarla_logs.monitor_base import load_monitor
 
     logs = write_log(tmp_path / "logs.mcap", [(i, 4, i % 2 == 0) for i in range(20)])
     monitor_path = small_disk / "monitor.npz"

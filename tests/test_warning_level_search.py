@@ -26,12 +26,12 @@ def scored(monkeypatch):
         monkeypatch.setattr(search_module, "level_for_state_count", lambda q, n: 1.0 / n)
         monkeypatch.setattr(search_module, "distinct_rows", lambda q: int(q[0, 0]))
 
-        def score_level(corpus, d, *args, **kwargs):
-            n = int(round(1.0 / d))
+        def score_level(corpus, params, stage):
+            n = int(round(1.0 / params.d))
             tried.append(n)
             recall, lead = score(n)
             monitor = object()  # what the search hands back for the level it chooses
-            return WarningTrial(d, n, recall, lead, 0.5, float("nan"), args[-2]), monitor
+            return WarningTrial(params.d, n, recall, lead, 0.5, float("nan"), stage), monitor
 
         monkeypatch.setattr(search_module, "score_level", score_level)
         return tried

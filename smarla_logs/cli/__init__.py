@@ -49,9 +49,6 @@ app = typer.Typer(
 console = Console(markup=False, highlight=False)
 err_console = Console(stderr=True, markup=False, highlight=False)
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SHIPPED_AGENTS = REPO_ROOT / "sample_logs" / "agents"
-
 LogPaths = Annotated[
     list[str],
     typer.Argument(help="MCAP log files or folders of them, or URLs (s3://, gs://, file://)"),
@@ -79,7 +76,7 @@ def _global_options(
         _debug["on"] = True
 
 
-def progress_bar() -> Progress:
+def progress_bar(shown: bool = True) -> Progress:
     return Progress(
         TextColumn("{task.description}", markup=False),
         BarColumn(),
@@ -88,6 +85,7 @@ def progress_bar() -> Progress:
         TimeElapsedColumn(),
         console=err_console,
         transient=False,
+        disable=not shown,
     )
 
 
@@ -144,11 +142,12 @@ def complete_bars(progress: Progress) -> None:
 
 
 def shipped_agent(case: str) -> Path:
+    from recorders.agents import shipped_agent as find_shipped
     from recorders.cases import get_case
 
-    path = SHIPPED_AGENTS / f"{get_case(case).name}.zip"
-    if not path.is_file():
-        raise SmarlaError(f"{path}: no shipped agent for {case}; pass --agent")
+    path = find_shipped(get_case(case).name)
+    if path is None:
+        raise SmarlaError(f"{case}: no shipped agent for this case; pass --agent")
     return path
 
 

@@ -9,9 +9,8 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
-from ..atomic import atomic_write_text
 from ..calibration import DEFAULT_FALSE_ALARM_RATE
-from ..settings import DEFAULT_FEATURES, DEFAULT_SEED, DEFAULT_TREES, SMARLA
+from ..settings import DEFAULT_SEED, DEFAULT_TREES, SMARLA
 from . import (
     LogPaths,
     app,
@@ -70,46 +69,39 @@ def evaluate(
 
 
 def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
+    from .. import api
     from ..corpus import load_corpus
-    from ..evaluation.report import write_report
-    from ..monitor import check_corpus_fits, load_monitor
+    from ..evaluation.comparison import CANDIDATES
+    from ..monitor_base import check_corpus_fits, load_monitor
 
     monitor = load_monitor(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    train_corpus = None
-    if train:
-        train_corpus = load_corpus(train)
+    train_corpus = load_corpus(train) if train else None
+    if train_corpus is not None:  # before the output folder is made
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
-    summary = write_report(monitor, corpus, fresh_output_folder(out), threshold, lag)
+    out = fresh_output_folder(out)
+    with progress_bar(shown=train_corpus is not None) as progress:
+        task = progress.add_task("comparing monitors", total=seeds * len(CANDIDATES), note="")
+        evaluated = api.evaluate(
+            monitor,
+            corpus,
+            out,
+            threshold=threshold,
+            lag=lag,
+            train=train_corpus,
+            seeds=tuple(range(seeds)),
+            on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
+        )
+    summary = evaluated.summary
     _print_decisions(summary, summary["threshold"])
     for warning in summary["warnings"]:
         err_console.print(f"warning: {warning}")
-    if train_corpus is not None:
-        from ..evaluation.comparison import CANDIDATES, write_comparison
-
-        rate = monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
-        features = monitor.info.features if monitor.info.model == SMARLA else DEFAULT_FEATURES
-        with progress_bar() as progress:
-            task = progress.add_task("comparing monitors", total=seeds * len(CANDIDATES), note="")
-            comparison = write_comparison(
-                train_corpus,
-                corpus,
-                monitor.info.d if monitor.n_states else None,
-                features,
-                out,
-                tuple(range(seeds)),
-                rate,
-                on_fit=lambda name, seed: progress.update(
-                    task, advance=1, note=f"{name}, seed {seed}"
-                ),
-            )
-        index = out / "index.md"
-        atomic_write_text(index, index.read_text() + "\n" + comparison["markdown"])
-        summary["comparison"] = comparison["table"]
-        atomic_write_text(out / "summary.json", jsonout.dumps(summary))
-        _print_comparison(comparison["table"], rate)
-    console.print(f"report: {out / 'index.md'}")
+    if evaluated.comparison is not None:
+        _print_comparison(
+            evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
+        )
+    console.print(f"report: {evaluated.index}")
 
 
 def _print_comparison(rows: list[dict], rate: float) -> None:
@@ -196,7 +188,7 @@ def _select_level(
 def run_level_search(
     train_corpus, test_corpus, features: str, trees: int, seed: int, show_table: bool = True
 ):
-    from ..evaluation.level_search import search_levels
+    from .. import api
 
     table = Table(title="abstraction-level search")
     for column in ("stage", "d", "abstract states", "hold-out macro F1", "plateau t", "final F1"):
@@ -207,8 +199,15 @@ def run_level_search(
         def on_trial(trial) -> None:
             progress.update(task, advance=1, note=f"d={trial.d:.4g} ({trial.n_states} states)")
 
-        search = search_levels(
-            train_corpus, test_corpus, features, n_trees=trees, seed=seed, on_trial=on_trial
+        search = api.select_level(
+            train_corpus,
+            method="paper",
+            test=test_corpus,
+            model=SMARLA,
+            features=features,
+            trees=trees,
+            seed=seed,
+            on_trial=on_trial,
         )
     for trial in sorted(search.trials, key=lambda trial: trial.d):
         table.add_row(

@@ -148,7 +148,7 @@ def run_warning_level_search(
 
     with progress_bar() as progress:
         task = progress.add_task("choosing level d", total=None, note="")
-        return api.choose_level(
+        return api.select_level(
             corpus,
             model=SMARLA,
             features=features,
@@ -210,7 +210,9 @@ def replay_to_folder(
     """api.replay into `out`, and the per-criterion summary printed."""
     from .. import api
 
-    replayed = api.replay(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replayed = api.replay(
+        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+    )
     print_replay(replayed, monitor, corpus, out, threshold)
     return replayed.summary
 
@@ -326,7 +328,7 @@ def replay(
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
     --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
     from ..corpus import load_corpus
-    from ..monitor import load_monitor
+    from ..monitor_base import load_monitor
     from ..storage import is_url
 
     check_address(backend, address)
@@ -351,8 +353,14 @@ def replay(
 def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
     from .. import api
 
-    replayed = api.replay_partitioned(
-        monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+    replayed = api.replay(
+        monitor,
+        logs,
+        out,
+        threshold=threshold,
+        lag=lag,
+        alarm_on_unseen=alarm_on_unseen,
+        partitioned=True,
     )
     warn_lost_episodes(replayed.lost)
     decisions = replayed.decisions

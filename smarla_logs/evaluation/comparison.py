@@ -31,8 +31,8 @@ from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
 from ..corpus import Corpus
 from ..hybrid import BoostedMonitor, provisional_level
 from ..monitor import SafetyMonitor
-from ..settings import DEFAULT_FEATURES, DEFAULT_HOLDOUT
-from ..step_features import HYBRID, STEP, q_statistics
+from ..settings import DEFAULT_FEATURES, DEFAULT_HOLDOUT, HybridParams
+from ..step_features import STEP, q_statistics
 from .decisions import decision_row
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
@@ -55,8 +55,8 @@ def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, ra
         train_on = "episodes" if name == "smarla" else "prefixes"
         monitor = SafetyMonitor.fit(
             fit,
-            d,
-            features,
+            d=d,
+            features=features,
             seed=seed,
             holdout=0,
             train_on=train_on,
@@ -65,14 +65,15 @@ def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, ra
         )
         return Scorer(lambda c: monitor.risk_curves(c).up, f"d={d:.4g}, {features}")
     if name == "hybrid":  # its design, chosen on the same fit episodes, and its model
-        monitor, statistic = BoostedMonitor.fit_design(fit, d, HYBRID, seed, rate)
+        params = HybridParams(d=d, seed=seed, false_alarm_rate=rate)
+        monitor, statistic = BoostedMonitor.fit_design(fit, params)
         return Scorer(
             lambda c: monitor.risk_curves(c).value(statistic),
             f"{monitor.design}, rule on {statistic}",
             monitor.info.feature_importance,
         )
     if name == "step-classifier":
-        monitor = BoostedMonitor.fit(fit, None, STEP, seed=seed, false_alarm_rate=None)
+        monitor = BoostedMonitor.fit(fit, feature_set=STEP, seed=seed, false_alarm_rate=None)
         return Scorer(
             lambda c: monitor.risk_curves(c).p,
             "Q-vector, t, Q-gap",

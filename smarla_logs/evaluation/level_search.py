@@ -17,14 +17,14 @@ This is the paper's procedure, which `smarla reproduce` and `select-level --meth
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from ..abstraction import level_for_state_count
 from ..corpus import Corpus
 from ..monitor import SafetyMonitor
-from ..settings import DEFAULT_FEATURES, DEFAULT_TRAIN_ON, DEFAULT_TREES
+from ..settings import SmarlaParams
 from .curves import per_step_curves, plateau_step
 
 
@@ -55,36 +55,25 @@ class LevelSearch:
         }
 
 
-def _score(
-    train: Corpus, d: float, features: str, n_trees: int, seed: int, stage: str, train_on: str
-) -> LevelTrial:
-    monitor = SafetyMonitor.fit(
-        train,
-        d,
-        features,
-        n_trees=n_trees,
-        seed=seed,
-        refit=False,
-        train_on=train_on,
-        false_alarm_rate=None,
-    )
+def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:
+    monitor = SafetyMonitor.fit(train, params, refit=False, false_alarm_rate=None)
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
-    return LevelTrial(float(d), monitor.abstraction.n_states, float(f1), stage)
+    return LevelTrial(float(params.d), monitor.abstraction.n_states, float(f1), stage)
 
 
 def search_levels(
     train: Corpus,
     test: Corpus | None = None,
-    features: str = DEFAULT_FEATURES,
-    n_trees: int = DEFAULT_TREES,
-    seed: int = 0,
+    params: SmarlaParams | None = None,
+    *,
     min_states: int = 300,
     max_states: int = 100_000,
     coarse_points: int = 7,
     tolerance: float = 0.01,
     on_trial: Callable[[LevelTrial], None] | None = None,
-    train_on: str = DEFAULT_TRAIN_ON,
 ) -> LevelSearch:
+    """The paper's level search for SMARLA with `params` (their d is not read)."""
+    params = params if params is not None else SmarlaParams()
     report = on_trial or (lambda trial: None)
     distinct = len(np.unique(train.q_values, axis=0))
     max_states = min(max_states, distinct)
@@ -93,17 +82,8 @@ def search_levels(
     )
     trials = []
     for target in targets:
-        trials.append(
-            _score(
-                train,
-                level_for_state_count(train.q_values, int(target)),
-                features,
-                n_trees,
-                seed,
-                "coarse",
-                train_on,
-            )
-        )
+        level = replace(params, d=level_for_state_count(train.q_values, int(target)))
+        trials.append(_score(train, level, "coarse"))
         report(trials[-1])
     # Fine: geometric midpoints between the best coarse level and its neighbours.
     ordered = sorted(trials, key=lambda t: t.d)
@@ -111,7 +91,7 @@ def search_levels(
     for neighbour in (best - 1, best + 1):
         if 0 <= neighbour < len(ordered):
             d = float(np.sqrt(ordered[best].d * ordered[neighbour].d))
-            trials.append(_score(train, d, features, n_trees, seed, "fine", train_on))
+            trials.append(_score(train, replace(params, d=d), "fine"))
             report(trials[-1])
     top = max(t.holdout_macro_f1 for t in trials)
     in_range = sorted(
@@ -122,21 +102,12 @@ def search_levels(
     label = "test corpus"
     if operation is None:
         probe = SafetyMonitor.fit(
-            train,
-            in_range[0].d,
-            features,
-            n_trees=n_trees,
-            seed=seed,
-            refit=False,
-            train_on=train_on,
-            false_alarm_rate=None,
+            train, params, d=in_range[0].d, refit=False, false_alarm_rate=None
         )
         operation = train.subset(probe.info.holdout_report["test_episodes"])
         label = "hold-out episodes"
     for trial in in_range:
-        monitor = SafetyMonitor.fit(
-            train, trial.d, features, n_trees=n_trees, seed=seed, holdout=0, train_on=train_on
-        )
+        monitor = SafetyMonitor.fit(train, params, d=trial.d, holdout=0)
         curves = per_step_curves(monitor.risk_curves(operation), operation)
         f1 = curves.loc[curves.criterion == "upper", "f1_macro"].to_numpy()
         trial.plateau_t, trial.final_macro_f1 = plateau_step(f1), float(f1[-1])

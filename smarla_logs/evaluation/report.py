@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from .. import jsonout
 from ..atomic import atomic_write_text, save_with
 from ..calibration import AlarmRule
 from ..corpus import Corpus
-from ..monitor import CRITERIA, RiskCurves, SafetyMonitor
+from ..monitor_base import CRITERIA, Monitor, RiskCurves
 from ..replay import first_alarm_steps, pick_examples, rule_flags
 from .curves import first_step_above, per_step_curves, plateau_step
 from .decisions import THRESHOLDS, decision_row, decision_table
@@ -178,8 +179,90 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
     plt.close(figure)
 
 
+@dataclass
+class Evaluation:
+    """The paper's evaluation of a monitor on a corpus, computed (write_evaluation writes it)."""
+
+    monitor: Monitor
+    corpus: Corpus
+    curves: RiskCurves
+    rule: AlarmRule
+    threshold: float
+    lag: bool
+    title: str
+    per_step: pd.DataFrame
+    table: pd.DataFrame
+    marks: pd.DataFrame
+    rule_row: dict
+    warnings: list[str]
+    picks: dict[str, int]
+    search: LevelSearch | None = None
+
+    @property
+    def summary(self) -> dict:
+        monitor, corpus = self.monitor, self.corpus
+        return {
+            "case": monitor.info.case,
+            "monitor": vars(monitor.info) | {"n_states": monitor.n_states},
+            "threshold": self.threshold,
+            "alarm_rule": self.rule.to_dict() | {"description": self.rule.describe()},
+            "rule_decisions": self.rule_row,
+            "warnings": self.warnings,
+            "lag": self.lag,
+            "corpus": {
+                "files": corpus.files,
+                "episodes": corpus.n_episodes,
+                "unsafe": int(corpus.unsafe.sum()),
+                "steps": corpus.n_steps,
+                "mean_length": float(corpus.lengths.mean()),
+            },
+            "decision_table": self.table.to_dict(orient="records"),
+            "f1_milestones": self.marks.to_dict(orient="records"),
+            "example_episodes": {name: int(corpus.episode_id[i]) for name, i in self.picks.items()},
+            "level_search": self.search.to_dict() if self.search else None,
+        }
+
+
+def evaluate(
+    monitor: Monitor,
+    corpus: Corpus,
+    *,
+    threshold: float | None = None,
+    lag: bool = False,
+    search: LevelSearch | None = None,
+    title: str | None = None,
+) -> Evaluation:
+    """threshold=None: alarms by the monitor's own rule, and the paper's tables at T=0.5; a
+    number T: the paper's fixed rule (upper bound >= T) and its tables at T."""
+    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
+    threshold = 0.5 if threshold is None else threshold
+    curves = monitor.risk_curves(corpus, lag=lag)
+    per_step = per_step_curves(curves, corpus, threshold)
+    rule_first = first_alarm_steps(corpus, rule_flags(curves, rule))
+    rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
+    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
+    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    level = f"d={monitor.info.d:.4g}, " if monitor.n_states else ""
+    return Evaluation(
+        monitor=monitor,
+        corpus=corpus,
+        curves=curves,
+        rule=rule,
+        threshold=threshold,
+        lag=lag,
+        title=title or f"{monitor.info.case}: {level}{monitor.info.features} features",
+        per_step=per_step,
+        table=decision_table(curves, corpus),
+        marks=milestones(per_step),
+        rule_row=rule_row,
+        warnings=rule_warnings(rule, curves, corpus, "test episodes"),
+        picks=example_episodes(curves, corpus, rule),
+        search=search,
+    )
+
+
 def write_report(
-    monitor: SafetyMonitor,
+    monitor: Monitor,
     corpus: Corpus,
     out: Path,
     threshold: float | None = None,
@@ -187,86 +270,56 @@ def write_report(
     search: LevelSearch | None = None,
     title: str | None = None,
 ) -> dict:
-    """Everything `smarla evaluate` promises, into `out`; returns the summary dict.
+    """Everything `smarla evaluate` promises, into `out`; returns the summary dict."""
+    evaluation = evaluate(monitor, corpus, threshold=threshold, lag=lag, search=search, title=title)
+    return write_evaluation(evaluation, out)
 
-    threshold=None: alarms by the monitor's own rule, and the paper's tables at T=0.5; a number
-    T: the paper's fixed rule (upper bound >= T) and its tables at T."""
+
+def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
+    """The tables, plots, summary.json and index.md of an evaluation; returns the summary."""
+    e = evaluation
+    monitor, corpus, rule, search, threshold = e.monitor, e.corpus, e.rule, e.search, e.threshold
     out.mkdir(parents=True, exist_ok=True)
-    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
-    threshold = 0.5 if threshold is None else threshold
-    curves = monitor.risk_curves(corpus, lag=lag)
-    per_step = per_step_curves(curves, corpus, threshold)
-    table = decision_table(curves, corpus)
-    rule_first = first_alarm_steps(corpus, rule_flags(curves, rule))
-    rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
-    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
-    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
-    warnings = rule_warnings(rule, curves, corpus, "test episodes")
-    marks = milestones(per_step)
-    picks = example_episodes(curves, corpus, rule)
-    case = monitor.info.case
-    level = f"d={monitor.info.d:.4g}, " if monitor.n_states else ""
-    title = title or f"{case}: {level}{monitor.info.features} features"
-
-    save_with(out / "per_step_metrics.csv", lambda path: per_step.to_csv(path, index=False))
-    save_with(out / "decision_table.csv", lambda path: table.to_csv(path, index=False))
-    save_with(out / "f1_milestones.csv", lambda path: marks.to_csv(path, index=False))
-    plot_f1_curves(per_step, out / "f1_curves.png", title)
-    plot_risk_examples(curves, corpus, picks, rule, out / "risk_examples.png")
-    plot_thresholds(table, out / "thresholds.png")
+    save_with(out / "per_step_metrics.csv", lambda path: e.per_step.to_csv(path, index=False))
+    save_with(out / "decision_table.csv", lambda path: e.table.to_csv(path, index=False))
+    save_with(out / "f1_milestones.csv", lambda path: e.marks.to_csv(path, index=False))
+    plot_f1_curves(e.per_step, out / "f1_curves.png", e.title)
+    plot_risk_examples(e.curves, corpus, e.picks, rule, out / "risk_examples.png")
+    plot_thresholds(e.table, out / "thresholds.png")
     images = ["f1_curves.png", "risk_examples.png", "thresholds.png"]
     if search is not None:
         plot_level_search(search, out / "level_search.png")
         images.append("level_search.png")
         trials = pd.DataFrame([vars(t) for t in search.trials])
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
-    at_threshold = table[table.threshold == threshold]
-    summary = {
-        "case": case,
-        "monitor": vars(monitor.info) | {"n_states": monitor.n_states},
-        "threshold": threshold,
-        "alarm_rule": rule.to_dict() | {"description": rule.describe()},
-        "rule_decisions": rule_row,
-        "warnings": warnings,
-        "lag": lag,
-        "corpus": {
-            "files": corpus.files,
-            "episodes": corpus.n_episodes,
-            "unsafe": int(corpus.unsafe.sum()),
-            "steps": corpus.n_steps,
-            "mean_length": float(corpus.lengths.mean()),
-        },
-        "decision_table": table.to_dict(orient="records"),
-        "f1_milestones": marks.to_dict(orient="records"),
-        "example_episodes": {name: int(corpus.episode_id[i]) for name, i in picks.items()},
-        "level_search": search.to_dict() if search else None,
-    }
+    summary = e.summary
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
+    at_threshold = e.table[e.table.threshold == threshold]
     lines = [
-        f"# SMARLA evaluation: {title}",
+        f"# SMARLA evaluation: {e.title}",
         "",
         f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
-        f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if lag else '0..t'}; "
+        f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if e.lag else '0..t'}; "
         f"threshold {threshold}.",
         "",
         "## Decisions by the monitor's rule (sticky first alarm)",
         "",
         f"Rule: {rule.describe()}.",
         "",
-        markdown_table(pd.DataFrame([rule_row])),
+        markdown_table(pd.DataFrame([e.rule_row])),
         "",
-        *[f"**Warning:** {warning}" + "\n" for warning in warnings],
+        *[f"**Warning:** {warning}" + "\n" for warning in e.warnings],
         f"## The paper's decisions at T={threshold} (sticky first alarm)",
         "",
         markdown_table(at_threshold.drop(columns=["threshold"])),
         "",
         "## Per-step macro F1 milestones",
         "",
-        markdown_table(marks),
+        markdown_table(e.marks),
         "",
         "## Thresholds (RQ3)",
         "",
-        markdown_table(table),
+        markdown_table(e.table),
         "",
     ]
     if monitor.info.feature_importance:

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..calibration import DEFAULT_FALSE_ALARM_RATE, FIXED, AlarmRule, too_few_for_budget
 from ..corpus import Corpus
-from ..monitor import RiskCurves
+from ..monitor_base import RiskCurves
 
 
 def t0_alarm_share(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> float:

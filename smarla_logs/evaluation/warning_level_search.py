@@ -3,11 +3,10 @@
 Hold-out F1 over whole episodes cannot see what the monitor does early in an episode (it ties at
 1.000 across levels on some agents, or prefers a level whose every prefix alarms). Here each
 level is fitted on the fit part of the training split and calibrated to the false-alarm budget
-on the calibration part (SafetyMonitor.fit, or BoostedMonitor.fit with the hybrid's model
-alone); its score is what that rule does on the unsafe calibration episodes, which set nothing
-in it: recall at the budget first, then the mean share of the episode left at the alarm
-(within one percentage point counts as a tie), then the coarser level. The test set is never
-looked at.
+on the calibration part (the hybrid: its model alone, no design choice); its score is what
+that rule does on the unsafe calibration episodes, which set nothing in it: recall at the
+budget first, then the mean share of the episode left at the alarm (within one percentage
+point counts as a tie), then the coarser level. The test set is never looked at.
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
@@ -19,27 +18,17 @@ run as tasks of the open backend (smarla_logs.backends), with the same results.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from ..abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from ..backends import current
-from ..calibration import DEFAULT_FALSE_ALARM_RATE
 from ..corpus import Corpus
 from ..errors import MonitorError
-from ..hybrid import BoostedMonitor, Progress
-from ..monitor import SafetyMonitor
-from ..settings import (
-    DEFAULT_FEATURES,
-    DEFAULT_MODEL,
-    DEFAULT_SEED,
-    DEFAULT_TRAIN_ON,
-    DEFAULT_TREES,
-    HYBRID,
-    MODELS,
-    SMARLA,
-)
+from ..hybrid import BoostedMonitor
+from ..monitor_base import Monitor, Progress, model_class
+from ..settings import HybridParams, Params, SmarlaParams
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0
@@ -62,7 +51,7 @@ class WarningLevelSearch:
     false_alarm_rate: float
     trials: list[WarningTrial] = field(default_factory=list)
     at_edge: bool = False  # the chosen level is the coarsest or finest one tried
-    monitor: object | None = field(default=None, repr=False)  # the chosen level's, fitted
+    monitor: Monitor | None = field(default=None, repr=False)  # the chosen level's, fitted
 
     @property
     def chosen(self) -> WarningTrial:
@@ -80,81 +69,41 @@ class WarningLevelSearch:
 
 def fit_default(
     corpus: Corpus,
-    d: float | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str = DEFAULT_FEATURES,
-    n_trees: int = DEFAULT_TREES,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = DEFAULT_TRAIN_ON,
+    params: Params | None = None,
+    *,
     on_trial: Callable[[WarningTrial], None] | None = None,
     on_progress: Progress | None = None,
-) -> tuple[SafetyMonitor | BoostedMonitor, WarningLevelSearch | None]:
-    """A calibrated monitor and the level search it took (None when it took none).
+) -> tuple[Monitor, WarningLevelSearch | None]:
+    """A calibrated monitor of the model `params` are for (default: the hybrid's defaults),
+    and the level search it took (None when it took none).
 
     The design comes first: the hybrid chooses among its designs on the fit episodes, and
     only a design that reads abstract states, with no d given, searches the level (starting
     from the level it was judged at, fitted once). SMARLA always reads abstract states: its
     level is searched when not given. The search's chosen monitor is the one returned."""
-    if model not in MODELS:
-        raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
-    if d is not None:
-        monitor = fit_at_level(
-            corpus, d, model, features, n_trees, seed, false_alarm_rate, train_on,
-            choose=True, on_progress=on_progress,
-        )  # fmt: skip
-        return monitor, None
+    params = params if params is not None else HybridParams()
+    _check_calibrated(params)
+    if params.d is not None:
+        return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}
-    if model == HYBRID:
-        monitor = BoostedMonitor.fit(
-            corpus, None, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate,
-            on_progress=on_progress,
-        )  # fmt: skip
+    if isinstance(params, HybridParams):
+        monitor = BoostedMonitor.fit(corpus, params, on_progress=on_progress)
         if monitor.abstraction is None:
             return monitor, None
         known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
     search = search_warning_levels(
-        corpus, features, n_trees, seed, false_alarm_rate, train_on, on_trial, model,
-        known=known, on_progress=on_progress,
-    )  # fmt: skip
+        corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
+    )
     return search.monitor, search
 
 
-def fit_at_level(
-    corpus: Corpus,
-    d: float,
-    model: str = SMARLA,
-    features: str = DEFAULT_FEATURES,
-    n_trees: int = DEFAULT_TREES,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = DEFAULT_TRAIN_ON,
-    choose: bool = True,
-    on_progress: Progress | None = None,
-):
-    """A monitor of either model at level d, fitted and calibrated on the same split
-    (choose: see BoostedMonitor.fit)."""
-    if model == SMARLA:
-        if on_progress is not None:
-            on_progress("design", 0, 1, "fitting the forest")
-        return SafetyMonitor.fit(
-            corpus,
-            d,
-            features,
-            n_trees=n_trees,
-            seed=seed,
-            train_on=train_on,
-            false_alarm_rate=false_alarm_rate,
-        )
-    if model == HYBRID:
-        return BoostedMonitor.fit(
-            corpus, d, HYBRID, seed=seed, false_alarm_rate=false_alarm_rate, choose=choose,
-            on_progress=on_progress,
-        )  # fmt: skip
-    raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
+def fit_at_level(corpus: Corpus, params: Params, *, on_progress: Progress | None = None) -> Monitor:
+    """The monitor of the model `params` are for, at their level, fitted and calibrated on
+    the same split."""
+    return model_class(params.model).fit(corpus, params, on_progress=on_progress)
 
 
-def trial_of(monitor, d: float, stage: str) -> WarningTrial:
+def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
     """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
     rule = monitor.rule
     f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", float("nan"))
@@ -169,25 +118,25 @@ def trial_of(monitor, d: float, stage: str) -> WarningTrial:
     )
 
 
-def score_level(
-    corpus: Corpus,
-    d: float,
-    features: str,
-    n_trees: int,
-    seed: int,
-    rate: float,
-    train_on: str,
-    stage: str,
-    model: str = SMARLA,
-):
-    """(the trial at level d, its fitted monitor): the model alone, no design choice."""
-    monitor = fit_at_level(corpus, d, model, features, n_trees, seed, rate, train_on, choose=False)
-    return trial_of(monitor, d, stage), monitor
+def score_level(corpus: Corpus, params: Params, stage: str) -> tuple[WarningTrial, Monitor]:
+    """(the trial at level params.d, its fitted monitor): the model alone, no design choice."""
+    if isinstance(params, HybridParams):
+        params = replace(params, choose=False)
+    monitor = fit_at_level(corpus, params)
+    return trial_of(monitor, params.d, stage), monitor
 
 
-def _score_task(corpus: Corpus, level: tuple):
-    d, stage, (features, n_trees, seed, rate, train_on, model) = level
-    return score_level(corpus, d, features, n_trees, seed, rate, train_on, stage, model)
+def _score_task(corpus: Corpus, level: tuple[Params, str]):
+    params, stage = level
+    return score_level(corpus, params, stage)
+
+
+def _check_calibrated(params: Params) -> None:
+    if params.false_alarm_rate is None or params.holdout <= 0:
+        raise MonitorError(
+            "choosing a level by early warning needs a false-alarm rate and calibration "
+            "episodes (false_alarm_rate and holdout > 0)"
+        )
 
 
 def best_trial(trials: list[WarningTrial]) -> WarningTrial:
@@ -201,17 +150,17 @@ def best_trial(trials: list[WarningTrial]) -> WarningTrial:
 
 def search_warning_levels(
     corpus: Corpus,
-    features: str = DEFAULT_FEATURES,
-    n_trees: int = DEFAULT_TREES,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str = DEFAULT_TRAIN_ON,
+    params: Params | None = None,
+    *,
     on_trial: Callable[[WarningTrial], None] | None = None,
-    model: str = SMARLA,
-    known: dict | None = None,
+    known: dict[float, Monitor] | None = None,
     on_progress: Progress | None = None,
 ) -> WarningLevelSearch:
-    """`known`: monitors already fitted at some levels (by d), used as those levels' trials."""
+    """The level of the model `params` are for (default: SMARLA's defaults; their d is not
+    read). `known`: monitors already fitted at some levels (by d), used as those levels'
+    trials."""
+    params = params if params is not None else SmarlaParams()
+    _check_calibrated(params)
     report = on_trial or (lambda trial: None)
     progress = on_progress or (lambda *_: None)
     distinct = distinct_rows(corpus.q_values)
@@ -219,7 +168,6 @@ def search_warning_levels(
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size
     monitors: dict[float, object] = {}  # by d
     known = dict(known or {})
-    options = (features, n_trees, seed, false_alarm_rate, train_on, model)
     coarse = coarse_state_counts(distinct)
     expected = [len(coarse) + 2]  # levels in all, as far as is known: coarse, then two fine
 
@@ -245,7 +193,7 @@ def search_warning_levels(
             finished[0] += 1
             progress("level", finished[0], expected[0], f"{stage} levels")
 
-        tasks = [(levels[t], stage, options) for t in todo]
+        tasks = [(replace(params, d=levels[t]), stage) for t in todo]
         results = current().map(_score_task, tasks, on_result=one_more, shared=corpus)
         for target, (trial, monitor) in zip(todo, results, strict=True):
             record(target, trial, monitor)
@@ -289,7 +237,8 @@ def search_warning_levels(
     for edge, inward in ((0, 1), (-1, -2)):
         if best is trials[edge] and len(trials) > 1:
             at_edge = not _tied(best, trials[inward])
-    return WarningLevelSearch(best.d, false_alarm_rate, trials, at_edge, monitors[best.d])
+    rate = params.false_alarm_rate
+    return WarningLevelSearch(best.d, rate, trials, at_edge, monitors[best.d])
 
 
 def _tied(a: WarningTrial, b: WarningTrial) -> bool:

@@ -9,7 +9,7 @@ import numpy as np
 from ..calibration import AlarmRule
 from ..corpus import Corpus, local_copy
 from ..logformat.scene import SceneFrame, read_scenes
-from ..monitor import CRITERIA, RiskCurves
+from ..monitor_base import CRITERIA, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
 SAFE, WARNING, ALARM = "safe", "warning", "alarm"

@@ -21,7 +21,7 @@ import rerun.blueprint as rrb
 from ..atomic import replacing
 from ..calibration import AlarmRule
 from ..corpus import Corpus
-from ..monitor import CRITERIA
+from ..monitor_base import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, heading_ticks, shapes, view_of
 

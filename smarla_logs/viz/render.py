@@ -9,7 +9,7 @@ import numpy as np
 from ..atomic import save_with
 from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
-from ..monitor import CRITERIA
+from ..monitor_base import CRITERIA
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, shapes, view_of
 

@@ -1,0 +1,296 @@
+"""What every monitor is: the `Monitor` base, its file record, its risk curves, the checks
+and calibration every fit shares, and the registry that opens a monitor file of any kind.
+
+A model is a subclass that names its `Params` (settings.py) and implements `_fit`,
+`risk_curves`, `online`, `_contents` and `from_file`; `register` files it under the names its
+files carry in `info.model`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from . import __version__
+from .abstraction import QIrrelevanceAbstraction, count_states
+from .backends import current
+from .calibration import AlarmRule, calibrate
+from .corpus import Corpus, local_copy
+from .errors import MonitorError
+from .forest import LayoutError
+from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
+from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
+
+Z = 1.96
+CRITERIA = SMARLA_CRITERIA  # the statistics a decision timeline shows
+# Progress of a fit: (phase, units of it done, units in all, what it is doing now); the
+# phases are "design" and "level".
+Progress = Callable[[str, int, int, str], None]
+
+
+@dataclass(frozen=True)
+class MonitorInfo:
+    """A monitor file's record: where the monitor came from and what it learned (the level and
+    trees it has, its alarm rule). Written whole into the file's header."""
+
+    case: str
+    n_actions: int
+    action_names: list[str]
+    d: float
+    features: str
+    n_trees: int
+    seed: int
+    agent_sha256: str
+    corpus_fingerprint: str
+    train_episodes: int
+    train_unsafe: int
+    holdout_report: dict = field(default_factory=dict)
+    train_on: str = DEFAULT_TRAIN_ON  # or "prefixes": the forest's training rows
+    # The rule that decides an alarm (calibration.py); monitor files written before the rule
+    # existed load with the paper's fixed one.
+    alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
+    library_version: str = __version__
+    model: str = "smarla"  # "smarla" (monitor.py), "hybrid" or "step" (hybrid.py)
+    feature_importance: dict = field(default_factory=dict)  # hybrid/step: share of split gain
+
+    @classmethod
+    def of(cls, corpus: Corpus, **learned) -> MonitorInfo:
+        """The record of a monitor fitted on `corpus`: the corpus's provenance, and `learned`."""
+        meta = corpus.metadata[0]
+        return cls(
+            case=corpus.case,
+            n_actions=corpus.n_actions,
+            action_names=list(meta.action_names),
+            agent_sha256=meta.agent_sha256,
+            corpus_fingerprint=corpus.fingerprint(),
+            train_episodes=corpus.n_episodes,
+            train_unsafe=int(corpus.unsafe.sum()),
+            **learned,
+        )
+
+
+@dataclass
+class RiskCurves:
+    """One row per episode step, episodes in corpus order."""
+
+    episode_index: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    sigma: np.ndarray
+    low: np.ndarray
+    up: np.ndarray
+    unseen: np.ndarray  # unseen abstract states so far in the episode
+    # Other per-step statistics a rule may read (the hybrid's Q statistics), by name.
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def value(self, criterion: str) -> np.ndarray:
+        named = {"upper": self.up, "probability": self.p, "lower": self.low}
+        return named[criterion] if criterion in named else self.extra[criterion]
+
+
+class Monitor(ABC):
+    """A fitted safety monitor: per-step risk of any corpus of its case, an alarm rule, an
+    online form for a running agent, and a file.
+
+    `params` are the settings it was fitted with (of a loaded file: the settings that refit it,
+    its level included); `info` is its file record; `calibration_curves` are the risk curves of
+    its calibration episodes when this process fitted it (not saved)."""
+
+    Params: ClassVar[type]
+    label: ClassVar[str]  # the kind in words, for errors
+    abstraction: QIrrelevanceAbstraction | None  # None where its design reads no abstract states
+    _models: ClassVar[dict[str, type[Monitor]]] = {}
+
+    def __init__(self, info: MonitorInfo, params: Params | None = None):
+        self.info = info
+        self._params = params
+        self.calibration_curves: RiskCurves | None = None
+
+    # -- fitting ----------------------------------------------------------------------------
+    @classmethod
+    def fit(
+        cls,
+        corpus: Corpus,
+        params: Params | None = None,
+        /,
+        *,
+        on_progress: Progress | None = None,
+        **settings,
+    ):
+        """Fits on `corpus` with `params` (or the model's defaults), any `settings` replacing
+        some of them: `SafetyMonitor.fit(corpus, d=0.5, n_trees=20)`. A setting the model does
+        not have is an error naming it. on_progress(phase, done, total, doing) follows it."""
+        return cls._fit(corpus, with_settings(cls.Params, params, settings), on_progress)
+
+    @classmethod
+    @abstractmethod
+    def _fit(cls, corpus: Corpus, params: Params, on_progress: Progress | None) -> Monitor: ...
+
+    @property
+    def params(self) -> Params:
+        return self._params if self._params is not None else self._params_of_file()
+
+    @abstractmethod
+    def _params_of_file(self) -> Params: ...
+
+    # -- scoring ----------------------------------------------------------------------------
+    @abstractmethod
+    def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves: ...
+
+    @abstractmethod
+    def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
+        """The step-by-step monitor (online.py); threshold=None uses its own rule."""
+
+    @property
+    def rule(self) -> AlarmRule:
+        return AlarmRule.from_dict(self.info.alarm_rule)
+
+    @property
+    @abstractmethod
+    def n_states(self) -> int:
+        """Abstract states of its vocabulary (0 when it reads none)."""
+
+    @property
+    @abstractmethod
+    def design(self) -> str:
+        """What it is, in words."""
+
+    # -- files ------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        n_features, extra, arrays = self._contents()
+        header = {"format": MONITOR_FORMAT, "info": asdict(self.info), "n_features": n_features}
+        write_monitor(path, header | extra, arrays)
+
+    @abstractmethod
+    def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
+        """(features its model reads, header entries besides format/info/n_features, arrays)."""
+
+    @classmethod
+    @abstractmethod
+    def from_file(cls, header: dict, arrays: dict) -> Monitor: ...
+
+    @classmethod
+    def load(cls, path: str | Path) -> Monitor:
+        """A monitor file of this class (`Monitor.load`: of any kind); `path` may be a URL."""
+        monitor = load_monitor(path)
+        if not isinstance(monitor, cls):
+            raise MonitorError(f"{path}: a {monitor.info.model} monitor, not a {cls.label} one")
+        return monitor
+
+    # -- shared by the fits -----------------------------------------------------------------
+    def _calibrated(self, held_out: Corpus, statistic: str, rate: float) -> None:
+        """Calibrates its rule on `held_out` (episodes its model never saw)."""
+        curves = self.risk_curves(held_out)
+        self.calibration_curves = curves
+        rule = calibrate(
+            curves.value(statistic), held_out.offsets, held_out.unsafe, rate, statistic
+        )
+        self.info = replace(self.info, alarm_rule=rule.to_dict())
+
+
+def register(*models: str):
+    """Class decorator: files the class under the `info.model` names of its files."""
+
+    def add(cls: type[Monitor]) -> type[Monitor]:
+        for name in models:
+            Monitor._models[name] = cls
+        return cls
+
+    return add
+
+
+def model_class(model: str) -> type[Monitor] | None:
+    """The class of monitors whose files say `model` (None for a name no class has)."""
+    from . import hybrid, monitor  # noqa: F401 - each registers its models
+
+    return Monitor._models.get(model)
+
+
+def load_monitor(path: str | Path) -> Monitor:
+    """A monitor file of any kind; `path` may be a URL."""
+    path = Path(local_copy(path))
+    header, arrays = read_monitor_file(path)
+    try:
+        model = header["info"].get("model", "smarla")
+        kind = model_class(model)
+        if kind is None:
+            raise MonitorError(f"{path}: unknown monitor model {model!r}")
+        loaded = kind.from_file(header, arrays)
+        loaded.rule  # noqa: B018 - validates the alarm rule now, not at its first use
+        return loaded
+    except MonitorError:
+        raise
+    except LayoutError as exc:
+        raise MonitorError(f"{path}: {exc} ({version_note(header)})") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+
+
+def check_corpus_fits(
+    corpus: Corpus, case: str | None = None, n_actions: int | None = None
+) -> None:
+    """The corpus has episodes, of this case and action count, with finite Q-values."""
+    if corpus.n_episodes == 0:
+        raise MonitorError("the corpus holds no complete episodes")
+    if case is not None and corpus.case != case:
+        raise MonitorError(
+            f"{corpus.files[0]}: logs of case {corpus.case!r}, monitor was trained on {case!r}"
+        )
+    if n_actions is not None and corpus.n_actions != n_actions:
+        raise MonitorError(
+            f"{corpus.files[0]}: logs have {corpus.n_actions} actions, monitor expects {n_actions}"
+        )
+    bad = ~np.isfinite(corpus.q_values).all(axis=1)
+    if bad.any():
+        step = int(np.flatnonzero(bad)[0])
+        episode = int(np.searchsorted(corpus.offsets, step, side="right") - 1)
+        file = corpus.files[corpus.file_index[episode]]
+        raise MonitorError(
+            f"{file}: episode {corpus.episode_id[episode]} has non-finite "
+            f"Q-values at step {step - corpus.offsets[episode]}"
+        )
+
+
+def check_trainable(corpus: Corpus, calibrating: bool) -> bool:
+    """A training corpus needs safe and unsafe episodes, and to calibrate, two of each.
+    Returns whether it can be split (two of each)."""
+    check_corpus_fits(corpus)
+    labels = corpus.unsafe
+    if labels.all() or not labels.any():
+        raise MonitorError(
+            f"{corpus.files[0]}: training corpus needs both safe and unsafe "
+            f"episodes ({int(labels.sum())} of {len(labels)} unsafe)"
+        )
+    can_split = min(labels.sum(), (~labels).sum()) >= 2
+    if calibrating and not can_split:
+        raise MonitorError(
+            f"{corpus.files[0]}: too few episodes to calibrate the alarm rule "
+            f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
+        )
+    return bool(can_split)
+
+
+def check_level(corpus: Corpus, d: float) -> None:
+    """A level must tell at least two abstract states apart on the training logs."""
+    n_states = count_states(corpus.q_values, d)
+    if n_states < 2:
+        raise MonitorError(
+            f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
+            "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
+        )
+
+
+def fit_abstraction(corpus: Corpus, d: float) -> QIrrelevanceAbstraction:
+    """The vocabulary of the corpus; on the Ray backend, a distributed unique over its files
+    (local processes would spend longer starting than the unique takes)."""
+    backend = current()
+    if backend.name != "ray" or len(corpus.files) < 2:
+        return QIrrelevanceAbstraction.fit(corpus.q_values, d)
+    step_file = corpus.file_index[corpus.step_episode]
+    parts = [corpus.q_values[step_file == i] for i in np.unique(step_file)]
+    return QIrrelevanceAbstraction.fit_parts(parts, d, backend)

@@ -1,0 +1,140 @@
+"""One monitor interface: both models are a `Monitor`, fitted from a frozen settings record,
+opened by `Monitor.load` whatever their kind, and strict about settings they do not have."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import re
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from smarla_logs.corpus import load_corpus
+from smarla_logs.errors import MonitorError
+from smarla_logs.hybrid import BoostedMonitor
+from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitor_base import Monitor, MonitorInfo
+from smarla_logs.settings import HybridParams, SmarlaParams, params_for
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES = REPO / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def small():
+    return load_corpus([SAMPLES / "cartpole" / "train"]).subset(range(200))
+
+
+@pytest.fixture(scope="module")
+def fitted(small):
+    return {
+        "smarla": SafetyMonitor.fit(small, d=1.0, n_trees=8, seed=1),
+        "hybrid": BoostedMonitor.fit(small, d=1.0, seed=1),
+        "step": BoostedMonitor.fit(small, feature_set="step", seed=1),
+    }
+
+
+@pytest.mark.parametrize("kind", ["smarla", "hybrid", "step"])
+def test_every_model_is_a_monitor_and_opens_through_the_base(fitted, kind, tmp_path) -> None:
+    monitor = fitted[kind]
+    assert isinstance(monitor, Monitor)
+    for name in ("fit", "risk_curves", "online", "save", "load", "rule", "info", "params"):
+        assert hasattr(monitor, name), name
+    path = tmp_path / f"{kind}.npz"
+    monitor.save(path)
+    loaded = Monitor.load(path)
+    assert type(loaded) is type(monitor) and loaded.info == monitor.info
+    assert loaded.params == dataclasses.replace(loaded.params)  # a frozen record, comparable
+    assert loaded.design == monitor.design and loaded.n_states == monitor.n_states
+    other = BoostedMonitor if isinstance(monitor, SafetyMonitor) else SafetyMonitor
+    with pytest.raises(MonitorError, match=re.escape(f"not a {other.label} one")):
+        other.load(path)
+
+
+def test_settings_and_learned_state_are_apart(fitted) -> None:
+    smarla = fitted["smarla"]
+    assert smarla.params == SmarlaParams(d=1.0, n_trees=8, seed=1)  # what was asked for
+    hybrid = fitted["hybrid"]
+    assert hybrid.params == HybridParams(d=1.0, seed=1)
+    assert hybrid.info.n_trees >= 1  # what it learned is its record's, not its settings'
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        smarla.params.n_trees = 500
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        smarla.info.alarm_rule = {}
+    assert isinstance(smarla.info, MonitorInfo)
+
+
+def test_a_loaded_smarla_monitor_refits_to_the_same_file(fitted, small, tmp_path) -> None:
+    first, again = tmp_path / "first.npz", tmp_path / "again.npz"
+    fitted["smarla"].save(first)
+    loaded = SafetyMonitor.load(first)
+    SafetyMonitor.fit(small, loaded.params).save(again)
+    assert first.read_bytes() == again.read_bytes()
+
+
+def test_a_setting_the_model_does_not_have_is_an_error_naming_it(small) -> None:
+    with pytest.raises(MonitorError, match="'n_trees' is not a setting of the hybrid model"):
+        BoostedMonitor.fit(small, n_trees=5)
+    with pytest.raises(MonitorError, match="'feature_set' is not a setting of the smarla"):
+        SafetyMonitor.fit(small, d=1.0, feature_set="step")
+    with pytest.raises(MonitorError, match="settings are keywords"):
+        SafetyMonitor.fit(small, 1.0)  # the level given positionally, as before the records
+    with pytest.raises(MonitorError, match="is not a SmarlaParams"):
+        SafetyMonitor.fit(small, HybridParams(d=1.0))
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"d": -1.0}, "abstraction level d must be a finite number > 0"),
+        ({"n_trees": 0}, "trees must be a whole number >= 1"),
+        ({"features": "counts"}, "features must be one of"),
+        ({"holdout": 1.0}, r"holdout must be a share in \[0, 1\)"),
+        ({"false_alarm_rate": 0.0}, r"false-alarm rate must be in \(0, 1\)"),
+        ({"statistic": "median"}, "statistic must be one of"),
+        ({"seed": -2}, "seed must be a whole number >= 0"),
+    ],
+)
+def test_a_settings_record_checks_its_values_when_made(settings, message) -> None:
+    with pytest.raises(MonitorError, match=message):
+        SmarlaParams(**settings)
+
+
+def test_the_api_names_map_to_each_models_record() -> None:
+    assert params_for("smarla", trees=7, d=0.5) == SmarlaParams(d=0.5, n_trees=7)
+    assert params_for("hybrid", seed=3) == HybridParams(seed=3)
+    with pytest.raises(MonitorError, match="trees=7 is a setting of the smarla model"):
+        params_for("hybrid", trees=7)
+
+
+def test_fits_take_their_settings_by_keyword() -> None:
+    for model in (SafetyMonitor, BoostedMonitor):
+        parameters = inspect.signature(model.fit).parameters.values()
+        named = [p.name for p in parameters if p.kind is p.POSITIONAL_OR_KEYWORD]
+        assert named == [], model  # corpus and params are positional-only, the rest keywords
+
+
+def test_the_library_names_no_path_of_the_repository() -> None:
+    """Library code finds its data through the package, so a non-editable install works."""
+    for folder in ("smarla_logs", "recorders"):
+        for path in (REPO / folder).rglob("*.py"):
+            text = path.read_text()
+            assert "Path(__file__)" not in text and ".parents[" not in text, path
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_shipped_agents(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+         "-w", str(tmp_path), str(REPO)],
+        check=True,
+    )  # fmt: skip
+    (wheel,) = tmp_path.glob("smarla_logs-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for case in ("cartpole", "mountaincar", "highway"):
+        assert f"recorders/shipped_agents/{case}.zip" in names
