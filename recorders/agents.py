@@ -82,10 +82,14 @@ class SB3DQNAgent:
         return cls(model, name=path.name, sha256=file_sha256(path))
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
+        return self.q_values_batch(np.asarray(obs)[None])[0]
+
+    def q_values_batch(self, observations: np.ndarray) -> np.ndarray:
+        """(n, actions) Q-values of n observations in one forward pass."""
         torch = self._torch
         with torch.inference_mode():
-            batch = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None])
-            return self._q_net(batch)[0].numpy().astype(np.float64)
+            batch = torch.as_tensor(np.asarray(observations, dtype=np.float32))
+            return self._q_net(batch).numpy().astype(np.float64)
 
 
 def load_agent(spec: str | Path) -> QAgent:

@@ -66,7 +66,7 @@ class UnsafeWhen:
         if self.rule == "terminated":
             unsafe = bool(terminated)
         elif self.rule == "crashed":
-            vehicle = getattr(env.unwrapped, "vehicle", None)
+            vehicle = getattr(getattr(env, "unwrapped", None), "vehicle", None)  # None offline
             unsafe = bool(info.get("crashed")) or bool(getattr(vehicle, "crashed", False))
         elif self.rule.startswith("info:"):
             unsafe = bool(info.get(self.rule[5:]))

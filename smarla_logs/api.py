@@ -368,7 +368,7 @@ def viz(
         curves = monitor.risk_curves(chosen)
         indices, roles = pick_examples(chosen, curves, rule)
     views = episode_views(chosen, curves, indices, roles, rule)
-    attach_scenes(views)
+    attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_recording(out, monitor.info.case, views, rule, corpus, monitor_file)

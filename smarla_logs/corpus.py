@@ -20,7 +20,7 @@ from . import backends, storage
 from .errors import CorpusError, LogFormatError
 from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 
-CACHE_VERSION = "2"
+CACHE_VERSION = "3"  # 3: the episodes' reset column
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
 
 
@@ -39,6 +39,7 @@ class Corpus:
     termination: np.ndarray
     episode_return: np.ndarray
     final_state: np.ndarray
+    reset: np.ndarray  # (episodes,) str: how each started beyond its seed (JSON; "" for none)
     file_index: np.ndarray  # (episodes,) which of `files` each episode came from
     files: list[str] = field(default_factory=list)
     metadata: list[RecordingMetadata] = field(default_factory=list)
@@ -104,6 +105,7 @@ class Corpus:
             termination=self.termination[episodes],
             episode_return=self.episode_return[episodes],
             final_state=self.final_state[episodes],
+            reset=self.reset[episodes],
             file_index=self.file_index[episodes],
             files=self.files,
             metadata=self.metadata,
@@ -301,6 +303,7 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
         termination=np.concatenate([c.termination.astype(str) for c in columns_list]),
         episode_return=np.concatenate([c.episode_return for c in columns_list]),
         final_state=np.concatenate([c.final_state for c in columns_list]),
+        reset=np.concatenate([c.reset.astype(str) for c in columns_list]),
         file_index=np.concatenate(
             [np.full(len(c.episode_id), i, dtype=np.int32) for i, c in enumerate(columns_list)]
         ),

@@ -95,6 +95,19 @@ MISUSES = [
     Misuse("reproduce --out {tmp}/run --scale huge", 2, "'huge' is not one of"),
     Misuse("reproduce --out {tmp}/run --case pong", 2, "'pong' is not one of"),
     Misuse("inspect {tmp}/missing.mcap", 1, "missing.mcap: no such file"),
+    Misuse("annotate {tmp}/logs.mcap --out {tmp}/a", 2, "Missing option '--agent'"),
+    Misuse(
+        "annotate {tmp}/logs.mcap --agent recorders/shipped_agents/cartpole.zip --out {tmp}/a",
+        1,
+        "logged states have 3 numbers, the agent 'cartpole.zip' expects 4",
+    ),
+    Misuse(
+        "annotate {tmp}/logs.mcap --agent recorders/shipped_agents/cartpole.zip --out {tmp}",
+        1,
+        "is one of the logs to annotate",
+    ),
+    Misuse("import minari nobody/nothing-v0 --out {tmp}/m", 1, "no such local Minari dataset"),
+    Misuse("export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "Malformed dataset ID"),
 ]
 
 

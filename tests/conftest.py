@@ -13,6 +13,7 @@ _SANDBOX = Path(tempfile.mkdtemp(prefix="smarla-tests-"))
 for variable in ("XDG_CACHE_HOME", "XDG_CONFIG_HOME", "XDG_DATA_HOME", "MPLCONFIGDIR"):
     os.environ[variable] = str(_SANDBOX / variable.lower())
 os.environ["SMARLA_CACHE_DIR"] = str(_SANDBOX / "smarla-cache")
+os.environ["MINARI_DATASETS_PATH"] = str(_SANDBOX / "minari")  # Minari's own default is HOME
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -34,6 +34,7 @@ def hand_corpus(lengths: list[int], unsafe: list[bool]) -> Corpus:
         termination=np.array(["x"] * e),
         episode_return=np.zeros(e),
         final_state=np.zeros((e, 1)),
+        reset=np.array([""] * e),
         file_index=np.zeros(e, np.int32),
         files=["hand"],
     )

@@ -229,3 +229,36 @@ def test_scene_of_states_with_a_wrong_length_names_the_shape(tmp_path: Path) -> 
         writer.write_step(t, states[t], 0, q_values[t], 0.0)
     with pytest.raises(ValueError, match=r"box 0's x has shape \(3,\), not one value per step"):
         writer.end_episode(False, "time_limit", 0.0, states[-1])
+
+
+def test_damage_inside_a_file_whose_summary_is_damaged_too_never_says_nothing_was_lost(
+    tmp_path,
+) -> None:
+    """A chunk and the summary both damaged: how many episodes the chunk held cannot be known,
+    so `inspect --check` must not exit 2 ("damaged, no episode lost")."""
+    from cli_run import run_cli
+    from mcap.reader import make_reader
+    from synthetic import write_log
+
+    from smarla_logs.logformat.reader import read_log
+
+    path = write_log(tmp_path / "twelve.mcap", [(i, 20, i % 4 == 0) for i in range(12)])
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    # Chunks close after every episode start and end: an episode's start chunk, then its steps
+    # and end. Both damaged: no surviving record names the episode.
+    chunks = sorted(summary.chunk_indexes, key=lambda index: index.chunk_start_offset)
+    steps = max(range(1, len(chunks)), key=lambda i: chunks[i].chunk_length)
+    data = bytearray(path.read_bytes())
+    for chunk in (chunks[steps - 1], chunks[steps]):
+        data[chunk.chunk_start_offset + chunk.chunk_length - 8] ^= 0x10  # in its data
+    # The footer (20 bytes, then the magic) starts with the summary's offset.
+    summary_start = int.from_bytes(data[-28:-20], "little")
+    data[summary_start + 10] ^= 0x10
+    path.write_bytes(bytes(data))
+    _, columns, report = read_log(path)
+    assert len(columns.episode_id) == 11 and not report.lost  # nothing names the lost one
+    assert report.loss_uncounted and not report.counted
+    result = run_cli(["inspect", "--check", path], tmp_path)
+    assert result.returncode == 3, result.stdout
+    assert "episodes may be lost, how many is unknown" in result.stdout

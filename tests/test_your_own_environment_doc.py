@@ -5,58 +5,25 @@ ship. A step that fails fails the test, so the doc cannot drift from the tool.""
 from __future__ import annotations
 
 import json
-import os
-import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from doc_runner import doc_blocks, run_doc
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "your-own-environment.md"
-BLOCK = re.compile(r"```(\w+)([^\n]*)\n(.*?)```", re.S)
 
 pytestmark = pytest.mark.slow  # records and trains on ~700 episodes
 
 
-def doc_blocks() -> list[tuple[str, str, str]]:
-    return [(kind, info.strip(), body) for kind, info, body in BLOCK.findall(DOC.read_text())]
-
-
 def test_the_doc_has_each_kind_of_step() -> None:
-    kinds = {(kind, info.split("=")[0]) for kind, info, _ in doc_blocks()}
+    kinds = {(kind, info.split("=")[0]) for kind, info, _ in doc_blocks(DOC)}
     assert {("python", "file"), ("bash", ""), ("python", "run")} <= kinds
 
 
 def test_the_doc_runs_from_zero_to_a_report_and_a_recording(tmp_path) -> None:
-    env = os.environ | {
-        # the venv running the tests provides `smarla` and `python`
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-        "COLUMNS": "200",
-    }
-    env.pop("PYTHONPATH", None)  # the doc's modules import from the working folder alone
-    for kind, info, body in doc_blocks():
-        if kind == "python" and info.startswith("file="):
-            (tmp_path / info.split("=", 1)[1]).write_text(body)
-            continue
-        if kind == "bash":
-            commands = [line for line in body.splitlines() if line.strip()]
-        elif kind == "python" and info == "run":
-            commands = [[sys.executable, "-c", body]]
-        else:
-            continue  # configuration shown, not run (the toml)
-        for command in commands:
-            result = subprocess.run(
-                command,
-                shell=isinstance(command, str),
-                cwd=tmp_path,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=600,
-            )
-            shown = command if isinstance(command, str) else body[:80]
-            assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
+    run_doc(DOC, tmp_path)
     # No line of the package knows Acrobot: the analyser worked from the logs alone.
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert summary["case"] == "acrobot" and (tmp_path / "report" / "index.md").is_file()

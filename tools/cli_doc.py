@@ -5,6 +5,7 @@ python tools/cli_doc.py
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -20,6 +21,7 @@ BEGIN, END = "<!-- misuses: begin -->", "<!-- misuses: end -->"
 def main() -> int:
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
+        os.environ["MINARI_DATASETS_PATH"] = str(folder / "minari")  # never the user's HOME
         prepare(folder)
         results = [run(misuse, folder) for misuse in MISUSES]
         rows = [row_line(m, message(r, folder)) for m, r in zip(MISUSES, results, strict=True)]

@@ -282,6 +282,7 @@ def file_summary(path: str, meta, columns, report) -> dict:
         "intact": report.intact,
         "footer_found": report.footer_found,
         "counted": report.counted,
+        "loss_uncounted": report.loss_uncounted,
         "unverified_chunks": report.unverified_chunks,
         "problems": report.problems,
         "lost": [vars(lost) for lost in report.lost],
@@ -296,7 +297,8 @@ def inspect(
         bool,
         typer.Option(
             help="list damage; exit 2 if files are damaged but no "
-            "episode was lost, 3 if episodes were lost"
+            "episode was lost, 3 if episodes were lost or may have been (damage inside a file "
+            "whose summary cannot count them)"
         ),
     ] = False,
 ) -> None:
@@ -314,7 +316,7 @@ def inspect(
         print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
     else:
         _print_inspect_table(summaries, check)
-    if check and any(s["lost"] for s in summaries):
+    if check and any(s["lost"] or s["loss_uncounted"] for s in summaries):
         raise typer.Exit(3)
     if check and not all(s["intact"] for s in summaries):
         raise typer.Exit(2)
@@ -349,8 +351,9 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
     for s in summaries:
         if s["intact"]:
             state = "intact"
-        elif s["lost"]:
-            state = f"{len(s['lost'])} lost" + ("" if s["footer_found"] else ", no footer")
+        elif s["lost"] or s["loss_uncounted"]:
+            state = f"{len(s['lost'])} lost" + (" + unknown" if s["loss_uncounted"] else "")
+            state += "" if s["footer_found"] else ", no footer"
         else:
             state = "recovered" + ("" if s["footer_found"] else " (no footer)")
         table.add_row(
@@ -384,10 +387,16 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
                 console.print(
                     f"{s['file']}: recovered, all {s['episodes']} episodes the summary counts"
                 )
+            elif s["loss_uncounted"]:
+                console.print(
+                    f"{s['file']}: recovered {s['episodes']} episode(s); bytes inside the file "
+                    "were unreadable and no readable summary counts what they held: episodes "
+                    "may be lost, how many is unknown"
+                )
             elif not s["lost"]:
                 console.print(
                     f"{s['file']}: recovered {s['episodes']} episode(s); no readable summary, so "
-                    "episodes in the unreadable part cannot be counted"
+                    "episodes after the end of the file cannot be counted"
                 )
             for problem in s["problems"]:
                 console.print(f"{s['file']}: {problem}")

@@ -19,6 +19,12 @@ _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions"
 DIGEST_KEY = "metadata_sha256"
 
 
+def _as_tuple(version: str) -> tuple[int, ...]:
+    """Version "1.2" -> (1, 2); "1" (how format 1.0 wrote it) -> (1, 0)."""
+    parts = tuple(int(part) for part in version.split("."))
+    return parts + (0,) * (2 - len(parts)) if len(parts) < 2 else parts
+
+
 def _digest(record: dict[str, str]) -> str:
     entries = {key: value for key, value in record.items() if key != DIGEST_KEY}
     return hashlib.sha256(json.dumps(entries, sort_keys=True).encode()).hexdigest()
@@ -64,10 +70,15 @@ class RecordingMetadata:
         version = str(record.get("format_version", ""))
         if not re.fullmatch(r"\d+(\.\d+)*", version):
             raise LogFormatError(f"{source}: unreadable format version {version[:40]!r}")
+        if _as_tuple(version) > _as_tuple(FORMAT_VERSION):
+            raise LogFormatError(
+                f"{source}: log format version {version} is newer than this smarla-logs reads "
+                f"(up to {FORMAT_VERSION}); upgrade smarla-logs to read it"
+            )
         if version.split(".")[0] != FORMAT_VERSION.split(".")[0]:
             raise LogFormatError(
-                f"{source}: log format version {version!r}; this smarla-logs reads version "
-                f"{FORMAT_VERSION} (upgrade smarla-logs to read it)"
+                f"{source}: log format version {version}; this smarla-logs reads versions "
+                f"1 to {FORMAT_VERSION}"
             )
         try:
             values: dict[str, Any] = {}

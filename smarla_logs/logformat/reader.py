@@ -59,6 +59,13 @@ class FileReport:
     # (a file cut short or killed before its summary) means episodes after unreadable bytes
     # could exist that nothing names.
     counted: bool = False
+    gaps: int = 0  # places inside the file skipped as unreadable, reading going on after them
+
+    @property
+    def loss_uncounted(self) -> bool:
+        """Bytes inside the file were skipped and no summary counts what they held: episodes
+        may be lost that no record names, how many cannot be known."""
+        return self.gaps > 0 and not self.counted
 
     @property
     def intact(self) -> bool:
@@ -72,6 +79,7 @@ class FileReport:
             "intact": self.intact,
             "footer_found": self.footer_found,
             "counted": self.counted,
+            "loss_uncounted": self.loss_uncounted,
             "unverified_chunks": self.unverified_chunks,
             "episodes": self.episodes,
             "steps": self.steps,
@@ -95,6 +103,7 @@ class EpisodeColumns:
     termination: np.ndarray  # (episodes,) str
     episode_return: np.ndarray  # (episodes,) float64
     final_state: np.ndarray  # (episodes, state_dim) float64
+    reset: np.ndarray  # (episodes,) str: how each started beyond its seed (JSON; "" for none)
 
 
 class _RawFile:
@@ -104,6 +113,7 @@ class _RawFile:
         self.topics: dict[int, str] = {}
         self.metadata: dict[str, str] | None = None
         self.starts: list[int] = []
+        self.resets: dict[int, str] = {}  # EpisodeStart.reset by episode id (1.1 and later)
         self.ends: list = []
         self.step_ids: list[int] = []
         self.step_t: list[int] = []
@@ -137,7 +147,10 @@ class _RawFile:
             elif topic == TOPIC_EPISODE_END:
                 self.ends.append(EpisodeEnd.FromString(data))
             elif topic == TOPIC_EPISODE_START:
-                self.starts.append(EpisodeStart.FromString(data).episode_id)
+                start = EpisodeStart.FromString(data)
+                self.starts.append(start.episode_id)
+                if start.reset:
+                    self.resets[int(start.episode_id)] = start.reset
         except DecodeError:
             self.undecodable += 1
 
@@ -238,6 +251,7 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
             scan = Walker(data, raw, report.problems).run()
     report.footer_found = scan.footer_found
     report.unverified_chunks = scan.unverified_chunks
+    report.gaps = scan.gaps
     if scan.unverified_chunks:
         report.problems.append(
             f"{scan.unverified_chunks} chunk(s) carry no CRC: their episodes are unverified"
@@ -348,6 +362,7 @@ def _assemble(raw: _RawFile, meta: RecordingMetadata, report: FileReport) -> Epi
         final_state=np.array([list(e.final_state) for e in kept_ends], dtype=np.float64).reshape(
             len(kept_ends), meta.state_dim
         ),
+        reset=np.array([raw.resets.get(int(e.episode_id), "") for e in kept_ends], dtype=str),
     )
 
 

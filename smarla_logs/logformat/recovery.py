@@ -92,6 +92,10 @@ class ScanResult:
     footer_found: bool = False
     summary: Summary | None = None
     unverified_chunks: int = 0
+    # Places inside the file where bytes were skipped and reading went on after them (a corrupt
+    # chunk, a resync): whole episodes may have been there. A file that just ends early has
+    # none (what a killed recording leaves).
+    gaps: int = 0
 
 
 def parse_chunk(body: bytes) -> ChunkRecord:
@@ -204,6 +208,7 @@ class Walker:
                 self._take(opcode, position, data[body_start:body_end])
             except ChunkDataError as exc:  # the record's frame is sound, its contents are not
                 self.problems.append(f"corrupt chunk at byte {position} skipped: {exc}")
+                self.result.gaps += 1
             except DAMAGE as exc:  # the frame itself is suspect: its length cannot be trusted
                 position = self._resync(position, end, f"unreadable record ({exc})")
                 continue
@@ -260,6 +265,7 @@ class Walker:
                         self.problems.append(
                             f"{why} at byte {position}; reading resumed at byte {candidate}"
                         )
+                        self.result.gaps += 1
                         return candidate
             candidate += 1
 

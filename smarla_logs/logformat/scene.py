@@ -202,6 +202,14 @@ class EpisodeScene:
         )
 
 
+def frames_of_states(scene_of_states, states: np.ndarray) -> list[SceneFrame]:
+    """An episode's frames from its logged states by a case's `scene_of_states`, as the writer
+    would log them."""
+    scene = EpisodeScene()
+    scene.add_frames(list(range(len(states))), scene_of_states(np.asarray(states)))
+    return frames_from_message(scene.message(0), "scene_of_states")
+
+
 def frames_from_message(message, source: str) -> list[SceneFrame]:
     """The frames of an episode message (/smarla/scene/frames), in step order."""
     _check_columns(message, source)
@@ -273,20 +281,36 @@ class LoggedScenes:
 
 
 def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> LoggedScenes:
-    """The scene topics of one log (none: an empty LoggedScenes, as in logs without a scene)."""
+    """The scene topics of one log (none: an empty LoggedScenes, as in logs without a scene),
+    format 1.0's per-step vehicles among them (format10.py)."""
     from google.protobuf.message import DecodeError
     from mcap.reader import make_reader
 
+    from . import format10
     from .recovery import DAMAGE
-    from .schema import TOPIC_SCENE, TOPIC_SCENE_FRAMES, TOPIC_SCENE_STATIC, Scene
+    from .schema import (
+        TOPIC_SCENE,
+        TOPIC_SCENE_FRAMES,
+        TOPIC_SCENE_STATIC,
+        TOPIC_VEHICLES,
+        Scene,
+        Vehicles,
+    )
 
     scenes = LoggedScenes()
     frames: dict[int, list[SceneFrame]] = defaultdict(list)
+    vehicles_seen = False
     try:
         with open(path, "rb") as stream:
             reader = make_reader(stream)
-            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE, TOPIC_SCENE_FRAMES]
+            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE, TOPIC_SCENE_FRAMES, TOPIC_VEHICLES]
             for _, channel, message in reader.iter_messages(topics=topics):
+                if channel.topic == TOPIC_VEHICLES:  # format 1.0: one message per step
+                    vehicles = Vehicles.FromString(message.data)
+                    vehicles_seen = True
+                    if episode_ids is None or vehicles.episode_id in episode_ids:
+                        frames[vehicles.episode_id].append(format10.vehicles_frame(vehicles))
+                    continue
                 scene = Scene.FromString(message.data)
                 if channel.topic == TOPIC_SCENE_STATIC:
                     scenes.static = SceneFrame.from_message(scene, str(path))
@@ -298,5 +322,24 @@ def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> Logged
                     frames[scene.episode_id].append(SceneFrame.from_message(scene, str(path)))
     except (*DAMAGE, DecodeError) as exc:
         raise LogFormatError(f"{path}: cannot read the scene topics ({exc})") from None
+    if vehicles_seen and scenes.static is None:
+        scenes.static = format10.road_frame(_env_config(path))
     scenes.frames = dict(frames)
     return scenes
+
+
+def _env_config(path: str | Path) -> str | None:
+    """The recording's env config (JSON) from its metadata record; None where unreadable."""
+    from mcap.reader import make_reader
+
+    from .recovery import DAMAGE
+    from .schema import METADATA_NAME
+
+    try:
+        with open(path, "rb") as stream:
+            for record in make_reader(stream).iter_metadata():
+                if record.name == METADATA_NAME:
+                    return record.metadata.get("env_config")
+    except DAMAGE:
+        pass
+    return None

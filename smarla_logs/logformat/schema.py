@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-# 1.1 added the generic scene topics and EpisodeStart.reset; 1.2 writes an episode's scene
-# frames as one message (/smarla/scene/frames); 1.0 and 1.1 logs read the same.
+# Every released version reads whole (docs/log-format.md has the table): 1.0 (written "1")
+# logged a driving case's vehicles per step; 1.1 added the generic scene topics and
+# EpisodeStart.reset; 1.2 writes an episode's scene frames as one message.
 FORMAT_VERSION = "1.2"
+RELEASED_VERSIONS = ("1", "1.1", "1.2")  # what format_version says in each release's logs
 PACKAGE = "smarla.v1"
 PROFILE = "smarla"
 METADATA_NAME = "smarla.recording"
@@ -130,6 +132,39 @@ def _batch_descriptor() -> descriptor_pb2.FileDescriptorProto:
 
 _POOL.Add(_batch_descriptor())
 
+# Format 1.0's vehicles of a driving case, per step (read, no longer written; format10.py).
+TOPIC_VEHICLES = "/smarla/scene/vehicles"
+VEHICLES_FIELDS = [
+    ("episode_id", "uint64", False),
+    ("t", "uint32", False),
+    ("x", "float", True),
+    ("y", "float", True),
+    ("heading", "float", True),
+    ("speed", "float", True),
+    ("length", "float", True),
+    ("width", "float", True),
+    ("crashed", "bool", True),
+]
+
+
+def _vehicles_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """Reader-only: the Vehicles message as format 1.0 files embed it (same name, same fields)."""
+    proto = descriptor_pb2.FileDescriptorProto(
+        name="smarla/v1/format_1_0_vehicles.proto", package=PACKAGE, syntax="proto3"
+    )
+    message = proto.message_type.add(name="Vehicles")
+    for number, (field_name, kind, repeated) in enumerate(VEHICLES_FIELDS, start=1):
+        message.field.add(
+            name=field_name,
+            number=number,
+            type=_SCALARS[kind],
+            label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
+        )
+    return proto
+
+
+_POOL.Add(_vehicles_descriptor())
+
 
 def message_class(name: str):
     return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"{PACKAGE}.{name}"))
@@ -140,6 +175,7 @@ Step = message_class("Step")
 EpisodeEnd = message_class("EpisodeEnd")
 Scene = message_class("Scene")
 StepBatch = message_class("StepBatch")
+Vehicles = message_class("Vehicles")
 
 
 def schema_data() -> bytes:

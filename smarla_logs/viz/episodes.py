@@ -8,7 +8,7 @@ import numpy as np
 
 from ..calibration import AlarmRule
 from ..corpus import Corpus, local_copy
-from ..logformat.scene import SceneFrame, read_scenes
+from ..logformat.scene import SceneFrame, frames_of_states, read_scenes
 from ..monitor_base import CRITERIA, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
@@ -94,13 +94,38 @@ def episode_views(
     return views
 
 
-def attach_scenes(views: list[EpisodeView]) -> None:
-    """Reads each view's scene from its log (one pass per file)."""
+def attach_scenes(views: list[EpisodeView], corpus: Corpus) -> None:
+    """Reads each view's scene from its log (one pass per file). A format-1.0 log without scene
+    topics (1.0 had none but a driving case's vehicles) is drawn as its viewer drew it, by the
+    case's plug-in where one is installed (its static scene and `scene_of_states`)."""
     by_file: dict[str, list[EpisodeView]] = {}
     for view in views:
         by_file.setdefault(view.file, []).append(view)
+    metadata = dict(zip(corpus.files, corpus.metadata, strict=True))
     for path, in_file in by_file.items():
         scenes = read_scenes(local_copy(path), {v.episode_id for v in in_file})
+        meta = metadata.get(path)
+        plugin = None
+        if scenes.empty and meta is not None and meta.format_version == "1":
+            plugin = _case_drawing(meta.case)
         for view in in_file:
+            if plugin is not None:
+                view.static_scene = plugin.static_scene() if plugin.static_scene else None
+                view.scene_frames = frames_of_states(plugin.scene_of_states, view.states)
+                continue
             view.static_scene = scenes.static
             view.scene_frames = scenes.frames.get(view.episode_id, [])
+
+
+def _case_drawing(case_name: str):
+    """The installed case plug-in that draws `case_name` from its states, or None (no record
+    extra, no such plug-in, or one whose frames need the env)."""
+    from ..errors import SmarlaError
+
+    try:
+        from recorders.cases import get_case
+
+        case = get_case(case_name)
+    except (ImportError, SmarlaError):
+        return None
+    return case if case.scene_of_states is not None else None

@@ -1,0 +1,333 @@
+"""Minari datasets both ways: our logs to a dataset offline-RL libraries load, and a dataset (ours
+or anyone's, recorded with `minari.DataCollector`) to our logs, local datasets only
+(`MINARI_DATASETS_PATH`, else ~/.minari/datasets).
+
+Export: per episode the observations (its steps' states and its final state), the actions, the
+rewards, the terminations and truncations (truncated where the log says the time limit ended it,
+terminated otherwise), and in the infos (one entry per observation) `smarla_q_values` (the
+logged agent's Q-values; NaN at the final observation, which no action followed) and
+`smarla_unsafe` (true at the final observation of an unsafe episode). The dataset's metadata
+keeps what the logs said of the recording (`smarla_recording`: case, names, agent, each
+episode's id, termination reason and start), so a round trip gives back the same episodes.
+
+Import: Q-values from an agent over every observation (batched, annotate.agent_q_values), or
+from the infos where an export put them; the safety rule of `smarla record --unsafe-when`
+applied to the logged steps (an episode ends at its first unsafe step, as a recording does).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smarla_logs.atomic import save_with
+from smarla_logs.corpus import load_corpus
+from smarla_logs.errors import RecordingError
+from smarla_logs.logformat import LogWriter, RecordingMetadata
+
+from .agents import QAgent, load_agent
+from .annotate import agent_q_values
+from .generic import UnsafeWhen, case_name
+from .recorder import library_versions
+
+Q_KEY, UNSAFE_KEY, RECORDING_KEY = "smarla_q_values", "smarla_unsafe", "smarla_recording"
+TIME_LIMIT = "time_limit"  # the termination reason of a truncated episode
+EPISODES_PER_FILE = 500
+
+
+def _minari():
+    try:
+        import minari
+    except ImportError as exc:
+        raise RecordingError(
+            f"Minari datasets need the minari extra ({exc.name} is not installed): "
+            'pip install -e ".[minari]"'
+        ) from None
+    return minari
+
+
+def _check_id(dataset_id: str) -> None:
+    """Minari's own id rule, checked before anything is made."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        parse_dataset_id(dataset_id)
+    except ValueError as exc:
+        raise RecordingError(f"{dataset_id}: {exc}") from None
+
+
+def _dataset_folder(dataset_id: str) -> Path:
+    """Where Minari keeps a local dataset (MINARI_DATASETS_PATH, else ~/.minari/datasets)."""
+    from minari.storage import get_dataset_path
+
+    return Path(get_dataset_path(dataset_id))
+
+
+# -- export -----------------------------------------------------------------------------------
+def export_minari(logs: Sequence[str | Path], dataset_id: str, *, description: str = ""):
+    """A Minari dataset `dataset_id` of the logs' complete episodes; returns it loaded."""
+    import gymnasium as gym
+
+    minari = _minari()
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    _check_id(dataset_id)
+    corpus = load_corpus(list(logs))
+    if len({(m.case, m.agent_sha256) for m in corpus.metadata}) > 1:
+        raise RecordingError("the logs hold more than one case or agent: export them apart")
+    meta = corpus.metadata[0]
+    buffers = []
+    for e in range(corpus.n_episodes):
+        part = corpus.episode_slice(e)
+        n = part.stop - part.start
+        observations = np.vstack([corpus.states[part], corpus.final_state[e][None]])
+        q = np.vstack([corpus.q_values[part], np.full((1, corpus.n_actions), np.nan)])
+        unsafe = np.zeros(n + 1, dtype=bool)
+        unsafe[-1] = bool(corpus.unsafe[e])
+        truncated = str(corpus.termination[e]) == TIME_LIMIT
+        ends = np.zeros(n, dtype=bool)
+        ends[-1] = True
+        buffers.append(
+            EpisodeBuffer(
+                id=e,
+                seed=int(corpus.seed[e]),
+                observations=observations,
+                actions=corpus.actions[part].astype(np.int64),
+                rewards=list(corpus.rewards[part]),
+                terminations=list(ends & (not truncated)),
+                truncations=list(ends & truncated),
+                infos={Q_KEY: q, UNSAFE_KEY: unsafe},
+            )
+        )
+    dimension = corpus.states.shape[1]
+    folder = _dataset_folder(dataset_id)
+    if folder.exists():
+        raise RecordingError(f"{dataset_id}: a local Minari dataset of that id exists already")
+    try:
+        with warnings.catch_warnings():
+            # Minari's advice to dataset authors (an email, an eval env): not ours to give.
+            warnings.simplefilter("ignore", UserWarning)
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id,
+                buffers,
+                observation_space=gym.spaces.Box(-np.inf, np.inf, (dimension,), np.float64),
+                action_space=gym.spaces.Discrete(corpus.n_actions),
+                algorithm_name=f"smarla-logs recording of {meta.agent_name}",
+                description=description or f"{meta.case}: {meta.safety_rule}",
+            )
+    except BaseException as exc:
+        shutil.rmtree(folder, ignore_errors=True)  # what this call began, never another's
+        if isinstance(exc, ValueError):  # Minari's word for data it will not take
+            raise RecordingError(f"{dataset_id}: {exc}") from None
+        raise
+    recording = {
+        "case": meta.case,
+        "env_id": meta.env_id,
+        "env_config": meta.env_config,
+        "agent_name": meta.agent_name,
+        "agent_sha256": meta.agent_sha256,
+        "action_names": list(meta.action_names),
+        "state_fields": list(meta.state_fields),
+        "safety_rule": meta.safety_rule,
+        "step_seconds": meta.step_seconds,
+        "episode_id": corpus.episode_id.tolist(),
+        "termination": corpus.termination.tolist(),
+        "reset": corpus.reset.tolist(),
+        "episode_return": corpus.episode_return.tolist(),
+    }
+    dataset.storage.update_metadata({RECORDING_KEY: json.dumps(recording)})
+    return minari.load_dataset(dataset_id)
+
+
+# -- import -----------------------------------------------------------------------------------
+@dataclass
+class Imported:
+    files: list[Path]
+    episodes: int
+    unsafe: int
+    q_from: str  # "agent NAME" or "the dataset's infos"
+
+
+def import_minari(
+    dataset_id: str,
+    out: str | Path,
+    *,
+    unsafe_when: str | None = None,
+    agent: QAgent | str | Path | None = None,
+) -> Imported:
+    """Our logs (files of EPISODES_PER_FILE episodes under `out`) from a local Minari dataset."""
+    minari = _minari()
+    _check_id(dataset_id)
+    if not (_dataset_folder(dataset_id) / "data" / "metadata.json").is_file():
+        raise RecordingError(
+            f"{dataset_id}: no such local Minari dataset (MINARI_DATASETS_PATH or "
+            "~/.minari/datasets; this tool does not download)"
+        )
+    try:
+        dataset = minari.load_dataset(dataset_id)
+    except Exception as exc:  # Minari raises many kinds for a damaged dataset
+        raise RecordingError(f"{dataset_id}: cannot load the dataset ({exc})") from None
+    n_actions = _discrete_actions(dataset, dataset_id)
+    recording = json.loads(dataset.storage.metadata.get(RECORDING_KEY, "null") or "null")
+    agent = load_agent(agent) if isinstance(agent, str | Path) else agent
+    rule = UnsafeWhen(unsafe_when) if unsafe_when is not None else None
+    episodes = list(dataset.iterate_episodes())
+    seeds = [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
+    if rule is None and not all(UNSAFE_KEY in ep.infos for ep in episodes):
+        raise RecordingError(
+            f"{dataset_id}: its infos carry no safety label ({UNSAFE_KEY}); say which steps are "
+            "unsafe with --unsafe-when terminated|info:KEY|module:function"
+        )
+    if agent is None and not all(Q_KEY in ep.infos for ep in episodes):
+        raise RecordingError(
+            f"{dataset_id}: no Q-values in its infos, and a monitor needs an agent's Q-values: "
+            "give the agent with --agent ZIP|module:function"
+        )
+    taken = [
+        _episode(dataset_id, i, ep, seeds[i], rule, agent, n_actions, recording)
+        for i, ep in enumerate(episodes)
+    ]
+    meta = _metadata(dataset, dataset_id, taken, agent, recording, unsafe_when)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for start in range(0, len(taken), EPISODES_PER_FILE):
+        path = out / f"{meta.case}-{start // EPISODES_PER_FILE:03d}.mcap"
+        part = taken[start : start + EPISODES_PER_FILE]
+        save_with(path, lambda temporary, part=part: _write(temporary, meta, part))
+        files.append(path)
+    q_from = f"agent {agent.name}" if agent is not None else "the dataset's infos"
+    return Imported(files, len(taken), sum(e.unsafe for e in taken), q_from)
+
+
+@dataclass
+class _Episode:
+    episode_id: int
+    seed: int
+    reset: str
+    states: np.ndarray
+    actions: np.ndarray
+    q_values: np.ndarray
+    rewards: np.ndarray
+    unsafe: bool
+    termination: str
+    episode_return: float
+    final_state: np.ndarray
+
+
+def _discrete_actions(dataset, dataset_id: str) -> int:
+    import gymnasium as gym
+
+    space = dataset.action_space
+    if not isinstance(space, gym.spaces.Discrete):
+        raise RecordingError(
+            f"{dataset_id}: actions of space {space}; a Q-learning agent's are Discrete"
+        )
+    return int(space.n)
+
+
+def _episode(dataset_id, index, ep, seed, rule, agent, n_actions, recording) -> _Episode:
+    where = f"{dataset_id} episode {ep.id}"
+    observations = np.asarray(ep.observations, dtype=np.float64)
+    if observations.ndim < 2 or len(observations) != len(ep.rewards) + 1:
+        raise RecordingError(f"{where}: observations are not one per step plus the final one")
+    flat = observations.reshape(len(observations), -1)
+    n = len(ep.rewards)
+    infos = {key: np.asarray(value) for key, value in ep.infos.items()}
+    length, unsafe, termination = n, False, ""
+    for t in range(n):
+        terminated, truncated = bool(ep.terminations[t]), bool(ep.truncations[t])
+        if rule is None:
+            unsafe_now = bool(infos[UNSAFE_KEY][t + 1])
+            done = unsafe_now or terminated or truncated
+            why = "unsafe" if unsafe_now else "terminated" if terminated else TIME_LIMIT
+        else:
+            info = {key: value[t + 1] for key, value in infos.items() if len(value) > t + 1}
+            outcome = rule(None, observations[t + 1], terminated, truncated, info, t)
+            done, unsafe_now, why = outcome.done, outcome.unsafe, outcome.termination
+        if done or t == n - 1:
+            length, unsafe, termination = t + 1, unsafe_now, why or TIME_LIMIT
+            break
+    episode_return = float(np.sum(np.asarray(ep.rewards, dtype=np.float64)[:length]))
+    if recording is not None and rule is None:  # an export of ours: the log's own words
+        termination = recording["termination"][index]
+        episode_return = float(recording["episode_return"][index])
+    states = flat[:length]
+    if agent is not None:
+        q = agent_q_values(agent, states, n_actions, where)
+    else:
+        q = np.asarray(infos[Q_KEY], dtype=np.float64)[:length].reshape(length, -1)
+        if q.shape[1] != n_actions or not np.isfinite(q).all():
+            raise RecordingError(f"{where}: its {Q_KEY} infos are not {n_actions} finite values")
+    episode_id = recording["episode_id"][index] if recording is not None else int(ep.id)
+    reset = recording["reset"][index] if recording is not None else ""
+    return _Episode(
+        int(episode_id),
+        int(seed) if seed is not None else int(ep.id),
+        reset,
+        states,
+        np.asarray(ep.actions, dtype=np.int64)[:length],
+        q,
+        np.asarray(ep.rewards, dtype=np.float64)[:length],
+        bool(unsafe),
+        termination,
+        episode_return,
+        flat[length],
+    )
+
+
+def _metadata(dataset, dataset_id, episodes, agent, recording, unsafe_when) -> RecordingMetadata:
+    n_actions = int(dataset.action_space.n)
+    dimension = episodes[0].states.shape[1] if episodes else 0
+    spec = dataset.spec.env_spec
+    provenance = {"minari_dataset": dataset_id, "unsafe_when": unsafe_when or UNSAFE_KEY}
+    if recording is not None:
+        base = dict(recording)
+    else:
+        base = {
+            "case": case_name(dataset_id.split("/")[-1].rsplit("-v", 1)[0]),
+            "env_id": spec.id if spec is not None else "",
+            "env_config": {},
+            "agent_name": "",
+            "agent_sha256": "",
+            "action_names": [f"action_{i}" for i in range(n_actions)],
+            "state_fields": [f"s{i}" for i in range(dimension)],
+            "safety_rule": f"unsafe when {unsafe_when}",
+            "step_seconds": 1.0,
+        }
+    if agent is not None:
+        base["agent_name"], base["agent_sha256"] = agent.name, agent.sha256
+        if recording is not None:
+            provenance["source_agent"] = recording["agent_name"]
+    if len(base["state_fields"]) != dimension:  # observations of another shape than logged
+        base["state_fields"] = [f"s{i}" for i in range(dimension)]
+    return RecordingMetadata(
+        case=base["case"],
+        env_id=base["env_id"],
+        env_config=base["env_config"],
+        agent_name=base["agent_name"],
+        agent_sha256=base["agent_sha256"],
+        action_names=tuple(base["action_names"]),
+        state_fields=tuple(base["state_fields"]),
+        safety_rule=base["safety_rule"] or f"unsafe when {unsafe_when}",
+        step_seconds=float(base["step_seconds"]),
+        library_versions=library_versions(),
+        extra={"import": provenance},
+    )
+
+
+def _write(path: Path, meta: RecordingMetadata, episodes: list[_Episode]) -> None:
+    with LogWriter(path, meta) as writer:
+        for ep in episodes:
+            writer.begin_episode(ep.episode_id, ep.seed, ep.reset)
+            for t in range(len(ep.states)):
+                writer.write_step(
+                    t, ep.states[t], int(ep.actions[t]), ep.q_values[t], float(ep.rewards[t])
+                )
+            writer.end_episode(ep.unsafe, ep.termination, ep.episode_return, ep.final_state)

@@ -1,0 +1,118 @@
+"""Every released log format reads whole, forever: the committed corpus of each (tests/data/
+formats, recorded once by the release that wrote it) is intact, holds the same episodes in every
+version, and draws its scene in `smarla viz` as it did when it was written."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_run import run_cli
+
+from smarla_logs import api
+from smarla_logs.corpus import load_corpus
+from smarla_logs.errors import LogFormatError
+from smarla_logs.logformat import LogWriter
+from smarla_logs.logformat.schema import RELEASED_VERSIONS
+
+TESTS = Path(__file__).resolve().parent
+DATA = TESTS / "data" / "formats"
+SAMPLES = TESTS.parent / "sample_logs"
+VERSIONS = ("1.0", "1.1", "1.2")
+CASES = ("cartpole", "mountaincar", "highway")
+COLUMNS = (
+    "states", "actions", "q_values", "rewards", "offsets", "episode_id", "seed", "unsafe",
+    "termination", "episode_return", "final_state",
+)  # fmt: skip
+
+
+def log(version: str, case: str) -> Path:
+    return DATA / version / f"{case}.mcap"
+
+
+def test_every_released_version_has_its_corpus() -> None:
+    assert len(RELEASED_VERSIONS) == len(VERSIONS)  # a new format adds a folder here
+    for version in VERSIONS:
+        for case in CASES:
+            assert log(version, case).is_file()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_inspect_check_finds_each_intact(version, tmp_path) -> None:
+    result = run_cli(["inspect", "--check", DATA / version], tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_every_version_reads_the_same_episodes(case) -> None:
+    corpora = {version: load_corpus([log(version, case)]) for version in VERSIONS}
+    newest = corpora[VERSIONS[-1]]
+    assert newest.n_episodes == 3 and newest.unsafe.sum() == 1
+    for version, corpus in corpora.items():
+        for column in COLUMNS:
+            assert np.array_equal(getattr(corpus, column), getattr(newest, column)), (
+                version,
+                column,
+            )
+        old, new = corpus.metadata[0], newest.metadata[0]
+        assert (old.case, old.action_names, old.state_fields, old.agent_sha256) == (
+            new.case,
+            new.action_names,
+            new.state_fields,
+            new.agent_sha256,
+        )
+
+
+@pytest.fixture(scope="module")
+def monitors():
+    """A small monitor per case, from its sample training logs."""
+    return {
+        case: api.fit(
+            load_corpus([SAMPLES / case / "train"]).subset(range(200)),
+            model="smarla",
+            d=1.0,
+            trees=5,
+        ).monitor
+        for case in CASES
+    }
+
+
+def boxes(frame) -> np.ndarray:
+    return np.array([(b.x, b.y, b.width, b.height, b.agent) for b in frame.boxes], dtype=float)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_viz_draws_every_versions_scene(case, monitors, tmp_path) -> None:
+    drawn = {}
+    for version in VERSIONS:
+        ids = load_corpus([log(version, case)]).episode_id.tolist()
+        shown = api.viz(monitors[case], [log(version, case)], tmp_path / f"{version}.rrd", ids)
+        assert (tmp_path / f"{version}.rrd").stat().st_size > 0
+        for view in shown.views:
+            assert view.static_scene is not None, (version, view.episode_id)
+            assert len(view.scene_frames) == view.length, (version, view.episode_id)
+            assert all(frame.boxes for frame in view.scene_frames)
+        drawn[version] = shown.views
+    newest = drawn[VERSIONS[-1]]
+    for version, views in drawn.items():  # the same picture, whichever release wrote the log
+        for view, new in zip(views, newest, strict=True):
+            for frame, new_frame in zip(view.scene_frames, new.scene_frames, strict=True):
+                assert np.allclose(boxes(frame), boxes(new_frame), atol=1e-4), version
+            assert len(view.static_scene.lines) == len(new.static_scene.lines)
+
+
+def test_a_log_newer_than_the_reader_is_one_line_naming_both_versions(tmp_path) -> None:
+    from synthetic import metadata
+
+    newer = tmp_path / "newer.mcap"
+    with LogWriter(newer, replace(metadata(), format_version="1.9")) as writer:
+        writer.begin_episode(0, 0)
+        writer.write_step(0, np.zeros(3), 0, np.zeros(2), 0.0)
+        writer.end_episode(False, "x", 0.0, np.zeros(3))
+    with pytest.raises(LogFormatError, match=r"format version 1\.9 is newer .*\(up to 1\.2\)"):
+        load_corpus([newer])
+    result = run_cli(["inspect", newer], tmp_path)
+    assert result.returncode == 1
+    assert result.stderr.count("\n") == 1 and "1.9" in result.stderr and "1.2" in result.stderr
