@@ -15,6 +15,8 @@ from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
 
+pytestmark = pytest.mark.slow  # runs agents (torch) and records Minari datasets
+
 TESTS = Path(__file__).resolve().parent
 FORMATS = TESTS / "data" / "formats"
 AGENTS = TESTS.parent / "recorders" / "shipped_agents"
