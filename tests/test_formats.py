@@ -116,3 +116,17 @@ def test_a_log_newer_than_the_reader_is_one_line_naming_both_versions(tmp_path) 
     result = run_cli(["inspect", newer], tmp_path)
     assert result.returncode == 1
     assert result.stderr.count("\n") == 1 and "1.9" in result.stderr and "1.2" in result.stderr
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_cut_log_keeps_the_scene_of_its_complete_episodes(version, tmp_path) -> None:
+    from smarla_logs.logformat.scene import read_scenes
+
+    cut = tmp_path / "cut.mcap"
+    data = log(version, "highway").read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    corpus = load_corpus([cut])
+    assert 1 <= corpus.n_episodes < 3  # the reader's complete episodes
+    scenes = read_scenes(cut)
+    for e, episode_id in enumerate(corpus.episode_id.tolist()):
+        assert len(scenes.frames[episode_id]) == corpus.lengths[e]

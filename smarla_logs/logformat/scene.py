@@ -284,10 +284,8 @@ def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> Logged
     """The scene topics of one log (none: an empty LoggedScenes, as in logs without a scene),
     format 1.0's per-step vehicles among them (format10.py)."""
     from google.protobuf.message import DecodeError
-    from mcap.reader import make_reader
 
     from . import format10
-    from .recovery import DAMAGE
     from .schema import (
         TOPIC_SCENE,
         TOPIC_SCENE_FRAMES,
@@ -300,32 +298,60 @@ def read_scenes(path: str | Path, episode_ids: set[int] | None = None) -> Logged
     scenes = LoggedScenes()
     frames: dict[int, list[SceneFrame]] = defaultdict(list)
     vehicles_seen = False
+    topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE, TOPIC_SCENE_FRAMES, TOPIC_VEHICLES]
     try:
-        with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            topics = [TOPIC_SCENE_STATIC, TOPIC_SCENE, TOPIC_SCENE_FRAMES, TOPIC_VEHICLES]
-            for _, channel, message in reader.iter_messages(topics=topics):
-                if channel.topic == TOPIC_VEHICLES:  # format 1.0: one message per step
-                    vehicles = Vehicles.FromString(message.data)
-                    vehicles_seen = True
-                    if episode_ids is None or vehicles.episode_id in episode_ids:
-                        frames[vehicles.episode_id].append(format10.vehicles_frame(vehicles))
-                    continue
-                scene = Scene.FromString(message.data)
-                if channel.topic == TOPIC_SCENE_STATIC:
-                    scenes.static = SceneFrame.from_message(scene, str(path))
-                elif episode_ids is not None and scene.episode_id not in episode_ids:
-                    continue
-                elif channel.topic == TOPIC_SCENE_FRAMES:
-                    frames[scene.episode_id].extend(frames_from_message(scene, str(path)))
-                else:  # format 1.1: a message per step
-                    frames[scene.episode_id].append(SceneFrame.from_message(scene, str(path)))
-    except (*DAMAGE, DecodeError) as exc:
+        for topic, data in _messages(path, topics):
+            if topic == TOPIC_VEHICLES:  # format 1.0: one message per step
+                vehicles = Vehicles.FromString(data)
+                vehicles_seen = True
+                if episode_ids is None or vehicles.episode_id in episode_ids:
+                    frames[vehicles.episode_id].append(format10.vehicles_frame(vehicles))
+                continue
+            scene = Scene.FromString(data)
+            if topic == TOPIC_SCENE_STATIC:
+                scenes.static = SceneFrame.from_message(scene, str(path))
+            elif episode_ids is not None and scene.episode_id not in episode_ids:
+                continue
+            elif topic == TOPIC_SCENE_FRAMES:
+                frames[scene.episode_id].extend(frames_from_message(scene, str(path)))
+            else:  # format 1.1: a message per step
+                frames[scene.episode_id].append(SceneFrame.from_message(scene, str(path)))
+    except DecodeError as exc:
         raise LogFormatError(f"{path}: cannot read the scene topics ({exc})") from None
     if vehicles_seen and scenes.static is None:
         scenes.static = format10.road_frame(_env_config(path))
     scenes.frames = dict(frames)
     return scenes
+
+
+def _messages(path: str | Path, topics: list[str]) -> list[tuple[str, bytes]]:
+    """(topic, data) of the topics' messages in file order. A file cut short or damaged (the
+    seeking reader fails on it) is read by the stream reader up to the damage, so its intact
+    part keeps its scene; only the frames past the damage are missing."""
+    from mcap.reader import make_reader
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    from .recovery import DAMAGE
+
+    wanted = set(topics)
+    try:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            return [(c.topic, m.data) for _, c, m in reader.iter_messages(topics=topics)]
+    except DAMAGE:
+        pass
+    found, channels = [], {}
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and channels.get(record.channel_id) in wanted:
+                    found.append((channels[record.channel_id], record.data))
+        except DAMAGE:  # the cut or the damage: what came before it stands
+            pass
+    return found
 
 
 def _env_config(path: str | Path) -> str | None:
