@@ -97,9 +97,9 @@ class Monitor(ABC):
     """A fitted safety monitor: per-step risk of any corpus of its case, an alarm rule, an
     online form for a running agent, and a file.
 
-    `params` are the settings it was fitted with (of a loaded file: the settings that refit it,
-    its level included); `info` is its file record; `calibration_curves` are the risk curves of
-    its calibration episodes when this process fitted it (not saved)."""
+    `params` are the settings it was fitted with (of a loaded file: as far as its record tells;
+    SMARLA's refit to the same file); `info` is its file record; `calibration_curves` are the
+    risk curves of its calibration episodes when this process fitted it (not saved)."""
 
     Params: ClassVar[type]
     label: ClassVar[str]  # the kind in words, for errors

@@ -38,8 +38,10 @@ def fitted(small):
 
 @pytest.mark.parametrize("kind", ["smarla", "hybrid", "step"])
 def test_every_model_is_a_monitor_and_opens_through_the_base(fitted, kind, tmp_path) -> None:
+    import smarla_logs
+
     monitor = fitted[kind]
-    assert isinstance(monitor, Monitor)
+    assert isinstance(monitor, Monitor) and smarla_logs.Monitor is Monitor
     for name in ("fit", "risk_curves", "online", "save", "load", "rule", "info", "params"):
         assert hasattr(monitor, name), name
     path = tmp_path / f"{kind}.npz"
