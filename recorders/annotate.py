@@ -138,7 +138,7 @@ def annotated_metadata(meta: RecordingMetadata, agent: QAgent, source: Path) -> 
 
 
 def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
-    meta, columns, report = read_columns(source, use_cache=False)
+    meta, columns, report = read_columns(source)  # the check above cached it
     q = agent_q_values(agent, columns.states, meta.n_actions, str(source))
     scenes = read_scenes(source)
     new_meta = annotated_metadata(meta, agent, source)

@@ -17,36 +17,45 @@ def doc_blocks(doc: Path) -> list[tuple[str, str, str]]:
     return [(kind, info.strip(), body) for kind, info, body in BLOCK.findall(doc.read_text())]
 
 
-def run_doc(doc: Path, folder: Path, env: dict[str, str] | None = None) -> None:
+def shell_lines(body: str) -> list[str]:
+    """A bash block's commands: its lines but blank and comment ones."""
+    return [line for line in body.splitlines() if line.strip() and line[0] != "#"]
+
+
+def run_command(
+    command: str | list[str], folder: Path, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """One step in `folder` with the venv running the tests on PATH; it must succeed."""
     environment = (
         os.environ
         | {
-            # the venv running the tests provides `smarla` and `python`
             "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
             "COLUMNS": "200",
         }
         | (env or {})
     )
     environment.pop("PYTHONPATH", None)  # the doc's modules import from the working folder alone
+    result = subprocess.run(
+        command,
+        shell=isinstance(command, str),
+        cwd=folder,
+        env=environment,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    shown = command if isinstance(command, str) else command[-1][:80]
+    assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
+    return result
+
+
+def run_doc(doc: Path, folder: Path, env: dict[str, str] | None = None) -> None:
     for kind, info, body in doc_blocks(doc):
         if kind == "python" and info.startswith("file="):
             (folder / info.split("=", 1)[1]).write_text(body)
-            continue
-        if kind == "bash":
-            commands = [line for line in body.splitlines() if line.strip() and line[0] != "#"]
+        elif kind == "bash":
+            for line in shell_lines(body):
+                run_command(line, folder, env)
         elif kind == "python" and info == "run":
-            commands = [[sys.executable, "-c", body]]
-        else:
-            continue  # configuration shown, not run
-        for command in commands:
-            result = subprocess.run(
-                command,
-                shell=isinstance(command, str),
-                cwd=folder,
-                env=environment,
-                capture_output=True,
-                text=True,
-                timeout=600,
-            )
-            shown = command if isinstance(command, str) else body[:80]
-            assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
+            run_command([sys.executable, "-c", body], folder, env)
+        # any other block is configuration shown, not run

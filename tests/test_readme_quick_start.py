@@ -3,13 +3,12 @@
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from doc_runner import run_command, shell_lines
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCK = re.compile(r"```(bash|python)\n(.*?)```", re.S)
@@ -24,29 +23,14 @@ def quick_start() -> list[tuple[str, str]]:
 
 
 def test_the_quick_start_runs_from_an_empty_folder(tmp_path) -> None:
-    env = os.environ | {
-        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-        "COLUMNS": "200",
-    }
-    env.pop("PYTHONPATH", None)
     blocks = quick_start()
     assert [kind for kind, _ in blocks] == ["bash", "python"]
     for kind, body in blocks:
         if kind == "bash":
-            commands = [line for line in body.splitlines() if line.strip() and line[0] != "#"]
+            for line in shell_lines(body):
+                run_command(line, tmp_path)
         else:
-            commands = [[sys.executable, "-c", body]]
-        for command in commands:
-            result = subprocess.run(
-                command,
-                shell=isinstance(command, str),
-                cwd=tmp_path,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=600,
-            )
-            assert result.returncode == 0, f"{command}\n{result.stderr}\n{result.stdout}"
+            result = run_command([sys.executable, "-c", body], tmp_path)
     assert (tmp_path / "report" / "index.md").is_file()
     assert (tmp_path / "episodes.rrd").stat().st_size > 0
     assert "criterion" in result.stdout  # the Python block printed the summary table

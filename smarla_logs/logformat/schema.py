@@ -89,11 +89,10 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
 }
 
 
-def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
-    proto = descriptor_pb2.FileDescriptorProto(
-        name="smarla/v1/smarla.proto", package=PACKAGE, syntax="proto3"
-    )
-    for message_name, fields in MESSAGES.items():
+def _file_descriptor(name: str, messages: dict) -> descriptor_pb2.FileDescriptorProto:
+    """A .proto file of `messages` (name -> [(field, type, repeated)], numbered from 1)."""
+    proto = descriptor_pb2.FileDescriptorProto(name=name, package=PACKAGE, syntax="proto3")
+    for message_name, fields in messages.items():
         message = proto.message_type.add(name=message_name)
         for number, (field_name, kind, repeated) in enumerate(fields, start=1):
             message.field.add(
@@ -105,7 +104,7 @@ def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
     return proto
 
 
-FILE_DESCRIPTOR_PROTO = _file_descriptor()
+FILE_DESCRIPTOR_PROTO = _file_descriptor("smarla/v1/smarla.proto", MESSAGES)
 _POOL = descriptor_pool.DescriptorPool()
 _POOL.Add(FILE_DESCRIPTOR_PROTO)
 
@@ -147,23 +146,8 @@ VEHICLES_FIELDS = [
 ]
 
 
-def _vehicles_descriptor() -> descriptor_pb2.FileDescriptorProto:
-    """Reader-only: the Vehicles message as format 1.0 files embed it (same name, same fields)."""
-    proto = descriptor_pb2.FileDescriptorProto(
-        name="smarla/v1/format_1_0_vehicles.proto", package=PACKAGE, syntax="proto3"
-    )
-    message = proto.message_type.add(name="Vehicles")
-    for number, (field_name, kind, repeated) in enumerate(VEHICLES_FIELDS, start=1):
-        message.field.add(
-            name=field_name,
-            number=number,
-            type=_SCALARS[kind],
-            label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
-        )
-    return proto
-
-
-_POOL.Add(_vehicles_descriptor())
+# Reader-only: the Vehicles message as format 1.0 files embed it (same name, same fields).
+_POOL.Add(_file_descriptor("smarla/v1/format_1_0_vehicles.proto", {"Vehicles": VEHICLES_FIELDS}))
 
 
 def message_class(name: str):
