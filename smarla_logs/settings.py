@@ -88,7 +88,6 @@ class HybridParams:
 
 
 Params = SmarlaParams | HybridParams
-PARAMS = {SMARLA: SmarlaParams, HYBRID: HybridParams}
 
 
 def with_settings(kind: type, params: Params | None, settings: dict) -> Params:
