@@ -23,11 +23,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-cost-cache-"))
 
-from smarla_logs.abstraction import QIrrelevanceAbstraction  # noqa: E402
 from smarla_logs.corpus import load_corpus  # noqa: E402
-from smarla_logs.features import episode_matrix  # noqa: E402
-from smarla_logs.hybrid import BoostedMonitor  # noqa: E402
-from smarla_logs.monitor import SafetyMonitor, _fit_forest  # noqa: E402
+from smarla_logs.monitors.abstraction import QIrrelevanceAbstraction  # noqa: E402
+from smarla_logs.monitors.features import episode_matrix  # noqa: E402
+from smarla_logs.monitors.hybrid import BoostedMonitor  # noqa: E402
+from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
 AGENTS = REPO / "recorders" / "shipped_agents"

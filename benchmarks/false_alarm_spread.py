@@ -15,10 +15,10 @@ import argparse
 
 import numpy as np
 
-from smarla_logs.calibration import calibrate, first_flagged, share_left
 from smarla_logs.corpus import load_corpus
-from smarla_logs.hybrid import STATISTIC, BoostedMonitor, Design
-from smarla_logs.step_features import STEP
+from smarla_logs.monitors.calibration import calibrate, first_flagged, share_left
+from smarla_logs.monitors.hybrid import STATISTIC, BoostedMonitor, Design
+from smarla_logs.monitors.step_features import STEP
 
 MODELS = {
     "step model, sampled rows": Design(STEP, STATISTIC),

@@ -20,11 +20,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-bench-cache-"))
 
-from smarla_logs.abstraction import QIrrelevanceAbstraction  # noqa: E402
 from smarla_logs.corpus import load_corpus, read_columns  # noqa: E402
-from smarla_logs.features import episode_matrix  # noqa: E402
 from smarla_logs.logformat import read_log  # noqa: E402
-from smarla_logs.monitor import SafetyMonitor, _fit_forest  # noqa: E402
+from smarla_logs.monitors.abstraction import QIrrelevanceAbstraction  # noqa: E402
+from smarla_logs.monitors.features import episode_matrix  # noqa: E402
+from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
 AGENTS = REPO / "recorders" / "shipped_agents"
@@ -180,7 +180,7 @@ def bench_ray_level_search() -> None:
     """The calibrated level search (train without --d) with its coarse and fine levels as
     tasks, against one process; the same trials either way (tests/test_ray_backend.py)."""
     from smarla_logs import backends
-    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+    from smarla_logs.monitors.warning_level_search import search_warning_levels
 
     corpus = load_corpus([SAMPLES / "cartpole" / "train", SAMPLES / "cartpole" / "test"])
     here = best_of(lambda: search_warning_levels(corpus), 1)
@@ -340,8 +340,8 @@ def level_search_corpus(episodes: int = 2200) -> Path:
 def bench_level_search() -> None:
     """The calibrated level search (issue 9: <= 3 min on 2,200 Cart-Pole episodes), against
     the paper's RQ4 search on the same corpus as the in-run baseline."""
-    from smarla_logs.evaluation.level_search import search_levels
-    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+    from smarla_logs.monitors.level_search import search_levels
+    from smarla_logs.monitors.warning_level_search import search_warning_levels
 
     corpus = load_corpus([level_search_corpus()])
     start = time.perf_counter()
@@ -367,7 +367,7 @@ def floor_fit(corpus) -> None:
     scikit-learn's defaults on every step's (Q-vector, t, Q-gap) of the same episodes."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from smarla_logs.step_features import STEP, step_features
+    from smarla_logs.monitors.step_features import STEP, step_features
 
     rows = step_features(corpus.q_values, corpus.offsets, STEP)
     HistGradientBoostingClassifier(random_state=0).fit(rows, corpus.unsafe[corpus.step_episode])
@@ -416,7 +416,7 @@ def bench_hybrid(train, test) -> None:
     in the same run, and its replay against per-step sklearn predict_proba calls."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from smarla_logs.hybrid import BoostedMonitor
+    from smarla_logs.monitors.hybrid import BoostedMonitor
 
     hybrid = BoostedMonitor.fit(train, d=0.34)
     smarla = SafetyMonitor.fit(train, d=0.34, n_trees=100)

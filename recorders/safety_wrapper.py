@@ -12,8 +12,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from smarla_logs.monitor_base import CRITERIA, Monitor
-from smarla_logs.online import Risk
+from smarla_logs.monitors import CRITERIA, Monitor, Risk
 
 Mechanism = Callable[[Risk, gym.Env], bool]
 

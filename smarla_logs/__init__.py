@@ -2,7 +2,7 @@
 
 __version__ = "0.1.0"
 
-_LAZY = {"Monitor": "monitor_base", "load_monitor": "monitor_base"}
+_LAZY = {"Monitor": "monitors", "load_monitor": "monitors"}
 
 
 def __getattr__(name: str):

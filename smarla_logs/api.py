@@ -20,11 +20,20 @@ import pandas as pd
 
 from . import jsonout
 from .atomic import atomic_write_text, save_with
-from .calibration import DEFAULT_FALSE_ALARM_RATE, AlarmRule
 from .corpus import Corpus, load_corpus
 from .errors import SmarlaError
-from .monitor_base import Monitor, check_corpus_fits, load_monitor
-from .settings import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_SEED, SMARLA, params_for
+from .monitors import (
+    DEFAULT_FALSE_ALARM_RATE,
+    DEFAULT_FEATURES,
+    DEFAULT_MODEL,
+    DEFAULT_SEED,
+    SMARLA,
+    AlarmRule,
+    Monitor,
+    check_corpus_fits,
+    load_monitor,
+    params_for,
+)
 
 LEVEL_METHODS = ("calibrated", "paper")
 
@@ -66,8 +75,7 @@ def select_level(
     at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest plateau on
     `test` (or the hold-out episodes), training on whole episodes (a LevelSearch). features,
     trees and train_on are SMARLA's: given with the hybrid, an error."""
-    from .evaluation.level_search import search_levels
-    from .evaluation.warning_level_search import search_warning_levels
+    from .monitors import search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
         raise SmarlaError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
@@ -122,8 +130,8 @@ def fit(
     states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
     (phases "design" and "level"). features, trees and train_on are SMARLA's settings: given
     with the hybrid, they are an error, not ignored."""
-    from .evaluation.rule_checks import rule_warnings
-    from .evaluation.warning_level_search import fit_default
+    from .monitors import fit as fit_monitor
+    from .monitors import rule_warnings
 
     params = params_for(
         model, features=features, trees=trees, train_on=train_on, d=d, seed=seed,
@@ -131,7 +139,7 @@ def fit(
     )  # fmt: skip
     corpus = _corpus(logs)
     warnings = []
-    monitor, search = fit_default(corpus, params, on_trial=on_trial, on_progress=on_progress)
+    monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))
     if out is not None:

@@ -19,7 +19,7 @@ from . import storage
 from .corpus import combine, expand_paths, read_columns
 from .errors import CorpusError, SmarlaError
 from .logformat import LostEpisode
-from .monitor_base import check_corpus_fits
+from .monitors import check_corpus_fits
 
 RISK_FOLDER = "risk"
 

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .calibration import AlarmRule, first_flagged
 from .corpus import Corpus
-from .monitor_base import CRITERIA, Monitor, RiskCurves
+from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, first_flagged
 
 
 def as_rule(rule: AlarmRule | float) -> AlarmRule:

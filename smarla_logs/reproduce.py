@@ -23,11 +23,15 @@ from . import __version__
 from .atomic import atomic_write, atomic_write_text
 from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
-from .evaluation.level_search import LevelSearch, LevelTrial, search_levels
 from .evaluation.report import write_report
-from .evaluation.warning_level_search import search_warning_levels
-from .monitor import SafetyMonitor
-from .settings import SmarlaParams
+from .monitors import (
+    LevelSearch,
+    LevelTrial,
+    SafetyMonitor,
+    SmarlaParams,
+    search_levels,
+    search_warning_levels,
+)
 
 TRAIN_SEED, TEST_SEED = 0, 1_000_000
 DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluations rerun

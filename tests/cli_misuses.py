@@ -124,7 +124,7 @@ def prepare(folder: Path) -> None:
     from synthetic import write_log
 
     from smarla_logs.corpus import load_corpus
-    from smarla_logs.monitor import SafetyMonitor
+    from smarla_logs.monitors.smarla import SafetyMonitor
 
     (folder / "afile").write_text("not a log")
     (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from smarla_logs.errors import MonitorError
-from smarla_logs.monitor_base import load_monitor
-from smarla_logs.monitor_file import checksum_of
+from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors.monitor_file import checksum_of
 
 
 def arrays_of(path: Path) -> tuple[dict, dict]:

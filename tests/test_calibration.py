@@ -10,10 +10,15 @@ import numpy as np
 import pytest
 from synthetic import metadata
 
-from smarla_logs.calibration import AlarmRule, calibrate, conformal_threshold, episode_maxima
 from smarla_logs.corpus import load_corpus
 from smarla_logs.logformat import LogWriter
-from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitors.calibration import (
+    AlarmRule,
+    calibrate,
+    conformal_threshold,
+    episode_maxima,
+)
+from smarla_logs.monitors.smarla import SafetyMonitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
@@ -103,8 +108,8 @@ def test_shipped_cases_keep_the_budget(case) -> None:
 def test_t0_storm_warning_allows_noise_only_for_a_calibrated_rule() -> None:
     from types import SimpleNamespace
 
-    from smarla_logs.evaluation.rule_checks import rule_warnings
-    from smarla_logs.monitor_base import RiskCurves
+    from smarla_logs.monitors.base import RiskCurves
+    from smarla_logs.monitors.rule_checks import rule_warnings
 
     n, length = 300, 4
     offsets = np.arange(n + 1) * length

@@ -11,12 +11,12 @@ import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import log_loss
 
-from smarla_logs import api, hybrid
-from smarla_logs.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
+from smarla_logs import api
 from smarla_logs.corpus import load_corpus
-from smarla_logs.evaluation import warning_level_search
-from smarla_logs.settings import SmarlaParams
-from smarla_logs.step_features import HYBRID, STEP
+from smarla_logs.monitors import fit_policy, hybrid, warning_level_search
+from smarla_logs.monitors.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
+from smarla_logs.monitors.settings import SmarlaParams
+from smarla_logs.monitors.step_features import HYBRID, STEP
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
@@ -30,7 +30,7 @@ def test_a_design_without_abstract_states_searches_no_level(highway_small, monke
     def no_search(*args, **kwargs):
         raise AssertionError("searched a level that nothing reads")
 
-    monkeypatch.setattr(warning_level_search, "search_warning_levels", no_search)
+    monkeypatch.setattr(fit_policy, "search_warning_levels", no_search)
     monkeypatch.setattr(
         hybrid, "hedged_choice", lambda default, leads: hybrid.Design(STEP, "q_gap")
     )
@@ -74,7 +74,7 @@ def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
 
 
 def test_the_packed_state_count_is_the_count_of_distinct_rows() -> None:
-    from smarla_logs.abstraction import _row_bytes, abstract_keys, count_states
+    from smarla_logs.monitors.abstraction import _row_bytes, abstract_keys, count_states
 
     rng = np.random.default_rng(3)
     q = np.round(rng.normal(size=(5000, 3)) * 4, 1)  # repeated rows, negative keys

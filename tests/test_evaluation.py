@@ -9,14 +9,14 @@ import pytest
 from sklearn.metrics import accuracy_score, f1_score, precision_score, recall_score
 
 from smarla_logs.corpus import Corpus
-from smarla_logs.evaluation.curves import (
+from smarla_logs.evaluation.decisions import decision_table
+from smarla_logs.monitors.base import RiskCurves
+from smarla_logs.monitors.curves import (
     carried_values,
     classification_metrics,
     per_step_curves,
     plateau_step,
 )
-from smarla_logs.evaluation.decisions import decision_table
-from smarla_logs.monitor_base import RiskCurves
 
 
 def hand_corpus(lengths: list[int], unsafe: list[bool]) -> Corpus:

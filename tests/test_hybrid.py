@@ -11,13 +11,13 @@ import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
 from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 
-from smarla_logs.boosting import BoostedTrees
-from smarla_logs.calibration import calibrate, share_left
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
-from smarla_logs.evaluation.rule_checks import rule_warnings
-from smarla_logs.hybrid import (
+from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors.boosting import BoostedTrees
+from smarla_logs.monitors.calibration import calibrate, share_left
+from smarla_logs.monitors.hybrid import (
     COMBINED,
     BoostedMonitor,
     Combination,
@@ -25,10 +25,9 @@ from smarla_logs.hybrid import (
     one_standard_error_choice,
     replacement_margin,
 )
-from smarla_logs.monitor import SafetyMonitor
-from smarla_logs.monitor_base import load_monitor
-from smarla_logs.replay import first_alarm_steps, rule_flags
-from smarla_logs.step_features import (
+from smarla_logs.monitors.rule_checks import rule_warnings
+from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.step_features import (
     HYBRID,
     STEP,
     OnlineStepFeatures,
@@ -36,6 +35,7 @@ from smarla_logs.step_features import (
     q_statistics,
     step_features,
 )
+from smarla_logs.replay import first_alarm_steps, rule_flags
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 

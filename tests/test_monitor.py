@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from synthetic import write_log
 
-from smarla_logs.abstraction import UNSEEN, QIrrelevanceAbstraction, abstract_keys
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
-from smarla_logs.features import episode_matrix
-from smarla_logs.monitor import SafetyMonitor, _fit_forest
+from smarla_logs.monitors.abstraction import UNSEEN, QIrrelevanceAbstraction, abstract_keys
+from smarla_logs.monitors.features import episode_matrix
+from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest
 from smarla_logs.replay import replay
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
@@ -101,7 +101,7 @@ def test_lag_scores_the_previous_prefix(cartpole_train, cartpole_test) -> None:
 def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) -> None:
     """Upper bound at T=0.5: recall >= 0.9, false-positive rate <= 10% (d as `smarla train`
     chooses it on this corpus: the 3000-state level)."""
-    from smarla_logs.abstraction import level_for_state_count
+    from smarla_logs.monitors.abstraction import level_for_state_count
 
     monitor = SafetyMonitor.fit(
         cartpole_train, d=level_for_state_count(cartpole_train.q_values, 3000)
@@ -232,7 +232,7 @@ def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
 
 
 def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, cartpole_test) -> None:
-    from smarla_logs.features import prefix_rows
+    from smarla_logs.monitors.features import prefix_rows
 
     train, test = cartpole_train.subset(range(150)), cartpole_test.subset(range(5))
     monitor = SafetyMonitor.fit(
@@ -260,9 +260,9 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
     prefix: random corpora with revisits, unseen steps and deep trees, equal bit for bit."""
     from sklearn.ensemble import RandomForestClassifier
 
-    from smarla_logs.features import prefix_changes, prefix_rows
-    from smarla_logs.forest import TreeEnsemble
-    from smarla_logs.incremental import FlatForest, presence_tree_probabilities
+    from smarla_logs.monitors.features import prefix_changes, prefix_rows
+    from smarla_logs.monitors.forest import TreeEnsemble
+    from smarla_logs.monitors.incremental import FlatForest, presence_tree_probabilities
 
     rng = np.random.default_rng(seed)
     n_states, lengths = 40 + 30 * seed, rng.integers(1, 60, size=80)
@@ -285,7 +285,7 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
 
 
 def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
-    from smarla_logs.hybrid import BoostedMonitor
+    from smarla_logs.monitors.hybrid import BoostedMonitor
 
     corpus = cartpole_train.subset(range(200))
     for name, fit in (

@@ -9,9 +9,9 @@ import pandas as pd
 from synthetic import write_log
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.evaluation.level_search import LevelSearch, LevelTrial
 from smarla_logs.evaluation.report import write_report
-from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitors.level_search import LevelSearch, LevelTrial
+from smarla_logs.monitors.smarla import SafetyMonitor
 from smarla_logs.replay import replay
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "outputs.md"

@@ -18,10 +18,10 @@ import pytest
 
 from smarla_logs import api, backends
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitor import SafetyMonitor
-from smarla_logs.monitor_base import load_monitor
+from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors.settings import SmarlaParams
+from smarla_logs.monitors.smarla import SafetyMonitor
 from smarla_logs.partitioned import read_risk
-from smarla_logs.settings import SmarlaParams
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
 pytestmark = pytest.mark.slow
@@ -225,7 +225,7 @@ def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
 def test_level_search_trials_as_tasks_choose_as_one_process(local_ray, backend):
     from dataclasses import asdict
 
-    from smarla_logs.evaluation.warning_level_search import search_warning_levels
+    from smarla_logs.monitors.warning_level_search import search_warning_levels
 
     corpus = load_corpus([SAMPLES / "train"])
     corpus = corpus.subset(range(0, corpus.n_episodes, 2))  # both files, half the episodes

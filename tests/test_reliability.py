@@ -429,7 +429,7 @@ def test_cache_never_answers_for_a_changed_file(base, tmp_path, monkeypatch) -> 
 
 
 def test_replay_of_logs_the_monitor_knows_nothing_of(monitor_file, tmp_path) -> None:
-    from smarla_logs.monitor_base import load_monitor
+    from smarla_logs.monitors.base import load_monitor
 
     monitor = load_monitor(monitor_file)
     corpus = load_corpus([write_log(tmp_path / "t.mcap", [(i, 4, False) for i in range(5)])])
@@ -765,7 +765,7 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
 # -- untrusted monitor files -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def monitor_file(tmp_path_factory) -> Path:
-    from smarla_logs.monitor import SafetyMonitor
+    from smarla_logs.monitors.smarla import SafetyMonitor
 
     corpus = load_corpus(
         [
@@ -783,7 +783,7 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
     import io
     import zipfile
 
-    from smarla_logs.monitor import SafetyMonitor
+    from smarla_logs.monitors.smarla import SafetyMonitor
 
     marker = tmp_path / "code-ran"
 
@@ -817,7 +817,7 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
 def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
     import json
 
-    from smarla_logs.monitor import SafetyMonitor
+    from smarla_logs.monitors.smarla import SafetyMonitor
 
     with np.load(monitor_file) as data:
         arrays = {name: data[name] for name in data.files}
@@ -898,7 +898,7 @@ def test_forged_and_damaged_monitor_files_in_a_subprocess(tmp_path, monitor_file
 def test_signed_monitor_files(tmp_path, monitor_file, monkeypatch) -> None:
     from forge_monitors import arrays_of, rewrite
 
-    from smarla_logs.monitor_base import load_monitor
+    from smarla_logs.monitors.base import load_monitor
 
     unsigned = monitor_file
     monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
@@ -947,7 +947,7 @@ def fill(disk: Path) -> None:
 
 
 def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
-    from smarla_logs.monitor_base import load_monitor
+    from smarla_logs.monitors.base import load_monitor
 
     logs = write_log(tmp_path / "logs.mcap", [(i, 4, i % 2 == 0) for i in range(20)])
     monitor_path = small_disk / "monitor.npz"

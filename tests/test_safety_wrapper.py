@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitors.smarla import SafetyMonitor
 
 pytestmark = pytest.mark.slow  # records episodes with real agents
 

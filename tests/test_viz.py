@@ -11,7 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitor import SafetyMonitor
+from smarla_logs.monitors.smarla import SafetyMonitor
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 

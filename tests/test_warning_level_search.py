@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smarla_logs.evaluation import warning_level_search as search_module
-from smarla_logs.evaluation.warning_level_search import WarningTrial, search_warning_levels
+from smarla_logs.monitors import warning_level_search as search_module
+from smarla_logs.monitors.warning_level_search import WarningTrial, search_warning_levels
 
 
 class FakeCorpus:

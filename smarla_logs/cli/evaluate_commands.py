@@ -9,8 +9,7 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
-from ..calibration import DEFAULT_FALSE_ALARM_RATE
-from ..settings import DEFAULT_SEED, DEFAULT_TREES, SMARLA
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, SMARLA
 from . import (
     LogPaths,
     app,
@@ -72,7 +71,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     from .. import api
     from ..corpus import load_corpus
     from ..evaluation.comparison import CANDIDATES
-    from ..monitor_base import check_corpus_fits, load_monitor
+    from ..monitors import check_corpus_fits, load_monitor
 
     monitor = load_monitor(monitor_file)
     corpus = load_corpus(logs, allow_mixed_agents=True)

@@ -9,8 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..calibration import DEFAULT_FALSE_ALARM_RATE
-from ..settings import DEFAULT_SEED, SMARLA
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, SMARLA
 from . import (
     LogPaths,
     app,
@@ -328,7 +327,7 @@ def replay(
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
     --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
     from ..corpus import load_corpus
-    from ..monitor_base import load_monitor
+    from ..monitors import load_monitor
     from ..storage import is_url
 
     check_address(backend, address)

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ..settings import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_TRAIN_ON, HYBRID, SMARLA
+from ..monitors import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_TRAIN_ON, HYBRID, SMARLA
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
 # format but read as int64 columns, so record seeds stay below 2**63.

@@ -27,12 +27,20 @@ import pandas as pd
 from sklearn.metrics import roc_auc_score
 
 from ..atomic import save_with
-from ..calibration import DEFAULT_FALSE_ALARM_RATE, calibrate, first_flagged
 from ..corpus import Corpus
-from ..hybrid import BoostedMonitor, provisional_level
-from ..monitor import SafetyMonitor
-from ..settings import DEFAULT_FEATURES, DEFAULT_HOLDOUT, HybridParams
-from ..step_features import STEP, q_statistics
+from ..monitors import (
+    DEFAULT_FALSE_ALARM_RATE,
+    DEFAULT_FEATURES,
+    DEFAULT_HOLDOUT,
+    STEP,
+    BoostedMonitor,
+    HybridParams,
+    SafetyMonitor,
+    calibrate,
+    first_flagged,
+    provisional_level,
+    q_statistics,
+)
 from .decisions import decision_row
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")

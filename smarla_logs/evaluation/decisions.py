@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from ..monitor_base import CRITERIA, RiskCurves
+from ..monitors import CRITERIA, RiskCurves
 from ..replay import alarm_flags, first_alarm_steps
 
 THRESHOLDS = (0.25, 0.5, 0.75)

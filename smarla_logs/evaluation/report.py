@@ -12,14 +12,20 @@ import pandas as pd
 
 from .. import jsonout
 from ..atomic import atomic_write_text, save_with
-from ..calibration import AlarmRule
 from ..corpus import Corpus
-from ..monitor_base import CRITERIA, Monitor, RiskCurves
+from ..monitors import (
+    CRITERIA,
+    AlarmRule,
+    LevelSearch,
+    Monitor,
+    RiskCurves,
+    first_step_above,
+    per_step_curves,
+    plateau_step,
+    rule_warnings,
+)
 from ..replay import first_alarm_steps, pick_examples, rule_flags
-from .curves import first_step_above, per_step_curves, plateau_step
 from .decisions import THRESHOLDS, decision_row, decision_table
-from .level_search import LevelSearch
-from .rule_checks import rule_warnings
 
 COLORS = {"upper": "tab:red", "probability": "tab:blue", "lower": "tab:green"}
 

@@ -6,10 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..calibration import AlarmRule
 from ..corpus import Corpus, local_copy
 from ..logformat.scene import SceneFrame, frames_of_states, read_scenes
-from ..monitor_base import CRITERIA, RiskCurves
+from ..monitors import CRITERIA, AlarmRule, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
 SAFE, WARNING, ALARM = "safe", "warning", "alarm"

@@ -19,9 +19,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ..atomic import replacing
-from ..calibration import AlarmRule
 from ..corpus import Corpus
-from ..monitor_base import CRITERIA
+from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, heading_ticks, shapes, view_of
 

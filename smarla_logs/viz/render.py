@@ -7,9 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import save_with
-from ..calibration import AlarmRule
 from ..evaluation.report import _pyplot
-from ..monitor_base import CRITERIA
+from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, shapes, view_of
 

@@ -22,13 +22,12 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ..abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from ..backends import current
 from ..corpus import Corpus
 from ..errors import MonitorError
-from ..hybrid import BoostedMonitor
-from ..monitor_base import Monitor, Progress, model_class
-from ..settings import HybridParams, Params, SmarlaParams
+from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
+from .base import Monitor, Progress, fit_at_level
+from .settings import HybridParams, Params, SmarlaParams
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0
@@ -67,42 +66,6 @@ class WarningLevelSearch:
         }
 
 
-def fit_default(
-    corpus: Corpus,
-    params: Params | None = None,
-    *,
-    on_trial: Callable[[WarningTrial], None] | None = None,
-    on_progress: Progress | None = None,
-) -> tuple[Monitor, WarningLevelSearch | None]:
-    """A calibrated monitor of the model `params` are for (default: the hybrid's defaults),
-    and the level search it took (None when it took none).
-
-    The design comes first: the hybrid chooses among its designs on the fit episodes, and
-    only a design that reads abstract states, with no d given, searches the level (starting
-    from the level it was judged at, fitted once). SMARLA always reads abstract states: its
-    level is searched when not given. The search's chosen monitor is the one returned."""
-    params = params if params is not None else HybridParams()
-    _check_calibrated(params)
-    if params.d is not None:
-        return fit_at_level(corpus, params, on_progress=on_progress), None
-    known = {}
-    if isinstance(params, HybridParams):
-        monitor = BoostedMonitor.fit(corpus, params, on_progress=on_progress)
-        if monitor.abstraction is None:
-            return monitor, None
-        known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
-    search = search_warning_levels(
-        corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
-    )
-    return search.monitor, search
-
-
-def fit_at_level(corpus: Corpus, params: Params, *, on_progress: Progress | None = None) -> Monitor:
-    """The monitor of the model `params` are for, at their level, fitted and calibrated on
-    the same split."""
-    return model_class(params.model).fit(corpus, params, on_progress=on_progress)
-
-
 def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
     """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
     rule = monitor.rule
@@ -131,7 +94,7 @@ def _score_task(corpus: Corpus, level: tuple[Params, str]):
     return score_level(corpus, params, stage)
 
 
-def _check_calibrated(params: Params) -> None:
+def check_calibrated(params: Params) -> None:
     if params.false_alarm_rate is None or params.holdout <= 0:
         raise MonitorError(
             "choosing a level by early warning needs a false-alarm rate and calibration "
@@ -160,7 +123,7 @@ def search_warning_levels(
     read). `known`: monitors already fitted at some levels (by d), used as those levels'
     trials."""
     params = params if params is not None else SmarlaParams()
-    _check_calibrated(params)
+    check_calibrated(params)
     report = on_trial or (lambda trial: None)
     progress = on_progress or (lambda *_: None)
     distinct = distinct_rows(corpus.q_values)

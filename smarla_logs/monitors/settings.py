@@ -12,8 +12,8 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
+from ..errors import MonitorError
 from .calibration import DEFAULT_FALSE_ALARM_RATE
-from .errors import MonitorError
 from .features import KINDS, PRESENCE, TRAIN_ON
 from .step_features import FEATURE_SETS
 from .step_features import HYBRID as HYBRID_FEATURES

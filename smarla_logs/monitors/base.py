@@ -11,17 +11,18 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from importlib import import_module
 from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
 
-from . import __version__
+from .. import __version__
+from ..backends import current
+from ..corpus import Corpus, local_copy
+from ..errors import MonitorError
 from .abstraction import QIrrelevanceAbstraction, count_states
-from .backends import current
 from .calibration import AlarmRule, calibrate
-from .corpus import Corpus, local_copy
-from .errors import MonitorError
 from .forest import LayoutError
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
@@ -103,6 +104,7 @@ class Monitor(ABC):
 
     Params: ClassVar[type]
     label: ClassVar[str]  # the kind in words, for errors
+    chooses_design: ClassVar[bool] = False  # picks its design on the fit episodes first
     abstraction: QIrrelevanceAbstraction | None  # None where its design reads no abstract states
     _models: ClassVar[dict[str, type[Monitor]]] = {}
 
@@ -204,11 +206,26 @@ def register(*models: str):
     return add
 
 
+# Where each model's class lives, by the `info.model` names of its files: imported by name
+# when first asked for, so this module never imports a model module back (no import cycle).
+MODEL_MODULES = {
+    "smarla": "smarla_logs.monitors.smarla",
+    "hybrid": "smarla_logs.monitors.hybrid",
+    "step": "smarla_logs.monitors.hybrid",
+}
+
+
 def model_class(model: str) -> type[Monitor] | None:
     """The class of monitors whose files say `model` (None for a name no class has)."""
-    from . import hybrid, monitor  # noqa: F401 - each registers its models
-
+    if model not in Monitor._models and model in MODEL_MODULES:
+        import_module(MODEL_MODULES[model])  # its class registers itself
     return Monitor._models.get(model)
+
+
+def fit_at_level(corpus: Corpus, params: Params, *, on_progress: Progress | None = None) -> Monitor:
+    """The monitor of the model `params` are for, at their level, fitted and calibrated on
+    the same split."""
+    return model_class(params.model).fit(corpus, params, on_progress=on_progress)
 
 
 def load_monitor(path: str | Path) -> Monitor:

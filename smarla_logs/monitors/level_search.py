@@ -21,11 +21,11 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ..abstraction import level_for_state_count
 from ..corpus import Corpus
-from ..monitor import SafetyMonitor
-from ..settings import SmarlaParams
+from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step
+from .settings import SmarlaParams
+from .smarla import SafetyMonitor
 
 
 @dataclass

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import DEFAULT_FALSE_ALARM_RATE, FIXED, AlarmRule, too_few_for_budget
 from ..corpus import Corpus
-from ..monitor_base import RiskCurves
+from .base import RiskCurves
+from .calibration import DEFAULT_FALSE_ALARM_RATE, FIXED, AlarmRule, too_few_for_budget
 
 
 def t0_alarm_share(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> float:

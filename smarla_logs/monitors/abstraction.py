@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import MonitorError
+from ..errors import MonitorError
 
 UNSEEN = -1
 

@@ -13,14 +13,11 @@ import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
+from ..backends import forest_jobs, joblib_backend
+from ..corpus import Corpus
+from ..errors import MonitorError
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
-from .backends import forest_jobs, joblib_backend
-from .corpus import Corpus
-from .errors import MonitorError
-from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
-from .forest import TreeEnsemble
-from .incremental import FlatForest, presence_tree_probabilities
-from .monitor_base import (
+from .base import (
     Monitor,
     MonitorInfo,
     Progress,
@@ -32,6 +29,9 @@ from .monitor_base import (
     fit_abstraction,
     register,
 )
+from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
+from .forest import TreeEnsemble
+from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SmarlaParams
 
 

@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .abstraction import UNSEEN
+from .base import CRITERIA, Z
 from .calibration import AlarmRule
 from .features import PRESENCE
-from .monitor_base import CRITERIA, Z
 
 if TYPE_CHECKING:
     from .hybrid import BoostedMonitor
-    from .monitor import SafetyMonitor
+    from .smarla import SafetyMonitor
 
 
 @dataclass(frozen=True)

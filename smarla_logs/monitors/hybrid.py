@@ -12,7 +12,7 @@ A single statistic, the step model alone (on sampled rows, or on every step with
 scikit-learn's defaults) or the model on all features replaces it only where the fit episodes
 show it warns earlier beyond the noise of so many comparisons (`replacement_margin`). Only the
 model on all features reads abstract states, so only it needs a level (`provisional_level`
-until a search, warning_level_search.fit_default, says otherwise). Fits are made cheap in
+until a search, fit_policy.fit, says otherwise). Fits are made cheap in
 boost_fit.py.
 
 Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
@@ -35,6 +35,8 @@ from statistics import NormalDist
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from ..corpus import Corpus
+from ..errors import MonitorError
 from .abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -42,17 +44,7 @@ from .abstraction import (
     level_for_state_count,
     middle_state_count,
 )
-from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
-from .boosting import BoostedTrees
-from .calibration import (
-    AlarmRule,
-    conformal_threshold,
-    episode_maxima,
-    share_left,
-)
-from .corpus import Corpus
-from .errors import MonitorError
-from .monitor_base import (
+from .base import (
     Monitor,
     MonitorInfo,
     Progress,
@@ -62,6 +54,14 @@ from .monitor_base import (
     check_trainable,
     fit_abstraction,
     register,
+)
+from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
+from .boosting import BoostedTrees
+from .calibration import (
+    AlarmRule,
+    conformal_threshold,
+    episode_maxima,
+    share_left,
 )
 from .settings import HybridParams
 from .step_features import (
@@ -101,6 +101,8 @@ def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
 class BoostedMonitor(Monitor):
     """One boosted model on each step's features (and a rule that may combine it with a Q
     statistic): the hybrid, or with feature set "step" the per-step classifier."""
+
+    chooses_design = True
 
     Params = HybridParams
     label = "boosted (hybrid or step)"

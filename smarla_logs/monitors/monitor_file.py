@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write
-from .errors import MonitorError
+from ..atomic import atomic_write
+from ..errors import MonitorError
 
 MONITOR_FORMAT = "smarla-monitor/1"
 MAX_MONITOR_BYTES = 1 << 30  # uncompressed, all members; the paper-size monitors are < 64 MiB
@@ -51,7 +51,7 @@ _ARCHIVE_DAMAGE = (
 def library_versions() -> dict[str, str]:
     import sklearn
 
-    from . import __version__
+    from .. import __version__
 
     return {"smarla_logs": __version__, "sklearn": sklearn.__version__, "numpy": np.__version__}
 

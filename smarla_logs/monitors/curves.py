@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from ..monitor_base import CRITERIA, RiskCurves
+from .base import CRITERIA, RiskCurves
 
 
 def carried_values(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:

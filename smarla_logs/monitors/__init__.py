@@ -1,0 +1,86 @@
+"""What a monitor is and how it is fitted: the public surface of smarla_logs.monitors.
+
+Other packages import these names from here, never the submodules:
+- the interface: Monitor (base of every model), MonitorInfo (its file record), RiskCurves,
+  CRITERIA, load_monitor, check_corpus_fits;
+- the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
+  step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
+- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
+- fitting: fit (the one default policy: design first, the level only for a design that
+  reads abstract states), the level searches (search_warning_levels, search_levels);
+- the alarm rule: AlarmRule, calibrate, rule_warnings; per-step curves for reports.
+
+Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
+and no submodule imports this package back.
+"""
+
+from importlib import import_module
+
+_HOME = {
+    # interface
+    "Monitor": "base",
+    "MonitorInfo": "base",
+    "RiskCurves": "base",
+    "CRITERIA": "base",
+    "Progress": "base",
+    "load_monitor": "base",
+    "check_corpus_fits": "base",
+    "fit_at_level": "base",
+    # models
+    "SafetyMonitor": "smarla",
+    "BoostedMonitor": "hybrid",
+    "Design": "hybrid",
+    "STATISTIC": "hybrid",
+    "provisional_level": "hybrid",
+    "QIrrelevanceAbstraction": "abstraction",
+    "STEP": "step_features",
+    "HYBRID_FEATURES": "settings",
+    "q_statistics": "step_features",
+    "step_features": "step_features",
+    "Risk": "online",
+    # settings
+    "Params": "settings",
+    "SmarlaParams": "settings",
+    "HybridParams": "settings",
+    "params_for": "settings",
+    "SMARLA": "settings",
+    "HYBRID": "settings",
+    "DEFAULT_FEATURES": "settings",
+    "DEFAULT_HOLDOUT": "settings",
+    "DEFAULT_MODEL": "settings",
+    "DEFAULT_SEED": "settings",
+    "DEFAULT_TRAIN_ON": "settings",
+    "DEFAULT_TREES": "settings",
+    # fitting
+    "fit": "fit_policy",
+    "search_warning_levels": "warning_level_search",
+    "WarningLevelSearch": "warning_level_search",
+    "WarningTrial": "warning_level_search",
+    "search_levels": "level_search",
+    "LevelSearch": "level_search",
+    "LevelTrial": "level_search",
+    # the alarm rule
+    "AlarmRule": "calibration",
+    "DEFAULT_FALSE_ALARM_RATE": "calibration",
+    "calibrate": "calibration",
+    "first_flagged": "calibration",
+    "share_left": "calibration",
+    "rule_warnings": "rule_checks",
+    # per-step curves
+    "per_step_curves": "curves",
+    "first_step_above": "curves",
+    "plateau_step": "curves",
+}
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str):
+    if name in _HOME:
+        value = getattr(import_module(f".{_HOME[name]}", __name__), name)
+        globals()[name] = value  # later lookups skip this function
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

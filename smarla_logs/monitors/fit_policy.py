@@ -1,0 +1,47 @@
+"""The one default fit: the design first, the level only for a design that reads abstract states.
+
+The hybrid chooses among its designs on the fit episodes; only a design that reads abstract
+states, with no d given, searches the level (starting from the level it was judged at, fitted
+once). SMARLA always reads abstract states: its level is searched when not given. Every other
+fit (the API's, the comparison's, the reproduction's) goes through `fit`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ..corpus import Corpus
+from .base import Monitor, Progress, fit_at_level, model_class
+from .settings import HybridParams, Params
+from .warning_level_search import (
+    WarningLevelSearch,
+    WarningTrial,
+    check_calibrated,
+    search_warning_levels,
+)
+
+
+def fit(
+    corpus: Corpus,
+    params: Params | None = None,
+    *,
+    on_trial: Callable[[WarningTrial], None] | None = None,
+    on_progress: Progress | None = None,
+) -> tuple[Monitor, WarningLevelSearch | None]:
+    """A calibrated monitor of the model `params` are for (default: the hybrid's defaults),
+    and the level search it took (None when it took none). The search's chosen monitor is
+    the one returned."""
+    params = params if params is not None else HybridParams()
+    check_calibrated(params)
+    if params.d is not None:
+        return fit_at_level(corpus, params, on_progress=on_progress), None
+    known = {}
+    if model_class(params.model).chooses_design:
+        monitor = fit_at_level(corpus, params, on_progress=on_progress)
+        if monitor.abstraction is None:
+            return monitor, None
+        known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
+    search = search_warning_levels(
+        corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
+    )
+    return search.monitor, search
