@@ -121,6 +121,7 @@ def fit(
     trees: int | None = None,
     seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    confidence: float | None = None,
     train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
@@ -129,13 +130,15 @@ def fit(
     level is chosen by calibrated early warning where the monitor's design reads abstract
     states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
     (phases "design" and "level"). features, trees and train_on are SMARLA's settings: given
-    with the hybrid, they are an error, not ignored."""
+    with the hybrid, they are an error, not ignored. confidence None: the marginal rule (the
+    budget on average over calibration draws); C: the budget with probability >= C over the
+    draw (too few safe calibration episodes for it is an error naming how many it needs)."""
     from .monitors import fit as fit_monitor
     from .monitors import rule_warnings
 
     params = params_for(
         model, features=features, trees=trees, train_on=train_on, d=d, seed=seed,
-        false_alarm_rate=false_alarm_rate,
+        false_alarm_rate=false_alarm_rate, confidence=confidence,
     )  # fmt: skip
     corpus = _corpus(logs)
     warnings = []
@@ -422,6 +425,7 @@ def analyse(
     trees: int | None = None,
     seed: int = DEFAULT_SEED,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+    confidence: float | None = None,
     train_on: str | None = None,
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
@@ -454,6 +458,7 @@ def analyse(
                 trees=trees,
                 seed=seed,
                 false_alarm_rate=false_alarm_rate,
+                confidence=confidence,
                 train_on=train_on,
                 on_trial=on_trial,
                 on_progress=on_progress,
@@ -483,7 +488,13 @@ def analyse(
     table = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
     out.mkdir(parents=True, exist_ok=True)
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
-    rule_text = "each monitor's calibrated rule" if threshold is None else f"threshold {threshold}"
+    rule_text = (
+        "each monitor's calibrated rule ("
+        + ("marginal" if confidence is None else f"at {confidence:.0%} confidence")
+        + f", {false_alarm_rate:.1%} false-alarm budget)"
+        if threshold is None
+        else f"threshold {threshold}"
+    )
     lines = [
         "# smarla analysis",
         "",
@@ -494,10 +505,55 @@ def analyse(
         markdown_table(table) if rows else "No case finished.",
         "",
     ]
+    if threshold is None:
+        lines += [
+            f"- {name}: {result.fitted.monitor.rule.guarantee()}"
+            for name, result in results.items()
+        ] + [""]
     lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
     lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     return Analysis(table, results, failed)
+
+
+# -- a new rule for new logs, and whether a monitor still holds ---------------------------------
+def calibrate(
+    monitor: Monitor | str | Path,
+    logs: Logs,
+    out: str | Path | None = None,
+    *,
+    false_alarm_rate: float | None = None,
+    confidence: float | None | str = "keep",
+):
+    """A new alarm rule for `monitor` from every episode of `logs` (their safe episodes set the
+    threshold, their unsafe ones give its recall), the model kept; saved to `out` when given.
+    false_alarm_rate None: the monitor's own budget; confidence "keep": its own (None: the
+    marginal rule). Returns a Recalibration (the new monitor, the rule it replaced, the
+    record the file keeps, warnings, notes such as another agent's logs)."""
+    from .monitors import recalibrate
+
+    recalibrated = recalibrate(
+        _monitor(monitor),
+        _corpus(logs),
+        false_alarm_rate=false_alarm_rate,
+        confidence=confidence,
+    )
+    if out is not None:
+        try:
+            recalibrated.monitor.save(Path(out))
+        except OSError as exc:
+            raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+    return recalibrated
+
+
+def check(monitor: Monitor | str | Path, logs: Logs):
+    """Does `monitor` still hold on `logs`: their safe episodes' false alarms against the
+    budget and the rule's calibration, whether the model still separates, what changed
+    against the training corpus, and a verdict ("holds", "recalibrate", "retrain"). Returns
+    a DriftCheck (`to_dict()` for JSON)."""
+    from .monitors import check_drift
+
+    return check_drift(_monitor(monitor), _corpus(logs, allow_mixed_agents=True))
 
 
 # -- reproduce --------------------------------------------------------------------------------

@@ -260,3 +260,4 @@ def main(argv: list[str] | None = None) -> None:
 from . import record_commands  # noqa: E402,F401,I001
 from . import monitor_commands, evaluate_commands, viz_command  # noqa: E402,F401,I001
 from . import archive_commands  # noqa: E402,F401,I001
+from . import calibrate_commands  # noqa: E402,F401,I001

@@ -292,6 +292,19 @@ def _print_decisions(summary: dict, threshold: float) -> None:
         f"decision step avg {_number(rule['decision_avg'])}, "
         f"remaining avg {_number(rule['remaining_pct_avg'])}%"
     )
+    console.print(f"promise: {summary['alarm_rule']['guarantee']}")
+    measured = summary["false_alarm_check"]
+    if measured is not None:
+        verdict = (
+            ""
+            if measured["budget"] is None
+            else f", {'consistent with' if measured['consistent'] else 'above'} the "
+            f"{measured['budget']:.1%} budget"
+        )
+        console.print(
+            f"false alarms on the {measured['safe']} safe test episodes: {measured['rate']:.1%} "
+            f"(95% interval {measured['low']:.1%}-{measured['high']:.1%}){verdict}"
+        )
     table = Table(title=f"{summary['case']}: the paper's decisions at T={threshold}")
     columns = (
         "criterion",

@@ -29,6 +29,7 @@ from .options import (
     DEFAULT_MODEL_OPTION,
     AddressOption,
     BackendOption,
+    ConfidenceOption,
     FalseAlarmRateOption,
     FixedThresholdOption,
     ForestFeaturesOption,
@@ -56,6 +57,7 @@ def fit_monitor(
     seed: int,
     train_on: str | None,
     false_alarm_rate: float,
+    confidence: float | None = None,
     quiet: bool = False,
 ):
     """api.fit behind a progress bar, then its report and warnings printed (with `quiet`,
@@ -72,6 +74,7 @@ def fit_monitor(
             trees=trees,
             seed=seed,
             false_alarm_rate=false_alarm_rate,
+            confidence=confidence,
             train_on=train_on,
             on_progress=fit_progress_updater(progress),
         )
@@ -123,6 +126,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
         console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
     rule = monitor.rule
     console.print(f"alarm rule: {rule.describe()}")
+    console.print(f"promise: {rule.guarantee()}")
     if rule.calibration_recall is not None:
         left = rule.calibration_remaining_pct
         console.print(
@@ -279,6 +283,7 @@ def train(
     seed: ForestSeedOption = DEFAULT_SEED,
     train_on: ForestTrainOnOption = None,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     backend: BackendOption = None,
     jobs: JobsOption = 1,
@@ -286,8 +291,9 @@ def train(
     quiet: QuietOption = False,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
-    false-alarm budget on the other 30%; without --d, choose the level by early warning
-    where the monitor's design reads abstract states."""
+    false-alarm budget on the other 30% (on average over calibration draws, or with
+    --confidence C for this monitor with probability C); without --d, choose the level by
+    early warning where the monitor's design reads abstract states."""
     from ..corpus import load_corpus
 
     check_model_options(model, features, trees, train_on)
@@ -304,6 +310,7 @@ def train(
             seed=seed,
             train_on=_value(train_on),
             false_alarm_rate=false_alarm_rate,
+            confidence=confidence,
             quiet=quiet,
         )
 
@@ -385,6 +392,7 @@ def analyse(
     seed: ForestSeedOption = DEFAULT_SEED,
     train_on: ForestTrainOnOption = None,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     quiet: QuietOption = False,
 ) -> None:
@@ -411,6 +419,7 @@ def analyse(
             trees=trees,
             seed=seed,
             false_alarm_rate=false_alarm_rate,
+            confidence=confidence,
             train_on=_value(train_on),
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,

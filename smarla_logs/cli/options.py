@@ -131,6 +131,23 @@ FalseAlarmRateOption = Annotated[
 ]
 
 
+def _confidence(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise typer.BadParameter(f"must be a number strictly between 0 and 1, got {value}")
+    return value
+
+
+ConfidenceOption = Annotated[
+    float | None,
+    typer.Option(
+        callback=_confidence,
+        help="the budget with this confidence C over the draw of calibration episodes "
+        "(training-conditional; needs more episodes: docs/monitors.md); default: the marginal "
+        "rule, the budget on average over draws",
+    ),
+]
+
+
 class Backend(StrEnum):
     processes = "processes"
     ray = "ray"

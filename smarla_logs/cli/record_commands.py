@@ -302,8 +302,14 @@ def inspect(
         ),
     ] = False,
 ) -> None:
-    """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
+    """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage; of monitor
+    files (.npz): where each came from and the promise its alarm rule makes."""
     from ..corpus import expand_paths, read_columns
+    from .calibrate_commands import inspect_monitors, is_monitor_file
+
+    if logs and all(is_monitor_file(path) for path in logs) and not check:
+        inspect_monitors(logs, as_json)
+        return
 
     files = expand_paths(logs)
     if not files:

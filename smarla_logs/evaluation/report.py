@@ -16,9 +16,11 @@ from ..corpus import Corpus
 from ..monitors import (
     CRITERIA,
     AlarmRule,
+    FalseAlarms,
     LevelSearch,
     Monitor,
     RiskCurves,
+    false_alarms,
     first_step_above,
     per_step_curves,
     plateau_step,
@@ -200,6 +202,7 @@ class Evaluation:
     table: pd.DataFrame
     marks: pd.DataFrame
     rule_row: dict
+    false_alarm_check: FalseAlarms | None  # the test false-alarm rate against the budget
     warnings: list[str]
     picks: dict[str, int]
     search: LevelSearch | None = None
@@ -213,6 +216,9 @@ class Evaluation:
             "threshold": self.threshold,
             "alarm_rule": self.rule.to_dict() | {"description": self.rule.describe()},
             "rule_decisions": self.rule_row,
+            "false_alarm_check": (
+                None if self.false_alarm_check is None else self.false_alarm_check.to_dict()
+            ),
             "warnings": self.warnings,
             "lag": self.lag,
             "corpus": {
@@ -248,6 +254,7 @@ def evaluate(
     rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
     rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
     rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    measured = false_alarms(rule, rule_row["FP"], rule_row["FP"] + rule_row["TN"])
     level = f"d={monitor.info.d:.4g}, " if monitor.n_states else ""
     return Evaluation(
         monitor=monitor,
@@ -261,6 +268,7 @@ def evaluate(
         table=decision_table(curves, corpus),
         marks=milestones(per_step),
         rule_row=rule_row,
+        false_alarm_check=measured,
         warnings=rule_warnings(rule, curves, corpus, "test episodes"),
         picks=example_episodes(curves, corpus, rule),
         search=search,
@@ -312,8 +320,15 @@ def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
         "",
         f"Rule: {rule.describe()}.",
         "",
+        f"Promise: {rule.guarantee()}.",
+        "",
         markdown_table(pd.DataFrame([e.rule_row])),
         "",
+        *(
+            []
+            if e.false_alarm_check is None
+            else [f"Measured: {e.false_alarm_check.describe('safe test episodes')}.", ""]
+        ),
         *[f"**Warning:** {warning}" + "\n" for warning in e.warnings],
         f"## The paper's decisions at T={threshold} (sticky first alarm)",
         "",

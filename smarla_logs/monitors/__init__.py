@@ -8,7 +8,9 @@ Other packages import these names from here, never the submodules:
 - their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
 - fitting: fit (the one default policy: design first, the level only for a design that
   reads abstract states), the level searches (search_warning_levels, search_levels);
-- the alarm rule: AlarmRule, calibrate, rule_warnings; per-step curves for reports.
+- the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
+  (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibrate.py) and
+  whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports.
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
 and no submodule imports this package back.
@@ -66,6 +68,20 @@ _HOME = {
     "first_flagged": "calibration",
     "share_left": "calibration",
     "rule_warnings": "rule_checks",
+    "calibration_warnings": "rule_checks",
+    "episodes_needed": "calibration",
+    "false_alarm_quantile": "calibration",
+    "MARGINAL": "calibration",
+    "CONFIDENT": "calibration",
+    # the promise measured, a new rule on new logs, does a monitor still hold
+    "false_alarms": "promise",
+    "FalseAlarms": "promise",
+    "clopper_pearson": "promise",
+    "calibration_fit": "promise",
+    "recalibrate": "recalibrate",
+    "Recalibration": "recalibrate",
+    "check_drift": "drift",
+    "DriftCheck": "drift",
     # per-step curves
     "per_step_curves": "curves",
     "first_step_above": "curves",

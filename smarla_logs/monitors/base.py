@@ -8,6 +8,7 @@ files carry in `info.model`.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -22,7 +23,7 @@ from ..backends import current
 from ..corpus import Corpus, local_copy
 from ..errors import MonitorError
 from .abstraction import QIrrelevanceAbstraction, count_states
-from .calibration import AlarmRule, calibrate
+from .calibration import AlarmRule, calibrate, episodes_needed
 from .forest import LayoutError
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
@@ -58,6 +59,13 @@ class MonitorInfo:
     library_version: str = __version__
     model: str = "smarla"  # "smarla" (monitor.py), "hybrid" or "step" (hybrid.py)
     feature_importance: dict = field(default_factory=dict)  # hybrid/step: share of split gain
+    # Each action's Q-value range on the training logs ({"low": [...], "high": [...]}), for
+    # `smarla check` to tell how much of new logs lies outside it; {} in files written before.
+    q_range: dict = field(default_factory=dict)
+    state_dim: int | None = None  # observation size of the training logs (None: not recorded)
+    # `smarla calibrate`'s records, oldest first: the logs that set each new rule, the rule it
+    # replaced (recalibrate.py)
+    recalibrations: list = field(default_factory=list)
 
     @classmethod
     def of(cls, corpus: Corpus, **learned) -> MonitorInfo:
@@ -71,8 +79,27 @@ class MonitorInfo:
             corpus_fingerprint=corpus.fingerprint(),
             train_episodes=corpus.n_episodes,
             train_unsafe=int(corpus.unsafe.sum()),
+            q_range=q_range_of(corpus),
+            state_dim=meta.state_dim,
             **learned,
         )
+
+    @property
+    def last_agent_sha256(self) -> str:
+        """The agent of the logs that set the rule now in force (training or recalibration)."""
+        if self.recalibrations:
+            return self.recalibrations[-1]["agent_sha256"]
+        return self.agent_sha256
+
+
+def q_range_of(corpus: Corpus) -> dict:
+    """Each action's Q-value range over the corpus's steps."""
+    if corpus.n_steps == 0:
+        return {}
+    return {
+        "low": [float(v) for v in corpus.q_values.min(axis=0)],
+        "high": [float(v) for v in corpus.q_values.max(axis=0)],
+    }
 
 
 @dataclass
@@ -185,12 +212,14 @@ class Monitor(ABC):
         return monitor
 
     # -- shared by the fits -----------------------------------------------------------------
-    def _calibrated(self, held_out: Corpus, statistic: str, rate: float) -> None:
+    def _calibrated(
+        self, held_out: Corpus, statistic: str, rate: float, confidence: float | None = None
+    ) -> None:
         """Calibrates its rule on `held_out` (episodes its model never saw)."""
         curves = self.risk_curves(held_out)
         self.calibration_curves = curves
         rule = calibrate(
-            curves.value(statistic), held_out.offsets, held_out.unsafe, rate, statistic
+            curves.value(statistic), held_out.offsets, held_out.unsafe, rate, statistic, confidence
         )
         self.info = replace(self.info, alarm_rule=rule.to_dict())
 
@@ -290,6 +319,27 @@ def check_trainable(corpus: Corpus, calibrating: bool) -> bool:
             f"({int(labels.sum())} unsafe, {int((~labels).sum())} safe; each needs >= 2)"
         )
     return bool(can_split)
+
+
+def check_calibration_size(corpus: Corpus, params: Params) -> None:
+    """With a confidence, the split's safe calibration episodes must be enough for a finite
+    threshold; refused before any fit, naming how many are needed. (The marginal rule with
+    too few is warned of, rule_checks.py, as it always was.)"""
+    if params.confidence is None or params.false_alarm_rate is None or params.holdout <= 0:
+        return
+    rate, confidence = params.false_alarm_rate, params.confidence
+    _, calibration = corpus.split(params.holdout, params.seed)
+    n_safe = int((~corpus.unsafe[calibration]).sum())
+    needed = episodes_needed(rate, confidence)
+    if n_safe < needed:
+        total_safe = int((~corpus.unsafe).sum())
+        in_all = math.ceil(needed / params.holdout)
+        raise MonitorError(
+            f"{corpus.files[0]}: a {rate:.1%} false-alarm budget at {confidence:.0%} confidence "
+            f"needs {needed} safe calibration episodes; the {params.holdout:.0%} calibration "
+            f"share of these logs holds {n_safe} (of {total_safe} safe): record about "
+            f"{in_all} safe episodes, or lower --confidence or raise --false-alarm-rate"
+        )
 
 
 def check_level(corpus: Corpus, d: float) -> None:

@@ -7,6 +7,16 @@ ceil((n+1)(1-A))-th smallest of those n maxima. A new episode alarms at its firs
 statistic exceeds tau (strictly). For a safe episode exchangeable with the calibration episodes,
 P(its maximum > tau) <= A: at most a share A of safe episodes ever alarms. With fewer than
 1/A - 1 safe calibration episodes that rank does not exist and the rule never alarms (tau = inf).
+That promise is marginal: it holds on average over the draw of calibration episodes, and the
+monitor in hand, calibrated on one draw, may sit above it.
+
+With a confidence C (training-conditional split conformal, Vovk 2012): tau is the k-th smallest
+maximum with k the smallest rank such that P(false-alarm rate > A) <= 1 - C over the draw of
+the n calibration episodes. For continuous scores the rule's false-alarm rate is
+1 - F(k-th order statistic), and F(k-th order statistic) ~ Beta(k, n - k + 1), so
+P(rate > A) = P(Beta(k, n-k+1) < 1 - A) = P(Binomial(n, 1 - A) >= k). Ties (discrete scores)
+only lower the rate under a strict `>`. The rank exists only while k <= n, that is
+(1 - A)^n <= 1 - C: 5% at 0.9 needs 45 safe calibration episodes (`episodes_needed`).
 
 Strict `>` matters: forest scores are discrete, and a prefix that every episode shares has one
 score for all of them; `>=` would let that one value alarm on every episode.
@@ -21,6 +31,7 @@ import numpy as np
 
 CALIBRATED, FIXED = "calibrated", "fixed"
 DEFAULT_FALSE_ALARM_RATE = 0.05
+MARGINAL, CONFIDENT = "marginal", "confident"  # the guarantee a calibrated rule gives
 
 
 @dataclass(frozen=True)
@@ -33,6 +44,12 @@ class AlarmRule:
     calibration_safe: int = 0
     calibration_recall: float | None = None  # share of unsafe calibration episodes caught
     calibration_remaining_pct: float | None = None  # mean % of a caught episode left at alarm
+    # None: the marginal rule (the budget on average over calibration draws); C: the budget
+    # holds with probability >= C over the draw (training-conditional)
+    confidence: float | None = None
+    # ROC AUC of episode maxima, unsafe against safe, on the calibration episodes (how well the
+    # model separates them, for `smarla check` to compare new logs with)
+    calibration_auc: float | None = None
 
     @classmethod
     def fixed(cls, threshold: float = 0.5, statistic: str = "upper") -> AlarmRule:
@@ -41,6 +58,13 @@ class AlarmRule:
     def fires(self, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values)
         return values > self.threshold if self.kind == CALIBRATED else values >= self.threshold
+
+    @property
+    def guarantee_kind(self) -> str | None:
+        """MARGINAL or CONFIDENT for a calibrated rule, None for a fixed one."""
+        if self.kind == FIXED:
+            return None
+        return MARGINAL if self.confidence is None else CONFIDENT
 
     def describe(self) -> str:
         if self.kind == FIXED:
@@ -51,40 +75,141 @@ class AlarmRule:
             tau = f"{self.statistic[1:]} < {-self.threshold:.4f}"
         else:
             tau = f"{self.statistic} > {self.threshold:.4f}"
+        which = (
+            "marginal rule" if self.confidence is None else f"at {self.confidence:.0%} confidence"
+        )
         return (
-            f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget on "
-            f"{self.calibration_safe} safe of {self.calibration_episodes} calibration episodes"
+            f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget ({which}) "
+            f"on {self.calibration_safe} safe of {self.calibration_episodes} calibration episodes"
+        )
+
+    def guarantee(self) -> str:
+        """The promise in words: the budget, marginal or with confidence C, the calibration
+        size it rests on."""
+        if self.kind == FIXED:
+            return (
+                f"none: the paper's fixed threshold ({self.statistic} >= {self.threshold:g}) "
+                "promises no false-alarm rate"
+            )
+        size = f"{self.calibration_safe} safe calibration episodes"
+        if math.isinf(self.threshold):
+            return f"none: {size} are too few for a {self.false_alarm_rate:.1%} budget"
+        if self.confidence is None:
+            return (
+                f"on average over the draw of calibration episodes, at most "
+                f"{self.false_alarm_rate:.1%} of safe episodes from the same source alarm "
+                f"(marginal split-conformal guarantee, {size}; the monitor in hand may sit "
+                "above it: --confidence makes it hold for this one)"
+            )
+        return (
+            f"with {self.confidence:.0%} confidence over the draw of calibration episodes, at "
+            f"most {self.false_alarm_rate:.1%} of safe episodes from the same source alarm "
+            f"(training-conditional split conformal, {size})"
         )
 
     def to_dict(self) -> dict:
         record = asdict(self)
         record["threshold"] = None if math.isinf(self.threshold) else self.threshold  # JSON
+        record["guarantee"] = self.guarantee()  # for a reader of the file; derived, not read
         return record
 
     @classmethod
     def from_dict(cls, record: dict) -> AlarmRule:
         record = dict(record)
+        record.pop("guarantee", None)
         threshold = math.inf if record["threshold"] is None else record["threshold"]
         if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
             raise ValueError(f"alarm threshold must be a number, got {threshold!r}")
         if math.isnan(threshold):
             raise ValueError("alarm threshold is NaN: the rule would never fire")
         record["threshold"] = float(threshold)
+        confidence = record.get("confidence")
+        if confidence is not None and not (
+            isinstance(confidence, (int, float)) and 0 < confidence < 1
+        ):
+            raise ValueError(f"alarm rule confidence must be in (0, 1), got {confidence!r}")
         return cls(**record)
 
 
-def too_few_for_budget(n_safe: int, rate: float) -> bool:
-    """True when the conformal rank ceil((n+1)(1-A)) exceeds n: no finite threshold exists."""
-    return math.ceil((n_safe + 1) * (1 - rate)) > n_safe
+def check_confidence(confidence: float | None) -> None:
+    if confidence is not None and not (
+        not isinstance(confidence, bool)
+        and isinstance(confidence, (int, float))
+        and 0 < confidence < 1
+    ):
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
 
-def conformal_threshold(safe_maxima: np.ndarray, rate: float) -> float:
-    """The ceil((n+1)(1-A))-th smallest safe maximum, or inf when n is too small for A."""
+def marginal_rank(n_safe: int, rate: float) -> int:
+    """ceil((n+1)(1-A)): the rank of the marginal rule (n+1 when no finite one exists)."""
+    return max(math.ceil((n_safe + 1) * (1 - rate)), 1)
+
+
+def confident_rank(n_safe: int, rate: float, confidence: float) -> int:
+    """The smallest k with P(Binomial(n, 1-A) >= k) <= 1 - C (n+1 when no k <= n does)."""
+    from scipy.stats import binom
+
+    ranks = np.arange(1, n_safe + 1)
+    # binom.sf(k - 1) = P(X >= k); it falls as k grows, so the first k that passes is the one
+    passing = np.flatnonzero(binom.sf(ranks - 1, n_safe, 1 - rate) <= 1 - confidence)
+    return int(ranks[passing[0]]) if len(passing) else n_safe + 1
+
+
+def threshold_rank(n_safe: int, rate: float, confidence: float | None = None) -> int:
+    """The order statistic of the safe maxima that is the threshold (n+1: none is)."""
+    if confidence is None:
+        return marginal_rank(n_safe, rate)
+    return confident_rank(n_safe, rate, confidence)
+
+
+def episodes_needed(rate: float, confidence: float | None = None) -> int:
+    """The fewest safe calibration episodes with a finite threshold: 1/A - 1 rounded up for
+    the marginal rule, log(1-C)/log(1-A) rounded up with confidence C."""
+    if confidence is None:
+        n = max(math.ceil(1 / rate - 1), 1)
+    else:
+        n = max(math.ceil(math.log(1 - confidence) / math.log(1 - rate) - 1e-12), 1)
+    while threshold_rank(n, rate, confidence) > n:  # guards the float rounding above
+        n += 1
+    while n > 1 and threshold_rank(n - 1, rate, confidence) <= n - 1:
+        n -= 1
+    return n
+
+
+def too_few_for_budget(n_safe: int, rate: float, confidence: float | None = None) -> bool:
+    """True when the threshold's rank exceeds n: no finite threshold exists."""
+    return threshold_rank(n_safe, rate, confidence) > n_safe
+
+
+def conformal_threshold(
+    safe_maxima: np.ndarray, rate: float, confidence: float | None = None
+) -> float:
+    """The threshold_rank-th smallest safe maximum, or inf when n is too small for A (and C)."""
     n = len(safe_maxima)
-    rank = math.ceil((n + 1) * (1 - rate))
+    rank = threshold_rank(n, rate, confidence)
     if rank > n:
         return math.inf
-    return float(np.sort(safe_maxima)[max(rank, 1) - 1])
+    return float(np.sort(safe_maxima)[rank - 1])
+
+
+def false_alarm_quantile(n_safe: int, rate: float, confidence: float | None, q: float) -> float:
+    """The q-quantile, over calibration draws, of the rule's false-alarm rate on new safe
+    episodes (continuous scores): Beta(n + 1 - k, k) for rank k; 1.0 when no rank exists."""
+    from scipy.stats import beta
+
+    rank = threshold_rank(n_safe, rate, confidence)
+    if rank > n_safe:
+        return 1.0
+    return float(beta.ppf(q, n_safe + 1 - rank, rank))
+
+
+def episode_auc(maxima: np.ndarray, unsafe: np.ndarray) -> float | None:
+    """ROC AUC of episode maxima, unsafe against safe (None without both)."""
+    if unsafe.all() or not unsafe.any():
+        return None
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(unsafe, maxima))
 
 
 def episode_maxima(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -118,12 +243,15 @@ def calibrate(
     unsafe: np.ndarray,
     rate: float,
     statistic: str,
+    confidence: float | None = None,
 ) -> AlarmRule:
-    """The calibrated rule from per-step statistics of the calibration episodes."""
+    """The calibrated rule from per-step statistics of the calibration episodes: marginal, or
+    with `confidence` the training-conditional one."""
     if not 0 < rate < 1:
         raise ValueError(f"false-alarm rate must be in (0, 1), got {rate}")
+    check_confidence(confidence)
     maxima = episode_maxima(values, offsets)
-    tau = conformal_threshold(maxima[~unsafe], rate)
+    tau = conformal_threshold(maxima[~unsafe], rate, confidence)
     caught = unsafe & (maxima > tau)
     recall = float(caught.mean() / unsafe.mean()) if unsafe.any() else None
     remaining = None
@@ -138,4 +266,6 @@ def calibrate(
         calibration_safe=int((~unsafe).sum()),
         calibration_recall=recall,
         calibration_remaining_pct=remaining,
+        confidence=None if confidence is None else float(confidence),
+        calibration_auc=episode_auc(maxima, unsafe),
     )

@@ -11,7 +11,14 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..corpus import Corpus
-from .base import Monitor, Progress, fit_at_level, model_class
+from .base import (
+    Monitor,
+    Progress,
+    check_calibration_size,
+    check_trainable,
+    fit_at_level,
+    model_class,
+)
 from .settings import HybridParams, Params
 from .warning_level_search import (
     WarningLevelSearch,
@@ -33,6 +40,8 @@ def fit(
     the one returned."""
     params = params if params is not None else HybridParams()
     check_calibrated(params)
+    check_trainable(corpus, calibrating=True)
+    check_calibration_size(corpus, params)  # before any fit: a confidence may need more
     if params.d is not None:
         return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}

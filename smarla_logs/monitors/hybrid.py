@@ -49,6 +49,7 @@ from .base import (
     MonitorInfo,
     Progress,
     RiskCurves,
+    check_calibration_size,
     check_corpus_fits,
     check_level,
     check_trainable,
@@ -145,6 +146,7 @@ class BoostedMonitor(Monitor):
             feature_set=HYBRID if self.info.model == "hybrid" else STEP,
             seed=self.info.seed,
             false_alarm_rate=self.rule.false_alarm_rate,
+            confidence=self.rule.confidence,
         )
 
     # -- training -------------------------------------------------------------------------
@@ -160,6 +162,7 @@ class BoostedMonitor(Monitor):
         feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
         calibrating = rate is not None and params.holdout > 0
         check_trainable(corpus, calibrating)
+        check_calibration_size(corpus, params)
         if feature_set == HYBRID:
             if d is None and not params.choose:
                 raise MonitorError("the hybrid monitor needs an abstraction level d")
@@ -176,7 +179,7 @@ class BoostedMonitor(Monitor):
             corpus.subset(fit_part), replace(params, d=d), on_progress=on_progress
         )
         model._params = params
-        model._calibrated(corpus.subset(calibration), statistic, rate)
+        model._calibrated(corpus.subset(calibration), statistic, rate, params.confidence)
         model.info = replace(
             model.info,
             holdout_report={

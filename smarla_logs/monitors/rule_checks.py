@@ -6,7 +6,20 @@ import numpy as np
 
 from ..corpus import Corpus
 from .base import RiskCurves
-from .calibration import DEFAULT_FALSE_ALARM_RATE, FIXED, AlarmRule, too_few_for_budget
+from .calibration import (
+    DEFAULT_FALSE_ALARM_RATE,
+    FIXED,
+    AlarmRule,
+    episodes_needed,
+    false_alarm_quantile,
+    too_few_for_budget,
+)
+
+# Below this share of unsafe calibration episodes caught, the rule's recall is warned of.
+LOW_RECALL = 0.5
+# The confidence at which a marginal rule's calibration size is judged: with fewer safe
+# calibration episodes than a 90%-confident rule needs, the budget is a promise on average only.
+SIZE_CONFIDENCE = 0.9
 
 
 def t0_alarm_share(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> float:
@@ -41,11 +54,40 @@ def rule_warnings(rule: AlarmRule, curves: RiskCurves, corpus: Corpus, where: st
                 else ""
             )
         )
-    if rule.kind != FIXED and too_few_for_budget(rule.calibration_safe, budget):
-        needed = int(np.ceil(1 / budget - 1))
-        warnings.append(
-            f"only {rule.calibration_safe} safe calibration episodes: a {budget:.0%} budget "
+    if rule.kind == FIXED:
+        return warnings
+    return warnings + calibration_warnings(rule)
+
+
+def calibration_warnings(rule: AlarmRule) -> list[str]:
+    """What the calibration itself says about a calibrated rule: a set too small for the
+    budget (no threshold, or one whose rate is a loose draw), a rule that misses most unsafe
+    calibration episodes."""
+    budget, n_safe, confidence = rule.false_alarm_rate, rule.calibration_safe, rule.confidence
+    if too_few_for_budget(n_safe, budget, confidence):
+        needed = episodes_needed(budget, confidence)
+        which = "" if confidence is None else f" at {confidence:.0%} confidence"
+        return [
+            f"only {n_safe} safe calibration episodes: a {budget:.0%} budget{which} "
             f"needs at least {needed}, so the rule never alarms; record more episodes or raise "
             "--false-alarm-rate"
+        ]
+    warnings = []
+    sure = episodes_needed(budget, SIZE_CONFIDENCE)
+    if confidence is None and n_safe < sure:
+        tail = false_alarm_quantile(n_safe, budget, None, SIZE_CONFIDENCE)
+        warnings.append(
+            f"only {n_safe} safe calibration episodes: the {budget:.0%} budget holds on "
+            f"average over calibration draws, and one monitor in ten calibrated on so few has "
+            f"a false-alarm rate above {tail:.1%}; {sure} would let --confidence "
+            f"{SIZE_CONFIDENCE:g} promise the budget for this monitor"
+        )
+    recall = rule.calibration_recall
+    if recall is not None and recall < LOW_RECALL:
+        unsafe = rule.calibration_episodes - n_safe
+        warnings.append(
+            f"the rule catches {recall:.0%} of the {unsafe} unsafe calibration episodes "
+            f"(under {LOW_RECALL:.0%}): at a {budget:.0%} budget it misses most of them; more "
+            "training episodes, a larger budget or another model may help"
         )
     return warnings

@@ -36,8 +36,10 @@ class SmarlaParams:
     """SMARLA's fit: the abstraction level d, the forest, the split and the rule.
 
     With a false-alarm rate (the default) the `holdout` share of episodes calibrates the rule on
-    `statistic`; with false_alarm_rate=None (the paper) the forest is refitted on every episode
-    (refit=False keeps the split's, as the paper's level search needs) and alarms at the fixed
+    `statistic` (marginal, or with `confidence` C the budget holds with probability >= C over
+    the draw of calibration episodes: calibration.py); with false_alarm_rate=None (the paper)
+    the forest is refitted on every episode (refit=False keeps the split's, as the paper's
+    level search needs) and alarms at the fixed
     `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule.
     prefixes_per_episode (train_on="prefixes"): at most this many of each episode's distinct
     prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
@@ -50,6 +52,7 @@ class SmarlaParams:
     seed: int = DEFAULT_SEED
     holdout: float = DEFAULT_HOLDOUT
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
     statistic: str = "upper"
     prefixes_per_episode: int | None = None
     refit: bool = True
@@ -78,6 +81,7 @@ class HybridParams:
     seed: int = DEFAULT_SEED
     holdout: float = DEFAULT_HOLDOUT
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
     choose: bool = True
 
     model = HYBRID
@@ -144,6 +148,12 @@ def _check_common(params: Params) -> None:
     rate = params.false_alarm_rate
     if rate is not None and not (_is_number(rate) and 0 < rate < 1):
         raise MonitorError(f"false-alarm rate must be in (0, 1), got {rate}")
+    confidence = params.confidence
+    if confidence is not None:
+        if not (_is_number(confidence) and 0 < confidence < 1):
+            raise MonitorError(f"confidence must be in (0, 1), got {confidence!r}")
+        if rate is None:
+            raise MonitorError("a confidence needs a false-alarm rate (the budget it is about)")
 
 
 def _one_of(name: str, value, allowed) -> None:

@@ -23,6 +23,7 @@ from .base import (
     Progress,
     RiskCurves,
     Z,
+    check_calibration_size,
     check_corpus_fits,
     check_level,
     check_trainable,
@@ -83,6 +84,7 @@ class SafetyMonitor(Monitor):
             on_progress("design", 0, 1, "fitting the forest")
         calibrating = params.false_alarm_rate is not None and params.holdout > 0
         can_split = check_trainable(corpus, calibrating)
+        check_calibration_size(corpus, params)
         check_level(corpus, params.d)
         if not (params.holdout > 0 and can_split):
             return cls._fit_on(corpus, params)
@@ -102,7 +104,9 @@ class SafetyMonitor(Monitor):
         if calibrating or not params.refit:
             model.info = replace(model.info, holdout_report=report)
             if calibrating:
-                model._calibrated(held_out, params.statistic, params.false_alarm_rate)
+                model._calibrated(
+                    held_out, params.statistic, params.false_alarm_rate, params.confidence
+                )
             return model
         monitor = cls._fit_on(corpus, params)
         monitor.info = replace(monitor.info, holdout_report=report)
@@ -128,6 +132,7 @@ class SafetyMonitor(Monitor):
             train_on=self.info.train_on,
             seed=self.info.seed,
             false_alarm_rate=rule.false_alarm_rate,
+            confidence=rule.confidence,
             statistic=rule.statistic,
         )
 

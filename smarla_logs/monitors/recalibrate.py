@@ -1,0 +1,142 @@
+"""A new alarm rule for a fitted monitor from new logs, the model kept (`smarla calibrate`).
+
+For a new version of the agent or a changed environment: the model may still rank episodes
+well while its threshold belongs to the logs it was calibrated on. The new logs' safe
+episodes set the threshold (the same split-conformal rule as a fit, calibration.py), their
+unsafe ones give the recall it reports. The guarantee then speaks of episodes from the new
+logs' source, and needs episodes the model never saw: the monitor's own training logs are
+refused (as a whole: the corpus fingerprint; a part of them cannot be told apart).
+
+The new file records the logs that calibrated it (file digests, agent, counts) and the rule it
+replaced, in `info.recalibrations` (oldest first).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from ..corpus import Corpus
+from ..errors import MonitorError
+from .base import Monitor, check_corpus_fits
+from .calibration import (
+    DEFAULT_FALSE_ALARM_RATE,
+    FIXED,
+    AlarmRule,
+    calibrate,
+    check_confidence,
+    episodes_needed,
+)
+from .rule_checks import rule_warnings
+
+KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
+
+
+@dataclass
+class Recalibration:
+    monitor: Monitor  # the same model with the new rule (its record says where it came from)
+    previous: AlarmRule
+    record: dict  # what was appended to info.recalibrations
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # said, not warned of (another agent)
+
+    @property
+    def rule(self) -> AlarmRule:
+        return self.monitor.rule
+
+
+def check_readable(monitor: Monitor, corpus: Corpus) -> None:
+    """Logs the monitor can read: episodes of its case, its action count, its observation size
+    (where its file records one), finite Q-values; one MonitorError line otherwise."""
+    info = monitor.info
+    check_corpus_fits(corpus, info.case, info.n_actions)
+    state_dim = corpus.metadata[0].state_dim
+    if info.state_dim is not None and state_dim != info.state_dim:
+        raise MonitorError(
+            f"{corpus.files[0]}: observations of size {state_dim}, the monitor's training logs "
+            f"had {info.state_dim}: it cannot read these logs"
+        )
+
+
+def file_digest(path: str) -> str | None:
+    """The sha256 of a local file (None for a URL: read remotely, not hashed here)."""
+    local = Path(path)
+    if not local.is_file():
+        return None
+    with open(local, "rb") as stream:
+        return hashlib.file_digest(stream, "sha256").hexdigest()
+
+
+def recalibrate(
+    monitor: Monitor,
+    corpus: Corpus,
+    *,
+    false_alarm_rate: float | None = None,
+    confidence: float | None | str = KEEP,
+) -> Recalibration:
+    """`monitor` with a rule calibrated on every episode of `corpus` (its safe ones set the
+    threshold). false_alarm_rate None: the monitor's own budget (5% for a fixed rule);
+    confidence KEEP: the monitor's own (None: the marginal rule; C: with confidence C)."""
+    previous = monitor.rule
+    rate = false_alarm_rate
+    if rate is None:
+        rate = previous.false_alarm_rate if previous.kind != FIXED else DEFAULT_FALSE_ALARM_RATE
+    if not (isinstance(rate, int | float) and not isinstance(rate, bool) and 0 < rate < 1):
+        raise MonitorError(f"false-alarm rate must be in (0, 1), got {rate!r}")
+    if confidence == KEEP:
+        confidence = previous.confidence
+    try:
+        check_confidence(confidence)
+    except ValueError as exc:
+        raise MonitorError(str(exc)) from None
+    check_readable(monitor, corpus)
+    info = monitor.info
+    if corpus.fingerprint() == info.corpus_fingerprint:
+        raise MonitorError(
+            f"{corpus.files[0]}: these are the logs the monitor's model was fitted on; "
+            "calibrate on episodes it never saw"
+        )
+    n_safe = int((~corpus.unsafe).sum())
+    needed = episodes_needed(rate, confidence)
+    if n_safe < needed:
+        which = "" if confidence is None else f" at {confidence:.0%} confidence"
+        raise MonitorError(
+            f"{corpus.files[0]}: {n_safe} safe episodes; a {rate:.1%} false-alarm "
+            f"budget{which} needs at least {needed} to calibrate on"
+        )
+    curves = monitor.risk_curves(corpus)
+    statistic = previous.statistic
+    rule = calibrate(
+        curves.value(statistic), corpus.offsets, corpus.unsafe, rate, statistic, confidence
+    )
+    meta = corpus.metadata[0]
+    record = {
+        "logs": [{"file": str(path), "sha256": file_digest(path)} for path in corpus.files],
+        "agent_sha256": meta.agent_sha256,
+        "agent_name": meta.agent_name,
+        "corpus_fingerprint": corpus.fingerprint(),
+        "episodes": corpus.n_episodes,
+        "safe": n_safe,
+        "unsafe": int(corpus.unsafe.sum()),
+        "replaced_rule": previous.to_dict(),
+    }
+    recalibrated = copy.copy(monitor)
+    recalibrated.info = replace(
+        info,
+        alarm_rule=rule.to_dict(),
+        recalibrations=[*info.recalibrations, record],
+    )
+    recalibrated._params = None  # its settings are now what its file says
+    recalibrated.calibration_curves = curves
+    notes = []
+    if meta.agent_sha256 != info.last_agent_sha256:
+        notes.append(
+            f"these logs were recorded with agent {meta.agent_name} ({meta.agent_sha256[:12]}), "
+            f"the rule they replace was calibrated on agent {info.last_agent_sha256[:12]}: the "
+            "new rule is for the new agent (its model was trained on "
+            f"{info.agent_sha256[:12]})"
+        )
+    warnings = rule_warnings(rule, curves, corpus, "calibration episodes")
+    return Recalibration(recalibrated, previous, record, warnings, notes)
