@@ -434,6 +434,7 @@ def analyse(
     """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
     visualise. A case that fails is reported in `failed` and the others go on."""
     from .evaluation.report import markdown_table, write_report
+    from .monitors.calibration import percent
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
@@ -490,7 +491,7 @@ def analyse(
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
     rule_text = (
         "each monitor's calibrated rule ("
-        + ("marginal" if confidence is None else f"at {confidence:.0%} confidence")
+        + ("marginal" if confidence is None else f"at {percent(confidence)} confidence")
         + f", {false_alarm_rate:.1%} false-alarm budget)"
         if threshold is None
         else f"threshold {threshold}"

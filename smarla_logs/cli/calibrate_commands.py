@@ -4,6 +4,7 @@ is api.calibrate, api.check and the monitor's own record."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -19,6 +20,12 @@ MonitorArgument = Annotated[
 ]
 
 
+def _open_share(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise typer.BadParameter(f"must be a number strictly between 0 and 1, got {value}")
+    return value
+
+
 @app.command()
 def calibrate(
     monitor_file: MonitorArgument,
@@ -27,11 +34,7 @@ def calibrate(
     false_alarm_rate: Annotated[
         float | None,
         typer.Option(
-            min=0.0,
-            max=1.0,
-            min_open=True,
-            max_open=True,
-            help="false-alarm budget A [default: the monitor's own]",
+            callback=_open_share, help="false-alarm budget A [default: the monitor's own]"
         ),
     ] = None,
     confidence: ConfidenceOption = None,

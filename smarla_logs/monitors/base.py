@@ -23,7 +23,7 @@ from ..backends import current
 from ..corpus import Corpus, local_copy
 from ..errors import MonitorError
 from .abstraction import QIrrelevanceAbstraction, count_states
-from .calibration import AlarmRule, calibrate, episodes_needed
+from .calibration import AlarmRule, calibrate, episodes_needed, percent
 from .forest import LayoutError
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
@@ -335,10 +335,11 @@ def check_calibration_size(corpus: Corpus, params: Params) -> None:
         total_safe = int((~corpus.unsafe).sum())
         in_all = math.ceil(needed / params.holdout)
         raise MonitorError(
-            f"{corpus.files[0]}: a {rate:.1%} false-alarm budget at {confidence:.0%} confidence "
-            f"needs {needed} safe calibration episodes; the {params.holdout:.0%} calibration "
-            f"share of these logs holds {n_safe} (of {total_safe} safe): record about "
-            f"{in_all} safe episodes, or lower --confidence or raise --false-alarm-rate"
+            f"{corpus.files[0]}: a {rate:.1%} false-alarm budget at {percent(confidence)} "
+            f"confidence needs {needed} safe calibration episodes; the "
+            f"{params.holdout:.0%} calibration share of these logs holds {n_safe} (of "
+            f"{total_safe} safe): record about {in_all} safe episodes, or lower --confidence "
+            "or raise --false-alarm-rate"
         )
 
 

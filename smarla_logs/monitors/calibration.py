@@ -76,7 +76,9 @@ class AlarmRule:
         else:
             tau = f"{self.statistic} > {self.threshold:.4f}"
         which = (
-            "marginal rule" if self.confidence is None else f"at {self.confidence:.0%} confidence"
+            "marginal rule"
+            if self.confidence is None
+            else f"at {percent(self.confidence)} confidence"
         )
         return (
             f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget ({which}) "
@@ -96,13 +98,12 @@ class AlarmRule:
             return f"none: {size} are too few for a {self.false_alarm_rate:.1%} budget"
         if self.confidence is None:
             return (
-                f"on average over the draw of calibration episodes, at most "
-                f"{self.false_alarm_rate:.1%} of safe episodes from the same source alarm "
-                f"(marginal split-conformal guarantee, {size}; the monitor in hand may sit "
-                "above it: --confidence makes it hold for this one)"
+                f"on average over calibration draws, at most {self.false_alarm_rate:.1%} of "
+                f"safe episodes from the same source alarm (marginal split conformal, {size}; "
+                "this monitor's own rate may be above it: --confidence C bounds it)"
             )
         return (
-            f"with {self.confidence:.0%} confidence over the draw of calibration episodes, at "
+            f"with {percent(self.confidence)} confidence over the draw of calibration episodes, at "
             f"most {self.false_alarm_rate:.1%} of safe episodes from the same source alarm "
             f"(training-conditional split conformal, {size})"
         )
@@ -129,6 +130,11 @@ class AlarmRule:
         ):
             raise ValueError(f"alarm rule confidence must be in (0, 1), got {confidence!r}")
         return cls(**record)
+
+
+def percent(share: float) -> str:
+    """A confidence as a percentage without rounding it up to 100% (0.999: "99.9%")."""
+    return f"{share * 100:.4g}%"
 
 
 def check_confidence(confidence: float | None) -> None:

@@ -28,6 +28,7 @@ from .calibration import (
     calibrate,
     check_confidence,
     episodes_needed,
+    percent,
 )
 from .rule_checks import rule_warnings
 
@@ -101,7 +102,7 @@ def recalibrate(
     n_safe = int((~corpus.unsafe).sum())
     needed = episodes_needed(rate, confidence)
     if n_safe < needed:
-        which = "" if confidence is None else f" at {confidence:.0%} confidence"
+        which = "" if confidence is None else f" at {percent(confidence)} confidence"
         raise MonitorError(
             f"{corpus.files[0]}: {n_safe} safe episodes; a {rate:.1%} false-alarm "
             f"budget{which} needs at least {needed} to calibrate on"

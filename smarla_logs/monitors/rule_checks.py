@@ -12,6 +12,7 @@ from .calibration import (
     AlarmRule,
     episodes_needed,
     false_alarm_quantile,
+    percent,
     too_few_for_budget,
 )
 
@@ -66,7 +67,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
     budget, n_safe, confidence = rule.false_alarm_rate, rule.calibration_safe, rule.confidence
     if too_few_for_budget(n_safe, budget, confidence):
         needed = episodes_needed(budget, confidence)
-        which = "" if confidence is None else f" at {confidence:.0%} confidence"
+        which = "" if confidence is None else f" at {percent(confidence)} confidence"
         return [
             f"only {n_safe} safe calibration episodes: a {budget:.0%} budget{which} "
             f"needs at least {needed}, so the rule never alarms; record more episodes or raise "
