@@ -9,7 +9,7 @@ Other packages import these names from here, never the submodules:
 - fitting: fit (the one default policy: design first, the level only for a design that
   reads abstract states), the level searches (search_warning_levels, search_levels);
 - the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
-  (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibrate.py) and
+  (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py) and
   whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports.
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
@@ -78,8 +78,8 @@ _HOME = {
     "FalseAlarms": "promise",
     "clopper_pearson": "promise",
     "calibration_fit": "promise",
-    "recalibrate": "recalibrate",
-    "Recalibration": "recalibrate",
+    "recalibrate": "recalibration",
+    "Recalibration": "recalibration",
     "check_drift": "drift",
     "DriftCheck": "drift",
     # per-step curves

@@ -24,6 +24,7 @@ from ..corpus import Corpus, local_copy
 from ..errors import MonitorError
 from .abstraction import QIrrelevanceAbstraction, count_states
 from .calibration import AlarmRule, calibrate, episodes_needed, percent
+from .digests import file_records
 from .forest import LayoutError
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
 from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
@@ -64,8 +65,11 @@ class MonitorInfo:
     q_range: dict = field(default_factory=dict)
     state_dim: int | None = None  # observation size of the training logs (None: not recorded)
     # `smarla calibrate`'s records, oldest first: the logs that set each new rule, the rule it
-    # replaced (recalibrate.py)
+    # replaced (recalibration.py)
     recalibrations: list = field(default_factory=list)
+    # The training logs' files and sha256 ([] in files written before), so that `smarla
+    # calibrate` can refuse the logs the model was fitted on.
+    train_files: list = field(default_factory=list)
 
     @classmethod
     def of(cls, corpus: Corpus, **learned) -> MonitorInfo:
@@ -81,6 +85,7 @@ class MonitorInfo:
             train_unsafe=int(corpus.unsafe.sum()),
             q_range=q_range_of(corpus),
             state_dim=meta.state_dim,
+            train_files=file_records(sorted({corpus.files[i] for i in corpus.file_index})),
             **learned,
         )
 

@@ -31,7 +31,7 @@ from ..errors import MonitorError
 from .base import Monitor
 from .calibration import FIXED, AlarmRule, episode_auc, episode_maxima
 from .promise import CalibrationFit, FalseAlarms, calibration_fit, false_alarms
-from .recalibrate import check_readable
+from .recalibration import check_readable
 
 HOLDS, RECALIBRATE, RETRAIN = "holds", "recalibrate", "retrain"
 SEPARATION_FLOOR = 0.7  # below this AUC the model ranks episodes too poorly to recalibrate

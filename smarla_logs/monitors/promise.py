@@ -6,9 +6,10 @@ Two questions, two tests:
 - against its own calibration (check): for a calibrated rule on logs from the calibration's
   source, the rule's true rate over calibration draws is Beta(n + 1 - k, k) (rank k of n safe
   calibration maxima; calibration.py), so the alarms on m new safe episodes follow a
-  beta-binomial(m, n + 1 - k, k). Counts outside its central 95% range say the threshold does
+  beta-binomial(m, n + 1 - k, k). Counts outside its central 99% range say the threshold does
   not fit these logs: too many (the budget is broken) or too few (the threshold is stricter
-  than these logs need, so alarms come later than they could).
+  than these logs need, so alarms come later than they could). 99%, not 95%: a check of logs
+  from the calibration's own source then says "does not fit" once in a hundred, not twenty.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from dataclasses import asdict, dataclass
 
 from .calibration import FIXED, AlarmRule, threshold_rank
 
-LEVEL = 0.95  # of every interval here
+LEVEL = 0.95  # of the false-alarm rate's interval
+FIT_LEVEL = 0.99  # of the range of counts a rule's calibration predicts
 
 
 def clopper_pearson(alarms: int, n: int, level: float = LEVEL) -> tuple[float, float]:
@@ -79,7 +81,7 @@ class CalibrationFit:
 
     alarms: int
     safe: int
-    expected_low: int  # the central 95% range of the count, same source as the calibration
+    expected_low: int  # the central 99% range of the count, same source as the calibration
     expected_high: int
 
     @property
@@ -95,7 +97,7 @@ class CalibrationFit:
     def describe(self) -> str:
         expected = (
             f"its calibration predicts {self.expected_low}-{self.expected_high} of "
-            f"{self.safe} (95%)"
+            f"{self.safe} ({FIT_LEVEL:.0%})"
         )
         if self.fits:
             return f"{self.alarms} false alarms, as {expected}"
@@ -122,6 +124,6 @@ def calibration_fit(rule: AlarmRule, alarms: int, safe: int) -> CalibrationFit |
     if rank > n:
         return None
     counts = betabinom(safe, n + 1 - rank, rank)
-    tail = (1 - LEVEL) / 2
+    tail = (1 - FIT_LEVEL) / 2
     low, high = int(counts.ppf(tail)), int(counts.ppf(1 - tail))
     return CalibrationFit(int(alarms), int(safe), low, high)

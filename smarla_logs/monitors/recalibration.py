@@ -4,8 +4,8 @@ For a new version of the agent or a changed environment: the model may still ran
 well while its threshold belongs to the logs it was calibrated on. The new logs' safe
 episodes set the threshold (the same split-conformal rule as a fit, calibration.py), their
 unsafe ones give the recall it reports. The guarantee then speaks of episodes from the new
-logs' source, and needs episodes the model never saw: the monitor's own training logs are
-refused (as a whole: the corpus fingerprint; a part of them cannot be told apart).
+logs' source, and needs episodes the model never saw: a file of the monitor's training logs
+is refused (by sha256; episodes copied into another file cannot be told apart).
 
 The new file records the logs that calibrated it (file digests, agent, counts) and the rule it
 replaced, in `info.recalibrations` (oldest first).
@@ -14,9 +14,7 @@ replaced, in `info.recalibrations` (oldest first).
 from __future__ import annotations
 
 import copy
-import hashlib
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 from ..corpus import Corpus
 from ..errors import MonitorError
@@ -30,6 +28,7 @@ from .calibration import (
     episodes_needed,
     percent,
 )
+from .digests import file_records
 from .rule_checks import rule_warnings
 
 KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
@@ -61,13 +60,22 @@ def check_readable(monitor: Monitor, corpus: Corpus) -> None:
         )
 
 
-def file_digest(path: str) -> str | None:
-    """The sha256 of a local file (None for a URL: read remotely, not hashed here)."""
-    local = Path(path)
-    if not local.is_file():
-        return None
-    with open(local, "rb") as stream:
-        return hashlib.file_digest(stream, "sha256").hexdigest()
+def check_unseen_by_the_model(info, corpus: Corpus) -> None:
+    """Calibration episodes must be ones the model never saw: none of its training log files
+    (by sha256), and not its whole fit corpus (by fingerprint, for files written before
+    their training files were recorded)."""
+    trained = {record["sha256"] for record in info.train_files if record.get("sha256")}
+    for record in file_records(corpus.files):
+        if record["sha256"] in trained:
+            raise MonitorError(
+                f"{record['file']}: one of the logs the monitor's model was fitted on; "
+                "calibrate on episodes it never saw"
+            )
+    if corpus.fingerprint() == info.corpus_fingerprint:
+        raise MonitorError(
+            f"{corpus.files[0]}: these are the logs the monitor's model was fitted on; "
+            "calibrate on episodes it never saw"
+        )
 
 
 def recalibrate(
@@ -94,11 +102,7 @@ def recalibrate(
         raise MonitorError(str(exc)) from None
     check_readable(monitor, corpus)
     info = monitor.info
-    if corpus.fingerprint() == info.corpus_fingerprint:
-        raise MonitorError(
-            f"{corpus.files[0]}: these are the logs the monitor's model was fitted on; "
-            "calibrate on episodes it never saw"
-        )
+    check_unseen_by_the_model(info, corpus)
     n_safe = int((~corpus.unsafe).sum())
     needed = episodes_needed(rate, confidence)
     if n_safe < needed:
@@ -114,7 +118,7 @@ def recalibrate(
     )
     meta = corpus.metadata[0]
     record = {
-        "logs": [{"file": str(path), "sha256": file_digest(path)} for path in corpus.files],
+        "logs": file_records(corpus.files),
         "agent_sha256": meta.agent_sha256,
         "agent_name": meta.agent_name,
         "corpus_fingerprint": corpus.fingerprint(),
