@@ -107,6 +107,71 @@ MISUSES = [
         "is one of the logs to annotate",
     ),
     Misuse("import minari nobody/nothing-v0 --out {tmp}/m", 1, "no such local Minari dataset"),
+    Misuse("train {tmp}/logs.mcap --out {tmp}/m.npz --confidence 1", 2, "strictly between"),
+    Misuse("train {tmp}/logs.mcap --out {tmp}/m.npz --confidence 0", 2, "strictly between"),
+    Misuse(
+        f"train {SAMPLE} --out {{tmp}}/m.npz --false-alarm-rate 0.01 --confidence 0.99",
+        1,
+        "at 99% confidence needs 459 safe calibration episodes",
+    ),
+    Misuse("calibrate {tmp}/monitor.npz {tmp}/other.mcap", 2, "Missing option '--out'"),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}/n.npz --confidence 1.5",
+        2,
+        "strictly between",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}/n.npz --false-alarm-rate 1",
+        2,
+        "strictly between",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}/n.npz --confidence 0.9 "
+        "--marginal",
+        2,
+        "not both",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}/n.npz",
+        1,
+        "8 safe episodes; a 5.0% false-alarm budget needs at least 19",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/n.npz",
+        1,
+        "one of the logs the monitor's model was fitted on",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/wide.mcap --out {tmp}/n.npz",
+        1,
+        "observations of size 5, the monitor's training logs had 3",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/three.mcap --out {tmp}/n.npz",
+        1,
+        "logs have 3 actions, monitor expects 2",
+    ),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/empty.mcap --out {tmp}/n.npz",
+        1,
+        "empty.mcap: no complete episodes",
+    ),
+    Misuse("calibrate {tmp}/afile {tmp}/other.mcap --out {tmp}/n.npz", 1, "not a smarla monitor"),
+    Misuse("calibrate {tmp}/monitor.npz {tmp}/afile --out {tmp}/n.npz", 1, "not an MCAP file"),
+    Misuse("calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}", 1, "is a folder"),
+    Misuse(
+        "calibrate {tmp}/monitor.npz {tmp}/other.mcap --out {tmp}/monitor.npz",
+        1,
+        "is the monitor being recalibrated",
+    ),
+    Misuse("check {tmp}/monitor.npz", 2, "Missing argument"),
+    Misuse("check {tmp}/afile {tmp}/other.mcap", 1, "not a smarla monitor file"),
+    Misuse("check {tmp}/monitor.npz {tmp}/afile", 1, "not an MCAP file"),
+    Misuse("check {tmp}/monitor.npz {tmp}/empty.mcap", 1, "empty.mcap: no complete episodes"),
+    Misuse("check {tmp}/monitor.npz {tmp}/wide.mcap", 1, "observations of size 5"),
+    Misuse("check {tmp}/monitor.npz {tmp}/three.mcap", 1, "logs have 3 actions"),
+    Misuse("check {tmp}/monitor.npz {tmp}/unsafe.mcap", 1, "no safe episodes"),
+    Misuse("inspect {tmp}/nosuch.npz", 1, "no such monitor file"),
     Misuse("export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "Malformed dataset ID"),
 ]
 
@@ -119,7 +184,9 @@ def smarla_command() -> list[str]:
 
 def prepare(folder: Path) -> None:
     """afile (not a log), starts.json (one Cart-Pole start), logs.mcap (a small synthetic
-    corpus) and monitor.npz."""
+    corpus) and monitor.npz (fitted on it); for calibrate and check: other.mcap (more of the
+    same source), wide.mcap (observations of size 5), three.mcap (3 actions), empty.mcap (no
+    episodes), unsafe.mcap (no safe episode)."""
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic import write_log
 
@@ -130,6 +197,12 @@ def prepare(folder: Path) -> None:
     (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
     SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
+    episodes = [(100 + i, 5, i % 3 == 0) for i in range(12)]
+    write_log(folder / "other.mcap", episodes)
+    write_log(folder / "wide.mcap", episodes, state_dim=5)
+    write_log(folder / "three.mcap", episodes, n_actions=3)
+    write_log(folder / "empty.mcap", [])
+    write_log(folder / "unsafe.mcap", [(200 + i, 5, True) for i in range(4)])
 
 
 def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:

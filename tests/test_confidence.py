@@ -274,3 +274,44 @@ def test_check_counts_unseen_abstract_states_for_a_design_that_reads_them(loop) 
     smarla = SafetyMonitor.fit(load_corpus([folder / "train.mcap"]), d=0.5, n_trees=20)
     same, new = api.check(smarla, [logs["same"]]), api.check(smarla, [logs["new"]])
     assert same.unseen_share is not None and new.unseen_share > same.unseen_share
+
+
+# -- the commands -------------------------------------------------------------------------------
+def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) -> None:
+    import json
+
+    from cli_misuses import REPO
+    from cli_run import run_cli
+
+    folder, _, logs = loop
+    trained = run_cli(
+        ["train", folder / "train.mcap", "--out", tmp_path / "m.npz", "--model", "smarla"]
+        + ["--d", "0.5", "--trees", "10", "--confidence", "0.9", "-q"],
+        REPO,
+    )
+    assert trained.returncode == 0, trained.stderr
+    assert (
+        "(at 90% confidence)" in trained.stdout and "promise: with 90% confidence" in trained.stdout
+    )
+    shown = run_cli(["inspect", tmp_path / "m.npz"], REPO)
+    assert shown.returncode == 0 and "promise: with 90% confidence" in shown.stdout
+    as_json = json.loads(run_cli(["inspect", tmp_path / "m.npz", "--json"], REPO).stdout)
+    assert as_json["monitors"][0]["rule"]["confidence"] == 0.9
+
+    monitor = folder / "monitor.npz"
+    checked = run_cli(["check", monitor, logs["new"], "--quiet"], REPO)
+    assert checked.returncode == 0 and checked.stdout.startswith("verdict: recalibrate")
+    assert len(checked.stdout.strip().splitlines()) == 1
+    record = json.loads(run_cli(["check", monitor, logs["new"], "--json"], REPO).stdout)
+    assert record["verdict"] == "recalibrate" and not record["same_agent_as_training"]
+    assert record["false_alarms"]["consistent"] is False
+
+    new = tmp_path / "new.npz"
+    calibrated = run_cli(["calibrate", monitor, logs["new"], "--out", new, "--json"], REPO)
+    assert calibrated.returncode == 0, calibrated.stderr
+    said = json.loads(calibrated.stdout)
+    assert said["rule"]["confidence"] is None and said["calibrated_on"]["safe"] > 0
+    assert said["notes"] and new.is_file()
+    text = run_cli(["calibrate", monitor, logs["new"], "--out", new, "--confidence", "0.9"], REPO)
+    assert "note: these logs were recorded with agent" in text.stdout
+    assert "replaced: probability >" in text.stdout and f"wrote {new}" in text.stdout

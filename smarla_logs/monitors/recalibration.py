@@ -51,6 +51,8 @@ def check_readable(monitor: Monitor, corpus: Corpus) -> None:
     """Logs the monitor can read: episodes of its case, its action count, its observation size
     (where its file records one), finite Q-values; one MonitorError line otherwise."""
     info = monitor.info
+    if corpus.n_episodes == 0:
+        raise MonitorError(f"{corpus.files[0]}: no complete episodes in these logs")
     check_corpus_fits(corpus, info.case, info.n_actions)
     state_dim = corpus.metadata[0].state_dim
     if info.state_dim is not None and state_dim != info.state_dim:
