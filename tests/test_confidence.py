@@ -315,3 +315,25 @@ def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) 
     text = run_cli(["calibrate", monitor, logs["new"], "--out", new, "--confidence", "0.9"], REPO)
     assert "note: these logs were recorded with agent" in text.stdout
     assert "replaced: probability >" in text.stdout and f"wrote {new}" in text.stdout
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("q_range", {"low": [0.0], "high": [1.0, 2.0]}),
+        ("q_range", {"low": ["a", 0.0], "high": [1.0, 2.0]}),
+        ("recalibrations", "not a list"),
+        ("recalibrations", [{"agent_sha256": 7}]),
+        ("train_files", [{"file": "x"}]),
+        ("state_dim", "three"),
+    ],
+)
+def test_a_forged_provenance_record_is_a_malformed_file(loop, tmp_path, field, value) -> None:
+    from forge_monitors import arrays_of, rewrite
+
+    folder, _, _ = loop
+    header, arrays = arrays_of(folder / "monitor.npz")
+    header["info"][field] = value
+    rewrite(tmp_path / "forged.npz", header, arrays)
+    with pytest.raises(MonitorError, match="malformed monitor file"):
+        load_monitor(tmp_path / "forged.npz")

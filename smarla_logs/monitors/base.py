@@ -97,6 +97,36 @@ class MonitorInfo:
         return self.agent_sha256
 
 
+def check_provenance(info: MonitorInfo) -> None:
+    """The record's provenance fields have the shapes their readers expect (a ValueError
+    otherwise: a malformed file, not a crash in `smarla check`)."""
+    if info.q_range:
+        low, high = info.q_range.get("low"), info.q_range.get("high")
+        for values in (low, high):
+            if not isinstance(values, list) or len(values) != info.n_actions:
+                raise ValueError(f"q_range needs {info.n_actions} values per bound")
+            if not all(_is_real(v) for v in values):
+                raise ValueError("q_range values must be numbers")
+    if info.state_dim is not None and (
+        isinstance(info.state_dim, bool) or not isinstance(info.state_dim, int)
+    ):
+        raise ValueError(f"state_dim must be a whole number, got {info.state_dim!r}")
+    for name, required in (("recalibrations", "agent_sha256"), ("train_files", "sha256")):
+        records = getattr(info, name)
+        if not isinstance(records, list) or not all(
+            isinstance(record, dict) and required in record for record in records
+        ):
+            raise ValueError(f"{name} must be a list of records with {required!r}")
+    for record in info.recalibrations:
+        if not isinstance(record["agent_sha256"], str):
+            raise ValueError("a recalibration's agent_sha256 must be a string")
+        AlarmRule.from_dict(record.get("replaced_rule") or AlarmRule.fixed().to_dict())
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def q_range_of(corpus: Corpus) -> dict:
     """Each action's Q-value range over the corpus's steps."""
     if corpus.n_steps == 0:
@@ -273,6 +303,7 @@ def load_monitor(path: str | Path) -> Monitor:
             raise MonitorError(f"{path}: unknown monitor model {model!r}")
         loaded = kind.from_file(header, arrays)
         loaded.rule  # noqa: B018 - validates the alarm rule now, not at its first use
+        check_provenance(loaded.info)
         return loaded
     except MonitorError:
         raise
