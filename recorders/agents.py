@@ -54,32 +54,50 @@ class CallableAgent:
         return np.asarray(self.function(obs), dtype=np.float64).reshape(-1)
 
 
-class SB3DQNAgent:
-    """A stable-baselines3 DQN loaded from its zip; Q-values straight from its q_net."""
+class TorchQAgent:
+    """A Q-network as a torch module (obs batch -> Q-values): an SB3 DQN zip read as data
+    (sb3_zip), or a live model's q_net (SB3DQNAgent)."""
 
-    def __init__(self, model, name: str, sha256: str = ""):
+    def __init__(self, network, *, observation_shape, n_actions: int, name: str, sha256=""):
         import torch
 
         self._torch = torch
-        self.model = model
+        self._q_net = network
+        self._q_net.eval()
+        self.observation_shape = tuple(observation_shape)
+        self.n_actions = int(n_actions)
         self.name = name
         self.sha256 = sha256
-        self.n_actions = int(model.action_space.n)
-        self._q_net = model.q_net
-        self._q_net.eval()
 
     @classmethod
-    def load(cls, path: str | Path) -> SB3DQNAgent:
+    def load(cls, path: str | Path, *, trust: bool = False) -> TorchQAgent:
+        """A DQN zip's Q-network, read as data (no code in the file runs); trust=True falls
+        back to SB3's own loading (it unpickles) where the zip needs it."""
+        from .sb3_zip import UntrustedZip, load_q_network, load_trusted
+
         path = Path(path)
         if not path.is_file():
             raise RecordingError(f"{path}: agent file not found")
-        from stable_baselines3 import DQN
-
         try:
-            model = DQN.load(str(path), device="cpu")
-        except Exception as exc:  # SB3 raises many kinds for a bad zip
-            raise RecordingError(f"{path}: not a stable-baselines3 DQN zip ({exc})") from None
-        return cls(model, name=path.name, sha256=file_sha256(path))
+            network, spec = load_q_network(path)
+        except UntrustedZip:
+            if not trust:
+                raise
+            model = load_trusted(path)  # its q_net alone: a module workers can be sent
+            return cls(
+                model.q_net,
+                observation_shape=model.observation_space.shape,
+                n_actions=int(model.action_space.n),
+                name=path.name,
+                sha256=file_sha256(path),
+            )
+        return cls(
+            network,
+            observation_shape=spec.observation_shape,
+            n_actions=spec.n_actions,
+            name=path.name,
+            sha256=file_sha256(path),
+        )
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         return self.q_values_batch(np.asarray(obs)[None])[0]
@@ -92,12 +110,28 @@ class SB3DQNAgent:
             return self._q_net(batch).numpy().astype(np.float64)
 
 
-def load_agent(spec: str | Path) -> QAgent:
-    """An SB3 DQN zip, or `package.module:function`, a function obs -> Q-values (its module's
-    file hash stands in for the agent's hash in the log)."""
+class SB3DQNAgent(TorchQAgent):
+    """A stable-baselines3 DQN model in memory (training, or a zip its user trusts); Q-values
+    straight from its q_net."""
+
+    def __init__(self, model, name: str, sha256: str = ""):
+        self.model = model
+        super().__init__(
+            model.q_net,
+            observation_shape=model.observation_space.shape,
+            n_actions=int(model.action_space.n),
+            name=name,
+            sha256=sha256,
+        )
+
+
+def load_agent(spec: str | Path, *, trust: bool = False) -> QAgent:
+    """An SB3 DQN zip (read as data; trust=True lets SB3 unpickle one that needs it), or
+    `package.module:function`, a function obs -> Q-values (its module's file hash stands in
+    for the agent's hash in the log)."""
     text = str(spec)
     if Path(text).is_file() or ":" not in text or text.endswith(".zip"):
-        return SB3DQNAgent.load(text)
+        return TorchQAgent.load(text, trust=trust)
     from .cases import import_object
 
     target = import_object(text, "agent")

@@ -3,8 +3,11 @@
 Every logged observation goes through the agent in batches; the new logs keep the originals'
 episodes (states, actions, rewards, labels, how each started) and scene, their metadata names the
 annotating agent, and `extra["annotation"]` says where they came from (the source file's name
-and sha256, the agent that recorded it). Logged states are flat: they are reshaped to the
-agent's observation space where the sizes agree. The originals are never written to.
+and sha256, the agent that recorded it, and what the source had lost: source_damage). Logged
+states are flat: they are reshaped to the agent's observation space where the sizes agree. The
+originals are never written to, nor is any other file: an output name that exists already is
+refused unless overwrite=True. Every answer of the agent is checked (a number per action, all
+finite); one that fails names the episode and step.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata
 from smarla_logs.logformat.scene import read_scenes
 
-from .agents import QAgent, file_sha256, load_agent
-from .recorder import library_versions
+from .agents import CallableAgent, QAgent, file_sha256, load_agent
+from .recorder import library_versions, refuse_existing
+from .source_damage import SourceDamage
 
 BATCH = 4096  # observations per forward pass of a network agent
 
@@ -35,6 +39,7 @@ class Annotated:
     episodes: int
     steps: int
     lost: int  # incomplete episodes of the source, not carried over (as any reader skips them)
+    damage: SourceDamage  # what the source lost, also in the new log's provenance
 
 
 def annotate(
@@ -42,14 +47,18 @@ def annotate(
     agent: QAgent | str | Path,
     out: str | Path,
     *,
+    overwrite: bool = False,
+    trust_agent: bool = False,
     on_start: Callable[[int], None] | None = None,
     on_file: Callable[[Annotated], None] | None = None,
 ) -> list[Annotated]:
     """The logs' episodes with `agent`'s Q-values, one new log per source under `out` (same
-    file names). An agent whose observation size or action count does not fit a log stops
-    with one line naming both numbers before any log is written; on_start(files) is called
-    once every log fits, on_file as each is written."""
-    agent = load_agent(agent) if isinstance(agent, str | Path) else agent
+    file names). Before any log is written: every output name is free (or overwrite), every
+    log fits the agent (observation size, action count: one line naming both numbers) and
+    holds finite states and rewards; on_start(files) is called then, on_file as each is
+    written. trust_agent lets stable-baselines3 unpickle a zip that cannot be read as data."""
+    if isinstance(agent, str | Path):
+        agent = load_agent(agent, trust=trust_agent)
     files = expand_paths(logs)
     if not files:
         raise RecordingError("no .mcap logs found in the given paths")
@@ -61,9 +70,11 @@ def annotate(
         raise RecordingError(f"{clash}: is one of the logs to annotate; give another --out")
     if len({t.name for t in targets}) != len(targets):
         raise RecordingError("two logs to annotate have the same file name; annotate them apart")
+    refuse_existing(out, targets, overwrite)
     for source in files:  # every log checked against the agent before any is written
         meta, columns, _ = read_columns(Path(source))
         check_fits(agent, columns.states.shape[1], meta.n_actions, str(source))
+        check_finite(columns, str(source))
     out.mkdir(parents=True, exist_ok=True)
     if on_start is not None:
         on_start(len(files))
@@ -75,10 +86,32 @@ def annotate(
     return done
 
 
+def check_finite(columns, source: str) -> None:
+    """Logged states, final states and rewards are finite: a NaN would pass into the new log
+    (and a monitor) as a state like any other."""
+    for name, values in (("state", columns.states), ("reward", columns.rewards)):
+        bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+        if bad.any():
+            episode, step = step_of(columns, int(np.argmax(bad)))
+            raise RecordingError(
+                f"{source}: episode {episode} step {step}: the logged {name} is not finite"
+            )
+    bad = ~np.isfinite(columns.final_state.reshape(len(columns.final_state), -1)).all(axis=1)
+    if bad.any():
+        episode = columns.episode_id[int(np.argmax(bad))]
+        raise RecordingError(f"{source}: episode {episode}: the logged final state is not finite")
+
+
+def step_of(columns, row: int) -> tuple[int, int]:
+    """(episode id, step) of a row of the columns."""
+    e = int(np.searchsorted(columns.offsets, row, side="right")) - 1
+    return int(columns.episode_id[e]), row - int(columns.offsets[e])
+
+
 def observation_shape(agent: QAgent, dimension: int) -> tuple[int, ...]:
     """The shape the agent takes its observations in (a function agent: the logged one)."""
-    model = getattr(agent, "model", None)
-    return tuple(model.observation_space.shape) if model is not None else (dimension,)
+    shape = getattr(agent, "observation_shape", None)
+    return tuple(shape) if shape is not None else (dimension,)
 
 
 def check_fits(agent: QAgent, dimension: int, n_actions: int, source: str) -> None:
@@ -96,36 +129,85 @@ def check_fits(agent: QAgent, dimension: int, n_actions: int, source: str) -> No
         )
 
 
-def agent_q_values(agent: QAgent, states: np.ndarray, n_actions: int, source: str) -> np.ndarray:
-    """(steps, actions) Q-values of every logged state, checked against the log's actions."""
+def agent_q_values(
+    agent: QAgent,
+    states: np.ndarray,
+    n_actions: int,
+    source: str,
+    *,
+    locate: Callable[[int], str] = lambda row: f"step {row}",
+) -> np.ndarray:
+    """(steps, actions) Q-values of every logged state, each checked: a number per action,
+    finite. An agent that fails or answers otherwise stops with one line naming where
+    (`locate(row)`: the episode and step)."""
     check_fits(agent, states.shape[1], n_actions, source)
     observations = states.reshape(len(states), *observation_shape(agent, states.shape[1]))
     if hasattr(agent, "q_values_batch"):
-        parts = [
-            agent.q_values_batch(observations[i : i + BATCH])
-            for i in range(0, len(observations), BATCH)
-        ]
+        parts = []
+        for i in range(0, len(observations), BATCH):
+            part = _answer(
+                agent, agent.q_values_batch, observations[i : i + BATCH], source, i, locate
+            )
+            parts.append(
+                _checked(
+                    part, (len(observations[i : i + BATCH]), n_actions), agent, source, locate(i)
+                )
+            )
         q = np.concatenate(parts) if parts else np.empty((0, n_actions))
     else:  # a plain `obs -> Q-values` function answers one observation at a time
-        q = np.array([agent.q_values(obs) for obs in observations], dtype=np.float64)
-    q = q.reshape(len(states), -1)
-    if q.shape[1] != n_actions:
+        answer = agent.function if isinstance(agent, CallableAgent) else agent.q_values
+        q = np.empty((len(observations), n_actions))
+        for row, obs in enumerate(observations):
+            raw = _answer(agent, answer, obs, source, row, locate)
+            q[row] = _checked(raw, (n_actions,), agent, source, locate(row))
+    bad = ~np.isfinite(q).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
         raise RecordingError(
-            f"{source}: the log has {n_actions} actions, the agent {agent.name!r} gives "
-            f"{q.shape[1]} Q-values"
+            f"{source}: {locate(row)}: the agent {agent.name!r} gave non-finite Q-values "
+            f"{q[row].tolist()}"
         )
-    if not np.isfinite(q).all():
-        raise RecordingError(f"{source}: the agent {agent.name!r} gave non-finite Q-values")
     return q
 
 
-def annotated_metadata(meta: RecordingMetadata, agent: QAgent, source: Path) -> RecordingMetadata:
+def _answer(agent: QAgent, ask, observation, source: str, row: int, locate) -> object:
+    try:
+        return ask(observation)
+    except Exception as exc:  # the user's function failed: where, and what it said
+        raise RecordingError(
+            f"{source}: {locate(row)}: the agent {agent.name!r} failed "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+
+
+def _checked(raw, shape: tuple[int, ...], agent: QAgent, source: str, where: str) -> np.ndarray:
+    """An agent's answer as float64 of `shape` (a (1, n) or (n, 1) vector is n values), or
+    one line saying what it gave instead."""
+    said = f"{source}: {where}: the agent {agent.name!r} gave"
+    try:
+        values = np.asarray(raw)
+    except (ValueError, TypeError) as exc:  # ragged lists
+        raise RecordingError(f"{said} no array of numbers ({exc})") from None
+    if values.dtype.kind not in "iuf":
+        raise RecordingError(f"{said} {values.dtype} values, not numbers")
+    if values.size != math.prod(shape):
+        raise RecordingError(
+            f"{source}: {where}: the log has {shape[-1]} actions, the agent {agent.name!r} "
+            f"gives {values.size // max(1, math.prod(shape[:-1]))} Q-values (shape {values.shape})"
+        )
+    return values.astype(np.float64).reshape(shape)
+
+
+def annotated_metadata(
+    meta: RecordingMetadata, agent: QAgent, source: Path, damage: SourceDamage
+) -> RecordingMetadata:
     provenance = {
         "source_file": source.name,
         "source_sha256": file_sha256(source),
         "source_format": meta.format_version,
         "source_agent": meta.agent_name,
         "source_agent_sha256": meta.agent_sha256,
+        **damage.provenance(),
     }
     return replace(
         meta,
@@ -139,9 +221,16 @@ def annotated_metadata(meta: RecordingMetadata, agent: QAgent, source: Path) -> 
 
 def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
     meta, columns, report = read_columns(source)  # the check above cached it
-    q = agent_q_values(agent, columns.states, meta.n_actions, str(source))
+    q = agent_q_values(
+        agent,
+        columns.states,
+        meta.n_actions,
+        str(source),
+        locate=lambda row: "episode {} step {}".format(*step_of(columns, row)),
+    )
     scenes = read_scenes(source)
-    new_meta = annotated_metadata(meta, agent, source)
+    damage = SourceDamage.of([report])
+    new_meta = annotated_metadata(meta, agent, source, damage)
 
     def write(path: Path) -> None:
         with LogWriter(path, new_meta, scenes.static, with_scene=bool(scenes.frames)) as writer:
@@ -166,4 +255,4 @@ def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
                 )
 
     save_with(target, write)
-    return Annotated(str(source), target, len(columns.episode_id), len(q), len(report.lost))
+    return Annotated(str(source), target, len(columns.episode_id), len(q), len(report.lost), damage)

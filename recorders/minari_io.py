@@ -13,6 +13,11 @@ episode's id, termination reason and start), so a round trip gives back the same
 Import: Q-values from an agent over every observation (batched, annotate.agent_q_values), or
 from the infos where an export put them; the safety rule of `smarla record --unsafe-when`
 applied to the logged steps (an episode ends at its first unsafe step, as a recording does).
+
+Both doors check what comes in (minari_read for a dataset: ids, arrays, infos, metadata; the
+logs' states, Q-values and rewards finite for an export), never replace a file or dataset they
+did not make (import: unless overwrite=True), and an export of damaged logs keeps their loss
+in the dataset's metadata (`smarla_recording["source_damage"]`, source_damage.py).
 """
 
 from __future__ import annotations
@@ -34,9 +39,11 @@ from smarla_logs.logformat import LogWriter, RecordingMetadata
 from .agents import QAgent, load_agent
 from .annotate import agent_q_values
 from .generic import UnsafeWhen, case_name
-from .recorder import library_versions
+from .minari_read import RECORDING_KEY, RawEpisode, check_id, read_episodes, read_recording
+from .recorder import library_versions, refuse_existing
+from .source_damage import SourceDamage
 
-Q_KEY, UNSAFE_KEY, RECORDING_KEY = "smarla_q_values", "smarla_unsafe", "smarla_recording"
+Q_KEY, UNSAFE_KEY = "smarla_q_values", "smarla_unsafe"
 TIME_LIMIT = "time_limit"  # the termination reason of a truncated episode
 EPISODES_PER_FILE = 500
 
@@ -52,16 +59,6 @@ def _minari():
     return minari
 
 
-def _check_id(dataset_id: str) -> None:
-    """Minari's own id rule, checked before anything is made."""
-    from minari.dataset.minari_dataset import parse_dataset_id
-
-    try:
-        parse_dataset_id(dataset_id)
-    except ValueError as exc:
-        raise RecordingError(f"{dataset_id}: {exc}") from None
-
-
 def _dataset_folder(dataset_id: str) -> Path:
     """Where Minari keeps a local dataset (MINARI_DATASETS_PATH, else ~/.minari/datasets)."""
     from minari.storage import get_dataset_path
@@ -70,18 +67,32 @@ def _dataset_folder(dataset_id: str) -> Path:
 
 
 # -- export -----------------------------------------------------------------------------------
-def export_minari(logs: Sequence[str | Path], dataset_id: str, *, description: str = ""):
-    """A Minari dataset `dataset_id` of the logs' complete episodes; returns it loaded."""
+@dataclass
+class Exported:
+    dataset: object  # the MinariDataset, loaded back
+    damage: SourceDamage  # what the logs had lost (also in the dataset's metadata)
+
+
+def export_minari(
+    logs: Sequence[str | Path], dataset_id: str, *, description: str = ""
+) -> Exported:
+    """A Minari dataset `dataset_id` of the logs' complete episodes, and what damaged logs
+    had lost. Logs holding a non-finite state, Q-value or reward are refused (a dataset
+    user's offline RL would take them as values)."""
     import gymnasium as gym
 
     minari = _minari()
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    _check_id(dataset_id)
+    check_id(dataset_id)
     corpus = load_corpus(list(logs))
     if len({(m.case, m.agent_sha256) for m in corpus.metadata}) > 1:
         raise RecordingError("the logs hold more than one case or agent: export them apart")
     meta = corpus.metadata[0]
+    if corpus.n_episodes == 0:
+        raise RecordingError("the logs hold no complete episode: nothing to export")
+    check_finite_corpus(corpus)
+    damage = SourceDamage.of(corpus.reports)
     buffers = []
     for e in range(corpus.n_episodes):
         part = corpus.episode_slice(e)
@@ -140,9 +151,36 @@ def export_minari(logs: Sequence[str | Path], dataset_id: str, *, description: s
         "termination": corpus.termination.tolist(),
         "reset": corpus.reset.tolist(),
         "episode_return": corpus.episode_return.tolist(),
+        "source_damage": damage.provenance(),
     }
     dataset.storage.update_metadata({RECORDING_KEY: json.dumps(recording)})
-    return minari.load_dataset(dataset_id)
+    return Exported(minari.load_dataset(dataset_id), damage)
+
+
+def check_finite_corpus(corpus) -> None:
+    """Every state, final state, Q-value and reward finite, or one line naming the first
+    episode and step that is not."""
+    for name, values in (
+        ("state", corpus.states),
+        ("Q-value", corpus.q_values),
+        ("reward", corpus.rewards),
+    ):
+        bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+        if bad.any():
+            row = int(np.argmax(bad))
+            e = int(np.searchsorted(corpus.offsets, row, side="right")) - 1
+            raise RecordingError(
+                f"{corpus.files[corpus.file_index[e]]}: episode {int(corpus.episode_id[e])} "
+                f"step {row - int(corpus.offsets[e])}: the logged {name} is not finite; a Minari "
+                "dataset takes no NaN or infinite values"
+            )
+    bad = ~np.isfinite(corpus.final_state.reshape(len(corpus.final_state), -1)).all(axis=1)
+    if bad.any():
+        e = int(np.argmax(bad))
+        raise RecordingError(
+            f"{corpus.files[corpus.file_index[e]]}: episode {int(corpus.episode_id[e])}: the "
+            "logged final state is not finite"
+        )
 
 
 # -- import -----------------------------------------------------------------------------------
@@ -160,10 +198,14 @@ def import_minari(
     *,
     unsafe_when: str | None = None,
     agent: QAgent | str | Path | None = None,
+    overwrite: bool = False,
+    trust_agent: bool = False,
 ) -> Imported:
-    """Our logs (files of EPISODES_PER_FILE episodes under `out`) from a local Minari dataset."""
+    """Our logs (files of EPISODES_PER_FILE episodes under `out`) from a local Minari dataset,
+    every episode checked first (minari_read); a log name that exists under `out` is refused
+    unless overwrite."""
     minari = _minari()
-    _check_id(dataset_id)
+    check_id(dataset_id)
     if not (_dataset_folder(dataset_id) / "data" / "metadata.json").is_file():
         raise RecordingError(
             f"{dataset_id}: no such local Minari dataset (MINARI_DATASETS_PATH or "
@@ -174,36 +216,45 @@ def import_minari(
     except Exception as exc:  # Minari raises many kinds for a damaged dataset
         raise RecordingError(f"{dataset_id}: cannot load the dataset ({exc})") from None
     n_actions = _discrete_actions(dataset, dataset_id)
-    recording = json.loads(dataset.storage.metadata.get(RECORDING_KEY, "null") or "null")
-    agent = load_agent(agent) if isinstance(agent, str | Path) else agent
+    episodes = read_episodes(dataset, dataset_id, n_actions)
+    recording = read_recording(dataset, dataset_id, episodes, n_actions)
+    if isinstance(agent, str | Path):
+        agent = load_agent(agent, trust=trust_agent)
     rule = UnsafeWhen(unsafe_when) if unsafe_when is not None else None
-    episodes = list(dataset.iterate_episodes())
-    seeds = [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
     if rule is None and not all(UNSAFE_KEY in ep.infos for ep in episodes):
         raise RecordingError(
             f"{dataset_id}: its infos carry no safety label ({UNSAFE_KEY}); say which steps are "
             "unsafe with --unsafe-when terminated|info:KEY|module:function"
         )
+    if rule is not None and rule.rule.startswith("info:"):
+        key, held = rule.rule[5:], sorted({k for ep in episodes for k in ep.infos})
+        if key not in held:
+            raise RecordingError(
+                f"{dataset_id}: --unsafe-when {rule.rule}: no episode's infos hold {key!r} "
+                f"(they hold: {', '.join(held) or 'nothing'})"
+            )
     if agent is None and not all(Q_KEY in ep.infos for ep in episodes):
         raise RecordingError(
             f"{dataset_id}: no Q-values in its infos, and a monitor needs an agent's Q-values: "
             "give the agent with --agent ZIP|module:function"
         )
     taken = [
-        _episode(dataset_id, i, ep, seeds[i], rule, agent, n_actions, recording)
+        _episode(dataset_id, i, ep, rule, agent, n_actions, recording)
         for i, ep in enumerate(episodes)
     ]
     meta = _metadata(dataset, dataset_id, taken, agent, recording, unsafe_when)
     out = Path(out)
+    paths = [
+        out / f"{meta.case}-{start // EPISODES_PER_FILE:03d}.mcap"
+        for start in range(0, len(taken), EPISODES_PER_FILE)
+    ]
+    refuse_existing(out, paths, overwrite)
     out.mkdir(parents=True, exist_ok=True)
-    files = []
-    for start in range(0, len(taken), EPISODES_PER_FILE):
-        path = out / f"{meta.case}-{start // EPISODES_PER_FILE:03d}.mcap"
-        part = taken[start : start + EPISODES_PER_FILE]
+    for number, path in enumerate(paths):
+        part = taken[number * EPISODES_PER_FILE : (number + 1) * EPISODES_PER_FILE]
         save_with(path, lambda temporary, part=part: _write(temporary, meta, part))
-        files.append(path)
     q_from = f"agent {agent.name}" if agent is not None else "the dataset's infos"
-    return Imported(files, len(taken), sum(e.unsafe for e in taken), q_from)
+    return Imported(paths, len(taken), sum(e.unsafe for e in taken), q_from)
 
 
 @dataclass
@@ -225,56 +276,53 @@ def _discrete_actions(dataset, dataset_id: str) -> int:
     import gymnasium as gym
 
     space = dataset.action_space
-    if not isinstance(space, gym.spaces.Discrete):
+    if not isinstance(space, gym.spaces.Discrete) or int(space.start) != 0:
         raise RecordingError(
-            f"{dataset_id}: actions of space {space}; a Q-learning agent's are Discrete"
+            f"{dataset_id}: actions of space {space}; a Q-learning agent's are Discrete from 0"
         )
     return int(space.n)
 
 
-def _episode(dataset_id, index, ep, seed, rule, agent, n_actions, recording) -> _Episode:
-    where = f"{dataset_id} episode {ep.id}"
-    observations = np.asarray(ep.observations, dtype=np.float64)
-    if observations.ndim < 2 or len(observations) != len(ep.rewards) + 1:
-        raise RecordingError(f"{where}: observations are not one per step plus the final one")
+def _episode(dataset_id, index, ep: RawEpisode, rule, agent, n_actions, recording) -> _Episode:
+    where = f"{dataset_id} episode {ep.index}"
+    observations = ep.observations
     flat = observations.reshape(len(observations), -1)
-    n = len(ep.rewards)
-    infos = {key: np.asarray(value) for key, value in ep.infos.items()}
+    n = ep.steps
     length, unsafe, termination = n, False, ""
+    if rule is None and not _label_fits(ep.infos[UNSAFE_KEY], n):
+        raise RecordingError(f"{where}: its {UNSAFE_KEY} infos are not one flag per observation")
     for t in range(n):
         terminated, truncated = bool(ep.terminations[t]), bool(ep.truncations[t])
         if rule is None:
-            unsafe_now = bool(infos[UNSAFE_KEY][t + 1])
+            unsafe_now = bool(ep.infos[UNSAFE_KEY][t + 1])
             done = unsafe_now or terminated or truncated
             why = "unsafe" if unsafe_now else "terminated" if terminated else TIME_LIMIT
         else:
-            info = {key: value[t + 1] for key, value in infos.items() if len(value) > t + 1}
-            outcome = rule(None, observations[t + 1], terminated, truncated, info, t)
+            info = {key: value[t + 1] for key, value in ep.infos.items() if len(value) > t + 1}
+            outcome = _ruled(rule, observations[t + 1], terminated, truncated, info, t, where)
             done, unsafe_now, why = outcome.done, outcome.unsafe, outcome.termination
         if done or t == n - 1:
             length, unsafe, termination = t + 1, unsafe_now, why or TIME_LIMIT
             break
-    episode_return = float(np.sum(np.asarray(ep.rewards, dtype=np.float64)[:length]))
+    episode_return = float(np.sum(ep.rewards[:length]))
     if recording is not None and rule is None:  # an export of ours: the log's own words
         termination = recording["termination"][index]
         episode_return = float(recording["episode_return"][index])
     states = flat[:length]
     if agent is not None:
-        q = agent_q_values(agent, states, n_actions, where)
+        q = agent_q_values(agent, states, n_actions, where, locate=lambda row: f"step {row}")
     else:
-        q = np.asarray(infos[Q_KEY], dtype=np.float64)[:length].reshape(length, -1)
-        if q.shape[1] != n_actions or not np.isfinite(q).all():
-            raise RecordingError(f"{where}: its {Q_KEY} infos are not {n_actions} finite values")
-    episode_id = recording["episode_id"][index] if recording is not None else int(ep.id)
+        q = _logged_q_values(ep.infos[Q_KEY], length, n_actions, where)
+    episode_id = recording["episode_id"][index] if recording is not None else ep.index
     reset = recording["reset"][index] if recording is not None else ""
     return _Episode(
         int(episode_id),
-        int(seed) if seed is not None else int(ep.id),
+        ep.seed if ep.seed is not None else ep.index,
         reset,
         states,
-        np.asarray(ep.actions, dtype=np.int64)[:length],
+        ep.actions[:length],
         q,
-        np.asarray(ep.rewards, dtype=np.float64)[:length],
+        ep.rewards[:length],
         bool(unsafe),
         termination,
         episode_return,
@@ -282,13 +330,45 @@ def _episode(dataset_id, index, ep, seed, rule, agent, n_actions, recording) -> 
     )
 
 
+def _label_fits(labels: np.ndarray, n: int) -> bool:
+    return labels.shape == (n + 1,) and labels.dtype.kind in "biu"
+
+
+def _ruled(rule, obs, terminated, truncated, info, t, where):
+    """The --unsafe-when rule on one logged step; a user's function that fails is one line."""
+    try:
+        return rule(None, obs, terminated, truncated, info, t)
+    except Exception as exc:
+        raise RecordingError(
+            f"{where} step {t}: --unsafe-when {rule.rule} failed ({type(exc).__name__}: {exc})"
+        ) from None
+
+
+def _logged_q_values(values: np.ndarray, length: int, n_actions: int, where: str) -> np.ndarray:
+    """The Q-values an export put in the infos: n_actions finite numbers per observation."""
+    if (
+        values.dtype.kind not in "iuf"
+        or values.ndim != 2
+        or values.shape[1] != n_actions
+        or len(values) < length
+        or not np.isfinite(values[:length]).all()
+    ):
+        raise RecordingError(f"{where}: its {Q_KEY} infos are not {n_actions} finite values")
+    return values[:length].astype(np.float64)
+
+
 def _metadata(dataset, dataset_id, episodes, agent, recording, unsafe_when) -> RecordingMetadata:
     n_actions = int(dataset.action_space.n)
     dimension = episodes[0].states.shape[1] if episodes else 0
-    spec = dataset.spec.env_spec
+    try:
+        spec = dataset.spec.env_spec
+    except Exception:  # a damaged or foreign env spec: the env id is only informative here
+        spec = None
     provenance = {"minari_dataset": dataset_id, "unsafe_when": unsafe_when or UNSAFE_KEY}
     if recording is not None:
         base = dict(recording)
+        if "source_damage" in recording:  # what the logs it was exported from had lost
+            provenance["source_damage"] = recording["source_damage"]
     else:
         base = {
             "case": case_name(dataset_id.split("/")[-1].rsplit("-v", 1)[0]),

@@ -78,12 +78,11 @@ def check_agent_fits(case: CaseStudy, agent: QAgent, env, obs=None) -> None:
     """Before any step is written: the agent's Q-vector against the env's actions, probed on a
     real observation (a function agent says its action count only by answering): `obs`, or
     the one a reset with seed 0 gives."""
-    model = getattr(agent, "model", None)
-    if model is not None and model.observation_space.shape != env.observation_space.shape:
+    shape = getattr(agent, "observation_shape", None)  # a network's; a function says none
+    if shape is not None and tuple(shape) != tuple(env.observation_space.shape):
         raise RecordingError(
-            f"agent {agent.name!r} expects observations of shape "
-            f"{model.observation_space.shape}, {case.name} gives "
-            f"{env.observation_space.shape}"
+            f"agent {agent.name!r} expects observations of shape {tuple(shape)}, "
+            f"{case.name} gives {env.observation_space.shape}"
         )
     try:
         q = checked_q(agent, reset_env(env, case, 0, None) if obs is None else obs, 0)
@@ -129,6 +128,16 @@ def plan_shards(
     return shards
 
 
+def refuse_existing(
+    out_dir: Path, paths: list[Path], overwrite: bool, *, hint: str = "--overwrite replaces"
+) -> None:
+    """A command never replaces a file it did not write: an output name that exists (a file,
+    a folder, a link) is refused, unless `overwrite`."""
+    existing = [Path(p).name for p in paths if Path(p).exists() or Path(p).is_symlink()]
+    if existing and not overwrite:
+        raise RecordingError(f"{out_dir}: {existing[0]} already exists ({hint})")
+
+
 def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) -> None:
     if is_url(out_dir):
         _prepare_url_output(str(out_dir), shards, overwrite)
@@ -140,12 +149,12 @@ def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) ->
         raise RecordingError(f"{out_dir}: cannot create output folder ({exc.strerror})") from None
     if not out_dir.is_dir():
         raise RecordingError(f"{out_dir}: not a folder")
-    existing = [s.path.name for s in shards if s.path.exists()]
-    if existing and not overwrite:
-        raise RecordingError(
-            f"{out_dir}: {existing[0]} already exists (--overwrite replaces, --resume keeps "
-            "complete files)"
-        )
+    refuse_existing(
+        out_dir,
+        [s.path for s in shards],
+        overwrite,
+        hint="--overwrite replaces, --resume keeps complete files",
+    )
     probe = out_dir / ".smarla-write-test"
     try:
         probe.write_bytes(b"")
@@ -305,6 +314,7 @@ def record(
     address: str | None = None,
     resume: bool = False,
     on_note: Callable[[str], None] | None = None,
+    trust_agent: bool = False,
 ) -> list[Path | str]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
@@ -314,7 +324,9 @@ def record(
     `on_warning` says why. backend="ray" runs the shards as Ray tasks (on the cluster at
     `address`, or a local instance of `jobs` CPUs); `out_dir` may be a URL. resume=True keeps
     the files an earlier run of this same recording left complete (resume.py), records the
-    rest, and reports the kept episodes to `on_episode` too and the kept files to `on_note`."""
+    rest, and reports the kept episodes to `on_episode` too and the kept files to `on_note`.
+    trust_agent lets stable-baselines3 unpickle a zip that cannot be read as data (workers are
+    then sent the loaded network, never the file)."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
@@ -327,7 +339,9 @@ def record(
         )
     out_dir = out_dir if is_url(out_dir) else Path(out_dir)
     agent_path = str(agent) if isinstance(agent, str | Path) else None
-    loaded = load_agent(agent) if agent_path is not None else agent
+    loaded = load_agent(agent, trust=trust_agent) if agent_path is not None else agent
+    if trust_agent:
+        agent_path = None
     env = case.make_env()
     try:  # fail before any file or worker exists
         resolved = case.resolved(env)

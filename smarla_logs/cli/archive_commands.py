@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, fresh_output_folder, progress_bar
+from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar
+from .options import OverwriteOption, TrustAgentOption
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")
@@ -23,9 +24,13 @@ def annotate(
     logs: LogPaths,
     agent: AgentSpec,
     out: Annotated[Path, typer.Option("--out", help="folder for the annotated logs")],
+    overwrite: OverwriteOption = False,
+    trust_agent: TrustAgentOption = False,
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
-    beside the originals' metadata, with where they came from; the originals are untouched."""
+    beside the originals' metadata, with where they came from; the originals are untouched.
+    A damaged source exits as `inspect --check` would for it (2, or 3: episodes lost), its
+    loss recorded in the new log's provenance."""
     from recorders.annotate import annotate as run
 
     out = fresh_output_folder(out)
@@ -41,16 +46,20 @@ def annotate(
             logs,
             agent,
             out,
+            overwrite=overwrite,
+            trust_agent=trust_agent,
             on_start=started,
             on_file=lambda one: progress.update(task[0], advance=1, note=Path(one.source).name),
         )
     finally:
         progress.stop()
     for one in done:
-        lost = f" ({one.lost} incomplete episode(s) of the source left out)" if one.lost else ""
-        console.print(
-            f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps{lost}"
-        )
+        console.print(f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps")
+        if one.damage.exit_code:
+            err_console.print(f"warning: {one.source}: {one.damage.describe()}", soft_wrap=True)
+    worst = max((one.damage.exit_code for one in done), default=0)
+    if worst:
+        raise typer.Exit(worst)
 
 
 @export_app.command("minari")
@@ -61,14 +70,20 @@ def export_minari(
     ],
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
-    truncations; the Q-values and the safety label in the infos)."""
+    truncations; the Q-values and the safety label in the infos). Damaged logs exit as
+    `inspect --check` would for them (2, or 3: episodes lost), their loss in the dataset's
+    metadata."""
     from recorders.minari_io import export_minari as run
 
-    dataset = run(logs, dataset_id)
+    exported = run(logs, dataset_id)
+    dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
         f"{dataset.total_steps} steps (minari.load_dataset({dataset_id!r}))"
     )
+    if exported.damage.exit_code:
+        err_console.print(f"warning: {exported.damage.describe()}", soft_wrap=True)
+        raise typer.Exit(exported.damage.exit_code)
 
 
 @import_app.command("minari")
@@ -87,12 +102,21 @@ def import_minari(
         str | None,
         typer.Option(help="the agent whose Q-values to log (default: the dataset's infos')"),
     ] = None,
+    overwrite: OverwriteOption = False,
+    trust_agent: TrustAgentOption = False,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
     from recorders.minari_io import import_minari as run
 
     out = fresh_output_folder(out)
-    imported = run(dataset_id, out, unsafe_when=unsafe_when, agent=agent)
+    imported = run(
+        dataset_id,
+        out,
+        unsafe_when=unsafe_when,
+        agent=agent,
+        overwrite=overwrite,
+        trust_agent=trust_agent,
+    )
     console.print(
         f"wrote {len(imported.files)} log(s) to {out}: {imported.episodes} episodes, "
         f"{imported.unsafe} unsafe; Q-values from {imported.q_from}"

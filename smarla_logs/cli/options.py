@@ -154,3 +154,13 @@ AddressOption = Annotated[
         "began on this machine); default: a local instance started for this run"
     ),
 ]
+TrustAgentOption = Annotated[
+    bool,
+    typer.Option(
+        help="let stable-baselines3 unpickle an --agent zip that cannot be read as data "
+        "(this runs code from the file: only for a zip you trust)"
+    ),
+]
+OverwriteOption = Annotated[
+    bool, typer.Option(help="replace files of the output's names that exist already")
+]

@@ -13,7 +13,13 @@ from .. import jsonout
 from ..atomic import atomic_write_text
 from ..errors import SmarlaError
 from . import LogPaths, app, check_address, console, err_console, progress_bar, shipped_agent
-from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, AddressOption, Backend
+from .options import (
+    MAX_FOREST_SEED,
+    MAX_RECORD_SEED,
+    AddressOption,
+    Backend,
+    TrustAgentOption,
+)
 
 CaseArgument = Annotated[
     str | None,
@@ -90,6 +96,7 @@ def record(
         typer.Option(help='ray: the shards as Ray tasks (pip install -e ".[ray]")'),
     ] = None,
     address: AddressOption = None,
+    trust_agent: TrustAgentOption = False,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
@@ -145,6 +152,7 @@ def record(
             scenes=scene,
             backend=None if backend is None else backend.value,
             address=address,
+            trust_agent=trust_agent,
         )
     finally:
         progress.stop()
