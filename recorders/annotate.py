@@ -73,6 +73,8 @@ def annotate(
     refuse_existing(out, targets, overwrite)
     for source in files:  # every log checked against the agent before any is written
         meta, columns, _ = read_columns(Path(source))
+        if len(columns.episode_id) == 0:
+            raise RecordingError(f"{source}: no complete episode to annotate")
         check_fits(agent, columns.states.shape[1], meta.n_actions, str(source))
         check_finite(columns, str(source))
     out.mkdir(parents=True, exist_ok=True)
@@ -220,7 +222,9 @@ def annotated_metadata(
 
 
 def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
-    meta, columns, report = read_columns(source)  # the check above cached it
+    # Read afresh, as `inspect --check` does: a cached report keeps no count of the gaps
+    # skipped, so it would call a loss no summary counts "counted".
+    meta, columns, report = read_columns(source, use_cache=False)
     q = agent_q_values(
         agent,
         columns.states,

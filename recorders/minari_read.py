@@ -15,7 +15,7 @@ import numpy as np
 
 from smarla_logs.errors import RecordingError
 
-ID_FORM = "NAMESPACE/NAME-vN (N a whole number; the namespace optional)"
+ID_FORM = "[NAMESPACE/]NAME-vN: letters, digits, - and _, a namespace of 2 or more, N a number"
 RECORDING_KEY = "smarla_recording"
 MAX_ID = 2**63 - 1  # episode ids and seeds are int64 in the log
 

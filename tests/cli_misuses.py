@@ -107,7 +107,15 @@ MISUSES = [
         "is one of the logs to annotate",
     ),
     Misuse("import minari nobody/nothing-v0 --out {tmp}/m", 1, "no such local Minari dataset"),
-    Misuse("export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "Malformed dataset ID"),
+    Misuse(
+        "export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "not a Minari dataset id"
+    ),
+    Misuse("import minari ns/name --out {tmp}/m", 1, "'ns/name': not a Minari dataset id"),
+    Misuse(
+        "annotate {tmp}/logs.mcap --agent {tmp}/logs.mcap --out {tmp}/a",
+        1,
+        "not a stable-baselines3 DQN zip",
+    ),
 ]
 
 

@@ -1,0 +1,833 @@
+"""The fault suite of the doors opened after the log reader: `smarla annotate`, `smarla import
+minari` and `smarla export minari`, and the agent zips they load. Inputs are damaged or forged
+as an adversarial user would (generated from fixed seeds), given to the commands themselves;
+each test counts its outcomes into its row of docs/reliability.md's doors table
+(tests/fault_doc.py). Every outcome is checked: a refusal is exit 1 and one line with nothing
+written; a kept input's output holds exactly what the input held, and a damaged source's loss
+is in the exit code (as `inspect --check` gives the source) and the output's provenance."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import io
+import json
+import pickle
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_run import run_cli
+from fault_doc import document_count
+from synthetic import record_spans, write_log
+
+from smarla_logs.corpus import load_corpus
+from smarla_logs.logformat import read_log
+
+TESTS = Path(__file__).resolve().parent
+AGENTS = TESTS.parent / "recorders" / "shipped_agents"
+EPISODES = [(100 + i, 4 + (i % 5), i % 3 == 0) for i in range(12)]
+COLUMNS = ("states", "actions", "rewards", "episode_id", "seed", "unsafe", "termination")
+
+
+# -- shared -----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def source(tmp_path_factory) -> Path:
+    """A 12-episode log of 4-number states and 2 actions, many chunks (so damage can keep
+    some episodes)."""
+    path = tmp_path_factory.mktemp("source") / "source.mcap"
+    write_log(path, EPISODES, state_dim=4)
+    _, _, report = read_log(path)
+    assert report.intact and report.episodes == 12
+    return path
+
+
+def one_line_error(result) -> bool:
+    lines = result.stderr.strip().splitlines()
+    errors = [line for line in lines if line.startswith("error: ")]
+    return (
+        result.returncode == 1
+        and len(errors) == 1
+        and "internal error" not in result.stderr
+        and "Traceback" not in result.stderr
+    )
+
+
+def damaged_logs(data: bytes, seed: int) -> list[tuple[str, bytes]]:
+    """(family, bytes) of generated damage: cuts, 1-4 bit flips, a zeroed 4 KiB span, each
+    chunk's length field with a bit flipped."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(20):
+        out.append(("cut", data[: int(rng.integers(8, len(data)))]))
+    for _ in range(20):
+        damaged = bytearray(data)
+        for _ in range(int(rng.integers(1, 5))):
+            position = int(rng.integers(0, len(data)))
+            damaged[position] ^= 1 << int(rng.integers(8))
+        out.append(("flip", bytes(damaged)))
+    for _ in range(6):
+        start = int(rng.integers(0, len(data) - 4096))
+        out.append(("zeroed", data[:start] + bytes(4096) + data[start + 4096 :]))
+    for opcode, start, _ in record_spans(data):
+        if opcode == 0x06:  # a chunk: its 8-byte length after the opcode
+            damaged = bytearray(data)
+            damaged[start + 1 + int(rng.integers(0, 3))] ^= 1 << int(rng.integers(8))
+            out.append(("chunk length", bytes(damaged)))
+    return out
+
+
+def readable_episodes(path: Path) -> int:
+    _, columns, _ = read_log(path)
+    return len(columns.episode_id)
+
+
+def inspect_code(path: Path, tmp_path: Path) -> int:
+    return run_cli(["inspect", "--check", path], tmp_path).returncode
+
+
+def same_episodes(a, b) -> bool:
+    return all(np.array_equal(getattr(a, c), getattr(b, c)) for c in COLUMNS)
+
+
+def lost_text(lost: int, uncounted: int) -> str:
+    text = f"{lost} episodes"
+    return text + (f" + {uncounted} sources with uncountable loss" if uncounted else "")
+
+
+# -- annotate ---------------------------------------------------------------------------------
+@pytest.mark.slow  # ~10-25 s: many generated inputs through the command
+def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> None:
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    lost = uncounted = 0
+    codes = set()
+    for number, (_, data) in enumerate(damaged_logs(source.read_bytes(), seed=34)):
+        folder = tmp_path / f"case{number}"
+        folder.mkdir()
+        damaged = folder / "source.mcap"
+        damaged.write_bytes(data)
+        expected = inspect_code(damaged, folder)
+        out = folder / "out"
+        result = run_cli(["annotate", damaged, "--agent", "door_agents:q", "--out", out], folder)
+        counts["tried"] += 1
+        if expected == 1 or not readable_episodes(damaged):  # refused, nothing written
+            assert one_line_error(result), result.stderr
+            assert not (out / "source.mcap").exists()
+            counts["refused"] += 1
+            continue
+        assert result.returncode == expected, (number, result.stderr)
+        assert "internal error" not in result.stderr
+        _, _, report = read_log(damaged)
+        written = load_corpus([out / "source.mcap"])
+        assert same_episodes(written, load_corpus([damaged]))
+        assert np.array_equal(written.q_values[:, 0], written.states[:, 0])  # the new agent's
+        provenance = written.metadata[0].extra["annotation"]
+        assert provenance["source_lost_episodes"] == len(report.lost)
+        assert provenance["source_loss_uncounted"] == report.loss_uncounted
+        assert provenance["source_intact"] == (expected == 0)
+        if expected:
+            assert "warning: " in result.stderr and "source" in result.stderr
+        codes.add(expected)
+        lost += len(report.lost)
+        uncounted += int(report.loss_uncounted)
+        counts["kept"] += 1
+    assert {0, 3} <= codes and counts["refused"] and counts["kept"]
+    document_count(
+        "annotate",
+        "a damaged source log: cut, 1-4 bits flipped, a zeroed 4 KiB span, a chunk length "
+        "flipped (generated)",
+        {**counts, "lost": lost_text(lost, uncounted)},
+        "sources with no readable episode refused (one line); every other exits as "
+        "`inspect --check` does for its "
+        f"source (seen: {', '.join(map(str, sorted(codes)))}), warns how many episodes were "
+        "left out, and its provenance records the source's lost and uncountable episodes; the "
+        "episodes written equal the source's readable ones",
+    )
+
+
+BAD_ANSWERS = ("raises", "text", "ragged", "too_many", "nan", "inf", "nothing", "objects")
+
+
+def test_annotate_with_agents_that_answer_badly(source, tmp_path) -> None:
+    refused = 0
+    for name in (*BAD_ANSWERS, "complex_numbers"):
+        out = tmp_path / name
+        result = run_cli(
+            ["annotate", source, "--agent", f"door_agents:{name}", "--out", out], tmp_path
+        )
+        assert one_line_error(result), (name, result.stderr)
+        assert "episode 100 step 0" in result.stderr, (name, result.stderr)
+        assert not (out / "source.mcap").exists()
+        refused += 1
+    document_count(
+        "annotate",
+        "an agent function that raises, or answers a string, ragged lists, 3 values for 2 "
+        "actions, NaN, infinity, None, objects, complex numbers",
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        'each one line naming the episode and step ("episode 100 step 0: the agent '
+        "'door_agents:raises' failed (RuntimeError: ...)\"); no log written",
+    )
+
+
+def nan_logs(folder: Path) -> dict[str, Path]:
+    """Logs whose one value is not finite: a state, a reward, a final state, a Q-value."""
+    from synthetic import metadata
+
+    from smarla_logs.logformat import LogWriter
+
+    made = {}
+    for what in ("state", "reward", "final state", "Q-value"):
+        path = folder / f"{what.replace(' ', '_')}.mcap"
+        with LogWriter(path, metadata(2, 4)) as writer:
+            for episode in (1, 2):
+                writer.begin_episode(episode, seed=episode)
+                for t in range(3):
+                    state = np.full(4, 0.5)
+                    q = np.array([1.0, 2.0])
+                    reward = 1.0
+                    if episode == 2 and t == 1:
+                        state = np.array([np.nan, 0, 0, 0]) if what == "state" else state
+                        reward = np.inf if what == "reward" else reward
+                        q = np.array([np.nan, 1.0]) if what == "Q-value" else q
+                    writer.write_step(t, state, 0, q, reward)
+                final = np.full(4, np.inf) if what == "final state" and episode == 2 else np.ones(4)
+                writer.end_episode(False, "time_limit", 3.0, final)
+        made[what] = path
+    return made
+
+
+def test_annotate_refuses_non_finite_logged_values(tmp_path) -> None:
+    logs = nan_logs(tmp_path)
+    tried = 0
+    for what in ("state", "reward", "final state"):
+        out = tmp_path / f"out-{what}"
+        result = run_cli(
+            ["annotate", logs[what], "--agent", "door_agents:q", "--out", out], tmp_path
+        )
+        assert one_line_error(result) and "not finite" in result.stderr, result.stderr
+        assert "episode 2" in result.stderr and not out.exists() or not list(out.glob("*.mcap"))
+        tried += 1
+    document_count(
+        "annotate",
+        "a log holding a NaN state, an infinite reward, an infinite final state",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        'each one line naming the episode and step ("episode 2 step 1: the logged state is '
+        'not finite"); nothing written',
+    )
+
+
+def test_annotate_and_import_never_replace_a_file_they_did_not_write(source, tmp_path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "source.mcap").write_bytes(b"someone else's file")
+    args = ["annotate", source, "--agent", "door_agents:q", "--out", out]
+    result = run_cli(args, tmp_path)
+    assert one_line_error(result) and "already exists" in result.stderr
+    assert (out / "source.mcap").read_bytes() == b"someone else's file"
+    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
+    assert load_corpus([out / "source.mcap"]).n_episodes == 12
+    dataset_id = exported(source, "doors/clobber-v0", tmp_path)
+    target = tmp_path / "imported"
+    target.mkdir()
+    (target / "synthetic-000.mcap").write_bytes(b"someone else's file")
+    args = ["import", "minari", dataset_id, "--out", target]
+    result = run_cli(args, tmp_path)
+    assert one_line_error(result) and "already exists" in result.stderr
+    assert (target / "synthetic-000.mcap").read_bytes() == b"someone else's file"
+    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
+    document_count(
+        "annotate, import minari",
+        "an output name already taken by a file the command did not write",
+        {"tried": 2, "refused": 2, "kept": 0, "lost": "-"},
+        'refused ("OUT: source.mcap already exists (--overwrite replaces)"), the file '
+        "byte-identical; with --overwrite, replaced",
+    )
+
+
+# -- agent zips -------------------------------------------------------------------------------
+class _Marker:
+    """Pickled, creates a file when unpickled: what a hostile zip would run."""
+
+    def __init__(self, path: Path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def rezipped(source: Path, target: Path, replace: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(source) as original, zipfile.ZipFile(target, "w") as new:
+        for item in original.infolist():
+            new.writestr(item.filename, replace.get(item.filename, original.read(item)))
+    return target
+
+
+def zip_data(path: Path) -> dict:
+    with zipfile.ZipFile(path) as archive:
+        return json.loads(archive.read("data"))
+
+
+def probe_q(agent) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    return agent.q_values_batch(rng.normal(size=(64, 4)).astype(np.float32))
+
+
+@pytest.mark.slow  # torch and stable-baselines3
+def test_shipped_agents_read_as_data_give_sb3s_own_q_values() -> None:
+    import torch
+    from stable_baselines3 import DQN
+
+    from recorders.agents import TorchQAgent, load_agent
+
+    for case in ("cartpole", "mountaincar", "highway"):
+        path = AGENTS / f"{case}.zip"
+        agent = load_agent(path)
+        assert type(agent) is TorchQAgent
+        model = DQN.load(str(path), device="cpu")  # SB3's own loading: these zips are ours
+        assert agent.observation_shape == model.observation_space.shape
+        observations = np.random.default_rng(1).normal(size=(2000, *agent.observation_shape))
+        observations = (observations * 3).astype(np.float32)
+        with torch.inference_mode():
+            expected = model.q_net(torch.as_tensor(observations)).numpy().astype(np.float64)
+        assert np.array_equal(agent.q_values_batch(observations), expected), case
+
+
+@pytest.mark.slow  # torch
+def test_agent_zips_with_a_pickled_payload_run_nothing(tmp_path) -> None:
+    import torch
+
+    from recorders.agents import load_agent
+    from smarla_logs.errors import RecordingError
+
+    base = AGENTS / "cartpole.zip"
+    marker = tmp_path / "marker"
+    payload = base64.b64encode(pickle.dumps(_Marker(marker))).decode()
+    data = zip_data(base)
+    in_space = json.loads(json.dumps(data))
+    in_space["observation_space"][":serialized:"] = payload  # beside readable fields
+    only_pickle = json.loads(json.dumps(data))
+    only_pickle["policy_kwargs"] = {":type:": "<class 'dict'>", ":serialized:": payload}
+    weights = io.BytesIO()
+    torch.save({"q_net.q_net.0.weight": _Marker(marker)}, weights)
+    zips = {
+        "data: observation_space's pickle": rezipped(
+            base, tmp_path / "a.zip", {"data": json.dumps(in_space).encode()}
+        ),
+        "data: policy_kwargs only as a pickle": rezipped(
+            base, tmp_path / "b.zip", {"data": json.dumps(only_pickle).encode()}
+        ),
+        "policy.pth: a pickled object": rezipped(
+            base, tmp_path / "c.zip", {"policy.pth": weights.getvalue()}
+        ),
+    }
+    outcomes = {}
+    for name, path in zips.items():
+        try:
+            agent = load_agent(path)
+            outcomes[name] = np.array_equal(probe_q(agent), probe_q(load_agent(base)))
+        except RecordingError as exc:
+            assert "\n" not in str(exc)
+            outcomes[name] = "refused"
+        assert not marker.exists(), name  # the payload never ran
+    assert outcomes == {
+        "data: observation_space's pickle": True,  # never decoded: the JSON fields suffice
+        "data: policy_kwargs only as a pickle": "refused",
+        "policy.pth: a pickled object": "refused",
+    }
+    result = run_cli(
+        ["annotate", tmp_path / "x.mcap", "--agent", zips["policy.pth: a pickled object"],
+         "--out", tmp_path / "o"], tmp_path,
+    )  # fmt: skip
+    assert one_line_error(result) and not marker.exists()
+    document_count(
+        "agent zip",
+        "a pickled payload that creates a file: in data's observation_space, as policy_kwargs' "
+        "only form, as policy.pth",
+        {"tried": 3, "refused": 2, "kept": 1, "lost": "-"},
+        'the payload never runs (no file created): `data` is read as JSON, its ":serialized:" '
+        "blobs never decoded, policy.pth by `torch.load(weights_only=True)`; the zip whose "
+        "readable fields suffice loads with the same Q-values; the others are refused with one "
+        'line (policy_kwargs: "pass --trust-agent ...")',
+    )
+
+
+@pytest.mark.slow  # torch and stable-baselines3
+def test_a_zip_readable_only_by_unpickling_needs_trust_agent(tmp_path, source) -> None:
+    """policy_kwargs as SB3 writes them when they hold a class (here stripped of their
+    readable keys): refused with one line, loaded by SB3 only with --trust-agent."""
+    import cloudpickle  # SB3's own serializer: this zip is made, not read, by the test
+
+    from recorders.agents import load_agent
+    from smarla_logs.errors import RecordingError
+
+    base = AGENTS / "cartpole.zip"
+    data = zip_data(base)
+    blob = base64.b64encode(cloudpickle.dumps({"net_arch": [256, 256]})).decode()
+    data["policy_kwargs"] = {":type:": "<class 'dict'>", ":serialized:": blob}
+    pickled = rezipped(base, tmp_path / "pickled.zip", {"data": json.dumps(data).encode()})
+    with pytest.raises(RecordingError, match="pass --trust-agent"):
+        load_agent(pickled)
+    assert np.array_equal(probe_q(load_agent(pickled, trust=True)), probe_q(load_agent(base)))
+    cartpole_log = TESTS / "data" / "formats" / "1.2" / "cartpole.mcap"
+    args = ["annotate", cartpole_log, "--agent", pickled, "--out", tmp_path / "out"]
+    result = run_cli(args, tmp_path)
+    assert one_line_error(result) and "--trust-agent" in result.stderr
+    assert run_cli([*args, "--trust-agent"], tmp_path).returncode == 0
+
+
+def forged_zips(base: Path, folder: Path) -> dict[str, Path]:
+    import torch
+
+    data = zip_data(base)
+    with zipfile.ZipFile(base) as archive:
+        weights = torch.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+
+    def with_data(name: str, edit) -> None:
+        forged = json.loads(json.dumps(data))
+        edit(forged)
+        made[name] = rezipped(
+            base, folder / f"{len(made)}.zip", {"data": json.dumps(forged).encode()}
+        )
+
+    def with_weights(name: str, edit) -> None:
+        forged = dict(weights)
+        edit(forged)
+        body = io.BytesIO()
+        torch.save(forged, body)
+        made[name] = rezipped(base, folder / f"{len(made)}.zip", {"policy.pth": body.getvalue()})
+
+    def policy_kwargs(**kwargs):  # as SB3 writes a dict it had to pickle
+        return lambda d: d.update(policy_kwargs={":serialized:": "", **kwargs})
+
+    def space_type(space: str, kind: str):
+        return lambda d: d[space].update({":type:": f"<class 'gymnasium.spaces.{kind}'>"})
+
+    def nan_weights(w) -> None:
+        w["q_net.q_net.0.weight"] = torch.full_like(w["q_net.q_net.0.weight"], float("nan"))
+
+    made: dict[str, Path] = {}
+    with_data("no observation space", lambda d: d.pop("observation_space"))
+    with_data("shape as a string", lambda d: d["observation_space"].update(_shape="(4,)"))
+    with_data("a Dict observation space", space_type("observation_space", "dict.Dict"))
+    with_data("action count not a number", lambda d: d["action_space"].update(n="two"))
+    with_data("a Box action space", space_type("action_space", "box.Box"))
+    with_data("net_arch unlike the weights", lambda d: d.update(policy_kwargs={"net_arch": [64]}))
+    with_data("activation os.system", policy_kwargs(activation_fn="<class 'os.system'>"))
+    with_data(
+        "another features extractor",
+        policy_kwargs(features_extractor_class="<class 'evil.Extractor'>"),
+    )
+    with_data("an unknown policy setting", lambda d: d.update(policy_kwargs={"dueling": True}))
+    made["data not JSON"] = rezipped(base, folder / "nojson.zip", {"data": b"{not json"})
+    made["data nested 100000 deep"] = rezipped(
+        base, folder / "deep.zip", {"data": b"[" * 100000 + b"]" * 100000}
+    )
+    with_weights("a NaN weight", nan_weights)
+    with_weights(
+        "a layer of another shape", lambda w: w.update({"q_net.q_net.4.bias": torch.zeros(3)})
+    )
+    with_weights("a layer missing", lambda w: w.pop("q_net.q_net.2.bias"))
+    with_weights(
+        "a CNN's extra layer",
+        lambda w: w.update({"q_net.features_extractor.cnn.0.weight": torch.zeros(1)}),
+    )
+    return made
+
+
+@pytest.mark.slow  # torch
+def test_forged_and_damaged_agent_zips(tmp_path) -> None:
+    from recorders.agents import load_agent
+    from smarla_logs.errors import RecordingError
+
+    base = AGENTS / "cartpole.zip"
+    reference = probe_q(load_agent(base))
+    forged = forged_zips(base, tmp_path)
+    for name, path in forged.items():
+        with pytest.raises(RecordingError) as refused:
+            load_agent(path)
+        assert "\n" not in str(refused.value), name
+    document_count(
+        "agent zip",
+        "forged (valid zip, edited JSON or weights): " + ", ".join(forged),
+        {"tried": len(forged), "refused": len(forged), "kept": 0, "lost": "-"},
+        "each refused with one line naming the zip and the field",
+    )
+    data = base.read_bytes()
+    rng = np.random.default_rng(34)
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    for number in range(40):
+        damaged = bytearray(data[: int(rng.integers(1, len(data)))] if number < 10 else data)
+        if number >= 10:
+            for _ in range(int(rng.integers(1, 5))):
+                damaged[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(8))
+        path = tmp_path / f"damaged{number}.zip"
+        path.write_bytes(bytes(damaged))
+        counts["tried"] += 1
+        try:
+            agent = load_agent(path)
+        except RecordingError as exc:
+            assert "\n" not in str(exc)
+            counts["refused"] += 1
+            continue
+        assert np.array_equal(probe_q(agent), reference)  # the bytes it reads are intact
+        counts["kept"] += 1
+    document_count(
+        "agent zip",
+        "cartpole.zip cut at a random byte (10) or with 1-4 bits flipped (30), generated",
+        {**counts, "lost": 0},
+        "refused with one line (not a zip, a CRC mismatch in data or policy.pth), or loaded "
+        "with Q-values identical to the intact zip's (the damage hit bytes it does not read: "
+        "the optimizer's state, system_info)",
+    )
+
+
+# -- Minari -----------------------------------------------------------------------------------
+@pytest.fixture
+def minari_home(tmp_path, monkeypatch):
+    import minari  # noqa: F401 - the minari extra
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    return tmp_path / "minari"
+
+
+def exported(log: Path, dataset_id: str, tmp_path: Path) -> str:
+    result = run_cli(["export", "minari", log, "--dataset-id", dataset_id], tmp_path)
+    assert result.returncode == 0, result.stderr
+    return dataset_id
+
+
+def dataset_folder(dataset_id: str) -> Path:
+    from minari.storage import get_dataset_path
+
+    return Path(get_dataset_path(dataset_id))
+
+
+def copied(dataset_id: str, new_id: str) -> Path:
+    """A copy of a local dataset under another id; returns its data folder."""
+    target = dataset_folder(new_id)
+    shutil.copytree(dataset_folder(dataset_id), target)
+    metadata = target / "data" / "metadata.json"
+    meta = json.loads(metadata.read_text())
+    meta["dataset_id"] = new_id
+    metadata.write_text(json.dumps(meta))
+    return target / "data"
+
+
+def edit_recording(data: Path, edit) -> None:
+    metadata = data / "metadata.json"
+    meta = json.loads(metadata.read_text())
+    meta["smarla_recording"] = edit(meta["smarla_recording"])
+    metadata.write_text(json.dumps(meta))
+
+
+def edit_hdf5(data: Path, edit) -> None:
+    import h5py
+
+    with h5py.File(data / "main_data.hdf5", "r+") as file:
+        edit(file)
+
+
+def replaced(group, name: str, values) -> None:
+    del group[name]
+    group[name] = values
+
+
+def forged_datasets(base_id: str) -> dict[str, tuple[str, list[str]]]:
+    """name -> (dataset id, extra import arguments), each forged from a copy of base_id."""
+    made = {}
+
+    def forge(name: str, edit, *, recording=None, args=()):
+        new_id = f"forged/case{len(made)}-v0"
+        data = copied(base_id, new_id)
+        if recording is not None:
+            edit_recording(data, recording)
+        if edit is not None:
+            edit(data)
+        made[name] = (new_id, list(args))
+
+    def json_edit(change):
+        return lambda text: json.dumps(change(json.loads(text)))
+
+    def without(key):
+        return json_edit(lambda r: {k: v for k, v in r.items() if k != key})
+
+    def metadata_edit(change):
+        def edit(data):
+            path = data / "metadata.json"
+            path.write_text(json.dumps(change(json.loads(path.read_text()))))
+
+        return edit
+
+    def set_value(episode: int, array: str, where, value):
+        def edit(data: Path) -> None:
+            edit_hdf5(data, lambda f: f[f"episode_{episode}"][array].__setitem__(where, value))
+
+        return edit
+
+    def zero_steps(data: Path) -> None:
+        def edit(file) -> None:
+            group = file["episode_0"]
+            for key in ("actions", "rewards", "terminations", "truncations"):
+                replaced(group, key, group[key][:0])
+            replaced(group, "observations", group["observations"][:1])
+
+        edit_hdf5(data, edit)
+
+    def one_observation_short(data: Path) -> None:
+        edit_hdf5(
+            data,
+            lambda f: replaced(f["episode_4"], "observations", f["episode_4"]["observations"][:-1]),
+        )
+
+    def nan_q_value(data: Path) -> None:
+        edit_hdf5(
+            data, lambda f: f["episode_5"]["infos"]["smarla_q_values"].__setitem__((0, 0), np.nan)
+        )
+
+    def nan_return(text: str) -> str:
+        recording = json.loads(text)
+        return json.dumps(recording).replace('"episode_return": [', '"episode_return": [NaN, ', 1)
+
+    def strings_for_ids(r: dict) -> dict:
+        return {**r, "episode_id": [str(i) for i in r["episode_id"]]}
+
+    forge("smarla_recording cut short", None, recording=lambda text: text[: len(text) // 2])
+    forge("smarla_recording not JSON", None, recording=lambda text: "{case: cartpole")
+    forge("smarla_recording without its episode ids", None, recording=without("episode_id"))
+    forge("smarla_recording without its case", None, recording=without("case"))
+    forge("episode ids as strings", None, recording=json_edit(strings_for_ids))
+    forge(
+        "fewer episode ids than episodes",
+        None,
+        recording=json_edit(lambda r: {**r, "episode_id": r["episode_id"][:-1]}),
+    )
+    forge(
+        "a case naming a path",
+        None,
+        recording=json_edit(lambda r: {**r, "case": "../../escaped"}),
+    )
+    forge("an extra, NaN episode return", None, recording=nan_return)
+    forge(
+        "total_episodes larger than the episodes present",
+        metadata_edit(lambda m: {**m, "total_episodes": m["total_episodes"] + 3}),
+    )
+    forge("metadata.json not JSON", lambda d: (d / "metadata.json").write_text("{"))
+    forge("a zero-step episode", zero_steps)
+    forge("a NaN observation", set_value(1, "observations", (2, 0), np.nan))
+    forge("an infinite reward", set_value(2, "rewards", 1, np.inf))
+    forge("an action out of range", set_value(3, "actions", 0, 7))
+    forge("one observation too few", one_observation_short)
+    forge("NaN Q-values in the infos", nan_q_value)
+    forge("an episode group missing", lambda d: edit_hdf5(d, lambda f: f.__delitem__("episode_6")))
+    forge(
+        "--unsafe-when info:KEY naming a key no step has",
+        None,
+        args=["--unsafe-when", "info:nokey", "--agent", "door_agents:q"],
+    )
+    return made
+
+
+def imported_or_refused(dataset_id: str, args: list[str], tmp_path: Path, out: Path):
+    result = run_cli(["import", "minari", dataset_id, *args, "--out", out], tmp_path)
+    assert "internal error" not in result.stderr and "Traceback" not in result.stderr
+    return result
+
+
+@pytest.mark.slow  # ~10-25 s: many generated inputs through the command
+def test_minari_import_of_forged_datasets(source, minari_home, tmp_path) -> None:
+    base_id = exported(source, "doors/base-v0", tmp_path)
+    forged = forged_datasets(base_id)
+    for number, (name, (dataset_id, args)) in enumerate(forged.items()):
+        out = tmp_path / f"out{number}"
+        result = imported_or_refused(dataset_id, args, tmp_path, out)
+        assert one_line_error(result), (name, result.stderr)
+        assert not list(out.glob("*.mcap")), name
+    assert not (tmp_path.parent / "escaped-000.mcap").exists()
+    bad_ids = ("abc", "ns/name", "ns/name-v-1", "ns/name-vX")
+    for bad in bad_ids:
+        for args in (["import", "minari", bad, "--out", tmp_path / "x"],
+                     ["export", "minari", source, "--dataset-id", bad]):  # fmt: skip
+            result = run_cli(args, tmp_path)
+            assert one_line_error(result) and "not a Minari dataset id" in result.stderr, bad
+    tried = len(forged) + 2 * len(bad_ids)
+    document_count(
+        "import minari",
+        "forged datasets: ids `abc`, `ns/name`, `ns/name-v-1`, `ns/name-vX` (import and "
+        "export), " + ", ".join(forged),
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "each one line naming the dataset (and the episode where there is one); no log "
+        "written; the case naming a path writes nothing outside --out",
+    )
+
+
+def foreign_dataset(dataset_id: str, *, episodes: int, infos: bool) -> str:
+    """A dataset as another tool writes it: no smarla metadata; infos=None where asked."""
+    import warnings
+
+    import gymnasium as gym
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    buffers = []
+    for i in range(episodes):
+        rng = np.random.default_rng(i)
+        n = 3 + i
+        ends = np.zeros(n, dtype=bool)
+        ends[-1] = True
+        buffers.append(EpisodeBuffer(
+            id=i, seed=i, observations=rng.normal(size=(n + 1, 4)),
+            actions=np.zeros(n, dtype=np.int64), rewards=list(np.ones(n)),
+            terminations=list(ends), truncations=list(np.zeros(n, dtype=bool)),
+            infos={"fell": ends.astype(float)} if infos else None,
+        ))  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        minari.create_dataset_from_buffers(
+            dataset_id,
+            buffers,
+            observation_space=gym.spaces.Box(-np.inf, np.inf, (4,), np.float64),
+            action_space=gym.spaces.Discrete(2),
+            algorithm_name="another tool",
+        )
+    return dataset_id
+
+
+def test_minari_import_of_foreign_datasets(minari_home, tmp_path) -> None:
+    no_infos = foreign_dataset("other/no-infos-v0", episodes=4, infos=False)
+    args = ["--unsafe-when", "terminated", "--agent", "door_agents:q"]
+    result = imported_or_refused(no_infos, args, tmp_path, tmp_path / "a")
+    assert result.returncode == 0, result.stderr
+    corpus = load_corpus([tmp_path / "a"])
+    assert corpus.n_episodes == 4 and corpus.unsafe.all()
+    empty = foreign_dataset("other/empty-v0", episodes=0, infos=True)
+    result = imported_or_refused(empty, args, tmp_path, tmp_path / "b")
+    assert one_line_error(result) and "no episodes" in result.stderr
+    assert not list((tmp_path / "b").glob("*.mcap"))
+    with_key = foreign_dataset("other/with-key-v0", episodes=3, infos=True)
+    keyed = ["--unsafe-when", "info:fell", "--agent", "door_agents:q"]
+    result = imported_or_refused(with_key, keyed, tmp_path, tmp_path / "c")
+    assert result.returncode == 0 and load_corpus([tmp_path / "c"]).unsafe.all()
+    document_count(
+        "import minari",
+        "another tool's datasets: infos=None (Minari allows it), 0 episodes, an info key",
+        {"tried": 3, "refused": 1, "kept": 2, "lost": 0},
+        'infos=None imports (the rule `terminated` needs none); 0 episodes is one line ("the '
+        'dataset holds no episodes: nothing to import"), not "wrote 0 log(s)"; info:KEY labels '
+        "the steps whose info holds it",
+    )
+
+
+@pytest.mark.slow  # ~10-25 s: many generated inputs through the command
+def test_minari_import_of_damaged_hdf5(source, minari_home, tmp_path) -> None:
+    base_id = exported(source, "doors/hdf5-v0", tmp_path)
+    original = load_corpus([source])
+    data = (dataset_folder(base_id) / "data" / "main_data.hdf5").read_bytes()
+    rng = np.random.default_rng(34)
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    altered = 0
+    for number in range(40):
+        new_id = f"damaged/case{number}-v0"
+        folder = copied(base_id, new_id)
+        damaged = bytearray(data)
+        if number < 20:  # a zeroed 4 KiB span
+            start = int(rng.integers(0, len(data) - 4096))
+            damaged[start : start + 4096] = bytes(4096)
+        else:
+            for _ in range(int(rng.integers(1, 5))):
+                damaged[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(8))
+        (folder / "main_data.hdf5").write_bytes(bytes(damaged))
+        out = tmp_path / f"out{number}"
+        result = imported_or_refused(new_id, [], tmp_path, out)
+        counts["tried"] += 1
+        if result.returncode != 0:
+            assert one_line_error(result), result.stderr
+            assert not list(out.glob("*.mcap"))
+            counts["refused"] += 1
+            continue
+        back = load_corpus([out])
+        counts["kept"] += 1
+        if not (back.n_episodes == original.n_episodes and same_episodes(back, original)):
+            altered += 1  # HDF5 keeps no checksum: bytes of values can change unseen
+    assert counts["refused"] and counts["kept"]
+    document_count(
+        "import minari",
+        "an exported dataset's main_data.hdf5 with a zeroed 4 KiB span (20) or 1-4 bits "
+        "flipped (20), generated",
+        {**counts, "lost": f"{altered} imports with altered values"},
+        "refused with one line where h5py or the checks see it (unreadable groups, non-finite "
+        "or out-of-range values, shapes that disagree); the rest import finite, well-shaped "
+        "episodes, but HDF5 stores no checksum, so bytes of values changed inside a dataset "
+        "cannot be told from real ones: the altered imports are counted here",
+    )
+
+
+@pytest.mark.slow  # ~10-25 s: many generated inputs through the command
+def test_minari_export_of_damaged_logs_carries_their_loss(source, minari_home, tmp_path) -> None:
+    import minari
+
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    lost = uncounted = 0
+    codes = set()
+    for number, (_, data) in enumerate(damaged_logs(source.read_bytes(), seed=35)[::2]):
+        folder = tmp_path / f"case{number}"
+        folder.mkdir()
+        damaged = folder / "source.mcap"
+        damaged.write_bytes(data)
+        expected = inspect_code(damaged, folder)
+        dataset_id = f"export/case{number}-v0"
+        result = run_cli(["export", "minari", damaged, "--dataset-id", dataset_id], folder)
+        counts["tried"] += 1
+        if expected == 1 or not readable_episodes(damaged):
+            assert one_line_error(result), result.stderr
+            assert not dataset_folder(dataset_id).exists()
+            counts["refused"] += 1
+            continue
+        assert result.returncode == expected, (number, result.stderr)
+        _, _, report = read_log(damaged)
+        dataset = minari.load_dataset(dataset_id)
+        assert dataset.total_episodes == load_corpus([damaged]).n_episodes
+        recording = json.loads(dataset.storage.metadata["smarla_recording"])
+        assert recording["source_damage"]["source_lost_episodes"] == len(report.lost)
+        assert recording["source_damage"]["source_loss_uncounted"] == report.loss_uncounted
+        codes.add(expected)
+        lost += len(report.lost)
+        uncounted += int(report.loss_uncounted)
+        counts["kept"] += 1
+    assert counts["refused"] and counts["kept"] and 3 in codes
+    logs = nan_logs(tmp_path)
+    for what, path in logs.items():
+        dataset_id = f"export/nan-{what.replace(' ', '-').lower()}-v0"
+        result = run_cli(["export", "minari", path, "--dataset-id", dataset_id], tmp_path)
+        assert one_line_error(result) and "not finite" in result.stderr, result.stderr
+        assert not dataset_folder(dataset_id).exists()
+    empty = write_log(tmp_path / "empty.mcap", [], state_dim=4, open_episode=(1, 2))
+    result = run_cli(["export", "minari", empty, "--dataset-id", "export/empty-v0"], tmp_path)
+    assert one_line_error(result) and "no complete episode" in result.stderr
+    document_count(
+        "export minari",
+        "a damaged log (generated, as for annotate)",
+        {**counts, "lost": lost_text(lost, uncounted)},
+        "logs with no readable episode refused, no dataset left; every other exits as "
+        f"`inspect --check` does for it (seen: {', '.join(map(str, sorted(codes)))}), "
+        'warns, and the dataset\'s `smarla_recording` metadata holds the loss ("source_damage")',
+    )
+    refused = len(logs) + 1
+    document_count(
+        "export minari",
+        "a log holding a NaN state, an infinite reward or final state, a NaN Q-value; a log "
+        "of no complete episode",
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        "each one line naming the file, episode and step; no dataset created",
+    )
+
+
+def test_the_generated_inputs_are_the_same_on_every_run(source, tmp_path) -> None:
+    """The table's counts are reproducible: the source log is written byte for byte the same,
+    and the damage drawn from it too."""
+    again = write_log(tmp_path / "again.mcap", EPISODES, state_dim=4)
+    assert again.read_bytes() == source.read_bytes()
+    first = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(source.read_bytes(), 34)]
+    second = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(again.read_bytes(), 34)]
+    assert first == second and len(set(first)) > 40
