@@ -59,10 +59,7 @@ class TorchQAgent:
     (sb3_zip), or a live model's q_net (SB3DQNAgent)."""
 
     def __init__(self, network, *, observation_shape, n_actions: int, name: str, sha256=""):
-        import torch
-
-        self._torch = torch
-        self._q_net = network
+        self._q_net = network  # a plain module: the agent pickles, for parallel workers
         self._q_net.eval()
         self.observation_shape = tuple(observation_shape)
         self.n_actions = int(n_actions)
@@ -104,7 +101,8 @@ class TorchQAgent:
 
     def q_values_batch(self, observations: np.ndarray) -> np.ndarray:
         """(n, actions) Q-values of n observations in one forward pass."""
-        torch = self._torch
+        import torch
+
         with torch.inference_mode():
             batch = torch.as_tensor(np.asarray(observations, dtype=np.float32))
             return self._q_net(batch).numpy().astype(np.float64)

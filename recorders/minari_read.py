@@ -61,11 +61,12 @@ def read_episodes(dataset, dataset_id: str, n_actions: int) -> list[RawEpisode]:
     if total < 1 or not indices:
         raise RecordingError(f"{dataset_id}: the dataset holds no episodes: nothing to import")
     episodes = []
+    contents = iter(dataset.storage.get_episodes(indices))  # one open file for all
+    metadata = iter(dataset.storage.get_episode_metadata(indices))
     for position, index in enumerate(indices):
         where = f"{dataset_id} episode {index}"
         try:
-            (data,) = list(dataset.storage.get_episodes([index]))
-            (meta,) = list(dataset.storage.get_episode_metadata([index]))
+            data, meta = next(contents), next(metadata)
         except Exception as exc:  # a group missing, a zeroed span, an assert of Minari's
             raise _unreadable(
                 dataset_id, f"episode {index} ({position + 1} of the {total} it counts)", exc

@@ -477,9 +477,10 @@ def test_forged_and_damaged_agent_zips(tmp_path) -> None:
         "agent zip",
         "cartpole.zip cut at a random byte (10) or with 1-4 bits flipped (30), generated",
         {**counts, "lost": 0},
-        "refused with one line (not a zip, a CRC mismatch in data or policy.pth), or loaded "
-        "with Q-values identical to the intact zip's (the damage hit bytes it does not read: "
-        "the optimizer's state, system_info)",
+        "refused with one line (not a zip, a CRC mismatch in data or policy.pth, a damaged "
+        "member), or loaded with Q-values identical to the intact zip's (the zip's CRCs "
+        "guard the two members it reads; the rest, the optimizer's state among them, is "
+        "never read)",
     )
 
 
