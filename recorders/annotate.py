@@ -222,9 +222,7 @@ def annotated_metadata(
 
 
 def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
-    # Read afresh, as `inspect --check` does: a cached report keeps no count of the gaps
-    # skipped, so it would call a loss no summary counts "counted".
-    meta, columns, report = read_columns(source, use_cache=False)
+    meta, columns, report = read_columns(source)  # the check above cached it
     q = agent_q_values(
         agent,
         columns.states,

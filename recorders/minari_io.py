@@ -85,7 +85,7 @@ def export_minari(
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
     check_id(dataset_id)
-    corpus = load_corpus(list(logs), use_cache=False)  # as inspect --check: annotate.py says why
+    corpus = load_corpus(list(logs))
     if len({(m.case, m.agent_sha256) for m in corpus.metadata}) > 1:
         raise RecordingError("the logs hold more than one case or agent: export them apart")
     meta = corpus.metadata[0]

@@ -20,7 +20,7 @@ from . import backends, storage
 from .errors import CorpusError, LogFormatError
 from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 
-CACHE_VERSION = "3"  # 3: the episodes' reset column
+CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
 
 
@@ -167,6 +167,7 @@ def _load_cached(
         steps=report_dict["steps"],
         unverified_chunks=report_dict["unverified_chunks"],
         counted=report_dict["counted"],
+        gaps=report_dict["gaps"],
     )
     return metadata, columns, report
 

@@ -147,6 +147,27 @@ def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> Non
     )
 
 
+def test_a_cached_report_keeps_the_loss_no_summary_counts(source, tmp_path) -> None:
+    """annotate and export read through the cache: its report must say what a fresh read
+    says, the gaps that make a loss uncountable included (a cache without them laundered an
+    uncountable loss into a counted one)."""
+    from smarla_logs.corpus import read_columns
+
+    uncounted = 0
+    for number, (_, data) in enumerate(damaged_logs(source.read_bytes(), seed=34)):
+        damaged = tmp_path / f"damaged{number}.mcap"
+        damaged.write_bytes(data)
+        try:
+            fresh = read_columns(damaged, use_cache=False)[2]
+        except Exception:  # unreadable: nothing cached either
+            continue
+        read_columns(damaged)  # stores
+        cached = read_columns(damaged)[2]  # answers from the cache
+        assert cached.to_dict() == fresh.to_dict(), number
+        uncounted += fresh.loss_uncounted
+    assert uncounted  # the case the cache used to get wrong was among them
+
+
 BAD_ANSWERS = ("raises", "text", "ragged", "too_many", "nan", "inf", "nothing", "objects")
 
 

@@ -81,6 +81,7 @@ class FileReport:
             "counted": self.counted,
             "loss_uncounted": self.loss_uncounted,
             "unverified_chunks": self.unverified_chunks,
+            "gaps": self.gaps,
             "episodes": self.episodes,
             "steps": self.steps,
             "problems": list(self.problems),
