@@ -396,6 +396,14 @@ def test_a_zip_readable_only_by_unpickling_needs_trust_agent(tmp_path, source) -
     result = run_cli(args, tmp_path)
     assert one_line_error(result) and "--trust-agent" in result.stderr
     assert run_cli([*args, "--trust-agent"], tmp_path).returncode == 0
+    record = ["record", "cartpole", "--episodes", "1", "--agent", pickled, "--out", tmp_path / "r"]
+    result = run_cli(record, tmp_path)
+    assert one_line_error(result) and "--trust-agent" in result.stderr
+    assert run_cli([*record, "--trust-agent", "--no-scene"], tmp_path).returncode == 0
+    assert (
+        load_corpus([tmp_path / "r"]).metadata[0].agent_sha256
+        == hashlib.sha256(pickled.read_bytes()).hexdigest()
+    )
 
 
 def forged_zips(base: Path, folder: Path) -> dict[str, Path]:
@@ -792,6 +800,7 @@ def test_minari_export_of_damaged_logs_carries_their_loss(source, minari_home, t
     counts = {"tried": 0, "refused": 0, "kept": 0}
     lost = uncounted = 0
     codes = set()
+    carried_back = False
     for number, (_, data) in enumerate(damaged_logs(source.read_bytes(), seed=35)[::2]):
         folder = tmp_path / f"case{number}"
         folder.mkdir()
@@ -813,11 +822,17 @@ def test_minari_export_of_damaged_logs_carries_their_loss(source, minari_home, t
         recording = json.loads(dataset.storage.metadata["smarla_recording"])
         assert recording["source_damage"]["source_lost_episodes"] == len(report.lost)
         assert recording["source_damage"]["source_loss_uncounted"] == report.loss_uncounted
+        if report.lost and not carried_back:  # and back: the loss travels with an import
+            imported = run_cli(["import", "minari", dataset_id, "--out", folder / "back"], folder)
+            assert imported.returncode == 0, imported.stderr
+            back = load_corpus([folder / "back"]).metadata[0].extra["import"]
+            assert back["source_damage"]["source_lost_episodes"] == len(report.lost)
+            carried_back = True
         codes.add(expected)
         lost += len(report.lost)
         uncounted += int(report.loss_uncounted)
         counts["kept"] += 1
-    assert counts["refused"] and counts["kept"] and 3 in codes
+    assert counts["refused"] and counts["kept"] and 3 in codes and carried_back
     logs = nan_logs(tmp_path)
     for what, path in logs.items():
         dataset_id = f"export/nan-{what.replace(' ', '-').lower()}-v0"
@@ -833,7 +848,8 @@ def test_minari_export_of_damaged_logs_carries_their_loss(source, minari_home, t
         {**counts, "lost": lost_text(lost, uncounted)},
         "logs with no readable episode refused, no dataset left; every other exits as "
         f"`inspect --check` does for it (seen: {', '.join(map(str, sorted(codes)))}), "
-        'warns, and the dataset\'s `smarla_recording` metadata holds the loss ("source_damage")',
+        'warns, and the dataset\'s `smarla_recording` metadata holds the loss ("source_damage"), '
+        "which an import of it carries on into the logs' provenance",
     )
     refused = len(logs) + 1
     document_count(

@@ -3,7 +3,8 @@
 Exit codes: 0 done; 1 a project error (SmarlaError: bad file, misuse the parser cannot see), one
 line on stderr; 2 a usage error, with typer's usage message; 70 a bug (an exception nobody
 raised on purpose), one line naming where to report it and how to get the traceback; 130
-interrupted. `inspect --check` adds 2 and 3 for damaged logs.
+interrupted. `inspect --check` adds 2 and 3 for damaged logs, and so do annotate and
+export minari for a damaged source (recorders/source_damage.py).
 
 This package is the only part of smarla_logs that may import `recorders` (lazily, inside the
 recording commands), so the analyser installs and runs without torch or gymnasium.
