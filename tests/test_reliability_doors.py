@@ -239,7 +239,9 @@ def test_annotate_refuses_non_finite_logged_values(tmp_path) -> None:
     )
 
 
-def test_annotate_and_import_never_replace_a_file_they_did_not_write(source, tmp_path) -> None:
+def test_annotate_and_import_never_replace_a_file_they_did_not_write(
+    source, minari_home, tmp_path
+) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (out / "source.mcap").write_bytes(b"someone else's file")
