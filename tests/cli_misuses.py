@@ -172,7 +172,15 @@ MISUSES = [
     Misuse("check {tmp}/monitor.npz {tmp}/three.mcap", 1, "logs have 3 actions"),
     Misuse("check {tmp}/monitor.npz {tmp}/unsafe.mcap", 1, "no safe episodes"),
     Misuse("inspect {tmp}/nosuch.npz", 1, "no such monitor file"),
-    Misuse("export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "Malformed dataset ID"),
+    Misuse(
+        "export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "not a Minari dataset id"
+    ),
+    Misuse("import minari ns/name --out {tmp}/m", 1, "'ns/name': not a Minari dataset id"),
+    Misuse(
+        "annotate {tmp}/logs.mcap --agent {tmp}/logs.mcap --out {tmp}/a",
+        1,
+        "not a stable-baselines3 DQN zip",
+    ),
 ]
 
 
