@@ -202,6 +202,8 @@ def inspect_monitors(paths: list[str], as_json: bool) -> None:
 
 
 def monitor_lines(path: str, monitor) -> list[str]:
+    from ..monitors import AlarmRule
+
     info, rule = monitor.info, monitor.rule
     lines = [
         f"{path}: {info.case} monitor ({info.model}: {monitor.design})",
@@ -215,10 +217,10 @@ def monitor_lines(path: str, monitor) -> list[str]:
     if not info.q_range:
         lines.append("training Q range: not recorded (a file written before it was)")
     for number, record in enumerate(info.recalibrations, start=1):
+        replaced = AlarmRule.from_dict(record["replaced_rule"]).describe()
         lines.append(
             f"recalibration {number}: on {record['episodes']} episodes ({record['safe']} safe) "
             f"of agent {record['agent_sha256'][:12]} from {len(record['logs'])} file(s); "
-            f"replaced {record['replaced_rule'].get('kind')} rule "
-            f"threshold {record['replaced_rule'].get('threshold')}"
+            f"replaced {replaced}"
         )
     return lines

@@ -71,8 +71,6 @@ _HOME = {
     "calibration_warnings": "rule_checks",
     "episodes_needed": "calibration",
     "false_alarm_quantile": "calibration",
-    "MARGINAL": "calibration",
-    "CONFIDENT": "calibration",
     # the promise measured, a new rule on new logs, does a monitor still hold
     "false_alarms": "promise",
     "FalseAlarms": "promise",

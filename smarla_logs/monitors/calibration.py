@@ -31,7 +31,6 @@ import numpy as np
 
 CALIBRATED, FIXED = "calibrated", "fixed"
 DEFAULT_FALSE_ALARM_RATE = 0.05
-MARGINAL, CONFIDENT = "marginal", "confident"  # the guarantee a calibrated rule gives
 
 
 @dataclass(frozen=True)
@@ -58,13 +57,6 @@ class AlarmRule:
     def fires(self, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values)
         return values > self.threshold if self.kind == CALIBRATED else values >= self.threshold
-
-    @property
-    def guarantee_kind(self) -> str | None:
-        """MARGINAL or CONFIDENT for a calibrated rule, None for a fixed one."""
-        if self.kind == FIXED:
-            return None
-        return MARGINAL if self.confidence is None else CONFIDENT
 
     def describe(self) -> str:
         if self.kind == FIXED:
@@ -124,11 +116,7 @@ class AlarmRule:
         if math.isnan(threshold):
             raise ValueError("alarm threshold is NaN: the rule would never fire")
         record["threshold"] = float(threshold)
-        confidence = record.get("confidence")
-        if confidence is not None and not (
-            isinstance(confidence, (int, float)) and 0 < confidence < 1
-        ):
-            raise ValueError(f"alarm rule confidence must be in (0, 1), got {confidence!r}")
+        check_confidence(record.get("confidence"))
         return cls(**record)
 
 

@@ -69,7 +69,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         needed = episodes_needed(budget, confidence)
         which = "" if confidence is None else f" at {percent(confidence)} confidence"
         return [
-            f"only {n_safe} safe calibration episodes: a {budget:.0%} budget{which} "
+            f"only {n_safe} safe calibration episodes: a {budget:.1%} budget{which} "
             f"needs at least {needed}, so the rule never alarms; record more episodes or raise "
             "--false-alarm-rate"
         ]
@@ -78,7 +78,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
     if confidence is None and n_safe < sure:
         tail = false_alarm_quantile(n_safe, budget, None, SIZE_CONFIDENCE)
         warnings.append(
-            f"only {n_safe} safe calibration episodes: the {budget:.0%} budget holds on "
+            f"only {n_safe} safe calibration episodes: the {budget:.1%} budget holds on "
             f"average over calibration draws, and one monitor in ten calibrated on so few has "
             f"a false-alarm rate above {tail:.1%}; {sure} would let --confidence "
             f"{SIZE_CONFIDENCE:g} promise the budget for this monitor"
@@ -88,7 +88,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         unsafe = rule.calibration_episodes - n_safe
         warnings.append(
             f"the rule catches {recall:.0%} of the {unsafe} unsafe calibration episodes "
-            f"(under {LOW_RECALL:.0%}): at a {budget:.0%} budget it misses most of them; more "
+            f"(under {LOW_RECALL:.0%}): at a {budget:.1%} budget it misses most of them; more "
             "training episodes, a larger budget or another model may help"
         )
     return warnings
