@@ -195,9 +195,11 @@ def replay(
     alarm_on_unseen: bool = False,
     partitioned: bool = False,
     backend=None,
+    rule: AlarmRule | None = None,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
-    decisions.csv) when given. partitioned: one task per log on `backend` (see
+    decisions.csv) when given. `alarm` is by `rule` (default: the monitor's own); SMARLA's
+    monitors also get the paper's fixed threshold on each criterion (alarm_upper...). partitioned: one task per log on `backend` (see
     smarla_logs.backends; the one opened around the call by default), each writing
     out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory; `out`
     is then needed and may be a URL (s3://, gs://, file://...)."""
@@ -207,7 +209,9 @@ def replay(
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SmarlaError("a partitioned replay needs log paths and an output folder")
-        return _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+        return _replay_by_file(
+            monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule or monitor.rule
+        )
     from .replay import replay as run_replay
 
     corpus = _corpus(logs, allow_mixed_agents=True)
@@ -217,8 +221,9 @@ def replay(
         unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     warnings = replay_warnings(other_agent, unseen)
+    rule = rule or monitor.rule
     risk, decisions = run_replay(
-        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, rule=rule
     )
     if out is not None:
         out = Path(out)
@@ -229,24 +234,25 @@ def replay(
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
-    return ReplayResult(
-        decisions, confusion_summary(decisions), corpus.n_steps, warnings, risk, [], corpus.lost()
-    )
+    summary = confusion_summary(decisions, threshold, rule)
+    return ReplayResult(decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost())
 
 
-def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen):
+def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule):
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
     backend = backend or backends.current()
-    decisions, parts = replay_files(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+    decisions, parts = replay_files(
+        monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule
+    )
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
     return ReplayResult(
         decisions,
-        confusion_summary(decisions),
+        confusion_summary(decisions, threshold, rule),
         steps,
         warnings,
         None,
@@ -262,6 +268,11 @@ class EvaluationResult:
     index: Path  # out/index.md, the report
     comparison: dict | None = None  # compare()'s result, when training logs were given
 
+    @property
+    def page(self) -> Path:
+        """out/index.html: the interactive report (every test episode's curve)."""
+        return self.index.with_name("index.html")
+
 
 def evaluate(
     monitor: Monitor | str | Path,
@@ -273,13 +284,18 @@ def evaluate(
     train: Logs | None = None,
     seeds: Sequence[int] = tuple(range(5)),
     on_fit: Callable[[str, int], None] | None = None,
+    monitor_file: str | Path | None = None,
 ) -> EvaluationResult:
-    """The paper's evaluation of a monitor on test logs into `out` (tables, plots, index.md,
-    summary.json). threshold=None: alarms by the monitor's own rule; a number: the paper's
-    fixed rule. With `train` (the monitor's training logs): the comparison of monitors at the
-    monitor's budget and level too, its section in index.md and summary.json."""
+    """The evaluation of a monitor on test logs into `out` (tables, plots, index.md,
+    index.html, summary.json). threshold=None: alarms by the monitor's own rule; a number: the
+    paper's fixed rule. With `train` (the monitor's training logs): the comparison of monitors
+    at the monitor's budget and level too, its section in index.md and summary.json.
+    monitor_file: the monitor's path for the commands index.html gives (default: `monitor`
+    when it is a path)."""
     from .evaluation.report import write_report
 
+    if monitor_file is None and isinstance(monitor, str | Path):
+        monitor_file = monitor
     monitor = _monitor(monitor)
     corpus = _corpus(logs, allow_mixed_agents=True)
     train_corpus = None
@@ -287,7 +303,7 @@ def evaluate(
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     out = Path(out)
-    summary = write_report(monitor, corpus, out, threshold, lag)
+    summary = write_report(monitor, corpus, out, threshold, lag, monitor_file=monitor_file)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
     comparison = compare(
@@ -428,8 +444,9 @@ def analyse(
     on_progress: Callable[[str, int, int, str], None] | None = None,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
-    visualise. A case that fails is reported in `failed` and the others go on."""
-    from .evaluation.report import markdown_table, write_report
+    visualise. A case that fails is reported in `failed` and the others go on. Writes
+    out/summary.csv, out/index.md and out/index.html (linking each case's report page)."""
+    from .evaluation.report import write_report
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
@@ -459,8 +476,18 @@ def analyse(
                 on_progress=on_progress,
             )
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
-            replayed = replay(fitted.monitor, test, case_out / "replay", threshold=threshold or 0.5)
-            report = write_report(fitted.monitor, test, case_out / "report", threshold)
+            rule = fixed_rule(fitted.monitor, threshold)
+            replayed = replay(
+                fitted.monitor, test, case_out / "replay", threshold=threshold or 0.5, rule=rule
+            )
+            report = write_report(
+                fitted.monitor,
+                test,
+                case_out / "report",
+                threshold,
+                monitor_file=case_out / "monitor.npz",
+                assets=out,
+            )
             shown = viz(
                 case_out / "monitor.npz",
                 test,
@@ -472,32 +499,78 @@ def analyse(
             failed[name] = str(exc)
             continue
         results[name] = CaseAnalysis(name, fitted, test, replayed, report, shown)
-    rows = []
-    for name, result in results.items():
-        summary = result.replayed.summary.copy()
-        summary.insert(0, "case", name)
-        monitor = result.fitted.monitor
-        summary.insert(1, "d", monitor.info.d if monitor.n_states else float("nan"))
-        summary.insert(2, "abstract_states", monitor.n_states)
-        rows.append(summary)
-    table = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+    table = analysis_table(results)
     out.mkdir(parents=True, exist_ok=True)
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
+    write_analysis_pages(out, samples, threshold, table, results, failed)
+    return Analysis(table, results, failed)
+
+
+def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
+    """The paper's fixed rule at `threshold` in place of the monitor's (None: its own): on
+    the upper bound for SMARLA, on P for a model without bounds."""
+    if threshold is None:
+        return None
+    return AlarmRule.fixed(threshold, "upper" if monitor.info.model == SMARLA else "probability")
+
+
+def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
+    """Per case its rule's row, then (SMARLA) the paper's: case, model, design, d and
+    abstract_states (only where some case's monitor reads abstract states; empty for the
+    others), criterion, TP/FP/FN/TN, recall, fp_rate, mean_alarm_step."""
+    from .evaluation.describe import design_text, model_name
+
+    rows = []
+    with_states = any(r.fitted.monitor.n_states for r in results.values())
+    for name, result in results.items():
+        summary = result.replayed.summary.copy()
+        monitor = result.fitted.monitor
+        summary.insert(0, "case", name)
+        summary.insert(1, "model", model_name(monitor))
+        summary.insert(2, "design", design_text(monitor))
+        if with_states:
+            states = monitor.n_states or None
+            summary.insert(3, "d", monitor.info.d if states else float("nan"))
+            summary.insert(4, "abstract_states", pd.array([states] * len(summary), "Int64"))
+        rows.append(summary)
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+
+
+def write_analysis_pages(out, samples, threshold, table, results, failed) -> None:
+    """out/index.md and out/index.html: the cases' table, links to each case's report."""
+    from .evaluation.html_report import write_analysis_html
+    from .evaluation.report import markdown_table
+
+    command = f"smarla analyse {samples} --out {out}"
     rule_text = "each monitor's calibrated rule" if threshold is None else f"threshold {threshold}"
     lines = [
         "# smarla analysis",
         "",
-        f"`smarla analyse {samples} --out {out}`; alarms by {rule_text}. Per case: "
-        "`monitor.npz`, `replay/` (risk and decisions), `report/` (evaluation with plots), "
-        "`CASE.rrd` (open with `rerun`), `pictures/`.",
+        f"`{command}`; alarms by {rule_text}. Per case: "
+        "`monitor.npz`, `replay/` (risk and decisions), `report/` (evaluation with plots; "
+        "`report/index.html`, every test episode), `CASE.rrd` (open with `rerun`), "
+        "`pictures/`. Open `index.html` here for the cases' pages.",
         "",
-        markdown_table(table) if rows else "No case finished.",
+        markdown_table(table, missing="") if results else "No case finished.",
         "",
     ]
     lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
     lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
-    return Analysis(table, results, failed)
+    cases = []
+    for name, result in results.items():
+        rule_row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        cases.append(
+            {
+                "case": name,
+                "model": result.report["monitor"]["model_name"],
+                "design": result.report["monitor"]["design"],
+                "rule": result.report["alarm_rule"]["description"],
+                **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
+                **{k: float(rule_row[k]) for k in ("recall", "fp_rate", "mean_alarm_step")},
+            }
+        )
+    write_analysis_html(out, cases, failed, command)
 
 
 # -- reproduce --------------------------------------------------------------------------------

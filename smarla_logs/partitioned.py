@@ -72,13 +72,13 @@ def clear_partitions(out: str | Path) -> None:
         raise SmarlaError(f"{out}: cannot clear {RISK_FOLDER}/ ({exc})") from None
 
 
-def _replay_file_task(monitor, item: tuple[int, str, str, float, bool, bool]) -> FileReplay:
+def _replay_file_task(monitor, item: tuple) -> FileReplay:
     from .replay import replay as run_replay
 
-    index, log, out, threshold, lag, alarm_on_unseen = item
+    index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen)
+    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen, rule)
     unseen = 0
     if monitor.abstraction is not None:
         unseen = int((monitor.abstraction.transform(corpus.q_values) < 0).sum())
@@ -92,7 +92,14 @@ def _replay_file_task(monitor, item: tuple[int, str, str, float, bool, bool]) ->
 
 
 def replay_files(
-    monitor, logs, out: str | Path, backend, threshold=0.5, lag=False, alarm_on_unseen=False
+    monitor,
+    logs,
+    out: str | Path,
+    backend,
+    threshold=0.5,
+    lag=False,
+    alarm_on_unseen=False,
+    rule=None,
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions and
     decisions.csv under `out`; returns (decisions, parts) in file order."""
@@ -100,7 +107,7 @@ def replay_files(
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
     clear_partitions(out)  # an earlier run's files would read as part of this one
-    items = [(i, f, str(out), threshold, lag, alarm_on_unseen) for i, f in enumerate(files)]
+    items = [(i, f, str(out), threshold, lag, alarm_on_unseen, rule) for i, f in enumerate(files)]
     parts = backend.map(_replay_file_task, items, shared=monitor)
     seen: dict[int, str] = {}
     for log, part in zip(files, parts, strict=True):

@@ -2,11 +2,42 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
 from .corpus import Corpus
-from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, first_flagged
+from .monitors import CRITERIA, SMARLA, AlarmRule, Monitor, RiskCurves, first_flagged
+
+
+@dataclass(frozen=True)
+class Applies:
+    """Which of a monitor's outputs mean something for it: the paper's fixed-threshold
+    criteria and the forest's bounds are SMARLA's (a boosted model has no spread: its bounds
+    would equal P), unseen abstract states need a design that reads abstract states."""
+
+    criteria: tuple[str, ...]  # the paper's fixed-T criteria (alarm_CRITERION columns)
+    bounds: bool  # sigma, low, up
+    unseen: bool
+
+    @classmethod
+    def of(cls, monitor: Monitor) -> Applies:
+        smarla = monitor.info.model == SMARLA
+        return cls(CRITERIA if smarla else (), smarla, monitor.abstraction is not None)
+
+
+def paper_rule_name(criterion: str, threshold: float) -> str:
+    """How a table row of the paper's fixed-threshold rule is named (never just 'upper')."""
+    return f"paper: {criterion} >= {threshold:g}"
+
+
+def paper_twin(rule: AlarmRule | None, threshold: float) -> str | None:
+    """The paper's criterion at T that `rule` is (a fixed rule), else None: its row or line
+    would repeat the rule's."""
+    if rule is None:
+        return None
+    return next((c for c in CRITERIA if rule == AlarmRule.fixed(threshold, c)), None)
 
 
 def as_rule(rule: AlarmRule | float) -> AlarmRule:
@@ -66,11 +97,16 @@ def pick_examples(
 
 
 def decision_flags(
-    curves: RiskCurves, rule: AlarmRule, threshold: float, alarm_on_unseen: bool
+    curves: RiskCurves,
+    rule: AlarmRule,
+    threshold: float,
+    alarm_on_unseen: bool,
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> dict[str, np.ndarray]:
-    """Column name -> per-step flags: `alarm` (the monitor's rule), `alarm_CRITERION` (fixed T)."""
+    """Column name -> per-step flags: `alarm` (the monitor's rule), `alarm_CRITERION` (the
+    paper's fixed T, for each of `criteria`)."""
     flags = {"alarm": rule_flags(curves, rule, alarm_on_unseen)}
-    for criterion in CRITERIA:
+    for criterion in criteria:
         flags[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
     return flags
 
@@ -81,24 +117,25 @@ def risk_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    applies: Applies = Applies(CRITERIA, True, True),
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
-    threshold T on each criterion."""
-    frame = pd.DataFrame(
-        {
-            "episode_id": corpus.episode_id[curves.episode_index],
-            "t": curves.t,
-            "p": curves.p,
-            "sigma": curves.sigma,
-            "low": curves.low,
-            "up": curves.up,
-            "score": curves.value(rule.statistic),
-            "unseen": curves.unseen,
-            "unsafe": corpus.unsafe[curves.episode_index],
-        }
-    )
-    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
-        frame[name] = flags
+    threshold T on each criterion (SMARLA's); columns that do not apply are left out."""
+    columns = {
+        "episode_id": corpus.episode_id[curves.episode_index],
+        "t": curves.t,
+        "p": curves.p,
+    }
+    if applies.bounds:
+        columns |= {"sigma": curves.sigma, "low": curves.low, "up": curves.up}
+    columns["score"] = curves.value(rule.statistic)
+    if applies.unseen:
+        columns["unseen"] = curves.unseen
+    columns["unsafe"] = corpus.unsafe[curves.episode_index]
+    frame = pd.DataFrame(columns)
+    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, applies.criteria)
+    for name, values in flags.items():
+        frame[name] = values
     return frame
 
 
@@ -108,6 +145,7 @@ def decision_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> pd.DataFrame:
     """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
     frame = pd.DataFrame(
@@ -119,18 +157,27 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
+    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen, criteria).items():
         first = first_alarm_steps(corpus, flags)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 
 
-def confusion_summary(decisions: pd.DataFrame) -> pd.DataFrame:
-    """Per decision (the monitor's rule, then each criterion at the fixed threshold):
-    TP/FP/FN/TN, recall, false-positive rate and mean alarm step of TPs."""
+def confusion_summary(
+    decisions: pd.DataFrame, threshold: float = 0.5, rule: AlarmRule | None = None
+) -> pd.DataFrame:
+    """Per decision: the monitor's rule (`rule`), then the paper's fixed threshold on each
+    criterion decisions has a column of (`paper: upper >= 0.5`...; the one the rule itself is,
+    when the rule is that fixed threshold, is not repeated): TP/FP/FN/TN, recall,
+    false-positive rate and mean alarm step of TPs."""
     rows = []
     unsafe = decisions["unsafe"].to_numpy(bool)
-    for name, column in [("rule", "alarm")] + [(c, f"alarm_{c}") for c in CRITERIA]:
+    decided = [("rule", "alarm")]
+    twin = paper_twin(rule, threshold)
+    for criterion in CRITERIA:
+        if f"alarm_{criterion}" in decisions.columns and criterion != twin:
+            decided.append((paper_rule_name(criterion, threshold), f"alarm_{criterion}"))
+    for name, column in decided:
         alarm = decisions[column].notna().to_numpy()
         tp, fp = int((alarm & unsafe).sum()), int((alarm & ~unsafe).sum())
         fn, tn = int((~alarm & unsafe).sum()), int((~alarm & ~unsafe).sum())
@@ -156,10 +203,14 @@ def replay(
     threshold: float = 0.5,
     lag: bool = False,
     alarm_on_unseen: bool = False,
+    rule: AlarmRule | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
+    SMARLA, the paper's fixed threshold T on each criterion."""
     curves = monitor.risk_curves(corpus, lag=lag)
-    rule = monitor.rule
+    rule = rule or monitor.rule
+    applies = Applies.of(monitor)
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen),
-        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen),
+        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies),
+        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies.criteria),
     )

@@ -91,16 +91,17 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
             train=train_corpus,
             seeds=tuple(range(seeds)),
             on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
+            monitor_file=monitor_file,
         )
     summary = evaluated.summary
-    _print_decisions(summary, summary["threshold"])
+    _print_decisions(summary)
     for warning in summary["warnings"]:
         err_console.print(f"warning: {warning}")
     if evaluated.comparison is not None:
         _print_comparison(
             evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
         )
-    console.print(f"report: {evaluated.index}")
+    console.print(f"report: {evaluated.index}; open {evaluated.page} in a browser")
 
 
 def _print_comparison(rows: list[dict], rate: float) -> None:
@@ -284,15 +285,21 @@ def reproduce(
                 bar.stop()
 
 
-def _print_decisions(summary: dict, threshold: float) -> None:
+def _print_decisions(summary: dict) -> None:
+    """The rule's decisions, then (SMARLA) the paper's rule's at its fixed T."""
     rule = summary["rule_decisions"]
+    monitor = summary["monitor"]
     console.print(
-        f"{summary['case']}: the monitor's rule ({summary['alarm_rule']['description']}): "
+        f"{summary['case']}: {monitor['model_name']} monitor ({monitor['design']}), its rule "
+        f"({summary['alarm_rule']['description']}): "
         f"TP {rule['TP']}, FP {rule['FP']} ({rule['fp_rate']:.1%} of safe), FN {rule['FN']}, "
         f"decision step avg {_number(rule['decision_avg'])}, "
         f"remaining avg {_number(rule['remaining_pct_avg'])}%"
     )
-    table = Table(title=f"{summary['case']}: the paper's decisions at T={threshold}")
+    if "decision_table" not in summary:  # the paper's fixed-threshold criteria are SMARLA's
+        return
+    threshold = summary["threshold"]
+    table = Table(title=f"{summary['case']}: the paper's rule, a fixed threshold T={threshold:g}")
     columns = (
         "criterion",
         "TP",

@@ -216,21 +216,30 @@ def replay_to_folder(
     return replayed.summary
 
 
-def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None:
+def print_replay(replayed, monitor, corpus, out: Path, threshold: float, rule=None) -> None:
     episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
-    print_summary(replayed, monitor, episodes, threshold)
+    print_summary(replayed, monitor, episodes, threshold, rule)
     console.print(f"wrote {out}/risk.parquet, risk.csv ({len(replayed.risk)} steps), decisions.csv")
 
 
-def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
+def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
+    """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's."""
+    from ..evaluation.describe import monitor_text
+
     for warning in replayed.warnings:
         err_console.print(f"warning: {warning}")
     summary = replayed.summary
     console.print(
-        f"alarm (the monitor's rule): {monitor.rule.describe()}; "
-        f"alarm_CRITERION: fixed T={threshold}"
+        f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
+        highlight=False,
     )
-    table = Table(title=f"{monitor.info.case}: {episodes}, T={threshold}")
+    if len(summary) > 1:
+        console.print(
+            f"alarm_CRITERION: the paper's rule, a fixed threshold T={threshold:g} on each "
+            "criterion",
+            highlight=False,
+        )
+    table = Table(title=f"{monitor.info.case}: {episodes}")
     for column in summary.columns:
         table.add_column(column, justify="right")
     for row in summary.itertuples(index=False):
@@ -426,10 +435,11 @@ def analyse(
             result.test,
             out / name / "replay",
             threshold or 0.5,
+            api.fixed_rule(result.fitted.monitor, threshold),
         )
         console.print(f"recording: {result.shown.rrd}")
     for name, error in analysis.failed.items():
         err_console.print(f"error: {name} failed: {error}")
-    console.print(f"wrote {out}/index.md and summary.csv")
+    console.print(f"wrote {out}/index.md, summary.csv and index.html (open it in a browser)")
     if analysis.failed:
         raise typer.Exit(1)

@@ -1,49 +1,48 @@
-"""The evaluation report folder: tables (CSV + Markdown), PNG plots, index.md, summary.json."""
+"""The evaluation report folder: tables (CSV + Markdown), PNG plots, index.md, index.html,
+summary.json. The monitor's own rule comes first and alone; the paper's fixed-threshold tables
+(Table 1, RQ3) are SMARLA's only."""
 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from .. import jsonout
 from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
-    CRITERIA,
+    SMARLA,
     AlarmRule,
     LevelSearch,
     Monitor,
     RiskCurves,
     first_step_above,
     per_step_curves,
+    per_step_rule_curve,
     plateau_step,
     rule_warnings,
 )
-from ..replay import first_alarm_steps, pick_examples, rule_flags
-from .decisions import THRESHOLDS, decision_row, decision_table
-
-COLORS = {"upper": "tab:red", "probability": "tab:blue", "lower": "tab:green"}
-
-
-def _pyplot():
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from ..replay import (
+    Applies,
+    first_alarm_steps,
+    paper_rule_name,
+    paper_twin,
+    pick_examples,
+    rule_flags,
+)
+from .decisions import decision_row, decision_table
+from .describe import design_text, model_name, monitor_text
+from .figures import Figures, build_figures
+from .plots import plot_f1_curves, plot_level_search, plot_risk_examples, plot_thresholds
 
 
-def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
+def markdown_table(frame: pd.DataFrame, digits: int = 3, missing: str = "-") -> str:
     def cell(value) -> str:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            return "-"
+        if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
+            return missing
         if isinstance(value, float):
             return f"{value:.{digits}f}".rstrip("0").rstrip(".")
         return str(value)
@@ -56,10 +55,11 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
 
 
 def milestones(curves: pd.DataFrame) -> pd.DataFrame:
-    """Per criterion: when macro F1 first stays above 0.95 and 0.99, its plateau and peak."""
+    """Per decision in the per-step table: when macro F1 first stays above 0.95 and 0.99, its
+    plateau and peak."""
     rows = []
-    for criterion in CRITERIA:
-        f1 = curves.loc[curves.criterion == criterion, "f1_macro"].to_numpy()
+    for criterion, part in curves.groupby("criterion", sort=False):
+        f1 = part.f1_macro.to_numpy()
         rows.append(
             {
                 "criterion": criterion,
@@ -82,112 +82,27 @@ def example_episodes(curves: RiskCurves, corpus: Corpus, rule: AlarmRule | float
     return {role: picked[role] for role in ("safe", "unsafe", "false positive") if role in picked}
 
 
-def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
-    plt = _pyplot()
-    figure, axis = plt.subplots(figsize=(7, 4))
-    for criterion in CRITERIA:
-        part = curves[curves.criterion == criterion]
-        axis.plot(part.t, part.f1_macro, label=f"{criterion}", color=COLORS[criterion])
-    axis.set(xlabel="time step t", ylabel="macro F1", ylim=(0, 1.02), title=title)
-    axis.grid(alpha=0.3)
-    axis.legend()
-    figure.tight_layout()
-    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    plt.close(figure)
+def criterion_label(criterion: str, e: Evaluation) -> str:
+    """A decision as a reader should see it: the monitor's rule, or the paper's
+    fixed-threshold criterion at T (both, when the rule is that criterion)."""
+    rule = f"the monitor's rule: {e.rule.statistic}"
+    if criterion == "rule":
+        return rule
+    paper = paper_rule_name(criterion, e.threshold)
+    return f"{rule} = {paper}" if criterion == e.twin else paper
 
 
-def plot_risk_examples(
-    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], rule: AlarmRule, path: Path
-) -> None:
-    plt = _pyplot()
-    figure, axes = plt.subplots(
-        1, max(1, len(picks)), figsize=(4.2 * max(1, len(picks)), 3.4), squeeze=False
-    )
-    for axis, (name, episode) in zip(axes[0], picks.items(), strict=False):
-        part = corpus.episode_slice(episode)
-        t = curves.t[part]
-        axis.fill_between(
-            t, curves.low[part], curves.up[part], alpha=0.3, color="tab:orange", label="[Low, Up]"
-        )
-        axis.plot(t, curves.p[part], color="tab:orange", label="P(t)")
-        if np.isfinite(rule.threshold):
-            axis.axhline(
-                rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold"
-            )
-        axis.set(
-            title=f"{name}: episode {corpus.episode_id[episode]}", xlabel="t", ylim=(-0.02, 1.02)
-        )
-        axis.grid(alpha=0.3)
-    axes[0][0].set_ylabel("violation probability")
-    axes[0][0].legend(loc="upper left", fontsize=8)
-    figure.tight_layout()
-    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    plt.close(figure)
-
-
-def plot_thresholds(table: pd.DataFrame, path: Path) -> None:
-    plt = _pyplot()
-    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
-    for criterion in CRITERIA:
-        part = table[table.criterion == criterion]
-        left.plot(
-            part.threshold,
-            part.remaining_pct_avg,
-            marker="o",
-            color=COLORS[criterion],
-            label=criterion,
-        )
-        right.plot(part.threshold, part.FP, marker="o", color=COLORS[criterion], label=criterion)
-    left.set(
-        xlabel="threshold T",
-        ylabel="avg remaining steps after alarm (%)",
-        title="how early (true positives)",
-    )
-    right.set(xlabel="threshold T", ylabel="false positives", title="false alarms")
-    for axis in (left, right):
-        axis.grid(alpha=0.3)
-        axis.set_xticks(list(THRESHOLDS))
-    left.legend()
-    figure.tight_layout()
-    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    plt.close(figure)
-
-
-def plot_level_search(search: LevelSearch, path: Path) -> None:
-    plt = _pyplot()
-    trials = sorted(search.trials, key=lambda trial: trial.d)
-    figure, axis = plt.subplots(figsize=(7, 4))
-    d = [trial.d for trial in trials]
-    axis.plot(
-        d,
-        [trial.holdout_macro_f1 for trial in trials],
-        marker="o",
-        color="tab:blue",
-        label="hold-out macro F1",
-    )
-    axis.axvline(search.chosen_d, color="tab:red", linestyle="--", label="chosen d")
-    axis.set(xscale="log", xlabel="abstraction level d", ylabel="macro F1 (70/30 split)")
-    axis.grid(alpha=0.3)
-    states = axis.twinx()
-    states.plot(
-        d,
-        [trial.n_states for trial in trials],
-        marker="s",
-        color="tab:gray",
-        label="abstract states",
-    )
-    states.set(yscale="log", ylabel="abstract states")
-    lines = axis.get_legend_handles_labels()
-    more = states.get_legend_handles_labels()
-    axis.legend(lines[0] + more[0], lines[1] + more[1], loc="lower left", fontsize=8)
-    figure.tight_layout()
-    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    plt.close(figure)
+def named_criteria(frame: pd.DataFrame, e: Evaluation) -> pd.DataFrame:
+    frame = frame.copy()
+    frame["criterion"] = [criterion_label(c, e) for c in frame.criterion]
+    return frame
 
 
 @dataclass
 class Evaluation:
-    """The paper's evaluation of a monitor on a corpus, computed (write_evaluation writes it)."""
+    """The paper's evaluation of a monitor on a corpus, computed (write_evaluation writes it).
+    per_step and marks hold the monitor's rule (criterion "rule") and, for SMARLA, the paper's
+    criteria at T; table (the paper's Table 1 sweep) is None for other monitors."""
 
     monitor: Monitor
     corpus: Corpus
@@ -197,20 +112,33 @@ class Evaluation:
     lag: bool
     title: str
     per_step: pd.DataFrame
-    table: pd.DataFrame
+    table: pd.DataFrame | None
     marks: pd.DataFrame
     rule_row: dict
+    first_alarm: object  # per episode: the rule's first alarm step, -1 where none
     warnings: list[str]
     picks: dict[str, int]
+    figures: Figures
+    applies: Applies
+    twin: str | None = None  # the paper's criterion the rule is, when it is one (no "rule" rows)
     search: LevelSearch | None = None
+
+    @property
+    def paper(self) -> bool:
+        """Whether the paper's fixed-threshold criteria apply (SMARLA's monitors)."""
+        return self.table is not None
 
     @property
     def summary(self) -> dict:
         monitor, corpus = self.monitor, self.corpus
-        return {
+        summary = {
             "case": monitor.info.case,
-            "monitor": vars(monitor.info) | {"n_states": monitor.n_states},
-            "threshold": self.threshold,
+            "monitor": vars(monitor.info)
+            | {
+                "n_states": monitor.n_states,
+                "model_name": model_name(monitor),
+                "design": design_text(monitor),
+            },
             "alarm_rule": self.rule.to_dict() | {"description": self.rule.describe()},
             "rule_decisions": self.rule_row,
             "warnings": self.warnings,
@@ -222,11 +150,14 @@ class Evaluation:
                 "steps": corpus.n_steps,
                 "mean_length": float(corpus.lengths.mean()),
             },
-            "decision_table": self.table.to_dict(orient="records"),
             "f1_milestones": self.marks.to_dict(orient="records"),
             "example_episodes": {name: int(corpus.episode_id[i]) for name, i in self.picks.items()},
             "level_search": self.search.to_dict() if self.search else None,
         }
+        if self.paper:  # the paper's tables, at its fixed threshold T
+            summary["threshold"] = self.threshold
+            summary["decision_table"] = self.table.to_dict(orient="records")
+        return summary
 
 
 def evaluate(
@@ -238,17 +169,41 @@ def evaluate(
     search: LevelSearch | None = None,
     title: str | None = None,
 ) -> Evaluation:
-    """threshold=None: alarms by the monitor's own rule, and the paper's tables at T=0.5; a
-    number T: the paper's fixed rule (upper bound >= T) and its tables at T."""
-    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
+    """threshold=None: alarms by the monitor's own rule, and (SMARLA) the paper's tables at
+    T=0.5; a number T: the paper's fixed rule (SMARLA: upper bound >= T; others: P >= T) and
+    its tables at T."""
+    applies = Applies.of(monitor)
+    paper = monitor.info.model == SMARLA
+    if threshold is None:
+        rule = monitor.rule
+    else:
+        rule = AlarmRule.fixed(threshold, "upper" if paper else "probability")
     threshold = 0.5 if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
-    per_step = per_step_curves(curves, corpus, threshold)
-    rule_first = first_alarm_steps(corpus, rule_flags(curves, rule))
-    rule_row = decision_row(rule_first, corpus.lengths, corpus.unsafe)
+    twin = paper_twin(rule, threshold) if paper else None
+    parts = [] if twin else [per_step_rule_curve(curves, corpus, rule)]
+    table = None
+    if paper:
+        parts.append(per_step_curves(curves, corpus, threshold))
+        table = decision_table(curves, corpus)
+    per_step = pd.concat(parts, ignore_index=True)
+    first = first_alarm_steps(corpus, rule_flags(curves, rule))
+    rule_row = decision_row(first, corpus.lengths, corpus.unsafe)
     rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
     rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
-    level = f"d={monitor.info.d:.4g}, " if monitor.n_states else ""
+    picks = example_episodes(curves, corpus, rule)
+    figures = build_figures(
+        curves=curves,
+        corpus=corpus,
+        rule=rule,
+        picks=picks,
+        per_step=per_step,
+        paper_table=table,
+        rule_row=rule_row,
+        threshold=threshold,
+        bounds=applies.bounds,
+        twin=twin,
+    )
     return Evaluation(
         monitor=monitor,
         corpus=corpus,
@@ -256,13 +211,17 @@ def evaluate(
         rule=rule,
         threshold=threshold,
         lag=lag,
-        title=title or f"{monitor.info.case}: {level}{monitor.info.features} features",
+        title=title or f"{monitor.info.case}: {monitor_text(monitor)}",
         per_step=per_step,
-        table=decision_table(curves, corpus),
+        table=table,
         marks=milestones(per_step),
         rule_row=rule_row,
+        first_alarm=first,
         warnings=rule_warnings(rule, curves, corpus, "test episodes"),
-        picks=example_episodes(curves, corpus, rule),
+        picks=picks,
+        figures=figures,
+        applies=applies,
+        twin=twin,
         search=search,
     )
 
@@ -275,23 +234,38 @@ def write_report(
     lag: bool = False,
     search: LevelSearch | None = None,
     title: str | None = None,
+    *,
+    monitor_file: str | Path | None = None,
+    assets: Path | None = None,
 ) -> dict:
-    """Everything `smarla evaluate` promises, into `out`; returns the summary dict."""
+    """Everything `smarla evaluate` promises, into `out`; returns the summary dict.
+    monitor_file: the monitor's path, for the commands the HTML page gives; assets: the run
+    folder whose assets/ holds the page's plotting library (default: out)."""
     evaluation = evaluate(monitor, corpus, threshold=threshold, lag=lag, search=search, title=title)
-    return write_evaluation(evaluation, out)
+    return write_evaluation(evaluation, out, monitor_file=monitor_file, assets=assets)
 
 
-def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
-    """The tables, plots, summary.json and index.md of an evaluation; returns the summary."""
+def write_evaluation(
+    evaluation: Evaluation,
+    out: Path,
+    *,
+    monitor_file: str | Path | None = None,
+    assets: Path | None = None,
+) -> dict:
+    """The tables, plots, summary.json, index.md and index.html of an evaluation; returns the
+    summary."""
+    from .html_report import write_html_report
+
     e = evaluation
-    monitor, corpus, rule, search, threshold = e.monitor, e.corpus, e.rule, e.search, e.threshold
+    monitor, corpus, search = e.monitor, e.corpus, e.search
     out.mkdir(parents=True, exist_ok=True)
     save_with(out / "per_step_metrics.csv", lambda path: e.per_step.to_csv(path, index=False))
-    save_with(out / "decision_table.csv", lambda path: e.table.to_csv(path, index=False))
+    if e.paper:
+        save_with(out / "decision_table.csv", lambda path: e.table.to_csv(path, index=False))
     save_with(out / "f1_milestones.csv", lambda path: e.marks.to_csv(path, index=False))
-    plot_f1_curves(e.per_step, out / "f1_curves.png", e.title)
-    plot_risk_examples(e.curves, corpus, e.picks, rule, out / "risk_examples.png")
-    plot_thresholds(e.table, out / "thresholds.png")
+    plot_f1_curves(e.figures, out / "f1_curves.png", e.title)
+    plot_risk_examples(e.figures, out / "risk_examples.png")
+    plot_thresholds(e.figures, out / "thresholds.png")
     images = ["f1_curves.png", "risk_examples.png", "thresholds.png"]
     if search is not None:
         plot_level_search(search, out / "level_search.png")
@@ -300,13 +274,20 @@ def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
     summary = e.summary
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
-    at_threshold = e.table[e.table.threshold == threshold]
+    atomic_write_text(out / "index.md", index_markdown(e, images))
+    write_html_report(e, out, monitor_file=monitor_file, assets=assets)
+    return summary
+
+
+def index_markdown(e: Evaluation, images: list[str]) -> str:
+    monitor, corpus, rule, search, threshold = e.monitor, e.corpus, e.rule, e.search, e.threshold
     lines = [
-        f"# SMARLA evaluation: {e.title}",
+        f"# Evaluation: {e.title}",
         "",
-        f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
-        f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if e.lag else '0..t'}; "
-        f"threshold {threshold}.",
+        f"Model {model_name(monitor)}, design: {design_text(monitor)}. "
+        f"{corpus.n_episodes} test episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
+        f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if e.lag else '0..t'}. "
+        "Interactive: [index.html](index.html) (every episode's curve).",
         "",
         "## Decisions by the monitor's rule (sticky first alarm)",
         "",
@@ -315,19 +296,31 @@ def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
         markdown_table(pd.DataFrame([e.rule_row])),
         "",
         *[f"**Warning:** {warning}" + "\n" for warning in e.warnings],
-        f"## The paper's decisions at T={threshold} (sticky first alarm)",
-        "",
-        markdown_table(at_threshold.drop(columns=["threshold"])),
-        "",
+    ]
+    if e.paper:
+        at_threshold = e.table[e.table.threshold == threshold].drop(columns=["threshold"])
+        lines += [
+            f"## The paper's rule: a fixed threshold T={threshold:g} on each criterion (sticky "
+            "first alarm)",
+            "",
+            markdown_table(named_criteria(at_threshold, e)),
+            "",
+        ]
+    lines += [
         "## Per-step macro F1 milestones",
         "",
-        markdown_table(e.marks),
+        "Every episode classified at each t by the decision (carry-forward after it ends).",
         "",
-        "## Thresholds (RQ3)",
-        "",
-        markdown_table(e.table),
+        markdown_table(named_criteria(e.marks, e)),
         "",
     ]
+    if e.paper:
+        lines += [
+            "## The paper's thresholds (RQ3)",
+            "",
+            markdown_table(e.table),
+            "",
+        ]
     if monitor.info.feature_importance:
         shares = sorted(monitor.info.feature_importance.items(), key=lambda item: -item[1])
         lines += [
@@ -354,5 +347,4 @@ def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
             "",
         ]
     lines += ["## Plots", ""] + [f"![{name}]({name})" for name in images] + [""]
-    atomic_write_text(out / "index.md", "\n".join(lines))
-    return summary
+    return "\n".join(lines)

@@ -68,6 +68,7 @@ _HOME = {
     "rule_warnings": "rule_checks",
     # per-step curves
     "per_step_curves": "curves",
+    "per_step_rule_curve": "curves",
     "first_step_above": "curves",
     "plateau_step": "curves",
 }

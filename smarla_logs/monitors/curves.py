@@ -67,6 +67,14 @@ def per_step_curves(curves: RiskCurves, corpus: Corpus, threshold: float = 0.5) 
     return pd.concat(frames, ignore_index=True)
 
 
+def per_step_rule_curve(curves: RiskCurves, corpus: Corpus, rule) -> pd.DataFrame:
+    """per_step_curves' table for the monitor's own rule (criterion "rule"): every episode
+    classified at each t by whether the rule fires on its statistic there (carry-forward)."""
+    carried = carried_values(curves.value(rule.statistic), corpus.offsets)
+    metrics = classification_metrics(rule.fires(carried), corpus.unsafe)
+    return pd.DataFrame({"criterion": "rule", "t": np.arange(carried.shape[1]), **metrics})
+
+
 def plateau_step(f1: np.ndarray, tolerance: float = 0.01) -> int:
     """First t from which the curve stays within `tolerance` of its final value."""
     final = f1[-1]
