@@ -213,7 +213,8 @@ def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
     result = smarla("replay", monitor, test, "--out", out)
     assert result.returncode == 0, result.stderr
     risk = pd.read_parquet(out / "risk.parquet")
-    assert (risk.sigma == 0).all() and "score" in risk.columns
+    # No spread, no paper's criteria for a boosted model: those columns are absent, not 0.
+    assert "score" in risk.columns and not {"sigma", "low", "up", "alarm_upper"} & set(risk.columns)
     report = tmp_path / "e"
     result = smarla("evaluate", monitor, test, "--out", report, "--train", train, "--seeds", "1")
     assert result.returncode == 0, result.stderr

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from sklearn.metrics import accuracy_score, f1_score, precision_score, recall_score
 
@@ -167,3 +168,87 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     second = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert second.returncode == 0
     assert second.stdout.count("cached") >= 10
+
+
+def first_crossing(values, threshold: float, strict: bool) -> int | None:
+    """Where a curve first crosses, stepped through by hand."""
+    for step, value in enumerate(values):
+        if (value > threshold) if strict else (value >= threshold):
+            return step
+    return None
+
+
+def check_figures(figures, rule, curves, corpus, first_alarm) -> None:
+    """Every drawn alarm is where its curve (the rule's statistic) first crosses the drawn
+    threshold, and is the decision's; no two lines of a figure are the same line."""
+    from smarla_logs.evaluation.figures import Line
+
+    for panel in figures.risk_examples:
+        episode = int(np.flatnonzero(corpus.episode_id == panel.episode_id)[0])
+        expected = curves.value(rule.statistic)[corpus.episode_slice(episode)]
+        assert panel.statistic == rule.statistic and np.array_equal(panel.values, expected)
+        assert panel.threshold == rule.threshold
+        step = first_crossing(panel.values, panel.threshold, rule.kind == "calibrated")
+        assert panel.alarm_step == step
+        assert (first_alarm[episode] if first_alarm[episode] >= 0 else None) == step
+        if step is not None:
+            assert panel.alarm_value == panel.values[step]
+    for lines in (figures.f1_curves, figures.thresholds_left, figures.thresholds_fp):
+        assert all(isinstance(line, Line) for line in lines) and lines
+        for i, a in enumerate(lines):
+            for b in lines[i + 1 :]:
+                same = np.array_equal(a.x, b.x) and np.allclose(a.y, b.y, equal_nan=True)
+                assert not same, (a.label, b.label)
+    if figures.rule_point is not None:
+        assert figures.rule_point[0] == rule.threshold
+
+
+def test_figures_draw_the_rules_statistic_and_alarm_where_it_first_crosses() -> None:
+    from smarla_logs.evaluation.figures import build_figures
+    from smarla_logs.monitors import AlarmRule, per_step_curves, per_step_rule_curve
+    from smarla_logs.replay import first_alarm_steps, rule_flags
+
+    corpus = hand_corpus([4, 3, 5], [True, False, True])
+    curves = hand_curves(corpus, [0.1, 0.2, 0.9, 0.9, 0.3, 0.95, 0.2, 0.1, 0.6, 0.5, 0.7, 0.9])
+    # A combined statistic that crosses where P does not (the hybrid's case in the issue).
+    curves.extra["combined"] = np.array([0.2, 0.8, 0.1, 0.1, 0.1, 0.3, 0.2, 0.1, 0.1, 0.2, 0.9, 1])
+    rule = AlarmRule("calibrated", "combined", 0.7, false_alarm_rate=0.05)
+    first = first_alarm_steps(corpus, rule_flags(curves, rule))
+    assert first.tolist() == [1, -1, 3]
+    # Bounds equal to P (no spread): the paper's three F1 lines are one line.
+    per_step = pd.concat([per_step_rule_curve(curves, corpus, rule),
+                          per_step_curves(curves, corpus, 0.5)])  # fmt: skip
+    row = {"remaining_pct_avg": 50.0, "FP": 0}
+    figures = build_figures(
+        curves=curves, corpus=corpus, rule=rule, picks={"unsafe": 0, "safe": 1, "late": 2},
+        per_step=per_step, paper_table=decision_table(curves, corpus), rule_row=row,
+        threshold=0.5, bounds=False,
+    )  # fmt: skip
+    check_figures(figures, rule, curves, corpus, first)
+    assert [p.alarm_step for p in figures.risk_examples] == [1, None, 3]
+    assert all(p.band is None and not p.others for p in figures.risk_examples)
+    assert any(" = " in line.label for line in figures.f1_curves)  # merged, named both
+
+
+@pytest.mark.parametrize("model", ["smarla", "hybrid"])
+def test_evaluation_figures_of_a_fitted_monitor(model, tmp_path) -> None:
+    from smarla_logs.corpus import load_corpus
+    from smarla_logs.evaluation.report import evaluate
+    from smarla_logs.monitors import BoostedMonitor, SafetyMonitor
+
+    from test_calibration import write_shared_prefix_corpus
+
+    train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 120, 1)])
+    test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 40, 2)])
+    if model == "smarla":
+        monitor = SafetyMonitor.fit(train, d=0.5, n_trees=10)
+    else:
+        monitor = BoostedMonitor.fit(train)
+    e = evaluate(monitor, test)
+    check_figures(e.figures, e.rule, e.curves, test, e.first_alarm)
+    assert any(p.alarm_step is not None for p in e.figures.risk_examples)
+    bands = [p.band is not None for p in e.figures.risk_examples]
+    assert all(bands) if model == "smarla" else not any(bands)
+    criteria = e.per_step.criterion.unique().tolist()
+    assert criteria == (["rule", "upper", "probability", "lower"] if model == "smarla" else ["rule"])
+    assert (e.table is not None) == (model == "smarla")

@@ -17,15 +17,23 @@ from smarla_logs.replay import replay
 DOC = Path(__file__).resolve().parents[1] / "docs" / "outputs.md"
 
 
-def documented() -> dict[str, list[str]]:
-    """file name -> its documented columns, from the doc's '### name, name' sections."""
+def documented(*, smarla: bool = True, states: bool = True) -> dict[str, list[str]]:
+    """file name -> its documented columns, from the doc's '### name, name' sections; for a
+    monitor that is not SMARLA's, or reads no abstract states, without the rows the doc says
+    are 'SMARLA only' or 'with abstract states only'."""
     sections = re.split(r"^### ", DOC.read_text(), flags=re.M)[1:]
     columns = {}
     for section in sections:
         heading, body = section.split("\n", 1)
         names = re.findall(r"[\w.]+\.(?:csv|parquet)", heading)
-        rows = re.findall(r"^\| ([^|]+?) \|", body, flags=re.M)
-        fields = [r for r in rows if r not in ("column",) and not r.startswith("---")]
+        rows = re.findall(r"^\| ([^|]+?) \| [^|]+ \| ([^|]+) \|", body, flags=re.M)
+        fields = [
+            name
+            for name, meaning in rows
+            if name != "column"
+            and (smarla or not meaning.startswith("SMARLA only"))
+            and (states or not meaning.startswith("with abstract states only"))
+        ]
         for name in names:
             columns[name] = fields
     return columns
@@ -55,18 +63,56 @@ def test_outputs_have_the_documented_columns(tmp_path) -> None:
         assert doc[name] == columns, name
 
 
-def test_analyse_summary_columns_are_documented() -> None:
-    from smarla_logs.replay import confusion_summary
+def test_a_hybrids_outputs_leave_out_what_does_not_apply(tmp_path) -> None:
+    """No bounds, no paper's criteria, no unseen states for a boosted model on the step
+    features: those columns (and the paper's decision table) are absent, not 0."""
+    from test_calibration import write_shared_prefix_corpus
 
-    frame = pd.DataFrame(
-        {
-            "unsafe": [True, False],
-            "alarm": [1, None],
-            "alarm_upper": [1, None],
-            "alarm_probability": [None, None],
-            "alarm_lower": [None, 2],
-        }
-    )
-    summary = confusion_summary(frame)
-    columns = ["case", "d", "abstract_states", *summary.columns]  # as `analyse` inserts them
-    assert documented()["summary.csv"] == columns
+    from smarla_logs.monitors import BoostedMonitor
+
+    corpus = load_corpus([write_shared_prefix_corpus(tmp_path / "l.mcap", 80, 1)])
+    monitor = BoostedMonitor.fit(corpus, feature_set="step")
+    assert monitor.abstraction is None
+    risk, decisions = replay(monitor, corpus)
+    write_report(monitor, corpus, tmp_path / "report")
+    doc = documented(smarla=False, states=False)
+    assert list(risk.columns) == doc["risk.parquet"]
+    assert list(decisions.columns) == doc["decisions.csv"]
+    assert {"episode_id", "alarm"} <= set(decisions.columns)
+    assert not (tmp_path / "report" / "decision_table.csv").exists()
+    per_step = pd.read_csv(tmp_path / "report" / "per_step_metrics.csv")
+    assert per_step.criterion.unique().tolist() == ["rule"]
+    assert "SMARLA evaluation" not in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_analyse_summary_columns_are_documented(tmp_path) -> None:
+    """analyse's table: a hybrid case has one row (its rule), a SMARLA case its rule and the
+    paper's rule per criterion, named so; d and abstract_states only where some monitor reads
+    abstract states, empty (not 0) for one that does not."""
+    from types import SimpleNamespace
+
+    from smarla_logs import api
+    from smarla_logs.monitors import BoostedMonitor
+
+    logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])
+    corpus = load_corpus([logs])
+    cases = {}
+    for name, monitor in (
+        ("a", SafetyMonitor.fit(corpus, d=5.0, n_trees=5)),
+        ("b", BoostedMonitor.fit(corpus, feature_set="step")),
+    ):
+        replayed = api.replay(monitor, corpus)
+        cases[name] = SimpleNamespace(fitted=SimpleNamespace(monitor=monitor), replayed=replayed)
+    table = api.analysis_table(cases)
+    assert documented()["summary.csv"] == list(table.columns)
+    assert table.criterion.tolist() == [
+        "rule",
+        "paper: upper >= 0.5",
+        "paper: probability >= 0.5",
+        "paper: lower >= 0.5",
+        "rule",
+    ]
+    hybrid = table[table.case == "b"].iloc[0]
+    assert pd.isna(hybrid.d) and pd.isna(hybrid.abstract_states)
+    alone = api.analysis_table({"b": cases["b"]})
+    assert list(alone.columns) == documented(states=False)["summary.csv"]

@@ -226,7 +226,7 @@ def _details(details: pd.Series) -> str:
 
 
 def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
-    from .report import _pyplot
+    from .plots import _pyplot
 
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))

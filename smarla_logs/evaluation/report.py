@@ -36,6 +36,7 @@ from ..replay import (
 from .decisions import decision_row, decision_table
 from .describe import design_text, model_name, monitor_text
 from .figures import Figures, build_figures
+from .plots import _pyplot  # noqa: F401  (viz/render.py imports it from here)
 from .plots import plot_f1_curves, plot_level_search, plot_risk_examples, plot_thresholds
 
 

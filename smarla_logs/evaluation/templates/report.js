@@ -25,9 +25,10 @@ function cell(value) {
 function renderTable() {
   const text = document.getElementById("filter").value.trim().toLowerCase();
   const outcome = document.getElementById("outcome").value;
+  const numeric = /^\d+$/.test(text);  // digits find episode ids, other text finds files
   const shown = rows.filter((row) =>
     (!outcome || row.outcome === outcome) &&
-    (!text || String(row.id).includes(text) || row.file.toLowerCase().includes(text)));
+    (!text || (numeric ? String(row.id).includes(text) : row.file.toLowerCase().includes(text))));
   shown.sort((a, b) => {
     const x = a[sortKey], y = b[sortKey];
     if (x === y) return a.index - b.index;
@@ -41,12 +42,16 @@ function renderTable() {
     tr.dataset.episode = row.id;
     if (selected === row.id) tr.classList.add("selected");
     const peak = row.peak === null ? "" : row.peak.toFixed(4);
-    [row.id, row.label, row.outcome, row.length, cell(row.alarm), cell(row.left), peak, row.file]
+    const name = row.file.split(/[\\/]/).pop();  // the whole path on hover
+    [row.id, row.label, row.outcome, row.length, cell(row.alarm), cell(row.left), peak, name]
       .forEach((value, column) => {
         const td = document.createElement("td");
         td.textContent = value;
         if (column === 1 && row.label === "unsafe") td.className = "unsafe";
-        if (column === 7) td.className = "file";
+        if (column === 7) {
+          td.className = "file";
+          td.title = row.file;
+        }
         tr.appendChild(td);
       });
     tr.addEventListener("click", () => choose(row.id));

@@ -1,0 +1,211 @@
+"""The HTML report in a real browser: Debian's chromium driven by Playwright, from file://.
+
+The page must load with no console error and no request leaving its run folder, list every
+test episode, and draw the clicked episode's curve with its alarm marker at the step
+decisions.csv gives. SMARLA_DOC_SCREENSHOTS=DIR writes the screenshots docs/ shows into DIR.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import pandas as pd
+import pytest
+
+from smarla_logs import api
+from smarla_logs.corpus import load_corpus
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs" / "highway"
+CHROMIUM = os.environ.get("SMARLA_CHROMIUM", "/usr/bin/chromium")
+SCREENSHOTS = os.environ.get("SMARLA_DOC_SCREENSHOTS")
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="the dev extra installs playwright")
+
+if not shutil.which(CHROMIUM):
+    if os.environ.get("SMARLA_REQUIRE_BROWSER"):  # CI: a missing browser is a failure
+        raise RuntimeError(f"{CHROMIUM}: no chromium (apt-get install -y chromium)")
+    pytest.skip(f"{CHROMIUM}: no chromium to test the page in", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as playwright:
+        launched = playwright.chromium.launch(
+            executable_path=CHROMIUM, args=["--headless=new", "--no-sandbox"]
+        )
+        yield launched
+        launched.close()
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    """The default (hybrid) monitor on a third of Highway's sample logs: one training log,
+    one test log; its evaluation page and its replay's decisions.csv."""
+    folder = tmp_path_factory.mktemp("report")
+    train = load_corpus([SAMPLES / "train" / "highway-seed0-000.mcap"])
+    test = load_corpus([SAMPLES / "test" / "highway-seed1000000-000.mcap"])
+    fitted = api.fit(train, out=folder / "monitor.npz", d=0.15)
+    api.replay(fitted.monitor, test, folder / "replay")
+    api.evaluate(folder / "monitor.npz", test, folder / "report")
+    decisions = pd.read_csv(folder / "replay" / "decisions.csv")
+    return folder / "report", decisions
+
+
+class Page:
+    """A page opened from file:// with every request recorded, any leaving `root` refused,
+    and console errors and page errors kept."""
+
+    def __init__(self, browser, root: Path):
+        self.root = root.resolve()
+        self.page = browser.new_page(viewport={"width": 1280, "height": 900})
+        self.requests: list[str] = []
+        self.refused: list[str] = []
+        self.errors: list[str] = []
+        self.page.on("console", self._console)
+        self.page.on("pageerror", lambda error: self.errors.append(f"page error: {error}"))
+        self.page.route("**/*", self._route)
+
+    def _console(self, message) -> None:
+        if message.type in ("error", "assert"):
+            self.errors.append(f"console {message.type}: {message.text}")
+
+    def _route(self, route) -> None:
+        url = route.request.url
+        self.requests.append(url)
+        parsed = urlparse(url)
+        inside = parsed.scheme == "file" and Path(unquote(parsed.path)).resolve().is_relative_to(
+            self.root
+        )
+        if inside:
+            route.continue_()
+        else:
+            self.refused.append(url)
+            route.abort()
+
+    def open(self, path: Path) -> None:
+        self.page.goto(path.resolve().as_uri())
+        self.page.wait_for_function("typeof Plotly !== 'undefined'")
+        self.page.wait_for_selector("#curve .main-svg")
+
+    def check_clean(self) -> None:
+        assert self.requests, "no request recorded: the route saw nothing"
+        assert not self.refused, self.refused
+        assert not self.errors, self.errors
+
+    def curve(self) -> dict:
+        """The drawn curve, read back from Plotly's state on the page."""
+        return self.page.evaluate(
+            """() => {
+                const data = document.getElementById('curve').data;
+                const named = (name) => data.find((trace) => trace.name === name);
+                const alarm = data.find((trace) => trace.meta === 'alarm');
+                const threshold = named('threshold');
+                return {
+                    names: data.map((trace) => trace.name),
+                    alarm: alarm ? {x: alarm.x[0], y: alarm.y[0]} : null,
+                    threshold: threshold ? threshold.y[0] : null,
+                };
+            }"""
+        )
+
+    def table_ids(self) -> list[int]:
+        return [int(i) for i in self.page.eval_on_selector_all(
+            "#episodes tbody tr", "rows => rows.map(row => row.dataset.episode)"
+        )]  # fmt: skip
+
+
+def test_the_page_loads_offline_and_lists_every_test_episode(browser, report) -> None:
+    folder, decisions = report
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    assert sorted(page.table_ids()) == sorted(decisions.episode_id.tolist())
+    assert page.page.inner_text("#shown") == f"{len(decisions)} of {len(decisions)} episodes"
+    summary = json.loads((folder / "summary.json").read_text())
+    text = page.page.inner_text("dl.monitor")
+    assert summary["alarm_rule"]["description"] in text
+    assert summary["monitor"]["design"] in text and "hybrid" in text
+    # Filter and sort work on the same rows.
+    first = int(decisions.episode_id.iloc[0])
+    page.page.fill("#filter", str(first))
+    assert page.table_ids() == [first]
+    page.page.fill("#filter", "")
+    page.page.select_option("#outcome", "FP")
+    false_alarms = decisions[decisions.alarm.notna() & ~decisions.unsafe.astype(bool)]
+    assert sorted(page.table_ids()) == sorted(false_alarms.episode_id.tolist())
+    page.page.select_option("#outcome", "")
+    page.page.click("th[data-key=alarm]")
+    alarmed = decisions.dropna(subset=["alarm"]).sort_values(["alarm"], kind="stable")
+    assert page.table_ids()[: len(alarmed)][0] in alarmed[alarmed.alarm == alarmed.alarm.min()].episode_id.tolist()
+    page.check_clean()
+    if SCREENSHOTS:
+        Path(SCREENSHOTS).mkdir(parents=True, exist_ok=True)
+        page.page.click("th[data-key=id]")
+        page.page.screenshot(path=Path(SCREENSHOTS) / "report-page.png", full_page=False)
+    page.page.close()
+
+
+def test_a_clicked_episode_shows_its_curve_with_the_alarm_where_decisions_say(
+    browser, report
+) -> None:
+    folder, decisions = report
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    unsafe = decisions.unsafe.astype(bool)
+    chosen = [
+        decisions[unsafe & decisions.alarm.notna()].iloc[0],  # caught
+        decisions[~unsafe & decisions.alarm.notna()].iloc[0],  # a false alarm
+        decisions[decisions.alarm.isna()].iloc[0],  # never alarms
+    ]
+    risk = pd.read_parquet(folder.parent / "replay" / "risk.parquet")
+    threshold = None
+    for row in chosen:
+        page.page.click(f'#episodes tr[data-episode="{row.episode_id}"]')
+        curve = page.curve()
+        assert "sigma" not in risk.columns and "[Low, Up]" not in curve["names"]  # no bounds
+        if pd.isna(row.alarm):
+            assert curve["alarm"] is None
+            continue
+        assert curve["alarm"]["x"] == int(row.alarm)
+        score = risk[(risk.episode_id == row.episode_id) & (risk.t == int(row.alarm))].score
+        assert curve["alarm"]["y"] == pytest.approx(float(score.iloc[0]), abs=1e-5)
+        threshold = curve["threshold"]
+        assert float(score.iloc[0]) > threshold  # the marker sits above the drawn threshold
+        earlier = risk[(risk.episode_id == row.episode_id) & (risk.t < int(row.alarm))].score
+        assert (earlier <= threshold + 1e-5).all()  # and nothing before it crossed
+        command = page.page.inner_text("#rerun-command")
+        assert f"--episode {row.episode_id}" in command and "smarla viz" in command
+    page.check_clean()
+    if SCREENSHOTS:
+        page.page.click(f'#episodes tr[data-episode="{chosen[0].episode_id}"]')
+        page.page.locator("#browse").screenshot(path=Path(SCREENSHOTS) / "report-episode.png")
+    page.page.close()
+
+
+@pytest.mark.slow  # a whole analyse: design choice, replay, report, recording
+def test_analyse_links_each_case_page_sharing_one_plotly(browser, tmp_path) -> None:
+    from test_calibration import write_shared_prefix_corpus
+
+    samples = tmp_path / "samples" / "synthetic"
+    for part, n, seed in (("train", 120, 1), ("test", 40, 2)):
+        (samples / part).mkdir(parents=True)
+        write_shared_prefix_corpus(samples / part / f"{part}.mcap", n, seed)
+    out = tmp_path / "analysis"
+    analysis = api.analyse(tmp_path / "samples", out)
+    assert not analysis.failed
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.js")) == [
+        "assets/plotly.min.js"
+    ]
+    page = Page(browser, out)
+    page.page.goto((out / "index.html").resolve().as_uri())
+    page.page.click("#cases a")
+    page.page.wait_for_selector("#curve .main-svg")
+    assert urlparse(page.page.url).path.endswith("/synthetic/report/index.html")
+    assert len(page.table_ids()) == 40
+    page.check_clean()
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary.criterion.tolist() == ["rule"]  # a hybrid: its own rule, once
+    page.page.close()
