@@ -199,10 +199,11 @@ def replay(
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
     decisions.csv) when given. `alarm` is by `rule` (default: the monitor's own); SMARLA's
-    monitors also get the paper's fixed threshold on each criterion (alarm_upper...). partitioned: one task per log on `backend` (see
-    smarla_logs.backends; the one opened around the call by default), each writing
-    out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory; `out`
-    is then needed and may be a URL (s3://, gs://, file://...)."""
+    monitors also get the paper's fixed threshold on each criterion (alarm_upper...).
+    partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
+    around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
+    columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
+    gs://, file://...)."""
     from .replay import confusion_summary
 
     monitor = _monitor(monitor)

@@ -132,12 +132,16 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
         "f1_curves.png",
         "risk_examples.png",
         "thresholds.png",
+        "index.html",
+        "assets/plotly.min.js",
     ):
         assert (report / name).stat().st_size > 0, name
     summary = json.loads((report / "summary.json").read_text())
     assert {row["threshold"] for row in summary["decision_table"]} == {0.25, 0.5, 0.75}
     index = (report / "index.md").read_text()
     assert "![f1_curves.png](f1_curves.png)" in index
+    assert index.startswith("# Evaluation: mountaincar: SMARLA monitor (SMARLA forest of 20")
+    assert "| paper: upper >= 0.5 |" in index  # the paper's rule, named as such
 
 
 @pytest.mark.slow
@@ -232,11 +236,11 @@ def test_figures_draw_the_rules_statistic_and_alarm_where_it_first_crosses() -> 
 
 @pytest.mark.parametrize("model", ["smarla", "hybrid"])
 def test_evaluation_figures_of_a_fitted_monitor(model, tmp_path) -> None:
+    from test_calibration import write_shared_prefix_corpus
+
     from smarla_logs.corpus import load_corpus
     from smarla_logs.evaluation.report import evaluate
     from smarla_logs.monitors import BoostedMonitor, SafetyMonitor
-
-    from test_calibration import write_shared_prefix_corpus
 
     train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 120, 1)])
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 40, 2)])
@@ -250,5 +254,7 @@ def test_evaluation_figures_of_a_fitted_monitor(model, tmp_path) -> None:
     bands = [p.band is not None for p in e.figures.risk_examples]
     assert all(bands) if model == "smarla" else not any(bands)
     criteria = e.per_step.criterion.unique().tolist()
-    assert criteria == (["rule", "upper", "probability", "lower"] if model == "smarla" else ["rule"])
+    assert criteria == (
+        ["rule", "upper", "probability", "lower"] if model == "smarla" else ["rule"]
+    )
     assert (e.table is not None) == (model == "smarla")

@@ -44,13 +44,21 @@ def browser():
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     """The default (hybrid) monitor on a third of Highway's sample logs: one training log,
-    one test log; its evaluation page and its replay's decisions.csv."""
+    one test log, copied beside it (so the page's commands read as a user's would, relative
+    to the folder they ran in); its evaluation page and its replay's decisions.csv."""
     folder = tmp_path_factory.mktemp("report")
-    train = load_corpus([SAMPLES / "train" / "highway-seed0-000.mcap"])
-    test = load_corpus([SAMPLES / "test" / "highway-seed1000000-000.mcap"])
-    fitted = api.fit(train, out=folder / "monitor.npz", d=0.15)
-    api.replay(fitted.monitor, test, folder / "replay")
-    api.evaluate(folder / "monitor.npz", test, folder / "report")
+    for part, name in (
+        ("train", "highway-seed0-000.mcap"),
+        ("test", "highway-seed1000000-000.mcap"),
+    ):
+        (folder / part).mkdir()
+        shutil.copyfile(SAMPLES / part / name, folder / part / name)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(folder)
+        train, test = load_corpus(["train"]), load_corpus(["test"])
+        fitted = api.fit(train, out="monitor.npz", d=0.15)
+        api.replay(fitted.monitor, test, "replay")
+        api.evaluate("monitor.npz", test, "report")
     decisions = pd.read_csv(folder / "replay" / "decisions.csv")
     return folder / "report", decisions
 
@@ -139,7 +147,10 @@ def test_the_page_loads_offline_and_lists_every_test_episode(browser, report) ->
     page.page.select_option("#outcome", "")
     page.page.click("th[data-key=alarm]")
     alarmed = decisions.dropna(subset=["alarm"]).sort_values(["alarm"], kind="stable")
-    assert page.table_ids()[: len(alarmed)][0] in alarmed[alarmed.alarm == alarmed.alarm.min()].episode_id.tolist()
+    assert (
+        page.table_ids()[: len(alarmed)][0]
+        in alarmed[alarmed.alarm == alarmed.alarm.min()].episode_id.tolist()
+    )
     page.check_clean()
     if SCREENSHOTS:
         Path(SCREENSHOTS).mkdir(parents=True, exist_ok=True)
@@ -177,7 +188,8 @@ def test_a_clicked_episode_shows_its_curve_with_the_alarm_where_decisions_say(
         earlier = risk[(risk.episode_id == row.episode_id) & (risk.t < int(row.alarm))].score
         assert (earlier <= threshold + 1e-5).all()  # and nothing before it crossed
         command = page.page.inner_text("#rerun-command")
-        assert f"--episode {row.episode_id}" in command and "smarla viz" in command
+        assert command.startswith("smarla viz monitor.npz test/highway-seed1000000-000.mcap")
+        assert f"--episode {row.episode_id} --out episode-{row.episode_id}.rrd" in command
     page.check_clean()
     if SCREENSHOTS:
         page.page.click(f'#episodes tr[data-episode="{chosen[0].episode_id}"]')

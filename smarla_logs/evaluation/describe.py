@@ -29,9 +29,7 @@ def monitor_text(monitor: Monitor) -> str:
 def guarantee_text(rule: AlarmRule) -> str:
     """What the rule promises about false alarms, in plain words."""
     if rule.kind != "calibrated":
-        return (
-            "A fixed threshold (the paper's rule): nothing bounds how many safe episodes alarm."
-        )
+        return "A fixed threshold (the paper's rule): nothing bounds how many safe episodes alarm."
     budget = f"{rule.false_alarm_rate:.0%}"
     if math.isinf(rule.threshold):
         return (
@@ -40,7 +38,8 @@ def guarantee_text(rule: AlarmRule) -> str:
         )
     caught = ""
     if rule.calibration_recall is not None:
-        caught = f" On its calibration episodes it caught {rule.calibration_recall:.0%} of the unsafe ones."
+        share = f"{rule.calibration_recall:.0%}"
+        caught = f" On its calibration episodes it caught {share} of the unsafe ones."
     return (
         f"A new safe episode, drawn like the {rule.calibration_safe} safe calibration episodes "
         f"(which the model never saw), alarms with probability at most {budget}: over many "

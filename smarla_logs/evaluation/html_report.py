@@ -116,7 +116,10 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
             "unsafe": corpus.unsafe.astype(bool).tolist(),
             "length": corpus.lengths.astype(int).tolist(),
             "alarm": [int(j) if j >= 0 else None for j in first],
-            "left": [int(n - j - 1) if j >= 0 else None for n, j in zip(corpus.lengths, first)],
+            "left": [
+                int(n - j - 1) if j >= 0 else None
+                for n, j in zip(corpus.lengths, first, strict=True)
+            ],
             "peak": [_number(v) for v in peaks],
             "outcome": outcome,
             "file": corpus.file_index.astype(int).tolist(),

@@ -135,4 +135,3 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
     more = states.get_legend_handles_labels()
     axis.legend(lines[0] + more[0], lines[1] + more[1], loc="lower left", fontsize=8)
     _save(figure, path)
-

@@ -36,8 +36,13 @@ from ..replay import (
 from .decisions import decision_row, decision_table
 from .describe import design_text, model_name, monitor_text
 from .figures import Figures, build_figures
-from .plots import _pyplot  # noqa: F401  (viz/render.py imports it from here)
-from .plots import plot_f1_curves, plot_level_search, plot_risk_examples, plot_thresholds
+from .plots import (
+    _pyplot,  # noqa: F401  (viz/render.py imports it from here)
+    plot_f1_curves,
+    plot_level_search,
+    plot_risk_examples,
+    plot_thresholds,
+)
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3, missing: str = "-") -> str:
@@ -258,7 +263,7 @@ def write_evaluation(
     from .html_report import write_html_report
 
     e = evaluation
-    monitor, corpus, search = e.monitor, e.corpus, e.search
+    search = e.search
     out.mkdir(parents=True, exist_ok=True)
     save_with(out / "per_step_metrics.csv", lambda path: e.per_step.to_csv(path, index=False))
     if e.paper:

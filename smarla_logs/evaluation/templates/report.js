@@ -100,8 +100,16 @@ function choose(id) {
   const row = byId.get(String(id));
   if (!row) return;
   selected = row.id;
-  document.querySelectorAll("#episodes tbody tr").forEach((tr) =>
-    tr.classList.toggle("selected", tr.dataset.episode === String(row.id)));
+  document.querySelectorAll("#episodes tbody tr").forEach((tr) => {
+    const chosen = tr.dataset.episode === String(row.id);
+    tr.classList.toggle("selected", chosen);
+    const wrap = document.getElementById("episodes-wrap");  // the row in view, the page still
+    const header = wrap.querySelector("thead").offsetHeight;
+    if (chosen && (tr.offsetTop < wrap.scrollTop + header ||
+                   tr.offsetTop + tr.offsetHeight > wrap.scrollTop + wrap.clientHeight)) {
+      wrap.scrollTop = tr.offsetTop - header - wrap.clientHeight / 3;
+    }
+  });
   const alarm = row.alarm === null ? "no alarm" : `first alarm at t=${row.alarm}`;
   document.getElementById("episode-title").textContent =
     `Episode ${row.id}: ${row.label}, ${row.length} steps, ${alarm} (${row.outcome})`;
