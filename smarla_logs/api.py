@@ -235,7 +235,7 @@ def replay(
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
-    summary = confusion_summary(decisions, threshold, rule)
+    summary = confusion_summary(decisions, threshold, rule=rule)
     return ReplayResult(decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost())
 
 
@@ -246,14 +246,14 @@ def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen
 
     backend = backend or backends.current()
     decisions, parts = replay_files(
-        monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule
+        monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule=rule
     )
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
     return ReplayResult(
         decisions,
-        confusion_summary(decisions, threshold, rule),
+        confusion_summary(decisions, threshold, rule=rule),
         steps,
         warnings,
         None,

@@ -78,7 +78,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen, rule)
+    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen, rule=rule)
     unseen = 0
     if monitor.abstraction is not None:
         unseen = int((monitor.abstraction.transform(corpus.q_values) < 0).sum())
@@ -99,6 +99,7 @@ def replay_files(
     threshold=0.5,
     lag=False,
     alarm_on_unseen=False,
+    *,
     rule=None,
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions and

@@ -101,6 +101,7 @@ def decision_flags(
     rule: AlarmRule,
     threshold: float,
     alarm_on_unseen: bool,
+    *,
     criteria: tuple[str, ...] = CRITERIA,
 ) -> dict[str, np.ndarray]:
     """Column name -> per-step flags: `alarm` (the monitor's rule), `alarm_CRITERION` (the
@@ -117,6 +118,7 @@ def risk_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    *,
     applies: Applies = Applies(CRITERIA, True, True),
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
@@ -133,7 +135,7 @@ def risk_frame(
         columns["unseen"] = curves.unseen
     columns["unsafe"] = corpus.unsafe[curves.episode_index]
     frame = pd.DataFrame(columns)
-    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, applies.criteria)
+    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     for name, values in flags.items():
         frame[name] = values
     return frame
@@ -145,6 +147,7 @@ def decision_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    *,
     criteria: tuple[str, ...] = CRITERIA,
 ) -> pd.DataFrame:
     """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
@@ -157,14 +160,15 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen, criteria).items():
+    decided = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=criteria)
+    for name, flags in decided.items():
         first = first_alarm_steps(corpus, flags)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 
 
 def confusion_summary(
-    decisions: pd.DataFrame, threshold: float = 0.5, rule: AlarmRule | None = None
+    decisions: pd.DataFrame, threshold: float = 0.5, *, rule: AlarmRule | None = None
 ) -> pd.DataFrame:
     """Per decision: the monitor's rule (`rule`), then the paper's fixed threshold on each
     criterion decisions has a column of (`paper: upper >= 0.5`...; the one the rule itself is,
@@ -203,6 +207,7 @@ def replay(
     threshold: float = 0.5,
     lag: bool = False,
     alarm_on_unseen: bool = False,
+    *,
     rule: AlarmRule | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
@@ -211,6 +216,6 @@ def replay(
     rule = rule or monitor.rule
     applies = Applies.of(monitor)
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies),
-        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies.criteria),
+        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies=applies),
+        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen, criteria=applies.criteria),
     )

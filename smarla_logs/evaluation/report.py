@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .. import jsonout
@@ -121,7 +122,7 @@ class Evaluation:
     table: pd.DataFrame | None
     marks: pd.DataFrame
     rule_row: dict
-    first_alarm: object  # per episode: the rule's first alarm step, -1 where none
+    first_alarm: np.ndarray  # per episode: the rule's first alarm step, -1 where none
     warnings: list[str]
     picks: dict[str, int]
     figures: Figures
