@@ -70,6 +70,7 @@ _HOME = {
     "rule_warnings": "rule_checks",
     "calibration_warnings": "rule_checks",
     "episodes_needed": "calibration",
+    "percent": "calibration",
     "false_alarm_quantile": "calibration",
     # the promise measured, a new rule on new logs, does a monitor still hold
     "false_alarms": "promise",
@@ -82,6 +83,7 @@ _HOME = {
     "DriftCheck": "drift",
     # per-step curves
     "per_step_curves": "curves",
+    "per_step_rule_curve": "curves",
     "first_step_above": "curves",
     "plateau_step": "curves",
 }
