@@ -177,6 +177,12 @@ class Monitor(ABC):
     def from_file(cls, header: dict, arrays: dict) -> Monitor: ...
 
     @classmethod
+    def check_shapes(cls, header: dict, shapes: dict[str, tuple]) -> None:
+        """Raises ValueError if arrays of these shapes (by name) cannot be this model's, before
+        they are read (a model whose sizes its settings bound says so here)."""
+        return  # the forest's sizes are checked with its arrays (forest.py)
+
+    @classmethod
     def load(cls, path: str | Path) -> Monitor:
         """A monitor file of this class (`Monitor.load`: of any kind); `path` may be a URL."""
         monitor = load_monitor(path)
@@ -231,12 +237,11 @@ def fit_at_level(corpus: Corpus, params: Params, *, on_progress: Progress | None
 def load_monitor(path: str | Path) -> Monitor:
     """A monitor file of any kind; `path` may be a URL."""
     path = Path(local_copy(path))
-    header, arrays = read_monitor_file(path)
+    header, arrays = read_monitor_file(path, before_loading=_check_shapes)
     try:
-        model = header["info"].get("model", "smarla")
-        kind = model_class(model)
+        kind = _kind_of(header)
         if kind is None:
-            raise MonitorError(f"{path}: unknown monitor model {model!r}")
+            raise MonitorError(f"{path}: unknown monitor model {header['info'].get('model')!r}")
         loaded = kind.from_file(header, arrays)
         loaded.rule  # noqa: B018 - validates the alarm rule now, not at its first use
         return loaded
@@ -246,6 +251,21 @@ def load_monitor(path: str | Path) -> Monitor:
         raise MonitorError(f"{path}: {exc} ({version_note(header)})") from None
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+
+
+def _kind_of(header: dict) -> type[Monitor] | None:
+    info = header.get("info")
+    if not isinstance(info, dict):
+        raise ValueError("the header's info is not a record")
+    model = info.get("model", "smarla")
+    return model_class(model) if isinstance(model, str) else None
+
+
+def _check_shapes(header: dict, shapes: dict[str, tuple]) -> None:
+    """The model's own refusal of a file from its arrays' shapes, before they are read."""
+    kind = _kind_of(header)
+    if kind is not None:
+        kind.check_shapes(header, shapes)
 
 
 def check_corpus_fits(

@@ -15,7 +15,7 @@ score for all of them; `>=` would let that one value alarm on every episode.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -63,14 +63,69 @@ class AlarmRule:
 
     @classmethod
     def from_dict(cls, record: dict) -> AlarmRule:
+        """The rule of a file's record, every field checked: a record no fit could write (an
+        unknown kind, a count that is not a count, a threshold of None where the calibration
+        set was large enough for a finite one) is a ValueError naming the field."""
+        if not isinstance(record, dict):
+            raise ValueError("the alarm rule is not a record")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(record) - known)
+        if unknown:
+            raise ValueError(f"the alarm rule has an unknown field {unknown[0]!r}")
         record = dict(record)
-        threshold = math.inf if record["threshold"] is None else record["threshold"]
-        if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        if record.get("kind") not in (CALIBRATED, FIXED):
+            raise ValueError(f"unknown alarm rule kind {record.get('kind')!r}")
+        if not isinstance(record.get("statistic"), str):
+            raise ValueError(
+                f"alarm rule statistic must be a name, got {record.get('statistic')!r}"
+            )
+        threshold = math.inf if record.get("threshold") is None else record["threshold"]
+        if not _is_number(threshold):
             raise ValueError(f"alarm threshold must be a number, got {threshold!r}")
         if math.isnan(threshold):
             raise ValueError("alarm threshold is NaN: the rule would never fire")
         record["threshold"] = float(threshold)
+        for name in ("calibration_episodes", "calibration_safe"):
+            count = record.get(name, 0)
+            if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+                raise ValueError(f"alarm rule {name} must be a count, got {count!r}")
+        for name, top in (("calibration_recall", 1), ("calibration_remaining_pct", 100)):
+            share = record.get(name)
+            if share is not None and not (_is_number(share) and 0 <= share <= top):
+                raise ValueError(f"alarm rule {name} must be None or in [0, {top}], got {share!r}")
+        rate = record.get("false_alarm_rate")
+        if record["kind"] == FIXED:
+            if rate is not None or math.isinf(threshold):
+                raise ValueError("a fixed alarm rule has a finite threshold and no budget")
+        else:
+            if not (_is_number(rate) and 0 < rate < 1):
+                raise ValueError(
+                    f"a calibrated rule's false-alarm rate must be in (0, 1), got {rate!r}"
+                )
+            safe = record.get("calibration_safe", 0)
+            if safe > record.get("calibration_episodes", 0):
+                raise ValueError("alarm rule: more safe calibration episodes than episodes")
+            if math.isinf(threshold) != too_few_for_budget(safe, rate):
+                raise ValueError(
+                    f"alarm threshold {record.get('threshold')!r} where {safe} safe calibration "
+                    f"episodes give a {'finite' if math.isinf(threshold) else 'infinite'} one"
+                )
         return cls(**record)
+
+    def check_reads(self, statistics: tuple[str, ...], shares: tuple[str, ...]) -> None:
+        """ValueError unless the rule reads one of a model's `statistics`, with a threshold
+        inside [0, 1] where the statistic is one of the `shares` (a probability)."""
+        if self.statistic not in statistics:
+            raise ValueError(f"unknown alarm rule statistic {self.statistic!r}")
+        if self.statistic in shares and math.isfinite(self.threshold):
+            if not 0 <= self.threshold <= 1:
+                raise ValueError(
+                    f"alarm threshold {self.threshold:g} on {self.statistic}, outside [0, 1]"
+                )
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def too_few_for_budget(n_safe: int, rate: float) -> bool:

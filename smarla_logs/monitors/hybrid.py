@@ -56,6 +56,7 @@ from .base import (
     register,
 )
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
+from .boosted_checks import check_boosted_file, check_shapes
 from .boosting import BoostedTrees
 from .calibration import (
     AlarmRule,
@@ -65,7 +66,6 @@ from .calibration import (
 )
 from .settings import HybridParams
 from .step_features import (
-    FEATURE_SETS,
     HYBRID,
     STEP,
     OnlineStepFeatures,
@@ -91,6 +91,10 @@ STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
 EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
 DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
+# The settings each kind of training rows (MonitorInfo.train_on) is fitted with: what bounds
+# the trees a file of that kind may hold (boosted_checks.py). Every step: sklearn's defaults
+# (boost_fit.fit_with_defaults).
+TRAINING_SETTINGS = {"prefixes": BOOSTING, EVERY_STEP: {}}
 
 
 def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
@@ -345,10 +349,13 @@ class BoostedMonitor(Monitor):
         return len(feature_names(self.info.n_actions, self.feature_set)), extra, arrays
 
     @classmethod
+    def check_shapes(cls, header: dict, shapes: dict[str, tuple]) -> None:
+        check_shapes(header, shapes, TRAINING_SETTINGS)
+
+    @classmethod
     def from_file(cls, header: dict, arrays: dict) -> BoostedMonitor:
+        check_boosted_file(header, arrays, TRAINING_SETTINGS)
         info = MonitorInfo(**header["info"])
-        if info.features not in FEATURE_SETS:
-            raise ValueError(f"unknown feature set {info.features!r}")
         trees = BoostedTrees.from_arrays(arrays, "boost_")
         n_features = len(feature_names(info.n_actions, info.features))
         if header["n_features"] != n_features or trees.feature.max(initial=0) >= n_features:

@@ -19,6 +19,7 @@ import os
 import tokenize
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -69,26 +70,34 @@ def write_monitor(path: str | Path, header: dict, arrays: dict[str, np.ndarray])
     atomic_write(Path(path), lambda stream: np.savez_compressed(stream, header=text, **arrays))
 
 
-def read_monitor_file(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    """(header without checksum and signature, arrays), or MonitorError naming the problem."""
+def read_monitor_file(
+    path: Path, before_loading: Callable[[dict, dict[str, tuple]], None] | None = None
+) -> tuple[dict, dict[str, np.ndarray]]:
+    """(header without checksum and signature, arrays), or MonitorError naming the problem.
+    `before_loading(header, shapes)` may refuse the file from its header and the arrays'
+    shapes (by name, from their npy headers) before any array is read: a ValueError,
+    TypeError or KeyError it raises is a malformed file."""
     if not path.is_file():
         raise MonitorError(f"{path}: no such monitor file")
     if not zipfile.is_zipfile(path):
         raise MonitorError(f"{path}: not a smarla monitor file (not an .npz archive)")
     try:
-        _check_sizes(path)
+        shapes = _check_sizes(path)
         # allow_pickle=False: an object array (the only way npz can carry code) is refused.
         with np.load(path, allow_pickle=False) as data:
+            header = json.loads(str(data["header"]))
+            _check_header(path, header)
+            if before_loading is not None:
+                try:
+                    before_loading(header, {k: v for k, v in shapes.items() if k != "header"})
+                except (ValueError, TypeError, KeyError) as exc:
+                    raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
             arrays = {name: data[name] for name in data.files}
-        header = json.loads(str(arrays.pop("header")))
+        arrays.pop("header")
     except MonitorError:
         raise
     except _ARCHIVE_DAMAGE as exc:
         raise MonitorError(f"{path}: not a smarla monitor file ({_describe(exc)})") from None
-    if not isinstance(header, dict):
-        raise MonitorError(f"{path}: malformed monitor file (the header is not an object)")
-    if header.get("format") != MONITOR_FORMAT:
-        raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
     expected = header.pop("checksum", None)
     signature = header.pop("signature", None)
     if not isinstance(expected, str) or checksum_of(header, arrays) != expected:
@@ -104,6 +113,13 @@ def read_monitor_file(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     if not isinstance(header.get("info"), dict) or not isinstance(header.get("n_features"), int):
         raise MonitorError(f"{path}: malformed monitor file (header lacks info or n_features)")
     return header, arrays
+
+
+def _check_header(path: Path, header) -> None:
+    if not isinstance(header, dict):
+        raise MonitorError(f"{path}: malformed monitor file (the header is not an object)")
+    if header.get("format") != MONITOR_FORMAT:
+        raise MonitorError(f"{path}: unknown monitor format {header.get('format')!r}")
 
 
 def version_note(header: dict) -> str:
@@ -136,9 +152,10 @@ def _signature(key: str, checksum: str) -> str:
     return hmac.new(key.encode(), checksum.encode(), hashlib.sha256).hexdigest()
 
 
-def _check_sizes(path: Path) -> None:
+def _check_sizes(path: Path) -> dict[str, tuple]:
     """Refuses an archive whose members declare more than MAX_MONITOR_BYTES, or an array whose
-    npy header asks for more bytes than its member holds, before anything is decompressed."""
+    npy header asks for more bytes than its member holds, before anything is decompressed.
+    Returns each array's shape by name."""
     with zipfile.ZipFile(path) as archive:
         members = archive.infolist()
         total = sum(member.file_size for member in members)
@@ -147,6 +164,7 @@ def _check_sizes(path: Path) -> None:
                 f"{path}: the archive declares {total} bytes, over the "
                 f"{MAX_MONITOR_BYTES >> 20} MiB a monitor may take; refused"
             )
+        shapes = {}
         for member in members:
             with archive.open(member) as stream:
                 version = np.lib.format.read_magic(stream)
@@ -162,6 +180,8 @@ def _check_sizes(path: Path) -> None:
                     f"{path}: array {member.filename} claims shape {shape}, more than its "
                     f"{member.file_size} bytes; refused"
                 )
+            shapes[member.filename.removesuffix(".npy")] = tuple(shape)
+    return shapes
 
 
 def _describe(exc: BaseException) -> str:

@@ -29,10 +29,11 @@ from .base import (
     fit_abstraction,
     register,
 )
+from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
-from .settings import SmarlaParams
+from .settings import SMARLA_CRITERIA, SmarlaParams
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
@@ -226,6 +227,7 @@ class SafetyMonitor(Monitor):
         if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
             raise ValueError("the vocabulary does not match the header's actions and states")
         ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
+        AlarmRule.from_dict(info.alarm_rule).check_reads(SMARLA_CRITERIA, ("probability",))
         return cls(abstraction, ensemble, info)
 
 
