@@ -925,6 +925,118 @@ def test_signed_monitor_files(tmp_path, monitor_file, monkeypatch) -> None:
     )
 
 
+@pytest.fixture(scope="module")
+def boosted_files(tmp_path_factory) -> tuple[Path, Path, Path]:
+    """(a hybrid monitor on the hybrid features with a calibrated rule, a step model combined
+    with -q_gap as the default design makes one, the log both were fitted on)."""
+    from dataclasses import replace
+
+    from smarla_logs.monitors.calibration import calibrate
+    from smarla_logs.monitors.hybrid import COMBINED, BoostedMonitor, Combination
+    from smarla_logs.monitors.step_features import q_statistics
+
+    folder = tmp_path_factory.mktemp("boosted")
+    log = write_log(folder / "t.mcap", [(i, 5 + i % 7, i % 2 == 0) for i in range(40)])
+    corpus = load_corpus([log])
+    hybrid = BoostedMonitor.fit(corpus, d=0.5, choose=False, false_alarm_rate=0.2)
+    hybrid.save(folder / "hybrid.npz")
+    step = BoostedMonitor.fit(corpus, feature_set="step", false_alarm_rate=None)
+    p = step.risk_curves(corpus).p
+    step.combination = Combination.fit(p, q_statistics(corpus.q_values)["-q_gap"], "-q_gap", corpus)
+    values = step.risk_curves(corpus).value(COMBINED)
+    rule = calibrate(values, corpus.offsets, corpus.unsafe, 0.2, COMBINED)
+    step.info = replace(step.info, alarm_rule=rule.to_dict())
+    step.save(folder / "combined.npz")
+    return folder / "hybrid.npz", folder / "combined.npz", log
+
+
+BOOSTED_GROUPS = {
+    "structure": "nodes out of range, self-loops, cycles, shared or unreached nodes, values off "
+    "the leaves, non-finite numbers, overflowing sums, a false depth, a chain deeper than the "
+    "fit's max_depth, more trees than its rounds, a vocabulary out of order",
+    "dtype and shape": "every array as each other dtype, NaN-filled, flattened, with an extra "
+    "axis, empty and removed; an array the design does not hold added",
+    "combination arrays": "the combination's two arrays, each changed the same ways",
+    "header": "every alarm-rule field of a wrong type or value, or removed; model, features, "
+    "training rows, action count and names, tree count, level and feature count wrong",
+    "combined header": "the combined design's statistic, level and combined_with wrong",
+}
+
+
+@pytest.mark.slow  # a subprocess forging ~300 files, two of them 1M- and 20M-node chains
+def test_forged_boosted_monitor_files_in_a_subprocess(tmp_path, boosted_files) -> None:
+    import json
+
+    run = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", str(REPO / "tests" / "forge_boosted.py"),
+         *map(str, boosted_files), str(tmp_path)],
+        capture_output=True, text=True, timeout=600, cwd=REPO / "tests",
+    )  # fmt: skip
+    # A crash, a hang (the timeout), a RuntimeWarning or any other exception fails here.
+    assert run.returncode == 0, run.stderr[-2000:]
+    results = [json.loads(line) for line in run.stdout.splitlines()]
+    peak_mib = results.pop()["outcome"]
+    assert peak_mib < 400, peak_mib
+    by_group: dict[str, list[dict]] = {}
+    for result in results:
+        by_group.setdefault(result["group"], []).append(result)
+    for result in by_group.pop("control"):
+        assert result["outcome"].startswith("loaded; replays"), result
+    for result in by_group.pop("issue"):
+        assert result["outcome"].startswith("refused: malformed monitor file ("), result
+        said = result["outcome"].removeprefix("refused: ")
+        print(result["case"], f"{result.get('seconds', 0):.3f} s")  # the chains: milliseconds
+        document_row(
+            f"boosted monitor file forged (checksum recomputed): {result['case']}",
+            "1",
+            f'refused: "{said[:110]}"',
+            "-",
+        )
+    for group, cases in by_group.items():
+        for result in cases:
+            assert result["outcome"].startswith("refused: malformed monitor file ("), result
+        document_row(
+            f"boosted monitor files forged (checksum recomputed): {BOOSTED_GROUPS[group]}",
+            f"{len(cases)} generated",
+            'each refused with one line ("PATH: malformed monitor file (...)"), in one process '
+            "with RuntimeWarnings as errors: no traceback, hang or warning; peak memory < 400 MiB",
+            "-",
+        )
+    document_row(
+        "boosted monitor file forged consistently: alarm threshold 0.999, inside [0, 1]",
+        "1",
+        "loaded and replayed (it never alarms): nothing in the file can tell it from a fit's; "
+        "only SMARLA_MONITOR_KEY catches it (the next row)",
+        "-",
+    )
+
+
+def test_signed_boosted_file_forged_consistently(tmp_path, boosted_files, monkeypatch) -> None:
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs.monitors.base import load_monitor
+
+    monitor = load_monitor(boosted_files[0])
+    monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
+    signed = tmp_path / "signed.npz"
+    monitor.save(signed)
+    assert load_monitor(signed).info == monitor.info
+    header, arrays = arrays_of(signed)
+    header["info"]["alarm_rule"]["threshold"] = 0.999  # in range: the checks cannot tell
+    forged = tmp_path / "forged.npz"
+    rewrite(forged, header, arrays)
+    with pytest.raises(MonitorError, match="not signed with the key"):
+        load_monitor(forged)
+    monkeypatch.delenv("SMARLA_MONITOR_KEY")
+    assert load_monitor(forged).rule.threshold == 0.999  # without the key it loads
+    document_row(
+        "SMARLA_MONITOR_KEY set: that boosted file forged consistently, checksum redone",
+        "1",
+        'refused: "not signed with the key in SMARLA_MONITOR_KEY"; without the key it loads',
+        "-",
+    )
+
+
 @pytest.fixture
 def small_disk(tmp_path):
     """A 4 MiB tmpfs, where the machine lets tests mount one (root in a container here)."""

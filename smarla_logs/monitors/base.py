@@ -241,7 +241,7 @@ def load_monitor(path: str | Path) -> Monitor:
     try:
         kind = _kind_of(header)
         if kind is None:
-            raise MonitorError(f"{path}: unknown monitor model {header['info'].get('model')!r}")
+            raise ValueError(f"unknown monitor model {header['info'].get('model')!r}")
         loaded = kind.from_file(header, arrays)
         loaded.rule  # noqa: B018 - validates the alarm rule now, not at its first use
         return loaded

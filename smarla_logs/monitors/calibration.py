@@ -105,10 +105,16 @@ class AlarmRule:
             safe = record.get("calibration_safe", 0)
             if safe > record.get("calibration_episodes", 0):
                 raise ValueError("alarm rule: more safe calibration episodes than episodes")
-            if math.isinf(threshold) != too_few_for_budget(safe, rate):
+            too_few = too_few_for_budget(safe, rate)
+            if math.isinf(threshold) and not too_few:
                 raise ValueError(
-                    f"alarm threshold {record.get('threshold')!r} where {safe} safe calibration "
-                    f"episodes give a {'finite' if math.isinf(threshold) else 'infinite'} one"
+                    f"alarm threshold None (never alarms) where {safe} safe calibration "
+                    "episodes give a finite one"
+                )
+            if too_few and not math.isinf(threshold):
+                raise ValueError(
+                    f"alarm threshold {threshold:g} where {safe} safe calibration episodes are "
+                    f"too few for any at a {rate:.0%} budget"
                 )
         return cls(**record)
 
