@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
+from threadpoolctl import threadpool_limits
 
 from smarla_logs.monitors.boosting import BoostedTrees
 from smarla_logs.monitors.hybrid import BOOSTING, TRAINING_SETTINGS
@@ -26,7 +27,8 @@ def fitted_arrays(**settings) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     rows = rng.normal(size=(4000, 5))
     labels = rows[:, 0] * rows[:, 1] + rng.normal(0, 0.3, 4000) > 0
-    model = HistGradientBoostingClassifier(random_state=0, **settings).fit(rows, labels)
+    with threadpool_limits(limits=1, user_api="openmp"):  # a second thread only waits here
+        model = HistGradientBoostingClassifier(random_state=0, **settings).fit(rows, labels)
     return BoostedTrees.from_sklearn(model).to_arrays("boost_")
 
 
