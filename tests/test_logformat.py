@@ -262,3 +262,39 @@ def test_damage_inside_a_file_whose_summary_is_damaged_too_never_says_nothing_wa
     result = run_cli(["inspect", "--check", path], tmp_path)
     assert result.returncode == 3, result.stdout
     assert "episodes may be lost, how many is unknown" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "version, edit, refused",
+    [
+        ("1.2", "drop the digest", "lacks its metadata_sha256"),
+        ("1.1", "drop the digest", "lacks its metadata_sha256"),
+        ("1", "drop the digest", None),  # format 1 logs from before the digest read as before
+        ("1.2", "rename the digest", "is not one the format defines"),
+        ("1", "rename the digest", "is not one the format defines"),
+    ],
+)
+def test_the_metadata_digest_cannot_be_switched_off(version, edit, refused) -> None:
+    from synthetic import metadata
+
+    from smarla_logs.logformat.metadata import DIGEST_KEY, RecordingMetadata
+
+    record = dict(metadata().to_record(), format_version=version)
+    record.pop(DIGEST_KEY)
+    if edit == "rename the digest":  # what one flipped bit in the key's name does
+        record["metadata_sha257"] = "0" * 64
+    if refused is None:
+        assert RecordingMetadata.from_record(record, "a.mcap").format_version == version
+    else:
+        with pytest.raises(LogFormatError, match=f"a.mcap: metadata .*{refused}"):
+            RecordingMetadata.from_record(record, "a.mcap")
+
+
+def test_a_file_without_its_summary_may_have_lost_episodes(tmp_path: Path) -> None:
+    """Killed between two episodes: every episode whole, nothing lost that a record names, but
+    nothing counts the ones that may have followed."""
+    path = write_log(tmp_path / "a.mcap", EPISODES, finish=False)
+    _, columns, report = read_log(path)
+    assert columns.episode_id.tolist() == [10, 11, 12] and not report.lost
+    assert report.loss_uncounted and not report.counted and not report.footer_found
+    assert not read_log(write_log(tmp_path / "b.mcap", EPISODES))[2].loss_uncounted

@@ -129,12 +129,13 @@ def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -
 
     summary = json.loads(result.stdout)
     assert summary["total"]["episodes"] < 4 and not summary["files"][0]["footer_found"]
-    # No footer but every episode whole: recovered, exit 2; an intact file: exit 0.
+    # No footer, every episode read whole: nothing counts the ones after the end, exit 3; an
+    # intact file: exit 0.
     from synthetic import write_log
 
     unfinished = write_log(tmp_path / "unfinished.mcap", [(1, 3, False)], finish=False)
     result = smarla("inspect", "--check", str(unfinished))
-    assert result.returncode == 2 and "recovered 1 episode(s); no readable summary" in result.stdout
+    assert result.returncode == 3 and "the file ends without its summary" in result.stdout
     assert "no footer: the file ends at byte" in result.stdout
     whole = write_log(tmp_path / "whole.mcap", [(1, 3, False)])
     assert smarla("inspect", "--check", str(whole)).returncode == 0

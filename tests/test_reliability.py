@@ -401,6 +401,75 @@ def test_every_bit_flip_in_the_metadata_record(base, tmp_path) -> None:
     )
 
 
+def test_flipped_bytes_in_the_digest_key_name(base, tmp_path) -> None:
+    """Renaming the digest's key must not switch the digest off: a record of a format that
+    writes it (1.1 and later) and lacks it, or holds a key the format does not define, is
+    refused; the issue's pair (a case-name byte and a key-name byte flipped) among them."""
+    from cli_run import run_cli
+
+    data, _ = base
+    path = base_log(tmp_path, base)
+    (start, end) = next((s, e) for opcode, s, e in record_spans(data) if opcode == 0x0C)
+    key = data.index(b"metadata_sha256", start, end)
+    case = data.index(b"case\x09\x00\x00\x00synthetic", start, end) + 8  # its value
+    cases = [[(key + i, bit)] for i in range(len("metadata_sha256")) for bit in range(8)]
+    cases.append([(case + 8, 1), (key + 14, 0)])
+    altered = unreadable = 0
+    for flips in cases:
+        damaged = bytearray(data)
+        for at, bit in flips:
+            damaged[at] ^= 1 << bit
+        path.write_bytes(bytes(damaged))
+        with pytest.raises(LogFormatError) as caught:
+            read_log(path)
+        if "metadata record was altered" in str(caught.value):
+            altered += 1
+        else:  # a flip of a top bit: the key is no UTF-8, the record does not parse
+            assert "no smarla recording metadata" in str(caught.value), caught.value
+            unreadable += 1
+    result = run_cli(["inspect", "--check", path], tmp_path)  # the pair, the last written
+    assert result.returncode == 1 and "metadata record was altered" in result.stderr, result
+    assert len(result.stderr.strip().splitlines()) == 1
+    document_row(
+        "bits flipped in the metadata digest's key name (each of its 120 bits; and a case-name "
+        "byte with a key-name byte)",
+        f"{len(cases)}",
+        f"each refused with a one-line error: {altered} as altered (metadata lacks its digest, "
+        f"or holds an entry the format does not define), {unreadable} as unreadable (the key "
+        "is no longer UTF-8); `inspect --check` exits 1",
+        "nothing altered is read",
+    )
+
+
+def test_cut_exactly_at_a_chunk_boundary(base, tmp_path) -> None:
+    """A file cut between two chunks (an episode boundary among them) holds only whole
+    episodes, but nothing counts those after the cut: `inspect --check` says they may be lost
+    (exit 3), never "no episode lost" (exit 2)."""
+    from cli_run import run_cli
+
+    data, original = base
+    path = tmp_path / "cut.mcap"
+    ends = [end for _, end in chunks_of(data)]
+    boundaries = 0
+    for end in ends:
+        path.write_bytes(data[:end])
+        _, columns, report = read_log(path)
+        got = episodes_of(columns)
+        assert all(content == original[eid] for eid, content in got.items())
+        assert report.loss_uncounted and not report.intact
+        boundaries += len(got) < len(original) and not report.lost  # cut between episodes
+        result = run_cli(["inspect", "--check", path], tmp_path)
+        assert result.returncode == 3, (end, result.stdout)
+    assert boundaries  # some cuts fell exactly after an episode's end record
+    document_row(
+        "log cut exactly at a chunk boundary (every one)",
+        f"{len(ends)} (every chunk end)",
+        f"the episodes before the cut read whole; `inspect --check` exits 3 (may be lost) for "
+        f"every one, the {boundaries} cuts right after an episode's end record included",
+        "the episodes after the cut: nothing counts them",
+    )
+
+
 def test_cache_never_answers_for_a_changed_file(base, tmp_path, monkeypatch) -> None:
     from smarla_logs.corpus import read_columns
 

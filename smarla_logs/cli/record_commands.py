@@ -297,8 +297,8 @@ def inspect(
         bool,
         typer.Option(
             help="list damage; exit 2 if files are damaged but no "
-            "episode was lost, 3 if episodes were lost or may have been (damage inside a file "
-            "whose summary cannot count them)"
+            "episode was lost, 3 if episodes were lost or may have been (damage inside a file, "
+            "or a file that ends without its summary, with no summary to count them)"
         ),
     ] = False,
 ) -> None:
@@ -388,15 +388,21 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
                     f"{s['file']}: recovered, all {s['episodes']} episodes the summary counts"
                 )
             elif s["loss_uncounted"]:
+                why = (
+                    "the file ends without its summary (a killed recording or a cut file), so "
+                    "nothing counts the episodes after its end"
+                    if not s["footer_found"]
+                    else "bytes inside the file were unreadable and no readable summary counts "
+                    "what they held"
+                )
                 console.print(
-                    f"{s['file']}: recovered {s['episodes']} episode(s); bytes inside the file "
-                    "were unreadable and no readable summary counts what they held: episodes "
-                    "may be lost, how many is unknown"
+                    f"{s['file']}: recovered {s['episodes']} episode(s); {why}: episodes may be "
+                    "lost, how many is unknown"
                 )
             elif not s["lost"]:
                 console.print(
-                    f"{s['file']}: recovered {s['episodes']} episode(s); no readable summary, so "
-                    "episodes after the end of the file cannot be counted"
+                    f"{s['file']}: recovered {s['episodes']} episode(s); read to its footer with "
+                    "nothing skipped, though no readable summary counts them"
                 )
             for problem in s["problems"]:
                 console.print(f"{s['file']}: {problem}")

@@ -14,9 +14,12 @@ from .schema import FORMAT_VERSION
 # Fields whose values are JSON inside the MCAP string map.
 _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions", "extra")
 # No CRC covers a record outside a chunk: the writer adds this digest of all the other entries,
-# so one flipped bit (a case name, a step length) is refused instead of read. Logs written
-# before it existed have none and read as before.
+# so one flipped bit (a case name, a step length) is refused instead of read. Every format from
+# DIGEST_FROM on writes it, so there a record without it was altered (a flipped bit in the key's
+# name must not switch the check off); format "1" logs written before it existed have none and
+# read as before.
 DIGEST_KEY = "metadata_sha256"
+DIGEST_FROM = (1, 1)
 
 
 def _as_tuple(version: str) -> tuple[int, ...]:
@@ -67,6 +70,12 @@ class RecordingMetadata:
             raise LogFormatError(
                 f"{source}: metadata digest mismatch (the recording's metadata record was altered)"
             )
+        unknown = sorted(set(record) - set(cls.__dataclass_fields__) - {DIGEST_KEY})
+        if unknown:  # no writer of any format adds one: a key's name was altered
+            raise LogFormatError(
+                f"{source}: metadata entry {unknown[0][:40]!r} is not one the format defines "
+                "(the recording's metadata record was altered)"
+            )
         version = str(record.get("format_version", ""))
         if not re.fullmatch(r"\d+(\.\d+)*", version):
             raise LogFormatError(f"{source}: unreadable format version {version[:40]!r}")
@@ -79,6 +88,11 @@ class RecordingMetadata:
             raise LogFormatError(
                 f"{source}: log format version {version}; this smarla-logs reads versions "
                 f"1 to {FORMAT_VERSION}"
+            )
+        if DIGEST_KEY not in record and _as_tuple(version) >= DIGEST_FROM:
+            raise LogFormatError(
+                f"{source}: metadata lacks its {DIGEST_KEY} (format {version} always writes "
+                "one: the recording's metadata record was altered)"
             )
         try:
             values: dict[str, Any] = {}

@@ -63,9 +63,12 @@ class FileReport:
 
     @property
     def loss_uncounted(self) -> bool:
-        """Bytes inside the file were skipped and no summary counts what they held: episodes
-        may be lost that no record names, how many cannot be known."""
-        return self.gaps > 0 and not self.counted
+        """No summary counts the episodes and the reading cannot vouch it saw them all: bytes
+        inside the file were skipped, or the file ends without its footer (a killed recording
+        or a cut file; the writer marks a clean close only by the summary and footer, so even
+        a cut exactly between two episodes may have lost the ones after it). Episodes may be
+        lost that no record names, how many cannot be known."""
+        return not self.counted and (self.gaps > 0 or not self.footer_found)
 
     @property
     def intact(self) -> bool:

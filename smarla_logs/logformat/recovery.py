@@ -251,6 +251,7 @@ class Walker:
             candidate = data.find(b"\x06", candidate, end)
             if candidate < 0:
                 self.problems.append(f"{why} at byte {position}; nothing readable after it")
+                self.result.gaps += 1  # the bytes to the end skipped, whatever they held
                 return end
             if end - candidate >= RECORD_HEAD.size + _MIN_CHUNK_BODY:
                 _, length = RECORD_HEAD.unpack_from(data, candidate)
