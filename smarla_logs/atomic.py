@@ -20,6 +20,8 @@ from .errors import SmarlaError
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits
+# folder -> the folders its lock_output_folder made (it and missing parents, deepest first)
+_made_folders: dict[Path, list[Path]] = {}
 
 
 @contextlib.contextmanager
@@ -61,6 +63,7 @@ def lock_output_folder(folder: Path) -> None:
     folder = Path(folder).resolve()
     if folder in _held_locks:
         return
+    made = [path for path in [folder, *folder.parents] if not path.exists()]
     folder.mkdir(parents=True, exist_ok=True)
     descriptor = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -72,6 +75,43 @@ def lock_output_folder(folder: Path) -> None:
             "finish or give another --out"
         ) from None
     _held_locks[folder] = descriptor
+    _made_folders[folder] = made
+
+
+def folders_made() -> set[Path]:
+    """The output folders this process has made so far (lock_output_folder)."""
+    return set(_made_folders)
+
+
+def remove_folders_left_empty(kept: set[Path] = frozenset()) -> list[Path]:
+    """After a failed command: every output folder this process made (lock_output_folder),
+    but those in `kept` (made by earlier commands in the same process), that holds nothing
+    but its lock and empty folders is removed, with the parents made for it, and its lock
+    released, so a failure leaves no folder behind it. A folder with any file in it stays as
+    it is (nothing written is deleted). Returns the folders removed."""
+    removed = []
+    for folder, made in list(_made_folders.items()):
+        if folder in kept or not made or not _holds_only_its_lock(folder):
+            continue
+        (folder / LOCK_NAME).unlink(missing_ok=True)
+        os.close(_held_locks.pop(folder))
+        del _made_folders[folder]
+        for root, _, _ in os.walk(folder, topdown=False):  # its empty subfolders, then it
+            Path(root).rmdir()
+        for parent in made[1:]:  # deepest first; one another run filled in stays
+            try:
+                parent.rmdir()
+            except OSError:
+                break
+        removed.append(folder)
+    return removed
+
+
+def _holds_only_its_lock(folder: Path) -> bool:
+    for root, _, files in os.walk(folder):
+        if any(Path(root) != folder or name != LOCK_NAME for name in files):
+            return False
+    return True
 
 
 def _sync(path: Path, strict: bool) -> None:

@@ -31,7 +31,7 @@ from rich.progress import (
 from rich.table import Column
 
 from .. import __version__
-from ..atomic import lock_output_folder
+from ..atomic import folders_made, lock_output_folder, remove_folders_left_empty
 from ..errors import SmarlaError
 
 EXIT_PROJECT_ERROR = 1
@@ -220,6 +220,21 @@ def recording_extra_modules() -> set[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Runs one command; whatever way it fails, it leaves no output folder it made that holds
+    nothing (atomic.remove_folders_left_empty)."""
+    earlier = folders_made()  # by earlier commands run in this process (tests)
+    try:
+        _run(argv)
+    except SystemExit as exit_:
+        if exit_.code not in (0, None):
+            remove_folders_left_empty(earlier)
+        raise
+    except BaseException:  # --debug's traceback of a bug
+        remove_folders_left_empty(earlier)
+        raise
+
+
+def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
