@@ -324,10 +324,10 @@ def compare(
     range for the candidates that need a level. on_fit(candidate, seed) as each is fitted."""
     from .evaluation.comparison import write_comparison
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
     return write_comparison(
         train_corpus, test_corpus, d, features, out, tuple(seeds), false_alarm_rate, on_fit=on_fit
     )
