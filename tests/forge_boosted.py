@@ -328,6 +328,8 @@ def header_cases(header: dict, arrays: dict[str, np.ndarray], combined: bool):
         "action_names": [None, "ab", [1, 2], ["a"]],
         "n_trees": [0, -1, "5", True, n_trees + 1],
         "d": [float("nan"), -1.0, "x", None, float("inf")] + ([0.5] if combined else [0.0]),
+        "feature_importance": [None, [], {"q_0": "x"}, {"q_0": 2.0}],
+        "holdout_report": [None, [], "x"],
     }
     for field, values in info_wrong.items():
         for value in values:

@@ -45,6 +45,14 @@ def node_edit(field: str, value):
     return edit
 
 
+def rule_field(field: str, value):
+    def edit(header, arrays):
+        header["info"]["alarm_rule"][field] = value
+        return header, arrays
+
+    return edit
+
+
 def forgeries():
     def values_shape(header, arrays):
         arrays["tree0_values"] = arrays["tree0_values"][:, :, :1]
@@ -82,6 +90,11 @@ def forgeries():
         "a false tree depth": depth,
         "a 1-D vocabulary": vocabulary_1d,
         "a NaN alarm threshold": never_alarms,
+        "alarm_rule.statistic 'bogus'": rule_field("statistic", "bogus"),
+        "alarm_rule.kind 'bogus'": rule_field("kind", "bogus"),
+        "alarm threshold 2.0 on the probability": lambda h, a: rule_field("threshold", 2.0)(
+            rule_field("statistic", "probability")(h, a)[0], a
+        ),
         "a billion trees claimed": n_trees,
         "header is a list": lambda h, a: ([h], a),
         "header is a string": lambda h, a: ("just text", a),

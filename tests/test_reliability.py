@@ -1027,7 +1027,8 @@ BOOSTED_GROUPS = {
     "axis, empty and removed; an array the design does not hold added",
     "combination arrays": "the combination's two arrays, each changed the same ways",
     "header": "every alarm-rule field of a wrong type or value, or removed; model, features, "
-    "training rows, action count and names, tree count, level and feature count wrong",
+    "training rows, action count and names, tree count, level, feature count, feature "
+    "importance and hold-out report wrong",
     "combined header": "the combined design's statistic, level and combined_with wrong",
 }
 

@@ -94,6 +94,13 @@ def _info(header: dict) -> dict:
         raise ValueError("action_names must be a list of names")
     if len(names) != info["n_actions"]:  # so n_actions is as small as the header is
         raise ValueError(f"{len(names)} action names for {info['n_actions']} actions")
+    shares = info.get("feature_importance", {})  # what evaluate's report sorts and prints
+    if not isinstance(shares, dict) or not all(
+        _is_number(share) and 0 <= share <= 1 for share in shares.values()
+    ):
+        raise ValueError("feature_importance must map features to shares in [0, 1]")
+    if not isinstance(info.get("holdout_report", {}), dict):
+        raise ValueError("holdout_report is not a record")
     return info
 
 
