@@ -23,6 +23,7 @@ TREE_PREFIX = "boost_"
 STATE_ARRAYS = ("vocabulary", "state_risk_rate", "state_risk_known", "state_risk_prior")
 COMBINATION_ARRAYS = ("combined_model_maxima", "combined_statistic_maxima")
 MODELS = ("hybrid", "step")
+SHARES = ("upper", "probability", "lower", "combined")  # P or a mean of shares: in [0, 1]
 
 
 def check_shapes(header: dict, shapes: dict[str, tuple], settings: dict[str, dict]) -> None:
@@ -51,9 +52,11 @@ def check_boosted_file(header: dict, arrays: dict[str, np.ndarray], settings: di
     expected |= set(COMBINATION_ARRAYS) if combined else set()
     if set(arrays) != expected:
         extra, missing = sorted(set(arrays) - expected), sorted(expected - set(arrays))
+        design = f"the {model} design ({features} features)"
         raise ValueError(
-            f"the {model} design ({features} features) "
-            + (f"holds no {extra[0]!r} array" if extra else f"needs a {missing[0]!r} array")
+            f"an array {design} does not hold: {extra[0]!r}"
+            if extra
+            else f"{design} lacks its {missing[0]!r} array"
         )
     n_actions = info["n_actions"]
     n_features = len(feature_names(n_actions, features))
@@ -61,7 +64,8 @@ def check_boosted_file(header: dict, arrays: dict[str, np.ndarray], settings: di
         raise ValueError(f"n_features {header.get('n_features')!r}, the design has {n_features}")
     check_trees(arrays, TREE_PREFIX, limits=_limits(info, settings), n_features=n_features)
     if info["n_trees"] != arrays[TREE_PREFIX + "feature"].shape[0]:
-        raise ValueError(f"n_trees {info['n_trees']!r} where the file holds another number")
+        held = arrays[TREE_PREFIX + "feature"].shape[0]
+        raise ValueError(f"n_trees {info['n_trees']!r} where the file holds {held} trees")
     if features == HYBRID:
         _check_states(arrays, n_actions)
     if combined:
@@ -72,9 +76,6 @@ def check_boosted_file(header: dict, arrays: dict[str, np.ndarray], settings: di
     if rule.statistic == "combined" and not combined:
         raise ValueError("its alarm rule reads a combination the file does not hold")
     rule.check_reads((*statistics, "combined") if combined else statistics, SHARES)
-
-
-SHARES = ("upper", "probability", "lower", "combined")  # P or a mean of shares: in [0, 1]
 
 
 def _info(header: dict) -> dict:

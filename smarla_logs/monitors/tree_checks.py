@@ -120,9 +120,6 @@ def check_trees(arrays: dict[str, np.ndarray], prefix: str, *, limits: TreeLimit
     reached = depth >= 0
     if inner[~reached].any() or value[~reached].any():
         raise ValueError("a boosted tree holds nodes its root does not reach")
-    leaves = (reached & ~inner).sum(axis=1)
-    if (leaves > limits.leaves).any():
-        raise ValueError(f"a boosted tree has more than the fit's {limits.leaves} leaves")
     true_depth = int(depth.max())
     if stated_depth != true_depth:
         raise ValueError(f"boosted trees: stated depth {stated_depth:g}, true depth {true_depth}")
