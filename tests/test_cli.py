@@ -185,6 +185,8 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
         assert (out / case / "monitor.npz").is_file() and (out / case / f"{case}.rrd").is_file()
         assert (out / case / "report" / "index.md").is_file()
     assert (out / "index.md").read_text().startswith("# smarla analysis")
+    assert summary.criterion.tolist() == ["rule"] * 3  # hybrids: their own rule, once each
+    assert (out / "index.html").is_file() and (out / "assets" / "plotly.min.js").is_file()
     assert re.search(r"(design|level) \d+ of \d+", result.stderr)  # what the fit was doing
 
 
@@ -213,7 +215,8 @@ def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
     result = smarla("replay", monitor, test, "--out", out)
     assert result.returncode == 0, result.stderr
     risk = pd.read_parquet(out / "risk.parquet")
-    assert (risk.sigma == 0).all() and "score" in risk.columns
+    # No spread, no paper's criteria for a boosted model: those columns are absent, not 0.
+    assert "score" in risk.columns and not {"sigma", "low", "up", "alarm_upper"} & set(risk.columns)
     report = tmp_path / "e"
     result = smarla("evaluate", monitor, test, "--out", report, "--train", train, "--seeds", "1")
     assert result.returncode == 0, result.stderr
