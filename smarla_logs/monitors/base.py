@@ -85,7 +85,9 @@ class MonitorInfo:
             train_unsafe=int(corpus.unsafe.sum()),
             q_range=q_range_of(corpus),
             state_dim=meta.state_dim,
-            train_files=file_records(sorted({corpus.files[i] for i in corpus.file_index})),
+            train_files=file_records(
+                sorted({corpus.files[i] for i in corpus.file_index}), names_only=True
+            ),
             **learned,
         )
 

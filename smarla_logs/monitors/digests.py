@@ -23,6 +23,10 @@ def _digest(path: str, _size: int, _mtime_ns: int) -> str:
         return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
-def file_records(files: list[str]) -> list[dict]:
-    """[{"file", "sha256"}] of each log file."""
-    return [{"file": str(path), "sha256": file_digest(path)} for path in files]
+def file_records(files: list[str], *, names_only: bool = False) -> list[dict]:
+    """[{"file", "sha256"}] of each log file; names_only: the file's name, not its path (a
+    monitor file's record then does not depend on where its logs lay)."""
+    return [
+        {"file": Path(path).name if names_only else str(path), "sha256": file_digest(path)}
+        for path in files
+    ]
