@@ -340,6 +340,32 @@ class VizResult:
     rule: AlarmRule
     views: list  # viz.episodes.EpisodeView, one per episode drawn
     pictures: list[Path] = field(default_factory=list)
+    case: str = ""
+
+    def viewer_url(self, view) -> str | None:
+        """The Viewer URL of `view`'s first alarm in the recording (None: it never alarms)."""
+        from .viz.recording import viewer_url
+
+        return None if view.alarm is None else viewer_url(self.case, view.alarm)
+
+    def to_dict(self) -> dict:
+        return {
+            "recording": str(self.rrd),
+            "alarm_rule": self.rule.describe(),
+            "episodes": [
+                {
+                    "episode_id": view.episode_id,
+                    "role": view.role,
+                    "unsafe": view.unsafe,
+                    "steps": view.length,
+                    "first_alarm": view.alarm,
+                    "viewer_url": self.viewer_url(view),
+                    "scene": bool(view.scene_frames),
+                }
+                for view in self.views
+            ],
+            "pictures": [str(path) for path in self.pictures],
+        }
 
 
 def viz(
@@ -375,7 +401,9 @@ def viz(
         chosen = corpus
         curves = monitor.risk_curves(chosen)
         indices, roles = pick_examples(chosen, curves, rule)
-    views = episode_views(chosen, curves, indices, roles, rule)
+    views = episode_views(
+        chosen, curves, indices, roles, rule, abstract_states=monitor.n_states > 0
+    )
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -385,13 +413,13 @@ def viz(
         pictures = Path(pictures)
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
-            step = view.first_alarm[rule.statistic]
+            step = view.alarm
             path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule
             )
             written.append(path)
-    return VizResult(out, rule, views, written)
+    return VizResult(out, rule, views, written, case=monitor.info.case)
 
 
 # -- analyse ----------------------------------------------------------------------------------

@@ -144,3 +144,161 @@ def test_highway_scene_has_every_vehicle(tmp_path) -> None:
     ]
     per_step = [len(row) for batch in boxes for row in batch.column("Boxes2D:centers").to_pylist()]
     assert per_step and min(per_step) >= 2  # the ego vehicle and at least one other
+
+
+# -- what a recording shows for the model it describes (fast: hand-made curves) ---------------
+def _curves(corpus, *, band: bool, crossing: dict[int, int]):
+    """Risk curves of `corpus`: P rising to 0.9 at the step `crossing` gives per episode index
+    (elsewhere 0.1); with `band`, Low/Up 0.05 either side, else Low = P = Up (the hybrid)."""
+    from smarla_logs.monitors import RiskCurves
+
+    p = np.full(corpus.n_steps, 0.1)
+    for index, step in crossing.items():
+        p[corpus.offsets[index] + step : corpus.offsets[index + 1]] = 0.9
+    half = 0.05 if band else 0.0
+    steps = np.concatenate([np.arange(n) for n in corpus.lengths])
+    return RiskCurves(
+        episode_index=corpus.step_episode,
+        t=steps,
+        p=p,
+        sigma=np.full_like(p, half),
+        low=p - half,
+        up=p + half,
+        unseen=np.zeros(corpus.n_steps, dtype=int),
+        extra={"combined": p.copy()},
+    )
+
+
+def _record(tmp_path, *, band: bool, statistic: str, abstract_states: bool):
+    from synthetic import write_log
+
+    from smarla_logs.monitors import AlarmRule
+    from smarla_logs.viz.episodes import episode_views
+    from smarla_logs.viz.recording import write_recording
+
+    logs = write_log(tmp_path / "l.mcap", [(1, 11, True), (2, 30, False), (3, 30, False)])
+    corpus = load_corpus([logs])
+    curves = _curves(corpus, band=band, crossing={0: 7, 1: 19})
+    rule = AlarmRule("calibrated", statistic, 0.5, 0.05, 40, 30)
+    views = episode_views(
+        corpus, curves, [1, 0, 2], ["false positive", "unsafe", "safe"], rule,
+        abstract_states=abstract_states,
+    )
+    out = tmp_path / "x.rrd"
+    write_recording(out, "synthetic", views, rule, corpus, "m.npz")
+    return out, views, rule
+
+
+def _blueprint_rows(path: Path) -> dict[str, list[dict]]:
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    rows: dict[str, list[dict]] = {}
+    for chunk in reader.stream(store=store):
+        rows.setdefault(chunk.entity_path, []).extend(chunk.to_record_batch().to_pylist())
+    return rows
+
+
+def _card(entities) -> str:
+    (batch,) = entities
+    return batch.column("TextDocument:text").to_pylist()[0][0]
+
+
+def test_hybrid_recording_has_no_band_no_abstract_states_and_one_rule_statistic(tmp_path):
+    out, views, rule = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    entities = read_rrd(out)
+    assert "/episode_1/risk/p" in entities and "/episode_1/rule/combined" in entities
+    assert not [path for path in entities if path.endswith(("risk/low", "risk/up"))]
+    card = _card(entities["/episode_1/info"])
+    assert "unseen abstract states" not in card
+    assert "combined > 0.5000" in card and "t=7" in card
+    assert "upper" not in card and "probability" not in card and "lower" not in card
+    assert "no alarm" in _card(entities["/episode_3/info"])
+    assert views[1].alarm == 7 and views[0].alarm == 19 and views[2].alarm is None
+
+
+def test_smarla_recording_keeps_the_band_and_lists_the_other_criteria(tmp_path):
+    out, views, _ = _record(tmp_path, band=True, statistic="upper", abstract_states=True)
+    entities = read_rrd(out)
+    for series in ("p", "low", "up", "threshold"):
+        assert f"/episode_1/risk/{series}" in entities
+    card = _card(entities["/episode_1/info"])
+    assert "unseen abstract states: 0" in card and "probability: t=7" in card
+    assert list(views[1].first_alarm) == ["upper", "probability", "lower"]
+
+
+def test_decision_lane_ends_where_its_episode_ends(tmp_path):
+    out, _, _ = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    entities = read_rrd(out)
+    for episode, length in ((1, 11), (2, 30)):
+        changes = [
+            (t, state[0])
+            for batch in entities[f"/episode_{episode}/decision"]
+            if "StateChange:state" in batch.schema.names
+            for t, state in zip(
+                batch.column("t").to_pylist(), batch.column("StateChange:state").to_pylist()
+            )
+        ]
+        assert max(changes) == (length, "")  # the reset, at the step after its last
+        assert ("alarm" in [s for _, s in changes]) and all(t <= length for t, _ in changes)
+
+
+def test_recording_opens_on_the_caught_episode_around_its_alarm(tmp_path):
+    out, views, _ = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    rows = _blueprint_rows(out)
+    selection = [
+        row["TimePanelBlueprint:time_selection"]
+        for row in rows["/time_panel"]
+        if row.get("TimePanelBlueprint:time_selection")
+    ]
+    # The unsafe episode (second in the views) alarms at t=7 of 11: the steps around it.
+    assert selection == [[{"min": 4, "max": 10}]]
+    tabs = [r for rows_ in rows.values() for r in rows_ if r.get("ContainerBlueprint:active_tab")]
+    assert tabs, "no active tab set"
+
+
+def test_viewer_url_goes_to_the_step() -> None:
+    from smarla_logs.viz.recording import viewer_url
+
+    assert viewer_url("highway", 9) == (
+        "about:recording?app_id=smarla-logs&recording_id=highway-viz#when=t@9"
+    )
+
+
+def test_a_large_grouped_state_is_split_by_group_the_first_alone() -> None:
+    from smarla_logs.viz.state_groups import first_group, state_paths
+
+    fields = [f"v{i}_{f}" for i in range(5) for f in ("presence", "x", "y", "vx", "vy")]
+    paths = state_paths(fields)
+    assert paths[:5] == ["v0/presence", "v0/x", "v0/y", "v0/vx", "v0/vy"]
+    assert paths[5] == "others/v1/presence" and paths[-1] == "others/v4/vy"
+    assert first_group(paths) == "v0"
+    cartpole = ["cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"]
+    assert state_paths(cartpole) == cartpole and first_group(cartpole) is None
+    uneven = [f"v{i}_x" for i in range(9)] + ["v0_y"]
+    assert state_paths(uneven) == uneven  # not repeats of one group: left flat
+
+
+def test_screenshot_without_graphics_is_one_line_and_binds_localhost(tmp_path) -> None:
+    """Where the viewer finds no graphics adapter (this machine, CI) it panics: the user reads
+    one line saying what to install, never the panic; the viewer listens on 127.0.0.1."""
+    from smarla_logs.viz.screenshot import viewer_command
+
+    command = viewer_command(9999)
+    assert command[command.index("--bind") + 1] == "127.0.0.1"
+    from synthetic import write_log
+
+    from smarla_logs.monitors.smarla import SafetyMonitor
+
+    logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(24)])
+    monitor = tmp_path / "m.npz"
+    SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3).save(monitor)
+    result = smarla(
+        "viz", monitor, logs, "--out", tmp_path / "x.rrd", "--screenshot", tmp_path / "s.png"
+    )
+    if result.returncode == 0:
+        pytest.skip("this machine has a graphics stack: the viewer took the screenshot")
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "mesa-vulkan-drivers" in lines[0] and "panicked" not in result.stderr
+    assert "stack backtrace" not in result.stderr + result.stdout

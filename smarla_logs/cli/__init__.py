@@ -20,6 +20,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -29,6 +30,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 from rich.table import Column
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
 from ..atomic import lock_output_folder
@@ -39,14 +41,71 @@ EXIT_BUG = 70
 EXIT_INTERRUPTED = 130
 BUG_REPORT = "the smarla-logs issue tracker"
 
-app = typer.Typer(
-    add_completion=False,
+def _plain_flags(params) -> None:
+    for param in params:
+        if isinstance(param, TyperOption) and param.is_flag and param.metavar is None:
+            param.metavar = ""  # shown as nothing, not `<bool>`
+
+
+def _literal(command) -> None:
+    """Help as written: rich markup would eat `[ray]` of `pip install -e ".[ray]"`, so every
+    help text is escaped once; a flag shows no `<bool>` type."""
+    if getattr(command, "_smarla_literal", False):
+        return
+    command._smarla_literal = True
+    if command.help:
+        command.help = escape(command.help)
+    for param in command.params:
+        if getattr(param, "help", None):
+            param.help = escape(param.help)
+    _plain_flags(command.params)
+
+
+class LiteralHelpCommand(TyperCommand):
+    def get_params(self, ctx) -> list:
+        _literal(self)
+        params = super().get_params(ctx)
+        _plain_flags(params)  # --help, which is added here
+        return params
+
+
+class LiteralHelpGroup(TyperGroup):
+    def get_params(self, ctx) -> list:
+        _literal(self)
+        params = super().get_params(ctx)
+        _plain_flags(params)
+        return params
+
+
+class SmarlaTyper(typer.Typer):
+    """A Typer whose commands and groups render their help literally (LiteralHelpCommand)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(cls=LiteralHelpGroup, **kwargs)
+
+    def command(self, *args, cls=None, **kwargs):
+        return super().command(*args, cls=cls or LiteralHelpCommand, **kwargs)
+
+
+app = SmarlaTyper(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     help="Record RL episodes to MCAP and monitor them with SMARLA.",
 )
+# Not a terminal (a pipe, a file, CI): tables at full width whatever COLUMNS says, so no value
+# is ever cut (a terminal keeps its own width).
+PIPED_WIDTH = 100_000
+
+
+def _stdout_width() -> int | None:
+    try:
+        return None if sys.stdout.isatty() else PIPED_WIDTH
+    except (AttributeError, ValueError):  # a closed or odd stdout
+        return PIPED_WIDTH
+
+
 # markup=False: paths and messages are printed literally ("[bold]" in a folder name stays).
-console = Console(markup=False, highlight=False)
+console = Console(markup=False, highlight=False, width=_stdout_width())
 err_console = Console(stderr=True, markup=False, highlight=False)
 
 LogPaths = Annotated[
@@ -54,6 +113,44 @@ LogPaths = Annotated[
     typer.Argument(help="MCAP log files or folders of them, or URLs (s3://, gs://, file://)"),
 ]
 _debug = {"on": False}  # set per run by main() and --debug
+# --json: one JSON document on stdout and nothing else (console prints are muted); --quiet:
+# the result lines only (no tables, no progress). Set per command by output_mode().
+_output = {"json": False, "quiet": False}
+
+
+def output_mode(*, quiet: bool = False, as_json: bool = False) -> None:
+    """The --quiet/--json of this run: with --json, `console` says nothing (progress and
+    warnings stay on stderr) and `emit_json` writes the one document."""
+    _output["json"], _output["quiet"] = as_json, quiet or as_json
+    console.quiet = as_json
+
+
+def quiet() -> bool:
+    """No tables, no progress bars: --quiet or --json."""
+    return _output["quiet"]
+
+
+def show_table(table) -> None:
+    """A table of the results, unless --quiet or --json."""
+    if not _output["quiet"]:
+        console.print(table)
+
+
+def emit_json(document) -> None:
+    """The one JSON document of a --json run (strict: NaN as null)."""
+    from .. import jsonout
+
+    if _output["json"]:
+        sys.stdout.write(jsonout.dumps(document, indent=2) + "\n")
+        sys.stdout.flush()
+
+
+def section(title: str) -> None:
+    """A heading line between parts of the output (a rule only on a terminal)."""
+    if console.is_terminal:
+        console.rule(title)
+    else:
+        console.print(f"== {title} ==")
 
 
 def _show_version(value: bool) -> None:
@@ -85,7 +182,7 @@ def progress_bar(shown: bool = True) -> Progress:
         TimeElapsedColumn(),
         console=err_console,
         transient=False,
-        disable=not shown,
+        disable=not shown or quiet(),
     )
 
 
@@ -107,7 +204,7 @@ def fit_progress_bar(quiet: bool = False) -> Progress:
         ),
         console=err_console,
         transient=False,
-        disable=quiet,
+        disable=quiet or _output["quiet"],
         expand=True,
     )
 
@@ -221,6 +318,7 @@ def recording_extra_modules() -> set[str]:
 
 def main(argv: list[str] | None = None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
+    output_mode()  # each run starts with plain output (tests run several in one process)
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
         # turns Ctrl-C into exit 130; every other exception reaches us.

@@ -154,3 +154,9 @@ AddressOption = Annotated[
         "began on this machine); default: a local instance started for this run"
     ),
 ]
+JsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="print one JSON document of the results on stdout and nothing else"
+    ),
+]

@@ -30,8 +30,13 @@ class EpisodeView:
     low: np.ndarray
     up: np.ndarray
     unseen: np.ndarray
+    # First crossing of the rule's threshold: the rule's own statistic first, then (only where
+    # the model has a band, so they differ) SMARLA's other criteria at that threshold.
     first_alarm: dict[str, int | None]
     score: np.ndarray  # what the rule reads (up for SMARLA; a hybrid may read a Q statistic)
+    statistic: str = "upper"  # the rule's own
+    has_band: bool = True  # Low < Up somewhere (SMARLA); the hybrid's Low = P = Up
+    abstract_states: bool = True  # the monitor reads abstract states (counts unseen ones)
     # The logged scene (none in logs without one): what never moves, and each step's shapes.
     static_scene: SceneFrame | None = None
     scene_frames: list[SceneFrame] = field(default_factory=list)
@@ -42,6 +47,11 @@ class EpisodeView:
     @property
     def length(self) -> int:
         return len(self.p)
+
+    @property
+    def alarm(self) -> int | None:
+        """The step of the rule's first alarm, None if it never alarms."""
+        return self.first_alarm[self.statistic]
 
     def lane(self, rule: AlarmRule | float) -> list[str]:
         """safe: the upper bound does not cross the rule's threshold; warning: it does, the
@@ -59,11 +69,17 @@ def episode_views(
     indices: list[int],
     roles: list[str],
     rule: AlarmRule | float,
+    *,
+    abstract_states: bool = True,
 ) -> list[EpisodeView]:
-    """first_alarm: per criterion (or the rule's own statistic, when it reads none of them),
-    its first crossing of the rule's threshold."""
+    """first_alarm: the rule's own statistic's first crossing of its threshold, then SMARLA's
+    other criteria at that threshold where the curves have a band (they would repeat it).
+    abstract_states: whether the monitor reads abstract states."""
     rule = as_rule(rule)
-    criteria = CRITERIA if rule.statistic in CRITERIA else (rule.statistic,)
+    has_band = bool(np.any(curves.low != curves.up))
+    criteria = (rule.statistic,)
+    if has_band and rule.statistic in CRITERIA:
+        criteria += tuple(c for c in CRITERIA if c != rule.statistic)
     first = {c: first_alarm_steps(corpus, alarm_flags(curves, c, rule)) for c in criteria}
     score = curves.value(rule.statistic)
     views = []
@@ -88,6 +104,9 @@ def episode_views(
                     c: (int(first[c][index]) if first[c][index] >= 0 else None) for c in criteria
                 },
                 score=score[part],
+                statistic=rule.statistic,
+                has_band=has_band,
+                abstract_states=abstract_states,
             )
         )
     return views

@@ -3,9 +3,11 @@ lane, first alarms) and the case's scene, plus a blueprint that opens ready to r
 
 Entity layout, one subtree per episode (`/episode_<id>/...`), all on the sequence timeline "t":
   scene/static, scene/dynamic    2D scene, as the recorder logged it (none if it logged none)
-  risk/p, risk/low, risk/up, risk/threshold     Scalars
-  state/<field>, q/<action>      Scalars
-  decision                       StateChange lane: safe / warning / alarm
+  risk/p, risk/low, risk/up, risk/threshold     Scalars (low/up only where they differ from P)
+  rule/<statistic>, rule/threshold  Scalars of a rule on a Q statistic (the hybrid may choose one)
+  state/<field>, q/<action>      Scalars; a large grouped state as state/<first group>/<field>
+                                 and state/others/<group>/<field> (state_groups.py)
+  decision                       StateChange lane: safe / warning / alarm, ended at the episode's end
   alarms                         TextLog at each criterion's first alarm
   info                           static TextDocument (label, termination, file, first alarms)
 """
@@ -13,6 +15,7 @@ Entity layout, one subtree per episode (`/episode_<id>/...`), all on the sequenc
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import urlencode
 
 import numpy as np
 import rerun as rr
@@ -23,8 +26,10 @@ from ..corpus import Corpus
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, heading_ticks, shapes, view_of
+from .state_groups import first_group, state_paths
 
 TIMELINE = "t"
+APPLICATION_ID = "smarla-logs"
 
 
 def entity(view: EpisodeView) -> str:
@@ -93,8 +98,9 @@ def log_episode(
     root = entity(view)
     t = np.arange(view.length)
     _series(rec, f"{root}/risk/p", t, view.p, "P(t)", (230, 120, 20))
-    _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
-    _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
+    if view.has_band:  # the hybrid's Low and Up are P itself: no band to draw
+        _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
+        _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
     # The threshold goes beside what the rule reads: P's plot, or the rule's own statistic.
     plot = "risk" if rule.statistic in CRITERIA else "rule"
     if plot == "rule":
@@ -102,8 +108,8 @@ def log_episode(
     if np.isfinite(rule.threshold):  # a rule that never alarms has no line to draw
         line = np.full(view.length, rule.threshold)
         _series(rec, f"{root}/{plot}/threshold", t, line, "threshold", (90, 90, 90))
-    for i, name in enumerate(state_fields):
-        _series(rec, f"{root}/state/{name}", t, view.states[:, i], name)
+    for i, (name, path) in enumerate(zip(state_fields, state_paths(state_fields), strict=True)):
+        _series(rec, f"{root}/state/{path}", t, view.states[:, i], name)
     for i, name in enumerate(action_names):
         _series(rec, f"{root}/q/{name}", t, view.q_values[:, i], f"Q({name})")
     rec.log(
@@ -116,6 +122,10 @@ def log_episode(
         if step == 0 or state != lane[step - 1]:
             rec.set_time(TIMELINE, sequence=step)
             rec.log(f"{root}/decision", rr.StateChange(state=state))
+    # An empty state ends the lane where the episode ends (the timeline runs on to the longest
+    # episode's end).
+    rec.set_time(TIMELINE, sequence=view.length)
+    rec.log(f"{root}/decision", rr.StateChange(state=""))
     for criterion, step in view.first_alarm.items():
         if step is not None:
             rec.set_time(TIMELINE, sequence=step)
@@ -123,19 +133,9 @@ def log_episode(
                 f"{root}/alarms",
                 rr.TextLog(f"first alarm ({criterion} criterion)", level=rr.TextLogLevel.WARN),
             )
-    label = "UNSAFE" if view.unsafe else "safe"
-    alarms = ", ".join(
-        f"{c}: {'t=' + str(s) if s is not None else 'none'}" for c, s in view.first_alarm.items()
-    )
     rec.log(
         f"{root}/info",
-        rr.TextDocument(
-            f"### Episode {view.episode_id} ({view.role})\n\n"
-            f"- label: **{label}** ({view.termination}), {view.length} steps\n"
-            f"- first alarms: {alarms}\n- unseen abstract states: {int(view.unseen[-1])}\n"
-            f"- log: `{view.file}`",
-            media_type=rr.MediaType.MARKDOWN,
-        ),
+        rr.TextDocument(episode_card(view, rule), media_type=rr.MediaType.MARKDOWN),
         static=True,
     )
     if view.static_scene is not None:
@@ -145,15 +145,62 @@ def log_episode(
         _log_shape(rec, f"{root}/scene/dynamic", shapes(view.frame(step), float(view.p[step])))
 
 
-def blueprint(views: list[EpisodeView]) -> rrb.Blueprint:
+def _step(step: int | None) -> str:
+    return "no alarm" if step is None else f"t={step}"
+
+
+def episode_card(view: EpisodeView, rule: AlarmRule) -> str:
+    """The episode panel: label, the rule's first alarm (then, for a band, SMARLA's other
+    criteria at its threshold), unseen abstract states where the monitor has them, the log."""
+    label = "UNSAFE" if view.unsafe else "safe"
+    lines = [
+        f"### Episode {view.episode_id} ({view.role})",
+        "",
+        f"- label: **{label}** ({view.termination}), {view.length} steps",
+        f"- first alarm of the rule ({rule.describe()}): {_step(view.alarm)}",
+    ]
+    others = [(c, s) for c, s in view.first_alarm.items() if c != view.statistic]
+    if others:
+        at = ", ".join(f"{c}: {_step(s)}" for c, s in others)
+        lines.append(f"- the other criteria at its threshold: {at}")
+    if view.abstract_states:
+        lines.append(f"- unseen abstract states: {int(view.unseen[-1])}")
+    lines.append(f"- log: `{view.file}`")
+    return "\n".join(lines)
+
+
+def alarm_window(view: EpisodeView) -> tuple[int, int] | None:
+    """The steps around the rule's first alarm the time panel selects (None: no alarm)."""
+    if view.alarm is None:
+        return None
+    margin = max(3, view.length // 10)
+    return max(0, view.alarm - margin), min(view.length - 1, view.alarm + margin)
+
+
+def landing_view(views: list[EpisodeView]) -> int:
+    """The tab a user lands on: the first episode with an alarm (a caught unsafe one first)."""
+    alarmed = [i for i, v in enumerate(views) if v.alarm is not None]
+    unsafe = [i for i in alarmed if views[i].unsafe]
+    return (unsafe or alarmed or [0])[0]
+
+
+def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -> rrb.Blueprint:
+    paths = state_paths(list(state_fields or []))
+    grouped = first_group(paths)
     tabs = []
     for view in views:
         root = entity(view)
         x0, x1, y0, y1 = view_of(view.static_scene)
         bounds = rrb.VisualBounds2D(x_range=(x0, x1), y_range=(-y1, -y0))  # y flipped: _flip
         # A rule on a Q statistic (the hybrid may choose one) gets its own plot.
-        own = [c for c in view.first_alarm if c not in CRITERIA]
+        own = [] if view.statistic in CRITERIA else [view.statistic]
         rule_view = [rrb.TimeSeriesView(origin=f"/{root}/rule", name=f"rule: {c}") for c in own]
+        if grouped is None:
+            state_view = rrb.TimeSeriesView(origin=f"/{root}/state", name="state")
+        else:  # the first group alone; the others stay folded in their subtree
+            state_view = rrb.TimeSeriesView(
+                origin=f"/{root}/state/{grouped}", name=f"state: {grouped} (others: state/others)"
+            )
         tabs.append(
             rrb.Horizontal(
                 rrb.Vertical(
@@ -165,11 +212,11 @@ def blueprint(views: list[EpisodeView]) -> rrb.Blueprint:
                 rrb.Vertical(
                     rrb.TimeSeriesView(
                         origin=f"/{root}/risk",
-                        name="violation probability",
+                        name="violation probability" + (" with its band" if view.has_band else ""),
                         axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
                     ),
                     *rule_view,
-                    rrb.TimeSeriesView(origin=f"/{root}/state", name="state"),
+                    state_view,
                     rrb.TimeSeriesView(origin=f"/{root}/q", name="Q-values"),
                     row_shares=[2, *[1] * len(rule_view), 1, 1],
                 ),
@@ -177,9 +224,27 @@ def blueprint(views: list[EpisodeView]) -> rrb.Blueprint:
                 name=f"{view.role}: episode {view.episode_id}",
             )
         )
+    # The time cursor cannot be placed from a blueprint (Rerun 0.41): the time panel selects
+    # the steps around the landing episode's first alarm, and `viewer_url` goes to the step.
+    landing = landing_view(views) if views else 0
+    window = alarm_window(views[landing]) if views else None
+    selection = None if window is None else rr.encodings.AbsoluteTimeRange(*window)
     return rrb.Blueprint(
-        rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE, play_state="paused"), collapse_panels=True
+        rrb.Tabs(*tabs, active_tab=landing if tabs else None),
+        rrb.TimePanel(timeline=TIMELINE, play_state="paused", time_selection=selection),
+        collapse_panels=True,
     )
+
+
+def viewer_url(case: str, step: int) -> str:
+    """The Viewer URL of a `smarla viz` recording at `step` (its `#when=` fragment sets the
+    time cursor; Rerun's docs: reference/viewer/urls)."""
+    query = urlencode({"app_id": APPLICATION_ID, "recording_id": recording_id(case)})
+    return f"about:recording?{query}#when={TIMELINE}@{step}"
+
+
+def recording_id(case: str) -> str:
+    return f"{case}-viz"
 
 
 def write_recording(
@@ -199,7 +264,7 @@ def write_recording(
 
 def _write(path: Path, case, views, rule, corpus, monitor_file) -> None:
     meta = corpus.metadata[0]
-    rec = rr.RecordingStream(application_id="smarla-logs", recording_id=f"{case}-viz")
+    rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id(case))
     rec.save(str(path))
     rec.send_recording_name(f"SMARLA {case}: {', '.join(v.role for v in views)}")
     rec.send_property(
@@ -213,7 +278,7 @@ def _write(path: Path, case, views, rule, corpus, monitor_file) -> None:
             episodes=[v.episode_id for v in views],
         ),
     )
-    rec.send_blueprint(blueprint(views))
+    rec.send_blueprint(blueprint(views, list(meta.state_fields)))
     for view in views:
         log_episode(rec, view, rule, list(meta.state_fields), list(meta.action_names))
     rec.flush()

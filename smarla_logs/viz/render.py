@@ -63,7 +63,8 @@ def render_episode(
     if view.static_scene is not None and view.static_scene.equal_aspect:
         scene.set_aspect("equal")
     t = range(view.length)
-    risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
+    if view.has_band:  # the hybrid's Low and Up are P itself
+        risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
     risk.plot(t, view.p, color="tab:orange", label="P(t)")
     if np.isfinite(rule.threshold) and rule.statistic in CRITERIA:
         risk.axhline(rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold")
