@@ -15,7 +15,7 @@ SAMPLE = "sample_logs/cartpole/train"
 
 @dataclass(frozen=True)
 class Misuse:
-    args: str  # {tmp}: a scratch folder holding afile, starts.json, logs.mcap, monitor.npz
+    args: str  # {tmp}: a scratch folder holding afile, bad.npz, starts.json, logs.mcap, monitor.npz
     exit_code: int
     says: str  # must appear in what it prints
 
@@ -95,6 +95,7 @@ MISUSES = [
     Misuse("reproduce --out {tmp}/run --scale huge", 2, "'huge' is not one of"),
     Misuse("reproduce --out {tmp}/run --case pong", 2, "'pong' is not one of"),
     Misuse("inspect {tmp}/missing.mcap", 1, "missing.mcap: no such file"),
+    Misuse("inspect {tmp}/bad.npz", 1, "bad.npz: not a smarla monitor file"),
     Misuse("annotate {tmp}/logs.mcap --out {tmp}/a", 2, "Missing option '--agent'"),
     Misuse(
         "annotate {tmp}/logs.mcap --agent recorders/shipped_agents/cartpole.zip --out {tmp}/a",
@@ -118,8 +119,8 @@ def smarla_command() -> list[str]:
 
 
 def prepare(folder: Path) -> None:
-    """afile (not a log), starts.json (one Cart-Pole start), logs.mcap (a small synthetic
-    corpus) and monitor.npz."""
+    """afile (not a log), bad.npz (not a monitor), starts.json (one Cart-Pole start),
+    logs.mcap (a small synthetic corpus) and monitor.npz."""
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic import write_log
 
@@ -127,6 +128,7 @@ def prepare(folder: Path) -> None:
     from smarla_logs.monitors.smarla import SafetyMonitor
 
     (folder / "afile").write_text("not a log")
+    (folder / "bad.npz").write_text("not a monitor")
     (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
     SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")

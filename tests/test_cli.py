@@ -241,3 +241,118 @@ def test_train_shows_its_stage_and_quiet_keeps_the_result_lines(synthetic_logs, 
     lines = quiet.stdout.strip().splitlines()
     assert lines[0].startswith("monitor: ") and any(x.startswith("alarm rule: ") for x in lines)
     assert "design" not in quiet.stderr and "hold-out" not in quiet.stdout
+
+
+# -- one scripting surface ---------------------------------------------------------------------
+RESULT_COMMANDS = [
+    ("record",),
+    ("train",),
+    ("replay",),
+    ("evaluate",),
+    ("inspect",),
+    ("select-level",),
+    ("analyse",),
+    ("annotate",),
+    ("viz",),
+    ("import", "minari"),
+    ("export", "minari"),
+]
+
+
+def _command(*names):
+    import typer
+
+    from smarla_logs.cli import app
+
+    command = typer.main.get_command(app)
+    for name in names:
+        command = command.commands[name]
+    return command
+
+
+@pytest.mark.parametrize("names", RESULT_COMMANDS, ids=[" ".join(n) for n in RESULT_COMMANDS])
+def test_every_command_that_prints_results_has_quiet_and_json(names) -> None:
+    options = {opt for param in _command(*names).params for opt in param.opts}
+    assert {"--quiet", "--json"} <= options
+
+
+def test_json_is_one_document_on_stdout_and_quiet_drops_the_tables(
+    synthetic_logs, tmp_path
+) -> None:
+    train, test = synthetic_logs / "train.mcap", synthetic_logs / "test.mcap"
+    monitor = tmp_path / "m.npz"
+    fitted = smarla("train", train, "--out", monitor, "--d", "5", "--model", "smarla", "--json")
+    assert fitted.returncode == 0, fitted.stderr
+    document = strict_json(fitted.stdout)  # the whole of stdout is the one document
+    assert document["monitor"]["model"] == "smarla" and document["file"] == str(monitor)
+    assert document["monitor"]["level_d"] == 5.0
+    replayed = smarla("replay", monitor, test, "--out", tmp_path / "r", "--json")
+    assert replayed.returncode == 0, replayed.stderr
+    rows = strict_json(replayed.stdout)["summary"]
+    assert rows and all({"criterion", "TP", "FP", "FN"} <= set(row) for row in rows)
+    evaluated = smarla("evaluate", monitor, test, "--out", tmp_path / "e", "--json")
+    assert evaluated.returncode == 0, evaluated.stderr
+    summary = strict_json(evaluated.stdout)
+    assert summary["report"].endswith("index.md") and "rule_decisions" in summary
+    quiet = smarla("replay", monitor, test, "--out", tmp_path / "q", "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "│" not in quiet.stdout and "wrote " in quiet.stdout  # no table, the result line
+    loud = smarla("replay", monitor, test, "--out", tmp_path / "l")
+    assert "│" in loud.stdout or "\t" in loud.stdout or "criterion" in loud.stdout
+
+
+def test_inspect_opens_a_monitor_file(synthetic_logs, tmp_path) -> None:
+    monitor = tmp_path / "m.npz"
+    result = smarla("train", synthetic_logs / "train.mcap", "--out", monitor, "--d", "5")
+    assert result.returncode == 0, result.stderr
+    shown = smarla("inspect", monitor)
+    assert shown.returncode == 0, shown.stderr
+    assert "monitor of synthetic" in shown.stdout and "alarm rule: " in shown.stdout
+    assert "written by " in shown.stdout and "smarla_logs" in shown.stdout
+    document = strict_json(smarla("inspect", monitor, "--json").stdout)
+    (described,) = document["monitors"]
+    from smarla_logs import __version__
+
+    assert described["written_by"]["smarla_logs"] == __version__
+    assert described["train_episodes"] > 0 and len(described["agent_sha256"]) == 64
+    assert described["alarm_rule"]["false_alarm_rate"] == described["false_alarm_budget"] == 0.05
+    assert described["model"] in ("smarla", "hybrid") and described["design"]
+    both = strict_json(smarla("inspect", monitor, synthetic_logs / "test.mcap", "--json").stdout)
+    assert both["total"]["episodes"] == 20 and len(both["monitors"]) == 1
+
+
+def test_piped_tables_are_never_cut(tmp_path) -> None:
+    """Not a terminal (here a pipe, with COLUMNS=80 as CI sets it): a long file name and every
+    column print whole, on one line."""
+    from synthetic import write_log
+
+    name = "a-log-with-a-long-name-" + "x" * 120 + ".mcap"
+    write_log(tmp_path / name, [(i, 5, i % 3 == 0) for i in range(6)])
+    from cli_misuses import REPO, smarla_command
+
+    result = subprocess.run(
+        [*smarla_command(), "inspect", str(tmp_path / name)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "COLUMNS": "80"},
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    assert any(name in line and "6 / " not in line[:10] for line in result.stdout.splitlines())
+    assert "…" not in result.stdout
+
+
+def test_help_renders_literally_and_flags_show_no_type() -> None:
+    shown = smarla("record", "--help")
+    assert shown.returncode == 0
+    assert '".[ray]"' in shown.stdout and "<bool>" not in shown.stdout
+    assert "<bool>" not in smarla("--help").stdout
+    assert "[default: presence]" in smarla("train", "--help").stdout
+
+
+def test_shell_completion_is_on() -> None:
+    shown = installed("--show-completion", "bash")
+    assert shown.returncode == 0, shown.stderr
+    assert "_SMARLA_COMPLETE" in shown.stdout and "complete " in shown.stdout
+    assert "--install-completion" in smarla("--help").stdout

@@ -181,7 +181,11 @@ def _record(tmp_path, *, band: bool, statistic: str, abstract_states: bool):
     curves = _curves(corpus, band=band, crossing={0: 7, 1: 19})
     rule = AlarmRule("calibrated", statistic, 0.5, 0.05, 40, 30)
     views = episode_views(
-        corpus, curves, [1, 0, 2], ["false positive", "unsafe", "safe"], rule,
+        corpus,
+        curves,
+        [1, 0, 2],
+        ["false positive", "unsafe", "safe"],
+        rule,
         abstract_states=abstract_states,
     )
     out = tmp_path / "x.rrd"
@@ -235,7 +239,9 @@ def test_decision_lane_ends_where_its_episode_ends(tmp_path):
             for batch in entities[f"/episode_{episode}/decision"]
             if "StateChange:state" in batch.schema.names
             for t, state in zip(
-                batch.column("t").to_pylist(), batch.column("StateChange:state").to_pylist()
+                batch.column("t").to_pylist(),
+                batch.column("StateChange:state").to_pylist(),
+                strict=True,
             )
         ]
         assert max(changes) == (length, "")  # the reset, at the step after its last
@@ -302,3 +308,37 @@ def test_screenshot_without_graphics_is_one_line_and_binds_localhost(tmp_path) -
     assert len(lines) == 1, result.stderr
     assert "mesa-vulkan-drivers" in lines[0] and "panicked" not in result.stderr
     assert "stack backtrace" not in result.stderr + result.stdout
+
+
+@pytest.mark.slow
+def test_hybrid_highway_recording_end_to_end(tmp_path) -> None:
+    """The default (hybrid) monitor on Highway's samples: the printed lines name each alarm's
+    step and viewer URL or "no alarm" (never None); the recording has no band, the ego vehicle's
+    state apart from the others', and passes `rerun rrd verify`."""
+    import shutil
+
+    monitor = tmp_path / "hw.npz"
+    fitted = smarla("train", str(SAMPLES / "highway" / "train"), "--out", str(monitor), "-q")
+    assert fitted.returncode == 0, fitted.stderr
+    out = tmp_path / "hw.rrd"
+    result = smarla("viz", str(monitor), str(SAMPLES / "highway" / "test"), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "None" not in result.stdout
+    for line in result.stdout.splitlines():
+        if line.startswith("episode ") and "first alarm at t=" in line:
+            step = line.split("first alarm at t=")[1].split()[0]
+            assert f"#when=t@{step}" in result.stdout
+    entities = read_rrd(out)
+    roots = {path.split("/")[1] for path in entities if path.startswith("/episode_")}
+    for root in roots:
+        assert f"/{root}/state/v0/x" in entities and f"/{root}/state/others/v4/vy" in entities
+        if f"/{root}/risk/low" in entities:  # only a model with a band draws one
+            _, low = scalars(entities[f"/{root}/risk/low"])
+            _, up = scalars(entities[f"/{root}/risk/up"])
+            assert np.any(low != up)
+    rerun = shutil.which("rerun")
+    if rerun is not None:
+        verified = subprocess.run(
+            [rerun, "rrd", "verify", str(out)], capture_output=True, text=True
+        )
+        assert verified.returncode == 0, verified.stderr[-2000:]

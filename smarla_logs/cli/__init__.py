@@ -41,6 +41,7 @@ EXIT_BUG = 70
 EXIT_INTERRUPTED = 130
 BUG_REPORT = "the smarla-logs issue tracker"
 
+
 def _plain_flags(params) -> None:
     for param in params:
         if isinstance(param, TyperOption) and param.is_flag and param.metavar is None:

@@ -7,13 +7,23 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, fresh_output_folder, progress_bar
+from . import (
+    LogPaths,
+    SmarlaTyper,
+    app,
+    console,
+    emit_json,
+    fresh_output_folder,
+    output_mode,
+    progress_bar,
+)
+from .options import JsonOption, QuietOption
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")
 ]
-export_app = typer.Typer(no_args_is_help=True, help="Write logs in another format.")
-import_app = typer.Typer(no_args_is_help=True, help="Logs from another format.")
+export_app = SmarlaTyper(no_args_is_help=True, help="Write logs in another format.")
+import_app = SmarlaTyper(no_args_is_help=True, help="Logs from another format.")
 app.add_typer(export_app, name="export")
 app.add_typer(import_app, name="import")
 
@@ -23,11 +33,14 @@ def annotate(
     logs: LogPaths,
     agent: AgentSpec,
     out: Annotated[Path, typer.Option("--out", help="folder for the annotated logs")],
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
     beside the originals' metadata, with where they came from; the originals are untouched."""
     from recorders.annotate import annotate as run
 
+    output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
     progress = progress_bar()
     task = []
@@ -51,6 +64,21 @@ def annotate(
         console.print(
             f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps{lost}"
         )
+    emit_json(
+        {
+            "out": str(out),
+            "files": [
+                {
+                    "source": str(one.source),
+                    "written": str(one.written),
+                    "episodes": one.episodes,
+                    "steps": one.steps,
+                    "lost": one.lost,
+                }
+                for one in done
+            ],
+        }
+    )
 
 
 @export_app.command("minari")
@@ -59,15 +87,25 @@ def export_minari(
     dataset_id: Annotated[
         str, typer.Option("--dataset-id", help="NAMESPACE/NAME-vN, created locally")
     ],
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
     truncations; the Q-values and the safety label in the infos)."""
     from recorders.minari_io import export_minari as run
 
+    output_mode(quiet=quiet, as_json=as_json)
     dataset = run(logs, dataset_id)
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
         f"{dataset.total_steps} steps (minari.load_dataset({dataset_id!r}))"
+    )
+    emit_json(
+        {
+            "dataset_id": dataset_id,
+            "episodes": int(dataset.total_episodes),
+            "steps": int(dataset.total_steps),
+        }
     )
 
 
@@ -87,13 +125,25 @@ def import_minari(
         str | None,
         typer.Option(help="the agent whose Q-values to log (default: the dataset's infos')"),
     ] = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
     from recorders.minari_io import import_minari as run
 
+    output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
     imported = run(dataset_id, out, unsafe_when=unsafe_when, agent=agent)
     console.print(
         f"wrote {len(imported.files)} log(s) to {out}: {imported.episodes} episodes, "
         f"{imported.unsafe} unsafe; Q-values from {imported.q_from}"
+    )
+    emit_json(
+        {
+            "out": str(out),
+            "files": [str(file) for file in imported.files],
+            "episodes": imported.episodes,
+            "unsafe": imported.unsafe,
+            "q_values_from": imported.q_from,
+        }
     )

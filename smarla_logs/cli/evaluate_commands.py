@@ -8,16 +8,18 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from .. import jsonout
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, SMARLA
 from . import (
     LogPaths,
     app,
     backend_opened,
     console,
+    emit_json,
     err_console,
     fresh_output_folder,
+    output_mode,
     progress_bar,
+    show_table,
     warn_lost,
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
@@ -31,8 +33,10 @@ from .options import (
     FixedThresholdOption,
     ForestSeedOption,
     JobsOption,
+    JsonOption,
     LagOption,
     LevelMethod,
+    QuietOption,
     Scale,
     TrainOn,
     TrainOnOption,
@@ -60,9 +64,12 @@ def evaluate(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
+    output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend, jobs, address):
         _evaluate(monitor_file, logs, out, threshold, lag, train, seeds)
 
@@ -101,6 +108,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
             evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
         )
     console.print(f"report: {evaluated.index}")
+    emit_json({"report": str(evaluated.index), **summary})
 
 
 def _print_comparison(rows: list[dict], rate: float) -> None:
@@ -110,7 +118,7 @@ def _print_comparison(rows: list[dict], rate: float) -> None:
         table.add_column(column, justify="right")
     for row in rows:
         table.add_row(*(str(row[c]) for c in columns))
-    console.print(table)
+    show_table(table)
 
 
 @app.command("select-level")
@@ -136,8 +144,10 @@ def select_level(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
+    output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend, jobs, address):
         _select_level(
             logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
@@ -163,10 +173,9 @@ def _select_level(
             false_alarm_rate=false_alarm_rate,
             train_on=train_on.value,
         )
-        if not as_json:
-            print_warning_search(search)
-            if search.at_edge:
-                err_console.print(edge_warning(search))
+        print_warning_search(search)
+        if search.at_edge:
+            err_console.print(edge_warning(search))
     else:
         if train_on is not TrainOn.episodes:
             raise typer.BadParameter(
@@ -178,15 +187,11 @@ def _select_level(
             features.value,
             trees,
             seed,
-            show_table=not as_json,
         )
-    if as_json:
-        print(jsonout.dumps(search.to_dict()))
+    emit_json(search.to_dict())
 
 
-def run_level_search(
-    train_corpus, test_corpus, features: str, trees: int, seed: int, show_table: bool = True
-):
+def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed: int):
     from .. import api
 
     table = Table(title="abstraction-level search")
@@ -217,9 +222,7 @@ def run_level_search(
             "" if trial.plateau_t is None else str(trial.plateau_t),
             "" if trial.final_macro_f1 is None else f"{trial.final_macro_f1:.3f}",
         )
-    if not show_table:
-        return search
-    console.print(table)
+    show_table(table)
     console.print(
         f"chosen d={search.chosen_d:.4g}: earliest plateau among the levels within "
         f"0.01 of the best hold-out F1 (plateau on the {search.operation_set})"
@@ -308,7 +311,7 @@ def _print_decisions(summary: dict, threshold: float) -> None:
     for row in summary["decision_table"]:
         if row["threshold"] == threshold:
             table.add_row(*[_number(row[c]) for c in columns])
-    console.print(table)
+    show_table(table)
 
 
 def _number(value) -> str:

@@ -17,11 +17,15 @@ from . import (
     check_address,
     complete_bars,
     console,
+    emit_json,
     err_console,
     fit_progress_bar,
     fit_progress_updater,
     fresh_output_folder,
+    output_mode,
     progress_bar,
+    section,
+    show_table,
     warn_lost,
     warn_lost_episodes,
 )
@@ -36,6 +40,7 @@ from .options import (
     ForestTrainOnOption,
     ForestTreesOption,
     JobsOption,
+    JsonOption,
     LagOption,
     LevelOption,
     Model,
@@ -79,7 +84,33 @@ def fit_monitor(
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
     print_fit(fitted, quiet)
-    return fitted.monitor
+    return fitted
+
+
+def fit_document(fitted) -> dict:
+    """A fit's results for --json: the monitor, where it went, its level search, warnings."""
+    from ..monitors import describe
+
+    rule = fitted.monitor.rule
+    return {
+        "monitor": describe(fitted.monitor),
+        "file": None if fitted.saved_to is None else str(fitted.saved_to),
+        "calibration": {
+            "recall": rule.calibration_recall,
+            "episode_left_pct": rule.calibration_remaining_pct,
+        },
+        "level_search": None if fitted.search is None else fitted.search.to_dict(),
+        "warnings": list(fitted.warnings),
+    }
+
+
+def replay_document(replayed, out) -> dict:
+    """A replay's results for --json: the per-criterion summary and what it wrote."""
+    return {
+        "out": str(out),
+        "summary": replayed.summary.to_dict("records"),
+        "warnings": list(replayed.warnings),
+    }
 
 
 def print_fit(fitted, quiet: bool = False) -> None:
@@ -196,7 +227,7 @@ def print_warning_search(search) -> None:
             "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
-    console.print(table)
+    show_table(table)
     console.print(
         f"chose d={search.chosen_d:.4g}: best recall at the budget, then the most of the "
         "episode left at the alarm (ties within 1 point go to the coarser level)"
@@ -213,13 +244,14 @@ def replay_to_folder(
         monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
     )
     print_replay(replayed, monitor, corpus, out, threshold)
-    return replayed.summary
+    return replayed
 
 
 def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None:
     episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
     print_summary(replayed, monitor, episodes, threshold)
     console.print(f"wrote {out}/risk.parquet, risk.csv ({len(replayed.risk)} steps), decisions.csv")
+    return replayed
 
 
 def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
@@ -244,7 +276,7 @@ def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
             f"{row.fp_rate:.3f}",
             f"{row.mean_alarm_step:.1f}",
         )
-    console.print(table)
+    show_table(table)
 
 
 def check_model_options(model: Model, features, trees, train_on) -> None:
@@ -284,17 +316,20 @@ def train(
     jobs: JobsOption = 1,
     address: AddressOption = None,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30%; without --d, choose the level by early warning
     where the monitor's design reads abstract states."""
     from ..corpus import load_corpus
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     with backend_opened(backend, jobs, address):
         corpus = load_corpus(logs)
         warn_lost(corpus)
-        fit_monitor(
+        fitted = fit_monitor(
             corpus,
             out,
             d=d,
@@ -306,6 +341,7 @@ def train(
             false_alarm_rate=false_alarm_rate,
             quiet=quiet,
         )
+    emit_json(fit_document(fitted))
 
 
 @app.command()
@@ -323,6 +359,8 @@ def replay(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
     --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
@@ -330,6 +368,7 @@ def replay(
     from ..monitors import load_monitor
     from ..storage import is_url
 
+    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
     monitor = load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
@@ -341,12 +380,14 @@ def replay(
         if not is_url(out):
             fresh_output_folder(Path(out))
         with backend_opened(backend, jobs, address):
-            replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+            replayed = replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+        emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
         return
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
-    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replayed = replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 
 def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
@@ -373,6 +414,7 @@ def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_o
         f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
         "decisions.csv"
     )
+    return replayed
 
 
 @app.command()
@@ -387,12 +429,16 @@ def analyse(
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from .viz_command import print_views
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     fresh_output_folder(out)
     with fit_progress_bar(quiet) as progress:
@@ -415,8 +461,9 @@ def analyse(
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
         )
+    cases = {}
     for name, result in analysis.cases.items():
-        console.rule(name)
+        section(name)
         if result.fitted.search is not None and not quiet:
             print_warning_search(result.fitted.search)
         print_fit(result.fitted, quiet)
@@ -427,9 +474,25 @@ def analyse(
             out / name / "replay",
             threshold or 0.5,
         )
-        console.print(f"recording: {result.shown.rrd}")
+        console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
+        print_views(result.shown)
+        cases[name] = {
+            **fit_document(result.fitted),
+            "replay": replay_document(result.replayed, out / name / "replay"),
+            "report": str(out / name / "report" / "index.md"),
+            "recording": result.shown.to_dict(),
+        }
     for name, error in analysis.failed.items():
         err_console.print(f"error: {name} failed: {error}")
     console.print(f"wrote {out}/index.md and summary.csv")
+    emit_json(
+        {
+            "out": str(out),
+            "index": str(out / "index.md"),
+            "summary": str(out / "summary.csv"),
+            "cases": cases,
+            "failed": dict(analysis.failed),
+        }
+    )
     if analysis.failed:
         raise typer.Exit(1)

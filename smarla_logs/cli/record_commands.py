@@ -12,8 +12,26 @@ from rich.table import Table
 from .. import jsonout
 from ..atomic import atomic_write_text
 from ..errors import SmarlaError
-from . import LogPaths, app, check_address, console, err_console, progress_bar, shipped_agent
-from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, AddressOption, Backend
+from . import (
+    app,
+    check_address,
+    console,
+    emit_json,
+    err_console,
+    output_mode,
+    progress_bar,
+    quiet,
+    shipped_agent,
+    show_table,
+)
+from .options import (
+    MAX_FOREST_SEED,
+    MAX_RECORD_SEED,
+    AddressOption,
+    Backend,
+    JsonOption,
+    QuietOption,
+)
 
 CaseArgument = Annotated[
     str | None,
@@ -90,11 +108,14 @@ def record(
         typer.Option(help='ray: the shards as Ray tasks (pip install -e ".[ray]")'),
     ] = None,
     address: AddressOption = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
     from recorders.recorder import record as record_episodes
 
+    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
     if resume and overwrite:
         raise typer.BadParameter(
@@ -138,7 +159,7 @@ def record(
             jobs=jobs,
             overwrite=overwrite,
             resume=resume,
-            on_note=console.print,
+            on_note=lambda line: None if quiet else console.print(line),
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
@@ -152,6 +173,16 @@ def record(
     console.print(
         f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
         f"{unsafe_count[1]} unsafe ({rate:.1%})"
+    )
+    emit_json(
+        {
+            "out": out,
+            "case": study.name,
+            "files": [str(file) for file in files],
+            "episodes": unsafe_count[0],
+            "unsafe": unsafe_count[1],
+            "unsafe_rate": rate,
+        }
     )
 
 
@@ -291,7 +322,13 @@ def file_summary(path: str, meta, columns, report) -> dict:
 
 @app.command()
 def inspect(
-    logs: LogPaths,
+    logs: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="FILES",
+            help="MCAP log files or folders of them, or URLs; and/or monitor files (.npz)",
+        ),
+    ],
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
     check: Annotated[
         bool,
@@ -301,25 +338,57 @@ def inspect(
             "whose summary cannot count them)"
         ),
     ] = False,
+    quiet: QuietOption = False,
 ) -> None:
-    """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
+    """Summarise log files (episodes, unsafe, steps, lengths, case, agent, damage) and monitor
+    files (model, design, level, rule and budget, training corpus, agent, versions)."""
     from ..corpus import expand_paths, read_columns
+    from ..monitors import describe_file, is_monitor_file
 
-    files = expand_paths(logs)
-    if not files:
-        raise SmarlaError("no .mcap logs found in the given paths")
-    # --check reads each file itself: the cache would answer for what the file was.
-    summaries = [
-        file_summary(str(path), *read_columns(path, use_cache=not check)) for path in files
-    ]
-    if as_json:
-        print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
-    else:
+    output_mode(quiet=quiet, as_json=as_json)
+    monitor_paths = [path for path in logs if is_monitor_file(path)]
+    log_paths = [path for path in logs if path not in monitor_paths]
+    monitors = [describe_file(path) for path in monitor_paths]
+    summaries = []
+    if log_paths or not monitors:
+        files = expand_paths(log_paths)
+        if not files:
+            raise SmarlaError("no .mcap logs found in the given paths")
+        # --check reads each file itself: the cache would answer for what the file was.
+        summaries = [
+            file_summary(str(path), *read_columns(path, use_cache=not check)) for path in files
+        ]
+    document = {"monitors": monitors} if monitors else {}
+    if summaries:
+        document = {"files": summaries, "total": _totals(summaries), **document}
+    emit_json(document)
+    for monitor in monitors:
+        _print_monitor(monitor)
+    if summaries:
         _print_inspect_table(summaries, check)
     if check and any(s["lost"] or s["loss_uncounted"] for s in summaries):
         raise typer.Exit(3)
     if check and not all(s["intact"] for s in summaries):
         raise typer.Exit(2)
+
+
+def _print_monitor(monitor: dict) -> None:
+    """A monitor file in a few lines: what it is, its rule, what it was fitted on."""
+    level = (
+        f"level d={monitor['level_d']:.4g}, {monitor['abstract_states']} abstract states"
+        if monitor["level_d"] is not None
+        else "no abstract states"
+    )
+    versions = ", ".join(f"{k} {v}" for k, v in sorted((monitor["written_by"] or {}).items()))
+    console.print(f"{monitor['file']}: {monitor['model']} monitor of {monitor['case']}")
+    console.print(f"  design: {monitor['design']}; {level}; {monitor['trees']} trees")
+    console.print(f"  alarm rule: {monitor['alarm_rule']['description']}")
+    console.print(
+        f"  fitted on {monitor['train_episodes']} episodes ({monitor['train_unsafe']} unsafe), "
+        f"its rule calibrated on {monitor['alarm_rule']['calibration_episodes']} more; agent "
+        f"sha256 {monitor['agent_sha256'][:16]}..."
+    )
+    console.print(f"  written by {versions}")
 
 
 def _totals(summaries: list[dict]) -> dict:
@@ -378,7 +447,12 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
         f"{totals['lost']} lost",
         style="bold",
     )
-    console.print(table)
+    show_table(table)
+    if quiet():
+        console.print(
+            f"{totals['files']} file(s): {totals['episodes']} episodes, {totals['unsafe']} "
+            f"unsafe, {totals['steps']} steps, {totals['lost']} lost"
+        )
     if check:
         for s in summaries:
             if s["intact"]:

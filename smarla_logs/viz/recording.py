@@ -7,7 +7,7 @@ Entity layout, one subtree per episode (`/episode_<id>/...`), all on the sequenc
   rule/<statistic>, rule/threshold  Scalars of a rule on a Q statistic (the hybrid may choose one)
   state/<field>, q/<action>      Scalars; a large grouped state as state/<first group>/<field>
                                  and state/others/<group>/<field> (state_groups.py)
-  decision                       StateChange lane: safe / warning / alarm, ended at the episode's end
+  decision                       StateChange lane: safe / warning / alarm; ends with its episode
   alarms                         TextLog at each criterion's first alarm
   info                           static TextDocument (label, termination, file, first alarms)
 """

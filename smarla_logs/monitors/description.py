@@ -1,0 +1,50 @@
+"""What a monitor is, as one record: the model and its design, the level (where it reads
+abstract states), the alarm rule and its budget, the training corpus and the agent it was
+fitted for, and the library versions that wrote its file (`smarla inspect MONITOR`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .base import Monitor, load_monitor
+from .monitor_file import read_monitor_file
+
+
+def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
+    """`monitor` as a JSON-ready record; `versions`: those its file names (None: not known)."""
+    info, rule = monitor.info, monitor.rule
+    return {
+        "model": info.model,
+        "design": monitor.design,
+        "case": info.case,
+        "actions": list(info.action_names),
+        # The level only means something where the design reads abstract states.
+        "level_d": info.d if monitor.n_states else None,
+        "abstract_states": monitor.n_states or None,
+        "trees": info.n_trees,
+        "alarm_rule": {"description": rule.describe(), **rule.to_dict()},
+        "false_alarm_budget": rule.false_alarm_rate,
+        "train_episodes": info.train_episodes,
+        "train_unsafe": info.train_unsafe,
+        "corpus_fingerprint": info.corpus_fingerprint,
+        "agent_sha256": info.agent_sha256,
+        "seed": info.seed,
+        "written_by": versions if versions is not None else {"smarla_logs": info.library_version},
+    }
+
+
+def describe_file(path: str | Path) -> dict:
+    """The record of the monitor file at `path` (MonitorError naming the problem if it is
+    not one), with the versions its header names."""
+    path = Path(path)
+    header, _ = read_monitor_file(path)
+    versions = header.get("versions")
+    return {"file": str(path), **describe(load_monitor(path), versions=versions)}
+
+
+def is_monitor_file(path: str | Path) -> bool:
+    """An .npz archive (a monitor file, or one to refuse as a damaged one), not a log."""
+    import zipfile
+
+    path = Path(path)
+    return path.is_file() and (path.suffix == ".npz" or zipfile.is_zipfile(path))
