@@ -342,12 +342,6 @@ class VizResult:
     pictures: list[Path] = field(default_factory=list)
     case: str = ""
 
-    def viewer_url(self, view) -> str | None:
-        """The Viewer URL of `view`'s first alarm in the recording (None: it never alarms)."""
-        from .viz.recording import viewer_url
-
-        return None if view.alarm is None else viewer_url(self.case, view.alarm)
-
     def to_dict(self) -> dict:
         return {
             "recording": str(self.rrd),
@@ -359,7 +353,6 @@ class VizResult:
                     "unsafe": view.unsafe,
                     "steps": view.length,
                     "first_alarm": view.alarm,
-                    "viewer_url": self.viewer_url(view),
                     "scene": bool(view.scene_frames),
                 }
                 for view in self.views

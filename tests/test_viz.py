@@ -262,14 +262,6 @@ def test_recording_opens_on_the_caught_episode_around_its_alarm(tmp_path):
     assert tabs, "no active tab set"
 
 
-def test_viewer_url_goes_to_the_step() -> None:
-    from smarla_logs.viz.recording import viewer_url
-
-    assert viewer_url("highway", 9) == (
-        "about:recording?app_id=smarla-logs&recording_id=highway-viz#when=t@9"
-    )
-
-
 def test_a_large_grouped_state_is_split_by_group_the_first_alone() -> None:
     from smarla_logs.viz.state_groups import first_group, state_paths
 
@@ -284,25 +276,43 @@ def test_a_large_grouped_state_is_split_by_group_the_first_alone() -> None:
     assert state_paths(uneven) == uneven  # not repeats of one group: left flat
 
 
-def test_screenshot_without_graphics_is_one_line_and_binds_localhost(tmp_path) -> None:
-    """Where the viewer finds no graphics adapter (this machine, CI) it panics: the user reads
-    one line saying what to install, never the panic; the viewer listens on 127.0.0.1."""
-    from smarla_logs.viz.screenshot import viewer_command
-
-    command = viewer_command(9999)
-    assert command[command.index("--bind") + 1] == "127.0.0.1"
+@pytest.fixture(scope="module")
+def small_monitor(tmp_path_factory):
     from synthetic import write_log
 
     from smarla_logs.monitors.smarla import SafetyMonitor
 
-    logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(24)])
-    monitor = tmp_path / "m.npz"
+    folder = tmp_path_factory.mktemp("small")
+    logs = write_log(folder / "l.mcap", [(i, 6, i % 3 == 0) for i in range(24)])
+    monitor = folder / "m.npz"
     SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3).save(monitor)
+    return monitor, logs
+
+
+# No Vulkan driver and no usable GL context: what a machine without a graphics stack gives the
+# viewer (it then panics on "Failed to get render context" or "No graphics adapter").
+NO_GRAPHICS = {"VK_ICD_FILENAMES": "/nonexistent.json", "VK_DRIVER_FILES": "/nonexistent.json"}
+
+
+def test_screenshot_without_graphics_is_one_line_and_binds_localhost(
+    tmp_path, small_monitor, monkeypatch
+) -> None:
+    """Where the viewer finds no graphics adapter it panics: the user reads one line saying
+    what to install, never the panic; the viewer listens on 127.0.0.1."""
+    from smarla_logs.viz.viewer import viewer_command
+
+    for headless in (True, False):
+        command = viewer_command(9999, headless=headless)
+        assert command[command.index("--bind") + 1] == "127.0.0.1"
+    monitor, logs = small_monitor
+    for name, value in NO_GRAPHICS.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setenv("LIBGL_ALWAYS_SOFTWARE", "0")
     result = smarla(
         "viz", monitor, logs, "--out", tmp_path / "x.rrd", "--screenshot", tmp_path / "s.png"
     )
     if result.returncode == 0:
-        pytest.skip("this machine has a graphics stack: the viewer took the screenshot")
+        pytest.skip("the viewer found a graphics adapter even so (a GPU's GL driver)")
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
@@ -310,10 +320,50 @@ def test_screenshot_without_graphics_is_one_line_and_binds_localhost(tmp_path) -
     assert "stack backtrace" not in result.stderr + result.stdout
 
 
+def _graphics() -> bool:
+    """A headless viewer can paint here (a GPU, or Mesa's lavapipe)."""
+    import shutil
+    import tempfile
+
+    from smarla_logs.viz.viewer import free_port, start_viewer, stop
+
+    if shutil.which("rerun") is None:
+        return False
+    with tempfile.TemporaryFile() as stderr:
+        process = start_viewer(free_port(), stderr, headless=True)
+        import time
+
+        time.sleep(2.0)  # a viewer without an adapter panics within its first frame
+        alive = process.poll() is None
+        stop(process)
+    return alive
+
+
+def test_viewer_opens_at_the_alarm_and_screenshots(tmp_path, small_monitor) -> None:
+    """Where a viewer can run: `open_at` (viz --open) leaves its cursor at the step asked for,
+    on 127.0.0.1; `--screenshot` writes a PNG."""
+    if not _graphics():
+        pytest.skip("no graphics stack for the Rerun viewer here")
+    from smarla_logs.viz.viewer import client, open_at, stop
+
+    monitor, logs = small_monitor
+    out = tmp_path / "x.rrd"
+    shot = tmp_path / "s.png"
+    result = smarla("viz", monitor, logs, "--out", out, "--screenshot", shot)
+    assert result.returncode == 0, result.stderr
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    process, port = open_at(out, "t", 3, headless=True)
+    try:
+        (recording,) = client(port).get_state().recordings
+        assert recording.current_time == 3
+    finally:
+        stop(process)
+
+
 @pytest.mark.slow
 def test_hybrid_highway_recording_end_to_end(tmp_path) -> None:
     """The default (hybrid) monitor on Highway's samples: the printed lines name each alarm's
-    step and viewer URL or "no alarm" (never None); the recording has no band, the ego vehicle's
+    step or "no alarm" (never None); the recording has no band, the ego vehicle's
     state apart from the others', and passes `rerun rrd verify`."""
     import shutil
 
@@ -324,10 +374,8 @@ def test_hybrid_highway_recording_end_to_end(tmp_path) -> None:
     result = smarla("viz", str(monitor), str(SAMPLES / "highway" / "test"), "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "None" not in result.stdout
-    for line in result.stdout.splitlines():
-        if line.startswith("episode ") and "first alarm at t=" in line:
-            step = line.split("first alarm at t=")[1].split()[0]
-            assert f"#when=t@{step}" in result.stdout
+    lines = [line for line in result.stdout.splitlines() if line.startswith("episode ")]
+    assert lines and all("first alarm at t=" in line or "no alarm" in line for line in lines)
     entities = read_rrd(out)
     roots = {path.split("/")[1] for path in entities if path.startswith("/episode_")}
     for root in roots:
@@ -342,3 +390,16 @@ def test_hybrid_highway_recording_end_to_end(tmp_path) -> None:
             [rerun, "rrd", "verify", str(out)], capture_output=True, text=True
         )
         assert verified.returncode == 0, verified.stderr[-2000:]
+
+
+def test_open_without_a_desktop_is_one_line(tmp_path, small_monitor, monkeypatch) -> None:
+    monitor, logs = small_monitor
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = smarla("viz", monitor, logs, "--out", tmp_path / "x.rrd", "--open")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        f"error: {tmp_path / 'x.rrd'}: no desktop to open a viewer on (neither DISPLAY nor "
+        "WAYLAND_DISPLAY is set); copy the file to a machine with one and run `rerun x.rrd`"
+    ]
+    assert (tmp_path / "x.rrd").is_file()  # the recording is written all the same

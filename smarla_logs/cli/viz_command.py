@@ -31,15 +31,23 @@ def viz(
         Path | None,
         typer.Option(
             help="also save a screenshot of the Rerun "
-            "viewer (headless) at the first episode's first alarm"
+            "viewer (headless) at the first alarm of the episode it opens on"
         ),
     ] = None,
+    open_viewer: Annotated[
+        bool,
+        typer.Option(
+            "--open",
+            help="also open the recording in a Rerun viewer (on 127.0.0.1) with its time "
+            "cursor at the first alarm of the episode it opens on",
+        ),
+    ] = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: the scene the recorder logged,
-    risk (with its band where the model has one), decision lane; it opens at the first alarm's
-    steps, and each alarm's viewer URL (its #when= fragment) goes to the alarm."""
+    risk (with its band where the model has one), decision lane; it opens on the first alarmed
+    episode with the steps around its alarm selected (--open: the cursor at the alarm)."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
@@ -55,21 +63,38 @@ def viz(
         console.print(f"pictures in {pictures}")
     document = shown.to_dict()
     if screenshot is not None:
-        from ..viz.recording import TIMELINE
+        from ..viz.recording import TIMELINE, landing_view
         from ..viz.screenshot import viewer_screenshot
 
-        first = shown.views[0]
+        first = shown.views[landing_view(shown.views)]  # the tab the viewer shows
         step = first.length - 1 if first.alarm is None else first.alarm
         viewer_screenshot(out, screenshot, TIMELINE, step)
         console.print(f"screenshot: {screenshot}")
         document["screenshot"] = str(screenshot)
     console.print(f"wrote {out} (open with: rerun {out})")
+    if open_viewer:
+        document["viewer"] = open_in_viewer(shown)
     emit_json(document)
 
 
+def open_in_viewer(shown) -> dict:
+    """A viewer with the recording at its landing episode's first alarm (its last step where
+    none alarms), left running; what it opened, for --json."""
+    from ..viz.recording import TIMELINE, landing_view
+    from ..viz.viewer import open_at
+
+    view = shown.views[landing_view(shown.views)]
+    step = view.length - 1 if view.alarm is None else view.alarm
+    process, port = open_at(shown.rrd, TIMELINE, step)
+    console.print(
+        f"opened in a Rerun viewer (pid {process.pid}, 127.0.0.1:{port}) at episode "
+        f"{view.episode_id}, t={step}"
+    )
+    return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
+
 def print_views(shown) -> None:
-    """A line per episode drawn: its label, its first alarm (or "no alarm") and the viewer URL
-    that opens the recording at it."""
+    """A line per episode drawn: its label and its first alarm (or "no alarm")."""
     for view in shown.views:
         scene = "" if view.scene_frames else " (no scene in its log)"
         alarm = "no alarm" if view.alarm is None else f"first alarm at t={view.alarm}"
@@ -77,6 +102,3 @@ def print_views(shown) -> None:
             f"episode {view.episode_id} ({view.role}): {view.length} steps, "
             f"{'unsafe' if view.unsafe else 'safe'}, {alarm}{scene}"
         )
-        url = shown.viewer_url(view)
-        if url is not None:
-            console.print(f"  at the alarm: {url}")

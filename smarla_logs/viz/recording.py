@@ -15,7 +15,6 @@ Entity layout, one subtree per episode (`/episode_<id>/...`), all on the sequenc
 from __future__ import annotations
 
 from pathlib import Path
-from urllib.parse import urlencode
 
 import numpy as np
 import rerun as rr
@@ -225,7 +224,7 @@ def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -
             )
         )
     # The time cursor cannot be placed from a blueprint (Rerun 0.41): the time panel selects
-    # the steps around the landing episode's first alarm, and `viewer_url` goes to the step.
+    # the steps around the landing episode's first alarm (`viz --open` moves the cursor there).
     landing = landing_view(views) if views else 0
     window = alarm_window(views[landing]) if views else None
     selection = None if window is None else rr.encodings.AbsoluteTimeRange(*window)
@@ -234,13 +233,6 @@ def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -
         rrb.TimePanel(timeline=TIMELINE, play_state="paused", time_selection=selection),
         collapse_panels=True,
     )
-
-
-def viewer_url(case: str, step: int) -> str:
-    """The Viewer URL of a `smarla viz` recording at `step` (its `#when=` fragment sets the
-    time cursor; Rerun's docs: reference/viewer/urls)."""
-    query = urlencode({"app_id": APPLICATION_ID, "recording_id": recording_id(case)})
-    return f"about:recording?{query}#when={TIMELINE}@{step}"
 
 
 def recording_id(case: str) -> str:

@@ -1,0 +1,147 @@
+"""A Rerun viewer this tool starts and drives: on 127.0.0.1 only (the rerun binary's default
+bind address is 0.0.0.0), its stderr read here (a Rust panic of a screen's length when it finds
+no graphics adapter) and never shown, driven through rerun's ViewerClient.
+
+Rerun 0.41 has no way to open a local .rrd at a step: a blueprint cannot place the time cursor,
+and a Viewer URL's `#when=` fragment works on a server's dataset segments, not on a file (its
+`about:recording?...#when=` is refused as an unknown recording, a `file://...#when=` opens at
+t=0; both tried on the 0.41 viewer). Its docs' other way is to drive a running viewer, which
+`open_at` does (`smarla viz --open`)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+from ..errors import SmarlaError
+
+BIND = "127.0.0.1"
+INSTALL_HINT = (
+    "it needs a graphics stack: a GPU with its Vulkan driver, or Mesa's software one "
+    "(Debian/Ubuntu: apt-get install mesa-vulkan-drivers)"
+)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind((BIND, 0))
+        return probe.getsockname()[1]
+
+
+def viewer_command(port: int, *, headless: bool, executable: str = "rerun") -> list[str]:
+    """The viewer: gRPC on 127.0.0.1:`port`, no welcome screen."""
+    command = [executable, "--bind", BIND, "--port", str(port), "--hide-welcome-screen"]
+    return command[:1] + ["--headless"] + command[1:] if headless else command
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as probe:
+        probe.settimeout(0.2)
+        return probe.connect_ex((BIND, port)) == 0
+
+
+def panic_reason(stderr_file) -> str:
+    """The panic's message from the viewer's stderr (its first 'panicked at' line), if any."""
+    stderr_file.seek(0)
+    for line in stderr_file.read().decode(errors="replace").splitlines():
+        if "panicked at" in line:
+            return line.split("panicked at", 1)[1].strip(" :'")
+    return ""
+
+
+def first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def start_viewer(
+    port: int, stderr_file, *, headless: bool, detach: bool = False, start_seconds: float = 60.0
+) -> subprocess.Popen:
+    """The viewer process, once it listens (or has exited: the caller checks)."""
+    executable = shutil.which("rerun")
+    if executable is None:
+        raise SmarlaError("no `rerun` command on PATH (pip install rerun-sdk)")
+    process = subprocess.Popen(
+        viewer_command(port, headless=headless, executable=executable),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=stderr_file,
+        env={**os.environ, "RERUN_APP_ONLY": "true"},  # as rerun's spawn: no analytics prompt
+        start_new_session=detach,  # an opened viewer outlives this command
+    )
+    deadline = time.monotonic() + start_seconds
+    while time.monotonic() < deadline:
+        if process.poll() is not None or _listening(port):
+            break
+        time.sleep(0.1)
+    return process
+
+
+def client(port: int):
+    from rerun.experimental import ViewerClient
+
+    return ViewerClient(f"rerun+http://{BIND}:{port}/proxy")
+
+
+def load(viewer, rrd: Path, wait_seconds: float = 60.0) -> None:
+    """Opens `rrd` in `viewer` and waits until it has loaded."""
+    viewer.open(Path(rrd).resolve().as_uri())
+    deadline = time.monotonic() + wait_seconds
+    while time.monotonic() < deadline:
+        state = viewer.get_state()
+        if state.recordings and not state.loading:
+            return
+        time.sleep(0.2)
+    raise RuntimeError(f"{rrd} did not load in {wait_seconds:.0f} s")
+
+
+def open_at(
+    rrd: Path, timeline: str, step: int, *, headless: bool = False, stderr_file=None
+) -> tuple[subprocess.Popen, int]:
+    """A viewer started on 127.0.0.1 with `rrd` open and its time cursor at `step`, left
+    running: (its process, its port). One-line SmarlaError when it cannot start."""
+    if not headless and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise SmarlaError(
+            f"{rrd}: no desktop to open a viewer on (neither DISPLAY nor WAYLAND_DISPLAY is "
+            f"set); copy the file to a machine with one and run `rerun {Path(rrd).name}`"
+        )
+    port = free_port()
+    own_stderr = stderr_file is None
+    stderr_file = stderr_file if stderr_file is not None else _temporary()
+    process = start_viewer(port, stderr_file, headless=headless, detach=True)
+    try:
+        if process.poll() is not None:
+            raise RuntimeError("it exited")
+        viewer = client(port)
+        load(viewer, rrd)
+        viewer.set_time(timeline, sequence=step, play_state="paused")
+    except Exception as exc:
+        stop(process)
+        reason = panic_reason(stderr_file) or first_line(exc)
+        raise SmarlaError(
+            f"{rrd}: the Rerun viewer failed to start ({reason}); {INSTALL_HINT}"
+        ) from None
+    finally:
+        if own_stderr:
+            stderr_file.close()
+    return process, port
+
+
+def _temporary():
+    import tempfile
+
+    return tempfile.TemporaryFile()
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
