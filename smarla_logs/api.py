@@ -342,6 +342,35 @@ class VizResult:
     pictures: list[Path] = field(default_factory=list)
     case: str = ""
 
+    @property
+    def landing(self):
+        """The episode the recording opens on (the first alarmed one, a caught unsafe first)
+        and the step shown of it: its first alarm, else its last step."""
+        from .viz.recording import landing_view
+
+        view = self.views[landing_view(self.views)]
+        return view, (view.length - 1 if view.alarm is None else view.alarm)
+
+    def screenshot(self, png: str | Path) -> Path:
+        """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
+        SmarlaError in one line where no graphics stack lets it paint."""
+        from .viz.recording import TIMELINE
+        from .viz.screenshot import viewer_screenshot
+
+        _, step = self.landing
+        viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
+        return Path(png)
+
+    def open_viewer(self) -> dict:
+        """A Rerun viewer started on 127.0.0.1 with the recording open and its time cursor
+        at the landing episode's step, left running: {pid, port, episode_id, t}."""
+        from .viz.recording import TIMELINE
+        from .viz.viewer import open_at
+
+        view, step = self.landing
+        process, port = open_at(self.rrd, TIMELINE, step)
+        return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
     def to_dict(self) -> dict:
         return {
             "recording": str(self.rrd),

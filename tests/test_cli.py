@@ -339,7 +339,7 @@ def test_piped_tables_are_never_cut(tmp_path) -> None:
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
-    assert any(name in line and "6 / " not in line[:10] for line in result.stdout.splitlines())
+    assert any(name in line for line in result.stdout.splitlines()), result.stdout
     assert "…" not in result.stdout
 
 

@@ -63,34 +63,18 @@ def viz(
         console.print(f"pictures in {pictures}")
     document = shown.to_dict()
     if screenshot is not None:
-        from ..viz.recording import TIMELINE, landing_view
-        from ..viz.screenshot import viewer_screenshot
-
-        first = shown.views[landing_view(shown.views)]  # the tab the viewer shows
-        step = first.length - 1 if first.alarm is None else first.alarm
-        viewer_screenshot(out, screenshot, TIMELINE, step)
+        shown.screenshot(screenshot)
         console.print(f"screenshot: {screenshot}")
         document["screenshot"] = str(screenshot)
     console.print(f"wrote {out} (open with: rerun {out})")
     if open_viewer:
-        document["viewer"] = open_in_viewer(shown)
+        opened = shown.open_viewer()
+        console.print(
+            f"opened in a Rerun viewer (pid {opened['pid']}, 127.0.0.1:{opened['port']}) at "
+            f"episode {opened['episode_id']}, t={opened['t']}"
+        )
+        document["viewer"] = opened
     emit_json(document)
-
-
-def open_in_viewer(shown) -> dict:
-    """A viewer with the recording at its landing episode's first alarm (its last step where
-    none alarms), left running; what it opened, for --json."""
-    from ..viz.recording import TIMELINE, landing_view
-    from ..viz.viewer import open_at
-
-    view = shown.views[landing_view(shown.views)]
-    step = view.length - 1 if view.alarm is None else view.alarm
-    process, port = open_at(shown.rrd, TIMELINE, step)
-    console.print(
-        f"opened in a Rerun viewer (pid {process.pid}, 127.0.0.1:{port}) at episode "
-        f"{view.episode_id}, t={step}"
-    )
-    return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
 
 
 def print_views(shown) -> None:

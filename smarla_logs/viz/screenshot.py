@@ -20,6 +20,10 @@ from .viewer import (
     stop,
 )
 
+# A software renderer on a busy machine can miss the client's deadline for one frame: the
+# screenshot is asked for again while the viewer runs.
+ATTEMPTS = 3
+
 
 def viewer_screenshot(
     rrd: Path, png: Path, timeline: str, step: int, settle_seconds: float = 2.0
@@ -34,10 +38,19 @@ def viewer_screenshot(
             load(viewer, rrd)
             viewer.set_time(timeline, sequence=step, play_state="paused")
             time.sleep(settle_seconds)  # let the viewer paint the step
-            viewer.save_screenshot(str(Path(png).resolve()))
-            if process.poll() is not None:
-                raise RuntimeError("it exited")
-        except Exception as exc:  # the viewer panics when it finds no graphics adapter
+            for attempt in range(ATTEMPTS):
+                try:
+                    viewer.save_screenshot(str(Path(png).resolve()))
+                    break
+                except Exception:
+                    if attempt == ATTEMPTS - 1 or process.poll() is not None:
+                        raise
+        except Exception as exc:
+            if process.poll() is None:  # running, but it did not answer
+                raise SmarlaError(
+                    f"{png}: the headless Rerun viewer did not answer ({first_line(exc)})"
+                ) from None
+            # It exited: it panics when it finds no graphics adapter.
             reason = panic_reason(stderr_file) or first_line(exc)
             raise SmarlaError(
                 f"{png}: the headless Rerun viewer failed ({reason}); {INSTALL_HINT}"

@@ -88,12 +88,14 @@ def client(port: int):
 
 
 def load(viewer, rrd: Path, wait_seconds: float = 60.0) -> None:
-    """Opens `rrd` in `viewer` and waits until it has loaded."""
+    """Opens `rrd` in `viewer` and waits until it has loaded and its blueprint's views are up
+    (moving the time cursor before then can lose the blueprint's time selection)."""
     viewer.open(Path(rrd).resolve().as_uri())
     deadline = time.monotonic() + wait_seconds
     while time.monotonic() < deadline:
         state = viewer.get_state()
-        if state.recordings and not state.loading:
+        if state.recordings and not state.loading and state.views:
+            time.sleep(1.0)  # a frame or two for the blueprint's time panel
             return
         time.sleep(0.2)
     raise RuntimeError(f"{rrd} did not load in {wait_seconds:.0f} s")
