@@ -12,6 +12,7 @@ from ..errors import SmarlaError
 from .viewer import (
     INSTALL_HINT,
     client,
+    exited,
     first_line,
     free_port,
     load,
@@ -46,7 +47,7 @@ def viewer_screenshot(
                     if attempt == ATTEMPTS - 1 or process.poll() is not None:
                         raise
         except Exception as exc:
-            if process.poll() is None:  # running, but it did not answer
+            if not exited(process):  # running, but it did not answer
                 raise SmarlaError(
                     f"{png}: the headless Rerun viewer did not answer ({first_line(exc)})"
                 ) from None

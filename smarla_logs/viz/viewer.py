@@ -53,6 +53,15 @@ def panic_reason(stderr_file) -> str:
     return ""
 
 
+def exited(process: subprocess.Popen, grace_seconds: float = 5.0) -> bool:
+    """Whether the viewer has gone (given a moment: a panic can follow the failed call)."""
+    try:
+        process.wait(timeout=grace_seconds)
+    except subprocess.TimeoutExpired:
+        return False
+    return True
+
+
 def first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
