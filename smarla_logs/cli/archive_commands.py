@@ -13,11 +13,12 @@ from . import (
     app,
     console,
     emit_json,
+    err_console,
     fresh_output_folder,
     output_mode,
     progress_bar,
 )
-from .options import JsonOption, QuietOption
+from .options import JsonOption, OverwriteOption, QuietOption, TrustAgentOption
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")
@@ -33,11 +34,15 @@ def annotate(
     logs: LogPaths,
     agent: AgentSpec,
     out: Annotated[Path, typer.Option("--out", help="folder for the annotated logs")],
+    overwrite: OverwriteOption = False,
+    trust_agent: TrustAgentOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
-    beside the originals' metadata, with where they came from; the originals are untouched."""
+    beside the originals' metadata, with where they came from; the originals are untouched.
+    A damaged source exits as `inspect --check` would for it (2, or 3: episodes lost), its
+    loss recorded in the new log's provenance."""
     from recorders.annotate import annotate as run
 
     output_mode(quiet=quiet, as_json=as_json)
@@ -54,16 +59,17 @@ def annotate(
             logs,
             agent,
             out,
+            overwrite=overwrite,
+            trust_agent=trust_agent,
             on_start=started,
             on_file=lambda one: progress.update(task[0], advance=1, note=Path(one.source).name),
         )
     finally:
         progress.stop()
     for one in done:
-        lost = f" ({one.lost} incomplete episode(s) of the source left out)" if one.lost else ""
-        console.print(
-            f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps{lost}"
-        )
+        console.print(f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps")
+        if one.damage.exit_code:
+            err_console.print(f"warning: {one.source}: {one.damage.describe()}", soft_wrap=True)
     emit_json(
         {
             "out": str(out),
@@ -74,11 +80,15 @@ def annotate(
                     "episodes": one.episodes,
                     "steps": one.steps,
                     "lost": one.lost,
+                    "damage": one.damage.describe() if one.damage.exit_code else None,
                 }
                 for one in done
             ],
         }
     )
+    worst = max((one.damage.exit_code for one in done), default=0)
+    if worst:
+        raise typer.Exit(worst)
 
 
 @export_app.command("minari")
@@ -91,11 +101,14 @@ def export_minari(
     as_json: JsonOption = False,
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
-    truncations; the Q-values and the safety label in the infos)."""
+    truncations; the Q-values and the safety label in the infos). Damaged logs exit as
+    `inspect --check` would for them (2, or 3: episodes lost), their loss in the dataset's
+    metadata."""
     from recorders.minari_io import export_minari as run
 
     output_mode(quiet=quiet, as_json=as_json)
-    dataset = run(logs, dataset_id)
+    exported = run(logs, dataset_id)
+    dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
         f"{dataset.total_steps} steps (minari.load_dataset({dataset_id!r}))"
@@ -105,8 +118,12 @@ def export_minari(
             "dataset_id": dataset_id,
             "episodes": int(dataset.total_episodes),
             "steps": int(dataset.total_steps),
+            "damage": exported.damage.describe() if exported.damage.exit_code else None,
         }
     )
+    if exported.damage.exit_code:
+        err_console.print(f"warning: {exported.damage.describe()}", soft_wrap=True)
+        raise typer.Exit(exported.damage.exit_code)
 
 
 @import_app.command("minari")
@@ -125,6 +142,8 @@ def import_minari(
         str | None,
         typer.Option(help="the agent whose Q-values to log (default: the dataset's infos')"),
     ] = None,
+    overwrite: OverwriteOption = False,
+    trust_agent: TrustAgentOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -133,7 +152,14 @@ def import_minari(
 
     output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
-    imported = run(dataset_id, out, unsafe_when=unsafe_when, agent=agent)
+    imported = run(
+        dataset_id,
+        out,
+        unsafe_when=unsafe_when,
+        agent=agent,
+        overwrite=overwrite,
+        trust_agent=trust_agent,
+    )
     console.print(
         f"wrote {len(imported.files)} log(s) to {out}: {imported.episodes} episodes, "
         f"{imported.unsafe} unsafe; Q-values from {imported.q_from}"

@@ -160,3 +160,13 @@ JsonOption = Annotated[
         "--json", help="print one JSON document of the results on stdout and nothing else"
     ),
 ]
+TrustAgentOption = Annotated[
+    bool,
+    typer.Option(
+        help="let stable-baselines3 unpickle an --agent zip that cannot be read as data "
+        "(this runs code from the file: only for a zip you trust)"
+    ),
+]
+OverwriteOption = Annotated[
+    bool, typer.Option(help="replace files of the output's names that exist already")
+]

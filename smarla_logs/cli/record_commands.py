@@ -31,6 +31,7 @@ from .options import (
     Backend,
     JsonOption,
     QuietOption,
+    TrustAgentOption,
 )
 
 CaseArgument = Annotated[
@@ -108,6 +109,7 @@ def record(
         typer.Option(help='ray: the shards as Ray tasks (pip install -e ".[ray]")'),
     ] = None,
     address: AddressOption = None,
+    trust_agent: TrustAgentOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -166,6 +168,7 @@ def record(
             scenes=scene,
             backend=None if backend is None else backend.value,
             address=address,
+            trust_agent=trust_agent,
         )
     finally:
         progress.stop()
