@@ -357,7 +357,6 @@ class VizResult:
     rule: AlarmRule
     views: list  # viz.episodes.EpisodeView, one per episode drawn
     pictures: list[Path] = field(default_factory=list)
-    case: str = ""
 
     @property
     def landing(self):
@@ -458,7 +457,7 @@ def viz(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule
             )
             written.append(path)
-    return VizResult(out, rule, views, written, case=monitor.info.case)
+    return VizResult(out, rule, views, written)
 
 
 # -- analyse ----------------------------------------------------------------------------------
