@@ -37,9 +37,9 @@ def describe_file(path: str | Path) -> dict:
     """The record of the monitor file at `path` (MonitorError naming the problem if it is
     not one), with the versions its header names."""
     path = Path(path)
+    monitor = load_monitor(path)  # every check of a monitor file first
     header, _ = read_monitor_file(path)
-    versions = header.get("versions")
-    return {"file": str(path), **describe(load_monitor(path), versions=versions)}
+    return {"file": str(path), **describe(monitor, versions=header.get("versions"))}
 
 
 def is_monitor_file(path: str | Path) -> bool:
