@@ -1,8 +1,11 @@
 """The pipeline as plain functions: fit, select_level, replay, evaluate, compare, viz, analyse,
-and reproduce (the one that records, so the one that needs the `record` extra).
+reproduce, and the recording side (record, train_agent, annotate, import_minari, export_minari:
+these and reproduce need the `record` extra, imported only when one runs).
 
 Each returns its results and prints nothing; progress and warnings go to optional callbacks.
-The `smarla` commands are these functions plus argument parsing and printing.
+The `smarla` commands are these functions plus argument parsing and printing: smarla_logs.cli
+imports this module, the settings' names for its option types, and nothing else of the project
+(but the error hierarchy it turns into exit codes and the JSON it prints).
 
     from smarla_logs import api
     fitted = api.fit(["logs/train"], out="my.monitor")
@@ -21,7 +24,7 @@ import pandas as pd
 from . import jsonout
 from .atomic import atomic_write_text, save_with
 from .corpus import Corpus, load_corpus
-from .errors import SmarlaError
+from .errors import CorpusError, OutputError, RecordingError, SettingsError, SmarlaError
 from .monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
@@ -56,7 +59,73 @@ def _ignore(_: str) -> None:
     pass
 
 
+# -- logs, monitors and outputs, as the commands open them -------------------------------------
+# load_monitor (imported above) is the commands' way to a monitor file too.
+def lock_output_folder(out: Path) -> None:
+    """Locks an output folder (made if need be) for this run: a second run into it is refused
+    rather than mixed in (see smarla_logs.atomic)."""
+    from .atomic import lock_output_folder as lock
+
+    lock(out)
+
+
+def is_url(path: str | Path) -> bool:
+    """Whether `path` names remote storage (s3://, gs://, file://...) rather than a local path."""
+    from .storage import is_url as remote
+
+    return remote(path)
+
+
+def load_logs(logs: Sequence[str | Path], *, allow_mixed_agents: bool = False) -> Corpus:
+    """The logs' complete episodes as one corpus (the incomplete ones in corpus.lost())."""
+    return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
+
+
+def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]:
+    """(path, metadata, columns, recovery report) per log file under `logs`; check=True reads
+    each file itself (the cache would answer for what the file was)."""
+    from .corpus import expand_paths, read_columns
+
+    files = expand_paths(logs)
+    if not files:
+        raise CorpusError("no .mcap logs found in the given paths")
+    return [(str(path), *read_columns(path, use_cache=not check)) for path in files]
+
+
+def check_fits(corpus: Corpus, monitor: Monitor) -> None:
+    """A MonitorError when the corpus is of another case or action count than the monitor."""
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+
+
+def open_backend(name: str | None, jobs: int = 1, address: str | None = None):
+    """The backend of a command's --backend/--jobs/--address, open around the work inside
+    (a context manager; see smarla_logs.backends)."""
+    from .backends import opened
+
+    return opened(name, jobs, address)
+
+
+def replays_by_file(out: str | Path) -> bool:
+    """Whether a replay into `out` runs partitioned, one task per log: when `out` is a URL or
+    a backend other than this process is open around it. The one place that chooses."""
+    from . import backends
+
+    return is_url(out) or backends.current().name != "in-process"
+
+
 # -- fit --------------------------------------------------------------------------------------
+def check_model_settings(
+    model: str,
+    *,
+    features: str | None = None,
+    trees: int | None = None,
+    train_on: str | None = None,
+) -> None:
+    """A SettingsError (naming the setting) when `model` does not take these settings: what a
+    fit of it would refuse, asked before any log is read."""
+    params_for(model, features=features, trees=trees, train_on=train_on)
+
+
 def select_level(
     logs: Logs,
     *,
@@ -78,19 +147,19 @@ def select_level(
     from .monitors import search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
-        raise SmarlaError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
+        raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
     params = params_for(
         model, features=features, trees=trees, train_on=train_on, seed=seed,
         false_alarm_rate=false_alarm_rate,
     )  # fmt: skip
     if method == "calibrated":
         if test is not None:
-            raise SmarlaError("the calibrated method never looks at test logs; test is for paper")
+            raise SettingsError("the calibrated method never looks at test logs; test is for paper")
         return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
     if model != SMARLA:
-        raise SmarlaError("the paper's level search is SMARLA's: use model='smarla'")
+        raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if params.train_on != "episodes":
-        raise SmarlaError("the paper's RQ4 search trains on whole episodes")
+        raise SettingsError("the paper's RQ4 search trains on whole episodes")
     test_corpus = _corpus(test) if test is not None else None
     return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 
@@ -146,7 +215,7 @@ def fit(
         try:
             monitor.save(Path(out))
         except OSError as exc:
-            raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+            raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     report = monitor.info.holdout_report
     if "test_episodes" in report:
         held_out = corpus.subset(report["test_episodes"])
@@ -193,20 +262,23 @@ def replay(
     threshold: float = 0.5,
     lag: bool = False,
     alarm_on_unseen: bool = False,
-    partitioned: bool = False,
+    partitioned: bool | None = None,
     backend=None,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
     decisions.csv) when given. partitioned: one task per log on `backend` (see
     smarla_logs.backends; the one opened around the call by default), each writing
     out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory; `out`
-    is then needed and may be a URL (s3://, gs://, file://...)."""
+    is then needed and may be a URL (s3://, gs://, file://...). partitioned=None: by file
+    when replays_by_file(out) says so."""
     from .replay import confusion_summary
 
     monitor = _monitor(monitor)
+    if partitioned is None:
+        partitioned = out is not None and not isinstance(logs, Corpus) and replays_by_file(out)
     if partitioned:
         if out is None or isinstance(logs, Corpus):
-            raise SmarlaError("a partitioned replay needs log paths and an output folder")
+            raise SettingsError("a partitioned replay needs log paths and an output folder")
         return _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
     from .replay import replay as run_replay
 
@@ -228,7 +300,7 @@ def replay(
             save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
-            raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+            raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     return ReplayResult(
         decisions, confusion_summary(decisions), corpus.n_steps, warnings, risk, [], corpus.lost()
     )
@@ -367,7 +439,7 @@ def viz(
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
         if missing:
-            raise SmarlaError(f"episode {missing[0]} is not in the given logs")
+            raise CorpusError(f"episode {missing[0]} is not in the given logs")
         chosen = corpus.subset([position[e] for e in episodes])
         curves = monitor.risk_curves(chosen)
         indices, roles = list(range(len(episodes))), ["chosen"] * len(episodes)
@@ -433,12 +505,12 @@ def analyse(
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
-        raise SmarlaError(f"{samples}: no such folder")
+        raise CorpusError(f"{samples}: no such folder")
     case_dirs = sorted(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
     if not case_dirs:
-        raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
     results: dict[str, CaseAnalysis] = {}
     failed: dict[str, str] = {}
     for case_dir in case_dirs:
@@ -530,9 +602,9 @@ def reproduce(
     names = [get_case(c).name for c in (cases or CASES)]
     unknown = [c for c in names if c not in CASES]
     if unknown:
-        raise SmarlaError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
+        raise SettingsError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
     if scale not in SCALES:
-        raise SmarlaError(f"scale {scale!r}: one of {', '.join(SCALES)}")
+        raise SettingsError(f"scale {scale!r}: one of {', '.join(SCALES)}")
     out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(out, log)
     started = time.perf_counter()
@@ -574,7 +646,7 @@ def reproduce(
 
         agent = shipped_agent(name)
         if agent is None:
-            raise SmarlaError(f"{name}: no shipped agent for this case")
+            raise RecordingError(f"{name}: no shipped agent for this case")
         results[name] = reproduce_case(
             name,
             runner,
@@ -607,3 +679,150 @@ def reproduce(
         atomic_write_text(Path(docs), text)
     log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
     return results
+
+
+# -- the recording side (needs the `record` extra) --------------------------------------------
+# The api is the analyser's one door to recorders/: the commands that record, train, annotate,
+# import and export call these, and recorders is imported only when one of them runs.
+def case(spec: str):
+    """A registered case (a shipped one or a plug-in's) or package.module:CASE."""
+    from recorders.cases import get_case
+
+    return get_case(spec)
+
+
+def env_case(env: str, unsafe_when: str, *, env_config: str | None = None, name: str | None = None):
+    """A case for any gymnasium env id, its safety rule given (`record --env`); env_config is
+    gym.make's keyword arguments as JSON."""
+    from recorders.generic import generic_case, parse_env_config
+
+    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+
+
+def shipped_agent(case_name: str) -> Path:
+    """The agent shipped with a case; a RecordingError when the case has none."""
+    from recorders.agents import shipped_agent as find_shipped
+
+    path = find_shipped(case(case_name).name)
+    if path is None:
+        raise RecordingError(f"{case_name}: no shipped agent for this case; pass --agent")
+    return path
+
+
+def record(
+    study,
+    agent: str | Path,
+    episodes: int,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    shard_size: int = 500,
+    jobs: int = 1,
+    overwrite: bool = False,
+    resume: bool = False,
+    starts: list[dict] | None = None,
+    scenes: bool = True,
+    backend: str | None = None,
+    address: str | None = None,
+    on_episode: Callable[[bool], None] | None = None,
+    on_note: Warn | None = None,
+    on_warning: Warn | None = None,
+) -> list[Path | str]:
+    """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
+    from recorders.recorder import record as record_episodes
+
+    return record_episodes(
+        study, agent, episodes, seed, out, shard_size=shard_size, jobs=jobs,
+        overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
+        address=address, on_episode=on_episode, on_note=on_note, on_warning=on_warning,
+    )  # fmt: skip
+
+
+@dataclass
+class TrainedAgent:
+    study: object  # the case (its recipe says the band the checkpoint was screened against)
+    report: object  # recorders.training.TrainingReport
+    report_file: Path  # the report as JSON, beside the agent zip
+
+
+def train_agent(
+    case_name: str,
+    out: str | Path,
+    *,
+    steps: int | None = None,
+    seed: int | None = None,
+    on_screen: Callable[[object], None] | None = None,
+) -> TrainedAgent:
+    """An SB3 DQN trained by the case's recipe (`steps` overrides its budget), keeping the
+    checkpoint whose greedy unsafe rate fits the band; the zip at `out`, its report beside."""
+    import dataclasses
+
+    from recorders.training import train_agent as train
+
+    study, out = case(case_name), Path(out)
+    if study.recipe is None:
+        raise RecordingError(
+            f"case {study.name!r} has no training recipe; train its agent yourself"
+        )
+    report = train(study, steps or study.recipe.total_steps, out, seed=seed, on_screen=on_screen)
+    report_file = out.with_suffix(".json")
+    atomic_write_text(report_file, jsonout.dumps(dataclasses.asdict(report)))
+    return TrainedAgent(study, report, report_file)
+
+
+def annotate(
+    logs: Sequence[str | Path],
+    agent: str | Path,
+    out: str | Path,
+    *,
+    on_start: Callable[[int], None] | None = None,
+    on_file: Callable[[object], None] | None = None,
+) -> list:
+    """An agent's Q-values for every logged observation, as new logs in `out` (the originals
+    untouched); one recorders.annotate.AnnotatedFile per log. See recorders.annotate."""
+    from recorders.annotate import annotate as run
+
+    return run(logs, agent, Path(out), on_start=on_start, on_file=on_file)
+
+
+def export_minari(logs: Sequence[str | Path], dataset_id: str):
+    """A local Minari dataset of the logs' episodes; returns the minari dataset."""
+    from recorders.minari_io import export_minari as run
+
+    return run(logs, dataset_id)
+
+
+def import_minari(
+    dataset_id: str,
+    out: str | Path,
+    *,
+    unsafe_when: str | None = None,
+    agent: str | None = None,
+):
+    """Our logs from a local Minari dataset (recorders.minari_io.Imported)."""
+    from recorders.minari_io import import_minari as run
+
+    return run(dataset_id, Path(out), unsafe_when=unsafe_when, agent=agent)
+
+
+def paper_cases() -> tuple[str, ...]:
+    """The cases of the paper `reproduce` runs (its case names, lower case)."""
+    from .evaluation.paper import CASES
+
+    return tuple(CASES)
+
+
+def comparison_fits(seeds: int) -> int:
+    """How many fits a comparison over `seeds` seeds makes (one per candidate and seed)."""
+    from .evaluation.comparison import CANDIDATES
+
+    return seeds * len(CANDIDATES)
+
+
+def viewer_screenshot(rrd: str | Path, png: str | Path, step: int) -> None:
+    """A PNG of the Rerun viewer (headless) showing the recording `rrd` at `step`."""
+    from .viz.recording import TIMELINE
+    from .viz.screenshot import viewer_screenshot as shoot
+
+    shoot(Path(rrd), Path(png), TIMELINE, step)

@@ -19,3 +19,19 @@ class RecordingError(SmarlaError):
 
 class MonitorError(SmarlaError):
     """A monitor file is invalid, tampered with, or does not fit the logs it is applied to."""
+
+
+class SettingsError(SmarlaError):
+    """A fit's, search's or replay's settings are invalid or do not go together (a settings
+    record refusing a value, a setting of one model given to another). `setting` names the
+    setting at fault (the API's name, e.g. "trees") where one does; `reason` is the message
+    without it, for a caller that names the setting its own way (the CLI's --trees)."""
+
+    def __init__(self, message: str, *, setting: str | None = None, reason: str | None = None):
+        super().__init__(message)
+        self.setting = setting
+        self.reason = reason or message
+
+
+class OutputError(SmarlaError):
+    """An output (a monitor file, a results folder) cannot be written where it was asked for."""

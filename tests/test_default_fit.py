@@ -128,13 +128,13 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     ("setting", "value"), [("trees", 500), ("features", "frequency"), ("train_on", "prefixes")]
 )
 def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_small, setting, value):
-    from smarla_logs.errors import MonitorError
+    from smarla_logs.errors import SettingsError
 
-    with pytest.raises(MonitorError, match=f"{setting}={value!r} is a setting of the smarla"):
+    with pytest.raises(SettingsError, match=f"{setting}={value!r} is a setting of the smarla"):
         api.fit(highway_small, model="hybrid", **{setting: value})
-    with pytest.raises(MonitorError, match=f"{setting}="):
+    with pytest.raises(SettingsError, match=f"{setting}="):
         api.select_level(highway_small, model="hybrid", **{setting: value})
-    with pytest.raises(MonitorError, match="model must be one of"):
+    with pytest.raises(SettingsError, match="model must be one of"):
         api.fit(highway_small, model="forest")
 
 

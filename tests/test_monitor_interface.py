@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError
+from smarla_logs.errors import MonitorError, SettingsError
 from smarla_logs.monitors.base import Monitor, MonitorInfo
 from smarla_logs.monitors.hybrid import BoostedMonitor
 from smarla_logs.monitors.settings import HybridParams, SmarlaParams, params_for
@@ -77,13 +77,13 @@ def test_a_loaded_smarla_monitor_refits_to_the_same_file(fitted, small, tmp_path
 
 
 def test_a_setting_the_model_does_not_have_is_an_error_naming_it(small) -> None:
-    with pytest.raises(MonitorError, match="'n_trees' is not a setting of the hybrid model"):
+    with pytest.raises(SettingsError, match="'n_trees' is not a setting of the hybrid model"):
         BoostedMonitor.fit(small, n_trees=5)
-    with pytest.raises(MonitorError, match="'feature_set' is not a setting of the smarla"):
+    with pytest.raises(SettingsError, match="'feature_set' is not a setting of the smarla"):
         SafetyMonitor.fit(small, d=1.0, feature_set="step")
-    with pytest.raises(MonitorError, match="settings are keywords"):
+    with pytest.raises(SettingsError, match="settings are keywords"):
         SafetyMonitor.fit(small, 1.0)  # the level given positionally, as before the records
-    with pytest.raises(MonitorError, match="is not a SmarlaParams"):
+    with pytest.raises(SettingsError, match="is not a SmarlaParams"):
         SafetyMonitor.fit(small, HybridParams(d=1.0))
 
 
@@ -100,14 +100,14 @@ def test_a_setting_the_model_does_not_have_is_an_error_naming_it(small) -> None:
     ],
 )
 def test_a_settings_record_checks_its_values_when_made(settings, message) -> None:
-    with pytest.raises(MonitorError, match=message):
+    with pytest.raises(SettingsError, match=message):
         SmarlaParams(**settings)
 
 
 def test_the_api_names_map_to_each_models_record() -> None:
     assert params_for("smarla", trees=7, d=0.5) == SmarlaParams(d=0.5, n_trees=7)
     assert params_for("hybrid", seed=3) == HybridParams(seed=3)
-    with pytest.raises(MonitorError, match="trees=7 is a setting of the smarla model"):
+    with pytest.raises(SettingsError, match="trees=7 is a setting of the smarla model"):
         params_for("hybrid", trees=7)
 
 

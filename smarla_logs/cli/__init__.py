@@ -5,8 +5,11 @@ line on stderr; 2 a usage error, with typer's usage message; 70 a bug (an except
 raised on purpose), one line naming where to report it and how to get the traceback; 130
 interrupted. `inspect --check` adds 2 and 3 for damaged logs.
 
-This package is the only part of smarla_logs that may import `recorders` (lazily, inside the
-recording commands), so the analyser installs and runs without torch or gymnasium.
+The commands parse, call smarla_logs.api, and print: this package imports the api, the
+settings' names its option types need (from smarla_logs.monitors), the error hierarchy and the
+JSON writer, and its own modules; never recorders (the api reaches it, lazily, for the recording
+commands, so the analyser installs and runs without torch or gymnasium). tests/test_layout.py
+holds it to that.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ from rich.progress import (
 from rich.table import Column
 
 from .. import __version__
-from ..atomic import lock_output_folder
 from ..errors import SmarlaError
 
 EXIT_PROJECT_ERROR = 1
@@ -141,16 +143,6 @@ def complete_bars(progress: Progress) -> None:
             progress.update(task.id, completed=task.total)
 
 
-def shipped_agent(case: str) -> Path:
-    from recorders.agents import shipped_agent as find_shipped
-    from recorders.cases import get_case
-
-    path = find_shipped(get_case(case).name)
-    if path is None:
-        raise SmarlaError(f"{case}: no shipped agent for this case; pass --agent")
-    return path
-
-
 def warn_lost(corpus) -> None:
     warn_lost_episodes(corpus.lost())
 
@@ -174,10 +166,11 @@ def check_address(backend, address: str | None) -> None:
 @contextlib.contextmanager
 def backend_opened(backend, jobs: int, address: str | None):
     """The --backend/--jobs/--address of a command, open while it runs."""
-    from ..backends import opened
+    from .. import api
 
     check_address(backend, address)
-    with opened(None if backend is None else backend.value, jobs, address) as opened_backend:
+    name = None if backend is None else backend.value
+    with api.open_backend(name, jobs, address) as opened_backend:
         yield opened_backend
 
 
@@ -186,7 +179,9 @@ def fresh_output_folder(out: Path) -> Path:
     locked for this run, so a second run into it is refused rather than mixed in."""
     if out.exists() and not out.is_dir():
         raise SmarlaError(f"{out}: exists and is not a folder; give a folder for --out")
-    lock_output_folder(out)
+    from .. import api
+
+    api.lock_output_folder(out)
     return out
 
 

@@ -26,7 +26,7 @@ def annotate(
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
     beside the originals' metadata, with where they came from; the originals are untouched."""
-    from recorders.annotate import annotate as run
+    from .. import api
 
     out = fresh_output_folder(out)
     progress = progress_bar()
@@ -37,7 +37,7 @@ def annotate(
         task.append(progress.add_task("annotating", total=files, note=""))
 
     try:
-        done = run(
+        done = api.annotate(
             logs,
             agent,
             out,
@@ -62,9 +62,9 @@ def export_minari(
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
     truncations; the Q-values and the safety label in the infos)."""
-    from recorders.minari_io import export_minari as run
+    from .. import api
 
-    dataset = run(logs, dataset_id)
+    dataset = api.export_minari(logs, dataset_id)
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
         f"{dataset.total_steps} steps (minari.load_dataset({dataset_id!r}))"
@@ -89,10 +89,10 @@ def import_minari(
     ] = None,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
-    from recorders.minari_io import import_minari as run
+    from .. import api
 
     out = fresh_output_folder(out)
-    imported = run(dataset_id, out, unsafe_when=unsafe_when, agent=agent)
+    imported = api.import_minari(dataset_id, out, unsafe_when=unsafe_when, agent=agent)
     console.print(
         f"wrote {len(imported.files)} log(s) to {out}: {imported.episodes} episodes, "
         f"{imported.unsafe} unsafe; Q-values from {imported.q_from}"

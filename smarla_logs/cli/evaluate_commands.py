@@ -69,19 +69,16 @@ def evaluate(
 
 def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     from .. import api
-    from ..corpus import load_corpus
-    from ..evaluation.comparison import CANDIDATES
-    from ..monitors import check_corpus_fits, load_monitor
 
-    monitor = load_monitor(monitor_file)
-    corpus = load_corpus(logs, allow_mixed_agents=True)
+    monitor = api.load_monitor(monitor_file)
+    corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    train_corpus = load_corpus(train) if train else None
+    train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
-        check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
+        api.check_fits(train_corpus, monitor)
     out = fresh_output_folder(out)
     with progress_bar(shown=train_corpus is not None) as progress:
-        task = progress.add_task("comparing monitors", total=seeds * len(CANDIDATES), note="")
+        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
         evaluated = api.evaluate(
             monitor,
             corpus,
@@ -147,7 +144,7 @@ def select_level(
 def _select_level(
     logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
 ) -> None:
-    from ..corpus import load_corpus
+    from .. import api
 
     if method is LevelMethod.calibrated:
         if test:
@@ -156,7 +153,7 @@ def _select_level(
                 param_hint="'--test'",
             )
         search = run_warning_level_search(
-            load_corpus(logs),
+            api.load_logs(logs),
             features=features.value,
             trees=trees,
             seed=seed,
@@ -173,8 +170,8 @@ def _select_level(
                 "the paper's RQ4 search trains on whole episodes", param_hint="'--train-on'"
             )
         search = run_level_search(
-            load_corpus(logs),
-            load_corpus(test) if test else None,
+            api.load_logs(logs),
+            api.load_logs(test) if test else None,
             features.value,
             trees,
             seed,
@@ -246,12 +243,12 @@ def reproduce(
     import time as time_module
 
     from .. import api
-    from ..evaluation.paper import CASES
 
-    unknown = [c for c in (case or []) if c.lower().replace("-", "") not in CASES]
+    cases = api.paper_cases()
+    unknown = [c for c in (case or []) if c.lower().replace("-", "") not in cases]
     if unknown:
         raise typer.BadParameter(
-            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})",
+            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(cases)})",
             param_hint="'--case'",
         )
     out.mkdir(parents=True, exist_ok=True)

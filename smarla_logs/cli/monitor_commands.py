@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from ..errors import SettingsError
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, SMARLA
 from . import (
     LogPaths,
@@ -210,8 +211,9 @@ def replay_to_folder(
     from .. import api
 
     replayed = api.replay(
-        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
-    )
+        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
+        partitioned=False,
+    )  # fmt: skip
     print_replay(replayed, monitor, corpus, out, threshold)
     return replayed.summary
 
@@ -248,20 +250,19 @@ def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
 
 
 def check_model_options(model: Model, features, trees, train_on) -> None:
-    """SMARLA's settings (None: not given) are refused with the hybrid, naming the option."""
-    if model is not Model.hybrid:
-        return
-    if features is not None:
-        raise typer.BadParameter("the hybrid model has its own features", param_hint="'--features'")
-    if trees is not None:
-        raise typer.BadParameter(
-            "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
-            param_hint="'--trees'",
+    """SMARLA's settings (None: not given) refused with the hybrid, naming the option: the
+    refusal is the settings record's (api.check_model_settings), worded against the option."""
+    from .. import api
+
+    try:
+        api.check_model_settings(
+            model.value, features=_value(features), trees=trees, train_on=_value(train_on)
         )
-    if train_on is not None:
-        raise typer.BadParameter(
-            "the hybrid model chooses its own training rows", param_hint="'--train-on'"
-        )
+    except SettingsError as exc:
+        if exc.setting is None:
+            raise
+        option = "--" + exc.setting.replace("_", "-")
+        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
 
 
 def _value(option):
@@ -288,11 +289,11 @@ def train(
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30%; without --d, choose the level by early warning
     where the monitor's design reads abstract states."""
-    from ..corpus import load_corpus
+    from .. import api
 
     check_model_options(model, features, trees, train_on)
     with backend_opened(backend, jobs, address):
-        corpus = load_corpus(logs)
+        corpus = api.load_logs(logs)
         warn_lost(corpus)
         fit_monitor(
             corpus,
@@ -326,24 +327,22 @@ def replay(
 ) -> None:
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
     --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
-    from ..corpus import load_corpus
-    from ..monitors import load_monitor
-    from ..storage import is_url
+    from .. import api
 
     check_address(backend, address)
-    monitor = load_monitor(monitor_file)
+    monitor = api.load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    if backend is not None or jobs > 1 or is_url(out):
-        if not is_url(out):
-            fresh_output_folder(Path(out))
-        with backend_opened(backend, jobs, address):
+    with backend_opened(backend, jobs, address):
+        if api.replays_by_file(out):
+            if not api.is_url(out):
+                fresh_output_folder(Path(out))
             replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
-        return
-    corpus = load_corpus(logs, allow_mixed_agents=True)
+            return
+    corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
     replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)

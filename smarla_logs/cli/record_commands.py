@@ -10,9 +10,8 @@ import typer
 from rich.table import Table
 
 from .. import jsonout
-from ..atomic import atomic_write_text
 from ..errors import SmarlaError
-from . import LogPaths, app, check_address, console, err_console, progress_bar, shipped_agent
+from . import LogPaths, app, check_address, console, err_console, progress_bar
 from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, AddressOption, Backend
 
 CaseArgument = Annotated[
@@ -93,7 +92,7 @@ def record(
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
-    from recorders.recorder import record as record_episodes
+    from .. import api
 
     check_address(backend, address)
     if resume and overwrite:
@@ -114,7 +113,7 @@ def record(
     if agent is None:
         if env is not None:
             raise typer.BadParameter("--env needs --agent", param_hint="'--agent'")
-        agent = str(shipped_agent(study.name))
+        agent = str(api.shipped_agent(study.name))
     unsafe_count = [0, 0]
     # Started on the first finished episode, so set-up errors print alone, without a bar.
     progress = progress_bar()
@@ -128,12 +127,12 @@ def record(
         progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
 
     try:
-        files = record_episodes(
+        files = api.record(
             study,
             agent,
             episodes,
-            seed,
             out,
+            seed=seed,
             shard_size=shard_size,
             jobs=jobs,
             overwrite=overwrite,
@@ -156,8 +155,7 @@ def record(
 
 
 def _case_from_options(case, env, env_config, unsafe_when, name):
-    from recorders.cases import get_case
-    from recorders.generic import generic_case, parse_env_config
+    from .. import api
 
     if env is None:
         for option, value in (("--env-config", env_config), ("--unsafe-when", unsafe_when)):
@@ -167,12 +165,12 @@ def _case_from_options(case, env, env_config, unsafe_when, name):
             raise typer.BadParameter("--name goes with --env", param_hint="'--name'")
         if case is None:
             raise typer.BadParameter("give a CASE, or --env ENV_ID --unsafe-when RULE")
-        return get_case(case)
+        return api.case(case)
     if case is not None:
         raise typer.BadParameter(f"give a CASE ({case}) or --env, not both", param_hint="'--env'")
     if unsafe_when is None:
         raise typer.BadParameter("--env needs --unsafe-when", param_hint="'--unsafe-when'")
-    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+    return api.env_case(env, unsafe_when, env_config=env_config, name=name)
 
 
 def load_starts(path: Path) -> list[dict]:
@@ -221,12 +219,11 @@ def train_agent(
     ] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
-    from recorders.cases import get_case
-    from recorders.training import train_agent as train
+    from .. import api
 
-    study = get_case(case)
+    study = api.case(case)
     recipe = study.recipe
-    if recipe is None:
+    if recipe is None:  # before the bar: the api would refuse it too
         raise SmarlaError(f"case {study.name!r} has no training recipe; train its agent yourself")
     total = steps or recipe.total_steps
     with progress_bar() as progress:
@@ -240,10 +237,8 @@ def train_agent(
                 f"mean length {screen.mean_length:.1f}",
             )
 
-        report = train(study, total, out, seed=seed, on_screen=on_screen)
-    import dataclasses
-
-    atomic_write_text(out.with_suffix(".json"), jsonout.dumps(dataclasses.asdict(report)))
+        trained = api.train_agent(case, out, steps=total, seed=seed, on_screen=on_screen)
+    report = trained.report
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
@@ -261,7 +256,7 @@ def train_agent(
     console.print(
         f"kept the {report.chosen.steps}-step checkpoint: "
         f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
-        f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})"
+        f"{low:.0%}-{high:.0%} -> {out} (report: {trained.report_file})"
     )
 
 
@@ -303,15 +298,9 @@ def inspect(
     ] = False,
 ) -> None:
     """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage."""
-    from ..corpus import expand_paths, read_columns
+    from .. import api
 
-    files = expand_paths(logs)
-    if not files:
-        raise SmarlaError("no .mcap logs found in the given paths")
-    # --check reads each file itself: the cache would answer for what the file was.
-    summaries = [
-        file_summary(str(path), *read_columns(path, use_cache=not check)) for path in files
-    ]
+    summaries = [file_summary(*read) for read in api.read_logs(logs, check=check)]
     if as_json:
         print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
     else:

@@ -57,11 +57,8 @@ def viz(
     if pictures is not None:
         console.print(f"pictures in {pictures}")
     if screenshot is not None:
-        from ..viz.recording import TIMELINE
-        from ..viz.screenshot import viewer_screenshot
-
         first = shown.views[0]
         step = first.first_alarm[rule.statistic]
-        viewer_screenshot(out, screenshot, TIMELINE, first.length - 1 if step is None else step)
+        api.viewer_screenshot(out, screenshot, first.length - 1 if step is None else step)
         console.print(f"screenshot: {screenshot}")
     console.print(f"wrote {out} (open with: rerun {out})")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import MonitorError
+from ..errors import SettingsError
 
 UNSEEN = -1
 
@@ -16,11 +16,11 @@ UNSEEN = -1
 def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
     """(steps, actions) int64 keys ceil(Q/d)."""
     if not (np.isfinite(d) and d > 0):
-        raise MonitorError(f"abstraction level d must be a finite number > 0, got {d}")
+        raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
     scaled = np.ceil(np.asarray(q_values, dtype=np.float64) / d)
     # Past 2**62 the cast to int64 wraps or saturates and distinct states collapse into one.
     if scaled.size and not np.abs(scaled).max() < 2**62:
-        raise MonitorError(
+        raise SettingsError(
             f"abstraction level d={d:g} is too fine for these Q-values (Q/d overflows the "
             "64-bit abstract-state keys); choose a larger d"
         )

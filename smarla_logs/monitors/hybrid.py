@@ -36,7 +36,7 @@ import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -162,7 +162,7 @@ class BoostedMonitor(Monitor):
         check_trainable(corpus, calibrating)
         if feature_set == HYBRID:
             if d is None and not params.choose:
-                raise MonitorError("the hybrid monitor needs an abstraction level d")
+                raise SettingsError("the hybrid monitor needs an abstraction level d")
             if d is not None:
                 check_level(corpus, d)
             else:  # judged at the middle level of the whole corpus, calibrated or not
@@ -301,7 +301,7 @@ class BoostedMonitor(Monitor):
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
-            raise MonitorError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
+            raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
         check_corpus_fits(corpus, self.info.case, self.info.n_actions)
         p = self.trees.probability(self.step_rows(corpus))
         episode = corpus.step_episode

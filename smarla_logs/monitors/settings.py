@@ -12,7 +12,7 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .calibration import DEFAULT_FALSE_ALARM_RATE
 from .features import KINDS, PRESENCE, TRAIN_ON
 from .step_features import FEATURE_SETS
@@ -29,6 +29,12 @@ DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alar
 SMARLA_CRITERIA = ("upper", "probability", "lower")  # the forest's per-step statistics
 # The API's and the CLI's names of SMARLA's own settings, and their names here.
 SMARLA_ONLY = {"features": "features", "trees": "n_trees", "train_on": "train_on"}
+# Why the hybrid refuses each of them (the CLI shows this against its option).
+HYBRID_CHOOSES = {
+    "features": "the hybrid model has its own features",
+    "trees": "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
+    "train_on": "the hybrid model chooses its own training rows",
+}
 
 
 @dataclass(frozen=True)
@@ -92,18 +98,18 @@ Params = SmarlaParams | HybridParams
 
 def with_settings(kind: type, params: Params | None, settings: dict) -> Params:
     """`params` (or the defaults of `kind`) with `settings` replacing some of them; a setting
-    `kind` does not have is a MonitorError naming it."""
+    `kind` does not have is a SettingsError naming it."""
     known = {f.name for f in fields(kind)}
     unknown = sorted(set(settings) - known)
     if unknown:
-        raise MonitorError(
+        raise SettingsError(
             f"{unknown[0]!r} is not a setting of the {kind.model} model "
             f"(its settings: {', '.join(sorted(known))})"
         )
     if params is None:
         return kind(**settings)
     if not isinstance(params, kind):
-        raise MonitorError(
+        raise SettingsError(
             f"{params!r} is not a {kind.__name__}: the {kind.model} model's settings are "
             "keywords (fit(corpus, d=0.5, ...)) or a settings record"
         )
@@ -119,16 +125,20 @@ def params_for(
     **common,
 ) -> Params:
     """The settings record of `model` from the API's and the CLI's names; None is "not given".
-    SMARLA's own settings given to the hybrid are a MonitorError naming the first."""
+    SMARLA's own settings given to the hybrid are a SettingsError naming the first (its
+    `setting`, and HYBRID_CHOOSES's `reason`): the one place that refuses them."""
     if model not in MODELS:
-        raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
+        raise SettingsError(f"model must be one of {MODELS}, got {model!r}")
     given = {"features": features, "trees": trees, "train_on": train_on}
     if model == HYBRID:
-        named = [f"{name}={value!r}" for name, value in given.items() if value is not None]
+        named = [(name, value) for name, value in given.items() if value is not None]
         if named:
-            raise MonitorError(
-                f"{named[0]} is a setting of the smarla model; the hybrid chooses its own "
-                "features, trees and training rows (leave it out, or use model='smarla')"
+            name, value = named[0]
+            raise SettingsError(
+                f"{name}={value!r} is a setting of the smarla model; the hybrid chooses its own "
+                "features, trees and training rows (leave it out, or use model='smarla')",
+                setting=name,
+                reason=HYBRID_CHOOSES[name],
             )
         return HybridParams(**common)
     forest = {SMARLA_ONLY[name]: value for name, value in given.items() if value is not None}
@@ -137,23 +147,23 @@ def params_for(
 
 def _check_common(params: Params) -> None:
     if params.d is not None and not (_is_number(params.d) and params.d > 0):
-        raise MonitorError(f"abstraction level d must be a finite number > 0, got {params.d}")
+        raise SettingsError(f"abstraction level d must be a finite number > 0, got {params.d}")
     _whole("seed", params.seed, minimum=0)
     if not (_is_number(params.holdout) and 0 <= params.holdout < 1):
-        raise MonitorError(f"holdout must be a share in [0, 1), got {params.holdout!r}")
+        raise SettingsError(f"holdout must be a share in [0, 1), got {params.holdout!r}")
     rate = params.false_alarm_rate
     if rate is not None and not (_is_number(rate) and 0 < rate < 1):
-        raise MonitorError(f"false-alarm rate must be in (0, 1), got {rate}")
+        raise SettingsError(f"false-alarm rate must be in (0, 1), got {rate}")
 
 
 def _one_of(name: str, value, allowed) -> None:
     if value not in allowed:
-        raise MonitorError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
+        raise SettingsError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
 
 
 def _whole(name: str, value, *, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise MonitorError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+        raise SettingsError(f"{name} must be a whole number >= {minimum}, got {value!r}")
 
 
 def _is_number(value) -> bool:

@@ -15,7 +15,7 @@ from sklearn.metrics import classification_report
 
 from ..backends import forest_jobs, joblib_backend
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
 from .base import (
     Monitor,
@@ -78,7 +78,7 @@ class SafetyMonitor(Monitor):
         exceeds the split-conformal threshold (calibration.py). It is not refitted on all
         episodes: the guarantee needs calibration episodes the forest never saw."""
         if params.d is None:
-            raise MonitorError("the smarla monitor needs an abstraction level d")
+            raise SettingsError("the smarla monitor needs an abstraction level d")
         if on_progress is not None:
             on_progress("design", 0, 1, "fitting the forest")
         calibrating = params.false_alarm_rate is not None and params.holdout > 0

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..backends import current
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .base import Monitor, Progress, fit_at_level
 from .settings import HybridParams, Params, SmarlaParams
@@ -96,7 +96,7 @@ def _score_task(corpus: Corpus, level: tuple[Params, str]):
 
 def check_calibrated(params: Params) -> None:
     if params.false_alarm_rate is None or params.holdout <= 0:
-        raise MonitorError(
+        raise SettingsError(
             "choosing a level by early warning needs a false-alarm rate and calibration "
             "episodes (false_alarm_rate and holdout > 0)"
         )
