@@ -343,13 +343,14 @@ def evaluate(
     threshold: float | None = None,
     lag: bool = False,
     train: Logs | None = None,
-    seeds: Sequence[int] = tuple(range(5)),
+    seeds: Sequence[int] | None = None,
     on_fit: Callable[[str, int], None] | None = None,
 ) -> EvaluationResult:
     """The paper's evaluation of a monitor on test logs into `out` (tables, plots, index.md,
     summary.json). threshold=None: alarms by the monitor's own rule; a number: the paper's
     fixed rule. With `train` (the monitor's training logs): the comparison of monitors at the
-    monitor's budget and level too, its section in index.md and summary.json."""
+    monitor's budget and level too, its section in index.md and summary.json (seeds as
+    compare's)."""
     from .evaluation.report import write_report
 
     monitor = _monitor(monitor)
@@ -386,23 +387,26 @@ def compare(
     *,
     d: float | None = None,
     features: str = DEFAULT_FEATURES,
-    seeds: Sequence[int] = tuple(range(5)),
+    seeds: Sequence[int] | None = None,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     on_fit: Callable[[str, int], None] | None = None,
 ) -> dict:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
     `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
-    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted."""
-    from .evaluation.comparison import write_comparison
+    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted.
+    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS)."""
+    from .evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
     return write_comparison(
-        train_corpus, test_corpus, d, features, out, tuple(seeds), false_alarm_rate, on_fit=on_fit
-    )
+        train_corpus, test_corpus, out, d=d, features=features,
+        seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
+        on_fit=on_fit,
+    )  # fmt: skip
 
 
 # -- viz --------------------------------------------------------------------------------------

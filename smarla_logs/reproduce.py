@@ -244,10 +244,10 @@ def reproduce_calibrated(
         return write_comparison(
             train,
             test,
-            d,
-            "presence",
             comparison_dir,
-            seeds,
+            d=d,
+            features="presence",
+            seeds=seeds,
             on_fit=lambda name, seed: runner.log(f"{case}/compare: {name}, seed {seed}"),
         )
 

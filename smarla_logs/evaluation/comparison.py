@@ -8,13 +8,15 @@ only measure. Per seed s the split and the models use seed s, so the spread cove
 Candidates:
 - smarla: the paper's forest over abstract-state presence, trained on whole episodes, at the
   monitor's level d; its score is the upper bound.
-- smarla-prefixes: the same forest trained on prefixes (labels from the episode): up to 32
-  distinct prefixes per episode, drawn uniformly, as the hybrid's rows (every prefix of a
-  2,200-episode corpus of 200-step episodes is ~4 x 10^5 rows and minutes per forest).
-- hybrid: hybrid.py at the same d.
+- smarla-prefixes: the same forest trained on prefixes (labels from the episode): up to
+  PREFIXES_PER_EPISODE distinct prefixes per episode, drawn uniformly, as the hybrid's rows.
+- hybrid: the hybrid at the same d, its design chosen on the same fit episodes.
 - step-classifier: boosted trees on the current Q-vector, t and the Q-gap only.
 - q-threshold: one Q statistic (the Q-gap or max Q, in either direction), the pair chosen by
   recall at the budget on the fit part itself, then calibrated like the others.
+
+Every model is fitted through smarla_logs.monitors' fit_uncalibrated with a settings record;
+this module measures, it builds no model.
 """
 
 from __future__ import annotations
@@ -32,21 +34,21 @@ from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
     DEFAULT_HOLDOUT,
+    PREFIXES_PER_EPISODE,
     STEP,
-    BoostedMonitor,
     HybridParams,
-    SafetyMonitor,
+    SmarlaParams,
     calibrate,
     first_flagged,
+    fit_uncalibrated,
     provisional_level,
     q_statistics,
 )
 from .decisions import decision_row
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
-DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the api's default too
 AUC_POINTS = 40  # steps t at which the per-step ROC AUC is measured
-PREFIXES_PER_EPISODE = 32  # smarla-prefixes' training rows per episode, as the hybrid's
 
 
 @dataclass
@@ -58,38 +60,37 @@ class Scorer:
     importance: dict[str, float] | None = None  # the boosted models' share of split gain
 
 
-def fit_candidate(name: str, fit: Corpus, d: float, features: str, seed: int, rate: float):
-    if name in ("smarla", "smarla-prefixes"):
-        train_on = "episodes" if name == "smarla" else "prefixes"
-        monitor = SafetyMonitor.fit(
-            fit,
-            d=d,
-            features=features,
-            seed=seed,
-            holdout=0,
-            train_on=train_on,
-            false_alarm_rate=None,
+def candidate_settings(name: str, *, d: float, features: str, seed: int, rate: float):
+    """The settings record each model candidate is fitted with (None: q-threshold's, no model)."""
+    if name == "smarla":
+        return SmarlaParams(d=d, features=features, seed=seed, train_on="episodes")
+    if name == "smarla-prefixes":
+        return SmarlaParams(
+            d=d, features=features, seed=seed, train_on="prefixes",
             prefixes_per_episode=PREFIXES_PER_EPISODE,
-        )
-        return Scorer(lambda c: monitor.risk_curves(c).up, f"d={d:.4g}, {features}")
+        )  # fmt: skip
     if name == "hybrid":  # its design, chosen on the same fit episodes, and its model
-        params = HybridParams(d=d, seed=seed, false_alarm_rate=rate)
-        monitor, statistic = BoostedMonitor.fit_design(fit, params)
-        return Scorer(
-            lambda c: monitor.risk_curves(c).value(statistic),
-            f"{monitor.design}, rule on {statistic}",
-            monitor.info.feature_importance,
-        )
+        return HybridParams(d=d, seed=seed, false_alarm_rate=rate)
     if name == "step-classifier":
-        monitor = BoostedMonitor.fit(fit, feature_set=STEP, seed=seed, false_alarm_rate=None)
-        return Scorer(
-            lambda c: monitor.risk_curves(c).p,
-            "Q-vector, t, Q-gap",
-            monitor.info.feature_importance,
-        )
+        return HybridParams(feature_set=STEP, seed=seed)
     if name == "q-threshold":
-        return _fit_q_threshold(fit, rate)
+        return None
     raise ValueError(f"unknown candidate {name!r}")
+
+
+def fit_candidate(name: str, fit: Corpus, *, d: float, features: str, seed: int, rate: float):
+    params = candidate_settings(name, d=d, features=features, seed=seed, rate=rate)
+    if params is None:
+        return _fit_q_threshold(fit, rate)
+    monitor, statistic = fit_uncalibrated(fit, params)
+    if name.startswith("smarla"):
+        detail = f"d={d:.4g}, {features}"
+    elif name == "hybrid":
+        detail = f"{monitor.design}, rule on {statistic}"
+    else:
+        detail = "Q-vector, t, Q-gap"
+    importance = monitor.info.feature_importance or None
+    return Scorer(lambda c: monitor.risk_curves(c).value(statistic), detail, importance)
 
 
 def _fit_q_threshold(fit: Corpus, rate: float) -> Scorer:
@@ -127,6 +128,7 @@ def compare(
     train: Corpus,
     test: Corpus,
     d: float,
+    *,
     features: str = DEFAULT_FEATURES,
     seeds=DEFAULT_SEEDS,
     rate: float = DEFAULT_FALSE_ALARM_RATE,
@@ -144,7 +146,7 @@ def compare(
         for name in candidates:
             if on_fit:
                 on_fit(name, seed)
-            scorer = fit_candidate(name, fit, d, features, seed, rate)
+            scorer = fit_candidate(name, fit, d=d, features=features, seed=seed, rate=rate)
             for feature, share in (scorer.importance or {}).items():
                 gains.append({"candidate": name, "seed": seed, "feature": feature, "gain": share})
             rule = calibrate(
@@ -249,9 +251,10 @@ def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
 def write_comparison(
     train: Corpus,
     test: Corpus,
-    d: float | None,
-    features: str,
     out,
+    *,
+    d: float | None,
+    features: str = DEFAULT_FEATURES,
     seeds=DEFAULT_SEEDS,
     rate: float = DEFAULT_FALSE_ALARM_RATE,
     on_fit: Callable[[str, int], None] | None = None,
@@ -267,7 +270,9 @@ def write_comparison(
         level = f"at d={d:.4g}, the middle of the level search's range (the monitor has no level)"
     else:
         level = f"at the monitor's level d={d:.4g}"
-    rows, aucs, gains = compare(train, test, d, features, seeds, rate, on_fit=on_fit)
+    rows, aucs, gains = compare(
+        train, test, d, features=features, seeds=seeds, rate=rate, on_fit=on_fit
+    )
     save_with(out / "comparison.csv", lambda path: rows.to_csv(path, index=False))
     save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
     save_with(out / "comparison_gain.csv", lambda path: gains.to_csv(path, index=False))

@@ -7,7 +7,8 @@ Other packages import these names from here, never the submodules:
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
 - their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
 - fitting: fit (the one default policy: design first, the level only for a design that
-  reads abstract states), the level searches (search_warning_levels, search_levels);
+  reads abstract states), fit_at_level, fit_uncalibrated (for a measurement that calibrates
+  its own rule), the level searches (search_warning_levels, search_levels);
 - the alarm rule: AlarmRule, calibrate, rule_warnings; per-step curves for reports.
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
@@ -51,8 +52,10 @@ _HOME = {
     "DEFAULT_SEED": "settings",
     "DEFAULT_TRAIN_ON": "settings",
     "DEFAULT_TREES": "settings",
+    "PREFIXES_PER_EPISODE": "settings",
     # fitting
     "fit": "fit_policy",
+    "fit_uncalibrated": "fit_policy",
     "search_warning_levels": "warning_level_search",
     "WarningLevelSearch": "warning_level_search",
     "WarningTrial": "warning_level_search",

@@ -20,7 +20,7 @@ import numpy as np
 from .. import __version__
 from ..backends import current
 from ..corpus import Corpus, local_copy
-from ..errors import MonitorError
+from ..errors import MonitorError, SettingsError
 from .abstraction import QIrrelevanceAbstraction, count_states
 from .calibration import AlarmRule, calibrate
 from .forest import LayoutError
@@ -133,6 +133,19 @@ class Monitor(ABC):
     @abstractmethod
     def _fit(cls, corpus: Corpus, params: Params, on_progress: Progress | None) -> Monitor: ...
 
+    @classmethod
+    @abstractmethod
+    def fit_uncalibrated(
+        cls, corpus: Corpus, params: Params, *, on_progress: Progress | None = None
+    ) -> tuple[Monitor, str]:
+        """The model fitted on every episode of `corpus`, no rule calibrated (the caller
+        calibrates its own, as the comparison does), and the statistic its rule would read."""
+
+    def _fitted_with(self, params: Params) -> Monitor:
+        """Records the settings it was fitted with (a fit's last step); returns it."""
+        self._params = params
+        return self
+
     @property
     def params(self) -> Params:
         return self._params if self._params is not None else self._params_of_file()
@@ -166,6 +179,9 @@ class Monitor(ABC):
     def save(self, path: str | Path) -> None:
         n_features, extra, arrays = self._contents()
         header = {"format": MONITOR_FORMAT, "info": asdict(self.info), "n_features": n_features}
+        # The settings whole (holdout, refit, choose... that info does not hold): a loaded
+        # monitor's params are the ones it was fitted with, not rebuilt from info.
+        header["params"] = asdict(self.params)
         write_monitor(path, header | extra, arrays)
 
     @abstractmethod
@@ -239,13 +255,23 @@ def load_monitor(path: str | Path) -> Monitor:
             raise MonitorError(f"{path}: unknown monitor model {model!r}")
         loaded = kind.from_file(header, arrays)
         loaded.rule  # noqa: B018 - validates the alarm rule now, not at its first use
+        if "params" in header:  # files written before the record held them rebuild them
+            loaded._fitted_with(_saved_params(kind, header["params"]))
         return loaded
     except MonitorError:
         raise
+    except SettingsError as exc:
+        raise MonitorError(f"{path}: malformed monitor file (its settings: {exc})") from None
     except LayoutError as exc:
         raise MonitorError(f"{path}: {exc} ({version_note(header)})") from None
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+
+
+def _saved_params(kind: type[Monitor], record) -> Params:
+    if not isinstance(record, dict):
+        raise TypeError("the settings record is not an object")
+    return kind.Params(**record)  # an unknown or missing name is a TypeError
 
 
 def check_corpus_fits(

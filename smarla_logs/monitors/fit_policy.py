@@ -3,7 +3,8 @@
 The hybrid chooses among its designs on the fit episodes; only a design that reads abstract
 states, with no d given, searches the level (starting from the level it was judged at, fitted
 once). SMARLA always reads abstract states: its level is searched when not given. Every other
-fit (the API's, the comparison's, the reproduction's) goes through `fit`.
+fit (the API's, the reproduction's) goes through `fit`; a measurement that calibrates its own
+rule (the comparison) fits through `fit_uncalibrated`.
 """
 
 from __future__ import annotations
@@ -45,3 +46,11 @@ def fit(
         corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
     )
     return search.monitor, search
+
+
+def fit_uncalibrated(
+    corpus: Corpus, params: Params, *, on_progress: Progress | None = None
+) -> tuple[Monitor, str]:
+    """The model `params` are for, fitted on every episode of `corpus` with no rule calibrated
+    (the hybrid's design chosen on them), and the statistic its rule would read."""
+    return model_class(params.model).fit_uncalibrated(corpus, params, on_progress=on_progress)

@@ -63,7 +63,8 @@ from .calibration import (
     episode_maxima,
     share_left,
 )
-from .settings import HybridParams
+from .settings import PREFIXES_PER_EPISODE, HybridParams
+from .settings import calibrating as is_calibrating
 from .step_features import (
     FEATURE_SETS,
     HYBRID,
@@ -75,7 +76,7 @@ from .step_features import (
     step_features,
 )
 
-ROWS_PER_EPISODE = 32  # prefixes sampled per training episode (all of a shorter one)
+ROWS_PER_EPISODE = PREFIXES_PER_EPISODE  # sampled per training episode (all of a shorter one)
 RISK_FOLDS = 5
 BOOSTING = {
     "max_iter": 200,  # at most: _boost keeps the rounds that help on held-out episodes
@@ -158,24 +159,23 @@ class BoostedMonitor(Monitor):
         `provisional_level`; a monitor that then uses abstract states is at that level, for
         the caller's level search to start from."""
         feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
-        calibrating = rate is not None and params.holdout > 0
+        calibrating = is_calibrating(params)
         check_trainable(corpus, calibrating)
         if feature_set == HYBRID:
-            if d is None and not params.choose:
+            if d is None and not params.chooses:
                 raise SettingsError("the hybrid monitor needs an abstraction level d")
             if d is not None:
                 check_level(corpus, d)
             else:  # judged at the middle level of the whole corpus, calibrated or not
                 d = provisional_level(corpus)
         if not calibrating:
-            model = cls._fit_on(corpus, d, feature_set, params.seed)
-            model._params = params
-            return model
+            design = Design(feature_set, STATISTIC)
+            return cls._fit_model(corpus, d, design, params.seed)[0]._fitted_with(params)
         fit_part, calibration = corpus.split(params.holdout, params.seed)
-        model, statistic = cls.fit_design(
+        model, statistic = cls.fit_uncalibrated(
             corpus.subset(fit_part), replace(params, d=d), on_progress=on_progress
         )
-        model._params = params
+        model._fitted_with(params)
         model._calibrated(corpus.subset(calibration), statistic, rate)
         model.info = replace(
             model.info,
@@ -188,7 +188,7 @@ class BoostedMonitor(Monitor):
         return model
 
     @classmethod
-    def fit_design(
+    def fit_uncalibrated(
         cls, fitting: Corpus, params: HybridParams, *, on_progress: Progress | None = None
     ) -> tuple[BoostedMonitor, str]:
         """The model fitted on `fitting` (every episode of it) and the statistic its rule will
@@ -196,9 +196,10 @@ class BoostedMonitor(Monitor):
         own P. No rule is calibrated."""
         report = on_progress or _no_progress
         d, seed = params.d, params.seed
-        if params.feature_set != HYBRID or not params.choose:
+        if not params.chooses:
             report("design", 0, 1, "fitting the model")
-            return cls._fit_on(fitting, d, params.feature_set, seed), STATISTIC
+            design = Design(params.feature_set, STATISTIC)
+            return cls._fit_model(fitting, d, design, seed)[0], STATISTIC
         rate = params.false_alarm_rate
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
         design, combination = choose_design(fitting, d, seed, rate, report, step_rows)
@@ -214,18 +215,6 @@ class BoostedMonitor(Monitor):
         )
         model.combination = combination
         return model, design.statistic
-
-    @classmethod
-    def _fit_on(
-        cls,
-        corpus: Corpus,
-        d: float | None,
-        feature_set: str,
-        seed: int,
-        rows: np.ndarray | None = None,
-    ) -> BoostedMonitor:
-        """The model on `corpus` (step rows may be given, computed once for many fits)."""
-        return cls._fit_model(corpus, d, Design(feature_set, STATISTIC), seed, rows)[0]
 
     @classmethod
     def _fit_model(
@@ -253,27 +242,11 @@ class BoostedMonitor(Monitor):
         if design.every_step:
             fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
         else:
-            fitted = cls._fit_sampled(corpus, rows, rng, seed, refit)
+            fitted = _fit_sampled(corpus, rows, rng, seed, refit)
         info = cls._info(corpus, d, feature_set, seed, fitted)
-        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=False)
+        choose = False if feature_set == HYBRID else None  # the model alone, no design choice
+        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=choose)
         return cls(fitted.trees, info, abstraction, risk, params=params), fitted
-
-    @staticmethod
-    def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
-        """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
-        picked = _sample_prefixes(corpus.offsets, rng)
-        episode = corpus.step_episode[picked]
-        labels = corpus.unsafe[episode]
-        # Every step of every episode counts once (a sampled row stands for length/k steps),
-        # so at each t the classes weigh what the episodes still running at t weigh. Giving
-        # each episode one unit instead would overweight the early steps of short (unsafe)
-        # episodes, and every episode's start would look risky. Classes are balanced overall.
-        lengths = corpus.lengths[episode]
-        sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
-        steps = lengths / sampled
-        unsafe_steps = steps[labels].sum() / steps.sum()
-        weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
-        return _boost(rows[picked], labels, weights, episode, corpus, seed, refit)
 
     @staticmethod
     def _info(corpus: Corpus, d: float | None, feature_set: str, seed: int, fitted) -> MonitorInfo:
@@ -577,6 +550,23 @@ def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
     starts, lengths = offsets[:-1][episodes], np.diff(offsets)[episodes]
     within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
     return np.repeat(starts, lengths) + within
+
+
+def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
+    """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
+    picked = _sample_prefixes(corpus.offsets, rng)
+    episode = corpus.step_episode[picked]
+    labels = corpus.unsafe[episode]
+    # Every step of every episode counts once (a sampled row stands for length/k steps),
+    # so at each t the classes weigh what the episodes still running at t weigh. Giving
+    # each episode one unit instead would overweight the early steps of short (unsafe)
+    # episodes, and every episode's start would look risky. Classes are balanced overall.
+    lengths = corpus.lengths[episode]
+    sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
+    steps = lengths / sampled
+    unsafe_steps = steps[labels].sum() / steps.sum()
+    weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
+    return _boost(rows[picked], labels, weights, episode, corpus, seed, refit)
 
 
 def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: bool = True):

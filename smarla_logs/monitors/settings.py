@@ -26,6 +26,9 @@ DEFAULT_TREES = 100
 DEFAULT_TRAIN_ON = "episodes"
 DEFAULT_SEED = 0
 DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alarm rule
+# Training rows per episode where a fit samples prefixes: the boosted model's always, SMARLA's
+# comparison candidate on prefixes (every prefix of 2,200 200-step episodes is ~4 x 10^5 rows).
+PREFIXES_PER_EPISODE = 32
 SMARLA_CRITERIA = ("upper", "probability", "lower")  # the forest's per-step statistics
 # The API's and the CLI's names of SMARLA's own settings, and their names here.
 SMARLA_ONLY = {"features": "features", "trees": "n_trees", "train_on": "train_on"}
@@ -43,11 +46,12 @@ class SmarlaParams:
 
     With a false-alarm rate (the default) the `holdout` share of episodes calibrates the rule on
     `statistic`; with false_alarm_rate=None (the paper) the forest is refitted on every episode
-    (refit=False keeps the split's, as the paper's level search needs) and alarms at the fixed
-    `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule.
-    prefixes_per_episode (train_on="prefixes"): at most this many of each episode's distinct
-    prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
-    fills it in; a fit needs one)."""
+    (refit=False keeps the split's, as the paper's level search needs; None: refit) and alarms
+    at the fixed `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule. refit
+    given while calibrating is an error: a calibrated forest is never refitted (its calibration
+    episodes must stay unseen). prefixes_per_episode (train_on="prefixes" only, else an error):
+    at most this many of each episode's distinct prefixes, drawn uniformly (all of them when
+    None). d=None: no level yet (a level search fills it in; a fit needs one)."""
 
     d: float | None = None
     features: str = DEFAULT_FEATURES
@@ -58,7 +62,7 @@ class SmarlaParams:
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
     statistic: str = "upper"
     prefixes_per_episode: int | None = None
-    refit: bool = True
+    refit: bool | None = None
 
     model = SMARLA
 
@@ -70,6 +74,19 @@ class SmarlaParams:
         _whole("trees", self.n_trees, minimum=1)
         if self.prefixes_per_episode is not None:
             _whole("prefixes_per_episode", self.prefixes_per_episode, minimum=1)
+            if self.train_on != "prefixes":
+                raise SettingsError(
+                    f"prefixes_per_episode={self.prefixes_per_episode!r} samples training "
+                    f"prefixes: it goes with train_on='prefixes', not {self.train_on!r}",
+                    setting="prefixes_per_episode",
+                )
+        if self.refit is not None and calibrating(self):
+            raise SettingsError(
+                f"refit={self.refit!r} is for the fixed rule (false_alarm_rate=None or "
+                "holdout=0): a calibrated forest is never refitted, its calibration episodes "
+                "must stay unseen",
+                setting="refit",
+            )
 
 
 @dataclass(frozen=True)
@@ -77,23 +94,40 @@ class HybridParams:
     """The boosted monitor's fit. feature_set "hybrid" (the default) chooses its design on the
     fit episodes (choose=False keeps the model's own P, as the level search compares levels
     by); "step" is the per-step classifier baseline. d=None: a design that reads abstract
-    states is judged at the provisional level. Split and rule as SmarlaParams."""
+    states is judged at the provisional level. choose goes with the hybrid feature set only
+    (None: choose); given with "step", an error. Split and rule as SmarlaParams."""
 
     d: float | None = None
     feature_set: str = HYBRID_FEATURES
     seed: int = DEFAULT_SEED
     holdout: float = DEFAULT_HOLDOUT
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
-    choose: bool = True
+    choose: bool | None = None
 
     model = HYBRID
 
     def __post_init__(self) -> None:
         _check_common(self)
         _one_of("feature set", self.feature_set, FEATURE_SETS)
+        if self.choose is not None and self.feature_set != HYBRID_FEATURES:
+            raise SettingsError(
+                f"choose={self.choose!r} chooses among the hybrid's designs: the "
+                f"{self.feature_set!r} feature set has one",
+                setting="choose",
+            )
+
+    @property
+    def chooses(self) -> bool:
+        """Whether the fit chooses its design on the fit episodes."""
+        return self.feature_set == HYBRID_FEATURES and self.choose is not False
 
 
 Params = SmarlaParams | HybridParams
+
+
+def calibrating(params: Params) -> bool:
+    """Whether a fit with `params` calibrates its rule on held-out episodes."""
+    return params.false_alarm_rate is not None and params.holdout > 0
 
 
 def with_settings(kind: type, params: Params | None, settings: dict) -> Params:

@@ -33,6 +33,7 @@ from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SmarlaParams
+from .settings import calibrating as is_calibrating
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
@@ -81,7 +82,7 @@ class SafetyMonitor(Monitor):
             raise SettingsError("the smarla monitor needs an abstraction level d")
         if on_progress is not None:
             on_progress("design", 0, 1, "fitting the forest")
-        calibrating = params.false_alarm_rate is not None and params.holdout > 0
+        calibrating = is_calibrating(params)
         can_split = check_trainable(corpus, calibrating)
         check_level(corpus, params.d)
         if not (params.holdout > 0 and can_split):
@@ -99,7 +100,7 @@ class SafetyMonitor(Monitor):
         )
         report["n_train"], report["n_test"] = len(train), len(test)
         report["test_episodes"] = [int(i) for i in test]
-        if calibrating or not params.refit:
+        if calibrating or params.refit is False:
             model.info = replace(model.info, holdout_report=report)
             if calibrating:
                 model._calibrated(held_out, params.statistic, params.false_alarm_rate)
@@ -107,6 +108,14 @@ class SafetyMonitor(Monitor):
         monitor = cls._fit_on(corpus, params)
         monitor.info = replace(monitor.info, holdout_report=report)
         return monitor
+
+    @classmethod
+    def fit_uncalibrated(
+        cls, corpus: Corpus, params: SmarlaParams, *, on_progress: Progress | None = None
+    ) -> tuple[SafetyMonitor, str]:
+        """The forest on every episode (holdout 0, the fixed rule) and its `statistic`."""
+        everything = replace(params, holdout=0, false_alarm_rate=None)
+        return cls._fit(corpus, everything, on_progress), params.statistic
 
     @property
     def n_states(self) -> int:

@@ -83,7 +83,7 @@ def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
 
 def score_level(corpus: Corpus, params: Params, stage: str) -> tuple[WarningTrial, Monitor]:
     """(the trial at level params.d, its fitted monitor): the model alone, no design choice."""
-    if isinstance(params, HybridParams):
+    if isinstance(params, HybridParams) and params.chooses:
         params = replace(params, choose=False)
     monitor = fit_at_level(corpus, params)
     return trial_of(monitor, params.d, stage), monitor
