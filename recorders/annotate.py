@@ -20,7 +20,7 @@ from smarla_logs.atomic import save_with
 from smarla_logs.corpus import expand_paths, read_columns
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata
-from smarla_logs.logformat.scene import read_scenes
+from smarla_logs.logformat.scene_reader import read_scenes
 
 from .agents import QAgent, file_sha256, load_agent
 from .recorder import library_versions

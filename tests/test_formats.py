@@ -120,7 +120,7 @@ def test_a_log_newer_than_the_reader_is_one_line_naming_both_versions(tmp_path) 
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_cut_log_keeps_the_scene_of_its_complete_episodes(version, tmp_path) -> None:
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     cut = tmp_path / "cut.mcap"
     data = log(version, "highway").read_bytes()

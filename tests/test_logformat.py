@@ -99,7 +99,7 @@ def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) ->
     from synthetic import metadata
 
     from smarla_logs.logformat import LogWriter
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
     from smarla_logs.logformat.schema import TOPIC_SCENE_FRAMES
 
     static = SceneFrame(view=(-1.0, 1.0, 0.0, 2.0), equal_aspect=True)
@@ -127,7 +127,7 @@ def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) ->
 
 
 def test_format_1_1_scene_messages_per_step_still_read() -> None:
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     shipped = sorted((Path(__file__).parents[1] / "sample_logs" / "highway" / "test").glob("*"))
     meta, columns, _ = read_log(shipped[0])
@@ -193,7 +193,7 @@ def test_scenes_drawn_from_states_equal_scenes_drawn_step_by_step(tmp_path: Path
     from synthetic import metadata
 
     from smarla_logs.logformat import LogWriter
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     paths = {route: tmp_path / f"{route}.mcap" for route in ("steps", "states")}
     for route, path in paths.items():

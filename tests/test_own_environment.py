@@ -89,7 +89,7 @@ def three_routes(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.mark.slow
 def test_the_three_routes_log_the_same_episodes(three_routes) -> None:
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     assert_same_episodes(three_routes["generic"], three_routes["plugin"])
     assert_same_episodes(three_routes["plugin"], three_routes["wrapper"])
@@ -312,7 +312,7 @@ def test_the_wrapper_keeps_an_abandoned_episode_and_starts_from_a_state(tmp_path
 def test_scenes_can_be_left_out(tmp_path) -> None:
     from recorders.agents import CallableAgent
     from recorders.recorder import record
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     case, plugin = acrobot_case()
     (with_scene,) = record(case, CallableAgent(plugin.q_values), 2, 0, tmp_path / "a")

@@ -165,7 +165,7 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
 
 def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
     from recorders.recorder import record
-    from smarla_logs.logformat.scene import read_scenes
+    from smarla_logs.logformat.scene_reader import read_scenes
 
     agent = Path(__file__).resolve().parents[1] / "recorders" / "shipped_agents" / "highway.zip"
     (path,) = record("highway", agent, 3, 0, tmp_path)

@@ -5,7 +5,8 @@
 Runs `smarla train` and `smarla replay` (the installed CLI of whatever code PYTHONPATH points
 at) for a few small fits and writes OUT.json: per fit, the sha256 of the monitor file's content
 (its JSON header and every array; the .npz's own bytes carry zip timestamps, so they are not
-compared) and the header itself, so that a difference names its field; per replay, the sha256
+compared), the arrays' sha256 alone, and the header itself, so that a difference names its
+field; per replay, the sha256
 of decisions.csv's episode_id and alarm columns and of risk.parquet's p column (P). Two runs (say
 before and after a refactor) are compared with `diff` or `python tools/same_behaviour.py
 --compare A.json B.json`.
@@ -56,12 +57,14 @@ def monitor_digest(path: Path) -> dict:
     header = json.loads(str(arrays.pop("header")))
     for name in RUN_FIELDS:
         header.pop(name, None)
-    parts = [json.dumps(header, sort_keys=True).encode()]
+    parts = []
     for name in sorted(arrays):
         array = arrays[name]
         fields = [array[f] for f in array.dtype.names] if array.dtype.names else [array]
         parts += [name.encode()] + [np.ascontiguousarray(f).tobytes() for f in fields]
-    return {"sha256": digest(*parts), "header": header}
+    arrays_sha256 = digest(*parts)
+    whole = digest(json.dumps(header, sort_keys=True).encode(), arrays_sha256.encode())
+    return {"sha256": whole, "arrays_sha256": arrays_sha256, "header": header}
 
 
 def replay_digest(folder: Path) -> dict:
@@ -97,9 +100,9 @@ def compare(before: dict, after: dict) -> list[str]:
         a, b = before[name], after[name]
         if a["replay"] != b["replay"]:
             lines.append(f"{name}: replay differs")
-        if a["monitor"]["sha256"] != b["monitor"]["sha256"]:
-            lines += _header_changes(name, a["monitor"]["header"], b["monitor"]["header"])
-            lines.append(f"{name}: monitor content differs")
+        if a["monitor"]["arrays_sha256"] != b["monitor"]["arrays_sha256"]:
+            lines.append(f"{name}: the monitor's arrays differ")
+        lines += _header_changes(name, a["monitor"]["header"], b["monitor"]["header"])
     return lines
 
 

@@ -14,204 +14,31 @@ holds it to that.
 
 from __future__ import annotations
 
-import contextlib
 import os
-import re
 import sys
-from pathlib import Path
-from typing import Annotated
 
-import typer
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Column
-
-from .. import __version__
 from ..errors import SmarlaError
-
-EXIT_PROJECT_ERROR = 1
-EXIT_BUG = 70
-EXIT_INTERRUPTED = 130
-BUG_REPORT = "the smarla-logs issue tracker"
-
-app = typer.Typer(
-    add_completion=False,
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    help="Record RL episodes to MCAP and monitor them with SMARLA.",
+from .common import (
+    BUG_REPORT,
+    EXIT_BUG,
+    EXIT_INTERRUPTED,
+    EXIT_PROJECT_ERROR,
+    _debug,
+    app,
+    console,
+    err_console,
+    recording_extra_modules,
 )
-# markup=False: paths and messages are printed literally ("[bold]" in a folder name stays).
-console = Console(markup=False, highlight=False)
-err_console = Console(stderr=True, markup=False, highlight=False)
 
-LogPaths = Annotated[
-    list[str],
-    typer.Argument(help="MCAP log files or folders of them, or URLs (s3://, gs://, file://)"),
+__all__ = [
+    "EXIT_BUG",
+    "EXIT_INTERRUPTED",
+    "EXIT_PROJECT_ERROR",
+    "app",
+    "console",
+    "err_console",
+    "main",
 ]
-_debug = {"on": False}  # set per run by main() and --debug
-
-
-def _show_version(value: bool) -> None:
-    if value:
-        print(f"smarla {__version__}")
-        raise typer.Exit()
-
-
-@app.callback()
-def _global_options(
-    debug: Annotated[
-        bool, typer.Option("--debug", help="show the traceback of an unexpected error")
-    ] = False,
-    version: Annotated[
-        bool,
-        typer.Option("--version", callback=_show_version, is_eager=True, help="print the version"),
-    ] = False,
-) -> None:
-    if debug:
-        _debug["on"] = True
-
-
-def progress_bar(shown: bool = True) -> Progress:
-    return Progress(
-        TextColumn("{task.description}", markup=False),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[note]}", markup=False),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=False,
-        disable=not shown,
-    )
-
-
-def fit_progress_bar(quiet: bool = False) -> Progress:
-    """A fit's progress: its phase and step ("design 3 of 10", "level 4 of 9"), the time so
-    far and an estimate of the time left, then what it is doing (cut short first on a
-    narrow terminal); nothing with `quiet`."""
-    fixed = {"no_wrap": True}
-    return Progress(
-        TextColumn("{task.description}", markup=False, table_column=Column(**fixed)),
-        BarColumn(bar_width=12),
-        TimeElapsedColumn(table_column=Column(**fixed)),
-        TextColumn("elapsed, about", table_column=Column(**fixed)),
-        TimeRemainingColumn(table_column=Column(**fixed)),
-        TextColumn(
-            "left: {task.fields[note]}",
-            markup=False,
-            table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1),
-        ),
-        console=err_console,
-        transient=False,
-        disable=quiet,
-        expand=True,
-    )
-
-
-def fit_progress_updater(progress: Progress):
-    """The on_progress callback of a fit (api.fit) drawing on `progress`: one bar per phase."""
-    bars: dict[str, int] = {}
-
-    def update(phase: str, done: int, total: int, doing: str) -> None:
-        if phase not in bars:
-            for bar in bars.values():  # the phase before is over
-                progress.update(bar, completed=progress.tasks[bar].total)
-            bars[phase] = progress.add_task("", total=total, note="")
-        step = min(done + 1, total)
-        progress.update(
-            bars[phase],
-            completed=done,
-            total=total,
-            description=f"{phase} {step} of {total}",
-            note=doing,
-        )
-
-    return update
-
-
-def complete_bars(progress: Progress) -> None:
-    """Every bar full: the work they followed is done (the last report came before its
-    last unit)."""
-    for task in progress.tasks:
-        if task.total is not None:
-            progress.update(task.id, completed=task.total)
-
-
-def warn_lost(corpus) -> None:
-    warn_lost_episodes(corpus.lost())
-
-
-def warn_lost_episodes(lost: list) -> None:
-    """One line for the incomplete episodes skipped, (file, LostEpisode) each."""
-    if lost:
-        path, first = lost[0]
-        which = "(id unknown)" if first.episode_id is None else first.episode_id
-        err_console.print(
-            f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
-            f"{path}: episode {which} ({first.reason})"
-        )
-
-
-def check_address(backend, address: str | None) -> None:
-    if address is not None and (backend is None or backend.value != "ray"):
-        raise typer.BadParameter("--address needs --backend ray", param_hint="'--address'")
-
-
-@contextlib.contextmanager
-def backend_opened(backend, jobs: int, address: str | None):
-    """The --backend/--jobs/--address of a command, open while it runs."""
-    from .. import api
-
-    check_address(backend, address)
-    name = None if backend is None else backend.value
-    with api.open_backend(name, jobs, address) as opened_backend:
-        yield opened_backend
-
-
-def fresh_output_folder(out: Path) -> Path:
-    """An output folder that may exist (its files are replaced) but must not be a file; it is
-    locked for this run, so a second run into it is refused rather than mixed in."""
-    if out.exists() and not out.is_dir():
-        raise SmarlaError(f"{out}: exists and is not a folder; give a folder for --out")
-    from .. import api
-
-    api.lock_output_folder(out)
-    return out
-
-
-def output_file(out: Path) -> Path:
-    """A file to (re)write: not a folder, and its folder can be made."""
-    if out.is_dir():
-        raise SmarlaError(f"{out}: is a folder; give a file name for --out")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise SmarlaError(f"{out}: {parent} exists and is not a folder")
-            break
-    return out
-
-
-def recording_extra_modules() -> set[str]:
-    """Import names of what `pip install -e ".[record]"` adds (the analyser runs without it),
-    from the installed package's own requirements."""
-    from importlib import metadata
-
-    try:
-        requirements = metadata.requires("smarla-logs") or []
-    except metadata.PackageNotFoundError:
-        return set()
-    names = set()
-    for requirement in requirements:
-        if 'extra == "record"' in requirement:
-            name = re.split(r"[<>=!~ ;\[]", requirement, maxsplit=1)[0]
-            names.add(name.replace("-", "_").lower())
-    return names
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, fresh_output_folder, progress_bar
+from .common import LogPaths, app, console, fresh_output_folder, progress_bar
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")

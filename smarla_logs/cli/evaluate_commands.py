@@ -10,7 +10,7 @@ from rich.table import Table
 
 from .. import jsonout
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, SMARLA
-from . import (
+from .common import (
     LogPaths,
     app,
     backend_opened,

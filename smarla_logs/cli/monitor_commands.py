@@ -11,7 +11,7 @@ from rich.table import Table
 
 from ..errors import SettingsError
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, SMARLA
-from . import (
+from .common import (
     LogPaths,
     app,
     backend_opened,

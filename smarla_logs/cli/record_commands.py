@@ -11,7 +11,7 @@ from rich.table import Table
 
 from .. import jsonout
 from ..errors import SmarlaError
-from . import LogPaths, app, check_address, console, err_console, progress_bar
+from .common import LogPaths, app, check_address, console, err_console, progress_bar
 from .options import MAX_FOREST_SEED, MAX_RECORD_SEED, AddressOption, Backend
 
 CaseArgument = Annotated[

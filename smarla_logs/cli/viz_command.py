@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, fresh_output_folder, output_file
+from .common import LogPaths, app, console, fresh_output_folder, output_file
 from .options import FixedThresholdOption
 
 

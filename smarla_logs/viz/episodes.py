@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..corpus import Corpus, local_copy
-from ..logformat.scene import SceneFrame, frames_of_states, read_scenes
+from ..logformat.scene import SceneFrame, frames_of_states
+from ..logformat.scene_reader import read_scenes
 from ..monitors import CRITERIA, AlarmRule, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 

@@ -1,0 +1,151 @@
+"""The layout holds: no import cycle, the CLI on the api, evaluation on monitors' surface.
+
+Every module under smarla_logs/ and recorders/ is parsed (never imported) and each of its
+imports becomes an edge, module-level and function-level alike, relative ones resolved:
+`from .x import y` is an edge to x.y where that is a module, else to x. Left out, on purpose:
+imports under `if TYPE_CHECKING:` (never run), imports by name at run time (import_module: the
+registry's and the lazy surfaces' way to stay out of cycles), and the implicit import of a
+module's parent packages (a package's __init__ is an edge only where it is named).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("smarla_logs", "recorders")
+# What smarla_logs/cli may import of the project besides its own modules: the api, the package
+# (its version), the error hierarchy it turns into exit codes, the JSON it prints, and from
+# smarla_logs.monitors the settings' names its option types need (upper-case constants).
+CLI_MAY_IMPORT = {"smarla_logs", "smarla_logs.api", "smarla_logs.errors", "smarla_logs.jsonout"}
+
+
+def module_files() -> dict[str, Path]:
+    files = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            files[".".join(parts)] = path
+    return files
+
+
+MODULES = module_files()
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _imports(tree: ast.AST):
+    """Every Import/ImportFrom node, skipping the bodies of `if TYPE_CHECKING:`."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.If) and _is_type_checking(node):
+            for child in node.orelse:
+                yield from _imports(child)
+            continue
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield node
+        yield from _imports(node)
+
+
+def _project(name: str) -> bool:
+    return name.split(".")[0] in PACKAGES
+
+
+def imports_of(module: str) -> list[tuple[str, list[str]]]:
+    """(imported module, the names taken from it) per import of `module`, project ones only."""
+    path = MODULES[module]
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = []
+    for node in _imports(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(alias.name, []) for alias in node.names if _project(alias.name)]
+            continue
+        if node.level:
+            base = package.split(".")
+            base = base[: len(base) - (node.level - 1)]
+            target = ".".join(base + ([node.module] if node.module else []))
+        else:
+            target = node.module or ""
+        if not _project(target):
+            continue
+        names = [alias.name for alias in node.names]
+        submodules = [n for n in names if f"{target}.{n}" in MODULES]
+        found += [(f"{target}.{n}", []) for n in submodules]
+        rest = [n for n in names if n not in submodules]
+        if rest or not submodules:
+            found.append((target, rest))
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    return {
+        module: {target for target, _ in imports_of(module) if target in MODULES}
+        for module in MODULES
+    }
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of the graph as [a, b, ..., a], or None."""
+    state: dict[str, str] = {}  # "open" on the DFS path, "done" after
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = "open"
+        path.append(node)
+        for target in sorted(graph[node]):
+            if state.get(target) == "open":
+                return path[path.index(target) :] + [target]
+            if target not in state and (cycle := visit(target)):
+                return cycle
+        state[node] = "done"
+        path.pop()
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_the_checker_sees_module_and_function_level_imports_and_cycles() -> None:
+    # The checker itself, on what it must see: a function-level relative import is an edge.
+    edges = dict(imports_of("smarla_logs.cli.monitor_commands"))
+    assert "smarla_logs.api" in edges  # imported inside the commands, `from .. import api`
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_import_cycle() -> None:
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_cli_imports_only_the_api_the_settings_names_and_its_own_modules() -> None:
+    wrong = []
+    for module in (m for m in MODULES if m.startswith("smarla_logs.cli")):
+        for target, names in imports_of(module):
+            if target.startswith("smarla_logs.cli") or target in CLI_MAY_IMPORT:
+                continue
+            if target == "smarla_logs.monitors" and all(n.isupper() for n in names):
+                continue
+            wrong.append(f"{module} imports {target} {names or ''}".rstrip())
+    assert not wrong, "\n".join(wrong)
+
+
+def test_outside_monitors_only_its_public_surface_is_imported() -> None:
+    # evaluation/ above all (it measures the monitors it is given), and every other package.
+    wrong = [
+        f"{module} imports {target}"
+        for module in MODULES
+        if not module.startswith("smarla_logs.monitors")
+        for target, _ in imports_of(module)
+        if target.startswith("smarla_logs.monitors.")
+    ]
+    assert not wrong, "\n".join(wrong)
