@@ -43,7 +43,9 @@ def main() -> None:
         for name, design in MODELS.items():
             monitor = BoostedMonitor._fit_model(fit, None, design, seed)[0]
             p = monitor.risk_curves(calibration).p
-            rule = calibrate(p, calibration.offsets, calibration.unsafe, args.rate, STATISTIC)
+            rule = calibrate(
+                p, calibration.offsets, calibration.unsafe, args.rate, statistic=STATISTIC
+            )
             p = monitor.risk_curves(test).p
             first = first_flagged(p > rule.threshold, test.offsets)
             caught = test.unsafe & (first >= 0)

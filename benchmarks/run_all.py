@@ -76,9 +76,9 @@ def bench_recording(episodes: int = 300, blocks: int = 5) -> None:
 
     variants = {
         "bare": bare,
-        "--no-scene": lambda seed: record_episode(plain, env, case, agent, seed),
+        "--no-scene": lambda seed: record_episode(plain, env, case, agent, seed=seed),
         "with the case's scene (default)": lambda seed: record_episode(
-            drawn, env, case, agent, seed, per_step_scene=per_step
+            drawn, env, case, agent, seed=seed, per_step_scene=per_step
         ),
     }
     for seed in range(episodes, episodes + 10):  # warm-up: one-off imports and caches
@@ -133,15 +133,17 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
             agent,
             episodes,
             0,
-            folder / name,
-            shard_size,
+            out_dir=folder / name,
+            shard_size=shard_size,
             overwrite=True,
             scenes=False,
             **options,
         )
 
     try:
-        record("cartpole", agent, 4, 0, folder / "warm", 2, backend="ray")  # workers import torch
+        record(
+            "cartpole", agent, 4, 0, out_dir=folder / "warm", shard_size=2, backend="ray"
+        )  # workers import torch
         local, remote = float("inf"), float("inf")
         for _ in range(3):  # interleaved against drifting load
             local = min(local, best_of(recording("mp", jobs=2), 1))
@@ -333,7 +335,7 @@ def level_search_corpus(episodes: int = 2200) -> Path:
     if not folder.is_dir():
         from recorders.recorder import record
 
-        record("cartpole", AGENTS / "cartpole.zip", episodes, 0, folder, jobs=2)
+        record("cartpole", AGENTS / "cartpole.zip", episodes, 0, out_dir=folder, jobs=2)
     return folder
 
 

@@ -156,7 +156,7 @@ def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
                         columns.states[step],
                         int(columns.actions[step]),
                         q[step],
-                        float(columns.rewards[step]),
+                        reward=float(columns.rewards[step]),
                     )
                 writer.end_episode(
                     bool(columns.unsafe[e]),

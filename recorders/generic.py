@@ -97,6 +97,7 @@ def generic_case(
     unsafe_when: str,
     env_config: dict[str, Any] | None = None,
     name: str | None = None,
+    *,
     step_seconds: float = 1.0,
 ) -> CaseStudy:
     """A case for any registered gymnasium env: names from its spaces, the config in the log."""

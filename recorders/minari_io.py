@@ -190,10 +190,21 @@ def import_minari(
             "give the agent with --agent ZIP|module:function"
         )
     taken = [
-        _episode(dataset_id, i, ep, seeds[i], rule, agent, n_actions, recording)
+        _episode(
+            dataset_id,
+            i,
+            ep,
+            seeds[i],
+            rule=rule,
+            agent=agent,
+            n_actions=n_actions,
+            recording=recording,
+        )
         for i, ep in enumerate(episodes)
     ]
-    meta = _metadata(dataset, dataset_id, taken, agent, recording, unsafe_when)
+    meta = _metadata(
+        dataset, dataset_id, taken, agent, recording=recording, unsafe_when=unsafe_when
+    )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = []
@@ -232,7 +243,7 @@ def _discrete_actions(dataset, dataset_id: str) -> int:
     return int(space.n)
 
 
-def _episode(dataset_id, index, ep, seed, rule, agent, n_actions, recording) -> _Episode:
+def _episode(dataset_id, index, ep, seed, *, rule, agent, n_actions, recording) -> _Episode:
     where = f"{dataset_id} episode {ep.id}"
     observations = np.asarray(ep.observations, dtype=np.float64)
     if observations.ndim < 2 or len(observations) != len(ep.rewards) + 1:
@@ -282,7 +293,7 @@ def _episode(dataset_id, index, ep, seed, rule, agent, n_actions, recording) -> 
     )
 
 
-def _metadata(dataset, dataset_id, episodes, agent, recording, unsafe_when) -> RecordingMetadata:
+def _metadata(dataset, dataset_id, episodes, agent, *, recording, unsafe_when) -> RecordingMetadata:
     n_actions = int(dataset.action_space.n)
     dimension = episodes[0].states.shape[1] if episodes else 0
     spec = dataset.spec.env_spec
@@ -328,6 +339,6 @@ def _write(path: Path, meta: RecordingMetadata, episodes: list[_Episode]) -> Non
             writer.begin_episode(ep.episode_id, ep.seed, ep.reset)
             for t in range(len(ep.states)):
                 writer.write_step(
-                    t, ep.states[t], int(ep.actions[t]), ep.q_values[t], float(ep.rewards[t])
+                    t, ep.states[t], int(ep.actions[t]), ep.q_values[t], reward=float(ep.rewards[t])
                 )
             writer.end_episode(ep.unsafe, ep.termination, ep.episode_return, ep.final_state)

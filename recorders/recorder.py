@@ -109,6 +109,7 @@ def plan_shards(
     n_episodes: int,
     seed: int,
     out_dir: Path | str,
+    *,
     shard_size: int,
     starts: list[Start] | None = None,
     scenes: bool = True,
@@ -176,6 +177,7 @@ def record_episode(
     env,
     case: CaseStudy,
     agent: QAgent,
+    *,
     seed: int,
     start: Start | None = None,
     per_step_scene: bool = False,
@@ -183,13 +185,13 @@ def record_episode(
     """One greedy episode into an open log (episode id = seed); per_step_scene: draw the
     case's `scene(env)` at every step (a `scene_of_states` is the writer's to draw)."""
     log.begin_episode(episode_id=seed, seed=seed, reset=start_json(start))
-    for item in greedy_episode(env, case, agent, seed, per_step_scene, start):
+    for item in greedy_episode(env, case, agent, seed, with_scene=per_step_scene, start=start):
         if isinstance(item, EpisodeSummary):
             log.end_episode(item.unsafe, item.termination, item.episode_return, item.final_state)
             return item
         if item.scene is not None:
             log.write_scene(item.t, item.scene)
-        log.write_step(item.t, item.state, item.action, item.q_values, item.reward)
+        log.write_step(item.t, item.state, item.action, item.q_values, reward=item.reward)
     raise AssertionError("greedy_episode ends with its summary")
 
 
@@ -209,11 +211,15 @@ def record_shard(
         metadata = recording_metadata(case, agent)
         if shard.upload_to:
             shard.path.parent.mkdir(parents=True, exist_ok=True)
-        with LogWriter(shard.path, metadata, static, per_step_scene, of_states) as log:
+        with LogWriter(
+            shard.path, metadata, static, per_step_scene, scene_of_states=of_states
+        ) as log:
             for i in range(shard.n_episodes):
                 seed = shard.first_seed + i
                 start = shard.starts[i] if shard.starts is not None else None
-                summary = record_episode(log, env, case, agent, seed, start, per_step_scene)
+                summary = record_episode(
+                    log, env, case, agent, seed=seed, start=start, per_step_scene=per_step_scene
+                )
                 if on_episode:
                     on_episode(summary)
     except OSError as exc:
@@ -293,6 +299,7 @@ def record(
     agent: QAgent | str | Path,
     n_episodes: int,
     seed: int,
+    *,
     out_dir: str | Path,
     shard_size: int = 500,
     jobs: int = 1,
@@ -334,7 +341,9 @@ def record(
         check_agent_fits(resolved, loaded, env)
     finally:
         env.close()
-    shards = plan_shards(case, n_episodes, seed, out_dir, shard_size, starts, scenes)
+    shards = plan_shards(
+        case, n_episodes, seed, out_dir, shard_size=shard_size, starts=starts, scenes=scenes
+    )
     kept = _complete_shards(resolved, loaded, shards) if resume else {}
     todo = [shard for index, shard in enumerate(shards) if index not in kept]
     prepare_output(out_dir, todo, overwrite or resume)
@@ -347,7 +356,15 @@ def record(
                 on_episode(bool(unsafe))
     if todo:
         _record_shards(
-            case, loaded, agent_path, todo, jobs, on_episode, on_warning, backend, address
+            case,
+            loaded,
+            agent_path,
+            todo,
+            jobs=jobs,
+            on_episode=on_episode,
+            on_warning=on_warning,
+            backend=backend,
+            address=address,
         )
     return [shard.upload_to or shard.path for shard in shards]
 
@@ -365,7 +382,7 @@ def _complete_shards(case: CaseStudy, agent: QAgent, shards: list[Shard]) -> dic
 
 
 def _record_shards(
-    case, loaded, agent_path, shards, jobs, on_episode, on_warning, backend, address
+    case, loaded, agent_path, shards, *, jobs, on_episode, on_warning, backend, address
 ):
     """Records the shards here, or as tasks of a backend (local processes, Ray)."""
     from smarla_logs.backends import make_backend

@@ -60,6 +60,7 @@ def greedy_episode(
     case: CaseStudy,
     agent: QAgent,
     seed: int,
+    *,
     with_scene: bool = False,
     start: Start | None = None,
 ) -> Iterator[StepRecord | EpisodeSummary]:

@@ -76,6 +76,7 @@ def train_agent(
     total_steps: int | None,
     out: Path,
     seed: int | None = None,
+    *,
     on_screen: Callable[[CheckpointScreen], None] | None = None,
 ) -> TrainingReport:
     import torch

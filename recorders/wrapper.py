@@ -96,7 +96,7 @@ class RecordEpisodes(gym.Wrapper):
             self.log.write_scene(self._t, self.case.scene_per_step(self.env))
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.log.write_step(
-            self._t, self.case.flatten_obs(self._obs), int(action), q, float(reward)
+            self._t, self.case.flatten_obs(self._obs), int(action), q, reward=float(reward)
         )
         self._return += float(reward)
         outcome = self.case.classify(self.env, obs, terminated, truncated, info, self._t)
@@ -132,6 +132,7 @@ def record_evaluations_callback(
     out_dir: str | Path,
     every: int,
     n_episodes: int = 10,
+    *,
     seed: int = 0,
 ):
     """An SB3 callback: every `every` training steps, `n_episodes` greedy episodes of the model

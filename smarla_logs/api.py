@@ -279,7 +279,15 @@ def replay(
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SettingsError("a partitioned replay needs log paths and an output folder")
-        return _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+        return _replay_by_file(
+            monitor,
+            logs,
+            out,
+            backend,
+            threshold=threshold,
+            lag=lag,
+            alarm_on_unseen=alarm_on_unseen,
+        )
     from .replay import replay as run_replay
 
     corpus = _corpus(logs, allow_mixed_agents=True)
@@ -306,13 +314,15 @@ def replay(
     )
 
 
-def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen):
+def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_unseen):
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
     backend = backend or backends.current()
-    decisions, parts = replay_files(monitor, logs, out, backend, threshold, lag, alarm_on_unseen)
+    decisions, parts = replay_files(
+        monitor, logs, out, backend, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+    )
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
@@ -360,7 +370,7 @@ def evaluate(
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     out = Path(out)
-    summary = write_report(monitor, corpus, out, threshold, lag)
+    summary = write_report(monitor, corpus, out, threshold, lag=lag)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
     comparison = compare(
@@ -423,6 +433,7 @@ def viz(
     logs: Logs,
     out: str | Path,
     episodes: Sequence[int] | None = None,
+    *,
     threshold: float | None = None,
     pictures: str | Path | None = None,
 ) -> VizResult:
@@ -451,11 +462,11 @@ def viz(
         chosen = corpus
         curves = monitor.risk_curves(chosen)
         indices, roles = pick_examples(chosen, curves, rule)
-    views = episode_views(chosen, curves, indices, roles, rule)
+    views = episode_views(chosen, curves, indices, roles, rule=rule)
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, rule, corpus, monitor_file)
+    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
     written = []
     if pictures is not None:
         pictures = Path(pictures)
@@ -464,7 +475,7 @@ def viz(
             step = view.first_alarm[rule.statistic]
             path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
             render_episode(
-                path, monitor.info.case, view, view.length - 1 if step is None else step, rule
+                path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
             written.append(path)
     return VizResult(out, rule, views, written)
@@ -582,6 +593,7 @@ def reproduce(
     cases: Sequence[str] | None = None,
     scale: str = "paper",
     train_agents: bool = False,
+    *,
     jobs: int = 2,
     docs: str | Path | None = None,
     log: Callable[[str], None] | None = None,
@@ -616,7 +628,8 @@ def reproduce(
     for name in names:
         study = get_case(name)
 
-        def record(case_name, agent_path, n, seed, folder):
+        def record(case_name, agent_path, n, seed, *, out_dir):
+            folder = out_dir
             done = [0]
             description = f"recording {case_name} {folder.name}"
 
@@ -627,8 +640,9 @@ def reproduce(
             # Resumed, in files of 100 episodes: a run killed during a long recording (a case
             # at the paper's scale can take hours on 2 cores) keeps what it had finished.
             files = record_episodes(
-                case_name, agent_path, n, seed, folder, shard_size=100, jobs=jobs, resume=True,
-                on_episode=on_episode, on_note=lambda line: log(f"{description}: {line}"),
+                case_name, agent_path, n, seed, out_dir=folder, shard_size=100, jobs=jobs,
+                resume=True, on_episode=on_episode,
+                on_note=lambda line: log(f"{description}: {line}"),
             )  # fmt: skip
             for stale in set(folder.glob("*.mcap")) - set(files):  # of another size or layout
                 stale.unlink()
@@ -656,11 +670,11 @@ def reproduce(
             runner,
             SCALES[scale][name],
             agent,
-            record,
-            train_fresh if train_agents else None,
-            jobs,
-            list(VARIANTS.get(name, DEFAULT_VARIANTS)),
-            COMPARISON_SEEDS[scale],
+            record=record,
+            train_agent=train_fresh if train_agents else None,
+            jobs=jobs,
+            variants=list(VARIANTS.get(name, DEFAULT_VARIANTS)),
+            comparison_seeds=COMPARISON_SEEDS[scale],
         )
     total = time.perf_counter() - started
     command = (
@@ -673,7 +687,7 @@ def reproduce(
     # The hand-written discussion kept beside the results page it is appended to.
     beside = Path(docs).with_name("results-discussion.md") if docs else None
     discussion = beside.read_text() if beside and beside.is_file() else ""
-    text = render(results, command, runner.timings, total, discussion)
+    text = render(results, command, runner.timings, total, discussion=discussion)
     atomic_write_text(out / "results.md", text)
     atomic_write_text(
         out / "results.json",
@@ -737,7 +751,7 @@ def record(
     from recorders.recorder import record as record_episodes
 
     return record_episodes(
-        study, agent, episodes, seed, out, shard_size=shard_size, jobs=jobs,
+        study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
         overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
         address=address, on_episode=on_episode, on_note=on_note, on_warning=on_warning,
     )  # fmt: skip

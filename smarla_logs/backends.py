@@ -55,6 +55,7 @@ class InProcess:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,
@@ -87,12 +88,15 @@ class Processes:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,
     ) -> list:
         if self.cpus == 1 or len(items) <= 1:
-            return InProcess().map(fn, items, on_result, shared, on_notice)
+            return InProcess().map(
+                fn, items, on_result=on_result, shared=shared, on_notice=on_notice
+            )
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
         arguments = [(item,) if shared is None else (shared, item) for item in items]
@@ -200,6 +204,7 @@ class RayBackend:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,  # not carried: a Ray task's notify says False

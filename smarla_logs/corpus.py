@@ -176,6 +176,7 @@ def _store_cached(
     stamp: str,
     metadata: RecordingMetadata,
     columns: EpisodeColumns,
+    *,
     report: FileReport,
 ) -> None:
     cached = _cache_path(path)
@@ -208,7 +209,8 @@ def read_columns(
     if hit is not None:
         return hit
     result = read_log(path)
-    _store_cached(path, stamp, *result)
+    metadata, columns, report = result
+    _store_cached(path, stamp, metadata, columns, report=report)
     return result
 
 

@@ -78,7 +78,7 @@ def _replay_file_task(monitor, item: tuple[int, str, str, float, bool, bool]) ->
     index, log, out, threshold, lag, alarm_on_unseen = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen)
+    risk, decisions = run_replay(monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen)
     unseen = 0
     if monitor.abstraction is not None:
         unseen = int((monitor.abstraction.transform(corpus.q_values) < 0).sum())
@@ -92,7 +92,7 @@ def _replay_file_task(monitor, item: tuple[int, str, str, float, bool, bool]) ->
 
 
 def replay_files(
-    monitor, logs, out: str | Path, backend, threshold=0.5, lag=False, alarm_on_unseen=False
+    monitor, logs, out: str | Path, backend, *, threshold=0.5, lag=False, alarm_on_unseen=False
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions and
     decisions.csv under `out`; returns (decisions, parts) in file order."""

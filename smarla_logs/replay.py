@@ -80,6 +80,7 @@ def risk_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
+    *,
     alarm_on_unseen: bool = False,
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
@@ -107,6 +108,7 @@ def decision_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
+    *,
     alarm_on_unseen: bool = False,
 ) -> pd.DataFrame:
     """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
@@ -155,11 +157,12 @@ def replay(
     corpus: Corpus,
     threshold: float = 0.5,
     lag: bool = False,
+    *,
     alarm_on_unseen: bool = False,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     curves = monitor.risk_curves(corpus, lag=lag)
     rule = monitor.rule
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen),
-        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen),
+        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen=alarm_on_unseen),
+        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen=alarm_on_unseen),
     )

@@ -51,7 +51,7 @@ class StageRunner:
     timings: list[dict] = field(default_factory=list)
 
     def run(
-        self, case: str, name: str, key: dict, outputs: list[Path], work: Callable[[], object]
+        self, case: str, name: str, key: dict, outputs: list[Path], *, work: Callable[[], object]
     ) -> dict:
         stamp_path = self.root / case / ".stages" / f"{name}.json"
         code = STAGE_CODE[name.split("-")[0]]
@@ -99,6 +99,7 @@ def reproduce_case(
     runner: StageRunner,
     sizes: tuple[int, int],
     agent: Path,
+    *,
     record: Callable,
     train_agent: Callable | None,
     jobs: int,
@@ -110,7 +111,11 @@ def reproduce_case(
     agent_path = root / "agent.zip"
     agent_key = {"agent": str(agent), "trained": train_agent is not None}
     agent_info = runner.run(
-        case, "agent", agent_key, [agent_path], lambda: _agent_stage(agent, agent_path, train_agent)
+        case,
+        "agent",
+        agent_key,
+        [agent_path],
+        work=lambda: _agent_stage(agent, agent_path, train_agent),
     )
     n_train, n_test = sizes
     logs = {}
@@ -119,7 +124,7 @@ def reproduce_case(
         key = {"agent": agent_info.get("sha256"), "n": n, "seed": seed, "version": __version__}
 
         def work(folder=folder, n=n, seed=seed):
-            record(case, agent_path, n, seed, folder)
+            record(case, agent_path, n, seed, out_dir=folder)
             corpus = load_corpus([folder])
             return {
                 "episodes": corpus.n_episodes,
@@ -127,7 +132,7 @@ def reproduce_case(
                 "mean_length": float(corpus.lengths.mean()),
             }
 
-        logs[split] = runner.run(case, f"record-{split}", key, [folder], work)
+        logs[split] = runner.run(case, f"record-{split}", key, [folder], work=work)
         logs[split]["folder"] = str(folder)
     train, test = load_corpus([root / "logs" / "train"]), load_corpus([root / "logs" / "test"])
     results = {"agent": agent_info, "logs": logs, "variants": {}}
@@ -150,7 +155,7 @@ def reproduce_case(
                 f"level-search-{tag}",
                 key,
                 [],
-                lambda features=features, train_on=train_on, tag=tag: search_levels(
+                work=lambda features=features, train_on=train_on, tag=tag: search_levels(
                     train,
                     test,
                     SmarlaParams(features=features, train_on=train_on),
@@ -165,9 +170,9 @@ def reproduce_case(
                 f"fit-{tag}",
                 {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
                 [monitor_path],
-                lambda d=search.chosen_d, features=features, path=monitor_path, train_on=train_on: (
+                work=lambda d=search.chosen_d, f=features, path=monitor_path, on=train_on: (
                     SafetyMonitor.fit(
-                        train, d=d, features=features, train_on=train_on, false_alarm_rate=None
+                        train, d=d, features=f, train_on=on, false_alarm_rate=None
                     ).save(path)
                 ),
             )
@@ -183,7 +188,7 @@ def reproduce_case(
                 "digest": DIGEST_VERSION,
             },
             [report_dir / "summary.json"],
-            lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
+            work=lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
                 _summary_digest(
                     write_report(SafetyMonitor.load(path), test, report_dir, lag=lag, search=search)
                 )
@@ -195,12 +200,12 @@ def reproduce_case(
             "train_on": train_on,
             "report": str(report_dir),
         }
-    results["calibrated"] = reproduce_calibrated(case, runner, train, test, comparison_seeds)
+    results["calibrated"] = reproduce_calibrated(case, runner, train, test, seeds=comparison_seeds)
     return results
 
 
 def reproduce_calibrated(
-    case: str, runner: StageRunner, train, test, seeds: tuple[int, ...]
+    case: str, runner: StageRunner, train, test, *, seeds: tuple[int, ...]
 ) -> dict:
     """Beyond the paper: the project's default monitor (level by calibrated early warning,
     rule calibrated to the 5% budget) and the side-by-side comparison at its level."""
@@ -211,7 +216,7 @@ def reproduce_calibrated(
         "level-search-calibrated",
         {"train": train.fingerprint(), "version": __version__},
         [],
-        lambda: search_warning_levels(
+        work=lambda: search_warning_levels(
             train,
             SmarlaParams(),
             on_trial=lambda t: runner.log(
@@ -227,7 +232,7 @@ def reproduce_calibrated(
         "fit-calibrated",
         {"train": train.fingerprint(), "d": d, "version": __version__},
         [monitor_path],
-        lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
+        work=lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
     )
     report_dir = root / "report-calibrated"
     summary = runner.run(
@@ -235,7 +240,9 @@ def reproduce_calibrated(
         "evaluate-calibrated",
         {"monitor": _file_digest(monitor_path), **data, "digest": DIGEST_VERSION},
         [report_dir / "summary.json"],
-        lambda: _summary_digest(write_report(SafetyMonitor.load(monitor_path), test, report_dir)),
+        work=lambda: _summary_digest(
+            write_report(SafetyMonitor.load(monitor_path), test, report_dir)
+        ),
     )
     comparison_dir = root / "comparison"
 
@@ -256,7 +263,7 @@ def reproduce_calibrated(
         "compare",
         {**data, "d": d, "seeds": list(seeds), "outputs": 5},
         [comparison_dir / "comparison.csv"],
-        compare_stage,
+        work=compare_stage,
     )
     return {
         "search": {k: search[k] for k in ("chosen_d", "at_edge", "false_alarm_rate")},

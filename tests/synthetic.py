@@ -47,7 +47,7 @@ def write_log(
         states, q_values = episode_arrays(episode_id, length, n_actions, state_dim)
         writer.begin_episode(episode_id, seed=episode_id)
         for t in range(length):
-            writer.write_step(t, states[t], int(np.argmax(q_values[t])), q_values[t], 1.0)
+            writer.write_step(t, states[t], int(np.argmax(q_values[t])), q_values[t], reward=1.0)
         writer.end_episode(
             unsafe, "violation" if unsafe else "time_limit", float(length), states[-1]
         )
@@ -56,7 +56,7 @@ def write_log(
         states, q_values = episode_arrays(episode_id, max(steps, 1), n_actions, state_dim)
         writer.begin_episode(episode_id, seed=episode_id)
         for t in range(steps):
-            writer.write_step(t, states[t], 0, q_values[t], 1.0)
+            writer.write_step(t, states[t], 0, q_values[t], reward=1.0)
         writer.flush_open_episode()  # as if a chunk boundary fell inside the episode
     if finish:
         writer.close()

@@ -34,7 +34,11 @@ def test_conformal_rank_and_small_sets() -> None:
     assert conformal_threshold(maxima, 0.05) == 19.0
     assert math.isinf(conformal_threshold(maxima[:18], 0.05))  # 18 < 1/A - 1 = 19
     rule = calibrate(
-        np.array([0.1, 0.9, 0.2]), np.array([0, 2, 3]), np.array([False, True]), 0.5, "upper"
+        np.array([0.1, 0.9, 0.2]),
+        np.array([0, 2, 3]),
+        np.array([False, True]),
+        0.5,
+        statistic="upper",
     )
     assert rule.threshold == 0.9 and rule.calibration_recall == 0.0  # strict: 0.2 > 0.9 no
     restored = AlarmRule.from_dict(rule.to_dict())
@@ -73,7 +77,7 @@ def write_shared_prefix_corpus(path: Path, n: int, seed: int) -> Path:
                 q = np.array([5.0, -5.0]) + rng.normal(0, 0.3, 2)
             else:
                 q = np.array([1.0, 1.0]) + rng.normal(0, 0.3, 2)
-            writer.write_step(t, np.array([float(t)]), int(np.argmax(q)), q, 1.0)
+            writer.write_step(t, np.array([float(t)]), int(np.argmax(q)), q, reward=1.0)
         writer.end_episode(unsafe, "violation" if unsafe else "time_limit", 0.0, np.array([0.0]))
     writer.close()
     return path

@@ -110,7 +110,9 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     weights = np.ones(3000)
     validation = np.arange(3000) % 5 == 0
     params = {"max_iter": 200, "max_depth": 6, "learning_rate": 0.3, "early_stopping": False}
-    fitted = fit_boosted(rows, labels, weights, params, 0, validation, patience=200, refit=False)
+    fitted = fit_boosted(
+        rows, labels, weights, params, seed=0, validation=validation, patience=200, refit=False
+    )
     every_round = HistGradientBoostingClassifier(**params, random_state=0)
     binned = QuantileBins.fit(rows, weights).transform(rows)
     every_round.fit(binned[~validation], labels[~validation])
@@ -120,7 +122,7 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     ]
     best = int(np.argmin(losses)) + 1
     assert fitted.rounds == best < 200 and fitted.trees.n_trees == best
-    patient = fit_boosted(rows, labels, weights, params, 0, validation, refit=False)
+    patient = fit_boosted(rows, labels, weights, params, seed=0, validation=validation, refit=False)
     assert patient.rounds == best  # stopping 20 rounds after the best found the same
 
 

@@ -109,7 +109,7 @@ def test_a_log_newer_than_the_reader_is_one_line_naming_both_versions(tmp_path) 
     newer = tmp_path / "newer.mcap"
     with LogWriter(newer, replace(metadata(), format_version="1.9")) as writer:
         writer.begin_episode(0, 0)
-        writer.write_step(0, np.zeros(3), 0, np.zeros(2), 0.0)
+        writer.write_step(0, np.zeros(3), 0, np.zeros(2), reward=0.0)
         writer.end_episode(False, "x", 0.0, np.zeros(3))
     with pytest.raises(LogFormatError, match=r"format version 1\.9 is newer .*\(up to 1\.2\)"):
         load_corpus([newer])

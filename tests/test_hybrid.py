@@ -134,7 +134,7 @@ def test_combined_rule_replays_as_online_and_survives_a_file(cartpole_small, tmp
     p = monitor.risk_curves(fit).p
     monitor.combination = Combination.fit(p, q_statistics(fit.q_values)["-q_gap"], "-q_gap", fit)
     values = monitor.risk_curves(calibration).value(COMBINED)
-    rule = calibrate(values, calibration.offsets, calibration.unsafe, 0.2, COMBINED)
+    rule = calibrate(values, calibration.offsets, calibration.unsafe, 0.2, statistic=COMBINED)
     monitor.info = replace(monitor.info, alarm_rule=rule.to_dict())
     path = tmp_path / "combined.npz"
     monitor.save(path)
@@ -162,7 +162,7 @@ def test_online_features_equal_batch_rows(cartpole_small) -> None:
     states[::11] = -1
     risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, n_states=9)
     for feature_set in (STEP, HYBRID):
-        batch = step_features(corpus.q_values, corpus.offsets, feature_set, states, risk)
+        batch = step_features(corpus.q_values, corpus.offsets, feature_set, states, risk=risk)
         online = OnlineStepFeatures(feature_set, risk)
         rows = []
         for e in range(corpus.n_episodes):

@@ -110,7 +110,7 @@ def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) ->
         writer.begin_episode(episode_id, seed=episode_id)
         for t in range(length):
             writer.write_scene(t, _frame(t))
-            writer.write_step(t, states[t], 0, q_values[t], 0.0)
+            writer.write_step(t, states[t], 0, q_values[t], reward=0.0)
             if episode_id == 4 and t == 2:
                 writer.flush_open_episode()  # the episode's frames then span two messages
         writer.end_episode(False, "time_limit", 0.0, states[-1])
@@ -205,7 +205,7 @@ def test_scenes_drawn_from_states_equal_scenes_drawn_step_by_step(tmp_path: Path
             for t in range(length):
                 if of_states is None:
                     writer.write_scene(t, _shapes(float(states[t, 0]), float(states[t, 1])))
-                writer.write_step(t, states[t], 0, q_values[t], 0.0)
+                writer.write_step(t, states[t], 0, q_values[t], reward=0.0)
                 if episode_id == 4 and t == 2:
                     writer.flush_open_episode()
             writer.end_episode(False, "time_limit", 0.0, states[-1])
@@ -226,7 +226,7 @@ def test_scene_of_states_with_a_wrong_length_names_the_shape(tmp_path: Path) -> 
     states, q_values = episode_arrays(1, 4, 2, 3)
     writer.begin_episode(1, seed=1)
     for t in range(4):
-        writer.write_step(t, states[t], 0, q_values[t], 0.0)
+        writer.write_step(t, states[t], 0, q_values[t], reward=0.0)
     with pytest.raises(ValueError, match=r"box 0's x has shape \(3,\), not one value per step"):
         writer.end_episode(False, "time_limit", 0.0, states[-1])
 

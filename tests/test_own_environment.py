@@ -129,14 +129,14 @@ def test_counts_that_differ_from_the_spaces_are_refused_naming_both(tmp_path) ->
 
     case, plugin = acrobot_case(state_fields=("a", "b", "c"))
     with pytest.raises(RecordingError, match="names 3 state fields but .* have 6 values"):
-        record(case, CallableAgent(plugin.q_values), 1, 0, tmp_path)
+        record(case, CallableAgent(plugin.q_values), 1, 0, out_dir=tmp_path)
     case, _ = acrobot_case(action_names=("left", "right"))
     with pytest.raises(RecordingError, match="names 2 actions but its env has 3"):
-        record(case, CallableAgent(plugin.q_values), 1, 0, tmp_path)
+        record(case, CallableAgent(plugin.q_values), 1, 0, out_dir=tmp_path)
     case, _ = acrobot_case()
     four = CallableAgent(lambda obs: np.zeros(4), name="four")
     with pytest.raises(RecordingError, match="gives 4 Q-values but .* has 3 actions"):
-        record(case, four, 1, 0, tmp_path)
+        record(case, four, 1, 0, out_dir=tmp_path)
     assert not list(tmp_path.iterdir())  # refused before any file was made
 
 
@@ -148,7 +148,7 @@ def test_an_unpicklable_case_records_in_one_process_with_a_warning(tmp_path) -> 
     case, plugin = acrobot_case(classify=lambda env, o, te, tr, info, t: outcome_of(te, tr, False))
     warnings = []
     files = record(
-        case, CallableAgent(plugin.q_values), 4, 0, tmp_path, shard_size=2, jobs=2,
+        case, CallableAgent(plugin.q_values), 4, 0, out_dir=tmp_path, shard_size=2, jobs=2,
         on_warning=warnings.append,
     )  # fmt: skip
     assert len(files) == 2 and len(warnings) == 1 and "one process" in warnings[0]
@@ -162,13 +162,13 @@ def test_start_states_start_the_episodes_and_are_logged(tmp_path) -> None:
 
     case, plugin = acrobot_case()
     starts = [{"state": [0.1 * i, 0.0, 0.0, 0.0]} for i in range(3)]
-    (path,) = record(case, CallableAgent(plugin.q_values), 3, 0, tmp_path, starts=starts)
+    (path,) = record(case, CallableAgent(plugin.q_values), 3, 0, out_dir=tmp_path, starts=starts)
     _, columns, _ = read_log(path)
     for i in range(3):  # obs = cos/sin of the set angles
         first = columns.states[columns.offsets[i]]
         np.testing.assert_allclose(first[:2], [np.cos(0.1 * i), np.sin(0.1 * i)])
     with pytest.raises(RecordingError, match="3 start states for 4 episodes"):
-        record(case, CallableAgent(plugin.q_values), 4, 0, tmp_path / "more", starts=starts)
+        record(case, CallableAgent(plugin.q_values), 4, 0, out_dir=tmp_path / "more", starts=starts)
 
 
 def test_the_cli_says_what_is_wrong_with_a_generic_route(tmp_path) -> None:
@@ -255,7 +255,7 @@ def test_viz_of_a_log_without_a_scene_draws_none(tmp_path) -> None:
         for episode in range(6):
             writer.begin_episode(episode, episode)
             for t in range(10):
-                writer.write_step(t, rng.normal(size=3), 0, rng.normal(size=2) * 10, 1.0)
+                writer.write_step(t, rng.normal(size=3), 0, rng.normal(size=2) * 10, reward=1.0)
             writer.end_episode(episode % 2 == 0, "x", 10.0, rng.normal(size=3))
     fitted = api.fit([samples / "good" / "train"], d=1.0, model="smarla", trees=10)
     shown = api.viz(fitted.monitor, [old], tmp_path / "old.rrd", pictures=tmp_path / "pictures")
@@ -315,7 +315,9 @@ def test_scenes_can_be_left_out(tmp_path) -> None:
     from smarla_logs.logformat.scene_reader import read_scenes
 
     case, plugin = acrobot_case()
-    (with_scene,) = record(case, CallableAgent(plugin.q_values), 2, 0, tmp_path / "a")
-    (without,) = record(case, CallableAgent(plugin.q_values), 2, 0, tmp_path / "b", scenes=False)
+    (with_scene,) = record(case, CallableAgent(plugin.q_values), 2, 0, out_dir=tmp_path / "a")
+    (without,) = record(
+        case, CallableAgent(plugin.q_values), 2, 0, out_dir=tmp_path / "b", scenes=False
+    )
     assert not read_scenes(with_scene).empty and read_scenes(without).empty
     assert load_corpus([tmp_path / "b"], use_cache=False).n_episodes == 2

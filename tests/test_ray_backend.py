@@ -210,15 +210,15 @@ def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
     fsspec = pytest.importorskip("fsspec")
     url = "memory://smarla-test/recorded"
     agent = REPO / "recorders" / "shipped_agents" / "cartpole.zip"
-    written = record("cartpole", agent, 6, 7, url, shard_size=4, scenes=False)
+    written = record("cartpole", agent, 6, 7, out_dir=url, shard_size=4, scenes=False)
     assert written == [f"{url}/cartpole-seed7-000.mcap", f"{url}/cartpole-seed7-001.mcap"]
-    here = record("cartpole", agent, 6, 7, tmp_path / "here", shard_size=4, scenes=False)
+    here = record("cartpole", agent, 6, 7, out_dir=tmp_path / "here", shard_size=4, scenes=False)
     memory = fsspec.filesystem("memory")
     for remote, local in zip(written, here, strict=True):
         assert memory.cat(remote.removeprefix("memory://")) == local.read_bytes()
     assert sorted(load_corpus([url]).episode_id.tolist()) == list(range(7, 13))
     with pytest.raises(RecordingError, match="already exists"):
-        record("cartpole", agent, 6, 7, url, shard_size=4, scenes=False)
+        record("cartpole", agent, 6, 7, out_dir=url, shard_size=4, scenes=False)
 
 
 @pytest.mark.parametrize("backend", ["ray", "processes"])

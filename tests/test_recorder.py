@@ -62,7 +62,7 @@ def test_cartpole_recording_decodes_with_plain_mcap_and_labels_match(tmp_path: P
 def test_mountaincar_label_iff_left_border(tmp_path: Path, mountaincar_agent: Path) -> None:
     from recorders.recorder import record
 
-    (path,) = record("mountaincar", mountaincar_agent, 40, 0, tmp_path)
+    (path,) = record("mountaincar", mountaincar_agent, 40, 0, out_dir=tmp_path)
     _, ends = decode_plain(path)
     assert all(end.unsafe == (end.final_state[0] <= -1.2) for end in ends)
     assert any(end.unsafe for end in ends) and not all(end.unsafe for end in ends)
@@ -72,20 +72,20 @@ def test_mountaincar_label_iff_left_border(tmp_path: Path, mountaincar_agent: Pa
 def test_same_seed_and_agent_give_identical_files(tmp_path: Path, cartpole_agent: Path) -> None:
     from recorders.recorder import record
 
-    (first,) = record("cartpole", cartpole_agent, 6, 123, tmp_path / "a")
-    (second,) = record("cartpole", cartpole_agent, 6, 123, tmp_path / "b")
+    (first,) = record("cartpole", cartpole_agent, 6, 123, out_dir=tmp_path / "a")
+    (second,) = record("cartpole", cartpole_agent, 6, 123, out_dir=tmp_path / "b")
     assert first.read_bytes() == second.read_bytes()
-    (other,) = record("cartpole", cartpole_agent, 6, 124, tmp_path / "c")
+    (other,) = record("cartpole", cartpole_agent, 6, 124, out_dir=tmp_path / "c")
     assert read_log(other)[1].episode_id.tolist() == list(range(124, 130))
 
 
 def test_parallel_shards_equal_serial_recording(tmp_path: Path, cartpole_agent: Path) -> None:
     from recorders.recorder import record
 
-    serial = record("cartpole", cartpole_agent, 6, 5, tmp_path / "s", shard_size=3)
+    serial = record("cartpole", cartpole_agent, 6, 5, out_dir=tmp_path / "s", shard_size=3)
     told = []  # each finished episode, as the workers finish it (backends.notify)
     parallel = record(
-        "cartpole", cartpole_agent, 6, 5, tmp_path / "p", shard_size=3, jobs=2,
+        "cartpole", cartpole_agent, 6, 5, out_dir=tmp_path / "p", shard_size=3, jobs=2,
         on_episode=told.append,
     )  # fmt: skip
     assert [p.read_bytes() for p in serial] == [p.read_bytes() for p in parallel]
@@ -117,7 +117,7 @@ def test_bad_input_gives_one_clear_line(tmp_path: Path, args: list[str], message
 def test_inspect_reports_damage_and_json(tmp_path: Path, cartpole_agent: Path) -> None:
     from recorders.recorder import record
 
-    (path,) = record("cartpole", cartpole_agent, 4, 0, tmp_path)
+    (path,) = record("cartpole", cartpole_agent, 4, 0, out_dir=tmp_path)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) * 3 // 4])
     result = smarla("inspect", "--check", str(path))
@@ -145,7 +145,7 @@ def test_rerun_mcap_convert_decodes_step_fields(tmp_path: Path, cartpole_agent: 
 
     from recorders.recorder import record
 
-    (path,) = record("cartpole", cartpole_agent, 2, 0, tmp_path)
+    (path,) = record("cartpole", cartpole_agent, 2, 0, out_dir=tmp_path)
     rrd = tmp_path / "log.rrd"
     subprocess.run(
         [sys.executable, "-m", "rerun", "mcap", "convert", str(path), "-o", str(rrd)],
@@ -168,7 +168,7 @@ def test_highway_logs_carry_every_vehicle_each_step(tmp_path: Path) -> None:
     from smarla_logs.logformat.scene_reader import read_scenes
 
     agent = Path(__file__).resolve().parents[1] / "recorders" / "shipped_agents" / "highway.zip"
-    (path,) = record("highway", agent, 3, 0, tmp_path)
+    (path,) = record("highway", agent, 3, 0, out_dir=tmp_path)
     _, columns, report = read_log(path)
     assert report.intact and columns.q_values.shape[1] == 5 and columns.states.shape[1] == 25
     scenes = read_scenes(path)

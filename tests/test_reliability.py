@@ -593,7 +593,7 @@ def test_sigkill_mid_recording_keeps_finished_episodes(tmp_path, cartpole_agent)
     process.wait()
     (killed,) = (tmp_path / "killed").glob("*.mcap")
     _, columns, report = read_log(killed)
-    (clean,) = record("cartpole", cartpole_agent, 3, 0, tmp_path / "clean")
+    (clean,) = record("cartpole", cartpole_agent, 3, 0, out_dir=tmp_path / "clean")
     assert episodes_of(columns) == episodes_of(read_log(clean)[1])
     assert [lost.episode_id for lost in report.lost] == [3] and not report.footer_found
     document_row(
@@ -647,20 +647,20 @@ def test_resume_keeps_complete_files_and_records_the_rest(
     from recorders.recorder import record, recording_metadata
     from recorders.resume import complete_shard
 
-    whole = record("cartpole", cartpole_agent, 8, 5, tmp_path / "whole", shard_size=2)
+    whole = record("cartpole", cartpole_agent, 8, 5, out_dir=tmp_path / "whole", shard_size=2)
     out = tmp_path / "resumed"
-    first = record("cartpole", cartpole_agent, 8, 5, out, shard_size=2)
+    first = record("cartpole", cartpole_agent, 8, 5, out_dir=out, shard_size=2)
     # What a killed run and stray edits leave: file 1 without its scene, file 2 of other
     # seeds, file 3 cut short. Only file 0 is what this recording would write.
-    (no_scene,) = record("cartpole", cartpole_agent, 2, 7, tmp_path / "n", scenes=False)
+    (no_scene,) = record("cartpole", cartpole_agent, 2, 7, out_dir=tmp_path / "n", scenes=False)
     no_scene.replace(first[1])
-    (other_seeds,) = record("cartpole", cartpole_agent, 2, 40, tmp_path / "o")
+    (other_seeds,) = record("cartpole", cartpole_agent, 2, 40, out_dir=tmp_path / "o")
     other_seeds.replace(first[2])
     first[3].write_bytes(first[3].read_bytes()[: first[3].stat().st_size // 2])
     kept_stamp = first[0].stat().st_mtime_ns
     seen, notes = [], []
     files = record(
-        "cartpole", cartpole_agent, 8, 5, out, shard_size=2, resume=True,
+        "cartpole", cartpole_agent, 8, 5, out_dir=out, shard_size=2, resume=True,
         on_episode=seen.append, on_note=notes.append,
     )  # fmt: skip
     assert [p.read_bytes() for p in files] == [p.read_bytes() for p in whole]
@@ -673,7 +673,7 @@ def test_resume_keeps_complete_files_and_records_the_rest(
     from recorders.recorder import plan_shards
 
     case = get_case("cartpole")
-    shard = plan_shards(case, 2, 5, out, 2)[0]
+    shard = plan_shards(case, 2, 5, out, shard_size=2)[0]
     expected = recording_metadata(case, load_agent(cartpole_agent))
     assert complete_shard(shard, expected, logs_scene=True) is not None
     other_agent = dataclasses.replace(expected, agent_sha256="0" * 64)
@@ -713,14 +713,14 @@ def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> Non
     import smarla_logs.logformat.writer as writer_module
     from recorders.recorder import record
 
-    (reference,) = record("cartpole", cartpole_agent, 6, 0, tmp_path / "ref")
+    (reference,) = record("cartpole", cartpole_agent, 6, 0, out_dir=tmp_path / "ref")
     expected = episodes_of(read_log(reference)[1])
     budget = reference.stat().st_size // 2
     monkeypatch.setattr(
         writer_module, "open", lambda path, mode: FullDisk(path, budget), raising=False
     )
     with pytest.raises(RecordingError, match="No space left on device"):
-        record("cartpole", cartpole_agent, 6, 0, tmp_path / "full")
+        record("cartpole", cartpole_agent, 6, 0, out_dir=tmp_path / "full")
     monkeypatch.undo()
     (full,) = (tmp_path / "full").glob("*.mcap")
     _, columns, report = read_log(full)
@@ -749,7 +749,7 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
         return values * np.nan if calls["n"] > 450 else values
 
     with pytest.raises(RecordingError, match="non-finite Q-values"):
-        record("cartpole", CallableAgent(q, 2), 5, 0, tmp_path)
+        record("cartpole", CallableAgent(q, 2), 5, 0, out_dir=tmp_path)
     (path,) = tmp_path.glob("*.mcap")
     _, columns, report = read_log(path)
     assert len(columns.episode_id) >= 2 and np.isfinite(columns.q_values).all()

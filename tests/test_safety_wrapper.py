@@ -28,7 +28,10 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
     # Re-record two unsafe and two safe training episodes: the monitor alarms on the former.
     seeds = [*train.seed[train.unsafe][:2], *train.seed[~train.unsafe][:2]]
     corpus = load_corpus(
-        [record(case, cartpole_agent, 1, int(seed), tmp_path / str(seed))[0] for seed in seeds]
+        [
+            record(case, cartpole_agent, 1, int(seed), out_dir=tmp_path / str(seed))[0]
+            for seed in seeds
+        ]
     )
     curves = monitor.risk_curves(corpus)
     env = SafetyMonitorWrapper(case.make_env(), monitor, agent.q_values)

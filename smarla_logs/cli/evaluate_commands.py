@@ -274,7 +274,14 @@ def reproduce(
 
         try:
             api.reproduce(
-                out, case, scale.value, train_agents, jobs, docs, log=log, on_progress=on_progress
+                out,
+                case,
+                scale.value,
+                train_agents,
+                jobs=jobs,
+                docs=docs,
+                log=log,
+                on_progress=on_progress,
             )
         finally:
             for bar, _ in bars.values():

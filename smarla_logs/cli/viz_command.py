@@ -44,7 +44,7 @@ def viz(
         fresh_output_folder(pictures)
     if screenshot is not None:
         output_file(screenshot)
-    shown = api.viz(monitor_file, logs, out, episodes, threshold, pictures)
+    shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
     rule = shown.rule
     console.print(f"alarm rule: {rule.describe()}")
     for view in shown.views:

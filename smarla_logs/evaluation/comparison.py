@@ -95,7 +95,7 @@ def fit_candidate(name: str, fit: Corpus, *, d: float, features: str, seed: int,
 
 def _fit_q_threshold(fit: Corpus, rate: float) -> Scorer:
     def quality(values: np.ndarray) -> tuple[float, float]:
-        rule = calibrate(values, fit.offsets, fit.unsafe, rate, "probability")
+        rule = calibrate(values, fit.offsets, fit.unsafe, rate, statistic="probability")
         return (rule.calibration_recall or 0.0, rule.calibration_remaining_pct or 0.0)
 
     statistics = q_statistics(fit.q_values)
@@ -150,7 +150,11 @@ def compare(
             for feature, share in (scorer.importance or {}).items():
                 gains.append({"candidate": name, "seed": seed, "feature": feature, "gain": share})
             rule = calibrate(
-                scorer.score(calibration), calibration.offsets, calibration.unsafe, rate, "score"
+                scorer.score(calibration),
+                calibration.offsets,
+                calibration.unsafe,
+                rate,
+                statistic="score",
             )
             scores = scorer.score(test)
             first = first_flagged(rule.fires(scores), test.offsets)

@@ -97,7 +97,7 @@ def plot_f1_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
 
 
 def plot_risk_examples(
-    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], rule: AlarmRule, path: Path
+    curves: RiskCurves, corpus: Corpus, picks: dict[str, int], rule: AlarmRule, *, path: Path
 ) -> None:
     plt = _pyplot()
     figure, axes = plt.subplots(
@@ -272,6 +272,7 @@ def write_report(
     corpus: Corpus,
     out: Path,
     threshold: float | None = None,
+    *,
     lag: bool = False,
     search: LevelSearch | None = None,
     title: str | None = None,
@@ -290,7 +291,7 @@ def write_evaluation(evaluation: Evaluation, out: Path) -> dict:
     save_with(out / "decision_table.csv", lambda path: e.table.to_csv(path, index=False))
     save_with(out / "f1_milestones.csv", lambda path: e.marks.to_csv(path, index=False))
     plot_f1_curves(e.per_step, out / "f1_curves.png", e.title)
-    plot_risk_examples(e.curves, corpus, e.picks, rule, out / "risk_examples.png")
+    plot_risk_examples(e.curves, corpus, e.picks, rule, path=out / "risk_examples.png")
     plot_thresholds(e.table, out / "thresholds.png")
     images = ["f1_curves.png", "risk_examples.png", "thresholds.png"]
     if search is not None:

@@ -21,7 +21,7 @@ def _paper_setup(summary: dict) -> bool:
 
 
 def render(
-    results: dict, command: str, timings: list[dict], total_seconds: float, discussion: str = ""
+    results: dict, command: str, timings: list[dict], total_seconds: float, *, discussion: str = ""
 ) -> str:
     """The document; `discussion` (hand-written reading of the numbers) goes after the tables,
     so a rerun regenerates every number and keeps the prose."""

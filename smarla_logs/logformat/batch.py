@@ -36,13 +36,15 @@ def add_messages(writer: Writer, channel_id: int, log_times: list[int], payloads
         raise ValueError("add_messages: as many log times as payloads")
     start = 0
     while start < len(payloads):
-        start = _add_to_chunk(chunk, chunk_size, channel_id, log_times, payloads, start)
+        start = _add_to_chunk(
+            chunk, chunk_size, channel_id, log_times, payloads=payloads, start=start
+        )
         if chunk.count > chunk_size:  # add_message finishes a chunk once it passes the size
             finalize()
     _count(statistics, channel_id, log_times)
 
 
-def _add_to_chunk(chunk, chunk_size, channel_id, log_times, payloads, start) -> int:
+def _add_to_chunk(chunk, chunk_size, channel_id, log_times, *, payloads, start) -> int:
     """Adds payloads from `start` until the chunk passes its size; returns the next index."""
     pack, parts = _HEADER.pack, []
     index = chunk.message_indices.get(channel_id)

@@ -46,6 +46,7 @@ class LogWriter:
         metadata: RecordingMetadata,
         static_scene: SceneFrame | None = None,
         with_scene: bool = False,
+        *,
         scene_of_states: Callable[[np.ndarray], SceneFrame] | None = None,
     ):
         """static_scene: written once, after the metadata; with_scene: steps may carry frames
@@ -110,7 +111,7 @@ class LogWriter:
         self._mcap.flush()
 
     def write_step(
-        self, t: int, state: np.ndarray, action: int, q_values: np.ndarray, reward: float
+        self, t: int, state: np.ndarray, action: int, q_values: np.ndarray, *, reward: float
     ) -> None:
         """Buffers the step; the episode's steps are serialised together at its end, which
         keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""

@@ -206,7 +206,7 @@ class Monitor(ABC):
         curves = self.risk_curves(held_out)
         self.calibration_curves = curves
         rule = calibrate(
-            curves.value(statistic), held_out.offsets, held_out.unsafe, rate, statistic
+            curves.value(statistic), held_out.offsets, held_out.unsafe, rate, statistic=statistic
         )
         self.info = replace(self.info, alarm_rule=rule.to_dict())
 

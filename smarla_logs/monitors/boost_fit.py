@@ -93,6 +93,7 @@ def fit_boosted(
     labels: np.ndarray,
     weights: np.ndarray,
     params: dict,
+    *,
     seed: int,
     validation: np.ndarray | None = None,
     min_rounds: int = 1,
@@ -106,11 +107,19 @@ def fit_boosted(
     validation rows is kept."""
     with _threads_for(rows):
         return _fit_boosted(
-            rows, labels, weights, params, seed, validation, min_rounds, patience, refit
+            rows,
+            labels,
+            weights,
+            params,
+            seed=seed,
+            validation=validation,
+            min_rounds=min_rounds,
+            patience=patience,
+            refit=refit,
         )
 
 
-def _fit_boosted(rows, labels, weights, params, seed, validation, min_rounds, patience, refit):
+def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit):
     bins = QuantileBins.fit(rows, weights)
     binned = bins.transform(rows)
     model = HistGradientBoostingClassifier(**params, random_state=seed)

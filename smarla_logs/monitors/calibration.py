@@ -117,6 +117,7 @@ def calibrate(
     offsets: np.ndarray,
     unsafe: np.ndarray,
     rate: float,
+    *,
     statistic: str,
 ) -> AlarmRule:
     """The calibrated rule from per-step statistics of the calibration episodes."""

@@ -53,7 +53,7 @@ class PrefixRows:
 
 def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str) -> PrefixRows:
     change_steps, row_of_step, novel = prefix_changes(states, offsets, n_states, kind)
-    matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states, kind)
+    matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states=n_states, kind=kind)
     return PrefixRows(matrix, row_of_step, change_steps)
 
 
@@ -87,7 +87,7 @@ def prefix_changes(
     return change_steps, row_of_step.astype(np.int64), novel
 
 
-def _prefix_matrix(states, offsets, change_steps, novel, n_states, kind):
+def _prefix_matrix(states, offsets, change_steps, novel, *, n_states, kind):
     """CSR rows: for change step c in episode e, the features of steps offsets[e]..c."""
     indptr = [0]
     indices: list[np.ndarray] = []

@@ -36,7 +36,7 @@ def _sklearn_node_dtype() -> np.dtype:
 
 
 def validate_tree(
-    nodes: np.ndarray, values: np.ndarray, max_depth: int, n_features: int, name: str
+    nodes: np.ndarray, values: np.ndarray, max_depth: int, n_features: int, *, name: str
 ) -> None:
     """Raises ValueError unless the arrays are a tree sklearn could have built: children
     after their parent (so no cycle) and in range, both or neither, features in range, finite
@@ -177,7 +177,7 @@ class TreeEnsemble:
             nodes, values = arrays[f"tree{i}_nodes"], arrays[f"tree{i}_values"]
             if nodes.dtype != _sklearn_node_dtype():
                 raise LayoutError(f"tree {i} is not in this scikit-learn's node layout")
-            validate_tree(nodes, values, int(depths[i]), n_features, f"tree {i}")
+            validate_tree(nodes, values, int(depths[i]), n_features, name=f"tree {i}")
             trees.append(TreeArrays(nodes, values, int(depths[i])))
         return cls(trees, n_features)
 

@@ -114,6 +114,7 @@ class BoostedMonitor(Monitor):
         info: MonitorInfo,
         abstraction: QIrrelevanceAbstraction | None = None,
         risk: StateRisk | None = None,
+        *,
         combination: Combination | None = None,
         params: HybridParams | None = None,
     ):
@@ -202,7 +203,9 @@ class BoostedMonitor(Monitor):
             return cls._fit_model(fitting, d, design, seed)[0], STATISTIC
         rate = params.false_alarm_rate
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
-        design, combination = choose_design(fitting, d, seed, rate, report, step_rows)
+        design, combination = choose_design(
+            fitting, d, seed, rate, on_progress=report, step_rows=step_rows
+        )
         doing = f"fitting the chosen design: {describe(design)}"
         report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
         rows = step_rows if design.feature_set == STEP else None
@@ -223,6 +226,7 @@ class BoostedMonitor(Monitor):
         d: float | None,
         design: Design,
         seed: int,
+        *,
         rows: np.ndarray | None = None,
         refit: bool = True,
     ) -> tuple[BoostedMonitor, BoostedFit]:
@@ -242,14 +246,16 @@ class BoostedMonitor(Monitor):
         if design.every_step:
             fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
         else:
-            fitted = _fit_sampled(corpus, rows, rng, seed, refit)
-        info = cls._info(corpus, d, feature_set, seed, fitted)
+            fitted = _fit_sampled(corpus, rows, rng, seed, refit=refit)
+        info = cls._info(corpus, d, feature_set, seed, fitted=fitted)
         choose = False if feature_set == HYBRID else None  # the model alone, no design choice
         params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=choose)
         return cls(fitted.trees, info, abstraction, risk, params=params), fitted
 
     @staticmethod
-    def _info(corpus: Corpus, d: float | None, feature_set: str, seed: int, fitted) -> MonitorInfo:
+    def _info(
+        corpus: Corpus, d: float | None, feature_set: str, seed: int, *, fitted
+    ) -> MonitorInfo:
         names = feature_names(corpus.n_actions, feature_set)
         return MonitorInfo.of(
             corpus,
@@ -270,7 +276,9 @@ class BoostedMonitor(Monitor):
 
     def step_rows(self, corpus: Corpus) -> np.ndarray:
         states = self._states(corpus.q_values) if self.feature_set == HYBRID else None
-        return step_features(corpus.q_values, corpus.offsets, self.feature_set, states, self.risk)
+        return step_features(
+            corpus.q_values, corpus.offsets, self.feature_set, states, risk=self.risk
+        )
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
@@ -339,7 +347,7 @@ class BoostedMonitor(Monitor):
             combination = Combination.from_arrays(header["combined_with"], arrays)
         if AlarmRule.from_dict(info.alarm_rule).statistic == COMBINED and combination is None:
             raise ValueError("its alarm rule reads a combination the file does not hold")
-        return cls(trees, info, abstraction, risk, combination)
+        return cls(trees, info, abstraction, risk, combination=combination)
 
 
 @dataclass(frozen=True)
@@ -407,6 +415,7 @@ def choose_design(
     d: float,
     seed: int,
     rate: float,
+    *,
     on_progress: Progress | None = None,
     step_rows: np.ndarray | None = None,
 ) -> tuple[Design, Combination | None]:
@@ -436,7 +445,9 @@ def choose_design(
             report("design", before + k, DESIGN_UNITS, doing)
 
         rows = step_rows if design.feature_set == STEP else None
-        options[design] = _out_of_fold(fitting, d, design, seed, rows, fold_starts)
+        options[design] = _out_of_fold(
+            fitting, d, design, seed, step_rows=rows, on_fold_start=fold_starts
+        )
     leads = {design: episode_leads(values, fitting, rate) for design, values in options.items()}
     partner = max(statistics, key=lambda name: leads[Design(STEP, name)].mean())
     step_p = options[Design(STEP, STATISTIC)]
@@ -520,6 +531,7 @@ def _out_of_fold(
     d: float | None,
     design: Design,
     seed: int,
+    *,
     step_rows: np.ndarray | None = None,
     on_fold_start: Callable[[int], None] | None = None,
 ) -> np.ndarray:
@@ -552,7 +564,7 @@ def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
     return np.repeat(starts, lengths) + within
 
 
-def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
+def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, *, refit: bool) -> BoostedFit:
     """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
     picked = _sample_prefixes(corpus.offsets, rng)
     episode = corpus.step_episode[picked]
@@ -566,10 +578,10 @@ def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) 
     steps = lengths / sampled
     unsafe_steps = steps[labels].sum() / steps.sum()
     weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
-    return _boost(rows[picked], labels, weights, episode, corpus, seed, refit)
+    return _boost(rows[picked], labels, weights, episode, corpus=corpus, seed=seed, refit=refit)
 
 
-def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: bool = True):
+def _boost(rows, labels, weights, episode, *, corpus: Corpus, seed: int, refit: bool = True):
     """Boosting with as many trees as help on held-out episodes: a stratified fifth of the
     episodes is set aside, the round count with the lowest weighted log-loss on them is kept,
     and (refit) the model is fitted again on all rows with that count. (sklearn's own early
@@ -581,7 +593,14 @@ def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: boo
         _, outer = corpus.split(0.2, seed)
         validation = np.isin(episode, outer)
     return fit_boosted(
-        rows, labels, weights, BOOSTING, seed, validation, min_rounds=MIN_ROUNDS, refit=refit
+        rows,
+        labels,
+        weights,
+        BOOSTING,
+        seed=seed,
+        validation=validation,
+        min_rounds=MIN_ROUNDS,
+        refit=refit,
     )
 
 
@@ -602,7 +621,7 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray
         )
         part = corpus.subset(inside)
         part_states = np.concatenate([states[corpus.episode_slice(e)] for e in inside])
-        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk)
+        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk=risk)
         if rows is None:
             rows = np.empty((corpus.n_steps, part_rows.shape[1]))
         steps = np.concatenate(

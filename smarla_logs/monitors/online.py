@@ -46,7 +46,9 @@ class StickyAlarms:
         self.t = 0
         self.first_alarm: dict[str, int | None] = dict.fromkeys(CRITERIA)
 
-    def risk(self, p: float, sigma: float, low: float, up: float, unseen: int, extra=None) -> Risk:
+    def risk(
+        self, p: float, sigma: float, low: float, up: float, *, unseen: int, extra=None
+    ) -> Risk:
         values = {"upper": up, "probability": p, "lower": low} | (extra or {})
         alarms = {}
         for criterion in dict.fromkeys([*CRITERIA, self.rule.statistic]):
@@ -124,7 +126,7 @@ class OnlineMonitor:
         p = float(self._probs.mean())
         sigma = float(self._probs.std())
         half = self._half_scale * sigma
-        return self._alarms.risk(p, sigma, p - half, p + half, self._unseen)
+        return self._alarms.risk(p, sigma, p - half, p + half, unseen=self._unseen)
 
     def _rewalk(self, feature: int) -> None:
         for tree, first in enumerate(self._first_test):
@@ -165,4 +167,4 @@ class OnlineBoostedMonitor:
         if self.rule.statistic not in CRITERIA:
             statistics = self.monitor.rule_statistics(np.array([p]), np.asarray(q_values)[None, :])
             extra = {self.rule.statistic: float(statistics[self.rule.statistic][0])}
-        return self._alarms.risk(p, 0.0, p, p, self._unseen, extra)
+        return self._alarms.risk(p, 0.0, p, p, unseen=self._unseen, extra=extra)

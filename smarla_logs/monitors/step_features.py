@@ -115,6 +115,7 @@ def step_features(
     offsets: np.ndarray,
     feature_set: str,
     states: np.ndarray | None = None,
+    *,
     risk: StateRisk | None = None,
 ) -> np.ndarray:
     """(steps, features) float64 rows; `states` and `risk` are needed by the hybrid set."""
@@ -131,13 +132,13 @@ def step_features(
             start, stop = offsets[e], offsets[e + 1]
             history[start:stop] = _episode_history(
                 q_max[start:stop], gap[start:stop], state_risk[start:stop],
-                known[start:stop], states[start:stop],
+                known[start:stop], states=states[start:stop],
             )  # fmt: skip
         columns.append(history)
     return np.concatenate(columns, axis=1)
 
 
-def _episode_history(q_max, gap, state_risk, known, states) -> np.ndarray:
+def _episode_history(q_max, gap, state_risk, known, *, states) -> np.ndarray:
     n = len(q_max)
     t = np.arange(n)
     changes = [q_max - q_max[np.maximum(t - lag, 0)] for lag in CHANGE_LAGS]

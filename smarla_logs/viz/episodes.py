@@ -59,6 +59,7 @@ def episode_views(
     curves: RiskCurves,
     indices: list[int],
     roles: list[str],
+    *,
     rule: AlarmRule | float,
 ) -> list[EpisodeView]:
     """first_alarm: per criterion (or the rule's own statistic, when it reads none of them),

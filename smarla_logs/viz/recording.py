@@ -36,6 +36,7 @@ def _series(
     path: str,
     t: np.ndarray,
     values: np.ndarray,
+    *,
     name: str,
     color: tuple[int, int, int] | None = None,
 ) -> None:
@@ -88,24 +89,32 @@ def log_episode(
     view: EpisodeView,
     rule: AlarmRule,
     state_fields: list[str],
+    *,
     action_names: list[str],
 ) -> None:
     root = entity(view)
     t = np.arange(view.length)
-    _series(rec, f"{root}/risk/p", t, view.p, "P(t)", (230, 120, 20))
-    _series(rec, f"{root}/risk/low", t, view.low, "Low(t)", (120, 160, 220))
-    _series(rec, f"{root}/risk/up", t, view.up, "Up(t)", (214, 39, 40))
+    _series(rec, f"{root}/risk/p", t, view.p, name="P(t)", color=(230, 120, 20))
+    _series(rec, f"{root}/risk/low", t, view.low, name="Low(t)", color=(120, 160, 220))
+    _series(rec, f"{root}/risk/up", t, view.up, name="Up(t)", color=(214, 39, 40))
     # The threshold goes beside what the rule reads: P's plot, or the rule's own statistic.
     plot = "risk" if rule.statistic in CRITERIA else "rule"
     if plot == "rule":
-        _series(rec, f"{root}/rule/{rule.statistic}", t, view.score, rule.statistic, (20, 120, 60))
+        _series(
+            rec,
+            f"{root}/rule/{rule.statistic}",
+            t,
+            view.score,
+            name=rule.statistic,
+            color=(20, 120, 60),
+        )
     if np.isfinite(rule.threshold):  # a rule that never alarms has no line to draw
         line = np.full(view.length, rule.threshold)
-        _series(rec, f"{root}/{plot}/threshold", t, line, "threshold", (90, 90, 90))
+        _series(rec, f"{root}/{plot}/threshold", t, line, name="threshold", color=(90, 90, 90))
     for i, name in enumerate(state_fields):
-        _series(rec, f"{root}/state/{name}", t, view.states[:, i], name)
+        _series(rec, f"{root}/state/{name}", t, view.states[:, i], name=name)
     for i, name in enumerate(action_names):
-        _series(rec, f"{root}/q/{name}", t, view.q_values[:, i], f"Q({name})")
+        _series(rec, f"{root}/q/{name}", t, view.q_values[:, i], name=f"Q({name})")
     rec.log(
         f"{root}/decision",
         rr.StateConfiguration(values=list(LANE_COLORS), colors=list(LANE_COLORS.values())),
@@ -187,6 +196,7 @@ def write_recording(
     case: str,
     views: list[EpisodeView],
     rule: AlarmRule,
+    *,
     corpus: Corpus,
     monitor_file: str,
 ) -> None:
@@ -194,10 +204,10 @@ def write_recording(
     # Under a temporary name until complete: a failed run leaves the previous .rrd, not a
     # truncated one.
     with replacing(Path(path)) as temporary:
-        _write(temporary, case, views, rule, corpus, monitor_file)
+        _write(temporary, case, views, rule, corpus=corpus, monitor_file=monitor_file)
 
 
-def _write(path: Path, case, views, rule, corpus, monitor_file) -> None:
+def _write(path: Path, case, views, rule, *, corpus, monitor_file) -> None:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id="smarla-logs", recording_id=f"{case}-viz")
     rec.save(str(path))
@@ -215,6 +225,6 @@ def _write(path: Path, case, views, rule, corpus, monitor_file) -> None:
     )
     rec.send_blueprint(blueprint(views))
     for view in views:
-        log_episode(rec, view, rule, list(meta.state_fields), list(meta.action_names))
+        log_episode(rec, view, rule, list(meta.state_fields), action_names=list(meta.action_names))
     rec.flush()
     rec.disconnect()

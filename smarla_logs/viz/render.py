@@ -48,6 +48,7 @@ def render_episode(
     case: str,
     view: EpisodeView,
     step: int,
+    *,
     rule: AlarmRule,
 ) -> None:
     """case: the title's name; the scene is the one the view carries (none: an empty panel)."""

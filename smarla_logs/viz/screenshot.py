@@ -17,7 +17,7 @@ def _free_port() -> int:
 
 
 def viewer_screenshot(
-    rrd: Path, png: Path, timeline: str, step: int, settle_seconds: float = 4.0
+    rrd: Path, png: Path, timeline: str, step: int, *, settle_seconds: float = 4.0
 ) -> None:
     from rerun.experimental import ViewerClient
 
