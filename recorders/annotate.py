@@ -19,7 +19,7 @@ import numpy as np
 from smarla_logs.atomic import save_with
 from smarla_logs.corpus import expand_paths, read_columns
 from smarla_logs.errors import RecordingError
-from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata
+from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata, WholeEpisode
 from smarla_logs.logformat.scene_reader import read_scenes
 
 from .agents import QAgent, file_sha256, load_agent
@@ -29,7 +29,9 @@ BATCH = 4096  # observations per forward pass of a network agent
 
 
 @dataclass
-class Annotated:
+class AnnotatedFile:
+    """One log annotated: where from, where to, what it holds."""
+
     source: str
     written: Path
     episodes: int
@@ -43,8 +45,8 @@ def annotate(
     out: str | Path,
     *,
     on_start: Callable[[int], None] | None = None,
-    on_file: Callable[[Annotated], None] | None = None,
-) -> list[Annotated]:
+    on_file: Callable[[AnnotatedFile], None] | None = None,
+) -> list[AnnotatedFile]:
     """The logs' episodes with `agent`'s Q-values, one new log per source under `out` (same
     file names). An agent whose observation size or action count does not fit a log stops
     with one line naming both numbers before any log is written; on_start(files) is called
@@ -97,8 +99,8 @@ def check_fits(agent: QAgent, dimension: int, n_actions: int, source: str) -> No
 
 
 def agent_q_values(agent: QAgent, states: np.ndarray, n_actions: int, source: str) -> np.ndarray:
-    """(steps, actions) Q-values of every logged state, checked against the log's actions."""
-    check_fits(agent, states.shape[1], n_actions, source)
+    """(steps, actions) Q-values of every logged state, checked against the log's actions;
+    the states' size the caller has checked already (check_fits, once per file)."""
     observations = states.reshape(len(states), *observation_shape(agent, states.shape[1]))
     if hasattr(agent, "q_values_batch"):
         parts = [
@@ -137,7 +139,7 @@ def annotated_metadata(meta: RecordingMetadata, agent: QAgent, source: Path) -> 
     )
 
 
-def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
+def _annotate_file(source: Path, agent: QAgent, target: Path) -> AnnotatedFile:
     meta, columns, report = read_columns(source)  # the check above cached it
     q = agent_q_values(agent, columns.states, meta.n_actions, str(source))
     scenes = read_scenes(source)
@@ -146,24 +148,23 @@ def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
     def write(path: Path) -> None:
         with LogWriter(path, new_meta, scenes.static, with_scene=bool(scenes.frames)) as writer:
             for e, episode_id in enumerate(columns.episode_id.tolist()):
-                start, stop = columns.offsets[e], columns.offsets[e + 1]
-                writer.begin_episode(episode_id, int(columns.seed[e]), str(columns.reset[e]))
-                for t, frame in enumerate(scenes.frames.get(episode_id, [])[: stop - start]):
-                    writer.write_scene(t, frame)
-                for t, step in enumerate(range(start, stop)):
-                    writer.write_step(
-                        t,
-                        columns.states[step],
-                        int(columns.actions[step]),
-                        q[step],
-                        reward=float(columns.rewards[step]),
+                steps = slice(columns.offsets[e], columns.offsets[e + 1])
+                writer.write_episode(
+                    WholeEpisode(
+                        episode_id,
+                        int(columns.seed[e]),
+                        str(columns.reset[e]),
+                        columns.states[steps],
+                        columns.actions[steps],
+                        q[steps],
+                        columns.rewards[steps],
+                        bool(columns.unsafe[e]),
+                        str(columns.termination[e]),
+                        float(columns.episode_return[e]),
+                        columns.final_state[e],
+                        frames=scenes.frames.get(episode_id, []),
                     )
-                writer.end_episode(
-                    bool(columns.unsafe[e]),
-                    str(columns.termination[e]),
-                    float(columns.episode_return[e]),
-                    columns.final_state[e],
                 )
 
     save_with(target, write)
-    return Annotated(str(source), target, len(columns.episode_id), len(q), len(report.lost))
+    return AnnotatedFile(str(source), target, len(columns.episode_id), len(q), len(report.lost))

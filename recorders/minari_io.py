@@ -29,10 +29,10 @@ import numpy as np
 from smarla_logs.atomic import save_with
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
-from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.logformat import LogWriter, RecordingMetadata, WholeEpisode
 
 from .agents import QAgent, load_agent
-from .annotate import agent_q_values
+from .annotate import agent_q_values, check_fits
 from .generic import UnsafeWhen, case_name
 from .recorder import library_versions
 
@@ -217,21 +217,6 @@ def import_minari(
     return Imported(files, len(taken), sum(e.unsafe for e in taken), q_from)
 
 
-@dataclass
-class _Episode:
-    episode_id: int
-    seed: int
-    reset: str
-    states: np.ndarray
-    actions: np.ndarray
-    q_values: np.ndarray
-    rewards: np.ndarray
-    unsafe: bool
-    termination: str
-    episode_return: float
-    final_state: np.ndarray
-
-
 def _discrete_actions(dataset, dataset_id: str) -> int:
     import gymnasium as gym
 
@@ -243,7 +228,7 @@ def _discrete_actions(dataset, dataset_id: str) -> int:
     return int(space.n)
 
 
-def _episode(dataset_id, index, ep, seed, *, rule, agent, n_actions, recording) -> _Episode:
+def _episode(dataset_id, index, ep, seed, *, rule, agent, n_actions, recording) -> WholeEpisode:
     where = f"{dataset_id} episode {ep.id}"
     observations = np.asarray(ep.observations, dtype=np.float64)
     if observations.ndim < 2 or len(observations) != len(ep.rewards) + 1:
@@ -271,6 +256,7 @@ def _episode(dataset_id, index, ep, seed, *, rule, agent, n_actions, recording) 
         episode_return = float(recording["episode_return"][index])
     states = flat[:length]
     if agent is not None:
+        check_fits(agent, states.shape[1], n_actions, where)
         q = agent_q_values(agent, states, n_actions, where)
     else:
         q = np.asarray(infos[Q_KEY], dtype=np.float64)[:length].reshape(length, -1)
@@ -278,7 +264,7 @@ def _episode(dataset_id, index, ep, seed, *, rule, agent, n_actions, recording) 
             raise RecordingError(f"{where}: its {Q_KEY} infos are not {n_actions} finite values")
     episode_id = recording["episode_id"][index] if recording is not None else int(ep.id)
     reset = recording["reset"][index] if recording is not None else ""
-    return _Episode(
+    return WholeEpisode(
         int(episode_id),
         int(seed) if seed is not None else int(ep.id),
         reset,
@@ -333,12 +319,7 @@ def _metadata(dataset, dataset_id, episodes, agent, *, recording, unsafe_when) -
     )
 
 
-def _write(path: Path, meta: RecordingMetadata, episodes: list[_Episode]) -> None:
+def _write(path: Path, meta: RecordingMetadata, episodes: list[WholeEpisode]) -> None:
     with LogWriter(path, meta) as writer:
-        for ep in episodes:
-            writer.begin_episode(ep.episode_id, ep.seed, ep.reset)
-            for t in range(len(ep.states)):
-                writer.write_step(
-                    t, ep.states[t], int(ep.actions[t]), ep.q_values[t], reward=float(ep.rewards[t])
-                )
-            writer.end_episode(ep.unsafe, ep.termination, ep.episode_return, ep.final_state)
+        for episode in episodes:
+            writer.write_episode(episode)

@@ -3,7 +3,7 @@
 from .metadata import RecordingMetadata
 from .reader import EpisodeColumns, FileReport, LostEpisode, read_log
 from .schema import FORMAT_VERSION
-from .writer import LogWriter
+from .writer import LogWriter, WholeEpisode
 
 __all__ = [
     "FORMAT_VERSION",
@@ -12,5 +12,6 @@ __all__ = [
     "LogWriter",
     "LostEpisode",
     "RecordingMetadata",
+    "WholeEpisode",
     "read_log",
 ]

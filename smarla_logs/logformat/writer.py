@@ -8,7 +8,8 @@ in flight, which lets readers name what was lost.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,25 @@ from .schema import (
 _NS = 1_000_000_000
 # Idle simulated time between two episodes on the file's timeline.
 _EPISODE_GAP_NS = _NS
+
+
+@dataclass
+class WholeEpisode:
+    """An episode known whole before it is written (an import's, an annotation's): its start,
+    its steps as arrays, its end, and the scene frames of its steps if any."""
+
+    episode_id: int
+    seed: int
+    reset: str
+    states: np.ndarray
+    actions: np.ndarray
+    q_values: np.ndarray
+    rewards: np.ndarray
+    unsafe: bool
+    termination: str
+    episode_return: float
+    final_state: np.ndarray
+    frames: Sequence[SceneFrame] = ()
 
 
 class LogWriter:
@@ -124,6 +144,24 @@ class LogWriter:
         pending.q_values.append(q_values)
         pending.reward.append(reward)
         self._episode_steps += 1
+
+    def write_episode(self, episode: WholeEpisode) -> None:
+        """A whole episode at once: begin, its scene frames (no more than its steps), its
+        steps, end. The one loop for writers that hold the episode already."""
+        self.begin_episode(episode.episode_id, episode.seed, episode.reset)
+        for t, frame in enumerate(episode.frames[: len(episode.states)]):
+            self.write_scene(t, frame)
+        for t in range(len(episode.states)):
+            self.write_step(
+                t,
+                episode.states[t],
+                int(episode.actions[t]),
+                episode.q_values[t],
+                reward=float(episode.rewards[t]),
+            )
+        self.end_episode(
+            bool(episode.unsafe), episode.termination, episode.episode_return, episode.final_state
+        )
 
     def write_scene(self, t: int, frame: SceneFrame) -> None:
         """The moving shapes at step t (before the step's action), written with its episode."""
