@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from smarla_logs.atomic import save_with
+from smarla_logs.callbacks import ignore
 from smarla_logs.corpus import expand_paths, read_columns
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata, WholeEpisode
@@ -67,13 +68,11 @@ def annotate(
         meta, columns, _ = read_columns(Path(source))
         check_fits(agent, columns.states.shape[1], meta.n_actions, str(source))
     out.mkdir(parents=True, exist_ok=True)
-    if on_start is not None:
-        on_start(len(files))
+    (on_start or ignore)(len(files))
     done = []
     for source, target in zip(files, targets, strict=True):
         done.append(_annotate_file(Path(source), agent, target))
-        if on_file is not None:
-            on_file(done[-1])
+        (on_file or ignore)(done[-1])
     return done
 
 

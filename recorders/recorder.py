@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
+from smarla_logs.callbacks import ignore
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
 from smarla_logs.storage import filesystem, is_url, upload
@@ -220,8 +221,7 @@ def record_shard(
                 summary = record_episode(
                     log, env, case, agent, seed=seed, start=start, per_step_scene=per_step_scene
                 )
-                if on_episode:
-                    on_episode(summary)
+                (on_episode or ignore)(summary)
     except OSError as exc:
         raise RecordingError(
             f"{shard.path}: write failed ({exc.strerror or exc}); finished "
@@ -394,8 +394,7 @@ def _record_shards(
         if reason is not None and backend not in (None, "processes"):
             raise RecordingError(f"cannot record on {backend}: {reason}")
         if reason is not None:
-            if on_warning:
-                on_warning(f"recording in one process: {reason}")
+            (on_warning or ignore)(f"recording in one process: {reason}")
             elsewhere = False
     if not elsewhere:
         for shard in shards:

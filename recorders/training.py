@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from smarla_logs.callbacks import ignore
 from smarla_logs.errors import RecordingError
 
 from .agents import SB3DQNAgent
@@ -103,8 +104,7 @@ def train_agent(
         buffer = io.BytesIO()
         model.save(buffer, exclude=["replay_buffer"])
         snapshots.append(buffer.getvalue())
-        if on_screen:
-            on_screen(screen)
+        (on_screen or ignore)(screen)
     env.close()
     best, in_band = choose_checkpoint(screens, recipe.band, recipe.target_unsafe_rate)
     out.parent.mkdir(parents=True, exist_ok=True)

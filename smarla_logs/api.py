@@ -23,6 +23,7 @@ import pandas as pd
 
 from . import jsonout
 from .atomic import atomic_write_text, save_with
+from .callbacks import ignore
 from .corpus import Corpus, load_corpus
 from .errors import CorpusError, OutputError, RecordingError, SettingsError, SmarlaError
 from .monitors import (
@@ -30,6 +31,7 @@ from .monitors import (
     DEFAULT_FEATURES,
     DEFAULT_MODEL,
     DEFAULT_SEED,
+    PAPER_THRESHOLD,
     SMARLA,
     AlarmRule,
     Monitor,
@@ -53,10 +55,6 @@ def _corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
 def _monitor(monitor: Monitor | str | Path) -> Monitor:
     """A monitor (SMARLA's or the hybrid) or the path of its file."""
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
-
-
-def _ignore(_: str) -> None:
-    pass
 
 
 # -- logs, monitors and outputs, as the commands open them -------------------------------------
@@ -236,6 +234,7 @@ class ReplayResult:
     risk: pd.DataFrame | None = None  # one row per step; None when partitioned to files
     partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
     lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
+    threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
 
 
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
@@ -259,7 +258,7 @@ def replay(
     logs: Logs,
     out: str | Path | None = None,
     *,
-    threshold: float = 0.5,
+    threshold: float = PAPER_THRESHOLD,
     lag: bool = False,
     alarm_on_unseen: bool = False,
     partitioned: bool | None = None,
@@ -310,8 +309,9 @@ def replay(
         except OSError as exc:
             raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     return ReplayResult(
-        decisions, confusion_summary(decisions), corpus.n_steps, warnings, risk, [], corpus.lost()
-    )
+        decisions, confusion_summary(decisions), corpus.n_steps, warnings, risk, [],
+        corpus.lost(), threshold=threshold,
+    )  # fmt: skip
 
 
 def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_unseen):
@@ -334,6 +334,7 @@ def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_uns
         None,
         [part.partition for part in parts],
         [lost for part in parts for lost in part.lost],
+        threshold=threshold,
     )
 
 
@@ -530,7 +531,7 @@ def analyse(
     failed: dict[str, str] = {}
     for case_dir in case_dirs:
         name = case_dir.name
-        (on_case or _ignore)(name)
+        (on_case or ignore)(name)
         case_out = out / name
         try:
             fitted = fit(
@@ -546,7 +547,10 @@ def analyse(
                 on_progress=on_progress,
             )
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
-            replayed = replay(fitted.monitor, test, case_out / "replay", threshold=threshold or 0.5)
+            replayed = replay(
+                fitted.monitor, test, case_out / "replay",
+                threshold=PAPER_THRESHOLD if threshold is None else threshold,
+            )  # fmt: skip
             report = write_report(fitted.monitor, test, case_out / "report", threshold)
             shown = viz(
                 case_out / "monitor.npz",
@@ -614,7 +618,7 @@ def reproduce(
     from .evaluation.results_doc import render
     from .reproduce import StageRunner, reproduce_case
 
-    out, log, progress = Path(out), log or _ignore, on_progress or (lambda *_: None)
+    out, log, progress = Path(out), log or ignore, on_progress or ignore
     names = [get_case(c).name for c in (cases or CASES)]
     unknown = [c for c in names if c not in CASES]
     if unknown:

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from .callbacks import ignore
 from .errors import SmarlaError
 
 BACKENDS = ("processes", "ray")
@@ -66,8 +67,7 @@ class InProcess:
         try:
             for item in items:
                 results.append(fn(item) if shared is None else fn(shared, item))
-                if on_result:
-                    on_result(results[-1])
+                (on_result or ignore)(results[-1])
         finally:
             _notice_sink = outer
         return results
@@ -121,8 +121,7 @@ class Processes:
                 drain()
                 for future in done:
                     results[futures[future]] = future.result()
-                    if on_result:
-                        on_result(results[futures[future]])
+                    (on_result or ignore)(results[futures[future]])
         except BaseException:  # a failed item or Ctrl-C: the items not started never start
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -224,8 +223,7 @@ class RayBackend:
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:
                     results[index[ref]] = self._get(ref)
-                    if on_result:
-                        on_result(results[index[ref]])
+                    (on_result or ignore)(results[index[ref]])
         except BaseException:  # Ctrl-C or a failed task: nothing of this map keeps running
             if not self._local:  # on a cluster, disconnecting would leave the tasks running
                 for ref in pending:

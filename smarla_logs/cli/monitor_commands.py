@@ -424,7 +424,7 @@ def analyse(
             result.fitted.monitor,
             result.test,
             out / name / "replay",
-            threshold or 0.5,
+            result.replayed.threshold,
         )
         console.print(f"recording: {result.shown.rrd}")
     for name, error in analysis.failed.items():

@@ -29,6 +29,7 @@ import pandas as pd
 from sklearn.metrics import roc_auc_score
 
 from ..atomic import save_with
+from ..callbacks import ignore
 from ..corpus import Corpus
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
@@ -144,8 +145,7 @@ def compare(
         fit_ids, calibration_ids = train.split(holdout, seed)
         fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
         for name in candidates:
-            if on_fit:
-                on_fit(name, seed)
+            (on_fit or ignore)(name, seed)
             scorer = fit_candidate(name, fit, d=d, features=features, seed=seed, rate=rate)
             for feature, share in (scorer.importance or {}).items():
                 gains.append({"candidate": name, "seed": seed, "feature": feature, "gain": share})

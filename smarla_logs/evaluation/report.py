@@ -15,6 +15,7 @@ from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
     CRITERIA,
+    PAPER_THRESHOLD,
     AlarmRule,
     LevelSearch,
     Monitor,
@@ -241,7 +242,7 @@ def evaluate(
     """threshold=None: alarms by the monitor's own rule, and the paper's tables at T=0.5; a
     number T: the paper's fixed rule (upper bound >= T) and its tables at T."""
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
-    threshold = 0.5 if threshold is None else threshold
+    threshold = PAPER_THRESHOLD if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     per_step = per_step_curves(curves, corpus, threshold)
     rule_first = first_alarm_steps(corpus, rule_flags(curves, rule))

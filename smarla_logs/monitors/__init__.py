@@ -65,6 +65,7 @@ _HOME = {
     # the alarm rule
     "AlarmRule": "calibration",
     "DEFAULT_FALSE_ALARM_RATE": "calibration",
+    "PAPER_THRESHOLD": "calibration",
     "calibrate": "calibration",
     "first_flagged": "calibration",
     "share_left": "calibration",

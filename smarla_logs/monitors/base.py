@@ -274,6 +274,13 @@ def _saved_params(kind: type[Monitor], record) -> Params:
     return kind.Params(**record)  # an unknown or missing name is a TypeError
 
 
+def running_sum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per step, the sum of `values` from its episode's start to it (episodes at `offsets`)."""
+    total = np.cumsum(values)
+    before = np.concatenate([[0], total])[offsets[:-1]]
+    return total - np.repeat(before, np.diff(offsets))
+
+
 def check_corpus_fits(
     corpus: Corpus, case: str | None = None, n_actions: int | None = None
 ) -> None:

@@ -21,6 +21,7 @@ import numpy as np
 
 CALIBRATED, FIXED = "calibrated", "fixed"
 DEFAULT_FALSE_ALARM_RATE = 0.05
+PAPER_THRESHOLD = 0.5  # the paper's fixed rule (upper bound >= T) and its tables, by default
 
 
 @dataclass(frozen=True)

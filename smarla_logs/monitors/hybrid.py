@@ -35,6 +35,7 @@ from statistics import NormalDist
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
 from .abstraction import (
@@ -54,6 +55,7 @@ from .base import (
     check_trainable,
     fit_abstraction,
     register,
+    running_sum_within,
 )
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosting import BoostedTrees
@@ -92,10 +94,6 @@ STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
 EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
 DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
-
-
-def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
-    pass
 
 
 @register("hybrid", "step")
@@ -195,7 +193,7 @@ class BoostedMonitor(Monitor):
         """The model fitted on `fitting` (every episode of it) and the statistic its rule will
         read: for the hybrid (with choose) the design `choose_design` picks, else the model's
         own P. No rule is calibrated."""
-        report = on_progress or _no_progress
+        report = on_progress or ignore
         d, seed = params.d, params.seed
         if not params.chooses:
             report("design", 0, 1, "fitting the model")
@@ -290,9 +288,7 @@ class BoostedMonitor(Monitor):
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
             new = (self._states(corpus.q_values) == UNSEEN).astype(np.int64)
-            for e in range(corpus.n_episodes):
-                part = corpus.episode_slice(e)
-                unseen[part] = np.cumsum(new[part])
+            unseen = running_sum_within(new, corpus.offsets)
         extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
 
@@ -430,7 +426,7 @@ def choose_design(
     `replacement_margin` (docs/monitors.md says why). The calibration episodes take no part."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
         return Design(STEP, STATISTIC), None
-    report = on_progress or _no_progress
+    report = on_progress or ignore
     if step_rows is None:
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
     statistics = q_statistics(fitting.q_values)
@@ -542,8 +538,7 @@ def _out_of_fold(
     for k, (inside, outside) in enumerate(
         folds.split(np.zeros(fitting.n_episodes), fitting.unsafe)
     ):
-        if on_fold_start is not None:
-            on_fold_start(k)
+        (on_fold_start or ignore)(k)
         rows = None if step_rows is None else step_rows[_episode_steps(fitting.offsets, inside)]
         model, fitted = BoostedMonitor._fit_model(
             fitting.subset(inside), d, design, seed, rows=rows, refit=False

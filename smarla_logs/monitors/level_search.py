@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from ..callbacks import ignore
 from ..corpus import Corpus
 from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step
@@ -74,7 +75,7 @@ def search_levels(
 ) -> LevelSearch:
     """The paper's level search for SMARLA with `params` (their d is not read)."""
     params = params if params is not None else SmarlaParams()
-    report = on_trial or (lambda trial: None)
+    report = on_trial or ignore
     distinct = len(np.unique(train.q_values, axis=0))
     max_states = min(max_states, distinct)
     targets = np.unique(

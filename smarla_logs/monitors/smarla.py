@@ -14,6 +14,7 @@ from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
 from ..backends import forest_jobs, joblib_backend
+from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
@@ -28,6 +29,7 @@ from .base import (
     check_trainable,
     fit_abstraction,
     register,
+    running_sum_within,
 )
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
@@ -80,8 +82,7 @@ class SafetyMonitor(Monitor):
         episodes: the guarantee needs calibration episodes the forest never saw."""
         if params.d is None:
             raise SettingsError("the smarla monitor needs an abstraction level d")
-        if on_progress is not None:
-            on_progress("design", 0, 1, "fitting the forest")
+        (on_progress or ignore)("design", 0, 1, "fitting the forest")
         calibrating = is_calibrating(params)
         can_split = check_trainable(corpus, calibrating)
         check_level(corpus, params.d)
@@ -193,7 +194,7 @@ class SafetyMonitor(Monitor):
         episode_index = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
         unseen_step = (states == UNSEEN).astype(np.int64)
-        unseen = _cumsum_within(unseen_step, corpus.offsets)
+        unseen = running_sum_within(unseen_step, corpus.offsets)
         if lag:
             unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
@@ -246,13 +247,6 @@ def _sample_per_group(groups: np.ndarray, k: int, seed: int) -> np.ndarray:
     starts = np.searchsorted(groups[order], groups[order], side="left")
     rank = np.arange(len(groups)) - starts
     return np.sort(order[rank < k])
-
-
-def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Running sum restarted at every episode start."""
-    total = np.cumsum(values)
-    before = np.concatenate([[0], total])[offsets[:-1]]
-    return total - np.repeat(before, np.diff(offsets))
 
 
 __all__ = ["SafetyMonitor"]

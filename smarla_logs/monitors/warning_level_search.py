@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from ..backends import current
+from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
@@ -124,8 +125,8 @@ def search_warning_levels(
     trials."""
     params = params if params is not None else SmarlaParams()
     check_calibrated(params)
-    report = on_trial or (lambda trial: None)
-    progress = on_progress or (lambda *_: None)
+    report = on_trial or ignore
+    progress = on_progress or ignore
     distinct = distinct_rows(corpus.q_values)
     ceiling = max(2, distinct)
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size
