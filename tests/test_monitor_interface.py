@@ -68,6 +68,58 @@ def test_settings_and_learned_state_are_apart(fitted) -> None:
     assert isinstance(smarla.info, MonitorInfo)
 
 
+@pytest.mark.parametrize("kind", ["smarla", "hybrid", "step"])
+def test_params_round_trip_through_the_file_whole(small, kind, tmp_path) -> None:
+    # Settings info does not hold (holdout, refit, prefixes, choose) come back as fitted.
+    made = {
+        "smarla": lambda: SafetyMonitor.fit(
+            small, d=1.0, n_trees=4, seed=2, holdout=0.4, train_on="prefixes",
+            prefixes_per_episode=3, false_alarm_rate=None, refit=False,
+        ),
+        "hybrid": lambda: BoostedMonitor.fit(small, d=1.0, seed=2, holdout=0.4, choose=False),
+        "step": lambda: BoostedMonitor.fit(small, feature_set="step", holdout=0.35),
+    }  # fmt: skip
+    monitor = made[kind]()
+    monitor.save(tmp_path / "m.npz")
+    assert Monitor.load(tmp_path / "m.npz").params == monitor.params
+
+
+def test_a_file_whose_settings_record_is_bad_is_refused(fitted, tmp_path) -> None:
+    from smarla_logs.monitors.monitor_file import read_monitor_file, write_monitor
+
+    fitted["smarla"].save(tmp_path / "m.npz")
+    header, arrays = read_monitor_file(tmp_path / "m.npz")
+    header["params"]["n_trees"] = 0
+    write_monitor(tmp_path / "bad.npz", header, arrays)
+    with pytest.raises(MonitorError, match="malformed monitor file .its settings: trees must be"):
+        Monitor.load(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize(
+    ("make", "setting"),
+    [
+        (lambda: SmarlaParams(prefixes_per_episode=5), "prefixes_per_episode"),
+        (lambda: SmarlaParams(refit=True), "refit"),  # calibrating: never refitted
+        (lambda: SmarlaParams(refit=False, holdout=0.2), "refit"),
+        (lambda: SmarlaParams(refit=True, holdout=0, false_alarm_rate=None), "refit"),
+        (lambda: HybridParams(feature_set="step", choose=True), "choose"),
+        (lambda: params_for("hybrid", train_on="prefixes"), "train_on"),
+    ],
+)
+def test_a_setting_that_means_nothing_with_the_others_is_an_error_naming_it(make, setting):
+    with pytest.raises(SettingsError, match=f"^{setting}=") as raised:
+        make()
+    assert raised.value.setting == setting
+
+
+def test_the_settings_that_go_together_are_taken() -> None:
+    assert SmarlaParams(train_on="prefixes", prefixes_per_episode=5).prefixes_per_episode == 5
+    assert SmarlaParams(refit=False, false_alarm_rate=None).refit is False
+    assert SmarlaParams(refit=True, false_alarm_rate=None).refit is True
+    assert HybridParams(choose=False).chooses is False and HybridParams().chooses
+    assert not HybridParams(feature_set="step").chooses
+
+
 def test_a_loaded_smarla_monitor_refits_to_the_same_file(fitted, small, tmp_path) -> None:
     first, again = tmp_path / "first.npz", tmp_path / "again.npz"
     fitted["smarla"].save(first)

@@ -48,10 +48,11 @@ class SmarlaParams:
     `statistic`; with false_alarm_rate=None (the paper) the forest is refitted on every episode
     (refit=False keeps the split's, as the paper's level search needs; None: refit) and alarms
     at the fixed `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule. refit
-    given while calibrating is an error: a calibrated forest is never refitted (its calibration
-    episodes must stay unseen). prefixes_per_episode (train_on="prefixes" only, else an error):
-    at most this many of each episode's distinct prefixes, drawn uniformly (all of them when
-    None). d=None: no level yet (a level search fills it in; a fit needs one)."""
+    given otherwise is an error: a calibrated forest is never refitted (its calibration
+    episodes must stay unseen), and holdout=0 has no split. prefixes_per_episode
+    (train_on="prefixes" only, else an error): at most this many of each episode's distinct
+    prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
+    fills it in; a fit needs one)."""
 
     d: float | None = None
     features: str = DEFAULT_FEATURES
@@ -80,11 +81,11 @@ class SmarlaParams:
                     f"prefixes: it goes with train_on='prefixes', not {self.train_on!r}",
                     setting="prefixes_per_episode",
                 )
-        if self.refit is not None and calibrating(self):
+        if self.refit is not None and not (self.false_alarm_rate is None and self.holdout > 0):
             raise SettingsError(
-                f"refit={self.refit!r} is for the fixed rule (false_alarm_rate=None or "
-                "holdout=0): a calibrated forest is never refitted, its calibration episodes "
-                "must stay unseen",
+                f"refit={self.refit!r} is for the fixed rule on a split (false_alarm_rate=None, "
+                "holdout > 0): a calibrated forest is never refitted (its calibration episodes "
+                "must stay unseen), and with holdout=0 there is no split to refit after",
                 setting="refit",
             )
 
