@@ -212,7 +212,7 @@ def nan_logs(folder: Path) -> dict[str, Path]:
                         state = np.array([np.nan, 0, 0, 0]) if what == "state" else state
                         reward = np.inf if what == "reward" else reward
                         q = np.array([np.nan, 1.0]) if what == "Q-value" else q
-                    writer.write_step(t, state, 0, q, reward)
+                    writer.write_step(t, state, 0, q, reward=reward)
                 final = np.full(4, np.inf) if what == "final state" and episode == 2 else np.ones(4)
                 writer.end_episode(False, "time_limit", 3.0, final)
         made[what] = path
