@@ -66,7 +66,11 @@ def bench_recording(episodes: int = 300, blocks: int = 5) -> None:
     per_step = case.scene_per_step is not None
     plain = LogWriter(folder / "plain.mcap", metadata)
     drawn = LogWriter(
-        folder / "scene.mcap", metadata, case.static_scene(), per_step, case.scene_of_states
+        folder / "scene.mcap",
+        metadata,
+        case.static_scene(),
+        per_step,
+        scene_of_states=case.scene_of_states,
     )
 
     def bare(seed: int) -> None:  # the agent+env loop with no logging at all

@@ -59,7 +59,7 @@ class RecordEpisodes(gym.Wrapper):
             recording_metadata(self.case, self.agent),
             static,
             self.case.scene_per_step is not None,
-            self.case.scene_of_states,
+            scene_of_states=self.case.scene_of_states,
         )
         self.next_episode_id = int(first_episode_id)
         self._agent_checked = False
