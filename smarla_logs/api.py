@@ -429,10 +429,10 @@ def compare(
     seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS)."""
     from .evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
     return write_comparison(
         train_corpus, test_corpus, out, d=d, features=features,
         seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,

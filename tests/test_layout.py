@@ -16,9 +16,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("smarla_logs", "recorders")
 # What smarla_logs/cli may import of the project besides its own modules: the api, the package
-# (its version), the error hierarchy it turns into exit codes, the JSON it prints, and from
+# (its version), the error hierarchy it turns into exit codes, the JSON it prints, the record of
+# the output folders a run made (atomic: main() removes those a failed run left empty), and from
 # smarla_logs.monitors the settings' names its option types need (upper-case constants).
-CLI_MAY_IMPORT = {"smarla_logs", "smarla_logs.api", "smarla_logs.errors", "smarla_logs.jsonout"}
+CLI_MAY_IMPORT = {
+    "smarla_logs",
+    "smarla_logs.api",
+    "smarla_logs.atomic",
+    "smarla_logs.errors",
+    "smarla_logs.jsonout",
+}
 
 
 def module_files() -> dict[str, Path]:

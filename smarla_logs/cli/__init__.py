@@ -7,10 +7,10 @@ interrupted. `inspect --check` adds 2 and 3 for damaged logs, and so do annotate
 export minari for a damaged source (recorders/source_damage.py).
 
 The commands parse, call smarla_logs.api, and print: this package imports the api, the
-settings' names its option types need (from smarla_logs.monitors), the error hierarchy and the
-JSON writer, and its own modules; never recorders (the api reaches it, lazily, for the recording
-commands, so the analyser installs and runs without torch or gymnasium). tests/test_layout.py
-holds it to that.
+settings' names its option types need (from smarla_logs.monitors), the error hierarchy, the
+JSON writer, the bookkeeping of the output folders a run made (atomic), and its own modules;
+never recorders (the api reaches it, lazily, for the recording commands, so the analyser
+installs and runs without torch or gymnasium). tests/test_layout.py holds it to that.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import sys
 
+from ..atomic import folders_made, remove_folders_left_empty
 from ..errors import SmarlaError
 from .common import (
     BUG_REPORT,
@@ -43,6 +44,21 @@ __all__ = [
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Runs one command; whatever way it fails, it leaves no output folder it made that holds
+    nothing (atomic.remove_folders_left_empty)."""
+    earlier = folders_made()  # by earlier commands run in this process (tests)
+    try:
+        _run(argv)
+    except SystemExit as exit_:
+        if exit_.code not in (0, None):
+            remove_folders_left_empty(earlier)
+        raise
+    except BaseException:  # --debug's traceback of a bug
+        remove_folders_left_empty(earlier)
+        raise
+
+
+def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and

@@ -31,10 +31,11 @@ from .base import (
     register,
     running_sum_within,
 )
+from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
-from .settings import SmarlaParams
+from .settings import SMARLA_CRITERIA, SmarlaParams
 from .settings import calibrating as is_calibrating
 
 
@@ -236,6 +237,7 @@ class SafetyMonitor(Monitor):
         if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
             raise ValueError("the vocabulary does not match the header's actions and states")
         ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
+        AlarmRule.from_dict(info.alarm_rule).check_reads(SMARLA_CRITERIA, ("probability",))
         return cls(abstraction, ensemble, info)
 
 
