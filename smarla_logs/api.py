@@ -1,8 +1,11 @@
 """The pipeline as plain functions: fit, select_level, replay, evaluate, compare, viz, analyse,
-and reproduce (the one that records, so the one that needs the `record` extra).
+reproduce, and the recording side (record, train_agent, annotate, import_minari, export_minari:
+these and reproduce need the `record` extra, imported only when one runs).
 
 Each returns its results and prints nothing; progress and warnings go to optional callbacks.
-The `smarla` commands are these functions plus argument parsing and printing.
+The `smarla` commands are these functions plus argument parsing and printing: smarla_logs.cli
+imports this module, the settings' names for its option types, and nothing else of the project
+(but the error hierarchy it turns into exit codes and the JSON it prints).
 
     from smarla_logs import api
     fitted = api.fit(["logs/train"], out="my.monitor")
@@ -20,13 +23,15 @@ import pandas as pd
 
 from . import jsonout
 from .atomic import atomic_write_text, save_with
+from .callbacks import ignore
 from .corpus import Corpus, load_corpus
-from .errors import SmarlaError
+from .errors import CorpusError, OutputError, RecordingError, SettingsError, SmarlaError
 from .monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
     DEFAULT_MODEL,
     DEFAULT_SEED,
+    PAPER_THRESHOLD,
     SMARLA,
     AlarmRule,
     Monitor,
@@ -52,11 +57,96 @@ def _monitor(monitor: Monitor | str | Path) -> Monitor:
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
 
 
-def _ignore(_: str) -> None:
-    pass
+# -- logs, monitors and outputs, as the commands open them -------------------------------------
+# load_monitor (imported above) is the commands' way to a monitor file too.
+def lock_output_folder(out: Path) -> None:
+    """Locks an output folder (made if need be) for this run: a second run into it is refused
+    rather than mixed in (see smarla_logs.atomic)."""
+    from .atomic import lock_output_folder as lock
+
+    lock(out)
+
+
+def is_url(path: str | Path) -> bool:
+    """Whether `path` names remote storage (s3://, gs://, file://...) rather than a local path."""
+    from .storage import is_url as remote
+
+    return remote(path)
+
+
+def load_logs(logs: Sequence[str | Path], *, allow_mixed_agents: bool = False) -> Corpus:
+    """The logs' complete episodes as one corpus (the incomplete ones in corpus.lost())."""
+    return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
+
+
+def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]:
+    """(path, metadata, columns, recovery report) per log file under `logs`; check=True reads
+    each file itself (the cache would answer for what the file was)."""
+    from .corpus import expand_paths, read_columns
+
+    files = expand_paths(logs)
+    if not files:
+        raise CorpusError("no .mcap logs found in the given paths")
+    return [(str(path), *read_columns(path, use_cache=not check)) for path in files]
+
+
+def split_monitor_files(paths: Sequence[str | Path]) -> tuple[list[str], list[str]]:
+    """(monitor files, the rest: logs) of `paths`: a monitor file is an .npz archive."""
+    from .monitors import is_monitor_file
+
+    monitors = [str(path) for path in paths if is_monitor_file(path)]
+    return monitors, [str(path) for path in paths if str(path) not in monitors]
+
+
+def describe_monitor(monitor: Monitor) -> dict:
+    """What `monitor` is, as a JSON-ready record (monitors.describe)."""
+    from .monitors import describe
+
+    return describe(monitor)
+
+
+def describe_monitor_file(path: str | Path) -> dict:
+    """What the monitor file at `path` is (monitors.describe_file): model, design, level, rule
+    and budget, training corpus, agent digest, the versions that wrote it."""
+    from .monitors import describe_file
+
+    return describe_file(path)
+
+
+def check_fits(corpus: Corpus, monitor: Monitor) -> None:
+    """A MonitorError when the corpus is of another case or action count than the monitor."""
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+
+
+def open_backend(name: str | None, jobs: int = 1, address: str | None = None):
+    """The backend of a command's --backend/--jobs/--address, open around the work inside
+    (a context manager; see smarla_logs.backends)."""
+    from .backends import opened
+
+    return opened(name, jobs, address)
+
+
+def replays_by_file(out: str | Path) -> bool:
+    """Whether a replay into `out` runs partitioned, one task per log: when `out` is a URL or
+    a backend other than this process is open around it. The one place that chooses."""
+    from . import backends
+
+    return is_url(out) or backends.current().name != "in-process"
 
 
 # -- fit --------------------------------------------------------------------------------------
+def check_model_settings(
+    model: str,
+    *,
+    features: str | None = None,
+    trees: int | None = None,
+    train_on: str | None = None,
+) -> None:
+    """A SettingsError (naming the setting) when `model` does not take these settings: what a
+    fit of it would refuse, asked before any log is read."""
+    params_for(model, features=features, trees=trees, train_on=train_on)
+
+
 def select_level(
     logs: Logs,
     *,
@@ -78,19 +168,19 @@ def select_level(
     from .monitors import search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
-        raise SmarlaError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
+        raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
     params = params_for(
         model, features=features, trees=trees, train_on=train_on, seed=seed,
         false_alarm_rate=false_alarm_rate,
     )  # fmt: skip
     if method == "calibrated":
         if test is not None:
-            raise SmarlaError("the calibrated method never looks at test logs; test is for paper")
+            raise SettingsError("the calibrated method never looks at test logs; test is for paper")
         return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
     if model != SMARLA:
-        raise SmarlaError("the paper's level search is SMARLA's: use model='smarla'")
+        raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if params.train_on != "episodes":
-        raise SmarlaError("the paper's RQ4 search trains on whole episodes")
+        raise SettingsError("the paper's RQ4 search trains on whole episodes")
     test_corpus = _corpus(test) if test is not None else None
     return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 
@@ -146,7 +236,7 @@ def fit(
         try:
             monitor.save(Path(out))
         except OSError as exc:
-            raise SmarlaError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+            raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     report = monitor.info.holdout_report
     if "test_episodes" in report:
         held_out = corpus.subset(report["test_episodes"])
@@ -167,6 +257,7 @@ class ReplayResult:
     risk: pd.DataFrame | None = None  # one row per step; None when partitioned to files
     partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
     lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
+    threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
 
 
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
@@ -190,10 +281,10 @@ def replay(
     logs: Logs,
     out: str | Path | None = None,
     *,
-    threshold: float = 0.5,
+    threshold: float = PAPER_THRESHOLD,
     lag: bool = False,
     alarm_on_unseen: bool = False,
-    partitioned: bool = False,
+    partitioned: bool | None = None,
     backend=None,
     rule: AlarmRule | None = None,
 ) -> ReplayResult:
@@ -203,15 +294,24 @@ def replay(
     partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
     around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
     columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
-    gs://, file://...)."""
+    gs://, file://...). partitioned=None: by file when replays_by_file(out) says so."""
     from .replay import confusion_summary
 
     monitor = _monitor(monitor)
+    if partitioned is None:
+        partitioned = out is not None and not isinstance(logs, Corpus) and replays_by_file(out)
     if partitioned:
         if out is None or isinstance(logs, Corpus):
-            raise SmarlaError("a partitioned replay needs log paths and an output folder")
+            raise SettingsError("a partitioned replay needs log paths and an output folder")
         return _replay_by_file(
-            monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule or monitor.rule
+            monitor,
+            logs,
+            out,
+            backend,
+            threshold=threshold,
+            lag=lag,
+            alarm_on_unseen=alarm_on_unseen,
+            rule=rule or monitor.rule,
         )
     from .replay import replay as run_replay
 
@@ -234,19 +334,28 @@ def replay(
             save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
-            raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+            raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     summary = confusion_summary(decisions, threshold, rule=rule)
-    return ReplayResult(decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost())
+    return ReplayResult(
+        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold
+    )
 
 
-def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule):
+def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_unseen, rule):
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
     backend = backend or backends.current()
     decisions, parts = replay_files(
-        monitor, logs, out, backend, threshold, lag, alarm_on_unseen, rule=rule
+        monitor,
+        logs,
+        out,
+        backend,
+        threshold=threshold,
+        lag=lag,
+        alarm_on_unseen=alarm_on_unseen,
+        rule=rule,
     )
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
@@ -259,6 +368,7 @@ def _replay_by_file(monitor, logs, out, backend, threshold, lag, alarm_on_unseen
         None,
         [part.partition for part in parts],
         [lost for part in parts for lost in part.lost],
+        threshold=threshold,
     )
 
 
@@ -283,16 +393,16 @@ def evaluate(
     threshold: float | None = None,
     lag: bool = False,
     train: Logs | None = None,
-    seeds: Sequence[int] = tuple(range(5)),
+    seeds: Sequence[int] | None = None,
     on_fit: Callable[[str, int], None] | None = None,
     monitor_file: str | Path | None = None,
 ) -> EvaluationResult:
     """The evaluation of a monitor on test logs into `out` (tables, plots, index.md,
     index.html, summary.json). threshold=None: alarms by the monitor's own rule; a number: the
     paper's fixed rule. With `train` (the monitor's training logs): the comparison of monitors
-    at the monitor's budget and level too, its section in index.md and summary.json.
-    monitor_file: the monitor's path for the commands index.html gives (default: `monitor`
-    when it is a path)."""
+    at the monitor's budget and level too, its section in index.md and summary.json (seeds as
+    compare's). monitor_file: the monitor's path for the commands index.html gives (default:
+    `monitor` when it is a path)."""
     from .evaluation.report import write_report
 
     if monitor_file is None and isinstance(monitor, str | Path):
@@ -304,7 +414,7 @@ def evaluate(
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     out = Path(out)
-    summary = write_report(monitor, corpus, out, threshold, lag, monitor_file=monitor_file)
+    summary = write_report(monitor, corpus, out, threshold, lag=lag, monitor_file=monitor_file)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
     comparison = compare(
@@ -331,23 +441,26 @@ def compare(
     *,
     d: float | None = None,
     features: str = DEFAULT_FEATURES,
-    seeds: Sequence[int] = tuple(range(5)),
+    seeds: Sequence[int] | None = None,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     on_fit: Callable[[str, int], None] | None = None,
 ) -> dict:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
     `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
-    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted."""
-    from .evaluation.comparison import write_comparison
+    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted.
+    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS)."""
+    from .evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
     train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
     return write_comparison(
-        train_corpus, test_corpus, d, features, out, tuple(seeds), false_alarm_rate, on_fit=on_fit
-    )
+        train_corpus, test_corpus, out, d=d, features=features,
+        seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
+        on_fit=on_fit,
+    )  # fmt: skip
 
 
 # -- viz --------------------------------------------------------------------------------------
@@ -411,6 +524,7 @@ def viz(
     logs: Logs,
     out: str | Path,
     episodes: Sequence[int] | None = None,
+    *,
     threshold: float | None = None,
     pictures: str | Path | None = None,
 ) -> VizResult:
@@ -431,7 +545,7 @@ def viz(
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
         if missing:
-            raise SmarlaError(f"episode {missing[0]} is not in the given logs")
+            raise CorpusError(f"episode {missing[0]} is not in the given logs")
         chosen = corpus.subset([position[e] for e in episodes])
         curves = monitor.risk_curves(chosen)
         indices, roles = list(range(len(episodes))), ["chosen"] * len(episodes)
@@ -440,12 +554,12 @@ def viz(
         curves = monitor.risk_curves(chosen)
         indices, roles = pick_examples(chosen, curves, rule)
     views = episode_views(
-        chosen, curves, indices, roles, rule, abstract_states=monitor.n_states > 0
+        chosen, curves, indices, roles, rule=rule, abstract_states=monitor.n_states > 0
     )
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, rule, corpus, monitor_file)
+    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
     written = []
     if pictures is not None:
         pictures = Path(pictures)
@@ -454,7 +568,7 @@ def viz(
             step = view.alarm
             path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
             render_episode(
-                path, monitor.info.case, view, view.length - 1 if step is None else step, rule
+                path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
             written.append(path)
     return VizResult(out, rule, views, written)
@@ -500,17 +614,17 @@ def analyse(
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
-        raise SmarlaError(f"{samples}: no such folder")
+        raise CorpusError(f"{samples}: no such folder")
     case_dirs = sorted(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
     if not case_dirs:
-        raise SmarlaError(f"{samples}: no CASE/train and CASE/test folders")
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
     results: dict[str, CaseAnalysis] = {}
     failed: dict[str, str] = {}
     for case_dir in case_dirs:
         name = case_dir.name
-        (on_case or _ignore)(name)
+        (on_case or ignore)(name)
         case_out = out / name
         try:
             fitted = fit(
@@ -528,8 +642,9 @@ def analyse(
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             rule = fixed_rule(fitted.monitor, threshold)
             replayed = replay(
-                fitted.monitor, test, case_out / "replay", threshold=threshold or 0.5, rule=rule
-            )
+                fitted.monitor, test, case_out / "replay",
+                threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+            )  # fmt: skip
             report = write_report(
                 fitted.monitor,
                 test,
@@ -552,7 +667,7 @@ def analyse(
     table = analysis_table(results)
     out.mkdir(parents=True, exist_ok=True)
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
-    write_analysis_pages(out, samples, threshold, table, results, failed)
+    write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
     return Analysis(table, results, failed)
 
 
@@ -586,7 +701,7 @@ def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
 
-def write_analysis_pages(out, samples, threshold, table, results, failed) -> None:
+def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> None:
     """out/index.md and out/index.html: the cases' table, links to each case's report."""
     from .evaluation.html_report import write_analysis_html
     from .evaluation.report import markdown_table
@@ -629,6 +744,7 @@ def reproduce(
     cases: Sequence[str] | None = None,
     scale: str = "paper",
     train_agents: bool = False,
+    *,
     jobs: int = 2,
     docs: str | Path | None = None,
     log: Callable[[str], None] | None = None,
@@ -649,13 +765,13 @@ def reproduce(
     from .evaluation.results_doc import render
     from .reproduce import StageRunner, reproduce_case
 
-    out, log, progress = Path(out), log or _ignore, on_progress or (lambda *_: None)
+    out, log, progress = Path(out), log or ignore, on_progress or ignore
     names = [get_case(c).name for c in (cases or CASES)]
     unknown = [c for c in names if c not in CASES]
     if unknown:
-        raise SmarlaError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
+        raise SettingsError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
     if scale not in SCALES:
-        raise SmarlaError(f"scale {scale!r}: one of {', '.join(SCALES)}")
+        raise SettingsError(f"scale {scale!r}: one of {', '.join(SCALES)}")
     out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(out, log)
     started = time.perf_counter()
@@ -663,7 +779,8 @@ def reproduce(
     for name in names:
         study = get_case(name)
 
-        def record(case_name, agent_path, n, seed, folder):
+        def record(case_name, agent_path, n, seed, *, out_dir):
+            folder = out_dir
             done = [0]
             description = f"recording {case_name} {folder.name}"
 
@@ -674,8 +791,9 @@ def reproduce(
             # Resumed, in files of 100 episodes: a run killed during a long recording (a case
             # at the paper's scale can take hours on 2 cores) keeps what it had finished.
             files = record_episodes(
-                case_name, agent_path, n, seed, folder, shard_size=100, jobs=jobs, resume=True,
-                on_episode=on_episode, on_note=lambda line: log(f"{description}: {line}"),
+                case_name, agent_path, n, seed, out_dir=folder, shard_size=100, jobs=jobs,
+                resume=True, on_episode=on_episode,
+                on_note=lambda line: log(f"{description}: {line}"),
             )  # fmt: skip
             for stale in set(folder.glob("*.mcap")) - set(files):  # of another size or layout
                 stale.unlink()
@@ -697,17 +815,17 @@ def reproduce(
 
         agent = shipped_agent(name)
         if agent is None:
-            raise SmarlaError(f"{name}: no shipped agent for this case")
+            raise RecordingError(f"{name}: no shipped agent for this case")
         results[name] = reproduce_case(
             name,
             runner,
             SCALES[scale][name],
             agent,
-            record,
-            train_fresh if train_agents else None,
-            jobs,
-            list(VARIANTS.get(name, DEFAULT_VARIANTS)),
-            COMPARISON_SEEDS[scale],
+            record=record,
+            train_agent=train_fresh if train_agents else None,
+            jobs=jobs,
+            variants=list(VARIANTS.get(name, DEFAULT_VARIANTS)),
+            comparison_seeds=COMPARISON_SEEDS[scale],
         )
     total = time.perf_counter() - started
     command = (
@@ -720,7 +838,7 @@ def reproduce(
     # The hand-written discussion kept beside the results page it is appended to.
     beside = Path(docs).with_name("results-discussion.md") if docs else None
     discussion = beside.read_text() if beside and beside.is_file() else ""
-    text = render(results, command, runner.timings, total, discussion)
+    text = render(results, command, runner.timings, total, discussion=discussion)
     atomic_write_text(out / "results.md", text)
     atomic_write_text(
         out / "results.json",
@@ -730,3 +848,170 @@ def reproduce(
         atomic_write_text(Path(docs), text)
     log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
     return results
+
+
+# -- the recording side (needs the `record` extra) --------------------------------------------
+# The api is the analyser's one door to recorders/: the commands that record, train, annotate,
+# import and export call these, and recorders is imported only when one of them runs.
+def case(spec: str):
+    """A registered case (a shipped one or a plug-in's) or package.module:CASE."""
+    from recorders.cases import get_case
+
+    return get_case(spec)
+
+
+def env_case(env: str, unsafe_when: str, *, env_config: str | None = None, name: str | None = None):
+    """A case for any gymnasium env id, its safety rule given (`record --env`); env_config is
+    gym.make's keyword arguments as JSON."""
+    from recorders.generic import generic_case, parse_env_config
+
+    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+
+
+def shipped_agent(case_name: str) -> Path:
+    """The agent shipped with a case; a RecordingError when the case has none."""
+    from recorders.agents import shipped_agent as find_shipped
+
+    path = find_shipped(case(case_name).name)
+    if path is None:
+        raise RecordingError(f"{case_name}: no shipped agent for this case; pass --agent")
+    return path
+
+
+def record(
+    study,
+    agent: str | Path,
+    episodes: int,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    shard_size: int = 500,
+    jobs: int = 1,
+    overwrite: bool = False,
+    resume: bool = False,
+    starts: list[dict] | None = None,
+    scenes: bool = True,
+    backend: str | None = None,
+    address: str | None = None,
+    trust_agent: bool = False,
+    on_episode: Callable[[bool], None] | None = None,
+    on_note: Warn | None = None,
+    on_warning: Warn | None = None,
+) -> list[Path | str]:
+    """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
+    from recorders.recorder import record as record_episodes
+
+    return record_episodes(
+        study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
+        overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
+        address=address, trust_agent=trust_agent, on_episode=on_episode, on_note=on_note,
+        on_warning=on_warning,
+    )  # fmt: skip
+
+
+@dataclass
+class TrainedAgent:
+    study: object  # the case (its recipe says the band the checkpoint was screened against)
+    report: object  # recorders.training.TrainingReport
+    report_file: Path  # the report as JSON, beside the agent zip
+
+
+def train_agent(
+    case_name: str,
+    out: str | Path,
+    *,
+    steps: int | None = None,
+    seed: int | None = None,
+    on_screen: Callable[[object], None] | None = None,
+) -> TrainedAgent:
+    """An SB3 DQN trained by the case's recipe (`steps` overrides its budget), keeping the
+    checkpoint whose greedy unsafe rate fits the band; the zip at `out`, its report beside."""
+    import dataclasses
+
+    from recorders.training import train_agent as train
+
+    study, out = case(case_name), Path(out)
+    if study.recipe is None:
+        raise RecordingError(
+            f"case {study.name!r} has no training recipe; train its agent yourself"
+        )
+    report = train(study, steps or study.recipe.total_steps, out, seed=seed, on_screen=on_screen)
+    report_file = out.with_suffix(".json")
+    atomic_write_text(report_file, jsonout.dumps(dataclasses.asdict(report)))
+    return TrainedAgent(study, report, report_file)
+
+
+def annotate(
+    logs: Sequence[str | Path],
+    agent: str | Path,
+    out: str | Path,
+    *,
+    overwrite: bool = False,
+    trust_agent: bool = False,
+    on_start: Callable[[int], None] | None = None,
+    on_file: Callable[[object], None] | None = None,
+) -> list:
+    """An agent's Q-values for every logged observation, as new logs in `out` (the originals
+    untouched); one recorders.annotate.AnnotatedFile per log. See recorders.annotate."""
+    from recorders.annotate import annotate as run
+
+    return run(
+        logs, agent, Path(out), overwrite=overwrite, trust_agent=trust_agent,
+        on_start=on_start, on_file=on_file,
+    )  # fmt: skip
+
+
+def export_minari(logs: Sequence[str | Path], dataset_id: str):
+    """A local Minari dataset of the logs' episodes (recorders.minari_io's export: the
+    dataset, and the damage of its source logs)."""
+    from recorders.minari_io import export_minari as run
+
+    return run(logs, dataset_id)
+
+
+def import_minari(
+    dataset_id: str,
+    out: str | Path,
+    *,
+    unsafe_when: str | None = None,
+    agent: str | None = None,
+    overwrite: bool = False,
+    trust_agent: bool = False,
+):
+    """Our logs from a local Minari dataset (recorders.minari_io.Imported)."""
+    from recorders.minari_io import import_minari as run
+
+    return run(
+        dataset_id, Path(out), unsafe_when=unsafe_when, agent=agent, overwrite=overwrite,
+        trust_agent=trust_agent,
+    )  # fmt: skip
+
+
+def monitor_text(monitor: Monitor) -> str:
+    """A monitor in words, as every title and table names it (evaluation.describe)."""
+    from .evaluation.describe import monitor_text as describe
+
+    return describe(monitor)
+
+
+def paper_cases() -> tuple[str, ...]:
+    """The cases of the paper `reproduce` runs (its case names, lower case)."""
+    from .evaluation.paper import CASES
+
+    return tuple(CASES)
+
+
+def comparison_fits(seeds: int) -> int:
+    """How many fits a comparison over `seeds` seeds makes (one per candidate and seed)."""
+    from .evaluation.comparison import CANDIDATES
+
+    return seeds * len(CANDIDATES)
+
+
+def viewer_screenshot(rrd: str | Path, png: str | Path, step: int) -> None:
+    """A PNG of the Rerun viewer (headless) showing the recording `rrd` at `step`."""
+    from .viz.recording import TIMELINE
+    from .viz.screenshot import viewer_screenshot as shoot
+
+    shoot(Path(rrd), Path(png), TIMELINE, step)

@@ -117,8 +117,8 @@ def risk_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     applies: Applies = Applies(CRITERIA, True, True),
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
@@ -146,8 +146,8 @@ def decision_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     criteria: tuple[str, ...] = CRITERIA,
 ) -> pd.DataFrame:
     """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
@@ -206,8 +206,8 @@ def replay(
     corpus: Corpus,
     threshold: float = 0.5,
     lag: bool = False,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     rule: AlarmRule | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
@@ -216,6 +216,15 @@ def replay(
     rule = rule or monitor.rule
     applies = Applies.of(monitor)
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies=applies),
-        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen, criteria=applies.criteria),
+        risk_frame(
+            curves, corpus, rule, threshold, alarm_on_unseen=alarm_on_unseen, applies=applies
+        ),
+        decision_frame(
+            curves,
+            corpus,
+            rule,
+            threshold,
+            alarm_on_unseen=alarm_on_unseen,
+            criteria=applies.criteria,
+        ),  # fmt: skip
     )

@@ -179,17 +179,24 @@ def _record(tmp_path, *, band: bool, statistic: str, abstract_states: bool):
     logs = write_log(tmp_path / "l.mcap", [(1, 11, True), (2, 30, False), (3, 30, False)])
     corpus = load_corpus([logs])
     curves = _curves(corpus, band=band, crossing={0: 7, 1: 19})
-    rule = AlarmRule("calibrated", statistic, 0.5, 0.05, 40, 30)
+    rule = AlarmRule(
+        "calibrated",
+        statistic,
+        0.5,
+        false_alarm_rate=0.05,
+        calibration_episodes=40,
+        calibration_safe=30,
+    )
     views = episode_views(
         corpus,
         curves,
         [1, 0, 2],
         ["false positive", "unsafe", "safe"],
-        rule,
+        rule=rule,
         abstract_states=abstract_states,
     )
     out = tmp_path / "x.rrd"
-    write_recording(out, "synthetic", views, rule, corpus, "m.npz")
+    write_recording(out, "synthetic", views, rule, corpus=corpus, monitor_file="m.npz")
     return out, views, rule
 
 

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from . import (
+from .common import (
     LogPaths,
     SmarlaTyper,
     app,
@@ -43,7 +43,7 @@ def annotate(
     beside the originals' metadata, with where they came from; the originals are untouched.
     A damaged source exits as `inspect --check` would for it (2, or 3: episodes lost), its
     loss recorded in the new log's provenance."""
-    from recorders.annotate import annotate as run
+    from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
@@ -55,7 +55,7 @@ def annotate(
         task.append(progress.add_task("annotating", total=files, note=""))
 
     try:
-        done = run(
+        done = api.annotate(
             logs,
             agent,
             out,
@@ -104,10 +104,10 @@ def export_minari(
     truncations; the Q-values and the safety label in the infos). Damaged logs exit as
     `inspect --check` would for them (2, or 3: episodes lost), their loss in the dataset's
     metadata."""
-    from recorders.minari_io import export_minari as run
+    from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    exported = run(logs, dataset_id)
+    exported = api.export_minari(logs, dataset_id)
     dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
@@ -148,11 +148,11 @@ def import_minari(
     as_json: JsonOption = False,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
-    from recorders.minari_io import import_minari as run
+    from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
-    imported = run(
+    imported = api.import_minari(
         dataset_id,
         out,
         unsafe_when=unsafe_when,

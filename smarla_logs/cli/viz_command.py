@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, emit_json, fresh_output_folder, output_file, output_mode
+from .common import (
+    LogPaths,
+    app,
+    console,
+    emit_json,
+    fresh_output_folder,
+    output_file,
+    output_mode,
+)
 from .options import FixedThresholdOption, JsonOption, QuietOption
 
 
@@ -56,7 +64,7 @@ def viz(
         fresh_output_folder(pictures)
     if screenshot is not None:
         output_file(screenshot)
-    shown = api.viz(monitor_file, logs, out, episodes, threshold, pictures)
+    shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)
     if pictures is not None:

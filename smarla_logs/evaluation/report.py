@@ -15,6 +15,7 @@ from .. import jsonout
 from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
+    PAPER_THRESHOLD,
     SMARLA,
     AlarmRule,
     LevelSearch,
@@ -185,7 +186,7 @@ def evaluate(
         rule = monitor.rule
     else:
         rule = AlarmRule.fixed(threshold, "upper" if paper else "probability")
-    threshold = 0.5 if threshold is None else threshold
+    threshold = PAPER_THRESHOLD if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     twin = paper_twin(rule, threshold) if paper else None
     parts = [] if twin else [per_step_rule_curve(curves, corpus, rule)]
@@ -238,10 +239,10 @@ def write_report(
     corpus: Corpus,
     out: Path,
     threshold: float | None = None,
+    *,
     lag: bool = False,
     search: LevelSearch | None = None,
     title: str | None = None,
-    *,
     monitor_file: str | Path | None = None,
     assets: Path | None = None,
 ) -> dict:

@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..corpus import Corpus, local_copy
-from ..logformat.scene import SceneFrame, frames_of_states, read_scenes
+from ..logformat.scene import SceneFrame, frames_of_states
+from ..logformat.scene_reader import read_scenes
 from ..monitors import CRITERIA, AlarmRule, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
@@ -68,8 +69,8 @@ def episode_views(
     curves: RiskCurves,
     indices: list[int],
     roles: list[str],
-    rule: AlarmRule | float,
     *,
+    rule: AlarmRule | float,
     abstract_states: bool = True,
 ) -> list[EpisodeView]:
     """first_alarm: the rule's own statistic's first crossing of its threshold, then SMARLA's

@@ -27,7 +27,7 @@ ATTEMPTS = 3
 
 
 def viewer_screenshot(
-    rrd: Path, png: Path, timeline: str, step: int, settle_seconds: float = 2.0
+    rrd: Path, png: Path, timeline: str, step: int, *, settle_seconds: float = 2.0
 ) -> None:
     port = free_port()
     with tempfile.TemporaryFile() as stderr_file:
