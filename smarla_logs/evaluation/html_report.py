@@ -18,6 +18,7 @@ import os
 import re
 import shlex
 import shutil
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,6 @@ from ..atomic import atomic_write_text
 from ..errors import SmarlaError
 from .describe import design_text, guarantee_text, model_name
 
-TEMPLATES = Path(__file__).with_name("templates")
 ASSETS = "assets"
 PLOTLY_FILE = "plotly.min.js"
 DIGITS = 5  # decimals kept of each per-step value in the page
@@ -56,7 +56,7 @@ def copy_plotly(run_folder: Path) -> Path:
 
 
 def _template(name: str) -> str:
-    return (TEMPLATES / name).read_text()
+    return resources.files(__package__).joinpath("templates", name).read_text()
 
 
 def fill(template: str, parts: dict[str, str]) -> str:
