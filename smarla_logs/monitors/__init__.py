@@ -41,7 +41,6 @@ _HOME = {
     "STEP": "step_features",
     "HYBRID_FEATURES": "settings",
     "q_statistics": "step_features",
-    "step_features": "step_features",
     "Risk": "online",
     # settings
     "Params": "settings",
