@@ -34,10 +34,10 @@ import numpy as np
 from smarla_logs.atomic import save_with
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
-from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.logformat import LogWriter, RecordingMetadata, WholeEpisode
 
 from .agents import QAgent, load_agent
-from .annotate import agent_q_values
+from .annotate import agent_q_values, check_fits
 from .generic import UnsafeWhen, case_name
 from .minari_read import RECORDING_KEY, RawEpisode, check_id, read_episodes, read_recording
 from .recorder import library_versions, refuse_existing
@@ -239,10 +239,14 @@ def import_minari(
             "give the agent with --agent ZIP|module:function"
         )
     taken = [
-        _episode(dataset_id, i, ep, rule, agent, n_actions, recording)
+        _episode(
+            dataset_id, i, ep, rule=rule, agent=agent, n_actions=n_actions, recording=recording
+        )
         for i, ep in enumerate(episodes)
     ]
-    meta = _metadata(dataset, dataset_id, taken, agent, recording, unsafe_when)
+    meta = _metadata(
+        dataset, dataset_id, taken, agent, recording=recording, unsafe_when=unsafe_when
+    )
     out = Path(out)
     paths = [
         out / f"{meta.case}-{start // EPISODES_PER_FILE:03d}.mcap"
@@ -257,21 +261,6 @@ def import_minari(
     return Imported(paths, len(taken), sum(e.unsafe for e in taken), q_from)
 
 
-@dataclass
-class _Episode:
-    episode_id: int
-    seed: int
-    reset: str
-    states: np.ndarray
-    actions: np.ndarray
-    q_values: np.ndarray
-    rewards: np.ndarray
-    unsafe: bool
-    termination: str
-    episode_return: float
-    final_state: np.ndarray
-
-
 def _discrete_actions(dataset, dataset_id: str) -> int:
     import gymnasium as gym
 
@@ -283,7 +272,9 @@ def _discrete_actions(dataset, dataset_id: str) -> int:
     return int(space.n)
 
 
-def _episode(dataset_id, index, ep: RawEpisode, rule, agent, n_actions, recording) -> _Episode:
+def _episode(
+    dataset_id, index, ep: RawEpisode, *, rule, agent, n_actions, recording
+) -> WholeEpisode:
     where = f"{dataset_id} episode {ep.index}"
     observations = ep.observations
     flat = observations.reshape(len(observations), -1)
@@ -299,7 +290,9 @@ def _episode(dataset_id, index, ep: RawEpisode, rule, agent, n_actions, recordin
             why = "unsafe" if unsafe_now else "terminated" if terminated else TIME_LIMIT
         else:
             info = {key: value[t + 1] for key, value in ep.infos.items() if len(value) > t + 1}
-            outcome = _ruled(rule, observations[t + 1], terminated, truncated, info, t, where)
+            outcome = _ruled(
+                rule, observations[t + 1], terminated, truncated, info=info, t=t, where=where
+            )
             done, unsafe_now, why = outcome.done, outcome.unsafe, outcome.termination
         if done or t == n - 1:
             length, unsafe, termination = t + 1, unsafe_now, why or TIME_LIMIT
@@ -310,12 +303,13 @@ def _episode(dataset_id, index, ep: RawEpisode, rule, agent, n_actions, recordin
         episode_return = float(recording["episode_return"][index])
     states = flat[:length]
     if agent is not None:
+        check_fits(agent, states.shape[1], n_actions, where)
         q = agent_q_values(agent, states, n_actions, where, locate=lambda row: f"step {row}")
     else:
         q = _logged_q_values(ep.infos[Q_KEY], length, n_actions, where)
     episode_id = recording["episode_id"][index] if recording is not None else ep.index
     reset = recording["reset"][index] if recording is not None else ""
-    return _Episode(
+    return WholeEpisode(
         int(episode_id),
         ep.seed if ep.seed is not None else ep.index,
         reset,
@@ -334,7 +328,7 @@ def _label_fits(labels: np.ndarray, n: int) -> bool:
     return labels.shape == (n + 1,) and labels.dtype.kind in "biu"
 
 
-def _ruled(rule, obs, terminated, truncated, info, t, where):
+def _ruled(rule, obs, terminated, truncated, *, info, t, where):
     """The --unsafe-when rule on one logged step; a user's function that fails is one line."""
     try:
         return rule(None, obs, terminated, truncated, info, t)
@@ -357,7 +351,7 @@ def _logged_q_values(values: np.ndarray, length: int, n_actions: int, where: str
     return values[:length].astype(np.float64)
 
 
-def _metadata(dataset, dataset_id, episodes, agent, recording, unsafe_when) -> RecordingMetadata:
+def _metadata(dataset, dataset_id, episodes, agent, *, recording, unsafe_when) -> RecordingMetadata:
     n_actions = int(dataset.action_space.n)
     dimension = episodes[0].states.shape[1] if episodes else 0
     try:
@@ -402,12 +396,7 @@ def _metadata(dataset, dataset_id, episodes, agent, recording, unsafe_when) -> R
     )
 
 
-def _write(path: Path, meta: RecordingMetadata, episodes: list[_Episode]) -> None:
+def _write(path: Path, meta: RecordingMetadata, episodes: list[WholeEpisode]) -> None:
     with LogWriter(path, meta) as writer:
-        for ep in episodes:
-            writer.begin_episode(ep.episode_id, ep.seed, ep.reset)
-            for t in range(len(ep.states)):
-                writer.write_step(
-                    t, ep.states[t], int(ep.actions[t]), ep.q_values[t], float(ep.rewards[t])
-                )
-            writer.end_episode(ep.unsafe, ep.termination, ep.episode_return, ep.final_state)
+        for episode in episodes:
+            writer.write_episode(episode)

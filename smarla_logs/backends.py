@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from .callbacks import ignore
 from .errors import SmarlaError
 
 BACKENDS = ("processes", "ray")
@@ -55,6 +56,7 @@ class InProcess:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,
@@ -65,8 +67,7 @@ class InProcess:
         try:
             for item in items:
                 results.append(fn(item) if shared is None else fn(shared, item))
-                if on_result:
-                    on_result(results[-1])
+                (on_result or ignore)(results[-1])
         finally:
             _notice_sink = outer
         return results
@@ -87,12 +88,15 @@ class Processes:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,
     ) -> list:
         if self.cpus == 1 or len(items) <= 1:
-            return InProcess().map(fn, items, on_result, shared, on_notice)
+            return InProcess().map(
+                fn, items, on_result=on_result, shared=shared, on_notice=on_notice
+            )
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
         arguments = [(item,) if shared is None else (shared, item) for item in items]
@@ -117,8 +121,7 @@ class Processes:
                 drain()
                 for future in done:
                     results[futures[future]] = future.result()
-                    if on_result:
-                        on_result(results[futures[future]])
+                    (on_result or ignore)(results[futures[future]])
         except BaseException:  # a failed item or Ctrl-C: the items not started never start
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -200,6 +203,7 @@ class RayBackend:
         self,
         fn: Callable,
         items: Sequence,
+        *,
         on_result: Callable | None = None,
         shared=None,
         on_notice: Callable | None = None,  # not carried: a Ray task's notify says False
@@ -219,8 +223,7 @@ class RayBackend:
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:
                     results[index[ref]] = self._get(ref)
-                    if on_result:
-                        on_result(results[index[ref]])
+                    (on_result or ignore)(results[index[ref]])
         except BaseException:  # Ctrl-C or a failed task: nothing of this map keeps running
             if not self._local:  # on a cluster, disconnecting would leave the tasks running
                 for ref in pending:

@@ -13,7 +13,7 @@ from synthetic import metadata
 
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError, SmarlaError
+from smarla_logs.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.logformat import LogWriter
 from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.calibration import (
@@ -78,12 +78,12 @@ def test_rule_record_says_which_guarantee_and_round_trips() -> None:
     values, offsets = np.linspace(0, 1, 200), np.arange(0, 201, 4)
     unsafe = np.zeros(50, dtype=bool)
     unsafe[-3:] = True
-    rule = calibrate(values, offsets, unsafe, 0.1, "upper", confidence=0.9)
+    rule = calibrate(values, offsets, unsafe, 0.1, statistic="upper", confidence=0.9)
     record = rule.to_dict()
     assert record["confidence"] == 0.9 and "with 90% confidence" in record["guarantee"]
     assert AlarmRule.from_dict(record) == rule
     assert "at 90% confidence" in rule.describe()
-    marginal = calibrate(values, offsets, unsafe, 0.1, "upper")
+    marginal = calibrate(values, offsets, unsafe, 0.1, statistic="upper")
     assert "marginal rule" in marginal.describe() and "on average" in marginal.guarantee()
     assert marginal.threshold <= rule.threshold
     old = marginal.to_dict()
@@ -93,16 +93,16 @@ def test_rule_record_says_which_guarantee_and_round_trips() -> None:
     with pytest.raises(ValueError, match="confidence must be in"):
         AlarmRule.from_dict(record | {"confidence": 1.5})
     with pytest.raises(ValueError, match="confidence must be in"):
-        calibrate(values, offsets, unsafe, 0.1, "upper", confidence=1.0)
+        calibrate(values, offsets, unsafe, 0.1, statistic="upper", confidence=1.0)
     assert "promises no false-alarm rate" in AlarmRule.fixed().guarantee()
 
 
 @pytest.mark.parametrize("confidence", [0, 1, -0.5, 1.5, math.nan, True])
 def test_settings_refuse_a_confidence_outside_the_open_unit_interval(confidence) -> None:
     for kind in (SmarlaParams, HybridParams):
-        with pytest.raises(MonitorError, match="confidence must be in"):
+        with pytest.raises(SettingsError, match="confidence must be in"):
             kind(confidence=confidence)
-    with pytest.raises(MonitorError, match="needs a false-alarm rate"):
+    with pytest.raises(SettingsError, match="needs a false-alarm rate"):
         HybridParams(confidence=0.9, false_alarm_rate=None)
 
 
@@ -296,7 +296,7 @@ def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) 
     shown = run_cli(["inspect", tmp_path / "m.npz"], REPO)
     assert shown.returncode == 0 and "promise: with 90% confidence" in shown.stdout
     as_json = json.loads(run_cli(["inspect", tmp_path / "m.npz", "--json"], REPO).stdout)
-    assert as_json["monitors"][0]["rule"]["confidence"] == 0.9
+    assert as_json["monitors"][0]["alarm_rule"]["confidence"] == 0.9
 
     monitor = folder / "monitor.npz"
     checked = run_cli(["check", monitor, logs["new"], "--quiet"], REPO)

@@ -7,14 +7,24 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar
-from .options import OverwriteOption, TrustAgentOption
+from .common import (
+    LogPaths,
+    SmarlaTyper,
+    app,
+    console,
+    emit_json,
+    err_console,
+    fresh_output_folder,
+    output_mode,
+    progress_bar,
+)
+from .options import JsonOption, OverwriteOption, QuietOption, TrustAgentOption
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")
 ]
-export_app = typer.Typer(no_args_is_help=True, help="Write logs in another format.")
-import_app = typer.Typer(no_args_is_help=True, help="Logs from another format.")
+export_app = SmarlaTyper(no_args_is_help=True, help="Write logs in another format.")
+import_app = SmarlaTyper(no_args_is_help=True, help="Logs from another format.")
 app.add_typer(export_app, name="export")
 app.add_typer(import_app, name="import")
 
@@ -26,13 +36,16 @@ def annotate(
     out: Annotated[Path, typer.Option("--out", help="folder for the annotated logs")],
     overwrite: OverwriteOption = False,
     trust_agent: TrustAgentOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
     beside the originals' metadata, with where they came from; the originals are untouched.
     A damaged source exits as `inspect --check` would for it (2, or 3: episodes lost), its
     loss recorded in the new log's provenance."""
-    from recorders.annotate import annotate as run
+    from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
     progress = progress_bar()
     task = []
@@ -42,7 +55,7 @@ def annotate(
         task.append(progress.add_task("annotating", total=files, note=""))
 
     try:
-        done = run(
+        done = api.annotate(
             logs,
             agent,
             out,
@@ -57,6 +70,22 @@ def annotate(
         console.print(f"{one.source} -> {one.written}: {one.episodes} episodes, {one.steps} steps")
         if one.damage.exit_code:
             err_console.print(f"warning: {one.source}: {one.damage.describe()}", soft_wrap=True)
+    emit_json(
+        {
+            "out": str(out),
+            "files": [
+                {
+                    "source": str(one.source),
+                    "written": str(one.written),
+                    "episodes": one.episodes,
+                    "steps": one.steps,
+                    "lost": one.lost,
+                    "damage": one.damage.describe() if one.damage.exit_code else None,
+                }
+                for one in done
+            ],
+        }
+    )
     worst = max((one.damage.exit_code for one in done), default=0)
     if worst:
         raise typer.Exit(worst)
@@ -68,18 +97,29 @@ def export_minari(
     dataset_id: Annotated[
         str, typer.Option("--dataset-id", help="NAMESPACE/NAME-vN, created locally")
     ],
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
     truncations; the Q-values and the safety label in the infos). Damaged logs exit as
     `inspect --check` would for them (2, or 3: episodes lost), their loss in the dataset's
     metadata."""
-    from recorders.minari_io import export_minari as run
+    from .. import api
 
-    exported = run(logs, dataset_id)
+    output_mode(quiet=quiet, as_json=as_json)
+    exported = api.export_minari(logs, dataset_id)
     dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
         f"{dataset.total_steps} steps (minari.load_dataset({dataset_id!r}))"
+    )
+    emit_json(
+        {
+            "dataset_id": dataset_id,
+            "episodes": int(dataset.total_episodes),
+            "steps": int(dataset.total_steps),
+            "damage": exported.damage.describe() if exported.damage.exit_code else None,
+        }
     )
     if exported.damage.exit_code:
         err_console.print(f"warning: {exported.damage.describe()}", soft_wrap=True)
@@ -104,12 +144,15 @@ def import_minari(
     ] = None,
     overwrite: OverwriteOption = False,
     trust_agent: TrustAgentOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
-    from recorders.minari_io import import_minari as run
+    from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     out = fresh_output_folder(out)
-    imported = run(
+    imported = api.import_minari(
         dataset_id,
         out,
         unsafe_when=unsafe_when,
@@ -120,4 +163,13 @@ def import_minari(
     console.print(
         f"wrote {len(imported.files)} log(s) to {out}: {imported.episodes} episodes, "
         f"{imported.unsafe} unsafe; Q-values from {imported.q_from}"
+    )
+    emit_json(
+        {
+            "out": str(out),
+            "files": [str(file) for file in imported.files],
+            "episodes": imported.episodes,
+            "unsafe": imported.unsafe,
+            "q_values_from": imported.q_from,
+        }
     )

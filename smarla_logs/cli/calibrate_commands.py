@@ -1,6 +1,5 @@
-"""A monitor on new logs: calibrate (a new alarm rule, the model kept), check (does it still
-hold), and what `smarla inspect` says of a monitor file. Parsing and printing only: the work
-is api.calibrate, api.check and the monitor's own record."""
+"""A monitor on new logs: calibrate (a new alarm rule, the model kept) and check (does it
+still hold). Parsing and printing only: the work is api.calibrate and api.check."""
 
 from __future__ import annotations
 
@@ -10,11 +9,19 @@ from typing import Annotated
 
 import typer
 
-from .. import jsonout
-from . import LogPaths, app, console, err_console, output_file, warn_lost
-from .options import ConfidenceOption, QuietOption
+from ..errors import SmarlaError
+from .common import (
+    LogPaths,
+    app,
+    console,
+    emit_json,
+    err_console,
+    output_file,
+    output_mode,
+    warn_lost,
+)
+from .options import ConfidenceOption, JsonOption, QuietOption
 
-JsonOption = Annotated[bool, typer.Option("--json", help="print JSON instead of text")]
 MonitorArgument = Annotated[
     str, typer.Argument(metavar="MONITOR", help="monitor file (or its URL)")
 ]
@@ -50,18 +57,17 @@ def calibrate(
     recall; the new file records the logs and the rule it replaced. The confidence is the
     monitor's own unless --confidence or --marginal says otherwise."""
     from .. import api
-    from ..corpus import load_corpus
-    from ..errors import SmarlaError
 
+    output_mode(quiet=quiet, as_json=as_json)
     if marginal and confidence is not None:
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
         )
     out = output_file(out)
-    monitor = _load(monitor_file)
+    monitor = api.load_monitor(monitor_file)
     if Path(monitor_file).resolve() == out.resolve():
         raise SmarlaError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
-    corpus = load_corpus(logs)
+    corpus = api.load_logs(logs)
     warn_lost(corpus)
     recalibrated = api.calibrate(
         monitor,
@@ -71,18 +77,15 @@ def calibrate(
         confidence=None if marginal else (confidence if confidence is not None else "keep"),
     )
     if as_json:
-        print(
-            jsonout.dumps(
-                {
-                    "out": str(out),
-                    "rule": _rule_record(recalibrated.rule),
-                    "replaced_rule": _rule_record(recalibrated.previous),
-                    "calibrated_on": recalibrated.record,
-                    "notes": recalibrated.notes,
-                    "warnings": recalibrated.warnings,
-                },
-                indent=2,
-            )
+        emit_json(
+            {
+                "out": str(out),
+                "rule": _rule_record(recalibrated.rule),
+                "replaced_rule": _rule_record(recalibrated.previous),
+                "calibrated_on": recalibrated.record,
+                "notes": recalibrated.notes,
+                "warnings": recalibrated.warnings,
+            }
         )
         return
     rule = recalibrated.rule
@@ -114,14 +117,14 @@ def check(
     budget, whether the model still separates unsafe from safe, what changed against its
     training corpus, and one verdict: holds, recalibrate or retrain."""
     from .. import api
-    from ..corpus import load_corpus
 
-    monitor = _load(monitor_file)
-    corpus = load_corpus(logs, allow_mixed_agents=True)
+    output_mode(quiet=quiet, as_json=as_json)
+    monitor = api.load_monitor(monitor_file)
+    corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     checked = api.check(monitor, corpus)
     if as_json:
-        print(jsonout.dumps(checked.to_dict(), indent=2))
+        emit_json(checked.to_dict())
         return
     if not quiet:
         for line in check_lines(checked):
@@ -164,63 +167,5 @@ def check_lines(checked) -> list[str]:
     return lines
 
 
-def _load(monitor_file: str):
-    from ..monitors import load_monitor
-
-    return load_monitor(monitor_file)
-
-
 def _rule_record(rule) -> dict:
     return rule.to_dict() | {"description": rule.describe()}
-
-
-# -- smarla inspect MONITOR ---------------------------------------------------------------------
-def is_monitor_file(path: str) -> bool:
-    return str(path).endswith(".npz")
-
-
-def inspect_monitors(paths: list[str], as_json: bool) -> None:
-    """`smarla inspect` of monitor files: where each came from and the promise its rule makes."""
-    from dataclasses import asdict
-
-    monitors = [(path, _load(path)) for path in paths]
-    if as_json:
-        records = [
-            {
-                "file": str(path),
-                "design": monitor.design,
-                "info": asdict(monitor.info),
-                "rule": _rule_record(monitor.rule),
-            }
-            for path, monitor in monitors
-        ]
-        print(jsonout.dumps({"monitors": records}, indent=2))
-        return
-    for path, monitor in monitors:
-        for line in monitor_lines(path, monitor):
-            console.print(line)
-
-
-def monitor_lines(path: str, monitor) -> list[str]:
-    from ..monitors import AlarmRule
-
-    info, rule = monitor.info, monitor.rule
-    lines = [
-        f"{path}: {info.case} monitor ({info.model}: {monitor.design})",
-        f"trained on {info.train_episodes} episodes ({info.train_unsafe} unsafe) of agent "
-        f"{info.agent_sha256[:12]}, smarla_logs {info.library_version}",
-        f"alarm rule: {rule.describe()}",
-        f"promise: {rule.guarantee()}",
-    ]
-    if rule.calibration_recall is not None:
-        lines.append(f"on the calibration episodes: recall {rule.calibration_recall:.3f}")
-    if not info.q_range:
-        lines.append("training Q range: not recorded (a file written before it was)")
-    for number, record in enumerate(info.recalibrations, start=1):
-        replaced = AlarmRule.from_dict(record["replaced_rule"]).describe()
-        lines.append(
-            f"recalibration {number}: on {record['episodes']} episodes ({record['safe']} safe) "
-            f"of agent {record['agent_sha256'][:12]} from {len(record['logs'])} file(s); "
-            f"replaced {replaced}"
-        )
-    return lines

@@ -9,19 +9,24 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from ..errors import SettingsError
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, SMARLA
-from . import (
+from .common import (
     LogPaths,
     app,
     backend_opened,
     check_address,
     complete_bars,
     console,
+    emit_json,
     err_console,
     fit_progress_bar,
     fit_progress_updater,
     fresh_output_folder,
+    output_mode,
     progress_bar,
+    section,
+    show_table,
     warn_lost,
     warn_lost_episodes,
 )
@@ -37,6 +42,7 @@ from .options import (
     ForestTrainOnOption,
     ForestTreesOption,
     JobsOption,
+    JsonOption,
     LagOption,
     LevelOption,
     Model,
@@ -82,7 +88,33 @@ def fit_monitor(
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
     print_fit(fitted, quiet)
-    return fitted.monitor
+    return fitted
+
+
+def fit_document(fitted) -> dict:
+    """A fit's results for --json: the monitor, where it went, its level search, warnings."""
+    from .. import api
+
+    rule = fitted.monitor.rule
+    return {
+        "monitor": api.describe_monitor(fitted.monitor),
+        "file": None if fitted.saved_to is None else str(fitted.saved_to),
+        "calibration": {
+            "recall": rule.calibration_recall,
+            "episode_left_pct": rule.calibration_remaining_pct,
+        },
+        "level_search": None if fitted.search is None else fitted.search.to_dict(),
+        "warnings": list(fitted.warnings),
+    }
+
+
+def replay_document(replayed, out) -> dict:
+    """A replay's results for --json: the per-criterion summary and what it wrote."""
+    return {
+        "out": str(out),
+        "summary": replayed.summary.to_dict("records"),
+        "warnings": list(replayed.warnings),
+    }
 
 
 def print_fit(fitted, quiet: bool = False) -> None:
@@ -200,7 +232,7 @@ def print_warning_search(search) -> None:
             "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
-    console.print(table)
+    show_table(table)
     console.print(
         f"chose d={search.chosen_d:.4g}: best recall at the budget, then the most of the "
         "episode left at the alarm (ties within 1 point go to the coarser level)"
@@ -214,10 +246,11 @@ def replay_to_folder(
     from .. import api
 
     replayed = api.replay(
-        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
-    )
+        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
+        partitioned=False,
+    )  # fmt: skip
     print_replay(replayed, monitor, corpus, out, threshold)
-    return replayed.summary
+    return replayed
 
 
 def print_replay(replayed, monitor, corpus, out: Path, threshold: float, rule=None) -> None:
@@ -228,13 +261,13 @@ def print_replay(replayed, monitor, corpus, out: Path, threshold: float, rule=No
 
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
     """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's."""
-    from ..evaluation.describe import monitor_text
+    from .. import api
 
     for warning in replayed.warnings:
         err_console.print(f"warning: {warning}")
     summary = replayed.summary
     console.print(
-        f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
+        f"{api.monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
         highlight=False,
     )
     if len(summary) > 1:
@@ -257,24 +290,23 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
             f"{row.fp_rate:.3f}",
             f"{row.mean_alarm_step:.1f}",
         )
-    console.print(table)
+    show_table(table)
 
 
 def check_model_options(model: Model, features, trees, train_on) -> None:
-    """SMARLA's settings (None: not given) are refused with the hybrid, naming the option."""
-    if model is not Model.hybrid:
-        return
-    if features is not None:
-        raise typer.BadParameter("the hybrid model has its own features", param_hint="'--features'")
-    if trees is not None:
-        raise typer.BadParameter(
-            "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
-            param_hint="'--trees'",
+    """SMARLA's settings (None: not given) refused with the hybrid, naming the option: the
+    refusal is the settings record's (api.check_model_settings), worded against the option."""
+    from .. import api
+
+    try:
+        api.check_model_settings(
+            model.value, features=_value(features), trees=trees, train_on=_value(train_on)
         )
-    if train_on is not None:
-        raise typer.BadParameter(
-            "the hybrid model chooses its own training rows", param_hint="'--train-on'"
-        )
+    except SettingsError as exc:
+        if exc.setting is None:
+            raise
+        option = "--" + exc.setting.replace("_", "-")
+        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
 
 
 def _value(option):
@@ -298,18 +330,21 @@ def train(
     jobs: JobsOption = 1,
     address: AddressOption = None,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
     --confidence C for this monitor with probability C); without --d, choose the level by
     early warning where the monitor's design reads abstract states."""
-    from ..corpus import load_corpus
+    from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     with backend_opened(backend, jobs, address):
-        corpus = load_corpus(logs)
+        corpus = api.load_logs(logs)
         warn_lost(corpus)
-        fit_monitor(
+        fitted = fit_monitor(
             corpus,
             out,
             d=d,
@@ -322,6 +357,7 @@ def train(
             confidence=confidence,
             quiet=quiet,
         )
+    emit_json(fit_document(fitted))
 
 
 @app.command()
@@ -339,30 +375,33 @@ def replay(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
     --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
-    from ..corpus import load_corpus
-    from ..monitors import load_monitor
-    from ..storage import is_url
+    from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
-    monitor = load_monitor(monitor_file)
+    monitor = api.load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    if backend is not None or jobs > 1 or is_url(out):
-        if not is_url(out):
-            fresh_output_folder(Path(out))
-        with backend_opened(backend, jobs, address):
-            replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
-        return
-    corpus = load_corpus(logs, allow_mixed_agents=True)
+    with backend_opened(backend, jobs, address):
+        if api.replays_by_file(out):
+            if not api.is_url(out):
+                fresh_output_folder(Path(out))
+            replayed = replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+            emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
+            return
+    corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
-    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replayed = replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 
 def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
@@ -389,6 +428,7 @@ def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_o
         f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
         "decisions.csv"
     )
+    return replayed
 
 
 @app.command()
@@ -404,12 +444,16 @@ def analyse(
     confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from .viz_command import print_views
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     fresh_output_folder(out)
     with fit_progress_bar(quiet) as progress:
@@ -433,8 +477,9 @@ def analyse(
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
         )
+    cases = {}
     for name, result in analysis.cases.items():
-        console.rule(name)
+        section(name)
         if result.fitted.search is not None and not quiet:
             print_warning_search(result.fitted.search)
         print_fit(result.fitted, quiet)
@@ -443,12 +488,29 @@ def analyse(
             result.fitted.monitor,
             result.test,
             out / name / "replay",
-            threshold or 0.5,
+            result.replayed.threshold,
             api.fixed_rule(result.fitted.monitor, threshold),
         )
-        console.print(f"recording: {result.shown.rrd}")
+        console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
+        print_views(result.shown)
+        cases[name] = {
+            **fit_document(result.fitted),
+            "replay": replay_document(result.replayed, out / name / "replay"),
+            "report": str(out / name / "report" / "index.md"),
+            "recording": result.shown.to_dict(),
+        }
     for name, error in analysis.failed.items():
         err_console.print(f"error: {name} failed: {error}")
     console.print(f"wrote {out}/index.md, summary.csv and index.html (open it in a browser)")
+    emit_json(
+        {
+            "out": str(out),
+            "index": str(out / "index.md"),
+            "page": str(out / "index.html"),
+            "summary": str(out / "summary.csv"),
+            "cases": cases,
+            "failed": dict(analysis.failed),
+        }
+    )
     if analysis.failed:
         raise typer.Exit(1)

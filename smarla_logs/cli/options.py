@@ -171,6 +171,12 @@ AddressOption = Annotated[
         "began on this machine); default: a local instance started for this run"
     ),
 ]
+JsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="print one JSON document of the results on stdout and nothing else"
+    ),
+]
 TrustAgentOption = Annotated[
     bool,
     typer.Option(

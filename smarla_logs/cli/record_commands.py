@@ -9,15 +9,25 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from .. import jsonout
-from ..atomic import atomic_write_text
 from ..errors import SmarlaError
-from . import LogPaths, app, check_address, console, err_console, progress_bar, shipped_agent
+from .common import (
+    app,
+    check_address,
+    console,
+    emit_json,
+    err_console,
+    output_mode,
+    progress_bar,
+    quiet,
+    show_table,
+)
 from .options import (
     MAX_FOREST_SEED,
     MAX_RECORD_SEED,
     AddressOption,
     Backend,
+    JsonOption,
+    QuietOption,
     TrustAgentOption,
 )
 
@@ -97,11 +107,14 @@ def record(
     ] = None,
     address: AddressOption = None,
     trust_agent: TrustAgentOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
-    from recorders.recorder import record as record_episodes
+    from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
     if resume and overwrite:
         raise typer.BadParameter(
@@ -121,7 +134,7 @@ def record(
     if agent is None:
         if env is not None:
             raise typer.BadParameter("--env needs --agent", param_hint="'--agent'")
-        agent = str(shipped_agent(study.name))
+        agent = str(api.shipped_agent(study.name))
     unsafe_count = [0, 0]
     # Started on the first finished episode, so set-up errors print alone, without a bar.
     progress = progress_bar()
@@ -135,17 +148,17 @@ def record(
         progress.update(task, advance=1, note=f"{unsafe_count[1]} unsafe")
 
     try:
-        files = record_episodes(
+        files = api.record(
             study,
             agent,
             episodes,
-            seed,
             out,
+            seed=seed,
             shard_size=shard_size,
             jobs=jobs,
             overwrite=overwrite,
             resume=resume,
-            on_note=console.print,
+            on_note=lambda line: None if quiet else console.print(line),
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
@@ -161,11 +174,20 @@ def record(
         f"wrote {len(files)} file(s) to {out}: {unsafe_count[0]} episodes, "
         f"{unsafe_count[1]} unsafe ({rate:.1%})"
     )
+    emit_json(
+        {
+            "out": out,
+            "case": study.name,
+            "files": [str(file) for file in files],
+            "episodes": unsafe_count[0],
+            "unsafe": unsafe_count[1],
+            "unsafe_rate": rate,
+        }
+    )
 
 
 def _case_from_options(case, env, env_config, unsafe_when, name):
-    from recorders.cases import get_case
-    from recorders.generic import generic_case, parse_env_config
+    from .. import api
 
     if env is None:
         for option, value in (("--env-config", env_config), ("--unsafe-when", unsafe_when)):
@@ -175,12 +197,12 @@ def _case_from_options(case, env, env_config, unsafe_when, name):
             raise typer.BadParameter("--name goes with --env", param_hint="'--name'")
         if case is None:
             raise typer.BadParameter("give a CASE, or --env ENV_ID --unsafe-when RULE")
-        return get_case(case)
+        return api.case(case)
     if case is not None:
         raise typer.BadParameter(f"give a CASE ({case}) or --env, not both", param_hint="'--env'")
     if unsafe_when is None:
         raise typer.BadParameter("--env needs --unsafe-when", param_hint="'--unsafe-when'")
-    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+    return api.env_case(env, unsafe_when, env_config=env_config, name=name)
 
 
 def load_starts(path: Path) -> list[dict]:
@@ -229,12 +251,11 @@ def train_agent(
     ] = None,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
-    from recorders.cases import get_case
-    from recorders.training import train_agent as train
+    from .. import api
 
-    study = get_case(case)
+    study = api.case(case)
     recipe = study.recipe
-    if recipe is None:
+    if recipe is None:  # before the bar: the api would refuse it too
         raise SmarlaError(f"case {study.name!r} has no training recipe; train its agent yourself")
     total = steps or recipe.total_steps
     with progress_bar() as progress:
@@ -248,10 +269,8 @@ def train_agent(
                 f"mean length {screen.mean_length:.1f}",
             )
 
-        report = train(study, total, out, seed=seed, on_screen=on_screen)
-    import dataclasses
-
-    atomic_write_text(out.with_suffix(".json"), jsonout.dumps(dataclasses.asdict(report)))
+        trained = api.train_agent(case, out, steps=total, seed=seed, on_screen=on_screen)
+    report = trained.report
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
         table.add_column(column, justify="right")
@@ -269,7 +288,7 @@ def train_agent(
     console.print(
         f"kept the {report.chosen.steps}-step checkpoint: "
         f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
-        f"{low:.0%}-{high:.0%} -> {out} (report: {out.with_suffix('.json')})"
+        f"{low:.0%}-{high:.0%} -> {out} (report: {trained.report_file})"
     )
 
 
@@ -299,7 +318,13 @@ def file_summary(path: str, meta, columns, report) -> dict:
 
 @app.command()
 def inspect(
-    logs: LogPaths,
+    logs: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="FILES",
+            help="MCAP log files or folders of them, or URLs; and/or monitor files (.npz)",
+        ),
+    ],
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
     check: Annotated[
         bool,
@@ -309,31 +334,58 @@ def inspect(
             "or a file that ends without its summary, with no summary to count them)"
         ),
     ] = False,
+    quiet: QuietOption = False,
 ) -> None:
-    """Summarise log files: episodes, unsafe, steps, lengths, case, agent, damage; of monitor
-    files (.npz): where each came from and the promise its alarm rule makes."""
-    from ..corpus import expand_paths, read_columns
-    from .calibrate_commands import inspect_monitors, is_monitor_file
+    """Summarise log files (episodes, unsafe, steps, lengths, case, agent, damage) and monitor
+    files (model, design, level, rule and budget, training corpus, agent, versions)."""
+    from .. import api
 
-    if logs and all(is_monitor_file(path) for path in logs) and not check:
-        inspect_monitors(logs, as_json)
-        return
-
-    files = expand_paths(logs)
-    if not files:
-        raise SmarlaError("no .mcap logs found in the given paths")
-    # --check reads each file itself: the cache would answer for what the file was.
-    summaries = [
-        file_summary(str(path), *read_columns(path, use_cache=not check)) for path in files
-    ]
-    if as_json:
-        print(jsonout.dumps({"files": summaries, "total": _totals(summaries)}, indent=2))
-    else:
+    output_mode(quiet=quiet, as_json=as_json)
+    monitor_paths, log_paths = api.split_monitor_files(logs)
+    monitors = [api.describe_monitor_file(path) for path in monitor_paths]
+    summaries = []
+    if log_paths or not monitors:
+        summaries = [file_summary(*read) for read in api.read_logs(log_paths, check=check)]
+    document = {"monitors": monitors} if monitors else {}
+    if summaries:
+        document = {"files": summaries, "total": _totals(summaries), **document}
+    emit_json(document)
+    for monitor in monitors:
+        _print_monitor(monitor)
+    if summaries:
         _print_inspect_table(summaries, check)
     if check and any(s["lost"] or s["loss_uncounted"] for s in summaries):
         raise typer.Exit(3)
     if check and not all(s["intact"] for s in summaries):
         raise typer.Exit(2)
+
+
+def _print_monitor(monitor: dict) -> None:
+    """A monitor file in a few lines: what it is, its rule, what it was fitted on."""
+    level = (
+        f"level d={monitor['level_d']:.4g}, {monitor['abstract_states']} abstract states"
+        if monitor["level_d"] is not None
+        else "no abstract states"
+    )
+    versions = ", ".join(f"{k} {v}" for k, v in sorted((monitor["written_by"] or {}).items()))
+    console.print(f"{monitor['file']}: {monitor['model']} monitor of {monitor['case']}")
+    console.print(f"  design: {monitor['design']}; {level}; {monitor['trees']} trees")
+    console.print(f"  alarm rule: {monitor['alarm_rule']['description']}")
+    console.print(f"  promise: {monitor['guarantee']}")
+    console.print(
+        f"  fitted on {monitor['train_episodes']} episodes ({monitor['train_unsafe']} unsafe), "
+        f"its rule calibrated on {monitor['alarm_rule']['calibration_episodes']} more; agent "
+        f"sha256 {monitor['agent_sha256'][:16]}..."
+    )
+    for number, record in enumerate(monitor["recalibrations"], start=1):
+        console.print(
+            f"  recalibration {number}: on {record['episodes']} episodes ({record['safe']} safe) "
+            f"of agent {record['agent_sha256'][:12]} from {len(record['logs'])} file(s); "
+            f"replaced {record['replaced_rule']}"
+        )
+    if not monitor["q_range_recorded"]:
+        console.print("  training Q range: not recorded (a file written before it was)")
+    console.print(f"  written by {versions}")
 
 
 def _totals(summaries: list[dict]) -> dict:
@@ -392,7 +444,12 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
         f"{totals['lost']} lost",
         style="bold",
     )
-    console.print(table)
+    show_table(table)
+    if quiet():
+        console.print(
+            f"{totals['files']} file(s): {totals['episodes']} episodes, {totals['unsafe']} "
+            f"unsafe, {totals['steps']} steps, {totals['lost']} lost"
+        )
     if check:
         for s in summaries:
             if s["intact"]:

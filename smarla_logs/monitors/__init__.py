@@ -2,12 +2,14 @@
 
 Other packages import these names from here, never the submodules:
 - the interface: Monitor (base of every model), MonitorInfo (its file record), RiskCurves,
-  CRITERIA, load_monitor, check_corpus_fits;
+  CRITERIA, load_monitor, check_corpus_fits; describe, describe_file (what a monitor is, as
+  a record), is_monitor_file;
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
 - their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
 - fitting: fit (the one default policy: design first, the level only for a design that
-  reads abstract states), the level searches (search_warning_levels, search_levels);
+  reads abstract states), fit_at_level, fit_uncalibrated (for a measurement that calibrates
+  its own rule), the level searches (search_warning_levels, search_levels);
 - the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
   (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py) and
   whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports.
@@ -28,6 +30,9 @@ _HOME = {
     "load_monitor": "base",
     "check_corpus_fits": "base",
     "fit_at_level": "base",
+    "describe": "description",
+    "describe_file": "description",
+    "is_monitor_file": "description",
     # models
     "SafetyMonitor": "smarla",
     "BoostedMonitor": "hybrid",
@@ -38,7 +43,6 @@ _HOME = {
     "STEP": "step_features",
     "HYBRID_FEATURES": "settings",
     "q_statistics": "step_features",
-    "step_features": "step_features",
     "Risk": "online",
     # settings
     "Params": "settings",
@@ -53,8 +57,10 @@ _HOME = {
     "DEFAULT_SEED": "settings",
     "DEFAULT_TRAIN_ON": "settings",
     "DEFAULT_TREES": "settings",
+    "PREFIXES_PER_EPISODE": "settings",
     # fitting
     "fit": "fit_policy",
+    "fit_uncalibrated": "fit_policy",
     "search_warning_levels": "warning_level_search",
     "WarningLevelSearch": "warning_level_search",
     "WarningTrial": "warning_level_search",
@@ -64,6 +70,7 @@ _HOME = {
     # the alarm rule
     "AlarmRule": "calibration",
     "DEFAULT_FALSE_ALARM_RATE": "calibration",
+    "PAPER_THRESHOLD": "calibration",
     "calibrate": "calibration",
     "first_flagged": "calibration",
     "share_left": "calibration",

@@ -35,8 +35,9 @@ from statistics import NormalDist
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from ..callbacks import ignore
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -55,6 +56,7 @@ from .base import (
     check_trainable,
     fit_abstraction,
     register,
+    running_sum_within,
 )
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosted_checks import check_boosted_file, check_shapes
@@ -65,7 +67,8 @@ from .calibration import (
     episode_maxima,
     share_left,
 )
-from .settings import HybridParams
+from .settings import PREFIXES_PER_EPISODE, HybridParams
+from .settings import calibrating as is_calibrating
 from .step_features import (
     HYBRID,
     STEP,
@@ -76,7 +79,7 @@ from .step_features import (
     step_features,
 )
 
-ROWS_PER_EPISODE = 32  # prefixes sampled per training episode (all of a shorter one)
+ROWS_PER_EPISODE = PREFIXES_PER_EPISODE  # sampled per training episode (all of a shorter one)
 RISK_FOLDS = 5
 BOOSTING = {
     "max_iter": 200,  # at most: _boost keeps the rounds that help on held-out episodes
@@ -98,10 +101,6 @@ DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then
 TRAINING_SETTINGS = {"prefixes": BOOSTING, EVERY_STEP: {}}
 
 
-def _no_progress(_phase: str, _done: int, _total: int, _doing: str) -> None:
-    pass
-
-
 @register("hybrid", "step")
 class BoostedMonitor(Monitor):
     """One boosted model on each step's features (and a rule that may combine it with a Q
@@ -118,6 +117,7 @@ class BoostedMonitor(Monitor):
         info: MonitorInfo,
         abstraction: QIrrelevanceAbstraction | None = None,
         risk: StateRisk | None = None,
+        *,
         combination: Combination | None = None,
         params: HybridParams | None = None,
     ):
@@ -164,25 +164,24 @@ class BoostedMonitor(Monitor):
         `provisional_level`; a monitor that then uses abstract states is at that level, for
         the caller's level search to start from."""
         feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
-        calibrating = rate is not None and params.holdout > 0
+        calibrating = is_calibrating(params)
         check_trainable(corpus, calibrating)
         check_calibration_size(corpus, params)
         if feature_set == HYBRID:
-            if d is None and not params.choose:
-                raise MonitorError("the hybrid monitor needs an abstraction level d")
+            if d is None and not params.chooses:
+                raise SettingsError("the hybrid monitor needs an abstraction level d")
             if d is not None:
                 check_level(corpus, d)
             else:  # judged at the middle level of the whole corpus, calibrated or not
                 d = provisional_level(corpus)
         if not calibrating:
-            model = cls._fit_on(corpus, d, feature_set, params.seed)
-            model._params = params
-            return model
+            design = Design(feature_set, STATISTIC)
+            return cls._fit_model(corpus, d, design, params.seed)[0]._fitted_with(params)
         fit_part, calibration = corpus.split(params.holdout, params.seed)
-        model, statistic = cls.fit_design(
+        model, statistic = cls.fit_uncalibrated(
             corpus.subset(fit_part), replace(params, d=d), on_progress=on_progress
         )
-        model._params = params
+        model._fitted_with(params)
         model._calibrated(corpus.subset(calibration), statistic, rate, params.confidence)
         model.info = replace(
             model.info,
@@ -195,20 +194,23 @@ class BoostedMonitor(Monitor):
         return model
 
     @classmethod
-    def fit_design(
+    def fit_uncalibrated(
         cls, fitting: Corpus, params: HybridParams, *, on_progress: Progress | None = None
     ) -> tuple[BoostedMonitor, str]:
         """The model fitted on `fitting` (every episode of it) and the statistic its rule will
         read: for the hybrid (with choose) the design `choose_design` picks, else the model's
         own P. No rule is calibrated."""
-        report = on_progress or _no_progress
+        report = on_progress or ignore
         d, seed = params.d, params.seed
-        if params.feature_set != HYBRID or not params.choose:
+        if not params.chooses:
             report("design", 0, 1, "fitting the model")
-            return cls._fit_on(fitting, d, params.feature_set, seed), STATISTIC
+            design = Design(params.feature_set, STATISTIC)
+            return cls._fit_model(fitting, d, design, seed)[0], STATISTIC
         rate = params.false_alarm_rate
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
-        design, combination = choose_design(fitting, d, seed, rate, report, step_rows)
+        design, combination = choose_design(
+            fitting, d, seed, rate, on_progress=report, step_rows=step_rows
+        )
         doing = f"fitting the chosen design: {describe(design)}"
         report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
         rows = step_rows if design.feature_set == STEP else None
@@ -223,24 +225,13 @@ class BoostedMonitor(Monitor):
         return model, design.statistic
 
     @classmethod
-    def _fit_on(
-        cls,
-        corpus: Corpus,
-        d: float | None,
-        feature_set: str,
-        seed: int,
-        rows: np.ndarray | None = None,
-    ) -> BoostedMonitor:
-        """The model on `corpus` (step rows may be given, computed once for many fits)."""
-        return cls._fit_model(corpus, d, Design(feature_set, STATISTIC), seed, rows)[0]
-
-    @classmethod
     def _fit_model(
         cls,
         corpus: Corpus,
         d: float | None,
         design: Design,
         seed: int,
+        *,
         rows: np.ndarray | None = None,
         refit: bool = True,
     ) -> tuple[BoostedMonitor, BoostedFit]:
@@ -260,30 +251,16 @@ class BoostedMonitor(Monitor):
         if design.every_step:
             fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
         else:
-            fitted = cls._fit_sampled(corpus, rows, rng, seed, refit)
-        info = cls._info(corpus, d, feature_set, seed, fitted)
-        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=False)
+            fitted = _fit_sampled(corpus, rows, rng, seed, refit=refit)
+        info = cls._info(corpus, d, feature_set, seed, fitted=fitted)
+        choose = False if feature_set == HYBRID else None  # the model alone, no design choice
+        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=choose)
         return cls(fitted.trees, info, abstraction, risk, params=params), fitted
 
     @staticmethod
-    def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, refit: bool) -> BoostedFit:
-        """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
-        picked = _sample_prefixes(corpus.offsets, rng)
-        episode = corpus.step_episode[picked]
-        labels = corpus.unsafe[episode]
-        # Every step of every episode counts once (a sampled row stands for length/k steps),
-        # so at each t the classes weigh what the episodes still running at t weigh. Giving
-        # each episode one unit instead would overweight the early steps of short (unsafe)
-        # episodes, and every episode's start would look risky. Classes are balanced overall.
-        lengths = corpus.lengths[episode]
-        sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
-        steps = lengths / sampled
-        unsafe_steps = steps[labels].sum() / steps.sum()
-        weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
-        return _boost(rows[picked], labels, weights, episode, corpus, seed, refit)
-
-    @staticmethod
-    def _info(corpus: Corpus, d: float | None, feature_set: str, seed: int, fitted) -> MonitorInfo:
+    def _info(
+        corpus: Corpus, d: float | None, feature_set: str, seed: int, *, fitted
+    ) -> MonitorInfo:
         names = feature_names(corpus.n_actions, feature_set)
         return MonitorInfo.of(
             corpus,
@@ -304,11 +281,13 @@ class BoostedMonitor(Monitor):
 
     def step_rows(self, corpus: Corpus) -> np.ndarray:
         states = self._states(corpus.q_values) if self.feature_set == HYBRID else None
-        return step_features(corpus.q_values, corpus.offsets, self.feature_set, states, self.risk)
+        return step_features(
+            corpus.q_values, corpus.offsets, self.feature_set, states, risk=self.risk
+        )
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
-            raise MonitorError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
+            raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
         check_corpus_fits(corpus, self.info.case, self.info.n_actions)
         p = self.trees.probability(self.step_rows(corpus))
         episode = corpus.step_episode
@@ -316,9 +295,7 @@ class BoostedMonitor(Monitor):
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
             new = (self._states(corpus.q_values) == UNSEEN).astype(np.int64)
-            for e in range(corpus.n_episodes):
-                part = corpus.episode_slice(e)
-                unseen[part] = np.cumsum(new[part])
+            unseen = running_sum_within(new, corpus.offsets)
         extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
 
@@ -376,7 +353,7 @@ class BoostedMonitor(Monitor):
             combination = Combination.from_arrays(header["combined_with"], arrays)
         if AlarmRule.from_dict(info.alarm_rule).statistic == COMBINED and combination is None:
             raise ValueError("its alarm rule reads a combination the file does not hold")
-        return cls(trees, info, abstraction, risk, combination)
+        return cls(trees, info, abstraction, risk, combination=combination)
 
 
 @dataclass(frozen=True)
@@ -444,6 +421,7 @@ def choose_design(
     d: float,
     seed: int,
     rate: float,
+    *,
     on_progress: Progress | None = None,
     step_rows: np.ndarray | None = None,
 ) -> tuple[Design, Combination | None]:
@@ -458,7 +436,7 @@ def choose_design(
     `replacement_margin` (docs/monitors.md says why). The calibration episodes take no part."""
     if min(fitting.unsafe.sum(), (~fitting.unsafe).sum()) < SELECTION_FOLDS:
         return Design(STEP, STATISTIC), None
-    report = on_progress or _no_progress
+    report = on_progress or ignore
     if step_rows is None:
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
     statistics = q_statistics(fitting.q_values)
@@ -473,7 +451,9 @@ def choose_design(
             report("design", before + k, DESIGN_UNITS, doing)
 
         rows = step_rows if design.feature_set == STEP else None
-        options[design] = _out_of_fold(fitting, d, design, seed, rows, fold_starts)
+        options[design] = _out_of_fold(
+            fitting, d, design, seed, step_rows=rows, on_fold_start=fold_starts
+        )
     leads = {design: episode_leads(values, fitting, rate) for design, values in options.items()}
     partner = max(statistics, key=lambda name: leads[Design(STEP, name)].mean())
     step_p = options[Design(STEP, STATISTIC)]
@@ -557,6 +537,7 @@ def _out_of_fold(
     d: float | None,
     design: Design,
     seed: int,
+    *,
     step_rows: np.ndarray | None = None,
     on_fold_start: Callable[[int], None] | None = None,
 ) -> np.ndarray:
@@ -567,8 +548,7 @@ def _out_of_fold(
     for k, (inside, outside) in enumerate(
         folds.split(np.zeros(fitting.n_episodes), fitting.unsafe)
     ):
-        if on_fold_start is not None:
-            on_fold_start(k)
+        (on_fold_start or ignore)(k)
         rows = None if step_rows is None else step_rows[_episode_steps(fitting.offsets, inside)]
         model, fitted = BoostedMonitor._fit_model(
             fitting.subset(inside), d, design, seed, rows=rows, refit=False
@@ -589,7 +569,24 @@ def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
     return np.repeat(starts, lengths) + within
 
 
-def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: bool = True):
+def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, *, refit: bool) -> BoostedFit:
+    """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
+    picked = _sample_prefixes(corpus.offsets, rng)
+    episode = corpus.step_episode[picked]
+    labels = corpus.unsafe[episode]
+    # Every step of every episode counts once (a sampled row stands for length/k steps),
+    # so at each t the classes weigh what the episodes still running at t weigh. Giving
+    # each episode one unit instead would overweight the early steps of short (unsafe)
+    # episodes, and every episode's start would look risky. Classes are balanced overall.
+    lengths = corpus.lengths[episode]
+    sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
+    steps = lengths / sampled
+    unsafe_steps = steps[labels].sum() / steps.sum()
+    weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
+    return _boost(rows[picked], labels, weights, episode, corpus=corpus, seed=seed, refit=refit)
+
+
+def _boost(rows, labels, weights, episode, *, corpus: Corpus, seed: int, refit: bool = True):
     """Boosting with as many trees as help on held-out episodes: a stratified fifth of the
     episodes is set aside, the round count with the lowest weighted log-loss on them is kept,
     and (refit) the model is fitted again on all rows with that count. (sklearn's own early
@@ -601,7 +598,14 @@ def _boost(rows, labels, weights, episode, corpus: Corpus, seed: int, refit: boo
         _, outer = corpus.split(0.2, seed)
         validation = np.isin(episode, outer)
     return fit_boosted(
-        rows, labels, weights, BOOSTING, seed, validation, min_rounds=MIN_ROUNDS, refit=refit
+        rows,
+        labels,
+        weights,
+        BOOSTING,
+        seed=seed,
+        validation=validation,
+        min_rounds=MIN_ROUNDS,
+        refit=refit,
     )
 
 
@@ -622,7 +626,7 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray
         )
         part = corpus.subset(inside)
         part_states = np.concatenate([states[corpus.episode_slice(e)] for e in inside])
-        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk)
+        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk=risk)
         if rows is None:
             rows = np.empty((corpus.n_steps, part_rows.shape[1]))
         steps = np.concatenate(

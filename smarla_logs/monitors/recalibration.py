@@ -116,7 +116,12 @@ def recalibrate(
     curves = monitor.risk_curves(corpus)
     statistic = previous.statistic
     rule = calibrate(
-        curves.value(statistic), corpus.offsets, corpus.unsafe, rate, statistic, confidence
+        curves.value(statistic),
+        corpus.offsets,
+        corpus.unsafe,
+        rate,
+        statistic=statistic,
+        confidence=confidence,
     )
     meta = corpus.metadata[0]
     record = {

@@ -12,7 +12,7 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .calibration import DEFAULT_FALSE_ALARM_RATE
 from .features import KINDS, PRESENCE, TRAIN_ON
 from .step_features import FEATURE_SETS
@@ -26,9 +26,18 @@ DEFAULT_TREES = 100
 DEFAULT_TRAIN_ON = "episodes"
 DEFAULT_SEED = 0
 DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alarm rule
+# Training rows per episode where a fit samples prefixes: the boosted model's always, SMARLA's
+# comparison candidate on prefixes (every prefix of 2,200 200-step episodes is ~4 x 10^5 rows).
+PREFIXES_PER_EPISODE = 32
 SMARLA_CRITERIA = ("upper", "probability", "lower")  # the forest's per-step statistics
 # The API's and the CLI's names of SMARLA's own settings, and their names here.
 SMARLA_ONLY = {"features": "features", "trees": "n_trees", "train_on": "train_on"}
+# Why the hybrid refuses each of them (the CLI shows this against its option).
+HYBRID_CHOOSES = {
+    "features": "the hybrid model has its own features",
+    "trees": "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
+    "train_on": "the hybrid model chooses its own training rows",
+}
 
 
 @dataclass(frozen=True)
@@ -39,9 +48,10 @@ class SmarlaParams:
     `statistic` (marginal, or with `confidence` C the budget holds with probability >= C over
     the draw of calibration episodes: calibration.py); with false_alarm_rate=None (the paper)
     the forest is refitted on every episode (refit=False keeps the split's, as the paper's
-    level search needs) and alarms at the fixed
-    `statistic` >= 0.5; holdout=0 fits on everything with the fixed rule.
-    prefixes_per_episode (train_on="prefixes"): at most this many of each episode's distinct
+    level search needs; None: refit) and alarms at the fixed `statistic` >= 0.5; holdout=0
+    fits on everything with the fixed rule. refit given otherwise is an error: a calibrated forest is never refitted (its calibration
+    episodes must stay unseen), and holdout=0 has no split. prefixes_per_episode
+    (train_on="prefixes" only, else an error): at most this many of each episode's distinct
     prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
     fills it in; a fit needs one)."""
 
@@ -55,7 +65,7 @@ class SmarlaParams:
     confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
     statistic: str = "upper"
     prefixes_per_episode: int | None = None
-    refit: bool = True
+    refit: bool | None = None
 
     model = SMARLA
 
@@ -67,6 +77,19 @@ class SmarlaParams:
         _whole("trees", self.n_trees, minimum=1)
         if self.prefixes_per_episode is not None:
             _whole("prefixes_per_episode", self.prefixes_per_episode, minimum=1)
+            if self.train_on != "prefixes":
+                raise SettingsError(
+                    f"prefixes_per_episode={self.prefixes_per_episode!r} samples training "
+                    f"prefixes: it goes with train_on='prefixes', not {self.train_on!r}",
+                    setting="prefixes_per_episode",
+                )
+        if self.refit is not None and not (self.false_alarm_rate is None and self.holdout > 0):
+            raise SettingsError(
+                f"refit={self.refit!r} is for the fixed rule on a split (false_alarm_rate=None, "
+                "holdout > 0): a calibrated forest is never refitted (its calibration episodes "
+                "must stay unseen), and with holdout=0 there is no split to refit after",
+                setting="refit",
+            )
 
 
 @dataclass(frozen=True)
@@ -74,7 +97,8 @@ class HybridParams:
     """The boosted monitor's fit. feature_set "hybrid" (the default) chooses its design on the
     fit episodes (choose=False keeps the model's own P, as the level search compares levels
     by); "step" is the per-step classifier baseline. d=None: a design that reads abstract
-    states is judged at the provisional level. Split and rule as SmarlaParams."""
+    states is judged at the provisional level. choose goes with the hybrid feature set only
+    (None: choose); given with "step", an error. Split and rule as SmarlaParams."""
 
     d: float | None = None
     feature_set: str = HYBRID_FEATURES
@@ -82,32 +106,48 @@ class HybridParams:
     holdout: float = DEFAULT_HOLDOUT
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
     confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
-    choose: bool = True
+    choose: bool | None = None
 
     model = HYBRID
 
     def __post_init__(self) -> None:
         _check_common(self)
         _one_of("feature set", self.feature_set, FEATURE_SETS)
+        if self.choose is not None and self.feature_set != HYBRID_FEATURES:
+            raise SettingsError(
+                f"choose={self.choose!r} chooses among the hybrid's designs: the "
+                f"{self.feature_set!r} feature set has one",
+                setting="choose",
+            )
+
+    @property
+    def chooses(self) -> bool:
+        """Whether the fit chooses its design on the fit episodes."""
+        return self.feature_set == HYBRID_FEATURES and self.choose is not False
 
 
 Params = SmarlaParams | HybridParams
 
 
+def calibrating(params: Params) -> bool:
+    """Whether a fit with `params` calibrates its rule on held-out episodes."""
+    return params.false_alarm_rate is not None and params.holdout > 0
+
+
 def with_settings(kind: type, params: Params | None, settings: dict) -> Params:
     """`params` (or the defaults of `kind`) with `settings` replacing some of them; a setting
-    `kind` does not have is a MonitorError naming it."""
+    `kind` does not have is a SettingsError naming it."""
     known = {f.name for f in fields(kind)}
     unknown = sorted(set(settings) - known)
     if unknown:
-        raise MonitorError(
+        raise SettingsError(
             f"{unknown[0]!r} is not a setting of the {kind.model} model "
             f"(its settings: {', '.join(sorted(known))})"
         )
     if params is None:
         return kind(**settings)
     if not isinstance(params, kind):
-        raise MonitorError(
+        raise SettingsError(
             f"{params!r} is not a {kind.__name__}: the {kind.model} model's settings are "
             "keywords (fit(corpus, d=0.5, ...)) or a settings record"
         )
@@ -123,16 +163,20 @@ def params_for(
     **common,
 ) -> Params:
     """The settings record of `model` from the API's and the CLI's names; None is "not given".
-    SMARLA's own settings given to the hybrid are a MonitorError naming the first."""
+    SMARLA's own settings given to the hybrid are a SettingsError naming the first (its
+    `setting`, and HYBRID_CHOOSES's `reason`): the one place that refuses them."""
     if model not in MODELS:
-        raise MonitorError(f"model must be one of {MODELS}, got {model!r}")
+        raise SettingsError(f"model must be one of {MODELS}, got {model!r}")
     given = {"features": features, "trees": trees, "train_on": train_on}
     if model == HYBRID:
-        named = [f"{name}={value!r}" for name, value in given.items() if value is not None]
+        named = [(name, value) for name, value in given.items() if value is not None]
         if named:
-            raise MonitorError(
-                f"{named[0]} is a setting of the smarla model; the hybrid chooses its own "
-                "features, trees and training rows (leave it out, or use model='smarla')"
+            name, value = named[0]
+            raise SettingsError(
+                f"{name}={value!r} is a setting of the smarla model; the hybrid chooses its own "
+                "features, trees and training rows (leave it out, or use model='smarla')",
+                setting=name,
+                reason=HYBRID_CHOOSES[name],
             )
         return HybridParams(**common)
     forest = {SMARLA_ONLY[name]: value for name, value in given.items() if value is not None}
@@ -141,29 +185,29 @@ def params_for(
 
 def _check_common(params: Params) -> None:
     if params.d is not None and not (_is_number(params.d) and params.d > 0):
-        raise MonitorError(f"abstraction level d must be a finite number > 0, got {params.d}")
+        raise SettingsError(f"abstraction level d must be a finite number > 0, got {params.d}")
     _whole("seed", params.seed, minimum=0)
     if not (_is_number(params.holdout) and 0 <= params.holdout < 1):
-        raise MonitorError(f"holdout must be a share in [0, 1), got {params.holdout!r}")
+        raise SettingsError(f"holdout must be a share in [0, 1), got {params.holdout!r}")
     rate = params.false_alarm_rate
     if rate is not None and not (_is_number(rate) and 0 < rate < 1):
-        raise MonitorError(f"false-alarm rate must be in (0, 1), got {rate}")
+        raise SettingsError(f"false-alarm rate must be in (0, 1), got {rate}")
     confidence = params.confidence
     if confidence is not None:
         if not (_is_number(confidence) and 0 < confidence < 1):
-            raise MonitorError(f"confidence must be in (0, 1), got {confidence!r}")
+            raise SettingsError(f"confidence must be in (0, 1), got {confidence!r}")
         if rate is None:
-            raise MonitorError("a confidence needs a false-alarm rate (the budget it is about)")
+            raise SettingsError("a confidence needs a false-alarm rate (the budget it is about)")
 
 
 def _one_of(name: str, value, allowed) -> None:
     if value not in allowed:
-        raise MonitorError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
+        raise SettingsError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
 
 
 def _whole(name: str, value, *, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise MonitorError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+        raise SettingsError(f"{name} must be a whole number >= {minimum}, got {value!r}")
 
 
 def _is_number(value) -> bool:

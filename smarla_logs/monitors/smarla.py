@@ -14,8 +14,9 @@ from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
 from ..backends import forest_jobs, joblib_backend
+from ..callbacks import ignore
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import UNSEEN, QIrrelevanceAbstraction
 from .base import (
     Monitor,
@@ -29,12 +30,14 @@ from .base import (
     check_trainable,
     fit_abstraction,
     register,
+    running_sum_within,
 )
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
 from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SMARLA_CRITERIA, SmarlaParams
+from .settings import calibrating as is_calibrating
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
@@ -80,10 +83,9 @@ class SafetyMonitor(Monitor):
         exceeds the split-conformal threshold (calibration.py). It is not refitted on all
         episodes: the guarantee needs calibration episodes the forest never saw."""
         if params.d is None:
-            raise MonitorError("the smarla monitor needs an abstraction level d")
-        if on_progress is not None:
-            on_progress("design", 0, 1, "fitting the forest")
-        calibrating = params.false_alarm_rate is not None and params.holdout > 0
+            raise SettingsError("the smarla monitor needs an abstraction level d")
+        (on_progress or ignore)("design", 0, 1, "fitting the forest")
+        calibrating = is_calibrating(params)
         can_split = check_trainable(corpus, calibrating)
         check_calibration_size(corpus, params)
         check_level(corpus, params.d)
@@ -102,7 +104,7 @@ class SafetyMonitor(Monitor):
         )
         report["n_train"], report["n_test"] = len(train), len(test)
         report["test_episodes"] = [int(i) for i in test]
-        if calibrating or not params.refit:
+        if calibrating or params.refit is False:
             model.info = replace(model.info, holdout_report=report)
             if calibrating:
                 model._calibrated(
@@ -112,6 +114,14 @@ class SafetyMonitor(Monitor):
         monitor = cls._fit_on(corpus, params)
         monitor.info = replace(monitor.info, holdout_report=report)
         return monitor
+
+    @classmethod
+    def fit_uncalibrated(
+        cls, corpus: Corpus, params: SmarlaParams, *, on_progress: Progress | None = None
+    ) -> tuple[SafetyMonitor, str]:
+        """The forest on every episode (holdout 0, the fixed rule) and its `statistic`."""
+        everything = replace(params, holdout=0, false_alarm_rate=None)
+        return cls._fit(corpus, everything, on_progress), params.statistic
 
     @property
     def n_states(self) -> int:
@@ -190,7 +200,7 @@ class SafetyMonitor(Monitor):
         episode_index = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
         unseen_step = (states == UNSEEN).astype(np.int64)
-        unseen = _cumsum_within(unseen_step, corpus.offsets)
+        unseen = running_sum_within(unseen_step, corpus.offsets)
         if lag:
             unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
@@ -244,13 +254,6 @@ def _sample_per_group(groups: np.ndarray, k: int, seed: int) -> np.ndarray:
     starts = np.searchsorted(groups[order], groups[order], side="left")
     rank = np.arange(len(groups)) - starts
     return np.sort(order[rank < k])
-
-
-def _cumsum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Running sum restarted at every episode start."""
-    total = np.cumsum(values)
-    before = np.concatenate([[0], total])[offsets[:-1]]
-    return total - np.repeat(before, np.diff(offsets))
 
 
 __all__ = ["SafetyMonitor"]

@@ -1,45 +1,60 @@
 """A screenshot of the real Rerun viewer, headless (needs a graphics stack: a GPU, or Mesa's
-software Vulkan driver lavapipe, Debian package mesa-vulkan-drivers)."""
+software Vulkan driver lavapipe, Debian package mesa-vulkan-drivers). The viewer is started by
+viewer.py: on 127.0.0.1, its stderr read, never shown."""
 
 from __future__ import annotations
 
-import socket
+import tempfile
 import time
 from pathlib import Path
 
 from ..errors import SmarlaError
+from .viewer import (
+    INSTALL_HINT,
+    client,
+    exited,
+    first_line,
+    free_port,
+    load,
+    panic_reason,
+    start_viewer,
+    stop,
+)
 
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
+# A software renderer on a busy machine can miss the client's deadline for one frame: the
+# screenshot is asked for again while the viewer runs.
+ATTEMPTS = 3
 
 
 def viewer_screenshot(
-    rrd: Path, png: Path, timeline: str, step: int, settle_seconds: float = 4.0
+    rrd: Path, png: Path, timeline: str, step: int, *, settle_seconds: float = 2.0
 ) -> None:
-    from rerun.experimental import ViewerClient
-
-    try:
-        viewer = ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True)
-    except Exception as exc:  # no rerun binary, or it could not start
-        raise SmarlaError(
-            f"cannot start a headless Rerun viewer for the screenshot ({exc})"
-        ) from None
-    try:
-        viewer.open([str(Path(rrd).resolve())])
-        time.sleep(settle_seconds)  # let the viewer ingest the file before painting
-        viewer.set_time(timeline, sequence=step, play_state="paused")
-        time.sleep(1.0)
-        viewer.save_screenshot(str(Path(png).resolve()))
-    except Exception as exc:  # the viewer panics when it finds no graphics adapter
-        raise SmarlaError(
-            f"{png}: the headless Rerun viewer failed ({exc}); it needs a "
-            "graphics stack, e.g. Debian's mesa-vulkan-drivers"
-        ) from None
-    finally:
+    port = free_port()
+    with tempfile.TemporaryFile() as stderr_file:
+        process = start_viewer(port, stderr_file, headless=True)
         try:
-            viewer.quit()
-        except Exception:  # already gone
-            pass
+            if process.poll() is not None:
+                raise RuntimeError("it exited")
+            viewer = client(port)
+            load(viewer, rrd)
+            viewer.set_time(timeline, sequence=step, play_state="paused")
+            time.sleep(settle_seconds)  # let the viewer paint the step
+            for attempt in range(ATTEMPTS):
+                try:
+                    viewer.save_screenshot(str(Path(png).resolve()))
+                    break
+                except Exception:
+                    if attempt == ATTEMPTS - 1 or process.poll() is not None:
+                        raise
+        except Exception as exc:
+            if not exited(process):  # running, but it did not answer
+                raise SmarlaError(
+                    f"{png}: the headless Rerun viewer did not answer ({first_line(exc)})"
+                ) from None
+            # It exited: it panics when it finds no graphics adapter.
+            reason = panic_reason(stderr_file) or first_line(exc)
+            raise SmarlaError(
+                f"{png}: the headless Rerun viewer failed ({reason}); {INSTALL_HINT}"
+            ) from None
+        finally:
+            stop(process)
