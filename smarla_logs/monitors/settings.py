@@ -47,13 +47,13 @@ class SmarlaParams:
     With a false-alarm rate (the default) the `holdout` share of episodes calibrates the rule on
     `statistic` (marginal, or with `confidence` C the budget holds with probability >= C over
     the draw of calibration episodes: calibration.py); with false_alarm_rate=None (the paper)
-    the forest is refitted on every episode (refit=False keeps the split's, as the paper's
-    level search needs; None: refit) and alarms at the fixed `statistic` >= 0.5; holdout=0
-    fits on everything with the fixed rule. refit given otherwise is an error: a calibrated forest is never refitted (its calibration
-    episodes must stay unseen), and holdout=0 has no split. prefixes_per_episode
-    (train_on="prefixes" only, else an error): at most this many of each episode's distinct
-    prefixes, drawn uniformly (all of them when None). d=None: no level yet (a level search
-    fills it in; a fit needs one)."""
+    the forest is refitted on every episode (refit=False keeps the split's, as the paper's level
+    search needs; None: refit) and alarms at the fixed `statistic` >= 0.5; holdout=0 fits on
+    everything with the fixed rule. refit given otherwise is an error: a calibrated forest is
+    never refitted (its calibration episodes must stay unseen), and holdout=0 has no split.
+    prefixes_per_episode (train_on="prefixes" only, else an error): at most this many of each
+    episode's distinct prefixes, drawn uniformly (all of them when None). d=None: no level yet
+    (a level search fills it in; a fit needs one)."""
 
     d: float | None = None
     features: str = DEFAULT_FEATURES
