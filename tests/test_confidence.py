@@ -165,7 +165,7 @@ def write_agent_corpus(
                 q = np.array([5.0, -5.0]) + rng.normal(0, 0.3, 2)
             else:
                 q = np.array([1.0, 1.0]) + rng.normal(0, noise, 2)
-            writer.write_step(t, np.array([float(t)]), int(np.argmax(q)), q, 1.0)
+            writer.write_step(t, np.array([float(t)]), int(np.argmax(q)), q, reward=1.0)
         writer.end_episode(unsafe, "violation" if unsafe else "time_limit", 0.0, np.array([0.0]))
     writer.close()
     return path
