@@ -172,7 +172,7 @@ MISUSES = [
     Misuse("check {tmp}/monitor.npz {tmp}/wide.mcap", 1, "observations of size 5"),
     Misuse("check {tmp}/monitor.npz {tmp}/three.mcap", 1, "logs have 3 actions"),
     Misuse("check {tmp}/monitor.npz {tmp}/unsafe.mcap", 1, "no safe episodes"),
-    Misuse("inspect {tmp}/nosuch.npz", 1, "no such monitor file"),
+    Misuse("inspect {tmp}/nosuch.npz", 1, "nosuch.npz: no such file"),
     Misuse(
         "export minari {tmp}/logs.mcap --dataset-id x/cartpole-v0", 1, "not a Minari dataset id"
     ),
