@@ -638,7 +638,7 @@ def q(obs):
 def on_episode(unsafe):
     state["episode"] += 1
     state["t"] = 0
-record("cartpole", CallableAgent(q, inner.n_actions, name="hanging"), 10, 0, sys.argv[2],
+record("cartpole", CallableAgent(q, inner.n_actions, name="hanging"), 10, 0, out_dir=sys.argv[2],
        on_episode=on_episode)
 """
 
