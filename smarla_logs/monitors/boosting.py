@@ -1,4 +1,4 @@
-"""Gradient-boosted trees stored as flat arrays and evaluated by one numpy routine.
+"""Gradient-boosted trees stored as flat arrays, walked by one numpy routine (the definition).
 
 A fitted HistGradientBoostingClassifier (binary) is reduced to its trees' numeric splits: per
 tree, per node, the feature, the threshold (`x <= threshold` goes left, as in sklearn), the two
@@ -8,7 +8,9 @@ baseline plus the leaf values added tree by tree (sklearn's order), and P(unsafe
 
 Replay (many rows) and the online monitor (one row) call the same `probability`, so they give
 bit-identical numbers (the leaves are the same whichever way they are found, and the sums the
-same additions); they agree with sklearn's predict_proba to rounding (tests).
+same additions); they agree with sklearn's predict_proba to rounding (tests). Many rows go to
+scikit-learn's compiled tree predictor (compiled_trees.py), which finds the same leaves and
+adds them in the same order: the same bits, 4-10x faster than the walk.
 """
 
 from __future__ import annotations
@@ -21,6 +23,11 @@ _CHUNK_ROWS = 8192
 # doubling: one row of 85 trees 24 levels deep 55 us against the walk's 137 (a tree 5 levels
 # deep costs either about the same, 37 us).
 _DOUBLING_ROWS, _DOUBLING_DEPTH = 4, 8
+# scikit-learn's compiled predictor (the same scores) from this many rows x levels on: it
+# costs ~9 us a tree per call, the walk ~11 ns a row a tree a level (85 trees 24 levels deep:
+# even at 32 rows; 200 of depth 5: at ~200), so the online step's one row stays with numpy.
+_COMPILED_ROW_LEVELS = 1024
+_NOT_YET = object()
 
 
 class BoostedTrees:
@@ -48,6 +55,7 @@ class BoostedTrees:
         self._left = (left + self._base[:, None]).ravel()
         self._right = (right + self._base[:, None]).ravel()
         self._value = value.ravel()
+        self._compiled_trees = _NOT_YET
 
     @property
     def n_trees(self) -> int:
@@ -89,10 +97,28 @@ class BoostedTrees:
 
     def raw_scores(self, rows: np.ndarray) -> np.ndarray:
         rows = np.asarray(rows, dtype=np.float64)
+        many = len(rows) * max(self.max_depth, 1) >= _COMPILED_ROW_LEVELS
+        if many and self._compiled() is not None:
+            return self._compiled().raw_scores(rows)
+        return self.walked_raw_scores(rows)
+
+    def walked_raw_scores(self, rows: np.ndarray) -> np.ndarray:
+        """The numpy walk, the definition of the scores (the compiled predictor gives the
+        same bits; tests compare the two)."""
+        rows = np.asarray(rows, dtype=np.float64)
         out = np.empty(len(rows))
         for start in range(0, len(rows), _CHUNK_ROWS):
             out[start : start + _CHUNK_ROWS] = self._raw_chunk(rows[start : start + _CHUNK_ROWS])
         return out
+
+    def _compiled(self):
+        """scikit-learn's compiled predictor on these trees (compiled_trees.py), built on
+        first use; None where the arrays are not trees it follows as the walk does."""
+        if self._compiled_trees is _NOT_YET:
+            from .compiled_trees import compile_trees
+
+            self._compiled_trees = compile_trees(self)
+        return self._compiled_trees
 
     def _raw_chunk(self, rows: np.ndarray) -> np.ndarray:
         n_rows = len(rows)
