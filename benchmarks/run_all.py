@@ -4,6 +4,7 @@ python benchmarks/run_all.py            # prints a Markdown table for benchmarks
 python benchmarks/run_all.py ray        # only the Ray backend's rows
 python benchmarks/run_all.py recording  # only the recording overhead's rows
 python benchmarks/run_all.py train      # only the default train against its floor
+python benchmarks/run_all.py replay     # only the default replay against its floors
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))  # replay_cost
 os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-bench-cache-"))
 
 from smarla_logs.corpus import load_corpus, read_columns  # noqa: E402
@@ -451,8 +453,55 @@ def bench_hybrid(train, test) -> None:
     )
 
 
+def bench_default_replay(train, replayed, repeat: int = 3) -> None:
+    """The default monitor's model pass (issue 36): `risk_curves` (step rows, the boosted
+    trees by scikit-learn's compiled predictor, the rule's statistics) against sklearn's own
+    `predict_proba` of a HistGradientBoostingClassifier with its defaults on the same steps'
+    (Q-vector, t, Q-gap), one thread, alternated, best of `repeat`; the numpy walk the trees
+    had before (the same P, bit for bit) for reference. Then `smarla replay` end to end
+    against one process that reads and predicts (replay_cost.py)."""
+    import pickle
+
+    from replay_cost import end_to_end_row, floor_model
+    from threadpoolctl import threadpool_limits
+
+    from smarla_logs import api
+    from smarla_logs.monitors.step_features import STEP, step_features
+
+    monitor = api.fit(train).monitor
+    folder = Path(tempfile.mkdtemp())
+    model_path = floor_model(folder / "floor.pickle")
+    with open(model_path, "rb") as stream:
+        model = pickle.load(stream)
+    rows = step_features(replayed.q_values, replayed.offsets, STEP)
+    ours, theirs = [], []
+    with threadpool_limits(1):
+        for _ in range(repeat):
+            theirs.append(best_of(lambda: model.predict_proba(rows), 1))
+            ours.append(best_of(lambda: monitor.risk_curves(replayed), 1))
+        walked = best_of(lambda: monitor.trees.walked_raw_scores(monitor.step_rows(replayed)), 1)
+    fast, floor = min(ours), min(theirs)
+    ROWS.append(
+        (
+            f"default monitor's risk_curves, {replayed.n_steps} steps ({monitor.design}, "
+            f"{monitor.trees.n_trees} trees, depth {monitor.trees.max_depth}; one thread)",
+            f"sklearn predict_proba ({model.n_iter_} trees) {floor:.2f} s",
+            f"{fast:.2f} s (the numpy walk before: {walked:.2f} s)",
+            f"{fast / floor:.2f}x predict_proba (target <= 1.5x)",
+        )
+    )
+    path = folder / "default.npz"
+    monitor.save(path)
+    ROWS.append(end_to_end_row(path, model_path))
+
+
 def main() -> None:
     only = {"ray": bench_ray, "recording": bench_recording, "train": bench_train}
+    if sys.argv[1:] == ["replay"]:  # the default monitor's replay against its floors
+        both = load_corpus([SAMPLES / "cartpole" / "test", SAMPLES / "cartpole" / "train"])
+        bench_default_replay(load_corpus([SAMPLES / "cartpole" / "train"]), both)
+        print_rows()
+        return
     if sys.argv[1:] and sys.argv[1] in only:  # python benchmarks/run_all.py ray|recording
         only[sys.argv[1]]()
         print_rows()
@@ -467,6 +516,7 @@ def main() -> None:
     bench_abstraction(train)
     bench_replay(train, both.subset(range(1000)))
     bench_hybrid(train, both.subset(range(1000)))
+    bench_default_replay(train, both)
     bench_recording()
     bench_ray()
     print_rows()

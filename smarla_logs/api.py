@@ -195,15 +195,21 @@ def replay(
     alarm_on_unseen: bool = False,
     partitioned: bool = False,
     backend=None,
+    csv: bool = False,
 ) -> ReplayResult:
-    """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
-    decisions.csv) when given. partitioned: one task per log on `backend` (see
-    smarla_logs.backends; the one opened around the call by default), each writing
-    out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory; `out`
-    is then needed and may be a URL (s3://, gs://, file://...)."""
+    """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
+    and with csv the risk as risk.csv too) when given. partitioned: one task per log on
+    `backend` (see smarla_logs.backends; the one opened around the call by default), each
+    writing out/risk/NNNNN-LOG.parquet with the same columns, the steps never all in memory;
+    `out` is then needed and may be a URL (s3://, gs://, file://...)."""
     from .replay import confusion_summary
 
     monitor = _monitor(monitor)
+    if csv and (out is None or partitioned):
+        raise SmarlaError(
+            "risk.csv is written by a replay in one process into an output folder "
+            "(a partitioned replay writes risk/ in Parquet only)"
+        )
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SmarlaError("a partitioned replay needs log paths and an output folder")
@@ -225,7 +231,8 @@ def replay(
         try:
             out.mkdir(parents=True, exist_ok=True)
             save_with(out / "risk.parquet", lambda path: risk.to_parquet(path, index=False))
-            save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
+            if csv:
+                save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise SmarlaError(f"{out}: cannot write results ({exc.strerror or exc})") from None

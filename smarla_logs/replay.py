@@ -81,9 +81,11 @@ def risk_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    *,
+    flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
-    threshold T on each criterion."""
+    threshold T on each criterion (`flags`: decision_flags' result, when known)."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id[curves.episode_index],
@@ -97,8 +99,10 @@ def risk_frame(
             "unsafe": corpus.unsafe[curves.episode_index],
         }
     )
-    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
-        frame[name] = flags
+    if flags is None:
+        flags = decision_flags(curves, rule, threshold, alarm_on_unseen)
+    for name, values in flags.items():
+        frame[name] = values
     return frame
 
 
@@ -108,8 +112,11 @@ def decision_frame(
     rule: AlarmRule,
     threshold: float = 0.5,
     alarm_on_unseen: bool = False,
+    *,
+    flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
-    """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
+    """One row per episode: the first alarm step (sticky) of the rule and of each criterion
+    (`flags`: decision_flags' result, when known)."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id,
@@ -119,8 +126,10 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    for name, flags in decision_flags(curves, rule, threshold, alarm_on_unseen).items():
-        first = first_alarm_steps(corpus, flags)
+    if flags is None:
+        flags = decision_flags(curves, rule, threshold, alarm_on_unseen)
+    for name, values in flags.items():
+        first = first_alarm_steps(corpus, values)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 
@@ -159,7 +168,8 @@ def replay(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     curves = monitor.risk_curves(corpus, lag=lag)
     rule = monitor.rule
+    flags = decision_flags(curves, rule, threshold, alarm_on_unseen)  # once for both tables
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen),
-        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen),
+        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, flags=flags),
+        decision_frame(curves, corpus, rule, threshold, alarm_on_unseen, flags=flags),
     )

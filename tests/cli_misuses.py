@@ -44,6 +44,7 @@ MISUSES = [
     Misuse("replay {tmp}/nosuch.npz {tmp}/logs.mcap --out {tmp}/r", 1, "no such monitor file"),
     Misuse("replay {tmp}/afile {tmp}/logs.mcap --out {tmp}/r", 1, "not a smarla monitor file"),
     Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile", 1, "not a folder"),
+    Misuse("replay {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/r --csv --jobs 2", 2, "'--csv'"),
     Misuse("evaluate {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile", 1, "not a folder"),
     Misuse("viz {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}/afile/x.rrd", 1, "not a folder"),
     Misuse("viz {tmp}/monitor.npz {tmp}/logs.mcap --out {tmp}", 1, "is a folder"),

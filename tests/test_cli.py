@@ -214,6 +214,12 @@ def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
     assert result.returncode == 0, result.stderr
     risk = pd.read_parquet(out / "risk.parquet")
     assert (risk.sigma == 0).all() and "score" in risk.columns
+    assert not (out / "risk.csv").exists()  # Parquet is the format; --csv writes the other
+    result = smarla("replay", monitor, test, "--out", tmp_path / "csv", "--csv")
+    assert result.returncode == 0, result.stderr
+    assert "risk.parquet, risk.csv" in result.stdout
+    as_csv = pd.read_csv(tmp_path / "csv" / "risk.csv")
+    pd.testing.assert_frame_equal(as_csv, risk, check_dtype=False)
     report = tmp_path / "e"
     result = smarla("evaluate", monitor, test, "--out", report, "--train", train, "--seeds", "1")
     assert result.returncode == 0, result.stderr

@@ -200,7 +200,7 @@ def test_without_a_backend_nothing_imports_ray(tmp_path):
     )
     arguments = [str(SAMPLES / "test"), str(monitor), str(tmp_path / "replay")]
     subprocess.run([sys.executable, "-c", code, *arguments], check=True, capture_output=True)
-    assert (tmp_path / "replay" / "risk.csv").is_file()
+    assert (tmp_path / "replay" / "risk.parquet").is_file()
 
 
 def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):

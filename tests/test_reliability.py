@@ -982,7 +982,15 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
 @pytest.mark.slow  # subprocesses
 def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
     logs = write_log(tmp_path / "logs.mcap", [(i, 40, i % 2 == 0) for i in range(300)])
-    smarla = [sys.executable, "-m", "smarla_logs.cli", "replay", str(monitor_file), str(logs)]
+    smarla = [
+        sys.executable,
+        "-m",
+        "smarla_logs.cli",
+        "replay",
+        str(monitor_file),
+        str(logs),
+        "--csv",
+    ]
     outcomes = []
     for trial in range(3):
         out = tmp_path / f"replay{trial}"

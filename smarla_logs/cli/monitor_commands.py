@@ -204,22 +204,38 @@ def print_warning_search(search) -> None:
 
 
 def replay_to_folder(
-    monitor, corpus, out: Path, threshold: float, lag: bool, alarm_on_unseen: bool
+    monitor,
+    corpus,
+    out: Path,
+    threshold: float,
+    *,
+    lag: bool,
+    alarm_on_unseen: bool,
+    csv: bool,
 ):
     """api.replay into `out`, and the per-criterion summary printed."""
     from .. import api
 
     replayed = api.replay(
-        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen
+        monitor,
+        corpus,
+        out,
+        threshold=threshold,
+        lag=lag,
+        alarm_on_unseen=alarm_on_unseen,
+        csv=csv,
     )
-    print_replay(replayed, monitor, corpus, out, threshold)
+    print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
     return replayed.summary
 
 
-def print_replay(replayed, monitor, corpus, out: Path, threshold: float) -> None:
+def print_replay(
+    replayed, monitor, corpus, out: Path, threshold: float, *, csv: bool = False
+) -> None:
     episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
     print_summary(replayed, monitor, episodes, threshold)
-    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(replayed.risk)} steps), decisions.csv")
+    risk = "risk.parquet, risk.csv" if csv else "risk.parquet"
+    console.print(f"wrote {out}/{risk} ({len(replayed.risk)} steps), decisions.csv")
 
 
 def print_summary(replayed, monitor, episodes: str, threshold: float) -> None:
@@ -320,24 +336,35 @@ def replay(
     threshold: ThresholdOption = 0.5,
     lag: LagOption = False,
     alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
+    csv: Annotated[
+        bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
+    ] = False,
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
 ) -> None:
-    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
-    --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
+    """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
+    summary table; with --backend or --jobs, one task per log and risk/ with one Parquet file
+    per log."""
     from ..corpus import load_corpus
     from ..monitors import load_monitor
     from ..storage import is_url
 
     check_address(backend, address)
+    by_file = backend is not None or jobs > 1 or is_url(out)
+    if csv and by_file:
+        raise typer.BadParameter(
+            "risk.csv comes from a replay in one process into a local folder; by file "
+            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+            param_hint="'--csv'",
+        )
     monitor = load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    if backend is not None or jobs > 1 or is_url(out):
+    if by_file:
         if not is_url(out):
             fresh_output_folder(Path(out))
         with backend_opened(backend, jobs, address):
@@ -346,7 +373,9 @@ def replay(
     corpus = load_corpus(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
-    replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replay_to_folder(
+        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
+    )
 
 
 def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):

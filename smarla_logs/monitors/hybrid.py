@@ -295,20 +295,23 @@ class BoostedMonitor(Monitor):
             return np.full(len(q_values), UNSEEN, dtype=np.int64)
         return self.abstraction.transform(q_values)
 
-    def step_rows(self, corpus: Corpus) -> np.ndarray:
-        states = self._states(corpus.q_values) if self.feature_set == HYBRID else None
+    def step_rows(self, corpus: Corpus, *, states: np.ndarray | None = None) -> np.ndarray:
+        """Every step's feature row; `states`: the corpus's abstract states, when known."""
+        if self.feature_set == HYBRID and states is None:
+            states = self._states(corpus.q_values)
         return step_features(corpus.q_values, corpus.offsets, self.feature_set, states, self.risk)
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
             raise MonitorError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
         check_corpus_fits(corpus, self.info.case, self.info.n_actions)
-        p = self.trees.probability(self.step_rows(corpus))
+        states = self._states(corpus.q_values) if self.abstraction is not None else None
+        p = self.trees.probability(self.step_rows(corpus, states=states))
         episode = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
-            new = (self._states(corpus.q_values) == UNSEEN).astype(np.int64)
+            new = (states == UNSEEN).astype(np.int64)
             for e in range(corpus.n_episodes):
                 part = corpus.episode_slice(e)
                 unseen[part] = np.cumsum(new[part])

@@ -1,0 +1,212 @@
+"""The replay's cost line (issue 36): `smarla replay` of the default monitor and of SMARLA's at
+10^3, 10^4 and 10^5 Cart-Pole episodes against reading the same logs alone, each a fresh
+process with an empty cache (steps per second), and the default replay end to end against its
+floor (one process that reads the logs and predicts with scikit-learn's own model).
+
+python benchmarks/replay_cost.py              # 10^3 and 10^4 episodes (~3 min)
+python benchmarks/replay_cost.py 100000       # one size alone (10^5: ~5 min)
+
+The corpus is the Cart-Pole sample (1,100 episodes) repeated with new episode ids (seeds and
+labels kept), 1,000 episodes a file, written once under SMARLA_CACHE_DIR.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-bench-cache-"))
+
+from smarla_logs.logformat import LogWriter, read_log  # noqa: E402
+
+SAMPLES = REPO / "sample_logs" / "cartpole"
+PER_FILE = 1000
+ID_STRIDE = 10_000_000  # copy k of episode e: id e + k * stride (the samples' ids are below)
+
+
+def repeated_corpus(episodes: int) -> list[Path]:
+    """The first `episodes` episodes of the repeated sample, as files of PER_FILE episodes."""
+    folder = Path(os.environ["SMARLA_CACHE_DIR"]) / "repeated-cartpole"
+    folder.mkdir(parents=True, exist_ok=True)
+    n_files = -(-episodes // PER_FILE)
+    paths = [folder / f"repeated-{i:04d}.mcap" for i in range(n_files)]
+    missing = [i for i, path in enumerate(paths) if not path.is_file()]
+    if missing:
+        parts = [read_log(path) for path in sorted(SAMPLES.glob("*/*.mcap"))]
+        metadata = parts[0][0]
+        columns = [columns for _, columns, _ in parts]
+        for i in missing:
+            _write_file(paths[i], metadata, columns, range(i * PER_FILE, (i + 1) * PER_FILE))
+    return paths
+
+
+def _write_file(path: Path, metadata, columns, episodes: range) -> None:
+    """Episodes number `episodes` of the endless repetition of the samples' episodes."""
+    flat = [(c, e) for c in columns for e in range(len(c.episode_id))]
+    temporary = path.with_suffix(".tmp")
+    with LogWriter(temporary, metadata) as writer:
+        for number in episodes:
+            c, e = flat[number % len(flat)]
+            copy = number // len(flat)
+            steps = slice(c.offsets[e], c.offsets[e + 1])
+            writer.begin_episode(int(c.episode_id[e]) + copy * ID_STRIDE, int(c.seed[e]))
+            rows = zip(
+                c.states[steps], c.actions[steps].tolist(), c.q_values[steps],
+                c.rewards[steps].tolist(), strict=True,
+            )  # fmt: skip
+            for t, (state, action, q_values, reward) in enumerate(rows):
+                writer.write_step(t, state, action, q_values, reward)
+            writer.end_episode(
+                bool(c.unsafe[e]), str(c.termination[e]), float(c.episode_return[e]),
+                c.final_state[e],
+            )  # fmt: skip
+    os.replace(temporary, path)
+
+
+def fresh_process(code: str, *args: str) -> float:
+    """Seconds of `python -c code args`, a fresh process with an empty cache, one thread."""
+    env = os.environ | {
+        "SMARLA_CACHE_DIR": tempfile.mkdtemp(prefix="smarla-bench-cold-"),
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": str(REPO),
+    }
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, *args], check=True, env=env,
+                   stdout=subprocess.DEVNULL)  # fmt: skip
+    return time.perf_counter() - start
+
+
+READ = "import sys; from smarla_logs.corpus import load_corpus; load_corpus(sys.argv[1:])"
+REPLAY = "import sys; from smarla_logs.cli import main; main(sys.argv[1:])"
+FLOOR = """import pickle, sys
+from smarla_logs.corpus import load_corpus
+from smarla_logs.monitors.step_features import STEP, step_features
+corpus = load_corpus(sys.argv[2:])
+with open(sys.argv[1], "rb") as stream:
+    model = pickle.load(stream)
+model.predict_proba(step_features(corpus.q_values, corpus.offsets, STEP))
+"""
+
+
+def repeated_steps(episodes: int) -> int:
+    """Steps in the first `episodes` episodes of the repetition."""
+    from smarla_logs.corpus import load_corpus
+
+    lengths = load_corpus(sorted(SAMPLES.glob("*/*.mcap"))).lengths
+    whole, rest = divmod(episodes, len(lengths))
+    return int(whole * lengths.sum() + lengths[:rest].sum())
+
+
+def replay_seconds(monitor: Path, logs: list[Path]) -> float:
+    """`smarla replay MONITOR LOGS --out DIR` end to end, a fresh process, an empty cache."""
+    out = Path(tempfile.mkdtemp(prefix="smarla-bench-replay-")) / "out"
+    return fresh_process(REPLAY, "replay", str(monitor), *map(str, logs), "--out", str(out))
+
+
+def fitted_monitors(folder: Path) -> dict[str, Path]:
+    """The default monitor (api.fit on the Cart-Pole sample's training logs: the hybrid) and
+    SMARLA's (d=0.34, 100 trees, presence, as run_all's replay rows), saved under `folder`."""
+    from smarla_logs import api
+    from smarla_logs.corpus import load_corpus
+    from smarla_logs.monitors import SafetyMonitor
+
+    train = load_corpus([SAMPLES / "train"])
+    paths = {"hybrid (default)": folder / "hybrid.npz", "SMARLA": folder / "smarla.npz"}
+    api.fit(train).monitor.save(paths["hybrid (default)"])
+    SafetyMonitor.fit(train, d=0.34, n_trees=100).save(paths["SMARLA"])
+    return paths
+
+
+def floor_model(path: Path) -> Path:
+    """The floor's model: scikit-learn's HistGradientBoostingClassifier with its defaults on
+    every training step's (Q-vector, t, Q-gap), pickled."""
+    import pickle
+
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    from smarla_logs.corpus import load_corpus
+    from smarla_logs.monitors.step_features import STEP, step_features
+
+    train = load_corpus([SAMPLES / "train"])
+    rows = step_features(train.q_values, train.offsets, STEP)
+    model = HistGradientBoostingClassifier(random_state=0)
+    model.fit(rows, train.unsafe[train.step_episode])
+    with open(path, "wb") as stream:
+        pickle.dump(model, stream)
+    return path
+
+
+def end_to_end_row(monitor: Path, model: Path, repeat: int = 3) -> tuple[str, str, str, str]:
+    """`smarla replay` of the default monitor on the Cart-Pole sample (test and train) against
+    one process that reads the same logs and predicts with the floor's model, alternated,
+    best of `repeat` each."""
+    logs = [SAMPLES / "test", SAMPLES / "train"]
+    replays, floors = [], []
+    for _ in range(repeat):
+        floors.append(fresh_process(FLOOR, str(model), *map(str, logs)))
+        replays.append(replay_seconds(monitor, logs))
+    replay, floor = min(replays), min(floors)
+    return (
+        "`smarla replay` of the default monitor, end to end (Cart-Pole sample, 1100 episodes, "
+        "fresh process, empty cache, one thread)",
+        f"read + sklearn predict_proba in one process {floor:.2f} s",
+        f"{replay:.2f} s",
+        f"{replay / floor:.2f}x floor (target <= 1.5x)",
+    )
+
+
+def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)) -> list[tuple[str, ...]]:
+    """Per size: reading alone and each monitor's replay, in steps per second (best of two
+    below 10^5 episodes, alternated), and each replay's time per step against the smallest
+    size's."""
+    rows, per_step = [], {}
+    for size in sizes:
+        logs = repeated_corpus(size)
+        steps = repeated_steps(size)
+        repeat = 2 if size < 100_000 else 1
+        times = {name: [] for name in ["reading alone", *monitors]}
+        for _ in range(repeat):
+            times["reading alone"].append(fresh_process(READ, *map(str, logs)))
+            for name, path in monitors.items():
+                times[name].append(replay_seconds(path, logs))
+        read = min(times["reading alone"])
+        for name, seconds in times.items():
+            best = min(seconds)
+            what = "read the logs (load_corpus)" if name == "reading alone" else "smarla replay"
+            per_step.setdefault(name, best / steps)
+            growth = (best / steps) / per_step[name]
+            rows.append(
+                (
+                    f"{what}, {name}, {size:,} episodes ({steps:,} steps, {len(logs)} logs)",
+                    f"reading alone {read:.1f} s ({steps / read:,.0f} steps/s)",
+                    f"{best:.1f} s: {steps / best:,.0f} steps/s",
+                    f"{best / read:.2f}x reading; per step {growth:.2f}x the {sizes[0]:,}-episode "
+                    "run's (<= 1x: linear or better)",
+                )
+            )
+    return rows
+
+
+def main() -> None:
+    sizes = tuple(int(size) for size in sys.argv[1:]) or (1000, 10_000)
+    folder = Path(tempfile.mkdtemp(prefix="smarla-bench-monitors-"))
+    monitors = fitted_monitors(folder)
+    rows = []
+    if sizes == (1000, 10_000):
+        model = floor_model(folder / "floor.pickle")
+        rows.append(end_to_end_row(monitors["hybrid (default)"], model))
+    rows += cost_rows(monitors, sizes)
+    print("| measure | baseline / size | result | ratio / target |")
+    print("|---|---|---|---|")
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+
+
+if __name__ == "__main__":
+    main()
