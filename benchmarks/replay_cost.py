@@ -1,10 +1,11 @@
 """The replay's cost line (issue 36): `smarla replay` of the default monitor and of SMARLA's at
 10^3, 10^4 and 10^5 Cart-Pole episodes against reading the same logs alone, each a fresh
-process with an empty cache (steps per second), and the default replay end to end against its
-floor (one process that reads the logs and predicts with scikit-learn's own model).
+process with an empty cache, one thread (steps per second); and the default replay end to end
+against its floor, one process that reads the logs and predicts with scikit-learn's own model
+(`end_to_end_row`, a row of `python benchmarks/run_all.py replay`).
 
-python benchmarks/replay_cost.py              # 10^3 and 10^4 episodes (~3 min)
-python benchmarks/replay_cost.py 100000       # one size alone (10^5: ~5 min)
+python benchmarks/replay_cost.py              # 10^3 and 10^4 episodes
+python benchmarks/replay_cost.py 1000 100000  # 10^5 (its growth against 10^3)
 
 The corpus is the Cart-Pole sample (1,100 episodes) repeated with new episode ids (seeds and
 labels kept), 1,000 episodes a file, written once under SMARLA_CACHE_DIR.
@@ -13,11 +14,14 @@ labels kept), 1,000 episodes a file, written once under SMARLA_CACHE_DIR.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -39,29 +43,69 @@ def repeated_corpus(episodes: int) -> list[Path]:
     missing = [i for i, path in enumerate(paths) if not path.is_file()]
     if missing:
         parts = [read_log(path) for path in sorted(SAMPLES.glob("*/*.mcap"))]
-        metadata = parts[0][0]
-        columns = [columns for _, columns, _ in parts]
+        episodes_of = _SampleEpisodes([columns for _, columns, _ in parts])
         for i in missing:
-            _write_file(paths[i], metadata, columns, range(i * PER_FILE, (i + 1) * PER_FILE))
+            _write_file(paths[i], parts[0][0], episodes_of, range(i * PER_FILE, (i + 1) * PER_FILE))
+        _check_first_file(paths[0], episodes_of)
     return paths
 
 
-def _write_file(path: Path, metadata, columns, episodes: range) -> None:
-    """Episodes number `episodes` of the endless repetition of the samples' episodes."""
-    flat = [(c, e) for c in columns for e in range(len(c.episode_id))]
+class _SampleEpisodes:
+    """The samples' episodes in order, each step serialised once without its episode id."""
+
+    def __init__(self, columns) -> None:
+        from smarla_logs.logformat.schema import Step
+
+        self.episodes = [(c, e) for c in columns for e in range(len(c.episode_id))]
+        self.bodies = []
+        step = Step()
+        for c, e in self.episodes:
+            bodies = []
+            for i in range(c.offsets[e], c.offsets[e + 1]):
+                step.t, step.action, step.reward = i - c.offsets[e], int(c.actions[i]), c.rewards[i]
+                step.state[:] = c.states[i].tolist()
+                step.q_values[:] = c.q_values[i].tolist()
+                bodies.append(step.SerializeToString())
+            self.bodies.append(bodies)
+
+    def number(self, n: int):
+        """Episode `n` of the repetition: (columns, index in them, its id, its step bodies)."""
+        c, e = self.episodes[n % len(self.episodes)]
+        copy = n // len(self.episodes)
+        return c, e, int(c.episode_id[e]) + copy * ID_STRIDE, self.bodies[n % len(self.episodes)]
+
+
+class _CopyWriter(LogWriter):
+    """A LogWriter that takes an episode's steps as serialised Step bodies: Step's field 1
+    (episode_id, a varint) goes first on the wire, so a copy's step is its id's tag and
+    varint before the body. The bytes the writer's own steps would be (checked after)."""
+
+    def write_step_bodies(self, bodies: list[bytes]) -> None:
+        from smarla_logs.logformat.batch import add_messages
+        from smarla_logs.logformat.schema import TOPIC_STEP
+
+        value, varint = self._episode_id, bytearray([0x08])
+        while value > 0x7F:
+            varint.append(value & 0x7F | 0x80)
+            value >>= 7
+        varint.append(value)
+        prefix = bytes(varint) if self._episode_id else b""  # proto3 leaves a zero out
+        clock, step_ns = self._clock_ns, self._step_ns
+        log_times = [clock + i * step_ns for i in range(len(bodies))]
+        add_messages(
+            self._mcap, self._channels[TOPIC_STEP], log_times, [prefix + b for b in bodies]
+        )
+        self._clock_ns = clock + step_ns * len(bodies)
+        self._episode_steps += len(bodies)
+
+
+def _write_file(path: Path, metadata, episodes_of: _SampleEpisodes, numbers: range) -> None:
     temporary = path.with_suffix(".tmp")
-    with LogWriter(temporary, metadata) as writer:
-        for number in episodes:
-            c, e = flat[number % len(flat)]
-            copy = number // len(flat)
-            steps = slice(c.offsets[e], c.offsets[e + 1])
-            writer.begin_episode(int(c.episode_id[e]) + copy * ID_STRIDE, int(c.seed[e]))
-            rows = zip(
-                c.states[steps], c.actions[steps].tolist(), c.q_values[steps],
-                c.rewards[steps].tolist(), strict=True,
-            )  # fmt: skip
-            for t, (state, action, q_values, reward) in enumerate(rows):
-                writer.write_step(t, state, action, q_values, reward)
+    with _CopyWriter(temporary, metadata) as writer:
+        for n in numbers:
+            c, e, episode_id, bodies = episodes_of.number(n)
+            writer.begin_episode(episode_id, int(c.seed[e]))
+            writer.write_step_bodies(bodies)
             writer.end_episode(
                 bool(c.unsafe[e]), str(c.termination[e]), float(c.episode_return[e]),
                 c.final_state[e],
@@ -69,17 +113,33 @@ def _write_file(path: Path, metadata, columns, episodes: range) -> None:
     os.replace(temporary, path)
 
 
+def _check_first_file(path: Path, episodes_of: _SampleEpisodes) -> None:
+    """The first file reads back as the samples' episodes under their new ids."""
+    _, columns, _ = read_log(path)
+    for k in range(len(columns.episode_id)):
+        c, e, episode_id, _ = episodes_of.number(k)
+        ours = slice(columns.offsets[k], columns.offsets[k + 1])
+        theirs = slice(c.offsets[e], c.offsets[e + 1])
+        same = (
+            columns.episode_id[k] == episode_id
+            and columns.unsafe[k] == c.unsafe[e]
+            and np.array_equal(columns.q_values[ours], c.q_values[theirs])
+            and np.array_equal(columns.states[ours], c.states[theirs])
+        )
+        if not same:
+            raise RuntimeError(f"{path}: episode {k} does not read back as written")
+
+
 def fresh_process(code: str, *args: str) -> float:
     """Seconds of `python -c code args`, a fresh process with an empty cache, one thread."""
-    env = os.environ | {
-        "SMARLA_CACHE_DIR": tempfile.mkdtemp(prefix="smarla-bench-cold-"),
-        "OMP_NUM_THREADS": "1",
-        "PYTHONPATH": str(REPO),
-    }
+    cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
+    env = os.environ | {"SMARLA_CACHE_DIR": cache, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     start = time.perf_counter()
     subprocess.run([sys.executable, "-c", code, *args], check=True, env=env,
                    stdout=subprocess.DEVNULL)  # fmt: skip
-    return time.perf_counter() - start
+    elapsed = time.perf_counter() - start
+    shutil.rmtree(cache)  # a corpus's columns: a gigabyte at 10^5 episodes
+    return elapsed
 
 
 READ = "import sys; from smarla_logs.corpus import load_corpus; load_corpus(sys.argv[1:])"
@@ -105,8 +165,11 @@ def repeated_steps(episodes: int) -> int:
 
 def replay_seconds(monitor: Path, logs: list[Path]) -> float:
     """`smarla replay MONITOR LOGS --out DIR` end to end, a fresh process, an empty cache."""
-    out = Path(tempfile.mkdtemp(prefix="smarla-bench-replay-")) / "out"
-    return fresh_process(REPLAY, "replay", str(monitor), *map(str, logs), "--out", str(out))
+    folder = Path(tempfile.mkdtemp(prefix="smarla-bench-replay-"))
+    args = ["replay", str(monitor), *map(str, logs), "--out", str(folder / "out")]
+    seconds = fresh_process(REPLAY, *args)
+    shutil.rmtree(folder)
+    return seconds
 
 
 def fitted_monitors(folder: Path) -> dict[str, Path]:
@@ -196,12 +259,7 @@ def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)) -> list[tuple[str
 def main() -> None:
     sizes = tuple(int(size) for size in sys.argv[1:]) or (1000, 10_000)
     folder = Path(tempfile.mkdtemp(prefix="smarla-bench-monitors-"))
-    monitors = fitted_monitors(folder)
-    rows = []
-    if sizes == (1000, 10_000):
-        model = floor_model(folder / "floor.pickle")
-        rows.append(end_to_end_row(monitors["hybrid (default)"], model))
-    rows += cost_rows(monitors, sizes)
+    rows = cost_rows(fitted_monitors(folder), sizes)
     print("| measure | baseline / size | result | ratio / target |")
     print("|---|---|---|---|")
     for row in rows:

@@ -56,6 +56,7 @@ class BoostedTrees:
         self._right = (right + self._base[:, None]).ravel()
         self._value = value.ravel()
         self._compiled_trees = _NOT_YET
+        self._compiled_from_rows = -(-_COMPILED_ROW_LEVELS // max(self.max_depth, 1))
 
     @property
     def n_trees(self) -> int:
@@ -97,15 +98,16 @@ class BoostedTrees:
 
     def raw_scores(self, rows: np.ndarray) -> np.ndarray:
         rows = np.asarray(rows, dtype=np.float64)
-        many = len(rows) * max(self.max_depth, 1) >= _COMPILED_ROW_LEVELS
-        if many and self._compiled() is not None:
+        if len(rows) >= self._compiled_from_rows and self._compiled() is not None:
             return self._compiled().raw_scores(rows)
-        return self.walked_raw_scores(rows)
+        return self._walked(rows)
 
     def walked_raw_scores(self, rows: np.ndarray) -> np.ndarray:
         """The numpy walk, the definition of the scores (the compiled predictor gives the
         same bits; tests compare the two)."""
-        rows = np.asarray(rows, dtype=np.float64)
+        return self._walked(np.asarray(rows, dtype=np.float64))
+
+    def _walked(self, rows: np.ndarray) -> np.ndarray:
         out = np.empty(len(rows))
         for start in range(0, len(rows), _CHUNK_ROWS):
             out[start : start + _CHUNK_ROWS] = self._raw_chunk(rows[start : start + _CHUNK_ROWS])
