@@ -224,11 +224,11 @@ def end_to_end_row(monitor: Path, model: Path, repeat: int = 3) -> tuple[str, st
     )
 
 
-def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)) -> list[tuple[str, ...]]:
+def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)):
     """Per size: reading alone and each monitor's replay, in steps per second (best of two
     below 10^5 episodes, alternated), and each replay's time per step against the smallest
-    size's."""
-    rows, per_step = [], {}
+    size's; each row as soon as its size is measured (10^5 takes long on a busy machine)."""
+    per_step = {}
     for size in sizes:
         logs = repeated_corpus(size)
         steps = repeated_steps(size)
@@ -244,26 +244,22 @@ def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)) -> list[tuple[str
             what = "read the logs (load_corpus)" if name == "reading alone" else "smarla replay"
             per_step.setdefault(name, best / steps)
             growth = (best / steps) / per_step[name]
-            rows.append(
-                (
-                    f"{what}, {name}, {size:,} episodes ({steps:,} steps, {len(logs)} logs)",
-                    f"reading alone {read:.1f} s ({steps / read:,.0f} steps/s)",
-                    f"{best:.1f} s: {steps / best:,.0f} steps/s",
-                    f"{best / read:.2f}x reading; per step {growth:.2f}x the {sizes[0]:,}-episode "
-                    "run's (<= 1x: linear or better)",
-                )
+            yield (
+                f"{what}, {name}, {size:,} episodes ({steps:,} steps, {len(logs)} logs)",
+                f"reading alone {read:.1f} s ({steps / read:,.0f} steps/s)",
+                f"{best:.1f} s: {steps / best:,.0f} steps/s",
+                f"{best / read:.2f}x reading; per step {growth:.2f}x the {sizes[0]:,}-episode "
+                "run's (<= 1x: linear or better)",
             )
-    return rows
 
 
 def main() -> None:
     sizes = tuple(int(size) for size in sys.argv[1:]) or (1000, 10_000)
     folder = Path(tempfile.mkdtemp(prefix="smarla-bench-monitors-"))
-    rows = cost_rows(fitted_monitors(folder), sizes)
     print("| measure | baseline / size | result | ratio / target |")
-    print("|---|---|---|---|")
-    for row in rows:
-        print("| " + " | ".join(row) + " |")
+    print("|---|---|---|---|", flush=True)
+    for row in cost_rows(fitted_monitors(folder), sizes):
+        print("| " + " | ".join(row) + " |", flush=True)
 
 
 if __name__ == "__main__":
