@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from smarla_logs.atomic import save_with
+from smarla_logs.callbacks import ignore
 from smarla_logs.corpus import expand_paths, read_columns
 from smarla_logs.errors import RecordingError
-from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata
-from smarla_logs.logformat.scene import read_scenes
+from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata, WholeEpisode
+from smarla_logs.logformat.scene_reader import read_scenes
 
 from .agents import CallableAgent, QAgent, file_sha256, load_agent
 from .recorder import library_versions, refuse_existing
@@ -33,7 +34,9 @@ BATCH = 4096  # observations per forward pass of a network agent
 
 
 @dataclass
-class Annotated:
+class AnnotatedFile:
+    """One log annotated: where from, where to, what it holds."""
+
     source: str
     written: Path
     episodes: int
@@ -50,8 +53,8 @@ def annotate(
     overwrite: bool = False,
     trust_agent: bool = False,
     on_start: Callable[[int], None] | None = None,
-    on_file: Callable[[Annotated], None] | None = None,
-) -> list[Annotated]:
+    on_file: Callable[[AnnotatedFile], None] | None = None,
+) -> list[AnnotatedFile]:
     """The logs' episodes with `agent`'s Q-values, one new log per source under `out` (same
     file names). Before any log is written: every output name is free (or overwrite), every
     log fits the agent (observation size, action count: one line naming both numbers) and
@@ -78,13 +81,11 @@ def annotate(
         check_fits(agent, columns.states.shape[1], meta.n_actions, str(source))
         check_finite(columns, str(source))
     out.mkdir(parents=True, exist_ok=True)
-    if on_start is not None:
-        on_start(len(files))
+    (on_start or ignore)(len(files))
     done = []
     for source, target in zip(files, targets, strict=True):
         done.append(_annotate_file(Path(source), agent, target))
-        if on_file is not None:
-            on_file(done[-1])
+        (on_file or ignore)(done[-1])
     return done
 
 
@@ -141,18 +142,27 @@ def agent_q_values(
 ) -> np.ndarray:
     """(steps, actions) Q-values of every logged state, each checked: a number per action,
     finite. An agent that fails or answers otherwise stops with one line naming where
-    (`locate(row)`: the episode and step)."""
-    check_fits(agent, states.shape[1], n_actions, source)
+    (`locate(row)`: the episode and step). The states' size the caller has checked already
+    (check_fits, once per file)."""
     observations = states.reshape(len(states), *observation_shape(agent, states.shape[1]))
     if hasattr(agent, "q_values_batch"):
         parts = []
         for i in range(0, len(observations), BATCH):
             part = _answer(
-                agent, agent.q_values_batch, observations[i : i + BATCH], source, i, locate
+                agent,
+                agent.q_values_batch,
+                observations[i : i + BATCH],
+                source,
+                row=i,
+                locate=locate,
             )
             parts.append(
                 _checked(
-                    part, (len(observations[i : i + BATCH]), n_actions), agent, source, locate(i)
+                    part,
+                    (len(observations[i : i + BATCH]), n_actions),
+                    agent,
+                    source,
+                    where=locate(i),
                 )
             )
         q = np.concatenate(parts) if parts else np.empty((0, n_actions))
@@ -160,8 +170,8 @@ def agent_q_values(
         answer = agent.function if isinstance(agent, CallableAgent) else agent.q_values
         q = np.empty((len(observations), n_actions))
         for row, obs in enumerate(observations):
-            raw = _answer(agent, answer, obs, source, row, locate)
-            q[row] = _checked(raw, (n_actions,), agent, source, locate(row))
+            raw = _answer(agent, answer, obs, source, row=row, locate=locate)
+            q[row] = _checked(raw, (n_actions,), agent, source, where=locate(row))
     bad = ~np.isfinite(q).all(axis=1)
     if bad.any():
         row = int(np.argmax(bad))
@@ -172,7 +182,7 @@ def agent_q_values(
     return q
 
 
-def _answer(agent: QAgent, ask, observation, source: str, row: int, locate) -> object:
+def _answer(agent: QAgent, ask, observation, source: str, *, row: int, locate) -> object:
     try:
         return ask(observation)
     except Exception as exc:  # the user's function failed: where, and what it said
@@ -182,7 +192,7 @@ def _answer(agent: QAgent, ask, observation, source: str, row: int, locate) -> o
         ) from None
 
 
-def _checked(raw, shape: tuple[int, ...], agent: QAgent, source: str, where: str) -> np.ndarray:
+def _checked(raw, shape: tuple[int, ...], agent: QAgent, source: str, *, where: str) -> np.ndarray:
     """An agent's answer as float64 of `shape` (a (1, n) or (n, 1) vector is n values), or
     one line saying what it gave instead."""
     said = f"{source}: {where}: the agent {agent.name!r} gave"
@@ -221,7 +231,7 @@ def annotated_metadata(
     )
 
 
-def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
+def _annotate_file(source: Path, agent: QAgent, target: Path) -> AnnotatedFile:
     meta, columns, report = read_columns(source)  # the check above cached it
     q = agent_q_values(
         agent,
@@ -237,24 +247,25 @@ def _annotate_file(source: Path, agent: QAgent, target: Path) -> Annotated:
     def write(path: Path) -> None:
         with LogWriter(path, new_meta, scenes.static, with_scene=bool(scenes.frames)) as writer:
             for e, episode_id in enumerate(columns.episode_id.tolist()):
-                start, stop = columns.offsets[e], columns.offsets[e + 1]
-                writer.begin_episode(episode_id, int(columns.seed[e]), str(columns.reset[e]))
-                for t, frame in enumerate(scenes.frames.get(episode_id, [])[: stop - start]):
-                    writer.write_scene(t, frame)
-                for t, step in enumerate(range(start, stop)):
-                    writer.write_step(
-                        t,
-                        columns.states[step],
-                        int(columns.actions[step]),
-                        q[step],
-                        float(columns.rewards[step]),
+                steps = slice(columns.offsets[e], columns.offsets[e + 1])
+                writer.write_episode(
+                    WholeEpisode(
+                        episode_id,
+                        int(columns.seed[e]),
+                        str(columns.reset[e]),
+                        columns.states[steps],
+                        columns.actions[steps],
+                        q[steps],
+                        columns.rewards[steps],
+                        bool(columns.unsafe[e]),
+                        str(columns.termination[e]),
+                        float(columns.episode_return[e]),
+                        columns.final_state[e],
+                        frames=scenes.frames.get(episode_id, []),
                     )
-                writer.end_episode(
-                    bool(columns.unsafe[e]),
-                    str(columns.termination[e]),
-                    float(columns.episode_return[e]),
-                    columns.final_state[e],
                 )
 
     save_with(target, write)
-    return Annotated(str(source), target, len(columns.episode_id), len(q), len(report.lost), damage)
+    return AnnotatedFile(
+        str(source), target, len(columns.episode_id), len(q), len(report.lost), damage
+    )

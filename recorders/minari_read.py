@@ -71,7 +71,7 @@ def read_episodes(dataset, dataset_id: str, n_actions: int) -> list[RawEpisode]:
             raise _unreadable(
                 dataset_id, f"episode {index} ({position + 1} of the {total} it counts)", exc
             ) from None
-        episodes.append(_checked_episode(where, index, data, meta, n_actions))
+        episodes.append(_checked_episode(where, index, data, meta, n_actions=n_actions))
     return episodes
 
 
@@ -83,7 +83,7 @@ def _unreadable(dataset_id: str, what: str, exc: Exception) -> RecordingError:
     )
 
 
-def _checked_episode(where: str, index: int, data: dict, meta: dict, n_actions: int):
+def _checked_episode(where: str, index: int, data: dict, meta: dict, *, n_actions: int):
     observations = _numbers(data.get("observations"), where, "observations")
     actions = np.asarray(data.get("actions"))
     n = actions.shape[0] if actions.ndim == 1 else -1

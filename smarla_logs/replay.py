@@ -117,8 +117,8 @@ def risk_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     applies: Applies = Applies(CRITERIA, True, True),
     flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
@@ -149,8 +149,8 @@ def decision_frame(
     corpus: Corpus,
     rule: AlarmRule,
     threshold: float = 0.5,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     criteria: tuple[str, ...] = CRITERIA,
     flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
@@ -212,8 +212,8 @@ def replay(
     corpus: Corpus,
     threshold: float = 0.5,
     lag: bool = False,
-    alarm_on_unseen: bool = False,
     *,
+    alarm_on_unseen: bool = False,
     rule: AlarmRule | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
@@ -224,14 +224,22 @@ def replay(
     # The flags once for both tables.
     flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     return (
-        risk_frame(curves, corpus, rule, threshold, alarm_on_unseen, applies=applies, flags=flags),
+        risk_frame(
+            curves,
+            corpus,
+            rule,
+            threshold,
+            alarm_on_unseen=alarm_on_unseen,
+            applies=applies,
+            flags=flags,
+        ),
         decision_frame(
             curves,
             corpus,
             rule,
             threshold,
-            alarm_on_unseen,
+            alarm_on_unseen=alarm_on_unseen,
             criteria=applies.criteria,
             flags=flags,
-        ),
+        ),  # fmt: skip
     )

@@ -110,7 +110,9 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     weights = np.ones(3000)
     validation = np.arange(3000) % 5 == 0
     params = {"max_iter": 200, "max_depth": 6, "learning_rate": 0.3, "early_stopping": False}
-    fitted = fit_boosted(rows, labels, weights, params, 0, validation, patience=200, refit=False)
+    fitted = fit_boosted(
+        rows, labels, weights, params, seed=0, validation=validation, patience=200, refit=False
+    )
     every_round = HistGradientBoostingClassifier(**params, random_state=0)
     binned = QuantileBins.fit(rows, weights).transform(rows)
     every_round.fit(binned[~validation], labels[~validation])
@@ -120,7 +122,7 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     ]
     best = int(np.argmin(losses)) + 1
     assert fitted.rounds == best < 200 and fitted.trees.n_trees == best
-    patient = fit_boosted(rows, labels, weights, params, 0, validation, refit=False)
+    patient = fit_boosted(rows, labels, weights, params, seed=0, validation=validation, refit=False)
     assert patient.rounds == best  # stopping 20 rounds after the best found the same
 
 
@@ -128,13 +130,13 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     ("setting", "value"), [("trees", 500), ("features", "frequency"), ("train_on", "prefixes")]
 )
 def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_small, setting, value):
-    from smarla_logs.errors import MonitorError
+    from smarla_logs.errors import SettingsError
 
-    with pytest.raises(MonitorError, match=f"{setting}={value!r} is a setting of the smarla"):
+    with pytest.raises(SettingsError, match=f"{setting}={value!r} is a setting of the smarla"):
         api.fit(highway_small, model="hybrid", **{setting: value})
-    with pytest.raises(MonitorError, match=f"{setting}="):
+    with pytest.raises(SettingsError, match=f"{setting}="):
         api.select_level(highway_small, model="hybrid", **{setting: value})
-    with pytest.raises(MonitorError, match="model must be one of"):
+    with pytest.raises(SettingsError, match="model must be one of"):
         api.fit(highway_small, model="forest")
 
 

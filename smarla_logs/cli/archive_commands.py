@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, err_console, fresh_output_folder, progress_bar
+from .common import LogPaths, app, console, err_console, fresh_output_folder, progress_bar
 from .options import OverwriteOption, TrustAgentOption
 
 AgentSpec = Annotated[
@@ -31,7 +31,7 @@ def annotate(
     beside the originals' metadata, with where they came from; the originals are untouched.
     A damaged source exits as `inspect --check` would for it (2, or 3: episodes lost), its
     loss recorded in the new log's provenance."""
-    from recorders.annotate import annotate as run
+    from .. import api
 
     out = fresh_output_folder(out)
     progress = progress_bar()
@@ -42,7 +42,7 @@ def annotate(
         task.append(progress.add_task("annotating", total=files, note=""))
 
     try:
-        done = run(
+        done = api.annotate(
             logs,
             agent,
             out,
@@ -73,9 +73,9 @@ def export_minari(
     truncations; the Q-values and the safety label in the infos). Damaged logs exit as
     `inspect --check` would for them (2, or 3: episodes lost), their loss in the dataset's
     metadata."""
-    from recorders.minari_io import export_minari as run
+    from .. import api
 
-    exported = run(logs, dataset_id)
+    exported = api.export_minari(logs, dataset_id)
     dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
@@ -106,10 +106,10 @@ def import_minari(
     trust_agent: TrustAgentOption = False,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
-    from recorders.minari_io import import_minari as run
+    from .. import api
 
     out = fresh_output_folder(out)
-    imported = run(
+    imported = api.import_minari(
         dataset_id,
         out,
         unsafe_when=unsafe_when,

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from . import LogPaths, app, console, fresh_output_folder, output_file
+from .common import LogPaths, app, console, fresh_output_folder, output_file
 from .options import FixedThresholdOption
 
 
@@ -44,7 +44,7 @@ def viz(
         fresh_output_folder(pictures)
     if screenshot is not None:
         output_file(screenshot)
-    shown = api.viz(monitor_file, logs, out, episodes, threshold, pictures)
+    shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
     rule = shown.rule
     console.print(f"alarm rule: {rule.describe()}")
     for view in shown.views:
@@ -57,11 +57,8 @@ def viz(
     if pictures is not None:
         console.print(f"pictures in {pictures}")
     if screenshot is not None:
-        from ..viz.recording import TIMELINE
-        from ..viz.screenshot import viewer_screenshot
-
         first = shown.views[0]
         step = first.first_alarm[rule.statistic]
-        viewer_screenshot(out, screenshot, TIMELINE, first.length - 1 if step is None else step)
+        api.viewer_screenshot(out, screenshot, first.length - 1 if step is None else step)
         console.print(f"screenshot: {screenshot}")
     console.print(f"wrote {out} (open with: rerun {out})")

@@ -8,7 +8,8 @@ in flight, which lets readers name what was lost.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,25 @@ _NS = 1_000_000_000
 _EPISODE_GAP_NS = _NS
 
 
+@dataclass
+class WholeEpisode:
+    """An episode known whole before it is written (an import's, an annotation's): its start,
+    its steps as arrays, its end, and the scene frames of its steps if any."""
+
+    episode_id: int
+    seed: int
+    reset: str
+    states: np.ndarray
+    actions: np.ndarray
+    q_values: np.ndarray
+    rewards: np.ndarray
+    unsafe: bool
+    termination: str
+    episode_return: float
+    final_state: np.ndarray
+    frames: Sequence[SceneFrame] = ()
+
+
 class LogWriter:
     """Writes one MCAP log file. Use as a context manager; call begin/step/end per episode."""
 
@@ -46,6 +66,7 @@ class LogWriter:
         metadata: RecordingMetadata,
         static_scene: SceneFrame | None = None,
         with_scene: bool = False,
+        *,
         scene_of_states: Callable[[np.ndarray], SceneFrame] | None = None,
     ):
         """static_scene: written once, after the metadata; with_scene: steps may carry frames
@@ -110,7 +131,7 @@ class LogWriter:
         self._mcap.flush()
 
     def write_step(
-        self, t: int, state: np.ndarray, action: int, q_values: np.ndarray, reward: float
+        self, t: int, state: np.ndarray, action: int, q_values: np.ndarray, *, reward: float
     ) -> None:
         """Buffers the step; the episode's steps are serialised together at its end, which
         keeps the agent/env loop's caches warm (nothing reaches disk before then anyway)."""
@@ -123,6 +144,24 @@ class LogWriter:
         pending.q_values.append(q_values)
         pending.reward.append(reward)
         self._episode_steps += 1
+
+    def write_episode(self, episode: WholeEpisode) -> None:
+        """A whole episode at once: begin, its scene frames (no more than its steps), its
+        steps, end. The one loop for writers that hold the episode already."""
+        self.begin_episode(episode.episode_id, episode.seed, episode.reset)
+        for t, frame in enumerate(episode.frames[: len(episode.states)]):
+            self.write_scene(t, frame)
+        for t in range(len(episode.states)):
+            self.write_step(
+                t,
+                episode.states[t],
+                int(episode.actions[t]),
+                episode.q_values[t],
+                reward=float(episode.rewards[t]),
+            )
+        self.end_episode(
+            bool(episode.unsafe), episode.termination, episode.episode_return, episode.final_state
+        )
 
     def write_scene(self, t: int, frame: SceneFrame) -> None:
         """The moving shapes at step t (before the step's action), written with its episode."""

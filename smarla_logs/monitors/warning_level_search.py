@@ -23,8 +23,9 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from ..backends import current
+from ..callbacks import ignore
 from ..corpus import Corpus
-from ..errors import MonitorError
+from ..errors import SettingsError
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .base import Monitor, Progress, fit_at_level
 from .settings import HybridParams, Params, SmarlaParams
@@ -83,7 +84,7 @@ def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
 
 def score_level(corpus: Corpus, params: Params, stage: str) -> tuple[WarningTrial, Monitor]:
     """(the trial at level params.d, its fitted monitor): the model alone, no design choice."""
-    if isinstance(params, HybridParams):
+    if isinstance(params, HybridParams) and params.chooses:
         params = replace(params, choose=False)
     monitor = fit_at_level(corpus, params)
     return trial_of(monitor, params.d, stage), monitor
@@ -96,7 +97,7 @@ def _score_task(corpus: Corpus, level: tuple[Params, str]):
 
 def check_calibrated(params: Params) -> None:
     if params.false_alarm_rate is None or params.holdout <= 0:
-        raise MonitorError(
+        raise SettingsError(
             "choosing a level by early warning needs a false-alarm rate and calibration "
             "episodes (false_alarm_rate and holdout > 0)"
         )
@@ -124,8 +125,8 @@ def search_warning_levels(
     trials."""
     params = params if params is not None else SmarlaParams()
     check_calibrated(params)
-    report = on_trial or (lambda trial: None)
-    progress = on_progress or (lambda *_: None)
+    report = on_trial or ignore
+    progress = on_progress or ignore
     distinct = distinct_rows(corpus.q_values)
     ceiling = max(2, distinct)
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size

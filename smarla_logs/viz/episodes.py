@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..corpus import Corpus, local_copy
-from ..logformat.scene import SceneFrame, frames_of_states, read_scenes
+from ..logformat.scene import SceneFrame, frames_of_states
+from ..logformat.scene_reader import read_scenes
 from ..monitors import CRITERIA, AlarmRule, RiskCurves
 from ..replay import alarm_flags, as_rule, first_alarm_steps
 
@@ -58,6 +59,7 @@ def episode_views(
     curves: RiskCurves,
     indices: list[int],
     roles: list[str],
+    *,
     rule: AlarmRule | float,
 ) -> list[EpisodeView]:
     """first_alarm: per criterion (or the rule's own statistic, when it reads none of them),
