@@ -10,7 +10,7 @@ Replay (many rows) and the online monitor (one row) call the same `probability`,
 bit-identical numbers (the leaves are the same whichever way they are found, and the sums the
 same additions); they agree with sklearn's predict_proba to rounding (tests). Many rows go to
 scikit-learn's compiled tree predictor (compiled_trees.py), which finds the same leaves and
-adds them in the same order: the same bits, 4-10x faster than the walk.
+adds them in the same order: the same bits, 2-10x faster than the walk (deep trees gain most).
 """
 
 from __future__ import annotations

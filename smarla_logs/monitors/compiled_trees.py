@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-# Rows per pass over the trees: a chunk's rows stay in cache while every tree reads them.
+# Rows per pass over the trees (a chunk is read by every tree in turn). On the Cart-Pole
+# sample 4k rows, 16k and all at once were within 10% of each other (16k the best), 1k 25% slower.
 _CHUNK_ROWS = 16384
 
 
