@@ -90,6 +90,29 @@ def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]
     return [(str(path), *read_columns(path, use_cache=not check)) for path in files]
 
 
+def split_monitor_files(paths: Sequence[str | Path]) -> tuple[list[str], list[str]]:
+    """(monitor files, the rest: logs) of `paths`: a monitor file is an .npz archive."""
+    from .monitors import is_monitor_file
+
+    monitors = [str(path) for path in paths if is_monitor_file(path)]
+    return monitors, [str(path) for path in paths if str(path) not in monitors]
+
+
+def describe_monitor(monitor: Monitor) -> dict:
+    """What `monitor` is, as a JSON-ready record (monitors.describe)."""
+    from .monitors import describe
+
+    return describe(monitor)
+
+
+def describe_monitor_file(path: str | Path) -> dict:
+    """What the monitor file at `path` is (monitors.describe_file): model, design, level, rule
+    and budget, training corpus, agent digest, the versions that wrote it."""
+    from .monitors import describe_file
+
+    return describe_file(path)
+
+
 def check_fits(corpus: Corpus, monitor: Monitor) -> None:
     """A MonitorError when the corpus is of another case or action count than the monitor."""
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
@@ -456,6 +479,53 @@ class VizResult:
     views: list  # viz.episodes.EpisodeView, one per episode drawn
     pictures: list[Path] = field(default_factory=list)
 
+    @property
+    def landing(self):
+        """The episode the recording opens on (the first alarmed one, a caught unsafe first)
+        and the step shown of it: its first alarm, else its last step."""
+        from .viz.recording import landing_view
+
+        view = self.views[landing_view(self.views)]
+        return view, (view.length - 1 if view.alarm is None else view.alarm)
+
+    def screenshot(self, png: str | Path) -> Path:
+        """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
+        SmarlaError in one line where no graphics stack lets it paint."""
+        from .viz.recording import TIMELINE
+        from .viz.screenshot import viewer_screenshot
+
+        _, step = self.landing
+        viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
+        return Path(png)
+
+    def open_viewer(self) -> dict:
+        """A Rerun viewer started on 127.0.0.1 with the recording open and its time cursor
+        at the landing episode's step, left running: {pid, port, episode_id, t}."""
+        from .viz.recording import TIMELINE
+        from .viz.viewer import open_at
+
+        view, step = self.landing
+        process, port = open_at(self.rrd, TIMELINE, step)
+        return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
+    def to_dict(self) -> dict:
+        return {
+            "recording": str(self.rrd),
+            "alarm_rule": self.rule.describe(),
+            "episodes": [
+                {
+                    "episode_id": view.episode_id,
+                    "role": view.role,
+                    "unsafe": view.unsafe,
+                    "steps": view.length,
+                    "first_alarm": view.alarm,
+                    "scene": bool(view.scene_frames),
+                }
+                for view in self.views
+            ],
+            "pictures": [str(path) for path in self.pictures],
+        }
+
 
 def viz(
     monitor: Monitor | str | Path,
@@ -491,7 +561,9 @@ def viz(
         chosen = corpus
         curves = monitor.risk_curves(chosen)
         indices, roles = pick_examples(chosen, curves, rule)
-    views = episode_views(chosen, curves, indices, roles, rule=rule)
+    views = episode_views(
+        chosen, curves, indices, roles, rule=rule, abstract_states=monitor.n_states > 0
+    )
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -501,7 +573,7 @@ def viz(
         pictures = Path(pictures)
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
-            step = view.first_alarm[rule.statistic]
+            step = view.alarm
             path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule

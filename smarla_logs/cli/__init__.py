@@ -29,6 +29,7 @@ from .common import (
     app,
     console,
     err_console,
+    output_mode,
     recording_extra_modules,
 )
 
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
+    output_mode()  # each run starts with plain output (tests run several in one process)
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
         # turns Ctrl-C into exit 130; every other exception reaches us.

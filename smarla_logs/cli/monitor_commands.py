@@ -18,11 +18,15 @@ from .common import (
     check_address,
     complete_bars,
     console,
+    emit_json,
     err_console,
     fit_progress_bar,
     fit_progress_updater,
     fresh_output_folder,
+    output_mode,
     progress_bar,
+    section,
+    show_table,
     warn_lost,
     warn_lost_episodes,
 )
@@ -37,6 +41,7 @@ from .options import (
     ForestTrainOnOption,
     ForestTreesOption,
     JobsOption,
+    JsonOption,
     LagOption,
     LevelOption,
     Model,
@@ -80,7 +85,33 @@ def fit_monitor(
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
     print_fit(fitted, quiet)
-    return fitted.monitor
+    return fitted
+
+
+def fit_document(fitted) -> dict:
+    """A fit's results for --json: the monitor, where it went, its level search, warnings."""
+    from .. import api
+
+    rule = fitted.monitor.rule
+    return {
+        "monitor": api.describe_monitor(fitted.monitor),
+        "file": None if fitted.saved_to is None else str(fitted.saved_to),
+        "calibration": {
+            "recall": rule.calibration_recall,
+            "episode_left_pct": rule.calibration_remaining_pct,
+        },
+        "level_search": None if fitted.search is None else fitted.search.to_dict(),
+        "warnings": list(fitted.warnings),
+    }
+
+
+def replay_document(replayed, out) -> dict:
+    """A replay's results for --json: the per-criterion summary and what it wrote."""
+    return {
+        "out": str(out),
+        "summary": replayed.summary.to_dict("records"),
+        "warnings": list(replayed.warnings),
+    }
 
 
 def print_fit(fitted, quiet: bool = False) -> None:
@@ -197,7 +228,7 @@ def print_warning_search(search) -> None:
             "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
-    console.print(table)
+    show_table(table)
     console.print(
         f"chose d={search.chosen_d:.4g}: best recall at the budget, then the most of the "
         "episode left at the alarm (ties within 1 point go to the coarser level)"
@@ -222,7 +253,7 @@ def replay_to_folder(
         partitioned=False, csv=csv,
     )  # fmt: skip
     print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
-    return replayed.summary
+    return replayed
 
 
 def print_replay(
@@ -265,7 +296,7 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
             f"{row.fp_rate:.3f}",
             f"{row.mean_alarm_step:.1f}",
         )
-    console.print(table)
+    show_table(table)
 
 
 def check_model_options(model: Model, features, trees, train_on) -> None:
@@ -304,17 +335,20 @@ def train(
     jobs: JobsOption = 1,
     address: AddressOption = None,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30%; without --d, choose the level by early warning
     where the monitor's design reads abstract states."""
     from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     with backend_opened(backend, jobs, address):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
-        fit_monitor(
+        fitted = fit_monitor(
             corpus,
             out,
             d=d,
@@ -326,6 +360,7 @@ def train(
             false_alarm_rate=false_alarm_rate,
             quiet=quiet,
         )
+    emit_json(fit_document(fitted))
 
 
 @app.command()
@@ -346,12 +381,15 @@ def replay(
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
     summary table; with --backend or --jobs, one task per log and risk/ with one Parquet file
     per log."""
     from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
     if csv and (backend is not None or jobs > 1 or api.is_url(out)):
         raise typer.BadParameter(
@@ -369,14 +407,16 @@ def replay(
         if api.replays_by_file(out):
             if not api.is_url(out):
                 fresh_output_folder(Path(out))
-            replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+            replayed = replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+            emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
             return
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
-    replay_to_folder(
+    replayed = replay_to_folder(
         monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
     )
+    emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 
 def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
@@ -403,6 +443,7 @@ def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_o
         f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
         "decisions.csv"
     )
+    return replayed
 
 
 @app.command()
@@ -417,12 +458,16 @@ def analyse(
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from .viz_command import print_views
 
+    output_mode(quiet=quiet, as_json=as_json)
+    quiet = quiet or as_json
     check_model_options(model, features, trees, train_on)
     fresh_output_folder(out)
     with fit_progress_bar(quiet) as progress:
@@ -445,8 +490,9 @@ def analyse(
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
         )
+    cases = {}
     for name, result in analysis.cases.items():
-        console.rule(name)
+        section(name)
         if result.fitted.search is not None and not quiet:
             print_warning_search(result.fitted.search)
         print_fit(result.fitted, quiet)
@@ -458,9 +504,26 @@ def analyse(
             result.replayed.threshold,
             api.fixed_rule(result.fitted.monitor, threshold),
         )
-        console.print(f"recording: {result.shown.rrd}")
+        console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
+        print_views(result.shown)
+        cases[name] = {
+            **fit_document(result.fitted),
+            "replay": replay_document(result.replayed, out / name / "replay"),
+            "report": str(out / name / "report" / "index.md"),
+            "recording": result.shown.to_dict(),
+        }
     for name, error in analysis.failed.items():
         err_console.print(f"error: {name} failed: {error}")
     console.print(f"wrote {out}/index.md, summary.csv and index.html (open it in a browser)")
+    emit_json(
+        {
+            "out": str(out),
+            "index": str(out / "index.md"),
+            "page": str(out / "index.html"),
+            "summary": str(out / "summary.csv"),
+            "cases": cases,
+            "failed": dict(analysis.failed),
+        }
+    )
     if analysis.failed:
         raise typer.Exit(1)

@@ -7,8 +7,16 @@ from typing import Annotated
 
 import typer
 
-from .common import LogPaths, app, console, fresh_output_folder, output_file
-from .options import FixedThresholdOption
+from .common import (
+    LogPaths,
+    app,
+    console,
+    emit_json,
+    fresh_output_folder,
+    output_file,
+    output_mode,
+)
+from .options import FixedThresholdOption, JsonOption, QuietOption
 
 
 @app.command()
@@ -31,34 +39,58 @@ def viz(
         Path | None,
         typer.Option(
             help="also save a screenshot of the Rerun "
-            "viewer (headless) at the first episode's first alarm"
+            "viewer (headless) at the first alarm of the episode it opens on"
         ),
     ] = None,
+    open_viewer: Annotated[
+        bool,
+        typer.Option(
+            "--open",
+            help="also open the recording in a Rerun viewer (on 127.0.0.1) with its time "
+            "cursor at the first alarm of the episode it opens on",
+        ),
+    ] = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: the scene the recorder logged,
-    risk band, decision lane."""
+    risk (with its band where the model has one), decision lane; it opens on the first alarmed
+    episode with the steps around its alarm selected (--open: the cursor at the alarm)."""
     from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     output_file(out)
     if pictures is not None:
         fresh_output_folder(pictures)
     if screenshot is not None:
         output_file(screenshot)
     shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
-    rule = shown.rule
-    console.print(f"alarm rule: {rule.describe()}")
-    for view in shown.views:
-        scene = "" if view.scene_frames else " (no scene in its log)"
-        console.print(
-            f"episode {view.episode_id} ({view.role}): {view.length} steps, "
-            f"{'unsafe' if view.unsafe else 'safe'}, first alarm "
-            f"{view.first_alarm[rule.statistic]}{scene}"
-        )
+    console.print(f"alarm rule: {shown.rule.describe()}")
+    print_views(shown)
     if pictures is not None:
         console.print(f"pictures in {pictures}")
+    document = shown.to_dict()
     if screenshot is not None:
-        first = shown.views[0]
-        step = first.first_alarm[rule.statistic]
-        api.viewer_screenshot(out, screenshot, first.length - 1 if step is None else step)
+        shown.screenshot(screenshot)
         console.print(f"screenshot: {screenshot}")
+        document["screenshot"] = str(screenshot)
     console.print(f"wrote {out} (open with: rerun {out})")
+    if open_viewer:
+        opened = shown.open_viewer()
+        console.print(
+            f"opened in a Rerun viewer (pid {opened['pid']}, 127.0.0.1:{opened['port']}) at "
+            f"episode {opened['episode_id']}, t={opened['t']}"
+        )
+        document["viewer"] = opened
+    emit_json(document)
+
+
+def print_views(shown) -> None:
+    """A line per episode drawn: its label and its first alarm (or "no alarm")."""
+    for view in shown.views:
+        scene = "" if view.scene_frames else " (no scene in its log)"
+        alarm = "no alarm" if view.alarm is None else f"first alarm at t={view.alarm}"
+        console.print(
+            f"episode {view.episode_id} ({view.role}): {view.length} steps, "
+            f"{'unsafe' if view.unsafe else 'safe'}, {alarm}{scene}"
+        )
