@@ -290,10 +290,12 @@ def replay(
     partitioned: bool | None = None,
     backend=None,
     rule: AlarmRule | None = None,
+    csv: bool = False,
 ) -> ReplayResult:
-    """Risk per step and decisions per episode; written to `out` (risk.parquet, risk.csv,
-    decisions.csv) when given. `alarm` is by `rule` (default: the monitor's own); SMARLA's
-    monitors also get the paper's fixed threshold on each criterion (alarm_upper...).
+    """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
+    and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
+    monitor's own); SMARLA's monitors also get the paper's fixed threshold on each criterion
+    (alarm_upper...).
     partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
     around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
     columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
@@ -303,6 +305,11 @@ def replay(
     monitor = _monitor(monitor)
     if partitioned is None:
         partitioned = out is not None and not isinstance(logs, Corpus) and replays_by_file(out)
+    if csv and (out is None or partitioned):
+        raise SettingsError(
+            "risk.csv is written by a replay in one process into an output folder "
+            "(a partitioned replay writes risk/ in Parquet only)"
+        )
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SettingsError("a partitioned replay needs log paths and an output folder")
@@ -334,7 +341,8 @@ def replay(
         try:
             out.mkdir(parents=True, exist_ok=True)
             save_with(out / "risk.parquet", lambda path: risk.to_parquet(path, index=False))
-            save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
+            if csv:
+                save_with(out / "risk.csv", lambda path: risk.to_csv(path, index=False))
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None

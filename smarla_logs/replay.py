@@ -120,9 +120,11 @@ def risk_frame(
     *,
     alarm_on_unseen: bool = False,
     applies: Applies = Applies(CRITERIA, True, True),
+    flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
-    threshold T on each criterion (SMARLA's); columns that do not apply are left out."""
+    threshold T on each criterion (SMARLA's); columns that do not apply are left out
+    (`flags`: decision_flags' result for applies.criteria, when known)."""
     columns = {
         "episode_id": corpus.episode_id[curves.episode_index],
         "t": curves.t,
@@ -135,7 +137,8 @@ def risk_frame(
         columns["unseen"] = curves.unseen
     columns["unsafe"] = corpus.unsafe[curves.episode_index]
     frame = pd.DataFrame(columns)
-    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
+    if flags is None:
+        flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     for name, values in flags.items():
         frame[name] = values
     return frame
@@ -149,8 +152,10 @@ def decision_frame(
     *,
     alarm_on_unseen: bool = False,
     criteria: tuple[str, ...] = CRITERIA,
+    flags: dict[str, np.ndarray] | None = None,
 ) -> pd.DataFrame:
-    """One row per episode: the first alarm step (sticky) of the rule and of each criterion."""
+    """One row per episode: the first alarm step (sticky) of the rule and of each criterion
+    (`flags`: decision_flags' result for `criteria`, when known)."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id,
@@ -160,9 +165,10 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    decided = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=criteria)
-    for name, flags in decided.items():
-        first = first_alarm_steps(corpus, flags)
+    if flags is None:
+        flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=criteria)
+    for name, values in flags.items():
+        first = first_alarm_steps(corpus, values)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
     return frame
 
@@ -215,9 +221,17 @@ def replay(
     curves = monitor.risk_curves(corpus, lag=lag)
     rule = rule or monitor.rule
     applies = Applies.of(monitor)
+    # The flags once for both tables.
+    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     return (
         risk_frame(
-            curves, corpus, rule, threshold, alarm_on_unseen=alarm_on_unseen, applies=applies
+            curves,
+            corpus,
+            rule,
+            threshold,
+            alarm_on_unseen=alarm_on_unseen,
+            applies=applies,
+            flags=flags,
         ),
         decision_frame(
             curves,
@@ -226,5 +240,6 @@ def replay(
             threshold,
             alarm_on_unseen=alarm_on_unseen,
             criteria=applies.criteria,
+            flags=flags,
         ),  # fmt: skip
     )

@@ -240,23 +240,33 @@ def print_warning_search(search) -> None:
 
 
 def replay_to_folder(
-    monitor, corpus, out: Path, threshold: float, lag: bool, alarm_on_unseen: bool
+    monitor,
+    corpus,
+    out: Path,
+    threshold: float,
+    *,
+    lag: bool,
+    alarm_on_unseen: bool,
+    csv: bool,
 ):
     """api.replay into `out`, and the per-criterion summary printed."""
     from .. import api
 
     replayed = api.replay(
         monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-        partitioned=False,
+        partitioned=False, csv=csv,
     )  # fmt: skip
-    print_replay(replayed, monitor, corpus, out, threshold)
+    print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
     return replayed
 
 
-def print_replay(replayed, monitor, corpus, out: Path, threshold: float, rule=None) -> None:
+def print_replay(
+    replayed, monitor, corpus, out: Path, threshold: float, rule=None, *, csv: bool = False
+) -> None:
     episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
     print_summary(replayed, monitor, episodes, threshold, rule)
-    console.print(f"wrote {out}/risk.parquet, risk.csv ({len(replayed.risk)} steps), decisions.csv")
+    risk = "risk.parquet, risk.csv" if csv else "risk.parquet"
+    console.print(f"wrote {out}/{risk} ({len(replayed.risk)} steps), decisions.csv")
 
 
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
@@ -372,18 +382,28 @@ def replay(
     threshold: ThresholdOption = 0.5,
     lag: LagOption = False,
     alarm_on_unseen: Annotated[bool, typer.Option(help="an unseen abstract state alarms")] = False,
+    csv: Annotated[
+        bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
+    ] = False,
     backend: BackendOption = None,
     jobs: JobsOption = 1,
     address: AddressOption = None,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Replay logs through a monitor: risk.parquet/.csv, decisions.csv, summary table; with
-    --backend or --jobs, one task per log and risk/ with one Parquet file per log."""
+    """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
+    summary table; with --backend or --jobs, one task per log and risk/ with one Parquet file
+    per log."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
+    if csv and (backend is not None or jobs > 1 or api.is_url(out)):
+        raise typer.BadParameter(
+            "risk.csv comes from a replay in one process into a local folder; by file "
+            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+            param_hint="'--csv'",
+        )
     monitor = api.load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
@@ -400,7 +420,9 @@ def replay(
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
-    replayed = replay_to_folder(monitor, corpus, out, threshold, lag, alarm_on_unseen)
+    replayed = replay_to_folder(
+        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
+    )
     emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 

@@ -279,8 +279,10 @@ class BoostedMonitor(Monitor):
             return np.full(len(q_values), UNSEEN, dtype=np.int64)
         return self.abstraction.transform(q_values)
 
-    def step_rows(self, corpus: Corpus) -> np.ndarray:
-        states = self._states(corpus.q_values) if self.feature_set == HYBRID else None
+    def step_rows(self, corpus: Corpus, *, states: np.ndarray | None = None) -> np.ndarray:
+        """Every step's feature row; `states`: the corpus's abstract states, when known."""
+        if self.feature_set == HYBRID and states is None:
+            states = self._states(corpus.q_values)
         return step_features(
             corpus.q_values, corpus.offsets, self.feature_set, states, risk=self.risk
         )
@@ -289,12 +291,13 @@ class BoostedMonitor(Monitor):
         if lag:
             raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
         check_corpus_fits(corpus, self.info.case, self.info.n_actions)
-        p = self.trees.probability(self.step_rows(corpus))
+        states = self._states(corpus.q_values) if self.abstraction is not None else None
+        p = self.trees.probability(self.step_rows(corpus, states=states))
         episode = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
-            new = (self._states(corpus.q_values) == UNSEEN).astype(np.int64)
+            new = (states == UNSEEN).astype(np.int64)
             unseen = running_sum_within(new, corpus.offsets)
         extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
