@@ -116,3 +116,19 @@ def test_rows_missing_a_tested_feature_are_refused() -> None:
     trees = hand_made([[1, 1, 2]], [[2, 1, 2]], [[0, 1, 2]], 1, feature=[[3, 0, 0]])
     with pytest.raises(ValueError, match="4 needed"):
         compile_trees(trees).raw_scores(np.zeros((10, 3)))
+
+
+def test_trees_sent_to_another_process_compile_there_with_the_same_bits() -> None:
+    """replay --jobs and Ray pickle the monitor: the compiled predictor is not sent along (its
+    not-yet-built mark is this process's object) and is built again where it is used."""
+    import pickle
+
+    train = load_corpus([SAMPLES / "cartpole" / "train"]).subset(range(120))
+    rows = step_features(train.q_values, train.offsets, STEP)
+    trees = fit_with_defaults(rows, train.unsafe[train.step_episode], seed=0).trees
+    never_compiled = pickle.loads(pickle.dumps(trees))
+    before = trees.probability(rows)  # builds the compiled predictor here
+    compiled_here = pickle.loads(pickle.dumps(trees))
+    for sent in (never_compiled, compiled_here):
+        assert len(rows) >= sent._compiled_from_rows  # the compiled path is the one taken
+        assert sent.probability(rows).view(np.int64).tolist() == before.view(np.int64).tolist()

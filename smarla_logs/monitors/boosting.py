@@ -113,6 +113,20 @@ class BoostedTrees:
             out[start : start + _CHUNK_ROWS] = self._raw_chunk(rows[start : start + _CHUNK_ROWS])
         return out
 
+    def __getstate__(self) -> dict:
+        # Sent to another process (replay --jobs, Ray), the compiled predictor is left behind
+        # and built there on first use: the sentinel is this process's object, and unpickled
+        # it would be taken for a predictor.
+        state = dict(self.__dict__)
+        state["_compiled_trees"] = None
+        state["_compiled_pending"] = True
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        if state.pop("_compiled_pending", False):
+            state["_compiled_trees"] = _NOT_YET
+        self.__dict__.update(state)
+
     def _compiled(self):
         """scikit-learn's compiled predictor on these trees (compiled_trees.py), built on
         first use; None where the arrays are not trees it follows as the walk does."""
