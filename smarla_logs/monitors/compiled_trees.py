@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-# Rows per pass over the trees (a chunk is read by every tree in turn). On the Cart-Pole
-# sample 4k rows, 16k and all at once were within 10% of each other (16k the best), 1k 25% slower.
+# Rows per pass over the trees (a chunk is read by every tree in turn). On a 190k-step sample
+# corpus 4k rows, 16k and all at once were within 10% of each other (16k the best), 1k 25%
+# slower.
 _CHUNK_ROWS = 16384
 
 

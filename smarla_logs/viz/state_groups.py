@@ -1,6 +1,6 @@
 """Entity paths for a logged state vector: a few fields are plotted as they are; a large vector
-made of repeated groups (Highway's v0_x ... v4_vy: five vehicles of the same five features) is
-split by group, the first group (Highway's ego vehicle, first in its observation) on its own
+made of repeated groups (v0_x ... v4_vy: five vehicles of the same five features, say) is
+split by group, the first group (there the ego vehicle, first in its observation) on its own
 and the rest folded under `others/`, so no panel draws 25 tangled series."""
 
 from __future__ import annotations
