@@ -18,6 +18,7 @@ from .common import (
     err_console,
     output_file,
     output_mode,
+    print_rule,
     warn_lost,
 )
 from .options import ConfidenceOption, JsonOption, QuietOption
@@ -91,14 +92,7 @@ def calibrate(
     rule = recalibrated.rule
     if not quiet:
         console.print(f"replaced: {recalibrated.previous.describe()}")
-    console.print(f"alarm rule: {rule.describe()}")
-    console.print(f"promise: {rule.guarantee()}")
-    if rule.calibration_recall is not None:
-        left = rule.calibration_remaining_pct
-        console.print(
-            f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
-            + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
-        )
+    print_rule(rule)
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:

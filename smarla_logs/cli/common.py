@@ -128,6 +128,19 @@ def show_table(table) -> None:
         console.print(table)
 
 
+def print_rule(rule) -> None:
+    """An alarm rule as train and calibrate print it: the rule, its promise, and what it does
+    on the calibration episodes."""
+    console.print(f"alarm rule: {rule.describe()}")
+    console.print(f"promise: {rule.guarantee()}")
+    if rule.calibration_recall is not None:
+        left = rule.calibration_remaining_pct
+        console.print(
+            f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
+            + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
+        )
+
+
 def emit_json(document) -> None:
     """The one JSON document of a --json run (strict: NaN as null)."""
     from .. import jsonout

@@ -24,6 +24,7 @@ from .common import (
     fit_progress_updater,
     fresh_output_folder,
     output_mode,
+    print_rule,
     progress_bar,
     section,
     show_table,
@@ -157,14 +158,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
         top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
         console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
     rule = monitor.rule
-    console.print(f"alarm rule: {rule.describe()}")
-    console.print(f"promise: {rule.guarantee()}")
-    if rule.calibration_recall is not None:
-        left = rule.calibration_remaining_pct
-        console.print(
-            f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
-            + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
-        )
+    print_rule(rule)
     for warning in fitted.warnings:
         err_console.print(f"warning: {warning}")
 
