@@ -324,18 +324,17 @@ def replay(
             rule=rule or monitor.rule,
         )
     from .replay import replay as run_replay
+    from .replay import unseen_steps
 
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    unseen = 0.0
-    if monitor.abstraction is not None:
-        unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
-    warnings = replay_warnings(other_agent, unseen)
     rule = rule or monitor.rule
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, rule=rule
     )
+    unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
+    warnings = replay_warnings(other_agent, unseen)
     if out is not None:
         out = Path(out)
         try:

@@ -74,6 +74,7 @@ def clear_partitions(out: str | Path) -> None:
 
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
     from .replay import replay as run_replay
+    from .replay import unseen_steps
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
@@ -81,9 +82,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen, rule=rule
     )
-    unseen = 0
-    if monitor.abstraction is not None:
-        unseen = int((monitor.abstraction.transform(corpus.q_values) < 0).sum())
+    unseen = unseen_steps(monitor, corpus, risk, lag=lag)
     buffer = io.BytesIO()
     risk.to_parquet(buffer, index=False)
     name = f"{RISK_FOLDER}/{partition_name(index, log)}"

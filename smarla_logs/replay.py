@@ -243,3 +243,16 @@ def replay(
             flags=flags,
         ),  # fmt: skip
     )
+
+
+def unseen_steps(monitor: Monitor, corpus: Corpus, risk: pd.DataFrame, *, lag: bool) -> int:
+    """Steps in abstract states the monitor never saw, from replay's risk table (its states
+    transformed once): each episode's running count at its last step. Lagged, step t counts
+    steps 0..t-1, so only each last step's own state is looked up."""
+    if monitor.abstraction is None:
+        return 0
+    last = corpus.offsets[1:][corpus.lengths > 0] - 1
+    unseen = int(risk["unseen"].to_numpy()[last].sum())
+    if lag:
+        unseen += int((monitor.abstraction.transform(corpus.q_values[last]) < 0).sum())
+    return unseen

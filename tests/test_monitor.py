@@ -296,3 +296,19 @@ def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
         fit().save(first)
         fit().save(second)
         assert first.read_bytes() == second.read_bytes(), name  # padding bytes included
+
+
+@pytest.mark.parametrize("lag", [False, True])
+def test_replay_counts_unseen_steps_from_its_own_states(cartpole_train, cartpole_test, lag) -> None:
+    """The unseen share a replay warns of comes from the risk table's running counts (the
+    states transformed once): the same count as transforming every step again."""
+    from smarla_logs.replay import unseen_steps
+
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, n_trees=5, holdout=0)
+    test = cartpole_test.subset(range(40))
+    states = monitor.abstraction.transform(test.q_values)
+    expected = int((states == UNSEEN).sum())
+    assert 0 < expected < test.n_steps  # some steps seen, some not: the count can be wrong
+    assert (states[test.offsets[1:] - 1] == UNSEEN).any()  # lagged, a last step's own counts
+    risk, _ = replay(monitor, test, lag=lag)
+    assert unseen_steps(monitor, test, risk, lag=lag) == expected
