@@ -3,9 +3,11 @@
 times (BoostedMonitor.fit on the Cart-Pole sample's training logs, d=0.34) and then timing
 `online.step` over the first 50 of the 1,000 replayed episodes (run_all.online_latencies's
 loop) one round at a time, the processes taking turns, so a busy machine's minutes fall on
-every version alike. Per version: the median and p99 of every step of every round, and the
-range of the rounds' medians; a digest of every step's P and alarm shows that the versions
-step the same monitor to the same numbers.
+every version alike. Per version: the median and p99 of every step of every round (wall clock,
+as run_all measures it, and the thread's CPU time, which leaves out the time the process
+waited for a core: on a shared machine the wall p99 is mostly that wait), and the range of the
+rounds' medians; a digest of every step's P and alarm shows that the versions step the same
+monitor to the same numbers.
 
 git archive 5f47b8b | tar -x -C /tmp/base   # a version to compare (any tree of this repository)
 python benchmarks/online_step_ab.py /tmp/base .            # 12 rounds each
@@ -44,9 +46,9 @@ for out in sys.stdin:
     for episode in range(50):
         online.start_episode()
         for q in replayed.q_values[replayed.episode_slice(episode)]:
-            begin = time.perf_counter()
+            cpu, begin = time.thread_time(), time.perf_counter()
             risk = online.step(q)
-            latencies.append(time.perf_counter() - begin)
+            latencies.append((time.perf_counter() - begin, time.thread_time() - cpu))
             seen.update(np.float64(risk.p).tobytes() + bytes([risk.alarm]))
     np.save(out.strip(), np.array(latencies))
     print(seen.hexdigest()[:16], flush=True)
@@ -89,14 +91,19 @@ def main() -> None:
     for worker in workers:
         worker.stdin.close()
         worker.wait()
-    print("| code | steps | median | p99 | rounds' medians | P and alarms digest |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| code | steps | median (wall) | p99 (wall) | median (CPU) | p99 (CPU) "
+        "| rounds' wall medians | P and alarms digest |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for tree in args.trees:
-        every = np.concatenate(rounds[tree])
-        medians = [np.median(latencies) * 1e6 for latencies in rounds[tree]]
+        every = np.concatenate(rounds[tree]) * 1e6
+        wall, cpu = every[:, 0], every[:, 1]
+        medians = [np.median(latencies[:, 0]) * 1e6 for latencies in rounds[tree]]
         print(
             f"| {tree} | {len(every):,} ({len(rounds[tree])} rounds) "
-            f"| {np.median(every) * 1e6:.1f} us | {np.percentile(every, 99) * 1e6:.0f} us "
+            f"| {np.median(wall):.1f} us | {np.percentile(wall, 99):.0f} us "
+            f"| {np.median(cpu):.1f} us | {np.percentile(cpu, 99):.0f} us "
             f"| {min(medians):.1f}-{max(medians):.1f} us | {', '.join(sorted(digests[tree]))} |"
         )
 

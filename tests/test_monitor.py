@@ -312,3 +312,15 @@ def test_replay_counts_unseen_steps_from_its_own_states(cartpole_train, cartpole
     assert (states[test.offsets[1:] - 1] == UNSEEN).any()  # lagged, a last step's own counts
     risk, _ = replay(monitor, test, lag=lag)
     assert unseen_steps(monitor, test, risk, lag=lag) == expected
+
+
+def test_replay_warns_of_the_share_of_unseen_steps(cartpole_train, cartpole_test) -> None:
+    from smarla_logs import api
+
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, n_trees=5, holdout=0)
+    test = cartpole_test.subset(range(40))
+    test.q_values[: test.offsets[30]] += 1e6  # the first 30 episodes' steps in no known state
+    share = float((monitor.abstraction.transform(test.q_values) == UNSEEN).mean())
+    assert 0.5 < share < 1
+    (warning,) = api.replay(monitor, test).warnings
+    assert warning.startswith(f"{share:.0%} of the steps are in abstract states")
