@@ -14,12 +14,14 @@ labels kept), 1,000 episodes a file, written once under SMARLA_CACHE_DIR.
 from __future__ import annotations
 
 import os
+import resource
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -130,16 +132,24 @@ def _check_first_file(path: Path, episodes_of: _SampleEpisodes) -> None:
             raise RuntimeError(f"{path}: episode {k} does not read back as written")
 
 
-def fresh_process(code: str, *args: str) -> float:
-    """Seconds of `python -c code args`, a fresh process with an empty cache, one thread."""
+class Timing(NamedTuple):
+    wall: float  # seconds on the clock
+    cpu: float  # the process's user + system seconds: what a shared machine's waits leave out
+
+
+def fresh_process(code: str, *args: str) -> Timing:
+    """`python -c code args`, a fresh process with an empty cache, one thread."""
     cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
     env = os.environ | {"SMARLA_CACHE_DIR": cache, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-c", code, *args], check=True, env=env,
                    stdout=subprocess.DEVNULL)  # fmt: skip
     elapsed = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     shutil.rmtree(cache)  # a corpus's columns: a gigabyte at 10^5 episodes
-    return elapsed
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return Timing(elapsed, cpu)
 
 
 READ = "import sys; from smarla_logs.corpus import load_corpus; load_corpus(sys.argv[1:])"
@@ -163,13 +173,13 @@ def repeated_steps(episodes: int) -> int:
     return int(whole * lengths.sum() + lengths[:rest].sum())
 
 
-def replay_seconds(monitor: Path, logs: list[Path]) -> float:
+def replay_timing(monitor: Path, logs: list[Path]) -> Timing:
     """`smarla replay MONITOR LOGS --out DIR` end to end, a fresh process, an empty cache."""
     folder = Path(tempfile.mkdtemp(prefix="smarla-bench-replay-"))
     args = ["replay", str(monitor), *map(str, logs), "--out", str(folder / "out")]
-    seconds = fresh_process(REPLAY, *args)
+    timing = fresh_process(REPLAY, *args)
     shutil.rmtree(folder)
-    return seconds
+    return timing
 
 
 def fitted_monitors(folder: Path) -> dict[str, Path]:
@@ -212,8 +222,8 @@ def end_to_end_row(monitor: Path, model: Path, repeat: int = 3) -> tuple[str, st
     logs = [SAMPLES / "test", SAMPLES / "train"]
     replays, floors = [], []
     for _ in range(repeat):
-        floors.append(fresh_process(FLOOR, str(model), *map(str, logs)))
-        replays.append(replay_seconds(monitor, logs))
+        floors.append(fresh_process(FLOOR, str(model), *map(str, logs)).wall)
+        replays.append(replay_timing(monitor, logs).wall)
     replay, floor = min(replays), min(floors)
     return (
         "`smarla replay` of the default monitor, end to end (Cart-Pole sample, 1100 episodes, "
@@ -225,9 +235,10 @@ def end_to_end_row(monitor: Path, model: Path, repeat: int = 3) -> tuple[str, st
 
 
 def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)):
-    """Per size: reading alone and each monitor's replay, in steps per second (best of two
-    below 10^5 episodes, alternated), and each replay's time per step against the smallest
-    size's; each row as soon as its size is measured (10^5 takes long on a busy machine)."""
+    """Per size: reading alone and each monitor's replay, in steps per second of the wall clock
+    and of the process's CPU time (best of two below 10^5 episodes, alternated), and each one's
+    CPU time per step against the smallest size's; each row as soon as its size is measured
+    (10^5 takes long on a busy machine)."""
     per_step = {}
     for size in sizes:
         logs = repeated_corpus(size)
@@ -237,20 +248,26 @@ def cost_rows(monitors: dict[str, Path], sizes=(1000, 10_000)):
         for _ in range(repeat):
             times["reading alone"].append(fresh_process(READ, *map(str, logs)))
             for name, path in monitors.items():
-                times[name].append(replay_seconds(path, logs))
-        read = min(times["reading alone"])
-        for name, seconds in times.items():
-            best = min(seconds)
+                times[name].append(replay_timing(path, logs))
+        read = best(times["reading alone"])
+        for name, timings in times.items():
+            run = best(timings)
             what = "read the logs (load_corpus)" if name == "reading alone" else "smarla replay"
-            per_step.setdefault(name, best / steps)
-            growth = (best / steps) / per_step[name]
+            per_step.setdefault(name, run.cpu / steps)
+            growth = (run.cpu / steps) / per_step[name]
             yield (
                 f"{what}, {name}, {size:,} episodes ({steps:,} steps, {len(logs)} logs)",
-                f"reading alone {read:.1f} s ({steps / read:,.0f} steps/s)",
-                f"{best:.1f} s: {steps / best:,.0f} steps/s",
-                f"{best / read:.2f}x reading; per step {growth:.2f}x the {sizes[0]:,}-episode "
-                "run's (<= 1x: linear or better)",
+                f"reading alone {read.cpu:.1f} s CPU, {read.wall:.1f} s wall",
+                f"{run.cpu:.1f} s CPU: {steps / run.cpu:,.0f} steps/s; "
+                f"{run.wall:.1f} s wall: {steps / run.wall:,.0f} steps/s",
+                f"{run.cpu / read.cpu:.2f}x reading (wall {run.wall / read.wall:.2f}x); CPU per "
+                f"step {growth:.2f}x the {sizes[0]:,}-episode run's (<= 1x: linear or better)",
             )
+
+
+def best(timings: list[Timing]) -> Timing:
+    """The run of least CPU time (on a shared machine the wall clock is mostly others' load)."""
+    return min(timings, key=lambda timing: timing.cpu)
 
 
 def main() -> None:
