@@ -108,6 +108,8 @@ class BoostedTrees:
         return self._walked(np.asarray(rows, dtype=np.float64))
 
     def _walked(self, rows: np.ndarray) -> np.ndarray:
+        if len(rows) <= _CHUNK_ROWS:  # the online step's row: the chunk itself, no copy loop
+            return self._raw_chunk(rows)
         out = np.empty(len(rows))
         for start in range(0, len(rows), _CHUNK_ROWS):
             out[start : start + _CHUNK_ROWS] = self._raw_chunk(rows[start : start + _CHUNK_ROWS])
