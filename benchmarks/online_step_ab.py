@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -91,6 +92,7 @@ def main() -> None:
     for worker in workers:
         worker.stdin.close()
         worker.wait()
+    shutil.rmtree(folder)
     print(
         "| code | steps | median (wall) | p99 (wall) | median (CPU) | p99 (CPU) "
         "| rounds' wall medians | P and alarms digest |"
