@@ -241,8 +241,8 @@ def fit(
         except OSError as exc:
             raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     report = monitor.info.holdout_report
-    if "test_episodes" in report:
-        held_out = corpus.subset(report["test_episodes"])
+    if report is not None and report.test_episodes is not None:
+        held_out = corpus.subset(report.test_episodes)
         curves = monitor.calibration_curves or monitor.risk_curves(held_out)
         warnings += rule_warnings(monitor.rule, curves, held_out, "hold-out episodes")
     return FitResult(monitor, corpus, search, warnings, Path(out) if out is not None else None)

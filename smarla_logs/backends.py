@@ -46,11 +46,12 @@ def notify(value) -> bool:
     return True
 
 
-class InProcess:
-    """No backend: everything in this process, one item after another."""
+class Backend:
+    """What every backend is: `map` and `close`, its `name` and how many `cpus` it spreads
+    over."""
 
-    name = "in-process"
-    cpus = 1
+    name: str
+    cpus: int
 
     def map(
         self,
@@ -61,22 +62,39 @@ class InProcess:
         shared=None,
         on_notice: Callable | None = None,
     ) -> list:
+        """fn(item) (fn(shared, item) with `shared`) for every item, the results in the items'
+        order; on_result sees each as it arrives, on_notice what tasks `notify`."""
+        return self._map(
+            fn, items, shared=shared, on_result=on_result or ignore, on_notice=on_notice
+        )
+
+    def _map(self, fn: Callable, items: Sequence, *, shared, on_result, on_notice) -> list:
+        raise NotImplementedError  # each backend's own way of running the items
+
+    def close(self) -> None:
+        pass
+
+
+class InProcess(Backend):
+    """No backend: everything in this process, one item after another."""
+
+    name = "in-process"
+    cpus = 1
+
+    def _map(self, fn: Callable, items: Sequence, *, shared, on_result, on_notice) -> list:
         global _notice_sink
         results, outer = [], _notice_sink
         _notice_sink = on_notice
         try:
             for item in items:
                 results.append(fn(item) if shared is None else fn(shared, item))
-                (on_result or ignore)(results[-1])
+                on_result(results[-1])
         finally:
             _notice_sink = outer
         return results
 
-    def close(self) -> None:
-        pass
 
-
-class Processes:
+class Processes(Backend):
     """`jobs` local worker processes (spawned: no state forked from the parent)."""
 
     name = "processes"
@@ -84,18 +102,10 @@ class Processes:
     def __init__(self, jobs: int):
         self.cpus = max(1, jobs)
 
-    def map(
-        self,
-        fn: Callable,
-        items: Sequence,
-        *,
-        on_result: Callable | None = None,
-        shared=None,
-        on_notice: Callable | None = None,
-    ) -> list:
+    def _map(self, fn: Callable, items: Sequence, *, shared, on_result, on_notice) -> list:
         if self.cpus == 1 or len(items) <= 1:
-            return InProcess().map(
-                fn, items, on_result=on_result, shared=shared, on_notice=on_notice
+            return InProcess()._map(
+                fn, items, shared=shared, on_result=on_result, on_notice=on_notice
             )
         context = multiprocessing.get_context("spawn")
         results: list[Any] = [None] * len(items)
@@ -121,7 +131,7 @@ class Processes:
                 drain()
                 for future in done:
                     results[futures[future]] = future.result()
-                    (on_result or ignore)(results[futures[future]])
+                    on_result(results[futures[future]])
         except BaseException:  # a failed item or Ctrl-C: the items not started never start
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -130,9 +140,6 @@ class Processes:
         if notices is not None:
             notices.close()
         return results
-
-    def close(self) -> None:
-        pass
 
 
 def usable_cpus() -> int:
@@ -170,7 +177,7 @@ def limit_native_threads(threads: int) -> None:
     threadpool_limits(threads)  # those already loaded (numpy's BLAS)
 
 
-class RayBackend:
+class RayBackend(Backend):
     """Tasks on a Ray cluster: `address` of a running one ("auto": the one `ray start` left
     on this machine), or None for a local instance of `num_cpus` started here and stopped by
     close(). A task whose worker dies is retried (RAY_RETRIES); an exception raised by the
@@ -199,15 +206,8 @@ class RayBackend:
                 raise BackendError(f"cannot reach the Ray cluster at {address}: {exc}") from None
         self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
-    def map(
-        self,
-        fn: Callable,
-        items: Sequence,
-        *,
-        on_result: Callable | None = None,
-        shared=None,
-        on_notice: Callable | None = None,  # not carried: a Ray task's notify says False
-    ) -> list:
+    # on_notice is not carried: a Ray task's notify says False
+    def _map(self, fn: Callable, items: Sequence, *, shared, on_result, on_notice) -> list:
         ray = self._ray
         task = ray.remote(max_retries=RAY_RETRIES, retry_exceptions=False)(fn)
         if shared is None:
@@ -223,7 +223,7 @@ class RayBackend:
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:
                     results[index[ref]] = self._get(ref)
-                    (on_result or ignore)(results[index[ref]])
+                    on_result(results[index[ref]])
         except BaseException:  # Ctrl-C or a failed task: nothing of this map keeps running
             if not self._local:  # on a cluster, disconnecting would leave the tasks running
                 for ref in pending:

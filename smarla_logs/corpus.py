@@ -22,6 +22,18 @@ from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadat
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
+# A corpus's columns: one row per step, or one per episode (`offsets` and `file_index` aside).
+STEP_COLUMNS = ("states", "actions", "q_values", "rewards")
+EPISODE_COLUMNS = (
+    "episode_id",
+    "seed",
+    "unsafe",
+    "termination",
+    "episode_return",
+    "final_state",
+    "reset",
+)
+TEXT_COLUMNS = ("termination", "reset")  # str, whatever string dtype a file's columns hold
 
 
 @dataclass
@@ -94,19 +106,9 @@ class Corpus:
             else np.empty(0, dtype=np.int64)
         )
         return Corpus(
-            states=self.states[steps],
-            actions=self.actions[steps],
-            q_values=self.q_values[steps],
-            rewards=self.rewards[steps],
+            **{name: getattr(self, name)[steps] for name in STEP_COLUMNS},
             offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-            episode_id=self.episode_id[episodes],
-            seed=self.seed[episodes],
-            unsafe=self.unsafe[episodes],
-            termination=self.termination[episodes],
-            episode_return=self.episode_return[episodes],
-            final_state=self.final_state[episodes],
-            reset=self.reset[episodes],
-            file_index=self.file_index[episodes],
+            **{name: getattr(self, name)[episodes] for name in (*EPISODE_COLUMNS, "file_index")},
             files=self.files,
             metadata=self.metadata,
             reports=self.reports,
@@ -294,19 +296,15 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
             seen[eid] = str(path)
     columns_list = [columns for _, columns, _ in parts]
     lengths = np.concatenate([np.diff(c.offsets) for c in columns_list])
+
+    def joined(name: str) -> np.ndarray:
+        arrays = [getattr(c, name) for c in columns_list]
+        return np.concatenate([a.astype(str) for a in arrays] if name in TEXT_COLUMNS else arrays)
+
     return Corpus(
-        states=np.concatenate([c.states for c in columns_list]),
-        actions=np.concatenate([c.actions for c in columns_list]),
-        q_values=np.concatenate([c.q_values for c in columns_list]),
-        rewards=np.concatenate([c.rewards for c in columns_list]),
+        **{name: joined(name) for name in STEP_COLUMNS},
         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-        episode_id=np.concatenate([c.episode_id for c in columns_list]),
-        seed=np.concatenate([c.seed for c in columns_list]),
-        unsafe=np.concatenate([c.unsafe for c in columns_list]),
-        termination=np.concatenate([c.termination.astype(str) for c in columns_list]),
-        episode_return=np.concatenate([c.episode_return for c in columns_list]),
-        final_state=np.concatenate([c.final_state for c in columns_list]),
-        reset=np.concatenate([c.reset.astype(str) for c in columns_list]),
+        **{name: joined(name) for name in EPISODE_COLUMNS},
         file_index=np.concatenate(
             [np.full(len(c.episode_id), i, dtype=np.int32) for i, c in enumerate(columns_list)]
         ),

@@ -116,15 +116,13 @@ def risk_frame(
     curves: RiskCurves,
     corpus: Corpus,
     rule: AlarmRule,
-    threshold: float = 0.5,
     *,
-    alarm_on_unseen: bool = False,
-    applies: Applies = Applies(CRITERIA, True, True),
-    flags: dict[str, np.ndarray] | None = None,
+    applies: Applies,
+    flags: dict[str, np.ndarray],
 ) -> pd.DataFrame:
     """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
     threshold T on each criterion (SMARLA's); columns that do not apply are left out
-    (`flags`: decision_flags' result for applies.criteria, when known)."""
+    (`flags`: decision_flags' result for applies.criteria)."""
     columns = {
         "episode_id": corpus.episode_id[curves.episode_index],
         "t": curves.t,
@@ -137,25 +135,14 @@ def risk_frame(
         columns["unseen"] = curves.unseen
     columns["unsafe"] = corpus.unsafe[curves.episode_index]
     frame = pd.DataFrame(columns)
-    if flags is None:
-        flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     for name, values in flags.items():
         frame[name] = values
     return frame
 
 
-def decision_frame(
-    curves: RiskCurves,
-    corpus: Corpus,
-    rule: AlarmRule,
-    threshold: float = 0.5,
-    *,
-    alarm_on_unseen: bool = False,
-    criteria: tuple[str, ...] = CRITERIA,
-    flags: dict[str, np.ndarray] | None = None,
-) -> pd.DataFrame:
-    """One row per episode: the first alarm step (sticky) of the rule and of each criterion
-    (`flags`: decision_flags' result for `criteria`, when known)."""
+def decision_frame(corpus: Corpus, flags: dict[str, np.ndarray]) -> pd.DataFrame:
+    """One row per episode: the first alarm step (sticky) of each of `flags` (decision_flags'
+    result: the rule and each criterion)."""
     frame = pd.DataFrame(
         {
             "episode_id": corpus.episode_id,
@@ -165,8 +152,6 @@ def decision_frame(
             "file": [corpus.files[i] for i in corpus.file_index],
         }
     )
-    if flags is None:
-        flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=criteria)
     for name, values in flags.items():
         first = first_alarm_steps(corpus, values)
         frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
@@ -224,22 +209,6 @@ def replay(
     # The flags once for both tables.
     flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     return (
-        risk_frame(
-            curves,
-            corpus,
-            rule,
-            threshold,
-            alarm_on_unseen=alarm_on_unseen,
-            applies=applies,
-            flags=flags,
-        ),
-        decision_frame(
-            curves,
-            corpus,
-            rule,
-            threshold,
-            alarm_on_unseen=alarm_on_unseen,
-            criteria=applies.criteria,
-            flags=flags,
-        ),  # fmt: skip
+        risk_frame(curves, corpus, rule, applies=applies, flags=flags),
+        decision_frame(corpus, flags),
     )

@@ -122,15 +122,15 @@ def print_fit(fitted, quiet: bool = False) -> None:
     monitor, corpus = fitted.monitor, fitted.corpus
     info = monitor.info
     report = info.holdout_report
-    table = Table(
-        title=f"{info.case}: hold-out ({report.get('n_test', 0)} episodes) of the "
-        f"{corpus.n_episodes}-episode corpus"
-    )
-    for column in ("class", "precision", "recall", "F1", "support"):
-        table.add_column(column, justify="right")
-    for name in ("safe", "unsafe", "macro avg", "weighted avg"):
-        if name in report:
-            row = report[name]
+    rows = [] if report is None else report.rows  # none: no split, or no whole-episode scores
+    if rows and not quiet:
+        table = Table(
+            title=f"{info.case}: hold-out ({report.n_test or 0} episodes) of the "
+            f"{corpus.n_episodes}-episode corpus"
+        )
+        for column in ("class", "precision", "recall", "F1", "support"):
+            table.add_column(column, justify="right")
+        for name, row in rows:
             table.add_row(
                 name,
                 f"{row['precision']:.3f}",
@@ -138,7 +138,6 @@ def print_fit(fitted, quiet: bool = False) -> None:
                 f"{row['f1-score']:.3f}",
                 str(int(row["support"])),
             )
-    if "macro avg" in report and not quiet:
         console.print(table)
     kind = (
         f"{info.features} features, {info.n_trees} trees"

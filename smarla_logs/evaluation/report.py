@@ -144,7 +144,7 @@ class Evaluation:
         monitor, corpus = self.monitor, self.corpus
         summary = {
             "case": monitor.info.case,
-            "monitor": vars(monitor.info)
+            "monitor": monitor.info.to_record()
             | {
                 "n_states": monitor.n_states,
                 "model_name": model_name(monitor),

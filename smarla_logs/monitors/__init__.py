@@ -1,9 +1,9 @@
 """What a monitor is and how it is fitted: the public surface of smarla_logs.monitors.
 
 Other packages import these names from here, never the submodules:
-- the interface: Monitor (base of every model), MonitorInfo (its file record), RiskCurves,
-  CRITERIA, load_monitor, check_corpus_fits; describe, describe_file (what a monitor is, as
-  a record), is_monitor_file;
+- the interface: Monitor (base of every model), MonitorInfo (its file record; HoldoutReport,
+  its hold-out record), RiskCurves, CRITERIA, load_monitor, check_corpus_fits; describe,
+  describe_file (what a monitor is, as a record), is_monitor_file;
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
 - their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
@@ -30,6 +30,7 @@ _HOME = {
     "load_monitor": "base",
     "check_corpus_fits": "base",
     "fit_at_level": "base",
+    "HoldoutReport": "holdout",
     "describe": "description",
     "describe_file": "description",
     "is_monitor_file": "description",

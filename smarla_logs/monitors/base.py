@@ -26,8 +26,9 @@ from .abstraction import QIrrelevanceAbstraction, count_states
 from .calibration import AlarmRule, calibrate, episodes_needed, percent
 from .digests import file_records
 from .forest import LayoutError
+from .holdout import HoldoutReport
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
-from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, with_settings
+from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, calibrating, with_settings
 
 Z = 1.96
 CRITERIA = SMARLA_CRITERIA  # the statistics a decision timeline shows
@@ -52,7 +53,9 @@ class MonitorInfo:
     corpus_fingerprint: str
     train_episodes: int
     train_unsafe: int
-    holdout_report: dict = field(default_factory=dict)
+    # How the fit split its episodes and scored the held-out ones (holdout.py); None: a fit on
+    # every episode ({} in the file).
+    holdout_report: HoldoutReport | None = None
     train_on: str = DEFAULT_TRAIN_ON  # or "prefixes": the forest's training rows
     # The rule that decides an alarm (calibration.py); monitor files written before the rule
     # existed load with the paper's fixed one.
@@ -70,6 +73,19 @@ class MonitorInfo:
     # The training logs' files and sha256 ([] in files written before), so that `smarla
     # calibrate` can refuse the logs the model was fitted on.
     train_files: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.holdout_report, HoldoutReport | None):  # a file's record
+            object.__setattr__(
+                self, "holdout_report", HoldoutReport.from_record(self.holdout_report)
+            )
+
+    def to_record(self) -> dict:
+        """As a monitor file's header holds it."""
+        record = asdict(self)
+        report = self.holdout_report
+        record["holdout_report"] = {} if report is None else report.to_record()
+        return record
 
     @classmethod
     def of(cls, corpus: Corpus, **learned) -> MonitorInfo:
@@ -242,7 +258,7 @@ class Monitor(ABC):
     # -- files ------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         n_features, extra, arrays = self._contents()
-        header = {"format": MONITOR_FORMAT, "info": asdict(self.info), "n_features": n_features}
+        header = {"format": MONITOR_FORMAT, "info": self.info.to_record(), "n_features": n_features}
         # The settings whole (holdout, refit, choose... that info does not hold): a loaded
         # monitor's params are the ones it was fitted with, not rebuilt from info.
         header["params"] = asdict(self.params)
@@ -275,17 +291,27 @@ class Monitor(ABC):
         self, held_out: Corpus, statistic: str, rate: float, confidence: float | None = None
     ) -> None:
         """Calibrates its rule on `held_out` (episodes its model never saw)."""
-        curves = self.risk_curves(held_out)
-        self.calibration_curves = curves
+        rule, self.calibration_curves = self.rule_calibrated_on(
+            held_out, statistic, rate=rate, confidence=confidence
+        )
+        self.info = replace(self.info, alarm_rule=rule.to_dict())
+
+    def rule_calibrated_on(
+        self, corpus: Corpus, statistic: str, *, rate: float, confidence: float | None
+    ) -> tuple[AlarmRule, RiskCurves]:
+        """(the split-conformal rule on `statistic` at false-alarm rate `rate` that the safe
+        episodes of `corpus` set, the risk curves it read): the one way a fit and `smarla
+        calibrate` calibrate a rule, on episodes the model never saw."""
+        curves = self.risk_curves(corpus)
         rule = calibrate(
             curves.value(statistic),
-            held_out.offsets,
-            held_out.unsafe,
+            corpus.offsets,
+            corpus.unsafe,
             rate,
             statistic=statistic,
             confidence=confidence,
         )
-        self.info = replace(self.info, alarm_rule=rule.to_dict())
+        return rule, curves
 
 
 def register(*models: str):
@@ -437,6 +463,17 @@ def check_calibration_size(corpus: Corpus, params: Params) -> None:
             f"{total_safe} safe): record about {in_all} safe episodes, or lower --confidence "
             "or raise --false-alarm-rate"
         )
+
+
+def check_fittable(corpus: Corpus, params: Params, *, d: float | None = None) -> bool:
+    """Refuses, before any fitting, a fit with `params` these logs cannot make: both labels
+    (two of each to calibrate), enough calibration episodes for a confidence, and at level `d`
+    (where one is given) two abstract states at least. Returns whether they can be split."""
+    can_split = check_trainable(corpus, calibrating(params))
+    check_calibration_size(corpus, params)
+    if d is not None:
+        check_level(corpus, d)
+    return can_split
 
 
 def check_level(corpus: Corpus, d: float) -> None:

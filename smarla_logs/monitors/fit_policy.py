@@ -15,8 +15,7 @@ from ..corpus import Corpus
 from .base import (
     Monitor,
     Progress,
-    check_calibration_size,
-    check_trainable,
+    check_fittable,
     fit_at_level,
     model_class,
 )
@@ -41,8 +40,7 @@ def fit(
     the one returned."""
     params = params if params is not None else HybridParams()
     check_calibrated(params)
-    check_trainable(corpus, calibrating=True)
-    check_calibration_size(corpus, params)  # before any fit: a confidence may need more
+    check_fittable(corpus, params)  # before any fit: a confidence may need more episodes
     if params.d is not None:
         return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}

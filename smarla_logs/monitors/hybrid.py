@@ -50,10 +50,8 @@ from .base import (
     MonitorInfo,
     Progress,
     RiskCurves,
-    check_calibration_size,
     check_corpus_fits,
-    check_level,
-    check_trainable,
+    check_fittable,
     fit_abstraction,
     register,
     running_sum_within,
@@ -67,6 +65,7 @@ from .calibration import (
     episode_maxima,
     share_left,
 )
+from .holdout import HoldoutReport
 from .settings import PREFIXES_PER_EPISODE, HybridParams
 from .settings import calibrating as is_calibrating
 from .step_features import (
@@ -165,15 +164,11 @@ class BoostedMonitor(Monitor):
         the caller's level search to start from."""
         feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
         calibrating = is_calibrating(params)
-        check_trainable(corpus, calibrating)
-        check_calibration_size(corpus, params)
-        if feature_set == HYBRID:
-            if d is None and not params.chooses:
+        check_fittable(corpus, params, d=d if feature_set == HYBRID else None)
+        if feature_set == HYBRID and d is None:
+            if not params.chooses:
                 raise SettingsError("the hybrid monitor needs an abstraction level d")
-            if d is not None:
-                check_level(corpus, d)
-            else:  # judged at the middle level of the whole corpus, calibrated or not
-                d = provisional_level(corpus)
+            d = provisional_level(corpus)  # judged at the whole corpus's middle level
         if not calibrating:
             design = Design(feature_set, STATISTIC)
             return cls._fit_model(corpus, d, design, params.seed)[0]._fitted_with(params)
@@ -185,11 +180,11 @@ class BoostedMonitor(Monitor):
         model._calibrated(corpus.subset(calibration), statistic, rate, params.confidence)
         model.info = replace(
             model.info,
-            holdout_report={
-                "n_train": len(fit_part),
-                "n_test": len(calibration),
-                "test_episodes": [int(i) for i in calibration],
-            },
+            holdout_report=HoldoutReport(
+                n_train=len(fit_part),
+                n_test=len(calibration),
+                test_episodes=[int(i) for i in calibration],
+            ),
         )
         return model
 

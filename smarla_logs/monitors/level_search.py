@@ -25,6 +25,7 @@ from ..callbacks import ignore
 from ..corpus import Corpus
 from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step
+from .holdout import holdout_f1
 from .settings import SmarlaParams
 from .smarla import SafetyMonitor
 
@@ -58,7 +59,7 @@ class LevelSearch:
 
 def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:
     monitor = SafetyMonitor.fit(train, params, refit=False, false_alarm_rate=None)
-    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
+    f1 = holdout_f1(monitor.info.holdout_report, missing=0.0)
     return LevelTrial(float(params.d), monitor.abstraction.n_states, float(f1), stage)
 
 
@@ -105,7 +106,7 @@ def search_levels(
         probe = SafetyMonitor.fit(
             train, params, d=in_range[0].d, refit=False, false_alarm_rate=None
         )
-        operation = train.subset(probe.info.holdout_report["test_episodes"])
+        operation = train.subset(probe.info.holdout_report.test_episodes)
         label = "hold-out episodes"
     for trial in in_range:
         monitor = SafetyMonitor.fit(train, params, d=trial.d, holdout=0)

@@ -23,7 +23,6 @@ from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
     AlarmRule,
-    calibrate,
     check_confidence,
     episodes_needed,
     percent,
@@ -113,15 +112,8 @@ def recalibrate(
             f"{corpus.files[0]}: {n_safe} safe episodes; a {rate:.1%} false-alarm "
             f"budget{which} needs at least {needed} to calibrate on"
         )
-    curves = monitor.risk_curves(corpus)
-    statistic = previous.statistic
-    rule = calibrate(
-        curves.value(statistic),
-        corpus.offsets,
-        corpus.unsafe,
-        rate,
-        statistic=statistic,
-        confidence=confidence,
+    rule, curves = monitor.rule_calibrated_on(
+        corpus, previous.statistic, rate=rate, confidence=confidence
     )
     meta = corpus.metadata[0]
     record = {

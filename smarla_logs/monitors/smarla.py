@@ -24,10 +24,8 @@ from .base import (
     Progress,
     RiskCurves,
     Z,
-    check_calibration_size,
     check_corpus_fits,
-    check_level,
-    check_trainable,
+    check_fittable,
     fit_abstraction,
     register,
     running_sum_within,
@@ -35,6 +33,7 @@ from .base import (
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
+from .holdout import HoldoutReport
 from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SMARLA_CRITERIA, SmarlaParams
 from .settings import calibrating as is_calibrating
@@ -86,24 +85,25 @@ class SafetyMonitor(Monitor):
             raise SettingsError("the smarla monitor needs an abstraction level d")
         (on_progress or ignore)("design", 0, 1, "fitting the forest")
         calibrating = is_calibrating(params)
-        can_split = check_trainable(corpus, calibrating)
-        check_calibration_size(corpus, params)
-        check_level(corpus, params.d)
+        can_split = check_fittable(corpus, params, d=params.d)
         if not (params.holdout > 0 and can_split):
             return cls._fit_on(corpus, params)
         train, test = corpus.split(params.holdout, params.seed)
         model = cls._fit_on(corpus.subset(train), params)
         held_out = corpus.subset(test)
         predicted = model.episode_probability(held_out) >= 0.5
-        report = classification_report(
-            corpus.unsafe[test],
-            predicted,
-            output_dict=True,
-            zero_division=0,
-            target_names=["safe", "unsafe"],
+        report = HoldoutReport(
+            n_train=len(train),
+            n_test=len(test),
+            test_episodes=[int(i) for i in test],
+            classification=classification_report(
+                corpus.unsafe[test],
+                predicted,
+                output_dict=True,
+                zero_division=0,
+                target_names=["safe", "unsafe"],
+            ),
         )
-        report["n_train"], report["n_test"] = len(train), len(test)
-        report["test_episodes"] = [int(i) for i in test]
         if calibrating or params.refit is False:
             model.info = replace(model.info, holdout_report=report)
             if calibrating:

@@ -28,6 +28,7 @@ from ..corpus import Corpus
 from ..errors import SettingsError
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .base import Monitor, Progress, fit_at_level
+from .holdout import holdout_f1
 from .settings import HybridParams, Params, SmarlaParams
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
@@ -70,7 +71,7 @@ class WarningLevelSearch:
 def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
     """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
     rule = monitor.rule
-    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", float("nan"))
+    f1 = holdout_f1(monitor.info.holdout_report, missing=float("nan"))
     return WarningTrial(
         float(d),
         monitor.n_states,

@@ -11,12 +11,11 @@ from pathlib import Path
 from ..errors import SmarlaError
 from .viewer import (
     INSTALL_HINT,
-    client,
     exited,
     first_line,
     free_port,
-    load,
     panic_reason,
+    show_step,
     start_viewer,
     stop,
 )
@@ -33,11 +32,7 @@ def viewer_screenshot(
     with tempfile.TemporaryFile() as stderr_file:
         process = start_viewer(port, stderr_file, headless=True)
         try:
-            if process.poll() is not None:
-                raise RuntimeError("it exited")
-            viewer = client(port)
-            load(viewer, rrd)
-            viewer.set_time(timeline, sequence=step, play_state="paused")
+            viewer = show_step(process, port, rrd, timeline, step)
             time.sleep(settle_seconds)  # let the viewer paint the step
             for attempt in range(ATTEMPTS):
                 try:

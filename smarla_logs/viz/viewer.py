@@ -110,6 +110,17 @@ def load(viewer, rrd: Path, wait_seconds: float = 60.0) -> None:
     raise RuntimeError(f"{rrd} did not load in {wait_seconds:.0f} s")
 
 
+def show_step(process: subprocess.Popen, port: int, rrd: Path, timeline: str, step: int):
+    """The client of the viewer `process` started on `port`, with `rrd` loaded and its time
+    cursor paused at `step`; raises whatever stops it (RuntimeError: the viewer exited)."""
+    if process.poll() is not None:
+        raise RuntimeError("it exited")
+    viewer = client(port)
+    load(viewer, rrd)
+    viewer.set_time(timeline, sequence=step, play_state="paused")
+    return viewer
+
+
 def open_at(
     rrd: Path, timeline: str, step: int, *, headless: bool = False, stderr_file=None
 ) -> tuple[subprocess.Popen, int]:
@@ -125,11 +136,7 @@ def open_at(
     stderr_file = stderr_file if stderr_file is not None else _temporary()
     process = start_viewer(port, stderr_file, headless=headless, detach=True)
     try:
-        if process.poll() is not None:
-            raise RuntimeError("it exited")
-        viewer = client(port)
-        load(viewer, rrd)
-        viewer.set_time(timeline, sequence=step, play_state="paused")
+        show_step(process, port, rrd, timeline, step)
     except Exception as exc:
         stop(process)
         reason = panic_reason(stderr_file) or first_line(exc)
