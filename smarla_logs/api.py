@@ -414,7 +414,8 @@ def evaluate(
     at the monitor's budget and level too, its section in index.md and summary.json (seeds as
     compare's). monitor_file: the monitor's path for the commands index.html gives (default:
     `monitor` when it is a path)."""
-    from .evaluation.report import write_report
+    from .evaluation.report import evaluate as evaluated
+    from .evaluation.report import write_evaluation
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor
@@ -425,7 +426,8 @@ def evaluate(
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     out = Path(out)
-    summary = write_report(monitor, corpus, out, threshold, lag=lag, monitor_file=monitor_file)
+    evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag)
+    summary = write_evaluation(evaluation, out, monitor_file=monitor_file)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
     comparison = compare(
@@ -622,7 +624,8 @@ def analyse(
     """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
     visualise. A case that fails is reported in `failed` and the others go on. Writes
     out/summary.csv, out/index.md and out/index.html (linking each case's report page)."""
-    from .evaluation.report import write_report
+    from .evaluation.report import evaluate as evaluated
+    from .evaluation.report import write_evaluation
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
@@ -658,11 +661,9 @@ def analyse(
                 fitted.monitor, test, case_out / "replay",
                 threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
             )  # fmt: skip
-            report = write_report(
-                fitted.monitor,
-                test,
+            report = write_evaluation(
+                evaluated(fitted.monitor, test, threshold=threshold),
                 case_out / "report",
-                threshold,
                 monitor_file=case_out / "monitor.npz",
                 assets=out,
             )

@@ -23,7 +23,7 @@ from . import __version__
 from .atomic import atomic_write, atomic_write_text
 from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
-from .evaluation.report import write_report
+from .evaluation.report import evaluate, write_evaluation
 from .monitors import (
     LevelSearch,
     LevelTrial,
@@ -190,7 +190,9 @@ def reproduce_case(
             [report_dir / "summary.json"],
             work=lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
                 _summary_digest(
-                    write_report(SafetyMonitor.load(path), test, report_dir, lag=lag, search=search)
+                    write_evaluation(
+                        evaluate(SafetyMonitor.load(path), test, lag=lag, search=search), report_dir
+                    )
                 )
             ),
         )
@@ -241,7 +243,7 @@ def reproduce_calibrated(
         {"monitor": _file_digest(monitor_path), **data, "digest": DIGEST_VERSION},
         [report_dir / "summary.json"],
         work=lambda: _summary_digest(
-            write_report(SafetyMonitor.load(monitor_path), test, report_dir)
+            write_evaluation(evaluate(SafetyMonitor.load(monitor_path), test), report_dir)
         ),
     )
     comparison_dir = root / "comparison"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.logformat import LogWriter, RecordingMetadata, schema
 
 
 def metadata(
@@ -75,6 +75,25 @@ def write_messages(
         writer._mcap.flush()
     writer.close()
     return path
+
+
+def start_message(episode_id: int, seed: int) -> tuple[str, object]:
+    """An episode-start (topic, message) pair for write_messages."""
+    return schema.TOPIC_EPISODE_START, schema.EpisodeStart(episode_id=episode_id, seed=seed)
+
+
+def step_message(episode_id: int, t: int, *, n_q: int = 2, action: int = 0, state=(0, 1, 2)):
+    """A step (topic, message) pair for write_messages: `n_q` Q-values of 1, reward 1."""
+    step = schema.Step(episode_id=episode_id, t=t, state=state, action=action, reward=1.0)
+    step.q_values.extend([1.0] * n_q)
+    return schema.TOPIC_STEP, step
+
+
+def end_message(episode_id: int, length: int, **fields) -> tuple[str, object]:
+    """An episode-end (topic, message) pair for write_messages, its final state 3 zeros;
+    `fields`: the others (seed, unsafe, termination)."""
+    end = schema.EpisodeEnd(episode_id=episode_id, length=length, final_state=[0.0] * 3, **fields)
+    return schema.TOPIC_EPISODE_END, end
 
 
 def record_spans(data: bytes) -> list[tuple[int, int, int]]:

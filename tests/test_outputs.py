@@ -9,7 +9,7 @@ import pandas as pd
 from synthetic import write_log
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.evaluation.report import write_report
+from smarla_logs.evaluation.report import evaluate, write_evaluation
 from smarla_logs.monitors.level_search import LevelSearch, LevelTrial
 from smarla_logs.monitors.smarla import SafetyMonitor
 from smarla_logs.replay import replay
@@ -45,7 +45,7 @@ def test_outputs_have_the_documented_columns(tmp_path) -> None:
     monitor = SafetyMonitor.fit(corpus, d=5.0, n_trees=5)
     risk, decisions = replay(monitor, corpus)
     search = LevelSearch(5.0, [LevelTrial(5.0, 10, 0.9, "coarse", 3, 0.9)], [5.0], "test")
-    write_report(monitor, corpus, tmp_path / "report", search=search)
+    write_evaluation(evaluate(monitor, corpus, search=search), tmp_path / "report")
     produced = {
         "risk.parquet": list(risk.columns),
         "risk.csv": list(risk.columns),
@@ -74,7 +74,7 @@ def test_a_hybrids_outputs_leave_out_what_does_not_apply(tmp_path) -> None:
     monitor = BoostedMonitor.fit(corpus, feature_set="step")
     assert monitor.abstraction is None
     risk, decisions = replay(monitor, corpus)
-    write_report(monitor, corpus, tmp_path / "report")
+    write_evaluation(evaluate(monitor, corpus), tmp_path / "report")
     doc = documented(smarla=False, states=False)
     assert list(risk.columns) == doc["risk.parquet"]
     assert list(decisions.columns) == doc["decisions.csv"]

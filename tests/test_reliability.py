@@ -22,19 +22,18 @@ import pytest
 from fault_doc import document_row
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from synthetic import record_spans, write_log, write_messages
+from synthetic import (
+    end_message,
+    record_spans,
+    start_message,
+    step_message,
+    write_log,
+    write_messages,
+)
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import CorpusError, LogFormatError, MonitorError, RecordingError
 from smarla_logs.logformat import read_log
-from smarla_logs.logformat.schema import (
-    TOPIC_EPISODE_END,
-    TOPIC_EPISODE_START,
-    TOPIC_STEP,
-    EpisodeEnd,
-    EpisodeStart,
-    Step,
-)
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "reliability.md"
@@ -515,36 +514,15 @@ def test_replay_of_logs_the_monitor_knows_nothing_of(monitor_file, tmp_path) -> 
 
 
 def test_malformed_episodes_are_dropped_with_a_reason(tmp_path) -> None:
-    def step(eid, t, n_q=2, action=0):
-        return (
-            TOPIC_STEP,
-            Step(
-                episode_id=eid,
-                t=t,
-                state=[0.0, 1.0, 2.0],
-                action=action,
-                q_values=[1.0] * n_q,
-                reward=1.0,
-            ),
-        )
+    step = step_message
 
     def end(eid, length, unsafe=False):
-        return (
-            TOPIC_EPISODE_END,
-            EpisodeEnd(
-                episode_id=eid,
-                length=length,
-                unsafe=unsafe,
-                termination="time_limit",
-                seed=eid,
-                final_state=[0.0, 0.0, 0.0],
-            ),
-        )
+        return end_message(eid, length, seed=eid, unsafe=unsafe, termination="time_limit")
 
     good = [step(1, 0), step(1, 1), end(1, 2)]
     cases = {
         "an episode without its end record": (
-            [*good, (TOPIC_EPISODE_START, EpisodeStart(episode_id=2, seed=2)), step(2, 0)],
+            [*good, start_message(2, seed=2), step(2, 0)],
             "no end record",
         ),
         "an end record without steps": ([*good, end(3, 4)], "file holds 0"),
@@ -577,13 +555,9 @@ def test_episode_id_above_int64(tmp_path) -> None:
     huge = 2**64 - 5  # a valid uint64 in the schema; no smarla recorder writes one
     messages = []
     for eid in (1, huge):
-        messages.append((TOPIC_EPISODE_START, EpisodeStart(episode_id=eid, seed=3)))
-        messages += [
-            (TOPIC_STEP, Step(episode_id=eid, t=t, state=[0.0] * 3, q_values=[1.0, 2.0]))
-            for t in range(2)
-        ]
-        end = EpisodeEnd(episode_id=eid, length=2, termination="x", seed=3, final_state=[0.0] * 3)
-        messages.append((TOPIC_EPISODE_END, end))
+        messages.append(start_message(eid, seed=3))
+        messages += [step_message(eid, t, state=[0.0] * 3) for t in range(2)]
+        messages.append(end_message(eid, 2, seed=3, termination="x"))
     _, columns, report = read_log(write_messages(tmp_path / "ids.mcap", messages))
     assert columns.episode_id.tolist() == [1]
     assert [lost.episode_id for lost in report.lost] == [huge]

@@ -242,25 +242,6 @@ def evaluate(
     )
 
 
-def write_report(
-    monitor: Monitor,
-    corpus: Corpus,
-    out: Path,
-    threshold: float | None = None,
-    *,
-    lag: bool = False,
-    search: LevelSearch | None = None,
-    title: str | None = None,
-    monitor_file: str | Path | None = None,
-    assets: Path | None = None,
-) -> dict:
-    """Everything `smarla evaluate` promises, into `out`; returns the summary dict.
-    monitor_file: the monitor's path, for the commands the HTML page gives; assets: the run
-    folder whose assets/ holds the page's plotting library (default: out)."""
-    evaluation = evaluate(monitor, corpus, threshold=threshold, lag=lag, search=search, title=title)
-    return write_evaluation(evaluation, out, monitor_file=monitor_file, assets=assets)
-
-
 def write_evaluation(
     evaluation: Evaluation,
     out: Path,
@@ -268,8 +249,10 @@ def write_evaluation(
     monitor_file: str | Path | None = None,
     assets: Path | None = None,
 ) -> dict:
-    """The tables, plots, summary.json, index.md and index.html of an evaluation; returns the
-    summary."""
+    """Everything `smarla evaluate` promises, into `out`: the tables, plots, summary.json,
+    index.md and index.html of an evaluation; returns the summary. monitor_file: the monitor's
+    path, for the commands the HTML page gives; assets: the run folder whose assets/ holds the
+    page's plotting library (default: out)."""
     from .html_report import write_html_report
 
     e = evaluation

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator, Sequence
 
 from . import paper
 
@@ -13,6 +14,30 @@ def _num(value, digits: int = 2) -> str:
     if isinstance(value, float):
         return f"{value:.{digits}f}"
     return str(value)
+
+
+def _row(cells: Iterable[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _head_rows(columns: Sequence[str]) -> list[str]:
+    """A Markdown table's first two rows: its column names and the separator."""
+    return [_row(columns), "|" + "---|" * len(columns)]
+
+
+def _table_head(title: str, columns: str, *, intro: str = "") -> list[str]:
+    """A section's lines up to its table's first row: the title, the intro paragraph (if
+    any), the table's head (`columns`: their names, "a | b | c")."""
+    head = _head_rows(columns.split(" | "))
+    return ["", f"## {title}", "", *([intro, ""] if intro else []), *head]
+
+
+def _variants(results: dict) -> Iterator[tuple[str, str, dict, str]]:
+    """(case, variant, its summary, its key in the paper's tables) of every variant."""
+    for case, result in results.items():
+        for variant, summary in result["variants"].items():
+            key = f"{case}-frequency" if summary["features"] == "frequency" else case
+            yield case, variant, summary, key
 
 
 def _paper_setup(summary: dict) -> bool:
@@ -34,15 +59,12 @@ def render(
         f"{total_seconds / 60:.1f} min; cached stages are reused); the paper's "
         "experiments took about four weeks. Every number below is in the run folder's "
         "reports (`CASE/report-*/summary.json`).",
-        "",
     ]
-    lines += [
-        "## Agents and corpora",
-        "",
-        "| case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
-        "paper's budget |",
-        "|---|---|---|---|---|---|",
-    ]
+    lines += _table_head(
+        "Agents and corpora",
+        "case | agent | unsafe rate (train / test) | our corpora | paper's corpora | "
+        "paper's budget",
+    )
     for case, result in results.items():
         logs = result["logs"]
         agent = result["agent"]
@@ -60,62 +82,50 @@ def render(
             f"{logs['test']['mean_length']:.1f} | {paper.CORPORA.get(case, '-')} | "
             f"{paper.BUDGETS.get(case, '-')} |"
         )
-    lines += [
-        "",
-        "## Decision table (Table 1), threshold 0.5",
-        "",
-        "Decision step min / avg / max over true positives, remaining % = (n-j-1)/n "
+    lines += _table_head(
+        "Decision table (Table 1), threshold 0.5",
+        "case | variant | criterion | d (states) | decision min / avg / max | remaining % | "
+        "FP | TP/unsafe",
+        intro="Decision step min / avg / max over true positives, remaining % = (n-j-1)/n "
         "averaged, FP = false alarms. Ours first, the paper's in brackets.",
-        "",
-        "| case | variant | criterion | d (states) | decision min / avg / max | "
-        "remaining % | FP | TP/unsafe |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for case, result in results.items():
-        for variant, summary in result["variants"].items():
-            key = f"{case}-frequency" if summary["features"] == "frequency" else case
-            for row in summary["decision_table"]:
-                if row["threshold"] != 0.5:
-                    continue
-                criterion = row["criterion"]
-                ref = paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary) else None
-                ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
-                ref_pct = f" ({ref[3]})" if ref else ""
-                ref_fp = f" ({ref[4]})" if ref else ""
-                ref_tp = (
-                    f" ({paper.TP_OF_UNSAFE.get(case)})"
-                    if ref and criterion == "upper" and case in paper.TP_OF_UNSAFE
-                    else ""
-                )
-                lines.append(
-                    f"| {case} | {variant} | {criterion} | {summary['d']:.4g} "
-                    f"({summary['n_states']}) | {_num(row['decision_min'], 0)} / "
-                    f"{_num(row['decision_avg'])} / {_num(row['decision_max'], 0)}{ref_steps} | "
-                    f"{_num(row['remaining_pct_avg'])}{ref_pct} | {row['FP']}{ref_fp} | "
-                    f"{row['TP']}/{row['unsafe']}{ref_tp} |"
-                )
-    lines += [
-        "",
-        "## Per-step macro F1 (upper bound), carry-forward",
-        "",
-        "| case | variant | ours: F1 >= 0.95 from t | >= 0.99 from t | plateau t | peak F1 "
-        "| paper |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for case, result in results.items():
-        for variant, summary in result["variants"].items():
-            key = f"{case}-frequency" if summary["features"] == "frequency" else case
-            upper = next(m for m in summary["f1_milestones"] if m["criterion"] == "upper")
-            lines.append(
-                f"| {case} | {variant} | {_num(upper['t_f1_above_0.95'])} | "
-                f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
-                f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
-                f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |"
+    )
+    for case, variant, summary, key in _variants(results):
+        for row in summary["decision_table"]:
+            if row["threshold"] != 0.5:
+                continue
+            criterion = row["criterion"]
+            ref = paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary) else None
+            ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
+            ref_pct = f" ({ref[3]})" if ref else ""
+            ref_fp = f" ({ref[4]})" if ref else ""
+            ref_tp = (
+                f" ({paper.TP_OF_UNSAFE.get(case)})"
+                if ref and criterion == "upper" and case in paper.TP_OF_UNSAFE
+                else ""
             )
+            lines.append(
+                f"| {case} | {variant} | {criterion} | {summary['d']:.4g} "
+                f"({summary['n_states']}) | {_num(row['decision_min'], 0)} / "
+                f"{_num(row['decision_avg'])} / {_num(row['decision_max'], 0)}{ref_steps} | "
+                f"{_num(row['remaining_pct_avg'])}{ref_pct} | {row['FP']}{ref_fp} | "
+                f"{row['TP']}/{row['unsafe']}{ref_tp} |"
+            )
+    lines += _table_head(
+        "Per-step macro F1 (upper bound), carry-forward",
+        "case | variant | ours: F1 >= 0.95 from t | >= 0.99 from t | plateau t | peak F1 | paper",
+    )
+    for case, variant, summary, key in _variants(results):
+        upper = next(m for m in summary["f1_milestones"] if m["criterion"] == "upper")
+        lines.append(
+            f"| {case} | {variant} | {_num(upper['t_f1_above_0.95'])} | "
+            f"{_num(upper['t_f1_above_0.99'])} | {upper['plateau_t']} | "
+            f"{upper['peak_f1']:.3f} at t={upper['peak_t']} | "
+            f"{paper.F1_MILESTONES.get(key, '-') if _paper_setup(summary) else '-'} |"
+        )
     lines += _calibrated_section(results)
     if discussion:
         lines += ["", discussion.strip()]
-    lines += ["", "## Wall time per stage", "", "| case | stage | seconds |", "|---|---|---|"]
+    lines += _table_head("Wall time per stage", "case | stage | seconds")
     for timing in timings:
         if timing.get("cached"):
             cell = f"{timing['first_run_seconds']:.1f} (when it ran; reused from cache here)"
@@ -132,20 +142,16 @@ def _calibrated_section(results: dict) -> list[str]:
     cases = {case: r["calibrated"] for case, r in results.items() if "calibrated" in r}
     if not cases:
         return []
-    lines = [
-        "",
-        "## SMARLA: the paper's rule and the calibrated rule",
-        "",
-        "Paper: level by RQ4, forest refitted on all training episodes, alarm when the upper "
+    lines = _table_head(
+        "SMARLA: the paper's rule and the calibrated rule",
+        "case | rule | d (states) | threshold | caught | false alarms | decision step avg | "
+        "remaining %",
+        intro="Paper: level by RQ4, forest refitted on all training episodes, alarm when the upper "
         "bound >= 0.5. Calibrated: level by early warning at the budget, forest fitted on 70% "
         "of the training episodes, alarm when the upper bound exceeds the split-conformal "
         "threshold set on the other 30% (5% false-alarm budget). Both on the same test logs; "
         "decision step and remaining % over caught unsafe episodes.",
-        "",
-        "| case | rule | d (states) | threshold | caught | false alarms | decision step avg "
-        "| remaining % |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    )
     for case, calibrated in cases.items():
         paper_summary = results[case]["variants"].get("default", {})
         for name, summary in (("paper", paper_summary), ("calibrated", calibrated["summary"])):
@@ -185,10 +191,9 @@ def _calibrated_section(results: dict) -> list[str]:
         "detail",
     )
     for case, calibrated in cases.items():
-        lines += [f"**{case}**", "", "| " + " | ".join(columns) + " |"]
-        lines.append("|" + "---|" * len(columns))
+        lines += [f"**{case}**", "", *_head_rows(columns)]
         for row in calibrated["comparison"]:
-            lines.append("| " + " | ".join(str(row[c]) for c in columns) + " |")
+            lines.append(_row(str(row[c]) for c in columns))
         signals = calibrated.get("signals") or []
         if signals:
             lines += [

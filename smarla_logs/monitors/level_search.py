@@ -17,7 +17,7 @@ This is the paper's procedure, which `smarla reproduce` and `select-level --meth
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from .curves import per_step_curves, plateau_step
 from .holdout import holdout_f1
 from .settings import SmarlaParams
 from .smarla import SafetyMonitor
+from .warning_level_search import search_record
 
 
 @dataclass
@@ -48,13 +49,8 @@ class LevelSearch:
     operation_set: str = ""
 
     def to_dict(self) -> dict:
-        return {
-            "method": "paper",
-            "chosen_d": self.chosen_d,
-            "best_range": self.best_range,
-            "operation_set": self.operation_set,
-            "trials": [asdict(t) for t in self.trials],
-        }
+        best_range, operation_set = self.best_range, self.operation_set
+        return search_record("paper", self, best_range=best_range, operation_set=operation_set)
 
 
 def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:

@@ -59,13 +59,15 @@ class WarningLevelSearch:
         return next(t for t in self.trials if t.d == self.chosen_d)
 
     def to_dict(self) -> dict:
-        return {
-            "method": "calibrated",
-            "chosen_d": self.chosen_d,
-            "false_alarm_rate": self.false_alarm_rate,
-            "at_edge": self.at_edge,
-            "trials": [asdict(t) for t in self.trials],
-        }
+        rate, at_edge = self.false_alarm_rate, self.at_edge
+        return search_record("calibrated", self, false_alarm_rate=rate, at_edge=at_edge)
+
+
+def search_record(method: str, search, **fields) -> dict:
+    """A level search (either method's) as its JSON outputs give it: the method, the chosen
+    level, the method's own `fields`, then every trial."""
+    trials = [asdict(t) for t in search.trials]
+    return {"method": method, "chosen_d": search.chosen_d, **fields, "trials": trials}
 
 
 def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
