@@ -19,7 +19,6 @@ from . import storage
 from .corpus import combine, expand_paths, read_columns
 from .errors import CorpusError, SmarlaError
 from .logformat import LostEpisode
-from .monitors import check_corpus_fits
 
 RISK_FOLDER = "risk"
 
@@ -77,7 +76,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
-    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    monitor.check_fits(corpus)
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen, rule=rule
     )

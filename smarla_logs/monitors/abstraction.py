@@ -8,9 +8,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..backends import current
+from ..corpus import Corpus
 from ..errors import SettingsError
 
 UNSEEN = -1
+
+
+def unseen_so_far(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per step, how many of its episode's abstract states up to it are UNSEEN (episodes at
+    `offsets`)."""
+    total = np.cumsum(states == UNSEEN, dtype=np.int64)
+    before = np.concatenate([[0], total])[offsets[:-1]]
+    return total - np.repeat(before, np.diff(offsets))
 
 
 def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
@@ -46,6 +56,17 @@ class QIrrelevanceAbstraction:
     @classmethod
     def fit(cls, q_values: np.ndarray, d: float) -> QIrrelevanceAbstraction:
         return cls(d, unique_keys(q_values, d))
+
+    @classmethod
+    def of_corpus(cls, corpus: Corpus, d: float) -> QIrrelevanceAbstraction:
+        """The vocabulary of the corpus; on the Ray backend, a distributed unique over its files
+        (local processes would spend longer starting than the unique takes)."""
+        backend = current()
+        if backend.name != "ray" or len(corpus.files) < 2:
+            return cls.fit(corpus.q_values, d)
+        step_file = corpus.file_index[corpus.step_episode]
+        parts = [corpus.q_values[step_file == i] for i in np.unique(step_file)]
+        return cls.fit_parts(parts, d, backend)
 
     @classmethod
     def fit_parts(cls, parts: list[np.ndarray], d: float, backend) -> QIrrelevanceAbstraction:

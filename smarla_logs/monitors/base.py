@@ -19,7 +19,6 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
-from ..backends import current
 from ..corpus import Corpus, local_copy
 from ..errors import MonitorError, SettingsError
 from .abstraction import QIrrelevanceAbstraction, count_states
@@ -278,6 +277,11 @@ class Monitor(ABC):
         they are read (a model whose sizes its settings bound says so here)."""
         return  # the forest's sizes are checked with its arrays (forest.py)
 
+    def check_fits(self, corpus: Corpus) -> None:
+        """Refuses logs this monitor cannot read: no episodes, another case or action count,
+        non-finite Q-values (one MonitorError line)."""
+        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+
     @classmethod
     def load(cls, path: str | Path) -> Monitor:
         """A monitor file of this class (`Monitor.load`: of any kind); `path` may be a URL."""
@@ -375,13 +379,6 @@ def _saved_params(kind: type[Monitor], record) -> Params:
     if not isinstance(record, dict):
         raise TypeError("the settings record is not an object")
     return kind.Params(**record)  # an unknown or missing name is a TypeError
-
-
-def running_sum_within(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Per step, the sum of `values` from its episode's start to it (episodes at `offsets`)."""
-    total = np.cumsum(values)
-    before = np.concatenate([[0], total])[offsets[:-1]]
-    return total - np.repeat(before, np.diff(offsets))
 
 
 def _kind_of(header: dict) -> type[Monitor] | None:
@@ -484,14 +481,3 @@ def check_level(corpus: Corpus, d: float) -> None:
             f"{corpus.files[0]}: abstraction level d={d:g} gives {n_states} abstract "
             "state on these logs, so the monitor could tell nothing apart; choose a smaller d"
         )
-
-
-def fit_abstraction(corpus: Corpus, d: float) -> QIrrelevanceAbstraction:
-    """The vocabulary of the corpus; on the Ray backend, a distributed unique over its files
-    (local processes would spend longer starting than the unique takes)."""
-    backend = current()
-    if backend.name != "ray" or len(corpus.files) < 2:
-        return QIrrelevanceAbstraction.fit(corpus.q_values, d)
-    step_file = corpus.file_index[corpus.step_episode]
-    parts = [corpus.q_values[step_file == i] for i in np.unique(step_file)]
-    return QIrrelevanceAbstraction.fit_parts(parts, d, backend)

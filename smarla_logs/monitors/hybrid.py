@@ -44,18 +44,9 @@ from .abstraction import (
     distinct_rows,
     level_for_state_count,
     middle_state_count,
+    unseen_so_far,
 )
-from .base import (
-    Monitor,
-    MonitorInfo,
-    Progress,
-    RiskCurves,
-    check_corpus_fits,
-    check_fittable,
-    fit_abstraction,
-    register,
-    running_sum_within,
-)
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable, register
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosted_checks import check_boosted_file, check_shapes
 from .boosting import BoostedTrees
@@ -237,7 +228,7 @@ class BoostedMonitor(Monitor):
         rng = np.random.default_rng(seed)
         abstraction = risk = None
         if feature_set == HYBRID:
-            abstraction = fit_abstraction(corpus, d)
+            abstraction = QIrrelevanceAbstraction.of_corpus(corpus, d)
             states = abstraction.transform(corpus.q_values)
             risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
             rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)
@@ -285,15 +276,14 @@ class BoostedMonitor(Monitor):
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
             raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
-        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        self.check_fits(corpus)
         states = self._states(corpus.q_values) if self.abstraction is not None else None
         p = self.trees.probability(self.step_rows(corpus, states=states))
         episode = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
-            new = (states == UNSEEN).astype(np.int64)
-            unseen = running_sum_within(new, corpus.offsets)
+            unseen = unseen_so_far(states, corpus.offsets)
         extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 
 from ..corpus import Corpus
 from ..errors import MonitorError
-from .base import Monitor, check_corpus_fits
+from .base import Monitor
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
@@ -52,7 +52,7 @@ def check_readable(monitor: Monitor, corpus: Corpus) -> None:
     info = monitor.info
     if corpus.n_episodes == 0:
         raise MonitorError(f"{corpus.files[0]}: no complete episodes in these logs")
-    check_corpus_fits(corpus, info.case, info.n_actions)
+    monitor.check_fits(corpus)
     state_dim = corpus.metadata[0].state_dim
     if info.state_dim is not None and state_dim != info.state_dim:
         raise MonitorError(

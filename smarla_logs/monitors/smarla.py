@@ -17,19 +17,8 @@ from ..backends import forest_jobs, joblib_backend
 from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
-from .abstraction import UNSEEN, QIrrelevanceAbstraction
-from .base import (
-    Monitor,
-    MonitorInfo,
-    Progress,
-    RiskCurves,
-    Z,
-    check_corpus_fits,
-    check_fittable,
-    fit_abstraction,
-    register,
-    running_sum_within,
-)
+from .abstraction import QIrrelevanceAbstraction, unseen_so_far
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable, register
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
@@ -149,7 +138,7 @@ class SafetyMonitor(Monitor):
 
     @classmethod
     def _fit_on(cls, corpus: Corpus, params: SmarlaParams) -> SafetyMonitor:
-        abstraction = fit_abstraction(corpus, params.d)
+        abstraction = QIrrelevanceAbstraction.of_corpus(corpus, params.d)
         states = abstraction.transform(corpus.q_values)
         features = params.features
         if params.train_on == "prefixes":
@@ -185,7 +174,7 @@ class SafetyMonitor(Monitor):
         return self.ensemble.tree_probabilities(matrix).mean(axis=1)
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
-        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        self.check_fits(corpus)
         states = self.abstraction.transform(corpus.q_values)
         table, row_of_step = self._prefix_probabilities(states, corpus.offsets)
         if lag:  # step t scores steps 0..t-1: shift by one inside each episode
@@ -199,8 +188,7 @@ class SafetyMonitor(Monitor):
         half = Z * sigma / np.sqrt(self.ensemble.n_trees)
         episode_index = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
-        unseen_step = (states == UNSEEN).astype(np.int64)
-        unseen = running_sum_within(unseen_step, corpus.offsets)
+        unseen = unseen_so_far(states, corpus.offsets)
         if lag:
             unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
