@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from .calibration import AlarmRule
+from .holdout import HoldoutReport
 from .step_features import FEATURE_SETS, HYBRID, STEP, feature_names, q_statistics
 from .tree_checks import NAMES, TreeLimits, check_tree_shapes, check_trees
 
@@ -100,8 +101,7 @@ def _info(header: dict) -> dict:
         _is_number(share) and 0 <= share <= 1 for share in shares.values()
     ):
         raise ValueError("feature_importance must map features to shares in [0, 1]")
-    if not isinstance(info.get("holdout_report", {}), dict):
-        raise ValueError("holdout_report is not a record")
+    HoldoutReport.from_record(info.get("holdout_report", {}))  # a ValueError if malformed
     return info
 
 

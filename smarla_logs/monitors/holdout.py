@@ -15,7 +15,7 @@ CLASS_ROWS = ("safe", "unsafe", "macro avg", "weighted avg")
 _SPLIT = ("n_train", "n_test", "test_episodes")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HoldoutReport:
     n_train: int | None  # episodes fitted on (None: not in the file)
     n_test: int | None  # episodes held out
