@@ -29,15 +29,13 @@ from .errors import CorpusError, OutputError, RecordingError, SettingsError, Sma
 from .monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
-    DEFAULT_MODEL,
-    DEFAULT_SEED,
     PAPER_THRESHOLD,
     SMARLA,
     AlarmRule,
+    FitSettings,
     Monitor,
     check_corpus_fits,
     load_monitor,
-    params_for,
 )
 
 LEVEL_METHODS = ("calibrated", "paper")
@@ -135,52 +133,45 @@ def replays_by_file(out: str | Path) -> bool:
 
 
 # -- fit --------------------------------------------------------------------------------------
-def check_model_settings(
-    model: str,
-    *,
-    features: str | None = None,
-    trees: int | None = None,
-    train_on: str | None = None,
-) -> None:
-    """A SettingsError (naming the setting) when `model` does not take these settings: what a
-    fit of it would refuse, asked before any log is read."""
-    params_for(model, features=features, trees=trees, train_on=train_on)
-
-
 def select_level(
     logs: Logs,
+    settings: FitSettings | None = None,
     *,
     method: str = "calibrated",
     test: Logs | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
+    **keywords,
 ):
-    """The abstraction level d. method "calibrated": by early warning at the budget on the
-    calibration episodes, with the model alone (a WarningLevelSearch: trials, chosen_d,
-    at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest plateau on
-    `test` (or the hold-out episodes), training on whole episodes (a LevelSearch). features,
-    trees and train_on are SMARLA's: given with the hybrid, an error."""
+    """The abstraction level d of a fit with `settings` (a FitSettings, or its fields as
+    keywords as for fit; no d: this chooses it). method "calibrated": by early warning at the
+    budget on the calibration episodes, with the model alone (a WarningLevelSearch: trials,
+    chosen_d, at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest
+    plateau on `test` (or the hold-out episodes), training on whole episodes (a LevelSearch;
+    it calibrates no rule, so no confidence). features, trees and train_on are SMARLA's: given
+    with the hybrid, an error."""
     from .monitors import search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
         raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
-    params = params_for(
-        model, features=features, trees=trees, train_on=train_on, seed=seed,
-        false_alarm_rate=false_alarm_rate,
-    )  # fmt: skip
+    settings = FitSettings.of(settings, **keywords)
+    if settings.d is not None:
+        raise SettingsError(
+            f"d={settings.d!r}: the level search chooses d; leave it out", setting="d"
+        )
+    params = settings.params()
     if method == "calibrated":
         if test is not None:
             raise SettingsError("the calibrated method never looks at test logs; test is for paper")
         return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
-    if model != SMARLA:
+    if settings.model != SMARLA:
         raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if params.train_on != "episodes":
         raise SettingsError("the paper's RQ4 search trains on whole episodes")
+    if settings.confidence is not None:
+        raise SettingsError(
+            "the paper's level search calibrates no rule: leave confidence out",
+            setting="confidence",
+        )
     test_corpus = _corpus(test) if test is not None else None
     return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 
@@ -204,32 +195,26 @@ class FitResult:
 def fit(
     logs: Logs,
     out: str | Path | None = None,
+    settings: FitSettings | None = None,
     *,
-    d: float | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    confidence: float | None = None,
-    train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    **keywords,
 ) -> FitResult:
     """Fits on 70% of the episodes and calibrates the alarm rule on the rest; without d, the
     level is chosen by calibrated early warning where the monitor's design reads abstract
-    states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
-    (phases "design" and "level"). features, trees and train_on are SMARLA's settings: given
-    with the hybrid, they are an error, not ignored. confidence None: the marginal rule (the
-    budget on average over calibration draws); C: the budget with probability >= C over the
-    draw (too few safe calibration episodes for it is an error naming how many it needs)."""
+    states; saves to `out` when given. `settings`: a FitSettings (default: the defaults), its
+    fields given as keywords in place of some (d, model, features, trees, seed,
+    false_alarm_rate, confidence, train_on: fit(logs, d=0.5, model="smarla")).
+    on_progress(phase, done, total, doing) follows the fit (phases "design" and "level").
+    features, trees and train_on are SMARLA's settings: given with the hybrid, they are an
+    error, not ignored. confidence None: the marginal rule (the budget on average over
+    calibration draws); C: the budget with probability >= C over the draw (too few safe
+    calibration episodes for it is an error naming how many it needs)."""
     from .monitors import fit as fit_monitor
     from .monitors import rule_warnings
 
-    params = params_for(
-        model, features=features, trees=trees, train_on=train_on, d=d, seed=seed,
-        false_alarm_rate=false_alarm_rate, confidence=confidence,
-    )  # fmt: skip
+    params = FitSettings.of(settings, **keywords).params()
     corpus = _corpus(logs)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
@@ -606,23 +591,21 @@ class Analysis:
 def analyse(
     samples: str | Path,
     out: str | Path,
+    settings: FitSettings | None = None,
     *,
     threshold: float | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    confidence: float | None = None,
-    train_on: str | None = None,
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    **keywords,
 ) -> Analysis:
-    """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
-    visualise. A case that fails is reported in `failed` and the others go on. Writes
-    out/summary.csv, out/index.md and out/index.html (linking each case's report page)."""
+    """Per SAMPLES/CASE/{train,test}: fit with `settings` as fit takes them (without d, the
+    level chosen by early warning per case), replay, evaluate, visualise. A case that fails
+    is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
+    out/index.html (linking each case's report page)."""
     from .evaluation.report import write_report
+
+    settings = FitSettings.of(settings, **keywords)
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
@@ -642,13 +625,7 @@ def analyse(
             fitted = fit(
                 [case_dir / "train"],
                 case_out / "monitor.npz",
-                model=model,
-                features=features,
-                trees=trees,
-                seed=seed,
-                false_alarm_rate=false_alarm_rate,
-                confidence=confidence,
-                train_on=train_on,
+                settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )

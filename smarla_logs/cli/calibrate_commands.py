@@ -21,11 +21,7 @@ from .common import (
     print_rule,
     warn_lost,
 )
-from .options import ConfidenceOption, JsonOption, QuietOption
-
-MonitorArgument = Annotated[
-    str, typer.Argument(metavar="MONITOR", help="monitor file (or its URL)")
-]
+from .options import ConfidenceOption, JsonOption, MonitorArgument, QuietOption
 
 
 def _open_share(value: float | None) -> float | None:

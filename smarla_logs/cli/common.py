@@ -26,6 +26,7 @@ from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
 from ..errors import SmarlaError
+from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
 EXIT_BUG = 70
@@ -70,13 +71,20 @@ class LiteralHelpGroup(TyperGroup):
 
 
 class SmarlaTyper(typer.Typer):
-    """A Typer whose commands and groups render their help literally (LiteralHelpCommand)."""
+    """A Typer whose commands and groups render their help literally (LiteralHelpCommand) and
+    whose commands may take a group of options as one parameter (option_groups.py)."""
 
     def __init__(self, **kwargs):
         super().__init__(cls=LiteralHelpGroup, **kwargs)
 
     def command(self, *args, cls=None, **kwargs):
-        return super().command(*args, cls=cls or LiteralHelpCommand, **kwargs)
+        register = super().command(*args, cls=cls or LiteralHelpCommand, **kwargs)
+
+        def decorator(function):
+            register(with_option_groups(function))
+            return function
+
+        return decorator
 
 
 app = SmarlaTyper(
@@ -264,13 +272,13 @@ def check_address(backend, address: str | None) -> None:
 
 
 @contextlib.contextmanager
-def backend_opened(backend, jobs: int, address: str | None):
-    """The --backend/--jobs/--address of a command, open while it runs."""
+def backend_opened(choice):
+    """The --backend/--jobs/--address of a command (options.BackendChoice), open while it
+    runs."""
     from .. import api
 
-    check_address(backend, address)
-    name = None if backend is None else backend.value
-    with api.open_backend(name, jobs, address) as opened_backend:
+    name = None if choice.backend is None else choice.backend.value
+    with api.open_backend(name, choice.jobs, choice.address) as opened_backend:
         yield opened_backend
 
 

@@ -24,18 +24,17 @@ from .common import (
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
 from .options import (
+    BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
-    AddressOption,
-    BackendOption,
     FalseAlarmRateOption,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
-    JobsOption,
     JsonOption,
     LagOption,
     LevelMethod,
+    MonitorFileArgument,
     QuietOption,
     Scale,
     TrainOn,
@@ -46,7 +45,7 @@ from .options import (
 
 @app.command()
 def evaluate(
-    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    monitor_file: MonitorFileArgument,
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="report folder")],
     threshold: FixedThresholdOption = None,
@@ -61,16 +60,14 @@ def evaluate(
     seeds: Annotated[
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
-    backend: BackendOption = None,
-    jobs: JobsOption = 1,
-    address: AddressOption = None,
+    backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
     output_mode(quiet=quiet, as_json=as_json)
-    with backend_opened(backend, jobs, address):
+    with backend_opened(backend):
         _evaluate(monitor_file, logs, out, threshold, lag, train, seeds)
 
 
@@ -139,22 +136,26 @@ def select_level(
     seed: ForestSeedOption = DEFAULT_SEED,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
-    backend: BackendOption = None,
-    jobs: JobsOption = 1,
-    address: AddressOption = None,
+    backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
 ) -> None:
     """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
+    from .. import api
+
     output_mode(quiet=quiet, as_json=as_json)
-    with backend_opened(backend, jobs, address):
-        _select_level(
-            logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
-        )
+    settings = api.FitSettings(
+        model=SMARLA,
+        features=features.value,
+        trees=trees,
+        seed=seed,
+        train_on=train_on.value,
+        false_alarm_rate=false_alarm_rate,
+    )
+    with backend_opened(backend):
+        _select_level(logs, method, test, settings)
 
 
-def _select_level(
-    logs, method, test, features, train_on, trees, seed, false_alarm_rate, as_json
-) -> None:
+def _select_level(logs, method, test, settings) -> None:
     from .. import api
 
     if method is LevelMethod.calibrated:
@@ -163,33 +164,22 @@ def _select_level(
                 "the calibrated method never looks at test logs; --test is for --method paper",
                 param_hint="'--test'",
             )
-        search = run_warning_level_search(
-            api.load_logs(logs),
-            features=features.value,
-            trees=trees,
-            seed=seed,
-            false_alarm_rate=false_alarm_rate,
-            train_on=train_on.value,
-        )
+        search = run_warning_level_search(api.load_logs(logs), settings)
         print_warning_search(search)
         if search.at_edge:
             err_console.print(edge_warning(search))
     else:
-        if train_on is not TrainOn.episodes:
+        if settings.train_on != TrainOn.episodes:
             raise typer.BadParameter(
                 "the paper's RQ4 search trains on whole episodes", param_hint="'--train-on'"
             )
         search = run_level_search(
-            api.load_logs(logs),
-            api.load_logs(test) if test else None,
-            features.value,
-            trees,
-            seed,
+            api.load_logs(logs), api.load_logs(test) if test else None, settings
         )
     emit_json(search.to_dict())
 
 
-def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed: int):
+def run_level_search(train_corpus, test_corpus, settings):
     from .. import api
 
     table = Table(title="abstraction-level search")
@@ -202,14 +192,7 @@ def run_level_search(train_corpus, test_corpus, features: str, trees: int, seed:
             progress.update(task, advance=1, note=f"d={trial.d:.4g} ({trial.n_states} states)")
 
         search = api.select_level(
-            train_corpus,
-            method="paper",
-            test=test_corpus,
-            model=SMARLA,
-            features=features,
-            trees=trees,
-            seed=seed,
-            on_trial=on_trial,
+            train_corpus, settings, method="paper", test=test_corpus, on_trial=on_trial
         )
     for trial in sorted(search.trials, key=lambda trial: trial.d):
         table.add_row(

@@ -9,13 +9,10 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..errors import SettingsError
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, SMARLA
 from .common import (
     LogPaths,
     app,
     backend_opened,
-    check_address,
     complete_bars,
     console,
     emit_json,
@@ -32,59 +29,25 @@ from .common import (
     warn_lost_episodes,
 )
 from .options import (
-    DEFAULT_MODEL_OPTION,
-    AddressOption,
-    BackendOption,
-    ConfidenceOption,
-    FalseAlarmRateOption,
+    BACKEND_OPTIONS,
+    FIT_OPTIONS,
+    FIT_OPTIONS_WITHOUT_LEVEL,
     FixedThresholdOption,
-    ForestFeaturesOption,
-    ForestSeedOption,
-    ForestTrainOnOption,
-    ForestTreesOption,
-    JobsOption,
     JsonOption,
     LagOption,
-    LevelOption,
-    Model,
-    ModelOption,
+    MonitorArgument,
     QuietOption,
     ThresholdOption,
 )
 
 
-def fit_monitor(
-    corpus,
-    out: Path,
-    *,
-    d: float | None,
-    model: str,
-    features: str | None,
-    trees: int | None,
-    seed: int,
-    train_on: str | None,
-    false_alarm_rate: float,
-    confidence: float | None = None,
-    quiet: bool = False,
-):
-    """api.fit behind a progress bar, then its report and warnings printed (with `quiet`,
-    only the result lines and the warnings)."""
+def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False):
+    """api.fit with `settings` (an api.FitSettings) behind a progress bar, then its report and
+    warnings printed (with `quiet`, only the result lines and the warnings)."""
     from .. import api
 
     with fit_progress_bar(quiet) as progress:
-        fitted = api.fit(
-            corpus,
-            out,
-            d=d,
-            model=model,
-            features=features,
-            trees=trees,
-            seed=seed,
-            false_alarm_rate=false_alarm_rate,
-            confidence=confidence,
-            train_on=train_on,
-            on_progress=fit_progress_updater(progress),
-        )
+        fitted = api.fit(corpus, out, settings, on_progress=fit_progress_updater(progress))
         complete_bars(progress)
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
@@ -163,28 +126,15 @@ def print_fit(fitted, quiet: bool = False) -> None:
         err_console.print(f"warning: {warning}")
 
 
-def run_warning_level_search(
-    corpus,
-    *,
-    features: str,
-    trees: int,
-    seed: int,
-    false_alarm_rate: float,
-    train_on: str,
-):
-    """SMARLA's calibrated level search behind a progress bar."""
+def run_warning_level_search(corpus, settings):
+    """The calibrated level search of a fit with `settings` behind a progress bar."""
     from .. import api
 
     with progress_bar() as progress:
         task = progress.add_task("choosing level d", total=None, note="")
         return api.select_level(
             corpus,
-            model=SMARLA,
-            features=features,
-            trees=trees,
-            seed=seed,
-            false_alarm_rate=false_alarm_rate,
-            train_on=train_on,
+            settings,
             on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
         )
 
@@ -297,42 +247,12 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     show_table(table)
 
 
-def check_model_options(model: Model, features, trees, train_on) -> None:
-    """SMARLA's settings (None: not given) refused with the hybrid, naming the option: the
-    refusal is the settings record's (api.check_model_settings), worded against the option."""
-    from .. import api
-
-    try:
-        api.check_model_settings(
-            model.value, features=_value(features), trees=trees, train_on=_value(train_on)
-        )
-    except SettingsError as exc:
-        if exc.setting is None:
-            raise
-        option = "--" + exc.setting.replace("_", "-")
-        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
-
-
-def _value(option):
-    """An enum option's value, None when not given."""
-    return None if option is None else option.value
-
-
 @app.command()
 def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
-    d: LevelOption = None,
-    features: ForestFeaturesOption = None,
-    trees: ForestTreesOption = None,
-    seed: ForestSeedOption = DEFAULT_SEED,
-    train_on: ForestTrainOnOption = None,
-    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
-    confidence: ConfidenceOption = None,
-    model: ModelOption = DEFAULT_MODEL_OPTION,
-    backend: BackendOption = None,
-    jobs: JobsOption = 1,
-    address: AddressOption = None,
+    settings=FIT_OPTIONS,
+    backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -343,32 +263,16 @@ def train(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    quiet = quiet or as_json
-    check_model_options(model, features, trees, train_on)
-    with backend_opened(backend, jobs, address):
+    with backend_opened(backend):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
-        fitted = fit_monitor(
-            corpus,
-            out,
-            d=d,
-            model=model.value,
-            features=_value(features),
-            trees=trees,
-            seed=seed,
-            train_on=_value(train_on),
-            false_alarm_rate=false_alarm_rate,
-            confidence=confidence,
-            quiet=quiet,
-        )
+        fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json)
     emit_json(fit_document(fitted))
 
 
 @app.command()
 def replay(
-    monitor_file: Annotated[
-        str, typer.Argument(metavar="MONITOR", help="monitor file (or its URL)")
-    ],
+    monitor_file: MonitorArgument,
     logs: LogPaths,
     out: Annotated[
         str, typer.Option("--out", help="output folder, or URL (then by file, as --jobs)")
@@ -379,9 +283,7 @@ def replay(
     csv: Annotated[
         bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
     ] = False,
-    backend: BackendOption = None,
-    jobs: JobsOption = 1,
-    address: AddressOption = None,
+    backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -391,8 +293,7 @@ def replay(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    check_address(backend, address)
-    if csv and (backend is not None or jobs > 1 or api.is_url(out)):
+    if csv and (backend.tasks or api.is_url(out)):
         raise typer.BadParameter(
             "risk.csv comes from a replay in one process into a local folder; by file "
             "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
@@ -404,7 +305,7 @@ def replay(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    with backend_opened(backend, jobs, address):
+    with backend_opened(backend):
         if api.replays_by_file(out):
             if not api.is_url(out):
                 fresh_output_folder(Path(out))
@@ -452,13 +353,7 @@ def analyse(
     samples: Annotated[Path, typer.Argument(help="folder of CASE/train and CASE/test corpora")],
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     threshold: FixedThresholdOption = None,
-    features: ForestFeaturesOption = None,
-    trees: ForestTreesOption = None,
-    seed: ForestSeedOption = DEFAULT_SEED,
-    train_on: ForestTrainOnOption = None,
-    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
-    confidence: ConfidenceOption = None,
-    model: ModelOption = DEFAULT_MODEL_OPTION,
+    settings=FIT_OPTIONS_WITHOUT_LEVEL,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -470,7 +365,6 @@ def analyse(
 
     output_mode(quiet=quiet, as_json=as_json)
     quiet = quiet or as_json
-    check_model_options(model, features, trees, train_on)
     fresh_output_folder(out)
     with fit_progress_bar(quiet) as progress:
         task = progress.add_task("analysing", total=None, note="")
@@ -482,14 +376,8 @@ def analyse(
         analysis = api.analyse(
             samples,
             out,
+            settings,
             threshold=threshold,
-            model=model.value,
-            features=_value(features),
-            trees=trees,
-            seed=seed,
-            false_alarm_rate=false_alarm_rate,
-            confidence=confidence,
-            train_on=_value(train_on),
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
         )

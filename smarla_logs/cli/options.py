@@ -1,15 +1,30 @@
 """Options shared by several commands: choices as enums (so `--help` lists them and the parser
-checks them) and numbers checked at parse time (a bad value is a usage error, exit 2)."""
+checks them), numbers checked at parse time (a bad value is a usage error, exit 2), and the
+groups of options that several commands take whole (FIT_OPTIONS, BACKEND_OPTIONS)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ..monitors import DEFAULT_FEATURES, DEFAULT_MODEL, DEFAULT_TRAIN_ON, HYBRID, SMARLA
+from ..errors import SettingsError
+from ..monitors import (
+    DEFAULT_FALSE_ALARM_RATE,
+    DEFAULT_FEATURES,
+    DEFAULT_MODEL,
+    DEFAULT_SEED,
+    DEFAULT_TRAIN_ON,
+    KINDS,
+    MODELS,
+    TRAIN_ON,
+)
+from .common import check_address
+from .option_groups import OptionGroup
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
 # format but read as int64 columns, so record seeds stay below 2**63.
@@ -17,20 +32,10 @@ MAX_FOREST_SEED = 2**32 - 1
 MAX_RECORD_SEED = 2**63 - 1
 
 
-class Features(StrEnum):
-    presence = "presence"
-    frequency = "frequency"
-
-
-class TrainOn(StrEnum):
-    episodes = "episodes"
-    prefixes = "prefixes"
-
-
-class Model(StrEnum):
-    smarla = SMARLA
-    hybrid = HYBRID
-
+# The settings' own choices, so that the parser offers what a fit takes.
+Features = StrEnum("Features", KINDS)
+TrainOn = StrEnum("TrainOn", TRAIN_ON)
+Model = StrEnum("Model", MODELS)
 
 DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
 DEFAULT_FEATURES_OPTION = Features(DEFAULT_FEATURES)
@@ -66,6 +71,10 @@ def _positive_finite(value: float | None) -> float | None:
     return value
 
 
+MonitorFileArgument = Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")]
+MonitorArgument = Annotated[
+    str, typer.Argument(metavar="MONITOR", help="monitor file (or its URL)")
+]
 FeaturesOption = Annotated[Features, typer.Option(help="abstract-state features")]
 TrainOnOption = Annotated[
     TrainOn,
@@ -187,3 +196,70 @@ TrustAgentOption = Annotated[
 OverwriteOption = Annotated[
     bool, typer.Option(help="replace files of the output's names that exist already")
 ]
+
+
+def fit_settings(
+    d: LevelOption = None,
+    features: ForestFeaturesOption = None,
+    trees: ForestTreesOption = None,
+    seed: ForestSeedOption = DEFAULT_SEED,
+    train_on: ForestTrainOnOption = None,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    confidence: ConfidenceOption = None,
+    model: ModelOption = DEFAULT_MODEL_OPTION,
+):
+    """The fit's settings (api.FitSettings) from the options of train and analyse, made before
+    any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
+    error against its option, with the settings record's reason."""
+    from .. import api
+
+    try:
+        return api.FitSettings(
+            model=model.value,
+            d=d,
+            features=_value(features),
+            trees=trees,
+            seed=seed,
+            train_on=_value(train_on),
+            false_alarm_rate=false_alarm_rate,
+            confidence=confidence,
+        )
+    except SettingsError as exc:
+        if exc.setting is None:
+            raise
+        option = "--" + exc.setting.replace("_", "-")
+        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
+
+
+def _value(option):
+    """An enum option's value, None when not given."""
+    return None if option is None else option.value
+
+
+# train's fit options; analyse chooses the level per case, so it has no --d.
+FIT_OPTIONS = OptionGroup(fit_settings)
+FIT_OPTIONS_WITHOUT_LEVEL = OptionGroup(fit_settings, leave_out=("d",))
+
+
+@dataclass(frozen=True)
+class BackendChoice:
+    """--backend, --jobs and --address as a command was given them (backend None: none)."""
+
+    backend: Backend | None
+    jobs: int
+    address: str | None
+
+    @property
+    def tasks(self) -> bool:
+        """Whether the work runs as tasks (a backend, or more than one job)."""
+        return self.backend is not None or self.jobs > 1
+
+
+def backend_choice(
+    backend: BackendOption = None, jobs: JobsOption = 1, address: AddressOption = None
+) -> BackendChoice:
+    check_address(backend, address)
+    return BackendChoice(backend, jobs, address)
+
+
+BACKEND_OPTIONS = OptionGroup(backend_choice)

@@ -16,12 +16,12 @@ from .common import (
     output_file,
     output_mode,
 )
-from .options import FixedThresholdOption, JsonOption, QuietOption
+from .options import FixedThresholdOption, JsonOption, MonitorFileArgument, QuietOption
 
 
 @app.command()
 def viz(
-    monitor_file: Annotated[Path, typer.Argument(metavar="MONITOR", help="monitor file")],
+    monitor_file: MonitorFileArgument,
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="the .rrd file to write")],
     episodes: Annotated[

@@ -6,7 +6,8 @@ Other packages import these names from here, never the submodules:
   a record), is_monitor_file;
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
-- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
+- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values) and
+  FitSettings, a fit's settings in the API's and the CLI's names whatever the model;
 - fitting: fit (the one default policy: design first, the level only for a design that
   reads abstract states), fit_at_level, fit_uncalibrated (for a measurement that calibrates
   its own rule), the level searches (search_warning_levels, search_levels);
@@ -49,8 +50,12 @@ _HOME = {
     "SmarlaParams": "settings",
     "HybridParams": "settings",
     "params_for": "settings",
+    "FitSettings": "settings",
     "SMARLA": "settings",
     "HYBRID": "settings",
+    "MODELS": "settings",
+    "KINDS": "features",  # SMARLA's abstract-state features
+    "TRAIN_ON": "features",  # SMARLA's training rows
     "DEFAULT_FEATURES": "settings",
     "DEFAULT_HOLDOUT": "settings",
     "DEFAULT_MODEL": "settings",

@@ -3,14 +3,16 @@
 Settings are what a fit is asked for (apart from what it learns: MonitorInfo). SMARLA's forest
 reads the abstract-state features, its number of trees and its training rows; the hybrid
 chooses its own features, trees and rows, so any of those given to it is an error that names
-the setting (never silently ignored). Each record checks its values when made.
+the setting (never silently ignored). Each record checks its values when made. FitSettings is
+the same in the API's and the CLI's names, whatever the model: what they build once and pass
+whole (params_for turns it into the model's record).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 from ..errors import SettingsError
 from .calibration import DEFAULT_FALSE_ALARM_RATE
@@ -181,6 +183,37 @@ def params_for(
         return HybridParams(**common)
     forest = {SMARLA_ONLY[name]: value for name, value in given.items() if value is not None}
     return SmarlaParams(**forest, **common)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitSettings:
+    """A fit's settings in the API's and the CLI's names, whatever the model: what `smarla
+    train` and `analyse` build once from their options and api.fit, analyse and select_level
+    take whole. None is "not given" (the model's default). Checked when made, by the model's
+    own record (params_for: the hybrid refuses SMARLA's features, trees and train_on, naming
+    the setting)."""
+
+    model: str = DEFAULT_MODEL
+    d: float | None = None
+    features: str | None = None
+    trees: int | None = None
+    train_on: str | None = None
+    seed: int = DEFAULT_SEED
+    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    confidence: float | None = None
+
+    def __post_init__(self) -> None:
+        self.params()
+
+    def params(self) -> Params:
+        """The model's own settings record."""
+        return params_for(**asdict(self))
+
+    @classmethod
+    def of(cls, settings: FitSettings | None = None, **keywords) -> FitSettings:
+        """`settings` (default: the defaults) with `keywords` in place of some of its fields:
+        how the API takes a record, keywords, or both."""
+        return cls(**keywords) if settings is None else replace(settings, **keywords)
 
 
 def _check_common(params: Params) -> None:
