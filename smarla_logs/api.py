@@ -135,8 +135,8 @@ def replays_by_file(out: str | Path) -> bool:
 # -- fit --------------------------------------------------------------------------------------
 def select_level(
     logs: Logs,
-    settings: FitSettings | None = None,
     *,
+    settings: FitSettings | None = None,
     method: str = "calibrated",
     test: Logs | None = None,
     on_trial: Callable[[object], None] | None = None,
@@ -195,8 +195,8 @@ class FitResult:
 def fit(
     logs: Logs,
     out: str | Path | None = None,
-    settings: FitSettings | None = None,
     *,
+    settings: FitSettings | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
     **keywords,
@@ -591,8 +591,8 @@ class Analysis:
 def analyse(
     samples: str | Path,
     out: str | Path,
-    settings: FitSettings | None = None,
     *,
+    settings: FitSettings | None = None,
     threshold: float | None = None,
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
@@ -625,7 +625,7 @@ def analyse(
             fitted = fit(
                 [case_dir / "train"],
                 case_out / "monitor.npz",
-                settings,
+                settings=settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )

@@ -192,7 +192,7 @@ def run_level_search(train_corpus, test_corpus, settings):
             progress.update(task, advance=1, note=f"d={trial.d:.4g} ({trial.n_states} states)")
 
         search = api.select_level(
-            train_corpus, settings, method="paper", test=test_corpus, on_trial=on_trial
+            train_corpus, settings=settings, method="paper", test=test_corpus, on_trial=on_trial
         )
     for trial in sorted(search.trials, key=lambda trial: trial.d):
         table.add_row(

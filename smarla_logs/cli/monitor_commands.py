@@ -47,7 +47,7 @@ def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False):
     from .. import api
 
     with fit_progress_bar(quiet) as progress:
-        fitted = api.fit(corpus, out, settings, on_progress=fit_progress_updater(progress))
+        fitted = api.fit(corpus, out, settings=settings, on_progress=fit_progress_updater(progress))
         complete_bars(progress)
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
@@ -134,7 +134,7 @@ def run_warning_level_search(corpus, settings):
         task = progress.add_task("choosing level d", total=None, note="")
         return api.select_level(
             corpus,
-            settings,
+            settings=settings,
             on_trial=lambda trial: progress.update(task, advance=1, note=trial_note(trial)),
         )
 
@@ -376,7 +376,7 @@ def analyse(
         analysis = api.analyse(
             samples,
             out,
-            settings,
+            settings=settings,
             threshold=threshold,
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
