@@ -295,19 +295,13 @@ def replay(
             "risk.csv is written by a replay in one process into an output folder "
             "(a partitioned replay writes risk/ in Parquet only)"
         )
+    # What decides each step's alarm, the same in one process and by file.
+    decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
+    decide["rule"] = rule = rule or monitor.rule
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SettingsError("a partitioned replay needs log paths and an output folder")
-        return _replay_by_file(
-            monitor,
-            logs,
-            out,
-            backend,
-            threshold=threshold,
-            lag=lag,
-            alarm_on_unseen=alarm_on_unseen,
-            rule=rule or monitor.rule,
-        )
+        return _replay_by_file(monitor, logs, out, backend, decide=decide)
     from .replay import replay as run_replay
 
     corpus = _corpus(logs, allow_mixed_agents=True)
@@ -317,10 +311,7 @@ def replay(
         unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     warnings = replay_warnings(other_agent, unseen)
-    rule = rule or monitor.rule
-    risk, decisions = run_replay(
-        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, rule=rule
-    )
+    risk, decisions = run_replay(monitor, corpus, **decide)
     if out is not None:
         out = Path(out)
         try:
@@ -337,22 +328,14 @@ def replay(
     )
 
 
-def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_unseen, rule):
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResult:
+    """replay() partitioned, one task per log; `decide` as replay()'s."""
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
-    backend = backend or backends.current()
-    decisions, parts = replay_files(
-        monitor,
-        logs,
-        out,
-        backend,
-        threshold=threshold,
-        lag=lag,
-        alarm_on_unseen=alarm_on_unseen,
-        rule=rule,
-    )
+    decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))

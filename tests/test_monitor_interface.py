@@ -15,7 +15,7 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError, SettingsError
 from smarla_logs.monitors.base import Monitor, MonitorInfo
 from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.settings import HybridParams, SmarlaParams, params_for
+from smarla_logs.monitors.settings import FitSettings, HybridParams, SmarlaParams, params_for
 from smarla_logs.monitors.smarla import SafetyMonitor
 
 REPO = Path(__file__).resolve().parents[1]
@@ -161,6 +161,34 @@ def test_the_api_names_map_to_each_models_record() -> None:
     assert params_for("hybrid", seed=3) == HybridParams(seed=3)
     with pytest.raises(SettingsError, match="trees=7 is a setting of the smarla model"):
         params_for("hybrid", trees=7)
+
+
+def test_a_fit_settings_record_is_the_models_record_checked_when_made() -> None:
+    assert FitSettings(model="smarla", d=0.5, trees=7).params() == SmarlaParams(d=0.5, n_trees=7)
+    assert FitSettings(seed=3).params() == HybridParams(seed=3)
+    taken = FitSettings.of(FitSettings(model="smarla", trees=7), seed=2)  # keywords replace
+    assert taken == FitSettings(model="smarla", trees=7, seed=2)
+    assert FitSettings.of(None, d=1.0) == FitSettings(d=1.0)
+    with pytest.raises(SettingsError, match="^train_on='prefixes' is a setting") as raised:
+        FitSettings(train_on="prefixes")  # the hybrid's default model refuses it when made
+    assert raised.value.setting == "train_on"
+    with pytest.raises(SettingsError, match="^trees=7 is a setting"):
+        FitSettings.of(FitSettings(model="smarla", trees=7), model="hybrid")
+    with pytest.raises(TypeError, match="n_trees"):
+        FitSettings.of(None, n_trees=7)  # the record's names are the API's, not the model's
+
+
+def test_select_level_refuses_the_settings_its_search_does_not_read(tmp_path) -> None:
+    from smarla_logs import api
+
+    nowhere = [tmp_path / "no-logs"]  # refused before any log is read
+    with pytest.raises(SettingsError, match="the level search chooses d") as raised:
+        api.select_level(nowhere, d=0.5)
+    assert raised.value.setting == "d"
+    smarla = FitSettings(model="smarla", confidence=0.9)
+    with pytest.raises(SettingsError, match="calibrates no rule") as raised:
+        api.select_level(nowhere, settings=smarla, method="paper")
+    assert raised.value.setting == "confidence"
 
 
 def test_fits_take_their_settings_by_keyword() -> None:
