@@ -29,15 +29,13 @@ from .errors import CorpusError, OutputError, RecordingError, SettingsError, Sma
 from .monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
-    DEFAULT_MODEL,
-    DEFAULT_SEED,
     PAPER_THRESHOLD,
     SMARLA,
     AlarmRule,
+    FitSettings,
     Monitor,
     check_corpus_fits,
     load_monitor,
-    params_for,
 )
 
 LEVEL_METHODS = ("calibrated", "paper")
@@ -135,52 +133,45 @@ def replays_by_file(out: str | Path) -> bool:
 
 
 # -- fit --------------------------------------------------------------------------------------
-def check_model_settings(
-    model: str,
-    *,
-    features: str | None = None,
-    trees: int | None = None,
-    train_on: str | None = None,
-) -> None:
-    """A SettingsError (naming the setting) when `model` does not take these settings: what a
-    fit of it would refuse, asked before any log is read."""
-    params_for(model, features=features, trees=trees, train_on=train_on)
-
-
 def select_level(
     logs: Logs,
     *,
+    settings: FitSettings | None = None,
     method: str = "calibrated",
     test: Logs | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    train_on: str | None = None,
     on_trial: Callable[[object], None] | None = None,
+    **keywords,
 ):
-    """The abstraction level d. method "calibrated": by early warning at the budget on the
-    calibration episodes, with the model alone (a WarningLevelSearch: trials, chosen_d,
-    at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest plateau on
-    `test` (or the hold-out episodes), training on whole episodes (a LevelSearch). features,
-    trees and train_on are SMARLA's: given with the hybrid, an error."""
+    """The abstraction level d of a fit with `settings` (a FitSettings, or its fields as
+    keywords as for fit; no d: this chooses it). method "calibrated": by early warning at the
+    budget on the calibration episodes, with the model alone (a WarningLevelSearch: trials,
+    chosen_d, at_edge). method "paper": SMARLA's RQ4 search by hold-out F1 and the earliest
+    plateau on `test` (or the hold-out episodes), training on whole episodes (a LevelSearch;
+    it calibrates no rule, so no confidence). features, trees and train_on are SMARLA's: given
+    with the hybrid, an error."""
     from .monitors import search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
         raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
-    params = params_for(
-        model, features=features, trees=trees, train_on=train_on, seed=seed,
-        false_alarm_rate=false_alarm_rate,
-    )  # fmt: skip
+    settings = FitSettings.of(settings, **keywords)
+    if settings.d is not None:
+        raise SettingsError(
+            f"d={settings.d!r}: the level search chooses d; leave it out", setting="d"
+        )
+    params = settings.params()
     if method == "calibrated":
         if test is not None:
             raise SettingsError("the calibrated method never looks at test logs; test is for paper")
         return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
-    if model != SMARLA:
+    if settings.model != SMARLA:
         raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if params.train_on != "episodes":
         raise SettingsError("the paper's RQ4 search trains on whole episodes")
+    if settings.confidence is not None:
+        raise SettingsError(
+            "the paper's level search calibrates no rule: leave confidence out",
+            setting="confidence",
+        )
     test_corpus = _corpus(test) if test is not None else None
     return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 
@@ -205,31 +196,25 @@ def fit(
     logs: Logs,
     out: str | Path | None = None,
     *,
-    d: float | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    confidence: float | None = None,
-    train_on: str | None = None,
+    settings: FitSettings | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    **keywords,
 ) -> FitResult:
     """Fits on 70% of the episodes and calibrates the alarm rule on the rest; without d, the
     level is chosen by calibrated early warning where the monitor's design reads abstract
-    states; saves to `out` when given. on_progress(phase, done, total, doing) follows the fit
-    (phases "design" and "level"). features, trees and train_on are SMARLA's settings: given
-    with the hybrid, they are an error, not ignored. confidence None: the marginal rule (the
-    budget on average over calibration draws); C: the budget with probability >= C over the
-    draw (too few safe calibration episodes for it is an error naming how many it needs)."""
+    states; saves to `out` when given. `settings`: a FitSettings (default: the defaults), its
+    fields given as keywords in place of some (d, model, features, trees, seed,
+    false_alarm_rate, confidence, train_on: fit(logs, d=0.5, model="smarla")).
+    on_progress(phase, done, total, doing) follows the fit (phases "design" and "level").
+    features, trees and train_on are SMARLA's settings: given with the hybrid, they are an
+    error, not ignored. confidence None: the marginal rule (the budget on average over
+    calibration draws); C: the budget with probability >= C over the draw (too few safe
+    calibration episodes for it is an error naming how many it needs)."""
     from .monitors import fit as fit_monitor
     from .monitors import rule_warnings
 
-    params = params_for(
-        model, features=features, trees=trees, train_on=train_on, d=d, seed=seed,
-        false_alarm_rate=false_alarm_rate, confidence=confidence,
-    )  # fmt: skip
+    params = FitSettings.of(settings, **keywords).params()
     corpus = _corpus(logs)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
@@ -241,8 +226,8 @@ def fit(
         except OSError as exc:
             raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     report = monitor.info.holdout_report
-    if "test_episodes" in report:
-        held_out = corpus.subset(report["test_episodes"])
+    if report is not None and report.test_episodes is not None:
+        held_out = corpus.subset(report.test_episodes)
         curves = monitor.calibration_curves or monitor.risk_curves(held_out)
         warnings += rule_warnings(monitor.rule, curves, held_out, "hold-out episodes")
     return FitResult(monitor, corpus, search, warnings, Path(out) if out is not None else None)
@@ -310,29 +295,20 @@ def replay(
             "risk.csv is written by a replay in one process into an output folder "
             "(a partitioned replay writes risk/ in Parquet only)"
         )
+    # What decides each step's alarm, the same in one process and by file.
+    decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
+    decide["rule"] = rule = rule or monitor.rule
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SettingsError("a partitioned replay needs log paths and an output folder")
-        return _replay_by_file(
-            monitor,
-            logs,
-            out,
-            backend,
-            threshold=threshold,
-            lag=lag,
-            alarm_on_unseen=alarm_on_unseen,
-            rule=rule or monitor.rule,
-        )
+        return _replay_by_file(monitor, logs, out, backend, decide=decide)
     from .replay import replay as run_replay
     from .replay import unseen_steps
 
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
-    rule = rule or monitor.rule
-    risk, decisions = run_replay(
-        monitor, corpus, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, rule=rule
-    )
+    risk, decisions = run_replay(monitor, corpus, **decide)
     unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
     warnings = replay_warnings(other_agent, unseen)
     if out is not None:
@@ -351,22 +327,14 @@ def replay(
     )
 
 
-def _replay_by_file(monitor, logs, out, backend, *, threshold, lag, alarm_on_unseen, rule):
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResult:
+    """replay() partitioned, one task per log; `decide` as replay()'s."""
     from . import backends
     from .partitioned import replay_files
     from .replay import confusion_summary
 
-    backend = backend or backends.current()
-    decisions, parts = replay_files(
-        monitor,
-        logs,
-        out,
-        backend,
-        threshold=threshold,
-        lag=lag,
-        alarm_on_unseen=alarm_on_unseen,
-        rule=rule,
-    )
+    decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
@@ -413,7 +381,8 @@ def evaluate(
     at the monitor's budget and level too, its section in index.md and summary.json (seeds as
     compare's). monitor_file: the monitor's path for the commands index.html gives (default:
     `monitor` when it is a path)."""
-    from .evaluation.report import write_report
+    from .evaluation.report import evaluate as evaluated
+    from .evaluation.report import write_evaluation
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor
@@ -424,7 +393,8 @@ def evaluate(
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
     out = Path(out)
-    summary = write_report(monitor, corpus, out, threshold, lag=lag, monitor_file=monitor_file)
+    evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag)
+    summary = write_evaluation(evaluation, out, monitor_file=monitor_file)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
     comparison = compare(
@@ -606,22 +576,21 @@ def analyse(
     samples: str | Path,
     out: str | Path,
     *,
+    settings: FitSettings | None = None,
     threshold: float | None = None,
-    model: str = DEFAULT_MODEL,
-    features: str | None = None,
-    trees: int | None = None,
-    seed: int = DEFAULT_SEED,
-    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
-    confidence: float | None = None,
-    train_on: str | None = None,
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    **keywords,
 ) -> Analysis:
-    """Per SAMPLES/CASE/{train,test}: fit (level chosen by early warning), replay, evaluate,
-    visualise. A case that fails is reported in `failed` and the others go on. Writes
-    out/summary.csv, out/index.md and out/index.html (linking each case's report page)."""
-    from .evaluation.report import write_report
+    """Per SAMPLES/CASE/{train,test}: fit with `settings` as fit takes them (without d, the
+    level chosen by early warning per case), replay, evaluate, visualise. A case that fails
+    is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
+    out/index.html (linking each case's report page)."""
+    from .evaluation.report import evaluate as evaluated
+    from .evaluation.report import write_evaluation
+
+    settings = FitSettings.of(settings, **keywords)
 
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
@@ -641,13 +610,7 @@ def analyse(
             fitted = fit(
                 [case_dir / "train"],
                 case_out / "monitor.npz",
-                model=model,
-                features=features,
-                trees=trees,
-                seed=seed,
-                false_alarm_rate=false_alarm_rate,
-                confidence=confidence,
-                train_on=train_on,
+                settings=settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )
@@ -657,11 +620,9 @@ def analyse(
                 fitted.monitor, test, case_out / "replay",
                 threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
             )  # fmt: skip
-            report = write_report(
-                fitted.monitor,
-                test,
+            report = write_evaluation(
+                evaluated(fitted.monitor, test, threshold=threshold),
                 case_out / "report",
-                threshold,
                 monitor_file=case_out / "monitor.npz",
                 assets=out,
             )

@@ -1,12 +1,13 @@
 """What a monitor is and how it is fitted: the public surface of smarla_logs.monitors.
 
 Other packages import these names from here, never the submodules:
-- the interface: Monitor (base of every model), MonitorInfo (its file record), RiskCurves,
-  CRITERIA, load_monitor, check_corpus_fits; describe, describe_file (what a monitor is, as
-  a record), is_monitor_file;
+- the interface: Monitor (base of every model), MonitorInfo (its file record; HoldoutReport,
+  its hold-out record), RiskCurves, CRITERIA, load_monitor, check_corpus_fits; describe,
+  describe_file (what a monitor is, as a record), is_monitor_file;
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
-- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values);
+- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values) and
+  FitSettings, a fit's settings in the API's and the CLI's names whatever the model;
 - fitting: fit (the one default policy: design first, the level only for a design that
   reads abstract states), fit_at_level, fit_uncalibrated (for a measurement that calibrates
   its own rule), the level searches (search_warning_levels, search_levels);
@@ -30,6 +31,7 @@ _HOME = {
     "load_monitor": "base",
     "check_corpus_fits": "base",
     "fit_at_level": "base",
+    "HoldoutReport": "holdout",
     "describe": "description",
     "describe_file": "description",
     "is_monitor_file": "description",
@@ -49,8 +51,12 @@ _HOME = {
     "SmarlaParams": "settings",
     "HybridParams": "settings",
     "params_for": "settings",
+    "FitSettings": "settings",
     "SMARLA": "settings",
     "HYBRID": "settings",
+    "MODELS": "settings",
+    "KINDS": "features",  # SMARLA's abstract-state features
+    "TRAIN_ON": "features",  # SMARLA's training rows
     "DEFAULT_FEATURES": "settings",
     "DEFAULT_HOLDOUT": "settings",
     "DEFAULT_MODEL": "settings",

@@ -17,24 +17,12 @@ from ..backends import forest_jobs, joblib_backend
 from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
-from .abstraction import UNSEEN, QIrrelevanceAbstraction
-from .base import (
-    Monitor,
-    MonitorInfo,
-    Progress,
-    RiskCurves,
-    Z,
-    check_calibration_size,
-    check_corpus_fits,
-    check_level,
-    check_trainable,
-    fit_abstraction,
-    register,
-    running_sum_within,
-)
+from .abstraction import QIrrelevanceAbstraction, unseen_so_far
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable, register
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
+from .holdout import HoldoutReport
 from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SMARLA_CRITERIA, SmarlaParams
 from .settings import calibrating as is_calibrating
@@ -86,24 +74,25 @@ class SafetyMonitor(Monitor):
             raise SettingsError("the smarla monitor needs an abstraction level d")
         (on_progress or ignore)("design", 0, 1, "fitting the forest")
         calibrating = is_calibrating(params)
-        can_split = check_trainable(corpus, calibrating)
-        check_calibration_size(corpus, params)
-        check_level(corpus, params.d)
+        can_split = check_fittable(corpus, params, d=params.d)
         if not (params.holdout > 0 and can_split):
             return cls._fit_on(corpus, params)
         train, test = corpus.split(params.holdout, params.seed)
         model = cls._fit_on(corpus.subset(train), params)
         held_out = corpus.subset(test)
         predicted = model.episode_probability(held_out) >= 0.5
-        report = classification_report(
-            corpus.unsafe[test],
-            predicted,
-            output_dict=True,
-            zero_division=0,
-            target_names=["safe", "unsafe"],
+        report = HoldoutReport(
+            n_train=len(train),
+            n_test=len(test),
+            test_episodes=[int(i) for i in test],
+            classification=classification_report(
+                corpus.unsafe[test],
+                predicted,
+                output_dict=True,
+                zero_division=0,
+                target_names=["safe", "unsafe"],
+            ),
         )
-        report["n_train"], report["n_test"] = len(train), len(test)
-        report["test_episodes"] = [int(i) for i in test]
         if calibrating or params.refit is False:
             model.info = replace(model.info, holdout_report=report)
             if calibrating:
@@ -149,7 +138,7 @@ class SafetyMonitor(Monitor):
 
     @classmethod
     def _fit_on(cls, corpus: Corpus, params: SmarlaParams) -> SafetyMonitor:
-        abstraction = fit_abstraction(corpus, params.d)
+        abstraction = QIrrelevanceAbstraction.of_corpus(corpus, params.d)
         states = abstraction.transform(corpus.q_values)
         features = params.features
         if params.train_on == "prefixes":
@@ -185,7 +174,7 @@ class SafetyMonitor(Monitor):
         return self.ensemble.tree_probabilities(matrix).mean(axis=1)
 
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
-        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        self.check_fits(corpus)
         states = self.abstraction.transform(corpus.q_values)
         table, row_of_step = self._prefix_probabilities(states, corpus.offsets)
         if lag:  # step t scores steps 0..t-1: shift by one inside each episode
@@ -199,8 +188,7 @@ class SafetyMonitor(Monitor):
         half = Z * sigma / np.sqrt(self.ensemble.n_trees)
         episode_index = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
-        unseen_step = (states == UNSEEN).astype(np.int64)
-        unseen = running_sum_within(unseen_step, corpus.offsets)
+        unseen = unseen_so_far(states, corpus.offsets)
         if lag:
             unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
         return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
