@@ -7,6 +7,7 @@ signals or several processes are what is tested."""
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -33,3 +34,16 @@ def run_cli(args, cwd: Path, columns: int = 400) -> subprocess.CompletedProcess:
         sys.stderr.flush()
         stdout, stderr = out.getvalue().decode(), err.getvalue().decode()
     return subprocess.CompletedProcess(["smarla", *args], code, stdout, stderr)
+
+
+def run_process(args, *, columns: int = 400, timeout: float = 600) -> subprocess.CompletedProcess:
+    """`smarla ARGS` as `python -m smarla_logs.cli` in a process of its own, `columns` wide (rich
+    wraps messages at 80 columns, where a long tmp path splits a phrase in two); `timeout` only
+    guards against a hang."""
+    return subprocess.run(
+        [sys.executable, "-m", "smarla_logs.cli", *(str(a) for a in args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "COLUMNS": str(columns)},
+    )

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from synthetic import metadata
 
 from smarla_logs.corpus import load_corpus
@@ -21,7 +22,6 @@ from smarla_logs.monitors.calibration import (
 from smarla_logs.monitors.smarla import SafetyMonitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 RATE = 0.05
 
 

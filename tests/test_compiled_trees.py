@@ -5,10 +5,9 @@ trees)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from scipy.special import expit
 from sklearn.ensemble import HistGradientBoostingClassifier
 
@@ -19,8 +18,6 @@ from smarla_logs.monitors.boosting import BoostedTrees
 from smarla_logs.monitors.compiled_trees import compile_trees
 from smarla_logs.monitors.hybrid import BoostedMonitor
 from smarla_logs.monitors.step_features import HYBRID, STEP, step_features
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 def assert_same_bits(trees: BoostedTrees, rows: np.ndarray) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from scipy.stats import beta
 from synthetic import metadata
 
@@ -31,7 +32,6 @@ from smarla_logs.monitors.rule_checks import calibration_warnings
 from smarla_logs.monitors.settings import HybridParams, SmarlaParams
 from smarla_logs.monitors.smarla import SafetyMonitor
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 RATE = 0.05
 
 

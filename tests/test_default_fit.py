@@ -4,10 +4,9 @@ rows that predict what the model predicts."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import log_loss
 
@@ -17,8 +16,6 @@ from smarla_logs.monitors import fit_policy, hybrid, warning_level_search
 from smarla_logs.monitors.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
 from smarla_logs.monitors.settings import SmarlaParams
 from smarla_logs.monitors.step_features import HYBRID, STEP
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 @pytest.fixture(scope="module")

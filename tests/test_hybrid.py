@@ -4,10 +4,10 @@ the shipped cases and on a shared-prefix synthetic case, and the side-by-side co
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from sklearn.ensemble import HistGradientBoostingClassifier
 from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 
@@ -36,8 +36,6 @@ from smarla_logs.monitors.step_features import (
     step_features,
 )
 from smarla_logs.replay import first_alarm_steps, rule_flags
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 @pytest.fixture(scope="module")

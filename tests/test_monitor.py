@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 from synthetic import write_log
 
 from smarla_logs.corpus import load_corpus
@@ -15,8 +16,6 @@ from smarla_logs.monitors.abstraction import UNSEEN, QIrrelevanceAbstraction, ab
 from smarla_logs.monitors.features import episode_matrix
 from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest
 from smarla_logs.replay import replay
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rrd_print import rrd_print
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
@@ -262,14 +263,8 @@ def test_viz_of_a_log_without_a_scene_draws_none(tmp_path) -> None:
     assert shown.views and all(view.static_scene is None for view in shown.views)
     assert not any(view.scene_frames for view in shown.views)
     assert len(shown.pictures) == len(shown.views)
-    printed = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "print", str(tmp_path / "old.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert printed.returncode == 0 and "risk/p" in printed.stdout
-    assert "scene/" not in printed.stdout
+    printed = rrd_print(tmp_path / "old.rrd")
+    assert "risk/p" in printed and "scene/" not in printed
 
 
 @pytest.mark.slow

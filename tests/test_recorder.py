@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import run_process
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -19,14 +19,8 @@ pytestmark = pytest.mark.slow  # records episodes with real agents
 
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
-    # Wide: rich wraps messages at 80 columns, where a long tmp path splits a phrase in two.
-    return subprocess.run(
-        [sys.executable, "-m", "smarla_logs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "COLUMNS": "400"},
-    )
+    """`smarla ARGS` in a process of its own (cli_run.run_process)."""
+    return run_process(args)
 
 
 def decode_plain(path: Path) -> tuple[list, list]:

@@ -600,24 +600,17 @@ def test_corpus_level_faults(tmp_path) -> None:
     b = write_log(tmp_path / "b.mcap", [(2, 4, False)])
     with pytest.raises(CorpusError, match="episode 2 also appears in"):
         load_corpus([a, b])
-    document_row(
-        "duplicate episode ids across files",
-        "1",
-        "one-line error naming both files",
-        "nothing (nothing is read)",
-    )
     other_case = write_log(tmp_path / "c.mcap", [(9, 3, False)], case="othercase")
     with pytest.raises(CorpusError, match="case 'othercase' differs"):
         load_corpus([a, other_case])
     other_agent = write_log(tmp_path / "d.mcap", [(8, 3, False)], agent_sha256="f" * 64)
     with pytest.raises(CorpusError, match="a monitor is specific to one agent"):
         load_corpus([a, other_agent])
-    document_row(
-        "a corpus mixing cases, or agents",
-        "2",
-        "one-line error naming the files",
-        "nothing (nothing is read)",
-    )
+    for fault, cases, happened in (
+        ("duplicate episode ids across files", "1", "one-line error naming both files"),
+        ("a corpus mixing cases, or agents", "2", "one-line error naming the files"),
+    ):
+        document_row(fault, cases, happened, "nothing (nothing is read)")
 
 
 # -- recording under faults ------------------------------------------------------------------

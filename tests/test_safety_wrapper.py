@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from repo_paths import SAMPLES
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors.smarla import SafetyMonitor
 
 pytestmark = pytest.mark.slow  # records episodes with real agents
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> None:

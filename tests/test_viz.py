@@ -3,26 +3,26 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import run_process
+from repo_paths import SAMPLES
 from rerun.chunk import RrdReader
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors.smarla import SafetyMonitor
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+def smarla(*args) -> subprocess.CompletedProcess:
+    """`smarla ARGS` in a process of its own (cli_run.run_process)."""
+    return run_process(args)
 
 
-def smarla(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "smarla_logs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+def viz_cartpole_test(monitor: Path, *options: str) -> subprocess.CompletedProcess:
+    """`smarla viz MONITOR sample_logs/cartpole/test OPTIONS`."""
+    return smarla("viz", str(monitor), str(SAMPLES / "cartpole" / "test"), *options)
 
 
 def read_rrd(path: Path) -> dict[str, list]:
@@ -52,14 +52,8 @@ def cartpole_monitor(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "cartpole.rrd"
-    result = smarla(
-        "viz",
-        str(cartpole_monitor),
-        str(SAMPLES / "cartpole" / "test"),
-        "--out",
-        str(out),
-        "--pictures",
-        str(tmp_path / "png"),
+    result = viz_cartpole_test(
+        cartpole_monitor, "--out", str(out), "--pictures", str(tmp_path / "png")
     )
     assert result.returncode == 0, result.stderr
     entities = read_rrd(out)
@@ -102,28 +96,12 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
 @pytest.mark.slow
 def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
     out = tmp_path / "one.rrd"
-    result = smarla(
-        "viz",
-        str(cartpole_monitor),
-        str(SAMPLES / "cartpole" / "test"),
-        "--episode",
-        "1000003",
-        "--out",
-        str(out),
-    )
+    result = viz_cartpole_test(cartpole_monitor, "--episode", "1000003", "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert {p.split("/")[1] for p in read_rrd(out) if p.startswith("/episode_")} == {
         "episode_1000003"
     }
-    result = smarla(
-        "viz",
-        str(cartpole_monitor),
-        str(SAMPLES / "cartpole" / "test"),
-        "--episode",
-        "42",
-        "--out",
-        str(out),
-    )
+    result = viz_cartpole_test(cartpole_monitor, "--episode", "42", "--out", str(out))
     assert result.returncode == 1 and "episode 42 is not in the given logs" in result.stderr
 
 

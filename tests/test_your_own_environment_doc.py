@@ -5,12 +5,11 @@ ship. A step that fails fails the test, so the doc cannot drift from the tool.""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from doc_runner import doc_blocks, run_doc
+from rrd_print import rrd_print
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "your-own-environment.md"
 
@@ -31,11 +30,5 @@ def test_the_doc_runs_from_zero_to_a_report_and_a_recording(tmp_path) -> None:
     for rrd in ("acrobot.rrd", "acrobot-scene.rrd", "my-loop.rrd"):
         assert (tmp_path / rrd).stat().st_size > 0
     assert len(list((tmp_path / "pictures-scene").glob("acrobot-episode*.png"))) >= 2
-    printed = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "print", str(tmp_path / "acrobot-scene.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert printed.returncode == 0 and "scene/dynamic/lines" in printed.stdout
+    assert "scene/dynamic/lines" in rrd_print(tmp_path / "acrobot-scene.rrd")
     assert (tmp_path / "my-loop.mcap").is_file()
