@@ -30,3 +30,39 @@ def cartpole_agent() -> Path:
 @pytest.fixture(scope="session")
 def mountaincar_agent() -> Path:
     return SAMPLE_AGENTS / "mountaincar.zip"
+
+
+# -- the README's command: the longest files start first ---------------------------------------
+# `--dist loadfile` gives each worker whole files, and pytest-xdist by default hands them out in
+# order of their number of tests: the doc runs (one or two tests of minutes each) came last, so
+# one of them ran alone at the end while the other worker had nothing to do. These start first,
+# longest first (as `--durations=40` measured them); the rest follow in pytest-randomly's order.
+LONGEST_FIRST = (
+    "tests/test_readme_quick_start.py",
+    "tests/test_hybrid.py",
+    "tests/test_your_own_environment_doc.py",
+    "tests/test_reliability.py",
+    "tests/test_ray_backend.py",
+    "tests/test_cli.py",
+    "tests/test_archived_runs_doc.py",
+    "tests/test_viz.py",
+    "tests/test_recorder.py",
+    "tests/test_reliability_doors.py",
+    "tests/test_evaluation.py",
+    "tests/test_own_environment.py",
+    "tests/test_monitor.py",
+    "tests/test_archived_runs.py",
+)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if getattr(config.option, "dist", "no") == "loadfile":  # the controller of the README's run
+        config.option.loadscopereorder = False  # the files in the order the workers collect
+
+
+@pytest.hookimpl(trylast=True)  # after pytest-randomly's shuffle, which this keeps within files
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not hasattr(config, "workerinput"):  # a run in one process keeps the random order
+        return
+    rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
