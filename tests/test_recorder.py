@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_run import run_process
+from cli_run import run_cli
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -19,8 +19,9 @@ pytestmark = pytest.mark.slow  # records episodes with real agents
 
 
 def smarla(*args: str) -> subprocess.CompletedProcess:
-    """`smarla ARGS` in a process of its own (cli_run.run_process)."""
-    return run_process(args)
+    """`smarla ARGS` through the entry point in this process (cli_run.py): a process of its own
+    would import torch again for each command."""
+    return run_cli(args, Path(__file__).resolve().parent)
 
 
 def decode_plain(path: Path) -> tuple[list, list]:
