@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_run import run_process
+from cli_run import run_cli, run_process
 from repo_paths import SAMPLES
 from rerun.chunk import RrdReader
 
@@ -16,8 +16,8 @@ from smarla_logs.monitors.smarla import SafetyMonitor
 
 
 def smarla(*args) -> subprocess.CompletedProcess:
-    """`smarla ARGS` in a process of its own (cli_run.run_process)."""
-    return run_process(args)
+    """`smarla ARGS` through the entry point in this process (cli_run.py)."""
+    return run_cli(args, Path(__file__).resolve().parent)
 
 
 def viz_cartpole_test(monitor: Path, *options: str) -> subprocess.CompletedProcess:
@@ -293,8 +293,9 @@ def test_screenshot_without_graphics_is_one_line_and_binds_localhost(
     for name, value in NO_GRAPHICS.items():
         monkeypatch.setenv(name, value)
     monkeypatch.setenv("LIBGL_ALWAYS_SOFTWARE", "0")
-    result = smarla(
-        "viz", monitor, logs, "--out", tmp_path / "x.rrd", "--screenshot", tmp_path / "s.png"
+    # A process of its own: the viewer's output, were it let through, would be on its stderr.
+    result = run_process(
+        ["viz", monitor, logs, "--out", tmp_path / "x.rrd", "--screenshot", tmp_path / "s.png"]
     )
     if result.returncode == 0:
         pytest.skip("the viewer found a graphics adapter even so (a GPU's GL driver)")
