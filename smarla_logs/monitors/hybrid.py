@@ -44,20 +44,9 @@ from .abstraction import (
     distinct_rows,
     level_for_state_count,
     middle_state_count,
+    unseen_so_far,
 )
-from .base import (
-    Monitor,
-    MonitorInfo,
-    Progress,
-    RiskCurves,
-    check_calibration_size,
-    check_corpus_fits,
-    check_level,
-    check_trainable,
-    fit_abstraction,
-    register,
-    running_sum_within,
-)
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable, register
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosted_checks import check_boosted_file, check_shapes
 from .boosting import BoostedTrees
@@ -67,6 +56,7 @@ from .calibration import (
     episode_maxima,
     share_left,
 )
+from .holdout import HoldoutReport
 from .settings import PREFIXES_PER_EPISODE, HybridParams
 from .settings import calibrating as is_calibrating
 from .step_features import (
@@ -165,15 +155,11 @@ class BoostedMonitor(Monitor):
         the caller's level search to start from."""
         feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
         calibrating = is_calibrating(params)
-        check_trainable(corpus, calibrating)
-        check_calibration_size(corpus, params)
-        if feature_set == HYBRID:
-            if d is None and not params.chooses:
+        check_fittable(corpus, params, d=d if feature_set == HYBRID else None)
+        if feature_set == HYBRID and d is None:
+            if not params.chooses:
                 raise SettingsError("the hybrid monitor needs an abstraction level d")
-            if d is not None:
-                check_level(corpus, d)
-            else:  # judged at the middle level of the whole corpus, calibrated or not
-                d = provisional_level(corpus)
+            d = provisional_level(corpus)  # judged at the whole corpus's middle level
         if not calibrating:
             design = Design(feature_set, STATISTIC)
             return cls._fit_model(corpus, d, design, params.seed)[0]._fitted_with(params)
@@ -185,11 +171,11 @@ class BoostedMonitor(Monitor):
         model._calibrated(corpus.subset(calibration), statistic, rate, params.confidence)
         model.info = replace(
             model.info,
-            holdout_report={
-                "n_train": len(fit_part),
-                "n_test": len(calibration),
-                "test_episodes": [int(i) for i in calibration],
-            },
+            holdout_report=HoldoutReport(
+                n_train=len(fit_part),
+                n_test=len(calibration),
+                test_episodes=[int(i) for i in calibration],
+            ),
         )
         return model
 
@@ -242,7 +228,7 @@ class BoostedMonitor(Monitor):
         rng = np.random.default_rng(seed)
         abstraction = risk = None
         if feature_set == HYBRID:
-            abstraction = fit_abstraction(corpus, d)
+            abstraction = QIrrelevanceAbstraction.of_corpus(corpus, d)
             states = abstraction.transform(corpus.q_values)
             risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
             rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)
@@ -290,15 +276,14 @@ class BoostedMonitor(Monitor):
     def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
         if lag:
             raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
-        check_corpus_fits(corpus, self.info.case, self.info.n_actions)
+        self.check_fits(corpus)
         states = self._states(corpus.q_values) if self.abstraction is not None else None
         p = self.trees.probability(self.step_rows(corpus, states=states))
         episode = corpus.step_episode
         t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
         unseen = np.zeros(corpus.n_steps, dtype=np.int64)
         if self.abstraction is not None:
-            new = (states == UNSEEN).astype(np.int64)
-            unseen = running_sum_within(new, corpus.offsets)
+            unseen = unseen_so_far(states, corpus.offsets)
         extra = self.rule_statistics(p, corpus.q_values)
         return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
 

@@ -17,7 +17,7 @@ This is the paper's procedure, which `smarla reproduce` and `select-level --meth
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -25,8 +25,10 @@ from ..callbacks import ignore
 from ..corpus import Corpus
 from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step
+from .holdout import holdout_f1
 from .settings import SmarlaParams
 from .smarla import SafetyMonitor
+from .warning_level_search import search_record
 
 
 @dataclass
@@ -47,18 +49,13 @@ class LevelSearch:
     operation_set: str = ""
 
     def to_dict(self) -> dict:
-        return {
-            "method": "paper",
-            "chosen_d": self.chosen_d,
-            "best_range": self.best_range,
-            "operation_set": self.operation_set,
-            "trials": [asdict(t) for t in self.trials],
-        }
+        best_range, operation_set = self.best_range, self.operation_set
+        return search_record("paper", self, best_range=best_range, operation_set=operation_set)
 
 
 def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:
     monitor = SafetyMonitor.fit(train, params, refit=False, false_alarm_rate=None)
-    f1 = monitor.info.holdout_report.get("macro avg", {}).get("f1-score", 0.0)
+    f1 = holdout_f1(monitor.info.holdout_report, missing=0.0)
     return LevelTrial(float(params.d), monitor.abstraction.n_states, float(f1), stage)
 
 
@@ -105,7 +102,7 @@ def search_levels(
         probe = SafetyMonitor.fit(
             train, params, d=in_range[0].d, refit=False, false_alarm_rate=None
         )
-        operation = train.subset(probe.info.holdout_report["test_episodes"])
+        operation = train.subset(probe.info.holdout_report.test_episodes)
         label = "hold-out episodes"
     for trial in in_range:
         monitor = SafetyMonitor.fit(train, params, d=trial.d, holdout=0)

@@ -18,12 +18,11 @@ from dataclasses import dataclass, field, replace
 
 from ..corpus import Corpus
 from ..errors import MonitorError
-from .base import Monitor, check_corpus_fits
+from .base import Monitor
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
     AlarmRule,
-    calibrate,
     check_confidence,
     episodes_needed,
     percent,
@@ -53,7 +52,7 @@ def check_readable(monitor: Monitor, corpus: Corpus) -> None:
     info = monitor.info
     if corpus.n_episodes == 0:
         raise MonitorError(f"{corpus.files[0]}: no complete episodes in these logs")
-    check_corpus_fits(corpus, info.case, info.n_actions)
+    monitor.check_fits(corpus)
     state_dim = corpus.metadata[0].state_dim
     if info.state_dim is not None and state_dim != info.state_dim:
         raise MonitorError(
@@ -113,15 +112,8 @@ def recalibrate(
             f"{corpus.files[0]}: {n_safe} safe episodes; a {rate:.1%} false-alarm "
             f"budget{which} needs at least {needed} to calibrate on"
         )
-    curves = monitor.risk_curves(corpus)
-    statistic = previous.statistic
-    rule = calibrate(
-        curves.value(statistic),
-        corpus.offsets,
-        corpus.unsafe,
-        rate,
-        statistic=statistic,
-        confidence=confidence,
+    rule, curves = monitor.rule_calibrated_on(
+        corpus, previous.statistic, rate=rate, confidence=confidence
     )
     meta = corpus.metadata[0]
     record = {
