@@ -172,6 +172,11 @@ def select_level(
             "the paper's level search calibrates no rule: leave confidence out",
             setting="confidence",
         )
+    if settings.false_alarm_rate not in (None, DEFAULT_FALSE_ALARM_RATE):
+        raise SettingsError(
+            "the paper's level search calibrates no rule: leave false_alarm_rate out",
+            setting="false_alarm_rate",
+        )
     test_corpus = _corpus(test) if test is not None else None
     return search_levels(_corpus(logs), test_corpus, params, on_trial=on_trial)
 

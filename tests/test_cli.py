@@ -40,12 +40,12 @@ def test_misuse(results, misuse) -> None:
     )
 
 
-def installed(*args, timeout=600):
-    """`smarla ARGS` by the installed command in a subprocess; `timeout` only guards against
-    a hang."""
+def installed(*args, timeout=600, env=None):
+    """`smarla ARGS` by the installed command in a subprocess, `env` added to this one's;
+    `timeout` only guards against a hang."""
     from cli_misuses import REPO, smarla_command
 
-    env = {**os.environ, "COLUMNS": "400"}
+    env = {**os.environ, "COLUMNS": "400", **(env or {})}
     return subprocess.run(
         smarla_command() + [str(a) for a in args],
         capture_output=True,
@@ -361,7 +361,11 @@ def test_help_renders_literally_and_flags_show_no_type() -> None:
 
 
 def test_shell_completion_is_on() -> None:
-    shown = installed("--show-completion", "bash")
+    # Typer takes the shell named here only with its detection off; with it on, the shell is
+    # looked for among the parent processes, and a pytest with no shell above it has none.
+    shown = installed(
+        "--show-completion", "bash", env={"_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION": "1"}
+    )
     assert shown.returncode == 0, shown.stderr
     assert "_SMARLA_COMPLETE" in shown.stdout and "complete " in shown.stdout
     assert "--install-completion" in smarla("--help").stdout

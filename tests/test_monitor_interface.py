@@ -189,6 +189,9 @@ def test_select_level_refuses_the_settings_its_search_does_not_read(tmp_path) ->
     with pytest.raises(SettingsError, match="calibrates no rule") as raised:
         api.select_level(nowhere, settings=smarla, method="paper")
     assert raised.value.setting == "confidence"
+    with pytest.raises(SettingsError, match="calibrates no rule") as raised:
+        api.select_level(nowhere, model="smarla", false_alarm_rate=0.1, method="paper")
+    assert raised.value.setting == "false_alarm_rate"
 
 
 def test_fits_take_their_settings_by_keyword() -> None:

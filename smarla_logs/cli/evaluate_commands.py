@@ -118,6 +118,7 @@ def _print_comparison(rows: list[dict], rate: float) -> None:
 
 @app.command("select-level")
 def select_level(
+    ctx: typer.Context,
     logs: LogPaths,
     method: Annotated[
         LevelMethod,
@@ -151,6 +152,16 @@ def select_level(
         train_on=train_on.value,
         false_alarm_rate=false_alarm_rate,
     )
+    # The paper's search scores hold-out F1 and calibrates no rule: a budget given to it
+    # would be silently unused, so it is refused (the default is not "given"; by the source's
+    # name, as typer brings its own copy of click and so of click's ParameterSource).
+    rate_given = ctx.get_parameter_source("false_alarm_rate").name != "DEFAULT"
+    if method is not LevelMethod.calibrated and rate_given:
+        raise typer.BadParameter(
+            "the paper's level search calibrates no rule (it scores hold-out F1); "
+            "the budget is for --method calibrated",
+            param_hint="'--false-alarm-rate'",
+        )
     with backend_opened(backend):
         _select_level(logs, method, test, settings)
 
