@@ -6,10 +6,14 @@ Runs `smarla train` and `smarla replay` (the installed CLI of whatever code PYTH
 at) for a few small fits and writes OUT.json: per fit, the sha256 of the monitor file's content
 (its JSON header and every array; the .npz's own bytes carry zip timestamps, so they are not
 compared), the arrays' sha256 alone, and the header itself, so that a difference names its
-field; per replay, the sha256
-of decisions.csv's episode_id and alarm columns and of risk.parquet's p column (P). Two runs (say
-before and after a refactor) are compared with `diff` or `python tools/same_behaviour.py
---compare A.json B.json`.
+field; per replay, the sha256 of decisions.csv's episode_id and alarm columns (the first
+alarms), of those with every other alarm_* column, and of risk.parquet's p column (P). Two runs
+(say before and after a refactor) are compared with `diff` or `python tools/same_behaviour.py
+--compare A.json B.json` (a difference named by its field, as for the header).
+
+To run it on older code, export the tree and point PYTHONPATH at it, with this file from now:
+`git archive REV | tar -x -C /tmp/old && cd /tmp/old && PYTHONPATH=$PWD python
+/path/to/tools/same_behaviour.py /tmp/old.json` (sample_logs is the export's own).
 """
 
 from __future__ import annotations
@@ -71,9 +75,13 @@ def replay_digest(folder: Path) -> dict:
     decisions = pd.read_csv(folder / "decisions.csv")
     alarms = ["episode_id"] + [c for c in decisions.columns if c.startswith("alarm")]
     risk = pd.read_parquet(folder / "risk.parquet")
+    first_alarms = decisions[["episode_id", "alarm"]].to_csv(index=False).encode()
     return {
         "decisions_columns": alarms,
         "decisions_sha256": digest(decisions[alarms].to_csv(index=False).encode()),
+        # The issue's criterion alone, so that a column dropped on purpose (say the paper's
+        # criteria for a monitor they do not apply to) does not hide what stayed the same.
+        "first_alarms_sha256": digest(first_alarms),
         "risk_p_sha256": digest(np.ascontiguousarray(risk["p"].to_numpy()).tobytes()),
         "episodes": len(decisions),
     }
@@ -98,8 +106,7 @@ def compare(before: dict, after: dict) -> list[str]:
             lines.append(f"{name}: only in one run")
             continue
         a, b = before[name], after[name]
-        if a["replay"] != b["replay"]:
-            lines.append(f"{name}: replay differs")
+        lines += _header_changes(name, a["replay"], b["replay"], "replay")
         if a["monitor"]["arrays_sha256"] != b["monitor"]["arrays_sha256"]:
             lines.append(f"{name}: the monitor's arrays differ")
         lines += _header_changes(name, a["monitor"]["header"], b["monitor"]["header"])
