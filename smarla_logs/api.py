@@ -776,11 +776,12 @@ def reproduce(
     docs: str | Path | None = None,
     log: Callable[[str], None] | None = None,
     on_progress: Callable[[str, int, int], None] | None = None,
-) -> dict:
+):
     """The paper's pipeline per case (recording, level search, fit, evaluate, the calibrated
     monitor and the comparison), each stage cached in `out`; writes out/results.md and .json
     (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
-    done, total) follows recordings and trainings."""
+    done, total) follows recordings and trainings. Returns a reproduce.Reproduced: the files,
+    each case's results, `.to_dict()` their headline numbers."""
     import time
 
     from recorders.agents import shipped_agent
@@ -790,7 +791,7 @@ def reproduce(
 
     from .evaluation.paper import CASES, COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
     from .evaluation.results_doc import render
-    from .reproduce import StageRunner, reproduce_case
+    from .reproduce import Reproduced, StageRunner, reproduce_case
 
     out, log, progress = Path(out), log or ignore, on_progress or ignore
     names = [get_case(c).name for c in (cases or CASES)]
@@ -874,7 +875,14 @@ def reproduce(
     if docs is not None:
         atomic_write_text(Path(docs), text)
     log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
-    return results
+    return Reproduced(
+        out=out,
+        results_md=out / "results.md",
+        results_json=out / "results.json",
+        docs=None if docs is None else Path(docs),
+        total_seconds=total,
+        cases=results,
+    )
 
 
 # -- the recording side (needs the `record` extra) --------------------------------------------

@@ -270,6 +270,8 @@ def reproduce_calibrated(
     return {
         "search": {k: search[k] for k in ("chosen_d", "at_edge", "false_alarm_rate")},
         "summary": summary,
+        "report": str(report_dir),
+        "comparison_folder": str(comparison_dir),
         # From the per-seed files, so a change in how they are summarised needs no rerun.
         "comparison": summarise(pd.read_csv(comparison_dir / "comparison.csv")).to_dict(
             orient="records"
@@ -277,6 +279,76 @@ def reproduce_calibrated(
         "signals": top_signals(pd.read_csv(comparison_dir / "comparison_gain.csv")).to_dict(
             orient="records"
         ),
+    }
+
+
+@dataclass
+class Reproduced:
+    """What a reproduce run produced: its folder, its results pages, and per case what every
+    stage returned (reproduce_case's results, what results.md quotes)."""
+
+    out: Path
+    results_md: Path
+    results_json: Path
+    docs: Path | None
+    total_seconds: float
+    cases: dict[str, dict]
+
+    def to_dict(self) -> dict:
+        """The files and each case's headline numbers (`smarla reproduce --json`)."""
+        return {
+            "out": str(self.out),
+            "results_md": str(self.results_md),
+            "results_json": str(self.results_json),
+            "docs": None if self.docs is None else str(self.docs),
+            "total_seconds": self.total_seconds,
+            "cases": {
+                case: case_headline(result, self.out / case) for case, result in self.cases.items()
+            },
+        }
+
+
+# The paper's fixed-threshold decisions quoted per variant (results.md's table: T = 0.5).
+PAPER_THRESHOLD = 0.5
+_DECISION_FIELDS = ("TP", "FP", "FN", "unsafe", "decision_avg", "remaining_pct_avg")
+
+
+def case_headline(result: dict, folder: Path) -> dict:
+    """One case's headline from reproduce_case's results: its agent, corpora, and per
+    monitor the level, the rule's decisions and (the paper's variants) those at T=0.5."""
+    variants = {}
+    for name, summary in result["variants"].items():
+        variants[name] = {
+            "report": summary["report"],
+            "features": summary["features"],
+            "lag": summary["lag"],
+            "train_on": summary["train_on"],
+            "d": summary["d"],
+            "abstract_states": summary["n_states"],
+            "holdout_macro_f1": summary["holdout"].get("f1-score"),
+            "rule_decisions": summary["rule_decisions"],
+            "paper_rule": [
+                {"criterion": row["criterion"], **{k: row[k] for k in _DECISION_FIELDS}}
+                for row in summary["decision_table"]
+                if row["threshold"] == PAPER_THRESHOLD
+            ],
+        }
+    calibrated = result["calibrated"]
+    agent = result["agent"]
+    return {
+        "folder": str(folder),
+        "agent": {"source": agent["source"], "sha256": agent["sha256"]},
+        "logs": result["logs"],
+        "variants": variants,
+        "calibrated": {
+            "report": calibrated["report"],
+            "d": calibrated["search"]["chosen_d"],
+            "at_edge": calibrated["search"]["at_edge"],
+            "abstract_states": calibrated["summary"]["n_states"],
+            "rule_decisions": calibrated["summary"]["rule_decisions"],
+            "comparison_folder": calibrated["comparison_folder"],
+            "comparison": calibrated["comparison"],
+        },
     }
 
 

@@ -7,6 +7,7 @@ import json
 import os
 import re
 import subprocess
+from pathlib import Path
 
 import pytest
 from cli_misuses import DOC, MISUSES, message, prepare, row_line, run
@@ -265,6 +266,8 @@ RESULT_COMMANDS = [
     ("viz",),
     ("import", "minari"),
     ("export", "minari"),
+    ("train-agent",),
+    ("reproduce",),
 ]
 
 
@@ -308,6 +311,105 @@ def test_json_is_one_document_on_stdout_and_quiet_drops_the_tables(
     assert "│" not in quiet.stdout and "wrote " in quiet.stdout  # no table, the result line
     loud = smarla("replay", monitor, test, "--out", tmp_path / "l")
     assert "│" in loud.stdout or "\t" in loud.stdout or "criterion" in loud.stdout
+
+
+def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
+    """train-agent's document and its quiet mode, the training itself faked (two screens of
+    the kind a recipe reports; a real training takes minutes)."""
+    from recorders.training import CheckpointScreen, TrainingReport
+    from smarla_logs import api
+
+    screens = [CheckpointScreen(2000, 0.5, 40.0, 40.0), CheckpointScreen(4000, 0.1, 180.0, 180.0)]
+
+    def fake_train(case_name, out, *, steps, seed, on_screen):
+        for screen in screens:
+            on_screen(screen)
+        report = TrainingReport(case_name, screens[1], True, screens)
+        return api.TrainedAgent(api.case(case_name), report, Path(out).with_suffix(".json"))
+
+    monkeypatch.setattr(api, "train_agent", fake_train)
+    out = tmp_path / "agent.zip"
+    trained = smarla("train-agent", "cartpole", "--out", out, "--steps", "4000", "--json")
+    assert trained.returncode == 0, trained.stderr
+    document = strict_json(trained.stdout)  # the whole of stdout is the one document
+    assert document["screens"] == [
+        {"steps": 2000, "unsafe_rate": 0.5, "mean_length": 40.0, "mean_return": 40.0},
+        {"steps": 4000, "unsafe_rate": 0.1, "mean_length": 180.0, "mean_return": 180.0},
+    ]
+    assert document["kept"]["steps"] == 4000 and document["in_band"] is True
+    assert document["band"] == list(api.case("cartpole").recipe.band)
+    assert document["out"] == str(out) and document["report_file"] == str(out.with_suffix(".json"))
+    assert "checkpoint" not in trained.stderr  # no progress bar either
+    quiet = smarla("train-agent", "cartpole", "--out", out, "--steps", "4000", "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "mean length" not in quiet.stdout and "kept the 4000-step checkpoint" in quiet.stdout
+    loud = smarla("train-agent", "cartpole", "--out", out, "--steps", "4000")
+    assert "mean length" in loud.stdout  # the table the quiet run left out
+
+
+def _fake_case_results(folder: Path) -> dict:
+    """reproduce_case's results for one case, as its stages return them (smaller)."""
+    decisions = {"TP": 8, "FP": 1, "FN": 2, "unsafe": 10, "decision_avg": 30.5}
+    decisions |= {"remaining_pct_avg": 61.0}
+    digest = {
+        "d": 0.25,
+        "n_states": 400,
+        "holdout": {"f1-score": 0.91},
+        "rule_decisions": decisions,
+        "decision_table": [
+            {"criterion": "upper", "threshold": 0.5, **decisions},
+            {"criterion": "upper", "threshold": 0.75, **decisions, "TP": 5},
+        ],
+    }
+    split = {"episodes": 100, "unsafe": 10, "mean_length": 150.0}
+    return {
+        "agent": {"sha256": "ab" * 32, "source": "cartpole.zip", "training": None},
+        "logs": {"train": {**split, "folder": str(folder / "logs" / "train")}},
+        "variants": {
+            "default": digest
+            | {"features": "presence", "lag": False, "train_on": "episodes", "report": "r"}
+        },
+        "calibrated": {
+            "search": {"chosen_d": 0.5, "at_edge": False, "false_alarm_rate": 0.05},
+            "summary": digest,
+            "report": str(folder / "report-calibrated"),
+            "comparison_folder": str(folder / "comparison"),
+            "comparison": [{"monitor": "hybrid", "caught": "9 [8-10]"}],
+        },
+    }
+
+
+def test_reproduce_json_and_quiet(monkeypatch, tmp_path) -> None:
+    """reproduce's document, and where its stage log goes in each mode (the pipeline faked;
+    tests/test_evaluation.py runs it for real)."""
+    from smarla_logs import api
+    from smarla_logs.reproduce import Reproduced
+
+    def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress):
+        log("cartpole/agent: running")
+        on_progress("recording cartpole train", 10, 10)
+        results = {"cartpole": _fake_case_results(out / "cartpole")}
+        return Reproduced(out, out / "results.md", out / "results.json", docs, 1.5, results)
+
+    monkeypatch.setattr(api, "reproduce", fake_reproduce)
+    out = tmp_path / "run"
+    ran = smarla("reproduce", "--case", "cartpole", "--scale", "tiny", "--out", out, "--json")
+    assert ran.returncode == 0, ran.stderr
+    document = strict_json(ran.stdout)
+    assert document["results_md"] == str(out / "results.md") and document["docs"] is None
+    (case,) = document["cases"].values()
+    assert case["folder"] == str(out / "cartpole") and case["logs"]["train"]["unsafe"] == 10
+    default = case["variants"]["default"]
+    assert default["d"] == 0.25 and default["holdout_macro_f1"] == 0.91
+    assert [row["TP"] for row in default["paper_rule"]] == [8]  # T = 0.5 only
+    assert case["calibrated"]["d"] == 0.5 and case["calibrated"]["rule_decisions"]["FP"] == 1
+    assert "cartpole/agent: running" in ran.stderr  # the log on stderr
+    assert "cartpole/agent: running" in (out / "run.log").read_text()
+    quiet = smarla("reproduce", "--case", "cartpole", "--scale", "tiny", "--out", out, "-q")
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout == f"results: {out / 'results.md'}\n"
+    assert "running" not in quiet.stderr and "recording" not in quiet.stderr  # nor a bar
+    assert (out / "run.log").read_text().count("cartpole/agent: running") == 2
 
 
 def test_inspect_opens_a_monitor_file(synthetic_logs, tmp_path) -> None:

@@ -146,6 +146,7 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
+    import json
     import subprocess
     import sys
 
@@ -169,9 +170,19 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     assert "| cartpole | default | upper |" in text and "(22 / 41.36 / 105)" in text
     assert "| cartpole | paper |" in text and "| cartpole | calibrated |" in text
     assert "Monitors side by side" in text and "| hybrid |" in text
-    second = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    # The rerun, all cached, as a script reads it: the document on stdout, the log on stderr.
+    second = subprocess.run([*command, "--json"], capture_output=True, text=True, timeout=600)
     assert second.returncode == 0
-    assert second.stdout.count("cached") >= 10
+    assert second.stderr.count("cached") >= 10
+    document = json.loads(second.stdout)
+    assert document["results_md"] == str(tmp_path / "results.md")
+    cartpole = document["cases"]["cartpole"]
+    upper = next(
+        r for r in cartpole["variants"]["default"]["paper_rule"] if r["criterion"] == "upper"
+    )
+    assert upper["decision_avg"] == pytest.approx(41.36, abs=0.005)  # results.md's number
+    assert upper["unsafe"] == cartpole["logs"]["test"]["unsafe"] > 0
+    assert cartpole["calibrated"]["comparison"] and cartpole["logs"]["test"]["episodes"] > 0
 
 
 def first_crossing(values, threshold: float, strict: bool) -> int | None:

@@ -236,11 +236,18 @@ def reproduce(
     ] = False,
     jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 2,
     docs: Annotated[Path | None, typer.Option(help="also write results.md here")] = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
-    """The paper's pipeline end to end per case; writes OUT/results.md beside the paper."""
+    """The paper's pipeline end to end per case; writes OUT/results.md beside the paper. The
+    stage log always goes to OUT/run.log; on the console it is silenced with --quiet (which
+    prints only the results.md line) and goes to stderr with --json (the files and each case's
+    headline numbers on stdout)."""
     import time as time_module
 
     from .. import api
+
+    output_mode(quiet=quiet, as_json=as_json)
 
     cases = api.paper_cases()
     unknown = [c for c in (case or []) if c.lower().replace("-", "") not in cases]
@@ -266,12 +273,15 @@ def reproduce(
 
         def log(line: str) -> None:
             stamp = time_module.strftime("%H:%M:%S")
-            console.print(f"[{stamp}] {line}", highlight=False)
+            if as_json:  # stdout holds the one document
+                err_console.print(f"[{stamp}] {line}", highlight=False)
+            elif not quiet:
+                console.print(f"[{stamp}] {line}", highlight=False)
             log_file.write(f"{stamp} {line}\n")
             log_file.flush()
 
         try:
-            api.reproduce(
+            reproduced = api.reproduce(
                 out,
                 case,
                 scale.value,
@@ -284,6 +294,9 @@ def reproduce(
         finally:
             for bar, _ in bars.values():
                 bar.stop()
+    if quiet:  # otherwise the log's last line said it
+        console.print(f"results: {reproduced.results_md}")
+    emit_json(reproduced.to_dict())
 
 
 def _print_decisions(summary: dict) -> None:

@@ -249,10 +249,13 @@ def train_agent(
         int | None,
         typer.Option(min=0, max=MAX_FOREST_SEED, help="training seed (default: the recipe's)"),
     ] = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     study = api.case(case)
     recipe = study.recipe
     if recipe is None:  # before the bar: the api would refuse it too
@@ -282,7 +285,7 @@ def train_agent(
             f"{screen.mean_return:.2f}",
             "<-" if screen is report.chosen else "",
         )
-    console.print(table)
+    show_table(table)
     low, high = recipe.band
     verdict = "inside" if report.in_band else "OUTSIDE (nearest kept; try another --seed)"
     console.print(
@@ -290,6 +293,28 @@ def train_agent(
         f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
         f"{low:.0%}-{high:.0%} -> {out} (report: {trained.report_file})"
     )
+    emit_json(
+        {
+            "case": study.name,
+            "out": str(out),
+            "report_file": str(trained.report_file),
+            "steps": total,
+            "screens": [_screen_fields(screen) for screen in report.screens],
+            "kept": _screen_fields(report.chosen),
+            "in_band": report.in_band,
+            "band": [low, high],
+        }
+    )
+
+
+def _screen_fields(screen) -> dict:
+    """One greedy screen of a checkpoint, as train-agent --json gives it."""
+    return {
+        "steps": screen.steps,
+        "unsafe_rate": screen.unsafe_rate,
+        "mean_length": screen.mean_length,
+        "mean_return": screen.mean_return,
+    }
 
 
 # -- inspection --------------------------------------------------------------------------------
