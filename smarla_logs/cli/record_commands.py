@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated
 
@@ -299,22 +300,13 @@ def train_agent(
             "out": str(out),
             "report_file": str(trained.report_file),
             "steps": total,
-            "screens": [_screen_fields(screen) for screen in report.screens],
-            "kept": _screen_fields(report.chosen),
+            # the screens' fields as ZIP.json has them: steps, unsafe_rate, mean_length, ...
+            "screens": [dataclasses.asdict(screen) for screen in report.screens],
+            "kept": dataclasses.asdict(report.chosen),
             "in_band": report.in_band,
             "band": [low, high],
         }
     )
-
-
-def _screen_fields(screen) -> dict:
-    """One greedy screen of a checkpoint, as train-agent --json gives it."""
-    return {
-        "steps": screen.steps,
-        "unsafe_rate": screen.unsafe_rate,
-        "mean_length": screen.mean_length,
-        "mean_return": screen.mean_return,
-    }
 
 
 # -- inspection --------------------------------------------------------------------------------
