@@ -174,15 +174,25 @@ def test_reproduce_tiny_runs_and_caches(tmp_path: Path) -> None:
     second = subprocess.run([*command, "--json"], capture_output=True, text=True, timeout=600)
     assert second.returncode == 0
     assert second.stderr.count("cached") >= 10
-    document = json.loads(second.stdout)
+    document = json.loads(second.stdout, parse_constant=refuse_non_json)  # strict: no NaN
     assert document["results_md"] == str(tmp_path / "results.md")
     cartpole = document["cases"]["cartpole"]
     upper = next(
         r for r in cartpole["variants"]["default"]["paper_rule"] if r["criterion"] == "upper"
     )
-    assert upper["decision_avg"] == pytest.approx(41.36, abs=0.005)  # results.md's number
+    # the numbers results.md quotes on that row (the paper's follow them in brackets)
+    row = next(
+        line for line in text.splitlines() if line.startswith("| cartpole | default | upper |")
+    )
+    assert (
+        f" / {upper['decision_avg']:.2f} / " in row and f"{upper['TP']}/{upper['unsafe']} " in row
+    )
     assert upper["unsafe"] == cartpole["logs"]["test"]["unsafe"] > 0
     assert cartpole["calibrated"]["comparison"] and cartpole["logs"]["test"]["episodes"] > 0
+
+
+def refuse_non_json(constant):
+    raise AssertionError(f"{constant} is not JSON")
 
 
 def first_crossing(values, threshold: float, strict: bool) -> int | None:
