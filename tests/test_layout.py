@@ -156,3 +156,31 @@ def test_outside_monitors_only_its_public_surface_is_imported() -> None:
         if target.startswith("smarla_logs.monitors.")
     ]
     assert not wrong, "\n".join(wrong)
+
+
+# Issue 33: long positional chains are where arguments get swapped; outside the CLI (whose
+# commands typer calls by keyword) at most this many functions take more than four positional
+# parameters, self and cls not counted. Today's 7: the plug-in protocols (classify,
+# UnsafeWhen.__call__) and three constructors.
+MOST_LONG_POSITIONAL = 10
+
+
+def long_positional_functions() -> list[str]:
+    found = []
+    for module, path in MODULES.items():
+        if module.startswith("smarla_logs.cli"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                names = [a.arg for a in node.args.posonlyargs + node.args.args]
+                if names[:1] in (["self"], ["cls"]):
+                    names = names[1:]
+                if len(names) > 4:
+                    found.append(f"{module}.{node.name} ({len(names)})")
+    return found
+
+
+def test_few_functions_take_long_positional_chains() -> None:
+    found = long_positional_functions()
+    assert found, "the count sees nothing: the walk is broken"
+    assert len(found) <= MOST_LONG_POSITIONAL, "\n".join(found)

@@ -129,7 +129,7 @@ def check_drift(monitor: Monitor, corpus: Corpus) -> DriftCheck:
     if monitor.abstraction is not None:
         unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
     agents = sorted({meta.agent_sha256 for meta in corpus.metadata})
-    verdict, reasons = _verdict(rule, measured, fit, auc, separates)
+    verdict, reasons = _verdict(rule, measured, fit, auc=auc, separates=separates)
     return DriftCheck(
         rule=rule,
         episodes=corpus.n_episodes,
@@ -154,6 +154,7 @@ def _verdict(
     rule: AlarmRule,
     measured: FalseAlarms,
     fit: CalibrationFit | None,
+    *,
     auc: float | None,
     separates: bool | None,
 ) -> tuple[str, list[str]]:

@@ -32,7 +32,7 @@ def viewer_screenshot(
     with tempfile.TemporaryFile() as stderr_file:
         process = start_viewer(port, stderr_file, headless=True)
         try:
-            viewer = show_step(process, port, rrd, timeline, step)
+            viewer = show_step(process, port, rrd, timeline=timeline, step=step)
             time.sleep(settle_seconds)  # let the viewer paint the step
             for attempt in range(ATTEMPTS):
                 try:

@@ -110,7 +110,7 @@ def load(viewer, rrd: Path, wait_seconds: float = 60.0) -> None:
     raise RuntimeError(f"{rrd} did not load in {wait_seconds:.0f} s")
 
 
-def show_step(process: subprocess.Popen, port: int, rrd: Path, timeline: str, step: int):
+def show_step(process: subprocess.Popen, port: int, rrd: Path, *, timeline: str, step: int):
     """The client of the viewer `process` started on `port`, with `rrd` loaded and its time
     cursor paused at `step`; raises whatever stops it (RuntimeError: the viewer exited)."""
     if process.poll() is not None:
@@ -136,7 +136,7 @@ def open_at(
     stderr_file = stderr_file if stderr_file is not None else _temporary()
     process = start_viewer(port, stderr_file, headless=headless, detach=True)
     try:
-        show_step(process, port, rrd, timeline, step)
+        show_step(process, port, rrd, timeline=timeline, step=step)
     except Exception as exc:
         stop(process)
         reason = panic_reason(stderr_file) or first_line(exc)
