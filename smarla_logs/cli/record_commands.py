@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated
 
@@ -249,10 +250,13 @@ def train_agent(
         int | None,
         typer.Option(min=0, max=MAX_FOREST_SEED, help="training seed (default: the recipe's)"),
     ] = None,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from .. import api
 
+    output_mode(quiet=quiet, as_json=as_json)
     study = api.case(case)
     recipe = study.recipe
     if recipe is None:  # before the bar: the api would refuse it too
@@ -282,13 +286,26 @@ def train_agent(
             f"{screen.mean_return:.2f}",
             "<-" if screen is report.chosen else "",
         )
-    console.print(table)
+    show_table(table)
     low, high = recipe.band
     verdict = "inside" if report.in_band else "OUTSIDE (nearest kept; try another --seed)"
     console.print(
         f"kept the {report.chosen.steps}-step checkpoint: "
         f"{report.chosen.unsafe_rate:.1%} unsafe, {verdict} the band "
         f"{low:.0%}-{high:.0%} -> {out} (report: {trained.report_file})"
+    )
+    emit_json(
+        {
+            "case": study.name,
+            "out": str(out),
+            "report_file": str(trained.report_file),
+            "steps": total,
+            # the screens' fields as ZIP.json has them: steps, unsafe_rate, mean_length, ...
+            "screens": [dataclasses.asdict(screen) for screen in report.screens],
+            "kept": dataclasses.asdict(report.chosen),
+            "in_band": report.in_band,
+            "band": [low, high],
+        }
     )
 
 
