@@ -254,38 +254,37 @@ def test_train_shows_its_stage_and_quiet_keeps_the_result_lines(synthetic_logs, 
 
 
 # -- one scripting surface ---------------------------------------------------------------------
-RESULT_COMMANDS = [
-    ("record",),
-    ("train",),
-    ("replay",),
-    ("evaluate",),
-    ("inspect",),
-    ("select-level",),
-    ("analyse",),
-    ("annotate",),
-    ("viz",),
-    ("import", "minari"),
-    ("export", "minari"),
-    ("train-agent",),
-    ("reproduce",),
-]
-
-
-def _command(*names):
+def _commands():
+    """Every command of the app, as (names, click command), subcommands of groups included."""
     import typer
 
     from smarla_logs.cli import app
 
-    command = typer.main.get_command(app)
-    for name in names:
-        command = command.commands[name]
-    return command
+    found, groups = [], [((), typer.main.get_command(app))]
+    while groups:
+        names, group = groups.pop()
+        for name, command in group.commands.items():
+            if hasattr(command, "commands"):
+                groups.append(((*names, name), command))
+            else:
+                found.append(((*names, name), command))
+    return sorted(found, key=lambda item: item[0])
 
 
-@pytest.mark.parametrize("names", RESULT_COMMANDS, ids=[" ".join(n) for n in RESULT_COMMANDS])
-def test_every_command_that_prints_results_has_quiet_and_json(names) -> None:
-    options = {opt for param in _command(*names).params for opt in param.opts}
+COMMANDS = _commands()
+
+
+@pytest.mark.parametrize(
+    "command", [c for _, c in COMMANDS], ids=[" ".join(n) for n, _ in COMMANDS]
+)
+def test_every_command_has_quiet_and_json(command) -> None:
+    options = {opt for param in command.params for opt in param.opts}
     assert {"--quiet", "--json"} <= options
+
+
+def test_the_command_walk_sees_groups_and_their_commands() -> None:
+    names = [n for n, _ in COMMANDS]
+    assert ("train",) in names and ("import", "minari") in names and len(names) >= 15
 
 
 def test_json_is_one_document_on_stdout_and_quiet_drops_the_tables(
