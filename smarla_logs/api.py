@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -37,6 +38,9 @@ from .monitors import (
     check_corpus_fits,
     load_monitor,
 )
+
+if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
+    from .reproduce import Reproduced
 
 LEVEL_METHODS = ("calibrated", "paper")
 
@@ -776,7 +780,7 @@ def reproduce(
     docs: str | Path | None = None,
     log: Callable[[str], None] | None = None,
     on_progress: Callable[[str, int, int], None] | None = None,
-):
+) -> Reproduced:
     """The paper's pipeline per case (recording, level search, fit, evaluate, the calibrated
     monitor and the comparison), each stage cached in `out`; writes out/results.md and .json
     (and `docs`, with the results-discussion.md beside it appended). on_progress(description,

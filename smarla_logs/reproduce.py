@@ -25,6 +25,7 @@ from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.report import evaluate, write_evaluation
 from .monitors import (
+    PAPER_THRESHOLD,
     LevelSearch,
     LevelTrial,
     SafetyMonitor,
@@ -309,7 +310,6 @@ class Reproduced:
 
 
 # The paper's fixed-threshold decisions quoted per variant (results.md's table: T = 0.5).
-PAPER_THRESHOLD = 0.5
 _DECISION_FIELDS = ("TP", "FP", "FN", "unsafe", "decision_avg", "remaining_pct_avg")
 
 
