@@ -24,8 +24,8 @@ from .atomic import atomic_write, atomic_write_text
 from .corpus import load_corpus
 from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.report import evaluate, write_evaluation
+from .evaluation.results_doc import paper_table_rows
 from .monitors import (
-    PAPER_THRESHOLD,
     LevelSearch,
     LevelTrial,
     SafetyMonitor,
@@ -309,7 +309,7 @@ class Reproduced:
         }
 
 
-# The paper's fixed-threshold decisions quoted per variant (results.md's table: T = 0.5).
+# The decisions quoted per variant at the paper's fixed threshold (results.md's Table 1).
 _DECISION_FIELDS = ("TP", "FP", "FN", "unsafe", "decision_avg", "remaining_pct_avg")
 
 
@@ -329,8 +329,7 @@ def case_headline(result: dict, folder: Path) -> dict:
             "rule_decisions": summary["rule_decisions"],
             "paper_rule": [
                 {"criterion": row["criterion"], **{k: row[k] for k in _DECISION_FIELDS}}
-                for row in summary["decision_table"]
-                if row["threshold"] == PAPER_THRESHOLD
+                for row in paper_table_rows(summary["decision_table"])
             ],
         }
     calibrated = result["calibrated"]

@@ -5,7 +5,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Sequence
 
+from ..monitors import PAPER_THRESHOLD
 from . import paper
+
+
+def paper_table_rows(decision_table: list[dict]) -> list[dict]:
+    """The rows of an evaluation's decision table at the paper's fixed threshold (its Table 1),
+    those results.md shows and `smarla reproduce --json` quotes."""
+    return [row for row in decision_table if row["threshold"] == PAPER_THRESHOLD]
 
 
 def _num(value, digits: int = 2) -> str:
@@ -90,9 +97,7 @@ def render(
         "averaged, FP = false alarms. Ours first, the paper's in brackets.",
     )
     for case, variant, summary, key in _variants(results):
-        for row in summary["decision_table"]:
-            if row["threshold"] != 0.5:
-                continue
+        for row in paper_table_rows(summary["decision_table"]):
             criterion = row["criterion"]
             ref = paper.DECISIONS.get(key, {}).get(criterion) if _paper_setup(summary) else None
             ref_steps = f" ({ref[0]} / {ref[1]} / {ref[2]})" if ref else ""
