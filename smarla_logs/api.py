@@ -31,7 +31,6 @@ from .monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
     PAPER_THRESHOLD,
-    SMARLA,
     AlarmRule,
     FitSettings,
     Monitor,
@@ -153,7 +152,7 @@ def select_level(
     plateau on `test` (or the hold-out episodes), training on whole episodes (a LevelSearch;
     it calibrates no rule, so no confidence). features, trees and train_on are SMARLA's: given
     with the hybrid, an error."""
-    from .monitors import search_levels, search_warning_levels
+    from .monitors import model_class, search_levels, search_warning_levels
 
     if method not in LEVEL_METHODS:
         raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
@@ -167,7 +166,7 @@ def select_level(
         if test is not None:
             raise SettingsError("the calibrated method never looks at test logs; test is for paper")
         return search_warning_levels(_corpus(logs), params, on_trial=on_trial)
-    if settings.model != SMARLA:
+    if not model_class(settings.model).paper_level_search:
         raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if params.train_on != "episodes":
         raise SettingsError("the paper's RQ4 search trains on whole episodes")
@@ -411,7 +410,7 @@ def evaluate(
         corpus,
         out,
         d=monitor.info.d if monitor.n_states else None,
-        features=monitor.info.features if monitor.info.model == SMARLA else DEFAULT_FEATURES,
+        features=monitor.comparison_features,
         seeds=seeds,
         false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
         on_fit=on_fit,
@@ -658,7 +657,7 @@ def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
     the upper bound for SMARLA, on P for a model without bounds."""
     if threshold is None:
         return None
-    return AlarmRule.fixed(threshold, "upper" if monitor.info.model == SMARLA else "probability")
+    return AlarmRule.fixed(threshold, monitor.fixed_statistic)
 
 
 def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:

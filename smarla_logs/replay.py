@@ -8,14 +8,14 @@ import numpy as np
 import pandas as pd
 
 from .corpus import Corpus
-from .monitors import CRITERIA, SMARLA, AlarmRule, Monitor, RiskCurves, first_flagged
+from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, first_flagged
 
 
 @dataclass(frozen=True)
 class Applies:
-    """Which of a monitor's outputs mean something for it: the paper's fixed-threshold
-    criteria and the forest's bounds are SMARLA's (a boosted model has no spread: its bounds
-    would equal P), unseen abstract states need a design that reads abstract states."""
+    """Which of a monitor's outputs mean something for it, as its model says: the paper's
+    fixed-threshold criteria (SMARLA's), the bounds (a model with a spread: a boosted model's
+    would equal P), unseen abstract states (a design that reads abstract states)."""
 
     criteria: tuple[str, ...]  # the paper's fixed-T criteria (alarm_CRITERION columns)
     bounds: bool  # sigma, low, up
@@ -23,8 +23,7 @@ class Applies:
 
     @classmethod
     def of(cls, monitor: Monitor) -> Applies:
-        smarla = monitor.info.model == SMARLA
-        return cls(CRITERIA if smarla else (), smarla, monitor.abstraction is not None)
+        return cls(monitor.paper_criteria, monitor.has_bounds, monitor.abstraction is not None)
 
 
 def paper_rule_name(criterion: str, threshold: float) -> str:

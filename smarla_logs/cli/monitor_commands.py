@@ -102,11 +102,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
                 str(int(row["support"])),
             )
         console.print(table)
-    kind = (
-        f"{info.features} features, {info.n_trees} trees"
-        if info.model == "smarla"
-        else f"hybrid model on its {monitor.design}, {info.n_trees} boosted trees"
-    )
+    kind = monitor.model_text
     level = (
         f"d={info.d:.4g}, {monitor.n_states} abstract states"
         if monitor.n_states

@@ -20,8 +20,8 @@ from ..monitors import (
     DEFAULT_SEED,
     DEFAULT_TRAIN_ON,
     KINDS,
-    MODELS,
     TRAIN_ON,
+    models,
 )
 from .common import check_address
 from .option_groups import OptionGroup
@@ -35,7 +35,9 @@ MAX_RECORD_SEED = 2**63 - 1
 # The settings' own choices, so that the parser offers what a fit takes.
 Features = StrEnum("Features", KINDS)
 TrainOn = StrEnum("TrainOn", TRAIN_ON)
-Model = StrEnum("Model", MODELS)
+# The registered models (the shipped ones and any installed plug-in's: registry.py).
+MODEL_CLASSES = models()
+Model = StrEnum("Model", tuple(MODEL_CLASSES))
 
 DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
 DEFAULT_FEATURES_OPTION = Features(DEFAULT_FEATURES)
@@ -80,13 +82,37 @@ TrainOnOption = Annotated[
     TrainOn,
     typer.Option(help="training rows: whole episodes (the paper) or every prefix"),
 ]
-ModelOption = Annotated[
-    Model,
+
+
+def _model_help() -> str:
+    """Each registered model and what it is, the default first (README: Results compares the
+    shipped ones)."""
+    names = [DEFAULT_MODEL, *(name for name in MODEL_CLASSES if name != DEFAULT_MODEL)]
+    parts = [
+        f"{name}{' (default)' * (name == DEFAULT_MODEL)}: {MODEL_CLASSES[name].description}"
+        for name in names
+    ]
+    return "; ".join(parts) + " (README: Results compares them)"
+
+
+def _settings_help() -> str:
+    """Each model's own settings that --set takes, with their defaults."""
+    parts = []
+    for name, kind in MODEL_CLASSES.items():
+        own = [f"{setting}={default!r}" for setting, default, _ in kind.settings_help()]
+        if own:
+            parts.append(f"{name}: {', '.join(own)}")
+    return "; ".join(parts)
+
+
+ModelOption = Annotated[Model, typer.Option(help=_model_help())]
+SetOption = Annotated[
+    list[str] | None,
     typer.Option(
-        help="hybrid (default): a boosted model on the Q-values combined with the best single "
-        "Q statistic, or the design its fit episodes say warns earlier (the model alone, the "
-        "model with abstract-state risk, the statistic alone); smarla: "
-        "the paper's forest over abstract states (README: Results compares them)"
+        "--set",
+        metavar="NAME=VALUE",
+        help="one of the model's own settings (its settings record's names; repeat for more): "
+        + _settings_help(),
     ),
 ]
 # SMARLA's settings, None when not given: the hybrid chooses its own, and refuses them.
@@ -207,12 +233,14 @@ def fit_settings(
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
+    own: SetOption = None,
 ):
     """The fit's settings (api.FitSettings) from the options of train and analyse, made before
     any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
-    error against its option, with the settings record's reason."""
+    error against its option, with the settings record's reason; --set's against --set."""
     from .. import api
 
+    settings = _own_settings(own or [])
     try:
         return api.FitSettings(
             model=model.value,
@@ -223,12 +251,41 @@ def fit_settings(
             train_on=_value(train_on),
             false_alarm_rate=false_alarm_rate,
             confidence=confidence,
+            own=settings,
         )
     except SettingsError as exc:
+        if exc.setting in settings:
+            raise typer.BadParameter(str(exc), param_hint="'--set'") from None
         if exc.setting is None:
             raise
         option = "--" + exc.setting.replace("_", "-")
         raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
+
+
+def _own_settings(pairs: list[str]) -> dict[str, object]:
+    """--set NAME=VALUE pairs as settings: a number, true/false/none, or else the text (the
+    model's record checks the value)."""
+    settings = {}
+    for pair in pairs:
+        name, equals, text = pair.partition("=")
+        if not equals or not name.isidentifier():
+            raise typer.BadParameter(f"expected NAME=VALUE, got {pair!r}", param_hint="'--set'")
+        if name in settings:
+            raise typer.BadParameter(f"{name} given twice", param_hint="'--set'")
+        settings[name] = _setting_value(text)
+    return settings
+
+
+def _setting_value(text: str):
+    named = {"true": True, "false": False, "none": None}
+    if text.lower() in named:
+        return named[text.lower()]
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _value(option):

@@ -5,13 +5,14 @@ of the training logs; its alarm rule is calibrated on the calibration part with 
 conformal rule (calibration.py: the running maximum of the score, strict >); the test logs
 only measure. Per seed s the split and the models use seed s, so the spread covers both.
 
-Candidates:
+Candidates (each model's own, from its class: `candidates`, `comparison_candidates`):
 - smarla: the paper's forest over abstract-state presence, trained on whole episodes, at the
   monitor's level d; its score is the upper bound.
 - smarla-prefixes: the same forest trained on prefixes (labels from the episode): up to
   PREFIXES_PER_EPISODE distinct prefixes per episode, drawn uniformly, as the hybrid's rows.
 - hybrid: the hybrid at the same d, its design chosen on the same fit episodes.
 - step-classifier: boosted trees on the current Q-vector, t and the Q-gap only.
+- any other registered model's candidates (a plug-in's `candidates`: docs/your-own-monitor.md);
 - q-threshold: one Q statistic (the Q-gap or max Q, in either direction), the pair chosen by
   recall at the budget on the fit part itself, then calibrated like the others.
 
@@ -35,19 +36,29 @@ from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
     DEFAULT_HOLDOUT,
-    PREFIXES_PER_EPISODE,
-    STEP,
-    HybridParams,
-    SmarlaParams,
     calibrate,
     first_flagged,
     fit_uncalibrated,
+    models,
     provisional_level,
     q_statistics,
 )
 from .decisions import decision_row
 
-CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
+Q_THRESHOLD = "q-threshold"  # the best single Q statistic, no model: the comparison's own
+
+
+def _candidates() -> dict[str, type]:
+    """Each registered model's comparison candidates (the shipped models first), by name."""
+    return {name: kind for kind in models().values() for name in kind.candidates}
+
+
+def __getattr__(name: str):
+    if name == "CANDIDATES":  # the registered models' candidates, then the comparison's own
+        return (*_candidates(), Q_THRESHOLD)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the api's default too
 AUC_POINTS = 40  # steps t at which the per-step ROC AUC is measured
 
@@ -63,20 +74,12 @@ class Scorer:
 
 def candidate_settings(name: str, *, d: float, features: str, seed: int, rate: float):
     """The settings record each model candidate is fitted with (None: q-threshold's, no model)."""
-    if name == "smarla":
-        return SmarlaParams(d=d, features=features, seed=seed, train_on="episodes")
-    if name == "smarla-prefixes":
-        return SmarlaParams(
-            d=d, features=features, seed=seed, train_on="prefixes",
-            prefixes_per_episode=PREFIXES_PER_EPISODE,
-        )  # fmt: skip
-    if name == "hybrid":  # its design, chosen on the same fit episodes, and its model
-        return HybridParams(d=d, seed=seed, false_alarm_rate=rate)
-    if name == "step-classifier":
-        return HybridParams(feature_set=STEP, seed=seed)
-    if name == "q-threshold":
+    if name == Q_THRESHOLD:
         return None
-    raise ValueError(f"unknown candidate {name!r}")
+    kind = _candidates().get(name)
+    if kind is None:
+        raise ValueError(f"unknown candidate {name!r}")
+    return kind.comparison_candidates(d=d, features=features, seed=seed, rate=rate)[name]
 
 
 def fit_candidate(name: str, fit: Corpus, *, d: float, features: str, seed: int, rate: float):
@@ -84,12 +87,7 @@ def fit_candidate(name: str, fit: Corpus, *, d: float, features: str, seed: int,
     if params is None:
         return _fit_q_threshold(fit, rate)
     monitor, statistic = fit_uncalibrated(fit, params)
-    if name.startswith("smarla"):
-        detail = f"d={d:.4g}, {features}"
-    elif name == "hybrid":
-        detail = f"{monitor.design}, rule on {statistic}"
-    else:
-        detail = "Q-vector, t, Q-gap"
+    detail = _candidates()[name].candidate_detail(name, monitor, statistic, d=d, features=features)
     importance = monitor.info.feature_importance or None
     return Scorer(lambda c: monitor.risk_curves(c).value(statistic), detail, importance)
 
@@ -134,13 +132,14 @@ def compare(
     seeds=DEFAULT_SEEDS,
     rate: float = DEFAULT_FALSE_ALARM_RATE,
     holdout: float = DEFAULT_HOLDOUT,
-    candidates=CANDIDATES,
+    candidates=None,
     on_fit: Callable[[str, int], None] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(one row per candidate and seed, per-step AUC per candidate and seed, split-gain shares
     of the boosted candidates per seed)."""
     steps = np.unique(np.linspace(0, np.percentile(test.lengths, 90) - 1, AUC_POINTS).astype(int))
     rows, aucs, gains = [], [], []
+    candidates = (*_candidates(), Q_THRESHOLD) if candidates is None else candidates
     for seed in seeds:
         fit_ids, calibration_ids = train.split(holdout, seed)
         fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
@@ -181,8 +180,11 @@ def compare(
     return pd.DataFrame(rows), pd.DataFrame(aucs), pd.DataFrame(gains)
 
 
-def top_signals(gains: pd.DataFrame, candidate: str = "hybrid", top: int = 8) -> pd.DataFrame:
-    """The candidate's features by mean share of split gain over seeds, largest first."""
+def top_signals(gains: pd.DataFrame, candidate: str | None = None, top: int = 8) -> pd.DataFrame:
+    """The candidate's features by mean share of split gain over seeds, largest first (None:
+    the first candidate with split gains, in the comparison's order: the hybrid's)."""
+    if candidate is None:
+        candidate = next((c for c in _order(gains.candidate) if not gains.empty), None)
     if gains.empty or candidate not in set(gains.candidate):
         return pd.DataFrame(columns=["feature", "gain share %"])
     part = gains[gains.candidate == candidate]
@@ -195,7 +197,7 @@ def top_signals(gains: pd.DataFrame, candidate: str = "hybrid", top: int = 8) ->
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:
     """Per candidate: mean and range over seeds of recall, false alarms, decision and lead."""
     out = []
-    for name in [c for c in CANDIDATES if c in set(rows.candidate)]:
+    for name in _order(rows.candidate):
         part = rows[rows.candidate == name]
 
         def spread(column: str, scale: float = 1.0, digits: int = 1, part=part) -> str:
@@ -223,6 +225,12 @@ def summarise(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def _order(names: pd.Series) -> list[str]:
+    """The candidates among `names`, in the comparison's order."""
+    present = set(names)
+    return [c for c in (*_candidates(), Q_THRESHOLD) if c in present]
+
+
 def _details(details: pd.Series) -> str:
     """The seeds' details, each once, with how many seeds had it when they differ."""
     counts = details.value_counts(sort=False)
@@ -236,7 +244,7 @@ def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
 
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
-    for name in [c for c in CANDIDATES if c in set(aucs.candidate)]:
+    for name in _order(aucs.candidate):
         part = aucs[aucs.candidate == name].groupby("t").auc
         mean = part.mean()
         axis.plot(mean.index, mean.values, label=name)

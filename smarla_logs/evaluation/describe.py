@@ -4,21 +4,16 @@ from __future__ import annotations
 
 import math
 
-from ..monitors import SMARLA, AlarmRule, Monitor, percent
-
-MODEL_NAMES = {SMARLA: "SMARLA", "hybrid": "hybrid", "step": "step classifier"}
+from ..monitors import AlarmRule, Monitor, percent
 
 
 def model_name(monitor: Monitor) -> str:
-    return MODEL_NAMES.get(monitor.info.model, monitor.info.model)
+    return monitor.model_label
 
 
 def design_text(monitor: Monitor) -> str:
-    """The design, with its level where it reads abstract states (SMARLA's says it itself)."""
-    design = monitor.design
-    if monitor.n_states and monitor.info.model != SMARLA:
-        design += f", d={monitor.info.d:.4g} ({monitor.n_states} abstract states)"
-    return design
+    """The design, with its level where it reads abstract states (as its model says it)."""
+    return monitor.described_design
 
 
 def monitor_text(monitor: Monitor) -> str:

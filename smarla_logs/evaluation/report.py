@@ -16,7 +16,6 @@ from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
     PAPER_THRESHOLD,
-    SMARLA,
     AlarmRule,
     FalseAlarms,
     LevelSearch,
@@ -187,11 +186,11 @@ def evaluate(
     T=0.5; a number T: the paper's fixed rule (SMARLA: upper bound >= T; others: P >= T) and
     its tables at T."""
     applies = Applies.of(monitor)
-    paper = monitor.info.model == SMARLA
+    paper = bool(monitor.paper_criteria)
     if threshold is None:
         rule = monitor.rule
     else:
-        rule = AlarmRule.fixed(threshold, "upper" if paper else "probability")
+        rule = AlarmRule.fixed(threshold, monitor.fixed_statistic)
     threshold = PAPER_THRESHOLD if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     twin = paper_twin(rule, threshold) if paper else None

@@ -1,8 +1,11 @@
 """What a monitor is and how it is fitted: the public surface of smarla_logs.monitors.
 
 Other packages import these names from here, never the submodules:
-- the interface: Monitor (base of every model), MonitorInfo (its file record; HoldoutReport,
-  its hold-out record), RiskCurves, CRITERIA, load_monitor, check_corpus_fits; describe,
+- the registry: models found by the `smarla.monitors` entry point (model_names, registered,
+  model_class: the class of a file's info.model, models);
+- the interface: Monitor (base of every model; what callers ask of a model), MonitorInfo
+  (its file record; HoldoutReport, its hold-out record), RiskCurves, StickyAlarms (the
+  online rule's bookkeeping), CRITERIA, load_monitor, check_corpus_fits, check_fittable; describe,
   describe_file (what a monitor is, as a record), is_monitor_file;
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
@@ -30,6 +33,7 @@ _HOME = {
     "Progress": "base",
     "load_monitor": "base",
     "check_corpus_fits": "base",
+    "check_fittable": "base",
     "fit_at_level": "base",
     "HoldoutReport": "holdout",
     "describe": "description",
@@ -54,7 +58,13 @@ _HOME = {
     "FitSettings": "settings",
     "SMARLA": "settings",
     "HYBRID": "settings",
-    "MODELS": "settings",
+    "MODELS": "registry",
+    "COMMON_SETTINGS": "settings",
+    "model_class": "registry",
+    "model_names": "registry",
+    "models": "registry",
+    "registered": "registry",
+    "StickyAlarms": "online",
     "KINDS": "features",  # SMARLA's abstract-state features
     "TRAIN_ON": "features",  # SMARLA's training rows
     "DEFAULT_FEATURES": "settings",

@@ -1,9 +1,12 @@
 """What every monitor is: the `Monitor` base, its file record, its risk curves, the checks
 and calibration every fit shares, and the registry that opens a monitor file of any kind.
 
-A model is a subclass that names its `Params` (settings.py) and implements `_fit`,
-`risk_curves`, `online`, `_contents` and `from_file`; `register` files it under the names its
-files carry in `info.model`.
+A model is a subclass that names its `Params` (its settings record) and implements `_fit`,
+`fit_uncalibrated`, `_params_of_file`, `risk_curves`, `online`, `_contents` and `from_file`;
+its class attributes and properties answer what callers ask of a model (its label, criteria,
+bounds, the statistic of its fixed rule, its settings, its comparison candidates), so that no
+caller names a model. It is found by the name it registers under the `smarla.monitors` entry
+point (registry.py).
 """
 
 from __future__ import annotations
@@ -11,8 +14,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
-from importlib import import_module
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -27,9 +29,20 @@ from .digests import file_records
 from .forest import LayoutError
 from .holdout import HoldoutReport
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
-from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, calibrating, with_settings
+from .registry import model_class
+from .settings import (
+    COMMON_SETTINGS,
+    DEFAULT_FEATURES,
+    DEFAULT_TRAIN_ON,
+    SMARLA_CRITERIA,
+    Params,
+    calibrating,
+    with_settings,
+)
 
 Z = 1.96
+# The model of files written before info.model existed: the first model had no name to write.
+FILES_WITHOUT_MODEL = "smarla"
 CRITERIA = SMARLA_CRITERIA  # the statistics a decision timeline shows
 # Progress of a fit: (phase, units of it done, units in all, what it is doing now); the
 # phases are "design" and "level".
@@ -60,7 +73,7 @@ class MonitorInfo:
     # existed load with the paper's fixed one.
     alarm_rule: dict = field(default_factory=lambda: AlarmRule.fixed().to_dict())
     library_version: str = __version__
-    model: str = "smarla"  # "smarla" (monitor.py), "hybrid" or "step" (hybrid.py)
+    model: str = FILES_WITHOUT_MODEL  # the registered name of its model (or a file_models name)
     feature_importance: dict = field(default_factory=dict)  # hybrid/step: share of split gain
     # Each action's Q-value range on the training logs ({"low": [...], "high": [...]}), for
     # `smarla check` to tell how much of new logs lies outside it; {} in files written before.
@@ -181,11 +194,21 @@ class Monitor(ABC):
     SMARLA's refit to the same file); `info` is its file record; `calibration_curves` are the
     risk curves of its calibration episodes when this process fitted it (not saved)."""
 
-    Params: ClassVar[type]
+    Params: ClassVar[type]  # its settings record (frozen dataclass; `model` its registered name)
     label: ClassVar[str]  # the kind in words, for errors
+    description: ClassVar[str] = ""  # one line for --help: what it is
+    order: ClassVar[int] = 100  # where it stands in listings (--help, the comparison)
+    file_models: ClassVar[tuple[str, ...]] = ()  # info.model names its files carry besides its own
     chooses_design: ClassVar[bool] = False  # picks its design on the fit episodes first
+    reads_levels: ClassVar[bool] = False  # may read abstract states: a fit without d searches d
+    paper_criteria: ClassVar[tuple[str, ...]] = ()  # the paper's fixed-T criteria it has
+    has_bounds: ClassVar[bool] = False  # sigma, low and up mean something (a spread)
+    fixed_statistic: ClassVar[str] = "probability"  # what the paper's fixed rule at T reads
+    paper_level_search: ClassVar[bool] = False  # the paper's RQ4 level search applies
+    # The API's and the CLI's names of its settings where its record's differ.
+    setting_names: ClassVar[dict[str, str]] = {}
+    candidates: ClassVar[tuple[str, ...]] = ()  # its candidates in the comparison
     abstraction: QIrrelevanceAbstraction | None  # None where its design reads no abstract states
-    _models: ClassVar[dict[str, type[Monitor]]] = {}
 
     def __init__(self, info: MonitorInfo, params: Params | None = None):
         self.info = info
@@ -231,6 +254,91 @@ class Monitor(ABC):
 
     @abstractmethod
     def _params_of_file(self) -> Params: ...
+
+    # -- settings ---------------------------------------------------------------------------
+    @classmethod
+    def params_from(cls, common: dict, given: dict) -> Params:
+        """Its settings record from the settings every model has (`common`: d, seed, the rule's)
+        and `given` (any other, by the API's names; None: not given). A setting its record
+        does not have is a SettingsError naming it (`refusal`)."""
+        own = {f.name for f in fields(cls.Params)} - set(COMMON_SETTINGS)
+        chosen = {}
+        for name, value in given.items():
+            if value is None:
+                continue
+            if name in COMMON_SETTINGS:
+                raise SettingsError(
+                    f"{name} is a setting of every model: give it as such, not as the "
+                    f"{cls.Params.model} model's own",
+                    setting=name,
+                )
+            field_name = cls.setting_names.get(name, name)
+            if field_name not in own:
+                raise cls.refusal(name, value)
+            chosen[field_name] = value
+        return cls.Params(**common, **chosen)
+
+    @classmethod
+    def refusal(cls, name: str, value) -> SettingsError:
+        """The error of a setting `name` its record does not have."""
+        names = ", ".join(name for name, _, _ in cls.settings_help()) or "none"
+        return SettingsError(
+            f"{name}={value!r} is not a setting of the {cls.Params.model} model "
+            f"(its own settings: {names})",
+            setting=name,
+            reason=f"not a setting of the {cls.Params.model} model (its own: {names})",
+        )
+
+    @classmethod
+    def settings_help(cls) -> list[tuple[str, object, str]]:
+        """(name, default, help) of each of its own settings (all but the common ones), by the
+        API's and the CLI's names: the record's fields, their defaults and `help` metadata."""
+        api_name = {field_name: name for name, field_name in cls.setting_names.items()}
+        out = []
+        for f in fields(cls.Params):
+            if f.name in COMMON_SETTINGS:
+                continue
+            default = None if f.default is MISSING else f.default
+            out.append((api_name.get(f.name, f.name), default, f.metadata.get("help", "")))
+        return out
+
+    # -- what callers ask of it -------------------------------------------------------------
+    @property
+    def model_label(self) -> str:
+        """Its model in words, as reports name it (per file: a model may have variants)."""
+        return self.info.model
+
+    @property
+    def described_design(self) -> str:
+        """Its design, with its level where it reads abstract states."""
+        if self.n_states:
+            return f"{self.design}, d={self.info.d:.4g} ({self.n_states} abstract states)"
+        return self.design
+
+    @property
+    def model_text(self) -> str:
+        """What `smarla train` says it fitted, besides the level."""
+        return self.design
+
+    @property
+    def comparison_features(self) -> str:
+        """The abstract-state features the comparison's candidates use beside it."""
+        return DEFAULT_FEATURES
+
+    @classmethod
+    def comparison_candidates(
+        cls, *, d: float, features: str, seed: int, rate: float
+    ) -> dict[str, Params]:
+        """Its candidates in the comparison (names as `candidates`), each a settings record
+        fitted through `fit_uncalibrated`."""
+        return {}
+
+    @classmethod
+    def candidate_detail(
+        cls, name: str, monitor: Monitor, statistic: str, *, d: float, features: str
+    ) -> str:
+        """The comparison's detail column of candidate `name` fitted as `monitor`."""
+        return f"{monitor.design}, rule on {statistic}"
 
     # -- scoring ----------------------------------------------------------------------------
     @abstractmethod
@@ -318,33 +426,6 @@ class Monitor(ABC):
         return rule, curves
 
 
-def register(*models: str):
-    """Class decorator: files the class under the `info.model` names of its files."""
-
-    def add(cls: type[Monitor]) -> type[Monitor]:
-        for name in models:
-            Monitor._models[name] = cls
-        return cls
-
-    return add
-
-
-# Where each model's class lives, by the `info.model` names of its files: imported by name
-# when first asked for, so this module never imports a model module back (no import cycle).
-MODEL_MODULES = {
-    "smarla": "smarla_logs.monitors.smarla",
-    "hybrid": "smarla_logs.monitors.hybrid",
-    "step": "smarla_logs.monitors.hybrid",
-}
-
-
-def model_class(model: str) -> type[Monitor] | None:
-    """The class of monitors whose files say `model` (None for a name no class has)."""
-    if model not in Monitor._models and model in MODEL_MODULES:
-        import_module(MODEL_MODULES[model])  # its class registers itself
-    return Monitor._models.get(model)
-
-
 def fit_at_level(corpus: Corpus, params: Params, *, on_progress: Progress | None = None) -> Monitor:
     """The monitor of the model `params` are for, at their level, fitted and calibrated on
     the same split."""
@@ -385,7 +466,7 @@ def _kind_of(header: dict) -> type[Monitor] | None:
     info = header.get("info")
     if not isinstance(info, dict):
         raise ValueError("the header's info is not a record")
-    model = info.get("model", "smarla")
+    model = info.get("model", FILES_WITHOUT_MODEL)
     return model_class(model) if isinstance(model, str) else None
 
 

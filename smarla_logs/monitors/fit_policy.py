@@ -12,14 +12,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..corpus import Corpus
-from .base import (
-    Monitor,
-    Progress,
-    check_fittable,
-    fit_at_level,
-    model_class,
-)
-from .settings import HybridParams, Params
+from .base import Monitor, Progress, check_fittable, fit_at_level
+from .registry import model_class, registered
+from .settings import DEFAULT_MODEL, Params
 from .warning_level_search import (
     WarningLevelSearch,
     WarningTrial,
@@ -38,13 +33,14 @@ def fit(
     """A calibrated monitor of the model `params` are for (default: the hybrid's defaults),
     and the level search it took (None when it took none). The search's chosen monitor is
     the one returned."""
-    params = params if params is not None else HybridParams()
+    params = params if params is not None else registered(DEFAULT_MODEL).Params()
     check_calibrated(params)
     check_fittable(corpus, params)  # before any fit: a confidence may need more episodes
-    if params.d is not None:
+    kind = model_class(params.model)
+    if params.d is not None or not kind.reads_levels:  # no level to search
         return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}
-    if model_class(params.model).chooses_design:
+    if kind.chooses_design:
         monitor = fit_at_level(corpus, params, on_progress=on_progress)
         if monitor.abstraction is None:
             return monitor, None

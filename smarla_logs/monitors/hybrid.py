@@ -46,7 +46,7 @@ from .abstraction import (
     middle_state_count,
     unseen_so_far,
 )
-from .base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable, register
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosted_checks import check_boosted_file, check_shapes
 from .boosting import BoostedTrees
@@ -91,15 +91,63 @@ DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then
 TRAINING_SETTINGS = {"prefixes": BOOSTING, EVERY_STEP: {}}
 
 
-@register("hybrid", "step")
+# Why the hybrid refuses each of SMARLA's settings (the CLI shows this against its option).
+HYBRID_CHOOSES = {
+    "features": "the hybrid model has its own features",
+    "trees": "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
+    "train_on": "the hybrid model chooses its own training rows",
+}
+
+
 class BoostedMonitor(Monitor):
     """One boosted model on each step's features (and a rule that may combine it with a Q
     statistic): the hybrid, or with feature set "step" the per-step classifier."""
 
     chooses_design = True
+    reads_levels = True
 
     Params = HybridParams
     label = "boosted (hybrid or step)"
+    description = (
+        "a boosted model on the Q-values combined with the best single Q statistic, or the "
+        "design its fit episodes say warns earlier (the model alone, the model with "
+        "abstract-state risk, the statistic alone)"
+    )
+    file_models = (STEP,)  # the per-step classifier's files
+    order = 1
+    candidates = ("hybrid", "step-classifier")
+
+    @classmethod
+    def refusal(cls, name: str, value) -> SettingsError:
+        if name not in HYBRID_CHOOSES:
+            return super().refusal(name, value)
+        return SettingsError(
+            f"{name}={value!r} is a setting of the smarla model; the hybrid chooses its own "
+            "features, trees and training rows (leave it out, or use model='smarla')",
+            setting=name,
+            reason=HYBRID_CHOOSES[name],
+        )
+
+    @property
+    def model_label(self) -> str:
+        return "step classifier" if self.info.model == STEP else "hybrid"
+
+    @property
+    def model_text(self) -> str:
+        return f"hybrid model on its {self.design}, {self.info.n_trees} boosted trees"
+
+    @classmethod
+    def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
+        return {  # the hybrid: its design, chosen on the same fit episodes, and its model
+            "hybrid": HybridParams(d=d, seed=seed, false_alarm_rate=rate),
+            "step-classifier": HybridParams(feature_set=STEP, seed=seed),
+        }
+
+    @classmethod
+    def candidate_detail(cls, name, monitor, statistic, *, d: float, features: str) -> str:
+        if name == "step-classifier":
+            return "Q-vector, t, Q-gap"
+        return f"{monitor.design}, rule on {statistic}"
 
     def __init__(
         self,

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 
 from ..errors import SettingsError
 from .calibration import DEFAULT_FALSE_ALARM_RATE
@@ -21,8 +22,9 @@ from .step_features import FEATURE_SETS
 from .step_features import HYBRID as HYBRID_FEATURES
 
 SMARLA, HYBRID = "smarla", "hybrid"
-MODELS = (SMARLA, HYBRID)
-DEFAULT_MODEL = HYBRID
+DEFAULT_MODEL = HYBRID  # a registered model's name (registry.py: the models found)
+# The settings every model's record has (the split and the rule); any other is a model's own.
+COMMON_SETTINGS = ("d", "seed", "holdout", "false_alarm_rate", "confidence")
 DEFAULT_FEATURES = PRESENCE
 DEFAULT_TREES = 100
 DEFAULT_TRAIN_ON = "episodes"
@@ -32,14 +34,6 @@ DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alar
 # comparison candidate on prefixes (every prefix of 2,200 200-step episodes is ~4 x 10^5 rows).
 PREFIXES_PER_EPISODE = 32
 SMARLA_CRITERIA = ("upper", "probability", "lower")  # the forest's per-step statistics
-# The API's and the CLI's names of SMARLA's own settings, and their names here.
-SMARLA_ONLY = {"features": "features", "trees": "n_trees", "train_on": "train_on"}
-# Why the hybrid refuses each of them (the CLI shows this against its option).
-HYBRID_CHOOSES = {
-    "features": "the hybrid model has its own features",
-    "trees": "the hybrid model chooses its own trees (boosting rounds, by early stopping)",
-    "train_on": "the hybrid model chooses its own training rows",
-}
 
 
 @dataclass(frozen=True)
@@ -162,27 +156,19 @@ def params_for(
     features: str | None = None,
     trees: int | None = None,
     train_on: str | None = None,
+    own: Mapping[str, object] | None = None,
     **common,
 ) -> Params:
-    """The settings record of `model` from the API's and the CLI's names; None is "not given".
-    SMARLA's own settings given to the hybrid are a SettingsError naming the first (its
-    `setting`, and HYBRID_CHOOSES's `reason`): the one place that refuses them."""
-    if model not in MODELS:
-        raise SettingsError(f"model must be one of {MODELS}, got {model!r}")
-    given = {"features": features, "trees": trees, "train_on": train_on}
-    if model == HYBRID:
-        named = [(name, value) for name, value in given.items() if value is not None]
-        if named:
-            name, value = named[0]
-            raise SettingsError(
-                f"{name}={value!r} is a setting of the smarla model; the hybrid chooses its own "
-                "features, trees and training rows (leave it out, or use model='smarla')",
-                setting=name,
-                reason=HYBRID_CHOOSES[name],
-            )
-        return HybridParams(**common)
-    forest = {SMARLA_ONLY[name]: value for name, value in given.items() if value is not None}
-    return SmarlaParams(**forest, **common)
+    """The settings record of `model` (a registered name) from the API's and the CLI's names;
+    None is "not given". `own`: any other of the model's own settings, by name. A setting the
+    model does not have is a SettingsError naming it (its `setting`, the model's `reason`):
+    the one place that refuses them."""
+    from .registry import model_names, registered
+
+    if model not in model_names():
+        raise SettingsError(f"model must be one of {model_names()}, got {model!r}")
+    given = {"features": features, "trees": trees, "train_on": train_on} | dict(own or {})
+    return registered(model).params_from(common, given)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -201,6 +187,8 @@ class FitSettings:
     seed: int = DEFAULT_SEED
     false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
     confidence: float | None = None
+    # The model's other settings by name (a plug-in's; `smarla train --set NAME=VALUE`).
+    own: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.params()

@@ -18,13 +18,13 @@ from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
 from .abstraction import QIrrelevanceAbstraction, unseen_so_far
-from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable, register
+from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
 from .holdout import HoldoutReport
 from .incremental import FlatForest, presence_tree_probabilities
-from .settings import SMARLA_CRITERIA, SmarlaParams
+from .settings import PREFIXES_PER_EPISODE, SMARLA_CRITERIA, SmarlaParams
 from .settings import calibrating as is_calibrating
 
 
@@ -40,12 +40,50 @@ def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifi
     return forest
 
 
-@register("smarla")
 class SafetyMonitor(Monitor):
     """SMARLA: the abstract states seen so far, one random forest."""
 
     Params = SmarlaParams
     label = "SMARLA"
+    description = "the paper's forest over abstract states"
+    order = 0
+    reads_levels = True
+    paper_criteria = SMARLA_CRITERIA
+    has_bounds = True
+    fixed_statistic = "upper"
+    paper_level_search = True
+    setting_names = {"trees": "n_trees"}
+    candidates = ("smarla", "smarla-prefixes")
+
+    @property
+    def model_label(self) -> str:
+        return "SMARLA"
+
+    @property
+    def described_design(self) -> str:
+        return self.design  # it says its level itself
+
+    @property
+    def model_text(self) -> str:
+        return f"{self.info.features} features, {self.info.n_trees} trees"
+
+    @property
+    def comparison_features(self) -> str:
+        return self.info.features
+
+    @classmethod
+    def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
+        return {
+            "smarla": SmarlaParams(d=d, features=features, seed=seed, train_on="episodes"),
+            "smarla-prefixes": SmarlaParams(
+                d=d, features=features, seed=seed, train_on="prefixes",
+                prefixes_per_episode=PREFIXES_PER_EPISODE,
+            ),
+        }  # fmt: skip
+
+    @classmethod
+    def candidate_detail(cls, name, monitor, statistic, *, d: float, features: str) -> str:
+        return f"d={d:.4g}, {features}"
 
     def __init__(
         self,

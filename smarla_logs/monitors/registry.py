@@ -1,0 +1,74 @@
+"""Finding a model: by the name it is registered under in the `smarla.monitors` entry-point
+group (the two shipped models register theirs in pyproject.toml, as any installed package can:
+docs/your-own-monitor.md). A registered name is a model `smarla train --model NAME` fits; a
+model's files may carry other names too (its `file_models`: the boosted model's "step").
+Models import only when asked for, so opening a SMARLA file never imports the boosted model.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from importlib.metadata import EntryPoint, entry_points
+
+from ..errors import MonitorError
+
+ENTRY_POINT_GROUP = "smarla.monitors"
+
+
+@cache
+def _entries() -> dict[str, EntryPoint]:
+    return {ep.name: ep for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=_key)}
+
+
+def _key(entry: EntryPoint) -> tuple[str, str]:
+    return (entry.name, entry.value)
+
+
+def model_names() -> tuple[str, ...]:
+    """The registered models, by their classes' `order` then name (the shipped ones first):
+    what a fit may be asked for, and the order of listings (--help, the comparison)."""
+    return tuple(sorted(_entries(), key=lambda name: (_load(name).order, name)))
+
+
+@cache
+def _load(name: str):
+    from .base import Monitor
+
+    entry = _entries()[name]
+    try:
+        kind = entry.load()
+    except Exception as exc:  # a broken plug-in says which, not a traceback of its import
+        raise MonitorError(f"monitor model {name!r} ({entry.value}) does not load: {exc}") from exc
+    if not (isinstance(kind, type) and issubclass(kind, Monitor)):
+        raise MonitorError(f"monitor model {name!r} ({entry.value}) is not a Monitor subclass")
+    return kind
+
+
+def registered(name: str):
+    """The class of the registered model `name` (a MonitorError for a name none has)."""
+    if name not in _entries():
+        raise MonitorError(f"unknown monitor model {name!r} (known: {', '.join(model_names())})")
+    return _load(name)
+
+
+def model_class(model: str):
+    """The class of monitors whose files say `model` in info.model (None for a name no
+    registered model has): its registered name, else a name among a model's `file_models`."""
+    if model in _entries():
+        return _load(model)
+    for name in model_names():
+        kind = _load(name)
+        if model in kind.file_models:
+            return kind
+    return None
+
+
+def models() -> dict:
+    """Every registered model's class, by name."""
+    return {name: _load(name) for name in model_names()}
+
+
+def __getattr__(name: str):
+    if name == "MODELS":  # read when asked for: entry points of packages installed meanwhile
+        return model_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
