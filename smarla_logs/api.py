@@ -1053,3 +1053,11 @@ def viewer_screenshot(rrd: str | Path, png: str | Path, step: int) -> None:
     from .viz.screenshot import viewer_screenshot as shoot
 
     shoot(Path(rrd), Path(png), TIMELINE, step)
+
+
+def monitor_models() -> dict:
+    """The registered monitor models (the shipped ones and any installed plug-in's), their
+    classes by name: what `--model` offers, each one's description and settings_help()."""
+    from .monitors import models
+
+    return models()

@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from .. import api
 from ..errors import SettingsError
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
@@ -21,7 +22,6 @@ from ..monitors import (
     DEFAULT_TRAIN_ON,
     KINDS,
     TRAIN_ON,
-    models,
 )
 from .common import check_address
 from .option_groups import OptionGroup
@@ -36,7 +36,7 @@ MAX_RECORD_SEED = 2**63 - 1
 Features = StrEnum("Features", KINDS)
 TrainOn = StrEnum("TrainOn", TRAIN_ON)
 # The registered models (the shipped ones and any installed plug-in's: registry.py).
-MODEL_CLASSES = models()
+MODEL_CLASSES = api.monitor_models()
 Model = StrEnum("Model", tuple(MODEL_CLASSES))
 
 DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
@@ -238,8 +238,6 @@ def fit_settings(
     """The fit's settings (api.FitSettings) from the options of train and analyse, made before
     any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
     error against its option, with the settings record's reason; --set's against --set."""
-    from .. import api
-
     settings = _own_settings(own or [])
     try:
         return api.FitSettings(

@@ -8,6 +8,7 @@ Models import only when asked for, so opening a SMARLA file never imports the bo
 from __future__ import annotations
 
 from functools import cache
+from importlib import import_module
 from importlib.metadata import EntryPoint, entry_points
 
 from ..errors import MonitorError
@@ -32,14 +33,14 @@ def model_names() -> tuple[str, ...]:
 
 @cache
 def _load(name: str):
-    from .base import Monitor
-
+    # By name: base finds models here, so an import statement would be a cycle.
+    monitor = import_module(".base", __package__).Monitor
     entry = _entries()[name]
     try:
         kind = entry.load()
     except Exception as exc:  # a broken plug-in says which, not a traceback of its import
         raise MonitorError(f"monitor model {name!r} ({entry.value}) does not load: {exc}") from exc
-    if not (isinstance(kind, type) and issubclass(kind, Monitor)):
+    if not (isinstance(kind, type) and issubclass(kind, monitor)):
         raise MonitorError(f"monitor model {name!r} ({entry.value}) is not a Monitor subclass")
     return kind
 
