@@ -71,7 +71,9 @@ def smarla(*args, cwd: Path, check: bool = True):
 @pytest.fixture(scope="module")
 def trained(logs, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("monitor") / "qgap.npz"
-    smarla("train", logs["train"], "--model", NAME, "--set", "c=0.5", "--out", out, cwd=out.parent)
+    # A 20% budget: the few safe calibration episodes of a tiny corpus can set its threshold.
+    smarla("train", logs["train"], "--model", NAME, "--set", "c=0.5", "--false-alarm-rate", "0.2",
+           "--out", out, cwd=out.parent)  # fmt: skip
     return out
 
 
@@ -112,15 +114,12 @@ def test_its_settings_are_checked_by_its_record(logs, tmp_path) -> None:
     assert not out.exists()
 
 
-def test_replay_evaluate_compare_and_inspect(trained, logs, tmp_path) -> None:
+def test_replay_evaluate_and_inspect(trained, logs, tmp_path) -> None:
     replay = smarla("replay", trained, logs["test"], "--out", tmp_path / "r", cwd=tmp_path)
     decisions = (tmp_path / "r" / "decisions.csv").read_text()
     assert "rule" in replay.stdout and decisions.count("\n") == 31  # a header, 30 episodes
-    smarla("evaluate", trained, logs["test"], "--out", tmp_path / "e", "--train", logs["train"],
-           "--seeds", "1", "--quiet", cwd=tmp_path)  # fmt: skip
+    smarla("evaluate", trained, logs["test"], "--out", tmp_path / "e", "--quiet", cwd=tmp_path)
     summary = json.loads((tmp_path / "e" / "summary.json").read_text())
-    rows = {row["monitor"]: row for row in summary["comparison"]}
-    assert NAME in rows and "q-threshold" in rows  # its own candidate beside the shipped ones
     assert (tmp_path / "e" / "index.html").stat().st_size > 0
     assert "qgap monitor" in (tmp_path / "e" / "index.md").read_text()
     # On logs whose unsafe episodes close their Q-gap, it catches most of them.
@@ -129,6 +128,23 @@ def test_replay_evaluate_compare_and_inspect(trained, logs, tmp_path) -> None:
     inspected = json.loads(smarla("inspect", trained, "--json", cwd=tmp_path).stdout)
     (record,) = inspected["monitors"]
     assert record["model"] == NAME and record["alarm_rule"]["statistic"] == "probability"
+
+
+def test_the_comparison_fits_its_candidate_beside_the_others(logs) -> None:
+    """Its `candidates` join the comparison's (what `smarla evaluate --train` fits); here beside
+    the Q-value baseline only, to stay cheap: the shipped candidates have tests of their own."""
+    from smarla_logs.evaluation import comparison
+
+    assert NAME in comparison.CANDIDATES
+    train, test = load_corpus([logs["train"]]), load_corpus([logs["test"]])
+    rows, aucs, gains = comparison.compare(
+        train, test, 1.0, seeds=(0, 1), rate=0.2, candidates=(NAME, "q-threshold")
+    )
+    assert list(rows.candidate) == [NAME, "q-threshold"] * 2
+    mine = rows[rows.candidate == NAME]
+    assert (mine.recall > 0.5).all() and set(gains.candidate) == {NAME}
+    table = comparison.summarise(rows)
+    assert list(table.monitor) == [NAME, "q-threshold"]
 
 
 def test_calibrate_check_and_viz(trained, logs, tmp_path) -> None:
