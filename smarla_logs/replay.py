@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from .corpus import Corpus
-from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, first_flagged
+from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, confusion, first_flagged, rates
 
 
 @dataclass(frozen=True)
@@ -173,18 +173,13 @@ def confusion_summary(
             decided.append((paper_rule_name(criterion, threshold), f"alarm_{criterion}"))
     for name, column in decided:
         alarm = decisions[column].notna().to_numpy()
-        tp, fp = int((alarm & unsafe).sum()), int((alarm & ~unsafe).sum())
-        fn, tn = int((~alarm & unsafe).sum()), int((~alarm & ~unsafe).sum())
+        counts = confusion(alarm, unsafe)
         steps = decisions.loc[alarm & unsafe, column].astype(float)
         rows.append(
             {
                 "criterion": name,
-                "TP": tp,
-                "FP": fp,
-                "FN": fn,
-                "TN": tn,
-                "recall": tp / max(1, tp + fn),
-                "fp_rate": fp / max(1, fp + tn),
+                **counts,
+                **rates(counts),
                 "mean_alarm_step": float(steps.mean()) if len(steps) else float("nan"),
             }
         )

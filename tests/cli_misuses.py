@@ -53,7 +53,7 @@ def prepare(folder: Path) -> None:
     from synthetic import write_log
 
     from smarla_logs.corpus import load_corpus
-    from smarla_logs.monitors.smarla import SafetyMonitor
+    from smarla_logs.monitors.smarla.model import SafetyMonitor
 
     (folder / "afile").write_text("not a log")
     (folder / "bad.npz").write_text("not a monitor")

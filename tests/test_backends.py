@@ -13,7 +13,7 @@ import pytest
 
 from smarla_logs import api, backends
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.partitioned import read_risk
 
 pytestmark = pytest.mark.slow  # spawns worker processes

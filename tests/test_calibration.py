@@ -13,13 +13,13 @@ from synthetic import metadata
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.logformat import LogWriter
-from smarla_logs.monitors.calibration import (
+from smarla_logs.monitors.rule.calibration import (
     AlarmRule,
     calibrate,
     conformal_threshold,
     episode_maxima,
 )
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 
 RATE = 0.05
@@ -113,7 +113,7 @@ def test_t0_storm_warning_allows_noise_only_for_a_calibrated_rule() -> None:
     from types import SimpleNamespace
 
     from smarla_logs.monitors.base import RiskCurves
-    from smarla_logs.monitors.rule_checks import rule_warnings
+    from smarla_logs.monitors.rule.checks import rule_warnings
 
     n, length = 300, 4
     offsets = np.arange(n + 1) * length

@@ -13,11 +13,11 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors.base import load_monitor
-from smarla_logs.monitors.boost_fit import fit_with_defaults
-from smarla_logs.monitors.boosting import BoostedTrees
-from smarla_logs.monitors.compiled_trees import compile_trees
-from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.step_features import HYBRID, STEP, step_features
+from smarla_logs.monitors.boosted.boost_fit import fit_with_defaults
+from smarla_logs.monitors.boosted.boosting import BoostedTrees
+from smarla_logs.monitors.boosted.compiled_trees import compile_trees
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.boosted.step_features import HYBRID, STEP, step_features
 
 
 def assert_same_bits(trees: BoostedTrees, rows: np.ndarray) -> None:

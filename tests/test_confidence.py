@@ -16,8 +16,9 @@ from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.logformat import LogWriter
-from smarla_logs.monitors import load_monitor
-from smarla_logs.monitors.calibration import (
+from smarla_logs.monitors import HybridParams, SmarlaParams, load_monitor
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.rule.calibration import (
     AlarmRule,
     calibrate,
     confident_rank,
@@ -26,11 +27,9 @@ from smarla_logs.monitors.calibration import (
     false_alarm_quantile,
     too_few_for_budget,
 )
-from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.promise import calibration_fit, clopper_pearson, false_alarms
-from smarla_logs.monitors.rule_checks import calibration_warnings
-from smarla_logs.monitors.settings import HybridParams, SmarlaParams
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.rule.checks import calibration_warnings
+from smarla_logs.monitors.rule.promise import calibration_fit, clopper_pearson, false_alarms
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 RATE = 0.05
 

@@ -15,9 +15,8 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.monitors.base import load_monitor
-from smarla_logs.monitors.boosting import BoostedTrees
-from smarla_logs.monitors.calibration import calibrate, share_left
-from smarla_logs.monitors.hybrid import (
+from smarla_logs.monitors.boosted.boosting import BoostedTrees
+from smarla_logs.monitors.boosted.model import (
     COMBINED,
     BoostedMonitor,
     Combination,
@@ -25,9 +24,7 @@ from smarla_logs.monitors.hybrid import (
     one_standard_error_choice,
     replacement_margin,
 )
-from smarla_logs.monitors.rule_checks import rule_warnings
-from smarla_logs.monitors.smarla import SafetyMonitor
-from smarla_logs.monitors.step_features import (
+from smarla_logs.monitors.boosted.step_features import (
     HYBRID,
     STEP,
     OnlineStepFeatures,
@@ -35,6 +32,9 @@ from smarla_logs.monitors.step_features import (
     q_statistics,
     step_features,
 )
+from smarla_logs.monitors.rule.calibration import calibrate, share_left
+from smarla_logs.monitors.rule.checks import rule_warnings
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 
 

@@ -13,8 +13,8 @@ from synthetic import write_log
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.monitors.abstraction import UNSEEN, QIrrelevanceAbstraction, abstract_keys
-from smarla_logs.monitors.features import episode_matrix
-from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest
+from smarla_logs.monitors.smarla.features import episode_matrix
+from smarla_logs.monitors.smarla.model import SafetyMonitor, _fit_forest
 from smarla_logs.replay import replay
 
 
@@ -231,7 +231,7 @@ def test_cli_train_and_replay_write_the_promised_files(tmp_path) -> None:
 
 
 def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, cartpole_test) -> None:
-    from smarla_logs.monitors.features import prefix_rows
+    from smarla_logs.monitors.smarla.features import prefix_rows
 
     train, test = cartpole_train.subset(range(150)), cartpole_test.subset(range(5))
     monitor = SafetyMonitor.fit(
@@ -259,9 +259,9 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
     prefix: random corpora with revisits, unseen steps and deep trees, equal bit for bit."""
     from sklearn.ensemble import RandomForestClassifier
 
-    from smarla_logs.monitors.features import prefix_changes, prefix_rows
-    from smarla_logs.monitors.forest import TreeEnsemble
-    from smarla_logs.monitors.incremental import FlatForest, presence_tree_probabilities
+    from smarla_logs.monitors.smarla.features import prefix_changes, prefix_rows
+    from smarla_logs.monitors.smarla.forest import TreeEnsemble
+    from smarla_logs.monitors.smarla.incremental import FlatForest, presence_tree_probabilities
 
     rng = np.random.default_rng(seed)
     n_states, lengths = 40 + 30 * seed, rng.integers(1, 60, size=80)
@@ -284,7 +284,7 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
 
 
 def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
-    from smarla_logs.monitors.hybrid import BoostedMonitor
+    from smarla_logs.monitors.boosted.model import BoostedMonitor
 
     corpus = cartpole_train.subset(range(200))
     for name, fit in (

@@ -13,10 +13,10 @@ import pytest
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError, SettingsError
+from smarla_logs.monitors import FitSettings, HybridParams, SmarlaParams, params_for
 from smarla_logs.monitors.base import Monitor, MonitorInfo
-from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.settings import FitSettings, HybridParams, SmarlaParams, params_for
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "sample_logs"

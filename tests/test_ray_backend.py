@@ -18,9 +18,9 @@ import pytest
 
 from smarla_logs import api, backends
 from smarla_logs.corpus import load_corpus
+from smarla_logs.monitors import SmarlaParams
 from smarla_logs.monitors.base import load_monitor
-from smarla_logs.monitors.settings import SmarlaParams
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.partitioned import read_risk
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')

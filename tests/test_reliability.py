@@ -801,7 +801,7 @@ def test_agent_returning_nan(tmp_path, cartpole_agent) -> None:
 # -- untrusted monitor files -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def monitor_file(tmp_path_factory) -> Path:
-    from smarla_logs.monitors.smarla import SafetyMonitor
+    from smarla_logs.monitors.smarla.model import SafetyMonitor
 
     corpus = load_corpus(
         [
@@ -819,7 +819,7 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
     import io
     import zipfile
 
-    from smarla_logs.monitors.smarla import SafetyMonitor
+    from smarla_logs.monitors.smarla.model import SafetyMonitor
 
     marker = tmp_path / "code-ran"
 
@@ -853,7 +853,7 @@ def test_monitor_file_with_a_pickle_payload_is_refused(tmp_path, monitor_file) -
 def test_edited_or_damaged_monitor_file(tmp_path, monitor_file, edit) -> None:
     import json
 
-    from smarla_logs.monitors.smarla import SafetyMonitor
+    from smarla_logs.monitors.smarla.model import SafetyMonitor
 
     with np.load(monitor_file) as data:
         arrays = {name: data[name] for name in data.files}
@@ -967,9 +967,9 @@ def boosted_files(tmp_path_factory) -> tuple[Path, Path, Path]:
     with -q_gap as the default design makes one, the log both were fitted on)."""
     from dataclasses import replace
 
-    from smarla_logs.monitors.calibration import calibrate
-    from smarla_logs.monitors.hybrid import COMBINED, BoostedMonitor, Combination
-    from smarla_logs.monitors.step_features import q_statistics
+    from smarla_logs.monitors.boosted.model import COMBINED, BoostedMonitor, Combination
+    from smarla_logs.monitors.boosted.step_features import q_statistics
+    from smarla_logs.monitors.rule.calibration import calibrate
 
     folder = tmp_path_factory.mktemp("boosted")
     log = write_log(folder / "t.mcap", [(i, 5 + i % 7, i % 2 == 0) for i in range(40)])

@@ -7,7 +7,7 @@ import pytest
 from repo_paths import SAMPLES
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 pytestmark = pytest.mark.slow  # records episodes with real agents
 

@@ -8,9 +8,9 @@ import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
 from threadpoolctl import threadpool_limits
 
-from smarla_logs.monitors.boosting import BoostedTrees
-from smarla_logs.monitors.hybrid import BOOSTING, TRAINING_SETTINGS
-from smarla_logs.monitors.tree_checks import TreeLimits, check_tree_shapes, check_trees
+from smarla_logs.monitors.boosted.boosting import BoostedTrees
+from smarla_logs.monitors.boosted.model import BOOSTING, TRAINING_SETTINGS
+from smarla_logs.monitors.boosted.tree_checks import TreeLimits, check_tree_shapes, check_trees
 
 
 def test_limits_follow_the_settings() -> None:

@@ -12,7 +12,7 @@ from repo_paths import SAMPLES
 from rerun.chunk import RrdReader
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 
 def smarla(*args) -> subprocess.CompletedProcess:
@@ -265,7 +265,7 @@ def test_a_large_grouped_state_is_split_by_group_the_first_alone() -> None:
 def small_monitor(tmp_path_factory):
     from synthetic import write_log
 
-    from smarla_logs.monitors.smarla import SafetyMonitor
+    from smarla_logs.monitors.smarla.model import SafetyMonitor
 
     folder = tmp_path_factory.mktemp("small")
     logs = write_log(folder / "l.mcap", [(i, 6, i % 3 == 0) for i in range(24)])

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic import metadata
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.logformat import LogWriter
-from synthetic import metadata
 
 NAME = "qgap"
 N_ACTIONS, LENGTH = 3, 30

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, SMARLA
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, PAPER_MODEL
 from .common import (
     LogPaths,
     app,
@@ -145,7 +145,7 @@ def select_level(
 
     output_mode(quiet=quiet, as_json=as_json)
     settings = api.FitSettings(
-        model=SMARLA,
+        model=PAPER_MODEL,
         features=features.value,
         trees=trees,
         seed=seed,

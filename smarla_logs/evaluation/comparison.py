@@ -42,6 +42,7 @@ from ..monitors import (
     models,
     provisional_level,
     q_statistics,
+    rates,
 )
 from .decisions import decision_row
 
@@ -160,15 +161,13 @@ def compare(
             row = decision_row(first, test.lengths, test.unsafe)
             running = running_max(scores, test.offsets)
             auc = auc_by_step(running, test, steps)
-            safe = int((~test.unsafe).sum())
             rows.append(
                 {
                     "candidate": name,
                     "seed": seed,
                     "detail": scorer.detail,
                     "threshold": rule.to_dict()["threshold"],
-                    "recall": row["TP"] / max(1, row["unsafe"]),
-                    "fp_rate": row["FP"] / max(1, safe),
+                    **rates(row),
                     **row,
                     "mean_auc": float(np.nanmean(auc)) if np.isfinite(auc).any() else np.nan,
                 }

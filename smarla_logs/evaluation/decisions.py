@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from ..monitors import CRITERIA, RiskCurves
+from ..monitors import CRITERIA, RiskCurves, confusion
 from ..replay import alarm_flags, first_alarm_steps
 
 THRESHOLDS = (0.25, 0.5, 0.75)
@@ -27,10 +27,7 @@ def decision_row(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarra
         return float(function(values)) if len(values) else float("nan")
 
     return {
-        "TP": int(tp_mask.sum()),
-        "FP": int((alarm & ~unsafe).sum()),
-        "FN": int((~alarm & unsafe).sum()),
-        "TN": int((~alarm & ~unsafe).sum()),
+        **confusion(alarm, unsafe),
         "unsafe": int(unsafe.sum()),
         "decision_min": stat(steps, np.min),
         "decision_avg": stat(steps, np.mean),

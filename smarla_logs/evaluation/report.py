@@ -26,6 +26,7 @@ from ..monitors import (
     per_step_curves,
     per_step_rule_curve,
     plateau_step,
+    rates,
     rule_warnings,
 )
 from ..replay import (
@@ -202,8 +203,8 @@ def evaluate(
     per_step = pd.concat(parts, ignore_index=True)
     first = first_alarm_steps(corpus, rule_flags(curves, rule))
     rule_row = decision_row(first, corpus.lengths, corpus.unsafe)
-    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
-    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    measured = rates(rule_row)
+    rule_row["fp_rate"], rule_row["recall"] = measured["fp_rate"], measured["recall"]
     measured = false_alarms(rule, rule_row["FP"], rule_row["FP"] + rule_row["TN"])
     picks = example_episodes(curves, corpus, rule)
     figures = build_figures(

@@ -24,17 +24,21 @@ from .. import __version__
 from ..corpus import Corpus, local_copy
 from ..errors import MonitorError, SettingsError
 from .abstraction import QIrrelevanceAbstraction, count_states
-from .calibration import AlarmRule, calibrate, episodes_needed, percent
 from .digests import file_records
-from .forest import LayoutError
 from .holdout import HoldoutReport
-from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
+from .monitor_file import (
+    MONITOR_FORMAT,
+    LayoutError,
+    read_monitor_file,
+    version_note,
+    write_monitor,
+)
 from .registry import model_class
+from .rule.calibration import AlarmRule, calibrate, episodes_needed, percent
 from .settings import (
     COMMON_SETTINGS,
     DEFAULT_FEATURES,
     DEFAULT_TRAIN_ON,
-    SMARLA_CRITERIA,
     Params,
     calibrating,
     with_settings,
@@ -43,7 +47,6 @@ from .settings import (
 Z = 1.96
 # The model of files written before info.model existed: the first model had no name to write.
 FILES_WITHOUT_MODEL = "smarla"
-CRITERIA = SMARLA_CRITERIA  # the statistics a decision timeline shows
 # Progress of a fit: (phase, units of it done, units in all, what it is doing now); the
 # phases are "design" and "level".
 Progress = Callable[[str, int, int, str], None]

@@ -11,7 +11,8 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from .base import CRITERIA, RiskCurves
+from .base import RiskCurves
+from .settings import CRITERIA
 
 
 def carried_values(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:

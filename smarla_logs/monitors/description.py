@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .base import Monitor, load_monitor
-from .calibration import AlarmRule
 from .monitor_file import read_monitor_file
+from .rule.calibration import AlarmRule
 
 
 def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:

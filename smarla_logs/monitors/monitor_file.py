@@ -189,3 +189,7 @@ def _describe(exc: BaseException) -> str:
 
 
 __all__ = ["MONITOR_FORMAT", "read_monitor_file", "version_note", "write_monitor"]
+
+
+class LayoutError(ValueError):
+    """Tree arrays stored in another library version's layout."""

@@ -29,7 +29,8 @@ from ..errors import SettingsError
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .base import Monitor, Progress, fit_at_level
 from .holdout import holdout_f1
-from .settings import HybridParams, Params, SmarlaParams
+from .registry import registered
+from .settings import PAPER_MODEL, Params
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0
@@ -87,7 +88,7 @@ def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
 
 def score_level(corpus: Corpus, params: Params, stage: str) -> tuple[WarningTrial, Monitor]:
     """(the trial at level params.d, its fitted monitor): the model alone, no design choice."""
-    if isinstance(params, HybridParams) and params.chooses:
+    if getattr(params, "chooses", False):  # a model that would choose its design: not here
         params = replace(params, choose=False)
     monitor = fit_at_level(corpus, params)
     return trial_of(monitor, params.d, stage), monitor
@@ -123,10 +124,10 @@ def search_warning_levels(
     known: dict[float, Monitor] | None = None,
     on_progress: Progress | None = None,
 ) -> WarningLevelSearch:
-    """The level of the model `params` are for (default: SMARLA's defaults; their d is not
+    """The level of the model `params` are for (default: the paper model's defaults; their d is not
     read). `known`: monitors already fitted at some levels (by d), used as those levels'
     trials."""
-    params = params if params is not None else SmarlaParams()
+    params = params if params is not None else registered(PAPER_MODEL).Params()
     check_calibrated(params)
     report = on_trial or ignore
     progress = on_progress or ignore

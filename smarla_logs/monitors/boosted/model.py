@@ -35,10 +35,10 @@ from statistics import NormalDist
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
-from ..callbacks import ignore
-from ..corpus import Corpus
-from ..errors import SettingsError
-from .abstraction import (
+from ...callbacks import ignore
+from ...corpus import Corpus
+from ...errors import SettingsError
+from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
     distinct_rows,
@@ -46,19 +46,20 @@ from .abstraction import (
     middle_state_count,
     unseen_so_far,
 )
-from .base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable
-from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
-from .boosted_checks import check_boosted_file, check_shapes
-from .boosting import BoostedTrees
-from .calibration import (
+from ..base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable
+from ..holdout import HoldoutReport
+from ..rule.calibration import (
     AlarmRule,
     conformal_threshold,
     episode_maxima,
     share_left,
 )
-from .holdout import HoldoutReport
-from .settings import PREFIXES_PER_EPISODE, HybridParams
-from .settings import calibrating as is_calibrating
+from ..settings import PREFIXES_PER_EPISODE
+from ..settings import calibrating as is_calibrating
+from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
+from .boosting import BoostedTrees
+from .checks import check_boosted_file, check_shapes
+from .settings import HybridParams
 from .step_features import (
     HYBRID,
     STEP,

@@ -13,19 +13,20 @@ import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
-from ..backends import forest_jobs, joblib_backend
-from ..callbacks import ignore
-from ..corpus import Corpus
-from ..errors import SettingsError
-from .abstraction import QIrrelevanceAbstraction, unseen_so_far
-from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable
-from .calibration import AlarmRule
+from ...backends import forest_jobs, joblib_backend
+from ...callbacks import ignore
+from ...corpus import Corpus
+from ...errors import SettingsError
+from ..abstraction import QIrrelevanceAbstraction, unseen_so_far
+from ..base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable
+from ..holdout import HoldoutReport
+from ..rule.calibration import AlarmRule
+from ..settings import PREFIXES_PER_EPISODE
+from ..settings import calibrating as is_calibrating
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import TreeEnsemble
-from .holdout import HoldoutReport
 from .incremental import FlatForest, presence_tree_probabilities
-from .settings import PREFIXES_PER_EPISODE, SMARLA_CRITERIA, SmarlaParams
-from .settings import calibrating as is_calibrating
+from .settings import SMARLA_CRITERIA, SmarlaParams
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:

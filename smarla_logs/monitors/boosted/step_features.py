@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .abstraction import UNSEEN
+from ..abstraction import UNSEEN
 
 STEP, HYBRID = "step", "hybrid"
 FEATURE_SETS = (STEP, HYBRID)

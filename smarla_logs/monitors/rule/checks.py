@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..corpus import Corpus
-from .base import RiskCurves
+from ...corpus import Corpus
+from ..base import RiskCurves
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,

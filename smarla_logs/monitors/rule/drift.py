@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..corpus import Corpus
-from ..errors import MonitorError
-from .base import Monitor
+from ...corpus import Corpus
+from ...errors import MonitorError
+from ..base import Monitor
 from .calibration import FIXED, AlarmRule, episode_auc, episode_maxima
 from .promise import CalibrationFit, FalseAlarms, calibration_fit, false_alarms
 from .recalibration import check_readable

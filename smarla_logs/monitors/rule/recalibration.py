@@ -16,9 +16,10 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, replace
 
-from ..corpus import Corpus
-from ..errors import MonitorError
-from .base import Monitor
+from ...corpus import Corpus
+from ...errors import MonitorError
+from ..base import Monitor
+from ..digests import file_records
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
@@ -27,8 +28,7 @@ from .calibration import (
     episodes_needed,
     percent,
 )
-from .digests import file_records
-from .rule_checks import rule_warnings
+from .checks import rule_warnings
 
 KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from .abstraction import UNSEEN
+from ..abstraction import UNSEEN
 
 PRESENCE = "presence"
 FREQUENCY = "frequency"

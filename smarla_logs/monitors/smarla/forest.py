@@ -15,6 +15,8 @@ import numpy as np
 from scipy import sparse
 from sklearn.tree._tree import Tree
 
+from ..monitor_file import LayoutError
+
 _NODE_FIELDS = (
     "left_child",
     "right_child",
@@ -25,10 +27,6 @@ _NODE_FIELDS = (
     "weighted_n_node_samples",
     "missing_go_to_left",
 )
-
-
-class LayoutError(ValueError):
-    """Tree arrays stored in another library version's layout."""
 
 
 def _sklearn_node_dtype() -> np.dtype:

@@ -21,14 +21,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..callbacks import ignore
-from ..corpus import Corpus
-from .abstraction import level_for_state_count
-from .curves import per_step_curves, plateau_step
-from .holdout import holdout_f1
+from ...callbacks import ignore
+from ...corpus import Corpus
+from ..abstraction import level_for_state_count
+from ..curves import per_step_curves, plateau_step
+from ..holdout import holdout_f1
+from ..warning_level_search import search_record
+from .model import SafetyMonitor
 from .settings import SmarlaParams
-from .smarla import SafetyMonitor
-from .warning_level_search import search_record
 
 
 @dataclass

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from .calibration import AlarmRule
-from .holdout import HoldoutReport
+from ..holdout import HoldoutReport
+from ..rule.calibration import AlarmRule
 from .step_features import FEATURE_SETS, HYBRID, STEP, feature_names, q_statistics
 from .tree_checks import NAMES, TreeLimits, check_tree_shapes, check_trees
 

@@ -1,0 +1,48 @@
+"""The boosted model's settings record: its feature set, the design choice, the split and the
+rule."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...errors import SettingsError
+from ..rule.calibration import DEFAULT_FALSE_ALARM_RATE
+from ..settings import DEFAULT_HOLDOUT, DEFAULT_SEED, check_common, one_of
+from .step_features import FEATURE_SETS
+from .step_features import HYBRID as HYBRID_FEATURES
+
+HYBRID = "hybrid"  # its registered name (pyproject.toml)
+
+
+@dataclass(frozen=True)
+class HybridParams:
+    """The boosted monitor's fit. feature_set "hybrid" (the default) chooses its design on the
+    fit episodes (choose=False keeps the model's own P, as the level search compares levels
+    by); "step" is the per-step classifier baseline. d=None: a design that reads abstract
+    states is judged at the provisional level. choose goes with the hybrid feature set only
+    (None: choose); given with "step", an error. Split and rule as SmarlaParams."""
+
+    d: float | None = None
+    feature_set: str = HYBRID_FEATURES
+    seed: int = DEFAULT_SEED
+    holdout: float = DEFAULT_HOLDOUT
+    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
+    confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
+    choose: bool | None = None
+
+    model = HYBRID
+
+    def __post_init__(self) -> None:
+        check_common(self)
+        one_of("feature set", self.feature_set, FEATURE_SETS)
+        if self.choose is not None and self.feature_set != HYBRID_FEATURES:
+            raise SettingsError(
+                f"choose={self.choose!r} chooses among the hybrid's designs: the "
+                f"{self.feature_set!r} feature set has one",
+                setting="choose",
+            )
+
+    @property
+    def chooses(self) -> bool:
+        """Whether the fit chooses its design on the fit episodes."""
+        return self.feature_set == HYBRID_FEATURES and self.choose is not False
