@@ -26,10 +26,10 @@ from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.report import evaluate, write_evaluation
 from .evaluation.results_doc import paper_table_rows
 from .monitors import (
+    PAPER_MODEL,
     LevelSearch,
     LevelTrial,
-    SafetyMonitor,
-    SmarlaParams,
+    registered,
     search_levels,
     search_warning_levels,
 )
@@ -159,7 +159,7 @@ def reproduce_case(
                 work=lambda features=features, train_on=train_on, tag=tag: search_levels(
                     train,
                     test,
-                    SmarlaParams(features=features, train_on=train_on),
+                    registered(PAPER_MODEL).Params(features=features, train_on=train_on),
                     on_trial=lambda trial: runner.log(_trial_line(case, tag, trial)),
                 ).to_dict(),
             )
@@ -172,9 +172,9 @@ def reproduce_case(
                 {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
                 [monitor_path],
                 work=lambda d=search.chosen_d, f=features, path=monitor_path, on=train_on: (
-                    SafetyMonitor.fit(
-                        train, d=d, features=f, train_on=on, false_alarm_rate=None
-                    ).save(path)
+                    registered(PAPER_MODEL)
+                    .fit(train, d=d, features=f, train_on=on, false_alarm_rate=None)
+                    .save(path)
                 ),
             )
             fitted.add(tag)
@@ -192,7 +192,8 @@ def reproduce_case(
             work=lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
                 _summary_digest(
                     write_evaluation(
-                        evaluate(SafetyMonitor.load(path), test, lag=lag, search=search), report_dir
+                        evaluate(registered(PAPER_MODEL).load(path), test, lag=lag, search=search),
+                        report_dir,
                     )
                 )
             ),
@@ -221,7 +222,7 @@ def reproduce_calibrated(
         [],
         work=lambda: search_warning_levels(
             train,
-            SmarlaParams(),
+            registered(PAPER_MODEL).Params(),
             on_trial=lambda t: runner.log(
                 f"{case}/level-search-calibrated: {t.stage} d={t.d:.4g} ({t.n_states} "
                 f"states), recall {t.recall:.3f}, {t.remaining_pct:.1f}% left"
@@ -235,7 +236,7 @@ def reproduce_calibrated(
         "fit-calibrated",
         {"train": train.fingerprint(), "d": d, "version": __version__},
         [monitor_path],
-        work=lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
+        work=lambda: registered(PAPER_MODEL).fit(train, d=d).save(monitor_path),
     )
     report_dir = root / "report-calibrated"
     summary = runner.run(
@@ -244,7 +245,7 @@ def reproduce_calibrated(
         {"monitor": _file_digest(monitor_path), **data, "digest": DIGEST_VERSION},
         [report_dir / "summary.json"],
         work=lambda: _summary_digest(
-            write_evaluation(evaluate(SafetyMonitor.load(monitor_path), test), report_dir)
+            write_evaluation(evaluate(registered(PAPER_MODEL).load(monitor_path), test), report_dir)
         ),
     )
     comparison_dir = root / "comparison"

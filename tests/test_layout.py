@@ -184,3 +184,132 @@ def test_few_functions_take_long_positional_chains() -> None:
     found = long_positional_functions()
     assert found, "the count sees nothing: the walk is broken"
     assert len(found) <= MOST_LONG_POSITIONAL, "\n".join(found)
+
+
+# Issue 40: a model is one package and a registry entry, so nothing outside its package names it.
+def model_packages() -> dict[str, str]:
+    """Registered model -> its package: the package of its pyproject.toml entry point's module
+    (smarla_logs.monitors.smarla:SafetyMonitor -> smarla_logs.monitors.smarla)."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    return {
+        name: value.partition(":")[0]
+        for name, value in project["entry-points"]["smarla.monitors"].items()
+    }
+
+
+def model_words() -> dict[str, str]:
+    """Each name a shipped model goes by -> its package: its registered name and the names its
+    files carry (its class's file_models: the boosted model's "step")."""
+    from smarla_logs.monitors import registered
+
+    words = {}
+    for name, package in model_packages().items():
+        for word in (name, *registered(name).file_models):
+            words[word] = package
+    return words
+
+
+def _model_literals(tree: ast.AST, words) -> list[tuple[int, str]]:
+    """(line, word) of each string literal equal to a model's name that is compared with
+    (==, !=, in, not in; alone or in a tuple, list or set), a dict literal's key, a match
+    pattern or the value of a `model=` keyword: the ways a caller branches on a model."""
+
+    def named(node) -> list[str]:
+        if isinstance(node, ast.Constant) and node.value in words:
+            return [node.value]
+        if isinstance(node, ast.Tuple | ast.List | ast.Set):
+            return [word for element in node.elts for word in named(element)]
+        return []
+
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare):
+            for operand in (node.left, *node.comparators):
+                found += [(node.lineno, word) for word in named(operand)]
+        elif isinstance(node, ast.Dict):
+            found += [(node.lineno, w) for key in node.keys if key for w in named(key)]
+        elif isinstance(node, ast.MatchValue):
+            found += [(node.lineno, word) for word in named(node.value)]
+        elif isinstance(node, ast.keyword) and node.arg == "model":
+            found += [(node.value.lineno, word) for word in named(node.value)]
+    return found
+
+
+def _surface_homes() -> dict[str, str]:
+    """Each name of smarla_logs.monitors' public surface -> the module it lives in."""
+    tree = ast.parse((ROOT / "smarla_logs" / "monitors" / "__init__.py").read_text())
+    home = next(
+        node.value
+        for node in tree.body
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "_HOME"
+    )
+    return {
+        key.value: f"smarla_logs.monitors.{value.value}"
+        for key, value in zip(home.keys, home.values, strict=True)
+    }
+
+
+# SMARLA's abstract-state features and training rows stay named options of the API and the CLI
+# (FitSettings' features, trees and train_on; --features, --trees, --train-on): these two
+# modules take their vocabulary (and default) from SMARLA's package, nothing else of it.
+SMARLA_VOCABULARY = {
+    "smarla_logs.cli.options": {"smarla_logs.monitors": {"KINDS", "TRAIN_ON"}},
+    "smarla_logs.monitors.settings": {"smarla_logs.monitors.smarla.features": {"PRESENCE"}},
+}
+
+
+def test_no_model_is_named_outside_its_package() -> None:
+    """Outside a shipped model's package (the package of its `smarla.monitors` entry point,
+    with its subpackages), no module of smarla_logs/ or recorders/:
+    - branches on a model's name: a string literal equal to one of the names the model goes by
+      (its registered name, and the info.model names of its files) compared with (==, !=, in,
+      not in, alone or inside a tuple, list or set literal), used as a dict literal's key or a
+      match pattern, or passed as `model=`;
+    - imports a module of a model's package, or a name that smarla_logs.monitors' surface takes
+      from one (SafetyMonitor, SmarlaParams, BoostedMonitor, HybridParams...).
+    Naming a model as data stays allowed where no branch follows: the defaults
+    (settings.DEFAULT_MODEL, PAPER_MODEL), the model of files older than info.model
+    (base.FILES_WITHOUT_MODEL), the entry points, messages and help texts. Callers ask the
+    Monitor interface instead (its criteria, bounds, label, settings, comparison candidates)."""
+    words = model_words()
+    packages = set(model_packages().values())
+    homes = _surface_homes()
+
+    def inside(module: str, package: str) -> bool:
+        return module == package or module.startswith(package + ".")
+
+    wrong = []
+    for module, path in MODULES.items():
+        own = {p for p in packages if inside(module, p)}
+        for line, word in _model_literals(ast.parse(path.read_text()), words):
+            if words[word] not in own:
+                wrong.append(f"{module}:{line} branches on the model name {word!r}")
+        for target, names in imports_of(module):
+            allowed = SMARLA_VOCABULARY.get(module, {}).get(target, set())
+            names = [n for n in names if n not in allowed]
+            if allowed and not names:
+                continue
+            for package in packages - own:
+                if inside(target, package):
+                    wrong.append(f"{module} imports {target}")
+                taken = [n for n in names if inside(homes.get(n, ""), package)]
+                if target == "smarla_logs.monitors" and taken:
+                    wrong.append(f"{module} imports {taken} of {package}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_model_name_check_sees_each_way_of_branching(tmp_path) -> None:
+    words = {"smarla": "smarla_logs.monitors.smarla"}
+    source = (
+        'a = x == "smarla"\n'
+        'b = model in ("hybrid", "smarla")\n'
+        'c = {"smarla": 1}\n'
+        'f(model="smarla")\n'
+        'match m:\n    case "smarla":\n        pass\n'
+        'print("smarla")\n'  # data, not a branch
+        'DEFAULT = "smarla"\n'
+    )
+    found = _model_literals(ast.parse(source), words)
+    assert [line for line, _ in found] == [1, 2, 3, 4, 6]

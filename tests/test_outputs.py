@@ -10,7 +10,7 @@ from synthetic import write_log
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation.report import evaluate, write_evaluation
-from smarla_logs.monitors.smarla.level_search import LevelSearch, LevelTrial
+from smarla_logs.monitors.level_search import LevelSearch, LevelTrial
 from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.replay import replay
 

@@ -164,3 +164,11 @@ def middle_state_count(distinct: int) -> int:
     """The middle of the coarse sizes: the level a design is judged at before any search."""
     counts = coarse_state_counts(distinct)
     return counts[len(counts) // 2]
+
+
+def provisional_level(corpus) -> float:
+    """The level the design with abstract states is judged at when none is given: the middle
+    of the level search's range, so a search that follows starts from this fit."""
+    return level_for_state_count(
+        corpus.q_values, middle_state_count(distinct_rows(corpus.q_values))
+    )

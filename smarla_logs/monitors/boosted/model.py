@@ -41,9 +41,7 @@ from ...errors import SettingsError
 from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
-    distinct_rows,
-    level_for_state_count,
-    middle_state_count,
+    provisional_level,
     unseen_so_far,
 )
 from ..base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable
@@ -511,14 +509,6 @@ def describe(design: Design) -> str:
     if design.statistic == COMBINED:
         return f"{model} combined with a Q statistic"
     return f"threshold on {design.statistic}"
-
-
-def provisional_level(corpus: Corpus) -> float:
-    """The level the design with abstract states is judged at when none is given: the middle
-    of the level search's range, so a search that follows starts from this fit."""
-    return level_for_state_count(
-        corpus.q_values, middle_state_count(distinct_rows(corpus.q_values))
-    )
 
 
 def hedged_choice(default, leads: dict[Design, np.ndarray]) -> Design:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..abstraction import UNSEEN
+from ..q_values import q_statistics, q_summary  # noqa: F401 - every model's; kept here too
 
 STEP, HYBRID = "step", "hybrid"
 FEATURE_SETS = (STEP, HYBRID)
@@ -93,21 +94,6 @@ class StateRisk:
         if not (np.all((rate >= 0) & (rate <= 1)) and 0 <= prior <= 1):
             raise ValueError("state risks must be rates in [0, 1]")
         return cls(rate.astype(np.float64), known.astype(bool), prior)
-
-
-def q_summary(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(max Q, Q-gap) per row; the gap is 0 with a single action."""
-    if q.shape[1] < 2:
-        top = q[:, 0]
-        return top, np.zeros_like(top)
-    top_two = np.sort(q, axis=1)[:, -2:]
-    return top_two[:, 1], top_two[:, 1] - top_two[:, 0]
-
-
-def q_statistics(q_values: np.ndarray) -> dict[str, np.ndarray]:
-    """The single Q statistics a rule may read, by name (a leading '-' is the negation)."""
-    q_max, gap = q_summary(np.asarray(q_values, dtype=np.float64))
-    return {"q_gap": gap, "-q_gap": -gap, "q_max": q_max, "-q_max": -q_max}
 
 
 def step_features(

@@ -21,14 +21,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ...callbacks import ignore
-from ...corpus import Corpus
-from ..abstraction import level_for_state_count
-from ..curves import per_step_curves, plateau_step
-from ..holdout import holdout_f1
-from ..warning_level_search import search_record
-from .model import SafetyMonitor
-from .settings import SmarlaParams
+from ..callbacks import ignore
+from ..corpus import Corpus
+from .abstraction import level_for_state_count
+from .curves import per_step_curves, plateau_step
+from .holdout import holdout_f1
+from .registry import registered
+from .settings import PAPER_MODEL, Params
+from .warning_level_search import search_record
 
 
 @dataclass
@@ -53,8 +53,8 @@ class LevelSearch:
         return search_record("paper", self, best_range=best_range, operation_set=operation_set)
 
 
-def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:
-    monitor = SafetyMonitor.fit(train, params, refit=False, false_alarm_rate=None)
+def _score(train: Corpus, params: Params, stage: str) -> LevelTrial:
+    monitor = _paper_model().fit(train, params, refit=False, false_alarm_rate=None)
     f1 = holdout_f1(monitor.info.holdout_report, missing=0.0)
     return LevelTrial(float(params.d), monitor.abstraction.n_states, float(f1), stage)
 
@@ -62,7 +62,7 @@ def _score(train: Corpus, params: SmarlaParams, stage: str) -> LevelTrial:
 def search_levels(
     train: Corpus,
     test: Corpus | None = None,
-    params: SmarlaParams | None = None,
+    params: Params | None = None,
     *,
     min_states: int = 300,
     max_states: int = 100_000,
@@ -71,7 +71,7 @@ def search_levels(
     on_trial: Callable[[LevelTrial], None] | None = None,
 ) -> LevelSearch:
     """The paper's level search for SMARLA with `params` (their d is not read)."""
-    params = params if params is not None else SmarlaParams()
+    params = params if params is not None else _paper_model().Params()
     report = on_trial or ignore
     distinct = len(np.unique(train.q_values, axis=0))
     max_states = min(max_states, distinct)
@@ -99,16 +99,21 @@ def search_levels(
     operation = test
     label = "test corpus"
     if operation is None:
-        probe = SafetyMonitor.fit(
+        probe = _paper_model().fit(
             train, params, d=in_range[0].d, refit=False, false_alarm_rate=None
         )
         operation = train.subset(probe.info.holdout_report.test_episodes)
         label = "hold-out episodes"
     for trial in in_range:
-        monitor = SafetyMonitor.fit(train, params, d=trial.d, holdout=0)
+        monitor = _paper_model().fit(train, params, d=trial.d, holdout=0)
         curves = per_step_curves(monitor.risk_curves(operation), operation)
         f1 = curves.loc[curves.criterion == "upper", "f1_macro"].to_numpy()
         trial.plateau_t, trial.final_macro_f1 = plateau_step(f1), float(f1[-1])
         report(trial)
     chosen = min(in_range, key=lambda t: (t.plateau_t, -(t.final_macro_f1 or 0.0)))
     return LevelSearch(chosen.d, trials, [t.d for t in in_range], label)
+
+
+def _paper_model():
+    """The paper's model (settings.PAPER_MODEL): the RQ4 search is of it."""
+    return registered(PAPER_MODEL)
