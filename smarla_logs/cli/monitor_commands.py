@@ -106,7 +106,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
     level = (
         f"d={info.d:.4g}, {monitor.n_states} abstract states"
         if monitor.n_states
-        else "no abstract states (its fit episodes chose the step features)"
+        else "no abstract states"
     )
     console.print(
         f"monitor: {level}, {kind}, trained on {info.train_episodes} episodes "
