@@ -182,9 +182,10 @@ def compare(
 def top_signals(gains: pd.DataFrame, candidate: str | None = None, top: int = 8) -> pd.DataFrame:
     """The candidate's features by mean share of split gain over seeds, largest first (None:
     the first candidate with split gains, in the comparison's order: the hybrid's)."""
-    if candidate is None:
-        candidate = next((c for c in _order(gains.candidate) if not gains.empty), None)
-    if gains.empty or candidate not in set(gains.candidate):
+    if gains.empty:
+        return pd.DataFrame(columns=["feature", "gain share %"])
+    candidate = candidate if candidate is not None else next(iter(_order(gains.candidate)), None)
+    if candidate not in set(gains.candidate):
         return pd.DataFrame(columns=["feature", "gain share %"])
     part = gains[gains.candidate == candidate]
     # A feature its design did not have in some seed counts 0 there (designs may differ).
