@@ -228,13 +228,13 @@ def test_hybrid_train_replay_and_evaluate_with_the_comparison(tmp_path) -> None:
     result = smarla("evaluate", monitor, test, "--out", report, "--train", train, "--seeds", "1")
     assert result.returncode == 0, result.stderr
     summary = strict_json((report / "summary.json").read_text())
-    assert [row["monitor"] for row in summary["comparison"]] == [
-        "smarla",
-        "smarla-prefixes",
-        "hybrid",
-        "step-classifier",
-        "q-threshold",
-    ]
+    from smarla_logs.evaluation.comparison import CANDIDATES
+
+    # The shipped models' candidates first, any installed plug-in's (the README's test install
+    # has examples/qgap_monitor) before the model-free baseline.
+    names = [row["monitor"] for row in summary["comparison"]]
+    assert names == list(CANDIDATES) and names[-1] == "q-threshold"
+    assert names[:4] == ["smarla", "smarla-prefixes", "hybrid", "step-classifier"]
     assert (report / "roc_auc_by_step.png").is_file()
     assert "Monitors side by side" in (report / "index.md").read_text()
 

@@ -243,7 +243,9 @@ def test_comparison_runs_every_candidate_on_one_split(tmp_path) -> None:
     assert list(rows.candidate.unique()) == list(CANDIDATES) and len(rows) == 2 * len(CANDIDATES)
     assert rows.fp_rate.between(0, 1).all() and rows.recall.between(0, 1).all()
     assert set(aucs.candidate) == set(CANDIDATES)
-    assert set(gains.candidate) == {"hybrid", "step-classifier"}
+    boosted = {"hybrid", "step-classifier"}  # and an installed plug-in's that reports gains
+    plugins = set(CANDIDATES) - {"smarla", "smarla-prefixes", *boosted, "q-threshold"}
+    assert boosted <= set(gains.candidate) <= boosted | plugins
     signals = top_signals(gains)
     assert signals["gain share %"].is_monotonic_decreasing and len(signals) >= 1
     table = summarise(rows)
