@@ -49,7 +49,7 @@ def main() -> None:
     share = 1 - args.fit_episodes / corpus.n_episodes
     fit_ids, pool_ids = corpus.split(share, args.seed)
     started = time.perf_counter()
-    monitor = api.fit(corpus.subset(fit_ids), seed=args.seed).monitor
+    monitor = api.fit(corpus.subset(fit_ids), settings=api.FitSettings(seed=args.seed)).monitor
     fitted = time.perf_counter() - started
     pool = corpus.subset(pool_ids)
     statistic = monitor.rule.statistic

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import storage
 from .corpus import combine, expand_paths, read_columns
-from .errors import CorpusError, SmarlaError
+from .errors import CorpusError
 from .logformat import LostEpisode
+from .pipeline.outputs import clear_output, location, write_output
 
 RISK_FOLDER = "risk"
 
@@ -40,37 +40,6 @@ def partition_name(index: int, log: str | Path) -> str:
     return f"{index:05d}-{stem}.parquet"
 
 
-def _location(out: str | Path, name: str) -> tuple[object, str]:
-    """(pyarrow filesystem, path) of `name` under `out`, a folder or a URL."""
-    import pyarrow.fs as pafs
-
-    if storage.is_url(out):
-        fs, base = storage.filesystem(str(out))
-        return fs, base.rstrip("/") + "/" + name
-    return pafs.LocalFileSystem(), str(Path(out) / name)
-
-
-def write_bytes(out: str | Path, name: str, data: bytes) -> None:
-    """`name` under `out`, whole or not at all (written beside, then moved into place)."""
-    fs, path = _location(out, name)
-    temporary = path + ".partial"
-    try:
-        fs.create_dir(path.rsplit("/", 1)[0], recursive=True)
-        with fs.open_output_stream(temporary) as stream:
-            stream.write(data)
-        fs.move(temporary, path)
-    except OSError as exc:
-        raise SmarlaError(f"{out}: cannot write {name} ({exc})") from None
-
-
-def clear_partitions(out: str | Path) -> None:
-    fs, path = _location(out, RISK_FOLDER)
-    try:
-        fs.delete_dir_contents(path, missing_dir_ok=True)
-    except OSError as exc:
-        raise SmarlaError(f"{out}: cannot clear {RISK_FOLDER}/ ({exc})") from None
-
-
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
     from .replay import replay as run_replay
     from .replay import unseen_steps
@@ -85,7 +54,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     buffer = io.BytesIO()
     risk.to_parquet(buffer, index=False)
     name = f"{RISK_FOLDER}/{partition_name(index, log)}"
-    write_bytes(out, name, buffer.getvalue())
+    write_output(out, name, buffer.getvalue())
     return FileReplay(
         decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost()
     )
@@ -102,12 +71,13 @@ def replay_files(
     alarm_on_unseen=False,
     rule=None,
 ):
-    """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions and
-    decisions.csv under `out`; returns (decisions, parts) in file order."""
+    """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions under
+    `out` (decisions.csv is the verb's, pipeline/replay.py); returns (decisions, parts) in file
+    order."""
     files = [str(f) for f in expand_paths(logs)]
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
-    clear_partitions(out)  # an earlier run's files would read as part of this one
+    clear_output(out, RISK_FOLDER)
     items = [(i, f, str(out), threshold, lag, alarm_on_unseen, rule) for i, f in enumerate(files)]
     parts = backend.map(_replay_file_task, items, shared=monitor)
     seen: dict[int, str] = {}
@@ -116,16 +86,14 @@ def replay_files(
             if eid in seen:
                 raise CorpusError(f"{log}: episode {eid} also appears in {seen[eid]}")
             seen[eid] = log
-    decisions = pd.concat([part.decisions for part in parts], ignore_index=True)
-    write_bytes(out, "decisions.csv", decisions.to_csv(index=False).encode())
-    return decisions, parts
+    return pd.concat([part.decisions for part in parts], ignore_index=True), parts
 
 
 def read_risk(out: str | Path) -> pd.DataFrame:
     """The risk partitions under `out`, in file order, as one frame."""
     import pyarrow.dataset as ds
 
-    fs, path = _location(out, RISK_FOLDER)
+    fs, path = location(out, RISK_FOLDER)
     dataset = ds.dataset(path, filesystem=fs, format="parquet")
     pieces = sorted(dataset.files)
     return pd.concat(

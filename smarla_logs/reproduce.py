@@ -5,7 +5,8 @@ default prefix 0..t, the paper's one-step lag, and where the paper did, frequenc
 The cases, their corpus sizes and variants are the paper's data (evaluation/paper.py).
 Each stage stores a key of its inputs; a rerun skips every stage whose key did not change.
 The recording side is injected (`record`, `train_agent`) so this module never imports it:
-only the CLI may.
+pipeline/reproduce.py, the verb, hands it in (the one door of the analyser to recorders/ is
+the pipeline's, imported only when a recording verb runs).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from .monitors import (
     LevelTrial,
     SafetyMonitor,
     SmarlaParams,
+    fit,
     search_levels,
     search_warning_levels,
 )
@@ -171,6 +173,8 @@ def reproduce_case(
                 f"fit-{tag}",
                 {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
                 [monitor_path],
+                # The paper's fixed rule (no budget, false_alarm_rate=None): the model's own
+                # fit, as `fit` fits only monitors with a calibrated rule.
                 work=lambda d=search.chosen_d, f=features, path=monitor_path, on=train_on: (
                     SafetyMonitor.fit(
                         train, d=d, features=f, train_on=on, false_alarm_rate=None
@@ -235,7 +239,7 @@ def reproduce_calibrated(
         "fit-calibrated",
         {"train": train.fingerprint(), "d": d, "version": __version__},
         [monitor_path],
-        work=lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
+        work=lambda: fit(train, SmarlaParams(d=d))[0].save(monitor_path),  # the one default fit
     )
     report_dir = root / "report-calibrated"
     summary = runner.run(

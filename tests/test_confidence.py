@@ -109,7 +109,7 @@ def test_settings_refuse_a_confidence_outside_the_open_unit_interval(confidence)
 def test_train_refuses_too_few_safe_calibration_episodes_before_fitting() -> None:
     corpus = load_corpus([SAMPLES / "cartpole" / "train"])  # 228 safe calibration episodes
     with pytest.raises(MonitorError) as caught:
-        api.fit(corpus, false_alarm_rate=0.01, confidence=0.99)
+        api.fit(corpus, settings=api.FitSettings(false_alarm_rate=0.01, confidence=0.99))
     message = str(caught.value)
     assert "needs 459 safe calibration episodes" in message and "holds 228" in message
     assert "\n" not in message

@@ -130,20 +130,20 @@ def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_smal
     from smarla_logs.errors import SettingsError
 
     with pytest.raises(SettingsError, match=f"{setting}={value!r} is a setting of the smarla"):
-        api.fit(highway_small, model="hybrid", **{setting: value})
-    with pytest.raises(SettingsError, match=f"{setting}="):
-        api.select_level(highway_small, model="hybrid", **{setting: value})
+        api.fit(highway_small, settings=api.FitSettings(model="hybrid", **{setting: value}))
     with pytest.raises(SettingsError, match="model must be one of"):
-        api.fit(highway_small, model="forest")
+        api.fit(highway_small, settings=api.FitSettings(model="forest"))
 
 
-def test_api_settings_are_keywords() -> None:
+def test_api_settings_are_keywords_and_no_keywords_hide_the_signature() -> None:
     import inspect
 
     for function in (api.fit, api.select_level, api.analyse):
         parameters = inspect.signature(function).parameters.values()
         positional = [p.name for p in parameters if p.kind is p.POSITIONAL_OR_KEYWORD]
         assert positional in (["logs"], ["logs", "out"], ["samples", "out"]), function.__name__
+        assert all(p.kind is not p.VAR_KEYWORD for p in parameters), function.__name__
+        assert "settings" in inspect.signature(function).parameters, function.__name__
 
 
 def test_deep_trees_give_the_same_leaves_online_as_in_replay() -> None:

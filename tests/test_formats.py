@@ -71,9 +71,7 @@ def monitors():
     return {
         case: api.fit(
             load_corpus([SAMPLES / case / "train"]).subset(range(200)),
-            model="smarla",
-            d=1.0,
-            trees=5,
+            settings=api.FitSettings(model="smarla", d=1.0, trees=5),
         ).monitor
         for case in CASES
     }

@@ -56,7 +56,7 @@ def report(tmp_path_factory):
     with pytest.MonkeyPatch.context() as patch:
         patch.chdir(folder)
         train, test = load_corpus(["train"]), load_corpus(["test"])
-        fitted = api.fit(train, out="monitor.npz", d=0.15)
+        fitted = api.fit(train, out="monitor.npz", settings=api.FitSettings(d=0.15))
         api.replay(fitted.monitor, test, "replay")
         api.evaluate("monitor.npz", test, "report")
     decisions = pd.read_csv(folder / "replay" / "decisions.csv")

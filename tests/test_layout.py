@@ -1,4 +1,5 @@
-"""The layout holds: no import cycle, the CLI on the api, evaluation on monitors' surface.
+"""The layout holds: no import cycle, the CLI on the api, the api a surface of the pipeline,
+evaluation on monitors' surface, recorders reached only through the pipeline, short modules.
 
 Every module under smarla_logs/ and recorders/ is parsed (never imported) and each of its
 imports becomes an edge, module-level and function-level alike, relative ones resolved:
@@ -184,3 +185,58 @@ def test_few_functions_take_long_positional_chains() -> None:
     found = long_positional_functions()
     assert found, "the count sees nothing: the walk is broken"
     assert len(found) <= MOST_LONG_POSITIONAL, "\n".join(found)
+
+
+# Issue 40: one job a module. A module over this many lines holds more than one; the ones
+# listed are being taken apart (each entry says by what) and fail here once they are not.
+MOST_LINES = 600
+OVER_MOST_LINES = {
+    "smarla_logs.monitors.hybrid": "issue 40's monitors/ by concern (one package per model)",
+}
+
+
+def test_no_module_of_smarla_logs_is_over_600_lines() -> None:
+    lines = {
+        module: len(path.read_text().splitlines())
+        for module, path in MODULES.items()
+        if module.startswith("smarla_logs")
+    }
+    over = sorted(m for m, n in lines.items() if n > MOST_LINES and m not in OVER_MOST_LINES)
+    assert not over, "\n".join(f"{m}: {lines[m]} lines" for m in over)
+    stale = [m for m in OVER_MOST_LINES if lines.get(m, 0) <= MOST_LINES]
+    assert not stale, f"no longer over {MOST_LINES} lines (or gone), drop from the list: {stale}"
+
+
+def test_smarla_logs_reaches_recorders_only_through_the_pipeline() -> None:
+    # viz above all: a format 1.0 log's scene is drawn by the case plug-in found by its entry
+    # point, never by importing recorders.
+    wrong = [
+        f"{module} imports {target}"
+        for module in MODULES
+        if module.startswith("smarla_logs") and not module.startswith("smarla_logs.pipeline")
+        for target, _ in imports_of(module)
+        if target.split(".")[0] == "recorders"
+    ]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_api_defines_nothing_it_re_exports_the_pipeline() -> None:
+    # Each verb has one home in smarla_logs/pipeline/; api.py is its public surface only.
+    tree = ast.parse(MODULES["smarla_logs.api"].read_text())
+    defined = [
+        node.name
+        for node in tree.body
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
+    ]
+    assert not defined, f"defined in api.py, not re-exported: {defined}"
+    verbs = {"fit", "select_level", "replay", "evaluate", "compare", "analyse", "calibrate",
+             "check", "viz", "reproduce", "record", "train_agent", "annotate", "import_minari",
+             "export_minari"}  # fmt: skip
+    homes = {
+        alias.asname or alias.name: node.module
+        for node in tree.body
+        if isinstance(node, ast.ImportFrom)
+        for alias in node.names
+    }
+    wrong = sorted(v for v in verbs if not (homes.get(v) or "").startswith("pipeline."))
+    assert not wrong, f"verbs not from smarla_logs/pipeline/: {wrong}"

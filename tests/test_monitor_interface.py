@@ -183,14 +183,16 @@ def test_select_level_refuses_the_settings_its_search_does_not_read(tmp_path) ->
 
     nowhere = [tmp_path / "no-logs"]  # refused before any log is read
     with pytest.raises(SettingsError, match="the level search chooses d") as raised:
-        api.select_level(nowhere, d=0.5)
+        api.select_level(nowhere, settings=FitSettings(d=0.5))
     assert raised.value.setting == "d"
     smarla = FitSettings(model="smarla", confidence=0.9)
     with pytest.raises(SettingsError, match="calibrates no rule") as raised:
         api.select_level(nowhere, settings=smarla, method="paper")
     assert raised.value.setting == "confidence"
     with pytest.raises(SettingsError, match="calibrates no rule") as raised:
-        api.select_level(nowhere, model="smarla", false_alarm_rate=0.1, method="paper")
+        api.select_level(
+            nowhere, settings=FitSettings(model="smarla", false_alarm_rate=0.1), method="paper"
+        )
     assert raised.value.setting == "false_alarm_rate"
 
 

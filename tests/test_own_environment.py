@@ -258,7 +258,9 @@ def test_viz_of_a_log_without_a_scene_draws_none(tmp_path) -> None:
             for t in range(10):
                 writer.write_step(t, rng.normal(size=3), 0, rng.normal(size=2) * 10, reward=1.0)
             writer.end_episode(episode % 2 == 0, "x", 10.0, rng.normal(size=3))
-    fitted = api.fit([samples / "good" / "train"], d=1.0, model="smarla", trees=10)
+    fitted = api.fit(
+        [samples / "good" / "train"], settings=api.FitSettings(d=1.0, model="smarla", trees=10)
+    )
     shown = api.viz(fitted.monitor, [old], tmp_path / "old.rrd", pictures=tmp_path / "pictures")
     assert shown.views and all(view.static_scene is None for view in shown.views)
     assert not any(view.scene_frames for view in shown.views)

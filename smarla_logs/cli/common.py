@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -25,7 +26,7 @@ from rich.table import Column
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
-from ..errors import SmarlaError
+from ..errors import SettingsError, SmarlaError
 from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
@@ -269,6 +270,20 @@ def warn_lost_episodes(lost: list) -> None:
 def check_address(backend, address: str | None) -> None:
     if address is not None and (backend is None or backend.value != "ray"):
         raise typer.BadParameter("--address needs --backend ray", param_hint="'--address'")
+
+
+@contextlib.contextmanager
+def settings_as_options() -> Iterator[None]:
+    """An api refusal that names its setting (SettingsError.setting, the api's name) as a
+    usage error against the option of that name, with the refusal's words: the api refuses,
+    the command says which option."""
+    try:
+        yield
+    except SettingsError as exc:
+        if exc.setting is None:
+            raise
+        option = "--" + exc.setting.replace("_", "-")
+        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
 
 
 @contextlib.contextmanager

@@ -19,6 +19,7 @@ from .common import (
     fresh_output_folder,
     output_mode,
     progress_bar,
+    settings_as_options,
     show_table,
     warn_lost,
 )
@@ -37,7 +38,6 @@ from .options import (
     MonitorFileArgument,
     QuietOption,
     Scale,
-    TrainOn,
     TrainOnOption,
     TreesOption,
 )
@@ -156,11 +156,9 @@ def select_level(
     # would be silently unused, so it is refused (the default is not "given"; by the source's
     # name, as typer brings its own copy of click and so of click's ParameterSource).
     rate_given = ctx.get_parameter_source("false_alarm_rate").name != "DEFAULT"
-    if method is not LevelMethod.calibrated and rate_given:
-        raise typer.BadParameter(
-            "the paper's level search calibrates no rule (it scores hold-out F1); "
-            "the budget is for --method calibrated",
-            param_hint="'--false-alarm-rate'",
+    with settings_as_options():
+        api.check_level_search(
+            method.value, settings, test_given=bool(test), budget_given=rate_given
         )
     with backend_opened(backend):
         _select_level(logs, method, test, settings)
@@ -170,20 +168,11 @@ def _select_level(logs, method, test, settings) -> None:
     from .. import api
 
     if method is LevelMethod.calibrated:
-        if test:
-            raise typer.BadParameter(
-                "the calibrated method never looks at test logs; --test is for --method paper",
-                param_hint="'--test'",
-            )
         search = run_warning_level_search(api.load_logs(logs), settings)
         print_warning_search(search)
         if search.at_edge:
             err_console.print(edge_warning(search))
     else:
-        if settings.train_on != TrainOn.episodes:
-            raise typer.BadParameter(
-                "the paper's RQ4 search trains on whole episodes", param_hint="'--train-on'"
-            )
         search = run_level_search(
             api.load_logs(logs), api.load_logs(test) if test else None, settings
         )

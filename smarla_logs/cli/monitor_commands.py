@@ -24,6 +24,7 @@ from .common import (
     print_rule,
     progress_bar,
     section,
+    settings_as_options,
     show_table,
     warn_lost,
     warn_lost_episodes,
@@ -182,32 +183,8 @@ def print_warning_search(search) -> None:
     )
 
 
-def replay_to_folder(
-    monitor,
-    corpus,
-    out: Path,
-    threshold: float,
-    *,
-    lag: bool,
-    alarm_on_unseen: bool,
-    csv: bool,
-):
-    """api.replay into `out`, and the per-criterion summary printed."""
-    from .. import api
-
-    replayed = api.replay(
-        monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-        partitioned=False, csv=csv,
-    )  # fmt: skip
-    print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
-    return replayed
-
-
-def print_replay(
-    replayed, monitor, corpus, out: Path, threshold: float, rule=None, *, csv: bool = False
-) -> None:
-    episodes = f"{corpus.n_episodes} episodes ({int(corpus.unsafe.sum())} unsafe)"
-    print_summary(replayed, monitor, episodes, threshold, rule)
+def print_replay(replayed, monitor, out: Path, threshold: float, rule=None, *, csv=False) -> None:
+    print_summary(replayed, monitor, episodes_text(replayed), threshold, rule)
     risk = "risk.parquet, risk.csv" if csv else "risk.parquet"
     console.print(f"wrote {out}/{risk} ({len(replayed.risk)} steps), decisions.csv")
 
@@ -292,59 +269,36 @@ def replay(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    if csv and (backend.tasks or api.is_url(out)):
-        raise typer.BadParameter(
-            "risk.csv comes from a replay in one process into a local folder; by file "
-            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
-            param_hint="'--csv'",
-        )
     monitor = api.load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    with backend_opened(backend):
-        if api.replays_by_file(out):
-            if not api.is_url(out):
-                fresh_output_folder(Path(out))
-            replayed = replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
-            emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
-            return
-    corpus = api.load_logs(logs, allow_mixed_agents=True)
-    warn_lost(corpus)
-    out = fresh_output_folder(Path(out))
-    replayed = replay_to_folder(
-        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
-    )
+    if not api.is_url(out):
+        out = fresh_output_folder(Path(out))
+    # api.replay chooses in one process or by file (the backend open around it decides).
+    with settings_as_options(), backend_opened(backend):
+        replayed = api.replay(
+            monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
+            csv=csv,
+        )  # fmt: skip
+    warn_lost_episodes(replayed.lost)
+    if replayed.risk is None:
+        print_summary(replayed, monitor, episodes_text(replayed), threshold)
+        console.print(
+            f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
+            "decisions.csv"
+        )
+        emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
+        return
+    print_replay(replayed, monitor, out, threshold, csv=csv)
     emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 
-def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
-    from .. import api
-
-    replayed = api.replay(
-        monitor,
-        logs,
-        out,
-        threshold=threshold,
-        lag=lag,
-        alarm_on_unseen=alarm_on_unseen,
-        partitioned=True,
-    )
-    warn_lost_episodes(replayed.lost)
+def episodes_text(replayed) -> str:
     decisions = replayed.decisions
-    print_summary(
-        replayed,
-        monitor,
-        f"{len(decisions)} episodes ({int(decisions['unsafe'].sum())} unsafe)",
-        threshold,
-    )
-    console.print(
-        f"wrote {out}/risk/ ({len(replayed.partitions)} file(s), {replayed.steps} steps), "
-        "decisions.csv"
-    )
-    return replayed
+    return f"{len(decisions)} episodes ({int(decisions['unsafe'].sum())} unsafe)"
 
 
 @app.command()
@@ -389,7 +343,6 @@ def analyse(
         print_replay(
             result.replayed,
             result.fitted.monitor,
-            result.test,
             out / name / "replay",
             result.replayed.threshold,
             api.fixed_rule(result.fitted.monitor, threshold),

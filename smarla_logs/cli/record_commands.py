@@ -20,6 +20,7 @@ from .common import (
     output_mode,
     progress_bar,
     quiet,
+    settings_as_options,
     show_table,
 )
 from .options import (
@@ -117,21 +118,12 @@ def record(
 
     output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
-    if resume and overwrite:
-        raise typer.BadParameter(
-            "--resume keeps complete files, --overwrite replaces them: give one",
-            param_hint="'--resume'",
-        )
-    study = _case_from_options(case, env, env_config, unsafe_when, name)
     starts = load_starts(start_states) if start_states is not None else None
     if episodes is None:
         episodes = len(starts) if starts is not None else 100
-    if seed + episodes - 1 > MAX_RECORD_SEED:
-        raise typer.BadParameter(
-            f"the last episode's seed {seed + episodes - 1} exceeds {MAX_RECORD_SEED}, the "
-            "largest episode id the logs can hold",
-            param_hint="'--seed'",
-        )
+    with settings_as_options():  # the api's refusals, before the case or agent is loaded
+        api.check_record(seed=seed, episodes=episodes, resume=resume, overwrite=overwrite)
+    study = _case_from_options(case, env, env_config, unsafe_when, name)
     if agent is None:
         if env is not None:
             raise typer.BadParameter("--env needs --agent", param_hint="'--agent'")

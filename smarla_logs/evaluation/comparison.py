@@ -232,9 +232,9 @@ def _details(details: pd.Series) -> str:
 
 
 def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
-    from .plots import _pyplot
+    from ..headless import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
     for name in [c for c in CANDIDATES if c in set(aucs.candidate)]:
         part = aucs[aucs.candidate == name].groupby("t").auc

@@ -2,28 +2,18 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from ..atomic import save_with
+from ..headless import pyplot
 from ..monitors import LevelSearch
 from .figures import EpisodePanel, Figures, Line
 
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:gray")
 
 
-def _pyplot():
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(figure, path: Path) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     figure.tight_layout()
     save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
@@ -35,7 +25,7 @@ def _lines(axis, lines: list[Line], marker: str | None = None) -> None:
 
 
 def plot_f1_curves(figures: Figures, path: Path, title: str) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
     _lines(axis, figures.f1_curves)
     axis.set(xlabel="time step t", ylabel="macro F1", ylim=(0, 1.02), title=title)
@@ -69,7 +59,7 @@ def _panel(axis, panel: EpisodePanel) -> None:
 
 
 def plot_risk_examples(figures: Figures, path: Path) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     panels = figures.risk_examples
     count = max(1, len(panels))
     figure, axes = plt.subplots(1, count, figsize=(4.2 * count, 3.4), squeeze=False)
@@ -84,7 +74,7 @@ def statistic_label_short(statistic: str) -> str:
 
 
 def plot_thresholds(figures: Figures, path: Path) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
     _lines(left, figures.thresholds_left, marker="o")
     _lines(right, figures.thresholds_fp, marker="o")
@@ -108,7 +98,7 @@ def plot_thresholds(figures: Figures, path: Path) -> None:
 
 
 def plot_level_search(search: LevelSearch, path: Path) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     trials = sorted(search.trials, key=lambda trial: trial.d)
     figure, axis = plt.subplots(figsize=(7, 4))
     d = [trial.d for trial in trials]

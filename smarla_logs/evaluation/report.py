@@ -41,7 +41,6 @@ from .decisions import decision_row, decision_table
 from .describe import design_text, model_name, monitor_text
 from .figures import Figures, build_figures
 from .plots import (
-    _pyplot,  # noqa: F401  (viz/render.py imports it from here)
     plot_f1_curves,
     plot_level_search,
     plot_risk_examples,
@@ -248,11 +247,13 @@ def write_evaluation(
     *,
     monitor_file: str | Path | None = None,
     assets: Path | None = None,
+    comparison: dict | None = None,
 ) -> dict:
     """Everything `smarla evaluate` promises, into `out`: the tables, plots, summary.json,
     index.md and index.html of an evaluation; returns the summary. monitor_file: the monitor's
     path, for the commands the HTML page gives; assets: the run folder whose assets/ holds the
-    page's plotting library (default: out)."""
+    page's plotting library (default: out); comparison: the comparison of monitors already
+    written beside (api.compare's result), its section in index.md and summary.json."""
     from .html_report import write_html_report
 
     e = evaluation
@@ -271,9 +272,12 @@ def write_evaluation(
         images.append("level_search.png")
         trials = pd.DataFrame([vars(t) for t in search.trials])
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
-    summary = e.summary
+    summary, index = e.summary, index_markdown(e, images)
+    if comparison is not None:
+        summary = {**summary, "comparison": comparison["table"]}
+        index += "\n" + comparison["markdown"]
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
-    atomic_write_text(out / "index.md", index_markdown(e, images))
+    atomic_write_text(out / "index.md", index)
     write_html_report(e, out, monitor_file=monitor_file, assets=assets)
     return summary
 

@@ -136,15 +136,32 @@ def attach_scenes(views: list[EpisodeView], corpus: Corpus) -> None:
             view.scene_frames = scenes.frames.get(view.episode_id, [])
 
 
+CASES_GROUP = "smarla.cases"  # the case plug-ins' entry points (recorders/cases finds them too)
+
+
 def _case_drawing(case_name: str):
-    """The installed case plug-in that draws `case_name` from its states, or None (no record
-    extra, no such plug-in, or one whose frames need the env)."""
+    """The case plug-in registered under `case_name` that draws its scene from the states, or
+    None (none registered, one that does not load here, as without the record extra, or one
+    whose frames need the env). Found by its entry point, as every plug-in is found, and read
+    by its public attributes (static_scene, scene_of_states): viz never imports recorders."""
+    from importlib.metadata import entry_points
+
     from ..errors import SmarlaError
 
-    try:
-        from recorders.cases import get_case
+    key = _key(case_name)
+    for point in entry_points(group=CASES_GROUP):
+        if _key(point.name) != key:
+            continue
+        try:
+            case = point.load()
+            if callable(case) and not hasattr(case, "scene_of_states"):
+                case = case()  # a factory: `module:make_case`
+        except (ImportError, SmarlaError):
+            return None
+        return case if getattr(case, "scene_of_states", None) is not None else None
+    return None
 
-        case = get_case(case_name)
-    except (ImportError, SmarlaError):
-        return None
-    return case if case.scene_of_states is not None else None
+
+def _key(name: str) -> str:
+    """A case's name in any spelling of case, dashes and underscores (as cases are named)."""
+    return name.lower().replace("-", "").replace("_", "")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import save_with
-from ..evaluation.report import _pyplot
+from ..headless import pyplot
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, shapes, view_of
@@ -52,7 +52,7 @@ def render_episode(
     rule: AlarmRule,
 ) -> None:
     """case: the title's name; the scene is the one the view carries (none: an empty panel)."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, (scene, risk) = plt.subplots(
         1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
     )

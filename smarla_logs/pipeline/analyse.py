@@ -1,0 +1,174 @@
+"""analyse: per SAMPLES/CASE, fit, replay, evaluate and visualise; the cases' table and the
+run's pages (index.md, index.html linking each case's report)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from ..atomic import atomic_write_text, save_with
+from ..callbacks import ignore
+from ..corpus import Corpus, load_corpus
+from ..errors import CorpusError, SmarlaError
+from ..monitors import PAPER_THRESHOLD, FitSettings
+from .fit import FitResult, fit
+from .replay import ReplayResult, fixed_rule, replay
+from .viz import VizResult, viz
+
+
+@dataclass
+class CaseAnalysis:
+    name: str
+    fitted: FitResult
+    test: Corpus
+    replayed: ReplayResult
+    report: dict
+    shown: VizResult
+
+
+@dataclass
+class Analysis:
+    table: pd.DataFrame  # per case and criterion
+    cases: dict[str, CaseAnalysis]
+    failed: dict[str, str]  # case -> the one-line error that stopped it
+
+
+def analyse(
+    samples: str | Path,
+    out: str | Path,
+    *,
+    settings: FitSettings | None = None,
+    threshold: float | None = None,
+    on_case: Callable[[str], None] | None = None,
+    on_trial: Callable[[object], None] | None = None,
+    on_progress: Callable[[str, int, int, str], None] | None = None,
+) -> Analysis:
+    """Per SAMPLES/CASE/{train,test}: fit with `settings` (a FitSettings) (without d, the
+    level chosen by early warning per case), replay, evaluate, visualise. A case that fails
+    is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
+    out/index.html (linking each case's report page)."""
+    from ..evaluation.report import evaluate as evaluated
+    from ..evaluation.report import write_evaluation
+
+    settings = FitSettings.of(settings)
+    samples, out = Path(samples), Path(out)
+    if not samples.is_dir():
+        raise CorpusError(f"{samples}: no such folder")
+    case_dirs = sorted(
+        p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
+    )
+    if not case_dirs:
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
+    results: dict[str, CaseAnalysis] = {}
+    failed: dict[str, str] = {}
+    for case_dir in case_dirs:
+        name = case_dir.name
+        (on_case or ignore)(name)
+        case_out = out / name
+        try:
+            fitted = fit(
+                [case_dir / "train"],
+                case_out / "monitor.npz",
+                settings=settings,
+                on_trial=on_trial,
+                on_progress=on_progress,
+            )
+            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+            rule = fixed_rule(fitted.monitor, threshold)
+            replayed = replay(
+                fitted.monitor, test, case_out / "replay",
+                threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+            )  # fmt: skip
+            report = write_evaluation(
+                evaluated(fitted.monitor, test, threshold=threshold),
+                case_out / "report",
+                monitor_file=case_out / "monitor.npz",
+                assets=out,
+            )
+            shown = viz(
+                case_out / "monitor.npz",
+                test,
+                case_out / f"{name}.rrd",
+                threshold=threshold,
+                pictures=case_out / "pictures",
+            )
+        except (SmarlaError, OSError) as exc:
+            failed[name] = str(exc)
+            continue
+        results[name] = CaseAnalysis(name, fitted, test, replayed, report, shown)
+    table = analysis_table(results)
+    out.mkdir(parents=True, exist_ok=True)
+    save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
+    write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
+    return Analysis(table, results, failed)
+
+
+def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
+    """Per case its rule's row, then (SMARLA) the paper's: case, model, design, d and
+    abstract_states (only where some case's monitor reads abstract states; empty for the
+    others), criterion, TP/FP/FN/TN, recall, fp_rate, mean_alarm_step."""
+    from ..evaluation.describe import design_text, model_name
+
+    rows = []
+    with_states = any(r.fitted.monitor.n_states for r in results.values())
+    for name, result in results.items():
+        summary = result.replayed.summary.copy()
+        monitor = result.fitted.monitor
+        summary.insert(0, "case", name)
+        summary.insert(1, "model", model_name(monitor))
+        summary.insert(2, "design", design_text(monitor))
+        if with_states:
+            states = monitor.n_states or None
+            summary.insert(3, "d", monitor.info.d if states else float("nan"))
+            summary.insert(4, "abstract_states", pd.array([states] * len(summary), "Int64"))
+        rows.append(summary)
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+
+
+def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> None:
+    """out/index.md and out/index.html: the cases' table, links to each case's report."""
+    from ..evaluation.html_report import write_analysis_html
+    from ..evaluation.report import markdown_table
+
+    command = f"smarla analyse {samples} --out {out}"
+    rule_text = (
+        "each monitor's calibrated rule (its promise below)"
+        if threshold is None
+        else f"threshold {threshold}"
+    )
+    lines = [
+        "# smarla analysis",
+        "",
+        f"`{command}`; alarms by {rule_text}. Per case: "
+        "`monitor.npz`, `replay/` (risk and decisions), `report/` (evaluation with plots; "
+        "`report/index.html`, every test episode), `CASE.rrd` (open with `rerun`), "
+        "`pictures/`. Open `index.html` here for the cases' pages.",
+        "",
+        markdown_table(table, missing="") if results else "No case finished.",
+        "",
+    ]
+    if threshold is None:
+        lines += [
+            f"- {name}: {result.fitted.monitor.rule.guarantee()}"
+            for name, result in results.items()
+        ] + [""]
+    lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
+    lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
+    atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
+    cases = []
+    for name, result in results.items():
+        rule_row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        cases.append(
+            {
+                "case": name,
+                "model": result.report["monitor"]["model_name"],
+                "design": result.report["monitor"]["design"],
+                "rule": result.report["alarm_rule"]["description"],
+                **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
+                **{k: float(rule_row[k]) for k in ("recall", "fp_rate", "mean_alarm_step")},
+            }
+        )
+    write_analysis_html(out, cases, failed, command)

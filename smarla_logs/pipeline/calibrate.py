@@ -1,0 +1,35 @@
+"""calibrate: a new alarm rule for a monitor from new logs, the model kept."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..monitors import Monitor
+from .fit import save_monitor
+from .inputs import Logs, as_corpus, as_monitor
+
+
+def calibrate(
+    monitor: Monitor | str | Path,
+    logs: Logs,
+    out: str | Path | None = None,
+    *,
+    false_alarm_rate: float | None = None,
+    confidence: float | None | str = "keep",
+):
+    """A new alarm rule for `monitor` from every episode of `logs` (their safe episodes set the
+    threshold, their unsafe ones give its recall), the model kept; saved to `out` when given.
+    false_alarm_rate None: the monitor's own budget; confidence "keep": its own (None: the
+    marginal rule). Returns a Recalibration (the new monitor, the rule it replaced, the
+    record the file keeps, warnings, notes such as another agent's logs)."""
+    from ..monitors import recalibrate
+
+    recalibrated = recalibrate(
+        as_monitor(monitor),
+        as_corpus(logs),
+        false_alarm_rate=false_alarm_rate,
+        confidence=confidence,
+    )
+    if out is not None:
+        save_monitor(recalibrated.monitor, out)
+    return recalibrated

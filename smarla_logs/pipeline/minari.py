@@ -1,0 +1,32 @@
+"""import minari and export minari: Minari datasets both ways (recorders.minari_io)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def export_minari(logs: Sequence[str | Path], dataset_id: str):
+    """A local Minari dataset of the logs' episodes (recorders.minari_io's export: the
+    dataset, and the damage of its source logs)."""
+    from recorders.minari_io import export_minari as run
+
+    return run(logs, dataset_id)
+
+
+def import_minari(
+    dataset_id: str,
+    out: str | Path,
+    *,
+    unsafe_when: str | None = None,
+    agent: str | None = None,
+    overwrite: bool = False,
+    trust_agent: bool = False,
+):
+    """Our logs from a local Minari dataset (recorders.minari_io.Imported)."""
+    from recorders.minari_io import import_minari as run
+
+    return run(
+        dataset_id, Path(out), unsafe_when=unsafe_when, agent=agent, overwrite=overwrite,
+        trust_agent=trust_agent,
+    )  # fmt: skip

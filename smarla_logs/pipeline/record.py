@@ -1,0 +1,86 @@
+"""record: greedy episodes of an agent in a case to MCAP logs (recorders/, the record extra,
+imported only when one runs); the case and agent it records, and its refusals."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from ..errors import RecordingError, SettingsError
+from ..logformat.reader import INT64_MAX
+from .inputs import Warn
+
+MAX_SEED = INT64_MAX  # an episode's id is its seed, and a log holds int64 ids
+
+
+def check_record(*, seed: int, episodes: int, resume: bool, overwrite: bool) -> None:
+    """record's refusals, before anything is recorded (the CLI's too, against its option)."""
+    if resume and overwrite:
+        raise SettingsError(
+            "--resume keeps complete files, --overwrite replaces them: give one",
+            setting="resume",
+        )
+    if seed + episodes - 1 > MAX_SEED:
+        raise SettingsError(
+            f"the last episode's seed {seed + episodes - 1} exceeds {MAX_SEED}, the "
+            "largest episode id the logs can hold",
+            setting="seed",
+        )
+
+
+def case(spec: str):
+    """A registered case (a shipped one or a plug-in's) or package.module:CASE."""
+    from recorders.cases import get_case
+
+    return get_case(spec)
+
+
+def env_case(env: str, unsafe_when: str, *, env_config: str | None = None, name: str | None = None):
+    """A case for any gymnasium env id, its safety rule given (`record --env`); env_config is
+    gym.make's keyword arguments as JSON."""
+    from recorders.generic import generic_case, parse_env_config
+
+    return generic_case(env, unsafe_when, parse_env_config(env_config), name=name)
+
+
+def shipped_agent(case_name: str) -> Path:
+    """The agent shipped with a case; a RecordingError when the case has none."""
+    from recorders.agents import shipped_agent as find_shipped
+
+    path = find_shipped(case(case_name).name)
+    if path is None:
+        raise RecordingError(f"{case_name}: no shipped agent for this case; pass --agent")
+    return path
+
+
+def record(
+    study,
+    agent: str | Path,
+    episodes: int,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    shard_size: int = 500,
+    jobs: int = 1,
+    overwrite: bool = False,
+    resume: bool = False,
+    starts: list[dict] | None = None,
+    scenes: bool = True,
+    backend: str | None = None,
+    address: str | None = None,
+    trust_agent: bool = False,
+    on_episode: Callable[[bool], None] | None = None,
+    on_note: Warn | None = None,
+    on_warning: Warn | None = None,
+) -> list[Path | str]:
+    """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
+    check_record(seed=seed, episodes=episodes, resume=resume, overwrite=overwrite)
+    from recorders.recorder import record as record_episodes
+
+    return record_episodes(
+        study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
+        overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
+        address=address, trust_agent=trust_agent, on_episode=on_episode, on_note=on_note,
+        on_warning=on_warning,
+    )  # fmt: skip

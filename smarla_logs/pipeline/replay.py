@@ -1,0 +1,153 @@
+"""replay: risk per step and decisions per episode, in one process or by file (one task per
+log, partitioned.py); which of the two, the refusals of either, and the files it writes (all
+through outputs.write_output) are decided here and nowhere else."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ..corpus import Corpus
+from ..errors import SettingsError
+from ..monitors import PAPER_THRESHOLD, SMARLA, AlarmRule, Monitor, check_corpus_fits
+from .inputs import Logs, as_corpus, as_monitor
+from .outputs import write_output
+
+
+@dataclass
+class ReplayResult:
+    """What a replay gives, in memory or partitioned to a folder alike."""
+
+    decisions: pd.DataFrame  # one row per episode, in corpus (file) order
+    summary: pd.DataFrame  # one row per criterion
+    steps: int
+    warnings: list[str] = field(default_factory=list)
+    risk: pd.DataFrame | None = None  # one row per step; None when partitioned to files
+    partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
+    lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
+    threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
+
+
+def replays_by_file(out: str | Path | None, logs: Logs | None = None) -> bool:
+    """Whether a replay of `logs` into `out` runs partitioned, one task per log: when `out` is
+    a URL or a backend other than this process is open around it (never for a corpus already
+    in memory, nor without `out`). The one place that chooses."""
+    from .. import backends, storage
+
+    if out is None or isinstance(logs, Corpus):
+        return False
+    return storage.is_url(out) or backends.current().name != "in-process"
+
+
+def check_replay(out: str | Path | None, *, csv: bool, by_file: bool) -> None:
+    """replay's refusals, before any log is read."""
+    if csv and (out is None or by_file):
+        raise SettingsError(
+            "risk.csv comes from a replay in one process into a local folder; by file "
+            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+            setting="csv",
+        )
+
+
+def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
+    """The paper's fixed rule at `threshold` in place of the monitor's (None: its own): on
+    the upper bound for SMARLA, on P for a model without bounds."""
+    if threshold is None:
+        return None
+    return AlarmRule.fixed(threshold, "upper" if monitor.info.model == SMARLA else "probability")
+
+
+def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
+    """What a replay warns of: logs of another agent, most steps in unseen abstract states."""
+    warnings = []
+    if other_agent:
+        warnings.append(
+            "these logs were recorded with another agent than the monitor's training logs"
+        )
+    if unseen_share > 0.5:
+        warnings.append(
+            f"{unseen_share:.0%} of the steps are in abstract states the monitor never "
+            "saw in training (another agent's logs, or a d too fine for this corpus?); "
+            "their risk comes from the states it knows, or the empty prefix"
+        )
+    return warnings
+
+
+def replay(
+    monitor: Monitor | str | Path,
+    logs: Logs,
+    out: str | Path | None = None,
+    *,
+    threshold: float = PAPER_THRESHOLD,
+    lag: bool = False,
+    alarm_on_unseen: bool = False,
+    partitioned: bool | None = None,
+    backend=None,
+    rule: AlarmRule | None = None,
+    csv: bool = False,
+) -> ReplayResult:
+    """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
+    and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
+    monitor's own); SMARLA's monitors also get the paper's fixed threshold on each criterion
+    (alarm_upper...).
+    partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
+    around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
+    columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
+    gs://, file://...). partitioned=None: by file when replays_by_file(out, logs) says so."""
+    from ..replay import confusion_summary
+
+    if partitioned is None:
+        partitioned = replays_by_file(out, logs)
+    check_replay(out, csv=csv, by_file=partitioned)
+    if partitioned and (out is None or isinstance(logs, Corpus)):
+        raise SettingsError("a partitioned replay needs log paths and an output folder")
+    monitor = as_monitor(monitor)
+    # What decides each step's alarm, the same in one process and by file.
+    decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
+    decide["rule"] = rule = rule or monitor.rule
+    if partitioned:
+        return _replay_by_file(monitor, logs, out, backend, decide=decide)
+    from ..replay import replay as run_replay
+    from ..replay import unseen_steps
+
+    corpus = as_corpus(logs, allow_mixed_agents=True)
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
+    risk, decisions = run_replay(monitor, corpus, **decide)
+    unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
+    warnings = replay_warnings(other_agent, unseen)
+    if out is not None:
+        write_output(out, "risk.parquet", risk.to_parquet(index=False))
+        if csv:
+            write_output(out, "risk.csv", risk.to_csv(index=False).encode())
+        write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
+    summary = confusion_summary(decisions, threshold, rule=rule)
+    return ReplayResult(
+        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold
+    )
+
+
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResult:
+    """replay() partitioned, one task per log; `decide` as replay()'s."""
+    from .. import backends
+    from ..partitioned import replay_files
+    from ..replay import confusion_summary
+
+    decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
+    threshold, rule = decide["threshold"], decide["rule"]
+    steps = sum(part.steps for part in parts)
+    other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
+    warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
+    return ReplayResult(
+        decisions,
+        confusion_summary(decisions, threshold, rule=rule),
+        steps,
+        warnings,
+        None,
+        [part.partition for part in parts],
+        [lost for part in parts for lost in part.lost],
+        threshold=threshold,
+    )

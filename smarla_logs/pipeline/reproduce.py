@@ -1,0 +1,142 @@
+"""reproduce: the paper's pipeline per case (smarla_logs/reproduce.py's cached stages), with
+the recording side (recorders/, the record extra) handed to it, and its results pages."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .. import jsonout
+from ..atomic import atomic_write_text
+from ..callbacks import ignore
+from ..errors import RecordingError, SettingsError
+
+if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
+    from ..reproduce import Reproduced
+
+
+def reproduce(
+    out: str | Path,
+    cases: Sequence[str] | None = None,
+    scale: str = "paper",
+    train_agents: bool = False,
+    *,
+    jobs: int = 2,
+    docs: str | Path | None = None,
+    log: Callable[[str], None] | None = None,
+    on_progress: Callable[[str, int, int], None] | None = None,
+) -> Reproduced:
+    """The paper's pipeline per case (recording, level search, fit, evaluate, the calibrated
+    monitor and the comparison), each stage cached in `out`; writes out/results.md and .json
+    (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
+    done, total) follows recordings and trainings. Returns a reproduce.Reproduced: the files,
+    each case's results, `.to_dict()` their headline numbers."""
+    import time
+
+    from recorders.agents import shipped_agent
+    from recorders.cases import get_case
+    from recorders.recorder import record as record_episodes
+    from recorders.training import train_agent as train_recipe
+
+    from ..evaluation.paper import CASES, COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
+    from ..evaluation.results_doc import render
+    from ..reproduce import Reproduced, StageRunner, reproduce_case
+
+    out, log, progress = Path(out), log or ignore, on_progress or ignore
+    names = [get_case(c).name for c in (cases or CASES)]
+    unknown = [c for c in names if c not in CASES]
+    if unknown:
+        raise SettingsError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
+    if scale not in SCALES:
+        raise SettingsError(f"scale {scale!r}: one of {', '.join(SCALES)}")
+    out.mkdir(parents=True, exist_ok=True)
+    runner = StageRunner(out, log)
+    started = time.perf_counter()
+    results = {}
+    for name in names:
+        study = get_case(name)
+
+        def record(case_name, agent_path, n, seed, *, out_dir):
+            folder = out_dir
+            done = [0]
+            description = f"recording {case_name} {folder.name}"
+
+            def on_episode(_unsafe: bool) -> None:
+                done[0] += 1
+                progress(description, done[0], n)
+
+            # Resumed, in files of 100 episodes: a run killed during a long recording (a case
+            # at the paper's scale can take hours on 2 cores) keeps what it had finished.
+            files = record_episodes(
+                case_name, agent_path, n, seed, out_dir=folder, shard_size=100, jobs=jobs,
+                resume=True, on_episode=on_episode,
+                on_note=lambda line: log(f"{description}: {line}"),
+            )  # fmt: skip
+            for stale in set(folder.glob("*.mcap")) - set(files):  # of another size or layout
+                stale.unlink()
+
+        def train_fresh(target, study=study):
+            total = study.recipe.total_steps
+            report = train_recipe(
+                study,
+                None,
+                target,
+                on_screen=lambda screen: progress(f"training {study.name}", screen.steps, total),
+            )
+            return {
+                "chosen_steps": report.chosen.steps,
+                "unsafe_rate": report.chosen.unsafe_rate,
+                "in_band": report.in_band,
+                "total_steps": total,
+            }
+
+        agent = shipped_agent(name)
+        if agent is None:
+            raise RecordingError(f"{name}: no shipped agent for this case")
+        results[name] = reproduce_case(
+            name,
+            runner,
+            SCALES[scale][name],
+            agent,
+            record=record,
+            train_agent=train_fresh if train_agents else None,
+            jobs=jobs,
+            variants=list(VARIANTS.get(name, DEFAULT_VARIANTS)),
+            comparison_seeds=COMPARISON_SEEDS[scale],
+        )
+    total = time.perf_counter() - started
+    command = (
+        "smarla reproduce"
+        + "".join(f" --case {c}" for c in names)
+        + f" --scale {scale}"
+        + (" --train-agents" if train_agents else "")
+        + f" --out {out}"
+    )
+    # The hand-written discussion kept beside the results page it is appended to.
+    beside = Path(docs).with_name("results-discussion.md") if docs else None
+    discussion = beside.read_text() if beside and beside.is_file() else ""
+    text = render(results, command, runner.timings, total, discussion=discussion)
+    atomic_write_text(out / "results.md", text)
+    atomic_write_text(
+        out / "results.json",
+        jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total}),
+    )
+    if docs is not None:
+        atomic_write_text(Path(docs), text)
+    log(f"all done in {total / 60:.1f} min: {out / 'results.md'}")
+    return Reproduced(
+        out=out,
+        results_md=out / "results.md",
+        results_json=out / "results.json",
+        docs=None if docs is None else Path(docs),
+        total_seconds=total,
+        cases=results,
+    )
+
+
+def paper_cases() -> tuple[str, ...]:
+    """The cases of the paper `reproduce` runs (its case names, lower case)."""
+    from ..evaluation.paper import CASES
+
+    return tuple(CASES)

@@ -1,0 +1,122 @@
+"""viz: a Rerun recording of chosen episodes (scene, risk band, decision lane), PNGs of them,
+the real viewer on it (screenshot, open_viewer)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import CorpusError
+from ..monitors import AlarmRule, Monitor, check_corpus_fits
+from .inputs import Logs, as_corpus, as_monitor
+
+
+@dataclass
+class VizResult:
+    rrd: Path
+    rule: AlarmRule
+    views: list  # viz.episodes.EpisodeView, one per episode drawn
+    pictures: list[Path] = field(default_factory=list)
+
+    @property
+    def landing(self):
+        """The episode the recording opens on (the first alarmed one, a caught unsafe first)
+        and the step shown of it: its first alarm, else its last step."""
+        from ..viz.recording import landing_view
+
+        view = self.views[landing_view(self.views)]
+        return view, (view.length - 1 if view.alarm is None else view.alarm)
+
+    def screenshot(self, png: str | Path) -> Path:
+        """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
+        SmarlaError in one line where no graphics stack lets it paint."""
+        from ..viz.recording import TIMELINE
+        from ..viz.screenshot import viewer_screenshot
+
+        _, step = self.landing
+        viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
+        return Path(png)
+
+    def open_viewer(self) -> dict:
+        """A Rerun viewer started on 127.0.0.1 with the recording open and its time cursor
+        at the landing episode's step, left running: {pid, port, episode_id, t}."""
+        from ..viz.recording import TIMELINE
+        from ..viz.viewer import open_at
+
+        view, step = self.landing
+        process, port = open_at(self.rrd, TIMELINE, step)
+        return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
+    def to_dict(self) -> dict:
+        return {
+            "recording": str(self.rrd),
+            "alarm_rule": self.rule.describe(),
+            "episodes": [
+                {
+                    "episode_id": view.episode_id,
+                    "role": view.role,
+                    "unsafe": view.unsafe,
+                    "steps": view.length,
+                    "first_alarm": view.alarm,
+                    "scene": bool(view.scene_frames),
+                }
+                for view in self.views
+            ],
+            "pictures": [str(path) for path in self.pictures],
+        }
+
+
+def viz(
+    monitor: Monitor | str | Path,
+    logs: Logs,
+    out: str | Path,
+    episodes: Sequence[int] | None = None,
+    *,
+    threshold: float | None = None,
+    pictures: str | Path | None = None,
+) -> VizResult:
+    """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
+    one): the scene the recorder logged (none if it logged none), risk band, decision lane.
+    With `pictures`, a PNG of each at its first alarm."""
+    from ..replay import pick_examples
+    from ..viz.episodes import attach_scenes, episode_views
+    from ..viz.recording import write_recording
+    from ..viz.render import render_episode
+
+    monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
+    monitor = as_monitor(monitor)
+    rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
+    corpus = as_corpus(logs, allow_mixed_agents=True)
+    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if episodes:
+        position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
+        missing = [e for e in episodes if e not in position]
+        if missing:
+            raise CorpusError(f"episode {missing[0]} is not in the given logs")
+        chosen = corpus.subset([position[e] for e in episodes])
+        curves = monitor.risk_curves(chosen)
+        indices, roles = list(range(len(episodes))), ["chosen"] * len(episodes)
+    else:
+        chosen = corpus
+        curves = monitor.risk_curves(chosen)
+        indices, roles = pick_examples(chosen, curves, rule)
+    views = episode_views(
+        chosen, curves, indices, roles, rule=rule, abstract_states=monitor.n_states > 0
+    )
+    attach_scenes(views, chosen)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    written = []
+    if pictures is not None:
+        pictures = Path(pictures)
+        pictures.mkdir(parents=True, exist_ok=True)
+        for view in views:
+            step = view.alarm
+            path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
+            render_episode(
+                path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
+            )
+            written.append(path)
+    return VizResult(out, rule, views, written)
