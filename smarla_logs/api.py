@@ -34,7 +34,7 @@ from .pipeline.inputs import Logs, check_fits, load_logs, read_logs, split_monit
 from .pipeline.minari import export_minari, import_minari
 from .pipeline.record import case, check_record, env_case, record, shipped_agent
 from .pipeline.replay import ReplayResult, check_replay, fixed_rule, replay, replays_by_file
-from .pipeline.reproduce import paper_cases, reproduce
+from .pipeline.reproduce import check_reproduce, reproduce
 from .pipeline.train import TrainedAgent, train_agent
 from .pipeline.viz import VizResult, viz
 from .storage import is_url
@@ -58,6 +58,7 @@ __all__ = [
     "check_fits",
     "check_level_search",
     "check_replay",
+    "check_reproduce",
     "check_record",
     "compare",
     "comparison_fits",
@@ -76,7 +77,6 @@ __all__ = [
     "lock_output_folder",
     "monitor_text",
     "open_backend",
-    "paper_cases",
     "read_logs",
     "record",
     "replay",

@@ -273,16 +273,16 @@ def check_address(backend, address: str | None) -> None:
 
 
 @contextlib.contextmanager
-def settings_as_options() -> Iterator[None]:
+def settings_as_options(**options: str) -> Iterator[None]:
     """An api refusal that names its setting (SettingsError.setting, the api's name) as a
-    usage error against the option of that name, with the refusal's words: the api refuses,
-    the command says which option."""
+    usage error against the option of that name (or `options[setting]` where the command names
+    it otherwise), with the refusal's words: the api refuses, the command says which option."""
     try:
         yield
     except SettingsError as exc:
         if exc.setting is None:
             raise
-        option = "--" + exc.setting.replace("_", "-")
+        option = options.get(exc.setting, "--" + exc.setting.replace("_", "-"))
         raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
 
 

@@ -238,13 +238,8 @@ def reproduce(
 
     output_mode(quiet=quiet, as_json=as_json)
 
-    cases = api.paper_cases()
-    unknown = [c for c in (case or []) if c.lower().replace("-", "") not in cases]
-    if unknown:
-        raise typer.BadParameter(
-            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(cases)})",
-            param_hint="'--case'",
-        )
+    with settings_as_options(cases="--case"):
+        api.check_reproduce(case, scale.value)
     out.mkdir(parents=True, exist_ok=True)
     bars: dict[str, tuple] = {}
 

@@ -3,6 +3,7 @@ the recording side (recorders/, the record extra) handed to it, and its results 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,6 +15,23 @@ from ..errors import RecordingError, SettingsError
 
 if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
     from ..reproduce import Reproduced
+
+
+def check_reproduce(cases: Sequence[str] | None, scale: str) -> list[str]:
+    """reproduce's refusals, before anything runs (the CLI's too); the cases' names (default:
+    the paper's three), each a paper case in any case of letters, with or without dashes."""
+    from ..evaluation.paper import CASES, SCALES
+
+    names = [c.lower().replace("-", "") for c in (cases or CASES)]
+    unknown = [c for c, name in zip(cases or CASES, names, strict=True) if name not in CASES]
+    if unknown:
+        raise SettingsError(
+            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})",
+            setting="cases",
+        )
+    if scale not in SCALES:
+        raise SettingsError(f"scale {scale!r}: one of {', '.join(SCALES)}", setting="scale")
+    return names
 
 
 def reproduce(
@@ -32,24 +50,17 @@ def reproduce(
     (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
     done, total) follows recordings and trainings. Returns a reproduce.Reproduced: the files,
     each case's results, `.to_dict()` their headline numbers."""
-    import time
-
+    names = check_reproduce(cases, scale)  # before the recording side loads
     from recorders.agents import shipped_agent
     from recorders.cases import get_case
     from recorders.recorder import record as record_episodes
     from recorders.training import train_agent as train_recipe
 
-    from ..evaluation.paper import CASES, COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
+    from ..evaluation.paper import COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
     from ..evaluation.results_doc import render
     from ..reproduce import Reproduced, StageRunner, reproduce_case
 
     out, log, progress = Path(out), log or ignore, on_progress or ignore
-    names = [get_case(c).name for c in (cases or CASES)]
-    unknown = [c for c in names if c not in CASES]
-    if unknown:
-        raise SettingsError(f"{unknown[0]!r} is not one of the paper's cases ({', '.join(CASES)})")
-    if scale not in SCALES:
-        raise SettingsError(f"scale {scale!r}: one of {', '.join(SCALES)}")
     out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(out, log)
     started = time.perf_counter()
@@ -133,10 +144,3 @@ def reproduce(
         total_seconds=total,
         cases=results,
     )
-
-
-def paper_cases() -> tuple[str, ...]:
-    """The cases of the paper `reproduce` runs (its case names, lower case)."""
-    from ..evaluation.paper import CASES
-
-    return tuple(CASES)
