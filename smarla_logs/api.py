@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from .atomic import lock_output_folder
 from .backends import opened as open_backend
+from .corpus import load_corpus as load_logs
 from .evaluation.describe import monitor_text
 from .monitors import FitSettings, load_monitor
 from .monitors import describe as describe_monitor
@@ -30,7 +31,7 @@ from .pipeline.check import check
 from .pipeline.compare import compare, comparison_fits
 from .pipeline.evaluate import EvaluationResult, evaluate
 from .pipeline.fit import FitResult, check_level_search, fit, level_edge_warning, select_level
-from .pipeline.inputs import Logs, check_fits, load_logs, read_logs, split_monitor_files
+from .pipeline.inputs import Logs, read_logs, split_monitor_files
 from .pipeline.minari import export_minari, import_minari
 from .pipeline.record import case, check_record, env_case, record, shipped_agent
 from .pipeline.replay import ReplayResult, check_replay, fixed_rule, replay, replays_by_file
@@ -55,7 +56,6 @@ __all__ = [
     "calibrate",
     "case",
     "check",
-    "check_fits",
     "check_level_search",
     "check_replay",
     "check_reproduce",

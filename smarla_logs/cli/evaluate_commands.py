@@ -79,7 +79,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
-        api.check_fits(train_corpus, monitor)
+        monitor.check_fits(train_corpus)
     out = fresh_output_folder(out)
     with progress_bar(shown=train_corpus is not None) as progress:
         task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, SMARLA, Monitor
 from .compare import compare
-from .inputs import Logs, as_corpus, as_monitor, check_fits
+from .inputs import Logs, as_corpus, as_monitor
 
 
 @dataclass
@@ -53,7 +53,7 @@ def evaluate(
     train_corpus = None
     if train is not None:
         train_corpus = as_corpus(train)
-        check_fits(train_corpus, monitor)
+        monitor.check_fits(train_corpus)
     out = Path(out)
     evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag)
     comparison = None

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..corpus import Corpus, load_corpus
 from ..errors import CorpusError
-from ..monitors import Monitor, check_corpus_fits, is_monitor_file, load_monitor
+from ..monitors import Monitor, is_monitor_file, load_monitor
 
 Logs = Sequence[str | Path] | Corpus
 Warn = Callable[[str], None]
@@ -22,11 +22,6 @@ def as_corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
 def as_monitor(monitor: Monitor | str | Path) -> Monitor:
     """A monitor (of any model) or the path of its file."""
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
-
-
-def load_logs(logs: Sequence[str | Path], *, allow_mixed_agents: bool = False) -> Corpus:
-    """The logs' complete episodes as one corpus (the incomplete ones in corpus.lost())."""
-    return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
 
 
 def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]:
@@ -44,8 +39,3 @@ def split_monitor_files(paths: Sequence[str | Path]) -> tuple[list[str], list[st
     """(monitor files, the rest: logs) of `paths`: a monitor file is an .npz archive."""
     monitors = [str(path) for path in paths if is_monitor_file(path)]
     return monitors, [str(path) for path in paths if str(path) not in monitors]
-
-
-def check_fits(corpus: Corpus, monitor: Monitor) -> None:
-    """A MonitorError when the corpus is of another case or action count than the monitor."""
-    check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
