@@ -19,6 +19,7 @@ from .common import (
     fresh_output_folder,
     output_mode,
     progress_bar,
+    settings_as_options,
     show_table,
     warn_lost,
 )
@@ -37,7 +38,6 @@ from .options import (
     MonitorFileArgument,
     QuietOption,
     Scale,
-    TrainOn,
     TrainOnOption,
     TreesOption,
 )
@@ -79,7 +79,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
-        api.check_fits(train_corpus, monitor)
+        monitor.check_fits(train_corpus)
     out = fresh_output_folder(out)
     with progress_bar(shown=train_corpus is not None) as progress:
         task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
@@ -156,11 +156,9 @@ def select_level(
     # would be silently unused, so it is refused (the default is not "given"; by the source's
     # name, as typer brings its own copy of click and so of click's ParameterSource).
     rate_given = ctx.get_parameter_source("false_alarm_rate").name != "DEFAULT"
-    if method is not LevelMethod.calibrated and rate_given:
-        raise typer.BadParameter(
-            "the paper's level search calibrates no rule (it scores hold-out F1); "
-            "the budget is for --method calibrated",
-            param_hint="'--false-alarm-rate'",
+    with settings_as_options():
+        api.check_level_search(
+            method.value, settings, test_given=bool(test), budget_given=rate_given
         )
     with backend_opened(backend):
         _select_level(logs, method, test, settings)
@@ -170,20 +168,11 @@ def _select_level(logs, method, test, settings) -> None:
     from .. import api
 
     if method is LevelMethod.calibrated:
-        if test:
-            raise typer.BadParameter(
-                "the calibrated method never looks at test logs; --test is for --method paper",
-                param_hint="'--test'",
-            )
         search = run_warning_level_search(api.load_logs(logs), settings)
         print_warning_search(search)
         if search.at_edge:
             err_console.print(edge_warning(search))
     else:
-        if settings.train_on != TrainOn.episodes:
-            raise typer.BadParameter(
-                "the paper's RQ4 search trains on whole episodes", param_hint="'--train-on'"
-            )
         search = run_level_search(
             api.load_logs(logs), api.load_logs(test) if test else None, settings
         )
@@ -249,13 +238,8 @@ def reproduce(
 
     output_mode(quiet=quiet, as_json=as_json)
 
-    cases = api.paper_cases()
-    unknown = [c for c in (case or []) if c.lower().replace("-", "") not in cases]
-    if unknown:
-        raise typer.BadParameter(
-            f"{unknown[0]!r} is not one of the paper's cases ({', '.join(cases)})",
-            param_hint="'--case'",
-        )
+    with settings_as_options(cases="--case"):
+        api.check_reproduce(case, scale.value)
     out.mkdir(parents=True, exist_ok=True)
     bars: dict[str, tuple] = {}
 
