@@ -23,15 +23,15 @@ import argparse
 import time
 
 import numpy as np
+
+from smarla_logs import api
+from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors.rule.calibration import (
     conformal_threshold,
     episode_maxima,
     first_flagged,
     share_left,
 )
-
-from smarla_logs import api
-from smarla_logs.corpus import load_corpus
 
 
 def main() -> None:

@@ -25,8 +25,8 @@ os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-cost-c
 
 from smarla_logs.corpus import load_corpus  # noqa: E402
 from smarla_logs.monitors.abstraction import QIrrelevanceAbstraction  # noqa: E402
-from smarla_logs.monitors.smarla.features import episode_matrix  # noqa: E402
 from smarla_logs.monitors.boosted.model import BoostedMonitor  # noqa: E402
+from smarla_logs.monitors.smarla.features import episode_matrix  # noqa: E402
 from smarla_logs.monitors.smarla.model import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
