@@ -25,8 +25,8 @@ os.environ.setdefault("SMARLA_CACHE_DIR", tempfile.mkdtemp(prefix="smarla-bench-
 from smarla_logs.corpus import load_corpus, read_columns  # noqa: E402
 from smarla_logs.logformat import read_log  # noqa: E402
 from smarla_logs.monitors.abstraction import QIrrelevanceAbstraction  # noqa: E402
-from smarla_logs.monitors.features import episode_matrix  # noqa: E402
-from smarla_logs.monitors.smarla import SafetyMonitor, _fit_forest  # noqa: E402
+from smarla_logs.monitors.smarla.features import episode_matrix  # noqa: E402
+from smarla_logs.monitors.smarla.model import SafetyMonitor, _fit_forest  # noqa: E402
 
 SAMPLES = REPO / "sample_logs"
 AGENTS = REPO / "recorders" / "shipped_agents"
@@ -375,7 +375,7 @@ def floor_fit(corpus) -> None:
     scikit-learn's defaults on every step's (Q-vector, t, Q-gap) of the same episodes."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from smarla_logs.monitors.step_features import STEP, step_features
+    from smarla_logs.monitors.boosted.step_features import STEP, step_features
 
     rows = step_features(corpus.q_values, corpus.offsets, STEP)
     HistGradientBoostingClassifier(random_state=0).fit(rows, corpus.unsafe[corpus.step_episode])
@@ -424,7 +424,7 @@ def bench_hybrid(train, test) -> None:
     in the same run, and its replay against per-step sklearn predict_proba calls."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from smarla_logs.monitors.hybrid import BoostedMonitor
+    from smarla_logs.monitors.boosted.model import BoostedMonitor
 
     hybrid = BoostedMonitor.fit(train, d=0.34)
     smarla = SafetyMonitor.fit(train, d=0.34, n_trees=100)
@@ -472,7 +472,7 @@ def bench_default_replay(train, replayed, repeat: int = 3) -> None:
     from threadpoolctl import threadpool_limits
 
     from smarla_logs import api
-    from smarla_logs.monitors.step_features import STEP, step_features
+    from smarla_logs.monitors.boosted.step_features import STEP, step_features
 
     monitor = api.fit(train).monitor
     folder = Path(tempfile.mkdtemp())
