@@ -16,7 +16,8 @@ import argparse
 import numpy as np
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.boosted.model import STATISTIC, BoostedMonitor, Design
+from smarla_logs.monitors.boosted.design import STATISTIC, Design
+from smarla_logs.monitors.boosted.model import BoostedMonitor
 from smarla_logs.monitors.boosted.step_features import STEP
 from smarla_logs.monitors.rule.calibration import calibrate, first_flagged, share_left
 

@@ -13,7 +13,7 @@ from sklearn.metrics import log_loss
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors import SmarlaParams, fit_policy, warning_level_search
-from smarla_logs.monitors.boosted import model as hybrid
+from smarla_logs.monitors.boosted import design as hybrid
 from smarla_logs.monitors.boosted.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
 from smarla_logs.monitors.boosted.step_features import HYBRID, STEP
 

@@ -16,14 +16,14 @@ from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.monitors.base import load_monitor
 from smarla_logs.monitors.boosted.boosting import BoostedTrees
-from smarla_logs.monitors.boosted.model import (
+from smarla_logs.monitors.boosted.design import (
     COMBINED,
-    BoostedMonitor,
     Combination,
     hedged_choice,
     one_standard_error_choice,
     replacement_margin,
 )
+from smarla_logs.monitors.boosted.model import BoostedMonitor
 from smarla_logs.monitors.boosted.step_features import (
     HYBRID,
     STEP,

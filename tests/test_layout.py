@@ -319,10 +319,7 @@ def test_the_model_name_check_sees_each_way_of_branching(tmp_path) -> None:
 # Issue 40: one job a module. A module over this many lines holds more than one; the ones
 # listed are being taken apart (each entry says by what) and fail here once they are not.
 MOST_LINES = 600
-OVER_MOST_LINES = {
-    "smarla_logs.monitors.boosted.model": "its design choice (choose_design and its helpers) "
-    "into a module of boosted/ of its own",
-}
+OVER_MOST_LINES: dict[str, str] = {}
 
 
 def test_no_module_of_smarla_logs_is_over_600_lines() -> None:

@@ -42,8 +42,8 @@ _HOME = {
     # models
     "SafetyMonitor": "smarla.model",
     "BoostedMonitor": "boosted.model",
-    "Design": "boosted.model",
-    "STATISTIC": "boosted.model",
+    "Design": "boosted.design",
+    "STATISTIC": "boosted.design",
     "provisional_level": "abstraction",
     "QIrrelevanceAbstraction": "abstraction",
     "STEP": "boosted.step_features",
