@@ -527,7 +527,7 @@ def check_trainable(corpus: Corpus, calibrating: bool) -> bool:
 def check_calibration_size(corpus: Corpus, params: Params) -> None:
     """With a confidence, the split's safe calibration episodes must be enough for a finite
     threshold; refused before any fit, naming how many are needed. (The marginal rule with
-    too few is warned of, rule_checks.py, as it always was.)"""
+    too few is warned of, rule/checks.py, as it always was.)"""
     if params.confidence is None or params.false_alarm_rate is None or params.holdout <= 0:
         return
     rate, confidence = params.false_alarm_rate, params.confidence

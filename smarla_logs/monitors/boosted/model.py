@@ -74,8 +74,8 @@ BOOSTING = {
 MIN_ROUNDS = 10
 EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
 # The settings each kind of training rows (MonitorInfo.train_on) is fitted with: what bounds
-# the trees a file of that kind may hold (boosted_checks.py). Every step: sklearn's defaults
-# (boost_fit.fit_with_defaults).
+# the trees a file of that kind may hold (checks.py, tree_checks.py). Every step: sklearn's
+# defaults (boost_fit.fit_with_defaults).
 TRAINING_SETTINGS = {"prefixes": BOOSTING, EVERY_STEP: {}}
 
 
