@@ -19,7 +19,7 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 
 from smarla_logs.callbacks import ignore
-from smarla_logs.errors import RecordingError
+from smarla_logs.errors import OutputError, RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
 from smarla_logs.storage import filesystem, is_url, upload
 
@@ -137,7 +137,7 @@ def refuse_existing(
     a folder, a link) is refused, unless `overwrite`."""
     existing = [Path(p).name for p in paths if Path(p).exists() or Path(p).is_symlink()]
     if existing and not overwrite:
-        raise RecordingError(f"{out_dir}: {existing[0]} already exists ({hint})")
+        raise OutputError(f"{out_dir}: {existing[0]} already exists ({hint})")
 
 
 def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) -> None:
@@ -148,9 +148,9 @@ def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) ->
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RecordingError(f"{out_dir}: cannot create output folder ({exc.strerror})") from None
+        raise OutputError(f"{out_dir}: cannot create output folder ({exc.strerror})") from None
     if not out_dir.is_dir():
-        raise RecordingError(f"{out_dir}: not a folder")
+        raise OutputError(f"{out_dir}: not a folder")
     refuse_existing(
         out_dir,
         [s.path for s in shards],
@@ -162,7 +162,7 @@ def prepare_output(out_dir: Path | str, shards: list[Shard], overwrite: bool) ->
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise RecordingError(f"{out_dir}: folder is not writable ({exc.strerror})") from None
+        raise OutputError(f"{out_dir}: folder is not writable ({exc.strerror})") from None
 
 
 def _prepare_url_output(url: str, shards: list[Shard], overwrite: bool) -> None:
@@ -177,9 +177,9 @@ def _prepare_url_output(url: str, shards: list[Shard], overwrite: bool) -> None:
             if fs.get_file_info(filesystem(s.upload_to)[1]).type != pafs.FileType.NotFound
         ]
     except OSError as exc:
-        raise RecordingError(f"{url}: cannot reach it ({exc})") from None
+        raise OutputError(f"{url}: cannot reach it ({exc})") from None
     if existing and not overwrite:
-        raise RecordingError(f"{existing[0]} already exists (use --overwrite)")
+        raise OutputError(f"{existing[0]} already exists (use --overwrite)")
 
 
 def record_episode(
@@ -232,7 +232,7 @@ def record_shard(
                 )
                 (on_episode or ignore)(summary)
     except OSError as exc:
-        raise RecordingError(
+        raise OutputError(
             f"{shard.path}: write failed ({exc.strerror or exc}); finished "
             "episodes in it stay readable"
         ) from None

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import SmarlaError
+from .errors import OutputError
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits
@@ -70,7 +70,7 @@ def lock_output_folder(folder: Path) -> None:
         fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(descriptor)
-        raise SmarlaError(
+        raise OutputError(
             f"{folder}: another smarla run is writing into this folder; wait for it to "
             "finish or give another --out"
         ) from None

@@ -14,7 +14,8 @@ class CorpusError(SmarlaError):
 
 
 class RecordingError(SmarlaError):
-    """Recording cannot start or continue (unknown case, mismatched agent, unwritable output)."""
+    """Recording cannot start or continue (unknown case, mismatched agent, bad start states);
+    its output folder or files not writable is an OutputError, as every command's."""
 
 
 class MonitorError(SmarlaError):
@@ -34,4 +35,6 @@ class SettingsError(SmarlaError):
 
 
 class OutputError(SmarlaError):
-    """An output (a monitor file, a results folder) cannot be written where it was asked for."""
+    """An output (a monitor file, a results folder, a recording's or an export's files) cannot
+    be written where it was asked for: not a folder, already there, locked by another run,
+    or the write itself failed."""

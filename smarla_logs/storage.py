@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from .errors import LogFormatError, SmarlaError
+from .errors import LogFormatError, OutputError, SmarlaError
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 
@@ -108,4 +108,4 @@ def upload(local: Path, url: str) -> None:
                 fs.create_dir(parent, recursive=True)
             pafs.copy_files(str(local), path, destination_filesystem=fs)
     except OSError as exc:
-        raise SmarlaError(f"{url}: cannot write it ({exc})") from None
+        raise OutputError(f"{url}: cannot write it ({exc})") from None

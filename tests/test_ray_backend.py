@@ -205,7 +205,7 @@ def test_without_a_backend_nothing_imports_ray(tmp_path):
 
 def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
     from recorders.recorder import record
-    from smarla_logs.errors import RecordingError
+    from smarla_logs.errors import OutputError
 
     fsspec = pytest.importorskip("fsspec")
     url = "memory://smarla-test/recorded"
@@ -217,7 +217,7 @@ def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
     for remote, local in zip(written, here, strict=True):
         assert memory.cat(remote.removeprefix("memory://")) == local.read_bytes()
     assert sorted(load_corpus([url]).episode_id.tolist()) == list(range(7, 13))
-    with pytest.raises(RecordingError, match="already exists"):
+    with pytest.raises(OutputError, match="already exists"):
         record("cartpole", agent, 6, 7, out_dir=url, shard_size=4, scenes=False)
 
 

@@ -32,7 +32,13 @@ from synthetic import (
 )
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import CorpusError, LogFormatError, MonitorError, RecordingError
+from smarla_logs.errors import (
+    CorpusError,
+    LogFormatError,
+    MonitorError,
+    OutputError,
+    RecordingError,
+)
 from smarla_logs.logformat import read_log
 
 REPO = Path(__file__).resolve().parents[1]
@@ -755,7 +761,7 @@ def test_disk_full_while_recording(tmp_path, cartpole_agent, monkeypatch) -> Non
     monkeypatch.setattr(
         writer_module, "open", lambda path, mode: FullDisk(path, budget), raising=False
     )
-    with pytest.raises(RecordingError, match="No space left on device"):
+    with pytest.raises(OutputError, match="No space left on device"):
         record("cartpole", cartpole_agent, 6, 0, out_dir=tmp_path / "full")
     monkeypatch.undo()
     (full,) = (tmp_path / "full").glob("*.mcap")
@@ -967,7 +973,8 @@ def boosted_files(tmp_path_factory) -> tuple[Path, Path, Path]:
     with -q_gap as the default design makes one, the log both were fitted on)."""
     from dataclasses import replace
 
-    from smarla_logs.monitors.boosted.model import COMBINED, BoostedMonitor, Combination
+    from smarla_logs.monitors.boosted.design import COMBINED, Combination
+    from smarla_logs.monitors.boosted.model import BoostedMonitor
     from smarla_logs.monitors.boosted.step_features import q_statistics
     from smarla_logs.monitors.rule.calibration import calibrate
 

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ..errors import SmarlaError
+from ..errors import OutputError
 from .common import (
     LogPaths,
     app,
@@ -63,7 +63,7 @@ def calibrate(
     out = output_file(out)
     monitor = api.load_monitor(monitor_file)
     if Path(monitor_file).resolve() == out.resolve():
-        raise SmarlaError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
+        raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
     corpus = api.load_logs(logs)
     warn_lost(corpus)
     recalibrated = api.calibrate(

@@ -26,7 +26,7 @@ from rich.table import Column
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
-from ..errors import SettingsError, SmarlaError
+from ..errors import OutputError, SettingsError
 from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
@@ -301,7 +301,7 @@ def fresh_output_folder(out: Path) -> Path:
     """An output folder that may exist (its files are replaced) but must not be a file; it is
     locked for this run, so a second run into it is refused rather than mixed in."""
     if out.exists() and not out.is_dir():
-        raise SmarlaError(f"{out}: exists and is not a folder; give a folder for --out")
+        raise OutputError(f"{out}: exists and is not a folder; give a folder for --out")
     from .. import api
 
     api.lock_output_folder(out)
@@ -311,11 +311,11 @@ def fresh_output_folder(out: Path) -> Path:
 def output_file(out: Path) -> Path:
     """A file to (re)write: not a folder, and its folder can be made."""
     if out.is_dir():
-        raise SmarlaError(f"{out}: is a folder; give a file name for --out")
+        raise OutputError(f"{out}: is a folder; give a file name for --out")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise SmarlaError(f"{out}: {parent} exists and is not a folder")
+                raise OutputError(f"{out}: {parent} exists and is not a folder")
             break
     return out
 

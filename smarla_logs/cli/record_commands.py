@@ -10,7 +10,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from ..errors import SmarlaError
+from ..errors import RecordingError
 from .common import (
     app,
     check_address,
@@ -201,29 +201,29 @@ def _case_from_options(case, env, env_config, unsafe_when, name):
 def load_starts(path: Path) -> list[dict]:
     """A start-state file -> one start per episode ({"state": ...} and/or {"options": ...})."""
     if not path.is_file():
-        raise SmarlaError(f"{path}: start-state file not found")
+        raise RecordingError(f"{path}: start-state file not found")
     if path.suffix == ".npy":
         try:
             rows = np.load(path, allow_pickle=False)
         except (ValueError, OSError) as exc:
-            raise SmarlaError(f"{path}: not a .npy array ({exc})") from None
+            raise RecordingError(f"{path}: not a .npy array ({exc})") from None
         if rows.ndim != 2 or not np.all(np.isfinite(rows)):
-            raise SmarlaError(f"{path}: expected a 2-D array of finite states, one per row")
+            raise RecordingError(f"{path}: expected a 2-D array of finite states, one per row")
         return [{"state": row.tolist()} for row in rows]
     import json
 
     try:
         entries = json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError) as exc:
-        raise SmarlaError(f"{path}: not JSON ({exc})") from None
+        raise RecordingError(f"{path}: not JSON ({exc})") from None
     if not isinstance(entries, list) or not entries:
-        raise SmarlaError(f"{path}: expected a non-empty JSON list of starts")
+        raise RecordingError(f"{path}: expected a non-empty JSON list of starts")
     starts = []
     for number, entry in enumerate(entries):
         if isinstance(entry, list):
             entry = {"state": entry}
         if not isinstance(entry, dict) or not entry or set(entry) - {"state", "options"}:
-            raise SmarlaError(
+            raise RecordingError(
                 f"{path}: start {number} must be a list of numbers or an object with "
                 '"state" and/or "options"'
             )
@@ -252,7 +252,9 @@ def train_agent(
     study = api.case(case)
     recipe = study.recipe
     if recipe is None:  # before the bar: the api would refuse it too
-        raise SmarlaError(f"case {study.name!r} has no training recipe; train its agent yourself")
+        raise RecordingError(
+            f"case {study.name!r} has no training recipe; train its agent yourself"
+        )
     total = steps or recipe.total_steps
     with progress_bar() as progress:
         task = progress.add_task(f"training {study.name}", total=total, note="")
