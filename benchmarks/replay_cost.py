@@ -192,7 +192,7 @@ def fitted_monitors(folder: Path) -> dict[str, Path]:
     train = load_corpus([SAMPLES / "train"])
     paths = {"hybrid (default)": folder / "hybrid.npz", "SMARLA": folder / "smarla.npz"}
     api.fit(train).monitor.save(paths["hybrid (default)"])
-    SafetyMonitor.fit(train, d=0.34, n_trees=100).save(paths["SMARLA"])
+    SafetyMonitor.fit(train, d=0.34, trees=100).save(paths["SMARLA"])
     return paths
 
 

@@ -257,7 +257,7 @@ def online_latencies(monitor, test, episodes: int = 50) -> np.ndarray:
 
 
 def bench_replay(train, test) -> None:
-    monitor = SafetyMonitor.fit(train, d=0.34, n_trees=100, holdout=0)
+    monitor = SafetyMonitor.fit(train, d=0.34, trees=100, holdout=0)
     fast = best_of(lambda: monitor.risk_curves(test), repeat=2)
     # The original SMARLA loop: per step, per tree, sklearn predict_proba on the prefix vector.
     states = monitor.abstraction.transform(train.q_values)
@@ -427,7 +427,7 @@ def bench_hybrid(train, test) -> None:
     from smarla_logs.monitors.boosted.model import BoostedMonitor
 
     hybrid = BoostedMonitor.fit(train, d=0.34)
-    smarla = SafetyMonitor.fit(train, d=0.34, n_trees=100)
+    smarla = SafetyMonitor.fit(train, d=0.34, trees=100)
     medians = {}
     for name, monitor in (("hybrid", hybrid), ("smarla", smarla)):
         latencies = online_latencies(monitor, test)

@@ -59,7 +59,7 @@ def prepare(folder: Path) -> None:
     (folder / "bad.npz").write_text("not a monitor")
     (folder / "starts.json").write_text("[[0.0, 0.0, 0.0, 0.0]]")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
-    SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3, holdout=0).save(folder / "monitor.npz")
+    SafetyMonitor.fit(load_corpus([logs]), d=5.0, trees=3, holdout=0).save(folder / "monitor.npz")
     episodes = [(100 + i, 5, i % 3 == 0) for i in range(12)]
     write_log(folder / "other.mcap", episodes)
     write_log(folder / "wide.mcap", episodes, state_dim=5)

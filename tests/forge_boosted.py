@@ -319,14 +319,14 @@ def header_cases(header: dict, arrays: dict[str, np.ndarray], combined: bool):
     cases["alarm_rule with an unknown field"] = rule_edit("bogus", 1)
     for value in (None, [], "fixed"):
         cases[f"alarm_rule = {value!r}"] = info_edit("alarm_rule", value)
-    n_trees = header["info"]["n_trees"]
+    n_trees = header["info"]["trees"]
     info_wrong = {
         "model": ["bogus", None, 1],
         "features": ["bogus", None, "step" if not combined else "hybrid"],
         "train_on": ["bogus", None, "episodes"],
         "n_actions": [0, -1, 1.5, True, "2", 3, 10**9],
         "action_names": [None, "ab", [1, 2], ["a"]],
-        "n_trees": [0, -1, "5", True, n_trees + 1],
+        "trees": [0, -1, "5", True, n_trees + 1],
         "d": [float("nan"), -1.0, "x", None, float("inf")] + ([0.5] if combined else [0.0]),
         "feature_importance": [None, [], {"q_0": "x"}, {"q_0": 2.0}],
         "holdout_report": [None, [], "x"],
@@ -374,7 +374,7 @@ def write_chain(path: Path, header: dict, n_nodes: int) -> None:
             yield part.tobytes()
 
     header = json.loads(json.dumps(header))
-    header["info"].update(n_trees=1, features="step", d=0.0)
+    header["info"].update(trees=1, features="step", d=0.0)
     header["n_features"] = len(header["info"]["action_names"]) + 2
     digest = hashlib.sha256(json.dumps(header, sort_keys=True).encode())
     for name in sorted(names):

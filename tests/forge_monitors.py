@@ -71,7 +71,7 @@ def forgeries():
         return header, arrays
 
     def n_trees(header, arrays):
-        header["info"]["n_trees"] = 10**9
+        header["info"]["trees"] = 10**9
         return header, arrays
 
     def old_layout(header, arrays):

@@ -24,7 +24,7 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs" / "cartpole"
 @pytest.fixture(scope="module")
 def monitor_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("monitor") / "m.npz"
-    SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=10).save(path)
+    SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, trees=10).save(path)
     return path
 
 

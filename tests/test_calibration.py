@@ -86,7 +86,7 @@ def write_shared_prefix_corpus(path: Path, n: int, seed: int) -> Path:
 def test_shared_prefix_never_alarms_and_the_signal_does(tmp_path) -> None:
     train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 400, 1)])
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 300, 2)])
-    monitor = SafetyMonitor.fit(train, d=0.5, n_trees=30, false_alarm_rate=RATE)
+    monitor = SafetyMonitor.fit(train, d=0.5, trees=30, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
     first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe, unsafe = ~test.unsafe, test.unsafe
@@ -101,7 +101,7 @@ def test_shipped_cases_keep_the_budget(case) -> None:
     train = load_corpus([SAMPLES / case / "train"])
     test = load_corpus([SAMPLES / case / "test"])
     d = {"cartpole": 0.35, "mountaincar": 0.3, "highway": 0.4}[case]  # the sample run's levels
-    monitor = SafetyMonitor.fit(train, d=d, n_trees=50, false_alarm_rate=RATE)
+    monitor = SafetyMonitor.fit(train, d=d, trees=50, false_alarm_rate=RATE)
     curves = monitor.risk_curves(test)
     first = first_alarm_steps(test, rule_flags(curves, monitor.rule))
     safe = ~test.unsafe

@@ -270,7 +270,7 @@ def test_logs_the_monitor_cannot_read_are_refused_in_one_line(loop, tmp_path) ->
 
 def test_check_counts_unseen_abstract_states_for_a_design_that_reads_them(loop) -> None:
     folder, _, logs = loop
-    smarla = SafetyMonitor.fit(load_corpus([folder / "train.mcap"]), d=0.5, n_trees=20)
+    smarla = SafetyMonitor.fit(load_corpus([folder / "train.mcap"]), d=0.5, trees=20)
     same, new = api.check(smarla, [logs["same"]]), api.check(smarla, [logs["new"]])
     assert same.unseen_share is not None and new.unseen_share > same.unseen_share
 

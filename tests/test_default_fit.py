@@ -13,6 +13,7 @@ from sklearn.metrics import log_loss
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors import SmarlaParams, fit_policy, warning_level_search
+from smarla_logs.monitors.abstraction import provisional_level
 from smarla_logs.monitors.boosted import design as hybrid
 from smarla_logs.monitors.boosted.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
 from smarla_logs.monitors.boosted.step_features import HYBRID, STEP
@@ -51,7 +52,7 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
     monkeypatch.setattr(warning_level_search, "score_level", counted)
     phases = []
     fitted = api.fit(highway_small, on_progress=lambda phase, *_: phases.append(phase))
-    provisional = hybrid.provisional_level(highway_small)
+    provisional = provisional_level(highway_small)
     tried = [trial.d for trial in fitted.search.trials]
     assert provisional in tried and provisional not in fitted_levels  # fitted once, not twice
     assert len(fitted_levels) == len(tried) - 1
@@ -61,12 +62,12 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
 
 
 def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
-    search = warning_level_search.search_warning_levels(highway_small, SmarlaParams(n_trees=5))
+    search = warning_level_search.search_warning_levels(highway_small, SmarlaParams(trees=5))
     chosen = search.chosen
     monitor = search.monitor
     assert monitor.info.d == chosen.d and monitor.n_states == chosen.n_states
     assert monitor.rule.calibration_recall == pytest.approx(chosen.recall)
-    again = warning_level_search.fit_at_level(highway_small, SmarlaParams(d=chosen.d, n_trees=5))
+    again = warning_level_search.fit_at_level(highway_small, SmarlaParams(d=chosen.d, trees=5))
     assert again.rule == monitor.rule  # what fitting the chosen level again would give
 
 

@@ -266,7 +266,7 @@ def test_evaluation_figures_of_a_fitted_monitor(model, tmp_path) -> None:
     train = load_corpus([write_shared_prefix_corpus(tmp_path / "train.mcap", 120, 1)])
     test = load_corpus([write_shared_prefix_corpus(tmp_path / "test.mcap", 40, 2)])
     if model == "smarla":
-        monitor = SafetyMonitor.fit(train, d=0.5, n_trees=10)
+        monitor = SafetyMonitor.fit(train, d=0.5, trees=10)
     else:
         monitor = BoostedMonitor.fit(train)
     e = evaluate(monitor, test)

@@ -48,7 +48,7 @@ def test_no_hold_out_is_none_in_memory_and_empty_in_the_file() -> None:
         action_names=["a", "b"],
         d=1.0,
         features="presence",
-        n_trees=1,
+        trees=1,
         seed=0,
         agent_sha256="0" * 64,
         corpus_fingerprint="f",
@@ -77,7 +77,7 @@ def test_a_smarla_file_with_a_forged_record_is_refused_in_one_line(tmp_path) -> 
     from smarla_logs.monitors import SafetyMonitor, load_monitor
 
     corpus = load_corpus([write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])])
-    monitor = SafetyMonitor.fit(corpus, d=5.0, n_trees=5)
+    monitor = SafetyMonitor.fit(corpus, d=5.0, trees=5)
     path = tmp_path / "m.npz"
     monitor.save(path)
     assert load_monitor(path).info.holdout_report == monitor.info.holdout_report

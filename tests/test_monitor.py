@@ -53,7 +53,7 @@ def test_ceil_semantics_on_hand_values() -> None:
 @pytest.mark.parametrize("features", ["presence", "frequency"])
 def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, features) -> None:
     train, test = cartpole_train.subset(range(300)), cartpole_test.subset(range(12))
-    monitor = SafetyMonitor.fit(train, d=0.5, features=features, n_trees=20, seed=3, holdout=0)
+    monitor = SafetyMonitor.fit(train, d=0.5, features=features, trees=20, seed=3, holdout=0)
     curves = monitor.risk_curves(test)
     # The same forest through sklearn's public API, step by step (the original SMARLA loop).
     states = monitor.abstraction.transform(train.q_values)
@@ -87,7 +87,7 @@ def test_replay_online_and_naive_sklearn_agree(cartpole_train, cartpole_test, fe
 
 
 def test_lag_scores_the_previous_prefix(cartpole_train, cartpole_test) -> None:
-    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=10, holdout=0)
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, trees=10, holdout=0)
     test = cartpole_test.subset(range(3))
     plain, lagged = monitor.risk_curves(test), monitor.risk_curves(test, lag=True)
     for episode in range(3):
@@ -115,7 +115,7 @@ def test_cartpole_sample_meets_the_issue_targets(cartpole_train, cartpole_test) 
 def test_monitor_file_round_trip_and_tamper_detection(
     tmp_path, cartpole_train, cartpole_test
 ) -> None:
-    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=8)
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, trees=8)
     path = tmp_path / "m.npz"
     monitor.save(path)
     loaded = SafetyMonitor.load(path)
@@ -154,7 +154,7 @@ def test_pickle_payload_in_monitor_file_is_refused(tmp_path) -> None:
 
 
 def test_bad_inputs_to_the_monitor(tmp_path, cartpole_train) -> None:
-    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, n_trees=4, holdout=0)
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(200)), d=1.0, trees=4, holdout=0)
     other = load_corpus(
         [write_log(tmp_path / "three.mcap", [(1, 5, False)], n_actions=3, case="cartpole")]
     )
@@ -235,7 +235,7 @@ def test_prefix_training_rows_and_online_agreement(tmp_path, cartpole_train, car
 
     train, test = cartpole_train.subset(range(150)), cartpole_test.subset(range(5))
     monitor = SafetyMonitor.fit(
-        train, d=1.0, features="frequency", n_trees=10, holdout=0, train_on="prefixes"
+        train, d=1.0, features="frequency", trees=10, holdout=0, train_on="prefixes"
     )
     states = monitor.abstraction.transform(train.q_values)
     rows = prefix_rows(states, train.offsets, monitor.abstraction.n_states, "frequency")
@@ -288,7 +288,7 @@ def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
 
     corpus = cartpole_train.subset(range(200))
     for name, fit in (
-        ("smarla", lambda: SafetyMonitor.fit(corpus, d=0.5, n_trees=10, seed=2)),
+        ("smarla", lambda: SafetyMonitor.fit(corpus, d=0.5, trees=10, seed=2)),
         ("hybrid", lambda: BoostedMonitor.fit(corpus, d=0.5, seed=2)),
     ):
         first, second = tmp_path / f"{name}-1.npz", tmp_path / f"{name}-2.npz"
@@ -303,7 +303,7 @@ def test_replay_counts_unseen_steps_from_its_own_states(cartpole_train, cartpole
     states transformed once): the same count as transforming every step again."""
     from smarla_logs.replay import unseen_steps
 
-    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, n_trees=5, holdout=0)
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, trees=5, holdout=0)
     test = cartpole_test.subset(range(40))
     states = monitor.abstraction.transform(test.q_values)
     expected = int((states == UNSEEN).sum())
@@ -316,7 +316,7 @@ def test_replay_counts_unseen_steps_from_its_own_states(cartpole_train, cartpole
 def test_replay_warns_of_the_share_of_unseen_steps(cartpole_train, cartpole_test) -> None:
     from smarla_logs import api
 
-    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, n_trees=5, holdout=0)
+    monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, trees=5, holdout=0)
     test = cartpole_test.subset(range(40))
     test.q_values[: test.offsets[30]] += 1e6  # the first 30 episodes' steps in no known state
     share = float((monitor.abstraction.transform(test.q_values) == UNSEEN).mean())

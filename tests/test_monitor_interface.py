@@ -30,7 +30,7 @@ def small():
 @pytest.fixture(scope="module")
 def fitted(small):
     return {
-        "smarla": SafetyMonitor.fit(small, d=1.0, n_trees=8, seed=1),
+        "smarla": SafetyMonitor.fit(small, d=1.0, trees=8, seed=1),
         "hybrid": BoostedMonitor.fit(small, d=1.0, seed=1),
         "step": BoostedMonitor.fit(small, feature_set="step", seed=1),
     }
@@ -57,12 +57,12 @@ def test_every_model_is_a_monitor_and_opens_through_the_base(fitted, kind, tmp_p
 
 def test_settings_and_learned_state_are_apart(fitted) -> None:
     smarla = fitted["smarla"]
-    assert smarla.params == SmarlaParams(d=1.0, n_trees=8, seed=1)  # what was asked for
+    assert smarla.params == SmarlaParams(d=1.0, trees=8, seed=1)  # what was asked for
     hybrid = fitted["hybrid"]
     assert hybrid.params == HybridParams(d=1.0, seed=1)
-    assert hybrid.info.n_trees >= 1  # what it learned is its record's, not its settings'
+    assert hybrid.info.trees >= 1  # what it learned is its record's, not its settings'
     with pytest.raises(dataclasses.FrozenInstanceError):
-        smarla.params.n_trees = 500
+        smarla.params.trees = 500
     with pytest.raises(dataclasses.FrozenInstanceError):
         smarla.info.alarm_rule = {}
     assert isinstance(smarla.info, MonitorInfo)
@@ -73,7 +73,7 @@ def test_params_round_trip_through_the_file_whole(small, kind, tmp_path) -> None
     # Settings info does not hold (holdout, refit, prefixes, choose) come back as fitted.
     made = {
         "smarla": lambda: SafetyMonitor.fit(
-            small, d=1.0, n_trees=4, seed=2, holdout=0.4, train_on="prefixes",
+            small, d=1.0, trees=4, seed=2, holdout=0.4, train_on="prefixes",
             prefixes_per_episode=3, false_alarm_rate=None, refit=False,
         ),
         "hybrid": lambda: BoostedMonitor.fit(small, d=1.0, seed=2, holdout=0.4, choose=False),
@@ -89,7 +89,7 @@ def test_a_file_whose_settings_record_is_bad_is_refused(fitted, tmp_path) -> Non
 
     fitted["smarla"].save(tmp_path / "m.npz")
     header, arrays = read_monitor_file(tmp_path / "m.npz")
-    header["params"]["n_trees"] = 0
+    header["params"]["trees"] = 0
     write_monitor(tmp_path / "bad.npz", header, arrays)
     with pytest.raises(MonitorError, match="malformed monitor file .its settings: trees must be"):
         Monitor.load(tmp_path / "bad.npz")
@@ -129,8 +129,8 @@ def test_a_loaded_smarla_monitor_refits_to_the_same_file(fitted, small, tmp_path
 
 
 def test_a_setting_the_model_does_not_have_is_an_error_naming_it(small) -> None:
-    with pytest.raises(SettingsError, match="'n_trees' is not a setting of the hybrid model"):
-        BoostedMonitor.fit(small, n_trees=5)
+    with pytest.raises(SettingsError, match="'trees' is not a setting of the hybrid model"):
+        BoostedMonitor.fit(small, trees=5)
     with pytest.raises(SettingsError, match="'feature_set' is not a setting of the smarla"):
         SafetyMonitor.fit(small, d=1.0, feature_set="step")
     with pytest.raises(SettingsError, match="settings are keywords"):
@@ -143,7 +143,7 @@ def test_a_setting_the_model_does_not_have_is_an_error_naming_it(small) -> None:
     ("settings", "message"),
     [
         ({"d": -1.0}, "abstraction level d must be a finite number > 0"),
-        ({"n_trees": 0}, "trees must be a whole number >= 1"),
+        ({"trees": 0}, "trees must be a whole number >= 1"),
         ({"features": "counts"}, "features must be one of"),
         ({"holdout": 1.0}, r"holdout must be a share in \[0, 1\)"),
         ({"false_alarm_rate": 0.0}, r"false-alarm rate must be in \(0, 1\)"),
@@ -157,14 +157,14 @@ def test_a_settings_record_checks_its_values_when_made(settings, message) -> Non
 
 
 def test_the_api_names_map_to_each_models_record() -> None:
-    assert params_for("smarla", trees=7, d=0.5) == SmarlaParams(d=0.5, n_trees=7)
+    assert params_for("smarla", trees=7, d=0.5) == SmarlaParams(d=0.5, trees=7)
     assert params_for("hybrid", seed=3) == HybridParams(seed=3)
     with pytest.raises(SettingsError, match="trees=7 is a setting of the smarla model"):
         params_for("hybrid", trees=7)
 
 
 def test_a_fit_settings_record_is_the_models_record_checked_when_made() -> None:
-    assert FitSettings(model="smarla", d=0.5, trees=7).params() == SmarlaParams(d=0.5, n_trees=7)
+    assert FitSettings(model="smarla", d=0.5, trees=7).params() == SmarlaParams(d=0.5, trees=7)
     assert FitSettings(seed=3).params() == HybridParams(seed=3)
     taken = FitSettings.of(FitSettings(model="smarla", trees=7), seed=2)  # keywords replace
     assert taken == FitSettings(model="smarla", trees=7, seed=2)
@@ -175,7 +175,7 @@ def test_a_fit_settings_record_is_the_models_record_checked_when_made() -> None:
     with pytest.raises(SettingsError, match="^trees=7 is a setting"):
         FitSettings.of(FitSettings(model="smarla", trees=7), model="hybrid")
     with pytest.raises(TypeError, match="n_trees"):
-        FitSettings.of(None, n_trees=7)  # the record's names are the API's, not the model's
+        FitSettings.of(None, n_trees=7)  # the files' old name is no name of the API
 
 
 def test_select_level_refuses_the_settings_its_search_does_not_read(tmp_path) -> None:

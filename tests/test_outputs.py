@@ -42,7 +42,7 @@ def documented(*, smarla: bool = True, states: bool = True) -> dict[str, list[st
 def test_outputs_have_the_documented_columns(tmp_path) -> None:
     logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])
     corpus = load_corpus([logs])
-    monitor = SafetyMonitor.fit(corpus, d=5.0, n_trees=5)
+    monitor = SafetyMonitor.fit(corpus, d=5.0, trees=5)
     risk, decisions = replay(monitor, corpus)
     search = LevelSearch(5.0, [LevelTrial(5.0, 10, 0.9, "coarse", 3, 0.9)], [5.0], "test")
     write_evaluation(evaluate(monitor, corpus, search=search), tmp_path / "report")
@@ -98,7 +98,7 @@ def test_analyse_summary_columns_are_documented(tmp_path) -> None:
     corpus = load_corpus([logs])
     cases = {}
     for name, monitor in (
-        ("a", SafetyMonitor.fit(corpus, d=5.0, n_trees=5)),
+        ("a", SafetyMonitor.fit(corpus, d=5.0, trees=5)),
         ("b", BoostedMonitor.fit(corpus, feature_set="step")),
     ):
         replayed = api.replay(monitor, corpus)

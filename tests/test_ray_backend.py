@@ -82,7 +82,7 @@ def test_a_worker_killed_mid_shard_is_retried_without_lost_or_doubled_episodes(l
 
 
 def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path):
-    monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=20)
+    monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, trees=20)
     logs = [SAMPLES / "test", SAMPLES / "train"]
     here = api.replay(monitor, logs)
     stale = tmp_path / "out" / "risk" / "00007-from-an-earlier-run.parquet"
@@ -108,9 +108,9 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
 def test_ray_training_fits_the_same_monitor(local_ray, tmp_path):
     corpus = load_corpus([SAMPLES / "train"])
     assert len(corpus.files) == 2  # the vocabulary really is a unique over two files
-    here = SafetyMonitor.fit(corpus, d=0.5, n_trees=30, seed=3)
+    here = SafetyMonitor.fit(corpus, d=0.5, trees=30, seed=3)
     with backends.opened("ray"):
-        there = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=30, seed=3)
+        there = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, trees=30, seed=3)
     np.testing.assert_array_equal(there.abstraction.vocabulary, here.abstraction.vocabulary)
     for name, array in here.ensemble.to_arrays().items():
         np.testing.assert_array_equal(there.ensemble.to_arrays()[name], array, err_msg=name)
@@ -170,7 +170,7 @@ def test_urls_through_fsspec_fetch_and_write(tmp_path):
     memory = fsspec.filesystem("memory")
     for log in sorted((SAMPLES / "test").glob("*.mcap")):
         memory.pipe(f"/smarla-test/logs/{log.name}", log.read_bytes())
-    monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=10)
+    monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, trees=10)
     here = api.replay(monitor, [SAMPLES / "test"])
     there = api.replay(
         monitor,
@@ -229,9 +229,9 @@ def test_level_search_trials_as_tasks_choose_as_one_process(local_ray, backend):
 
     corpus = load_corpus([SAMPLES / "train"])
     corpus = corpus.subset(range(0, corpus.n_episodes, 2))  # both files, half the episodes
-    here = search_warning_levels(corpus, SmarlaParams(n_trees=5))
+    here = search_warning_levels(corpus, SmarlaParams(trees=5))
     with backends.opened(backend, jobs=2):
-        there = search_warning_levels(corpus, SmarlaParams(n_trees=5))
+        there = search_warning_levels(corpus, SmarlaParams(trees=5))
     assert len(there.trials) == len(here.trials) >= 7
     assert [asdict(t) for t in there.trials] == [asdict(t) for t in here.trials]
     assert there.chosen_d == here.chosen_d

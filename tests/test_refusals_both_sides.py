@@ -28,7 +28,7 @@ def scratch(tmp_path_factory) -> Path:
 
     folder = tmp_path_factory.mktemp("refusals")
     logs = write_log(folder / "logs.mcap", [(i, 5, i % 3 == 0) for i in range(12)])
-    SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3, holdout=0).save(folder / "m.npz")
+    SafetyMonitor.fit(load_corpus([logs]), d=5.0, trees=3, holdout=0).save(folder / "m.npz")
     write_log(folder / "other.mcap", [(100 + i, 5, i % 3 == 0) for i in range(12)])
     return folder
 

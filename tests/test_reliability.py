@@ -817,7 +817,7 @@ def monitor_file(tmp_path_factory) -> Path:
         ]
     )
     path = tmp_path_factory.mktemp("m") / "monitor.npz"
-    SafetyMonitor.fit(corpus, d=2.0, n_trees=5, holdout=0).save(path)
+    SafetyMonitor.fit(corpus, d=2.0, trees=5, holdout=0).save(path)
     return path
 
 

@@ -19,7 +19,7 @@ def test_wrapper_risk_equals_replay_and_can_stop(tmp_path, cartpole_agent) -> No
     from recorders.safety_wrapper import SafetyMonitorWrapper, stop_on_alarm
 
     train = load_corpus([SAMPLES / "cartpole" / "train"])
-    monitor = SafetyMonitor.fit(train, d=2.0, n_trees=30)
+    monitor = SafetyMonitor.fit(train, d=2.0, trees=30)
     agent = load_agent(cartpole_agent)
     case = get_case("cartpole")
     # Re-record two unsafe and two safe training episodes: the monitor alarms on the former.

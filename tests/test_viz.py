@@ -45,7 +45,7 @@ def scalars(batches: list) -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module")
 def cartpole_monitor(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("monitor") / "cartpole.npz"
-    SafetyMonitor.fit(load_corpus([SAMPLES / "cartpole" / "train"]), d=1.98, n_trees=40).save(path)
+    SafetyMonitor.fit(load_corpus([SAMPLES / "cartpole" / "train"]), d=1.98, trees=40).save(path)
     return path
 
 
@@ -109,7 +109,7 @@ def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
 def test_highway_scene_has_every_vehicle(tmp_path) -> None:
     train = load_corpus([SAMPLES / "highway" / "train"])
     monitor = tmp_path / "highway.npz"
-    SafetyMonitor.fit(train, d=0.5, n_trees=20).save(monitor)
+    SafetyMonitor.fit(train, d=0.5, trees=20).save(monitor)
     out = tmp_path / "highway.rrd"
     result = smarla("viz", str(monitor), str(SAMPLES / "highway" / "test"), "--out", str(out))
     assert result.returncode == 0, result.stderr
@@ -270,7 +270,7 @@ def small_monitor(tmp_path_factory):
     folder = tmp_path_factory.mktemp("small")
     logs = write_log(folder / "l.mcap", [(i, 6, i % 3 == 0) for i in range(24)])
     monitor = folder / "m.npz"
-    SafetyMonitor.fit(load_corpus([logs]), d=5.0, n_trees=3).save(monitor)
+    SafetyMonitor.fit(load_corpus([logs]), d=5.0, trees=3).save(monitor)
     return monitor, logs
 
 

@@ -62,7 +62,7 @@ class MonitorInfo:
     action_names: list[str]
     d: float
     features: str
-    n_trees: int
+    trees: int
     seed: int
     agent_sha256: str
     corpus_fingerprint: str
@@ -208,8 +208,6 @@ class Monitor(ABC):
     has_bounds: ClassVar[bool] = False  # sigma, low and up mean something (a spread)
     fixed_statistic: ClassVar[str] = "probability"  # what the paper's fixed rule at T reads
     paper_level_search: ClassVar[bool] = False  # the paper's RQ4 level search applies
-    # The API's and the CLI's names of its settings where its record's differ.
-    setting_names: ClassVar[dict[str, str]] = {}
     candidates: ClassVar[tuple[str, ...]] = ()  # its candidates in the comparison
     abstraction: QIrrelevanceAbstraction | None  # None where its design reads no abstract states
 
@@ -230,7 +228,7 @@ class Monitor(ABC):
         **settings,
     ):
         """Fits on `corpus` with `params` (or the model's defaults), any `settings` replacing
-        some of them: `SafetyMonitor.fit(corpus, d=0.5, n_trees=20)`. A setting the model does
+        some of them: `SafetyMonitor.fit(corpus, d=0.5, trees=20)`. A setting the model does
         not have is an error naming it. on_progress(phase, done, total, doing) follows it."""
         return cls._fit(corpus, with_settings(cls.Params, params, settings), on_progress)
 
@@ -275,10 +273,9 @@ class Monitor(ABC):
                     f"{cls.Params.model} model's own",
                     setting=name,
                 )
-            field_name = cls.setting_names.get(name, name)
-            if field_name not in own:
+            if name not in own:  # its record's names are the API's and the CLI's
                 raise cls.refusal(name, value)
-            chosen[field_name] = value
+            chosen[name] = value
         return cls.Params(**common, **chosen)
 
     @classmethod
@@ -296,13 +293,12 @@ class Monitor(ABC):
     def settings_help(cls) -> list[tuple[str, object, str]]:
         """(name, default, help) of each of its own settings (all but the common ones), by the
         API's and the CLI's names: the record's fields, their defaults and `help` metadata."""
-        api_name = {field_name: name for name, field_name in cls.setting_names.items()}
         out = []
         for f in fields(cls.Params):
             if f.name in COMMON_SETTINGS:
                 continue
             default = None if f.default is MISSING else f.default
-            out.append((api_name.get(f.name, f.name), default, f.metadata.get("help", "")))
+            out.append((f.name, default, f.metadata.get("help", "")))
         return out
 
     # -- what callers ask of it -------------------------------------------------------------

@@ -22,7 +22,7 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         # The level only means something where the design reads abstract states.
         "level_d": info.d if monitor.n_states else None,
         "abstract_states": monitor.n_states or None,
-        "trees": info.n_trees,
+        "trees": info.trees,
         "alarm_rule": {"description": rule.describe(), **rule.to_dict()},
         "false_alarm_budget": rule.false_alarm_rate,
         "guarantee": rule.guarantee(),

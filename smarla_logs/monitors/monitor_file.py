@@ -30,6 +30,9 @@ from ..errors import MonitorError
 MONITOR_FORMAT = "smarla-monitor/1"
 MAX_MONITOR_BYTES = 1 << 30  # uncompressed, all members; the paper-size monitors are < 64 MiB
 KEY_VARIABLE = "SMARLA_MONITOR_KEY"
+# Header fields renamed since they were first written (old -> new), so that a file's names are
+# the API's and the CLI's; files written before still load under the new names.
+RENAMED = {"n_trees": "trees"}
 
 # What a damaged archive can raise inside numpy's and zipfile's readers.
 _ARCHIVE_DAMAGE = (
@@ -89,7 +92,8 @@ def read_monitor_file(
             _check_header(path, header)
             if before_loading is not None:
                 try:
-                    before_loading(header, {k: v for k, v in shapes.items() if k != "header"})
+                    shapes = {k: v for k, v in shapes.items() if k != "header"}
+                    before_loading(current_names(header), shapes)
                 except (ValueError, TypeError, KeyError) as exc:
                     raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
             arrays = {name: data[name] for name in data.files}
@@ -112,7 +116,28 @@ def read_monitor_file(
         )
     if not isinstance(header.get("info"), dict) or not isinstance(header.get("n_features"), int):
         raise MonitorError(f"{path}: malformed monitor file (header lacks info or n_features)")
-    return header, arrays
+    try:
+        return current_names(header), arrays
+    except ValueError as exc:
+        raise MonitorError(f"{path}: malformed monitor file ({exc})") from None
+
+
+def current_names(header: dict) -> dict:
+    """The header (a copy) with its info and params records under today's names (RENAMED):
+    every reader, a plug-in's from_file too, sees one vocabulary whenever its file was written."""
+    header = dict(header)
+    for part in ("info", "params"):
+        record = header.get(part)
+        if not isinstance(record, dict) or not set(record) & set(RENAMED):
+            continue
+        record = dict(record)
+        for old, new in RENAMED.items():
+            if old in record:
+                if new in record:
+                    raise ValueError(f"its {part} holds both {old!r} and {new!r}")
+                record[new] = record.pop(old)
+        header[part] = record
+    return header
 
 
 def _check_header(path: Path, header) -> None:

@@ -120,7 +120,7 @@ class QGapMonitor(Monitor):
             corpus,
             d=0.0,  # no level
             features=NAME,
-            n_trees=0,
+            trees=0,
             seed=params.seed,
             model=NAME,
             alarm_rule=AlarmRule.fixed(0.5, STATISTIC).to_dict(),

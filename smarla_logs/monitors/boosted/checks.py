@@ -64,9 +64,9 @@ def check_boosted_file(header: dict, arrays: dict[str, np.ndarray], settings: di
     if header.get("n_features") != n_features:
         raise ValueError(f"n_features {header.get('n_features')!r}, the design has {n_features}")
     check_trees(arrays, TREE_PREFIX, limits=_limits(info, settings), n_features=n_features)
-    if info["n_trees"] != arrays[TREE_PREFIX + "feature"].shape[0]:
+    if info["trees"] != arrays[TREE_PREFIX + "feature"].shape[0]:
         held = arrays[TREE_PREFIX + "feature"].shape[0]
-        raise ValueError(f"n_trees {info['n_trees']!r} where the file holds {held} trees")
+        raise ValueError(f"trees {info['trees']!r} where the file holds {held} trees")
     if features == HYBRID:
         _check_states(arrays, n_actions)
     if combined:
@@ -88,7 +88,7 @@ def _info(header: dict) -> dict:
         raise ValueError(f"unknown boosted model {info.get('model')!r}")
     if info.get("features") not in FEATURE_SETS:
         raise ValueError(f"unknown feature set {info.get('features')!r}")
-    for name in ("n_actions", "n_trees"):
+    for name in ("n_actions", "trees"):
         if not _is_whole(info.get(name)) or info[name] < 1:
             raise ValueError(f"{name} must be a positive whole number, got {info.get(name)!r}")
     names = info.get("action_names")

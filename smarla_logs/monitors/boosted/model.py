@@ -122,7 +122,7 @@ class BoostedMonitor(Monitor):
 
     @property
     def model_text(self) -> str:
-        return f"hybrid model on its {self.design}, {self.info.n_trees} boosted trees"
+        return f"hybrid model on its {self.design}, {self.info.trees} boosted trees"
 
     @classmethod
     def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
@@ -294,7 +294,7 @@ class BoostedMonitor(Monitor):
             corpus,
             d=float(d) if feature_set == HYBRID else 0.0,  # a step model has no level
             features=feature_set,
-            n_trees=fitted.trees.n_trees,
+            trees=fitted.trees.n_trees,
             seed=seed,
             train_on="prefixes",
             model="hybrid" if feature_set == HYBRID else "step",

@@ -53,7 +53,6 @@ class SafetyMonitor(Monitor):
     has_bounds = True
     fixed_statistic = "upper"
     paper_level_search = True
-    setting_names = {"trees": "n_trees"}
     candidates = ("smarla", "smarla-prefixes")
 
     @property
@@ -66,7 +65,7 @@ class SafetyMonitor(Monitor):
 
     @property
     def model_text(self) -> str:
-        return f"{self.info.features} features, {self.info.n_trees} trees"
+        return f"{self.info.features} features, {self.info.trees} trees"
 
     @property
     def comparison_features(self) -> str:
@@ -167,7 +166,7 @@ class SafetyMonitor(Monitor):
         return SmarlaParams(
             d=self.info.d,
             features=self.info.features,
-            n_trees=self.info.n_trees,
+            trees=self.info.trees,
             train_on=self.info.train_on,
             seed=self.info.seed,
             false_alarm_rate=rule.false_alarm_rate,
@@ -192,12 +191,12 @@ class SafetyMonitor(Monitor):
         else:
             matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
             labels = corpus.unsafe
-        forest = _fit_forest(matrix, labels, params.n_trees, params.seed)
+        forest = _fit_forest(matrix, labels, params.trees, params.seed)
         info = MonitorInfo.of(
             corpus,
             d=float(params.d),
             features=features,
-            n_trees=params.n_trees,
+            trees=params.trees,
             seed=params.seed,
             train_on=params.train_on,
         )
@@ -268,7 +267,7 @@ class SafetyMonitor(Monitor):
         abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
         if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
             raise ValueError("the vocabulary does not match the header's actions and states")
-        ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
+        ensemble = TreeEnsemble.from_arrays(arrays, info.trees, header["n_features"])
         AlarmRule.from_dict(info.alarm_rule).check_reads(SMARLA_CRITERIA, ("probability",))
         return cls(abstraction, ensemble, info)
 

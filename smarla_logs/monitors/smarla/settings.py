@@ -40,7 +40,7 @@ class SmarlaParams:
 
     d: float | None = None
     features: str = DEFAULT_FEATURES
-    n_trees: int = DEFAULT_TREES
+    trees: int = DEFAULT_TREES
     train_on: str = DEFAULT_TRAIN_ON
     seed: int = DEFAULT_SEED
     holdout: float = DEFAULT_HOLDOUT
@@ -57,7 +57,7 @@ class SmarlaParams:
         one_of("features", self.features, KINDS)
         one_of("train_on", self.train_on, TRAIN_ON)
         one_of("statistic", self.statistic, SMARLA_CRITERIA)
-        whole("trees", self.n_trees, minimum=1)
+        whole("trees", self.trees, minimum=1)
         if self.prefixes_per_episode is not None:
             whole("prefixes_per_episode", self.prefixes_per_episode, minimum=1)
             if self.train_on != "prefixes":
