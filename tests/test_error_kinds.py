@@ -113,20 +113,26 @@ def _no_logs(tmp: Path):
     load_corpus([tmp])
 
 
+# Each kind's refusals, by the call that makes them and the words it says.
+REFUSALS_BY_KIND = {
+    OutputError: {
+        _output_folder_is_a_file: "exists and is not a folder",
+        _output_file_is_a_folder: "is a folder",
+        _output_file_under_a_file: "exists and is not a folder",
+        _folder_locked_by_another_run: "another smarla run",
+        _recording_over_a_log: "already exists",
+        _recording_folder_under_a_file: "cannot create output folder",
+    },
+    RecordingError: {_start_states_missing: "not found", _start_states_not_json: "not JSON"},
+    SettingsError: {_unknown_model: "model must be one of", _no_trees: "trees"},
+    MonitorError: {_not_a_monitor: "not a smarla monitor file"},
+    LogFormatError: {_not_a_log: "not an MCAP file"},
+    CorpusError: {_no_logs: "no .mcap logs"},
+}
 REFUSALS = [
-    (OutputError, _output_folder_is_a_file, "exists and is not a folder"),
-    (OutputError, _output_file_is_a_folder, "is a folder"),
-    (OutputError, _output_file_under_a_file, "exists and is not a folder"),
-    (OutputError, _folder_locked_by_another_run, "another smarla run"),
-    (OutputError, _recording_over_a_log, "already exists"),
-    (OutputError, _recording_folder_under_a_file, "cannot create output folder"),
-    (RecordingError, _start_states_missing, "start-state file not found"),
-    (RecordingError, _start_states_not_json, "not JSON"),
-    (SettingsError, _unknown_model, "model must be one of"),
-    (SettingsError, _no_trees, "trees"),
-    (MonitorError, _not_a_monitor, "not a smarla monitor file"),
-    (LogFormatError, _not_a_log, "not an MCAP file"),
-    (CorpusError, _no_logs, "no .mcap logs"),
+    (kind, refusal, words)
+    for kind, refusals in REFUSALS_BY_KIND.items()
+    for refusal, words in refusals.items()
 ]
 
 

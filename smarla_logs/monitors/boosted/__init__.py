@@ -3,15 +3,11 @@
 (step_features.py), boosted trees (boosting.py, boost_fit.py, compiled_trees.py), the checks of
 its files (checks.py, tree_checks.py) and its online step (online.py). Registered as `hybrid`
 (pyproject.toml's smarla.monitors entry point); its files say "hybrid" or "step". Names import
-on first use (no cycle through the interface)."""
+on first use (lazy.py: no cycle through the interface)."""
 
-from importlib import import_module
+from ..lazy import surface
 
 _HOME = {"BoostedMonitor": "model", "HybridParams": "settings"}
 __all__ = sorted(_HOME)
 
-
-def __getattr__(name: str):
-    if name in _HOME:
-        return getattr(import_module(f".{_HOME[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = surface(__name__, _HOME)

@@ -1,16 +1,13 @@
-"""SMARLA, the paper's model: the abstract states seen so far (abstraction.py, features.py), one
-random forest over them (forest.py, with the incremental walk of incremental.py), its online
-step (online.py) and the paper's RQ4 level search (level_search.py). Registered as `smarla`
-(pyproject.toml's smarla.monitors entry point). Names import on first use, so that a module of
-this package importing the interface never imports the model back."""
+"""SMARLA, the paper's model: the abstract states seen so far (features.py, on monitors'
+abstraction.py), one random forest over them (forest.py, with the incremental walk of
+incremental.py) and its online step (online.py); the paper's RQ4 level search is monitors'
+level_search.py. Registered as `smarla` (pyproject.toml's smarla.monitors entry point). Names
+import on first use (lazy.py), so that a module of this package importing the interface never
+imports the model back."""
 
-from importlib import import_module
+from ..lazy import surface
 
 _HOME = {"SafetyMonitor": "model", "SmarlaParams": "settings"}
 __all__ = sorted(_HOME)
 
-
-def __getattr__(name: str):
-    if name in _HOME:
-        return getattr(import_module(f".{_HOME[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = surface(__name__, _HOME)
