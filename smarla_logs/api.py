@@ -38,6 +38,8 @@ from .monitors import (
     check_corpus_fits,
     load_monitor,
 )
+from .preflight import check_monitor_first
+from .preflight import check_output_file as checked_output_file
 
 if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
     from .reproduce import Reproduced
@@ -57,6 +59,31 @@ def _corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
 def _monitor(monitor: Monitor | str | Path) -> Monitor:
     """A monitor (SMARLA's or the hybrid) or the path of its file."""
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
+
+
+def _monitor_for(monitor: Monitor | str | Path, logs: Logs, verb: str) -> Monitor:
+    """_monitor, after refusing a monitor and logs given in each other's places."""
+    if isinstance(monitor, str | Path) and not isinstance(logs, Corpus):
+        check_monitor_first(monitor, list(logs), verb=verb)
+    return _monitor(monitor)
+
+
+def open_monitor(monitor: str | Path, logs: Sequence[str | Path], *, verb: str) -> Monitor:
+    """The monitor file a command is given before its LOGS (swapped arguments refused)."""
+    return _monitor_for(monitor, logs, verb)
+
+
+def check_output_file(out: str | Path, suffix: str, *, option: str = "--out", strict=True):
+    """An output file checked before the work (preflight.check_output_file)."""
+    return checked_output_file(out, suffix, option=option, strict=strict)
+
+
+def _seen(monitor: Monitor, corpus: Corpus, allow: bool, verb: str):
+    """The episodes of `corpus` the monitor was fitted or calibrated on (by content), or
+    their refusal as test results unless `allow` (monitors.seen_episodes)."""
+    from .monitors import refuse_seen, seen_by
+
+    return refuse_seen(seen_by(monitor.info, corpus), allow, verb=verb)
 
 
 # -- logs, monitors and outputs, as the commands open them -------------------------------------
@@ -224,6 +251,8 @@ def fit(
     from .monitors import rule_warnings
 
     params = FitSettings.of(settings, **keywords).params()
+    if out is not None:  # before the fit, not after it
+        checked_output_file(out, ".npz", strict=False)
     corpus = _corpus(logs)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
@@ -255,6 +284,9 @@ class ReplayResult:
     partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
     lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
     threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
+    # Episodes the monitor was fitted or calibrated on (allowed, and marked in decisions'
+    # training_episode column); None: its file cannot tell.
+    training_episodes: int | None = 0
 
 
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
@@ -285,6 +317,7 @@ def replay(
     backend=None,
     rule: AlarmRule | None = None,
     csv: bool = False,
+    allow_training_episodes: bool = False,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
@@ -293,10 +326,13 @@ def replay(
     partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
     around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
     columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
-    gs://, file://...). partitioned=None: by file when replays_by_file(out) says so."""
+    gs://, file://...). partitioned=None: by file when replays_by_file(out) says so.
+    Episodes the monitor was fitted or calibrated on (by content) are refused as test logs
+    (a TrainingEpisodesError) unless allow_training_episodes: then decisions' column
+    training_episode marks them and a warning counts them."""
     from .replay import confusion_summary
 
-    monitor = _monitor(monitor)
+    monitor = _monitor_for(monitor, logs, "replay")
     if partitioned is None:
         partitioned = out is not None and not isinstance(logs, Corpus) and replays_by_file(out)
     if csv and (out is None or partitioned):
@@ -310,16 +346,19 @@ def replay(
     if partitioned:
         if out is None or isinstance(logs, Corpus):
             raise SettingsError("a partitioned replay needs log paths and an output folder")
-        return _replay_by_file(monitor, logs, out, backend, decide=decide)
+        return _replay_by_file(
+            monitor, logs, out, backend, decide=decide, allow=allow_training_episodes
+        )
     from .replay import replay as run_replay
     from .replay import unseen_steps
 
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    seen = _seen(monitor, corpus, allow_training_episodes, "replay")
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     risk, decisions = run_replay(monitor, corpus, **decide)
     unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
-    warnings = replay_warnings(other_agent, unseen)
+    warnings = replay_warnings(other_agent, unseen) + ([seen.note()] if seen.note() else [])
     if out is not None:
         out = Path(out)
         try:
@@ -332,21 +371,28 @@ def replay(
             raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None
     summary = confusion_summary(decisions, threshold, rule=rule)
     return ReplayResult(
-        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold
-    )
+        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold,
+        training_episodes=seen.count_or_none(),
+    )  # fmt: skip
 
 
-def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResult:
-    """replay() partitioned, one task per log; `decide` as replay()'s."""
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> ReplayResult:
+    """replay() partitioned, one task per log; `decide` as replay()'s. The logs' episodes are
+    checked against the monitor's before any task runs, a file at a time."""
     from . import backends
+    from .corpus import expand_paths
+    from .monitors import refuse_seen, seen_in_logs
     from .partitioned import replay_files
     from .replay import confusion_summary
 
+    files = [str(path) for path in expand_paths(logs)]
+    seen = refuse_seen(seen_in_logs(monitor.info, files), allow, verb="replay")
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
     threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
+    warnings += [seen.note()] if seen.note() else []
     return ReplayResult(
         decisions,
         confusion_summary(decisions, threshold, rule=rule),
@@ -356,6 +402,7 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResul
         [part.partition for part in parts],
         [lost for part in parts for lost in part.lost],
         threshold=threshold,
+        training_episodes=seen.count_or_none(),
     )
 
 
@@ -383,26 +430,33 @@ def evaluate(
     seeds: Sequence[int] | None = None,
     on_fit: Callable[[str, int], None] | None = None,
     monitor_file: str | Path | None = None,
+    allow_training_episodes: bool = False,
 ) -> EvaluationResult:
     """The evaluation of a monitor on test logs into `out` (tables, plots, index.md,
     index.html, summary.json). threshold=None: alarms by the monitor's own rule; a number: the
     paper's fixed rule. With `train` (the monitor's training logs): the comparison of monitors
     at the monitor's budget and level too, its section in index.md and summary.json (seeds as
     compare's). monitor_file: the monitor's path for the commands index.html gives (default:
-    `monitor` when it is a path)."""
+    `monitor` when it is a path). Episodes the monitor was fitted or calibrated on, and with
+    `train` episodes of those logs, are refused (a TrainingEpisodesError) unless
+    allow_training_episodes: then summary.json's training_episodes counts them, and a warning
+    in every output."""
     from .evaluation.report import evaluate as evaluated
     from .evaluation.report import write_evaluation
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor
-    monitor = _monitor(monitor)
+    monitor = _monitor_for(monitor, logs, "evaluate")
     corpus = _corpus(logs, allow_mixed_agents=True)
     train_corpus = None
     if train is not None:
         train_corpus = _corpus(train)
         check_corpus_fits(train_corpus, monitor.info.case, monitor.info.n_actions)
+    seen = _seen(monitor, corpus, allow_training_episodes, "evaluate")
+    if train_corpus is not None:
+        _seen_in_training(train_corpus, corpus, allow_training_episodes)
     out = Path(out)
-    evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag)
+    evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag).with_seen(seen)
     summary = write_evaluation(evaluation, out, monitor_file=monitor_file)
     if train_corpus is None:
         return EvaluationResult(summary, out / "index.md")
@@ -415,6 +469,7 @@ def evaluate(
         seeds=seeds,
         false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
         on_fit=on_fit,
+        allow_training_episodes=allow_training_episodes,
     )
     index = out / "index.md"
     atomic_write_text(index, index.read_text() + "\n" + comparison["markdown"])
@@ -433,23 +488,39 @@ def compare(
     seeds: Sequence[int] | None = None,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     on_fit: Callable[[str, int], None] | None = None,
+    allow_training_episodes: bool = False,
 ) -> dict:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
     `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
     range for the candidates that need a level. on_fit(candidate, seed) as each is fitted.
-    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS)."""
+    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS). Test episodes
+    that are episodes of `train` (by content) are refused unless allow_training_episodes:
+    then the result's training_episodes counts them and its markdown says so."""
     from .evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
     train_corpus, test_corpus = _corpus(train), _corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    seen = _seen_in_training(train_corpus, test_corpus, allow_training_episodes)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
-    return write_comparison(
+    compared = write_comparison(
         train_corpus, test_corpus, out, d=d, features=features,
         seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
         on_fit=on_fit,
     )  # fmt: skip
+    compared["training_episodes"] = seen.to_dict()
+    if seen.count:
+        compared["markdown"] = f"**Warning:** {seen.note()}\n\n" + compared["markdown"]
+    return compared
+
+
+def _seen_in_training(train: Corpus, test: Corpus, allow: bool):
+    """The test episodes that are episodes of `train` (a comparison fits on it), refused
+    unless `allow`."""
+    from .monitors import refuse_seen, seen_in
+
+    return refuse_seen(seen_in(train, test), allow, verb="the comparison")
 
 
 # -- viz --------------------------------------------------------------------------------------
@@ -475,6 +546,7 @@ class VizResult:
         from .viz.recording import TIMELINE
         from .viz.screenshot import viewer_screenshot
 
+        checked_output_file(png, ".png", option="--screenshot")
         _, step = self.landing
         viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
         return Path(png)
@@ -525,8 +597,11 @@ def viz(
     from .viz.recording import write_recording
     from .viz.render import render_episode
 
+    checked_output_file(out, ".rrd")
+    if pictures is not None and Path(pictures).exists() and not Path(pictures).is_dir():
+        raise OutputError(f"{pictures}: exists and is not a folder; give a folder for --pictures")
     monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
-    monitor = _monitor(monitor)
+    monitor = _monitor_for(monitor, logs, "viz")
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
@@ -590,12 +665,15 @@ def analyse(
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    allow_training_episodes: bool = False,
     **keywords,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit with `settings` as fit takes them (without d, the
     level chosen by early warning per case), replay, evaluate, visualise. A case that fails
     is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
-    out/index.html (linking each case's report page)."""
+    out/index.html (linking each case's report page). A test/ holding episodes of its
+    train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
+    allow_training_episodes: then every output of the case marks them."""
     from .evaluation.report import evaluate as evaluated
     from .evaluation.report import write_evaluation
 
@@ -608,29 +686,43 @@ def analyse(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
     if not case_dirs:
-        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders{_case_hint(samples)}")
     results: dict[str, CaseAnalysis] = {}
     failed: dict[str, str] = {}
+    corpora = {}
+    for case_dir in case_dirs:  # every case's logs read and checked before any fit
+        try:
+            train = load_corpus([case_dir / "train"])
+            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+        except (SmarlaError, OSError) as exc:
+            failed[case_dir.name] = str(exc)
+            continue
+        _seen_in_training(train, test, allow_training_episodes)
+        corpora[case_dir.name] = (train, test)
     for case_dir in case_dirs:
         name = case_dir.name
+        if name not in corpora:
+            continue
         (on_case or ignore)(name)
         case_out = out / name
+        train, test = corpora.pop(name)
         try:
             fitted = fit(
-                [case_dir / "train"],
+                train,
                 case_out / "monitor.npz",
                 settings=settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )
-            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             rule = fixed_rule(fitted.monitor, threshold)
             replayed = replay(
                 fitted.monitor, test, case_out / "replay",
                 threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+                allow_training_episodes=allow_training_episodes,
             )  # fmt: skip
+            seen = _seen(fitted.monitor, test, allow_training_episodes, "analyse")
             report = write_evaluation(
-                evaluated(fitted.monitor, test, threshold=threshold),
+                evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
                 case_out / "report",
                 monitor_file=case_out / "monitor.npz",
                 assets=out,
@@ -651,6 +743,18 @@ def analyse(
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
     write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
     return Analysis(table, results, failed)
+
+
+def _case_hint(samples: Path) -> str:
+    """What to pass instead of a case folder (one holding train/ and test/ itself)."""
+    if (samples / "train").is_dir() and (samples / "test").is_dir():
+        parent = samples.parent if samples.name else samples.resolve().parent
+        return (
+            f"; {samples} is itself a case folder (its own train/ and test/): pass its "
+            f"parent, {parent}, or train on {samples / 'train'} and evaluate on "
+            f"{samples / 'test'}"
+        )
+    return ""
 
 
 def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
@@ -745,8 +849,10 @@ def calibrate(
     record the file keeps, warnings, notes such as another agent's logs)."""
     from .monitors import recalibrate
 
+    if out is not None:
+        checked_output_file(out, ".npz", strict=False)
     recalibrated = recalibrate(
-        _monitor(monitor),
+        _monitor_for(monitor, logs, "calibrate"),
         _corpus(logs),
         false_alarm_rate=false_alarm_rate,
         confidence=confidence,
@@ -759,14 +865,22 @@ def calibrate(
     return recalibrated
 
 
-def check(monitor: Monitor | str | Path, logs: Logs):
+def check(monitor: Monitor | str | Path, logs: Logs, *, allow_training_episodes: bool = False):
     """Does `monitor` still hold on `logs`: their safe episodes' false alarms against the
     budget and the rule's calibration, whether the model still separates, what changed
     against the training corpus, and a verdict ("holds", "recalibrate", "retrain"). Returns
-    a DriftCheck (`to_dict()` for JSON)."""
+    a DriftCheck (`to_dict()` for JSON; `exit_code` what `smarla check` exits with). Episodes
+    the monitor was fitted or calibrated on are refused (a TrainingEpisodesError) unless
+    allow_training_episodes: then its training_episodes counts them."""
+    from dataclasses import replace
+
     from .monitors import check_drift
 
-    return check_drift(_monitor(monitor), _corpus(logs, allow_mixed_agents=True))
+    monitor = _monitor_for(monitor, logs, "check")
+    corpus = _corpus(logs, allow_mixed_agents=True)
+    seen = _seen(monitor, corpus, allow_training_episodes, "check")
+    checked = check_drift(monitor, corpus)
+    return replace(checked, training_episodes=seen.to_dict(), seen_note=seen.note())
 
 
 # -- reproduce --------------------------------------------------------------------------------
@@ -933,13 +1047,24 @@ def record(
     backend: str | None = None,
     address: str | None = None,
     trust_agent: bool = False,
+    append: bool = False,
     on_episode: Callable[[bool], None] | None = None,
     on_note: Warn | None = None,
     on_warning: Warn | None = None,
 ) -> list[Path | str]:
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
-    `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record. A
+    folder holding another recording's logs is refused unless `append` (said to on_note),
+    and seeds its logs already hold always (recorders.record_folder)."""
+    from recorders.record_folder import check_record_folder
+    from recorders.recorder import plan_shards
     from recorders.recorder import record as record_episodes
+
+    study = case(study) if isinstance(study, str) else study
+    own = [s.path.name for s in plan_shards(study, episodes, seed, out, shard_size=shard_size)]
+    said = check_record_folder(out, own, seed, episodes, append=append)
+    if said is not None:
+        (on_note or ignore)(said)
 
     return record_episodes(
         study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,

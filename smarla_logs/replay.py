@@ -202,7 +202,10 @@ def replay(
     rule: AlarmRule | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
-    SMARLA, the paper's fixed threshold T on each criterion."""
+    SMARLA, the paper's fixed threshold T on each criterion; the decisions' training_episode
+    marks the episodes the monitor was fitted or calibrated on (by content)."""
+    from .monitors import seen_by
+
     curves = monitor.risk_curves(corpus, lag=lag)
     rule = rule or monitor.rule
     applies = Applies.of(monitor)
@@ -210,7 +213,7 @@ def replay(
     flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
     return (
         risk_frame(curves, corpus, rule, applies=applies, flags=flags),
-        decision_frame(corpus, flags),
+        seen_by(monitor.info, corpus).mark(decision_frame(corpus, flags)),
     )
 
 

@@ -300,9 +300,11 @@ def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) 
 
     monitor = folder / "monitor.npz"
     checked = run_cli(["check", monitor, logs["new"], "--quiet"], REPO)
-    assert checked.returncode == 0 and checked.stdout.startswith("verdict: recalibrate")
+    assert checked.returncode == 4 and checked.stdout.startswith("verdict: recalibrate")
     assert len(checked.stdout.strip().splitlines()) == 1
-    record = json.loads(run_cli(["check", monitor, logs["new"], "--json"], REPO).stdout)
+    as_json = run_cli(["check", monitor, logs["new"], "--json"], REPO)
+    assert as_json.returncode == 4  # the verdict's code whatever the output
+    record = json.loads(as_json.stdout)
     assert record["verdict"] == "recalibrate" and not record["same_agent_as_training"]
     assert record["false_alarms"]["consistent"] is False
 

@@ -11,17 +11,27 @@ import typer
 
 from ..errors import SmarlaError
 from .common import (
+    EXIT_RECALIBRATE,
+    EXIT_RETRAIN,
     LogPaths,
     app,
     console,
     emit_json,
     err_console,
-    output_file,
     output_mode,
     print_rule,
     warn_lost,
 )
-from .options import ConfidenceOption, JsonOption, MonitorArgument, QuietOption
+from .options import (
+    AllowTrainingOption,
+    ConfidenceOption,
+    JsonOption,
+    MonitorArgument,
+    QuietOption,
+)
+
+# What `smarla check` exits with per verdict, so that a pipeline can gate on it.
+VERDICT_EXIT = {"holds": 0, "recalibrate": EXIT_RECALIBRATE, "retrain": EXIT_RETRAIN}
 
 
 def _open_share(value: float | None) -> float | None:
@@ -60,8 +70,8 @@ def calibrate(
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
         )
-    out = output_file(out)
-    monitor = api.load_monitor(monitor_file)
+    out = api.check_output_file(out, ".npz", strict=False)
+    monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
     if Path(monitor_file).resolve() == out.resolve():
         raise SmarlaError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
     corpus = api.load_logs(logs)
@@ -100,26 +110,32 @@ def calibrate(
 def check(
     monitor_file: MonitorArgument,
     logs: LogPaths,
+    allow_training_episodes: AllowTrainingOption = False,
     as_json: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Does the monitor still hold on LOGS: their safe episodes' false alarms against its
     budget, whether the model still separates unsafe from safe, what changed against its
-    training corpus, and one verdict: holds, recalibrate or retrain."""
+    training corpus, and one verdict: holds (exit 0), recalibrate (exit 4) or retrain
+    (exit 5); an error exits 1."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    monitor = api.load_monitor(monitor_file)
+    monitor = api.open_monitor(monitor_file, logs, verb="check")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
-    checked = api.check(monitor, corpus)
+    checked = api.check(monitor, corpus, allow_training_episodes=allow_training_episodes)
+    if checked.seen_note:
+        err_console.print(f"warning: {checked.seen_note}")
     if as_json:
         emit_json(checked.to_dict())
-        return
-    if not quiet:
-        for line in check_lines(checked):
-            console.print(line)
-    console.print(f"verdict: {checked.verdict}: {'; '.join(checked.reasons)}")
+    else:
+        if not quiet:
+            for line in check_lines(checked):
+                console.print(line)
+        console.print(f"verdict: {checked.verdict}: {'; '.join(checked.reasons)}")
+    if VERDICT_EXIT[checked.verdict]:
+        raise typer.Exit(VERDICT_EXIT[checked.verdict])
 
 
 def check_lines(checked) -> list[str]:
@@ -146,6 +162,12 @@ def check_lines(checked) -> list[str]:
         )
     if checked.unseen_share is not None:
         lines.append(f"steps in unseen abstract states: {checked.unseen_share:.1%}")
+    seen = checked.training_episodes or {}
+    if seen.get("count"):
+        lines.append(
+            f"training episodes among them: {seen['count']} of {seen['of']} (the monitor was "
+            "fitted or calibrated on them: not test results)"
+        )
     lines.append(checked.false_alarms.describe())
     if checked.unsafe:
         calibration = checked.rule.calibration_auc

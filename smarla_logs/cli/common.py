@@ -29,6 +29,7 @@ from ..errors import SmarlaError
 from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
+EXIT_RECALIBRATE, EXIT_RETRAIN = 4, 5  # `smarla check`'s verdicts other than "holds"
 EXIT_BUG = 70
 EXIT_INTERRUPTED = 130
 BUG_REPORT = "the smarla-logs issue tracker"
@@ -186,8 +187,15 @@ def _global_options(
         _debug["on"] = True
 
 
+def _progress_kind() -> type[Progress]:
+    """rich's bar on a terminal; elsewhere (a CI log, a file) lines at a steady rate."""
+    from .log_progress import LogProgress
+
+    return Progress if err_console.is_terminal else LogProgress
+
+
 def progress_bar(shown: bool = True) -> Progress:
-    return Progress(
+    return _progress_kind()(
         TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
@@ -204,7 +212,7 @@ def fit_progress_bar(quiet: bool = False) -> Progress:
     far and an estimate of the time left, then what it is doing (cut short first on a
     narrow terminal); nothing with `quiet`."""
     fixed = {"no_wrap": True}
-    return Progress(
+    return _progress_kind()(
         TextColumn("{task.description}", markup=False, table_column=Column(**fixed)),
         BarColumn(bar_width=12),
         TimeElapsedColumn(table_column=Column(**fixed)),

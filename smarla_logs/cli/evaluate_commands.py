@@ -27,6 +27,7 @@ from .options import (
     BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
+    AllowTrainingOption,
     FalseAlarmRateOption,
     FeaturesOption,
     FixedThresholdOption,
@@ -60,6 +61,7 @@ def evaluate(
     seeds: Annotated[
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
+    allow_training_episodes: AllowTrainingOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -68,13 +70,13 @@ def evaluate(
     with --train, monitors side by side at one false-alarm budget."""
     output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend):
-        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds)
+        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes)
 
 
-def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
+def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow) -> None:
     from .. import api
 
-    monitor = api.load_monitor(monitor_file)
+    monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
@@ -93,6 +95,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
             seeds=tuple(range(seeds)),
             on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
             monitor_file=monitor_file,
+            allow_training_episodes=allow,
         )
     summary = evaluated.summary
     _print_decisions(summary)

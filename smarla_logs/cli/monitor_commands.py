@@ -32,6 +32,7 @@ from .options import (
     BACKEND_OPTIONS,
     FIT_OPTIONS,
     FIT_OPTIONS_WITHOUT_LEVEL,
+    AllowTrainingOption,
     FixedThresholdOption,
     JsonOption,
     LagOption,
@@ -77,6 +78,7 @@ def replay_document(replayed, out) -> dict:
     return {
         "out": str(out),
         "summary": replayed.summary.to_dict("records"),
+        "training_episodes": replayed.training_episodes,
         "warnings": list(replayed.warnings),
     }
 
@@ -191,13 +193,14 @@ def replay_to_folder(
     lag: bool,
     alarm_on_unseen: bool,
     csv: bool,
+    allow_training_episodes: bool = False,
 ):
     """api.replay into `out`, and the per-criterion summary printed."""
     from .. import api
 
     replayed = api.replay(
         monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-        partitioned=False, csv=csv,
+        partitioned=False, csv=csv, allow_training_episodes=allow_training_episodes,
     )  # fmt: skip
     print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
     return replayed
@@ -262,6 +265,7 @@ def train(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
+    api.check_output_file(out, ".npz", strict=False)  # before the fit, not after it
     with backend_opened(backend):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
@@ -282,6 +286,7 @@ def replay(
     csv: Annotated[
         bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
     ] = False,
+    allow_training_episodes: AllowTrainingOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -298,7 +303,7 @@ def replay(
             "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
             param_hint="'--csv'",
         )
-    monitor = api.load_monitor(monitor_file)
+    monitor = api.open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
@@ -308,19 +313,24 @@ def replay(
         if api.replays_by_file(out):
             if not api.is_url(out):
                 fresh_output_folder(Path(out))
-            replayed = replay_by_file(monitor, logs, out, threshold, lag, alarm_on_unseen)
+            replayed = replay_by_file(
+                monitor, logs, out, threshold, lag, alarm_on_unseen, allow_training_episodes
+            )
             emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
             return
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
     replayed = replay_to_folder(
-        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
-    )
+        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv,
+        allow_training_episodes=allow_training_episodes,
+    )  # fmt: skip
     emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 
-def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool):
+def replay_by_file(
+    monitor, logs, out: str, threshold: float, lag: bool, alarm_on_unseen: bool, allow: bool
+):
     from .. import api
 
     replayed = api.replay(
@@ -331,6 +341,7 @@ def replay_by_file(monitor, logs, out: str, threshold: float, lag: bool, alarm_o
         lag=lag,
         alarm_on_unseen=alarm_on_unseen,
         partitioned=True,
+        allow_training_episodes=allow,
     )
     warn_lost_episodes(replayed.lost)
     decisions = replayed.decisions
@@ -353,6 +364,7 @@ def analyse(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     threshold: FixedThresholdOption = None,
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
+    allow_training_episodes: AllowTrainingOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -379,6 +391,7 @@ def analyse(
             threshold=threshold,
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
+            allow_training_episodes=allow_training_episodes,
         )
     cases = {}
     for name, result in analysis.cases.items():

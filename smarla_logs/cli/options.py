@@ -193,6 +193,14 @@ TrustAgentOption = Annotated[
         "(this runs code from the file: only for a zip you trust)"
     ),
 ]
+AllowTrainingOption = Annotated[
+    bool,
+    typer.Option(
+        "--allow-training-episodes",
+        help="report on episodes the monitor was fitted or calibrated on (found by content, "
+        "whatever the file is called), marked as such; without it they are refused",
+    ),
+]
 OverwriteOption = Annotated[
     bool, typer.Option(help="replace files of the output's names that exist already")
 ]

@@ -49,7 +49,14 @@ def record(
         int | None, typer.Option(min=1, help="number of episodes (default 100, or one per start)")
     ] = None,
     seed: Annotated[
-        int, typer.Option(min=0, max=MAX_RECORD_SEED, help="base seed: episode i uses seed + i")
+        int,
+        typer.Option(
+            min=0,
+            max=MAX_RECORD_SEED,
+            help="base seed: episode i uses seed + i (its id); the same seed records the same "
+            "episodes, so give test logs their own (e.g. --seed 1000000 after a training run "
+            "at the default 0)",
+        ),
     ] = 0,
     agent: Annotated[
         str | None,
@@ -88,6 +95,14 @@ def record(
         int, typer.Option(min=1, help="parallel recording processes (or local Ray CPUs)")
     ] = 1,
     overwrite: Annotated[bool, typer.Option(help="replace existing files")] = False,
+    append: Annotated[
+        bool,
+        typer.Option(
+            "--append",
+            help="add to an --out folder that holds another recording's logs (seeds they "
+            "hold are refused still)",
+        ),
+    ] = False,
     resume: Annotated[
         bool,
         typer.Option(
@@ -167,6 +182,7 @@ def record(
             backend=None if backend is None else backend.value,
             address=address,
             trust_agent=trust_agent,
+            append=append,
         )
     finally:
         progress.stop()

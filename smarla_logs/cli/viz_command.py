@@ -13,7 +13,6 @@ from .common import (
     console,
     emit_json,
     fresh_output_folder,
-    output_file,
     output_mode,
 )
 from .options import FixedThresholdOption, JsonOption, MonitorFileArgument, QuietOption
@@ -59,11 +58,12 @@ def viz(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    output_file(out)
+    api.check_output_file(out, ".rrd")
+    if screenshot is not None:
+        api.check_output_file(screenshot, ".png", option="--screenshot")
+    api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     if pictures is not None:
         fresh_output_folder(pictures)
-    if screenshot is not None:
-        output_file(screenshot)
     shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)

@@ -133,6 +133,18 @@ class Evaluation:
     applies: Applies
     twin: str | None = None  # the paper's criterion the rule is, when it is one (no "rule" rows)
     search: LevelSearch | None = None
+    # The test episodes the monitor was fitted or calibrated on (monitors' SeenEpisodes
+    # to_dict, with their ids), allowed by the caller; None: not checked.
+    training_episodes: dict | None = None
+
+    def with_seen(self, seen) -> Evaluation:
+        """This evaluation saying, in its summary and warnings, which of its episodes the
+        monitor was fitted or calibrated on (`seen`, a monitors.SeenEpisodes)."""
+        ids = [int(i) for i in seen.ids[seen.mask]]
+        self.training_episodes = seen.to_dict() | {"episode_ids": ids}
+        if seen.note():
+            self.warnings = [seen.note(), *self.warnings]
+        return self
 
     @property
     def paper(self) -> bool:
@@ -167,6 +179,7 @@ class Evaluation:
             "f1_milestones": self.marks.to_dict(orient="records"),
             "example_episodes": {name: int(corpus.episode_id[i]) for name, i in self.picks.items()},
             "level_search": self.search.to_dict() if self.search else None,
+            "training_episodes": self.training_episodes,
         }
         if self.paper:  # the paper's tables, at its fixed threshold T
             summary["threshold"] = self.threshold

@@ -13,7 +13,8 @@ Other packages import these names from here, never the submodules:
   its own rule), the level searches (search_warning_levels, search_levels);
 - the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
   (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py) and
-  whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports.
+  whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports;
+- the episodes it has seen, by content (seen_episodes.py: seen_by, refuse_seen).
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
 and no submodule imports this package back.
@@ -94,6 +95,13 @@ _HOME = {
     "Recalibration": "recalibration",
     "check_drift": "drift",
     "DriftCheck": "drift",
+    # the episodes a monitor was fitted or calibrated on, by content
+    "SeenEpisodes": "seen_episodes",
+    "TrainingEpisodesError": "seen_episodes",
+    "seen_by": "seen_episodes",
+    "seen_in": "seen_episodes",
+    "refuse_seen": "seen_episodes",
+    "ALLOW_OPTION": "seen_episodes",
     # per-step curves
     "per_step_curves": "curves",
     "per_step_rule_curve": "curves",

@@ -27,6 +27,7 @@ from .digests import file_records
 from .forest import LayoutError
 from .holdout import HoldoutReport
 from .monitor_file import MONITOR_FORMAT, read_monitor_file, version_note, write_monitor
+from .seen_episodes import corpus_record, decode
 from .settings import DEFAULT_TRAIN_ON, SMARLA_CRITERIA, Params, calibrating, with_settings
 
 Z = 1.96
@@ -72,6 +73,10 @@ class MonitorInfo:
     # The training logs' files and sha256 ([] in files written before), so that `smarla
     # calibrate` can refuse the logs the model was fitted on.
     train_files: list = field(default_factory=list)
+    # A digest per episode it was fitted or calibrated on, by content (seen_episodes.py), so
+    # that the verbs judging it on logs count them whatever the files are called; None in
+    # files written before.
+    episode_digests: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.holdout_report, HoldoutReport | None):  # a file's record
@@ -103,6 +108,7 @@ class MonitorInfo:
             train_files=file_records(
                 sorted({corpus.files[i] for i in corpus.file_index}), names_only=True
             ),
+            episode_digests=corpus_record(corpus),
             **learned,
         )
 
@@ -134,7 +140,11 @@ def check_provenance(info: MonitorInfo) -> None:
             isinstance(record, dict) and required in record for record in records
         ):
             raise ValueError(f"{name} must be a list of records with {required!r}")
+    if info.episode_digests is not None:
+        decode(info.episode_digests)
     for record in info.recalibrations:
+        if "episode_digests" in record:
+            decode(record["episode_digests"])
         if not isinstance(record["agent_sha256"], str):
             raise ValueError("a recalibration's agent_sha256 must be a string")
         AlarmRule.from_dict(record.get("replaced_rule") or AlarmRule.fixed().to_dict())
@@ -298,7 +308,11 @@ class Monitor(ABC):
         rule, self.calibration_curves = self.rule_calibrated_on(
             held_out, statistic, rate=rate, confidence=confidence
         )
-        self.info = replace(self.info, alarm_rule=rule.to_dict())
+        self.info = replace(
+            self.info,
+            alarm_rule=rule.to_dict(),
+            episode_digests=corpus_record(held_out, self.info.episode_digests),
+        )
 
     def rule_calibrated_on(
         self, corpus: Corpus, statistic: str, *, rate: float, confidence: float | None

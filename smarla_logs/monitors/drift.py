@@ -56,6 +56,10 @@ class DriftCheck:
     unseen_share: float | None  # None: the design reads no abstract states
     verdict: str
     reasons: list[str] = field(default_factory=list)
+    # The judged episodes the monitor was fitted or calibrated on (seen_episodes.py's
+    # to_dict), and what to say of them; set by the api's check.
+    training_episodes: dict | None = None
+    seen_note: str | None = None
 
     @property
     def recall(self) -> float | None:
@@ -85,6 +89,7 @@ class DriftCheck:
             "q_outside_share": self.q_outside_share,
             "q_range_recorded": self.q_outside_share is not None,
             "unseen_share": self.unseen_share,
+            "training_episodes": self.training_episodes,
         }
 
 

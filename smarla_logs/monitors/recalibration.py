@@ -5,7 +5,8 @@ well while its threshold belongs to the logs it was calibrated on. The new logs'
 episodes set the threshold (the same split-conformal rule as a fit, calibration.py), their
 unsafe ones give the recall it reports. The guarantee then speaks of episodes from the new
 logs' source, and needs episodes the model never saw: a file of the monitor's training logs
-is refused (by sha256; episodes copied into another file cannot be told apart).
+is refused by its sha256, and so is any episode of the training corpus by its content (the
+file's episode digests, seen_episodes.py: copied, renamed or rewritten logs alike).
 
 The new file records the logs that calibrated it (file digests, agent, counts) and the rule it
 replaced, in `info.recalibrations` (oldest first).
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from ..corpus import Corpus
 from ..errors import MonitorError
@@ -29,6 +32,7 @@ from .calibration import (
 )
 from .digests import file_records
 from .rule_checks import rule_warnings
+from .seen_episodes import decode, encode, episode_digests
 
 KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
 
@@ -77,6 +81,16 @@ def check_unseen_by_the_model(info, corpus: Corpus) -> None:
             f"{corpus.files[0]}: these are the logs the monitor's model was fitted on; "
             "calibrate on episodes it never saw"
         )
+    if info.episode_digests is not None:  # by content: a copy under another name, a rewrite
+        seen = np.isin(episode_digests(corpus), decode(info.episode_digests))
+        if seen.any():
+            first = int(np.flatnonzero(seen)[0])
+            raise MonitorError(
+                f"{corpus.files[corpus.file_index[first]]}: {int(seen.sum())} of the "
+                f"{corpus.n_episodes} episodes are ones the monitor's model was fitted or "
+                "calibrated on (by content, whatever the file is called); calibrate on "
+                "episodes it never saw"
+            )
 
 
 def recalibrate(
@@ -121,6 +135,7 @@ def recalibrate(
         "agent_sha256": meta.agent_sha256,
         "agent_name": meta.agent_name,
         "corpus_fingerprint": corpus.fingerprint(),
+        "episode_digests": encode(episode_digests(corpus)),
         "episodes": corpus.n_episodes,
         "safe": n_safe,
         "unsafe": int(corpus.unsafe.sum()),
