@@ -515,12 +515,12 @@ def compare(
     return compared
 
 
-def _seen_in_training(train: Corpus, test: Corpus, allow: bool):
+def _seen_in_training(train: Corpus, test: Corpus, allow: bool, verb: str = "the comparison"):
     """The test episodes that are episodes of `train` (a comparison fits on it), refused
     unless `allow`."""
     from .monitors import refuse_seen, seen_in
 
-    return refuse_seen(seen_in(train, test), allow, verb="the comparison")
+    return refuse_seen(seen_in(train, test), allow, verb=verb)
 
 
 # -- viz --------------------------------------------------------------------------------------
@@ -697,7 +697,7 @@ def analyse(
         except (SmarlaError, OSError) as exc:
             failed[case_dir.name] = str(exc)
             continue
-        _seen_in_training(train, test, allow_training_episodes)
+        _seen_in_training(train, test, allow_training_episodes, "analyse")
         corpora[case_dir.name] = (train, test)
     for case_dir in case_dirs:
         name = case_dir.name

@@ -101,7 +101,7 @@ def test_analyse_summary_columns_are_documented(tmp_path) -> None:
         ("a", SafetyMonitor.fit(corpus, d=5.0, n_trees=5)),
         ("b", BoostedMonitor.fit(corpus, feature_set="step")),
     ):
-        replayed = api.replay(monitor, corpus)
+        replayed = api.replay(monitor, corpus, allow_training_episodes=True)
         cases[name] = SimpleNamespace(fitted=SimpleNamespace(monitor=monitor), replayed=replayed)
     table = api.analysis_table(cases)
     assert documented()["summary.csv"] == list(table.columns)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import re
+import shutil
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -39,6 +40,43 @@ def _plain_flags(params) -> None:
     for param in params:
         if isinstance(param, TyperOption) and param.is_flag and param.metavar is None:
             param.metavar = ""  # shown as nothing, not `<bool>`
+        if isinstance(param, TyperOption) and param.is_flag and param.default is False:
+            # An off-by-default flag needs no `--no-` twin: that column cut option names
+            # at 80 columns ("--no-trust-age..."); --scene/--no-scene, on by default, keeps it.
+            param.secondary_opts = []
+
+
+NARROW_COLUMNS = 100  # below this, help is click's plain text: rich's table cut option names
+
+
+def _narrow() -> bool:
+    return shutil.get_terminal_size().columns < NARROW_COLUMNS
+
+
+@contextlib.contextmanager
+def _unescaped(command):
+    """The help texts as written, for the plain formatter (they are escaped for rich's)."""
+    saved = [(param, param.help) for param in command.params if hasattr(param, "_plain_help")]
+    for param, _ in saved:
+        param.help = param._plain_help
+    text = command.help
+    command.help = getattr(command, "_plain_help", text)
+    try:
+        yield
+    finally:
+        for param, help_text in saved:
+            param.help = help_text
+        command.help = text
+
+
+def _plain_or_rich(command, ctx, formatter, rich_format) -> None:
+    """Help in a terminal narrower than NARROW_COLUMNS as click's plain text (every option
+    name whole, its help wrapped beneath); rich's panels otherwise."""
+    if not _narrow():
+        return rich_format(ctx, formatter)
+    _literal(command)
+    with _unescaped(command):
+        return click_format_help(command, ctx, formatter)
 
 
 def _literal(command) -> None:
@@ -48,9 +86,11 @@ def _literal(command) -> None:
         return
     command._smarla_literal = True
     if command.help:
+        command._plain_help = command.help
         command.help = escape(command.help)
     for param in command.params:
         if getattr(param, "help", None):
+            param._plain_help = param.help
             param.help = escape(param.help)
     _plain_flags(command.params)
 
@@ -62,6 +102,9 @@ class LiteralHelpCommand(TyperCommand):
         _plain_flags(params)  # --help, which is added here
         return params
 
+    def format_help(self, ctx, formatter) -> None:
+        _plain_or_rich(self, ctx, formatter, super().format_help)
+
 
 class LiteralHelpGroup(TyperGroup):
     def get_params(self, ctx) -> list:
@@ -69,6 +112,17 @@ class LiteralHelpGroup(TyperGroup):
         params = super().get_params(ctx)
         _plain_flags(params)
         return params
+
+    def format_help(self, ctx, formatter) -> None:
+        _plain_or_rich(self, ctx, formatter, super().format_help)
+
+
+def click_format_help(command, ctx, formatter) -> None:
+    """click's own help of `command` (the class typer's command classes derive from)."""
+    base = next(
+        kind for kind in type(command).__mro__[1:] if kind.__module__.endswith("click.core")
+    )
+    base.format_help(command, ctx, formatter)
 
 
 class SmarlaTyper(typer.Typer):

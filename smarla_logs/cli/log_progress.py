@@ -31,14 +31,17 @@ def time_left(task: Task) -> float | None:
 
 def progress_line(task: Task) -> str:
     """`DESCRIPTION DONE/TOTAL (P%), H:MM:SS elapsed, about H:MM:SS left: NOTE`."""
-    done = f"{task.completed:g}"
     if task.total is not None:
-        done += f"/{task.total:g} ({100 * task.completed / max(task.total, 1):.0f}%)"
+        done = (
+            f" {task.completed:g}/{task.total:g} ({100 * task.completed / max(task.total, 1):.0f}%)"
+        )
+    else:  # work of unknown size: what it did so far, if it counts
+        done = f" {task.completed:g} done" if task.completed else ""
     note = task.fields.get("note") or ""
     return (
-        f"{task.description} {done}, {clock(task.elapsed)} elapsed, about "
+        f"{task.description}{done}, {clock(task.elapsed)} elapsed, about "
         f"{clock(time_left(task))} left" + (f": {note}" if note else "")
-    ).strip()
+    )
 
 
 class LogProgress(Progress):
