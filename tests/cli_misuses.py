@@ -48,7 +48,8 @@ def prepare(folder: Path) -> None:
     """afile (not a log), bad.npz (not a monitor), starts.json (one Cart-Pole start),
     logs.mcap (a small synthetic corpus) and monitor.npz (fitted on it); for calibrate and
     check: other.mcap (more of the same source), wide.mcap (observations of size 5),
-    three.mcap (3 actions), empty.mcap (no episodes), unsafe.mcap (no safe episode)."""
+    three.mcap (3 actions), empty.mcap (no episodes), unsafe.mcap (no safe episode); for record:
+    held/, a folder holding another recording's log."""
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic import write_log
 
@@ -66,6 +67,8 @@ def prepare(folder: Path) -> None:
     write_log(folder / "three.mcap", episodes, n_actions=3)
     write_log(folder / "empty.mcap", [])
     write_log(folder / "unsafe.mcap", [(200 + i, 5, True) for i in range(4)])
+    (folder / "held").mkdir()  # a folder holding another recording's logs (seeds 0-4)
+    write_log(folder / "held" / "earlier.mcap", [(i, 5, False) for i in range(5)])
 
 
 def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:

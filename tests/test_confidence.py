@@ -339,3 +339,20 @@ def test_a_forged_provenance_record_is_a_malformed_file(loop, tmp_path, field, v
     rewrite(tmp_path / "forged.npz", header, arrays)
     with pytest.raises(MonitorError, match="malformed monitor file"):
         load_monitor(tmp_path / "forged.npz")
+
+
+def test_check_exits_with_its_verdict_so_a_pipeline_can_gate_on_it(loop) -> None:
+    """0 holds, 4 recalibrate, 5 retrain (docs/cli.md), with --json and --quiet alike."""
+    from cli_misuses import REPO
+    from cli_run import run_cli
+
+    folder, _, logs = loop
+    for name, verdict, code in (
+        ("same", "holds", 0),
+        ("new", "recalibrate", 4),
+        ("blind", "retrain", 5),
+    ):
+        for mode in ("--quiet", "--json"):
+            ran = run_cli(["check", folder / "monitor.npz", logs[name], mode], REPO)
+            assert ran.returncode == code, (name, mode, ran.stdout, ran.stderr)
+            assert verdict in ran.stdout

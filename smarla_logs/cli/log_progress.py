@@ -53,6 +53,7 @@ class LogProgress(Progress):
         self._interval = interval
         self._stopped = threading.Event()
         self._ticker: threading.Thread | None = None
+        self._printed = False  # a line so far (else the last lines only for work that counted)
 
     def start(self) -> None:
         if self._silent or self._ticker is not None:
@@ -64,6 +65,7 @@ class LogProgress(Progress):
     def _tick(self) -> None:
         while not self._stopped.wait(self._interval):
             self.print_lines()
+            self._printed = True
 
     def stop(self) -> None:
         if self._ticker is None:
@@ -71,9 +73,12 @@ class LogProgress(Progress):
         self._stopped.set()
         self._ticker.join()
         self._ticker = None
-        self.print_lines()
+        # A command that failed at once leaves its error alone, with no line of empty work.
+        self.print_lines(counted_only=not self._printed)
 
-    def print_lines(self) -> None:
+    def print_lines(self, counted_only: bool = False) -> None:
         for task in self.tasks:
+            if counted_only and not task.completed:
+                continue
             if task.visible and task.description:
                 self.console.print(progress_line(task), markup=False, highlight=False)
