@@ -814,6 +814,12 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
             f"- {name}: {result.fitted.monitor.rule.guarantee()}"
             for name, result in results.items()
         ] + [""]
+    lines += [
+        f"- **{name}**: {result.replayed.training_episodes} of its {result.test.n_episodes} "
+        "test episodes are training episodes (allowed, marked `training_episode`): not test results"
+        for name, result in results.items()
+        if result.replayed.training_episodes
+    ]
     lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
     lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")

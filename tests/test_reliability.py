@@ -806,7 +806,9 @@ def monitor_file(tmp_path_factory) -> Path:
     corpus = load_corpus(
         [
             write_log(
-                tmp_path_factory.mktemp("m") / "t.mcap", [(i, 4, i % 2 == 0) for i in range(20)]
+                tmp_path_factory.mktemp("m") / "t.mcap",
+                # ids (and so steps) no test's logs have: those are judged as test logs
+                [(5000 + i, 4, i % 2 == 0) for i in range(20)],
             )
         ]
     )

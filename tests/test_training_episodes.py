@@ -159,13 +159,46 @@ def test_a_comparison_refuses_test_logs_that_hold_its_training_episodes(fitted, 
     assert not (tmp_path / "c").exists()
 
 
-def test_analyse_refuses_a_test_folder_holding_training_episodes_before_any_fit(tmp_path) -> None:
+def toy_samples(tmp_path):
+    """samples/toy/{train,test}: test/ holds train/'s 120 episodes, rewritten."""
     case = tmp_path / "samples" / "toy"
     (case / "train").mkdir(parents=True)
     (case / "test").mkdir()
-    write_log(case / "train" / "a.mcap", [(i, 6, i % 3 == 0) for i in range(30)])
+    write_log(case / "train" / "a.mcap", [(i, 6, i % 3 == 0) for i in range(120)])
     rewrite(case / "train" / "a.mcap", case / "test" / "b.mcap", 1000)
+
+
+def test_analyse_refuses_a_test_folder_holding_training_episodes_before_any_fit(tmp_path) -> None:
+    toy_samples(tmp_path)
     ran = run_cli(["analyse", "samples", "--out", "out"], tmp_path)
     assert ran.returncode == 1 and "given to the comparison" not in ran.stderr
-    assert f"30 of the 30 episodes given to analyse {REFUSED}" in ran.stderr
+    assert f"120 of the 120 episodes given to analyse {REFUSED}" in ran.stderr
     assert not (tmp_path / "out").exists()  # refused before the work: nothing written
+
+
+@pytest.mark.slow  # a whole analysis (fit, level search, report, recording): ~10 s
+def test_analyse_allowed_marks_them_in_every_output(tmp_path) -> None:
+    toy_samples(tmp_path)
+    allowed = run_cli(
+        [
+            "analyse",
+            "samples",
+            "--out",
+            "out",
+            "--allow-training-episodes",
+            "--model",
+            "smarla",
+            "--trees",
+            "3",
+        ],
+        tmp_path,
+    )
+    assert allowed.returncode == 0, allowed.stderr
+    assert (
+        "toy**: 120 of its 120 test episodes are training episodes"
+        in (tmp_path / "out" / "index.md").read_text()
+    )
+    decisions = pd.read_csv(tmp_path / "out" / "toy" / "replay" / "decisions.csv")
+    assert decisions.training_episode.all()
+    summary = json.loads((tmp_path / "out" / "toy" / "report" / "summary.json").read_text())
+    assert summary["training_episodes"]["count"] == 120
