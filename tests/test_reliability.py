@@ -806,9 +806,7 @@ def monitor_file(tmp_path_factory) -> Path:
     corpus = load_corpus(
         [
             write_log(
-                tmp_path_factory.mktemp("m") / "t.mcap",
-                # ids (and so steps) no test's logs have: those are judged as test logs
-                [(5000 + i, 4, i % 2 == 0) for i in range(20)],
+                tmp_path_factory.mktemp("m") / "t.mcap", [(i, 4, i % 2 == 0) for i in range(20)]
             )
         ]
     )
@@ -1100,7 +1098,8 @@ def fill(disk: Path) -> None:
 def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
     from smarla_logs.monitors.base import load_monitor
 
-    logs = write_log(tmp_path / "logs.mcap", [(i, 4, i % 2 == 0) for i in range(20)])
+    # Episodes the monitor never saw (its own are refused as test logs)
+    logs = write_log(tmp_path / "logs.mcap", [(100 + i, 4, i % 2 == 0) for i in range(20)])
     monitor_path = small_disk / "monitor.npz"
     monitor = load_monitor(monitor_file)
     monitor.save(monitor_path)
