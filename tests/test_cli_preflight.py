@@ -30,7 +30,6 @@ def test_ctrl_c_prints_interrupted_and_exits_130(monkeypatch, tmp_path) -> None:
     ran = run_cli(["train", tmp_path, "--out", tmp_path / "m.npz"], REPO)
     assert ran.returncode == cli.EXIT_INTERRUPTED == 130
     assert ran.stderr.strip().splitlines()[-1] == "interrupted"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handed back
 
 
 def _commands(command, names=()):

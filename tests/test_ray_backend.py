@@ -84,7 +84,7 @@ def test_a_worker_killed_mid_shard_is_retried_without_lost_or_doubled_episodes(l
 def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path):
     monitor = SafetyMonitor.fit(load_corpus([SAMPLES / "train"]), d=0.5, n_trees=20)
     logs = [SAMPLES / "test", SAMPLES / "train"]
-    here = api.replay(monitor, logs)
+    here = api.replay(monitor, logs, allow_training_episodes=True)  # train/ on purpose
     stale = tmp_path / "out" / "risk" / "00007-from-an-earlier-run.parquet"
     stale.parent.mkdir(parents=True)
     here.risk.head(3).to_parquet(stale)
@@ -92,8 +92,14 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
         assert backend.name == "ray" and backend.cpus == 2
         # Inputs and outputs through pyarrow's filesystem, as s3:// or gs:// would go.
         urls = [f"file://{path}" for path in logs]
-        there = api.replay(monitor, urls, f"file://{tmp_path}/out", partitioned=True)
+        there = api.replay(
+            monitor, urls, f"file://{tmp_path}/out", partitioned=True, allow_training_episodes=True
+        )
     assert len(there.partitions) == 3 and there.steps == len(here.risk)
+    assert there.training_episodes == here.training_episodes == 800  # train/'s, found by file
+    assert (
+        there.decisions["training_episode"].tolist() == here.decisions["training_episode"].tolist()
+    )
     assert not stale.exists()
     risk = read_risk(tmp_path / "out")
     assert list(risk.columns) == list(here.risk.columns)
@@ -191,7 +197,8 @@ def test_without_a_backend_nothing_imports_ray(tmp_path):
     code = (
         "import sys; from smarla_logs.cli import main\n"
         "for argv in (['train', sys.argv[1], '--model', 'smarla', '--d', '0.5', '--trees', '5',"
-        " '--out', sys.argv[2]], ['replay', sys.argv[2], sys.argv[1], '--out', sys.argv[3]]):\n"
+        " '--out', sys.argv[2]], ['replay', sys.argv[2], sys.argv[1], '--out', sys.argv[3],"
+        " '--allow-training-episodes']):\n"
         "    try:\n"
         "        main(argv)\n"
         "    except SystemExit as exit:\n"

@@ -15,11 +15,8 @@ installs and runs without torch or gymnasium). tests/test_layout.py holds it to 
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import sys
-import threading
 
 from ..atomic import folders_made, remove_folders_left_empty
 from ..errors import SmarlaError
@@ -62,38 +59,18 @@ def main(argv: list[str] | None = None) -> None:
         raise
 
 
-class Interrupted(BaseException):
-    """Ctrl-C while a command runs: not a KeyboardInterrupt, which click would turn into
-    "Aborted!" and exit 1 before it reached us."""
-
-
-def _interrupted(signum, frame) -> None:
-    raise Interrupted
-
-
-@contextlib.contextmanager
-def _ctrl_c_interrupts():
-    """SIGINT raises Interrupted while a command runs (the main thread only: a signal handler
-    can be set nowhere else), the earlier handler back afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    earlier = signal.signal(signal.SIGINT, _interrupted)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, earlier)
-
-
 def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     output_mode()  # each run starts with plain output (tests run several in one process)
     try:
-        # Standalone mode: typer prints usage errors with the usage line and exits 2; every
-        # other exception reaches us (Ctrl-C as Interrupted).
-        with _ctrl_c_interrupts():
-            app(args=argv, prog_name="smarla", standalone_mode=True)
-    except (Interrupted, KeyboardInterrupt):
+        # Standalone mode: typer prints usage errors with the usage line and exits 2, and
+        # turns Ctrl-C into exit 130 silently (we say it); every other exception reaches us.
+        app(args=argv, prog_name="smarla", standalone_mode=True)
+    except SystemExit as exit_:
+        if exit_.code == EXIT_INTERRUPTED:
+            err_console.print("interrupted")
+        raise
+    except KeyboardInterrupt:  # outside the command (typer's own handling)
         err_console.print("interrupted")
         sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
