@@ -159,7 +159,7 @@ def test_a_datacollector_dataset_imports_trains_and_replays(minari_home, tmp_pat
     assert corpus.metadata[0].extra["import"]["minari_dataset"] == dataset_id
     # 60 episodes calibrate a 20% budget (a 5% one needs 19 safe calibration episodes)
     fitted = api.fit(corpus, false_alarm_rate=0.2)
-    decisions = api.replay(fitted.monitor, corpus).decisions
+    decisions = api.replay(fitted.monitor, corpus, allow_training_episodes=True).decisions
     alarmed, unsafe = decisions["alarm"].notna(), decisions["unsafe"].astype(bool)
     assert (alarmed & unsafe).sum() >= unsafe.sum() // 4  # falls are seen coming
     assert (alarmed & ~unsafe).sum() <= 0.3 * (~unsafe).sum()

@@ -30,9 +30,11 @@ def monitor_file(tmp_path_factory) -> Path:
 
 def test_replay_on_local_processes_equals_one_process(monitor_file, tmp_path):
     logs = [SAMPLES / "test", SAMPLES / "train"]
-    here = api.replay(monitor_file, logs)
+    here = api.replay(monitor_file, logs, allow_training_episodes=True)  # train/ too
     with backends.opened("processes", jobs=2):
-        there = api.replay(monitor_file, logs, tmp_path / "out", partitioned=True)
+        there = api.replay(
+            monitor_file, logs, tmp_path / "out", partitioned=True, allow_training_episodes=True
+        )
     pd.testing.assert_frame_equal(
         read_risk(tmp_path / "out"), here.risk, check_exact=False, rtol=0, atol=1e-12
     )
