@@ -8,6 +8,7 @@ import contextlib
 import re
 import shutil
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -26,7 +27,7 @@ from rich.table import Column
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
-from ..errors import SmarlaError
+from ..errors import SettingsError, SmarlaError
 from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
@@ -331,6 +332,20 @@ def warn_lost_episodes(lost: list) -> None:
 def check_address(backend, address: str | None) -> None:
     if address is not None and (backend is None or backend.value != "ray"):
         raise typer.BadParameter("--address needs --backend ray", param_hint="'--address'")
+
+
+@contextlib.contextmanager
+def settings_as_options(**options: str) -> Iterator[None]:
+    """An api refusal that names its setting (SettingsError.setting, the api's name) as a
+    usage error against the option of that name (or `options[setting]` where the command names
+    it otherwise), with the refusal's words: the api refuses, the command says which option."""
+    try:
+        yield
+    except SettingsError as exc:
+        if exc.setting is None:
+            raise
+        option = options.get(exc.setting, "--" + exc.setting.replace("_", "-"))
+        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
 
 
 @contextlib.contextmanager
