@@ -16,7 +16,6 @@ from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
     PAPER_THRESHOLD,
-    SMARLA,
     AlarmRule,
     FalseAlarms,
     LevelSearch,
@@ -27,6 +26,7 @@ from ..monitors import (
     per_step_curves,
     per_step_rule_curve,
     plateau_step,
+    rates,
     rule_warnings,
 )
 from ..replay import (
@@ -199,11 +199,11 @@ def evaluate(
     T=0.5; a number T: the paper's fixed rule (SMARLA: upper bound >= T; others: P >= T) and
     its tables at T."""
     applies = Applies.of(monitor)
-    paper = monitor.info.model == SMARLA
+    paper = bool(monitor.paper_criteria)
     if threshold is None:
         rule = monitor.rule
     else:
-        rule = AlarmRule.fixed(threshold, "upper" if paper else "probability")
+        rule = AlarmRule.fixed(threshold, monitor.fixed_statistic)
     threshold = PAPER_THRESHOLD if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     twin = paper_twin(rule, threshold) if paper else None
@@ -215,8 +215,8 @@ def evaluate(
     per_step = pd.concat(parts, ignore_index=True)
     first = first_alarm_steps(corpus, rule_flags(curves, rule))
     rule_row = decision_row(first, corpus.lengths, corpus.unsafe)
-    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
-    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    measured = rates(rule_row)
+    rule_row["fp_rate"], rule_row["recall"] = measured["fp_rate"], measured["recall"]
     measured = false_alarms(rule, rule_row["FP"], rule_row["FP"] + rule_row["TN"])
     picks = example_episodes(curves, corpus, rule)
     figures = build_figures(

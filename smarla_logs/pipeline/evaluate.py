@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, SMARLA, Monitor
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, Monitor
 from .compare import compare
 from .inputs import Logs, as_corpus, monitor_for, seen_episodes, seen_in_training
 
@@ -70,7 +70,7 @@ def evaluate(
             corpus,
             out,
             d=monitor.info.d if monitor.n_states else None,
-            features=monitor.info.features if monitor.info.model == SMARLA else DEFAULT_FEATURES,
+            features=monitor.comparison_features,
             seeds=seeds,
             false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
             on_fit=on_fit,

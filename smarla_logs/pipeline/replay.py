@@ -11,7 +11,7 @@ import pandas as pd
 
 from ..corpus import Corpus
 from ..errors import SettingsError
-from ..monitors import PAPER_THRESHOLD, SMARLA, AlarmRule, Monitor, check_corpus_fits
+from ..monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
 from .inputs import Logs, as_corpus, monitor_for, seen_episodes
 from .outputs import write_output
 
@@ -59,7 +59,7 @@ def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
     the upper bound for SMARLA, on P for a model without bounds."""
     if threshold is None:
         return None
-    return AlarmRule.fixed(threshold, "upper" if monitor.info.model == SMARLA else "probability")
+    return AlarmRule.fixed(threshold, monitor.fixed_statistic)
 
 
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:

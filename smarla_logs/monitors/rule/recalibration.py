@@ -19,9 +19,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..corpus import Corpus
-from ..errors import MonitorError
-from .base import Monitor
+from ...corpus import Corpus
+from ...errors import MonitorError
+from ..base import Monitor
+from ..digests import file_records
+from ..seen_episodes import decode, encode, episode_digests
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
@@ -30,9 +32,7 @@ from .calibration import (
     episodes_needed,
     percent,
 )
-from .digests import file_records
-from .rule_checks import rule_warnings
-from .seen_episodes import decode, encode, episode_digests
+from .checks import rule_warnings
 
 KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
 
