@@ -633,7 +633,6 @@ def analyse(
                 evaluated(fitted.monitor, test, threshold=threshold),
                 case_out / "report",
                 monitor_file=case_out / "monitor.npz",
-                assets=out,
             )
             shown = viz(
                 case_out / "monitor.npz",

@@ -164,7 +164,8 @@ def confusion_summary(
     """Per decision: the monitor's rule (`rule`), then the paper's fixed threshold on each
     criterion decisions has a column of (`paper: upper >= 0.5`...; the one the rule itself is,
     when the rule is that fixed threshold, is not repeated): TP/FP/FN/TN, recall,
-    false-positive rate and mean alarm step of TPs."""
+    false-positive rate, mean alarm step of TPs beside the mean episode length, the TPs' mean
+    steps left and share of the episode left at the alarm, and the alarms at t=0."""
     rows = []
     unsafe = decisions["unsafe"].to_numpy(bool)
     decided = [("rule", "alarm")]
@@ -177,6 +178,8 @@ def confusion_summary(
         tp, fp = int((alarm & unsafe).sum()), int((alarm & ~unsafe).sum())
         fn, tn = int((~alarm & unsafe).sum()), int((~alarm & ~unsafe).sum())
         steps = decisions.loc[alarm & unsafe, column].astype(float)
+        lengths = decisions.loc[alarm & unsafe, "length"].astype(float)
+        left = lengths - steps - 1  # steps before the end, as the decision table counts them
         rows.append(
             {
                 "criterion": name,
@@ -187,6 +190,12 @@ def confusion_summary(
                 "recall": tp / max(1, tp + fn),
                 "fp_rate": fp / max(1, fp + tn),
                 "mean_alarm_step": float(steps.mean()) if len(steps) else float("nan"),
+                "mean_length": float(decisions["length"].mean()),
+                "mean_steps_left": float(left.mean()) if len(left) else float("nan"),
+                "episode_left_pct": float((left / lengths).mean() * 100)
+                if len(left)
+                else float("nan"),
+                "alarms_at_t0": int((decisions[column] == 0).sum()),
             }
         )
     return pd.DataFrame(rows)

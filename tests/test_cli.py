@@ -187,7 +187,9 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
         assert (out / case / "report" / "index.md").is_file()
     assert (out / "index.md").read_text().startswith("# smarla analysis")
     assert summary.criterion.tolist() == ["rule"] * 3  # hybrids: their own rule, once each
-    assert (out / "index.html").is_file() and (out / "assets" / "plotly.min.js").is_file()
+    assert (out / "index.html").is_file()
+    for case in ("cartpole", "mountaincar", "highway"):  # each report folder travels alone
+        assert (out / case / "report" / "assets" / "plotly-basic.min.js").is_file()
     assert re.search(r"(design|level) \d+ of \d+", result.stderr)  # what the fit was doing
 
 

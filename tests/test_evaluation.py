@@ -133,7 +133,7 @@ def test_evaluate_writes_the_report_folder(tmp_path: Path) -> None:
         "risk_examples.png",
         "thresholds.png",
         "index.html",
-        "assets/plotly.min.js",
+        "assets/plotly-basic.min.js",
     ):
         assert (report / name).stat().st_size > 0, name
     summary = json.loads((report / "summary.json").read_text())

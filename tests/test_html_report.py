@@ -198,7 +198,7 @@ def test_a_clicked_episode_shows_its_curve_with_the_alarm_where_decisions_say(
 
 
 @pytest.mark.slow  # a whole analyse: design choice, replay, report, recording
-def test_analyse_links_each_case_page_sharing_one_plotly(browser, tmp_path) -> None:
+def test_analyse_links_each_case_page_each_with_its_own_script(browser, tmp_path) -> None:
     from test_calibration import write_shared_prefix_corpus
 
     samples = tmp_path / "samples" / "synthetic"
@@ -209,7 +209,7 @@ def test_analyse_links_each_case_page_sharing_one_plotly(browser, tmp_path) -> N
     analysis = api.analyse(tmp_path / "samples", out)
     assert not analysis.failed
     assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.js")) == [
-        "assets/plotly.min.js"
+        "synthetic/report/assets/plotly-basic.min.js"
     ]
     page = Page(browser, out)
     page.page.goto((out / "index.html").resolve().as_uri())
@@ -220,4 +220,145 @@ def test_analyse_links_each_case_page_sharing_one_plotly(browser, tmp_path) -> N
     page.check_clean()
     summary = pd.read_csv(out / "summary.csv")
     assert summary.criterion.tolist() == ["rule"]  # a hybrid: its own rule, once
+    page.page.close()
+
+
+def test_a_report_folder_copied_alone_works_offline(browser, report, tmp_path) -> None:
+    """The folder copied anywhere else (nothing above it) draws every chart with no request
+    leaving it; page and script together stay under 2 MB; the footer says what is true and
+    links no Markdown."""
+    folder, _ = report
+    copied = tmp_path / "elsewhere" / "copied-report"
+    shutil.copytree(folder, copied)
+    page = Page(browser, copied)
+    page.open(copied / "index.html")
+    for chart in ("left-hist", "false-alarms", "sweep-left", "sweep-fp", "f1", "auc", "gains"):
+        assert page.page.locator(f"#{chart} .main-svg").count() >= 1, chart
+    page.check_clean()
+    assert page.page.locator("#no-plotly").is_hidden()
+    scripts = page.page.eval_on_selector_all("script[src]", "s => s.map(e => e.src)")
+    assert scripts and all(Path(unquote(urlparse(src).path)).is_relative_to(copied)
+                           for src in scripts)  # fmt: skip
+    size = (copied / "index.html").stat().st_size + sum(
+        (copied / "assets" / Path(unquote(urlparse(src).path)).name).stat().st_size
+        for src in scripts
+    )
+    assert size <= 2_000_000, size
+    links = page.page.eval_on_selector_all("footer a", "a => a.map(e => e.getAttribute('href'))")
+    assert links and not any(link.endswith(".md") for link in links)
+    assert all((copied / link).is_file() for link in links)
+    footer = page.page.inner_text("footer")
+    assert "in this folder" in footer and "assets/plotly-basic.min.js" in footer
+    page.page.close()
+    # Without its assets/ the page still lists every episode and says what is missing.
+    shutil.rmtree(copied / "assets")
+    bare = Page(browser, copied)
+    bare.page.goto((copied / "index.html").resolve().as_uri())
+    bare.page.wait_for_selector("#episodes tbody tr")
+    assert bare.page.locator("#no-plotly").is_visible()
+    bare.page.close()
+
+
+def _confusion(page) -> dict:
+    return page.page.eval_on_selector_all(
+        "#confusion [data-cell]",
+        "cells => Object.fromEntries(cells.map(c => [c.dataset.cell, c.textContent]))",
+    )
+
+
+def _marker(page, chart: str):
+    return page.page.evaluate(
+        """(chart) => {
+            const trace = document.getElementById(chart).data.find((t) => t.meta === 'marker');
+            return trace ? [trace.x[0], trace.y[0]] : null;
+        }""",
+        chart,
+    )
+
+
+def test_the_threshold_control_recomputes_the_decisions(browser, report) -> None:
+    """Another threshold typed in: the confusion table and the markers on the trade-off
+    curves are the first-alarm decisions at that threshold (computed here from the risk
+    curves, as replay decides); back at the rule's threshold they are the rule's own."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from smarla_logs.evaluation.decisions import decision_row
+    from smarla_logs.monitors import first_flagged
+    from smarla_logs.monitors import load_monitor
+
+    folder, decisions = report
+    monitor = load_monitor(folder.parent / "monitor.npz")
+    corpus = load_corpus([folder.parent / "test"])
+    rule = monitor.rule
+    values = monitor.risk_curves(corpus).value(rule.statistic)
+    peaks = np.unique(np.round(np.maximum.reduceat(values, corpus.offsets[:-1]), 5))
+    gaps = np.diff(peaks)
+    # A threshold well between two episodes' peaks, below the rule's (more alarms), so the
+    # page's rounded curves decide as the full-precision ones do.
+    below = np.flatnonzero((peaks[1:] < rule.threshold) & (gaps > 1e-3))
+    assert len(below), "no threshold to try below the rule's"
+    k = below[len(below) // 2]
+    tried = float((peaks[k] + peaks[k + 1]) / 2)
+    first = first_flagged(replace(rule, threshold=tried).fires(values), corpus.offsets)
+    expected = decision_row(first, corpus.lengths, corpus.unsafe)
+    own = decision_row(np.asarray(decisions.alarm.fillna(-1), int), corpus.lengths,
+                       corpus.unsafe)  # fmt: skip
+
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    at_rule = _confusion(page)
+    assert {k: int(at_rule[k]) for k in ("TP", "FP", "FN", "TN")} == {
+        k: own[k] for k in ("TP", "FP", "FN", "TN")
+    }
+    assert _marker(page, "sweep-fp") == [pytest.approx(rule.threshold, abs=1e-5), own["FP"]]
+    page.page.fill("#threshold-value", repr(tried))
+    page.page.dispatch_event("#threshold-value", "change")
+    shown = _confusion(page)
+    assert {k: int(shown[k]) for k in ("TP", "FP", "FN", "TN")} == {
+        k: expected[k] for k in ("TP", "FP", "FN", "TN")
+    }
+    assert (expected["TP"], expected["FP"]) != (own["TP"], own["FP"])  # it did move
+    assert _marker(page, "sweep-fp") == [pytest.approx(tried), expected["FP"]]
+    x, left = _marker(page, "sweep-left")
+    assert left == pytest.approx(expected["remaining_pct_avg"], abs=1e-6)
+    assert "threshold tried" in page.curve()["names"]
+    page.page.click("#threshold-reset")
+    assert _confusion(page) == at_rule
+    page.check_clean()
+    page.page.close()
+
+
+def test_the_page_defines_its_statistic_and_names_actions(browser, report) -> None:
+    """The rule's statistic in one sentence, the design and the signals in the case's words
+    (Q(slower), not q_4), the alarm timing beside the alarm step: on the page, in index.md and
+    in summary.json (which keeps the file's feature names too)."""
+    from smarla_logs.monitors import load_monitor
+
+    folder, _ = report
+    monitor = load_monitor(folder.parent / "monitor.npz")
+    meaning = monitor.statistic_description(monitor.rule.statistic)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["alarm_rule"]["statistic_meaning"] == meaning
+    gains = summary["signal_gains"]
+    actions = list(monitor.info.action_names)
+    for gain in gains:
+        if gain["feature"].startswith("q_") and gain["feature"][2:].isdigit():
+            assert gain["name"] == f"Q({actions[int(gain['feature'][2:])]})"
+    index = (folder / "index.md").read_text()
+    assert meaning in index and "Alarm timing: caught unsafe episodes alarm at step" in index
+    assert "% of the episode left" in index
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    assert meaning in page.page.inner_text("dl.monitor")
+    assert "features +" not in page.page.inner_text("dl.monitor")  # the design in words
+    names = page.page.evaluate("() => document.getElementById('gains').data[0].y")
+    assert set(names) == {g["name"] for g in gains[:12]} and not any(
+        n.startswith("q_") and n[2:].isdigit() for n in names
+    )
+    assert "% of the episode left" in page.page.inner_text("#episode-title") or (
+        "no alarm" in page.page.inner_text("#episode-title")
+    )
+    page.check_clean()
     page.page.close()

@@ -36,7 +36,7 @@ def test_the_quick_start_runs_from_an_empty_folder(tmp_path) -> None:
     section = text[text.index("## Quick start") : text.index("## Results")]
     assert "open `report/index.html`" in section.strip().split("\n\n")[-1]  # it ends so
     page = (tmp_path / "report" / "index.html").read_text()
-    assert '<script src="assets/plotly.min.js">' in page
-    assert (tmp_path / "report" / "assets" / "plotly.min.js").stat().st_size > 1_000_000
+    assert '<script src="assets/plotly-basic.min.js">' in page
+    assert (tmp_path / "report" / "assets" / "plotly-basic.min.js").stat().st_size > 1_000_000
     assert (tmp_path / "episodes.rrd").stat().st_size > 0
     assert "criterion" in result.stdout  # the Python block printed the summary table

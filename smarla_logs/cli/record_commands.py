@@ -387,7 +387,9 @@ def _print_monitor(monitor: dict) -> None:
     versions = ", ".join(f"{k} {v}" for k, v in sorted((monitor["written_by"] or {}).items()))
     console.print(f"{monitor['file']}: {monitor['model']} monitor of {monitor['case']}")
     console.print(f"  design: {monitor['design']}; {level}; {monitor['trees']} trees")
-    console.print(f"  alarm rule: {monitor['alarm_rule']['description']}")
+    rule = monitor["alarm_rule"]
+    console.print(f"  alarm rule: {rule['description']}")
+    console.print(f"  the rule reads {rule['statistic']}: {rule['statistic_meaning']}")
     console.print(f"  promise: {monitor['guarantee']}")
     console.print(
         f"  fitted on {monitor['train_episodes']} episodes ({monitor['train_unsafe']} unsafe), "

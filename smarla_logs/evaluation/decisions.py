@@ -1,7 +1,8 @@
 """Decision table (Table 1, RQ3): first alarms are sticky decisions.
 
 For each episode the first alarm step j. Unsafe + alarm = TP with decision step j, remaining
-steps n-j-1 and remaining share (n-j-1)/n; safe + alarm = FP; no alarm = FN or TN.
+steps n-j-1 and remaining share (n-j-1)/n; safe + alarm = FP; no alarm = FN or TN. Alarms at
+j=0 (TP or FP) are counted apart: decided from the start state alone.
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ def decision_row(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarra
         "remaining_avg": stat(remaining, np.mean),
         "remaining_max": stat(remaining, np.max),
         "remaining_pct_avg": stat(remaining_share * 100, np.mean),
+        # Alarms decided from the start state alone (before the agent has acted).
+        "alarms_at_t0": int((first_alarm == 0).sum()),
     }
 
 

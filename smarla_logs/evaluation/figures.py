@@ -20,6 +20,7 @@ from ..replay import paper_rule_name
 from .decisions import THRESHOLDS, decision_row
 
 SWEEP_POINTS = 24  # thresholds tried along the rule's statistic in thresholds.png
+AUC_STEPS = 40  # steps at which the per-step ROC AUC is measured
 
 
 @dataclass
@@ -52,6 +53,7 @@ class EpisodePanel:
 class Figures:
     risk_examples: list[EpisodePanel]
     f1_curves: list[Line]
+    auc_by_step: Line  # x step, y ROC AUC of the running maximum of the rule's statistic
     thresholds_left: list[Line]  # x threshold, y avg % of the episode left after a TP alarm
     thresholds_fp: list[Line]  # x threshold, y false positives
     rule_point: tuple[float, float, int] | None  # (threshold, % left, FP) of the rule itself
@@ -157,6 +159,18 @@ def paper_sweep(table: pd.DataFrame) -> tuple[list[Line], list[Line]]:
     return left, fp
 
 
+def auc_line(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> Line:
+    """Per step t (up to the 90th percentile of the lengths): how well the running maximum of
+    the rule's statistic so far ranks the unsafe episodes still running above the safe ones
+    (ROC AUC; 0.5 is chance, NaN while one class has no episode running)."""
+    from .comparison import auc_by_step, running_max
+
+    last = max(1, int(np.percentile(corpus.lengths, 90)))
+    steps = np.unique(np.linspace(0, last - 1, AUC_STEPS).astype(int))
+    running = running_max(curves.value(rule.statistic), corpus.offsets)
+    return Line(statistic_label(rule), steps, auc_by_step(running, corpus, steps))
+
+
 def build_figures(
     *,
     curves: RiskCurves,
@@ -187,6 +201,7 @@ def build_figures(
     return Figures(
         risk_examples=panels,
         f1_curves=f1_lines(per_step, rule_label, threshold, twin),
+        auc_by_step=auc_line(curves, corpus, rule),
         thresholds_left=merged(lefts),
         thresholds_fp=merged(fps),
         rule_point=point,

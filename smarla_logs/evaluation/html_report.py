@@ -1,56 +1,61 @@
 """The HTML report: one self-contained page per evaluation (index.html beside index.md), and
 analyse's page linking each case's.
 
-Offline by construction: the page's CSS, script and data are inline; the one library, Plotly,
-is copied from the installed `plotly` package into the run folder's assets/ once and referenced
-relatively, so the folder opens from file:// with no network. The per-episode curves are the
-exact statistic the rule reads (rounded for size, never downsampled), and each episode's alarm
-step is the rule's first alarm computed here, as decisions.csv gives it.
+The page is the whole report: every figure of index.md is drawn on it from data it embeds (the
+threshold trade-off with a threshold control that recomputes the decisions, macro F1 and ROC
+AUC by step, the measured false-alarm interval, the signals' gains), beside every test
+episode's curve. The per-episode curves are the exact statistic the rule reads (rounded for
+size, never downsampled), and each episode's alarm step is the rule's first alarm computed
+here, as decisions.csv gives it.
+
+It travels: the CSS, script and data are inline, and the one library, plotly.js's basic bundle
+(shipped as package data, assets/README.md), is copied into the report folder's own assets/
+and referenced relatively, so the folder opens from file://, copied anywhere, with no network.
 """
 
 from __future__ import annotations
 
 import html
-import importlib.util
 import json
 import math
 import os
 import re
 import shlex
-import shutil
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from ..atomic import atomic_write_text
-from ..errors import SmarlaError
-from .describe import design_text, guarantee_text, model_name
+from .describe import (
+    alarm_timing,
+    design_text,
+    first_step_text,
+    guarantee_text,
+    model_name,
+    signal_gains,
+)
 
 ASSETS = "assets"
-PLOTLY_FILE = "plotly.min.js"
+PLOTLY_FILE = "plotly-basic.min.js"
+PLOTLY_VERSION = "4.2.0"
 DIGITS = 5  # decimals kept of each per-step value in the page
+GAINS_SHOWN = 12  # features drawn in the signals' chart
 
 
-def plotly_source() -> Path:
-    """plotly.min.js as the installed plotly package ships it (imported nothing)."""
-    spec = importlib.util.find_spec("plotly")
-    if spec is None or not spec.submodule_search_locations:
-        raise SmarlaError("the HTML report needs plotly: pip install plotly")
-    path = Path(spec.submodule_search_locations[0]) / "package_data" / PLOTLY_FILE
-    if not path.is_file():
-        raise SmarlaError(f"{path}: plotly's bundled script is missing (reinstall plotly)")
-    return path
+def plotly_source():
+    """The shipped plotly.js basic bundle (package data)."""
+    return resources.files(__package__).joinpath(ASSETS, PLOTLY_FILE)
 
 
-def copy_plotly(run_folder: Path) -> Path:
-    """run_folder/assets/plotly.min.js, copied once (an existing copy of the same size kept)."""
-    source = plotly_source()
-    target = run_folder / ASSETS / PLOTLY_FILE
-    if not (target.is_file() and target.stat().st_size == source.stat().st_size):
+def copy_plotly(folder: Path) -> Path:
+    """folder/assets/plotly-basic.min.js (an existing copy of the same size kept)."""
+    data = plotly_source().read_bytes()
+    target = folder / ASSETS / PLOTLY_FILE
+    if not (target.is_file() and target.stat().st_size == len(data)):
         target.parent.mkdir(parents=True, exist_ok=True)
         temporary = target.with_name(target.name + ".tmp")
-        shutil.copyfile(source, temporary)
+        temporary.write_bytes(data)
         os.replace(temporary, target)
     return target
 
@@ -78,37 +83,47 @@ def _number(value) -> float | None:
     return None if value is None or not math.isfinite(value) else round(float(value), DIGITS)
 
 
-def page_data(evaluation, monitor_file: str | Path | None) -> dict:
-    """Everything the page's script reads: per episode its row, per episode its curves."""
+def _line(line) -> dict:
+    return {"label": line.label, "x": _values(line.x), "y": _values(line.y)}
+
+
+def episode_curves(evaluation) -> dict:
+    """Per episode the rule's statistic ("stat") and, where the model has a band, P and its
+    bounds (a bound that is the statistic itself is not repeated: the script reads "stat")."""
     e = evaluation
     corpus, curves, rule = e.corpus, e.curves, e.rule
-    statistic = curves.value(rule.statistic)
+    names = {"stat": rule.statistic}
+    if e.applies.bounds:
+        names |= {"low": "lower", "up": "upper", "p": "probability"}
+    arrays = {key: curves.value(name) for key, name in names.items()}
+    kept = {k: v for k, v in arrays.items() if k == "stat" or names[k] != rule.statistic}
+    return {
+        key: [_values(values[corpus.episode_slice(i)]) for i in range(corpus.n_episodes)]
+        for key, values in kept.items()
+    } | {"repeats": next((k for k in names if k != "stat" and names[k] == rule.statistic), None)}
+
+
+def page_data(evaluation, monitor_file: str | Path | None) -> dict:
+    """Everything the page's script reads: per episode its row and its curves, the figures'
+    data, the rule (its statistic in words, threshold and comparison), the measured promise."""
+    e = evaluation
+    corpus, rule, figures = e.corpus, e.rule, e.figures
+    statistic = e.curves.value(rule.statistic)
     first = np.asarray(e.first_alarm)
     alarmed = first >= 0
     outcome = np.where(
         corpus.unsafe, np.where(alarmed, "TP", "FN"), np.where(alarmed, "FP", "TN")
     ).tolist()
     peaks = np.maximum.reduceat(statistic, corpus.offsets[:-1])
-    stat_curves, p_curves, low_curves, up_curves = [], [], [], []
-    for episode in range(corpus.n_episodes):
-        part = corpus.episode_slice(episode)
-        stat_curves.append(_values(statistic[part]))
-        if e.applies.bounds:
-            low_curves.append(_values(curves.low[part]))
-            up_curves.append(_values(curves.up[part]))
-            if rule.statistic != "probability":
-                p_curves.append(_values(curves.p[part]))
-    curve_data = {"stat": stat_curves}
-    if e.applies.bounds:
-        curve_data |= {"low": low_curves, "up": up_curves}
-        if p_curves:
-            curve_data["p"] = p_curves
     monitor = shlex.quote(str(monitor_file)) if monitor_file is not None else "MONITOR"
     caught = np.flatnonzero(corpus.unsafe & alarmed)
     first_shown = int(corpus.episode_id[caught[0] if len(caught) else 0])
+    check = e.false_alarm_check
     return {
         "statistic": rule.statistic,
+        "meaning": e.monitor.statistic_description(rule.statistic),
         "threshold": _number(rule.threshold),
+        "strict": rule.kind == "calibrated",  # the calibrated rule fires above, a fixed one at
         "files": list(corpus.files),
         "quoted_files": [shlex.quote(str(f)) for f in corpus.files],
         "episodes": {
@@ -124,7 +139,17 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
             "outcome": outcome,
             "file": corpus.file_index.astype(int).tolist(),
         },
-        "curves": curve_data,
+        "curves": episode_curves(e),
+        "figures": {
+            "f1": [_line(line) for line in figures.f1_curves],
+            "auc": _line(figures.auc_by_step),
+            "sweep_left": [_line(line) for line in figures.thresholds_left],
+            "sweep_fp": [_line(line) for line in figures.thresholds_fp],
+            "gains": signal_gains(e.monitor)[:GAINS_SHOWN],
+            "false_alarms": None if check is None else check.to_dict(),
+            "search": None if e.search is None else [vars(t) for t in e.search.trials],
+        },
+        "picks": {role: int(corpus.episode_id[i]) for role, i in e.picks.items()},
         "rerun": f"smarla viz {monitor} {{file}} --episode {{id}} --out episode-{{id}}.rrd "
         "&& rerun episode-{id}.rrd",
         "first_shown": first_shown,
@@ -144,6 +169,7 @@ def monitor_section(evaluation) -> str:
         ("model", model_name(monitor)),
         ("design", design_text(monitor)),
         ("alarm rule", rule.describe()),
+        (f"the rule reads {rule.statistic}", monitor.statistic_description(rule.statistic)),
     ]
     if rule.false_alarm_rate is not None:
         items.append(("false-alarm budget", f"{rule.false_alarm_rate:.1%} of safe episodes"))
@@ -160,20 +186,51 @@ def monitor_section(evaluation) -> str:
             f"{monitor.info.train_episodes} episodes ({monitor.info.train_unsafe} unsafe)",
         )
     )
+    actions = ", ".join(f"{i}: {name}" for i, name in enumerate(monitor.info.action_names))
+    items.append(("actions", actions))
     guarantee = f'<p class="guarantee">{html.escape(guarantee_text(rule))}</p>'
     return _definitions(items) + guarantee
 
 
 def confusion_table(row: dict) -> str:
+    """The rule's confusion table (the page's script redraws it for another threshold)."""
     safe = row["FP"] + row["TN"]
     return (
-        '<table class="confusion"><thead><tr><th></th><th>alarm</th><th>no alarm</th>'
-        "<th></th></tr></thead><tbody>"
-        f'<tr><td>unsafe ({row["unsafe"]})</td><td class="hit">TP {row["TP"]}</td>'
-        f'<td class="miss">FN {row["FN"]}</td><td>recall {row["recall"]:.1%}</td></tr>'
-        f'<tr><td>safe ({safe})</td><td class="miss">FP {row["FP"]}</td>'
-        f'<td class="hit">TN {row["TN"]}</td><td>false alarms {row["fp_rate"]:.1%}</td></tr>'
+        '<table class="confusion" id="confusion"><thead><tr><th></th><th>alarm</th>'
+        "<th>no alarm</th><th></th></tr></thead><tbody>"
+        f'<tr><td>unsafe (<span data-cell="unsafe">{row["unsafe"]}</span>)</td>'
+        f'<td class="hit">TP <span data-cell="TP">{row["TP"]}</span></td>'
+        f'<td class="miss">FN <span data-cell="FN">{row["FN"]}</span></td>'
+        f'<td>recall <span data-cell="recall">{row["recall"]:.1%}</span></td></tr>'
+        f'<tr><td>safe (<span data-cell="safe">{safe}</span>)</td>'
+        f'<td class="miss">FP <span data-cell="FP">{row["FP"]}</span></td>'
+        f'<td class="hit">TN <span data-cell="TN">{row["TN"]}</span></td>'
+        f'<td>false alarms <span data-cell="fp_rate">{row["fp_rate"]:.1%}</span></td></tr>'
         "</tbody></table>"
+    )
+
+
+def timing_section(evaluation) -> str:
+    """The rule's alarm timing and its alarms at t=0, in words, under the confusion table."""
+    e = evaluation
+    row = e.rule_row
+    lines = [alarm_timing(row)]
+    start = first_step_text(row["alarms_at_t0"], row["TP"] + row["FP"])
+    if start:
+        lines.append(start)
+    if e.false_alarm_check is not None:
+        lines.append("Measured " + e.false_alarm_check.describe("safe test episodes"))
+    return "".join(f'<p class="timing">{html.escape(line)}.</p>' for line in lines)
+
+
+def footer(out: Path, script: Path) -> str:
+    """What the folder holds, as it is: the script's own copy, the Markdown and data files."""
+    library = html.escape(os.path.relpath(script, out).replace(os.sep, "/"))
+    return (
+        f"Drawn with plotly.js {PLOTLY_VERSION} (basic bundle, MIT licence), its script in this "
+        f"folder ({library}): the folder opens offline, copied anywhere. The same report as "
+        "Markdown, for a Markdown viewer: <code>index.md</code> (with its PNG figures); its "
+        'numbers as data: <a href="summary.json">summary.json</a> and the CSV tables beside it.'
     )
 
 
@@ -182,24 +239,21 @@ def write_html_report(
     out: Path,
     *,
     monitor_file: str | Path | None = None,
-    assets: Path | None = None,
+    comparison: dict | None = None,
 ) -> Path:
-    """out/index.html; the library in (assets or out)/assets/plotly.min.js."""
+    """out/index.html, its library in out/assets/ (comparison: evaluate --train's result,
+    drawn as its own section)."""
     e = evaluation
     corpus = e.corpus
-    run_folder = assets or out
-    script = copy_plotly(run_folder)
+    script = copy_plotly(out)
     data = page_data(e, monitor_file)
+    data["comparison"] = comparison_data(comparison)
     subtitle = (
         f"{corpus.n_episodes} test episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
-        f"{corpus.lengths.mean():.1f} steps) from {len(corpus.files)} log(s). Click an "
-        "episode for its curve; drag to zoom, double-click to reset."
+        f"{corpus.lengths.mean():.1f} steps) from {len(corpus.files)} log(s). Every chart is "
+        "interactive: hover for values, drag to zoom, double-click to reset."
     )
     warnings = "".join(f'<p class="warning">{html.escape(w)}</p>' for w in e.warnings)
-    footer = (
-        'The tables and figures of the paper\'s evaluation: <a href="index.md">index.md</a>, '
-        '<a href="summary.json">summary.json</a>. Drawn with Plotly, bundled in this folder.'
-    )
     page = fill(
         _template("report.html"),
         {
@@ -209,9 +263,10 @@ def write_html_report(
             "PLOTLY": html.escape(os.path.relpath(script, out).replace(os.sep, "/")),
             "MONITOR": monitor_section(e),
             "CONFUSION": confusion_table(e.rule_row),
+            "TIMING": timing_section(e),
             "WARNINGS": warnings,
             "STATISTIC": html.escape(e.rule.statistic),
-            "FOOTER": footer,
+            "FOOTER": footer(out, script),
             "DATA": script_json(data),
             "JS": _template("report.js"),
         },
@@ -219,6 +274,18 @@ def write_html_report(
     target = out / "index.html"
     atomic_write_text(target, page)
     return target
+
+
+def comparison_data(comparison: dict | None) -> dict | None:
+    """evaluate --train's monitors side by side, as the page draws them (None without)."""
+    if comparison is None:
+        return None
+    return {
+        "table": comparison["table"],
+        "signals": comparison["signals"],
+        "auc": comparison.get("auc", []),
+        "intro": comparison.get("intro", ""),
+    }
 
 
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:

@@ -38,7 +38,16 @@ from ..replay import (
     rule_flags,
 )
 from .decisions import decision_row, decision_table
-from .describe import design_text, model_name, monitor_text
+from .describe import (
+    alarm_timing,
+    design_text,
+    first_step_text,
+    guarantee_text,
+    model_name,
+    monitor_text,
+    signal_gains,
+    statistic_text,
+)
 from .figures import Figures, build_figures
 from .plots import (
     _pyplot,  # noqa: F401  (viz/render.py imports it from here)
@@ -150,7 +159,12 @@ class Evaluation:
                 "model_name": model_name(monitor),
                 "design": design_text(monitor),
             },
-            "alarm_rule": self.rule.to_dict() | {"description": self.rule.describe()},
+            "alarm_rule": self.rule.to_dict()
+            | {
+                "description": self.rule.describe(),
+                "statistic_meaning": monitor.statistic_description(self.rule.statistic),
+            },
+            "signal_gains": signal_gains(monitor),
             "rule_decisions": self.rule_row,
             "false_alarm_check": (
                 None if self.false_alarm_check is None else self.false_alarm_check.to_dict()
@@ -247,12 +261,10 @@ def write_evaluation(
     out: Path,
     *,
     monitor_file: str | Path | None = None,
-    assets: Path | None = None,
 ) -> dict:
     """Everything `smarla evaluate` promises, into `out`: the tables, plots, summary.json,
-    index.md and index.html of an evaluation; returns the summary. monitor_file: the monitor's
-    path, for the commands the HTML page gives; assets: the run folder whose assets/ holds the
-    page's plotting library (default: out)."""
+    index.md and index.html (its plotting library in out/assets/) of an evaluation; returns
+    the summary. monitor_file: the monitor's path, for the commands the HTML page gives."""
     from .html_report import write_html_report
 
     e = evaluation
@@ -274,28 +286,35 @@ def write_evaluation(
     summary = e.summary
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
     atomic_write_text(out / "index.md", index_markdown(e, images))
-    write_html_report(e, out, monitor_file=monitor_file, assets=assets)
+    write_html_report(e, out, monitor_file=monitor_file)
     return summary
 
 
 def index_markdown(e: Evaluation, images: list[str]) -> str:
     monitor, corpus, rule, search, threshold = e.monitor, e.corpus, e.rule, e.search, e.threshold
+    start = first_step_text(e.rule_row["alarms_at_t0"], e.rule_row["TP"] + e.rule_row["FP"])
     lines = [
         f"# Evaluation: {e.title}",
         "",
         f"Model {model_name(monitor)}, design: {design_text(monitor)}. "
         f"{corpus.n_episodes} test episodes ({int(corpus.unsafe.sum())} unsafe, mean length "
         f"{corpus.lengths.mean():.1f}); prefix {'0..t-1 (lagged)' if e.lag else '0..t'}. "
-        "Interactive: [index.html](index.html) (every episode's curve).",
+        "Interactive: [index.html](index.html) (every figure below, a threshold to try, "
+        "every episode's curve).",
         "",
         "## Decisions by the monitor's rule (sticky first alarm)",
         "",
         f"Rule: {rule.describe()}.",
         "",
-        f"Promise: {rule.guarantee()}.",
+        f"The rule reads {statistic_text(monitor, rule)}.",
+        "",
+        f"Promise: {guarantee_text(rule)}",
         "",
         markdown_table(pd.DataFrame([e.rule_row])),
         "",
+        f"Alarm timing: {alarm_timing(e.rule_row)}.",
+        "",
+        *([f"{start}.", ""] if start else []),
         *(
             []
             if e.false_alarm_check is None
@@ -327,16 +346,23 @@ def index_markdown(e: Evaluation, images: list[str]) -> str:
             markdown_table(e.table),
             "",
         ]
-    if monitor.info.feature_importance:
-        shares = sorted(monitor.info.feature_importance.items(), key=lambda item: -item[1])
+    if gains := signal_gains(monitor):
         lines += [
             "## Which signals carry the warning",
             "",
-            "The boosted model's share of split gain per feature (top 8).",
+            "The boosted model's share of split gain per feature (top 8; Q-values by the "
+            "case's action names, the file's feature name beside).",
             "",
             markdown_table(
                 pd.DataFrame(
-                    [{"feature": n, "gain share %": round(g * 100, 1)} for n, g in shares[:8]]
+                    [
+                        {
+                            "signal": g["name"],
+                            "feature": g["feature"],
+                            "gain share %": round(g["share"] * 100, 1),
+                        }
+                        for g in gains[:8]
+                    ]  # fmt: skip
                 )
             ),
             "",

@@ -254,6 +254,11 @@ class Monitor(ABC):
     def design(self) -> str:
         """What it is, in words."""
 
+    def statistic_description(self, statistic: str) -> str:
+        """One sentence: what the per-step `statistic` (one its rule may read) is, for every
+        place a rule on it is shown (a model says it of its own; this is the fallback)."""
+        return f"{statistic}, a per-step statistic of this {self.label} monitor"
+
     # -- files ------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         n_features, extra, arrays = self._contents()

@@ -23,7 +23,11 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         "level_d": info.d if monitor.n_states else None,
         "abstract_states": monitor.n_states or None,
         "trees": info.n_trees,
-        "alarm_rule": {"description": rule.describe(), **rule.to_dict()},
+        "alarm_rule": {
+            "description": rule.describe(),
+            "statistic_meaning": monitor.statistic_description(rule.statistic),
+            **rule.to_dict(),
+        },
         "false_alarm_budget": rule.false_alarm_rate,
         "guarantee": rule.guarantee(),
         "q_range_recorded": bool(info.q_range),

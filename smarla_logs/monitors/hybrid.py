@@ -61,6 +61,8 @@ from .settings import PREFIXES_PER_EPISODE, HybridParams
 from .settings import calibrating as is_calibrating
 from .step_features import (
     HYBRID,
+    Q_STATISTIC_PHRASES,
+    Q_STATISTIC_SENTENCES,
     STEP,
     OnlineStepFeatures,
     StateRisk,
@@ -127,11 +129,37 @@ class BoostedMonitor(Monitor):
 
     @property
     def design(self) -> str:
-        """What it became, in words (its feature set, and the statistic it is combined with)."""
-        text = f"{self.feature_set} features"
+        """What it became, in plain words (what its trees read, and the Q statistic its rule
+        combines them with), the statistic's short name in brackets."""
+        reads = "each step's Q-values, t and Q-gap"
+        if self.feature_set == HYBRID:
+            reads += ", their history and the risk of the abstract states visited"
+        text = f"boosted trees on {reads}"
         if self.info.train_on == EVERY_STEP:
-            text += " on every step"
-        return text + (f" + {self.combination.statistic}" if self.combination else "")
+            text += " (trained on every step)"
+        if self.combination is not None:
+            name = self.combination.statistic
+            text += f", combined with {Q_STATISTIC_PHRASES[name]} ({name})"
+        return text
+
+    def statistic_description(self, statistic: str) -> str:
+        """One sentence: what `statistic` (one its rule may read) is."""
+        p = (
+            "P(t), the boosted trees' estimate that the episode will end unsafe, from the "
+            "step's features (Q-values, t, Q-gap"
+            + (", their history, the abstract states' risk)" if self.feature_set == HYBRID else ")")
+        )
+        if statistic == STATISTIC:
+            return p
+        if statistic == COMBINED and self.combination is not None:
+            partner = Q_STATISTIC_PHRASES[self.combination.statistic]
+            return (
+                f"the mean of two ranks in [0, 1]: where P(t) and "
+                f"{partner} ({self.combination.statistic}) stand among the peaks of the safe "
+                "training episodes (1: above every safe episode's peak); high when either "
+                "is unusual for a safe episode, higher when both are"
+            )
+        return Q_STATISTIC_SENTENCES.get(statistic, super().statistic_description(statistic))
 
     def _params_of_file(self) -> HybridParams:
         """As far as the file's record tells (whether the design was chosen it does not)."""

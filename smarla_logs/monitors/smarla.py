@@ -123,6 +123,22 @@ class SafetyMonitor(Monitor):
             f"{self.n_states} abstract states (d={self.info.d:.4g})"
         )
 
+    def statistic_description(self, statistic: str) -> str:
+        """One sentence: what `statistic` (one its rule may read) is."""
+        p = (
+            f"P(t), the forest's estimate (the mean of its {self.ensemble.n_trees} trees' "
+            "votes) that the episode will end unsafe, from which abstract states steps 0..t "
+            "visited"
+        )
+        half = f"{Z:g} standard deviations of the trees' votes over the square root of their number"
+        words = {
+            "probability": p,
+            "upper": f"Up(t), the upper end of P(t)'s band: P(t) plus {half} "
+            "(it crosses a threshold as soon as some trees are sure enough)",
+            "lower": f"Low(t), the lower end of P(t)'s band: P(t) minus {half}",
+        }
+        return words.get(statistic) or super().statistic_description(statistic)
+
     def _params_of_file(self) -> SmarlaParams:
         rule = self.rule
         return SmarlaParams(

@@ -104,6 +104,24 @@ def q_summary(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return top_two[:, 1], top_two[:, 1] - top_two[:, 0]
 
 
+# Each Q statistic in words: a short phrase (designs, titles) and one sentence (where a rule
+# on it is shown). A leading '-' negates, so that high always means "more alarming".
+Q_STATISTIC_PHRASES = {
+    "q_gap": "the Q-gap",
+    "-q_gap": "a small Q-gap",
+    "q_max": "a high max Q",
+    "-q_max": "a low max Q",
+}
+Q_STATISTIC_SENTENCES = {
+    "q_gap": "the Q-gap: the agent's best action's Q-value minus its second best's at the "
+    "step (how strongly it prefers its choice)",
+    "-q_gap": "minus the Q-gap (the best action's Q-value less the second best's at the step): "
+    "high when the agent barely prefers its choice",
+    "q_max": "the largest Q-value at the step: the return the agent expects from there",
+    "-q_max": "minus the largest Q-value at the step: high when the agent expects a low return",
+}
+
+
 def q_statistics(q_values: np.ndarray) -> dict[str, np.ndarray]:
     """The single Q statistics a rule may read, by name (a leading '-' is the negation)."""
     q_max, gap = q_summary(np.asarray(q_values, dtype=np.float64))
