@@ -489,6 +489,13 @@ class VizResult:
         process, port = open_at(self.rrd, TIMELINE, step)
         return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
 
+    def serve_web(self):
+        """Rerun's web viewer and the recording served on 127.0.0.1, for a machine without a
+        desktop (viz.web.WebViewer: its url; close() stops both servers)."""
+        from .viz.web import serve_web
+
+        return serve_web(self.rrd)
+
     def to_dict(self) -> dict:
         return {
             "recording": str(self.rrd),
@@ -548,7 +555,15 @@ def viz(
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    write_recording(
+        out,
+        monitor.info.case,
+        views,
+        rule,
+        corpus=corpus,
+        monitor_file=monitor_file,
+        statistic_meaning=monitor.statistic_description(rule.statistic),
+    )
     written = []
     if pictures is not None:
         pictures = Path(pictures)

@@ -50,6 +50,14 @@ def viz(
             "cursor at the first alarm of the episode it opens on",
         ),
     ] = False,
+    web: Annotated[
+        bool,
+        typer.Option(
+            "--web",
+            help="also serve the recording in Rerun's web viewer on 127.0.0.1 and print its "
+            "URL (a machine without a desktop: forward the two ports); Ctrl-C stops it",
+        ),
+    ] = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -82,7 +90,40 @@ def viz(
             f"episode {opened['episode_id']}, t={opened['t']}"
         )
         document["viewer"] = opened
+    if web:
+        _serve_web(shown, document)
+        return
     emit_json(document)
+
+
+def _serve_web(shown, document: dict) -> None:
+    """Serves until Ctrl-C: the URL (and the step to go to) printed first, in JSON too."""
+    import signal
+    import time
+
+    served = shown.serve_web()
+    view, step = shown.landing
+    document["web_viewer"] = {"url": served.url, "episode_id": view.episode_id, "t": step}
+    console.print(f"web viewer on 127.0.0.1: open {served.url}")
+    console.print(
+        f"  episode {view.episode_id} is the first tab; its first alarm is at t={step} (the web "
+        f"viewer opens at t=0: type {step} in the time field). From another machine: "
+        f"{served.ssh_forward()}, then the same URL. Ctrl-C stops it."
+    )
+    emit_json(document)
+
+    def terminated(*_) -> None:  # a kill (not Ctrl-C) stops the servers too
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        while served.process.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        console.print("stopped the web viewer")
+    finally:
+        served.close()
+        signal.signal(signal.SIGTERM, previous)
 
 
 def print_views(shown) -> None:

@@ -151,6 +151,8 @@ class BoostedMonitor(Monitor):
         )
         if statistic == STATISTIC:
             return p
+        if statistic in ("upper", "lower"):  # a fixed threshold's bound: P itself here
+            return f"{p}; this model has no band, its bounds are P(t) itself"
         if statistic == COMBINED and self.combination is not None:
             partner = Q_STATISTIC_PHRASES[self.combination.statistic]
             return (

@@ -55,13 +55,25 @@ class EpisodeView:
         return self.first_alarm[self.statistic]
 
     def lane(self, rule: AlarmRule | float) -> list[str]:
-        """safe: the upper bound does not cross the rule's threshold; warning: it does, the
-        lower bound does not (the band straddles it); alarm: even the lower bound crosses it."""
+        """alarm from the rule's first alarm to the episode's end (the decision is sticky, as
+        in decisions.csv); before it, warning where the band straddles the rule's threshold
+        (a bound crosses it, the rule's statistic not yet) and safe elsewhere."""
         rule = as_rule(rule)
-        if rule.statistic not in CRITERIA:  # a rule on a Q statistic: no band to straddle
-            return [ALARM if fires else SAFE for fires in rule.fires(self.score)]
-        low, up = rule.fires(self.low), rule.fires(self.up)
-        return [ALARM if lo else WARNING if u else SAFE for lo, u in zip(low, up, strict=True)]
+        fired = np.flatnonzero(rule.fires(self.score))
+        first = int(fired[0]) if len(fired) else self.length
+        if rule.statistic in CRITERIA and self.has_band:
+            crossing = rule.fires(self.low) | rule.fires(self.up)
+        else:  # no band to straddle
+            crossing = np.zeros(self.length, dtype=bool)
+        return [
+            ALARM if step >= first else WARNING if crossing[step] else SAFE
+            for step in range(self.length)
+        ]
+
+    @property
+    def steps_left(self) -> int | None:
+        """Steps after the rule's first alarm before the episode ends (n - j - 1)."""
+        return None if self.alarm is None else self.length - self.alarm - 1
 
 
 def episode_views(

@@ -95,6 +95,7 @@ def log_episode(
     state_fields: list[str],
     *,
     action_names: list[str],
+    statistic_meaning: str = "",
 ) -> None:
     root = entity(view)
     t = np.arange(view.length)
@@ -143,30 +144,46 @@ def log_episode(
             )
     rec.log(
         f"{root}/info",
-        rr.TextDocument(episode_card(view, rule), media_type=rr.MediaType.MARKDOWN),
+        rr.TextDocument(
+            episode_card(view, rule, statistic_meaning), media_type=rr.MediaType.MARKDOWN
+        ),
         static=True,
     )
     if view.static_scene is not None:
         _log_shape(rec, f"{root}/scene/static", shapes(view.static_scene), static=True)
     for step in range(min(view.length, len(view.scene_frames))):
         rec.set_time(TIMELINE, sequence=step)
-        _log_shape(rec, f"{root}/scene/dynamic", shapes(view.frame(step), float(view.p[step])))
+        shown = (view.statistic, float(view.score[step]))
+        drawn = shapes(view.frame(step), float(view.p[step]), shown)
+        _log_shape(rec, f"{root}/scene/dynamic", drawn)
 
 
 def _step(step: int | None) -> str:
     return "no alarm" if step is None else f"t={step}"
 
 
-def episode_card(view: EpisodeView, rule: AlarmRule) -> str:
+def _alarm(view: EpisodeView) -> str:
+    """The rule's first alarm with its timing: steps before the end, share of the episode."""
+    if view.alarm is None:
+        return "no alarm"
+    left = view.steps_left
+    text = f"t={view.alarm}, {left} steps before its end ({left / view.length:.0%} of it left)"
+    return text + (", decided from the start state" if view.alarm == 0 else "")
+
+
+def episode_card(view: EpisodeView, rule: AlarmRule, statistic_meaning: str = "") -> str:
     """The episode panel: label, the rule's first alarm (then, for a band, SMARLA's other
-    criteria at its threshold), unseen abstract states where the monitor has them, the log."""
+    criteria at its threshold), what the rule reads, unseen abstract states where the monitor
+    has them, the log."""
     label = "UNSAFE" if view.unsafe else "safe"
     lines = [
         f"### Episode {view.episode_id} ({view.role})",
         "",
         f"- label: **{label}** ({view.termination}), {view.length} steps",
-        f"- first alarm of the rule ({rule.describe()}): {_step(view.alarm)}",
+        f"- first alarm of the rule ({rule.describe()}): {_alarm(view)}",
     ]
+    if statistic_meaning:
+        lines.append(f"- the rule reads `{rule.statistic}`: {statistic_meaning}")
     others = [(c, s) for c, s in view.first_alarm.items() if c != view.statistic]
     if others:
         at = ", ".join(f"{c}: {_step(s)}" for c, s in others)
@@ -175,6 +192,21 @@ def episode_card(view: EpisodeView, rule: AlarmRule) -> str:
         lines.append(f"- unseen abstract states: {int(view.unseen[-1])}")
     lines.append(f"- log: `{view.file}`")
     return "\n".join(lines)
+
+
+def value_range(values: np.ndarray, threshold: float, floor: tuple[float, float] | None = None):
+    """A y range that shows the curve and the threshold with a margin (never at an edge);
+    `floor`: a range it covers at least (a probability's [0, 1])."""
+    finite = np.asarray(values, dtype=float)[np.isfinite(values)]
+    points = [*finite.tolist(), *([threshold] if np.isfinite(threshold) else [])]
+    low, high = (min(points), max(points)) if points else (0.0, 1.0)
+    if floor is not None:
+        low, high = min(low, floor[0]), max(high, floor[1])
+    margin = 0.08 * ((high - low) or 1.0)
+    return float(low - margin), float(high + margin)
+
+
+LEGEND = rrb.PlotLegend(corner="LeftTop")  # a risk starts low: its top-left corner is free
 
 
 def alarm_window(view: EpisodeView) -> tuple[int, int] | None:
@@ -192,7 +224,11 @@ def landing_view(views: list[EpisodeView]) -> int:
     return (unsafe or alarmed or [0])[0]
 
 
-def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -> rrb.Blueprint:
+def blueprint(
+    views: list[EpisodeView],
+    state_fields: list[str] | None = None,
+    rule: AlarmRule | None = None,
+) -> rrb.Blueprint:
     paths = state_paths(list(state_fields or []))
     grouped = first_group(paths)
     tabs = []
@@ -202,12 +238,25 @@ def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -
         bounds = rrb.VisualBounds2D(x_range=(x0, x1), y_range=(-y1, -y0))  # y flipped: _flip
         # A rule on a Q statistic (the hybrid may choose one) gets its own plot.
         own = [] if view.statistic in CRITERIA else [view.statistic]
-        rule_view = [rrb.TimeSeriesView(origin=f"/{root}/rule", name=f"rule: {c}") for c in own]
+        threshold = rule.threshold if rule is not None else float("nan")
+        rule_view = [
+            rrb.TimeSeriesView(
+                origin=f"/{root}/rule",
+                name=f"{c}, the rule's statistic (y), by step t, with its threshold",
+                axis_y=rrb.ScalarAxis(range=value_range(view.score, threshold)),
+                plot_legend=LEGEND,
+            )
+            for c in own
+        ]
         if grouped is None:
-            state_view = rrb.TimeSeriesView(origin=f"/{root}/state", name="state")
+            state_view = rrb.TimeSeriesView(
+                origin=f"/{root}/state", name="state (y), by step t", plot_legend=LEGEND
+            )
         else:  # the first group alone; the others stay folded in their subtree
             state_view = rrb.TimeSeriesView(
-                origin=f"/{root}/state/{grouped}", name=f"state: {grouped} (others: state/others)"
+                origin=f"/{root}/state/{grouped}",
+                name=f"state: {grouped} (others: state/others) (y), by step t",
+                plot_legend=LEGEND,
             )
         tabs.append(
             rrb.Horizontal(
@@ -220,20 +269,35 @@ def blueprint(views: list[EpisodeView], state_fields: list[str] | None = None) -
                 rrb.Vertical(
                     rrb.TimeSeriesView(
                         origin=f"/{root}/risk",
-                        name="violation probability" + (" with its band" if view.has_band else ""),
-                        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+                        name="violation probability P(t)"
+                        + (" with its band [Low, Up]" if view.has_band else "")
+                        + " (y), by step t"
+                        + (", with the rule's threshold" if not own else ""),
+                        axis_y=rrb.ScalarAxis(
+                            range=value_range(
+                                view.score if not own else view.p,
+                                threshold if not own else float("nan"),
+                                floor=(0.0, 1.0),
+                            )
+                        ),
+                        plot_legend=LEGEND,
                     ),
                     *rule_view,
                     state_view,
-                    rrb.TimeSeriesView(origin=f"/{root}/q", name="Q-values"),
+                    rrb.TimeSeriesView(
+                        origin=f"/{root}/q",
+                        name="Q-values by action (y), by step t",
+                        plot_legend=LEGEND,
+                    ),
                     row_shares=[2, *[1] * len(rule_view), 1, 1],
                 ),
                 column_shares=[1, 1],
                 name=f"{view.role}: episode {view.episode_id}",
             )
         )
-    # The time cursor cannot be placed from a blueprint (Rerun 0.41): the time panel selects
-    # the steps around the landing episode's first alarm (`viz --open` moves the cursor there).
+    # The time cursor cannot be placed from a file (measured, viewer.py says how): the time
+    # panel selects the steps around the landing episode's first alarm, and the viewers this
+    # tool starts (`viz --open`, `viz --web`) move the cursor there.
     landing = landing_view(views) if views else 0
     window = alarm_window(views[landing]) if views else None
     selection = None if window is None else rr.encodings.AbsoluteTimeRange(*window)
@@ -256,15 +320,25 @@ def write_recording(
     *,
     corpus: Corpus,
     monitor_file: str,
+    statistic_meaning: str = "",
 ) -> None:
-    """case: the name the recording is titled with. Scenes come with the views."""
+    """case: the name the recording is titled with. Scenes come with the views;
+    statistic_meaning: what the rule's statistic is, in one sentence (each episode's card)."""
     # Under a temporary name until complete: a failed run leaves the previous .rrd, not a
     # truncated one.
     with replacing(Path(path)) as temporary:
-        _write(temporary, case, views, rule, corpus=corpus, monitor_file=monitor_file)
+        _write(
+            temporary,
+            case,
+            views,
+            rule,
+            corpus=corpus,
+            monitor_file=monitor_file,
+            statistic_meaning=statistic_meaning,
+        )
 
 
-def _write(path: Path, case, views, rule, *, corpus, monitor_file) -> None:
+def _write(path: Path, case, views, rule, *, corpus, monitor_file, statistic_meaning) -> None:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id(case))
     rec.save(str(path))
@@ -280,8 +354,15 @@ def _write(path: Path, case, views, rule, *, corpus, monitor_file) -> None:
             episodes=[v.episode_id for v in views],
         ),
     )
-    rec.send_blueprint(blueprint(views, list(meta.state_fields)))
+    rec.send_blueprint(blueprint(views, list(meta.state_fields), rule))
     for view in views:
-        log_episode(rec, view, rule, list(meta.state_fields), action_names=list(meta.action_names))
+        log_episode(
+            rec,
+            view,
+            rule,
+            list(meta.state_fields),
+            action_names=list(meta.action_names),
+            statistic_meaning=statistic_meaning,
+        )
     rec.flush()
     rec.disconnect()

@@ -10,6 +10,7 @@ from ..atomic import save_with
 from ..evaluation.report import _pyplot
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
+from .recording import value_range
 from .scenes import Shape, shapes, view_of
 
 
@@ -57,19 +58,37 @@ def render_episode(
         1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
     )
     _draw(scene, shapes(view.static_scene))
-    _draw(scene, shapes(view.frame(step), float(view.p[step])))
+    shown = (view.statistic, float(view.score[step]))
+    _draw(scene, shapes(view.frame(step), float(view.p[step]), shown))
     x0, x1, y0, y1 = view_of(view.static_scene)
     title = f"{case} scene at t={step}" if view.scene_frames else f"{case}: no scene in the log"
-    scene.set(xlim=(x0, x1), ylim=(y0, y1), title=title)
-    if view.static_scene is not None and view.static_scene.equal_aspect:
-        scene.set_aspect("equal")
-    t = range(view.length)
+    scene.set(xlim=(x0, x1), ylim=(y0, y1), title=title, xlabel="x", ylabel="y")
+    scene.set_aspect("equal", adjustable="box")  # a scene's units are the same on both axes
+    t = np.arange(view.length)
+    statistic = rule.statistic
     if view.has_band:  # the hybrid's Low and Up are P itself
         risk.fill_between(t, view.low, view.up, color="tab:orange", alpha=0.3, label="[Low, Up]")
-    risk.plot(t, view.p, color="tab:orange", label="P(t)")
-    if np.isfinite(rule.threshold) and rule.statistic in CRITERIA:
+    if statistic != "probability":
+        risk.plot(t, view.p, color="tab:gray", linewidth=1, label="P(t)")
+    risk.plot(t, view.score, color="tab:orange", linewidth=2, label=f"{statistic} (the rule's)")
+    if np.isfinite(rule.threshold):
         risk.axhline(rule.threshold, color="black", linestyle="--", linewidth=1, label="threshold")
+    if view.alarm is not None:
+        risk.plot(
+            [view.alarm],
+            [view.score[view.alarm]],
+            marker="X",
+            markersize=10,
+            color="tab:red",
+            linestyle="none",
+            label=f"first alarm (t={view.alarm})",
+        )
     risk.axvline(step, color="tab:gray", linewidth=1)
+    low, high = value_range(
+        np.concatenate([view.score, view.p if statistic != "probability" else view.score]),
+        rule.threshold,
+        floor=(0.0, 1.0) if statistic in CRITERIA else None,
+    )
     lane = view.lane(rule)
     for i, state in enumerate(lane):
         risk.axvspan(
@@ -82,12 +101,13 @@ def render_episode(
         )
     label = "unsafe" if view.unsafe else "safe"
     risk.set(
-        ylim=(-0.02, 1.02),
-        xlabel="t",
-        ylabel="violation probability",
+        ylim=(low, high),
+        xlabel="step t",
+        ylabel=statistic if statistic not in CRITERIA else f"{statistic} (violation probability)",
         title=f"episode {view.episode_id} ({view.role}; {label}, {view.termination})",
     )
-    risk.legend(loc="upper left", fontsize=8)
+    risk.grid(alpha=0.3)
+    risk.legend(loc="upper left", fontsize=7, framealpha=0.8)
     figure.tight_layout()
     save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)

@@ -36,8 +36,11 @@ def risk_color(p: float) -> tuple[int, int, int]:
     return (int(230 - 16 * (2 * p - 1)), int(160 - 121 * (2 * p - 1)), int(20 + 20 * (2 * p - 1)))
 
 
-def shapes(frame: SceneFrame | None, p: float | None = None) -> Shape:
-    """The frame's shapes; with p, agent boxes are coloured and labelled by the risk."""
+def shapes(
+    frame: SceneFrame | None, p: float | None = None, shown: tuple[str, float] | None = None
+) -> Shape:
+    """The frame's shapes; with p, agent boxes are coloured by the risk and labelled with it,
+    or with `shown` (the rule's statistic and its value, what decides the alarm)."""
     shape = Shape()
     if frame is None:
         return shape
@@ -47,7 +50,8 @@ def shapes(frame: SceneFrame | None, p: float | None = None) -> Shape:
         shape.box_headings.append(box.heading)
         if box.agent and p is not None:
             shape.box_colors.append(risk_color(p))
-            shape.box_labels.append(f"{box.label} P={p:.2f}".strip())
+            name, value = shown if shown is not None else ("P", p)
+            shape.box_labels.append(f"{box.label} {name}={value:.2f}".strip())
         else:
             shape.box_colors.append(rgb_tuple(box.color))
             shape.box_labels.append(box.label)

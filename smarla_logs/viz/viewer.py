@@ -2,16 +2,20 @@
 bind address is 0.0.0.0), its stderr read here (a Rust panic of a screen's length when it finds
 no graphics adapter) and never shown, driven through rerun's ViewerClient.
 
-Rerun 0.41 has no way to open a local .rrd at a step: a blueprint cannot place the time cursor,
-and a Viewer URL's `#when=` fragment works on a server's dataset segments, not on a file (its
-`about:recording?...#when=` is refused as an unknown recording, a `file://...#when=` opens at
-t=0; both tried on the 0.41 viewer). Its docs' other way is to drive a running viewer, which
-`open_at` does (`smarla viz --open`)."""
+No rerun-sdk opens a local .rrd at a step by itself; measured with a headless viewer (Mesa's
+lavapipe) reading ViewerClient.get_state()'s current_time after opening a file: rerun 0.41
+opens at t=0 and 0.47 (the newest on PyPI) at the last step, whatever the blueprint's time
+panel says (paused, or playing with a loop over a selection starting at the step: neither has
+a field for the cursor, 0.47's TimePanel has no play_state at all); a file URL's `#when=t@9`
+fragment is ignored by both (0.41's `about:recording?...#when=` is refused as an unknown
+recording). What works is to drive a running viewer: `open_at` (`smarla viz --open`) moves the
+cursor with ViewerClient.set_time. 0.41 stays pinned: 0.47 would change nothing here."""
 
 from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -38,7 +42,7 @@ def viewer_command(port: int, *, headless: bool, executable: str = "rerun") -> l
     return command[:1] + ["--headless"] + command[1:] if headless else command
 
 
-def _listening(port: int) -> bool:
+def listening(port: int) -> bool:
     with socket.socket() as probe:
         probe.settimeout(0.2)
         return probe.connect_ex((BIND, port)) == 0
@@ -80,11 +84,13 @@ def start_viewer(
         stdout=subprocess.DEVNULL,
         stderr=stderr_file,
         env={**os.environ, "RERUN_APP_ONLY": "true"},  # as rerun's spawn: no analytics prompt
-        start_new_session=detach,  # an opened viewer outlives this command
+        # Its own group, so that stop() ends the viewer binary the `rerun` script starts
+        # (not the script alone); an opened (detach) viewer outlives this command.
+        start_new_session=True,
     )
     deadline = time.monotonic() + start_seconds
     while time.monotonic() < deadline:
-        if process.poll() is not None or _listening(port):
+        if process.poll() is not None or listening(port):
             break
         time.sleep(0.1)
     return process
@@ -155,11 +161,22 @@ def _temporary():
     return tempfile.TemporaryFile()
 
 
+def _signal(process: subprocess.Popen, number: int) -> None:
+    """To the process's whole group where it leads one (the viewer binary with it)."""
+    try:
+        if os.getpgid(process.pid) == process.pid:
+            os.killpg(process.pid, number)
+            return
+    except ProcessLookupError:
+        return
+    process.send_signal(number)
+
+
 def stop(process: subprocess.Popen) -> None:
     if process.poll() is None:
-        process.terminate()
+        _signal(process, signal.SIGTERM)
         try:
             process.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            process.kill()
+            _signal(process, signal.SIGKILL)
             process.wait()
