@@ -389,3 +389,101 @@ def test_open_without_a_desktop_is_one_line(tmp_path, small_monitor, monkeypatch
         "WAYLAND_DISPLAY is set); copy the file to a machine with one and run `rerun x.rrd`"
     ]
     assert (tmp_path / "x.rrd").is_file()  # the recording is written all the same
+
+
+# -- what each panel says, and where the viewer can be reached ----------------------------------
+def test_the_lane_keeps_the_first_alarm_and_the_card_says_when(tmp_path):
+    """A statistic that crosses at t=7 and dips below the threshold after: the lane stays
+    alarm to the episode's end, as decisions.csv's first alarm does; the card gives the steps
+    and the share left, and defines the statistic it was given."""
+    from synthetic import write_log
+
+    from smarla_logs.monitors import AlarmRule
+    from smarla_logs.viz.episodes import episode_views
+    from smarla_logs.viz.recording import episode_card
+
+    corpus = load_corpus([write_log(tmp_path / "l.mcap", [(1, 11, True), (2, 30, False)])])
+    curves = _curves(corpus, band=False, crossing={0: 7})
+    curves.extra["combined"][corpus.offsets[0] + 9] = 0.1  # below the threshold again at t=9
+    rule = AlarmRule("calibrated", "combined", 0.5, false_alarm_rate=0.05,
+                     calibration_episodes=40, calibration_safe=30)  # fmt: skip
+    view, safe = episode_views(corpus, curves, [0, 1], ["unsafe", "safe"], rule=rule)
+    assert not rule.fires(view.score[9])  # the dip is real
+    assert view.lane(rule) == ["safe"] * 7 + ["alarm"] * 4
+    assert safe.lane(rule) == ["safe"] * 30
+    card = episode_card(view, rule, "the mean of two ranks")
+    assert "t=7, 3 steps before its end (27% of it left)" in card
+    assert "the rule reads `combined`: the mean of two ranks" in card
+
+
+def test_every_panel_shows_its_threshold_inside_its_range(tmp_path):
+    out, views, rule = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    rows = _blueprint_rows(out)
+    ranges = [
+        row["ScalarAxis:range"][0]
+        for path, found in rows.items()
+        if path.endswith("/ScalarAxis")
+        for row in found
+        if row.get("ScalarAxis:range")
+    ]
+    assert len(ranges) == 2 * len(views)  # P's plot and the rule's, per episode
+    for low, high in ranges:
+        margin = 0.05 * (high - low)
+        assert low + margin < rule.threshold < high - margin  # never at an edge
+    names = [
+        row["ViewBlueprint:display_name"][0]
+        for found in rows.values()
+        for row in found
+        if row.get("ViewBlueprint:display_name")
+    ]
+    assert names.count("combined, the rule's statistic (y), by step t, with its threshold") == 3
+    assert "violation probability P(t) (y), by step t" in names  # P's plot: its axes named
+
+
+def test_a_picture_draws_the_rules_statistic_its_threshold_and_an_equal_scene(tmp_path):
+    from smarla_logs.viz.render import episode_figure
+
+    _, views, rule = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    for view in views:
+        figure = episode_figure("synthetic", view, view.alarm or 0, rule=rule)
+        scene, risk = figure.axes
+        assert scene.get_aspect() == 1.0
+        drawn = {line.get_label(): line for line in risk.get_lines()}
+        statistic = drawn["combined (the rule's)"]
+        assert np.array_equal(statistic.get_ydata(), view.score)
+        assert set(drawn["threshold"].get_ydata()) == {rule.threshold}
+        low, high = risk.get_ylim()
+        assert low < rule.threshold < high and low <= view.score.min() and high >= view.score.max()
+        alarm = [label for label in drawn if label.startswith("first alarm")]
+        assert alarm == ([] if view.alarm is None else [f"first alarm (t={view.alarm})"])
+
+
+@pytest.mark.slow  # starts the rerun binary
+def test_web_serves_the_viewer_and_the_recording_on_localhost_only(tmp_path) -> None:
+    import shutil
+    import urllib.error
+    import urllib.request
+    from urllib.parse import unquote
+
+    from smarla_logs.viz.web import serve_web
+
+    if shutil.which("rerun") is None:
+        pytest.skip("no rerun binary")
+    out, _, _ = _record(tmp_path, band=False, statistic="combined", abstract_states=False)
+    served = serve_web(out)
+    try:
+        assert served.url.startswith("http://127.0.0.1:")
+        assert served.server.server_address[0] == "127.0.0.1"
+        with urllib.request.urlopen(served.url, timeout=30) as page:
+            assert page.status == 200 and b"rerun" in page.read().lower()
+        recording = unquote(served.url.split("?url=", 1)[1])
+        with urllib.request.urlopen(recording, timeout=30) as data:
+            assert data.read() == out.read_bytes()
+            assert data.headers["Access-Control-Allow-Origin"] == "*"
+        other = recording.rsplit("/", 1)[0] + "/l.mcap"  # nothing else of the folder
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(other, timeout=30)
+        assert f"ssh -L {served.web_port}:127.0.0.1:{served.web_port}" in served.ssh_forward()
+    finally:
+        served.close()
+    assert served.process.poll() is not None

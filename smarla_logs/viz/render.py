@@ -53,6 +53,15 @@ def render_episode(
     rule: AlarmRule,
 ) -> None:
     """case: the title's name; the scene is the one the view carries (none: an empty panel)."""
+    figure = episode_figure(case, view, step, rule=rule)
+    figure.tight_layout()
+    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
+    _pyplot().close(figure)
+
+
+def episode_figure(case: str, view: EpisodeView, step: int, *, rule: AlarmRule):
+    """The picture's figure: the scene at `step` (equal axes) and the rule's statistic over
+    the episode with its threshold, first alarm and decision lane."""
     plt = _pyplot()
     figure, (scene, risk) = plt.subplots(
         1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
@@ -108,6 +117,4 @@ def render_episode(
     )
     risk.grid(alpha=0.3)
     risk.legend(loc="upper left", fontsize=7, framealpha=0.8)
-    figure.tight_layout()
-    save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    plt.close(figure)
+    return figure
