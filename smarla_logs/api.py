@@ -418,6 +418,9 @@ def evaluate(
     )
     index = out / "index.md"
     atomic_write_text(index, index.read_text() + "\n" + comparison["markdown"])
+    from .evaluation.html_report import write_html_report  # the page with the comparison
+
+    write_html_report(evaluation, out, monitor_file=monitor_file, comparison=comparison)
     summary["comparison"] = comparison["table"]
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
     return EvaluationResult(summary, index, comparison)
@@ -450,6 +453,25 @@ def compare(
         seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
         on_fit=on_fit,
     )  # fmt: skip
+
+
+def compare_page(
+    train: Logs,
+    test: Logs,
+    out: str | Path,
+    **keywords,
+) -> dict:
+    """`smarla compare`: compare()'s files, and out/index.md and out/index.html, a page with
+    the monitors side by side (compare()'s keywords); returns compare()'s result."""
+    from .evaluation.html_report import write_comparison_html
+
+    comparison = compare(train, test, out, **keywords)
+    out = Path(out)
+    case = _corpus(test, allow_mixed_agents=True).case
+    title = f"{case}: monitors side by side"
+    atomic_write_text(out / "index.md", f"# {title}\n\n" + comparison["markdown"])
+    write_comparison_html(out, comparison, title)
+    return comparison
 
 
 # -- viz --------------------------------------------------------------------------------------
@@ -719,6 +741,14 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
         markdown_table(table, missing="") if results else "No case finished.",
         "",
     ]
+    lines += [
+        "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
+        "mean_length (the test episodes' mean length); mean_steps_left and episode_left_pct "
+        "are the steps and the share of a caught episode left at its alarm; alarms_at_t0 "
+        "counts the alarms at the first step, decided from the start state alone.",
+        "",
+    ]
+    lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
     if threshold is None:
         lines += [
             f"- {name}: {result.fitted.monitor.rule.guarantee()}"
@@ -737,10 +767,35 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
                 **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
-                **{k: float(rule_row[k]) for k in ("recall", "fp_rate", "mean_alarm_step")},
+                **{
+                    k: float(rule_row[k])
+                    for k in (
+                        "recall",
+                        "fp_rate",
+                        "mean_alarm_step",
+                        "mean_length",
+                        "mean_steps_left",
+                        "episode_left_pct",
+                    )
+                },
+                "alarms_at_t0": int(rule_row["alarms_at_t0"]),
+                "start_note": start_alarms(results).get(name, ""),
             }
         )
     write_analysis_html(out, cases, failed, command)
+
+
+def start_alarms(results: dict) -> dict[str, str]:
+    """Per case whose rule alarms at t=0: how many, in words (first_step_text)."""
+    from .evaluation.describe import first_step_text
+
+    notes = {}
+    for name, result in results.items():
+        row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        text = first_step_text(int(row["alarms_at_t0"]), int(row["TP"] + row["FP"]))
+        if text:
+            notes[name] = text
+    return notes
 
 
 # -- a new rule for new logs, and whether a monitor still holds ---------------------------------

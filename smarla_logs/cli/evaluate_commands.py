@@ -106,6 +106,42 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
     emit_json({"report": str(evaluated.index), "page": str(evaluated.page), **summary})
 
 
+@app.command()
+def compare(
+    train: Annotated[list[str], typer.Argument(metavar="TRAIN", help="training logs (or folders)")],
+    test: Annotated[list[str], typer.Option("--test", help="test logs (or folders)")],
+    out: Annotated[Path, typer.Option("--out", help="comparison folder")],
+    seeds: Annotated[
+        int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
+    ] = 5,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
+) -> None:
+    """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
+    false-alarm budget, each fitted per seed on the same split of TRAIN and measured on
+    --test: comparison*.csv, roc_auc_by_step.png, index.md and index.html (the page)."""
+    from .. import api
+
+    output_mode(quiet=quiet, as_json=as_json)
+    train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
+    out = fresh_output_folder(out)
+    with progress_bar(shown=True) as progress:
+        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        compared = api.compare_page(
+            train_corpus,
+            test_corpus,
+            out,
+            seeds=tuple(range(seeds)),
+            false_alarm_rate=false_alarm_rate,
+            on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
+        )
+    _print_comparison(compared["table"], false_alarm_rate)
+    page = out / "index.html"
+    console.print(f"comparison: {out / 'index.md'}; open {page} in a browser")
+    emit_json({"page": str(page), "table": compared["table"], "signals": compared["signals"]})
+
+
 def _print_comparison(rows: list[dict], rate: float) -> None:
     table = Table(title=f"monitors at a {rate:.0%} false-alarm budget (mean [min-max] over seeds)")
     columns = ("monitor", "caught", "false alarms %", "decision step", "episode left %", "mean AUC")

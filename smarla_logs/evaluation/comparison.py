@@ -46,6 +46,7 @@ from ..monitors import (
     q_statistics,
 )
 from .decisions import decision_row
+from .describe import signal_name
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the api's default too
@@ -281,19 +282,24 @@ def write_comparison(
     save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
     save_with(out / "comparison_gain.csv", lambda path: gains.to_csv(path, index=False))
     signals = top_signals(gains)
+    actions = list(test.metadata[0].action_names) if test.metadata else []
+    signals.insert(0, "signal", [signal_name(f, actions) for f in signals.feature])
     plot_auc(aucs, out / "roc_auc_by_step.png", f"{test.case}: per-step ROC AUC, test episodes")
     table = summarise(rows)
+    intro = (
+        f"Fitted on the fit part and calibrated on the calibration part of the "
+        f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
+        f"episodes ({int(test.unsafe.sum())} unsafe), {level}; "
+        f"seeds {', '.join(map(str, seeds))} "
+        "(split and model); mean [min-max] over seeds. Decision step and episode left are "
+        "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
+        "score averaged over steps."
+    )
     text = "\n".join(
         [
             f"## Monitors side by side at a {rate:.0%} false-alarm budget",
             "",
-            f"Fitted on the fit part and calibrated on the calibration part of the "
-            f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
-            f"episodes ({int(test.unsafe.sum())} unsafe), {level}; "
-            f"seeds {', '.join(map(str, seeds))} "
-            "(split and model); mean [min-max] over seeds. Decision step and episode left are "
-            "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
-            "score averaged over steps (plot below).",
+            intro + " (plot below)",
             "",
             markdown_table(table),
             "",
@@ -312,4 +318,17 @@ def write_comparison(
         "table": table.to_dict(orient="records"),
         "signals": signals.to_dict(orient="records"),
         "markdown": text,
+        "intro": intro,
+        "auc": mean_auc_lines(aucs),
+        "rate": rate,
     }
+
+
+def mean_auc_lines(aucs: pd.DataFrame) -> list[dict]:
+    """Per candidate its per-step AUC, mean over seeds (as roc_auc_by_step.png draws it)."""
+    lines = []
+    for name in [c for c in CANDIDATES if c in set(aucs.candidate)]:
+        mean = aucs[aucs.candidate == name].groupby("t").auc.mean()
+        values = [None if not np.isfinite(v) else round(float(v), 5) for v in mean.values]
+        lines.append({"label": name, "x": [int(t) for t in mean.index], "y": values})
+    return lines

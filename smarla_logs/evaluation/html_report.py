@@ -280,18 +280,50 @@ def comparison_data(comparison: dict | None) -> dict | None:
     """evaluate --train's monitors side by side, as the page draws them (None without)."""
     if comparison is None:
         return None
+    signals = [
+        {"name": row.get("signal", row["feature"]), "share": row["gain share %"] / 100}
+        for row in comparison["signals"]
+    ]
     return {
         "table": comparison["table"],
-        "signals": comparison["signals"],
+        "signals": signals,
         "auc": comparison.get("auc", []),
         "intro": comparison.get("intro", ""),
     }
 
 
+def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
+    """out/index.html of `smarla compare`: the monitors side by side (the table, how many
+    each caught and how early against its false alarms, per-step AUC, the hybrid's signals),
+    its library in out/assets/ as a report page's."""
+    script = copy_plotly(out)
+    subtitle = (
+        f"Each monitor fitted and calibrated at a {comparison['rate']:.0%} false-alarm "
+        "budget on the same split of the training logs, measured on the test logs. Hover for "
+        "values, drag to zoom."
+    )
+    page = fill(
+        _template("comparison.html"),
+        {
+            "TITLE": html.escape(title),
+            "SUBTITLE": html.escape(subtitle),
+            "CSS": _template("report.css"),
+            "PLOTLY": html.escape(os.path.relpath(script, out).replace(os.sep, "/")),
+            "FOOTER": footer(out, script).replace("summary.json", "comparison.csv"),
+            "DATA": script_json(comparison_data(comparison) | {"rate": comparison["rate"]}),
+            "JS": _template("comparison.js"),
+        },
+    )
+    target = out / "index.html"
+    atomic_write_text(target, page)
+    return target
+
+
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:
     """out/index.html of `analyse`: one row per case (its rule's decisions), each linking
     CASE/report/index.html. cases: dicts of case, model, design, rule and the rule's
-    TP/FP/FN/TN, recall, fp_rate, mean_alarm_step."""
+    TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, mean_length, mean_steps_left,
+    episode_left_pct, alarms_at_t0 and start_note (the t=0 alarms in words, or "")."""
 
     def number(value, form: str) -> str:
         return "" if value is None or not math.isfinite(value) else format(value, form)
@@ -302,9 +334,18 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         f"</td><td>{html.escape(c['model'])}</td><td>{html.escape(c['design'])}</td>"
         f"<td>{html.escape(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
         f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
-        f"<td>{number(c['fp_rate'], '.1%')}</td><td>{number(c['mean_alarm_step'], '.1f')}</td>"
+        f"<td>{number(c['fp_rate'], '.1%')}</td>"
+        f"<td>{number(c['mean_alarm_step'], '.1f')} of {number(c['mean_length'], '.1f')}</td>"
+        f"<td>{number(c['mean_steps_left'], '.1f')}</td>"
+        f"<td>{number(c['episode_left_pct'], '.0f')}%</td>"
+        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
         "</tr>"
         for c in cases
+    )
+    notes = "".join(
+        f"<li>{html.escape(c['case'])}: {html.escape(c['start_note'])}.</li>"
+        for c in cases
+        if c["start_note"]
     )
     failures = "".join(
         f'<p class="warning">{html.escape(name)} failed: {html.escape(error)}</p>'
@@ -317,9 +358,16 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         "judged on test/. Each case's page shows every test episode.</p>"
         '<table id="cases"><thead><tr><th>case</th><th>model</th><th>design</th>'
         "<th>alarm rule</th><th>TP</th><th>FP</th><th>FN</th><th>TN</th><th>recall</th>"
-        "<th>false alarms</th><th>mean alarm step (TP)</th></tr></thead>"
-        f"<tbody>{rows}</tbody></table>{failures}"
-        '<footer>The same in <a href="index.md">index.md</a> and summary.csv.</footer>'
+        "<th>false alarms</th><th>alarm step (caught) of episode length</th>"
+        "<th>steps left at the alarm</th><th>episode left at the alarm</th>"
+        "<th>alarms at t=0</th></tr></thead>"
+        f"<tbody>{rows}</tbody></table>"
+        + (f'<ul class="notes">{notes}</ul>' if notes else "")
+        + "<p>Alarm step, steps and share left: means over the caught unsafe episodes; "
+        "episode length: the mean of the test episodes.</p>"
+        + failures
+        + "<footer>The same as Markdown, for a Markdown viewer: <code>index.md</code>; as "
+        'data: <a href="summary.csv">summary.csv</a>.</footer>'
     )
     page = (
         '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
