@@ -743,9 +743,9 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     ]
     lines += [
         "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
-        "mean_length (the test episodes' mean length); mean_steps_left and episode_left_pct "
-        "are the steps and the share of a caught episode left at its alarm; alarms_at_t0 "
-        "counts the alarms at the first step, decided from the start state alone.",
+        "caught_mean_length (their mean length); mean_steps_left and episode_left_pct are "
+        "the steps and the share of a caught episode left at its alarm; alarms_at_t0 counts "
+        "the alarms (caught or false) at the first step, decided from the start state alone.",
         "",
     ]
     lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
@@ -773,7 +773,7 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
                         "recall",
                         "fp_rate",
                         "mean_alarm_step",
-                        "mean_length",
+                        "caught_mean_length",
                         "mean_steps_left",
                         "episode_left_pct",
                     )

@@ -164,8 +164,8 @@ def confusion_summary(
     """Per decision: the monitor's rule (`rule`), then the paper's fixed threshold on each
     criterion decisions has a column of (`paper: upper >= 0.5`...; the one the rule itself is,
     when the rule is that fixed threshold, is not repeated): TP/FP/FN/TN, recall,
-    false-positive rate, mean alarm step of TPs beside the mean episode length, the TPs' mean
-    steps left and share of the episode left at the alarm, and the alarms at t=0."""
+    false-positive rate, mean alarm step of TPs beside their mean length, their mean steps left
+    and share of the episode left at the alarm, and the alarms at t=0 (TP or FP)."""
     rows = []
     unsafe = decisions["unsafe"].to_numpy(bool)
     decided = [("rule", "alarm")]
@@ -190,7 +190,7 @@ def confusion_summary(
                 "recall": tp / max(1, tp + fn),
                 "fp_rate": fp / max(1, fp + tn),
                 "mean_alarm_step": float(steps.mean()) if len(steps) else float("nan"),
-                "mean_length": float(decisions["length"].mean()),
+                "caught_mean_length": float(lengths.mean()) if len(lengths) else float("nan"),
                 "mean_steps_left": float(left.mean()) if len(left) else float("nan"),
                 "episode_left_pct": float((left / lengths).mean() * 100)
                 if len(left)

@@ -361,3 +361,37 @@ def test_the_page_defines_its_statistic_and_names_actions(browser, report) -> No
     )
     page.check_clean()
     page.page.close()
+
+
+@pytest.mark.slow  # five monitors fitted
+def test_compare_writes_a_page_with_the_monitors_side_by_side(browser, tmp_path) -> None:
+    from cli_run import run_cli
+    from test_calibration import write_shared_prefix_corpus
+
+    logs = tmp_path / "logs"
+    for part, n, seed in (("train", 120, 1), ("test", 40, 2)):
+        (logs / part).mkdir(parents=True)
+        write_shared_prefix_corpus(logs / part / f"{part}.mcap", n, seed)
+    out = tmp_path / "cmp"
+    result = run_cli(
+        ["compare", logs / "train", "--test", logs / "test", "--out", out, "--seeds", "1",
+         "--json"], tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    document = json.loads(result.stdout)
+    monitors = [row["monitor"] for row in document["table"]]
+    assert document["page"] == str(out / "index.html") and len(monitors) == 5
+    copied = tmp_path / "elsewhere"
+    shutil.copytree(out, copied)
+    page = Page(browser, copied)
+    page.page.goto((copied / "index.html").resolve().as_uri())
+    page.page.wait_for_selector("#comparison-auc .main-svg")
+    shown = page.page.eval_on_selector_all(
+        "#monitors tbody tr", "r => r.map(e => e.dataset.monitor)"
+    )
+    assert shown == monitors
+    drawn = page.page.evaluate("() => document.getElementById('comparison-auc').data.length")
+    assert drawn == 5
+    assert page.page.locator("#comparison-caught .main-svg").count() >= 1
+    page.check_clean()
+    page.page.close()

@@ -65,8 +65,8 @@ def first_step_text(at_start: int, alarms: int) -> str:
         return ""
     return (
         f"{at_start} of {alarms} alarms fire at the first step (t=0): decided from the start "
-        "state alone, before the agent has acted (the outcome is read from where the episode "
-        "starts)"
+        "state alone (its Q-values), before the agent has acted; the outcome is read from "
+        "where the episode starts"
     )
 
 

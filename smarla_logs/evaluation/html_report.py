@@ -322,7 +322,7 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:
     """out/index.html of `analyse`: one row per case (its rule's decisions), each linking
     CASE/report/index.html. cases: dicts of case, model, design, rule and the rule's
-    TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, mean_length, mean_steps_left,
+    TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, caught_mean_length, mean_steps_left,
     episode_left_pct, alarms_at_t0 and start_note (the t=0 alarms in words, or "")."""
 
     def number(value, form: str) -> str:
@@ -335,7 +335,8 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         f"<td>{html.escape(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
         f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
         f"<td>{number(c['fp_rate'], '.1%')}</td>"
-        f"<td>{number(c['mean_alarm_step'], '.1f')} of {number(c['mean_length'], '.1f')}</td>"
+        f"<td>{number(c['mean_alarm_step'], '.1f')} of "
+        f"{number(c['caught_mean_length'], '.1f')}</td>"
         f"<td>{number(c['mean_steps_left'], '.1f')}</td>"
         f"<td>{number(c['episode_left_pct'], '.0f')}%</td>"
         f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
@@ -363,8 +364,8 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         "<th>alarms at t=0</th></tr></thead>"
         f"<tbody>{rows}</tbody></table>"
         + (f'<ul class="notes">{notes}</ul>' if notes else "")
-        + "<p>Alarm step, steps and share left: means over the caught unsafe episodes; "
-        "episode length: the mean of the test episodes.</p>"
+        + "<p>Alarm step, episode length, steps and share left: means over the caught unsafe "
+        "episodes; alarms at t=0: caught or false, decided from the start state alone.</p>"
         + failures
         + "<footer>The same as Markdown, for a Markdown viewer: <code>index.md</code>; as "
         'data: <a href="summary.csv">summary.csv</a>.</footer>'
