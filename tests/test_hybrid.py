@@ -137,7 +137,12 @@ def test_combined_rule_replays_as_online_and_survives_a_file(cartpole_small, tmp
     path = tmp_path / "combined.npz"
     monitor.save(path)
     loaded = load_monitor(path)
-    assert loaded.combination.statistic == "-q_gap" and loaded.design == "step features + -q_gap"
+    assert loaded.combination.statistic == "-q_gap"
+    assert loaded.design == (
+        "boosted trees on each step's Q-values, t and Q-gap, combined with a small Q-gap (-q_gap)"
+    )
+    assert "minus the Q-gap" in loaded.statistic_description("-q_gap")
+    assert "small Q-gap (-q_gap)" in loaded.statistic_description(COMBINED)
     test = load_corpus([SAMPLES / "cartpole" / "test"]).subset(range(60))
     curves = loaded.risk_curves(test)
     assert (curves.value(COMBINED) == monitor.risk_curves(test).value(COMBINED)).all()

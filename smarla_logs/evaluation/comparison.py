@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from sklearn.metrics import roc_auc_score
 
 from ..atomic import save_with
 from ..callbacks import ignore
@@ -47,6 +46,7 @@ from ..monitors import (
 )
 from .decisions import decision_row
 from .describe import signal_name
+from .figures import auc_by_step, running_max
 
 CANDIDATES = ("smarla", "smarla-prefixes", "hybrid", "step-classifier", "q-threshold")
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)  # the api's default too
@@ -103,27 +103,6 @@ def _fit_q_threshold(fit: Corpus, rate: float) -> Scorer:
     statistics = q_statistics(fit.q_values)
     best = max(statistics, key=lambda name: quality(statistics[name]))
     return Scorer(lambda c: q_statistics(c.q_values)[best], f"score {best}")
-
-
-def running_max(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    out = np.empty_like(values, dtype=np.float64)
-    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
-        out[start:stop] = np.maximum.accumulate(values[start:stop])
-    return out
-
-
-def auc_by_step(running: np.ndarray, corpus: Corpus, steps: np.ndarray) -> np.ndarray:
-    """Per step t: ROC AUC of the running-maximum score between the unsafe and the safe
-    episodes still running at t (NaN when one class has none)."""
-    lengths = corpus.lengths
-    out = np.full(len(steps), np.nan)
-    for i, t in enumerate(steps):
-        alive = np.flatnonzero(lengths > t)
-        labels = corpus.unsafe[alive]
-        if labels.all() or not labels.any():
-            continue
-        out[i] = roc_auc_score(labels, running[corpus.offsets[alive] + t])
-    return out
 
 
 def compare(

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
+from sklearn.metrics import roc_auc_score
 
 from ..corpus import Corpus
 from ..monitors import AlarmRule, RiskCurves, first_flagged
@@ -159,12 +160,31 @@ def paper_sweep(table: pd.DataFrame) -> tuple[list[Line], list[Line]]:
     return left, fp
 
 
+def running_max(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    out = np.empty_like(values, dtype=np.float64)
+    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+        out[start:stop] = np.maximum.accumulate(values[start:stop])
+    return out
+
+
+def auc_by_step(running: np.ndarray, corpus: Corpus, steps: np.ndarray) -> np.ndarray:
+    """Per step t: ROC AUC of the running-maximum score between the unsafe and the safe
+    episodes still running at t (NaN when one class has none)."""
+    lengths = corpus.lengths
+    out = np.full(len(steps), np.nan)
+    for i, t in enumerate(steps):
+        alive = np.flatnonzero(lengths > t)
+        labels = corpus.unsafe[alive]
+        if labels.all() or not labels.any():
+            continue
+        out[i] = roc_auc_score(labels, running[corpus.offsets[alive] + t])
+    return out
+
+
 def auc_line(curves: RiskCurves, corpus: Corpus, rule: AlarmRule) -> Line:
     """Per step t (up to the 90th percentile of the lengths): how well the running maximum of
     the rule's statistic so far ranks the unsafe episodes still running above the safe ones
     (ROC AUC; 0.5 is chance, NaN while one class has no episode running)."""
-    from .comparison import auc_by_step, running_max
-
     last = max(1, int(np.percentile(corpus.lengths, 90)))
     steps = np.unique(np.linspace(0, last - 1, AUC_STEPS).astype(int))
     running = running_max(curves.value(rule.statistic), corpus.offsets)
