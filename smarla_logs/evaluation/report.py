@@ -50,7 +50,6 @@ from .describe import (
 )
 from .figures import Figures, build_figures
 from .plots import (
-    _pyplot,  # noqa: F401  (viz/render.py imports it from here)
     plot_f1_curves,
     plot_level_search,
     plot_risk_examples,
@@ -261,10 +260,13 @@ def write_evaluation(
     out: Path,
     *,
     monitor_file: str | Path | None = None,
+    comparison: dict | None = None,
 ) -> dict:
     """Everything `smarla evaluate` promises, into `out`: the tables, plots, summary.json,
     index.md and index.html (its plotting library in out/assets/) of an evaluation; returns
-    the summary. monitor_file: the monitor's path, for the commands the HTML page gives."""
+    the summary. monitor_file: the monitor's path, for the commands the HTML page gives;
+    comparison: the comparison of monitors already written beside (api.compare's result), its
+    section in index.md, summary.json and the page."""
     from .html_report import write_html_report
 
     e = evaluation
@@ -283,10 +285,13 @@ def write_evaluation(
         images.append("level_search.png")
         trials = pd.DataFrame([vars(t) for t in search.trials])
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
-    summary = e.summary
+    summary, index = e.summary, index_markdown(e, images)
+    if comparison is not None:
+        summary = {**summary, "comparison": comparison["table"]}
+        index += "\n" + comparison["markdown"]
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
-    atomic_write_text(out / "index.md", index_markdown(e, images))
-    write_html_report(e, out, monitor_file=monitor_file)
+    atomic_write_text(out / "index.md", index)
+    write_html_report(e, out, monitor_file=monitor_file, comparison=comparison)
     return summary
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import save_with
-from ..evaluation.report import _pyplot
+from ..headless import pyplot
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .recording import value_range
@@ -56,13 +56,13 @@ def render_episode(
     figure = episode_figure(case, view, step, rule=rule)
     figure.tight_layout()
     save_with(path, lambda temporary: figure.savefig(temporary, dpi=110))
-    _pyplot().close(figure)
+    pyplot().close(figure)
 
 
 def episode_figure(case: str, view: EpisodeView, step: int, *, rule: AlarmRule):
     """The picture's figure: the scene at `step` (equal axes) and the rule's statistic over
     the episode with its threshold, first alarm and decision lane."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, (scene, risk) = plt.subplots(
         1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.3, 1]}
     )
