@@ -26,7 +26,7 @@ import numpy as np
 
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.calibration import (
+from smarla_logs.monitors.rule.calibration import (
     conformal_threshold,
     episode_maxima,
     first_flagged,

@@ -156,7 +156,7 @@ READ = "import sys; from smarla_logs.corpus import load_corpus; load_corpus(sys.
 REPLAY = "import sys; from smarla_logs.cli import main; main(sys.argv[1:])"
 FLOOR = """import pickle, sys
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.step_features import STEP, step_features
+from smarla_logs.monitors.boosted.step_features import STEP, step_features
 corpus = load_corpus(sys.argv[2:])
 with open(sys.argv[1], "rb") as stream:
     model = pickle.load(stream)
@@ -204,7 +204,7 @@ def floor_model(path: Path) -> Path:
     from sklearn.ensemble import HistGradientBoostingClassifier
 
     from smarla_logs.corpus import load_corpus
-    from smarla_logs.monitors.step_features import STEP, step_features
+    from smarla_logs.monitors.boosted.step_features import STEP, step_features
 
     train = load_corpus([SAMPLES / "train"])
     rows = step_features(train.q_values, train.offsets, STEP)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..corpus import Corpus
 from ..errors import OutputError, SettingsError
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, SMARLA, FitSettings, Monitor
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, FitSettings, Monitor, model_class
 from .inputs import Logs, as_corpus
 
 LEVEL_METHODS = ("calibrated", "paper")
@@ -43,7 +43,7 @@ def check_level_search(
                 setting="test",
             )
         return
-    if settings.model != SMARLA:
+    if not model_class(settings.model).paper_level_search:
         raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
     if settings.params().train_on != "episodes":
         raise SettingsError("the paper's RQ4 search trains on whole episodes", setting="train_on")
