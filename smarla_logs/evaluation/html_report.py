@@ -282,7 +282,7 @@ def comparison_data(comparison: dict | None) -> dict | None:
         return None
     signals = [
         {"name": row.get("signal", row["feature"]), "share": row["gain share %"] / 100}
-        for row in comparison["signals"]
+        for row in comparison.get("signals", [])
     ]
     return {
         "table": comparison["table"],
