@@ -155,6 +155,7 @@ def test_the_page_loads_offline_and_lists_every_test_episode(browser, report) ->
     if SCREENSHOTS:
         Path(SCREENSHOTS).mkdir(parents=True, exist_ok=True)
         page.page.click("th[data-key=id]")
+        page.page.evaluate("() => window.scrollTo(0, 0)")  # the page's top: what it opens on
         page.page.screenshot(path=Path(SCREENSHOTS) / "report-page.png", full_page=False)
     page.page.close()
 

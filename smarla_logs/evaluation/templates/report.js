@@ -224,6 +224,7 @@ function drawFalseAlarms() {
 
 function drawGains(id, gains, names) {
   const shown = gains.slice().reverse();
+  document.getElementById(id).style.height = `${60 + 24 * shown.length}px`;  // no blank below
   plot(id, [{type: "bar", orientation: "h", x: shown.map((g) => 100 * g.share),
     y: shown.map(names), marker: {color: "#1f77b4"},
     hovertemplate: "%{y}: %{x:.1f}%<extra></extra>"}], {
