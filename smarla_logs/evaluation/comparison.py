@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from sklearn.metrics import roc_auc_score
 
 from ..atomic import save_with
 from ..callbacks import ignore
@@ -45,6 +44,8 @@ from ..monitors import (
     rates,
 )
 from .decisions import decision_row
+from .describe import signal_name
+from .figures import auc_by_step, running_max
 
 Q_THRESHOLD = "q-threshold"  # the best single Q statistic, no model: the comparison's own
 
@@ -101,27 +102,6 @@ def _fit_q_threshold(fit: Corpus, rate: float) -> Scorer:
     statistics = q_statistics(fit.q_values)
     best = max(statistics, key=lambda name: quality(statistics[name]))
     return Scorer(lambda c: q_statistics(c.q_values)[best], f"score {best}")
-
-
-def running_max(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    out = np.empty_like(values, dtype=np.float64)
-    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
-        out[start:stop] = np.maximum.accumulate(values[start:stop])
-    return out
-
-
-def auc_by_step(running: np.ndarray, corpus: Corpus, steps: np.ndarray) -> np.ndarray:
-    """Per step t: ROC AUC of the running-maximum score between the unsafe and the safe
-    episodes still running at t (NaN when one class has none)."""
-    lengths = corpus.lengths
-    out = np.full(len(steps), np.nan)
-    for i, t in enumerate(steps):
-        alive = np.flatnonzero(lengths > t)
-        labels = corpus.unsafe[alive]
-        if labels.all() or not labels.any():
-            continue
-        out[i] = roc_auc_score(labels, running[corpus.offsets[alive] + t])
-    return out
 
 
 def compare(
@@ -289,19 +269,24 @@ def write_comparison(
     save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
     save_with(out / "comparison_gain.csv", lambda path: gains.to_csv(path, index=False))
     signals = top_signals(gains)
+    actions = list(test.metadata[0].action_names) if test.metadata else []
+    signals.insert(0, "signal", [signal_name(f, actions) for f in signals.feature])
     plot_auc(aucs, out / "roc_auc_by_step.png", f"{test.case}: per-step ROC AUC, test episodes")
     table = summarise(rows)
+    intro = (
+        f"Fitted on the fit part and calibrated on the calibration part of the "
+        f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
+        f"episodes ({int(test.unsafe.sum())} unsafe), {level}; "
+        f"seeds {', '.join(map(str, seeds))} "
+        "(split and model); mean [min-max] over seeds. Decision step and episode left are "
+        "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
+        "score averaged over steps."
+    )
     text = "\n".join(
         [
             f"## Monitors side by side at a {rate:.0%} false-alarm budget",
             "",
-            f"Fitted on the fit part and calibrated on the calibration part of the "
-            f"{train.n_episodes} training episodes, measured on these {test.n_episodes} test "
-            f"episodes ({int(test.unsafe.sum())} unsafe), {level}; "
-            f"seeds {', '.join(map(str, seeds))} "
-            "(split and model); mean [min-max] over seeds. Decision step and episode left are "
-            "over caught unsafe episodes; mean AUC is the per-step ROC AUC of the running-max "
-            "score averaged over steps (plot below).",
+            intro + " (plot below)",
             "",
             markdown_table(table),
             "",
@@ -320,4 +305,17 @@ def write_comparison(
         "table": table.to_dict(orient="records"),
         "signals": signals.to_dict(orient="records"),
         "markdown": text,
+        "intro": intro,
+        "auc": mean_auc_lines(aucs),
+        "rate": rate,
     }
+
+
+def mean_auc_lines(aucs: pd.DataFrame) -> list[dict]:
+    """Per candidate its per-step AUC, mean over seeds (as roc_auc_by_step.png draws it)."""
+    lines = []
+    for name in _order(aucs.candidate):
+        mean = aucs[aucs.candidate == name].groupby("t").auc.mean()
+        values = [None if not np.isfinite(v) else round(float(v), 5) for v in mean.values]
+        lines.append({"label": name, "x": [int(t) for t in mean.index], "y": values})
+    return lines

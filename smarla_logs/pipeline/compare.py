@@ -38,6 +38,21 @@ def compare(
     )  # fmt: skip
 
 
+def compare_page(train: Logs, test: Logs, out: str | Path, **keywords) -> dict:
+    """`smarla compare`: compare()'s files, and out/index.md and out/index.html, a page with
+    the monitors side by side (compare()'s keywords); returns compare()'s result."""
+    from ..atomic import atomic_write_text
+    from ..evaluation.html_report import write_comparison_html
+
+    test_corpus = as_corpus(test, allow_mixed_agents=True)
+    comparison = compare(train, test_corpus, out, **keywords)
+    out = Path(out)
+    title = f"{test_corpus.case}: monitors side by side"
+    atomic_write_text(out / "index.md", f"# {title}\n\n" + comparison["markdown"])
+    write_comparison_html(out, comparison, title)
+    return comparison
+
+
 def comparison_fits(seeds: int) -> int:
     """How many fits a comparison over `seeds` seeds makes (one per candidate and seed)."""
     from ..evaluation.comparison import CANDIDATES
