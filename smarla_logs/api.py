@@ -29,7 +29,7 @@ from .pipeline.analyse import Analysis, CaseAnalysis, analyse, analysis_table
 from .pipeline.annotate import annotate
 from .pipeline.calibrate import calibrate
 from .pipeline.check import check
-from .pipeline.compare import compare, comparison_fits
+from .pipeline.compare import compare, compare_page, comparison_fits
 from .pipeline.evaluate import EvaluationResult, evaluate
 from .pipeline.fit import FitResult, check_level_search, fit, level_edge_warning, select_level
 from .pipeline.inputs import Logs, open_monitor, read_logs, split_monitor_files
@@ -65,6 +65,7 @@ __all__ = [
     "check_reproduce",
     "check_record",
     "compare",
+    "compare_page",
     "comparison_fits",
     "describe_monitor",
     "describe_monitor_file",

@@ -104,7 +104,6 @@ def analyse(
                 evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
                 case_out / "report",
                 monitor_file=case_out / "monitor.npz",
-                assets=out,
             )
             shown = viz(
                 case_out / "monitor.npz",
@@ -180,6 +179,14 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
         markdown_table(table, missing="") if results else "No case finished.",
         "",
     ]
+    lines += [
+        "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
+        "caught_mean_length (their mean length); mean_steps_left and episode_left_pct are "
+        "the steps and the share of a caught episode left at its alarm; alarms_at_t0 counts "
+        "the alarms (caught or false) at the first step, decided from the start state alone.",
+        "",
+    ]
+    lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
     if threshold is None:
         lines += [
             f"- {name}: {result.fitted.monitor.rule.guarantee()}"
@@ -204,7 +211,32 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
                 **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
-                **{k: float(rule_row[k]) for k in ("recall", "fp_rate", "mean_alarm_step")},
+                **{
+                    k: float(rule_row[k])
+                    for k in (
+                        "recall",
+                        "fp_rate",
+                        "mean_alarm_step",
+                        "caught_mean_length",
+                        "mean_steps_left",
+                        "episode_left_pct",
+                    )
+                },
+                "alarms_at_t0": int(rule_row["alarms_at_t0"]),
+                "start_note": start_alarms(results).get(name, ""),
             }
         )
     write_analysis_html(out, cases, failed, command)
+
+
+def start_alarms(results: dict) -> dict[str, str]:
+    """Per case whose rule alarms at t=0: how many, in words (first_step_text)."""
+    from ..evaluation.describe import first_step_text
+
+    notes = {}
+    for name, result in results.items():
+        row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        text = first_step_text(int(row["alarms_at_t0"]), int(row["TP"] + row["FP"]))
+        if text:
+            notes[name] = text
+    return notes
