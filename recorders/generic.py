@@ -12,7 +12,9 @@ from typing import Any
 
 import gymnasium as gym
 
+from smarla_logs import bounded_json
 from smarla_logs.errors import RecordingError
+from smarla_logs.names import file_name
 
 from .cases import import_object
 from .cases.base import CaseStudy, StepOutcome, outcome_of
@@ -84,9 +86,11 @@ def parse_env_config(text: str | None) -> dict[str, Any]:
     if not text:
         return {}
     try:
-        config = json.loads(text)
+        config = bounded_json.loads(text)
     except json.JSONDecodeError as exc:
         raise RecordingError(f"--env-config is not JSON ({exc.msg} at {exc.pos})") from None
+    except ValueError as exc:  # too large or too deep
+        raise RecordingError(f"--env-config: {exc}") from None
     if not isinstance(config, dict):
         raise RecordingError("--env-config must be a JSON object (gym.make's keyword arguments)")
     return config
@@ -102,6 +106,8 @@ def generic_case(
 ) -> CaseStudy:
     """A case for any registered gymnasium env: names from its spaces, the config in the log."""
     config = dict(env_config or {})
+    if name is not None:  # it names the log files: one plain name, inside --out
+        file_name(name, "--name")
     return CaseStudy(
         name=name or case_name(env_id),
         make_env=MakeEnv(env_id, config),

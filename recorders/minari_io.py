@@ -23,7 +23,6 @@ in the dataset's metadata (`smarla_recording["source_damage"]`, source_damage.py
 from __future__ import annotations
 
 import json
-import shutil
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -40,12 +39,14 @@ from .agents import QAgent, load_agent
 from .annotate import agent_q_values, check_fits
 from .generic import UnsafeWhen, case_name
 from .minari_read import RECORDING_KEY, RawEpisode, check_id, read_episodes, read_recording
+from .minari_staging import isolated, staged
 from .recorder import library_versions, refuse_existing
 from .source_damage import SourceDamage
 
 Q_KEY, UNSAFE_KEY = "smarla_q_values", "smarla_unsafe"
 TIME_LIMIT = "time_limit"  # the termination reason of a truncated episode
 EPISODES_PER_FILE = 500
+EPISODE_BYTES = 24 << 10  # HDF5's groups and attributes per episode (21 KB measured, 300 short)
 
 
 def _minari():
@@ -120,23 +121,6 @@ def export_minari(
     folder = _dataset_folder(dataset_id)
     if folder.exists():
         raise RecordingError(f"{dataset_id}: a local Minari dataset of that id exists already")
-    try:
-        with warnings.catch_warnings():
-            # Minari's advice to dataset authors (an email, an eval env): not ours to give.
-            warnings.simplefilter("ignore", UserWarning)
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id,
-                buffers,
-                observation_space=gym.spaces.Box(-np.inf, np.inf, (dimension,), np.float64),
-                action_space=gym.spaces.Discrete(corpus.n_actions),
-                algorithm_name=f"smarla-logs recording of {meta.agent_name}",
-                description=description or f"{meta.case}: {meta.safety_rule}",
-            )
-    except BaseException as exc:
-        shutil.rmtree(folder, ignore_errors=True)  # what this call began, never another's
-        if isinstance(exc, ValueError):  # Minari's word for data it will not take
-            raise RecordingError(f"{dataset_id}: {exc}") from None
-        raise
     recording = {
         "case": meta.case,
         "env_id": meta.env_id,
@@ -153,7 +137,27 @@ def export_minari(
         "episode_return": corpus.episode_return.tolist(),
         "source_damage": damage.provenance(),
     }
-    dataset.storage.update_metadata({RECORDING_KEY: json.dumps(recording)})
+    needed = sum(b.observations.nbytes + b.infos[Q_KEY].nbytes for b in buffers) * 2
+    needed += EPISODE_BYTES * len(buffers)
+
+    # Built under a staging root and moved into place whole (minari_staging.py).
+    def write() -> None:
+        with warnings.catch_warnings():
+            # Minari's advice to dataset authors (an email, an eval env): not ours to give.
+            warnings.simplefilter("ignore", UserWarning)
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id,
+                buffers,
+                observation_space=gym.spaces.Box(-np.inf, np.inf, (dimension,), np.float64),
+                action_space=gym.spaces.Discrete(corpus.n_actions),
+                algorithm_name=f"smarla-logs recording of {meta.agent_name}",
+                description=description or f"{meta.case}: {meta.safety_rule}",
+            )
+        dataset.storage.update_metadata({RECORDING_KEY: json.dumps(recording)})
+
+    # Built in a child under a staging root, moved into place whole (minari_staging.py).
+    with staged(dataset_id, folder, needed):
+        isolated(write, folder, dataset_id)
     return Exported(minari.load_dataset(dataset_id), damage)
 
 

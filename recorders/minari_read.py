@@ -6,14 +6,14 @@ groups) become such a line too: reading the file is reading untrusted data."""
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
+from smarla_logs import bounded_json
 from smarla_logs.errors import RecordingError
+from smarla_logs.names import is_file_name
 
 ID_FORM = "[NAMESPACE/]NAME-vN: letters, digits, - and _, a namespace of 2 or more, N a number"
 RECORDING_KEY = "smarla_recording"
@@ -149,15 +149,15 @@ def read_recording(
         return None
     damaged = f"{dataset_id}: its {RECORDING_KEY} metadata is damaged"
     try:
-        recording = json.loads(text) if isinstance(text, str) else None
-    except (ValueError, RecursionError):
+        recording = bounded_json.loads(text) if isinstance(text, str) else None
+    except ValueError:
         raise RecordingError(f"{damaged} (not JSON)") from None
     if not isinstance(recording, dict):
         raise RecordingError(f"{damaged} (not a JSON object)")
     for key, kind in RECORDING_FIELDS.items():
         if not _is(recording.get(key), kind):
             raise RecordingError(f"{damaged} ({key!r} missing or not {kind})")
-    if not CASE_NAME.fullmatch(recording["case"]) or ".." in recording["case"]:
+    if not is_file_name(recording["case"]):
         raise RecordingError(f"{damaged} (case {recording['case'][:40]!r} is not a file name)")
     damage = recording.get("source_damage")
     if damage is not None and not _source_damage(damage):
@@ -181,9 +181,6 @@ def read_recording(
     if len(recording["state_fields"]) not in (0, dimension):
         raise RecordingError(f"{damaged} (state_fields do not match the observations)")
     return recording
-
-
-CASE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")  # it names the log files
 
 
 def _source_damage(damage) -> bool:

@@ -21,6 +21,7 @@ from pathlib import Path
 from smarla_logs.callbacks import ignore
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.names import file_name
 from smarla_logs.storage import filesystem, is_url, upload
 
 from .agents import CallableAgent, QAgent, load_agent
@@ -120,7 +121,7 @@ def plan_shards(
     staging = Path(tempfile.gettempdir()) / f"smarla-staging-{uuid.uuid4().hex}"
     for index, first in enumerate(range(0, n_episodes, shard_size)):
         count = min(shard_size, n_episodes - first)
-        name = f"{case.name}-seed{seed}-{index:03d}.mcap"
+        name = f"{file_name(case.name, 'the case name')}-seed{seed}-{index:03d}.mcap"
         part = tuple(starts[first : first + count]) if starts is not None else None
         if is_url(out_dir):
             where, url = staging / name, f"{str(out_dir).rstrip('/')}/{name}"

@@ -19,6 +19,7 @@ import numpy as np
 
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter
+from smarla_logs.names import file_name
 
 from .agents import CallableAgent, QAgent
 from .cases.base import CaseStudy
@@ -153,7 +154,10 @@ def record_evaluations_callback(
             if self.num_timesteps % every == 0:
                 folder = Path(out_dir)
                 folder.mkdir(parents=True, exist_ok=True)
-                path = folder / f"{case.name}-step{self.num_timesteps}.mcap"
+                path = (
+                    folder
+                    / f"{file_name(case.name, 'the case name')}-step{self.num_timesteps}.mcap"
+                )
                 agent = SB3DQNAgent(self.model, name=f"step {self.num_timesteps}")
                 self.files.append(record_shard(case, agent, Shard(path, seed, n_episodes)))
             return True

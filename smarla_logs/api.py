@@ -38,6 +38,7 @@ from .monitors import (
     check_corpus_fits,
     load_monitor,
 )
+from .names import file_name, markdown_text, one_line, relative_link
 
 if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
     from .reproduce import Reproduced
@@ -530,6 +531,8 @@ def viz(
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = _corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if pictures is not None:  # the case names the pictures: refused before anything is written
+        stem = file_name(monitor.info.case, f"{monitor_file}: its case, naming the --pictures")
     if episodes:
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
@@ -555,7 +558,7 @@ def viz(
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
             step = view.alarm
-            path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
+            path = pictures / f"{stem}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
@@ -688,7 +691,7 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     from .evaluation.html_report import write_analysis_html
     from .evaluation.report import markdown_table
 
-    command = f"smarla analyse {samples} --out {out}"
+    command = one_line(f"smarla analyse {samples} --out {out}")
     rule_text = (
         "each monitor's calibrated rule (its promise below)"
         if threshold is None
@@ -707,11 +710,18 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     ]
     if threshold is None:
         lines += [
-            f"- {name}: {result.fitted.monitor.rule.guarantee()}"
+            f"- {markdown_text(name)}: {result.fitted.monitor.rule.guarantee()}"
             for name, result in results.items()
         ] + [""]
-    lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
-    lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
+    # Case names are folder names: text escaped, links percent-encoded (never a scheme).
+    lines += [
+        f"- [{markdown_text(name)} report]({relative_link(name, 'report', 'index.md')})"
+        for name in results
+    ]
+    lines += [
+        f"- **{markdown_text(name)} failed**: {markdown_text(error)}"
+        for name, error in failed.items()
+    ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
     for name, result in results.items():

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import SmarlaError
+from .errors import OutputError, SmarlaError
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits
@@ -35,11 +35,20 @@ def replacing(path: Path) -> Iterator[Path]:
         yield temporary
         _sync(temporary, strict=True)  # a full disk may only say so here
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             temporary.unlink(missing_ok=True)
+        if isinstance(exc, OSError):  # a full disk, a read-only folder: the user's path named
+            raise write_failed(path, exc) from None
         raise
     _sync(path.parent, strict=False)
+
+
+def write_failed(path: Path, exc: BaseException) -> OutputError:
+    """One line naming the output (not a temporary, not the library file a copy read) and
+    why: "OUT/index.html: cannot be written (No space left on device)"."""
+    reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+    return OutputError(f"{path}: cannot be written ({reason})")
 
 
 def save_with(path: Path, save: Callable[[Path], object]) -> None:
@@ -55,6 +64,24 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write(path, lambda stream: stream.write(text.encode()))
+
+
+def locks_held() -> set[Path]:
+    return set(_held_locks)
+
+
+def release_locks(kept: set[Path] = frozenset()) -> None:
+    """After a failed command: the lock files this process holds but those in `kept` (taken
+    by earlier commands in the same process), removed and released (the folders, and what
+    else they hold, stay), so a failure leaves no lock behind."""
+    for folder, descriptor in list(_held_locks.items()):
+        if folder in kept:
+            continue
+        with contextlib.suppress(OSError):
+            (folder / LOCK_NAME).unlink(missing_ok=True)
+            os.close(descriptor)
+        del _held_locks[folder]
+        _made_folders.pop(folder, None)
 
 
 def lock_output_folder(folder: Path) -> None:

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import backends, storage
+from . import backends, bounded_json, storage
 from .errors import CorpusError, LogFormatError
 from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
+from .logformat.metadata import MAX_RECORD_BYTES
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
@@ -156,8 +157,9 @@ def _load_cached(
             if str(data["stamp"]) != stamp:
                 return None
             columns = EpisodeColumns(**{name: data[name] for name in _COLUMN_NAMES})
-            metadata = RecordingMetadata.from_record(json.loads(str(data["metadata"])), str(path))
-            report_dict = json.loads(str(data["report"]))
+            record = bounded_json.loads(str(data["metadata"]), max_bytes=MAX_RECORD_BYTES << 1)
+            metadata = RecordingMetadata.from_record(record, str(path))
+            report_dict = bounded_json.loads(str(data["report"]), max_bytes=MAX_RECORD_BYTES)
     except (OSError, KeyError, ValueError, LogFormatError):
         return None
     report = FileReport(

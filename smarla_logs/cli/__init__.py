@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ..atomic import folders_made, remove_folders_left_empty
+from ..atomic import folders_made, locks_held, release_locks, remove_folders_left_empty
 from ..errors import SmarlaError
 from .common import (
     BUG_REPORT,
@@ -47,15 +47,17 @@ __all__ = [
 def main(argv: list[str] | None = None) -> None:
     """Runs one command; whatever way it fails, it leaves no output folder it made that holds
     nothing (atomic.remove_folders_left_empty)."""
-    earlier = folders_made()  # by earlier commands run in this process (tests)
+    earlier, locked = folders_made(), locks_held()  # by earlier commands in this process
     try:
         _run(argv)
     except SystemExit as exit_:
         if exit_.code not in (0, None):
             remove_folders_left_empty(earlier)
+            release_locks(locked)
         raise
     except BaseException:  # --debug's traceback of a bug
         remove_folders_left_empty(earlier)
+        release_locks(locked)
         raise
 
 

@@ -222,7 +222,7 @@ def load_starts(path: Path) -> list[dict]:
 
     try:
         entries = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
         raise SmarlaError(f"{path}: not JSON ({exc})") from None
     if not isinstance(entries, list) or not entries:
         raise SmarlaError(f"{path}: expected a non-empty JSON list of starts")

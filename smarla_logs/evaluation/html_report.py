@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, save_with
 from ..errors import SmarlaError
+from ..names import html_text, relative_link
 from .describe import design_text, guarantee_text, model_name
 
 ASSETS = "assets"
@@ -48,10 +49,8 @@ def copy_plotly(run_folder: Path) -> Path:
     source = plotly_source()
     target = run_folder / ASSETS / PLOTLY_FILE
     if not (target.is_file() and target.stat().st_size == source.stat().st_size):
-        target.parent.mkdir(parents=True, exist_ok=True)
-        temporary = target.with_name(target.name + ".tmp")
-        shutil.copyfile(source, temporary)
-        os.replace(temporary, target)
+        # Atomically: a full disk names this copy (not the installed file) and leaves no .tmp.
+        save_with(target, lambda temporary: shutil.copyfile(source, temporary))
     return target
 
 
@@ -65,8 +64,9 @@ def fill(template: str, parts: dict[str, str]) -> str:
 
 
 def script_json(data) -> str:
-    """JSON safe inside a <script> element."""
-    return json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    """JSON safe inside a <script> element: every "<" escaped (so no name in it can close the
+    element or open a comment), which JSON reads back as the same string."""
+    return json.dumps(data, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
 
 
 def _values(values: np.ndarray) -> list:
@@ -231,16 +231,17 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
 
     rows = "".join(
         "<tr>"
-        f'<td><a href="{html.escape(c["case"])}/report/index.html">{html.escape(c["case"])}</a>'
-        f"</td><td>{html.escape(c['model'])}</td><td>{html.escape(c['design'])}</td>"
-        f"<td>{html.escape(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
+        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
+        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
+        f"<td>{html_text(c['design'])}</td>"
+        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
         f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
         f"<td>{number(c['fp_rate'], '.1%')}</td><td>{number(c['mean_alarm_step'], '.1f')}</td>"
         "</tr>"
         for c in cases
     )
     failures = "".join(
-        f'<p class="warning">{html.escape(name)} failed: {html.escape(error)}</p>'
+        f'<p class="warning">{html_text(name)} failed: {html_text(error)}</p>'
         for name, error in failed.items()
     )
     body = (

@@ -29,6 +29,7 @@ from ..monitors import (
     plateau_step,
     rule_warnings,
 )
+from ..names import markdown_text
 from ..replay import (
     Applies,
     first_alarm_steps,
@@ -55,7 +56,7 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3, missing: str = "-") -> 
             return missing
         if isinstance(value, float):
             return f"{value:.{digits}f}".rstrip("0").rstrip(".")
-        return str(value)
+        return markdown_text(value)  # a case, a model's or a design's name: text, not markup
 
     lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
     lines += [
@@ -272,16 +273,18 @@ def write_evaluation(
         trials = pd.DataFrame([vars(t) for t in search.trials])
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
     summary = e.summary
-    atomic_write_text(out / "summary.json", jsonout.dumps(summary))
-    atomic_write_text(out / "index.md", index_markdown(e, images))
     write_html_report(e, out, monitor_file=monitor_file, assets=assets)
+    atomic_write_text(out / "summary.json", jsonout.dumps(summary))
+    # The page a reader opens first comes last: a run that failed before it leaves no index.md
+    # that looks like a whole report.
+    atomic_write_text(out / "index.md", index_markdown(e, images))
     return summary
 
 
 def index_markdown(e: Evaluation, images: list[str]) -> str:
     monitor, corpus, rule, search, threshold = e.monitor, e.corpus, e.rule, e.search, e.threshold
     lines = [
-        f"# Evaluation: {e.title}",
+        f"# Evaluation: {markdown_text(e.title)}",
         "",
         f"Model {model_name(monitor)}, design: {design_text(monitor)}. "
         f"{corpus.n_episodes} test episodes ({int(corpus.unsafe.sum())} unsafe, mean length "

@@ -10,8 +10,7 @@ functions give that picture in the scene vocabulary of format 1.1 and later.
 
 from __future__ import annotations
 
-import json
-
+from .. import bounded_json
 from .scene import Box, Line, SceneFrame, rgb
 
 VIEW_X = (-40.0, 80.0)  # metres behind / ahead of the ego vehicle, as the 1.0 viewer showed
@@ -50,7 +49,7 @@ def road_frame(env_config_json: str | None) -> SceneFrame:
     """The static frame the 1.0 viewer drew: the lane boundaries of the logged env config."""
     lanes = 3  # the simulator's default, and every 1.0 recording's
     try:
-        lanes = int(json.loads(env_config_json or "{}").get("lanes_count", lanes))
+        lanes = int(bounded_json.loads(env_config_json or "{}").get("lanes_count", lanes))
     except (ValueError, TypeError, AttributeError):
         pass
     lines = [

@@ -8,6 +8,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from .. import bounded_json
 from ..errors import LogFormatError
 from .schema import FORMAT_VERSION
 
@@ -20,6 +21,37 @@ _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions"
 # read as before.
 DIGEST_KEY = "metadata_sha256"
 DIGEST_FROM = (1, 1)
+# The whole record, refused before it is parsed (the walk checks a record's length before a
+# byte is copied: a 200 MB record peaked at 2.2 GB). A highway log's is 3 KiB; the state names
+# of a 10,000-number state fit many times over.
+MAX_RECORD_BYTES = 4 << 20
+# What each JSON field must hold once parsed: a wrong type is a malformed file, refused in one
+# line (a string of action names read as a tuple of letters lost every episode).
+_FIELD_TYPES = {
+    "env_config": dict,
+    "action_names": list,
+    "state_fields": list,
+    "library_versions": dict,
+    "extra": dict,
+}
+
+
+def _field(key: str, text: str, source: str) -> Any:
+    try:
+        value = bounded_json.loads(text, max_bytes=MAX_RECORD_BYTES)
+    except ValueError as exc:
+        raise LogFormatError(f"{source}: metadata {key!r} is unreadable ({exc})") from None
+    kind = _FIELD_TYPES[key]
+    if not isinstance(value, kind):
+        raise LogFormatError(
+            f"{source}: metadata {key!r} is a JSON {type(value).__name__}, not a "
+            f"{'list' if kind is list else 'object'} (a malformed log)"
+        )
+    if kind is list and not all(isinstance(item, str) for item in value):
+        raise LogFormatError(f"{source}: metadata {key!r} holds a value that is not a string")
+    if key == "library_versions" and not all(isinstance(v, str) for v in value.values()):
+        raise LogFormatError(f"{source}: metadata 'library_versions' holds a non-string version")
+    return value
 
 
 def _as_tuple(version: str) -> tuple[int, ...]:
@@ -66,6 +98,12 @@ class RecordingMetadata:
 
     @classmethod
     def from_record(cls, record: dict[str, str], source: str) -> RecordingMetadata:
+        size = sum(len(str(key)) + len(str(value)) for key, value in record.items())
+        if size > MAX_RECORD_BYTES:
+            raise LogFormatError(
+                f"{source}: its metadata record holds {size} bytes, over the "
+                f"{MAX_RECORD_BYTES >> 20} MiB limit"
+            )
         if DIGEST_KEY in record and record[DIGEST_KEY] != _digest(record):
             raise LogFormatError(
                 f"{source}: metadata digest mismatch (the recording's metadata record was altered)"
@@ -101,7 +139,8 @@ class RecordingMetadata:
                     if key in ("library_versions", "extra"):
                         continue
                     raise LogFormatError(f"{source}: metadata lacks {key!r}")
-                values[key] = json.loads(record[key]) if key in _JSON_FIELDS else record[key]
+                text = record[key]
+                values[key] = _field(key, text, source) if key in _JSON_FIELDS else text
             values["action_names"] = tuple(values["action_names"])
             values["state_fields"] = tuple(values["state_fields"])
             values["step_seconds"] = float(values["step_seconds"])

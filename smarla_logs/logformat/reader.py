@@ -24,7 +24,7 @@ from mcap.records import Channel, Message, Metadata
 
 from ..errors import LogFormatError
 from .metadata import RecordingMetadata
-from .recovery import MAGIC, RECORD_HEAD, ScanResult, Walker
+from .recovery import MAGIC, MAX_METADATA_BYTES, RECORD_HEAD, ScanResult, Walker
 from .schema import (
     METADATA_NAME,
     TOPIC_EPISODE_END,
@@ -116,6 +116,7 @@ class _RawFile:
     def __init__(self) -> None:
         self.topics: dict[int, str] = {}
         self.metadata: dict[str, str] | None = None
+        self.oversized_metadata = 0  # the bytes of a metadata record too large to read
         self.starts: list[int] = []
         self.resets: dict[int, str] = {}  # EpisodeStart.reset by episode id (1.1 and later)
         self.ends: list = []
@@ -261,6 +262,11 @@ def read_log(path: str | Path) -> tuple[RecordingMetadata, EpisodeColumns, FileR
             f"{scan.unverified_chunks} chunk(s) carry no CRC: their episodes are unverified"
         )
     raw.route_late_messages()
+    if raw.metadata is None and raw.oversized_metadata:
+        raise LogFormatError(
+            f"{path}: its metadata record is {raw.oversized_metadata} bytes, over the "
+            f"{MAX_METADATA_BYTES >> 20} MiB limit (not a log this tool wrote, or altered)"
+        )
     if raw.metadata is None:
         raise LogFormatError(
             f"{path}: no smarla recording metadata (not a smarla log, or "

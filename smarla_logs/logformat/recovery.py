@@ -31,6 +31,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Footer, Message, Metadata, MetadataIndex, Statistics
 
 from ..errors import LogFormatError
+from .metadata import MAX_RECORD_BYTES as MAX_METADATA_BYTES
 
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 << 20  # the writer closes a chunk per episode; 4 MiB is a long one
@@ -204,6 +205,10 @@ class Walker:
                 continue
             if opcode == Opcode.FOOTER:
                 return True
+            if opcode == Opcode.METADATA and length > MAX_METADATA_BYTES:
+                self._oversized_metadata(position, length)
+                position = body_end
+                continue
             try:
                 self._take(opcode, position, data[body_start:body_end])
             except ChunkDataError as exc:  # the record's frame is sound, its contents are not
@@ -228,6 +233,15 @@ class Walker:
             self.sink.add_record(_read(Metadata, body))
         # Everything else (header, schema, indexes, statistics, attachments, records of a
         # later MCAP version) says nothing about episodes: skipped, as the spec asks.
+
+    def _oversized_metadata(self, position: int, length: int) -> None:
+        """Noted for the sink (the reader refuses a file whose recording metadata is one)."""
+        self.problems.append(
+            f"a metadata record of {length} bytes at byte {position}, over the "
+            f"{MAX_METADATA_BYTES >> 20} MiB limit, not read"
+        )
+        if hasattr(self.sink, "oversized_metadata"):
+            self.sink.oversized_metadata = length
 
     def _take_chunk(self, chunk: ChunkRecord) -> None:
         identity = (chunk.crc, chunk.start_time, chunk.end_time, hash(chunk.data))
@@ -354,6 +368,9 @@ class Walker:
         found, length = RECORD_HEAD.unpack_from(self.data, offset)
         if found != opcode:
             raise LogFormatError(f"no record of the expected kind at byte {offset}")
+        if opcode == Opcode.METADATA and length > MAX_METADATA_BYTES:
+            self._oversized_metadata(offset, length)
+            raise LogFormatError("metadata record over the limit")
         body = self.data[offset + RECORD_HEAD.size : offset + RECORD_HEAD.size + length]
         if len(body) != length:
             raise LogFormatError("record runs past the end of the file")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import bounded_json
 from ..atomic import atomic_write
 from ..errors import MonitorError
 
@@ -85,7 +86,7 @@ def read_monitor_file(
         shapes = _check_sizes(path)
         # allow_pickle=False: an object array (the only way npz can carry code) is refused.
         with np.load(path, allow_pickle=False) as data:
-            header = json.loads(str(data["header"]))
+            header = bounded_json.loads(str(data["header"]), max_bytes=MAX_MONITOR_BYTES)
             _check_header(path, header)
             if before_loading is not None:
                 try:

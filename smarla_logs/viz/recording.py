@@ -20,7 +20,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..atomic import replacing
+from ..atomic import atomic_write
 from ..corpus import Corpus
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
@@ -258,16 +258,17 @@ def write_recording(
     monitor_file: str,
 ) -> None:
     """case: the name the recording is titled with. Scenes come with the views."""
-    # Under a temporary name until complete: a failed run leaves the previous .rrd, not a
-    # truncated one.
-    with replacing(Path(path)) as temporary:
-        _write(temporary, case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    # Built in memory, then written atomically by this process: a full disk or a read-only
+    # folder is one line naming `path` (rerun's own file writer thread died with an exit 70),
+    # and a failed run leaves the previous .rrd, not a truncated one.
+    data = _recording_bytes(case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    atomic_write(Path(path), lambda stream: stream.write(data))
 
 
-def _write(path: Path, case, views, rule, *, corpus, monitor_file) -> None:
+def _recording_bytes(case, views, rule, *, corpus, monitor_file) -> bytes:
     meta = corpus.metadata[0]
     rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id(case))
-    rec.save(str(path))
+    memory = rec.memory_recording()
     rec.send_recording_name(f"SMARLA {case}: {', '.join(v.role for v in views)}")
     rec.send_property(
         "smarla",
@@ -284,4 +285,6 @@ def _write(path: Path, case, views, rule, *, corpus, monitor_file) -> None:
     for view in views:
         log_episode(rec, view, rule, list(meta.state_fields), action_names=list(meta.action_names))
     rec.flush()
+    data = memory.drain_as_bytes()
     rec.disconnect()
+    return data
