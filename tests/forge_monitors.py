@@ -178,3 +178,23 @@ def main(source: Path, folder: Path, damaged_cases: int) -> None:
 
 if __name__ == "__main__":
     main(Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]))
+
+
+def chain_tree(arrays: dict, n_nodes: int, tree: int = 0) -> int:
+    """Tree `tree` replaced by a consistent chain of `n_nodes` nodes (odd): each split sends
+    one side to a leaf and the other on down, children after parents, every node reached once,
+    leaves holding samples; returns its true depth (the file states it)."""
+    template = arrays[f"tree{tree}_nodes"]
+    nodes = np.zeros(n_nodes, dtype=template.dtype)
+    inner = np.arange(0, n_nodes - 1, 2)
+    nodes["left_child"] = nodes["right_child"] = -1
+    nodes["left_child"][inner], nodes["right_child"][inner] = inner + 1, inner + 2
+    nodes["feature"][inner] = 0
+    nodes["threshold"][inner] = 0.5
+    nodes["n_node_samples"] = nodes["weighted_n_node_samples"] = 1
+    values = np.ones((n_nodes, 1, 2))
+    arrays[f"tree{tree}_nodes"], arrays[f"tree{tree}_values"] = nodes, values
+    depth = len(inner)
+    arrays["tree_max_depth"] = arrays["tree_max_depth"].copy()
+    arrays["tree_max_depth"][tree] = depth
+    return depth

@@ -1,5 +1,6 @@
 """A failed command leaves no output folder it made (atomic.remove_folders_left_empty, called
-by the entry point on every failing exit), and never deletes what is in a folder."""
+by the entry point on every failing exit) and no lock (atomic.release_locks), and never deletes
+what is in a folder."""
 
 from __future__ import annotations
 
@@ -62,4 +63,6 @@ def test_any_failure_removes_the_folder_unless_something_is_in_it(
     out = tmp_path / "out"
     assert out.exists() == kept
     if kept:
-        assert sorted(p.name for p in out.iterdir()) == sorted([LOCK_NAME, "part.md"])
+        # What was written stays; the lock the failed run held does not (issue 42).
+        assert sorted(p.name for p in out.iterdir()) == ["part.md"]
+        assert not (out / LOCK_NAME).exists()

@@ -37,6 +37,17 @@ def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
     return scaled.astype(np.int64)
 
 
+def check_vocabulary_order(vocabulary: np.ndarray) -> None:
+    """A file's vocabulary as a fit writes it: sorted and distinct rows. Feature i is the
+    presence of state i, so a permuted vocabulary reads every state as another (a forest's
+    alarms went from 25 to 0) while each row still looks valid."""
+    if np.ndim(vocabulary) != 2 or not np.issubdtype(np.asarray(vocabulary).dtype, np.integer):
+        raise ValueError("the vocabulary must be a 2-D integer array (states, actions)")
+    keys = _row_bytes(np.asarray(vocabulary))
+    if len(keys) > 1 and not np.array_equal(np.unique(keys), keys):
+        raise ValueError("the vocabulary is not sorted and distinct (states would be misread)")
+
+
 def _row_bytes(keys: np.ndarray) -> np.ndarray:
     keys = np.ascontiguousarray(keys, dtype=np.int64)
     return keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1]))).ravel()

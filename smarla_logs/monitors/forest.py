@@ -5,6 +5,16 @@ sklearn's own Cython `Tree` objects from those arrays and calls `Tree.apply` onc
 whole matrix, so leaves (and so probabilities) are exactly sklearn's; the step-by-step online
 path walks the same arrays in Python and only re-walks trees whose path tests the feature that
 just changed.
+
+A file's trees are trusted only as far as a fit could have grown them (ForestLimits): a tree
+fitted on R rows has at most R leaves (each holds a sample), so 2R - 1 nodes and depth R - 1;
+on presence features (0/1) a path tests each feature once, so depth <= features; and never
+more than MAX_TREE_NODES nodes, MAX_TREE_DEPTH levels, MAX_FOREST_NODES in all (the stated
+limit of files written before forest_rows was recorded; genuine forests on the sample logs
+reach 681 nodes and depth 63). Node counts are checked from the npy headers before any array
+is read (check_forest_shapes), stated depths before any tree is walked, and each walk stops at
+its stated depth: a consistent 1,000,000-node chain is refused in milliseconds, and the online
+step's cost is at most trees x depth.
 """
 
 from __future__ import annotations
@@ -25,6 +35,58 @@ _NODE_FIELDS = (
     "weighted_n_node_samples",
     "missing_go_to_left",
 )
+
+
+MAX_TREE_DEPTH = 1024
+MAX_TREE_NODES = 1 << 20
+MAX_FOREST_NODES = 1 << 22  # every tree's nodes together: 256 MiB of node records
+
+
+@dataclass(frozen=True)
+class ForestLimits:
+    """The most nodes per tree and levels per tree a fit on `rows` rows grows."""
+
+    nodes: int
+    depth: int
+
+    @classmethod
+    def of(cls, rows: int | None, n_features: int, presence: bool) -> ForestLimits:
+        """rows: the forest's training rows (None: a file from before they were recorded)."""
+        nodes, depth = MAX_TREE_NODES, MAX_TREE_DEPTH
+        if rows is not None:
+            if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+                raise ValueError(f"forest_rows must be a positive whole number, got {rows!r}")
+            nodes, depth = min(nodes, 2 * rows - 1), min(depth, rows - 1)
+        if presence:
+            depth = min(depth, n_features)
+        return cls(nodes, max(depth, 0))
+
+
+def check_forest_shapes(shapes: dict[str, tuple], n_trees: int, limits: ForestLimits) -> None:
+    """Every tree's node and value arrays' shapes (from their npy headers, before they are
+    read) within `limits`, and all trees' nodes within MAX_FOREST_NODES."""
+    _check_tree_count(n_trees)
+    total = 0
+    for i in range(n_trees):
+        nodes = shapes.get(f"tree{i}_nodes")
+        if nodes is None or f"tree{i}_values" not in shapes:
+            raise ValueError(f"tree {i} lacks its node or value array")
+        if len(nodes) != 1 or not 1 <= nodes[0] <= limits.nodes:
+            raise ValueError(
+                f"tree {i}: {nodes} nodes, outside the 1 to {limits.nodes} a fit grows"
+            )
+        if tuple(shapes[f"tree{i}_values"]) != (nodes[0], 1, 2):
+            raise ValueError(f"tree {i}: values must be shape ({nodes[0]}, 1, 2)")
+        total += nodes[0]
+    if total > MAX_FOREST_NODES:
+        raise ValueError(f"{total} nodes in all, over the {MAX_FOREST_NODES} a forest may hold")
+    if tuple(shapes.get("tree_max_depth", ())) != (n_trees,):
+        raise ValueError("tree_max_depth does not hold one depth per tree")
+
+
+def _check_tree_count(n_trees) -> None:
+    if not isinstance(n_trees, int) or isinstance(n_trees, bool) or not 0 < n_trees <= 100_000:
+        raise ValueError(f"impossible tree count {n_trees!r}")
 
 
 class LayoutError(ValueError):
@@ -65,10 +127,14 @@ def validate_tree(
         raise ValueError(f"{name}: a node is not reached exactly once from the root")
     depth = np.zeros(n, dtype=np.int64)
     level = np.array([0])
-    while True:  # level by level from the root: as many rounds as the tree is deep
+    rounds = 0
+    while True:  # level by level from the root: at most as many rounds as the stated depth
         level = level[inner[level]]
         if not len(level):
             break
+        if rounds == max_depth:
+            raise ValueError(f"{name}: deeper than its stated depth {max_depth}")
+        rounds += 1
         children = np.concatenate([left[level], right[level]])
         depth[children] = np.concatenate([depth[level], depth[level]]) + 1
         level = children
@@ -90,9 +156,11 @@ class TreeArrays:
 
 
 class TreeEnsemble:
-    def __init__(self, trees: list[TreeArrays], n_features: int):
+    def __init__(self, trees: list[TreeArrays], n_features: int, rows: int | None = None):
         self.trees = trees
         self.n_features = n_features
+        self.rows = rows  # the training rows (None: a file from before they were recorded)
+        self.depth = [t.max_depth for t in trees]
         self._sk_trees = [self._as_sklearn(t) for t in trees]
         self.leaf_p = [t.unsafe_probability for t in trees]
         self.left = [t.nodes["left_child"] for t in trees]
@@ -105,7 +173,7 @@ class TreeEnsemble:
         return len(self.trees)
 
     @classmethod
-    def from_sklearn(cls, forest) -> TreeEnsemble:
+    def from_sklearn(cls, forest, rows: int | None = None) -> TreeEnsemble:
         if list(forest.classes_) != [False, True]:
             raise ValueError(f"forest classes must be [False, True], got {forest.classes_}")
         trees = []
@@ -114,7 +182,7 @@ class TreeEnsemble:
             trees.append(
                 TreeArrays(state["nodes"].copy(), state["values"].copy(), int(state["max_depth"]))
             )
-        return cls(trees, forest.n_features_in_)
+        return cls(trees, forest.n_features_in_, rows)
 
     def _as_sklearn(self, arrays: TreeArrays) -> Tree:
         tree = Tree(self.n_features, np.array([2], dtype=np.intp), 1)
@@ -147,7 +215,9 @@ class TreeEnsemble:
         left, right = self.left[tree], self.right[tree]
         feature, threshold = self.feature[tree], self.threshold[tree]
         path = []
-        while left[node] != -1:
+        for _ in range(self.depth[tree] + 1):  # the checked depth bounds every walk
+            if left[node] == -1:
+                break
             f = int(feature[node])
             path.append((node, f))
             node = int(left[node] if features.get(f, 0.0) <= threshold[node] else right[node])
@@ -162,16 +232,25 @@ class TreeEnsemble:
         return arrays
 
     @classmethod
-    def from_arrays(cls, arrays, n_trees: int, n_features: int) -> TreeEnsemble:
+    def from_arrays(
+        cls, arrays, n_trees: int, n_features: int, *, limits: ForestLimits, rows: int | None
+    ) -> TreeEnsemble:
         """Trees from a file, each validated first: sklearn's Cython walk trusts its arrays,
-        and a child out of range crashes the process, a cycle never ends."""
-        if not isinstance(n_trees, int) or not 0 < n_trees <= 100_000:
-            raise ValueError(f"impossible tree count {n_trees!r}")
+        and a child out of range crashes the process, a cycle never ends; a tree past
+        `limits` is refused before it is walked."""
+        _check_tree_count(n_trees)
         if not isinstance(n_features, int) or n_features < 1:
             raise ValueError(f"impossible feature count {n_features!r}")
         depths = np.asarray(arrays["tree_max_depth"])
-        if depths.shape != (n_trees,):
+        if depths.shape != (n_trees,) or depths.dtype.kind != "i":
             raise ValueError("tree_max_depth does not hold one depth per tree")
+        if (depths < 0).any() or (depths > limits.depth).any():
+            raise ValueError(
+                f"a tree of stated depth {int(depths.max())}, deeper than the {limits.depth} "
+                "levels a fit on these rows and features grows"
+            )
+        shapes = {name: np.shape(arrays[name]) for name in arrays if name.startswith("tree")}
+        check_forest_shapes(shapes, n_trees, limits)
         trees = []
         for i in range(n_trees):
             nodes, values = arrays[f"tree{i}_nodes"], arrays[f"tree{i}_values"]
@@ -179,7 +258,7 @@ class TreeEnsemble:
                 raise LayoutError(f"tree {i} is not in this scikit-learn's node layout")
             validate_tree(nodes, values, int(depths[i]), n_features, name=f"tree {i}")
             trees.append(TreeArrays(nodes, values, int(depths[i])))
-        return cls(trees, n_features)
+        return cls(trees, n_features, rows)
 
 
 def _zero_padded(nodes: np.ndarray) -> np.ndarray:

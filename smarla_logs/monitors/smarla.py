@@ -17,11 +17,11 @@ from ..backends import forest_jobs, joblib_backend
 from ..callbacks import ignore
 from ..corpus import Corpus
 from ..errors import SettingsError
-from .abstraction import QIrrelevanceAbstraction, unseen_so_far
+from .abstraction import QIrrelevanceAbstraction, check_vocabulary_order, unseen_so_far
 from .base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable, register
 from .calibration import AlarmRule
 from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
-from .forest import TreeEnsemble
+from .forest import ForestLimits, TreeEnsemble, check_forest_shapes
 from .holdout import HoldoutReport
 from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SMARLA_CRITERIA, SmarlaParams
@@ -162,7 +162,8 @@ class SafetyMonitor(Monitor):
             seed=params.seed,
             train_on=params.train_on,
         )
-        return cls(abstraction, TreeEnsemble.from_sklearn(forest), info, params)
+        ensemble = TreeEnsemble.from_sklearn(forest, rows=int(matrix.shape[0]))
+        return cls(abstraction, ensemble, info, params)
 
     # -- scoring --------------------------------------------------------------------------
     def episode_probability(self, corpus: Corpus) -> np.ndarray:
@@ -221,17 +222,45 @@ class SafetyMonitor(Monitor):
     # -- files ----------------------------------------------------------------------------
     def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
         arrays = {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
-        return self.abstraction.n_states, {}, arrays
+        rows = self.ensemble.rows  # what bounds the trees a load accepts (forest.py)
+        return self.abstraction.n_states, {} if rows is None else {"forest_rows": rows}, arrays
+
+    @classmethod
+    def check_shapes(cls, header: dict, shapes: dict[str, tuple]) -> None:
+        """The trees' node counts from their npy headers, before any array is read."""
+        info = header["info"]
+        check_forest_shapes(shapes, info.get("n_trees"), _forest_limits(header))
 
     @classmethod
     def from_file(cls, header: dict, arrays: dict) -> SafetyMonitor:
         info = MonitorInfo(**header["info"])
+        check_vocabulary_order(arrays["vocabulary"])  # a fit's is sorted: features keep their state
         abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
         if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
             raise ValueError("the vocabulary does not match the header's actions and states")
-        ensemble = TreeEnsemble.from_arrays(arrays, info.n_trees, header["n_features"])
+        ensemble = TreeEnsemble.from_arrays(
+            arrays,
+            info.n_trees,
+            header["n_features"],
+            limits=_forest_limits(header),
+            rows=header.get("forest_rows"),
+        )
         AlarmRule.from_dict(info.alarm_rule).check_reads(SMARLA_CRITERIA, ("probability",))
         return cls(abstraction, ensemble, info)
+
+
+def _forest_limits(header: dict) -> ForestLimits:
+    """What a fit with the header's training rows, features and level could grow; the rows
+    of an episodes fit are its training episodes at most."""
+    info, rows = header["info"], header.get("forest_rows")
+    n_features = header.get("n_features")
+    if not isinstance(n_features, int) or isinstance(n_features, bool) or n_features < 1:
+        raise ValueError(f"impossible feature count {n_features!r}")
+    if rows is not None and info.get("train_on") == "episodes":
+        episodes = info.get("train_episodes")
+        if isinstance(episodes, int) and isinstance(rows, int) and rows > episodes:
+            raise ValueError(f"forest_rows {rows} for a fit on {episodes} episodes")
+    return ForestLimits.of(rows, n_features, info.get("features") == PRESENCE)
 
 
 def _sample_per_group(groups: np.ndarray, k: int, seed: int) -> np.ndarray:
