@@ -12,6 +12,7 @@ shared copy-on-write) whose crash or error becomes one line naming the dataset's
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import json
 import os
 import shutil
@@ -68,6 +69,7 @@ def isolated(work: Callable[[], None], folder: Path, dataset_id: str) -> None:
         code = 0
         try:
             os.close(reader)
+            faulthandler.disable()  # a crash here is reported by the parent, in one line
             quiet = os.open(os.devnull, os.O_WRONLY)
             os.dup2(quiet, 2)
             work()

@@ -9,11 +9,18 @@ is in the exit code (as `inspect --check` gives the source) and the output's pro
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import io
 import json
 import pickle
+import re
+import resource
 import shutil
+import signal
+import subprocess
+import sys
+import urllib.parse
 import zipfile
 from pathlib import Path
 
@@ -871,3 +878,259 @@ def test_the_generated_inputs_are_the_same_on_every_run(source, tmp_path) -> Non
     first = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(source.read_bytes(), 34)]
     second = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(again.read_bytes(), 34)]
     assert first == second and len(set(first)) > 40
+
+
+# -- names: a name from a user or a file is data, never a path, a link or markup --------------
+HOSTILE_NAMES = {
+    "../ up and out": "../../victim/precious",
+    "an absolute path": "/tmp/victim/precious",
+    "a javascript: URL": "javascript:alert(document.domain)",
+    "raw HTML": '<img src=x onerror="alert(1)">',
+    "a newline": "case\n# injected heading",
+    "Markdown link syntax": "[click](javascript:alert(1))",
+    "a table cell's end": "a | b",
+    "only dots": "..",
+    "500 characters": "x" * 500,
+}
+
+
+def test_hostile_names_through_the_name_helpers() -> None:
+    """Each of smarla_logs/names.py's uses with every hostile name: a file name is refused
+    naming its option; a link is one relative path whose segments cannot carry a scheme, a
+    '/' or '..'; text in Markdown and HTML carries no live markup, on one line."""
+    import html
+
+    from smarla_logs.errors import OutputError
+    from smarla_logs.names import checked_link, file_name, html_text, markdown_text, relative_link
+
+    refused = 0
+    for label, name in HOSTILE_NAMES.items():
+        with pytest.raises(OutputError, match="^--name: ") as caught:
+            file_name(name, "--name")
+        assert "\n" not in str(caught.value) and len(str(caught.value)) < 200, label
+        refused += 1
+        if set(name) != {"."}:
+            link = relative_link(name, "report", "index.html")
+            assert link.startswith("./") and link.endswith("/report/index.html"), label
+            segment = link[2 : -len("/report/index.html")]
+            assert "/" not in segment and ":" not in segment and "<" not in segment, label
+            assert checked_link(link) == link
+            attribute = html_text(link)
+            assert '"' not in attribute and "<" not in attribute
+        shown_md, shown_html = markdown_text(name), html_text(name)
+        assert "\n" not in shown_md and "<" not in shown_md, label
+        assert "](" not in shown_md.replace("\\]", ""), label  # only an escaped bracket
+        assert "|" not in shown_md.replace("\\|", ""), label
+        assert "<" not in shown_html and '"' not in shown_html, label
+        assert html.unescape(shown_html) == " ".join(name.split())  # the same words shown
+    for href in ("javascript:alert(1)", " JavaScript:x", "data:text/html,x", "//host/x", "/etc"):
+        with pytest.raises(OutputError, match="not a relative link"):
+            checked_link(href)
+    for plain in ("cartpole", "highway-fast-v0", "my_case.v2"):
+        assert file_name(plain, "--name") == plain
+    document_count(
+        "names",
+        "a name with ../, an absolute path, javascript:, raw HTML, a newline, Markdown link "
+        "syntax, a table cell's end, only dots, 500 characters (smarla_logs/names.py)",
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        "as a file name each refused, naming its option (\"--name: '../../victim/precious' is "
+        'not a file name (...)"); as a link each a relative path, percent-encoded segment by '
+        "segment (`./javascript%3Aalert...`); as text, escaped (`&lt;img ...`, `\\|`) on one "
+        "line; javascript:, data:, // and absolute hrefs refused",
+    )
+
+
+@pytest.mark.slow  # records with a gymnasium env
+def test_record_name_never_leaves_out(tmp_path) -> None:
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    precious = victim / "precious-seed0-000.mcap"
+    precious.write_text("a user's file")
+    base = ["record", "--env", "CartPole-v1", "--unsafe-when", "terminated", "--episodes", "1"]
+    base += ["--agent", "door_agents:q", "--out", tmp_path / "out"]
+    tried = 0
+    for name, extra in (
+        ("../victim/precious", ["--overwrite"]),
+        ("../victim/precious", []),
+        (str(victim / "precious"), ["--overwrite"]),
+        ("a\nb", []),
+        ("x" * 500, []),
+    ):
+        result = run_cli([*base, "--name", name, *extra], tmp_path)
+        assert one_line_error(result) and "--name: " in result.stderr, result.stderr
+        assert precious.read_text() == "a user's file"
+        assert sorted(victim.iterdir()) == [precious]
+        tried += 1
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    result = run_cli([*base, "--name", "my-case"], tmp_path)
+    assert result.returncode == 0 and (tmp_path / "out" / "my-case-seed0-000.mcap").is_file()
+    document_count(
+        "record",
+        "--name ../victim/precious (with and without --overwrite), an absolute path, a "
+        "newline, 500 characters",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "each one line naming --name before anything is recorded; the user's file outside "
+        "--out byte-identical (it used to be replaced with --overwrite)",
+    )
+
+
+@pytest.mark.slow  # fits, replays, evaluates and renders a case (~10 s)
+def test_analyse_pages_show_a_hostile_case_folder_as_text(tmp_path) -> None:
+    """A case folder named with a javascript: URL and raw HTML: index.html links it by a
+    relative, percent-encoded path and shows its name as text; index.md carries no raw HTML
+    and no link but a relative one."""
+    name = "javascript:alert(document.domain)<img src=x onerror=alert(1)>"
+    samples = tmp_path / "samples"
+    for split, first in (("train", 0), ("test", 100)):
+        folder = samples / name / split
+        folder.mkdir(parents=True)
+        write_log(folder / "l.mcap", [(first + i, 4 + i % 3, i % 2 == 0) for i in range(14)])
+    out = tmp_path / "analysis"
+    args = ["analyse", samples, "--out", out, "--model", "smarla", "--trees", "3"]
+    result = run_cli([*args, "--false-alarm-rate", "0.3"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    page = (out / "index.html").read_text()
+    index = (out / "index.md").read_text()
+    hrefs = re.findall(r'href="([^"]*)"', page)
+    assert hrefs and all(h.startswith(("./", "index.md", "data:,")) for h in hrefs), hrefs
+    assert "javascript:" not in "".join(hrefs) and "<img" not in page
+    assert "&lt;img src=x onerror=alert(1)&gt;" in page  # shown, as text
+    links = re.findall(r"\]\(([^)]*)\)", index)
+    assert len(links) == 1 and links[0].startswith("./"), links
+    assert "<img" not in index and "&lt;img src=x onerror=alert(1)>" in index
+    assert urllib.parse.unquote(links[0]) == f"./{name}/report/index.md"  # it leads there
+    assert (out / name / "report" / "index.md").is_file()
+    document_count(
+        "analyse",
+        "a case folder named `javascript:alert(document.domain)<img src=x onerror=alert(1)>`",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "analysed; index.html links it by `./javascript%3Aalert%28...%29/report/index.html` "
+        "and shows the name escaped; index.md's link is relative and percent-encoded, its "
+        "text `&lt;img ...` (it carried raw HTML and a javascript: link)",
+    )
+
+
+# -- full disks and read-only folders: every writer ends in one line ---------------------------
+@pytest.fixture(scope="module")
+def forest_file(tmp_path_factory, source) -> Path:
+    """A small SMARLA monitor of the source log's case."""
+    from smarla_logs.monitors.smarla import SafetyMonitor
+
+    path = tmp_path_factory.mktemp("forest") / "monitor.npz"
+    SafetyMonitor.fit(load_corpus([source]), d=2.0, n_trees=3, holdout=0).save(path)
+    return path
+
+
+@contextlib.contextmanager
+def file_size_limit(limit: int):
+    """A simulated full disk the kernel enforces on every writer (h5py, rerun, matplotlib,
+    our own), without root: writing past `limit` bytes of one file fails with EFBIG."""
+    before = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG, not a killed process
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, before[1]))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, before)
+        signal.signal(signal.SIGXFSZ, handler)
+
+
+@contextlib.contextmanager
+def small_tmpfs(folder: Path, options: str):
+    """A real full (or read-only) filesystem: a tmpfs mounted at `folder` (needs root)."""
+    folder.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"mounting a tmpfs needs root ({mounted.stderr.decode().strip()[:80]})")
+    try:
+        yield
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+FULL_DISKS = {
+    "a simulated full disk (each file limited to 64 KiB: EFBIG)": "limit",
+    "a full 64 KiB tmpfs (ENOSPC)": "size=64k",
+    "a read-only tmpfs (EROFS)": "size=1m,ro",
+}
+
+
+def left_behind(folder: Path) -> list[str]:
+    """Temporaries, locks and staging folders under `folder`."""
+    from smarla_logs.atomic import LOCK_NAME
+
+    return [
+        str(p.relative_to(folder))
+        for p in folder.rglob("*")
+        if ".tmp" in p.name or p.name == LOCK_NAME or p.name.startswith(".smarla-export-")
+    ]
+
+
+@pytest.mark.parametrize("disk", list(FULL_DISKS))
+def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path, monkeypatch):
+    from minari.storage import get_dataset_path
+
+    where = tmp_path / "disk"
+    if FULL_DISKS[disk] == "limit":
+        where.mkdir()
+        full = file_size_limit(64 << 10)
+    else:
+        full = small_tmpfs(where, FULL_DISKS[disk])
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(where / "minari"))
+    load_corpus([source])  # its cache written now, not under the limit
+    commands = {
+        "evaluate": (["evaluate", forest_file, source, "--out", where / "e"], where / "e"),
+        "viz": (["viz", forest_file, source, "--out", where / "v.rrd"], where / "v.rrd"),
+        "export minari": (
+            ["export", "minari", source, "--dataset-id", "doors/full-v0"],
+            Path(get_dataset_path("doors/full-v0")) if FULL_DISKS[disk] == "limit" else where,
+        ),
+    }
+    with full:
+        for name, (args, output) in commands.items():
+            result = run_cli(args, tmp_path)
+            assert one_line_error(result), (name, result.stderr)
+            assert str(output) in result.stderr, (name, result.stderr)
+            assert "site-packages" not in result.stderr, (name, result.stderr)
+            assert not left_behind(where), (name, left_behind(where))
+    assert not (where / "e" / "index.md").exists() and not (where / "v.rrd").exists()
+    if FULL_DISKS[disk] == "limit":  # the same id exports once there is room: nothing blocks it
+        assert not Path(get_dataset_path("doors/full-v0")).exists()
+        result = run_cli(commands["export minari"][0], tmp_path)
+        assert result.returncode == 0, result.stderr
+    document_count(
+        "evaluate, viz, export minari",
+        disk,
+        {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
+        'each one line naming the output and exit 1 ("E/assets/plotly.min.js: cannot be '
+        'written (No space left on device)", "V.rrd: ...", "MINARI/doors/full-v0: the dataset '
+        'cannot be written (...)" or "... needs about 1.3 MB, ... free"); no temporary, lock or '
+        "staging folder left, no index.md, no .rrd, no dataset under the id (an export retried "
+        "with room succeeds); it was a segfault (exit 139), exit 70 and the installed plotly "
+        "file named",
+    )
+
+
+def test_an_export_killed_midway_blocks_no_retry(source, minari_home, tmp_path) -> None:
+    """What a SIGKILL during `export minari` leaves (a staging folder of a dead process, the
+    id itself untouched) is removed by the next export, which succeeds."""
+    from recorders.minari_staging import STAGING_PREFIX
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    stale = minari_home.parent / f"{STAGING_PREFIX}{gone.stdout.strip()}-deadbeef"
+    (stale / "doors" / "killed-v0" / "data").mkdir(parents=True)
+    (stale / "doors" / "killed-v0" / "data" / "main_data.hdf5").write_bytes(b"half")
+    result = run_cli(["export", "minari", source, "--dataset-id", "doors/killed-v0"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert not stale.exists() and dataset_folder("doors/killed-v0").is_dir()
+    document_count(
+        "export minari",
+        "a retry after an export killed mid-write (its staging folder left by a dead process)",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "the dataset is built under a staging root and renamed into place whole, so a kill "
+        "leaves nothing under its id (it left a 0-episode dataset that blocked every retry); "
+        "the next export removes the dead process's staging folder and succeeds",
+    )
