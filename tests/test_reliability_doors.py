@@ -1109,7 +1109,8 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
         'cannot be written (...)" or "... needs about 1.3 MB, ... free"); no temporary, lock or '
         "staging folder left, no index.md, no .rrd, no dataset under the id (an export retried "
         "with room succeeds); it was a segfault (exit 139), exit 70 and the installed plotly "
-        "file named",
+        "file named. The tables and plots evaluate wrote before the disk filled stay (whole "
+        "outputs or none: issue 42's item 2, not yet)",
     )
 
 
@@ -1133,4 +1134,194 @@ def test_an_export_killed_midway_blocks_no_retry(source, minari_home, tmp_path) 
         "the dataset is built under a staging root and renamed into place whole, so a kill "
         "leaves nothing under its id (it left a 0-episode dataset that blocked every retry); "
         "the next export removes the dead process's staging folder and succeeds",
+    )
+
+
+# -- metadata bounded and typed ----------------------------------------------------------------
+def log_with_metadata(path: Path, **fields: str) -> Path:
+    """The source's episodes under a metadata record whose entries `fields` replace (JSON
+    text), its digest recomputed: what a forger with the format in hand writes."""
+    from smarla_logs.logformat import metadata as recorded
+
+    original = recorded.RecordingMetadata.to_record
+
+    def forged(self):
+        record = {k: v for k, v in original(self).items() if k != recorded.DIGEST_KEY}
+        record.update(fields)
+        return record | {recorded.DIGEST_KEY: recorded._digest(record)}
+
+    recorded.RecordingMetadata.to_record = forged
+    try:
+        return write_log(path, EPISODES, state_dim=4)
+    finally:
+        recorded.RecordingMetadata.to_record = original
+
+
+DEEP = 100_000
+HOSTILE_METADATA = {
+    "env_config nested 100,000 deep": {"env_config": '{"a":' * DEEP + "{}" + "}" * DEEP},
+    "action_names a string": {"action_names": '"abc"'},
+    "state_fields a number": {"state_fields": "4"},
+    "action_names holding numbers": {"action_names": "[1, 2]"},
+    "library_versions a list": {"library_versions": "[]"},
+    "extra a string": {"extra": '"x"'},
+    "a 5 MB env_config (over the 4 MiB record limit)": {
+        "env_config": json.dumps({"x": "y" * 5_000_000})
+    },
+}
+
+
+def test_hostile_log_metadata_is_refused_in_one_line(forest_file, tmp_path) -> None:
+    tried = 0
+    for number, (label, fields) in enumerate(HOSTILE_METADATA.items()):
+        log = log_with_metadata(tmp_path / f"m{number}.mcap", **fields)
+        commands = [["inspect", "--check", log]]
+        if number == 0:  # the deep one through every door that reads a log (exit 70 before)
+            commands += [
+                ["train", log, "--out", tmp_path / "m.npz", "--model", "smarla", "--trees", "2"],
+                ["replay", forest_file, log, "--out", tmp_path / "r"],
+            ]
+        for args in commands:
+            result = run_cli(args, tmp_path)
+            assert one_line_error(result), (label, result.stderr)
+            assert str(log) in result.stderr and "metadata" in result.stderr, result.stderr
+            tried += 1
+    assert not (tmp_path / "m.npz").exists() and not (tmp_path / "r").exists()
+    document_count(
+        "every log reader (inspect, train, replay, ...)",
+        "log metadata: " + ", ".join(HOSTILE_METADATA) + " (digest recomputed)",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "each one line naming the log (\"LOG: metadata 'env_config' is unreadable (JSON nested "
+        "over the 32 limit)\", \"... 'action_names' is a JSON str, not a list (a malformed "
+        'log)", "its metadata record is 5000397 bytes, over the 4 MiB limit"), the record\'s '
+        "length checked before a byte is copied; the metadata describes every episode, so the "
+        "file is refused whole (it was exit 70, or every episode lost with exit 0)",
+    )
+
+
+def test_hostile_json_in_the_other_files(forest_file, minari_home, source, tmp_path) -> None:
+    """The JSON a monitor file's header, a Minari dataset's smarla_recording and
+    --env-config carry: nested 100,000 deep, each refused in one line."""
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs import bounded_json
+
+    deep = "[" * DEEP + "]" * DEEP
+    header, arrays = arrays_of(forest_file)
+    forged = tmp_path / "deep.npz"
+    rewrite(forged, deep, arrays)
+    outcomes = [run_cli(["inspect", forged], tmp_path)]
+    dataset_id = exported(source, "doors/deep-v0", tmp_path)
+    metadata = dataset_folder(dataset_id) / "data" / "metadata.json"
+    record = json.loads(metadata.read_text())
+    record["smarla_recording"] = deep
+    metadata.write_text(json.dumps(record))
+    outcomes.append(run_cli(["import", "minari", dataset_id, "--out", tmp_path / "i"], tmp_path))
+    env = ["record", "--env", "CartPole-v1", "--unsafe-when", "terminated", "--env-config"]
+    config = '{"a":' * DEEP + "1" + "}" * DEEP
+    outcomes.append(run_cli([*env, config, "--out", tmp_path / "o"], tmp_path))
+    said = [
+        f"{forged}: not a smarla monitor file (JSON nested",
+        "smarla_recording",
+        "--env-config: JSON nested",
+    ]
+    for result, words in zip(outcomes, said, strict=True):
+        assert one_line_error(result) and words in result.stderr, result.stderr
+    with pytest.raises(ValueError, match="over the 32 limit"):
+        bounded_json.loads(deep)
+    with pytest.raises(ValueError, match="bytes, over the"):
+        bounded_json.loads(" " * (bounded_json.MAX_BYTES + 1))
+    assert bounded_json.loads('{"a": [[1]]}') == {"a": [[1]]}
+    document_count(
+        "inspect, import minari, record",
+        "JSON nested 100,000 deep as a monitor file's header, a dataset's smarla_recording, "
+        "--env-config",
+        {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
+        "each one line naming the file or option (smarla_logs/bounded_json.py: size before "
+        "parsing, depth as parsed, at most 32 levels)",
+    )
+
+
+# -- forged SMARLA forests: bounded like boosted models -----------------------------------------
+@pytest.mark.slow  # ~10 s: three million-node chains built and compressed
+def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
+    """Consistent forgeries (checksum recomputed, every stated number agreeing): a
+    1,000,001-node chain with training rows claimed to match, the same in a file from before
+    forest_rows was recorded, a chain stating a false small depth, one over the node limit
+    (from its npy header, unread), a permuted vocabulary. Each refused within seconds (the
+    1,000,001-node chain made replay run past 300 s)."""
+    import time
+
+    from forge_monitors import arrays_of, chain_tree, rewrite
+
+    from smarla_logs.errors import MonitorError
+    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors.forest import MAX_TREE_NODES
+
+    header, arrays = arrays_of(forest_file)
+    assert header["forest_rows"] == 12  # what bounds its trees, recorded at fit
+
+    def claimed(rows):
+        def edit(h, a, n):
+            chain_tree(a, n)
+            h["info"]["train_on"] = "prefixes"
+            if rows is None:
+                h.pop("forest_rows")
+            else:
+                h["forest_rows"] = rows
+            return h, a
+
+        return edit
+
+    def false_depth(h, a, n):
+        h, a = claimed(1_000_000)(h, a, n)
+        a["tree_max_depth"][0] = 3
+        return h, a
+
+    def permuted(h, a, _):
+        a["vocabulary"] = a["vocabulary"][::-1].copy()
+        return h, a
+
+    forgeries = {
+        "a 1,000,001-node chain, forest_rows 2,000,000 claimed": (claimed(2_000_000), 1_000_001),
+        "the same chain in a file without forest_rows (an older file)": (claimed(None), 1_000_001),
+        "a 10,001-node chain stating depth 3": (false_depth, 10_001),
+        f"a chain of {MAX_TREE_NODES + 3:,} nodes (from its npy header)": (
+            claimed(None),
+            MAX_TREE_NODES + 3,
+        ),
+        "the vocabulary in reverse order": (permuted, 0),
+    }
+    said = {}
+    for label, (edit, n) in forgeries.items():
+        forged_header, forged_arrays = edit(json.loads(json.dumps(header)), dict(arrays), n)
+        path = tmp_path / "forged.npz"
+        rewrite(path, forged_header, forged_arrays)
+        start = time.perf_counter()
+        with pytest.raises(MonitorError) as caught:
+            load_monitor(path)
+        assert time.perf_counter() - start < 10, label
+        said[label] = str(caught.value).split("malformed monitor file ")[-1]
+    assert "deeper than the" in said["the same chain in a file without forest_rows (an older file)"]
+    assert "not sorted" in said["the vocabulary in reverse order"]
+    assert "deeper than its stated depth 3" in said["a 10,001-node chain stating depth 3"]
+    replay = run_cli(["replay", path, source, "--out", tmp_path / "r"], tmp_path)
+    assert one_line_error(replay)  # the same through the command
+    monitor = load_monitor(forest_file)  # the genuine one: its online step walks at most
+    online = monitor.online()  # trees x checked depth nodes per step
+    corpus = load_corpus([source])
+    for t in range(corpus.lengths[0]):
+        online.step(corpus.q_values[t])
+    assert max(monitor.ensemble.depth) <= monitor.n_states
+    document_count(
+        "replay, evaluate, viz, ... (any SMARLA monitor file)",
+        "forged forests (checksum recomputed): " + "; ".join(forgeries),
+        {"tried": len(forgeries), "refused": len(forgeries), "kept": 0, "lost": "-"},
+        'each refused in one line within seconds ("a tree of stated depth 500000, deeper than '
+        'the 64 levels a fit on these rows and features grows"; "tree 0: deeper than its '
+        'stated depth 3"; "the vocabulary is not sorted and distinct"): a fit records its '
+        "training rows (a tree of R rows: <= 2R - 1 nodes, depth <= R - 1; on presence "
+        "features depth <= features; at most 1,048,576 nodes and 1,024 levels, the stated "
+        "limit of older files); node counts checked from the npy headers, depths before any "
+        "walk; the online step walks at most trees x depth",
     )
