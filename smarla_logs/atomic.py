@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import OutputError, SmarlaError
+from .errors import SmarlaError, WriteError
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits
@@ -44,11 +44,11 @@ def replacing(path: Path) -> Iterator[Path]:
     _sync(path.parent, strict=False)
 
 
-def write_failed(path: Path, exc: BaseException) -> OutputError:
+def write_failed(path: Path, exc: OSError) -> WriteError:
     """One line naming the output (not a temporary, not the library file a copy read) and
     why: "OUT/index.html: cannot be written (No space left on device)"."""
-    reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
-    return OutputError(f"{path}: cannot be written ({reason})")
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return WriteError(f"{path}: cannot be written ({reason})", exc)
 
 
 def save_with(path: Path, save: Callable[[Path], object]) -> None:

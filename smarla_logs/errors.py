@@ -35,3 +35,17 @@ class SettingsError(SmarlaError):
 
 class OutputError(SmarlaError):
     """An output (a monitor file, a results folder) cannot be written where it was asked for."""
+
+
+class WriteError(OutputError, OSError):
+    """A write the machine refused (a full disk, a read-only folder), its message naming the
+    user's output; still the OSError it was (errno, strerror), for callers that catch those."""
+
+    def __init__(self, message: str, cause: OSError | None = None):
+        super().__init__(message)
+        self.message = message
+        if cause is not None:
+            self.errno, self.strerror = cause.errno, cause.strerror
+
+    def __str__(self) -> str:  # the message, not OSError's "[Errno 28] ..."
+        return self.message

@@ -31,6 +31,7 @@ from synthetic import (
     write_messages,
 )
 
+from smarla_logs.atomic import LOCK_NAME
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import CorpusError, LogFormatError, MonitorError, RecordingError
 from smarla_logs.logformat import read_log
@@ -1107,7 +1108,10 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     first = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay)],
                            capture_output=True, text=True)  # fmt: skip
     assert first.returncode == 0, first.stderr
-    before = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    kept = lambda: {  # noqa: E731 - the results, not the lock (a failed run releases it)
+        p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()] if p.name != LOCK_NAME
+    }
+    before = kept()
     fill(small_disk)
     with pytest.raises(OSError):
         monitor.save(monitor_path)
@@ -1116,8 +1120,9 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     message = second.stderr.strip()
     assert second.returncode == 1 and len(message.splitlines()) == 1, message
     assert "cannot write results" in message and "No space left" in message, message
-    after = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    after = kept()
     assert after == before  # every previous file whole, no temporary left behind
+    assert not (replay / LOCK_NAME).exists()
     assert not [p for p in small_disk.rglob(".*tmp*")]
     document_row(
         "a real full disk (4 MiB tmpfs) under `SafetyMonitor.save` and `smarla replay`",

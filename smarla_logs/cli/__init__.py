@@ -46,7 +46,7 @@ __all__ = [
 
 def main(argv: list[str] | None = None) -> None:
     """Runs one command; whatever way it fails, it leaves no output folder it made that holds
-    nothing (atomic.remove_folders_left_empty)."""
+    nothing (atomic.remove_folders_left_empty) and no lock file (atomic.release_locks)."""
     earlier, locked = folders_made(), locks_held()  # by earlier commands in this process
     try:
         _run(argv)
