@@ -1050,10 +1050,10 @@ def small_tmpfs(folder: Path, options: str):
         subprocess.run(["umount", str(folder)], check=True)
 
 
-FULL_DISKS = {
-    "a simulated full disk (each file limited to 64 KiB: EFBIG)": "limit",
-    "a full 64 KiB tmpfs (ENOSPC)": "size=64k",
-    "a read-only tmpfs (EROFS)": "size=1m,ro",
+FULL_DISKS = {  # how the disk is made: the words of its refusal
+    "a simulated full disk (each file limited to 64 KiB: EFBIG)": ("limit", "File too large"),
+    "a full 64 KiB tmpfs (ENOSPC)": ("size=64k", "No space left on device"),
+    "a read-only tmpfs (EROFS)": ("size=1m,ro", "Read-only file system"),
 }
 
 
@@ -1073,11 +1073,12 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
     from minari.storage import get_dataset_path
 
     where = tmp_path / "disk"
-    if FULL_DISKS[disk] == "limit":
+    kind, reason = FULL_DISKS[disk]
+    if kind == "limit":
         where.mkdir()
         full = file_size_limit(64 << 10)
     else:
-        full = small_tmpfs(where, FULL_DISKS[disk])
+        full = small_tmpfs(where, kind)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(where / "minari"))
     load_corpus([source])  # its cache written now, not under the limit
     commands = {
@@ -1085,7 +1086,7 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
         "viz": (["viz", forest_file, source, "--out", where / "v.rrd"], where / "v.rrd"),
         "export minari": (
             ["export", "minari", source, "--dataset-id", "doors/full-v0"],
-            Path(get_dataset_path("doors/full-v0")) if FULL_DISKS[disk] == "limit" else where,
+            Path(get_dataset_path("doors/full-v0")) if kind == "limit" else where,
         ),
     }
     with full:
@@ -1095,8 +1096,10 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
             assert str(output) in result.stderr, (name, result.stderr)
             assert "site-packages" not in result.stderr, (name, result.stderr)
             assert not left_behind(where), (name, left_behind(where))
+            if not (name == "export minari" and kind == "limit"):  # there: the child's crash
+                assert reason in result.stderr, (name, result.stderr)
     assert not (where / "e" / "index.md").exists() and not (where / "v.rrd").exists()
-    if FULL_DISKS[disk] == "limit":  # the same id exports once there is room: nothing blocks it
+    if kind == "limit":  # the same id exports once there is room: nothing blocks it
         assert not Path(get_dataset_path("doors/full-v0")).exists()
         result = run_cli(commands["export minari"][0], tmp_path)
         assert result.returncode == 0, result.stderr
@@ -1104,9 +1107,10 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
         "evaluate, viz, export minari",
         disk,
         {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
-        'each one line naming the output and exit 1 ("E/assets/plotly.min.js: cannot be '
-        'written (No space left on device)", "V.rrd: ...", "MINARI/doors/full-v0: the dataset '
-        'cannot be written (...)" or "... needs about 1.3 MB, ... free"); no temporary, lock or '
+        f'each one line naming the output and exit 1 ("E/...: cannot be written ({reason})", '
+        '"V.rrd: ...", "MINARI/doors/full-v0: the dataset cannot be written (...)" or "... '
+        'needs about 1.4 MB, ... free"; a crash of the HDF5 writer, isolated in a forked '
+        'child: "(the HDF5 writer died of SIGSEGV; ...)"); no temporary, lock or '
         "staging folder left, no index.md, no .rrd, no dataset under the id (an export retried "
         "with room succeeds); it was a segfault (exit 139), exit 70 and the installed plotly "
         "file named. The tables and plots evaluate wrote before the disk filled stay (whole "
@@ -1193,7 +1197,7 @@ def test_hostile_log_metadata_is_refused_in_one_line(forest_file, tmp_path) -> N
         {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
         "each one line naming the log (\"LOG: metadata 'env_config' is unreadable (JSON nested "
         "over the 32 limit)\", \"... 'action_names' is a JSON str, not a list (a malformed "
-        'log)", "its metadata record is 5000397 bytes, over the 4 MiB limit"), the record\'s '
+        'log)", "its metadata record is 5000502 bytes, over the 4 MiB limit"), the record\'s '
         "length checked before a byte is copied; the metadata describes every episode, so the "
         "file is refused whole (it was exit 70, or every episode lost with exit 0)",
     )
