@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from smarla_logs.monitors.calibration import episodes_needed, false_alarm_quantile
+from smarla_logs.monitors.rule.calibration import episodes_needed, false_alarm_quantile
 
 BUDGETS = (0.01, 0.05, 0.10)
 CONFIDENCES = (0.9, 0.95, 0.99)

@@ -5,7 +5,8 @@ default prefix 0..t, the paper's one-step lag, and where the paper did, frequenc
 The cases, their corpus sizes and variants are the paper's data (evaluation/paper.py).
 Each stage stores a key of its inputs; a rerun skips every stage whose key did not change.
 The recording side is injected (`record`, `train_agent`) so this module never imports it:
-only the CLI may.
+pipeline/reproduce.py, the verb, hands it in (the one door of the analyser to recorders/ is
+the pipeline's, imported only when a recording verb runs).
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ from .evaluation.comparison import summarise, top_signals, write_comparison
 from .evaluation.report import evaluate, write_evaluation
 from .evaluation.results_doc import paper_table_rows
 from .monitors import (
+    PAPER_MODEL,
     LevelSearch,
     LevelTrial,
-    SafetyMonitor,
-    SmarlaParams,
+    fit,
+    registered,
     search_levels,
     search_warning_levels,
 )
@@ -159,7 +161,7 @@ def reproduce_case(
                 work=lambda features=features, train_on=train_on, tag=tag: search_levels(
                     train,
                     test,
-                    SmarlaParams(features=features, train_on=train_on),
+                    registered(PAPER_MODEL).Params(features=features, train_on=train_on),
                     on_trial=lambda trial: runner.log(_trial_line(case, tag, trial)),
                 ).to_dict(),
             )
@@ -171,10 +173,12 @@ def reproduce_case(
                 f"fit-{tag}",
                 {"train": train.fingerprint(), "d": search.chosen_d, "features": features, **extra},
                 [monitor_path],
+                # The paper's fixed rule (no budget, false_alarm_rate=None): the model's own
+                # fit, as `fit` fits only monitors with a calibrated rule.
                 work=lambda d=search.chosen_d, f=features, path=monitor_path, on=train_on: (
-                    SafetyMonitor.fit(
-                        train, d=d, features=f, train_on=on, false_alarm_rate=None
-                    ).save(path)
+                    registered(PAPER_MODEL)
+                    .fit(train, d=d, features=f, train_on=on, false_alarm_rate=None)
+                    .save(path)
                 ),
             )
             fitted.add(tag)
@@ -192,7 +196,8 @@ def reproduce_case(
             work=lambda path=monitor_path, report_dir=report_dir, lag=lag, search=search: (
                 _summary_digest(
                     write_evaluation(
-                        evaluate(SafetyMonitor.load(path), test, lag=lag, search=search), report_dir
+                        evaluate(registered(PAPER_MODEL).load(path), test, lag=lag, search=search),
+                        report_dir,
                     )
                 )
             ),
@@ -221,7 +226,7 @@ def reproduce_calibrated(
         [],
         work=lambda: search_warning_levels(
             train,
-            SmarlaParams(),
+            registered(PAPER_MODEL).Params(),
             on_trial=lambda t: runner.log(
                 f"{case}/level-search-calibrated: {t.stage} d={t.d:.4g} ({t.n_states} "
                 f"states), recall {t.recall:.3f}, {t.remaining_pct:.1f}% left"
@@ -235,7 +240,8 @@ def reproduce_calibrated(
         "fit-calibrated",
         {"train": train.fingerprint(), "d": d, "version": __version__},
         [monitor_path],
-        work=lambda: SafetyMonitor.fit(train, d=d).save(monitor_path),
+        # the one default fit
+        work=lambda: fit(train, registered(PAPER_MODEL).Params(d=d))[0].save(monitor_path),
     )
     report_dir = root / "report-calibrated"
     summary = runner.run(
@@ -244,7 +250,7 @@ def reproduce_calibrated(
         {"monitor": _file_digest(monitor_path), **data, "digest": DIGEST_VERSION},
         [report_dir / "summary.json"],
         work=lambda: _summary_digest(
-            write_evaluation(evaluate(SafetyMonitor.load(monitor_path), test), report_dir)
+            write_evaluation(evaluate(registered(PAPER_MODEL).load(monitor_path), test), report_dir)
         ),
     )
     comparison_dir = root / "comparison"

@@ -16,8 +16,9 @@ from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.logformat import LogWriter
-from smarla_logs.monitors import load_monitor
-from smarla_logs.monitors.calibration import (
+from smarla_logs.monitors import HybridParams, SmarlaParams, load_monitor
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.rule.calibration import (
     AlarmRule,
     calibrate,
     confident_rank,
@@ -26,11 +27,9 @@ from smarla_logs.monitors.calibration import (
     false_alarm_quantile,
     too_few_for_budget,
 )
-from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.promise import calibration_fit, clopper_pearson, false_alarms
-from smarla_logs.monitors.rule_checks import calibration_warnings
-from smarla_logs.monitors.settings import HybridParams, SmarlaParams
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.rule.checks import calibration_warnings
+from smarla_logs.monitors.rule.promise import calibration_fit, clopper_pearson, false_alarms
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 RATE = 0.05
 
@@ -109,7 +108,7 @@ def test_settings_refuse_a_confidence_outside_the_open_unit_interval(confidence)
 def test_train_refuses_too_few_safe_calibration_episodes_before_fitting() -> None:
     corpus = load_corpus([SAMPLES / "cartpole" / "train"])  # 228 safe calibration episodes
     with pytest.raises(MonitorError) as caught:
-        api.fit(corpus, false_alarm_rate=0.01, confidence=0.99)
+        api.fit(corpus, settings=api.FitSettings(false_alarm_rate=0.01, confidence=0.99))
     message = str(caught.value)
     assert "needs 459 safe calibration episodes" in message and "holds 228" in message
     assert "\n" not in message

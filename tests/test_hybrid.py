@@ -15,9 +15,8 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.monitors.base import load_monitor
-from smarla_logs.monitors.boosting import BoostedTrees
-from smarla_logs.monitors.calibration import calibrate, share_left
-from smarla_logs.monitors.hybrid import (
+from smarla_logs.monitors.boosted.boosting import BoostedTrees
+from smarla_logs.monitors.boosted.model import (
     COMBINED,
     BoostedMonitor,
     Combination,
@@ -25,9 +24,7 @@ from smarla_logs.monitors.hybrid import (
     one_standard_error_choice,
     replacement_margin,
 )
-from smarla_logs.monitors.rule_checks import rule_warnings
-from smarla_logs.monitors.smarla import SafetyMonitor
-from smarla_logs.monitors.step_features import (
+from smarla_logs.monitors.boosted.step_features import (
     HYBRID,
     STEP,
     OnlineStepFeatures,
@@ -35,6 +32,9 @@ from smarla_logs.monitors.step_features import (
     q_statistics,
     step_features,
 )
+from smarla_logs.monitors.rule.calibration import calibrate, share_left
+from smarla_logs.monitors.rule.checks import rule_warnings
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.replay import first_alarm_steps, rule_flags
 
 
@@ -243,7 +243,9 @@ def test_comparison_runs_every_candidate_on_one_split(tmp_path) -> None:
     assert list(rows.candidate.unique()) == list(CANDIDATES) and len(rows) == 2 * len(CANDIDATES)
     assert rows.fp_rate.between(0, 1).all() and rows.recall.between(0, 1).all()
     assert set(aucs.candidate) == set(CANDIDATES)
-    assert set(gains.candidate) == {"hybrid", "step-classifier"}
+    boosted = {"hybrid", "step-classifier"}  # and an installed plug-in's that reports gains
+    plugins = set(CANDIDATES) - {"smarla", "smarla-prefixes", *boosted, "q-threshold"}
+    assert boosted <= set(gains.candidate) <= boosted | plugins
     signals = top_signals(gains)
     assert signals["gain share %"].is_monotonic_decreasing and len(signals) >= 1
     table = summarise(rows)

@@ -16,7 +16,6 @@ from ..atomic import atomic_write_text, save_with
 from ..corpus import Corpus
 from ..monitors import (
     PAPER_THRESHOLD,
-    SMARLA,
     AlarmRule,
     FalseAlarms,
     LevelSearch,
@@ -27,6 +26,7 @@ from ..monitors import (
     per_step_curves,
     per_step_rule_curve,
     plateau_step,
+    rates,
     rule_warnings,
 )
 from ..names import markdown_text
@@ -42,7 +42,6 @@ from .decisions import decision_row, decision_table
 from .describe import design_text, model_name, monitor_text
 from .figures import Figures, build_figures
 from .plots import (
-    _pyplot,  # noqa: F401  (viz/render.py imports it from here)
     plot_f1_curves,
     plot_level_search,
     plot_risk_examples,
@@ -188,11 +187,11 @@ def evaluate(
     T=0.5; a number T: the paper's fixed rule (SMARLA: upper bound >= T; others: P >= T) and
     its tables at T."""
     applies = Applies.of(monitor)
-    paper = monitor.info.model == SMARLA
+    paper = bool(monitor.paper_criteria)
     if threshold is None:
         rule = monitor.rule
     else:
-        rule = AlarmRule.fixed(threshold, "upper" if paper else "probability")
+        rule = AlarmRule.fixed(threshold, monitor.fixed_statistic)
     threshold = PAPER_THRESHOLD if threshold is None else threshold
     curves = monitor.risk_curves(corpus, lag=lag)
     twin = paper_twin(rule, threshold) if paper else None
@@ -204,8 +203,8 @@ def evaluate(
     per_step = pd.concat(parts, ignore_index=True)
     first = first_alarm_steps(corpus, rule_flags(curves, rule))
     rule_row = decision_row(first, corpus.lengths, corpus.unsafe)
-    rule_row["fp_rate"] = rule_row["FP"] / max(1, rule_row["FP"] + rule_row["TN"])
-    rule_row["recall"] = rule_row["TP"] / max(1, rule_row["unsafe"])
+    measured = rates(rule_row)
+    rule_row["fp_rate"], rule_row["recall"] = measured["fp_rate"], measured["recall"]
     measured = false_alarms(rule, rule_row["FP"], rule_row["FP"] + rule_row["TN"])
     picks = example_episodes(curves, corpus, rule)
     figures = build_figures(
@@ -249,11 +248,13 @@ def write_evaluation(
     *,
     monitor_file: str | Path | None = None,
     assets: Path | None = None,
+    comparison: dict | None = None,
 ) -> dict:
     """Everything `smarla evaluate` promises, into `out`: the tables, plots, summary.json,
     index.md and index.html of an evaluation; returns the summary. monitor_file: the monitor's
     path, for the commands the HTML page gives; assets: the run folder whose assets/ holds the
-    page's plotting library (default: out)."""
+    page's plotting library (default: out); comparison: the comparison of monitors already
+    written beside (api.compare's result), its section in index.md and summary.json."""
     from .html_report import write_html_report
 
     e = evaluation
@@ -272,12 +273,15 @@ def write_evaluation(
         images.append("level_search.png")
         trials = pd.DataFrame([vars(t) for t in search.trials])
         save_with(out / "level_search.csv", lambda path: trials.to_csv(path, index=False))
-    summary = e.summary
+    summary, index = e.summary, index_markdown(e, images)
+    if comparison is not None:
+        summary = {**summary, "comparison": comparison["table"]}
+        index += "\n" + comparison["markdown"]
     write_html_report(e, out, monitor_file=monitor_file, assets=assets)
     atomic_write_text(out / "summary.json", jsonout.dumps(summary))
     # The page a reader opens first comes last: a run that failed before it leaves no index.md
     # that looks like a whole report.
-    atomic_write_text(out / "index.md", index_markdown(e, images))
+    atomic_write_text(out / "index.md", index)
     return summary
 
 

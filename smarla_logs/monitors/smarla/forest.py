@@ -25,6 +25,8 @@ import numpy as np
 from scipy import sparse
 from sklearn.tree._tree import Tree
 
+from ..monitor_file import LayoutError
+
 _NODE_FIELDS = (
     "left_child",
     "right_child",
@@ -87,10 +89,6 @@ def check_forest_shapes(shapes: dict[str, tuple], n_trees: int, limits: ForestLi
 def _check_tree_count(n_trees) -> None:
     if not isinstance(n_trees, int) or isinstance(n_trees, bool) or not 0 < n_trees <= 100_000:
         raise ValueError(f"impossible tree count {n_trees!r}")
-
-
-class LayoutError(ValueError):
-    """Tree arrays stored in another library version's layout."""
 
 
 def _sklearn_node_dtype() -> np.dtype:
