@@ -1260,7 +1260,7 @@ def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
 
     from smarla_logs.errors import MonitorError
     from smarla_logs.monitors.base import load_monitor
-    from smarla_logs.monitors.forest import MAX_TREE_NODES
+    from smarla_logs.monitors.smarla.forest import MAX_TREE_NODES
 
     header, arrays = arrays_of(forest_file)
     assert header["forest_rows"] == 12  # what bounds its trees, recorded at fit

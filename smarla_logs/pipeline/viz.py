@@ -7,9 +7,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..names import file_name
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
+from ..names import file_name
 from .inputs import Logs, as_corpus, as_monitor
 
 
