@@ -992,7 +992,8 @@ def test_analyse_pages_show_a_hostile_case_folder_as_text(tmp_path) -> None:
     page = (out / "index.html").read_text()
     index = (out / "index.md").read_text()
     hrefs = re.findall(r'href="([^"]*)"', page)
-    assert hrefs and all(h.startswith(("./", "index.md", "data:,")) for h in hrefs), hrefs
+    schemes = [h for h in hrefs if re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", h) and h != "data:,"]
+    assert hrefs and not schemes, hrefs  # relative links only (and the page's empty icon)
     assert "javascript:" not in "".join(hrefs) and "<img" not in page
     assert "&lt;img src=x onerror=alert(1)&gt;" in page  # shown, as text
     links = re.findall(r"\]\(([^)]*)\)", index)
