@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, save_with
+from ..names import html_text, relative_link
 from .describe import (
     alarm_timing,
     design_text,
@@ -53,10 +54,8 @@ def copy_plotly(folder: Path) -> Path:
     data = plotly_source().read_bytes()
     target = folder / ASSETS / PLOTLY_FILE
     if not (target.is_file() and target.stat().st_size == len(data)):
-        target.parent.mkdir(parents=True, exist_ok=True)
-        temporary = target.with_name(target.name + ".tmp")
-        temporary.write_bytes(data)
-        os.replace(temporary, target)
+        # Atomically: a full disk names this copy and leaves no .tmp.
+        save_with(target, lambda temporary: temporary.write_bytes(data))
     return target
 
 
@@ -70,8 +69,9 @@ def fill(template: str, parts: dict[str, str]) -> str:
 
 
 def script_json(data) -> str:
-    """JSON safe inside a <script> element."""
-    return json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    """JSON safe inside a <script> element: every "<" escaped (so no name in it can close the
+    element or open a comment), which JSON reads back as the same string."""
+    return json.dumps(data, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
 
 
 def _values(values: np.ndarray) -> list:
@@ -330,9 +330,10 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
 
     rows = "".join(
         "<tr>"
-        f'<td><a href="{html.escape(c["case"])}/report/index.html">{html.escape(c["case"])}</a>'
-        f"</td><td>{html.escape(c['model'])}</td><td>{html.escape(c['design'])}</td>"
-        f"<td>{html.escape(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
+        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
+        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
+        f"<td>{html_text(c['design'])}</td>"
+        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
         f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
         f"<td>{number(c['fp_rate'], '.1%')}</td>"
         f"<td>{number(c['mean_alarm_step'], '.1f')} of "
@@ -349,7 +350,7 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         if c["start_note"]
     )
     failures = "".join(
-        f'<p class="warning">{html.escape(name)} failed: {html.escape(error)}</p>'
+        f'<p class="warning">{html_text(name)} failed: {html_text(error)}</p>'
         for name, error in failed.items()
     )
     body = (

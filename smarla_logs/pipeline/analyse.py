@@ -14,6 +14,7 @@ from ..callbacks import ignore
 from ..corpus import Corpus, load_corpus
 from ..errors import CorpusError, SmarlaError
 from ..monitors import PAPER_THRESHOLD, FitSettings
+from ..names import markdown_text, one_line, relative_link
 from .fit import FitResult, fit
 from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
@@ -162,7 +163,7 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     from ..evaluation.html_report import write_analysis_html
     from ..evaluation.report import markdown_table
 
-    command = f"smarla analyse {samples} --out {out}"
+    command = one_line(f"smarla analyse {samples} --out {out}")
     rule_text = (
         "each monitor's calibrated rule (its promise below)"
         if threshold is None
@@ -189,17 +190,25 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
     if threshold is None:
         lines += [
-            f"- {name}: {result.fitted.monitor.rule.guarantee()}"
+            f"- {markdown_text(name)}: {result.fitted.monitor.rule.guarantee()}"
             for name, result in results.items()
         ] + [""]
     lines += [
-        f"- **{name}**: {result.replayed.training_episodes} of its {result.test.n_episodes} "
-        "test episodes are training episodes (allowed, marked `training_episode`): not test results"
+        f"- **{markdown_text(name)}**: {result.replayed.training_episodes} of its "
+        f"{result.test.n_episodes} test episodes are training episodes (allowed, marked "
+        "`training_episode`): not test results"
         for name, result in results.items()
         if result.replayed.training_episodes
     ]
-    lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
-    lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
+    # Case names are folder names: text escaped, links percent-encoded (never a scheme).
+    lines += [
+        f"- [{markdown_text(name)} report]({relative_link(name, 'report', 'index.md')})"
+        for name in results
+    ]
+    lines += [
+        f"- **{markdown_text(name)} failed**: {markdown_text(error)}"
+        for name, error in failed.items()
+    ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
     for name, result in results.items():

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
+from ..names import file_name
 from .inputs import Logs, as_corpus, monitor_for
 
 
@@ -103,6 +104,8 @@ def viz(
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if pictures is not None:  # the case names the pictures: refused before anything is written
+        stem = file_name(monitor.info.case, f"{monitor_file}: its case, naming the --pictures")
     if episodes:
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
@@ -136,7 +139,7 @@ def viz(
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
             step = view.alarm
-            path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
+            path = pictures / f"{stem}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
