@@ -1083,7 +1083,10 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(where / "minari"))
     load_corpus([source])  # its cache written now, not under the limit
     commands = {
-        "evaluate": (["evaluate", forest_file, source, "--out", where / "e"], where / "e"),
+        "evaluate": (  # its own training log, allowed: the write is what is tested
+            ["evaluate", forest_file, source, "--out", where / "e", "--allow-training-episodes"],
+            where / "e",
+        ),
         "viz": (["viz", forest_file, source, "--out", where / "v.rrd"], where / "v.rrd"),
         "export minari": (
             ["export", "minari", source, "--dataset-id", "doors/full-v0"],
