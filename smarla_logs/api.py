@@ -32,13 +32,14 @@ from .pipeline.check import check
 from .pipeline.compare import compare, compare_page, comparison_fits
 from .pipeline.evaluate import EvaluationResult, evaluate
 from .pipeline.fit import FitResult, check_level_search, fit, level_edge_warning, select_level
-from .pipeline.inputs import Logs, read_logs, split_monitor_files
+from .pipeline.inputs import Logs, open_monitor, read_logs, split_monitor_files
 from .pipeline.minari import export_minari, import_minari
 from .pipeline.record import case, check_record, env_case, record, shipped_agent
 from .pipeline.replay import ReplayResult, check_replay, fixed_rule, replay, replays_by_file
 from .pipeline.reproduce import check_reproduce, reproduce
 from .pipeline.train import TrainedAgent, train_agent
 from .pipeline.viz import VizResult, viz
+from .preflight import check_monitor_first, check_output_file
 from .storage import is_url
 
 __all__ = [
@@ -58,6 +59,8 @@ __all__ = [
     "case",
     "check",
     "check_level_search",
+    "check_monitor_first",
+    "check_output_file",
     "check_replay",
     "check_reproduce",
     "check_record",
@@ -80,6 +83,7 @@ __all__ = [
     "monitor_models",
     "monitor_text",
     "open_backend",
+    "open_monitor",
     "read_logs",
     "record",
     "replay",

@@ -299,9 +299,11 @@ def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) 
 
     monitor = folder / "monitor.npz"
     checked = run_cli(["check", monitor, logs["new"], "--quiet"], REPO)
-    assert checked.returncode == 0 and checked.stdout.startswith("verdict: recalibrate")
+    assert checked.returncode == 4 and checked.stdout.startswith("verdict: recalibrate")
     assert len(checked.stdout.strip().splitlines()) == 1
-    record = json.loads(run_cli(["check", monitor, logs["new"], "--json"], REPO).stdout)
+    as_json = run_cli(["check", monitor, logs["new"], "--json"], REPO)
+    assert as_json.returncode == 4  # the verdict's code whatever the output
+    record = json.loads(as_json.stdout)
     assert record["verdict"] == "recalibrate" and not record["same_agent_as_training"]
     assert record["false_alarms"]["consistent"] is False
 
@@ -336,3 +338,20 @@ def test_a_forged_provenance_record_is_a_malformed_file(loop, tmp_path, field, v
     rewrite(tmp_path / "forged.npz", header, arrays)
     with pytest.raises(MonitorError, match="malformed monitor file"):
         load_monitor(tmp_path / "forged.npz")
+
+
+def test_check_exits_with_its_verdict_so_a_pipeline_can_gate_on_it(loop) -> None:
+    """0 holds, 4 recalibrate, 5 retrain (docs/cli.md), with --json and --quiet alike."""
+    from cli_misuses import REPO
+    from cli_run import run_cli
+
+    folder, _, logs = loop
+    for name, verdict, code in (
+        ("same", "holds", 0),
+        ("new", "recalibrate", 4),
+        ("blind", "retrain", 5),
+    ):
+        for mode in ("--quiet", "--json"):
+            ran = run_cli(["check", folder / "monitor.npz", logs[name], mode], REPO)
+            assert ran.returncode == code, (name, mode, ran.stdout, ran.stderr)
+            assert verdict in ran.stdout

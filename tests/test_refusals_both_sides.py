@@ -102,10 +102,10 @@ def test_the_api_refuses_what_the_command_refuses_in_the_same_words(scratch, cas
 
 def test_a_monitor_that_cannot_be_written_is_an_output_error_from_any_verb(scratch) -> None:
     folder = scratch / "a-folder.npz"
-    folder.mkdir(exist_ok=True)  # a monitor file cannot replace a folder
-    with pytest.raises(OutputError, match="cannot write the monitor"):
+    folder.mkdir(exist_ok=True)  # a monitor file cannot replace a folder: said before the work
+    with pytest.raises(OutputError, match="is a folder; give a file name"):
         api.calibrate(scratch / "m.npz", [scratch / "other.mcap"], folder, false_alarm_rate=0.25)
-    with pytest.raises(OutputError, match="cannot write the monitor"):
+    with pytest.raises(OutputError, match="is a folder; give a file name"):
         settings = api.FitSettings(**SMARLA, d=5.0, trees=3)
         api.fit([scratch / "logs.mcap"], folder, settings=settings)
 

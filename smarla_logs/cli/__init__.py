@@ -66,8 +66,15 @@ def _run(argv: list[str] | None) -> None:
     output_mode()  # each run starts with plain output (tests run several in one process)
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
-        # turns Ctrl-C into exit 130; every other exception reaches us.
+        # turns Ctrl-C into exit 130 silently (we say it); every other exception reaches us.
         app(args=argv, prog_name="smarla", standalone_mode=True)
+    except SystemExit as exit_:
+        if exit_.code == EXIT_INTERRUPTED:
+            err_console.print("interrupted")
+        raise
+    except KeyboardInterrupt:  # outside the command (typer's own handling)
+        err_console.print("interrupted")
+        sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
         err_console.print(f"error: {exc}", soft_wrap=True)
         sys.exit(EXIT_PROJECT_ERROR)
@@ -80,9 +87,6 @@ def _run(argv: list[str] | None) -> None:
             soft_wrap=True,
         )
         sys.exit(EXIT_PROJECT_ERROR)
-    except KeyboardInterrupt:
-        err_console.print("interrupted")
-        sys.exit(EXIT_INTERRUPTED)
     except OSError as exc:  # the machine's doing (a full disk, a permission), not a bug
         where = f"{exc.filename}: " if exc.filename else ""
         err_console.print(f"error: {where}{exc.strerror or exc}", soft_wrap=True)

@@ -16,6 +16,7 @@ from ..errors import CorpusError, SmarlaError
 from ..monitors import PAPER_THRESHOLD, FitSettings
 from ..names import markdown_text, one_line, relative_link
 from .fit import FitResult, fit
+from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
 from .viz import VizResult, viz
 
@@ -46,11 +47,14 @@ def analyse(
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    allow_training_episodes: bool = False,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit with `settings` (a FitSettings) (without d, the
     level chosen by early warning per case), replay, evaluate, visualise. A case that fails
     is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
-    out/index.html (linking each case's report page)."""
+    out/index.html (linking each case's report page). A test/ holding episodes of its
+    train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
+    allow_training_episodes: then every output of the case marks them."""
     from ..evaluation.report import evaluate as evaluated
     from ..evaluation.report import write_evaluation
 
@@ -62,29 +66,43 @@ def analyse(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
     if not case_dirs:
-        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders{_case_hint(samples)}")
     results: dict[str, CaseAnalysis] = {}
     failed: dict[str, str] = {}
+    corpora = {}
+    for case_dir in case_dirs:  # every case's logs read and checked before any fit
+        try:
+            train = load_corpus([case_dir / "train"])
+            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+        except (SmarlaError, OSError) as exc:
+            failed[case_dir.name] = str(exc)
+            continue
+        seen_in_training(train, test, allow_training_episodes, "analyse")
+        corpora[case_dir.name] = (train, test)
     for case_dir in case_dirs:
         name = case_dir.name
+        if name not in corpora:
+            continue
         (on_case or ignore)(name)
         case_out = out / name
+        train, test = corpora.pop(name)
         try:
             fitted = fit(
-                [case_dir / "train"],
+                train,
                 case_out / "monitor.npz",
                 settings=settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )
-            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             rule = fixed_rule(fitted.monitor, threshold)
             replayed = replay(
                 fitted.monitor, test, case_out / "replay",
                 threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+                allow_training_episodes=allow_training_episodes,
             )  # fmt: skip
+            seen = seen_episodes(fitted.monitor, test, allow_training_episodes, "analyse")
             report = write_evaluation(
-                evaluated(fitted.monitor, test, threshold=threshold),
+                evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
                 case_out / "report",
                 monitor_file=case_out / "monitor.npz",
             )
@@ -104,6 +122,18 @@ def analyse(
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
     write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
     return Analysis(table, results, failed)
+
+
+def _case_hint(samples: Path) -> str:
+    """What to pass instead of a case folder (one holding train/ and test/ itself)."""
+    if (samples / "train").is_dir() and (samples / "test").is_dir():
+        parent = samples.parent if samples.name else samples.resolve().parent
+        return (
+            f"; {samples} is itself a case folder (its own train/ and test/): pass its "
+            f"parent, {parent}, or train on {samples / 'train'} and evaluate on "
+            f"{samples / 'test'}"
+        )
+    return ""
 
 
 def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
@@ -163,6 +193,13 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
             f"- {markdown_text(name)}: {result.fitted.monitor.rule.guarantee()}"
             for name, result in results.items()
         ] + [""]
+    lines += [
+        f"- **{markdown_text(name)}**: {result.replayed.training_episodes} of its "
+        f"{result.test.n_episodes} test episodes are training episodes (allowed, marked "
+        "`training_episode`): not test results"
+        for name, result in results.items()
+        if result.replayed.training_episodes
+    ]
     # Case names are folder names: text escaped, links percent-encoded (never a scheme).
     lines += [
         f"- [{markdown_text(name)} report]({relative_link(name, 'report', 'index.md')})"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..monitors import Monitor
 from .fit import save_monitor
-from .inputs import Logs, as_corpus, as_monitor
+from .inputs import Logs, as_corpus, monitor_for
 
 
 def calibrate(
@@ -23,9 +23,12 @@ def calibrate(
     marginal rule). Returns a Recalibration (the new monitor, the rule it replaced, the
     record the file keeps, warnings, notes such as another agent's logs)."""
     from ..monitors import recalibrate
+    from ..preflight import check_output_file
 
+    if out is not None:
+        check_output_file(out, ".npz", strict=False)
     recalibrated = recalibrate(
-        as_monitor(monitor),
+        monitor_for(monitor, logs, "calibrate"),
         as_corpus(logs),
         false_alarm_rate=false_alarm_rate,
         confidence=confidence,

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
 from ..names import file_name
-from .inputs import Logs, as_corpus, as_monitor
+from .inputs import Logs, as_corpus, monitor_for
 
 
 @dataclass
@@ -32,9 +32,11 @@ class VizResult:
     def screenshot(self, png: str | Path) -> Path:
         """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
         SmarlaError in one line where no graphics stack lets it paint."""
+        from ..preflight import check_output_file
         from ..viz.recording import TIMELINE
         from ..viz.screenshot import viewer_screenshot
 
+        check_output_file(png, ".png", option="--screenshot")
         _, step = self.landing
         viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
         return Path(png)
@@ -87,13 +89,18 @@ def viz(
     """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
     one): the scene the recorder logged (none if it logged none), risk band, decision lane.
     With `pictures`, a PNG of each at its first alarm."""
+    from ..errors import OutputError
+    from ..preflight import check_output_file
     from ..replay import pick_examples
     from ..viz.episodes import attach_scenes, episode_views
     from ..viz.recording import write_recording
     from ..viz.render import render_episode
 
+    check_output_file(out, ".rrd")
+    if pictures is not None and Path(pictures).exists() and not Path(pictures).is_dir():
+        raise OutputError(f"{pictures}: exists and is not a folder; give a folder for --pictures")
     monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
-    monitor = as_monitor(monitor)
+    monitor = monitor_for(monitor, logs, "viz")
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
