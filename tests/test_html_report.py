@@ -381,7 +381,10 @@ def test_compare_writes_a_page_with_the_monitors_side_by_side(browser, tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     document = json.loads(result.stdout)
     monitors = [row["monitor"] for row in document["table"]]
-    assert document["page"] == str(out / "index.html") and len(monitors) == 5
+    from smarla_logs.evaluation.comparison import CANDIDATES
+
+    # Every installed model's candidates (the tests install examples/qgap_monitor too).
+    assert document["page"] == str(out / "index.html") and sorted(monitors) == sorted(CANDIDATES)
     copied = tmp_path / "elsewhere"
     shutil.copytree(out, copied)
     page = Page(browser, copied)
@@ -392,7 +395,7 @@ def test_compare_writes_a_page_with_the_monitors_side_by_side(browser, tmp_path)
     )
     assert shown == monitors
     drawn = page.page.evaluate("() => document.getElementById('comparison-auc').data.length")
-    assert drawn == 5
+    assert drawn == len(monitors)
     assert page.page.locator("#comparison-caught .main-svg").count() >= 1
     page.check_clean()
     page.page.close()
