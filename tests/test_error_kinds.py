@@ -145,11 +145,11 @@ def test_a_refusal_is_of_its_kinds_class(tmp_path, kind, refusal, words) -> None
     assert type(refused.value) is kind  # the kind's own class, not a subclass nor the base
 
 
-# The base class is for what has no kind here: a missing dependency or external program
-# (plotly, the Rerun viewer) and a URL that no file system reaches (read or write alike).
+# The base class is for what has no kind here: an external program (the Rerun viewer, on the
+# desktop, in a browser, headless) and a URL that no file system reaches (read or write alike).
 BASE_ONLY_IN = {
-    "smarla_logs/evaluation/html_report.py",
     "smarla_logs/viz/viewer.py",
+    "smarla_logs/viz/web.py",
     "smarla_logs/viz/screenshot.py",
     "smarla_logs/storage.py",
 }

@@ -31,6 +31,7 @@ from synthetic import (
     write_messages,
 )
 
+from smarla_logs.atomic import LOCK_NAME
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import (
     CorpusError,
@@ -1105,7 +1106,8 @@ def fill(disk: Path) -> None:
 def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
     from smarla_logs.monitors.base import load_monitor
 
-    logs = write_log(tmp_path / "logs.mcap", [(i, 4, i % 2 == 0) for i in range(20)])
+    # Episodes the monitor never saw (its own are refused as test logs)
+    logs = write_log(tmp_path / "logs.mcap", [(100 + i, 4, i % 2 == 0) for i in range(20)])
     monitor_path = small_disk / "monitor.npz"
     monitor = load_monitor(monitor_file)
     monitor.save(monitor_path)
@@ -1114,7 +1116,10 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     first = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay)],
                            capture_output=True, text=True)  # fmt: skip
     assert first.returncode == 0, first.stderr
-    before = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    kept = lambda: {  # noqa: E731 - the results, not the lock (a failed run releases it)
+        p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()] if p.name != LOCK_NAME
+    }
+    before = kept()
     fill(small_disk)
     with pytest.raises(OSError):
         monitor.save(monitor_path)
@@ -1123,8 +1128,9 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     message = second.stderr.strip()
     assert second.returncode == 1 and len(message.splitlines()) == 1, message
     assert "cannot write results" in message and "No space left" in message, message
-    after = {p.name: p.read_bytes() for p in [monitor_path, *replay.iterdir()]}
+    after = kept()
     assert after == before  # every previous file whole, no temporary left behind
+    assert not (replay / LOCK_NAME).exists()
     assert not [p for p in small_disk.rglob(".*tmp*")]
     document_row(
         "a real full disk (4 MiB tmpfs) under `SafetyMonitor.save` and `smarla replay`",

@@ -9,11 +9,18 @@ is in the exit code (as `inspect --check` gives the source) and the output's pro
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import io
 import json
 import pickle
+import re
+import resource
 import shutil
+import signal
+import subprocess
+import sys
+import urllib.parse
 import zipfile
 from pathlib import Path
 
@@ -871,3 +878,458 @@ def test_the_generated_inputs_are_the_same_on_every_run(source, tmp_path) -> Non
     first = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(source.read_bytes(), 34)]
     second = [hashlib.sha256(d).hexdigest() for _, d in damaged_logs(again.read_bytes(), 34)]
     assert first == second and len(set(first)) > 40
+
+
+# -- names: a name from a user or a file is data, never a path, a link or markup --------------
+HOSTILE_NAMES = {
+    "../ up and out": "../../victim/precious",
+    "an absolute path": "/tmp/victim/precious",
+    "a javascript: URL": "javascript:alert(document.domain)",
+    "raw HTML": '<img src=x onerror="alert(1)">',
+    "a newline": "case\n# injected heading",
+    "Markdown link syntax": "[click](javascript:alert(1))",
+    "a table cell's end": "a | b",
+    "only dots": "..",
+    "500 characters": "x" * 500,
+}
+
+
+def test_hostile_names_through_the_name_helpers() -> None:
+    """Each of smarla_logs/names.py's uses with every hostile name: a file name is refused
+    naming its option; a link is one relative path whose segments cannot carry a scheme, a
+    '/' or '..'; text in Markdown and HTML carries no live markup, on one line."""
+    import html
+
+    from smarla_logs.errors import OutputError
+    from smarla_logs.names import checked_link, file_name, html_text, markdown_text, relative_link
+
+    refused = 0
+    for label, name in HOSTILE_NAMES.items():
+        with pytest.raises(OutputError, match="^--name: ") as caught:
+            file_name(name, "--name")
+        assert "\n" not in str(caught.value) and len(str(caught.value)) < 200, label
+        refused += 1
+        if set(name) != {"."}:
+            link = relative_link(name, "report", "index.html")
+            assert link.startswith("./") and link.endswith("/report/index.html"), label
+            segment = link[2 : -len("/report/index.html")]
+            assert "/" not in segment and ":" not in segment and "<" not in segment, label
+            assert checked_link(link) == link
+            attribute = html_text(link)
+            assert '"' not in attribute and "<" not in attribute
+        shown_md, shown_html = markdown_text(name), html_text(name)
+        assert "\n" not in shown_md and "<" not in shown_md, label
+        assert "](" not in shown_md.replace("\\]", ""), label  # only an escaped bracket
+        assert "|" not in shown_md.replace("\\|", ""), label
+        assert "<" not in shown_html and '"' not in shown_html, label
+        assert html.unescape(shown_html) == " ".join(name.split())  # the same words shown
+    for href in ("javascript:alert(1)", " JavaScript:x", "data:text/html,x", "//host/x", "/etc"):
+        with pytest.raises(OutputError, match="not a relative link"):
+            checked_link(href)
+    for plain in ("cartpole", "highway-fast-v0", "my_case.v2"):
+        assert file_name(plain, "--name") == plain
+    document_count(
+        "names",
+        "a name with ../, an absolute path, javascript:, raw HTML, a newline, Markdown link "
+        "syntax, a table cell's end, only dots, 500 characters (smarla_logs/names.py)",
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        "as a file name each refused, naming its option (\"--name: '../../victim/precious' is "
+        'not a file name (...)"); as a link each a relative path, percent-encoded segment by '
+        "segment (`./javascript%3Aalert...`); as text, escaped (`&lt;img ...`, `\\|`) on one "
+        "line; javascript:, data:, // and absolute hrefs refused",
+    )
+
+
+@pytest.mark.slow  # records with a gymnasium env
+def test_record_name_never_leaves_out(tmp_path) -> None:
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    precious = victim / "precious-seed0-000.mcap"
+    precious.write_text("a user's file")
+    base = ["record", "--env", "CartPole-v1", "--unsafe-when", "terminated", "--episodes", "1"]
+    base += ["--agent", "door_agents:q", "--out", tmp_path / "out"]
+    tried = 0
+    for name, extra in (
+        ("../victim/precious", ["--overwrite"]),
+        ("../victim/precious", []),
+        (str(victim / "precious"), ["--overwrite"]),
+        ("a\nb", []),
+        ("x" * 500, []),
+    ):
+        result = run_cli([*base, "--name", name, *extra], tmp_path)
+        assert one_line_error(result) and "--name: " in result.stderr, result.stderr
+        assert precious.read_text() == "a user's file"
+        assert sorted(victim.iterdir()) == [precious]
+        tried += 1
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    result = run_cli([*base, "--name", "my-case"], tmp_path)
+    assert result.returncode == 0 and (tmp_path / "out" / "my-case-seed0-000.mcap").is_file()
+    document_count(
+        "record",
+        "--name ../victim/precious (with and without --overwrite), an absolute path, a "
+        "newline, 500 characters",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "each one line naming --name before anything is recorded; the user's file outside "
+        "--out byte-identical (it used to be replaced with --overwrite)",
+    )
+
+
+@pytest.mark.slow  # fits, replays, evaluates and renders a case (~10 s)
+def test_analyse_pages_show_a_hostile_case_folder_as_text(tmp_path) -> None:
+    """A case folder named with a javascript: URL and raw HTML: index.html links it by a
+    relative, percent-encoded path and shows its name as text; index.md carries no raw HTML
+    and no link but a relative one."""
+    name = "javascript:alert(document.domain)<img src=x onerror=alert(1)>"
+    samples = tmp_path / "samples"
+    for split, first in (("train", 0), ("test", 100)):
+        folder = samples / name / split
+        folder.mkdir(parents=True)
+        write_log(folder / "l.mcap", [(first + i, 4 + i % 3, i % 2 == 0) for i in range(14)])
+    out = tmp_path / "analysis"
+    args = ["analyse", samples, "--out", out, "--model", "smarla", "--trees", "3"]
+    result = run_cli([*args, "--false-alarm-rate", "0.3"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    page = (out / "index.html").read_text()
+    index = (out / "index.md").read_text()
+    hrefs = re.findall(r'href="([^"]*)"', page)
+    schemes = [h for h in hrefs if re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", h) and h != "data:,"]
+    assert hrefs and not schemes, hrefs  # relative links only (and the page's empty icon)
+    assert "javascript:" not in "".join(hrefs) and "<img" not in page
+    assert "&lt;img src=x onerror=alert(1)&gt;" in page  # shown, as text
+    links = re.findall(r"\]\(([^)]*)\)", index)
+    assert len(links) == 1 and links[0].startswith("./"), links
+    assert "<img" not in index and "&lt;img src=x onerror=alert(1)>" in index
+    assert urllib.parse.unquote(links[0]) == f"./{name}/report/index.md"  # it leads there
+    assert (out / name / "report" / "index.md").is_file()
+    document_count(
+        "analyse",
+        "a case folder named `javascript:alert(document.domain)<img src=x onerror=alert(1)>`",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "analysed; index.html links it by `./javascript%3Aalert%28...%29/report/index.html` "
+        "and shows the name escaped; index.md's link is relative and percent-encoded, its "
+        "text `&lt;img ...` (it carried raw HTML and a javascript: link)",
+    )
+
+
+# -- full disks and read-only folders: every writer ends in one line ---------------------------
+@pytest.fixture(scope="module")
+def forest_file(tmp_path_factory, source) -> Path:
+    """A small SMARLA monitor of the source log's case."""
+    from smarla_logs.monitors.smarla import SafetyMonitor
+
+    path = tmp_path_factory.mktemp("forest") / "monitor.npz"
+    SafetyMonitor.fit(load_corpus([source]), d=2.0, trees=3, holdout=0).save(path)
+    return path
+
+
+@contextlib.contextmanager
+def file_size_limit(limit: int):
+    """A simulated full disk the kernel enforces on every writer (h5py, rerun, matplotlib,
+    our own), without root: writing past `limit` bytes of one file fails with EFBIG."""
+    before = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG, not a killed process
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, before[1]))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, before)
+        signal.signal(signal.SIGXFSZ, handler)
+
+
+@contextlib.contextmanager
+def small_tmpfs(folder: Path, options: str):
+    """A real full (or read-only) filesystem: a tmpfs mounted at `folder` (needs root)."""
+    folder.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"mounting a tmpfs needs root ({mounted.stderr.decode().strip()[:80]})")
+    try:
+        yield
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+FULL_DISKS = {  # how the disk is made: the words of its refusal
+    "a simulated full disk (each file limited to 64 KiB: EFBIG)": ("limit", "File too large"),
+    "a full 64 KiB tmpfs (ENOSPC)": ("size=64k", "No space left on device"),
+    "a read-only tmpfs (EROFS)": ("size=1m,ro", "Read-only file system"),
+}
+
+
+def left_behind(folder: Path) -> list[str]:
+    """Temporaries, locks and staging folders under `folder`."""
+    from smarla_logs.atomic import LOCK_NAME
+
+    return [
+        str(p.relative_to(folder))
+        for p in folder.rglob("*")
+        if ".tmp" in p.name or p.name == LOCK_NAME or p.name.startswith(".smarla-export-")
+    ]
+
+
+@pytest.mark.parametrize("disk", list(FULL_DISKS))
+def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path, monkeypatch):
+    from minari.storage import get_dataset_path
+
+    where = tmp_path / "disk"
+    kind, reason = FULL_DISKS[disk]
+    if kind == "limit":
+        where.mkdir()
+        full = file_size_limit(64 << 10)
+    else:
+        full = small_tmpfs(where, kind)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(where / "minari"))
+    load_corpus([source])  # its cache written now, not under the limit
+    commands = {
+        "evaluate": (  # its own training log, allowed: the write is what is tested
+            ["evaluate", forest_file, source, "--out", where / "e", "--allow-training-episodes"],
+            where / "e",
+        ),
+        "viz": (["viz", forest_file, source, "--out", where / "v.rrd"], where / "v.rrd"),
+        "export minari": (
+            ["export", "minari", source, "--dataset-id", "doors/full-v0"],
+            Path(get_dataset_path("doors/full-v0")) if kind == "limit" else where,
+        ),
+    }
+    with full:
+        for name, (args, output) in commands.items():
+            result = run_cli(args, tmp_path)
+            assert one_line_error(result), (name, result.stderr)
+            assert str(output) in result.stderr, (name, result.stderr)
+            assert "site-packages" not in result.stderr, (name, result.stderr)
+            assert not left_behind(where), (name, left_behind(where))
+            if not (name == "export minari" and kind == "limit"):  # there: the child's crash
+                assert reason in result.stderr, (name, result.stderr)
+    assert not (where / "e" / "index.md").exists() and not (where / "v.rrd").exists()
+    if kind == "limit":  # the same id exports once there is room: nothing blocks it
+        assert not Path(get_dataset_path("doors/full-v0")).exists()
+        result = run_cli(commands["export minari"][0], tmp_path)
+        assert result.returncode == 0, result.stderr
+    document_count(
+        "evaluate, viz, export minari",
+        disk,
+        {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
+        f'each one line naming the output and exit 1 ("E/...: cannot be written ({reason})", '
+        '"V.rrd: ...", "MINARI/doors/full-v0: the dataset cannot be written (...)" or "... '
+        'needs about 1.4 MB, ... free"; a crash of the HDF5 writer, isolated in a forked '
+        'child: "(the HDF5 writer died of SIGSEGV; ...)"); no temporary, lock or '
+        "staging folder left, no index.md, no .rrd, no dataset under the id (an export retried "
+        "with room succeeds); it was a segfault (exit 139), exit 70 and the installed plotly "
+        "file named. The tables and plots evaluate wrote before the disk filled stay (whole "
+        "outputs or none: issue 42's item 2, not yet)",
+    )
+
+
+def test_an_export_killed_midway_blocks_no_retry(source, minari_home, tmp_path) -> None:
+    """What a SIGKILL during `export minari` leaves (a staging folder of a dead process, the
+    id itself untouched) is removed by the next export, which succeeds."""
+    from recorders.minari_staging import STAGING_PREFIX
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    stale = minari_home.parent / f"{STAGING_PREFIX}{gone.stdout.strip()}-deadbeef"
+    (stale / "doors" / "killed-v0" / "data").mkdir(parents=True)
+    (stale / "doors" / "killed-v0" / "data" / "main_data.hdf5").write_bytes(b"half")
+    result = run_cli(["export", "minari", source, "--dataset-id", "doors/killed-v0"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert not stale.exists() and dataset_folder("doors/killed-v0").is_dir()
+    document_count(
+        "export minari",
+        "a retry after an export killed mid-write (its staging folder left by a dead process)",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "the dataset is built under a staging root and renamed into place whole, so a kill "
+        "leaves nothing under its id (it left a 0-episode dataset that blocked every retry); "
+        "the next export removes the dead process's staging folder and succeeds",
+    )
+
+
+# -- metadata bounded and typed ----------------------------------------------------------------
+def log_with_metadata(path: Path, **fields: str) -> Path:
+    """The source's episodes under a metadata record whose entries `fields` replace (JSON
+    text), its digest recomputed: what a forger with the format in hand writes."""
+    from smarla_logs.logformat import metadata as recorded
+
+    original = recorded.RecordingMetadata.to_record
+
+    def forged(self):
+        record = {k: v for k, v in original(self).items() if k != recorded.DIGEST_KEY}
+        record.update(fields)
+        return record | {recorded.DIGEST_KEY: recorded._digest(record)}
+
+    recorded.RecordingMetadata.to_record = forged
+    try:
+        return write_log(path, EPISODES, state_dim=4)
+    finally:
+        recorded.RecordingMetadata.to_record = original
+
+
+DEEP = 100_000
+HOSTILE_METADATA = {
+    "env_config nested 100,000 deep": {"env_config": '{"a":' * DEEP + "{}" + "}" * DEEP},
+    "action_names a string": {"action_names": '"abc"'},
+    "state_fields a number": {"state_fields": "4"},
+    "action_names holding numbers": {"action_names": "[1, 2]"},
+    "library_versions a list": {"library_versions": "[]"},
+    "extra a string": {"extra": '"x"'},
+    "a 5 MB env_config (over the 4 MiB record limit)": {
+        "env_config": json.dumps({"x": "y" * 5_000_000})
+    },
+}
+
+
+def test_hostile_log_metadata_is_refused_in_one_line(forest_file, tmp_path) -> None:
+    tried = 0
+    for number, (label, fields) in enumerate(HOSTILE_METADATA.items()):
+        log = log_with_metadata(tmp_path / f"m{number}.mcap", **fields)
+        commands = [["inspect", "--check", log]]
+        if number == 0:  # the deep one through every door that reads a log (exit 70 before)
+            commands += [
+                ["train", log, "--out", tmp_path / "m.npz", "--model", "smarla", "--trees", "2"],
+                ["replay", forest_file, log, "--out", tmp_path / "r"],
+            ]
+        for args in commands:
+            result = run_cli(args, tmp_path)
+            assert one_line_error(result), (label, result.stderr)
+            assert str(log) in result.stderr and "metadata" in result.stderr, result.stderr
+            tried += 1
+    assert not (tmp_path / "m.npz").exists() and not (tmp_path / "r").exists()
+    document_count(
+        "every log reader (inspect, train, replay, ...)",
+        "log metadata: " + ", ".join(HOSTILE_METADATA) + " (digest recomputed)",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "each one line naming the log (\"LOG: metadata 'env_config' is unreadable (JSON nested "
+        "over the 32 limit)\", \"... 'action_names' is a JSON str, not a list (a malformed "
+        'log)", "its metadata record is 5000502 bytes, over the 4 MiB limit"), the record\'s '
+        "length checked before a byte is copied; the metadata describes every episode, so the "
+        "file is refused whole (it was exit 70, or every episode lost with exit 0)",
+    )
+
+
+def test_hostile_json_in_the_other_files(forest_file, minari_home, source, tmp_path) -> None:
+    """The JSON a monitor file's header, a Minari dataset's smarla_recording and
+    --env-config carry: nested 100,000 deep, each refused in one line."""
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs import bounded_json
+
+    deep = "[" * DEEP + "]" * DEEP
+    header, arrays = arrays_of(forest_file)
+    forged = tmp_path / "deep.npz"
+    rewrite(forged, deep, arrays)
+    outcomes = [run_cli(["inspect", forged], tmp_path)]
+    dataset_id = exported(source, "doors/deep-v0", tmp_path)
+    metadata = dataset_folder(dataset_id) / "data" / "metadata.json"
+    record = json.loads(metadata.read_text())
+    record["smarla_recording"] = deep
+    metadata.write_text(json.dumps(record))
+    outcomes.append(run_cli(["import", "minari", dataset_id, "--out", tmp_path / "i"], tmp_path))
+    env = ["record", "--env", "CartPole-v1", "--unsafe-when", "terminated", "--env-config"]
+    config = '{"a":' * DEEP + "1" + "}" * DEEP
+    outcomes.append(run_cli([*env, config, "--out", tmp_path / "o"], tmp_path))
+    said = [
+        f"{forged}: not a smarla monitor file (JSON nested",
+        "smarla_recording",
+        "--env-config: JSON nested",
+    ]
+    for result, words in zip(outcomes, said, strict=True):
+        assert one_line_error(result) and words in result.stderr, result.stderr
+    with pytest.raises(ValueError, match="over the 32 limit"):
+        bounded_json.loads(deep)
+    with pytest.raises(ValueError, match="bytes, over the"):
+        bounded_json.loads(" " * (bounded_json.MAX_BYTES + 1))
+    assert bounded_json.loads('{"a": [[1]]}') == {"a": [[1]]}
+    document_count(
+        "inspect, import minari, record",
+        "JSON nested 100,000 deep as a monitor file's header, a dataset's smarla_recording, "
+        "--env-config",
+        {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
+        "each one line naming the file or option (smarla_logs/bounded_json.py: size before "
+        "parsing, depth as parsed, at most 32 levels)",
+    )
+
+
+# -- forged SMARLA forests: bounded like boosted models -----------------------------------------
+@pytest.mark.slow  # ~10 s: three million-node chains built and compressed
+def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
+    """Consistent forgeries (checksum recomputed, every stated number agreeing): a
+    1,000,001-node chain with training rows claimed to match, the same in a file from before
+    forest_rows was recorded, a chain stating a false small depth, one over the node limit
+    (from its npy header, unread), a permuted vocabulary. Each refused within seconds (the
+    1,000,001-node chain made replay run past 300 s)."""
+    import time
+
+    from forge_monitors import arrays_of, chain_tree, rewrite
+
+    from smarla_logs.errors import MonitorError
+    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors.smarla.forest import MAX_TREE_NODES
+
+    header, arrays = arrays_of(forest_file)
+    assert header["forest_rows"] == 12  # what bounds its trees, recorded at fit
+
+    def claimed(rows):
+        def edit(h, a, n):
+            chain_tree(a, n)
+            h["info"]["train_on"] = "prefixes"
+            if rows is None:
+                h.pop("forest_rows")
+            else:
+                h["forest_rows"] = rows
+            return h, a
+
+        return edit
+
+    def false_depth(h, a, n):
+        h, a = claimed(1_000_000)(h, a, n)
+        a["tree_max_depth"][0] = 3
+        return h, a
+
+    def permuted(h, a, _):
+        a["vocabulary"] = a["vocabulary"][::-1].copy()
+        return h, a
+
+    forgeries = {
+        "a 1,000,001-node chain, forest_rows 2,000,000 claimed": (claimed(2_000_000), 1_000_001),
+        "the same chain in a file without forest_rows (an older file)": (claimed(None), 1_000_001),
+        "a 10,001-node chain stating depth 3": (false_depth, 10_001),
+        f"a chain of {MAX_TREE_NODES + 3:,} nodes (from its npy header)": (
+            claimed(None),
+            MAX_TREE_NODES + 3,
+        ),
+        "the vocabulary in reverse order": (permuted, 0),
+    }
+    said = {}
+    for label, (edit, n) in forgeries.items():
+        forged_header, forged_arrays = edit(json.loads(json.dumps(header)), dict(arrays), n)
+        path = tmp_path / "forged.npz"
+        rewrite(path, forged_header, forged_arrays)
+        start = time.perf_counter()
+        with pytest.raises(MonitorError) as caught:
+            load_monitor(path)
+        assert time.perf_counter() - start < 10, label
+        said[label] = str(caught.value).split("malformed monitor file ")[-1]
+    assert "deeper than the" in said["the same chain in a file without forest_rows (an older file)"]
+    assert "not sorted" in said["the vocabulary in reverse order"]
+    assert "deeper than its stated depth 3" in said["a 10,001-node chain stating depth 3"]
+    replay = run_cli(["replay", path, source, "--out", tmp_path / "r"], tmp_path)
+    assert one_line_error(replay)  # the same through the command
+    monitor = load_monitor(forest_file)  # the genuine one: its online step walks at most
+    online = monitor.online()  # trees x checked depth nodes per step
+    corpus = load_corpus([source])
+    for t in range(corpus.lengths[0]):
+        online.step(corpus.q_values[t])
+    assert max(monitor.ensemble.depth) <= monitor.n_states
+    document_count(
+        "replay, evaluate, viz, ... (any SMARLA monitor file)",
+        "forged forests (checksum recomputed): " + "; ".join(forgeries),
+        {"tried": len(forgeries), "refused": len(forgeries), "kept": 0, "lost": "-"},
+        'each refused in one line within seconds ("a tree of stated depth 500000, deeper than '
+        'the 64 levels a fit on these rows and features grows"; "tree 0: deeper than its '
+        'stated depth 3"; "the vocabulary is not sorted and distinct"): a fit records its '
+        "training rows (a tree of R rows: <= 2R - 1 nodes, depth <= R - 1; on presence "
+        "features depth <= features; at most 1,048,576 nodes and 1,024 levels, the stated "
+        "limit of older files); node counts checked from the npy headers, depths before any "
+        "walk; the online step walks at most trees x depth",
+    )

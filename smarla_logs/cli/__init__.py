@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ..atomic import folders_made, remove_folders_left_empty
+from ..atomic import folders_made, locks_held, release_locks, remove_folders_left_empty
 from ..errors import SmarlaError
 from .common import (
     BUG_REPORT,
@@ -46,16 +46,18 @@ __all__ = [
 
 def main(argv: list[str] | None = None) -> None:
     """Runs one command; whatever way it fails, it leaves no output folder it made that holds
-    nothing (atomic.remove_folders_left_empty)."""
-    earlier = folders_made()  # by earlier commands run in this process (tests)
+    nothing (atomic.remove_folders_left_empty) and no lock file (atomic.release_locks)."""
+    earlier, locked = folders_made(), locks_held()  # by earlier commands in this process
     try:
         _run(argv)
     except SystemExit as exit_:
         if exit_.code not in (0, None):
             remove_folders_left_empty(earlier)
+            release_locks(locked)
         raise
     except BaseException:  # --debug's traceback of a bug
         remove_folders_left_empty(earlier)
+        release_locks(locked)
         raise
 
 
@@ -64,8 +66,15 @@ def _run(argv: list[str] | None) -> None:
     output_mode()  # each run starts with plain output (tests run several in one process)
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
-        # turns Ctrl-C into exit 130; every other exception reaches us.
+        # turns Ctrl-C into exit 130 silently (we say it); every other exception reaches us.
         app(args=argv, prog_name="smarla", standalone_mode=True)
+    except SystemExit as exit_:
+        if exit_.code == EXIT_INTERRUPTED:
+            err_console.print("interrupted")
+        raise
+    except KeyboardInterrupt:  # outside the command (typer's own handling)
+        err_console.print("interrupted")
+        sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
         err_console.print(f"error: {exc}", soft_wrap=True)
         sys.exit(EXIT_PROJECT_ERROR)
@@ -78,9 +87,6 @@ def _run(argv: list[str] | None) -> None:
             soft_wrap=True,
         )
         sys.exit(EXIT_PROJECT_ERROR)
-    except KeyboardInterrupt:
-        err_console.print("interrupted")
-        sys.exit(EXIT_INTERRUPTED)
     except OSError as exc:  # the machine's doing (a full disk, a permission), not a bug
         where = f"{exc.filename}: " if exc.filename else ""
         err_console.print(f"error: {where}{exc.strerror or exc}", soft_wrap=True)

@@ -28,6 +28,7 @@ from .options import (
     BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
+    AllowTrainingOption,
     FalseAlarmRateOption,
     FeaturesOption,
     FixedThresholdOption,
@@ -60,6 +61,7 @@ def evaluate(
     seeds: Annotated[
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
+    allow_training_episodes: AllowTrainingOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -68,13 +70,13 @@ def evaluate(
     with --train, monitors side by side at one false-alarm budget."""
     output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend):
-        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds)
+        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes)
 
 
-def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
+def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow) -> None:
     from .. import api
 
-    monitor = api.load_monitor(monitor_file)
+    monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
@@ -93,6 +95,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
             seeds=tuple(range(seeds)),
             on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
             monitor_file=monitor_file,
+            allow_training_episodes=allow,
         )
     summary = evaluated.summary
     _print_decisions(summary)
@@ -104,6 +107,57 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds) -> None:
         )
     console.print(f"report: {evaluated.index}; open {evaluated.page} in a browser")
     emit_json({"report": str(evaluated.index), "page": str(evaluated.page), **summary})
+
+
+@app.command()
+def compare(
+    train: Annotated[list[str], typer.Argument(metavar="TRAIN", help="training logs (or folders)")],
+    test: Annotated[list[str], typer.Option("--test", help="test logs (or folders)")],
+    out: Annotated[Path, typer.Option("--out", help="comparison folder")],
+    seeds: Annotated[
+        int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
+    ] = 5,
+    false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
+    allow_training_episodes: AllowTrainingOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
+) -> None:
+    """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
+    false-alarm budget, each fitted per seed on the same split of TRAIN and measured on
+    --test: comparison*.csv, roc_auc_by_step.png, index.md and index.html (the page)."""
+    from .. import api
+
+    output_mode(quiet=quiet, as_json=as_json)
+    train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
+    out = fresh_output_folder(out)
+    with progress_bar(shown=True) as progress:
+        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        compared = api.compare_page(
+            train_corpus,
+            test_corpus,
+            out,
+            seeds=tuple(range(seeds)),
+            false_alarm_rate=false_alarm_rate,
+            on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
+            allow_training_episodes=allow_training_episodes,
+        )
+    seen = compared["training_episodes"]
+    if seen["count"]:
+        err_console.print(
+            f"warning: {seen['count']} of the {seen['of']} test episodes are episodes of the "
+            "training logs: not test results"
+        )
+    _print_comparison(compared["table"], false_alarm_rate)
+    page = out / "index.html"
+    console.print(f"comparison: {out / 'index.md'}; open {page} in a browser")
+    emit_json(
+        {
+            "page": str(page),
+            "table": compared["table"],
+            "signals": compared["signals"],
+            "training_episodes": seen,
+        }
+    )
 
 
 def _print_comparison(rows: list[dict], rate: float) -> None:

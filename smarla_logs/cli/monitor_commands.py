@@ -33,6 +33,7 @@ from .options import (
     BACKEND_OPTIONS,
     FIT_OPTIONS,
     FIT_OPTIONS_WITHOUT_LEVEL,
+    AllowTrainingOption,
     FixedThresholdOption,
     JsonOption,
     LagOption,
@@ -78,6 +79,7 @@ def replay_document(replayed, out) -> dict:
     return {
         "out": str(out),
         "summary": replayed.summary.to_dict("records"),
+        "training_episodes": replayed.training_episodes,
         "warnings": list(replayed.warnings),
     }
 
@@ -235,6 +237,7 @@ def train(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
+    api.check_output_file(out, ".npz", strict=False)  # before the fit, not after it
     with backend_opened(backend):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
@@ -255,6 +258,7 @@ def replay(
     csv: Annotated[
         bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
     ] = False,
+    allow_training_episodes: AllowTrainingOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -265,7 +269,7 @@ def replay(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    monitor = api.load_monitor(monitor_file)
+    monitor = api.open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
@@ -277,7 +281,7 @@ def replay(
     with settings_as_options(), backend_opened(backend):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-            csv=csv,
+            csv=csv, allow_training_episodes=allow_training_episodes,
         )  # fmt: skip
     warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
@@ -303,6 +307,7 @@ def analyse(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     threshold: FixedThresholdOption = None,
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
+    allow_training_episodes: AllowTrainingOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -329,6 +334,7 @@ def analyse(
             threshold=threshold,
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
+            allow_training_episodes=allow_training_episodes,
         )
     cases = {}
     for name, result in analysis.cases.items():

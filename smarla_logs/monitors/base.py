@@ -35,6 +35,7 @@ from .monitor_file import (
 )
 from .registry import model_class
 from .rule.calibration import AlarmRule, calibrate, episodes_needed, percent
+from .seen_episodes import corpus_record, decode
 from .settings import (
     COMMON_SETTINGS,
     DEFAULT_FEATURES,
@@ -88,6 +89,10 @@ class MonitorInfo:
     # The training logs' files and sha256 ([] in files written before), so that `smarla
     # calibrate` can refuse the logs the model was fitted on.
     train_files: list = field(default_factory=list)
+    # A digest per episode it was fitted or calibrated on, by content (seen_episodes.py), so
+    # that the verbs judging it on logs count them whatever the files are called; None in
+    # files written before.
+    episode_digests: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.holdout_report, HoldoutReport | None):  # a file's record
@@ -119,6 +124,7 @@ class MonitorInfo:
             train_files=file_records(
                 sorted({corpus.files[i] for i in corpus.file_index}), names_only=True
             ),
+            episode_digests=corpus_record(corpus),
             **learned,
         )
 
@@ -150,7 +156,11 @@ def check_provenance(info: MonitorInfo) -> None:
             isinstance(record, dict) and required in record for record in records
         ):
             raise ValueError(f"{name} must be a list of records with {required!r}")
+    if info.episode_digests is not None:
+        decode(info.episode_digests)
     for record in info.recalibrations:
+        if "episode_digests" in record:
+            decode(record["episode_digests"])
         if not isinstance(record["agent_sha256"], str):
             raise ValueError("a recalibration's agent_sha256 must be a string")
         AlarmRule.from_dict(record.get("replaced_rule") or AlarmRule.fixed().to_dict())
@@ -361,6 +371,11 @@ class Monitor(ABC):
     def design(self) -> str:
         """What it is, in words."""
 
+    def statistic_description(self, statistic: str) -> str:
+        """One sentence: what the per-step `statistic` (one its rule may read) is, for every
+        place a rule on it is shown (a model says it of its own; this is the fallback)."""
+        return f"{statistic}, a per-step statistic of this {self.label} monitor"
+
     # -- files ------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         n_features, extra, arrays = self._contents()
@@ -405,7 +420,11 @@ class Monitor(ABC):
         rule, self.calibration_curves = self.rule_calibrated_on(
             held_out, statistic, rate=rate, confidence=confidence
         )
-        self.info = replace(self.info, alarm_rule=rule.to_dict())
+        self.info = replace(
+            self.info,
+            alarm_rule=rule.to_dict(),
+            episode_digests=corpus_record(held_out, self.info.episode_digests),
+        )
 
     def rule_calibrated_on(
         self, corpus: Corpus, statistic: str, *, rate: float, confidence: float | None

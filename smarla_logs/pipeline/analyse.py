@@ -14,7 +14,9 @@ from ..callbacks import ignore
 from ..corpus import Corpus, load_corpus
 from ..errors import CorpusError, SmarlaError
 from ..monitors import PAPER_THRESHOLD, FitSettings
+from ..names import markdown_text, one_line, relative_link
 from .fit import FitResult, fit
+from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
 from .viz import VizResult, viz
 
@@ -45,11 +47,14 @@ def analyse(
     on_case: Callable[[str], None] | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    allow_training_episodes: bool = False,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit with `settings` (a FitSettings) (without d, the
     level chosen by early warning per case), replay, evaluate, visualise. A case that fails
     is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
-    out/index.html (linking each case's report page)."""
+    out/index.html (linking each case's report page). A test/ holding episodes of its
+    train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
+    allow_training_episodes: then every output of the case marks them."""
     from ..evaluation.report import evaluate as evaluated
     from ..evaluation.report import write_evaluation
 
@@ -61,32 +66,45 @@ def analyse(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
     if not case_dirs:
-        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders")
+        raise CorpusError(f"{samples}: no CASE/train and CASE/test folders{_case_hint(samples)}")
     results: dict[str, CaseAnalysis] = {}
     failed: dict[str, str] = {}
+    corpora = {}
+    for case_dir in case_dirs:  # every case's logs read and checked before any fit
+        try:
+            train = load_corpus([case_dir / "train"])
+            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+        except (SmarlaError, OSError) as exc:
+            failed[case_dir.name] = str(exc)
+            continue
+        seen_in_training(train, test, allow_training_episodes, "analyse")
+        corpora[case_dir.name] = (train, test)
     for case_dir in case_dirs:
         name = case_dir.name
+        if name not in corpora:
+            continue
         (on_case or ignore)(name)
         case_out = out / name
+        train, test = corpora.pop(name)
         try:
             fitted = fit(
-                [case_dir / "train"],
+                train,
                 case_out / "monitor.npz",
                 settings=settings,
                 on_trial=on_trial,
                 on_progress=on_progress,
             )
-            test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             rule = fixed_rule(fitted.monitor, threshold)
             replayed = replay(
                 fitted.monitor, test, case_out / "replay",
                 threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+                allow_training_episodes=allow_training_episodes,
             )  # fmt: skip
+            seen = seen_episodes(fitted.monitor, test, allow_training_episodes, "analyse")
             report = write_evaluation(
-                evaluated(fitted.monitor, test, threshold=threshold),
+                evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
                 case_out / "report",
                 monitor_file=case_out / "monitor.npz",
-                assets=out,
             )
             shown = viz(
                 case_out / "monitor.npz",
@@ -104,6 +122,18 @@ def analyse(
     save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
     write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
     return Analysis(table, results, failed)
+
+
+def _case_hint(samples: Path) -> str:
+    """What to pass instead of a case folder (one holding train/ and test/ itself)."""
+    if (samples / "train").is_dir() and (samples / "test").is_dir():
+        parent = samples.parent if samples.name else samples.resolve().parent
+        return (
+            f"; {samples} is itself a case folder (its own train/ and test/): pass its "
+            f"parent, {parent}, or train on {samples / 'train'} and evaluate on "
+            f"{samples / 'test'}"
+        )
+    return ""
 
 
 def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
@@ -133,7 +163,7 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
     from ..evaluation.html_report import write_analysis_html
     from ..evaluation.report import markdown_table
 
-    command = f"smarla analyse {samples} --out {out}"
+    command = one_line(f"smarla analyse {samples} --out {out}")
     rule_text = (
         "each monitor's calibrated rule (its promise below)"
         if threshold is None
@@ -150,13 +180,35 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
         markdown_table(table, missing="") if results else "No case finished.",
         "",
     ]
+    lines += [
+        "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
+        "caught_mean_length (their mean length); mean_steps_left and episode_left_pct are "
+        "the steps and the share of a caught episode left at its alarm; alarms_at_t0 counts "
+        "the alarms (caught or false) at the first step, decided from the start state alone.",
+        "",
+    ]
+    lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
     if threshold is None:
         lines += [
-            f"- {name}: {result.fitted.monitor.rule.guarantee()}"
+            f"- {markdown_text(name)}: {result.fitted.monitor.rule.guarantee()}"
             for name, result in results.items()
         ] + [""]
-    lines += [f"- [{name} report]({name}/report/index.md)" for name in results]
-    lines += [f"- **{name} failed**: {error}" for name, error in failed.items()]
+    lines += [
+        f"- **{markdown_text(name)}**: {result.replayed.training_episodes} of its "
+        f"{result.test.n_episodes} test episodes are training episodes (allowed, marked "
+        "`training_episode`): not test results"
+        for name, result in results.items()
+        if result.replayed.training_episodes
+    ]
+    # Case names are folder names: text escaped, links percent-encoded (never a scheme).
+    lines += [
+        f"- [{markdown_text(name)} report]({relative_link(name, 'report', 'index.md')})"
+        for name in results
+    ]
+    lines += [
+        f"- **{markdown_text(name)} failed**: {markdown_text(error)}"
+        for name, error in failed.items()
+    ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
     for name, result in results.items():
@@ -168,7 +220,32 @@ def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> 
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
                 **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
-                **{k: float(rule_row[k]) for k in ("recall", "fp_rate", "mean_alarm_step")},
+                **{
+                    k: float(rule_row[k])
+                    for k in (
+                        "recall",
+                        "fp_rate",
+                        "mean_alarm_step",
+                        "caught_mean_length",
+                        "mean_steps_left",
+                        "episode_left_pct",
+                    )
+                },
+                "alarms_at_t0": int(rule_row["alarms_at_t0"]),
+                "start_note": start_alarms(results).get(name, ""),
             }
         )
     write_analysis_html(out, cases, failed, command)
+
+
+def start_alarms(results: dict) -> dict[str, str]:
+    """Per case whose rule alarms at t=0: how many, in words (first_step_text)."""
+    from ..evaluation.describe import first_step_text
+
+    notes = {}
+    for name, result in results.items():
+        row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        text = first_step_text(int(row["alarms_at_t0"]), int(row["TP"] + row["FP"]))
+        if text:
+            notes[name] = text
+    return notes

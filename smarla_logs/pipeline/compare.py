@@ -6,7 +6,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, check_corpus_fits
-from .inputs import Logs, as_corpus
+from .inputs import Logs, as_corpus, seen_in_training
 
 
 def compare(
@@ -19,23 +19,46 @@ def compare(
     seeds: Sequence[int] | None = None,
     false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
     on_fit: Callable[[str, int], None] | None = None,
+    allow_training_episodes: bool = False,
 ) -> dict:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
     `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
     range for the candidates that need a level. on_fit(candidate, seed) as each is fitted.
-    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS)."""
+    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS). Test episodes
+    that are episodes of `train` (by content) are refused unless allow_training_episodes:
+    then the result's training_episodes counts them and its markdown says so."""
     from ..evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
     train_corpus, test_corpus = as_corpus(train), as_corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    seen = seen_in_training(train_corpus, test_corpus, allow_training_episodes)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
-    return write_comparison(
+    compared = write_comparison(
         train_corpus, test_corpus, out, d=d, features=features,
         seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
         on_fit=on_fit,
     )  # fmt: skip
+    compared["training_episodes"] = seen.to_dict()
+    if seen.count:
+        compared["markdown"] = f"**Warning:** {seen.note()}\n\n" + compared["markdown"]
+    return compared
+
+
+def compare_page(train: Logs, test: Logs, out: str | Path, **keywords) -> dict:
+    """`smarla compare`: compare()'s files, and out/index.md and out/index.html, a page with
+    the monitors side by side (compare()'s keywords); returns compare()'s result."""
+    from ..atomic import atomic_write_text
+    from ..evaluation.html_report import write_comparison_html
+
+    test_corpus = as_corpus(test, allow_mixed_agents=True)
+    comparison = compare(train, test_corpus, out, **keywords)
+    out = Path(out)
+    title = f"{test_corpus.case}: monitors side by side"
+    atomic_write_text(out / "index.md", f"# {title}\n\n" + comparison["markdown"])
+    write_comparison_html(out, comparison, title)
+    return comparison
 
 
 def comparison_fits(seeds: int) -> int:

@@ -126,6 +126,10 @@ def fit(
     from ..monitors import rule_warnings
 
     params = FitSettings.of(settings).params()
+    if out is not None:  # before the fit, not after it
+        from ..preflight import check_output_file
+
+        check_output_file(out, ".npz", strict=False)
     corpus = as_corpus(logs)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)

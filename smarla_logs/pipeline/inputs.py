@@ -24,6 +24,36 @@ def as_monitor(monitor: Monitor | str | Path) -> Monitor:
     return load_monitor(monitor) if isinstance(monitor, str | Path) else monitor
 
 
+def monitor_for(monitor: Monitor | str | Path, logs: Logs, verb: str) -> Monitor:
+    """as_monitor, after refusing a monitor and logs given in each other's places."""
+    from ..preflight import check_monitor_first
+
+    if isinstance(monitor, str | Path) and not isinstance(logs, Corpus):
+        check_monitor_first(monitor, list(logs), verb=verb)
+    return as_monitor(monitor)
+
+
+def open_monitor(monitor: str | Path, logs: Sequence[str | Path], *, verb: str) -> Monitor:
+    """The monitor file a command is given before its LOGS (swapped arguments refused)."""
+    return monitor_for(monitor, logs, verb)
+
+
+def seen_episodes(monitor: Monitor, corpus: Corpus, allow: bool, verb: str):
+    """The episodes of `corpus` the monitor was fitted or calibrated on (by content), or
+    their refusal as test results unless `allow` (monitors.seen_episodes)."""
+    from ..monitors import refuse_seen, seen_by
+
+    return refuse_seen(seen_by(monitor.info, corpus), allow, verb=verb)
+
+
+def seen_in_training(train: Corpus, test: Corpus, allow: bool, verb: str = "the comparison"):
+    """The test episodes that are episodes of `train` (a fit on it sees them), refused unless
+    `allow`."""
+    from ..monitors import refuse_seen, seen_in
+
+    return refuse_seen(seen_in(train, test), allow, verb=verb)
+
+
 def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]:
     """(path, metadata, columns, recovery report) per log file under `logs`; check=True reads
     each file itself (the cache would answer for what the file was)."""

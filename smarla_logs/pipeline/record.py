@@ -69,14 +69,25 @@ def record(
     backend: str | None = None,
     address: str | None = None,
     trust_agent: bool = False,
+    append: bool = False,
     on_episode: Callable[[bool], None] | None = None,
     on_note: Warn | None = None,
     on_warning: Warn | None = None,
 ) -> list[Path | str]:
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
-    `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record. A
+    folder holding another recording's logs is refused unless `append` (said to on_note),
+    and seeds its logs already hold always (recorders.record_folder)."""
     check_record(seed=seed, episodes=episodes, resume=resume, overwrite=overwrite)
+    from recorders.record_folder import check_record_folder
+    from recorders.recorder import plan_shards
     from recorders.recorder import record as record_episodes
+
+    study = case(study) if isinstance(study, str) else study
+    own = [s.path.name for s in plan_shards(study, episodes, seed, out, shard_size=shard_size)]
+    said = check_record_folder(out, own, seed, episodes, append=append)
+    if said is not None and on_note is not None:
+        on_note(said)
 
     return record_episodes(
         study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,

@@ -12,7 +12,7 @@ import pandas as pd
 from ..corpus import Corpus
 from ..errors import SettingsError
 from ..monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
-from .inputs import Logs, as_corpus, as_monitor
+from .inputs import Logs, as_corpus, monitor_for, seen_episodes
 from .outputs import write_output
 
 
@@ -28,6 +28,9 @@ class ReplayResult:
     partitions: list[str] = field(default_factory=list)  # risk/NNNNN-LOG.parquet under `out`
     lost: list = field(default_factory=list)  # (file, LostEpisode) of incomplete episodes
     threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
+    # Episodes the monitor was fitted or calibrated on (allowed, and marked in decisions'
+    # training_episode column); None: its file cannot tell.
+    training_episodes: int | None = 0
 
 
 def replays_by_file(out: str | Path | None, logs: Logs | None = None) -> bool:
@@ -87,6 +90,7 @@ def replay(
     backend=None,
     rule: AlarmRule | None = None,
     csv: bool = False,
+    allow_training_episodes: bool = False,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
@@ -95,7 +99,10 @@ def replay(
     partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
     around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
     columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
-    gs://, file://...). partitioned=None: by file when replays_by_file(out, logs) says so."""
+    gs://, file://...). partitioned=None: by file when replays_by_file(out, logs) says so.
+    Episodes the monitor was fitted or calibrated on (by content) are refused as test logs
+    (a TrainingEpisodesError) unless allow_training_episodes: then decisions' column
+    training_episode marks them and a warning counts them."""
     from ..replay import confusion_summary
 
     if partitioned is None:
@@ -103,21 +110,24 @@ def replay(
     check_replay(out, csv=csv, by_file=partitioned)
     if partitioned and (out is None or isinstance(logs, Corpus)):
         raise SettingsError("a partitioned replay needs log paths and an output folder")
-    monitor = as_monitor(monitor)
+    monitor = monitor_for(monitor, logs, "replay")
     # What decides each step's alarm, the same in one process and by file.
     decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
     decide["rule"] = rule = rule or monitor.rule
     if partitioned:
-        return _replay_by_file(monitor, logs, out, backend, decide=decide)
+        return _replay_by_file(
+            monitor, logs, out, backend, decide=decide, allow=allow_training_episodes
+        )
     from ..replay import replay as run_replay
     from ..replay import unseen_steps
 
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    seen = seen_episodes(monitor, corpus, allow_training_episodes, "replay")
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     risk, decisions = run_replay(monitor, corpus, **decide)
     unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
-    warnings = replay_warnings(other_agent, unseen)
+    warnings = replay_warnings(other_agent, unseen) + ([seen.note()] if seen.note() else [])
     if out is not None:
         write_output(out, "risk.parquet", risk.to_parquet(index=False))
         if csv:
@@ -125,22 +135,29 @@ def replay(
         write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
     summary = confusion_summary(decisions, threshold, rule=rule)
     return ReplayResult(
-        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold
-    )
+        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold,
+        training_episodes=seen.count_or_none(),
+    )  # fmt: skip
 
 
-def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResult:
-    """replay() partitioned, one task per log; `decide` as replay()'s."""
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> ReplayResult:
+    """replay() partitioned, one task per log; `decide` as replay()'s. The logs' episodes are
+    checked against the monitor's before any task runs, a file at a time."""
     from .. import backends
+    from ..corpus import expand_paths
+    from ..monitors import refuse_seen, seen_in_logs
     from ..partitioned import replay_files
     from ..replay import confusion_summary
 
+    files = [str(path) for path in expand_paths(logs)]
+    seen = refuse_seen(seen_in_logs(monitor.info, files), allow, verb="replay")
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
     write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
     threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
     warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
+    warnings += [seen.note()] if seen.note() else []
     return ReplayResult(
         decisions,
         confusion_summary(decisions, threshold, rule=rule),
@@ -150,4 +167,5 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict) -> ReplayResul
         [part.partition for part in parts],
         [lost for part in parts for lost in part.lost],
         threshold=threshold,
+        training_episodes=seen.count_or_none(),
     )

@@ -1,5 +1,5 @@
 """viz: a Rerun recording of chosen episodes (scene, risk band, decision lane), PNGs of them,
-the real viewer on it (screenshot, open_viewer)."""
+the real viewer on it (screenshot, open_viewer, serve_web)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from pathlib import Path
 
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
-from .inputs import Logs, as_corpus, as_monitor
+from ..names import file_name
+from .inputs import Logs, as_corpus, monitor_for
 
 
 @dataclass
@@ -31,9 +32,11 @@ class VizResult:
     def screenshot(self, png: str | Path) -> Path:
         """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
         SmarlaError in one line where no graphics stack lets it paint."""
+        from ..preflight import check_output_file
         from ..viz.recording import TIMELINE
         from ..viz.screenshot import viewer_screenshot
 
+        check_output_file(png, ".png", option="--screenshot")
         _, step = self.landing
         viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
         return Path(png)
@@ -47,6 +50,13 @@ class VizResult:
         view, step = self.landing
         process, port = open_at(self.rrd, TIMELINE, step)
         return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
+    def serve_web(self):
+        """Rerun's web viewer and the recording served on 127.0.0.1, for a machine without a
+        desktop (viz.web.WebViewer: its url; close() stops both servers)."""
+        from ..viz.web import serve_web
+
+        return serve_web(self.rrd)
 
     def to_dict(self) -> dict:
         return {
@@ -79,16 +89,23 @@ def viz(
     """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
     one): the scene the recorder logged (none if it logged none), risk band, decision lane.
     With `pictures`, a PNG of each at its first alarm."""
+    from ..errors import OutputError
+    from ..preflight import check_output_file
     from ..replay import pick_examples
     from ..viz.episodes import attach_scenes, episode_views
     from ..viz.recording import write_recording
     from ..viz.render import render_episode
 
+    check_output_file(out, ".rrd")
+    if pictures is not None and Path(pictures).exists() and not Path(pictures).is_dir():
+        raise OutputError(f"{pictures}: exists and is not a folder; give a folder for --pictures")
     monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
-    monitor = as_monitor(monitor)
+    monitor = monitor_for(monitor, logs, "viz")
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if pictures is not None:  # the case names the pictures: refused before anything is written
+        stem = file_name(monitor.info.case, f"{monitor_file}: its case, naming the --pictures")
     if episodes:
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
@@ -107,14 +124,22 @@ def viz(
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    write_recording(
+        out,
+        monitor.info.case,
+        views,
+        rule,
+        corpus=corpus,
+        monitor_file=monitor_file,
+        statistic_meaning=monitor.statistic_description(rule.statistic),
+    )
     written = []
     if pictures is not None:
         pictures = Path(pictures)
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
             step = view.alarm
-            path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
+            path = pictures / f"{stem}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
