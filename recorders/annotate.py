@@ -245,7 +245,9 @@ def _annotate_file(source: Path, agent: QAgent, target: Path) -> AnnotatedFile:
     new_meta = annotated_metadata(meta, agent, source, damage)
 
     def write(path: Path) -> None:
-        with LogWriter(path, new_meta, scenes.static, with_scene=bool(scenes.frames)) as writer:
+        with LogWriter(
+            path, new_meta, scenes.static, with_scene=bool(scenes.frames), foxglove=True
+        ) as writer:
             for e, episode_id in enumerate(columns.episode_id.tolist()):
                 steps = slice(columns.offsets[e], columns.offsets[e + 1])
                 writer.write_episode(

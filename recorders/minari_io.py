@@ -35,6 +35,7 @@ from smarla_logs.atomic import save_with
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata, WholeEpisode
+from smarla_logs.logformat.clock import recording_start_ns
 
 from .agents import QAgent, load_agent
 from .annotate import agent_q_values, check_fits
@@ -393,10 +394,21 @@ def _metadata(dataset, dataset_id, episodes, agent, *, recording, unsafe_when) -
         step_seconds=float(base["step_seconds"]),
         library_versions=library_versions(),
         extra={"import": provenance},
+        # The exported log's start where the dataset kept its metadata, else the import's.
+        start_time_ns=_start_of(base),
     )
 
 
+def _start_of(base: dict) -> int:
+    """The exported log's start where the dataset kept its metadata (a whole number in range,
+    as text or a number: it is untrusted input), else the import's own (clock.py)."""
+    value = str(base.get("start_time_ns", ""))
+    if value.isdigit() and int(value) < 2**63:
+        return int(value)
+    return recording_start_ns()
+
+
 def _write(path: Path, meta: RecordingMetadata, episodes: list[WholeEpisode]) -> None:
-    with LogWriter(path, meta) as writer:
+    with LogWriter(path, meta, foxglove=True) as writer:
         for episode in episodes:
             writer.write_episode(episode)

@@ -14,13 +14,14 @@ import platform
 import tempfile
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
 from smarla_logs.callbacks import ignore
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata
+from smarla_logs.logformat.clock import recording_start_ns
 from smarla_logs.storage import filesystem, is_url, upload
 
 from .agents import CallableAgent, QAgent, load_agent
@@ -38,6 +39,10 @@ class Shard:
     starts: tuple[Start, ...] | None = None  # one per episode, when given
     with_scene: bool = True  # log the case's scene, if it has one (for viewing only)
     upload_to: str | None = None  # a URL: `path` is a local staging file, copied there after
+    # The recording's wall-clock start (ns since 1970), one for every shard of a recording
+    # whatever runs it: the file's times count from it, so its bytes do not depend on when or
+    # where the shard ran.
+    start_ns: int = 0
 
 
 @functools.cache
@@ -60,7 +65,7 @@ def library_versions() -> dict[str, str]:
     return versions
 
 
-def recording_metadata(case: CaseStudy, agent: QAgent) -> RecordingMetadata:
+def recording_metadata(case: CaseStudy, agent: QAgent, start_ns: int = 0) -> RecordingMetadata:
     return RecordingMetadata(
         case=case.name,
         env_id=case.env_id,
@@ -72,6 +77,7 @@ def recording_metadata(case: CaseStudy, agent: QAgent) -> RecordingMetadata:
         safety_rule=case.safety_rule,
         step_seconds=case.step_seconds,
         library_versions=library_versions(),
+        start_time_ns=start_ns,
     )
 
 
@@ -113,9 +119,11 @@ def plan_shards(
     shard_size: int,
     starts: list[Start] | None = None,
     scenes: bool = True,
+    start_ns: int = 0,
 ) -> list[Shard]:
     """Shards of `out_dir`, a folder or a URL (then each shard is staged in a local temporary
-    folder of the process that records it, and copied up when whole)."""
+    folder of the process that records it, and copied up when whole), all timed from
+    `start_ns`, the recording's wall-clock start."""
     shards = []
     staging = Path(tempfile.gettempdir()) / f"smarla-staging-{uuid.uuid4().hex}"
     for index, first in enumerate(range(0, n_episodes, shard_size)):
@@ -126,7 +134,7 @@ def plan_shards(
             where, url = staging / name, f"{str(out_dir).rstrip('/')}/{name}"
         else:
             where, url = Path(out_dir) / name, None
-        shards.append(Shard(where, seed + first, count, part, scenes, url))
+        shards.append(Shard(where, seed + first, count, part, scenes, url, start_ns))
     return shards
 
 
@@ -218,11 +226,16 @@ def record_shard(
     of_states = case.scene_of_states if shard.with_scene else None
     static = case.static_scene() if shard.with_scene and case.static_scene is not None else None
     try:
-        metadata = recording_metadata(case, agent)
+        metadata = recording_metadata(case, agent, shard.start_ns)
         if shard.upload_to:
             shard.path.parent.mkdir(parents=True, exist_ok=True)
         with LogWriter(
-            shard.path, metadata, static, per_step_scene, scene_of_states=of_states
+            shard.path,
+            metadata,
+            static,
+            per_step_scene,
+            scene_of_states=of_states,
+            foxglove=shard.with_scene,
         ) as log:
             for i in range(shard.n_episodes):
                 seed = shard.first_seed + i
@@ -322,6 +335,7 @@ def record(
     resume: bool = False,
     on_note: Callable[[str], None] | None = None,
     trust_agent: bool = False,
+    start_time: str | int | None = None,
 ) -> list[Path | str]:
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
@@ -333,7 +347,9 @@ def record(
     the files an earlier run of this same recording left complete (resume.py), records the
     rest, and reports the kept episodes to `on_episode` too and the kept files to `on_note`.
     trust_agent lets stable-baselines3 unpickle a zip that cannot be read as data (workers are
-    then sent the loaded network, never the file)."""
+    then sent the loaded network, never the file). start_time: the recording's wall-clock
+    start, which its logs' times count from (ns, or text: seconds since 1970 or ISO 8601);
+    None: SOURCE_DATE_EPOCH if set, else now (clock.py); a resumed run keeps its kept files'."""
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
@@ -355,10 +371,14 @@ def record(
         check_agent_fits(resolved, loaded, env)
     finally:
         env.close()
+    start_ns = recording_start_ns(start_time)
     shards = plan_shards(
-        case, n_episodes, seed, out_dir, shard_size=shard_size, starts=starts, scenes=scenes
-    )
-    kept = _complete_shards(resolved, loaded, shards) if resume else {}
+        case, n_episodes, seed, out_dir, shard_size=shard_size, starts=starts, scenes=scenes,
+        start_ns=start_ns,
+    )  # fmt: skip
+    kept, kept_start = _complete_shards(resolved, loaded, shards) if resume else ({}, None)
+    if kept_start is not None:  # the rest of a resumed recording keeps its start
+        shards = [replace(shard, start_ns=kept_start) for shard in shards]
     todo = [shard for index, shard in enumerate(shards) if index not in kept]
     prepare_output(out_dir, todo, overwrite or resume)
     if kept and on_note:
@@ -383,16 +403,20 @@ def record(
     return [shard.upload_to or shard.path for shard in shards]
 
 
-def _complete_shards(case: CaseStudy, agent: QAgent, shards: list[Shard]) -> dict:
-    """shard index -> unsafe flags, for the shards whose files can be kept as they are."""
+def _complete_shards(
+    case: CaseStudy, agent: QAgent, shards: list[Shard]
+) -> tuple[dict, int | None]:
+    """(shard index -> unsafe flags, for the shards whose files can be kept as they are; the
+    start those files were timed from, None when none is kept). Kept files must share one
+    start: those of another recording's start are recorded again."""
     expected = recording_metadata(case, agent)
     has_scene = case.scene_per_step is not None or case.scene_of_states is not None
-    kept = {}
+    kept, start = {}, None
     for index, shard in enumerate(shards):
-        flags = complete_shard(shard, expected, shard.with_scene and has_scene)
-        if flags is not None:
-            kept[index] = flags
-    return kept
+        found = complete_shard(shard, expected, shard.with_scene and has_scene, start)
+        if found is not None:
+            kept[index], start = found
+    return kept, start
 
 
 def _record_shards(

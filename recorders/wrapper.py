@@ -19,6 +19,7 @@ import numpy as np
 
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter
+from smarla_logs.logformat.clock import recording_start_ns
 
 from .agents import CallableAgent, QAgent
 from .cases.base import CaseStudy
@@ -42,7 +43,10 @@ class RecordEpisodes(gym.Wrapper):
         unsafe_when: str = "terminated",
         first_episode_id: int = 0,
         agent_name: str | None = None,
+        start_time: str | int | None = None,
     ):
+        """start_time: the wall-clock start the log's times count from (clock.py; None:
+        SOURCE_DATE_EPOCH if set, else now)."""
         super().__init__(env)
         spec_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
         if case is None:
@@ -56,10 +60,11 @@ class RecordEpisodes(gym.Wrapper):
         static = self.case.static_scene() if self.case.static_scene is not None else None
         self.log = LogWriter(
             path,
-            recording_metadata(self.case, self.agent),
+            recording_metadata(self.case, self.agent, recording_start_ns(start_time)),
             static,
             self.case.scene_per_step is not None,
             scene_of_states=self.case.scene_of_states,
+            foxglove=True,
         )
         self.next_episode_id = int(first_episode_id)
         self._agent_checked = False

@@ -936,6 +936,7 @@ def record(
     on_episode: Callable[[bool], None] | None = None,
     on_note: Warn | None = None,
     on_warning: Warn | None = None,
+    start_time: str | int | None = None,
 ) -> list[Path | str]:
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
     `out` (a folder or URL); returns the files written. See recorders.recorder.record."""
@@ -945,7 +946,7 @@ def record(
         study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
         overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
         address=address, trust_agent=trust_agent, on_episode=on_episode, on_note=on_note,
-        on_warning=on_warning,
+        on_warning=on_warning, start_time=start_time,
     )  # fmt: skip
 
 

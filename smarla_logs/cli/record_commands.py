@@ -98,10 +98,18 @@ def record(
     scene: Annotated[
         bool,
         typer.Option(
-            help="log the case's scene for `smarla viz` (costs time per step and most of a "
-            "log's size; the monitor never reads it)"
+            help="log the case's scene for `smarla viz` and the channels for Foxglove (the "
+            "scene as foxglove.SceneUpdate, each step's values by name); they cost time per "
+            "step and most of a log's size, and the monitor never reads them"
         ),
     ] = True,
+    start_time: Annotated[
+        str | None,
+        typer.Option(
+            help="the wall-clock start the logs' times count from: seconds since 1970 or ISO "
+            "8601 (2026-12-23T19:00:00Z); default: SOURCE_DATE_EPOCH if set, else now"
+        ),
+    ] = None,
     backend: Annotated[
         Backend | None,
         typer.Option(help='ray: the shards as Ray tasks (pip install -e ".[ray]")'),
@@ -164,6 +172,7 @@ def record(
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
             scenes=scene,
+            start_time=start_time,
             backend=None if backend is None else backend.value,
             address=address,
             trust_agent=trust_agent,

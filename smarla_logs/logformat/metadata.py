@@ -20,6 +20,9 @@ _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions"
 # read as before.
 DIGEST_KEY = "metadata_sha256"
 DIGEST_FROM = (1, 1)
+# Format 1.3 stores the recording's wall-clock start (ns since 1970; clock.py); older logs
+# count their times from 1970 and read with a start of 0.
+START_FROM = (1, 3)
 
 
 def _as_tuple(version: str) -> tuple[int, ...]:
@@ -47,6 +50,7 @@ class RecordingMetadata:
     library_versions: dict[str, str] = field(default_factory=dict)
     format_version: str = FORMAT_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
+    start_time_ns: int = 0  # the log's first message time: the recording's wall-clock start
 
     @property
     def n_actions(self) -> int:
@@ -100,11 +104,17 @@ class RecordingMetadata:
                 if key not in record:
                     if key in ("library_versions", "extra"):
                         continue
+                    if key == "start_time_ns" and _as_tuple(version) < START_FROM:
+                        continue
                     raise LogFormatError(f"{source}: metadata lacks {key!r}")
                 values[key] = json.loads(record[key]) if key in _JSON_FIELDS else record[key]
             values["action_names"] = tuple(values["action_names"])
             values["state_fields"] = tuple(values["state_fields"])
             values["step_seconds"] = float(values["step_seconds"])
+            if "start_time_ns" in values:
+                values["start_time_ns"] = int(values["start_time_ns"])
+                if not 0 <= values["start_time_ns"] < 2**63:
+                    raise ValueError(f"start_time_ns {values['start_time_ns']} out of range")
         except (ValueError, TypeError) as exc:
             raise LogFormatError(f"{source}: unreadable metadata ({exc})") from None
         return cls(**values)

@@ -11,9 +11,11 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 # Every released version reads whole (docs/log-format.md has the table): 1.0 (written "1")
 # logged a driving case's vehicles per step; 1.1 added the generic scene topics and
-# EpisodeStart.reset; 1.2 writes an episode's scene frames as one message.
-FORMAT_VERSION = "1.2"
-RELEASED_VERSIONS = ("1", "1.1", "1.2")  # what format_version says in each release's logs
+# EpisodeStart.reset; 1.2 writes an episode's scene frames as one message; 1.3 counts its times
+# from the recording's wall-clock start (metadata start_time_ns) and adds the Foxglove channels
+# (foxglove_channels.py), for people: the analyser reads none of them.
+FORMAT_VERSION = "1.3"
+RELEASED_VERSIONS = ("1", "1.1", "1.2", "1.3")  # what format_version says in each release's logs
 PACKAGE = "smarla.v1"
 PROFILE = "smarla"
 METADATA_NAME = "smarla.recording"
@@ -24,6 +26,12 @@ TOPIC_EPISODE_END = "/smarla/episode_end"
 TOPIC_SCENE_STATIC = "/smarla/scene/static"  # once per file: what never moves, and the view
 TOPIC_SCENE = "/smarla/scene/frame"  # per step: what moves (1.1; read, no longer written)
 TOPIC_SCENE_FRAMES = "/smarla/scene/frames"  # per episode: what moves at each of its steps
+# Format 1.3's channels for Foxglove (foxglove.SceneUpdate; the step's values by name), and the
+# replay overlay's risk (overlay.py): viewing only, never read by the analyser.
+TOPIC_FOXGLOVE_SCENE = "/smarla/foxglove/scene"  # per step: what moves
+TOPIC_FOXGLOVE_STATIC = "/smarla/foxglove/scene_static"  # once: what never moves
+TOPIC_VALUES = "/smarla/values"  # per step: state by field name, Q-values by action name
+TOPIC_RISK = "/smarla/risk"  # per step of the overlay: the rule's statistic, threshold, alarm
 
 _F = descriptor_pb2.FieldDescriptorProto
 _SCALARS = {
@@ -85,6 +93,18 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("frame_t", "uint32", True),
         ("frame_boxes", "uint32", True),
         ("frame_lines", "uint32", True),
+    ],
+    # The replay overlay (risk.mcap), per step of the source log at that step's time: the
+    # rule's statistic (`score`, named by `statistic`) and threshold, P, the rule's alarm.
+    "Risk": [
+        ("episode_id", "uint64", False),
+        ("t", "uint32", False),
+        ("statistic", "string", False),
+        ("score", "double", False),
+        ("threshold", "double", False),
+        ("p", "double", False),
+        ("alarm", "bool", False),
+        ("unsafe", "bool", False),  # the episode's label, as the source log's end record says
     ],
 }
 
@@ -158,6 +178,7 @@ EpisodeStart = message_class("EpisodeStart")
 Step = message_class("Step")
 EpisodeEnd = message_class("EpisodeEnd")
 Scene = message_class("Scene")
+Risk = message_class("Risk")
 StepBatch = message_class("StepBatch")
 Vehicles = message_class("Vehicles")
 

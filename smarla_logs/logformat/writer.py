@@ -15,17 +15,21 @@ from pathlib import Path
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from . import foxglove_channels
 from .batch import add_messages
 from .metadata import RecordingMetadata
-from .scene import EpisodeScene, SceneFrame
+from .scene import EpisodeScene, SceneFrame, frames_from_message
 from .schema import (
     METADATA_NAME,
     PROFILE,
     TOPIC_EPISODE_END,
     TOPIC_EPISODE_START,
+    TOPIC_FOXGLOVE_SCENE,
+    TOPIC_FOXGLOVE_STATIC,
     TOPIC_SCENE_FRAMES,
     TOPIC_SCENE_STATIC,
     TOPIC_STEP,
+    TOPIC_VALUES,
     EpisodeEnd,
     EpisodeStart,
     Scene,
@@ -68,10 +72,14 @@ class LogWriter:
         with_scene: bool = False,
         *,
         scene_of_states: Callable[[np.ndarray], SceneFrame] | None = None,
+        foxglove: bool = False,
     ):
         """static_scene: written once, after the metadata; with_scene: steps may carry frames
         (`write_scene`); scene_of_states: draws each episode's frames from its logged states
-        when the episode is written (a case's `scene_of_states`; implies with_scene)."""
+        when the episode is written (a case's `scene_of_states`; implies with_scene).
+        foxglove: also the channels for Foxglove (foxglove_channels.py): the scene, if any,
+        as foxglove.SceneUpdate, and each step's values by name. Messages are timed from
+        metadata.start_time_ns, the recording's wall-clock start."""
         self.path = Path(path)
         self.metadata = metadata
         self._scene_of_states = scene_of_states
@@ -99,17 +107,28 @@ class LogWriter:
             self._channels[topic] = self._mcap.register_channel(
                 topic=topic, message_encoding="protobuf", schema_id=schema_id
             )
+        self._values = None
+        if foxglove:
+            self._register_foxglove(static_scene is not None, with_scene)
         self._mcap.add_metadata(METADATA_NAME, metadata.to_record())
+        start = metadata.start_time_ns
         if static_scene is not None:
             self._mcap.add_message(
                 self._channels[TOPIC_SCENE_STATIC],
-                0,
+                start,
                 static_scene.to_message().SerializeToString(),
-                0,
+                start,
             )
+            if TOPIC_FOXGLOVE_STATIC in self._channels:
+                update = foxglove_channels.scene_update(
+                    static_scene, foxglove_channels.STATIC_ENTITY, start
+                )
+                self._mcap.add_message(
+                    self._channels[TOPIC_FOXGLOVE_STATIC], start, update.SerializeToString(), start
+                )
         self._mcap.flush()
         self._step_ns = int(round(metadata.step_seconds * _NS))
-        self._clock_ns = 0
+        self._clock_ns = start
         self._episode_id: int | None = None
         self._seed = 0
         self._n_actions = metadata.n_actions
@@ -119,6 +138,28 @@ class LogWriter:
         self._scene = EpisodeScene()
         self._episode_steps = 0
         self._closed = False
+
+    def _register_foxglove(self, static: bool, moving: bool) -> None:
+        scene_schema = None
+        for topic, wanted in ((TOPIC_FOXGLOVE_STATIC, static), (TOPIC_FOXGLOVE_SCENE, moving)):
+            if not wanted:
+                continue
+            if scene_schema is None:
+                scene_schema = self._mcap.register_schema(
+                    name=foxglove_channels.SCENE_SCHEMA,
+                    encoding="protobuf",
+                    data=foxglove_channels.scene_schema_data(),
+                )
+            self._channels[topic] = self._mcap.register_channel(
+                topic=topic, message_encoding="protobuf", schema_id=scene_schema
+            )
+        self._values = foxglove_channels.NamedValues(self.metadata)
+        schema_id = self._mcap.register_schema(
+            name=self._values.schema_name, encoding="protobuf", data=self._values.schema_data
+        )
+        self._channels[TOPIC_VALUES] = self._mcap.register_channel(
+            topic=TOPIC_VALUES, message_encoding="protobuf", schema_id=schema_id
+        )
 
     # -- episodes -------------------------------------------------------------------------
     def begin_episode(self, episode_id: int, seed: int, reset: str = "") -> None:
@@ -175,10 +216,21 @@ class LogWriter:
         pending = self._pending
         if self._scene_of_states is not None and pending.t:
             self._scene.add_frames(pending.t, self._scene_of_states(np.array(pending.state)))
+        log_times = [clock + i * step_ns for i in range(len(pending.t))]
         if self._scene:  # the whole episode's scene, at the log time of its first step
-            data = self._scene.message(episode_id).SerializeToString()
-            self._mcap.add_message(self._channels[TOPIC_SCENE_FRAMES], clock, data, clock)
+            message = self._scene.message(episode_id)
+            self._mcap.add_message(
+                self._channels[TOPIC_SCENE_FRAMES], clock, message.SerializeToString(), clock
+            )
+            if TOPIC_FOXGLOVE_SCENE in self._channels:
+                self._write_foxglove_scene(message, dict(zip(pending.t, log_times, strict=True)))
             self._scene = EpisodeScene()
+        if self._values is not None and pending.t:
+            payloads = self._values.payloads(
+                episode_id, pending.t, pending.state, pending.action, pending.q_values,
+                pending.reward,
+            )  # fmt: skip
+            add_messages(self._mcap, self._channels[TOPIC_VALUES], log_times, payloads)
         # One message refilled per step: a third cheaper than building one each time, and
         # the same bytes (every field is set each time; proto3 leaves zeros out either way).
         step, payloads = Step(episode_id=episode_id), []
@@ -194,10 +246,24 @@ class LogWriter:
             step.state[:] = state.tolist()
             step.q_values[:] = q_values.tolist()
             payloads.append(step.SerializeToString())
-        log_times = [clock + i * step_ns for i in range(len(payloads))]
         add_messages(self._mcap, self._channels[TOPIC_STEP], log_times, payloads)
         self._clock_ns = clock + step_ns * len(payloads)
         self._pending = _StepColumns()
+
+    def _write_foxglove_scene(self, message, time_of_step: dict[int, int]) -> None:
+        """Each frame as a foxglove.SceneUpdate at its step's log time (a frame of a step not
+        written yet, which write_scene allows, is left out of the Foxglove channel)."""
+        frames = frames_from_message(message, str(self.path))
+        times, payloads = [], []
+        for t, frame in zip(message.frame_t, frames, strict=True):
+            if t in time_of_step:
+                time_ns = time_of_step[t]
+                update = foxglove_channels.scene_update(
+                    frame, foxglove_channels.MOVING_ENTITY, time_ns
+                )
+                times.append(time_ns)
+                payloads.append(update.SerializeToString())
+        add_messages(self._mcap, self._channels[TOPIC_FOXGLOVE_SCENE], times, payloads)
 
     def end_episode(
         self, unsafe: bool, termination: str, episode_return: float, final_state: np.ndarray
