@@ -4,9 +4,9 @@ A shard is kept only when its file is exactly what recording it again would writ
 timing: intact (footer, summary, every CRC), the same metadata record (case, env config, agent
 digest, library versions; its start aside: the run takes the kept files' start, so the whole
 recording keeps one), episodes with exactly the shard's seeds, and a scene and the Foxglove
-channels iff the run would log them. Anything else (a file cut by the kill, another agent, another gymnasium) is
-recorded again. Start-state recordings cannot be checked this way (the file does not say which
-start an episode used), so they are not resumable.
+channels iff the run would log them. Anything else (a file cut by the kill, another agent,
+another gymnasium) is recorded again. Start-state recordings cannot be checked this way (the
+file does not say which start an episode used), so they are not resumable.
 """
 
 from __future__ import annotations

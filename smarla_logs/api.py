@@ -257,6 +257,36 @@ class ReplayResult:
     threshold: float = PAPER_THRESHOLD  # the fixed T of the alarm_CRITERION columns
 
 
+def _write_overlay(out: Path, monitor, corpus: Corpus, risk, rule) -> list[str]:
+    """The replay as an overlay log and its Foxglove layout (the case plug-in's, where it
+    ships one): replay_overlay.py. Returns its warnings."""
+    import json
+
+    from .replay_overlay import write_replay_overlay
+
+    about = {
+        "monitor": monitor_text(monitor),
+        "rule": rule.describe(),
+        "logs": json.dumps(corpus.files),
+    }
+    *_, warnings = write_replay_overlay(
+        out, corpus, risk, rule, about=about, layout=case_layout(corpus.case)
+    )
+    return warnings
+
+
+def case_layout(case_name: str) -> dict | None:
+    """The Foxglove layout a registered case plug-in ships; None where it ships none, the
+    name is no registered case, or the recording side (gymnasium) is not installed."""
+    try:
+        from recorders.cases import get_case
+
+        case = get_case(case_name)
+    except (ImportError, RecordingError):
+        return None
+    return case.layout()
+
+
 def replay_warnings(other_agent: bool, unseen_share: float) -> list[str]:
     """What a replay warns of: logs of another agent, most steps in unseen abstract states."""
     warnings = []
@@ -285,6 +315,7 @@ def replay(
     backend=None,
     rule: AlarmRule | None = None,
     csv: bool = False,
+    overlay: bool = False,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
@@ -303,6 +334,12 @@ def replay(
         raise SettingsError(
             "risk.csv is written by a replay in one process into an output folder "
             "(a partitioned replay writes risk/ in Parquet only)"
+        )
+    if overlay and (out is None or partitioned):
+        raise SettingsError(
+            "risk.mcap is written by a replay in one process into an output folder "
+            "(a partitioned replay writes risk/ in Parquet only)",
+            setting="overlay",
         )
     # What decides each step's alarm, the same in one process and by file.
     decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
@@ -330,6 +367,8 @@ def replay(
             save_with(out / "decisions.csv", lambda path: decisions.to_csv(path, index=False))
         except OSError as exc:
             raise OutputError(f"{out}: cannot write results ({exc.strerror or exc})") from None
+        if overlay:
+            warnings += _write_overlay(out, monitor, corpus, risk, rule)
     summary = confusion_summary(decisions, threshold, rule=rule)
     return ReplayResult(
         decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold

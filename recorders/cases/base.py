@@ -7,8 +7,10 @@ recipe for `smarla train-agent`. docs/your-own-environment.md walks through writ
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -109,6 +111,28 @@ class CaseStudy:
     notes: dict[str, str] = field(default_factory=dict)
     # Where it was loaded from ("cartpole", "pkg.module:CASE"): how parallel workers load it.
     spec: str = ""
+    # A Foxglove layout (JSON, Foxglove's layout format) shipped with the plug-in, which
+    # `smarla replay --overlay` writes beside the overlay; None: one made from the names.
+    foxglove_layout: str | Path | None = None
+
+    def layout(self) -> dict | None:
+        """The shipped Foxglove layout, read; a file that is not a JSON object is an error
+        naming it."""
+        if self.foxglove_layout is None:
+            return None
+        try:
+            layout = json.loads(Path(self.foxglove_layout).read_text())
+        except (OSError, ValueError) as exc:
+            raise RecordingError(
+                f"case {self.name!r}: its Foxglove layout {self.foxglove_layout} cannot be "
+                f"read ({exc})"
+            ) from None
+        if not isinstance(layout, dict) or "configById" not in layout:
+            raise RecordingError(
+                f"case {self.name!r}: {self.foxglove_layout} is not a Foxglove layout "
+                "(a JSON object with configById)"
+            )
+        return layout
 
     @property
     def n_actions(self) -> int:

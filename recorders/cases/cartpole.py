@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 
@@ -90,4 +92,5 @@ CASE = CaseStudy(
     step_seconds=0.02,
     static_scene=static_scene,
     scene_of_states=scene_of_states,
+    foxglove_layout=Path(__file__).with_name("layouts") / "cartpole.json",
 )

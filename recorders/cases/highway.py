@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
 
@@ -114,4 +116,5 @@ CASE = CaseStudy(
     step_seconds=1.0,
     static_scene=static_scene,
     scene=scene,
+    foxglove_layout=Path(__file__).with_name("layouts") / "highway.json",
 )

@@ -191,15 +191,18 @@ def replay_to_folder(
     lag: bool,
     alarm_on_unseen: bool,
     csv: bool,
+    overlay: bool = False,
 ):
     """api.replay into `out`, and the per-criterion summary printed."""
     from .. import api
 
     replayed = api.replay(
         monitor, corpus, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-        partitioned=False, csv=csv,
+        partitioned=False, csv=csv, overlay=overlay,
     )  # fmt: skip
     print_replay(replayed, monitor, corpus, out, threshold, csv=csv)
+    if overlay:
+        console.print(f"wrote {out}/risk.mcap (open it with the logs), foxglove-layout.json")
     return replayed
 
 
@@ -282,22 +285,34 @@ def replay(
     csv: Annotated[
         bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
     ] = False,
+    overlay: Annotated[
+        bool,
+        typer.Option(
+            "--overlay",
+            help="also write risk.mcap (the risk per step on the logs' own times, to open "
+            "with them in Foxglove) and foxglove-layout.json",
+        ),
+    ] = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
-    summary table; with --backend or --jobs, one task per log and risk/ with one Parquet file
-    per log."""
+    summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
+    one task per log and risk/ with one Parquet file per log."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    if csv and (backend.tasks or api.is_url(out)):
-        raise typer.BadParameter(
-            "risk.csv comes from a replay in one process into a local folder; by file "
-            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
-            param_hint="'--csv'",
-        )
+    for given, name, option in (
+        (csv, "risk.csv", "'--csv'"),
+        (overlay, "risk.mcap", "'--overlay'"),
+    ):
+        if given and (backend.tasks or api.is_url(out)):
+            raise typer.BadParameter(
+                f"{name} comes from a replay in one process into a local folder; by file "
+                "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+                param_hint=option,
+            )
     monitor = api.load_monitor(monitor_file)
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
@@ -315,8 +330,9 @@ def replay(
     warn_lost(corpus)
     out = fresh_output_folder(Path(out))
     replayed = replay_to_folder(
-        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv
-    )
+        monitor, corpus, out, threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, csv=csv,
+        overlay=overlay,
+    )  # fmt: skip
     emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 

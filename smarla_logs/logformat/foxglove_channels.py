@@ -16,11 +16,9 @@ import math
 import re
 
 from foxglove_schemas_protobuf.Color_pb2 import Color
-from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from .metadata import RecordingMetadata
@@ -164,7 +162,9 @@ class NamedValues:
         message = self.message_class(episode_id=int(episode_id))
         state, q = message.state, message.q_values
         out = []
-        for t, row, action, q_row, reward in zip(ts, states, actions, q_values, rewards, strict=True):
+        for t, row, action, q_row, reward in zip(
+            ts, states, actions, q_values, rewards, strict=True
+        ):
             message.t, message.reward = int(t), float(reward)
             message.action = self.action_names[int(action)]
             for field, value in zip(self.state_fields, row.tolist(), strict=True):
