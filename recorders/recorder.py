@@ -350,6 +350,7 @@ def record(
     then sent the loaded network, never the file). start_time: the recording's wall-clock
     start, which its logs' times count from (ns, or text: seconds since 1970 or ISO 8601);
     None: SOURCE_DATE_EPOCH if set, else now (clock.py); a resumed run keeps its kept files'."""
+    start_ns = recording_start_ns(start_time)  # before anything loads: a bad one fails fast
     case = get_case(case) if isinstance(case, str) else case
     if n_episodes < 1:
         raise RecordingError("--episodes must be at least 1")
@@ -371,7 +372,6 @@ def record(
         check_agent_fits(resolved, loaded, env)
     finally:
         env.close()
-    start_ns = recording_start_ns(start_time)
     shards = plan_shards(
         case, n_episodes, seed, out_dir, shard_size=shard_size, starts=starts, scenes=scenes,
         start_ns=start_ns,

@@ -15,6 +15,9 @@ for variable in ("XDG_CACHE_HOME", "XDG_CONFIG_HOME", "XDG_DATA_HOME", "MPLCONFI
 os.environ["SMARLA_CACHE_DIR"] = str(_SANDBOX / "smarla-cache")
 os.environ["MINARI_DATASETS_PATH"] = str(_SANDBOX / "minari")  # Minari's own default is HOME
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+# Recordings are timed from a pinned wall-clock start (the reproducible-builds convention), so
+# two recordings of the same seeds are the same bytes; tests of the unpinned start unset it.
+os.environ["SOURCE_DATE_EPOCH"] = "1798761600"  # 2027-01-01T00:00:00Z
 
 sys.path.insert(0, str(Path(__file__).parent))
 

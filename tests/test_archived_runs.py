@@ -54,7 +54,9 @@ def test_annotating_with_the_recording_agent_gives_back_its_q_values(version, tm
     meta = annotated.metadata[0]
     provenance = meta.extra["annotation"]
     assert provenance["source_sha256"] == before and provenance["source_format"] in ("1", "1.2")
-    assert meta.agent_sha256 == digest(AGENTS / "cartpole.zip") and meta.format_version == "1.2"
+    assert meta.agent_sha256 == digest(AGENTS / "cartpole.zip") and meta.format_version == "1.3"
+    # An annotation keeps the source's times: its start, 0 for the 1970-based formats.
+    assert meta.start_time_ns == load_corpus([source]).metadata[0].start_time_ns
 
 
 def test_a_wrong_observation_size_is_one_line_naming_both_and_writes_nothing(tmp_path) -> None:

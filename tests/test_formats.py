@@ -20,7 +20,7 @@ from smarla_logs.logformat.schema import RELEASED_VERSIONS
 TESTS = Path(__file__).resolve().parent
 DATA = TESTS / "data" / "formats"
 SAMPLES = TESTS.parent / "sample_logs"
-VERSIONS = ("1.0", "1.1", "1.2")
+VERSIONS = ("1.0", "1.1", "1.2", "1.3")
 CASES = ("cartpole", "mountaincar", "highway")
 COLUMNS = (
     "states", "actions", "q_values", "rewards", "offsets", "episode_id", "seed", "unsafe",
@@ -111,11 +111,11 @@ def test_a_log_newer_than_the_reader_is_one_line_naming_both_versions(tmp_path) 
         writer.begin_episode(0, 0)
         writer.write_step(0, np.zeros(3), 0, np.zeros(2), reward=0.0)
         writer.end_episode(False, "x", 0.0, np.zeros(3))
-    with pytest.raises(LogFormatError, match=r"format version 1\.9 is newer .*\(up to 1\.2\)"):
+    with pytest.raises(LogFormatError, match=r"format version 1\.9 is newer .*\(up to 1\.3\)"):
         load_corpus([newer])
     result = run_cli(["inspect", newer], tmp_path)
     assert result.returncode == 1
-    assert result.stderr.count("\n") == 1 and "1.9" in result.stderr and "1.2" in result.stderr
+    assert result.stderr.count("\n") == 1 and "1.9" in result.stderr and "1.3" in result.stderr
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -124,7 +124,7 @@ def test_a_cut_log_keeps_the_scene_of_its_complete_episodes(version, tmp_path) -
 
     cut = tmp_path / "cut.mcap"
     data = log(version, "highway").read_bytes()
-    cut.write_bytes(data[: len(data) * 2 // 3])
+    cut.write_bytes(data[: len(data) // 2])  # inside the episodes (1.3's summary is larger)
     corpus = load_corpus([cut])
     assert 1 <= corpus.n_episodes < 3  # the reader's complete episodes
     scenes = read_scenes(cut)
