@@ -153,6 +153,7 @@ class LogWriter:
             self._channels[topic] = self._mcap.register_channel(
                 topic=topic, message_encoding="protobuf", schema_id=scene_schema
             )
+        self._scene_updates = foxglove_channels.SceneUpdates(foxglove_channels.MOVING_ENTITY)
         self._values = foxglove_channels.NamedValues(self.metadata)
         schema_id = self._mcap.register_schema(
             name=self._values.schema_name, encoding="protobuf", data=self._values.schema_data
@@ -257,12 +258,8 @@ class LogWriter:
         times, payloads = [], []
         for t, frame in zip(message.frame_t, frames, strict=True):
             if t in time_of_step:
-                time_ns = time_of_step[t]
-                update = foxglove_channels.scene_update(
-                    frame, foxglove_channels.MOVING_ENTITY, time_ns
-                )
-                times.append(time_ns)
-                payloads.append(update.SerializeToString())
+                times.append(time_of_step[t])
+                payloads.append(self._scene_updates.payload(frame, time_of_step[t]))
         add_messages(self._mcap, self._channels[TOPIC_FOXGLOVE_SCENE], times, payloads)
 
     def end_episode(
