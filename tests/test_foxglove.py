@@ -232,11 +232,11 @@ def monitors():
             d=1.0,
             trees=5,
         ).monitor
-        for case in ("cartpole", "highway")
+        for case in ("cartpole", "mountaincar")  # (the highway case's import alone costs seconds)
     }
 
 
-@pytest.mark.parametrize("case", ("cartpole", "highway"))
+@pytest.mark.parametrize("case", ("cartpole", "mountaincar"))
 def test_the_overlay_holds_the_risk_on_the_source_times_and_the_layout_names_what_exists(
     case, monitors, tmp_path
 ):
