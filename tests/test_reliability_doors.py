@@ -103,7 +103,9 @@ def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> Non
     counts = {"tried": 0, "refused": 0, "kept": 0}
     lost = uncounted = 0
     codes = set()
-    for number, (_, data) in enumerate(damaged_logs(source.read_bytes(), seed=34)):
+    # The source as written first: an intact one exits 0 whatever damage the seed draws.
+    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=34)
+    for number, (_, data) in enumerate(cases):
         folder = tmp_path / f"case{number}"
         folder.mkdir()
         damaged = folder / "source.mcap"
@@ -136,8 +138,8 @@ def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> Non
     assert {0, 3} <= codes and counts["refused"] and counts["kept"]
     document_count(
         "annotate",
-        "a damaged source log: cut, 1-4 bits flipped, a zeroed 4 KiB span, a chunk length "
-        "flipped (generated)",
+        "a source log as written, and damaged: cut, 1-4 bits flipped, a zeroed 4 KiB span, "
+        "a chunk length flipped (generated)",
         {**counts, "lost": lost_text(lost, uncounted)},
         "sources with no readable episode refused (one line); every other exits as "
         "`inspect --check` does for its "
