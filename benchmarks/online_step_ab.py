@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 WORKER = """import hashlib, sys, time
 import numpy as np
 try:
-    from smarla_logs.monitors.hybrid import BoostedMonitor
+    from smarla_logs.monitors.boosted.model import BoostedMonitor
 except ImportError:
     from smarla_logs.hybrid import BoostedMonitor
 from smarla_logs.corpus import load_corpus

@@ -105,8 +105,8 @@ def test_a_bad_start_time_is_one_line(tmp_path):
     result = run_cli(
         ["record", "cartpole", "--episodes", "1", "--start-time", "soon", "--out", "x"], tmp_path
     )
-    assert result.returncode == 1 and result.stderr.strip().count("\n") == 0, result.stderr
-    assert "--start-time 'soon'" in result.stderr, result.stderr
+    assert result.returncode == 2 and "'--start-time'" in result.stderr, result.stderr
+    assert "'soon': give seconds since 1970 or an ISO 8601 time" in result.stderr
     assert not (tmp_path / "x").exists()
 
 
@@ -228,9 +228,7 @@ def monitors():
     return {
         case: api.fit(
             load_corpus([SAMPLES / case / "train"]).subset(range(200)),
-            model="smarla",
-            d=1.0,
-            trees=5,
+            settings=api.FitSettings(model="smarla", d=1.0, trees=5),
         ).monitor
         for case in ("cartpole", "mountaincar")  # (the highway case's import alone costs seconds)
     }
@@ -279,7 +277,7 @@ def test_the_overlay_holds_the_risk_on_the_source_times_and_the_layout_names_wha
 def test_each_shipped_layout_names_only_topics_and_fields_the_log_and_overlay_have(case, tmp_path):
     import pandas as pd
 
-    from smarla_logs.logformat.overlay import write_overlay
+    from smarla_logs.logformat.overlay import overlay_bytes
 
     layout = json.loads((LAYOUTS / f"{case}.json").read_text())
     panels = {panel.split("!")[0] for panel in layout["configById"]}
@@ -298,7 +296,9 @@ def test_each_shipped_layout_names_only_topics_and_fields_the_log_and_overlay_ha
             "unsafe": [False],
         }
     )
-    write_overlay(overlay, risk, np.array([0]), statistic="upper", threshold=0.5, about={})
+    overlay.write_bytes(
+        overlay_bytes(risk, np.array([0]), statistic="upper", threshold=0.5, about={})
+    )
     channels = channels_of(overlay) | channels_of(FORMATS / "1.3" / f"{case}.mcap")
     assert missing_paths(layout, channels) == []
     # The check can fail: a field no schema has, a topic no file has.

@@ -13,10 +13,10 @@ import pytest
 
 from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import MonitorError, SettingsError
+from smarla_logs.monitors import FitSettings, HybridParams, SmarlaParams, params_for
 from smarla_logs.monitors.base import Monitor, MonitorInfo
-from smarla_logs.monitors.hybrid import BoostedMonitor
-from smarla_logs.monitors.settings import FitSettings, HybridParams, SmarlaParams, params_for
-from smarla_logs.monitors.smarla import SafetyMonitor
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.smarla.model import SafetyMonitor
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "sample_logs"
@@ -183,14 +183,16 @@ def test_select_level_refuses_the_settings_its_search_does_not_read(tmp_path) ->
 
     nowhere = [tmp_path / "no-logs"]  # refused before any log is read
     with pytest.raises(SettingsError, match="the level search chooses d") as raised:
-        api.select_level(nowhere, d=0.5)
+        api.select_level(nowhere, settings=FitSettings(d=0.5))
     assert raised.value.setting == "d"
     smarla = FitSettings(model="smarla", confidence=0.9)
     with pytest.raises(SettingsError, match="calibrates no rule") as raised:
         api.select_level(nowhere, settings=smarla, method="paper")
     assert raised.value.setting == "confidence"
     with pytest.raises(SettingsError, match="calibrates no rule") as raised:
-        api.select_level(nowhere, model="smarla", false_alarm_rate=0.1, method="paper")
+        api.select_level(
+            nowhere, settings=FitSettings(model="smarla", false_alarm_rate=0.1), method="paper"
+        )
     assert raised.value.setting == "false_alarm_rate"
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from datetime import UTC, datetime
+from datetime import datetime
 
 from ..errors import SettingsError
 
@@ -54,21 +54,12 @@ def recording_start_ns(given: str | int | None = None) -> int:
         return given
     if given is not None:
         return parse_start(given)
-    pinned = os.environ.get(ENVIRONMENT_VARIABLE)
-    if pinned is not None and pinned.strip():
-        if not pinned.strip().isdigit():  # the convention's form: integer seconds only
+    pinned = os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
+    if pinned:  # the environment's, not an option's: its error names no option
+        if not pinned.isdigit() or int(pinned) * _NS >= LATEST_START_NS:
             raise SettingsError(
                 f"{ENVIRONMENT_VARIABLE}={pinned[:40]!r}: not an integer number of seconds "
-                "since 1970",
-                setting="start_time",
+                "since 1970 (in range)"
             )
-        return parse_start(pinned, ENVIRONMENT_VARIABLE)
+        return int(pinned) * _NS
     return time.time_ns() // 1_000_000 * 1_000_000
-
-
-def iso(start_ns: int) -> str:
-    """2026-12-23T19:00:00Z (with fractions of a second where there are any)."""
-    moment = datetime.fromtimestamp(start_ns // _NS, tz=UTC)
-    fraction = start_ns % _NS
-    text = moment.strftime("%Y-%m-%dT%H:%M:%S")
-    return f"{text}.{fraction:09d}".rstrip("0") + "Z" if fraction else f"{text}Z"

@@ -199,11 +199,14 @@ def without_paths(layout: dict, paths: set[str]) -> dict:
     return layout
 
 
-def channels_of(path) -> dict[str, tuple[str, bytes]]:
-    """topic -> (schema name, schema data) of an MCAP file's channels (from its summary)."""
+def channels_of(source) -> dict[str, tuple[str, bytes]]:
+    """topic -> (schema name, schema data) of an MCAP file's channels (from its summary);
+    `source` a path or the file's bytes."""
+    import io
+
     from mcap.reader import make_reader
 
-    with open(path, "rb") as stream:
+    with io.BytesIO(source) if isinstance(source, bytes) else open(source, "rb") as stream:
         summary = make_reader(stream).get_summary()
     if summary is None:
         return {}

@@ -9,7 +9,8 @@ it holds no smarla.recording record, so no reader takes it for a log.
 
 from __future__ import annotations
 
-from pathlib import Path
+import io
+from typing import BinaryIO
 
 import numpy as np
 import pandas as pd
@@ -25,8 +26,15 @@ OVERLAY_METADATA = "smarla.overlay"
 _NS = 1_000_000_000
 
 
+def overlay_bytes(risk: pd.DataFrame, log_times: np.ndarray, **keywords) -> bytes:
+    """The overlay file's bytes (write_overlay's arguments but the stream)."""
+    stream = io.BytesIO()
+    write_overlay(stream, risk, log_times, **keywords)
+    return stream.getvalue()
+
+
 def write_overlay(
-    path: str | Path,
+    stream: BinaryIO,
     risk: pd.DataFrame,
     log_times: np.ndarray,
     *,
@@ -45,48 +53,47 @@ def write_overlay(
         name: risk[name].to_numpy()[order].tolist()
         for name in ("episode_id", "t", "p", "score", "alarm", "unsafe")
     }
-    with open(path, "wb") as stream:
-        mcap = Writer(stream, chunk_size=4 << 20, compression=CompressionType.ZSTD)
-        mcap.start(profile=PROFILE, library="smarla-logs")
-        risk_channel = mcap.register_channel(
-            topic=TOPIC_RISK,
-            message_encoding="protobuf",
-            schema_id=mcap.register_schema(
-                name=Risk.DESCRIPTOR.full_name, encoding="protobuf", data=schema_data()
-            ),
-        )
-        alarm_channel = mcap.register_channel(
-            topic=TOPIC_ALARM,
-            message_encoding="protobuf",
-            schema_id=mcap.register_schema(
-                name=Log.DESCRIPTOR.full_name,
-                encoding="protobuf",
-                data=descriptor_set(Log.DESCRIPTOR),
-            ),
-        )
-        mcap.add_metadata(OVERLAY_METADATA, dict(about))
-        message, payloads = Risk(statistic=statistic, threshold=float(threshold)), []
-        alarmed: set[int] = set()
-        alarm_times, alarm_payloads = [], []
-        for i, time_ns in enumerate(times):
-            episode_id = int(columns["episode_id"][i])
-            message.episode_id, message.t = episode_id, int(columns["t"][i])
-            message.score, message.p = float(columns["score"][i]), float(columns["p"][i])
-            message.alarm, message.unsafe = bool(columns["alarm"][i]), bool(columns["unsafe"][i])
-            payloads.append(message.SerializeToString())
-            if message.alarm and episode_id not in alarmed:
-                alarmed.add(episode_id)
-                line = Log(
-                    level=Log.WARNING,
-                    name="smarla",
-                    message=(
-                        f"episode {episode_id}: alarm at step {message.t} ({statistic} "
-                        f"{message.score:.4g}, threshold {threshold:.4g})"
-                    ),
-                )
-                line.timestamp.seconds, line.timestamp.nanos = divmod(int(time_ns), _NS)
-                alarm_times.append(int(time_ns))
-                alarm_payloads.append(line.SerializeToString())
-        add_messages(mcap, risk_channel, [int(t) for t in times], payloads)
-        add_messages(mcap, alarm_channel, alarm_times, alarm_payloads)
-        mcap.finish()
+    mcap = Writer(stream, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+    mcap.start(profile=PROFILE, library="smarla-logs")
+    risk_channel = mcap.register_channel(
+        topic=TOPIC_RISK,
+        message_encoding="protobuf",
+        schema_id=mcap.register_schema(
+            name=Risk.DESCRIPTOR.full_name, encoding="protobuf", data=schema_data()
+        ),
+    )
+    alarm_channel = mcap.register_channel(
+        topic=TOPIC_ALARM,
+        message_encoding="protobuf",
+        schema_id=mcap.register_schema(
+            name=Log.DESCRIPTOR.full_name,
+            encoding="protobuf",
+            data=descriptor_set(Log.DESCRIPTOR),
+        ),
+    )
+    mcap.add_metadata(OVERLAY_METADATA, dict(about))
+    message, payloads = Risk(statistic=statistic, threshold=float(threshold)), []
+    alarmed: set[int] = set()
+    alarm_times, alarm_payloads = [], []
+    for i, time_ns in enumerate(times):
+        episode_id = int(columns["episode_id"][i])
+        message.episode_id, message.t = episode_id, int(columns["t"][i])
+        message.score, message.p = float(columns["score"][i]), float(columns["p"][i])
+        message.alarm, message.unsafe = bool(columns["alarm"][i]), bool(columns["unsafe"][i])
+        payloads.append(message.SerializeToString())
+        if message.alarm and episode_id not in alarmed:
+            alarmed.add(episode_id)
+            line = Log(
+                level=Log.WARNING,
+                name="smarla",
+                message=(
+                    f"episode {episode_id}: alarm at step {message.t} ({statistic} "
+                    f"{message.score:.4g}, threshold {threshold:.4g})"
+                ),
+            )
+            line.timestamp.seconds, line.timestamp.nanos = divmod(int(time_ns), _NS)
+            alarm_times.append(int(time_ns))
+            alarm_payloads.append(line.SerializeToString())
+    add_messages(mcap, risk_channel, [int(t) for t in times], payloads)
+    add_messages(mcap, alarm_channel, alarm_times, alarm_payloads)
+    mcap.finish()
