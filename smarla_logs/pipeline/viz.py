@@ -1,5 +1,5 @@
 """viz: a Rerun recording of chosen episodes (scene, risk band, decision lane), PNGs of them,
-the real viewer on it (screenshot, open_viewer)."""
+the real viewer on it (screenshot, open_viewer, serve_web)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
+from ..names import file_name
 from .inputs import Logs, as_corpus, as_monitor
 
 
@@ -47,6 +48,13 @@ class VizResult:
         view, step = self.landing
         process, port = open_at(self.rrd, TIMELINE, step)
         return {"pid": process.pid, "port": port, "episode_id": view.episode_id, "t": step}
+
+    def serve_web(self):
+        """Rerun's web viewer and the recording served on 127.0.0.1, for a machine without a
+        desktop (viz.web.WebViewer: its url; close() stops both servers)."""
+        from ..viz.web import serve_web
+
+        return serve_web(self.rrd)
 
     def to_dict(self) -> dict:
         return {
@@ -89,6 +97,8 @@ def viz(
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
+    if pictures is not None:  # the case names the pictures: refused before anything is written
+        stem = file_name(monitor.info.case, f"{monitor_file}: its case, naming the --pictures")
     if episodes:
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
@@ -107,14 +117,22 @@ def viz(
     attach_scenes(views, chosen)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, monitor.info.case, views, rule, corpus=corpus, monitor_file=monitor_file)
+    write_recording(
+        out,
+        monitor.info.case,
+        views,
+        rule,
+        corpus=corpus,
+        monitor_file=monitor_file,
+        statistic_meaning=monitor.statistic_description(rule.statistic),
+    )
     written = []
     if pictures is not None:
         pictures = Path(pictures)
         pictures.mkdir(parents=True, exist_ok=True)
         for view in views:
             step = view.alarm
-            path = pictures / f"{monitor.info.case}-episode{view.episode_id}.png"
+            path = pictures / f"{stem}-episode{view.episode_id}.png"
             render_episode(
                 path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
             )
