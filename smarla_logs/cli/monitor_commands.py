@@ -259,13 +259,21 @@ def replay(
         bool, typer.Option("--csv", help="also write risk.csv (the rows of risk.parquet)")
     ] = False,
     allow_training_episodes: AllowTrainingOption = False,
+    overlay: Annotated[
+        bool,
+        typer.Option(
+            "--overlay",
+            help="also write risk.mcap (the risk per step on the logs' own times, to open "
+            "with them in Foxglove) and foxglove-layout.json",
+        ),
+    ] = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
-    summary table; with --backend or --jobs, one task per log and risk/ with one Parquet file
-    per log."""
+    summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
+    one task per log and risk/ with one Parquet file per log."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
@@ -281,7 +289,7 @@ def replay(
     with settings_as_options(), backend_opened(backend):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
-            csv=csv, allow_training_episodes=allow_training_episodes,
+            csv=csv, allow_training_episodes=allow_training_episodes, overlay=overlay,
         )  # fmt: skip
     warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
@@ -293,6 +301,8 @@ def replay(
         emit_json(replay_document(replayed, out) | {"files": len(replayed.partitions)})
         return
     print_replay(replayed, monitor, out, threshold, csv=csv)
+    if overlay:
+        console.print(f"wrote {out}/risk.mcap (open it with the logs), foxglove-layout.json")
     emit_json(replay_document(replayed, out) | {"steps": len(replayed.risk)})
 
 

@@ -13,8 +13,13 @@ from .inputs import Warn
 MAX_SEED = INT64_MAX  # an episode's id is its seed, and a log holds int64 ids
 
 
-def check_record(*, seed: int, episodes: int, resume: bool, overwrite: bool) -> None:
+def check_record(
+    *, seed: int, episodes: int, resume: bool, overwrite: bool, start_time: str | None = None
+) -> None:
     """record's refusals, before anything is recorded (the CLI's too, against its option)."""
+    from ..logformat.clock import recording_start_ns
+
+    recording_start_ns(start_time)  # a start that does not parse (or SOURCE_DATE_EPOCH's)
     if resume and overwrite:
         raise SettingsError(
             "--resume keeps complete files, --overwrite replaces them: give one",
@@ -73,12 +78,17 @@ def record(
     on_episode: Callable[[bool], None] | None = None,
     on_note: Warn | None = None,
     on_warning: Warn | None = None,
+    start_time: str | int | None = None,
 ) -> list[Path | str]:
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
-    `out` (a folder or URL); returns the files written. See recorders.recorder.record. A
-    folder holding another recording's logs is refused unless `append` (said to on_note),
-    and seeds its logs already hold always (recorders.record_folder)."""
-    check_record(seed=seed, episodes=episodes, resume=resume, overwrite=overwrite)
+    `out` (a folder or URL); returns the files written. See recorders.recorder.record
+    (start_time: the wall-clock start the logs' times count from). A folder holding
+    another recording's logs is refused unless `append` (said to on_note), and seeds its
+    logs already hold always (recorders.record_folder)."""
+    check_record(
+        seed=seed, episodes=episodes, resume=resume, overwrite=overwrite,
+        start_time=start_time if isinstance(start_time, str) else None,
+    )  # fmt: skip
     from recorders.record_folder import check_record_folder
     from recorders.recorder import plan_shards
     from recorders.recorder import record as record_episodes
@@ -93,5 +103,5 @@ def record(
         study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
         overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
         address=address, trust_agent=trust_agent, on_episode=on_episode, on_note=on_note,
-        on_warning=on_warning,
+        on_warning=on_warning, start_time=start_time,
     )  # fmt: skip
