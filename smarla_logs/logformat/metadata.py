@@ -21,6 +21,9 @@ _JSON_FIELDS = ("env_config", "action_names", "state_fields", "library_versions"
 # read as before.
 DIGEST_KEY = "metadata_sha256"
 DIGEST_FROM = (1, 1)
+# Format 1.3 stores the recording's wall-clock start (ns since 1970; clock.py); older logs
+# count their times from 1970 and read with a start of 0.
+START_FROM = (1, 3)
 # The whole record, refused before it is parsed (the walk checks a record's length before a
 # byte is copied: a 200 MB record peaked at 2.2 GB). A highway log's is 3 KiB; the state names
 # of a 10,000-number state fit many times over.
@@ -79,6 +82,7 @@ class RecordingMetadata:
     library_versions: dict[str, str] = field(default_factory=dict)
     format_version: str = FORMAT_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
+    start_time_ns: int = 0  # the log's first message time: the recording's wall-clock start
 
     @property
     def n_actions(self) -> int:
@@ -138,12 +142,18 @@ class RecordingMetadata:
                 if key not in record:
                     if key in ("library_versions", "extra"):
                         continue
+                    if key == "start_time_ns" and _as_tuple(version) < START_FROM:
+                        continue
                     raise LogFormatError(f"{source}: metadata lacks {key!r}")
                 text = record[key]
                 values[key] = _field(key, text, source) if key in _JSON_FIELDS else text
             values["action_names"] = tuple(values["action_names"])
             values["state_fields"] = tuple(values["state_fields"])
             values["step_seconds"] = float(values["step_seconds"])
+            if "start_time_ns" in values:
+                values["start_time_ns"] = int(values["start_time_ns"])
+                if not 0 <= values["start_time_ns"] < 2**63:
+                    raise ValueError(f"start_time_ns {values['start_time_ns']} out of range")
         except (ValueError, TypeError) as exc:
             raise LogFormatError(f"{source}: unreadable metadata ({exc})") from None
         return cls(**values)

@@ -44,14 +44,17 @@ def replays_by_file(out: str | Path | None, logs: Logs | None = None) -> bool:
     return storage.is_url(out) or backends.current().name != "in-process"
 
 
-def check_replay(out: str | Path | None, *, csv: bool, by_file: bool) -> None:
+def check_replay(
+    out: str | Path | None, *, csv: bool, by_file: bool, overlay: bool = False
+) -> None:
     """replay's refusals, before any log is read."""
-    if csv and (out is None or by_file):
-        raise SettingsError(
-            "risk.csv comes from a replay in one process into a local folder; by file "
-            "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
-            setting="csv",
-        )
+    for given, name, setting in ((csv, "risk.csv", "csv"), (overlay, "risk.mcap", "overlay")):
+        if given and (out is None or by_file):
+            raise SettingsError(
+                f"{name} comes from a replay in one process into a local folder; by file "
+                "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+                setting=setting,
+            )
 
 
 def fixed_rule(monitor: Monitor, threshold: float | None) -> AlarmRule | None:
@@ -91,6 +94,7 @@ def replay(
     rule: AlarmRule | None = None,
     csv: bool = False,
     allow_training_episodes: bool = False,
+    overlay: bool = False,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
@@ -102,12 +106,13 @@ def replay(
     gs://, file://...). partitioned=None: by file when replays_by_file(out, logs) says so.
     Episodes the monitor was fitted or calibrated on (by content) are refused as test logs
     (a TrainingEpisodesError) unless allow_training_episodes: then decisions' column
-    training_episode marks them and a warning counts them."""
+    training_episode marks them and a warning counts them. overlay: also risk.mcap, the risk
+    on the logs' own times, and foxglove-layout.json (overlay.py), in one process only."""
     from ..replay import confusion_summary
 
     if partitioned is None:
         partitioned = replays_by_file(out, logs)
-    check_replay(out, csv=csv, by_file=partitioned)
+    check_replay(out, csv=csv, by_file=partitioned, overlay=overlay)
     if partitioned and (out is None or isinstance(logs, Corpus)):
         raise SettingsError("a partitioned replay needs log paths and an output folder")
     monitor = monitor_for(monitor, logs, "replay")
@@ -133,11 +138,29 @@ def replay(
         if csv:
             write_output(out, "risk.csv", risk.to_csv(index=False).encode())
         write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
+        if overlay:
+            warnings += _write_overlay(out, monitor, corpus, risk, rule)
     summary = confusion_summary(decisions, threshold, rule=rule)
     return ReplayResult(
         decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold,
         training_episodes=seen.count_or_none(),
     )  # fmt: skip
+
+
+def _write_overlay(out, monitor, corpus: Corpus, risk: pd.DataFrame, rule) -> list[str]:
+    """risk.mcap and foxglove-layout.json into `out` (overlay.py); returns its warnings."""
+    import json
+
+    from ..evaluation.describe import monitor_text
+    from .overlay import overlay_files
+
+    about = {"monitor": monitor_text(monitor), "rule": rule.describe()}
+    files, warnings = overlay_files(
+        corpus, risk, rule, about=about | {"logs": json.dumps(corpus.files)}
+    )
+    for name, data in files.items():
+        write_output(out, name, data)
+    return warnings
 
 
 def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> ReplayResult:
