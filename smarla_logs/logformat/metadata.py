@@ -25,7 +25,7 @@ DIGEST_FROM = (1, 1)
 # count their times from 1970 and read with a start of 0.
 START_FROM = (1, 3)
 # The whole record, refused before it is parsed (the walk checks a record's length before a
-# byte is copied: a 200 MB record peaked at 2.2 GB). A highway log's is 3 KiB; the state names
+# byte is copied: a 200 MB record peaked at 2.2 GB). A shipped case's log has 3 KiB; the state names
 # of a 10,000-number state fit many times over.
 MAX_RECORD_BYTES = 4 << 20
 # What each JSON field must hold once parsed: a wrong type is a malformed file, refused in one
