@@ -1020,7 +1020,7 @@ def forest_file(tmp_path_factory, source) -> Path:
     from smarla_logs.monitors.smarla import SafetyMonitor
 
     path = tmp_path_factory.mktemp("forest") / "monitor.npz"
-    SafetyMonitor.fit(load_corpus([source]), d=2.0, n_trees=3, holdout=0).save(path)
+    SafetyMonitor.fit(load_corpus([source]), d=2.0, trees=3, holdout=0).save(path)
     return path
 
 

@@ -47,7 +47,7 @@ def fitted(tmp_path_factory):
     renamed.mcap a copy of train.mcap, rewritten.mcap its episodes under other ids."""
     folder = tmp_path_factory.mktemp("seen")
     train = write_log(folder / "train.mcap", [(i, 6, i % 3 == 0) for i in range(60)])
-    SafetyMonitor.fit(load_corpus([train]), d=5.0, n_trees=3).save(folder / "monitor.npz")
+    SafetyMonitor.fit(load_corpus([train]), d=5.0, trees=3).save(folder / "monitor.npz")
     write_log(folder / "fresh.mcap", [(500 + i, 6, i % 3 == 0) for i in range(30)])
     shutil.copy(train, folder / "renamed.mcap")
     rewrite(train, folder / "rewritten.mcap", 10_000)

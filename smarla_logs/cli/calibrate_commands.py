@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ..errors import SmarlaError
+from ..errors import OutputError
 from .common import (
     EXIT_RECALIBRATE,
     EXIT_RETRAIN,
@@ -73,7 +73,7 @@ def calibrate(
     out = api.check_output_file(out, ".npz", strict=False)
     monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
     if Path(monitor_file).resolve() == out.resolve():
-        raise SmarlaError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
+        raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
     corpus = api.load_logs(logs)
     warn_lost(corpus)
     recalibrated = api.calibrate(
