@@ -34,15 +34,15 @@ def _output_folder_is_a_file(tmp: Path):
 
 
 def _output_file_is_a_folder(tmp: Path):
-    from smarla_logs.cli.common import output_file
+    from smarla_logs.preflight import check_output_file
 
-    output_file(tmp)
+    check_output_file(tmp, ".npz")
 
 
 def _output_file_under_a_file(tmp: Path):
-    from smarla_logs.cli.common import output_file
+    from smarla_logs.preflight import check_output_file
 
-    output_file(_file(tmp) / "monitor.npz")
+    check_output_file(_file(tmp) / "monitor.npz", ".npz")
 
 
 def _folder_locked_by_another_run(tmp: Path):

@@ -65,16 +65,20 @@ def test_every_version_reads_the_same_episodes(case) -> None:
         )
 
 
-@pytest.fixture(scope="module")
-def monitors():
-    """A small monitor per case, from its sample training logs."""
+def small_monitors(cases) -> dict:
+    """A small monitor per case, from its sample training logs (test_foxglove's too)."""
     return {
         case: api.fit(
             load_corpus([SAMPLES / case / "train"]).subset(range(200)),
             settings=api.FitSettings(model="smarla", d=1.0, trees=5),
         ).monitor
-        for case in CASES
+        for case in cases
     }
+
+
+@pytest.fixture(scope="module")
+def monitors():
+    return small_monitors(CASES)
 
 
 def boxes(frame) -> np.ndarray:

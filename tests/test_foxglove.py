@@ -22,7 +22,6 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from smarla_logs import api
-from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import SettingsError
 from smarla_logs.logformat import LogWriter, read_log
 from smarla_logs.logformat.clock import parse_start, recording_start_ns
@@ -225,13 +224,9 @@ def test_no_scene_drops_the_foxglove_channels(tmp_path, cartpole_agent):
 # -- the replay overlay and its layout --------------------------------------------------------
 @pytest.fixture(scope="module")
 def monitors():
-    return {
-        case: api.fit(
-            load_corpus([SAMPLES / case / "train"]).subset(range(200)),
-            settings=api.FitSettings(model="smarla", d=1.0, trees=5),
-        ).monitor
-        for case in ("cartpole", "mountaincar")  # (the highway case's import alone costs seconds)
-    }
+    from test_formats import small_monitors
+
+    return small_monitors(("cartpole", "mountaincar"))  # (highway's import alone costs seconds)
 
 
 @pytest.mark.parametrize("case", ("cartpole", "mountaincar"))

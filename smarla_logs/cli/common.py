@@ -370,18 +370,6 @@ def fresh_output_folder(out: Path) -> Path:
     return out
 
 
-def output_file(out: Path) -> Path:
-    """A file to (re)write: not a folder, and its folder can be made."""
-    if out.is_dir():
-        raise OutputError(f"{out}: is a folder; give a file name for --out")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise OutputError(f"{out}: {parent} exists and is not a folder")
-            break
-    return out
-
-
 def recording_extra_modules() -> set[str]:
     """Import names of what `pip install -e ".[record]"` adds (the analyser runs without it),
     from the installed package's own requirements."""

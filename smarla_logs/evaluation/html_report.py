@@ -60,7 +60,12 @@ def copy_plotly(folder: Path) -> Path:
 
 
 def _template(name: str) -> str:
-    return resources.files(__package__).joinpath("templates", name).read_text()
+    """A template, with the pages' shared head (head.html: the document's head, the title and
+    the subtitle) in place of its first line __HEAD__."""
+    text = resources.files(__package__).joinpath("templates", name).read_text()
+    if text.startswith("__HEAD__\n"):
+        text = _template("head.html") + text.removeprefix("__HEAD__\n")
+    return text
 
 
 def fill(template: str, parts: dict[str, str]) -> str:
