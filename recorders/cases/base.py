@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -112,8 +113,9 @@ class CaseStudy:
     # Where it was loaded from ("cartpole", "pkg.module:CASE"): how parallel workers load it.
     spec: str = ""
     # A Foxglove layout (JSON, Foxglove's layout format) shipped with the plug-in, which
-    # `smarla replay --overlay` writes beside the overlay; None: one made from the names.
-    foxglove_layout: str | Path | None = None
+    # `smarla replay --overlay` writes beside the overlay (a path, or a package resource:
+    # importlib.resources.files(...) / NAME); None: one made from the names.
+    foxglove_layout: str | Path | Traversable | None = None
 
     def layout(self) -> dict | None:
         """The shipped Foxglove layout, read; a file that is not a JSON object is an error
@@ -121,7 +123,9 @@ class CaseStudy:
         if self.foxglove_layout is None:
             return None
         try:
-            layout = json.loads(Path(self.foxglove_layout).read_text())
+            source = self.foxglove_layout
+            source = source if hasattr(source, "read_text") else Path(source)
+            layout = json.loads(source.read_text())
         except (OSError, ValueError) as exc:
             raise RecordingError(
                 f"case {self.name!r}: its Foxglove layout {self.foxglove_layout} cannot be "

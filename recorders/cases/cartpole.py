@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from importlib import resources
 
 import gymnasium as gym
 import numpy as np
@@ -92,5 +92,5 @@ CASE = CaseStudy(
     step_seconds=0.02,
     static_scene=static_scene,
     scene_of_states=scene_of_states,
-    foxglove_layout=Path(__file__).with_name("layouts") / "cartpole.json",
+    foxglove_layout=resources.files(__package__) / "layouts" / "cartpole.json",
 )

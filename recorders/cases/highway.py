@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from importlib import resources
 
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
@@ -116,5 +116,5 @@ CASE = CaseStudy(
     step_seconds=1.0,
     static_scene=static_scene,
     scene=scene,
-    foxglove_layout=Path(__file__).with_name("layouts") / "highway.json",
+    foxglove_layout=resources.files(__package__) / "layouts" / "highway.json",
 )

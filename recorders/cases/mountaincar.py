@@ -7,7 +7,7 @@ wall, because it ends the episode as quickly as the goal does.
 
 from __future__ import annotations
 
-from pathlib import Path
+from importlib import resources
 
 import gymnasium as gym
 import numpy as np
@@ -110,5 +110,5 @@ CASE = CaseStudy(
     step_seconds=0.1,
     static_scene=static_scene,
     scene_of_states=scene_of_states,
-    foxglove_layout=Path(__file__).with_name("layouts") / "mountaincar.json",
+    foxglove_layout=resources.files(__package__) / "layouts" / "mountaincar.json",
 )
