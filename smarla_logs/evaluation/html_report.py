@@ -61,10 +61,13 @@ def copy_plotly(folder: Path) -> Path:
 
 def _template(name: str) -> str:
     """A template, with the pages' shared head (head.html: the document's head, the title and
-    the subtitle) in place of its first line __HEAD__."""
+    the subtitle) in place of its first line __HEAD__, and their shared foot (foot.html: the
+    footer, the embedded data and the script) in place of its last line __FOOT__."""
     text = resources.files(__package__).joinpath("templates", name).read_text()
     if text.startswith("__HEAD__\n"):
         text = _template("head.html") + text.removeprefix("__HEAD__\n")
+    if text.endswith("__FOOT__\n"):
+        text = text.removesuffix("__FOOT__\n") + _template("foot.html")
     return text
 
 
