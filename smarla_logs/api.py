@@ -24,6 +24,7 @@ from .evaluation.describe import monitor_text
 from .monitors import FitSettings, load_monitor
 from .monitors import describe as describe_monitor
 from .monitors import describe_file as describe_monitor_file
+from .monitors import model_names as monitor_model_names  # their names, loading none
 from .monitors import models as monitor_models  # the registered models' classes, by name
 from .pipeline.analyse import Analysis, CaseAnalysis, analyse, analysis_table
 from .pipeline.annotate import annotate
@@ -80,6 +81,7 @@ __all__ = [
     "load_logs",
     "load_monitor",
     "lock_output_folder",
+    "monitor_model_names",
     "monitor_models",
     "monitor_text",
     "open_backend",

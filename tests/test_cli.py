@@ -7,6 +7,7 @@ import json
 import os
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -461,6 +462,34 @@ def test_help_renders_literally_and_flags_show_no_type() -> None:
     assert '".[ray]"' in shown.stdout and "<bool>" not in shown.stdout
     assert "<bool>" not in smarla("--help").stdout
     assert "[default: presence]" in smarla("train", "--help").stdout
+
+
+def test_a_command_line_is_parsed_without_loading_a_model() -> None:
+    """`--model`'s choices are the registered names (entry points): importing the command, as
+    every `smarla` run does, loads no model's class (nor scikit-learn); `train --help` loads
+    them to describe each, and a fit the one it fits."""
+    from importlib.metadata import entry_points
+
+    from smarla_logs.monitors import DEFAULT_MODEL, model_names, registered
+
+    homes = sorted(registered(name).__module__ for name in model_names())
+    code = "import sys, smarla_logs.cli\nprint(' '.join(sorted(sys.modules)))"
+    loaded = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+    ).stdout.split()
+    assert [home for home in homes if home in loaded] == []
+    assert [m for m in loaded if m.split(".")[0] == "sklearn"] == []
+    names = {ep.name for ep in entry_points(group="smarla.monitors")}
+    assert set(model_names()) == names and len(homes) == len(names) >= 3  # the plug-in's too
+    from cli_misuses import REPO
+    from cli_run import run_cli
+
+    shown = " ".join(run_cli(["train", "--help"], REPO, columns=80).stdout.split())  # plain text
+    for name in model_names():
+        assert (
+            f"{name}{' (default)' * (name == DEFAULT_MODEL)}: {registered(name).description}"
+            in (shown)
+        )
 
 
 def test_shell_completion_is_on() -> None:

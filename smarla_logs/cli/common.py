@@ -8,7 +8,7 @@ import contextlib
 import re
 import shutil
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -70,9 +70,32 @@ def _unescaped(command):
         command.help = text
 
 
+# Help texts that cost something to write (the models' descriptions load every model's class):
+# an option's help is its placeholder until a help page shows it (deferred_help).
+_DEFERRED: dict[str, Callable[[], str]] = {}
+
+
+def deferred_help(placeholder: str, write: Callable[[], str]) -> str:
+    """`placeholder` as an option's help, replaced by `write()`'s text on a help page that
+    shows the option (parsing a command line never calls `write`)."""
+    _DEFERRED[placeholder] = write
+    return placeholder
+
+
+def _write_deferred(command) -> None:
+    """The deferred help texts of `command`'s options written, for the page being shown."""
+    _literal(command)
+    for param in command.params:
+        write = _DEFERRED.get(getattr(param, "_plain_help", None))
+        if write is not None:
+            param._plain_help = write()
+            param.help = escape(param._plain_help)
+
+
 def _plain_or_rich(command, ctx, formatter, rich_format) -> None:
     """Help in a terminal narrower than NARROW_COLUMNS as click's plain text (every option
     name whole, its help wrapped beneath); rich's panels otherwise."""
+    _write_deferred(command)
     if not _narrow():
         return rich_format(ctx, formatter)
     _literal(command)

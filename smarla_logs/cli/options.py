@@ -23,7 +23,7 @@ from ..monitors import (
     KINDS,
     TRAIN_ON,
 )
-from .common import check_address
+from .common import check_address, deferred_help
 from .option_groups import OptionGroup
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
@@ -35,9 +35,10 @@ MAX_RECORD_SEED = 2**63 - 1
 # The settings' own choices, so that the parser offers what a fit takes.
 Features = StrEnum("Features", KINDS)
 TrainOn = StrEnum("TrainOn", TRAIN_ON)
-# The registered models (the shipped ones and any installed plug-in's: registry.py).
-MODEL_CLASSES = api.monitor_models()
-Model = StrEnum("Model", tuple(MODEL_CLASSES))
+# The registered models (the shipped ones and any installed plug-in's: registry.py), by their
+# entry points' names: parsing loads no model's class (scikit-learn's import is most of a
+# second); --help loads them to describe them (deferred_help), a fit the one it fits.
+Model = StrEnum("Model", api.monitor_model_names())
 
 DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
 DEFAULT_FEATURES_OPTION = Features(DEFAULT_FEATURES)
@@ -87,9 +88,10 @@ TrainOnOption = Annotated[
 def _model_help() -> str:
     """Each registered model and what it is, the default first (README: Results compares the
     shipped ones)."""
-    names = [DEFAULT_MODEL, *(name for name in MODEL_CLASSES if name != DEFAULT_MODEL)]
+    models = api.monitor_models()
+    names = [DEFAULT_MODEL, *(name for name in models if name != DEFAULT_MODEL)]
     parts = [
-        f"{name}{' (default)' * (name == DEFAULT_MODEL)}: {MODEL_CLASSES[name].description}"
+        f"{name}{' (default)' * (name == DEFAULT_MODEL)}: {models[name].description}"
         for name in names
     ]
     return "; ".join(parts) + " (README: Results compares them)"
@@ -98,21 +100,24 @@ def _model_help() -> str:
 def _settings_help() -> str:
     """Each model's own settings that --set takes, with their defaults."""
     parts = []
-    for name, kind in MODEL_CLASSES.items():
+    for name, kind in api.monitor_models().items():
         own = [f"{setting}={default!r}" for setting, default, _ in kind.settings_help()]
         if own:
             parts.append(f"{name}: {', '.join(own)}")
-    return "; ".join(parts)
+    return "one of the model's own settings (its settings record's names; repeat for more): " + (
+        "; ".join(parts)
+    )
 
 
-ModelOption = Annotated[Model, typer.Option(help=_model_help())]
+ModelOption = Annotated[
+    Model, typer.Option(help=deferred_help("the model to fit (each described here)", _model_help))
+]
 SetOption = Annotated[
     list[str] | None,
     typer.Option(
         "--set",
         metavar="NAME=VALUE",
-        help="one of the model's own settings (its settings record's names; repeat for more): "
-        + _settings_help(),
+        help=deferred_help("one of the model's own settings (described here)", _settings_help),
     ),
 ]
 # SMARLA's settings, None when not given: the hybrid chooses its own, and refuses them.

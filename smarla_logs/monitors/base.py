@@ -210,7 +210,6 @@ class Monitor(ABC):
     Params: ClassVar[type]  # its settings record (frozen dataclass; `model` its registered name)
     label: ClassVar[str]  # the kind in words, for errors
     description: ClassVar[str] = ""  # one line for --help: what it is
-    order: ClassVar[int] = 100  # where it stands in listings (--help, the comparison)
     file_models: ClassVar[tuple[str, ...]] = ()  # info.model names its files carry besides its own
     chooses_design: ClassVar[bool] = False  # picks its design on the fit episodes first
     reads_levels: ClassVar[bool] = False  # may read abstract states: a fit without d searches d

@@ -26,9 +26,22 @@ def _key(entry: EntryPoint) -> tuple[str, str]:
 
 
 def model_names() -> tuple[str, ...]:
-    """The registered models, by their classes' `order` then name (the shipped ones first):
-    what a fit may be asked for, and the order of listings (--help, the comparison)."""
-    return tuple(sorted(_entries(), key=lambda name: (_load(name).order, name)))
+    """The registered models: what a fit may be asked for, and the order of listings (--help,
+    the comparison): the paper's model, the other models this package ships, then any
+    plug-in's, each by name. Read from the entry points alone, loading no model (a command
+    line's `--model` choices cost no import of scikit-learn)."""
+    # By name, as base below: settings finds models here, so an import would be a cycle.
+    paper = import_module(".settings", __package__).PAPER_MODEL
+
+    def listed(name: str) -> tuple[bool, bool, str]:
+        return (name != paper, not _shipped(_entries()[name]), name)
+
+    return tuple(sorted(_entries(), key=listed))
+
+
+def _shipped(entry: EntryPoint) -> bool:
+    """Whether the entry point's model lives in this package (not a plug-in's)."""
+    return entry.module.partition(".")[0] == __name__.partition(".")[0]
 
 
 @cache

@@ -103,7 +103,6 @@ class BoostedMonitor(Monitor):
         "abstract-state risk, the statistic alone)"
     )
     file_models = (STEP,)  # the per-step classifier's files
-    order = 1
     candidates = ("hybrid", "step-classifier")
 
     @classmethod

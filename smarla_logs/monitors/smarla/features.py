@@ -12,11 +12,14 @@ build one row per novel step and carry it forward; frequency rows change at ever
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
 
 from ..abstraction import UNSEEN
+
+if TYPE_CHECKING:  # imported where a matrix is built: the settings' names import this module
+    from scipy import sparse
 
 PRESENCE = "presence"
 FREQUENCY = "frequency"
@@ -28,6 +31,8 @@ def episode_matrix(
     states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
 ) -> sparse.csr_matrix:
     """(episodes, n_states): one row per whole episode; unseen steps contribute nothing."""
+    from scipy import sparse
+
     episode_of_step = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     seen = states != UNSEEN
     matrix = sparse.csr_matrix(
@@ -121,6 +126,8 @@ def _prefix_matrix(states, offsets, change_steps, novel, *, n_states, kind):
             data.append(values)
             indptr.append(indptr[-1] + len(cols))
     n_rows = len(indptr) - 1
+    from scipy import sparse
+
     return sparse.csr_matrix(
         (
             np.concatenate(data) if data else np.empty(0, np.float32),

@@ -47,7 +47,6 @@ class SafetyMonitor(Monitor):
     Params = SmarlaParams
     label = "SMARLA"
     description = "the paper's forest over abstract states"
-    order = 0
     reads_levels = True
     paper_criteria = SMARLA_CRITERIA
     has_bounds = True
