@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -19,6 +20,9 @@ from .corpus import combine, expand_paths, read_columns
 from .errors import CorpusError
 from .logformat import LostEpisode
 from .pipeline.outputs import clear_output, location, write_output
+
+if TYPE_CHECKING:
+    from .monitors import SeenEpisodes
 
 RISK_FOLDER = "risk"
 
@@ -33,6 +37,9 @@ class FileReplay:
     unseen_steps: int
     agent_sha256: str
     lost: list[tuple[str, LostEpisode]] = field(default_factory=list)
+    # Its episodes the monitor was fitted or calibrated on, by content: found by the task,
+    # which has the log's columns in memory, so the caller never reads a log to find them.
+    seen: SeenEpisodes | None = None
 
 
 def partition_name(index: int, log: str | Path) -> str:
@@ -41,12 +48,14 @@ def partition_name(index: int, log: str | Path) -> str:
 
 
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
+    from .monitors import seen_by
     from .replay import replay as run_replay
     from .replay import unseen_steps
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     monitor.check_fits(corpus)
+    seen = seen_by(monitor.info, corpus)
     risk, decisions = run_replay(
         monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen, rule=rule
     )
@@ -56,8 +65,9 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     name = f"{RISK_FOLDER}/{partition_name(index, log)}"
     write_output(out, name, buffer.getvalue())
     return FileReplay(
-        decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost()
-    )
+        decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost(),
+        seen,
+    )  # fmt: skip
 
 
 def replay_files(

@@ -153,6 +153,36 @@ def test_an_old_monitor_file_loads_and_says_it_cannot_check(fitted, tmp_path) ->
     assert replayed.decisions["training_episode"].isna().all()
 
 
+def test_a_replay_by_file_refuses_counts_and_marks_them_as_one_process_does(
+    fitted, tmp_path
+) -> None:
+    """By file (--jobs 2) each task finds its own log's seen episodes (the caller reads no
+    log): the same refusal, in the same words, naming the same file; allowed, the same marks,
+    count and warnings; for a file that records no digests, the same "cannot be checked"."""
+    monitor, mixed = fitted / "monitor.npz", [fitted / "fresh.mcap", fitted / "rewritten.mcap"]
+    here = run_cli(["replay", monitor, *mixed, "--out", tmp_path / "one"], REPO)
+    there = run_cli(["replay", monitor, *mixed, "--out", tmp_path / "two", "--jobs", "2"], REPO)
+    assert here.returncode == there.returncode == 1, there.stderr
+    assert f"60 of the 90 episodes given to replay {REFUSED}" in there.stderr
+    assert there.stderr == here.stderr and str(fitted / "rewritten.mcap") in there.stderr
+    assert not (tmp_path / "two" / "decisions.csv").exists()
+
+    from forge_monitors import arrays_of
+    from forge_monitors import rewrite as rewrite_monitor
+
+    header, arrays = arrays_of(monitor)
+    del header["info"]["episode_digests"]
+    rewrite_monitor(tmp_path / "old.npz", header, arrays)
+    for given, count in ((monitor, 60), (tmp_path / "old.npz", None)):
+        one = api.replay(given, mixed, tmp_path / "a", allow_training_episodes=True)
+        with api.open_backend(None, 2):
+            by_file = api.replay(given, mixed, tmp_path / "b", allow_training_episodes=True)
+        assert by_file.partitions and not one.partitions  # by file, and in one process
+        pd.testing.assert_frame_equal(by_file.decisions, one.decisions)
+        assert by_file.training_episodes == one.training_episodes == count
+        assert by_file.warnings == one.warnings and len(by_file.warnings) == 1
+
+
 def test_a_comparison_refuses_test_logs_that_hold_its_training_episodes(fitted, tmp_path) -> None:
     with pytest.raises(TrainingEpisodesError, match="given to the comparison"):
         api.compare([fitted / "train.mcap"], [fitted / "rewritten.mcap"], tmp_path / "c")

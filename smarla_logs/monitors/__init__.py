@@ -111,7 +111,7 @@ _HOME = {
     "TrainingEpisodesError": "seen_episodes",
     "seen_by": "seen_episodes",
     "seen_in": "seen_episodes",
-    "seen_in_logs": "seen_episodes",
+    "join_seen": "seen_episodes",
     "refuse_seen": "seen_episodes",
     "ALLOW_OPTION": "seen_episodes",
     # per-step curves

@@ -156,11 +156,9 @@ def seen_in(training: Corpus, corpus: Corpus) -> SeenEpisodes:
     return _seen(np.isin(episode_digests(corpus), episode_digests(training)), corpus)
 
 
-def seen_in_logs(info, files: list[str]) -> SeenEpisodes:
-    """seen_by over log files read one at a time (a replay by file never holds them all)."""
-    from ..corpus import load_corpus
-
-    parts = [seen_by(info, load_corpus([file], allow_mixed_agents=True)) for file in files]
+def join_seen(parts: list[SeenEpisodes]) -> SeenEpisodes:
+    """seen_by of log files judged one at a time (a replay by file: each task's, found where
+    its log is in memory), joined in file order."""
     return SeenEpisodes(
         all(part.known for part in parts),
         np.concatenate([part.mask for part in parts]) if parts else np.zeros(0, bool),

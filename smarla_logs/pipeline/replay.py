@@ -164,17 +164,16 @@ def _write_overlay(out, monitor, corpus: Corpus, risk: pd.DataFrame, rule) -> li
 
 
 def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> ReplayResult:
-    """replay() partitioned, one task per log; `decide` as replay()'s. The logs' episodes are
-    checked against the monitor's before any task runs, a file at a time."""
+    """replay() partitioned, one task per log; `decide` as replay()'s. Each task finds its
+    log's episodes the monitor has seen (each log is read once, by its task), so a refusal
+    comes after the tasks ran: their risk/ partitions are written, decisions.csv is not."""
     from .. import backends
-    from ..corpus import expand_paths
-    from ..monitors import refuse_seen, seen_in_logs
+    from ..monitors import join_seen, refuse_seen
     from ..partitioned import replay_files
     from ..replay import confusion_summary
 
-    files = [str(path) for path in expand_paths(logs)]
-    seen = refuse_seen(seen_in_logs(monitor.info, files), allow, verb="replay")
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    seen = refuse_seen(join_seen([part.seen for part in parts]), allow, verb="replay")
     write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
     threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
