@@ -38,11 +38,12 @@ def decode_plain(path: Path) -> tuple[list, list]:
 
 
 def test_cartpole_recording_decodes_with_plain_mcap_and_labels_match(tmp_path: Path) -> None:
-    result = smarla("record", "cartpole", "--episodes", "50", "--out", str(tmp_path))
+    # 12 episodes of seed 0: the shipped agent fails the fifth (sample_logs' first training log).
+    result = smarla("record", "cartpole", "--episodes", "12", "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     (path,) = sorted(tmp_path.glob("*.mcap"))
     steps, ends = decode_plain(path)
-    assert len(ends) == 50
+    assert len(ends) == 12
     assert all(len(step.q_values) == 2 for step in steps)
     steps_per_episode: dict[int, int] = {}
     for step in steps:
@@ -51,7 +52,7 @@ def test_cartpole_recording_decodes_with_plain_mcap_and_labels_match(tmp_path: P
         assert steps_per_episode[end.episode_id] == end.length
         assert end.unsafe == (abs(end.final_state[0]) > 2.4)
     labels = {end.unsafe for end in ends}
-    assert labels == {True, False}, "the shipped agent should fail in some of 50 episodes"
+    assert labels == {True, False}, "the shipped agent should fail in some of 12 episodes"
 
 
 def test_mountaincar_label_iff_left_border(tmp_path: Path, mountaincar_agent: Path) -> None:
