@@ -35,6 +35,7 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.errors import RecordingError
 from smarla_logs.logformat import LogWriter, RecordingMetadata, WholeEpisode
 from smarla_logs.logformat.clock import recording_start_ns
+from smarla_logs.staged_outputs import locked
 
 from .agents import QAgent, load_agent
 from .annotate import agent_q_values, check_fits
@@ -76,17 +77,19 @@ class Exported:
 
 
 def export_minari(
-    logs: Sequence[str | Path], dataset_id: str, *, description: str = ""
+    logs: Sequence[str | Path], dataset_id: str, *, description: str = "", overwrite: bool = False
 ) -> Exported:
     """A Minari dataset `dataset_id` of the logs' complete episodes, and what damaged logs
     had lost. Logs holding a non-finite state, Q-value or reward are refused (a dataset
-    user's offline RL would take them as values)."""
+    user's offline RL would take them as values). A dataset of that id is refused unless
+    overwrite: then the new one takes its place whole once it is written."""
     import gymnasium as gym
 
     minari = _minari()
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
     check_id(dataset_id)
+    _check_absent(dataset_id, overwrite)
     corpus = load_corpus(list(logs))
     if len({(m.case, m.agent_sha256) for m in corpus.metadata}) > 1:
         raise RecordingError("the logs hold more than one case or agent: export them apart")
@@ -120,8 +123,6 @@ def export_minari(
         )
     dimension = corpus.states.shape[1]
     folder = _dataset_folder(dataset_id)
-    if folder.exists():
-        raise RecordingError(f"{dataset_id}: a local Minari dataset of that id exists already")
     recording = {
         "case": meta.case,
         "env_id": meta.env_id,
@@ -157,9 +158,19 @@ def export_minari(
         dataset.storage.update_metadata({RECORDING_KEY: json.dumps(recording)})
 
     # Built in a child under a staging root, moved into place whole (minari_staging.py).
-    with staged(dataset_id, folder, needed):
-        isolated(write, folder, dataset_id)
+    with locked(folder, "--dataset-id"):
+        _check_absent(dataset_id, overwrite)
+        with staged(dataset_id, folder, needed, overwrite=overwrite):
+            isolated(write, folder, dataset_id)
     return Exported(minari.load_dataset(dataset_id), damage)
+
+
+def _check_absent(dataset_id: str, overwrite: bool) -> None:
+    if not overwrite and _dataset_folder(dataset_id).exists():
+        raise RecordingError(
+            f"{dataset_id}: a local Minari dataset of that id exists already; give --overwrite "
+            "to replace it, or another --dataset-id"
+        )
 
 
 def check_finite_corpus(corpus) -> None:

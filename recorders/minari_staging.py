@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from smarla_logs.errors import RecordingError
+from smarla_logs.staged_outputs import replace_folder
 
 STAGING_PREFIX = ".smarla-export-"
 _VARIABLE = "MINARI_DATASETS_PATH"
@@ -35,7 +36,9 @@ def datasets_root() -> Path:
 
 
 @contextlib.contextmanager
-def staged(dataset_id: str, folder: Path, needed_bytes: int) -> Iterator[None]:
+def staged(
+    dataset_id: str, folder: Path, needed_bytes: int, *, overwrite: bool = False
+) -> Iterator[None]:
     """Within it, Minari writes `dataset_id` under a fresh staging root; on leaving it the
     dataset's folder is renamed to `folder` (its final place), or on any failure the staging
     root is removed and the error said in one line naming `folder`."""
@@ -52,7 +55,7 @@ def staged(dataset_id: str, folder: Path, needed_bytes: int) -> Iterator[None]:
             yield
         finally:
             _restore(before)
-        _move_into_place(staging, root, dataset_id, folder)
+        _move_into_place(staging, root, dataset_id, folder, overwrite=overwrite)
     except OSError as exc:
         raise RecordingError(f"{folder}: the dataset cannot be written ({_reason(exc)})") from None
     finally:
@@ -117,7 +120,9 @@ def _restore(before: str | None) -> None:
         os.environ[_VARIABLE] = before
 
 
-def _move_into_place(staging: Path, root: Path, dataset_id: str, folder: Path) -> None:
+def _move_into_place(
+    staging: Path, root: Path, dataset_id: str, folder: Path, *, overwrite: bool
+) -> None:
     built = staging / dataset_id
     folder.parent.mkdir(parents=True, exist_ok=True)
     namespace = Path(dataset_id).parent
@@ -126,9 +131,12 @@ def _move_into_place(staging: Path, root: Path, dataset_id: str, folder: Path) -
         target = root / namespace / "namespace_metadata.json"
         if record.is_file() and not target.exists():
             shutil.copyfile(record, target)
-    if folder.exists():
+    if not folder.exists():
+        os.rename(built, folder)
+    elif overwrite:
+        replace_folder(built, folder)
+    else:
         raise RecordingError(f"{dataset_id}: a local Minari dataset of that id exists already")
-    os.rename(built, folder)
 
 
 def _check_space(parent: Path, needed_bytes: int, folder: Path) -> None:

@@ -31,7 +31,14 @@ from .pipeline.calibrate import calibrate
 from .pipeline.check import check
 from .pipeline.compare import compare, compare_page, comparison_fits
 from .pipeline.evaluate import EvaluationResult, evaluate
-from .pipeline.fit import FitResult, check_level_search, fit, level_edge_warning, select_level
+from .pipeline.fit import (
+    FitResult,
+    check_level_search,
+    check_monitor_output,
+    fit,
+    level_edge_warning,
+    select_level,
+)
 from .pipeline.inputs import Logs, open_monitor, read_logs, split_monitor_files
 from .pipeline.minari import export_minari, import_minari
 from .pipeline.record import case, check_record, env_case, record, shipped_agent
@@ -40,6 +47,7 @@ from .pipeline.reproduce import check_reproduce, reproduce
 from .pipeline.train import TrainedAgent, train_agent
 from .pipeline.viz import VizResult, viz
 from .preflight import check_monitor_first, check_output_file
+from .staged_outputs import check_file_output, check_output_folder
 from .storage import is_url
 
 __all__ = [
@@ -58,9 +66,12 @@ __all__ = [
     "calibrate",
     "case",
     "check",
+    "check_file_output",
     "check_level_search",
     "check_monitor_first",
+    "check_monitor_output",
     "check_output_file",
+    "check_output_folder",
     "check_replay",
     "check_reproduce",
     "check_record",

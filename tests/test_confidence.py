@@ -313,7 +313,10 @@ def test_commands_show_the_promise_and_check_prints_one_verdict(loop, tmp_path) 
     said = json.loads(calibrated.stdout)
     assert said["rule"]["confidence"] is None and said["calibrated_on"]["safe"] > 0
     assert said["notes"] and new.is_file()
-    text = run_cli(["calibrate", monitor, logs["new"], "--out", new, "--confidence", "0.9"], REPO)
+    text = run_cli(
+        ["calibrate", monitor, logs["new"], "--out", new, "--confidence", "0.9", "--overwrite"],
+        REPO,
+    )
     assert "note: these logs were recorded with agent" in text.stdout
     assert "replaced: probability >" in text.stdout and f"wrote {new}" in text.stdout
 

@@ -1,6 +1,6 @@
-"""A failed command leaves no output folder it made (atomic.remove_folders_left_empty, called
-by the entry point on every failing exit) and no lock (atomic.release_locks), and never deletes
-what is in a folder."""
+"""A failed command leaves no output folder it made (its files were staged: staged_outputs; the
+entry point's atomic.remove_folders_left_empty and release_locks for the commands that lock a
+folder they add to), and never deletes what is in a folder."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import pytest
 from cli_run import run_cli
 
 import smarla_logs.api
-from smarla_logs.atomic import LOCK_NAME
 from smarla_logs.cli import EXIT_BUG
 from smarla_logs.errors import SmarlaError
 
@@ -41,28 +40,24 @@ def raising(error: BaseException):
 
 
 def writing_then_failing(samples, out, **_):
-    (Path(out) / "part.md").write_text("half of it")
-    raise SmarlaError("failed after writing")
+    from smarla_logs.staged_outputs import output_folder
+
+    with output_folder(out, verb="analyse") as output:
+        (output.folder / "part.md").write_text("half of it")
+        raise SmarlaError("failed after writing")
 
 
 @pytest.mark.parametrize(
-    "analyse, code, kept",
+    "analyse, code",
     [
-        (raising(ZeroDivisionError("a bug")), EXIT_BUG, False),
-        (raising(KeyboardInterrupt()), 130, False),
-        (writing_then_failing, 1, True),  # a file written there: the folder is not removed
+        (raising(ZeroDivisionError("a bug")), EXIT_BUG),
+        (raising(KeyboardInterrupt()), 130),
+        (writing_then_failing, 1),  # what it wrote was staged, and goes with the run (issue 42)
     ],
 )
-def test_any_failure_removes_the_folder_unless_something_is_in_it(
-    tmp_path: Path, monkeypatch, analyse, code, kept
-) -> None:
+def test_any_failure_leaves_no_folder_and_no_lock(tmp_path: Path, monkeypatch, analyse, code):
     monkeypatch.setattr(smarla_logs.api, "analyse", analyse)
     monkeypatch.delenv("SMARLA_DEBUG", raising=False)
     result = run_cli(["analyse", "anything", "--out", "out"], tmp_path)
     assert result.returncode == code, result.stderr
-    out = tmp_path / "out"
-    assert out.exists() == kept
-    if kept:
-        # What was written stays; the lock the failed run held does not (issue 42).
-        assert sorted(p.name for p in out.iterdir()) == ["part.md"]
-        assert not (out / LOCK_NAME).exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())

@@ -117,7 +117,7 @@ def test_evaluate_with_training_logs_writes_its_report_once(scratch, monkeypatch
     from smarla_logs.pipeline import evaluate as verb
 
     comparison = {"table": [{"monitor": "stand-in"}], "markdown": "## Comparison\n\nstand-in\n"}
-    monkeypatch.setattr(verb, "compare", lambda *args, **kwargs: comparison)
+    monkeypatch.setattr(verb, "compare_into", lambda *args, **kwargs: comparison)
     written = []
     real = report.atomic_write_text
     monkeypatch.setattr(

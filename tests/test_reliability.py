@@ -1123,15 +1123,17 @@ def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_pat
     fill(small_disk)
     with pytest.raises(OSError):
         monitor.save(monitor_path)
-    second = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay)],
-                            capture_output=True, text=True)  # fmt: skip
+    second = subprocess.run([*smarla, "replay", str(monitor_path), str(logs), "--out", str(replay),
+                             "--overwrite"], capture_output=True, text=True)  # fmt: skip
     message = second.stderr.strip()
     assert second.returncode == 1 and len(message.splitlines()) == 1, message
-    assert "cannot write results" in message and "No space left" in message, message
+    assert message.startswith(f"error: {replay}") and "No space left" in message, message
+    assert ".smarla-" not in message, message  # the user's path, not the staging folder's
     after = kept()
     assert after == before  # every previous file whole, no temporary left behind
     assert not (replay / LOCK_NAME).exists()
     assert not [p for p in small_disk.rglob(".*tmp*")]
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler", "monitor.npz", "replay"]
     document_row(
         "a real full disk (4 MiB tmpfs) under `SafetyMonitor.save` and `smarla replay`",
         "2",

@@ -1067,8 +1067,9 @@ def left_behind(folder: Path) -> list[str]:
     return [
         str(p.relative_to(folder))
         for p in folder.rglob("*")
-        if ".tmp" in p.name or p.name == LOCK_NAME or p.name.startswith(".smarla-export-")
-    ]
+        if ".tmp" in p.name or p.name.endswith(LOCK_NAME) or p.name.startswith(".smarla-export-")
+        or (".smarla-" in p.name and p.name.endswith(".partial"))
+    ]  # fmt: skip
 
 
 @pytest.mark.parametrize("disk", list(FULL_DISKS))
@@ -1104,7 +1105,7 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
             assert not left_behind(where), (name, left_behind(where))
             if not (name == "export minari" and kind == "limit"):  # there: the child's crash
                 assert reason in result.stderr, (name, result.stderr)
-    assert not (where / "e" / "index.md").exists() and not (where / "v.rrd").exists()
+    assert not (where / "e").exists() and not (where / "v.rrd").exists()
     if kind == "limit":  # the same id exports once there is room: nothing blocks it
         assert not Path(get_dataset_path("doors/full-v0")).exists()
         result = run_cli(commands["export minari"][0], tmp_path)
@@ -1117,10 +1118,9 @@ def test_writers_on_a_full_or_read_only_disk(disk, source, forest_file, tmp_path
         '"V.rrd: ...", "MINARI/doors/full-v0: the dataset cannot be written (...)" or "... '
         'needs about 1.4 MB, ... free"; a crash of the HDF5 writer, isolated in a forked '
         'child: "(the HDF5 writer died of SIGSEGV; ...)"); no temporary, lock or '
-        "staging folder left, no index.md, no .rrd, no dataset under the id (an export retried "
-        "with room succeeds); it was a segfault (exit 139), exit 70 and the installed plotly "
-        "file named. The tables and plots evaluate wrote before the disk filled stay (whole "
-        "outputs or none: issue 42's item 2, not yet)",
+        "staging folder left, no report folder at all (evaluate's tables and plots staged, "
+        "removed with the run), no .rrd, no dataset under the id (an export retried with room "
+        "succeeds); it was a segfault (exit 139), exit 70 and the installed plotly file named",
     )
 
 

@@ -97,6 +97,9 @@ def export_minari(
     dataset_id: Annotated[
         str, typer.Option("--dataset-id", help="NAMESPACE/NAME-vN, created locally")
     ],
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace a local dataset of that id (whole)")
+    ] = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -107,7 +110,7 @@ def export_minari(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    exported = api.export_minari(logs, dataset_id)
+    exported = api.export_minari(logs, dataset_id, overwrite=overwrite)
     dataset = exported.dataset
     console.print(
         f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "

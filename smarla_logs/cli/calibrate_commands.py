@@ -28,6 +28,7 @@ from .options import (
     JsonOption,
     MonitorArgument,
     QuietOption,
+    ReplaceOutputOption,
 )
 
 # What `smarla check` exits with per verdict, so that a pipeline can gate on it.
@@ -56,6 +57,7 @@ def calibrate(
         bool,
         typer.Option(help="the marginal rule even where the monitor's own rule has a confidence"),
     ] = False,
+    overwrite: ReplaceOutputOption = False,
     as_json: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -70,7 +72,7 @@ def calibrate(
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
         )
-    out = api.check_output_file(out, ".npz", strict=False)
+    api.check_monitor_output(out, overwrite=overwrite)
     monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
     if Path(monitor_file).resolve() == out.resolve():
         raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
@@ -82,6 +84,7 @@ def calibrate(
         out,
         false_alarm_rate=false_alarm_rate,
         confidence=None if marginal else (confidence if confidence is not None else "keep"),
+        overwrite=overwrite,
     )
     if as_json:
         emit_json(

@@ -16,7 +16,6 @@ from .common import (
     console,
     emit_json,
     err_console,
-    fresh_output_folder,
     output_mode,
     progress_bar,
     settings_as_options,
@@ -38,6 +37,7 @@ from .options import (
     LevelMethod,
     MonitorFileArgument,
     QuietOption,
+    ReplaceOutputOption,
     Scale,
     TrainOnOption,
     TreesOption,
@@ -62,6 +62,7 @@ def evaluate(
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
     allow_training_episodes: AllowTrainingOption = False,
+    overwrite: ReplaceOutputOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -70,19 +71,22 @@ def evaluate(
     with --train, monitors side by side at one false-alarm budget."""
     output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend):
-        _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes)
+        _evaluate(
+            monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes,
+            overwrite,
+        )  # fmt: skip
 
 
-def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow) -> None:
+def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, overwrite) -> None:
     from .. import api
 
+    api.check_output_folder(out, overwrite=overwrite)  # before any log is read
     monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
         monitor.check_fits(train_corpus)
-    out = fresh_output_folder(out)
     with progress_bar(shown=train_corpus is not None) as progress:
         task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
         evaluated = api.evaluate(
@@ -96,6 +100,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow) -> N
             on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
             monitor_file=monitor_file,
             allow_training_episodes=allow,
+            overwrite=overwrite,
         )
     summary = evaluated.summary
     _print_decisions(summary)
@@ -119,6 +124,7 @@ def compare(
     ] = 5,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     allow_training_episodes: AllowTrainingOption = False,
+    overwrite: ReplaceOutputOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -128,8 +134,8 @@ def compare(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
+    api.check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
     train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
-    out = fresh_output_folder(out)
     with progress_bar(shown=True) as progress:
         task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
         compared = api.compare_page(
@@ -140,6 +146,7 @@ def compare(
             false_alarm_rate=false_alarm_rate,
             on_fit=lambda name, seed: progress.update(task, advance=1, note=f"{name}, seed {seed}"),
             allow_training_episodes=allow_training_episodes,
+            overwrite=overwrite,
         )
     seen = compared["training_episodes"]
     if seen["count"]:
@@ -279,6 +286,14 @@ def reproduce(
     ] = False,
     jobs: Annotated[int, typer.Option(min=1, help="parallel recording processes")] = 2,
     docs: Annotated[Path | None, typer.Option(help="also write results.md here")] = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="start afresh in a folder that holds anything but an earlier reproduce's "
+            "stages (without it, only such a folder is taken, and resumed)",
+        ),
+    ] = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -294,7 +309,6 @@ def reproduce(
 
     with settings_as_options(cases="--case"):
         api.check_reproduce(case, scale.value)
-    out.mkdir(parents=True, exist_ok=True)
     bars: dict[str, tuple] = {}
 
     def on_progress(description: str, done: int, total: int) -> None:
@@ -307,31 +321,38 @@ def reproduce(
         if done >= total:
             bar.stop()
 
-    with open(out / "run.log", "a") as log_file:
+    # Opened at the first line, once api.reproduce has taken the folder (not before its
+    # refusals: a run.log would make a new folder one that holds files).
+    log_file = []
 
-        def log(line: str) -> None:
-            stamp = time_module.strftime("%H:%M:%S")
-            if as_json:  # stdout holds the one document
-                err_console.print(f"[{stamp}] {line}", highlight=False)
-            elif not quiet:
-                console.print(f"[{stamp}] {line}", highlight=False)
-            log_file.write(f"{stamp} {line}\n")
-            log_file.flush()
+    def log(line: str) -> None:
+        stamp = time_module.strftime("%H:%M:%S")
+        if as_json:  # stdout holds the one document
+            err_console.print(f"[{stamp}] {line}", highlight=False)
+        elif not quiet:
+            console.print(f"[{stamp}] {line}", highlight=False)
+        if not log_file:
+            log_file.append(open(out / "run.log", "a"))  # noqa: SIM115 (closed below)
+        log_file[0].write(f"{stamp} {line}\n")
+        log_file[0].flush()
 
-        try:
-            reproduced = api.reproduce(
-                out,
-                case,
-                scale.value,
-                train_agents,
-                jobs=jobs,
-                docs=docs,
-                log=log,
-                on_progress=on_progress,
-            )
-        finally:
-            for bar, _ in bars.values():
-                bar.stop()
+    try:
+        reproduced = api.reproduce(
+            out,
+            case,
+            scale.value,
+            train_agents,
+            jobs=jobs,
+            docs=docs,
+            log=log,
+            on_progress=on_progress,
+            overwrite=overwrite,
+        )
+    finally:
+        for bar, _ in bars.values():
+            bar.stop()
+        for opened in log_file:
+            opened.close()
     if quiet:  # otherwise the log's last line said it
         console.print(f"results: {reproduced.results_md}")
     emit_json(reproduced.to_dict())

@@ -19,7 +19,6 @@ from .common import (
     err_console,
     fit_progress_bar,
     fit_progress_updater,
-    fresh_output_folder,
     output_mode,
     print_rule,
     progress_bar,
@@ -39,17 +38,21 @@ from .options import (
     LagOption,
     MonitorArgument,
     QuietOption,
+    ReplaceOutputOption,
     ThresholdOption,
 )
 
 
-def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False):
+def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: bool = False):
     """api.fit with `settings` (an api.FitSettings) behind a progress bar, then its report and
     warnings printed (with `quiet`, only the result lines and the warnings)."""
     from .. import api
 
     with fit_progress_bar(quiet) as progress:
-        fitted = api.fit(corpus, out, settings=settings, on_progress=fit_progress_updater(progress))
+        fitted = api.fit(
+            corpus, out, settings=settings, on_progress=fit_progress_updater(progress),
+            overwrite=overwrite,
+        )  # fmt: skip
         complete_bars(progress)
     if fitted.search is not None and not quiet:
         print_warning_search(fitted.search)
@@ -226,6 +229,7 @@ def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     settings=FIT_OPTIONS,
+    overwrite: ReplaceOutputOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -237,11 +241,11 @@ def train(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_file(out, ".npz", strict=False)  # before the fit, not after it
+    api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
-        fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json)
+        fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 
 
@@ -267,6 +271,7 @@ def replay(
             "with them in Foxglove) and foxglove-layout.json",
         ),
     ] = False,
+    overwrite: ReplaceOutputOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -277,19 +282,19 @@ def replay(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
+    api.check_output_folder(out, overwrite=overwrite)  # before the monitor is read
     monitor = api.open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
-    if not api.is_url(out):
-        out = fresh_output_folder(Path(out))
     # api.replay chooses in one process or by file (the backend open around it decides).
     with settings_as_options(), backend_opened(backend):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
             csv=csv, allow_training_episodes=allow_training_episodes, overlay=overlay,
+            overwrite=overwrite,
         )  # fmt: skip
     warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
@@ -318,6 +323,7 @@ def analyse(
     threshold: FixedThresholdOption = None,
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
     allow_training_episodes: AllowTrainingOption = False,
+    overwrite: ReplaceOutputOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -329,7 +335,7 @@ def analyse(
 
     output_mode(quiet=quiet, as_json=as_json)
     quiet = quiet or as_json
-    fresh_output_folder(out)
+    api.check_output_folder(out, overwrite=overwrite, inputs=[samples])
     with fit_progress_bar(quiet) as progress:
         task = progress.add_task("analysing", total=None, note="")
 
@@ -345,6 +351,7 @@ def analyse(
             on_case=lambda name: progress.update(task, description=f"analysing {name}"),
             on_progress=fit_note,
             allow_training_episodes=allow_training_episodes,
+            overwrite=overwrite,
         )
     cases = {}
     for name, result in analysis.cases.items():

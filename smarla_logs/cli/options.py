@@ -230,6 +230,13 @@ AllowTrainingOption = Annotated[
 OverwriteOption = Annotated[
     bool, typer.Option(help="replace files of the output's names that exist already")
 ]
+ReplaceOutputOption = Annotated[
+    bool,
+    typer.Option(
+        "--overwrite",
+        help="replace the output where it exists (a folder whole: none of its files stays)",
+    ),
+]
 
 
 def fit_settings(

@@ -12,10 +12,15 @@ from .common import (
     app,
     console,
     emit_json,
-    fresh_output_folder,
     output_mode,
 )
-from .options import FixedThresholdOption, JsonOption, MonitorFileArgument, QuietOption
+from .options import (
+    FixedThresholdOption,
+    JsonOption,
+    MonitorFileArgument,
+    QuietOption,
+    ReplaceOutputOption,
+)
 
 
 @app.command()
@@ -57,6 +62,7 @@ def viz(
             "URL (a machine without a desktop: forward the two ports); Ctrl-C stops it",
         ),
     ] = False,
+    overwrite: ReplaceOutputOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -67,12 +73,16 @@ def viz(
 
     output_mode(quiet=quiet, as_json=as_json)
     api.check_output_file(out, ".rrd")
+    api.check_file_output(out, overwrite=overwrite)
     if screenshot is not None:
         api.check_output_file(screenshot, ".png", option="--screenshot")
     api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     if pictures is not None:
-        fresh_output_folder(pictures)
-    shown = api.viz(monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures)
+        api.check_output_folder(pictures, overwrite=overwrite, option="--pictures")
+    shown = api.viz(
+        monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
+        overwrite=overwrite,
+    )  # fmt: skip
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)
     if pictures is not None:

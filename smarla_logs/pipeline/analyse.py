@@ -48,20 +48,23 @@ def analyse(
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
     allow_training_episodes: bool = False,
+    overwrite: bool = False,
 ) -> Analysis:
     """Per SAMPLES/CASE/{train,test}: fit with `settings` (a FitSettings) (without d, the
     level chosen by early warning per case), replay, evaluate, visualise. A case that fails
     is reported in `failed` and the others go on. Writes out/summary.csv, out/index.md and
     out/index.html (linking each case's report page). A test/ holding episodes of its
     train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
-    allow_training_episodes: then every output of the case marks them."""
-    from ..evaluation.report import evaluate as evaluated
-    from ..evaluation.report import write_evaluation
+    allow_training_episodes: then every output of the case marks them. `out` holding
+    anything is refused unless overwrite (then replaced whole), before any log is read; the
+    whole analysis appears there when it ends (staged_outputs)."""
+    from ..staged_outputs import check_output_folder, output_folder
 
     settings = FitSettings.of(settings)
     samples, out = Path(samples), Path(out)
     if not samples.is_dir():
         raise CorpusError(f"{samples}: no such folder")
+    check_output_folder(out, overwrite=overwrite, inputs=[samples])
     case_dirs = sorted(
         p for p in samples.iterdir() if (p / "train").is_dir() and (p / "test").is_dir()
     )
@@ -79,49 +82,62 @@ def analyse(
             continue
         seen_in_training(train, test, allow_training_episodes, "analyse")
         corpora[case_dir.name] = (train, test)
-    for case_dir in case_dirs:
-        name = case_dir.name
-        if name not in corpora:
-            continue
-        (on_case or ignore)(name)
-        case_out = out / name
-        train, test = corpora.pop(name)
-        try:
-            fitted = fit(
-                train,
-                case_out / "monitor.npz",
-                settings=settings,
-                on_trial=on_trial,
-                on_progress=on_progress,
-            )
-            rule = fixed_rule(fitted.monitor, threshold)
-            replayed = replay(
-                fitted.monitor, test, case_out / "replay",
-                threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
-                allow_training_episodes=allow_training_episodes,
-            )  # fmt: skip
-            seen = seen_episodes(fitted.monitor, test, allow_training_episodes, "analyse")
-            report = write_evaluation(
-                evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
-                case_out / "report",
-                monitor_file=case_out / "monitor.npz",
-            )
-            shown = viz(
-                case_out / "monitor.npz",
-                test,
-                case_out / f"{name}.rrd",
-                threshold=threshold,
-                pictures=case_out / "pictures",
-            )
-        except (SmarlaError, OSError) as exc:
-            failed[name] = str(exc)
-            continue
-        results[name] = CaseAnalysis(name, fitted, test, replayed, report, shown)
-    table = analysis_table(results)
-    out.mkdir(parents=True, exist_ok=True)
-    save_with(out / "summary.csv", lambda path: table.to_csv(path, index=False))
-    write_analysis_pages(out, samples, threshold, table, results=results, failed=failed)
+    with output_folder(out, verb="analyse", overwrite=overwrite, inputs=[samples]) as output:
+        for case_dir in case_dirs:
+            name = case_dir.name
+            if name in corpora:
+                (on_case or ignore)(name)
+                train, test = corpora.pop(name)
+                case = _analyse_case(
+                    name, train, test, output, settings=settings, threshold=threshold,
+                    on_trial=on_trial, on_progress=on_progress, allow=allow_training_episodes,
+                )  # fmt: skip
+                if isinstance(case, str):
+                    failed[name] = case
+                else:
+                    results[name] = case
+        table = analysis_table(results)
+        save_with(output.folder / "summary.csv", lambda path: table.to_csv(path, index=False))
+        write_analysis_pages(output, samples, threshold, table, results=results, failed=failed)
     return Analysis(table, results, failed)
+
+
+def _analyse_case(name, train, test, output, *, settings, threshold, on_trial, on_progress,
+                  allow) -> CaseAnalysis | str:  # fmt: skip
+    """One case's fit, replay, evaluation and recording under output.folder/NAME; the paths
+    it names (pages, the recording, the result) are the final ones. Its one-line error where
+    it fails."""
+    from ..evaluation.report import evaluate as evaluated
+    from ..evaluation.report import write_evaluation
+
+    case_out = output.folder / name
+    monitor_file = output.shown(case_out / "monitor.npz")
+    try:
+        fitted = fit(
+            train, case_out / "monitor.npz", settings=settings, on_trial=on_trial,
+            on_progress=on_progress,
+        )  # fmt: skip
+        fitted.saved_to = monitor_file
+        rule = fixed_rule(fitted.monitor, threshold)
+        replayed = replay(
+            fitted.monitor, test, case_out / "replay",
+            threshold=PAPER_THRESHOLD if threshold is None else threshold, rule=rule,
+            allow_training_episodes=allow,
+        )  # fmt: skip
+        seen = seen_episodes(fitted.monitor, test, allow, "analyse")
+        report = write_evaluation(
+            evaluated(fitted.monitor, test, threshold=threshold).with_seen(seen),
+            case_out / "report",
+            monitor_file=monitor_file,
+        )
+        shown = viz(
+            case_out / "monitor.npz", test, case_out / f"{name}.rrd", threshold=threshold,
+            pictures=case_out / "pictures", monitor_file=monitor_file,
+        )  # fmt: skip
+    except (SmarlaError, OSError) as exc:
+        return str(exc)
+    shown.rrd, shown.pictures = output.shown(shown.rrd), [output.shown(p) for p in shown.pictures]
+    return CaseAnalysis(name, fitted, test, replayed, report, shown)
 
 
 def _case_hint(samples: Path) -> str:
@@ -158,12 +174,14 @@ def analysis_table(results: dict[str, CaseAnalysis]) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
 
-def write_analysis_pages(out, samples, threshold, table, *, results, failed) -> None:
-    """out/index.md and out/index.html: the cases' table, links to each case's report."""
+def write_analysis_pages(output, samples, threshold, table, *, results, failed) -> None:
+    """index.md and index.html in output.folder: the cases' table, links to each case's
+    report; the command they quote names the final folder."""
     from ..evaluation.html_report import write_analysis_html
     from ..evaluation.report import markdown_table
 
-    command = one_line(f"smarla analyse {samples} --out {out}")
+    out = output.folder
+    command = one_line(f"smarla analyse {samples} --out {output.final}")
     rule_text = (
         "each monitor's calibrated rule (its promise below)"
         if threshold is None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..monitors import Monitor
-from .fit import save_monitor
+from .fit import check_monitor_output, save_monitor
 from .inputs import Logs, as_corpus, monitor_for
 
 
@@ -16,17 +16,18 @@ def calibrate(
     *,
     false_alarm_rate: float | None = None,
     confidence: float | None | str = "keep",
+    overwrite: bool = False,
 ):
     """A new alarm rule for `monitor` from every episode of `logs` (their safe episodes set the
     threshold, their unsafe ones give its recall), the model kept; saved to `out` when given.
     false_alarm_rate None: the monitor's own budget; confidence "keep": its own (None: the
     marginal rule). Returns a Recalibration (the new monitor, the rule it replaced, the
-    record the file keeps, warnings, notes such as another agent's logs)."""
+    record the file keeps, warnings, notes such as another agent's logs). A file at `out`
+    already is refused unless overwrite."""
     from ..monitors import recalibrate
-    from ..preflight import check_output_file
 
     if out is not None:
-        check_output_file(out, ".npz", strict=False)
+        check_monitor_output(out, overwrite=overwrite)
     recalibrated = recalibrate(
         monitor_for(monitor, logs, "calibrate"),
         as_corpus(logs),
@@ -34,5 +35,5 @@ def calibrate(
         confidence=confidence,
     )
     if out is not None:
-        save_monitor(recalibrated.monitor, out)
+        save_monitor(recalibrated.monitor, out, overwrite=overwrite)
     return recalibrated

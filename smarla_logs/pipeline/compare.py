@@ -6,13 +6,24 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, check_corpus_fits
-from .inputs import Logs, as_corpus, seen_in_training
+from .inputs import Logs, as_corpus, input_paths, seen_in_training
 
 
-def compare(
+def compare(train: Logs, test: Logs, out: str | Path, *, overwrite: bool = False, **keywords):
+    """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
+    false-alarm budget (compare_into's keywords), into `out`: refused where it holds anything
+    unless overwrite (then replaced whole), its files appearing together (staged_outputs)."""
+    from ..staged_outputs import output_folder
+
+    inputs = input_paths(train) + input_paths(test)
+    with output_folder(out, verb="compare", overwrite=overwrite, inputs=inputs) as output:
+        return compare_into(output.folder, train, test, **keywords)
+
+
+def compare_into(
+    out: str | Path,
     train: Logs,
     test: Logs,
-    out: str | Path,
     *,
     d: float | None = None,
     features: str = DEFAULT_FEATURES,
@@ -34,7 +45,7 @@ def compare(
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
     seen = seen_in_training(train_corpus, test_corpus, allow_training_episodes)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)  # once the inputs hold: a refusal makes no folder
+    out.mkdir(parents=True, exist_ok=True)
     compared = write_comparison(
         train_corpus, test_corpus, out, d=d, features=features,
         seeds=DEFAULT_SEEDS if seeds is None else tuple(seeds), rate=false_alarm_rate,
@@ -46,18 +57,22 @@ def compare(
     return compared
 
 
-def compare_page(train: Logs, test: Logs, out: str | Path, **keywords) -> dict:
+def compare_page(
+    train: Logs, test: Logs, out: str | Path, *, overwrite: bool = False, **keywords
+) -> dict:
     """`smarla compare`: compare()'s files, and out/index.md and out/index.html, a page with
-    the monitors side by side (compare()'s keywords); returns compare()'s result."""
+    the monitors side by side (compare_into's keywords); returns compare()'s result."""
     from ..atomic import atomic_write_text
     from ..evaluation.html_report import write_comparison_html
+    from ..staged_outputs import output_folder
 
+    inputs = input_paths(train) + input_paths(test)
     test_corpus = as_corpus(test, allow_mixed_agents=True)
-    comparison = compare(train, test_corpus, out, **keywords)
-    out = Path(out)
-    title = f"{test_corpus.case}: monitors side by side"
-    atomic_write_text(out / "index.md", f"# {title}\n\n" + comparison["markdown"])
-    write_comparison_html(out, comparison, title)
+    with output_folder(out, verb="compare", overwrite=overwrite, inputs=inputs) as output:
+        comparison = compare_into(output.folder, train, test_corpus, **keywords)
+        title = f"{test_corpus.case}: monitors side by side"
+        atomic_write_text(output.folder / "index.md", f"# {title}\n\n" + comparison["markdown"])
+        write_comparison_html(output.folder, comparison, title)
     return comparison
 
 

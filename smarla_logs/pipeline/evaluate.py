@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, Monitor
-from .compare import compare
-from .inputs import Logs, as_corpus, monitor_for, seen_episodes, seen_in_training
+from .compare import compare_into
+from .inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes, seen_in_training
 
 
 @dataclass
@@ -37,6 +37,7 @@ def evaluate(
     on_fit: Callable[[str, int], None] | None = None,
     monitor_file: str | Path | None = None,
     allow_training_episodes: bool = False,
+    overwrite: bool = False,
 ) -> EvaluationResult:
     """The evaluation of a monitor on test logs into `out` (tables, plots, index.md,
     index.html, summary.json). threshold=None: alarms by the monitor's own rule; a number: the
@@ -46,12 +47,16 @@ def evaluate(
     `monitor` when it is a path). Episodes the monitor was fitted or calibrated on, and with
     `train` episodes of those logs, are refused (a TrainingEpisodesError) unless
     allow_training_episodes: then summary.json's training_episodes counts them, and a warning
-    in every output."""
+    in every output. `out` holding anything is refused unless overwrite (then replaced
+    whole); the report appears whole when it is done (staged_outputs)."""
     from ..evaluation.report import evaluate as evaluated
     from ..evaluation.report import write_evaluation
+    from ..staged_outputs import check_output_folder, output_folder
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor
+    inputs = input_paths(logs, monitor) + (input_paths(train) if train is not None else [])
+    check_output_folder(out, overwrite=overwrite, inputs=inputs)
     monitor = monitor_for(monitor, logs, "evaluate")
     corpus = as_corpus(logs, allow_mixed_agents=True)
     train_corpus = None
@@ -61,20 +66,22 @@ def evaluate(
     seen = seen_episodes(monitor, corpus, allow_training_episodes, "evaluate")
     if train_corpus is not None:
         seen_in_training(train_corpus, corpus, allow_training_episodes)
-    out = Path(out)
-    evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag).with_seen(seen)
-    comparison = None
-    if train_corpus is not None:
-        comparison = compare(
-            train_corpus,
-            corpus,
-            out,
-            d=monitor.info.d if monitor.n_states else None,
-            features=monitor.comparison_features,
-            seeds=seeds,
-            false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
-            on_fit=on_fit,
-            allow_training_episodes=allow_training_episodes,
+    with output_folder(out, verb="evaluate", overwrite=overwrite, inputs=inputs) as output:
+        evaluation = evaluated(monitor, corpus, threshold=threshold, lag=lag).with_seen(seen)
+        comparison = None
+        if train_corpus is not None:
+            comparison = compare_into(
+                output.folder,
+                train_corpus,
+                corpus,
+                d=monitor.info.d if monitor.n_states else None,
+                features=monitor.comparison_features,
+                seeds=seeds,
+                false_alarm_rate=monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE,
+                on_fit=on_fit,
+                allow_training_episodes=allow_training_episodes,
+            )
+        summary = write_evaluation(
+            evaluation, output.folder, monitor_file=monitor_file, comparison=comparison
         )
-    summary = write_evaluation(evaluation, out, monitor_file=monitor_file, comparison=comparison)
-    return EvaluationResult(summary, out / "index.md", comparison)
+    return EvaluationResult(summary, Path(out) / "index.md", comparison)

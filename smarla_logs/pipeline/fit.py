@@ -95,14 +95,27 @@ def level_edge_warning(search) -> str:
     )
 
 
-def save_monitor(monitor: Monitor, out: str | Path) -> Path:
-    """The monitor's file at `out`; an OutputError in one line where it cannot be written
-    (fit's and calibrate's one way to write a monitor)."""
-    try:
-        monitor.save(Path(out))
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
+def save_monitor(monitor: Monitor, out: str | Path, *, overwrite: bool = False) -> Path:
+    """The monitor's file at `out`, whole (staged_outputs.output_file): refused where a file
+    is there already unless overwrite, or where another run writes it; an OutputError in one
+    line where it cannot be written (fit's and calibrate's one way to write a monitor)."""
+    from ..staged_outputs import output_file
+
+    with output_file(out, overwrite=overwrite) as temporary:
+        try:
+            monitor.save(temporary)
+        except OSError as exc:
+            raise OutputError(f"{out}: cannot write the monitor ({exc.strerror or exc})") from None
     return Path(out)
+
+
+def check_monitor_output(out: str | Path, *, overwrite: bool) -> None:
+    """A monitor output's refusals, before the work that makes the monitor."""
+    from ..preflight import check_output_file
+    from ..staged_outputs import check_file_output
+
+    check_output_file(out, ".npz", strict=False)
+    check_file_output(out, overwrite=overwrite)
 
 
 def fit(
@@ -112,10 +125,12 @@ def fit(
     settings: FitSettings | None = None,
     on_trial: Callable[[object], None] | None = None,
     on_progress: Callable[[str, int, int, str], None] | None = None,
+    overwrite: bool = False,
 ) -> FitResult:
     """Fits on 70% of the episodes and calibrates the alarm rule on the rest; without d, the
     level is chosen by calibrated early warning where the monitor's design reads abstract
-    states; saves to `out` when given. `settings`: a FitSettings (default: the defaults;
+    states; saves to `out` when given (a file there already is refused unless overwrite).
+    `settings`: a FitSettings (default: the defaults;
     fit(logs, settings=FitSettings(d=0.5, model="smarla"))). on_progress(phase, done, total,
     doing) follows the fit (phases "design" and "level"). features, trees and train_on are
     SMARLA's settings: given with the hybrid, they are an error, not ignored. confidence None:
@@ -127,16 +142,14 @@ def fit(
 
     params = FitSettings.of(settings).params()
     if out is not None:  # before the fit, not after it
-        from ..preflight import check_output_file
-
-        check_output_file(out, ".npz", strict=False)
+        check_monitor_output(out, overwrite=overwrite)
     corpus = as_corpus(logs)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))
     if out is not None:
-        save_monitor(monitor, out)
+        save_monitor(monitor, out, overwrite=overwrite)
     report = monitor.info.holdout_report
     if report is not None and report.test_episodes is not None:
         held_out = corpus.subset(report.test_episodes)

@@ -54,6 +54,13 @@ def seen_in_training(train: Corpus, test: Corpus, allow: bool, verb: str = "the 
     return refuse_seen(seen_in(train, test), allow, verb=verb)
 
 
+def input_paths(logs: Logs, *more) -> list[str]:
+    """The paths a verb reads (its logs, and a monitor given by path): what an --overwrite
+    of its output must not delete."""
+    paths = [] if isinstance(logs, Corpus) else [str(path) for path in logs]
+    return paths + [str(path) for path in more if isinstance(path, str | Path)]
+
+
 def read_logs(logs: Sequence[str | Path], *, check: bool = False) -> list[tuple]:
     """(path, metadata, columns, recovery report) per log file under `logs`; check=True reads
     each file itself (the cache would answer for what the file was)."""

@@ -6,12 +6,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 
-def export_minari(logs: Sequence[str | Path], dataset_id: str):
+def export_minari(logs: Sequence[str | Path], dataset_id: str, *, overwrite: bool = False):
     """A local Minari dataset of the logs' episodes (recorders.minari_io's export: the
-    dataset, and the damage of its source logs)."""
+    dataset, and the damage of its source logs); a dataset of that id refused unless
+    overwrite (then replaced whole)."""
     from recorders.minari_io import export_minari as run
 
-    return run(logs, dataset_id)
+    return run(logs, dataset_id, overwrite=overwrite)
 
 
 def import_minari(

@@ -12,7 +12,7 @@ import pandas as pd
 from ..corpus import Corpus
 from ..errors import SettingsError
 from ..monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
-from .inputs import Logs, as_corpus, monitor_for, seen_episodes
+from .inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes
 from .outputs import write_output
 
 
@@ -95,6 +95,7 @@ def replay(
     csv: bool = False,
     allow_training_episodes: bool = False,
     overlay: bool = False,
+    overwrite: bool = False,
 ) -> ReplayResult:
     """Risk per step and decisions per episode; written to `out` (risk.parquet, decisions.csv,
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
@@ -107,14 +108,34 @@ def replay(
     Episodes the monitor was fitted or calibrated on (by content) are refused as test logs
     (a TrainingEpisodesError) unless allow_training_episodes: then decisions' column
     training_episode marks them and a warning counts them. overlay: also risk.mcap, the risk
-    on the logs' own times, and foxglove-layout.json (overlay.py), in one process only."""
-    from ..replay import confusion_summary
+    on the logs' own times, and foxglove-layout.json (overlay.py), in one process only.
+    `out` holding anything is refused unless overwrite (then replaced whole); its files
+    appear together when the replay succeeds (staged_outputs)."""
+    from ..staged_outputs import output_folder
 
     if partitioned is None:
         partitioned = replays_by_file(out, logs)
     check_replay(out, csv=csv, by_file=partitioned, overlay=overlay)
     if partitioned and (out is None or isinstance(logs, Corpus)):
         raise SettingsError("a partitioned replay needs log paths and an output folder")
+    keywords = dict(
+        threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen, rule=rule, csv=csv,
+        allow_training_episodes=allow_training_episodes, overlay=overlay,
+    )  # fmt: skip
+    if out is None:
+        return _replay(monitor, logs, None, partitioned=partitioned, backend=backend, **keywords)
+    inputs = input_paths(logs, monitor)
+    with output_folder(out, verb="replay", overwrite=overwrite, inputs=inputs) as output:
+        return _replay(
+            monitor, logs, output.folder, partitioned=partitioned, backend=backend, **keywords
+        )
+
+
+def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_on_unseen, rule,
+            csv, allow_training_episodes, overlay) -> ReplayResult:  # fmt: skip
+    """replay() into `out` (a staging folder, a URL, or None: in memory only)."""
+    from ..replay import confusion_summary
+
     monitor = monitor_for(monitor, logs, "replay")
     # What decides each step's alarm, the same in one process and by file.
     decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}

@@ -44,13 +44,35 @@ def reproduce(
     docs: str | Path | None = None,
     log: Callable[[str], None] | None = None,
     on_progress: Callable[[str, int, int], None] | None = None,
+    overwrite: bool = False,
 ) -> Reproduced:
     """The paper's pipeline per case (recording, level search, fit, evaluate, the calibrated
     monitor and the comparison), each stage cached in `out`; writes out/results.md and .json
     (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
     done, total) follows recordings and trainings. Returns a reproduce.Reproduced: the files,
-    each case's results, `.to_dict()` their headline numbers."""
+    each case's results, `.to_dict()` their headline numbers. `out` is a cache a later
+    reproduce into it resumes; a folder holding anything else is refused unless overwrite
+    (then emptied first), and results.md/.json are there only once a run finishes."""
+    from ..staged_outputs import resumable_folder
+
     names = check_reproduce(cases, scale)  # before the recording side loads
+
+    out, log, progress = Path(out), log or ignore, on_progress or ignore
+    with resumable_folder(out, verb="reproduce", overwrite=overwrite, results=RESULTS,
+                          earlier=stages_cached) as out:  # fmt: skip
+        return _reproduce(out, names, scale, train_agents, jobs=jobs, docs=docs, log=log,
+                          progress=progress)  # fmt: skip
+
+
+RESULTS = ("results.md", "results.json")
+
+
+def stages_cached(out: Path) -> bool:
+    """Whether `out` is a reproduce cache of a version before manifests (CASE/.stages/)."""
+    return any((case / ".stages").is_dir() for case in out.iterdir() if case.is_dir())
+
+
+def _reproduce(out: Path, names, scale, train_agents, *, jobs, docs, log, progress):
     from recorders.agents import shipped_agent
     from recorders.cases import get_case
     from recorders.recorder import record as record_episodes
@@ -60,8 +82,6 @@ def reproduce(
     from ..evaluation.results_doc import render
     from ..reproduce import Reproduced, StageRunner, reproduce_case
 
-    out, log, progress = Path(out), log or ignore, on_progress or ignore
-    out.mkdir(parents=True, exist_ok=True)
     runner = StageRunner(out, log)
     started = time.perf_counter()
     results = {}
@@ -128,9 +148,9 @@ def reproduce(
     beside = Path(docs).with_name("results-discussion.md") if docs else None
     discussion = beside.read_text() if beside and beside.is_file() else ""
     text = render(results, command, runner.timings, total, discussion=discussion)
-    atomic_write_text(out / "results.md", text)
+    atomic_write_text(out / RESULTS[0], text)
     atomic_write_text(
-        out / "results.json",
+        out / RESULTS[1],
         jsonout.dumps({"results": results, "timings": runner.timings, "total_seconds": total}),
     )
     if docs is not None:

@@ -3,6 +3,7 @@ the real viewer on it (screenshot, open_viewer, serve_web)."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,7 +11,7 @@ from pathlib import Path
 from ..errors import CorpusError
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
 from ..names import file_name
-from .inputs import Logs, as_corpus, monitor_for
+from .inputs import Logs, as_corpus, input_paths, monitor_for
 
 
 @dataclass
@@ -85,21 +86,27 @@ def viz(
     *,
     threshold: float | None = None,
     pictures: str | Path | None = None,
+    overwrite: bool = False,
+    monitor_file: str | Path | None = None,
 ) -> VizResult:
     """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
     one): the scene the recorder logged (none if it logged none), risk band, decision lane.
-    With `pictures`, a PNG of each at its first alarm."""
-    from ..errors import OutputError
+    With `pictures`, a PNG of each at its first alarm, in a folder of their own. An .rrd or a
+    pictures folder there already is refused unless overwrite (then replaced whole).
+    monitor_file: the monitor's path the recording names (default: `monitor`, a path)."""
     from ..preflight import check_output_file
     from ..replay import pick_examples
+    from ..staged_outputs import check_file_output, check_output_folder, output_folder
     from ..viz.episodes import attach_scenes, episode_views
-    from ..viz.recording import write_recording
     from ..viz.render import render_episode
 
     check_output_file(out, ".rrd")
-    if pictures is not None and Path(pictures).exists() and not Path(pictures).is_dir():
-        raise OutputError(f"{pictures}: exists and is not a folder; give a folder for --pictures")
-    monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
+    check_file_output(out, overwrite=overwrite)
+    inputs = input_paths(logs, monitor)
+    if pictures is not None:
+        check_output_folder(pictures, overwrite=overwrite, option="--pictures", inputs=inputs)
+    if monitor_file is None:
+        monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
     monitor = monitor_for(monitor, logs, "viz")
     rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
     corpus = as_corpus(logs, allow_mixed_agents=True)
@@ -122,26 +129,38 @@ def viz(
         chosen, curves, indices, roles, rule=rule, abstract_states=monitor.n_states > 0
     )
     attach_scenes(views, chosen)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(
-        out,
-        monitor.info.case,
-        views,
-        rule,
-        corpus=corpus,
-        monitor_file=monitor_file,
-        statistic_meaning=monitor.statistic_description(rule.statistic),
-    )
     written = []
+    pictures_folder = contextlib.nullcontext(None)
     if pictures is not None:
-        pictures = Path(pictures)
-        pictures.mkdir(parents=True, exist_ok=True)
-        for view in views:
-            step = view.alarm
-            path = pictures / f"{stem}-episode{view.episode_id}.png"
-            render_episode(
-                path, monitor.info.case, view, view.length - 1 if step is None else step, rule=rule
-            )
-            written.append(path)
-    return VizResult(out, rule, views, written)
+        pictures_folder = output_folder(pictures, verb="viz", overwrite=overwrite,
+                                        option="--pictures", inputs=inputs)  # fmt: skip
+    # The pictures staged first, the recording written, then the pictures moved in: a
+    # failure of either leaves neither.
+    with pictures_folder as output:
+        if output is not None:
+            for view in views:
+                step = view.length - 1 if view.alarm is None else view.alarm
+                path = output.folder / f"{stem}-episode{view.episode_id}.png"
+                render_episode(path, monitor.info.case, view, step, rule=rule)
+                written.append(output.shown(path))
+        _write_recording(
+            out, monitor, views, rule, overwrite=overwrite, corpus=corpus,
+            monitor_file=str(monitor_file),
+        )  # fmt: skip
+    return VizResult(Path(out), rule, views, written)
+
+
+def _write_recording(out, monitor, views, rule, *, overwrite, corpus, monitor_file) -> None:
+    from ..staged_outputs import output_file
+    from ..viz.recording import write_recording
+
+    with output_file(out, overwrite=overwrite) as temporary:
+        write_recording(
+            temporary,
+            monitor.info.case,
+            views,
+            rule,
+            corpus=corpus,
+            monitor_file=monitor_file,
+            statistic_meaning=monitor.statistic_description(rule.statistic),
+        )

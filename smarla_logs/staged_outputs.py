@@ -1,0 +1,487 @@
+"""Outputs whole and alone: what a command writes appears all at once, in a folder (or file)
+of its own, or not at all.
+
+A folder output is written into a staging folder beside it (`.NAME.smarla-PID.partial`) and
+moved into place when the command succeeds: no earlier run's file survives beside this run's,
+a failed run leaves nothing under the user's name, and a killed one only a hidden staging
+folder, which the next run into that name removes. An output that holds anything is refused
+unless the caller says overwrite, and then it is replaced whole (swapped atomically where
+the kernel can). A lock beside the output (an flock, released by the kernel when a run dies)
+refuses a second concurrent writer, so two runs into one name cannot both report success.
+Each folder gets a manifest (`.smarla-output.json`: the command and every file it wrote).
+
+An output that is a mount point, or whose parent is not writable, is staged inside itself
+(the same refusals, the move into place file by file). A URL output (replay's) cannot be
+staged: it is refused unless empty or overwrite (then emptied), and its manifest is written
+last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import errno
+import fcntl
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from . import storage
+from .errors import OutputError, WriteError
+
+MANIFEST = ".smarla-output.json"
+_LOCK_SUFFIX = ".smarla.lock"  # beside: .NAME.smarla.lock; inside: OUT/.smarla.lock
+_STAGING_INFIX = ".smarla-"  # beside: .NAME.smarla-PID.partial; inside: OUT/.smarla-PID.partial
+_STAGING_ENDS = (".partial", ".old")
+
+
+@dataclass(frozen=True)
+class Output:
+    """Where a command writes (`folder`, a staging folder until it succeeds) and the user's
+    name for it (`final`); `shown(path)` is a path under `folder` by its final name, for
+    what a command prints or puts in its pages."""
+
+    final: Path | str
+    folder: Path | str
+
+    def shown(self, path: str | Path) -> Path:
+        if isinstance(self.folder, str):  # a URL: written in place
+            return Path(path)
+        return Path(self.final) / Path(path).relative_to(self.folder)
+
+
+def check_output_folder(
+    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
+) -> None:
+    """The refusals of an output folder, before any work: a file where a folder goes, a
+    folder that holds anything (without overwrite), and with overwrite a folder whose
+    replacing would delete what the user did not give as an output: the working folder or
+    one above it, the home folder, or one holding this command's own inputs."""
+    if storage.is_url(out):
+        return
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
+    held = _contents(out)
+    if not held:
+        return
+    if not overwrite:
+        raise OutputError(f"{out}: {_what_it_holds(out, held)}; give --overwrite to replace "
+                          f"it, or another {option}")  # fmt: skip
+    resolved = out.resolve()
+    here = Path.cwd().resolve()
+    if resolved == here or resolved in here.parents or resolved == Path.home().resolve():
+        raise OutputError(
+            f"{out}: is the working folder, one above it or the home folder; --overwrite "
+            f"would delete it whole: give a folder of its own for {option}"
+        )
+    for given in inputs:
+        if storage.is_url(given) or not Path(given).exists():
+            continue
+        path = Path(given).resolve()
+        if path == resolved or resolved in path.parents:
+            raise OutputError(
+                f"{out}: holds {given}, an input of this command; --overwrite would delete "
+                f"it: give another {option}"
+            )
+
+
+@contextlib.contextmanager
+def output_folder(
+    out: str | Path,
+    *,
+    verb: str,
+    overwrite: bool = False,
+    option: str = "--out",
+    inputs: Sequence = (),
+) -> Iterator[Output]:
+    """The folder `verb` writes into, whole and alone (see the module): refused as
+    check_output_folder says, locked against another run, staged, moved into place with its
+    manifest when the block ends without error, removed when it raises."""
+    if storage.is_url(out):
+        with _url_output(str(out), verb=verb, overwrite=overwrite, option=option) as output:
+            yield output
+        return
+    shown, out = Path(out), Path(out)
+    if out.is_symlink():  # the folder it names is replaced, the user's link kept
+        out = out.resolve()
+    check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
+    inside = _staged_inside(out)
+    lock_path = out / _LOCK_SUFFIX if inside else _beside(out, _LOCK_SUFFIX)
+    with _locked(lock_path, shown, option):
+        # Again under the lock: a run that held it may have just moved its folder in.
+        check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
+        _remove_stale(out, inside)
+        staging = (
+            out / f"{_STAGING_INFIX}{os.getpid()}.partial"
+            if inside
+            else _beside(out, f"{_STAGING_INFIX}{os.getpid()}.partial")
+        )
+        try:
+            staging.mkdir(parents=True)
+        except OSError as exc:
+            raise _cannot_write(shown, exc) from None
+        try:
+            yield Output(shown, staging)
+            write_manifest(staging, verb)
+            try:
+                (_commit_inside if inside else _commit)(staging, out)
+            except OSError as exc:
+                raise _cannot_write(shown, exc) from None
+        except BaseException as exc:
+            shutil.rmtree(staging, ignore_errors=True)
+            said = _said_of(exc, staging, shown)
+            if said is not None:
+                raise said from None
+            raise
+
+
+@contextlib.contextmanager
+def output_file(
+    out: str | Path, *, overwrite: bool = False, option: str = "--out"
+) -> Iterator[Path]:
+    """A temporary path beside the file `out` (same suffix) to write, moved onto `out` when
+    the block ends without error: refused when `out` exists (without overwrite) or another
+    run writes it; never replaces a file that appeared meanwhile unless overwrite."""
+    out = Path(out)
+    _check_file(out, overwrite, option)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _cannot_write(out, exc) from None
+    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
+        _check_file(out, overwrite, option)
+        temporary = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
+        try:
+            yield temporary
+            if overwrite:
+                os.replace(temporary, out)
+            else:
+                _move_if_absent(temporary, out, option)
+        except OSError as exc:
+            raise _cannot_write(out, exc) from None
+        finally:
+            with contextlib.suppress(OSError):
+                temporary.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def resumable_folder(
+    out: str | Path,
+    *,
+    verb: str,
+    overwrite: bool = False,
+    option: str = "--out",
+    results: Sequence[str] = (),
+    earlier: Callable[[Path], bool] | None = None,
+) -> Iterator[Path]:
+    """A folder a long command fills stage by stage and resumes after a kill (reproduce's
+    cache), so it is not staged: its own earlier folder (the manifest names `verb`, or
+    `earlier(out)` says so of a folder older than manifests) is resumed, any other that
+    holds anything refused unless overwrite (then emptied); locked for the block; the
+    `results` (names of the files that say the run finished) removed until the block ends,
+    so a run that stops short leaves no result; the manifest rewritten at the end."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
+    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
+        if _contents(out) and not _resumable(out, verb, earlier):
+            check_output_folder(out, overwrite=overwrite, option=option)
+            _empty(out)  # overwrite: the folder emptied, kept
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for name in [*results, MANIFEST]:
+                (out / name).unlink(missing_ok=True)
+            (out / MANIFEST).write_bytes(_manifest(verb, [], finished=False))
+        except OSError as exc:
+            raise _cannot_write(out, exc) from None
+        yield out
+        write_manifest(out, verb)
+
+
+def _resumable(out: Path, verb: str, earlier: Callable[[Path], bool] | None) -> bool:
+    manifest = read_manifest(out)
+    if manifest is not None:
+        return manifest.get("written_by") == f"smarla {verb}"
+    return earlier is not None and earlier(out)
+
+
+def write_manifest(folder: Path, verb: str) -> None:
+    """folder/.smarla-output.json: the command and every file under `folder` (the files a
+    run wrote), and when."""
+    files = [str(path.relative_to(folder)) for path in Path(folder).rglob("*") if path.is_file()]
+    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files))
+
+
+def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
+    from . import __version__
+
+    document = {
+        "written_by": f"smarla {verb}",
+        "smarla_version": __version__,
+        "finished": datetime.now(UTC).isoformat(timespec="seconds") if finished else None,
+        "files": sorted(name for name in files if name != MANIFEST),
+    }
+    return (json.dumps(document, indent=1) + "\n").encode()
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The folder's manifest, or None where it has none (or an unreadable one)."""
+    from .bounded_json import loads
+
+    try:
+        document = loads((Path(folder) / MANIFEST).read_text(), max_bytes=16 << 20)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return document if isinstance(document, dict) else None
+
+
+def _contents(out: Path) -> list[str]:
+    """What `out` holds, but this module's own lock and staging folders."""
+    if not out.is_dir():
+        return []
+    return sorted(entry.name for entry in out.iterdir() if not _own(entry.name))
+
+
+def _own(name: str) -> bool:
+    """A lock or a staging folder of this module's, inside an output."""
+    staging = name.startswith(_STAGING_INFIX) and name.endswith(_STAGING_ENDS)
+    return staging or name == _LOCK_SUFFIX
+
+
+def _what_it_holds(out: Path, held: list[str]) -> str:
+    manifest = read_manifest(out)
+    if manifest is not None:
+        return f"holds the results of an earlier `{manifest.get('written_by', 'smarla')}`"
+    shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+    return f"holds files this run did not write ({shown})"
+
+
+def _beside(out: Path, suffix: str) -> Path:
+    name = out.resolve().name if out.name in ("", ".", "..") else out.name
+    return out.resolve().parent / f".{name}{suffix}"
+
+
+def _staged_inside(out: Path) -> bool:
+    """Whether `out` must be staged inside itself: a mount point (a rename cannot move it),
+    or an existing folder whose parent this user cannot write."""
+    if not out.is_dir():
+        return False
+    return os.path.ismount(out) or not os.access(out.resolve().parent, os.W_OK)
+
+
+@contextlib.contextmanager
+def _locked(path: Path, out: Path, option: str) -> Iterator[None]:
+    """An flock on `path` held for the block, or an OutputError: another run holds it. The
+    lock file is removed when released; a run that found it replaced by then locks again."""
+    for _ in range(8):
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise _cannot_write(out, exc) from None
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(descriptor)
+            raise OutputError(
+                f"{out}: another smarla run is writing it; wait for it to finish or give "
+                f"another {option}"
+            ) from None
+        if _same_file(descriptor, path):
+            break
+        os.close(descriptor)  # its holder removed it as we opened it: lock the new one
+    else:
+        raise OutputError(f"{out}: its lock {path} keeps changing; is another run looping?")
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        os.close(descriptor)
+
+
+def _same_file(descriptor: int, path: Path) -> bool:
+    try:
+        return os.stat(path).st_ino == os.fstat(descriptor).st_ino
+    except OSError:
+        return False
+
+
+def _remove_stale(out: Path, inside: bool) -> None:
+    """Staging folders a killed run left (this run holds the lock, so no live run owns
+    one)."""
+    if inside:
+        stale = [p for p in out.iterdir() if _own(p.name) and p.is_dir()]
+    else:
+        prefix = _beside(out, _STAGING_INFIX)
+        stale = [
+            p for p in prefix.parent.iterdir()
+            if p.name.startswith(prefix.name) and p.name.endswith(_STAGING_ENDS)
+        ]  # fmt: skip
+    for path in stale:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _commit(staging: Path, out: Path) -> None:
+    """`staging` moved to `out`: a plain rename where `out` is missing or empty, else an
+    atomic exchange (renameat2), the earlier folder then removed; where the kernel or the
+    filesystem has no exchange, the earlier folder is moved aside first."""
+    if out.is_dir():
+        shutil.copymode(out, staging)  # the user's permissions on their folder stay
+    if not _contents(out):
+        _empty(out)  # what it holds is an old lock or staging folder: a rename needs it empty
+        os.rename(staging, out)
+        return
+    replace_folder(staging, out)
+
+
+def replace_folder(new: Path, out: Path) -> None:
+    """The folder `new` in the place of the folder `out`, the earlier one removed: an atomic
+    exchange where the kernel has one (renameat2), else `out` moved aside first."""
+    if _exchange(new, out):
+        shutil.rmtree(new, ignore_errors=True)  # now the earlier folder
+        return
+    old = new.with_name(new.name + ".old")
+    os.rename(out, old)
+    os.rename(new, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def locked(out: str | Path, option: str = "--out"):
+    """The lock beside `out` held for a `with` block (another run holding it: an
+    OutputError naming `out` and `option`)."""
+    return _locked(_beside(Path(out), _LOCK_SUFFIX), Path(out), option)
+
+
+def _empty(out: Path) -> None:
+    """Everything under `out` removed, `out` kept."""
+    if out.is_dir():
+        for entry in out.iterdir():
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+
+def _commit_inside(staging: Path, out: Path) -> None:
+    """`staging` (inside `out`) emptied into `out`, whatever else `out` held removed first
+    (the refusals said it may be: it was empty, or overwrite)."""
+    for entry in out.iterdir():
+        if entry == staging or entry.name == _LOCK_SUFFIX:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    for entry in staging.iterdir():
+        os.rename(entry, out / entry.name)
+    staging.rmdir()
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swaps two paths atomically (Linux renameat2); False where that is not available."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError, TypeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                          ctypes.c_uint]  # fmt: skip
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+def check_file_output(out: str | Path, *, overwrite: bool, option: str = "--out") -> None:
+    """A file output's refusals, before any work: a folder there, or a file (unless
+    overwrite)."""
+    _check_file(Path(out), overwrite, option)
+
+
+def _check_file(out: Path, overwrite: bool, option: str) -> None:
+    if out.is_dir():
+        raise OutputError(f"{out}: is a folder; give a file name for {option}")
+    if out.exists() and not overwrite:
+        raise OutputError(f"{out}: exists; give --overwrite to replace it, or another {option}")
+
+
+def _move_if_absent(temporary: Path, out: Path, option: str) -> None:
+    """`temporary` onto `out` only where nothing is there yet (a hard link fails on an
+    existing name; a filesystem without links gets a check and a rename)."""
+    try:
+        os.link(temporary, out)
+    except FileExistsError:
+        raise OutputError(
+            f"{out}: appeared while this run wrote it; give --overwrite to replace it, or "
+            f"another {option}"
+        ) from None
+    except OSError:
+        if out.exists():
+            raise
+        os.rename(temporary, out)
+        return
+    temporary.unlink()
+
+
+def _said_of(exc: BaseException, staging: Path, shown: Path) -> OutputError | None:
+    """A write error about a file under `staging` said of the user's path (`shown`): the
+    user never named the staging folder. None for any other error."""
+    if not isinstance(exc, OutputError | OSError):
+        return None
+    inner = str(staging)
+    if inner in str(exc):
+        message = str(exc).replace(inner, str(shown))
+        if isinstance(exc, OSError):
+            return WriteError(message, exc)
+        return OutputError(message) if type(exc) is OutputError else None
+    filename = getattr(exc, "filename", None)
+    if isinstance(exc, OSError) and filename and inner in str(filename):
+        return _cannot_write(str(filename).replace(inner, str(shown)), exc)
+    return None
+
+
+def _cannot_write(out: Path | str, exc: OSError) -> OutputError:
+    from .atomic import write_failed
+
+    return write_failed(Path(out), exc)
+
+
+@contextlib.contextmanager
+def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterator[Output]:
+    """A URL output: refused where it holds anything (unless overwrite: then emptied), written
+    in place, its manifest last (a store has no rename of a folder)."""
+    import pyarrow.fs as pafs
+
+    from .pipeline.outputs import write_output
+
+    fs, base = storage.filesystem(out)
+    try:
+        held = fs.get_file_info(pafs.FileSelector(base, allow_not_found=True))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot be read ({exc})") from None
+    if held and not overwrite:
+        raise OutputError(f"{out}: holds {len(held)} entries already; give --overwrite to "
+                          f"replace them, or another {option}")  # fmt: skip
+    if held:
+        fs.delete_dir_contents(base, missing_dir_ok=True)
+    yield Output(out, out)
+    names = [
+        info.path[len(base.rstrip("/")) + 1 :]
+        for info in fs.get_file_info(pafs.FileSelector(base, recursive=True))
+        if info.type == pafs.FileType.File
+    ]
+    write_output(out, MANIFEST, _manifest(verb, names))
