@@ -448,8 +448,12 @@ def _said_of(exc: BaseException, staging: Path, shown: Path) -> OutputError | No
         if isinstance(exc, OSError):
             return WriteError(message, exc)
         return OutputError(message) if type(exc) is OutputError else None
+    if not isinstance(exc, OSError) or isinstance(exc, WriteError):
+        return None
     filename = getattr(exc, "filename", None)
-    if isinstance(exc, OSError) and filename and inner in str(filename):
+    if filename is None:  # a writer that named no file: the output is what failed
+        return _cannot_write(shown, exc)
+    if inner in str(filename):
         return _cannot_write(str(filename).replace(inner, str(shown)), exc)
     return None
 

@@ -20,6 +20,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import urllib.parse
 import zipfile
 from pathlib import Path
@@ -1335,3 +1336,347 @@ def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
         "limit of older files); node counts checked from the npy headers, depths before any "
         "walk; the online step walks at most trees x depth",
     )
+
+
+# -- outputs whole and alone (issue 42, item 2) ------------------------------------------------
+@pytest.fixture(scope="module")
+def test_log(tmp_path_factory) -> Path:
+    """Episodes the forest never saw (its own are refused as test logs)."""
+    path = tmp_path_factory.mktemp("test-log") / "test.mcap"
+    write_log(path, [(500 + i, 4 + (i % 5), i % 3 == 0) for i in range(12)], state_dim=4)
+    return path
+
+
+def user_folder(folder: Path) -> dict[str, bytes]:
+    """A folder of the user's own, with files of the names replay and evaluate write."""
+    folder.mkdir(parents=True)
+    files = {"decisions.csv": b"mine,1\n", "risk.parquet": b"not parquet", "notes.txt": b"x"}
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return files
+
+
+def held(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def only_this_run(folder: Path) -> bool:
+    """Every file under `folder` is one its manifest lists (the run's own), and all of them."""
+    from smarla_logs.staged_outputs import MANIFEST, read_manifest
+
+    manifest = read_manifest(folder)
+    on_disk = sorted(name for name in held(folder) if name != MANIFEST)
+    return manifest is not None and manifest["files"] == on_disk
+
+
+def beside(folder: Path) -> list[str]:
+    """Locks and staging folders this package left beside or in `folder`."""
+    return [p.name for p in [*folder.parent.iterdir(), *folder.rglob("*")]
+            if ".smarla-" in p.name and p.name.endswith((".partial", ".old"))
+            or p.name.endswith(".smarla.lock")]  # fmt: skip
+
+
+def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
+    forest_file, source, test_log, tmp_path
+) -> None:
+    """Each verb that writes a folder or a monitor file, into a folder of the user's own
+    files (and a file that exists): refused in one line naming it, every file byte-identical;
+    with --overwrite it holds this run's files alone (none of the user's, none stale)."""
+    folder_commands = {
+        "replay": ["replay", forest_file, test_log, "--csv"],
+        "evaluate": ["evaluate", forest_file, test_log],
+        "viz --pictures": ["viz", forest_file, test_log, "--out", "{}.rrd", "--pictures"],
+        "compare": ["compare", source, "--test", test_log, "--seeds", "1"],
+        "analyse": ["analyse", tmp_path],
+    }
+    file_commands = {
+        "train": ["train", source, "--model", "smarla", "--d", "2", "--trees", "2"],
+        "calibrate": ["calibrate", forest_file, test_log, "--false-alarm-rate", "0.25"],
+        "viz": ["viz", forest_file, test_log],
+    }
+    tried = 0
+    for name, args in folder_commands.items():
+        out = tmp_path / name.replace(" ", "_")
+        files = user_folder(out)
+        args = [str(a).format(out) for a in args]
+        option = [] if "--pictures" in args else ["--out"]
+        result = run_cli([*args, *option, out], tmp_path)
+        assert one_line_error(result), (name, result.stderr)
+        assert f"error: {out}: holds files this run did not write" in result.stderr, result.stderr
+        assert held(out) == files and not beside(out), name
+        tried += 1
+        if name in ("compare", "analyse"):  # the refusal is what is tested (their fits cost)
+            continue
+        result = run_cli([*args, *option, out, "--overwrite"], tmp_path)
+        assert result.returncode == 0, (name, result.stderr)
+        assert only_this_run(out) and "notes.txt" not in held(out), (name, sorted(held(out)))
+        assert not beside(out), (name, beside(out))
+    for name, args in file_commands.items():
+        out = tmp_path / f"{name}.{'rrd' if name == 'viz' else 'npz'}"
+        out.write_bytes(b"the user's")
+        result = run_cli([*args, "--out", out], tmp_path)
+        assert one_line_error(result), (name, result.stderr)
+        assert f"error: {out}: exists; give --overwrite" in result.stderr, result.stderr
+        assert out.read_bytes() == b"the user's"
+        result = run_cli([*args, "--out", out, "--overwrite"], tmp_path)
+        assert result.returncode == 0 and out.read_bytes() != b"the user's", result.stderr
+        assert not beside(out), (name, beside(out))
+        tried += 1
+    document_count(
+        "replay, evaluate, viz, compare, analyse, train, calibrate",
+        "an output folder holding a user's decisions.csv, risk.parquet and notes.txt; a "
+        "monitor or .rrd file that exists",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        'each one line naming it ("OUT: holds files this run did not write (decisions.csv, '
+        'notes.txt, risk.parquet); give --overwrite to replace it, or another --out", "M.npz: '
+        'exists; give --overwrite ..."), every file byte-identical; with --overwrite the folder '
+        "holds exactly the files its manifest (.smarla-output.json) lists, none of the user's "
+        "(it was replaced file by file, exit 0, the others left beside)",
+    )
+
+
+def test_a_second_run_leaves_nothing_of_the_first(forest_file, test_log, tmp_path) -> None:
+    """The mixes issue 42 found: risk.csv of a --csv replay beside a later replay's
+    risk.parquet, risk/ of a --jobs 2 replay beside a one-process one's files, an evaluation
+    file of another run beside this one's."""
+    out = tmp_path / "r"
+    runs = [
+        (["replay", forest_file, test_log, "--csv"], "risk.csv"),
+        (["replay", forest_file, test_log, "--jobs", "2"], "risk/00000-test.parquet"),
+        (["evaluate", forest_file, test_log], "index.html"),
+    ]
+    tried = 0
+    for first, (args, left) in enumerate(runs):
+        result = run_cli([*args, "--out", out, *(["--overwrite"] if first else [])], tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert left in held(out) and only_this_run(out), sorted(held(out))
+        earlier = [name for _, name in runs[:first]]
+        assert not set(earlier) & set(held(out)), sorted(held(out))
+        tried += 1
+    (out / "decision_table.csv").write_bytes(b"of another model")  # as an older version left
+    result = run_cli([*runs[0][0], "--out", out, "--overwrite"], tmp_path)
+    assert result.returncode == 0 and "decision_table.csv" not in held(out), sorted(held(out))
+    document_count(
+        "replay, evaluate",
+        "one output folder written by a --csv replay, a --jobs 2 replay, an evaluate and a "
+        "replay in turn (--overwrite), a stale decision_table.csv in it",
+        {"tried": tried + 1, "refused": 0, "kept": tried + 1, "lost": "-"},
+        "each run's folder holds its own files alone (its manifest's list): no risk.csv after "
+        "the --csv run, no risk/ beside risk.parquet, no evaluation file of an earlier run (it "
+        "was a stale 52,777-row risk.csv beside a 1,898-row risk.parquet, risk/ beside "
+        "risk.parquet, another model's decision_table.csv)",
+    )
+
+
+def test_two_writers_of_one_output_cannot_both_succeed(forest_file, test_log, tmp_path) -> None:
+    """A run writing an output holds its lock: a second one into the same folder or monitor
+    file is refused, and after the first one, refused again without --overwrite."""
+    from smarla_logs.staged_outputs import locked, output_folder
+
+    out, monitor = tmp_path / "r", tmp_path / "m.npz"
+    replay = ["replay", forest_file, test_log, "--out", out]
+    train = ["train", test_log, "--out", monitor, "--model", "smarla", "--d", "2"]
+    tried = 0
+    with contextlib.suppress(RuntimeError), output_folder(out, verb="replay"):
+        result = run_cli([*replay, "--overwrite"], tmp_path)
+        assert one_line_error(result) and "another smarla run is writing it" in result.stderr
+        tried += 1
+        raise RuntimeError("the first run fails: it leaves nothing")
+    assert not out.exists()
+    with locked(monitor):
+        result = run_cli([*train, "--trees", "2", "--overwrite"], tmp_path)
+        assert one_line_error(result) and "another smarla run is writing it" in result.stderr
+        tried += 1
+    assert not monitor.exists()
+    assert run_cli([*train, "--trees", "2"], tmp_path).returncode == 0
+    result = run_cli([*train, "--trees", "3"], tmp_path)
+    assert one_line_error(result) and "exists; give --overwrite" in result.stderr
+    assert run_cli(replay, tmp_path).returncode == 0
+    result = run_cli(replay, tmp_path)
+    assert one_line_error(result) and "results of an earlier `smarla replay`" in result.stderr
+    tried += 2
+    document_count(
+        "replay, train",
+        "a second writer of one output folder or monitor file, while the first writes and after it",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        'refused in one line ("OUT: another smarla run is writing it; ...", an flock beside '
+        "the output that a dead run's kernel releases; after it \"holds the results of an "
+        'earlier `smarla replay`" / "exists" without --overwrite); it was two `train --out` '
+        "on one file both exit 0, the last one winning",
+    )
+
+
+def test_a_failed_or_killed_run_leaves_no_result_and_blocks_no_retry(
+    forest_file, test_log, tmp_path, monkeypatch
+) -> None:
+    """A write failing halfway (after risk.parquet, at decisions.csv): no folder, or the
+    earlier results byte-identical with --overwrite; a killed run's staging folder and lock
+    (planted as a SIGKILL leaves them): removed by the next run, which succeeds."""
+    import errno
+
+    from smarla_logs.pipeline import replay as verb
+
+    out = tmp_path / "r"
+    real = verb.write_output
+
+    def failing(folder, name, data):
+        if name == "decisions.csv":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(folder, name, data)
+
+    monkeypatch.setattr(verb, "write_output", failing)
+    replay = ["replay", forest_file, test_log, "--out", out]
+    result = run_cli(replay, tmp_path)
+    assert one_line_error(result) and f"error: {out}" in result.stderr, result.stderr
+    assert ".smarla-" not in result.stderr and not out.exists() and not beside(out)
+    monkeypatch.setattr(verb, "write_output", real)
+    assert run_cli(replay, tmp_path).returncode == 0
+    before = held(out)
+    monkeypatch.setattr(verb, "write_output", failing)
+    assert one_line_error(run_cli([*replay, "--overwrite"], tmp_path))
+    assert held(out) == before and not beside(out)
+    monkeypatch.setattr(verb, "write_output", real)
+    killed = tmp_path / ".r.smarla-999999.partial"  # what a SIGKILL of pid 999999 left
+    (killed / "risk").mkdir(parents=True)
+    (killed / "risk.parquet").write_bytes(b"half")
+    (tmp_path / ".r.smarla.lock").write_bytes(b"")
+    assert run_cli([*replay, "--overwrite"], tmp_path).returncode == 0
+    assert not beside(out) and only_this_run(out)
+    document_count(
+        "replay",
+        "a write failing halfway (ENOSPC at decisions.csv, after risk.parquet), into a new "
+        "folder and over an earlier result; a killed run's staging folder and lock",
+        {"tried": 3, "refused": 2, "kept": 1, "lost": "-"},
+        "the failures one line naming the user's folder (not the staging folder), no folder "
+        "made, an earlier result byte-identical; the next run removes a killed run's staging "
+        "folder and lock and succeeds (the files are staged in .OUT.smarla-PID.partial beside "
+        "the output and moved in whole, an atomic exchange where there was one)",
+    )
+
+
+@pytest.mark.slow  # a process of its own, killed
+def test_a_replay_killed_midway_leaves_only_its_staging(forest_file, test_log, tmp_path) -> None:
+    out = tmp_path / "r"
+    stalled = (  # the replay stops after its first file, as a kill would catch it
+        "import sys, time; from smarla_logs.pipeline import replay as r; real = r.write_output; "
+        "r.write_output = lambda *a: (real(*a), time.sleep(600)); "
+        "from smarla_logs.cli import main; main(sys.argv[1:])"
+    )
+    args = ["replay", str(forest_file), str(test_log), "--out", str(out)]
+    process = subprocess.Popen([sys.executable, "-c", stalled, *args], stderr=subprocess.PIPE)
+    try:
+        for _ in range(600):
+            if list(tmp_path.glob(".r.smarla-*.partial/risk.parquet")):
+                break
+            assert process.poll() is None, process.stderr.read()
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the replay never wrote its first file")
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    assert not out.exists()  # only hidden staging beside it: nothing that looks like a result
+    assert run_cli(args, tmp_path).returncode == 0 and not beside(out) and only_this_run(out)
+    document_count(
+        "replay",
+        "SIGKILL after its first file",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "no OUT folder, only .OUT.smarla-PID.partial and its lock beside it; the next replay "
+        "removes both and succeeds",
+    )
+
+
+def test_overwrite_never_deletes_what_is_not_an_output(
+    forest_file, test_log, tmp_path, monkeypatch
+) -> None:
+    """--overwrite of the working folder, one above it, the home folder, or a folder that
+    holds the command's own logs or monitor: refused, nothing deleted."""
+    home = tmp_path / "home"
+    for folder in ("logs", "monitors"):
+        (home / "work" / folder).mkdir(parents=True)
+    monkeypatch.setenv("HOME", str(home))
+    logs = shutil.copy(test_log, home / "work" / "logs" / "test.mcap")
+    monitor = shutil.copy(forest_file, home / "work" / "monitors" / "monitor.npz")
+    targets = {home / "work": "is the working folder", home: "is the working folder"}
+    targets |= {Path(logs).parent: "holds", Path(monitor).parent: "holds"}
+    tried = 0
+    for target, said in [*targets.items(), (home, "home folder")]:
+        where = home / "work" if said != "home folder" else tmp_path
+        before = held(home)
+        result = run_cli(["replay", monitor, logs, "--out", target, "--overwrite"], where)
+        assert one_line_error(result) and said in result.stderr, result.stderr
+        assert held(home) == before
+        tried += 1
+    document_count(
+        "replay (every folder-writing verb)",
+        "--overwrite of the working folder, its parent, the home folder, a folder holding the "
+        "logs or the monitor",
+        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        'one line ("OUT: is the working folder, one above it or the home folder; --overwrite '
+        'would delete it whole", "OUT: holds LOG, an input of this command"), nothing deleted',
+    )
+
+
+def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
+    """reproduce's folder is a cache it resumes: a folder of other files is refused before
+    anything runs, a killed reproduce's folder is resumed, its results gone until it ends."""
+    from smarla_logs import api
+    from smarla_logs.errors import OutputError
+    from smarla_logs.staged_outputs import read_manifest, resumable_folder
+
+    files = user_folder(tmp_path / "mine")
+    with pytest.raises(OutputError, match="holds files this run did not write"):
+        api.reproduce(tmp_path / "mine", ["cartpole"], "tiny")
+    assert held(tmp_path / "mine") == files
+    run = tmp_path / "run"
+    with contextlib.suppress(RuntimeError), resumable_folder(run, verb="reproduce",
+                                                            results=["results.md"]):  # fmt: skip
+        (run / "cartpole" / ".stages").mkdir(parents=True)
+        raise RuntimeError("killed")
+    assert read_manifest(run)["finished"] is None
+    (run / "results.md").write_text("an earlier run's")
+    with resumable_folder(run, verb="reproduce", results=["results.md"]):
+        assert (run / "cartpole" / ".stages").is_dir() and not (run / "results.md").exists()
+    assert read_manifest(run)["finished"] is not None
+    document_count(
+        "reproduce",
+        "a folder of the user's files; a reproduce folder a kill left",
+        {"tried": 2, "refused": 1, "kept": 1, "lost": "-"},
+        "the user's folder refused in one line before anything runs (without --overwrite); "
+        "the killed run's stages resumed, its results.md gone until the run ends",
+    )
+
+
+def test_export_replaces_a_dataset_only_with_overwrite(source, minari_home, tmp_path) -> None:
+    args = ["export", "minari", source, "--dataset-id", "doors/again-v0"]
+    exported(source, "doors/again-v0", tmp_path)
+    before = held(dataset_folder("doors/again-v0"))
+    result = run_cli(args, tmp_path)
+    assert one_line_error(result) and "give --overwrite to replace it" in result.stderr
+    assert held(dataset_folder("doors/again-v0")) == before
+    result = run_cli([*args, "--overwrite"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "12 episodes" in result.stdout and not left_behind(minari_home.parent)
+    document_count(
+        "export minari",
+        "a dataset id that exists",
+        {"tried": 2, "refused": 1, "kept": 1, "lost": "-"},
+        "refused in one line without --overwrite (the dataset untouched); with it the new "
+        "dataset staged and swapped in whole",
+    )
+
+
+def test_an_output_that_cannot_be_moved_is_staged_inside_it(
+    forest_file, test_log, tmp_path, monkeypatch
+) -> None:
+    """A mount point (or a folder whose parent the user cannot write) cannot be renamed: it
+    is staged inside itself, and kept, its earlier files replaced."""
+    from smarla_logs import staged_outputs
+
+    out = tmp_path / "mount"
+    user_folder(out)
+    inode = out.stat().st_ino
+    monkeypatch.setattr(staged_outputs, "_staged_inside", lambda folder: folder == out)
+    result = run_cli(["replay", forest_file, test_log, "--out", out, "--overwrite"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_ino == inode and only_this_run(out) and not beside(out)

@@ -80,7 +80,8 @@ def evaluate(
 def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, overwrite) -> None:
     from .. import api
 
-    api.check_output_folder(out, overwrite=overwrite)  # before any log is read
+    inputs = [monitor_file, *logs, *(train or [])]
+    api.check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
     monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)

@@ -282,7 +282,8 @@ def replay(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_folder(out, overwrite=overwrite)  # before the monitor is read
+    # Before the monitor is read; the api sees the monitor only once loaded, not its file.
+    api.check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
     monitor = api.open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(

@@ -78,7 +78,8 @@ def viz(
         api.check_output_file(screenshot, ".png", option="--screenshot")
     api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     if pictures is not None:
-        api.check_output_folder(pictures, overwrite=overwrite, option="--pictures")
+        inputs = [monitor_file, *logs]
+        api.check_output_folder(pictures, overwrite=overwrite, option="--pictures", inputs=inputs)
     shown = api.viz(
         monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
         overwrite=overwrite,

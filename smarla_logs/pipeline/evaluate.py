@@ -55,7 +55,7 @@ def evaluate(
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor
-    inputs = input_paths(logs, monitor) + (input_paths(train) if train is not None else [])
+    inputs = input_paths(logs, monitor, monitor_file) + (input_paths(train) if train else [])
     check_output_folder(out, overwrite=overwrite, inputs=inputs)
     monitor = monitor_for(monitor, logs, "evaluate")
     corpus = as_corpus(logs, allow_mixed_agents=True)
