@@ -386,7 +386,8 @@ def test_reproduce_json_and_quiet(monkeypatch, tmp_path) -> None:
     from smarla_logs import api
     from smarla_logs.reproduce import Reproduced
 
-    def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress):
+    def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress, overwrite):
+        out.mkdir(exist_ok=True)  # as the real one takes its folder before its first line
         log("cartpole/agent: running")
         on_progress("recording cartpole train", 10, 10)
         results = {"cartpole": _fake_case_results(out / "cartpole")}

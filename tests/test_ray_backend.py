@@ -93,8 +93,9 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
         # Inputs and outputs through pyarrow's filesystem, as s3:// or gs:// would go.
         urls = [f"file://{path}" for path in logs]
         there = api.replay(
-            monitor, urls, f"file://{tmp_path}/out", partitioned=True, allow_training_episodes=True
-        )
+            monitor, urls, f"file://{tmp_path}/out", partitioned=True, allow_training_episodes=True,
+            overwrite=True,  # the earlier run's partition: refused without it, removed with it
+        )  # fmt: skip
     assert len(there.partitions) == 3 and there.steps == len(here.risk)
     assert there.training_episodes == here.training_episodes == 800  # train/'s, found by file
     assert (

@@ -1161,19 +1161,19 @@ def test_concurrent_replays_into_one_folder(monitor_file, tmp_path) -> None:
         runs = [subprocess.Popen([*smarla, "--out", str(out)], stdout=subprocess.DEVNULL,
                                  stderr=subprocess.PIPE, text=True) for _ in range(2)]  # fmt: skip
         results = [(run.wait(), run.stderr.read()) for run in runs]
-        assert any(code == 0 for code, _ in results), results
+        assert sorted(code for code, _ in results) == [0, 1], results  # one succeeds, alone
         for code, err in results:
-            assert code == 0 or (code == 1 and "another smarla run" in err), (code, err)
+            refused = "another smarla run" in err or "results of an earlier" in err
+            assert code == 0 or (code == 1 and refused), (code, err)
         outcomes += [code for code, _ in results]
         risk = pd.read_parquet(out / "risk.parquet")
         assert len(risk) == 300 * 40 and len(pd.read_csv(out / "risk.csv")) == 300 * 40
-    refused = outcomes.count(1)
     document_row(
         "two `smarla replay` runs into one folder at once",
         "3 trials",
-        "the second is refused while the first holds the folder's lock (\"another smarla run "
-        'is writing into this folder"), or both finish one after the other; outputs complete '
-        "every time",
+        "one succeeds, the other is refused: while the first holds the output's lock "
+        '("another smarla run is writing it"), or after it ("holds the results of an earlier '
+        '`smarla replay`"; two successes need --overwrite); outputs complete every time',
         "nothing",
     )
-    print(f"{refused} of 6 runs refused")
+    assert outcomes.count(1) == 3

@@ -101,7 +101,7 @@ def test_viz_named_episode_and_unknown_one(tmp_path, cartpole_monitor) -> None:
     assert {p.split("/")[1] for p in read_rrd(out) if p.startswith("/episode_")} == {
         "episode_1000003"
     }
-    result = viz_cartpole_test(cartpole_monitor, "--episode", "42", "--out", str(out))
+    result = viz_cartpole_test(cartpole_monitor, "--episode", "42", "--out", str(out) + "2.rrd")
     assert result.returncode == 1 and "episode 42 is not in the given logs" in result.stderr
 
 

@@ -72,10 +72,10 @@ def calibrate(
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
         )
-    api.check_monitor_output(out, overwrite=overwrite)
-    monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
     if Path(monitor_file).resolve() == out.resolve():
         raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
+    api.check_monitor_output(out, overwrite=overwrite)
+    monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
     corpus = api.load_logs(logs)
     warn_lost(corpus)
     recalibrated = api.calibrate(
