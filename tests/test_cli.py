@@ -322,7 +322,7 @@ def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
 
     screens = [CheckpointScreen(2000, 0.5, 40.0, 40.0), CheckpointScreen(4000, 0.1, 180.0, 180.0)]
 
-    def fake_train(case_name, out, *, steps, seed, on_screen):
+    def fake_train(case_name, out, *, steps, seed, on_screen, overwrite):
         for screen in screens:
             on_screen(screen)
         report = TrainingReport(case_name, screens[1], True, screens)

@@ -1422,10 +1422,16 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
         assert result.returncode == 0 and out.read_bytes() != b"the user's", result.stderr
         assert not beside(out), (name, beside(out))
         tried += 1
+    agent = tmp_path / "agent.zip"  # refused before its training (a real one takes minutes)
+    agent.write_bytes(b"the user's")
+    result = run_cli(["train-agent", "cartpole", "--out", agent], tmp_path)
+    assert one_line_error(result) and "exists; give --overwrite" in result.stderr, result.stderr
+    assert agent.read_bytes() == b"the user's" and not beside(agent)
+    tried += 1
     document_count(
-        "replay, evaluate, viz, compare, analyse, train, calibrate",
+        "replay, evaluate, viz, compare, analyse, train, calibrate, train-agent",
         "an output folder holding a user's decisions.csv, risk.parquet and notes.txt; a "
-        "monitor or .rrd file that exists",
+        "monitor, .rrd or agent zip file that exists",
         {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
         'each one line naming it ("OUT: holds files this run did not write (decisions.csv, '
         'notes.txt, risk.parquet); give --overwrite to replace it, or another --out", "M.npz: '

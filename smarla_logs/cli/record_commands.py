@@ -30,6 +30,7 @@ from .options import (
     Backend,
     JsonOption,
     QuietOption,
+    ReplaceOutputOption,
     TrustAgentOption,
 )
 
@@ -270,6 +271,7 @@ def train_agent(
         int | None,
         typer.Option(min=0, max=MAX_FOREST_SEED, help="training seed (default: the recipe's)"),
     ] = None,
+    overwrite: ReplaceOutputOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -279,6 +281,7 @@ def train_agent(
     output_mode(quiet=quiet, as_json=as_json)
     study = api.case(case)
     recipe = study.recipe
+    api.check_file_output(out, overwrite=overwrite)  # before hours of training
     if recipe is None:  # before the bar: the api would refuse it too
         raise RecordingError(
             f"case {study.name!r} has no training recipe; train its agent yourself"
@@ -295,7 +298,9 @@ def train_agent(
                 f"mean length {screen.mean_length:.1f}",
             )
 
-        trained = api.train_agent(case, out, steps=total, seed=seed, on_screen=on_screen)
+        trained = api.train_agent(
+            case, out, steps=total, seed=seed, on_screen=on_screen, overwrite=overwrite
+        )
     report = trained.report
     table = Table(title=f"{study.name}: greedy screens on {recipe.screen_episodes} held-out seeds")
     for column in ("steps", "unsafe rate", "mean length", "mean return", "kept"):
