@@ -92,17 +92,25 @@ def lock_output_folder(folder: Path) -> None:
         return
     made = [path for path in [folder, *folder.parents] if not path.exists()]
     folder.mkdir(parents=True, exist_ok=True)
-    descriptor = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    descriptor = take_flock(
+        folder / LOCK_NAME,
+        f"{folder}: another smarla run is writing into this folder; wait for it to finish or "
+        "give another --out",
+    )
+    _held_locks[folder] = descriptor
+    _made_folders[folder] = made
+
+
+def take_flock(path: Path, refusal: str) -> int:
+    """The descriptor of `path` (made if missing) with an exclusive flock on it, or an
+    OutputError(refusal) where another process holds it (the kernel releases a dead one's)."""
+    descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(descriptor)
-        raise OutputError(
-            f"{folder}: another smarla run is writing into this folder; wait for it to "
-            "finish or give another --out"
-        ) from None
-    _held_locks[folder] = descriptor
-    _made_folders[folder] = made
+        raise OutputError(refusal) from None
+    return descriptor
 
 
 def folders_made() -> set[Path]:

@@ -22,7 +22,6 @@ import contextlib
 import ctypes
 import ctypes.util
 import errno
-import fcntl
 import json
 import os
 import shutil
@@ -32,6 +31,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from . import storage
+from .atomic import take_flock, write_failed
 from .errors import OutputError, WriteError
 
 MANIFEST = ".smarla-output.json"
@@ -279,20 +279,15 @@ def _staged_inside(out: Path) -> bool:
 def _locked(path: Path, out: Path, option: str) -> Iterator[None]:
     """An flock on `path` held for the block, or an OutputError: another run holds it. The
     lock file is removed when released; a run that found it replaced by then locks again."""
+    refusal = (
+        f"{out}: another smarla run is writing it; wait for it to finish or give another {option}"
+    )
     for _ in range(8):
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            descriptor = take_flock(path, refusal)
         except OSError as exc:
             raise _cannot_write(out, exc) from None
-        try:
-            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(descriptor)
-            raise OutputError(
-                f"{out}: another smarla run is writing it; wait for it to finish or give "
-                f"another {option}"
-            ) from None
         if _same_file(descriptor, path):
             break
         os.close(descriptor)  # its holder removed it as we opened it: lock the new one
@@ -459,8 +454,6 @@ def _said_of(exc: BaseException, staging: Path, shown: Path) -> OutputError | No
 
 
 def _cannot_write(out: Path | str, exc: OSError) -> OutputError:
-    from .atomic import write_failed
-
     return write_failed(Path(out), exc)
 
 
