@@ -323,7 +323,7 @@ def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
 
     screens = [CheckpointScreen(2000, 0.5, 40.0, 40.0), CheckpointScreen(4000, 0.1, 180.0, 180.0)]
 
-    def fake_train(case_name, out, *, steps, seed, on_screen):
+    def fake_train(case_name, out, *, steps, seed, on_screen, overwrite):
         for screen in screens:
             on_screen(screen)
         report = TrainingReport(case_name, screens[1], True, screens)
@@ -387,7 +387,8 @@ def test_reproduce_json_and_quiet(monkeypatch, tmp_path) -> None:
     from smarla_logs import api
     from smarla_logs.reproduce import Reproduced
 
-    def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress):
+    def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress, overwrite):
+        out.mkdir(exist_ok=True)  # as the real one takes its folder before its first line
         log("cartpole/agent: running")
         on_progress("recording cartpole train", 10, 10)
         results = {"cartpole": _fake_case_results(out / "cartpole")}
