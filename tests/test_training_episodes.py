@@ -174,9 +174,9 @@ def test_a_replay_by_file_refuses_counts_and_marks_them_as_one_process_does(
     del header["info"]["episode_digests"]
     rewrite_monitor(tmp_path / "old.npz", header, arrays)
     for given, count in ((monitor, 60), (tmp_path / "old.npz", None)):
-        one = api.replay(given, mixed, tmp_path / "a", allow_training_episodes=True)
+        one = api.replay(given, mixed, tmp_path / f"a{count}", allow_training_episodes=True)
         with api.open_backend(None, 2):
-            by_file = api.replay(given, mixed, tmp_path / "b", allow_training_episodes=True)
+            by_file = api.replay(given, mixed, tmp_path / f"b{count}", allow_training_episodes=True)
         assert by_file.partitions and not one.partitions  # by file, and in one process
         pd.testing.assert_frame_equal(by_file.decisions, one.decisions)
         assert by_file.training_episodes == one.training_episodes == count
