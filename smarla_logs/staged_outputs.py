@@ -12,8 +12,8 @@ Each folder gets a manifest (`.smarla-output.json`: the command and every file i
 
 An output that is a mount point, or whose parent is not writable, is staged inside itself
 (the same refusals, the move into place file by file). A URL output (replay's) cannot be
-staged: it is refused unless empty or overwrite (then emptied), and its manifest is written
-last.
+staged: it is refused unless empty or overwrite (then emptied), a failed run's files are
+removed, and its manifest is written last.
 """
 
 from __future__ import annotations
@@ -460,7 +460,9 @@ def _cannot_write(out: Path | str, exc: OSError) -> OutputError:
 @contextlib.contextmanager
 def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterator[Output]:
     """A URL output: refused where it holds anything (unless overwrite: then emptied), written
-    in place, its manifest last (a store has no rename of a folder)."""
+    in place, its manifest last (a store has no rename of a folder); a failed run's files
+    removed (a killed run's stay, without a manifest: the next run is refused, as for any
+    files, unless overwrite)."""
     import pyarrow.fs as pafs
 
     from .pipeline.outputs import write_output
@@ -475,7 +477,12 @@ def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterato
                           f"replace them, or another {option}")  # fmt: skip
     if held:
         fs.delete_dir_contents(base, missing_dir_ok=True)
-    yield Output(out, out)
+    try:
+        yield Output(out, out)
+    except BaseException:  # what is there is this run's alone (it began empty): none of it stays
+        with contextlib.suppress(OSError):
+            fs.delete_dir_contents(base, missing_dir_ok=True)
+        raise
     names = [
         info.path[len(base.rstrip("/")) + 1 :]
         for info in fs.get_file_info(pafs.FileSelector(base, recursive=True))

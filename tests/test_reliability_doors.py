@@ -1686,3 +1686,28 @@ def test_an_output_that_cannot_be_moved_is_staged_inside_it(
     result = run_cli(["replay", forest_file, test_log, "--out", out, "--overwrite"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert out.stat().st_ino == inode and only_this_run(out) and not beside(out)
+
+
+def test_a_url_output_is_refused_when_held_and_emptied_when_a_run_fails(
+    forest_file, source, test_log, tmp_path
+) -> None:
+    """A URL (replayed by file, written in place: a store renames no folder): a refused run's
+    partitions removed; one holding anything refused unless --overwrite."""
+    folder = tmp_path / "store"
+    url = f"file://{folder}"
+    result = run_cli(["replay", forest_file, source, "--out", url], tmp_path)  # its own episodes
+    assert one_line_error(result) and "training" in result.stderr, result.stderr
+    assert not folder.exists() or not list(folder.rglob("*")), list(folder.rglob("*"))
+    assert run_cli(["replay", forest_file, test_log, "--out", url], tmp_path).returncode == 0
+    before = held(folder)
+    assert "risk/00000-test.parquet" in before and only_this_run(folder)
+    result = run_cli(["replay", forest_file, test_log, "--out", url], tmp_path)
+    assert one_line_error(result) and "give --overwrite" in result.stderr, result.stderr
+    assert held(folder) == before
+    document_count(
+        "replay into a URL",
+        "a run refused after its tasks wrote (its training episodes); a URL holding results",
+        {"tried": 2, "refused": 2, "kept": 0, "lost": "-"},
+        "one line each; the refused run's risk/ partitions removed (a URL is written in place, "
+        "not staged); the results byte-identical",
+    )
