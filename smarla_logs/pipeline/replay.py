@@ -188,7 +188,8 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
     """replay() partitioned, one task per log; `decide` as replay()'s. Each task finds its
     log's episodes the monitor has seen (each log is read once, by its task), so a refusal
     comes after the tasks ran: their risk/ partitions are written (into the staging folder a
-    failed run discards; under a URL, left there), decisions.csv is not."""
+    failed run discards; under a URL, removed with the failed run's files), decisions.csv is
+    not."""
     from .. import backends
     from ..monitors import join_seen, refuse_seen
     from ..partitioned import replay_files
