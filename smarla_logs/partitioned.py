@@ -19,7 +19,7 @@ import pandas as pd
 from .corpus import combine, expand_paths, read_columns
 from .errors import CorpusError
 from .logformat import LostEpisode
-from .pipeline.outputs import clear_output, location, write_output
+from .pipeline.outputs import location, write_output
 
 if TYPE_CHECKING:
     from .monitors import SeenEpisodes
@@ -82,12 +82,12 @@ def replay_files(
     rule=None,
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions under
-    `out` (decisions.csv is the verb's, pipeline/replay.py); returns (decisions, parts) in file
-    order."""
+    `out`, a folder of this run alone (pipeline/replay.py stages it, or empties a URL: no
+    earlier run's partition can be there); decisions.csv is the verb's. Returns (decisions,
+    parts) in file order."""
     files = [str(f) for f in expand_paths(logs)]
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
-    clear_output(out, RISK_FOLDER)
     items = [(i, f, str(out), threshold, lag, alarm_on_unseen, rule) for i, f in enumerate(files)]
     parts = backend.map(_replay_file_task, items, shared=monitor)
     seen: dict[int, str] = {}

@@ -33,15 +33,6 @@ def _write_url(out: str, name: str, data: bytes) -> None:
     fs.move(temporary, path)
 
 
-def clear_output(out: str | Path, folder: str) -> None:
-    """`folder` under `out` emptied (an earlier run's partitions would read as this run's)."""
-    fs, path = location(out, folder)
-    try:
-        fs.delete_dir_contents(path, missing_dir_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot clear {folder}/ ({exc})") from None
-
-
 def location(out: str | Path, name: str) -> tuple[object, str]:
     """(pyarrow filesystem, path) of `name` under `out`, a folder or a URL (for reading back)."""
     import pyarrow.fs as pafs
