@@ -73,13 +73,10 @@ def viz(
 
     output_mode(quiet=quiet, as_json=as_json)
     api.check_output_file(out, ".rrd")
-    api.check_file_output(out, overwrite=overwrite)
     if screenshot is not None:
         api.check_output_file(screenshot, ".png", option="--screenshot")
     api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
-    if pictures is not None:
-        inputs = [monitor_file, *logs]
-        api.check_output_folder(pictures, overwrite=overwrite, option="--pictures", inputs=inputs)
+    # The .rrd and --pictures themselves (there already, --overwrite) api.viz refuses first.
     shown = api.viz(
         monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
         overwrite=overwrite,
