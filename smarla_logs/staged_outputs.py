@@ -149,13 +149,13 @@ def output_file(
     the block ends without error: refused when `out` exists (without overwrite) or another
     run writes it; never replaces a file that appeared meanwhile unless overwrite."""
     out = Path(out)
-    _check_file(out, overwrite, option)
+    check_file_output(out, overwrite=overwrite, option=option)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _cannot_write(out, exc) from None
     with _locked(_beside(out, _LOCK_SUFFIX), out, option):
-        _check_file(out, overwrite, option)
+        check_file_output(out, overwrite=overwrite, option=option)
         temporary = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
         try:
             yield temporary
@@ -404,10 +404,7 @@ def _exchange(a: Path, b: Path) -> bool:
 def check_file_output(out: str | Path, *, overwrite: bool, option: str = "--out") -> None:
     """A file output's refusals, before any work: a folder there, or a file (unless
     overwrite)."""
-    _check_file(Path(out), overwrite, option)
-
-
-def _check_file(out: Path, overwrite: bool, option: str) -> None:
+    out = Path(out)
     if out.is_dir():
         raise OutputError(f"{out}: is a folder; give a file name for {option}")
     if out.exists() and not overwrite:
