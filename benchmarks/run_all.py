@@ -125,7 +125,8 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
     import ray
 
     from recorders.recorder import record
-    from smarla_logs import api, backends
+    from smarla_logs import api
+    from smarla_logs.io import backends
 
     agent = AGENTS / "cartpole.zip"
     folder = Path(tempfile.mkdtemp())
@@ -187,7 +188,7 @@ def bench_ray(episodes: int = 400, shard_size: int = 25) -> None:
 def bench_ray_level_search() -> None:
     """The calibrated level search (train without --d) with its coarse and fine levels as
     tasks, against one process; the same trials either way (tests/test_ray_backend.py)."""
-    from smarla_logs import backends
+    from smarla_logs.io import backends
     from smarla_logs.monitors.warning_level_search import search_warning_levels
 
     corpus = load_corpus([SAMPLES / "cartpole" / "train", SAMPLES / "cartpole" / "test"])

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.errors import RecordingError
 
 
 class QAgent(Protocol):

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from smarla_logs.atomic import save_with
-from smarla_logs.callbacks import ignore
+from smarla_logs.base.callbacks import ignore
+from smarla_logs.base.errors import RecordingError
 from smarla_logs.corpus import expand_paths, read_columns
-from smarla_logs.errors import RecordingError
+from smarla_logs.io.atomic import save_with
 from smarla_logs.logformat import FORMAT_VERSION, LogWriter, RecordingMetadata, WholeEpisode
 from smarla_logs.logformat.scene_reader import read_scenes
 

@@ -12,9 +12,9 @@ from typing import Any
 
 import gymnasium as gym
 
-from smarla_logs import bounded_json
-from smarla_logs.errors import RecordingError
-from smarla_logs.names import file_name
+from smarla_logs.base import bounded_json
+from smarla_logs.base.errors import RecordingError
+from smarla_logs.base.names import file_name
 
 from .cases import import_object
 from .cases.base import CaseStudy, StepOutcome, outcome_of

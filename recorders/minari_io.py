@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from smarla_logs.atomic import save_with
+from smarla_logs.base.errors import RecordingError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import RecordingError
+from smarla_logs.io.atomic import save_with
+from smarla_logs.io.staged_outputs import locked
 from smarla_logs.logformat import LogWriter, RecordingMetadata, WholeEpisode
 from smarla_logs.logformat.clock import recording_start_ns
-from smarla_logs.staged_outputs import locked
 
 from .agents import QAgent, load_agent
 from .annotate import agent_q_values, check_fits

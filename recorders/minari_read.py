@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smarla_logs import bounded_json
-from smarla_logs.errors import RecordingError
-from smarla_logs.names import is_file_name
+from smarla_logs.base import bounded_json
+from smarla_logs.base.errors import RecordingError
+from smarla_logs.base.names import is_file_name
 
 ID_FORM = "[NAMESPACE/]NAME-vN: letters, digits, - and _, a namespace of 2 or more, N a number"
 RECORDING_KEY = "smarla_recording"

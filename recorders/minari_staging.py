@@ -21,8 +21,8 @@ import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from smarla_logs.errors import RecordingError
-from smarla_logs.staged_outputs import replace_folder
+from smarla_logs.base.errors import RecordingError
+from smarla_logs.io.staged_outputs import replace_folder
 
 STAGING_PREFIX = ".smarla-export-"
 _VARIABLE = "MINARI_DATASETS_PATH"

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from smarla_logs.errors import RecordingError
-from smarla_logs.storage import is_url
+from smarla_logs.base.errors import RecordingError
+from smarla_logs.io.storage import is_url
 
 APPEND_OPTION = "--append"
 

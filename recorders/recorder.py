@@ -18,12 +18,12 @@ from dataclasses import dataclass, replace
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
-from smarla_logs.callbacks import ignore
-from smarla_logs.errors import OutputError, RecordingError
+from smarla_logs.base.callbacks import ignore
+from smarla_logs.base.errors import OutputError, RecordingError
+from smarla_logs.base.names import file_name
+from smarla_logs.io.storage import filesystem, is_url, upload
 from smarla_logs.logformat import LogWriter, RecordingMetadata
 from smarla_logs.logformat.clock import recording_start_ns
-from smarla_logs.names import file_name
-from smarla_logs.storage import filesystem, is_url, upload
 
 from .agents import CallableAgent, QAgent, load_agent
 from .cases import get_case
@@ -280,7 +280,7 @@ def _record_shard_task(refs: tuple, shard: Shard) -> tuple[Path | str, list[bool
     not be told to the caller as they finished (backends.notify; on Ray, all of them, turned
     into progress when the task is done). A retried task rewrites its file from the start,
     so an attempt killed mid-way leaves no episode twice."""
-    from smarla_logs.backends import notify
+    from smarla_logs.io.backends import notify
 
     case, agent = _rebuilt(*refs)
     untold: list[bool] = []
@@ -424,7 +424,7 @@ def _record_shards(
     case, loaded, agent_path, shards, *, jobs, on_episode, on_warning, backend, address
 ):
     """Records the shards here, or as tasks of a backend (local processes, Ray)."""
-    from smarla_logs.backends import make_backend
+    from smarla_logs.io.backends import make_backend
 
     jobs = max(1, min(jobs, len(shards)))
     elsewhere = backend not in (None, "processes") or jobs > 1

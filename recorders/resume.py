@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from mcap.reader import make_reader
 
-from smarla_logs.errors import LogFormatError
+from smarla_logs.base.errors import LogFormatError
 from smarla_logs.logformat import RecordingMetadata, read_log
 from smarla_logs.logformat.metadata import DIGEST_KEY
 from smarla_logs.logformat.schema import TOPIC_SCENE_FRAMES, TOPIC_VALUES

@@ -22,7 +22,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.errors import RecordingError
 
 DATA_LIMIT = 64 << 20  # the `data` JSON of a real DQN is ~15 KB
 WEIGHTS_LIMIT = 1 << 30  # policy.pth: both networks' float32 weights

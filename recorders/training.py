@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from smarla_logs.callbacks import ignore
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.callbacks import ignore
+from smarla_logs.base.errors import RecordingError
 
 from .agents import SB3DQNAgent
 from .cases.base import CaseStudy

@@ -17,10 +17,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.errors import RecordingError
+from smarla_logs.base.names import file_name
 from smarla_logs.logformat import LogWriter
 from smarla_logs.logformat.clock import recording_start_ns
-from smarla_logs.names import file_name
 
 from .agents import CallableAgent, QAgent
 from .cases.base import CaseStudy

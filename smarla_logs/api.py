@@ -17,10 +17,12 @@ side (record, train_agent, annotate, import_minari, export_minari, reproduce) ne
 
 from __future__ import annotations
 
-from .atomic import lock_output_folder
-from .backends import opened as open_backend
 from .corpus import load_corpus as load_logs
 from .evaluation.describe import monitor_text
+from .io.atomic import lock_output_folder
+from .io.backends import opened as open_backend
+from .io.staged_outputs import check_file_output, check_output_folder
+from .io.storage import is_url
 from .monitors import FitSettings, load_monitor
 from .monitors import describe as describe_monitor
 from .monitors import describe_file as describe_monitor_file
@@ -42,14 +44,12 @@ from .pipeline.fit import (
 )
 from .pipeline.inputs import Logs, open_monitor, read_logs, split_monitor_files
 from .pipeline.minari import export_minari, import_minari
+from .pipeline.preflight import check_monitor_first, check_output_file
 from .pipeline.record import case, check_record, env_case, record, shipped_agent
 from .pipeline.replay import ReplayResult, check_replay, fixed_rule, replay, replays_by_file
 from .pipeline.reproduce import check_reproduce, reproduce
 from .pipeline.train import TrainedAgent, train_agent
 from .pipeline.viz import VizResult, viz
-from .preflight import check_monitor_first, check_output_file
-from .staged_outputs import check_file_output, check_output_folder
-from .storage import is_url
 
 __all__ = [
     "Analysis",

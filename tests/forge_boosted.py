@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 from forge_monitors import arrays_of, peak_memory_mib, rewrite
 
+from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError
 from smarla_logs.monitors.base import load_monitor
 
 TREES = ("boost_feature", "boost_threshold", "boost_left", "boost_right", "boost_value")

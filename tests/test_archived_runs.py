@@ -12,8 +12,8 @@ import pytest
 from cli_run import run_cli
 
 from smarla_logs import api
+from smarla_logs.base.errors import RecordingError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import RecordingError
 
 pytestmark = pytest.mark.slow  # runs agents (torch) and records Minari datasets
 

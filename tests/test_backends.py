@@ -11,10 +11,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from smarla_logs import api, backends
+from smarla_logs import api
 from smarla_logs.corpus import load_corpus
+from smarla_logs.io import backends
 from smarla_logs.monitors.smarla.model import SafetyMonitor
-from smarla_logs.partitioned import read_risk
+from smarla_logs.pipeline.replay.by_file import read_risk
 
 pytestmark = pytest.mark.slow  # spawns worker processes
 

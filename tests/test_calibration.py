@@ -20,7 +20,7 @@ from smarla_logs.monitors.rule.calibration import (
     episode_maxima,
 )
 from smarla_logs.monitors.smarla.model import SafetyMonitor
-from smarla_logs.replay import first_alarm_steps, rule_flags
+from smarla_logs.scoring import first_alarm_steps, rule_flags
 
 RATE = 0.05
 

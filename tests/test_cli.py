@@ -385,7 +385,7 @@ def test_reproduce_json_and_quiet(monkeypatch, tmp_path) -> None:
     """reproduce's document, and where its stage log goes in each mode (the pipeline faked;
     tests/test_evaluation.py runs it for real)."""
     from smarla_logs import api
-    from smarla_logs.reproduce import Reproduced
+    from smarla_logs.pipeline.reproduce.stages import Reproduced
 
     def fake_reproduce(out, cases, scale, train_agents, *, jobs, docs, log, on_progress, overwrite):
         out.mkdir(exist_ok=True)  # as the real one takes its folder before its first line

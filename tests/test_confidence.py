@@ -13,8 +13,8 @@ from scipy.stats import beta
 from synthetic import metadata
 
 from smarla_logs import api
+from smarla_logs.base.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.logformat import LogWriter
 from smarla_logs.monitors import HybridParams, SmarlaParams, load_monitor
 from smarla_logs.monitors.boosted.model import BoostedMonitor

@@ -128,7 +128,7 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     ("setting", "value"), [("trees", 500), ("features", "frequency"), ("train_on", "prefixes")]
 )
 def test_a_smarla_setting_given_to_the_hybrid_is_an_error_naming_it(highway_small, setting, value):
-    from smarla_logs.errors import SettingsError
+    from smarla_logs.base.errors import SettingsError
 
     with pytest.raises(SettingsError, match=f"{setting}={value!r} is a setting of the smarla"):
         api.fit(highway_small, settings=api.FitSettings(model="hybrid", **{setting: value}))

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from repo_paths import REPO
 
-from smarla_logs.errors import (
+from smarla_logs.base.errors import (
     CorpusError,
     LogFormatError,
     MonitorError,
@@ -34,19 +34,19 @@ def _output_folder_is_a_file(tmp: Path):
 
 
 def _output_file_is_a_folder(tmp: Path):
-    from smarla_logs.preflight import check_output_file
+    from smarla_logs.pipeline.preflight import check_output_file
 
     check_output_file(tmp, ".npz")
 
 
 def _output_file_under_a_file(tmp: Path):
-    from smarla_logs.preflight import check_output_file
+    from smarla_logs.pipeline.preflight import check_output_file
 
     check_output_file(_file(tmp) / "monitor.npz", ".npz")
 
 
 def _folder_locked_by_another_run(tmp: Path):
-    from smarla_logs.atomic import LOCK_NAME, lock_output_folder
+    from smarla_logs.io.atomic import LOCK_NAME, lock_output_folder
 
     folder = tmp / "out"
     folder.mkdir()
@@ -151,7 +151,7 @@ BASE_ONLY_IN = {
     "smarla_logs/viz/viewer.py",
     "smarla_logs/viz/web.py",
     "smarla_logs/viz/screenshot.py",
-    "smarla_logs/storage.py",
+    "smarla_logs/io/storage.py",
 }
 
 

@@ -231,7 +231,7 @@ def check_figures(figures, rule, curves, corpus, first_alarm) -> None:
 def test_figures_draw_the_rules_statistic_and_alarm_where_it_first_crosses() -> None:
     from smarla_logs.evaluation.figures import build_figures
     from smarla_logs.monitors import AlarmRule, per_step_curves, per_step_rule_curve
-    from smarla_logs.replay import first_alarm_steps, rule_flags
+    from smarla_logs.scoring import first_alarm_steps, rule_flags
 
     corpus = hand_corpus([4, 3, 5], [True, False, True])
     curves = hand_curves(corpus, [0.1, 0.2, 0.9, 0.9, 0.3, 0.95, 0.2, 0.1, 0.6, 0.5, 0.7, 0.9])

@@ -12,8 +12,8 @@ import pytest
 from cli_run import run_cli
 
 from smarla_logs import api
+from smarla_logs.base.errors import LogFormatError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import LogFormatError
 from smarla_logs.logformat import LogWriter
 from smarla_logs.logformat.schema import RELEASED_VERSIONS
 

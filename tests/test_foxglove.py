@@ -22,7 +22,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from smarla_logs import api
-from smarla_logs.errors import SettingsError
+from smarla_logs.base.errors import SettingsError
 from smarla_logs.logformat import LogWriter, read_log
 from smarla_logs.logformat.clock import parse_start, recording_start_ns
 from smarla_logs.logformat.layout import channels_of, missing_paths, named_paths

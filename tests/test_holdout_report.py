@@ -72,8 +72,8 @@ def test_a_smarla_file_with_a_forged_record_is_refused_in_one_line(tmp_path) -> 
     from forge_monitors import arrays_of, rewrite
     from synthetic import write_log
 
+    from smarla_logs.base.errors import MonitorError
     from smarla_logs.corpus import load_corpus
-    from smarla_logs.errors import MonitorError
     from smarla_logs.monitors import SafetyMonitor, load_monitor
 
     corpus = load_corpus([write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])])

@@ -11,8 +11,8 @@ from repo_paths import SAMPLES
 from sklearn.ensemble import HistGradientBoostingClassifier
 from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 
+from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.monitors.base import load_monitor
 from smarla_logs.monitors.boosted.boosting import BoostedTrees
@@ -35,7 +35,7 @@ from smarla_logs.monitors.boosted.step_features import (
 from smarla_logs.monitors.rule.calibration import calibrate, share_left
 from smarla_logs.monitors.rule.checks import rule_warnings
 from smarla_logs.monitors.smarla.model import SafetyMonitor
-from smarla_logs.replay import first_alarm_steps, rule_flags
+from smarla_logs.scoring import first_alarm_steps, rule_flags
 
 
 @pytest.fixture(scope="module")

@@ -23,9 +23,9 @@ PACKAGES = ("smarla_logs", "recorders")
 CLI_MAY_IMPORT = {
     "smarla_logs",
     "smarla_logs.api",
-    "smarla_logs.atomic",
-    "smarla_logs.errors",
-    "smarla_logs.jsonout",
+    "smarla_logs.io.atomic",
+    "smarla_logs.base.errors",
+    "smarla_logs.base.jsonout",
 }
 
 
@@ -367,3 +367,69 @@ def test_the_api_defines_nothing_it_re_exports_the_pipeline() -> None:
     }
     wrong = sorted(v for v in verbs if not (homes.get(v) or "").startswith("pipeline."))
     assert not wrong, f"verbs not from smarla_logs/pipeline/: {wrong}"
+
+
+# Issue 47: the top level shows the architecture. A room is a first-level package or module of
+# a package; rooms import each other one way only, every import counted: module- and
+# function-level, under TYPE_CHECKING too, and import_module strings (absolute or relative).
+MOST_LOOSE_MODULES = 4  # at the top of smarla_logs/, besides __init__, __main__ and api
+
+
+def room_edges(package: str) -> dict[str, set[str]]:
+    """Room -> the rooms it imports, for the rooms one level below `package`."""
+    depth = package.count(".") + 1
+    edges: dict[str, set[str]] = {}
+    for module, path in MODULES.items():
+        if not module.startswith(package + ".") or module.count(".") < depth:
+            continue
+        room = module.split(".")[depth]
+        is_package = path.name == "__init__.py"
+        here = module if is_package else module.rpartition(".")[0]
+        targets = []
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets += [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = here.split(".")[: len(here.split(".")) - max(node.level - 1, 0)]
+                target = ".".join(base + [node.module or ""]) if node.level else node.module
+                targets += [target or ""] + [f"{target}.{a.name}" for a in node.names]
+            elif (
+                isinstance(node, ast.Call)
+                and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+            ):
+                name = node.args[0].value
+                if name.startswith("."):  # relative to the module's own package
+                    dots = len(name) - len(name.lstrip("."))
+                    parts = here.split(".")
+                    name = ".".join(parts[: len(parts) - dots + 1] + [name.lstrip(".")])
+                targets.append(name)
+        for target in targets:
+            parts = target.split(".")
+            if target.startswith(package + ".") and len(parts) > depth:
+                other = parts[depth]
+                if other != room and f"{package}.{other}" in MODULES:
+                    edges.setdefault(room, set()).add(other)
+        edges.setdefault(room, set())
+    return edges
+
+
+def test_the_room_check_sees_function_level_imports_and_import_module_strings() -> None:
+    edges = room_edges("smarla_logs")
+    assert "base" in edges["io"]  # io/atomic.py: the error hierarchy
+    assert {"cli", "pipeline", "monitors", "logformat"} <= set(edges)
+
+
+def test_the_top_level_is_a_few_rooms_none_in_a_circle() -> None:
+    loose = sorted(
+        module
+        for module, path in MODULES.items()
+        if module.count(".") == 1
+        and module.startswith("smarla_logs.")
+        and path.name != "__init__.py"
+        and module.split(".")[1] not in ("__main__", "api")
+    )
+    assert len(loose) <= MOST_LOOSE_MODULES, f"loose modules at the top: {loose}"
+    cycle = find_cycle(room_edges("smarla_logs"))
+    assert cycle is None, "rooms in a circle: " + " -> ".join(cycle or [])

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from synthetic import episode_arrays, write_log
 
-from smarla_logs.errors import LogFormatError
+from smarla_logs.base.errors import LogFormatError
 from smarla_logs.logformat import read_log
 from smarla_logs.logformat.scene import Box, Line, SceneFrame
 from smarla_logs.logformat.schema import proto_text

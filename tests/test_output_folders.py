@@ -10,8 +10,8 @@ import pytest
 from cli_run import run_cli
 
 import smarla_logs.api
+from smarla_logs.base.errors import SmarlaError
 from smarla_logs.cli import EXIT_BUG
-from smarla_logs.errors import SmarlaError
 
 
 def test_a_failed_command_leaves_no_folder_it_made(tmp_path: Path) -> None:
@@ -40,7 +40,7 @@ def raising(error: BaseException):
 
 
 def writing_then_failing(samples, out, **_):
-    from smarla_logs.staged_outputs import output_folder
+    from smarla_logs.io.staged_outputs import output_folder
 
     with output_folder(out, verb="analyse") as output:
         (output.folder / "part.md").write_text("half of it")

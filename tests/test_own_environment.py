@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from rrd_print import rrd_print
 
+from smarla_logs.base.errors import RecordingError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import RecordingError
 
 TESTS = Path(__file__).resolve().parent
 N_EPISODES = 24

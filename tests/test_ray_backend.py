@@ -16,12 +16,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from smarla_logs import api, backends
+from smarla_logs import api
 from smarla_logs.corpus import load_corpus
+from smarla_logs.io import backends
 from smarla_logs.monitors import SmarlaParams
 from smarla_logs.monitors.base import load_monitor
 from smarla_logs.monitors.smarla.model import SafetyMonitor
-from smarla_logs.partitioned import read_risk
+from smarla_logs.pipeline.replay.by_file import read_risk
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
 pytestmark = pytest.mark.slow
@@ -213,7 +214,7 @@ def test_without_a_backend_nothing_imports_ray(tmp_path):
 
 def test_recording_to_a_url_stages_each_shard_and_copies_it_up(tmp_path):
     from recorders.recorder import record
-    from smarla_logs.errors import OutputError
+    from smarla_logs.base.errors import OutputError
 
     fsspec = pytest.importorskip("fsspec")
     url = "memory://smarla-test/recorded"

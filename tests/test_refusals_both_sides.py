@@ -15,7 +15,7 @@ from cli_run import run_cli
 from synthetic import write_log
 
 from smarla_logs import api
-from smarla_logs.errors import OutputError, SettingsError
+from smarla_logs.base.errors import OutputError, SettingsError
 
 REPO = Path(__file__).resolve().parents[1]
 BIG_SEED = 2**63 - 8  # ten episodes from it pass the largest episode id a log holds

@@ -31,15 +31,15 @@ from synthetic import (
     write_messages,
 )
 
-from smarla_logs.atomic import LOCK_NAME
-from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import (
+from smarla_logs.base.errors import (
     CorpusError,
     LogFormatError,
     MonitorError,
     OutputError,
     RecordingError,
 )
+from smarla_logs.corpus import load_corpus
+from smarla_logs.io.atomic import LOCK_NAME
 from smarla_logs.logformat import read_log
 
 REPO = Path(__file__).resolve().parents[1]

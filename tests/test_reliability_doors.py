@@ -332,7 +332,7 @@ def test_agent_zips_with_a_pickled_payload_run_nothing(tmp_path) -> None:
     import torch
 
     from recorders.agents import load_agent
-    from smarla_logs.errors import RecordingError
+    from smarla_logs.base.errors import RecordingError
 
     base = AGENTS / "cartpole.zip"
     marker = tmp_path / "marker"
@@ -393,7 +393,7 @@ def test_a_zip_readable_only_by_unpickling_needs_trust_agent(tmp_path, source) -
     import cloudpickle  # SB3's own serializer: this zip is made, not read, by the test
 
     from recorders.agents import load_agent
-    from smarla_logs.errors import RecordingError
+    from smarla_logs.base.errors import RecordingError
 
     base = AGENTS / "cartpole.zip"
     data = zip_data(base)
@@ -480,7 +480,7 @@ def forged_zips(base: Path, folder: Path) -> dict[str, Path]:
 @pytest.mark.slow  # torch
 def test_forged_and_damaged_agent_zips(tmp_path) -> None:
     from recorders.agents import load_agent
-    from smarla_logs.errors import RecordingError
+    from smarla_logs.base.errors import RecordingError
 
     base = AGENTS / "cartpole.zip"
     reference = probe_q(load_agent(base))
@@ -898,13 +898,19 @@ HOSTILE_NAMES = {
 
 
 def test_hostile_names_through_the_name_helpers() -> None:
-    """Each of smarla_logs/names.py's uses with every hostile name: a file name is refused
+    """Each of smarla_logs/base/names.py's uses with every hostile name: a file name is refused
     naming its option; a link is one relative path whose segments cannot carry a scheme, a
     '/' or '..'; text in Markdown and HTML carries no live markup, on one line."""
     import html
 
-    from smarla_logs.errors import OutputError
-    from smarla_logs.names import checked_link, file_name, html_text, markdown_text, relative_link
+    from smarla_logs.base.errors import OutputError
+    from smarla_logs.base.names import (
+        checked_link,
+        file_name,
+        html_text,
+        markdown_text,
+        relative_link,
+    )
 
     refused = 0
     for label, name in HOSTILE_NAMES.items():
@@ -934,7 +940,7 @@ def test_hostile_names_through_the_name_helpers() -> None:
     document_count(
         "names",
         "a name with ../, an absolute path, javascript:, raw HTML, a newline, Markdown link "
-        "syntax, a table cell's end, only dots, 500 characters (smarla_logs/names.py)",
+        "syntax, a table cell's end, only dots, 500 characters (smarla_logs/base/names.py)",
         {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
         "as a file name each refused, naming its option (\"--name: '../../victim/precious' is "
         'not a file name (...)"); as a link each a relative path, percent-encoded segment by '
@@ -1063,7 +1069,7 @@ FULL_DISKS = {  # how the disk is made: the words of its refusal
 
 def left_behind(folder: Path) -> list[str]:
     """Temporaries, locks and staging folders under `folder`."""
-    from smarla_logs.atomic import LOCK_NAME
+    from smarla_logs.io.atomic import LOCK_NAME
 
     return [
         str(p.relative_to(folder))
@@ -1215,7 +1221,7 @@ def test_hostile_json_in_the_other_files(forest_file, minari_home, source, tmp_p
     --env-config carry: nested 100,000 deep, each refused in one line."""
     from forge_monitors import arrays_of, rewrite
 
-    from smarla_logs import bounded_json
+    from smarla_logs.base import bounded_json
 
     deep = "[" * DEEP + "]" * DEEP
     header, arrays = arrays_of(forest_file)
@@ -1248,7 +1254,7 @@ def test_hostile_json_in_the_other_files(forest_file, minari_home, source, tmp_p
         "JSON nested 100,000 deep as a monitor file's header, a dataset's smarla_recording, "
         "--env-config",
         {"tried": 3, "refused": 3, "kept": 0, "lost": "-"},
-        "each one line naming the file or option (smarla_logs/bounded_json.py: size before "
+        "each one line naming the file or option (smarla_logs/base/bounded_json.py: size before "
         "parsing, depth as parsed, at most 32 levels)",
     )
 
@@ -1265,7 +1271,7 @@ def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
 
     from forge_monitors import arrays_of, chain_tree, rewrite
 
-    from smarla_logs.errors import MonitorError
+    from smarla_logs.base.errors import MonitorError
     from smarla_logs.monitors.base import load_monitor
     from smarla_logs.monitors.smarla.forest import MAX_TREE_NODES
 
@@ -1362,7 +1368,7 @@ def held(folder: Path) -> dict[str, bytes]:
 
 def only_this_run(folder: Path) -> bool:
     """Every file under `folder` is one its manifest lists (the run's own), and all of them."""
-    from smarla_logs.staged_outputs import MANIFEST, read_manifest
+    from smarla_logs.io.staged_outputs import MANIFEST, read_manifest
 
     manifest = read_manifest(folder)
     on_disk = sorted(name for name in held(folder) if name != MANIFEST)
@@ -1477,7 +1483,7 @@ def test_a_second_run_leaves_nothing_of_the_first(forest_file, test_log, tmp_pat
 def test_two_writers_of_one_output_cannot_both_succeed(forest_file, test_log, tmp_path) -> None:
     """A run writing an output holds its lock: a second one into the same folder or monitor
     file is refused, and after the first one, refused again without --overwrite."""
-    from smarla_logs.staged_outputs import locked, output_folder
+    from smarla_logs.io.staged_outputs import locked, output_folder
 
     out, monitor = tmp_path / "r", tmp_path / "m.npz"
     replay = ["replay", forest_file, test_log, "--out", out]
@@ -1627,8 +1633,8 @@ def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
     """reproduce's folder is a cache it resumes: a folder of other files is refused before
     anything runs, a killed reproduce's folder is resumed, its results gone until it ends."""
     from smarla_logs import api
-    from smarla_logs.errors import OutputError
-    from smarla_logs.staged_outputs import read_manifest, resumable_folder
+    from smarla_logs.base.errors import OutputError
+    from smarla_logs.io.staged_outputs import read_manifest, resumable_folder
 
     files = user_folder(tmp_path / "mine")
     with pytest.raises(OutputError, match="holds files this run did not write"):
@@ -1677,7 +1683,7 @@ def test_an_output_that_cannot_be_moved_is_staged_inside_it(
 ) -> None:
     """A mount point (or a folder whose parent the user cannot write) cannot be renamed: it
     is staged inside itself, and kept, its earlier files replaced."""
-    from smarla_logs import staged_outputs
+    from smarla_logs.io import staged_outputs
 
     out = tmp_path / "mount"
     user_folder(out)

@@ -15,8 +15,8 @@ from cli_run import run_cli
 from synthetic import metadata, write_log
 
 from smarla_logs import api
+from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.errors import MonitorError
 from smarla_logs.logformat import LogWriter
 from smarla_logs.monitors import TrainingEpisodesError
 from smarla_logs.monitors.smarla import SafetyMonitor

@@ -63,7 +63,7 @@ def test_viz_picks_the_papers_roles_and_logs_the_replay(tmp_path, cartpole_monit
     curves = monitor.risk_curves(test)
     # The episodes are the replay's: a caught unsafe one, a false positive when the monitor
     # made one, and a quiet safe one.
-    from smarla_logs.replay import pick_examples
+    from smarla_logs.scoring import pick_examples
 
     indices, roles = pick_examples(test, curves, monitor.rule)
     assert {"unsafe", "safe"} <= set(roles)

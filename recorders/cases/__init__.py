@@ -10,7 +10,7 @@ import sys
 from dataclasses import replace
 from importlib.metadata import entry_points
 
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.errors import RecordingError
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
 

@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from smarla_logs.errors import RecordingError
+from smarla_logs.base.errors import RecordingError
 from smarla_logs.logformat.scene import SceneFrame
 
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 import sys
 
-from ..atomic import folders_made, locks_held, release_locks, remove_folders_left_empty
-from ..errors import SmarlaError
+from ..base.errors import SmarlaError
+from ..io.atomic import folders_made, locks_held, release_locks, remove_folders_left_empty
 from .common import (
     BUG_REPORT,
     EXIT_BUG,

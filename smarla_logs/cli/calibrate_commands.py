@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ..errors import OutputError
+from ..base.errors import OutputError
 from .common import (
     EXIT_RECALIBRATE,
     EXIT_RETRAIN,

@@ -27,7 +27,7 @@ from rich.table import Column
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .. import __version__
-from ..errors import OutputError, SettingsError
+from ..base.errors import OutputError, SettingsError
 from .option_groups import with_option_groups
 
 EXIT_PROJECT_ERROR = 1
@@ -230,7 +230,7 @@ def print_rule(rule) -> None:
 
 def emit_json(document) -> None:
     """The one JSON document of a --json run (strict: NaN as null)."""
-    from .. import jsonout
+    from ..base import jsonout
 
     if _output["json"]:
         sys.stdout.write(jsonout.dumps(document, indent=2) + "\n")

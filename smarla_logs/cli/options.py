@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from .. import api
-from ..errors import SettingsError
+from ..base.errors import SettingsError
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,

@@ -10,7 +10,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from ..errors import RecordingError
+from ..base.errors import RecordingError
 from .common import (
     app,
     check_address,

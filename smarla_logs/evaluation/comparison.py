@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..atomic import save_with
-from ..callbacks import ignore
+from ..base.callbacks import ignore
 from ..corpus import Corpus
+from ..io.atomic import save_with
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
@@ -220,7 +220,7 @@ def _details(details: pd.Series) -> str:
 
 
 def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
-    from ..headless import pyplot
+    from ..base.headless import pyplot
 
     plt = pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))

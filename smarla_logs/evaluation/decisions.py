@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..corpus import Corpus
 from ..monitors import CRITERIA, RiskCurves, confusion
-from ..replay import alarm_flags, first_alarm_steps
+from ..scoring import alarm_flags, first_alarm_steps
 
 THRESHOLDS = (0.25, 0.5, 0.75)
 

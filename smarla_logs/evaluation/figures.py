@@ -17,7 +17,7 @@ from sklearn.metrics import roc_auc_score
 
 from ..corpus import Corpus
 from ..monitors import AlarmRule, RiskCurves, first_flagged
-from ..replay import paper_rule_name
+from ..scoring import paper_rule_name
 from .decisions import THRESHOLDS, decision_row
 
 SWEEP_POINTS = 24  # thresholds tried along the rule's statistic in thresholds.png

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_text, save_with
-from ..names import html_text, relative_link
+from ..base.names import html_text, relative_link
+from ..io.atomic import atomic_write_text, save_with
 from .describe import (
     alarm_timing,
     design_text,

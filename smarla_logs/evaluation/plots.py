@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..atomic import save_with
-from ..headless import pyplot
+from ..base.headless import pyplot
+from ..io.atomic import save_with
 from ..monitors import LevelSearch
 from .figures import EpisodePanel, Figures, Line
 

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import jsonout
-from ..atomic import atomic_write_text, save_with
+from ..base import jsonout
+from ..base.names import markdown_text
 from ..corpus import Corpus
+from ..io.atomic import atomic_write_text, save_with
 from ..monitors import (
     PAPER_THRESHOLD,
     AlarmRule,
@@ -29,8 +30,7 @@ from ..monitors import (
     rates,
     rule_warnings,
 )
-from ..names import markdown_text
-from ..replay import (
+from ..scoring import (
     Applies,
     first_alarm_steps,
     paper_rule_name,

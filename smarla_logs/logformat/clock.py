@@ -12,7 +12,7 @@ import os
 import time
 from datetime import datetime
 
-from ..errors import SettingsError
+from ..base.errors import SettingsError
 
 ENVIRONMENT_VARIABLE = "SOURCE_DATE_EPOCH"
 _NS = 1_000_000_000

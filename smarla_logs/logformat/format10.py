@@ -10,7 +10,7 @@ functions give that picture in the scene vocabulary of format 1.1 and later.
 
 from __future__ import annotations
 
-from .. import bounded_json
+from ..base import bounded_json
 from .scene import Box, Line, SceneFrame, rgb
 
 VIEW_X = (-40.0, 80.0)  # metres behind / ahead of the ego vehicle, as the 1.0 viewer showed

@@ -8,8 +8,8 @@ import re
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from .. import bounded_json
-from ..errors import LogFormatError
+from ..base import bounded_json
+from ..base.errors import LogFormatError
 from .schema import FORMAT_VERSION
 
 # Fields whose values are JSON inside the MCAP string map.

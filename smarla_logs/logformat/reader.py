@@ -22,7 +22,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata
 
-from ..errors import LogFormatError
+from ..base.errors import LogFormatError
 from .metadata import RecordingMetadata
 from .recovery import MAGIC, MAX_METADATA_BYTES, RECORD_HEAD, ScanResult, Walker
 from .schema import (

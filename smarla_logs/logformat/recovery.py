@@ -30,7 +30,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Footer, Message, Metadata, MetadataIndex, Statistics
 
-from ..errors import LogFormatError
+from ..base.errors import LogFormatError
 from .metadata import MAX_RECORD_BYTES as MAX_METADATA_BYTES
 
 MAGIC = b"\x89MCAP0\r\n"

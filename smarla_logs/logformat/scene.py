@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import LogFormatError
+from ..base.errors import LogFormatError
 
 
 def rgb(red: int, green: int, blue: int) -> int:

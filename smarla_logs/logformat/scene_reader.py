@@ -10,7 +10,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import LogFormatError
+from ..base.errors import LogFormatError
 from .scene import SceneFrame, frames_from_message
 
 

@@ -19,7 +19,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata
 
-from ..errors import LogFormatError
+from ..base.errors import LogFormatError
 from .recovery import MAGIC, RECORD_HEAD, Walker
 from .schema import TOPIC_STEP, Step
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..backends import current
+from ..base.errors import SettingsError
 from ..corpus import Corpus
-from ..errors import SettingsError
+from ..io.backends import current
 
 UNSEEN = -1
 

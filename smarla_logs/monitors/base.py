@@ -21,8 +21,8 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
+from ..base.errors import MonitorError, SettingsError
 from ..corpus import Corpus, local_copy
-from ..errors import MonitorError, SettingsError
 from .abstraction import QIrrelevanceAbstraction, count_states
 from .digests import file_records
 from .holdout import HoldoutReport

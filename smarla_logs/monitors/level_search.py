@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..callbacks import ignore
+from ..base.callbacks import ignore
 from ..corpus import Corpus
 from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step

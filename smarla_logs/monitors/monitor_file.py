@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import bounded_json
-from ..atomic import atomic_write
-from ..errors import MonitorError
+from ..base import bounded_json
+from ..base.errors import MonitorError
+from ..io.atomic import atomic_write
 
 MONITOR_FORMAT = "smarla-monitor/1"
 MAX_MONITOR_BYTES = 1 << 30  # uncompressed, all members; the paper-size monitors are < 64 MiB

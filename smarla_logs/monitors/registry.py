@@ -11,7 +11,7 @@ from functools import cache
 from importlib import import_module
 from importlib.metadata import EntryPoint, entry_points
 
-from ..errors import MonitorError
+from ..base.errors import MonitorError
 
 ENTRY_POINT_GROUP = "smarla.monitors"
 

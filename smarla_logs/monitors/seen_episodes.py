@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..base.errors import SmarlaError
 from ..corpus import Corpus
-from ..errors import SmarlaError
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import ClassVar, Protocol
 
-from ..errors import SettingsError
+from ..base.errors import SettingsError
 from .rule.calibration import DEFAULT_FALSE_ALARM_RATE
 from .smarla.features import PRESENCE
 

@@ -12,7 +12,7 @@ Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract st
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
 of the range and beats the level next to it (a tie says the level does not matter there), then
 refined by geometric midpoints around the best. The levels of the coarse and the fine stage
-run as tasks of the open backend (smarla_logs.backends), with the same results.
+run as tasks of the open backend (smarla_logs.io.backends), with the same results.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from ..backends import current
-from ..callbacks import ignore
+from ..base.callbacks import ignore
+from ..base.errors import SettingsError
 from ..corpus import Corpus
-from ..errors import SettingsError
+from ..io.backends import current
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .base import Monitor, Progress, fit_at_level
 from .holdout import holdout_f1

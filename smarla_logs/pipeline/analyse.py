@@ -9,12 +9,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..atomic import atomic_write_text, save_with
-from ..callbacks import ignore
+from ..base.callbacks import ignore
+from ..base.errors import CorpusError, SmarlaError
+from ..base.names import markdown_text, one_line, relative_link
 from ..corpus import Corpus, load_corpus
-from ..errors import CorpusError, SmarlaError
+from ..io.atomic import atomic_write_text, save_with
 from ..monitors import PAPER_THRESHOLD, FitSettings
-from ..names import markdown_text, one_line, relative_link
 from .fit import FitResult, fit
 from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
@@ -58,7 +58,7 @@ def analyse(
     allow_training_episodes: then every output of the case marks them. `out` holding
     anything is refused unless overwrite (then replaced whole), before any log is read; the
     whole analysis appears there when it ends (staged_outputs)."""
-    from ..staged_outputs import check_output_folder, output_folder
+    from ..io.staged_outputs import check_output_folder, output_folder
 
     settings = FitSettings.of(settings)
     samples, out = Path(samples), Path(out)

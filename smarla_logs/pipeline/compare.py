@@ -13,7 +13,7 @@ def compare(train: Logs, test: Logs, out: str | Path, *, overwrite: bool = False
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget (compare_into's keywords), into `out`: refused where it holds anything
     unless overwrite (then replaced whole), its files appearing together (staged_outputs)."""
-    from ..staged_outputs import output_folder
+    from ..io.staged_outputs import output_folder
 
     inputs = input_paths(train) + input_paths(test)
     with output_folder(out, verb="compare", overwrite=overwrite, inputs=inputs) as output:
@@ -62,9 +62,9 @@ def compare_page(
 ) -> dict:
     """`smarla compare`: compare()'s files, and out/index.md and out/index.html, a page with
     the monitors side by side (compare_into's keywords); returns compare()'s result."""
-    from ..atomic import atomic_write_text
     from ..evaluation.html_report import write_comparison_html
-    from ..staged_outputs import output_folder
+    from ..io.atomic import atomic_write_text
+    from ..io.staged_outputs import output_folder
 
     inputs = input_paths(train) + input_paths(test)
     test_corpus = as_corpus(test, allow_mixed_agents=True)

@@ -51,7 +51,7 @@ def evaluate(
     whole); the report appears whole when it is done (staged_outputs)."""
     from ..evaluation.report import evaluate as evaluated
     from ..evaluation.report import write_evaluation
-    from ..staged_outputs import check_output_folder, output_folder
+    from ..io.staged_outputs import check_output_folder, output_folder
 
     if monitor_file is None and isinstance(monitor, str | Path):
         monitor_file = monitor

@@ -6,8 +6,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..base.errors import OutputError, SettingsError
 from ..corpus import Corpus
-from ..errors import OutputError, SettingsError
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, FitSettings, Monitor, model_class
 from .inputs import Logs, as_corpus
 
@@ -99,7 +99,7 @@ def save_monitor(monitor: Monitor, out: str | Path, *, overwrite: bool = False) 
     """The monitor's file at `out`, whole (staged_outputs.output_file): refused where a file
     is there already unless overwrite, or where another run writes it; an OutputError in one
     line where it cannot be written (fit's and calibrate's one way to write a monitor)."""
-    from ..staged_outputs import output_file
+    from ..io.staged_outputs import output_file
 
     with output_file(out, overwrite=overwrite) as temporary:
         try:
@@ -111,8 +111,8 @@ def save_monitor(monitor: Monitor, out: str | Path, *, overwrite: bool = False) 
 
 def check_monitor_output(out: str | Path, *, overwrite: bool) -> None:
     """A monitor output's refusals, before the work that makes the monitor."""
-    from ..preflight import check_output_file
-    from ..staged_outputs import check_file_output
+    from ..io.staged_outputs import check_file_output
+    from .preflight import check_output_file
 
     check_output_file(out, ".npz", strict=False)
     check_file_output(out, overwrite=overwrite)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from ..base.errors import CorpusError
 from ..corpus import Corpus, load_corpus
-from ..errors import CorpusError
 from ..monitors import Monitor, is_monitor_file, load_monitor
 
 Logs = Sequence[str | Path] | Corpus
@@ -26,7 +26,7 @@ def as_monitor(monitor: Monitor | str | Path) -> Monitor:
 
 def monitor_for(monitor: Monitor | str | Path, logs: Logs, verb: str) -> Monitor:
     """as_monitor, after refusing a monitor and logs given in each other's places."""
-    from ..preflight import check_monitor_first
+    from .preflight import check_monitor_first
 
     if isinstance(monitor, str | Path) and not isinstance(logs, Corpus):
         check_monitor_first(monitor, list(logs), verb=verb)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ..errors import RecordingError, SettingsError
+from ..base.errors import RecordingError, SettingsError
 from ..logformat.reader import INT64_MAX
 from .inputs import Warn
 

@@ -6,9 +6,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import jsonout
-from ..atomic import atomic_write_text
-from ..errors import RecordingError
+from ..base import jsonout
+from ..base.errors import RecordingError
+from ..io.atomic import atomic_write_text
 from .record import case
 
 
@@ -35,7 +35,7 @@ def train_agent(
 
     from recorders.training import train_agent as train
 
-    from ..staged_outputs import check_file_output, output_file
+    from ..io.staged_outputs import check_file_output, output_file
 
     study, out = case(case_name), Path(out)
     if study.recipe is None:

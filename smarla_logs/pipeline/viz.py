@@ -8,9 +8,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import CorpusError
+from ..base.errors import CorpusError
+from ..base.names import file_name
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
-from ..names import file_name
 from .inputs import Logs, as_corpus, input_paths, monitor_for
 
 
@@ -33,9 +33,9 @@ class VizResult:
     def screenshot(self, png: str | Path) -> Path:
         """A PNG of the real viewer (headless, on 127.0.0.1) on the landing episode's step;
         SmarlaError in one line where no graphics stack lets it paint."""
-        from ..preflight import check_output_file
         from ..viz.recording import TIMELINE
         from ..viz.screenshot import viewer_screenshot
+        from .preflight import check_output_file
 
         check_output_file(png, ".png", option="--screenshot")
         _, step = self.landing
@@ -94,11 +94,11 @@ def viz(
     With `pictures`, a PNG of each at its first alarm, in a folder of their own. An .rrd or a
     pictures folder there already is refused unless overwrite (then replaced whole).
     monitor_file: the monitor's path the recording names (default: `monitor`, a path)."""
-    from ..preflight import check_output_file
-    from ..replay import pick_examples
-    from ..staged_outputs import check_file_output, check_output_folder, output_folder
+    from ..io.staged_outputs import check_file_output, check_output_folder, output_folder
+    from ..scoring import pick_examples
     from ..viz.episodes import attach_scenes, episode_views
     from ..viz.render import render_episode
+    from .preflight import check_output_file
 
     check_output_file(out, ".rrd")
     check_file_output(out, overwrite=overwrite)
@@ -151,7 +151,7 @@ def viz(
 
 
 def _write_recording(out, monitor, views, rule, *, overwrite, corpus, monitor_file) -> None:
-    from ..staged_outputs import output_file
+    from ..io.staged_outputs import output_file
     from ..viz.recording import write_recording
 
     with output_file(out, overwrite=overwrite) as temporary:

@@ -10,7 +10,7 @@ from ..corpus import Corpus, local_copy
 from ..logformat.scene import SceneFrame, frames_of_states
 from ..logformat.scene_reader import read_scenes
 from ..monitors import CRITERIA, AlarmRule, RiskCurves
-from ..replay import alarm_flags, as_rule, first_alarm_steps
+from ..scoring import alarm_flags, as_rule, first_alarm_steps
 
 SAFE, WARNING, ALARM = "safe", "warning", "alarm"
 LANE_COLORS = {SAFE: (46, 160, 67), WARNING: (230, 160, 20), ALARM: (214, 39, 40)}
@@ -158,7 +158,7 @@ def _case_drawing(case_name: str):
     by its public attributes (static_scene, scene_of_states): viz never imports recorders."""
     from importlib.metadata import entry_points
 
-    from ..errors import SmarlaError
+    from ..base.errors import SmarlaError
 
     key = _key(case_name)
     for point in entry_points(group=CASES_GROUP):

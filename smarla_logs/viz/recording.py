@@ -20,8 +20,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..atomic import atomic_write
 from ..corpus import Corpus
+from ..io.atomic import atomic_write
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, heading_ticks, shapes, view_of

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import save_with
-from ..headless import pyplot
+from ..base.headless import pyplot
+from ..io.atomic import save_with
 from ..monitors import CRITERIA, AlarmRule
 from .episodes import LANE_COLORS, EpisodeView
 from .recording import value_range

@@ -8,7 +8,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..errors import SmarlaError
+from ..base.errors import SmarlaError
 from .viewer import (
     INSTALL_HINT,
     exited,

@@ -21,7 +21,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from ..errors import SmarlaError
+from ..base.errors import SmarlaError
 
 BIND = "127.0.0.1"
 INSTALL_HINT = (

@@ -26,7 +26,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote
 
-from ..errors import SmarlaError
+from ..base.errors import SmarlaError
 from .viewer import BIND, free_port, listening, panic_reason, stop
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from sklearn.linear_model import LogisticRegression
 
-from smarla_logs.errors import SettingsError
+from smarla_logs.base.errors import SettingsError
 from smarla_logs.monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_HOLDOUT,

@@ -16,7 +16,7 @@ from statistics import NormalDist
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
-from ...callbacks import ignore
+from ...base.callbacks import ignore
 from ...corpus import Corpus
 from ..base import Progress
 from ..rule.calibration import conformal_threshold, episode_maxima, share_left

@@ -32,9 +32,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...callbacks import ignore
+from ...base.callbacks import ignore
+from ...base.errors import SettingsError
 from ...corpus import Corpus
-from ...errors import SettingsError
 from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,

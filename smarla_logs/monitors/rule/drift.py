@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...base.errors import MonitorError
 from ...corpus import Corpus
-from ...errors import MonitorError
 from ..base import Monitor
 from .calibration import FIXED, AlarmRule, episode_auc, episode_maxima
 from .promise import CalibrationFit, FalseAlarms, calibration_fit, false_alarms

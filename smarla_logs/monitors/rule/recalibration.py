@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ...base.errors import MonitorError
 from ...corpus import Corpus
-from ...errors import MonitorError
 from ..base import Monitor
 from ..digests import file_records
 from ..seen_episodes import decode, encode, episode_digests

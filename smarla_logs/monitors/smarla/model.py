@@ -13,10 +13,10 @@ import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.metrics import classification_report
 
-from ...backends import forest_jobs, joblib_backend
-from ...callbacks import ignore
+from ...base.callbacks import ignore
+from ...base.errors import SettingsError
 from ...corpus import Corpus
-from ...errors import SettingsError
+from ...io.backends import forest_jobs, joblib_backend
 from ..abstraction import QIrrelevanceAbstraction, check_vocabulary_order, unseen_so_far
 from ..base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable
 from ..holdout import HoldoutReport

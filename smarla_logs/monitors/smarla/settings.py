@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ...errors import SettingsError
+from ...base.errors import SettingsError
 from ..rule.calibration import DEFAULT_FALSE_ALARM_RATE
 from ..settings import (
     CRITERIA,

@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from .errors import LogFormatError, OutputError, SmarlaError
+from ..base.errors import LogFormatError, OutputError, SmarlaError
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 

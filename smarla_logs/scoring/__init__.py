@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .corpus import Corpus
-from .monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, confusion, first_flagged, rates
+from ..corpus import Corpus
+from ..monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, confusion, first_flagged, rates
 
 
 @dataclass(frozen=True)
@@ -207,7 +207,7 @@ def replay(
     """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
     SMARLA, the paper's fixed threshold T on each criterion; the decisions' training_episode
     marks the episodes the monitor was fitted or calibrated on (by content)."""
-    from .monitors import seen_by
+    from ..monitors import seen_by
 
     curves = monitor.risk_curves(corpus, lag=lag)
     rule = rule or monitor.rule

@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import OutputError, SettingsError
+from ..base.errors import OutputError, SettingsError
 
 # What each suffix names, for the message (a file of one of these is never a monitor file).
 KINDS = {
@@ -55,8 +55,8 @@ def check_monitor_first(monitor: str | Path, logs: Sequence[str | Path], *, verb
     """A SettingsError when the monitor file and the logs were given in each other's places
     (`smarla replay LOGS MONITOR`): the MONITOR argument names logs and a LOGS argument is a
     monitor file."""
-    from .monitors import is_monitor_file
-    from .storage import is_url
+    from ..io.storage import is_url
+    from ..monitors import is_monitor_file
 
     if is_url(monitor) or not _looks_like_logs(Path(monitor)):
         return

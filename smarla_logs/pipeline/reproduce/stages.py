@@ -20,13 +20,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import __version__
-from .atomic import atomic_write, atomic_write_text
-from .corpus import load_corpus
-from .evaluation.comparison import summarise, top_signals, write_comparison
-from .evaluation.report import evaluate, write_evaluation
-from .evaluation.results_doc import paper_table_rows
-from .monitors import (
+from ... import __version__
+from ...corpus import load_corpus
+from ...evaluation.comparison import summarise, top_signals, write_comparison
+from ...evaluation.report import evaluate, write_evaluation
+from ...evaluation.results_doc import paper_table_rows
+from ...io.atomic import atomic_write, atomic_write_text
+from ...monitors import (
     PAPER_MODEL,
     LevelSearch,
     LevelTrial,

@@ -16,13 +16,13 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from .corpus import combine, expand_paths, read_columns
-from .errors import CorpusError
-from .logformat import LostEpisode
-from .pipeline.outputs import location, write_output
+from ...base.errors import CorpusError
+from ...corpus import combine, expand_paths, read_columns
+from ...io.output_files import location, write_output
+from ...logformat import LostEpisode
 
 if TYPE_CHECKING:
-    from .monitors import SeenEpisodes
+    from ...monitors import SeenEpisodes
 
 RISK_FOLDER = "risk"
 
@@ -48,9 +48,9 @@ def partition_name(index: int, log: str | Path) -> str:
 
 
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
-    from .monitors import seen_by
-    from .replay import replay as run_replay
-    from .replay import unseen_steps
+    from ...monitors import seen_by
+    from ...scoring import replay as run_replay
+    from ...scoring import unseen_steps
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)

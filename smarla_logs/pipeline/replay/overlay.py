@@ -10,12 +10,12 @@ import json
 import numpy as np
 import pandas as pd
 
-from ..corpus import Corpus, local_copy
-from ..errors import RecordingError
-from ..logformat.layout import channels_of, foxglove_layout, missing_paths, without_paths
-from ..logformat.overlay import overlay_bytes
-from ..logformat.scene_reader import read_scenes
-from ..logformat.timeline import times_of
+from ...base.errors import RecordingError
+from ...corpus import Corpus, local_copy
+from ...logformat.layout import channels_of, foxglove_layout, missing_paths, without_paths
+from ...logformat.overlay import overlay_bytes
+from ...logformat.scene_reader import read_scenes
+from ...logformat.timeline import times_of
 
 OVERLAY_NAME = "risk.mcap"
 LAYOUT_NAME = "foxglove-layout.json"

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import OutputError, WriteError
+from ..base.errors import OutputError, WriteError
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits

@@ -21,8 +21,8 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
-from .callbacks import ignore
-from .errors import SmarlaError
+from ..base.callbacks import ignore
+from ..base.errors import SmarlaError
 
 BACKENDS = ("processes", "ray")
 RAY_RETRIES = 3  # a task whose worker dies (a killed process, a lost node) runs again

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import backends, bounded_json, storage
-from .errors import CorpusError, LogFormatError
-from .logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
-from .logformat.metadata import MAX_RECORD_BYTES
+from ..base import bounded_json
+from ..base.errors import CorpusError, LogFormatError
+from ..io import backends, storage
+from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
+from ..logformat.metadata import MAX_RECORD_BYTES
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..corpus import Corpus
-from ..errors import SettingsError
-from ..monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
-from .inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes
-from .outputs import write_output
+from ...base.errors import SettingsError
+from ...corpus import Corpus
+from ...io.output_files import write_output
+from ...monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
+from ..inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes
 
 
 @dataclass
@@ -37,7 +37,7 @@ def replays_by_file(out: str | Path | None, logs: Logs | None = None) -> bool:
     """Whether a replay of `logs` into `out` runs partitioned, one task per log: when `out` is
     a URL or a backend other than this process is open around it (never for a corpus already
     in memory, nor without `out`). The one place that chooses."""
-    from .. import backends, storage
+    from ...io import backends, storage
 
     if out is None or isinstance(logs, Corpus):
         return False
@@ -101,7 +101,7 @@ def replay(
     and with csv the risk as risk.csv too) when given. `alarm` is by `rule` (default: the
     monitor's own); SMARLA's monitors also get the paper's fixed threshold on each criterion
     (alarm_upper...).
-    partitioned: one task per log on `backend` (see smarla_logs.backends; the one opened
+    partitioned: one task per log on `backend` (see smarla_logs.io.backends; the one opened
     around the call by default), each writing out/risk/NNNNN-LOG.parquet with the same
     columns, the steps never all in memory; `out` is then needed and may be a URL (s3://,
     gs://, file://...). partitioned=None: by file when replays_by_file(out, logs) says so.
@@ -111,7 +111,7 @@ def replay(
     on the logs' own times, and foxglove-layout.json (overlay.py), in one process only.
     `out` holding anything is refused unless overwrite (then replaced whole); its files
     appear together when the replay succeeds (staged_outputs)."""
-    from ..staged_outputs import output_folder
+    from ...io.staged_outputs import output_folder
 
     if partitioned is None:
         partitioned = replays_by_file(out, logs)
@@ -134,7 +134,7 @@ def replay(
 def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_on_unseen, rule,
             csv, allow_training_episodes, overlay) -> ReplayResult:  # fmt: skip
     """replay() into `out` (a staging folder, a URL, or None: in memory only)."""
-    from ..replay import confusion_summary
+    from ...scoring import confusion_summary
 
     monitor = monitor_for(monitor, logs, "replay")
     # What decides each step's alarm, the same in one process and by file.
@@ -144,8 +144,8 @@ def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_o
         return _replay_by_file(
             monitor, logs, out, backend, decide=decide, allow=allow_training_episodes
         )
-    from ..replay import replay as run_replay
-    from ..replay import unseen_steps
+    from ...scoring import replay as run_replay
+    from ...scoring import unseen_steps
 
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
@@ -172,7 +172,7 @@ def _write_overlay(out, monitor, corpus: Corpus, risk: pd.DataFrame, rule) -> li
     """risk.mcap and foxglove-layout.json into `out` (overlay.py); returns its warnings."""
     import json
 
-    from ..evaluation.describe import monitor_text
+    from ...evaluation.describe import monitor_text
     from .overlay import overlay_files
 
     about = {"monitor": monitor_text(monitor), "rule": rule.describe()}
@@ -190,10 +190,10 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
     comes after the tasks ran: their risk/ partitions are written (into the staging folder a
     failed run discards; under a URL, removed with the failed run's files), decisions.csv is
     not."""
-    from .. import backends
-    from ..monitors import join_seen, refuse_seen
-    from ..partitioned import replay_files
-    from ..replay import confusion_summary
+    from ...io import backends
+    from ...monitors import join_seen, refuse_seen
+    from ...scoring import confusion_summary
+    from .by_file import replay_files
 
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
     seen = refuse_seen(join_seen([part.seen for part in parts]), allow, verb="replay")

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import storage
-from ..atomic import atomic_write
-from ..errors import OutputError
+from ..base.errors import OutputError
+from . import storage
+from .atomic import atomic_write
 
 
 def write_output(out: str | Path, name: str, data: bytes) -> None:

@@ -1,4 +1,4 @@
-"""reproduce: the paper's pipeline per case (smarla_logs/reproduce.py's cached stages), with
+"""reproduce: the paper's pipeline per case (smarla_logs/pipeline/reproduce/stages.py's cached stages), with
 the recording side (recorders/, the record extra) handed to it, and its results pages."""
 
 from __future__ import annotations
@@ -8,19 +8,19 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .. import jsonout
-from ..atomic import atomic_write_text
-from ..callbacks import ignore
-from ..errors import RecordingError, SettingsError
+from ...base import jsonout
+from ...base.callbacks import ignore
+from ...base.errors import RecordingError, SettingsError
+from ...io.atomic import atomic_write_text
 
 if TYPE_CHECKING:  # reproduce (and its stages) load only when a reproduce runs
-    from ..reproduce import Reproduced
+    from .stages import Reproduced
 
 
 def check_reproduce(cases: Sequence[str] | None, scale: str) -> list[str]:
     """reproduce's refusals, before anything runs (the CLI's too); the cases' names (default:
     the paper's three), each a paper case in any case of letters, with or without dashes."""
-    from ..evaluation.paper import CASES, SCALES
+    from ...evaluation.paper import CASES, SCALES
 
     names = [c.lower().replace("-", "") for c in (cases or CASES)]
     unknown = [c for c, name in zip(cases or CASES, names, strict=True) if name not in CASES]
@@ -53,7 +53,7 @@ def reproduce(
     each case's results, `.to_dict()` their headline numbers. `out` is a cache a later
     reproduce into it resumes; a folder holding anything else is refused unless overwrite
     (then emptied first), and results.md/.json are there only once a run finishes."""
-    from ..staged_outputs import resumable_folder
+    from ...io.staged_outputs import resumable_folder
 
     names = check_reproduce(cases, scale)  # before the recording side loads
 
@@ -78,9 +78,9 @@ def _reproduce(out: Path, names, scale, train_agents, *, jobs, docs, log, progre
     from recorders.recorder import record as record_episodes
     from recorders.training import train_agent as train_recipe
 
-    from ..evaluation.paper import COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
-    from ..evaluation.results_doc import render
-    from ..reproduce import Reproduced, StageRunner, reproduce_case
+    from ...evaluation.paper import COMPARISON_SEEDS, DEFAULT_VARIANTS, SCALES, VARIANTS
+    from ...evaluation.results_doc import render
+    from .stages import Reproduced, StageRunner, reproduce_case
 
     runner = StageRunner(out, log)
     started = time.perf_counter()

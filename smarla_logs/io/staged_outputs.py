@@ -30,9 +30,9 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ..base.errors import OutputError, WriteError
 from . import storage
 from .atomic import take_flock, write_failed
-from .errors import OutputError, WriteError
 
 MANIFEST = ".smarla-output.json"
 _LOCK_SUFFIX = ".smarla.lock"  # beside: .NAME.smarla.lock; inside: OUT/.smarla.lock
@@ -219,7 +219,7 @@ def write_manifest(folder: Path, verb: str) -> None:
 
 
 def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
-    from . import __version__
+    from .. import __version__
 
     document = {
         "written_by": f"smarla {verb}",
@@ -232,7 +232,7 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
 
 def read_manifest(folder: Path) -> dict | None:
     """The folder's manifest, or None where it has none (or an unreadable one)."""
-    from .bounded_json import loads
+    from ..base.bounded_json import loads
 
     try:
         document = loads((Path(folder) / MANIFEST).read_text(), max_bytes=16 << 20)
@@ -462,7 +462,7 @@ def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterato
     files, unless overwrite)."""
     import pyarrow.fs as pafs
 
-    from .pipeline.outputs import write_output
+    from .output_files import write_output
 
     fs, base = storage.filesystem(out)
     try:
