@@ -1,6 +1,11 @@
 """Finding a case: by a name registered under the `smarla.cases` entry point (the three shipped
 cases register theirs in pyproject.toml, as any package can), or by `package.module:ATTRIBUTE`.
-Modules import only when asked for, so Cart-Pole never imports highway-env."""
+Modules import only when asked for, so Cart-Pole never imports highway-env.
+
+Two lookups, by where the name comes from. `get_case` takes what a user typed (the command
+line, an api parameter): a registered name or `module:ATTRIBUTE`, the working folder importable
+as `python -m` makes it. `registered_case` takes a name read from a file (a log's metadata, a
+monitor's header): registered names only; nothing in a file chooses a module to import."""
 
 from __future__ import annotations
 
@@ -16,7 +21,15 @@ from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
 
 ENTRY_POINT_GROUP = "smarla.cases"
 
-__all__ = ["CaseStudy", "StepOutcome", "TrainingRecipe", "get_case", "known_cases", "outcome_of"]
+__all__ = [
+    "CaseStudy",
+    "StepOutcome",
+    "TrainingRecipe",
+    "get_case",
+    "known_cases",
+    "outcome_of",
+    "registered_case",
+]
 
 
 def _key(name: str) -> str:
@@ -29,12 +42,18 @@ def known_cases() -> dict[str, str]:
 
 
 def import_object(spec: str, what: str):
-    """`package.module:attribute` -> the attribute (dots after the colon walk attributes)."""
+    """`package.module:attribute` -> the attribute (dots after the colon walk attributes), the
+    working folder importable. For what a user typed only, never for a name read from a file."""
+    if os.getcwd() not in sys.path:  # as `python -m` does: the user's own modules import
+        sys.path.insert(0, os.getcwd())
+    return _imported(spec, what)
+
+
+def _imported(spec: str, what: str):
+    """`package.module:attribute` -> the attribute, from sys.path as it is."""
     module_name, _, attribute = spec.partition(":")
     if not module_name or not attribute:
         raise RecordingError(f"{what} {spec!r}: expected package.module:ATTRIBUTE")
-    if os.getcwd() not in sys.path:  # as `python -m` does: the user's own modules import
-        sys.path.insert(0, os.getcwd())
     try:
         target = importlib.import_module(module_name)
     except ImportError as exc:
@@ -47,17 +66,30 @@ def import_object(spec: str, what: str):
 
 
 def get_case(spec: str) -> CaseStudy:
-    """A registered name (any case, any spelling of dashes/underscores) or an import path."""
-    path = spec if ":" in spec else None
+    """A registered name (any case, any spelling of dashes/underscores) or an import path: what
+    a user typed (the command line, an api parameter), never a name read from a file."""
+    if ":" in spec:
+        return _case_of(import_object(spec, "case"), spec, spec)
+    case = registered_case(spec)
+    if case is None:
+        known = ", ".join(sorted(known_cases())) or "none registered"
+        raise RecordingError(
+            f"unknown case {spec!r}; known cases: {known} (or give package.module:CASE)"
+        )
+    return case
+
+
+def registered_case(name: str) -> CaseStudy | None:
+    """The case registered under `name` (any spelling of dashes/underscores), None where none
+    is: the lookup for a name read from a file. Only the entry points' own import paths are
+    imported, sys.path as it is: a name that reads `module:ATTRIBUTE` is no registered name."""
+    path = {_key(known): value for known, value in known_cases().items()}.get(_key(name))
     if path is None:
-        registered = {_key(name): value for name, value in known_cases().items()}
-        if _key(spec) not in registered:
-            known = ", ".join(sorted(known_cases())) or "none registered"
-            raise RecordingError(
-                f"unknown case {spec!r}; known cases: {known} (or give package.module:CASE)"
-            )
-        path = registered[_key(spec)]
-    case = import_object(path, "case")
+        return None
+    return _case_of(_imported(path, "case"), name, path)
+
+
+def _case_of(case, spec: str, path: str) -> CaseStudy:
     if callable(case) and not isinstance(case, CaseStudy):
         case = case()  # a factory: `module:make_case`
     if not isinstance(case, CaseStudy):

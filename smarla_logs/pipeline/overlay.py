@@ -38,14 +38,15 @@ def step_log_times(corpus: Corpus, risk: pd.DataFrame) -> np.ndarray:
 
 def case_layout(case_name: str) -> dict | None:
     """The Foxglove layout a registered case plug-in ships; None where it ships none, the
-    name is no registered case, or the recording side (gymnasium) is not installed."""
+    name is no registered case, or the recording side (gymnasium) is not installed. The name
+    is the logs': it is looked up among the registered plug-ins only, never imported."""
     try:
-        from recorders.cases import get_case
+        from recorders.cases import registered_case
 
-        case = get_case(case_name)
+        case = registered_case(case_name)
     except (ImportError, RecordingError):
         return None
-    return case.layout()
+    return case.layout() if case is not None else None
 
 
 def default_layout(corpus: Corpus) -> dict:
@@ -69,10 +70,16 @@ def overlay_files(
         threshold=rule.threshold,
         about={key: str(value) for key, value in about.items()},
     )
-    layout = case_layout(corpus.case) or default_layout(corpus)
+    layout = case_layout(corpus.case)
+    warnings = []
+    if layout is None and ":" in corpus.case:  # a forged name, as no recorder writes one
+        warnings.append(
+            f"{LAYOUT_NAME}: the logs' case {corpus.case!r} is no registered case (a name in "
+            "a log never chooses code to import): the layout is made from the logs' names"
+        )
+    layout = layout or default_layout(corpus)
     channels = channels_of(overlay) | channels_of(local_copy(corpus.files[0]))
     missing = missing_paths(layout, channels)
-    warnings = []
     if missing:
         layout = without_paths(layout, set(missing))
         warnings.append(
