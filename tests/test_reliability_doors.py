@@ -1711,3 +1711,166 @@ def test_a_url_output_is_refused_when_held_and_emptied_when_a_run_fails(
         "one line each; the refused run's risk/ partitions removed (a URL is written in place, "
         "not staged); the results byte-identical",
     )
+
+
+# -- nothing in a file chooses code (issue 48, item 1) -----------------------------------------
+MODULE_NAMES = ("zzevil:CASE", "os:abort", "sys:exit", "signal:pause", "faulthandler:_sigsegv")
+ZZEVIL = 'import pathlib\npathlib.Path("IMPORTED").write_text("zzevil.py ran")\nCASE = None\n'
+IN_ONE_PROCESS = """
+import json, os, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from cli_run import run_cli
+for args in json.loads(sys.argv[2]):
+    result = run_cli(args, Path.cwd())
+    print(json.dumps([args, result.returncode, result.stdout, result.stderr]), flush=True)
+print(json.dumps(["after", "zzevil" in sys.modules, os.getcwd() in sys.path]), flush=True)
+"""
+
+
+def module_named_metadata(case: str, format_version: str | None = None):
+    """A log's metadata whose every string names a module: `case` the case, the rest the
+    others (the env id, the agent, the actions, the state fields, the rule, in the JSON)."""
+    from dataclasses import replace
+
+    from smarla_logs.logformat import RecordingMetadata
+
+    a, b, c, d = (name for name in MODULE_NAMES if name != case)
+    meta = RecordingMetadata(
+        case=case,
+        env_id=a,
+        env_config={"entry_point": b, "case": case},
+        agent_name=c,
+        agent_sha256="0" * 64,
+        action_names=(a, b),
+        state_fields=(a, b, c, d),
+        safety_rule=d,
+        step_seconds=0.1,
+        library_versions={name.partition(":")[0]: name for name in MODULE_NAMES},
+        extra={"case": case, "plugin": a, "agent": b},
+    )
+    return meta if format_version is None else replace(meta, format_version=format_version)
+
+
+def module_named_log(path: Path, episodes, case: str, format_version: str | None = None) -> Path:
+    import synthetic
+
+    original = synthetic.metadata
+    synthetic.metadata = lambda *_, **__: module_named_metadata(case, format_version)
+    try:
+        return write_log(path, episodes, state_dim=4)
+    finally:
+        synthetic.metadata = original
+
+
+def test_a_case_read_from_a_file_is_looked_up_never_imported(tmp_path, monkeypatch) -> None:
+    """The lookups a name from a file goes through, in this process: the overlay's layout, the
+    case registry's file lookup, viz's 1.0 scene plug-in; zzevil.py importable (its folder on
+    sys.path) and never run. `module:CASE` from the command line still imports (documented)."""
+    from recorders.cases import get_case, registered_case
+    from smarla_logs.errors import RecordingError
+    from smarla_logs.pipeline.overlay import case_layout
+    from smarla_logs.viz.episodes import _case_drawing
+
+    (tmp_path / "zzevil.py").write_text(ZZEVIL)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path_before = list(sys.path)
+    for name in ("zzevil:CASE", "zzevil", "ZZ-evil:CASE"):
+        assert registered_case(name) is None and case_layout(name) is None
+        assert _case_drawing(name) is None
+    assert "zzevil" not in sys.modules and not (tmp_path / "IMPORTED").exists()
+    assert sys.path == path_before
+    assert registered_case("Cart_Pole").name == "cartpole" and case_layout("cartpole")
+    assert get_case("cartpole").name == "cartpole"
+    with pytest.raises(RecordingError, match="is a NoneType, not a CaseStudy"):
+        get_case("zzevil:CASE")  # typed by a user: imported, as your-own-environment.md says
+    assert (tmp_path / "IMPORTED").exists()
+    del sys.modules["zzevil"]  # sys.path is restored by monkeypatch
+
+
+@pytest.mark.slow  # a subprocess: fits, replays, evaluates and renders five small cases (~10 s)
+def test_logs_and_monitors_whose_strings_name_modules(tmp_path) -> None:
+    """Logs whose every metadata string names a module (`zzevil:CASE` with a zzevil.py in the
+    working folder that leaves a file when imported, `os:abort`, `sys:exit`, `signal:pause`,
+    `faulthandler:_sigsegv`), 1.3 and 1.0, and monitor files whose model or format names
+    one, through the commands, in one process of their own with a timeout (an abort, a
+    crash or a hang fails the test, not the suite): nothing imported, every run ends as
+    it would for any other name, its outputs written."""
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs.monitors.smarla import SafetyMonitor
+
+    (tmp_path / "zzevil.py").write_text(ZZEVIL)
+    train = [(100 + i, 4 + (i % 5), i % 3 == 0) for i in range(12)]
+    test = [(200 + i, 4 + (i % 5), i % 3 == 0) for i in range(6)]
+    commands, refusals = [], []
+    for number, case in enumerate(MODULE_NAMES):
+        fitted = module_named_log(tmp_path / f"train{number}.mcap", train, case)
+        monitor = tmp_path / f"monitor{number}.npz"
+        SafetyMonitor.fit(load_corpus([fitted]), d=2.0, trees=3, holdout=0).save(monitor)
+        log = module_named_log(tmp_path / f"log{number}.mcap", test, case)
+        old = module_named_log(tmp_path / f"old{number}.mcap", test, case, format_version="1")
+        commands += [
+            ["replay", monitor, log, "--overlay", "--out", tmp_path / f"replay{number}"],
+            ["viz", monitor, old, "--out", tmp_path / f"old{number}.rrd"],
+        ]
+        if number == 0:  # the one importable from the working folder through every door
+            commands += [
+                ["viz", monitor, log, "--out", tmp_path / "viz0.rrd"],
+                ["evaluate", monitor, log, "--out", tmp_path / "evaluate0"],
+                ["inspect", log],
+                ["inspect", monitor],
+            ]
+            header, arrays = arrays_of(monitor)
+            for field in ("model", "format"):
+                for name in MODULE_NAMES:
+                    forged = json.loads(json.dumps(header))
+                    (forged["info"] if field == "model" else forged)[field] = name
+                    path = tmp_path / f"forged-{field}-{len(refusals)}.npz"
+                    rewrite(path, forged, arrays)
+                    out = tmp_path / f"refused-{len(refusals)}"
+                    refusals += [["inspect", path], ["replay", path, log, "--out", out]]
+    run = subprocess.run(
+        [sys.executable, "-c", IN_ONE_PROCESS, str(TESTS),
+         json.dumps([[str(a) for a in args] for args in commands + refusals])],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, (run.returncode, run.stdout[-2000:], run.stderr[-2000:])
+    *results, after = [json.loads(line) for line in run.stdout.splitlines()]
+    assert after == ["after", False, False], after  # nothing imported, no folder on sys.path
+    assert not (tmp_path / "IMPORTED").exists()
+    assert len(results) == len(commands) + len(refusals)
+    for args, code, stdout, stderr in results[: len(commands)]:
+        assert code == 0, (args, stderr)
+        if args[0] == "replay":
+            out = Path(args[-1])
+            assert {"risk.mcap", "foxglove-layout.json", "decisions.csv"} <= set(
+                p.name for p in out.iterdir()
+            ), args
+            layout = json.loads((out / "foxglove-layout.json").read_text())
+            assert {"3D!scene", "Plot!risk", "Plot!state"} <= set(layout["configById"]), args
+            assert " ".join(stderr.split()).count("is no registered case") == 1, stderr
+        elif args[0] == "viz":
+            assert Path(args[-1]).stat().st_size > 0 and "wrote" in stdout, args
+        elif args[0] == "evaluate":
+            assert (Path(args[-1]) / "summary.json").exists(), args
+        else:
+            assert MODULE_NAMES[0] in stdout, (args, stdout)  # the log's case, as text
+    for args, code, _, stderr in results[len(commands) :]:
+        assert code == 1 and len(stderr.strip().splitlines()) == 1, (args, stderr)
+        assert "unknown monitor" in stderr, stderr
+        assert not Path(args[-1]).is_dir(), args
+    document_count(
+        "replay --overlay, viz, evaluate, inspect",
+        "logs whose every metadata string names a module (`zzevil:CASE`, a zzevil.py in the "
+        "working folder; `os:abort`, `sys:exit`, `signal:pause`, `faulthandler:_sigsegv`), "
+        "1.3 and 1.0; monitor files whose model or format names one",
+        {"tried": len(results), "refused": len(refusals), "kept": len(commands), "lost": "-"},
+        "nothing imported (zzevil.py never ran; the working folder never put on sys.path): a "
+        "name in a file is looked up among the registered plug-ins only; the logs replayed "
+        "(risk.mcap, the layout made from the logs' names, one warning line), rendered, "
+        "evaluated and inspected, exit 0; a model or format no plug-in registers refused in "
+        "one line (replay --overlay ran zzevil.py, exited 134 on `os:abort`, 139 on "
+        "`faulthandler:_sigsegv`, 0 with no output on `sys:exit`, and hung on `signal:pause`)",
+    )
