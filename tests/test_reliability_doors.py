@@ -1774,8 +1774,8 @@ def test_a_case_read_from_a_file_is_looked_up_never_imported(tmp_path, monkeypat
     case registry's file lookup, viz's 1.0 scene plug-in; zzevil.py importable (its folder on
     sys.path) and never run. `module:CASE` from the command line still imports (documented)."""
     from recorders.cases import get_case, registered_case
-    from smarla_logs.errors import RecordingError
-    from smarla_logs.pipeline.overlay import case_layout
+    from smarla_logs.base.errors import RecordingError
+    from smarla_logs.pipeline.replay.overlay import case_layout
     from smarla_logs.viz.episodes import _case_drawing
 
     (tmp_path / "zzevil.py").write_text(ZZEVIL)
