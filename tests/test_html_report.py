@@ -285,8 +285,7 @@ def test_the_threshold_control_recomputes_the_decisions(browser, report) -> None
 
     import numpy as np
 
-    from smarla_logs.evaluation.decisions import decision_row
-    from smarla_logs.monitors import first_flagged, load_monitor
+    from smarla_logs.monitors import decision_row, first_flagged, load_monitor
 
     folder, decisions = report
     monitor = load_monitor(folder.parent / "monitor.npz")

@@ -15,7 +15,7 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors.abstraction import UNSEEN, QIrrelevanceAbstraction, abstract_keys
 from smarla_logs.monitors.smarla.features import episode_matrix
 from smarla_logs.monitors.smarla.model import SafetyMonitor, _fit_forest
-from smarla_logs.scoring import replay
+from smarla_logs.pipeline.replay.frames import replay_frames as replay
 
 
 @pytest.fixture(scope="module")
@@ -301,7 +301,7 @@ def test_the_same_fit_writes_the_same_file(cartpole_train, tmp_path) -> None:
 def test_replay_counts_unseen_steps_from_its_own_states(cartpole_train, cartpole_test, lag) -> None:
     """The unseen share a replay warns of comes from the risk table's running counts (the
     states transformed once): the same count as transforming every step again."""
-    from smarla_logs.scoring import unseen_steps
+    from smarla_logs.pipeline.replay.frames import unseen_steps
 
     monitor = SafetyMonitor.fit(cartpole_train.subset(range(100)), d=0.05, trees=5, holdout=0)
     test = cartpole_test.subset(range(40))

@@ -12,7 +12,7 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation.report import evaluate, write_evaluation
 from smarla_logs.monitors.level_search import LevelSearch, LevelTrial
 from smarla_logs.monitors.smarla.model import SafetyMonitor
-from smarla_logs.scoring import replay
+from smarla_logs.pipeline.replay.frames import replay_frames as replay
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "outputs.md"
 

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from smarla_logs.evaluation.decisions import decision_row
 from smarla_logs.evaluation.describe import alarm_timing, first_step_text, signal_name
 from smarla_logs.evaluation.html_report import write_analysis_html
+from smarla_logs.monitors import decision_row
 from smarla_logs.scoring import confusion_summary
 
 # Four unsafe episodes (alarms at t=0, t=3, t=0, none) and three safe ones (t=0, none, none).

@@ -36,6 +36,7 @@ from ..monitors import (
     DEFAULT_FEATURES,
     DEFAULT_HOLDOUT,
     calibrate,
+    decision_row,
     first_flagged,
     fit_uncalibrated,
     models,
@@ -43,7 +44,6 @@ from ..monitors import (
     q_statistics,
     rates,
 )
-from .decisions import decision_row
 from .describe import signal_name
 from .figures import auc_by_step, running_max
 

@@ -16,9 +16,9 @@ import pandas as pd
 from sklearn.metrics import roc_auc_score
 
 from ..corpus import Corpus
-from ..monitors import AlarmRule, RiskCurves, first_flagged
+from ..monitors import AlarmRule, RiskCurves, decision_row, first_flagged
 from ..scoring import paper_rule_name
-from .decisions import THRESHOLDS, decision_row
+from .decisions import THRESHOLDS
 
 SWEEP_POINTS = 24  # thresholds tried along the rule's statistic in thresholds.png
 AUC_STEPS = 40  # steps at which the per-step ROC AUC is measured

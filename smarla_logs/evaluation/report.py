@@ -22,6 +22,7 @@ from ..monitors import (
     LevelSearch,
     Monitor,
     RiskCurves,
+    decision_row,
     false_alarms,
     first_step_above,
     per_step_curves,
@@ -38,7 +39,7 @@ from ..scoring import (
     pick_examples,
     rule_flags,
 )
-from .decisions import decision_row, decision_table
+from .decisions import decision_table
 from .describe import (
     alarm_timing,
     design_text,

@@ -17,6 +17,8 @@ Other packages import these names from here, never the submodules:
 - the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
   (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py) and
   whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports;
+- its decisions (rule/decisions.py, the one home of them): first alarms (first_flagged),
+  confusion, rates, decision_row (Table 1), summary_row and SUMMARY_COLUMNS (the summary);
 - the episodes it has seen, by content (seen_episodes.py: seen_by, refuse_seen).
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
@@ -67,6 +69,10 @@ _HOME = {
     "StickyAlarms": "rule.decisions",
     "confusion": "rule.decisions",
     "rates": "rule.decisions",
+    "decision_row": "rule.decisions",
+    "summary_row": "rule.decisions",
+    "SUMMARY_COLUMNS": "rule.decisions",
+    "SUMMARY_NAMES": "rule.decisions",
     "KINDS": "smarla.features",  # SMARLA's abstract-state features
     "TRAIN_ON": "smarla.features",  # SMARLA's training rows
     "DEFAULT_FEATURES": "settings",

@@ -1,4 +1,8 @@
-"""Replay a corpus through a monitor: per-step risk table and per-episode first alarms."""
+"""Scoring a monitor's alarms, what replay, the evaluation and viz share: which outputs apply to
+a monitor, the per-step flags of a rule or of the paper's fixed threshold, each episode's first
+alarm (a sticky decision), the example episodes, and the summary table of first alarms (one
+row per decision: the monitors' summary_row, columns SUMMARY_NAMES). The row's numbers are
+computed in one place, monitors/rule/decisions.py; replay's own frames are pipeline/replay's."""
 
 from __future__ import annotations
 
@@ -8,7 +12,15 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from ..monitors import CRITERIA, AlarmRule, Monitor, RiskCurves, confusion, first_flagged, rates
+from ..monitors import (
+    CRITERIA,
+    SUMMARY_NAMES,
+    AlarmRule,
+    Monitor,
+    RiskCurves,
+    first_flagged,
+    summary_row,
+)
 
 
 @dataclass(frozen=True)
@@ -95,139 +107,22 @@ def pick_examples(
     return indices, roles
 
 
-def decision_flags(
-    curves: RiskCurves,
-    rule: AlarmRule,
-    threshold: float,
-    alarm_on_unseen: bool,
-    *,
-    criteria: tuple[str, ...] = CRITERIA,
-) -> dict[str, np.ndarray]:
-    """Column name -> per-step flags: `alarm` (the monitor's rule), `alarm_CRITERION` (the
-    paper's fixed T, for each of `criteria`)."""
-    flags = {"alarm": rule_flags(curves, rule, alarm_on_unseen)}
-    for criterion in criteria:
-        flags[f"alarm_{criterion}"] = alarm_flags(curves, criterion, threshold, alarm_on_unseen)
-    return flags
-
-
-def risk_frame(
-    curves: RiskCurves,
-    corpus: Corpus,
-    rule: AlarmRule,
-    *,
-    applies: Applies,
-    flags: dict[str, np.ndarray],
-) -> pd.DataFrame:
-    """One row per step; `alarm` is the monitor's rule, `alarm_CRITERION` the paper's fixed
-    threshold T on each criterion (SMARLA's); columns that do not apply are left out
-    (`flags`: decision_flags' result for applies.criteria)."""
-    columns = {
-        "episode_id": corpus.episode_id[curves.episode_index],
-        "t": curves.t,
-        "p": curves.p,
-    }
-    if applies.bounds:
-        columns |= {"sigma": curves.sigma, "low": curves.low, "up": curves.up}
-    columns["score"] = curves.value(rule.statistic)
-    if applies.unseen:
-        columns["unseen"] = curves.unseen
-    columns["unsafe"] = corpus.unsafe[curves.episode_index]
-    frame = pd.DataFrame(columns)
-    for name, values in flags.items():
-        frame[name] = values
-    return frame
-
-
-def decision_frame(corpus: Corpus, flags: dict[str, np.ndarray]) -> pd.DataFrame:
-    """One row per episode: the first alarm step (sticky) of each of `flags` (decision_flags'
-    result: the rule and each criterion)."""
-    frame = pd.DataFrame(
-        {
-            "episode_id": corpus.episode_id,
-            "length": corpus.lengths,
-            "unsafe": corpus.unsafe,
-            "termination": corpus.termination,
-            "file": [corpus.files[i] for i in corpus.file_index],
-        }
-    )
-    for name, values in flags.items():
-        first = first_alarm_steps(corpus, values)
-        frame[name] = pd.array(np.where(first >= 0, first, None), dtype="Int64")
-    return frame
-
-
 def confusion_summary(
     decisions: pd.DataFrame, threshold: float = 0.5, *, rule: AlarmRule | None = None
 ) -> pd.DataFrame:
     """Per decision: the monitor's rule (`rule`), then the paper's fixed threshold on each
     criterion decisions has a column of (`paper: upper >= 0.5`...; the one the rule itself is,
-    when the rule is that fixed threshold, is not repeated): TP/FP/FN/TN, recall,
-    false-positive rate, mean alarm step of TPs beside their mean length, their mean steps left
-    and share of the episode left at the alarm, and the alarms at t=0 (TP or FP)."""
-    rows = []
+    when the rule is that fixed threshold, is not repeated): the columns SUMMARY_NAMES
+    (monitors/rule/decisions.py says what each holds), one summary_row each."""
     unsafe = decisions["unsafe"].to_numpy(bool)
+    lengths = decisions["length"].to_numpy(np.int64)
     decided = [("rule", "alarm")]
     twin = paper_twin(rule, threshold)
     for criterion in CRITERIA:
         if f"alarm_{criterion}" in decisions.columns and criterion != twin:
             decided.append((paper_rule_name(criterion, threshold), f"alarm_{criterion}"))
+    rows = []
     for name, column in decided:
-        alarm = decisions[column].notna().to_numpy()
-        counts = confusion(alarm, unsafe)
-        steps = decisions.loc[alarm & unsafe, column].astype(float)
-        lengths = decisions.loc[alarm & unsafe, "length"].astype(float)
-        left = lengths - steps - 1  # steps before the end, as the decision table counts them
-        rows.append(
-            {
-                "criterion": name,
-                **counts,
-                **rates(counts),
-                "mean_alarm_step": float(steps.mean()) if len(steps) else float("nan"),
-                "caught_mean_length": float(lengths.mean()) if len(lengths) else float("nan"),
-                "mean_steps_left": float(left.mean()) if len(left) else float("nan"),
-                "episode_left_pct": float((left / lengths).mean() * 100)
-                if len(left)
-                else float("nan"),
-                "alarms_at_t0": int((decisions[column] == 0).sum()),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def replay(
-    monitor: Monitor,
-    corpus: Corpus,
-    threshold: float = 0.5,
-    lag: bool = False,
-    *,
-    alarm_on_unseen: bool = False,
-    rule: AlarmRule | None = None,
-) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(risk per step, decisions per episode) by `rule` (default: the monitor's own) and, for
-    SMARLA, the paper's fixed threshold T on each criterion; the decisions' training_episode
-    marks the episodes the monitor was fitted or calibrated on (by content)."""
-    from ..monitors import seen_by
-
-    curves = monitor.risk_curves(corpus, lag=lag)
-    rule = rule or monitor.rule
-    applies = Applies.of(monitor)
-    # The flags once for both tables.
-    flags = decision_flags(curves, rule, threshold, alarm_on_unseen, criteria=applies.criteria)
-    return (
-        risk_frame(curves, corpus, rule, applies=applies, flags=flags),
-        seen_by(monitor.info, corpus).mark(decision_frame(corpus, flags)),
-    )
-
-
-def unseen_steps(monitor: Monitor, corpus: Corpus, risk: pd.DataFrame, *, lag: bool) -> int:
-    """Steps in abstract states the monitor never saw, from replay's risk table (its states
-    transformed once): each episode's running count at its last step. Lagged, step t counts
-    steps 0..t-1, so only each last step's own state is looked up."""
-    if monitor.abstraction is None:
-        return 0
-    last = corpus.offsets[1:][corpus.lengths > 0] - 1
-    unseen = int(risk["unseen"].to_numpy()[last].sum())
-    if lag:
-        unseen += int((monitor.abstraction.transform(corpus.q_values[last]) < 0).sum())
-    return unseen
+        first = decisions[column].astype("Int64").fillna(-1).to_numpy(np.int64)
+        rows.append({"criterion": name, **summary_row(first, lengths, unsafe)})
+    return pd.DataFrame(rows, columns=list(SUMMARY_NAMES))

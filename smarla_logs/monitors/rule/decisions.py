@@ -1,7 +1,10 @@
-"""An alarm rule's decisions, whatever the model: the first alarm of each episode (a sticky
-decision), the confusion counts of first alarms against the episodes' labels and their rates,
-and online, step by step, the same bookkeeping (StickyAlarms). Replay, the evaluation, the
-comparison and the online step count them here."""
+"""An alarm rule's decisions, whatever the model: the one home of the numbers every surface
+shows of them. From per-step flags, the first alarm of each episode (a sticky decision:
+first_flagged); from first alarms, the confusion counts against the episodes' labels, their
+rates, and when the caught episodes alarmed (decision_row: the paper's Table 1 row;
+summary_row: a row of the summary table, its columns SUMMARY_COLUMNS); online, step by step,
+the same bookkeeping (StickyAlarms). Replay, the evaluation, the comparison, the pages, the
+terminal and the online step all count them here (numpy only: the frames are scoring's)."""
 
 from __future__ import annotations
 
@@ -12,7 +15,45 @@ import numpy as np
 from ..settings import CRITERIA
 from .calibration import AlarmRule, first_flagged
 
-__all__ = ["Risk", "StickyAlarms", "confusion", "first_flagged", "rates"]
+__all__ = [
+    "SUMMARY_COLUMNS",
+    "SUMMARY_NAMES",
+    "Risk",
+    "StickyAlarms",
+    "caught_timing",
+    "confusion",
+    "decision_row",
+    "first_flagged",
+    "rates",
+    "summary_row",
+]
+
+# The summary table's columns (one row per decision: replay's summary, analyse's summary.csv
+# and pages, the terminal's table), each with what it holds; every surface declares these.
+SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
+    (
+        "criterion",
+        "the decision: the monitor's rule, or the paper's fixed threshold on a criterion",
+    ),
+    ("TP", "unsafe episodes that alarmed: caught"),
+    ("FP", "safe episodes that alarmed: false alarms"),
+    ("FN", "unsafe episodes that never alarmed: missed"),
+    ("TN", "safe episodes that never alarmed"),
+    ("recall", "TP out of the unsafe episodes (0 where there is none)"),
+    ("fp_rate", "FP out of the safe episodes (0 where there is none)"),
+    ("mean_alarm_step", "the caught unsafe episodes' mean first-alarm step"),
+    ("caught_mean_length", "the caught unsafe episodes' mean length, in steps"),
+    ("mean_steps_left", "the steps a caught unsafe episode has left after its alarm, on average"),
+    (
+        "episode_left_pct",
+        "the share of a caught unsafe episode left at its alarm, in %, on average",
+    ),
+    (
+        "alarms_at_t0",
+        "alarms (caught or false) at the first step, decided from the start state alone",
+    ),
+)
+SUMMARY_NAMES = tuple(name for name, _ in SUMMARY_COLUMNS)
 
 
 def confusion(alarmed: np.ndarray, unsafe: np.ndarray) -> dict[str, int]:
@@ -32,6 +73,70 @@ def rates(counts: dict) -> dict[str, float]:
     return {
         "recall": counts["TP"] / max(1, counts["TP"] + counts["FN"]),
         "fp_rate": counts["FP"] / max(1, counts["FP"] + counts["TN"]),
+    }
+
+
+@dataclass(frozen=True)
+class CaughtTiming:
+    """When each caught unsafe episode (TP) alarmed: its first-alarm step j, its length n,
+    the steps left after the alarm n-j-1 and their share of the episode (n-j-1)/n in %."""
+
+    step: np.ndarray
+    length: np.ndarray
+    left: np.ndarray
+    left_pct: np.ndarray
+
+
+def caught_timing(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarray) -> CaughtTiming:
+    """The caught unsafe episodes' timing from each episode's first alarm (-1: none)."""
+    first_alarm = np.asarray(first_alarm, dtype=np.int64)
+    caught = (first_alarm >= 0) & np.asarray(unsafe, dtype=bool)
+    length = np.asarray(lengths)[caught].astype(float)
+    step = first_alarm[caught].astype(float)
+    left = length - step - 1
+    return CaughtTiming(step, length, left, left / length * 100)
+
+
+def _stat(values: np.ndarray, function) -> float:
+    return float(function(values)) if len(values) else float("nan")
+
+
+def decision_row(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarray) -> dict:
+    """The paper's decision-table row (Table 1, RQ3) of each episode's first alarm (-1: none):
+    TP/FP/FN/TN, the unsafe episodes, the caught ones' decision step and remaining steps
+    (min, mean, max), the mean share remaining in %, and the alarms at t=0."""
+    first_alarm, unsafe = np.asarray(first_alarm, dtype=np.int64), np.asarray(unsafe, dtype=bool)
+    caught = caught_timing(first_alarm, lengths, unsafe)
+    return {
+        **confusion(first_alarm >= 0, unsafe),
+        "unsafe": int(unsafe.sum()),
+        "decision_min": _stat(caught.step, np.min),
+        "decision_avg": _stat(caught.step, np.mean),
+        "decision_max": _stat(caught.step, np.max),
+        "remaining_min": _stat(caught.left, np.min),
+        "remaining_avg": _stat(caught.left, np.mean),
+        "remaining_max": _stat(caught.left, np.max),
+        "remaining_pct_avg": _stat(caught.left_pct, np.mean),
+        # Alarms decided from the start state alone (before the agent has acted).
+        "alarms_at_t0": int((first_alarm == 0).sum()),
+    }
+
+
+def summary_row(first_alarm: np.ndarray, lengths: np.ndarray, unsafe: np.ndarray) -> dict:
+    """A summary-table row of each episode's first alarm (-1: none): SUMMARY_NAMES but the
+    criterion, in their order; the same numbers as decision_row's (mean_alarm_step is its
+    decision_avg, mean_steps_left its remaining_avg, episode_left_pct its remaining_pct_avg)."""
+    first_alarm, unsafe = np.asarray(first_alarm, dtype=np.int64), np.asarray(unsafe, dtype=bool)
+    counts = confusion(first_alarm >= 0, unsafe)
+    caught = caught_timing(first_alarm, lengths, unsafe)
+    return {
+        **counts,
+        **rates(counts),
+        "mean_alarm_step": _stat(caught.step, np.mean),
+        "caught_mean_length": _stat(caught.length, np.mean),
+        "mean_steps_left": _stat(caught.left, np.mean),
+        "episode_left_pct": _stat(caught.left_pct, np.mean),
+        "alarms_at_t0": int((first_alarm == 0).sum()),
     }
 
 

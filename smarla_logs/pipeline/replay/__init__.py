@@ -1,11 +1,14 @@
 """replay: risk per step and decisions per episode, in one process or by file (one task per
-log, partitioned.py); which of the two, the refusals of either, and the files it writes (all
-through outputs.write_output) are decided here and nowhere else."""
+log, by_file.py); which of the two, the refusals of either, the files it writes (all through
+io.output_files.write_output) and its result (replay_result, once for both) are decided here
+and nowhere else. Its rooms: frames.py (the risk and decisions frames of a corpus), by_file.py,
+overlay.py (risk.mcap and the Foxglove layout)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -14,6 +17,9 @@ from ...corpus import Corpus
 from ...io.output_files import write_output
 from ...monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
 from ..inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes
+
+if TYPE_CHECKING:
+    from ...monitors import SeenEpisodes
 
 
 @dataclass
@@ -133,38 +139,83 @@ def replay(
 
 def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_on_unseen, rule,
             csv, allow_training_episodes, overlay) -> ReplayResult:  # fmt: skip
-    """replay() into `out` (a staging folder, a URL, or None: in memory only)."""
-    from ...scoring import confusion_summary
-
+    """replay() into `out` (a staging folder, a URL, or None: in memory only): the replay in
+    one process or by file, then its result, built in one place (replay_result)."""
     monitor = monitor_for(monitor, logs, "replay")
     # What decides each step's alarm, the same in one process and by file.
     decide = {"threshold": threshold, "lag": lag, "alarm_on_unseen": alarm_on_unseen}
-    decide["rule"] = rule = rule or monitor.rule
+    decide["rule"] = rule or monitor.rule
     if partitioned:
-        return _replay_by_file(
+        replayed = _replay_by_file(
             monitor, logs, out, backend, decide=decide, allow=allow_training_episodes
         )
-    from ...scoring import replay as run_replay
-    from ...scoring import unseen_steps
+    else:
+        replayed = _replay_here(
+            monitor, logs, out, decide=decide, allow=allow_training_episodes, csv=csv,
+            overlay=overlay,
+        )  # fmt: skip
+    return replay_result(replayed, out, threshold=threshold, rule=decide["rule"])
+
+
+@dataclass
+class Replayed:
+    """What a replay computed, in one process or by file, before its result is built."""
+
+    decisions: pd.DataFrame  # one row per episode, in corpus (file) order
+    seen: SeenEpisodes  # of every log, refused unless allowed
+    steps: int
+    unseen_steps: int  # steps in abstract states the monitor never saw
+    other_agent: bool  # some log was recorded with another agent than the monitor's
+    lost: list  # (file, LostEpisode) of incomplete episodes
+    risk: pd.DataFrame | None = None  # in one process
+    partitions: list[str] = field(default_factory=list)  # by file
+    warnings: list[str] = field(default_factory=list)  # the overlay's
+
+
+def replay_result(replayed: Replayed, out, *, threshold: float, rule) -> ReplayResult:
+    """The one place a ReplayResult is built, for a replay in one process and by file alike:
+    decisions.csv written (when `out`), the summary of the decisions, the warnings."""
+    from ...scoring import confusion_summary
+
+    if out is not None:
+        write_output(out, "decisions.csv", replayed.decisions.to_csv(index=False).encode())
+    seen = replayed.seen
+    warnings = replay_warnings(replayed.other_agent, replayed.unseen_steps / max(1, replayed.steps))
+    warnings += ([seen.note()] if seen.note() else []) + replayed.warnings
+    return ReplayResult(
+        replayed.decisions,
+        confusion_summary(replayed.decisions, threshold, rule=rule),
+        replayed.steps,
+        warnings,
+        replayed.risk,
+        replayed.partitions,
+        replayed.lost,
+        threshold=threshold,
+        training_episodes=seen.count_or_none(),
+    )
+
+
+def _replay_here(monitor, logs, out, *, decide: dict, allow: bool, csv: bool, overlay: bool
+                 ) -> Replayed:  # fmt: skip
+    """replay() in one process: the corpus read, its training episodes refused (unless
+    `allow`) before any risk is computed; risk.parquet (risk.csv, the overlay) into `out`."""
+    from .frames import replay_corpus
 
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
-    seen = seen_episodes(monitor, corpus, allow_training_episodes, "replay")
-    other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
-    risk, decisions = run_replay(monitor, corpus, **decide)
-    unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
-    warnings = replay_warnings(other_agent, unseen) + ([seen.note()] if seen.note() else [])
+    seen = seen_episodes(monitor, corpus, allow, "replay")
+    risk, decisions, unseen = replay_corpus(monitor, corpus, seen=seen, **decide)
+    warnings = []
     if out is not None:
         write_output(out, "risk.parquet", risk.to_parquet(index=False))
         if csv:
             write_output(out, "risk.csv", risk.to_csv(index=False).encode())
-        write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
         if overlay:
-            warnings += _write_overlay(out, monitor, corpus, risk, rule)
-    summary = confusion_summary(decisions, threshold, rule=rule)
-    return ReplayResult(
-        decisions, summary, corpus.n_steps, warnings, risk, [], corpus.lost(), threshold=threshold,
-        training_episodes=seen.count_or_none(),
+            warnings = _write_overlay(out, monitor, corpus, risk, decide["rule"])
+    other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
+    return Replayed(
+        decisions, seen, corpus.n_steps, unseen, other_agent, corpus.lost(), risk=risk,
+        warnings=warnings,
     )  # fmt: skip
 
 
@@ -184,7 +235,7 @@ def _write_overlay(out, monitor, corpus: Corpus, risk: pd.DataFrame, rule) -> li
     return warnings
 
 
-def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> ReplayResult:
+def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -> Replayed:
     """replay() partitioned, one task per log; `decide` as replay()'s. Each task finds its
     log's episodes the monitor has seen (each log is read once, by its task), so a refusal
     comes after the tasks ran: their risk/ partitions are written (into the staging folder a
@@ -192,25 +243,16 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
     not."""
     from ...io import backends
     from ...monitors import join_seen, refuse_seen
-    from ...scoring import confusion_summary
     from .by_file import replay_files
 
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
     seen = refuse_seen(join_seen([part.seen for part in parts]), allow, verb="replay")
-    write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
-    threshold, rule = decide["threshold"], decide["rule"]
-    steps = sum(part.steps for part in parts)
-    other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
-    warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
-    warnings += [seen.note()] if seen.note() else []
-    return ReplayResult(
+    return Replayed(
         decisions,
-        confusion_summary(decisions, threshold, rule=rule),
-        steps,
-        warnings,
-        None,
-        [part.partition for part in parts],
+        seen,
+        sum(part.steps for part in parts),
+        sum(part.unseen_steps for part in parts),
+        any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts),
         [lost for part in parts for lost in part.lost],
-        threshold=threshold,
-        training_episodes=seen.count_or_none(),
+        partitions=[part.partition for part in parts],
     )

@@ -49,17 +49,16 @@ def partition_name(index: int, log: str | Path) -> str:
 
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
     from ...monitors import seen_by
-    from ...scoring import replay as run_replay
-    from ...scoring import unseen_steps
+    from .frames import replay_corpus
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     monitor.check_fits(corpus)
     seen = seen_by(monitor.info, corpus)
-    risk, decisions = run_replay(
-        monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen, rule=rule
-    )
-    unseen = unseen_steps(monitor, corpus, risk, lag=lag)
+    risk, decisions, unseen = replay_corpus(
+        monitor, corpus, seen=seen, threshold=threshold, lag=lag,
+        alarm_on_unseen=alarm_on_unseen, rule=rule,
+    )  # fmt: skip
     buffer = io.BytesIO()
     risk.to_parquet(buffer, index=False)
     name = f"{RISK_FOLDER}/{partition_name(index, log)}"
@@ -82,7 +81,7 @@ def replay_files(
     rule=None,
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions under
-    `out`, a folder of this run alone (pipeline/replay.py stages it, or empties a URL: no
+    `out`, a folder of this run alone (the verb, __init__.py, stages it, or empties a URL: no
     earlier run's partition can be there); decisions.csv is the verb's. Returns (decisions,
     parts) in file order."""
     files = [str(f) for f in expand_paths(logs)]
