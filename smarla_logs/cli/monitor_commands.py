@@ -191,7 +191,8 @@ def print_replay(replayed, monitor, out: Path, threshold: float, rule=None, *, c
 
 
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
-    """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's."""
+    """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's; every
+    column the summary has, each row's cell of each (summary_cells)."""
     from .. import api
 
     for warning in replayed.warnings:
@@ -208,20 +209,37 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
             highlight=False,
         )
     table = Table(title=f"{monitor.info.case}: {episodes}")
-    for column in summary.columns:
+    columns, rows = summary_cells(summary)
+    for column in columns:
         table.add_column(column, justify="right")
-    for row in summary.itertuples(index=False):
-        table.add_row(
-            row.criterion,
-            str(row.TP),
-            str(row.FP),
-            str(row.FN),
-            str(row.TN),
-            f"{row.recall:.3f}",
-            f"{row.fp_rate:.3f}",
-            f"{row.mean_alarm_step:.1f}",
-        )
+    for row in rows:
+        table.add_row(*row)
     show_table(table)
+
+
+# How a summary's numbers are printed (any other column: as it is); "-" where there is none
+# (the timing of a decision that caught no unsafe episode).
+SUMMARY_FORMATS = {"recall": ".3f", "fp_rate": ".3f"}
+SUMMARY_FLOAT_FORMAT = ".1f"
+
+
+def summary_cells(summary) -> tuple[list[str], list[list[str]]]:
+    """(columns, rows of cells) of a summary table: one cell per column in every row, so no
+    column is declared and left blank."""
+    columns = [str(column) for column in summary.columns]
+
+    def cell(column: str, value) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        if isinstance(value, float):
+            return format(value, SUMMARY_FORMATS.get(column, SUMMARY_FLOAT_FORMAT))
+        return str(value)
+
+    rows = [
+        [cell(column, value) for column, value in zip(columns, row, strict=True)]
+        for row in summary.itertuples(index=False)
+    ]
+    return columns, rows
 
 
 @app.command()

@@ -327,31 +327,40 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
     return target
 
 
+def _shown(value, form: str, unit: str = "") -> str:
+    """The value, or "-" where there is none (a rule that caught nothing has no timing)."""
+    return "-" if value is None or not math.isfinite(value) else format(value, form) + unit
+
+
+def _case_row(c: dict) -> str:
+    """One case's row of the analysis page: a cell for each of its table's 14 columns."""
+    when = (
+        f"{_shown(c['mean_alarm_step'], '.1f')} of {_shown(c['caught_mean_length'], '.1f')}"
+        if c["TP"]
+        else "-"
+    )
+    return (
+        "<tr>"
+        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
+        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
+        f"<td>{html_text(c['design'])}</td>"
+        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
+        f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{_shown(c['recall'], '.1%')}</td>"
+        f"<td>{_shown(c['fp_rate'], '.1%')}</td><td>{when}</td>"
+        f"<td>{_shown(c['mean_steps_left'], '.1f')}</td>"
+        f"<td>{_shown(c['episode_left_pct'], '.0f', '%')}</td>"
+        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
+        "</tr>"
+    )
+
+
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:
     """out/index.html of `analyse`: one row per case (its rule's decisions), each linking
     CASE/report/index.html. cases: dicts of case, model, design, rule and the rule's
     TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, caught_mean_length, mean_steps_left,
     episode_left_pct, alarms_at_t0 and start_note (the t=0 alarms in words, or "")."""
 
-    def number(value, form: str) -> str:
-        return "" if value is None or not math.isfinite(value) else format(value, form)
-
-    rows = "".join(
-        "<tr>"
-        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
-        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
-        f"<td>{html_text(c['design'])}</td>"
-        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
-        f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
-        f"<td>{number(c['fp_rate'], '.1%')}</td>"
-        f"<td>{number(c['mean_alarm_step'], '.1f')} of "
-        f"{number(c['caught_mean_length'], '.1f')}</td>"
-        f"<td>{number(c['mean_steps_left'], '.1f')}</td>"
-        f"<td>{number(c['episode_left_pct'], '.0f')}%</td>"
-        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
-        "</tr>"
-        for c in cases
-    )
+    rows = "".join(_case_row(c) for c in cases)
     notes = "".join(
         f"<li>{html.escape(c['case'])}: {html.escape(c['start_note'])}.</li>"
         for c in cases

@@ -14,7 +14,7 @@ from ..base.errors import CorpusError, SmarlaError
 from ..base.names import markdown_text, one_line, relative_link
 from ..corpus import Corpus, load_corpus
 from ..io.atomic import atomic_write_text, save_with
-from ..monitors import PAPER_THRESHOLD, FitSettings
+from ..monitors import PAPER_THRESHOLD, SUMMARY_COLUMNS, SUMMARY_NAMES, FitSettings
 from .fit import FitResult, fit
 from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
@@ -195,14 +195,13 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
         "`report/index.html`, every test episode), `CASE.rrd` (open with `rerun`), "
         "`pictures/`. Open `index.html` here for the cases' pages.",
         "",
-        markdown_table(table, missing="") if results else "No case finished.",
+        markdown_table(table) if results else "No case finished.",  # "-": no number
         "",
     ]
+    timing = SUMMARY_NAMES[SUMMARY_NAMES.index("mean_alarm_step") :]
     lines += [
-        "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
-        "caught_mean_length (their mean length); mean_steps_left and episode_left_pct are "
-        "the steps and the share of a caught episode left at its alarm; alarms_at_t0 counts "
-        "the alarms (caught or false) at the first step, decided from the start state alone.",
+        "; ".join(f"{name}: {meaning}" for name, meaning in SUMMARY_COLUMNS if name in timing)
+        + ".",
         "",
     ]
     lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
@@ -230,26 +229,15 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
     for name, result in results.items():
-        rule_row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        # The monitor's rule comes first; every summary column, as Python numbers.
+        rule_row = result.replayed.summary.to_dict(orient="records")[0]
         cases.append(
             {
                 "case": name,
                 "model": result.report["monitor"]["model_name"],
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
-                **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
-                **{
-                    k: float(rule_row[k])
-                    for k in (
-                        "recall",
-                        "fp_rate",
-                        "mean_alarm_step",
-                        "caught_mean_length",
-                        "mean_steps_left",
-                        "episode_left_pct",
-                    )
-                },
-                "alarms_at_t0": int(rule_row["alarms_at_t0"]),
+                **{k: rule_row[k] for k in SUMMARY_NAMES if k != "criterion"},
                 "start_note": start_alarms(results).get(name, ""),
             }
         )

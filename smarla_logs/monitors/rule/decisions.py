@@ -29,28 +29,30 @@ __all__ = [
 ]
 
 # The summary table's columns (one row per decision: replay's summary, analyse's summary.csv
-# and pages, the terminal's table), each with what it holds; every surface declares these.
+# and pages, the terminal's table), each with what it holds (docs/outputs.md's words, which a
+# test holds to these); every surface that shows the summary declares these.
 SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     (
         "criterion",
-        "the decision: the monitor's rule, or the paper's fixed threshold on a criterion",
+        "`rule` (the monitor's own), or `paper: upper >= 0.5` (the paper's rule on that "
+        "criterion, SMARLA only)",
     ),
-    ("TP", "unsafe episodes that alarmed: caught"),
-    ("FP", "safe episodes that alarmed: false alarms"),
-    ("FN", "unsafe episodes that never alarmed: missed"),
-    ("TN", "safe episodes that never alarmed"),
-    ("recall", "TP out of the unsafe episodes (0 where there is none)"),
-    ("fp_rate", "FP out of the safe episodes (0 where there is none)"),
-    ("mean_alarm_step", "the caught unsafe episodes' mean first-alarm step"),
-    ("caught_mean_length", "the caught unsafe episodes' mean length, in steps"),
-    ("mean_steps_left", "the steps a caught unsafe episode has left after its alarm, on average"),
+    ("TP", "unsafe episodes that alarmed"),
+    ("FP", "safe episodes that alarmed"),
+    ("FN", "unsafe episodes that did not"),
+    ("TN", "safe episodes that did not"),
+    ("recall", "TP / unsafe"),
+    ("fp_rate", "FP / safe"),
+    ("mean_alarm_step", "mean first-alarm step of the TPs"),
+    ("caught_mean_length", "mean length of the TPs, in steps (what mean_alarm_step is out of)"),
+    ("mean_steps_left", "mean steps before the end at a TP's first alarm (n - j - 1)"),
     (
         "episode_left_pct",
-        "the share of a caught unsafe episode left at its alarm, in %, on average",
+        "mean share of a TP's episode left at its first alarm, (n - j - 1) / n in %",
     ),
     (
         "alarms_at_t0",
-        "alarms (caught or false) at the first step, decided from the start state alone",
+        "alarms (TP or FP) at the first step, t=0: decided from the start state alone",
     ),
 )
 SUMMARY_NAMES = tuple(name for name, _ in SUMMARY_COLUMNS)
