@@ -1,7 +1,7 @@
 """replay's overlay: its result as files a robotics viewer opens beside the logs: risk.mcap
 (logformat/overlay.py) on the source logs' own times, and foxglove-layout.json (the case
-plug-in's layout, or one made from the logs' names). replay.py writes them through
-outputs.write_output, as its other files."""
+plug-in's layout, or one made from the logs' names). The verb (__init__.py) writes them
+through io.output_files.write_output, as its other files."""
 
 from __future__ import annotations
 
