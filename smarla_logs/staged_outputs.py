@@ -4,16 +4,21 @@ of its own, or not at all.
 A folder output is written into a staging folder beside it (`.NAME.smarla-PID.partial`) and
 moved into place when the command succeeds: no earlier run's file survives beside this run's,
 a failed run leaves nothing under the user's name, and a killed one only a hidden staging
-folder, which the next run into that name removes. An output that holds anything is refused
-unless the caller says overwrite, and then it is replaced whole (swapped atomically where
-the kernel can). A lock beside the output (an flock, released by the kernel when a run dies)
-refuses a second concurrent writer, so two runs into one name cannot both report success.
-Each folder gets a manifest (`.smarla-output.json`: the command and every file it wrote).
+folder, which the next run into that name removes. An output folder that holds this tool's
+own earlier output (every file in it one its manifest lists) is refused unless the caller
+says overwrite, and then it is replaced whole (swapped atomically where the kernel can); one
+that holds any other file, is the working or the home folder, or holds an input of the
+command (however a URL, a link or a mount spells either) is refused even with overwrite,
+and nothing in it deleted (output_refusals). A lock beside the output (an flock, released
+by the kernel when a run dies) refuses a second concurrent writer, so two runs into one
+name cannot both report success. Each folder gets a manifest (`.smarla-output.json`: the
+command and every file it wrote).
 
 An output that is a mount point, or whose parent is not writable, is staged inside itself
 (the same refusals, the move into place file by file). A URL output (replay's) cannot be
-staged: it is refused unless empty or overwrite (then emptied), a failed run's files are
-removed, and its manifest is written last.
+staged: the same refusals (a file:// URL as the folder it names, a store's listing and
+manifest through its filesystem), emptied with overwrite, a failed run's files removed, and
+its manifest written last.
 """
 
 from __future__ import annotations
@@ -33,11 +38,16 @@ from pathlib import Path
 from . import storage
 from .atomic import take_flock, write_failed
 from .errors import OutputError, WriteError
-
-MANIFEST = ".smarla-output.json"
-_LOCK_SUFFIX = ".smarla.lock"  # beside: .NAME.smarla.lock; inside: OUT/.smarla.lock
-_STAGING_INFIX = ".smarla-"  # beside: .NAME.smarla-PID.partial; inside: OUT/.smarla-PID.partial
-_STAGING_ENDS = (".partial", ".old")
+from .output_refusals import (
+    LOCK_SUFFIX,
+    MANIFEST,
+    STAGING_ENDS,
+    STAGING_INFIX,
+    check_output_folder,
+    held_entries,
+    own_entry,
+    read_manifest,
+)
 
 
 @dataclass(frozen=True)
@@ -55,42 +65,6 @@ class Output:
         return Path(self.final) / Path(path).relative_to(self.folder)
 
 
-def check_output_folder(
-    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
-) -> None:
-    """The refusals of an output folder, before any work: a file where a folder goes, a
-    folder that holds anything (without overwrite), and with overwrite a folder whose
-    replacing would delete what the user did not give as an output: the working folder or
-    one above it, the home folder, or one holding this command's own inputs."""
-    if storage.is_url(out):
-        return
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
-    held = _contents(out)
-    if not held:
-        return
-    if not overwrite:
-        raise OutputError(f"{out}: {_what_it_holds(out, held)}; give --overwrite to replace "
-                          f"it, or another {option}")  # fmt: skip
-    resolved = out.resolve()
-    here = Path.cwd().resolve()
-    if resolved == here or resolved in here.parents or resolved == Path.home().resolve():
-        raise OutputError(
-            f"{out}: is the working folder, one above it or the home folder; --overwrite "
-            f"would delete it whole: give a folder of its own for {option}"
-        )
-    for given in inputs:
-        if storage.is_url(given) or not Path(given).exists():
-            continue
-        path = Path(given).resolve()
-        if path == resolved or resolved in path.parents:
-            raise OutputError(
-                f"{out}: holds {given}, an input of this command; --overwrite would delete "
-                f"it: give another {option}"
-            )
-
-
 @contextlib.contextmanager
 def output_folder(
     out: str | Path,
@@ -104,7 +78,9 @@ def output_folder(
     check_output_folder says, locked against another run, staged, moved into place with its
     manifest when the block ends without error, removed when it raises."""
     if storage.is_url(out):
-        with _url_output(str(out), verb=verb, overwrite=overwrite, option=option) as output:
+        with _url_output(
+            str(out), verb=verb, overwrite=overwrite, option=option, inputs=inputs
+        ) as output:
             yield output
         return
     shown, out = Path(out), Path(out)
@@ -112,15 +88,15 @@ def output_folder(
         out = out.resolve()
     check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
     inside = _staged_inside(out)
-    lock_path = out / _LOCK_SUFFIX if inside else _beside(out, _LOCK_SUFFIX)
+    lock_path = out / LOCK_SUFFIX if inside else _beside(out, LOCK_SUFFIX)
     with _locked(lock_path, shown, option):
         # Again under the lock: a run that held it may have just moved its folder in.
         check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
         _remove_stale(out, inside)
         staging = (
-            out / f"{_STAGING_INFIX}{os.getpid()}.partial"
+            out / f"{STAGING_INFIX}{os.getpid()}.partial"
             if inside
-            else _beside(out, f"{_STAGING_INFIX}{os.getpid()}.partial")
+            else _beside(out, f"{STAGING_INFIX}{os.getpid()}.partial")
         )
         try:
             staging.mkdir(parents=True)
@@ -128,6 +104,8 @@ def output_folder(
             raise _cannot_write(shown, exc) from None
         try:
             yield Output(shown, staging)
+            # Again before the move: the user may have put a file there while this run wrote.
+            check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
             write_manifest(staging, verb)
             try:
                 (_commit_inside if inside else _commit)(staging, out)
@@ -154,7 +132,7 @@ def output_file(
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _cannot_write(out, exc) from None
-    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
+    with _locked(_beside(out, LOCK_SUFFIX), out, option):
         check_file_output(out, overwrite=overwrite, option=option)
         temporary = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
         try:
@@ -183,14 +161,15 @@ def resumable_folder(
     """A folder a long command fills stage by stage and resumes after a kill (reproduce's
     cache), so it is not staged: its own earlier folder (the manifest names `verb`, or
     `earlier(out)` says so of a folder older than manifests) is resumed, any other that
-    holds anything refused unless overwrite (then emptied); locked for the block; the
+    holds anything refused as check_output_folder says (another command's output taken
+    with overwrite, then emptied; any other file refused even so); locked for the block; the
     `results` (names of the files that say the run finished) removed until the block ends,
     so a run that stops short leaves no result; the manifest rewritten at the end."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
-    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
-        if _contents(out) and not _resumable(out, verb, earlier):
+    with _locked(_beside(out, LOCK_SUFFIX), out, option):
+        if held_entries(out) and not _resumable(out, verb, earlier):
             check_output_folder(out, overwrite=overwrite, option=option)
             _empty(out)  # overwrite: the folder emptied, kept
         try:
@@ -228,38 +207,6 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
         "files": sorted(name for name in files if name != MANIFEST),
     }
     return (json.dumps(document, indent=1) + "\n").encode()
-
-
-def read_manifest(folder: Path) -> dict | None:
-    """The folder's manifest, or None where it has none (or an unreadable one)."""
-    from .bounded_json import loads
-
-    try:
-        document = loads((Path(folder) / MANIFEST).read_text(), max_bytes=16 << 20)
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    return document if isinstance(document, dict) else None
-
-
-def _contents(out: Path) -> list[str]:
-    """What `out` holds, but this module's own lock and staging folders."""
-    if not out.is_dir():
-        return []
-    return sorted(entry.name for entry in out.iterdir() if not _own(entry.name))
-
-
-def _own(name: str) -> bool:
-    """A lock or a staging folder of this module's, inside an output."""
-    staging = name.startswith(_STAGING_INFIX) and name.endswith(_STAGING_ENDS)
-    return staging or name == _LOCK_SUFFIX
-
-
-def _what_it_holds(out: Path, held: list[str]) -> str:
-    manifest = read_manifest(out)
-    if manifest is not None:
-        return f"holds the results of an earlier `{manifest.get('written_by', 'smarla')}`"
-    shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
-    return f"holds files this run did not write ({shown})"
 
 
 def _beside(out: Path, suffix: str) -> Path:
@@ -312,12 +259,12 @@ def _remove_stale(out: Path, inside: bool) -> None:
     """Staging folders a killed run left (this run holds the lock, so no live run owns
     one)."""
     if inside:
-        stale = [p for p in out.iterdir() if _own(p.name) and p.is_dir()]
+        stale = [p for p in out.iterdir() if own_entry(p.name) and p.is_dir()]
     else:
-        prefix = _beside(out, _STAGING_INFIX)
+        prefix = _beside(out, STAGING_INFIX)
         stale = [
             p for p in prefix.parent.iterdir()
-            if p.name.startswith(prefix.name) and p.name.endswith(_STAGING_ENDS)
+            if p.name.startswith(prefix.name) and p.name.endswith(STAGING_ENDS)
         ]  # fmt: skip
     for path in stale:
         shutil.rmtree(path, ignore_errors=True)
@@ -329,7 +276,7 @@ def _commit(staging: Path, out: Path) -> None:
     filesystem has no exchange, the earlier folder is moved aside first."""
     if out.is_dir():
         shutil.copymode(out, staging)  # the user's permissions on their folder stay
-    if not _contents(out):
+    if not held_entries(out):
         _empty(out)  # what it holds is an old lock or staging folder: a rename needs it empty
         os.rename(staging, out)
         return
@@ -351,7 +298,7 @@ def replace_folder(new: Path, out: Path) -> None:
 def locked(out: str | Path, option: str = "--out"):
     """The lock beside `out` held for a `with` block (another run holding it: an
     OutputError naming `out` and `option`)."""
-    return _locked(_beside(Path(out), _LOCK_SUFFIX), Path(out), option)
+    return _locked(_beside(Path(out), LOCK_SUFFIX), Path(out), option)
 
 
 def _empty(out: Path) -> None:
@@ -368,7 +315,7 @@ def _commit_inside(staging: Path, out: Path) -> None:
     """`staging` (inside `out`) emptied into `out`, whatever else `out` held removed first
     (the refusals said it may be: it was empty, or overwrite)."""
     for entry in out.iterdir():
-        if entry == staging or entry.name == _LOCK_SUFFIX:
+        if entry == staging or entry.name == LOCK_SUFFIX:
             continue
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)
@@ -455,25 +402,26 @@ def _cannot_write(out: Path | str, exc: OSError) -> OutputError:
 
 
 @contextlib.contextmanager
-def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterator[Output]:
-    """A URL output: refused where it holds anything (unless overwrite: then emptied), written
-    in place, its manifest last (a store has no rename of a folder); a failed run's files
-    removed (a killed run's stay, without a manifest: the next run is refused, as for any
-    files, unless overwrite)."""
+def _url_output(
+    out: str, *, verb: str, overwrite: bool, option: str, inputs: Sequence = ()
+) -> Iterator[Output]:
+    """A URL output: refused as check_output_folder says (a file:// one as the folder it
+    names), emptied where it holds an earlier output and overwrite, written in place, its
+    manifest last (a store has no rename of a folder); a failed run's files removed (a
+    killed run's stay, without a manifest: the next run is refused, as for any files this
+    tool did not write)."""
     import pyarrow.fs as pafs
 
     from .pipeline.outputs import write_output
 
+    check_output_folder(out, overwrite=overwrite, option=option, inputs=inputs)
     fs, base = storage.filesystem(out)
     try:
         held = fs.get_file_info(pafs.FileSelector(base, allow_not_found=True))
+        if held:  # an earlier output of this tool's alone, and overwrite: the check says
+            fs.delete_dir_contents(base, missing_dir_ok=True)
     except OSError as exc:
         raise OutputError(f"{out}: cannot be read ({exc})") from None
-    if held and not overwrite:
-        raise OutputError(f"{out}: holds {len(held)} entries already; give --overwrite to "
-                          f"replace them, or another {option}")  # fmt: skip
-    if held:
-        fs.delete_dir_contents(base, missing_dir_ok=True)
     try:
         yield Output(out, out)
     except BaseException:  # what is there is this run's alone (it began empty): none of it stays

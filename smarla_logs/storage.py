@@ -45,6 +45,28 @@ def filesystem(url: str):
     return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
 
 
+def local_path(url: str) -> Path | None:
+    """The local path a file:// (or local://) URL names, where its filesystem writes it; None
+    for any other URL (no other scheme's filesystem is opened: that may reach a network)."""
+    import pyarrow.fs as pafs
+
+    if url.split("://", 1)[0].lower() not in ("file", "local"):
+        return None
+    try:
+        fs, path = filesystem(url)
+    except SmarlaError:
+        return None
+    inner = getattr(getattr(fs, "handler", None), "fs", None)  # fsspec's, for file://HOST/...
+    if isinstance(fs, pafs.LocalFileSystem) or "file" in _protocols(inner):
+        return Path(path)
+    return None
+
+
+def _protocols(fs) -> tuple:
+    protocol = getattr(fs, "protocol", ())
+    return (protocol,) if isinstance(protocol, str) else tuple(protocol)
+
+
 def _join(url: str, name: str) -> str:
     return url.rstrip("/") + "/" + name
 

@@ -22,6 +22,7 @@ from smarla_logs.monitors import SmarlaParams
 from smarla_logs.monitors.base import load_monitor
 from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.partitioned import read_risk
+from smarla_logs.staged_outputs import write_manifest
 
 ray = pytest.importorskip("ray", reason='the Ray backend is tested with pip install -e ".[ray]"')
 pytestmark = pytest.mark.slow
@@ -88,6 +89,7 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
     stale = tmp_path / "out" / "risk" / "00007-from-an-earlier-run.parquet"
     stale.parent.mkdir(parents=True)
     here.risk.head(3).to_parquet(stale)
+    write_manifest(tmp_path / "out", "replay")  # an earlier replay's: its manifest lists it
     with backends.opened("ray") as backend:
         assert backend.name == "ray" and backend.cpus == 2
         # Inputs and outputs through pyarrow's filesystem, as s3:// or gs:// would go.

@@ -1380,8 +1380,9 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
     forest_file, source, test_log, tmp_path
 ) -> None:
     """Each verb that writes a folder or a monitor file, into a folder of the user's own
-    files (and a file that exists): refused in one line naming it, every file byte-identical;
-    with --overwrite it holds this run's files alone (none of the user's, none stale)."""
+    files (and a file that exists): refused in one line naming it, with --overwrite too (the
+    folder: its files are not the tool's), every file byte-identical; the verb's own earlier
+    output, with --overwrite, replaced by this run's files alone (none stale)."""
     folder_commands = {
         "replay": ["replay", forest_file, test_log, "--csv"],
         "evaluate": ["evaluate", forest_file, test_log],
@@ -1394,23 +1395,29 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
         "calibrate": ["calibrate", forest_file, test_log, "--false-alarm-rate", "0.25"],
         "viz": ["viz", forest_file, test_log],
     }
-    tried = 0
+    tried = refused = 0
     for name, args in folder_commands.items():
         out = tmp_path / name.replace(" ", "_")
         files = user_folder(out)
         args = [str(a).format(out) for a in args]
         option = [] if "--pictures" in args else ["--out"]
-        result = run_cli([*args, *option, out], tmp_path)
-        assert one_line_error(result), (name, result.stderr)
-        assert f"error: {out}: holds files this run did not write" in result.stderr, result.stderr
-        assert held(out) == files and not beside(out), name
-        tried += 1
+        for overwrite in ([], ["--overwrite"]):
+            result = run_cli([*args, *option, out, *overwrite], tmp_path)
+            assert one_line_error(result), (name, result.stderr)
+            said = f"error: {out}: holds files smarla did not write (decisions.csv, notes.txt, "
+            assert said in result.stderr and "give --overwrite" not in result.stderr, result.stderr
+            assert held(out) == files and not beside(out), name
+            tried, refused = tried + 1, refused + 1
         if name in ("compare", "analyse"):  # the refusal is what is tested (their fits cost)
             continue
+        shutil.rmtree(out)  # the user's files moved away, as the refusal says
+        assert run_cli([*args, *option, out], tmp_path).returncode == 0, name
+        (out / "decisions.csv").unlink(missing_ok=True)  # a file its manifest lists, missing
         result = run_cli([*args, *option, out, "--overwrite"], tmp_path)
         assert result.returncode == 0, (name, result.stderr)
         assert only_this_run(out) and "notes.txt" not in held(out), (name, sorted(held(out)))
         assert not beside(out), (name, beside(out))
+        tried += 1
     for name, args in file_commands.items():
         out = tmp_path / f"{name}.{'rrd' if name == 'viz' else 'npz'}"
         out.write_bytes(b"the user's")
@@ -1421,23 +1428,25 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
         result = run_cli([*args, "--out", out, "--overwrite"], tmp_path)
         assert result.returncode == 0 and out.read_bytes() != b"the user's", result.stderr
         assert not beside(out), (name, beside(out))
-        tried += 1
+        tried, refused = tried + 1, refused + 1
     agent = tmp_path / "agent.zip"  # refused before its training (a real one takes minutes)
     agent.write_bytes(b"the user's")
     result = run_cli(["train-agent", "cartpole", "--out", agent], tmp_path)
     assert one_line_error(result) and "exists; give --overwrite" in result.stderr, result.stderr
     assert agent.read_bytes() == b"the user's" and not beside(agent)
-    tried += 1
+    tried, refused = tried + 1, refused + 1
     document_count(
         "replay, evaluate, viz, compare, analyse, train, calibrate, train-agent",
-        "an output folder holding a user's decisions.csv, risk.parquet and notes.txt; a "
-        "monitor, .rrd or agent zip file that exists",
-        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
-        'each one line naming it ("OUT: holds files this run did not write (decisions.csv, '
-        'notes.txt, risk.parquet); give --overwrite to replace it, or another --out", "M.npz: '
-        'exists; give --overwrite ..."), every file byte-identical; with --overwrite the folder '
-        "holds exactly the files its manifest (.smarla-output.json) lists, none of the user's "
-        "(it was replaced file by file, exit 0, the others left beside)",
+        "an output folder holding a user's decisions.csv, risk.parquet and notes.txt (with and "
+        "without --overwrite); the verb's own earlier output; a monitor, .rrd or agent zip "
+        "file that exists",
+        {"tried": tried, "refused": refused, "kept": tried - refused, "lost": "-"},
+        'each one line naming it ("OUT: holds files smarla did not write (decisions.csv, '
+        'notes.txt, risk.parquet); move them or choose another --out", with --overwrite too; '
+        '"M.npz: exists; give --overwrite ..."), every file byte-identical; an earlier output '
+        "of the verb's own replaced with --overwrite, the folder holding exactly the files its "
+        "manifest (.smarla-output.json) lists (--overwrite deleted the user's folder too "
+        "before issue 48)",
     )
 
 
@@ -1596,44 +1605,63 @@ def test_overwrite_never_deletes_what_is_not_an_output(
     forest_file, test_log, tmp_path, monkeypatch
 ) -> None:
     """--overwrite of the working folder, one above it, the home folder, or a folder that
-    holds the command's own logs or monitor: refused, nothing deleted."""
+    holds the command's own logs or monitor, each by path and as a file:// URL, a log also
+    through a link in another folder: refused, nothing deleted."""
     home = tmp_path / "home"
-    for folder in ("logs", "monitors"):
+    for folder in ("logs", "monitors", "linked"):
         (home / "work" / folder).mkdir(parents=True)
     monkeypatch.setenv("HOME", str(home))
-    logs = shutil.copy(test_log, home / "work" / "logs" / "test.mcap")
-    monitor = shutil.copy(forest_file, home / "work" / "monitors" / "monitor.npz")
-    targets = {home / "work": "is the working folder", home: "is the working folder"}
-    targets |= {Path(logs).parent: "holds", Path(monitor).parent: "holds"}
-    tried = 0
-    for target, said in [*targets.items(), (home, "home folder")]:
-        where = home / "work" if said != "home folder" else tmp_path
+    logs = Path(shutil.copy(test_log, home / "work" / "logs" / "test.mcap"))
+    monitor = Path(shutil.copy(forest_file, home / "work" / "monitors" / "monitor.npz"))
+    (home / "work" / "linked" / "test.mcap").symlink_to(logs)
+    work, url = home / "work", lambda path: f"file://{path}"
+    cases = [  # (MONITOR, LOGS, --out, the working folder, what the refusal says)
+        (monitor, logs, work, work, "is the working folder"),
+        (monitor, logs, home, work, "is the working folder"),
+        (monitor, logs, logs.parent, work, "holds"),
+        (monitor, logs, monitor.parent, work, "holds"),
+        (monitor, logs, home, tmp_path, "home folder"),
+        (monitor, logs, url(home), tmp_path, "home folder"),
+        (monitor, logs, url(work), work, "is the working folder"),
+        (monitor, url(logs), logs.parent, work, f"holds {url(logs)}, an input"),
+        (url(monitor), logs, monitor.parent, work, f"holds {url(monitor)}, an input"),
+        (monitor, work / "linked", logs.parent, work, f"holds {work / 'linked' / 'test.mcap'}"),
+    ]
+    for given, read, target, where, said in cases:
         before = held(home)
-        result = run_cli(["replay", monitor, logs, "--out", target, "--overwrite"], where)
+        result = run_cli(["replay", given, read, "--out", target, "--overwrite"], where)
         assert one_line_error(result) and said in result.stderr, result.stderr
         assert held(home) == before
-        tried += 1
     document_count(
         "replay (every folder-writing verb)",
         "--overwrite of the working folder, its parent, the home folder, a folder holding the "
-        "logs or the monitor",
-        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "logs or the monitor; the home and working folders as file:// URLs, a log and a "
+        "monitor given as file:// URLs, a logs folder holding a link to a log",
+        {"tried": len(cases), "refused": len(cases), "kept": 0, "lost": "-"},
         'one line ("OUT: is the working folder, one above it or the home folder; --overwrite '
-        'would delete it whole", "OUT: holds LOG, an input of this command"), nothing deleted',
+        'would delete it whole", "OUT: holds LOG, an input of this command"), nothing deleted '
+        "(the URLs and the link deleted them before issue 48)",
     )
 
 
 def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
     """reproduce's folder is a cache it resumes: a folder of other files is refused before
-    anything runs, a killed reproduce's folder is resumed, its results gone until it ends."""
+    anything runs, with --overwrite too; another command's output is emptied with
+    --overwrite; a killed reproduce's folder is resumed, its results gone until it ends."""
     from smarla_logs import api
     from smarla_logs.errors import OutputError
-    from smarla_logs.staged_outputs import read_manifest, resumable_folder
+    from smarla_logs.staged_outputs import read_manifest, resumable_folder, write_manifest
 
     files = user_folder(tmp_path / "mine")
-    with pytest.raises(OutputError, match="holds files this run did not write"):
-        api.reproduce(tmp_path / "mine", ["cartpole"], "tiny")
-    assert held(tmp_path / "mine") == files
+    for overwrite in (False, True):
+        with pytest.raises(OutputError, match=r"holds files smarla did not write \(decisions"):
+            api.reproduce(tmp_path / "mine", ["cartpole"], "tiny", overwrite=overwrite)
+        assert held(tmp_path / "mine") == files
+    other = tmp_path / "replayed"
+    user_folder(other)
+    write_manifest(other, "replay")  # another command's output: every file in its manifest
+    with resumable_folder(other, verb="reproduce", overwrite=True, results=["results.md"]):
+        assert sorted(p.name for p in other.iterdir()) == [".smarla-output.json"]
     run = tmp_path / "run"
     with contextlib.suppress(RuntimeError), resumable_folder(run, verb="reproduce",
                                                             results=["results.md"]):  # fmt: skip
@@ -1646,10 +1674,12 @@ def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
     assert read_manifest(run)["finished"] is not None
     document_count(
         "reproduce",
-        "a folder of the user's files; a reproduce folder a kill left",
-        {"tried": 2, "refused": 1, "kept": 1, "lost": "-"},
-        "the user's folder refused in one line before anything runs (without --overwrite); "
-        "the killed run's stages resumed, its results.md gone until the run ends",
+        "a folder of the user's files (with and without --overwrite); another command's "
+        "output (--overwrite); a reproduce folder a kill left",
+        {"tried": 4, "refused": 2, "kept": 2, "lost": "-"},
+        "the user's folder refused in one line before anything runs, its files byte-identical; "
+        "the other command's output emptied; the killed run's stages resumed, its results.md "
+        "gone until the run ends",
     )
 
 
@@ -1680,12 +1710,14 @@ def test_an_output_that_cannot_be_moved_is_staged_inside_it(
     from smarla_logs import staged_outputs
 
     out = tmp_path / "mount"
-    user_folder(out)
+    replay = ["replay", forest_file, test_log, "--out", out]
+    assert run_cli([*replay, "--csv"], tmp_path).returncode == 0  # an earlier output of its own
     inode = out.stat().st_ino
     monkeypatch.setattr(staged_outputs, "_staged_inside", lambda folder: folder == out)
-    result = run_cli(["replay", forest_file, test_log, "--out", out, "--overwrite"], tmp_path)
+    result = run_cli([*replay, "--overwrite"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert out.stat().st_ino == inode and only_this_run(out) and not beside(out)
+    assert "risk.csv" not in held(out)
 
 
 def test_a_url_output_is_refused_when_held_and_emptied_when_a_run_fails(

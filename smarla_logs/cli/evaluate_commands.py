@@ -291,8 +291,9 @@ def reproduce(
         bool,
         typer.Option(
             "--overwrite",
-            help="start afresh in a folder that holds anything but an earlier reproduce's "
-            "stages (without it, only such a folder is taken, and resumed)",
+            help="take a folder that holds another smarla command's output, emptied first "
+            "(an earlier reproduce's is resumed; one holding files smarla did not write is "
+            "refused even so)",
         ),
     ] = False,
     quiet: QuietOption = False,

@@ -239,7 +239,8 @@ ReplaceOutputOption = Annotated[
     bool,
     typer.Option(
         "--overwrite",
-        help="replace the output where it exists (a folder whole: none of its files stays)",
+        help="replace the output where it exists (a folder of smarla's output whole: none "
+        "of its files stays; one holding files smarla did not write is refused even so)",
     ),
 ]
 

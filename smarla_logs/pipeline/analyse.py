@@ -56,8 +56,8 @@ def analyse(
     out/index.html (linking each case's report page). A test/ holding episodes of its
     train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
     allow_training_episodes: then every output of the case marks them. `out` holding
-    anything is refused unless overwrite (then replaced whole), before any log is read; the
-    whole analysis appears there when it ends (staged_outputs)."""
+    anything is refused unless it is an earlier output and overwrite (then replaced whole),
+    before any log is read; the whole analysis appears there when it ends (staged_outputs)."""
     from ..staged_outputs import check_output_folder, output_folder
 
     settings = FitSettings.of(settings)

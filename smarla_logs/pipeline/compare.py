@@ -12,7 +12,8 @@ from .inputs import Logs, as_corpus, input_paths, seen_in_training
 def compare(train: Logs, test: Logs, out: str | Path, *, overwrite: bool = False, **keywords):
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget (compare_into's keywords), into `out`: refused where it holds anything
-    unless overwrite (then replaced whole), its files appearing together (staged_outputs)."""
+    but an earlier output, that too unless overwrite (then replaced whole), its files
+    appearing together (staged_outputs)."""
     from ..staged_outputs import output_folder
 
     inputs = input_paths(train) + input_paths(test)

@@ -47,8 +47,9 @@ def evaluate(
     `monitor` when it is a path). Episodes the monitor was fitted or calibrated on, and with
     `train` episodes of those logs, are refused (a TrainingEpisodesError) unless
     allow_training_episodes: then summary.json's training_episodes counts them, and a warning
-    in every output. `out` holding anything is refused unless overwrite (then replaced
-    whole); the report appears whole when it is done (staged_outputs)."""
+    in every output. `out` holding anything is refused unless it is an earlier output and
+    overwrite (then replaced whole); the report appears whole when it is done
+    (staged_outputs)."""
     from ..evaluation.report import evaluate as evaluated
     from ..evaluation.report import write_evaluation
     from ..staged_outputs import check_output_folder, output_folder

@@ -109,8 +109,8 @@ def replay(
     (a TrainingEpisodesError) unless allow_training_episodes: then decisions' column
     training_episode marks them and a warning counts them. overlay: also risk.mcap, the risk
     on the logs' own times, and foxglove-layout.json (overlay.py), in one process only.
-    `out` holding anything is refused unless overwrite (then replaced whole); its files
-    appear together when the replay succeeds (staged_outputs)."""
+    `out` holding anything is refused unless it is an earlier output and overwrite (then
+    replaced whole); its files appear together when the replay succeeds (staged_outputs)."""
     from ..staged_outputs import output_folder
 
     if partitioned is None:

@@ -51,8 +51,9 @@ def reproduce(
     (and `docs`, with the results-discussion.md beside it appended). on_progress(description,
     done, total) follows recordings and trainings. Returns a reproduce.Reproduced: the files,
     each case's results, `.to_dict()` their headline numbers. `out` is a cache a later
-    reproduce into it resumes; a folder holding anything else is refused unless overwrite
-    (then emptied first), and results.md/.json are there only once a run finishes."""
+    reproduce into it resumes; a folder holding anything else is refused unless it is
+    another command's output and overwrite (then emptied first), and results.md/.json are
+    there only once a run finishes."""
     from ..staged_outputs import resumable_folder
 
     names = check_reproduce(cases, scale)  # before the recording side loads

@@ -92,7 +92,8 @@ def viz(
     """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
     one): the scene the recorder logged (none if it logged none), risk band, decision lane.
     With `pictures`, a PNG of each at its first alarm, in a folder of their own. An .rrd or a
-    pictures folder there already is refused unless overwrite (then replaced whole).
+    pictures folder there already is refused unless overwrite (then replaced whole; a folder
+    holding what smarla did not write even so).
     monitor_file: the monitor's path the recording names (default: `monitor`, a path)."""
     from ..preflight import check_output_file
     from ..replay import pick_examples
