@@ -19,6 +19,7 @@ import pytest
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.io import backends
+from smarla_logs.io.staged_outputs import write_manifest
 from smarla_logs.monitors import SmarlaParams
 from smarla_logs.monitors.base import load_monitor
 from smarla_logs.monitors.smarla.model import SafetyMonitor
@@ -89,6 +90,7 @@ def test_ray_replay_partitions_equal_the_one_process_replay(local_ray, tmp_path)
     stale = tmp_path / "out" / "risk" / "00007-from-an-earlier-run.parquet"
     stale.parent.mkdir(parents=True)
     here.risk.head(3).to_parquet(stale)
+    write_manifest(tmp_path / "out", "replay")  # an earlier replay's: its manifest lists it
     with backends.opened("ray") as backend:
         assert backend.name == "ray" and backend.cpus == 2
         # Inputs and outputs through pyarrow's filesystem, as s3:// or gs:// would go.
