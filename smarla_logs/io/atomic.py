@@ -2,9 +2,10 @@
 
 A file is written under a temporary name in its folder, fsynced and renamed into place: a
 reader sees the old file or the new one, never half of one, and a failed write (a full disk,
-a crash) leaves the old file and no temporary behind. A folder a command writes into is
-locked for the command's lifetime, so a second run into it is refused with a clear message
-instead of interleaving files.
+a crash) leaves the old file and no temporary behind; a killed writer's temporary
+(`.NAME.tmpPID.SUFFIX`, its PID gone) is removed by the next write to that name. A folder a
+command writes into is locked for the command's lifetime, so a second run into it is refused
+with a clear message instead of interleaving files.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
@@ -30,7 +32,8 @@ def replacing(path: Path) -> Iterator[Path]:
     still do); on success it is synced and renamed onto `path`, on failure removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    remove_dead_temporaries(path)
+    temporary = temporary_of(path)
     try:
         yield temporary
         _sync(temporary, strict=True)  # a full disk may only say so here
@@ -42,6 +45,49 @@ def replacing(path: Path) -> Iterator[Path]:
             raise write_failed(path, exc) from None
         raise
     _sync(path.parent, strict=False)
+
+
+def temporary_of(path: Path) -> Path:
+    """This process's temporary name for `path`: `.NAME.tmpPID.SUFFIX` beside it (the same
+    suffix, for writers that infer the format from it)."""
+    return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+
+
+def remove_dead_temporaries(path: Path) -> list[Path]:
+    """The temporaries of `path` that killed writers left (temporary_of's names, and those of
+    a temporary's own writer: `..NAME.tmpPID.tmpPID.SUFFIX`), removed where every PID in the
+    name is gone; a live process's are kept. Returns those removed."""
+    pattern = re.compile(
+        r"(\.+)" + re.escape(path.stem) + r"((?:\.tmp\d+)+)" + re.escape(path.suffix) + r"\Z"
+    )
+    removed = []
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        found = pattern.match(entry.name)
+        if found is None or len(found[1]) != found[2].count(".tmp"):
+            continue
+        if any(_alive(int(pid)) for pid in re.findall(r"\d+", found[2])):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` is there (another user's counts: it cannot be signalled)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_failed(path: Path, exc: OSError) -> WriteError:

@@ -14,9 +14,21 @@ by the kernel when a run dies) refuses a second concurrent writer, so two runs i
 name cannot both report success. Each folder gets a manifest (`.smarla-output.json`: the
 command and every file it wrote).
 
+A SIGKILL at any moment leaves the earlier output under its name or the new one whole, and the
+next run into that name (its check, then again under the lock) recovers what the killed one
+left: a staging folder is removed; where the filesystem has no atomic exchange (NFS, SMB,
+FUSE), the earlier folder is moved aside (`.NAME.smarla-PID.partial.old`) before the new one
+is moved in, and a kill between the two renames leaves it there, which the next run moves back
+(never deletes) when nothing is under the output's name.
+
 An output that is a mount point, or whose parent is not writable, is staged inside itself
-(the same refusals, the move into place file by file). A URL output (replay's) cannot be
-staged: the same refusals (a file:// URL as the folder it names, a store's listing and
+(`OUT/.smarla-PID.partial`, the same refusals) and moved in file by file, the manifest the
+commit point: the staged files complete, the earlier ones' names noted in
+`OUT/.smarla-PID.partial.old`, the new manifest replaces the old one, then each new entry is
+moved in (an earlier one of its name moved aside first) and the earlier entries not in the new
+set go last. A kill before the manifest leaves the earlier output as it was (the next run
+removes the staging); after it, the next run finishes the move. A URL output (replay's) cannot
+be staged: the same refusals (a file:// URL as the folder it names, a store's listing and
 manifest through its filesystem), emptied with overwrite, a failed run's files removed, and
 its manifest written last.
 """
@@ -36,18 +48,35 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..base.errors import OutputError, WriteError
-from . import storage
-from .atomic import take_flock, write_failed
+from . import output_refusals, storage
+from .atomic import remove_dead_temporaries, take_flock, temporary_of, write_failed
 from .output_refusals import (
     LOCK_SUFFIX,
     MANIFEST,
     STAGING_ENDS,
     STAGING_INFIX,
-    check_output_folder,
     held_entries,
-    own_entry,
     read_manifest,
 )
+
+PARTIAL = ".partial"  # a staging folder: .NAME.smarla-PID.partial beside, in place without NAME
+MOVED_ASIDE = ".partial.old"  # the earlier output moved aside; in place: the entries going
+_GOING = ".smarla-replaced.json"  # in place: the earlier entries not in the new set, by name
+
+
+def _step(name: str) -> None:
+    """A named moment of a commit, where a kill leaves the most to recover (tests/test_kills.py
+    stops a run at each and kills it there); nothing happens here."""
+
+
+def check_output_folder(
+    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
+) -> None:
+    """output_refusals.check_output_folder, once what a killed run left at `out` is recovered
+    (recover_killed): a folder a kill left half moved is judged as the output it really is."""
+    if not storage.is_url(out):
+        recover_killed(Path(out))
+    output_refusals.check_output_folder(out, overwrite=overwrite, option=option, inputs=inputs)
 
 
 @dataclass(frozen=True)
@@ -88,16 +117,17 @@ def output_folder(
         out = out.resolve()
     check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
     inside = _staged_inside(out)
-    lock_path = out / LOCK_SUFFIX if inside else _beside(out, LOCK_SUFFIX)
-    with _locked(lock_path, shown, option):
+    with _locked(_lock_of(out, inside), shown, option):
+        try:
+            _recover(out)  # a run killed since the check; this run holds the lock now
+        except OSError as exc:
+            raise _cannot_write(shown, exc) from None
         # Again under the lock: a run that held it may have just moved its folder in.
-        check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
-        _remove_stale(out, inside)
-        staging = (
-            out / f"{STAGING_INFIX}{os.getpid()}.partial"
-            if inside
-            else _beside(out, f"{STAGING_INFIX}{os.getpid()}.partial")
+        output_refusals.check_output_folder(
+            shown, overwrite=overwrite, option=option, inputs=inputs
         )
+        name = f"{STAGING_INFIX}{os.getpid()}{PARTIAL}"
+        staging = out / name if inside else _beside(out, name)
         try:
             staging.mkdir(parents=True)
         except OSError as exc:
@@ -105,14 +135,17 @@ def output_folder(
         try:
             yield Output(shown, staging)
             # Again before the move: the user may have put a file there while this run wrote.
-            check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
+            output_refusals.check_output_folder(
+                shown, overwrite=overwrite, option=option, inputs=inputs
+            )
             write_manifest(staging, verb)
+            _step("staged")
             try:
                 (_commit_inside if inside else _commit)(staging, out)
             except OSError as exc:
                 raise _cannot_write(shown, exc) from None
         except BaseException as exc:
-            shutil.rmtree(staging, ignore_errors=True)
+            _abandon(staging, out, inside)
             said = _said_of(exc, staging, shown)
             if said is not None:
                 raise said from None
@@ -134,7 +167,8 @@ def output_file(
         raise _cannot_write(out, exc) from None
     with _locked(_beside(out, LOCK_SUFFIX), out, option):
         check_file_output(out, overwrite=overwrite, option=option)
-        temporary = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
+        remove_dead_temporaries(out)  # a killed run's, full-size
+        temporary = temporary_of(out)
         try:
             yield temporary
             if overwrite:
@@ -170,7 +204,7 @@ def resumable_folder(
         raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
     with _locked(_beside(out, LOCK_SUFFIX), out, option):
         if held_entries(out) and not _resumable(out, verb, earlier):
-            check_output_folder(out, overwrite=overwrite, option=option)
+            output_refusals.check_output_folder(out, overwrite=overwrite, option=option)
             _empty(out)  # overwrite: the folder emptied, kept
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -255,19 +289,108 @@ def _same_file(descriptor: int, path: Path) -> bool:
         return False
 
 
-def _remove_stale(out: Path, inside: bool) -> None:
-    """Staging folders a killed run left (this run holds the lock, so no live run owns
-    one)."""
-    if inside:
-        stale = [p for p in out.iterdir() if own_entry(p.name) and p.is_dir()]
-    else:
-        prefix = _beside(out, STAGING_INFIX)
-        stale = [
-            p for p in prefix.parent.iterdir()
-            if p.name.startswith(prefix.name) and p.name.endswith(STAGING_ENDS)
-        ]  # fmt: skip
-    for path in stale:
+def _lock_of(out: Path, inside: bool) -> Path:
+    return out / LOCK_SUFFIX if inside else _beside(out, LOCK_SUFFIX)
+
+
+def recover_killed(out: Path) -> None:
+    """What a killed run left at `out` (beside it, or inside a folder staged in place) put
+    right, under the output's lock (_recover); nothing where there is nothing of the kind,
+    or where a live run holds the lock (what is there is its own)."""
+    out = out.resolve() if out.is_symlink() else out
+    if not _left_by_a_run(out):
+        return
+    try:
+        with _locked(_lock_of(out, _staged_inside(out)), out, "--out"):
+            _recover(out)
+    except OutputError:  # held: a live run's
+        return
+    except OSError as exc:
+        raise _cannot_write(out, exc) from None
+
+
+def _left_by_a_run(out: Path) -> bool:
+    return bool(_beside_entries(out) or _inside_entries(out))
+
+
+def _beside_entries(out: Path) -> list[Path]:
+    """The staging and moved-aside folders of runs into `out`, beside it."""
+    prefix = _beside(out, STAGING_INFIX)
+    try:
+        entries = list(prefix.parent.iterdir())
+    except OSError:
+        return []
+    return sorted(
+        p for p in entries if p.name.startswith(prefix.name) and p.name.endswith(STAGING_ENDS)
+    )
+
+
+def _inside_entries(out: Path) -> list[Path]:
+    """The staging folders (and their moved-aside entries) of runs staged inside `out`."""
+    if not out.is_dir() or out.is_symlink():
+        return []
+    try:
+        entries = list(out.iterdir())
+    except OSError:
+        return []
+    return sorted(
+        p for p in entries if p.name.startswith(STAGING_INFIX) and p.name.endswith(STAGING_ENDS)
+    )
+
+
+def _recover(out: Path) -> None:
+    """What killed runs left, put right (the caller holds the output's lock, so no live run
+    owns any of it, whatever the PIDs in the names). Beside: a staging folder is removed;
+    an earlier output moved aside (the kill fell between the two renames of a commit without
+    exchange) is moved back where nothing is under the output's name, and removed only
+    where a whole output (a manifest) is there. Inside (a folder staged in place): a commit
+    past its manifest is finished, any other staging removed."""
+    aside = [p for p in _beside_entries(out) if p.name.endswith(MOVED_ASIDE)]
+    for path in _beside_entries(out):
+        if path not in aside:
+            shutil.rmtree(path, ignore_errors=True)
+    if aside:
+        if not os.path.lexists(out) or (out.is_dir() and not held_entries(out)):
+            kept = max(aside, key=_finished)  # there is one: a later run moves it back first
+            _empty(out)  # a folder made since, holding nothing: a rename replaces it
+            os.rename(kept, out)
+            aside.remove(kept)
+        if read_manifest(out) is not None:  # a whole output under the name: these are older
+            for path in aside:
+                shutil.rmtree(path, ignore_errors=True)
+    for staging in _inside_entries(out):
+        if not staging.name.endswith(PARTIAL) or not staging.is_dir():
+            continue
+        if _committed_inside(staging):
+            _finish_inside(staging, out)
+        else:
+            shutil.rmtree(staging, ignore_errors=True)
+            shutil.rmtree(_going_of(staging), ignore_errors=True)
+    for path in _inside_entries(out):  # what a finished commit had yet to remove
         shutil.rmtree(path, ignore_errors=True)
+
+
+def _finished(folder: Path) -> tuple[str, float]:
+    """When an output folder was finished (its manifest), for the latest of several."""
+    manifest = read_manifest(folder) or {}
+    finished = manifest.get("finished")
+    try:
+        mtime = folder.stat().st_mtime
+    except OSError:
+        mtime = 0.0
+    return (finished if isinstance(finished, str) else "", mtime)
+
+
+def _abandon(staging: Path, out: Path, inside: bool) -> None:
+    """A failed or interrupted run's staging removed; in place, a commit past its manifest
+    is finished instead (or left for the next run to finish)."""
+    if inside and _committed_inside(staging):
+        with contextlib.suppress(OSError):
+            _finish_inside(staging, out)
+        return
+    shutil.rmtree(staging, ignore_errors=True)
+    if inside:
+        shutil.rmtree(_going_of(staging), ignore_errors=True)
 
 
 def _commit(staging: Path, out: Path) -> None:
@@ -285,13 +408,23 @@ def _commit(staging: Path, out: Path) -> None:
 
 def replace_folder(new: Path, out: Path) -> None:
     """The folder `new` in the place of the folder `out`, the earlier one removed: an atomic
-    exchange where the kernel has one (renameat2), else `out` moved aside first."""
+    exchange where the kernel has one (renameat2), else `out` moved aside (NEW.old) before
+    `new` is moved in, and moved back where that fails; a kill between the two leaves the
+    earlier folder moved aside, for the next run to move back."""
     if _exchange(new, out):
+        _step("exchanged")
         shutil.rmtree(new, ignore_errors=True)  # now the earlier folder
         return
     old = new.with_name(new.name + ".old")
     os.rename(out, old)
-    os.rename(new, out)
+    _step("moved aside")
+    try:
+        os.rename(new, out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.rename(old, out)
+        raise
+    _step("moved in")
     shutil.rmtree(old, ignore_errors=True)
 
 
@@ -311,19 +444,73 @@ def _empty(out: Path) -> None:
                 entry.unlink(missing_ok=True)
 
 
+def _going_of(staging: Path) -> Path:
+    return staging.with_name(staging.name + ".old")
+
+
+def _committed_inside(staging: Path) -> bool:
+    """Whether an in-place commit of `staging` is past its commit point: the entries going
+    were noted (after its manifest was written), and its manifest has left it for the
+    output's."""
+    return (_going_of(staging) / _GOING).is_file() and not (staging / MANIFEST).exists()
+
+
 def _commit_inside(staging: Path, out: Path) -> None:
-    """`staging` (inside `out`) emptied into `out`, whatever else `out` held removed first
-    (the refusals said it may be: it was empty, or overwrite)."""
-    for entry in out.iterdir():
-        if entry == staging or entry.name == LOCK_SUFFIX:
-            continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        else:
-            entry.unlink()
-    for entry in staging.iterdir():
+    """`staging` (inside `out`) moved into `out` entry by entry, the manifest the commit
+    point (see the module): what `out` held beyond the new entries was this tool's earlier
+    output or nothing (the refusals said so), and goes last."""
+    going = _going_of(staging)
+    going.mkdir()
+    new = {entry.name for entry in staging.iterdir()}
+    earlier = [name for name in held_entries(out) if name not in new and name != MANIFEST]
+    _write_synced(going / _GOING, json.dumps(earlier).encode())
+    _step("noted")
+    os.replace(staging / MANIFEST, out / MANIFEST)  # the commit point
+    _step("manifest in")
+    _finish_inside(staging, out)
+
+
+def _finish_inside(staging: Path, out: Path) -> None:
+    """The rest of an in-place commit past its manifest (after a kill too): each entry left
+    in `staging` moved in, an earlier one of its name moved aside first; then the earlier
+    entries noted as going; then the staging and what was moved aside removed."""
+    going = _going_of(staging)
+    for entry in sorted(staging.iterdir()):
+        _move_aside(out / entry.name, going)
         os.rename(entry, out / entry.name)
+        _step("entry in")
+    try:
+        names = json.loads((going / _GOING).read_text())
+    except (OSError, ValueError):
+        names = []
+    for name in names if isinstance(names, list) else []:
+        if isinstance(name, str) and name and "/" not in name and name not in (".", ".."):
+            _move_aside(out / name, going)
+    _step("entries in")
     staging.rmdir()
+    shutil.rmtree(going, ignore_errors=True)
+
+
+def _move_aside(path: Path, going: Path) -> None:
+    if os.path.lexists(path):
+        target = going / path.name
+        if os.path.lexists(target):  # an earlier try's, killed: this one is later
+            _remove(target)
+        os.rename(path, target)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as stream:
+        stream.write(data)
+        stream.flush()
+        os.fsync(stream.fileno())
 
 
 _RENAME_EXCHANGE = 2
