@@ -6,7 +6,8 @@ only a staging folder that the next export removes once its process is gone.
 HDF5 writing into a full disk fails deep in C: a RuntimeError, pages of ignored errors from
 h5py's destructors, or a segfault (exit 139). So the free space the dataset needs is checked
 first, and the write itself runs in a forked child (isolated(): no import cost, the buffers
-shared copy-on-write) whose crash or error becomes one line naming the dataset's folder.
+shared copy-on-write) whose crash or error becomes one line naming the dataset's folder, and
+which dies with its parent (a SIGKILL of the export leaves no writer running on).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from smarla_logs.base.errors import RecordingError
+from smarla_logs.io.backends import die_with_parent
 from smarla_logs.io.staged_outputs import replace_folder
 
 STAGING_PREFIX = ".smarla-export-"
@@ -67,10 +69,12 @@ def isolated(work: Callable[[], None], folder: Path, dataset_id: str) -> None:
     data) is RecordingError "ID: ..."; a write error or a crash is RecordingError "FOLDER:
     the dataset cannot be written (...)"."""
     reader, writer = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: never returns, never runs the parent's exit handlers
         code = 0
         try:
+            die_with_parent(parent)  # a killed export takes its writer (and the lock it shares)
             os.close(reader)
             faulthandler.disable()  # a crash here is reported by the parent, in one line
             quiet = os.open(os.devnull, os.O_WRONLY)

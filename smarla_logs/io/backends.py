@@ -12,9 +12,11 @@ imports Ray unless the Ray backend is asked for.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -121,7 +123,10 @@ class Processes(Backend):
                 on_notice(notices.get())
 
         pool = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_start_worker, initargs=(threads, notices)
+            workers,
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(threads, notices, os.getpid()),
         )
         try:
             futures = {pool.submit(fn, *args): i for i, args in enumerate(arguments)}
@@ -149,14 +154,69 @@ def usable_cpus() -> int:
     return os.cpu_count() or 1
 
 
-def _start_worker(threads: int, notices) -> None:
-    """A local worker's set-up: its share of native threads, its notices to the parent, and a
-    watch that stops it at once when its parent dies (a killed command), instead of running
-    on orphaned (writing files nobody waits for)."""
+def _start_worker(threads: int, notices, parent: int | None = None) -> None:
+    """A local worker's set-up: its share of native threads, its notices to the parent, and
+    death with its parent (a killed command), instead of running on orphaned (writing files
+    nobody waits for)."""
     global _notice_sink
+    die_with_parent(os.getppid() if parent is None else parent)
     limit_native_threads(threads)
     _notice_sink = notices.put if notices is not None else None
-    parent = os.getppid()
+
+
+# -- children that die with their parent -------------------------------------------------------
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent: int) -> None:
+    """This process (a child of `parent`) killed the moment its parent dies, however it dies:
+    the kernel's parent-death signal (SIGKILL) on Linux, which no busy thread can delay; a
+    thread watching os.getppid() elsewhere. Where the parent is gone already (it died before
+    the signal was asked for), this process exits now."""
+    if not _ask_parent_death_signal():
+        _watch_parent(parent)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def parent_death_signal_preexec() -> Callable[[], None] | None:
+    """For subprocess.Popen(preexec_fn=...): a child that dies with this process (its thread
+    that starts it), or None where the kernel has no parent-death signal. The C function is
+    found here, before the fork, so the child only calls it."""
+    prctl = _prctl()
+    if prctl is None:
+        return None
+    parent = os.getpid()
+
+    def in_the_child() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return in_the_child
+
+
+def _prctl():
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
+                      ctypes.c_ulong]  # fmt: skip
+    prctl.restype = ctypes.c_int
+    return prctl
+
+
+def _ask_parent_death_signal() -> bool:
+    prctl = _prctl()
+    return prctl is not None and prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+
+
+def _watch_parent(parent: int) -> None:
+    """A daemon thread that ends this process once its parent has gone (it is then another
+    process's child); it runs only when the interpreter lets it."""
 
     def watch() -> None:
         while True:

@@ -7,6 +7,11 @@ proxy: the proxy of rerun 0.41 gave a served file to the first viewer only (a re
 empty recording, measured), while a URL loads whole on every reload. From another machine,
 forward both ports (`ssh -L`), as the printed line says.
 
+The web viewer dies with this process, however it ends (a SIGKILL too): it is started as the
+rerun binary itself, not through the `rerun` command's Python wrapper (whose child would outlive
+it), with the kernel's parent-death signal (Linux), in a session of its own (so that Ctrl-C is
+this process's to handle and stop() ends its whole group).
+
 The web viewer opens at t=0: a `#when=t@STEP` in the recording's URL is ignored (measured in
 Chromium, rerun 0.41's web viewer, the cursor's field read "#0"), so the line printed names the
 step to go to.
@@ -27,6 +32,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from ..base.errors import SmarlaError
+from ..io.backends import parent_death_signal_preexec
 from .viewer import BIND, free_port, listening, panic_reason, stop
 
 
@@ -89,6 +95,28 @@ def web_command(web_port: int, grpc_port: int, executable: str = "rerun") -> lis
     ]
 
 
+def rerun_binary(executable: str) -> str:
+    """The rerun binary that `executable` (the `rerun` on PATH) runs: itself where it is one,
+    the binary of the rerun-sdk installed here where it is rerun-sdk's Python wrapper (which
+    runs the binary as its child: a child that a parent-death signal of the wrapper's would
+    not reach). RERUN_CLI_PATH, which the wrapper obeys, is obeyed too."""
+    try:
+        with open(executable, "rb") as stream:
+            script = stream.read(2) == b"#!"
+    except OSError:
+        return executable
+    if not script:
+        return executable
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+    except ImportError:
+        return executable
+    binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else executable
+
+
 def serve_web(rrd: Path, *, web_port: int | None = None, start_seconds: float = 60.0) -> WebViewer:
     """Both servers started on 127.0.0.1, `rrd` ready to open at the returned URL; one-line
     SmarlaError when the web viewer cannot start."""
@@ -97,18 +125,19 @@ def serve_web(rrd: Path, *, web_port: int | None = None, start_seconds: float = 
     if executable is None:
         raise SmarlaError("no `rerun` command on PATH (pip install rerun-sdk)")
     server = ThreadingHTTPServer((BIND, 0), partial(_OneFile, path=rrd))
-    threading.Thread(target=server.serve_forever, daemon=True).start()
     file_port = server.server_address[1]
     web_port = web_port or free_port()
     stderr = tempfile.TemporaryFile()
-    process = subprocess.Popen(
-        web_command(web_port, free_port(), executable),
+    process = subprocess.Popen(  # before the file server's thread: a fork with no other thread
+        web_command(web_port, free_port(), rerun_binary(executable)),
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=stderr,
         env={**os.environ, "RERUN_APP_ONLY": "true"},
         start_new_session=True,  # its own group: stopped whole, not left behind
+        preexec_fn=parent_death_signal_preexec(),  # before the file server's thread starts
     )
+    threading.Thread(target=server.serve_forever, daemon=True).start()
     deadline = time.monotonic() + start_seconds
     while time.monotonic() < deadline and process.poll() is None and not listening(web_port):
         time.sleep(0.1)
