@@ -249,33 +249,49 @@ def test_annotate_refuses_non_finite_logged_values(tmp_path) -> None:
     )
 
 
-def test_annotate_and_import_never_replace_a_file_they_did_not_write(
-    source, minari_home, tmp_path
-) -> None:
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "source.mcap").write_bytes(b"someone else's file")
-    args = ["annotate", source, "--agent", "door_agents:q", "--out", out]
-    result = run_cli(args, tmp_path)
-    assert one_line_error(result) and "already exists" in result.stderr
-    assert (out / "source.mcap").read_bytes() == b"someone else's file"
-    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
-    assert load_corpus([out / "source.mcap"]).n_episodes == 12
+def test_annotate_and_import_are_whole_and_alone(source, minari_home, tmp_path) -> None:
+    """A folder holding a file they did not write (another log) is refused, with --overwrite
+    too; their own earlier output is refused without --overwrite and replaced whole with it;
+    no lock or staging folder stays in or beside the folder (issue 48, item 4)."""
     dataset_id = exported(source, "doors/clobber-v0", tmp_path)
-    target = tmp_path / "imported"
-    target.mkdir()
-    (target / "synthetic-000.mcap").write_bytes(b"someone else's file")
-    args = ["import", "minari", dataset_id, "--out", target]
-    result = run_cli(args, tmp_path)
-    assert one_line_error(result) and "already exists" in result.stderr
-    assert (target / "synthetic-000.mcap").read_bytes() == b"someone else's file"
-    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
+    verbs = {
+        "annotate": ["annotate", source, "--agent", "door_agents:q", "--out"],
+        "import minari": ["import", "minari", dataset_id, "--out"],
+    }
+    tried = 0
+    for verb, args in verbs.items():
+        mixed = tmp_path / f"mixed-{verb[:6]}"
+        mixed.mkdir()
+        theirs = {"source.mcap": b"someone else's log", "synthetic-000.mcap": b"another"}
+        for name, data in theirs.items():
+            (mixed / name).write_bytes(data)
+        for extra in ([], ["--overwrite"]):
+            result = run_cli([*args, mixed, *extra], tmp_path)
+            tried += 1
+            assert one_line_error(result), result.stderr
+            assert f"{mixed}: holds files smarla did not write (" in result.stderr, result.stderr
+            assert held(mixed) == theirs and not beside(mixed)
+        own = tmp_path / f"own-{verb[:6]}"
+        assert run_cli([*args, own], tmp_path).returncode == 0
+        assert only_this_run(own) and not beside(own)  # no .smarla.lock left in it
+        before = held(own)
+        result = run_cli([*args, own], tmp_path)
+        assert one_line_error(result) and f"earlier `smarla {verb}`" in result.stderr
+        assert held(own) == before
+        assert run_cli([*args, own, "--overwrite"], tmp_path).returncode == 0
+        assert only_this_run(own) and not beside(own)
+        tried += 2
     document_count(
         "annotate, import minari",
-        "an output name already taken by a file the command did not write",
-        {"tried": 2, "refused": 2, "kept": 0, "lost": "-"},
-        'refused ("OUT: source.mcap already exists (--overwrite replaces)"), the file '
-        "byte-identical; with --overwrite, replaced",
+        "an output folder holding another log (with and without --overwrite); the command's "
+        "own earlier output",
+        {"tried": tried, "refused": tried - 2, "kept": 2, "lost": "-"},
+        'refused in one line ("OUT: holds files smarla did not write (source.mcap, '
+        'synthetic-000.mcap); ...", with --overwrite too), every file byte-identical; an '
+        "earlier output of their own refused without --overwrite and replaced whole with it; "
+        "written beside the folder and moved in whole, no lock left in it (they mixed their "
+        "logs with the folder's, replaced a user's log with --overwrite and left an empty "
+        ".smarla.lock in it before issue 48)",
     )
 
 

@@ -14,7 +14,6 @@ from .common import (
     console,
     emit_json,
     err_console,
-    fresh_output_folder,
     output_mode,
     progress_bar,
 )
@@ -46,7 +45,6 @@ def annotate(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    out = fresh_output_folder(out)
     progress = progress_bar()
     task = []
 
@@ -154,7 +152,6 @@ def import_minari(
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)
-    out = fresh_output_folder(out)
     imported = api.import_minari(
         dataset_id,
         out,

@@ -171,6 +171,7 @@ def output_file(
         temporary = temporary_of(out)
         try:
             yield temporary
+            _step("file written")
             if overwrite:
                 os.replace(temporary, out)
             else:

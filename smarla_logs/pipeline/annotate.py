@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
+
+from ..base.callbacks import ignore
 
 
 def annotate(
@@ -17,10 +20,18 @@ def annotate(
     on_file: Callable[[object], None] | None = None,
 ) -> list:
     """An agent's Q-values for every logged observation, as new logs in `out` (the originals
-    untouched); one recorders.annotate.AnnotatedFile per log. See recorders.annotate."""
+    untouched); one recorders.annotate.AnnotatedFile per log. See recorders.annotate. `out`
+    is whole and alone as every verb's folder (staged_outputs.output_folder): written beside
+    it and moved in when every log is annotated; a folder holding anything but an earlier
+    annotate's logs refused, that one replaced whole with overwrite."""
     from recorders.annotate import annotate as run
 
-    return run(
-        logs, agent, Path(out), overwrite=overwrite, trust_agent=trust_agent,
-        on_start=on_start, on_file=on_file,
-    )  # fmt: skip
+    from ..io.staged_outputs import output_folder
+
+    told = on_file or ignore
+    with output_folder(out, verb="annotate", overwrite=overwrite, inputs=list(logs)) as output:
+        done = run(
+            logs, agent, Path(output.folder), trust_agent=trust_agent, on_start=on_start,
+            on_file=lambda one: told(replace(one, written=output.shown(one.written))),
+        )  # fmt: skip
+    return [replace(one, written=output.shown(one.written)) for one in done]

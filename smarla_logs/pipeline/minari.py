@@ -24,10 +24,19 @@ def import_minari(
     overwrite: bool = False,
     trust_agent: bool = False,
 ):
-    """Our logs from a local Minari dataset (recorders.minari_io.Imported)."""
+    """Our logs from a local Minari dataset (recorders.minari_io.Imported), in `out` whole
+    and alone as every verb's folder (staged_outputs.output_folder): written beside it and
+    moved in when every log is written; a folder holding anything but an earlier import's
+    logs refused, that one replaced whole with overwrite."""
+    from dataclasses import replace
+
     from recorders.minari_io import import_minari as run
 
-    return run(
-        dataset_id, Path(out), unsafe_when=unsafe_when, agent=agent, overwrite=overwrite,
-        trust_agent=trust_agent,
-    )  # fmt: skip
+    from ..io.staged_outputs import output_folder
+
+    with output_folder(out, verb="import minari", overwrite=overwrite) as output:
+        imported = run(
+            dataset_id, Path(output.folder), unsafe_when=unsafe_when, agent=agent,
+            trust_agent=trust_agent,
+        )  # fmt: skip
+    return replace(imported, files=[output.shown(path) for path in imported.files])
