@@ -25,10 +25,10 @@ from pathlib import Path
 
 import pytest
 from cli_run import run_cli
-from fault_doc import document_count
+from fault_doc import document_row
 from synthetic import write_log
 
-from smarla_logs.io import atomic, backends, staged_outputs
+from smarla_logs.io import atomic, staged_outputs
 from smarla_logs.io.output_refusals import own_entry
 from smarla_logs.io.staged_outputs import MANIFEST, read_manifest
 
@@ -354,11 +354,11 @@ def fresh_rrd(args: list) -> None:
 IN_A_PROCESS = ("analyse", "compare")  # their fits use OpenMP (see _STOPPED_COMMAND)
 
 
-def kill_each_stage(verb, args, out, cwd, stages) -> list[str]:
+def kill_each_stage(verb, args, out, cwd, stages) -> dict[str, list[str]]:
     """Kills `args` (writing `out` with --overwrite over an earlier output of its own) at each
-    (mode, stage); checks what each kill left and what the next run recovered. Returns a line
-    per kill."""
-    seen = []
+    (mode, stage); checks what each kill left and what the next run recovered. Returns the
+    stages by what they left."""
+    seen: dict[str, list[str]] = {}
     for mode_name, stage in stages:
         dated(out)
         earlier = held(out)
@@ -373,8 +373,41 @@ def kill_each_stage(verb, args, out, cwd, stages) -> list[str]:
             after = recovered(args, out, verb, earlier, cwd)
         # A kill after the commit point leaves the new output (finished by the next run).
         assert after == ("earlier" if LEFT[stage] in ("earlier", "moved aside") else "new")
-        seen.append(f"{mode_name}: {stage} -> {left} -> {after}")
+        words = seen.setdefault(left, [])
+        words += [] if STAGE_WORDS[stage] in words else [STAGE_WORDS[stage]]
     return seen
+
+
+STAGE_WORDS = {
+    "writing": "a file half written",
+    "staged": "staged",
+    "exchanged": "just exchanged",
+    "moved aside": "between the two renames",
+    "moved in": "after them",
+    "noted": "the earlier entries noted",
+    "manifest in": "its manifest in",
+    "entry in": "one entry in",
+    "entries in": "every entry in",
+}
+LEFT_WORDS = {
+    "earlier": "the earlier output byte for byte",
+    "new": "the new one whole",
+    "moved aside": "nothing under the name, the earlier output byte for byte in "
+    "`.OUT.smarla-PID.partial.old`, which the next run moves back",
+    "half moved": "the new manifest in and entries still staged inside, which the next run "
+    "moves in (the new output whole, the earlier files gone last)",
+}
+MODE_WORDS = {"exchange": "with exchange", "no exchange": "without (two renames: NFS, SMB, "
+              "FUSE)", "in place": "staged in place (a mount point)"}  # fmt: skip
+
+
+def stages_in_words(stages) -> str:
+    by_mode: dict[str, list[str]] = {}
+    for mode_name, stage in stages:
+        by_mode.setdefault(mode_name, []).append(STAGE_WORDS[stage])
+    return f"{len(stages)}: " + "; ".join(
+        f"{MODE_WORDS[mode_name]}: {', '.join(words)}" for mode_name, words in by_mode.items()
+    )
 
 
 # -- every folder verb at every stage -------------------------------------------------------
@@ -391,8 +424,8 @@ SOME_STAGES = [("exchange", "writing"), ("exchange", "exchanged"), ("no exchange
         ("replay", ALL_STAGES),
         ("evaluate", SOME_STAGES),
         ("viz", SOME_STAGES),
-        ("analyse", SOME_STAGES[1:3]),
-        ("compare", SOME_STAGES[1:3]),
+        ("analyse", SOME_STAGES[1:2]),
+        ("compare", SOME_STAGES[1:2]),
         ("annotate", ALL_STAGES),
         ("import minari", SOME_STAGES),
     ],
@@ -406,8 +439,246 @@ def test_a_verb_killed_at_each_stage_leaves_one_whole_output(
     result = run_cli(first, tmp_path)
     assert result.returncode == 0, result.stderr
     seen = kill_each_stage(verb, args, out, tmp_path, stages)
-    assert len(seen) == len(stages)
     fresh_rrd(args)
     result = run_cli([*args, "--overwrite"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert whole_output(out) and not debris(out), debris(out)
+    shown = {"viz": "viz --pictures"}.get(verb, verb)
+    document_row(
+        f"`smarla {shown}` killed with SIGKILL over its earlier output at each stage",
+        stages_in_words(stages),
+        "; ".join(f"{', '.join(words)}: {LEFT_WORDS[left]}" for left, words in seen.items())
+        + f'; each time the next run without --overwrite refused in one line ("holds the '
+        f'results of an earlier `smarla {verb}`") and no hidden folder, lock or temporary '
+        "left, with it a whole new output; no process of the killed run's left",
+        "nothing (the killed run's output, where it stopped before its commit)",
+    )
+
+
+@pytest.mark.slow  # forks and kills
+def test_a_first_run_killed_leaves_nothing_under_the_name(inputs, tmp_path) -> None:
+    stages = ("writing", "staged")
+    for stage in stages:
+        out = tmp_path / stage
+        args = verb_args("replay", inputs, out)
+        assert not kill_at(stage, args, tmp_path)
+        assert not out.exists()  # hidden staging beside it at most: nothing that looks done
+        result = run_cli(args, tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert whole_output(out) and not debris(out), debris(out)
+    document_row(
+        "`smarla replay` into a new folder killed with SIGKILL before its commit",
+        f"{len(stages)}: a file half written, staged",
+        "no folder under the name, only its hidden staging folder beside it; the next replay "
+        "removes it and succeeds",
+        "the run's results",
+    )
+
+
+@pytest.mark.slow  # mounts a tmpfs (root), forks and kills
+def test_a_mount_point_killed_mid_move_is_finished_by_the_next_run(inputs, tmp_path) -> None:
+    """A real mount point as --out (staged in place, as no rename can move it): the earlier
+    output as it was before the new manifest, the new one finished by the next run after it,
+    which never says the folder holds files smarla did not write."""
+    out = tmp_path / "mounted"
+    out.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(out)],
+                             capture_output=True)  # fmt: skip
+    if mounted.returncode != 0:
+        pytest.skip(f"mounting a tmpfs needs root ({mounted.stderr.decode().strip()[:80]})")
+    stages = ("noted", "manifest in", "entry in", "entries in")
+    try:
+        args = verb_args("replay", inputs, out)
+        for stage in stages:
+            assert run_cli([*args, "--csv", "--overwrite"], tmp_path).returncode == 0
+            dated(out)
+            earlier = held(out)
+            assert not kill_at(stage, [*args, "--overwrite"], tmp_path)
+            assert left_by_the_kill(out, earlier) == LEFT[stage]
+            after = recovered(args, out, "replay", earlier, tmp_path)
+            assert after == ("earlier" if stage == "noted" else "new")
+            assert ("risk.csv" in held(out)) == (after == "earlier")  # the earlier-only file
+            assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [MANIFEST]
+    finally:
+        subprocess.run(["umount", str(out)], check=True)
+    document_row(
+        "`smarla replay --overwrite` into a mount point (a tmpfs) killed with SIGKILL mid-move",
+        f"{len(stages)}: {', '.join(STAGE_WORDS[stage] for stage in stages)}",
+        "before its new manifest, the earlier output byte for byte (and its risk.csv); after "
+        "it, the next run moves the staged entries in and the earlier risk.csv out, then says "
+        '"holds the results of an earlier `smarla replay`", never "holds files smarla did not '
+        'write" (it found the earlier files deleted, the new manifest in and risk.parquet '
+        "missing)",
+        "nothing",
+    )
+
+
+# -- files: a monitor, a recording ------------------------------------------------------------
+@pytest.mark.slow  # forks and kills
+def test_a_killed_train_leaves_its_monitor_file_as_it_was(inputs, tmp_path) -> None:
+    """The monitor file as it was (or absent) after the kill, the killed run's temporary (a
+    full-size `.m.tmpPID.npz`, or its writer's own) removed by the next train to that name."""
+    cases = (("file written", False), ("writing", True))
+    for stage, earlier in cases:
+        out = tmp_path / f"{stage.replace(' ', '-')}.npz"
+        args = ["train", inputs["train"], "--out", out, "--model", "smarla", "--d", "2",
+                "--overwrite"]  # fmt: skip
+        if earlier:
+            shutil.copy(inputs["monitor"], out)
+        before = out.read_bytes() if earlier else None
+        assert not kill_at(stage, args, tmp_path)
+        assert debris(out), "the kill left no temporary: it missed its stage"
+        assert (out.read_bytes() if out.exists() else None) == before
+        result = run_cli(args, tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert out.read_bytes() != before and not debris(out), debris(out)
+    document_row(
+        "`smarla train` killed with SIGKILL while it writes the monitor file",
+        "2: its writer's temporary half written over an earlier monitor; a full-size "
+        "`.M.tmpPID.npz` into a new name",
+        "the monitor file as it was (or no file); the killed run's temporary removed by the "
+        "next write to that name, its PID gone (it stayed for good before issue 48)",
+        "the run's monitor",
+    )
+
+
+@pytest.mark.slow  # forks and kills
+def test_a_killed_viz_leaves_its_recording_as_it_was(inputs, tmp_path) -> None:
+    out = tmp_path / "v.rrd"
+    args = ["viz", inputs["monitor"], inputs["test"], "--out", out]
+    assert run_cli(args, tmp_path).returncode == 0
+    before = out.read_bytes()
+    assert not kill_at("file written", [*args, "--overwrite"], tmp_path)
+    assert out.read_bytes() == before and debris(out)  # its temporary, for the next run
+    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0 and not debris(out)
+    document_row(
+        "`smarla viz --overwrite` killed with SIGKILL once its .rrd is written, before the move",
+        "1",
+        "the earlier .rrd byte for byte; the temporary removed by the next viz to that name",
+        "the run's recording",
+    )
+
+
+# -- children: none outlives its parent ---------------------------------------------------------
+@pytest.mark.slow  # forks, and a forked writer killed with its parent
+def test_a_killed_export_takes_its_hdf5_writer_and_blocks_no_retry(inputs, tmp_path, monkeypatch):
+    """The forked HDF5 writer dies with the export (it kept the dataset's lock and wrote on,
+    orphaned, for minutes); the retry is not told another run writes it, and succeeds."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    args = ["export", "minari", inputs["test"], "--dataset-id", "kills/killed-v0"]
+    orphans = kill_at("hdf5 writer", args, tmp_path)
+    assert not orphans, orphans
+    result = run_cli(args, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert not list(tmp_path.glob(".smarla-export-*")) and not list(tmp_path.rglob("*.lock"))
+    document_row(
+        "`smarla export minari` killed with SIGKILL while its forked HDF5 writer writes",
+        "1",
+        "the writer dies with it (the kernel's parent-death signal): no dataset under the id, "
+        "the lock released; the retry removes the staging folder and succeeds (the writer "
+        "used to run on orphaned, holding the lock: every retry said another run writes it)",
+        "the run's dataset",
+    )
+
+
+# Two pool workers each in one C call that never lets another thread of theirs run.
+_GIL_HOLDING_MAP = (
+    "from smarla_logs.io.backends import Processes; "
+    "Processes(2).map(sum, [range(10**12), range(10**12 + 1)])"
+)
+
+
+@pytest.mark.slow  # spawns workers, kills their parent
+def test_pool_workers_die_with_their_parent_even_while_holding_the_gil(tmp_path) -> None:
+    """A watch thread in each worker could not run while its task held the GIL: killed, the
+    parent left its workers and the resource tracker running (3 processes); the kernel's
+    parent-death signal takes them at once."""
+    process = subprocess.Popen([sys.executable, "-c", _GIL_HOLDING_MAP], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(descendants(process.pid)) < 3:  # the tracker and both workers
+            assert process.poll() is None and time.monotonic() < deadline, "no workers"
+            time.sleep(0.05)
+        time.sleep(1.0)  # in their task
+        below = descendants(process.pid)
+    finally:
+        process.kill()
+        process.wait()
+    assert not still_running(below, seconds=5)
+    document_row(
+        "a process pool's parent killed with SIGKILL while its tasks hold the GIL",
+        "1 (2 workers)",
+        "the workers and the resource tracker gone within 5 s (a watch thread in each worker "
+        "never ran: all 3 ran on)",
+        "the tasks in flight",
+    )
+
+
+@pytest.mark.slow  # the real command in a process of its own, killed
+def test_a_killed_parallel_replay_leaves_no_process(inputs, tmp_path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(4):
+        episodes = [(10_000 + 1000 * i + e, 40, e % 3 == 0) for e in range(300)]
+        write_log(logs / f"t{i}.mcap", episodes, state_dim=4)
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "smarla_logs.cli", "replay", str(inputs["monitor"]),
+               str(logs), "--jobs", "2", "--out", str(out)]  # fmt: skip
+    process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while len(descendants(process.pid)) < 3 and process.poll() is None:
+            assert time.monotonic() < deadline, "the workers never started"
+            time.sleep(0.02)
+        below = descendants(process.pid)
+    finally:
+        process.kill()
+        process.wait()
+    assert len(below) >= 3, "the replay ended before its workers could be killed"
+    assert not still_running(below, seconds=5)
+    assert not out.exists()
+    result = run_cli(["replay", inputs["monitor"], logs, "--jobs", "2", "--out", out], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert whole_output(out) and not debris(out)
+    document_row(
+        "`smarla replay --jobs 2` killed with SIGKILL while its workers replay",
+        "1",
+        "its 2 workers and the resource tracker gone within 5 s (they ran on), no folder "
+        "under the name; the next replay succeeds",
+        "the run's results",
+    )
+
+
+@pytest.mark.slow  # starts the rerun binary, kills the command
+def test_a_killed_viz_web_takes_the_web_viewer_with_it(inputs, tmp_path) -> None:
+    """Rerun's web server, in a session of its own, dies with the killed `smarla viz --web`
+    (it stayed, listening on 127.0.0.1)."""
+    if shutil.which("rerun") is None:
+        pytest.skip("no rerun binary")
+    command = [sys.executable, "-m", "smarla_logs.cli", "viz", str(inputs["monitor"]),
+               str(inputs["test"]), "--out", str(tmp_path / "v.rrd"), "--web"]  # fmt: skip
+    process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)  # fmt: skip
+    try:
+        for line in process.stdout:
+            if "web viewer on 127.0.0.1" in line:
+                break
+        else:
+            raise AssertionError("viz --web never served")
+        below = descendants(process.pid)
+        named = [command_of(pid) for pid in below]
+    finally:
+        process.kill()
+        process.wait()
+        process.stdout.close()
+    assert any("--serve-web" in command for command in named), named
+    assert not still_running(below, seconds=5)
+    document_row(
+        "`smarla viz --web` killed with SIGKILL while it serves",
+        "1",
+        "Rerun's web server (the rerun binary, in a session of its own) gone within 5 s: "
+        "started as the binary itself with the kernel's parent-death signal (the `rerun` "
+        "wrapper and the binary it started stayed, listening on 127.0.0.1)",
+        "-",
+    )

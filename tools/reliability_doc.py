@@ -1,6 +1,7 @@
 """Writes docs/reliability.md from a run of the fault suites (in file order).
 
-python tools/reliability_doc.py           # both tables: tests/test_reliability.py and _doors.py
+python tools/reliability_doc.py           # both tables: tests/test_reliability.py (and
+                                          # test_kills.py) and _doors.py
 python tools/reliability_doc.py --doors   # the doors' table only (the other kept as it is)
 """
 
@@ -36,7 +37,7 @@ def main(argv: list[str]) -> int:
                 "no:cacheprovider",
                 "-p",
                 "no:xdist",
-                *(SUITES[table] for table in tables),
+                *(suite for table in tables for suite in SUITES[table]),
             ],
             cwd=REPO,
             env={**os.environ, ROWS_FILE_VARIABLE: str(rows_file)},
