@@ -51,6 +51,7 @@ LONGEST_FIRST = (
     "tests/test_viz.py",
     "tests/test_recorder.py",
     "tests/test_reliability_doors.py",
+    "tests/test_kills.py",
     "tests/test_evaluation.py",
     "tests/test_own_environment.py",
     "tests/test_monitor.py",

@@ -5,7 +5,7 @@ running; the next run recovers what the kill left (never deleting the earlier re
 succeeds, leaving no hidden debris.
 
 A verb is killed in a forked copy of this process (run_cli: no interpreter start-up), stopped
-at a named moment of staged_outputs (its `_step`) or half-way through writing a file (atomic's
+at a named moment of a commit (staged_moves.step) or half-way through writing a file (atomic's
 sync of a temporary), then SIGKILLed; its descendants, found through /proc before the kill
 (whatever their session), must all be gone within seconds. A few kills are of the real
 `smarla` command in a process of its own."""
@@ -28,7 +28,7 @@ from cli_run import run_cli
 from fault_doc import document_row
 from synthetic import write_log
 
-from smarla_logs.io import atomic, staged_outputs
+from smarla_logs.io import atomic, staged_moves, staged_outputs
 from smarla_logs.io.output_refusals import own_entry
 from smarla_logs.io.staged_outputs import MANIFEST, read_manifest
 
@@ -115,15 +115,15 @@ LEFT = {
 def mode(name: str) -> Iterator[None]:
     """The filesystem's way of committing, in this process and its forks: the kernel's
     exchange, none (staged_outputs' two-rename fallback), or a mount point's (in place)."""
-    saved = staged_outputs._exchange, staged_outputs._staged_inside
+    saved = staged_moves._exchange, staged_outputs._staged_inside
     if name == "no exchange":
-        staged_outputs._exchange = lambda a, b: False
+        staged_moves._exchange = lambda a, b: False
     elif name == "in place":
         staged_outputs._staged_inside = lambda out: Path(out).is_dir()
     try:
         yield
     finally:
-        staged_outputs._exchange, staged_outputs._staged_inside = saved
+        staged_moves._exchange, staged_outputs._staged_inside = saved
 
 
 def _pausing(stage: str, marker: Path) -> Callable[[], None]:
@@ -153,14 +153,14 @@ def _pausing(stage: str, marker: Path) -> Callable[[], None]:
 
             minari_io.isolated = isolated
         else:
-            real_step = staged_outputs._step
+            real_step = staged_moves.step
 
             def step(name: str) -> None:
                 if name == stage:
                     stop()
                 real_step(name)
 
-            staged_outputs._step = step
+            staged_moves.step = step
 
     return install
 

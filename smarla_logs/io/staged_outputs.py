@@ -15,19 +15,14 @@ name cannot both report success. Each folder gets a manifest (`.smarla-output.js
 command and every file it wrote).
 
 A SIGKILL at any moment leaves the earlier output under its name or the new one whole, and the
-next run into that name (its check, then again under the lock) recovers what the killed one
-left: a staging folder is removed; where the filesystem has no atomic exchange (NFS, SMB,
-FUSE), the earlier folder is moved aside (`.NAME.smarla-PID.partial.old`) before the new one
-is moved in, and a kill between the two renames leaves it there, which the next run moves back
-(never deletes) when nothing is under the output's name.
+next run into that name (its check, then again under the lock) puts right what the killed one
+left (staged_moves: the commits, and their recovery): a staging folder removed, an earlier
+folder moved aside by a filesystem without an atomic exchange moved back (never deleted), a
+move in place past its manifest finished.
 
 An output that is a mount point, or whose parent is not writable, is staged inside itself
-(`OUT/.smarla-PID.partial`, the same refusals) and moved in file by file, the manifest the
-commit point: the staged files complete, the earlier ones' names noted in
-`OUT/.smarla-PID.partial.old`, the new manifest replaces the old one, then each new entry is
-moved in (an earlier one of its name moved aside first) and the earlier entries not in the new
-set go last. A kill before the manifest leaves the earlier output as it was (the next run
-removes the staging); after it, the next run finishes the move. A URL output (replay's) cannot
+(`OUT/.smarla-PID.partial`, the same refusals) and moved in entry by entry, the manifest the
+commit point (staged_moves). A URL output (replay's) cannot
 be staged: the same refusals (a file:// URL as the folder it names, a store's listing and
 manifest through its filesystem), emptied with overwrite, a failed run's files removed, and
 its manifest written last.
@@ -36,37 +31,19 @@ its manifest written last.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
-import errno
 import json
 import os
-import shutil
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
 from ..base.errors import OutputError, WriteError
-from . import output_refusals, storage
+from . import output_refusals, staged_moves, storage
 from .atomic import remove_dead_temporaries, take_flock, temporary_of, write_failed
-from .output_refusals import (
-    LOCK_SUFFIX,
-    MANIFEST,
-    STAGING_ENDS,
-    STAGING_INFIX,
-    held_entries,
-    read_manifest,
-)
-
-PARTIAL = ".partial"  # a staging folder: .NAME.smarla-PID.partial beside, in place without NAME
-MOVED_ASIDE = ".partial.old"  # the earlier output moved aside; in place: the entries going
-_GOING = ".smarla-replaced.json"  # in place: the earlier entries not in the new set, by name
-
-
-def _step(name: str) -> None:
-    """A named moment of a commit, where a kill leaves the most to recover (tests/test_kills.py
-    stops a run at each and kills it there); nothing happens here."""
+from .output_refusals import LOCK_SUFFIX, MANIFEST, STAGING_INFIX, held_entries, read_manifest
+from .staged_moves import beside
+from .staged_moves import replace_folder as replace_folder  # export minari's, from its old home
 
 
 def check_output_folder(
@@ -119,15 +96,15 @@ def output_folder(
     inside = _staged_inside(out)
     with _locked(_lock_of(out, inside), shown, option):
         try:
-            _recover(out)  # a run killed since the check; this run holds the lock now
+            staged_moves.recover(out)  # a run killed since the check; this run holds the lock now
         except OSError as exc:
             raise _cannot_write(shown, exc) from None
         # Again under the lock: a run that held it may have just moved its folder in.
         output_refusals.check_output_folder(
             shown, overwrite=overwrite, option=option, inputs=inputs
         )
-        name = f"{STAGING_INFIX}{os.getpid()}{PARTIAL}"
-        staging = out / name if inside else _beside(out, name)
+        name = f"{STAGING_INFIX}{os.getpid()}{staged_moves.PARTIAL}"
+        staging = out / name if inside else beside(out, name)
         try:
             staging.mkdir(parents=True)
         except OSError as exc:
@@ -139,13 +116,13 @@ def output_folder(
                 shown, overwrite=overwrite, option=option, inputs=inputs
             )
             write_manifest(staging, verb)
-            _step("staged")
+            staged_moves.step("staged")
             try:
-                (_commit_inside if inside else _commit)(staging, out)
+                (staged_moves.commit_inside if inside else staged_moves.commit)(staging, out)
             except OSError as exc:
                 raise _cannot_write(shown, exc) from None
         except BaseException as exc:
-            _abandon(staging, out, inside)
+            staged_moves.abandon(staging, out, inside)
             said = _said_of(exc, staging, shown)
             if said is not None:
                 raise said from None
@@ -165,13 +142,13 @@ def output_file(
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _cannot_write(out, exc) from None
-    with _locked(_beside(out, LOCK_SUFFIX), out, option):
+    with _locked(beside(out, LOCK_SUFFIX), out, option):
         check_file_output(out, overwrite=overwrite, option=option)
         remove_dead_temporaries(out)  # a killed run's, full-size
         temporary = temporary_of(out)
         try:
             yield temporary
-            _step("file written")
+            staged_moves.step("file written")
             if overwrite:
                 os.replace(temporary, out)
             else:
@@ -203,10 +180,10 @@ def resumable_folder(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
-    with _locked(_beside(out, LOCK_SUFFIX), out, option):
+    with _locked(beside(out, LOCK_SUFFIX), out, option):
         if held_entries(out) and not _resumable(out, verb, earlier):
             output_refusals.check_output_folder(out, overwrite=overwrite, option=option)
-            _empty(out)  # overwrite: the folder emptied, kept
+            staged_moves.empty(out)  # overwrite: the folder emptied, kept
         try:
             out.mkdir(parents=True, exist_ok=True)
             for name in [*results, MANIFEST]:
@@ -242,11 +219,6 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
         "files": sorted(name for name in files if name != MANIFEST),
     }
     return (json.dumps(document, indent=1) + "\n").encode()
-
-
-def _beside(out: Path, suffix: str) -> Path:
-    name = out.resolve().name if out.name in ("", ".", "..") else out.name
-    return out.resolve().parent / f".{name}{suffix}"
 
 
 def _staged_inside(out: Path) -> bool:
@@ -291,249 +263,29 @@ def _same_file(descriptor: int, path: Path) -> bool:
 
 
 def _lock_of(out: Path, inside: bool) -> Path:
-    return out / LOCK_SUFFIX if inside else _beside(out, LOCK_SUFFIX)
+    return out / LOCK_SUFFIX if inside else beside(out, LOCK_SUFFIX)
 
 
 def recover_killed(out: Path) -> None:
     """What a killed run left at `out` (beside it, or inside a folder staged in place) put
-    right, under the output's lock (_recover); nothing where there is nothing of the kind,
-    or where a live run holds the lock (what is there is its own)."""
+    right, under the output's lock (staged_moves.recover); nothing where there is nothing of
+    the kind, or where a live run holds the lock (what is there is its own)."""
     out = out.resolve() if out.is_symlink() else out
-    if not _left_by_a_run(out):
+    if not staged_moves.left_by_a_run(out):
         return
     try:
         with _locked(_lock_of(out, _staged_inside(out)), out, "--out"):
-            _recover(out)
+            staged_moves.recover(out)
     except OutputError:  # held: a live run's
         return
     except OSError as exc:
         raise _cannot_write(out, exc) from None
 
 
-def _left_by_a_run(out: Path) -> bool:
-    return bool(_beside_entries(out) or _inside_entries(out))
-
-
-def _beside_entries(out: Path) -> list[Path]:
-    """The staging and moved-aside folders of runs into `out`, beside it."""
-    prefix = _beside(out, STAGING_INFIX)
-    try:
-        entries = list(prefix.parent.iterdir())
-    except OSError:
-        return []
-    return sorted(
-        p for p in entries if p.name.startswith(prefix.name) and p.name.endswith(STAGING_ENDS)
-    )
-
-
-def _inside_entries(out: Path) -> list[Path]:
-    """The staging folders (and their moved-aside entries) of runs staged inside `out`."""
-    if not out.is_dir() or out.is_symlink():
-        return []
-    try:
-        entries = list(out.iterdir())
-    except OSError:
-        return []
-    return sorted(
-        p for p in entries if p.name.startswith(STAGING_INFIX) and p.name.endswith(STAGING_ENDS)
-    )
-
-
-def _recover(out: Path) -> None:
-    """What killed runs left, put right (the caller holds the output's lock, so no live run
-    owns any of it, whatever the PIDs in the names). Beside: a staging folder is removed;
-    an earlier output moved aside (the kill fell between the two renames of a commit without
-    exchange) is moved back where nothing is under the output's name, and removed only
-    where a whole output (a manifest) is there. Inside (a folder staged in place): a commit
-    past its manifest is finished, any other staging removed."""
-    aside = [p for p in _beside_entries(out) if p.name.endswith(MOVED_ASIDE)]
-    for path in _beside_entries(out):
-        if path not in aside:
-            shutil.rmtree(path, ignore_errors=True)
-    if aside:
-        if not os.path.lexists(out) or (out.is_dir() and not held_entries(out)):
-            kept = max(aside, key=_finished)  # there is one: a later run moves it back first
-            _empty(out)  # a folder made since, holding nothing: a rename replaces it
-            os.rename(kept, out)
-            aside.remove(kept)
-        if read_manifest(out) is not None:  # a whole output under the name: these are older
-            for path in aside:
-                shutil.rmtree(path, ignore_errors=True)
-    for staging in _inside_entries(out):
-        if not staging.name.endswith(PARTIAL) or not staging.is_dir():
-            continue
-        if _committed_inside(staging):
-            _finish_inside(staging, out)
-        else:
-            shutil.rmtree(staging, ignore_errors=True)
-            shutil.rmtree(_going_of(staging), ignore_errors=True)
-    for path in _inside_entries(out):  # what a finished commit had yet to remove
-        shutil.rmtree(path, ignore_errors=True)
-
-
-def _finished(folder: Path) -> tuple[str, float]:
-    """When an output folder was finished (its manifest), for the latest of several."""
-    manifest = read_manifest(folder) or {}
-    finished = manifest.get("finished")
-    try:
-        mtime = folder.stat().st_mtime
-    except OSError:
-        mtime = 0.0
-    return (finished if isinstance(finished, str) else "", mtime)
-
-
-def _abandon(staging: Path, out: Path, inside: bool) -> None:
-    """A failed or interrupted run's staging removed; in place, a commit past its manifest
-    is finished instead (or left for the next run to finish)."""
-    if inside and _committed_inside(staging):
-        with contextlib.suppress(OSError):
-            _finish_inside(staging, out)
-        return
-    shutil.rmtree(staging, ignore_errors=True)
-    if inside:
-        shutil.rmtree(_going_of(staging), ignore_errors=True)
-
-
-def _commit(staging: Path, out: Path) -> None:
-    """`staging` moved to `out`: a plain rename where `out` is missing or empty, else an
-    atomic exchange (renameat2), the earlier folder then removed; where the kernel or the
-    filesystem has no exchange, the earlier folder is moved aside first."""
-    if out.is_dir():
-        shutil.copymode(out, staging)  # the user's permissions on their folder stay
-    if not held_entries(out):
-        _empty(out)  # what it holds is an old lock or staging folder: a rename needs it empty
-        os.rename(staging, out)
-        return
-    replace_folder(staging, out)
-
-
-def replace_folder(new: Path, out: Path) -> None:
-    """The folder `new` in the place of the folder `out`, the earlier one removed: an atomic
-    exchange where the kernel has one (renameat2), else `out` moved aside (NEW.old) before
-    `new` is moved in, and moved back where that fails; a kill between the two leaves the
-    earlier folder moved aside, for the next run to move back."""
-    if _exchange(new, out):
-        _step("exchanged")
-        shutil.rmtree(new, ignore_errors=True)  # now the earlier folder
-        return
-    old = new.with_name(new.name + ".old")
-    os.rename(out, old)
-    _step("moved aside")
-    try:
-        os.rename(new, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.rename(old, out)
-        raise
-    _step("moved in")
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def locked(out: str | Path, option: str = "--out"):
     """The lock beside `out` held for a `with` block (another run holding it: an
     OutputError naming `out` and `option`)."""
-    return _locked(_beside(Path(out), LOCK_SUFFIX), Path(out), option)
-
-
-def _empty(out: Path) -> None:
-    """Everything under `out` removed, `out` kept."""
-    if out.is_dir():
-        for entry in out.iterdir():
-            if entry.is_dir():
-                shutil.rmtree(entry, ignore_errors=True)
-            else:
-                entry.unlink(missing_ok=True)
-
-
-def _going_of(staging: Path) -> Path:
-    return staging.with_name(staging.name + ".old")
-
-
-def _committed_inside(staging: Path) -> bool:
-    """Whether an in-place commit of `staging` is past its commit point: the entries going
-    were noted (after its manifest was written), and its manifest has left it for the
-    output's."""
-    return (_going_of(staging) / _GOING).is_file() and not (staging / MANIFEST).exists()
-
-
-def _commit_inside(staging: Path, out: Path) -> None:
-    """`staging` (inside `out`) moved into `out` entry by entry, the manifest the commit
-    point (see the module): what `out` held beyond the new entries was this tool's earlier
-    output or nothing (the refusals said so), and goes last."""
-    going = _going_of(staging)
-    going.mkdir()
-    new = {entry.name for entry in staging.iterdir()}
-    earlier = [name for name in held_entries(out) if name not in new and name != MANIFEST]
-    _write_synced(going / _GOING, json.dumps(earlier).encode())
-    _step("noted")
-    os.replace(staging / MANIFEST, out / MANIFEST)  # the commit point
-    _step("manifest in")
-    _finish_inside(staging, out)
-
-
-def _finish_inside(staging: Path, out: Path) -> None:
-    """The rest of an in-place commit past its manifest (after a kill too): each entry left
-    in `staging` moved in, an earlier one of its name moved aside first; then the earlier
-    entries noted as going; then the staging and what was moved aside removed."""
-    going = _going_of(staging)
-    for entry in sorted(staging.iterdir()):
-        _move_aside(out / entry.name, going)
-        os.rename(entry, out / entry.name)
-        _step("entry in")
-    try:
-        names = json.loads((going / _GOING).read_text())
-    except (OSError, ValueError):
-        names = []
-    for name in names if isinstance(names, list) else []:
-        if isinstance(name, str) and name and "/" not in name and name not in (".", ".."):
-            _move_aside(out / name, going)
-    _step("entries in")
-    staging.rmdir()
-    shutil.rmtree(going, ignore_errors=True)
-
-
-def _move_aside(path: Path, going: Path) -> None:
-    if os.path.lexists(path):
-        target = going / path.name
-        if os.path.lexists(target):  # an earlier try's, killed: this one is later
-            _remove(target)
-        os.rename(path, target)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
-
-
-def _write_synced(path: Path, data: bytes) -> None:
-    with open(path, "wb") as stream:
-        stream.write(data)
-        stream.flush()
-        os.fsync(stream.fileno())
-
-
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swaps two paths atomically (Linux renameat2); False where that is not available."""
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError, TypeError):
-        return False
-    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
-                          ctypes.c_uint]  # fmt: skip
-    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
-        return True
-    code = ctypes.get_errno()
-    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
-        return False
-    raise OSError(code, os.strerror(code), str(b))
+    return _locked(beside(Path(out), LOCK_SUFFIX), Path(out), option)
 
 
 def check_file_output(out: str | Path, *, overwrite: bool, option: str = "--out") -> None:
