@@ -682,3 +682,81 @@ def test_a_killed_viz_web_takes_the_web_viewer_with_it(inputs, tmp_path) -> None
         "wrapper and the binary it started stayed, listening on 127.0.0.1)",
         "-",
     )
+
+
+# -- what a kill left, planted: the next run's recovery, in this process ------------------------
+DEAD_PID = 4194305  # above Linux's largest pid_max (2^22): no process has it
+
+
+def test_a_failing_run_after_a_kill_between_the_renames_keeps_the_earlier_results(
+    inputs, tmp_path, monkeypatch
+) -> None:
+    """What a kill between the two renames of a commit without exchange leaves (nothing
+    under the name, the earlier results moved aside, the killed run's staging), then a run
+    into the name that fails: it used to remove the moved-aside results too, leaving nothing;
+    now the earlier results are back under their name, byte for byte."""
+    import errno
+
+    from smarla_logs.pipeline import replay as verb
+
+    out = tmp_path / "out"
+    args = verb_args("replay", inputs, out)
+    assert run_cli(args, tmp_path).returncode == 0
+    earlier = held(out)
+    out.rename(tmp_path / f".out.smarla-{DEAD_PID}.partial.old")
+    (tmp_path / f".out.smarla-{DEAD_PID}.partial").mkdir()
+    (tmp_path / ".out.smarla.lock").write_bytes(b"")
+
+    def failing(folder, name, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(verb, "write_output", failing)
+    result = run_cli([*args, "--overwrite"], tmp_path)
+    assert result.returncode == 1 and "No space left on device" in result.stderr, result.stderr
+    assert held(out) == earlier and not debris(out), debris(out)
+
+
+def test_a_move_in_place_past_its_manifest_is_finished_not_refused(inputs, tmp_path) -> None:
+    """A folder staged in place whose new manifest is in but whose entries are not (planted
+    as a kill leaves it): the next run's check finishes the move, then judges the folder as
+    the output it is, not as files smarla did not write."""
+    out = tmp_path / "out"
+    args = verb_args("replay", inputs, out)
+    assert run_cli([*args, "--csv"], tmp_path).returncode == 0
+    staging = out / f".smarla-{DEAD_PID}.partial"
+    going = out / f".smarla-{DEAD_PID}.partial.old"
+    staging.mkdir()
+    going.mkdir()
+    (going / ".smarla-replaced.json").write_text('["risk.csv"]')
+    (staging / "risk.parquet").write_bytes(b"the new risk")
+    (staging / "decisions.csv").write_bytes(b"the new decisions")
+    manifest = read_manifest(out)
+    manifest["files"] = ["decisions.csv", "risk.parquet"]
+    import json
+
+    (out / MANIFEST).write_text(json.dumps(manifest))  # the commit point, passed
+    result = run_cli(args, tmp_path)
+    assert result.returncode == 1 and "earlier `smarla replay`" in result.stderr, result.stderr
+    assert held(out) == {MANIFEST: (out / MANIFEST).read_bytes(), "risk.parquet": b"the new risk",
+                         "decisions.csv": b"the new decisions"}  # fmt: skip
+    assert not debris(out), debris(out)
+
+
+def test_dead_writers_temporaries_go_and_live_ones_stay(tmp_path) -> None:
+    """`.NAME.tmpPID.SUFFIX` (and its own writer's `..NAME.tmpPID.tmpPID.SUFFIX`) of a gone
+    PID are removed by the next write to that name; a live process's, and other names, are
+    kept."""
+    target = tmp_path / "m.npz"
+    names = {
+        f".m.tmp{DEAD_PID}.npz": False,
+        f"..m.tmp{DEAD_PID}.tmp{DEAD_PID}.npz": False,
+        f".m.tmp{os.getppid()}.npz": True,  # a live process's (this one's parent)
+        f".m.tmp{DEAD_PID}.zip": True,  # another name's
+        f".mm.tmp{DEAD_PID}.npz": True,
+        "m.npz.tmp1": True,
+    }
+    for name in names:
+        (tmp_path / name).write_bytes(b"x")
+    atomic.atomic_write_text(target, "new")
+    assert target.read_text() == "new"
+    assert {name: (tmp_path / name).exists() for name in names} == names
