@@ -1,13 +1,17 @@
-"""The public surface: the pipeline's verbs (smarla_logs/pipeline/, one module each) and the
-few things of the project a caller of them needs, re-exported; nothing is defined here.
+"""The public surface: the pipeline's verbs (smarla_logs/pipeline/, one module each), their
+results, and the settings and inputs a caller gives them; nothing is defined here.
 
 Each verb returns its results and prints nothing; progress and warnings go to optional
 callbacks; each makes its own refusals (a SettingsError naming the setting at fault, which the
 CLI shows against its option). The `smarla` commands are these functions plus argument parsing
-and printing: smarla_logs.cli imports this module, the settings' names for its option types,
-and nothing else of the project (but the error hierarchy and the JSON it prints). The recording
-side (record, train_agent, annotate, import_minari, export_minari, reproduce) needs the
-`record` extra, imported only when one runs.
+and printing (the checks they make before calling one, they take where those live: the
+pipeline's preflights, io's output checks). The recording side (record, train_agent,
+annotate, import_minari, export_minari, reproduce) needs the `record` extra, imported only
+when one runs.
+
+Names are imported on first use (PEP 562): `import smarla_logs.api` costs nothing, and a verb
+imports its own module and what that needs, no other verb's (numpy, pandas, scikit-learn...
+load with the verb that uses them).
 
     from smarla_logs import api
     fitted = api.fit(["logs/train"], out="my.monitor")
@@ -15,96 +19,55 @@ side (record, train_agent, annotate, import_minari, export_minari, reproduce) ne
     api.viz(fitted.monitor, ["logs/test"], out="episodes.rrd")
 """
 
-from __future__ import annotations
+import importlib
 
-from .corpus import load_corpus as load_logs
-from .evaluation.describe import monitor_text
-from .io.atomic import lock_output_folder
-from .io.backends import opened as open_backend
-from .io.staged_outputs import check_file_output, check_output_folder
-from .io.storage import is_url
-from .monitors import FitSettings, load_monitor
-from .monitors import describe as describe_monitor
-from .monitors import describe_file as describe_monitor_file
-from .monitors import model_names as monitor_model_names  # their names, loading none
-from .monitors import models as monitor_models  # the registered models' classes, by name
-from .pipeline.analyse import Analysis, CaseAnalysis, analyse, analysis_table
-from .pipeline.annotate import annotate
-from .pipeline.calibrate import calibrate
-from .pipeline.check import check
-from .pipeline.compare import compare, compare_page, comparison_fits
-from .pipeline.evaluate import EvaluationResult, evaluate
-from .pipeline.fit import (
-    FitResult,
-    check_level_search,
-    check_monitor_output,
-    fit,
-    level_edge_warning,
-    select_level,
-)
-from .pipeline.inputs import Logs, open_monitor, read_logs, split_monitor_files
-from .pipeline.minari import export_minari, import_minari
-from .pipeline.preflight import check_monitor_first, check_output_file
-from .pipeline.record import case, check_record, env_case, record, shipped_agent
-from .pipeline.replay import ReplayResult, check_replay, fixed_rule, replay, replays_by_file
-from .pipeline.reproduce import check_reproduce, reproduce
-from .pipeline.train import TrainedAgent, train_agent
-from .pipeline.viz import VizResult, viz
+# Each name -> its home, "module" or "module:name there" (relative to smarla_logs).
+_HOME = {
+    # the verbs
+    "fit": "pipeline.fit",
+    "select_level": "pipeline.fit",
+    "replay": "pipeline.replay",
+    "evaluate": "pipeline.evaluate",
+    "compare": "pipeline.compare",
+    "compare_page": "pipeline.compare",  # `smarla compare`: compare's files and its page
+    "analyse": "pipeline.analyse",
+    "calibrate": "pipeline.calibrate",
+    "check": "pipeline.check",
+    "viz": "pipeline.viz",
+    "reproduce": "pipeline.reproduce",
+    "record": "pipeline.record",
+    "train_agent": "pipeline.train",
+    "annotate": "pipeline.annotate",
+    "import_minari": "pipeline.minari",
+    "export_minari": "pipeline.minari",
+    # their results
+    "FitResult": "pipeline.fit",
+    "ReplayResult": "pipeline.replay",
+    "EvaluationResult": "pipeline.evaluate",
+    "Analysis": "pipeline.analyse",
+    "CaseAnalysis": "pipeline.analyse",
+    "VizResult": "pipeline.viz",
+    "TrainedAgent": "pipeline.train",
+    # their settings: a fit's, and where the per-file work runs (a backend opened around calls)
+    "FitSettings": "monitors",
+    "open_backend": "io.backends:opened",
+    # their inputs, loaded once for several verbs
+    "load_logs": "corpus:load_corpus",
+    "load_monitor": "monitors",
+}
 
-__all__ = [
-    "Analysis",
-    "CaseAnalysis",
-    "EvaluationResult",
-    "FitResult",
-    "FitSettings",
-    "Logs",
-    "ReplayResult",
-    "TrainedAgent",
-    "VizResult",
-    "analyse",
-    "analysis_table",
-    "annotate",
-    "calibrate",
-    "case",
-    "check",
-    "check_file_output",
-    "check_level_search",
-    "check_monitor_first",
-    "check_monitor_output",
-    "check_output_file",
-    "check_output_folder",
-    "check_replay",
-    "check_reproduce",
-    "check_record",
-    "compare",
-    "compare_page",
-    "comparison_fits",
-    "describe_monitor",
-    "describe_monitor_file",
-    "env_case",
-    "evaluate",
-    "export_minari",
-    "fit",
-    "fixed_rule",
-    "import_minari",
-    "is_url",
-    "level_edge_warning",
-    "load_logs",
-    "load_monitor",
-    "lock_output_folder",
-    "monitor_model_names",
-    "monitor_models",
-    "monitor_text",
-    "open_backend",
-    "open_monitor",
-    "read_logs",
-    "record",
-    "replay",
-    "replays_by_file",
-    "reproduce",
-    "select_level",
-    "shipped_agent",
-    "split_monitor_files",
-    "train_agent",
-    "viz",
-]
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str):
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attribute = home.partition(":")
+    value = getattr(importlib.import_module(f".{module}", "smarla_logs"), attribute or name)
+    globals()[name] = value  # asked once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOME})

@@ -320,6 +320,7 @@ def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
     the kind a recipe reports; a real training takes minutes)."""
     from recorders.training import CheckpointScreen, TrainingReport
     from smarla_logs import api
+    from smarla_logs.pipeline.record import case
 
     screens = [CheckpointScreen(2000, 0.5, 40.0, 40.0), CheckpointScreen(4000, 0.1, 180.0, 180.0)]
 
@@ -327,7 +328,7 @@ def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
         for screen in screens:
             on_screen(screen)
         report = TrainingReport(case_name, screens[1], True, screens)
-        return api.TrainedAgent(api.case(case_name), report, Path(out).with_suffix(".json"))
+        return api.TrainedAgent(case(case_name), report, Path(out).with_suffix(".json"))
 
     monkeypatch.setattr(api, "train_agent", fake_train)
     out = tmp_path / "agent.zip"
@@ -339,7 +340,7 @@ def test_train_agent_json_and_quiet(monkeypatch, tmp_path) -> None:
         {"steps": 4000, "unsafe_rate": 0.1, "mean_length": 180.0, "mean_return": 180.0},
     ]
     assert document["kept"]["steps"] == 4000 and document["in_band"] is True
-    assert document["band"] == list(api.case("cartpole").recipe.band)
+    assert document["band"] == list(case("cartpole").recipe.band)
     assert document["out"] == str(out) and document["report_file"] == str(out.with_suffix(".json"))
     assert "checkpoint" not in trained.stderr  # no progress bar either
     quiet = smarla("train-agent", "cartpole", "--out", out, "--steps", "4000", "--quiet")

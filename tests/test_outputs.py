@@ -93,6 +93,7 @@ def test_analyse_summary_columns_are_documented(tmp_path) -> None:
 
     from smarla_logs import api
     from smarla_logs.monitors import BoostedMonitor
+    from smarla_logs.pipeline.analyse import analysis_table
 
     logs = write_log(tmp_path / "l.mcap", [(i, 6, i % 3 == 0) for i in range(40)])
     corpus = load_corpus([logs])
@@ -103,7 +104,7 @@ def test_analyse_summary_columns_are_documented(tmp_path) -> None:
     ):
         replayed = api.replay(monitor, corpus, allow_training_episodes=True)
         cases[name] = SimpleNamespace(fitted=SimpleNamespace(monitor=monitor), replayed=replayed)
-    table = api.analysis_table(cases)
+    table = analysis_table(cases)
     assert documented()["summary.csv"] == list(table.columns)
     assert table.criterion.tolist() == [
         "rule",
@@ -114,5 +115,5 @@ def test_analyse_summary_columns_are_documented(tmp_path) -> None:
     ]
     hybrid = table[table.case == "b"].iloc[0]
     assert pd.isna(hybrid.d) and pd.isna(hybrid.abstract_states)
-    alone = api.analysis_table({"b": cases["b"]})
+    alone = analysis_table({"b": cases["b"]})
     assert list(alone.columns) == documented(states=False)["summary.csv"]

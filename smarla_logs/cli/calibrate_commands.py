@@ -66,6 +66,8 @@ def calibrate(
     recall; the new file records the logs and the rule it replaced. The confidence is the
     monitor's own unless --confidence or --marginal says otherwise."""
     from .. import api
+    from ..pipeline.fit import check_monitor_output
+    from ..pipeline.inputs import open_monitor
 
     output_mode(quiet=quiet, as_json=as_json)
     if marginal and confidence is not None:
@@ -74,8 +76,8 @@ def calibrate(
         )
     if Path(monitor_file).resolve() == out.resolve():
         raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
-    api.check_monitor_output(out, overwrite=overwrite)
-    monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
+    check_monitor_output(out, overwrite=overwrite)
+    monitor = open_monitor(monitor_file, logs, verb="calibrate")
     corpus = api.load_logs(logs)
     warn_lost(corpus)
     recalibrated = api.calibrate(
@@ -122,9 +124,10 @@ def check(
     training corpus, and one verdict: holds (exit 0), recalibrate (exit 4) or retrain
     (exit 5); an error exits 1."""
     from .. import api
+    from ..pipeline.inputs import open_monitor
 
     output_mode(quiet=quiet, as_json=as_json)
-    monitor = api.open_monitor(monitor_file, logs, verb="check")
+    monitor = open_monitor(monitor_file, logs, verb="check")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     checked = api.check(monitor, corpus, allow_training_episodes=allow_training_episodes)

@@ -387,9 +387,9 @@ def fresh_output_folder(out: Path) -> Path:
     locked for this run, so a second run into it is refused rather than mixed in."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; give a folder for --out")
-    from .. import api
+    from ..io.atomic import lock_output_folder
 
-    api.lock_output_folder(out)
+    lock_output_folder(out)
     return out
 
 

@@ -79,17 +79,20 @@ def evaluate(
 
 def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, overwrite) -> None:
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.compare import comparison_fits
+    from ..pipeline.inputs import open_monitor
 
     inputs = [monitor_file, *logs, *(train or [])]
-    api.check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
-    monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
+    check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
+    monitor = open_monitor(monitor_file, logs, verb="evaluate")
     corpus = api.load_logs(logs, allow_mixed_agents=True)
     warn_lost(corpus)
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
         monitor.check_fits(train_corpus)
     with progress_bar(shown=train_corpus is not None) as progress:
-        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        task = progress.add_task("comparing monitors", total=comparison_fits(seeds), note="")
         evaluated = api.evaluate(
             monitor,
             corpus,
@@ -133,12 +136,14 @@ def compare(
     false-alarm budget, each fitted per seed on the same split of TRAIN and measured on
     --test: comparison*.csv, roc_auc_by_step.png, index.md and index.html (the page)."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.compare import comparison_fits
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
+    check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
     train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
     with progress_bar(shown=True) as progress:
-        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        task = progress.add_task("comparing monitors", total=comparison_fits(seeds), note="")
         compared = api.compare_page(
             train_corpus,
             test_corpus,
@@ -204,6 +209,7 @@ def select_level(
 ) -> None:
     """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
     from .. import api
+    from ..pipeline.fit import check_level_search
 
     output_mode(quiet=quiet, as_json=as_json)
     settings = api.FitSettings(
@@ -219,9 +225,7 @@ def select_level(
     # name, as typer brings its own copy of click and so of click's ParameterSource).
     rate_given = ctx.get_parameter_source("false_alarm_rate").name != "DEFAULT"
     with settings_as_options():
-        api.check_level_search(
-            method.value, settings, test_given=bool(test), budget_given=rate_given
-        )
+        check_level_search(method.value, settings, test_given=bool(test), budget_given=rate_given)
     with backend_opened(backend):
         _select_level(logs, method, test, settings)
 
@@ -305,11 +309,12 @@ def reproduce(
     import time as time_module
 
     from .. import api
+    from ..pipeline.reproduce import check_reproduce
 
     output_mode(quiet=quiet, as_json=as_json)
 
     with settings_as_options(cases="--case"):
-        api.check_reproduce(case, scale.value)
+        check_reproduce(case, scale.value)
     bars: dict[str, tuple] = {}
 
     def on_progress(description: str, done: int, total: int) -> None:

@@ -62,11 +62,11 @@ def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: 
 
 def fit_document(fitted) -> dict:
     """A fit's results for --json: the monitor, where it went, its level search, warnings."""
-    from .. import api
+    from ..monitors import describe as describe_monitor
 
     rule = fitted.monitor.rule
     return {
-        "monitor": api.describe_monitor(fitted.monitor),
+        "monitor": describe_monitor(fitted.monitor),
         "file": None if fitted.saved_to is None else str(fitted.saved_to),
         "calibration": {
             "recall": rule.calibration_recall,
@@ -145,9 +145,9 @@ def trial_note(trial) -> str:
 
 
 def edge_warning(search) -> str:
-    from .. import api
+    from ..pipeline.fit import level_edge_warning
 
-    return f"warning: {api.level_edge_warning(search)}"
+    return f"warning: {level_edge_warning(search)}"
 
 
 def print_warning_search(search) -> None:
@@ -192,13 +192,13 @@ def print_replay(replayed, monitor, out: Path, threshold: float, rule=None, *, c
 
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
     """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's."""
-    from .. import api
+    from ..evaluation.describe import monitor_text
 
     for warning in replayed.warnings:
         err_console.print(f"warning: {warning}")
     summary = replayed.summary
     console.print(
-        f"{api.monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
+        f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
         highlight=False,
     )
     if len(summary) > 1:
@@ -239,9 +239,10 @@ def train(
     --confidence C for this monitor with probability C); without --d, choose the level by
     early warning where the monitor's design reads abstract states."""
     from .. import api
+    from ..pipeline.fit import check_monitor_output
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
+    check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend):
         corpus = api.load_logs(logs)
         warn_lost(corpus)
@@ -280,11 +281,13 @@ def replay(
     summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
     one task per log and risk/ with one Parquet file per log."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.inputs import open_monitor
 
     output_mode(quiet=quiet, as_json=as_json)
     # Before the monitor is read; the api sees the monitor only once loaded, not its file.
-    api.check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
-    monitor = api.open_monitor(monitor_file, logs, verb="replay")
+    check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
+    monitor = open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
@@ -332,11 +335,13 @@ def analyse(
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.replay import fixed_rule
     from .viz_command import print_views
 
     output_mode(quiet=quiet, as_json=as_json)
     quiet = quiet or as_json
-    api.check_output_folder(out, overwrite=overwrite, inputs=[samples])
+    check_output_folder(out, overwrite=overwrite, inputs=[samples])
     with fit_progress_bar(quiet) as progress:
         task = progress.add_task("analysing", total=None, note="")
 
@@ -365,7 +370,7 @@ def analyse(
             result.fitted.monitor,
             out / name / "replay",
             result.replayed.threshold,
-            api.fixed_rule(result.fitted.monitor, threshold),
+            fixed_rule(result.fitted.monitor, threshold),
         )
         console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
         print_views(result.shown)

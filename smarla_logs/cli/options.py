@@ -12,7 +12,6 @@ from typing import Annotated
 
 import typer
 
-from .. import api
 from ..base.errors import SettingsError
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
@@ -22,6 +21,7 @@ from ..monitors import (
     DEFAULT_TRAIN_ON,
     KINDS,
     TRAIN_ON,
+    model_names,
 )
 from .common import check_address, deferred_help
 from .option_groups import OptionGroup
@@ -38,7 +38,7 @@ TrainOn = StrEnum("TrainOn", TRAIN_ON)
 # The registered models (the shipped ones and any installed plug-in's: registry.py), by their
 # entry points' names: parsing loads no model's class (scikit-learn's import is most of a
 # second); --help loads them to describe them (deferred_help), a fit the one it fits.
-Model = StrEnum("Model", api.monitor_model_names())
+Model = StrEnum("Model", model_names())
 
 DEFAULT_MODEL_OPTION = Model(DEFAULT_MODEL)
 DEFAULT_FEATURES_OPTION = Features(DEFAULT_FEATURES)
@@ -88,7 +88,9 @@ TrainOnOption = Annotated[
 def _model_help() -> str:
     """Each registered model and what it is, the default first (README: Results compares the
     shipped ones)."""
-    models = api.monitor_models()
+    from ..monitors import models as registered_models
+
+    models = registered_models()
     names = [DEFAULT_MODEL, *(name for name in models if name != DEFAULT_MODEL)]
     parts = [
         f"{name}{' (default)' * (name == DEFAULT_MODEL)}: {models[name].description}"
@@ -99,8 +101,10 @@ def _model_help() -> str:
 
 def _settings_help() -> str:
     """Each model's own settings that --set takes, with their defaults."""
+    from ..monitors import models
+
     parts = []
-    for name, kind in api.monitor_models().items():
+    for name, kind in models().items():
         own = [f"{setting}={default!r}" for setting, default, _ in kind.settings_help()]
         if own:
             parts.append(f"{name}: {', '.join(own)}")
@@ -258,6 +262,8 @@ def fit_settings(
     """The fit's settings (api.FitSettings) from the options of train and analyse, made before
     any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
     error against its option, with the settings record's reason; --set's against --set."""
+    from .. import api
+
     settings = _own_settings(own or [])
     try:
         return api.FitSettings(

@@ -6,7 +6,6 @@ import dataclasses
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -139,6 +138,7 @@ def record(
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
     from .. import api
+    from ..pipeline.record import check_record, shipped_agent
 
     output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
@@ -146,7 +146,7 @@ def record(
     if episodes is None:
         episodes = len(starts) if starts is not None else 100
     with settings_as_options():  # the api's refusals, before the case or agent is loaded
-        api.check_record(
+        check_record(
             seed=seed, episodes=episodes, resume=resume, overwrite=overwrite,
             start_time=start_time,
         )  # fmt: skip
@@ -154,7 +154,7 @@ def record(
     if agent is None:
         if env is not None:
             raise typer.BadParameter("--env needs --agent", param_hint="'--agent'")
-        agent = str(api.shipped_agent(study.name))
+        agent = str(shipped_agent(study.name))
     unsafe_count = [0, 0]
     # Started on the first finished episode, so set-up errors print alone, without a bar.
     progress = progress_bar()
@@ -209,7 +209,8 @@ def record(
 
 
 def _case_from_options(case, env, env_config, unsafe_when, name):
-    from .. import api
+    from ..pipeline.record import case as find_case
+    from ..pipeline.record import env_case
 
     if env is None:
         for option, value in (("--env-config", env_config), ("--unsafe-when", unsafe_when)):
@@ -219,12 +220,12 @@ def _case_from_options(case, env, env_config, unsafe_when, name):
             raise typer.BadParameter("--name goes with --env", param_hint="'--name'")
         if case is None:
             raise typer.BadParameter("give a CASE, or --env ENV_ID --unsafe-when RULE")
-        return api.case(case)
+        return find_case(case)
     if case is not None:
         raise typer.BadParameter(f"give a CASE ({case}) or --env, not both", param_hint="'--env'")
     if unsafe_when is None:
         raise typer.BadParameter("--env needs --unsafe-when", param_hint="'--unsafe-when'")
-    return api.env_case(env, unsafe_when, env_config=env_config, name=name)
+    return env_case(env, unsafe_when, env_config=env_config, name=name)
 
 
 def load_starts(path: Path) -> list[dict]:
@@ -232,6 +233,8 @@ def load_starts(path: Path) -> list[dict]:
     if not path.is_file():
         raise RecordingError(f"{path}: start-state file not found")
     if path.suffix == ".npy":
+        import numpy as np
+
         try:
             rows = np.load(path, allow_pickle=False)
         except (ValueError, OSError) as exc:
@@ -277,11 +280,13 @@ def train_agent(
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from .. import api
+    from ..io.staged_outputs import check_file_output
+    from ..pipeline.record import case as find_case
 
     output_mode(quiet=quiet, as_json=as_json)
-    study = api.case(case)
+    study = find_case(case)
     recipe = study.recipe
-    api.check_file_output(out, overwrite=overwrite)  # before hours of training
+    check_file_output(out, overwrite=overwrite)  # before hours of training
     if recipe is None:  # before the bar: the api would refuse it too
         raise RecordingError(
             f"case {study.name!r} has no training recipe; train its agent yourself"
@@ -338,6 +343,8 @@ def train_agent(
 
 # -- inspection --------------------------------------------------------------------------------
 def file_summary(path: str, meta, columns, report) -> dict:
+    import numpy as np
+
     lengths = np.diff(columns.offsets)
     return {
         "file": path,
@@ -382,14 +389,15 @@ def inspect(
 ) -> None:
     """Summarise log files (episodes, unsafe, steps, lengths, case, agent, damage) and monitor
     files (model, design, level, rule and budget, training corpus, agent, versions)."""
-    from .. import api
+    from ..monitors import describe_file as describe_monitor_file
+    from ..pipeline.inputs import read_logs, split_monitor_files
 
     output_mode(quiet=quiet, as_json=as_json)
-    monitor_paths, log_paths = api.split_monitor_files(logs)
-    monitors = [api.describe_monitor_file(path) for path in monitor_paths]
+    monitor_paths, log_paths = split_monitor_files(logs)
+    monitors = [describe_monitor_file(path) for path in monitor_paths]
     summaries = []
     if log_paths or not monitors:
-        summaries = [file_summary(*read) for read in api.read_logs(log_paths, check=check)]
+        summaries = [file_summary(*read) for read in read_logs(log_paths, check=check)]
     document = {"monitors": monitors} if monitors else {}
     if summaries:
         document = {"files": summaries, "total": _totals(summaries), **document}

@@ -70,12 +70,13 @@ def viz(
     risk (with its band where the model has one), decision lane; it opens on the first alarmed
     episode with the steps around its alarm selected (--open: the cursor at the alarm)."""
     from .. import api
+    from ..pipeline.preflight import check_monitor_first, check_output_file
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_file(out, ".rrd")
+    check_output_file(out, ".rrd")
     if screenshot is not None:
-        api.check_output_file(screenshot, ".png", option="--screenshot")
-    api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
+        check_output_file(screenshot, ".png", option="--screenshot")
+    check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     # The .rrd and --pictures themselves (there already, --overwrite) api.viz refuses first.
     shown = api.viz(
         monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
