@@ -19,7 +19,7 @@ load with the verb that uses them).
     api.viz(fitted.monitor, ["logs/test"], out="episodes.rrd")
 """
 
-import importlib
+from importlib import import_module as _import_module
 
 # Each name -> its home, "module" or "module:name there" (relative to smarla_logs).
 _HOME = {
@@ -64,7 +64,7 @@ def __getattr__(name: str):
     if home is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     module, _, attribute = home.partition(":")
-    value = getattr(importlib.import_module(f".{module}", "smarla_logs"), attribute or name)
+    value = getattr(_import_module(f".{module}", "smarla_logs"), attribute or name)
     globals()[name] = value  # asked once
     return value
 

@@ -1,10 +1,12 @@
-"""The layout holds: no import cycle, the CLI on the api, the api a surface of the pipeline,
-evaluation on monitors' surface, recorders reached only through the pipeline, short modules.
+"""The layout holds: no import cycle, the CLI on the api and the checks it makes where they
+live, the api a surface of the pipeline (the verbs, their results and settings), evaluation on
+monitors' surface, recorders reached only through the pipeline, short modules.
 
 Every module under smarla_logs/ and recorders/ is parsed (never imported) and each of its
 imports becomes an edge, module-level and function-level alike, relative ones resolved:
-`from .x import y` is an edge to x.y where that is a module, else to x. Left out, on purpose:
-imports under `if TYPE_CHECKING:` (never run), imports by name at run time (import_module: the
+`from .x import y` is an edge to x.y where that is a module, else to x; the api's names, taken
+on first use (its _HOME), are edges to their homes. Left out, on purpose: imports under
+`if TYPE_CHECKING:` (never run), other imports by name at run time (import_module: the
 registry's and the lazy surfaces' way to stay out of cycles), and the implicit import of a
 module's parent packages (a package's __init__ is an edge only where it is named).
 """
@@ -16,17 +18,26 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("smarla_logs", "recorders")
-# What smarla_logs/cli may import of the project besides its own modules: the api, the package
-# (its version), the error hierarchy it turns into exit codes, the JSON it prints, the record of
-# the output folders a run made (atomic: main() removes those a failed run left empty), and from
-# smarla_logs.monitors the settings' names its option types need (upper-case constants).
-CLI_MAY_IMPORT = {
-    "smarla_logs",
-    "smarla_logs.api",
-    "smarla_logs.io.atomic",
-    "smarla_logs.base.errors",
-    "smarla_logs.base.jsonout",
+# Issue 47: what smarla_logs/cli may import of the project besides its own modules. The verbs it
+# calls through the api; what it checks or looks up before or around a verb it takes where that
+# lives: a module of smarla_logs/pipeline/ (the preflights, the inputs, a verb's own checks
+# beside it: any name there but a verb's), and the modules below, each for what it says (None:
+# any of its names). Of smarla_logs.monitors only its surface: the settings' names its option
+# types need (upper-case constants) and CLI_FROM_MONITORS; never a submodule of it.
+CLI_MAY_IMPORT: dict[str, set[str] | None] = {
+    "smarla_logs": {"__version__"},
+    "smarla_logs.api": None,  # the verbs, their results and settings
+    "smarla_logs.base.errors": None,  # the error hierarchy it turns into exit codes
+    "smarla_logs.base.jsonout": None,  # the JSON it prints
+    # the output folders a run made and the locks it holds (main() cleans up after a failure)
+    "smarla_logs.io.atomic": None,
+    # an output folder's or file's refusals, before any log is read
+    "smarla_logs.io.staged_outputs": {"check_output_folder", "check_file_output"},
+    "smarla_logs.evaluation.describe": {"monitor_text"},  # a monitor named as every report does
 }
+# The registry (--model's choices, and its help) and what a monitor is as a record (inspect,
+# --json).
+CLI_FROM_MONITORS = {"model_names", "models", "describe", "describe_file"}
 
 
 def module_files() -> dict[str, Path]:
@@ -92,11 +103,29 @@ def imports_of(module: str) -> list[tuple[str, list[str]]]:
     return found
 
 
+def api_homes() -> dict[str, tuple[str, str]]:
+    """Each name of smarla_logs.api -> (the module it lives in, its name there), from api.py's
+    _HOME ("module" or "module:name", relative to smarla_logs)."""
+    tree = ast.parse(MODULES["smarla_logs.api"].read_text())
+    home = next(
+        node.value
+        for node in tree.body
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "_HOME"
+    )
+    homes = {}
+    for key, value in zip(home.keys, home.values, strict=True):
+        module, _, name = value.value.partition(":")
+        homes[key.value] = (f"smarla_logs.{module}", name or key.value)
+    return homes
+
+
 def import_graph() -> dict[str, set[str]]:
-    return {
+    graph = {
         module: {target for target, _ in imports_of(module) if target in MODULES}
         for module in MODULES
     }
+    graph["smarla_logs.api"] |= {module for module, _ in api_homes().values()}
+    return graph
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -135,16 +164,42 @@ def test_no_import_cycle() -> None:
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
-def test_the_cli_imports_only_the_api_the_settings_names_and_its_own_modules() -> None:
-    wrong = []
-    for module in (m for m in MODULES if m.startswith("smarla_logs.cli")):
-        for target, names in imports_of(module):
-            if target.startswith("smarla_logs.cli") or target in CLI_MAY_IMPORT:
-                continue
-            if target == "smarla_logs.monitors" and all(n.isupper() for n in names):
-                continue
-            wrong.append(f"{module} imports {target} {names or ''}".rstrip())
+def cli_may_import(target: str, names: list[str]) -> bool:
+    """Whether smarla_logs/cli may import `names` of `target` (a module of its own: yes)."""
+    if target.startswith("smarla_logs.cli"):
+        return True
+    if target in CLI_MAY_IMPORT:
+        allowed = CLI_MAY_IMPORT[target]
+        return allowed is None or bool(names) and set(names) <= allowed
+    if target.startswith("smarla_logs.pipeline."):  # a check or helper, never a verb
+        return bool(names) and not set(names) & set(VERBS)
+    if target == "smarla_logs.monitors":
+        return bool(names) and all(n.isupper() or n in CLI_FROM_MONITORS for n in names)
+    return False
+
+
+def test_the_cli_calls_the_api_and_takes_its_checks_where_they_live() -> None:
+    """smarla_logs/cli imports, of the project: the api (every verb it calls, through it); from
+    smarla_logs/pipeline/ the preflights, the inputs and a verb's checks beside it (no verb);
+    of monitors' surface the settings' names and the registry (CLI_FROM_MONITORS), never a
+    submodule; and the few modules CLI_MAY_IMPORT names, for what it says."""
+    wrong = [
+        f"{module} imports {target} {names or ''}".rstrip()
+        for module in MODULES
+        if module.startswith("smarla_logs.cli")
+        for target, names in imports_of(module)
+        if not cli_may_import(target, names)
+    ]
     assert not wrong, "\n".join(wrong)
+    # The rule on what it must refuse and allow.
+    assert not cli_may_import("smarla_logs.pipeline.fit", ["fit"])  # a verb: through the api
+    assert not cli_may_import("smarla_logs.pipeline.inputs", [])  # a pipeline module whole
+    assert not cli_may_import("smarla_logs.monitors.base", ["Monitor"])  # monitors' internals
+    assert not cli_may_import("smarla_logs.monitors", ["load_monitor"])  # the api's
+    assert not cli_may_import("smarla_logs.corpus", ["load_corpus"])
+    assert not cli_may_import("smarla_logs.io.staged_outputs", ["output_folder"])
+    assert cli_may_import("smarla_logs.pipeline.fit", ["check_level_search"])
+    assert cli_may_import("smarla_logs.monitors", ["DEFAULT_SEED", "model_names"])
 
 
 def test_outside_monitors_only_its_public_surface_is_imported() -> None:
@@ -347,26 +402,63 @@ def test_smarla_logs_reaches_recorders_only_through_the_pipeline() -> None:
     assert not wrong, "\n".join(wrong)
 
 
-def test_the_api_defines_nothing_it_re_exports_the_pipeline() -> None:
-    # Each verb has one home in smarla_logs/pipeline/; api.py is its public surface only.
+# Issue 47: the api is the verbs, their results and settings (and the inputs several verbs take,
+# loaded once), at most MOST_API_NAMES names; whatever else a caller of the pipeline needs (the
+# CLI's checks before a verb) it takes where it lives.
+MOST_API_NAMES = 30
+VERBS = ("fit", "select_level", "replay", "evaluate", "compare", "compare_page", "analyse",
+         "calibrate", "check", "viz", "reproduce", "record", "train_agent", "annotate",
+         "import_minari", "export_minari")  # fmt: skip
+RESULTS = ("FitResult", "ReplayResult", "EvaluationResult", "Analysis", "CaseAnalysis",
+           "VizResult", "TrainedAgent")  # fmt: skip
+SETTINGS = ("FitSettings", "open_backend")  # a fit's; the backend the verbs' tasks run on
+INPUTS = ("load_logs", "load_monitor")  # a corpus or a monitor loaded once for several verbs
+API_SURFACE = VERBS + RESULTS + SETTINGS + INPUTS
+
+
+def test_the_api_defines_nothing_it_takes_every_verb_from_the_pipeline() -> None:
+    """api.py defines nothing but its lazy surface (PEP 562: __getattr__, __dir__), imports
+    nothing of the project, and names each verb and result's home in smarla_logs/pipeline/ (its
+    _HOME, parsed), a home that exists."""
     tree = ast.parse(MODULES["smarla_logs.api"].read_text())
     defined = [
         node.name
         for node in tree.body
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
     ]
-    assert not defined, f"defined in api.py, not re-exported: {defined}"
-    verbs = {"fit", "select_level", "replay", "evaluate", "compare", "analyse", "calibrate",
-             "check", "viz", "reproduce", "record", "train_agent", "annotate", "import_minari",
-             "export_minari"}  # fmt: skip
-    homes = {
-        alias.asname or alias.name: node.module
-        for node in tree.body
-        if isinstance(node, ast.ImportFrom)
-        for alias in node.names
-    }
-    wrong = sorted(v for v in verbs if not (homes.get(v) or "").startswith("pipeline."))
-    assert not wrong, f"verbs not from smarla_logs/pipeline/: {wrong}"
+    assert sorted(defined) == ["__dir__", "__getattr__"], f"defined in api.py: {defined}"
+    assert imports_of("smarla_logs.api") == [], "an import of the project in api.py"
+    homes = api_homes()
+    missing = sorted(module for module, _ in homes.values() if module not in MODULES)
+    assert not missing, f"homes that are no module: {missing}"
+    wrong = sorted(
+        name
+        for name in VERBS + RESULTS
+        if not homes.get(name, ("",))[0].startswith("smarla_logs.pipeline.")
+    )
+    assert not wrong, f"verbs and results not from smarla_logs/pipeline/: {wrong}"
+
+
+def test_the_api_is_the_verbs_their_results_and_settings() -> None:
+    """At most MOST_API_NAMES public names, each a verb, a result, a setting or an input, each
+    what its home holds under that name (imported here: the one layout test that imports)."""
+    import types
+
+    from smarla_logs import api
+
+    public = sorted(
+        name
+        for name in dir(api)
+        if not name.startswith("_")
+        and name != "annotations"
+        and not isinstance(getattr(api, name), types.ModuleType)
+    )
+    assert len(public) <= MOST_API_NAMES, f"{len(public)} names: {public}"
+    assert public == sorted(API_SURFACE), f"not a verb, result or setting: {public}"
+    assert sorted(api.__all__) == public
+    for name, (module, there) in api_homes().items():
+        home = __import__(module, fromlist=[there])
+        assert getattr(api, name) is getattr(home, there), name
 
 
 # Issue 47: the top level shows the architecture. A room is a first-level package or module of
@@ -412,6 +504,8 @@ def room_edges(package: str) -> dict[str, set[str]]:
                 if other != room and f"{package}.{other}" in MODULES:
                     edges.setdefault(room, set()).add(other)
         edges.setdefault(room, set())
+    if package == "smarla_logs":  # the api's names, each imported from its home on first use
+        edges["api"] |= {module.split(".")[1] for module, _ in api_homes().values()}
     return edges
 
 

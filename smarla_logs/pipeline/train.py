@@ -6,7 +6,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..base import jsonout
 from ..base.errors import RecordingError
 from ..io.atomic import atomic_write_text
 from .record import case
@@ -35,6 +34,7 @@ def train_agent(
 
     from recorders.training import train_agent as train
 
+    from ..base import jsonout  # numpy and pandas: for the report, after the training
     from ..io.staged_outputs import check_file_output, output_file
 
     study, out = case(case_name), Path(out)
