@@ -6,11 +6,18 @@ raised on purpose), one line naming where to report it and how to get the traceb
 interrupted. `inspect --check` adds 2 and 3 for damaged logs, and so do annotate and
 export minari for a damaged source (recorders/source_damage.py).
 
-The commands parse, call smarla_logs.api, and print: this package imports the api, the
-settings' names its option types need (from smarla_logs.monitors), the error hierarchy, the
-JSON writer, the bookkeeping of the output folders a run made (atomic), and its own modules;
-never recorders (the api reaches it, lazily, for the recording commands, so the analyser
-installs and runs without torch or gymnasium). tests/test_layout.py holds it to that.
+The commands parse, call smarla_logs.api, and print: every verb is called through the api;
+the checks a command makes before one (and the few helpers around it) are imported where they
+live: the pipeline's preflights, inputs and a verb's checks beside it (smarla_logs/pipeline/),
+an output's checks and locks (smarla_logs/io/), from smarla_logs.monitors' surface the
+settings' names its option types need and the registry; besides, the error hierarchy, the JSON
+writer and its own modules. Never recorders (the pipeline reaches it, lazily, for the recording
+commands, so the analyser installs and runs without torch or gymnasium). tests/test_layout.py
+holds it to that.
+
+Start-up is part of every run: parsing a command line (`--help`, a usage error) imports no verb,
+nor scikit-learn, pandas or pyarrow; each command imports what it uses inside its body
+(tests/test_start_up.py).
 """
 
 from __future__ import annotations

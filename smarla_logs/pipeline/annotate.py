@@ -1,4 +1,7 @@
-"""annotate: another agent's Q-values for logged runs (recorders.annotate, the record extra)."""
+"""annotate: another agent's Q-values for logged runs. The verb lives in recorders.annotate
+(the record extra: it loads the agent); this is its door in the pipeline, the one way smarla_logs
+reaches it, imported when the verb runs, so that the api names it on an install without the
+extra."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""import minari and export minari: Minari datasets both ways (recorders.minari_io)."""
+"""import minari and export minari: Minari datasets both ways. The verbs live in
+recorders.minari_io (the record extra); this is their door in the pipeline, the one way
+smarla_logs reaches them, imported when one runs, so that the api names them on an install
+without the extra."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""reproduce: the paper's pipeline per case (smarla_logs/pipeline/reproduce/stages.py's cached stages), with
-the recording side (recorders/, the record extra) handed to it, and its results pages."""
+"""reproduce: the paper's pipeline per case (smarla_logs/pipeline/reproduce/stages.py's cached
+stages), with the recording side (recorders/, the record extra) handed to it, and its results
+pages."""
 
 from __future__ import annotations
 
