@@ -26,6 +26,7 @@ from smarla_logs.monitors import (
     decision_row,
     summary_row,
 )
+from smarla_logs.pipeline.analyse import analysis_table
 
 # Whose timing is a mean over the caught unsafe episodes: none where none was caught.
 TIMING = ("mean_alarm_step", "caught_mean_length", "mean_steps_left", "episode_left_pct")
@@ -139,7 +140,7 @@ def test_analyses_table_of_cases_is_whole(small, tmp_path) -> None:
             fitted=SimpleNamespace(monitor=monitor), replayed=replayed, report=report,
             test=small.corpus,
         )  # fmt: skip
-    table = api.analysis_table(cases)  # summary.csv
+    table = analysis_table(cases)  # summary.csv
     rows = table.to_dict("records")
     assert not blanks(rows, SUMMARY_NAMES, TIMING)
     assert any(row["TP"] for row in rows)
