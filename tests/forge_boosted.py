@@ -21,7 +21,7 @@ from forge_monitors import arrays_of, peak_memory_mib, rewrite
 
 from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import load_monitor
 
 TREES = ("boost_feature", "boost_threshold", "boost_left", "boost_right", "boost_value")
 NEW_DTYPES = ("float64", "int64", "int32", "float32", "bool", "complex128", "<U8")

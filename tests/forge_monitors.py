@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from smarla_logs.base.errors import MonitorError
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.monitor_file import checksum_of
 
 

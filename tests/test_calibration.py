@@ -112,7 +112,7 @@ def test_shipped_cases_keep_the_budget(case) -> None:
 def test_t0_storm_warning_allows_noise_only_for_a_calibrated_rule() -> None:
     from types import SimpleNamespace
 
-    from smarla_logs.monitors.base import RiskCurves
+    from smarla_logs.monitors import RiskCurves
     from smarla_logs.monitors.rule.checks import rule_warnings
 
     n, length = 300, 4

@@ -12,7 +12,7 @@ from scipy.special import expit
 from sklearn.ensemble import HistGradientBoostingClassifier
 
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.boosted.boost_fit import fit_with_defaults
 from smarla_logs.monitors.boosted.boosting import BoostedTrees
 from smarla_logs.monitors.boosted.compiled_trees import compile_trees

@@ -84,19 +84,19 @@ def _start_states_not_json(tmp: Path):
 
 
 def _unknown_model(tmp: Path):
-    from smarla_logs.monitors.settings import params_for
+    from smarla_logs.monitors import params_for
 
     params_for("forest")
 
 
 def _no_trees(tmp: Path):
-    from smarla_logs.monitors.settings import params_for
+    from smarla_logs.monitors import params_for
 
     params_for("smarla", trees=0)
 
 
 def _not_a_monitor(tmp: Path):
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
 
     load_monitor(_file(tmp, "monitor.npz"))
 

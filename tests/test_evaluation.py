@@ -11,7 +11,7 @@ from sklearn.metrics import accuracy_score, f1_score, precision_score, recall_sc
 
 from smarla_logs.corpus import Corpus
 from smarla_logs.evaluation.decisions import decision_table
-from smarla_logs.monitors.base import RiskCurves
+from smarla_logs.monitors import RiskCurves
 from smarla_logs.monitors.curves import (
     carried_values,
     classification_metrics,

@@ -14,7 +14,7 @@ from test_calibration import RATE, noise_bound, write_shared_prefix_corpus
 from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.boosted.boosting import BoostedTrees
 from smarla_logs.monitors.boosted.design import (
     COMBINED,

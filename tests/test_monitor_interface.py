@@ -13,8 +13,14 @@ import pytest
 
 from smarla_logs.base.errors import MonitorError, SettingsError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors import FitSettings, HybridParams, SmarlaParams, params_for
-from smarla_logs.monitors.base import Monitor, MonitorInfo
+from smarla_logs.monitors import (
+    FitSettings,
+    HybridParams,
+    Monitor,
+    MonitorInfo,
+    SmarlaParams,
+    params_for,
+)
 from smarla_logs.monitors.boosted.model import BoostedMonitor
 from smarla_logs.monitors.smarla.model import SafetyMonitor
 

@@ -13,7 +13,7 @@ from repo_paths import REPO, SAMPLES
 
 from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.monitor_file import write_monitor
 
 OLD = REPO / "tests" / "data" / "monitors"

@@ -19,8 +19,7 @@ import pytest
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.io import backends
-from smarla_logs.monitors import SmarlaParams
-from smarla_logs.monitors.base import load_monitor
+from smarla_logs.monitors import SmarlaParams, load_monitor
 from smarla_logs.monitors.smarla.model import SafetyMonitor
 from smarla_logs.pipeline.replay.by_file import read_risk
 

@@ -504,7 +504,7 @@ def test_cache_never_answers_for_a_changed_file(base, tmp_path, monkeypatch) -> 
 
 
 def test_replay_of_logs_the_monitor_knows_nothing_of(monitor_file, tmp_path) -> None:
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
 
     monitor = load_monitor(monitor_file)
     corpus = load_corpus([write_log(tmp_path / "t.mcap", [(i, 4, False) for i in range(5)])])
@@ -941,7 +941,7 @@ def test_forged_and_damaged_monitor_files_in_a_subprocess(tmp_path, monitor_file
 def test_signed_monitor_files(tmp_path, monitor_file, monkeypatch) -> None:
     from forge_monitors import arrays_of, rewrite
 
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
 
     unsigned = monitor_file
     monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
@@ -1059,7 +1059,7 @@ def test_forged_boosted_monitor_files_in_a_subprocess(tmp_path, boosted_files) -
 def test_signed_boosted_file_forged_consistently(tmp_path, boosted_files, monkeypatch) -> None:
     from forge_monitors import arrays_of, rewrite
 
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
 
     monitor = load_monitor(boosted_files[0])
     monkeypatch.setenv("SMARLA_MONITOR_KEY", "a secret of the user's")
@@ -1104,7 +1104,7 @@ def fill(disk: Path) -> None:
 
 
 def test_real_full_disk_keeps_previous_outputs(small_disk, monitor_file, tmp_path) -> None:
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
 
     # Episodes the monitor never saw (its own are refused as test logs)
     logs = write_log(tmp_path / "logs.mcap", [(100 + i, 4, i % 2 == 0) for i in range(20)])

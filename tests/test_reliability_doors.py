@@ -1272,7 +1272,7 @@ def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
     from forge_monitors import arrays_of, chain_tree, rewrite
 
     from smarla_logs.base.errors import MonitorError
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
     from smarla_logs.monitors.smarla.forest import MAX_TREE_NODES
 
     header, arrays = arrays_of(forest_file)

@@ -413,7 +413,8 @@ def _print_monitor(monitor: dict) -> None:
     )
     versions = ", ".join(f"{k} {v}" for k, v in sorted((monitor["written_by"] or {}).items()))
     console.print(f"{monitor['file']}: {monitor['model']} monitor of {monitor['case']}")
-    console.print(f"  design: {monitor['design']}; {level}; {monitor['trees']} trees")
+    trees = "" if monitor["trees"] is None else f"; {monitor['trees']} trees"
+    console.print(f"  design: {monitor['design']}; {level}{trees}")
     rule = monitor["alarm_rule"]
     console.print(f"  alarm rule: {rule['description']}")
     console.print(f"  the rule reads {rule['statistic']}: {rule['statistic_meaning']}")

@@ -3,20 +3,26 @@
 Other packages import these names from here, never the submodules:
 - the registry: models found by the `smarla.monitors` entry point (model_names, registered,
   model_class: the class of a file's info.model, models);
-- the interface: Monitor (base of every model; what callers ask of a model), MonitorInfo
-  (its file record; HoldoutReport, its hold-out record), RiskCurves, StickyAlarms (the
-  online rule's bookkeeping), CRITERIA, load_monitor, check_corpus_fits, check_fittable; describe,
-  describe_file (what a monitor is, as a record), is_monitor_file;
+- the interface (interface.py: what a model supplies, what every model gets): Monitor (base
+  of every model; what callers ask of a model), Params (base of every settings record),
+  Scores (a model's per-step numbers), read_arrays and step_t (a model's helpers), Corpus
+  (what a model reads), SettingsError and MonitorError (what it raises), MonitorInfo (its file
+  record; HoldoutReport, its hold-out record), RiskCurves, OnlineMonitor and StickyAlarms
+  (the online rule's bookkeeping), CRITERIA, load_monitor, check_corpus_fits, check_fittable;
+  describe, describe_file (what a monitor is, as a record), is_monitor_file;
+- the author's kit: check_monitor (conformance.py: every duty a model owes the interface,
+  MonitorDutyError naming the one broken, DUTIES), corpus_of and gap_corpus (corpora made
+  from arrays);
 - the models: SafetyMonitor (SMARLA: abstraction, features, forest, incremental online
   step) and BoostedMonitor (the hybrid and the step classifier: step features, boosting);
-- their settings records (SmarlaParams, HybridParams, params_for, the DEFAULT_* values) and
-  FitSettings, a fit's settings in the API's and the CLI's names whatever the model;
+- their settings records (SmarlaParams, HybridParams, the DEFAULT_* values) and FitSettings
+  and params_for, a fit's settings in the API's and the CLI's names whatever the model;
 - fitting: fit (the one default policy: design first, the level only for a design that
   reads abstract states), fit_at_level, fit_uncalibrated (for a measurement that calibrates
   its own rule), the level searches (search_warning_levels, search_levels);
 - the alarm rule: AlarmRule, calibrate, rule_warnings, episodes_needed; the promise measured
-  (promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py) and
-  whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports;
+  (rule/promise.py: false_alarms, calibration_fit); a new rule on new logs (recalibration.py)
+  and whether a monitor still holds on them (drift.py: check_drift); per-step curves;
 - the episodes it has seen, by content (seen_episodes.py: seen_by, refuse_seen).
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
@@ -26,20 +32,34 @@ and no submodule imports this package back.
 from importlib import import_module
 
 _HOME = {
-    # interface
-    "Monitor": "base",
-    "MonitorInfo": "base",
-    "RiskCurves": "base",
-    "CRITERIA": "settings",
-    "Progress": "base",
-    "load_monitor": "base",
-    "check_corpus_fits": "base",
-    "check_fittable": "base",
-    "fit_at_level": "base",
+    # interface (what a model supplies, what every model gets), its record and its numbers
+    "Monitor": "interface",
+    "Progress": "interface",
+    "load_monitor": "interface",
+    "fit_at_level": "interface",
+    "read_arrays": "interface",
+    "step_t": "interface",
+    "MonitorInfo": "info",
     "HoldoutReport": "holdout",
+    "Scores": "scores",
+    "RiskCurves": "scores",
+    "CRITERIA": "scores",
+    "OnlineMonitor": "online",
+    "Corpus": "interface",
+    "check_corpus_fits": "corpus_checks",
+    "check_fittable": "corpus_checks",
     "describe": "description",
     "describe_file": "description",
     "is_monitor_file": "description",
+    # the author's kit
+    "check_monitor": "conformance",
+    "MonitorDutyError": "conformance",
+    "DUTIES": "conformance",
+    "corpus_of": "episodes",
+    "gap_corpus": "episodes",
+    # errors a model raises (the package's hierarchy: smarla_logs.base.errors)
+    "SettingsError": "interface",
+    "MonitorError": "interface",
     # models
     "SafetyMonitor": "smarla.model",
     "BoostedMonitor": "boosted.model",
@@ -55,9 +75,9 @@ _HOME = {
     "Params": "settings",
     "SmarlaParams": "smarla.settings",
     "HybridParams": "boosted.settings",
-    "params_for": "settings",
-    "FitSettings": "settings",
-    "PAPER_MODEL": "settings",
+    "params_for": "fit_settings",
+    "FitSettings": "fit_settings",
+    "PAPER_MODEL": "registry",
     "MODELS": "registry",
     "COMMON_SETTINGS": "settings",
     "model_class": "registry",
@@ -71,7 +91,7 @@ _HOME = {
     "TRAIN_ON": "smarla.features",  # SMARLA's training rows
     "DEFAULT_FEATURES": "settings",
     "DEFAULT_HOLDOUT": "settings",
-    "DEFAULT_MODEL": "settings",
+    "DEFAULT_MODEL": "registry",
     "DEFAULT_SEED": "settings",
     "DEFAULT_TRAIN_ON": "settings",
     "DEFAULT_TREES": "settings",
@@ -102,10 +122,10 @@ _HOME = {
     "FalseAlarms": "rule.promise",
     "clopper_pearson": "rule.promise",
     "calibration_fit": "rule.promise",
-    "recalibrate": "rule.recalibration",
-    "Recalibration": "rule.recalibration",
-    "check_drift": "rule.drift",
-    "DriftCheck": "rule.drift",
+    "recalibrate": "recalibration",
+    "Recalibration": "recalibration",
+    "check_drift": "drift",
+    "DriftCheck": "drift",
     # the episodes a monitor was fitted or calibrated on, by content
     "SeenEpisodes": "seen_episodes",
     "TrainingEpisodesError": "seen_episodes",

@@ -11,8 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..corpus import Corpus
-from .base import RiskCurves
-from .settings import CRITERIA
+from .scores import CRITERIA, RiskCurves
 
 
 def carried_values(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .base import Monitor, load_monitor
+from .interface import Monitor, load_monitor
 from .monitor_file import read_monitor_file
 from .rule.calibration import AlarmRule
 
@@ -22,7 +22,7 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         # The level only means something where the design reads abstract states.
         "level_d": info.d if monitor.n_states else None,
         "abstract_states": monitor.n_states or None,
-        "trees": info.trees,
+        "trees": info.trees,  # None: a model without trees
         "alarm_rule": {
             "description": rule.describe(),
             "statistic_meaning": monitor.statistic_description(rule.statistic),

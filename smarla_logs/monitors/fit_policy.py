@@ -15,9 +15,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..corpus import Corpus
-from .base import Monitor, Progress, check_fittable, fit_at_level
-from .registry import model_class, registered
-from .settings import DEFAULT_MODEL, Params
+from .corpus_checks import check_fittable
+from .interface import Monitor, Progress, fit_at_level
+from .registry import DEFAULT_MODEL, model_class, registered
+from .settings import Params
 from .warning_level_search import (
     WarningLevelSearch,
     WarningTrial,
@@ -40,12 +41,12 @@ def fit(
     check_calibrated(params)
     check_fittable(corpus, params)  # before any fit: a confidence may need more episodes
     kind = model_class(params.model)
-    if params.d is not None or not kind.reads_levels:  # no level to search
+    if getattr(params, "d", None) is not None or not kind.reads_levels:  # no level to search
         return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}
     if kind.chooses_design:
         monitor = fit_at_level(corpus, params, on_progress=on_progress)
-        if monitor.abstraction is None:
+        if not monitor.n_states:  # its design reads no abstract states
             return monitor, None
         known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
     search = search_warning_levels(

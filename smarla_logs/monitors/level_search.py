@@ -26,8 +26,8 @@ from ..corpus import Corpus
 from .abstraction import level_for_state_count
 from .curves import per_step_curves, plateau_step
 from .holdout import holdout_f1
-from .registry import registered
-from .settings import PAPER_MODEL, Params
+from .registry import PAPER_MODEL, registered
+from .settings import Params
 from .warning_level_search import search_record
 
 
@@ -56,7 +56,7 @@ class LevelSearch:
 def _score(train: Corpus, params: Params, stage: str) -> LevelTrial:
     monitor = _paper_model().fit(train, params, refit=False, false_alarm_rate=None)
     f1 = holdout_f1(monitor.info.holdout_report, missing=0.0)
-    return LevelTrial(float(params.d), monitor.abstraction.n_states, float(f1), stage)
+    return LevelTrial(float(params.d), monitor.n_states, float(f1), stage)
 
 
 def search_levels(
@@ -115,5 +115,5 @@ def search_levels(
 
 
 def _paper_model():
-    """The paper's model (settings.PAPER_MODEL): the RQ4 search is of it."""
+    """The paper's model (registry.PAPER_MODEL): the RQ4 search is of it."""
     return registered(PAPER_MODEL)

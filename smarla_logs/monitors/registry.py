@@ -3,17 +3,24 @@ group (the two shipped models register theirs in pyproject.toml, as any installe
 docs/your-own-monitor.md). A registered name is a model `smarla train --model NAME` fits; a
 model's files may carry other names too (its `file_models`: the boosted model's "step").
 Models import only when asked for, so opening a SMARLA file never imports the boosted model.
+
+A registered class is a monitor model: its `Params` a settings record (settings.py); what
+else it owes the interface, `check_monitor` (conformance.py) tells.
 """
 
 from __future__ import annotations
 
 from functools import cache
-from importlib import import_module
 from importlib.metadata import EntryPoint, entry_points
 
 from ..base.errors import MonitorError
+from .settings import Params
 
 ENTRY_POINT_GROUP = "smarla.monitors"
+# Registered models' names: the default fit's, and the paper's (the reproduction and the paper's
+# level search are of it; listings put it first).
+DEFAULT_MODEL = "hybrid"
+PAPER_MODEL = "smarla"
 
 
 @cache
@@ -30,11 +37,9 @@ def model_names() -> tuple[str, ...]:
     the comparison): the paper's model, the other models this package ships, then any
     plug-in's, each by name. Read from the entry points alone, loading no model (a command
     line's `--model` choices cost no import of scikit-learn)."""
-    # By name, as base below: settings finds models here, so an import would be a cycle.
-    paper = import_module(".settings", __package__).PAPER_MODEL
 
     def listed(name: str) -> tuple[bool, bool, str]:
-        return (name != paper, not _shipped(_entries()[name]), name)
+        return (name != PAPER_MODEL, not _shipped(_entries()[name]), name)
 
     return tuple(sorted(_entries(), key=listed))
 
@@ -46,15 +51,17 @@ def _shipped(entry: EntryPoint) -> bool:
 
 @cache
 def _load(name: str):
-    # By name: base finds models here, so an import statement would be a cycle.
-    monitor = import_module(".base", __package__).Monitor
     entry = _entries()[name]
     try:
         kind = entry.load()
     except Exception as exc:  # a broken plug-in says which, not a traceback of its import
         raise MonitorError(f"monitor model {name!r} ({entry.value}) does not load: {exc}") from exc
-    if not (isinstance(kind, type) and issubclass(kind, monitor)):
-        raise MonitorError(f"monitor model {name!r} ({entry.value}) is not a Monitor subclass")
+    record = getattr(kind, "Params", None)
+    if not (isinstance(kind, type) and isinstance(record, type) and issubclass(record, Params)):
+        raise MonitorError(
+            f"monitor model {name!r} ({entry.value}) is not a monitor model: a Monitor "
+            "subclass whose Params subclass smarla_logs.monitors.Params"
+        )
     return kind
 
 

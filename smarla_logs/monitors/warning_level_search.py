@@ -27,10 +27,10 @@ from ..base.errors import SettingsError
 from ..corpus import Corpus
 from ..io.backends import current
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
-from .base import Monitor, Progress, fit_at_level
 from .holdout import holdout_f1
-from .registry import registered
-from .settings import PAPER_MODEL, Params
+from .interface import Monitor, Progress, fit_at_level
+from .registry import PAPER_MODEL, registered
+from .settings import Params
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
 LEAD_TOLERANCE_PCT = 1.0

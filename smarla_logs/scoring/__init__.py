@@ -23,7 +23,7 @@ class Applies:
 
     @classmethod
     def of(cls, monitor: Monitor) -> Applies:
-        return cls(monitor.paper_criteria, monitor.has_bounds, monitor.abstraction is not None)
+        return cls(monitor.paper_criteria, monitor.has_bounds, monitor.has_unseen)
 
 
 def paper_rule_name(criterion: str, threshold: float) -> str:
@@ -224,10 +224,10 @@ def unseen_steps(monitor: Monitor, corpus: Corpus, risk: pd.DataFrame, *, lag: b
     """Steps in abstract states the monitor never saw, from replay's risk table (its states
     transformed once): each episode's running count at its last step. Lagged, step t counts
     steps 0..t-1, so only each last step's own state is looked up."""
-    if monitor.abstraction is None:
+    if not monitor.has_unseen:
         return 0
     last = corpus.offsets[1:][corpus.lengths > 0] - 1
     unseen = int(risk["unseen"].to_numpy()[last].sum())
     if lag:
-        unseen += int((monitor.abstraction.transform(corpus.q_values[last]) < 0).sum())
+        unseen += int(monitor.unseen_states(corpus.q_values[last]).sum())
     return unseen

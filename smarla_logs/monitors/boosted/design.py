@@ -18,7 +18,7 @@ from sklearn.model_selection import StratifiedKFold
 
 from ...base.callbacks import ignore
 from ...corpus import Corpus
-from ..base import Progress
+from ..interface import Progress
 from ..rule.calibration import conformal_threshold, episode_maxima, share_left
 from .step_features import HYBRID, STEP, q_statistics, step_features
 

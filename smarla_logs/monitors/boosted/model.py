@@ -15,12 +15,13 @@ model on all features reads abstract states, so only it needs a level (`provisio
 until a search, fit_policy.fit, says otherwise). Fits are made cheap in
 boost_fit.py.
 
-Fitting mirrors SafetyMonitor.fit: the same stratified split of the training episodes; the model
-and the state risks come from the fit part, the alarm rule is calibrated on the other part
-(calibration.py, running maximum of P, split conformal). State risks of the training rows are
-cross-fitted (each fold's rows see risks estimated on the other folds): risks estimated on an
-episode's own label would make the model trust them more than it should on new episodes, and
-states only the other folds know count as unknown, as new states will in use.
+Fitting is the interface's (interface.py: the same stratified split of the training episodes as
+every model's); the model and the state risks come from the fit part, the alarm rule is
+calibrated on the other part (calibration.py, running maximum of P, split conformal). State
+risks of the training rows are cross-fitted (each fold's rows see risks estimated on the other
+folds): risks estimated on an episode's own label would make the model trust them more than it
+should on new episodes, and states only the other folds know count as unknown, as new states
+will in use.
 
 The same class with feature set "step" (Q-vector, t, Q-gap; no abstraction) is the per-step
 classifier baseline of the comparison.
@@ -41,12 +42,12 @@ from ..abstraction import (
     provisional_level,
     unseen_so_far,
 )
-from ..base import Monitor, MonitorInfo, Progress, RiskCurves, check_fittable
-from ..holdout import HoldoutReport
+from ..corpus_checks import check_level
+from ..interface import Monitor, MonitorInfo, Progress
 from ..q_values import Q_STATISTIC_PHRASES, Q_STATISTIC_SENTENCES
 from ..rule.calibration import AlarmRule
-from ..settings import PREFIXES_PER_EPISODE
-from ..settings import calibrating as is_calibrating
+from ..scores import Scores
+from ..settings import PREFIXES_PER_EPISODE, calibrating
 from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
 from .boosting import BoostedTrees
 from .checks import check_boosted_file, check_shapes
@@ -122,7 +123,7 @@ class BoostedMonitor(Monitor):
 
     @property
     def model_text(self) -> str:
-        return f"hybrid model on its {self.design}, {self.info.trees} boosted trees"
+        return f"hybrid model on its {self.design}, {self.trees.n_trees} boosted trees"
 
     @classmethod
     def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
@@ -140,26 +141,35 @@ class BoostedMonitor(Monitor):
     def __init__(
         self,
         trees: BoostedTrees,
-        info: MonitorInfo,
+        feature_set: str,
         abstraction: QIrrelevanceAbstraction | None = None,
         risk: StateRisk | None = None,
         *,
         combination: Combination | None = None,
-        params: HybridParams | None = None,
+        train_on: str = "prefixes",
+        importance: dict[str, float] | None = None,
     ):
-        super().__init__(info, params)
         self.trees = trees
+        self.feature_set = feature_set
         self.abstraction = abstraction
         self.risk = risk
         self.combination = combination
-
-    @property
-    def feature_set(self) -> str:
-        return self.info.features
+        self.train_on = train_on  # MonitorInfo.train_on: "prefixes" (sampled) or EVERY_STEP
+        self.importance = importance or {}  # each feature's share of split gain
+        self.asked_for = HYBRID if feature_set == HYBRID else STEP  # its files' info.model
 
     @property
     def n_states(self) -> int:
         return self.abstraction.n_states if self.abstraction is not None else 0
+
+    @property
+    def has_unseen(self) -> bool:
+        return self.abstraction is not None
+
+    def unseen_states(self, q_values: np.ndarray) -> np.ndarray | None:
+        if self.abstraction is None:
+            return None
+        return self.abstraction.transform(q_values) == UNSEEN
 
     @property
     def design(self) -> str:
@@ -169,7 +179,7 @@ class BoostedMonitor(Monitor):
         if self.feature_set == HYBRID:
             reads += ", their history and the risk of the abstract states visited"
         text = f"boosted trees on {reads}"
-        if self.info.train_on == EVERY_STEP:
+        if self.train_on == EVERY_STEP:
             text += " (trained on every step)"
         if self.combination is not None:
             name = self.combination.statistic
@@ -197,7 +207,7 @@ class BoostedMonitor(Monitor):
             )
         return Q_STATISTIC_SENTENCES.get(statistic, super().statistic_description(statistic))
 
-    def _params_of_file(self) -> HybridParams:
+    def params_from_info(self) -> HybridParams:
         """As far as the file's record tells (whether the design was chosen it does not)."""
         return HybridParams(
             d=self.info.d if self.abstraction is not None else None,
@@ -207,52 +217,31 @@ class BoostedMonitor(Monitor):
             confidence=self.rule.confidence,
         )
 
-    # -- training -------------------------------------------------------------------------
+    # -- training (the split, the rule and the hold-out report are the interface's) ----------
     @classmethod
-    def _fit(
-        cls, corpus: Corpus, params: HybridParams, on_progress: Progress | None = None
-    ) -> BoostedMonitor:
-        """Fit on the split's fit part and calibrate on the rest (as SafetyMonitor's fit);
-        false_alarm_rate=None or holdout=0 fits on every episode with the fixed P >= 0.5.
-        With choose and no d, the designs are judged with abstract states at
-        `provisional_level`; a monitor that then uses abstract states is at that level, for
-        the caller's level search to start from."""
-        feature_set, d, rate = params.feature_set, params.d, params.false_alarm_rate
-        calibrating = is_calibrating(params)
-        check_fittable(corpus, params, d=d if feature_set == HYBRID else None)
-        if feature_set == HYBRID and d is None:
-            if not params.chooses:
-                raise SettingsError("the hybrid monitor needs an abstraction level d")
-            d = provisional_level(corpus)  # judged at the whole corpus's middle level
-        if not calibrating:
-            design = Design(feature_set, STATISTIC)
-            return cls._fit_model(corpus, d, design, params.seed)[0]._fitted_with(params)
-        fit_part, calibration = corpus.split(params.holdout, params.seed)
-        model, statistic = cls.fit_uncalibrated(
-            corpus.subset(fit_part), replace(params, d=d), on_progress=on_progress
-        )
-        model._fitted_with(params)
-        model._calibrated(corpus.subset(calibration), statistic, rate, params.confidence)
-        model.info = replace(
-            model.info,
-            holdout_report=HoldoutReport(
-                n_train=len(fit_part),
-                n_test=len(calibration),
-                test_episodes=[int(i) for i in calibration],
-            ),
-        )
-        return model
+    def prepared(cls, corpus: Corpus, params: HybridParams) -> HybridParams:
+        """With choose and no d, the designs are judged with abstract states at
+        `provisional_level` of the whole corpus; a monitor that then uses abstract states is
+        at that level, for the caller's level search to start from."""
+        if params.feature_set != HYBRID:
+            return params
+        if params.d is not None:
+            check_level(corpus, params.d)
+            return params
+        if not params.chooses:
+            raise SettingsError("the hybrid monitor needs an abstraction level d")
+        return replace(params, d=provisional_level(corpus))  # the whole corpus's middle level
 
     @classmethod
-    def fit_uncalibrated(
+    def fit_statistic(
         cls, fitting: Corpus, params: HybridParams, *, on_progress: Progress | None = None
     ) -> tuple[BoostedMonitor, str]:
         """The model fitted on `fitting` (every episode of it) and the statistic its rule will
-        read: for the hybrid (with choose) the design `choose_design` picks, else the model's
-        own P. No rule is calibrated."""
+        read: for the hybrid with choose and a rule to calibrate, the design `choose_design`
+        picks, else the model's own P."""
         report = on_progress or ignore
         d, seed = params.d, params.seed
-        if not params.chooses:
+        if not (params.chooses and calibrating(params)):
             report("design", 0, 1, "fitting the model")
             design = Design(params.feature_set, STATISTIC)
             return cls._fit_model(fitting, d, design, seed)[0], STATISTIC
@@ -271,14 +260,21 @@ class BoostedMonitor(Monitor):
         report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
         rows = step_rows if design.feature_set == STEP else None
         model = cls._fit_model(fitting, d, design, seed, rows=rows)[0]
-        # "hybrid" is what was asked for, whatever it became
-        model.info = replace(
-            model.info,
-            model="hybrid",
-            train_on=EVERY_STEP if design.every_step else model.info.train_on,
-        )
+        model.asked_for = HYBRID  # "hybrid" is what was asked for, whatever it became
+        if design.every_step:
+            model.train_on = EVERY_STEP
         model.combination = combination
         return model, design.statistic
+
+    def learned(self) -> dict:
+        return {
+            "d": self.abstraction.d if self.abstraction is not None else 0.0,  # 0: no level
+            "features": self.feature_set,
+            "trees": self.trees.n_trees,
+            "train_on": self.train_on,
+            "model": self.asked_for,
+            "feature_importance": self.importance,
+        }
 
     @classmethod
     def _fit_model(
@@ -308,26 +304,9 @@ class BoostedMonitor(Monitor):
             fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
         else:
             fitted = _fit_sampled(corpus, rows, rng, seed, refit=refit)
-        info = cls._info(corpus, d, feature_set, seed, fitted=fitted)
-        choose = False if feature_set == HYBRID else None  # the model alone, no design choice
-        params = HybridParams(d=d, feature_set=feature_set, seed=seed, choose=choose)
-        return cls(fitted.trees, info, abstraction, risk, params=params), fitted
-
-    @staticmethod
-    def _info(
-        corpus: Corpus, d: float | None, feature_set: str, seed: int, *, fitted
-    ) -> MonitorInfo:
-        names = feature_names(corpus.n_actions, feature_set)
-        return MonitorInfo.of(
-            corpus,
-            d=float(d) if feature_set == HYBRID else 0.0,  # a step model has no level
-            features=feature_set,
-            trees=fitted.trees.n_trees,
-            seed=seed,
-            train_on="prefixes",
-            model="hybrid" if feature_set == HYBRID else "step",
-            feature_importance=_gain_shares(fitted.gain, names),
-        )
+        importance = _gain_shares(fitted.gain, feature_names(corpus.n_actions, feature_set))
+        model = cls(fitted.trees, feature_set, abstraction, risk, importance=importance)
+        return model, fitted
 
     # -- scoring --------------------------------------------------------------------------
     def _states(self, q_values: np.ndarray) -> np.ndarray:
@@ -343,19 +322,11 @@ class BoostedMonitor(Monitor):
             corpus.q_values, corpus.offsets, self.feature_set, states, risk=self.risk
         )
 
-    def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
-        if lag:
-            raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
-        self.check_fits(corpus)
+    def scores(self, corpus: Corpus) -> Scores:
         states = self._states(corpus.q_values) if self.abstraction is not None else None
         p = self.trees.probability(self.step_rows(corpus, states=states))
-        episode = corpus.step_episode
-        t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode]
-        unseen = np.zeros(corpus.n_steps, dtype=np.int64)
-        if self.abstraction is not None:
-            unseen = unseen_so_far(states, corpus.offsets)
-        extra = self.rule_statistics(p, corpus.q_values)
-        return RiskCurves(episode, t, p, np.zeros_like(p), p.copy(), p.copy(), unseen, extra)
+        unseen = None if states is None else unseen_so_far(states, corpus.offsets)
+        return Scores(p=p, unseen=unseen, extra=self.rule_statistics(p, corpus.q_values))
 
     def rule_statistics(self, p: np.ndarray, q_values: np.ndarray) -> dict[str, np.ndarray]:
         """The per-step statistics a rule may read besides P: the Q statistics, and the
@@ -366,34 +337,40 @@ class BoostedMonitor(Monitor):
             statistics[COMBINED] = self.combination.value(p, partner)
         return statistics
 
-    def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
-        from .online import OnlineBoostedMonitor
+    def online_scorer(self, statistic: str):
+        from .online import OnlineBoostedScores
 
-        return OnlineBoostedMonitor(self, threshold, alarm_on_unseen)
+        return OnlineBoostedScores(self, statistic)
 
     def online_features(self) -> OnlineStepFeatures:
         return OnlineStepFeatures(self.feature_set, self.risk)
 
     # -- files ----------------------------------------------------------------------------
-    def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
+    def arrays(self) -> dict[str, np.ndarray]:
         arrays = self.trees.to_arrays("boost_")
         if self.abstraction is not None:
             arrays["vocabulary"] = self.abstraction.vocabulary
             arrays |= self.risk.to_arrays()
-        extra = {}
         if self.combination is not None:
-            extra["combined_with"] = self.combination.statistic
             arrays |= self.combination.to_arrays()
-        return len(feature_names(self.info.n_actions, self.feature_set)), extra, arrays
+        return arrays
+
+    def file_entries(self) -> dict:
+        entries = {"n_features": len(feature_names(self.info.n_actions, self.feature_set))}
+        if self.combination is not None:
+            entries["combined_with"] = self.combination.statistic
+        return entries
 
     @classmethod
     def check_shapes(cls, header: dict, shapes: dict[str, tuple]) -> None:
         check_shapes(header, shapes, TRAINING_SETTINGS)
 
+    def check_rule(self, rule: AlarmRule) -> None:
+        """Its file's rule was checked whole with the file (checks.py)."""
+
     @classmethod
-    def from_file(cls, header: dict, arrays: dict) -> BoostedMonitor:
+    def from_arrays(cls, arrays: dict, *, info: MonitorInfo, header: dict) -> BoostedMonitor:
         check_boosted_file(header, arrays, TRAINING_SETTINGS)
-        info = MonitorInfo(**header["info"])
         trees = BoostedTrees.from_arrays(arrays, "boost_")
         n_features = len(feature_names(info.n_actions, info.features))
         if header["n_features"] != n_features or trees.feature.max(initial=0) >= n_features:
@@ -411,7 +388,17 @@ class BoostedMonitor(Monitor):
             combination = Combination.from_arrays(header["combined_with"], arrays)
         if AlarmRule.from_dict(info.alarm_rule).statistic == COMBINED and combination is None:
             raise ValueError("its alarm rule reads a combination the file does not hold")
-        return cls(trees, info, abstraction, risk, combination=combination)
+        model = cls(
+            trees,
+            info.features,
+            abstraction,
+            risk,
+            combination=combination,
+            train_on=info.train_on,
+            importance=info.feature_importance,
+        )
+        model.asked_for = info.model
+        return model
 
 
 def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, *, refit: bool) -> BoostedFit:

@@ -1,5 +1,6 @@
 """The boosted model step by step: its features change every step, so the step's row is built
-and every tree walked with the routine replay uses (bit-identical P)."""
+and every tree walked with the routine replay uses (bit-identical P); the rule's bookkeeping
+is every model's (monitors' online.py over this scorer)."""
 
 from __future__ import annotations
 
@@ -8,41 +9,33 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..abstraction import UNSEEN
-from ..rule.calibration import AlarmRule
-from ..rule.decisions import Risk, StickyAlarms
-from ..settings import CRITERIA
+from ..scores import CRITERIA, Scores
 
 if TYPE_CHECKING:
     from .model import BoostedMonitor
 
 
-class OnlineBoostedMonitor:
-    """The hybrid (or step) monitor step by step: the features row of this step, one call to
-    the same tree evaluation replay uses (bit-identical P)."""
+class OnlineBoostedScores:
+    """One episode of the hybrid (or step) monitor step by step: the features row of this
+    step, one call to the same tree evaluation replay uses (bit-identical P), and the rule's
+    own `statistic` where it reads one besides P."""
 
-    def __init__(
-        self, monitor: BoostedMonitor, threshold: float | None = None, alarm_on_unseen: bool = False
-    ):
-        self.monitor = monitor
-        self.rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
-        self.alarm_on_unseen = alarm_on_unseen
+    def __init__(self, monitor: BoostedMonitor, statistic: str):
+        self.monitor, self.statistic = monitor, statistic
         self._features = monitor.online_features()
-        self.start_episode()
-
-    def start_episode(self) -> None:
         self._features.start_episode()
         self._unseen = 0
-        self._alarms = StickyAlarms(self.rule, self.alarm_on_unseen)
 
-    def step(self, q_values: np.ndarray) -> Risk:
+    def __call__(self, q_values: np.ndarray) -> Scores:
         abstraction = self.monitor.abstraction
         state = UNSEEN if abstraction is None else abstraction.state_of(q_values)
         if abstraction is not None and state == UNSEEN:
             self._unseen += 1
         row = self._features.row(q_values, state)
         p = float(self.monitor.trees.probability(row[None, :])[0])
-        extra = None  # the rule's own statistic, only when it reads one (a sort per step)
-        if self.rule.statistic not in CRITERIA:
+        extra = {}  # the rule's own statistic, only when it reads one (a sort per step)
+        if self.statistic not in CRITERIA:
             statistics = self.monitor.rule_statistics(np.array([p]), np.asarray(q_values)[None, :])
-            extra = {self.rule.statistic: float(statistics[self.rule.statistic][0])}
-        return self._alarms.risk(p, 0.0, p, p, unseen=self._unseen, extra=extra)
+            extra = {self.statistic: float(statistics[self.statistic][0])}
+        unseen = None if abstraction is None else self._unseen
+        return Scores(p=p, unseen=unseen, extra=extra)

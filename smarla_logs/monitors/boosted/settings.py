@@ -1,13 +1,12 @@
-"""The boosted model's settings record: its feature set, the design choice, the split and the
-rule."""
+"""The boosted model's settings record: its feature set, the design choice and its level (the
+split and the rule are every model's: monitors' settings.py)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from ...base.errors import SettingsError
-from ..rule.calibration import DEFAULT_FALSE_ALARM_RATE
-from ..settings import DEFAULT_HOLDOUT, DEFAULT_SEED, check_common, one_of
+from ..settings import Params, level, one_of
 from .step_features import FEATURE_SETS
 from .step_features import HYBRID as HYBRID_FEATURES
 
@@ -15,26 +14,26 @@ HYBRID = "hybrid"  # its registered name (pyproject.toml)
 
 
 @dataclass(frozen=True)
-class HybridParams:
+class HybridParams(Params):
     """The boosted monitor's fit. feature_set "hybrid" (the default) chooses its design on the
     fit episodes (choose=False keeps the model's own P, as the level search compares levels
     by); "step" is the per-step classifier baseline. d=None: a design that reads abstract
     states is judged at the provisional level. choose goes with the hybrid feature set only
-    (None: choose); given with "step", an error. Split and rule as SmarlaParams."""
+    (None: choose); given with "step", an error. Split and rule as every model's."""
 
     d: float | None = None
     feature_set: str = HYBRID_FEATURES
-    seed: int = DEFAULT_SEED
-    holdout: float = DEFAULT_HOLDOUT
-    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
-    confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
     choose: bool | None = None
 
     model = HYBRID
 
-    def __post_init__(self) -> None:
-        check_common(self)
-        one_of("feature set", self.feature_set, FEATURE_SETS)
+    def check(self) -> None:
+        level(self.d)
+        one_of("feature set", self.feature_set, FEATURE_SETS, setting="feature_set")
+        if self.choose is not None and not isinstance(self.choose, bool):
+            raise SettingsError(
+                f"choose must be True or False, got {self.choose!r}", setting="choose"
+            )
         if self.choose is not None and self.feature_set != HYBRID_FEATURES:
             raise SettingsError(
                 f"choose={self.choose!r} chooses among the hybrid's designs: the "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...corpus import Corpus
-from ..base import RiskCurves
+from ..scores import RiskCurves
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,

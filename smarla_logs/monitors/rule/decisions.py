@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..settings import CRITERIA
+from ..scores import CRITERIA
 from .calibration import AlarmRule, first_flagged
 
 __all__ = ["Risk", "StickyAlarms", "confusion", "first_flagged", "rates"]

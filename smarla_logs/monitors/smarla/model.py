@@ -7,26 +7,22 @@ sigma their standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
-from sklearn.metrics import classification_report
 
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
 from ...corpus import Corpus
 from ...io.backends import forest_jobs, joblib_backend
-from ..abstraction import QIrrelevanceAbstraction, check_vocabulary_order, unseen_so_far
-from ..base import Monitor, MonitorInfo, Progress, RiskCurves, Z, check_fittable
-from ..holdout import HoldoutReport
-from ..rule.calibration import AlarmRule
-from ..settings import PREFIXES_PER_EPISODE
-from ..settings import calibrating as is_calibrating
-from .features import PRESENCE, episode_matrix, prefix_changes, prefix_rows
+from ..abstraction import UNSEEN, QIrrelevanceAbstraction, check_vocabulary_order, unseen_so_far
+from ..corpus_checks import check_level
+from ..interface import Monitor, MonitorInfo, Progress, step_t
+from ..scores import Scores
+from ..settings import DEFAULT_TRAIN_ON, PREFIXES_PER_EPISODE
+from .features import FREQUENCY, PRESENCE, episode_matrix, prefix_changes, prefix_rows
 from .forest import ForestLimits, TreeEnsemble, check_forest_shapes
 from .incremental import FlatForest, presence_tree_probabilities
-from .settings import SMARLA_CRITERIA, SmarlaParams
+from .settings import SMARLA_CRITERIA, SmarlaParams, Z
 
 
 def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
@@ -50,6 +46,7 @@ class SafetyMonitor(Monitor):
     reads_levels = True
     paper_criteria = SMARLA_CRITERIA
     has_bounds = True
+    lag_supported = True
     fixed_statistic = "upper"
     paper_level_search = True
     candidates = ("smarla", "smarla-prefixes")
@@ -64,11 +61,11 @@ class SafetyMonitor(Monitor):
 
     @property
     def model_text(self) -> str:
-        return f"{self.info.features} features, {self.info.trees} trees"
+        return f"{self.features} features, {self.ensemble.n_trees} trees"
 
     @property
     def comparison_features(self) -> str:
-        return self.info.features
+        return self.features
 
     @classmethod
     def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
@@ -88,76 +85,76 @@ class SafetyMonitor(Monitor):
         self,
         abstraction: QIrrelevanceAbstraction,
         ensemble: TreeEnsemble,
-        info: MonitorInfo,
-        params: SmarlaParams | None = None,
+        features: str,
+        train_on: str = DEFAULT_TRAIN_ON,
     ):
-        super().__init__(info, params)
         self.abstraction = abstraction
         self.ensemble = ensemble
+        self.features = features
+        self.train_on = train_on
 
-    # -- training -------------------------------------------------------------------------
+    # -- training (the split, the rule and the hold-out report are the interface's) --------
     @classmethod
-    def _fit(
-        cls, corpus: Corpus, params: SmarlaParams, on_progress: Progress | None = None
-    ) -> SafetyMonitor:
-        """Splits the episodes (stratified, `holdout` of them held out) and reports macro and
-        per-class metrics of whole-episode predictions on the held-out part.
-
-        With a false-alarm rate A: the held-out part is the calibration set, the monitor is the
-        one fitted on the rest (vocabulary included), and its rule alarms when `statistic`
-        exceeds the split-conformal threshold (calibration.py). It is not refitted on all
-        episodes: the guarantee needs calibration episodes the forest never saw."""
+    def prepared(cls, corpus: Corpus, params: SmarlaParams) -> SmarlaParams:
         if params.d is None:
             raise SettingsError("the smarla monitor needs an abstraction level d")
-        (on_progress or ignore)("design", 0, 1, "fitting the forest")
-        calibrating = is_calibrating(params)
-        can_split = check_fittable(corpus, params, d=params.d)
-        if not (params.holdout > 0 and can_split):
-            return cls._fit_on(corpus, params)
-        train, test = corpus.split(params.holdout, params.seed)
-        model = cls._fit_on(corpus.subset(train), params)
-        held_out = corpus.subset(test)
-        predicted = model.episode_probability(held_out) >= 0.5
-        report = HoldoutReport(
-            n_train=len(train),
-            n_test=len(test),
-            test_episodes=[int(i) for i in test],
-            classification=classification_report(
-                corpus.unsafe[test],
-                predicted,
-                output_dict=True,
-                zero_division=0,
-                target_names=["safe", "unsafe"],
-            ),
-        )
-        if calibrating or params.refit is False:
-            model.info = replace(model.info, holdout_report=report)
-            if calibrating:
-                model._calibrated(
-                    held_out, params.statistic, params.false_alarm_rate, params.confidence
-                )
-            return model
-        monitor = cls._fit_on(corpus, params)
-        monitor.info = replace(monitor.info, holdout_report=report)
-        return monitor
+        check_level(corpus, params.d)
+        return params
 
     @classmethod
-    def fit_uncalibrated(
+    def keeps_split_fit(cls, params: SmarlaParams) -> bool:
+        return params.refit is False
+
+    @classmethod
+    def fit_statistic(
         cls, corpus: Corpus, params: SmarlaParams, *, on_progress: Progress | None = None
     ) -> tuple[SafetyMonitor, str]:
-        """The forest on every episode (holdout 0, the fixed rule) and its `statistic`."""
-        everything = replace(params, holdout=0, false_alarm_rate=None)
-        return cls._fit(corpus, everything, on_progress), params.statistic
+        """The abstraction and the forest on every episode of `corpus`, and the rule's
+        `statistic`."""
+        (on_progress or ignore)("design", 0, 1, "fitting the forest")
+        abstraction = QIrrelevanceAbstraction.of_corpus(corpus, params.d)
+        states = abstraction.transform(corpus.q_values)
+        features = params.features
+        if params.train_on == "prefixes":
+            rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
+            keep = np.arange(rows.matrix.shape[0])
+            if params.prefixes_per_episode is not None:
+                keep = _sample_per_group(
+                    corpus.step_episode[rows.row_step], params.prefixes_per_episode, params.seed
+                )
+            matrix = rows.matrix[keep]
+            labels = corpus.unsafe[corpus.step_episode[rows.row_step[keep]]]
+        else:
+            matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
+            labels = corpus.unsafe
+        forest = _fit_forest(matrix, labels, params.trees, params.seed)
+        ensemble = TreeEnsemble.from_sklearn(forest, rows=int(matrix.shape[0]))
+        return cls(abstraction, ensemble, features, params.train_on), params.statistic
+
+    def learned(self) -> dict:
+        return {
+            "d": self.abstraction.d,
+            "features": self.features,
+            "trees": self.ensemble.n_trees,
+            "train_on": self.train_on,
+        }
 
     @property
     def n_states(self) -> int:
         return self.abstraction.n_states
 
     @property
+    def has_unseen(self) -> bool:
+        return True
+
+    def unseen_states(self, q_values: np.ndarray) -> np.ndarray:
+        return self.abstraction.transform(q_values) == UNSEEN
+
+    @property
     def design(self) -> str:
         return (
-            f"SMARLA forest of {self.ensemble.n_trees} trees on {self.info.features} of "
-            f"{self.n_states} abstract states (d={self.info.d:.4g})"
+            f"SMARLA forest of {self.ensemble.n_trees} trees on {self.features} of "
+            f"{self.n_states} abstract states (d={self.abstraction.d:.4g})"
         )
 
     def statistic_description(self, statistic: str) -> str:
@@ -176,59 +173,27 @@ class SafetyMonitor(Monitor):
         }
         return words.get(statistic) or super().statistic_description(statistic)
 
-    def _params_of_file(self) -> SmarlaParams:
+    def params_from_info(self) -> SmarlaParams:
         rule = self.rule
         return SmarlaParams(
             d=self.info.d,
             features=self.info.features,
             trees=self.info.trees,
-            train_on=self.info.train_on,
+            train_on=self.info.train_on or DEFAULT_TRAIN_ON,
             seed=self.info.seed,
             false_alarm_rate=rule.false_alarm_rate,
             confidence=rule.confidence,
             statistic=rule.statistic,
         )
 
-    @classmethod
-    def _fit_on(cls, corpus: Corpus, params: SmarlaParams) -> SafetyMonitor:
-        abstraction = QIrrelevanceAbstraction.of_corpus(corpus, params.d)
-        states = abstraction.transform(corpus.q_values)
-        features = params.features
-        if params.train_on == "prefixes":
-            rows = prefix_rows(states, corpus.offsets, abstraction.n_states, features)
-            keep = np.arange(rows.matrix.shape[0])
-            if params.prefixes_per_episode is not None:
-                keep = _sample_per_group(
-                    corpus.step_episode[rows.row_step], params.prefixes_per_episode, params.seed
-                )
-            matrix = rows.matrix[keep]
-            labels = corpus.unsafe[corpus.step_episode[rows.row_step[keep]]]
-        else:
-            matrix = episode_matrix(states, corpus.offsets, abstraction.n_states, features)
-            labels = corpus.unsafe
-        forest = _fit_forest(matrix, labels, params.trees, params.seed)
-        info = MonitorInfo.of(
-            corpus,
-            d=float(params.d),
-            features=features,
-            trees=params.trees,
-            seed=params.seed,
-            train_on=params.train_on,
-        )
-        ensemble = TreeEnsemble.from_sklearn(forest, rows=int(matrix.shape[0]))
-        return cls(abstraction, ensemble, info, params)
-
     # -- scoring --------------------------------------------------------------------------
     def episode_probability(self, corpus: Corpus) -> np.ndarray:
         """P(unsafe) of each whole episode."""
         states = self.abstraction.transform(corpus.q_values)
-        matrix = episode_matrix(
-            states, corpus.offsets, self.abstraction.n_states, self.info.features
-        )
+        matrix = episode_matrix(states, corpus.offsets, self.abstraction.n_states, self.features)
         return self.ensemble.tree_probabilities(matrix).mean(axis=1)
 
-    def risk_curves(self, corpus: Corpus, lag: bool = False) -> RiskCurves:
-        self.check_fits(corpus)
+    def scores(self, corpus: Corpus, lag: bool = False) -> Scores:
         states = self.abstraction.transform(corpus.q_values)
         table, row_of_step = self._prefix_probabilities(states, corpus.offsets)
         if lag:  # step t scores steps 0..t-1: shift by one inside each episode
@@ -240,12 +205,10 @@ class SafetyMonitor(Monitor):
         p = table.mean(axis=1)[row_of_step]
         sigma = table.std(axis=1)[row_of_step]
         half = Z * sigma / np.sqrt(self.ensemble.n_trees)
-        episode_index = corpus.step_episode
-        t = np.arange(corpus.n_steps) - corpus.offsets[:-1][episode_index]
         unseen = unseen_so_far(states, corpus.offsets)
         if lag:
-            unseen = np.where(t == 0, 0, np.concatenate([[0], unseen[:-1]]))
-        return RiskCurves(episode_index, t, p, sigma, p - half, p + half, unseen)
+            unseen = np.where(step_t(corpus) == 0, 0, np.concatenate([[0], unseen[:-1]]))
+        return Scores(p=p, low=p - half, up=p + half, sigma=sigma, unseen=unseen)
 
     def _prefix_probabilities(
         self, states: np.ndarray, offsets: np.ndarray
@@ -254,29 +217,30 @@ class SafetyMonitor(Monitor):
         prefix's, and each step's row. Presence prefixes go through the incremental walk
         (incremental.py, exact); frequency rows through sklearn's own `apply`."""
         n_states = self.abstraction.n_states
-        flat = FlatForest.of(self.ensemble) if self.info.features == PRESENCE else None
+        flat = FlatForest.of(self.ensemble) if self.features == PRESENCE else None
         if flat is not None:
             change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, PRESENCE)
             episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))[change_steps]
             rank = np.arange(len(change_steps)) - np.searchsorted(episode, episode)
             table = presence_tree_probabilities(flat, states[change_steps], episode, rank)
             return table, row_of_step
-        rows = prefix_rows(states, offsets, n_states, self.info.features)
+        rows = prefix_rows(states, offsets, n_states, self.features)
         per_tree = self.ensemble.tree_probabilities(rows.matrix)
         empty = self.ensemble.tree_probabilities(np.zeros((1, n_states)))
         return np.vstack([per_tree, empty]), rows.row_of_step  # row -1: the empty prefix
 
-    # -- online ---------------------------------------------------------------------------
-    def online(self, threshold: float | None = None, alarm_on_unseen: bool = False):
-        from .online import OnlineMonitor
+    def online_scorer(self, statistic: str):
+        from .online import OnlineForest
 
-        return OnlineMonitor(self, threshold, alarm_on_unseen)
+        return OnlineForest(self)
 
     # -- files ----------------------------------------------------------------------------
-    def _contents(self) -> tuple[int, dict, dict[str, np.ndarray]]:
-        arrays = {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"vocabulary": self.abstraction.vocabulary, **self.ensemble.to_arrays()}
+
+    def file_entries(self) -> dict:
         rows = self.ensemble.rows  # what bounds the trees a load accepts (forest.py)
-        return self.abstraction.n_states, {} if rows is None else {"forest_rows": rows}, arrays
+        return {"n_features": self.n_states} | ({} if rows is None else {"forest_rows": rows})
 
     @classmethod
     def check_shapes(cls, header: dict, shapes: dict[str, tuple]) -> None:
@@ -285,8 +249,7 @@ class SafetyMonitor(Monitor):
         check_forest_shapes(shapes, info.get("trees"), _forest_limits(header))
 
     @classmethod
-    def from_file(cls, header: dict, arrays: dict) -> SafetyMonitor:
-        info = MonitorInfo(**header["info"])
+    def from_arrays(cls, arrays: dict, *, info: MonitorInfo, header: dict) -> SafetyMonitor:
         check_vocabulary_order(arrays["vocabulary"])  # a fit's is sorted: features keep their state
         abstraction = QIrrelevanceAbstraction(info.d, arrays["vocabulary"])
         if abstraction.n_actions != info.n_actions or abstraction.n_states != header["n_features"]:
@@ -298,8 +261,9 @@ class SafetyMonitor(Monitor):
             limits=_forest_limits(header),
             rows=header.get("forest_rows"),
         )
-        AlarmRule.from_dict(info.alarm_rule).check_reads(SMARLA_CRITERIA, ("probability",))
-        return cls(abstraction, ensemble, info)
+        if info.features not in (PRESENCE, FREQUENCY):
+            raise ValueError(f"unknown abstract-state features {info.features!r}")
+        return cls(abstraction, ensemble, info.features, info.train_on or DEFAULT_TRAIN_ON)
 
 
 def _forest_limits(header: dict) -> ForestLimits:

@@ -3,7 +3,7 @@
 Each tree keeps its current root-to-leaf path. When a step changes one feature (a new abstract
 state for presence features, any seen state for frequency), only trees whose path tests that
 feature can move, and they are re-walked from the first node that tests it. The rule's
-bookkeeping is every model's (rule/decisions.py: StickyAlarms).
+bookkeeping is every model's (monitors' online.py over this scorer).
 """
 
 from __future__ import annotations
@@ -13,32 +13,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..abstraction import UNSEEN
-from ..base import Z
-from ..rule.calibration import AlarmRule
-from ..rule.decisions import Risk, StickyAlarms
+from ..scores import Scores
 from .features import PRESENCE
+from .settings import Z
 
 if TYPE_CHECKING:
     from .model import SafetyMonitor
 
 
-class OnlineMonitor:
-    def __init__(
-        self,
-        monitor: SafetyMonitor,
-        threshold: float | None = None,
-        alarm_on_unseen: bool = False,
-    ):
-        """threshold=None: the monitor's own rule; a number: the paper's fixed threshold."""
-        self.monitor = monitor
-        self.rule = monitor.rule if threshold is None else AlarmRule.fixed(threshold)
-        self.alarm_on_unseen = alarm_on_unseen
-        self._ensemble = monitor.ensemble
-        self._presence = monitor.info.features == PRESENCE
-        self._half_scale = Z / np.sqrt(self._ensemble.n_trees)
-        self.start_episode()
+class OnlineForest:
+    """One episode of the forest step by step: each step's Scores (P, its band, unseen states)."""
 
-    def start_episode(self) -> None:
+    def __init__(self, monitor: SafetyMonitor):
+        self.monitor = monitor
+        self._ensemble = monitor.ensemble
+        self._presence = monitor.features == PRESENCE
+        self._half_scale = Z / np.sqrt(self._ensemble.n_trees)
         ensemble = self._ensemble
         self._features: dict[int, float] = {}
         self._paths: list[list[tuple[int, int]]] = []
@@ -48,7 +38,6 @@ class OnlineMonitor:
             leaf, path = ensemble.leaf_from(tree, 0, self._features)
             self._set_path(tree, path, leaf)
         self._unseen = 0
-        self._alarms = StickyAlarms(self.rule, self.alarm_on_unseen)
 
     def _set_path(self, tree: int, path: list[tuple[int, int]], leaf: int) -> None:
         first: dict[int, int] = {}
@@ -61,7 +50,7 @@ class OnlineMonitor:
             self._first_test.append(first)
         self._probs[tree] = self._ensemble.leaf_p[tree][leaf]
 
-    def step(self, q_values: np.ndarray) -> Risk:
+    def __call__(self, q_values: np.ndarray) -> Scores:
         state = self.monitor.abstraction.state_of(q_values)
         if state == UNSEEN:
             self._unseen += 1
@@ -73,7 +62,7 @@ class OnlineMonitor:
         p = float(self._probs.mean())
         sigma = float(self._probs.std())
         half = self._half_scale * sigma
-        return self._alarms.risk(p, sigma, p - half, p + half, unseen=self._unseen)
+        return Scores(p=p, low=p - half, up=p + half, sigma=sigma, unseen=self._unseen)
 
     def _rewalk(self, feature: int) -> None:
         for tree, first in enumerate(self._first_test):

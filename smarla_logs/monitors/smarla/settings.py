@@ -1,30 +1,31 @@
-"""SMARLA's settings record: the level, the forest, its training rows, the split and the rule."""
+"""SMARLA's settings record: the level, the forest, its training rows (the split and the rule
+are every model's: monitors' settings.py)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from ...base.errors import SettingsError
-from ..rule.calibration import DEFAULT_FALSE_ALARM_RATE
+from ..scores import CRITERIA
 from ..settings import (
-    CRITERIA,
     DEFAULT_FEATURES,
-    DEFAULT_HOLDOUT,
-    DEFAULT_SEED,
     DEFAULT_TRAIN_ON,
     DEFAULT_TREES,
-    check_common,
+    Params,
+    level,
     one_of,
     whole,
 )
-from .features import KINDS, TRAIN_ON
+from .features import KINDS, PRESENCE, TRAIN_ON
 
 SMARLA = "smarla"  # its registered name (pyproject.toml)
 SMARLA_CRITERIA = CRITERIA  # the forest's per-step statistics: it has all three
+Z = 1.96  # Low/Up = P -/+ Z sigma / sqrt(trees): the band of the trees' votes
+assert DEFAULT_FEATURES == PRESENCE  # the common default names SMARLA's own features
 
 
 @dataclass(frozen=True)
-class SmarlaParams:
+class SmarlaParams(Params):
     """SMARLA's fit: the abstraction level d, the forest, the split and the rule.
 
     With a false-alarm rate (the default) the `holdout` share of episodes calibrates the rule on
@@ -42,18 +43,14 @@ class SmarlaParams:
     features: str = DEFAULT_FEATURES
     trees: int = DEFAULT_TREES
     train_on: str = DEFAULT_TRAIN_ON
-    seed: int = DEFAULT_SEED
-    holdout: float = DEFAULT_HOLDOUT
-    false_alarm_rate: float | None = DEFAULT_FALSE_ALARM_RATE
-    confidence: float | None = None  # None: the marginal rule; C: the budget with confidence C
     statistic: str = "upper"
     prefixes_per_episode: int | None = None
     refit: bool | None = None
 
     model = SMARLA
 
-    def __post_init__(self) -> None:
-        check_common(self)
+    def check(self) -> None:
+        level(self.d)
         one_of("features", self.features, KINDS)
         one_of("train_on", self.train_on, TRAIN_ON)
         one_of("statistic", self.statistic, SMARLA_CRITERIA)
@@ -66,6 +63,8 @@ class SmarlaParams:
                     f"prefixes: it goes with train_on='prefixes', not {self.train_on!r}",
                     setting="prefixes_per_episode",
                 )
+        if self.refit is not None and not isinstance(self.refit, bool):
+            raise SettingsError(f"refit must be True or False, got {self.refit!r}", setting="refit")
         if self.refit is not None and not (self.false_alarm_rate is None and self.holdout > 0):
             raise SettingsError(
                 f"refit={self.refit!r} is for the fixed rule on a split (false_alarm_rate=None, "

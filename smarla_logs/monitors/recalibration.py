@@ -19,12 +19,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ...base.errors import MonitorError
-from ...corpus import Corpus
-from ..base import Monitor
-from ..digests import file_records
-from ..seen_episodes import decode, encode, episode_digests
-from .calibration import (
+from ..base.errors import MonitorError
+from ..corpus import Corpus
+from .digests import file_records
+from .interface import Monitor
+from .rule.calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
     AlarmRule,
@@ -32,7 +31,8 @@ from .calibration import (
     episodes_needed,
     percent,
 )
-from .checks import rule_warnings
+from .rule.checks import rule_warnings
+from .seen_episodes import decode, encode, episode_digests
 
 KEEP = "keep"  # confidence: the monitor's own (marginal stays marginal)
 
@@ -147,7 +147,7 @@ def recalibrate(
         alarm_rule=rule.to_dict(),
         recalibrations=[*info.recalibrations, record],
     )
-    recalibrated._params = None  # its settings are now what its file says
+    recalibrated._with_params(None)  # its settings are now what its file says
     recalibrated.calibration_curves = curves
     notes = []
     if meta.agent_sha256 != info.last_agent_sha256:

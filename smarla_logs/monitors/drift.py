@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...base.errors import MonitorError
-from ...corpus import Corpus
-from ..base import Monitor
-from .calibration import FIXED, AlarmRule, episode_auc, episode_maxima
-from .promise import CalibrationFit, FalseAlarms, calibration_fit, false_alarms
+from ..base.errors import MonitorError
+from ..corpus import Corpus
+from .interface import Monitor
 from .recalibration import check_readable
+from .rule.calibration import FIXED, AlarmRule, episode_auc, episode_maxima
+from .rule.promise import CalibrationFit, FalseAlarms, calibration_fit, false_alarms
 
 HOLDS, RECALIBRATE, RETRAIN = "holds", "recalibrate", "retrain"
 SEPARATION_FLOOR = 0.7  # below this AUC the model ranks episodes too poorly to recalibrate
@@ -130,9 +130,8 @@ def check_drift(monitor: Monitor, corpus: Corpus) -> DriftCheck:
     fit = calibration_fit(rule, measured.alarms, n_safe)
     auc = episode_auc(maxima, unsafe)
     separates = separation(auc, rule.calibration_auc)
-    unseen = None
-    if monitor.abstraction is not None:
-        unseen = float((monitor.abstraction.transform(corpus.q_values) < 0).mean())
+    in_unseen = monitor.unseen_states(corpus.q_values)
+    unseen = None if in_unseen is None else float(np.mean(in_unseen))
     agents = sorted({meta.agent_sha256 for meta in corpus.metadata})
     verdict, reasons = _verdict(rule, measured, fit, auc=auc, separates=separates)
     return DriftCheck(
