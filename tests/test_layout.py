@@ -257,7 +257,6 @@ def _surface_homes() -> dict[str, str]:
 # modules take their vocabulary (and default) from SMARLA's package, nothing else of it.
 SMARLA_VOCABULARY = {
     "smarla_logs.cli.options": {"smarla_logs.monitors": {"KINDS", "TRAIN_ON"}},
-    "smarla_logs.monitors.settings": {"smarla_logs.monitors.smarla.features": {"PRESENCE"}},
 }
 
 
@@ -433,3 +432,26 @@ def test_the_top_level_is_a_few_rooms_none_in_a_circle() -> None:
     assert len(loose) <= MOST_LOOSE_MODULES, f"loose modules at the top: {loose}"
     cycle = find_cycle(room_edges("smarla_logs"))
     assert cycle is None, "rooms in a circle: " + " -> ".join(cycle or [])
+
+
+def test_no_two_rooms_of_monitors_import_each_other() -> None:
+    """Issue 47: inside smarla_logs/monitors the first-level modules and subpackages (the
+    interface, the registry, the settings, rule/, each model's package...) import each other
+    one way only, every import counted as for the top level (function-level ones and
+    import_module strings, relative ones resolved): no name imported by a string to dodge a
+    cycle, no room that needs another which needs it back."""
+    edges = room_edges("smarla_logs.monitors")
+    assert {"interface", "registry", "settings", "rule", "smarla", "boosted"} <= set(edges)
+    assert "interface" in edges["smarla"] and "interface" not in edges["rule"]
+    cycle = find_cycle(edges)
+    assert cycle is None, "rooms of monitors in a circle: " + " -> ".join(cycle or [])
+
+
+def test_the_room_check_of_monitors_sees_import_module_strings(tmp_path) -> None:
+    # The registry once reached the interface and the settings by import_module(".base") and
+    # import_module(".settings"): strings the room check counts, relative ones resolved.
+    module = "smarla_logs.monitors.registry"
+    source = MODULES[module].read_text()
+    assert "import_module" not in source  # by a statement now, one way: registry -> settings
+    edges = room_edges("smarla_logs.monitors")
+    assert edges["registry"] == {"settings"}

@@ -49,7 +49,6 @@ from .episodes import gap_corpus
 from .interface import Monitor
 from .monitor_file import read_monitor_file, write_monitor
 from .rule.calibration import AlarmRule, calibrate, first_flagged
-from .scores import RiskCurves
 from .settings import COMMON_SETTINGS, LEVEL, Params
 
 DUTIES = (
@@ -406,26 +405,23 @@ class _Check:
 
     # -- online ---------------------------------------------------------------------------
     def _online_equals_replay(self) -> None:
-        monitor, curves = self.loaded, self.curves
-        self.same_online(monitor.online(), monitor.rule, curves, False, "its own rule")
+        monitor = self.loaded
+        self.same_online(monitor.online(), monitor.rule, what="its own rule")
         statistic = monitor.fixed_statistic
-        values = np.unique(curves.value(statistic))
+        values = np.unique(self.curves.value(statistic))
         if len(values) > 1:  # a threshold between two values it takes: no step sits on it
             middle = len(values) // 2
             threshold = float((values[middle - 1] + values[middle]) / 2)
             fixed = AlarmRule.fixed(threshold, statistic)
-            self.same_online(monitor.online(threshold), fixed, curves, False, "a fixed threshold")
+            self.same_online(monitor.online(threshold), fixed, what="a fixed threshold")
         if monitor.has_unseen:
-            self.same_online(
-                monitor.online(alarm_on_unseen=True),
-                monitor.rule,
-                curves,
-                True,
-                "alarms on unseen states",
-            )
+            online = monitor.online(alarm_on_unseen=True)
+            self.same_online(online, monitor.rule, unseen=True, what="alarms on unseen states")
 
-    def same_online(self, online, rule: AlarmRule, curves: RiskCurves, unseen: bool, what: str):
-        duty, corpus = "online equals replay", self.test
+    def same_online(self, online, rule: AlarmRule, *, unseen: bool = False, what: str) -> None:
+        """Every episode of the test corpus step by step through `online` against replay's
+        curves and `rule`'s flags (with alarms on unseen states where `unseen`)."""
+        duty, corpus, curves = "online equals replay", self.test, self.curves
         values = curves.value(rule.statistic)
         flags = rule.fires(values) | (unseen & (curves.unseen > 0))
         first = first_flagged(flags, corpus.offsets)
@@ -487,11 +483,13 @@ class _Check:
         )
 
     def _describes_itself(self) -> None:
-        from .description import describe_file
+        from .description import describe
 
         duty, monitor = "describes itself", self.loaded
-        record = describe_file(self.path)
+        record = describe(monitor)
         json.dumps(record)
+        if monitor.info.trees is None:
+            self.expect(duty, record["trees"] is None, "it says it has trees it has not")
         for name in ("design", "model_label", "described_design", "model_text"):
             text = getattr(monitor, name)
             self.expect(duty, isinstance(text, str) and text.strip(), f"its {name} says nothing")
