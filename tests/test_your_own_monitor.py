@@ -1,8 +1,9 @@
 """A monitor model the project does not ship (examples/qgap_monitor: a logistic regression on the
-Q-gap, max Q and t), found by its `smarla.monitors` entry point only: trained with its own
-settings, saved and loaded, replayed, evaluated (Markdown and HTML), compared, inspected,
-recalibrated, checked, visualised and run online in the safety wrapper, with no line of
-smarla_logs naming it. The plug-in is installed as the README's test command and .ci/run
+Q-gap, max Q and t), found by its `smarla.monitors` entry point only: it keeps every duty of
+the interface (check_monitor, as its author runs it), and is trained with its own settings,
+saved and loaded, replayed, evaluated (Markdown and HTML), compared, inspected, recalibrated,
+checked, visualised and run online in the safety wrapper, with no line of smarla_logs naming
+it. The plug-in is installed as the README's test command and .ci/run
 install it (`pip install -e examples/qgap_monitor`), as a user would install theirs: an entry
 point exists only in an installed distribution's metadata, so an honest test of finding one
 needs it installed, not put on sys.path."""
@@ -86,6 +87,32 @@ def test_the_plugin_is_found_by_its_entry_point_only() -> None:
     assert registered(NAME).__module__ == "qgap_monitor"
 
 
+def test_it_keeps_every_duty_of_the_interface() -> None:
+    from smarla_logs.monitors import DUTIES, check_monitor, registered
+
+    assert check_monitor(registered(NAME)) == list(DUTIES)
+
+
+def test_the_example_is_short_and_uses_the_public_surface_only() -> None:
+    """At most 120 non-blank lines; of smarla_logs it imports smarla_logs.monitors only, and
+    names nothing private (no `_name`) anywhere."""
+    import ast
+
+    import qgap_monitor
+
+    source = Path(qgap_monitor.__file__).read_text()
+    assert len([line for line in source.splitlines() if line.strip()]) <= 120
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom | ast.Import):
+            modules = [node.module] if isinstance(node, ast.ImportFrom) else []
+            modules += [alias.name for alias in getattr(node, "names", [])]
+            taken = [m for m in modules if m and m.startswith("smarla_logs")]
+            assert all(m == "smarla_logs.monitors" for m in taken), taken
+        name = getattr(node, "id", None) or getattr(node, "attr", None) or ""
+        assert not (name.startswith("_") and not name.startswith("__")), name
+
+
 def test_no_line_of_smarla_logs_names_it() -> None:
     root = Path(__file__).resolve().parent.parent / "smarla_logs"
     named = [p for p in root.rglob("*") if p.is_file() and b"qgap" in p.read_bytes().lower()]
@@ -107,6 +134,7 @@ def test_its_settings_are_checked_by_its_record(logs, tmp_path) -> None:
         (["--set", "c=-1"], "c must be a number > 0"),
         (["--set", "gamma=1"], "gamma=1 is not a setting of the qgap model"),
         (["--trees", "5"], "not a setting of the qgap model"),
+        (["--d", "0.5"], "the qgap model reads no abstract states: it has no level d"),
     ):
         result = smarla("train", logs["train"], "--model", NAME, *given, "--out", out,
                         cwd=tmp_path, check=False)  # fmt: skip
@@ -128,6 +156,28 @@ def test_replay_evaluate_and_inspect(trained, logs, tmp_path) -> None:
     inspected = json.loads(smarla("inspect", trained, "--json", cwd=tmp_path).stdout)
     (record,) = inspected["monitors"]
     assert record["model"] == NAME and record["alarm_rule"]["statistic"] == "probability"
+    # No forest, no level: nothing of SMARLA's vocabulary is said of it, nor written for it.
+    assert record["trees"] is None and record["level_d"] is None
+    said = smarla("inspect", trained, cwd=tmp_path).stdout
+    assert "no abstract states" in said and "trees" not in said
+    from smarla_logs.monitors.monitor_file import read_monitor_file
+
+    header, _ = read_monitor_file(trained)
+    assert not {"d", "trees", "features", "train_on"} & set(header["info"])
+
+
+def test_its_settings_help_shows_in_train_help(tmp_path) -> None:
+    shown = " ".join(smarla("train", "--help", cwd=tmp_path).stdout.split())
+    shown = shown.replace("│", "").replace("  ", " ")
+    assert "qgap: c=1.0 (inverse regularisation strength, > 0)" in " ".join(shown.split())
+
+
+def test_the_api_takes_its_own_settings_in_a_fit_settings_record(logs) -> None:
+    from smarla_logs import api
+
+    settings = api.FitSettings(model=NAME, own={"c": 0.5}, false_alarm_rate=0.2)
+    fitted = api.fit([logs["train"]], settings=settings)
+    assert fitted.monitor.params.c == 0.5 and fitted.monitor.info.model == NAME
 
 
 def test_the_comparison_fits_its_candidate_beside_the_others(logs) -> None:

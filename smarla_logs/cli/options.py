@@ -98,10 +98,14 @@ def _model_help() -> str:
 
 
 def _settings_help() -> str:
-    """Each model's own settings that --set takes, with their defaults."""
+    """Each model's own settings that --set takes, with their defaults and the `help` of
+    their record's field where it has one."""
     parts = []
     for name, kind in api.monitor_models().items():
-        own = [f"{setting}={default!r}" for setting, default, _ in kind.settings_help()]
+        own = [
+            f"{setting}={default!r}" + (f" ({words})" if words else "")
+            for setting, default, words in kind.settings_help()
+        ]
         if own:
             parts.append(f"{name}: {', '.join(own)}")
     return "one of the model's own settings (its settings record's names; repeat for more): " + (

@@ -29,8 +29,8 @@ class QGapParams(Params):
     """Its own settings, with the help `smarla train --help` shows (the common ones, seed,
     holdout, false_alarm_rate and confidence, are every model's: Params)."""
 
-    c: float = field(default=1.0, metadata={"help": "inverse regularisation strength (> 0)"})
-    max_iter: int = field(default=200, metadata={"help": "iterations of the solver (>= 1)"})
+    c: float = field(default=1.0, metadata={"help": "inverse regularisation strength, > 0"})
+    max_iter: int = field(default=200, metadata={"help": "iterations of the solver, >= 1"})
 
     model = NAME
 
