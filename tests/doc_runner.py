@@ -23,9 +23,14 @@ def shell_lines(body: str) -> list[str]:
 
 
 def run_command(
-    command: str | list[str], folder: Path, env: dict[str, str] | None = None
+    command: str | list[str],
+    folder: Path,
+    env: dict[str, str] | None = None,
+    *,
+    check: bool = True,
 ) -> subprocess.CompletedProcess:
-    """One step in `folder` with the venv running the tests on PATH; it must succeed."""
+    """One step in `folder` with the venv running the tests on PATH; it must succeed (unless
+    not `check`: the caller judges its exit status)."""
     environment = (
         os.environ
         | {
@@ -45,7 +50,7 @@ def run_command(
         timeout=600,
     )
     shown = command if isinstance(command, str) else command[-1][:80]
-    assert result.returncode == 0, f"{shown}\n{result.stderr}\n{result.stdout}"
+    assert result.returncode == 0 or not check, f"{shown}\n{result.stderr}\n{result.stdout}"
     return result
 
 

@@ -67,6 +67,10 @@ class QGapMonitor(Monitor):
     def design(self) -> str:
         return "logistic regression on the Q-gap, max Q and t"
 
+    def statistic_description(self, statistic: str) -> str:
+        return ("P(t), the logistic regression's estimate from step t's Q-gap, max Q and t "
+                "that the episode will end unsafe")  # fmt: skip
+
     # -- the fit: every step, labelled with its episode's label; the rule is the interface's
     @classmethod
     def fit_statistic(cls, corpus, params, *, on_progress=None):
@@ -102,10 +106,8 @@ class QGapMonitor(Monitor):
 
     # -- its file: plain arrays, checked when read back
     def arrays(self) -> dict[str, np.ndarray]:
-        names = ("mean", "scale", "coef")
-        return {f"qgap_{n}": getattr(self, n) for n in names} | {
-            "qgap_intercept": np.array([self.intercept])
-        }
+        values = (self.mean, self.scale, self.coef, np.array([self.intercept]))
+        return dict(zip(ARRAYS, values, strict=True))
 
     @classmethod
     def from_arrays(cls, arrays, *, info, header):
