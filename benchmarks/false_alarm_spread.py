@@ -43,11 +43,11 @@ def main() -> None:
         fit, calibration = train.subset(fit_ids), train.subset(calibration_ids)
         for name, design in MODELS.items():
             monitor = BoostedMonitor._fit_model(fit, None, design, seed)[0]
-            p = monitor.risk_curves(calibration).p
+            p = monitor.scores(calibration).p  # the model alone: no file record, no checks
             rule = calibrate(
                 p, calibration.offsets, calibration.unsafe, args.rate, statistic=STATISTIC
             )
-            p = monitor.risk_curves(test).p
+            p = monitor.scores(test).p
             first = first_flagged(p > rule.threshold, test.offsets)
             caught = test.unsafe & (first >= 0)
             left = share_left(p, test.offsets, rule.threshold)[caught]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 from repo_paths import REPO, SAMPLES
 
@@ -17,6 +18,7 @@ from smarla_logs.monitors import load_monitor
 from smarla_logs.monitors.monitor_file import write_monitor
 
 OLD = REPO / "tests" / "data" / "monitors"
+RUN_FIELDS = ("versions", "checksum", "signature")  # what names the run that wrote a file
 
 
 def _raw(path) -> tuple[dict, dict]:
@@ -52,3 +54,43 @@ def test_a_file_with_both_names_is_refused(tmp_path) -> None:
     write_monitor(tmp_path / "both.npz", header, arrays)
     with pytest.raises(MonitorError, match="both.npz: malformed .*both 'n_trees' and 'trees'"):
         load_monitor(tmp_path / "both.npz")
+
+
+# Issue 47: files the shipped models wrote before the interface became any model's
+# (tests/data/monitors/before-interface, written by the code at issue-47-house with its
+# written_by.py: fits on 200 Cart-Pole training episodes, the combination on the
+# highway sample) load, replay to the same decisions and P, and are saved again unchanged.
+BEFORE = OLD / "before-interface"
+EXPECTED = json.loads((BEFORE / "expected.json").read_text())
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_a_file_written_before_the_interface_replays_to_the_same_decisions(name, tmp_path):
+    import hashlib
+
+    from smarla_logs.scoring import replay
+
+    expected = EXPECTED[name]
+    monitor = load_monitor(BEFORE / f"{name}.npz")
+    assert monitor.design == expected["design"]
+    test = load_corpus([SAMPLES / expected["test"] / "test"]).subset(range(60))
+    risk, decisions = replay(monitor, test)
+    assert list(risk.columns) == expected["risk_columns"]
+    p = np.ascontiguousarray(risk["p"].to_numpy()).tobytes()
+    assert hashlib.sha256(p).hexdigest() == expected["p_sha256"]
+    for column, first in expected["first_alarms"].items():
+        assert [None if v is pd.NA else int(v) for v in decisions[column]] == first, column
+    # Saved again, the same file: its record, settings and arrays as they were written.
+    monitor.save(tmp_path / "again.npz")
+    (old, old_arrays), (new, new_arrays) = (
+        _raw(BEFORE / f"{name}.npz"),
+        _raw(tmp_path / "again.npz"),
+    )
+    for part in ("info", "params", "n_features", "format"):
+        assert new[part] == old[part], part
+    assert {k: v for k, v in new.items() if k not in RUN_FIELDS} == {
+        k: v for k, v in old.items() if k not in RUN_FIELDS
+    }
+    assert old_arrays.keys() == new_arrays.keys()
+    for key, array in old_arrays.items():
+        assert array.dtype == new_arrays[key].dtype and np.array_equal(array, new_arrays[key])
