@@ -231,3 +231,59 @@ def test_the_wheel_carries_the_shipped_agents(tmp_path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     for case in ("cartpole", "mountaincar", "highway"):
         assert f"recorders/shipped_agents/{case}.zip" in names
+
+
+def test_the_public_surface_takes_every_name_from_its_home() -> None:
+    import smarla_logs.monitors as monitors
+
+    for name in monitors.__all__:
+        assert getattr(monitors, name) is not None, name
+
+
+def test_a_record_without_smarlas_vocabulary_writes_none_of_it() -> None:
+    info = MonitorInfo(
+        case="c", n_actions=2, action_names=["a", "b"], seed=0, agent_sha256="0" * 64,
+        corpus_fingerprint="f", train_episodes=1, train_unsafe=0,
+    )  # fmt: skip
+    record = info.to_record()
+    assert not {"d", "features", "trees", "train_on"} & set(record)
+    assert MonitorInfo.from_record(record) == info
+    with pytest.raises(TypeError, match="unknown field 'forest'"):
+        MonitorInfo.from_record(record | {"forest": 1})
+
+
+def test_the_common_settings_are_every_records_and_refused_by_name() -> None:
+    from smarla_logs.monitors import COMMON_SETTINGS, Params
+
+    assert {f.name for f in dataclasses.fields(Params)} == set(COMMON_SETTINGS)
+    bad = {"seed": -1, "holdout": 1.0, "false_alarm_rate": 0.0, "confidence": 2.0}
+    for record in (SmarlaParams, HybridParams):
+        assert issubclass(record, Params)
+        for name, value in bad.items():
+            with pytest.raises(SettingsError) as raised:
+                record(**{name: value})
+            assert raised.value.setting == name
+
+
+def test_a_level_given_to_a_model_without_one_is_refused_naming_it() -> None:
+    from smarla_logs.monitors import registered
+
+    with pytest.raises(SettingsError, match="reads no abstract states") as raised:
+        FitSettings(model="qgap", d=0.5)
+    assert raised.value.setting == "d"
+    with pytest.raises(SettingsError, match="d is a setting of its own name") as raised:
+        FitSettings(model="smarla", own={"d": 0.5})
+    assert raised.value.setting == "d"
+    assert "d" not in [name for name, _, _ in registered("smarla").settings_help()]
+
+
+def test_a_registered_class_that_is_no_monitor_model_is_refused(monkeypatch) -> None:
+    from importlib.metadata import EntryPoint
+
+    from smarla_logs.monitors import registry
+
+    entry = EntryPoint("fake", "collections:OrderedDict", registry.ENTRY_POINT_GROUP)
+    real = dict(registry._entries())
+    monkeypatch.setattr(registry, "_entries", lambda: real | {"fake": entry})
+    with pytest.raises(MonitorError, match="'fake' .* is not a monitor model"):
+        registry.registered("fake")
