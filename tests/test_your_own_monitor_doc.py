@@ -35,6 +35,12 @@ def test_every_block_of_the_doc_is_of_a_kind_the_test_runs() -> None:
 
 
 def test_the_excerpts_and_the_entry_point_are_the_examples_own() -> None:
+    import re
+
+    example = REPO / "examples" / "qgap_monitor" / "qgap_monitor" / "__init__.py"
+    lines = len([line for line in example.read_text().splitlines() if line.strip()])
+    (quoted,) = re.findall(r"\((\d+) non-blank lines\)", DOC.read_text())
+    assert int(quoted) == lines
     for kind, info, body in doc_blocks(DOC):
         if kind == "python" and info.startswith("excerpt="):
             assert body in (REPO / info.split("=", 1)[1]).read_text(), info
