@@ -80,9 +80,12 @@ def test_the_shipped_models_keep_every_duty(model, settings) -> None:
     assert check_monitor(registered(model), settings=settings) == list(DUTIES)
 
 
-def test_a_corpus_of_ones_own_may_be_given() -> None:
+def test_a_corpus_and_settings_of_ones_own_may_be_given() -> None:
     corpus = gap_corpus(60, n_actions=2, seed=5, case="mine")
-    assert check_monitor(LowQMonitor, corpus=corpus) == list(DUTIES)
+    settings = {"false_alarm_rate": 0.2, "seed": 3}
+    assert check_monitor(LowQMonitor, corpus=corpus, settings=settings) == list(DUTIES)
+    with pytest.raises(MonitorDutyError, match="the kit checks a calibrated fit"):
+        check_monitor(LowQMonitor, settings={"false_alarm_rate": None})
 
 
 # Models that each break one duty, and the duty the kit names.

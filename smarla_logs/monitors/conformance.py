@@ -165,6 +165,9 @@ class _Check:
         self.expect(duty, not missing, f"its setting {missing[:1]} has no default")
         self.params = record(**self.settings)
         json.dumps(asdict(self.params))  # the file holds them
+        self.rate = self.params.false_alarm_rate
+        if self.rate is None or not self.params.holdout > 0:
+            raise ValueError("the kit checks a calibrated fit: give a false_alarm_rate and holdout")
 
     def _bad_settings_refused(self) -> None:
         duty, record = "bad settings refused", self.kind.Params
@@ -172,7 +175,7 @@ class _Check:
         for name, value in [(n, _NoValue()) for n in own] + list(BAD_COMMON.items()):
             given = self.settings | {name: value}
             if name == "confidence":
-                given["false_alarm_rate"] = RATE
+                given["false_alarm_rate"] = self.rate
             self.refused(duty, name, value, lambda given=given: record(**given))
         self.refused(
             duty, "no_such_setting", 1, lambda: self.kind.params_from({}, {"no_such_setting": 1})
@@ -208,8 +211,8 @@ class _Check:
         )
         self.expect(
             duty,
-            rule.kind == "calibrated" and rule.false_alarm_rate == RATE,
-            f"its rule is not calibrated to the {RATE:.0%} budget: {rule.describe()}",
+            rule.kind == "calibrated" and rule.false_alarm_rate == self.rate,
+            f"its rule is not calibrated to the {self.rate:.0%} budget: {rule.describe()}",
         )
         report = monitor.info.holdout_report
         self.expect(
@@ -320,7 +323,7 @@ class _Check:
             values,
             held_out.offsets,
             held_out.unsafe,
-            RATE,
+            self.rate,
             statistic=rule.statistic,
             confidence=rule.confidence,
         )
@@ -465,7 +468,7 @@ class _Check:
         from .recalibration import recalibrate
 
         duty = "recalibration"
-        recalibrated = recalibrate(self.loaded, self.new, false_alarm_rate=RATE)
+        recalibrated = recalibrate(self.loaded, self.new, false_alarm_rate=self.rate)
         path = self.folder / "recalibrated.npz"
         recalibrated.monitor.save(path)
         again = self.kind.load(path)
