@@ -109,19 +109,20 @@ class _Check:
         self.new = gap_corpus(
             60, n_actions=len(names), seed=2, case=self.train.case, first_id=20_000
         )
-        self.folder = Path(tempfile.mkdtemp(prefix="check-monitor-"))
 
     def run(self) -> list[str]:
-        for duty in DUTIES:
-            check = getattr(self, "_" + duty.replace(" ", "_"))
-            try:
-                check()
-            except MonitorDutyError:
-                raise
-            except Exception as exc:  # an error where a duty expects none names the duty
-                raise MonitorDutyError(
-                    self.name, duty, f"{type(exc).__name__}: {exc}".strip()
-                ) from exc
+        with tempfile.TemporaryDirectory(prefix="check-monitor-") as folder:
+            self.folder = Path(folder)  # the files it writes and forges
+            for duty in DUTIES:
+                check = getattr(self, "_" + duty.replace(" ", "_"))
+                try:
+                    check()
+                except MonitorDutyError:
+                    raise
+                except Exception as exc:  # an error where a duty expects none names the duty
+                    raise MonitorDutyError(
+                        self.name, duty, f"{type(exc).__name__}: {exc}".strip()
+                    ) from exc
         return list(DUTIES)
 
     def fail(self, duty: str, message: str) -> None:
