@@ -287,3 +287,14 @@ def test_a_registered_class_that_is_no_monitor_model_is_refused(monkeypatch) -> 
     monkeypatch.setattr(registry, "_entries", lambda: real | {"fake": entry})
     with pytest.raises(MonitorError, match="'fake' .* is not a monitor model"):
         registry.registered("fake")
+
+
+def test_the_fixed_rule_reads_the_statistic_asked_for(small) -> None:
+    # SmarlaParams: with false_alarm_rate=None the forest "alarms at the fixed `statistic` >=
+    # 0.5"; before the interface owned the fit, the rule read the upper bound whatever was asked.
+    from smarla_logs.monitors import AlarmRule
+
+    fixed = SafetyMonitor.fit(small, d=1.0, trees=4, statistic="probability", false_alarm_rate=None)
+    assert fixed.rule == AlarmRule.fixed(0.5, "probability")
+    paper = SafetyMonitor.fit(small, d=1.0, trees=4, false_alarm_rate=None)
+    assert paper.rule == AlarmRule.fixed(0.5, "upper")  # the paper's: Up(t) >= T
