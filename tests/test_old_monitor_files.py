@@ -68,7 +68,7 @@ EXPECTED = json.loads((BEFORE / "expected.json").read_text())
 def test_a_file_written_before_the_interface_replays_to_the_same_decisions(name, tmp_path):
     import hashlib
 
-    from smarla_logs.scoring import replay
+    from smarla_logs.pipeline.replay.frames import replay_frames as replay
 
     expected = EXPECTED[name]
     monitor = load_monitor(BEFORE / f"{name}.npz")
