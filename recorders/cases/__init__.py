@@ -15,11 +15,11 @@ import sys
 from dataclasses import replace
 from importlib.metadata import entry_points
 
+from smarla_logs.base.case_plugins import GROUP as ENTRY_POINT_GROUP
+from smarla_logs.base.case_plugins import registered_entry
 from smarla_logs.base.errors import RecordingError
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
-
-ENTRY_POINT_GROUP = "smarla.cases"
 
 __all__ = [
     "CaseStudy",
@@ -30,10 +30,6 @@ __all__ = [
     "outcome_of",
     "registered_case",
 ]
-
-
-def _key(name: str) -> str:
-    return name.lower().replace("-", "").replace("_", "")
 
 
 def known_cases() -> dict[str, str]:
@@ -83,10 +79,10 @@ def registered_case(name: str) -> CaseStudy | None:
     """The case registered under `name` (any spelling of dashes/underscores), None where none
     is: the lookup for a name read from a file. Only the entry points' own import paths are
     imported, sys.path as it is: a name that reads `module:ATTRIBUTE` is no registered name."""
-    path = {_key(known): value for known, value in known_cases().items()}.get(_key(name))
-    if path is None:
+    point = registered_entry(name)
+    if point is None:
         return None
-    return _case_of(_imported(path, "case"), name, path)
+    return _case_of(_imported(point.value, "case"), name, point.value)
 
 
 def _case_of(case, spec: str, path: str) -> CaseStudy:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..base.case_plugins import registered_plugin
 from ..corpus import Corpus, local_copy
 from ..logformat.scene import SceneFrame, frames_of_states
 from ..logformat.scene_reader import read_scenes
@@ -148,32 +149,10 @@ def attach_scenes(views: list[EpisodeView], corpus: Corpus) -> None:
             view.scene_frames = scenes.frames.get(view.episode_id, [])
 
 
-CASES_GROUP = "smarla.cases"  # the case plug-ins' entry points (recorders/cases finds them too)
-
-
 def _case_drawing(case_name: str):
     """The case plug-in registered under `case_name` that draws its scene from the states, or
     None (none registered, one that does not load here, as without the record extra, or one
-    whose frames need the env). Found by its entry point, as every plug-in is found, and read
-    by its public attributes (static_scene, scene_of_states): viz never imports recorders."""
-    from importlib.metadata import entry_points
-
-    from ..base.errors import SmarlaError
-
-    key = _key(case_name)
-    for point in entry_points(group=CASES_GROUP):
-        if _key(point.name) != key:
-            continue
-        try:
-            case = point.load()
-            if callable(case) and not hasattr(case, "scene_of_states"):
-                case = case()  # a factory: `module:make_case`
-        except (ImportError, SmarlaError):
-            return None
-        return case if getattr(case, "scene_of_states", None) is not None else None
-    return None
-
-
-def _key(name: str) -> str:
-    """A case's name in any spelling of case, dashes and underscores (as cases are named)."""
-    return name.lower().replace("-", "").replace("_", "")
+    whose frames need the env): found by its entry point (base.case_plugins), read by its
+    public attributes (static_scene, scene_of_states); viz never imports recorders."""
+    case = registered_plugin(case_name)
+    return case if getattr(case, "scene_of_states", None) is not None else None

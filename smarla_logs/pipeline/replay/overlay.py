@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from ...base.errors import RecordingError
+from ...base.case_plugins import registered_plugin
 from ...corpus import Corpus, local_copy
 from ...logformat.layout import channels_of, foxglove_layout, missing_paths, without_paths
 from ...logformat.overlay import overlay_bytes
@@ -38,15 +38,12 @@ def step_log_times(corpus: Corpus, risk: pd.DataFrame) -> np.ndarray:
 
 def case_layout(case_name: str) -> dict | None:
     """The Foxglove layout a registered case plug-in ships; None where it ships none, the
-    name is no registered case, or the recording side (gymnasium) is not installed. The name
-    is the logs': it is looked up among the registered plug-ins only, never imported."""
-    try:
-        from recorders.cases import registered_case
-
-        case = registered_case(case_name)
-    except (ImportError, RecordingError):
-        return None
-    return case.layout() if case is not None else None
+    name is no registered case, or the plug-in does not load here (without the record extra).
+    The name is the logs': it is looked up among the registered plug-ins only, never imported
+    (base.case_plugins, the case registry viz reads too)."""
+    case = registered_plugin(case_name)
+    layout = getattr(case, "layout", None)
+    return layout() if callable(layout) else None
 
 
 def default_layout(corpus: Corpus) -> dict:
