@@ -88,7 +88,22 @@ def test_a_corpus_and_settings_of_ones_own_may_be_given() -> None:
         check_monitor(LowQMonitor, settings={"false_alarm_rate": None})
 
 
-# Models that each break one duty, and the duty the kit names.
+# Models that each break one duty, each registered with the duty the kit names and what its
+# error says.
+BREAKS: list[tuple[type[Monitor], str, str]] = []
+
+
+def breaks(duty: str, says: str):
+    """Registers the class below in BREAKS: it breaks `duty`, the kit's error saying `says`."""
+
+    def register(model: type[Monitor]) -> type[Monitor]:
+        BREAKS.append((model, duty, says))
+        return model
+
+    return register
+
+
+@breaks("settings record", "does not subclass smarla_logs.monitors.Params")
 class NotAParams(LowQMonitor):
     @dataclass(frozen=True)
     class Params:  # not a smarla_logs.monitors.Params
@@ -102,25 +117,30 @@ class UncheckedParams(Params):
     model = "low-q"
 
 
+@breaks("bad settings refused", "k=<a value of no kind> was taken")
 class UncheckedSettings(LowQMonitor):
     Params = UncheckedParams
 
 
+@breaks("episodes scored alone", "replay by file would not equal")
 class ScaledByItsCorpus(LowQMonitor):
     def scores(self, corpus) -> Scores:  # each episode's P depends on the others
         best = corpus.q_values.max(axis=1)
         return Scores(p=1 / (1 + np.exp((best - best.mean()) / self.scale)))
 
 
+@breaks("scores", "has_bounds says True, its scores lack bounds")
 class ClaimsBounds(LowQMonitor):
     has_bounds = True  # but its scores have none
 
 
+@breaks("scores", "its P leaves [0, 1]")
 class OutOfRange(LowQMonitor):
     def scores(self, corpus) -> Scores:
         return Scores(p=super().scores(corpus).p * 2)
 
 
+@breaks("reproducible fit", "a second fit with the same settings")
 class Unrepeatable(LowQMonitor):
     @classmethod
     def fit_statistic(cls, corpus, params, *, on_progress=None):
@@ -129,6 +149,7 @@ class Unrepeatable(LowQMonitor):
         return monitor, statistic
 
 
+@breaks("lag", "its lagged p at t is not its p at t-1")
 class ClaimsLag(LowQMonitor):
     lag_supported = True
 
@@ -136,17 +157,20 @@ class ClaimsLag(LowQMonitor):
         return super().scores(corpus)  # lag ignored
 
 
+@breaks("file round trip", "the loaded monitor's")
 class ForgetsItsScale(LowQMonitor):
     def arrays(self) -> dict[str, np.ndarray]:
         return {"mean_scale": np.array([self.mean, 1.0])}
 
 
+@breaks("damaged file refused", "holding a NaN")
 class TrustsItsFile(LowQMonitor):
     @classmethod
     def from_arrays(cls, arrays, *, info, header):
         return cls(*np.asarray(arrays["mean_scale"], dtype=float).ravel()[:2])  # NaN taken
 
 
+@breaks("online equals replay", "online p is not replay's")
 class LateOnline(LowQMonitor):
     def online_scorer(self, statistic):
         previous = []
@@ -159,12 +183,14 @@ class LateOnline(LowQMonitor):
         return score
 
 
+@breaks("recalibration", "changed the monitor it was copied from")
 class MutedRecalibration(LowQMonitor):
     def __copy__(self):  # a copy that shares and changes its original
         self.mean += 1.0
         return self
 
 
+@breaks("describes itself", "its design says nothing")
 class Speechless(LowQMonitor):
     label = "low max Q"
     description = ""
@@ -174,23 +200,7 @@ class Speechless(LowQMonitor):
         return ""
 
 
-@pytest.mark.parametrize(
-    ("model", "duty", "says"),
-    [
-        (NotAParams, "settings record", "does not subclass smarla_logs.monitors.Params"),
-        (UncheckedSettings, "bad settings refused", "k=<a value of no kind> was taken"),
-        (ScaledByItsCorpus, "episodes scored alone", "replay by file would not equal"),
-        (ClaimsBounds, "scores", "has_bounds says True, its scores lack bounds"),
-        (OutOfRange, "scores", "its P leaves [0, 1]"),
-        (Unrepeatable, "reproducible fit", "a second fit with the same settings"),
-        (ClaimsLag, "lag", "its lagged p at t is not its p at t-1"),
-        (ForgetsItsScale, "file round trip", "the loaded monitor's"),
-        (TrustsItsFile, "damaged file refused", "holding a NaN"),
-        (LateOnline, "online equals replay", "online p is not replay's"),
-        (MutedRecalibration, "recalibration", "changed the monitor it was copied from"),
-        (Speechless, "describes itself", "its design says nothing"),
-    ],
-)
+@pytest.mark.parametrize(("model", "duty", "says"), BREAKS)
 def test_a_model_that_breaks_a_duty_fails_naming_it(model, duty, says) -> None:
     with pytest.raises(MonitorDutyError) as raised:
         check_monitor(model)
