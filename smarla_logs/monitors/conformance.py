@@ -38,6 +38,7 @@ import json
 import math
 import tempfile
 import zipfile
+from collections.abc import Callable
 from dataclasses import MISSING, asdict, fields, is_dataclass
 from pathlib import Path
 
@@ -131,6 +132,17 @@ class _Check:
     def expect(self, duty: str, condition: bool, message: str) -> None:
         if not condition:
             self.fail(duty, message)
+
+    def expect_raises(
+        self, duty: str, error: type[Exception], message: str, call: Callable, *args, **kw
+    ) -> None:
+        """The duty is kept where `call(*args, **kw)` refuses with `error`; where it returns,
+        broken with `message` (another error, as anywhere, names the duty it was at)."""
+        try:
+            call(*args, **kw)
+        except error:
+            return
+        self.fail(duty, message)
 
     # -- its settings ---------------------------------------------------------------------
     def _settings_record(self) -> None:
@@ -283,11 +295,11 @@ class _Check:
     def _lag(self) -> None:
         duty = "lag"
         if not self.kind.lag_supported:
-            try:
-                self.monitor.risk_curves(self.test, lag=True)
-            except SettingsError:
-                return
-            self.fail(duty, "lag=True was taken by a model without lag_supported")
+            taken = "lag=True was taken by a model without lag_supported"
+            self.expect_raises(
+                duty, SettingsError, taken, self.monitor.risk_curves, self.test, lag=True
+            )
+            return
         lagged = self.monitor.risk_curves(self.test, lag=True)
         later = self.curves.t > 0
         for name in ("p", "low", "up", "unseen"):
@@ -302,11 +314,8 @@ class _Check:
             (gap_corpus(6, n_actions=n_actions, case=self.train.case + "-other"), "case"),
             (gap_corpus(6, n_actions=n_actions + 1, case=self.train.case), "action count"),
         ):
-            try:
-                self.monitor.risk_curves(other)
-            except MonitorError:
-                continue
-            self.fail(duty, f"logs of another {what} were scored, not refused")
+            scored = f"logs of another {what} were scored, not refused"
+            self.expect_raises(duty, MonitorError, scored, self.monitor.risk_curves, other)
 
     def _reproducible_fit(self) -> None:
         again = self.kind.fit(self.train, self.params).risk_curves(self.test)
@@ -364,7 +373,8 @@ class _Check:
         duty = "damaged file refused"
         truncated = self.folder / "truncated.npz"
         truncated.write_bytes(self.path.read_bytes()[: self.path.stat().st_size // 2])
-        self.refuses(duty, truncated, "a truncated file")
+        refused = "a truncated file was loaded, not refused with a MonitorError"
+        self.expect_raises(duty, MonitorError, refused, self.kind.load, truncated)
         header, arrays = read_monitor_file(self.path)
         for name, array in arrays.items():
             rest = {k: v for k, v in arrays.items() if k != name}
@@ -399,13 +409,6 @@ class _Check:
             np.array_equal(curves.value(n), self.curves.value(n)) for n in self.curves.names()
         )
         self.expect(duty, same, f"{what} was loaded, not refused, and scores otherwise")
-
-    def refuses(self, duty: str, path: Path, what: str) -> None:
-        try:
-            self.kind.load(path)
-        except MonitorError:
-            return
-        self.fail(duty, f"{what} was loaded, not refused with a MonitorError")
 
     # -- online ---------------------------------------------------------------------------
     def _online_equals_replay(self) -> None:
