@@ -59,16 +59,27 @@ def copy_plotly(folder: Path) -> Path:
     return target
 
 
+ROW = re.compile(r"^__ROW__ (.+)\n", re.MULTILINE)
+
+
+def chart_row(ids: list[str]) -> str:
+    """The pages' row of half-width charts, one empty chart element per id (the script draws
+    into it)."""
+    charts = "".join(f'<div id="{chart}" class="chart half"></div>\n' for chart in ids)
+    return f'<div class="row">\n{charts}</div>\n'
+
+
 def _template(name: str) -> str:
     """A template, with the pages' shared head (head.html: the document's head, the title and
-    the subtitle) in place of its first line __HEAD__, and their shared foot (foot.html: the
-    footer, the embedded data and the script) in place of its last line __FOOT__."""
+    the subtitle) in place of its first line __HEAD__, their shared foot (foot.html: the
+    footer, the embedded data and the script) in place of its last line __FOOT__, and a row of
+    half-width charts (chart_row) in place of each line `__ROW__ ID ID...`."""
     text = resources.files(__package__).joinpath("templates", name).read_text()
     if text.startswith("__HEAD__\n"):
         text = _template("head.html") + text.removeprefix("__HEAD__\n")
     if text.endswith("__FOOT__\n"):
         text = text.removesuffix("__FOOT__\n") + _template("foot.html")
-    return text
+    return ROW.sub(lambda match: chart_row(match.group(1).split()), text)
 
 
 def fill(template: str, parts: dict[str, str]) -> str:
