@@ -43,78 +43,88 @@ _SCALARS = {
     "string": _F.TYPE_STRING,
 }
 
-# message name -> [(field name, type, repeated)], field numbers in order from 1.
-MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
+# message name -> its fields as .proto declares them ("[repeated] TYPE NAME"), numbered in order
+# from 1.
+MESSAGES: dict[str, list[str]] = {
     "EpisodeStart": [
-        ("episode_id", "uint64", False),
-        ("seed", "uint64", False),
-        ("reset", "string", False),  # JSON of the reset's options or start state; "" for none
+        "uint64 episode_id",
+        "uint64 seed",
+        "string reset",  # JSON of the reset's options or start state; "" for none
     ],
     "Step": [
-        ("episode_id", "uint64", False),
-        ("t", "uint32", False),
-        ("state", "double", True),
-        ("action", "uint32", False),
-        ("q_values", "double", True),
-        ("reward", "double", False),
+        "uint64 episode_id",
+        "uint32 t",
+        "repeated double state",
+        "uint32 action",
+        "repeated double q_values",
+        "double reward",
     ],
     "EpisodeEnd": [
-        ("episode_id", "uint64", False),
-        ("length", "uint32", False),
-        ("unsafe", "bool", False),
-        ("termination", "string", False),
-        ("episode_return", "double", False),
-        ("seed", "uint64", False),
-        ("final_state", "double", True),
+        "uint64 episode_id",
+        "uint32 length",
+        "bool unsafe",
+        "string termination",
+        "double episode_return",
+        "uint64 seed",
+        "repeated double final_state",
     ],
     # A scene for viewing only (32-bit floats: it can be most of a log). Boxes: centre, size,
     # heading (radians), colour 0xRRGGBB, label; `box_agent` marks the monitored agent's boxes,
     # which viewers colour by risk. Lines: strips of `line_points` points each, one colour each.
     # The static message also frames the view: view = [x_min, x_max, y_min, y_max], y up.
     "Scene": [
-        ("episode_id", "uint64", False),
-        ("t", "uint32", False),
-        ("box_x", "float", True),
-        ("box_y", "float", True),
-        ("box_width", "float", True),
-        ("box_height", "float", True),
-        ("box_heading", "float", True),
-        ("box_color", "uint32", True),
-        ("box_label", "string", True),
-        ("box_agent", "bool", True),
-        ("line_x", "float", True),
-        ("line_y", "float", True),
-        ("line_points", "uint32", True),
-        ("line_color", "uint32", True),
-        ("view", "float", True),
-        ("equal_aspect", "bool", False),
+        "uint64 episode_id",
+        "uint32 t",
+        "repeated float box_x",
+        "repeated float box_y",
+        "repeated float box_width",
+        "repeated float box_height",
+        "repeated float box_heading",
+        "repeated uint32 box_color",
+        "repeated string box_label",
+        "repeated bool box_agent",
+        "repeated float line_x",
+        "repeated float line_y",
+        "repeated uint32 line_points",
+        "repeated uint32 line_color",
+        "repeated float view",
+        "bool equal_aspect",
         # Several frames in one message (/smarla/scene/frames): frame i is at step frame_t[i]
         # and owns the next frame_boxes[i] boxes and frame_lines[i] lines of the columns above.
-        ("frame_t", "uint32", True),
-        ("frame_boxes", "uint32", True),
-        ("frame_lines", "uint32", True),
+        "repeated uint32 frame_t",
+        "repeated uint32 frame_boxes",
+        "repeated uint32 frame_lines",
     ],
     # The replay overlay (risk.mcap), per step of the source log at that step's time: the
     # rule's statistic (`score`, named by `statistic`) and threshold, P, the rule's alarm.
     "Risk": [
-        ("episode_id", "uint64", False),
-        ("t", "uint32", False),
-        ("statistic", "string", False),
-        ("score", "double", False),
-        ("threshold", "double", False),
-        ("p", "double", False),
-        ("alarm", "bool", False),
-        ("unsafe", "bool", False),  # the episode's label, as the source log's end record says
+        "uint64 episode_id",
+        "uint32 t",
+        "string statistic",
+        "double score",
+        "double threshold",
+        "double p",
+        "bool alarm",
+        "bool unsafe",  # the episode's label, as the source log's end record says
     ],
 }
 
 
+def _field(declaration: str) -> tuple[str, str, bool]:
+    """A field's declaration, "[repeated] TYPE NAME", as (name, type, repeated)."""
+    *label, kind, name = declaration.split()
+    if label not in ([], ["repeated"]) or kind not in _SCALARS:
+        raise ValueError(f"not a field of the log format: {declaration!r}")
+    return name, kind, bool(label)
+
+
 def _file_descriptor(name: str, messages: dict) -> descriptor_pb2.FileDescriptorProto:
-    """A .proto file of `messages` (name -> [(field, type, repeated)], numbered from 1)."""
+    """A .proto file of `messages` (name -> its fields' declarations, numbered from 1)."""
     proto = descriptor_pb2.FileDescriptorProto(name=name, package=PACKAGE, syntax="proto3")
     for message_name, fields in messages.items():
         message = proto.message_type.add(name=message_name)
-        for number, (field_name, kind, repeated) in enumerate(fields, start=1):
+        for number, declaration in enumerate(fields, start=1):
+            field_name, kind, repeated = _field(declaration)
             message.field.add(
                 name=field_name,
                 number=number,
@@ -154,15 +164,15 @@ _POOL.Add(_batch_descriptor())
 # Format 1.0's vehicles of a driving case, per step (read, no longer written; format10.py).
 TOPIC_VEHICLES = "/smarla/scene/vehicles"
 VEHICLES_FIELDS = [
-    ("episode_id", "uint64", False),
-    ("t", "uint32", False),
-    ("x", "float", True),
-    ("y", "float", True),
-    ("heading", "float", True),
-    ("speed", "float", True),
-    ("length", "float", True),
-    ("width", "float", True),
-    ("crashed", "bool", True),
+    "uint64 episode_id",
+    "uint32 t",
+    "repeated float x",
+    "repeated float y",
+    "repeated float heading",
+    "repeated float speed",
+    "repeated float length",
+    "repeated float width",
+    "repeated bool crashed",
 ]
 
 
@@ -195,8 +205,7 @@ def proto_text() -> str:
     lines = ['syntax = "proto3";', f"package {PACKAGE};", ""]
     for message_name, fields in MESSAGES.items():
         lines.append(f"message {message_name} {{")
-        for number, (field_name, kind, repeated) in enumerate(fields, start=1):
-            prefix = "repeated " if repeated else ""
-            lines.append(f"  {prefix}{kind} {field_name} = {number};")
+        for number, declaration in enumerate(fields, start=1):
+            lines.append(f"  {declaration} = {number};")
         lines.append("}")
     return "\n".join(lines) + "\n"
