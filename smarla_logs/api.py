@@ -19,7 +19,7 @@ load with the verb that uses them).
     api.viz(fitted.monitor, ["logs/test"], out="episodes.rrd")
 """
 
-from importlib import import_module as _import_module
+from .base.lazy import surface as _surface
 
 # Each name -> its home, "module" or "module:name there" (relative to smarla_logs).
 _HOME = {
@@ -59,14 +59,7 @@ _HOME = {
 __all__ = sorted(_HOME)
 
 
-def __getattr__(name: str):
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module, _, attribute = home.partition(":")
-    value = getattr(_import_module(f".{module}", "smarla_logs"), attribute or name)
-    globals()[name] = value  # asked once
-    return value
+__getattr__ = _surface("smarla_logs", _HOME, module=__name__, keep=globals())  # each asked once
 
 
 def __dir__() -> list[str]:

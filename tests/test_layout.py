@@ -416,17 +416,28 @@ API_SURFACE = VERBS + RESULTS + SETTINGS + INPUTS
 
 
 def test_the_api_defines_nothing_it_takes_every_verb_from_the_pipeline() -> None:
-    """api.py defines nothing but its lazy surface (PEP 562: __getattr__, __dir__), imports
-    nothing of the project, and names each verb and result's home in smarla_logs/pipeline/ (its
-    _HOME, parsed), a home that exists."""
+    """api.py defines nothing but its lazy surface (PEP 562: __dir__, and the __getattr__ that
+    smarla_logs.base.lazy's surface makes of its _HOME), imports nothing of the project but that
+    surface (which imports nothing of it), and names each verb and result's home in
+    smarla_logs/pipeline/ (its _HOME, parsed), a home that exists."""
     tree = ast.parse(MODULES["smarla_logs.api"].read_text())
     defined = [
         node.name
         for node in tree.body
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
     ]
-    assert sorted(defined) == ["__dir__", "__getattr__"], f"defined in api.py: {defined}"
-    assert imports_of("smarla_logs.api") == [], "an import of the project in api.py"
+    assert defined == ["__dir__"], f"defined in api.py: {defined}"
+    hooks = [
+        node.value
+        for node in tree.body
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "__getattr__"
+    ]
+    assert len(hooks) == 1 and isinstance(hooks[0], ast.Call), "api.py's __getattr__"
+    assert getattr(hooks[0].func, "id", "") == "_surface", "a __getattr__ not the lazy surface's"
+    assert getattr(hooks[0].args[1], "id", "") == "_HOME", "a surface of other names than _HOME"
+    surface = [("smarla_logs.base.lazy", ["surface"])]
+    assert imports_of("smarla_logs.api") == surface, "an import of the project in api.py"
+    assert imports_of("smarla_logs.base.lazy") == [], "an import of the project in the surface"
     homes = api_homes()
     missing = sorted(module for module, _ in homes.values() if module not in MODULES)
     assert not missing, f"homes that are no module: {missing}"

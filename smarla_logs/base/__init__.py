@@ -1,4 +1,5 @@
 """What every room may import, and which imports nothing of the project: the error hierarchy
 (errors.py), names from users and files as data (names.py: file names, links, escaped text),
 every JSON a file carries bounded (bounded_json.py), the JSON a command prints (jsonout.py),
-the no-op callback (callbacks.py) and matplotlib's pyplot, headless (headless.py)."""
+the no-op callback (callbacks.py), matplotlib's pyplot, headless (headless.py), and the
+surface whose names import on first use (lazy.py: the api's, monitors' and its models')."""

@@ -31,7 +31,7 @@ Names are imported on first use (PEP 562), so `import smarla_logs.monitors` cost
 and no submodule imports this package back.
 """
 
-from importlib import import_module
+from ..base.lazy import surface as _surface
 
 _HOME = {
     # interface (what a model supplies, what every model gets), its record and its numbers
@@ -149,12 +149,7 @@ _HOME = {
 __all__ = sorted(_HOME)
 
 
-def __getattr__(name: str):
-    if name in _HOME:
-        value = getattr(import_module(f".{_HOME[name]}", __name__), name)
-        globals()[name] = value  # later lookups skip this function
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = _surface(__name__, _HOME, keep=globals())  # later lookups skip it
 
 
 def __dir__():
