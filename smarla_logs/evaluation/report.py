@@ -5,7 +5,7 @@ summary.json. The monitor's own rule comes first and alone; the paper's fixed-th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -122,7 +122,8 @@ def named_criteria(frame: pd.DataFrame, e: Evaluation) -> pd.DataFrame:
 class Evaluation:
     """The paper's evaluation of a monitor on a corpus, computed (write_evaluation writes it).
     per_step and marks hold the monitor's rule (criterion "rule") and, for SMARLA, the paper's
-    criteria at T; table (the paper's Table 1 sweep) is None for other monitors."""
+    criteria at T; table (the paper's Table 1 sweep) is None for other monitors. marks and
+    figures are drawn from the rest when it is made."""
 
     monitor: Monitor
     corpus: Corpus
@@ -133,19 +134,34 @@ class Evaluation:
     title: str
     per_step: pd.DataFrame
     table: pd.DataFrame | None
-    marks: pd.DataFrame
+    marks: pd.DataFrame = field(init=False)  # per decision of per_step: its F1 milestones
     rule_row: dict
     false_alarm_check: FalseAlarms | None  # the test false-alarm rate against the budget
     first_alarm: np.ndarray  # per episode: the rule's first alarm step, -1 where none
     warnings: list[str]
     picks: dict[str, int]
-    figures: Figures
+    figures: Figures = field(init=False)  # every plot's and the page's figures
     applies: Applies
     twin: str | None = None  # the paper's criterion the rule is, when it is one (no "rule" rows)
     search: LevelSearch | None = None
     # The test episodes the monitor was fitted or calibrated on (monitors' SeenEpisodes
     # to_dict, with their ids), allowed by the caller; None: not checked.
     training_episodes: dict | None = None
+
+    def __post_init__(self) -> None:
+        self.marks = milestones(self.per_step)
+        self.figures = build_figures(
+            curves=self.curves,
+            corpus=self.corpus,
+            rule=self.rule,
+            picks=self.picks,
+            per_step=self.per_step,
+            paper_table=self.table,
+            rule_row=self.rule_row,
+            threshold=self.threshold,
+            bounds=self.applies.bounds,
+            twin=self.twin,
+        )
 
     def with_seen(self, seen) -> Evaluation:
         """This evaluation saying, in its summary and warnings, which of its episodes the
@@ -234,19 +250,6 @@ def evaluate(
     measured = rates(rule_row)
     rule_row["fp_rate"], rule_row["recall"] = measured["fp_rate"], measured["recall"]
     measured = false_alarms(rule, rule_row["FP"], rule_row["FP"] + rule_row["TN"])
-    picks = example_episodes(curves, corpus, rule)
-    figures = build_figures(
-        curves=curves,
-        corpus=corpus,
-        rule=rule,
-        picks=picks,
-        per_step=per_step,
-        paper_table=table,
-        rule_row=rule_row,
-        threshold=threshold,
-        bounds=applies.bounds,
-        twin=twin,
-    )
     return Evaluation(
         monitor=monitor,
         corpus=corpus,
@@ -257,13 +260,11 @@ def evaluate(
         title=title or f"{monitor.info.case}: {monitor_text(monitor)}",
         per_step=per_step,
         table=table,
-        marks=milestones(per_step),
         rule_row=rule_row,
         false_alarm_check=measured,
         first_alarm=first,
         warnings=rule_warnings(rule, curves, corpus, "test episodes"),
-        picks=picks,
-        figures=figures,
+        picks=example_episodes(curves, corpus, rule),
         applies=applies,
         twin=twin,
         search=search,
