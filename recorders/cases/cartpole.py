@@ -10,6 +10,7 @@ import numpy as np
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .dqn_settings import dqn_kwargs
 
 X_LIMIT = 2.4
 MAX_STEPS = 200
@@ -65,20 +66,7 @@ CASE = CaseStudy(
         "unsafe iff the cart position leaves [-2.4, 2.4] (|x| > 2.4); a fallen pole is safe"
     ),
     recipe=TrainingRecipe(
-        # RL-Zoo CartPole-v1 DQN hyperparameters (learn the task in ~20k steps).
-        dqn_kwargs=dict(
-            learning_rate=2.3e-3,
-            batch_size=64,
-            buffer_size=100_000,
-            learning_starts=1000,
-            gamma=0.99,
-            target_update_interval=10,
-            train_freq=256,
-            gradient_steps=128,
-            exploration_fraction=0.16,
-            exploration_final_eps=0.04,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
+        dqn_kwargs=dqn_kwargs("cartpole"),  # dqn_settings.py: its column
         total_steps=60_000,
         checkpoint_every=2_000,
         target_unsafe_rate=0.10,

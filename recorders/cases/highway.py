@@ -10,6 +10,7 @@ import highway_env  # noqa: F401  (registers the highway envs)
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .dqn_settings import dqn_kwargs
 
 gym.register_envs(highway_env)
 
@@ -93,19 +94,7 @@ CASE = CaseStudy(
     action_names=("lane_left", "idle", "lane_right", "faster", "slower"),
     safety_rule="unsafe iff the ego vehicle collides with another vehicle",
     recipe=TrainingRecipe(
-        # highway-env's published DQN settings for highway-fast.
-        dqn_kwargs=dict(
-            learning_rate=5e-4,
-            batch_size=32,
-            buffer_size=15_000,
-            learning_starts=200,
-            gamma=0.8,
-            target_update_interval=50,
-            train_freq=1,
-            gradient_steps=1,
-            exploration_fraction=0.7,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
+        dqn_kwargs=dqn_kwargs("highway"),  # dqn_settings.py: its column
         total_steps=30_000,  # in-band from 10k on (8.3% at 10-15k, 5% at 25-30k here)
         checkpoint_every=5_000,
         target_unsafe_rate=0.055,

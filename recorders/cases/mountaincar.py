@@ -15,6 +15,7 @@ import numpy as np
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
 from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .dqn_settings import dqn_kwargs
 
 LEFT_BORDER = -1.2
 RIGHT_END = 0.6
@@ -86,20 +87,7 @@ CASE = CaseStudy(
         "unsafe iff the car reaches the left border (position <= -1.2), which ends the episode"
     ),
     recipe=TrainingRecipe(
-        # RL-Zoo MountainCar-v0 DQN hyperparameters, on the unmodified env.
-        dqn_kwargs=dict(
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
+        dqn_kwargs=dqn_kwargs("mountaincar"),  # dqn_settings.py: its column
         total_steps=120_000,
         checkpoint_every=5_000,
         target_unsafe_rate=0.13,
