@@ -30,13 +30,20 @@ class StepOutcome:
     termination: str  # "" while the episode runs, else why it ended
 
 
-def outcome_of(terminated: bool, truncated: bool, unsafe: bool, why: str = "unsafe") -> StepOutcome:
-    """The usual rule: an unsafe step ends the episode (a violation is irrecoverable); otherwise
-    the env's own termination or truncation does."""
+def outcome_of(
+    terminated: bool,
+    truncated: bool,
+    unsafe: bool,
+    why: str = "unsafe",
+    *,
+    ended: str = "terminated",
+) -> StepOutcome:
+    """The usual rule: an unsafe step ends the episode (a violation is irrecoverable), `why`
+    its termination; otherwise the env's own termination (`ended`) or truncation does."""
     if unsafe:
         return StepOutcome(True, True, why)
     if terminated:
-        return StepOutcome(True, False, "terminated")
+        return StepOutcome(True, False, ended)
     if truncated:
         return StepOutcome(True, False, "time_limit")
     return StepOutcome(False, False, "")

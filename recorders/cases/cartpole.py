@@ -9,7 +9,7 @@ import numpy as np
 
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
-from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
 from .dqn_settings import dqn_kwargs
 
 X_LIMIT = 2.4
@@ -47,13 +47,8 @@ def scene_of_states(states: np.ndarray) -> SceneFrame:
 
 
 def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
-    if terminated:
-        if abs(float(obs[0])) > X_LIMIT:
-            return StepOutcome(True, True, "cart_out_of_bounds")
-        return StepOutcome(True, False, "pole_fell")
-    if truncated:
-        return StepOutcome(True, False, "time_limit")
-    return StepOutcome(False, False, "")
+    out = terminated and abs(float(obs[0])) > X_LIMIT  # else the pole fell, or time ran out
+    return outcome_of(terminated, truncated, out, "cart_out_of_bounds", ended="pole_fell")
 
 
 CASE = CaseStudy(

@@ -9,7 +9,7 @@ import highway_env  # noqa: F401  (registers the highway envs)
 
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
-from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
 from .dqn_settings import dqn_kwargs
 
 gym.register_envs(highway_env)
@@ -77,13 +77,8 @@ def scene(env) -> SceneFrame:
 
 
 def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
-    if info.get("crashed") or env.unwrapped.vehicle.crashed:
-        return StepOutcome(True, True, "collision")
-    if terminated:
-        return StepOutcome(True, False, "terminated")
-    if truncated:
-        return StepOutcome(True, False, "time_limit")
-    return StepOutcome(False, False, "")
+    crashed = info.get("crashed") or env.unwrapped.vehicle.crashed
+    return outcome_of(terminated, truncated, crashed, "collision")
 
 
 CASE = CaseStudy(

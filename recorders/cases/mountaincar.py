@@ -14,7 +14,7 @@ import numpy as np
 
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
-from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
 from .dqn_settings import dqn_kwargs
 
 LEFT_BORDER = -1.2
@@ -68,13 +68,8 @@ def make_env() -> gym.Env:
 
 
 def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
-    if info.get("left_border_violation"):
-        return StepOutcome(True, True, "left_border")
-    if terminated:
-        return StepOutcome(True, False, "goal")
-    if truncated:
-        return StepOutcome(True, False, "time_limit")
-    return StepOutcome(False, False, "")
+    border = info.get("left_border_violation")
+    return outcome_of(terminated, truncated, border, "left_border", ended="goal")
 
 
 CASE = CaseStudy(
