@@ -123,6 +123,17 @@ class SB3DQNAgent(TorchQAgent):
         )
 
 
+def agent_identity(agent) -> tuple[str, str]:
+    """(name, sha256) a log of `agent` will carry, without loading it: a file's name and
+    digest, a loaded agent's own, ("", "") for `module:function` (known once it is imported)."""
+    if isinstance(agent, str | Path):
+        text = str(agent)
+        if Path(text).is_file():
+            return Path(text).name, file_sha256(Path(text))
+        return "", ""
+    return str(getattr(agent, "name", "")), str(getattr(agent, "sha256", ""))
+
+
 def load_agent(spec: str | Path, *, trust: bool = False) -> QAgent:
     """An SB3 DQN zip (read as data; trust=True lets SB3 unpickle one that needs it), or
     `package.module:function`, a function obs -> Q-values (its module's file hash stands in

@@ -10,7 +10,11 @@ from smarla_logs.logformat import LogWriter, RecordingMetadata, schema
 
 
 def metadata(
-    n_actions: int = 2, state_dim: int = 3, case: str = "synthetic", agent_sha256: str = "0" * 64
+    n_actions: int = 2,
+    state_dim: int = 3,
+    case: str = "synthetic",
+    agent_sha256: str = "0" * 64,
+    safety_rule: str = "unsafe when told",
 ) -> RecordingMetadata:
     return RecordingMetadata(
         case=case,
@@ -20,7 +24,7 @@ def metadata(
         agent_sha256=agent_sha256,
         action_names=tuple(f"a{i}" for i in range(n_actions)),
         state_fields=tuple(f"s{i}" for i in range(state_dim)),
-        safety_rule="unsafe when told",
+        safety_rule=safety_rule,
         step_seconds=0.1,
     )
 

@@ -587,9 +587,22 @@ def test_corpus_level_faults(tmp_path) -> None:
     other_agent = write_log(tmp_path / "d.mcap", [(8, 3, False)], agent_sha256="f" * 64)
     with pytest.raises(CorpusError, match="a monitor is specific to one agent"):
         load_corpus([a, other_agent])
+    other_rule = write_log(tmp_path / "e.mcap", [(7, 3, True)], safety_rule="unsafe when ended")
+    for corpus in ([a, other_rule], [other_rule, a]):  # refused whichever comes first
+        with pytest.raises(CorpusError) as refused:
+            load_corpus(corpus)
+        said = str(refused.value)
+        assert "\n" not in said and str(a) in said and str(other_rule) in said, said
+        assert "'unsafe when told'" in said and "'unsafe when ended'" in said, said
+    with pytest.raises(CorpusError, match="safety rule"):  # even where agents may differ
+        load_corpus([a, other_rule], allow_mixed_agents=True)
     for fault, cases, happened in (
         ("duplicate episode ids across files", "1", "one-line error naming both files"),
-        ("a corpus mixing cases, or agents", "2", "one-line error naming the files"),
+        (
+            "a corpus mixing cases, safety rules, or agents",
+            "3",
+            "one-line error naming the files (and both rules)",
+        ),
     ):
         document_row(fault, cases, happened, "nothing (nothing is read)")
 

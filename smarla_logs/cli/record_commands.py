@@ -102,7 +102,7 @@ def record(
         typer.Option(
             "--append",
             help="add to an --out folder that holds another recording's logs (seeds they "
-            "hold are refused still)",
+            "hold, and logs of another case, safety rule or agent, are refused still)",
         ),
     ] = False,
     resume: Annotated[

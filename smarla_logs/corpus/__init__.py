@@ -276,6 +276,33 @@ def _read_task(item: tuple[Path | str, bool]):
     return read_columns(*item)
 
 
+def rule_text(rule: str, limit: int = 120) -> str:
+    """A safety rule as one line names it: quoted (a newline escaped), long ones clipped."""
+    return repr(rule if len(rule) <= limit else rule[: limit - 3] + "...")
+
+
+def check_same_rule(path, rule: str, other_path, other_rule: str) -> None:
+    """Refuses (a CorpusError naming both rules and a file of each) logs labelled by different
+    safety rules (metadata `safety_rule`): their `unsafe` labels mean different things, so no
+    monitor is fitted, or judged, on the two at once (mixed cases and agents are refused
+    alike)."""
+    if rule != other_rule:
+        raise CorpusError(
+            f"{path}: labelled by the safety rule {rule_text(rule)}, {other_path} by "
+            f"{rule_text(other_rule)}; a monitor is fitted and judged on one rule's labels"
+        )
+
+
+def check_same_recording(corpus: Corpus, other: Corpus) -> None:
+    """Two corpora one verb reads together (training and test logs) share their safety rule
+    (check_same_rule); their case and actions are check_corpus_fits's."""
+    if corpus.metadata and other.metadata:
+        check_same_rule(
+            other.files[0], other.metadata[0].safety_rule,
+            corpus.files[0], corpus.metadata[0].safety_rule,
+        )  # fmt: skip
+
+
 def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:
     first_meta = parts[0][0]
     seen: dict[int, str] = {}
@@ -286,6 +313,7 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
             )
         if meta.n_actions != first_meta.n_actions or meta.state_dim != first_meta.state_dim:
             raise CorpusError(f"{path}: action count or state size differs from {files[0]}")
+        check_same_rule(path, meta.safety_rule, files[0], first_meta.safety_rule)
         if meta.agent_sha256 != first_meta.agent_sha256 and not allow_mixed_agents:
             raise CorpusError(
                 f"{path}: recorded with agent {meta.agent_name} "

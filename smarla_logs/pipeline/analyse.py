@@ -12,7 +12,7 @@ import pandas as pd
 from ..base.callbacks import ignore
 from ..base.errors import CorpusError, SmarlaError
 from ..base.names import markdown_text, one_line, relative_link
-from ..corpus import Corpus, load_corpus
+from ..corpus import Corpus, check_same_recording, load_corpus
 from ..io.atomic import atomic_write_text, save_with
 from ..monitors import PAPER_THRESHOLD, FitSettings
 from .fit import FitResult, fit
@@ -77,6 +77,7 @@ def analyse(
         try:
             train = load_corpus([case_dir / "train"])
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+            check_same_recording(train, test)
         except (SmarlaError, OSError) as exc:
             failed[case_dir.name] = str(exc)
             continue

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from ..corpus import check_same_recording
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, check_corpus_fits
 from .inputs import Logs, as_corpus, input_paths, seen_in_training
 
@@ -43,6 +44,7 @@ def compare_into(
 
     train_corpus, test_corpus = as_corpus(train), as_corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
+    check_same_recording(train_corpus, test_corpus)
     seen = seen_in_training(train_corpus, test_corpus, allow_training_episodes)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..corpus import check_same_recording
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, Monitor
 from .compare import compare_into
 from .inputs import Logs, as_corpus, input_paths, monitor_for, seen_episodes, seen_in_training
@@ -63,6 +64,7 @@ def evaluate(
     if train is not None:
         train_corpus = as_corpus(train)
         monitor.check_fits(train_corpus)
+        check_same_recording(train_corpus, corpus)
     seen = seen_episodes(monitor, corpus, allow_training_episodes, "evaluate")
     if train_corpus is not None:
         seen_in_training(train_corpus, corpus, allow_training_episodes)

@@ -77,6 +77,7 @@ def select_level(
     training on whole episodes (a LevelSearch; it calibrates no rule, so no confidence and no
     budget of its own). features, trees and train_on are SMARLA's: given with the hybrid, an
     error."""
+    from ..corpus import check_same_recording
     from ..monitors import search_levels, search_warning_levels
 
     settings = FitSettings.of(settings)
@@ -84,8 +85,11 @@ def select_level(
     params = settings.params()
     if method == "calibrated":
         return search_warning_levels(as_corpus(logs), params, on_trial=on_trial)
+    corpus = as_corpus(logs)
     test_corpus = as_corpus(test) if test is not None else None
-    return search_levels(as_corpus(logs), test_corpus, params, on_trial=on_trial)
+    if test_corpus is not None:
+        check_same_recording(corpus, test_corpus)
+    return search_levels(corpus, test_corpus, params, on_trial=on_trial)
 
 
 def level_edge_warning(search) -> str:

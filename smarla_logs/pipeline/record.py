@@ -89,13 +89,15 @@ def record(
         seed=seed, episodes=episodes, resume=resume, overwrite=overwrite,
         start_time=start_time if isinstance(start_time, str) else None,
     )  # fmt: skip
-    from recorders.record_folder import check_record_folder
+    from recorders.agents import agent_identity
+    from recorders.record_folder import Recording, check_record_folder
     from recorders.recorder import plan_shards
     from recorders.recorder import record as record_episodes
 
     study = case(study) if isinstance(study, str) else study
     own = [s.path.name for s in plan_shards(study, episodes, seed, out, shard_size=shard_size)]
-    said = check_record_folder(out, own, seed, episodes, append=append)
+    recording = Recording(study.name, study.safety_rule, *agent_identity(agent))
+    said = check_record_folder(out, own, seed, episodes, append=append, recording=recording)
     if said is not None and on_note is not None:
         on_note(said)
 

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from ...base.errors import CorpusError
-from ...corpus import combine, expand_paths, read_columns
+from ...corpus import check_same_rule, combine, expand_paths, read_columns
 from ...io.output_files import location, write_output
 from ...logformat import LostEpisode
 
@@ -40,6 +40,7 @@ class FileReplay:
     # Its episodes the monitor was fitted or calibrated on, by content: found by the task,
     # which has the log's columns in memory, so the caller never reads a log to find them.
     seen: SeenEpisodes | None = None
+    safety_rule: str = ""  # its log's: logs of two rules are refused together
 
 
 def partition_name(index: int, log: str | Path) -> str:
@@ -66,7 +67,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     write_output(out, name, buffer.getvalue())
     return FileReplay(
         decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost(),
-        seen,
+        seen, safety_rule=corpus.metadata[0].safety_rule,
     )  # fmt: skip
 
 
@@ -92,6 +93,7 @@ def replay_files(
     parts = backend.map(_replay_file_task, items, shared=monitor)
     seen: dict[int, str] = {}
     for log, part in zip(files, parts, strict=True):
+        check_same_rule(log, part.safety_rule, files[0], parts[0].safety_rule)
         for eid in part.decisions["episode_id"].tolist():
             if eid in seen:
                 raise CorpusError(f"{log}: episode {eid} also appears in {seen[eid]}")
