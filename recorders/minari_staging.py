@@ -1,7 +1,9 @@
-"""A Minari dataset written whole or not at all: built under a staging root beside the datasets
-root (same filesystem), then renamed into place. A full disk, a read-only folder or a kill
-during the write leaves no dataset under its id (a 0-episode dataset there blocked every retry),
-only a staging folder that the next export removes once its process is gone.
+"""A Minari dataset written whole or not at all: built under a staging root inside the datasets
+root (a hidden folder, which Minari's listing skips: the same filesystem even where the root is
+a mount point, as a folder beside it need not be), then renamed into place. A full disk, a
+read-only folder or a kill during the write leaves no dataset under its id (a 0-episode dataset
+there blocked every retry), only a staging folder that the next export removes once its process
+is gone.
 
 HDF5 writing into a full disk fails deep in C: a RuntimeError, pages of ignored errors from
 h5py's destructors, or a segfault (exit 139). So the free space the dataset needs is checked
@@ -42,11 +44,13 @@ def staged(
     """Within it, Minari writes `dataset_id` under a fresh staging root; on leaving it the
     dataset's folder is renamed to `folder` (its final place), or on any failure the staging
     root is removed and the error said in one line naming `folder`."""
-    root = datasets_root()
-    parent = root.parent
-    remove_stale_staging(parent)
-    _check_space(parent, needed_bytes, folder)
-    staging = parent / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    root = datasets_root()  # made if missing (minari's get_dataset_path)
+    remove_stale_staging(root)
+    remove_stale_staging(root.parent)  # where earlier versions staged
+    _check_space(root, needed_bytes, folder)
+    # Inside the root: a rename from beside it crossed devices where the root is a mount
+    # point ("Invalid cross-device link" with room to spare).
+    staging = root / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     before = os.environ.get(_VARIABLE)
     try:
         try:

@@ -1880,3 +1880,280 @@ def test_logs_and_monitors_whose_strings_name_modules(tmp_path) -> None:
         "one line (replay --overlay ran zzevil.py, exited 134 on `os:abort`, 139 on "
         "`faulthandler:_sigsegv`, 0 with no output on `sys:exit`, and hung on `signal:pause`)",
     )
+
+
+# -- new doors, the fault suite (issue 48, item 6) ---------------------------------------------
+START_TIMES = {  # what --start-time and SOURCE_DATE_EPOCH are given: each refused in one line
+    "²": "a superscript digit (str.isdigit() takes it, int() does not)",
+    "١٢٣": "Arabic-Indic digits",
+    "1" * 5000: "5,000 digits (over Python's integer-string limit)",
+    "9223372037": "the first second past 2^63 ns",
+    "-5": "a negative number",
+    "1e9": "a float",
+    "0x10": "hexadecimal",
+    "": "nothing",
+    "soon": "a word",
+    "2026-12-23T12:00:00": "an ISO time without its zone",
+    "1969-12-31T23:59:59.5Z": "half a second before 1970",
+    "2554-07-21T23:34:34Z": "past 2^63 ns",
+}
+
+
+def test_start_times_other_than_an_integer_or_an_iso_time_are_refused(tmp_path) -> None:
+    out = tmp_path / "out"
+    refused = 0
+    for given in START_TIMES:
+        args = ["record", "cartpole", "--episodes", "1", "--out", out]
+        result = run_cli([*args, "--start-time", given], tmp_path)
+        assert result.returncode == 2, (given[:40], result.stderr)
+        assert "Invalid value for '--start-time'" in result.stderr, result.stderr
+        assert "internal error" not in result.stderr and "Traceback" not in result.stderr
+        refused += 1
+        if not given:  # an empty SOURCE_DATE_EPOCH is unset (the convention): now
+            continue
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setenv("SOURCE_DATE_EPOCH", given)
+            result = run_cli(args, tmp_path)
+        assert one_line_error(result), (given[:40], result.stderr)
+        assert "SOURCE_DATE_EPOCH" in result.stderr, result.stderr
+        refused += 1
+    assert not out.exists()
+    document_count(
+        "record",
+        "--start-time and SOURCE_DATE_EPOCH: " + ", ".join(START_TIMES.values()),
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        "each refused in one line before anything is recorded (--start-time as a usage error, "
+        "exit 2: \"--start-time '²': give seconds since 1970 or an ISO 8601 time ...; seconds "
+        'are plain digits 0-9", "... out of range"; SOURCE_DATE_EPOCH exit 1), ASCII digits '
+        "only and their count bounded before int() reads them (nothing given: --start-time "
+        "only, an empty SOURCE_DATE_EPOCH being unset); '²' and 5,000 digits were exit 70, an "
+        "internal error",
+    )
+
+
+def risk_messages(path: Path) -> int:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        return sum(1 for _ in make_reader(stream).iter_messages(topics=["/smarla/risk"]))
+
+
+@pytest.mark.slow  # ~30 s: every generated damaged source replayed with its overlay
+def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, tmp_path) -> None:
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    lost = uncounted = 0
+    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=48)
+    for number, (_, data) in enumerate(cases):
+        folder = tmp_path / f"case{number}"
+        folder.mkdir()
+        damaged = folder / "source.mcap"
+        damaged.write_bytes(data)
+        expected = inspect_code(damaged, folder)
+        out = folder / "out"
+        args = ["replay", forest_file, damaged, "--out", out, "--overlay"]
+        result = run_cli([*args, "--allow-training-episodes"], folder)
+        counts["tried"] += 1
+        assert "internal error" not in result.stderr and "Traceback" not in result.stderr
+        if expected == 1 or not readable_episodes(damaged):  # refused, nothing written
+            assert one_line_error(result), (number, result.stderr)
+            assert not out.exists()
+            counts["refused"] += 1
+            continue
+        assert result.returncode == overlay_exit(expected), (number, expected, result.stderr)
+        _, columns, report = read_log(damaged)
+        assert risk_messages(out / "risk.mcap") == int(columns.offsets[-1])  # every step read
+        lost += len(report.lost)
+        uncounted += int(report.loss_uncounted)
+        counts["kept"] += 1
+    assert counts["refused"] and counts["kept"]
+    document_count(
+        "replay --overlay",
+        "a source log as written, and damaged (generated, as for annotate)",
+        {**counts, "lost": lost_text(lost, uncounted)},
+        OVERLAY_HAPPENED,
+    )
+
+
+def overlay_exit(inspect_exit: int) -> int:
+    """replay's exit for a source that `inspect --check` exits `inspect_exit` on."""
+    return 0
+
+
+OVERLAY_HAPPENED = (
+    "the overlay reads its source through the reader's own recovering walk (its steps' times "
+    "and the channels the layout checks), so a damaged source is read as replay reads it: "
+    "sources with no readable episode refused (one line), every other replayed with one "
+    "/smarla/risk message per readable step (a source cut mid-chunk was exit 70, "
+    "RecordLengthLimitExceeded from mcap's seeking reader)"
+)
+
+
+def step_chunk(payload_bytes: int) -> bytes:
+    """A chunk record holding `payload_bytes` of /smarla/step messages (channel 2 of the
+    synthetic logs), zstd-compressed, its CRC right."""
+    import struct
+    import zlib
+
+    import zstandard
+
+    from smarla_logs.logformat.schema import Step
+
+    def message(t: int) -> bytes:
+        step = Step(episode_id=9, t=t, state=[0.0] * 4, action=0, q_values=[0.0, 0.0])
+        body = struct.pack("<HIQQ", 2, t, t, t) + step.SerializeToString()
+        return struct.pack("<BQ", 0x05, len(body)) + body
+
+    block = b"".join(message(t) for t in range(3000))
+    raw = block * (payload_bytes // len(block))
+    return zero_chunk(raw, zstandard.ZstdCompressor(level=3).compress(raw), zlib.crc32(raw))
+
+
+def zero_chunk(raw: bytes, compressed: bytes, crc: int, start: int = 0) -> bytes:
+    import struct
+
+    body = struct.pack("<QQQII", start, start, len(raw), crc, 4) + b"zstd"
+    body += struct.pack("<Q", len(compressed)) + compressed
+    return struct.pack("<BQ", 0x06, len(body)) + body
+
+
+def test_a_chunk_costs_time_bounded_by_the_file_it_is_in(source, tmp_path) -> None:
+    import zlib
+
+    import zstandard
+
+    from smarla_logs.logformat.recovery import MAX_EXPANSION
+
+    data = source.read_bytes()
+    chunks = [(start, end) for opcode, start, end in record_spans(data) if opcode == 0x06]
+    start, end = chunks[1]
+    zeros = bytes(9 * 116_508)  # 1 MiB of empty records (opcode 0, length 0)
+    packed, crc = zstandard.ZstdCompressor().compress(zeros), zlib.crc32(zeros)
+    files = {  # the bomb in the source's second chunk's place
+        "one 64 MiB chunk of step records, CRC right": step_chunk(64 << 20),
+        "400 chunks of 1 MiB of empty records each (no two alike), CRCs right": b"".join(
+            zero_chunk(zeros, packed, crc, start=i) for i in range(400)
+        ),
+    }
+    said = []
+    for number, (what, bomb) in enumerate(files.items()):
+        path = tmp_path / f"bomb{number}.mcap"
+        path.write_bytes(data[:start] + bomb + data[end:])
+        began = time.perf_counter()
+        result = run_cli(["inspect", "--check", path], tmp_path)
+        took = time.perf_counter() - began
+        assert result.returncode == 3 and "internal error" not in result.stderr, result.stderr
+        assert took < 5, (what, took)  # `smarla inspect --check` was 7.4 s and 35 s
+        _, columns, report = read_log(path)
+        assert any("not decompressed" in problem for problem in report.problems), report.problems
+        assert len(columns.episode_id) == len(EPISODES) - 1, what
+        said.append(f"{len(data[:start] + bomb + data[end:]) >> 10} KiB")
+    document_count(
+        "every log reader (inspect, train, replay, ...)",
+        "a file whose chunks decompress to far more than it holds, CRCs right: one 64 MiB "
+        "chunk of step records, 400 distinct chunks of 1 MiB of empty records (files of "
+        f"{' and '.join(said)})",
+        {"tried": len(files), "refused": 0, "kept": len(files), "lost": "1 episode each"},
+        "the work of a read is bounded by the file's size as its memory is by the declared "
+        f"sizes: a file decompresses to at most {MAX_EXPANSION} times its bytes (8 MiB for a "
+        "small one; the shipped logs expand 1.7-3.4 times), each chunk's declared size counted "
+        "before it is decompressed; a chunk past that is skipped undecompressed and its "
+        'episode listed lost ("... (a decompression bomb?); not decompressed"), `inspect '
+        "--check` exit 3 (`smarla inspect --check`: 1.8 s and 2.5 s with start-up; it was "
+        "7.4 s and 850 MB for the first, 35 s for the second, every read)",
+    )
+
+
+@pytest.fixture
+def mounted_minari(tmp_path, monkeypatch) -> Path:
+    import minari  # noqa: F401 - the minari extra
+
+    root = tmp_path / "mnt" / "minari"
+    root.parent.mkdir()
+    with small_tmpfs(root, "size=16m"):
+        monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+        yield root
+
+
+def test_export_into_a_mount_point(source, mounted_minari, tmp_path) -> None:
+    from recorders.minari_staging import STAGING_PREFIX
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    stale = mounted_minari / f"{STAGING_PREFIX}{gone.stdout.strip()}-deadbeef"
+    (stale / "doors").mkdir(parents=True)  # a killed export's, inside the root
+    result = run_cli(["export", "minari", source, "--dataset-id", "doors/mount-v0"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (mounted_minari / "doors" / "mount-v0" / "data").is_dir()
+    assert not left_behind(mounted_minari) and not left_behind(tmp_path / "mnt")
+    result = run_cli(["import", "minari", "doors/mount-v0", "--out", tmp_path / "back"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert same_episodes(load_corpus([tmp_path / "back"]), load_corpus([source]))
+    document_count(
+        "export minari",
+        "MINARI_DATASETS_PATH a mount point (a tmpfs of its own), a killed export's staging "
+        "folder inside it",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "exported, and imported back with the same episodes: the dataset is staged inside the "
+        "datasets root (a hidden folder, which Minari's listing skips), so the rename never "
+        'crosses devices (it was "the dataset cannot be written (Invalid cross-device link)" '
+        "with room to spare); the dead process's staging folder removed",
+    )
+
+
+def test_a_monitor_file_whose_episode_record_is_emptied_is_damaged(
+    forest_file, source, tmp_path
+) -> None:
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs.monitors.seen_episodes import RECORD_MARK
+
+    def emptied(header):
+        header["info"]["episode_digests"] = ""
+
+    def removed(header):
+        del header["info"]["episode_digests"]
+
+    def emptied_unmarked(header):
+        header["info"]["episode_digests"] = ""
+        del header[RECORD_MARK]
+
+    def removed_unmarked(header):  # what an old file is: the guard cannot tell (its warning)
+        del header["info"]["episode_digests"], header[RECORD_MARK]
+
+    forgeries = [emptied, removed, emptied_unmarked, removed_unmarked]
+    refused = 0
+    for forge in forgeries:
+        header, arrays = arrays_of(forest_file)
+        forge(header)
+        path = tmp_path / f"{forge.__name__}.npz"
+        rewrite(path, header, arrays)
+        for verb in (["replay", path, source, "--out", tmp_path / forge.__name__],
+                     ["check", path, source]):  # fmt: skip
+            result = run_cli(verb, tmp_path)
+            if forge is removed_unmarked:
+                assert result.returncode in (0, 4, 5), result.stderr
+                assert "cannot be checked" in " ".join((result.stdout + result.stderr).split())
+                continue
+            assert one_line_error(result), result.stderr
+            assert "malformed monitor file" in result.stderr and "guard" in result.stderr
+            refused += 1
+    document_count(
+        "replay, evaluate, check, ... (any monitor file)",
+        "the record of the episodes a monitor was fitted on (episode_digests) emptied or "
+        "removed, with and without the header's mark that the fit wrote one (checksum "
+        "recomputed), each replayed and checked on its own training log",
+        {
+            "tried": 2 * len(forgeries),
+            "refused": refused,
+            "kept": 2 * len(forgeries) - refused,
+            "lost": "-",
+        },  # fmt: skip
+        "a fit marks its file (`episode_record`): a marked file without the record, or any "
+        "file whose record holds no episode where it was fitted on some, refused in one line "
+        '("malformed monitor file (episode_digests records no episode, where it was fitted '
+        'on 12: ..."; they judged their own training episodes as new, exit 0); a file with '
+        "neither record nor mark reads as one written before digests were kept: replayed "
+        "with the warning that they cannot be checked. The guard cannot see episodes whose "
+        "Q-values or states were rewritten (re-annotated with the same agent, Q within 1e-5): "
+        "a digest is of the exact values",
+    )

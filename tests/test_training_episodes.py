@@ -145,7 +145,8 @@ def test_an_old_monitor_file_loads_and_says_it_cannot_check(fitted, tmp_path) ->
     from forge_monitors import rewrite as rewrite_monitor
 
     header, arrays = arrays_of(fitted / "monitor.npz")
-    del header["info"]["episode_digests"]  # as files written before they were kept
+    del header["info"]["episode_digests"]  # as files written before they were kept: no
+    del header["episode_record"]  # record, and no mark that the fit wrote one
     rewrite_monitor(tmp_path / "old.npz", header, arrays)
     replayed = api.replay(tmp_path / "old.npz", [fitted / "train.mcap"])
     assert replayed.training_episodes is None
@@ -171,7 +172,7 @@ def test_a_replay_by_file_refuses_counts_and_marks_them_as_one_process_does(
     from forge_monitors import rewrite as rewrite_monitor
 
     header, arrays = arrays_of(monitor)
-    del header["info"]["episode_digests"]
+    del header["info"]["episode_digests"], header["episode_record"]  # as an old file
     rewrite_monitor(tmp_path / "old.npz", header, arrays)
     for given, count in ((monitor, 60), (tmp_path / "old.npz", None)):
         one = api.replay(given, mixed, tmp_path / f"a{count}", allow_training_episodes=True)

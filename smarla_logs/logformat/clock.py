@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from datetime import datetime
+from datetime import UTC, datetime
 
 from ..base.errors import SettingsError
 
@@ -20,28 +20,60 @@ _NS = 1_000_000_000
 LATEST_START_NS = 2**63
 
 
+# Seconds since 1970 as a plain integer: ASCII digits only (str.isdigit() takes '²' and other
+# digits int() refuses), their count bounded before int() reads them (5,000 digits passed
+# Python's integer-string limit: a ValueError, exit 70). 2^63 ns is 9,223,372,036 s: 11 digits
+# hold every start in range; a few leading zeros more are allowed.
+_MAX_DIGITS = 20
+_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
+def _plain_seconds(text: str) -> bool:
+    return text.isascii() and text.isdigit()
+
+
+def _seconds_ns(text: str, what: str, setting: str | None) -> int:
+    """A plain integer of seconds since 1970 -> ns; out of range refused before int()."""
+    digits = text.lstrip("0") or "0"
+    start = int(digits) * _NS if len(digits) <= _MAX_DIGITS else LATEST_START_NS
+    if start >= LATEST_START_NS:
+        raise SettingsError(
+            f"{what} {_shown(text)}: out of range (seconds since 1970: "
+            f"{(LATEST_START_NS - 1) // _NS} at most)",
+            setting=setting,
+        )
+    return start
+
+
+def _shown(text: str) -> str:
+    return repr(text[:40] + ("..." if len(text) > 40 else ""))
+
+
 def parse_start(text: str, what: str = "--start-time") -> int:
-    """Seconds since 1970 (an integer, as SOURCE_DATE_EPOCH) or an ISO 8601 time with its
-    zone (2026-12-23T19:00:00Z) -> nanoseconds since 1970."""
+    """Seconds since 1970 (a plain integer, as SOURCE_DATE_EPOCH) or an ISO 8601 time with its
+    zone (2026-12-23T19:00:00Z) -> nanoseconds since 1970; anything else, or a time outside
+    1970..2^63 ns, a SettingsError in one line."""
     text = text.strip()
-    if text.isdigit():
-        start = int(text) * _NS
-    else:
-        try:
-            moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
-        except ValueError:
-            raise SettingsError(
-                f"{what} {text[:40]!r}: give seconds since 1970 or an ISO 8601 time "
-                "(2026-12-23T19:00:00Z)",
-                setting="start_time",
-            ) from None
-        if moment.tzinfo is None:
-            raise SettingsError(
-                f"{what} {text[:40]!r}: give the time zone (Z for UTC)", setting="start_time"
-            )
-        start = int(moment.timestamp()) * _NS + moment.microsecond * 1000
+    if _plain_seconds(text):
+        return _seconds_ns(text, what, "start_time")
+    try:
+        if not text.isascii():  # an ISO time is ASCII; fromisoformat need not see the rest
+            raise ValueError
+        moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise SettingsError(
+            f"{what} {_shown(text)}: give seconds since 1970 or an ISO 8601 time "
+            "(2026-12-23T19:00:00Z); seconds are plain digits 0-9",
+            setting="start_time",
+        ) from None
+    if moment.tzinfo is None:
+        raise SettingsError(
+            f"{what} {_shown(text)}: give the time zone (Z for UTC)", setting="start_time"
+        )
+    since = moment - _EPOCH  # exact: a timedelta, no float rounding
+    start = ((since.days * 86_400 + since.seconds) * 1_000_000 + since.microseconds) * 1000
     if not 0 <= start < LATEST_START_NS:
-        raise SettingsError(f"{what} {text[:40]!r}: out of range", setting="start_time")
+        raise SettingsError(f"{what} {_shown(text)}: out of range", setting="start_time")
     return start
 
 
@@ -56,10 +88,10 @@ def recording_start_ns(given: str | int | None = None) -> int:
         return parse_start(given)
     pinned = os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
     if pinned:  # the environment's, not an option's: its error names no option
-        if not pinned.isdigit() or int(pinned) * _NS >= LATEST_START_NS:
+        if not _plain_seconds(pinned):
             raise SettingsError(
-                f"{ENVIRONMENT_VARIABLE}={pinned[:40]!r}: not an integer number of seconds "
-                "since 1970 (in range)"
+                f"{ENVIRONMENT_VARIABLE}={_shown(pinned)}: not an integer number of seconds "
+                "since 1970"
             )
-        return int(pinned) * _NS
+        return _seconds_ns(pinned, ENVIRONMENT_VARIABLE, None)
     return time.time_ns() // 1_000_000 * 1_000_000

@@ -12,8 +12,12 @@ Two passes, so that one damaged record never hides what follows it:
 
 Chunks: zstd, lz4 or none, a declared size over MAX_CHUNK_BYTES refused before anything is
 decompressed, and decompression stopped one byte past the declared size, so memory follows the
-legitimate size whatever the compressed bytes say. A chunk with CRC 0 (allowed by the spec) is
-read but counted as unverified.
+legitimate size whatever the compressed bytes say. Time is bounded too: the work of reading a
+file follows the bytes its chunks decompress to, so a file may decompress to at most
+MAX_EXPANSION times its own size (EXPANSION_FLOOR for a small one), counted before each chunk
+is decompressed, whether it then checks out or not: a chunk past that budget is refused, never
+decompressed (a 327 KB file whose one chunk held 64 MiB of records, CRC right, took 34 s a
+read). A chunk with CRC 0 (allowed by the spec) is read but counted as unverified.
 """
 
 from __future__ import annotations
@@ -28,13 +32,28 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, ChunkIndex, Footer, Message, Metadata, MetadataIndex, Statistics
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    Footer,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
 
 from ..base.errors import LogFormatError
 from .metadata import MAX_RECORD_BYTES as MAX_METADATA_BYTES
 
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 << 20  # the writer closes a chunk per episode; 4 MiB is a long one
+# Decompressed bytes a file may expand to, per byte of the file: the shipped cases' logs expand
+# 1.7-3.4 times (a chunk at most 6.7 times; constant states and Q-values, 3.7 and 12), so 32 is
+# ten times the largest seen, and a file under 256 KiB may expand to EXPANSION_FLOOR whatever
+# its size. A read costs about 0.1 s per MiB of records: a file costs at most ~3 s per MiB.
+MAX_EXPANSION = 32
+EXPANSION_FLOOR = 8 << 20
 RECORD_HEAD = struct.Struct("<BQ")  # every MCAP record: opcode, u64 body length
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length 20, summary start, summary offset start, crc
@@ -171,6 +190,23 @@ class Walker:
         self.result = ScanResult()
         self.chunk_offsets_read: set[int] = set()
         self.chunks_seen: set[tuple] = set()
+        # What every chunk decompression tried so far may cost, and what the file allows.
+        self.expanded = 0
+        self.expansion_budget = max(EXPANSION_FLOOR, MAX_EXPANSION * len(data))
+
+    def _decompressed(self, chunk: ChunkRecord) -> bytes:
+        """chunk_data(chunk), its declared size counted against the file's budget first: a
+        chunk that would pass it is refused before any byte is decompressed."""
+        declared = chunk.uncompressed_size
+        if chunk.compression and declared <= MAX_CHUNK_BYTES:  # a larger one: chunk_data's
+            if self.expanded + declared > self.expansion_budget:
+                raise LogFormatError(
+                    f"chunk declares {declared} bytes: with the {self.expanded} its file's "
+                    f"other chunks took, more than {MAX_EXPANSION} times the file's "
+                    f"{len(self.data)} bytes (a decompression bomb?); not decompressed"
+                )
+            self.expanded += declared
+        return chunk_data(chunk)
 
     def run(self) -> ScanResult:
         # To the end of the file, not to where the footer says the summary starts: a chunk
@@ -231,6 +267,8 @@ class Walker:
             self.sink.add_record(_read(Message, body))
         elif opcode == Opcode.METADATA:
             self.sink.add_record(_read(Metadata, body))
+        elif opcode == Opcode.SCHEMA and getattr(self.sink, "wants_schemas", False):
+            self.sink.add_record(_read(Schema, body))
         # Everything else (header, schema, indexes, statistics, attachments, records of a
         # later MCAP version) says nothing about episodes: skipped, as the spec asks.
 
@@ -249,7 +287,7 @@ class Walker:
             self.problems.append("duplicate chunk skipped")
             return
         try:
-            data = chunk_data(chunk)
+            data = self._decompressed(chunk)
         except DAMAGE as exc:
             raise ChunkDataError(str(exc)) from None
         self.chunks_seen.add(identity)
@@ -273,7 +311,7 @@ class Walker:
                 if body_start + length <= end:
                     try:
                         chunk = parse_chunk(data[body_start : body_start + length])
-                        chunk_data(chunk)
+                        self._decompressed(chunk)
                     except DAMAGE:
                         pass
                     else:

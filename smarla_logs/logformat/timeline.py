@@ -17,7 +17,7 @@ import numpy as np
 from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 
 from ..base.errors import LogFormatError
 from .recovery import MAGIC, RECORD_HEAD, Walker
@@ -70,16 +70,63 @@ class _StepTimes:
         self.pending.clear()
 
 
-def step_times(path: str | Path) -> dict[tuple[int, int], int]:
-    """(episode id, t) -> the log time (ns) of that step's message, for every step the file's
-    readable records hold (a step recorded twice, as damage may leave: its first time)."""
-    path = Path(path)
-    sink = _StepTimes()
+class _Channels:
+    """A Walker sink that keeps the schemas and channels of every readable record."""
+
+    wants_schemas = True
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, tuple[str, bytes]] = {}
+        self.channels: dict[int, tuple[str, int]] = {}  # id -> (topic, schema id)
+
+    def add_record(self, record) -> None:
+        if isinstance(record, Schema):
+            self.schemas.setdefault(record.id, (record.name, record.data))
+        elif isinstance(record, Channel) and record.schema_id:
+            self.channels.setdefault(record.id, (record.topic, record.schema_id))
+
+    def add_chunk_data(self, data: bytes) -> None:
+        position, end = 0, len(data)
+        while position < end:
+            opcode, length = RECORD_HEAD.unpack_from(data, position)
+            body = position + RECORD_HEAD.size
+            position = body + length
+            if position > end:
+                raise LogFormatError("record runs past the end of its chunk")
+            if opcode == Opcode.SCHEMA:
+                self.add_record(Schema.read(ReadDataStream(BytesIO(data[body:position]))))
+            elif opcode == Opcode.CHANNEL:
+                self.add_record(Channel.read(ReadDataStream(BytesIO(data[body:position]))))
+
+
+def _walk(path: Path, sink) -> None:
+    """The reader's recovering walk (recovery.py) over `path`, feeding `sink`: a damaged file
+    is read as far as the reader reads it, never through another reader's errors."""
     with open(path, "rb") as stream:
         if stream.read(len(MAGIC)) != MAGIC:
             raise LogFormatError(f"{path}: not an MCAP file (bad magic bytes)")
         with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
             Walker(data, sink, []).run()
+
+
+def channels_in(path: str | Path) -> dict[str, tuple[str, bytes]]:
+    """topic -> (schema name, schema data) of the channels a log's readable records hold, by
+    the reader's walk (a file cut or damaged keeps the channels its intact part names; the
+    seeking reader raised on it: RecordLengthLimitExceeded, exit 70)."""
+    sink = _Channels()
+    _walk(Path(path), sink)
+    return {
+        topic: sink.schemas[schema_id]
+        for topic, schema_id in sink.channels.values()
+        if schema_id in sink.schemas
+    }
+
+
+def step_times(path: str | Path) -> dict[tuple[int, int], int]:
+    """(episode id, t) -> the log time (ns) of that step's message, for every step the file's
+    readable records hold (a step recorded twice, as damage may leave: its first time)."""
+    sink = _StepTimes()
+    _walk(Path(path), sink)
     sink.finish()
     times: dict[tuple[int, int], int] = {}
     for episode_id, t, log_time in sink.rows:

@@ -64,7 +64,9 @@ def library_versions() -> dict[str, str]:
 def write_monitor(path: str | Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
     """Writes the archive under a temporary name and renames it into place: a failed write
     (a full disk) leaves the previous file as it was."""
-    header = dict(header, versions=library_versions())
+    from .seen_episodes import marked
+
+    header = dict(marked(header), versions=library_versions())
     checksum = checksum_of(header, arrays)
     header["checksum"] = checksum
     key = os.environ.get(KEY_VARIABLE)
@@ -117,7 +119,10 @@ def read_monitor_file(
         )
     if not isinstance(header.get("info"), dict) or not isinstance(header.get("n_features"), int):
         raise MonitorError(f"{path}: malformed monitor file (header lacks info or n_features)")
+    from .seen_episodes import check_record
+
     try:
+        check_record(header)  # the training-episode guard's record: never empty or dropped
         return current_names(header), arrays
     except ValueError as exc:
         raise MonitorError(f"{path}: malformed monitor file ({exc})") from None

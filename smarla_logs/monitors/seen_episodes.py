@@ -9,6 +9,15 @@ episodes collide by chance with probability about n*m/2^64 for n seen and m judg
 keeps the sorted, distinct digests as one base64 string (8 bytes an episode: 2,000 episodes
 take 21 KB of its JSON header). Episode ids, seeds and labels are left out: a log rewritten
 with other ids holds the same episodes.
+
+The record is the guard, so a file cannot switch it off by emptying it: a monitor file whose
+fit recorded its episodes carries RECORD_MARK in its header, and a marked file without the
+record, or any file whose record holds no episode where it was fitted (or recalibrated) on
+some, is a damaged file, refused (check_record). What the guard cannot see: a file forged with
+neither record nor mark reads as one written before digests were kept (its outputs say the
+episodes cannot be checked), and a digest is of the exact float64 values, so episodes whose
+Q-values were rewritten (re-annotated, even with the same agent: Q within 1e-5) or whose states
+were rounded are new episodes to it.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ if TYPE_CHECKING:
 
 DIGEST_BYTES = 8
 ALLOW_OPTION = "--allow-training-episodes"
+RECORD_MARK = "episode_record"  # a monitor file's header: its fit recorded episode_digests
 
 
 class TrainingEpisodesError(SmarlaError):
@@ -66,6 +76,54 @@ def decode(text: str) -> np.ndarray:
     if len(raw) % DIGEST_BYTES:
         raise ValueError(f"episode_digests must hold {DIGEST_BYTES} bytes an episode")
     return np.frombuffer(raw, dtype="<u8")
+
+
+def marked(header: dict) -> dict:
+    """A monitor file's header as written: RECORD_MARK where its info records digests."""
+    header = {key: value for key, value in header.items() if key != RECORD_MARK}
+    info = header.get("info")
+    if isinstance(info, dict) and info.get("episode_digests") is not None:
+        header[RECORD_MARK] = True
+    return header
+
+
+def check_record(header: dict) -> None:
+    """Refuses (a ValueError: a malformed file) a monitor file whose record of the episodes it
+    was fitted and calibrated on is missing though its fit wrote one, or holds no episode."""
+    info = header.get("info")
+    if not isinstance(info, dict):
+        return
+    digests, mark = info.get("episode_digests"), header.get(RECORD_MARK, False)
+    if mark is not True and mark is not False:
+        raise ValueError(f"{RECORD_MARK} must be true or false")
+    if digests is None:
+        if mark:
+            raise ValueError(
+                "its fit recorded the episodes it was fitted and calibrated on, but the record "
+                "(episode_digests) is gone: a damaged file, refused rather than judged with "
+                "the training-episode guard off"
+            )
+        return  # written before the digests were kept: its outputs say so
+    fitted = info.get("train_episodes")
+    if not len(decode(digests)) and isinstance(fitted, int) and fitted > 0:
+        raise ValueError(
+            f"episode_digests records no episode, where it was fitted on {fitted}: a damaged "
+            "record, refused rather than judged with the training-episode guard off"
+        )
+    records = info.get("recalibrations")
+    for number, record in enumerate(records if isinstance(records, list) else [], 1):
+        if not isinstance(record, dict):
+            continue
+        if "episode_digests" not in record:
+            if mark:
+                raise ValueError(f"recalibration {number} lacks its episode_digests")
+            continue
+        episodes = record.get("episodes")
+        if not len(decode(record["episode_digests"])) and isinstance(episodes, int) and episodes:
+            raise ValueError(
+                f"recalibration {number}'s episode_digests records no episode, where it was "
+                f"calibrated on {episodes}: a damaged record"
+            )
 
 
 def corpus_record(corpus: Corpus, earlier: str | None = None) -> str:

@@ -15,7 +15,7 @@ from ...corpus import Corpus, local_copy
 from ...logformat.layout import channels_of, foxglove_layout, missing_paths, without_paths
 from ...logformat.overlay import overlay_bytes
 from ...logformat.scene_reader import read_scenes
-from ...logformat.timeline import times_of
+from ...logformat.timeline import channels_in, times_of
 
 OVERLAY_NAME = "risk.mcap"
 LAYOUT_NAME = "foxglove-layout.json"
@@ -78,7 +78,7 @@ def overlay_files(
             "a log never chooses code to import): the layout is made from the logs' names"
         )
     layout = layout or default_layout(corpus)
-    channels = channels_of(overlay) | channels_of(local_copy(corpus.files[0]))
+    channels = channels_of(overlay) | channels_in(local_copy(corpus.files[0]))
     missing = missing_paths(layout, channels)
     if missing:
         layout = without_paths(layout, set(missing))
