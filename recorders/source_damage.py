@@ -9,7 +9,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-EXIT_DAMAGED, EXIT_LOST = 2, 3  # as `inspect --check`
+from smarla_logs.corpus.damage import EXIT_DAMAGED, EXIT_LOST  # as `inspect --check`
+
 LISTED_IDS = 100  # lost episode ids kept in provenance (the count is always whole)
 
 

@@ -18,6 +18,7 @@ side (record, train_agent, annotate, import_minari, export_minari, reproduce) ne
 from __future__ import annotations
 
 from .corpus import load_corpus as load_logs
+from .corpus.damage import DamagedInputError, strict_reading
 from .evaluation.describe import monitor_text
 from .io.atomic import lock_output_folder
 from .io.backends import opened as open_backend
@@ -54,6 +55,7 @@ from .pipeline.viz import VizResult, viz
 __all__ = [
     "Analysis",
     "CaseAnalysis",
+    "DamagedInputError",
     "EvaluationResult",
     "FitResult",
     "FitSettings",
@@ -105,6 +107,7 @@ __all__ = [
     "select_level",
     "shipped_agent",
     "split_monitor_files",
+    "strict_reading",
     "train_agent",
     "viz",
 ]

@@ -1942,6 +1942,7 @@ def risk_messages(path: Path) -> int:
 def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, tmp_path) -> None:
     counts = {"tried": 0, "refused": 0, "kept": 0}
     lost = uncounted = 0
+    codes = set()
     cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=48)
     for number, (_, data) in enumerate(cases):
         folder = tmp_path / f"case{number}"
@@ -1959,13 +1960,21 @@ def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, t
             assert not out.exists()
             counts["refused"] += 1
             continue
-        assert result.returncode == overlay_exit(expected), (number, expected, result.stderr)
+        assert result.returncode == 0, (number, expected, result.stderr)
         _, columns, report = read_log(damaged)
         assert risk_messages(out / "risk.mcap") == int(columns.offsets[-1])  # every step read
+        said = [line for line in result.stderr.splitlines() if f"{damaged}: damaged: " in line]
+        assert len(said) == (1 if expected else 0), (number, result.stderr)  # once, one line
+        if expected:  # --strict: stopped, as inspect --check exits, nothing written
+            again = ["replay", forest_file, damaged, "--out", folder / "strict", "--overlay"]
+            strict = run_cli([*again, "--allow-training-episodes", "--strict"], folder)
+            assert strict.returncode == expected, (number, strict.stderr)
+            assert not (folder / "strict").exists()
+            codes.add(expected)
         lost += len(report.lost)
         uncounted += int(report.loss_uncounted)
         counts["kept"] += 1
-    assert counts["refused"] and counts["kept"]
+    assert counts["refused"] and counts["kept"] and codes == {2, 3}, codes
     document_count(
         "replay --overlay",
         "a source log as written, and damaged (generated, as for annotate)",
@@ -1974,17 +1983,14 @@ def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, t
     )
 
 
-def overlay_exit(inspect_exit: int) -> int:
-    """replay's exit for a source that `inspect --check` exits `inspect_exit` on."""
-    return 0
-
-
 OVERLAY_HAPPENED = (
     "the overlay reads its source through the reader's own recovering walk (its steps' times "
     "and the channels the layout checks), so a damaged source is read as replay reads it: "
     "sources with no readable episode refused (one line), every other replayed with one "
-    "/smarla/risk message per readable step (a source cut mid-chunk was exit 70, "
-    "RecordLengthLimitExceeded from mcap's seeking reader)"
+    "/smarla/risk message per readable step, exit 0 and one warning line per damaged source "
+    "(episodes read, lost, whether more may be lost; in the manifest too), and with --strict "
+    "stopped with the exit `inspect --check` gives it (seen: 2, 3), nothing written (a source "
+    "cut mid-chunk was exit 70, RecordLengthLimitExceeded from mcap's seeking reader)"
 )
 
 
@@ -2156,4 +2162,41 @@ def test_a_monitor_file_whose_episode_record_is_emptied_is_damaged(
         "with the warning that they cannot be checked. The guard cannot see episodes whose "
         "Q-values or states were rewritten (re-annotated with the same agent, Q within 1e-5): "
         "a digest is of the exact values",
+    )
+
+
+@pytest.mark.slow  # ~30 s: ten verbs on three damaged logs, then each with --strict
+def test_every_verb_that_reads_logs_says_what_it_could_not_read(tmp_path) -> None:
+    """tests/test_damaged_inputs.py's cases, counted: each verb given a log cut mid-file, one
+    with a chunk damaged, one with its summary damaged (issue 48, item 2)."""
+    from test_damaged_inputs import INSPECT_EXIT, damage_lines, log_of, prepare, verbs
+
+    folder = prepare(tmp_path)
+    tried = kept = refused = 0
+    names = set()
+    for how, expected in INSPECT_EXIT.items():
+        for verb, (args, _) in verbs(folder, how).items():
+            names.add(verb)
+            log = log_of(folder, how, verb)
+            result = run_cli(args, folder)
+            assert result.returncode in ((0, 4, 5) if verb == "check" else (0,)), result.stderr
+            assert len(damage_lines(result.stderr, log)) == 1, (verb, how, result.stderr)
+            strict = [str(a).replace(f"{how}/out", f"{how}/strict") for a in args]
+            stopped = run_cli([*strict, "--strict"], folder)
+            assert stopped.returncode == expected, (verb, how, stopped.stderr)
+            assert "internal error" not in result.stderr + stopped.stderr
+            tried, kept, refused = tried + 2, kept + 1, refused + 1
+    document_count(
+        ", ".join(sorted(names)),
+        "a log cut mid-file (a killed recording: no summary), one with a chunk damaged (its "
+        "episode lost, counted), one with its summary damaged (none lost, nothing counts), each "
+        "verb as given and with --strict",
+        {"tried": tried, "refused": refused, "kept": kept, "lost": "-"},
+        "as given: the episodes the file holds used, exit as before (check by its verdict), "
+        'and each damaged file said once in one line ("LOG: damaged: N episode(s) read; the '
+        "file ends without its summary (a killed recording or a cut file): episodes may be "
+        'lost, how many is unknown") on the terminal, in --json, summary.json, the pages and '
+        "the output's manifest (.smarla-output.json `warnings`); with --strict refused in one "
+        "line, nothing written, exit as `inspect --check` (3 cut or chunk, 2 summary); the cut "
+        "log was replayed, evaluated and checked in silence, its warnings []",
     )

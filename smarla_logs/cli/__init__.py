@@ -77,7 +77,8 @@ def _run(argv: list[str] | None) -> None:
         sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
         err_console.print(f"error: {exc}", soft_wrap=True)
-        sys.exit(EXIT_PROJECT_ERROR)
+        # A damaged input under --strict: inspect --check's code (corpus/damage.py), else 1.
+        sys.exit(getattr(exc, "exit_code", EXIT_PROJECT_ERROR))
     except ModuleNotFoundError as exc:
         if exc.name not in recording_extra_modules():
             raise

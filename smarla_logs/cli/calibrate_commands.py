@@ -29,6 +29,7 @@ from .options import (
     MonitorArgument,
     QuietOption,
     ReplaceOutputOption,
+    StrictOption,
 )
 
 # What `smarla check` exits with per verdict, so that a pipeline can gate on it.
@@ -58,6 +59,7 @@ def calibrate(
         typer.Option(help="the marginal rule even where the monitor's own rule has a confidence"),
     ] = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     as_json: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -76,8 +78,8 @@ def calibrate(
         raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
     api.check_monitor_output(out, overwrite=overwrite)
     monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
-    corpus = api.load_logs(logs)
-    warn_lost(corpus)
+    with api.strict_reading(strict):
+        corpus = api.load_logs(logs)  # its damage in the calibration's warnings
     recalibrated = api.calibrate(
         monitor,
         corpus,
@@ -105,7 +107,7 @@ def calibrate(
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     console.print(f"wrote {out}")
 
 
@@ -114,6 +116,7 @@ def check(
     monitor_file: MonitorArgument,
     logs: LogPaths,
     allow_training_episodes: AllowTrainingOption = False,
+    strict: StrictOption = False,
     as_json: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -125,13 +128,14 @@ def check(
 
     output_mode(quiet=quiet, as_json=as_json)
     monitor = api.open_monitor(monitor_file, logs, verb="check")
-    corpus = api.load_logs(logs, allow_mixed_agents=True)
-    warn_lost(corpus)
+    with api.strict_reading(strict):
+        corpus = api.load_logs(logs, allow_mixed_agents=True)
+    warn_lost(corpus)  # one line per damaged file
     checked = api.check(monitor, corpus, allow_training_episodes=allow_training_episodes)
     if checked.seen_note:
         err_console.print(f"warning: {checked.seen_note}")
     if as_json:
-        emit_json(checked.to_dict())
+        emit_json(checked.to_dict() | {"warnings": corpus.damage_warnings()})
     else:
         if not quiet:
             for line in check_lines(checked):

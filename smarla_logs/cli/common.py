@@ -338,18 +338,9 @@ def complete_bars(progress: Progress) -> None:
 
 
 def warn_lost(corpus) -> None:
-    warn_lost_episodes(corpus.lost())
-
-
-def warn_lost_episodes(lost: list) -> None:
-    """One line for the incomplete episodes skipped, (file, LostEpisode) each."""
-    if lost:
-        path, first = lost[0]
-        which = "(id unknown)" if first.episode_id is None else first.episode_id
-        err_console.print(
-            f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
-            f"{path}: episode {which} ({first.reason})"
-        )
+    """One warning line per damaged file the corpus was read from (corpus/damage.py)."""
+    for line in corpus.damage_warnings():
+        err_console.print(f"warning: {line}", soft_wrap=True)
 
 
 def check_address(backend, address: str | None) -> None:

@@ -39,6 +39,7 @@ from .options import (
     QuietOption,
     ReplaceOutputOption,
     Scale,
+    StrictOption,
     TrainOnOption,
     TreesOption,
 )
@@ -63,14 +64,17 @@ def evaluate(
     ] = 5,
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
+    from .. import api
+
     output_mode(quiet=quiet, as_json=as_json)
-    with backend_opened(backend):
+    with backend_opened(backend), api.strict_reading(strict):
         _evaluate(
             monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes,
             overwrite,
@@ -83,8 +87,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, over
     inputs = [monitor_file, *logs, *(train or [])]
     api.check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
     monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
-    corpus = api.load_logs(logs, allow_mixed_agents=True)
-    warn_lost(corpus)
+    corpus = api.load_logs(logs, allow_mixed_agents=True)  # its damage in summary's warnings
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
         monitor.check_fits(train_corpus)
@@ -106,7 +109,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, over
     summary = evaluated.summary
     _print_decisions(summary)
     for warning in summary["warnings"]:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     if evaluated.comparison is not None:
         _print_comparison(
             evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
@@ -126,6 +129,7 @@ def compare(
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -136,7 +140,11 @@ def compare(
 
     output_mode(quiet=quiet, as_json=as_json)
     api.check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
-    train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
+    with api.strict_reading(strict):
+        train_corpus = api.load_logs(train)
+        test_corpus = api.load_logs(test, allow_mixed_agents=True)
+    warn_lost(train_corpus)
+    warn_lost(test_corpus)
     with progress_bar(shown=True) as progress:
         task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
         compared = api.compare_page(
@@ -164,6 +172,7 @@ def compare(
             "table": compared["table"],
             "signals": compared["signals"],
             "training_episodes": seen,
+            "warnings": compared["warnings"],
         }
     )
 
@@ -199,6 +208,7 @@ def select_level(
     seed: ForestSeedOption = DEFAULT_SEED,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
 ) -> None:
@@ -222,22 +232,25 @@ def select_level(
         api.check_level_search(
             method.value, settings, test_given=bool(test), budget_given=rate_given
         )
-    with backend_opened(backend):
+    with backend_opened(backend), api.strict_reading(strict):
         _select_level(logs, method, test, settings)
 
 
 def _select_level(logs, method, test, settings) -> None:
     from .. import api
 
+    corpus = api.load_logs(logs)
+    test_corpus = api.load_logs(test) if test else None
+    for read in (corpus, test_corpus):
+        if read is not None:
+            warn_lost(read)
     if method is LevelMethod.calibrated:
-        search = run_warning_level_search(api.load_logs(logs), settings)
+        search = run_warning_level_search(corpus, settings)
         print_warning_search(search)
         if search.at_edge:
             err_console.print(edge_warning(search))
     else:
-        search = run_level_search(
-            api.load_logs(logs), api.load_logs(test) if test else None, settings
-        )
+        search = run_level_search(corpus, test_corpus, settings)
     emit_json(search.to_dict())
 
 

@@ -25,8 +25,6 @@ from .common import (
     section,
     settings_as_options,
     show_table,
-    warn_lost,
-    warn_lost_episodes,
 )
 from .options import (
     BACKEND_OPTIONS,
@@ -39,6 +37,7 @@ from .options import (
     MonitorArgument,
     QuietOption,
     ReplaceOutputOption,
+    StrictOption,
     ThresholdOption,
 )
 
@@ -124,7 +123,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
     rule = monitor.rule
     print_rule(rule)
     for warning in fitted.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
 
 
 def run_warning_level_search(corpus, settings):
@@ -195,7 +194,7 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     from .. import api
 
     for warning in replayed.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     summary = replayed.summary
     console.print(
         f"{api.monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
@@ -230,6 +229,7 @@ def train(
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     settings=FIT_OPTIONS,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -242,9 +242,8 @@ def train(
 
     output_mode(quiet=quiet, as_json=as_json)
     api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
-    with backend_opened(backend):
-        corpus = api.load_logs(logs)
-        warn_lost(corpus)
+    with backend_opened(backend), api.strict_reading(strict):
+        corpus = api.load_logs(logs)  # its damage said in the fit's warnings
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 
@@ -272,6 +271,7 @@ def replay(
         ),
     ] = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -291,13 +291,12 @@ def replay(
             "features), so --alarm-on-unseen never fires"
         )
     # api.replay chooses in one process or by file (the backend open around it decides).
-    with settings_as_options(), backend_opened(backend):
+    with settings_as_options(), backend_opened(backend), api.strict_reading(strict):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
             csv=csv, allow_training_episodes=allow_training_episodes, overlay=overlay,
             overwrite=overwrite,
         )  # fmt: skip
-    warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
         print_summary(replayed, monitor, episodes_text(replayed), threshold)
         console.print(
@@ -325,6 +324,7 @@ def analyse(
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -337,7 +337,7 @@ def analyse(
     output_mode(quiet=quiet, as_json=as_json)
     quiet = quiet or as_json
     api.check_output_folder(out, overwrite=overwrite, inputs=[samples])
-    with fit_progress_bar(quiet) as progress:
+    with fit_progress_bar(quiet) as progress, api.strict_reading(strict):
         task = progress.add_task("analysing", total=None, note="")
 
         def fit_note(phase: str, done: int, total: int, doing: str) -> None:

@@ -224,6 +224,15 @@ TrustAgentOption = Annotated[
         "(this runs code from the file: only for a zip you trust)"
     ),
 ]
+StrictOption = Annotated[
+    bool,
+    typer.Option(
+        "--strict",
+        help="stop on a damaged log (nothing written), with the exit code `inspect --check` "
+        "gives it: 2 damaged with nothing lost, 3 episodes lost or possibly lost; without it "
+        "the episodes it holds are used and each damaged file is warned of",
+    ),
+]
 AllowTrainingOption = Annotated[
     bool,
     typer.Option(

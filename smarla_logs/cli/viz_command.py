@@ -12,6 +12,7 @@ from .common import (
     app,
     console,
     emit_json,
+    err_console,
     output_mode,
 )
 from .options import (
@@ -20,6 +21,7 @@ from .options import (
     MonitorFileArgument,
     QuietOption,
     ReplaceOutputOption,
+    StrictOption,
 )
 
 
@@ -63,6 +65,7 @@ def viz(
         ),
     ] = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -77,10 +80,13 @@ def viz(
         api.check_output_file(screenshot, ".png", option="--screenshot")
     api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     # The .rrd and --pictures themselves (there already, --overwrite) api.viz refuses first.
-    shown = api.viz(
-        monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
-        overwrite=overwrite,
-    )  # fmt: skip
+    with api.strict_reading(strict):
+        shown = api.viz(
+            monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
+            overwrite=overwrite,
+        )  # fmt: skip
+    for warning in shown.warnings:
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)
     if pictures is not None:

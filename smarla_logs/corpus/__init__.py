@@ -21,6 +21,7 @@ from ..base.errors import CorpusError, LogFormatError
 from ..io import backends, storage
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 from ..logformat.metadata import MAX_RECORD_BYTES
+from .damage import refuse_damaged
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
@@ -125,6 +126,12 @@ class Corpus:
 
     def lost(self) -> list[tuple[str, LostEpisode]]:
         return [(report.path, lost) for report in self.reports for lost in report.lost]
+
+    def damage_warnings(self) -> list[str]:
+        """One line per damaged file it was read from (damage.py): what every verb says."""
+        from .damage import damage_warnings
+
+        return damage_warnings(self.reports)
 
 
 # -- cache ---------------------------------------------------------------------------------
@@ -269,6 +276,7 @@ def load_corpus(
         raise CorpusError("no .mcap logs found in the given paths")
     backend = backend or backends.current()
     parts = backend.map(_read_task, [(path, use_cache) for path in files])
+    refuse_damaged([report for _, _, report in parts])  # under --strict: before any work
     return combine(files, parts, allow_mixed_agents)
 
 

@@ -320,6 +320,9 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
             "FOOTER": footer(out, script).replace("summary.json", "comparison.csv"),
             "DATA": script_json(comparison_data(comparison) | {"rate": comparison["rate"]}),
             "JS": _template("comparison.js"),
+            "WARNINGS": "".join(
+                f'<p class="warning">{html.escape(w)}</p>' for w in comparison.get("warnings", ())
+            ),
         },
     )
     target = out / "index.html"
@@ -358,6 +361,10 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         if c["start_note"]
     )
     failures = "".join(
+        f'<p class="warning">{html_text(c["case"])}: {html_text(warning)}</p>'
+        for c in cases
+        for warning in c.get("warnings", ())
+    ) + "".join(
         f'<p class="warning">{html_text(name)} failed: {html_text(error)}</p>'
         for name, error in failed.items()
     )

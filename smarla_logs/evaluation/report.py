@@ -260,7 +260,7 @@ def evaluate(
         rule_row=rule_row,
         false_alarm_check=measured,
         first_alarm=first,
-        warnings=rule_warnings(rule, curves, corpus, "test episodes"),
+        warnings=corpus.damage_warnings() + rule_warnings(rule, curves, corpus, "test episodes"),
         picks=picks,
         figures=figures,
         applies=applies,

@@ -26,7 +26,7 @@ import json
 import os
 import shutil
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -48,6 +48,8 @@ class Output:
 
     final: Path | str
     folder: Path | str
+    # What the run warns of (a damaged input, ...): the verb adds them, its manifest lists them.
+    warnings: list[str] = field(default_factory=list)
 
     def shown(self, path: str | Path) -> Path:
         if isinstance(self.folder, str):  # a URL: written in place
@@ -127,8 +129,8 @@ def output_folder(
         except OSError as exc:
             raise _cannot_write(shown, exc) from None
         try:
-            yield Output(shown, staging)
-            write_manifest(staging, verb)
+            yield (output := Output(shown, staging))
+            write_manifest(staging, verb, output.warnings)
             try:
                 (_commit_inside if inside else _commit)(staging, out)
             except OSError as exc:
@@ -211,14 +213,16 @@ def _resumable(out: Path, verb: str, earlier: Callable[[Path], bool] | None) -> 
     return earlier is not None and earlier(out)
 
 
-def write_manifest(folder: Path, verb: str) -> None:
+def write_manifest(folder: Path, verb: str, warnings: Sequence[str] = ()) -> None:
     """folder/.smarla-output.json: the command and every file under `folder` (the files a
-    run wrote), and when."""
+    run wrote), when, and what the run warned of."""
     files = [str(path.relative_to(folder)) for path in Path(folder).rglob("*") if path.is_file()]
-    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files))
+    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files, warnings=warnings))
 
 
-def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
+def _manifest(
+    verb: str, files: list[str], *, finished: bool = True, warnings: Sequence[str] = ()
+) -> bytes:
     from .. import __version__
 
     document = {
@@ -226,6 +230,7 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
         "smarla_version": __version__,
         "finished": datetime.now(UTC).isoformat(timespec="seconds") if finished else None,
         "files": sorted(name for name in files if name != MANIFEST),
+        "warnings": list(warnings),
     }
     return (json.dumps(document, indent=1) + "\n").encode()
 
@@ -475,7 +480,7 @@ def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterato
     if held:
         fs.delete_dir_contents(base, missing_dir_ok=True)
     try:
-        yield Output(out, out)
+        yield (output := Output(out, out))
     except BaseException:  # what is there is this run's alone (it began empty): none of it stays
         with contextlib.suppress(OSError):
             fs.delete_dir_contents(base, missing_dir_ok=True)
@@ -485,4 +490,4 @@ def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterato
         for info in fs.get_file_info(pafs.FileSelector(base, recursive=True))
         if info.type == pafs.FileType.File
     ]
-    write_output(out, MANIFEST, _manifest(verb, names))
+    write_output(out, MANIFEST, _manifest(verb, names, warnings=output.warnings))

@@ -13,6 +13,7 @@ from ..base.callbacks import ignore
 from ..base.errors import CorpusError, SmarlaError
 from ..base.names import markdown_text, one_line, relative_link
 from ..corpus import Corpus, check_same_recording, load_corpus
+from ..corpus.damage import DamagedInputError
 from ..io.atomic import atomic_write_text, save_with
 from ..monitors import PAPER_THRESHOLD, FitSettings
 from .fit import FitResult, fit
@@ -78,6 +79,8 @@ def analyse(
             train = load_corpus([case_dir / "train"])
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
             check_same_recording(train, test)
+        except DamagedInputError:  # --strict: the whole analysis stops, as any verb's
+            raise
         except (SmarlaError, OSError) as exc:
             failed[case_dir.name] = str(exc)
             continue
@@ -97,6 +100,8 @@ def analyse(
                     failed[name] = case
                 else:
                     results[name] = case
+        for result in results.values():  # what each case's logs could not give
+            output.warnings.extend(case_damage(result))
         table = analysis_table(results)
         save_with(output.folder / "summary.csv", lambda path: table.to_csv(path, index=False))
         write_analysis_pages(output, samples, threshold, table, results=results, failed=failed)
@@ -139,6 +144,11 @@ def _analyse_case(name, train, test, output, *, settings, threshold, on_trial, o
         return str(exc)
     shown.rrd, shown.pictures = output.shown(shown.rrd), [output.shown(p) for p in shown.pictures]
     return CaseAnalysis(name, fitted, test, replayed, report, shown)
+
+
+def case_damage(result: CaseAnalysis) -> list[str]:
+    """One line per damaged log of a case, its training logs' then its test logs'."""
+    return result.fitted.corpus.damage_warnings() + result.test.damage_warnings()
 
 
 def _case_hint(samples: Path) -> str:
@@ -225,6 +235,11 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
         for name in results
     ]
     lines += [
+        f"- **{markdown_text(name)}**: warning: {markdown_text(warning)}"
+        for name, result in results.items()
+        for warning in case_damage(result)
+    ]
+    lines += [
         f"- **{markdown_text(name)} failed**: {markdown_text(error)}"
         for name, error in failed.items()
     ]
@@ -252,6 +267,7 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
                 },
                 "alarms_at_t0": int(rule_row["alarms_at_t0"]),
                 "start_note": start_alarms(results).get(name, ""),
+                "warnings": case_damage(result),
             }
         )
     write_analysis_html(out, cases, failed, command)

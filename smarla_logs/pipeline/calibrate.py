@@ -28,12 +28,15 @@ def calibrate(
 
     if out is not None:
         check_monitor_output(out, overwrite=overwrite)
+    monitor = monitor_for(monitor, logs, "calibrate")
+    corpus = as_corpus(logs)
     recalibrated = recalibrate(
-        monitor_for(monitor, logs, "calibrate"),
-        as_corpus(logs),
+        monitor,
+        corpus,
         false_alarm_rate=false_alarm_rate,
         confidence=confidence,
     )
+    recalibrated.warnings[:0] = corpus.damage_warnings()  # what its logs could not give
     if out is not None:
         save_monitor(recalibrated.monitor, out, overwrite=overwrite)
     return recalibrated

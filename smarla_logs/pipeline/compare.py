@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from ..base.names import markdown_text
 from ..corpus import check_same_recording
 from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_FEATURES, check_corpus_fits
 from .inputs import Logs, as_corpus, input_paths, seen_in_training
@@ -18,7 +19,9 @@ def compare(train: Logs, test: Logs, out: str | Path, *, overwrite: bool = False
 
     inputs = input_paths(train) + input_paths(test)
     with output_folder(out, verb="compare", overwrite=overwrite, inputs=inputs) as output:
-        return compare_into(output.folder, train, test, **keywords)
+        compared = compare_into(output.folder, train, test, **keywords)
+        output.warnings.extend(compared["warnings"])
+        return compared
 
 
 def compare_into(
@@ -35,11 +38,13 @@ def compare_into(
 ) -> dict:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each seed a split and a fit: comparison*.csv, roc_auc_by_step.png under
-    `out`; returns {"table", "signals", "markdown"}. d None: the middle of the level search's
-    range for the candidates that need a level. on_fit(candidate, seed) as each is fitted.
-    seeds None: the comparison's default (evaluation.comparison.DEFAULT_SEEDS). Test episodes
-    that are episodes of `train` (by content) are refused unless allow_training_episodes:
-    then the result's training_episodes counts them and its markdown says so."""
+    `out`; returns {"table", "signals", "markdown", "training_episodes", "damage" (a line per
+    damaged log, corpus/damage.py), "warnings" (those and the training episodes')}. d None:
+    the middle of the level search's range for the candidates that need a level.
+    on_fit(candidate, seed) as each is fitted. seeds None: the comparison's default
+    (evaluation.comparison.DEFAULT_SEEDS). Test episodes that are episodes of `train` (by
+    content) are refused unless allow_training_episodes: then the result's
+    training_episodes counts them and its markdown says so."""
     from ..evaluation.comparison import DEFAULT_SEEDS, write_comparison
 
     train_corpus, test_corpus = as_corpus(train), as_corpus(test, allow_mixed_agents=True)
@@ -54,6 +59,9 @@ def compare_into(
         on_fit=on_fit,
     )  # fmt: skip
     compared["training_episodes"] = seen.to_dict()
+    # What the logs could not give (damage.py), then the training episodes among the test's.
+    compared["damage"] = train_corpus.damage_warnings() + test_corpus.damage_warnings()
+    compared["warnings"] = compared["damage"] + ([seen.note()] if seen.count else [])
     if seen.count:
         compared["markdown"] = f"**Warning:** {seen.note()}\n\n" + compared["markdown"]
     return compared
@@ -73,8 +81,12 @@ def compare_page(
     with output_folder(out, verb="compare", overwrite=overwrite, inputs=inputs) as output:
         comparison = compare_into(output.folder, train, test_corpus, **keywords)
         title = f"{test_corpus.case}: monitors side by side"
-        atomic_write_text(output.folder / "index.md", f"# {title}\n\n" + comparison["markdown"])
+        said = "".join(f"**Warning:** {markdown_text(line)}\n\n" for line in comparison["damage"])
+        atomic_write_text(
+            output.folder / "index.md", f"# {title}\n\n" + said + comparison["markdown"]
+        )
         write_comparison_html(output.folder, comparison, title)
+        output.warnings.extend(comparison["warnings"])
     return comparison
 
 

@@ -83,7 +83,10 @@ def evaluate(
                 on_fit=on_fit,
                 allow_training_episodes=allow_training_episodes,
             )
+        if train_corpus is not None:  # its training logs' damage, said as the test logs' is
+            evaluation.warnings = [*evaluation.warnings, *train_corpus.damage_warnings()]
         summary = write_evaluation(
             evaluation, output.folder, monitor_file=monitor_file, comparison=comparison
         )
+        output.warnings.extend(summary["warnings"])
     return EvaluationResult(summary, Path(out) / "index.md", comparison)

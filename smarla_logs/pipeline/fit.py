@@ -148,7 +148,7 @@ def fit(
     if out is not None:  # before the fit, not after it
         check_monitor_output(out, overwrite=overwrite)
     corpus = as_corpus(logs)
-    warnings = []
+    warnings = corpus.damage_warnings()  # what its logs could not give, said first
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))

@@ -20,6 +20,7 @@ class VizResult:
     rule: AlarmRule
     views: list  # viz.episodes.EpisodeView, one per episode drawn
     pictures: list[Path] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # its logs' damage, a line a file
 
     @property
     def landing(self):
@@ -63,6 +64,7 @@ class VizResult:
         return {
             "recording": str(self.rrd),
             "alarm_rule": self.rule.describe(),
+            "warnings": list(self.warnings),
             "episodes": [
                 {
                     "episode_id": view.episode_id,
@@ -147,7 +149,7 @@ def viz(
             out, monitor, views, rule, overwrite=overwrite, corpus=corpus,
             monitor_file=str(monitor_file),
         )  # fmt: skip
-    return VizResult(Path(out), rule, views, written)
+    return VizResult(Path(out), rule, views, written, corpus.damage_warnings())
 
 
 def _write_recording(out, monitor, views, rule, *, overwrite, corpus, monitor_file) -> None:

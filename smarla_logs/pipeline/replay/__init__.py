@@ -126,9 +126,11 @@ def replay(
         return _replay(monitor, logs, None, partitioned=partitioned, backend=backend, **keywords)
     inputs = input_paths(logs, monitor)
     with output_folder(out, verb="replay", overwrite=overwrite, inputs=inputs) as output:
-        return _replay(
+        replayed = _replay(
             monitor, logs, output.folder, partitioned=partitioned, backend=backend, **keywords
         )
+        output.warnings.extend(replayed.warnings)  # in its manifest too
+        return replayed
 
 
 def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_on_unseen, rule,
@@ -153,7 +155,8 @@ def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_o
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     risk, decisions = run_replay(monitor, corpus, **decide)
     unseen = unseen_steps(monitor, corpus, risk, lag=lag) / max(1, corpus.n_steps)
-    warnings = replay_warnings(other_agent, unseen) + ([seen.note()] if seen.note() else [])
+    warnings = corpus.damage_warnings() + replay_warnings(other_agent, unseen)
+    warnings += [seen.note()] if seen.note() else []
     if out is not None:
         write_output(out, "risk.parquet", risk.to_parquet(index=False))
         if csv:
@@ -190,18 +193,22 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
     comes after the tasks ran: their risk/ partitions are written (into the staging folder a
     failed run discards; under a URL, removed with the failed run's files), decisions.csv is
     not."""
+    from ...corpus.damage import damage_warnings, refuse_damaged
     from ...io import backends
     from ...monitors import join_seen, refuse_seen
     from ...scoring import confusion_summary
     from .by_file import replay_files
 
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    reports = [report for part in parts for report in part.reports]
+    refuse_damaged(reports)  # under --strict
     seen = refuse_seen(join_seen([part.seen for part in parts]), allow, verb="replay")
     write_output(out, "decisions.csv", decisions.to_csv(index=False).encode())
     threshold, rule = decide["threshold"], decide["rule"]
     steps = sum(part.steps for part in parts)
     other_agent = any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts)
-    warnings = replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
+    warnings = damage_warnings(reports)
+    warnings += replay_warnings(other_agent, sum(p.unseen_steps for p in parts) / max(1, steps))
     warnings += [seen.note()] if seen.note() else []
     return ReplayResult(
         decisions,

@@ -41,6 +41,7 @@ class FileReplay:
     # which has the log's columns in memory, so the caller never reads a log to find them.
     seen: SeenEpisodes | None = None
     safety_rule: str = ""  # its log's: logs of two rules are refused together
+    reports: list = field(default_factory=list)  # its log's recovery report: what it lost
 
 
 def partition_name(index: int, log: str | Path) -> str:
@@ -67,7 +68,7 @@ def _replay_file_task(monitor, item: tuple) -> FileReplay:
     write_output(out, name, buffer.getvalue())
     return FileReplay(
         decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost(),
-        seen, safety_rule=corpus.metadata[0].safety_rule,
+        seen, safety_rule=corpus.metadata[0].safety_rule, reports=corpus.reports,
     )  # fmt: skip
 
 
