@@ -102,7 +102,7 @@ def verbs(folder: Path, how: str) -> dict[str, tuple[list, Path | None]]:
     }
 
 
-SLOW = {"evaluate", "analyse", "viz", "replay by file", "compare"}
+SLOW = {"evaluate", "analyse", "viz", "replay by file", "compare", "train", "calibrate"}
 CASES = [
     pytest.param(how, verb, marks=[pytest.mark.slow] if verb in SLOW else [])
     for how in INSPECT_EXIT

@@ -53,7 +53,10 @@ VERBS = {
 }
 
 
-@pytest.mark.parametrize("verb", list(VERBS))
+@pytest.mark.parametrize(
+    "verb",
+    [pytest.param(v, marks=[pytest.mark.slow] if v == "replay by file" else []) for v in VERBS],
+)  # by file starts a process pool: ~9 s
 def test_every_verb_refuses_two_rules_in_one_line(scratch, verb) -> None:
     result = run_cli(VERBS[verb].format(t=scratch).split(), REPO)
     said = message(result, scratch)
@@ -115,6 +118,7 @@ def test_record_append_names_both_rules(tmp_path) -> None:
     assert f"'{OTHER_RULE}'" in said and repr(case.safety_rule) in said, said
 
 
+@pytest.mark.slow  # records an episode
 def test_record_append_of_the_same_recording_appends(tmp_path) -> None:
     case, agent, sha = _shipped()
     write_log(tmp_path / "held.mcap", [(1000, 3, False)], state_dim=4, case="cartpole",
