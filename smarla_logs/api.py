@@ -48,9 +48,11 @@ _HOME = {
     "CaseAnalysis": "pipeline.analyse",
     "VizResult": "pipeline.viz",
     "TrainedAgent": "pipeline.train",
-    # their settings: a fit's, and where the per-file work runs (a backend opened around calls)
+    # their settings: a fit's, where the per-file work runs (a backend opened around calls), and
+    # whether a damaged log stops them (--strict)
     "FitSettings": "monitors",
     "open_backend": "io.backends:opened",
+    "strict_reading": "corpus.damage",  # a damaged log stops the verbs read inside it
     # their inputs, loaded once for several verbs
     "load_logs": "corpus:load_corpus",
     "load_monitor": "monitors",

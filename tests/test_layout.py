@@ -410,7 +410,8 @@ VERBS = ("fit", "select_level", "replay", "evaluate", "compare", "compare_page",
          "import_minari", "export_minari")  # fmt: skip
 RESULTS = ("FitResult", "ReplayResult", "EvaluationResult", "Analysis", "CaseAnalysis",
            "VizResult", "TrainedAgent")  # fmt: skip
-SETTINGS = ("FitSettings", "open_backend")  # a fit's; the backend the verbs' tasks run on
+SETTINGS = ("FitSettings", "open_backend", "strict_reading")  # a fit's; the backend the
+# verbs' tasks run on; whether a damaged log stops them (--strict)
 INPUTS = ("load_logs", "load_monitor")  # a corpus or a monitor loaded once for several verbs
 API_SURFACE = VERBS + RESULTS + SETTINGS + INPUTS
 

@@ -21,6 +21,7 @@ from ..base.errors import CorpusError, LogFormatError
 from ..io import backends, storage
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 from ..logformat.metadata import MAX_RECORD_BYTES
+from .damage import refuse_damaged
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
@@ -125,6 +126,12 @@ class Corpus:
 
     def lost(self) -> list[tuple[str, LostEpisode]]:
         return [(report.path, lost) for report in self.reports for lost in report.lost]
+
+    def damage_warnings(self) -> list[str]:
+        """One line per damaged file it was read from (damage.py): what every verb says."""
+        from .damage import damage_warnings
+
+        return damage_warnings(self.reports)
 
 
 # -- cache ---------------------------------------------------------------------------------
@@ -269,11 +276,39 @@ def load_corpus(
         raise CorpusError("no .mcap logs found in the given paths")
     backend = backend or backends.current()
     parts = backend.map(_read_task, [(path, use_cache) for path in files])
+    refuse_damaged([report for _, _, report in parts])  # under --strict: before any work
     return combine(files, parts, allow_mixed_agents)
 
 
 def _read_task(item: tuple[Path | str, bool]):
     return read_columns(*item)
+
+
+def rule_text(rule: str, limit: int = 120) -> str:
+    """A safety rule as one line names it: quoted (a newline escaped), long ones clipped."""
+    return repr(rule if len(rule) <= limit else rule[: limit - 3] + "...")
+
+
+def check_same_rule(path, rule: str, other_path, other_rule: str) -> None:
+    """Refuses (a CorpusError naming both rules and a file of each) logs labelled by different
+    safety rules (metadata `safety_rule`): their `unsafe` labels mean different things, so no
+    monitor is fitted, or judged, on the two at once (mixed cases and agents are refused
+    alike)."""
+    if rule != other_rule:
+        raise CorpusError(
+            f"{path}: labelled by the safety rule {rule_text(rule)}, {other_path} by "
+            f"{rule_text(other_rule)}; a monitor is fitted and judged on one rule's labels"
+        )
+
+
+def check_same_recording(corpus: Corpus, other: Corpus) -> None:
+    """Two corpora one verb reads together (training and test logs) share their safety rule
+    (check_same_rule); their case and actions are check_corpus_fits's."""
+    if corpus.metadata and other.metadata:
+        check_same_rule(
+            other.files[0], other.metadata[0].safety_rule,
+            corpus.files[0], corpus.metadata[0].safety_rule,
+        )  # fmt: skip
 
 
 def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:
@@ -286,6 +321,7 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
             )
         if meta.n_actions != first_meta.n_actions or meta.state_dim != first_meta.state_dim:
             raise CorpusError(f"{path}: action count or state size differs from {files[0]}")
+        check_same_rule(path, meta.safety_rule, files[0], first_meta.safety_rule)
         if meta.agent_sha256 != first_meta.agent_sha256 and not allow_mixed_agents:
             raise CorpusError(
                 f"{path}: recorded with agent {meta.agent_name} "
