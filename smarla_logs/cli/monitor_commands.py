@@ -25,8 +25,6 @@ from .common import (
     section,
     settings_as_options,
     show_table,
-    warn_lost,
-    warn_lost_episodes,
 )
 from .options import (
     BACKEND_OPTIONS,
@@ -39,6 +37,7 @@ from .options import (
     MonitorArgument,
     QuietOption,
     ReplaceOutputOption,
+    StrictOption,
     ThresholdOption,
 )
 
@@ -62,11 +61,11 @@ def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: 
 
 def fit_document(fitted) -> dict:
     """A fit's results for --json: the monitor, where it went, its level search, warnings."""
-    from .. import api
+    from ..monitors import describe as describe_monitor
 
     rule = fitted.monitor.rule
     return {
-        "monitor": api.describe_monitor(fitted.monitor),
+        "monitor": describe_monitor(fitted.monitor),
         "file": None if fitted.saved_to is None else str(fitted.saved_to),
         "calibration": {
             "recall": rule.calibration_recall,
@@ -124,7 +123,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
     rule = monitor.rule
     print_rule(rule)
     for warning in fitted.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
 
 
 def run_warning_level_search(corpus, settings):
@@ -145,9 +144,9 @@ def trial_note(trial) -> str:
 
 
 def edge_warning(search) -> str:
-    from .. import api
+    from ..pipeline.fit import level_edge_warning
 
-    return f"warning: {api.level_edge_warning(search)}"
+    return f"warning: {level_edge_warning(search)}"
 
 
 def print_warning_search(search) -> None:
@@ -193,13 +192,13 @@ def print_replay(replayed, monitor, out: Path, threshold: float, rule=None, *, c
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
     """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's; every
     column the summary has, each row's cell of each (summary_cells)."""
-    from .. import api
+    from ..evaluation.describe import monitor_text
 
     for warning in replayed.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     summary = replayed.summary
     console.print(
-        f"{api.monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
+        f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
         highlight=False,
     )
     if len(summary) > 1:
@@ -248,6 +247,7 @@ def train(
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     settings=FIT_OPTIONS,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -257,12 +257,12 @@ def train(
     --confidence C for this monitor with probability C); without --d, choose the level by
     early warning where the monitor's design reads abstract states."""
     from .. import api
+    from ..pipeline.fit import check_monitor_output
 
     output_mode(quiet=quiet, as_json=as_json)
-    api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
-    with backend_opened(backend):
-        corpus = api.load_logs(logs)
-        warn_lost(corpus)
+    check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
+    with backend_opened(backend), api.strict_reading(strict):
+        corpus = api.load_logs(logs)  # its damage said in the fit's warnings
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 
@@ -290,6 +290,7 @@ def replay(
         ),
     ] = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
@@ -298,24 +299,25 @@ def replay(
     summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
     one task per log and risk/ with one Parquet file per log."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.inputs import open_monitor
 
     output_mode(quiet=quiet, as_json=as_json)
     # Before the monitor is read; the api sees the monitor only once loaded, not its file.
-    api.check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
-    monitor = api.open_monitor(monitor_file, logs, verb="replay")
+    check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
+    monitor = open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
     # api.replay chooses in one process or by file (the backend open around it decides).
-    with settings_as_options(), backend_opened(backend):
+    with settings_as_options(), backend_opened(backend), api.strict_reading(strict):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
             csv=csv, allow_training_episodes=allow_training_episodes, overlay=overlay,
             overwrite=overwrite,
         )  # fmt: skip
-    warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
         print_summary(replayed, monitor, episodes_text(replayed), threshold)
         console.print(
@@ -343,6 +345,7 @@ def analyse(
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
+    strict: StrictOption = False,
     quiet: QuietOption = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -350,12 +353,14 @@ def analyse(
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.replay import fixed_rule
     from .viz_command import print_views
 
     output_mode(quiet=quiet, as_json=as_json)
     quiet = quiet or as_json
-    api.check_output_folder(out, overwrite=overwrite, inputs=[samples])
-    with fit_progress_bar(quiet) as progress:
+    check_output_folder(out, overwrite=overwrite, inputs=[samples])
+    with fit_progress_bar(quiet) as progress, api.strict_reading(strict):
         task = progress.add_task("analysing", total=None, note="")
 
         def fit_note(phase: str, done: int, total: int, doing: str) -> None:
@@ -383,7 +388,7 @@ def analyse(
             result.fitted.monitor,
             out / name / "replay",
             result.replayed.threshold,
-            api.fixed_rule(result.fitted.monitor, threshold),
+            fixed_rule(result.fitted.monitor, threshold),
         )
         console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
         print_views(result.shown)

@@ -34,7 +34,7 @@ import contextlib
 import json
 import os
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -64,6 +64,8 @@ class Output:
 
     final: Path | str
     folder: Path | str
+    # What the run warns of (a damaged input, ...): the verb adds them, its manifest lists them.
+    warnings: list[str] = field(default_factory=list)
 
     def shown(self, path: str | Path) -> Path:
         if isinstance(self.folder, str):  # a URL: written in place
@@ -110,12 +112,12 @@ def output_folder(
         except OSError as exc:
             raise _cannot_write(shown, exc) from None
         try:
-            yield Output(shown, staging)
+            yield (output := Output(shown, staging))
             # Again before the move: the user may have put a file there while this run wrote.
             output_refusals.check_output_folder(
                 shown, overwrite=overwrite, option=option, inputs=inputs
             )
-            write_manifest(staging, verb)
+            write_manifest(staging, verb, output.warnings)
             staged_moves.step("staged")
             try:
                 (staged_moves.commit_inside if inside else staged_moves.commit)(staging, out)
@@ -202,14 +204,16 @@ def _resumable(out: Path, verb: str, earlier: Callable[[Path], bool] | None) -> 
     return earlier is not None and earlier(out)
 
 
-def write_manifest(folder: Path, verb: str) -> None:
+def write_manifest(folder: Path, verb: str, warnings: Sequence[str] = ()) -> None:
     """folder/.smarla-output.json: the command and every file under `folder` (the files a
-    run wrote), and when."""
+    run wrote), when, and what the run warned of."""
     files = [str(path.relative_to(folder)) for path in Path(folder).rglob("*") if path.is_file()]
-    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files))
+    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files, warnings=warnings))
 
 
-def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
+def _manifest(
+    verb: str, files: list[str], *, finished: bool = True, warnings: Sequence[str] = ()
+) -> bytes:
     from .. import __version__
 
     document = {
@@ -217,6 +221,7 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
         "smarla_version": __version__,
         "finished": datetime.now(UTC).isoformat(timespec="seconds") if finished else None,
         "files": sorted(name for name in files if name != MANIFEST),
+        "warnings": list(warnings),
     }
     return (json.dumps(document, indent=1) + "\n").encode()
 
@@ -363,7 +368,7 @@ def _url_output(
     except OSError as exc:
         raise OutputError(f"{out}: cannot be read ({exc})") from None
     try:
-        yield Output(out, out)
+        yield (output := Output(out, out))
     except BaseException:  # what is there is this run's alone (it began empty): none of it stays
         with contextlib.suppress(OSError):
             fs.delete_dir_contents(base, missing_dir_ok=True)
@@ -373,4 +378,4 @@ def _url_output(
         for info in fs.get_file_info(pafs.FileSelector(base, recursive=True))
         if info.type == pafs.FileType.File
     ]
-    write_output(out, MANIFEST, _manifest(verb, names))
+    write_output(out, MANIFEST, _manifest(verb, names, warnings=output.warnings))

@@ -35,7 +35,7 @@ class Applies:
 
     @classmethod
     def of(cls, monitor: Monitor) -> Applies:
-        return cls(monitor.paper_criteria, monitor.has_bounds, monitor.abstraction is not None)
+        return cls(monitor.paper_criteria, monitor.has_bounds, monitor.has_unseen)
 
 
 def paper_rule_name(criterion: str, threshold: float) -> str:

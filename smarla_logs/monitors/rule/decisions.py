@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..settings import CRITERIA
+from ..scores import CRITERIA
 from .calibration import AlarmRule, first_flagged
 
 __all__ = [

@@ -132,9 +132,11 @@ def replay(
         return _replay(monitor, logs, None, partitioned=partitioned, backend=backend, **keywords)
     inputs = input_paths(logs, monitor)
     with output_folder(out, verb="replay", overwrite=overwrite, inputs=inputs) as output:
-        return _replay(
+        replayed = _replay(
             monitor, logs, output.folder, partitioned=partitioned, backend=backend, **keywords
         )
+        output.warnings.extend(replayed.warnings)  # in its manifest too
+        return replayed
 
 
 def _replay(monitor, logs, out, *, partitioned, backend, threshold, lag, alarm_on_unseen, rule,
@@ -170,6 +172,7 @@ class Replayed:
     risk: pd.DataFrame | None = None  # in one process
     partitions: list[str] = field(default_factory=list)  # by file
     warnings: list[str] = field(default_factory=list)  # the overlay's
+    damage: list[str] = field(default_factory=list)  # a line per damaged log (corpus.damage)
 
 
 def replay_result(replayed: Replayed, out, *, threshold: float, rule) -> ReplayResult:
@@ -180,7 +183,9 @@ def replay_result(replayed: Replayed, out, *, threshold: float, rule) -> ReplayR
     if out is not None:
         write_output(out, "decisions.csv", replayed.decisions.to_csv(index=False).encode())
     seen = replayed.seen
-    warnings = replay_warnings(replayed.other_agent, replayed.unseen_steps / max(1, replayed.steps))
+    warnings = replayed.damage + replay_warnings(
+        replayed.other_agent, replayed.unseen_steps / max(1, replayed.steps)
+    )
     warnings += ([seen.note()] if seen.note() else []) + replayed.warnings
     return ReplayResult(
         replayed.decisions,
@@ -215,7 +220,7 @@ def _replay_here(monitor, logs, out, *, decide: dict, allow: bool, csv: bool, ov
     other_agent = corpus.metadata[0].agent_sha256 != monitor.info.agent_sha256
     return Replayed(
         decisions, seen, corpus.n_steps, unseen, other_agent, corpus.lost(), risk=risk,
-        warnings=warnings,
+        warnings=warnings, damage=corpus.damage_warnings(),
     )  # fmt: skip
 
 
@@ -241,11 +246,14 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
     comes after the tasks ran: their risk/ partitions are written (into the staging folder a
     failed run discards; under a URL, removed with the failed run's files), decisions.csv is
     not."""
+    from ...corpus.damage import damage_warnings, refuse_damaged
     from ...io import backends
     from ...monitors import join_seen, refuse_seen
     from .by_file import replay_files
 
     decisions, parts = replay_files(monitor, logs, out, backend or backends.current(), **decide)
+    reports = [report for part in parts for report in part.reports]
+    refuse_damaged(reports)  # under --strict
     seen = refuse_seen(join_seen([part.seen for part in parts]), allow, verb="replay")
     return Replayed(
         decisions,
@@ -255,4 +263,5 @@ def _replay_by_file(monitor, logs, out, backend, *, decide: dict, allow: bool) -
         any(part.agent_sha256 != monitor.info.agent_sha256 for part in parts),
         [lost for part in parts for lost in part.lost],
         partitions=[part.partition for part in parts],
+        damage=damage_warnings(reports),
     )
