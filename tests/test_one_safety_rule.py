@@ -13,6 +13,7 @@ from synthetic import write_log
 
 from smarla_logs import api
 from smarla_logs.base.errors import RecordingError
+from smarla_logs.pipeline.record import shipped_agent
 
 REPO = Path(__file__).resolve().parents[1]
 RULE, OTHER_RULE = "unsafe when told", "unsafe when terminated"
@@ -84,7 +85,7 @@ def _shipped():
     from recorders.agents import file_sha256
     from recorders.cases import get_case
 
-    agent = api.shipped_agent("cartpole")
+    agent = shipped_agent("cartpole")
     return get_case("cartpole"), agent, file_sha256(agent)
 
 
