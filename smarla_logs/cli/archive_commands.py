@@ -14,10 +14,9 @@ from .common import (
     console,
     emit_json,
     err_console,
-    output_mode,
     progress_bar,
 )
-from .options import JsonOption, OverwriteOption, QuietOption, TrustAgentOption
+from .options import PRINT_OPTIONS, OverwriteOption, TrustAgentOption
 
 AgentSpec = Annotated[
     str, typer.Option("--agent", help="SB3 DQN zip, or package.module:function (obs -> Q-values)")
@@ -35,8 +34,7 @@ def annotate(
     out: Annotated[Path, typer.Option("--out", help="folder for the annotated logs")],
     overwrite: OverwriteOption = False,
     trust_agent: TrustAgentOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """An agent's Q-values for every logged observation (batched, no env needed), as new logs
     beside the originals' metadata, with where they came from; the originals are untouched.
@@ -44,7 +42,6 @@ def annotate(
     loss recorded in the new log's provenance."""
     from .. import api
 
-    output_mode(quiet=quiet, as_json=as_json)
     progress = progress_bar()
     task = []
 
@@ -98,8 +95,7 @@ def export_minari(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="replace a local dataset of that id (whole)")
     ] = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """A Minari dataset of the logs' episodes (observations, actions, rewards, terminations,
     truncations; the Q-values and the safety label in the infos). Damaged logs exit as
@@ -107,7 +103,6 @@ def export_minari(
     metadata."""
     from .. import api
 
-    output_mode(quiet=quiet, as_json=as_json)
     exported = api.export_minari(logs, dataset_id, overwrite=overwrite)
     dataset = exported.dataset
     console.print(
@@ -145,13 +140,11 @@ def import_minari(
     ] = None,
     overwrite: OverwriteOption = False,
     trust_agent: TrustAgentOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Our logs from a local Minari dataset, ready for `smarla train`."""
     from .. import api
 
-    output_mode(quiet=quiet, as_json=as_json)
     imported = api.import_minari(
         dataset_id,
         out,

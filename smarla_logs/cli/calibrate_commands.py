@@ -18,16 +18,14 @@ from .common import (
     console,
     emit_json,
     err_console,
-    output_mode,
     print_rule,
     warn_lost,
 )
 from .options import (
+    PRINT_OPTIONS_JSON_FIRST,
     AllowTrainingOption,
     ConfidenceOption,
-    JsonOption,
     MonitorArgument,
-    QuietOption,
     ReplaceOutputOption,
     StrictOption,
 )
@@ -60,8 +58,7 @@ def calibrate(
     ] = False,
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
-    as_json: JsonOption = False,
-    quiet: QuietOption = False,
+    printing=PRINT_OPTIONS_JSON_FIRST,
 ) -> None:
     """A new alarm rule from the episodes of LOGS, the fitted model kept (a new agent version,
     a changed environment): their safe episodes set the threshold, their unsafe ones give its
@@ -71,7 +68,7 @@ def calibrate(
     from ..pipeline.fit import check_monitor_output
     from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
     if marginal and confidence is not None:
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
@@ -119,8 +116,7 @@ def check(
     logs: LogPaths,
     allow_training_episodes: AllowTrainingOption = False,
     strict: StrictOption = False,
-    as_json: JsonOption = False,
-    quiet: QuietOption = False,
+    printing=PRINT_OPTIONS_JSON_FIRST,
 ) -> None:
     """Does the monitor still hold on LOGS: their safe episodes' false alarms against its
     budget, whether the model still separates unsafe from safe, what changed against its
@@ -129,7 +125,7 @@ def check(
     from .. import api
     from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
     monitor = open_monitor(monitor_file, logs, verb="check")
     with api.strict_reading(strict):
         corpus = api.load_logs(logs, allow_mixed_agents=True)

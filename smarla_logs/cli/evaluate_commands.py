@@ -27,12 +27,12 @@ from .options import (
     BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
+    PRINT_OPTIONS,
     AllowTrainingOption,
     FalseAlarmRateOption,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
-    JsonOption,
     LagOption,
     LevelMethod,
     MonitorFileArgument,
@@ -66,14 +66,12 @@ def evaluate(
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
     from .. import api
 
-    output_mode(quiet=quiet, as_json=as_json)
     with backend_opened(backend), api.strict_reading(strict):
         _evaluate(
             monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes,
@@ -133,8 +131,7 @@ def compare(
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each fitted per seed on the same split of TRAIN and measured on
@@ -143,7 +140,6 @@ def compare(
     from ..io.staged_outputs import check_output_folder
     from ..pipeline.compare import comparison_fits
 
-    output_mode(quiet=quiet, as_json=as_json)
     check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
     with api.strict_reading(strict):
         train_corpus = api.load_logs(train)
@@ -313,8 +309,7 @@ def reproduce(
             "refused even so)",
         ),
     ] = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The paper's pipeline end to end per case; writes OUT/results.md beside the paper. The
     stage log always goes to OUT/run.log; on the console it is silenced with --quiet (which
@@ -325,7 +320,7 @@ def reproduce(
     from .. import api
     from ..pipeline.reproduce import check_reproduce
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
 
     with settings_as_options(cases="--case"):
         check_reproduce(case, scale.value)

@@ -19,7 +19,6 @@ from .common import (
     err_console,
     fit_progress_bar,
     fit_progress_updater,
-    output_mode,
     print_rule,
     progress_bar,
     section,
@@ -30,12 +29,11 @@ from .options import (
     BACKEND_OPTIONS,
     FIT_OPTIONS,
     FIT_OPTIONS_WITHOUT_LEVEL,
+    PRINT_OPTIONS,
     AllowTrainingOption,
     FixedThresholdOption,
-    JsonOption,
     LagOption,
     MonitorArgument,
-    QuietOption,
     ReplaceOutputOption,
     StrictOption,
     ThresholdOption,
@@ -249,8 +247,7 @@ def train(
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
@@ -259,7 +256,7 @@ def train(
     from .. import api
     from ..pipeline.fit import check_monitor_output
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
     check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend), api.strict_reading(strict):
         corpus = api.load_logs(logs)  # its damage said in the fit's warnings
@@ -292,8 +289,7 @@ def replay(
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
     summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
@@ -302,7 +298,6 @@ def replay(
     from ..io.staged_outputs import check_output_folder
     from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
     # Before the monitor is read; the api sees the monitor only once loaded, not its file.
     check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
     monitor = open_monitor(monitor_file, logs, verb="replay")
@@ -346,8 +341,7 @@ def analyse(
     allow_training_episodes: AllowTrainingOption = False,
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
@@ -357,7 +351,7 @@ def analyse(
     from ..pipeline.replay import fixed_rule
     from .viz_command import print_views
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
     quiet = quiet or as_json
     check_output_folder(out, overwrite=overwrite, inputs=[samples])
     with fit_progress_bar(quiet) as progress, api.strict_reading(strict):

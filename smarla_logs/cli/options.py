@@ -23,7 +23,7 @@ from ..monitors import (
     TRAIN_ON,
     model_names,
 )
-from .common import check_address, deferred_help
+from .common import check_address, deferred_help, output_mode
 from .option_groups import OptionGroup
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
@@ -358,3 +358,26 @@ def backend_choice(
 
 
 BACKEND_OPTIONS = OptionGroup(backend_choice)
+
+
+@dataclass(frozen=True)
+class Printing:
+    """--quiet and --json as a command was given them; building it sets the run's output mode
+    (common.output_mode)."""
+
+    quiet: bool
+    as_json: bool
+
+
+def printing(quiet: QuietOption = False, as_json: JsonOption = False) -> Printing:
+    output_mode(quiet=quiet, as_json=as_json)
+    return Printing(quiet, as_json)
+
+
+def _printing_json_first(as_json: JsonOption = False, quiet: QuietOption = False) -> Printing:
+    return printing(quiet, as_json)
+
+
+# Built after the command's other groups (it comes last): their usage errors come first.
+PRINT_OPTIONS = OptionGroup(printing)
+PRINT_OPTIONS_JSON_FIRST = OptionGroup(_printing_json_first)

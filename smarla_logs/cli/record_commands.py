@@ -25,9 +25,9 @@ from .common import (
 from .options import (
     MAX_FOREST_SEED,
     MAX_RECORD_SEED,
+    PRINT_OPTIONS,
     AddressOption,
     Backend,
-    JsonOption,
     QuietOption,
     ReplaceOutputOption,
     TrustAgentOption,
@@ -132,15 +132,13 @@ def record(
     ] = None,
     address: AddressOption = None,
     trust_agent: TrustAgentOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Record greedy episodes of a trained agent to MCAP logs: of a case, or of any gymnasium
     env with --env and --unsafe-when. --out may be a URL (s3://, gs://, file://)."""
     from .. import api
     from ..pipeline.record import check_record, shipped_agent
 
-    output_mode(quiet=quiet, as_json=as_json)
     check_address(backend, address)
     starts = load_starts(start_states) if start_states is not None else None
     if episodes is None:
@@ -178,7 +176,7 @@ def record(
             jobs=jobs,
             overwrite=overwrite,
             resume=resume,
-            on_note=lambda line: None if quiet else console.print(line),
+            on_note=lambda line: None if printing.quiet else console.print(line),
             on_episode=on_episode,
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
@@ -275,15 +273,13 @@ def train_agent(
         typer.Option(min=0, max=MAX_FOREST_SEED, help="training seed (default: the recipe's)"),
     ] = None,
     overwrite: ReplaceOutputOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Train an SB3 DQN, keeping the checkpoint whose greedy unsafe rate fits the band."""
     from .. import api
     from ..io.staged_outputs import check_file_output
     from ..pipeline.record import case as find_case
 
-    output_mode(quiet=quiet, as_json=as_json)
     study = find_case(case)
     recipe = study.recipe
     check_file_output(out, overwrite=overwrite)  # before hours of training

@@ -13,13 +13,11 @@ from .common import (
     console,
     emit_json,
     err_console,
-    output_mode,
 )
 from .options import (
+    PRINT_OPTIONS,
     FixedThresholdOption,
-    JsonOption,
     MonitorFileArgument,
-    QuietOption,
     ReplaceOutputOption,
     StrictOption,
 )
@@ -66,8 +64,7 @@ def viz(
     ] = False,
     overwrite: ReplaceOutputOption = False,
     strict: StrictOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: the scene the recorder logged,
     risk (with its band where the model has one), decision lane; it opens on the first alarmed
@@ -75,7 +72,6 @@ def viz(
     from .. import api
     from ..pipeline.preflight import check_monitor_first, check_output_file
 
-    output_mode(quiet=quiet, as_json=as_json)
     check_output_file(out, ".rrd")
     if screenshot is not None:
         check_output_file(screenshot, ".png", option="--screenshot")
