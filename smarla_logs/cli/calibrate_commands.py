@@ -22,11 +22,11 @@ from .common import (
     warn_lost,
 )
 from .options import (
+    OUTPUT_OPTIONS,
     PRINT_OPTIONS_JSON_FIRST,
     AllowTrainingOption,
     ConfidenceOption,
     MonitorArgument,
-    ReplaceOutputOption,
     StrictOption,
 )
 
@@ -56,8 +56,7 @@ def calibrate(
         bool,
         typer.Option(help="the marginal rule even where the monitor's own rule has a confidence"),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     printing=PRINT_OPTIONS_JSON_FIRST,
 ) -> None:
     """A new alarm rule from the episodes of LOGS, the fitted model kept (a new agent version,
@@ -68,6 +67,7 @@ def calibrate(
     from ..pipeline.fit import check_monitor_output
     from ..pipeline.inputs import open_monitor
 
+    overwrite, strict = output.overwrite, output.strict
     quiet, as_json = printing.quiet, printing.as_json
     if marginal and confidence is not None:
         raise typer.BadParameter(

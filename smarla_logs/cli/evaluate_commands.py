@@ -27,6 +27,7 @@ from .options import (
     BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
+    OUTPUT_OPTIONS,
     PRINT_OPTIONS,
     AllowTrainingOption,
     FalseAlarmRateOption,
@@ -37,7 +38,6 @@ from .options import (
     LevelMethod,
     MonitorFileArgument,
     QuietOption,
-    ReplaceOutputOption,
     Scale,
     StrictOption,
     TrainOnOption,
@@ -63,8 +63,7 @@ def evaluate(
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
@@ -72,6 +71,7 @@ def evaluate(
     with --train, monitors side by side at one false-alarm budget."""
     from .. import api
 
+    overwrite, strict = output.overwrite, output.strict
     with backend_opened(backend), api.strict_reading(strict):
         _evaluate(
             monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes,
@@ -129,8 +129,7 @@ def compare(
     ] = 5,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
@@ -140,6 +139,7 @@ def compare(
     from ..io.staged_outputs import check_output_folder
     from ..pipeline.compare import comparison_fits
 
+    overwrite, strict = output.overwrite, output.strict
     check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
     with api.strict_reading(strict):
         train_corpus = api.load_logs(train)

@@ -29,13 +29,12 @@ from .options import (
     BACKEND_OPTIONS,
     FIT_OPTIONS,
     FIT_OPTIONS_WITHOUT_LEVEL,
+    OUTPUT_OPTIONS,
     PRINT_OPTIONS,
     AllowTrainingOption,
     FixedThresholdOption,
     LagOption,
     MonitorArgument,
-    ReplaceOutputOption,
-    StrictOption,
     ThresholdOption,
 )
 
@@ -244,8 +243,7 @@ def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     settings=FIT_OPTIONS,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
@@ -256,6 +254,7 @@ def train(
     from .. import api
     from ..pipeline.fit import check_monitor_output
 
+    overwrite, strict = output.overwrite, output.strict
     quiet, as_json = printing.quiet, printing.as_json
     check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend), api.strict_reading(strict):
@@ -286,8 +285,7 @@ def replay(
             "with them in Foxglove) and foxglove-layout.json",
         ),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
@@ -298,6 +296,7 @@ def replay(
     from ..io.staged_outputs import check_output_folder
     from ..pipeline.inputs import open_monitor
 
+    overwrite, strict = output.overwrite, output.strict
     # Before the monitor is read; the api sees the monitor only once loaded, not its file.
     check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
     monitor = open_monitor(monitor_file, logs, verb="replay")
@@ -339,8 +338,7 @@ def analyse(
     threshold: FixedThresholdOption = None,
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
@@ -351,6 +349,7 @@ def analyse(
     from ..pipeline.replay import fixed_rule
     from .viz_command import print_views
 
+    overwrite, strict = output.overwrite, output.strict
     quiet, as_json = printing.quiet, printing.as_json
     quiet = quiet or as_json
     check_output_folder(out, overwrite=overwrite, inputs=[samples])

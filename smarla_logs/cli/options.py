@@ -381,3 +381,21 @@ def _printing_json_first(as_json: JsonOption = False, quiet: QuietOption = False
 # Built after the command's other groups (it comes last): their usage errors come first.
 PRINT_OPTIONS = OptionGroup(printing)
 PRINT_OPTIONS_JSON_FIRST = OptionGroup(_printing_json_first)
+
+
+@dataclass(frozen=True)
+class OutputChoice:
+    """--overwrite (the output's) and --strict (the logs' reading) as a command was given them."""
+
+    overwrite: bool
+    strict: bool
+
+
+def output_choice(
+    overwrite: ReplaceOutputOption = False, strict: StrictOption = False
+) -> OutputChoice:
+    return OutputChoice(overwrite, strict)
+
+
+# The commands that read logs and write one output of their own.
+OUTPUT_OPTIONS = OptionGroup(output_choice)

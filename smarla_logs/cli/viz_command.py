@@ -15,11 +15,10 @@ from .common import (
     err_console,
 )
 from .options import (
+    OUTPUT_OPTIONS,
     PRINT_OPTIONS,
     FixedThresholdOption,
     MonitorFileArgument,
-    ReplaceOutputOption,
-    StrictOption,
 )
 
 
@@ -62,8 +61,7 @@ def viz(
             "URL (a machine without a desktop: forward the two ports); Ctrl-C stops it",
         ),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
-    strict: StrictOption = False,
+    output=OUTPUT_OPTIONS,
     printing=PRINT_OPTIONS,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: the scene the recorder logged,
@@ -72,6 +70,7 @@ def viz(
     from .. import api
     from ..pipeline.preflight import check_monitor_first, check_output_file
 
+    overwrite, strict = output.overwrite, output.strict
     check_output_file(out, ".rrd")
     if screenshot is not None:
         check_output_file(screenshot, ".png", option="--screenshot")
