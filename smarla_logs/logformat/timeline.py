@@ -44,13 +44,7 @@ class _StepTimes:
             self.metadata = dict(record.metadata)
 
     def add_chunk_data(self, data: bytes) -> None:
-        position, end = 0, len(data)
-        while position < end:
-            opcode, length = RECORD_HEAD.unpack_from(data, position)
-            body = position + RECORD_HEAD.size
-            position = body + length
-            if position > end:
-                raise LogFormatError("record runs past the end of its chunk")
+        for opcode, body, position in _chunk_records(data):
             if opcode == Opcode.MESSAGE:
                 channel, _, log_time = _MESSAGE_HEAD.unpack_from(data, body)
                 self.pending.append((channel, log_time, data[body + 22 : position]))
@@ -86,13 +80,7 @@ class _Channels:
             self.channels.setdefault(record.id, (record.topic, record.schema_id))
 
     def add_chunk_data(self, data: bytes) -> None:
-        position, end = 0, len(data)
-        while position < end:
-            opcode, length = RECORD_HEAD.unpack_from(data, position)
-            body = position + RECORD_HEAD.size
-            position = body + length
-            if position > end:
-                raise LogFormatError("record runs past the end of its chunk")
+        for opcode, body, position in _chunk_records(data):
             if opcode == Opcode.SCHEMA:
                 self.add_record(Schema.read(ReadDataStream(BytesIO(data[body:position]))))
             elif opcode == Opcode.CHANNEL:
@@ -144,3 +132,15 @@ def times_of(path: str | Path, episode_id: np.ndarray, t: np.ndarray) -> np.ndar
             raise LogFormatError(f"{path}: episode {key[0]} has no step {key[1]}")
         out[i] = known[key]
     return out
+
+
+def _chunk_records(data: bytes):
+    """(opcode, start of body, end) of each record in a chunk's decompressed data."""
+    position, end = 0, len(data)
+    while position < end:
+        opcode, length = RECORD_HEAD.unpack_from(data, position)
+        body = position + RECORD_HEAD.size
+        position = body + length
+        if position > end:
+            raise LogFormatError("record runs past the end of its chunk")
+        yield opcode, body, position
