@@ -88,6 +88,9 @@ def test_a_file_written_before_the_interface_replays_to_the_same_decisions(name,
     )
     for part in ("info", "params", "n_features", "format"):
         assert new[part] == old[part], part
+    # Saved again, the file is marked as holding its record of episodes (it does: the fit's
+    # episode_digests), as every file a fit writes now is; nothing else of it differs.
+    assert new.pop("episode_record", False) is (old["info"].get("episode_digests") is not None)
     assert {k: v for k, v in new.items() if k not in RUN_FIELDS} == {
         k: v for k, v in old.items() if k not in RUN_FIELDS
     }

@@ -137,7 +137,8 @@ def test_analyses_table_of_cases_is_whole(small, tmp_path) -> None:
             "alarm_rule": {"description": monitor.rule.describe()},
         }
         cases[name] = SimpleNamespace(
-            fitted=SimpleNamespace(monitor=monitor), replayed=replayed, report=report,
+            fitted=SimpleNamespace(monitor=monitor, corpus=small.corpus), replayed=replayed,
+            report=report,
             test=small.corpus,
         )  # fmt: skip
     table = analysis_table(cases)  # summary.csv
