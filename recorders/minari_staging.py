@@ -47,7 +47,7 @@ def staged(
     dataset's folder is renamed to `folder` (its final place), or on any failure the staging
     root is removed and the error said in one line naming `folder`."""
     root = datasets_root()  # made if missing (minari's get_dataset_path)
-    remove_stale_staging(root)
+    remove_stale_staging(root, restore_into=root)
     remove_stale_staging(root.parent)  # where earlier versions staged
     _check_space(root, needed_bytes, folder)
     # Inside the root: a rename from beside it crossed devices where the root is a mount
@@ -158,15 +158,32 @@ def _check_space(parent: Path, needed_bytes: int, folder: Path) -> None:
         )
 
 
-def remove_stale_staging(parent: Path) -> list[Path]:
-    """Staging folders of exports whose process is gone (killed): removed."""
+def remove_stale_staging(parent: Path, *, restore_into: Path | None = None) -> list[Path]:
+    """Staging folders of exports whose process is gone (killed): removed. A dataset such an
+    export had moved aside (replace_folder's DATASET.old, where there is no rename-exchange)
+    and not yet replaced is first moved back under `restore_into` (the datasets root): a kill
+    between the two renames must not lose the earlier dataset."""
     removed = []
     for path in parent.glob(f"{STAGING_PREFIX}*"):
         pid = path.name.removeprefix(STAGING_PREFIX).split("-")[0]
         if pid.isdigit() and not _alive(int(pid)):
+            if restore_into is not None:
+                _restore_moved_aside(path, restore_into)
             shutil.rmtree(path, ignore_errors=True)
             removed.append(path)
     return removed
+
+
+def _restore_moved_aside(staging: Path, root: Path) -> None:
+    """Each DATASET.old under a dead export's `staging` moved back to root/DATASET, where
+    nothing took its place."""
+    for old in sorted(staging.rglob("*.old")):
+        if not old.is_dir():
+            continue
+        target = root / old.relative_to(staging).with_name(old.name.removesuffix(".old"))
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.rename(old, target)
 
 
 def _alive(pid: int) -> bool:

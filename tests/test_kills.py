@@ -760,3 +760,26 @@ def test_dead_writers_temporaries_go_and_live_ones_stay(tmp_path) -> None:
     atomic.atomic_write_text(target, "new")
     assert target.read_text() == "new"
     assert {name: (tmp_path / name).exists() for name in names} == names
+
+
+def test_a_dataset_an_export_moved_aside_when_killed_is_moved_back(tmp_path) -> None:
+    """An export with --overwrite killed between the two renames of a replace without exchange
+    (planted as it leaves it: the earlier dataset moved aside into the dead export's staging
+    root, nothing under its name): the next export's clean-up moves it back before removing
+    the staging root, instead of deleting it with the root. Where something took its place,
+    that stays."""
+    pytest.importorskip("minari")
+    from recorders.minari_staging import STAGING_PREFIX, remove_stale_staging
+
+    root = tmp_path / "datasets"
+    staging = root / f"{STAGING_PREFIX}{DEAD_PID}-abcd1234"
+    (staging / "ns" / "name-v0.old" / "data").mkdir(parents=True)
+    (staging / "ns" / "name-v0.old" / "data" / "main_data.hdf5").write_bytes(b"the earlier")
+    (staging / "ns" / "other-v0.old").mkdir()
+    (staging / "ns" / "other-v0.old" / "x").write_bytes(b"moved aside")
+    (root / "ns" / "other-v0").mkdir(parents=True)
+    (root / "ns" / "other-v0" / "x").write_bytes(b"in its place")
+    assert remove_stale_staging(root, restore_into=root) == [staging]
+    assert (root / "ns/name-v0/data/main_data.hdf5").read_bytes() == b"the earlier"
+    assert (root / "ns/other-v0/x").read_bytes() == b"in its place"
+    assert not staging.exists()
