@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from ..base.errors import SmarlaError
+from ..io.backends import parent_death_signal_preexec
 
 BIND = "127.0.0.1"
 INSTALL_HINT = (
@@ -71,6 +72,28 @@ def first_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def rerun_binary(executable: str) -> str:
+    """The rerun binary that `executable` (the `rerun` on PATH) runs: itself where it is one,
+    the binary of the rerun-sdk installed here where it is rerun-sdk's Python wrapper (which
+    runs the binary as its child: a child that a parent-death signal of the wrapper's would
+    not reach). RERUN_CLI_PATH, which the wrapper obeys, is obeyed too."""
+    try:
+        with open(executable, "rb") as stream:
+            script = stream.read(2) == b"#!"
+    except OSError:
+        return executable
+    if not script:
+        return executable
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+    except ImportError:
+        return executable
+    binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else executable
+
+
 def start_viewer(
     port: int, stderr_file, *, headless: bool, detach: bool = False, start_seconds: float = 60.0
 ) -> subprocess.Popen:
@@ -78,6 +101,8 @@ def start_viewer(
     executable = shutil.which("rerun")
     if executable is None:
         raise SmarlaError("no `rerun` command on PATH (pip install rerun-sdk)")
+    if not detach:  # the binary itself, dying with this command (a killed one too)
+        executable = rerun_binary(executable)
     process = subprocess.Popen(
         viewer_command(port, headless=headless, executable=executable),
         stdin=subprocess.DEVNULL,
@@ -87,6 +112,7 @@ def start_viewer(
         # Its own group, so that stop() ends the viewer binary the `rerun` script starts
         # (not the script alone); an opened (detach) viewer outlives this command.
         start_new_session=True,
+        preexec_fn=None if detach else parent_death_signal_preexec(),
     )
     deadline = time.monotonic() + start_seconds
     while time.monotonic() < deadline:

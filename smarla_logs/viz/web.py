@@ -33,7 +33,7 @@ from urllib.parse import quote
 
 from ..base.errors import SmarlaError
 from ..io.backends import parent_death_signal_preexec
-from .viewer import BIND, free_port, listening, panic_reason, stop
+from .viewer import BIND, free_port, listening, panic_reason, rerun_binary, stop
 
 
 class _OneFile(BaseHTTPRequestHandler):
@@ -93,28 +93,6 @@ def web_command(web_port: int, grpc_port: int, executable: str = "rerun") -> lis
         "--web-viewer-port",
         str(web_port),
     ]
-
-
-def rerun_binary(executable: str) -> str:
-    """The rerun binary that `executable` (the `rerun` on PATH) runs: itself where it is one,
-    the binary of the rerun-sdk installed here where it is rerun-sdk's Python wrapper (which
-    runs the binary as its child: a child that a parent-death signal of the wrapper's would
-    not reach). RERUN_CLI_PATH, which the wrapper obeys, is obeyed too."""
-    try:
-        with open(executable, "rb") as stream:
-            script = stream.read(2) == b"#!"
-    except OSError:
-        return executable
-    if not script:
-        return executable
-    if os.environ.get("RERUN_CLI_PATH"):
-        return os.environ["RERUN_CLI_PATH"]
-    try:
-        import rerun_cli
-    except ImportError:
-        return executable
-    binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
-    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else executable
 
 
 def serve_web(rrd: Path, *, web_port: int | None = None, start_seconds: float = 60.0) -> WebViewer:
