@@ -4,9 +4,9 @@ The hybrid chooses among its designs on the fit episodes; only a design that rea
 states, with no d given, searches the level (starting from the level it was judged at, fitted
 once). SMARLA always reads abstract states: its level is searched when not given. Every fit
 with a calibrated rule (the API's, the calibrated reproduction's) goes through `fit`. The
-paper's fixed-rule variants in reproduce.py (false_alarm_rate=None: no budget to search a level
-by, which `fit` refuses) call their model's own `Monitor.fit` at the level the paper's search
-chose; a measurement that calibrates its own rule (the comparison) fits through
+paper's fixed-rule variants in pipeline/reproduce/ (false_alarm_rate=None: no budget to search
+a level by, which `fit` refuses) call their model's own `Monitor.fit` at the level the paper's
+search chose; a measurement that calibrates its own rule (the comparison) fits through
 `fit_uncalibrated`.
 """
 
