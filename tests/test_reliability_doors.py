@@ -105,6 +105,18 @@ def lost_text(lost: int, uncounted: int) -> str:
     return text + (f" + {uncounted} sources with uncountable loss" if uncounted else "")
 
 
+def damaged_cases(source: Path, seed: int, tmp_path: Path):
+    """The source as written, then each damaged copy of it (damaged_logs at `seed`), each in a
+    folder of its own: (its number, the folder, the copy, the code inspect --check gives it)."""
+    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=seed)
+    for number, (_, data) in enumerate(cases):
+        folder = tmp_path / f"case{number}"
+        folder.mkdir()
+        damaged = folder / "source.mcap"
+        damaged.write_bytes(data)
+        yield number, folder, damaged, inspect_code(damaged, folder)
+
+
 # -- annotate ---------------------------------------------------------------------------------
 @pytest.mark.slow  # ~10-25 s: many generated inputs through the command
 def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> None:
@@ -112,13 +124,7 @@ def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> Non
     lost = uncounted = 0
     codes = set()
     # The source as written first: an intact one exits 0 whatever damage the seed draws.
-    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=34)
-    for number, (_, data) in enumerate(cases):
-        folder = tmp_path / f"case{number}"
-        folder.mkdir()
-        damaged = folder / "source.mcap"
-        damaged.write_bytes(data)
-        expected = inspect_code(damaged, folder)
+    for number, folder, damaged, expected in damaged_cases(source, 34, tmp_path):
         out = folder / "out"
         result = run_cli(["annotate", damaged, "--agent", "door_agents:q", "--out", out], folder)
         counts["tried"] += 1
@@ -1991,13 +1997,7 @@ def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, t
     counts = {"tried": 0, "refused": 0, "kept": 0}
     lost = uncounted = 0
     codes = set()
-    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=48)
-    for number, (_, data) in enumerate(cases):
-        folder = tmp_path / f"case{number}"
-        folder.mkdir()
-        damaged = folder / "source.mcap"
-        damaged.write_bytes(data)
-        expected = inspect_code(damaged, folder)
+    for number, folder, damaged, expected in damaged_cases(source, 48, tmp_path):
         out = folder / "out"
         args = ["replay", forest_file, damaged, "--out", out, "--overlay"]
         result = run_cli([*args, "--allow-training-episodes"], folder)
