@@ -44,6 +44,13 @@ class Shard:
     # whatever runs it: the file's times count from it, so its bytes do not depend on when or
     # where the shard ran.
     start_ns: int = 0
+    # With the scene, the channels for Foxglove too (the scene as foxglove.SceneUpdate, each
+    # step's values by name): about as large as the steps themselves, and for people only.
+    with_foxglove: bool = True
+
+    @property
+    def logs_foxglove(self) -> bool:
+        return self.with_scene and self.with_foxglove
 
 
 @functools.cache
@@ -120,6 +127,7 @@ def plan_shards(
     shard_size: int,
     starts: list[Start] | None = None,
     scenes: bool = True,
+    foxglove: bool = True,
     start_ns: int = 0,
 ) -> list[Shard]:
     """Shards of `out_dir`, a folder or a URL (then each shard is staged in a local temporary
@@ -135,7 +143,9 @@ def plan_shards(
             where, url = staging / name, f"{str(out_dir).rstrip('/')}/{name}"
         else:
             where, url = Path(out_dir) / name, None
-        shards.append(Shard(where, seed + first, count, part, scenes, url, start_ns))
+        shards.append(
+            Shard(where, seed + first, count, part, scenes, url, start_ns, with_foxglove=foxglove)
+        )
     return shards
 
 
@@ -236,7 +246,7 @@ def record_shard(
             static,
             per_step_scene,
             scene_of_states=of_states,
-            foxglove=shard.with_scene,
+            foxglove=shard.logs_foxglove,
         ) as log:
             for i in range(shard.n_episodes):
                 seed = shard.first_seed + i
@@ -331,6 +341,7 @@ def record(
     starts: list[Start] | None = None,
     on_warning: Callable[[str], None] | None = None,
     scenes: bool = True,
+    foxglove: bool = True,
     backend: str | None = None,
     address: str | None = None,
     resume: bool = False,
@@ -341,12 +352,14 @@ def record(
     """Records `n_episodes` greedy episodes; returns the files written. `agent`: a QAgent, an
     SB3 zip or `module:function`. `starts`: one start per episode (reset options and/or a
     state). scenes=False leaves the case's scene out (it costs time per step and most of a
-    log's size; the monitor never reads it). Parallel jobs need a case and agent a worker can
-    rebuild (see worker_refs); when they cannot be, recording runs in one process and
-    `on_warning` says why. backend="ray" runs the shards as Ray tasks (on the cluster at
-    `address`, or a local instance of `jobs` CPUs); `out_dir` may be a URL. resume=True keeps
-    the files an earlier run of this same recording left complete (resume.py), records the
-    rest, and reports the kept episodes to `on_episode` too and the kept files to `on_note`.
+    log's size; the monitor never reads it), and with it the channels for Foxglove;
+    foxglove=False leaves those out alone (the scene kept for `smarla viz`). Parallel jobs
+    need a case and agent a worker can rebuild (see worker_refs); when they cannot be,
+    recording runs in one process and `on_warning` says why. backend="ray" runs the shards as
+    Ray tasks (on the cluster at `address`, or a local instance of `jobs` CPUs); `out_dir` may
+    be a URL. resume=True keeps the files an earlier run of this same recording left complete
+    (resume.py), records the rest, and reports the kept episodes to `on_episode` too and the
+    kept files to `on_note`.
     trust_agent lets stable-baselines3 unpickle a zip that cannot be read as data (workers are
     then sent the loaded network, never the file). start_time: the recording's wall-clock
     start, which its logs' times count from (ns, or text: seconds since 1970 or ISO 8601);
@@ -375,7 +388,7 @@ def record(
         env.close()
     shards = plan_shards(
         case, n_episodes, seed, out_dir, shard_size=shard_size, starts=starts, scenes=scenes,
-        start_ns=start_ns,
+        foxglove=foxglove, start_ns=start_ns,
     )  # fmt: skip
     kept, kept_start = _complete_shards(resolved, loaded, shards) if resume else ({}, None)
     if kept_start is not None:  # the rest of a resumed recording keeps its start

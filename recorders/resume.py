@@ -58,7 +58,7 @@ def complete_shard(
         topics = _topics(shard.path)  # the scene, and the Foxglove channels (with any scene)
         if (TOPIC_SCENE_FRAMES in topics) != logs_scene or (
             TOPIC_VALUES in topics
-        ) != shard.with_scene:
+        ) != shard.logs_foxglove:
             return None
     except (LogFormatError, OSError, ValueError):  # unreadable: record it again
         return None

@@ -4,6 +4,7 @@ version, and draws its scene in `smarla viz` as it did when it was written."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,6 +44,11 @@ def test_every_released_version_has_its_corpus() -> None:
 def test_inspect_check_finds_each_intact(version, tmp_path) -> None:
     result = run_cli(["inspect", "--check", DATA / version], tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
+    # inspect names the version each file was written in (1.0 wrote its format_version as "1").
+    files = json.loads(run_cli(["inspect", "--json", DATA / version], tmp_path).stdout)["files"]
+    assert {f["format_version"] for f in files} == {"1" if version == "1.0" else version}
+    wall_clock = tuple(map(int, version.split("."))) >= (1, 3)  # 1.3 added the start
+    assert {f["start_time_ns"] > 0 for f in files} == {wall_clock}
 
 
 @pytest.mark.parametrize("case", CASES)

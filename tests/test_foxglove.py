@@ -32,6 +32,7 @@ from smarla_logs.logformat.schema import (
     TOPIC_FOXGLOVE_SCENE,
     TOPIC_FOXGLOVE_STATIC,
     TOPIC_RISK,
+    TOPIC_SCENE_FRAMES,
     TOPIC_STEP,
     TOPIC_VALUES,
 )
@@ -219,6 +220,34 @@ def test_no_scene_drops_the_foxglove_channels(tmp_path, cartpole_agent):
     topics = set(channels_of(path))
     assert TOPIC_STEP in topics
     assert not topics & {TOPIC_FOXGLOVE_SCENE, TOPIC_FOXGLOVE_STATIC, TOPIC_VALUES}
+
+
+@pytest.mark.slow
+def test_no_foxglove_keeps_the_scene_and_leaves_out_only_the_foxglove_channels(
+    tmp_path, cartpole_agent
+):
+    from recorders.recorder import record
+
+    arguments = ["record", "cartpole", "--episodes", "2", "--shard-size", "1", "--out", "x"]
+    result = run_cli([*arguments, "--no-foxglove", "-q"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    first, second = sorted((tmp_path / "x").glob("*.mcap"))
+    topics = set(channels_of(first))
+    assert {TOPIC_STEP, TOPIC_SCENE_FRAMES} <= topics and read_scenes(first).frames  # for viz
+    assert not topics & {TOPIC_FOXGLOVE_SCENE, TOPIC_FOXGLOVE_STATIC, TOPIC_VALUES}
+    # A resume keeps a file only when it holds the channels this run writes.
+    second.unlink()
+    notes: list[str] = []
+    again = record(
+        "cartpole", cartpole_agent, 2, 0, out_dir=tmp_path / "x", shard_size=1, resume=True,
+        foxglove=False, on_note=notes.append,
+    )  # fmt: skip
+    assert notes == ["kept 1 complete file(s) of an earlier run (1 episodes)"]
+    assert not any(TOPIC_VALUES in channels_of(path) for path in again)
+    again = record(
+        "cartpole", cartpole_agent, 2, 0, out_dir=tmp_path / "x", shard_size=1, resume=True
+    )
+    assert all(TOPIC_VALUES in channels_of(path) for path in again)
 
 
 # -- the replay overlay and its layout --------------------------------------------------------

@@ -129,10 +129,10 @@ def test_scene_frames_of_an_episode_round_trip_as_one_message(tmp_path: Path) ->
 def test_format_1_1_scene_messages_per_step_still_read() -> None:
     from smarla_logs.logformat.scene_reader import read_scenes
 
-    shipped = sorted((Path(__file__).parents[1] / "sample_logs" / "highway" / "test").glob("*"))
-    meta, columns, _ = read_log(shipped[0])
+    archived = Path(__file__).parent / "data" / "formats" / "1.1" / "highway.mcap"  # by 1.1
+    meta, columns, _ = read_log(archived)
     assert meta.format_version == "1.1"
-    scenes = read_scenes(shipped[0], {int(columns.episode_id[0])})
+    scenes = read_scenes(archived, {int(columns.episode_id[0])})
     frames = scenes.frames[int(columns.episode_id[0])]
     assert len(frames) == columns.offsets[1] and all(frame.boxes for frame in frames)
 

@@ -119,6 +119,13 @@ def record(
             "step and most of a log's size, and the monitor never reads them"
         ),
     ] = True,
+    foxglove: Annotated[
+        bool,
+        typer.Option(
+            help="with the scene, the channels for Foxglove; --no-foxglove keeps the scene "
+            "for `smarla viz` and leaves them out (they cost about as much as the steps)"
+        ),
+    ] = True,
     start_time: Annotated[
         str | None,
         typer.Option(
@@ -181,6 +188,7 @@ def record(
             starts=starts,
             on_warning=lambda line: err_console.print(f"warning: {line}"),
             scenes=scene,
+            foxglove=foxglove,
             start_time=start_time,
             backend=None if backend is None else backend.value,
             address=address,
@@ -347,6 +355,8 @@ def file_summary(path: str, meta, columns, report) -> dict:
         "case": meta.case,
         "agent": meta.agent_name,
         "agent_sha256": meta.agent_sha256,
+        "format_version": meta.format_version,
+        "start_time_ns": meta.start_time_ns,
         "episodes": int(len(lengths)),
         "unsafe": int(columns.unsafe.sum()),
         "steps": int(lengths.sum()),
@@ -458,6 +468,7 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
         "file",
         "case",
         "agent",
+        "format",
         "episodes",
         "unsafe",
         "steps",
@@ -477,6 +488,7 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
             Path(s["file"]).name,
             s["case"],
             s["agent"],
+            s["format_version"],
             str(s["episodes"]),
             str(s["unsafe"]),
             str(s["steps"]),
@@ -486,6 +498,7 @@ def _print_inspect_table(summaries: list[dict], check: bool) -> None:
     totals = _totals(summaries)
     table.add_row(
         "total",
+        "",
         "",
         "",
         str(totals["episodes"]),

@@ -71,6 +71,7 @@ def record(
     resume: bool = False,
     starts: list[dict] | None = None,
     scenes: bool = True,
+    foxglove: bool = True,
     backend: str | None = None,
     address: str | None = None,
     trust_agent: bool = False,
@@ -82,7 +83,8 @@ def record(
 ) -> list[Path | str]:
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
     `out` (a folder or URL); returns the files written. See recorders.recorder.record
-    (start_time: the wall-clock start the logs' times count from). A folder holding
+    (start_time: the wall-clock start the logs' times count from; foxglove=False: the scene
+    without the channels for Foxglove). A folder holding
     another recording's logs is refused unless `append` (said to on_note), and seeds its
     logs already hold always (recorders.record_folder)."""
     check_record(
@@ -103,7 +105,7 @@ def record(
 
     return record_episodes(
         study, agent, episodes, seed, out_dir=out, shard_size=shard_size, jobs=jobs,
-        overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, backend=backend,
-        address=address, trust_agent=trust_agent, on_episode=on_episode, on_note=on_note,
-        on_warning=on_warning, start_time=start_time,
+        overwrite=overwrite, resume=resume, starts=starts, scenes=scenes, foxglove=foxglove,
+        backend=backend, address=address, trust_agent=trust_agent, on_episode=on_episode,
+        on_note=on_note, on_warning=on_warning, start_time=start_time,
     )  # fmt: skip

@@ -58,8 +58,8 @@ def overlay_files(
 ) -> tuple[dict[str, bytes], list[str]]:
     """{file name: bytes} of risk.mcap and foxglove-layout.json, and warnings. What the
     layout names that neither the first log nor the overlay has (logs of a format before 1.3,
-    or recorded with --no-scene, have no Foxglove channels) is left out of it, and said: a
-    panel must not stay empty without a word."""
+    or recorded with --no-scene or --no-foxglove, have no Foxglove channels) is left out of
+    it, and said: a panel must not stay empty without a word."""
     overlay = overlay_bytes(
         risk,
         step_log_times(corpus, risk),
@@ -81,8 +81,8 @@ def overlay_files(
         layout = without_paths(layout, set(missing))
         warnings.append(
             f"{LAYOUT_NAME}: {len(missing)} of the layout's paths are not in the logs "
-            f"(e.g. {missing[0]}; logs of a format before 1.3 or recorded with --no-scene "
-            "have no Foxglove channels): left out"
+            f"(e.g. {missing[0]}; logs of a format before 1.3 or recorded with --no-scene or "
+            "--no-foxglove have no Foxglove channels): left out"
         )
     layout_text = json.dumps(layout, indent=2) + "\n"
     return {OVERLAY_NAME: overlay, LAYOUT_NAME: layout_text.encode()}, warnings
