@@ -72,14 +72,19 @@ def test_every_version_reads_the_same_episodes(case) -> None:
 
 
 def small_monitors(cases) -> dict:
-    """A small monitor per case, from its sample training logs (test_foxglove's too)."""
-    return {
-        case: api.fit(
-            load_corpus([SAMPLES / case / "train"]).subset(range(200)),
-            settings=api.FitSettings(model="smarla", d=1.0, trees=5),
+    """A small monitor per case, from 200 of its sample training episodes (test_foxglove's
+    too): none of those the format corpora hold. They were recorded from training seeds, so the
+    training logs hold the same episodes, and a monitor fitted on them would refuse to replay
+    them as unseen."""
+    monitors = {}
+    for case in cases:
+        train = load_corpus([SAMPLES / case / "train"])
+        archived = {int(e) for v in VERSIONS for e in load_corpus([log(v, case)]).episode_id}
+        unseen = [i for i, e in enumerate(train.episode_id.tolist()) if e not in archived]
+        monitors[case] = api.fit(
+            train.subset(unseen[:200]), settings=api.FitSettings(model="smarla", d=1.0, trees=5)
         ).monitor
-        for case in cases
-    }
+    return monitors
 
 
 @pytest.fixture(scope="module")

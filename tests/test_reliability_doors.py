@@ -2109,7 +2109,7 @@ def test_a_chunk_costs_time_bounded_by_the_file_it_is_in(source, tmp_path) -> No
         {"tried": len(files), "refused": 0, "kept": len(files), "lost": "1 episode each"},
         "the work of a read is bounded by the file's size as its memory is by the declared "
         f"sizes: a file decompresses to at most {MAX_EXPANSION} times its bytes (8 MiB for a "
-        "small one; the shipped logs expand 1.7-3.4 times), each chunk's declared size counted "
+        "small one; the shipped logs expand 1.8-4.5 times), each chunk's declared size counted "
         "before it is decompressed; a chunk past that is skipped undecompressed and its "
         'episode listed lost ("... (a decompression bomb?); not decompressed"), `inspect '
         "--check` exit 3 (`smarla inspect --check`: 1.8 s and 2.5 s with start-up; it was "

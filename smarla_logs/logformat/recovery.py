@@ -49,9 +49,10 @@ from .metadata import MAX_RECORD_BYTES as MAX_METADATA_BYTES
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 << 20  # the writer closes a chunk per episode; 4 MiB is a long one
 # Decompressed bytes a file may expand to, per byte of the file: the shipped cases' logs expand
-# 1.7-3.4 times (a chunk at most 6.7 times; constant states and Q-values, 3.7 and 12), so 32 is
-# ten times the largest seen, and a file under 256 KiB may expand to EXPANSION_FLOOR whatever
-# its size. A read costs about 0.1 s per MiB of records: a file costs at most ~3 s per MiB.
+# 1.8-4.5 times (format 1.3; a chunk at most 7.4 times; constant states and Q-values, 3.7 and
+# 12), so 32 is seven times the largest seen, and a file under 256 KiB may expand to
+# EXPANSION_FLOOR whatever its size. A read costs about 0.1 s per MiB of records: a file costs
+# at most ~3 s per MiB.
 MAX_EXPANSION = 32
 EXPANSION_FLOOR = 8 << 20
 RECORD_HEAD = struct.Struct("<BQ")  # every MCAP record: opcode, u64 body length
