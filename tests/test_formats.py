@@ -143,3 +143,52 @@ def test_a_cut_log_keeps_the_scene_of_its_complete_episodes(version, tmp_path) -
     scenes = read_scenes(cut)
     for e, episode_id in enumerate(corpus.episode_id.tolist()):
         assert len(scenes.frames[episode_id]) == corpus.lengths[e]
+
+
+def test_same_episodes_tells_a_rerecording_from_other_episodes(tmp_path) -> None:
+    """tools/same_episodes.py, as sample_logs/README.md runs it: the same episodes in two
+    formats are the same; other ids, a flipped action or a Q-value moved past float32 rounding
+    are not, each named."""
+    import subprocess
+    import sys
+
+    tool = TESTS.parent / "tools" / "same_episodes.py"
+
+    def compare(old: Path, new: Path) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(tool), str(old), str(new)], capture_output=True, text=True
+        )
+
+    same = compare(log("1.2", "cartpole"), log("1.3", "cartpole"))
+    assert same.returncode == 0 and "the same episodes" in same.stdout, same.stdout + same.stderr
+    assert "q_values: equal, bit for bit" in same.stdout
+    other = compare(log("1.3", "cartpole"), log("1.3", "mountaincar"))
+    assert other.returncode == 1 and "ids only in old: 3 [3, 4, 5]" in other.stdout, other.stdout
+    corpus = load_corpus([log("1.3", "cartpole")])
+    meta, episodes = corpus.metadata[0], []
+    for e in range(corpus.n_episodes):
+        steps = corpus.episode_slice(e)
+        q = corpus.q_values[steps].copy()
+        actions = corpus.actions[steps].copy()
+        if e == 1:
+            actions[5] = 1 - actions[5]
+        if e == 2:
+            q[0] *= 1 + 1e-3
+        episodes.append((e, steps, q, actions))
+    changed = tmp_path / "changed.mcap"
+    with LogWriter(changed, meta) as writer:
+        for e, steps, q, actions in episodes:
+            writer.begin_episode(int(corpus.episode_id[e]), int(corpus.seed[e]))
+            for t, row in enumerate(range(steps.start, steps.stop)):
+                writer.write_step(
+                    t, corpus.states[row], int(actions[t]), q[t], reward=corpus.rewards[row]
+                )
+            writer.end_episode(
+                bool(corpus.unsafe[e]), str(corpus.termination[e]),
+                float(corpus.episode_return[e]), corpus.final_state[e],
+            )  # fmt: skip
+    differs = compare(log("1.3", "cartpole"), changed)
+    assert differs.returncode == 1, differs.stdout + differs.stderr
+    assert "actions differ in episode 4: 1 of" in differs.stdout
+    assert "the first at t=5" in differs.stdout
+    assert "q_values: differ in 1 of" in differs.stdout and "(1 episodes [5])" in differs.stdout

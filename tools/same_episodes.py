@@ -96,6 +96,9 @@ def compare(old: Corpus, new: Corpus, q_rtol: float, rtol: float) -> tuple[list[
          step_episode, q_rtol, "float32"),
     ):  # fmt: skip
         a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+        if len(a) == 0:  # no episode in both whose actions agree
+            lines.append(f"{name}: nothing to compare")
+            continue
         if np.array_equal(a, b):
             lines.append(f"{name}: equal, bit for bit")
             continue

@@ -393,8 +393,8 @@ def inspect(
     ] = False,
     quiet: QuietOption = False,
 ) -> None:
-    """Summarise log files (episodes, unsafe, steps, lengths, case, agent, damage) and monitor
-    files (model, design, level, rule and budget, training corpus, agent, versions)."""
+    """Summarise log files (episodes, unsafe, steps, lengths, case, agent, format, damage) and
+    monitor files (model, design, level, rule and budget, training corpus, agent, versions)."""
     from ..monitors import describe_file as describe_monitor_file
     from ..pipeline.inputs import read_logs, split_monitor_files
 

@@ -84,9 +84,9 @@ def record(
     """Greedy episodes of `agent` in a case (a name or case()/env_case()) to MCAP logs under
     `out` (a folder or URL); returns the files written. See recorders.recorder.record
     (start_time: the wall-clock start the logs' times count from; foxglove=False: the scene
-    without the channels for Foxglove). A folder holding
-    another recording's logs is refused unless `append` (said to on_note), and seeds its
-    logs already hold always (recorders.record_folder)."""
+    without the channels for Foxglove). A folder holding another recording's logs is refused
+    unless `append` (said to on_note), and seeds its logs already hold always
+    (recorders.record_folder)."""
     check_record(
         seed=seed, episodes=episodes, resume=resume, overwrite=overwrite,
         start_time=start_time if isinstance(start_time, str) else None,
