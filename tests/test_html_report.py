@@ -8,6 +8,7 @@ decisions.csv gives. SMARLA_DOC_SCREENSHOTS=DIR writes the screenshots docs/ sho
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -396,5 +397,232 @@ def test_compare_writes_a_page_with_the_monitors_side_by_side(browser, tmp_path)
     drawn = page.page.evaluate("() => document.getElementById('comparison-auc').data.length")
     assert drawn == len(monitors)
     assert page.page.locator("#comparison-caught .main-svg").count() >= 1
+    charts = drawn_charts(page)  # measured, not made up: titled, clear, every curve shown
+    lines = {t["name"]: t["colour"] for t in charts["comparison-auc"]["traces"]}
+    assert len(set(lines.values())) == len(monitors)
+    assert {t["name"]: t["colour"] for t in charts["comparison-caught"]["traces"]} == lines
+    page.check_clean()
+    page.page.close()
+
+
+# -- what every chart must be: titled clear of the toolbar, its axes showing all it draws --------
+CHARTS = """() => [...document.querySelectorAll('.js-plotly-plot')].map((chart) => {
+    const box = (el) => {
+        if (!el) return null;
+        const r = el.getBoundingClientRect();
+        return r.width && r.height ? [r.left, r.top, r.right, r.bottom] : null;
+    };
+    const full = chart._fullLayout;
+    const axis = (a) => a ? {type: a.type, range: a.range} : null;
+    return {
+        id: chart.id,
+        title: full.title && full.title.text,
+        title_box: box(chart.querySelector('.gtitle')),
+        toolbar: box(chart.querySelector('.modebar')),
+        legend: box(chart.querySelector('.legend')),
+        axis_titles: [...chart.querySelectorAll('.xtitle, .ytitle')].map(box).filter(Boolean),
+        chart: box(chart),
+        xaxis: axis(full.xaxis), yaxis: axis(full.yaxis),
+        traces: chart.data.map((t) => ({
+            name: t.name, type: t.type || 'scatter', orientation: t.orientation || 'v',
+            x: t.x, y: t.y,
+            colour: (t.marker && t.type === 'bar' ? t.marker.color : null) ||
+                (t.line && t.line.color) || (t.marker && t.marker.color) || null,
+        })),
+    };
+})"""
+
+
+def _overlap(a, b) -> bool:
+    return bool(a and b) and a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _shown(values, axis) -> None:
+    """Every finite value along a numeric axis lies inside its drawn range."""
+    numbers = [v for v in values or [] if isinstance(v, int | float) and math.isfinite(v)]
+    if not numbers or axis is None or axis["type"] not in ("linear", "log"):
+        return
+    low, high = sorted(axis["range"])
+    if axis["type"] == "log":
+        numbers = [math.log10(v) for v in numbers if v > 0]
+    assert low <= min(numbers) and max(numbers) <= high, (axis, min(numbers), max(numbers))
+
+
+def drawn_charts(page) -> dict[str, dict]:
+    """Every chart drawn on the page, checked: a title, clear of Plotly's toolbar (modebar)
+    and inside the chart, no legend under the toolbar, the title or an axis's title, and each
+    axis's range
+    holding every value its traces draw along it. By id."""
+    charts = page.page.evaluate(CHARTS)
+    assert charts
+    for chart in charts:
+        name = chart["id"]
+        assert chart["title"] and chart["title_box"], f"{name}: no title"
+        assert chart["toolbar"], f"{name}: no toolbar found (the check would see nothing)"
+        assert not _overlap(chart["title_box"], chart["toolbar"]), f"{name}: title under toolbar"
+        assert not _overlap(chart["legend"], chart["toolbar"]), f"{name}: legend under toolbar"
+        assert not _overlap(chart["legend"], chart["title_box"]), f"{name}: legend on title"
+        for label in chart["axis_titles"]:
+            assert not _overlap(chart["legend"], label), f"{name}: legend on an axis title"
+        left, _, right, _ = chart["chart"]
+        assert left <= chart["title_box"][0] and chart["title_box"][2] <= right, name
+        for trace in chart["traces"]:
+            try:
+                _shown(trace["x"], chart["xaxis"])
+                _shown(trace["y"], chart["yaxis"])
+            except AssertionError as error:
+                raise AssertionError(f"{name}: {trace['name']} not all shown: {error}") from None
+    return {chart["id"]: chart for chart in charts}
+
+
+def test_every_chart_is_titled_clear_of_the_toolbar_and_shows_all_it_draws(browser, report) -> None:
+    """The default monitor's page: each chart as drawn_charts checks it; the split-gain chart
+    is this monitor's own, named, in the colour its other lines have on the page."""
+    from smarla_logs.monitors import load_monitor
+
+    folder, _ = report
+    monitor = load_monitor(folder.parent / "monitor.npz")
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    page.page.hover("#sweep-fp")  # the toolbar shown, as a user pointing at a chart sees it
+    charts = drawn_charts(page)
+    assert {"left-hist", "false-alarms", "sweep-left", "sweep-fp", "f1", "auc", "gains",
+            "curve"} <= set(charts)  # fmt: skip
+    own = page.page.evaluate("() => JSON.parse(document.getElementById('report-data')"
+                             ".textContent).style.own")  # fmt: skip
+    gains = charts["gains"]
+    assert monitor.model_label in gains["title"] and "own" in gains["title"]
+    assert [trace["colour"] for trace in gains["traces"]] == [own]
+    # The rule's line is this monitor's colour on each chart that draws it.
+    for name in ("sweep-left", "sweep-fp", "f1", "auc"):
+        assert charts[name]["traces"][0]["colour"] == own, name
+    assert page.page.locator("#no-gains").is_hidden()
+    page.check_clean()
+    page.page.close()
+
+
+@pytest.fixture(scope="module")
+def smarla_page(tmp_path_factory):
+    """A SMARLA monitor (no split gains) on Cart-Pole's sample logs, its page written with a
+    comparison beside it whose monitors outnumber the old six-colour palette, one of whose
+    AUC curves dips far below 0.3, and whose split gains are another candidate's."""
+    from smarla_logs.evaluation.comparison import CANDIDATES, monitor_colours
+    from smarla_logs.evaluation.html_report import write_html_report
+    from smarla_logs.evaluation.report import evaluate
+    from smarla_logs.monitors import SafetyMonitor
+
+    cartpole = SAMPLES.parent / "cartpole"
+    folder = tmp_path_factory.mktemp("smarla-page")
+    train = load_corpus([cartpole / "train" / "cartpole-seed0-000.mcap"])
+    test = load_corpus([cartpole / "test"])
+    evaluation = evaluate(SafetyMonitor.fit(train, d=0.35, trees=10), test)
+    names = [*CANDIDATES, "another-plug-in"]
+    x = list(range(0, 100, 10))
+    auc = [{"label": n, "x": x, "y": [0.5 + 0.4 * (k % 2) * (i / 10) for i in range(10)]}
+           for k, n in enumerate(names)]  # fmt: skip
+    auc[1]["y"] = [0.08, 0.15, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95, 0.97, 0.98]
+    comparison = {
+        "table": [{"monitor": n, "recall %": "90.0"} for n in names],
+        "auc": auc,
+        "signals": [{"feature": "q_0", "signal": "Q(push_left)", "gain share %": 60.0},
+                    {"feature": "t", "signal": "t", "gain share %": 40.0}],
+        "signals_of": CANDIDATES[2],
+        "seeds": 1,
+        "intro": "",
+        "colours": monitor_colours(names),
+    }  # fmt: skip
+    write_html_report(evaluation, folder, comparison=comparison)
+    return folder, evaluation, names
+
+
+def test_a_monitor_without_split_gains_says_so_and_each_monitor_has_its_colour(
+    browser, smarla_page
+) -> None:
+    folder, evaluation, names = smarla_page
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    page.page.hover("#comparison-auc")
+    charts = drawn_charts(page)  # the AUC curve down at 0.08 shown, as every other
+    # No split-gain chart: a plain line naming this monitor instead, no other monitor's gains.
+    assert page.page.locator("#gains .main-svg").count() == 0
+    said = page.page.inner_text("#no-gains")
+    assert evaluation.monitor.model_label in said and "no split gains" in said
+    drawn = {str(v) for chart in charts.values() for t in chart["traces"] for v in t["y"] or []}
+    assert "Q(push_left)" not in drawn
+    # Each monitor its own colour, the one its row's swatch shows.
+    lines = {t["name"]: t["colour"] for t in charts["comparison-auc"]["traces"]}
+    assert list(lines) == names and len(set(lines.values())) == len(names)
+    swatches = page.page.eval_on_selector_all(
+        "#comparison-table-wrap tbody tr td:first-child",
+        "cells => cells.map(c => [c.textContent, getComputedStyle(c.querySelector('.swatch'))"
+        ".backgroundColor])",
+    )
+    assert [name for name, _ in swatches] == names
+    assert len({colour for _, colour in swatches}) == len(names)
+    page.check_clean()
+    page.page.close()
+
+
+def test_the_episode_table_says_how_each_episode_ended(browser, smarla_page) -> None:
+    """Each row's termination is its log's; a safe episode that ended another way than by
+    the time limit (Cart-Pole's fallen pole) reads as such, beside the case's safety rule."""
+    folder, evaluation, _ = smarla_page
+    corpus = evaluation.corpus
+    ended = dict(zip(corpus.episode_id.tolist(), corpus.termination.tolist(), strict=True))
+    page = Page(browser, folder)
+    page.open(folder / "index.html")
+    assert page.page.inner_text("#episodes th[data-key=termination]").startswith("termination")
+    rows = page.page.eval_on_selector_all(
+        "#episodes tbody tr",
+        "rows => rows.map(r => [Number(r.dataset.episode), r.querySelector('td.termination')"
+        ".textContent])",
+    )
+    assert dict(rows) == ended
+    fallen = [i for i, reason in ended.items() if reason == "pole_fell"]
+    safe = set(corpus.episode_id[~corpus.unsafe].tolist())
+    assert fallen and set(fallen) <= safe  # the user's case: ended early, and safe
+    page.page.fill("#filter", "pole_fell")
+    assert sorted(page.table_ids()) == sorted(fallen)
+    page.page.fill("#filter", "")
+    page.page.click(f'#episodes tr[data-episode="{fallen[0]}"]')
+    assert "ended: pole_fell" in page.page.inner_text("#episode-title")
+    assert corpus.metadata[0].safety_rule in page.page.inner_text("#safety-rule")
+    page.check_clean()
+    page.page.close()
+
+
+def test_the_comparison_page_colours_each_monitor_alike_on_every_chart(browser, tmp_path) -> None:
+    """`smarla compare`'s page: per monitor one colour on its bars, its AUC line and its
+    row; every AUC curve shown; the split-gain chart titled with the candidate it is."""
+    from smarla_logs.evaluation.comparison import CANDIDATES, monitor_colours
+    from smarla_logs.evaluation.html_report import write_comparison_html
+
+    names = [*CANDIDATES, "another-plug-in"]
+    comparison = {
+        "table": [{"monitor": n, "recall %": f"{50 + k}.0 [40.0-60.0]", "episode left %": "40.0",
+                   "false alarms %": "5.0"} for k, n in enumerate(names)],
+        "auc": [{"label": n, "x": [0, 10, 20], "y": [0.05 + 0.01 * k, 0.6, 0.9]}
+                for k, n in enumerate(names)],
+        "signals": [{"feature": "q_0", "signal": "Q(a0)", "gain share %": 100.0}],
+        "signals_of": CANDIDATES[2],
+        "seeds": 3,
+        "rate": 0.05,
+        "intro": "",
+        "colours": monitor_colours(names),
+    }  # fmt: skip
+    write_comparison_html(tmp_path, comparison, "a comparison")
+    page = Page(browser, tmp_path)
+    page.page.goto((tmp_path / "index.html").resolve().as_uri())
+    page.page.wait_for_selector("#comparison-gains .main-svg")
+    page.page.hover("#comparison-caught")
+    charts = drawn_charts(page)
+    lines = {t["name"]: t["colour"] for t in charts["comparison-auc"]["traces"]}
+    bars = {t["name"]: t["colour"] for t in charts["comparison-caught"]["traces"]}
+    assert lines == bars and list(lines) == names and len(set(lines.values())) == len(names)
+    gains = charts["comparison-gains"]
+    assert CANDIDATES[2] in gains["title"] and "3 seeds" in gains["title"]
+    assert [t["colour"] for t in gains["traces"]] == [lines[CANDIDATES[2]]]
+    heading = page.page.inner_text("#comparison-gains-title")
+    assert heading == f"Which signals carry the {CANDIDATES[2]}'s warning"
     page.check_clean()
     page.page.close()

@@ -44,6 +44,7 @@ from ..monitors import (
     q_statistics,
     rates,
 )
+from .colours import BASELINE, palette_colour
 from .describe import signal_name
 from .figures import auc_by_step, running_max
 
@@ -159,12 +160,28 @@ def compare(
     return pd.DataFrame(rows), pd.DataFrame(aucs), pd.DataFrame(gains)
 
 
+def monitor_colours(names) -> dict[str, str]:
+    """Each monitor's colour, the same on every chart and page whichever monitors it is drawn
+    beside: q-threshold its own (BASELINE), a registered candidate the colour of its place in
+    the registry's order (the shipped models first), any other name the next ones, by name."""
+    known = list(_candidates())
+    others = sorted({n for n in names if n not in known and n != Q_THRESHOLD})
+    place = {name: k for k, name in enumerate(known + others)}
+    return {n: BASELINE if n == Q_THRESHOLD else palette_colour(place[n]) for n in names}
+
+
+def gains_candidate(gains: pd.DataFrame) -> str | None:
+    """The candidate whose split gains top_signals gives by default: the first with any, in
+    the comparison's order (the hybrid's); None when no candidate records split gains."""
+    return next(iter(_order(gains.candidate)), None) if not gains.empty else None
+
+
 def top_signals(gains: pd.DataFrame, candidate: str | None = None, top: int = 8) -> pd.DataFrame:
     """The candidate's features by mean share of split gain over seeds, largest first (None:
-    the first candidate with split gains, in the comparison's order: the hybrid's)."""
+    gains_candidate's)."""
     if gains.empty:
         return pd.DataFrame(columns=["feature", "gain share %"])
-    candidate = candidate if candidate is not None else next(iter(_order(gains.candidate)), None)
+    candidate = candidate if candidate is not None else gains_candidate(gains)
     if candidate not in set(gains.candidate):
         return pd.DataFrame(columns=["feature", "gain share %"])
     part = gains[gains.candidate == candidate]
@@ -224,15 +241,19 @@ def plot_auc(aucs: pd.DataFrame, path, title: str) -> None:
 
     plt = pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
-    for name in _order(aucs.candidate):
+    names = _order(aucs.candidate)
+    colours = monitor_colours(names)
+    for name in names:
         part = aucs[aucs.candidate == name].groupby("t").auc
         mean = part.mean()
-        axis.plot(mean.index, mean.values, label=name)
-        axis.fill_between(mean.index, part.min().values, part.max().values, alpha=0.15)
+        axis.plot(mean.index, mean.values, label=name, color=colours[name])
+        axis.fill_between(
+            mean.index, part.min().values, part.max().values, alpha=0.15, color=colours[name]
+        )
     axis.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
     axis.set_xlabel("step t")
     axis.set_ylabel("ROC AUC of the running-max score")
-    axis.set_ylim(0.3, 1.02)
+    axis.set_ylim(0, 1.02)  # all of AUC's range: no monitor's curve is cut off
     axis.set_title(title)
     axis.legend(fontsize=8)
     figure.tight_layout()
@@ -268,7 +289,8 @@ def write_comparison(
     save_with(out / "comparison.csv", lambda path: rows.to_csv(path, index=False))
     save_with(out / "comparison_auc.csv", lambda path: aucs.to_csv(path, index=False))
     save_with(out / "comparison_gain.csv", lambda path: gains.to_csv(path, index=False))
-    signals = top_signals(gains)
+    signals_of = gains_candidate(gains)
+    signals = top_signals(gains, signals_of)
     actions = list(test.metadata[0].action_names) if test.metadata else []
     signals.insert(0, "signal", [signal_name(f, actions) for f in signals.feature])
     plot_auc(aucs, out / "roc_auc_by_step.png", f"{test.case}: per-step ROC AUC, test episodes")
@@ -292,7 +314,9 @@ def write_comparison(
             "",
             "![roc_auc_by_step.png](roc_auc_by_step.png)",
             "",
-            "### Which signals carry the hybrid's warning",
+            f"### Which signals carry the {signals_of}'s warning"
+            if signals_of
+            else "### No candidate records split gains",
             "",
             "Share of the boosted model's split gain per feature, mean over seeds (whatever "
             "statistic its rule ended up reading; `detail` above says which).",
@@ -304,6 +328,9 @@ def write_comparison(
     return {
         "table": table.to_dict(orient="records"),
         "signals": signals.to_dict(orient="records"),
+        "signals_of": signals_of,
+        "seeds": len(seeds),
+        "colours": monitor_colours(list(table.monitor)),  # one per monitor, on every chart
         "markdown": text,
         "intro": intro,
         "auc": mean_auc_lines(aucs),

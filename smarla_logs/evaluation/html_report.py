@@ -28,6 +28,7 @@ import numpy as np
 
 from ..base.names import html_text, relative_link
 from ..io.atomic import atomic_write_text, save_with
+from .colours import CRITERIA, OWN
 from .describe import (
     alarm_timing,
     design_text,
@@ -139,6 +140,7 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
     first_shown = int(corpus.episode_id[caught[0] if len(caught) else 0])
     check = e.false_alarm_check
     return {
+        "model": model_name(e.monitor),
         "statistic": rule.statistic,
         "meaning": e.monitor.statistic_description(rule.statistic),
         "threshold": _number(rule.threshold),
@@ -148,6 +150,7 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
         "episodes": {
             "id": corpus.episode_id.astype(int).tolist(),
             "unsafe": corpus.unsafe.astype(bool).tolist(),
+            "termination": [str(reason) for reason in corpus.termination],
             "length": corpus.lengths.astype(int).tolist(),
             "alarm": [int(j) if j >= 0 else None for j in first],
             "left": [
@@ -172,7 +175,15 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
         "rerun": f"smarla viz {monitor} {{file}} --episode {{id}} --out episode-{{id}}.rrd "
         "&& rerun episode-{id}.rrd",
         "first_shown": first_shown,
+        "safety_rules": list(dict.fromkeys(m.safety_rule for m in corpus.metadata)),
+        "style": page_style(),
     }
+
+
+def page_style() -> dict:
+    """The colours the page's script draws with (colours.py's, as the PNGs draw)."""
+    criteria = [{"color": colour, "dash": dash} for colour, dash, _ in CRITERIA]
+    return {"own": OWN, "criteria": criteria}
 
 
 def _definitions(items: list[tuple[str, str]]) -> str:
@@ -287,7 +298,7 @@ def write_html_report(
             "STATISTIC": html.escape(e.rule.statistic),
             "FOOTER": footer(out, script),
             "DATA": script_json(data),
-            "JS": _template("report.js"),
+            "JS": _template("charts.js") + _template("report.js"),
         },
     )
     target = out / "index.html"
@@ -306,14 +317,18 @@ def comparison_data(comparison: dict | None) -> dict | None:
     return {
         "table": comparison["table"],
         "signals": signals,
+        "signals_of": comparison.get("signals_of"),
+        "seeds": comparison.get("seeds"),
         "auc": comparison.get("auc", []),
+        "colours": comparison.get("colours", {}),  # comparison.monitor_colours'
         "intro": comparison.get("intro", ""),
     }
 
 
 def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
     """out/index.html of `smarla compare`: the monitors side by side (the table, how many
-    each caught and how early against its false alarms, per-step AUC, the hybrid's signals),
+    each caught and how early against its false alarms, per-step AUC, the split gains of the
+    candidate that has them, each monitor in its colour),
     its library in out/assets/ as a report page's."""
     script = copy_plotly(out)
     subtitle = (
@@ -330,7 +345,7 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
             "PLOTLY": html.escape(os.path.relpath(script, out).replace(os.sep, "/")),
             "FOOTER": footer(out, script).replace("summary.json", "comparison.csv"),
             "DATA": script_json(comparison_data(comparison) | {"rate": comparison["rate"]}),
-            "JS": _template("comparison.js"),
+            "JS": _template("charts.js") + _template("comparison.js"),
             "WARNINGS": "".join(
                 f'<p class="warning">{html.escape(w)}</p>' for w in comparison.get("warnings", ())
             ),

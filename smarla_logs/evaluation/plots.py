@@ -7,9 +7,8 @@ from pathlib import Path
 from ..base.headless import pyplot
 from ..io.atomic import save_with
 from ..monitors import LevelSearch
+from .colours import OWN, criterion_style
 from .figures import EpisodePanel, Figures, Line
-
-PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:gray")
 
 
 def _save(figure, path: Path) -> None:
@@ -20,8 +19,11 @@ def _save(figure, path: Path) -> None:
 
 
 def _lines(axis, lines: list[Line], marker: str | None = None) -> None:
-    for color, line in zip(PALETTE, lines, strict=False):
-        axis.plot(line.x, line.y, color=color, marker=marker, label=line.label)
+    """The rule's line in the monitor's colour, its other criteria after it in greys and
+    dashes (as the HTML page draws them)."""
+    for k, line in enumerate(lines):
+        colour, _, style = (OWN, None, "-") if k == 0 else criterion_style(k - 1)
+        axis.plot(line.x, line.y, color=colour, linestyle=style, marker=marker, label=line.label)
 
 
 def plot_f1_curves(figures: Figures, path: Path, title: str) -> None:
@@ -37,10 +39,10 @@ def plot_f1_curves(figures: Figures, path: Path, title: str) -> None:
 def _panel(axis, panel: EpisodePanel) -> None:
     if panel.band is not None:
         low, up = panel.band
-        axis.fill_between(panel.t, low, up, alpha=0.25, color="tab:orange", label="[Low, Up]")
+        axis.fill_between(panel.t, low, up, alpha=0.25, color=OWN, label="[Low, Up]")
     for line in panel.others:
         axis.plot(line.x, line.y, color="tab:gray", linewidth=1, label=line.label)
-    axis.plot(panel.t, panel.values, color="tab:orange", label=panel.statistic)
+    axis.plot(panel.t, panel.values, color=OWN, label=panel.statistic)
     if panel.threshold is not None:
         axis.axhline(panel.threshold, color="black", linestyle="--", linewidth=1, label="threshold")
     if panel.alarm_step is not None:
@@ -106,7 +108,7 @@ def plot_level_search(search: LevelSearch, path: Path) -> None:
         d,
         [trial.holdout_macro_f1 for trial in trials],
         marker="o",
-        color="tab:blue",
+        color=OWN,
         label="hold-out macro F1",
     )
     axis.axvline(search.chosen_d, color="tab:red", linestyle="--", label="chosen d")

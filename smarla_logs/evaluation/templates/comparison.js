@@ -1,14 +1,6 @@
-// The monitors side by side, from the JSON the page embeds (evaluation/comparison.py's).
-"use strict";
+// The monitors side by side, from the JSON the page embeds (evaluation/comparison.py's), each
+// monitor in its own colour on every chart (after charts.js: plot, monitorLines).
 const C = JSON.parse(document.getElementById("report-data").textContent);
-const HAVE_PLOTLY = typeof Plotly !== "undefined";
-const CONFIG = {displaylogo: false, responsive: true};
-const PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#7f7f7f"];
-
-function plot(id, traces, layout) {
-  if (!HAVE_PLOTLY) return;
-  Plotly.react(id, traces, Object.assign({margin: {l: 60, r: 20, t: 40, b: 50}}, layout), CONFIG);
-}
 
 function mean(text) {  // "12.4 [10.0-15.0]" -> 12.4
   const value = parseFloat(String(text));
@@ -35,6 +27,7 @@ C.table.forEach((row) => {
   columns.forEach((name) => {
     const td = document.createElement("td");
     td.textContent = row[name] === null || row[name] === undefined ? "" : String(row[name]);
+    if (name === "monitor") monitorCell(td, row[name], C.colours);
     tr.appendChild(td);
   });
   tbody.appendChild(tr);
@@ -42,30 +35,33 @@ C.table.forEach((row) => {
 table.append(thead, tbody);
 document.getElementById("comparison-table-wrap").replaceChildren(table);
 const names = C.table.map((row) => row.monitor);
-plot("comparison-caught", [
-  {type: "bar", name: "recall %", x: names, y: C.table.map((r) => mean(r["recall %"])),
-    marker: {color: "#2e7d32"}},
-  {type: "bar", name: "episode left at the alarm %", x: names,
-    y: C.table.map((r) => mean(r["episode left %"])), marker: {color: "#1f77b4"}},
-  {type: "bar", name: "false alarms %", x: names,
-    y: C.table.map((r) => mean(r["false alarms %"])), marker: {color: "#c62828"}},
-], {
+// Per measure a group of bars, one per monitor in its colour (as on the AUC chart beside).
+const measures = [["recall %", "recall"], ["episode left %", "episode left at the alarm"],
+  ["false alarms %", "false alarms"]];
+plot("comparison-caught", C.table.map((row) => ({type: "bar", name: row.monitor,
+  x: measures.map(([, label]) => label), y: measures.map(([column]) => mean(row[column])),
+  marker: {color: C.colours[row.monitor]}})), {
   barmode: "group",
-  title: {text: "caught, how early, false alarms (mean over seeds)", font: {size: 13}},
-  yaxis: {title: {text: "%"}}, legend: {orientation: "h", y: -0.25},
+  title: {text: "caught, how early, false alarms (%, mean over seeds)"},
+  yaxis: {title: {text: "%"}, rangemode: "tozero"}, legend: {orientation: "h", y: -0.2},
 });
-plot("comparison-auc", C.auc.map((line, k) => ({x: line.x, y: line.y, name: line.label,
-  mode: "lines", line: {color: PALETTE[k % PALETTE.length], width: 2}})), {
-  title: {text: "per-step ROC AUC of each monitor's running-max score", font: {size: 13}},
-  xaxis: {title: {text: "step t"}}, yaxis: {title: {text: "ROC AUC"}, range: [0.3, 1.02]},
+plot("comparison-auc", monitorLines(C.auc, C.colours), {
+  title: {text: "per-step ROC AUC of each monitor's running-max score"},
+  xaxis: {title: {text: "step t"}},
+  yaxis: {title: {text: "ROC AUC"}, range: [0, 1.02]},  // all of AUC's range: every curve
   legend: {orientation: "h", y: -0.3},
 });
 if (C.signals.length) {
+  const seeds = C.seeds === 1 ? "one seed" : `mean over ${C.seeds} seeds`;
   document.getElementById("comparison-gains-wrap").hidden = false;
+  document.getElementById("comparison-gains-title").textContent =
+    `Which signals carry the ${C.signals_of}'s warning`;
   const shown = C.signals.slice().reverse();
   plot("comparison-gains", [{type: "bar", orientation: "h", x: shown.map((g) => 100 * g.share),
-    y: shown.map((g) => g.name), marker: {color: "#1f77b4"}}], {
-    margin: {l: 170, r: 20, t: 20, b: 50},
-    xaxis: {title: {text: "share of split gain (%), mean over seeds"}},
+    y: shown.map((g) => g.name), name: C.signals_of, marker: {color: C.colours[C.signals_of]},
+    hovertemplate: "%{y}: %{x:.1f}%<extra></extra>"}], {
+    margin: {l: 170, r: 20, b: 50},
+    title: {text: `${C.signals_of}: share of split gain per feature (${seeds})`},
+    xaxis: {title: {text: "share of split gain (%)"}},
   });
 }

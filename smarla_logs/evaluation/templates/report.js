@@ -1,16 +1,14 @@
 // The whole report from the JSON the page embeds: the decisions at any threshold, every figure,
-// the episode table and the chosen episode's curve.
-"use strict";
+// the episode table and the chosen episode's curve (after charts.js: plot, monitorLines).
 const D = JSON.parse(document.getElementById("report-data").textContent);
 const E = D.episodes;
 const F = D.figures;
-const HAVE_PLOTLY = typeof Plotly !== "undefined";
-const CONFIG = {displaylogo: false, responsive: true};
-const PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#7f7f7f"];
+const OWN = D.style.own;  // this monitor's colour on every chart of its page
 const rows = E.id.map((id, i) => ({
   index: i,
   id: id,
   label: E.unsafe[i] ? "unsafe" : "safe",
+  termination: E.termination[i],
   outcome: E.outcome[i],
   length: E.length[i],
   alarm: E.alarm[i],
@@ -25,11 +23,6 @@ let sortDirection = 1;
 let selected = null;
 let threshold = D.threshold;
 
-function plot(id, traces, layout) {
-  if (!HAVE_PLOTLY) return;
-  Plotly.react(id, traces, Object.assign({margin: {l: 60, r: 20, t: 40, b: 50}}, layout), CONFIG);
-}
-
 function cell(value) {
   return value === null || value === undefined ? "" : String(value);
 }
@@ -38,9 +31,16 @@ function percent(value) {
   return value === null || Number.isNaN(value) ? "" : `${(100 * value).toFixed(1)}%`;
 }
 
+// This monitor's lines: its rule's first, in its colour; its other criteria (the paper's fixed
+// thresholds) after it, each a grey and a dash.
 function lines(list, extra) {
-  return list.map((line, k) => Object.assign({x: line.x, y: line.y, name: line.label,
-    mode: "lines", line: {color: PALETTE[k % PALETTE.length], width: 2}}, extra || {}));
+  return list.map((line, k) => {
+    const other = D.style.criteria[(k - 1) % D.style.criteria.length];
+    const style = k === 0 ? {color: OWN, width: 2} :
+      {color: other.color, dash: other.dash, width: 2};
+    return Object.assign({x: line.x, y: line.y, name: line.label, mode: "lines", line: style},
+      extra || {});
+  });
 }
 
 // -- the rule at any threshold: the same first-alarm decision as decisions.csv -------------------
@@ -140,20 +140,20 @@ function drawSweeps() {
     return traces;
   };
   plot("sweep-left", withRule(F.sweep_left, "left"), {
-    title: {text: "how early: caught unsafe episodes' share left at the alarm", font: {size: 13}},
+    title: {text: "how early: caught unsafe episodes' share left at the alarm"},
     xaxis: axis, yaxis: {title: {text: "episode left at the alarm (%)"}},
-    legend: {orientation: "h", y: -0.3},
+    legend: {orientation: "h", y: -0.3, later: ["this threshold"]},
   });
   plot("sweep-fp", withRule(F.sweep_fp, "fp"), {
-    title: {text: "how many false alarms", font: {size: 13}},
+    title: {text: "how many false alarms"},
     xaxis: axis, yaxis: {title: {text: "false alarms (safe episodes)"}, rangemode: "tozero"},
-    legend: {orientation: "h", y: -0.3},
+    legend: {orientation: "h", y: -0.3, later: ["this threshold"]},
   });
 }
 
 function drawByStep() {
   plot("f1", lines(F.f1), {
-    title: {text: "macro F1 of every test episode's decision at step t", font: {size: 13}},
+    title: {text: "macro F1 of every test episode's decision at step t"},
     xaxis: {title: {text: "step t"}}, yaxis: {title: {text: "macro F1"}, range: [0, 1.02]},
     legend: {orientation: "h", y: -0.3},
   });
@@ -162,8 +162,7 @@ function drawByStep() {
   auc.push({x: [x[0], x[x.length - 1]], y: [0.5, 0.5], name: "chance", mode: "lines",
     line: {color: "#999", dash: "dot", width: 1}});
   plot("auc", auc, {
-    title: {text: `ROC AUC of the running maximum of ${D.statistic}, unsafe vs safe`,
-      font: {size: 13}},
+    title: {text: `ROC AUC of the running maximum of ${D.statistic}, unsafe vs safe`},
     xaxis: {title: {text: "step t (episodes still running)"}},
     yaxis: {title: {text: "ROC AUC"}, range: [0, 1.02]},
     legend: {orientation: "h", y: -0.3},
@@ -189,10 +188,10 @@ function drawLeftHistogram() {
   });
   plot("left-hist", traces, {
     barmode: "overlay",
-    title: {text: "steps left in the episode at its first alarm", font: {size: 13}},
+    title: {text: "steps left in the episode at its first alarm"},
     xaxis: {title: {text: "steps left (n - alarm step - 1)"}, rangemode: "tozero"},
     yaxis: {title: {text: "episodes"}},
-    legend: {orientation: "h", y: -0.3},
+    legend: {orientation: "h", y: -0.3}, showlegend: true,  // TP's colour named, FP or none
   });
 }
 
@@ -204,7 +203,7 @@ function drawFalseAlarms() {
     return;
   }
   const traces = [{x: [100 * check.low, 100 * check.high], y: ["measured", "measured"],
-    mode: "lines", name: "95% interval", line: {color: "#1f77b4", width: 6}},
+    mode: "lines", name: "95% interval", line: {color: OWN, width: 6}},
   {x: [100 * check.rate], y: ["measured"], mode: "markers", name:
     `${check.alarms} of ${check.safe} safe test episodes (${(100 * check.rate).toFixed(1)}%)`,
   marker: {color: "#111", size: 11}}];
@@ -214,21 +213,34 @@ function drawFalseAlarms() {
       marker: {symbol: "line-ns-open", size: 30, color: "#c62828", line: {width: 3}}});
   }
   plot("false-alarms", traces, {
-    height: 170, margin: {l: 80, r: 20, t: 35, b: 40},
+    height: 230, margin: {l: 80, r: 20, t: 35, b: 50},
     title: {text: "false alarms on the safe test episodes, measured (95% interval) against the " +
-      "budget", font: {size: 13}},
+      "budget"},
     xaxis: {title: {text: "% of safe episodes that alarm"}, rangemode: "tozero"},
-    legend: {orientation: "h", x: 0.5, y: 1.35, xanchor: "left"}, showlegend: true,
+    legend: {x: 1.01, xanchor: "left", y: 0.5, yanchor: "middle"}, showlegend: true,
   });
 }
 
-function drawGains(id, gains, names) {
-  const shown = gains.slice().reverse();
-  document.getElementById(id).style.height = `${60 + 24 * shown.length}px`;  // no blank below
-  plot(id, [{type: "bar", orientation: "h", x: shown.map((g) => 100 * g.share),
-    y: shown.map(names), marker: {color: "#1f77b4"},
+function drawGains() {
+  // This monitor's own split gains (its file's), or a plain line saying it has none.
+  const none = document.getElementById("no-gains");
+  const chart = document.getElementById("gains");
+  none.hidden = F.gains.length > 0;
+  chart.hidden = !none.hidden;
+  document.getElementById("gains-intro").hidden = !none.hidden;
+  if (!F.gains.length) {
+    none.textContent = `This monitor (${D.model}) has no split gains to show: its file ` +
+      "records no share of split gain per feature (only a boosted model's trees give one).";
+    return;
+  }
+  const shown = F.gains.slice().reverse();
+  const height = 110 + 24 * shown.length;
+  chart.style.height = `${height}px`;  // no blank below
+  plot("gains", [{type: "bar", orientation: "h", x: shown.map((g) => 100 * g.share),
+    y: shown.map((g) => g.name), marker: {color: OWN}, name: D.model,
     hovertemplate: "%{y}: %{x:.1f}%<extra></extra>"}], {
-    margin: {l: 170, r: 20, t: 20, b: 50}, height: 60 + 24 * shown.length,
+    margin: {l: 170, r: 20, b: 50}, height: height,
+    title: {text: `${D.model}: share of split gain per feature (this monitor's own)`},
     xaxis: {title: {text: "share of split gain (%)"}},
   });
 }
@@ -238,7 +250,8 @@ function drawSearch() {
   document.getElementById("level-search").hidden = false;
   const trials = F.search.slice().sort((a, b) => a.d - b.d);
   plot("search", [{x: trials.map((t) => t.d), y: trials.map((t) => t.holdout_macro_f1),
-    mode: "lines+markers", name: "hold-out macro F1"}], {
+    mode: "lines+markers", name: "hold-out macro F1", line: {color: OWN}}], {
+    title: {text: `${D.model}: hold-out macro F1 at each abstraction level tried`},
     xaxis: {title: {text: "abstraction level d"}, type: "log"},
     yaxis: {title: {text: "macro F1 (70/30 split)"}},
   });
@@ -261,31 +274,30 @@ function drawComparison() {
     const tr = document.createElement("tr");
     columns.forEach((name) => {
       const td = document.createElement("td");
-      td.textContent = cell(row[name]);
+      if (name === "monitor") monitorCell(td, row[name], C.colours);
+      else td.textContent = cell(row[name]);
       tr.appendChild(td);
     });
     table.querySelector("tbody").appendChild(tr);
   });
   document.getElementById("comparison-table-wrap").replaceChildren(table);
-  plot("comparison-auc", lines(C.auc), {
-    title: {text: "per-step ROC AUC of each monitor's running-max score", font: {size: 13}},
-    xaxis: {title: {text: "step t"}}, yaxis: {title: {text: "ROC AUC"}, range: [0.3, 1.02]},
+  plot("comparison-auc", monitorLines(C.auc, C.colours), {
+    title: {text: "per-step ROC AUC of each monitor's running-max score"},
+    xaxis: {title: {text: "step t"}},
+    yaxis: {title: {text: "ROC AUC"}, range: [0, 1.02]},  // all of AUC's range: every curve
     legend: {orientation: "h", y: -0.3},
   });
-  if (C.signals.length) {
-    drawGains("comparison-gains", C.signals.map((s) => ({share: s.share, name: s.name})),
-      (g) => g.name);
-  }
 }
 
 // -- every test episode --------------------------------------------------------------------------
 function renderTable() {
   const text = document.getElementById("filter").value.trim().toLowerCase();
   const outcome = document.getElementById("outcome").value;
-  const numeric = /^\d+$/.test(text);  // digits find episode ids, other text finds files
+  const numeric = /^\d+$/.test(text);  // digits find episode ids, other text files or endings
   const shown = rows.filter((row) =>
     (!outcome || row.outcome === outcome) &&
-    (!text || (numeric ? String(row.id).includes(text) : row.file.toLowerCase().includes(text))));
+    (!text || (numeric ? String(row.id).includes(text) :
+      row.file.toLowerCase().includes(text) || row.termination.toLowerCase().includes(text))));
   shown.sort((a, b) => {
     const x = a[sortKey], y = b[sortKey];
     if (x === y) return a.index - b.index;
@@ -300,13 +312,14 @@ function renderTable() {
     if (selected === row.id) tr.classList.add("selected");
     const peak = row.peak === null ? "" : row.peak.toFixed(4);
     const name = row.file.split(/[\\/]/).pop();  // the whole path on hover
-    [row.id, row.label, row.outcome, row.length, cell(row.alarm), cell(row.left),
-      row.share === null ? "" : `${(100 * row.share).toFixed(0)}%`, peak, name]
+    [row.id, row.label, row.termination, row.outcome, row.length, cell(row.alarm),
+      cell(row.left), row.share === null ? "" : `${(100 * row.share).toFixed(0)}%`, peak, name]
       .forEach((value, column) => {
         const td = document.createElement("td");
         td.textContent = value;
         if (column === 1 && row.label === "unsafe") td.className = "unsafe";
-        if (column === 8) {
+        if (column === 2) td.className = "termination";
+        if (column === 9) {
           td.className = "file";
           td.title = row.file;
         }
@@ -339,7 +352,7 @@ function drawCurve(row) {
     traces.push({x: t, y: p, name: "P(t)", mode: "lines", line: {color: "#888", width: 1}});
   }
   traces.push({x: t, y: values, name: D.statistic, mode: "lines",
-    line: {color: "#e07b14", width: 2}});
+    line: {color: OWN, width: 2}});
   const end = Math.max(1, values.length - 1);
   if (D.threshold !== null) {
     traces.push({x: [0, end], y: [D.threshold, D.threshold], name: "threshold", mode: "lines",
@@ -347,14 +360,16 @@ function drawCurve(row) {
   }
   if (threshold !== null && threshold !== D.threshold) {
     traces.push({x: [0, end], y: [threshold, threshold], name: "threshold tried", mode: "lines",
-      meta: "tried", line: {color: "#1f77b4", dash: "dot", width: 1}});
+      meta: "tried", line: {color: D.style.criteria[0].color, dash: "dot", width: 1}});
   }
   if (row.alarm !== null) {
     traces.push({x: [row.alarm], y: [values[row.alarm]], name: `first alarm (t=${row.alarm})`,
       mode: "markers", marker: {symbol: "x", size: 14, color: "#c62828"}, meta: "alarm"});
   }
   plot("curve", traces, {
-    margin: {l: 60, r: 20, t: 10, b: 45},
+    margin: {l: 60, r: 20, b: 45},
+    title: {text: `${D.model}: ${D.statistic} of episode ${row.id} at each step, against ` +
+      "the threshold"},
     hovermode: "x unified",
     xaxis: {title: {text: "t (step)"}, range: [0, end]},
     yaxis: {title: {text: D.statistic}},
@@ -381,7 +396,8 @@ function choose(id) {
     `(${(100 * row.share).toFixed(0)}% of the episode left)` +
     (row.alarm === 0 ? ", decided from the start state" : "");
   document.getElementById("episode-title").textContent =
-    `Episode ${row.id}: ${row.label}, ${row.length} steps, ${alarm} (${row.outcome})`;
+    `Episode ${row.id}: ${row.label}, ended: ${row.termination || "(no reason logged)"}, ` +
+    `${row.length} steps, ${alarm} (${row.outcome})`;
   drawCurve(row);
   document.getElementById("rerun-command").textContent =
     D.rerun.replaceAll("{file}", D.quoted_files[E.file[row.index]]).replaceAll("{id}", row.id);
@@ -417,10 +433,10 @@ drawLeftHistogram();
 drawFalseAlarms();
 drawSweeps();
 drawByStep();
-if (F.gains.length) {
-  document.getElementById("signals").hidden = false;
-  drawGains("gains", F.gains, (g) => g.name);
-}
+drawGains();
+document.getElementById("safety-rule").textContent = D.safety_rules.length ?
+  `How each episode ended is the reason its log gives; the case's safety rule, as the logs ` +
+  `state it: ${D.safety_rules.join("; ")}.` : "";
 drawSearch();
 drawComparison();
 thresholdControl();
