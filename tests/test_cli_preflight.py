@@ -60,9 +60,13 @@ def test_progress_in_a_log_is_lines_at_a_steady_rate_with_the_time_left() -> Non
             time.sleep(0.12)  # slower than the interval: a line between reports
             progress.update(task, completed=done, note=f"{done} unsafe")
     lines = out.getvalue().splitlines()
-    assert len(lines) >= 4, lines
-    assert all(line.startswith("recording toy ") and "elapsed, about" in line for line in lines)
-    assert "3/4 (75%)" in lines[-1] and "-:--:--" not in lines[-1]  # a time left, not blank
+    assert len(lines) >= 4, lines  # a line as the work moves, at most one per tick
+    assert all(line.startswith("recording toy ") and "-:--:--" not in line for line in lines)
+    counts = [line.split(",")[0] for line in lines]
+    assert len(set(counts)) == len(counts), lines  # each count once: no line twice
+    assert "0/4 (0%)" in lines[0] and "left" not in lines[0]  # no time left before a unit
+    assert all(", about 0:00:0" in line for line in lines[1:]), lines  # at the rate so far
+    assert "3/4 (75%)" in lines[-1]
 
 
 def test_python_m_smarla_logs_runs_the_command(monkeypatch, capsys) -> None:

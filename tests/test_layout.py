@@ -29,6 +29,7 @@ CLI_MAY_IMPORT: dict[str, set[str] | None] = {
     "smarla_logs.api": None,  # the verbs, their results and settings
     "smarla_logs.base.errors": None,  # the error hierarchy it turns into exit codes
     "smarla_logs.base.jsonout": None,  # the JSON it prints
+    "smarla_logs.base.words": None,  # messages naming settings, written in its options' words
     # the output folders a run made and the locks it holds (main() cleans up after a failure)
     "smarla_logs.io.atomic": None,
     # an output folder's or file's refusals, before any log is read

@@ -16,6 +16,8 @@ from synthetic import write_log
 
 from smarla_logs import api
 from smarla_logs.base.errors import OutputError, SettingsError
+from smarla_logs.base.words import in_words
+from smarla_logs.cli.words import option_words
 
 REPO = Path(__file__).resolve().parents[1]
 BIG_SEED = 2**63 - 8  # ten episodes from it pass the largest episode id a log holds
@@ -87,6 +89,15 @@ CASES = {
 OPTIONS = {"cases": "--case"}  # where the command names a setting otherwise
 
 
+def command_of(line: str):
+    """The click command a command line runs."""
+    import typer
+
+    from smarla_logs.cli import app
+
+    return typer.main.get_command(app).commands[line.split()[0]]
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_the_api_refuses_what_the_command_refuses_in_the_same_words(scratch, case) -> None:
     call, setting, command = CASES[case]
@@ -97,7 +108,12 @@ def test_the_api_refuses_what_the_command_refuses_in_the_same_words(scratch, cas
     option = OPTIONS.get(setting, "--" + setting.replace("_", "-"))
     said = message(result, scratch)
     assert result.returncode == 2, result.stdout + result.stderr
-    assert said == f"Invalid value for '{option}': {raised.value}".replace(str(scratch), "TMP")
+    # The same refusal, each in its own words: the api's settings, the command's options.
+    words = in_words(
+        raised.value.args[0], lambda named: option_words(named, command=command_of(command))
+    )
+    assert said == f"Invalid value for '{option}': {words}".replace(str(scratch), "TMP")
+    assert "--" not in str(raised.value)  # no option of the command in the api's words
 
 
 def test_a_monitor_that_cannot_be_written_is_an_output_error_from_any_verb(scratch) -> None:

@@ -185,7 +185,8 @@ def test_a_replay_by_file_refuses_counts_and_marks_them_as_one_process_does(
 
 
 def test_a_comparison_refuses_test_logs_that_hold_its_training_episodes(fitted, tmp_path) -> None:
-    with pytest.raises(TrainingEpisodesError, match="given to the comparison"):
+    # The training logs given hold the test episodes: said so, not that a monitor saw them.
+    with pytest.raises(TrainingEpisodesError, match="these are the test episodes given as test"):
         api.compare([fitted / "train.mcap"], [fitted / "rewritten.mcap"], tmp_path / "c")
     assert not (tmp_path / "c").exists()
 
@@ -202,8 +203,10 @@ def toy_samples(tmp_path):
 def test_analyse_refuses_a_test_folder_holding_training_episodes_before_any_fit(tmp_path) -> None:
     toy_samples(tmp_path)
     ran = run_cli(["analyse", "samples", "--out", "out"], tmp_path)
-    assert ran.returncode == 1 and "given to the comparison" not in ran.stderr
-    assert f"120 of the 120 episodes given to analyse {REFUSED}" in ran.stderr
+    assert ran.returncode == 1 and "the monitor" not in ran.stderr  # no monitor yet
+    assert "samples/toy/test: 120 of its 120 episodes are episodes of samples/toy/train" in (
+        ran.stderr
+    )
     assert not (tmp_path / "out").exists()  # refused before the work: nothing written
 
 

@@ -39,6 +39,7 @@ from .common import (
     output_mode,
     recording_extra_modules,
 )
+from .words import reason_of
 
 __all__ = [
     "EXIT_BUG",
@@ -83,7 +84,7 @@ def _run(argv: list[str] | None) -> None:
         err_console.print("interrupted")
         sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
-        err_console.print(f"error: {exc}", soft_wrap=True)
+        err_console.print(f"error: {reason_of(exc)}", soft_wrap=True)
         # A damaged input under --strict: inspect --check's code (corpus/damage.py), else 1.
         sys.exit(getattr(exc, "exit_code", EXIT_PROJECT_ERROR))
     except ModuleNotFoundError as exc:

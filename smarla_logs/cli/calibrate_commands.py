@@ -19,6 +19,7 @@ from .common import (
     emit_json,
     err_console,
     print_rule,
+    warn,
     warn_lost,
 )
 from .options import (
@@ -106,7 +107,7 @@ def calibrate(
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     console.print(f"wrote {out}")
 
 

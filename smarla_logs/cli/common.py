@@ -21,7 +21,6 @@ from rich.progress import (
     Progress,
     TextColumn,
     TimeElapsedColumn,
-    TimeRemainingColumn,
 )
 from rich.table import Column
 from typer.core import TyperCommand, TyperGroup, TyperOption
@@ -29,6 +28,7 @@ from typer.core import TyperCommand, TyperGroup, TyperOption
 from .. import __version__
 from ..base.errors import OutputError, SettingsError
 from .option_groups import with_option_groups
+from .words import option_of, plain_reason, running, said
 
 EXIT_PROJECT_ERROR = 1
 EXIT_RECALIBRATE, EXIT_RETRAIN = 4, 5  # `smarla check`'s verdicts other than "holds"
@@ -126,6 +126,14 @@ class LiteralHelpCommand(TyperCommand):
         _plain_flags(params)  # --help, which is added here
         return params
 
+    def parse_args(self, ctx, args):
+        running(self)  # the command whose options a message names (words.py)
+        try:
+            return super().parse_args(ctx, args)
+        except typer.BadParameter as exc:
+            exc.message = plain_reason(exc)
+            raise
+
     def format_help(self, ctx, formatter) -> None:
         _plain_or_rich(self, ctx, formatter, super().format_help)
 
@@ -176,16 +184,17 @@ app = SmarlaTyper(
 PIPED_WIDTH = 100_000
 
 
-def _stdout_width() -> int | None:
+def _piped_width(stream) -> int | None:
     try:
-        return None if sys.stdout.isatty() else PIPED_WIDTH
-    except (AttributeError, ValueError):  # a closed or odd stdout
+        return None if stream.isatty() else PIPED_WIDTH
+    except (AttributeError, ValueError):  # a closed or odd stream
         return PIPED_WIDTH
 
 
 # markup=False: paths and messages are printed literally ("[bold]" in a folder name stays).
-console = Console(markup=False, highlight=False, width=_stdout_width())
-err_console = Console(stderr=True, markup=False, highlight=False)
+# Piped, neither wraps: a progress line or a warning cut at 80 columns broke words in two.
+console = Console(markup=False, highlight=False, width=_piped_width(sys.stdout))
+err_console = Console(stderr=True, markup=False, highlight=False, width=_piped_width(sys.stderr))
 
 LogPaths = Annotated[
     list[str],
@@ -287,17 +296,19 @@ def progress_bar(shown: bool = True) -> Progress:
 
 def fit_progress_bar(quiet: bool = False) -> Progress:
     """A fit's progress: its phase and step ("design 3 of 10", "level 4 of 9"), the time so
-    far and an estimate of the time left, then what it is doing (cut short first on a
-    narrow terminal); nothing with `quiet`."""
+    far and the time left at the rate so far (none before the first step), then what it is
+    doing (cut short first on a narrow terminal); nothing with `quiet`."""
+    from .log_progress import TimeLeftColumn
+
     fixed = {"no_wrap": True}
     return _progress_kind()(
         TextColumn("{task.description}", markup=False, table_column=Column(**fixed)),
         BarColumn(bar_width=12),
         TimeElapsedColumn(table_column=Column(**fixed)),
-        TextColumn("elapsed, about", table_column=Column(**fixed)),
-        TimeRemainingColumn(table_column=Column(**fixed)),
+        TextColumn("elapsed", table_column=Column(**fixed)),
+        TimeLeftColumn(table_column=Column(**fixed)),
         TextColumn(
-            "left: {task.fields[note]}",
+            "{task.fields[note]}",
             markup=False,
             table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1),
         ),
@@ -308,21 +319,23 @@ def fit_progress_bar(quiet: bool = False) -> Progress:
     )
 
 
-def fit_progress_updater(progress: Progress):
-    """The on_progress callback of a fit (api.fit) drawing on `progress`: one bar per phase."""
+def fit_progress_updater(progress: Progress, where: Callable[[], str] | None = None):
+    """The on_progress callback of a fit (api.fit) drawing on `progress`: one bar per phase
+    (per `where()` and phase: analyse's case), its description the one count of its line
+    ("design 3 of 10": the step under way; "design: all 10 done" once over)."""
     bars: dict[str, int] = {}
 
     def update(phase: str, done: int, total: int, doing: str) -> None:
-        if phase not in bars:
-            for bar in bars.values():  # the phase before is over
-                progress.update(bar, completed=progress.tasks[bar].total)
-            bars[phase] = progress.add_task("", total=total, note="")
+        label = f"{where()}: {phase}" if where else phase
+        if label not in bars:
+            complete_bars(progress)  # the phase before is over
+            bars[label] = progress.add_task("", total=total, note="")
         step = min(done + 1, total)
         progress.update(
-            bars[phase],
+            bars[label],
             completed=done,
             total=total,
-            description=f"{phase} {step} of {total}",
+            description=f"{label} {step} of {total}",
             note=doing,
         )
 
@@ -331,16 +344,25 @@ def fit_progress_updater(progress: Progress):
 
 def complete_bars(progress: Progress) -> None:
     """Every bar full: the work they followed is done (the last report came before its
-    last unit)."""
+    last unit); a bar of a fit's phase says so, in place of the step it was at."""
     for task in progress.tasks:
-        if task.total is not None:
-            progress.update(task.id, completed=task.total)
+        if task.total is None or task.finished:
+            continue
+        described = re.fullmatch(r"(.*) \d+ of (\d+)", task.description)
+        done = f"{described[1]}: all {described[2]} done" if described else task.description
+        progress.update(task.id, completed=task.total, description=done, note="")
+
+
+def warn(text) -> None:
+    """One warning line on stderr, in the command's words (a Worded one's settings as its
+    options: words.py)."""
+    err_console.print(f"warning: {said(text)}", soft_wrap=True)
 
 
 def warn_lost(corpus) -> None:
     """One warning line per damaged file the corpus was read from (corpus/damage.py)."""
     for line in corpus.damage_warnings():
-        err_console.print(f"warning: {line}", soft_wrap=True)
+        warn(line)
 
 
 def check_address(backend, address: str | None) -> None:
@@ -351,15 +373,22 @@ def check_address(backend, address: str | None) -> None:
 @contextlib.contextmanager
 def settings_as_options(**options: str) -> Iterator[None]:
     """An api refusal that names its setting (SettingsError.setting, the api's name) as a
-    usage error against the option of that name (or `options[setting]` where the command names
-    it otherwise), with the refusal's words: the api refuses, the command says which option."""
+    usage error against that setting's option (or `options[setting]` where the command names
+    it otherwise), in the command's words (words.py): the api refuses, the command says which
+    option."""
     try:
         yield
     except SettingsError as exc:
         if exc.setting is None:
             raise
-        option = options.get(exc.setting, "--" + exc.setting.replace("_", "-"))
-        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
+        raise usage_error(exc, options.get(exc.setting)) from None
+
+
+def usage_error(exc: SettingsError, option: str | None = None) -> typer.BadParameter:
+    """A refusal naming its setting, as a usage error against the setting's option (or
+    `option`), its reason in the command's words."""
+    hint = option or option_of(exc.setting)
+    return typer.BadParameter(said(exc.reason), param_hint=f"'{hint}'")
 
 
 @contextlib.contextmanager

@@ -20,6 +20,7 @@ from .common import (
     progress_bar,
     settings_as_options,
     show_table,
+    warn,
     warn_lost,
 )
 from .monitor_commands import edge_warning, print_warning_search, run_warning_level_search
@@ -110,7 +111,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, over
     summary = evaluated.summary
     _print_decisions(summary)
     for warning in summary["warnings"]:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     if evaluated.comparison is not None:
         _print_comparison(
             evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE

@@ -24,6 +24,7 @@ from .common import (
     section,
     settings_as_options,
     show_table,
+    warn,
 )
 from .options import (
     BACKEND_OPTIONS,
@@ -37,6 +38,7 @@ from .options import (
     MonitorArgument,
     ThresholdOption,
 )
+from .words import said
 
 
 def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: bool = False):
@@ -69,7 +71,7 @@ def fit_document(fitted) -> dict:
             "episode_left_pct": rule.calibration_remaining_pct,
         },
         "level_search": None if fitted.search is None else fitted.search.to_dict(),
-        "warnings": list(fitted.warnings),
+        "warnings": [said(warning) for warning in fitted.warnings],
     }
 
 
@@ -79,7 +81,7 @@ def replay_document(replayed, out) -> dict:
         "out": str(out),
         "summary": replayed.summary.to_dict("records"),
         "training_episodes": replayed.training_episodes,
-        "warnings": list(replayed.warnings),
+        "warnings": [said(warning) for warning in replayed.warnings],
     }
 
 
@@ -120,7 +122,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
     rule = monitor.rule
     print_rule(rule)
     for warning in fitted.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
 
 
 def run_warning_level_search(corpus, settings):
@@ -192,7 +194,7 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     from ..evaluation.describe import monitor_text
 
     for warning in replayed.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     summary = replayed.summary
     console.print(
         f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
@@ -354,22 +356,18 @@ def analyse(
     quiet = quiet or as_json
     check_output_folder(out, overwrite=overwrite, inputs=[samples])
     with fit_progress_bar(quiet) as progress, api.strict_reading(strict):
-        task = progress.add_task("analysing", total=None, note="")
-
-        def fit_note(phase: str, done: int, total: int, doing: str) -> None:
-            step = min(done + 1, total)
-            progress.update(task, note=f"{phase} {step} of {total}: {doing}")
-
+        case = {"name": ""}  # each case's fit, its phases' bars as train's, named by the case
         analysis = api.analyse(
             samples,
             out,
             settings=settings,
             threshold=threshold,
-            on_case=lambda name: progress.update(task, description=f"analysing {name}"),
-            on_progress=fit_note,
+            on_case=lambda name: case.update(name=name),
+            on_progress=fit_progress_updater(progress, where=lambda: case["name"]),
             allow_training_episodes=allow_training_episodes,
             overwrite=overwrite,
         )
+        complete_bars(progress)
     cases = {}
     for name, result in analysis.cases.items():
         section(name)

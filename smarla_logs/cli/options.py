@@ -23,8 +23,9 @@ from ..monitors import (
     TRAIN_ON,
     model_names,
 )
-from .common import check_address, deferred_help, output_mode
+from .common import check_address, deferred_help, output_mode, usage_error
 from .option_groups import OptionGroup
+from .words import said
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
 # format but read as int64 columns, so record seeds stay below 2**63.
@@ -293,11 +294,12 @@ def fit_settings(
         )
     except SettingsError as exc:
         if exc.setting in settings:
-            raise typer.BadParameter(str(exc), param_hint="'--set'") from None
+            raise typer.BadParameter(
+                said(exc.args[0], via_set=settings), param_hint="'--set'"
+            ) from None
         if exc.setting is None:
             raise
-        option = "--" + exc.setting.replace("_", "-")
-        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
+        raise usage_error(exc) from None
 
 
 def _own_settings(pairs: list[str]) -> dict[str, object]:

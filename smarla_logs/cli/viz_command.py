@@ -12,7 +12,7 @@ from .common import (
     app,
     console,
     emit_json,
-    err_console,
+    warn,
 )
 from .options import (
     OUTPUT_OPTIONS,
@@ -82,7 +82,7 @@ def viz(
             overwrite=overwrite,
         )  # fmt: skip
     for warning in shown.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)
     if pictures is not None:

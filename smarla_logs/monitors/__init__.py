@@ -139,7 +139,7 @@ _HOME = {
     "seen_in": "seen_episodes",
     "join_seen": "seen_episodes",
     "refuse_seen": "seen_episodes",
-    "ALLOW_OPTION": "seen_episodes",
+    "ALLOW": "seen_episodes",
     # per-step curves
     "per_step_curves": "curves",
     "per_step_rule_curve": "curves",

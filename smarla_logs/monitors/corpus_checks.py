@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from ..base.errors import MonitorError
+from ..base.words import Named, Worded
 from ..corpus import Corpus
 from .abstraction import count_states
 from .rule.calibration import episodes_needed, percent
@@ -74,11 +75,15 @@ def check_calibration_size(corpus: Corpus, params: Params) -> None:
         total_safe = int((~corpus.unsafe).sum())
         in_all = math.ceil(needed / params.holdout)
         raise MonitorError(
-            f"{corpus.files[0]}: a {rate:.1%} false-alarm budget at {percent(confidence)} "
-            f"confidence needs {needed} safe calibration episodes; the "
-            f"{params.holdout:.0%} calibration share of these logs holds {n_safe} (of "
-            f"{total_safe} safe): record about {in_all} safe episodes, or lower --confidence "
-            "or raise --false-alarm-rate"
+            Worded(
+                f"{corpus.files[0]}: a {rate:.1%} false-alarm budget at {percent(confidence)} "
+                f"confidence needs {needed} safe calibration episodes; the "
+                f"{params.holdout:.0%} calibration share of these logs holds {n_safe} (of "
+                f"{total_safe} safe): record about {in_all} safe episodes, or lower ",
+                Named("confidence"),
+                " or raise ",
+                Named("false_alarm_rate"),
+            )
         )
 
 

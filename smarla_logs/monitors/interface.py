@@ -57,6 +57,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..base.errors import MonitorError, SettingsError
+from ..base.words import Named, Worded
 from ..corpus import Corpus, local_copy
 from .corpus_checks import check_corpus_fits, check_fittable, check_trainable
 from .episodes import episode_corpus
@@ -70,7 +71,7 @@ from .monitor_file import (
     write_monitor,
 )
 from .online import OnlineMonitor
-from .registry import model_class
+from .registry import missing_model, model_class, model_package
 from .rule.calibration import PAPER_THRESHOLD, AlarmRule, calibrate
 from .scores import CRITERIA, RiskCurves, Scores
 from .seen_episodes import corpus_record
@@ -374,10 +375,15 @@ class Monitor(ABC):
         model = cls.Params.model
         if name == LEVEL:
             reason = f"the {model} model reads no abstract states: it has no level d"
-            return SettingsError(f"d={value!r}: {reason}", setting=name, reason=reason)
+            return SettingsError(
+                Worded(Named(name, value), f": {reason}"), setting=name, reason=reason
+            )
         names = ", ".join(name for name, _, _ in cls.settings_help()) or "none"
         return SettingsError(
-            f"{name}={value!r} is not a setting of the {model} model (its own settings: {names})",
+            Worded(
+                Named(name, value),
+                f" is not a setting of the {model} model (its own settings: {names})",
+            ),
             setting=name,
             reason=f"not a setting of the {model} model (its own: {names})",
         )
@@ -439,7 +445,11 @@ class Monitor(ABC):
         logs it cannot read are a MonitorError, `lag` (the paper's replay of steps 0..t-1)
         for a model without it a SettingsError."""
         if lag and not self.lag_supported:
-            raise SettingsError("--lag is the paper's SMARLA replay; this monitor scores 0..t")
+            raise SettingsError(
+                Worded(
+                    Named("lag", True), " is the paper's SMARLA replay; this monitor scores 0..t"
+                )
+            )
         self.check_fits(corpus)
         scores = self.scores(corpus, lag=True) if lag else self.scores(corpus)
         return RiskCurves.of(scores, corpus.step_episode, step_t(corpus))
@@ -466,6 +476,9 @@ class Monitor(ABC):
         # The settings whole (holdout, refit, choose... that info does not hold): a loaded
         # monitor's params are the ones it was fitted with, not rebuilt from info.
         header["params"] = asdict(self.params)
+        package = model_package(self.Params.model)  # a plug-in's: what to install to read it
+        if package is not None:
+            header["model_package"] = package
         write_monitor(path, header | self.file_entries(), self.arrays())
 
     @classmethod
@@ -517,6 +530,8 @@ def load_monitor(path: str | Path, kind: type[Monitor] | None = None) -> Monitor
         found = _kind_of(header) if kind is None else kind
         if not isinstance(header.get("info"), dict):
             raise ValueError("the header's info is not a record")
+        if found is None and isinstance(header["info"].get("model"), str):
+            raise missing_model(path, header)  # a file of a plug-in not installed here
         if found is None:
             raise ValueError(f"unknown monitor model {header['info'].get('model')!r}")
         model = header["info"].get("model", FILES_WITHOUT_MODEL)

@@ -84,6 +84,35 @@ def model_class(model: str):
     return None
 
 
+def model_package(name: str) -> dict | None:
+    """The installed package that provides the plug-in model `name` ({"name", "version"}, as
+    a monitor file of it records them, so that a machine without it can say what to
+    install); None for a model this package ships or a name none registers."""
+    entry = _entries().get(name)
+    if entry is None or _shipped(entry) or entry.dist is None:
+        return None
+    return {"name": entry.dist.metadata["Name"], "version": entry.dist.version}
+
+
+def missing_model(path, header: dict) -> MonitorError:
+    """The error of a monitor file whose model no installed package registers: the package
+    to install where the file records it, else the entry point one must provide."""
+    model = header["info"].get("model")
+    package = header.get("model_package")
+    if isinstance(package, dict) and isinstance(package.get("name"), str):
+        version = package.get("version")
+        wanted = package["name"] + (f"=={version}" if isinstance(version, str) else "")
+        return MonitorError(
+            f"{path}: model {model!r} is provided by the plug-in package {package['name']!r}, "
+            f"which is not installed here (pip install {wanted})"
+        )
+    return MonitorError(
+        f"{path}: model {model!r} is provided by a plug-in package that is not installed "
+        f"(pip install the package providing the {ENTRY_POINT_GROUP} entry point {model!r}; "
+        f"installed models: {', '.join(model_names())})"
+    )
+
+
 def models() -> dict:
     """Every registered model's class, by name."""
     return {name: _load(name) for name in model_names()}

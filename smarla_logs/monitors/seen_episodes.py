@@ -25,19 +25,20 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..base.errors import SmarlaError
+from ..base.words import Named, Worded
 from ..corpus import Corpus
 
 if TYPE_CHECKING:
     import pandas as pd
 
 DIGEST_BYTES = 8
-ALLOW_OPTION = "--allow-training-episodes"
+ALLOW = Named("allow_training_episodes", True)  # what lets a verb report on them
 RECORD_MARK = "episode_record"  # a monitor file's header: its fit recorded episode_digests
 
 
@@ -143,6 +144,8 @@ class SeenEpisodes:
     mask: np.ndarray  # per episode of the judged corpus (all False when not known)
     ids: np.ndarray  # the judged episodes' ids, in the mask's order
     files: list[str]  # the judged episodes' log files, in the mask's order
+    # True: of training logs given beside them (seen_in), not of the monitor's own record
+    in_training_logs: bool = False
 
     @property
     def count(self) -> int:
@@ -178,6 +181,11 @@ class SeenEpisodes:
                 "this monitor file records no digests of its training episodes (written "
                 "before they were kept): whether these logs hold them cannot be checked"
             )
+        if self.count and self.in_training_logs:
+            return (
+                f"{self.count} of the {len(self.mask)} test episodes are episodes of the "
+                "training logs: they are not test results"
+            )
         if self.count:
             return (
                 f"{self.count} of {len(self.mask)} episodes are ones the monitor was fitted "
@@ -211,7 +219,8 @@ def seen_by(info, corpus: Corpus) -> SeenEpisodes:
 
 def seen_in(training: Corpus, corpus: Corpus) -> SeenEpisodes:
     """Which episodes of `corpus` are episodes of `training` (a comparison's fit corpus)."""
-    return _seen(np.isin(episode_digests(corpus), episode_digests(training)), corpus)
+    mask = np.isin(episode_digests(corpus), episode_digests(training))
+    return replace(_seen(mask, corpus), in_training_logs=True)
 
 
 def join_seen(parts: list[SeenEpisodes]) -> SeenEpisodes:
@@ -231,9 +240,13 @@ def refuse_seen(seen: SeenEpisodes, allow: bool, *, verb: str) -> SeenEpisodes:
     if seen.count and not allow:
         first = int(np.flatnonzero(seen.mask)[0])
         raise TrainingEpisodesError(
-            f"{seen.files[first]}: {seen.count} of the {seen.total} episodes given to {verb} "
-            f"are ones the monitor was fitted or calibrated on (by content; episode "
-            f"{seen.ids[first]} is the first): judge it on episodes it never saw, or pass "
-            f"{ALLOW_OPTION} (allow_training_episodes=True) to report them, marked"
+            Worded(
+                f"{seen.files[first]}: {seen.count} of the {seen.total} episodes given to "
+                f"{verb} are ones the monitor was fitted or calibrated on (by content; "
+                f"episode {seen.ids[first]} is the first): judge it on episodes it never saw, "
+                "or pass ",
+                ALLOW,
+                " to report them, marked",
+            )
         )
     return seen

@@ -84,7 +84,8 @@ def analyse(
         except (SmarlaError, OSError) as exc:
             failed[case_dir.name] = str(exc)
             continue
-        seen_in_training(train, test, allow_training_episodes, "analyse")
+        names = (f"{case_dir}/train", f"{case_dir}/test")
+        seen_in_training(train, test, allow_training_episodes, names=names)
         corpora[case_dir.name] = (train, test)
     with output_folder(out, verb="analyse", overwrite=overwrite, inputs=[samples]) as output:
         for case_dir in case_dirs:

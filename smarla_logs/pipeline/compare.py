@@ -51,7 +51,9 @@ def compare_into(
     train_corpus, test_corpus = as_corpus(train), as_corpus(test, allow_mixed_agents=True)
     check_corpus_fits(test_corpus, train_corpus.case, train_corpus.n_actions)
     check_same_recording(train_corpus, test_corpus)
-    seen = seen_in_training(train_corpus, test_corpus, allow_training_episodes)
+    seen = seen_in_training(
+        train_corpus, test_corpus, allow_training_episodes, names=("train", "test")
+    )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     compared = write_comparison(

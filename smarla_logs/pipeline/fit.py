@@ -7,8 +7,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..base.errors import OutputError, SettingsError
+from ..base.words import Named, Worded
 from ..corpus import Corpus
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, FitSettings, Monitor, model_class
+from ..monitors import DEFAULT_FALSE_ALARM_RATE, PAPER_MODEL, FitSettings, Monitor, model_class
 from .inputs import Logs, as_corpus
 
 LEVEL_METHODS = ("calibrated", "paper")
@@ -34,30 +35,43 @@ def check_level_search(
         raise SettingsError(f"method must be one of {LEVEL_METHODS}, got {method!r}")
     if settings.d is not None:
         raise SettingsError(
-            f"d={settings.d!r}: the level search chooses d; leave it out", setting="d"
+            Worded(Named("d", settings.d), ": the level search chooses d; leave it out"),
+            setting="d",
         )
     if method == "calibrated":
         if test_given:
             raise SettingsError(
-                "the calibrated method never looks at test logs; --test is for --method paper",
+                Worded(
+                    "the calibrated method never looks at test logs; ",
+                    Named("test"),
+                    " is for ",
+                    Named("method", "paper"),
+                ),  # fmt: skip
                 setting="test",
             )
         return
     if not model_class(settings.model).paper_level_search:
-        raise SettingsError("the paper's level search is SMARLA's: use model='smarla'")
+        raise SettingsError(
+            Worded("the paper's level search is SMARLA's: use ", Named("model", PAPER_MODEL))
+        )
     if settings.params().train_on != "episodes":
         raise SettingsError("the paper's RQ4 search trains on whole episodes", setting="train_on")
     if settings.confidence is not None:
         raise SettingsError(
-            "the paper's level search calibrates no rule: leave confidence out",
+            Worded(
+                "the paper's level search calibrates no rule: leave ", Named("confidence"), " out"
+            ),
             setting="confidence",
         )
     if budget_given is None:
         budget_given = settings.false_alarm_rate not in (None, DEFAULT_FALSE_ALARM_RATE)
     if budget_given:
         raise SettingsError(
-            "the paper's level search calibrates no rule (it scores hold-out F1); "
-            "the budget is for --method calibrated",
+            Worded(
+                "the paper's level search calibrates no rule (it scores hold-out F1); the "
+                "budget is for ",
+                Named("method", "calibrated"),
+            ),  # fmt: skip
             setting="false_alarm_rate",
         )
 
@@ -97,6 +111,18 @@ def level_edge_warning(search) -> str:
         f"the chosen level d={search.chosen_d:.4g} ({search.chosen.n_states} abstract states) "
         "is at the edge of the searched range; a level outside it may warn better"
     )
+
+
+def unused_level_warning(params, monitor: Monitor) -> list:
+    """A level d given to a fit whose design reads no abstract states (the hybrid chooses its
+    design after the settings are checked, so d cannot be refused before, as trees are):
+    said, never silently dropped."""
+    d = getattr(params, "d", None)
+    if d is None or monitor.n_states:
+        return []
+    return [
+        Worded(Named("d", d), " not used: the fitted monitor's design reads no abstract states")
+    ]
 
 
 def save_monitor(monitor: Monitor, out: str | Path, *, overwrite: bool = False) -> Path:
@@ -152,6 +178,7 @@ def fit(
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:
         warnings.append(level_edge_warning(search))
+    warnings += unused_level_warning(params, monitor)
     if out is not None:
         save_monitor(monitor, out, overwrite=overwrite)
     report = monitor.info.holdout_report

@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..base.errors import CorpusError
+from ..base.words import Named, Worded
 from ..corpus import Corpus, load_corpus
 from ..monitors import Monitor, is_monitor_file, load_monitor
 
@@ -46,12 +47,58 @@ def seen_episodes(monitor: Monitor, corpus: Corpus, allow: bool, verb: str):
     return refuse_seen(seen_by(monitor.info, corpus), allow, verb=verb)
 
 
-def seen_in_training(train: Corpus, test: Corpus, allow: bool, verb: str = "the comparison"):
+def seen_in_training(train: Corpus, test: Corpus, allow: bool, *, names=("train", "logs")):
     """The test episodes that are episodes of `train` (a fit on it sees them), refused unless
-    `allow`."""
-    from ..monitors import refuse_seen, seen_in
+    `allow`: a TrainingEpisodesError saying that the training logs given hold the test
+    episodes (never that the monitor saw them: it may not have). `names`: the caller's names
+    of the two, its parameters (shown as options by the CLI) or a case's folders."""
+    import numpy as np
 
-    return refuse_seen(seen_in(train, test), allow, verb=verb)
+    from ..monitors import ALLOW, TrainingEpisodesError, seen_in
+
+    seen = seen_in(train, test)
+    if not seen.count or allow:
+        return seen
+    same = seen.count == seen.total or seen_in(test, train).count == train.n_episodes
+    first = int(np.flatnonzero(seen.mask)[0])
+    found = f"(by content; episode {seen.ids[first]} is the first)"
+    if not all(name.isidentifier() for name in names):  # a case's train/ and test/ folders
+        train_dir, test_dir = names
+        allowing = [] if same else ["; or pass ", ALLOW, " to report them, marked"]
+        raise TrainingEpisodesError(
+            Worded(
+                f"{test_dir}: {seen.count} of its {seen.total} episodes are episodes of "
+                f"{train_dir} {found}: a case's test logs are episodes apart from its training "
+                "logs",
+                *allowing,
+            )
+        )
+    train_name, test_name = Named(names[0]), Named(names[1])
+    files = sorted({train.files[i] for i in train.file_index})
+    given = files[0] + (f" (and {len(files) - 1} more)" if len(files) > 1 else "")
+    if same:
+        raise TrainingEpisodesError(
+            Worded(
+                train_name,
+                f" {given}: these are the test episodes given as ",
+                test_name,
+                f" ({seen.count} of its {seen.total} episodes); ",
+                train_name,
+                " takes the training logs, apart from the test logs",
+            )  # fmt: skip
+        )
+    raise TrainingEpisodesError(
+        Worded(
+            f"{seen.files[first]}: {seen.count} of the {seen.total} episodes of ",
+            test_name,
+            " are also in ",
+            train_name,
+            f" {given} {found}: fitting on them and judging on "
+            "them is no test; give test logs apart from the training logs, or pass ",
+            ALLOW,
+            " to report them, marked",
+        )  # fmt: skip
+    )
 
 
 def input_paths(logs: Logs, *more) -> list[str]:

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..base.errors import RecordingError, SettingsError
+from ..base.words import Named, Worded
 from ..logformat.reader import INT64_MAX
 from .inputs import Warn
 
@@ -22,7 +23,12 @@ def check_record(
     recording_start_ns(start_time)  # a start that does not parse (or SOURCE_DATE_EPOCH's)
     if resume and overwrite:
         raise SettingsError(
-            "--resume keeps complete files, --overwrite replaces them: give one",
+            Worded(
+                Named("resume", True),
+                " keeps complete files, ",
+                Named("overwrite", True),
+                " replaces them: give one",
+            ),  # fmt: skip
             setting="resume",
         )
     if seed + episodes - 1 > MAX_SEED:
@@ -54,7 +60,9 @@ def shipped_agent(case_name: str) -> Path:
 
     path = find_shipped(case(case_name).name)
     if path is None:
-        raise RecordingError(f"{case_name}: no shipped agent for this case; pass --agent")
+        raise RecordingError(
+            Worded(f"{case_name}: no shipped agent for this case; give ", Named("agent"))
+        )
     return path
 
 

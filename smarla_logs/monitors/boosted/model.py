@@ -35,6 +35,7 @@ import numpy as np
 
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
+from ...base.words import Named, Worded
 from ...corpus import Corpus
 from ..abstraction import (
     UNSEEN,
@@ -111,8 +112,13 @@ class BoostedMonitor(Monitor):
         if name not in HYBRID_CHOOSES:
             return super().refusal(name, value)
         return SettingsError(
-            f"{name}={value!r} is a setting of the smarla model; the hybrid chooses its own "
-            "features, trees and training rows (leave it out, or use model='smarla')",
+            Worded(
+                Named(name, value),
+                " is a setting of the smarla model; the hybrid chooses its own features, trees "
+                "and training rows (leave it out, or use ",
+                Named("model", "smarla"),
+                ")",
+            ),
             setting=name,
             reason=HYBRID_CHOOSES[name],
         )

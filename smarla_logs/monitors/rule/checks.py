@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...base.words import Named, Worded
 from ...corpus import Corpus
 from ..scores import RiskCurves
 from .calibration import (
@@ -50,7 +51,11 @@ def rule_warnings(rule: AlarmRule, curves: RiskCurves, corpus: Corpus, where: st
             + ("" if allowed == budget else f" plus noise ({allowed:.1%})")
             + ": its first alarms say nothing about the episode"
             + (
-                " (the paper's fixed threshold; drop --threshold for a calibrated one)"
+                Worded(
+                    " (the paper's fixed threshold; drop ",
+                    Named("threshold"),
+                    " for a calibrated one)",
+                )
                 if rule.kind == FIXED
                 else ""
             )
@@ -69,19 +74,25 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         needed = episodes_needed(budget, confidence)
         which = "" if confidence is None else f" at {percent(confidence)} confidence"
         return [
-            f"only {n_safe} safe calibration episodes: a {budget:.1%} budget{which} "
-            f"needs at least {needed}, so the rule never alarms; record more episodes or raise "
-            "--false-alarm-rate"
+            Worded(
+                f"only {n_safe} safe calibration episodes: a {budget:.1%} budget{which} "
+                f"needs at least {needed}, so the rule never alarms; record more episodes or "
+                "raise ",
+                Named("false_alarm_rate"),
+            )
         ]
     warnings = []
     sure = episodes_needed(budget, SIZE_CONFIDENCE)
     if confidence is None and n_safe < sure:
         tail = false_alarm_quantile(n_safe, budget, None, SIZE_CONFIDENCE)
         warnings.append(
-            f"only {n_safe} safe calibration episodes: the {budget:.1%} budget holds on "
-            f"average over calibration draws, and one monitor in ten calibrated on so few has "
-            f"a false-alarm rate above {tail:.1%}; {sure} would let --confidence "
-            f"{SIZE_CONFIDENCE:g} promise the budget for this monitor"
+            Worded(
+                f"only {n_safe} safe calibration episodes: the {budget:.1%} budget holds on "
+                "average over calibration draws, and one monitor in ten calibrated on so few "
+                f"has a false-alarm rate above {tail:.1%}; {sure} would let ",
+                Named("confidence", SIZE_CONFIDENCE),
+                " promise the budget for this monitor",
+            )
         )
     recall = rule.calibration_recall
     if recall is not None and recall < LOW_RECALL:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from ...base.errors import SettingsError
+from ...base.words import Named, Worded
 from ...corpus import Corpus
 from ...io.output_files import write_output
 from ...monitors import PAPER_THRESHOLD, AlarmRule, Monitor, check_corpus_fits
@@ -57,8 +58,13 @@ def check_replay(
     for given, name, setting in ((csv, "risk.csv", "csv"), (overlay, "risk.mcap", "overlay")):
         if given and (out is None or by_file):
             raise SettingsError(
-                f"{name} comes from a replay in one process into a local folder; by file "
-                "(--backend, --jobs or a URL) the risk is risk/ in Parquet",
+                Worded(
+                    f"{name} comes from a replay in one process into a local folder; by file (",
+                    Named("backend"),
+                    ", ",
+                    Named("jobs"),
+                    " or a URL) the risk is risk/ in Parquet",
+                ),  # fmt: skip
                 setting=setting,
             )
 

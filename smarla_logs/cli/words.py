@@ -1,0 +1,95 @@
+"""The command's words for what a message names: the one translation from a setting's api name
+(base/words.py's Named) to the option or argument of the command that runs, read from that
+command's own parameters (its `train` is `--train`, its `logs` LOGS, `compare`'s `train`
+TRAIN), so a message the api words as `allow_training_episodes=True` says
+`--allow-training-episodes` here; and the parser's own complaints (typer checks values with
+pydantic) in plain words, not pydantic's ("Value error, ...", "Input should be ...")."""
+
+from __future__ import annotations
+
+import re
+
+from ..base.words import Named, Worded, in_words
+
+_running: dict[str, object] = {"command": None}  # the click command of this run
+
+
+def running(command) -> None:
+    """`command` (a click command) is the one whose options messages name from now on."""
+    _running["command"] = command
+
+
+def option_of(name: str, command=None) -> str:
+    """The word of `command` (default: the running one) for the api's setting `name`: the
+    option of that name (`--false-alarm-rate`), or the argument (its metavar, else its name in
+    capitals); a setting it has no option for, where it takes a model's own (`--set`), is one
+    of those; else the option by the setting's name, as every command names one."""
+    params = getattr(command or _running["command"], "params", None) or []
+    for param in params:
+        if param.name != name:
+            continue
+        if param.param_type_name == "argument":
+            return getattr(param, "metavar", None) or name.upper()
+        longs = [opt for opt in param.opts if opt.startswith("--")]
+        return (longs or param.opts)[0]
+    if any(param.name == "own" for param in params):
+        return f"--set {name}"
+    return "--" + name.replace("_", "-")
+
+
+def option_words(named: Named, *, via_set=(), command=None) -> str:
+    """`named` as the command line gives it: `--d 0.5`, `--allow-training-episodes` (a flag
+    on), `--model smarla`; a model's own setting, or one in `via_set` (given by --set),
+    `--set c=2.0`."""
+    option = f"--set {named.name}" if named.name in via_set else option_of(named.name, command)
+    if not named.has_value or named.value is True:
+        return option
+    value = named.value
+    if isinstance(value, list | tuple):
+        value = " ".join(str(item) for item in value)
+    if option.startswith("--set "):
+        return f"{option}={value}"
+    return f"{option} {value}"
+
+
+def said(text, *, via_set=(), command=None) -> str:
+    """A message (a Worded one, or plain text) in the words of `command` (default: the
+    running one); `via_set`: the settings it was given by --set."""
+    return in_words(text, lambda named: option_words(named, via_set=via_set, command=command))
+
+
+def reason_of(exc) -> str:
+    """An error's message in the command's words (str(exc) where it names no setting)."""
+    message = exc.args[0] if exc.args else None
+    return said(message) if isinstance(message, Worded) else str(exc)
+
+
+_CHOICE = re.compile(r"^(?P<given>.*) is not one of (?P<choices>.*?)\.?$")
+
+
+def plain_reason(exc) -> str:
+    """A usage error's message without pydantic's wording (typer checks values with it): the
+    value and what was expected, as the project's own checks say it."""
+    cause = exc.__cause__
+    errors = getattr(cause, "errors", None)
+    if not callable(errors):
+        return exc.message
+    try:
+        first = errors()[0]
+    except (IndexError, TypeError, ValueError):
+        return exc.message
+    kind, given, bounds = first.get("type"), first.get("input"), first.get("ctx") or {}
+    if kind in ("int_parsing", "int_from_float", "int_type"):
+        return f"{given!r} is not a whole number"
+    if kind in ("float_parsing", "float_type"):
+        return f"{given!r} is not a number"
+    for bound, words in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
+        if bound in bounds:
+            return f"must be {words} {bounds[bound]}, got {given}"
+    text = str(bounds.get("error") or first.get("msg") or exc.message)
+    text = text.removeprefix("Value error, ")
+    choice = _CHOICE.match(text)
+    if choice:
+        choices = [part.strip().strip("'") for part in choice["choices"].split(",")]
+        return f"{choice['given']} is not one of: {', '.join(choices)}"
+    return text

@@ -1,0 +1,244 @@
+"""Issue 49: each error in the words of the surface that was used, naming the real mistake,
+and progress that informs. The command names options (`--allow-training-episodes`), the api
+its parameters (`allow_training_episodes=True`), from one message (base/words.py, cli/words.py);
+the parser's complaints without pydantic's wording; training logs that hold the test logs
+said as that, not as episodes a monitor saw; a monitor file of a plug-in not installed said
+as such; a level d the fitted design does not read said; and piped progress as plain lines,
+one count each, never a blank time left, never wrapped."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from cli_misuses import message
+from cli_run import run_cli, run_process
+from synthetic import write_log
+
+from smarla_logs import api
+from smarla_logs.base.errors import MonitorError, SettingsError
+from smarla_logs.monitors import TrainingEpisodesError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> Path:
+    """train.mcap (60 episodes), test.mcap (20 others), part.mcap (5 of test's and 20 more),
+    and m.npz, a small SMARLA monitor fitted on train.mcap."""
+    from smarla_logs.corpus import load_corpus
+    from smarla_logs.monitors.smarla import SafetyMonitor
+
+    folder = tmp_path_factory.mktemp("words")
+    train = write_log(folder / "train.mcap", [(i, 6 + i % 5, i % 4 == 0) for i in range(60)])
+    write_log(folder / "test.mcap", [(1000 + i, 6 + i % 5, i % 4 == 0) for i in range(20)])
+    shared = [(1000 + i, 6 + i % 5, i % 4 == 0) for i in range(5)]  # test's own episodes
+    others = [(3000 + i, 6 + i % 5, i % 4 == 0) for i in range(20)]
+    write_log(folder / "part.mcap", shared + others)
+    SafetyMonitor.fit(load_corpus([train]), d=5.0, trees=3, holdout=0).save(folder / "m.npz")
+    return folder
+
+
+def said(args, folder: Path):
+    ran = run_cli(args, REPO)
+    return ran, message(ran, folder)
+
+
+# -- the parser's own complaints ------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("given", "says"),
+    [
+        (
+            ["--features", "q"],
+            "Invalid value for '--features': 'q' is not one of: presence, frequency",
+        ),
+        (["--model", "nope"], "Invalid value for '--model': 'nope' is not one of: smarla"),
+        (["--trees", "x"], "Invalid value for '--trees': 'x' is not a whole number"),
+        (["--trees", "0"], "Invalid value for '--trees': must be >= 1, got 0"),
+        (["--d", "abc"], "Invalid value for '--d': 'abc' is not a number"),
+    ],
+)
+def test_a_value_the_parser_refuses_is_said_in_plain_words(logs, given, says) -> None:
+    ran, text = said(["train", logs / "train.mcap", "--out", logs / "x.npz", *given], logs)
+    assert ran.returncode == 2 and text.startswith(says), text
+    assert "Value error" not in text and "Input should" not in text
+
+
+# -- one message, two vocabularies ----------------------------------------------------------
+def test_training_episodes_are_refused_in_each_surfaces_words(logs, tmp_path) -> None:
+    ran = run_cli(["replay", logs / "m.npz", logs / "train.mcap", "--out", tmp_path / "r"], REPO)
+    assert ran.returncode == 1
+    assert "or pass --allow-training-episodes to report them" in ran.stderr
+    assert "allow_training_episodes" not in ran.stderr
+    with pytest.raises(TrainingEpisodesError) as raised:
+        api.replay(logs / "m.npz", [logs / "train.mcap"])
+    assert "or pass allow_training_episodes=True to report them" in str(raised.value)
+    assert "--" not in str(raised.value)
+
+
+def test_a_model_setting_is_named_as_it_was_given(logs) -> None:
+    train = logs / "train.mcap"
+    _, by_option = said(["train", train, "--out", logs / "x.npz", "--features", "presence"], logs)
+    assert by_option == "Invalid value for '--features': the hybrid model has its own features"
+    _, by_set = said(["train", train, "--out", logs / "x.npz", "--set", "trees=3"], logs)
+    assert by_set.startswith("Invalid value for '--set': --set trees=3 is a setting of the smarla")
+    assert by_set.endswith("(leave it out, or use --model smarla)"), by_set
+    with pytest.raises(SettingsError) as raised:
+        api.FitSettings(trees=3)
+    assert str(raised.value).startswith("trees=3 is a setting of the smarla model")
+    assert str(raised.value).endswith("(leave it out, or use model='smarla')")
+
+
+# -- the real mistake -----------------------------------------------------------------------
+def test_evaluate_given_its_test_logs_as_train_says_so(logs, tmp_path) -> None:
+    test = logs / "test.mcap"
+    ran = run_cli(
+        ["evaluate", logs / "m.npz", test, "--train", test, "--out", tmp_path / "e"], REPO
+    )
+    assert ran.returncode == 1, ran.stdout + ran.stderr
+    line = ran.stderr.strip()
+    assert line.startswith(f"error: --train {test}: these are the test episodes given as LOGS")
+    assert "--train takes the training logs" in line
+    assert "monitor was fitted" not in line  # the monitor never saw them
+    with pytest.raises(TrainingEpisodesError) as raised:
+        api.evaluate(logs / "m.npz", [test], tmp_path / "a", train=[test])
+    assert str(raised.value).startswith(f"train {test}: these are the test episodes given as logs")
+    assert not (tmp_path / "e").exists() and not (tmp_path / "a").exists()
+
+
+def test_evaluate_with_training_logs_sharing_some_test_episodes(logs, tmp_path) -> None:
+    test, part = logs / "test.mcap", logs / "part.mcap"
+    ran = run_cli(
+        ["evaluate", logs / "m.npz", test, "--train", part, "--out", tmp_path / "e"], REPO
+    )
+    assert ran.returncode == 1
+    assert f"{test}: 5 of the 20 episodes of LOGS are also in --train {part}" in ran.stderr
+    assert "pass --allow-training-episodes" in ran.stderr and "monitor was" not in ran.stderr
+
+
+# -- a plug-in's monitor file where the plug-in is not installed ---------------------------
+@pytest.fixture
+def qgap_file(logs, tmp_path, monkeypatch):
+    """A function: a qgap monitor file (the example plug-in), written with its package recorded
+    or not; then the plug-in is as if uninstalled."""
+    pytest.importorskip("qgap_monitor")
+    from smarla_logs.monitors import interface, registry
+
+    def written(recorded: bool) -> Path:
+        out = tmp_path / ("recorded.npz" if recorded else "bare.npz")
+        with monkeypatch.context() as patch:
+            if not recorded:  # a file written before the record was kept
+                patch.setattr(interface, "model_package", lambda name: None)
+            api.fit([logs / "train.mcap"], out, settings=api.FitSettings(model="qgap"))
+        every = registry._entries()
+        monkeypatch.setattr(
+            registry, "_entries", lambda: {k: v for k, v in every.items() if k != "qgap"}
+        )
+        registry._load.cache_clear()
+        return out
+
+    yield written
+    registry._load.cache_clear()
+
+
+def test_a_monitor_of_a_plugin_not_installed_names_the_package(qgap_file) -> None:
+    from importlib.metadata import version
+
+    path = qgap_file(recorded=True)
+    ran = run_cli(["inspect", path], REPO)
+    assert ran.returncode == 1
+    wanted = f"qgap-monitor=={version('qgap-monitor')}"
+    assert ran.stderr.strip() == (
+        f"error: {path}: model 'qgap' is provided by the plug-in package 'qgap-monitor', "
+        f"which is not installed here (pip install {wanted})"
+    )
+    with pytest.raises(MonitorError, match="not installed here"):
+        api.load_monitor(path)
+
+
+def test_without_its_package_recorded_it_names_the_entry_point(qgap_file) -> None:
+    path = qgap_file(recorded=False)
+    with pytest.raises(MonitorError) as raised:
+        api.load_monitor(path)
+    text = str(raised.value)
+    assert "malformed" not in text and "unknown monitor model" not in text
+    assert "the package providing the smarla.monitors entry point 'qgap'" in text
+
+
+# -- a setting the fitted design does not read ---------------------------------------------
+def test_a_level_the_design_does_not_read_is_said_unused(logs, tmp_path) -> None:
+    train = logs / "train.mcap"
+    args = ["train", train, "--out", tmp_path / "s.npz", "--d", "0.5", "--set", "feature_set=step"]
+    ran = run_cli(args, REPO)
+    assert ran.returncode == 0, ran.stderr
+    assert "monitor: no abstract states" in ran.stdout
+    unused = [line for line in ran.stderr.splitlines() if "not used" in line]
+    assert unused == [
+        "warning: --d 0.5 not used: the fitted monitor's design reads no abstract states"
+    ]
+    settings = api.FitSettings(d=0.5, own={"feature_set": "step"})
+    fitted = api.fit([train], settings=settings)
+    assert "d=0.5 not used: the fitted monitor's design reads no abstract states" in fitted.warnings
+    read = api.fit([train], settings=api.FitSettings(model="smarla", d=5.0, trees=3))
+    assert read.monitor.n_states and not any("not used" in w for w in read.warnings)
+
+
+# -- progress, piped ----------------------------------------------------------------------
+COUNT = re.compile(r"\d+ of \d+|\d+/\d+|all \d+ done|\d+ done")
+
+
+def progress_lines(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if "elapsed" in line]
+
+
+def check_progress(stderr: str) -> list[str]:
+    """What a piped run's progress must be: one count a line, each count once, no blank time
+    left; returns the lines."""
+    lines = progress_lines(stderr)
+    assert lines, stderr
+    assert "-:--:--" not in stderr
+    for line in lines:
+        assert len(COUNT.findall(line.split(",")[0])) == 1, line  # one count, in the head
+    heads = [line.split(",")[0] for line in lines]
+    assert len(heads) == len(set(heads)), lines  # no count line twice
+    return lines
+
+
+@pytest.fixture
+def often(monkeypatch):
+    """Progress lines every 20 ms (in place of 10 s), so a small fit prints several."""
+    from smarla_logs.cli import log_progress
+
+    monkeypatch.setattr(log_progress, "LOG_INTERVAL_SECONDS", 0.02)
+
+
+def test_piped_train_progress_is_one_count_a_line(logs, tmp_path, often) -> None:
+    ran = run_cli(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], REPO)
+    assert ran.returncode == 0, ran.stderr
+    lines = check_progress(ran.stderr)
+    assert len(lines) >= 3, lines  # the design's steps as they went, and its end
+    assert lines[-1].startswith("design: all ") or any(x.startswith("level") for x in lines)
+    assert any(", about " in line for line in lines), lines  # a time left once work was done
+
+
+@pytest.mark.slow  # a whole analysis of one small case: ~15 s
+def test_piped_analyse_progress_is_one_count_a_line(logs, tmp_path, often) -> None:
+    case = tmp_path / "samples" / "syn"
+    for part in ("train", "test"):
+        (case / part).mkdir(parents=True)
+        (case / part / f"{part}.mcap").write_bytes((logs / f"{part}.mcap").read_bytes())
+    ran = run_cli(["analyse", tmp_path / "samples", "--out", tmp_path / "out"], REPO)
+    assert ran.returncode == 0, ran.stderr
+    lines = check_progress(ran.stderr)
+    assert all(line.startswith("syn: ") for line in lines), lines  # each names its case
+
+
+def test_piped_output_is_not_wrapped(logs, tmp_path) -> None:
+    """A process of its own, stderr a pipe, 80 columns: no progress or warning line cut."""
+    ran = run_process(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], columns=80)
+    assert ran.returncode == 0, ran.stderr
+    lines = [line for line in ran.stderr.splitlines() if line]
+    assert lines and all(re.match(r"(warning: |design|level)", line) for line in lines), lines
+    assert any(len(line) > 80 for line in lines), lines  # long lines whole, not wrapped
+    check_progress(ran.stderr)
