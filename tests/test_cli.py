@@ -246,14 +246,14 @@ def test_train_shows_its_stage_and_quiet_keeps_the_result_lines(synthetic_logs, 
     train = synthetic_logs / "train.mcap"
     shown = smarla("train", train, "--out", tmp_path / "a.npz", "--d", "5", "--model", "smarla")
     assert shown.returncode == 0, shown.stderr
-    assert re.search(r"design 1 of 1 .*fitting the forest", shown.stderr)
-    assert "elapsed" in shown.stderr and "left" in shown.stderr
+    # Piped: a line per count, the last saying the phase is done (no time left to tell).
+    assert re.search(r"^design: all 1 done, 0:00:\d\d elapsed$", shown.stderr, re.M)
     assert "hold-out" in shown.stdout  # the hold-out table
     quiet = smarla("train", train, "--out", tmp_path / "b.npz", "--d", "5", "--quiet")
     assert quiet.returncode == 0, quiet.stderr
     lines = quiet.stdout.strip().splitlines()
     assert lines[0].startswith("monitor: ") and any(x.startswith("alarm rule: ") for x in lines)
-    assert "design" not in quiet.stderr and "hold-out" not in quiet.stdout
+    assert "elapsed" not in quiet.stderr and "hold-out" not in quiet.stdout  # no progress
 
 
 # -- one scripting surface ---------------------------------------------------------------------

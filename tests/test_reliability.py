@@ -1052,6 +1052,11 @@ def test_forged_boosted_monitor_files_in_a_subprocess(tmp_path, boosted_files) -
         )
     for group, cases in by_group.items():
         for result in cases:
+            if result["case"] == "info.model = 'bogus'":  # a model no package here registers
+                assert result["outcome"].startswith(
+                    "refused: model 'bogus' is provided by a plug-in package that is not installed"
+                ), result
+                continue
             assert result["outcome"].startswith("refused: malformed monitor file ("), result
         document_row(
             f"boosted monitor files forged (checksum recomputed): {BOOSTED_GROUPS[group]}",

@@ -214,9 +214,12 @@ def often(monkeypatch):
 
 
 def test_piped_train_progress_is_one_count_a_line(logs, tmp_path, often) -> None:
-    ran = run_cli(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], REPO)
+    # 80 columns, as rich takes a pipe to be: a long line (the step's note) stays one line.
+    ran = run_cli(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], REPO, columns=80)
     assert ran.returncode == 0, ran.stderr
     lines = check_progress(ran.stderr)
+    assert all(re.match(r"(warning: |design|level)", x) for x in ran.stderr.splitlines() if x)
+    assert any(len(line) > 80 for line in lines), lines
     assert len(lines) >= 3, lines  # the design's steps as they went, and its end
     assert lines[-1].startswith("design: all ") or any(x.startswith("level") for x in lines)
     assert any(", about " in line for line in lines), lines  # a time left once work was done

@@ -1,8 +1,8 @@
 """Progress for a console that is not a terminal (a CI log, a file, a pipe): rich draws a bar
 there only once, at the end, with an empty time left. This prints plain lines instead, from a
-thread of its own every `interval` seconds: a line for each task whose work moved since its
+thread of its own every `interval` seconds: a line for each task whose count moved since its
 last line (a task that has not moved for STILL_SECONDS gets one more, so a long step still
-shows the run is alive), and at the end a line for each whose last state was not printed.
+shows the run is alive), and at the end a line for each whose last count was not printed.
 A line says what is done of how much, once (the description's own count, "design 3 of 10",
 or else DONE/TOTAL), the time so far, and the time left at the rate so far where the work
 done so far can tell it (none before the first unit: never a blank "-:--:--").
@@ -110,7 +110,7 @@ class LogProgress(Progress):
         for task in self.tasks:
             if not (task.visible and task.description):
                 continue
-            state = (task.description, task.completed, task.total, task.fields.get("note"))
+            state = (task.description, task.completed, task.total)  # its count, not its note
             if self._due(task, state, final):
                 line = progress_line(task, self._counts)
                 self.console.print(line, markup=False, highlight=False, soft_wrap=True)
