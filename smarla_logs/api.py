@@ -17,6 +17,7 @@ side (record, train_agent, annotate, import_minari, export_minari, reproduce) ne
 
 from __future__ import annotations
 
+from .corpus import DEFAULT_MAX_STEPS
 from .corpus import load_corpus as load_logs
 from .evaluation.describe import monitor_text
 from .io.atomic import lock_output_folder
@@ -52,6 +53,7 @@ from .pipeline.train import TrainedAgent, train_agent
 from .pipeline.viz import VizResult, viz
 
 __all__ = [
+    "DEFAULT_MAX_STEPS",
     "Analysis",
     "CaseAnalysis",
     "EvaluationResult",

@@ -15,8 +15,14 @@ from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors import SmarlaParams, fit_policy, warning_level_search
 from smarla_logs.monitors.abstraction import provisional_level
 from smarla_logs.monitors.boosted import design as hybrid
-from smarla_logs.monitors.boosted.boost_fit import QuantileBins, fit_boosted, fit_with_defaults
-from smarla_logs.monitors.boosted.step_features import HYBRID, STEP
+from smarla_logs.monitors.boosted.boost_fit import (
+    JUDGING_PROBE,
+    QuantileBins,
+    fit_boosted,
+    fit_with_defaults,
+)
+from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.boosted.step_features import HYBRID, STEP, step_features
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +117,8 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
     fitted = fit_boosted(
         rows, labels, weights, params, seed=0, validation=validation, patience=200, refit=False
     )
-    every_round = HistGradientBoostingClassifier(**params, random_state=0)
+    probe = params | JUDGING_PROBE  # a probe (refit=False) judges a design in its own steps
+    every_round = HistGradientBoostingClassifier(**probe, random_state=0)
     binned = QuantileBins.fit(rows, weights).transform(rows)
     every_round.fit(binned[~validation], labels[~validation])
     losses = [
@@ -119,7 +126,7 @@ def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:
         for p in every_round.staged_predict_proba(binned[validation])
     ]
     best = int(np.argmin(losses)) + 1
-    assert fitted.rounds == best < 200 and fitted.trees.n_trees == best
+    assert fitted.rounds == best < probe["max_iter"] and fitted.trees.n_trees == best
     patient = fit_boosted(rows, labels, weights, params, seed=0, validation=validation, refit=False)
     assert patient.rounds == best  # stopping 20 rounds after the best found the same
 
@@ -160,3 +167,29 @@ def test_deep_trees_give_the_same_leaves_online_as_in_replay() -> None:
     one_by_one = np.array([deep.trees.probability(row[None, :])[0] for row in fresh])
     assert (one_by_one == together).all()  # bit-identical, not close
     np.testing.assert_allclose(together, deep.probability(fresh), rtol=0, atol=1e-12)
+
+
+def test_designs_are_judged_on_whole_episodes_keeping_every_unsafe_one(monkeypatch) -> None:
+    fitting = load_corpus([SAMPLES / "cartpole" / "train"])
+    rows = step_features(fitting.q_values, fitting.offsets, STEP)
+    monkeypatch.setattr(hybrid, "JUDGING_STEPS", 40_000)
+    judged, judged_rows = hybrid.judging_sample(fitting, rows, seed=5)
+    assert judged.n_steps <= 40_000 < fitting.n_steps
+    assert judged.unsafe.sum() == fitting.unsafe.sum()  # every unsafe episode, whole
+    assert 0 < (~judged.unsafe).sum() < (~fitting.unsafe).sum()
+    index = {int(e): i for i, e in enumerate(fitting.episode_id)}
+    whole = [fitting.lengths[index[int(e)]] for e in judged.episode_id]
+    assert np.array_equal(judged.lengths, whole)
+    assert np.array_equal(judged_rows, step_features(judged.q_values, judged.offsets, STEP))
+    seen = []
+
+    def recorded(corpus, d, design, seed, **kwargs):
+        seen.append(set(corpus.episode_id.tolist()))
+        return BoostedMonitor._fit_model(corpus, d, design, seed, **kwargs)
+
+    hybrid.choose_design(
+        fitting, provisional_level(fitting), 5, 0.05, fit_model=recorded, step_rows=rows
+    )
+    assert seen and all(ids <= set(judged.episode_id.tolist()) for ids in seen)
+    small = fitting.subset(range(200))  # under the budget: judged on all of it
+    assert hybrid.judging_sample(small, rows[: small.n_steps], seed=5)[0] is small

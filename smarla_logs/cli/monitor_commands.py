@@ -73,6 +73,7 @@ def fit_document(fitted) -> dict:
             "episode_left_pct": rule.calibration_remaining_pct,
         },
         "level_search": None if fitted.search is None else fitted.search.to_dict(),
+        "sample": fitted.monitor.info.sample,
         "warnings": list(fitted.warnings),
     }
 
@@ -243,8 +244,10 @@ def train(
     output_mode(quiet=quiet, as_json=as_json)
     api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend):
-        corpus = api.load_logs(logs)
+        corpus = api.load_logs(logs, max_steps=settings.max_steps, seed=settings.seed)
         warn_lost(corpus)
+        if corpus.sample is not None:  # the memory bound, in one line
+            err_console.print(f"note: {corpus.sample.describe()}", highlight=False, soft_wrap=True)
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 

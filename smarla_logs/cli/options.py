@@ -188,6 +188,18 @@ ConfidenceOption = Annotated[
 ]
 
 
+MaxStepsOption = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        help="the memory bound: logs holding more steps are fitted on an episode-stratified "
+        "sample of at most this many (whole episodes, both labels in proportion, drawn by "
+        "--seed, the rest left unread; split and calibrated as any logs); 0: every step "
+        "(docs/scale.md)",
+    ),
+]
+
+
 class Backend(StrEnum):
     processes = "processes"
     ray = "ray"
@@ -254,6 +266,7 @@ def fit_settings(
     confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     own: SetOption = None,
+    max_steps: MaxStepsOption = api.DEFAULT_MAX_STEPS,
 ):
     """The fit's settings (api.FitSettings) from the options of train and analyse, made before
     any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
@@ -270,6 +283,7 @@ def fit_settings(
             false_alarm_rate=false_alarm_rate,
             confidence=confidence,
             own=settings,
+            max_steps=max_steps or None,
         )
     except SettingsError as exc:
         if exc.setting in settings:

@@ -423,6 +423,13 @@ def _print_monitor(monitor: dict) -> None:
         f"its rule calibrated on {monitor['alarm_rule']['calibration_episodes']} more; agent "
         f"sha256 {monitor['agent_sha256'][:16]}..."
     )
+    if monitor.get("sample"):
+        sample = monitor["sample"]
+        console.print(
+            f"  from an episode-stratified sample of {sample['episodes']:,} of the logs' "
+            f"{sample['of_episodes']:,} episodes ({sample['steps']:,} of "
+            f"{sample['of_steps']:,} steps; --max-steps {sample['max_steps']:,})"
+        )
     for number, record in enumerate(monitor["recalibrations"], start=1):
         console.print(
             f"  recalibration {number}: on {record['episodes']} episodes ({record['safe']} safe) "

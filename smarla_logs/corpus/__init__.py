@@ -21,6 +21,19 @@ from ..base.errors import CorpusError, LogFormatError
 from ..io import backends, storage
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 from ..logformat.metadata import MAX_RECORD_BYTES
+from .sampling import DEFAULT_MAX_STEPS, CorpusSample, stratified_episodes
+
+__all__ = [
+    "DEFAULT_MAX_STEPS",
+    "Corpus",
+    "CorpusSample",
+    "combine",
+    "expand_paths",
+    "load_corpus",
+    "local_copy",
+    "read_columns",
+    "stratified_episodes",
+]
 
 CACHE_VERSION = "4"  # 3: the episodes' reset column; 4: the report's gaps (loss_uncounted)
 _COLUMN_NAMES = tuple(f.name for f in fields(EpisodeColumns))
@@ -58,6 +71,9 @@ class Corpus:
     files: list[str] = field(default_factory=list)
     metadata: list[RecordingMetadata] = field(default_factory=list)
     reports: list[FileReport] = field(default_factory=list)
+    # Where the logs held more steps than a budget: what this sample of them was drawn from
+    # (sampling.py); None: every episode of the logs. A subset keeps it.
+    sample: CorpusSample | None = None
 
     # -- shape ----------------------------------------------------------------------------
     @property
@@ -114,7 +130,18 @@ class Corpus:
             files=self.files,
             metadata=self.metadata,
             reports=self.reports,
+            sample=self.sample,
         )
+
+    def within(self, max_steps: int | None, seed: int = 0) -> Corpus:
+        """This corpus, or where it holds more than `max_steps` steps an episode-stratified
+        sample of it that does not (its `sample` says of what)."""
+        if max_steps is None or self.n_steps <= max_steps:
+            return self
+        chosen = stratified_episodes(self.unsafe, self.lengths, max_steps, seed)
+        sampled = self.subset(chosen)
+        sampled.sample = _sample_record(max_steps, seed, sampled, self.unsafe, self.lengths)
+        return sampled
 
     def fingerprint(self) -> str:
         """sha256 over the Q-values, offsets, ids and labels: what a monitor was trained on."""
@@ -261,22 +288,98 @@ def load_corpus(
     use_cache: bool = True,
     allow_mixed_agents: bool = False,
     backend=None,
+    *,
+    max_steps: int | None = None,
+    seed: int = 0,
 ) -> Corpus:
     """The logs under `paths` as one corpus; with a backend, each file is read by a task of its
-    own (the backend opened around this call, by default)."""
+    own (the backend opened around this call, by default). With `max_steps`, logs holding
+    more steps are read as an episode-stratified sample that holds at most that many
+    (`Corpus.within`; its `sample` says of what): a first pass learns each file's episodes
+    (their lengths and labels, nothing else reaches the caller), a second keeps the sampled
+    episodes of each file in the task that reads it, so only the sample's steps are ever
+    gathered (on Ray, where the logs are; from the column cache the first pass filled)."""
     files = expand_paths(paths)
     if not files:
         raise CorpusError("no .mcap logs found in the given paths")
     backend = backend or backends.current()
-    parts = backend.map(_read_task, [(path, use_cache) for path in files])
-    return combine(files, parts, allow_mixed_agents)
+    if max_steps is None:
+        parts = backend.map(_read_task, [(path, use_cache) for path in files])
+        return combine(files, parts, allow_mixed_agents)
+    tables = backend.map(_table_task, [(path, use_cache) for path in files])
+    _check_parts(files, tables, allow_mixed_agents)
+    lengths = np.concatenate([np.diff(table.offsets) for _, table, _ in tables])
+    unsafe = np.concatenate([table.unsafe for _, table, _ in tables])
+    chosen = stratified_episodes(unsafe, lengths, max_steps, seed)
+    if len(chosen) == len(lengths):  # within the budget: every episode
+        parts = backend.map(_read_task, [(path, use_cache) for path in files])
+        return combine(files, parts, allow_mixed_agents)
+    starts = np.cumsum([0] + [len(table.unsafe) for _, table, _ in tables])
+    items, kept = [], []
+    for i, path in enumerate(files):
+        inside = chosen[(chosen >= starts[i]) & (chosen < starts[i + 1])] - starts[i]
+        if len(inside):
+            items.append((path, use_cache, inside))
+            kept.append(path)
+    corpus = combine(kept, backend.map(_selected_task, items), allow_mixed_agents)
+    corpus.reports = [report for _, _, report in tables]  # what was lost in every file
+    corpus.sample = _sample_record(max_steps, seed, corpus, unsafe, lengths)
+    return corpus
+
+
+def _sample_record(max_steps: int, seed: int, sampled: Corpus, unsafe, lengths) -> CorpusSample:
+    return CorpusSample(
+        max_steps=int(max_steps),
+        seed=int(seed),
+        episodes=sampled.n_episodes,
+        steps=sampled.n_steps,
+        unsafe=int(sampled.unsafe.sum()),
+        of_episodes=len(lengths),
+        of_steps=int(np.sum(lengths)),
+        of_unsafe=int(np.sum(unsafe)),
+    )
 
 
 def _read_task(item: tuple[Path | str, bool]):
     return read_columns(*item)
 
 
-def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:
+@dataclass
+class _EpisodeTable:
+    """What a budget's first pass learns of a file: its episodes, not their steps."""
+
+    offsets: np.ndarray
+    episode_id: np.ndarray
+    unsafe: np.ndarray
+
+
+def _table_task(item: tuple[Path | str, bool]):
+    metadata, columns, report = read_columns(*item)
+    return metadata, _EpisodeTable(columns.offsets, columns.episode_id, columns.unsafe), report
+
+
+def _selected_task(item: tuple[Path | str, bool, np.ndarray]):
+    """A file's columns of only these episodes (its indices, sorted)."""
+    path, use_cache, episodes = item
+    metadata, columns, report = read_columns(path, use_cache)
+    return metadata, _episodes_of(columns, episodes), report
+
+
+def _episodes_of(columns: EpisodeColumns, episodes: np.ndarray) -> EpisodeColumns:
+    offsets = columns.offsets
+    lengths = np.diff(offsets)[episodes]
+    steps = np.repeat(offsets[:-1][episodes], lengths) + (
+        np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    )
+    per_step = {name: getattr(columns, name)[steps] for name in STEP_COLUMNS}
+    per_episode = {name: getattr(columns, name)[episodes] for name in EPISODE_COLUMNS}
+    new_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(offsets.dtype)
+    return EpisodeColumns(**per_step, **per_episode, offsets=new_offsets)
+
+
+def _check_parts(files: list, parts, allow_mixed_agents: bool = False) -> None:
+    """The files' parts are of one case, action count and state size, one agent (unless
+    allowed), and no episode id twice."""
     first_meta = parts[0][0]
     seen: dict[int, str] = {}
     for path, (meta, columns, _) in zip(files, parts, strict=True):
@@ -297,6 +400,10 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
             if eid in seen:
                 raise CorpusError(f"{path}: episode {eid} also appears in {seen[eid]}")
             seen[eid] = str(path)
+
+
+def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpus:
+    _check_parts(files, parts, allow_mixed_agents)
     columns_list = [columns for _, columns, _ in parts]
     lengths = np.concatenate([np.diff(c.offsets) for c in columns_list])
 

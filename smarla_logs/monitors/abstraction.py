@@ -62,7 +62,7 @@ class QIrrelevanceAbstraction:
             raise ValueError("the vocabulary must be a 2-D integer array (states, actions)")
         self.vocabulary = np.asarray(vocabulary, dtype=np.int64)  # (states, actions), sorted
         self._sorted_bytes = _row_bytes(self.vocabulary)
-        self._index = {tuple(row): i for i, row in enumerate(self.vocabulary.tolist())}
+        self._index: dict | None = None  # state_of's lookup, built at its first call
 
     @classmethod
     def fit(cls, q_values: np.ndarray, d: float) -> QIrrelevanceAbstraction:
@@ -107,6 +107,8 @@ class QIrrelevanceAbstraction:
         key = tuple(
             np.ceil(np.asarray(q_values, dtype=np.float64) / self.d).astype(np.int64).tolist()
         )
+        if self._index is None:  # a fit's many abstractions never step online
+            self._index = {tuple(row): i for i, row in enumerate(self.vocabulary.tolist())}
         return self._index.get(key, UNSEEN)
 
 
@@ -136,8 +138,12 @@ def count_states(q_values: np.ndarray, d: float) -> int:
     spans = np.array([column.max() for column in keys.T]) - low + 1  # along axis 0 are slow
     if float(np.prod(spans.astype(np.float64))) >= 2**62:
         return len(np.unique(_row_bytes(keys)))
-    radix = np.concatenate([np.cumprod(spans[::-1])[::-1][1:], [1]])
-    packed = np.sort((keys - low) @ radix)
+    # The mixed-radix number by Horner's rule, column by column: the integer dot product with
+    # the radices (numpy's integer matmul is several times slower), the same integers.
+    packed = keys[:, 0] - low[0]
+    for column, start, span in zip(keys.T[1:], low[1:], spans[1:], strict=True):
+        packed = packed * span + (column - start)
+    packed = np.sort(packed)
     return int(np.count_nonzero(packed[1:] != packed[:-1])) + 1
 
 
@@ -160,7 +166,14 @@ MIN_STATES, MAX_STATES, COARSE_POINTS = 100, 100_000, 7
 
 
 def distinct_rows(q_values: np.ndarray) -> int:
-    return len(np.unique(q_values, axis=0))
+    """How many distinct Q-vectors: rows sorted column by column (a lexsort, a few times
+    faster than a unique over rows), then counted where a row differs from the one before;
+    the count np.unique(q_values, axis=0) gives (rows compare by value: -0.0 equals 0.0)."""
+    q = np.asarray(q_values)
+    if len(q) == 0:
+        return 0
+    ordered = q[np.lexsort(q.T[::-1])]
+    return 1 + int(np.count_nonzero((ordered[1:] != ordered[:-1]).any(axis=1)))
 
 
 def coarse_state_counts(distinct: int) -> list[int]:

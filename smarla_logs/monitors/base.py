@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import __version__
 from ..base.errors import MonitorError, SettingsError
-from ..corpus import Corpus, local_copy
+from ..corpus import Corpus, CorpusSample, local_copy
 from .abstraction import QIrrelevanceAbstraction, count_states
 from .digests import file_records
 from .holdout import HoldoutReport
@@ -93,6 +93,10 @@ class MonitorInfo:
     # that the verbs judging it on logs count them whatever the files are called; None in
     # files written before.
     episode_digests: str | None = None
+    # Where the logs held more steps than the fit's budget (--max-steps): the
+    # episode-stratified sample it was fitted and calibrated on, of what
+    # (corpus.CorpusSample's record); None: every episode of the logs.
+    sample: dict | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.holdout_report, HoldoutReport | None):  # a file's record
@@ -125,6 +129,7 @@ class MonitorInfo:
                 sorted({corpus.files[i] for i in corpus.file_index}), names_only=True
             ),
             episode_digests=corpus_record(corpus),
+            sample=None if corpus.sample is None else corpus.sample.to_record(),
             **learned,
         )
 
@@ -158,6 +163,8 @@ def check_provenance(info: MonitorInfo) -> None:
             raise ValueError(f"{name} must be a list of records with {required!r}")
     if info.episode_digests is not None:
         decode(info.episode_digests)
+    if info.sample is not None:
+        CorpusSample.from_record(info.sample)
     for record in info.recalibrations:
         if "episode_digests" in record:
             decode(record["episode_digests"])

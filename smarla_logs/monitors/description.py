@@ -37,6 +37,8 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         ],
         "train_episodes": info.train_episodes,
         "train_unsafe": info.train_unsafe,
+        # Fitted on a sample of logs over the fit's budget (--max-steps): of what; else None.
+        "sample": info.sample,
         "corpus_fingerprint": info.corpus_fingerprint,
         "agent_sha256": info.agent_sha256,
         "seed": info.seed,

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import ClassVar, Protocol
 
 from ..base.errors import SettingsError
+from ..corpus import DEFAULT_MAX_STEPS
 from .rule.calibration import DEFAULT_FALSE_ALARM_RATE
 from .smarla.features import PRESENCE
 
@@ -117,13 +118,21 @@ class FitSettings:
     confidence: float | None = None
     # The model's other settings by name (a plug-in's; `smarla train --set NAME=VALUE`).
     own: Mapping[str, object] = field(default_factory=dict)
+    # The memory bound: logs holding more steps are fitted on an episode-stratified sample
+    # of at most this many (corpus.sampling; drawn by `seed`); None: every step, whatever
+    # the size. How the logs are read, not a setting of any model.
+    max_steps: int | None = DEFAULT_MAX_STEPS
 
     def __post_init__(self) -> None:
+        if self.max_steps is not None:
+            whole("max_steps", self.max_steps, minimum=1)
         self.params()
 
     def params(self) -> Params:
         """The model's own settings record."""
-        return params_for(**asdict(self))
+        given = asdict(self)
+        del given["max_steps"]
+        return params_for(**given)
 
     @classmethod
     def of(cls, settings: FitSettings | None = None, **keywords) -> FitSettings:

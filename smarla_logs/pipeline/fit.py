@@ -136,14 +136,17 @@ def fit(
     SMARLA's settings: given with the hybrid, they are an error, not ignored. confidence None:
     the marginal rule (the budget on average over calibration draws); C: the budget with
     probability >= C over the draw (too few safe calibration episodes for it is an error
-    naming how many it needs)."""
+    naming how many it needs). Logs holding more steps than settings.max_steps are fitted on
+    an episode-stratified sample of them (read without the rest; the result's corpus and the
+    monitor's info.sample say of what), split and calibrated as any corpus: whole episodes."""
     from ..monitors import fit as fit_monitor
     from ..monitors import rule_warnings
 
-    params = FitSettings.of(settings).params()
+    settings = FitSettings.of(settings)
+    params = settings.params()
     if out is not None:  # before the fit, not after it
         check_monitor_output(out, overwrite=overwrite)
-    corpus = as_corpus(logs)
+    corpus = as_corpus(logs, max_steps=settings.max_steps, seed=settings.seed)
     warnings = []
     monitor, search = fit_monitor(corpus, params, on_trial=on_trial, on_progress=on_progress)
     if search is not None and search.at_edge:

@@ -13,10 +13,20 @@ Logs = Sequence[str | Path] | Corpus
 Warn = Callable[[str], None]
 
 
-def as_corpus(logs: Logs, allow_mixed_agents: bool = False) -> Corpus:
+def as_corpus(
+    logs: Logs,
+    allow_mixed_agents: bool = False,
+    *,
+    max_steps: int | None = None,
+    seed: int = 0,
+) -> Corpus:
+    """The logs as a corpus; with `max_steps`, an episode-stratified sample of them where
+    they hold more steps (read without the rest: corpus.load_corpus)."""
     if isinstance(logs, Corpus):
-        return logs
-    return load_corpus(list(logs), allow_mixed_agents=allow_mixed_agents)
+        return logs.within(max_steps, seed)
+    return load_corpus(
+        list(logs), allow_mixed_agents=allow_mixed_agents, max_steps=max_steps, seed=seed
+    )
 
 
 def as_monitor(monitor: Monitor | str | Path) -> Monitor:

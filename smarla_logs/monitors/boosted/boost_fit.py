@@ -14,10 +14,11 @@ Two costs dominated a fit with scikit-learn as it comes (profiled on the sample 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from sklearn.ensemble import HistGradientBoostingClassifier
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .boosting import BoostedTrees
 
@@ -27,6 +28,11 @@ MAX_BINS = 255  # sklearn's most for non-missing values
 # core 2-3x faster (a spinning thread descheduled stalls every round); two win from ~400,000
 # rows on an idle machine (benchmarks/README.md).
 ONE_THREAD_BELOW_ROWS = 100_000
+# A probe that only judges a design (refit=False: nothing keeps it) boosts in steps twice as
+# long, up to half the rounds: the reach of the model's own 200 rounds at 0.1, at half the
+# trees to grow and to score (a round costs ~1 ms whatever the rows at these sizes).
+JUDGING_PROBE = {"learning_rate": 0.2, "max_iter": 100}
+JUDGING_DEFAULTS = {"learning_rate": 0.2, "max_iter": 50}  # of sklearn's 0.1 and 100
 
 
 @dataclass
@@ -85,7 +91,8 @@ class BoostedFit:
         up to rounding, several times faster on many rows. For scores nothing stores (the
         design choice's); a monitor's rule and replay read `trees`, bit for bit."""
         binned = rows if self.bins is None else self.bins.transform(rows)
-        return self.model.predict_proba(binned)[:, 1]
+        with _threads_for(binned):  # a second thread that waits for a core stalls each tree
+            return self.model.predict_proba(binned)[:, 1]
 
 
 def fit_boosted(
@@ -104,7 +111,8 @@ def fit_boosted(
     episodes), the round count is the one with the lowest weighted log-loss on them, found by
     stopping `patience` rounds after the last improvement; with `refit` the model is then
     fitted again on every row with that many rounds, else the model fitted without the
-    validation rows is kept."""
+    validation rows is kept: a probe that judges a design, which nothing stores, boosted with
+    `params` updated by JUDGING_PROBE."""
     with _threads_for(rows):
         return _fit_boosted(
             rows,
@@ -122,6 +130,8 @@ def fit_boosted(
 def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit):
     bins = QuantileBins.fit(rows, weights)
     binned = bins.transform(rows)
+    if not refit:  # a probe that judges a design and is kept by nothing
+        params = params | JUDGING_PROBE
     model = HistGradientBoostingClassifier(**params, random_state=seed)
     rounds = params["max_iter"]
     if validation is not None:
@@ -147,10 +157,14 @@ def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds,
     return _result(model, bins, rounds)
 
 
-def fit_with_defaults(rows: np.ndarray, labels: np.ndarray, seed: int) -> BoostedFit:
+def fit_with_defaults(
+    rows: np.ndarray, labels: np.ndarray, seed: int, *, probe: bool = False
+) -> BoostedFit:
     """One HistGradientBoostingClassifier with scikit-learn's defaults on these rows, unweighted
-    (sklearn's binning is fast without weights; its early stopping holds out random rows)."""
-    model = HistGradientBoostingClassifier(random_state=seed)
+    (sklearn's binning is fast without weights; its early stopping holds out random rows).
+    A `probe` (one that only judges the design) boosts in steps twice as long, up to half the
+    rounds (JUDGING_DEFAULTS)."""
+    model = HistGradientBoostingClassifier(random_state=seed, **(JUDGING_DEFAULTS if probe else {}))
     with _threads_for(rows):
         model.fit(rows, labels)
     return _result(model, None, len(model._predictors))
@@ -158,9 +172,17 @@ def fit_with_defaults(rows: np.ndarray, labels: np.ndarray, seed: int) -> Booste
 
 def _threads_for(rows: np.ndarray):
     """OpenMP's threads for a fit on these rows: one below ONE_THREAD_BELOW_ROWS, else all."""
-    return threadpool_limits(
+    return _controller().limit(
         limits=1 if len(rows) < ONE_THREAD_BELOW_ROWS else None, user_api="openmp"
     )
+
+
+@cache
+def _controller() -> ThreadpoolController:
+    """The process's thread pools, found once: `threadpool_limits` looks for them at every
+    call (~14 ms; a fit makes a dozen), a controller's `limit` does not (~30 us). Made at
+    first use, after scikit-learn's import has loaded its OpenMP runtime."""
+    return ThreadpoolController()
 
 
 def _result(model, bins: QuantileBins | None, rounds: int) -> BoostedFit:

@@ -22,7 +22,13 @@ from ..base import Progress
 from ..rule.calibration import conformal_threshold, episode_maxima, share_left
 from .step_features import HYBRID, STEP, q_statistics, step_features
 
-SELECTION_FOLDS = 3
+SELECTION_FOLDS = 2
+# The designs are judged on an episode-stratified sample of the fit episodes: a tenth of
+# their steps, at least JUDGING_STEPS (all of them below that). A fit of the design costs
+# about what its rows and rounds cost; judging each on all of them, fold by fold, cost more
+# than the chosen one's fit (issue 50).
+JUDGING_STEPS = 30_000
+JUDGING_SHARE = 0.1
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
 DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
@@ -114,6 +120,7 @@ def choose_design(
     report = on_progress or ignore
     if step_rows is None:
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
+    fitting, step_rows = judging_sample(fitting, step_rows, seed)
     statistics = q_statistics(fitting.q_values)
     options = {Design(STEP, name): values for name, values in statistics.items()}
     models = (Design(STEP, STATISTIC), Design(STEP, STATISTIC, every_step=True))
@@ -137,6 +144,36 @@ def choose_design(
     leads[default] = episode_leads(combination.value(step_p, statistics[partner]), fitting, rate)
     design = hedged_choice(default, leads)
     return design, combination if design == default else None
+
+
+def judging_steps(fit_steps: int) -> int:
+    """How many of `fit_steps` steps of fit episodes the designs are judged on."""
+    return min(fit_steps, max(JUDGING_STEPS, int(JUDGING_SHARE * fit_steps)))
+
+
+def judging_sample(fitting: Corpus, step_rows: np.ndarray, seed: int):
+    """(the episodes the designs are judged on, their step rows): all of `fitting` where it
+    holds at most `judging_steps`; else a sample of whole episodes of that many steps at
+    most, stratified by label: every unsafe episode (a random share of them where their
+    steps pass half the budget) and safe ones, drawn at random, to fill the rest (at least
+    SELECTION_FOLDS of each). A design is judged by its lead over the unsafe episodes, so
+    they are all kept; the safe ones set each design's threshold."""
+    budget = judging_steps(fitting.n_steps)
+    if fitting.n_steps <= budget:
+        return fitting, step_rows
+    rng = np.random.default_rng(seed)
+    unsafe = _draw(rng, np.flatnonzero(fitting.unsafe), fitting.lengths, budget // 2)
+    rest = budget - int(fitting.lengths[unsafe].sum())
+    safe = _draw(rng, np.flatnonzero(~fitting.unsafe), fitting.lengths, rest)
+    chosen = np.sort(np.concatenate([unsafe, safe]))
+    return fitting.subset(chosen), step_rows[_episode_steps(fitting.offsets, chosen)]
+
+
+def _draw(rng, episodes: np.ndarray, lengths: np.ndarray, steps: int) -> np.ndarray:
+    """Episodes drawn at random while their steps fit in `steps` (SELECTION_FOLDS at least)."""
+    order = rng.permutation(episodes)
+    fitting = int(np.searchsorted(np.cumsum(lengths[order]), steps, side="right"))
+    return order[: max(SELECTION_FOLDS, fitting)]
 
 
 def describe(design: Design) -> str:

@@ -305,7 +305,8 @@ class BoostedMonitor(Monitor):
         elif rows is None:
             rows = step_features(corpus.q_values, corpus.offsets, feature_set)
         if design.every_step:
-            fitted = fit_with_defaults(rows, corpus.unsafe[corpus.step_episode], seed)
+            labels = corpus.unsafe[corpus.step_episode]
+            fitted = fit_with_defaults(rows, labels, seed, probe=not refit)
         else:
             fitted = _fit_sampled(corpus, rows, rng, seed, refit=refit)
         info = cls._info(corpus, d, feature_set, seed, fitted=fitted)

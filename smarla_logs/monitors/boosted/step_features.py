@@ -62,10 +62,14 @@ class StateRisk:
     ) -> StateRisk:
         episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
         seen = states != UNSEEN
-        visits = np.unique(np.stack([episode[seen], states[seen]], axis=1), axis=0)
-        visiting = np.bincount(visits[:, 1], minlength=n_states).astype(np.float64)
+        # Each (episode, state) visit once: one integer per pair, so one 1-D sort (a unique
+        # over rows sorts them as byte strings, several times slower; the same pairs).
+        width = max(int(n_states), 1)
+        pairs = np.unique(episode[seen].astype(np.int64) * width + states[seen])
+        visited_episode, visited_state = np.divmod(pairs, width)
+        visiting = np.bincount(visited_state, minlength=n_states).astype(np.float64)
         unsafe_visiting = np.bincount(
-            visits[:, 1], weights=unsafe[visits[:, 0]].astype(np.float64), minlength=n_states
+            visited_state, weights=unsafe[visited_episode].astype(np.float64), minlength=n_states
         )
         prior = float(unsafe.mean())
         rate = (unsafe_visiting + cls.SMOOTHING * prior) / (visiting + cls.SMOOTHING)
