@@ -6,6 +6,7 @@ system), its wall clock and its peak memory (maximum resident set size), and the
 design choice alone (inside the train's process).
 
 python benchmarks/train_cost.py LOGS [LOGS ...]        # one row per corpus (a folder each)
+python benchmarks/train_cost.py --before /tmp/old LOGS   # another checkout's train beside
 python benchmarks/train_cost.py --smarla LOGS          # the paper's model: its level search
 python benchmarks/train_cost.py --threads 1 --sizes 1000 10000 100000   # the cost line
 
@@ -85,10 +86,11 @@ class Run(NamedTuple):
     design_wall: float | None = None
 
 
-def fresh_process(code: str, *args: str, threads: int | None = None) -> Run:
-    """`python -c code args`, a fresh process with an empty cache; its own rusage (wait4)."""
+def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path = REPO) -> Run:
+    """`python -c code args` with the code of `tree` (a checkout), a fresh process with an
+    empty cache; its own rusage (wait4)."""
     cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
-    env = os.environ | {"SMARLA_CACHE_DIR": cache, "PYTHONPATH": str(REPO)}
+    env = os.environ | {"SMARLA_CACHE_DIR": cache, "PYTHONPATH": str(tree)}
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(threads)
     start = time.perf_counter()
@@ -108,14 +110,17 @@ def floor_run(logs: list[str]) -> Run:
     return fresh_process(FLOOR, *logs)
 
 
-def train_run(logs: list[str], extra: list[str], threads: int | None) -> tuple[Run, float]:
-    """`smarla train` (the design choice timed inside) and the level of the monitor it wrote."""
+def train_run(
+    logs: list[str], extra: list[str], threads: int | None, tree: Path = REPO
+) -> tuple[Run, float]:
+    """`smarla train` (the design choice timed inside) and the level of the monitor it wrote,
+    with the code of `tree`."""
     from smarla_logs.monitors import load_monitor
 
     folder = Path(tempfile.mkdtemp(prefix="smarla-bench-train-"))
     timing = folder / "design.json"
     args = ["train", *logs, "--out", str(folder / "m.npz"), "-q", *extra]
-    run = fresh_process(TRAIN, str(timing), *args, threads=threads)
+    run = fresh_process(TRAIN, str(timing), *args, threads=threads, tree=tree)
     spent = json.loads(timing.read_text()) if timing.is_file() else {}
     design = [sum(part) for part in zip(*spent.values(), strict=True)] or [None, None]
     level = load_monitor(folder / "m.npz").info.d
@@ -180,8 +185,15 @@ def main() -> None:
     )
     parser.add_argument("--train-option", action="append", default=[], help="passed to train")
     parser.add_argument("--smarla", action="store_true", help="the paper's model's level search")
+    parser.add_argument(
+        "--before", type=Path, help="a checkout of other code: its train alternated with this one's"
+    )
     args = parser.parse_args()
     print(HEADER, flush=True)
+    if args.before is not None:
+        for logs in args.logs:
+            before_and_after([logs], args.before, args.repeat, args.train_option, args.threads)
+        return
     for logs in args.logs:
         floors, trains = measure(
             [logs], args.repeat, args.train_option, args.threads, smarla=args.smarla
@@ -189,6 +201,18 @@ def main() -> None:
         print(row(logs, floors, trains), flush=True)
     if args.sizes:
         cost_line(args.sizes, args.repeat, args.train_option, args.threads)
+
+
+def before_and_after(logs, before: Path, repeat: int, extra: list[str], threads) -> None:
+    """Rows of the floor against the train of `before` (another checkout) and of this one,
+    the three alternated in each round."""
+    floors, olds, news = [], [], []
+    for _ in range(repeat):
+        floors.append(floor_run(logs))
+        olds.append(train_run(logs, extra, threads, tree=before)[0])
+        news.append(train_run(logs, extra, threads)[0])
+    print(row(f"{logs[0]}, before ({before})", floors, olds), flush=True)
+    print(row(f"{logs[0]}, after", floors, news), flush=True)
 
 
 def cost_line(sizes: list[int], repeat: int, extra: list[str], threads: int | None) -> None:

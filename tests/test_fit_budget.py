@@ -118,3 +118,17 @@ def test_the_budget_is_a_setting_checked_when_made() -> None:
     assert api.FitSettings(max_steps=None).params() == api.FitSettings().params()
     with pytest.raises(ValueError, match="sample record"):
         CorpusSample.from_record({"max_steps": 1})
+
+
+@pytest.mark.slow  # starts two worker processes
+def test_the_sample_is_drawn_in_the_tasks_that_read_the_logs() -> None:
+    """By file tasks (local processes here, Ray alike): each returns its file's sampled
+    episodes only, and the sample is the one drawn in this process."""
+    from smarla_logs.io import backends
+
+    here = load_corpus([HIGHWAY], max_steps=BUDGET, seed=4)
+    with backends.opened("processes", jobs=2):
+        there = load_corpus([HIGHWAY], max_steps=BUDGET, seed=4)
+    assert there.sample == here.sample
+    assert np.array_equal(there.episode_id, here.episode_id)
+    assert np.array_equal(there.q_values, here.q_values)

@@ -238,7 +238,12 @@ def train(
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
     --confidence C for this monitor with probability C); without --d, choose the level by
-    early warning where the monitor's design reads abstract states."""
+    early warning where the monitor's design reads abstract states. The hybrid judges its
+    designs out of fold (2 folds) on the fit episodes, past 30,000 steps on a sample of whole
+    episodes (every unsafe one, safe ones drawn to fill a tenth of the steps, 30,000 at
+    least), then fits the chosen one on all of them (docs/monitors.md). Logs holding more
+    than --max-steps steps are read as an episode-stratified sample of them (said in one
+    line, kept in the monitor file)."""
     from .. import api
 
     output_mode(quiet=quiet, as_json=as_json)

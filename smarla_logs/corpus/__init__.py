@@ -28,6 +28,7 @@ __all__ = [
     "Corpus",
     "CorpusSample",
     "combine",
+    "episode_steps",
     "expand_paths",
     "load_corpus",
     "local_copy",
@@ -118,11 +119,7 @@ class Corpus:
         """A corpus of the given episode indices (in that order)."""
         episodes = np.asarray(episodes, dtype=np.int64)
         lengths = self.lengths[episodes]
-        steps = (
-            np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in episodes])
-            if len(episodes)
-            else np.empty(0, dtype=np.int64)
-        )
+        steps = episode_steps(self.offsets, episodes)
         return Corpus(
             **{name: getattr(self, name)[steps] for name in STEP_COLUMNS},
             offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
@@ -152,6 +149,17 @@ class Corpus:
 
     def lost(self) -> list[tuple[str, LostEpisode]]:
         return [(report.path, lost) for report in self.reports for lost in report.lost]
+
+
+def episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """The step indices of these episodes (of a corpus with these `offsets`), in their
+    order: each episode's start repeated over its length, plus the step within it."""
+    episodes = np.asarray(episodes, dtype=np.int64)
+    starts, lengths = offsets[:-1][episodes], np.diff(offsets)[episodes]
+    within = np.arange(lengths.sum(), dtype=np.int64) - np.repeat(
+        np.cumsum(lengths) - lengths, lengths
+    )
+    return np.repeat(starts, lengths).astype(np.int64) + within
 
 
 # -- cache ---------------------------------------------------------------------------------
@@ -368,9 +376,7 @@ def _selected_task(item: tuple[Path | str, bool, np.ndarray]):
 def _episodes_of(columns: EpisodeColumns, episodes: np.ndarray) -> EpisodeColumns:
     offsets = columns.offsets
     lengths = np.diff(offsets)[episodes]
-    steps = np.repeat(offsets[:-1][episodes], lengths) + (
-        np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    )
+    steps = episode_steps(offsets, episodes)
     per_step = {name: getattr(columns, name)[steps] for name in STEP_COLUMNS}
     per_episode = {name: getattr(columns, name)[episodes] for name in EPISODE_COLUMNS}
     new_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(offsets.dtype)

@@ -154,11 +154,21 @@ def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 4
     low, high = np.log(spread * 1e-7), np.log(spread * 10)
     for _ in range(iterations):
         middle = (low + high) / 2
-        if count_states(q_values, float(np.exp(middle))) > target:
+        if _more_states_than(q_values, float(np.exp(middle)), target):
             low = middle
         else:
             high = middle
     return float(np.exp(high))
+
+
+def _more_states_than(q_values: np.ndarray, d: float, target: int) -> bool:
+    """count_states(q_values, d) > target, answered by every eighth step first where that
+    settles it: a subset of the steps has at most their abstract states, so more than
+    `target` among them means more than `target` among all (the same answer, in an eighth of
+    the sort at the fine levels, where the bisection spends half its steps)."""
+    if len(q_values) >= 8 * 8192 and count_states(q_values[::8], d) > target:
+        return True
+    return count_states(q_values, d) > target
 
 
 # The calibrated level search's range, by vocabulary size (evaluation/warning_level_search.py).

@@ -109,6 +109,8 @@ class MonitorInfo:
         record = asdict(self)
         report = self.holdout_report
         record["holdout_report"] = {} if report is None else report.to_record()
+        if record["sample"] is None:  # a fit on every episode: the file as it was before
+            del record["sample"]
         return record
 
     @classmethod
