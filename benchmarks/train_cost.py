@@ -94,8 +94,8 @@ def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path 
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(threads)
     start = time.perf_counter()
-    process = subprocess.Popen(
-        [sys.executable, "-c", code, *args], env=env, stdout=subprocess.DEVNULL
+    process = subprocess.Popen(  # in `tree`: `python -c` puts its folder before PYTHONPATH
+        [sys.executable, "-c", code, *args], env=env, stdout=subprocess.DEVNULL, cwd=tree
     )
     _, status, usage = os.wait4(process.pid, 0)
     elapsed = time.perf_counter() - start
@@ -189,6 +189,7 @@ def main() -> None:
         "--before", type=Path, help="a checkout of other code: its train alternated with this one's"
     )
     args = parser.parse_args()
+    args.logs = [str(Path(logs).resolve()) for logs in args.logs]  # the processes run elsewhere
     print(HEADER, flush=True)
     if args.before is not None:
         for logs in args.logs:
@@ -211,8 +212,9 @@ def before_and_after(logs, before: Path, repeat: int, extra: list[str], threads)
         floors.append(floor_run(logs))
         olds.append(train_run(logs, extra, threads, tree=before)[0])
         news.append(train_run(logs, extra, threads)[0])
-    print(row(f"{logs[0]}, before ({before})", floors, olds), flush=True)
-    print(row(f"{logs[0]}, after", floors, news), flush=True)
+    name = os.path.relpath(logs[0], REPO) if logs[0].startswith(str(REPO)) else logs[0]
+    print(row(f"{name}, before ({before})", floors, olds), flush=True)
+    print(row(f"{name}, after", floors, news), flush=True)
 
 
 def cost_line(sizes: list[int], repeat: int, extra: list[str], threads: int | None) -> None:

@@ -13,9 +13,9 @@ import numpy as np
 
 from ..base.errors import CorpusError
 
-# The fit's default budget (`smarla train --max-steps`): about 4 GB of a fit's arrays at the
-# ~400 bytes a step its peak holds (benchmarks/train_cost.py; docs/scale.md), a sixth of this
-# 24 GiB machine: 57,000 Cart-Pole episodes, 340,000 Highway ones.
+# The fit's default budget (`smarla train --max-steps`): a default fit's peak memory is ~235
+# bytes a step (2.3 GiB at this budget, benchmarks/train_cost.py; docs/scale.md), a tenth of
+# this 24 GiB machine: 57,000 Cart-Pole episodes, 340,000 Highway ones.
 DEFAULT_MAX_STEPS = 10_000_000
 MIN_PER_LABEL = 2  # a calibrated fit's split needs two of each label
 
