@@ -19,6 +19,7 @@ import numpy as np
 from ..base import bounded_json
 from ..base.errors import CorpusError, LogFormatError
 from ..io import backends, storage
+from ..io.backends import InProcess
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 from ..logformat.metadata import MAX_RECORD_BYTES
 from .sampling import DEFAULT_MAX_STEPS, CorpusSample, stratified_episodes
@@ -314,14 +315,19 @@ def load_corpus(
     if max_steps is None:
         parts = backend.map(_read_task, [(path, use_cache) for path in files])
         return combine(files, parts, allow_mixed_agents)
-    tables = backend.map(_table_task, [(path, use_cache) for path in files])
+    whole = None  # in this process, the files read while they fit in the budget
+    if backend.name == InProcess.name:
+        tables, whole = _tables_keeping(files, use_cache, max_steps)
+    else:
+        tables = backend.map(_table_task, [(path, use_cache) for path in files])
     _check_parts(files, tables, allow_mixed_agents)
     lengths = np.concatenate([np.diff(table.offsets) for _, table, _ in tables])
     unsafe = np.concatenate([table.unsafe for _, table, _ in tables])
     chosen = stratified_episodes(unsafe, lengths, max_steps, seed)
     if len(chosen) == len(lengths):  # within the budget: every episode
-        parts = backend.map(_read_task, [(path, use_cache) for path in files])
-        return combine(files, parts, allow_mixed_agents)
+        if whole is None:
+            whole = backend.map(_read_task, [(path, use_cache) for path in files])
+        return combine(files, whole, allow_mixed_agents)
     starts = np.cumsum([0] + [len(table.unsafe) for _, table, _ in tables])
     items, kept = [], []
     for i, path in enumerate(files):
@@ -363,7 +369,27 @@ class _EpisodeTable:
 
 def _table_task(item: tuple[Path | str, bool]):
     metadata, columns, report = read_columns(*item)
-    return metadata, _EpisodeTable(columns.offsets, columns.episode_id, columns.unsafe), report
+    return metadata, _table_of(columns), report
+
+
+def _tables_keeping(files: list, use_cache: bool, max_steps: int):
+    """(each file's episode table, every file's columns or None): the first pass in this
+    process, which keeps the columns it read while they fit in `max_steps` (logs within the
+    budget are then not read twice) and drops them once they do not."""
+    tables, parts, steps = [], [], 0
+    for path in files:
+        metadata, columns, report = read_columns(path, use_cache)
+        tables.append((metadata, _table_of(columns), report))
+        steps += int(columns.offsets[-1])
+        if parts is not None and steps <= max_steps:
+            parts.append((metadata, columns, report))
+        else:
+            parts = None
+    return tables, parts
+
+
+def _table_of(columns: EpisodeColumns) -> _EpisodeTable:
+    return _EpisodeTable(columns.offsets, columns.episode_id, columns.unsafe)
 
 
 def _selected_task(item: tuple[Path | str, bool, np.ndarray]):

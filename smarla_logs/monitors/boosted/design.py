@@ -17,16 +17,16 @@ import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
 from ...base.callbacks import ignore
-from ...corpus import Corpus
+from ...corpus import Corpus, episode_steps
 from ..base import Progress
 from ..rule.calibration import conformal_threshold, episode_maxima, share_left
 from .step_features import HYBRID, STEP, q_statistics, step_features
 
 SELECTION_FOLDS = 2
-# The designs are judged on an episode-stratified sample of the fit episodes: a tenth of
-# their steps, at least JUDGING_STEPS (all of them below that). A fit of the design costs
-# about what its rows and rounds cost; judging each on all of them, fold by fold, cost more
-# than the chosen one's fit (issue 50).
+# The designs are judged on a sample of whole fit episodes, every unsafe one kept
+# (`judging_sample`): a tenth of their steps, at least JUDGING_STEPS (all of them below that).
+# A fold's fit costs its rows and its rounds; judged on all of them in 3 folds, the choice cost
+# more than the chosen design's own fit, and grew with the corpus (issue 50).
 JUDGING_STEPS = 30_000
 JUDGING_SHARE = 0.1
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
@@ -166,7 +166,7 @@ def judging_sample(fitting: Corpus, step_rows: np.ndarray, seed: int):
     rest = budget - int(fitting.lengths[unsafe].sum())
     safe = _draw(rng, np.flatnonzero(~fitting.unsafe), fitting.lengths, rest)
     chosen = np.sort(np.concatenate([unsafe, safe]))
-    return fitting.subset(chosen), step_rows[_episode_steps(fitting.offsets, chosen)]
+    return fitting.subset(chosen), step_rows[episode_steps(fitting.offsets, chosen)]
 
 
 def _draw(rng, episodes: np.ndarray, lengths: np.ndarray, steps: int) -> np.ndarray:
@@ -254,19 +254,12 @@ def _out_of_fold(
         folds.split(np.zeros(fitting.n_episodes), fitting.unsafe)
     ):
         (on_fold_start or ignore)(k)
-        rows = None if step_rows is None else step_rows[_episode_steps(fitting.offsets, inside)]
+        rows = None if step_rows is None else step_rows[episode_steps(fitting.offsets, inside)]
         model, fitted = fit_model(fitting.subset(inside), d, design, seed, rows=rows, refit=False)
-        steps = _episode_steps(fitting.offsets, outside)
+        steps = episode_steps(fitting.offsets, outside)
         if step_rows is not None and design.feature_set == STEP:
             scored = step_rows[steps]
         else:
             scored = model.step_rows(fitting.subset(outside))
         out[steps] = fitted.probability(scored)
     return out
-
-
-def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
-    """The step indices of these episodes, in their order."""
-    starts, lengths = offsets[:-1][episodes], np.diff(offsets)[episodes]
-    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    return np.repeat(starts, lengths) + within
