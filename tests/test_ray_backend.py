@@ -128,6 +128,18 @@ def test_ray_training_fits_the_same_monitor(local_ray, tmp_path):
     assert type(load_monitor(tmp_path / "there.npz")) is SafetyMonitor
 
 
+def test_logs_over_the_budget_are_sampled_in_the_ray_tasks_as_here(local_ray):
+    """Issue 50: each file's task keeps its share of the sample where it runs; the sample is
+    the one drawn in one process."""
+    budget = load_corpus([SAMPLES / "train"]).n_steps // 3
+    here = load_corpus([SAMPLES / "train"], max_steps=budget, seed=1)
+    with backends.opened("ray"):
+        there = load_corpus([SAMPLES / "train"], max_steps=budget, seed=1)
+    assert here.sample is not None and there.sample == here.sample
+    np.testing.assert_array_equal(there.episode_id, here.episode_id)
+    np.testing.assert_array_equal(there.q_values, here.q_values)
+
+
 def test_ctrl_c_stops_a_ray_recording_and_every_ray_process(tmp_path):
     out = tmp_path / "logs"
     command = [sys.executable, "-m", "smarla_logs.cli", "record", "cartpole", "--episodes"]

@@ -138,7 +138,9 @@ class Corpus:
             return self
         chosen = stratified_episodes(self.unsafe, self.lengths, max_steps, seed)
         sampled = self.subset(chosen)
-        sampled.sample = _sample_record(max_steps, seed, sampled, self.unsafe, self.lengths)
+        sampled.sample = _sample_record(
+            max_steps, seed, sampled, unsafe=self.unsafe, lengths=self.lengths
+        )
         return sampled
 
     def fingerprint(self) -> str:
@@ -337,11 +339,11 @@ def load_corpus(
             kept.append(path)
     corpus = combine(kept, backend.map(_selected_task, items), allow_mixed_agents)
     corpus.reports = [report for _, _, report in tables]  # what was lost in every file
-    corpus.sample = _sample_record(max_steps, seed, corpus, unsafe, lengths)
+    corpus.sample = _sample_record(max_steps, seed, corpus, unsafe=unsafe, lengths=lengths)
     return corpus
 
 
-def _sample_record(max_steps: int, seed: int, sampled: Corpus, unsafe, lengths) -> CorpusSample:
+def _sample_record(max_steps: int, seed: int, sampled: Corpus, *, unsafe, lengths) -> CorpusSample:
     return CorpusSample(
         max_steps=int(max_steps),
         seed=int(seed),

@@ -15,7 +15,7 @@ from ..base.errors import CorpusError
 
 # The fit's default budget (`smarla train --max-steps`): a default fit's peak memory is ~235
 # bytes a step (2.3 GiB at this budget, benchmarks/train_cost.py; docs/scale.md), a tenth of
-# this 24 GiB machine: 57,000 Cart-Pole episodes, 340,000 Highway ones.
+# a 24 GiB machine: 57,000 episodes of 175 steps, 340,000 of 29.
 DEFAULT_MAX_STEPS = 10_000_000
 MIN_PER_LABEL = 2  # a calibrated fit's split needs two of each label
 
