@@ -1,12 +1,15 @@
-"""A Minari dataset written whole or not at all: built under a staging root beside the datasets
-root (same filesystem), then renamed into place. A full disk, a read-only folder or a kill
-during the write leaves no dataset under its id (a 0-episode dataset there blocked every retry),
-only a staging folder that the next export removes once its process is gone.
+"""A Minari dataset written whole or not at all: built under a staging root inside the datasets
+root (a hidden folder, which Minari's listing skips: the same filesystem even where the root is
+a mount point, as a folder beside it need not be), then renamed into place. A full disk, a
+read-only folder or a kill during the write leaves no dataset under its id (a 0-episode dataset
+there blocked every retry), only a staging folder that the next export removes once its process
+is gone.
 
 HDF5 writing into a full disk fails deep in C: a RuntimeError, pages of ignored errors from
 h5py's destructors, or a segfault (exit 139). So the free space the dataset needs is checked
 first, and the write itself runs in a forked child (isolated(): no import cost, the buffers
-shared copy-on-write) whose crash or error becomes one line naming the dataset's folder.
+shared copy-on-write) whose crash or error becomes one line naming the dataset's folder, and
+which dies with its parent (a SIGKILL of the export leaves no writer running on).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from smarla_logs.base.errors import RecordingError
+from smarla_logs.io.backends import die_with_parent
 from smarla_logs.io.staged_outputs import replace_folder
 
 STAGING_PREFIX = ".smarla-export-"
@@ -42,11 +46,13 @@ def staged(
     """Within it, Minari writes `dataset_id` under a fresh staging root; on leaving it the
     dataset's folder is renamed to `folder` (its final place), or on any failure the staging
     root is removed and the error said in one line naming `folder`."""
-    root = datasets_root()
-    parent = root.parent
-    remove_stale_staging(parent)
-    _check_space(parent, needed_bytes, folder)
-    staging = parent / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    root = datasets_root()  # made if missing (minari's get_dataset_path)
+    remove_stale_staging(root, restore_into=root)
+    remove_stale_staging(root.parent)  # where earlier versions staged
+    _check_space(root, needed_bytes, folder)
+    # Inside the root: a rename from beside it crossed devices where the root is a mount
+    # point ("Invalid cross-device link" with room to spare).
+    staging = root / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     before = os.environ.get(_VARIABLE)
     try:
         try:
@@ -67,10 +73,12 @@ def isolated(work: Callable[[], None], folder: Path, dataset_id: str) -> None:
     data) is RecordingError "ID: ..."; a write error or a crash is RecordingError "FOLDER:
     the dataset cannot be written (...)"."""
     reader, writer = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: never returns, never runs the parent's exit handlers
         code = 0
         try:
+            die_with_parent(parent)  # a killed export takes its writer (and the lock it shares)
             os.close(reader)
             faulthandler.disable()  # a crash here is reported by the parent, in one line
             quiet = os.open(os.devnull, os.O_WRONLY)
@@ -150,15 +158,32 @@ def _check_space(parent: Path, needed_bytes: int, folder: Path) -> None:
         )
 
 
-def remove_stale_staging(parent: Path) -> list[Path]:
-    """Staging folders of exports whose process is gone (killed): removed."""
+def remove_stale_staging(parent: Path, *, restore_into: Path | None = None) -> list[Path]:
+    """Staging folders of exports whose process is gone (killed): removed. A dataset such an
+    export had moved aside (replace_folder's DATASET.old, where there is no rename-exchange)
+    and not yet replaced is first moved back under `restore_into` (the datasets root): a kill
+    between the two renames must not lose the earlier dataset."""
     removed = []
     for path in parent.glob(f"{STAGING_PREFIX}*"):
         pid = path.name.removeprefix(STAGING_PREFIX).split("-")[0]
         if pid.isdigit() and not _alive(int(pid)):
+            if restore_into is not None:
+                _restore_moved_aside(path, restore_into)
             shutil.rmtree(path, ignore_errors=True)
             removed.append(path)
     return removed
+
+
+def _restore_moved_aside(staging: Path, root: Path) -> None:
+    """Each DATASET.old under a dead export's `staging` moved back to root/DATASET, where
+    nothing took its place."""
+    for old in sorted(staging.rglob("*.old")):
+        if not old.is_dir():
+            continue
+        target = root / old.relative_to(staging).with_name(old.name.removesuffix(".old"))
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.rename(old, target)
 
 
 def _alive(pid: int) -> bool:

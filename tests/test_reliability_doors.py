@@ -105,6 +105,18 @@ def lost_text(lost: int, uncounted: int) -> str:
     return text + (f" + {uncounted} sources with uncountable loss" if uncounted else "")
 
 
+def damaged_cases(source: Path, seed: int, tmp_path: Path):
+    """The source as written, then each damaged copy of it (damaged_logs at `seed`), each in a
+    folder of its own: (its number, the folder, the copy, the code inspect --check gives it)."""
+    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=seed)
+    for number, (_, data) in enumerate(cases):
+        folder = tmp_path / f"case{number}"
+        folder.mkdir()
+        damaged = folder / "source.mcap"
+        damaged.write_bytes(data)
+        yield number, folder, damaged, inspect_code(damaged, folder)
+
+
 # -- annotate ---------------------------------------------------------------------------------
 @pytest.mark.slow  # ~10-25 s: many generated inputs through the command
 def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> None:
@@ -112,13 +124,7 @@ def test_annotate_of_damaged_sources_carries_their_loss(source, tmp_path) -> Non
     lost = uncounted = 0
     codes = set()
     # The source as written first: an intact one exits 0 whatever damage the seed draws.
-    cases = [("none", source.read_bytes())] + damaged_logs(source.read_bytes(), seed=34)
-    for number, (_, data) in enumerate(cases):
-        folder = tmp_path / f"case{number}"
-        folder.mkdir()
-        damaged = folder / "source.mcap"
-        damaged.write_bytes(data)
-        expected = inspect_code(damaged, folder)
+    for number, folder, damaged, expected in damaged_cases(source, 34, tmp_path):
         out = folder / "out"
         result = run_cli(["annotate", damaged, "--agent", "door_agents:q", "--out", out], folder)
         counts["tried"] += 1
@@ -249,33 +255,49 @@ def test_annotate_refuses_non_finite_logged_values(tmp_path) -> None:
     )
 
 
-def test_annotate_and_import_never_replace_a_file_they_did_not_write(
-    source, minari_home, tmp_path
-) -> None:
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "source.mcap").write_bytes(b"someone else's file")
-    args = ["annotate", source, "--agent", "door_agents:q", "--out", out]
-    result = run_cli(args, tmp_path)
-    assert one_line_error(result) and "already exists" in result.stderr
-    assert (out / "source.mcap").read_bytes() == b"someone else's file"
-    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
-    assert load_corpus([out / "source.mcap"]).n_episodes == 12
+def test_annotate_and_import_are_whole_and_alone(source, minari_home, tmp_path) -> None:
+    """A folder holding a file they did not write (another log) is refused, with --overwrite
+    too; their own earlier output is refused without --overwrite and replaced whole with it;
+    no lock or staging folder stays in or beside the folder (issue 48, item 4)."""
     dataset_id = exported(source, "doors/clobber-v0", tmp_path)
-    target = tmp_path / "imported"
-    target.mkdir()
-    (target / "synthetic-000.mcap").write_bytes(b"someone else's file")
-    args = ["import", "minari", dataset_id, "--out", target]
-    result = run_cli(args, tmp_path)
-    assert one_line_error(result) and "already exists" in result.stderr
-    assert (target / "synthetic-000.mcap").read_bytes() == b"someone else's file"
-    assert run_cli([*args, "--overwrite"], tmp_path).returncode == 0
+    verbs = {
+        "annotate": ["annotate", source, "--agent", "door_agents:q", "--out"],
+        "import minari": ["import", "minari", dataset_id, "--out"],
+    }
+    tried = 0
+    for verb, args in verbs.items():
+        mixed = tmp_path / f"mixed-{verb[:6]}"
+        mixed.mkdir()
+        theirs = {"source.mcap": b"someone else's log", "synthetic-000.mcap": b"another"}
+        for name, data in theirs.items():
+            (mixed / name).write_bytes(data)
+        for extra in ([], ["--overwrite"]):
+            result = run_cli([*args, mixed, *extra], tmp_path)
+            tried += 1
+            assert one_line_error(result), result.stderr
+            assert f"{mixed}: holds files smarla did not write (" in result.stderr, result.stderr
+            assert held(mixed) == theirs and not beside(mixed)
+        own = tmp_path / f"own-{verb[:6]}"
+        assert run_cli([*args, own], tmp_path).returncode == 0
+        assert only_this_run(own) and not beside(own)  # no .smarla.lock left in it
+        before = held(own)
+        result = run_cli([*args, own], tmp_path)
+        assert one_line_error(result) and f"earlier `smarla {verb}`" in result.stderr
+        assert held(own) == before
+        assert run_cli([*args, own, "--overwrite"], tmp_path).returncode == 0
+        assert only_this_run(own) and not beside(own)
+        tried += 2
     document_count(
         "annotate, import minari",
-        "an output name already taken by a file the command did not write",
-        {"tried": 2, "refused": 2, "kept": 0, "lost": "-"},
-        'refused ("OUT: source.mcap already exists (--overwrite replaces)"), the file '
-        "byte-identical; with --overwrite, replaced",
+        "an output folder holding another log (with and without --overwrite); the command's "
+        "own earlier output",
+        {"tried": tried, "refused": tried - 2, "kept": 2, "lost": "-"},
+        'refused in one line ("OUT: holds files smarla did not write (source.mcap, '
+        'synthetic-000.mcap); ...", with --overwrite too), every file byte-identical; an '
+        "earlier output of their own refused without --overwrite and replaced whole with it; "
+        "written beside the folder and moved in whole, no lock left in it (they mixed their "
+        "logs with the folder's, replaced a user's log with --overwrite and left an empty "
+        ".smarla.lock in it before issue 48)",
     )
 
 
@@ -1272,7 +1294,7 @@ def test_forged_forests_are_refused_fast(forest_file, source, tmp_path) -> None:
     from forge_monitors import arrays_of, chain_tree, rewrite
 
     from smarla_logs.base.errors import MonitorError
-    from smarla_logs.monitors.base import load_monitor
+    from smarla_logs.monitors import load_monitor
     from smarla_logs.monitors.smarla.forest import MAX_TREE_NODES
 
     header, arrays = arrays_of(forest_file)
@@ -1386,8 +1408,9 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
     forest_file, source, test_log, tmp_path
 ) -> None:
     """Each verb that writes a folder or a monitor file, into a folder of the user's own
-    files (and a file that exists): refused in one line naming it, every file byte-identical;
-    with --overwrite it holds this run's files alone (none of the user's, none stale)."""
+    files (and a file that exists): refused in one line naming it, with --overwrite too (the
+    folder: its files are not the tool's), every file byte-identical; the verb's own earlier
+    output, with --overwrite, replaced by this run's files alone (none stale)."""
     folder_commands = {
         "replay": ["replay", forest_file, test_log, "--csv"],
         "evaluate": ["evaluate", forest_file, test_log],
@@ -1400,23 +1423,29 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
         "calibrate": ["calibrate", forest_file, test_log, "--false-alarm-rate", "0.25"],
         "viz": ["viz", forest_file, test_log],
     }
-    tried = 0
+    tried = refused = 0
     for name, args in folder_commands.items():
         out = tmp_path / name.replace(" ", "_")
         files = user_folder(out)
         args = [str(a).format(out) for a in args]
         option = [] if "--pictures" in args else ["--out"]
-        result = run_cli([*args, *option, out], tmp_path)
-        assert one_line_error(result), (name, result.stderr)
-        assert f"error: {out}: holds files this run did not write" in result.stderr, result.stderr
-        assert held(out) == files and not beside(out), name
-        tried += 1
+        for overwrite in ([], ["--overwrite"]):
+            result = run_cli([*args, *option, out, *overwrite], tmp_path)
+            assert one_line_error(result), (name, result.stderr)
+            said = f"error: {out}: holds files smarla did not write (decisions.csv, notes.txt, "
+            assert said in result.stderr and "give --overwrite" not in result.stderr, result.stderr
+            assert held(out) == files and not beside(out), name
+            tried, refused = tried + 1, refused + 1
         if name in ("compare", "analyse"):  # the refusal is what is tested (their fits cost)
             continue
+        shutil.rmtree(out)  # the user's files moved away, as the refusal says
+        assert run_cli([*args, *option, out], tmp_path).returncode == 0, name
+        (out / "decisions.csv").unlink(missing_ok=True)  # a file its manifest lists, missing
         result = run_cli([*args, *option, out, "--overwrite"], tmp_path)
         assert result.returncode == 0, (name, result.stderr)
         assert only_this_run(out) and "notes.txt" not in held(out), (name, sorted(held(out)))
         assert not beside(out), (name, beside(out))
+        tried += 1
     for name, args in file_commands.items():
         out = tmp_path / f"{name}.{'rrd' if name == 'viz' else 'npz'}"
         out.write_bytes(b"the user's")
@@ -1427,23 +1456,25 @@ def test_an_output_that_holds_anything_is_refused_or_replaced_whole(
         result = run_cli([*args, "--out", out, "--overwrite"], tmp_path)
         assert result.returncode == 0 and out.read_bytes() != b"the user's", result.stderr
         assert not beside(out), (name, beside(out))
-        tried += 1
+        tried, refused = tried + 1, refused + 1
     agent = tmp_path / "agent.zip"  # refused before its training (a real one takes minutes)
     agent.write_bytes(b"the user's")
     result = run_cli(["train-agent", "cartpole", "--out", agent], tmp_path)
     assert one_line_error(result) and "exists; give --overwrite" in result.stderr, result.stderr
     assert agent.read_bytes() == b"the user's" and not beside(agent)
-    tried += 1
+    tried, refused = tried + 1, refused + 1
     document_count(
         "replay, evaluate, viz, compare, analyse, train, calibrate, train-agent",
-        "an output folder holding a user's decisions.csv, risk.parquet and notes.txt; a "
-        "monitor, .rrd or agent zip file that exists",
-        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
-        'each one line naming it ("OUT: holds files this run did not write (decisions.csv, '
-        'notes.txt, risk.parquet); give --overwrite to replace it, or another --out", "M.npz: '
-        'exists; give --overwrite ..."), every file byte-identical; with --overwrite the folder '
-        "holds exactly the files its manifest (.smarla-output.json) lists, none of the user's "
-        "(it was replaced file by file, exit 0, the others left beside)",
+        "an output folder holding a user's decisions.csv, risk.parquet and notes.txt (with and "
+        "without --overwrite); the verb's own earlier output; a monitor, .rrd or agent zip "
+        "file that exists",
+        {"tried": tried, "refused": refused, "kept": tried - refused, "lost": "-"},
+        'each one line naming it ("OUT: holds files smarla did not write (decisions.csv, '
+        'notes.txt, risk.parquet); move them or choose another --out", with --overwrite too; '
+        '"M.npz: exists; give --overwrite ..."), every file byte-identical; an earlier output '
+        "of the verb's own replaced with --overwrite, the folder holding exactly the files its "
+        "manifest (.smarla-output.json) lists (--overwrite deleted the user's folder too "
+        "before issue 48)",
     )
 
 
@@ -1602,44 +1633,63 @@ def test_overwrite_never_deletes_what_is_not_an_output(
     forest_file, test_log, tmp_path, monkeypatch
 ) -> None:
     """--overwrite of the working folder, one above it, the home folder, or a folder that
-    holds the command's own logs or monitor: refused, nothing deleted."""
+    holds the command's own logs or monitor, each by path and as a file:// URL, a log also
+    through a link in another folder: refused, nothing deleted."""
     home = tmp_path / "home"
-    for folder in ("logs", "monitors"):
+    for folder in ("logs", "monitors", "linked"):
         (home / "work" / folder).mkdir(parents=True)
     monkeypatch.setenv("HOME", str(home))
-    logs = shutil.copy(test_log, home / "work" / "logs" / "test.mcap")
-    monitor = shutil.copy(forest_file, home / "work" / "monitors" / "monitor.npz")
-    targets = {home / "work": "is the working folder", home: "is the working folder"}
-    targets |= {Path(logs).parent: "holds", Path(monitor).parent: "holds"}
-    tried = 0
-    for target, said in [*targets.items(), (home, "home folder")]:
-        where = home / "work" if said != "home folder" else tmp_path
+    logs = Path(shutil.copy(test_log, home / "work" / "logs" / "test.mcap"))
+    monitor = Path(shutil.copy(forest_file, home / "work" / "monitors" / "monitor.npz"))
+    (home / "work" / "linked" / "test.mcap").symlink_to(logs)
+    work, url = home / "work", lambda path: f"file://{path}"
+    cases = [  # (MONITOR, LOGS, --out, the working folder, what the refusal says)
+        (monitor, logs, work, work, "is the working folder"),
+        (monitor, logs, home, work, "is the working folder"),
+        (monitor, logs, logs.parent, work, "holds"),
+        (monitor, logs, monitor.parent, work, "holds"),
+        (monitor, logs, home, tmp_path, "home folder"),
+        (monitor, logs, url(home), tmp_path, "home folder"),
+        (monitor, logs, url(work), work, "is the working folder"),
+        (monitor, url(logs), logs.parent, work, f"holds {url(logs)}, an input"),
+        (url(monitor), logs, monitor.parent, work, f"holds {url(monitor)}, an input"),
+        (monitor, work / "linked", logs.parent, work, f"holds {work / 'linked' / 'test.mcap'}"),
+    ]
+    for given, read, target, where, said in cases:
         before = held(home)
-        result = run_cli(["replay", monitor, logs, "--out", target, "--overwrite"], where)
+        result = run_cli(["replay", given, read, "--out", target, "--overwrite"], where)
         assert one_line_error(result) and said in result.stderr, result.stderr
         assert held(home) == before
-        tried += 1
     document_count(
         "replay (every folder-writing verb)",
         "--overwrite of the working folder, its parent, the home folder, a folder holding the "
-        "logs or the monitor",
-        {"tried": tried, "refused": tried, "kept": 0, "lost": "-"},
+        "logs or the monitor; the home and working folders as file:// URLs, a log and a "
+        "monitor given as file:// URLs, a logs folder holding a link to a log",
+        {"tried": len(cases), "refused": len(cases), "kept": 0, "lost": "-"},
         'one line ("OUT: is the working folder, one above it or the home folder; --overwrite '
-        'would delete it whole", "OUT: holds LOG, an input of this command"), nothing deleted',
+        'would delete it whole", "OUT: holds LOG, an input of this command"), nothing deleted '
+        "(the URLs and the link deleted them before issue 48)",
     )
 
 
 def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
     """reproduce's folder is a cache it resumes: a folder of other files is refused before
-    anything runs, a killed reproduce's folder is resumed, its results gone until it ends."""
+    anything runs, with --overwrite too; another command's output is emptied with
+    --overwrite; a killed reproduce's folder is resumed, its results gone until it ends."""
     from smarla_logs import api
     from smarla_logs.base.errors import OutputError
-    from smarla_logs.io.staged_outputs import read_manifest, resumable_folder
+    from smarla_logs.io.staged_outputs import read_manifest, resumable_folder, write_manifest
 
     files = user_folder(tmp_path / "mine")
-    with pytest.raises(OutputError, match="holds files this run did not write"):
-        api.reproduce(tmp_path / "mine", ["cartpole"], "tiny")
-    assert held(tmp_path / "mine") == files
+    for overwrite in (False, True):
+        with pytest.raises(OutputError, match=r"holds files smarla did not write \(decisions"):
+            api.reproduce(tmp_path / "mine", ["cartpole"], "tiny", overwrite=overwrite)
+        assert held(tmp_path / "mine") == files
+    other = tmp_path / "replayed"
+    user_folder(other)
+    write_manifest(other, "replay")  # another command's output: every file in its manifest
+    with resumable_folder(other, verb="reproduce", overwrite=True, results=["results.md"]):
+        assert sorted(p.name for p in other.iterdir()) == [".smarla-output.json"]
     run = tmp_path / "run"
     with contextlib.suppress(RuntimeError), resumable_folder(run, verb="reproduce",
                                                             results=["results.md"]):  # fmt: skip
@@ -1652,10 +1702,12 @@ def test_reproduce_resumes_only_its_own_folder(tmp_path) -> None:
     assert read_manifest(run)["finished"] is not None
     document_count(
         "reproduce",
-        "a folder of the user's files; a reproduce folder a kill left",
-        {"tried": 2, "refused": 1, "kept": 1, "lost": "-"},
-        "the user's folder refused in one line before anything runs (without --overwrite); "
-        "the killed run's stages resumed, its results.md gone until the run ends",
+        "a folder of the user's files (with and without --overwrite); another command's "
+        "output (--overwrite); a reproduce folder a kill left",
+        {"tried": 4, "refused": 2, "kept": 2, "lost": "-"},
+        "the user's folder refused in one line before anything runs, its files byte-identical; "
+        "the other command's output emptied; the killed run's stages resumed, its results.md "
+        "gone until the run ends",
     )
 
 
@@ -1686,12 +1738,14 @@ def test_an_output_that_cannot_be_moved_is_staged_inside_it(
     from smarla_logs.io import staged_outputs
 
     out = tmp_path / "mount"
-    user_folder(out)
+    replay = ["replay", forest_file, test_log, "--out", out]
+    assert run_cli([*replay, "--csv"], tmp_path).returncode == 0  # an earlier output of its own
     inode = out.stat().st_ino
     monkeypatch.setattr(staged_outputs, "_staged_inside", lambda folder: folder == out)
-    result = run_cli(["replay", forest_file, test_log, "--out", out, "--overwrite"], tmp_path)
+    result = run_cli([*replay, "--overwrite"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert out.stat().st_ino == inode and only_this_run(out) and not beside(out)
+    assert "risk.csv" not in held(out)
 
 
 def test_a_url_output_is_refused_when_held_and_emptied_when_a_run_fails(
@@ -1879,4 +1933,318 @@ def test_logs_and_monitors_whose_strings_name_modules(tmp_path) -> None:
         "evaluated and inspected, exit 0; a model or format no plug-in registers refused in "
         "one line (replay --overlay ran zzevil.py, exited 134 on `os:abort`, 139 on "
         "`faulthandler:_sigsegv`, 0 with no output on `sys:exit`, and hung on `signal:pause`)",
+    )
+
+
+# -- new doors, the fault suite (issue 48, item 6) ---------------------------------------------
+START_TIMES = {  # what --start-time and SOURCE_DATE_EPOCH are given: each refused in one line
+    "²": "a superscript digit (str.isdigit() takes it, int() does not)",
+    "١٢٣": "Arabic-Indic digits",
+    "1" * 5000: "5,000 digits (over Python's integer-string limit)",
+    "9223372037": "the first second past 2^63 ns",
+    "-5": "a negative number",
+    "1e9": "a float",
+    "0x10": "hexadecimal",
+    "": "nothing",
+    "soon": "a word",
+    "2026-12-23T12:00:00": "an ISO time without its zone",
+    "1969-12-31T23:59:59.5Z": "half a second before 1970",
+    "2554-07-21T23:34:34Z": "past 2^63 ns",
+}
+
+
+def test_start_times_other_than_an_integer_or_an_iso_time_are_refused(tmp_path) -> None:
+    out = tmp_path / "out"
+    refused = 0
+    for given in START_TIMES:
+        args = ["record", "cartpole", "--episodes", "1", "--out", out]
+        result = run_cli([*args, "--start-time", given], tmp_path)
+        assert result.returncode == 2, (given[:40], result.stderr)
+        assert "Invalid value for '--start-time'" in result.stderr, result.stderr
+        assert "internal error" not in result.stderr and "Traceback" not in result.stderr
+        refused += 1
+        if not given:  # an empty SOURCE_DATE_EPOCH is unset (the convention): now
+            continue
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setenv("SOURCE_DATE_EPOCH", given)
+            result = run_cli(args, tmp_path)
+        assert one_line_error(result), (given[:40], result.stderr)
+        assert "SOURCE_DATE_EPOCH" in result.stderr, result.stderr
+        refused += 1
+    assert not out.exists()
+    document_count(
+        "record",
+        "--start-time and SOURCE_DATE_EPOCH: " + ", ".join(START_TIMES.values()),
+        {"tried": refused, "refused": refused, "kept": 0, "lost": "-"},
+        "each refused in one line before anything is recorded (--start-time as a usage error, "
+        "exit 2: \"--start-time '²': give seconds since 1970 or an ISO 8601 time ...; seconds "
+        'are plain digits 0-9", "... out of range"; SOURCE_DATE_EPOCH exit 1), ASCII digits '
+        "only and their count bounded before int() reads them (nothing given: --start-time "
+        "only, an empty SOURCE_DATE_EPOCH being unset); '²' and 5,000 digits were exit 70, an "
+        "internal error",
+    )
+
+
+def risk_messages(path: Path) -> int:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        return sum(1 for _ in make_reader(stream).iter_messages(topics=["/smarla/risk"]))
+
+
+@pytest.mark.slow  # ~30 s: every generated damaged source replayed with its overlay
+def test_the_overlay_reads_damaged_sources_as_replay_does(source, forest_file, tmp_path) -> None:
+    counts = {"tried": 0, "refused": 0, "kept": 0}
+    lost = uncounted = 0
+    codes = set()
+    for number, folder, damaged, expected in damaged_cases(source, 48, tmp_path):
+        out = folder / "out"
+        args = ["replay", forest_file, damaged, "--out", out, "--overlay"]
+        result = run_cli([*args, "--allow-training-episodes"], folder)
+        counts["tried"] += 1
+        assert "internal error" not in result.stderr and "Traceback" not in result.stderr
+        if expected == 1 or not readable_episodes(damaged):  # refused, nothing written
+            assert one_line_error(result), (number, result.stderr)
+            assert not out.exists()
+            counts["refused"] += 1
+            continue
+        assert result.returncode == 0, (number, expected, result.stderr)
+        _, columns, report = read_log(damaged)
+        assert risk_messages(out / "risk.mcap") == int(columns.offsets[-1])  # every step read
+        said = [line for line in result.stderr.splitlines() if f"{damaged}: damaged: " in line]
+        assert len(said) == (1 if expected else 0), (number, result.stderr)  # once, one line
+        if expected:  # --strict: stopped, as inspect --check exits, nothing written
+            again = ["replay", forest_file, damaged, "--out", folder / "strict", "--overlay"]
+            strict = run_cli([*again, "--allow-training-episodes", "--strict"], folder)
+            assert strict.returncode == expected, (number, strict.stderr)
+            assert not (folder / "strict").exists()
+            codes.add(expected)
+        lost += len(report.lost)
+        uncounted += int(report.loss_uncounted)
+        counts["kept"] += 1
+    assert counts["refused"] and counts["kept"] and codes == {2, 3}, codes
+    document_count(
+        "replay --overlay",
+        "a source log as written, and damaged (generated, as for annotate)",
+        {**counts, "lost": lost_text(lost, uncounted)},
+        OVERLAY_HAPPENED,
+    )
+
+
+OVERLAY_HAPPENED = (
+    "the overlay reads its source through the reader's own recovering walk (its steps' times "
+    "and the channels the layout checks), so a damaged source is read as replay reads it: "
+    "sources with no readable episode refused (one line), every other replayed with one "
+    "/smarla/risk message per readable step, exit 0 and one warning line per damaged source "
+    "(episodes read, lost, whether more may be lost; in the manifest too), and with --strict "
+    "stopped with the exit `inspect --check` gives it (seen: 2, 3), nothing written (a source "
+    "cut mid-chunk was exit 70, RecordLengthLimitExceeded from mcap's seeking reader)"
+)
+
+
+def step_chunk(payload_bytes: int) -> bytes:
+    """A chunk record holding `payload_bytes` of /smarla/step messages (channel 2 of the
+    synthetic logs), zstd-compressed, its CRC right."""
+    import struct
+    import zlib
+
+    import zstandard
+
+    from smarla_logs.logformat.schema import Step
+
+    def message(t: int) -> bytes:
+        step = Step(episode_id=9, t=t, state=[0.0] * 4, action=0, q_values=[0.0, 0.0])
+        body = struct.pack("<HIQQ", 2, t, t, t) + step.SerializeToString()
+        return struct.pack("<BQ", 0x05, len(body)) + body
+
+    block = b"".join(message(t) for t in range(3000))
+    raw = block * (payload_bytes // len(block))
+    return zero_chunk(raw, zstandard.ZstdCompressor(level=3).compress(raw), zlib.crc32(raw))
+
+
+def zero_chunk(raw: bytes, compressed: bytes, crc: int, start: int = 0) -> bytes:
+    import struct
+
+    body = struct.pack("<QQQII", start, start, len(raw), crc, 4) + b"zstd"
+    body += struct.pack("<Q", len(compressed)) + compressed
+    return struct.pack("<BQ", 0x06, len(body)) + body
+
+
+def test_a_chunk_costs_time_bounded_by_the_file_it_is_in(source, tmp_path) -> None:
+    import zlib
+
+    import zstandard
+
+    from smarla_logs.logformat.recovery import MAX_EXPANSION
+
+    data = source.read_bytes()
+    chunks = [(start, end) for opcode, start, end in record_spans(data) if opcode == 0x06]
+    start, end = chunks[1]
+    zeros = bytes(9 * 116_508)  # 1 MiB of empty records (opcode 0, length 0)
+    packed, crc = zstandard.ZstdCompressor().compress(zeros), zlib.crc32(zeros)
+    files = {  # the bomb in the source's second chunk's place
+        "one 64 MiB chunk of step records, CRC right": step_chunk(64 << 20),
+        "400 chunks of 1 MiB of empty records each (no two alike), CRCs right": b"".join(
+            zero_chunk(zeros, packed, crc, start=i) for i in range(400)
+        ),
+    }
+    said = []
+    for number, (what, bomb) in enumerate(files.items()):
+        path = tmp_path / f"bomb{number}.mcap"
+        path.write_bytes(data[:start] + bomb + data[end:])
+        began = time.perf_counter()
+        result = run_cli(["inspect", "--check", path], tmp_path)
+        took = time.perf_counter() - began
+        assert result.returncode == 3 and "internal error" not in result.stderr, result.stderr
+        assert took < 5, (what, took)  # `smarla inspect --check` was 7.4 s and 35 s
+        _, columns, report = read_log(path)
+        assert any("not decompressed" in problem for problem in report.problems), report.problems
+        assert len(columns.episode_id) == len(EPISODES) - 1, what
+        said.append(f"{len(data[:start] + bomb + data[end:]) >> 10} KiB")
+    document_count(
+        "every log reader (inspect, train, replay, ...)",
+        "a file whose chunks decompress to far more than it holds, CRCs right: one 64 MiB "
+        "chunk of step records, 400 distinct chunks of 1 MiB of empty records (files of "
+        f"{' and '.join(said)})",
+        {"tried": len(files), "refused": 0, "kept": len(files), "lost": "1 episode each"},
+        "the work of a read is bounded by the file's size as its memory is by the declared "
+        f"sizes: a file decompresses to at most {MAX_EXPANSION} times its bytes (8 MiB for a "
+        "small one; the shipped logs expand 1.7-3.4 times), each chunk's declared size counted "
+        "before it is decompressed; a chunk past that is skipped undecompressed and its "
+        'episode listed lost ("... (a decompression bomb?); not decompressed"), `inspect '
+        "--check` exit 3 (`smarla inspect --check`: 1.8 s and 2.5 s with start-up; it was "
+        "7.4 s and 850 MB for the first, 35 s for the second, every read)",
+    )
+
+
+@pytest.fixture
+def mounted_minari(tmp_path, monkeypatch) -> Path:
+    import minari  # noqa: F401 - the minari extra
+
+    root = tmp_path / "mnt" / "minari"
+    root.parent.mkdir()
+    with small_tmpfs(root, "size=16m"):
+        monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+        yield root
+
+
+def test_export_into_a_mount_point(source, mounted_minari, tmp_path) -> None:
+    from recorders.minari_staging import STAGING_PREFIX
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    stale = mounted_minari / f"{STAGING_PREFIX}{gone.stdout.strip()}-deadbeef"
+    (stale / "doors").mkdir(parents=True)  # a killed export's, inside the root
+    result = run_cli(["export", "minari", source, "--dataset-id", "doors/mount-v0"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (mounted_minari / "doors" / "mount-v0" / "data").is_dir()
+    assert not left_behind(mounted_minari) and not left_behind(tmp_path / "mnt")
+    result = run_cli(["import", "minari", "doors/mount-v0", "--out", tmp_path / "back"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert same_episodes(load_corpus([tmp_path / "back"]), load_corpus([source]))
+    document_count(
+        "export minari",
+        "MINARI_DATASETS_PATH a mount point (a tmpfs of its own), a killed export's staging "
+        "folder inside it",
+        {"tried": 1, "refused": 0, "kept": 1, "lost": "-"},
+        "exported, and imported back with the same episodes: the dataset is staged inside the "
+        "datasets root (a hidden folder, which Minari's listing skips), so the rename never "
+        'crosses devices (it was "the dataset cannot be written (Invalid cross-device link)" '
+        "with room to spare); the dead process's staging folder removed",
+    )
+
+
+def test_a_monitor_file_whose_episode_record_is_emptied_is_damaged(
+    forest_file, source, tmp_path
+) -> None:
+    from forge_monitors import arrays_of, rewrite
+
+    from smarla_logs.monitors.seen_episodes import RECORD_MARK
+
+    def emptied(header):
+        header["info"]["episode_digests"] = ""
+
+    def removed(header):
+        del header["info"]["episode_digests"]
+
+    def emptied_unmarked(header):
+        header["info"]["episode_digests"] = ""
+        del header[RECORD_MARK]
+
+    def removed_unmarked(header):  # what an old file is: the guard cannot tell (its warning)
+        del header["info"]["episode_digests"], header[RECORD_MARK]
+
+    forgeries = [emptied, removed, emptied_unmarked, removed_unmarked]
+    refused = 0
+    for forge in forgeries:
+        header, arrays = arrays_of(forest_file)
+        forge(header)
+        path = tmp_path / f"{forge.__name__}.npz"
+        rewrite(path, header, arrays)
+        for verb in (["replay", path, source, "--out", tmp_path / forge.__name__],
+                     ["check", path, source]):  # fmt: skip
+            result = run_cli(verb, tmp_path)
+            if forge is removed_unmarked:
+                assert result.returncode in (0, 4, 5), result.stderr
+                assert "cannot be checked" in " ".join((result.stdout + result.stderr).split())
+                continue
+            assert one_line_error(result), result.stderr
+            assert "malformed monitor file" in result.stderr and "guard" in result.stderr
+            refused += 1
+    document_count(
+        "replay, evaluate, check, ... (any monitor file)",
+        "the record of the episodes a monitor was fitted on (episode_digests) emptied or "
+        "removed, with and without the header's mark that the fit wrote one (checksum "
+        "recomputed), each replayed and checked on its own training log",
+        {
+            "tried": 2 * len(forgeries),
+            "refused": refused,
+            "kept": 2 * len(forgeries) - refused,
+            "lost": "-",
+        },  # fmt: skip
+        "a fit marks its file (`episode_record`): a marked file without the record, or any "
+        "file whose record holds no episode where it was fitted on some, refused in one line "
+        '("malformed monitor file (episode_digests records no episode, where it was fitted '
+        'on 12: ..."; they judged their own training episodes as new, exit 0); a file with '
+        "neither record nor mark reads as one written before digests were kept: replayed "
+        "with the warning that they cannot be checked. The guard cannot see episodes whose "
+        "Q-values or states were rewritten (re-annotated with the same agent, Q within 1e-5): "
+        "a digest is of the exact values",
+    )
+
+
+@pytest.mark.slow  # ~30 s: ten verbs on three damaged logs, then each with --strict
+def test_every_verb_that_reads_logs_says_what_it_could_not_read(tmp_path) -> None:
+    """tests/test_damaged_inputs.py's cases, counted: each verb given a log cut mid-file, one
+    with a chunk damaged, one with its summary damaged (issue 48, item 2)."""
+    from test_damaged_inputs import INSPECT_EXIT, damage_lines, log_of, prepare, verbs
+
+    folder = prepare(tmp_path)
+    tried = kept = refused = 0
+    names = set()
+    for how, expected in INSPECT_EXIT.items():
+        for verb, (args, _) in verbs(folder, how).items():
+            names.add(verb)
+            log = log_of(folder, how, verb)
+            result = run_cli(args, folder)
+            assert result.returncode in ((0, 4, 5) if verb == "check" else (0,)), result.stderr
+            assert len(damage_lines(result.stderr, log)) == 1, (verb, how, result.stderr)
+            strict = [str(a).replace(f"{how}/out", f"{how}/strict") for a in args]
+            stopped = run_cli([*strict, "--strict"], folder)
+            assert stopped.returncode == expected, (verb, how, stopped.stderr)
+            assert "internal error" not in result.stderr + stopped.stderr
+            tried, kept, refused = tried + 2, kept + 1, refused + 1
+    document_count(
+        ", ".join(sorted(names)),
+        "a log cut mid-file (a killed recording: no summary), one with a chunk damaged (its "
+        "episode lost, counted), one with its summary damaged (none lost, nothing counts), each "
+        "verb as given and with --strict",
+        {"tried": tried, "refused": refused, "kept": kept, "lost": "-"},
+        "as given: the episodes the file holds used, exit as before (check by its verdict), "
+        'and each damaged file said once in one line ("LOG: damaged: N episode(s) read; the '
+        "file ends without its summary (a killed recording or a cut file): episodes may be "
+        'lost, how many is unknown") on the terminal, in --json, summary.json, the pages and '
+        "the output's manifest (.smarla-output.json `warnings`); with --strict refused in one "
+        "line, nothing written, exit as `inspect --check` (3 cut or chunk, 2 summary); the cut "
+        "log was replayed, evaluated and checked in silence, its warnings []",
     )

@@ -14,7 +14,8 @@ import numpy as np
 
 from smarla_logs.logformat.scene import Box, Line, SceneFrame, rgb
 
-from .base import CaseStudy, StepOutcome, TrainingRecipe
+from .base import CaseStudy, StepOutcome, TrainingRecipe, outcome_of
+from .dqn_settings import dqn_kwargs
 
 LEFT_BORDER = -1.2
 RIGHT_END = 0.6
@@ -67,13 +68,8 @@ def make_env() -> gym.Env:
 
 
 def classify(env, obs, terminated, truncated, info, t) -> StepOutcome:
-    if info.get("left_border_violation"):
-        return StepOutcome(True, True, "left_border")
-    if terminated:
-        return StepOutcome(True, False, "goal")
-    if truncated:
-        return StepOutcome(True, False, "time_limit")
-    return StepOutcome(False, False, "")
+    border = info.get("left_border_violation")
+    return outcome_of(terminated, truncated, border, "left_border", ended="goal")
 
 
 CASE = CaseStudy(
@@ -86,20 +82,7 @@ CASE = CaseStudy(
         "unsafe iff the car reaches the left border (position <= -1.2), which ends the episode"
     ),
     recipe=TrainingRecipe(
-        # RL-Zoo MountainCar-v0 DQN hyperparameters, on the unmodified env.
-        dqn_kwargs=dict(
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
+        dqn_kwargs=dqn_kwargs("mountaincar"),  # dqn_settings.py: its column
         total_steps=120_000,
         checkpoint_every=5_000,
         target_unsafe_rate=0.13,

@@ -18,17 +18,16 @@ from .common import (
     console,
     emit_json,
     err_console,
-    output_mode,
     print_rule,
     warn_lost,
 )
 from .options import (
+    OUTPUT_OPTIONS,
+    PRINT_OPTIONS_JSON_FIRST,
     AllowTrainingOption,
     ConfidenceOption,
-    JsonOption,
     MonitorArgument,
-    QuietOption,
-    ReplaceOutputOption,
+    StrictOption,
 )
 
 # What `smarla check` exits with per verdict, so that a pipeline can gate on it.
@@ -57,27 +56,29 @@ def calibrate(
         bool,
         typer.Option(help="the marginal rule even where the monitor's own rule has a confidence"),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
-    as_json: JsonOption = False,
-    quiet: QuietOption = False,
+    output=OUTPUT_OPTIONS,
+    printing=PRINT_OPTIONS_JSON_FIRST,
 ) -> None:
     """A new alarm rule from the episodes of LOGS, the fitted model kept (a new agent version,
     a changed environment): their safe episodes set the threshold, their unsafe ones give its
     recall; the new file records the logs and the rule it replaced. The confidence is the
     monitor's own unless --confidence or --marginal says otherwise."""
     from .. import api
+    from ..pipeline.fit import check_monitor_output
+    from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
+    overwrite, strict = output.overwrite, output.strict
+    quiet, as_json = printing.quiet, printing.as_json
     if marginal and confidence is not None:
         raise typer.BadParameter(
             "give --confidence or --marginal, not both", param_hint="'--marginal'"
         )
     if Path(monitor_file).resolve() == out.resolve():
         raise OutputError(f"{out}: is the monitor being recalibrated; write the new one elsewhere")
-    api.check_monitor_output(out, overwrite=overwrite)
-    monitor = api.open_monitor(monitor_file, logs, verb="calibrate")
-    corpus = api.load_logs(logs)
-    warn_lost(corpus)
+    check_monitor_output(out, overwrite=overwrite)
+    monitor = open_monitor(monitor_file, logs, verb="calibrate")
+    with api.strict_reading(strict):
+        corpus = api.load_logs(logs)  # its damage in the calibration's warnings
     recalibrated = api.calibrate(
         monitor,
         corpus,
@@ -105,7 +106,7 @@ def calibrate(
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     console.print(f"wrote {out}")
 
 
@@ -114,24 +115,26 @@ def check(
     monitor_file: MonitorArgument,
     logs: LogPaths,
     allow_training_episodes: AllowTrainingOption = False,
-    as_json: JsonOption = False,
-    quiet: QuietOption = False,
+    strict: StrictOption = False,
+    printing=PRINT_OPTIONS_JSON_FIRST,
 ) -> None:
     """Does the monitor still hold on LOGS: their safe episodes' false alarms against its
     budget, whether the model still separates unsafe from safe, what changed against its
     training corpus, and one verdict: holds (exit 0), recalibrate (exit 4) or retrain
     (exit 5); an error exits 1."""
     from .. import api
+    from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
-    monitor = api.open_monitor(monitor_file, logs, verb="check")
-    corpus = api.load_logs(logs, allow_mixed_agents=True)
-    warn_lost(corpus)
+    quiet, as_json = printing.quiet, printing.as_json
+    monitor = open_monitor(monitor_file, logs, verb="check")
+    with api.strict_reading(strict):
+        corpus = api.load_logs(logs, allow_mixed_agents=True)
+    warn_lost(corpus)  # one line per damaged file
     checked = api.check(monitor, corpus, allow_training_episodes=allow_training_episodes)
     if checked.seen_note:
         err_console.print(f"warning: {checked.seen_note}")
     if as_json:
-        emit_json(checked.to_dict())
+        emit_json(checked.to_dict() | {"warnings": corpus.damage_warnings()})
     else:
         if not quiet:
             for line in check_lines(checked):

@@ -338,18 +338,9 @@ def complete_bars(progress: Progress) -> None:
 
 
 def warn_lost(corpus) -> None:
-    warn_lost_episodes(corpus.lost())
-
-
-def warn_lost_episodes(lost: list) -> None:
-    """One line for the incomplete episodes skipped, (file, LostEpisode) each."""
-    if lost:
-        path, first = lost[0]
-        which = "(id unknown)" if first.episode_id is None else first.episode_id
-        err_console.print(
-            f"warning: {len(lost)} incomplete episode(s) skipped, e.g. "
-            f"{path}: episode {which} ({first.reason})"
-        )
+    """One warning line per damaged file the corpus was read from (corpus/damage.py)."""
+    for line in corpus.damage_warnings():
+        err_console.print(f"warning: {line}", soft_wrap=True)
 
 
 def check_address(backend, address: str | None) -> None:
@@ -387,9 +378,9 @@ def fresh_output_folder(out: Path) -> Path:
     locked for this run, so a second run into it is refused rather than mixed in."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; give a folder for --out")
-    from .. import api
+    from ..io.atomic import lock_output_folder
 
-    api.lock_output_folder(out)
+    lock_output_folder(out)
     return out
 
 

@@ -27,18 +27,19 @@ from .options import (
     BACKEND_OPTIONS,
     DEFAULT_FEATURES_OPTION,
     DEFAULT_TRAIN_ON_OPTION,
+    OUTPUT_OPTIONS,
+    PRINT_OPTIONS,
     AllowTrainingOption,
     FalseAlarmRateOption,
     FeaturesOption,
     FixedThresholdOption,
     ForestSeedOption,
-    JsonOption,
     LagOption,
     LevelMethod,
     MonitorFileArgument,
     QuietOption,
-    ReplaceOutputOption,
     Scale,
+    StrictOption,
     TrainOnOption,
     TreesOption,
 )
@@ -62,15 +63,16 @@ def evaluate(
         int, typer.Option(min=1, max=20, help="seeds of the comparison (split and model)")
     ] = 5,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The paper's evaluation of a monitor on test logs: tables, plots, index.md, summary.json;
     with --train, monitors side by side at one false-alarm budget."""
-    output_mode(quiet=quiet, as_json=as_json)
-    with backend_opened(backend):
+    from .. import api
+
+    overwrite, strict = output.overwrite, output.strict
+    with backend_opened(backend), api.strict_reading(strict):
         _evaluate(
             monitor_file, logs, out, threshold, lag, train, seeds, allow_training_episodes,
             overwrite,
@@ -79,17 +81,19 @@ def evaluate(
 
 def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, overwrite) -> None:
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.compare import comparison_fits
+    from ..pipeline.inputs import open_monitor
 
     inputs = [monitor_file, *logs, *(train or [])]
-    api.check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
-    monitor = api.open_monitor(monitor_file, logs, verb="evaluate")
-    corpus = api.load_logs(logs, allow_mixed_agents=True)
-    warn_lost(corpus)
+    check_output_folder(out, overwrite=overwrite, inputs=inputs)  # before any log is read
+    monitor = open_monitor(monitor_file, logs, verb="evaluate")
+    corpus = api.load_logs(logs, allow_mixed_agents=True)  # its damage in summary's warnings
     train_corpus = api.load_logs(train) if train else None
     if train_corpus is not None:  # before the output folder is made
         monitor.check_fits(train_corpus)
     with progress_bar(shown=train_corpus is not None) as progress:
-        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        task = progress.add_task("comparing monitors", total=comparison_fits(seeds), note="")
         evaluated = api.evaluate(
             monitor,
             corpus,
@@ -106,7 +110,7 @@ def _evaluate(monitor_file, logs, out, threshold, lag, train, seeds, allow, over
     summary = evaluated.summary
     _print_decisions(summary)
     for warning in summary["warnings"]:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     if evaluated.comparison is not None:
         _print_comparison(
             evaluated.comparison["table"], monitor.rule.false_alarm_rate or DEFAULT_FALSE_ALARM_RATE
@@ -125,20 +129,25 @@ def compare(
     ] = 5,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    output=OUTPUT_OPTIONS,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """SMARLA, prefix training, the hybrid and two Q-value baselines side by side at one
     false-alarm budget, each fitted per seed on the same split of TRAIN and measured on
     --test: comparison*.csv, roc_auc_by_step.png, index.md and index.html (the page)."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.compare import comparison_fits
 
-    output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
-    train_corpus, test_corpus = api.load_logs(train), api.load_logs(test, allow_mixed_agents=True)
+    overwrite, strict = output.overwrite, output.strict
+    check_output_folder(out, overwrite=overwrite, inputs=[*train, *test])
+    with api.strict_reading(strict):
+        train_corpus = api.load_logs(train)
+        test_corpus = api.load_logs(test, allow_mixed_agents=True)
+    warn_lost(train_corpus)
+    warn_lost(test_corpus)
     with progress_bar(shown=True) as progress:
-        task = progress.add_task("comparing monitors", total=api.comparison_fits(seeds), note="")
+        task = progress.add_task("comparing monitors", total=comparison_fits(seeds), note="")
         compared = api.compare_page(
             train_corpus,
             test_corpus,
@@ -164,6 +173,7 @@ def compare(
             "table": compared["table"],
             "signals": compared["signals"],
             "training_episodes": seen,
+            "warnings": compared["warnings"],
         }
     )
 
@@ -199,11 +209,13 @@ def select_level(
     seed: ForestSeedOption = DEFAULT_SEED,
     false_alarm_rate: FalseAlarmRateOption = DEFAULT_FALSE_ALARM_RATE,
     as_json: Annotated[bool, typer.Option("--json", help="print only the search, as JSON")] = False,
+    strict: StrictOption = False,
     backend=BACKEND_OPTIONS,
     quiet: QuietOption = False,
 ) -> None:
     """Chooses the abstraction level d: by calibrated early warning (default) or the paper's RQ4."""
     from .. import api
+    from ..pipeline.fit import check_level_search
 
     output_mode(quiet=quiet, as_json=as_json)
     settings = api.FitSettings(
@@ -219,25 +231,26 @@ def select_level(
     # name, as typer brings its own copy of click and so of click's ParameterSource).
     rate_given = ctx.get_parameter_source("false_alarm_rate").name != "DEFAULT"
     with settings_as_options():
-        api.check_level_search(
-            method.value, settings, test_given=bool(test), budget_given=rate_given
-        )
-    with backend_opened(backend):
+        check_level_search(method.value, settings, test_given=bool(test), budget_given=rate_given)
+    with backend_opened(backend), api.strict_reading(strict):
         _select_level(logs, method, test, settings)
 
 
 def _select_level(logs, method, test, settings) -> None:
     from .. import api
 
+    corpus = api.load_logs(logs)
+    test_corpus = api.load_logs(test) if test else None
+    for read in (corpus, test_corpus):
+        if read is not None:
+            warn_lost(read)
     if method is LevelMethod.calibrated:
-        search = run_warning_level_search(api.load_logs(logs), settings)
+        search = run_warning_level_search(corpus, settings)
         print_warning_search(search)
         if search.at_edge:
             err_console.print(edge_warning(search))
     else:
-        search = run_level_search(
-            api.load_logs(logs), api.load_logs(test) if test else None, settings
-        )
+        search = run_level_search(corpus, test_corpus, settings)
     emit_json(search.to_dict())
 
 
@@ -291,12 +304,12 @@ def reproduce(
         bool,
         typer.Option(
             "--overwrite",
-            help="start afresh in a folder that holds anything but an earlier reproduce's "
-            "stages (without it, only such a folder is taken, and resumed)",
+            help="take a folder that holds another smarla command's output, emptied first "
+            "(an earlier reproduce's is resumed; one holding files smarla did not write is "
+            "refused even so)",
         ),
     ] = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The paper's pipeline end to end per case; writes OUT/results.md beside the paper. The
     stage log always goes to OUT/run.log; on the console it is silenced with --quiet (which
@@ -305,11 +318,12 @@ def reproduce(
     import time as time_module
 
     from .. import api
+    from ..pipeline.reproduce import check_reproduce
 
-    output_mode(quiet=quiet, as_json=as_json)
+    quiet, as_json = printing.quiet, printing.as_json
 
     with settings_as_options(cases="--case"):
-        api.check_reproduce(case, scale.value)
+        check_reproduce(case, scale.value)
     bars: dict[str, tuple] = {}
 
     def on_progress(description: str, done: int, total: int) -> None:

@@ -19,26 +19,22 @@ from .common import (
     err_console,
     fit_progress_bar,
     fit_progress_updater,
-    output_mode,
     print_rule,
     progress_bar,
     section,
     settings_as_options,
     show_table,
-    warn_lost,
-    warn_lost_episodes,
 )
 from .options import (
     BACKEND_OPTIONS,
     FIT_OPTIONS,
     FIT_OPTIONS_WITHOUT_LEVEL,
+    OUTPUT_OPTIONS,
+    PRINT_OPTIONS,
     AllowTrainingOption,
     FixedThresholdOption,
-    JsonOption,
     LagOption,
     MonitorArgument,
-    QuietOption,
-    ReplaceOutputOption,
     ThresholdOption,
 )
 
@@ -62,11 +58,11 @@ def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: 
 
 def fit_document(fitted) -> dict:
     """A fit's results for --json: the monitor, where it went, its level search, warnings."""
-    from .. import api
+    from ..monitors import describe as describe_monitor
 
     rule = fitted.monitor.rule
     return {
-        "monitor": api.describe_monitor(fitted.monitor),
+        "monitor": describe_monitor(fitted.monitor),
         "file": None if fitted.saved_to is None else str(fitted.saved_to),
         "calibration": {
             "recall": rule.calibration_recall,
@@ -125,7 +121,7 @@ def print_fit(fitted, quiet: bool = False) -> None:
     rule = monitor.rule
     print_rule(rule)
     for warning in fitted.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
 
 
 def run_warning_level_search(corpus, settings):
@@ -146,9 +142,9 @@ def trial_note(trial) -> str:
 
 
 def edge_warning(search) -> str:
-    from .. import api
+    from ..pipeline.fit import level_edge_warning
 
-    return f"warning: {api.level_edge_warning(search)}"
+    return f"warning: {level_edge_warning(search)}"
 
 
 def print_warning_search(search) -> None:
@@ -192,14 +188,15 @@ def print_replay(replayed, monitor, out: Path, threshold: float, rule=None, *, c
 
 
 def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None) -> None:
-    """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's."""
-    from .. import api
+    """The decisions' table: the rule's row first and, for SMARLA, the paper's rule's; every
+    column the summary has, each row's cell of each (summary_cells)."""
+    from ..evaluation.describe import monitor_text
 
     for warning in replayed.warnings:
-        err_console.print(f"warning: {warning}")
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     summary = replayed.summary
     console.print(
-        f"{api.monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
+        f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
         highlight=False,
     )
     if len(summary) > 1:
@@ -209,20 +206,37 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
             highlight=False,
         )
     table = Table(title=f"{monitor.info.case}: {episodes}")
-    for column in summary.columns:
+    columns, rows = summary_cells(summary)
+    for column in columns:
         table.add_column(column, justify="right")
-    for row in summary.itertuples(index=False):
-        table.add_row(
-            row.criterion,
-            str(row.TP),
-            str(row.FP),
-            str(row.FN),
-            str(row.TN),
-            f"{row.recall:.3f}",
-            f"{row.fp_rate:.3f}",
-            f"{row.mean_alarm_step:.1f}",
-        )
+    for row in rows:
+        table.add_row(*row)
     show_table(table)
+
+
+# How a summary's numbers are printed (any other column: as it is); "-" where there is none
+# (the timing of a decision that caught no unsafe episode).
+SUMMARY_FORMATS = {"recall": ".3f", "fp_rate": ".3f"}
+SUMMARY_FLOAT_FORMAT = ".1f"
+
+
+def summary_cells(summary) -> tuple[list[str], list[list[str]]]:
+    """(columns, rows of cells) of a summary table: one cell per column in every row, so no
+    column is declared and left blank."""
+    columns = [str(column) for column in summary.columns]
+
+    def cell(column: str, value) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        if isinstance(value, float):
+            return format(value, SUMMARY_FORMATS.get(column, SUMMARY_FLOAT_FORMAT))
+        return str(value)
+
+    rows = [
+        [cell(column, value) for column, value in zip(columns, row, strict=True)]
+        for row in summary.itertuples(index=False)
+    ]
+    return columns, rows
 
 
 @app.command()
@@ -230,10 +244,9 @@ def train(
     logs: LogPaths,
     out: Annotated[Path, typer.Option("--out", help="monitor file to write (.npz)")],
     settings=FIT_OPTIONS,
-    overwrite: ReplaceOutputOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
@@ -245,13 +258,15 @@ def train(
     than --max-steps steps are read as an episode-stratified sample of them (said in one
     line, kept in the monitor file)."""
     from .. import api
+    from ..pipeline.fit import check_monitor_output
 
-    output_mode(quiet=quiet, as_json=as_json)
-    api.check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
-    with backend_opened(backend):
+    overwrite, strict = output.overwrite, output.strict
+    quiet, as_json = printing.quiet, printing.as_json
+    check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
+    with backend_opened(backend), api.strict_reading(strict):
+        # its damage said in the fit's warnings
         corpus = api.load_logs(logs, max_steps=settings.max_steps, seed=settings.seed)
-        warn_lost(corpus)
-        if corpus.sample is not None:  # the memory bound, in one line
+        if corpus.sample is not None:  # the memory bound, in one line (as warnings are)
             err_console.print(f"note: {corpus.sample.describe()}", highlight=False, soft_wrap=True)
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
@@ -279,33 +294,33 @@ def replay(
             "with them in Foxglove) and foxglove-layout.json",
         ),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
+    output=OUTPUT_OPTIONS,
     backend=BACKEND_OPTIONS,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """Replay logs through a monitor: risk.parquet (with --csv risk.csv too), decisions.csv,
     summary table; with --overlay risk.mcap and a Foxglove layout; with --backend or --jobs,
     one task per log and risk/ with one Parquet file per log."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.inputs import open_monitor
 
-    output_mode(quiet=quiet, as_json=as_json)
+    overwrite, strict = output.overwrite, output.strict
     # Before the monitor is read; the api sees the monitor only once loaded, not its file.
-    api.check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
-    monitor = api.open_monitor(monitor_file, logs, verb="replay")
+    check_output_folder(out, overwrite=overwrite, inputs=[monitor_file, *logs])
+    monitor = open_monitor(monitor_file, logs, verb="replay")
     if alarm_on_unseen and monitor.n_states == 0:
         err_console.print(
             "warning: this monitor uses no abstract states (its design chose the step "
             "features), so --alarm-on-unseen never fires"
         )
     # api.replay chooses in one process or by file (the backend open around it decides).
-    with settings_as_options(), backend_opened(backend):
+    with settings_as_options(), backend_opened(backend), api.strict_reading(strict):
         replayed = api.replay(
             monitor, logs, out, threshold=threshold, lag=lag, alarm_on_unseen=alarm_on_unseen,
             csv=csv, allow_training_episodes=allow_training_episodes, overlay=overlay,
             overwrite=overwrite,
         )  # fmt: skip
-    warn_lost_episodes(replayed.lost)
     if replayed.risk is None:
         print_summary(replayed, monitor, episodes_text(replayed), threshold)
         console.print(
@@ -332,20 +347,22 @@ def analyse(
     threshold: FixedThresholdOption = None,
     settings=FIT_OPTIONS_WITHOUT_LEVEL,
     allow_training_episodes: AllowTrainingOption = False,
-    overwrite: ReplaceOutputOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    output=OUTPUT_OPTIONS,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """The whole analysis per CASE: train (level chosen automatically), replay, evaluate, and a
     Rerun recording of a safe, an unsafe and a false-positive test episode. A case that fails
     is reported and the others go on (exit 1 if any failed)."""
     from .. import api
+    from ..io.staged_outputs import check_output_folder
+    from ..pipeline.replay import fixed_rule
     from .viz_command import print_views
 
-    output_mode(quiet=quiet, as_json=as_json)
+    overwrite, strict = output.overwrite, output.strict
+    quiet, as_json = printing.quiet, printing.as_json
     quiet = quiet or as_json
-    api.check_output_folder(out, overwrite=overwrite, inputs=[samples])
-    with fit_progress_bar(quiet) as progress:
+    check_output_folder(out, overwrite=overwrite, inputs=[samples])
+    with fit_progress_bar(quiet) as progress, api.strict_reading(strict):
         task = progress.add_task("analysing", total=None, note="")
 
         def fit_note(phase: str, done: int, total: int, doing: str) -> None:
@@ -373,7 +390,7 @@ def analyse(
             result.fitted.monitor,
             out / name / "replay",
             result.replayed.threshold,
-            api.fixed_rule(result.fitted.monitor, threshold),
+            fixed_rule(result.fitted.monitor, threshold),
         )
         console.print(f"recording: {result.shown.rrd} (open with: rerun {result.shown.rrd})")
         print_views(result.shown)

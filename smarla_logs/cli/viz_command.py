@@ -12,14 +12,13 @@ from .common import (
     app,
     console,
     emit_json,
-    output_mode,
+    err_console,
 )
 from .options import (
+    OUTPUT_OPTIONS,
+    PRINT_OPTIONS,
     FixedThresholdOption,
-    JsonOption,
     MonitorFileArgument,
-    QuietOption,
-    ReplaceOutputOption,
 )
 
 
@@ -62,25 +61,28 @@ def viz(
             "URL (a machine without a desktop: forward the two ports); Ctrl-C stops it",
         ),
     ] = False,
-    overwrite: ReplaceOutputOption = False,
-    quiet: QuietOption = False,
-    as_json: JsonOption = False,
+    output=OUTPUT_OPTIONS,
+    printing=PRINT_OPTIONS,
 ) -> None:
     """A Rerun recording of the monitor on chosen episodes: the scene the recorder logged,
     risk (with its band where the model has one), decision lane; it opens on the first alarmed
     episode with the steps around its alarm selected (--open: the cursor at the alarm)."""
     from .. import api
+    from ..pipeline.preflight import check_monitor_first, check_output_file
 
-    output_mode(quiet=quiet, as_json=as_json)
-    api.check_output_file(out, ".rrd")
+    overwrite, strict = output.overwrite, output.strict
+    check_output_file(out, ".rrd")
     if screenshot is not None:
-        api.check_output_file(screenshot, ".png", option="--screenshot")
-    api.check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
+        check_output_file(screenshot, ".png", option="--screenshot")
+    check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     # The .rrd and --pictures themselves (there already, --overwrite) api.viz refuses first.
-    shown = api.viz(
-        monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
-        overwrite=overwrite,
-    )  # fmt: skip
+    with api.strict_reading(strict):
+        shown = api.viz(
+            monitor_file, logs, out, episodes, threshold=threshold, pictures=pictures,
+            overwrite=overwrite,
+        )  # fmt: skip
+    for warning in shown.warnings:
+        err_console.print(f"warning: {warning}", soft_wrap=True)
     console.print(f"alarm rule: {shown.rule.describe()}")
     print_views(shown)
     if pictures is not None:

@@ -22,12 +22,14 @@ from ..io import backends, storage
 from ..io.backends import InProcess
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
 from ..logformat.metadata import MAX_RECORD_BYTES
-from .sampling import DEFAULT_MAX_STEPS, CorpusSample, stratified_episodes
+from .damage import refuse_damaged
+from .sampling import CorpusSample, stratified_episodes
 
 __all__ = [
-    "DEFAULT_MAX_STEPS",
     "Corpus",
     "CorpusSample",
+    "check_same_recording",
+    "check_same_rule",
     "combine",
     "episode_steps",
     "expand_paths",
@@ -152,6 +154,12 @@ class Corpus:
 
     def lost(self) -> list[tuple[str, LostEpisode]]:
         return [(report.path, lost) for report in self.reports for lost in report.lost]
+
+    def damage_warnings(self) -> list[str]:
+        """One line per damaged file it was read from (damage.py): what every verb says."""
+        from .damage import damage_warnings
+
+        return damage_warnings(self.reports)
 
 
 def episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
@@ -316,12 +324,14 @@ def load_corpus(
     backend = backend or backends.current()
     if max_steps is None:
         parts = backend.map(_read_task, [(path, use_cache) for path in files])
+        refuse_damaged([report for _, _, report in parts])  # under --strict: before any work
         return combine(files, parts, allow_mixed_agents)
     whole = None  # in this process, the files read while they fit in the budget
     if backend.name == InProcess.name:
         tables, whole = _tables_keeping(files, use_cache, max_steps)
     else:
         tables = backend.map(_table_task, [(path, use_cache) for path in files])
+    refuse_damaged([report for _, _, report in tables])
     _check_parts(files, tables, allow_mixed_agents)
     lengths = np.concatenate([np.diff(table.offsets) for _, table, _ in tables])
     unsafe = np.concatenate([table.unsafe for _, table, _ in tables])
@@ -358,6 +368,33 @@ def _sample_record(max_steps: int, seed: int, sampled: Corpus, *, unsafe, length
 
 def _read_task(item: tuple[Path | str, bool]):
     return read_columns(*item)
+
+
+def rule_text(rule: str, limit: int = 120) -> str:
+    """A safety rule as one line names it: quoted (a newline escaped), long ones clipped."""
+    return repr(rule if len(rule) <= limit else rule[: limit - 3] + "...")
+
+
+def check_same_rule(path, rule: str, other_path, other_rule: str) -> None:
+    """Refuses (a CorpusError naming both rules and a file of each) logs labelled by different
+    safety rules (metadata `safety_rule`): their `unsafe` labels mean different things, so no
+    monitor is fitted, or judged, on the two at once (mixed cases and agents are refused
+    alike)."""
+    if rule != other_rule:
+        raise CorpusError(
+            f"{path}: labelled by the safety rule {rule_text(rule)}, {other_path} by "
+            f"{rule_text(other_rule)}; a monitor is fitted and judged on one rule's labels"
+        )
+
+
+def check_same_recording(corpus: Corpus, other: Corpus) -> None:
+    """Two corpora one verb reads together (training and test logs) share their safety rule
+    (check_same_rule); their case and actions are check_corpus_fits's."""
+    if corpus.metadata and other.metadata:
+        check_same_rule(
+            other.files[0], other.metadata[0].safety_rule,
+            corpus.files[0], corpus.metadata[0].safety_rule,
+        )  # fmt: skip
 
 
 @dataclass
@@ -423,6 +460,7 @@ def _check_parts(files: list, parts, allow_mixed_agents: bool = False) -> None:
             )
         if meta.n_actions != first_meta.n_actions or meta.state_dim != first_meta.state_dim:
             raise CorpusError(f"{path}: action count or state size differs from {files[0]}")
+        check_same_rule(path, meta.safety_rule, files[0], first_meta.safety_rule)
         if meta.agent_sha256 != first_meta.agent_sha256 and not allow_mixed_agents:
             raise CorpusError(
                 f"{path}: recorded with agent {meta.agent_name} "

@@ -59,16 +59,27 @@ def copy_plotly(folder: Path) -> Path:
     return target
 
 
+ROW = re.compile(r"^__ROW__ (.+)\n", re.MULTILINE)
+
+
+def chart_row(ids: list[str]) -> str:
+    """The pages' row of half-width charts, one empty chart element per id (the script draws
+    into it)."""
+    charts = "".join(f'<div id="{chart}" class="chart half"></div>\n' for chart in ids)
+    return f'<div class="row">\n{charts}</div>\n'
+
+
 def _template(name: str) -> str:
     """A template, with the pages' shared head (head.html: the document's head, the title and
-    the subtitle) in place of its first line __HEAD__, and their shared foot (foot.html: the
-    footer, the embedded data and the script) in place of its last line __FOOT__."""
+    the subtitle) in place of its first line __HEAD__, their shared foot (foot.html: the
+    footer, the embedded data and the script) in place of its last line __FOOT__, and a row of
+    half-width charts (chart_row) in place of each line `__ROW__ ID ID...`."""
     text = resources.files(__package__).joinpath("templates", name).read_text()
     if text.startswith("__HEAD__\n"):
         text = _template("head.html") + text.removeprefix("__HEAD__\n")
     if text.endswith("__FOOT__\n"):
         text = text.removesuffix("__FOOT__\n") + _template("foot.html")
-    return text
+    return ROW.sub(lambda match: chart_row(match.group(1).split()), text)
 
 
 def fill(template: str, parts: dict[str, str]) -> str:
@@ -320,11 +331,41 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
             "FOOTER": footer(out, script).replace("summary.json", "comparison.csv"),
             "DATA": script_json(comparison_data(comparison) | {"rate": comparison["rate"]}),
             "JS": _template("comparison.js"),
+            "WARNINGS": "".join(
+                f'<p class="warning">{html.escape(w)}</p>' for w in comparison.get("warnings", ())
+            ),
         },
     )
     target = out / "index.html"
     atomic_write_text(target, page)
     return target
+
+
+def _shown(value, form: str, unit: str = "") -> str:
+    """The value, or "-" where there is none (a rule that caught nothing has no timing)."""
+    return "-" if value is None or not math.isfinite(value) else format(value, form) + unit
+
+
+def _case_row(c: dict) -> str:
+    """One case's row of the analysis page: a cell for each of its table's 14 columns."""
+    when = (
+        f"{_shown(c['mean_alarm_step'], '.1f')} of {_shown(c['caught_mean_length'], '.1f')}"
+        if c["TP"]
+        else "-"
+    )
+    return (
+        "<tr>"
+        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
+        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
+        f"<td>{html_text(c['design'])}</td>"
+        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
+        f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{_shown(c['recall'], '.1%')}</td>"
+        f"<td>{_shown(c['fp_rate'], '.1%')}</td><td>{when}</td>"
+        f"<td>{_shown(c['mean_steps_left'], '.1f')}</td>"
+        f"<td>{_shown(c['episode_left_pct'], '.0f', '%')}</td>"
+        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
+        "</tr>"
+    )
 
 
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:
@@ -333,31 +374,17 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
     TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, caught_mean_length, mean_steps_left,
     episode_left_pct, alarms_at_t0 and start_note (the t=0 alarms in words, or "")."""
 
-    def number(value, form: str) -> str:
-        return "" if value is None or not math.isfinite(value) else format(value, form)
-
-    rows = "".join(
-        "<tr>"
-        f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
-        f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
-        f"<td>{html_text(c['design'])}</td>"
-        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
-        f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{number(c['recall'], '.1%')}</td>"
-        f"<td>{number(c['fp_rate'], '.1%')}</td>"
-        f"<td>{number(c['mean_alarm_step'], '.1f')} of "
-        f"{number(c['caught_mean_length'], '.1f')}</td>"
-        f"<td>{number(c['mean_steps_left'], '.1f')}</td>"
-        f"<td>{number(c['episode_left_pct'], '.0f')}%</td>"
-        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
-        "</tr>"
-        for c in cases
-    )
+    rows = "".join(_case_row(c) for c in cases)
     notes = "".join(
         f"<li>{html.escape(c['case'])}: {html.escape(c['start_note'])}.</li>"
         for c in cases
         if c["start_note"]
     )
     failures = "".join(
+        f'<p class="warning">{html_text(c["case"])}: {html_text(warning)}</p>'
+        for c in cases
+        for warning in c.get("warnings", ())
+    ) + "".join(
         f'<p class="warning">{html_text(name)} failed: {html_text(error)}</p>'
         for name, error in failed.items()
     )

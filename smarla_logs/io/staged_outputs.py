@@ -4,40 +4,56 @@ of its own, or not at all.
 A folder output is written into a staging folder beside it (`.NAME.smarla-PID.partial`) and
 moved into place when the command succeeds: no earlier run's file survives beside this run's,
 a failed run leaves nothing under the user's name, and a killed one only a hidden staging
-folder, which the next run into that name removes. An output that holds anything is refused
-unless the caller says overwrite, and then it is replaced whole (swapped atomically where
-the kernel can). A lock beside the output (an flock, released by the kernel when a run dies)
-refuses a second concurrent writer, so two runs into one name cannot both report success.
-Each folder gets a manifest (`.smarla-output.json`: the command and every file it wrote).
+folder, which the next run into that name removes. An output folder that holds this tool's
+own earlier output (every file in it one its manifest lists) is refused unless the caller
+says overwrite, and then it is replaced whole (swapped atomically where the kernel can); one
+that holds any other file, is the working or the home folder, or holds an input of the
+command (however a URL, a link or a mount spells either) is refused even with overwrite,
+and nothing in it deleted (output_refusals). A lock beside the output (an flock, released
+by the kernel when a run dies) refuses a second concurrent writer, so two runs into one
+name cannot both report success. Each folder gets a manifest (`.smarla-output.json`: the
+command and every file it wrote).
+
+A SIGKILL at any moment leaves the earlier output under its name or the new one whole, and the
+next run into that name (its check, then again under the lock) puts right what the killed one
+left (staged_moves: the commits, and their recovery): a staging folder removed, an earlier
+folder moved aside by a filesystem without an atomic exchange moved back (never deleted), a
+move in place past its manifest finished.
 
 An output that is a mount point, or whose parent is not writable, is staged inside itself
-(the same refusals, the move into place file by file). A URL output (replay's) cannot be
-staged: it is refused unless empty or overwrite (then emptied), a failed run's files are
-removed, and its manifest is written last.
+(`OUT/.smarla-PID.partial`, the same refusals) and moved in entry by entry, the manifest the
+commit point (staged_moves). A URL output (replay's) cannot
+be staged: the same refusals (a file:// URL as the folder it names, a store's listing and
+manifest through its filesystem), emptied with overwrite, a failed run's files removed, and
+its manifest written last.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
-import errno
 import json
 import os
-import shutil
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
 from ..base.errors import OutputError, WriteError
-from . import storage
-from .atomic import take_flock, write_failed
+from . import output_refusals, staged_moves, storage
+from .atomic import remove_dead_temporaries, take_flock, temporary_of, write_failed
+from .output_refusals import LOCK_SUFFIX, MANIFEST, STAGING_INFIX, held_entries, read_manifest
+from .staged_moves import beside
+from .staged_moves import replace_folder as replace_folder  # export minari's, from its old home
 
-MANIFEST = ".smarla-output.json"
-_LOCK_SUFFIX = ".smarla.lock"  # beside: .NAME.smarla.lock; inside: OUT/.smarla.lock
-_STAGING_INFIX = ".smarla-"  # beside: .NAME.smarla-PID.partial; inside: OUT/.smarla-PID.partial
-_STAGING_ENDS = (".partial", ".old")
+
+def check_output_folder(
+    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
+) -> None:
+    """output_refusals.check_output_folder, once what a killed run left at `out` is recovered
+    (recover_killed): a folder a kill left half moved is judged as the output it really is."""
+    if not storage.is_url(out):
+        recover_killed(Path(out))
+    output_refusals.check_output_folder(out, overwrite=overwrite, option=option, inputs=inputs)
 
 
 @dataclass(frozen=True)
@@ -48,47 +64,13 @@ class Output:
 
     final: Path | str
     folder: Path | str
+    # What the run warns of (a damaged input, ...): the verb adds them, its manifest lists them.
+    warnings: list[str] = field(default_factory=list)
 
     def shown(self, path: str | Path) -> Path:
         if isinstance(self.folder, str):  # a URL: written in place
             return Path(path)
         return Path(self.final) / Path(path).relative_to(self.folder)
-
-
-def check_output_folder(
-    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
-) -> None:
-    """The refusals of an output folder, before any work: a file where a folder goes, a
-    folder that holds anything (without overwrite), and with overwrite a folder whose
-    replacing would delete what the user did not give as an output: the working folder or
-    one above it, the home folder, or one holding this command's own inputs."""
-    if storage.is_url(out):
-        return
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
-    held = _contents(out)
-    if not held:
-        return
-    if not overwrite:
-        raise OutputError(f"{out}: {_what_it_holds(out, held)}; give --overwrite to replace "
-                          f"it, or another {option}")  # fmt: skip
-    resolved = out.resolve()
-    here = Path.cwd().resolve()
-    if resolved == here or resolved in here.parents or resolved == Path.home().resolve():
-        raise OutputError(
-            f"{out}: is the working folder, one above it or the home folder; --overwrite "
-            f"would delete it whole: give a folder of its own for {option}"
-        )
-    for given in inputs:
-        if storage.is_url(given) or not Path(given).exists():
-            continue
-        path = Path(given).resolve()
-        if path == resolved or resolved in path.parents:
-            raise OutputError(
-                f"{out}: holds {given}, an input of this command; --overwrite would delete "
-                f"it: give another {option}"
-            )
 
 
 @contextlib.contextmanager
@@ -104,7 +86,9 @@ def output_folder(
     check_output_folder says, locked against another run, staged, moved into place with its
     manifest when the block ends without error, removed when it raises."""
     if storage.is_url(out):
-        with _url_output(str(out), verb=verb, overwrite=overwrite, option=option) as output:
+        with _url_output(
+            str(out), verb=verb, overwrite=overwrite, option=option, inputs=inputs
+        ) as output:
             yield output
         return
     shown, out = Path(out), Path(out)
@@ -112,29 +96,35 @@ def output_folder(
         out = out.resolve()
     check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
     inside = _staged_inside(out)
-    lock_path = out / _LOCK_SUFFIX if inside else _beside(out, _LOCK_SUFFIX)
-    with _locked(lock_path, shown, option):
+    with _locked(_lock_of(out, inside), shown, option):
+        try:
+            staged_moves.recover(out)  # a run killed since the check; this run holds the lock now
+        except OSError as exc:
+            raise _cannot_write(shown, exc) from None
         # Again under the lock: a run that held it may have just moved its folder in.
-        check_output_folder(shown, overwrite=overwrite, option=option, inputs=inputs)
-        _remove_stale(out, inside)
-        staging = (
-            out / f"{_STAGING_INFIX}{os.getpid()}.partial"
-            if inside
-            else _beside(out, f"{_STAGING_INFIX}{os.getpid()}.partial")
+        output_refusals.check_output_folder(
+            shown, overwrite=overwrite, option=option, inputs=inputs
         )
+        name = f"{STAGING_INFIX}{os.getpid()}{staged_moves.PARTIAL}"
+        staging = out / name if inside else beside(out, name)
         try:
             staging.mkdir(parents=True)
         except OSError as exc:
             raise _cannot_write(shown, exc) from None
         try:
-            yield Output(shown, staging)
-            write_manifest(staging, verb)
+            yield (output := Output(shown, staging))
+            # Again before the move: the user may have put a file there while this run wrote.
+            output_refusals.check_output_folder(
+                shown, overwrite=overwrite, option=option, inputs=inputs
+            )
+            write_manifest(staging, verb, output.warnings)
+            staged_moves.step("staged")
             try:
-                (_commit_inside if inside else _commit)(staging, out)
+                (staged_moves.commit_inside if inside else staged_moves.commit)(staging, out)
             except OSError as exc:
                 raise _cannot_write(shown, exc) from None
         except BaseException as exc:
-            shutil.rmtree(staging, ignore_errors=True)
+            staged_moves.abandon(staging, out, inside)
             said = _said_of(exc, staging, shown)
             if said is not None:
                 raise said from None
@@ -154,11 +144,13 @@ def output_file(
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _cannot_write(out, exc) from None
-    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
+    with _locked(beside(out, LOCK_SUFFIX), out, option):
         check_file_output(out, overwrite=overwrite, option=option)
-        temporary = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
+        remove_dead_temporaries(out)  # a killed run's, full-size
+        temporary = temporary_of(out)
         try:
             yield temporary
+            staged_moves.step("file written")
             if overwrite:
                 os.replace(temporary, out)
             else:
@@ -183,16 +175,17 @@ def resumable_folder(
     """A folder a long command fills stage by stage and resumes after a kill (reproduce's
     cache), so it is not staged: its own earlier folder (the manifest names `verb`, or
     `earlier(out)` says so of a folder older than manifests) is resumed, any other that
-    holds anything refused unless overwrite (then emptied); locked for the block; the
+    holds anything refused as check_output_folder says (another command's output taken
+    with overwrite, then emptied; any other file refused even so); locked for the block; the
     `results` (names of the files that say the run finished) removed until the block ends,
     so a run that stops short leaves no result; the manifest rewritten at the end."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
-    with _locked(_beside(out, _LOCK_SUFFIX), out, option):
-        if _contents(out) and not _resumable(out, verb, earlier):
-            check_output_folder(out, overwrite=overwrite, option=option)
-            _empty(out)  # overwrite: the folder emptied, kept
+    with _locked(beside(out, LOCK_SUFFIX), out, option):
+        if held_entries(out) and not _resumable(out, verb, earlier):
+            output_refusals.check_output_folder(out, overwrite=overwrite, option=option)
+            staged_moves.empty(out)  # overwrite: the folder emptied, kept
         try:
             out.mkdir(parents=True, exist_ok=True)
             for name in [*results, MANIFEST]:
@@ -211,14 +204,16 @@ def _resumable(out: Path, verb: str, earlier: Callable[[Path], bool] | None) -> 
     return earlier is not None and earlier(out)
 
 
-def write_manifest(folder: Path, verb: str) -> None:
+def write_manifest(folder: Path, verb: str, warnings: Sequence[str] = ()) -> None:
     """folder/.smarla-output.json: the command and every file under `folder` (the files a
-    run wrote), and when."""
+    run wrote), when, and what the run warned of."""
     files = [str(path.relative_to(folder)) for path in Path(folder).rglob("*") if path.is_file()]
-    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files))
+    (Path(folder) / MANIFEST).write_bytes(_manifest(verb, files, warnings=warnings))
 
 
-def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
+def _manifest(
+    verb: str, files: list[str], *, finished: bool = True, warnings: Sequence[str] = ()
+) -> bytes:
     from .. import __version__
 
     document = {
@@ -226,45 +221,9 @@ def _manifest(verb: str, files: list[str], *, finished: bool = True) -> bytes:
         "smarla_version": __version__,
         "finished": datetime.now(UTC).isoformat(timespec="seconds") if finished else None,
         "files": sorted(name for name in files if name != MANIFEST),
+        "warnings": list(warnings),
     }
     return (json.dumps(document, indent=1) + "\n").encode()
-
-
-def read_manifest(folder: Path) -> dict | None:
-    """The folder's manifest, or None where it has none (or an unreadable one)."""
-    from ..base.bounded_json import loads
-
-    try:
-        document = loads((Path(folder) / MANIFEST).read_text(), max_bytes=16 << 20)
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    return document if isinstance(document, dict) else None
-
-
-def _contents(out: Path) -> list[str]:
-    """What `out` holds, but this module's own lock and staging folders."""
-    if not out.is_dir():
-        return []
-    return sorted(entry.name for entry in out.iterdir() if not _own(entry.name))
-
-
-def _own(name: str) -> bool:
-    """A lock or a staging folder of this module's, inside an output."""
-    staging = name.startswith(_STAGING_INFIX) and name.endswith(_STAGING_ENDS)
-    return staging or name == _LOCK_SUFFIX
-
-
-def _what_it_holds(out: Path, held: list[str]) -> str:
-    manifest = read_manifest(out)
-    if manifest is not None:
-        return f"holds the results of an earlier `{manifest.get('written_by', 'smarla')}`"
-    shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
-    return f"holds files this run did not write ({shown})"
-
-
-def _beside(out: Path, suffix: str) -> Path:
-    name = out.resolve().name if out.name in ("", ".", "..") else out.name
-    return out.resolve().parent / f".{name}{suffix}"
 
 
 def _staged_inside(out: Path) -> bool:
@@ -308,97 +267,30 @@ def _same_file(descriptor: int, path: Path) -> bool:
         return False
 
 
-def _remove_stale(out: Path, inside: bool) -> None:
-    """Staging folders a killed run left (this run holds the lock, so no live run owns
-    one)."""
-    if inside:
-        stale = [p for p in out.iterdir() if _own(p.name) and p.is_dir()]
-    else:
-        prefix = _beside(out, _STAGING_INFIX)
-        stale = [
-            p for p in prefix.parent.iterdir()
-            if p.name.startswith(prefix.name) and p.name.endswith(_STAGING_ENDS)
-        ]  # fmt: skip
-    for path in stale:
-        shutil.rmtree(path, ignore_errors=True)
+def _lock_of(out: Path, inside: bool) -> Path:
+    return out / LOCK_SUFFIX if inside else beside(out, LOCK_SUFFIX)
 
 
-def _commit(staging: Path, out: Path) -> None:
-    """`staging` moved to `out`: a plain rename where `out` is missing or empty, else an
-    atomic exchange (renameat2), the earlier folder then removed; where the kernel or the
-    filesystem has no exchange, the earlier folder is moved aside first."""
-    if out.is_dir():
-        shutil.copymode(out, staging)  # the user's permissions on their folder stay
-    if not _contents(out):
-        _empty(out)  # what it holds is an old lock or staging folder: a rename needs it empty
-        os.rename(staging, out)
+def recover_killed(out: Path) -> None:
+    """What a killed run left at `out` (beside it, or inside a folder staged in place) put
+    right, under the output's lock (staged_moves.recover); nothing where there is nothing of
+    the kind, or where a live run holds the lock (what is there is its own)."""
+    out = out.resolve() if out.is_symlink() else out
+    if not staged_moves.left_by_a_run(out):
         return
-    replace_folder(staging, out)
-
-
-def replace_folder(new: Path, out: Path) -> None:
-    """The folder `new` in the place of the folder `out`, the earlier one removed: an atomic
-    exchange where the kernel has one (renameat2), else `out` moved aside first."""
-    if _exchange(new, out):
-        shutil.rmtree(new, ignore_errors=True)  # now the earlier folder
+    try:
+        with _locked(_lock_of(out, _staged_inside(out)), out, "--out"):
+            staged_moves.recover(out)
+    except OutputError:  # held: a live run's
         return
-    old = new.with_name(new.name + ".old")
-    os.rename(out, old)
-    os.rename(new, out)
-    shutil.rmtree(old, ignore_errors=True)
+    except OSError as exc:
+        raise _cannot_write(out, exc) from None
 
 
 def locked(out: str | Path, option: str = "--out"):
     """The lock beside `out` held for a `with` block (another run holding it: an
     OutputError naming `out` and `option`)."""
-    return _locked(_beside(Path(out), _LOCK_SUFFIX), Path(out), option)
-
-
-def _empty(out: Path) -> None:
-    """Everything under `out` removed, `out` kept."""
-    if out.is_dir():
-        for entry in out.iterdir():
-            if entry.is_dir():
-                shutil.rmtree(entry, ignore_errors=True)
-            else:
-                entry.unlink(missing_ok=True)
-
-
-def _commit_inside(staging: Path, out: Path) -> None:
-    """`staging` (inside `out`) emptied into `out`, whatever else `out` held removed first
-    (the refusals said it may be: it was empty, or overwrite)."""
-    for entry in out.iterdir():
-        if entry == staging or entry.name == _LOCK_SUFFIX:
-            continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        else:
-            entry.unlink()
-    for entry in staging.iterdir():
-        os.rename(entry, out / entry.name)
-    staging.rmdir()
-
-
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swaps two paths atomically (Linux renameat2); False where that is not available."""
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError, TypeError):
-        return False
-    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
-                          ctypes.c_uint]  # fmt: skip
-    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
-        return True
-    code = ctypes.get_errno()
-    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
-        return False
-    raise OSError(code, os.strerror(code), str(b))
+    return _locked(beside(Path(out), LOCK_SUFFIX), Path(out), option)
 
 
 def check_file_output(out: str | Path, *, overwrite: bool, option: str = "--out") -> None:
@@ -455,27 +347,28 @@ def _cannot_write(out: Path | str, exc: OSError) -> OutputError:
 
 
 @contextlib.contextmanager
-def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterator[Output]:
-    """A URL output: refused where it holds anything (unless overwrite: then emptied), written
-    in place, its manifest last (a store has no rename of a folder); a failed run's files
-    removed (a killed run's stay, without a manifest: the next run is refused, as for any
-    files, unless overwrite)."""
+def _url_output(
+    out: str, *, verb: str, overwrite: bool, option: str, inputs: Sequence = ()
+) -> Iterator[Output]:
+    """A URL output: refused as check_output_folder says (a file:// one as the folder it
+    names), emptied where it holds an earlier output and overwrite, written in place, its
+    manifest last (a store has no rename of a folder); a failed run's files removed (a
+    killed run's stay, without a manifest: the next run is refused, as for any files this
+    tool did not write)."""
     import pyarrow.fs as pafs
 
     from .output_files import write_output
 
+    check_output_folder(out, overwrite=overwrite, option=option, inputs=inputs)
     fs, base = storage.filesystem(out)
     try:
         held = fs.get_file_info(pafs.FileSelector(base, allow_not_found=True))
+        if held:  # an earlier output of this tool's alone, and overwrite: the check says
+            fs.delete_dir_contents(base, missing_dir_ok=True)
     except OSError as exc:
         raise OutputError(f"{out}: cannot be read ({exc})") from None
-    if held and not overwrite:
-        raise OutputError(f"{out}: holds {len(held)} entries already; give --overwrite to "
-                          f"replace them, or another {option}")  # fmt: skip
-    if held:
-        fs.delete_dir_contents(base, missing_dir_ok=True)
     try:
-        yield Output(out, out)
+        yield (output := Output(out, out))
     except BaseException:  # what is there is this run's alone (it began empty): none of it stays
         with contextlib.suppress(OSError):
             fs.delete_dir_contents(base, missing_dir_ok=True)
@@ -485,4 +378,4 @@ def _url_output(out: str, *, verb: str, overwrite: bool, option: str) -> Iterato
         for info in fs.get_file_info(pafs.FileSelector(base, recursive=True))
         if info.type == pafs.FileType.File
     ]
-    write_output(out, MANIFEST, _manifest(verb, names))
+    write_output(out, MANIFEST, _manifest(verb, names, warnings=output.warnings))

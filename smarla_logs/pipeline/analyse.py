@@ -12,9 +12,10 @@ import pandas as pd
 from ..base.callbacks import ignore
 from ..base.errors import CorpusError, SmarlaError
 from ..base.names import markdown_text, one_line, relative_link
-from ..corpus import Corpus, load_corpus
+from ..corpus import Corpus, check_same_recording, load_corpus
+from ..corpus.damage import DamagedInputError
 from ..io.atomic import atomic_write_text, save_with
-from ..monitors import PAPER_THRESHOLD, FitSettings
+from ..monitors import PAPER_THRESHOLD, SUMMARY_COLUMNS, SUMMARY_NAMES, FitSettings
 from .fit import FitResult, fit
 from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
@@ -56,8 +57,8 @@ def analyse(
     out/index.html (linking each case's report page). A test/ holding episodes of its
     train/ (by content) is refused before any fit (a TrainingEpisodesError) unless
     allow_training_episodes: then every output of the case marks them. `out` holding
-    anything is refused unless overwrite (then replaced whole), before any log is read; the
-    whole analysis appears there when it ends (staged_outputs)."""
+    anything is refused unless it is an earlier output and overwrite (then replaced whole),
+    before any log is read; the whole analysis appears there when it ends (staged_outputs)."""
     from ..io.staged_outputs import check_output_folder, output_folder
 
     settings = FitSettings.of(settings)
@@ -77,6 +78,9 @@ def analyse(
         try:
             train = load_corpus([case_dir / "train"])
             test = load_corpus([case_dir / "test"], allow_mixed_agents=True)
+            check_same_recording(train, test)
+        except DamagedInputError:  # --strict: the whole analysis stops, as any verb's
+            raise
         except (SmarlaError, OSError) as exc:
             failed[case_dir.name] = str(exc)
             continue
@@ -96,6 +100,8 @@ def analyse(
                     failed[name] = case
                 else:
                     results[name] = case
+        for result in results.values():  # what each case's logs could not give
+            output.warnings.extend(case_damage(result))
         table = analysis_table(results)
         save_with(output.folder / "summary.csv", lambda path: table.to_csv(path, index=False))
         write_analysis_pages(output, samples, threshold, table, results=results, failed=failed)
@@ -138,6 +144,11 @@ def _analyse_case(name, train, test, output, *, settings, threshold, on_trial, o
         return str(exc)
     shown.rrd, shown.pictures = output.shown(shown.rrd), [output.shown(p) for p in shown.pictures]
     return CaseAnalysis(name, fitted, test, replayed, report, shown)
+
+
+def case_damage(result: CaseAnalysis) -> list[str]:
+    """One line per damaged log of a case, its training logs' then its test logs'."""
+    return result.fitted.corpus.damage_warnings() + result.test.damage_warnings()
 
 
 def _case_hint(samples: Path) -> str:
@@ -195,14 +206,13 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
         "`report/index.html`, every test episode), `CASE.rrd` (open with `rerun`), "
         "`pictures/`. Open `index.html` here for the cases' pages.",
         "",
-        markdown_table(table, missing="") if results else "No case finished.",
+        markdown_table(table) if results else "No case finished.",  # "-": no number
         "",
     ]
+    timing = SUMMARY_NAMES[SUMMARY_NAMES.index("mean_alarm_step") :]
     lines += [
-        "mean_alarm_step is the caught unsafe episodes' mean first-alarm step, out of "
-        "caught_mean_length (their mean length); mean_steps_left and episode_left_pct are "
-        "the steps and the share of a caught episode left at its alarm; alarms_at_t0 counts "
-        "the alarms (caught or false) at the first step, decided from the start state alone.",
+        "; ".join(f"{name}: {meaning}" for name, meaning in SUMMARY_COLUMNS if name in timing)
+        + ".",
         "",
     ]
     lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
@@ -224,33 +234,28 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
         for name in results
     ]
     lines += [
+        f"- **{markdown_text(name)}**: warning: {markdown_text(warning)}"
+        for name, result in results.items()
+        for warning in case_damage(result)
+    ]
+    lines += [
         f"- **{markdown_text(name)} failed**: {markdown_text(error)}"
         for name, error in failed.items()
     ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
     for name, result in results.items():
-        rule_row = result.replayed.summary.iloc[0]  # the monitor's rule comes first
+        # The monitor's rule comes first; every summary column, as Python numbers.
+        rule_row = result.replayed.summary.to_dict(orient="records")[0]
         cases.append(
             {
                 "case": name,
                 "model": result.report["monitor"]["model_name"],
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
-                **{k: rule_row[k] for k in ("TP", "FP", "FN", "TN")},
-                **{
-                    k: float(rule_row[k])
-                    for k in (
-                        "recall",
-                        "fp_rate",
-                        "mean_alarm_step",
-                        "caught_mean_length",
-                        "mean_steps_left",
-                        "episode_left_pct",
-                    )
-                },
-                "alarms_at_t0": int(rule_row["alarms_at_t0"]),
+                **{k: rule_row[k] for k in SUMMARY_NAMES if k != "criterion"},
                 "start_note": start_alarms(results).get(name, ""),
+                "warnings": case_damage(result),
             }
         )
     write_analysis_html(out, cases, failed, command)

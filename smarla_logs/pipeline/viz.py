@@ -20,6 +20,7 @@ class VizResult:
     rule: AlarmRule
     views: list  # viz.episodes.EpisodeView, one per episode drawn
     pictures: list[Path] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # its logs' damage, a line a file
 
     @property
     def landing(self):
@@ -63,6 +64,7 @@ class VizResult:
         return {
             "recording": str(self.rrd),
             "alarm_rule": self.rule.describe(),
+            "warnings": list(self.warnings),
             "episodes": [
                 {
                     "episode_id": view.episode_id,
@@ -92,7 +94,8 @@ def viz(
     """A Rerun recording of chosen episodes (default: a safe, an unsafe and a false-positive
     one): the scene the recorder logged (none if it logged none), risk band, decision lane.
     With `pictures`, a PNG of each at its first alarm, in a folder of their own. An .rrd or a
-    pictures folder there already is refused unless overwrite (then replaced whole).
+    pictures folder there already is refused unless overwrite (then replaced whole; a folder
+    holding what smarla did not write even so).
     monitor_file: the monitor's path the recording names (default: `monitor`, a path)."""
     from ..io.staged_outputs import check_file_output, check_output_folder, output_folder
     from ..scoring import pick_examples
@@ -147,7 +150,7 @@ def viz(
             out, monitor, views, rule, overwrite=overwrite, corpus=corpus,
             monitor_file=str(monitor_file),
         )  # fmt: skip
-    return VizResult(Path(out), rule, views, written)
+    return VizResult(Path(out), rule, views, written, corpus.damage_warnings())
 
 
 def _write_recording(out, monitor, views, rule, *, overwrite, corpus, monitor_file) -> None:

@@ -7,6 +7,11 @@ proxy: the proxy of rerun 0.41 gave a served file to the first viewer only (a re
 empty recording, measured), while a URL loads whole on every reload. From another machine,
 forward both ports (`ssh -L`), as the printed line says.
 
+The web viewer dies with this process, however it ends (a SIGKILL too): it is started as the
+rerun binary itself, not through the `rerun` command's Python wrapper (whose child would outlive
+it), with the kernel's parent-death signal (Linux), in a session of its own (so that Ctrl-C is
+this process's to handle and stop() ends its whole group).
+
 The web viewer opens at t=0: a `#when=t@STEP` in the recording's URL is ignored (measured in
 Chromium, rerun 0.41's web viewer, the cursor's field read "#0"), so the line printed names the
 step to go to.
@@ -27,7 +32,8 @@ from pathlib import Path
 from urllib.parse import quote
 
 from ..base.errors import SmarlaError
-from .viewer import BIND, free_port, listening, panic_reason, stop
+from ..io.backends import parent_death_signal_preexec
+from .viewer import BIND, free_port, listening, panic_reason, rerun_binary, stop
 
 
 class _OneFile(BaseHTTPRequestHandler):
@@ -97,18 +103,19 @@ def serve_web(rrd: Path, *, web_port: int | None = None, start_seconds: float = 
     if executable is None:
         raise SmarlaError("no `rerun` command on PATH (pip install rerun-sdk)")
     server = ThreadingHTTPServer((BIND, 0), partial(_OneFile, path=rrd))
-    threading.Thread(target=server.serve_forever, daemon=True).start()
     file_port = server.server_address[1]
     web_port = web_port or free_port()
     stderr = tempfile.TemporaryFile()
-    process = subprocess.Popen(
-        web_command(web_port, free_port(), executable),
+    process = subprocess.Popen(  # before the file server's thread: a fork with no other thread
+        web_command(web_port, free_port(), rerun_binary(executable)),
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=stderr,
         env={**os.environ, "RERUN_APP_ONLY": "true"},
         start_new_session=True,  # its own group: stopped whole, not left behind
+        preexec_fn=parent_death_signal_preexec(),  # before the file server's thread starts
     )
+    threading.Thread(target=server.serve_forever, daemon=True).start()
     deadline = time.monotonic() + start_seconds
     while time.monotonic() < deadline and process.poll() is None and not listening(web_port):
         time.sleep(0.1)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from ...base.errors import CorpusError
-from ...corpus import combine, expand_paths, read_columns
+from ...corpus import check_same_rule, combine, expand_paths, read_columns
 from ...io.output_files import location, write_output
 from ...logformat import LostEpisode
 
@@ -40,6 +40,8 @@ class FileReplay:
     # Its episodes the monitor was fitted or calibrated on, by content: found by the task,
     # which has the log's columns in memory, so the caller never reads a log to find them.
     seen: SeenEpisodes | None = None
+    safety_rule: str = ""  # its log's: logs of two rules are refused together
+    reports: list = field(default_factory=list)  # its log's recovery report: what it lost
 
 
 def partition_name(index: int, log: str | Path) -> str:
@@ -49,24 +51,23 @@ def partition_name(index: int, log: str | Path) -> str:
 
 def _replay_file_task(monitor, item: tuple) -> FileReplay:
     from ...monitors import seen_by
-    from ...scoring import replay as run_replay
-    from ...scoring import unseen_steps
+    from .frames import replay_corpus
 
     index, log, out, threshold, lag, alarm_on_unseen, rule = item
     corpus = combine([log], [read_columns(log)], allow_mixed_agents=True)
     monitor.check_fits(corpus)
     seen = seen_by(monitor.info, corpus)
-    risk, decisions = run_replay(
-        monitor, corpus, threshold, lag, alarm_on_unseen=alarm_on_unseen, rule=rule
-    )
-    unseen = unseen_steps(monitor, corpus, risk, lag=lag)
+    risk, decisions, unseen = replay_corpus(
+        monitor, corpus, seen=seen, threshold=threshold, lag=lag,
+        alarm_on_unseen=alarm_on_unseen, rule=rule,
+    )  # fmt: skip
     buffer = io.BytesIO()
     risk.to_parquet(buffer, index=False)
     name = f"{RISK_FOLDER}/{partition_name(index, log)}"
     write_output(out, name, buffer.getvalue())
     return FileReplay(
         decisions, name, corpus.n_steps, unseen, corpus.metadata[0].agent_sha256, corpus.lost(),
-        seen,
+        seen, safety_rule=corpus.metadata[0].safety_rule, reports=corpus.reports,
     )  # fmt: skip
 
 
@@ -82,7 +83,7 @@ def replay_files(
     rule=None,
 ):
     """Per-file replay of `logs` (paths, folders or URLs) on `backend`: risk/ partitions under
-    `out`, a folder of this run alone (pipeline/replay.py stages it, or empties a URL: no
+    `out`, a folder of this run alone (the verb, __init__.py, stages it, or empties a URL: no
     earlier run's partition can be there); decisions.csv is the verb's. Returns (decisions,
     parts) in file order."""
     files = [str(f) for f in expand_paths(logs)]
@@ -92,6 +93,7 @@ def replay_files(
     parts = backend.map(_replay_file_task, items, shared=monitor)
     seen: dict[int, str] = {}
     for log, part in zip(files, parts, strict=True):
+        check_same_rule(log, part.safety_rule, files[0], parts[0].safety_rule)
         for eid in part.decisions["episode_id"].tolist():
             if eid in seen:
                 raise CorpusError(f"{log}: episode {eid} also appears in {seen[eid]}")
