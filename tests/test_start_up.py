@@ -11,12 +11,11 @@ import os
 import subprocess
 import sys
 
-import pytest
 from repo_paths import REPO
 
 HEAVY = ("sklearn", "pandas", "pyarrow")
 # The help pages that describe every registered model (--model's and --set's help) load each
-# model's class, scikit-learn with it: the registry describes a model only by its class.
+# model's class: the registry describes a model only by its class.
 HELP_DESCRIBES_MODELS = (("train",), ("analyse",))
 USAGE_ERRORS = (
     ("bogus",),  # no such command
@@ -94,14 +93,11 @@ def test_usage_errors_load_none_of_the_heavy_libraries() -> None:
     assert first_heavy(report) == {}, first_heavy(report)
 
 
-@pytest.mark.slow  # scikit-learn's import: seconds on a busy machine
-@pytest.mark.xfail(
-    strict=True,
-    reason="train's and analyse's help describe every model by its class (scikit-learn): "
-    "the registry has no description of a model without loading it",
-)
 def test_help_describing_the_models_loads_no_heavy_library() -> None:
+    """train's and analyse's help describe every registered model by its class (the plug-in
+    example's too): the models import scikit-learn where they fit, not at their top."""
     report = probe([[*command, "--help"] for command in HELP_DESCRIBES_MODELS], skip=())
+    assert "train --help" in report and "analyse --help" in report
     assert first_heavy(report) == {}, first_heavy(report)
 
 

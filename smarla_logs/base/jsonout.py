@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 
 def plain(value: Any) -> Any:
@@ -30,7 +30,8 @@ def plain(value: Any) -> Any:
         return str(value)
     if value is None or isinstance(value, str | int | bool):
         return value
-    if value is pd.NA:
+    pandas = sys.modules.get("pandas")  # only a value of a loaded pandas can be its NA
+    if pandas is not None and value is pandas.NA:
         return None
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 

@@ -15,7 +15,6 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
-from sklearn.linear_model import LogisticRegression
 
 from smarla_logs.monitors import Monitor, Params, Scores, SettingsError, read_arrays, step_t
 
@@ -78,6 +77,9 @@ class QGapMonitor(Monitor):
         mean, scale = rows.mean(axis=0), rows.std(axis=0)
         scale[scale == 0] = 1.0
         labels = corpus.unsafe[corpus.step_episode]
+        # scikit-learn imported by the fit, not the module: --help loads the class to describe it
+        from sklearn.linear_model import LogisticRegression
+
         model = LogisticRegression(C=params.c, max_iter=params.max_iter, class_weight="balanced")
         model.fit((rows - mean) / scale, labels)
         return cls(mean, scale, model.coef_[0], model.intercept_[0]), "probability"

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-from sklearn.ensemble import HistGradientBoostingClassifier
 from threadpoolctl import ThreadpoolController
 
 from .boosting import BoostedTrees
+
+if TYPE_CHECKING:
+    from sklearn.ensemble import HistGradientBoostingClassifier
 
 MAX_BINS = 255  # sklearn's most for non-missing values
 # Below this many rows a boosting round is mostly fixed cost, and a second OpenMP thread only
@@ -128,6 +131,9 @@ def fit_boosted(
 
 
 def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit):
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
     bins = QuantileBins.fit(rows, weights)
     binned = bins.transform(rows)
     if not refit:  # a probe that judges a design and is kept by nothing
@@ -164,6 +170,9 @@ def fit_with_defaults(
     (sklearn's binning is fast without weights; its early stopping holds out random rows).
     A `probe` (one that only judges the design) boosts in steps twice as long, up to half the
     rounds (JUDGING_DEFAULTS)."""
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
     model = HistGradientBoostingClassifier(random_state=seed, **(JUDGING_DEFAULTS if probe else {}))
     with _threads_for(rows):
         model.fit(rows, labels)

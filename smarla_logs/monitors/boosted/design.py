@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold
 
 from ...base.callbacks import ignore
 from ...corpus import Corpus, episode_steps
@@ -248,6 +247,9 @@ def _out_of_fold(
 ) -> np.ndarray:
     """Per step of `fitting`: P from a model fitted on the other folds (its early-stopping
     probe: the designs are compared, not kept). Step rows, when given, are shared."""
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.model_selection import StratifiedKFold
+
     folds = StratifiedKFold(SELECTION_FOLDS, shuffle=True, random_state=seed)
     out = np.empty(fitting.n_steps)
     for k, (inside, outside) in enumerate(

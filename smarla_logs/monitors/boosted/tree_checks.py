@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.ensemble import HistGradientBoostingClassifier
 
 NAMES = ("feature", "threshold", "left", "right", "value", "scalars")
 INDEX_ARRAYS = ("feature", "left", "right")  # int64 as written; the rest float64
@@ -38,6 +37,9 @@ class TreeLimits:
     def of_settings(cls, settings: dict) -> TreeLimits:
         """From HistGradientBoostingClassifier's settings (its own defaults for those left
         out), so the bound follows the settings the fit used, not a guess."""
+        # scikit-learn here, not at the top: --help describes the model without it
+        from sklearn.ensemble import HistGradientBoostingClassifier
+
         params = HistGradientBoostingClassifier(**settings).get_params()
         leaves, depth = params["max_leaf_nodes"], params["max_depth"]
         if leaves is None and depth is None:

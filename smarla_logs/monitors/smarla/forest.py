@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
-from sklearn.tree._tree import Tree
 
 from ..monitor_file import LayoutError
 
@@ -92,6 +91,9 @@ def _check_tree_count(n_trees) -> None:
 
 
 def _sklearn_node_dtype() -> np.dtype:
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.tree._tree import Tree
+
     return Tree(1, np.array([2], dtype=np.intp), 1).__getstate__()["nodes"].dtype
 
 
@@ -182,7 +184,10 @@ class TreeEnsemble:
             )
         return cls(trees, forest.n_features_in_, rows)
 
-    def _as_sklearn(self, arrays: TreeArrays) -> Tree:
+    def _as_sklearn(self, arrays: TreeArrays):
+        # scikit-learn here, not at the top: --help describes the model without it
+        from sklearn.tree._tree import Tree
+
         tree = Tree(self.n_features, np.array([2], dtype=np.intp), 1)
         tree.__setstate__(
             {

@@ -8,7 +8,6 @@ sigma their standard deviation (ddof=0), Low/Up = P -/+ z * sigma / sqrt(n_trees
 from __future__ import annotations
 
 import numpy as np
-from sklearn.ensemble import RandomForestClassifier
 
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
@@ -25,7 +24,10 @@ from .incremental import FlatForest, presence_tree_probabilities
 from .settings import SMARLA_CRITERIA, SmarlaParams, Z
 
 
-def _fit_forest(matrix, labels, n_trees: int, seed: int) -> RandomForestClassifier:
+def _fit_forest(matrix, labels, n_trees: int, seed: int):
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.ensemble import RandomForestClassifier
+
     # n_jobs only spreads the trees: each tree's seed is drawn before dispatch, so the forest
     # is the same for any n_jobs (backends.tree_parallelism sets it for the open backend).
     forest = RandomForestClassifier(
