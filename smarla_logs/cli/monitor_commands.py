@@ -71,6 +71,7 @@ def fit_document(fitted) -> dict:
             "episode_left_pct": rule.calibration_remaining_pct,
         },
         "level_search": None if fitted.search is None else fitted.search.to_dict(),
+        "sample": fitted.monitor.info.sample,
         "warnings": [said(warning) for warning in fitted.warnings],
     }
 
@@ -252,7 +253,12 @@ def train(
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
     --confidence C for this monitor with probability C); without --d, choose the level by
-    early warning where the monitor's design reads abstract states."""
+    early warning where the monitor's design reads abstract states. The hybrid judges its
+    designs out of fold (2 folds) on the fit episodes, past 30,000 steps on a sample of whole
+    episodes (every unsafe one, safe ones drawn to fill a tenth of the steps, 30,000 at
+    least), then fits the chosen one on all of them (docs/monitors.md). Logs holding more
+    than --max-steps steps are read as an episode-stratified sample of them (said in one
+    line, kept in the monitor file)."""
     from .. import api
     from ..pipeline.fit import check_monitor_output
 
@@ -260,7 +266,10 @@ def train(
     quiet, as_json = printing.quiet, printing.as_json
     check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend), api.strict_reading(strict):
-        corpus = api.load_logs(logs)  # its damage said in the fit's warnings
+        # its damage said in the fit's warnings
+        corpus = api.load_logs(logs, max_steps=settings.max_steps, seed=settings.seed)
+        if corpus.sample is not None:  # the memory bound, in one line (as warnings are)
+            err_console.print(f"note: {corpus.sample.describe()}", highlight=False, soft_wrap=True)
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 

@@ -79,6 +79,7 @@ _HOME = {
     "HybridParams": "boosted.settings",
     "params_for": "fit_settings",
     "FitSettings": "fit_settings",
+    "DEFAULT_MAX_STEPS": "settings",  # the memory bound (corpus.sampling draws its sample)
     "PAPER_MODEL": "registry",
     "MODELS": "registry",
     "COMMON_SETTINGS": "settings",

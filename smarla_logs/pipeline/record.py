@@ -28,7 +28,7 @@ def check_record(
                 " keeps complete files, ",
                 Named("overwrite", True),
                 " replaces them: give one",
-            ),  # fmt: skip
+            ),
             setting="resume",
         )
     if seed + episodes - 1 > MAX_SEED:

@@ -14,15 +14,20 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold
 
 from ...base.callbacks import ignore
-from ...corpus import Corpus
+from ...corpus import Corpus, episode_steps
 from ..interface import Progress
 from ..rule.calibration import conformal_threshold, episode_maxima, share_left
 from .step_features import HYBRID, STEP, q_statistics, step_features
 
-SELECTION_FOLDS = 3
+SELECTION_FOLDS = 2
+# The designs are judged on a sample of whole fit episodes, every unsafe one kept
+# (`judging_sample`): a tenth of their steps, at least JUDGING_STEPS (all of them below that).
+# A fold's fit costs its rows and its rounds; judged on all of them in 3 folds, the choice cost
+# more than the chosen design's own fit, and grew with the corpus (issue 50).
+JUDGING_STEPS = 30_000
+JUDGING_SHARE = 0.1
 STATISTIC = "probability"  # no tree spread here: the bounds equal P
 COMBINED = "combined"  # the rule's statistic when it reads a Combination
 DESIGN_UNITS = 3 * SELECTION_FOLDS + 1  # three models judged fold by fold, then the chosen one
@@ -114,6 +119,7 @@ def choose_design(
     report = on_progress or ignore
     if step_rows is None:
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
+    fitting, step_rows = judging_sample(fitting, step_rows, seed)
     statistics = q_statistics(fitting.q_values)
     options = {Design(STEP, name): values for name, values in statistics.items()}
     models = (Design(STEP, STATISTIC), Design(STEP, STATISTIC, every_step=True))
@@ -137,6 +143,36 @@ def choose_design(
     leads[default] = episode_leads(combination.value(step_p, statistics[partner]), fitting, rate)
     design = hedged_choice(default, leads)
     return design, combination if design == default else None
+
+
+def judging_steps(fit_steps: int) -> int:
+    """How many of `fit_steps` steps of fit episodes the designs are judged on."""
+    return min(fit_steps, max(JUDGING_STEPS, int(JUDGING_SHARE * fit_steps)))
+
+
+def judging_sample(fitting: Corpus, step_rows: np.ndarray, seed: int):
+    """(the episodes the designs are judged on, their step rows): all of `fitting` where it
+    holds at most `judging_steps`; else a sample of whole episodes of that many steps at
+    most, stratified by label: every unsafe episode (a random share of them where their
+    steps pass half the budget) and safe ones, drawn at random, to fill the rest (at least
+    SELECTION_FOLDS of each). A design is judged by its lead over the unsafe episodes, so
+    they are all kept; the safe ones set each design's threshold."""
+    budget = judging_steps(fitting.n_steps)
+    if fitting.n_steps <= budget:
+        return fitting, step_rows
+    rng = np.random.default_rng(seed)
+    unsafe = _draw(rng, np.flatnonzero(fitting.unsafe), fitting.lengths, budget // 2)
+    rest = budget - int(fitting.lengths[unsafe].sum())
+    safe = _draw(rng, np.flatnonzero(~fitting.unsafe), fitting.lengths, rest)
+    chosen = np.sort(np.concatenate([unsafe, safe]))
+    return fitting.subset(chosen), step_rows[episode_steps(fitting.offsets, chosen)]
+
+
+def _draw(rng, episodes: np.ndarray, lengths: np.ndarray, steps: int) -> np.ndarray:
+    """Episodes drawn at random while their steps fit in `steps` (SELECTION_FOLDS at least)."""
+    order = rng.permutation(episodes)
+    fitting = int(np.searchsorted(np.cumsum(lengths[order]), steps, side="right"))
+    return order[: max(SELECTION_FOLDS, fitting)]
 
 
 def describe(design: Design) -> str:
@@ -211,25 +247,21 @@ def _out_of_fold(
 ) -> np.ndarray:
     """Per step of `fitting`: P from a model fitted on the other folds (its early-stopping
     probe: the designs are compared, not kept). Step rows, when given, are shared."""
+    # scikit-learn here, not at the top: --help describes the model without it
+    from sklearn.model_selection import StratifiedKFold
+
     folds = StratifiedKFold(SELECTION_FOLDS, shuffle=True, random_state=seed)
     out = np.empty(fitting.n_steps)
     for k, (inside, outside) in enumerate(
         folds.split(np.zeros(fitting.n_episodes), fitting.unsafe)
     ):
         (on_fold_start or ignore)(k)
-        rows = None if step_rows is None else step_rows[_episode_steps(fitting.offsets, inside)]
+        rows = None if step_rows is None else step_rows[episode_steps(fitting.offsets, inside)]
         model, fitted = fit_model(fitting.subset(inside), d, design, seed, rows=rows, refit=False)
-        steps = _episode_steps(fitting.offsets, outside)
+        steps = episode_steps(fitting.offsets, outside)
         if step_rows is not None and design.feature_set == STEP:
             scored = step_rows[steps]
         else:
             scored = model.step_rows(fitting.subset(outside))
         out[steps] = fitted.probability(scored)
     return out
-
-
-def _episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
-    """The step indices of these episodes, in their order."""
-    starts, lengths = offsets[:-1][episodes], np.diff(offsets)[episodes]
-    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    return np.repeat(starts, lengths) + within

@@ -64,7 +64,7 @@ def check_replay(
                     ", ",
                     Named("jobs"),
                     " or a URL) the risk is risk/ in Parquet",
-                ),  # fmt: skip
+                ),
                 setting=setting,
             )
 
