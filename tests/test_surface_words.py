@@ -185,6 +185,7 @@ def test_a_level_the_design_does_not_read_is_said_unused(logs, tmp_path) -> None
 
 
 # -- progress, piped ----------------------------------------------------------------------
+STDERR_LINE = r"(warning: |note: |design|level)"  # how each line a piped train prints starts
 COUNT = re.compile(r"\d+ of \d+|\d+/\d+|all \d+ done|\d+ done")
 
 
@@ -218,7 +219,7 @@ def test_piped_train_progress_is_one_count_a_line(logs, tmp_path, often) -> None
     ran = run_cli(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], REPO, columns=80)
     assert ran.returncode == 0, ran.stderr
     lines = check_progress(ran.stderr)
-    assert all(re.match(r"(warning: |note: |design|level)", x) for x in ran.stderr.splitlines() if x)
+    assert all(re.match(STDERR_LINE, x) for x in ran.stderr.splitlines() if x)
     assert any(len(line) > 80 for line in lines), lines
     assert len(lines) >= 3, lines  # the design's steps as they went, and its end
     assert lines[-1].startswith("design: all ") or any(x.startswith("level") for x in lines)
@@ -242,6 +243,6 @@ def test_piped_output_is_not_wrapped(logs, tmp_path) -> None:
     ran = run_process(["train", logs / "train.mcap", "--out", tmp_path / "m.npz"], columns=80)
     assert ran.returncode == 0, ran.stderr
     lines = [line for line in ran.stderr.splitlines() if line]
-    assert lines and all(re.match(r"(warning: |note: |design|level)", line) for line in lines), lines
+    assert lines and all(re.match(STDERR_LINE, line) for line in lines), lines
     assert any(len(line) > 80 for line in lines), lines  # long lines whole, not wrapped
     check_progress(ran.stderr)

@@ -11,9 +11,10 @@ the checks a command makes before one (and the few helpers around it) are import
 live: the pipeline's preflights, inputs and a verb's checks beside it (smarla_logs/pipeline/),
 an output's checks and locks (smarla_logs/io/), from smarla_logs.monitors' surface the
 settings' names its option types need and the registry; besides, the error hierarchy, the JSON
-writer and its own modules. Never recorders (the pipeline reaches it, lazily, for the recording
-commands, so the analyser installs and runs without torch or gymnasium). tests/test_layout.py
-holds it to that.
+writer, the messages' words (base/words.py: a refusal naming a setting is said here with the
+option of the command that runs, cli/words.py) and its own modules. Never recorders (the
+pipeline reaches it, lazily, for the recording commands, so the analyser installs and runs
+without torch or gymnasium). tests/test_layout.py holds it to that.
 
 Start-up is part of every run: parsing a command line (`--help`, a usage error) imports no verb,
 nor scikit-learn, pandas or pyarrow; each command imports what it uses inside its body
