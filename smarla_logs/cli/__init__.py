@@ -40,7 +40,7 @@ from .common import (
     output_mode,
     recording_extra_modules,
 )
-from .words import reason_of
+from .words import reason_of, running
 
 __all__ = [
     "EXIT_BUG",
@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> None:
 def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     output_mode()  # each run starts with plain output (tests run several in one process)
+    running(None)  # and names no option of an earlier run's command
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
         # turns Ctrl-C into exit 130 silently (we say it); every other exception reaches us.
