@@ -36,9 +36,23 @@ CLI_MAY_IMPORT: dict[str, set[str] | None] = {
     "smarla_logs.io.staged_outputs": {"check_output_folder", "check_file_output"},
     "smarla_logs.evaluation.describe": {"monitor_text"},  # a monitor named as every report does
 }
-# The registry (--model's choices, and its help) and what a monitor is as a record (inspect,
-# --json).
-CLI_FROM_MONITORS = {"model_names", "models", "describe", "describe_file"}
+# The registry (--model's choices, and its help), what a monitor is as a record (inspect,
+# --json), and the vocabulary's words and number formats (every surface says them alike).
+CLI_FROM_MONITORS = {
+    "model_names",
+    "models",
+    "describe",
+    "describe_file",
+    "name_of",
+    "shown",
+    "rate_text",
+    "percent_text",
+    "threshold_text",
+    "signals_text",
+    "timing_text",
+    "in_words",
+    "reads_text",
+}
 
 
 def module_files() -> dict[str, Path]:

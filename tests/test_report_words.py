@@ -33,10 +33,11 @@ def test_alarm_timing_is_the_step_out_of_the_episode_and_the_share_left() -> Non
     row = decision_row(FIRST, LENGTHS, UNSAFE)
     # Caught: (j, n) = (0, 10), (3, 8), (0, 4): mean step 1, mean length 22/3, left 9, 4, 3.
     text = alarm_timing(row)
-    assert text.startswith("caught unsafe episodes alarm at step 1.0 of their 7.3 on average")
-    assert "5.3 steps before their end" in text
+    # By the summary's names, each number as the summary shows it.
+    assert text.startswith("caught unsafe episodes: mean alarm step 1.0 of a mean caught length 7.3")
+    assert "mean steps left 5.3" in text
     share = np.mean([9 / 10, 4 / 8, 3 / 4]) * 100
-    assert f"{share:.0f}% of the episode left" in text
+    assert f"mean episode left {share:.1f}%" in text
     assert alarm_timing(decision_row(np.full(7, -1), LENGTHS, UNSAFE)).startswith("no unsafe")
 
 
@@ -80,8 +81,12 @@ def test_the_analysis_page_explains_its_alarm_columns(tmp_path) -> None:
         "episode_left_pct": 99.1,
         "alarms_at_t0": 55,
         "start_note": first_step_text(55, 62),
+        "reads": "the rule reads probability: P(t)",
+        "promise": "At most 5.0% of safe episodes alarm.",
     }
     page = write_analysis_html(tmp_path, [case], {}, "smarla analyse s --out o").read_text()
-    assert "<td>0.0 of 110.6</td>" in page and "<td>99%</td>" in page
+    # Each statistic its own column, by its name, shown as every surface shows it.
+    assert "<th>mean alarm step</th><th>mean caught length</th>" in page
+    assert "<td>0.0</td><td>110.6</td><td>110.1</td><td>99.1%</td>" in page
     assert "55 of 62 alarms fire at the first step (t=0)" in page
     assert 'href="index.md"' not in page  # no link that opens raw Markdown

@@ -19,11 +19,14 @@ from synthetic import write_log
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors import (
+    DECISION_TABLE,
+    SUMMARY,
     SUMMARY_COLUMNS,
     SUMMARY_NAMES,
     BoostedMonitor,
     SafetyMonitor,
     decision_row,
+    name_of,
     summary_row,
 )
 from smarla_logs.pipeline.analyse import analysis_table
@@ -84,12 +87,29 @@ def test_the_summary_row_is_the_decision_rows_numbers() -> None:
     assert row["caught_mean_length"] == table["decision_avg"] + table["remaining_avg"] + 1
 
 
-def test_the_summary_columns_are_the_documented_ones() -> None:
+def documented(table: str) -> dict[str, tuple[str, str]]:
+    """docs/outputs.md's table of `table`: column -> (shown as, meaning)."""
     from test_outputs import DOC
 
-    section = DOC.read_text().split("### summary.csv", 1)[1].split("\n### ", 1)[0]
-    meanings = dict(re.findall(r"^\| ([^|]+?) \| [^|]+ \| ([^|]+?) \|$", section, flags=re.M))
-    assert [(name, meanings.get(name)) for name in SUMMARY_NAMES] == list(SUMMARY_COLUMNS)
+    section = DOC.read_text().split(f"### {table}", 1)[1].split("\n### ", 1)[0]
+    rows = re.findall(r"^\| ([^|]+?) \| ([^|]+?) \| [^|]+ \| ([^|]+?) \|$", section, flags=re.M)
+    return {key: (name, meaning) for key, name, meaning in rows}
+
+
+def test_the_summary_columns_are_the_documented_ones() -> None:
+    """Each statistic's name and sentence in docs/outputs.md are the vocabulary's, in the
+    summary's table and the paper's decision table alike (one name for one statistic)."""
+    docs = documented("summary.csv")
+    assert [(name, docs.get(name, (None, None))[1]) for name in SUMMARY_NAMES] == list(
+        SUMMARY_COLUMNS
+    )
+    table = documented("decision_table.csv")
+    for statistics, doc in ((SUMMARY, docs), (DECISION_TABLE, table)):
+        assert [doc.get(s.key) for s in statistics if s.key in doc] == [
+            (s.name, s.sentence) for s in statistics if s.key in doc
+        ]
+    assert set(decision_row([0], [1], [True])) <= set(table)  # every column it writes
+    assert table["decision_avg"] == docs["mean_alarm_step"]  # one statistic, one name
 
 
 def test_the_replay_terminal_table_fills_every_column_it_declares(small) -> None:
@@ -100,10 +120,10 @@ def test_the_replay_terminal_table_fills_every_column_it_declares(small) -> None
     result = run_cli([*args, "--allow-training-episodes"], small.folder)
     assert result.returncode == 0, result.stderr
     header, rows = terminal_table(result.stdout)
-    assert header == list(SUMMARY_NAMES)
+    assert header == [name_of(column) for column in SUMMARY_NAMES]
     assert len(rows) == 4  # the rule, the paper's three criteria
     assert all(len(row) == len(header) and all(row) for row in rows), rows
-    caught = [dict(zip(header, row, strict=True)) for row in rows if row[1] != "0"]
+    caught = [dict(zip(SUMMARY_NAMES, row, strict=True)) for row in rows if row[1] != "0"]
     assert caught, "nothing caught: the timing columns are not tested"
     assert all(row[column] != "-" for row in caught for column in TIMING)
 
@@ -150,7 +170,7 @@ def test_analyses_table_of_cases_is_whole(small, tmp_path) -> None:
     index = (tmp_path / "index.md").read_text()
     lines = [line for line in index.splitlines() if line.startswith("|")]
     header = [cell.strip() for cell in lines[0].strip("|").split("|")]
-    assert header == list(table.columns)
+    assert header == [name_of(column) for column in table.columns]  # by the vocabulary's names
     for line in lines[2:]:
         cells = [cell.strip() for cell in line.strip("|").split("|")]
         assert len(cells) == len(header) and all(cells), line

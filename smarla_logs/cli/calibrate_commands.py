@@ -103,7 +103,7 @@ def calibrate(
     rule = recalibrated.rule
     if not quiet:
         console.print(f"replaced: {recalibrated.previous.describe()}")
-    print_rule(rule)
+    print_rule(rule, monitor.statistic_description(rule.statistic))
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:

@@ -224,16 +224,22 @@ def show_table(table) -> None:
         console.print(table)
 
 
-def print_rule(rule) -> None:
-    """An alarm rule as train and calibrate print it: the rule, its promise, and what it does
-    on the calibration episodes."""
+def print_rule(rule, meaning: str | None = None) -> None:
+    """An alarm rule as train and calibrate print it: the rule, what it reads (`meaning`: the
+    monitor's sentence for its statistic), its promise, and what it does on the calibration
+    episodes."""
+    from ..monitors import name_of, percent_text, rate_text, reads_text
+
     console.print(f"alarm rule: {rule.describe()}")
+    if meaning:
+        console.print(reads_text(rule.statistic, meaning), highlight=False)
     console.print(f"promise: {rule.guarantee()}")
     if rule.calibration_recall is not None:
         left = rule.calibration_remaining_pct
         console.print(
-            f"on the calibration episodes: recall {rule.calibration_recall:.3f}"
-            + ("" if left is None else f", {left:.1f}% of a caught episode left at its alarm")
+            f"on the calibration episodes: {name_of('recall')} "
+            f"{rate_text(rule.calibration_recall)}"
+            + ("" if left is None else f", {name_of('episode_left_pct')} {percent_text(left)}")
         )
 
 

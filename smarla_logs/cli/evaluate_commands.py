@@ -376,15 +376,27 @@ def reproduce(
 
 def _print_decisions(summary: dict) -> None:
     """The rule's decisions, then (SMARLA) the paper's rule's at its fixed T."""
-    rule = summary["rule_decisions"]
     monitor = summary["monitor"]
+    shown = summary["rule_decisions_shown"]
+    numbers = ", ".join(
+        f"{shown[key]['name']} {shown[key]['text']}"
+        for key in (
+            "TP",
+            "FP",
+            "FN",
+            "TN",
+            "recall",
+            "fp_rate",
+            "decision_avg",
+            "remaining_pct_avg",
+        )
+    )
     console.print(
         f"{summary['case']}: {monitor['model_name']} monitor ({monitor['design']}), its rule "
-        f"({summary['alarm_rule']['description']}): "
-        f"TP {rule['TP']}, FP {rule['FP']} ({rule['fp_rate']:.1%} of safe), FN {rule['FN']}, "
-        f"decision step avg {_number(rule['decision_avg'])}, "
-        f"remaining avg {_number(rule['remaining_pct_avg'])}%"
+        f"({summary['alarm_rule']['description']}): {numbers}",
+        highlight=False,
     )
+    console.print(summary["alarm_rule"]["reads"], highlight=False)
     console.print(f"promise: {summary['alarm_rule']['guarantee']}")
     measured = summary["false_alarm_check"]
     if measured is not None:
@@ -402,8 +414,9 @@ def _print_decisions(summary: dict) -> None:
         return
     threshold = summary["threshold"]
     table = Table(title=f"{summary['case']}: the paper's rule, a fixed threshold T={threshold:g}")
+    from ..monitors import name_of, shown
+
     columns = (
-        "criterion",
         "TP",
         "FP",
         "FN",
@@ -412,15 +425,10 @@ def _print_decisions(summary: dict) -> None:
         "decision_max",
         "remaining_pct_avg",
     )
+    table.add_column("criterion", justify="right")
     for column in columns:
-        table.add_column(column, justify="right")
+        table.add_column(name_of(column), justify="right")
     for row in summary["decision_table"]:
         if row["threshold"] == threshold:
-            table.add_row(*[_number(row[c]) for c in columns])
+            table.add_row(row["criterion"], *[shown(c, row[c]) for c in columns])
     show_table(table)
-
-
-def _number(value) -> str:
-    if value is None or (isinstance(value, float) and value != value):
-        return "-"
-    return f"{value:.2f}" if isinstance(value, float) else str(value)

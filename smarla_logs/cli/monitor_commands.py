@@ -118,10 +118,11 @@ def print_fit(fitted, quiet: bool = False) -> None:
         f"({info.train_unsafe} unsafe)" + (f" -> {fitted.saved_to}" if fitted.saved_to else "")
     )
     if info.feature_importance and not quiet:
-        top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
-        console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
+        from ..monitors import signals_text
+
+        console.print(signals_text(info.feature_importance, info.action_names))
     rule = monitor.rule
-    print_rule(rule)
+    print_rule(rule, monitor.statistic_description(rule.statistic))
     for warning in fitted.warnings:
         warn(warning)
 
@@ -154,12 +155,14 @@ def print_warning_search(search) -> None:
         title=f"abstraction level by early warning at a {search.false_alarm_rate:.0%} "
         "false-alarm budget (calibration episodes)"
     )
+    from ..monitors import name_of, percent_text, rate_text, threshold_text
+
     for column in (
         "stage",
         "d",
         "abstract states",
-        "recall",
-        "episode left %",
+        name_of("recall"),
+        name_of("episode_left_pct"),
         "threshold",
         "hold-out macro F1",
         "",
@@ -170,9 +173,9 @@ def print_warning_search(search) -> None:
             trial.stage,
             f"{trial.d:.4g}",
             str(trial.n_states),
-            f"{trial.recall:.3f}",
-            f"{trial.remaining_pct:.1f}",
-            "never" if trial.threshold is None else f"{trial.threshold:.4f}",
+            rate_text(trial.recall),
+            percent_text(trial.remaining_pct),
+            "never" if trial.threshold is None else threshold_text(trial.threshold),
             "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
@@ -216,29 +219,19 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     show_table(table)
 
 
-# How a summary's numbers are printed (any other column: as it is); "-" where there is none
-# (the timing of a decision that caught no unsafe episode).
-SUMMARY_FORMATS = {"recall": ".3f", "fp_rate": ".3f"}
-SUMMARY_FLOAT_FORMAT = ".1f"
-
-
 def summary_cells(summary) -> tuple[list[str], list[list[str]]]:
-    """(columns, rows of cells) of a summary table: one cell per column in every row, so no
+    """(column names, rows of cells) of a summary table: each column by its name and each
+    number as every surface shows it (the vocabulary's; "-" where there is none: the timing
+    of a decision that caught no unsafe episode); one cell per column in every row, so no
     column is declared and left blank."""
+    from ..monitors import name_of, shown
+
     columns = [str(column) for column in summary.columns]
-
-    def cell(column: str, value) -> str:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            return "-"
-        if isinstance(value, float):
-            return format(value, SUMMARY_FORMATS.get(column, SUMMARY_FLOAT_FORMAT))
-        return str(value)
-
     rows = [
-        [cell(column, value) for column, value in zip(columns, row, strict=True)]
+        [shown(column, value) for column, value in zip(columns, row, strict=True)]
         for row in summary.itertuples(index=False)
     ]
-    return columns, rows
+    return [name_of(column) for column in columns], rows
 
 
 @app.command()

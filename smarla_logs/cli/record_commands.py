@@ -421,8 +421,13 @@ def _print_monitor(monitor: dict) -> None:
     console.print(f"  design: {monitor['design']}; {level}{trees}")
     rule = monitor["alarm_rule"]
     console.print(f"  alarm rule: {rule['description']}")
-    console.print(f"  the rule reads {rule['statistic']}: {rule['statistic_meaning']}")
+    console.print(f"  {rule['reads']}")
     console.print(f"  promise: {monitor['guarantee']}")
+    from ..monitors import signals_text
+
+    gains = {signal["feature"]: signal["share"] for signal in monitor["signals"]}
+    if gains:
+        console.print(f"  {signals_text(gains, monitor['actions'])}")
     console.print(
         f"  fitted on {monitor['train_episodes']} episodes ({monitor['train_unsafe']} unsafe), "
         f"its rule calibrated on {monitor['alarm_rule']['calibration_episodes']} more; agent "

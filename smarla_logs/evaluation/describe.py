@@ -5,7 +5,27 @@ from __future__ import annotations
 
 import math
 
-from ..monitors import AlarmRule, Monitor, percent
+from ..monitors import (
+    AlarmRule,
+    Monitor,
+    rate_text,
+    reads_text,
+    signal_name,
+    timing_text,
+)
+
+__all__ = [
+    "alarm_timing",
+    "design_text",
+    "first_step_text",
+    "guarantee_text",
+    "model_name",
+    "monitor_text",
+    "reads_sentence",
+    "signal_gains",
+    "signal_name",  # the vocabulary's: a feature by the case's action names
+    "statistic_text",
+]
 
 
 def model_name(monitor: Monitor) -> str:
@@ -24,13 +44,11 @@ def statistic_text(monitor: Monitor, rule: AlarmRule | None = None) -> str:
     return f"{statistic}: {monitor.statistic_description(statistic)}"
 
 
-def signal_name(feature: str, action_names: list[str] | tuple[str, ...]) -> str:
-    """A model's feature by the case's names: q_4 -> 'Q(slower)' (others as they are)."""
-    if feature.startswith("q_") and feature[2:].isdigit():
-        index = int(feature[2:])
-        if index < len(action_names):
-            return f"Q({action_names[index]})"
-    return feature
+def reads_sentence(monitor: Monitor, rule: AlarmRule | None = None) -> str:
+    """'the rule reads combined: the mean of two ranks...': as the terminal, inspect, the
+    pages and the recordings say it."""
+    statistic = (rule or monitor.rule).statistic
+    return reads_text(statistic, monitor.statistic_description(statistic))
 
 
 def signal_gains(monitor: Monitor) -> list[dict]:
@@ -42,15 +60,17 @@ def signal_gains(monitor: Monitor) -> list[dict]:
 
 
 def alarm_timing(row: dict) -> str:
-    """When the rule's caught unsafe episodes alarm, in words: the mean alarm step out of
-    their mean length, the steps before the end and the share of the episode left."""
-    if not row.get("TP"):
-        return "no unsafe episode caught: no alarm timing"
+    """When the rule's caught unsafe episodes alarm, in words (a decision table's row: the
+    same statistics as the summary's, by the same names)."""
     length = row["decision_avg"] + row["remaining_avg"] + 1  # each: n = j + (n - j - 1) + 1
-    return (
-        f"caught unsafe episodes alarm at step {row['decision_avg']:.1f} of their "
-        f"{length:.1f} on average: {row['remaining_avg']:.1f} steps before their end, "
-        f"{row['remaining_pct_avg']:.0f}% of the episode left"
+    return timing_text(
+        {
+            "TP": row.get("TP", 0),
+            "mean_alarm_step": row["decision_avg"],
+            "caught_mean_length": length,
+            "mean_steps_left": row["remaining_avg"],
+            "episode_left_pct": row["remaining_pct_avg"],
+        }
     )
 
 
@@ -71,31 +91,16 @@ def monitor_text(monitor: Monitor) -> str:
 
 
 def guarantee_text(rule: AlarmRule) -> str:
-    """What the rule promises about false alarms, in plain words."""
-    if rule.kind != "calibrated":
-        return "A fixed threshold (the paper's rule): nothing bounds how many safe episodes alarm."
-    budget = f"{rule.false_alarm_rate:.0%}"
-    if math.isinf(rule.threshold):
-        return (
-            f"It never alarms: {rule.calibration_safe} safe calibration episodes are too few "
-            f"for a {budget} budget (the rank the threshold needs does not exist)."
-        )
-    caught = ""
+    """What the rule promises about false alarms (the promise every surface states, the
+    rule's own), then what it does not promise and what it did on its calibration episodes."""
+    promise = rule.guarantee()
+    text = f"{promise[:1].upper()}{promise[1:]}."
+    if rule.kind != "calibrated" or math.isinf(rule.threshold):
+        return text
+    text += " Nothing is promised about how many unsafe episodes it catches, nor how early."
     if rule.calibration_recall is not None:
-        share = f"{rule.calibration_recall:.0%}"
-        caught = f" On its calibration episodes it caught {share} of the unsafe ones."
-    unpromised = " Nothing is promised about how many unsafe episodes it catches, nor how early."
-    if rule.confidence is not None:
-        return (
-            f"With {percent(rule.confidence)} confidence over the draw of its "
-            f"{rule.calibration_safe} safe calibration episodes (which the model never saw), "
-            f"this monitor's own false-alarm rate on new safe episodes drawn like them is at "
-            f"most {budget}.{unpromised}{caught}"
+        text += (
+            f" On its calibration episodes it caught {rate_text(rule.calibration_recall)} of "
+            "the unsafe ones."
         )
-    return (
-        f"A new safe episode, drawn like the {rule.calibration_safe} safe calibration episodes "
-        f"(which the model never saw), alarms with probability at most {budget} on average "
-        f"over the draw of calibration episodes: an average over the calibration sets one "
-        f"might have drawn, so this one monitor's rate may be above it (a monitor fitted with "
-        f"--confidence C has it hold for itself with probability C).{unpromised}{caught}"
-    )
+    return text

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..base.names import html_text, relative_link
 from ..io.atomic import atomic_write_text, save_with
+from ..monitors import SUMMARY, name_of, rate_text, shown, threshold_text
 from .describe import (
     alarm_timing,
     design_text,
@@ -141,7 +142,9 @@ def page_data(evaluation, monitor_file: str | Path | None) -> dict:
     return {
         "statistic": rule.statistic,
         "meaning": e.monitor.statistic_description(rule.statistic),
-        "threshold": _number(rule.threshold),
+        # In full precision (the script compares with it) and as every surface shows it.
+        "threshold": None if not math.isfinite(rule.threshold) else float(rule.threshold),
+        "threshold_text": threshold_text(rule.threshold),
         "strict": rule.kind == "calibrated",  # the calibrated rule fires above, a fixed one at
         "files": list(corpus.files),
         "quoted_files": [shlex.quote(str(f)) for f in corpus.files],
@@ -188,10 +191,11 @@ def monitor_section(evaluation) -> str:
         ("model", model_name(monitor)),
         ("design", design_text(monitor)),
         ("alarm rule", rule.describe()),
+        # "the rule reads X" over its sentence: the words the other surfaces say in one line
         (f"the rule reads {rule.statistic}", monitor.statistic_description(rule.statistic)),
     ]
     if rule.false_alarm_rate is not None:
-        items.append(("false-alarm budget", f"{rule.false_alarm_rate:.1%} of safe episodes"))
+        items.append(("false-alarm budget", f"{rate_text(rule.false_alarm_rate)} of safe episodes"))
         items.append(
             (
                 "calibration",
@@ -220,11 +224,12 @@ def confusion_table(row: dict) -> str:
         f'<tr><td>unsafe (<span data-cell="unsafe">{row["unsafe"]}</span>)</td>'
         f'<td class="hit">TP <span data-cell="TP">{row["TP"]}</span></td>'
         f'<td class="miss">FN <span data-cell="FN">{row["FN"]}</span></td>'
-        f'<td>recall <span data-cell="recall">{row["recall"]:.1%}</span></td></tr>'
+        f'<td>recall <span data-cell="recall">{rate_text(row["recall"])}</span></td></tr>'
         f'<tr><td>safe (<span data-cell="safe">{safe}</span>)</td>'
         f'<td class="miss">FP <span data-cell="FP">{row["FP"]}</span></td>'
         f'<td class="hit">TN <span data-cell="TN">{row["TN"]}</span></td>'
-        f'<td>false alarms <span data-cell="fp_rate">{row["fp_rate"]:.1%}</span></td></tr>'
+        f'<td>{name_of("fp_rate")} <span data-cell="fp_rate">{rate_text(row["fp_rate"])}</span>'
+        "</td></tr>"
         "</tbody></table>"
     )
 
@@ -341,38 +346,42 @@ def write_comparison_html(out: Path, comparison: dict, title: str) -> Path:
     return target
 
 
-def _shown(value, form: str, unit: str = "") -> str:
-    """The value, or "-" where there is none (a rule that caught nothing has no timing)."""
-    return "-" if value is None or not math.isfinite(value) else format(value, form) + unit
+# The analysis page's columns of a case's rule's decisions: the summary's, by their names.
+CASE_STATISTICS = tuple(s for s in SUMMARY if s.key != "criterion")
 
 
 def _case_row(c: dict) -> str:
-    """One case's row of the analysis page: a cell for each of its table's 14 columns."""
-    when = (
-        f"{_shown(c['mean_alarm_step'], '.1f')} of {_shown(c['caught_mean_length'], '.1f')}"
-        if c["TP"]
-        else "-"
+    """One case's row of the analysis page: its link, model, design and rule, then a cell for
+    each of its rule's summary statistics, shown as every surface shows them."""
+    cells = "".join(
+        f'<td title="{html.escape(c["start_note"])}">{shown(s.key, c[s.key])}</td>'
+        if s.key == "alarms_at_t0" and c["start_note"]
+        else f"<td>{shown(s.key, c[s.key])}</td>"
+        for s in CASE_STATISTICS
     )
     return (
         "<tr>"
         f'<td><a href="{html_text(relative_link(c["case"], "report", "index.html"))}">'
         f"{html_text(c['case'])}</a></td><td>{html_text(c['model'])}</td>"
         f"<td>{html_text(c['design'])}</td>"
-        f"<td>{html_text(c['rule'])}</td><td>{c['TP']}</td><td>{c['FP']}</td>"
-        f"<td>{c['FN']}</td><td>{c['TN']}</td><td>{_shown(c['recall'], '.1%')}</td>"
-        f"<td>{_shown(c['fp_rate'], '.1%')}</td><td>{when}</td>"
-        f"<td>{_shown(c['mean_steps_left'], '.1f')}</td>"
-        f"<td>{_shown(c['episode_left_pct'], '.0f', '%')}</td>"
-        f'<td title="{html.escape(c["start_note"])}">{c["alarms_at_t0"]}</td>'
-        "</tr>"
+        f"<td>{html_text(c['rule'])}</td>{cells}</tr>"
+    )
+
+
+def _case_rule(c: dict) -> str:
+    """A case's rule in words under the table: what it reads (its statistic in one sentence)
+    and its promise, as the case's own page states them."""
+    return (
+        f"<li><strong>{html_text(c['case'])}</strong>: alarm rule {html_text(c['rule'])}; "
+        f"{html_text(c['reads'])}. Promise: {html_text(c['promise'])}</li>"
     )
 
 
 def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], command: str) -> Path:
     """out/index.html of `analyse`: one row per case (its rule's decisions), each linking
-    CASE/report/index.html. cases: dicts of case, model, design, rule and the rule's
-    TP/FP/FN/TN, recall, fp_rate, mean_alarm_step, caught_mean_length, mean_steps_left,
-    episode_left_pct, alarms_at_t0 and start_note (the t=0 alarms in words, or "")."""
+    CASE/report/index.html, then each case's rule in words. cases: dicts of case, model,
+    design, rule, reads (its statistic in one sentence), promise, the rule's summary
+    statistics (SUMMARY's keys) and start_note (the t=0 alarms in words, or "")."""
 
     rows = "".join(_case_row(c) for c in cases)
     notes = "".join(
@@ -394,14 +403,17 @@ def write_analysis_html(out: Path, cases: list[dict], failed: dict[str, str], co
         "fitted on train/, its alarm rule calibrated on held-out training episodes, "
         "judged on test/. Each case's page shows every test episode.</p>"
         '<table id="cases"><thead><tr><th>case</th><th>model</th><th>design</th>'
-        "<th>alarm rule</th><th>TP</th><th>FP</th><th>FN</th><th>TN</th><th>recall</th>"
-        "<th>false alarms</th><th>alarm step (caught) of episode length</th>"
-        "<th>steps left at the alarm</th><th>episode left at the alarm</th>"
-        "<th>alarms at t=0</th></tr></thead>"
-        f"<tbody>{rows}</tbody></table>"
+        "<th>alarm rule</th>"
+        + "".join(f"<th>{html.escape(s.name)}</th>" for s in CASE_STATISTICS)
+        + f"</tr></thead><tbody>{rows}</tbody></table>"
         + (f'<ul class="notes">{notes}</ul>' if notes else "")
-        + "<p>Alarm step, episode length, steps and share left: means over the caught unsafe "
-        "episodes; alarms at t=0: caught or false, decided from the start state alone.</p>"
+        + '<dl class="statistics">'
+        + "".join(
+            f"<dt>{html.escape(s.name)}</dt><dd>{html.escape(s.sentence)}</dd>"
+            for s in CASE_STATISTICS
+        )
+        + "</dl>"
+        + (f'<ul class="rules">{"".join(_case_rule(c) for c in cases)}</ul>' if cases else "")
         + failures
         + "<footer>The same as Markdown, for a Markdown viewer: <code>index.md</code>; as "
         'data: <a href="summary.csv">summary.csv</a>.</footer>'

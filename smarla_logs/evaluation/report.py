@@ -25,11 +25,16 @@ from ..monitors import (
     decision_row,
     false_alarms,
     first_step_above,
+    in_words,
+    is_number,
+    name_of,
     per_step_curves,
     per_step_rule_curve,
     plateau_step,
     rates,
     rule_warnings,
+    shown,
+    threshold_text,
 )
 from ..scoring import (
     Applies,
@@ -47,8 +52,8 @@ from .describe import (
     guarantee_text,
     model_name,
     monitor_text,
+    reads_sentence,
     signal_gains,
-    statistic_text,
 )
 from .figures import Figures, build_figures
 from .plots import (
@@ -60,18 +65,33 @@ from .plots import (
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3, missing: str = "-") -> str:
-    def cell(value) -> str:
+    """A Markdown table of `frame`: a statistic's column by its name, its numbers as every
+    surface shows them (the vocabulary's); any other column as it is, floats to `digits`."""
+
+    def cell(column: str, value) -> str:
+        if is_number(column):
+            return shown(column, value)
         if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
             return missing
         if isinstance(value, float):
             return f"{value:.{digits}f}".rstrip("0").rstrip(".")
         return markdown_text(value)  # a case, a model's or a design's name: text, not markup
 
-    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
+    columns = [str(column) for column in frame.columns]
+    lines = [
+        "| " + " | ".join(name_of(c) for c in columns) + " |",
+        "|" + "---|" * len(columns),
+    ]
     lines += [
-        "| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)
+        "| " + " | ".join(cell(c, v) for c, v in zip(columns, row, strict=True)) + " |"
+        for row in frame.itertuples(index=False)
     ]
     return "\n".join(lines)
+
+
+def sentence_case(text: str) -> str:
+    """A sentence that starts a line: its first letter upper-case."""
+    return text[:1].upper() + text[1:]
 
 
 def milestones(curves: pd.DataFrame) -> pd.DataFrame:
@@ -192,9 +212,13 @@ class Evaluation:
             | {
                 "description": self.rule.describe(),
                 "statistic_meaning": monitor.statistic_description(self.rule.statistic),
+                "threshold_text": threshold_text(self.rule.threshold),
+                "reads": reads_sentence(monitor, self.rule),
             },
             "signal_gains": signal_gains(monitor),
             "rule_decisions": self.rule_row,
+            # the same numbers as a person reads them: each statistic's name and its text
+            "rule_decisions_shown": in_words(self.rule_row),
             "false_alarm_check": (
                 None if self.false_alarm_check is None else self.false_alarm_check.to_dict()
             ),
@@ -329,7 +353,7 @@ def index_markdown(e: Evaluation, images: list[str]) -> str:
         "",
         f"Rule: {rule.describe()}.",
         "",
-        f"The rule reads {statistic_text(monitor, rule)}.",
+        f"{sentence_case(reads_sentence(monitor, rule))}.",
         "",
         f"Promise: {guarantee_text(rule)}",
         "",

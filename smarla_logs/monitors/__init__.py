@@ -25,7 +25,9 @@ Other packages import these names from here, never the submodules:
   and whether a monitor still holds on them (drift.py: check_drift); per-step curves for reports;
 - its decisions (rule/decisions.py, the one home of them): first alarms (first_flagged),
   confusion, rates, decision_row (Table 1), summary_row and SUMMARY_COLUMNS (the summary);
-- the episodes it has seen, by content (seen_episodes.py: seen_by, refuse_seen).
+- the episodes it has seen, by content (seen_episodes.py: seen_by, refuse_seen);
+- the words every surface shows of them (vocabulary.py: one name and one sentence per
+  statistic, one format per kind of number, signals by the case's action names).
 
 Names are imported on first use (PEP 562), so `import smarla_logs.monitors` costs nothing
 and no submodule imports this package back.
@@ -141,6 +143,27 @@ _HOME = {
     "join_seen": "seen_episodes",
     "refuse_seen": "seen_episodes",
     "ALLOW": "seen_episodes",
+    # the words every surface shows: statistics' names and sentences, numbers' formats
+    "Statistic": "vocabulary",
+    "STATISTICS": "vocabulary",
+    "SUMMARY": "vocabulary",
+    "DECISION_TABLE": "vocabulary",
+    "EPISODE": "vocabulary",
+    "name_of": "vocabulary",
+    "is_number": "vocabulary",
+    "shown": "vocabulary",
+    "shown_as": "vocabulary",
+    "threshold_text": "vocabulary",
+    "rate_text": "vocabulary",
+    "percent_text": "vocabulary",
+    "steps_text": "vocabulary",
+    "counted": "vocabulary",
+    "signal_name": "vocabulary",
+    "reads_text": "vocabulary",
+    "timing_text": "vocabulary",
+    "in_words": "vocabulary",
+    "signals_text": "vocabulary",
+    "episode_alarm_text": "vocabulary",
     # per-step curves
     "per_step_curves": "curves",
     "per_step_rule_curve": "curves",

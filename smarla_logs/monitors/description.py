@@ -9,6 +9,7 @@ from pathlib import Path
 from .interface import Monitor, load_monitor
 from .monitor_file import read_monitor_file
 from .rule.calibration import AlarmRule
+from .vocabulary import rate_text, reads_text, signal_name, threshold_text
 
 
 def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
@@ -26,10 +27,23 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         "alarm_rule": {
             "description": rule.describe(),
             "statistic_meaning": monitor.statistic_description(rule.statistic),
+            # as every surface says them: what the rule reads, its threshold, its budget
+            "reads": reads_text(rule.statistic, monitor.statistic_description(rule.statistic)),
+            "threshold_text": threshold_text(rule.threshold),
+            "false_alarm_budget_text": (
+                None if rule.false_alarm_rate is None else rate_text(rule.false_alarm_rate)
+            ),
             **rule.to_dict(),
         },
         "false_alarm_budget": rule.false_alarm_rate,
         "guarantee": rule.guarantee(),
+        # the signals' shares of split gain (a boosted model's), by the case's action names
+        "signals": [
+            {"feature": feature, "name": signal_name(feature, info.action_names), "share": share}
+            for feature, share in sorted(
+                (info.feature_importance or {}).items(), key=lambda item: -item[1]
+            )
+        ],
         "q_range_recorded": bool(info.q_range),
         "recalibrations": [
             {**record, "replaced_rule": AlarmRule.from_dict(record["replaced_rule"]).describe()}

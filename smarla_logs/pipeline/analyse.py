@@ -15,7 +15,7 @@ from ..base.names import markdown_text, one_line, relative_link
 from ..corpus import Corpus, check_same_recording, load_corpus
 from ..corpus.damage import DamagedInputError
 from ..io.atomic import atomic_write_text, save_with
-from ..monitors import PAPER_THRESHOLD, SUMMARY_COLUMNS, SUMMARY_NAMES, FitSettings
+from ..monitors import PAPER_THRESHOLD, SUMMARY, SUMMARY_NAMES, FitSettings
 from .fit import FitResult, fit
 from .inputs import seen_episodes, seen_in_training
 from .replay import ReplayResult, fixed_rule, replay
@@ -210,18 +210,14 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
         markdown_table(table) if results else "No case finished.",  # "-": no number
         "",
     ]
-    timing = SUMMARY_NAMES[SUMMARY_NAMES.index("mean_alarm_step") :]
-    lines += [
-        "; ".join(f"{name}: {meaning}" for name, meaning in SUMMARY_COLUMNS if name in timing)
-        + ".",
-        "",
-    ]
+    timing = SUMMARY[[s.key for s in SUMMARY].index("mean_alarm_step") :]
+    lines += ["; ".join(f"{s.name}: {s.sentence}" for s in timing) + ".", ""]
     lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
-    if threshold is None:
-        lines += [
-            f"- {markdown_text(name)}: {result.fitted.monitor.rule.guarantee()}"
-            for name, result in results.items()
-        ] + [""]
+    lines += [
+        f"- **{markdown_text(name)}**: alarm rule {markdown_text(rule.describe())}; "
+        f"{markdown_text(reads)}. Promise: {markdown_text(promise)}"
+        for name, (rule, reads, promise) in case_rules(results, threshold).items()
+    ] + [""]
     lines += [
         f"- **{markdown_text(name)}**: {result.replayed.training_episodes} of its "
         f"{result.test.n_episodes} test episodes are training episodes (allowed, marked "
@@ -245,6 +241,7 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
     ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
+    rules = case_rules(results, threshold)
     for name, result in results.items():
         # The monitor's rule comes first; every summary column, as Python numbers.
         rule_row = result.replayed.summary.to_dict(orient="records")[0]
@@ -254,12 +251,27 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
                 "model": result.report["monitor"]["model_name"],
                 "design": result.report["monitor"]["design"],
                 "rule": result.report["alarm_rule"]["description"],
+                "reads": rules[name][1],
+                "promise": rules[name][2],
                 **{k: rule_row[k] for k in SUMMARY_NAMES if k != "criterion"},
                 "start_note": start_alarms(results).get(name, ""),
                 "warnings": case_damage(result),
             }
         )
     write_analysis_html(out, cases, failed, command)
+
+
+def case_rules(results: dict, threshold: float | None) -> dict[str, tuple]:
+    """Per case its rule, what the rule reads (its statistic in one sentence) and its promise,
+    as the case's own page states them."""
+    from ..evaluation.describe import guarantee_text, reads_sentence
+
+    rules = {}
+    for name, result in results.items():
+        monitor = result.fitted.monitor
+        rule = fixed_rule(monitor, threshold) or monitor.rule
+        rules[name] = (rule, reads_sentence(monitor, rule), guarantee_text(rule))
+    return rules
 
 
 def start_alarms(results: dict) -> dict[str, str]:

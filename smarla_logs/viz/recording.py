@@ -22,7 +22,7 @@ import rerun.blueprint as rrb
 
 from ..corpus import Corpus
 from ..io.atomic import atomic_write
-from ..monitors import CRITERIA, AlarmRule
+from ..monitors import CRITERIA, AlarmRule, episode_alarm_text, reads_text, threshold_text
 from .episodes import LANE_COLORS, EpisodeView
 from .scenes import Shape, heading_ticks, shapes, view_of
 from .state_groups import first_group, state_paths
@@ -116,7 +116,8 @@ def log_episode(
         )
     if np.isfinite(rule.threshold):  # a rule that never alarms has no line to draw
         line = np.full(view.length, rule.threshold)
-        _series(rec, f"{root}/{plot}/threshold", t, line, name="threshold", color=(90, 90, 90))
+        name = f"threshold {threshold_text(rule.threshold)}"  # as every surface rounds it
+        _series(rec, f"{root}/{plot}/threshold", t, line, name=name, color=(90, 90, 90))
     for i, (name, path) in enumerate(zip(state_fields, state_paths(state_fields), strict=True)):
         _series(rec, f"{root}/state/{path}", t, view.states[:, i], name=name)
     for i, name in enumerate(action_names):
@@ -166,8 +167,7 @@ def _alarm(view: EpisodeView) -> str:
     """The rule's first alarm with its timing: steps before the end, share of the episode."""
     if view.alarm is None:
         return "no alarm"
-    left = view.steps_left
-    text = f"t={view.alarm}, {left} steps before its end ({left / view.length:.0%} of it left)"
+    text = episode_alarm_text(view.alarm, view.length)
     return text + (", decided from the start state" if view.alarm == 0 else "")
 
 
@@ -183,7 +183,7 @@ def episode_card(view: EpisodeView, rule: AlarmRule, statistic_meaning: str = ""
         f"- first alarm of the rule ({rule.describe()}): {_alarm(view)}",
     ]
     if statistic_meaning:
-        lines.append(f"- the rule reads `{rule.statistic}`: {statistic_meaning}")
+        lines.append(f"- {reads_text(f'`{rule.statistic}`', statistic_meaning)}")
     others = [(c, s) for c, s in view.first_alarm.items() if c != view.statistic]
     if others:
         at = ", ".join(f"{c}: {_step(s)}" for c, s in others)

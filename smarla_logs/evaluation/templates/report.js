@@ -34,8 +34,18 @@ function cell(value) {
   return value === null || value === undefined ? "" : String(value);
 }
 
+// Numbers as every surface shows them (smarla_logs/monitors/vocabulary.py): a rate or share
+// in % with one decimal, a threshold with four, a count with its noun.
 function percent(value) {
   return value === null || Number.isNaN(value) ? "" : `${(100 * value).toFixed(1)}%`;
+}
+
+function thresholdText(value) {
+  return value === D.threshold ? D.threshold_text : value.toFixed(4);
+}
+
+function steps(count) {
+  return `${count} ${count === 1 ? "step" : "steps"}`;
 }
 
 function lines(list, extra) {
@@ -82,8 +92,8 @@ function showDecisions(at) {
   });
   const own = at === D.threshold;
   const where = at === null ? "the rule never alarms (no finite threshold)" :
-    `at threshold ${at.toPrecision(4)}${own ? " (the rule's own)" : ` (the rule's own is ${
-      D.threshold === null ? "none" : D.threshold.toPrecision(4)})`}`;
+    `at threshold ${thresholdText(at)}${own ? " (the rule's own)" : ` (the rule's own is ${
+      D.threshold === null ? "none" : D.threshold_text})`}`;
   const early = counts.left_pct === null ? "no unsafe episode caught" :
     `caught unsafe episodes alarm with ${counts.left_pct.toFixed(1)}% of the episode left`;
   document.getElementById("at-threshold").textContent =
@@ -113,7 +123,7 @@ function thresholdControl() {
   const set = (value, from) => {
     threshold = value;
     if (from !== slider && value !== null) slider.value = String(value);
-    if (from !== box) box.value = value === null ? "" : String(value);
+    if (from !== box) box.value = value === null ? "" : thresholdText(value);
     showDecisions(value);
     if (selected !== null) drawCurve(byId.get(String(selected)));
   };
@@ -301,7 +311,7 @@ function renderTable() {
     const peak = row.peak === null ? "" : row.peak.toFixed(4);
     const name = row.file.split(/[\\/]/).pop();  // the whole path on hover
     [row.id, row.label, row.outcome, row.length, cell(row.alarm), cell(row.left),
-      row.share === null ? "" : `${(100 * row.share).toFixed(0)}%`, peak, name]
+      row.share === null ? "" : percent(row.share), peak, name]
       .forEach((value, column) => {
         const td = document.createElement("td");
         td.textContent = value;
@@ -377,8 +387,8 @@ function choose(id) {
     }
   });
   const alarm = row.alarm === null ? "no alarm" :
-    `first alarm at t=${row.alarm}, ${row.left} steps before its end ` +
-    `(${(100 * row.share).toFixed(0)}% of the episode left)` +
+    `first alarm at t=${row.alarm}, ${steps(row.left)} before its end ` +
+    `(${percent(row.share)} of the episode left)` +
     (row.alarm === 0 ? ", decided from the start state" : "");
   document.getElementById("episode-title").textContent =
     `Episode ${row.id}: ${row.label}, ${row.length} steps, ${alarm} (${row.outcome})`;

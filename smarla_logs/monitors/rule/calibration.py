@@ -29,6 +29,8 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from ..vocabulary import rate_text, threshold_text
+
 CALIBRATED, FIXED = "calibrated", "fixed"
 DEFAULT_FALSE_ALARM_RATE = 0.05
 PAPER_THRESHOLD = 0.5  # the paper's fixed rule (upper bound >= T) and its tables, by default
@@ -65,16 +67,17 @@ class AlarmRule:
         if math.isinf(self.threshold):
             tau = "never (calibration set too small)"
         elif self.statistic.startswith("-"):  # a negated Q statistic: say it the natural way
-            tau = f"{self.statistic[1:]} < {-self.threshold:.4f}"
+            tau = f"{self.statistic[1:]} < {threshold_text(-self.threshold)}"
         else:
-            tau = f"{self.statistic} > {self.threshold:.4f}"
+            tau = f"{self.statistic} > {threshold_text(self.threshold)}"
         which = (
             "marginal rule"
             if self.confidence is None
             else f"at {percent(self.confidence)} confidence"
         )
+        budget = rate_text(self.false_alarm_rate)
         return (
-            f"{tau}, calibrated to a {self.false_alarm_rate:.1%} false-alarm budget ({which}) "
+            f"{tau}, calibrated to a {budget} false-alarm budget ({which}) "
             f"on {self.calibration_safe} safe of {self.calibration_episodes} calibration episodes"
         )
 
@@ -88,16 +91,16 @@ class AlarmRule:
             )
         size = f"{self.calibration_safe} safe calibration episodes"
         if math.isinf(self.threshold):
-            return f"none: {size} are too few for a {self.false_alarm_rate:.1%} budget"
+            return f"none: {size} are too few for a {rate_text(self.false_alarm_rate)} budget"
         if self.confidence is None:
             return (
-                f"on average over calibration draws, at most {self.false_alarm_rate:.1%} of "
+                f"on average over calibration draws, at most {rate_text(self.false_alarm_rate)} of "
                 f"safe episodes from the same source alarm (marginal split conformal, {size}; "
                 "this monitor's own rate may be above it: --confidence C bounds it)"
             )
         return (
             f"with {percent(self.confidence)} confidence over the draw of calibration episodes, at "
-            f"most {self.false_alarm_rate:.1%} of safe episodes from the same source alarm "
+            f"most {rate_text(self.false_alarm_rate)} of safe episodes from the same source alarm "
             f"(training-conditional split conformal, {size})"
         )
 

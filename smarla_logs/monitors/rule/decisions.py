@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..scores import CRITERIA
+from ..vocabulary import SUMMARY
 from .calibration import AlarmRule, first_flagged
 
 __all__ = [
@@ -29,32 +30,9 @@ __all__ = [
 ]
 
 # The summary table's columns (one row per decision: replay's summary, analyse's summary.csv
-# and pages, the terminal's table), each with what it holds (docs/outputs.md's words, which a
-# test holds to these); every surface that shows the summary declares these.
-SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
-    (
-        "criterion",
-        "`rule` (the monitor's own), or `paper: upper >= 0.5` (the paper's rule on that "
-        "criterion, SMARLA only)",
-    ),
-    ("TP", "unsafe episodes that alarmed"),
-    ("FP", "safe episodes that alarmed"),
-    ("FN", "unsafe episodes that did not"),
-    ("TN", "safe episodes that did not"),
-    ("recall", "TP / unsafe"),
-    ("fp_rate", "FP / safe"),
-    ("mean_alarm_step", "mean first-alarm step of the TPs"),
-    ("caught_mean_length", "mean length of the TPs, in steps (what mean_alarm_step is out of)"),
-    ("mean_steps_left", "mean steps before the end at a TP's first alarm (n - j - 1)"),
-    (
-        "episode_left_pct",
-        "mean share of a TP's episode left at its first alarm, (n - j - 1) / n in %",
-    ),
-    (
-        "alarms_at_t0",
-        "alarms (TP or FP) at the first step, t=0: decided from the start state alone",
-    ),
-)
+# and pages, the terminal's table), each with what it holds: the vocabulary's (one name and
+# one sentence per statistic, docs/outputs.md's words, which a test holds to these).
+SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = tuple((s.key, s.sentence) for s in SUMMARY)
 SUMMARY_NAMES = tuple(name for name, _ in SUMMARY_COLUMNS)
 
 
