@@ -191,8 +191,8 @@ def monitor_section(evaluation) -> str:
         ("model", model_name(monitor)),
         ("design", design_text(monitor)),
         ("alarm rule", rule.describe()),
-        # "the rule reads X" over its sentence: the words the other surfaces say in one line
-        (f"the rule reads {rule.statistic}", monitor.statistic_description(rule.statistic)),
+        # read as one line, the words every other surface says (vocabulary.reads_text)
+        ("the rule reads", f"{rule.statistic}: {monitor.statistic_description(rule.statistic)}"),
     ]
     if rule.false_alarm_rate is not None:
         items.append(("false-alarm budget", f"{rate_text(rule.false_alarm_rate)} of safe episodes"))
