@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -346,8 +347,9 @@ def test_the_page_defines_its_statistic_and_names_actions(browser, report) -> No
         if gain["feature"].startswith("q_") and gain["feature"][2:].isdigit():
             assert gain["name"] == f"Q({actions[int(gain['feature'][2:])]})"
     index = (folder / "index.md").read_text()
-    assert meaning in index and "Alarm timing: caught unsafe episodes alarm at step" in index
-    assert "% of the episode left" in index
+    # The alarm timing by the summary's names (the vocabulary's).
+    assert meaning in index and "Alarm timing: caught unsafe episodes: mean alarm step" in index
+    assert re.search(r"mean episode left \d+\.\d%", index)
     page = Page(browser, folder)
     page.open(folder / "index.html")
     assert meaning in page.page.inner_text("dl.monitor")

@@ -52,6 +52,7 @@ CLI_FROM_MONITORS = {
     "timing_text",
     "in_words",
     "reads_text",
+    "episode_alarm_text",
 }
 
 

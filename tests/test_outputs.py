@@ -26,7 +26,8 @@ def documented(*, smarla: bool = True, states: bool = True) -> dict[str, list[st
     for section in sections:
         heading, body = section.split("\n", 1)
         names = re.findall(r"[\w.]+\.(?:csv|parquet)", heading)
-        rows = re.findall(r"^\| ([^|]+?) \| [^|]+ \| ([^|]+) \|", body, flags=re.M)
+        # the first column's name and the last's meaning (a table may name how it is shown)
+        rows = re.findall(r"^\| ([^|]+?) \|.*\| ([^|]+?) \|$", body, flags=re.M)
         fields = [
             name
             for name, meaning in rows

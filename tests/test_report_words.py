@@ -34,7 +34,8 @@ def test_alarm_timing_is_the_step_out_of_the_episode_and_the_share_left() -> Non
     # Caught: (j, n) = (0, 10), (3, 8), (0, 4): mean step 1, mean length 22/3, left 9, 4, 3.
     text = alarm_timing(row)
     # By the summary's names, each number as the summary shows it.
-    assert text.startswith("caught unsafe episodes: mean alarm step 1.0 of a mean caught length 7.3")
+    assert text.startswith("caught unsafe episodes: mean alarm step 1.0 of a mean caught length")
+    assert "mean caught length 7.3;" in text
     assert "mean steps left 5.3" in text
     share = np.mean([9 / 10, 4 / 8, 3 / 4]) * 100
     assert f"mean episode left {share:.1f}%" in text

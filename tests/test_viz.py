@@ -412,7 +412,7 @@ def test_the_lane_keeps_the_first_alarm_and_the_card_says_when(tmp_path):
     assert view.lane(rule) == ["safe"] * 7 + ["alarm"] * 4
     assert safe.lane(rule) == ["safe"] * 30
     card = episode_card(view, rule, "the mean of two ranks")
-    assert "t=7, 3 steps before its end (27% of it left)" in card
+    assert "t=7, 3 steps before its end (27.3% of the episode left)" in card
     assert "the rule reads `combined`: the mean of two ranks" in card
 
 

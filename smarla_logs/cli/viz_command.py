@@ -137,10 +137,17 @@ def _serve_web(shown, document: dict) -> None:
 
 
 def print_views(shown) -> None:
-    """A line per episode drawn: its label and its first alarm (or "no alarm")."""
+    """A line per episode drawn: its label and its first alarm (or "no alarm"), as its card
+    in the recording and the report page say it."""
+    from ..monitors import episode_alarm_text
+
     for view in shown.views:
         scene = "" if view.scene_frames else " (no scene in its log)"
-        alarm = "no alarm" if view.alarm is None else f"first alarm at t={view.alarm}"
+        alarm = (
+            "no alarm"
+            if view.alarm is None
+            else f"first alarm at {episode_alarm_text(view.alarm, view.length)}"
+        )
         console.print(
             f"episode {view.episode_id} ({view.role}): {view.length} steps, "
             f"{'unsafe' if view.unsafe else 'safe'}, {alarm}{scene}"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..base.headless import pyplot
 from ..io.atomic import save_with
-from ..monitors import LevelSearch
+from ..monitors import LevelSearch, name_of
 from .figures import EpisodePanel, Figures, Line
 
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:gray")
@@ -86,7 +86,7 @@ def plot_thresholds(figures: Figures, path: Path) -> None:
                       linestyle="none", label="the monitor's rule")  # fmt: skip
     left.set(
         xlabel=f"threshold on {figures.statistic}",
-        ylabel="avg remaining steps after alarm (%)",
+        ylabel=f"{name_of('remaining_pct_avg')} (%)",
         title="how early (true positives)",
     )
     right.set(xlabel=f"threshold on {figures.statistic}", ylabel="false positives",
