@@ -58,9 +58,9 @@ def run(tmp_path_factory):
     assert rule_row["TP"] > 0, "nothing caught: the timing statistics are not compared"
     return {
         "terminal": analysed.stdout,
-        "index.md": (folder / "out" / "index.md").read_text(),
+        "index.md": _markdown(folder / "out" / "index.md"),
         "index.html": _text(folder / "out" / "index.html"),
-        "report.md": (case / "report" / "index.md").read_text(),
+        "report.md": _markdown(case / "report" / "index.md"),
         "report.html": _text(case / "report" / "index.html"),
         "page data": json.loads(data.group(1)),
         "summary.json": summary,
@@ -75,6 +75,11 @@ def run(tmp_path_factory):
 
 
 EXTRA_RULE_KEYS = {"description", "statistic_meaning", "threshold_text", "reads"}
+
+
+def _markdown(page: Path) -> str:
+    """A Markdown page as it reads: its escapes undone (names are escaped as text)."""
+    return html.unescape(re.sub(r"\\([^\w\s])", r"\1", page.read_text()))
 
 
 def _text(page: Path) -> str:
@@ -96,7 +101,7 @@ def rrd_print_full(rrd: Path) -> str:
         timeout=120,
     )
     assert printed.returncode == 0, printed.stderr[-2000:]
-    assert "/risk/threshold" in rrd_print(rrd)  # the recording has the threshold's line
+    assert "/threshold - " in rrd_print(rrd)  # the recording has the threshold's line
     return printed.stdout
 
 
