@@ -24,7 +24,6 @@ __all__ = [
     "reads_sentence",
     "signal_gains",
     "signal_name",  # the vocabulary's: a feature by the case's action names
-    "statistic_text",
 ]
 
 
@@ -35,13 +34,6 @@ def model_name(monitor: Monitor) -> str:
 def design_text(monitor: Monitor) -> str:
     """The design, with its level where it reads abstract states (as its model says it)."""
     return monitor.described_design
-
-
-def statistic_text(monitor: Monitor, rule: AlarmRule | None = None) -> str:
-    """'combined: the mean of two ranks...': the statistic `rule` (default: the monitor's own)
-    reads, named and defined in one sentence."""
-    statistic = (rule or monitor.rule).statistic
-    return f"{statistic}: {monitor.statistic_description(statistic)}"
 
 
 def reads_sentence(monitor: Monitor, rule: AlarmRule | None = None) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 from .interface import Monitor, load_monitor
 from .monitor_file import read_monitor_file
 from .rule.calibration import AlarmRule
-from .vocabulary import rate_text, reads_text, signal_name, threshold_text
+from .vocabulary import reads_text, signal_name, threshold_text
 
 
 def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
@@ -27,12 +27,9 @@ def describe(monitor: Monitor, *, versions: dict | None = None) -> dict:
         "alarm_rule": {
             "description": rule.describe(),
             "statistic_meaning": monitor.statistic_description(rule.statistic),
-            # as every surface says them: what the rule reads, its threshold, its budget
+            # as every surface says them: what the rule reads, its threshold
             "reads": reads_text(rule.statistic, monitor.statistic_description(rule.statistic)),
             "threshold_text": threshold_text(rule.threshold),
-            "false_alarm_budget_text": (
-                None if rule.false_alarm_rate is None else rate_text(rule.false_alarm_rate)
-            ),
             **rule.to_dict(),
         },
         "false_alarm_budget": rule.false_alarm_rate,

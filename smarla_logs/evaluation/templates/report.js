@@ -95,7 +95,7 @@ function showDecisions(at) {
     `at threshold ${thresholdText(at)}${own ? " (the rule's own)" : ` (the rule's own is ${
       D.threshold === null ? "none" : D.threshold_text})`}`;
   const early = counts.left_pct === null ? "no unsafe episode caught" :
-    `caught unsafe episodes alarm with ${counts.left_pct.toFixed(1)}% of the episode left`;
+    `caught unsafe episodes: mean episode left ${counts.left_pct.toFixed(1)}%`;
   document.getElementById("at-threshold").textContent =
     `${where}: ${early}; ${counts.atStart} alarm(s) at t=0.`;
   if (!HAVE_PLOTLY) return counts;
