@@ -11,9 +11,10 @@ the checks a command makes before one (and the few helpers around it) are import
 live: the pipeline's preflights, inputs and a verb's checks beside it (smarla_logs/pipeline/),
 an output's checks and locks (smarla_logs/io/), from smarla_logs.monitors' surface the
 settings' names its option types need and the registry; besides, the error hierarchy, the JSON
-writer and its own modules. Never recorders (the pipeline reaches it, lazily, for the recording
-commands, so the analyser installs and runs without torch or gymnasium). tests/test_layout.py
-holds it to that.
+writer, the messages' words (base/words.py: a refusal naming a setting is said here with the
+option of the command that runs, cli/words.py) and its own modules. Never recorders (the
+pipeline reaches it, lazily, for the recording commands, so the analyser installs and runs
+without torch or gymnasium). tests/test_layout.py holds it to that.
 
 Start-up is part of every run: parsing a command line (`--help`, a usage error) imports no verb,
 nor scikit-learn, pandas or pyarrow; each command imports what it uses inside its body
@@ -39,6 +40,7 @@ from .common import (
     output_mode,
     recording_extra_modules,
 )
+from .words import reason_of, running
 
 __all__ = [
     "EXIT_BUG",
@@ -71,6 +73,7 @@ def main(argv: list[str] | None = None) -> None:
 def _run(argv: list[str] | None) -> None:
     _debug["on"] = os.environ.get("SMARLA_DEBUG", "") not in ("", "0")
     output_mode()  # each run starts with plain output (tests run several in one process)
+    running(None)  # and names no option of an earlier run's command
     try:
         # Standalone mode: typer prints usage errors with the usage line and exits 2, and
         # turns Ctrl-C into exit 130 silently (we say it); every other exception reaches us.
@@ -83,7 +86,7 @@ def _run(argv: list[str] | None) -> None:
         err_console.print("interrupted")
         sys.exit(EXIT_INTERRUPTED)
     except SmarlaError as exc:
-        err_console.print(f"error: {exc}", soft_wrap=True)
+        err_console.print(f"error: {reason_of(exc)}", soft_wrap=True)
         # A damaged input under --strict: inspect --check's code (corpus/damage.py), else 1.
         sys.exit(getattr(exc, "exit_code", EXIT_PROJECT_ERROR))
     except ModuleNotFoundError as exc:

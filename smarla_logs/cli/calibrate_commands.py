@@ -19,6 +19,7 @@ from .common import (
     emit_json,
     err_console,
     print_rule,
+    warn,
     warn_lost,
 )
 from .options import (
@@ -102,11 +103,11 @@ def calibrate(
     rule = recalibrated.rule
     if not quiet:
         console.print(f"replaced: {recalibrated.previous.describe()}")
-    print_rule(rule)
+    print_rule(rule, monitor.statistic_description(rule.statistic))
     for note in recalibrated.notes:
         console.print(f"note: {note}")
     for warning in recalibrated.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     console.print(f"wrote {out}")
 
 

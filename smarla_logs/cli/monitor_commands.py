@@ -24,6 +24,7 @@ from .common import (
     section,
     settings_as_options,
     show_table,
+    warn,
 )
 from .options import (
     BACKEND_OPTIONS,
@@ -37,6 +38,7 @@ from .options import (
     MonitorArgument,
     ThresholdOption,
 )
+from .words import said
 
 
 def fit_monitor(corpus, out: Path, settings, *, quiet: bool = False, overwrite: bool = False):
@@ -69,7 +71,8 @@ def fit_document(fitted) -> dict:
             "episode_left_pct": rule.calibration_remaining_pct,
         },
         "level_search": None if fitted.search is None else fitted.search.to_dict(),
-        "warnings": list(fitted.warnings),
+        "sample": fitted.monitor.info.sample,
+        "warnings": [said(warning) for warning in fitted.warnings],
     }
 
 
@@ -79,7 +82,7 @@ def replay_document(replayed, out) -> dict:
         "out": str(out),
         "summary": replayed.summary.to_dict("records"),
         "training_episodes": replayed.training_episodes,
-        "warnings": list(replayed.warnings),
+        "warnings": [said(warning) for warning in replayed.warnings],
     }
 
 
@@ -115,12 +118,13 @@ def print_fit(fitted, quiet: bool = False) -> None:
         f"({info.train_unsafe} unsafe)" + (f" -> {fitted.saved_to}" if fitted.saved_to else "")
     )
     if info.feature_importance and not quiet:
-        top = sorted(info.feature_importance.items(), key=lambda item: -item[1])[:5]
-        console.print("signals (share of split gain): " + ", ".join(f"{n} {g:.0%}" for n, g in top))
+        from ..monitors import signals_text
+
+        console.print(signals_text(info.feature_importance, info.action_names))
     rule = monitor.rule
-    print_rule(rule)
+    print_rule(rule, monitor.statistic_description(rule.statistic))
     for warning in fitted.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
 
 
 def run_warning_level_search(corpus, settings):
@@ -151,12 +155,14 @@ def print_warning_search(search) -> None:
         title=f"abstraction level by early warning at a {search.false_alarm_rate:.0%} "
         "false-alarm budget (calibration episodes)"
     )
+    from ..monitors import name_of, percent_text, rate_text, threshold_text
+
     for column in (
         "stage",
         "d",
         "abstract states",
-        "recall",
-        "episode left %",
+        name_of("recall"),
+        name_of("episode_left_pct"),
         "threshold",
         "hold-out macro F1",
         "",
@@ -167,9 +173,9 @@ def print_warning_search(search) -> None:
             trial.stage,
             f"{trial.d:.4g}",
             str(trial.n_states),
-            f"{trial.recall:.3f}",
-            f"{trial.remaining_pct:.1f}",
-            "never" if trial.threshold is None else f"{trial.threshold:.4f}",
+            rate_text(trial.recall),
+            percent_text(trial.remaining_pct),
+            "never" if trial.threshold is None else threshold_text(trial.threshold),
             "" if math.isnan(trial.holdout_macro_f1) else f"{trial.holdout_macro_f1:.3f}",
             "<-" if trial.d == search.chosen_d else "",
         )
@@ -192,7 +198,7 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     from ..evaluation.describe import monitor_text
 
     for warning in replayed.warnings:
-        err_console.print(f"warning: {warning}", soft_wrap=True)
+        warn(warning)
     summary = replayed.summary
     console.print(
         f"{monitor_text(monitor)}; alarm (its rule): {(rule or monitor.rule).describe()}",
@@ -213,29 +219,19 @@ def print_summary(replayed, monitor, episodes: str, threshold: float, rule=None)
     show_table(table)
 
 
-# How a summary's numbers are printed (any other column: as it is); "-" where there is none
-# (the timing of a decision that caught no unsafe episode).
-SUMMARY_FORMATS = {"recall": ".3f", "fp_rate": ".3f"}
-SUMMARY_FLOAT_FORMAT = ".1f"
-
-
 def summary_cells(summary) -> tuple[list[str], list[list[str]]]:
-    """(columns, rows of cells) of a summary table: one cell per column in every row, so no
+    """(column names, rows of cells) of a summary table: each column by its name and each
+    number as every surface shows it (the vocabulary's; "-" where there is none: the timing
+    of a decision that caught no unsafe episode); one cell per column in every row, so no
     column is declared and left blank."""
+    from ..monitors import name_of, shown
+
     columns = [str(column) for column in summary.columns]
-
-    def cell(column: str, value) -> str:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            return "-"
-        if isinstance(value, float):
-            return format(value, SUMMARY_FORMATS.get(column, SUMMARY_FLOAT_FORMAT))
-        return str(value)
-
     rows = [
-        [cell(column, value) for column, value in zip(columns, row, strict=True)]
+        [shown(column, value) for column, value in zip(columns, row, strict=True)]
         for row in summary.itertuples(index=False)
     ]
-    return columns, rows
+    return [name_of(column) for column in columns], rows
 
 
 @app.command()
@@ -250,7 +246,12 @@ def train(
     """Train a monitor: fit on 70% of the episodes, calibrate its alarm rule to the
     false-alarm budget on the other 30% (on average over calibration draws, or with
     --confidence C for this monitor with probability C); without --d, choose the level by
-    early warning where the monitor's design reads abstract states."""
+    early warning where the monitor's design reads abstract states. The hybrid judges its
+    designs out of fold (2 folds) on the fit episodes, past 30,000 steps on a sample of whole
+    episodes (every unsafe one, safe ones drawn to fill a tenth of the steps, 30,000 at
+    least), then fits the chosen one on all of them (docs/monitors.md). Logs holding more
+    than --max-steps steps are read as an episode-stratified sample of them (said in one
+    line, kept in the monitor file)."""
     from .. import api
     from ..pipeline.fit import check_monitor_output
 
@@ -258,7 +259,10 @@ def train(
     quiet, as_json = printing.quiet, printing.as_json
     check_monitor_output(out, overwrite=overwrite)  # before the fit, not after it
     with backend_opened(backend), api.strict_reading(strict):
-        corpus = api.load_logs(logs)  # its damage said in the fit's warnings
+        # its damage said in the fit's warnings
+        corpus = api.load_logs(logs, max_steps=settings.max_steps, seed=settings.seed)
+        if corpus.sample is not None:  # the memory bound, in one line (as warnings are)
+            err_console.print(f"note: {corpus.sample.describe()}", highlight=False, soft_wrap=True)
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 
@@ -354,22 +358,18 @@ def analyse(
     quiet = quiet or as_json
     check_output_folder(out, overwrite=overwrite, inputs=[samples])
     with fit_progress_bar(quiet) as progress, api.strict_reading(strict):
-        task = progress.add_task("analysing", total=None, note="")
-
-        def fit_note(phase: str, done: int, total: int, doing: str) -> None:
-            step = min(done + 1, total)
-            progress.update(task, note=f"{phase} {step} of {total}: {doing}")
-
+        case = {"name": ""}  # each case's fit, its phases' bars as train's, named by the case
         analysis = api.analyse(
             samples,
             out,
             settings=settings,
             threshold=threshold,
-            on_case=lambda name: progress.update(task, description=f"analysing {name}"),
-            on_progress=fit_note,
+            on_case=lambda name: case.update(name=name),
+            on_progress=fit_progress_updater(progress, where=lambda: case["name"]),
             allow_training_episodes=allow_training_episodes,
             overwrite=overwrite,
         )
+        complete_bars(progress)
     cases = {}
     for name, result in analysis.cases.items():
         section(name)

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, replace
 from ..base.errors import SettingsError
 from .registry import DEFAULT_MODEL, model_names, registered
 from .rule.calibration import DEFAULT_FALSE_ALARM_RATE
-from .settings import DEFAULT_SEED, NAMED_SETTINGS, Params
+from .settings import DEFAULT_MAX_STEPS, DEFAULT_SEED, NAMED_SETTINGS, Params, whole
 
 
 def params_for(
@@ -59,13 +59,21 @@ class FitSettings:
     confidence: float | None = None
     # The model's other settings by name (a plug-in's; `smarla train --set NAME=VALUE`).
     own: Mapping[str, object] = field(default_factory=dict)
+    # The memory bound: logs holding more steps are fitted on an episode-stratified sample
+    # of at most this many (corpus.sampling; drawn by `seed`); None: every step, whatever
+    # the size. How the logs are read, not a setting of any model.
+    max_steps: int | None = DEFAULT_MAX_STEPS
 
     def __post_init__(self) -> None:
+        if self.max_steps is not None:
+            whole("max_steps", self.max_steps, minimum=1)
         self.params()
 
     def params(self) -> Params:
         """The model's own settings record."""
-        return params_for(**asdict(self))
+        given = asdict(self)
+        del given["max_steps"]
+        return params_for(**given)
 
     @classmethod
     def of(cls, settings: FitSettings | None = None, **keywords) -> FitSettings:

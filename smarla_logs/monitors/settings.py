@@ -30,6 +30,11 @@ DEFAULT_FEATURES = "presence"  # SMARLA's abstract-state features (smarla/featur
 DEFAULT_TREES = 100
 DEFAULT_TRAIN_ON = "episodes"
 DEFAULT_SEED = 0
+# The fit's default budget (`smarla train --max-steps`; corpus.sampling draws the sample): a
+# default fit's peak memory is ~235 bytes a step (2.3 GiB at this budget,
+# benchmarks/train_cost.py; docs/scale.md), a tenth of a 24 GiB machine: 57,000 episodes of
+# 175 steps, 340,000 of 29.
+DEFAULT_MAX_STEPS = 10_000_000
 DEFAULT_HOLDOUT = 0.3  # the share of training episodes that calibrates the alarm rule
 # Training rows per episode where a fit samples prefixes: the boosted model's always, SMARLA's
 # comparison candidate on prefixes (every prefix of 2,200 200-step episodes is ~4 x 10^5 rows).
