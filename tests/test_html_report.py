@@ -20,6 +20,8 @@ import pytest
 
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
+from smarla_logs.evaluation.comparison import BAR_COLUMNS
+from smarla_logs.monitors import EPISODE_LEFT_COLUMN, FALSE_ALARMS_COLUMN, RECALL_COLUMN
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs" / "highway"
 CHROMIUM = os.environ.get("SMARLA_CHROMIUM", "/usr/bin/chromium")
@@ -524,7 +526,8 @@ def smarla_page(tmp_path_factory):
            for k, n in enumerate(names)]  # fmt: skip
     auc[1]["y"] = [0.08, 0.15, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95, 0.97, 0.98]
     comparison = {
-        "table": [{"monitor": n, "recall %": "90.0"} for n in names],
+        "table": [{"monitor": n, RECALL_COLUMN: "90.0"} for n in names],
+        "columns": BAR_COLUMNS,
         "auc": auc,
         "signals": [{"feature": "q_0", "signal": "Q(push_left)", "gain share %": 60.0},
                     {"feature": "t", "signal": "t", "gain share %": 40.0}],
@@ -601,8 +604,10 @@ def test_the_comparison_page_colours_each_monitor_alike_on_every_chart(browser, 
 
     names = [*CANDIDATES, "another-plug-in"]
     comparison = {
-        "table": [{"monitor": n, "recall %": f"{50 + k}.0 [40.0-60.0]", "episode left %": "40.0",
-                   "false alarms %": "5.0"} for k, n in enumerate(names)],
+        "table": [{"monitor": n, RECALL_COLUMN: f"{50 + k}.0 [40.0-60.0]",
+                   EPISODE_LEFT_COLUMN: "40.0", FALSE_ALARMS_COLUMN: "5.0"}
+                  for k, n in enumerate(names)],
+        "columns": BAR_COLUMNS,
         "auc": [{"label": n, "x": [0, 10, 20], "y": [0.05 + 0.01 * k, 0.6, 0.9]}
                 for k, n in enumerate(names)],
         "signals": [{"feature": "q_0", "signal": "Q(a0)", "gain share %": 100.0}],

@@ -8,7 +8,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..monitors import DEFAULT_FALSE_ALARM_RATE, DEFAULT_SEED, DEFAULT_TREES, PAPER_MODEL
+from ..monitors import (
+    ALARM_STEP_COLUMN,
+    DEFAULT_FALSE_ALARM_RATE,
+    DEFAULT_SEED,
+    DEFAULT_TREES,
+    EPISODE_LEFT_COLUMN,
+    FALSE_ALARMS_COLUMN,
+    PAPER_MODEL,
+)
 from .common import (
     LogPaths,
     app,
@@ -181,7 +189,8 @@ def compare(
 
 def _print_comparison(rows: list[dict], rate: float) -> None:
     table = Table(title=f"monitors at a {rate:.0%} false-alarm budget (mean [min-max] over seeds)")
-    columns = ("monitor", "caught", "false alarms %", "decision step", "episode left %", "mean AUC")
+    columns = ("monitor", "caught", FALSE_ALARMS_COLUMN, ALARM_STEP_COLUMN, EPISODE_LEFT_COLUMN)
+    columns += ("mean AUC",)
     for column in columns:
         table.add_column(column, justify="right")
     for row in rows:

@@ -32,9 +32,13 @@ from ..base.callbacks import ignore
 from ..corpus import Corpus
 from ..io.atomic import save_with
 from ..monitors import (
+    ALARM_STEP_COLUMN,
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
     DEFAULT_HOLDOUT,
+    EPISODE_LEFT_COLUMN,
+    FALSE_ALARMS_COLUMN,
+    RECALL_COLUMN,
     calibrate,
     decision_row,
     first_flagged,
@@ -49,6 +53,13 @@ from .describe import signal_name
 from .figures import auc_by_step, running_max
 
 Q_THRESHOLD = "q-threshold"  # the best single Q statistic, no model: the comparison's own
+
+# The table's columns the page's bars draw, by what they hold (their names: monitors.vocabulary).
+BAR_COLUMNS = {
+    "recall": RECALL_COLUMN,
+    "left": EPISODE_LEFT_COLUMN,
+    "false_alarms": FALSE_ALARMS_COLUMN,
+}
 
 
 def _candidates() -> dict[str, type]:
@@ -211,10 +222,10 @@ def summarise(rows: pd.DataFrame) -> pd.DataFrame:
                 "monitor": name,
                 "seeds": len(part),
                 "caught": f"{part.TP.mean():.1f}/{int(part.unsafe.iloc[0])}",
-                "recall %": spread("recall", 100),
-                "false alarms %": spread("fp_rate", 100),
-                "decision step": spread("decision_avg"),
-                "episode left %": spread("remaining_pct_avg"),
+                RECALL_COLUMN: spread("recall", 100),
+                FALSE_ALARMS_COLUMN: spread("fp_rate", 100),
+                ALARM_STEP_COLUMN: spread("decision_avg"),
+                EPISODE_LEFT_COLUMN: spread("remaining_pct_avg"),
                 "mean AUC": spread("mean_auc", digits=3),
                 "detail": _details(part.detail),
             }
@@ -331,6 +342,7 @@ def write_comparison(
         "signals_of": signals_of,
         "seeds": len(seeds),
         "colours": monitor_colours(list(table.monitor)),  # one per monitor, on every chart
+        "columns": BAR_COLUMNS,
         "markdown": text,
         "intro": intro,
         "auc": mean_auc_lines(aucs),

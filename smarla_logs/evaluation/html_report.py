@@ -326,6 +326,7 @@ def comparison_data(comparison: dict | None) -> dict | None:
         "seeds": comparison.get("seeds"),
         "auc": comparison.get("auc", []),
         "colours": comparison.get("colours", {}),  # comparison.monitor_colours'
+        "columns": comparison.get("columns", {}),  # the table's columns the bars draw
         "intro": comparison.get("intro", ""),
     }
 

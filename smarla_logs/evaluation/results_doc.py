@@ -5,7 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Sequence
 
-from ..monitors import PAPER_THRESHOLD
+from ..monitors import (
+    ALARM_STEP_COLUMN,
+    EPISODE_LEFT_COLUMN,
+    FALSE_ALARMS_COLUMN,
+    PAPER_THRESHOLD,
+    RECALL_COLUMN,
+)
 from . import paper
 
 
@@ -188,10 +194,10 @@ def _calibrated_section(results: dict) -> list[str]:
     columns = (
         "monitor",
         "caught",
-        "recall %",
-        "false alarms %",
-        "decision step",
-        "episode left %",
+        RECALL_COLUMN,
+        FALSE_ALARMS_COLUMN,
+        ALARM_STEP_COLUMN,
+        EPISODE_LEFT_COLUMN,
         "mean AUC",
         "detail",
     )

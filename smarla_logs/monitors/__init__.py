@@ -146,6 +146,10 @@ _HOME = {
     # the words every surface shows: statistics' names and sentences, numbers' formats
     "Statistic": "vocabulary",
     "STATISTICS": "vocabulary",
+    "ALARM_STEP_COLUMN": "vocabulary",
+    "RECALL_COLUMN": "vocabulary",
+    "FALSE_ALARMS_COLUMN": "vocabulary",
+    "EPISODE_LEFT_COLUMN": "vocabulary",
     "SUMMARY": "vocabulary",
     "DECISION_TABLE": "vocabulary",
     "EPISODE": "vocabulary",

@@ -118,6 +118,12 @@ EPISODE: tuple[Statistic, ...] = (
 )
 
 STATISTICS: dict[str, Statistic] = {s.key: s for s in (*SUMMARY, *DECISION_TABLE)}
+# The side-by-side comparison's columns of the decision statistics, each a spread over seeds
+# (compare, evaluate --train, the page, results.md): by the statistics' names, a share in %.
+RECALL_COLUMN = f"{STATISTICS['recall'].name} (%)"
+FALSE_ALARMS_COLUMN = f"{STATISTICS['fp_rate'].name} (%)"
+ALARM_STEP_COLUMN = STATISTICS["decision_avg"].name
+EPISODE_LEFT_COLUMN = f"{STATISTICS['remaining_pct_avg'].name} (%)"
 
 
 def is_number(key: str) -> bool:

@@ -36,8 +36,9 @@ table.append(thead, tbody);
 document.getElementById("comparison-table-wrap").replaceChildren(table);
 const names = C.table.map((row) => row.monitor);
 // Per measure a group of bars, one per monitor in its colour (as on the AUC chart beside).
-const measures = [["recall %", "recall"], ["episode left %", "episode left at the alarm"],
-  ["false alarms %", "false alarms"]];
+// The table's columns by what they hold (comparison.py: their names are the vocabulary's).
+const measures = [[C.columns.recall, "recall"], [C.columns.left, "episode left at the alarm"],
+  [C.columns.false_alarms, "false alarms"]];
 plot("comparison-caught", C.table.map((row) => ({type: "bar", name: row.monitor,
   x: measures.map(([, label]) => label), y: measures.map(([column]) => mean(row[column])),
   marker: {color: C.colours[row.monitor]}})), {

@@ -41,8 +41,9 @@ DIGEST_VERSION = 2  # bump when _summary_digest quotes more, so cached evaluatio
 # Per-stage code versions: bump a stage's number when its code changes what it writes, and
 # every cached run of that stage reruns. Version 1 adds nothing to a key, so stamps written
 # before versions existed stay valid. compare 2: the hybrid's combined design; 3: the Sidak
-# margin; 4: design before level, the model on every step, fits on self-binned rows.
-STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 4}
+# margin; 4: design before level, the model on every step, fits on self-binned rows; 5: the
+# hybrid's designs judged on a sample in 2 folds (issue 50).
+STAGE_CODE = {"agent": 1, "record": 1, "level": 1, "fit": 1, "evaluate": 1, "compare": 5}
 
 
 @dataclass
