@@ -16,6 +16,7 @@ from ..base.errors import SettingsError
 from ..monitors import (
     DEFAULT_FALSE_ALARM_RATE,
     DEFAULT_FEATURES,
+    DEFAULT_MAX_STEPS,
     DEFAULT_MODEL,
     DEFAULT_SEED,
     DEFAULT_TRAIN_ON,
@@ -23,8 +24,9 @@ from ..monitors import (
     TRAIN_ON,
     model_names,
 )
-from .common import check_address, deferred_help, output_mode
+from .common import check_address, deferred_help, output_mode, usage_error
 from .option_groups import OptionGroup
+from .words import said
 
 # The forest's random_state must fit in 32 bits (sklearn); episode ids are uint64 in the log
 # format but read as int64 columns, so record seeds stay below 2**63.
@@ -196,6 +198,18 @@ ConfidenceOption = Annotated[
 ]
 
 
+MaxStepsOption = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        help="the memory bound: logs holding more steps are fitted on an episode-stratified "
+        "sample of at most this many (whole episodes, both labels in proportion, drawn by "
+        "--seed, the rest left unread; split and calibrated as any logs); 0: every step "
+        "(docs/scale.md)",
+    ),
+]
+
+
 class Backend(StrEnum):
     processes = "processes"
     ray = "ray"
@@ -272,6 +286,7 @@ def fit_settings(
     confidence: ConfidenceOption = None,
     model: ModelOption = DEFAULT_MODEL_OPTION,
     own: SetOption = None,
+    max_steps: MaxStepsOption = DEFAULT_MAX_STEPS,
 ):
     """The fit's settings (api.FitSettings) from the options of train and analyse, made before
     any log is read: a setting the model refuses (SMARLA's, given with the hybrid) is a usage
@@ -290,14 +305,16 @@ def fit_settings(
             false_alarm_rate=false_alarm_rate,
             confidence=confidence,
             own=settings,
+            max_steps=max_steps or None,
         )
     except SettingsError as exc:
         if exc.setting in settings:
-            raise typer.BadParameter(str(exc), param_hint="'--set'") from None
+            raise typer.BadParameter(
+                said(exc.args[0], via_set=settings), param_hint="'--set'"
+            ) from None
         if exc.setting is None:
             raise
-        option = "--" + exc.setting.replace("_", "-")
-        raise typer.BadParameter(exc.reason, param_hint=f"'{option}'") from None
+        raise usage_error(exc) from None
 
 
 def _own_settings(pairs: list[str]) -> dict[str, object]:
