@@ -28,13 +28,19 @@ def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
     if not (np.isfinite(d) and d > 0):
         raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
     scaled = np.ceil(np.asarray(q_values, dtype=np.float64) / d)
-    # Past 2**62 the cast to int64 wraps or saturates and distinct states collapse into one.
-    if scaled.size and not np.abs(scaled).max() < 2**62:
+    if scaled.size:
+        _check_key_range(np.abs(scaled).max(), d)
+    return scaled.astype(np.int64)
+
+
+def _check_key_range(largest: float, d: float) -> None:
+    """Past 2**62 the cast to int64 wraps or saturates and distinct states collapse into one
+    (`largest`: the largest |ceil(Q/d)|; NaN fails too)."""
+    if not largest < 2**62:
         raise SettingsError(
             f"abstraction level d={d:g} is too fine for these Q-values (Q/d overflows the "
             "64-bit abstract-state keys); choose a larger d"
         )
-    return scaled.astype(np.int64)
 
 
 def check_vocabulary_order(vocabulary: np.ndarray) -> None:
@@ -152,23 +158,57 @@ def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 4
     log d; the count falls as d grows)."""
     spread = float(np.ptp(q_values)) or 1.0
     low, high = np.log(spread * 1e-7), np.log(spread * 10)
+    counts = _StateCounts(q_values)
     for _ in range(iterations):
         middle = (low + high) / 2
-        if _more_states_than(q_values, float(np.exp(middle)), target):
+        if counts.more_than(float(np.exp(middle)), target):
             low = middle
         else:
             high = middle
     return float(np.exp(high))
 
 
-def _more_states_than(q_values: np.ndarray, d: float, target: int) -> bool:
-    """count_states(q_values, d) > target, answered by every eighth step first where that
-    settles it: a subset of the steps has at most their abstract states, so more than
-    `target` among them means more than `target` among all (the same answer, in an eighth of
-    the sort at the fine levels, where the bisection spends half its steps)."""
-    if len(q_values) >= 8 * 8192 and count_states(q_values[::8], d) > target:
-        return True
-    return count_states(q_values, d) > target
+class _StateCounts:
+    """count_states(q_values, d) > target for the bisection's 40 levels: the same keys and
+    counts, from the Q-values stored column by column (contiguous columns divide, round and
+    reduce several times faster than the strided columns of the steps' rows). More than
+    `target` states among every eighth step settles "more" in an eighth of the work (a subset
+    has at most all the steps' states), where the bisection spends half its steps."""
+
+    def __init__(self, q_values: np.ndarray, *, every: int = 8):
+        q = np.asarray(q_values, dtype=np.float64)
+        self.columns = np.ascontiguousarray(q.T)
+        self.sample = None
+        if every and len(q) >= every * 8192:
+            self.sample = _StateCounts(q[::every], every=0)
+
+    def more_than(self, d: float, target: int) -> bool:
+        if self.sample is not None and self.sample.count(d) > target:
+            return True
+        return self.count(d) > target
+
+    def count(self, d: float) -> int:
+        """count_states at d (the same SettingsError where the keys would overflow)."""
+        if not (np.isfinite(d) and d > 0):
+            raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
+        if not self.columns.shape[1]:
+            return 0
+        keys, low, spans = [], [], []
+        for column in self.columns:
+            scaled = column / d
+            np.ceil(scaled, out=scaled)
+            smallest, largest = scaled.min(), scaled.max()
+            _check_key_range(max(abs(smallest), abs(largest)), d)
+            keys.append(scaled.astype(np.int64))
+            low.append(int(smallest))
+            spans.append(int(largest) - int(smallest) + 1)
+        if float(np.prod(np.array(spans, dtype=np.float64))) >= 2**62:
+            return len(np.unique(_row_bytes(np.column_stack(keys))))
+        packed = keys[0] - low[0]
+        for column, start, span in zip(keys[1:], low[1:], spans[1:], strict=True):
+            packed = packed * span + (column - start)
+        packed = np.sort(packed)
+        return int(np.count_nonzero(packed[1:] != packed[:-1])) + 1
 
 
 # The calibrated level search's range, by vocabulary size (evaluation/warning_level_search.py).

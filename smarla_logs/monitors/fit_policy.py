@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..corpus import Corpus
+from .abstraction import distinct_rows, middle_state_count
 from .corpus_checks import check_fittable
 from .interface import Monitor, Progress, fit_at_level
 from .registry import DEFAULT_MODEL, model_class, registered
@@ -48,7 +49,8 @@ def fit(
         monitor = fit_at_level(corpus, params, on_progress=on_progress)
         if not monitor.n_states:  # its design reads no abstract states
             return monitor, None
-        known[monitor.info.d] = monitor  # judged at the provisional level, and chosen there
+        # judged at the provisional level (abstraction.provisional_level), and chosen there
+        known[middle_state_count(distinct_rows(corpus.q_values))] = monitor
     search = search_warning_levels(
         corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
     )

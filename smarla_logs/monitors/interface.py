@@ -153,6 +153,13 @@ class Monitor(ABC):
         return params
 
     @classmethod
+    def level_probe(cls, corpus: Corpus, params: Params):
+        """What judges its levels in the calibrated level search for less than a whole fit at
+        each (an object with `trial(d, stage) -> WarningTrial`, passed to backend tasks), or
+        None: each level is judged by its monitor fitted there, as SMARLA's are."""
+        return None
+
+    @classmethod
     def keeps_split_fit(cls, params: Params) -> bool:
         """Whether a fit with the fixed rule keeps the model of its split's fit part (no refit
         on every episode after its hold-out report); only for a model that predicts episodes."""

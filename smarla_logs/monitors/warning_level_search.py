@@ -29,7 +29,7 @@ from ..io.backends import current
 from .abstraction import coarse_state_counts, distinct_rows, level_for_state_count
 from .holdout import holdout_f1
 from .interface import Monitor, Progress, fit_at_level
-from .registry import PAPER_MODEL, registered
+from .registry import PAPER_MODEL, model_class, registered
 from .settings import Params
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
@@ -121,12 +121,14 @@ def search_warning_levels(
     params: Params | None = None,
     *,
     on_trial: Callable[[WarningTrial], None] | None = None,
-    known: dict[float, Monitor] | None = None,
+    known: dict[int, Monitor] | None = None,
     on_progress: Progress | None = None,
 ) -> WarningLevelSearch:
     """The level of the model `params` are for (default: the paper model's defaults; their d is not
-    read). `known`: monitors already fitted at some levels (by d), used as those levels'
-    trials."""
+    read). `known`: monitors already fitted at the levels of some vocabulary sizes (by the
+    size the level was found for, level_for_state_count): those levels are not bisected
+    again, and their monitors are the trials (or, for a model with a `level_probe`, the
+    monitor handed back where that level is chosen)."""
     params = params if params is not None else registered(PAPER_MODEL).Params()
     check_calibrated(params)
     report = on_trial or ignore
@@ -136,6 +138,7 @@ def search_warning_levels(
     tried: dict[int, WarningTrial] = {}  # by target vocabulary size
     monitors: dict[float, object] = {}  # by d
     known = dict(known or {})
+    probe = model_class(params.model).level_probe(corpus, params)  # None: whole fits
     coarse = coarse_state_counts(distinct)
     expected = [len(coarse) + 2]  # levels in all, as far as is known: coarse, then two fine
 
@@ -146,12 +149,17 @@ def search_warning_levels(
         doing = f"{trial.stage} levels, last d={trial.d:.4g} ({trial.n_states} states)"
         progress("level", len(tried), max(expected[0], len(tried)), doing)
 
+    def level_of(target: int) -> float:
+        return known[target].info.d if target in known else level_for_state_count(
+            corpus.q_values, target
+        )
+
     def trials_at(targets: list[int], stage: str) -> None:
         """The levels of one stage, independent of each other: one backend task each."""
         todo = [target for target in dict.fromkeys(targets) if target not in tried]
-        levels = {t: level_for_state_count(corpus.q_values, t) for t in todo}
-        for target in [t for t in todo if levels[t] in known]:
-            monitor = known.pop(levels[target])
+        levels = {t: level_of(t) for t in todo}
+        for target in [t for t in todo if t in known and probe is None]:
+            monitor = known.pop(target)
             record(target, trial_of(monitor, levels[target], stage), monitor)
             todo.remove(target)
         progress("level", len(tried), expected[0], f"{stage} levels")
@@ -161,8 +169,13 @@ def search_warning_levels(
             finished[0] += 1
             progress("level", finished[0], expected[0], f"{stage} levels")
 
-        tasks = [(replace(params, d=levels[t]), stage) for t in todo]
-        results = current().map(_score_task, tasks, on_result=one_more, shared=corpus)
+        if probe is None:
+            tasks = [(replace(params, d=levels[t]), stage) for t in todo]
+            results = current().map(_score_task, tasks, on_result=one_more, shared=corpus)
+        else:  # a probe's trial, no monitor: the chosen level's is fitted at the end
+            tasks = [(levels[t], stage) for t in todo]
+            trials = current().map(_probe_task, tasks, on_result=one_more, shared=probe)
+            results = [(trial, known.get(t)) for t, trial in zip(todo, trials, strict=True)]
         for target, (trial, monitor) in zip(todo, results, strict=True):
             record(target, trial, monitor)
 
@@ -205,8 +218,15 @@ def search_warning_levels(
     for edge, inward in ((0, 1), (-1, -2)):
         if best is trials[edge] and len(trials) > 1:
             at_edge = not _tied(best, trials[inward])
+    monitor = monitors[best.d]
+    if monitor is None:  # judged by a probe: the chosen level's monitor, fitted once
+        monitor = score_level(corpus, replace(params, d=best.d), best.stage)[1]
     rate = params.false_alarm_rate
-    return WarningLevelSearch(best.d, rate, trials, at_edge, monitors[best.d])
+    return WarningLevelSearch(best.d, rate, trials, at_edge, monitor)
+
+
+def _probe_task(probe, level: tuple[float, str]) -> WarningTrial:
+    return probe.trial(*level)
 
 
 def _tied(a: WarningTrial, b: WarningTrial) -> bool:

@@ -239,6 +239,13 @@ class BoostedMonitor(Monitor):
         return replace(params, d=provisional_level(corpus))  # the whole corpus's middle level
 
     @classmethod
+    def level_probe(cls, corpus: Corpus, params: HybridParams):
+        """The model on all features judged at each level by its probe (level_probe.py)."""
+        from .level_probe import LevelProbe
+
+        return LevelProbe(corpus, params) if params.feature_set == HYBRID else None
+
+    @classmethod
     def fit_statistic(
         cls, fitting: Corpus, params: HybridParams, *, on_progress: Progress | None = None
     ) -> tuple[BoostedMonitor, str]:

@@ -1,0 +1,60 @@
+"""The hybrid's levels judged by probes: the level search's score at each level without
+fitting the whole monitor there (issue 50).
+
+A probe at level d is the model on all features fitted on the same fit episodes as the monitor
+would be (the same split, the same cross-fitted state risks and sampled rows), but kept as its
+early-stopping probe (`refit=False`: fitted without a fifth of the fit episodes, in the steps of
+boost_fit.JUDGING_PROBE), as the designs are judged; its P on the calibration episodes is
+calibrated to the budget as the monitor's rule would be, and the trial is what that rule does
+on the unsafe ones (recall, lead). Every level tried is a probe, so they compare like with
+like; the search then fits the chosen level's monitor in full (once; not again where it was
+fitted already, at the level its design was judged at).
+"""
+
+from __future__ import annotations
+
+from ...corpus import Corpus
+from ..rule.calibration import calibrate
+from ..settings import Params
+from ..warning_level_search import WarningTrial
+from .design import STATISTIC, Design
+from .step_features import HYBRID
+
+
+class LevelProbe:
+    """The fit and calibration episodes of a search, split once, and a trial per level."""
+
+    def __init__(self, corpus: Corpus, params: Params):
+        kept, set_aside = corpus.split(params.holdout, params.seed)  # the fit's own split
+        self.fitting = corpus.subset(kept)
+        self.calibration = corpus.subset(set_aside)
+        self.params = params
+
+    def trial(self, d: float, stage: str) -> WarningTrial:
+        from .model import BoostedMonitor  # model.py makes probes: it imports this module
+
+        params = self.params
+        design = Design(HYBRID, STATISTIC)
+        model, probe = BoostedMonitor._fit_model(
+            self.fitting, d, design, params.seed, refit=False
+        )
+        held_out = self.calibration
+        p = probe.probability(model.step_rows(held_out))
+        rule = calibrate(
+            p,
+            held_out.offsets,
+            held_out.unsafe,
+            params.false_alarm_rate,
+            statistic=STATISTIC,
+            confidence=params.confidence,
+        )
+        return WarningTrial(
+            float(d),
+            model.n_states,
+            float(rule.calibration_recall or 0.0),
+            float(rule.calibration_remaining_pct or 0.0),
+            rule.to_dict()["threshold"],
+            float("nan"),  # no whole-episode predictions: no hold-out F1
+            stage,
+        )
+
