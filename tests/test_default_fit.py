@@ -61,10 +61,37 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
     provisional = provisional_level(highway_small)
     tried = [trial.d for trial in fitted.search.trials]
     assert provisional in tried and provisional not in fitted_levels  # fitted once, not twice
-    assert len(fitted_levels) == len(tried) - 1
+    assert fitted_levels in ([], [fitted.search.chosen_d])  # the others judged by probes
     assert fitted.monitor is fitted.search.monitor  # the search's fit, not a refit
     assert fitted.monitor.info.d == fitted.search.chosen_d and fitted.monitor.n_states > 0
     assert phases.index("level") > phases.index("design")
+
+
+def test_the_hybrids_levels_are_judged_by_probes_and_one_monitor_is_fitted(
+    highway_small, monkeypatch
+) -> None:
+    design = hybrid.Design(HYBRID, hybrid.STATISTIC)
+    monkeypatch.setattr(hybrid, "hedged_choice", lambda default, leads: design)
+    whole_fits, probes = [], []
+    fit_model = BoostedMonitor._fit_model.__func__
+
+    def counted(cls, corpus, d, design, seed, **kwargs):
+        if design.feature_set == HYBRID:  # the design choice's own folds are not levels
+            (whole_fits if kwargs.get("refit", True) else probes).append(d)
+        return fit_model(cls, corpus, d, design, seed, **kwargs)
+
+    monkeypatch.setattr(BoostedMonitor, "_fit_model", classmethod(counted))
+    fitted = api.fit(highway_small)
+    tried = [trial.d for trial in fitted.search.trials]
+    design_probes = hybrid.SELECTION_FOLDS  # the model on all features, judged fold by fold
+    assert sorted(probes[design_probes:]) == sorted(tried)  # every level by its probe
+    provisional = provisional_level(highway_small)
+    chosen = fitted.search.chosen_d
+    # the monitor at the provisional level (its design's), and the chosen level's if another
+    assert whole_fits == [provisional] + ([chosen] if chosen != provisional else [])
+    assert (
+        fitted.monitor.info.d == chosen and fitted.monitor.n_states == fitted.search.chosen.n_states
+    )
 
 
 def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
@@ -86,6 +113,27 @@ def test_the_packed_state_count_is_the_count_of_distinct_rows() -> None:
         expected = len(np.unique(_row_bytes(abstract_keys(q, d))))
         assert count_states(q, d) == expected
     assert count_states(q[:1], 0.5) == 1 and count_states(q[:0], 0.5) == 0
+
+
+def test_the_bisection_finds_the_level_a_plain_bisection_finds() -> None:
+    from smarla_logs.monitors.abstraction import count_states, level_for_state_count
+
+    def plain(q, target, iterations=40):  # every count from the steps' rows
+        spread = float(np.ptp(q)) or 1.0
+        low, high = np.log(spread * 1e-7), np.log(spread * 10)
+        for _ in range(iterations):
+            middle = (low + high) / 2
+            if count_states(q, float(np.exp(middle))) > target:
+                low = middle
+            else:
+                high = middle
+        return float(np.exp(high))
+
+    rng = np.random.default_rng(8)
+    for rows, scale, digits in ((70_000, 3.0, 2), (2_000, 100.0, 0), (900, 0.01, 6)):
+        q = np.round(rng.normal(size=(rows, 3)) * scale, digits)  # 70,000: every 8th first
+        for target in (2, 40, 300, 5000):
+            assert level_for_state_count(q, target) == plain(q, target)
 
 
 def test_binned_rows_give_the_models_own_predictions() -> None:

@@ -6,7 +6,9 @@ level is fitted on the fit part of the training split and calibrated to the fals
 on the calibration part (the hybrid: its model alone, no design choice); its score is what
 that rule does on the unsafe calibration episodes, which set nothing in it: recall at the
 budget first, then the mean share of the episode left at the alarm (within one percentage
-point counts as a tie), then the coarser level. The test set is never looked at.
+point counts as a tie), then the coarser level. The test set is never looked at. A model with a
+`level_probe` (the hybrid) judges each level by its probe, a cheaper fit on the same split,
+and fits the chosen level's monitor alone in full.
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
@@ -150,8 +152,10 @@ def search_warning_levels(
         progress("level", len(tried), max(expected[0], len(tried)), doing)
 
     def level_of(target: int) -> float:
-        return known[target].info.d if target in known else level_for_state_count(
-            corpus.q_values, target
+        return (
+            known[target].info.d
+            if target in known
+            else level_for_state_count(corpus.q_values, target)
         )
 
     def trials_at(targets: list[int], stage: str) -> None:

@@ -17,29 +17,31 @@ from ...corpus import Corpus
 from ..rule.calibration import calibrate
 from ..settings import Params
 from ..warning_level_search import WarningTrial
-from .design import STATISTIC, Design
-from .step_features import HYBRID
+from .design import STATISTIC, Design, FitModel
+from .step_features import HYBRID, level_free_rows
 
 
 class LevelProbe:
     """The fit and calibration episodes of a search, split once, and a trial per level."""
 
-    def __init__(self, corpus: Corpus, params: Params):
+    def __init__(self, corpus: Corpus, params: Params, *, fit_model: FitModel):
+        self.fit_model = fit_model  # BoostedMonitor._fit_model (model.py imports this module)
         kept, set_aside = corpus.split(params.holdout, params.seed)  # the fit's own split
         self.fitting = corpus.subset(kept)
-        self.calibration = corpus.subset(set_aside)
+        self.calibration = held_out = corpus.subset(set_aside)
         self.params = params
+        # The rows' columns that no level changes, once for every level (the same rows)
+        self.fit_rows = level_free_rows(self.fitting.q_values, self.fitting.offsets)
+        self.calibration_rows = level_free_rows(held_out.q_values, held_out.offsets)
 
     def trial(self, d: float, stage: str) -> WarningTrial:
-        from .model import BoostedMonitor  # model.py makes probes: it imports this module
-
         params = self.params
         design = Design(HYBRID, STATISTIC)
-        model, probe = BoostedMonitor._fit_model(
-            self.fitting, d, design, params.seed, refit=False
+        model, probe = self.fit_model(
+            self.fitting, d, design, params.seed, refit=False, level_free=self.fit_rows
         )
         held_out = self.calibration
-        p = probe.probability(model.step_rows(held_out))
+        p = probe.probability(model.step_rows(held_out, level_free=self.calibration_rows))
         rule = calibrate(
             p,
             held_out.offsets,
@@ -57,4 +59,3 @@ class LevelProbe:
             float("nan"),  # no whole-episode predictions: no hold-out F1
             stage,
         )
-

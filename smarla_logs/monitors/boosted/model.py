@@ -56,11 +56,14 @@ from .design import COMBINED, DESIGN_UNITS, STATISTIC, Combination, Design, choo
 from .settings import HybridParams
 from .step_features import (
     HYBRID,
+    STATE_NAMES,
     STEP,
     OnlineStepFeatures,
     StateRisk,
     feature_names,
+    level_free_rows,
     q_statistics,
+    state_features,
     step_features,
 )
 
@@ -243,7 +246,9 @@ class BoostedMonitor(Monitor):
         """The model on all features judged at each level by its probe (level_probe.py)."""
         from .level_probe import LevelProbe
 
-        return LevelProbe(corpus, params) if params.feature_set == HYBRID else None
+        if params.feature_set != HYBRID:
+            return None
+        return LevelProbe(corpus, params, fit_model=cls._fit_model)
 
     @classmethod
     def fit_statistic(
@@ -299,10 +304,12 @@ class BoostedMonitor(Monitor):
         *,
         rows: np.ndarray | None = None,
         refit: bool = True,
+        level_free: np.ndarray | None = None,
     ) -> tuple[BoostedMonitor, BoostedFit]:
         """The monitor of a design's model and the fit behind it; refit=False keeps the model
         of the early-stopping probe, fitted without a fifth of the episodes (enough to
-        compare designs, at half the cost)."""
+        compare designs, at half the cost). `level_free`: the corpus's step_features.
+        level_free_rows, where known (the model on all features)."""
         feature_set = design.feature_set
         rng = np.random.default_rng(seed)
         abstraction = risk = None
@@ -310,7 +317,11 @@ class BoostedMonitor(Monitor):
             abstraction = QIrrelevanceAbstraction.of_corpus(corpus, d)
             states = abstraction.transform(corpus.q_values)
             risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
-            rows = _cross_fitted_rows(corpus, states, abstraction.n_states, rng)
+            if level_free is None:
+                level_free = level_free_rows(corpus.q_values, corpus.offsets)
+            rows = _cross_fitted_rows(
+                corpus, states, abstraction.n_states, rng, level_free=level_free
+            )
         elif rows is None:
             rows = step_features(corpus.q_values, corpus.offsets, feature_set)
         if design.every_step:
@@ -328,12 +339,24 @@ class BoostedMonitor(Monitor):
             return np.full(len(q_values), UNSEEN, dtype=np.int64)
         return self.abstraction.transform(q_values)
 
-    def step_rows(self, corpus: Corpus, *, states: np.ndarray | None = None) -> np.ndarray:
-        """Every step's feature row; `states`: the corpus's abstract states, when known."""
+    def step_rows(
+        self,
+        corpus: Corpus,
+        *,
+        states: np.ndarray | None = None,
+        level_free: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Every step's feature row; `states`: the corpus's abstract states, `level_free` its
+        level_free_rows, when known."""
         if self.feature_set == HYBRID and states is None:
             states = self._states(corpus.q_values)
         return step_features(
-            corpus.q_values, corpus.offsets, self.feature_set, states, risk=self.risk
+            corpus.q_values,
+            corpus.offsets,
+            self.feature_set,
+            states,
+            risk=self.risk,
+            level_free=level_free,
         )
 
     def scores(self, corpus: Corpus) -> Scores:
@@ -455,10 +478,12 @@ def _boost(rows, labels, weights, episode, *, corpus: Corpus, seed: int, refit: 
     )
 
 
-def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray:
-    """Hybrid rows of every step, each fold's state risks estimated on the other folds."""
+def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng, *, level_free) -> np.ndarray:
+    """Hybrid rows of every step (`level_free`: the columns no level changes, computed once),
+    each fold's state risks estimated on the other folds."""
     fold = rng.permutation(corpus.n_episodes) % RISK_FOLDS
-    rows = None
+    rows = np.empty((corpus.n_steps, level_free.shape[1] + len(STATE_NAMES)))
+    rows[:, : level_free.shape[1]] = level_free
     for k in range(RISK_FOLDS):
         inside, outside = np.flatnonzero(fold == k), np.flatnonzero(fold != k)
         if not len(inside):
@@ -472,13 +497,10 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng) -> np.ndarray
         )
         part = corpus.subset(inside)
         part_states = np.concatenate([states[corpus.episode_slice(e)] for e in inside])
-        part_rows = step_features(part.q_values, part.offsets, HYBRID, part_states, risk=risk)
-        if rows is None:
-            rows = np.empty((corpus.n_steps, part_rows.shape[1]))
         steps = np.concatenate(
             [np.arange(corpus.offsets[e], corpus.offsets[e + 1]) for e in inside]
         )
-        rows[steps] = part_rows
+        rows[steps, level_free.shape[1] :] = state_features(part.offsets, part_states, risk)
     return rows
 
 

@@ -107,35 +107,49 @@ def step_features(
     states: np.ndarray | None = None,
     *,
     risk: StateRisk | None = None,
+    level_free: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(steps, features) float64 rows; `states` and `risk` are needed by the hybrid set."""
+    """(steps, features) float64 rows; `states` and `risk` are needed by the hybrid set.
+    `level_free`: the hybrid rows' columns that read no abstract state (`level_free_rows`
+    of these steps), where known: a level search computes them once for all its levels."""
+    if feature_set != HYBRID:
+        return level_free_rows(q_values, offsets, history=False)
+    if level_free is None:
+        level_free = level_free_rows(q_values, offsets)
+    return np.concatenate([level_free, state_features(offsets, states, risk)], axis=1)
+
+
+def level_free_rows(q_values: np.ndarray, offsets: np.ndarray, *, history: bool = True):
+    """The columns of every step's row that no abstraction level changes: the Q-vector, t, the
+    Q-gap and (`history`) the prefix's history of the Q-values."""
     q = np.asarray(q_values, dtype=np.float64)
     n_steps = len(q)
     episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     t = (np.arange(n_steps) - offsets[:-1][episode]).astype(np.float64)
     q_max, gap = q_summary(q)
     columns = [q, t[:, None], gap[:, None]]
-    if feature_set == HYBRID:
-        state_risk, known = risk.of(states)
-        history = np.empty((n_steps, len(HISTORY_NAMES) + len(STATE_NAMES)))
-        for e in range(len(offsets) - 1):
-            start, stop = offsets[e], offsets[e + 1]
-            history[start:stop] = _episode_history(
-                q_max[start:stop], gap[start:stop], state_risk[start:stop],
-                known[start:stop], states=states[start:stop],
-            )  # fmt: skip
-        columns.append(history)
+    if history:
+        past = np.empty((n_steps, len(HISTORY_NAMES)))
+        for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+            past[start:stop] = _q_history(q_max[start:stop], gap[start:stop])
+        columns.append(past)
     return np.concatenate(columns, axis=1)
 
 
-def _episode_history(q_max, gap, state_risk, known, *, states) -> np.ndarray:
-    n = len(q_max)
-    t = np.arange(n)
+def state_features(offsets: np.ndarray, states: np.ndarray, risk: StateRisk) -> np.ndarray:
+    """The hybrid rows' abstract-state columns (STATE_NAMES) of every step."""
+    state_risk, known = risk.of(states)
+    columns = np.empty((len(states), len(STATE_NAMES)))
+    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
+        columns[start:stop] = _state_history(
+            state_risk[start:stop], known[start:stop], states[start:stop]
+        )
+    return columns
+
+
+def _q_history(q_max, gap) -> np.ndarray:
+    t = np.arange(len(q_max))
     changes = [q_max - q_max[np.maximum(t - lag, 0)] for lag in CHANGE_LAGS]
-    first_visit = np.zeros(n, dtype=bool)
-    if known.any():
-        _, first = np.unique(states[known], return_index=True)
-        first_visit[np.flatnonzero(known)[first]] = True
     return np.column_stack(
         [
             q_max,
@@ -143,6 +157,19 @@ def _episode_history(q_max, gap, state_risk, known, *, states) -> np.ndarray:
             np.maximum.accumulate(q_max),
             np.minimum.accumulate(gap),
             *changes,
+        ]
+    )
+
+
+def _state_history(state_risk, known, states) -> np.ndarray:
+    n = len(state_risk)
+    t = np.arange(n)
+    first_visit = np.zeros(n, dtype=bool)
+    if known.any():
+        _, first = np.unique(states[known], return_index=True)
+        first_visit[np.flatnonzero(known)[first]] = True
+    return np.column_stack(
+        [
             state_risk,
             np.maximum.accumulate(state_risk),
             np.cumsum(state_risk) / (t + 1.0),
