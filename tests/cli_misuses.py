@@ -80,8 +80,13 @@ def run(misuse: Misuse, folder: Path) -> subprocess.CompletedProcess:
 
 
 def message(result: subprocess.CompletedProcess, folder: Path) -> str:
-    """The line a user reads: the error box's text for a usage error, else the first line."""
-    lines = (result.stderr or result.stdout).replace(str(folder), "TMP").splitlines()
+    """The line a user reads: a usage error's message (piped: click's `Error: ` line; in a
+    terminal, typer's box), else the first line."""
+    printed = result.stderr if result.stderr.strip() else result.stdout  # help: stdout
+    lines = printed.replace(str(folder), "TMP").splitlines()
+    error = next((i for i, line in enumerate(lines) if line.startswith("Error: ")), None)
+    if error is not None:
+        return " ".join(line.strip() for line in lines[error:] if line.strip())[len("Error: ") :]
     start = next((i for i, line in enumerate(lines) if line.startswith("╭─ Error")), None)
     if start is not None:
         box = []

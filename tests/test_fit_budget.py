@@ -101,7 +101,7 @@ def test_the_budget_is_said_in_one_line_and_kept_in_the_monitor_file(tmp_path) -
     )
     assert result.returncode == 0, result.stderr
     notes = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert len(notes) == 1 and "more than --max-steps 8,000" in notes[0]
+    assert len(notes) == 1 and "more than --max-steps 8000: " in notes[0]  # as it is typed
     assert "of their 800 episodes" in notes[0] and "calibrated on whole episodes" in notes[0]
     record = load_monitor(tmp_path / "m.npz").info.sample
     assert record["max_steps"] == BUDGET and record["of_episodes"] == 800

@@ -34,6 +34,8 @@ CLI_MAY_IMPORT: dict[str, set[str] | None] = {
     "smarla_logs.io.atomic": None,
     # an output folder's or file's refusals, before any log is read
     "smarla_logs.io.staged_outputs": {"check_output_folder", "check_file_output"},
+    # an address without the Ray backend: the one refusal, said before the backend opens
+    "smarla_logs.io.backends": {"ADDRESS_NEEDS_RAY"},
     "smarla_logs.evaluation.describe": {"monitor_text"},  # a monitor named as every report does
 }
 # The registry (--model's choices, and its help), what a monitor is as a record (inspect,

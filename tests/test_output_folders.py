@@ -310,7 +310,7 @@ def test_a_store_output_is_refused_where_it_holds_a_file_no_manifest_lists(tmp_p
         memory.pipe("/smarla-issue-48/out/risk/0.parquet", b"its")
         memory.pipe("/smarla-issue-48/out/.smarla-output.json",
                     b'{"written_by": "smarla replay", "files": ["risk/0.parquet"]}')  # fmt: skip
-        with pytest.raises(OutputError, match="earlier `smarla replay`; give --overwrite"):
+        with pytest.raises(OutputError, match="earlier `smarla replay`; give overwrite=True"):
             check_output_folder(url, overwrite=False)
         check_output_folder(url, overwrite=True)
     finally:

@@ -4,7 +4,9 @@ its parameters (`allow_training_episodes=True`), from one message (base/words.py
 the parser's complaints without pydantic's wording; training logs that hold the test logs
 said as that, not as episodes a monitor saw; a monitor file of a plug-in not installed said
 as such; a level d the fitted design does not read said; and piped progress as plain lines,
-one count each, never a blank time left, never wrapped."""
+one count each, never a blank time left, never wrapped. Every refusal raised below the command
+(an output's, a damaged log's under --strict, the fit's budget, a Ray address, a start time)
+and the rule's promise in each door's words; a piped usage error on one line, whole."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from cli_run import run_cli, run_process
 from synthetic import write_log
 
 from smarla_logs import api
-from smarla_logs.base.errors import MonitorError, SettingsError
+from smarla_logs.base.errors import MonitorError, SettingsError, SmarlaError
 from smarla_logs.monitors import TrainingEpisodesError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -246,3 +248,186 @@ def test_piped_output_is_not_wrapped(logs, tmp_path) -> None:
     assert lines and all(re.match(STDERR_LINE, line) for line in lines), lines
     assert any(len(line) > 80 for line in lines), lines  # long lines whole, not wrapped
     check_progress(ran.stderr)
+
+
+# -- every refusal raised below the command, in each door's words ---------------------------
+def _earlier_output(folder: Path) -> Path:
+    """A folder holding an earlier smarla output (its manifest alone)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ".smarla-output.json").write_text('{"written_by": "smarla replay", "files": []}')
+    return folder
+
+
+def _a_log_in(folder: Path, log: Path) -> None:
+    folder.mkdir()
+    (folder / log.name).write_bytes(log.read_bytes())
+
+
+def _foreign_pictures(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "mine.txt").write_text("the user's")
+    return folder
+
+
+def _screenshot_refused(logs: Path, tmp: Path) -> None:
+    from smarla_logs.pipeline.viz import VizResult
+
+    VizResult(tmp / "v.rrd", None, []).screenshot(tmp / "s.txt")
+
+
+def _strict_replay(logs: Path, tmp: Path) -> None:
+    with api.strict_reading(True):
+        api.replay(logs / "m.npz", [logs / "cut.mcap"], tmp / "r")
+
+
+# name: (make the case in tmp, the command line, what it says, the api call, what it says)
+DOORS = {
+    "an earlier output folder": (
+        lambda logs, tmp: _earlier_output(tmp / "r"),
+        "replay {logs}/m.npz {logs}/test.mcap --out {tmp}/r",
+        "; give --overwrite to replace it, or another --out",
+        lambda logs, tmp: api.replay(logs / "m.npz", [logs / "test.mcap"], tmp / "r"),
+        "; give overwrite=True to replace it, or another out",
+    ),
+    "an output holding an input, with overwrite": (
+        lambda logs, tmp: _a_log_in(tmp / "in", logs / "test.mcap"),
+        "replay {logs}/m.npz {tmp}/in/test.mcap --out {tmp}/in --overwrite",
+        "an input of this command; --overwrite would delete it: give another --out",
+        lambda logs, tmp: api.replay(
+            logs / "m.npz", [tmp / "in" / "test.mcap"], tmp / "in", overwrite=True
+        ),
+        "an input of this command; overwrite=True would delete it: give another out",
+    ),
+    "a monitor file there already": (
+        lambda logs, tmp: (tmp / "m.npz").write_bytes(b"earlier"),
+        "train {logs}/train.mcap --out {tmp}/m.npz",
+        "m.npz: exists; give --overwrite to replace it, or another --out",
+        lambda logs, tmp: api.fit([logs / "train.mcap"], tmp / "m.npz"),
+        "m.npz: exists; give overwrite=True to replace it, or another out",
+    ),
+    "an output named as another kind of file": (
+        lambda logs, tmp: None,
+        "train {logs}/train.mcap --out {tmp}/m.rrd",
+        "m.rrd: --out names a Rerun recording, but this writes a monitor file; "
+        "give --out {tmp}/m.npz",
+        lambda logs, tmp: api.fit([logs / "train.mcap"], tmp / "m.rrd"),
+        "m.rrd: out names a Rerun recording, but this writes a monitor file; "
+        "give out='{tmp}/m.npz'",
+    ),
+    "a pictures folder holding the user's files": (
+        lambda logs, tmp: _foreign_pictures(tmp / "p"),
+        "viz {logs}/m.npz {logs}/test.mcap --out {tmp}/v.rrd --pictures {tmp}/p",
+        "(mine.txt); move them or choose another --pictures",
+        lambda logs, tmp: api.viz(
+            logs / "m.npz", [logs / "test.mcap"], tmp / "v.rrd", pictures=tmp / "p"
+        ),
+        "(mine.txt); move them or choose another pictures",
+    ),
+    "a screenshot not named .png": (
+        lambda logs, tmp: None,
+        "viz {logs}/m.npz {logs}/test.mcap --out {tmp}/v.rrd --screenshot {tmp}/s.txt",
+        "s.txt: --screenshot names a .txt file, but this writes a picture; give --screenshot "
+        "{tmp}/s.png",
+        _screenshot_refused,
+        "s.txt: png names a .txt file, but this writes a picture; give png='{tmp}/s.png'",
+    ),
+    "a damaged log, read strictly": (
+        lambda logs, tmp: None,
+        "replay {logs}/m.npz {logs}/cut.mcap --out {tmp}/r --strict",
+        "; --strict stops on a damaged input",
+        _strict_replay,
+        "; strict_reading(True) stops on a damaged input",
+    ),
+    "a budget too small for the labels": (
+        lambda logs, tmp: None,
+        "train {logs}/train.mcap --out {tmp}/m.npz --max-steps 20",
+        "steps): raise --max-steps",
+        lambda logs, tmp: api.fit([logs / "train.mcap"], settings=api.FitSettings(max_steps=20)),
+        "steps): raise max_steps",
+    ),
+    "a Ray address without the Ray backend": (
+        lambda logs, tmp: None,
+        "train {logs}/train.mcap --out {tmp}/m.npz --address ray://nowhere:1",
+        "--address needs --backend ray",
+        lambda logs, tmp: api.open_backend(None, 1, "ray://nowhere:1").__enter__(),
+        "address needs name='ray'",
+    ),
+    "a start time that does not parse": (
+        lambda logs, tmp: None,
+        "record cartpole --episodes 1 --start-time soon --out {tmp}/x",
+        "--start-time 'soon': give seconds since 1970",
+        lambda logs, tmp: api.record("cartpole", "agent.zip", 1, tmp / "x", start_time="soon"),
+        "start_time='soon': give seconds since 1970",
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def with_cut(logs) -> Path:
+    """logs, and cut.mcap: the test episodes in a log that ends without its summary."""
+    episodes = [(1000 + i, 6 + i % 5, i % 4 == 0) for i in range(20)]
+    write_log(logs / "cut.mcap", episodes, finish=False)
+    return logs
+
+
+@pytest.mark.parametrize("door", DOORS)
+def test_a_refusal_names_the_option_to_the_command_and_the_parameter_to_the_api(
+    with_cut, tmp_path, door
+) -> None:
+    make, line, says, call, api_says = DOORS[door]
+    logs = with_cut
+    cli_tmp, api_tmp = tmp_path / "cli", tmp_path / "api"
+    for tmp in (cli_tmp, api_tmp):
+        tmp.mkdir()
+        make(logs, tmp)
+    ran = run_cli(line.format(logs=logs, tmp=cli_tmp).split(), REPO)
+    shown = message(ran, tmp_path)
+    assert ran.returncode != 0 and says.format(tmp="TMP/cli") in shown, ran.stdout + ran.stderr
+    with pytest.raises(SmarlaError) as raised:
+        call(logs, api_tmp)
+    text = str(raised.value)
+    assert api_says.format(tmp=api_tmp) in text, text
+    assert not re.search(r"(^|\W)--[a-z]", text), text  # no option of the command in the api's
+
+
+def test_the_promise_and_the_budget_note_in_each_doors_words(logs, tmp_path) -> None:
+    """What train prints names --confidence and --max-steps; the api's rule, its record (the
+    monitor file's) and the sample's note name confidence=C and max_steps=."""
+    import json
+
+    from smarla_logs.corpus import load_corpus
+
+    out = tmp_path / "m.npz"
+    args = ["--max-steps", 400, "--false-alarm-rate", 0.3]  # a sample, a budget it can calibrate
+    ran = run_cli(["train", logs / "train.mcap", "--out", out, *args], REPO)
+    assert ran.returncode == 0, ran.stderr
+    assert "this monitor's own rate may be above it: --confidence C bounds it)" in ran.stdout
+    note = next(line for line in ran.stderr.splitlines() if line.startswith("note:"))
+    assert "more than --max-steps 400: fitting on an episode-stratified sample" in note
+    rule = api.load_monitor(out).rule
+    assert "this monitor's own rate may be above it: confidence=C bounds it)" in rule.guarantee()
+    record = json.loads(json.dumps(rule.to_dict()))  # as the file and summary.json hold it
+    assert record["guarantee"] == str(rule.guarantee()) and "--" not in record["guarantee"]
+    sample = load_corpus([logs / "train.mcap"], max_steps=400).sample
+    assert "more than max_steps=400: fitting" in sample.describe()
+
+
+# -- a usage error, piped -------------------------------------------------------------------
+def test_a_piped_usage_error_is_one_line_never_broken(logs, tmp_path) -> None:
+    """stderr a pipe, 80 columns: click's `Error: ...` line whole, however long (typer's box
+    wrapped it at 80 columns, mid-word)."""
+    given = "presence" + "x" * 150
+    args = ["train", logs / "train.mcap", "--out", tmp_path / "m.npz", "--features", given]
+    ran = run_process(args, columns=80)
+    assert ran.returncode == 2, ran.stderr
+    lines = ran.stderr.splitlines()
+    wanted = f"Error: Invalid value for '--features': {given!r} is not one of: presence, frequency"
+    assert wanted in lines, ran.stderr
+    assert lines[0].startswith("Usage: smarla train ") and "╭" not in ran.stderr
+    assert message(ran, tmp_path) == wanted.removeprefix("Error: ")
+
+
+def test_smarla_alone_prints_its_help(tmp_path) -> None:
+    ran = run_process([], columns=80)
+    assert ran.returncode == 2
+    assert ran.stderr.startswith("Usage: smarla [OPTIONS] COMMAND") and "train-agent" in ran.stderr

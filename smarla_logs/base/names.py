@@ -18,6 +18,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from .errors import OutputError
+from .words import Worded
 
 # What a name that becomes a file name may hold: the Minari import's case names and the logs'
 # shard names both use it (a case name is the first part of a shard's file name).
@@ -41,10 +42,11 @@ def is_file_name(name: object) -> bool:
 
 def file_name(name: object, what: str) -> str:
     """`name` where it becomes (part of) a file name: one plain name, or OutputError naming
-    `what` (the option, e.g. "--name", or the file the name came from)."""
+    `what` (the setting, a Named one or text naming one: base/words.py; or the file the name
+    came from)."""
     if not is_file_name(name):
         raise OutputError(
-            f"{what}: {shown(name)} is not a file name ({FILE_NAME_RULE}; no path, no '..')"
+            Worded(what, f": {shown(name)} is not a file name ({FILE_NAME_RULE}; no path, no '..')")
         )
     return str(name)
 

@@ -145,8 +145,43 @@ class LiteralHelpGroup(TyperGroup):
         _plain_flags(params)
         return params
 
+    # Every usage error of a run is raised inside these two (the group's own options, then
+    # the command named, its parsing and its body).
+    def make_context(self, *args, **kwargs):
+        with plain_usage_errors_when_piped():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx):
+        with plain_usage_errors_when_piped():
+            return super().invoke(ctx)
+
     def format_help(self, ctx, formatter) -> None:
         _plain_or_rich(self, ctx, formatter, super().format_help)
+
+
+@contextlib.contextmanager
+def plain_usage_errors_when_piped() -> Iterator[None]:
+    """A usage error where stderr is no terminal (a pipe, a file, CI) said as click says it:
+    the usage line, the help hint and `Error: ...` on one line. Typer's box, as rich draws it
+    for a pipe, is 80 columns wide and broke a message (a path, a word) mid-word; a terminal
+    keeps the box at its own width. No arguments at all: the help, as click shows it (typer's
+    box prints nothing for it: a bare `smarla` said nothing), exit 2."""
+    try:
+        yield
+    except typer.TyperException as exc:  # click's errors (typer's own copy of click)
+        shown = getattr(exc, "show", None)
+        no_arguments = type(exc).__name__ == "NoArgsIsHelpError"
+        if not callable(shown) or (_is_terminal(sys.stderr) and not no_arguments):
+            raise
+        shown()
+        sys.exit(exc.exit_code)
+
+
+def _is_terminal(stream) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # a closed or odd stream
+        return False
 
 
 def click_format_help(command, ctx, formatter) -> None:
@@ -233,7 +268,7 @@ def print_rule(rule, meaning: str | None = None) -> None:
     console.print(f"alarm rule: {rule.describe()}")
     if meaning:
         console.print(reads_text(rule.statistic, meaning), highlight=False)
-    console.print(f"promise: {rule.guarantee()}")
+    console.print(f"promise: {said(rule.guarantee())}")
     if rule.calibration_recall is not None:
         left = rule.calibration_remaining_pct
         console.print(
@@ -373,7 +408,9 @@ def warn_lost(corpus) -> None:
 
 def check_address(backend, address: str | None) -> None:
     if address is not None and (backend is None or backend.value != "ray"):
-        raise typer.BadParameter("--address needs --backend ray", param_hint="'--address'")
+        from ..io.backends import ADDRESS_NEEDS_RAY
+
+        raise typer.BadParameter(said(ADDRESS_NEEDS_RAY), param_hint="'--address'")
 
 
 @contextlib.contextmanager

@@ -52,6 +52,7 @@ from .options import (
     TrainOnOption,
     TreesOption,
 )
+from .words import said
 
 
 @app.command()
@@ -406,7 +407,7 @@ def _print_decisions(summary: dict) -> None:
         highlight=False,
     )
     console.print(summary["alarm_rule"]["reads"], highlight=False)
-    console.print(f"promise: {summary['alarm_rule']['guarantee']}")
+    console.print(f"promise: {said(summary['alarm_rule']['guarantee'])}")
     measured = summary["false_alarm_check"]
     if measured is not None:
         verdict = (

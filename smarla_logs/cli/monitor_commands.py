@@ -262,7 +262,8 @@ def train(
         # its damage said in the fit's warnings
         corpus = api.load_logs(logs, max_steps=settings.max_steps, seed=settings.seed)
         if corpus.sample is not None:  # the memory bound, in one line (as warnings are)
-            err_console.print(f"note: {corpus.sample.describe()}", highlight=False, soft_wrap=True)
+            note = said(corpus.sample.describe())
+            err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         fitted = fit_monitor(corpus, out, settings, quiet=quiet or as_json, overwrite=overwrite)
     emit_json(fit_document(fitted))
 
@@ -392,7 +393,7 @@ def analyse(
             "recording": result.shown.to_dict(),
         }
     for name, error in analysis.failed.items():
-        err_console.print(f"error: {name} failed: {error}")
+        err_console.print(f"error: {name} failed: {said(error)}")
     console.print(f"wrote {out}/index.md, summary.csv and index.html (open it in a browser)")
     emit_json(
         {
@@ -401,7 +402,7 @@ def analyse(
             "page": str(out / "index.html"),
             "summary": str(out / "summary.csv"),
             "cases": cases,
-            "failed": dict(analysis.failed),
+            "failed": {name: said(error) for name, error in analysis.failed.items()},
         }
     )
     if analysis.failed:

@@ -32,6 +32,7 @@ from .options import (
     ReplaceOutputOption,
     TrustAgentOption,
 )
+from .words import said
 
 CaseArgument = Annotated[
     str | None,
@@ -432,7 +433,7 @@ def _print_monitor(monitor: dict) -> None:
     rule = monitor["alarm_rule"]
     console.print(f"  alarm rule: {rule['description']}")
     console.print(f"  {rule['reads']}")
-    console.print(f"  promise: {monitor['guarantee']}")
+    console.print(f"  promise: {said(monitor['guarantee'])}")
     from ..monitors import signals_text
 
     gains = {signal["feature"]: signal["share"] for signal in monitor["signals"]}

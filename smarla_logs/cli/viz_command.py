@@ -73,7 +73,7 @@ def viz(
     overwrite, strict = output.overwrite, output.strict
     check_output_file(out, ".rrd")
     if screenshot is not None:
-        check_output_file(screenshot, ".png", option="--screenshot")
+        check_output_file(screenshot, ".png", option="screenshot")
     check_monitor_first(monitor_file, logs, verb="viz")  # before any folder is made
     # The .rrd and --pictures themselves (there already, --overwrite) api.viz refuses first.
     with api.strict_reading(strict):

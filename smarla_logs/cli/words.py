@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 
-from ..base.words import Named, Worded, in_words
+from ..base.words import Named, in_words, message_of
 
 _running: dict[str, object] = {"command": None}  # the click command of this run
 
@@ -60,8 +60,7 @@ def said(text, *, via_set=(), command=None) -> str:
 
 def reason_of(exc) -> str:
     """An error's message in the command's words (str(exc) where it names no setting)."""
-    message = exc.args[0] if exc.args else None
-    return said(message) if isinstance(message, Worded) else str(exc)
+    return said(message_of(exc))
 
 
 _CHOICE = re.compile(r"^(?P<given>.*) is not one of (?P<choices>.*?)\.?$")

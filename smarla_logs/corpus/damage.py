@@ -17,9 +17,11 @@ import contextvars
 from collections.abc import Iterable, Iterator
 
 from ..base.errors import CorpusError
+from ..base.words import Named, Worded
 
 EXIT_DAMAGED, EXIT_LOST = 2, 3  # as `smarla inspect --check`
-STRICT_OPTION = "--strict"
+# The setting, as the api gives it (a context manager) and the command (its --strict).
+STRICT = Named("strict", True, api_words="strict_reading(True)")
 _STRICT = contextvars.ContextVar("smarla_strict_reading", default=False)
 
 
@@ -99,5 +101,6 @@ def refuse_damaged(reports: Iterable) -> None:
         return
     more = f" (and {len(lines) - 1} more damaged file(s))" if len(lines) > 1 else ""
     raise DamagedInputError(
-        f"{lines[0]}{more}; {STRICT_OPTION} stops on a damaged input", damage_exit_code(reports)
+        Worded(f"{lines[0]}{more}; ", STRICT, " stops on a damaged input"),
+        damage_exit_code(reports),
     )

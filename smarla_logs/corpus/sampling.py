@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..base.errors import CorpusError
+from ..base.words import Named, Worded
 
 MIN_PER_LABEL = 2  # a calibrated fit's split needs two of each label
 
@@ -42,14 +43,16 @@ class CorpusSample:
                 raise ValueError(f"the sample record's {name} must be a whole number >= 0")
         return cls(**record)
 
-    def describe(self) -> str:
-        """One line: what the fit reads of the logs, and why."""
-        return (
-            f"the logs hold {self.of_steps:,} steps, more than --max-steps {self.max_steps:,}: "
-            f"fitting on an episode-stratified sample of {self.episodes:,} of their "
+    def describe(self) -> Worded:
+        """One line: what the fit reads of the logs, and why (the budget named as the api's
+        max_steps or the command's --max-steps: base/words.py)."""
+        return Worded(
+            f"the logs hold {self.of_steps:,} steps, more than ",
+            Named("max_steps", self.max_steps),
+            f": fitting on an episode-stratified sample of {self.episodes:,} of their "
             f"{self.of_episodes:,} episodes ({self.steps:,} steps; {self.unsafe:,} unsafe, "
             f"{_share(self.unsafe, self.episodes)}, as {_share(self.of_unsafe, self.of_episodes)}"
-            " in the logs), split and calibrated on whole episodes; the rest left unread"
+            " in the logs), split and calibrated on whole episodes; the rest left unread",
         )
 
 
@@ -78,10 +81,10 @@ def stratified_episodes(
         return int(sum(cumulative[k] for cumulative, k in zip(steps, counts, strict=True)))
 
     if total(taken(0.0)) > max_steps:
-        raise CorpusError(
+        raise CorpusError(Worded(
             f"a budget of {max_steps:,} steps cannot hold {MIN_PER_LABEL} episodes of each "
-            f"label of these logs ({total(taken(0.0)):,} steps): raise --max-steps"
-        )
+            f"label of these logs ({total(taken(0.0)):,} steps): raise ", Named("max_steps"),
+        ))  # fmt: skip
     low, high = 0.0, 1.0  # the share: total(taken(low)) fits, taken(high) does not
     for _ in range(60):
         middle = (low + high) / 2

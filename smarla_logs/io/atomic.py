@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from ..base.errors import OutputError, WriteError
+from ..base.words import Named, Worded
 
 LOCK_NAME = ".smarla.lock"
 _held_locks: dict[Path, int] = {}  # folder -> descriptor, held until the process exits
@@ -140,14 +141,17 @@ def lock_output_folder(folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     descriptor = take_flock(
         folder / LOCK_NAME,
-        f"{folder}: another smarla run is writing into this folder; wait for it to finish or "
-        "give another --out",
+        Worded(
+            f"{folder}: another smarla run is writing into this folder; wait for it to finish "
+            "or give another ",
+            Named("out"),
+        ),
     )
     _held_locks[folder] = descriptor
     _made_folders[folder] = made
 
 
-def take_flock(path: Path, refusal: str) -> int:
+def take_flock(path: Path, refusal: str) -> int:  # refusal: text, or a Worded one
     """The descriptor of `path` (made if missing) with an exclusive flock on it, or an
     OutputError(refusal) where another process holds it (the kernel releases a dead one's)."""
     descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)

@@ -25,6 +25,7 @@ from typing import Any
 
 from ..base.callbacks import ignore
 from ..base.errors import SmarlaError
+from ..base.words import Named, Worded
 
 BACKENDS = ("processes", "ray")
 RAY_RETRIES = 3  # a task whose worker dies (a killed process, a lost node) runs again
@@ -321,10 +322,16 @@ def _sigint_ignored_by_children() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+# An address is a Ray cluster's (open_backend's `name` is the command's --backend).
+ADDRESS_NEEDS_RAY = Worded(
+    Named("address"), " needs ", Named("backend", "ray", api_words="name='ray'")
+)
+
+
 def make_backend(name: str | None, jobs: int = 1, address: str | None = None):
     """The backend a command's --backend/--jobs/--address ask for."""
     if address is not None and name != "ray":
-        raise BackendError("--address needs --backend ray")
+        raise BackendError(ADDRESS_NEEDS_RAY)
     if name is None:
         return InProcess() if jobs <= 1 else Processes(jobs)
     if name == "processes":

@@ -7,6 +7,10 @@ and never with advice that would delete them; so is the working folder, one abov
 folder, and a folder holding one of the command's inputs, compared after file:// URLs, links
 and mount points are resolved (a folder is the same folder by its device and inode however it
 is reached). A store's URL (s3://, gs://...) is judged by its listing and manifest.
+
+Each refusal names the output's setting by its api name (`option`: `out`, viz's `pictures`)
+and overwrite, as Named parts (base/words.py): the api's words `overwrite=True`, the command's
+`--overwrite`.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from ..base.errors import OutputError
+from ..base.words import Named, Worded
 from . import storage
 
 MANIFEST = ".smarla-output.json"
@@ -25,7 +30,7 @@ STAGING_ENDS = (".partial", ".old")
 
 
 def check_output_folder(
-    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
+    out: str | Path, *, overwrite: bool, option: str = "out", inputs: Sequence = ()
 ) -> None:
     """The refusals of an output folder (or URL: a file:// one as the folder it names), before
     any work: a file where a folder goes; with or without overwrite, a folder that holds
@@ -38,24 +43,43 @@ def check_output_folder(
         _check_store(str(out), overwrite=overwrite, option=option, inputs=inputs)
         return
     if folder.exists() and not folder.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
+        raise not_a_folder(out, option)
     held = held_entries(folder)
     if not held:
         return
-    deletes = "; --overwrite would delete it whole" if overwrite else ""
     if _working_or_home(folder):
-        raise OutputError(f"{out}: is the working folder, one above it or the home folder"
-                          f"{deletes}: give a folder of its own for {option}")  # fmt: skip
+        raise OutputError(Worded(f"{out}: is the working folder, one above it or the home folder",
+                                 _deletes(overwrite, " whole"), ": give a folder of its own for ",
+                                 Named(option)))  # fmt: skip
     given = _input_inside(folder, inputs)
     if given is not None:
-        deletes = "; --overwrite would delete it" if overwrite else ""
-        raise OutputError(f"{out}: holds {given}, an input of this command{deletes}: give "
-                          f"another {option}")  # fmt: skip
+        raise _holds_input(out, given, overwrite, option)
     manifest = read_manifest(folder)
     _refuse_foreign(out, *_foreign(folder, manifest), option=option)
     if not overwrite:
-        raise OutputError(f"{out}: {_earlier(manifest, held)}; give --overwrite to replace it, "
-                          f"or another {option}")  # fmt: skip
+        raise _earlier_output(out, _earlier(manifest, held), option)
+
+
+def _deletes(overwrite: bool, how: str = "") -> Worded | str:
+    """What overwrite would do to a folder it may not replace, where it was given."""
+    return Worded("; ", Named("overwrite", True), f" would delete it{how}") if overwrite else ""
+
+
+def not_a_folder(out, option: str) -> OutputError:
+    """An output folder's name taken by something else (a file)."""
+    return OutputError(
+        Worded(f"{out}: exists and is not a folder; give a folder for ", Named(option))
+    )
+
+
+def _holds_input(out, given: str, overwrite: bool, option: str) -> OutputError:
+    return OutputError(Worded(f"{out}: holds {given}, an input of this command",
+                              _deletes(overwrite), ": give another ", Named(option)))  # fmt: skip
+
+
+def _earlier_output(out, held: str, option: str) -> OutputError:
+    return OutputError(Worded(f"{out}: {held}; give ", Named("overwrite", True),
+                              " to replace it, or another ", Named(option)))  # fmt: skip
 
 
 def _refuse_foreign(out, foreign: list[str], capped: bool, *, option: str) -> None:
@@ -67,12 +91,12 @@ def _refuse_foreign(out, foreign: list[str], capped: bool, *, option: str) -> No
     shown = ", ".join(foreign[:3])
     if more > 0 or capped:
         shown += f" and {'at least ' if capped else ''}{max(more, 0)} more"
-    raise OutputError(f"{out}: holds files smarla did not write ({shown}); move them or choose "
-                      f"another {option}")  # fmt: skip
+    raise OutputError(Worded(f"{out}: holds files smarla did not write ({shown}); move them or "
+                             "choose another ", Named(option)))  # fmt: skip
 
 
 def _earlier(manifest: dict | None, held: list[str]) -> str:
-    """What a folder holds that --overwrite may replace: an earlier output, or empty folders."""
+    """What a folder holds that overwrite may replace: an earlier output, or empty folders."""
     if manifest is not None:
         return f"holds the results of an earlier `{manifest.get('written_by', 'smarla')}`"
     return f"holds empty folders ({', '.join(held[:3])}{' and more' if len(held) > 3 else ''})"
@@ -186,7 +210,7 @@ def _check_store(url: str, *, overwrite: bool, option: str, inputs: Sequence) ->
     fs, base = storage.filesystem(url)
     try:
         if fs.get_file_info(base).type == pafs.FileType.File:
-            raise OutputError(f"{url}: exists and is not a folder; give a folder for {option}")
+            raise not_a_folder(url, option)
         held = fs.get_file_info(pafs.FileSelector(base, recursive=True, allow_not_found=True))
     except OSError as exc:
         raise OutputError(f"{url}: cannot be read ({exc})") from None
@@ -194,9 +218,7 @@ def _check_store(url: str, *, overwrite: bool, option: str, inputs: Sequence) ->
         return
     given = _url_inside(url, inputs)
     if given is not None:
-        deletes = "; --overwrite would delete it" if overwrite else ""
-        raise OutputError(f"{url}: holds {given}, an input of this command{deletes}: give "
-                          f"another {option}")  # fmt: skip
+        raise _holds_input(url, given, overwrite, option)
     manifest = _store_manifest(fs, base)
     listed = _listed(manifest)
     files = [info.path[len(base.rstrip("/")) + 1 :] for info in held
@@ -205,8 +227,7 @@ def _check_store(url: str, *, overwrite: bool, option: str, inputs: Sequence) ->
     _refuse_foreign(url, foreign, False, option=option)
     if not overwrite:
         names = sorted(info.base_name for info in held)
-        raise OutputError(f"{url}: {_earlier(manifest, names)}; give --overwrite to replace "
-                          f"it, or another {option}")  # fmt: skip
+        raise _earlier_output(url, _earlier(manifest, names), option)
 
 
 def _store_manifest(fs, base: str) -> dict | None:

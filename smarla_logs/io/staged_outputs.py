@@ -39,6 +39,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..base.errors import OutputError, WriteError
+from ..base.words import Named, Worded, replaced
 from . import output_refusals, staged_moves, storage
 from .atomic import remove_dead_temporaries, take_flock, temporary_of, write_failed
 from .output_refusals import LOCK_SUFFIX, MANIFEST, STAGING_INFIX, held_entries, read_manifest
@@ -47,7 +48,7 @@ from .staged_moves import replace_folder as replace_folder  # export minari's, f
 
 
 def check_output_folder(
-    out: str | Path, *, overwrite: bool, option: str = "--out", inputs: Sequence = ()
+    out: str | Path, *, overwrite: bool, option: str = "out", inputs: Sequence = ()
 ) -> None:
     """output_refusals.check_output_folder, once what a killed run left at `out` is recovered
     (recover_killed): a folder a kill left half moved is judged as the output it really is."""
@@ -79,7 +80,7 @@ def output_folder(
     *,
     verb: str,
     overwrite: bool = False,
-    option: str = "--out",
+    option: str = "out",
     inputs: Sequence = (),
 ) -> Iterator[Output]:
     """The folder `verb` writes into, whole and alone (see the module): refused as
@@ -132,9 +133,7 @@ def output_folder(
 
 
 @contextlib.contextmanager
-def output_file(
-    out: str | Path, *, overwrite: bool = False, option: str = "--out"
-) -> Iterator[Path]:
+def output_file(out: str | Path, *, overwrite: bool = False, option: str = "out") -> Iterator[Path]:
     """A temporary path beside the file `out` (same suffix) to write, moved onto `out` when
     the block ends without error: refused when `out` exists (without overwrite) or another
     run writes it; never replaces a file that appeared meanwhile unless overwrite."""
@@ -168,7 +167,7 @@ def resumable_folder(
     *,
     verb: str,
     overwrite: bool = False,
-    option: str = "--out",
+    option: str = "out",
     results: Sequence[str] = (),
     earlier: Callable[[Path], bool] | None = None,
 ) -> Iterator[Path]:
@@ -181,7 +180,7 @@ def resumable_folder(
     so a run that stops short leaves no result; the manifest rewritten at the end."""
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; give a folder for {option}")
+        raise output_refusals.not_a_folder(out, option)
     with _locked(beside(out, LOCK_SUFFIX), out, option):
         if held_entries(out) and not _resumable(out, verb, earlier):
             output_refusals.check_output_folder(out, overwrite=overwrite, option=option)
@@ -238,8 +237,9 @@ def _staged_inside(out: Path) -> bool:
 def _locked(path: Path, out: Path, option: str) -> Iterator[None]:
     """An flock on `path` held for the block, or an OutputError: another run holds it. The
     lock file is removed when released; a run that found it replaced by then locks again."""
-    refusal = (
-        f"{out}: another smarla run is writing it; wait for it to finish or give another {option}"
+    refusal = Worded(
+        f"{out}: another smarla run is writing it; wait for it to finish or give another ",
+        Named(option),
     )
     for _ in range(8):
         try:
@@ -279,7 +279,7 @@ def recover_killed(out: Path) -> None:
     if not staged_moves.left_by_a_run(out):
         return
     try:
-        with _locked(_lock_of(out, _staged_inside(out)), out, "--out"):
+        with _locked(_lock_of(out, _staged_inside(out)), out, "out"):
             staged_moves.recover(out)
     except OutputError:  # held: a live run's
         return
@@ -287,20 +287,25 @@ def recover_killed(out: Path) -> None:
         raise _cannot_write(out, exc) from None
 
 
-def locked(out: str | Path, option: str = "--out"):
+def locked(out: str | Path, option: str = "out"):
     """The lock beside `out` held for a `with` block (another run holding it: an
     OutputError naming `out` and `option`)."""
     return _locked(beside(Path(out), LOCK_SUFFIX), Path(out), option)
 
 
-def check_file_output(out: str | Path, *, overwrite: bool, option: str = "--out") -> None:
+def check_file_output(out: str | Path, *, overwrite: bool, option: str = "out") -> None:
     """A file output's refusals, before any work: a folder there, or a file (unless
     overwrite)."""
     out = Path(out)
     if out.is_dir():
-        raise OutputError(f"{out}: is a folder; give a file name for {option}")
+        raise OutputError(Worded(f"{out}: is a folder; give a file name for ", Named(option)))
     if out.exists() and not overwrite:
-        raise OutputError(f"{out}: exists; give --overwrite to replace it, or another {option}")
+        raise _exists(out, "exists", option)
+
+
+def _exists(out: Path, what: str, option: str) -> OutputError:
+    return OutputError(Worded(f"{out}: {what}; give ", Named("overwrite", True),
+                              " to replace it, or another ", Named(option)))  # fmt: skip
 
 
 def _move_if_absent(temporary: Path, out: Path, option: str) -> None:
@@ -309,10 +314,7 @@ def _move_if_absent(temporary: Path, out: Path, option: str) -> None:
     try:
         os.link(temporary, out)
     except FileExistsError:
-        raise OutputError(
-            f"{out}: appeared while this run wrote it; give --overwrite to replace it, or "
-            f"another {option}"
-        ) from None
+        raise _exists(out, "appeared while this run wrote it", option) from None
     except OSError:
         if out.exists():
             raise
@@ -328,7 +330,7 @@ def _said_of(exc: BaseException, staging: Path, shown: Path) -> OutputError | No
         return None
     inner = str(staging)
     if inner in str(exc):
-        message = str(exc).replace(inner, str(shown))
+        message = replaced(exc.args[0] if exc.args else str(exc), inner, str(shown))
         if isinstance(exc, OSError):
             return WriteError(message, exc)
         return OutputError(message) if type(exc) is OutputError else None

@@ -13,6 +13,7 @@ import time
 from datetime import UTC, datetime
 
 from ..base.errors import SettingsError
+from ..base.words import Named, Verbatim, Worded
 
 ENVIRONMENT_VARIABLE = "SOURCE_DATE_EPOCH"
 _NS = 1_000_000_000
@@ -32,14 +33,25 @@ def _plain_seconds(text: str) -> bool:
     return text.isascii() and text.isdigit()
 
 
-def _seconds_ns(text: str, what: str, setting: str | None) -> int:
+def _given(text: str, what: str | None):
+    """The value refused, as its message begins: `what` and the text (the environment's), or
+    the start_time setting with it (the api's `start_time='...'`, the command's
+    `--start-time '...'`: base/words.py)."""
+    if what is not None:
+        return f"{what} {_shown(text)}"
+    return Worded(Named("start_time", Verbatim(_shown(text))))
+
+
+def _seconds_ns(text: str, what: str | None, setting: str | None) -> int:
     """A plain integer of seconds since 1970 -> ns; out of range refused before int()."""
     digits = text.lstrip("0") or "0"
     start = int(digits) * _NS if len(digits) <= _MAX_DIGITS else LATEST_START_NS
     if start >= LATEST_START_NS:
         raise SettingsError(
-            f"{what} {_shown(text)}: out of range (seconds since 1970: "
-            f"{(LATEST_START_NS - 1) // _NS} at most)",
+            Worded(
+                _given(text, what),
+                f": out of range (seconds since 1970: {(LATEST_START_NS - 1) // _NS} at most)",
+            ),
             setting=setting,
         )
     return start
@@ -49,7 +61,7 @@ def _shown(text: str) -> str:
     return repr(text[:40] + ("..." if len(text) > 40 else ""))
 
 
-def parse_start(text: str, what: str = "--start-time") -> int:
+def parse_start(text: str, what: str | None = None) -> int:
     """Seconds since 1970 (a plain integer, as SOURCE_DATE_EPOCH) or an ISO 8601 time with its
     zone (2026-12-23T19:00:00Z) -> nanoseconds since 1970; anything else, or a time outside
     1970..2^63 ns, a SettingsError in one line."""
@@ -62,18 +74,21 @@ def parse_start(text: str, what: str = "--start-time") -> int:
         moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
     except ValueError:
         raise SettingsError(
-            f"{what} {_shown(text)}: give seconds since 1970 or an ISO 8601 time "
-            "(2026-12-23T19:00:00Z); seconds are plain digits 0-9",
+            Worded(
+                _given(text, what),
+                ": give seconds since 1970 or an ISO 8601 time "
+                "(2026-12-23T19:00:00Z); seconds are plain digits 0-9",
+            ),
             setting="start_time",
         ) from None
     if moment.tzinfo is None:
         raise SettingsError(
-            f"{what} {_shown(text)}: give the time zone (Z for UTC)", setting="start_time"
+            Worded(_given(text, what), ": give the time zone (Z for UTC)"), setting="start_time"
         )
     since = moment - _EPOCH  # exact: a timedelta, no float rounding
     start = ((since.days * 86_400 + since.seconds) * 1_000_000 + since.microseconds) * 1000
     if not 0 <= start < LATEST_START_NS:
-        raise SettingsError(f"{what} {_shown(text)}: out of range", setting="start_time")
+        raise SettingsError(Worded(_given(text, what), ": out of range"), setting="start_time")
     return start
 
 

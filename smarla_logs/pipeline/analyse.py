@@ -12,6 +12,7 @@ import pandas as pd
 from ..base.callbacks import ignore
 from ..base.errors import CorpusError, SmarlaError
 from ..base.names import markdown_text, one_line, relative_link
+from ..base.words import message_of
 from ..corpus import Corpus, check_same_recording, load_corpus
 from ..corpus.damage import DamagedInputError
 from ..io.atomic import atomic_write_text, save_with
@@ -82,7 +83,7 @@ def analyse(
         except DamagedInputError:  # --strict: the whole analysis stops, as any verb's
             raise
         except (SmarlaError, OSError) as exc:
-            failed[case_dir.name] = str(exc)
+            failed[case_dir.name] = message_of(exc)  # Worded: the CLI says its options
             continue
         names = (f"{case_dir}/train", f"{case_dir}/test")
         seen_in_training(train, test, allow_training_episodes, names=names)
@@ -142,7 +143,7 @@ def _analyse_case(name, train, test, output, *, settings, threshold, on_trial, o
             pictures=case_out / "pictures", monitor_file=monitor_file,
         )  # fmt: skip
     except (SmarlaError, OSError) as exc:
-        return str(exc)
+        return message_of(exc)
     shown.rrd, shown.pictures = output.shown(shown.rrd), [output.shown(p) for p in shown.pictures]
     return CaseAnalysis(name, fitted, test, replayed, report, shown)
 

@@ -1,6 +1,7 @@
 """Checks made before any work starts, so that a mistake costs nothing: an output whose name
 says it is another kind of file, an output that is a folder where a file goes, and a monitor
-and its logs given in each other's places. Each refusal names the option and the way out."""
+and its logs given in each other's places. Each refusal names the setting (`option`: its api
+name, `out`, `screenshot`; the command's option: base/words.py) and the way out."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..base.errors import OutputError, SettingsError
+from ..base.words import Named, Worded
 
 # What each suffix names, for the message (a file of one of these is never a monitor file).
 KINDS = {
@@ -25,20 +27,24 @@ KINDS = {
 
 
 def check_output_file(
-    out: str | Path, suffix: str, *, option: str = "--out", strict: bool = True
+    out: str | Path, suffix: str, *, option: str = "out", strict: bool = True, api_name=None
 ) -> Path:
     """`out` as a file of `suffix` to (re)write: not a folder, its folder makeable, and its
-    suffix `suffix` (strict) or at least none that names another kind of file."""
+    suffix `suffix` (strict) or at least none that names another kind of file. `api_name`:
+    the api's keyword where it is not `option` (VizResult.screenshot's `png`)."""
     out = Path(out)
+    named = Named(option, api_words=api_name)
     if out.is_dir():
-        raise OutputError(f"{out}: is a folder; give a file name for {option}")
+        raise OutputError(Worded(f"{out}: is a folder; give a file name for ", named))
     given = out.suffix.lower()
     if given != suffix and (strict or given in KINDS):
         said = KINDS.get(given, f"a {given or 'suffix-less'} file")
-        raise OutputError(
-            f"{out}: {option} names {said}, but this writes {KINDS[suffix]}; give "
-            f"{option} {out.with_suffix(suffix)}"
-        )
+        fixed = str(out.with_suffix(suffix))
+        api_fixed = None if api_name is None else f"{api_name}={fixed!r}"
+        raise OutputError(Worded(
+            f"{out}: ", named, f" names {said}, but this writes {KINDS[suffix]}; give ",
+            Named(option, fixed, api_words=api_fixed),
+        ))  # fmt: skip
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():

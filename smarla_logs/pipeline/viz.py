@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..base.errors import CorpusError
 from ..base.names import file_name
+from ..base.words import Named, Worded
 from ..monitors import AlarmRule, Monitor, check_corpus_fits
 from .inputs import Logs, as_corpus, input_paths, monitor_for
 
@@ -38,7 +39,7 @@ class VizResult:
         from ..viz.screenshot import viewer_screenshot
         from .preflight import check_output_file
 
-        check_output_file(png, ".png", option="--screenshot")
+        check_output_file(png, ".png", option="screenshot", api_name="png")
         _, step = self.landing
         viewer_screenshot(self.rrd, Path(png), TIMELINE, step)
         return Path(png)
@@ -107,7 +108,7 @@ def viz(
     check_file_output(out, overwrite=overwrite)
     inputs = input_paths(logs, monitor)
     if pictures is not None:
-        check_output_folder(pictures, overwrite=overwrite, option="--pictures", inputs=inputs)
+        check_output_folder(pictures, overwrite=overwrite, option="pictures", inputs=inputs)
     if monitor_file is None:
         monitor_file = str(monitor) if isinstance(monitor, str | Path) else "(in memory)"
     monitor = monitor_for(monitor, logs, "viz")
@@ -115,7 +116,8 @@ def viz(
     corpus = as_corpus(logs, allow_mixed_agents=True)
     check_corpus_fits(corpus, monitor.info.case, monitor.info.n_actions)
     if pictures is not None:  # the case names the pictures: refused before anything is written
-        stem = file_name(monitor.info.case, f"{monitor_file}: its case, naming the --pictures")
+        naming = Worded(f"{monitor_file}: its case, naming the ", Named("pictures"))
+        stem = file_name(monitor.info.case, naming)
     if episodes:
         position = {int(e): i for i, e in enumerate(corpus.episode_id.tolist())}
         missing = [e for e in episodes if e not in position]
@@ -136,7 +138,7 @@ def viz(
     pictures_folder = contextlib.nullcontext(None)
     if pictures is not None:
         pictures_folder = output_folder(pictures, verb="viz", overwrite=overwrite,
-                                        option="--pictures", inputs=inputs)  # fmt: skip
+                                        option="pictures", inputs=inputs)  # fmt: skip
     # The pictures staged first, the recording written, then the pictures moved in: a
     # failure of either leaves neither.
     with pictures_folder as output:

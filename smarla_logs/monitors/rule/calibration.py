@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from ...base.words import Named, Verbatim, Worded
 from ..vocabulary import rate_text, threshold_text
 
 CALIBRATED, FIXED = "calibrated", "fixed"
@@ -83,7 +84,8 @@ class AlarmRule:
 
     def guarantee(self) -> str:
         """The promise in words: the budget, marginal or with confidence C, the calibration
-        size it rests on."""
+        size it rests on (a setting it names, a Named one: base/words.py; the file's record,
+        a str, in the api's words)."""
         if self.kind == FIXED:
             return (
                 f"none: the paper's fixed threshold ({self.statistic} >= {self.threshold:g}) "
@@ -93,10 +95,12 @@ class AlarmRule:
         if math.isinf(self.threshold):
             return f"none: {size} are too few for a {rate_text(self.false_alarm_rate)} budget"
         if self.confidence is None:
-            return (
+            return Worded(
                 f"on average over calibration draws, at most {rate_text(self.false_alarm_rate)} of "
                 f"safe episodes from the same source alarm (marginal split conformal, {size}; "
-                "this monitor's own rate may be above it: --confidence C bounds it)"
+                "this monitor's own rate may be above it: ",
+                Named("confidence", Verbatim("C")),  # the api's confidence=C, --confidence C
+                " bounds it)",
             )
         return (
             f"with {percent(self.confidence)} confidence over the draw of calibration episodes, at "

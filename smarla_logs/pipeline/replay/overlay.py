@@ -81,8 +81,8 @@ def overlay_files(
         layout = without_paths(layout, set(missing))
         warnings.append(
             f"{LAYOUT_NAME}: {len(missing)} of the layout's paths are not in the logs "
-            f"(e.g. {missing[0]}; logs of a format before 1.3 or recorded with --no-scene or "
-            "--no-foxglove have no Foxglove channels): left out"
+            f"(e.g. {missing[0]}; logs of a format before 1.3, or recorded without scenes or "
+            "without Foxglove channels, have none): left out"
         )
     layout_text = json.dumps(layout, indent=2) + "\n"
     return {OVERLAY_NAME: overlay, LAYOUT_NAME: layout_text.encode()}, warnings
