@@ -19,6 +19,7 @@ import pytest
 from cli_run import run_cli
 from rrd_print import rrd_print
 
+from smarla_logs.base.words import in_words
 from smarla_logs.monitors import SUMMARY, AlarmRule, name_of, shown, threshold_text
 from smarla_logs.viz.recording import episode_card
 
@@ -190,9 +191,15 @@ def test_what_the_rule_reads_and_its_promise_are_one_sentence_everywhere(run) ->
         assert reads in run[surface], surface
     for surface in ("report.md", "report.html"):  # a sentence that starts a line
         assert reads[1:] in run[surface], surface
+    # One sentence: in the files in the api's words (confidence=C), on the terminal and in
+    # inspect in the command's (--confidence C): base/words.py.
     promise = run["rule"].guarantee()
-    for surface in ("terminal", "index.md", "index.html", "report.md", "report.html", "inspect"):
+    said = in_words(promise, lambda named: f"--{named.name} {named.value}")
+    assert "confidence=C" in promise and "--confidence C" in said
+    for surface in ("index.md", "index.html", "report.md", "report.html"):
         assert promise[1:] in run[surface], surface  # its first letter a capital at a start
+    for surface in ("terminal", "inspect"):
+        assert said[1:] in run[surface], surface
     meaning = run["summary.json"]["alarm_rule"]["statistic_meaning"]
     assert reads.endswith(meaning)
 
