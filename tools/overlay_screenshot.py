@@ -11,13 +11,15 @@ playwright drives without downloading a browser. No Foxglove viewer installs off
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from smarla_logs.viz.viewer import free_port
+from smarla_logs.io.backends import parent_death_signal_preexec
+from smarla_logs.viz.viewer import free_port, rerun_binary
 
 SETTLE_SECONDS = 60.0  # the software rasteriser's first frames, and the data's arrival
 
@@ -39,11 +41,14 @@ def main(log: Path, overlay: Path, shot: Path) -> None:
         merged = Path(work) / "both.rrd"
         rerun("rrd", "merge", *parts, "-o", str(merged))
         web, grpc = free_port(), free_port()
+        # The rerun binary itself, dying with this process: `python -m rerun` runs it as a
+        # child that terminating the wrapper leaves serving (and spinning a core) for good.
         server = subprocess.Popen(
-            [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1"]
+            [rerun_binary(shutil.which("rerun") or "rerun"), "--serve-web", "--bind", "127.0.0.1"]
             + ["--web-viewer-port", str(web), "--port", str(grpc), str(merged)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=parent_death_signal_preexec(),
         )
         try:
             time.sleep(5)
