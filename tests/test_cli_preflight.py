@@ -27,8 +27,14 @@ def test_ctrl_c_prints_interrupted_and_exits_130(monkeypatch, tmp_path) -> None:
         time.sleep(5)  # the signal arrives first
 
     monkeypatch.setattr(api, "load_logs", interrupted)
-    ran = run_cli(["train", tmp_path, "--out", tmp_path / "m.npz"], REPO)
-    assert ran.returncode == cli.EXIT_INTERRUPTED == 130
+    # Python's own Ctrl-C handler, whatever an earlier test in this worker left installed
+    # (an ignored SIGINT would let the sleep end and the train go on without its logs).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        ran = run_cli(["train", tmp_path, "--out", tmp_path / "m.npz"], REPO)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert ran.returncode == cli.EXIT_INTERRUPTED == 130, ran.stderr
     assert ran.stderr.strip().splitlines()[-1] == "interrupted"
 
 

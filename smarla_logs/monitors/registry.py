@@ -10,6 +10,7 @@ else it owes the interface, `check_monitor` (conformance.py) tells.
 
 from __future__ import annotations
 
+import re
 from functools import cache
 from importlib.metadata import EntryPoint, entry_points
 
@@ -17,6 +18,9 @@ from ..base.errors import MonitorError
 from .settings import Params
 
 ENTRY_POINT_GROUP = "smarla.monitors"
+# A name a plug-in's entry point can give its model (the packaging spec's recommended
+# characters): a file's model of any other shape is forged or broken, not a missing package.
+PLUG_IN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 # Registered models' names: the default fit's, and the paper's (the reproduction and the paper's
 # level search are of it; listings put it first).
 DEFAULT_MODEL = "hybrid"
@@ -98,6 +102,12 @@ def missing_model(path, header: dict) -> MonitorError:
     """The error of a monitor file whose model no installed package registers: the package
     to install where the file records it, else the entry point one must provide."""
     model = header["info"].get("model")
+    if not isinstance(model, str) or not PLUG_IN_NAME.fullmatch(model):
+        return MonitorError(
+            f"{path}: malformed monitor file (unknown monitor model {model!r}: not a name a "
+            f"{ENTRY_POINT_GROUP} entry point gives a model; installed models: "
+            f"{', '.join(model_names())})"
+        )
     package = header.get("model_package")
     if isinstance(package, dict) and isinstance(package.get("name"), str):
         version = package.get("version")
