@@ -27,8 +27,8 @@ def test_ctrl_c_prints_interrupted_and_exits_130(monkeypatch, tmp_path) -> None:
         time.sleep(5)  # the signal arrives first
 
     monkeypatch.setattr(api, "load_logs", interrupted)
-    # Python's own Ctrl-C handler, whatever an earlier test in this worker left installed
-    # (an ignored SIGINT would let the sleep end and the train go on without its logs).
+    # Python's own Ctrl-C handler: a test run started in the background of a script (`cmd &`)
+    # inherits SIGINT ignored, Python then installs none, and the sleep would end unbroken.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         ran = run_cli(["train", tmp_path, "--out", tmp_path / "m.npz"], REPO)
