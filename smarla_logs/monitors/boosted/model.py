@@ -132,7 +132,7 @@ class BoostedMonitor(Monitor):
 
     @property
     def model_text(self) -> str:
-        return f"hybrid model on its {self.design}, {self.trees.n_trees} boosted trees"
+        return f"hybrid model, design: {self.design}; {self.trees.n_trees} boosted trees"
 
     @classmethod
     def comparison_candidates(cls, *, d: float, features: str, seed: int, rate: float):
