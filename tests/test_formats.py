@@ -192,3 +192,31 @@ def test_same_episodes_tells_a_rerecording_from_other_episodes(tmp_path) -> None
     assert "actions differ in episode 4: 1 of" in differs.stdout
     assert "the first at t=5" in differs.stdout
     assert "q_values: differ in 1 of" in differs.stdout and "(1 episodes [5])" in differs.stdout
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_sample_logs_are_the_current_format_and_their_test_logs_open_in_foxglove(case) -> None:
+    """Issue 49: the logs a newcomer opens first are of the current format, and every test log
+    carries its scene and the Foxglove channels (replay --overlay's layout, Foxglove's 3D
+    panel); training logs carry neither (sample_logs/README.md: nothing draws them)."""
+    from smarla_logs.logformat import FORMAT_VERSION
+    from smarla_logs.logformat.schema import (
+        TOPIC_FOXGLOVE_SCENE,
+        TOPIC_FOXGLOVE_STATIC,
+        TOPIC_SCENE_FRAMES,
+        TOPIC_VALUES,
+    )
+    from smarla_logs.logformat.timeline import channels_in
+
+    viewing = {TOPIC_FOXGLOVE_SCENE, TOPIC_FOXGLOVE_STATIC, TOPIC_VALUES, TOPIC_SCENE_FRAMES}
+    for split in ("train", "test"):
+        files = sorted((SAMPLES / case / split).glob("*.mcap"))
+        assert files, (case, split)
+        for metadata in load_corpus([SAMPLES / case / split]).metadata:
+            assert metadata.format_version == FORMAT_VERSION, (case, split)
+        for path in files:
+            topics = set(channels_in(path))
+            if split == "test":
+                assert viewing <= topics, (path, viewing - topics)
+            else:
+                assert not topics & viewing, (path, topics & viewing)
