@@ -73,19 +73,24 @@ def search_record(method: str, search, **fields) -> dict:
     return {"method": method, "chosen_d": search.chosen_d, **fields, "trials": trials}
 
 
-def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
-    """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
-    rule = monitor.rule
-    f1 = holdout_f1(monitor.info.holdout_report, missing=float("nan"))
+def rule_trial(rule, d: float, *, n_states: int, f1: float, stage: str) -> WarningTrial:
+    """What a calibrated rule does on its calibration episodes (at level d, over n_states
+    abstract states), as a trial."""
     return WarningTrial(
         float(d),
-        monitor.n_states,
+        n_states,
         float(rule.calibration_recall or 0.0),
         float(rule.calibration_remaining_pct or 0.0),
         rule.to_dict()["threshold"],
         float(f1),
         stage,
     )
+
+
+def trial_of(monitor: Monitor, d: float, stage: str) -> WarningTrial:
+    """What a calibrated monitor's rule does on its calibration episodes, as a trial."""
+    f1 = holdout_f1(monitor.info.holdout_report, missing=float("nan"))
+    return rule_trial(monitor.rule, d, n_states=monitor.n_states, f1=f1, stage=stage)
 
 
 def score_level(corpus: Corpus, params: Params, stage: str) -> tuple[WarningTrial, Monitor]:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from ...corpus import Corpus
 from ..rule.calibration import calibrate
 from ..settings import Params
-from ..warning_level_search import WarningTrial
+from ..warning_level_search import WarningTrial, rule_trial
 from .design import STATISTIC, Design, FitModel
 from .step_features import HYBRID, level_free_rows
 
@@ -50,12 +50,5 @@ class LevelProbe:
             statistic=STATISTIC,
             confidence=params.confidence,
         )
-        return WarningTrial(
-            float(d),
-            model.n_states,
-            float(rule.calibration_recall or 0.0),
-            float(rule.calibration_remaining_pct or 0.0),
-            rule.to_dict()["threshold"],
-            float("nan"),  # no whole-episode predictions: no hold-out F1
-            stage,
-        )
+        # no whole-episode predictions: no hold-out F1
+        return rule_trial(rule, d, n_states=model.n_states, f1=float("nan"), stage=stage)
