@@ -240,9 +240,12 @@ def middle_state_count(distinct: int) -> int:
     return counts[len(counts) // 2]
 
 
+def provisional_state_count(corpus) -> int:
+    """The vocabulary size of the provisional level (the level search's key for it)."""
+    return middle_state_count(distinct_rows(corpus.q_values))
+
+
 def provisional_level(corpus) -> float:
     """The level the design with abstract states is judged at when none is given: the middle
     of the level search's range, so a search that follows starts from this fit."""
-    return level_for_state_count(
-        corpus.q_values, middle_state_count(distinct_rows(corpus.q_values))
-    )
+    return level_for_state_count(corpus.q_values, provisional_state_count(corpus))

@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..corpus import Corpus
-from .abstraction import distinct_rows, middle_state_count
+from .abstraction import provisional_state_count
 from .corpus_checks import check_fittable
 from .interface import Monitor, Progress, fit_at_level
 from .registry import DEFAULT_MODEL, model_class, registered
@@ -50,7 +50,7 @@ def fit(
         if not monitor.n_states:  # its design reads no abstract states
             return monitor, None
         # judged at the provisional level (abstraction.provisional_level), and chosen there
-        known[middle_state_count(distinct_rows(corpus.q_values))] = monitor
+        known[provisional_state_count(corpus)] = monitor
     search = search_warning_levels(
         corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
     )
