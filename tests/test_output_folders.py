@@ -6,14 +6,13 @@ spells the output or the inputs (issue 48, item 3)."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
 from cli_run import run_cli
+from mounts import mounted
 from synthetic import write_log
 
 import smarla_logs.api
@@ -261,17 +260,9 @@ def test_a_file_url_monitor_inside_the_output_is_kept(made, tmp_path: Path) -> N
     assert inside.read_bytes() == monitor.read_bytes()
 
 
-@contextlib.contextmanager
 def bind_mounted(folder: Path, at: Path):
     """`folder` also at `at` (a bind mount: needs root)."""
-    at.mkdir()
-    mounted = subprocess.run(["mount", "--bind", str(folder), str(at)], capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip(f"a bind mount needs root ({mounted.stderr.decode().strip()[:80]})")
-    try:
-        yield
-    finally:
-        subprocess.run(["umount", str(at)], check=True)
+    return mounted(["--bind", str(folder)], at, "a bind mount")
 
 
 def test_an_input_through_a_bind_mount_of_the_output_is_kept(made, tmp_path: Path) -> None:

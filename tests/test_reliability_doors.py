@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from cli_run import run_cli
 from fault_doc import document_count
+from mounts import mounted
 from synthetic import record_spans, write_log
 
 from smarla_logs.corpus import load_corpus
@@ -1067,19 +1068,9 @@ def file_size_limit(limit: int):
         signal.signal(signal.SIGXFSZ, handler)
 
 
-@contextlib.contextmanager
 def small_tmpfs(folder: Path, options: str):
     """A real full (or read-only) filesystem: a tmpfs mounted at `folder` (needs root)."""
-    folder.mkdir()
-    mounted = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True
-    )
-    if mounted.returncode != 0:
-        pytest.skip(f"mounting a tmpfs needs root ({mounted.stderr.decode().strip()[:80]})")
-    try:
-        yield
-    finally:
-        subprocess.run(["umount", str(folder)], check=True)
+    return mounted(["-t", "tmpfs", "-o", options, "tmpfs"], folder, "mounting a tmpfs")
 
 
 FULL_DISKS = {  # how the disk is made: the words of its refusal
