@@ -191,7 +191,10 @@ def test_readme_main_command_on_the_sample_logs(tmp_path) -> None:
     assert (out / "index.html").is_file()
     for case in ("cartpole", "mountaincar", "highway"):  # each report folder travels alone
         assert (out / case / "report" / "assets" / "plotly-basic.min.js").is_file()
-    assert re.search(r"(design|level) \d+ of \d+", result.stderr)  # what the fit was doing
+    # What each case's fit was doing: at least its last line ("design: all 7 done"); the lines
+    # before it come every 10 s, so a fast machine may print none of them.
+    for case in ("cartpole", "mountaincar", "highway"):
+        assert re.search(rf"^{case}: (design|level)\b", result.stderr, re.M), result.stderr
 
 
 def test_select_level_paper_method_json(synthetic_logs) -> None:
