@@ -53,14 +53,14 @@ class QuantileBins:
         for column in np.asarray(rows, dtype=np.float64).T:
             order = np.argsort(column, kind="stable")
             values = column[order]
-            distinct = np.unique(values)
+            distinct = _distinct_of_sorted(values)
             if len(distinct) <= max_bins:
                 edges.append((distinct[:-1] + distinct[1:]) / 2)
                 continue
             cumulative = np.cumsum(weights[order])
             targets = cumulative[-1] * np.arange(1, max_bins) / max_bins
             positions = np.minimum(np.searchsorted(cumulative, targets), len(values) - 1)
-            edges.append(np.unique(values[positions]))
+            edges.append(_distinct_of_sorted(values[positions]))
         return cls(edges)
 
     def transform(self, rows: np.ndarray) -> np.ndarray:
@@ -79,6 +79,13 @@ class QuantileBins:
             at = features == feature
             out[at] = self.edges[feature][last_left[at]]
         return out
+
+
+def _distinct_of_sorted(values: np.ndarray) -> np.ndarray:
+    """np.unique of values already sorted, without sorting them again."""
+    if not len(values):
+        return values
+    return values[np.concatenate([[True], values[1:] != values[:-1]])]
 
 
 @dataclass

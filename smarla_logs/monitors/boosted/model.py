@@ -36,7 +36,7 @@ import numpy as np
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
 from ...base.words import Named, Worded
-from ...corpus import Corpus
+from ...corpus import Corpus, episode_steps
 from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -488,20 +488,19 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng, *, level_free
         inside, outside = np.flatnonzero(fold == k), np.flatnonzero(fold != k)
         if not len(inside):
             continue
-        others = corpus.subset(outside)
+        # The folds' steps and offsets alone (whole sub-corpora would copy every step column)
+        others = episode_steps(corpus.offsets, outside)
         risk = StateRisk.fit(
-            np.concatenate([states[corpus.episode_slice(e)] for e in outside]),
-            others.offsets,
-            others.unsafe,
-            n_states,
+            states[others], _offsets(corpus.lengths[outside]), corpus.unsafe[outside], n_states
         )
-        part = corpus.subset(inside)
-        part_states = np.concatenate([states[corpus.episode_slice(e)] for e in inside])
-        steps = np.concatenate(
-            [np.arange(corpus.offsets[e], corpus.offsets[e + 1]) for e in inside]
-        )
-        rows[steps, level_free.shape[1] :] = state_features(part.offsets, part_states, risk)
+        steps = episode_steps(corpus.offsets, inside)
+        part_offsets = _offsets(corpus.lengths[inside])
+        rows[steps, level_free.shape[1] :] = state_features(part_offsets, states[steps], risk)
     return rows
+
+
+def _offsets(lengths: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
 
 
 def _sample_prefixes(offsets: np.ndarray, rng) -> np.ndarray:

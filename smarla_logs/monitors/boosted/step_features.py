@@ -129,54 +129,64 @@ def level_free_rows(q_values: np.ndarray, offsets: np.ndarray, *, history: bool 
     q_max, gap = q_summary(q)
     columns = [q, t[:, None], gap[:, None]]
     if history:
-        past = np.empty((n_steps, len(HISTORY_NAMES)))
-        for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
-            past[start:stop] = _q_history(q_max[start:stop], gap[start:stop])
-        columns.append(past)
+        columns.append(_q_history(q_max, gap, offsets, t.astype(np.int64)))
     return np.concatenate(columns, axis=1)
 
 
 def state_features(offsets: np.ndarray, states: np.ndarray, risk: StateRisk) -> np.ndarray:
     """The hybrid rows' abstract-state columns (STATE_NAMES) of every step."""
     state_risk, known = risk.of(states)
-    columns = np.empty((len(states), len(STATE_NAMES)))
-    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
-        columns[start:stop] = _state_history(
-            state_risk[start:stop], known[start:stop], states[start:stop]
-        )
+    n_steps = len(states)
+    episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    t = np.arange(n_steps) - offsets[:-1][episode]
+    # A known state's first visit in its episode: the first of its (episode, state) pairs.
+    first_visit = np.zeros(n_steps, dtype=bool)
+    at = np.flatnonzero(known)
+    if len(at):
+        width = int(states[at].max()) + 1
+        _, first = np.unique(episode[at].astype(np.int64) * width + states[at], return_index=True)
+        first_visit[at[first]] = True
+    columns = np.empty((n_steps, len(STATE_NAMES)))
+    columns[:, 0] = state_risk
+    columns[:, 1] = _running(np.maximum, state_risk, offsets)
+    columns[:, 2] = _running(np.add, state_risk, offsets) / (t + 1.0)
+    columns[:, 3] = _running_count(first_visit, offsets)
+    columns[:, 4] = _running_count(~known, offsets)
     return columns
 
 
-def _q_history(q_max, gap) -> np.ndarray:
-    t = np.arange(len(q_max))
-    changes = [q_max - q_max[np.maximum(t - lag, 0)] for lag in CHANGE_LAGS]
+def _q_history(q_max, gap, offsets, t) -> np.ndarray:
+    """HISTORY_NAMES of every step (`t`: each step's index within its episode)."""
+    steps = np.arange(len(q_max))
+    changes = [q_max - q_max[steps - np.minimum(t, lag)] for lag in CHANGE_LAGS]
     return np.column_stack(
         [
             q_max,
-            np.minimum.accumulate(q_max),
-            np.maximum.accumulate(q_max),
-            np.minimum.accumulate(gap),
+            _running(np.minimum, q_max, offsets),
+            _running(np.maximum, q_max, offsets),
+            _running(np.minimum, gap, offsets),
             *changes,
         ]
     )
 
 
-def _state_history(state_risk, known, states) -> np.ndarray:
-    n = len(state_risk)
-    t = np.arange(n)
-    first_visit = np.zeros(n, dtype=bool)
-    if known.any():
-        _, first = np.unique(states[known], return_index=True)
-        first_visit[np.flatnonzero(known)[first]] = True
-    return np.column_stack(
-        [
-            state_risk,
-            np.maximum.accumulate(state_risk),
-            np.cumsum(state_risk) / (t + 1.0),
-            np.cumsum(first_visit).astype(np.float64),
-            np.cumsum(~known).astype(np.float64),
-        ]
-    )
+def _running(ufunc, values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """`ufunc.accumulate` within each episode, from its first step: per episode, the same
+    float64 operations in the same order as the online features' (a whole-corpus accumulate
+    carried across episodes and corrected after would round differently)."""
+    out = np.empty(len(values))
+    accumulate = ufunc.accumulate
+    for start, stop in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True):
+        accumulate(values[start:stop], out=out[start:stop])
+    return out
+
+
+def _running_count(flags: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per step, how many of its episode's steps so far are flagged (integers: one cumulative
+    sum over the corpus, less each episode's start, is exact)."""
+    counts = np.cumsum(flags, dtype=np.int64)
+    before = np.concatenate([[0], counts])[offsets[:-1]]
+    return (counts - np.repeat(before, np.diff(offsets))).astype(np.float64)
 
 
 class OnlineStepFeatures:
