@@ -43,7 +43,7 @@ def test_a_design_without_abstract_states_searches_no_level(highway_small, monke
     assert fitted.monitor.rule.statistic == "q_gap"
 
 
-def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
+def test_a_design_with_abstract_states_is_fitted_at_the_searched_level_alone(
     highway_small, monkeypatch
 ) -> None:
     design = hybrid.Design(HYBRID, hybrid.STATISTIC)
@@ -58,12 +58,13 @@ def test_a_design_with_abstract_states_searches_from_the_fit_it_was_judged_with(
     monkeypatch.setattr(warning_level_search, "score_level", counted)
     phases = []
     fitted = api.fit(highway_small, on_progress=lambda phase, *_: phases.append(phase))
-    provisional = provisional_level(highway_small)
     tried = [trial.d for trial in fitted.search.trials]
-    assert provisional in tried and provisional not in fitted_levels  # fitted once, not twice
-    assert fitted_levels in ([], [fitted.search.chosen_d])  # the others judged by probes
+    assert provisional_level(highway_small) in tried  # the level the design was judged at
+    # Nothing fitted in full at the level the design was judged at: the chosen level alone.
+    assert fitted_levels == [fitted.search.chosen_d]
     assert fitted.monitor is fitted.search.monitor  # the search's fit, not a refit
     assert fitted.monitor.info.d == fitted.search.chosen_d and fitted.monitor.n_states > 0
+    assert fitted.monitor.params.d == fitted.search.chosen_d  # its record refits it there
     assert phases.index("level") > phases.index("design")
 
 
@@ -85,10 +86,8 @@ def test_the_hybrids_levels_are_judged_by_probes_and_one_monitor_is_fitted(
     tried = [trial.d for trial in fitted.search.trials]
     design_probes = hybrid.SELECTION_FOLDS  # the model on all features, judged fold by fold
     assert sorted(probes[design_probes:]) == sorted(tried)  # every level by its probe
-    provisional = provisional_level(highway_small)
     chosen = fitted.search.chosen_d
-    # the monitor at the provisional level (its design's), and the chosen level's if another
-    assert whole_fits == [provisional] + ([chosen] if chosen != provisional else [])
+    assert whole_fits == [chosen]  # one monitor fitted in full: the chosen level's
     assert (
         fitted.monitor.info.d == chosen and fitted.monitor.n_states == fitted.search.chosen.n_states
     )

@@ -46,11 +46,13 @@ def fit(
         return fit_at_level(corpus, params, on_progress=on_progress), None
     known = {}
     if kind.chooses_design:
-        monitor = fit_at_level(corpus, params, on_progress=on_progress)
-        if not monitor.n_states:  # its design reads no abstract states
-            return monitor, None
-        # judged at the provisional level (abstraction.provisional_level), and chosen there
-        known[provisional_state_count(corpus)] = monitor
+        chosen = kind.fit_design_first(corpus, params, on_progress=on_progress)
+        if not isinstance(chosen, Monitor):  # the design's settings: its level searched next
+            params = chosen
+        elif not chosen.n_states:  # its design reads no abstract states
+            return chosen, None
+        else:  # judged at the provisional level (abstraction.provisional_level), fitted there
+            known[provisional_state_count(corpus)] = chosen
     search = search_warning_levels(
         corpus, params, on_trial=on_trial, known=known, on_progress=on_progress
     )

@@ -253,14 +253,45 @@ class Monitor(ABC):
         needs calibration episodes it never saw. With the fixed rule it is fitted on every
         episode (after a hold-out report of whole-episode predictions, where it makes them)."""
         params = with_settings(cls.Params, params, settings)
+        return cls._fit_on_split(corpus, params, on_progress)
+
+    @classmethod
+    def fit_design_first(
+        cls, corpus: Corpus, params: Params, *, on_progress: Progress | None = None
+    ) -> Monitor | Params:
+        """For a model that chooses its design (`chooses_design`), fitted with no level given
+        (fit_policy.fit): its calibrated monitor (the default, by `fit`; one that reads
+        abstract states is at the model's provisional level, where the caller's level search
+        starts from it), or, where the design its fit episodes support reads abstract states,
+        the settings that fit that design at any level without choosing again: then nothing
+        is fitted in full here, and the caller searches the level and fits the chosen one."""
+        return cls.fit(corpus, params, on_progress=on_progress)
+
+    @classmethod
+    def _fit_split(cls, corpus: Corpus, params: Params) -> tuple[np.ndarray, np.ndarray] | None:
+        """(fit, calibration) episodes of a fit with `params` on `corpus` (the one split), or
+        None where it fits every episode (no split to make, or none it needs)."""
         can_split = check_fittable(corpus, params)
-        used = cls.prepared(corpus, params)
         predicts = cls._predicts_episodes()
         if not (params.holdout > 0 and can_split and (calibrating(params) or predicts)):
-            return cls._fitted(corpus, used, on_progress)[0]._with_params(params)
-        fit_part, set_aside = corpus.split(params.holdout, params.seed)
+            return None
+        return corpus.split(params.holdout, params.seed)
+
+    @classmethod
+    def _fit_on_split(
+        cls, corpus: Corpus, params: Params, on_progress, fit_statistic=None, used=None
+    ) -> Monitor:
+        """`fit`'s work: the model fitted on the fit episodes by `fit_statistic` (default: the
+        model's own) with the settings `used` (default: `prepared`), its rule calibrated on
+        the others. A model that has chosen its design already hands in the fit of that
+        design and the settings it was chosen with."""
+        split = cls._fit_split(corpus, params)
+        used = used if used is not None else cls.prepared(corpus, params)
+        if split is None:
+            return cls._fitted(corpus, used, on_progress, fit_statistic)[0]._with_params(params)
+        fit_part, set_aside = split
         held_out = corpus.subset(set_aside)
-        monitor, statistic = cls._fitted(corpus.subset(fit_part), used, on_progress)
+        monitor, statistic = cls._fitted(corpus.subset(fit_part), used, on_progress, fit_statistic)
         report = HoldoutReport(
             n_train=len(fit_part),
             n_test=len(set_aside),
@@ -270,7 +301,7 @@ class Monitor(ABC):
         if calibrating(params):
             monitor._calibrate(held_out, statistic, params.false_alarm_rate, params.confidence)
         elif not cls.keeps_split_fit(params):
-            monitor = cls._fitted(corpus, used, on_progress)[0]
+            monitor = cls._fitted(corpus, used, on_progress, fit_statistic)[0]
         monitor.info = replace(monitor.info, holdout_report=report)
         return monitor._with_params(params)
 
@@ -286,9 +317,10 @@ class Monitor(ABC):
 
     @classmethod
     def _fitted(
-        cls, corpus: Corpus, params: Params, on_progress: Progress | None
+        cls, corpus: Corpus, params: Params, on_progress: Progress | None, fit_statistic=None
     ) -> tuple[Monitor, str]:
-        monitor, statistic = cls.fit_statistic(corpus, params, on_progress=on_progress)
+        fit_statistic = fit_statistic or cls.fit_statistic
+        monitor, statistic = fit_statistic(corpus, params, on_progress=on_progress)
         learned = {
             "model": cls.Params.model,
             "alarm_rule": AlarmRule.fixed(PAPER_THRESHOLD, statistic).to_dict(),

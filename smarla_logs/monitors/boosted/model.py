@@ -29,7 +29,7 @@ classifier baseline of the comparison.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -258,30 +258,64 @@ class BoostedMonitor(Monitor):
         read: for the hybrid with choose and a rule to calibrate, the design `choose_design`
         picks, else the model's own P."""
         report = on_progress or ignore
-        d, seed = params.d, params.seed
         if not (params.chooses and calibrating(params)):
             report("design", 0, 1, "fitting the model")
             design = Design(params.feature_set, STATISTIC)
-            return cls._fit_model(fitting, d, design, seed)[0], STATISTIC
-        rate = params.false_alarm_rate
+            return cls._fit_model(fitting, params.d, design, params.seed)[0], STATISTIC
+        return cls._fit_chosen(fitting, params, cls._chosen(fitting, params, report), report)
+
+    @classmethod
+    def fit_design_first(
+        cls, corpus: Corpus, params: HybridParams, *, on_progress: Progress | None = None
+    ) -> BoostedMonitor | HybridParams:
+        """The design chosen on the fit episodes as `fit` would choose it; the model on all
+        features is not fitted at the provisional level it was judged at, but handed back as
+        its settings (choose=False), for the level search to fit at the level it chooses."""
+        if not (params.chooses and calibrating(params)):
+            return cls.fit(corpus, params, on_progress=on_progress)
+        report = on_progress or ignore
+        split = cls._fit_split(corpus, params)
+        used = cls.prepared(corpus, params)
+        chosen = cls._chosen(corpus if split is None else corpus.subset(split[0]), used, report)
+        if chosen.design.feature_set == HYBRID:
+            doing = f"chosen: {describe(chosen.design)}, at the level searched next"
+            report("design", DESIGN_UNITS, DESIGN_UNITS, doing)
+            return replace(params, choose=False)
+
+        def fit_chosen(fitting: Corpus, used: HybridParams, *, on_progress) -> tuple:
+            return cls._fit_chosen(fitting, used, chosen, on_progress or ignore)
+
+        return cls._fit_on_split(corpus, params, on_progress, fit_chosen, used)
+
+    @classmethod
+    def _chosen(cls, fitting: Corpus, params: HybridParams, report: Progress) -> DesignChoice:
+        """The design `fitting` supports (choose_design), with what its fit reuses."""
         step_rows = step_features(fitting.q_values, fitting.offsets, STEP)
         design, combination = choose_design(
             fitting,
-            d,
-            seed,
-            rate,
+            params.d,
+            params.seed,
+            params.false_alarm_rate,
             fit_model=cls._fit_model,
             on_progress=report,
             step_rows=step_rows,
         )
+        return DesignChoice(design, combination, step_rows)
+
+    @classmethod
+    def _fit_chosen(
+        cls, fitting: Corpus, params: HybridParams, chosen: DesignChoice, report: Progress
+    ) -> tuple[BoostedMonitor, str]:
+        """The chosen design's model fitted on `fitting`, and the statistic its rule reads."""
+        design = chosen.design
         doing = f"fitting the chosen design: {describe(design)}"
         report("design", DESIGN_UNITS - 1, DESIGN_UNITS, doing)
-        rows = step_rows if design.feature_set == STEP else None
-        model = cls._fit_model(fitting, d, design, seed, rows=rows)[0]
+        rows = chosen.step_rows if design.feature_set == STEP else None
+        model = cls._fit_model(fitting, params.d, design, params.seed, rows=rows)[0]
         model.asked_for = HYBRID  # "hybrid" is what was asked for, whatever it became
         if design.every_step:
             model.train_on = EVERY_STEP
-        model.combination = combination
+        model.combination = chosen.combination
         return model, design.statistic
 
     def learned(self) -> dict:
@@ -436,6 +470,15 @@ class BoostedMonitor(Monitor):
         )
         model.asked_for = info.model
         return model
+
+
+@dataclass(frozen=True)
+class DesignChoice:
+    """A design chosen on some fit episodes, and what fitting it there reuses."""
+
+    design: Design
+    combination: Combination | None  # the default design's (None for any other)
+    step_rows: np.ndarray  # the fit episodes' step features
 
 
 def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, *, refit: bool) -> BoostedFit:
