@@ -1,5 +1,7 @@
-"""The calibrated level search's steering: widen while the edge level beats its neighbour,
-stop on a tie (the level does not matter there), refine around the best, flag a real edge."""
+"""The calibrated level search's steering: the coarsest, middle and finest levels first (the
+others only where those do not tie), widen while the edge level beats its neighbour, stop on a
+tie (the level does not matter there), refine around the best towards the neighbours it does
+not tie with, flag a real edge."""
 
 from __future__ import annotations
 
@@ -63,3 +65,32 @@ def test_an_interior_best_is_refined_and_chosen(scored) -> None:
     assert "fine" in stages and "widened" not in stages
     assert 1000 <= search.chosen.n_states <= 10_000 and not search.at_edge
     assert len(tried) == len(set(tried))  # no level is fitted twice
+
+
+def test_where_the_coarsest_middle_and_finest_levels_tie_no_other_is_tried(scored) -> None:
+    tried = scored(lambda n: (0.9, 50.0 + 0.5 * np.log10(n) / 5))  # within a point: ties
+    search = search_warning_levels(FakeCorpus(10**6))
+    assert tried == [100, 3162, 100_000]  # the screen alone
+    assert search.chosen.n_states == 100 and not search.at_edge  # the coarsest of the ties
+
+
+def test_a_screen_that_does_not_tie_tries_every_coarse_level(scored) -> None:
+    tried = scored(lambda n: (1.0 if n < 50_000 else 0.8, 50.0))  # the finest misses some
+    search_warning_levels(FakeCorpus(10**6))
+    assert [100, 316, 1000, 3162, 10_000, 31_622, 100_000] == sorted(set(tried) & COARSE)
+
+
+def test_no_fine_level_between_the_best_and_a_neighbour_it_ties_with(scored) -> None:
+    def lead(n: int) -> float:  # best from 316 to 1000 (within a point), falling either side
+        above, below = max(0.0, np.log10(n / 1000)), max(0.0, np.log10(316 / n))
+        return 90.0 - (0.5 if n < 1000 else 0.0) - 10 * above - 10 * below
+
+    tried = scored(lambda n: (1.0, lead(n)))
+    search = search_warning_levels(FakeCorpus(10**6))
+    assert search.chosen.n_states == 316  # the coarser of the two that tie
+    fine = [t.n_states for t in search.trials if t.stage == "fine"]
+    assert fine == [int(round(np.sqrt(316 * 100)))]  # towards 100 only, not towards 1000
+    assert len(tried) == len(set(tried))
+
+
+COARSE = {100, 316, 1000, 3162, 10_000, 31_622, 100_000}

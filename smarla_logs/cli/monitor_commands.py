@@ -249,7 +249,9 @@ def train(
     early warning where the monitor's design reads abstract states. The hybrid judges its
     designs out of fold (2 folds) on the fit episodes, past 30,000 steps on a sample of whole
     episodes (every unsafe one, safe ones drawn to fill a tenth of the steps, 30,000 at
-    least), then fits the chosen one on all of them (docs/monitors.md). Logs holding more
+    least), then fits the chosen one on all of them; where it reads abstract states, each
+    level is judged by a probe (the coarsest, middle and finest first; the others where those
+    do not tie) and the chosen level alone is fitted (docs/monitors.md). Logs holding more
     than --max-steps steps are read as an episode-stratified sample of them (said in one
     line, kept in the monitor file)."""
     from .. import api

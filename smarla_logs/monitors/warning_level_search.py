@@ -11,9 +11,11 @@ point counts as a tie), then the coarser level. The test set is never looked at.
 and fits the chosen level's monitor alone in full.
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
-the number of distinct Q-vectors), widened by factors of 3 while the best level sits at an edge
-of the range and beats the level next to it (a tie says the level does not matter there), then
-refined by geometric midpoints around the best. The levels of the coarse and the fine stage
+the number of distinct Q-vectors). The coarsest, the middle and the finest of those are tried
+first, the others only where those three do not all tie (a tie says the level does not matter:
+the coarsest is chosen, as it would be among ties); the range is widened by factors of 3 while
+the best level sits at an edge of it and beats the level next to it, then refined by geometric
+midpoints between the best and each neighbour it does not tie with. The levels of each stage
 run as tasks of the open backend (smarla_logs.io.backends), with the same results.
 """
 
@@ -35,6 +37,7 @@ from .registry import PAPER_MODEL, model_class, registered
 from .settings import Params
 
 WIDEN_FACTOR, MAX_WIDENINGS = 3, 3
+SCREEN_POINTS = 3  # the coarse levels tried before the others (screen_state_counts)
 LEAD_TOLERANCE_PCT = 1.0
 
 
@@ -147,7 +150,8 @@ def search_warning_levels(
     known = dict(known or {})
     probe = model_class(params.model).level_probe(corpus, params)  # None: whole fits
     coarse = coarse_state_counts(distinct)
-    expected = [len(coarse) + 2]  # levels in all, as far as is known: coarse, then two fine
+    screen = screen_state_counts(coarse)
+    expected = [len(screen) + 2]  # levels in all, as far as is known: coarse, then two fine
 
     def record(target: int, trial: WarningTrial, monitor) -> None:
         tried[target] = trial
@@ -193,7 +197,10 @@ def search_warning_levels(
         trials_at([target], stage)
         return tried[target]
 
-    trials_at(coarse, "coarse")
+    trials_at(screen, "coarse")
+    if not _all_tied([tried[target] for target in screen]):  # the level matters: all of them
+        expected[0] += len(coarse) - len(screen)
+        trials_at(coarse, "coarse")
     for _ in range(MAX_WIDENINGS):
         best = best_trial(list(tried.values()))
         targets = sorted(tried)
@@ -213,12 +220,13 @@ def search_warning_levels(
     targets = sorted(tried)
     best = best_trial(list(tried.values()))
     position = next(i for i, k in enumerate(targets) if tried[k] is best)
-    middles = [
+    middles = [  # between the best and a neighbour it ties with, the level does not matter
         int(round(np.sqrt(targets[position] * targets[neighbour])))
         for neighbour in (position - 1, position + 1)
-        if 0 <= neighbour < len(targets)
+        if 0 <= neighbour < len(targets) and not _tied(best, tried[targets[neighbour]])
     ]
     trials_at(middles, "fine")
+    progress("level", len(tried), len(tried), "levels done")
     trials = sorted(tried.values(), key=lambda t: t.n_states)
     best = best_trial(trials)
     # At an edge, and better than the next level inward: a level beyond might be better still.
@@ -236,6 +244,20 @@ def search_warning_levels(
 
 def _probe_task(probe, level: tuple[float, str]) -> WarningTrial:
     return probe.trial(*level)
+
+
+def screen_state_counts(coarse: list[int]) -> list[int]:
+    """The coarse sizes tried first: the coarsest, the middle (the provisional level's, where
+    a design is judged) and the finest; where they tie, the others are not tried."""
+    if len(coarse) <= SCREEN_POINTS:
+        return list(coarse)
+    return [coarse[0], coarse[len(coarse) // 2], coarse[-1]]
+
+
+def _all_tied(trials: list[WarningTrial]) -> bool:
+    """Whether every one of `trials` ties with the best of them (the level does not matter)."""
+    best = best_trial(trials)
+    return all(_tied(best, trial) for trial in trials)
 
 
 def _tied(a: WarningTrial, b: WarningTrial) -> bool:
