@@ -226,7 +226,6 @@ def search_warning_levels(
         if 0 <= neighbour < len(targets) and not _tied(best, tried[targets[neighbour]])
     ]
     trials_at(middles, "fine")
-    progress("level", len(tried), len(tried), "levels done")
     trials = sorted(tried.values(), key=lambda t: t.n_states)
     best = best_trial(trials)
     # At an edge, and better than the next level inward: a level beyond might be better still.
@@ -235,6 +234,8 @@ def search_warning_levels(
     for edge, inward in ((0, 1), (-1, -2)):
         if best is trials[edge] and len(trials) > 1:
             at_edge = not _tied(best, trials[inward])
+    doing = f"chosen: d={best.d:.4g} ({best.n_states} states)"
+    progress("level", len(tried), len(tried), doing)  # the levels tried, whatever was expected
     monitor = monitors[best.d]
     if monitor is None:  # judged by a probe: the chosen level's monitor, fitted once
         monitor = score_level(corpus, replace(params, d=best.d), best.stage)[1]
