@@ -25,6 +25,17 @@ class HoldoutReport:
     # makes none (the hybrid).
     classification: dict = field(default_factory=dict)
 
+    @classmethod
+    def of_split(cls, fit_part, set_aside, probability, unsafe) -> HoldoutReport:
+        """The record of a split (episode indices) and of the whole-episode predictions on its
+        held-out episodes (`probability`, None where the model makes none; `unsafe`, theirs)."""
+        return cls(
+            n_train=len(fit_part),
+            n_test=len(set_aside),
+            test_episodes=[int(i) for i in set_aside],
+            classification=classification_of(probability, unsafe),
+        )
+
     @property
     def rows(self) -> list[tuple[str, dict]]:
         """The classification's per-class and average rows, as (name, row), those present."""
@@ -77,3 +88,20 @@ def holdout_f1(report: HoldoutReport | None, missing: float) -> float:
 
 def _is_count(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def classification_of(probability, unsafe) -> dict:
+    """classification_report of whole-episode predictions (P >= 0.5 is unsafe) against the
+    episodes' labels; {} where the model makes none (`probability` None)."""
+    if probability is None:
+        return {}
+    import numpy as np
+    from sklearn.metrics import classification_report  # only a model that predicts episodes
+
+    return classification_report(
+        unsafe,
+        np.asarray(probability) >= 0.5,
+        output_dict=True,
+        zero_division=0,
+        target_names=["safe", "unsafe"],
+    )

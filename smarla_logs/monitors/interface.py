@@ -27,6 +27,8 @@ It may supply, where the defaults (in brackets) do not fit it:
   step costs O(t)];
 - `learned()`: what its file record says it learned (MonitorInfo's `d`, `features`, `trees`,
   `train_on`, `feature_importance`...) [nothing: those fields stay None, out of the file];
+- `fit_design_first(corpus, params)`, with `chooses_design`: the design first, a level
+  searched after [`fit`];
 - `episode_probability(corpus)`: a whole-episode P, for the hold-out report's classification
   [none made]; `prepared(corpus, params)`: its own checks before a fit, and the settings the
   fit uses (SMARLA: a level telling two states apart) [params]; `keeps_split_fit(params)`;
@@ -259,18 +261,15 @@ class Monitor(ABC):
     def fit_design_first(
         cls, corpus: Corpus, params: Params, *, on_progress: Progress | None = None
     ) -> Monitor | Params:
-        """For a model that chooses its design (`chooses_design`), fitted with no level given
-        (fit_policy.fit): its calibrated monitor (the default, by `fit`; one that reads
-        abstract states is at the model's provisional level, where the caller's level search
-        starts from it), or, where the design its fit episodes support reads abstract states,
-        the settings that fit that design at any level without choosing again: then nothing
-        is fitted in full here, and the caller searches the level and fits the chosen one."""
+        """(`chooses_design`, no level given: fit_policy.fit) Its calibrated monitor (by default,
+        by `fit`), or where the design its fit episodes support reads abstract states, the
+        settings that fit that design at any level without choosing again (nothing fitted in
+        full: the caller searches the level and fits the one it chooses)."""
         return cls.fit(corpus, params, on_progress=on_progress)
 
     @classmethod
     def _fit_split(cls, corpus: Corpus, params: Params) -> tuple[np.ndarray, np.ndarray] | None:
-        """(fit, calibration) episodes of a fit with `params` on `corpus` (the one split), or
-        None where it fits every episode (no split to make, or none it needs)."""
+        """(fit, calibration) episodes of a fit with `params` (the one split), or None."""
         can_split = check_fittable(corpus, params)
         predicts = cls._predicts_episodes()
         if not (params.holdout > 0 and can_split and (calibrating(params) or predicts)):
@@ -279,12 +278,10 @@ class Monitor(ABC):
 
     @classmethod
     def _fit_on_split(
-        cls, corpus: Corpus, params: Params, on_progress, fit_statistic=None, used=None
+        cls, corpus: Corpus, params: Params, on_progress, *, fit_statistic=None, used=None
     ) -> Monitor:
-        """`fit`'s work: the model fitted on the fit episodes by `fit_statistic` (default: the
-        model's own) with the settings `used` (default: `prepared`), its rule calibrated on
-        the others. A model that has chosen its design already hands in the fit of that
-        design and the settings it was chosen with."""
+        """`fit`'s work: the model fitted on the fit episodes by `fit_statistic` (default: its
+        own) with the settings `used` (default: `prepared`), its rule calibrated on the rest."""
         split = cls._fit_split(corpus, params)
         used = used if used is not None else cls.prepared(corpus, params)
         if split is None:
@@ -292,12 +289,8 @@ class Monitor(ABC):
         fit_part, set_aside = split
         held_out = corpus.subset(set_aside)
         monitor, statistic = cls._fitted(corpus.subset(fit_part), used, on_progress, fit_statistic)
-        report = HoldoutReport(
-            n_train=len(fit_part),
-            n_test=len(set_aside),
-            test_episodes=[int(i) for i in set_aside],
-            classification=monitor._episode_report(held_out),
-        )
+        probability = monitor.episode_probability(held_out)
+        report = HoldoutReport.of_split(fit_part, set_aside, probability, held_out.unsafe)
         if calibrating(params):
             monitor._calibrate(held_out, statistic, params.false_alarm_rate, params.confidence)
         elif not cls.keeps_split_fit(params):
@@ -331,21 +324,6 @@ class Monitor(ABC):
     @classmethod
     def _predicts_episodes(cls) -> bool:
         return cls.episode_probability is not Monitor.episode_probability
-
-    def _episode_report(self, held_out: Corpus) -> dict:
-        """classification_report of its whole-episode predictions on `held_out` ({}: none)."""
-        probability = self.episode_probability(held_out)
-        if probability is None:
-            return {}
-        from sklearn.metrics import classification_report
-
-        return classification_report(
-            held_out.unsafe,
-            np.asarray(probability) >= 0.5,
-            output_dict=True,
-            zero_division=0,
-            target_names=["safe", "unsafe"],
-        )
 
     def _calibrate(
         self, held_out: Corpus, statistic: str, rate: float, confidence: float | None = None

@@ -285,7 +285,7 @@ class BoostedMonitor(Monitor):
         def fit_chosen(fitting: Corpus, used: HybridParams, *, on_progress) -> tuple:
             return cls._fit_chosen(fitting, used, chosen, on_progress or ignore)
 
-        return cls._fit_on_split(corpus, params, on_progress, fit_chosen, used)
+        return cls._fit_on_split(corpus, params, on_progress, fit_statistic=fit_chosen, used=used)
 
     @classmethod
     def _chosen(cls, fitting: Corpus, params: HybridParams, report: Progress) -> DesignChoice:
