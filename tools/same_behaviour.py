@@ -33,6 +33,8 @@ SAMPLES = Path("sample_logs")  # of the checkout it runs in (the current folder)
 # name -> (case, train options): small and fast (a couple of minutes in all on 2 cores).
 FITS = {
     "cartpole-hybrid": ("cartpole", ["--model", "hybrid"]),
+    # at seed 0 the design with abstract states, whose level is searched (by probes)
+    "mountaincar-hybrid": ("mountaincar", ["--model", "hybrid"]),
     "highway-hybrid-d": ("highway", ["--model", "hybrid", "--d", "1.0"]),
     "cartpole-smarla": ("cartpole", ["--model", "smarla", "--trees", "20", "--d", "0.5"]),
     "highway-smarla": ("highway", ["--model", "smarla", "--trees", "20", "--d", "1.0"]),
