@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 CLASS_ROWS = ("safe", "unsafe", "macro avg", "weighted avg")
 _SPLIT = ("n_train", "n_test", "test_episodes")
 
@@ -95,7 +97,6 @@ def classification_of(probability, unsafe) -> dict:
     episodes' labels; {} where the model makes none (`probability` None)."""
     if probability is None:
         return {}
-    import numpy as np
     from sklearn.metrics import classification_report  # only a model that predicts episodes
 
     return classification_report(
