@@ -181,6 +181,11 @@ class _StateCounts:
         self.sample = None
         if every and len(q) >= every * 8192:
             self.sample = _StateCounts(q[::every], every=0)
+        # Buffers every count reuses: a fresh array of every step per operation (a temporary
+        # of each division, cast and product) cost several times the arithmetic on it.
+        self._scaled = np.empty(len(q))
+        self._keys = np.empty(self.columns.shape, dtype=np.int64)
+        self._packed = np.empty(len(q), dtype=np.int64)
 
     def more_than(self, d: float, target: int) -> bool:
         if self.sample is not None and self.sample.count(d) > target:
@@ -193,21 +198,25 @@ class _StateCounts:
             raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
         if not self.columns.shape[1]:
             return 0
-        keys, low, spans = [], [], []
-        for column in self.columns:
-            scaled = column / d
+        low, spans = [], []
+        scaled = self._scaled
+        for column, keys in zip(self.columns, self._keys, strict=True):
+            np.divide(column, d, out=scaled)
             np.ceil(scaled, out=scaled)
             smallest, largest = scaled.min(), scaled.max()
             _check_key_range(max(abs(smallest), abs(largest)), d)
-            keys.append(scaled.astype(np.int64))
+            np.copyto(keys, scaled, casting="unsafe")  # integral already: astype's integers
             low.append(int(smallest))
             spans.append(int(largest) - int(smallest) + 1)
         if float(np.prod(np.array(spans, dtype=np.float64))) >= 2**62:
-            return len(np.unique(_row_bytes(np.column_stack(keys))))
-        packed = keys[0] - low[0]
-        for column, start, span in zip(keys[1:], low[1:], spans[1:], strict=True):
-            packed = packed * span + (column - start)
-        packed = np.sort(packed)
+            return len(np.unique(_row_bytes(self._keys.T)))
+        packed = self._packed
+        np.subtract(self._keys[0], low[0], out=packed)
+        for column, start, span in zip(self._keys[1:], low[1:], spans[1:], strict=True):
+            packed *= span
+            packed += column
+            packed -= start
+        packed.sort()
         return int(np.count_nonzero(packed[1:] != packed[:-1])) + 1
 
 
