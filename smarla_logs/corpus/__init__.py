@@ -35,6 +35,7 @@ __all__ = [
     "expand_paths",
     "load_corpus",
     "local_copy",
+    "offsets_of",
     "read_columns",
     "stratified_episodes",
 ]
@@ -125,7 +126,7 @@ class Corpus:
         steps = episode_steps(self.offsets, episodes)
         return Corpus(
             **{name: getattr(self, name)[steps] for name in STEP_COLUMNS},
-            offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            offsets=offsets_of(lengths),
             **{name: getattr(self, name)[episodes] for name in (*EPISODE_COLUMNS, "file_index")},
             files=self.files,
             metadata=self.metadata,
@@ -160,6 +161,11 @@ class Corpus:
         from .damage import damage_warnings
 
         return damage_warnings(self.reports)
+
+
+def offsets_of(lengths: np.ndarray) -> np.ndarray:
+    """The offsets (int64, episodes + 1) of episodes of these lengths, one after another."""
+    return np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
 
 
 def episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:
@@ -444,8 +450,7 @@ def _episodes_of(columns: EpisodeColumns, episodes: np.ndarray) -> EpisodeColumn
     steps = episode_steps(offsets, episodes)
     per_step = {name: getattr(columns, name)[steps] for name in STEP_COLUMNS}
     per_episode = {name: getattr(columns, name)[episodes] for name in EPISODE_COLUMNS}
-    new_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(offsets.dtype)
-    return EpisodeColumns(**per_step, **per_episode, offsets=new_offsets)
+    return EpisodeColumns(**per_step, **per_episode, offsets=offsets_of(lengths))
 
 
 def _check_parts(files: list, parts, allow_mixed_agents: bool = False) -> None:
@@ -485,7 +490,7 @@ def combine(files: list[Path], parts, allow_mixed_agents: bool = False) -> Corpu
 
     return Corpus(
         **{name: joined(name) for name in STEP_COLUMNS},
-        offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        offsets=offsets_of(lengths),
         **{name: joined(name) for name in EPISODE_COLUMNS},
         file_index=np.concatenate(
             [np.full(len(c.episode_id), i, dtype=np.int32) for i, c in enumerate(columns_list)]

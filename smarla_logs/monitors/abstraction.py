@@ -134,23 +134,9 @@ def _unique_keys_task(part: tuple[np.ndarray, float]) -> np.ndarray:
 
 
 def count_states(q_values: np.ndarray, d: float) -> int:
-    keys = abstract_keys(q_values, d)
-    if not len(keys):
-        return 0
-    # One integer per row (mixed radix) where the keys' ranges allow it, counted by a sort:
-    # several times faster than a unique over row bytes (the level search's bisection counts
-    # 40 times per level), and the same count.
-    low = np.array([column.min() for column in keys.T])  # per column: strided reductions
-    spans = np.array([column.max() for column in keys.T]) - low + 1  # along axis 0 are slow
-    if float(np.prod(spans.astype(np.float64))) >= 2**62:
-        return len(np.unique(_row_bytes(keys)))
-    # The mixed-radix number by Horner's rule, column by column: the integer dot product with
-    # the radices (numpy's integer matmul is several times slower), the same integers.
-    packed = keys[:, 0] - low[0]
-    for column, start, span in zip(keys.T[1:], low[1:], spans[1:], strict=True):
-        packed = packed * span + (column - start)
-    packed = np.sort(packed)
-    return int(np.count_nonzero(packed[1:] != packed[:-1])) + 1
+    """How many abstract states these steps visit at level d (the keys of `abstract_keys`,
+    counted as one integer per row: _StateCounts)."""
+    return _StateCounts(q_values, every=0).count(d)
 
 
 def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 40) -> float:
@@ -169,11 +155,14 @@ def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 4
 
 
 class _StateCounts:
-    """count_states(q_values, d) > target for the bisection's 40 levels: the same keys and
-    counts, from the Q-values stored column by column (contiguous columns divide, round and
-    reduce several times faster than the strided columns of the steps' rows). More than
-    `target` states among every eighth step settles "more" in an eighth of the work (a subset
-    has at most all the steps' states), where the bisection spends half its steps."""
+    """The abstract states of some Q-values counted at any level, for a bisection's 40 levels:
+    the keys of `abstract_keys`, from the Q-values stored column by column (contiguous columns
+    divide, round and reduce several times faster than the strided columns of the steps'
+    rows), each row packed into one integer by mixed radix (Horner's rule, column by column;
+    numpy's integer matmul is several times slower) where the keys' ranges allow, and the
+    distinct integers counted by a sort. More than `target` states among every eighth step
+    settles "more" in an eighth of the work (a subset has at most all the steps' states),
+    where the bisection spends half its steps."""
 
     def __init__(self, q_values: np.ndarray, *, every: int = 8):
         q = np.asarray(q_values, dtype=np.float64)

@@ -3,12 +3,11 @@
 The hybrid chooses among its designs on the fit episodes (`Monitor.fit_design_first`); only a
 design that reads abstract states, with no d given, searches the level, and that design is
 fitted in full at the chosen level alone. SMARLA always reads abstract states: its level is
-searched when not given. Every fit
-with a calibrated rule (the API's, the calibrated reproduction's) goes through `fit`. The
-paper's fixed-rule variants in pipeline/reproduce/ (false_alarm_rate=None: no budget to search
-a level by, which `fit` refuses) call their model's own `Monitor.fit` at the level the paper's
-search chose; a measurement that calibrates its own rule (the comparison) fits through
-`fit_uncalibrated`.
+searched when not given. Every fit with a calibrated rule (the API's, the calibrated
+reproduction's) goes through `fit`. The paper's fixed-rule variants in pipeline/reproduce/
+(false_alarm_rate=None: no budget to search a level by, which `fit` refuses) call their model's
+own `Monitor.fit` at the level the paper's search chose; a measurement that calibrates its own
+rule (the comparison) fits through `fit_uncalibrated`.
 """
 
 from __future__ import annotations

@@ -7,8 +7,8 @@ early-stopping probe (`refit=False`: fitted without a fifth of the fit episodes,
 boost_fit.JUDGING_PROBE), as the designs are judged; its P on the calibration episodes is
 calibrated to the budget as the monitor's rule would be, and the trial is what that rule does
 on the unsafe ones (recall, lead). Every level tried is a probe, so they compare like with
-like; the search then fits the chosen level's monitor in full (once; not again where it was
-fitted already, at the level its design was judged at).
+like; the search then fits the chosen level's monitor in full, once (the design was chosen
+without fitting it at any level: Monitor.fit_design_first).
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ import numpy as np
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
 from ...base.words import Named, Worded
-from ...corpus import Corpus, episode_steps
+from ...corpus import Corpus, episode_steps, offsets_of
 from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -534,16 +534,12 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng, *, level_free
         # The folds' steps and offsets alone (whole sub-corpora would copy every step column)
         others = episode_steps(corpus.offsets, outside)
         risk = StateRisk.fit(
-            states[others], _offsets(corpus.lengths[outside]), corpus.unsafe[outside], n_states
+            states[others], offsets_of(corpus.lengths[outside]), corpus.unsafe[outside], n_states
         )
         steps = episode_steps(corpus.offsets, inside)
-        part_offsets = _offsets(corpus.lengths[inside])
+        part_offsets = offsets_of(corpus.lengths[inside])
         rows[steps, level_free.shape[1] :] = state_features(part_offsets, states[steps], risk)
     return rows
-
-
-def _offsets(lengths: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
 
 
 def _sample_prefixes(offsets: np.ndarray, rng) -> np.ndarray:
