@@ -86,12 +86,24 @@ def rerun_binary(executable: str) -> str:
         return executable
     if os.environ.get("RERUN_CLI_PATH"):
         return os.environ["RERUN_CLI_PATH"]
+    binary = _sdk_binary()
+    return str(binary) if binary and binary.is_file() and os.access(binary, os.X_OK) else executable
+
+
+def _sdk_binary() -> Path | None:
+    """The viewer binary rerun-sdk installs (its rerun_cli/rerun), found in the distribution's
+    own file list rather than by importing its rerun_cli package; None without rerun-sdk."""
+    from importlib import metadata
+
     try:
-        import rerun_cli
-    except ImportError:
-        return executable
-    binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
-    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else executable
+        files = metadata.files("rerun-sdk") or []
+    except metadata.PackageNotFoundError:
+        return None
+    name = "rerun.exe" if os.name == "nt" else "rerun"
+    for file in files:
+        if file.name == name and file.parent.name == "rerun_cli":
+            return Path(file.locate())
+    return None
 
 
 def start_viewer(
