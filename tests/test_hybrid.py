@@ -29,6 +29,7 @@ from smarla_logs.monitors.boosted.step_features import (
     STEP,
     OnlineStepFeatures,
     StateRisk,
+    first_visits,
     q_statistics,
     step_features,
 )
@@ -174,6 +175,33 @@ def test_online_features_equal_batch_rows(cartpole_small) -> None:
             pairs = zip(corpus.q_values[part], states[part], strict=True)
             rows += [online.row(q, s) for q, s in pairs]
         assert (np.array(rows) == batch).all(), feature_set
+
+
+def test_state_risk_of_whole_episodes_from_the_corpus_first_visits(cartpole_small) -> None:
+    corpus = cartpole_small.subset(range(30))
+    states = (np.arange(corpus.n_steps) // 3) % 11  # states repeat within and across episodes
+    states[::7] = -1  # and some steps are in no known state
+    first = first_visits(states, corpus.offsets)
+    # Each episode's first visit of each state, counted by hand
+    for e in range(corpus.n_episodes):
+        part = states[corpus.episode_slice(e)]
+        flags = first[corpus.episode_slice(e)]
+        seen = [s for s in part.tolist() if s != -1]
+        assert flags.sum() == len(set(seen))
+        assert all(part[i] not in part[:i] for i in np.flatnonzero(flags))
+    # A fold's risk from the corpus's flags is the risk fitted on the fold alone
+    fold = corpus.subset(range(0, 30, 3))
+    steps = np.concatenate([np.arange(*corpus.offsets[e : e + 2]) for e in range(0, 30, 3)])
+    alone = StateRisk.fit(states[steps], fold.offsets, fold.unsafe, n_states=11)
+    shared = StateRisk.fit(states[steps], fold.offsets, fold.unsafe, 11, first=first[steps])
+    assert (alone.rate == shared.rate).all() and (alone.known == shared.known).all()
+    visits = np.array(
+        [[s in set(states[fold.episode_slice(e)]) for s in range(11)] for e in range(10)]
+    )
+    visiting, unsafe_visiting = visits.sum(axis=0), visits[fold.unsafe].sum(axis=0)
+    prior = fold.unsafe.mean()
+    assert (alone.known == (visiting > 0)).all()
+    assert np.allclose(alone.rate, (unsafe_visiting + 2 * prior) / (visiting + 2))
 
 
 def test_replay_equals_online_and_survives_a_file(cartpole_small, tmp_path) -> None:

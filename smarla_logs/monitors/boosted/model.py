@@ -61,6 +61,7 @@ from .step_features import (
     OnlineStepFeatures,
     StateRisk,
     feature_names,
+    first_visits,
     level_free_rows,
     q_statistics,
     state_features,
@@ -350,11 +351,13 @@ class BoostedMonitor(Monitor):
         if feature_set == HYBRID:
             abstraction = QIrrelevanceAbstraction.of_corpus(corpus, d)
             states = abstraction.transform(corpus.q_values)
-            risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, abstraction.n_states)
+            first = first_visits(states, corpus.offsets)  # for the risks of every fold too
+            n_states = abstraction.n_states
+            risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, n_states, first=first)
             if level_free is None:
                 level_free = level_free_rows(corpus.q_values, corpus.offsets)
             rows = _cross_fitted_rows(
-                corpus, states, abstraction.n_states, rng, level_free=level_free
+                corpus, states, n_states, rng, level_free=level_free, first=first
             )
         elif rows is None:
             rows = step_features(corpus.q_values, corpus.offsets, feature_set)
@@ -521,9 +524,11 @@ def _boost(rows, labels, weights, episode, *, corpus: Corpus, seed: int, refit: 
     )
 
 
-def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng, *, level_free) -> np.ndarray:
-    """Hybrid rows of every step (`level_free`: the columns no level changes, computed once),
-    each fold's state risks estimated on the other folds."""
+def _cross_fitted_rows(
+    corpus: Corpus, states, n_states: int, rng, *, level_free, first
+) -> np.ndarray:
+    """Hybrid rows of every step (`level_free`: the columns no level changes, computed once;
+    `first`: the steps' first_visits), each fold's state risks estimated on the other folds."""
     fold = rng.permutation(corpus.n_episodes) % RISK_FOLDS
     rows = np.empty((corpus.n_steps, level_free.shape[1] + len(STATE_NAMES)))
     rows[:, : level_free.shape[1]] = level_free
@@ -533,12 +538,14 @@ def _cross_fitted_rows(corpus: Corpus, states, n_states: int, rng, *, level_free
             continue
         # The folds' steps and offsets alone (whole sub-corpora would copy every step column)
         others = episode_steps(corpus.offsets, outside)
+        others_offsets = offsets_of(corpus.lengths[outside])
         risk = StateRisk.fit(
-            states[others], offsets_of(corpus.lengths[outside]), corpus.unsafe[outside], n_states
+            states[others], others_offsets, corpus.unsafe[outside], n_states, first=first[others]
         )
         steps = episode_steps(corpus.offsets, inside)
         part_offsets = offsets_of(corpus.lengths[inside])
-        rows[steps, level_free.shape[1] :] = state_features(part_offsets, states[steps], risk)
+        part = state_features(part_offsets, states[steps], risk, first=first[steps])
+        rows[steps, level_free.shape[1] :] = part
     return rows
 
 

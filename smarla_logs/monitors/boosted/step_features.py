@@ -58,18 +58,25 @@ class StateRisk:
 
     @classmethod
     def fit(
-        cls, states: np.ndarray, offsets: np.ndarray, unsafe: np.ndarray, n_states: int
+        cls,
+        states: np.ndarray,
+        offsets: np.ndarray,
+        unsafe: np.ndarray,
+        n_states: int,
+        *,
+        first: np.ndarray | None = None,
     ) -> StateRisk:
+        """`first`: these steps' `first_visits`, where known (the same for any subset of
+        whole episodes: a cross-fit's folds find them once)."""
+        if first is None:
+            first = first_visits(states, offsets)
+        # Each (episode, state) visit once: its first step. (Counts of 0/1 weights: exact
+        # in any order.)
         episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
-        seen = states != UNSEEN
-        # Each (episode, state) visit once: one integer per pair, so one 1-D sort (a unique
-        # over rows sorts them as byte strings, several times slower; the same pairs).
-        width = max(int(n_states), 1)
-        pairs = np.unique(episode[seen].astype(np.int64) * width + states[seen])
-        visited_episode, visited_state = np.divmod(pairs, width)
+        visited_state = states[first]
         visiting = np.bincount(visited_state, minlength=n_states).astype(np.float64)
         unsafe_visiting = np.bincount(
-            visited_state, weights=unsafe[visited_episode].astype(np.float64), minlength=n_states
+            visited_state, weights=unsafe[episode[first]].astype(np.float64), minlength=n_states
         )
         prior = float(unsafe.mean())
         rate = (unsafe_visiting + cls.SMOOTHING * prior) / (visiting + cls.SMOOTHING)
@@ -133,19 +140,34 @@ def level_free_rows(q_values: np.ndarray, offsets: np.ndarray, *, history: bool 
     return np.concatenate(columns, axis=1)
 
 
-def state_features(offsets: np.ndarray, states: np.ndarray, risk: StateRisk) -> np.ndarray:
-    """The hybrid rows' abstract-state columns (STATE_NAMES) of every step."""
+def first_visits(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per step, whether it is its episode's first visit to its abstract state (never for
+    UNSEEN). A subset of whole episodes keeps its steps' flags."""
+    n_steps = len(states)
+    first = np.zeros(n_steps, dtype=bool)
+    at = np.flatnonzero(states != UNSEEN)
+    if len(at):
+        episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+        # One integer per (episode, state) pair, so one 1-D sort (a unique over rows sorts
+        # them as byte strings, several times slower; the same pairs).
+        width = int(states[at].max()) + 1
+        _, found = np.unique(episode[at].astype(np.int64) * width + states[at], return_index=True)
+        first[at[found]] = True
+    return first
+
+
+def state_features(
+    offsets: np.ndarray, states: np.ndarray, risk: StateRisk, *, first: np.ndarray | None = None
+) -> np.ndarray:
+    """The hybrid rows' abstract-state columns (STATE_NAMES) of every step; `first`: the
+    steps' `first_visits`, where known."""
     state_risk, known = risk.of(states)
     n_steps = len(states)
     episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     t = np.arange(n_steps) - offsets[:-1][episode]
-    # A known state's first visit in its episode: the first of its (episode, state) pairs.
-    first_visit = np.zeros(n_steps, dtype=bool)
-    at = np.flatnonzero(known)
-    if len(at):
-        width = int(states[at].max()) + 1
-        _, first = np.unique(episode[at].astype(np.int64) * width + states[at], return_index=True)
-        first_visit[at[first]] = True
+    # A known state's first visit in its episode (known is a property of the state, so the
+    # first visit of a known state is the first of its known steps there).
+    first_visit = (first_visits(states, offsets) if first is None else first) & known
     columns = np.empty((n_steps, len(STATE_NAMES)))
     columns[:, 0] = state_risk
     columns[:, 1] = _running(np.maximum, state_risk, offsets)
