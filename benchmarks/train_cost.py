@@ -106,8 +106,11 @@ def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path 
     return Run(elapsed, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024)
 
 
-def floor_run(logs: list[str]) -> Run:
-    return fresh_process(FLOOR, *logs)
+def floor_run(logs: list[str], threads: int | None) -> Run:
+    """The floor under the train's OMP_NUM_THREADS: unset, the OpenMP threads that its
+    imports start spin beside the one-thread fit, and count as CPU seconds it did not need
+    (~0.25 s on the Mountain-Car sample), which flattered the train's CPU ratio."""
+    return fresh_process(FLOOR, *logs, threads=threads)
 
 
 def train_run(
@@ -138,7 +141,7 @@ def measure(logs: list[str], repeat: int, extra: list[str], threads: int | None,
             trains.append(train)
             floors.append(fresh_process(SMARLA_FLOOR, repr(level), *logs, threads=threads))
         else:
-            floors.append(floor_run(logs))
+            floors.append(floor_run(logs, threads))
             trains.append(train_run(logs, extra, threads)[0])
     return floors, trains
 
@@ -181,7 +184,7 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="*", type=int, default=[], help="the cost line")
     parser.add_argument("--repeat", type=int, default=3, help="alternated pairs per row")
     parser.add_argument(
-        "--threads", type=int, default=None, help="OMP_NUM_THREADS of the train (default: unset)"
+        "--threads", type=int, default=None, help="OMP_NUM_THREADS of the train and its floor (default: unset)"
     )
     parser.add_argument("--train-option", action="append", default=[], help="passed to train")
     parser.add_argument("--smarla", action="store_true", help="the paper's model's level search")
@@ -209,7 +212,7 @@ def before_and_after(logs, before: Path, repeat: int, extra: list[str], threads)
     the three alternated in each round."""
     floors, olds, news = [], [], []
     for _ in range(repeat):
-        floors.append(floor_run(logs))
+        floors.append(floor_run(logs, threads))
         olds.append(train_run(logs, extra, threads, tree=before)[0])
         news.append(train_run(logs, extra, threads)[0])
     name = os.path.relpath(logs[0], REPO) if logs[0].startswith(str(REPO)) else logs[0]

@@ -240,3 +240,19 @@ def test_designs_are_judged_on_whole_episodes_keeping_every_unsafe_one(monkeypat
     assert seen and all(ids <= set(judged.episode_id.tolist()) for ids in seen)
     small = fitting.subset(range(200))  # under the budget: judged on all of it
     assert hybrid.judging_sample(small, rows[: small.n_steps], seed=5)[0] is small
+
+
+def test_bins_fitted_and_applied_at_once_are_the_bins_fitted_then_applied() -> None:
+    rng = np.random.default_rng(3)
+    rows = rng.normal(size=(3000, 4))
+    rows[:, 1] = rng.integers(0, 9, 3000)  # few distinct values: midpoints, many ties
+    rows[:, 2] = np.round(rows[:, 2], 1)  # ~60 distinct values, many ties
+    # columns 0 and 3: thousands of distinct values, weighted quantiles
+    weights = rng.uniform(0.1, 2, 3000)
+    bins, binned = QuantileBins.fit_transform(rows, weights)
+    fitted = QuantileBins.fit(rows, weights)
+    assert all((a == b).all() for a, b in zip(bins.edges, fitted.edges, strict=True))
+    assert (binned == fitted.transform(rows)).all()
+    # a value's bin counts the edges below it
+    column = rows[:, 0]
+    assert (binned[:, 0] == (column[:, None] > bins.edges[0][None, :]).sum(axis=1)).all()

@@ -52,16 +52,24 @@ class QuantileBins:
         edges = []
         for column in np.asarray(rows, dtype=np.float64).T:
             order = np.argsort(column, kind="stable")
-            values = column[order]
-            distinct = _distinct_of_sorted(values)
-            if len(distinct) <= max_bins:
-                edges.append((distinct[:-1] + distinct[1:]) / 2)
-                continue
-            cumulative = np.cumsum(weights[order])
-            targets = cumulative[-1] * np.arange(1, max_bins) / max_bins
-            positions = np.minimum(np.searchsorted(cumulative, targets), len(values) - 1)
-            edges.append(_distinct_of_sorted(values[positions]))
+            edges.append(_edges_of_sorted(column[order], weights[order], max_bins))
         return cls(edges)
+
+    @classmethod
+    def fit_transform(
+        cls, rows: np.ndarray, weights: np.ndarray, max_bins: int = MAX_BINS
+    ) -> tuple[QuantileBins, np.ndarray]:
+        """(the bins `fit` finds, `rows` transformed by them). Each feature's bins come from
+        its sorted values, and so do its rows' bin indices: sorted needles search several
+        times faster than the same values in row order (`transform`)."""
+        rows = np.asarray(rows, dtype=np.float64)
+        edges, binned = [], np.empty_like(rows)
+        for j, column in enumerate(rows.T):
+            order = np.argsort(column, kind="stable")
+            values = column[order]
+            edges.append(_edges_of_sorted(values, weights[order], max_bins))
+            binned[order, j] = np.searchsorted(edges[-1], values, side="left")
+        return cls(edges), binned
 
     def transform(self, rows: np.ndarray) -> np.ndarray:
         rows = np.asarray(rows, dtype=np.float64)
@@ -79,6 +87,18 @@ class QuantileBins:
             at = features == feature
             out[at] = self.edges[feature][last_left[at]]
         return out
+
+
+def _edges_of_sorted(values: np.ndarray, weights: np.ndarray, max_bins: int) -> np.ndarray:
+    """One feature's edges (QuantileBins.fit) from its values sorted, their weights in that
+    order."""
+    distinct = _distinct_of_sorted(values)
+    if len(distinct) <= max_bins:
+        return (distinct[:-1] + distinct[1:]) / 2
+    cumulative = np.cumsum(weights)
+    targets = cumulative[-1] * np.arange(1, max_bins) / max_bins
+    positions = np.minimum(np.searchsorted(cumulative, targets), len(values) - 1)
+    return _distinct_of_sorted(values[positions])
 
 
 def _distinct_of_sorted(values: np.ndarray) -> np.ndarray:
@@ -141,8 +161,7 @@ def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds,
     # scikit-learn here, not at the top: --help describes the model without it
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    bins = QuantileBins.fit(rows, weights)
-    binned = bins.transform(rows)
+    bins, binned = QuantileBins.fit_transform(rows, weights)
     if not refit:  # a probe that judges a design and is kept by nothing
         params = params | JUDGING_PROBE
     model = HistGradientBoostingClassifier(**params, random_state=seed)
