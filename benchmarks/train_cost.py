@@ -184,7 +184,10 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="*", type=int, default=[], help="the cost line")
     parser.add_argument("--repeat", type=int, default=3, help="alternated pairs per row")
     parser.add_argument(
-        "--threads", type=int, default=None, help="OMP_NUM_THREADS of the train and its floor (default: unset)"
+        "--threads",
+        type=int,
+        default=None,
+        help="OMP_NUM_THREADS of the train and its floor (default: unset)",
     )
     parser.add_argument("--train-option", action="append", default=[], help="passed to train")
     parser.add_argument("--smarla", action="store_true", help="the paper's model's level search")
