@@ -10,8 +10,12 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
+import pytest
 from repo_paths import REPO
+
+from smarla_logs.base.imports import import_from_the_top
 
 HEAVY = ("sklearn", "pandas", "pyarrow")
 # The help pages that describe every registered model (--model's and --set's help) load each
@@ -122,3 +126,25 @@ def test_the_api_imports_a_verb_when_it_is_named() -> None:
     before, after = json.loads(ran.stdout.splitlines()[-1])
     assert before == []
     assert after == ["smarla_logs.pipeline.annotate", "smarla_logs.pipeline.minari"]
+
+
+def test_a_heavy_import_runs_in_a_thread_of_its_own(tmp_path, monkeypatch) -> None:
+    """base/imports.py: the module is imported by another thread (the top of a fresh stack),
+    once; its errors reach the caller."""
+    (tmp_path / "smarla_probe_ok.py").write_text(
+        "import threading\nTHREAD = threading.current_thread().name\nCOUNT = [1]\n"
+    )
+    (tmp_path / "smarla_probe_broken.py").write_text("raise ImportError('broken on purpose')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("smarla_probe_ok", "smarla_probe_broken"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    import_from_the_top("smarla_probe_ok")
+    module = sys.modules["smarla_probe_ok"]
+    assert module.THREAD != threading.current_thread().name
+    module.COUNT.append(2)
+    import_from_the_top("smarla_probe_ok")  # imported already: not again
+    assert sys.modules["smarla_probe_ok"].COUNT == [1, 2]
+    with pytest.raises(ImportError, match="broken on purpose"):
+        import_from_the_top("smarla_probe_broken")
+    with pytest.raises(ModuleNotFoundError):
+        import_from_the_top("smarla_no_such_module")

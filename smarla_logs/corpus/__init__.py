@@ -18,6 +18,7 @@ import numpy as np
 
 from ..base import bounded_json
 from ..base.errors import CorpusError, LogFormatError
+from ..base.imports import import_from_the_top
 from ..io import backends, storage
 from ..io.backends import InProcess
 from ..logformat import EpisodeColumns, FileReport, LostEpisode, RecordingMetadata, read_log
@@ -113,6 +114,7 @@ class Corpus:
         """Episode indices (kept, set aside): `share` of the episodes set aside, safe and
         unsafe in proportion. The one split of the project (scikit-learn's train_test_split):
         with the same seed, every monitor and the comparison split alike."""
+        import_from_the_top("sklearn")  # a fit's first use of it, deep in a command's stack
         from sklearn.model_selection import train_test_split
 
         return train_test_split(

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...base.imports import import_from_the_top
+
 NAMES = ("feature", "threshold", "left", "right", "value", "scalars")
 INDEX_ARRAYS = ("feature", "left", "right")  # int64 as written; the rest float64
 
@@ -38,6 +40,7 @@ class TreeLimits:
         """From HistGradientBoostingClassifier's settings (its own defaults for those left
         out), so the bound follows the settings the fit used, not a guess."""
         # scikit-learn here, not at the top: --help describes the model without it
+        import_from_the_top("sklearn")  # a file's first use of it, deep in a command's stack
         from sklearn.ensemble import HistGradientBoostingClassifier
 
         params = HistGradientBoostingClassifier(**settings).get_params()

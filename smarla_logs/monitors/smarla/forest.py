@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
+from ...base.imports import import_from_the_top
 from ..monitor_file import LayoutError
 
 _NODE_FIELDS = (
@@ -92,6 +93,7 @@ def _check_tree_count(n_trees) -> None:
 
 def _sklearn_node_dtype() -> np.dtype:
     # scikit-learn here, not at the top: --help describes the model without it
+    import_from_the_top("sklearn")  # a file's first use of it, deep in a command's stack
     from sklearn.tree._tree import Tree
 
     return Tree(1, np.array([2], dtype=np.intp), 1).__getstate__()["nodes"].dtype
