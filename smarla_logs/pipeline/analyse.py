@@ -195,6 +195,7 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
 
     out = output.folder
     command = one_line(f"smarla analyse {samples} --out {output.final}")
+    rules, starts = case_rules(results, threshold), start_alarms(results)  # both pages' own
     rule_text = (
         "each monitor's calibrated rule (its promise below)"
         if threshold is None
@@ -213,11 +214,11 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
     ]
     timing = SUMMARY[[s.key for s in SUMMARY].index("mean_alarm_step") :]
     lines += ["; ".join(f"{s.name}: {s.sentence}" for s in timing) + ".", ""]
-    lines += [f"- {name}: {text}" for name, text in start_alarms(results).items()]
+    lines += [f"- {name}: {text}" for name, text in starts.items()]
     lines += [
         f"- **{markdown_text(name)}**: alarm rule {markdown_text(rule.describe())}; "
         f"{markdown_text(reads)}. Promise: {markdown_text(promise)}"
-        for name, (rule, reads, promise) in case_rules(results, threshold).items()
+        for name, (rule, reads, promise) in rules.items()
     ] + [""]
     lines += [
         f"- **{markdown_text(name)}**: {result.replayed.training_episodes} of its "
@@ -242,7 +243,6 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
     ]
     atomic_write_text(out / "index.md", "\n".join(lines) + "\n")
     cases = []
-    rules = case_rules(results, threshold)
     for name, result in results.items():
         # The monitor's rule comes first; every summary column, as Python numbers.
         rule_row = result.replayed.summary.to_dict(orient="records")[0]
@@ -255,7 +255,7 @@ def write_analysis_pages(output, samples, threshold, table, *, results, failed) 
                 "reads": rules[name][1],
                 "promise": rules[name][2],
                 **{k: rule_row[k] for k in SUMMARY_NAMES if k != "criterion"},
-                "start_note": start_alarms(results).get(name, ""),
+                "start_note": starts.get(name, ""),
                 "warnings": case_damage(result),
             }
         )
