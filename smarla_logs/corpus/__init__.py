@@ -33,6 +33,7 @@ __all__ = [
     "check_same_rule",
     "combine",
     "episode_steps",
+    "episodes_of_steps",
     "expand_paths",
     "load_corpus",
     "local_copy",
@@ -105,7 +106,7 @@ class Corpus:
     @property
     def step_episode(self) -> np.ndarray:
         """Episode index of every step."""
-        return np.repeat(np.arange(self.n_episodes), self.lengths)
+        return episodes_of_steps(self.offsets)
 
     def episode_slice(self, i: int) -> slice:
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
@@ -168,6 +169,11 @@ class Corpus:
 def offsets_of(lengths: np.ndarray) -> np.ndarray:
     """The offsets (int64, episodes + 1) of episodes of these lengths, one after another."""
     return np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+
+
+def episodes_of_steps(offsets: np.ndarray) -> np.ndarray:
+    """The episode index of every step of episodes at these `offsets`."""
+    return np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
 
 
 def episode_steps(offsets: np.ndarray, episodes: np.ndarray) -> np.ndarray:

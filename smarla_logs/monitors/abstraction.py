@@ -25,12 +25,16 @@ def unseen_so_far(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:
     """(steps, actions) int64 keys ceil(Q/d)."""
-    if not (np.isfinite(d) and d > 0):
-        raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
+    _check_positive_level(d)
     scaled = np.ceil(np.asarray(q_values, dtype=np.float64) / d)
     if scaled.size:
         _check_key_range(np.abs(scaled).max(), d)
     return scaled.astype(np.int64)
+
+
+def _check_positive_level(d: float) -> None:
+    if not (np.isfinite(d) and d > 0):
+        raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
 
 
 def _check_key_range(largest: float, d: float) -> None:
@@ -182,9 +186,8 @@ class _StateCounts:
         return self.count(d) > target
 
     def count(self, d: float) -> int:
-        """count_states at d (the same SettingsError where the keys would overflow)."""
-        if not (np.isfinite(d) and d > 0):
-            raise SettingsError(f"abstraction level d must be a finite number > 0, got {d}")
+        """count_states at d (the same SettingsErrors as abstract_keys)."""
+        _check_positive_level(d)
         if not self.columns.shape[1]:
             return 0
         low, spans = [], []

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...corpus import episodes_of_steps
 from ..abstraction import UNSEEN
 from ..q_values import q_statistics, q_summary  # noqa: F401 - every model's; kept here too
 
@@ -72,7 +73,7 @@ class StateRisk:
             first = first_visits(states, offsets)
         # Each (episode, state) visit once: its first step. (Counts of 0/1 weights: exact
         # in any order.)
-        episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+        episode = episodes_of_steps(offsets)
         visited_state = states[first]
         visiting = np.bincount(visited_state, minlength=n_states).astype(np.float64)
         unsafe_visiting = np.bincount(
@@ -131,7 +132,7 @@ def level_free_rows(q_values: np.ndarray, offsets: np.ndarray, *, history: bool 
     Q-gap and (`history`) the prefix's history of the Q-values."""
     q = np.asarray(q_values, dtype=np.float64)
     n_steps = len(q)
-    episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    episode = episodes_of_steps(offsets)
     t = (np.arange(n_steps) - offsets[:-1][episode]).astype(np.float64)
     q_max, gap = q_summary(q)
     columns = [q, t[:, None], gap[:, None]]
@@ -147,7 +148,7 @@ def first_visits(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     first = np.zeros(n_steps, dtype=bool)
     at = np.flatnonzero(states != UNSEEN)
     if len(at):
-        episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+        episode = episodes_of_steps(offsets)
         # One integer per (episode, state) pair, so one 1-D sort (a unique over rows sorts
         # them as byte strings, several times slower; the same pairs).
         width = int(states[at].max()) + 1
@@ -163,7 +164,7 @@ def state_features(
     steps' `first_visits`, where known."""
     state_risk, known = risk.of(states)
     n_steps = len(states)
-    episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    episode = episodes_of_steps(offsets)
     t = np.arange(n_steps) - offsets[:-1][episode]
     # A known state's first visit in its episode (known is a property of the state, so the
     # first visit of a known state is the first of its known steps there).

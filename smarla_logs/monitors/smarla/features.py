@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...corpus import episodes_of_steps
 from ..abstraction import UNSEEN
 
 if TYPE_CHECKING:  # imported where a matrix is built: the settings' names import this module
@@ -33,7 +34,7 @@ def episode_matrix(
     """(episodes, n_states): one row per whole episode; unseen steps contribute nothing."""
     from scipy import sparse
 
-    episode_of_step = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    episode_of_step = episodes_of_steps(offsets)
     seen = states != UNSEEN
     matrix = sparse.csr_matrix(
         (np.ones(int(seen.sum()), dtype=np.float32), (episode_of_step[seen], states[seen])),
@@ -68,7 +69,7 @@ def prefix_changes(
     """The steps at which a prefix's row changes (sorted), each step's row (-1: the empty
     prefix) and the novel steps (first visits of a seen state), without building the rows."""
     n_steps = len(states)
-    episode_of_step = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    episode_of_step = episodes_of_steps(offsets)
     seen = states != UNSEEN
     # First visit of each (episode, state): sort by (episode, state, step), keep the firsts.
     keys = episode_of_step.astype(np.int64) * (n_states + 1) + np.where(seen, states, n_states)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
-from ...corpus import Corpus
+from ...corpus import Corpus, episodes_of_steps
 from ...io.backends import forest_jobs, joblib_backend
 from ..abstraction import UNSEEN, QIrrelevanceAbstraction, check_vocabulary_order, unseen_so_far
 from ..corpus_checks import check_level
@@ -222,7 +222,7 @@ class SafetyMonitor(Monitor):
         flat = FlatForest.of(self.ensemble) if self.features == PRESENCE else None
         if flat is not None:
             change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, PRESENCE)
-            episode = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))[change_steps]
+            episode = episodes_of_steps(offsets)[change_steps]
             rank = np.arange(len(change_steps)) - np.searchsorted(episode, episode)
             table = presence_tree_probabilities(flat, states[change_steps], episode, rank)
             return table, row_of_step
