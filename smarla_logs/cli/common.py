@@ -220,10 +220,7 @@ PIPED_WIDTH = 100_000
 
 
 def _piped_width(stream) -> int | None:
-    try:
-        return None if stream.isatty() else PIPED_WIDTH
-    except (AttributeError, ValueError):  # a closed or odd stream
-        return PIPED_WIDTH
+    return None if _is_terminal(stream) else PIPED_WIDTH  # a closed or odd stream: piped
 
 
 # markup=False: paths and messages are printed literally ("[bold]" in a folder name stays).
