@@ -32,46 +32,42 @@ class Statistic:
     kind: str  # how its number is shown (shown_as)
 
 
-def _stat(key: str, name: str, sentence: str, kind: str) -> Statistic:
-    return Statistic(key, name, sentence, kind)
-
-
 # A decision's statistics: the summary table's columns, in their order (replay's summary,
 # analyse's summary.csv and pages, the terminal's table).
 SUMMARY: tuple[Statistic, ...] = (
-    _stat(
+    Statistic(
         "criterion",
         "criterion",
         "`rule` (the monitor's own), or `paper: upper >= 0.5` (the paper's rule on that "
         "criterion, SMARLA only)",
         TEXT,
     ),
-    _stat("TP", "TP", "unsafe episodes that alarmed", COUNT),
-    _stat("FP", "FP", "safe episodes that alarmed", COUNT),
-    _stat("FN", "FN", "unsafe episodes that did not", COUNT),
-    _stat("TN", "TN", "safe episodes that did not", COUNT),
-    _stat("recall", "recall", "TP / unsafe", RATE),
-    _stat("fp_rate", "false-alarm rate", "FP / safe", RATE),
-    _stat("mean_alarm_step", "mean alarm step", "mean first-alarm step of the TPs", STEPS),
-    _stat(
+    Statistic("TP", "TP", "unsafe episodes that alarmed", COUNT),
+    Statistic("FP", "FP", "safe episodes that alarmed", COUNT),
+    Statistic("FN", "FN", "unsafe episodes that did not", COUNT),
+    Statistic("TN", "TN", "safe episodes that did not", COUNT),
+    Statistic("recall", "recall", "TP / unsafe", RATE),
+    Statistic("fp_rate", "false-alarm rate", "FP / safe", RATE),
+    Statistic("mean_alarm_step", "mean alarm step", "mean first-alarm step of the TPs", STEPS),
+    Statistic(
         "caught_mean_length",
         "mean caught length",
         "mean length of the TPs, in steps (what the mean alarm step is out of)",
         STEPS,
     ),
-    _stat(
+    Statistic(
         "mean_steps_left",
         "mean steps left",
         "mean steps before the end at a TP's first alarm (n - j - 1)",
         STEPS,
     ),
-    _stat(
+    Statistic(
         "episode_left_pct",
         "mean episode left",
         "mean share of a TP's episode left at its first alarm, (n - j - 1) / n in %",
         PERCENT,
     ),
-    _stat(
+    Statistic(
         "alarms_at_t0",
         "alarms at t=0",
         "alarms (TP or FP) at the first step, t=0: decided from the start state alone",
@@ -91,18 +87,18 @@ def _alias(key: str, same: str) -> Statistic:
 
 DECISION_TABLE: tuple[Statistic, ...] = (
     *(_SAME[k] for k in ("TP", "FP", "FN", "TN")),
-    _stat("unsafe", "unsafe", "unsafe episodes", COUNT),
-    _stat("decision_min", "earliest alarm step", "earliest first-alarm step of a TP", STEPS),
+    Statistic("unsafe", "unsafe", "unsafe episodes", COUNT),
+    Statistic("decision_min", "earliest alarm step", "earliest first-alarm step of a TP", STEPS),
     _alias("decision_avg", "mean_alarm_step"),
-    _stat("decision_max", "latest alarm step", "latest first-alarm step of a TP", STEPS),
-    _stat(
+    Statistic("decision_max", "latest alarm step", "latest first-alarm step of a TP", STEPS),
+    Statistic(
         "remaining_min",
         "fewest steps left",
         "fewest steps left after a TP's alarm (n - j - 1)",
         STEPS,
     ),
     _alias("remaining_avg", "mean_steps_left"),
-    _stat("remaining_max", "most steps left", "most steps left after a TP's alarm", STEPS),
+    Statistic("remaining_max", "most steps left", "most steps left after a TP's alarm", STEPS),
     _alias("remaining_pct_avg", "episode_left_pct"),
     _SAME["alarms_at_t0"],
     _SAME["recall"],
@@ -112,9 +108,11 @@ DECISION_TABLE: tuple[Statistic, ...] = (
 # One episode's own (decisions.csv's alarm, the report page's episode table, a recording's
 # card): the numbers the summary's means are of.
 EPISODE: tuple[Statistic, ...] = (
-    _stat("alarm", "alarm step", "the rule's first alarm step j (none: it never alarmed)", STEPS),
-    _stat("left", "steps left", "steps after the first alarm, n - j - 1", STEPS),
-    _stat("share", "episode left", "the share of the episode left at the first alarm", PERCENT),
+    Statistic(
+        "alarm", "alarm step", "the rule's first alarm step j (none: it never alarmed)", STEPS
+    ),
+    Statistic("left", "steps left", "steps after the first alarm, n - j - 1", STEPS),
+    Statistic("share", "episode left", "the share of the episode left at the first alarm", PERCENT),
 )
 
 STATISTICS: dict[str, Statistic] = {s.key: s for s in (*SUMMARY, *DECISION_TABLE)}
