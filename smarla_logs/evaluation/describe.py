@@ -22,6 +22,7 @@ __all__ = [
     "model_name",
     "monitor_text",
     "reads_sentence",
+    "sentence_case",
     "signal_gains",
     "signal_name",  # the vocabulary's: a feature by the case's action names
 ]
@@ -82,11 +83,16 @@ def monitor_text(monitor: Monitor) -> str:
     return f"{model_name(monitor)} monitor ({design_text(monitor)})"
 
 
+def sentence_case(text: str) -> str:
+    """A sentence that starts a line: its first letter upper-case."""
+    return text[:1].upper() + text[1:]
+
+
 def guarantee_text(rule: AlarmRule) -> str:
     """What the rule promises about false alarms (the promise every surface states, the
     rule's own), then what it does not promise and what it did on its calibration episodes."""
     promise = rule.guarantee()
-    text = f"{promise[:1].upper()}{promise[1:]}."
+    text = f"{sentence_case(promise)}."
     if rule.kind != "calibrated" or math.isinf(rule.threshold):
         return text
     text += " Nothing is promised about how many unsafe episodes it catches, nor how early."

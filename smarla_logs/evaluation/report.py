@@ -53,6 +53,7 @@ from .describe import (
     model_name,
     monitor_text,
     reads_sentence,
+    sentence_case,
     signal_gains,
 )
 from .figures import Figures, build_figures
@@ -87,11 +88,6 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3, missing: str = "-") -> 
         for row in frame.itertuples(index=False)
     ]
     return "\n".join(lines)
-
-
-def sentence_case(text: str) -> str:
-    """A sentence that starts a line: its first letter upper-case."""
-    return text[:1].upper() + text[1:]
 
 
 def milestones(curves: pd.DataFrame) -> pd.DataFrame:
