@@ -7,6 +7,7 @@ import numpy as np
 from ...base.words import Named, Worded
 from ...corpus import Corpus
 from ..scores import RiskCurves
+from ..vocabulary import rate_text
 from .calibration import (
     DEFAULT_FALSE_ALARM_RATE,
     FIXED,
@@ -48,7 +49,7 @@ def rule_warnings(rule: AlarmRule, curves: RiskCurves, corpus: Corpus, where: st
         warnings.append(
             f"the rule ({rule.describe()}) alarms at t=0 on {share:.0%} of the safe {where}, "
             f"more than the {budget:.0%} budget"
-            + ("" if allowed == budget else f" plus noise ({allowed:.1%})")
+            + ("" if allowed == budget else f" plus noise ({rate_text(allowed)})")
             + ": its first alarms say nothing about the episode"
             + (
                 Worded(
@@ -75,7 +76,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         which = "" if confidence is None else f" at {percent(confidence)} confidence"
         return [
             Worded(
-                f"only {n_safe} safe calibration episodes: a {budget:.1%} budget{which} "
+                f"only {n_safe} safe calibration episodes: a {rate_text(budget)} budget{which} "
                 f"needs at least {needed}, so the rule never alarms; record more episodes or "
                 "raise ",
                 Named("false_alarm_rate"),
@@ -87,9 +88,9 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         tail = false_alarm_quantile(n_safe, budget, None, SIZE_CONFIDENCE)
         warnings.append(
             Worded(
-                f"only {n_safe} safe calibration episodes: the {budget:.1%} budget holds on "
+                f"only {n_safe} safe calibration episodes: the {rate_text(budget)} budget holds on "
                 "average over calibration draws, and one monitor in ten calibrated on so few "
-                f"has a false-alarm rate above {tail:.1%}; {sure} would let ",
+                f"has a false-alarm rate above {rate_text(tail)}; {sure} would let ",
                 Named("confidence", SIZE_CONFIDENCE),
                 " promise the budget for this monitor",
             )
@@ -99,7 +100,7 @@ def calibration_warnings(rule: AlarmRule) -> list[str]:
         unsafe = rule.calibration_episodes - n_safe
         warnings.append(
             f"the rule catches {recall:.0%} of the {unsafe} unsafe calibration episodes "
-            f"(under {LOW_RECALL:.0%}): at a {budget:.1%} budget it misses most of them; more "
-            "training episodes, a larger budget or another model may help"
+            f"(under {LOW_RECALL:.0%}): at a {rate_text(budget)} budget it misses most of "
+            "them; more training episodes, a larger budget or another model may help"
         )
     return warnings
