@@ -22,6 +22,7 @@ from smarla_logs.monitors.boosted.boost_fit import (
     fit_with_defaults,
 )
 from smarla_logs.monitors.boosted.model import BoostedMonitor
+from smarla_logs.monitors.boosted.prebinned import prebinned_classifier
 from smarla_logs.monitors.boosted.step_features import HYBRID, STEP, step_features
 
 
@@ -152,6 +153,51 @@ def test_binned_rows_give_the_models_own_predictions() -> None:
     fitted = fit_boosted(rows, labels, weights, params, seed=0)
     np.testing.assert_allclose(fitted.trees.probability(fresh), expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(fitted.probability(fresh), expected, rtol=0, atol=1e-12)
+
+
+def _nodes(model) -> list:
+    return [predictors[0].nodes for predictors in model._predictors]
+
+
+@pytest.mark.parametrize("early_stopping", [False, True])
+def test_a_fit_on_bin_indices_skips_sklearns_binning_and_grows_its_trees(early_stopping) -> None:
+    rng = np.random.default_rng(4)
+    rows = rng.normal(size=(3000, 5))
+    labels = rows[:, 0] + rng.normal(0, 1, 3000) > 0.3
+    weights = rng.uniform(0.2, 3, 3000)
+    binned = QuantileBins.fit(rows, weights).transform(rows)
+    binned[:, 3] = 2.0  # one value: no threshold
+    validation = np.arange(3000) % 4 == 0
+    binned[~validation, 4] = np.where(binned[~validation, 4] % 3 == 1, 0, binned[~validation, 4])
+    assert set(binned[validation, 4]) - set(binned[~validation, 4])  # codes only validation has
+    params = {"max_iter": 40, "max_depth": 4, "random_state": 0}
+    if early_stopping:
+        params |= {"early_stopping": True, "n_iter_no_change": 5, "tol": 0.0}
+    inside = ~validation
+    fit = {"sample_weight": weights[inside]}
+    if early_stopping:
+        fit |= {"X_val": binned[validation], "y_val": labels[validation]}
+        fit |= {"sample_weight_val": weights[validation]}
+    plain = HistGradientBoostingClassifier(**params).fit(binned[inside], labels[inside], **fit)
+    skipped = prebinned_classifier()(**params).fit(binned[inside], labels[inside], **fit)
+    assert skipped._bin_lookup is not None  # its own lookup, not sklearn's binning
+    assert len(_nodes(plain)) == len(_nodes(skipped))
+    for ours, theirs in zip(_nodes(skipped), _nodes(plain), strict=True):
+        assert ours.tobytes() == theirs.tobytes()
+    for ours, theirs in zip(skipped._bin_mapper.bin_thresholds_, plain._bin_mapper.bin_thresholds_):
+        assert ours.tobytes() == theirs.tobytes()
+    np.testing.assert_array_equal(skipped.predict_proba(binned), plain.predict_proba(binned))
+
+
+def test_rows_that_are_not_bin_indices_are_binned_by_sklearn() -> None:
+    rng = np.random.default_rng(5)
+    rows = rng.normal(size=(2000, 3))  # raw values: sklearn's own binning
+    labels = rows[:, 0] > 0
+    params = {"max_iter": 10, "random_state": 0}
+    plain = HistGradientBoostingClassifier(**params).fit(rows, labels)
+    kept = prebinned_classifier()(**params).fit(rows, labels)
+    assert kept._bin_lookup is None
+    np.testing.assert_array_equal(kept.predict_proba(rows), plain.predict_proba(rows))
 
 
 def test_early_stopping_keeps_the_round_with_the_lowest_held_out_loss() -> None:

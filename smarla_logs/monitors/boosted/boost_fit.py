@@ -21,6 +21,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from .boosting import BoostedTrees
+from .prebinned import prebinned_classifier
 
 if TYPE_CHECKING:
     from sklearn.ensemble import HistGradientBoostingClassifier
@@ -158,17 +159,15 @@ def fit_boosted(
 
 
 def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit):
-    # scikit-learn here, not at the top: --help describes the model without it
-    from sklearn.ensemble import HistGradientBoostingClassifier
-
     bins, binned = QuantileBins.fit_transform(rows, weights)
     if not refit:  # a probe that judges a design and is kept by nothing
         params = params | JUDGING_PROBE
-    model = HistGradientBoostingClassifier(**params, random_state=seed)
+    classifier = prebinned_classifier()  # the rows are bin indices: not binned again
+    model = classifier(**params, random_state=seed)
     rounds = params["max_iter"]
     if validation is not None:
         inside = ~validation
-        probe = HistGradientBoostingClassifier(
+        probe = classifier(
             **(params | {"early_stopping": True, "n_iter_no_change": patience, "tol": 0.0}),
             random_state=seed,
         )
