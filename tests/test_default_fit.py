@@ -13,7 +13,7 @@ from sklearn.metrics import log_loss
 from smarla_logs import api
 from smarla_logs.corpus import load_corpus
 from smarla_logs.monitors import SmarlaParams, fit_policy, warning_level_search
-from smarla_logs.monitors.abstraction import provisional_level
+from smarla_logs.monitors.abstraction import level_for_state_count, provisional_level
 from smarla_logs.monitors.boosted import design as hybrid
 from smarla_logs.monitors.boosted.boost_fit import (
     JUDGING_PROBE,
@@ -21,9 +21,13 @@ from smarla_logs.monitors.boosted.boost_fit import (
     fit_boosted,
     fit_with_defaults,
 )
+from smarla_logs.monitors.boosted.level_probe import LevelProbe
 from smarla_logs.monitors.boosted.model import BoostedMonitor
 from smarla_logs.monitors.boosted.prebinned import prebinned_classifier
+from smarla_logs.monitors.boosted.sampled_fit import HybridFit
+from smarla_logs.monitors.boosted.settings import HybridParams
 from smarla_logs.monitors.boosted.step_features import HYBRID, STEP, step_features
+from smarla_logs.monitors.interface import fit_at_level
 
 
 @pytest.fixture(scope="module")
@@ -50,23 +54,30 @@ def test_a_design_with_abstract_states_is_fitted_at_the_searched_level_alone(
     design = hybrid.Design(HYBRID, hybrid.STATISTIC)
     monkeypatch.setattr(hybrid, "hedged_choice", lambda default, leads: design)
     fitted_levels = []
-    score_level = warning_level_search.score_level
+    monitor_at = LevelProbe.monitor_at
 
-    def counted(corpus, params, stage):
-        fitted_levels.append(params.d)
-        return score_level(corpus, params, stage)
+    def counted(probe, d):
+        fitted_levels.append(d)
+        return monitor_at(probe, d)
 
-    monkeypatch.setattr(warning_level_search, "score_level", counted)
+    monkeypatch.setattr(LevelProbe, "monitor_at", counted)
     phases = []
     fitted = api.fit(highway_small, on_progress=lambda phase, *_: phases.append(phase))
     tried = [trial.d for trial in fitted.search.trials]
+    chosen = fitted.search.chosen_d
     assert provisional_level(highway_small) in tried  # the level the design was judged at
     # Nothing fitted in full at the level the design was judged at: the chosen level alone.
-    assert fitted_levels == [fitted.search.chosen_d]
+    assert fitted_levels == [chosen]
     assert fitted.monitor is fitted.search.monitor  # the search's fit, not a refit
-    assert fitted.monitor.info.d == fitted.search.chosen_d and fitted.monitor.n_states > 0
-    assert fitted.monitor.params.d == fitted.search.chosen_d  # its record refits it there
+    assert fitted.monitor.info.d == chosen and fitted.monitor.n_states > 0
+    assert fitted.monitor.params.d == chosen  # its record refits it there
     assert phases.index("level") > phases.index("design")
+    # Fitted from what its probe computed, it is the monitor a fit at that level gives
+    again = fit_at_level(highway_small, HybridParams(d=chosen, choose=False))
+    assert again.rule == fitted.monitor.rule and again.info == fitted.monitor.info
+    ours, theirs = fitted.monitor.arrays(), again.arrays()
+    assert ours.keys() == theirs.keys()
+    assert all(np.array_equal(ours[name], theirs[name]) for name in ours)
 
 
 def test_the_hybrids_levels_are_judged_by_probes_and_one_monitor_is_fitted(
@@ -92,6 +103,23 @@ def test_the_hybrids_levels_are_judged_by_probes_and_one_monitor_is_fitted(
     assert (
         fitted.monitor.info.d == chosen and fitted.monitor.n_states == fitted.search.chosen.n_states
     )
+
+
+def test_a_level_fitted_again_from_what_its_search_kept_is_fitted_as_new(highway_small) -> None:
+    fitting = highway_small.subset(range(0, highway_small.n_episodes, 2))
+    coarse, fine = level_for_state_count(fitting.q_values, 30), provisional_level(fitting)
+    shared = HybridFit.of(fitting, 3, keeps_levels=True)
+    for d in (coarse, fine, coarse):  # probes at two levels, the first probed again
+        shared.fit(fitting, d, refit=False)
+    assert sorted(shared.levels) == sorted([coarse, fine])
+    for d in (fine, coarse):  # whole fits from what the probes kept, and from nothing
+        kept_level, kept = shared.fit(fitting, d, refit=True)
+        new_level, new = HybridFit.of(fitting, 3).fit(fitting, d, refit=True)
+        assert kept_level.abstraction.n_states == new_level.abstraction.n_states
+        assert np.array_equal(kept_level.state_columns, new_level.state_columns)
+        assert kept.rounds == new.rounds
+        assert np.array_equal(kept.trees.threshold, new.trees.threshold)
+        assert np.array_equal(kept.trees.value, new.trees.value)
 
 
 def test_the_search_hands_back_the_chosen_levels_monitor(highway_small) -> None:
@@ -184,8 +212,10 @@ def test_a_fit_on_bin_indices_skips_sklearns_binning_and_grows_its_trees(early_s
     assert len(_nodes(plain)) == len(_nodes(skipped))
     for ours, theirs in zip(_nodes(skipped), _nodes(plain), strict=True):
         assert ours.tobytes() == theirs.tobytes()
-    for ours, theirs in zip(skipped._bin_mapper.bin_thresholds_, plain._bin_mapper.bin_thresholds_):
-        assert ours.tobytes() == theirs.tobytes()
+    thresholds = zip(
+        skipped._bin_mapper.bin_thresholds_, plain._bin_mapper.bin_thresholds_, strict=True
+    )
+    assert all(ours.tobytes() == theirs.tobytes() for ours, theirs in thresholds)
     np.testing.assert_array_equal(skipped.predict_proba(binned), plain.predict_proba(binned))
 
 

@@ -44,6 +44,16 @@ def test_abstraction_matches_a_dictionary_of_tuples() -> None:
     assert all(abstraction.state_of(q[i]) == indices[i] for i in range(0, 5000, 7))
 
 
+@pytest.mark.parametrize("d", [0.05, 0.7, 40.0])
+def test_a_corpus_abstracted_and_transformed_at_once_is_the_two_apart(cartpole_train, d) -> None:
+    corpus = cartpole_train.subset(range(60))
+    apart = QIrrelevanceAbstraction.of_corpus(corpus, d)
+    together, states = QIrrelevanceAbstraction.of_corpus_with_states(corpus, d)
+    assert np.array_equal(together.vocabulary, apart.vocabulary)
+    expected = apart.transform(corpus.q_values)
+    assert states.dtype == expected.dtype and np.array_equal(states, expected)
+
+
 def test_ceil_semantics_on_hand_values() -> None:
     q = np.array([[0.1, -0.1], [0.2, 0.0], [1.0, -1.0]])
     assert abstract_keys(q, 0.5).tolist() == [[1, 0], [1, 0], [2, -2]]

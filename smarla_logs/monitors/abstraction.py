@@ -6,6 +6,8 @@ single sort over packed row bytes (no Python loop over steps); unseen rows map t
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..base.errors import SettingsError
@@ -90,6 +92,17 @@ class QIrrelevanceAbstraction:
         return cls.fit_parts(parts, d, backend)
 
     @classmethod
+    def of_corpus_with_states(cls, corpus: Corpus, d: float):
+        """(`of_corpus`, its transform of the corpus's own Q-values): the keys computed and
+        sorted once, each step's state the index its key sorts to."""
+        if current().name == "ray" and len(corpus.files) >= 2:
+            abstraction = cls.of_corpus(corpus, d)
+            return abstraction, abstraction.transform(corpus.q_values)
+        keys = abstract_keys(corpus.q_values, d)
+        _, first, inverse = np.unique(_row_bytes(keys), return_index=True, return_inverse=True)
+        return cls(d, keys[first]), inverse.astype(np.int64).reshape(-1)
+
+    @classmethod
     def fit_parts(cls, parts: list[np.ndarray], d: float, backend) -> QIrrelevanceAbstraction:
         """The same vocabulary as fit() on the parts' rows together: each part's unique keys
         on the backend (one task per part, e.g. per log file), then the unique of those."""
@@ -146,6 +159,10 @@ def count_states(q_values: np.ndarray, d: float) -> int:
 def level_for_state_count(q_values: np.ndarray, target: int, iterations: int = 40) -> float:
     """The d whose vocabulary on these Q-values has about `target` abstract states (bisection on
     log d; the count falls as d grows)."""
+    return _remembered(q_values, ("level", target, iterations), _bisect_level)
+
+
+def _bisect_level(q_values: np.ndarray, target: int, iterations: int) -> float:
     spread = float(np.ptp(q_values)) or 1.0
     low, high = np.log(spread * 1e-7), np.log(spread * 10)
     counts = _StateCounts(q_values)
@@ -220,11 +237,35 @@ def distinct_rows(q_values: np.ndarray) -> int:
     """How many distinct Q-vectors: rows sorted column by column (a lexsort, a few times
     faster than a unique over rows), then counted where a row differs from the one before;
     the count np.unique(q_values, axis=0) gives (rows compare by value: -0.0 equals 0.0)."""
+    return _remembered(q_values, ("distinct",), _count_distinct_rows)
+
+
+def _count_distinct_rows(q_values: np.ndarray) -> int:
     q = np.asarray(q_values)
     if len(q) == 0:
         return 0
     ordered = q[np.lexsort(q.T[::-1])]
     return 1 + int(np.count_nonzero((ordered[1:] != ordered[:-1]).any(axis=1)))
+
+
+# The last Q-values asked about, and what was computed from them: a default fit asks for the
+# same corpus's distinct rows and provisional level twice (the design's level, then the
+# search's middle one), each a sort or a bisection of every step. Results only, not buffers;
+# held by a weak reference, so nothing outlives the corpus. Corpora are never changed in place.
+_last_q_values: tuple[weakref.ref, dict] | None = None
+
+
+def _remembered(q_values, key: tuple, compute):
+    """compute(q_values, *key[1:]), once per array (the last one asked about)."""
+    global _last_q_values
+    if not isinstance(q_values, np.ndarray):
+        return compute(q_values, *key[1:])
+    held = _last_q_values
+    if held is None or held[0]() is not q_values:
+        held = _last_q_values = (weakref.ref(q_values), {})
+    if key not in held[1]:
+        held[1][key] = compute(q_values, *key[1:])
+    return held[1][key]
 
 
 def coarse_state_counts(distinct: int) -> list[int]:

@@ -8,7 +8,7 @@ that rule does on the unsafe calibration episodes, which set nothing in it: reca
 budget first, then the mean share of the episode left at the alarm (within one percentage
 point counts as a tie), then the coarser level. The test set is never looked at. A model with a
 `level_probe` (the hybrid) judges each level by its probe, a cheaper fit on the same split,
-and fits the chosen level's monitor alone in full.
+and fits the chosen level's monitor alone in full (the probe's `monitor_at`).
 
 Levels are steered by vocabulary size (geometric from 100 to 100,000 abstract states, capped at
 the number of distinct Q-vectors). The coarsest, the middle and the finest of those are tried
@@ -238,7 +238,7 @@ def search_warning_levels(
     progress("level", len(tried), len(tried), doing)  # the levels tried, whatever was expected
     monitor = monitors[best.d]
     if monitor is None:  # judged by a probe: the chosen level's monitor, fitted once
-        monitor = score_level(corpus, replace(params, d=best.d), best.stage)[1]
+        monitor = probe.monitor_at(best.d)
     rate = params.false_alarm_rate
     return WarningLevelSearch(best.d, rate, trials, at_edge, monitor)
 

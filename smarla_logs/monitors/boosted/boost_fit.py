@@ -58,14 +58,24 @@ class QuantileBins:
 
     @classmethod
     def fit_transform(
-        cls, rows: np.ndarray, weights: np.ndarray, max_bins: int = MAX_BINS
+        cls,
+        rows: np.ndarray,
+        weights: np.ndarray,
+        max_bins: int = MAX_BINS,
+        *,
+        known: tuple[QuantileBins, np.ndarray] | None = None,
     ) -> tuple[QuantileBins, np.ndarray]:
         """(the bins `fit` finds, `rows` transformed by them). Each feature's bins come from
         its sorted values, and so do its rows' bin indices: sorted needles search several
-        times faster than the same values in row order (`transform`)."""
+        times faster than the same values in row order (`transform`). `known`: this call's
+        result for the rows' first columns (the same rows and weights), not computed again."""
         rows = np.asarray(rows, dtype=np.float64)
         edges, binned = [], np.empty_like(rows)
-        for j, column in enumerate(rows.T):
+        if known is not None:
+            edges = list(known[0].edges)
+            binned[:, : len(edges)] = known[1]
+        done = len(edges)
+        for j, column in enumerate(rows.T[done:], start=done):
             order = np.argsort(column, kind="stable")
             values = column[order]
             edges.append(_edges_of_sorted(values, weights[order], max_bins))
@@ -137,13 +147,15 @@ def fit_boosted(
     min_rounds: int = 1,
     patience: int = 20,
     refit: bool = True,
+    known_bins: tuple[QuantileBins, np.ndarray] | None = None,
 ) -> BoostedFit:
     """Boosted trees on `rows`. With `validation` (a boolean mask of rows set aside, whole
     episodes), the round count is the one with the lowest weighted log-loss on them, found by
     stopping `patience` rounds after the last improvement; with `refit` the model is then
     fitted again on every row with that many rounds, else the model fitted without the
     validation rows is kept: a probe that judges a design, which nothing stores, boosted with
-    `params` updated by JUDGING_PROBE."""
+    `params` updated by JUDGING_PROBE. `known_bins`: QuantileBins.fit_transform of the rows'
+    first columns with these weights, where known."""
     with _threads_for(rows):
         return _fit_boosted(
             rows,
@@ -155,11 +167,14 @@ def fit_boosted(
             min_rounds=min_rounds,
             patience=patience,
             refit=refit,
+            known_bins=known_bins,
         )
 
 
-def _fit_boosted(rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit):
-    bins, binned = QuantileBins.fit_transform(rows, weights)
+def _fit_boosted(
+    rows, labels, weights, params, *, seed, validation, min_rounds, patience, refit, known_bins
+):
+    bins, binned = QuantileBins.fit_transform(rows, weights, known=known_bins)
     if not refit:  # a probe that judges a design and is kept by nothing
         params = params | JUDGING_PROBE
     classifier = prebinned_classifier()  # the rows are bin indices: not binned again

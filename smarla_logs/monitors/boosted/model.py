@@ -36,7 +36,7 @@ import numpy as np
 from ...base.callbacks import ignore
 from ...base.errors import SettingsError
 from ...base.words import Named, Worded
-from ...corpus import Corpus, episode_steps, offsets_of
+from ...corpus import Corpus
 from ..abstraction import (
     UNSEEN,
     QIrrelevanceAbstraction,
@@ -48,37 +48,23 @@ from ..interface import Monitor, MonitorInfo, Progress
 from ..q_values import Q_STATISTIC_PHRASES, Q_STATISTIC_SENTENCES
 from ..rule.calibration import AlarmRule
 from ..scores import Scores
-from ..settings import PREFIXES_PER_EPISODE, calibrating
-from .boost_fit import BoostedFit, fit_boosted, fit_with_defaults
+from ..settings import calibrating
+from .boost_fit import BoostedFit, fit_with_defaults
 from .boosting import BoostedTrees
 from .checks import check_boosted_file, check_shapes
 from .design import COMBINED, DESIGN_UNITS, STATISTIC, Combination, Design, choose_design, describe
+from .sampled_fit import BOOSTING, HybridFit, fit_sampled
 from .settings import HybridParams
 from .step_features import (
     HYBRID,
-    STATE_NAMES,
     STEP,
     OnlineStepFeatures,
     StateRisk,
     feature_names,
-    first_visits,
-    level_free_rows,
     q_statistics,
-    state_features,
     step_features,
 )
 
-ROWS_PER_EPISODE = PREFIXES_PER_EPISODE  # sampled per training episode (all of a shorter one)
-RISK_FOLDS = 5
-BOOSTING = {
-    "max_iter": 200,  # at most: _boost keeps the rounds that help on held-out episodes
-    "max_depth": 5,
-    "learning_rate": 0.1,
-    "min_samples_leaf": 40,
-    "l2_regularization": 1.0,
-    "early_stopping": False,
-}
-MIN_ROUNDS = 10
 EVERY_STEP = "every step"  # MonitorInfo.train_on of a model fitted on every step
 # The settings each kind of training rows (MonitorInfo.train_on) is fitted with: what bounds
 # the trees a file of that kind may hold (checks.py, tree_checks.py). Every step: sklearn's
@@ -249,7 +235,7 @@ class BoostedMonitor(Monitor):
 
         if params.feature_set != HYBRID:
             return None
-        return LevelProbe(corpus, params, fit_model=cls._fit_model)
+        return LevelProbe(corpus, params, model_class=cls)
 
     @classmethod
     def fit_statistic(
@@ -339,33 +325,27 @@ class BoostedMonitor(Monitor):
         *,
         rows: np.ndarray | None = None,
         refit: bool = True,
-        level_free: np.ndarray | None = None,
+        shared: HybridFit | None = None,
     ) -> tuple[BoostedMonitor, BoostedFit]:
         """The monitor of a design's model and the fit behind it; refit=False keeps the model
         of the early-stopping probe, fitted without a fifth of the episodes (enough to
-        compare designs, at half the cost). `level_free`: the corpus's step_features.
-        level_free_rows, where known (the model on all features)."""
+        compare designs, at half the cost). `shared`: what the model on all features shares
+        with its fits at other levels on this corpus (a level search's; sampled_fit.py)."""
         feature_set = design.feature_set
-        rng = np.random.default_rng(seed)
         abstraction = risk = None
         if feature_set == HYBRID:
-            abstraction = QIrrelevanceAbstraction.of_corpus(corpus, d)
-            states = abstraction.transform(corpus.q_values)
-            first = first_visits(states, corpus.offsets)  # for the risks of every fold too
-            n_states = abstraction.n_states
-            risk = StateRisk.fit(states, corpus.offsets, corpus.unsafe, n_states, first=first)
-            if level_free is None:
-                level_free = level_free_rows(corpus.q_values, corpus.offsets)
-            rows = _cross_fitted_rows(
-                corpus, states, n_states, rng, level_free=level_free, first=first
-            )
-        elif rows is None:
-            rows = step_features(corpus.q_values, corpus.offsets, feature_set)
-        if design.every_step:
-            labels = corpus.unsafe[corpus.step_episode]
-            fitted = fit_with_defaults(rows, labels, seed, probe=not refit)
+            if shared is None or not shared.is_of(corpus, seed):
+                shared = HybridFit.of(corpus, seed)
+            level, fitted = shared.fit(corpus, d, refit=refit)
+            abstraction, risk = level.abstraction, level.risk
         else:
-            fitted = _fit_sampled(corpus, rows, rng, seed, refit=refit)
+            if rows is None:
+                rows = step_features(corpus.q_values, corpus.offsets, feature_set)
+            if design.every_step:
+                labels = corpus.unsafe[corpus.step_episode]
+                fitted = fit_with_defaults(rows, labels, seed, probe=not refit)
+            else:
+                fitted = fit_sampled(corpus, rows, seed, refit=refit)
         importance = _gain_shares(fitted.gain, feature_names(corpus.n_actions, feature_set))
         model = cls(fitted.trees, feature_set, abstraction, risk, importance=importance)
         return model, fitted
@@ -482,81 +462,6 @@ class DesignChoice:
     design: Design
     combination: Combination | None  # the default design's (None for any other)
     step_rows: np.ndarray  # the fit episodes' step features
-
-
-def _fit_sampled(corpus: Corpus, rows: np.ndarray, rng, seed: int, *, refit: bool) -> BoostedFit:
-    """This module's model: up to ROWS_PER_EPISODE steps of each episode, weighted."""
-    picked = _sample_prefixes(corpus.offsets, rng)
-    episode = corpus.step_episode[picked]
-    labels = corpus.unsafe[episode]
-    # Every step of every episode counts once (a sampled row stands for length/k steps),
-    # so at each t the classes weigh what the episodes still running at t weigh. Giving
-    # each episode one unit instead would overweight the early steps of short (unsafe)
-    # episodes, and every episode's start would look risky. Classes are balanced overall.
-    lengths = corpus.lengths[episode]
-    sampled = np.bincount(episode, minlength=corpus.n_episodes)[episode]
-    steps = lengths / sampled
-    unsafe_steps = steps[labels].sum() / steps.sum()
-    weights = steps * np.where(labels, 0.5 / unsafe_steps, 0.5 / (1 - unsafe_steps))
-    return _boost(rows[picked], labels, weights, episode, corpus=corpus, seed=seed, refit=refit)
-
-
-def _boost(rows, labels, weights, episode, *, corpus: Corpus, seed: int, refit: bool = True):
-    """Boosting with as many trees as help on held-out episodes: a stratified fifth of the
-    episodes is set aside, the round count with the lowest weighted log-loss on them is kept,
-    and (refit) the model is fitted again on all rows with that count. (sklearn's own early
-    stopping holds out rows, not episodes, and an episode's rows are alike: it would stop
-    too late.)"""
-    unsafe = corpus.unsafe
-    validation = None
-    if min(unsafe.sum(), (~unsafe).sum()) >= 5:
-        _, outer = corpus.split(0.2, seed)
-        validation = np.isin(episode, outer)
-    return fit_boosted(
-        rows,
-        labels,
-        weights,
-        BOOSTING,
-        seed=seed,
-        validation=validation,
-        min_rounds=MIN_ROUNDS,
-        refit=refit,
-    )
-
-
-def _cross_fitted_rows(
-    corpus: Corpus, states, n_states: int, rng, *, level_free, first
-) -> np.ndarray:
-    """Hybrid rows of every step (`level_free`: the columns no level changes, computed once;
-    `first`: the steps' first_visits), each fold's state risks estimated on the other folds."""
-    fold = rng.permutation(corpus.n_episodes) % RISK_FOLDS
-    rows = np.empty((corpus.n_steps, level_free.shape[1] + len(STATE_NAMES)))
-    rows[:, : level_free.shape[1]] = level_free
-    for k in range(RISK_FOLDS):
-        inside, outside = np.flatnonzero(fold == k), np.flatnonzero(fold != k)
-        if not len(inside):
-            continue
-        # The folds' steps and offsets alone (whole sub-corpora would copy every step column)
-        others = episode_steps(corpus.offsets, outside)
-        others_offsets = offsets_of(corpus.lengths[outside])
-        risk = StateRisk.fit(
-            states[others], others_offsets, corpus.unsafe[outside], n_states, first=first[others]
-        )
-        steps = episode_steps(corpus.offsets, inside)
-        part_offsets = offsets_of(corpus.lengths[inside])
-        part = state_features(part_offsets, states[steps], risk, first=first[steps])
-        rows[steps, level_free.shape[1] :] = part
-    return rows
-
-
-def _sample_prefixes(offsets: np.ndarray, rng) -> np.ndarray:
-    """Step indices: up to ROWS_PER_EPISODE distinct steps of each episode, uniformly."""
-    picked = []
-    for start, stop in zip(offsets[:-1], offsets[1:], strict=True):
-        n = stop - start
-        k = min(n, ROWS_PER_EPISODE)
-        picked.append(start + np.sort(rng.choice(n, size=k, replace=False)))
-    return np.concatenate(picked)
 
 
 def _gain_shares(gain: np.ndarray, names: list[str]) -> dict[str, float]:
