@@ -1,7 +1,7 @@
 """Issue 49: each error in the words of the surface that was used, naming the real mistake,
 and progress that informs. The command names options (`--allow-training-episodes`), the api
 its parameters (`allow_training_episodes=True`), from one message (base/words.py, cli/words.py);
-the parser's complaints without pydantic's wording; training logs that hold the test logs
+the parser's complaints without click's wording; training logs that hold the test logs
 said as that, not as episodes a monitor saw; a monitor file of a plug-in not installed said
 as such; a level d the fitted design does not read said; and piped progress as plain lines,
 one count each, never a blank time left, never wrapped. Every refusal raised below the command
@@ -20,6 +20,7 @@ from synthetic import write_log
 
 from smarla_logs import api
 from smarla_logs.base.errors import MonitorError, SettingsError, SmarlaError
+from smarla_logs.cli.options import MAX_FOREST_SEED
 from smarla_logs.monitors import TrainingEpisodesError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,12 +60,18 @@ def said(args, folder: Path):
         (["--trees", "x"], "Invalid value for '--trees': 'x' is not a whole number"),
         (["--trees", "0"], "Invalid value for '--trees': must be >= 1, got 0"),
         (["--d", "abc"], "Invalid value for '--d': 'abc' is not a number"),
+        (["--seed", "-1"], "Invalid value for '--seed': must be >= 0, got -1"),
+        (["--seed", "1e99"], "Invalid value for '--seed': '1e99' is not a whole number"),
+        (
+            ["--seed", str(MAX_FOREST_SEED + 1)],
+            f"Invalid value for '--seed': must be <= {MAX_FOREST_SEED}, got {MAX_FOREST_SEED + 1}",
+        ),
     ],
 )
 def test_a_value_the_parser_refuses_is_said_in_plain_words(logs, given, says) -> None:
     ran, text = said(["train", logs / "train.mcap", "--out", logs / "x.npz", *given], logs)
     assert ran.returncode == 2 and text.startswith(says), text
-    assert "Value error" not in text and "Input should" not in text
+    assert "is not a valid" not in text and "is not in the range" not in text
 
 
 # -- one message, two vocabularies ----------------------------------------------------------

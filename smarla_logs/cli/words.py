@@ -2,8 +2,8 @@
 (base/words.py's Named) to the option or argument of the command that runs, read from that
 command's own parameters (its `train` is `--train`, its `logs` LOGS, `compare`'s `train`
 TRAIN), so a message the api words as `allow_training_episodes=True` says
-`--allow-training-episodes` here; and the parser's own complaints (typer checks values with
-pydantic) in plain words, not pydantic's ("Value error, ...", "Input should be ...")."""
+`--allow-training-episodes` here; and the parser's own complaints in plain words, not
+click's ("'x' is not a valid integer.")."""
 
 from __future__ import annotations
 
@@ -63,32 +63,38 @@ def reason_of(exc) -> str:
     return said(message_of(exc))
 
 
+# click's words for a value its types refuse (typer checks values with them)
 _CHOICE = re.compile(r"^(?P<given>.*) is not one of (?P<choices>.*?)\.?$")
+_NOT_A = re.compile(r"^(?P<given>.+) is not a valid (?P<kind>int|integer|float)(?: range)?\.$")
+_OUT_OF_RANGE = re.compile(r"^(?P<given>\S+) is not in the range (?P<range>\S*x\S*)\.$")
+_RANGE = re.compile(r"^(?:(?P<low>[^<>=x]+)(?P<low_op><=?))?x(?:(?P<high_op>[<>]=?)(?P<high>.+))?$")
 
 
 def plain_reason(exc) -> str:
-    """A usage error's message without pydantic's wording (typer checks values with it): the
-    value and what was expected, as the project's own checks say it."""
-    cause = exc.__cause__
-    errors = getattr(cause, "errors", None)
-    if not callable(errors):
-        return exc.message
-    try:
-        first = errors()[0]
-    except (IndexError, TypeError, ValueError):
-        return exc.message
-    kind, given, bounds = first.get("type"), first.get("input"), first.get("ctx") or {}
-    if kind in ("int_parsing", "int_from_float", "int_type"):
-        return f"{given!r} is not a whole number"
-    if kind in ("float_parsing", "float_type"):
-        return f"{given!r} is not a number"
-    for bound, words in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
-        if bound in bounds:
-            return f"must be {words} {bounds[bound]}, got {given}"
-    text = str(bounds.get("error") or first.get("msg") or exc.message)
-    text = text.removeprefix("Value error, ")
+    """A usage error's message without click's wording ("'x' is not a valid integer.", "0
+    is not in the range x>=1.", "'q' is not one of 'a', 'b'."): the value and what was
+    expected, as the project's own checks say it."""
+    text = exc.message
+    not_a = _NOT_A.match(text)
+    if not_a:
+        kind = "number" if not_a["kind"] == "float" else "whole number"
+        return f"{not_a['given']} is not a {kind}"
+    out_of_range = _OUT_OF_RANGE.match(text)
+    if out_of_range:
+        given = out_of_range["given"]
+        return f"must be {_violated_bound(float(given), out_of_range['range'])}, got {given}"
     choice = _CHOICE.match(text)
     if choice:
         choices = [part.strip().strip("'") for part in choice["choices"].split(",")]
         return f"{choice['given']} is not one of: {', '.join(choices)}"
     return text
+
+
+def _violated_bound(value: float, described: str) -> str:
+    """The bound of click's range ("x>=1", "1<=x<=20", "0<x<1") that `value` breaks, as
+    ">= 1"."""
+    parts = _RANGE.match(described)
+    low, low_op = parts["low"], parts["low_op"]
+    if low is not None and not (value > float(low) if low_op == "<" else value >= float(low)):
+        return f"{'>' if low_op == '<' else '>='} {low}"  # "1<=x": the value must be >= 1
+    return f"{parts['high_op']} {parts['high']}"
