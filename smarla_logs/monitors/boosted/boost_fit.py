@@ -36,6 +36,10 @@ ONE_THREAD_BELOW_ROWS = 100_000
 # long, up to half the rounds: the reach of the model's own 200 rounds at 0.1, at half the
 # trees to grow and to score (a round costs ~1 ms whatever the rows at these sizes).
 JUDGING_PROBE = {"learning_rate": 0.2, "max_iter": 100}
+# Rounds without improvement before the held-out loss is taken to have turned: the model's, and
+# a probe's in its steps twice as long (the same reach, half the rounds grown past the best)
+PATIENCE = 20
+JUDGING_PATIENCE = PATIENCE // 2
 JUDGING_DEFAULTS = {"learning_rate": 0.2, "max_iter": 50}  # of sklearn's 0.1 and 100
 
 
@@ -145,17 +149,17 @@ def fit_boosted(
     seed: int,
     validation: np.ndarray | None = None,
     min_rounds: int = 1,
-    patience: int = 20,
+    patience: int | None = None,
     refit: bool = True,
     known_bins: tuple[QuantileBins, np.ndarray] | None = None,
 ) -> BoostedFit:
     """Boosted trees on `rows`. With `validation` (a boolean mask of rows set aside, whole
     episodes), the round count is the one with the lowest weighted log-loss on them, found by
-    stopping `patience` rounds after the last improvement; with `refit` the model is then
-    fitted again on every row with that many rounds, else the model fitted without the
-    validation rows is kept: a probe that judges a design, which nothing stores, boosted with
-    `params` updated by JUDGING_PROBE. `known_bins`: QuantileBins.fit_transform of the rows'
-    first columns with these weights, where known."""
+    stopping `patience` rounds after the last improvement (default PATIENCE, a probe's
+    JUDGING_PATIENCE); with `refit` the model is then fitted again on every row with that many
+    rounds, else the model fitted without the validation rows is kept: a probe that judges a
+    design, which nothing stores, boosted with `params` updated by JUDGING_PROBE. `known_bins`:
+    QuantileBins.fit_transform of the rows' first columns with these weights, where known."""
     with _threads_for(rows):
         return _fit_boosted(
             rows,
@@ -177,6 +181,8 @@ def _fit_boosted(
     bins, binned = QuantileBins.fit_transform(rows, weights, known=known_bins)
     if not refit:  # a probe that judges a design and is kept by nothing
         params = params | JUDGING_PROBE
+    if patience is None:
+        patience = PATIENCE if refit else JUDGING_PATIENCE
     classifier = prebinned_classifier()  # the rows are bin indices: not binned again
     model = classifier(**params, random_state=seed)
     rounds = params["max_iter"]
