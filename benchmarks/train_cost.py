@@ -9,6 +9,14 @@ python benchmarks/train_cost.py LOGS [LOGS ...]        # one row per corpus (a f
 python benchmarks/train_cost.py --before /tmp/old LOGS   # another checkout's train beside
 python benchmarks/train_cost.py --smarla LOGS          # the paper's model: its level search
 python benchmarks/train_cost.py --threads 1 --sizes 1000 10000 100000   # the cost line
+python benchmarks/train_cost.py --instructions [--before /tmp/old] LOGS   # counted, not timed
+
+With --instructions, each process runs once under valgrind's cachegrind (`--cache-sim=no`,
+~30-50x slower) at one OpenMP thread and the row gives the instructions it executed: the same
+count at every run whatever else the machine does, where CPU seconds of two runs a minute apart
+differ by up to 1.5x on a shared machine. Instructions are not time (page faults, reads and
+memory stalls are not counted, and an import's instructions run slower than a fit's), so the
+CPU ratio stays the measure; the count says whether a change cut work.
 
 With --smarla, each corpus's row is `smarla train LOGS --model smarla` (no --d: the calibrated
 level search) against one process that reads the logs cold and fits one 100-tree forest at the
@@ -24,6 +32,7 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -106,6 +115,41 @@ def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path 
     return Run(elapsed, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024)
 
 
+def counted_instructions(code: str, *args: str, tree: Path = REPO) -> int:
+    """The instructions `python -c code args` executes (valgrind's cachegrind), a fresh
+    process with an empty cache at one OpenMP thread, with the code of `tree`."""
+    cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
+    env = os.environ | {"SMARLA_CACHE_DIR": cache, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
+    valgrind = [
+        "valgrind",
+        "--tool=cachegrind",
+        "--cache-sim=no",
+        "--cachegrind-out-file=/dev/null",
+    ]
+    ran = subprocess.run(
+        [*valgrind, sys.executable, "-c", code, *args],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tree,
+    )  # fmt: skip
+    shutil.rmtree(cache)
+    counted = [line for line in ran.stderr.splitlines() if "I   refs:" in line]
+    if ran.returncode or not counted:
+        raise RuntimeError(f"{code.splitlines()[0]} ... {args}: exit {ran.returncode}")
+    return int(counted[-1].split(":")[1].replace(",", ""))
+
+
+def instruction_rows(logs: str, before: Path | None) -> None:
+    """A row per train (`before`'s, then this one's): its instructions against the floor's."""
+    floor = counted_instructions(FLOOR, logs)
+    for name, tree in ([("before", before)] if before is not None else []) + [("after", REPO)]:
+        folder = Path(tempfile.mkdtemp(prefix="smarla-bench-train-"))
+        args = ["train", logs, "--out", str(folder / "m.npz"), "-q"]
+        train = counted_instructions(TRAIN, str(folder / "design.json"), *args, tree=tree)
+        shutil.rmtree(folder)
+        corpus = os.path.relpath(logs, REPO) if logs.startswith(str(REPO)) else logs
+        counts = f"{floor / 1e9:.2f} G | {train / 1e9:.2f} G | {train / floor:.3f}x"
+        print(f"| {corpus}, {name} ({tree}) | {counts} |", flush=True)
+
+
 def floor_run(logs: list[str], threads: int | None) -> Run:
     """The floor under the train's OMP_NUM_THREADS: unset, the OpenMP threads that its
     imports start spin beside the one-thread fit, and count as CPU seconds it did not need
@@ -147,7 +191,12 @@ def measure(logs: list[str], repeat: int, extra: list[str], threads: int | None,
 
 
 def spread(values: list[float]) -> str:
-    return f"{min(values):.2f}-{max(values):.2f}" if len(values) > 1 else f"{values[0]:.2f}"
+    """The range of the pairs' ratios, and past two pairs their median (on a machine whose
+    speed moves within seconds the best of each can pair runs of different phases)."""
+    if len(values) < 2:
+        return f"{values[0]:.2f}"
+    text = f"{min(values):.2f}-{max(values):.2f}"
+    return text + (f", median {statistics.median(values):.2f}" if len(values) > 2 else "")
 
 
 def row(name: str, floors: list[Run], trains: list[Run]) -> str:
@@ -194,8 +243,16 @@ def main() -> None:
     parser.add_argument(
         "--before", type=Path, help="a checkout of other code: its train alternated with this one's"
     )
+    parser.add_argument(
+        "--instructions", action="store_true", help="instructions counted (valgrind), not time"
+    )
     args = parser.parse_args()
     args.logs = [str(Path(logs).resolve()) for logs in args.logs]  # the processes run elsewhere
+    if args.instructions:
+        print("| corpus, train | floor | `smarla train` | ratio |\n|---|---|---|---|", flush=True)
+        for logs in args.logs:
+            instruction_rows(logs, args.before)
+        return
     print(HEADER, flush=True)
     if args.before is not None:
         for logs in args.logs:

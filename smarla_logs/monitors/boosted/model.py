@@ -12,16 +12,16 @@ whichever that is. A single statistic, the step model alone (on sampled rows, or
 scikit-learn's defaults) or the model on all features replaces it only where the fit episodes
 show it warns earlier beyond the noise of so many comparisons (`replacement_margin`). Only the
 model on all features reads abstract states, so only it needs a level (`provisional_level`
-until a search, fit_policy.fit, says otherwise). Fits are made cheap in
-boost_fit.py.
+until a search, fit_policy.fit, says otherwise). The sampled rows a fit sees, and what a
+level search's fits share, are sampled_fit.py's; fits are made cheap in boost_fit.py.
 
 Fitting is the interface's (interface.py: the same stratified split of the training episodes as
 every model's); the model and the state risks come from the fit part, the alarm rule is
 calibrated on the other part (calibration.py, running maximum of P, split conformal). State
-risks of the training rows are cross-fitted (each fold's rows see risks estimated on the other
-folds): risks estimated on an episode's own label would make the model trust them more than it
-should on new episodes, and states only the other folds know count as unknown, as new states
-will in use.
+risks of the training rows are cross-fitted (sampled_fit.py: each fold's rows see risks
+estimated on the other folds): risks estimated on an episode's own label would make the model
+trust them more than it should on new episodes, and states only the other folds know count as
+unknown, as new states will in use.
 
 The same class with feature set "step" (Q-vector, t, Q-gap; no abstraction) is the per-step
 classifier baseline of the comparison.

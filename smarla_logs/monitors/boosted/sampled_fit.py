@@ -120,26 +120,19 @@ class HybridFit:
     seed: int
     fold: np.ndarray  # each episode's state-risk fold
     sample: Sample
-    level_free: np.ndarray  # every step's level-free columns (step_features.level_free_rows)
+    free: np.ndarray  # the sampled steps' level-free columns (step_features.level_free_rows)
     keeps_levels: bool = False
     levels: dict[float, LevelRows] = field(default_factory=dict)
-    free_bins: tuple | None = None  # (QuantileBins, binned) of the sampled level-free rows
+    free_bins: tuple | None = None  # (QuantileBins, binned) of `free`, at the first fit
 
     @classmethod
-    def of(
-        cls,
-        corpus: Corpus,
-        seed: int,
-        *,
-        level_free: np.ndarray | None = None,
-        keeps_levels: bool = False,
-    ) -> HybridFit:
+    def of(cls, corpus: Corpus, seed: int, *, keeps_levels: bool = False) -> HybridFit:
         rng = np.random.default_rng(seed)
         fold = rng.permutation(corpus.n_episodes) % RISK_FOLDS  # drawn first, then the sample
         sample = Sample.of(corpus, rng, seed)
-        if level_free is None:
-            level_free = level_free_rows(corpus.q_values, corpus.offsets)
-        return cls(corpus.episode_id, seed, fold, sample, level_free, keeps_levels)
+        # every step's history is needed to compute the columns; only the sampled rows are kept
+        free = level_free_rows(corpus.q_values, corpus.offsets)[sample.picked]
+        return cls(corpus.episode_id, seed, fold, sample, free, keeps_levels)
 
     def is_of(self, corpus: Corpus, seed: int) -> bool:
         return seed == self.seed and np.array_equal(corpus.episode_id, self.episodes)
@@ -149,10 +142,9 @@ class HybridFit:
         level = self.levels.get(d) or self._level_rows(corpus, d)
         if self.keeps_levels:
             self.levels[d] = level
-        free = self.level_free[self.sample.picked]
         if self.free_bins is None:
-            self.free_bins = QuantileBins.fit_transform(free, self.sample.weights)
-        rows = np.concatenate([free, level.state_columns], axis=1)
+            self.free_bins = QuantileBins.fit_transform(self.free, self.sample.weights)
+        rows = np.concatenate([self.free, level.state_columns], axis=1)
         return level, boost(rows, self.sample, self.seed, refit=refit, known_bins=self.free_bins)
 
     def _level_rows(self, corpus: Corpus, d: float) -> LevelRows:
