@@ -37,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
@@ -95,21 +96,36 @@ class Run(NamedTuple):
     design_wall: float | None = None
 
 
-def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path = REPO) -> Run:
-    """`python -c code args` with the code of `tree` (a checkout), a fresh process with an
-    empty cache; its own rusage (wait4)."""
+@contextmanager
+def cold_environment(tree: Path, threads: int | None):
+    """The environment of a fresh process with the code of `tree` (a checkout) and an empty
+    column cache (removed after), under OMP_NUM_THREADS=`threads` where given."""
     cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
     env = os.environ | {"SMARLA_CACHE_DIR": cache, "PYTHONPATH": str(tree)}
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(threads)
-    start = time.perf_counter()
-    process = subprocess.Popen(  # in `tree`: `python -c` puts its folder before PYTHONPATH
-        [sys.executable, "-c", code, *args], env=env, stdout=subprocess.DEVNULL, cwd=tree
-    )
-    _, status, usage = os.wait4(process.pid, 0)
-    elapsed = time.perf_counter() - start
+    try:
+        yield env
+    finally:
+        shutil.rmtree(cache)
+
+
+def corpus_name(logs: str) -> str:
+    """A corpus's folder as a row names it: relative to the checkout where it is inside it."""
+    return os.path.relpath(logs, REPO) if logs.startswith(str(REPO)) else logs
+
+
+def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path = REPO) -> Run:
+    """`python -c code args` with the code of `tree` (a checkout), a fresh process with an
+    empty cache; its own rusage (wait4)."""
+    with cold_environment(tree, threads) as env:
+        start = time.perf_counter()
+        process = subprocess.Popen(  # in `tree`: `python -c` puts its folder before PYTHONPATH
+            [sys.executable, "-c", code, *args], env=env, stdout=subprocess.DEVNULL, cwd=tree
+        )
+        _, status, usage = os.wait4(process.pid, 0)
+        elapsed = time.perf_counter() - start
     process.returncode = os.waitstatus_to_exitcode(status)
-    shutil.rmtree(cache)
     if process.returncode:
         raise RuntimeError(f"{code.splitlines()[0]} ... {args}: exit {process.returncode}")
     return Run(elapsed, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024)
@@ -118,19 +134,17 @@ def fresh_process(code: str, *args: str, threads: int | None = None, tree: Path 
 def counted_instructions(code: str, *args: str, tree: Path = REPO) -> int:
     """The instructions `python -c code args` executes (valgrind's cachegrind), a fresh
     process with an empty cache at one OpenMP thread, with the code of `tree`."""
-    cache = tempfile.mkdtemp(prefix="smarla-bench-cold-")
-    env = os.environ | {"SMARLA_CACHE_DIR": cache, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
     valgrind = [
         "valgrind",
         "--tool=cachegrind",
         "--cache-sim=no",
         "--cachegrind-out-file=/dev/null",
     ]
-    ran = subprocess.run(
-        [*valgrind, sys.executable, "-c", code, *args],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tree,
-    )  # fmt: skip
-    shutil.rmtree(cache)
+    with cold_environment(tree, threads=1) as env:
+        ran = subprocess.run(
+            [*valgrind, sys.executable, "-c", code, *args],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tree,
+        )  # fmt: skip
     counted = [line for line in ran.stderr.splitlines() if "I   refs:" in line]
     if ran.returncode or not counted:
         raise RuntimeError(f"{code.splitlines()[0]} ... {args}: exit {ran.returncode}")
@@ -145,9 +159,8 @@ def instruction_rows(logs: str, before: Path | None) -> None:
         args = ["train", logs, "--out", str(folder / "m.npz"), "-q"]
         train = counted_instructions(TRAIN, str(folder / "design.json"), *args, tree=tree)
         shutil.rmtree(folder)
-        corpus = os.path.relpath(logs, REPO) if logs.startswith(str(REPO)) else logs
         counts = f"{floor / 1e9:.2f} G | {train / 1e9:.2f} G | {train / floor:.3f}x"
-        print(f"| {corpus}, {name} ({tree}) | {counts} |", flush=True)
+        print(f"| {corpus_name(logs)}, {name} ({tree}) | {counts} |", flush=True)
 
 
 def floor_run(logs: list[str], threads: int | None) -> Run:
@@ -275,7 +288,7 @@ def before_and_after(logs, before: Path, repeat: int, extra: list[str], threads)
         floors.append(floor_run(logs, threads))
         olds.append(train_run(logs, extra, threads, tree=before)[0])
         news.append(train_run(logs, extra, threads)[0])
-    name = os.path.relpath(logs[0], REPO) if logs[0].startswith(str(REPO)) else logs[0]
+    name = corpus_name(logs[0])
     print(row(f"{name}, before ({before})", floors, olds), flush=True)
     print(row(f"{name}, after", floors, news), flush=True)
 
