@@ -15,6 +15,7 @@ from smarla_logs.base.errors import MonitorError
 from smarla_logs.corpus import load_corpus
 from smarla_logs.evaluation.comparison import CANDIDATES, compare, summarise, top_signals
 from smarla_logs.monitors import load_monitor
+from smarla_logs.monitors.abstraction import first_visits
 from smarla_logs.monitors.boosted.boosting import BoostedTrees
 from smarla_logs.monitors.boosted.design import (
     COMBINED,
@@ -29,7 +30,6 @@ from smarla_logs.monitors.boosted.step_features import (
     STEP,
     OnlineStepFeatures,
     StateRisk,
-    first_visits,
     q_statistics,
     step_features,
 )

@@ -283,7 +283,7 @@ def test_incremental_presence_replay_equals_sklearn_apply(seed) -> None:
     ensemble = TreeEnsemble.from_sklearn(forest.fit(train, labels))
     rows = prefix_rows(states, offsets, n_states, "presence")
     expected = ensemble.tree_probabilities(rows.matrix)
-    change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, "presence")
+    change_steps, row_of_step, _ = prefix_changes(states, offsets, "presence")
     np.testing.assert_array_equal(change_steps, rows.row_step)
     np.testing.assert_array_equal(row_of_step, rows.row_of_step)
     episode = np.repeat(np.arange(len(lengths)), lengths)[change_steps]

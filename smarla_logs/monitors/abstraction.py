@@ -11,7 +11,7 @@ import weakref
 import numpy as np
 
 from ..base.errors import SettingsError
-from ..corpus import Corpus
+from ..corpus import Corpus, episodes_of_steps
 from ..io.backends import current
 
 UNSEEN = -1
@@ -23,6 +23,22 @@ def unseen_so_far(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     total = np.cumsum(states == UNSEEN, dtype=np.int64)
     before = np.concatenate([[0], total])[offsets[:-1]]
     return total - np.repeat(before, np.diff(offsets))
+
+
+def first_visits(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Per step, whether it is its episode's first visit to its abstract state (never for
+    UNSEEN). A subset of whole episodes keeps its steps' flags."""
+    n_steps = len(states)
+    first = np.zeros(n_steps, dtype=bool)
+    at = np.flatnonzero(states != UNSEEN)
+    if len(at):
+        episode = episodes_of_steps(offsets)
+        # One integer per (episode, state) pair, so one 1-D sort (a unique over rows sorts
+        # them as byte strings, several times slower; the same pairs).
+        width = int(states[at].max()) + 1
+        _, found = np.unique(episode[at].astype(np.int64) * width + states[at], return_index=True)
+        first[at[found]] = True
+    return first
 
 
 def abstract_keys(q_values: np.ndarray, d: float) -> np.ndarray:

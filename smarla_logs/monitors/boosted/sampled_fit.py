@@ -16,13 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...corpus import Corpus, episode_steps, offsets_of
-from ..abstraction import QIrrelevanceAbstraction
+from ..abstraction import QIrrelevanceAbstraction, first_visits
 from ..settings import PREFIXES_PER_EPISODE
 from .boost_fit import BoostedFit, QuantileBins, fit_boosted
 from .step_features import (
     STATE_NAMES,
     StateRisk,
-    first_visits,
     level_free_rows,
     state_features,
 )

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...corpus import episodes_of_steps
-from ..abstraction import UNSEEN
+from ..abstraction import UNSEEN, first_visits
 from ..q_values import q_statistics, q_summary  # noqa: F401 - every model's; kept here too
 
 STEP, HYBRID = "step", "hybrid"
@@ -139,22 +139,6 @@ def level_free_rows(q_values: np.ndarray, offsets: np.ndarray, *, history: bool 
     if history:
         columns.append(_q_history(q_max, gap, offsets, t.astype(np.int64)))
     return np.concatenate(columns, axis=1)
-
-
-def first_visits(states: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Per step, whether it is its episode's first visit to its abstract state (never for
-    UNSEEN). A subset of whole episodes keeps its steps' flags."""
-    n_steps = len(states)
-    first = np.zeros(n_steps, dtype=bool)
-    at = np.flatnonzero(states != UNSEEN)
-    if len(at):
-        episode = episodes_of_steps(offsets)
-        # One integer per (episode, state) pair, so one 1-D sort (a unique over rows sorts
-        # them as byte strings, several times slower; the same pairs).
-        width = int(states[at].max()) + 1
-        _, found = np.unique(episode[at].astype(np.int64) * width + states[at], return_index=True)
-        first[at[found]] = True
-    return first
 
 
 def state_features(

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...corpus import episodes_of_steps
-from ..abstraction import UNSEEN
+from ..abstraction import UNSEEN, first_visits
 
 if TYPE_CHECKING:  # imported where a matrix is built: the settings' names import this module
     from scipy import sparse
@@ -58,27 +58,20 @@ class PrefixRows:
 
 
 def prefix_rows(states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str) -> PrefixRows:
-    change_steps, row_of_step, novel = prefix_changes(states, offsets, n_states, kind)
+    change_steps, row_of_step, novel = prefix_changes(states, offsets, kind)
     matrix = _prefix_matrix(states, offsets, change_steps, novel, n_states=n_states, kind=kind)
     return PrefixRows(matrix, row_of_step, change_steps)
 
 
 def prefix_changes(
-    states: np.ndarray, offsets: np.ndarray, n_states: int, kind: str
+    states: np.ndarray, offsets: np.ndarray, kind: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The steps at which a prefix's row changes (sorted), each step's row (-1: the empty
     prefix) and the novel steps (first visits of a seen state), without building the rows."""
     n_steps = len(states)
     episode_of_step = episodes_of_steps(offsets)
     seen = states != UNSEEN
-    # First visit of each (episode, state): sort by (episode, state, step), keep the firsts.
-    keys = episode_of_step.astype(np.int64) * (n_states + 1) + np.where(seen, states, n_states)
-    order = np.lexsort((np.arange(n_steps), keys))
-    first_in_group = np.ones(n_steps, dtype=bool)
-    first_in_group[1:] = keys[order][1:] != keys[order][:-1]
-    novel = np.zeros(n_steps, dtype=bool)
-    novel[order[first_in_group]] = True
-    novel &= seen
+    novel = first_visits(states, offsets)  # first visits of each (episode, seen state)
     changes = novel if kind == PRESENCE else seen
     # Row r belongs to change step c_r and holds the features of the prefix ending at c_r.
     change_steps = np.flatnonzero(changes)

@@ -221,7 +221,7 @@ class SafetyMonitor(Monitor):
         n_states = self.abstraction.n_states
         flat = FlatForest.of(self.ensemble) if self.features == PRESENCE else None
         if flat is not None:
-            change_steps, row_of_step, _ = prefix_changes(states, offsets, n_states, PRESENCE)
+            change_steps, row_of_step, _ = prefix_changes(states, offsets, PRESENCE)
             episode = episodes_of_steps(offsets)[change_steps]
             rank = np.arange(len(change_steps)) - np.searchsorted(episode, episode)
             table = presence_tree_probabilities(flat, states[change_steps], episode, rank)
